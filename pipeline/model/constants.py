@@ -1,0 +1,35 @@
+"""Physical constants in CGS units (MODEL.md §1) and fixed model parameters.
+
+This is the only place constants are defined; every other module imports them from here.
+"""
+
+from __future__ import annotations
+
+G = 6.674e-8  # gravitational constant [cm^3 g^-1 s^-2]
+M_SUN = 1.989e33  # solar mass [g]
+AU = 1.496e13  # astronomical unit [cm]
+K_B = 1.381e-16  # Boltzmann constant [erg K^-1]
+M_H2 = 3.35e-24  # mean molecular mass of the gas, HC20 §2.3.1 [g]
+GAMMA_ADIABATIC = 1.4  # adiabatic index [-]
+M_EARTH = 5.972e27  # Earth mass [g]
+YEAR = 3.156e7  # year [s]
+KM = 1.0e5  # kilometre [cm]
+
+# Nebula model (MODEL.md §6)
+A_O = 0.01  # reference solids-to-gas mass ratio A_o [-]
+SIGMA_O = 1700.0  # gas surface density at a_o for F_rho = 1 [g cm^-2]
+T_O = 300.0  # temperature at a_o [K]
+A_REF_AU = 1.0  # reference distance a_o [AU]
+P_SIGMA = 1.5  # surface density power-law index p [-]
+Q_TEMPERATURE = 0.5  # temperature power-law index q [-]
+T_NEB = 2.0e6 * YEAR  # nebula lifetime T_neb [s] (MODEL.md §6.1)
+
+# Cascade (MODEL.md §3)
+GAMMA_CORRELATION = 0.3  # probability the larger C share also gets the larger S share [-]
+
+# Planetesimals (MODEL.md §8, §9)
+RHO_PLANETESIMAL = 2.0  # planetesimal bulk density rho_s [g cm^-3]
+RHO_PARTICLE = 3.0  # default particle material density rho_m [g cm^-3]
+SIGMA_H2 = 2.0e-15  # H2 collision cross-section [cm^2]
+PHI_LIMIT = 100.0  # mass-loading limit for trusted IMF peaks [-]
+WEBER_CRITICAL = 1.0  # critical Weber number We* in Phi_2 [-]
