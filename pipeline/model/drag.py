@@ -1,0 +1,168 @@
+"""Gas drag: stopping time of a solid sphere and its inverse, the particle radius (MODEL.md §9).
+
+HC20 §2.3.1 gives the particle size that goes with a Stokes number ``St_L = t_s Omega``. Two drag
+laws are offered, selectable by name (``DRAG_LAWS``):
+
+``"epstein-stokes"`` (default, **Decision** of MODEL.md §9)
+    ``t_s = rho_m r / (rho_g v_th) (1 + 4 r / (9 lambda))``: Epstein for ``r << lambda`` with a
+    continuous transition to the Stokes regime ``4 rho_m r^2 / (9 rho_g v_th lambda)`` around
+    ``r = 9 lambda / 4``. Strictly increasing in ``r``; inverted analytically (a quadratic).
+
+``"estrada2016"`` (what HC20 used: Estrada et al. 2016 Eqs. 70, 80)
+    Epstein ``rho_m r / (rho_g v_th)`` for ``r < 9 lambda/4`` and Stokes ``2 rho_m r^2 / (9 eta)``
+    for ``r >= 9 lambda/4`` with the generalised Sutherland viscosity of H2. The two branches do
+    not meet at the transition: the kinetic viscosity ``rho_g v_th lambda / 2`` that would make
+    them continuous exceeds the Sutherland ``eta`` at every temperature with the constants of
+    MODEL.md, so ``t_s`` *jumps up* at ``r* = 9 lambda/4`` and a band of stopping times
+    ``(t_E(r*), t_S(r*))`` is reached by no radius (see :func:`estrada2016_gap`).
+
+    **Decision** (gap): :func:`particle_radius` returns the generalised inverse
+    ``r(t) = inf{r : t_s(r) >= t}``, i.e. the transition radius ``r*`` for every ``t`` in the gap.
+    It is monotone and continuous in ``t`` and exact wherever an inverse exists, so the round trip
+    ``r -> t_s -> r`` is the identity for every radius. Callers that must flag gap values can
+    test ``t`` against :func:`estrada2016_gap`. Should other constants ever make the jump go down
+    (two radii for one ``t``), the same rule picks the smaller (Epstein) radius.
+
+CGS throughout; everything broadcasts over numpy arrays.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from pipeline.model.constants import K_B, M_H2, RHO_PARTICLE, SIGMA_H2
+from pipeline.model.nebula import gas_density, kepler_frequency, temperature
+
+DRAG_LAWS: tuple[str, ...] = ("epstein-stokes", "estrada2016")
+
+# Generalised Sutherland law for H2 (MODEL.md §9): eta_ref at T_ref, Sutherland constant C.
+ETA_REF = 8.76e-5  # [g cm^-1 s^-1]
+T_REF_SUTHERLAND = 293.85  # [K]
+C_SUTHERLAND = 72.0  # [K]
+
+# The Epstein/Stokes transition radius in units of the mean free path (MODEL.md §9).
+TRANSITION_OVER_LAMBDA = 9.0 / 4.0
+
+
+def _f64(x: ArrayLike) -> np.ndarray:
+    return np.asarray(x, dtype=np.float64)
+
+
+def _check_law(law: str) -> None:
+    if law not in DRAG_LAWS:
+        choices = ", ".join(repr(k) for k in DRAG_LAWS)
+        raise ValueError(f"unknown drag law {law!r}; valid choices: {choices}")
+
+
+def thermal_speed(T: ArrayLike) -> np.ndarray:
+    """Mean thermal speed ``v_th = sqrt(8 k_B T / (pi m_H2))`` [cm s^-1] (MODEL.md §9)."""
+    return np.sqrt(8.0 * K_B * _f64(T) / (np.pi * M_H2))
+
+
+def mean_free_path(rho_g: ArrayLike) -> np.ndarray:
+    """Gas mean free path ``lambda = m_H2 / (rho_g sigma_H2)`` [cm] (MODEL.md §9)."""
+    return M_H2 / (_f64(rho_g) * SIGMA_H2)
+
+
+def gas_viscosity(T: ArrayLike) -> np.ndarray:
+    """Dynamic viscosity of H2, generalised Sutherland form (MODEL.md §9) [g cm^-1 s^-1].
+
+    ``eta = 8.76e-5 (293.85 + 72) / (T + 72) (T / 293.85)^(3/2)``.
+    """
+    T = _f64(T)
+    return (
+        ETA_REF
+        * (T_REF_SUTHERLAND + C_SUTHERLAND)
+        / (T + C_SUTHERLAND)
+        * np.power(T / T_REF_SUTHERLAND, 1.5)
+    )
+
+
+def _epstein_coefficient(rho_g: ArrayLike, T: ArrayLike, rho_m: ArrayLike) -> np.ndarray:
+    """``k = rho_m / (rho_g v_th)``, so that the Epstein stopping time is ``k r`` [s cm^-1]."""
+    return _f64(rho_m) / (_f64(rho_g) * thermal_speed(T))
+
+
+def stopping_time(
+    r: ArrayLike,
+    rho_g: ArrayLike,
+    T: ArrayLike,
+    rho_m: ArrayLike = RHO_PARTICLE,
+    law: str = "epstein-stokes",
+) -> np.ndarray:
+    """Stopping time ``t_s`` [s] of a sphere of radius ``r`` [cm] (MODEL.md §9).
+
+    ``rho_g`` gas density [g cm^-3], ``T`` gas temperature [K], ``rho_m`` material density
+    [g cm^-3]; ``law`` one of :data:`DRAG_LAWS` (see the module docstring).
+    """
+    _check_law(law)
+    r = _f64(r)
+    k = _epstein_coefficient(rho_g, T, rho_m)
+    lam = mean_free_path(rho_g)
+    if law == "epstein-stokes":
+        return k * r * (1.0 + 4.0 * r / (9.0 * lam))
+    stokes = 2.0 * _f64(rho_m) * r * r / (9.0 * gas_viscosity(T))
+    return np.where(r < TRANSITION_OVER_LAMBDA * lam, k * r, stokes)
+
+
+def estrada2016_gap(
+    rho_g: ArrayLike, T: ArrayLike, rho_m: ArrayLike = RHO_PARTICLE
+) -> tuple[np.ndarray, np.ndarray]:
+    """Stopping times ``(t_E(r*), t_S(r*))`` [s] on both sides of the estrada2016 transition.
+
+    ``r* = 9 lambda/4``. When ``t_E < t_S`` (always, with the constants of MODEL.md) no radius
+    has a stopping time strictly inside that interval; :func:`particle_radius` maps such times to
+    ``r*``. Useful for flagging results that fall into the gap.
+    """
+    r_star = TRANSITION_OVER_LAMBDA * mean_free_path(rho_g)
+    t_epstein = _epstein_coefficient(rho_g, T, rho_m) * r_star
+    t_stokes = 2.0 * _f64(rho_m) * r_star * r_star / (9.0 * gas_viscosity(T))
+    return t_epstein, t_stokes
+
+
+def particle_radius(
+    t_s: ArrayLike,
+    rho_g: ArrayLike,
+    T: ArrayLike,
+    rho_m: ArrayLike = RHO_PARTICLE,
+    law: str = "epstein-stokes",
+) -> np.ndarray:
+    """Radius ``r`` [cm] of the particle with stopping time ``t_s`` [s], inverting
+    :func:`stopping_time` analytically for either law (MODEL.md §9).
+
+    ``t_s = 0`` gives 0, negative or NaN ``t_s`` give NaN. For ``"estrada2016"`` a ``t_s`` in the
+    transition gap gives the transition radius ``9 lambda/4`` (module docstring, **Decision**).
+    """
+    _check_law(law)
+    t = _f64(t_s)
+    t = np.where(t >= 0.0, t, np.nan)  # no radius has a negative stopping time
+    k = _epstein_coefficient(rho_g, T, rho_m)
+    lam = mean_free_path(rho_g)
+    r_epstein = t / k
+    if law == "epstein-stokes":
+        # b r^2 + r - t/k = 0 with b = 4/(9 lambda); the positive root in the cancellation-free
+        # form 2c / (1 + sqrt(1 + 4 b c)), exact from the Epstein to the deep Stokes regime.
+        b = 4.0 / (9.0 * lam)
+        return 2.0 * r_epstein / (1.0 + np.sqrt(1.0 + 4.0 * b * r_epstein))
+    r_star = TRANSITION_OVER_LAMBDA * lam
+    r_stokes = np.sqrt(9.0 * gas_viscosity(T) * t / (2.0 * _f64(rho_m)))
+    # Generalised inverse inf{r : t_s(r) >= t}: the Epstein root if it lies on its branch,
+    # otherwise the Stokes root, but never below r* (that is the gap).
+    return np.where(r_epstein < r_star, r_epstein, np.maximum(r_stokes, r_star))
+
+
+def particle_radius_from_stokes(
+    St_L: ArrayLike,
+    a_cm: ArrayLike,
+    F_rho: ArrayLike = 1.0,
+    rho_m: ArrayLike = RHO_PARTICLE,
+    law: str = "epstein-stokes",
+) -> np.ndarray:
+    """Radius ``r_p`` [cm] of particles with Stokes number ``St_L`` at distance ``a_cm`` [cm].
+
+    MODEL.md §9: ``t_s = St_L / Omega(a)`` with the local midplane ``rho_g(a, F_rho)`` and
+    ``T(a)`` of the nebula of MODEL.md §6.
+    """
+    t_s = _f64(St_L) / kepler_frequency(a_cm)
+    return particle_radius(t_s, gas_density(a_cm, F_rho), temperature(a_cm), rho_m, law)

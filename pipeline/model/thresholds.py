@@ -1,0 +1,101 @@
+"""Planetesimal-formation thresholds at cascade level ``N`` (MODEL.md §7, HC20 §2.3.3).
+
+A clump of level ``N`` with mass loading ``Phi`` and normalised enstrophy ``S`` can form a
+planetesimal where ``Phi >= Phi_1(S)`` (rotation / self-gravity binding), ``Phi >= Phi_2`` (ram
+pressure of the headwind) and ``S >= S_min`` (global shear). The thresholds come from Cuzzi, Hogan &
+Bottke (2010) as restated by HC20 §2.3.3; they are implemented exactly as printed in MODEL.md §7,
+with the reference quantities ``rho_go``, ``H(a_o)`` and ``beta~(a_o)`` taken at ``a_o = 1 AU``
+with the same ``F_rho`` and ``F_beta`` as the evaluated nebula.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from pipeline.model.constants import M_SUN, P_SIGMA, WEBER_CRITICAL
+from pipeline.model.nebula import (
+    A_REF_CM,
+    gas_density,
+    pressure_gradient_parameter,
+    scale_height,
+)
+
+# Threshold variant -> (f_1, f_2): multiplicative factors on Phi_1 and Phi_2 (MODEL.md §6.2, §7).
+THRESHOLD_VARIANTS: dict[str, tuple[float, float]] = {
+    "nominal": (1.0, 1.0),
+    "relaxed": (1.0 / 3.0, 1.0 / 3.0),
+}
+
+
+def _f64(x: ArrayLike) -> np.ndarray:
+    return np.asarray(x, dtype=np.float64)
+
+
+def threshold_factors(name: str) -> tuple[float, float]:
+    """``(f_1, f_2)`` of the threshold variant ``name``; ``ValueError`` naming the choices."""
+    try:
+        return THRESHOLD_VARIANTS[name]
+    except (KeyError, TypeError):
+        choices = ", ".join(repr(k) for k in THRESHOLD_VARIANTS)
+        raise ValueError(f"unknown threshold variant {name!r}; valid choices: {choices}") from None
+
+
+def K_0(F_rho: ArrayLike = 1.0) -> np.ndarray:
+    """``K_0 = 3 M_sun / (4 pi rho_go a_o^3)`` with ``rho_go = rho_g(1 AU, F_rho)`` [-].
+
+    MODEL.md §7 (HC20 §2.3.3): the ratio of the Sun's mean density inside ``a_o`` to the gas
+    density there; 110.26 for ``F_rho = 1``.
+    """
+    rho_go = gas_density(A_REF_CM, F_rho)
+    return 3.0 * M_SUN / (4.0 * np.pi * rho_go * A_REF_CM**3)
+
+
+def rotation_threshold_coefficient(
+    N: ArrayLike, F_rho: ArrayLike, a_cm: ArrayLike, f_1: ArrayLike = 1.0
+) -> np.ndarray:
+    """``Phi_1 / S = f_1 2^(4N/9) K_0 (a/a_o)^(p - 3/2)`` [-] (MODEL.md §7, HC20 §2.3.3)."""
+    N = _f64(N)
+    return (
+        _f64(f_1)
+        * np.power(2.0, 4.0 * N / 9.0)
+        * K_0(F_rho)
+        * np.power(_f64(a_cm) / A_REF_CM, P_SIGMA - 1.5)
+    )
+
+
+def rotation_threshold(
+    N: ArrayLike, S: ArrayLike, F_rho: ArrayLike, a_cm: ArrayLike, f_1: ArrayLike = 1.0
+) -> np.ndarray:
+    """Rotation / binding threshold ``Phi_1 = (Phi_1/S) S`` at enstrophy ``S`` [-] (MODEL.md §7)."""
+    return rotation_threshold_coefficient(N, F_rho, a_cm, f_1) * _f64(S)
+
+
+def minimum_enstrophy(N: ArrayLike) -> np.ndarray:
+    """Global-shear limit ``S_min = 2^(-4N/9)`` [-] (MODEL.md §7, HC20 §2.3.3)."""
+    return np.power(2.0, -4.0 * _f64(N) / 9.0)
+
+
+def ram_pressure_threshold(
+    N: ArrayLike,
+    alpha: ArrayLike,
+    F_rho: ArrayLike,
+    F_beta: ArrayLike,
+    a_cm: ArrayLike,
+    f_2: ArrayLike = 1.0,
+) -> np.ndarray:
+    """Ram-pressure threshold ``Phi_2`` [-] as printed in MODEL.md §7 (HC20 §2.3.3).
+
+    ``Phi_2 = f_2 2^(N/3) (a_o beta~(a_o) / H(a_o)) (2 K_0 / (alpha We*))^(1/2)
+    (a/a_o)^((p-3/2)/2)`` with ``We* = WEBER_CRITICAL = 1`` and ``beta~(a_o)``, ``H(a_o)``,
+    ``K_0`` evaluated at 1 AU with the given ``F_rho``, ``F_beta``.
+    """
+    N = _f64(N)
+    headwind = A_REF_CM * pressure_gradient_parameter(A_REF_CM, F_beta) / scale_height(A_REF_CM)
+    return (
+        _f64(f_2)
+        * np.power(2.0, N / 3.0)
+        * headwind
+        * np.sqrt(2.0 * K_0(F_rho) / (_f64(alpha) * WEBER_CRITICAL))
+        * np.power(_f64(a_cm) / A_REF_CM, (P_SIGMA - 1.5) / 2.0)
+    )
