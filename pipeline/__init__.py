@@ -8,6 +8,10 @@ The package is layered (DESIGN.md): ``pipeline.model`` holds the physics as pure
 from __future__ import annotations
 
 from importlib import metadata
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    import xarray as xr
 
 try:
     __version__ = metadata.version("cascade-pipeline")
@@ -17,7 +21,7 @@ except metadata.PackageNotFoundError:  # running from a source tree that is not 
 __all__ = ["__version__", "open_run"]
 
 
-def open_run(name_or_path: str, catalog_dir: str | None = None):  # noqa: ANN201 - returns xr.DataTree
+def open_run(name_or_path: str, catalog_dir: str | None = None) -> xr.DataTree:
     """Open a finished (or partial) run lazily as an ``xarray.DataTree``.
 
     ``name_or_path`` is a run name registered in the catalog or a path to a ``RUN.zarr`` store.

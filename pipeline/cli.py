@@ -1,0 +1,294 @@
+"""Command line: ``cascade validate | run | catalog | concentration`` (DESIGN.md, CLI).
+
+Argument parsing and human output only; the work is done by ``pipeline.sweep`` and
+``pipeline.model``. Errors a user can fix (bad spec, bad arguments, a store of another spec)
+print one line on stderr and exit with status 2, without a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import math
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import TextIO
+
+EXIT_USAGE = 2
+
+
+class UsageError(Exception):
+    """A user error: printed as one line, exit status 2."""
+
+
+def _fail(message: str) -> int:
+    print(f"cascade: error: {message}", file=sys.stderr)
+    return EXIT_USAGE
+
+
+# ---------------------------------------------------------------- validate
+
+
+def cmd_validate(args: argparse.Namespace) -> int:
+    from pipeline.sweep.spec import load_spec
+
+    spec = load_spec(args.spec)
+    c, n = spec.cascade, spec.nebula
+    combos = 1
+    for values in spec.combination_axes().values():
+        combos *= len(values)
+    print(f"{args.spec}: ok — sweep {spec.name!r}, spec hash {spec.spec_hash[:12]}")
+    print(
+        f"  cascade: {c.method}, {len(c.St_L)} St_L, levels 1..{c.levels}, "
+        f"{c.bins}x{c.bins} bins over log10 [{c.log10_range[0]}, {c.log10_range[1]}]"
+    )
+    if c.method == "montecarlo":
+        print(
+            f"  {c.cascades} cascades per St_L in {c.shards} shards, prune level {c.prune_level},"
+            f" seed {c.seed}"
+        )
+    print(f"  nebula: region {n.region}, {combos} combinations per St_L (before the mass budget)")
+    return 0
+
+
+# ---------------------------------------------------------------- run
+
+
+class ProgressPrinter:
+    """Human progress on stderr: stage, tasks done/total, sample rate, ETA (throttled)."""
+
+    def __init__(self, stream: TextIO = sys.stderr, interval_s: float = 1.0) -> None:
+        self.stream = stream
+        self.interval_s = interval_s
+        self._last = 0.0
+
+    def __call__(self, event: dict) -> None:
+        kind = event["event"]
+        if kind == "start":
+            if event.get("dashboard"):
+                self._print(f"dashboard: {event['dashboard']}")
+            self._print(f"store: {event['store']}")
+        elif kind == "submitted":
+            self._print(
+                f"submitted: {event['shards']} shards ({event['shards_on_disk']} already on disk),"
+                f" {event['cascade']} cascade and {event['evaluate']} evaluate tasks"
+            )
+        elif kind == "progress":
+            now = time.monotonic()
+            done, totals = event["done"], event["totals"]
+            last = all(done[k] >= totals[k] for k in totals)
+            if not last and now - self._last < self.interval_s and event["kind"] == "shard":
+                return
+            self._last = now
+            elapsed = max(event["elapsed_s"], 1e-9)
+            if done["cascade"] < totals["cascade"]:
+                stage = "cascade"
+                d, t = (
+                    (done["shard"], totals["shard"])
+                    if totals["shard"]
+                    else (done["cascade"], totals["cascade"])
+                )
+            else:
+                stage = "evaluate"
+                d, t = done["evaluate"], totals["evaluate"]
+            rate = event["samples"] / elapsed
+            eta = elapsed / d * (t - d) if d else math.nan
+            parts = [f"[{stage}] {d}/{t} tasks"]
+            if event["samples"]:
+                parts.append(f"{rate:.3g} samples/s")
+            if d and d < t:
+                parts.append(f"ETA {eta:.0f}s")
+            parts.append(f"elapsed {elapsed:.0f}s")
+            self._print("  ".join(parts))
+        elif kind == "finished":
+            self._print(f"all tasks done in {event['elapsed_s']:.1f}s")
+
+    def _print(self, text: str) -> None:
+        print(text, file=self.stream, flush=True)
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from pipeline.store.run_store import RunStoreError
+    from pipeline.sweep.runner import run_sweep, summarize
+    from pipeline.sweep.spec import load_spec
+
+    spec = load_spec(args.spec)
+    try:
+        report = run_sweep(
+            spec,
+            args.store,
+            catalog_dir=args.catalog,
+            scheduler=args.scheduler,
+            workers=args.workers,
+            threads_per_worker=args.threads_per_worker,
+            memory_limit=args.memory_limit,
+            progress=ProgressPrinter(),
+        )
+    except RunStoreError as err:
+        return _fail(str(err))
+    s = summarize(report.store)
+    print(f"run {spec.name!r} complete in {report.wall_s:.1f}s (spec hash {spec.spec_hash[:12]})")
+    if report.shards_total:
+        print(
+            f"  shards: {report.shards_executed} computed, {report.shards_found_on_disk} reused"
+            f" from an earlier attempt, of {report.shards_total}"
+        )
+    print(
+        f"  combinations evaluated: {s['combinations_evaluated']} of {s['combinations_total']}"
+        f" (the rest are outside the mass budget), forming planetesimals: "
+        f"{s['forming_planetesimals']}"
+    )
+    if s["D_peak_km_min"] is not None:
+        print(f"  D_peak: {s['D_peak_km_min']:.4g} .. {s['D_peak_km_max']:.4g} km")
+    print(f"  results: {report.store}")
+    print(f'  open with: xr.open_zarr("{report.store}", group="imf")')
+    return 0
+
+
+# ---------------------------------------------------------------- catalog
+
+
+def cmd_catalog(args: argparse.Namespace) -> int:
+    from pipeline.store import catalog
+
+    if args.catalog_command == "list":
+        entries = catalog.list_entries(args.catalog)
+        if not entries:
+            print(f"no runs registered in {catalog.catalog_dir(args.catalog)}")
+            return 0
+        width = max(len(e.name) for e in entries)
+        for e in entries:
+            print(f"{e.name:<{width}}  {e.status:<11}  {e.method:<10}  {e.created}  {e.store}")
+        return 0
+    try:
+        catalog.read_entry(args.name, args.catalog)
+    except catalog.CatalogError as err:
+        return _fail(str(err))
+    print(catalog.entry_path(args.name, args.catalog).read_text(), end="")
+    return 0
+
+
+# ---------------------------------------------------------------- concentration
+
+
+def _parse_fractions(text: str) -> list[float]:
+    try:
+        values = [float(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise UsageError(f"--fractions: not a comma-separated list of numbers: {text!r}") from None
+    if not values:
+        raise UsageError("--fractions: give at least one fraction")
+    bad = [v for v in values if not 0.0 < v < 1.0]
+    if bad:
+        raise UsageError(f"--fractions: each fraction must lie in (0, 1), got {bad[0]}")
+    return values
+
+
+def cmd_concentration(args: argparse.Namespace) -> int:
+    from pipeline.model.concentration_query import concentration_at_scale
+
+    fractions = _parse_fractions(args.fractions)
+    try:
+        out = concentration_at_scale(
+            St_L=args.St_L,
+            alpha=args.alpha,
+            region=args.region,
+            a_au=args.a_au,
+            ell_km=args.ell_km,
+            fractions=fractions,
+            bins=args.bins,
+        )
+    except ValueError as err:
+        raise UsageError(str(err)) from None
+    if args.json:
+        print(json.dumps(out))
+        return 0
+    print(
+        f"St_L = {out['St_L']:g}, alpha = {out['alpha']:g}, a = {out['a_au']:g} AU: "
+        f"level N = {out['level']} (l = {out['ell_km']:.4g} km; L = {out['L_km']:.4g} km)"
+    )
+    for f, c in zip(out["fractions"], out["C"], strict=True):
+        print(f"  a fraction {f:g} of the particles sits where C > {c:.4g}")
+    print(
+        f"  settling factor H/h_d = {out['settling_factor']:.4g}; total enhancement over cosmic "
+        "= C x H/h_d x A/A_o"
+    )
+    return 0
+
+
+# ---------------------------------------------------------------- parser
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="cascade",
+        description="Cascade model of planetesimal formation (Hartlep & Cuzzi 2020) sweeps.",
+    )
+    p.add_argument("-v", "--verbose", action="store_true", help="log library messages")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    v = sub.add_parser("validate", help="check a sweep spec")
+    v.add_argument("spec", help="sweep TOML file")
+    v.set_defaults(func=cmd_validate)
+
+    r = sub.add_parser("run", help="run (or resume) a sweep")
+    r.add_argument("spec", help="sweep TOML file")
+    r.add_argument("--store", default="results", help="directory of run stores (default results)")
+    r.add_argument("--workers", type=int, default=None, help="LocalCluster workers (default 2)")
+    r.add_argument("--threads-per-worker", type=int, default=None, help="default 1")
+    r.add_argument("--memory-limit", default=None, help="per-worker memory limit, e.g. 4GB")
+    r.add_argument("--scheduler", default=None, help="address of a running Dask scheduler")
+    r.add_argument("--catalog", default=None, help="catalog directory (default ./catalog)")
+    r.set_defaults(func=cmd_run)
+
+    c = sub.add_parser("catalog", help="registered runs")
+    c.add_argument("--catalog", default=None, help="catalog directory (default ./catalog)")
+    csub = c.add_subparsers(dest="catalog_command", required=True)
+    csub.add_parser("list", help="list registered runs")
+    show = csub.add_parser("show", help="show one run's entry")
+    show.add_argument("name")
+    c.set_defaults(func=cmd_catalog)
+
+    k = sub.add_parser(
+        "concentration",
+        help="concentration C exceeded by given fractions of the particles (MODEL.md §10)",
+    )
+    k.add_argument("--St-L", dest="St_L", type=float, required=True)
+    k.add_argument("--alpha", type=float, required=True)
+    k.add_argument("--region", choices=("inner", "outer"), required=True)
+    k.add_argument("--a-au", type=float, default=None, help="distance (default: the region's)")
+    k.add_argument("--ell-km", type=float, required=True, help="spatial scale in km")
+    k.add_argument("--fractions", required=True, help="comma-separated, each in (0, 1)")
+    k.add_argument("--bins", type=int, default=2000, help="bins per axis (default 2000)")
+    k.add_argument("--json", action="store_true", help="print one JSON object")
+    k.set_defaults(func=cmd_concentration)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    from pipeline.sweep.spec import SpecError
+
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(
+        level=logging.INFO if args.verbose else logging.WARNING,
+        format="%(levelname)s %(name)s: %(message)s",
+    )
+    if getattr(args, "store", None) is not None:
+        args.store = Path(args.store)
+    try:
+        return args.func(args)
+    except SpecError as err:
+        return _fail(str(err))
+    except UsageError as err:
+        return _fail(str(err))
+    except KeyboardInterrupt:
+        print("cascade: interrupted; run the same command again to resume", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

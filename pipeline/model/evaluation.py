@@ -1,0 +1,220 @@
+"""Planetesimal IMF, peak and production rate for every nebula combination (MODEL.md §6–§9).
+
+One call evaluates one Stokes number ``St_L`` over all levels ``N = 1..N_max`` and a whole grid of
+nebula combinations (``alpha`` x ``F_rho`` x ``A_ratio`` x ``F_beta`` x threshold variant) at once.
+The probability grids arrive one level at a time, so a caller can stream them from a store; each
+level is prepared once (cumulative sums, :class:`pipeline.model.imf.LevelRegionIntegrator`) and
+then every combination costs O(bins).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+import numpy as np
+
+from pipeline.model import constants as const
+from pipeline.model import drag, imf, nebula, thresholds
+from pipeline.model.grid import BinGrid
+from pipeline.model.multipliers import scale_ratio
+
+#: Order of the combination axes; the results dataset uses the same order of dimensions.
+COMBINATION_DIMS = ("alpha", "F_rho", "A_ratio", "F_beta", "threshold")
+
+
+@dataclass(frozen=True)
+class CombinationGrid:
+    """The swept nebula parameters of one region (MODEL.md §6.2).
+
+    ``threshold_factors`` holds ``(f_1, f_2)`` per threshold variant, in the order of
+    ``threshold_names``. ``allowed`` optionally masks combinations the sweep excludes (shape of
+    the full grid); combinations outside the mass budget (MODEL.md §6.1) are excluded as well.
+    """
+
+    region: nebula.Region
+    alpha: tuple[float, ...]
+    F_rho: tuple[float, ...]
+    A_ratio: tuple[float, ...]
+    F_beta: tuple[float, ...]
+    threshold_names: tuple[str, ...]
+    threshold_factors: tuple[tuple[float, float], ...]
+    rho_m: float = const.RHO_PARTICLE
+    drag_law: str = "epstein-stokes"
+    allowed: np.ndarray | None = None
+
+    @property
+    def shape(self) -> tuple[int, ...]:
+        return (
+            len(self.alpha),
+            len(self.F_rho),
+            len(self.A_ratio),
+            len(self.F_beta),
+            len(self.threshold_names),
+        )
+
+    def mesh(self) -> dict[str, np.ndarray]:
+        """Each parameter broadcast to the full combination shape."""
+        f = np.asarray(self.threshold_factors, dtype=np.float64).reshape(-1, 2)
+        alpha, F_rho, A_ratio, F_beta, t = np.meshgrid(
+            np.asarray(self.alpha, dtype=np.float64),
+            np.asarray(self.F_rho, dtype=np.float64),
+            np.asarray(self.A_ratio, dtype=np.float64),
+            np.asarray(self.F_beta, dtype=np.float64),
+            np.arange(len(self.threshold_names)),
+            indexing="ij",
+        )
+        return {
+            "alpha": alpha,
+            "F_rho": F_rho,
+            "A_ratio": A_ratio,
+            "F_beta": F_beta,
+            "f_1": f[t, 0],
+            "f_2": f[t, 1],
+        }
+
+    def in_budget(self) -> np.ndarray:
+        """Combinations inside the region's solids-mass budget (and allowed by the sweep)."""
+        m = self.mesh()
+        ok = np.asarray(nebula.in_mass_budget(self.region, m["F_rho"], m["A_ratio"]), dtype=bool)
+        if self.allowed is not None:
+            ok &= np.asarray(self.allowed, dtype=bool)
+        return ok
+
+
+@dataclass(frozen=True)
+class StokesEvaluation:
+    """Results of one ``St_L`` over the combination grid.
+
+    Arrays with a trailing level axis have shape ``grid.shape + (n_levels,)``; the others
+    ``grid.shape``. Combinations outside the budget hold NaN (floats), -1 (``N_peak``) and
+    False (flags).
+    """
+
+    levels: np.ndarray  # (n_levels,) the levels N evaluated
+    I_P: np.ndarray  # probability that a clump of size l_N is stable [-]
+    Phibar: np.ndarray  # mean mass loading of those clumps [-]
+    M_g: np.ndarray  # clump (planetesimal) mass [g]
+    D_km: np.ndarray  # planetesimal diameter [km]
+    D_peak_km: np.ndarray
+    N_peak: np.ndarray
+    I_P_peak: np.ndarray
+    Phibar_peak: np.ndarray
+    M_peak_g: np.ndarray
+    Mdot_pa: np.ndarray  # production rate [g/s]
+    Mdot_goal: float  # goal production rate [g/s]
+    Mdot_ratio: np.ndarray
+    r_p_cm: np.ndarray  # particle radius for this St_L [cm]
+    over_mass_limit: np.ndarray  # peak has Phibar > PHI_LIMIT (questionable, flagged)
+    forms_planetesimals: np.ndarray  # some level has I_P > 0
+    in_budget: np.ndarray
+
+
+def evaluate_stokes(
+    St_L: float,
+    level_probabilities: Iterable[tuple[int, np.ndarray]],
+    grid: BinGrid,
+    combos: CombinationGrid,
+    phi_limit: float = const.PHI_LIMIT,
+) -> StokesEvaluation:
+    """Evaluate the IMF of one ``St_L`` for every combination (MODEL.md §8, HC20 §2.4).
+
+    ``level_probabilities`` yields ``(N, P_N)`` with ``P_N`` the per-bin probability on ``grid``
+    (``[i_C, j_S]``), e.g. Monte-Carlo counts divided by the samples binned at that level, or the
+    exact solver's output. Thresholds use the region's evaluation point; ``L`` and ``l_N`` follow
+    from ``alpha`` (MODEL.md §6).
+    """
+    region = combos.region
+    a = region.a_cm
+    m = combos.mesh()
+    ok = combos.in_budget()
+    sel = {k: v[ok] for k, v in m.items()}  # only in-budget combinations are evaluated
+
+    H = float(nebula.scale_height(a))
+    rho_g = np.asarray(nebula.gas_density(a, sel["F_rho"]), dtype=np.float64)
+    mean_phi = np.asarray(nebula.mean_mass_loading(St_L, sel["alpha"], sel["A_ratio"]))
+    L = np.asarray(nebula.largest_eddy_scale(a, sel["alpha"]), dtype=np.float64)
+
+    levels: list[int] = []
+    ip_cols: list[np.ndarray] = []
+    phibar_cols: list[np.ndarray] = []
+    for N, P in level_probabilities:
+        integrator = imf.LevelRegionIntegrator(P, grid)
+        phi1_over_S = thresholds.rotation_threshold_coefficient(N, sel["F_rho"], a, sel["f_1"])
+        phi2 = thresholds.ram_pressure_threshold(
+            N, sel["alpha"], sel["F_rho"], sel["F_beta"], a, sel["f_2"]
+        )
+        s_min = np.broadcast_to(thresholds.minimum_enstrophy(N), mean_phi.shape)
+        I_P, Phibar = integrator.integrate(mean_phi, phi1_over_S, phi2, s_min)
+        levels.append(int(N))
+        ip_cols.append(np.asarray(I_P, dtype=np.float64))
+        phibar_cols.append(np.asarray(Phibar, dtype=np.float64))
+    if not levels:
+        raise ValueError("no levels to evaluate")
+    lev = np.asarray(levels, dtype=np.int64)
+    I_P_sel = np.stack(ip_cols, axis=-1)
+    Phibar_sel = np.stack(phibar_cols, axis=-1)
+    l_N = L[:, None] * scale_ratio(lev)[None, :]
+    M_sel = imf.clump_mass(Phibar_sel, rho_g[:, None], l_N)
+    D_sel = imf.planetesimal_diameter(M_sel) / const.KM
+
+    peak = imf.imf_peak(I_P_sel, Phibar_sel, phi_limit=phi_limit)
+    idx = np.asarray(peak.index)
+    found = idx >= 0
+    take = np.where(found, idx, 0)[:, None]
+    D_peak_sel = np.where(found, np.take_along_axis(D_sel, take, axis=-1)[:, 0], np.nan)
+    M_peak_sel = np.where(found, np.take_along_axis(M_sel, take, axis=-1)[:, 0], np.nan)
+    N_peak_sel = np.where(found, lev[np.where(found, idx, 0)], -1)
+    I_P_peak_sel = np.where(found, peak.I_P_peak, 0.0)
+    Phibar_peak_sel = np.where(found, peak.Phibar_peak, np.nan)
+
+    # HC20 Eq. 11 (MODEL.md §8): layer height limited by the Kelvin–Helmholtz scale H sqrt(beta~)
+    h_d = nebula.particle_layer_thickness(a, St_L, sel["alpha"])
+    beta_t = nebula.pressure_gradient_parameter(a, sel["F_beta"])
+    h = imf.production_layer_height(h_d, H, beta_t)
+    T_pa = float(nebula.large_eddy_time(a))
+    Mdot_sel = np.where(
+        found,
+        imf.production_rate(
+            region.a1_cm,
+            region.a2_cm,
+            h,
+            rho_g,
+            I_P_peak_sel,
+            np.nan_to_num(Phibar_peak_sel),
+            T_pa,
+        ),
+        0.0,
+    )
+    Mdot_goal = float(imf.goal_production_rate(region.M_goal_g))
+    r_p_sel = drag.particle_radius_from_stokes(
+        St_L, a, sel["F_rho"], rho_m=combos.rho_m, law=combos.drag_law
+    )
+
+    shape = combos.shape
+
+    def scatter(values: np.ndarray, fill: float | int | bool, dtype: type) -> np.ndarray:
+        tail = values.shape[1:]
+        out = np.full(shape + tail, fill, dtype=dtype)
+        out[ok] = values
+        return out
+
+    return StokesEvaluation(
+        levels=lev,
+        I_P=scatter(I_P_sel, np.nan, np.float64),
+        Phibar=scatter(Phibar_sel, np.nan, np.float64),
+        M_g=scatter(M_sel, np.nan, np.float64),
+        D_km=scatter(D_sel, np.nan, np.float64),
+        D_peak_km=scatter(D_peak_sel, np.nan, np.float64),
+        N_peak=scatter(N_peak_sel.astype(np.int64), -1, np.int64),
+        I_P_peak=scatter(I_P_peak_sel, np.nan, np.float64),
+        Phibar_peak=scatter(Phibar_peak_sel, np.nan, np.float64),
+        M_peak_g=scatter(M_peak_sel, np.nan, np.float64),
+        Mdot_pa=scatter(Mdot_sel, np.nan, np.float64),
+        Mdot_goal=Mdot_goal,
+        Mdot_ratio=scatter(Mdot_sel / Mdot_goal, np.nan, np.float64),
+        r_p_cm=scatter(np.broadcast_to(r_p_sel, (int(ok.sum()),)), np.nan, np.float64),
+        over_mass_limit=scatter(np.asarray(peak.over_mass_limit, dtype=bool), False, bool),
+        forms_planetesimals=scatter(found, False, bool),
+        in_budget=ok,
+    )

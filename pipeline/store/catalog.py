@@ -1,0 +1,115 @@
+"""The run catalog: one small TOML file per registered run, ``CATALOG/<name>.toml``.
+
+Fields: ``name``, ``store`` (absolute path), ``spec_hash``, ``status``, ``created``, ``finished``,
+``package_version``, ``method``. The default catalog directory is ``$CASCADE_CATALOG`` or
+``./catalog``.
+"""
+
+from __future__ import annotations
+
+import os
+import tomllib
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    import xarray as xr
+
+ENV_VAR = "CASCADE_CATALOG"
+FIELDS = (
+    "name",
+    "store",
+    "spec_hash",
+    "status",
+    "created",
+    "finished",
+    "package_version",
+    "method",
+)
+
+
+class CatalogError(RuntimeError):
+    """A catalog entry is missing, malformed or conflicts with a run."""
+
+
+@dataclass(frozen=True)
+class CatalogEntry:
+    name: str
+    store: str
+    spec_hash: str
+    status: str
+    created: str
+    finished: str
+    package_version: str
+    method: str
+
+    def to_toml(self) -> str:
+        lines = ["# cascade-pipeline run catalog entry (written by `cascade run`)"]
+        for key, value in asdict(self).items():
+            escaped = str(value).replace("\\", "\\\\").replace('"', '\\"')
+            lines.append(f'{key} = "{escaped}"')
+        return "\n".join(lines) + "\n"
+
+
+def catalog_dir(explicit: str | os.PathLike | None = None) -> Path:
+    if explicit is not None:
+        return Path(explicit)
+    return Path(os.environ.get(ENV_VAR, "catalog"))
+
+
+def entry_path(name: str, directory: str | os.PathLike | None = None) -> Path:
+    return catalog_dir(directory) / f"{name}.toml"
+
+
+def read_entry(name: str, directory: str | os.PathLike | None = None) -> CatalogEntry:
+    path = entry_path(name, directory)
+    if not path.exists():
+        raise CatalogError(f"{path}: no run named {name!r} in the catalog")
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as err:
+        raise CatalogError(f"{path}: not valid TOML: {err}") from None
+    missing = [f for f in FIELDS if f not in data]
+    if missing:
+        raise CatalogError(f"{path}: missing keys {', '.join(missing)}")
+    return CatalogEntry(**{f: str(data[f]) for f in FIELDS})
+
+
+def write_entry(entry: CatalogEntry, directory: str | os.PathLike | None = None) -> Path:
+    """Write (atomically replace) the entry of ``entry.name``."""
+    path = entry_path(entry.name, directory)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    tmp.write_text(entry.to_toml())
+    os.replace(tmp, path)
+    return path
+
+
+def list_entries(directory: str | os.PathLike | None = None) -> list[CatalogEntry]:
+    d = catalog_dir(directory)
+    if not d.is_dir():
+        return []
+    out = []
+    for p in sorted(d.glob("*.toml")):
+        try:
+            out.append(read_entry(p.stem, d))
+        except CatalogError:
+            continue  # a foreign or broken file is skipped by `list`, reported by `show`
+    return out
+
+
+def resolve_store(name_or_path: str, directory: str | os.PathLike | None = None) -> Path:
+    """A store path from a path to a ``.zarr`` directory or a catalog name."""
+    p = Path(name_or_path)
+    if p.is_dir() and (p / "zarr.json").exists():
+        return p
+    return Path(read_entry(name_or_path, directory).store)
+
+
+def open_run(name_or_path: str, catalog_dir: str | os.PathLike | None = None) -> xr.DataTree:
+    """Open a run lazily as an ``xarray.DataTree`` (dask-backed arrays)."""
+    import xarray as xr
+
+    store = resolve_store(name_or_path, catalog_dir)
+    return xr.open_datatree(str(store), engine="zarr", chunks={})

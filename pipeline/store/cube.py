@@ -1,0 +1,169 @@
+"""The cascade cube: per-(St_L, N) joint histograms of log10 C and log10 S (DESIGN.md store layout).
+
+Group ``cascade`` of a run store holds either ``counts`` (uint64, Monte-Carlo) or ``probability``
+(float64, exact solver) over ``(St_L, N, log10_C, log10_S)``, one zarr chunk per ``(St_L, N)``,
+plus ``n_samples``, ``underflow`` and ``overflow``. Completion of each ``St_L`` is recorded in the
+``complete`` array (zarr skips all-zero chunks, so chunk existence proves nothing); only the
+run's client writes it, after the task that filled that ``St_L`` has returned.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+
+import dask.array as da
+import numpy as np
+import xarray as xr
+
+from pipeline.model.grid import BinGrid
+from pipeline.store import zarr_io
+
+GROUP = "cascade"
+AXES = ("log10_C", "log10_S")
+
+
+def create_cube(
+    store: Path, method: str, St_L: Sequence[float], levels: Sequence[int], grid: BinGrid
+) -> None:
+    """Write the cube's template (metadata, coordinates, no data) into ``store``."""
+    n_st, n_lev, b = len(St_L), len(levels), grid.bins
+    dims4 = ("St_L", "N", "log10_C", "log10_S")
+    chunks4 = (1, 1, b, b)
+    data_vars: dict[str, tuple] = {}
+    if method == "montecarlo":
+        data_vars["counts"] = (
+            dims4,
+            da.zeros((n_st, n_lev, b, b), dtype=np.uint64, chunks=chunks4),
+            {
+                "units": "1",
+                "long_name": "Monte-Carlo samples per (log10 C, log10 S) bin",
+                "description": "counts / n_samples estimates P(C, S, l_N) per bin (MODEL.md §4)",
+            },
+        )
+        data_vars["n_samples"] = (
+            ("St_L", "N"),
+            da.zeros((n_st, n_lev), dtype=np.uint64, chunks=(1, n_lev)),
+            {"units": "1", "long_name": "samples generated (binned or out of range) per level"},
+        )
+        for name, what in (("underflow", "below"), ("overflow", "at or above")):
+            data_vars[name] = (
+                ("St_L", "N", "axis"),
+                da.zeros((n_st, n_lev, 2), dtype=np.uint64, chunks=(1, n_lev, 2)),
+                {"units": "1", "long_name": f"samples {what} the grid on each axis"},
+            )
+    elif method == "exact":
+        data_vars["probability"] = (
+            dims4,
+            da.zeros((n_st, n_lev, b, b), dtype=np.float64, chunks=chunks4),
+            {
+                "units": "1",
+                "long_name": "probability per (log10 C, log10 S) bin, exact solver (MODEL.md §5)",
+            },
+        )
+        data_vars["off_grid_probability"] = (
+            ("St_L", "N"),
+            da.zeros((n_st, n_lev), dtype=np.float64, chunks=(1, n_lev)),
+            {"units": "1", "long_name": "probability that fell outside the grid"},
+        )
+    else:
+        raise ValueError(f"unknown cascade method {method!r}")
+    data_vars["complete"] = (
+        ("St_L",),
+        da.zeros((n_st,), dtype=bool, chunks=(n_st,)),
+        {"long_name": "all levels of this St_L are written"},
+    )
+    centers = grid.centers
+    coords = {
+        "St_L": (
+            "St_L",
+            np.asarray(St_L, dtype=np.float64),
+            {"units": "1", "long_name": "Stokes number at the largest eddy scale L"},
+        ),
+        "N": (
+            "N",
+            np.asarray(levels, dtype=np.int64),
+            {"units": "1", "long_name": "cascade level (l_N = 2^(-N/3) L)"},
+        ),
+        "axis": ("axis", np.array(list(AXES), dtype=object), {"long_name": "histogram axis"}),
+    }
+    for ax, sym in zip(AXES, ("C", "S"), strict=True):
+        coords[ax] = (
+            ax,
+            centers,
+            {
+                "units": "1",
+                "long_name": f"log10 of {sym} (bin centre); bins are left-closed",
+                "bounds": f"{ax}_bounds",
+            },
+        )
+        coords[f"{ax}_bounds"] = ((ax, "nv"), zarr_io.bounds(grid.edges), {"units": "1"})
+    ds = xr.Dataset(data_vars, coords=coords)
+    ds.attrs.update(
+        bins=int(grid.bins),
+        log10_min=float(grid.log10_min),
+        log10_max=float(grid.log10_max),
+        method=method,
+    )
+    zarr_io.write_template(ds, store, GROUP)
+
+
+def write_counts(
+    store: Path,
+    st_index: int,
+    level_count_arrays: Iterator[tuple[int, np.ndarray]],
+    n_samples: np.ndarray,
+    underflow: np.ndarray,
+    overflow: np.ndarray,
+) -> None:
+    """Write all levels of one ``St_L`` (its own region: whole chunks only)."""
+    counts = zarr_io.open_array(store, f"{GROUP}/counts")
+    for N_index, dense in level_count_arrays:
+        counts[st_index, N_index] = dense
+    zarr_io.open_array(store, f"{GROUP}/n_samples")[st_index] = n_samples
+    zarr_io.open_array(store, f"{GROUP}/underflow")[st_index] = underflow
+    zarr_io.open_array(store, f"{GROUP}/overflow")[st_index] = overflow
+
+
+def write_probability_level(
+    store: Path, st_index: int, N_index: int, probability: np.ndarray
+) -> None:
+    """Write one exact-solver level (one whole chunk)."""
+    zarr_io.open_array(store, f"{GROUP}/probability")[st_index, N_index] = probability
+
+
+def write_off_grid(store: Path, st_index: int, off_grid: np.ndarray) -> None:
+    zarr_io.open_array(store, f"{GROUP}/off_grid_probability")[st_index] = off_grid
+
+
+def mark_complete(store: Path, st_index: int, group: str = GROUP) -> None:
+    """Record that ``St_L`` number ``st_index`` is fully written (client only)."""
+    arr = zarr_io.open_array(store, f"{group}/complete")
+    flags = np.asarray(arr[:], dtype=bool)
+    flags[st_index] = True
+    arr[:] = flags
+
+
+def completed(store: Path, group: str = GROUP) -> np.ndarray:
+    """Completion flags per ``St_L`` of ``group``."""
+    return np.asarray(zarr_io.open_array(store, f"{group}/complete", mode="r")[:], dtype=bool)
+
+
+def level_probabilities(store: Path, st_index: int) -> Iterator[tuple[int, np.ndarray]]:
+    """Yield ``(N, P_N)`` for one ``St_L``, one level at a time (float64 per-bin probability).
+
+    Monte-Carlo counts are divided by the samples generated at that level (MODEL.md §4).
+    """
+    root = zarr_io.open_root(store, mode="r")
+    levels = np.asarray(root[f"{GROUP}/N"][:])
+    method = root[GROUP].attrs["method"]
+    if method == "montecarlo":
+        counts = root[f"{GROUP}/counts"]
+        n = np.asarray(root[f"{GROUP}/n_samples"][st_index], dtype=np.float64)
+        for k, N in enumerate(levels):
+            dense = np.asarray(counts[st_index, k], dtype=np.float64)
+            yield int(N), dense / n[k] if n[k] > 0 else dense
+    else:
+        prob = root[f"{GROUP}/probability"]
+        for k, N in enumerate(levels):
+            yield int(N), np.asarray(prob[st_index, k], dtype=np.float64)

@@ -1,0 +1,124 @@
+"""The results dataset: IMFs, peaks and production rates of every nebula combination.
+
+Group ``imf`` of a run store (DESIGN.md store layout). Dimensions ``St_L, alpha, F_rho, A_ratio,
+F_beta, threshold`` (and ``N`` for per-level variables); one chunk per ``St_L``, written whole by
+the evaluate task of that ``St_L``. Combinations outside the mass budget (or excluded by the
+sweep's restrictions) hold NaN / -1 / False and ``in_budget = False``: masked and flagged, not
+absent.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import dask.array as da
+import numpy as np
+import xarray as xr
+
+from pipeline.model.evaluation import COMBINATION_DIMS, StokesEvaluation
+from pipeline.store import zarr_io
+
+GROUP = "imf"
+
+#: name -> (has level axis, dtype, units, long_name)
+VARIABLES: dict[str, tuple[bool, str, str, str]] = {
+    "I_P": (True, "float64", "1", "probability that a clump of size l_N forms a planetesimal"),
+    "Phibar": (True, "float64", "1", "mean mass loading of the planetesimal-forming clumps"),
+    "M_g": (True, "float64", "g", "planetesimal mass"),
+    "D_km": (True, "float64", "km", "planetesimal diameter"),
+    "D_peak_km": (False, "float64", "km", "diameter at the IMF peak"),
+    "N_peak": (False, "int64", "1", "cascade level of the IMF peak (-1: none)"),
+    "I_P_peak": (False, "float64", "1", "I_P at the IMF peak"),
+    "Phibar_peak": (False, "float64", "1", "Phibar at the IMF peak"),
+    "M_peak_g": (False, "float64", "g", "planetesimal mass at the IMF peak"),
+    "Mdot_pa": (
+        False,
+        "float64",
+        "g s-1",
+        "planetesimal production rate in the annulus (HC20 Eq. 11)",
+    ),
+    "Mdot_ratio": (False, "float64", "1", "Mdot_pa / Mdot_goal"),
+    "r_p_cm": (False, "float64", "cm", "particle radius of this St_L"),
+    "over_mass_limit": (
+        False,
+        "bool",
+        "1",
+        "peak has Phibar above the mass-loading limit (questionable)",
+    ),
+    "forms_planetesimals": (False, "bool", "1", "some level has I_P > 0"),
+    "in_budget": (False, "bool", "1", "combination inside the solids-mass budget and evaluated"),
+}
+
+
+def create_results(
+    store: Path,
+    St_L: Sequence[float],
+    levels: Sequence[int],
+    axes: dict[str, Sequence],
+    attrs: dict,
+) -> None:
+    """Write the ``imf`` template. ``axes`` maps each of COMBINATION_DIMS to its values."""
+    comb_shape = tuple(len(axes[d]) for d in COMBINATION_DIMS)
+    n_st, n_lev = len(St_L), len(levels)
+    data_vars = {}
+    for name, (per_level, dtype, units, long_name) in VARIABLES.items():
+        dims = ("St_L", *COMBINATION_DIMS) + (("N",) if per_level else ())
+        shape = (n_st, *comb_shape) + ((n_lev,) if per_level else ())
+        chunks = (1, *shape[1:])
+        data_vars[name] = (
+            dims,
+            da.zeros(shape, dtype=dtype, chunks=chunks),
+            {"units": units, "long_name": long_name},
+        )
+    data_vars["complete"] = (
+        ("St_L",),
+        da.zeros((n_st,), dtype=bool, chunks=(n_st,)),
+        {"long_name": "all combinations of this St_L are written"},
+    )
+    coords = {
+        "St_L": (
+            "St_L",
+            np.asarray(St_L, dtype=np.float64),
+            {"units": "1", "long_name": "Stokes number at L"},
+        ),
+        "N": (
+            "N",
+            np.asarray(levels, dtype=np.int64),
+            {"units": "1", "long_name": "cascade level"},
+        ),
+        "alpha": (
+            "alpha",
+            np.asarray(axes["alpha"], dtype=np.float64),
+            {"units": "1", "long_name": "turbulence parameter alpha"},
+        ),
+        "F_rho": (
+            "F_rho",
+            np.asarray(axes["F_rho"], dtype=np.float64),
+            {"units": "1", "long_name": "gas density factor F_rho"},
+        ),
+        "A_ratio": (
+            "A_ratio",
+            np.asarray(axes["A_ratio"], dtype=np.float64),
+            {"units": "1", "long_name": "solids-to-gas ratio A/A_o"},
+        ),
+        "F_beta": (
+            "F_beta",
+            np.asarray(axes["F_beta"], dtype=np.float64),
+            {"units": "1", "long_name": "headwind factor F_beta"},
+        ),
+        "threshold": (
+            "threshold",
+            np.array(list(axes["threshold"]), dtype=object),
+            {"long_name": "threshold variant"},
+        ),
+    }
+    ds = xr.Dataset(data_vars, coords=coords)
+    ds.attrs.update(attrs)
+    zarr_io.write_template(ds, store, GROUP)
+
+
+def write_evaluation(store: Path, st_index: int, ev: StokesEvaluation) -> None:
+    """Write one ``St_L``'s evaluation into its own region (whole chunks)."""
+    for name in VARIABLES:
+        zarr_io.open_array(store, f"{GROUP}/{name}")[st_index] = getattr(ev, name)

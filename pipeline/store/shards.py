@@ -1,0 +1,139 @@
+"""Finished Monte-Carlo shards on disk, so a run resumes without recomputing them.
+
+Each shard is one ``.npz`` file in the run's work directory ``DIR/<name>.shards/``, written to a
+temporary name and renamed into place: a file that exists is complete (the rename is atomic).
+Per-level counts are stored as the kernel's crop boxes, not as dense grids.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from pipeline.model.grid import BinGrid
+from pipeline.model.montecarlo import LevelCounts, ShardResult
+
+
+def shard_path(work_dir: Path, key_name: str) -> Path:
+    return Path(work_dir) / f"{key_name}.npz"
+
+
+def write_shard(path: Path, result: ShardResult, spec_hash: str) -> None:
+    """Atomically write ``result`` to ``path`` (tmp file + rename)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    boxes = np.array(
+        [(lc.row0, lc.col0, *lc.counts.shape) for lc in result.level_counts], dtype=np.int64
+    ).reshape(-1, 4)
+    flat = (
+        np.concatenate([lc.counts.ravel() for lc in result.level_counts])
+        if result.level_counts
+        else np.zeros(0, dtype=np.uint64)
+    ).astype(np.uint64)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    with open(tmp, "wb") as fh:
+        np.savez(
+            fh,
+            spec_hash=np.array(spec_hash),
+            St_L=np.float64(result.St_L),
+            levels=np.int64(result.levels),
+            prune_level=np.int64(result.prune_level),
+            cascades=np.int64(result.cascades),
+            grid=np.array([result.grid.bins, result.grid.log10_min, result.grid.log10_max]),
+            boxes=boxes,
+            flat_counts=flat,
+            n_samples=np.asarray(result.n_samples, dtype=np.uint64),
+            underflow=np.asarray(result.underflow, dtype=np.uint64),
+            overflow=np.asarray(result.overflow, dtype=np.uint64),
+        )
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+
+
+def read_shard(path: Path, spec_hash: str | None = None) -> ShardResult:
+    """Read a shard file; with ``spec_hash``, refuse a file written by another spec."""
+    with np.load(path, allow_pickle=False) as z:
+        found = str(z["spec_hash"])
+        if spec_hash is not None and found != spec_hash:
+            raise ValueError(f"{path}: shard belongs to spec {found[:12]}, not {spec_hash[:12]}")
+        bins, lo, hi = z["grid"]
+        grid = BinGrid(int(bins), float(lo), float(hi))
+        flat = z["flat_counts"]
+        level_counts: list[LevelCounts] = []
+        offset = 0
+        for row0, col0, nr, nc in z["boxes"]:
+            size = int(nr) * int(nc)
+            level_counts.append(
+                LevelCounts(
+                    int(row0), int(col0), flat[offset : offset + size].reshape(int(nr), int(nc))
+                )
+            )
+            offset += size
+        return ShardResult(
+            St_L=float(z["St_L"]),
+            levels=int(z["levels"]),
+            prune_level=int(z["prune_level"]),
+            cascades=int(z["cascades"]),
+            grid=grid,
+            level_counts=tuple(level_counts),
+            n_samples=z["n_samples"].copy(),
+            underflow=z["underflow"].copy(),
+            overflow=z["overflow"].copy(),
+        )
+
+
+def finished_shards(work_dir: Path, key_names: Sequence[str]) -> set[str]:
+    """The key names among ``key_names`` whose shard file exists."""
+    return {k for k in key_names if shard_path(work_dir, k).exists()}
+
+
+def sum_shards(
+    paths: Sequence[Path], spec_hash: str
+) -> tuple[BinGrid, int, list, np.ndarray, np.ndarray, np.ndarray]:
+    """Sum shard files level by level into per-level union crop boxes (exact integer sums).
+
+    Returns ``(grid, levels, boxes, n_samples, underflow, overflow)`` with ``boxes[k]`` a
+    ``(row0, col0, counts)`` tuple for level ``k + 1``. Summation is in integers, so the result
+    is the same whatever order the shards are read in.
+    """
+    if not paths:
+        raise ValueError("no shard files to reduce")
+    union: list[list[int]] | None = None
+    grid = None
+    levels = 0
+    for p in paths:
+        with np.load(p, allow_pickle=False) as z:
+            boxes = z["boxes"]
+            g = z["grid"]
+            levels = int(z["levels"])
+        grid = grid or BinGrid(int(g[0]), float(g[1]), float(g[2]))
+        if union is None:
+            union = [[grid.bins, grid.bins, 0, 0] for _ in range(levels)]
+        for k, (r0, c0, nr, nc) in enumerate(boxes):
+            if nr == 0 or nc == 0:
+                continue
+            u = union[k]
+            u[0], u[1] = min(u[0], int(r0)), min(u[1], int(c0))
+            u[2], u[3] = max(u[2], int(r0 + nr)), max(u[3], int(c0 + nc))
+    assert union is not None and grid is not None
+    acc = [np.zeros((max(u[2] - u[0], 0), max(u[3] - u[1], 0)), dtype=np.uint64) for u in union]
+    n_samples = np.zeros(levels, dtype=np.uint64)
+    underflow = np.zeros((levels, 2), dtype=np.uint64)
+    overflow = np.zeros((levels, 2), dtype=np.uint64)
+    for p in paths:
+        r = read_shard(p, spec_hash)
+        for k, lc in enumerate(r.level_counts):
+            nr, nc = lc.counts.shape
+            if nr == 0 or nc == 0:
+                continue
+            r0, c0 = lc.row0 - union[k][0], lc.col0 - union[k][1]
+            acc[k][r0 : r0 + nr, c0 : c0 + nc] += lc.counts
+        n_samples += r.n_samples
+        underflow += r.underflow
+        overflow += r.overflow
+    boxes_out = [(u[0], u[1], a) for u, a in zip(union, acc, strict=True)]
+    return grid, levels, boxes_out, n_samples, underflow, overflow

@@ -1,0 +1,45 @@
+"""Small zarr v3 helpers shared by the cube and the results writers."""
+
+from __future__ import annotations
+
+import warnings
+from pathlib import Path
+
+import numpy as np
+import xarray as xr
+import zarr
+
+
+def write_template(ds: xr.Dataset, store: Path, group: str) -> None:
+    """Write ``ds``'s metadata and coordinates (not its lazy data) as ``group`` of ``store``.
+
+    Data variables must be lazy (dask) so that ``compute=False`` writes no chunk: each task later
+    fills its own region (DESIGN.md: template first, then regions).
+    """
+    ds.to_zarr(str(store), group=group, mode="w-", compute=False, zarr_format=3, consolidated=False)
+
+
+def consolidate(store: Path) -> None:
+    """Consolidate the store's metadata so plain ``xr.open_zarr`` opens it quickly and quietly.
+
+    Zarr warns that consolidated metadata is not yet part of the v3 specification; xarray reads it
+    and falls back (with a warning) without it, so we keep it current and silence that one notice.
+    """
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=".*[Cc]onsolidated metadata.*")
+        zarr.consolidate_metadata(str(store))
+
+
+def open_array(store: Path, path: str, mode: str = "r+") -> zarr.Array:
+    """Open one array of the store by its path inside the store (e.g. ``cascade/counts``)."""
+    return zarr.open_array(str(store), path=path, mode=mode)
+
+
+def open_root(store: Path, mode: str = "r+") -> zarr.Group:
+    """Open the store's root group, without reading consolidated metadata (it may be stale)."""
+    return zarr.open_group(str(store), mode=mode, use_consolidated=False)
+
+
+def bounds(edges: np.ndarray) -> np.ndarray:
+    """CF-style cell bounds ``(n, 2)`` from ``n + 1`` edges."""
+    return np.stack([edges[:-1], edges[1:]], axis=1)
