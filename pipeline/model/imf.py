@@ -1,0 +1,410 @@
+"""Planetesimal IMF: region integrals over the threshold region, clump masses, peak, rates.
+
+MODEL.md §8 (HC20 §2.4, Eq. 11). For one ``(St_L, N)`` the one-point distribution is a grid
+``P[i, j]`` of probabilities per bin (``i`` = log10 C bin, ``j`` = log10 S bin, MODEL.md §4). The
+planetesimal-forming region ``R_N`` (MODEL.md §7) is, with ``c_i``/``s_j`` the bin centres in
+log10 and **Decision (MODEL.md §8)** a bin belonging to ``R_N`` when its centre does::
+
+    rotation:  log10(<Phi>) + c_i >= log10(Phi_1/S) + s_j
+    ram:       log10(<Phi>) + c_i >= log10(Phi_2)
+    shear:     s_j >= log10(S_min)
+
+evaluated exactly as written (float64, these operand orders) in both methods below, so that the
+fast and the brute-force memberships are identical bin for bin.
+
+The fast method rests on one observation: all three conditions are "C large enough" conditions,
+so inside one S column ``j`` (with ``s_j >= log10 S_min``) the region is a *suffix* of rows
+``i >= t_j``, where ``t_j`` is the first row with ``A_i >= max(B_j, log10 Phi_2)``,
+``A_i = log10<Phi> + c_i`` and ``B_j = log10(Phi_1/S) + s_j``. Both ``A`` and ``B`` are
+non-decreasing (rounding is monotone), so ``t_j`` is non-decreasing in ``j`` and one merge pass
+finds all of them in O(bins). Suffix sums over the C axis (of ``P`` and of ``C_i P``), prepared
+once per level, then give each column's contribution in O(1). Because the region in every column
+is a suffix, no prefix sums are ever subtracted: every number added is a sum of non-negative
+terms, so for ``P >= 0`` the result has a *relative* error of a few ulp times ``bins``, whatever
+the dynamic range of ``P`` (I_P of 1e-30 next to a bulk of order 1 is still exact to ~1e-13).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numba
+import numpy as np
+from numpy.typing import ArrayLike
+
+from pipeline.model.constants import PHI_LIMIT, RHO_PLANETESIMAL, T_NEB
+from pipeline.model.grid import BinGrid
+
+__all__ = [
+    "ImfPeak",
+    "LevelRegionIntegrator",
+    "clump_mass",
+    "goal_production_rate",
+    "imf_peak",
+    "planetesimal_diameter",
+    "planetesimal_mass",
+    "production_layer_height",
+    "production_rate",
+    "region_integrals_bruteforce",
+]
+
+
+# --------------------------------------------------------------------------------------------
+# Region integrals (MODEL.md §8)
+# --------------------------------------------------------------------------------------------
+
+
+def _log10_thresholds(
+    mean_phi: ArrayLike, phi1_over_S: ArrayLike, phi2: ArrayLike, s_min: ArrayLike
+) -> tuple[tuple[int, ...], np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Broadcast the four threshold inputs and take their log10 (shared by both methods).
+
+    Zero is allowed (log10 = -inf: that condition never excludes anything, or for ``mean_phi``
+    nothing is loaded); negative or NaN inputs are rejected.
+    """
+    arrays = np.broadcast_arrays(
+        *(np.asarray(x, dtype=np.float64) for x in (mean_phi, phi1_over_S, phi2, s_min))
+    )
+    shape = arrays[0].shape
+    names = ("mean_phi", "phi1_over_S", "phi2", "s_min")
+    logs = []
+    for name, a in zip(names, arrays, strict=True):
+        if np.isnan(a).any() or (a < 0).any():
+            raise ValueError(f"{name} must be >= 0 and not NaN")
+        with np.errstate(divide="ignore"):
+            logs.append(np.ascontiguousarray(np.log10(a).ravel()))
+    return shape, logs[0], logs[1], logs[2], logs[3]
+
+
+def _check_P(P: np.ndarray, grid: BinGrid) -> np.ndarray:
+    P = np.asarray(P, dtype=np.float64)
+    if P.shape != (grid.bins, grid.bins):
+        raise ValueError(f"P must have shape {(grid.bins, grid.bins)}, got {P.shape}")
+    if not np.isfinite(P).all():
+        raise ValueError("P must be finite")
+    return P
+
+
+@numba.njit(cache=True)
+def _suffix_sums(P: np.ndarray, C: np.ndarray, out: np.ndarray) -> None:  # pragma: no cover
+    """Fill ``out[t, j, 0] = sum_{i >= t} P[i, j]`` and ``out[t, j, 1] = sum_{i >= t} C_i P[i, j]``.
+
+    Row ``t = bins`` is zero (empty suffix). The two sums are interleaved in the last axis so a
+    lookup touches one cache line instead of two. ``out`` has shape ``(bins + 1, bins, 2)``.
+    """
+    n_i, n_j = P.shape
+    out[n_i, :, :] = 0.0
+    for i in range(n_i - 1, -1, -1):
+        ci = C[i]
+        for j in range(n_j):
+            p = P[i, j]
+            out[i, j, 0] = out[i + 1, j, 0] + p
+            out[i, j, 1] = out[i + 1, j, 1] + ci * p
+
+
+@numba.njit(cache=True)
+def _integrate_kernel(
+    suffix: np.ndarray,
+    c: np.ndarray,
+    s: np.ndarray,
+    lm: np.ndarray,
+    l1: np.ndarray,
+    l2: np.ndarray,
+    j_start: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - numba
+    """Sum of ``P`` and of ``C P`` over the region for each combination ``k`` (O(bins) each)."""
+    n_i = c.shape[0]
+    n_j = s.shape[0]
+    K = lm.shape[0]
+    total = np.zeros(K)
+    moment = np.zeros(K)
+    for k in range(K):
+        a0 = lm[k]
+        b0 = l1[k]
+        ram = l2[k]
+        p = 0
+        acc = 0.0
+        acc_c = 0.0
+        for j in range(j_start[k], n_j):
+            # Row i is in the region iff (a0 + c[i] >= b0 + s[j]) and (a0 + c[i] >= ram): the
+            # exact float expressions of the brute-force mask. `thr` is non-decreasing in j, and
+            # a0 + c[i] is non-decreasing in i, so the first admitted row only moves forward.
+            thr = b0 + s[j]
+            if ram > thr:
+                thr = ram
+            while p < n_i and not (a0 + c[p] >= thr):
+                p += 1
+            if p == n_i:
+                break  # no row admitted here, hence none in any later column either
+            acc += suffix[p, j, 0]
+            acc_c += suffix[p, j, 1]
+        total[k] = acc
+        moment[k] = acc_c
+    return total, moment
+
+
+def _phibar(mean_phi_flat: np.ndarray, total: np.ndarray, moment: np.ndarray) -> np.ndarray:
+    """``Phibar = <Phi> sum_R C P / I_P``; NaN where ``I_P == 0``."""
+    out = np.full(total.shape, np.nan)
+    ok = total != 0.0
+    out[ok] = mean_phi_flat[ok] * (moment[ok] / total[ok])
+    return out
+
+
+class LevelRegionIntegrator:
+    """Fast region integrals ``I_P`` and ``Phibar`` for one ``(St_L, N)`` grid (MODEL.md §8).
+
+    Construction prepares suffix sums of ``P`` and ``C_i P`` along the C axis (O(bins^2) time,
+    memory ``2 (bins + 1) bins`` float64, i.e. about twice ``P``; ``P`` itself is not kept).
+    Each combination then costs O(bins), vectorised over combinations inside a compiled kernel.
+    For many levels on one grid, build one integrator and call :meth:`prepare` per level.
+    Agreement with :func:`region_integrals_bruteforce` is exact in membership and to rounding
+    (relative ~1e-13 for ``P >= 0``) in the sums; see the module docstring for why.
+
+    Parameters
+    ----------
+    P : (bins, bins) float64
+        Probability per bin, ``[i_C, j_S]``; need not be normalised. Must be finite; the
+        accuracy statement assumes ``P >= 0``.
+    grid : BinGrid
+        The grid of both axes (log10 C and log10 S).
+    """
+
+    def __init__(self, P: ArrayLike, grid: BinGrid) -> None:
+        self.grid = grid
+        self._c = np.ascontiguousarray(grid.centers)  # log10 C centres [decades]
+        self._s = np.ascontiguousarray(grid.centers)  # log10 S centres [decades]
+        self._C = np.power(10.0, self._c)  # C_i at the bin centres [-]
+        self._suffix = np.empty((grid.bins + 1, grid.bins, 2))
+        self.prepare(P)
+
+    def prepare(self, P: ArrayLike) -> None:
+        """Re-prepare this integrator, in place, for another level's grid ``P`` (same grid).
+
+        Reusing the buffer across levels avoids allocating (and page-faulting) 64 MB per level
+        at 2000 bins, which otherwise costs more than the suffix sums themselves. Arrays returned
+        by earlier :meth:`integrate` calls are independent and stay valid.
+        """
+        P = np.ascontiguousarray(P, dtype=np.float64)
+        if P.shape != (self.grid.bins, self.grid.bins):
+            raise ValueError(f"P must have shape {(self.grid.bins,) * 2}, got {P.shape}")
+        _suffix_sums(P, self._C, self._suffix)
+        # A NaN or inf anywhere in a column reaches that column's full sum (row 0), so checking
+        # the 2 x bins totals is equivalent to checking all of P, at no cost.
+        if not np.isfinite(self._suffix[0]).all():
+            raise ValueError("P must be finite (and its column sums representable)")
+
+    @property
+    def nbytes(self) -> int:
+        """Memory held by the prepared level [bytes]."""
+        return int(self._suffix.nbytes + self._c.nbytes + self._s.nbytes)
+
+    @property
+    def total(self) -> float:
+        """``sum P`` over the whole grid (the region with no thresholds) [-]."""
+        return float(self._suffix[0, :, 0].sum())
+
+    def integrate(
+        self,
+        mean_phi: ArrayLike,
+        phi1_over_S: ArrayLike,
+        phi2: ArrayLike,
+        s_min: ArrayLike,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """``(I_P, Phibar)`` for each nebula combination (MODEL.md §7–8).
+
+        The four inputs broadcast together; all are dimensionless and >= 0 (zero makes that
+        threshold inactive). Negative or NaN values raise ValueError.
+
+        Parameters
+        ----------
+        mean_phi : ``<Phi>``, the mean mass loading (``Phi = <Phi> C``).
+        phi1_over_S : ``Phi_1 / S``, the rotation threshold per unit S.
+        phi2 : ``Phi_2``, the ram-pressure threshold.
+        s_min : ``S_min``, the global-shear threshold.
+
+        Returns
+        -------
+        I_P : ``sum_R P`` [-], and Phibar : ``sum_R Phi P / I_P`` [-] (NaN where ``I_P == 0``),
+        both of the broadcast shape of the inputs.
+        """
+        shape, lm, l1, l2, ls = _log10_thresholds(mean_phi, phi1_over_S, phi2, s_min)
+        # First S column with s_j >= log10 S_min (s sorted, 'left' = first index with s >= ls).
+        j_start = np.searchsorted(self._s, ls, side="left").astype(np.int64)
+        total, moment = _integrate_kernel(self._suffix, self._c, self._s, lm, l1, l2, j_start)
+        mean_phi_flat = np.broadcast_to(np.asarray(mean_phi, dtype=np.float64), shape).ravel()
+        phibar = _phibar(mean_phi_flat, total, moment)
+        return total.reshape(shape), phibar.reshape(shape)
+
+
+def region_integrals_bruteforce(
+    P: ArrayLike,
+    grid: BinGrid,
+    mean_phi: ArrayLike,
+    phi1_over_S: ArrayLike,
+    phi2: ArrayLike,
+    s_min: ArrayLike,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Reference ``(I_P, Phibar)``: a full boolean mask of ``R_N`` per combination (MODEL.md §8).
+
+    Same inputs and outputs as :meth:`LevelRegionIntegrator.integrate`. O(bins^2) per
+    combination; meant for tests and benchmarks.
+    """
+    P = _check_P(np.asarray(P), grid)
+    shape, lm, l1, l2, ls = _log10_thresholds(mean_phi, phi1_over_S, phi2, s_min)
+    c = grid.centers[:, None]  # log10 C of row i
+    s = grid.centers[None, :]  # log10 S of column j
+    CP = np.power(10.0, c) * P
+    total = np.empty(lm.shape)
+    moment = np.empty(lm.shape)
+    for k in range(lm.shape[0]):
+        rotation = (lm[k] + c) >= (l1[k] + s)
+        ram = (lm[k] + c) >= l2[k]
+        shear = s >= ls[k]
+        mask = rotation & ram & shear
+        total[k] = P[mask].sum()
+        moment[k] = CP[mask].sum()
+    mean_phi_flat = np.broadcast_to(np.asarray(mean_phi, dtype=np.float64), shape).ravel()
+    phibar = _phibar(mean_phi_flat, total, moment)
+    return total.reshape(shape), phibar.reshape(shape)
+
+
+# --------------------------------------------------------------------------------------------
+# Clump mass and planetesimal size (MODEL.md §8)
+# --------------------------------------------------------------------------------------------
+
+
+def clump_mass(Phibar: ArrayLike, rho_g: ArrayLike, l_cm: ArrayLike) -> np.ndarray:
+    """Clump mass ``M = Phibar rho_g l^3`` [g] (MODEL.md §8, HC20 §2.4).
+
+    ``Phibar`` [-] mean mass loading of the stable clumps, ``rho_g`` [g cm^-3] gas density,
+    ``l_cm`` [cm] clump size ``l_N``.
+    """
+    Phibar = np.asarray(Phibar, dtype=np.float64)
+    return Phibar * np.asarray(rho_g, dtype=np.float64) * np.asarray(l_cm, dtype=np.float64) ** 3
+
+
+def planetesimal_diameter(M: ArrayLike, rho_s: ArrayLike = RHO_PLANETESIMAL) -> np.ndarray:
+    """Diameter of a sphere of mass ``M`` [g] and density ``rho_s`` [g cm^-3]:
+    ``D = (6 M / (pi rho_s))^(1/3)`` [cm] (MODEL.md §8)."""
+    M = np.asarray(M, dtype=np.float64)
+    return np.cbrt(6.0 * M / (np.pi * np.asarray(rho_s, dtype=np.float64)))
+
+
+def planetesimal_mass(D: ArrayLike, rho_s: ArrayLike = RHO_PLANETESIMAL) -> np.ndarray:
+    """Mass of a sphere of diameter ``D`` [cm] and density ``rho_s`` [g cm^-3]:
+    ``M = pi rho_s D^3 / 6`` [g]; inverse of :func:`planetesimal_diameter`."""
+    D = np.asarray(D, dtype=np.float64)
+    return np.pi * np.asarray(rho_s, dtype=np.float64) * D**3 / 6.0
+
+
+# --------------------------------------------------------------------------------------------
+# IMF peak (MODEL.md §8)
+# --------------------------------------------------------------------------------------------
+
+
+class ImfPeak(NamedTuple):
+    """The IMF peak per combination (arrays of the leading shape of the inputs).
+
+    index : int64, level index of the peak along the last input axis, -1 when no level has
+        ``I_P > 0``.
+    I_P_peak : ``I_P`` at the peak [-] (NaN when ``index == -1``).
+    Phibar_peak : ``Phibar`` at the peak [-] (NaN when ``index == -1``).
+    over_mass_limit : True when no level with ``I_P > 0`` has ``Phibar <= phi_limit`` and the
+        peak was taken over all levels instead (flagged, not dropped).
+    """
+
+    index: np.ndarray
+    I_P_peak: np.ndarray
+    Phibar_peak: np.ndarray
+    over_mass_limit: np.ndarray
+
+
+def imf_peak(I_P: ArrayLike, Phibar: ArrayLike, phi_limit: float = PHI_LIMIT) -> ImfPeak:
+    """Peak of the IMF over levels (MODEL.md §8, HC20 §2.4).
+
+    ``I_P`` and ``Phibar`` have shape ``(..., n_levels)``; the last axis is the level (its
+    position, not necessarily ``N`` itself). Rule:
+
+    1. A level *qualifies* when ``I_P > 0`` and ``Phibar <= phi_limit`` (the mass-loading limit,
+       ``Phi_limit = 100``). The peak is the qualifying level with the largest ``I_P``.
+    2. If no level qualifies but some level has ``I_P > 0``, the peak is the level with the
+       largest ``I_P`` overall and ``over_mass_limit`` is True (MODEL.md: results above the
+       limit are questionable and must be flagged, not dropped).
+    3. If no level has ``I_P > 0`` (NaN counts as not positive), ``index = -1`` and the peak
+       values are NaN.
+
+    Ties in ``I_P`` go to the shallowest level (smallest index along the last axis).
+    """
+    I_P = np.asarray(I_P, dtype=np.float64)
+    Phibar = np.asarray(Phibar, dtype=np.float64)
+    if I_P.shape != Phibar.shape:
+        raise ValueError(f"I_P and Phibar shapes differ: {I_P.shape} vs {Phibar.shape}")
+    if I_P.ndim == 0 or I_P.shape[-1] == 0:
+        raise ValueError("I_P needs a non-empty last (level) axis")
+    positive = I_P > 0.0  # False for NaN
+    qualifies = positive & (Phibar <= phi_limit)  # False for NaN Phibar
+    # np.argmax returns the first maximum: ties go to the shallowest level.
+    idx_q = np.argmax(np.where(qualifies, I_P, -np.inf), axis=-1)
+    idx_p = np.argmax(np.where(positive, I_P, -np.inf), axis=-1)
+    any_q = qualifies.any(axis=-1)
+    any_p = positive.any(axis=-1)
+    index = np.where(any_q, idx_q, np.where(any_p, idx_p, -1)).astype(np.int64)
+    safe = np.maximum(index, 0)[..., None]
+    I_peak = np.take_along_axis(I_P, safe, axis=-1)[..., 0]
+    Phi_peak = np.take_along_axis(Phibar, safe, axis=-1)[..., 0]
+    I_peak = np.where(index >= 0, I_peak, np.nan)
+    Phi_peak = np.where(index >= 0, Phi_peak, np.nan)
+    over = (~any_q) & any_p
+    return ImfPeak(index=index, I_P_peak=I_peak, Phibar_peak=Phi_peak, over_mass_limit=over)
+
+
+# --------------------------------------------------------------------------------------------
+# Production rate (MODEL.md §8, HC20 Eq. 11)
+# --------------------------------------------------------------------------------------------
+
+
+def production_layer_height(h_d: ArrayLike, H: ArrayLike, beta_tilde: ArrayLike) -> np.ndarray:
+    """Thickness of the planetesimal-producing layer ``h = min(h_d, H sqrt(beta~))`` [cm].
+
+    ``h_d`` [cm] settled particle layer, ``H`` [cm] gas scale height, ``beta_tilde`` [-] the
+    pressure-gradient parameter (MODEL.md §6, §8; HC20 Eq. 11).
+    """
+    h_d = np.asarray(h_d, dtype=np.float64)
+    H = np.asarray(H, dtype=np.float64)
+    return np.minimum(h_d, H * np.sqrt(np.asarray(beta_tilde, dtype=np.float64)))
+
+
+def production_rate(
+    a1_cm: ArrayLike,
+    a2_cm: ArrayLike,
+    h: ArrayLike,
+    rho_g: ArrayLike,
+    I_P_peak: ArrayLike,
+    Phibar_peak: ArrayLike,
+    T_pa: ArrayLike,
+) -> np.ndarray:
+    """Planetesimal mass production rate in the annulus (HC20 Eq. 11, MODEL.md §8) [g s^-1].
+
+    ``Mdot_pa = 2 pi (a2^2 - a1^2) h rho_g I_P,peak Phibar_peak / T_pa`` with the annulus
+    ``[a1_cm, a2_cm]`` [cm], layer height ``h`` [cm], gas density ``rho_g`` [g cm^-3], peak
+    ``I_P`` and ``Phibar`` [-], and the clump formation time ``T_pa = tau_L = 1/Omega`` [s].
+    """
+    a1 = np.asarray(a1_cm, dtype=np.float64)
+    a2 = np.asarray(a2_cm, dtype=np.float64)
+    volume = 2.0 * np.pi * (a2**2 - a1**2) * np.asarray(h, dtype=np.float64)  # layer [cm^3]
+    mass_rate = (
+        volume
+        * np.asarray(rho_g, dtype=np.float64)
+        * np.asarray(I_P_peak, dtype=np.float64)
+        * np.asarray(Phibar_peak, dtype=np.float64)
+    )
+    return mass_rate / np.asarray(T_pa, dtype=np.float64)
+
+
+def goal_production_rate(M_goal_g: ArrayLike, T_neb: ArrayLike = T_NEB) -> np.ndarray:
+    """Required mean production rate ``Mdot_goal = M_goal / T_neb`` [g s^-1] (MODEL.md §6.1, §8).
+
+    ``M_goal_g`` [g] the planetesimal mass to be made, ``T_neb`` [s] the nebula lifetime.
+    """
+    return np.asarray(M_goal_g, dtype=np.float64) / np.asarray(T_neb, dtype=np.float64)
