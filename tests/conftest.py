@@ -1,0 +1,56 @@
+"""Shared fixtures: small sweep specs and a module-scoped embedded Dask cluster."""
+
+from __future__ import annotations
+
+import textwrap
+
+import pytest
+
+SMALL_MC = """
+name = "{name}"
+[cascade]
+method = "montecarlo"
+St_L = [0.04, 0.01]
+levels = {levels}
+prune_level = {prune}
+cascades = {cascades}
+shards = {shards}
+seed = {seed}
+bins = 64
+log10_range = [-6.0, 6.0]
+[nebula]
+region = "inner"
+alpha = [1e-4, 1e-3]
+F_rho = [1, 10]
+A_ratio = [1, 3]
+F_beta = [1, 0.1]
+thresholds = ["nominal", "relaxed"]
+"""
+
+
+def small_spec_text(
+    name: str = "small",
+    levels: int = 10,
+    prune: int = 5,
+    cascades: int = 40,
+    shards: int = 4,
+    seed: int = 7,
+) -> str:
+    return textwrap.dedent(SMALL_MC).format(
+        name=name, levels=levels, prune=prune, cascades=cascades, shards=shards, seed=seed
+    )
+
+
+@pytest.fixture(scope="module")
+def dask_client():
+    """A LocalCluster of 2 single-threaded worker processes on 127.0.0.1."""
+    from distributed import Client, LocalCluster
+
+    with LocalCluster(
+        n_workers=2,
+        threads_per_worker=1,
+        processes=True,
+        host="127.0.0.1",
+        dashboard_address="127.0.0.1:0",
+    ) as cluster, Client(cluster) as client:
+        yield client

@@ -1,0 +1,207 @@
+"""End-to-end runs on a real LocalCluster, each compared with the same computation done eagerly."""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+import xarray as xr
+
+from pipeline.model.evaluation import evaluate_stokes
+from pipeline.model.montecarlo import combine_shards, run_shard
+from pipeline.store import catalog
+from pipeline.store.run_store import RunStoreError
+from pipeline.sweep.plan import combination_grid, make_plan
+from pipeline.sweep.runner import run_sweep, shard_task, store_paths
+from pipeline.sweep.spec import parse_spec
+from tests.conftest import small_spec_text
+
+IMF_VARS = ("I_P", "Phibar", "D_km", "D_peak_km", "N_peak", "Mdot_ratio", "in_budget")
+
+
+def eager_counts(spec) -> tuple[np.ndarray, np.ndarray]:  # noqa: ANN001
+    """Counts (St_L, N, bins, bins) and n_samples computed in this process, no Dask, no store."""
+    plan = make_plan(spec)
+    counts, n = [], []
+    for i in range(len(plan.St_L)):
+        parts = [
+            run_shard(t.St_L, spec.cascade.levels, spec.cascade.prune_level, t.cascades,
+                      plan.grid, t.seed_sequence())
+            for t in plan.shards_of(i)
+        ]
+        total = combine_shards(parts)
+        counts.append(np.stack([total.dense(N) for N in plan.levels]))
+        n.append(total.n_samples)
+    return np.stack(counts), np.stack(n)
+
+
+def eager_imf(spec, probabilities) -> list:  # noqa: ANN001
+    """evaluate_stokes per St_L on in-memory probabilities [(N, P), ...] per St_L."""
+    plan = make_plan(spec)
+    combos = combination_grid(spec)
+    return [
+        evaluate_stokes(st, probabilities[i], plan.grid, combos) for i, st in enumerate(plan.St_L)
+    ]
+
+
+def tree_digest(path: Path) -> str:
+    h = hashlib.sha256()
+    for p in sorted(path.rglob("*")):
+        if p.is_file():
+            h.update(str(p.relative_to(path)).encode())
+            h.update(p.read_bytes())
+    return h.hexdigest()
+
+
+def assert_imf_equal(store: Path, evaluations: list) -> None:
+    ds = xr.open_zarr(store, group="imf")
+    for i, ev in enumerate(evaluations):
+        for name in IMF_VARS:
+            np.testing.assert_array_equal(ds[name].isel(St_L=i).values, getattr(ev, name))
+
+
+@pytest.fixture(scope="module")
+def mc_spec():
+    return parse_spec(small_spec_text(name="mc"))
+
+
+@pytest.fixture(scope="module")
+def mc_eager(mc_spec):
+    return eager_counts(mc_spec)
+
+
+@pytest.fixture(scope="module")
+def mc_run(tmp_path_factory, mc_spec, dask_client):
+    d = tmp_path_factory.mktemp("mc")
+    report = run_sweep(mc_spec, d / "results", catalog_dir=d / "catalog", client=dask_client)
+    return d, report
+
+
+def test_montecarlo_run_equals_eager(mc_spec, mc_eager, mc_run) -> None:
+    d, report = mc_run
+    counts, n_samples = mc_eager
+    ds = xr.open_zarr(report.store, group="cascade")
+    np.testing.assert_array_equal(ds.counts.values, counts)
+    np.testing.assert_array_equal(ds.n_samples.values, n_samples)
+    assert ds.complete.values.all()
+    assert report.shards_executed == report.shards_total == 8
+    probs = [
+        [(N, counts[i, k] / n_samples[i, k]) for k, N in enumerate(ds.N.values)]
+        for i in range(counts.shape[0])
+    ]
+    assert_imf_equal(report.store, eager_imf(mc_spec, probs))
+    # the run is registered, the work files are gone, provenance is stamped
+    entry = catalog.read_entry("mc", d / "catalog")
+    assert entry.status == "complete" and entry.spec_hash == mc_spec.spec_hash
+    assert not store_paths(mc_spec, d / "results")[1].exists()
+    root = xr.open_datatree(report.store, engine="zarr")
+    assert root.attrs["spec_hash"] == mc_spec.spec_hash
+    assert root.attrs["status"] == "complete"
+    assert parse_spec(root.attrs["spec"]).spec_hash == mc_spec.spec_hash
+
+
+def test_rerun_recomputes_nothing(mc_spec, mc_run, dask_client) -> None:
+    d, report = mc_run
+    before = tree_digest(report.store / "cascade")
+    again = run_sweep(mc_spec, d / "results", catalog_dir=d / "catalog", client=dask_client)
+    assert again.shards_executed == 0 and again.cascade_tasks == 0 and again.evaluate_tasks == 0
+    assert tree_digest(report.store / "cascade") == before
+
+
+def test_one_worker_gives_identical_counts(tmp_path, mc_spec, mc_eager) -> None:
+    from distributed import Client, LocalCluster
+
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False,
+                      dashboard_address="127.0.0.1:0") as cluster, Client(cluster) as client:
+        report = run_sweep(mc_spec, tmp_path / "r", catalog_dir=tmp_path / "c", client=client)
+    ds = xr.open_zarr(report.store, group="cascade")
+    np.testing.assert_array_equal(ds.counts.values, mc_eager[0])
+
+
+def test_resume_runs_only_missing_shards(tmp_path, mc_spec, mc_eager, dask_client) -> None:
+    plan = make_plan(mc_spec)
+    store, work = store_paths(mc_spec, tmp_path / "r")
+    c = mc_spec.cascade
+    # An earlier attempt finished three shards before it was stopped.
+    for t in plan.shard_tasks[:3]:
+        shard_task(t, c.levels, c.prune_level, plan.grid, str(work), mc_spec.spec_hash)
+    report = run_sweep(mc_spec, tmp_path / "r", catalog_dir=tmp_path / "c", client=dask_client)
+    assert report.shards_found_on_disk == 3
+    assert report.shards_executed == len(plan.shard_tasks) - 3
+    ds = xr.open_zarr(report.store, group="cascade")
+    np.testing.assert_array_equal(ds.counts.values, mc_eager[0])
+
+
+def test_different_spec_under_same_name_is_refused(mc_spec, mc_run, dask_client) -> None:
+    d, report = mc_run
+    before = tree_digest(report.store)
+    other = parse_spec(small_spec_text(name="mc", cascades=41))
+    with pytest.raises(RunStoreError, match="different spec"):
+        run_sweep(other, d / "results", catalog_dir=d / "catalog", client=dask_client)
+    # same name in another store directory: the catalog still refuses it
+    with pytest.raises(RunStoreError, match="different spec"):
+        run_sweep(other, d / "elsewhere", catalog_dir=d / "catalog", client=dask_client)
+    assert tree_digest(report.store) == before
+    assert not (d / "elsewhere" / "mc.zarr").exists()
+
+
+def test_exact_run_equals_eager(tmp_path, dask_client) -> None:
+    from pipeline.model.exact import exact_level_probabilities
+
+    text = small_spec_text(name="ex")
+    lines = [
+        ln for ln in text.splitlines()
+        if not ln.startswith(("prune_level", "cascades", "shards", "seed"))
+    ]
+    spec = parse_spec("\n".join(lines).replace('"montecarlo"', '"exact"'))
+    report = run_sweep(spec, tmp_path / "r", catalog_dir=tmp_path / "c", client=dask_client)
+    plan = make_plan(spec)
+    ds = xr.open_zarr(report.store, group="cascade")
+    probs = []
+    for i, st in enumerate(plan.St_L):
+        levels = list(exact_level_probabilities(st, spec.cascade.levels, plan.grid))
+        np.testing.assert_array_equal(ds.probability.isel(St_L=i).values,
+                                      np.stack([p for _, p in levels]))
+        probs.append(levels)
+    assert_imf_equal(report.store, eager_imf(spec, probs))
+
+
+def test_results_open_lazily_without_pipeline(mc_run) -> None:
+    _, report = mc_run
+    code = textwrap.dedent(f"""
+        import sys, warnings
+        warnings.simplefilter("error")
+        import xarray as xr
+        ds = xr.open_zarr({str(report.store)!r}, group="imf")
+        assert "pipeline" not in sys.modules
+        assert type(ds.D_peak_km.data).__module__.startswith("dask"), type(ds.D_peak_km.data)
+        assert ds.D_peak_km.dims == ("St_L", "alpha", "F_rho", "A_ratio", "F_beta", "threshold")
+        assert ds.I_P.dims[-1] == "N"
+        for name, var in ds.variables.items():
+            assert "long_name" in var.attrs, name
+        sel = ds.D_peak_km.sel(alpha=1e-3, F_rho=10, threshold="nominal").values
+        tree = xr.open_datatree({str(report.store)!r}, engine="zarr")
+        assert set(tree.children) == {{"cascade", "imf"}}
+        print(sel.shape)
+    """)
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         cwd="/", env=env, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "(2, 2, 2)"
+
+
+def test_open_run_by_name_and_path(mc_run) -> None:
+    import pipeline
+
+    d, report = mc_run
+    by_name = pipeline.open_run("mc", catalog_dir=str(d / "catalog"))
+    by_path = pipeline.open_run(str(report.store))
+    assert by_name["imf"].ds.D_peak_km.shape == by_path["imf"].ds.D_peak_km.shape
+    assert by_name.attrs["spec_hash"] == by_path.attrs["spec_hash"]
