@@ -1,0 +1,798 @@
+"""The sweep specification: a TOML file parsed into frozen, validated, typed objects.
+
+A spec names everything that determines a run's result and nothing else (DESIGN.md, "The sweep
+spec"); ``SweepSpec.canonical_toml()`` renders exactly that part deterministically and its sha256,
+``SweepSpec.spec_hash``, is the run's identity. Cluster settings and the free-text description
+are carried along but are not part of the identity, because they never change a result.
+
+The keys are documented in ``sweeps/README.md``. Physics behind the values: the cascade (levels,
+pruning, Monte-Carlo counts, binning) is MODEL.md §2–5 and HC20 §2.2 / Table 2; the nebula
+parameters are MODEL.md §6 (HC20 §2.3.1–2.3.2), the parameter grids MODEL.md §6.2, the threshold
+factors MODEL.md §7 (HC20 §2.3.3), the drag laws MODEL.md §9.
+
+Every problem with a spec is reported as one :class:`SpecError` naming the file, the dotted key and
+the reason; no ``KeyError``/``TypeError``/``tomllib`` exception escapes :func:`parse_spec` or
+:func:`load_spec`.
+"""
+
+from __future__ import annotations
+
+import difflib
+import hashlib
+import math
+import os
+import re
+import tomllib
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from types import MappingProxyType
+from typing import Any, NoReturn
+
+import numpy as np
+
+from pipeline.model.constants import RHO_PARTICLE
+from pipeline.model.grid import BinGrid
+
+__all__ = [
+    "BUILTIN_THRESHOLD_VARIANTS",
+    "DRAG_LAWS",
+    "METHODS",
+    "REGION_NAMES",
+    "SWEPT_PARAMETERS",
+    "CascadeSpec",
+    "ClusterSpec",
+    "NebulaSpec",
+    "Restriction",
+    "SpecError",
+    "SweepSpec",
+    "load_spec",
+    "parse_spec",
+]
+
+METHODS = ("montecarlo", "exact")
+"""Cascade engines: the Monte-Carlo cascade (MODEL.md §4) or the exact one-point solver (§5)."""
+
+# Hard-coded here so the spec does not depend on the nebula module being present; these must
+# match pipeline.model.nebula.REGIONS (MODEL.md §6.1).
+REGION_NAMES = ("inner", "outer")
+"""Nebula regions of MODEL.md §6.1: inner (asteroids, 3 AU) and outer (TNOs, 25 AU)."""
+
+DRAG_LAWS = ("epstein-stokes", "estrada2016")
+"""Particle drag laws of MODEL.md §9; ``epstein-stokes`` is the default (**Decision** there)."""
+
+SWEPT_PARAMETERS = ("alpha", "F_rho", "A_ratio", "F_beta")
+"""Numeric nebula axes, in the order of the results dimensions (threshold comes after them)."""
+
+BUILTIN_THRESHOLD_VARIANTS: Mapping[str, tuple[float, float]] = MappingProxyType(
+    {"nominal": (1.0, 1.0), "relaxed": (1.0 / 3.0, 1.0 / 3.0)}
+)
+"""Threshold factors ``(f_1, f_2)`` multiplying Phi_1 and Phi_2 (MODEL.md §6.2, §7)."""
+
+MAX_LEVELS = 100
+MAX_BINS = 20000
+MAX_ST_L = 10.0
+DEFAULT_BINS = 2000  # MODEL.md §4: 2000 x 2000 bins over 20 decades
+DEFAULT_LOG10_RANGE = (-10.0, 10.0)
+DEFAULT_SHARDS = 1
+DEFAULT_SEED = 0
+DEFAULT_RHO_M = float(RHO_PARTICLE)  # g/cm^3, MODEL.md §9
+DEFAULT_DRAG_LAW = "epstein-stokes"
+
+NAME_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*\Z")
+NAME_MAX_LENGTH = 128  # names become file and store names
+_BARE_KEY_RE = re.compile(r"[A-Za-z0-9_-]+\Z")
+# Above this many (alpha, F_rho, A_ratio, F_beta) combinations the "some combination survives the
+# restrict rules" check is skipped rather than allocating a huge mask while validating.
+_MASK_CHECK_LIMIT = 10_000_000
+
+_TOP_KEYS = ("name", "description", "cascade", "nebula", "cluster")
+_CASCADE_KEYS = (
+    "method",
+    "St_L",
+    "levels",
+    "prune_level",
+    "cascades",
+    "shards",
+    "seed",
+    "bins",
+    "log10_range",
+)
+_MONTECARLO_ONLY = ("prune_level", "cascades", "shards", "seed")
+_NEBULA_KEYS = (
+    "region",
+    "alpha",
+    "F_rho",
+    "A_ratio",
+    "F_beta",
+    "thresholds",
+    "rho_m",
+    "drag_law",
+    "threshold_variants",
+    "restrict",
+)
+_RESTRICT_KEYS = ("when", "only")
+_CLUSTER_KEYS = ("workers", "threads_per_worker", "scheduler", "memory_limit")
+
+
+class SpecError(ValueError):
+    """A sweep spec is invalid: ``str(err) == f"{path}: {key}: {reason}"`` on one line.
+
+    ``path`` is the file (or ``"<string>"``), ``key`` the dotted key such as
+    ``"cascade.prune_level"`` or ``"nebula.restrict[0].when.A_ratio"`` (``"<toml>"`` for syntax
+    errors, ``"<file>"`` when the file cannot be read), ``reason`` a human-readable sentence.
+    """
+
+    def __init__(self, path: str, key: str, reason: str) -> None:
+        # args carry the three fields so the exception pickles (e.g. across Dask workers)
+        super().__init__(path, key, reason)
+        self.path = str(path)
+        self.key = str(key)
+        self.reason = " ".join(str(reason).split())  # one line, whatever the parser said
+
+    def __str__(self) -> str:
+        return f"{self.path}: {self.key}: {self.reason}"
+
+
+# --------------------------------------------------------------------------------------------
+# Spec objects
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, slots=True)
+class CascadeSpec:
+    """The ``[cascade]`` table: which cascade is computed and how it is binned (MODEL.md §2–5).
+
+    ``St_L`` are the large-eddy Stokes numbers [-] in the given order; ``levels`` is N_max.
+    ``prune_level`` (N_p), ``cascades`` and ``shards`` (both per St_L) and ``seed`` apply to the
+    Monte-Carlo method only (HC20 §2.2, Table 2) and are ``None`` for ``method == "exact"``.
+    ``bins`` per axis over ``log10_range`` [decades] of both log10 C and log10 S (MODEL.md §4).
+    """
+
+    method: str
+    St_L: tuple[float, ...]
+    levels: int
+    bins: int
+    log10_range: tuple[float, float]
+    prune_level: int | None = None
+    cascades: int | None = None
+    shards: int | None = None
+    seed: int | None = None
+
+    @property
+    def grid(self) -> BinGrid:
+        """The binning grid shared by the log10 C and log10 S axes (MODEL.md §4)."""
+        return BinGrid(self.bins, self.log10_range[0], self.log10_range[1])
+
+
+@dataclass(frozen=True, slots=True)
+class Restriction:
+    """A combination whose ``when_key`` takes one of ``when_values`` is evaluated only if its
+    ``only_key`` takes one of ``only_values`` (MODEL.md §6.2: A/A_o = 30 only with F_rho = 0.3).
+
+    Keys are names from ``SWEPT_PARAMETERS``; values are stored sorted (their order carries no
+    meaning), as floats.
+    """
+
+    when_key: str
+    when_values: tuple[float, ...]
+    only_key: str
+    only_values: tuple[float, ...]
+
+    def allows(self, combination: Mapping[str, float]) -> bool:
+        """Whether a combination (a mapping with at least the two keys) passes this rule."""
+        return (
+            combination[self.when_key] not in self.when_values
+            or combination[self.only_key] in self.only_values
+        )
+
+
+@dataclass(frozen=True, slots=True)
+class NebulaSpec:
+    """The ``[nebula]`` table: the swept nebula parameters (MODEL.md §6, HC20 §2.3).
+
+    ``alpha`` (turbulence), ``F_rho`` (gas density factor), ``A_ratio`` (A/A_o) and ``F_beta``
+    (headwind factor) are the swept axes [-]; ``threshold_variants`` holds the selected threshold
+    variants, in the order selected, as ``(name, f_1, f_2)`` (MODEL.md §7). ``rho_m`` is the
+    particle material density [g/cm^3] and ``drag_law`` one of ``DRAG_LAWS`` (MODEL.md §9).
+    ``restrict`` are rules that all must pass for a combination to be evaluated.
+    """
+
+    region: str
+    alpha: tuple[float, ...]
+    F_rho: tuple[float, ...]
+    A_ratio: tuple[float, ...]
+    F_beta: tuple[float, ...]
+    threshold_variants: tuple[tuple[str, float, float], ...]
+    rho_m: float = DEFAULT_RHO_M
+    drag_law: str = DEFAULT_DRAG_LAW
+    restrict: tuple[Restriction, ...] = ()
+
+    @property
+    def thresholds(self) -> tuple[str, ...]:
+        """Names of the selected threshold variants, in order."""
+        return tuple(name for name, _, _ in self.threshold_variants)
+
+    def allows(self, combination: Mapping[str, float]) -> bool:
+        """Whether a combination ``{"alpha": .., "F_rho": .., ...}`` passes every restrict rule."""
+        return all(rule.allows(combination) for rule in self.restrict)
+
+    def allowed_mask(self) -> np.ndarray:
+        """Boolean array over ``(alpha, F_rho, A_ratio, F_beta)``: True where evaluated.
+
+        Thresholds never appear in a rule, so the mask is the same for every threshold variant.
+        """
+        axes = [np.asarray(getattr(self, k), dtype=np.float64) for k in SWEPT_PARAMETERS]
+        mask = np.ones(tuple(a.size for a in axes), dtype=bool)
+        for rule in self.restrict:
+            mask &= ~_axis_isin(axes, rule.when_key, rule.when_values) | _axis_isin(
+                axes, rule.only_key, rule.only_values
+            )
+        return mask
+
+
+@dataclass(frozen=True, slots=True)
+class ClusterSpec:
+    """The optional ``[cluster]`` table. Not part of the identity: it never changes a result.
+
+    ``None`` means "not given here" so CLI flags and the runner's defaults (an embedded
+    LocalCluster of 2 workers x 1 thread, DESIGN.md) can fill it in.
+    """
+
+    workers: int | None = None
+    threads_per_worker: int | None = None
+    scheduler: str | None = None
+    memory_limit: str | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class SweepSpec:
+    """A validated sweep. Equality compares the identity only (name, cascade, nebula):
+    ``description``, ``cluster`` and ``source`` (the file it was read from, or ``None``) are
+    excluded, exactly as they are excluded from :meth:`canonical_toml` and :attr:`spec_hash`.
+    """
+
+    name: str
+    description: str | None = field(compare=False)
+    cascade: CascadeSpec
+    nebula: NebulaSpec
+    cluster: ClusterSpec = field(default_factory=ClusterSpec, compare=False)
+    source: str | None = field(default=None, compare=False)
+
+    def canonical_toml(self) -> str:
+        """Deterministic TOML of everything that determines the result, defaults filled in.
+
+        Fixed key order, floats via ``repr`` (round trip exactly), restrict rules sorted; no
+        description and no cluster table. ``parse_spec(s.canonical_toml()) == s``.
+        """
+        c, n = self.cascade, self.nebula
+        lines = [f"name = {_toml_value(self.name)}", "", "[cascade]"]
+        cascade_items: list[tuple[str, Any]] = [
+            ("method", c.method),
+            ("St_L", c.St_L),
+            ("levels", c.levels),
+        ]
+        if c.method == "montecarlo":
+            cascade_items += [
+                ("prune_level", c.prune_level),
+                ("cascades", c.cascades),
+                ("shards", c.shards),
+                ("seed", c.seed),
+            ]
+        cascade_items += [("bins", c.bins), ("log10_range", c.log10_range)]
+        lines += [f"{_toml_key(k)} = {_toml_value(v)}" for k, v in cascade_items]
+        restrict = [
+            {"when": {r.when_key: r.when_values}, "only": {r.only_key: r.only_values}}
+            for r in n.restrict
+        ]
+        nebula_items: list[tuple[str, Any]] = [
+            ("region", n.region),
+            ("alpha", n.alpha),
+            ("F_rho", n.F_rho),
+            ("A_ratio", n.A_ratio),
+            ("F_beta", n.F_beta),
+            ("thresholds", n.thresholds),
+            ("rho_m", n.rho_m),
+            ("drag_law", n.drag_law),
+            ("restrict", restrict),
+        ]
+        lines += ["", "[nebula]"]
+        lines += [f"{_toml_key(k)} = {_toml_value(v)}" for k, v in nebula_items]
+        # The resolved factors of every selected variant, built-in ones included, so that the
+        # identity records the numbers used and not just their names.
+        lines += ["", "[nebula.threshold_variants]"]
+        lines += [
+            f"{_toml_key(name)} = {_toml_value((f1, f2))}" for name, f1, f2 in n.threshold_variants
+        ]
+        return "\n".join(lines) + "\n"
+
+    @property
+    def spec_hash(self) -> str:
+        """sha256 hex digest of :meth:`canonical_toml` (UTF-8): the run's identity."""
+        return hashlib.sha256(self.canonical_toml().encode("utf-8")).hexdigest()
+
+    def combination_axes(self) -> dict[str, tuple]:
+        """The swept nebula axes in results-dimension order: alpha, F_rho, A_ratio, F_beta
+        (floats) and threshold (variant names)."""
+        n = self.nebula
+        return {
+            "alpha": n.alpha,
+            "F_rho": n.F_rho,
+            "A_ratio": n.A_ratio,
+            "F_beta": n.F_beta,
+            "threshold": n.thresholds,
+        }
+
+
+def _axis_isin(axes: list[np.ndarray], key: str, values: tuple[float, ...]) -> np.ndarray:
+    """``isin`` on one swept axis, shaped to broadcast over the 4-D combination grid."""
+    i = SWEPT_PARAMETERS.index(key)
+    shape = [1] * len(axes)
+    shape[i] = axes[i].size
+    return np.isin(axes[i], np.asarray(values, dtype=np.float64)).reshape(shape)
+
+
+# --------------------------------------------------------------------------------------------
+# Loading and validation
+# --------------------------------------------------------------------------------------------
+
+
+def load_spec(path: str | os.PathLike[str]) -> SweepSpec:
+    """Read and validate a sweep spec file; errors are :class:`SpecError` naming ``path``."""
+    p = os.fspath(path)
+    try:
+        with open(p, "rb") as fh:
+            raw = fh.read()
+    except OSError as exc:
+        raise SpecError(p, "<file>", f"cannot read file: {exc.strerror or exc}") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise SpecError(p, "<toml>", f"file is not valid UTF-8: {exc}") from None
+    return parse_spec(text, path=p)
+
+
+def parse_spec(text: str, path: str = "<string>") -> SweepSpec:
+    """Parse and validate the TOML text of a sweep spec.
+
+    ``path`` only labels error messages and becomes ``SweepSpec.source`` (``None`` for the
+    default ``"<string>"``).
+    """
+    path = str(path)
+    try:
+        doc = tomllib.loads(text)
+    except (ValueError, RecursionError) as exc:  # TOMLDecodeError is a ValueError
+        raise SpecError(path, "<toml>", str(exc) or type(exc).__name__) from None
+    return _Validator(path).spec(doc, source=None if path == "<string>" else path)
+
+
+def _type_name(value: object) -> str:
+    """Type name for messages: Python's (``str``, ``int``...) but ``table``/``list`` for TOML."""
+    if isinstance(value, dict):
+        return "table"
+    if isinstance(value, list | tuple):
+        return "list"
+    return type(value).__name__
+
+
+def _describe(value: object) -> str:
+    """Type and (short) value for messages, e.g. ``float 30.0``, ``bool true``, ``table``."""
+    if isinstance(value, bool):
+        return f"bool {'true' if value else 'false'}"
+    if isinstance(value, int | float):
+        return f"{type(value).__name__} {value!r}"
+    if isinstance(value, str):
+        shown = value if len(value) <= 40 else value[:37] + "..."
+        return f"str {shown!r}"
+    return _type_name(value)
+
+
+def _fmt_list(values: tuple | list) -> str:
+    return "[" + ", ".join(repr(v) for v in values) + "]"
+
+
+def _key_segment(name: str) -> str:
+    return name if _BARE_KEY_RE.match(name) else _toml_string(name)
+
+
+def _join(parent: str, name: str) -> str:
+    seg = _key_segment(name)
+    return f"{parent}.{seg}" if parent else seg
+
+
+class _Validator:
+    """Walks the parsed TOML document; every check raises a SpecError bound to ``path``."""
+
+    def __init__(self, path: str) -> None:
+        self.path = path
+
+    def fail(self, key: str, reason: str) -> NoReturn:
+        raise SpecError(self.path, key, reason)
+
+    # -- generic checks ----------------------------------------------------------------------
+
+    def table(self, value: object, key: str, allowed: tuple[str, ...]) -> dict:
+        if not isinstance(value, dict):
+            self.fail(key, f"must be a table, got {_describe(value)}")
+        for name in value:
+            if name not in allowed:
+                reason = f"unknown key {name!r} (allowed: {', '.join(allowed)})"
+                close = difflib.get_close_matches(name, allowed, n=1)
+                if close:
+                    reason += f"; did you mean {close[0]!r}?"
+                self.fail(_join(key, name), reason)
+        return value
+
+    def required(self, table: dict, parent: str, name: str, why: str = "") -> Any:
+        if name not in table:
+            self.fail(_join(parent, name), "required key missing" + why)
+        return table[name]
+
+    def number(self, value: object, key: str) -> float:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            self.fail(key, f"must be a number, got {_describe(value)}")
+        try:
+            x = float(value)
+        except OverflowError:
+            self.fail(key, f"must be finite, got an integer of {len(str(value))} digits")
+        if not math.isfinite(x):
+            self.fail(key, f"must be finite, got {x!r}")
+        return x + 0.0  # -0.0 -> 0.0 so equal values render (and hash) identically
+
+    def integer(self, value: object, key: str, lo: int, hi: int | None = None) -> int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            self.fail(key, f"must be an integer, got {_describe(value)}")
+        if hi is None and value < lo:
+            self.fail(key, f"must be >= {lo}, got {value}")
+        if hi is not None and not lo <= value <= hi:
+            self.fail(key, f"must be between {lo} and {hi}, got {value}")
+        return int(value)
+
+    def string(self, value: object, key: str) -> str:
+        if not isinstance(value, str):
+            self.fail(key, f"must be a string, got {_describe(value)}")
+        return value
+
+    def choice(self, value: object, key: str, options: tuple[str, ...]) -> str:
+        s = self.string(value, key)
+        if s not in options:
+            self.fail(key, f"must be one of {', '.join(map(repr, options))}, got {s!r}")
+        return s
+
+    def name(self, value: object, key: str) -> str:
+        s = self.string(value, key)
+        if not NAME_RE.match(s):
+            self.fail(key, f"must match [A-Za-z0-9][A-Za-z0-9_.-]*, got {s!r}")
+        if len(s) > NAME_MAX_LENGTH:
+            self.fail(key, f"must be at most {NAME_MAX_LENGTH} characters, got {len(s)}")
+        return s
+
+    def number_list(
+        self,
+        value: object,
+        key: str,
+        check: Callable[[float, str], None] | None = None,
+    ) -> tuple[float, ...]:
+        """A non-empty list of finite numbers without duplicates (duplicates would make two
+        identical coordinates along a results dimension)."""
+        if not isinstance(value, list):
+            self.fail(key, f"must be a list of numbers, got {_describe(value)}")
+        if not value:
+            self.fail(key, "must be a non-empty list of numbers, got an empty list")
+        out: list[float] = []
+        for i, item in enumerate(value):
+            k = f"{key}[{i}]"
+            x = self.number(item, k)
+            if check is not None:
+                check(x, k)
+            if x in out:
+                self.fail(k, f"duplicate value {x!r} (already at {key}[{out.index(x)}])")
+            out.append(x)
+        return tuple(out)
+
+    def positive(self, x: float, key: str) -> None:
+        if not x > 0:
+            self.fail(key, f"must be > 0, got {x!r}")
+
+    # -- sections ----------------------------------------------------------------------------
+
+    def spec(self, doc: dict, source: str | None) -> SweepSpec:
+        self.table(doc, "", _TOP_KEYS)
+        name = self.name(self.required(doc, "", "name"), "name")
+        description = None
+        if "description" in doc:
+            description = self.string(doc["description"], "description")
+        cascade = self.cascade(self.required(doc, "", "cascade"))
+        nebula = self.nebula(self.required(doc, "", "nebula"))
+        cluster = self.cluster(doc.get("cluster", {}))
+        return SweepSpec(name, description, cascade, nebula, cluster, source)
+
+    def cascade(self, value: object) -> CascadeSpec:
+        t = self.table(value, "cascade", _CASCADE_KEYS)
+        method = self.choice(self.required(t, "cascade", "method"), "cascade.method", METHODS)
+
+        def st_range(x: float, k: str) -> None:
+            if not 0 < x <= MAX_ST_L:
+                self.fail(k, f"must be in (0, {MAX_ST_L:g}], got {x!r}")
+
+        St_L = self.number_list(self.required(t, "cascade", "St_L"), "cascade.St_L", st_range)
+        levels = self.integer(
+            self.required(t, "cascade", "levels"), "cascade.levels", 1, MAX_LEVELS
+        )
+        prune_level = cascades = shards = seed = None
+        if method == "montecarlo":
+            prune_level = levels
+            if "prune_level" in t:
+                prune_level = self.integer(t["prune_level"], "cascade.prune_level", 1)
+                if prune_level > levels:
+                    self.fail(
+                        "cascade.prune_level",
+                        f"must be <= cascade.levels ({levels}), got {prune_level}",
+                    )
+            why = ' (for method = "montecarlo")'
+            cascades = self.integer(
+                self.required(t, "cascade", "cascades", why), "cascade.cascades", 1
+            )
+            shards = DEFAULT_SHARDS
+            if "shards" in t:
+                shards = self.integer(t["shards"], "cascade.shards", 1)
+                if shards > cascades:
+                    self.fail(
+                        "cascade.shards",
+                        f"must be <= cascade.cascades ({cascades}), got {shards}",
+                    )
+            seed = self.integer(t.get("seed", DEFAULT_SEED), "cascade.seed", 0)
+        else:
+            for k in _MONTECARLO_ONLY:
+                if k in t:
+                    self.fail(
+                        f"cascade.{k}",
+                        f'applies only to method = "montecarlo" (cascade.method is {method!r})',
+                    )
+        bins = self.integer(t.get("bins", DEFAULT_BINS), "cascade.bins", 2, MAX_BINS)
+        log10_range = self.log10_range(t.get("log10_range", list(DEFAULT_LOG10_RANGE)))
+        return CascadeSpec(
+            method=method,
+            St_L=St_L,
+            levels=levels,
+            bins=bins,
+            log10_range=log10_range,
+            prune_level=prune_level,
+            cascades=cascades,
+            shards=shards,
+            seed=seed,
+        )
+
+    def log10_range(self, value: object) -> tuple[float, float]:
+        key = "cascade.log10_range"
+        if not isinstance(value, list):
+            self.fail(key, f"must be a list of two numbers [min, max], got {_describe(value)}")
+        if len(value) != 2:
+            self.fail(key, f"must be a list of two numbers [min, max], got {len(value)} items")
+        lo = self.number(value[0], f"{key}[0]")
+        hi = self.number(value[1], f"{key}[1]")
+        if not hi > lo:
+            self.fail(key, f"must be increasing, got [{lo!r}, {hi!r}]")
+        # Bins are left-closed (MODEL.md §4), so log10 = 0 is on the grid iff lo <= 0 < hi.
+        if not lo <= 0.0 < hi:
+            self.fail(
+                key,
+                f"must contain 0 (C = S = 1 at level 0): need min <= 0 < max, got [{lo!r}, {hi!r}]",
+            )
+        return (lo, hi)
+
+    def nebula(self, value: object) -> NebulaSpec:
+        t = self.table(value, "nebula", _NEBULA_KEYS)
+        region = self.choice(self.required(t, "nebula", "region"), "nebula.region", REGION_NAMES)
+
+        def alpha_range(x: float, k: str) -> None:
+            if not 0 < x < 1:
+                self.fail(k, f"must be in (0, 1), got {x!r}")
+
+        axes = {
+            "alpha": self.number_list(
+                self.required(t, "nebula", "alpha"), "nebula.alpha", alpha_range
+            ),
+        }
+        for k in SWEPT_PARAMETERS[1:]:
+            axes[k] = self.number_list(self.required(t, "nebula", k), f"nebula.{k}", self.positive)
+        variants = self.threshold_variants(t.get("threshold_variants", {}))
+        selected = self.thresholds(self.required(t, "nebula", "thresholds"), variants)
+        rho_m = self.number(t.get("rho_m", DEFAULT_RHO_M), "nebula.rho_m")
+        self.positive(rho_m, "nebula.rho_m")
+        drag_law = self.choice(t.get("drag_law", DEFAULT_DRAG_LAW), "nebula.drag_law", DRAG_LAWS)
+        restrict = self.restrict(t.get("restrict", []), axes)
+        nebula = NebulaSpec(
+            region=region,
+            alpha=axes["alpha"],
+            F_rho=axes["F_rho"],
+            A_ratio=axes["A_ratio"],
+            F_beta=axes["F_beta"],
+            threshold_variants=selected,
+            rho_m=rho_m,
+            drag_law=drag_law,
+            restrict=restrict,
+        )
+        n_comb = math.prod(len(v) for v in axes.values())
+        if restrict and n_comb <= _MASK_CHECK_LIMIT and not nebula.allowed_mask().any():
+            self.fail(
+                "nebula.restrict",
+                "the rules exclude every combination of "
+                + ", ".join(f"nebula.{k}" for k in SWEPT_PARAMETERS),
+            )
+        return nebula
+
+    def threshold_variants(self, value: object) -> dict[str, tuple[float, float]]:
+        key = "nebula.threshold_variants"
+        if not isinstance(value, dict):
+            self.fail(key, f"must be a table of name = [f_1, f_2], got {_describe(value)}")
+        out = dict(BUILTIN_THRESHOLD_VARIANTS)
+        for name, factors in value.items():
+            k = _join(key, name)
+            if not NAME_RE.match(name) or len(name) > NAME_MAX_LENGTH:
+                self.fail(k, f"variant name must match [A-Za-z0-9][A-Za-z0-9_.-]*, got {name!r}")
+            if not isinstance(factors, list) or len(factors) != 2:
+                got = f"{len(factors)} items" if isinstance(factors, list) else _describe(factors)
+                self.fail(k, f"must be a list of two numbers [f_1, f_2], got {got}")
+            f1 = self.number(factors[0], f"{k}[0]")
+            self.positive(f1, f"{k}[0]")
+            f2 = self.number(factors[1], f"{k}[1]")
+            self.positive(f2, f"{k}[1]")
+            builtin = BUILTIN_THRESHOLD_VARIANTS.get(name)
+            # Restating a built-in with its own factors is allowed (the canonical form does it);
+            # changing it is not, or "nominal" would mean different things in different runs.
+            if builtin is not None and builtin != (f1, f2):
+                self.fail(
+                    k,
+                    f"built-in variant {name!r} is fixed at [{builtin[0]!r}, {builtin[1]!r}]; "
+                    "choose another name",
+                )
+            out[name] = (f1, f2)
+        return out
+
+    def thresholds(
+        self, value: object, variants: dict[str, tuple[float, float]]
+    ) -> tuple[tuple[str, float, float], ...]:
+        key = "nebula.thresholds"
+        if not isinstance(value, list):
+            self.fail(key, f"must be a list of variant names, got {_describe(value)}")
+        if not value:
+            self.fail(key, "must be a non-empty list of variant names, got an empty list")
+        out: list[tuple[str, float, float]] = []
+        for i, item in enumerate(value):
+            k = f"{key}[{i}]"
+            name = self.string(item, k)
+            if name not in variants:
+                self.fail(
+                    k,
+                    f"unknown threshold variant {name!r} (defined: {', '.join(variants)}; "
+                    "define others in nebula.threshold_variants)",
+                )
+            if name in [v[0] for v in out]:
+                self.fail(k, f"duplicate variant {name!r}")
+            out.append((name, *variants[name]))
+        return tuple(out)
+
+    def restrict(
+        self, value: object, axes: dict[str, tuple[float, ...]]
+    ) -> tuple[Restriction, ...]:
+        key = "nebula.restrict"
+        if not isinstance(value, list):
+            self.fail(
+                key,
+                f"must be a list of tables (write [[nebula.restrict]]), got {_describe(value)}",
+            )
+        rules: list[Restriction] = []
+        for i, item in enumerate(value):
+            k = f"{key}[{i}]"
+            t = self.table(item, k, _RESTRICT_KEYS)
+            when_key, when_values = self.restrict_side(
+                self.required(t, k, "when"), f"{k}.when", axes
+            )
+            only_key, only_values = self.restrict_side(
+                self.required(t, k, "only"), f"{k}.only", axes
+            )
+            if only_key == when_key:
+                self.fail(
+                    f"{k}.only.{only_key}",
+                    f"must name a different parameter than {k}.when ({when_key})",
+                )
+            rule = Restriction(when_key, when_values, only_key, only_values)
+            if rule in rules:
+                self.fail(k, f"same rule as {key}[{rules.index(rule)}]")
+            rules.append(rule)
+        # The rules are a conjunction, so their order carries no meaning: sort for the identity.
+        rules.sort(
+            key=lambda r: (
+                SWEPT_PARAMETERS.index(r.when_key),
+                r.when_values,
+                SWEPT_PARAMETERS.index(r.only_key),
+                r.only_values,
+            )
+        )
+        return tuple(rules)
+
+    def restrict_side(
+        self, value: object, key: str, axes: dict[str, tuple[float, ...]]
+    ) -> tuple[str, tuple[float, ...]]:
+        t = self.table(value, key, SWEPT_PARAMETERS)
+        if len(t) != 1:
+            got = "none" if not t else f"{len(t)} ({', '.join(t)})"
+            self.fail(
+                key,
+                f"must name exactly one parameter of {', '.join(SWEPT_PARAMETERS)}, got {got}",
+            )
+        ((param, raw),) = t.items()
+        k = _join(key, param)
+        swept = axes[param]
+
+        def in_swept(x: float, kk: str) -> None:
+            if x not in swept:
+                self.fail(kk, f"value {x!r} is not in nebula.{param} {_fmt_list(swept)}")
+
+        values = self.number_list(raw, k, in_swept)
+        return param, tuple(sorted(values))
+
+    def cluster(self, value: object) -> ClusterSpec:
+        t = self.table(value, "cluster", _CLUSTER_KEYS)
+        out: dict[str, Any] = {}
+        for k in ("workers", "threads_per_worker"):
+            if k in t:
+                out[k] = self.integer(t[k], f"cluster.{k}", 1)
+        for k in ("scheduler", "memory_limit"):
+            if k in t:
+                s = self.string(t[k], f"cluster.{k}")
+                if not s.strip():
+                    self.fail(f"cluster.{k}", "must be a non-empty string")
+                out[k] = s
+        return ClusterSpec(**out)
+
+
+# --------------------------------------------------------------------------------------------
+# A tiny TOML serializer for the canonical form (no dependency; only what the spec needs)
+# --------------------------------------------------------------------------------------------
+
+
+def _toml_string(s: str) -> str:
+    """TOML basic string; escapes quote, backslash and the control characters TOML forbids."""
+    out = ['"']
+    for ch in s:
+        if ch == '"':
+            out.append('\\"')
+        elif ch == "\\":
+            out.append("\\\\")
+        elif ch == "\n":
+            out.append("\\n")
+        elif ch == "\t":
+            out.append("\\t")
+        elif ord(ch) < 0x20 or ord(ch) == 0x7F:
+            out.append(f"\\u{ord(ch):04X}")
+        else:
+            out.append(ch)
+    out.append('"')
+    return "".join(out)
+
+
+def _toml_key(name: str) -> str:
+    return _key_segment(name)
+
+
+def _toml_value(value: object) -> str:
+    """Render a str, bool, int, finite float, list/tuple or dict (as an inline table)."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, float):
+        if not math.isfinite(value):
+            raise ValueError(f"canonical TOML holds only finite floats, got {value!r}")
+        return repr(value)  # shortest string that round-trips; always valid TOML (1.0, 1e-05)
+    if isinstance(value, str):
+        return _toml_string(value)
+    if isinstance(value, list | tuple):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    if isinstance(value, dict):
+        if not value:
+            return "{}"
+        items = ", ".join(f"{_toml_key(k)} = {_toml_value(v)}" for k, v in value.items())
+        return "{ " + items + " }"
+    raise TypeError(f"cannot render {type(value).__name__} as TOML")
