@@ -59,7 +59,7 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def wait_for(predicate, timeout: float, what: str) -> None:  # noqa: ANN001
+def wait_for(predicate, timeout: float, what: str) -> None:
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         if predicate():
@@ -83,13 +83,24 @@ def test_client_killed_mid_run_then_resumed(tmp_path, slow_spec_eager) -> None:
     spec_file = tmp_path / "slow.toml"
     spec_file.write_text(SLOW_SPEC.format(name="slow"))
     store, work = store_paths(spec, tmp_path / "results")
-    args = [CASCADE, "run", str(spec_file), "--store", str(tmp_path / "results"),
-            "--catalog", str(tmp_path / "catalog")]
-    proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                            start_new_session=True)
+    args = [
+        CASCADE,
+        "run",
+        str(spec_file),
+        "--store",
+        str(tmp_path / "results"),
+        "--catalog",
+        str(tmp_path / "catalog"),
+    ]
+    proc = subprocess.Popen(
+        args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True
+    )
     try:
-        wait_for(lambda: work.exists() and len(list(work.glob("*.npz"))) >= 3, 120,
-                 "three finished shards")
+        wait_for(
+            lambda: work.exists() and len(list(work.glob("*.npz"))) >= 3,
+            120,
+            "three finished shards",
+        )
     finally:
         # SIGKILL the client and its embedded cluster: nothing gets to clean up.
         os.killpg(proc.pid, signal.SIGKILL)
@@ -112,21 +123,31 @@ def test_worker_killed_mid_run(tmp_path, slow_spec_eager) -> None:
     spec, expected = slow_spec_eager
     _, work = store_paths(spec, tmp_path / "results")
     box: dict = {}
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
-                      dashboard_address="127.0.0.1:0") as cluster, Client(cluster) as client:
+    with (
+        LocalCluster(
+            n_workers=2,
+            threads_per_worker=1,
+            processes=True,
+            host="127.0.0.1",
+            dashboard_address="127.0.0.1:0",
+        ) as cluster,
+        Client(cluster) as client,
+    ):
         pids = list(client.run(os.getpid).values())
 
         def target() -> None:
             try:
-                box["report"] = run_sweep(spec, tmp_path / "results",
-                                          catalog_dir=tmp_path / "catalog", client=client)
+                box["report"] = run_sweep(
+                    spec, tmp_path / "results", catalog_dir=tmp_path / "catalog", client=client
+                )
             except BaseException as err:  # surfaced below
                 box["error"] = err
 
         t = threading.Thread(target=target)
         t.start()
-        wait_for(lambda: work.exists() and len(list(work.glob("*.npz"))) >= 2, 120,
-                 "two finished shards")
+        wait_for(
+            lambda: work.exists() and len(list(work.glob("*.npz"))) >= 2, 120, "two finished shards"
+        )
         os.kill(pids[0], signal.SIGKILL)
         t.join(timeout=300)
         assert not t.is_alive()
@@ -165,19 +186,36 @@ def test_real_scheduler_and_workers_match_local_cluster(tmp_path, dask_client) -
     procs = [subprocess.Popen(sched_cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
     try:
         time.sleep(1.0)
-        procs += [subprocess.Popen(worker_cmd, stdout=subprocess.DEVNULL,
-                                   stderr=subprocess.DEVNULL) for _ in range(2)]
+        procs += [
+            subprocess.Popen(worker_cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            for _ in range(2)
+        ]
         spec_text = small_spec_text(name="remote")
         spec_file = tmp_path / "remote.toml"
         spec_file.write_text(spec_text)
         out = subprocess.run(
-            [CASCADE, "run", str(spec_file), "--store", str(tmp_path / "remote"),
-             "--catalog", str(tmp_path / "catalog"), "--scheduler", address],
-            capture_output=True, text=True, timeout=300,
+            [
+                CASCADE,
+                "run",
+                str(spec_file),
+                "--store",
+                str(tmp_path / "remote"),
+                "--catalog",
+                str(tmp_path / "catalog"),
+                "--scheduler",
+                address,
+            ],
+            capture_output=True,
+            text=True,
+            timeout=300,
         )
         assert out.returncode == 0, out.stderr
-        local = run_sweep(parse_spec(spec_text), tmp_path / "local",
-                          catalog_dir=tmp_path / "catalog-local", client=dask_client)
+        local = run_sweep(
+            parse_spec(spec_text),
+            tmp_path / "local",
+            catalog_dir=tmp_path / "catalog-local",
+            client=dask_client,
+        )
     finally:
         for p in procs:
             p.terminate()

@@ -25,14 +25,20 @@ from tests.conftest import small_spec_text
 IMF_VARS = ("I_P", "Phibar", "D_km", "D_peak_km", "N_peak", "Mdot_ratio", "in_budget")
 
 
-def eager_counts(spec) -> tuple[np.ndarray, np.ndarray]:  # noqa: ANN001
+def eager_counts(spec) -> tuple[np.ndarray, np.ndarray]:
     """Counts (St_L, N, bins, bins) and n_samples computed in this process, no Dask, no store."""
     plan = make_plan(spec)
     counts, n = [], []
     for i in range(len(plan.St_L)):
         parts = [
-            run_shard(t.St_L, spec.cascade.levels, spec.cascade.prune_level, t.cascades,
-                      plan.grid, t.seed_sequence())
+            run_shard(
+                t.St_L,
+                spec.cascade.levels,
+                spec.cascade.prune_level,
+                t.cascades,
+                plan.grid,
+                t.seed_sequence(),
+            )
             for t in plan.shards_of(i)
         ]
         total = combine_shards(parts)
@@ -41,7 +47,7 @@ def eager_counts(spec) -> tuple[np.ndarray, np.ndarray]:  # noqa: ANN001
     return np.stack(counts), np.stack(n)
 
 
-def eager_imf(spec, probabilities) -> list:  # noqa: ANN001
+def eager_imf(spec, probabilities) -> list:
     """evaluate_stokes per St_L on in-memory probabilities [(N, P), ...] per St_L."""
     plan = make_plan(spec)
     combos = combination_grid(spec)
@@ -117,8 +123,12 @@ def test_rerun_recomputes_nothing(mc_spec, mc_run, dask_client) -> None:
 def test_one_worker_gives_identical_counts(tmp_path, mc_spec, mc_eager) -> None:
     from distributed import Client, LocalCluster
 
-    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False,
-                      dashboard_address="127.0.0.1:0") as cluster, Client(cluster) as client:
+    with (
+        LocalCluster(
+            n_workers=1, threads_per_worker=1, processes=False, dashboard_address="127.0.0.1:0"
+        ) as cluster,
+        Client(cluster) as client,
+    ):
         report = run_sweep(mc_spec, tmp_path / "r", catalog_dir=tmp_path / "c", client=client)
     ds = xr.open_zarr(report.store, group="cascade")
     np.testing.assert_array_equal(ds.counts.values, mc_eager[0])
@@ -126,7 +136,7 @@ def test_one_worker_gives_identical_counts(tmp_path, mc_spec, mc_eager) -> None:
 
 def test_resume_runs_only_missing_shards(tmp_path, mc_spec, mc_eager, dask_client) -> None:
     plan = make_plan(mc_spec)
-    store, work = store_paths(mc_spec, tmp_path / "r")
+    _, work = store_paths(mc_spec, tmp_path / "r")
     c = mc_spec.cascade
     # An earlier attempt finished three shards before it was stopped.
     for t in plan.shard_tasks[:3]:
@@ -156,7 +166,8 @@ def test_exact_run_equals_eager(tmp_path, dask_client) -> None:
 
     text = small_spec_text(name="ex")
     lines = [
-        ln for ln in text.splitlines()
+        ln
+        for ln in text.splitlines()
         if not ln.startswith(("prune_level", "cascades", "shards", "seed"))
     ]
     spec = parse_spec("\n".join(lines).replace('"montecarlo"', '"exact"'))
@@ -166,8 +177,9 @@ def test_exact_run_equals_eager(tmp_path, dask_client) -> None:
     probs = []
     for i, st in enumerate(plan.St_L):
         levels = list(exact_level_probabilities(st, spec.cascade.levels, plan.grid))
-        np.testing.assert_array_equal(ds.probability.isel(St_L=i).values,
-                                      np.stack([p for _, p in levels]))
+        np.testing.assert_array_equal(
+            ds.probability.isel(St_L=i).values, np.stack([p for _, p in levels])
+        )
         probs.append(levels)
     assert_imf_equal(report.store, eager_imf(spec, probs))
 
@@ -191,8 +203,9 @@ def test_results_open_lazily_without_pipeline(mc_run) -> None:
         print(sel.shape)
     """)
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         cwd="/", env=env, timeout=120)
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, cwd="/", env=env, timeout=120
+    )
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "(2, 2, 2)"
 

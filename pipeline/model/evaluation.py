@@ -138,8 +138,13 @@ def evaluate_stokes(
     levels: list[int] = []
     ip_cols: list[np.ndarray] = []
     phibar_cols: list[np.ndarray] = []
+    integrator: imf.LevelRegionIntegrator | None = None
     for N, P in level_probabilities:
-        integrator = imf.LevelRegionIntegrator(P, grid)
+        # One integrator re-prepared per level: its 2x-P buffer is allocated once per St_L.
+        if integrator is None:
+            integrator = imf.LevelRegionIntegrator(P, grid)
+        else:
+            integrator.prepare(P)
         phi1_over_S = thresholds.rotation_threshold_coefficient(N, sel["F_rho"], a, sel["f_1"])
         phi2 = thresholds.ram_pressure_threshold(
             N, sel["alpha"], sel["F_rho"], sel["F_beta"], a, sel["f_2"]
