@@ -1,0 +1,95 @@
+"""The `cascade` command: exit codes, one-line errors, summaries."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from pipeline.cli import main
+from tests.conftest import small_spec_text
+
+ROOT = Path(__file__).resolve().parents[1]
+CASCADE = str(Path(sys.executable).with_name("cascade"))
+
+
+def test_validate_shipped_quickstart(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["validate", str(ROOT / "sweeps" / "quickstart.toml")]) == 0
+    out = capsys.readouterr().out
+    assert "ok" in out and "quickstart" in out
+
+
+@pytest.mark.parametrize(
+    ("edit", "key"),
+    [
+        (("levels = 10", "levels = 10.5"), "cascade.levels"),
+        (("prune_level = 5", "prune_level = 50"), "cascade.prune_level"),
+        (("alpha = [1e-4, 1e-3]", "alpha = [-1e-4, 1e-3]"), "nebula.alpha"),
+        (("bins = 64", "bins = 1"), "cascade.bins"),
+        (("bins = 64", "bins = 64\ncolour = 3"), "cascade.colour"),
+    ],
+)
+def test_bad_spec_is_one_line_exit_2_and_writes_nothing(tmp_path: Path, edit, key) -> None:
+    spec = tmp_path / "bad.toml"
+    spec.write_text(small_spec_text(name="bad").replace(*edit))
+    for command in (["validate", str(spec)], ["run", str(spec), "--store", str(tmp_path / "r")]):
+        out = subprocess.run(
+            [CASCADE, *command], capture_output=True, text=True, timeout=120, cwd=tmp_path
+        )
+        assert out.returncode == 2, out
+        lines = out.stderr.strip().splitlines()
+        assert len(lines) == 1, out.stderr
+        assert str(spec) in lines[0] and key in lines[0]
+        assert "Traceback" not in out.stderr
+    assert not (tmp_path / "r").exists() and not (tmp_path / "catalog").exists()
+
+
+def test_run_summary_and_catalog(tmp_path: Path) -> None:
+    spec = tmp_path / "cli.toml"
+    spec.write_text(small_spec_text(name="cli", levels=6, prune=4, cascades=8, shards=2))
+    run = subprocess.run(
+        [CASCADE, "run", str(spec), "--store", str(tmp_path / "r"), "--workers", "1"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=tmp_path,
+    )
+    assert run.returncode == 0, run.stderr
+    store = (tmp_path / "r" / "cli.zarr").resolve()
+    assert str(store) in run.stdout
+    assert 'xr.open_zarr("' in run.stdout and "combinations evaluated" in run.stdout
+    assert "[cascade]" in run.stderr or "[evaluate]" in run.stderr  # progress goes to stderr
+    listing = subprocess.run(
+        [CASCADE, "catalog", "list"], capture_output=True, text=True, cwd=tmp_path, timeout=60
+    )
+    assert listing.returncode == 0 and "cli" in listing.stdout and "complete" in listing.stdout
+    show = subprocess.run(
+        [CASCADE, "catalog", "show", "cli"],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        timeout=60,
+    )
+    assert show.returncode == 0 and str(store) in show.stdout
+    missing = subprocess.run(
+        [CASCADE, "catalog", "show", "nope"],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        timeout=60,
+    )
+    assert missing.returncode == 2 and "nope" in missing.stderr
+    # a different spec under the same name: refused, exit 2, the store untouched
+    before = sorted(p.stat().st_mtime_ns for p in store.rglob("*") if p.is_file())
+    spec.write_text(small_spec_text(name="cli", levels=6, prune=4, cascades=9, shards=2))
+    again = subprocess.run(
+        [CASCADE, "run", str(spec), "--store", str(tmp_path / "r")],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=tmp_path,
+    )
+    assert again.returncode == 2 and "different spec" in again.stderr
+    assert sorted(p.stat().st_mtime_ns for p in store.rglob("*") if p.is_file()) == before
