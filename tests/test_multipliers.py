@@ -178,3 +178,8 @@ def test_log_multiplier_cdf_half_mass_each_sign(beta: float) -> None:
     assert float(log_multiplier_cdf(x, beta)) == pytest.approx(
         float(beta_cdf(0.5 * np.exp(x), beta)), rel=1e-14
     )
+
+
+def test_uniform_case_includes_the_endpoints() -> None:
+    # beta = 1 is the uniform density on the closed interval [0, 1]
+    np.testing.assert_array_equal(beta_pdf(np.array([0.0, 0.3, 1.0]), 1.0), [1.0, 1.0, 1.0])

@@ -87,7 +87,8 @@ def beta_pdf(m: ArrayLike, beta: ArrayLike) -> np.ndarray:
     b = np.asarray(beta, dtype=np.float64)
     with np.errstate(divide="ignore", invalid="ignore"):
         log_norm = special.gammaln(2.0 * b) - 2.0 * special.gammaln(b)
-        log_pdf = log_norm + (b - 1.0) * (np.log(m) + np.log1p(-m))
+        # xlogy/xlog1py give 0 * log 0 = 0, so beta = 1 is the uniform density on all of [0, 1]
+        log_pdf = log_norm + special.xlogy(b - 1.0, m) + special.xlog1py(b - 1.0, -m)
         pdf = np.exp(log_pdf)
     inside = (m >= 0.0) & (m <= 1.0)
     return np.where(inside, np.nan_to_num(pdf, nan=0.0, posinf=np.inf), 0.0)
