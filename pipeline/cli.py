@@ -11,11 +11,12 @@ import argparse
 import json
 import logging
 import math
+import re
 import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TextIO
+from typing import NoReturn, TextIO
 
 EXIT_USAGE = 2
 
@@ -222,8 +223,35 @@ def cmd_concentration(args: argparse.Namespace) -> int:
 # ---------------------------------------------------------------- parser
 
 
+class _OneLineParser(argparse.ArgumentParser):
+    """Argument errors as one line (plus a pointer to --help), exit status 2."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+_NEGATIVE_NUMBER = re.compile(r"^-(\d|\.\d)")
+
+
+def _join_negative_values(argv: Sequence[str]) -> list[str]:
+    """``--alpha -1e-4`` -> ``--alpha=-1e-4``: argparse would take ``-1e-4`` for an option, and
+    the user deserves the error about the value, not about a missing argument."""
+    out: list[str] = []
+    for token in argv:
+        if (
+            out
+            and _NEGATIVE_NUMBER.match(token)
+            and out[-1].startswith("--")
+            and "=" not in out[-1]
+        ):
+            out[-1] = f"{out[-1]}={token}"
+        else:
+            out.append(token)
+    return out
+
+
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    p = _OneLineParser(
         prog="cascade",
         description="Cascade model of planetesimal formation (Hartlep & Cuzzi 2020) sweeps.",
     )
@@ -272,7 +300,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     from pipeline.sweep.spec import SpecError
 
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args = parser.parse_args(_join_negative_values(sys.argv[1:] if argv is None else argv))
     logging.basicConfig(
         level=logging.INFO if args.verbose else logging.WARNING,
         format="%(levelname)s %(name)s: %(message)s",
