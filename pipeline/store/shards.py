@@ -8,6 +8,7 @@ Per-level counts are stored as the kernel's crop boxes, not as dense grids.
 from __future__ import annotations
 
 import os
+import zipfile
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -33,25 +34,37 @@ def write_shard(path: Path, result: ShardResult, spec_hash: str) -> None:
         if result.level_counts
         else np.zeros(0, dtype=np.uint64)
     ).astype(np.uint64)
+    arrays = {
+        "spec_hash": np.array(spec_hash),
+        "St_L": np.float64(result.St_L),
+        "levels": np.int64(result.levels),
+        "prune_level": np.int64(result.prune_level),
+        "cascades": np.int64(result.cascades),
+        "grid": np.array([result.grid.bins, result.grid.log10_min, result.grid.log10_max]),
+        "boxes": boxes,
+        # Deep levels' boxes cover much of the grid with small counts: the narrowest dtype and
+        # a fast deflate make the file several times smaller than raw uint64 (exact either way).
+        "flat_counts": flat.astype(_narrowest_uint(flat)),
+        "n_samples": np.asarray(result.n_samples, dtype=np.uint64),
+        "underflow": np.asarray(result.underflow, dtype=np.uint64),
+        "overflow": np.asarray(result.overflow, dtype=np.uint64),
+    }
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    with open(tmp, "wb") as fh:
-        np.savez(
-            fh,
-            spec_hash=np.array(spec_hash),
-            St_L=np.float64(result.St_L),
-            levels=np.int64(result.levels),
-            prune_level=np.int64(result.prune_level),
-            cascades=np.int64(result.cascades),
-            grid=np.array([result.grid.bins, result.grid.log10_min, result.grid.log10_max]),
-            boxes=boxes,
-            flat_counts=flat,
-            n_samples=np.asarray(result.n_samples, dtype=np.uint64),
-            underflow=np.asarray(result.underflow, dtype=np.uint64),
-            overflow=np.asarray(result.overflow, dtype=np.uint64),
-        )
-        fh.flush()
+    with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=1) as zf:
+        for name, value in arrays.items():
+            with zf.open(f"{name}.npy", "w", force_zip64=True) as fh:
+                np.lib.format.write_array(fh, np.asanyarray(value), allow_pickle=False)
+    with open(tmp, "rb+") as fh:
         os.fsync(fh.fileno())
     os.replace(tmp, path)
+
+
+def _narrowest_uint(values: np.ndarray) -> type:
+    top = int(values.max()) if values.size else 0
+    for dtype in (np.uint8, np.uint16, np.uint32):
+        if top <= np.iinfo(dtype).max:
+            return dtype
+    return np.uint64
 
 
 def read_shard(path: Path, spec_hash: str | None = None) -> ShardResult:
@@ -62,7 +75,7 @@ def read_shard(path: Path, spec_hash: str | None = None) -> ShardResult:
             raise ValueError(f"{path}: shard belongs to spec {found[:12]}, not {spec_hash[:12]}")
         bins, lo, hi = z["grid"]
         grid = BinGrid(int(bins), float(lo), float(hi))
-        flat = z["flat_counts"]
+        flat = z["flat_counts"].astype(np.uint64)
         level_counts: list[LevelCounts] = []
         offset = 0
         for row0, col0, nr, nc in z["boxes"]:

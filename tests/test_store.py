@@ -1,0 +1,85 @@
+"""Store layer bookkeeping: shard files, their reduction, cube templates and completion."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import xarray as xr
+
+from pipeline.model.grid import BinGrid
+from pipeline.model.montecarlo import combine_shards, run_shard
+from pipeline.store import cube, shards
+
+GRID = BinGrid(50, -5.0, 5.0)
+
+
+@pytest.fixture(scope="module")
+def results():
+    return [
+        run_shard(0.04, 9, 5, 30 + k, GRID, np.random.SeedSequence(11, spawn_key=(k,)))
+        for k in range(4)
+    ]
+
+
+def test_shard_file_round_trip_is_exact(tmp_path, results) -> None:
+    r = results[0]
+    assert max(int(lc.counts.max(initial=0)) for lc in r.level_counts) > 255  # not just uint8
+    path = shards.shard_path(tmp_path, "st000-shard0000")
+    shards.write_shard(path, r, "abc")
+    back = shards.read_shard(path, "abc")
+    for N in range(1, r.levels + 1):
+        np.testing.assert_array_equal(back.dense(N), r.dense(N))
+        assert back.dense(N).dtype == np.uint64
+    np.testing.assert_array_equal(back.n_samples, r.n_samples)
+    np.testing.assert_array_equal(back.underflow, r.underflow)
+    np.testing.assert_array_equal(back.overflow, r.overflow)
+    assert (back.St_L, back.levels, back.cascades, back.grid) == (
+        r.St_L,
+        r.levels,
+        r.cascades,
+        r.grid,
+    )
+    with pytest.raises(ValueError, match="belongs to spec"):
+        shards.read_shard(path, "another")
+    assert not list(tmp_path.glob(".*tmp*"))  # no temporary file left behind
+
+
+def test_sum_of_shard_files_equals_combine_shards(tmp_path, results) -> None:
+    paths = []
+    for k, r in enumerate(results):
+        paths.append(shards.shard_path(tmp_path, f"s{k}"))
+        shards.write_shard(paths[-1], r, "h")
+    expected = combine_shards(results)
+    for order in (paths, paths[::-1]):
+        grid, levels, boxes, n, under, over = shards.sum_shards(order, "h")
+        assert grid == GRID and levels == expected.levels
+        for k, (r0, c0, acc) in enumerate(boxes):
+            dense = np.zeros((GRID.bins, GRID.bins), dtype=np.uint64)
+            dense[r0 : r0 + acc.shape[0], c0 : c0 + acc.shape[1]] = acc
+            np.testing.assert_array_equal(dense, expected.dense(k + 1))
+        np.testing.assert_array_equal(n, expected.n_samples)
+        np.testing.assert_array_equal(under, expected.underflow)
+        np.testing.assert_array_equal(over, expected.overflow)
+    assert shards.finished_shards(tmp_path, ["s0", "s3", "s9"]) == {"s0", "s3"}
+
+
+def test_cube_template_regions_and_completion(tmp_path, results) -> None:
+    store = tmp_path / "c.zarr"
+    import zarr
+
+    zarr.open_group(str(store), mode="w-", zarr_format=3)
+    cube.create_cube(store, "montecarlo", [0.04, 0.01], list(range(1, 10)), GRID)
+    assert not cube.completed(store).any()
+    r = combine_shards(results)
+    cube.write_counts(
+        store, 1, ((k, r.dense(k + 1)) for k in range(9)), r.n_samples, r.underflow, r.overflow
+    )
+    cube.mark_complete(store, 1)
+    np.testing.assert_array_equal(cube.completed(store), [False, True])
+    ds = xr.open_zarr(store, group="cascade", consolidated=False)
+    np.testing.assert_array_equal(ds.counts.isel(St_L=1, N=4).values, r.dense(5))
+    assert int(ds.counts.isel(St_L=0).sum()) == 0  # the other region was never written
+    np.testing.assert_array_equal(ds.log10_C_bounds.values[:, 0], GRID.edges[:-1])
+    levels = list(cube.level_probabilities(store, 1))
+    assert [N for N, _ in levels] == list(range(1, 10))
+    np.testing.assert_array_equal(levels[2][1], r.dense(3) / float(r.n_samples[2]))
