@@ -301,10 +301,11 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     parser = build_parser()
     args = parser.parse_args(_join_negative_values(sys.argv[1:] if argv is None else argv))
-    logging.basicConfig(
-        level=logging.INFO if args.verbose else logging.WARNING,
-        format="%(levelname)s %(name)s: %(message)s",
-    )
+    level = logging.INFO if args.verbose else logging.WARNING
+    logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
+    # Dask sets its own loggers to INFO; filter at the handler so -v alone decides.
+    for handler in logging.getLogger().handlers:
+        handler.setLevel(level)
     if getattr(args, "store", None) is not None:
         args.store = Path(args.store)
     try:

@@ -178,12 +178,12 @@ def test_quickstart_matches_brief():
     assert (c.method, c.St_L, c.levels, c.prune_level, c.shards, c.bins) == (
         "montecarlo",
         (0.04, 0.01),
-        20,
+        30,
         10,
         8,
         400,
     )
-    assert 100 <= c.cascades <= 10_000
+    assert 1_000 <= c.cascades <= 100_000  # tuned so the demo stays well under 2 minutes
     assert c.log10_range == (-10.0, 10.0)
     assert n.region == "inner"
     assert s.combination_axes() == {

@@ -199,6 +199,9 @@ def dask_client(
             client.close()
         return
     kwargs = {} if memory_limit is None else {"memory_limit": memory_limit}
+    # Dask's INFO chatter (nannies starting, comms closing at shutdown) is not progress: the
+    # runner reports progress itself. -v on the CLI turns library logging back on.
+    kwargs["silence_logs"] = logging.INFO if log.isEnabledFor(logging.INFO) else logging.ERROR
     with (
         LocalCluster(
             n_workers=workers,
