@@ -31,6 +31,29 @@ def _peak_rss_gb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024**2
 
 
+def _spin(n: int) -> float:
+    t = time.perf_counter()
+    x = 0
+    for i in range(n):
+        x += i * i % 7
+    return time.perf_counter() - t
+
+
+def machine_speedup(n: int = 10_000_000) -> float:
+    """How much faster this machine does two equal CPU-bound jobs in 2 processes than in 1.
+
+    The baseline for the sweep's speedup: on a machine whose 2 vCPUs share one physical core the
+    answer is ~1.0 and no code can scale past it.
+    """
+    from multiprocessing import get_context
+
+    serial = 2 * _spin(n)
+    with get_context("spawn").Pool(2) as pool:
+        pool.map(_spin, [1000, 1000])  # start both processes first
+        parallel = max(pool.map(_spin, [n, n]))  # each timed inside its process
+    return serial / parallel
+
+
 def timed_run(spec, workers: int, store_dir: Path) -> dict:
     from distributed import Client, LocalCluster
 
@@ -75,19 +98,21 @@ def main() -> None:
             spec = load_spec(ROOT / "sweeps" / "paper-inner.toml")
             out = {"benchmark": "paper-inner", **timed_run(spec, 2, d)}
         else:
+            # the quickstart's Monte-Carlo sweep, in 16 shards per St_L for an even split
             text = (ROOT / "sweeps" / "quickstart.toml").read_text()
-            text = text.replace("cascades = 400", "cascades = 16000").replace(
-                "shards = 8", "shards = 16"
-            )
+            text = text.replace("shards = 8 ", "shards = 16")
             spec = parse_spec(text)
             one = timed_run(spec, 1, d / "one")
             two = timed_run(spec, 2, d / "two")
+            machine = machine_speedup()
             out = {
                 "benchmark": "scaling",
+                "machine_speedup_2_processes": machine,
                 "cascades_per_St_L": spec.cascade.cascades,
                 "wall_s_1_worker": one["wall_s"],
                 "wall_s_2_workers": two["wall_s"],
                 "speedup": one["wall_s"] / two["wall_s"],
+                "speedup_relative_to_machine": one["wall_s"] / two["wall_s"] / machine,
             }
         out.pop("store", None)
     print(json.dumps(out))
