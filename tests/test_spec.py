@@ -821,7 +821,8 @@ def _shuffled(draw, d: dict) -> dict:
 @st.composite
 def valid_docs(draw) -> dict:
     method = draw(st.sampled_from(METHODS))
-    levels = draw(st.integers(1, 100))
+    # the Monte-Carlo kernel supports 63 levels and 2^24 live values per cascade
+    levels = draw(st.integers(1, 100 if method == "exact" else 63))
     cascade: dict = {
         "method": method,
         "St_L": draw(_unique(st.one_of(st.floats(1e-6, 10.0), st.integers(1, 10)))),
@@ -829,8 +830,8 @@ def valid_docs(draw) -> dict:
     }
     if method == "montecarlo":
         cascade["cascades"] = draw(st.integers(1, 10**12))
-        if draw(st.booleans()):
-            cascade["prune_level"] = draw(st.integers(1, levels))
+        if levels > 24 or draw(st.booleans()):
+            cascade["prune_level"] = draw(st.integers(1, min(levels, 24)))
         if draw(st.booleans()):
             cascade["shards"] = draw(st.integers(1, min(cascade["cascades"], 10**6)))
         if draw(st.booleans()):
@@ -982,3 +983,18 @@ def test_every_generic_mutation_of_every_path():
             assert str(info.value).startswith(f"{PATH}: ") and dotted(path) in str(info.value)
             n += 1
     assert n > 300
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "key"),
+    [
+        ("levels = 30", "levels = 64", "cascade.levels"),
+        ("prune_level = 10", "prune_level = 25", "cascade.prune_level"),
+    ],
+)
+def test_montecarlo_kernel_limits_are_validated(old: str, new: str, key: str) -> None:
+    text = (ROOT / "sweeps/quickstart.toml").read_text().replace(old, new)
+    if key == "cascade.prune_level":
+        text = text.replace("levels = 30", "levels = 40")
+    with pytest.raises(SpecError, match=key.replace(".", r"\.")):
+        parse_spec(text, path="q.toml")

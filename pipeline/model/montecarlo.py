@@ -94,7 +94,9 @@ _SUB = 64  # equal sub-intervals (in u) per octave of u
 _BITS = 53  # u = j 2^-54 with j = 2k + 1 odd, 1 <= j < 2^53: bit length of j is 1..53
 # pos = r * _SCALE[lb] maps the mantissa r = j - 2^(lb-1) of j to [0, _SUB): exact powers of two
 _SCALE = np.array([0.0] + [_SUB / 2.0 ** (lb - 1) for lb in range(1, _BITS + 1)])
-_MAX_LIVE_LEVEL = 24  # at most 2^24 live values per cascade (2 x 128 MB of float64)
+MAX_LIVE_LEVEL = 24  # at most 2^24 live values per cascade (2 x 128 MB of float64)
+MAX_LEVELS = 63  # deepest level the kernel supports (64-bit per-level bookkeeping)
+_MAX_LIVE_LEVEL = MAX_LIVE_LEVEL
 _FLUSH_LIMIT = 2**40  # values per level between flushes: carries stay < 2^32
 _GROUP_LIVE_VALUES = 2**14  # live values of a group of cascades run level by level together
 
@@ -608,8 +610,8 @@ def _check_sizes(levels: int, prune_level: int, cascades: int) -> None:
                            ("cascades", cascades, 0)):  # fmt: skip
         if int(v) != v or v < least:
             raise ValueError(f"{name} must be an integer >= {least}, got {v!r}")
-    if levels > 63:
-        raise ValueError(f"levels must be <= 63, got {levels}")
+    if levels > MAX_LEVELS:
+        raise ValueError(f"levels must be <= {MAX_LEVELS}, got {levels}")
 
 
 def _grow_box(

@@ -32,6 +32,8 @@ import numpy as np
 
 from pipeline.model.constants import RHO_PARTICLE
 from pipeline.model.grid import BinGrid
+from pipeline.model.montecarlo import MAX_LEVELS as MC_MAX_LEVELS
+from pipeline.model.montecarlo import MAX_LIVE_LEVEL as MC_MAX_LIVE_LEVEL
 
 __all__ = [
     "BUILTIN_THRESHOLD_VARIANTS",
@@ -528,6 +530,18 @@ class _Validator:
                         "cascade.prune_level",
                         f"must be <= cascade.levels ({levels}), got {prune_level}",
                     )
+            # Limits of the Monte-Carlo kernel, checked here so a sweep fails before it starts.
+            if levels > MC_MAX_LEVELS:
+                self.fail(
+                    "cascade.levels",
+                    f'must be <= {MC_MAX_LEVELS} for method = "montecarlo", got {levels}',
+                )
+            if min(prune_level, levels) > MC_MAX_LIVE_LEVEL:
+                self.fail(
+                    "cascade.prune_level",
+                    f"must be <= {MC_MAX_LIVE_LEVEL} (at most 2^{MC_MAX_LIVE_LEVEL} live values "
+                    f"per cascade), got {prune_level}",
+                )
             why = ' (for method = "montecarlo")'
             cascades = self.integer(
                 self.required(t, "cascade", "cascades", why), "cascade.cascades", 1
