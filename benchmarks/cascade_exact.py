@@ -38,7 +38,7 @@ from concurrent.futures import ProcessPoolExecutor
 
 PAPER_ST_L = (0.16, 0.08, 0.04, 0.02, 0.01, 0.005, 0.0025, 0.0001)
 # Rough relative cost (measured) so that the longest tasks start first.
-_COST_ORDER = (0.01, 0.02, 0.005, 0.04, 0.0025, 0.08, 0.0001, 0.16)
+_COST_ORDER = (0.005, 0.01, 0.02, 0.0025, 0.04, 0.08, 0.0001, 0.16)
 
 
 def _peak_rss_gb() -> float:
