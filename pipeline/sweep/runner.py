@@ -105,12 +105,12 @@ def reduce_task(
 
 def exact_task(store: str, st_index: int, St_L: float, levels: int, grid: BinGrid) -> int:
     """Stream the exact solver's levels of one ``St_L`` into its cube region."""
-    from pipeline.model.exact import exact_level_probabilities
+    from pipeline.model.exact import exact_levels
 
     off_grid = np.zeros(levels, dtype=np.float64)
-    for N, P in exact_level_probabilities(St_L, levels, grid):
-        cube.write_probability_level(Path(store), st_index, N - 1, P)
-        off_grid[N - 1] = max(0.0, 1.0 - float(P.sum()))
+    for lev in exact_levels(St_L, levels, grid):
+        cube.write_probability_level(Path(store), st_index, lev.N - 1, lev.probability)
+        off_grid[lev.N - 1] = lev.off_grid
     cube.write_off_grid(Path(store), st_index, off_grid)
     return st_index
 
