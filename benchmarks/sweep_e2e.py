@@ -23,7 +23,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from pipeline.store import cube, results, zarr_io  # noqa: E402
-from pipeline.sweep.runner import run_sweep  # noqa: E402
+from pipeline.sweep.runner import dask_client, run_sweep  # noqa: E402
 from pipeline.sweep.spec import load_spec, parse_spec  # noqa: E402
 
 
@@ -55,18 +55,7 @@ def machine_speedup(n: int = 10_000_000) -> float:
 
 
 def timed_run(spec, workers: int, store_dir: Path) -> dict:
-    from distributed import Client, LocalCluster
-
-    with (
-        LocalCluster(
-            n_workers=workers,
-            threads_per_worker=1,
-            processes=True,
-            host="127.0.0.1",
-            dashboard_address="127.0.0.1:0",
-        ) as cluster,
-        Client(cluster) as client,
-    ):
+    with dask_client(None, workers, 1, None) as client:
         client.run(lambda: None)
         t0 = time.perf_counter()
         report = run_sweep(spec, store_dir, catalog_dir=store_dir / "catalog", client=client)

@@ -43,17 +43,8 @@ def small_spec_text(
 
 @pytest.fixture(scope="module")
 def dask_client():
-    """A LocalCluster of 2 single-threaded worker processes on 127.0.0.1."""
-    from distributed import Client, LocalCluster
+    """The runner's embedded cluster: 2 single-threaded worker processes on 127.0.0.1."""
+    from pipeline.sweep.runner import dask_client as embedded_client
 
-    with (
-        LocalCluster(
-            n_workers=2,
-            threads_per_worker=1,
-            processes=True,
-            host="127.0.0.1",
-            dashboard_address="127.0.0.1:0",
-        ) as cluster,
-        Client(cluster) as client,
-    ):
+    with embedded_client(None, workers=2, threads_per_worker=1, memory_limit=None) as client:
         yield client

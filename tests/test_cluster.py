@@ -21,6 +21,7 @@ import numpy as np
 import pytest
 import xarray as xr
 
+from pipeline.sweep.runner import dask_client as embedded_client
 from pipeline.sweep.runner import run_sweep, store_paths
 from pipeline.sweep.spec import parse_spec
 from tests.conftest import small_spec_text
@@ -118,21 +119,10 @@ def test_client_killed_mid_run_then_resumed(tmp_path, slow_spec_eager) -> None:
 
 
 def test_worker_killed_mid_run(tmp_path, slow_spec_eager) -> None:
-    from distributed import Client, LocalCluster
-
     spec, expected = slow_spec_eager
     _, work = store_paths(spec, tmp_path / "results")
     box: dict = {}
-    with (
-        LocalCluster(
-            n_workers=2,
-            threads_per_worker=1,
-            processes=True,
-            host="127.0.0.1",
-            dashboard_address="127.0.0.1:0",
-        ) as cluster,
-        Client(cluster) as client,
-    ):
+    with embedded_client(None, workers=2, threads_per_worker=1, memory_limit=None) as client:
         pids = list(client.run(os.getpid).values())
 
         def target() -> None:

@@ -19,23 +19,11 @@ from pipeline.model.multipliers import (
     scale_ratio,
     split_betas,
 )
+from tests.checkvalues import assert_printed
 
 # beta log-uniform in [1, 1e6]: the range the cascade reaches (MODEL.md §3.5)
 betas = st.floats(min_value=0.0, max_value=6.0).map(lambda e: 10.0**e)
 probabilities = st.floats(min_value=1e-6, max_value=0.5)
-
-
-def _tolerance(printed: str) -> float:
-    """1e-4 relative, or half a unit in the last printed digit when MODEL.md gives fewer digits."""
-    value = float(printed)
-    mantissa = printed.lower().split("e")[0]
-    exponent = int(printed.lower().split("e")[1]) if "e" in printed.lower() else 0
-    decimals = len(mantissa.split(".")[1]) if "." in mantissa else 0
-    return max(1e-4 * abs(value), 0.5 * 10.0 ** (exponent - decimals))
-
-
-def _assert_printed(actual: float, printed: str) -> None:
-    assert float(actual) == pytest.approx(float(printed), abs=_tolerance(printed))
 
 
 def _std(beta: float) -> float:
@@ -62,11 +50,11 @@ TABLE_3_5 = [
 
 @pytest.mark.parametrize(("St_L", "N", "bC", "bS"), TABLE_3_5)
 def test_check_table_3_5(St_L: float, N: int, bC: str, bS: str) -> None:
-    _assert_printed(beta_C(St_L, N), bC)
-    _assert_printed(beta_S(N), bS)
+    assert_printed(beta_C(St_L, N), bC)
+    assert_printed(beta_S(N), bS)
     got_C, got_S = split_betas(St_L, N)
-    _assert_printed(got_C, bC)
-    _assert_printed(got_S, bS)
+    assert_printed(got_C, bC)
+    assert_printed(got_S, bS)
 
 
 @settings(max_examples=60, deadline=None)

@@ -30,20 +30,7 @@ from pipeline.model.nebula import (
     surface_density,
     temperature,
 )
-
-
-def _tolerance(printed: str) -> float:
-    """1e-4 relative, or half a unit in the last printed digit when MODEL.md gives fewer digits."""
-    value = float(printed)
-    mantissa = printed.lower().split("e")[0]
-    exponent = int(printed.lower().split("e")[1]) if "e" in printed.lower() else 0
-    decimals = len(mantissa.split(".")[1]) if "." in mantissa else 0
-    return max(1e-4 * abs(value), 0.5 * 10.0 ** (exponent - decimals))
-
-
-def _assert_printed(actual: float, printed: str) -> None:
-    assert float(actual) == pytest.approx(float(printed), abs=_tolerance(printed))
-
+from tests.checkvalues import assert_printed
 
 # MODEL.md §6 check values (F_rho = F_beta = 1): a_AU, T, c, Omega, H, rho_g, beta~
 TABLE_6 = [
@@ -58,19 +45,19 @@ def test_check_table_6(
     a_au: float, T: str, c: str, Omega: str, H: str, rho_g: str, beta: str
 ) -> None:
     a = a_au * AU
-    _assert_printed(temperature(a), T)
-    _assert_printed(sound_speed(temperature(a)), c)
-    _assert_printed(kepler_frequency(a), Omega)
-    _assert_printed(scale_height(a), H)
-    _assert_printed(gas_density(a), rho_g)
-    _assert_printed(pressure_gradient_parameter(a), beta)
+    assert_printed(temperature(a), T)
+    assert_printed(sound_speed(temperature(a)), c)
+    assert_printed(kepler_frequency(a), Omega)
+    assert_printed(scale_height(a), H)
+    assert_printed(gas_density(a), rho_g)
+    assert_printed(pressure_gradient_parameter(a), beta)
 
 
 def test_mmsn_solids_mass_and_surface_density() -> None:
-    _assert_printed(solids_mass(2 * AU, 4 * AU) / M_EARTH, "4.69")
-    _assert_printed(solids_mass(16 * AU, 30 * AU) / M_EARTH, "11.83")
-    _assert_printed(solids_surface_density(3 * AU), "3.272")
-    _assert_printed(solids_surface_density(25 * AU), "0.136")
+    assert_printed(solids_mass(2 * AU, 4 * AU) / M_EARTH, "4.69")
+    assert_printed(solids_mass(16 * AU, 30 * AU) / M_EARTH, "11.83")
+    assert_printed(solids_surface_density(3 * AU), "3.272")
+    assert_printed(solids_surface_density(25 * AU), "0.136")
 
 
 def test_scalings_and_limits() -> None:

@@ -18,20 +18,7 @@ from pipeline.model.thresholds import (
     rotation_threshold_coefficient,
     threshold_factors,
 )
-
-
-def _tolerance(printed: str) -> float:
-    """1e-4 relative, or half a unit in the last printed digit when MODEL.md gives fewer digits."""
-    value = float(printed)
-    mantissa = printed.lower().split("e")[0]
-    exponent = int(printed.lower().split("e")[1]) if "e" in printed.lower() else 0
-    decimals = len(mantissa.split(".")[1]) if "." in mantissa else 0
-    return max(1e-4 * abs(value), 0.5 * 10.0 ** (exponent - decimals))
-
-
-def _assert_printed(actual: float, printed: str) -> None:
-    assert float(actual) == pytest.approx(float(printed), abs=_tolerance(printed))
-
+from tests.checkvalues import assert_printed
 
 A3 = 3.0 * AU  # the check values are at 3 AU with F_rho = 10, F_beta = 1, alpha = 1e-3
 
@@ -43,8 +30,8 @@ a_aus = st.floats(min_value=0.5, max_value=50.0)
 
 
 def test_K_0_check_values() -> None:
-    _assert_printed(K_0(10.0), "11.026")
-    _assert_printed(K_0(1.0), "110.26")
+    assert_printed(K_0(10.0), "11.026")
+    assert_printed(K_0(1.0), "110.26")
     # independent: 3 M_sun / (4 pi rho_go a_o^3)
     assert float(K_0(3.0)) == pytest.approx(
         3.0 * M_SUN / (4.0 * np.pi * float(gas_density(AU, 3.0)) * AU**3), rel=1e-14
@@ -52,14 +39,14 @@ def test_K_0_check_values() -> None:
 
 
 def test_level_18_check_values() -> None:
-    _assert_printed(rotation_threshold_coefficient(18, 10.0, A3), "2822.7")
-    _assert_printed(minimum_enstrophy(18), "3.9062e-3")
-    _assert_printed(ram_pressure_threshold(18, 1e-3, 10.0, 1.0, A3), "419.82")
+    assert_printed(rotation_threshold_coefficient(18, 10.0, A3), "2822.7")
+    assert_printed(minimum_enstrophy(18), "3.9062e-3")
+    assert_printed(ram_pressure_threshold(18, 1e-3, 10.0, 1.0, A3), "419.82")
 
 
 def test_level_10_check_values() -> None:
-    _assert_printed(rotation_threshold_coefficient(10, 10.0, A3), "240.07")
-    _assert_printed(ram_pressure_threshold(10, 1e-3, 10.0, 1.0, A3), "66.117")
+    assert_printed(rotation_threshold_coefficient(10, 10.0, A3), "240.07")
+    assert_printed(ram_pressure_threshold(10, 1e-3, 10.0, 1.0, A3), "66.117")
 
 
 @settings(max_examples=60, deadline=None)
