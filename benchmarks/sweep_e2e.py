@@ -47,10 +47,11 @@ def machine_speedup(n: int = 10_000_000) -> float:
     """
     from multiprocessing import get_context
 
-    serial = 2 * _spin(n)
+    # best of three for each: the machine is shared and a single timing is easily disturbed
+    serial = 2 * min(_spin(n) for _ in range(3))
     with get_context("spawn").Pool(2) as pool:
         pool.map(_spin, [1000, 1000])  # start both processes first
-        parallel = max(pool.map(_spin, [n, n]))  # each timed inside its process
+        parallel = min(max(pool.map(_spin, [n, n])) for _ in range(3))  # timed in-process
     return serial / parallel
 
 
