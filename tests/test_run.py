@@ -195,8 +195,11 @@ def test_results_open_lazily_without_pipeline(mc_run) -> None:
         assert type(ds.D_peak_km.data).__module__.startswith("dask"), type(ds.D_peak_km.data)
         assert ds.D_peak_km.dims == ("St_L", "alpha", "F_rho", "A_ratio", "F_beta", "threshold")
         assert ds.I_P.dims[-1] == "N"
-        for name, var in ds.variables.items():
-            assert "long_name" in var.attrs, name
+        cube = xr.open_zarr({str(report.store)!r}, group="cascade")
+        for group in (ds, cube):
+            for name, var in group.variables.items():
+                assert "long_name" in var.attrs, name
+                assert "units" in var.attrs or var.dtype.kind in "bOTU", name
         sel = ds.D_peak_km.sel(alpha=1e-3, F_rho=10, threshold="nominal").values
         tree = xr.open_datatree({str(report.store)!r}, engine="zarr")
         assert set(tree.children) == {{"cascade", "imf"}}

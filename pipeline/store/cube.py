@@ -97,7 +97,11 @@ def create_cube(
                 "bounds": f"{ax}_bounds",
             },
         )
-        coords[f"{ax}_bounds"] = ((ax, "nv"), zarr_io.bounds(grid.edges), {"units": "1"})
+        coords[f"{ax}_bounds"] = (
+            (ax, "nv"),
+            zarr_io.bounds(grid.edges),
+            {"units": "1", "long_name": f"bin edges of {ax} [lower, upper)"},
+        )
     ds = xr.Dataset(data_vars, coords=coords)
     ds.attrs.update(
         bins=int(grid.bins),
