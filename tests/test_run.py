@@ -221,3 +221,17 @@ def test_open_run_by_name_and_path(mc_run) -> None:
     by_path = pipeline.open_run(str(report.store))
     assert by_name["imf"].ds.D_peak_km.shape == by_path["imf"].ds.D_peak_km.shape
     assert by_name.attrs["spec_hash"] == by_path.attrs["spec_hash"]
+
+
+def test_shard_files_of_another_spec_are_never_reused(tmp_path, mc_spec, dask_client) -> None:
+    other = parse_spec(small_spec_text(name="mc", seed=8))
+    plan = make_plan(other)
+    _, work = store_paths(other, tmp_path / "r")
+    c = other.cascade
+    t = plan.shard_tasks[0]
+    shard_task(t, c.levels, c.prune_level, plan.grid, str(work), other.spec_hash)
+    stale = work / f"{t.key.name}.npz"
+    before = stale.read_bytes()
+    with pytest.raises(RunStoreError, match="another spec"):
+        run_sweep(mc_spec, tmp_path / "r", catalog_dir=tmp_path / "c", client=dask_client)
+    assert stale.read_bytes() == before

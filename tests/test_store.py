@@ -60,7 +60,9 @@ def test_sum_of_shard_files_equals_combine_shards(tmp_path, results) -> None:
         np.testing.assert_array_equal(n, expected.n_samples)
         np.testing.assert_array_equal(under, expected.underflow)
         np.testing.assert_array_equal(over, expected.overflow)
-    assert shards.finished_shards(tmp_path, ["s0", "s3", "s9"]) == {"s0", "s3"}
+    assert shards.finished_shards(tmp_path, ["s0", "s3", "s9"], "h") == {"s0", "s3"}
+    with pytest.raises(ValueError, match="another spec"):
+        shards.finished_shards(tmp_path, ["s0"], "other")
 
 
 def test_cube_template_regions_and_completion(tmp_path, results) -> None:

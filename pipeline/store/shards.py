@@ -99,9 +99,25 @@ def read_shard(path: Path, spec_hash: str | None = None) -> ShardResult:
         )
 
 
-def finished_shards(work_dir: Path, key_names: Sequence[str]) -> set[str]:
-    """The key names among ``key_names`` whose shard file exists."""
-    return {k for k in key_names if shard_path(work_dir, k).exists()}
+def finished_shards(work_dir: Path, key_names: Sequence[str], spec_hash: str) -> set[str]:
+    """The key names among ``key_names`` whose shard file exists and belongs to ``spec_hash``.
+
+    A file of another spec is never reused nor overwritten: it raises ValueError naming it.
+    """
+    found = set()
+    for k in key_names:
+        path = shard_path(work_dir, k)
+        if not path.exists():
+            continue
+        with np.load(path, allow_pickle=False) as z:
+            owner = str(z["spec_hash"])
+        if owner != spec_hash:
+            raise ValueError(
+                f"{path} was written by another spec (hash {owner[:12]}, this spec "
+                f"{spec_hash[:12]}); move {Path(work_dir)} aside or rename the sweep"
+            )
+        found.add(k)
+    return found
 
 
 def sum_shards(

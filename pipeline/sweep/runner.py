@@ -155,7 +155,12 @@ def prepare_store(plan: Plan, store: Path, catalog_dir: str | Path | None) -> st
             raise run_store.RunStoreError(
                 f"{entry_file}: a run named {spec.name!r} with a different spec "
                 f"(hash {entry.spec_hash[:12]}, this spec {spec.spec_hash[:12]}) is registered "
-                f"at {entry.store}; refusing to overwrite it. Rename the sweep (`name = ...`)."
+                f"at {entry.store}; refusing to overwrite it. Rename the sweep (`name = ...`)"
+                + (
+                    "."
+                    if Path(entry.store).exists()
+                    else f", or remove {entry_file} (its store no longer exists)."
+                )
             )
     if store.exists():
         attrs = run_store.check_same_spec(store, spec.spec_hash)
@@ -310,7 +315,10 @@ def _execute(
         if plan.method == "montecarlo":
             tasks = plan.shards_of(i)
             names = [t.key.name for t in tasks]
-            on_disk = shards.finished_shards(work_dir, names)
+            try:
+                on_disk = shards.finished_shards(work_dir, names, spec.spec_hash)
+            except ValueError as err:
+                raise run_store.RunStoreError(str(err)) from None
             report.shards_total += len(tasks)
             report.shards_found_on_disk += len(on_disk)
             deps = []
