@@ -26,8 +26,10 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from pipeline.model.constants import PHI_LIMIT
 from pipeline.model.evaluation import CombinationGrid, evaluate_stokes
 from pipeline.model.grid import BinGrid
+from pipeline.model.imf import goal_production_rate
 from pipeline.store import catalog, cube, results, run_store, shards, zarr_io
 from pipeline.sweep.plan import Plan, ShardTask, combination_grid, make_plan
 from pipeline.sweep.spec import SweepSpec
@@ -182,7 +184,15 @@ def prepare_store(plan: Plan, store: Path, catalog_dir: str | Path | None) -> st
         plan.St_L,
         plan.levels,
         spec.combination_axes(),
-        {"region": combos.region.name, "phi_limit": 100.0},
+        {
+            "region": combos.region.name,
+            "a_au": combos.region.a_au,
+            "annulus_au": [combos.region.a1_au, combos.region.a2_au],
+            "phi_limit": PHI_LIMIT,
+            "Mdot_goal_g_per_s": float(goal_production_rate(combos.region.M_goal_g)),
+            "drag_law": combos.drag_law,
+            "rho_m_g_per_cm3": combos.rho_m,
+        },
     )
     zarr_io.consolidate(tmp)
     tmp.rename(store)  # the template appears whole or not at all
