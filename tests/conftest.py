@@ -5,6 +5,12 @@ from __future__ import annotations
 import textwrap
 
 import pytest
+from hypothesis import settings
+
+# Property tests explore the same examples on every run (CI must not flake on a shared,
+# noisy 2-core machine) and never fail on timing.
+settings.register_profile("project", derandomize=True, deadline=None, print_blob=True)
+settings.load_profile("project")
 
 SMALL_MC = """
 name = "{name}"
