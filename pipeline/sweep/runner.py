@@ -405,7 +405,6 @@ def _execute(
     )
     done = {"shard": 0, "cascade": 0, "evaluate": 0}
     samples = 0
-    t_first_eval = None
     for fut in as_completed(futures):
         kind, i = kinds[fut.key]
         value = fut.result()  # re-raises a task's error here, with its traceback
@@ -417,7 +416,6 @@ def _execute(
             cube.mark_complete(store, i, cube.GROUP)
             report.stage_wall_s["cascade"] = time.perf_counter() - t0
         else:
-            t_first_eval = t_first_eval or time.perf_counter()
             cube.mark_complete(store, i, results.GROUP)
             report.stage_wall_s["evaluate_last"] = time.perf_counter() - t0
         elapsed = time.perf_counter() - t0
