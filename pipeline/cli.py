@@ -10,7 +10,6 @@ from __future__ import annotations
 import argparse
 import json
 import logging
-import math
 import re
 import sys
 import time
@@ -85,23 +84,22 @@ class ProgressPrinter:
                 return
             self._last = now
             elapsed = max(event["elapsed_s"], 1e-9)
-            if done["cascade"] < totals["cascade"]:
-                stage = "cascade"
-                d, t = (
-                    (done["shard"], totals["shard"])
-                    if totals["shard"]
-                    else (done["cascade"], totals["cascade"])
-                )
+            # The stage is the earliest one not finished; its own tasks give the ETA.
+            if totals["shard"] and done["shard"] < totals["shard"]:
+                stage, d, t = "cascade", done["shard"], totals["shard"]
+            elif done["cascade"] < totals["cascade"]:
+                stage, d, t = "cascade", done["cascade"], totals["cascade"]
             else:
-                stage = "evaluate"
-                d, t = done["evaluate"], totals["evaluate"]
-            rate = event["samples"] / elapsed
-            eta = elapsed / d * (t - d) if d else math.nan
-            parts = [f"[{stage}] {d}/{t} tasks"]
+                stage, d, t = "evaluate", done["evaluate"], totals["evaluate"]
+            parts = [f"[{stage}]"]
+            if totals["shard"]:
+                parts.append(f"shards {done['shard']}/{totals['shard']}")
+            parts.append(f"St_L cubes {done['cascade']}/{totals['cascade']}")
+            parts.append(f"evaluated {done['evaluate']}/{totals['evaluate']}")
             if event["samples"]:
-                parts.append(f"{rate:.3g} samples/s")
-            if d and d < t:
-                parts.append(f"ETA {eta:.0f}s")
+                parts.append(f"{event['samples'] / elapsed:.3g} samples/s")
+            if 0 < d < t:
+                parts.append(f"ETA {elapsed / d * (t - d):.0f}s")
             parts.append(f"elapsed {elapsed:.0f}s")
             self._print("  ".join(parts))
         elif kind == "finished":
