@@ -71,7 +71,7 @@ def timed_run(spec, workers: int, store_dir: Path) -> dict:
         assert again.cascade_tasks == 0 and again.evaluate_tasks == len(spec.cascade.St_L)
         rss = client.run(_peak_rss_gb)
         out["peak_rss_gb_per_worker"] = sorted(rss.values())
-        assert cube.completed(report.store).all()
+        assert zarr_io.completed(report.store, cube.GROUP).all()
     return out
 
 

@@ -8,7 +8,7 @@ import xarray as xr
 
 from pipeline.model.grid import BinGrid
 from pipeline.model.montecarlo import combine_shards, run_shard
-from pipeline.store import cube, shards
+from pipeline.store import cube, shards, zarr_io
 
 GRID = BinGrid(50, -5.0, 5.0)
 
@@ -71,13 +71,13 @@ def test_cube_template_regions_and_completion(tmp_path, results) -> None:
 
     zarr.open_group(str(store), mode="w-", zarr_format=3)
     cube.create_cube(store, "montecarlo", [0.04, 0.01], list(range(1, 10)), GRID)
-    assert not cube.completed(store).any()
+    assert not zarr_io.completed(store, cube.GROUP).any()
     r = combine_shards(results)
     cube.write_counts(
         store, 1, ((k, r.dense(k + 1)) for k in range(9)), r.n_samples, r.underflow, r.overflow
     )
-    cube.mark_complete(store, 1)
-    np.testing.assert_array_equal(cube.completed(store), [False, True])
+    zarr_io.mark_complete(store, cube.GROUP, 1)
+    np.testing.assert_array_equal(zarr_io.completed(store, cube.GROUP), [False, True])
     ds = xr.open_zarr(store, group="cascade", consolidated=False)
     np.testing.assert_array_equal(ds.counts.isel(St_L=1, N=4).values, r.dense(5))
     assert int(ds.counts.isel(St_L=0).sum()) == 0  # the other region was never written

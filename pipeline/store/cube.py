@@ -68,11 +68,7 @@ def create_cube(
         )
     else:
         raise ValueError(f"unknown cascade method {method!r}")
-    data_vars["complete"] = (
-        ("St_L",),
-        da.zeros((n_st,), dtype=bool, chunks=(n_st,)),
-        {"long_name": "all levels of this St_L are written"},
-    )
+    data_vars["complete"] = zarr_io.completion_variable(n_st, "levels")
     centers = grid.centers
     coords = {
         "St_L": (
@@ -138,19 +134,6 @@ def write_probability_level(
 
 def write_off_grid(store: Path, st_index: int, off_grid: np.ndarray) -> None:
     zarr_io.open_array(store, f"{GROUP}/off_grid_probability")[st_index] = off_grid
-
-
-def mark_complete(store: Path, st_index: int, group: str = GROUP) -> None:
-    """Record that ``St_L`` number ``st_index`` is fully written (client only)."""
-    arr = zarr_io.open_array(store, f"{group}/complete")
-    flags = np.asarray(arr[:], dtype=bool)
-    flags[st_index] = True
-    arr[:] = flags
-
-
-def completed(store: Path, group: str = GROUP) -> np.ndarray:
-    """Completion flags per ``St_L`` of ``group``."""
-    return np.asarray(zarr_io.open_array(store, f"{group}/complete", mode="r")[:], dtype=bool)
 
 
 def level_probabilities(store: Path, st_index: int) -> Iterator[tuple[int, np.ndarray]]:

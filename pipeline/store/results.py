@@ -71,11 +71,7 @@ def create_results(
             da.zeros(shape, dtype=dtype, chunks=chunks),
             {"units": units, "long_name": long_name},
         )
-    data_vars["complete"] = (
-        ("St_L",),
-        da.zeros((n_st,), dtype=bool, chunks=(n_st,)),
-        {"long_name": "all combinations of this St_L are written"},
-    )
+    data_vars["complete"] = zarr_io.completion_variable(n_st, "combinations")
     coords = {
         "St_L": (
             "St_L",

@@ -5,6 +5,7 @@ from __future__ import annotations
 import warnings
 from pathlib import Path
 
+import dask.array as da
 import numpy as np
 import xarray as xr
 import zarr
@@ -43,3 +44,29 @@ def open_root(store: Path, mode: str = "r+") -> zarr.Group:
 def bounds(edges: np.ndarray) -> np.ndarray:
     """CF-style cell bounds ``(n, 2)`` from ``n + 1`` edges."""
     return np.stack([edges[:-1], edges[1:]], axis=1)
+
+
+# Completion of each St_L region is recorded explicitly (zarr skips all-zero chunks, so chunk
+# existence proves nothing), in a ``complete`` array per group written only by the run's client.
+
+
+def completion_variable(n_st: int, what: str) -> tuple:
+    """The template entry of a group's ``complete`` array (one flag per ``St_L``)."""
+    return (
+        ("St_L",),
+        da.zeros((n_st,), dtype=bool, chunks=(n_st,)),
+        {"long_name": f"all {what} of this St_L are written"},
+    )
+
+
+def mark_complete(store: Path, group: str, st_index: int) -> None:
+    """Record that ``St_L`` number ``st_index`` of ``group`` is fully written (client only)."""
+    arr = open_array(store, f"{group}/complete")
+    flags = np.asarray(arr[:], dtype=bool)
+    flags[st_index] = True
+    arr[:] = flags
+
+
+def completed(store: Path, group: str) -> np.ndarray:
+    """Completion flags per ``St_L`` of ``group``."""
+    return np.asarray(open_array(store, f"{group}/complete", mode="r")[:], dtype=bool)

@@ -20,7 +20,7 @@ import shutil
 import time
 from collections.abc import Callable
 from contextlib import contextmanager
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -56,7 +56,6 @@ class RunReport:
     evaluate_tasks: int = 0
     dashboard: str | None = None
     wall_s: float = 0.0
-    stage_wall_s: dict[str, float] = field(default_factory=dict)
 
 
 # ---------------------------------------------------------------- tasks (run on workers)
@@ -309,8 +308,8 @@ def _execute(
     spec = plan.spec
     report.dashboard = getattr(client, "dashboard_link", None)
     emit({"event": "start", "dashboard": report.dashboard, "store": str(store)})
-    cascade_done = cube.completed(store, cube.GROUP)
-    imf_done = cube.completed(store, results.GROUP)
+    cascade_done = zarr_io.completed(store, cube.GROUP)
+    imf_done = zarr_io.completed(store, results.GROUP)
     combos = combination_grid(spec)
     grid = plan.grid
     c = spec.cascade
@@ -413,11 +412,9 @@ def _execute(
             report.shards_executed += int(value["ran"])
             samples += int(value.get("samples", 0))
         elif kind == "cascade":
-            cube.mark_complete(store, i, cube.GROUP)
-            report.stage_wall_s["cascade"] = time.perf_counter() - t0
+            zarr_io.mark_complete(store, cube.GROUP, i)
         else:
-            cube.mark_complete(store, i, results.GROUP)
-            report.stage_wall_s["evaluate_last"] = time.perf_counter() - t0
+            zarr_io.mark_complete(store, results.GROUP, i)
         elapsed = time.perf_counter() - t0
         emit(
             {
