@@ -6,7 +6,7 @@ Prints ONE JSON object on stdout:
   ``N_max = 30``, ``N_p = 10``, warm (the JIT compile is done by a small warm-up run first);
   the median over ``--repeats`` runs (``samples_per_s_best`` is the fastest run);
 * ``reference_samples_per_s``: the plain-numpy reference kernel (``rng.beta`` draws +
-  ``np.bincount`` on flat bin indices over the occupied span, ``_reference_shard_numpy``,
+  ``np.bincount`` on flat bin indices over the occupied span, ``reference_shard_numpy``,
   vectorised over ~2^21 values per call) in the same process, same configuration, fewer
   cascades; ``ratio`` = kernel / reference;
 * ``peak_rss_gb_levels60``: peak resident memory (``ru_maxrss`` of a fresh subprocess, so it
@@ -30,7 +30,8 @@ import time
 import numpy as np
 
 from pipeline.model.grid import BinGrid
-from pipeline.model.montecarlo import _reference_shard_numpy, run_shard
+from pipeline.model.montecarlo import run_shard
+from pipeline.model.montecarlo.reference import reference_shard_numpy
 
 # Peak RSS of a fresh process: VmHWM from /proc (reset by exec, unlike ru_maxrss, which Linux
 # carries over from the forking parent), ru_maxrss where /proc is missing.
@@ -99,7 +100,7 @@ def main() -> None:
 
     rng = np.random.default_rng(3)
     t = time.perf_counter()
-    ref = _reference_shard_numpy(a.st_l, levels, prune, a.ref_cascades, grid, rng)
+    ref = reference_shard_numpy(a.st_l, levels, prune, a.ref_cascades, grid, rng)
     dt_ref = time.perf_counter() - t
     ref_rate = int(ref.n_samples.sum()) / dt_ref
     del ref

@@ -22,7 +22,7 @@ from scipy import stats
 
 from pipeline.model.exact import exact_distribution
 from pipeline.model.grid import BinGrid
-from pipeline.model.montecarlo import ShardResult, combine_shards, run_shard
+from pipeline.model.montecarlo import ShardResult, run_shard, sum_shards
 
 ST_L = 0.04
 LEVELS = 30
@@ -243,5 +243,5 @@ def test_same_key_same_counts_different_key_different_counts() -> None:
     np.testing.assert_array_equal(a.overflow, b.overflow)
     assert any(not np.array_equal(a.dense(N), c.dense(N)) for N in range(1, 13))
     np.testing.assert_array_equal(a.n_samples, c.n_samples)  # same sizes, different values
-    both = combine_shards([a, c])
+    both = sum_shards([a, c])
     np.testing.assert_array_equal(both.dense(12), a.dense(12) + c.dense(12))

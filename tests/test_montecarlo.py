@@ -3,7 +3,7 @@
 References used: scipy's beta distribution (quantiles, cdf), the analytic small-m tail of the
 incomplete beta function, exact identities of the cascade (mass conservation per cascade on
 complete levels, sample counts), a second grid binning the same samples, and an independent
-plain-numpy implementation (``_reference_shard_numpy``). Sizes are small: the whole file runs in
+plain-numpy implementation (``reference_shard_numpy``). Sizes are small: the whole file runs in
 well under a minute once the kernel is compiled (numba ``cache=True``).
 """
 
@@ -18,16 +18,15 @@ from pipeline.model.grid import BinGrid
 from pipeline.model.montecarlo import (
     LevelCounts,
     ShardResult,
-    _draw_splits,
-    _next,
-    _reference_shard_numpy,
-    _sample_log10_shares,
-    _uniform_of_words,
-    combine_shards,
+    ShardSum,
     expected_samples_per_level,
     run_shard,
+    sum_shards,
 )
+from pipeline.model.montecarlo.kernels import _next
+from pipeline.model.montecarlo.reference import reference_shard_numpy
 from pipeline.model.multipliers import beta_C, beta_cdf, beta_S, split_betas
+from tests.mc_helpers import draw_splits, sample_log10_shares, uniform_of_words
 
 BIN_WIDTH_2000 = BinGrid().width  # 0.01 decades: the production resolution
 
@@ -103,9 +102,9 @@ def test_table_quantiles_match_scipy_to_a_tiny_fraction_of_a_bin(beta: float) ->
     # MODEL.md §3: the sampled log10(2m) must be exact to well below the 0.01-decade bins,
     # including the smallest uniforms the generator can produce (u = 2^-54).
     words = _test_words(np.random.default_rng(1), 100_000)
-    u = _uniform_of_words(words)
+    u = uniform_of_words(words)
     assert u.min() == 2.0**-54 and u.max() < 0.5
-    got = _sample_log10_shares(beta, words)
+    got = sample_log10_shares(beta, words)
     m = special.betaincinv(beta, beta, u)
     exact_small = np.log10(2.0 * m)
     exact_large = np.log10(2.0) + np.log1p(-m) / np.log(10.0)
@@ -121,7 +120,7 @@ def test_extreme_tail_matches_analytic_small_m_expansion(beta: float) -> None:
     # inverse. The deepest octaves (k < 64) fall on exact table nodes.
     k = np.arange(0, 64, dtype=np.uint64)
     u = (k.astype(np.float64) + 0.5) * 2.0**-53
-    got = _sample_log10_shares(beta, k << np.uint64(12))[:, 0]
+    got = sample_log10_shares(beta, k << np.uint64(12))[:, 0]
     m0 = np.exp((np.log(u * beta) + special.betaln(beta, beta)) / beta)
     m = m0 * (1.0 + (beta - 1.0) / (beta + 1.0) * m0)
     assert m.max() < 1e-4  # deep tail: log10(2m) < -3.7 in a single split
@@ -132,7 +131,7 @@ def test_extreme_tail_matches_analytic_small_m_expansion(beta: float) -> None:
 def test_sampled_multipliers_pass_ks_against_scipy_beta(beta: float) -> None:
     rng = np.random.default_rng(int(beta) % 1000 + 7)
     n = 20_000
-    shares = _sample_log10_shares(beta, rng.integers(0, 2**64, size=n, dtype=np.uint64))
+    shares = sample_log10_shares(beta, rng.integers(0, 2**64, size=n, dtype=np.uint64))
     pick_large = rng.random(n) < 0.5
     m = 0.5 * 10.0 ** np.where(pick_large, shares[:, 1], shares[:, 0])
     res = stats.kstest(m, lambda x: beta_cdf(x, beta))
@@ -144,7 +143,7 @@ def test_kernel_split_path_multipliers_pass_ks() -> None:
     # the parent-level betas of MODEL.md §3.4.
     St_L, N = 0.04, 3
     b_c, b_s = split_betas(St_L, N)
-    inc = _draw_splits(St_L, N, 20_000, _seed(1))
+    inc = draw_splits(St_L, N, 20_000, _seed(1))
     for col, b in ((0, b_c), (1, b_s)):
         m = 0.5 * 10.0 ** inc[:, col]
         assert stats.kstest(m, lambda x, b=b: beta_cdf(x, b)).pvalue > 1e-3
@@ -156,7 +155,7 @@ def test_kernel_split_path_multipliers_pass_ks() -> None:
 
 def test_gamma_rule_and_fair_pruning_choice() -> None:
     n = 200_000
-    inc = _draw_splits(0.04, 0, n, _seed(2))
+    inc = draw_splits(0.04, 0, n, _seed(2))
     larger_c_is_kept = inc[:, 0] > inc[:, 2]
     larger_s_is_kept = inc[:, 1] > inc[:, 3]
     same = np.mean(larger_c_is_kept == larger_s_is_kept)  # larger-C child has larger S
@@ -296,16 +295,25 @@ def test_uint8_carry_counts_exact_in_hot_bins() -> None:
 def test_combine_shards_is_an_exact_order_free_sum() -> None:
     grid = BinGrid(100)
     parts = [run_shard(0.02, 7, 3, 9 + k, grid, _seed(10, k)) for k in range(3)]
-    total = combine_shards(parts)
+    total = sum_shards(parts)
     assert total.cascades == sum(p.cascades for p in parts)
-    _assert_same(total, combine_shards(parts[::-1]))
+    _assert_same(total, sum_shards(parts[::-1]))
     for N in range(1, 8):
         np.testing.assert_array_equal(total.dense(N), sum(p.dense(N) for p in parts))
     np.testing.assert_array_equal(total.n_samples, expected_samples_per_level(7, 3, 30))
     with pytest.raises(ValueError, match="St_L"):
-        combine_shards([parts[0], run_shard(0.04, 7, 3, 2, grid, _seed(11))])
+        sum_shards([parts[0], run_shard(0.04, 7, 3, 2, grid, _seed(11))])
     with pytest.raises(ValueError, match="grid"):
-        combine_shards([parts[0], run_shard(0.02, 7, 3, 2, BinGrid(50), _seed(11))])
+        sum_shards([parts[0], run_shard(0.02, 7, 3, 2, BinGrid(50), _seed(11))])
+    # Incremental: shards added one at a time, the sum so far readable in between.
+    acc = ShardSum()
+    acc.add(parts[1])
+    np.testing.assert_array_equal(acc.result().dense(5), parts[1].dense(5))
+    acc.add(parts[0])
+    acc.add(parts[2])
+    _assert_same(acc.result(), total)
+    with pytest.raises(ValueError, match="at least one"):
+        ShardSum().result()
 
 
 def test_result_api_boxes_and_empty_levels() -> None:
@@ -442,7 +450,7 @@ def test_kernel_agrees_with_independent_numpy_reference() -> None:
     levels, prune, n = 8, 4, 150
     kern = [run_shard(0.02, levels, prune, 1, grid, _seed(18, k)) for k in range(n)]
     rng = np.random.default_rng(19)
-    ref = [_reference_shard_numpy(0.02, levels, prune, 1, grid, rng) for _ in range(n)]
+    ref = [reference_shard_numpy(0.02, levels, prune, 1, grid, rng) for _ in range(n)]
     for r in ref:
         np.testing.assert_array_equal(r.n_samples, expected_samples_per_level(levels, prune, 1))
     pooled = sum(r.dense(levels) for r in kern).sum(axis=1)
@@ -453,7 +461,7 @@ def test_kernel_agrees_with_independent_numpy_reference() -> None:
     assert fk.shape[1] >= 4
     assert _hotelling_p(fk, fr) > 1e-3
     # power: the same comparison rejects a reference with the wrong correlation (0.5, not 0.3)
-    wrong = [_reference_shard_numpy(0.02, levels, prune, 1, grid, rng, gamma=0.5) for _ in range(n)]
+    wrong = [reference_shard_numpy(0.02, levels, prune, 1, grid, rng, gamma=0.5) for _ in range(n)]
     assert _hotelling_p(fk, _per_cascade_fractions(wrong, levels, row_groups, 50)) < 1e-3
 
 
@@ -462,8 +470,8 @@ def test_parent_scale_betas_used_per_level() -> None:
     # C multiplier has beta 83.25 and the level-12 one 2.83 (check values of §3.5).
     np.testing.assert_allclose(beta_C(0.04, 0), 83.254, rtol=1e-4)
     np.testing.assert_allclose(beta_S(12), 3.0, rtol=1e-12)
-    inc0 = _draw_splits(0.04, 0, 5000, _seed(20))
-    inc12 = _draw_splits(0.04, 12, 5000, _seed(21))
+    inc0 = draw_splits(0.04, 0, 5000, _seed(20))
+    inc12 = draw_splits(0.04, 12, 5000, _seed(21))
     # var of log10(2m) for Beta(b, b) is (psi'(b) - psi'(2b)) / ln(10)^2
     for inc, N in ((inc0, 0), (inc12, 12)):
         b_c, b_s = split_betas(0.04, N)

@@ -14,7 +14,7 @@ import pytest
 import xarray as xr
 
 from pipeline.model.evaluation import evaluate_stokes
-from pipeline.model.montecarlo import combine_shards, run_shard
+from pipeline.model.montecarlo import run_shard, sum_shards
 from pipeline.store import catalog
 from pipeline.store.run_store import RunStoreError
 from pipeline.sweep.plan import combination_grid, make_plan
@@ -41,7 +41,7 @@ def eager_counts(spec) -> tuple[np.ndarray, np.ndarray]:
             )
             for t in plan.shards_of(i)
         ]
-        total = combine_shards(parts)
+        total = sum_shards(parts)
         counts.append(np.stack([total.dense(N) for N in plan.levels]))
         n.append(total.n_samples)
     return np.stack(counts), np.stack(n)

@@ -7,7 +7,7 @@ import pytest
 import xarray as xr
 
 from pipeline.model.grid import BinGrid
-from pipeline.model.montecarlo import combine_shards, run_shard
+from pipeline.model.montecarlo import run_shard, sum_shards
 from pipeline.store import cube, shards, zarr_io
 
 GRID = BinGrid(50, -5.0, 5.0)
@@ -44,22 +44,22 @@ def test_shard_file_round_trip_is_exact(tmp_path, results) -> None:
     assert not list(tmp_path.glob(".*tmp*"))  # no temporary file left behind
 
 
-def test_sum_of_shard_files_equals_combine_shards(tmp_path, results) -> None:
+def test_sum_of_shard_files_equals_the_sum_in_memory(tmp_path, results) -> None:
     paths = []
     for k, r in enumerate(results):
         paths.append(shards.shard_path(tmp_path, f"s{k}"))
         shards.write_shard(paths[-1], r, "h")
-    expected = combine_shards(results)
+    expected = sum_shards(results)
     for order in (paths, paths[::-1]):
-        grid, levels, boxes, n, under, over = shards.sum_shards(order, "h")
-        assert grid == GRID and levels == expected.levels
-        for k, (r0, c0, acc) in enumerate(boxes):
-            dense = np.zeros((GRID.bins, GRID.bins), dtype=np.uint64)
-            dense[r0 : r0 + acc.shape[0], c0 : c0 + acc.shape[1]] = acc
-            np.testing.assert_array_equal(dense, expected.dense(k + 1))
-        np.testing.assert_array_equal(n, expected.n_samples)
-        np.testing.assert_array_equal(under, expected.underflow)
-        np.testing.assert_array_equal(over, expected.overflow)
+        total = shards.sum_shard_files(order, "h")
+        assert total.grid == GRID and total.levels == expected.levels
+        assert total.cascades == sum(r.cascades for r in results)
+        for N in range(1, total.levels + 1):
+            np.testing.assert_array_equal(total.dense(N), expected.dense(N))
+            np.testing.assert_array_equal(total.dense(N), sum(r.dense(N) for r in results))
+        np.testing.assert_array_equal(total.n_samples, expected.n_samples)
+        np.testing.assert_array_equal(total.underflow, expected.underflow)
+        np.testing.assert_array_equal(total.overflow, expected.overflow)
     assert shards.finished_shards(tmp_path, ["s0", "s3", "s9"], "h") == {"s0", "s3"}
     with pytest.raises(ValueError, match="another spec"):
         shards.finished_shards(tmp_path, ["s0"], "other")
@@ -72,7 +72,7 @@ def test_cube_template_regions_and_completion(tmp_path, results) -> None:
     zarr.open_group(str(store), mode="w-", zarr_format=3)
     cube.create_cube(store, "montecarlo", [0.04, 0.01], list(range(1, 10)), GRID)
     assert not zarr_io.completed(store, cube.GROUP).any()
-    r = combine_shards(results)
+    r = sum_shards(results)
     cube.write_counts(
         store, 1, ((k, r.dense(k + 1)) for k in range(9)), r.n_samples, r.underflow, r.overflow
     )

@@ -16,11 +16,14 @@ import numpy as np
 
 from pipeline.model import concentration, nebula
 from pipeline.model.constants import AU, KM
-from pipeline.model.exact import increment_kernels, origin_position
+from pipeline.model.exact.lattice import (
+    LN10,
+    default_margin_bins,
+    increment_kernels,
+    origin_position,
+)
 from pipeline.model.grid import BinGrid
 from pipeline.model.multipliers import scale_ratio, split_betas
-
-MARGIN_DECADES = 4.0  # lattice beyond each grid edge, as in the 2-D solver [decades]
 
 
 def exact_c_marginal(St_L: float, level: int, grid: BinGrid) -> np.ndarray:
@@ -34,8 +37,8 @@ def exact_c_marginal(St_L: float, level: int, grid: BinGrid) -> np.ndarray:
     """
     if level < 1:
         raise ValueError(f"level must be >= 1, got {level}")
-    h_ln = grid.width * math.log(10.0)
-    margin = math.ceil(MARGIN_DECADES / grid.width)
+    h_ln = grid.width * LN10
+    margin = default_margin_bins(grid)  # the 2-D solver's margin
     n = grid.bins + 2 * margin
     i0, delta = origin_position(grid)
     p = np.zeros(n)

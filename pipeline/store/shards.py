@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from pipeline.model.grid import BinGrid
-from pipeline.model.montecarlo import LevelCounts, ShardResult
+from pipeline.model.montecarlo import LevelCounts, ShardResult, sum_shards
 
 
 def shard_path(work_dir: Path, key_name: str) -> Path:
@@ -120,49 +120,8 @@ def finished_shards(work_dir: Path, key_names: Sequence[str], spec_hash: str) ->
     return found
 
 
-def sum_shards(
-    paths: Sequence[Path], spec_hash: str
-) -> tuple[BinGrid, int, list, np.ndarray, np.ndarray, np.ndarray]:
-    """Sum shard files level by level into per-level union crop boxes (exact integer sums).
-
-    Returns ``(grid, levels, boxes, n_samples, underflow, overflow)`` with ``boxes[k]`` a
-    ``(row0, col0, counts)`` tuple for level ``k + 1``. Summation is in integers, so the result
-    is the same whatever order the shards are read in.
-    """
+def sum_shard_files(paths: Sequence[Path], spec_hash: str) -> ShardResult:
+    """Exact integer sum of shard files (one :class:`ShardSum`, reading one file at a time)."""
     if not paths:
         raise ValueError("no shard files to reduce")
-    union: list[list[int]] | None = None
-    grid = None
-    levels = 0
-    for p in paths:
-        with np.load(p, allow_pickle=False) as z:
-            boxes = z["boxes"]
-            g = z["grid"]
-            levels = int(z["levels"])
-        grid = grid or BinGrid(int(g[0]), float(g[1]), float(g[2]))
-        if union is None:
-            union = [[grid.bins, grid.bins, 0, 0] for _ in range(levels)]
-        for k, (r0, c0, nr, nc) in enumerate(boxes):
-            if nr == 0 or nc == 0:
-                continue
-            u = union[k]
-            u[0], u[1] = min(u[0], int(r0)), min(u[1], int(c0))
-            u[2], u[3] = max(u[2], int(r0 + nr)), max(u[3], int(c0 + nc))
-    assert union is not None and grid is not None
-    acc = [np.zeros((max(u[2] - u[0], 0), max(u[3] - u[1], 0)), dtype=np.uint64) for u in union]
-    n_samples = np.zeros(levels, dtype=np.uint64)
-    underflow = np.zeros((levels, 2), dtype=np.uint64)
-    overflow = np.zeros((levels, 2), dtype=np.uint64)
-    for p in paths:
-        r = read_shard(p, spec_hash)
-        for k, lc in enumerate(r.level_counts):
-            nr, nc = lc.counts.shape
-            if nr == 0 or nc == 0:
-                continue
-            r0, c0 = lc.row0 - union[k][0], lc.col0 - union[k][1]
-            acc[k][r0 : r0 + nr, c0 : c0 + nc] += lc.counts
-        n_samples += r.n_samples
-        underflow += r.underflow
-        overflow += r.overflow
-    boxes_out = [(u[0], u[1], a) for u, a in zip(union, acc, strict=True)]
-    return grid, levels, boxes_out, n_samples, underflow, overflow
+    return sum_shards(read_shard(p, spec_hash) for p in paths)

@@ -1,0 +1,176 @@
+"""The solver's convolution passes: direct (numba; compiled lazily on first use, cached on disk)
+and by FFT (MODEL.md §5)."""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+from scipy import fft as sfft
+
+
+@njit(cache=True, fastmath={"contract"})
+def _conv_rows_into(p, n1, k, out1, s1, out2, s2, row_offset):  # type: ignore[no-untyped-def]
+    """``out1[row_offset + i + t, :n1] += s1 k[t] p[i, :n1]``, and the same into ``out2`` with
+    ``s2``: direct convolution along axis 0 (C), both outputs from one pass over ``p``.
+
+    Each output row is accumulated in a buffer, four taps per sweep (fewer loads and stores per
+    multiply-add); ``contract`` only lets LLVM fuse multiply-adds (no reassociation).
+    """
+    n0 = p.shape[0]
+    nk = k.size
+    acc = np.empty(n1)
+    for io in range(n0 + nk - 1):
+        t_lo = max(0, io - n0 + 1)
+        t_hi = min(nk, io + 1)
+        acc[:] = 0.0
+        t = t_lo
+        while t + 4 <= t_hi:
+            w0, w1, w2, w3 = k[t], k[t + 1], k[t + 2], k[t + 3]
+            r0, r1, r2, r3 = p[io - t], p[io - t - 1], p[io - t - 2], p[io - t - 3]
+            for j in range(n1):
+                acc[j] += w0 * r0[j] + w1 * r1[j] + w2 * r2[j] + w3 * r3[j]
+            t += 4
+        while t < t_hi:
+            w = k[t]
+            prow = p[io - t]
+            for j in range(n1):
+                acc[j] += w * prow[j]
+            t += 1
+        o1 = out1[row_offset + io]
+        o2 = out2[row_offset + io]
+        for j in range(n1):
+            o1[j] += s1 * acc[j]
+            o2[j] += s2 * acc[j]
+
+
+@njit(cache=True, fastmath={"contract"})
+def _conv_cols_into(p, n1, k, out, col_offset):  # type: ignore[no-untyped-def]
+    """``out[i, col_offset + j + t] += k[t] p[i, j]`` for ``j < n1``: direct convolution along
+    axis 1 (S), four taps per sweep over the row."""
+    n0 = p.shape[0]
+    nk = k.size
+    nk4 = nk - nk % 4
+    for i in range(n0):
+        prow = p[i]
+        orow = out[i]
+        for t in range(0, nk4, 4):
+            w0, w1, w2, w3 = k[t], k[t + 1], k[t + 2], k[t + 3]
+            o = orow[col_offset + t : col_offset + t + n1 + 3]
+            # o[m] += w0 p[m] + w1 p[m-1] + w2 p[m-2] + w3 p[m-3] (p = 0 outside [0, n1))
+            for m in range(min(3, n1)):
+                acc = w0 * prow[m]
+                if m >= 1:
+                    acc += w1 * prow[m - 1]
+                if m >= 2:
+                    acc += w2 * prow[m - 2]
+                o[m] += acc
+            if n1 > 3:
+                a0, a1, a2, a3 = prow[3:], prow[2:], prow[1:], prow
+                oo = o[3:]
+                for m in range(n1 - 3):
+                    oo[m] += w0 * a0[m] + w1 * a1[m] + w2 * a2[m] + w3 * a3[m]
+            for m in range(n1, n1 + 3):
+                acc = 0.0
+                if 0 <= m - 1 < n1:
+                    acc += w1 * prow[m - 1]
+                if 0 <= m - 2 < n1:
+                    acc += w2 * prow[m - 2]
+                if 0 <= m - 3 < n1:
+                    acc += w3 * prow[m - 3]
+                o[m] += acc
+        for t in range(nk4, nk):
+            w = k[t]
+            o = orow[col_offset + t : col_offset + t + n1]
+            for j in range(n1):
+                o[j] += w * prow[j]
+
+
+@njit(cache=True)
+def _add_clean_rows(a, length, rel, out1, s1, out2, s2, row_offset):  # type: ignore[no-untyped-def]
+    """Add the first ``length`` rows of an FFT result ``a`` (convolved along axis 0) into
+    ``out1``/``out2`` with scales ``s1``/``s2``, skipping values below ``rel`` times their
+    column's maximum (round-off); return the sum of the skipped values."""
+    n1 = a.shape[1]
+    thr = np.zeros(n1)
+    for i in range(length):
+        row = a[i]
+        for j in range(n1):
+            if row[j] > thr[j]:
+                thr[j] = row[j]
+    tiny = np.finfo(np.float64).tiny
+    for j in range(n1):
+        thr[j] = max(rel * thr[j], tiny)
+    removed = 0.0
+    for i in range(length):
+        row = a[i]
+        o1 = out1[row_offset + i]
+        o2 = out2[row_offset + i]
+        for j in range(n1):
+            v = row[j]
+            if v < thr[j]:
+                removed += v
+            else:
+                o1[j] += s1 * v
+                o2[j] += s2 * v
+    return removed
+
+
+@njit(cache=True)
+def _add_clean_cols(a, length, rel, out, col_offset):  # type: ignore[no-untyped-def]
+    """Add the first ``length`` columns of an FFT result ``a`` (convolved along axis 1) into
+    ``out``, skipping values below ``rel`` times their row's maximum; return their sum."""
+    n0 = a.shape[0]
+    tiny = np.finfo(np.float64).tiny
+    removed = 0.0
+    for i in range(n0):
+        row = a[i]
+        m = 0.0
+        for j in range(length):
+            if row[j] > m:
+                m = row[j]
+        thr = max(rel * m, tiny)
+        o = out[i]
+        for j in range(length):
+            v = row[j]
+            if v < thr:
+                removed += v
+            else:
+                o[col_offset + j] += v
+    return removed
+
+
+@njit(cache=True)
+def _prune_bbox(p, tol):  # type: ignore[no-untyped-def]
+    """Zero cells below ``tol``; return (sum removed, row_lo, row_hi, col_lo, col_hi) of the
+    non-zero bounding box (empty box if everything is zero)."""
+    n0, n1 = p.shape
+    removed = 0.0
+    r_lo, r_hi, c_lo, c_hi = n0, 0, n1, 0
+    for i in range(n0):
+        row = p[i]
+        first, last = n1, -1
+        for j in range(n1):
+            v = row[j]
+            if v < tol:
+                if v != 0.0:
+                    removed += v
+                    row[j] = 0.0
+            else:
+                if first == n1:
+                    first = j
+                last = j
+        if last >= 0:
+            r_lo = min(r_lo, i)
+            r_hi = i + 1
+            c_lo = min(c_lo, first)
+            c_hi = max(c_hi, last + 1)
+    return removed, r_lo, r_hi, c_lo, c_hi
+
+
+def _fft_lines(p: np.ndarray, k: np.ndarray, axis: int, nfft: int) -> np.ndarray:
+    """Full FFT result of convolving every line of ``p`` along ``axis`` with ``k``
+    (``nfft`` >= line length + kernel length - 1, so the first that many entries are linear)."""
+    pk = sfft.rfft(p, n=nfft, axis=axis, workers=1)
+    kk = sfft.rfft(k, n=nfft, workers=1)
+    pk *= kk[:, None] if axis == 0 else kk[None, :]
+    return sfft.irfft(pk, n=nfft, axis=axis, workers=1, overwrite_x=True)

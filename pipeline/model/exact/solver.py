@@ -1,0 +1,311 @@
+"""The exact solver: iterated separable convolution, level by level (MODEL.md §5)."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import fft as sfft
+
+from pipeline.model.constants import GAMMA_CORRELATION
+from pipeline.model.exact.convolution import (
+    _add_clean_cols,
+    _add_clean_rows,
+    _conv_cols_into,
+    _conv_rows_into,
+    _fft_lines,
+    _prune_bbox,
+)
+from pipeline.model.exact.lattice import (
+    LN10,
+    LatticeKernel,
+    _level_kernels,
+    default_margin_bins,
+    origin_position,
+)
+from pipeline.model.grid import BinGrid
+
+PRUNE_TOL = 1e-30  # cells below this probability are set to zero after each level [-]
+FFT_NOISE_REL = 1e-14  # FFT outputs below this times the column maximum are round-off [-]
+DEFAULT_FFT_MIN_TAPS = 64  # taps of a negative part applied directly; the rest by FFT
+
+
+@dataclass(frozen=True, eq=False)
+class ExactLevel:
+    """One level of the exact solution (MODEL.md §5).
+
+    ``probability`` (bins, bins) [i_C, j_S] is the probability per bin on the grid; ``lost``
+    (2, 2) the probability off the grid per [axis (C, S), side (under, over)]; ``off_grid`` the
+    probability outside the grid on either axis; ``truncated`` the cumulative probability removed
+    by pruning and FFT round-off clean-up; ``mean`` (2,) ``(E[C], E[S])`` over the whole extended
+    lattice (on and off the grid, each bin represented by its centre).
+    """
+
+    N: int
+    probability: np.ndarray
+    lost: np.ndarray
+    off_grid: float
+    truncated: float
+    mean: np.ndarray
+
+
+@dataclass(frozen=True, eq=False)
+class ExactResult:
+    """Exact one-point distribution for levels ``N = 1..levels`` (MODEL.md §5).
+
+    ``probability`` (levels, bins, bins) float64; ``lost`` (levels, 2, 2) probability off the grid
+    [level, axis (C, S), (under, over)]; ``off_grid`` (levels,) probability off the grid on either
+    axis; ``truncated`` (levels,) cumulative probability removed (pruning below ``PRUNE_TOL``,
+    FFT round-off); ``mean`` (levels, 2) ``(E[C], E[S])`` over the extended lattice. Index 0 is
+    level 1.
+    """
+
+    St_L: float
+    grid: BinGrid
+    gamma: float
+    probability: np.ndarray
+    lost: np.ndarray
+    off_grid: np.ndarray
+    truncated: np.ndarray
+    mean: np.ndarray
+
+    @property
+    def levels(self) -> int:
+        """Number of levels stored."""
+        return int(self.probability.shape[0])
+
+
+
+@dataclass
+class _State:
+    p: np.ndarray  # working array on the extended lattice (C-contiguous)
+    r0: int  # lattice row index (C bin index) of p[0]
+    c0: int  # lattice column index (S bin index) of p[:, 0]
+    absorbed: np.ndarray  # (2, 2) cumulative probability absorbed at the hard limits
+    truncated: float  # cumulative probability removed
+
+
+def _split_far(k: LatticeKernel, near_taps: int) -> tuple[LatticeKernel, LatticeKernel | None]:
+    """Split a negative-part kernel into its ``near_taps`` taps next to 0 (direct) and the far
+    tail (FFT), or return it whole if it is short."""
+    if k.weights.size <= near_taps:
+        return k, None
+    cut = k.weights.size - near_taps
+    near = LatticeKernel(k.start + cut, k.weights[cut:])
+    far = LatticeKernel(k.start, np.ascontiguousarray(k.weights[:cut]))
+    return near, far
+
+
+def _step(
+    st: _State,
+    kernels: tuple[LatticeKernel, LatticeKernel, LatticeKernel, LatticeKernel],
+    gamma: float,
+    fft_min_taps: int,
+) -> None:
+    """Advance the working array by one split (MODEL.md §5; module docstring).
+
+    The negative parts ``f-``, ``g-`` longer than ``fft_min_taps`` are split: their
+    ``fft_min_taps`` taps next to 0, which carry almost all of the mass, are applied directly
+    (exact to rounding in every cell), only the far tail by FFT. FFT round-off is absolute, of
+    order 1e-16 of the largest value of a transformed line, so it is then 1e-16 of the (small)
+    far-tail contribution; its values below ``FFT_NOISE_REL`` of their line maximum are dropped.
+    This keeps the sparse upper tails, which carry E[S] with weights up to 1e10, clean.
+    """
+    fp, fm, gp, gm = kernels
+    fm_near, fm_far = _split_far(fm, fft_min_taps)
+    gm_near, gm_far = _split_far(gm, fft_min_taps)
+    p = st.p
+    n0, n1 = p.shape
+    same, cross = 2.0 * gamma, 2.0 * (1.0 - gamma)
+
+    # Along C: B1 = same f+ * P + cross f- * P, B2 = cross f+ * P + same f- * P.
+    u_lo = min(fp.start, fm.start)
+    u_hi = max(fp.stop, fm.stop) - 1 + n0
+    nu = u_hi - u_lo
+    b1 = np.zeros((nu, n1))
+    # B2 is allocated with the padded FFT length along S so that its transform needs no copy.
+    if gm_far is not None:
+        nfft_s = sfft.next_fast_len(n1 + gm_far.weights.size - 1, real=True)
+    else:
+        nfft_s = n1
+    b2 = np.zeros((nu, nfft_s))
+    _conv_rows_into(p, n1, fp.weights, b1, same, b2, cross, fp.start - u_lo)
+    _conv_rows_into(p, n1, fm_near.weights, b1, cross, b2, same, fm_near.start - u_lo)
+    if fm_far is not None:
+        length = n0 + fm_far.weights.size - 1
+        a = _fft_lines(p, fm_far.weights, 0, sfft.next_fast_len(length, real=True))
+        st.truncated += _add_clean_rows(
+            a, length, FFT_NOISE_REL, b1, cross, b2, same, fm_far.start - u_lo
+        )
+        del a
+    del p
+
+    # Along S: P_N = g+ * B1 + g- * B2.
+    v_lo = min(gp.start, gm.start)
+    v_hi = max(gp.stop, gm.stop) - 1 + n1
+    out = np.zeros((nu, v_hi - v_lo))
+    _conv_cols_into(b1, n1, gp.weights, out, gp.start - v_lo)
+    del b1
+    _conv_cols_into(b2, n1, gm_near.weights, out, gm_near.start - v_lo)
+    if gm_far is not None:
+        length = n1 + gm_far.weights.size - 1
+        a = _fft_lines(b2, gm_far.weights, 1, nfft_s)
+        del b2
+        st.truncated += _add_clean_cols(a, length, FFT_NOISE_REL, out, gm_far.start - v_lo)
+        del a
+    else:
+        del b2
+    st.p = out
+    st.r0 += u_lo
+    st.c0 += v_lo
+
+
+def _cleanup(st: _State, lo: int, hi: int) -> None:
+    """Prune tiny cells, absorb probability beyond the hard limits ``[lo, hi)`` (same on both
+    axes), and crop the working array to its non-zero bounding box."""
+    p = st.p
+    removed, r_a, r_b, c_a, c_b = _prune_bbox(p, PRUNE_TOL)
+    st.truncated += float(removed)
+    if r_b <= r_a:  # nothing left (cannot happen for sane inputs)
+        st.p = np.zeros((1, 1))
+        return
+    # Hard limits: rows first (C), then columns (S) of what is left.
+    r_lo = max(r_a, min(r_b, lo - st.r0))
+    r_hi = max(r_lo, min(r_b, hi - st.r0))
+    if r_lo > r_a:
+        st.absorbed[0, 0] += float(p[r_a:r_lo].sum())
+    if r_hi < r_b:
+        st.absorbed[0, 1] += float(p[r_hi:r_b].sum())
+    c_lo = max(c_a, min(c_b, lo - st.c0))
+    c_hi = max(c_lo, min(c_b, hi - st.c0))
+    if c_lo > c_a:
+        st.absorbed[1, 0] += float(p[r_lo:r_hi, c_a:c_lo].sum())
+    if c_hi < c_b:
+        st.absorbed[1, 1] += float(p[r_lo:r_hi, c_hi:c_b].sum())
+    if (r_lo, r_hi, c_lo, c_hi) != (0, p.shape[0], 0, p.shape[1]):
+        p = np.ascontiguousarray(p[r_lo:r_hi, c_lo:c_hi])
+    st.p = p
+    st.r0 += r_lo
+    st.c0 += c_lo
+
+
+def _report(st: _State, N: int, grid: BinGrid) -> ExactLevel:
+    """Grid part, per-axis off-grid probability, moments and bookkeeping of the current state."""
+    bins = grid.bins
+    p = st.p
+    n0, n1 = p.shape
+    g_r = (max(0, -st.r0), max(0, min(n0, bins - st.r0)))  # rows of p on the grid
+    g_c = (max(0, -st.c0), max(0, min(n1, bins - st.c0)))
+    grid_p = np.zeros((bins, bins))
+    if g_r[1] > g_r[0] and g_c[1] > g_c[0]:
+        grid_p[st.r0 + g_r[0] : st.r0 + g_r[1], st.c0 + g_c[0] : st.c0 + g_c[1]] = p[
+            g_r[0] : g_r[1], g_c[0] : g_c[1]
+        ]
+    row_mass = p.sum(axis=1)
+    col_mass = p.sum(axis=0)
+    r_a, r_b = g_r[0], max(g_r)  # grid rows of p are [r_a, r_b)
+    lost = st.absorbed.copy()
+    lost[0, 0] += float(row_mass[:r_a].sum())
+    lost[0, 1] += float(row_mass[r_b:].sum())
+    lost[1, 0] += float(col_mass[: g_c[0]].sum())
+    lost[1, 1] += float(col_mass[max(g_c) :].sum())
+    # Off the grid on either axis: rows outside it, plus the columns outside it within its rows.
+    off_grid = lost[0].sum() + float(p[r_a:r_b, : g_c[0]].sum() + p[r_a:r_b, max(g_c) :].sum())
+    off_grid += float(st.absorbed[1].sum())
+    # Moments over the whole extended lattice (absorbed probability excluded).
+    x_r = grid.log10_min + (np.arange(st.r0, st.r0 + n0) + 0.5) * grid.width
+    x_c = grid.log10_min + (np.arange(st.c0, st.c0 + n1) + 0.5) * grid.width
+    mean = np.array([row_mass @ np.power(10.0, x_r), col_mass @ np.power(10.0, x_c)])
+    return ExactLevel(N, grid_p, lost, off_grid, st.truncated, mean)
+
+
+def _check_args(levels: int, gamma: float) -> None:
+    if int(levels) != levels or levels < 1:
+        raise ValueError(f"levels must be an integer >= 1, got {levels!r}")
+    if not 0.0 <= gamma <= 1.0:
+        raise ValueError(f"gamma must lie in [0, 1], got {gamma!r}")
+
+
+def exact_levels(
+    St_L: float,
+    levels: int,
+    grid: BinGrid,
+    *,
+    gamma: float = GAMMA_CORRELATION,
+    fft_min_taps: int = DEFAULT_FFT_MIN_TAPS,
+    margin_bins: int | None = None,
+    kernel_method: str = "auto",
+) -> Iterator[ExactLevel]:
+    """Stream the exact solution level by level, ``N = 1..levels`` (MODEL.md §5).
+
+    Each yielded :class:`ExactLevel` owns a fresh ``(bins, bins)`` array, so a caller can write it
+    and drop it (peak memory: a few working arrays of about the support size). ``gamma`` is the
+    anticorrelation probability (MODEL.md §3.3), ``fft_min_taps`` how many taps next to 0 of a
+    negative part are applied directly (the rest of a longer tail goes by FFT), ``margin_bins``
+    the extension of the lattice beyond each grid edge (default
+    :data:`~pipeline.model.exact.lattice.DEFAULT_MARGIN_DECADES` decades), ``kernel_method``
+    the increment discretisation
+    (:func:`increment_kernels`).
+    """
+    _check_args(levels, gamma)
+    bins = grid.bins
+    if margin_bins is None:
+        margin_bins = default_margin_bins(grid)
+    lo, hi = -int(margin_bins), bins + int(margin_bins)
+    h_ln = grid.width * LN10
+    i0, delta = origin_position(grid)
+    if not lo <= i0 < hi:
+        raise ValueError("log10 = 0 (level 0) must lie within the grid plus its margin")
+    st = _State(np.ones((1, 1)), i0, i0, np.zeros((2, 2)), 0.0)
+    for N in range(1, int(levels) + 1):
+        # The first split maps the level-0 delta (at fractional position i0 + delta) onto centres.
+        kernels = _level_kernels(St_L, N - 1, h_ln, delta if N == 1 else 0.0, kernel_method)
+        _step(st, kernels, gamma, fft_min_taps)
+        _cleanup(st, lo, hi)
+        yield _report(st, N, grid)
+
+
+def exact_level_probabilities(
+    St_L: float, levels: int, grid: BinGrid, *, gamma: float = GAMMA_CORRELATION
+) -> Iterator[tuple[int, np.ndarray]]:
+    """Yield ``(N, P_N)`` for ``N = 1..levels``: ``P_N`` float64 ``(bins, bins)`` [i_C, j_S], the
+    probability per bin of ``(log10 C, log10 S)`` at level ``N`` (MODEL.md §5). Streaming: each
+    array is fresh and can be written and dropped by the caller."""
+    for lev in exact_levels(St_L, levels, grid, gamma=gamma):
+        yield lev.N, lev.probability
+
+
+def exact_distribution(
+    St_L: float,
+    levels: int,
+    grid: BinGrid,
+    *,
+    gamma: float = GAMMA_CORRELATION,
+    fft_min_taps: int = DEFAULT_FFT_MIN_TAPS,
+    margin_bins: int | None = None,
+    kernel_method: str = "auto",
+) -> ExactResult:
+    """All levels of the exact solution in memory (``levels * bins^2 * 8`` bytes; MODEL.md §5)."""
+    _check_args(levels, gamma)
+    prob = np.empty((int(levels), grid.bins, grid.bins))
+    lost = np.empty((int(levels), 2, 2))
+    off = np.empty(int(levels))
+    trunc = np.empty(int(levels))
+    mean = np.empty((int(levels), 2))
+    for lev in exact_levels(
+        St_L,
+        levels,
+        grid,
+        gamma=gamma,
+        fft_min_taps=fft_min_taps,
+        margin_bins=margin_bins,
+        kernel_method=kernel_method,
+    ):
+        k = lev.N - 1
+        prob[k] = lev.probability
+        lost[k] = lev.lost
+        off[k] = lev.off_grid
+        trunc[k] = lev.truncated
+        mean[k] = lev.mean
+    return ExactResult(float(St_L), grid, float(gamma), prob, lost, off, trunc, mean)

@@ -1,0 +1,294 @@
+"""numba kernels of the Monte-Carlo shard: random streams, table lookup, the hot loop.
+
+Semantics, random numbers and memory layout: see :mod:`pipeline.model.montecarlo`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from llvmlite import ir
+from numba import njit, types
+from numba.extending import intrinsic
+
+from pipeline.model.constants import GAMMA_CORRELATION
+from pipeline.model.montecarlo.tables import _SCALE
+
+
+@intrinsic
+def _bit_length(typingctx, x):  # type: ignore[no-untyped-def]
+    """Number of significant bits of a uint64 (``64 - ctlz(x)``), one LLVM instruction."""
+    sig = types.int64(types.uint64)
+
+    def codegen(context, builder, signature, args):  # type: ignore[no-untyped-def]
+        (val,) = args
+        lz = builder.ctlz(val, ir.Constant(ir.IntType(1), 0))
+        return builder.sub(ir.Constant(ir.IntType(64), 64), lz)
+
+    return sig, codegen
+
+
+_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
+_MIX1 = np.uint64(0xBF58476D1CE4E5B9)
+_MIX2 = np.uint64(0x94D049BB133111EB)
+_U1 = np.uint64(1)
+_U5 = np.uint64(5)
+_U9 = np.uint64(9)
+_U12 = np.uint64(12)
+_U17 = np.uint64(17)
+_U27 = np.uint64(27)
+_U30 = np.uint64(30)
+_U31 = np.uint64(31)
+_GAMMA_THRESHOLD = np.uint64(int(GAMMA_CORRELATION * 2.0**64))  # P(w < thr) = GAMMA (exact)
+
+
+@njit(cache=True)
+def _mix64(z):  # type: ignore[no-untyped-def]
+    """splitmix64 finaliser (a bijection of uint64)."""
+    z = (z ^ (z >> _U30)) * _MIX1
+    z = (z ^ (z >> _U27)) * _MIX2
+    return z ^ (z >> _U31)
+
+
+@njit(cache=True)
+def _rotl(x, k):  # type: ignore[no-untyped-def]
+    return (x << np.uint64(k)) | (x >> np.uint64(64 - k))
+
+
+@njit(cache=True)
+def _seed_cascade(key, c):  # type: ignore[no-untyped-def]
+    """xoshiro256** state of cascade ``c`` from the shard key (4 uint64 words)."""
+    x = key[0] ^ _mix64(np.uint64(c) ^ key[1])
+    x = x + _GOLDEN
+    s0 = _mix64(x)
+    x = x + _GOLDEN
+    s1 = _mix64(x)
+    x = x + _GOLDEN
+    s2 = _mix64(x) ^ key[2]
+    x = x + _GOLDEN
+    s3 = _mix64(x) ^ key[3]
+    return s0, s1, s2, s3
+
+
+@njit(cache=True)
+def _next(s0, s1, s2, s3):  # type: ignore[no-untyped-def]
+    """One xoshiro256** output and the new state."""
+    out = _rotl(s1 * _U5, 7) * _U9
+    t = s1 << _U17
+    s2 ^= s0
+    s3 ^= s1
+    s1 ^= s2
+    s0 ^= s3
+    s2 ^= t
+    s3 = _rotl(s3, 45)
+    return out, s0, s1, s2, s3
+
+
+@njit(cache=True)
+def _table_point(w):  # type: ignore[no-untyped-def]
+    """Table row ``lb``, sub-interval ``s`` and weight ``t`` for the top 52 bits of word ``w``.
+
+    ``u = (k + 1/2) 2^-53 = j 2^-54`` with ``j = 2k + 1``; the bit length ``lb`` of ``j`` is the
+    octave of ``u`` and its lower bits give the position inside the octave (all exact).
+    """
+    j = ((w >> _U12) << _U1) | _U1
+    lb = _bit_length(j)
+    r = j - (_U1 << np.uint64(lb - 1))
+    pos = np.float64(r) * _SCALE[lb]
+    s = np.int64(pos)
+    return lb, s, pos - s
+
+
+@intrinsic
+def _select(typingctx, cond, a, b):  # type: ignore[no-untyped-def]
+    """``a if cond else b`` for floats as an LLVM ``select`` (branch-free: the choices made
+    per split are random, so branches on them are mispredicted half of the time)."""
+    sig = types.float64(types.boolean, types.float64, types.float64)
+
+    def codegen(context, builder, signature, args):  # type: ignore[no-untyped-def]
+        c, x, y = args
+        return builder.select(c, x, y)
+
+    return sig, codegen
+
+
+@njit(cache=True)
+def _pair_children(w1, w3, gamma_thr, c_small, c_large, s_small, s_large):  # type: ignore[no-untyped-def]
+    """Increments ``(dC_kept, dS_kept, dC_other, dS_other)`` in log10 of one split.
+
+    MODEL.md §3.3: the larger-C child gets the larger S share with probability Gamma
+    (``w3 < gamma_thr``); the "kept" child (the one followed from N_p on) is chosen by the
+    lowest bit of ``w1``, independent of the 52 bits that gave the C share.
+    """
+    corr = w3 < gamma_thr
+    s_of_large_c = _select(corr, s_large, s_small)
+    s_of_small_c = _select(corr, s_small, s_large)
+    keep_large = (w1 & _U1) != _U1 - _U1
+    return (
+        _select(keep_large, c_large, c_small),
+        _select(keep_large, s_of_large_c, s_of_small_c),
+        _select(keep_large, c_small, c_large),
+        _select(keep_large, s_of_small_c, s_of_large_c),
+    )
+
+
+# Note on style: the hot loop below is written out by hand. Passing arrays to helper functions
+# inside it costs reference-count updates per call (measured ~10x slower here, also with
+# inline="always"), so helpers take and return scalars only.
+
+
+@njit(cache=True)
+def _run_cascades(  # type: ignore[no-untyped-def]
+    key, c_begin, c_end, levels, n_p, tables, gamma_thr, lo, width, bins,
+    live_x, live_y, acc, carry, n_gen, under, over, carry_box,
+):  # fmt: skip
+    """Run cascades ``c_begin .. c_end - 1`` of a shard, accumulating into ``acc`` etc.
+
+    Counts are ``256 carry + acc`` (``acc`` uint8, ``carry`` uint32; see "Memory" above).
+
+    Cascades run in groups of ``G = live_x.shape[0]``, level by level: level ``n`` of every
+    cascade of the group, then level ``n + 1``, so that one level's tables and count plane stay
+    in cache while they are used (measured ~1.3x faster than cascade by cascade at 2000 x 2000
+    bins). Each cascade draws from its own stream in its own fixed order, so the grouping does
+    not change any value. Complete levels expand a cascade's live values in place from the back
+    (children of ``i`` at ``2i, 2i+1``); pruned levels replace each live value by its kept
+    child. Binning: ``t = (x - lo) / width``, bin ``floor(t)`` if ``0 <= t < bins``
+    (``BinGrid.index``), else under/overflow on that axis.
+    """
+    fbins = np.float64(bins)
+    group = live_x.shape[0]
+    state = np.empty((group, 4), dtype=np.uint64)
+    for g0 in range(c_begin, c_end, group):
+        gn = min(group, c_end - g0)
+        for g in range(gn):
+            s0, s1, s2, s3 = _seed_cascade(key, g0 + g)
+            state[g, 0] = s0
+            state[g, 1] = s1
+            state[g, 2] = s2
+            state[g, 3] = s3
+            live_x[g, 0] = 0.0
+            live_y[g, 0] = 0.0
+        n_live = 1
+        for n in range(levels):
+            complete = n < n_p
+            tc = tables[n, 0]
+            ts = tables[n, 1]
+            plane = acc[n]
+            cplane = carry[n]
+            ng = 0
+            uc = 0
+            us = 0
+            oc = 0
+            os_ = 0
+            for g in range(gn):
+                lx = live_x[g]
+                ly = live_y[g]
+                s0 = state[g, 0]
+                s1 = state[g, 1]
+                s2 = state[g, 2]
+                s3 = state[g, 3]
+                for ii in range(n_live):
+                    i = n_live - 1 - ii if complete else ii
+                    x = lx[i]
+                    y = ly[i]
+                    w1, s0, s1, s2, s3 = _next(s0, s1, s2, s3)
+                    w2, s0, s1, s2, s3 = _next(s0, s1, s2, s3)
+                    w3, s0, s1, s2, s3 = _next(s0, s1, s2, s3)
+                    lb, s, t = _table_point(w1)
+                    c_small = tc[lb, s, 0] + t * (tc[lb, s, 1] + t * tc[lb, s, 2])
+                    c_large = tc[lb, s, 3] + t * (tc[lb, s, 4] + t * tc[lb, s, 5])
+                    lb, s, t = _table_point(w2)
+                    s_small = ts[lb, s, 0] + t * (ts[lb, s, 1] + t * ts[lb, s, 2])
+                    s_large = ts[lb, s, 3] + t * (ts[lb, s, 4] + t * ts[lb, s, 5])
+                    dxa, dya, dxb, dyb = _pair_children(
+                        w1, w3, gamma_thr, c_small, c_large, s_small, s_large
+                    )
+                    xa = x + dxa
+                    ya = y + dya
+                    xb = x + dxb
+                    yb = y + dyb
+                    ng += 2
+                    for child in range(2):
+                        if child == 0:
+                            ti = (xa - lo) / width
+                            tj = (ya - lo) / width
+                        else:
+                            ti = (xb - lo) / width
+                            tj = (yb - lo) / width
+                        inside = True
+                        if ti < 0.0:
+                            uc += 1
+                            inside = False
+                        elif ti >= fbins:
+                            oc += 1
+                            inside = False
+                        if tj < 0.0:
+                            us += 1
+                            inside = False
+                        elif tj >= fbins:
+                            os_ += 1
+                            inside = False
+                        if inside:
+                            bi = np.int64(ti)
+                            bj = np.int64(tj)
+                            v = plane[bi, bj]
+                            if v == 255:  # carry into the (rarely touched) uint32 plane
+                                plane[bi, bj] = 0
+                                cplane[bi, bj] += np.uint32(1)
+                                # bounding box of carries (a bin may then read 0 in ``plane``)
+                                carry_box[n, 0] = min(carry_box[n, 0], bi)
+                                carry_box[n, 1] = max(carry_box[n, 1], bi)
+                                carry_box[n, 2] = min(carry_box[n, 2], bj)
+                                carry_box[n, 3] = max(carry_box[n, 3], bj)
+                            else:
+                                plane[bi, bj] = v + np.uint8(1)
+                    if complete:
+                        lx[2 * i] = xa
+                        ly[2 * i] = ya
+                        lx[2 * i + 1] = xb
+                        ly[2 * i + 1] = yb
+                    else:
+                        lx[i] = xa
+                        ly[i] = ya
+                state[g, 0] = s0
+                state[g, 1] = s1
+                state[g, 2] = s2
+                state[g, 3] = s3
+            if complete:
+                n_live *= 2
+            n_gen[n] += ng
+            under[n, 0] += uc
+            under[n, 1] += us
+            over[n, 0] += oc
+            over[n, 1] += os_
+
+
+@njit(cache=True)
+def _occupied_box(plane):  # type: ignore[no-untyped-def]
+    """``(r0, r1, c0, c1)`` inclusive bounding box of the non-zero bins of ``plane``.
+
+    ``r1 = -1`` when the plane is empty. Scanning after the run is cheaper than tracking the box
+    per sample in the kernel (measured ~10%); reading never-written pages costs no memory.
+    """
+    rows, cols = plane.shape
+    r0 = rows
+    r1 = -1
+    c0 = cols
+    c1 = -1
+    for i in range(rows):
+        first = -1
+        last = -1
+        for j in range(cols):
+            if plane[i, j] != 0:
+                first = j
+                break
+        if first < 0:
+            continue
+        for j in range(cols - 1, first - 1, -1):
+            if plane[i, j] != 0:
+                last = j
+                break
+        r0 = min(r0, i)
+        r1 = i
+        c0 = min(c0, first)
+        c1 = max(c1, last)
+    return r0, r1, c0, c1
