@@ -15,7 +15,12 @@ import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
-from typing import NoReturn, TextIO
+from typing import TYPE_CHECKING, NoReturn, TextIO
+
+from pipeline.sweep.events import RunFinished, RunStarted, TaskFinished, TasksSubmitted
+
+if TYPE_CHECKING:
+    from pipeline.sweep.events import ProgressEvent
 
 EXIT_USAGE = 2
 
@@ -37,9 +42,7 @@ def cmd_validate(args: argparse.Namespace) -> int:
 
     spec = load_spec(args.spec)
     c, n = spec.cascade, spec.nebula
-    combos = 1
-    for values in spec.combination_axes().values():
-        combos *= len(values)
+    combos = n.combination_count
     print(f"{args.spec}: ok — sweep {spec.name!r}, spec hash {spec.spec_hash[:12]}")
     print(
         f"  cascade: {c.method}, {len(c.St_L)} St_L, levels 1..{c.levels}, "
@@ -65,53 +68,57 @@ class ProgressPrinter:
         self.interval_s = interval_s
         self._last = 0.0
 
-    def __call__(self, event: dict) -> None:
-        kind = event["event"]
-        if kind == "start":
-            if event.get("dashboard"):
-                self._print(f"dashboard: {event['dashboard']}")
-            self._print(f"store: {event['store']}")
-        elif kind == "submitted":
+    def __call__(self, event: ProgressEvent) -> None:
+        if isinstance(event, RunStarted):
+            if event.dashboard:
+                self._print(f"dashboard: {event.dashboard}")
+            self._print(f"store: {event.store}")
+        elif isinstance(event, TasksSubmitted):
+            t = event.totals
             self._print(
-                f"submitted: {event['shards']} shards ({event['shards_on_disk']} already on disk),"
-                f" {event['cascade']} cascade and {event['evaluate']} evaluate tasks"
+                f"submitted: {t.shard} shards ({event.shards_on_disk} already on disk),"
+                f" {t.cascade} cascade and {t.evaluate} evaluate tasks"
             )
-        elif kind == "progress":
-            now = time.monotonic()
-            done, totals = event["done"], event["totals"]
-            last = all(done[k] >= totals[k] for k in totals)
-            if not last and now - self._last < self.interval_s and event["kind"] == "shard":
-                return
-            self._last = now
-            elapsed = max(event["elapsed_s"], 1e-9)
-            # The stage is the earliest one not finished; its own tasks give the ETA.
-            if totals["shard"] and done["shard"] < totals["shard"]:
-                stage, d, t = "cascade", done["shard"], totals["shard"]
-            elif done["cascade"] < totals["cascade"]:
-                stage, d, t = "cascade", done["cascade"], totals["cascade"]
-            else:
-                stage, d, t = "evaluate", done["evaluate"], totals["evaluate"]
-            parts = [f"[{stage}]"]
-            if totals["shard"]:
-                parts.append(f"shards {done['shard']}/{totals['shard']}")
-            parts.append(f"St_L cubes {done['cascade']}/{totals['cascade']}")
-            parts.append(f"evaluated {done['evaluate']}/{totals['evaluate']}")
-            if event["samples"]:
-                parts.append(f"{event['samples'] / elapsed:.3g} samples/s")
-            if 0 < d < t:
-                parts.append(f"ETA {elapsed / d * (t - d):.0f}s")
-            parts.append(f"elapsed {elapsed:.0f}s")
-            self._print("  ".join(parts))
-        elif kind == "finished":
-            self._print(f"all tasks done in {event['elapsed_s']:.1f}s")
+        elif isinstance(event, TaskFinished):
+            self._progress(event)
+        elif isinstance(event, RunFinished):
+            self._print(f"all tasks done in {event.elapsed_s:.1f}s")
+
+    def _progress(self, event: TaskFinished) -> None:
+        now = time.monotonic()
+        done, totals = event.done, event.totals
+        last = done.covers(totals)
+        if not last and now - self._last < self.interval_s and event.stage == "shard":
+            return
+        self._last = now
+        elapsed = max(event.elapsed_s, 1e-9)
+        # The stage is the earliest one not finished; its own tasks give the ETA.
+        if totals.shard and done.shard < totals.shard:
+            stage, d, t = "cascade", done.shard, totals.shard
+        elif done.cascade < totals.cascade:
+            stage, d, t = "cascade", done.cascade, totals.cascade
+        else:
+            stage, d, t = "evaluate", done.evaluate, totals.evaluate
+        parts = [f"[{stage}]"]
+        if totals.shard:
+            parts.append(f"shards {done.shard}/{totals.shard}")
+        parts.append(f"St_L cubes {done.cascade}/{totals.cascade}")
+        parts.append(f"evaluated {done.evaluate}/{totals.evaluate}")
+        if event.samples:
+            parts.append(f"{event.samples / elapsed:.3g} samples/s")
+        if 0 < d < t:
+            parts.append(f"ETA {elapsed / d * (t - d):.0f}s")
+        parts.append(f"elapsed {elapsed:.0f}s")
+        self._print("  ".join(parts))
 
     def _print(self, text: str) -> None:
         print(text, file=self.stream, flush=True)
 
 
 def cmd_run(args: argparse.Namespace) -> int:
+    from pipeline.store.results import summarize
     from pipeline.store.run_store import RunStoreError
-    from pipeline.sweep.runner import run_sweep, summarize
+    from pipeline.sweep.runner import run_sweep
     from pipeline.sweep.spec import load_spec
 
     spec = load_spec(args.spec)

@@ -22,8 +22,9 @@ import pytest
 import xarray as xr
 
 from pipeline.sweep.runner import dask_client as embedded_client
-from pipeline.sweep.runner import run_sweep, store_paths
+from pipeline.sweep.runner import run_sweep
 from pipeline.sweep.spec import parse_spec
+from pipeline.sweep.workspace import store_paths
 from tests.conftest import small_spec_text
 from tests.test_run import eager_counts
 

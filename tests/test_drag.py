@@ -51,14 +51,14 @@ def test_gas_properties() -> None:
 
 
 @settings(max_examples=80, deadline=None)
-@given(r=radii, a_au=a_aus, F_rho=F_rhos, rho_m=rho_ms, law=st.sampled_from(DRAG_LAWS))
+@given(r=radii, a_au=a_aus, F_rho=F_rhos, rho_m=rho_ms, law=st.sampled_from(tuple(DRAG_LAWS)))
 def test_round_trip(r: float, a_au: float, F_rho: float, rho_m: float, law: str) -> None:
     rho_g, T = _local(a_au, F_rho)
     t = stopping_time(r, rho_g, T, rho_m, law)
     assert float(particle_radius(t, rho_g, T, rho_m, law)) == pytest.approx(r, rel=1e-12)
 
 
-@pytest.mark.parametrize("law", DRAG_LAWS)
+@pytest.mark.parametrize("law", tuple(DRAG_LAWS))
 def test_round_trip_vectorised_many_decades(law: str) -> None:
     r = np.logspace(-10, 10, 401)
     rho_g, T = _local(3.0, 1.0)
@@ -171,7 +171,7 @@ def test_unknown_law_names_choices() -> None:
     St_L=st.floats(min_value=-4.0, max_value=0.0).map(lambda e: 10.0**e),
     a_au=a_aus,
     F_rho=F_rhos,
-    law=st.sampled_from(DRAG_LAWS),
+    law=st.sampled_from(tuple(DRAG_LAWS)),
 )
 def test_particle_radius_from_stokes(St_L: float, a_au: float, F_rho: float, law: str) -> None:
     a = a_au * AU

@@ -10,6 +10,7 @@ from pipeline.model import nebula, thresholds
 from pipeline.model.evaluation import CombinationGrid, evaluate_stokes
 from pipeline.model.grid import BinGrid
 from pipeline.model.imf import region_integrals_bruteforce
+from pipeline.model.thresholds import THRESHOLD_VARIANTS, ThresholdVariant
 
 GRID = BinGrid(48, -4.0, 4.0)
 
@@ -36,8 +37,7 @@ def combos() -> CombinationGrid:
         F_rho=(0.3, 3.0, 100.0),  # 100 breaks the budget: must come out masked
         A_ratio=(1.0, 10.0),
         F_beta=(1.0, 0.1),
-        threshold_names=("nominal", "relaxed"),
-        threshold_factors=((1.0, 1.0), (1 / 3, 1 / 3)),
+        thresholds=(THRESHOLD_VARIANTS["nominal"], ThresholdVariant("relaxed", 1 / 3, 1 / 3)),
     )
 
 
@@ -52,7 +52,7 @@ def test_matches_per_combination_loop(combos: CombinationGrid) -> None:
         ia, ir, iA, ib, it = idx
         alpha, F_rho = combos.alpha[ia], combos.F_rho[ir]
         A_ratio, F_beta = combos.A_ratio[iA], combos.F_beta[ib]
-        f1, f2 = combos.threshold_factors[it]
+        _, f1, f2 = combos.thresholds[it]
         solids = nebula.solids_mass(region.a1_cm, region.a2_cm, F_rho, A_ratio) / const.M_EARTH
         budget = region.solids_mass_min_earth <= solids <= region.solids_mass_max_earth
         assert ev.in_budget[idx] == budget
@@ -83,6 +83,7 @@ def test_matches_per_combination_loop(combos: CombinationGrid) -> None:
         anyk = [k for k in range(len(ips)) if ips[k] > 0]
         if not anyk:
             assert ev.N_peak[idx] == -1 and not ev.forms_planetesimals[idx]
+            assert np.isnan(ev.I_P_peak[idx]) and ev.Mdot_pa[idx] == 0.0
             continue
         k = max(ok or anyk, key=lambda j: (ips[j], -j))
         assert ev.N_peak[idx] == k + 1
@@ -107,3 +108,19 @@ def test_allowed_mask_excludes_combinations(combos: CombinationGrid) -> None:
     assert not ev.in_budget[0].any()
     assert np.isnan(ev.I_P[0]).all()
     assert ev.in_budget[1].any()
+
+
+def test_nothing_forms_gives_nan_peaks_and_zero_rate(combos: CombinationGrid) -> None:
+    """All probability in the lowest-C bin: no clump reaches a threshold at any level."""
+    P = np.zeros((GRID.bins, GRID.bins))
+    P[0, GRID.bins // 2] = 1.0
+    ev = evaluate_stokes(0.04, iter([(N, P) for N in range(1, 5)]), GRID, combos)
+    ok = ev.in_budget
+    assert ok.any() and not ev.forms_planetesimals.any()
+    assert np.isnan(ev.I_P_peak).all()  # documented by ImfPeak: NaN where nothing forms
+    assert np.isnan(ev.D_peak_km).all() and np.isnan(ev.Phibar_peak).all()
+    assert (ev.N_peak == -1).all()
+    np.testing.assert_array_equal(ev.Mdot_pa[ok], 0.0)
+    np.testing.assert_array_equal(ev.Mdot_ratio[ok], 0.0)
+    assert np.isnan(ev.Mdot_pa[~ok]).all()
+    np.testing.assert_array_equal(ev.I_P[ok], 0.0)

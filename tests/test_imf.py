@@ -21,7 +21,6 @@ from pipeline.model.grid import BinGrid
 from pipeline.model.imf import (
     LevelRegionIntegrator,
     clump_mass,
-    goal_production_rate,
     imf_peak,
     planetesimal_diameter,
     planetesimal_mass,
@@ -29,6 +28,7 @@ from pipeline.model.imf import (
     production_rate,
     region_integrals_bruteforce,
 )
+from pipeline.model.nebula import goal_production_rate
 
 # --------------------------------------------------------------------------------------------
 # Region integrals: analytic small cases

@@ -8,14 +8,21 @@ import numpy as np
 from hypothesis import given
 from hypothesis import strategies as st
 
+from pipeline.model.combinations import COMBINATION_DIMS
 from pipeline.sweep.plan import (
+    EvaluateTask,
+    ExactTask,
+    ReduceTask,
     ShardKey,
+    ShardTask,
+    StoreRegion,
     combination_grid,
     make_plan,
     shard_cascades,
     shard_seed,
 )
 from pipeline.sweep.spec import load_spec, parse_spec
+from tests.conftest import small_spec_text
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -52,8 +59,8 @@ def test_plan_of_quickstart_is_complete_and_deterministic() -> None:
         assert sum(t.cascades for t in tasks) == c.cascades
         assert all(t.St_L == st_l for t in tasks)
     assert p1.levels == tuple(range(1, c.levels + 1))
-    keys = {p1.dask_key("shard", t.key.name) for t in p1.shard_tasks}
-    assert len(keys) == len(p1.shard_tasks)
+    keys = {p1.dask_key(t) for t in p1.tasks}
+    assert len(keys) == len(p1.tasks)
 
 
 def test_cluster_settings_do_not_change_the_plan() -> None:
@@ -61,7 +68,9 @@ def test_cluster_settings_do_not_change_the_plan() -> None:
     a = parse_spec(text)
     b = parse_spec(text.replace("workers = 2", "workers = 7"))
     assert make_plan(a).shard_tasks == make_plan(b).shard_tasks
-    assert make_plan(a).dask_key("x") == make_plan(b).dask_key("x")
+    assert [make_plan(a).dask_key(t) for t in make_plan(a).tasks] == [
+        make_plan(b).dask_key(t) for t in make_plan(b).tasks
+    ]
 
 
 def test_restrictions_mask_combinations() -> None:
@@ -74,3 +83,80 @@ def test_restrictions_mask_combinations() -> None:
     assert not combos.allowed[banned].any()
     assert combos.allowed[~banned].all()
     assert not combos.in_budget()[banned].any()
+
+
+def test_plan_holds_every_task_with_its_dependencies_and_region() -> None:
+    spec = parse_spec(small_spec_text(name="p", shards=3, cascades=7))
+    plan = make_plan(spec)
+    names = [t.name for t in plan.tasks]
+    assert len(set(names)) == len(names)
+    position = {t.name: k for k, t in enumerate(plan.tasks)}
+    for t in plan.tasks:
+        # dependency order: every task comes after what it needs
+        assert all(position[d] < position[t.name] for d in t.deps), t.name
+    n_st = len(spec.cascade.St_L)
+    reduces = [t for t in plan.tasks if isinstance(t, ReduceTask)]
+    evaluations = [t for t in plan.tasks if isinstance(t, EvaluateTask)]
+    assert [t.st_index for t in reduces] == [t.st_index for t in evaluations] == list(range(n_st))
+    for r in reduces:
+        assert r.region == StoreRegion("cascade", r.st_index)
+        assert set(r.deps) == {t.name for t in plan.shards_of(r.st_index)}
+        assert sum(t.cascades for t in plan.shards_of(r.st_index)) == 7
+    for e in evaluations:
+        assert e.region == StoreRegion("imf", e.st_index)
+        assert e.deps == (reduces[e.st_index].name,)
+        assert e.combinations is plan.combinations  # the grid is built once
+    assert all(t.region is None and t.deps == () for t in plan.shard_tasks)
+    assert len(plan.tasks) == 3 * n_st + 2 * n_st
+
+
+def test_pending_drops_finished_work_and_its_edges() -> None:
+    plan = make_plan(parse_spec(small_spec_text(name="p", shards=3, cascades=7)))
+    assert plan.pending((), ()) == plan.tasks
+    # St_L 0's cube is complete: its shards and its reduce are done, its evaluation is not.
+    cube0 = StoreRegion("cascade", 0)
+    todo = plan.pending({cube0}, ())
+    assert {t.name for t in plan.tasks} - {t.name for t in todo} == {
+        "shard-st000-shard0000",
+        "shard-st000-shard0001",
+        "shard-st000-shard0002",
+        "reduce-st000",
+    }
+    # Two shard files of St_L 1 on disk, and St_L 1 evaluated (a resumed evaluate-only run).
+    todo = plan.pending({StoreRegion("imf", 1)}, {"st001-shard0000", "st001-shard0002"})
+    assert "shard-st001-shard0000" not in {t.name for t in todo}
+    assert "shard-st001-shard0001" in {t.name for t in todo}
+    assert "reduce-st001" in {t.name for t in todo} and "evaluate-st001" not in {
+        t.name for t in todo
+    }
+    everything = {StoreRegion(g, i) for g in ("cascade", "imf") for i in range(2)}
+    assert plan.pending(everything, ()) == ()
+
+
+def test_exact_plan_has_one_solver_task_per_st_and_no_shards() -> None:
+    lines = [
+        ln
+        for ln in small_spec_text(name="ex").splitlines()
+        if not ln.startswith(("prune_level", "cascades", "shards", "seed"))
+    ]
+    plan = make_plan(parse_spec("\n".join(lines).replace('"montecarlo"', '"exact"')))
+    assert plan.shard_tasks == ()
+    exact = [t for t in plan.tasks if isinstance(t, ExactTask)]
+    assert [t.st_index for t in exact] == [0, 1] and all(t.deps == () for t in exact)
+    assert [t.deps for t in plan.tasks if isinstance(t, EvaluateTask)] == [
+        ("exact-st000",),
+        ("exact-st001",),
+    ]
+    assert not any(isinstance(t, ShardTask | ReduceTask) for t in plan.tasks)
+
+
+def test_combination_grid_owns_the_results_coordinates() -> None:
+    spec = load_spec(ROOT / "sweeps" / "quickstart.toml")
+    combos = make_plan(spec).combinations
+    coords = combos.coords()
+    assert tuple(coords) == COMBINATION_DIMS
+    assert combos.shape == tuple(v[1].size for v in coords.values())
+    assert list(coords["threshold"][1]) == ["nominal", "relaxed"]
+    np.testing.assert_array_equal(coords["F_beta"][1], spec.nebula.F_beta)
+    assert all("long_name" in v[2] for v in coords.values())
+    assert combos.attrs()["Mdot_goal_g_per_s"] == combos.Mdot_goal > 0

@@ -17,9 +17,11 @@ from pipeline.model.evaluation import evaluate_stokes
 from pipeline.model.montecarlo import run_shard, sum_shards
 from pipeline.store import catalog
 from pipeline.store.run_store import RunStoreError
-from pipeline.sweep.plan import combination_grid, make_plan
-from pipeline.sweep.runner import run_sweep, shard_task, store_paths
+from pipeline.sweep.plan import make_plan
+from pipeline.sweep.runner import run_sweep
 from pipeline.sweep.spec import parse_spec
+from pipeline.sweep.tasks import execute
+from pipeline.sweep.workspace import Workspace, store_paths
 from tests.conftest import small_spec_text
 
 IMF_VARS = ("I_P", "Phibar", "D_km", "D_peak_km", "N_peak", "Mdot_ratio", "in_budget")
@@ -50,9 +52,9 @@ def eager_counts(spec) -> tuple[np.ndarray, np.ndarray]:
 def eager_imf(spec, probabilities) -> list:
     """evaluate_stokes per St_L on in-memory probabilities [(N, P), ...] per St_L."""
     plan = make_plan(spec)
-    combos = combination_grid(spec)
     return [
-        evaluate_stokes(st, probabilities[i], plan.grid, combos) for i, st in enumerate(plan.St_L)
+        evaluate_stokes(st, probabilities[i], plan.grid, plan.combinations)
+        for i, st in enumerate(plan.St_L)
     ]
 
 
@@ -137,10 +139,10 @@ def test_one_worker_gives_identical_counts(tmp_path, mc_spec, mc_eager) -> None:
 def test_resume_runs_only_missing_shards(tmp_path, mc_spec, mc_eager, dask_client) -> None:
     plan = make_plan(mc_spec)
     _, work = store_paths(mc_spec, tmp_path / "r")
-    c = mc_spec.cascade
+    ws = Workspace("unused", str(work), mc_spec.spec_hash)
     # An earlier attempt finished three shards before it was stopped.
     for t in plan.shard_tasks[:3]:
-        shard_task(t, c.levels, c.prune_level, plan.grid, str(work), mc_spec.spec_hash)
+        assert execute(t, ws).ran
     report = run_sweep(mc_spec, tmp_path / "r", catalog_dir=tmp_path / "c", client=dask_client)
     assert report.shards_found_on_disk == 3
     assert report.shards_executed == len(plan.shard_tasks) - 3
@@ -227,9 +229,8 @@ def test_shard_files_of_another_spec_are_never_reused(tmp_path, mc_spec, dask_cl
     other = parse_spec(small_spec_text(name="mc", seed=8))
     plan = make_plan(other)
     _, work = store_paths(other, tmp_path / "r")
-    c = other.cascade
     t = plan.shard_tasks[0]
-    shard_task(t, c.levels, c.prune_level, plan.grid, str(work), other.spec_hash)
+    execute(t, Workspace("unused", str(work), other.spec_hash))
     stale = work / f"{t.key.name}.npz"
     before = stale.read_bytes()
     with pytest.raises(RunStoreError, match="another spec"):

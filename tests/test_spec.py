@@ -32,7 +32,7 @@ from pipeline.sweep.spec import (
 ROOT = Path(__file__).resolve().parents[1]
 SWEEP_FILES = sorted((ROOT / "sweeps").glob("*.toml"))
 PATH = "sweeps/x.toml"
-SWEPT = ("alpha", "F_rho", "A_ratio", "F_beta")
+SWEPT = ("alpha", "F_rho", "A_ratio", "F_beta")  # written out: the test pins the order
 ALL_ST_L = (0.16, 0.08, 0.04, 0.02, 0.01, 0.005, 0.0025, 0.0001)
 HYPO = settings(
     derandomize=True,
@@ -186,14 +186,14 @@ def test_quickstart_matches_brief():
     assert 1_000 <= c.cascades <= 100_000  # tuned so the demo stays well under 2 minutes
     assert c.log10_range == (-10.0, 10.0)
     assert n.region == "inner"
-    assert s.combination_axes() == {
+    assert {k: getattr(n, k) for k in SWEPT} == {
         "alpha": (1e-4, 1e-3),
         "F_rho": (1.0, 3.0, 10.0),
         "A_ratio": (1.0, 3.0, 10.0),
         "F_beta": (1.0, 0.1, 0.01),
-        "threshold": ("nominal", "relaxed"),
     }
-    assert list(s.combination_axes()) == [*SWEPT, "threshold"]
+    assert n.thresholds == ("nominal", "relaxed")
+    assert n.combination_count == 2 * 3 * 3 * 3 * 2
     assert n.threshold_variants == (("nominal", 1.0, 1.0), ("relaxed", 1 / 3, 1 / 3))
     assert n.allowed_mask().all() and n.allowed_mask().shape == (2, 3, 3, 3)
     assert c.grid == BinGrid(400, -10.0, 10.0)
@@ -955,8 +955,7 @@ def test_random_valid_specs_round_trip(doc):
 
 def test_mask_shape_matches_axes():
     s = load_spec(ROOT / "sweeps/paper-outer.toml")
-    axes = s.combination_axes()
-    assert s.nebula.allowed_mask().shape == tuple(len(axes[k]) for k in SWEPT)
+    assert s.nebula.allowed_mask().shape == tuple(len(getattr(s.nebula, k)) for k in SWEPT)
     assert s.nebula.allowed_mask().dtype == np.bool_
 
 

@@ -144,6 +144,7 @@ def test_broadcasting() -> None:
 
 def test_variants_and_unknown_name() -> None:
     assert set(THRESHOLD_VARIANTS) == {"nominal", "relaxed"}
-    assert THRESHOLD_VARIANTS["relaxed"] == (1.0 / 3.0, 1.0 / 3.0)
+    assert THRESHOLD_VARIANTS["relaxed"] == ("relaxed", 1.0 / 3.0, 1.0 / 3.0)
+    assert all(name == v.name for name, v in THRESHOLD_VARIANTS.items())
     with pytest.raises(ValueError, match=r"'nominal'.*'relaxed'"):
         threshold_factors("strict")

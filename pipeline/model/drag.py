@@ -1,7 +1,8 @@
 """Gas drag: stopping time of a solid sphere and its inverse, the particle radius (MODEL.md §9).
 
 HC20 §2.3.1 gives the particle size that goes with a Stokes number ``St_L = t_s Omega``. Two drag
-laws are offered, selectable by name (``DRAG_LAWS``):
+laws are offered, registered by name in :data:`DRAG_LAWS` (each with its stopping time and the
+inverse); the spec accepts exactly the names registered there:
 
 ``"epstein-stokes"`` (default, **Decision** of MODEL.md §9)
     ``t_s = rho_m r / (rho_g v_th) (1 + 4 r / (9 lambda))``: Epstein for ``r << lambda`` with a
@@ -28,13 +29,16 @@ CGS throughout; everything broadcasts over numpy arrays.
 
 from __future__ import annotations
 
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from types import MappingProxyType
+
 import numpy as np
 from numpy.typing import ArrayLike
 
+from pipeline.model.arrays import f64 as _f64
 from pipeline.model.constants import K_B, M_H2, RHO_PARTICLE, SIGMA_H2
 from pipeline.model.nebula import gas_density, kepler_frequency, temperature
-
-DRAG_LAWS: tuple[str, ...] = ("epstein-stokes", "estrada2016")
 
 # Generalised Sutherland law for H2 (MODEL.md §9): eta_ref at T_ref, Sutherland constant C.
 ETA_REF = 8.76e-5  # [g cm^-1 s^-1]
@@ -43,16 +47,6 @@ C_SUTHERLAND = 72.0  # [K]
 
 # The Epstein/Stokes transition radius in units of the mean free path (MODEL.md §9).
 TRANSITION_OVER_LAMBDA = 9.0 / 4.0
-
-
-def _f64(x: ArrayLike) -> np.ndarray:
-    return np.asarray(x, dtype=np.float64)
-
-
-def _check_law(law: str) -> None:
-    if law not in DRAG_LAWS:
-        choices = ", ".join(repr(k) for k in DRAG_LAWS)
-        raise ValueError(f"unknown drag law {law!r}; valid choices: {choices}")
 
 
 def thermal_speed(T: ArrayLike) -> np.ndarray:
@@ -84,26 +78,107 @@ def _epstein_coefficient(rho_g: ArrayLike, T: ArrayLike, rho_m: ArrayLike) -> np
     return _f64(rho_m) / (_f64(rho_g) * thermal_speed(T))
 
 
+# ---------------------------------------------------------------- the laws
+# Each law: stopping time t_s(r) [s] and its (generalised) inverse r(t_s) [cm], both taking float64
+# arrays (r or t_s, rho_g, T, rho_m) and broadcasting.
+
+
+def _epstein_stokes_time(
+    r: np.ndarray, rho_g: np.ndarray, T: np.ndarray, rho_m: np.ndarray
+) -> np.ndarray:
+    k = _epstein_coefficient(rho_g, T, rho_m)
+    lam = mean_free_path(rho_g)
+    return k * r * (1.0 + 4.0 * r / (9.0 * lam))
+
+
+def _epstein_stokes_radius(
+    t: np.ndarray, rho_g: np.ndarray, T: np.ndarray, rho_m: np.ndarray
+) -> np.ndarray:
+    r_epstein = t / _epstein_coefficient(rho_g, T, rho_m)
+    lam = mean_free_path(rho_g)
+    # b r^2 + r - t/k = 0 with b = 4/(9 lambda); the positive root in the cancellation-free
+    # form 2c / (1 + sqrt(1 + 4 b c)), exact from the Epstein to the deep Stokes regime.
+    b = 4.0 / (9.0 * lam)
+    return 2.0 * r_epstein / (1.0 + np.sqrt(1.0 + 4.0 * b * r_epstein))
+
+
+def _sutherland_stokes_time(r: np.ndarray, T: np.ndarray, rho_m: np.ndarray) -> np.ndarray:
+    """Stokes-regime ``t_s = 2 rho_m r^2 / (9 eta)`` with the Sutherland viscosity [s]."""
+    return 2.0 * rho_m * r * r / (9.0 * gas_viscosity(T))
+
+
+def _estrada2016_time(
+    r: np.ndarray, rho_g: np.ndarray, T: np.ndarray, rho_m: np.ndarray
+) -> np.ndarray:
+    k = _epstein_coefficient(rho_g, T, rho_m)
+    lam = mean_free_path(rho_g)
+    stokes = _sutherland_stokes_time(r, T, rho_m)
+    return np.where(r < TRANSITION_OVER_LAMBDA * lam, k * r, stokes)
+
+
+def _estrada2016_radius(
+    t: np.ndarray, rho_g: np.ndarray, T: np.ndarray, rho_m: np.ndarray
+) -> np.ndarray:
+    r_epstein = t / _epstein_coefficient(rho_g, T, rho_m)
+    r_star = TRANSITION_OVER_LAMBDA * mean_free_path(rho_g)
+    r_stokes = np.sqrt(9.0 * gas_viscosity(T) * t / (2.0 * rho_m))
+    # Generalised inverse inf{r : t_s(r) >= t}: the Epstein root if it lies on its branch,
+    # otherwise the Stokes root, but never below r* (that is the gap).
+    return np.where(r_epstein < r_star, r_epstein, np.maximum(r_stokes, r_star))
+
+
+_LawFunction = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray], np.ndarray]
+
+
+@dataclass(frozen=True)
+class DragLaw:
+    """A drag law: ``stopping_time(r, rho_g, T, rho_m)`` [s] and its inverse
+    ``particle_radius(t_s, rho_g, T, rho_m)`` [cm] (MODEL.md §9; module docstring)."""
+
+    name: str
+    stopping_time: _LawFunction
+    particle_radius: _LawFunction
+
+
+DRAG_LAWS: Mapping[str, DragLaw] = MappingProxyType(
+    {
+        law.name: law
+        for law in (
+            DragLaw("epstein-stokes", _epstein_stokes_time, _epstein_stokes_radius),
+            DragLaw("estrada2016", _estrada2016_time, _estrada2016_radius),
+        )
+    }
+)
+"""Registry of the drag laws by name (the spec's ``nebula.drag_law`` choices)."""
+
+DEFAULT_DRAG_LAW = "epstein-stokes"  # **Decision** of MODEL.md §9
+
+
+def drag_law(name: str) -> DragLaw:
+    """The registered law ``name``; ``ValueError`` naming the choices otherwise."""
+    try:
+        return DRAG_LAWS[name]
+    except (KeyError, TypeError):
+        choices = ", ".join(repr(k) for k in DRAG_LAWS)
+        raise ValueError(f"unknown drag law {name!r}; valid choices: {choices}") from None
+
+
+# ---------------------------------------------------------------- public functions
+
+
 def stopping_time(
     r: ArrayLike,
     rho_g: ArrayLike,
     T: ArrayLike,
     rho_m: ArrayLike = RHO_PARTICLE,
-    law: str = "epstein-stokes",
+    law: str = DEFAULT_DRAG_LAW,
 ) -> np.ndarray:
     """Stopping time ``t_s`` [s] of a sphere of radius ``r`` [cm] (MODEL.md §9).
 
     ``rho_g`` gas density [g cm^-3], ``T`` gas temperature [K], ``rho_m`` material density
-    [g cm^-3]; ``law`` one of :data:`DRAG_LAWS` (see the module docstring).
+    [g cm^-3]; ``law`` a name in :data:`DRAG_LAWS` (see the module docstring).
     """
-    _check_law(law)
-    r = _f64(r)
-    k = _epstein_coefficient(rho_g, T, rho_m)
-    lam = mean_free_path(rho_g)
-    if law == "epstein-stokes":
-        return k * r * (1.0 + 4.0 * r / (9.0 * lam))
-    stokes = 2.0 * _f64(rho_m) * r * r / (9.0 * gas_viscosity(T))
-    return np.where(r < TRANSITION_OVER_LAMBDA * lam, k * r, stokes)
+    return drag_law(law).stopping_time(_f64(r), _f64(rho_g), _f64(T), _f64(rho_m))
 
 
 def estrada2016_gap(
@@ -117,7 +192,7 @@ def estrada2016_gap(
     """
     r_star = TRANSITION_OVER_LAMBDA * mean_free_path(rho_g)
     t_epstein = _epstein_coefficient(rho_g, T, rho_m) * r_star
-    t_stokes = 2.0 * _f64(rho_m) * r_star * r_star / (9.0 * gas_viscosity(T))
+    t_stokes = _sutherland_stokes_time(r_star, _f64(T), _f64(rho_m))
     return t_epstein, t_stokes
 
 
@@ -126,7 +201,7 @@ def particle_radius(
     rho_g: ArrayLike,
     T: ArrayLike,
     rho_m: ArrayLike = RHO_PARTICLE,
-    law: str = "epstein-stokes",
+    law: str = DEFAULT_DRAG_LAW,
 ) -> np.ndarray:
     """Radius ``r`` [cm] of the particle with stopping time ``t_s`` [s], inverting
     :func:`stopping_time` analytically for either law (MODEL.md §9).
@@ -134,22 +209,10 @@ def particle_radius(
     ``t_s = 0`` gives 0, negative or NaN ``t_s`` give NaN. For ``"estrada2016"`` a ``t_s`` in the
     transition gap gives the transition radius ``9 lambda/4`` (module docstring, **Decision**).
     """
-    _check_law(law)
+    inverse = drag_law(law).particle_radius
     t = _f64(t_s)
     t = np.where(t >= 0.0, t, np.nan)  # no radius has a negative stopping time
-    k = _epstein_coefficient(rho_g, T, rho_m)
-    lam = mean_free_path(rho_g)
-    r_epstein = t / k
-    if law == "epstein-stokes":
-        # b r^2 + r - t/k = 0 with b = 4/(9 lambda); the positive root in the cancellation-free
-        # form 2c / (1 + sqrt(1 + 4 b c)), exact from the Epstein to the deep Stokes regime.
-        b = 4.0 / (9.0 * lam)
-        return 2.0 * r_epstein / (1.0 + np.sqrt(1.0 + 4.0 * b * r_epstein))
-    r_star = TRANSITION_OVER_LAMBDA * lam
-    r_stokes = np.sqrt(9.0 * gas_viscosity(T) * t / (2.0 * _f64(rho_m)))
-    # Generalised inverse inf{r : t_s(r) >= t}: the Epstein root if it lies on its branch,
-    # otherwise the Stokes root, but never below r* (that is the gap).
-    return np.where(r_epstein < r_star, r_epstein, np.maximum(r_stokes, r_star))
+    return inverse(t, _f64(rho_g), _f64(T), _f64(rho_m))
 
 
 def particle_radius_from_stokes(
@@ -157,7 +220,7 @@ def particle_radius_from_stokes(
     a_cm: ArrayLike,
     F_rho: ArrayLike = 1.0,
     rho_m: ArrayLike = RHO_PARTICLE,
-    law: str = "epstein-stokes",
+    law: str = DEFAULT_DRAG_LAW,
 ) -> np.ndarray:
     """Radius ``r_p`` [cm] of particles with Stokes number ``St_L`` at distance ``a_cm`` [cm].
 

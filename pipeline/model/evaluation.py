@@ -16,70 +16,9 @@ import numpy as np
 
 from pipeline.model import constants as const
 from pipeline.model import drag, imf, nebula, thresholds
+from pipeline.model.combinations import CombinationGrid
 from pipeline.model.grid import BinGrid
 from pipeline.model.multipliers import scale_ratio
-
-#: Order of the combination axes; the results dataset uses the same order of dimensions.
-COMBINATION_DIMS = ("alpha", "F_rho", "A_ratio", "F_beta", "threshold")
-
-
-@dataclass(frozen=True)
-class CombinationGrid:
-    """The swept nebula parameters of one region (MODEL.md §6.2).
-
-    ``threshold_factors`` holds ``(f_1, f_2)`` per threshold variant, in the order of
-    ``threshold_names``. ``allowed`` optionally masks combinations the sweep excludes (shape of
-    the full grid); combinations outside the mass budget (MODEL.md §6.1) are excluded as well.
-    """
-
-    region: nebula.Region
-    alpha: tuple[float, ...]
-    F_rho: tuple[float, ...]
-    A_ratio: tuple[float, ...]
-    F_beta: tuple[float, ...]
-    threshold_names: tuple[str, ...]
-    threshold_factors: tuple[tuple[float, float], ...]
-    rho_m: float = const.RHO_PARTICLE
-    drag_law: str = "epstein-stokes"
-    allowed: np.ndarray | None = None
-
-    @property
-    def shape(self) -> tuple[int, ...]:
-        return (
-            len(self.alpha),
-            len(self.F_rho),
-            len(self.A_ratio),
-            len(self.F_beta),
-            len(self.threshold_names),
-        )
-
-    def mesh(self) -> dict[str, np.ndarray]:
-        """Each parameter broadcast to the full combination shape."""
-        f = np.asarray(self.threshold_factors, dtype=np.float64).reshape(-1, 2)
-        alpha, F_rho, A_ratio, F_beta, t = np.meshgrid(
-            np.asarray(self.alpha, dtype=np.float64),
-            np.asarray(self.F_rho, dtype=np.float64),
-            np.asarray(self.A_ratio, dtype=np.float64),
-            np.asarray(self.F_beta, dtype=np.float64),
-            np.arange(len(self.threshold_names)),
-            indexing="ij",
-        )
-        return {
-            "alpha": alpha,
-            "F_rho": F_rho,
-            "A_ratio": A_ratio,
-            "F_beta": F_beta,
-            "f_1": f[t, 0],
-            "f_2": f[t, 1],
-        }
-
-    def in_budget(self) -> np.ndarray:
-        """Combinations inside the region's solids-mass budget (and allowed by the sweep)."""
-        m = self.mesh()
-        ok = np.asarray(nebula.in_mass_budget(self.region, m["F_rho"], m["A_ratio"]), dtype=bool)
-        if self.allowed is not None:
-            ok &= np.asarray(self.allowed, dtype=bool)
-        return ok
 
 
 @dataclass(frozen=True)
@@ -88,7 +27,9 @@ class StokesEvaluation:
 
     Arrays with a trailing level axis have shape ``grid.shape + (n_levels,)``; the others
     ``grid.shape``. Combinations outside the budget hold NaN (floats), -1 (``N_peak``) and
-    False (flags).
+    False (flags); in-budget combinations that form nothing have NaN peak values (``I_P_peak``
+    included, as :class:`pipeline.model.imf.ImfPeak` documents), ``N_peak = -1`` and
+    ``Mdot_pa = 0``.
     """
 
     levels: np.ndarray  # (n_levels,) the levels N evaluated
@@ -115,14 +56,13 @@ def evaluate_stokes(
     level_probabilities: Iterable[tuple[int, np.ndarray]],
     grid: BinGrid,
     combos: CombinationGrid,
-    phi_limit: float = const.PHI_LIMIT,
 ) -> StokesEvaluation:
     """Evaluate the IMF of one ``St_L`` for every combination (MODEL.md §8, HC20 §2.4).
 
     ``level_probabilities`` yields ``(N, P_N)`` with ``P_N`` the per-bin probability on ``grid``
     (``[i_C, j_S]``), e.g. Monte-Carlo counts divided by the samples binned at that level, or the
     exact solver's output. Thresholds use the region's evaluation point; ``L`` and ``l_N`` follow
-    from ``alpha`` (MODEL.md §6).
+    from ``alpha`` (MODEL.md §6); peaks use the mass-loading limit ``combos.phi_limit``.
     """
     region = combos.region
     a = region.a_cm
@@ -163,14 +103,14 @@ def evaluate_stokes(
     M_sel = imf.clump_mass(Phibar_sel, rho_g[:, None], l_N)
     D_sel = imf.planetesimal_diameter(M_sel) / const.KM
 
-    peak = imf.imf_peak(I_P_sel, Phibar_sel, phi_limit=phi_limit)
+    peak = imf.imf_peak(I_P_sel, Phibar_sel, phi_limit=combos.phi_limit)
     idx = np.asarray(peak.index)
     found = idx >= 0
     take = np.where(found, idx, 0)[:, None]
     D_peak_sel = np.where(found, np.take_along_axis(D_sel, take, axis=-1)[:, 0], np.nan)
     M_peak_sel = np.where(found, np.take_along_axis(M_sel, take, axis=-1)[:, 0], np.nan)
     N_peak_sel = np.where(found, lev[np.where(found, idx, 0)], -1)
-    I_P_peak_sel = np.where(found, peak.I_P_peak, 0.0)
+    I_P_peak_sel = np.where(found, peak.I_P_peak, np.nan)
     Phibar_peak_sel = np.where(found, peak.Phibar_peak, np.nan)
 
     # HC20 Eq. 11 (MODEL.md §8): layer height limited by the Kelvin–Helmholtz scale H sqrt(beta~)
@@ -185,13 +125,13 @@ def evaluate_stokes(
             region.a2_cm,
             h,
             rho_g,
-            I_P_peak_sel,
+            np.nan_to_num(I_P_peak_sel),
             np.nan_to_num(Phibar_peak_sel),
             T_pa,
         ),
         0.0,
     )
-    Mdot_goal = float(imf.goal_production_rate(region.M_goal_g))
+    Mdot_goal = combos.Mdot_goal
     r_p_sel = drag.particle_radius_from_stokes(
         St_L, a, sel["F_rho"], rho_m=combos.rho_m, law=combos.drag_law
     )

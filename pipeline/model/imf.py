@@ -32,14 +32,13 @@ import numba
 import numpy as np
 from numpy.typing import ArrayLike
 
-from pipeline.model.constants import PHI_LIMIT, RHO_PLANETESIMAL, T_NEB
+from pipeline.model.constants import PHI_LIMIT, RHO_PLANETESIMAL
 from pipeline.model.grid import BinGrid
 
 __all__ = [
     "ImfPeak",
     "LevelRegionIntegrator",
     "clump_mass",
-    "goal_production_rate",
     "imf_peak",
     "planetesimal_diameter",
     "planetesimal_mass",
@@ -400,11 +399,3 @@ def production_rate(
         * np.asarray(Phibar_peak, dtype=np.float64)
     )
     return mass_rate / np.asarray(T_pa, dtype=np.float64)
-
-
-def goal_production_rate(M_goal_g: ArrayLike, T_neb: ArrayLike = T_NEB) -> np.ndarray:
-    """Required mean production rate ``Mdot_goal = M_goal / T_neb`` [g s^-1] (MODEL.md §6.1, §8).
-
-    ``M_goal_g`` [g] the planetesimal mass to be made, ``T_neb`` [s] the nebula lifetime.
-    """
-    return np.asarray(M_goal_g, dtype=np.float64) / np.asarray(T_neb, dtype=np.float64)

@@ -8,11 +8,14 @@ broadcast over numpy arrays; distances are heliocentric radii ``a_cm`` in cm unl
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
+from types import MappingProxyType
 
 import numpy as np
 from numpy.typing import ArrayLike
 
+from pipeline.model.arrays import f64 as _f64
 from pipeline.model.constants import (
     A_O,
     A_REF_AU,
@@ -25,15 +28,12 @@ from pipeline.model.constants import (
     P_SIGMA,
     Q_TEMPERATURE,
     SIGMA_O,
+    T_NEB,
     T_O,
     G,
 )
 
 A_REF_CM = A_REF_AU * AU  # reference distance a_o [cm]
-
-
-def _f64(x: ArrayLike) -> np.ndarray:
-    return np.asarray(x, dtype=np.float64)
 
 
 def surface_density(a_cm: ArrayLike, F_rho: ArrayLike = 1.0) -> np.ndarray:
@@ -159,10 +159,13 @@ class Region:
         return self.M_goal_earth * M_EARTH
 
 
-REGIONS: dict[str, Region] = {
-    "inner": Region("inner", 3.0, 2.0, 4.0, 5.0, 250.0, 2.0),
-    "outer": Region("outer", 25.0, 16.0, 30.0, 10.0, 2000.0, 40.0),
-}
+REGIONS: Mapping[str, Region] = MappingProxyType(
+    {
+        "inner": Region("inner", 3.0, 2.0, 4.0, 5.0, 250.0, 2.0),
+        "outer": Region("outer", 25.0, 16.0, 30.0, 10.0, 2000.0, 40.0),
+    }
+)
+"""The nebula regions by name (the spec's ``nebula.region`` choices)."""
 
 
 def region(name: str) -> Region:
@@ -184,3 +187,11 @@ def in_mass_budget(region: Region, F_rho: ArrayLike, A_ratio: ArrayLike) -> np.n
     return np.asarray(
         (mass_earth >= region.solids_mass_min_earth) & (mass_earth <= region.solids_mass_max_earth)
     )
+
+
+def goal_production_rate(M_goal_g: ArrayLike, T_neb: ArrayLike = T_NEB) -> np.ndarray:
+    """Required mean production rate ``Mdot_goal = M_goal / T_neb`` [g s^-1] (MODEL.md §6.1, §8).
+
+    ``M_goal_g`` [g] the planetesimal mass to be made, ``T_neb`` [s] the nebula lifetime.
+    """
+    return np.asarray(M_goal_g, dtype=np.float64) / np.asarray(T_neb, dtype=np.float64)

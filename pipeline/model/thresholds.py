@@ -10,9 +10,14 @@ with the same ``F_rho`` and ``F_beta`` as the evaluated nebula.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+from types import MappingProxyType
+from typing import NamedTuple
+
 import numpy as np
 from numpy.typing import ArrayLike
 
+from pipeline.model.arrays import f64 as _f64
 from pipeline.model.constants import M_SUN, P_SIGMA, WEBER_CRITICAL
 from pipeline.model.nebula import (
     A_REF_CM,
@@ -21,21 +26,35 @@ from pipeline.model.nebula import (
     scale_height,
 )
 
-# Threshold variant -> (f_1, f_2): multiplicative factors on Phi_1 and Phi_2 (MODEL.md §6.2, §7).
-THRESHOLD_VARIANTS: dict[str, tuple[float, float]] = {
-    "nominal": (1.0, 1.0),
-    "relaxed": (1.0 / 3.0, 1.0 / 3.0),
-}
+
+class ThresholdVariant(NamedTuple):
+    """A named pair of factors ``(f_1, f_2)`` multiplying Phi_1 and Phi_2 (MODEL.md §6.2, §7).
+
+    The results' ``threshold`` dimension is labelled by ``name``.
+    """
+
+    name: str
+    f_1: float
+    f_2: float
 
 
-def _f64(x: ArrayLike) -> np.ndarray:
-    return np.asarray(x, dtype=np.float64)
+THRESHOLD_VARIANTS: Mapping[str, ThresholdVariant] = MappingProxyType(
+    {
+        v.name: v
+        for v in (
+            ThresholdVariant("nominal", 1.0, 1.0),
+            ThresholdVariant("relaxed", 1.0 / 3.0, 1.0 / 3.0),
+        )
+    }
+)
+"""The built-in threshold variants by name; a sweep may define others under new names."""
 
 
 def threshold_factors(name: str) -> tuple[float, float]:
-    """``(f_1, f_2)`` of the threshold variant ``name``; ``ValueError`` naming the choices."""
+    """``(f_1, f_2)`` of the built-in variant ``name``; ``ValueError`` naming the choices."""
     try:
-        return THRESHOLD_VARIANTS[name]
+        variant = THRESHOLD_VARIANTS[name]
+        return (variant.f_1, variant.f_2)
     except (KeyError, TypeError):
         choices = ", ".join(repr(k) for k in THRESHOLD_VARIANTS)
         raise ValueError(f"unknown threshold variant {name!r}; valid choices: {choices}") from None

@@ -16,7 +16,8 @@ import dask.array as da
 import numpy as np
 import xarray as xr
 
-from pipeline.model.evaluation import COMBINATION_DIMS, StokesEvaluation
+from pipeline.model.combinations import COMBINATION_DIMS, CombinationGrid
+from pipeline.model.evaluation import StokesEvaluation
 from pipeline.store import zarr_io
 
 GROUP = "imf"
@@ -52,14 +53,10 @@ VARIABLES: dict[str, tuple[bool, str, str, str]] = {
 
 
 def create_results(
-    store: Path,
-    St_L: Sequence[float],
-    levels: Sequence[int],
-    axes: dict[str, Sequence],
-    attrs: dict,
+    store: Path, St_L: Sequence[float], levels: Sequence[int], combinations: CombinationGrid
 ) -> None:
-    """Write the ``imf`` template. ``axes`` maps each of COMBINATION_DIMS to its values."""
-    comb_shape = tuple(len(axes[d]) for d in COMBINATION_DIMS)
+    """Write the ``imf`` template: dimensions, coordinates and attributes from ``combinations``."""
+    comb_shape = combinations.shape
     n_st, n_lev = len(St_L), len(levels)
     data_vars = {}
     for name, (per_level, dtype, units, long_name) in VARIABLES.items():
@@ -83,34 +80,10 @@ def create_results(
             np.asarray(levels, dtype=np.int64),
             {"units": "1", "long_name": "cascade level"},
         ),
-        "alpha": (
-            "alpha",
-            np.asarray(axes["alpha"], dtype=np.float64),
-            {"units": "1", "long_name": "turbulence parameter alpha"},
-        ),
-        "F_rho": (
-            "F_rho",
-            np.asarray(axes["F_rho"], dtype=np.float64),
-            {"units": "1", "long_name": "gas density factor F_rho"},
-        ),
-        "A_ratio": (
-            "A_ratio",
-            np.asarray(axes["A_ratio"], dtype=np.float64),
-            {"units": "1", "long_name": "solids-to-gas ratio A/A_o"},
-        ),
-        "F_beta": (
-            "F_beta",
-            np.asarray(axes["F_beta"], dtype=np.float64),
-            {"units": "1", "long_name": "headwind factor F_beta"},
-        ),
-        "threshold": (
-            "threshold",
-            np.array(list(axes["threshold"]), dtype=object),
-            {"long_name": "threshold variant"},
-        ),
+        **combinations.coords(),
     }
     ds = xr.Dataset(data_vars, coords=coords)
-    ds.attrs.update(attrs)
+    ds.attrs.update(combinations.attrs())
     zarr_io.write_template(ds, store, GROUP)
 
 
@@ -118,3 +91,18 @@ def write_evaluation(store: Path, st_index: int, ev: StokesEvaluation) -> None:
     """Write one ``St_L``'s evaluation into its own region (whole chunks)."""
     for name in VARIABLES:
         zarr_io.open_array(store, f"{GROUP}/{name}")[st_index] = getattr(ev, name)
+
+
+def summarize(store: Path) -> dict:
+    """A short summary of a finished run's results."""
+    ds = xr.open_zarr(str(store), group=GROUP, chunks=None)
+    in_budget = np.asarray(ds["in_budget"].values, dtype=bool)
+    forms = np.asarray(ds["forms_planetesimals"].values, dtype=bool)
+    d = np.asarray(ds["D_peak_km"].values)[forms]
+    return {
+        "combinations_evaluated": int(in_budget.sum()),
+        "combinations_total": int(in_budget.size),
+        "forming_planetesimals": int(forms.sum()),
+        "D_peak_km_min": float(np.nanmin(d)) if d.size else None,
+        "D_peak_km_max": float(np.nanmax(d)) if d.size else None,
+    }

@@ -1,21 +1,33 @@
-"""The plan of a sweep: shard keys, seeds, cascade counts and store regions (pure, no Dask).
+"""The plan of a sweep: every task, its key, dependencies and store region (pure, no Dask).
 
 Everything a run does is derived here from the spec alone, so a plan can be inspected and tested
-without a cluster (STYLE.md: plan apart from run). A shard's random stream depends only on the
-spec's seed and the shard's key ``(st_index, shard_index)`` (DESIGN.md, data flow), never on the
-worker, the time or the order in which shards finish.
+without a cluster (STYLE.md: plan apart from run). The plan holds every task of both stages
+(DESIGN.md, data flow) as a frozen record: Monte-Carlo shards, the reduce (or exact solve) of each
+``St_L`` into its cube region, and the evaluation of each ``St_L`` into its ``imf`` region. A
+shard's random stream depends only on the spec's seed and the shard's key
+``(st_index, shard_index)``, never on the worker, the time or the order in which shards finish.
+
+The runner only drops what is already finished (:meth:`Plan.pending`), submits the rest and
+follows progress.
 """
 
 from __future__ import annotations
 
+from collections.abc import Collection
 from dataclasses import dataclass, replace
+from typing import ClassVar
 
 import numpy as np
 
 from pipeline.model import nebula
-from pipeline.model.evaluation import CombinationGrid
+from pipeline.model.combinations import CombinationGrid
 from pipeline.model.grid import BinGrid
+from pipeline.store.cube import GROUP as CUBE_GROUP
+from pipeline.store.results import GROUP as IMF_GROUP
 from pipeline.sweep.spec import SweepSpec
+
+STAGES = ("shard", "cascade", "evaluate")
+"""Progress stages: Monte-Carlo shards, the cube of each ``St_L``, its evaluation."""
 
 
 @dataclass(frozen=True, order=True)
@@ -31,6 +43,14 @@ class ShardKey:
         return f"st{self.st_index:03d}-shard{self.shard_index:04d}"
 
 
+@dataclass(frozen=True)
+class StoreRegion:
+    """The part of the store a task writes: one ``St_L`` slab of a group (whole chunks)."""
+
+    group: str
+    st_index: int
+
+
 def shard_seed(seed: int, key: ShardKey) -> np.random.SeedSequence:
     """Random stream of a shard: ``SeedSequence(seed, spawn_key=(st_index, shard_index))``."""
     return np.random.SeedSequence(int(seed), spawn_key=(key.st_index, key.shard_index))
@@ -44,75 +64,173 @@ def shard_cascades(cascades: int, shards: int, shard_index: int) -> int:
     return base + (1 if shard_index < extra else 0)
 
 
+def _st_label(st_index: int) -> str:
+    return f"st{st_index:03d}"
+
+
 @dataclass(frozen=True)
 class ShardTask:
-    """Everything one shard task needs: key, Stokes number, cascade count and seed."""
+    """One Monte-Carlo shard: writes its shard file (no store region)."""
 
+    stage: ClassVar[str] = "shard"
     key: ShardKey
     St_L: float
     cascades: int
     seed: int
+    levels: int
+    prune_level: int
+    grid: BinGrid
+
+    @property
+    def st_index(self) -> int:
+        return self.key.st_index
+
+    @property
+    def name(self) -> str:
+        return f"shard-{self.key.name}"
+
+    @property
+    def deps(self) -> tuple[str, ...]:
+        return ()
+
+    @property
+    def region(self) -> StoreRegion | None:
+        return None
 
     def seed_sequence(self) -> np.random.SeedSequence:
         return shard_seed(self.seed, self.key)
 
 
 @dataclass(frozen=True)
+class ReduceTask:
+    """Sum one ``St_L``'s shard files into its cube region (after all its shards)."""
+
+    stage: ClassVar[str] = "cascade"
+    st_index: int
+    St_L: float
+    shards: tuple[ShardKey, ...]
+
+    @property
+    def name(self) -> str:
+        return f"reduce-{_st_label(self.st_index)}"
+
+    @property
+    def deps(self) -> tuple[str, ...]:
+        return tuple(f"shard-{k.name}" for k in self.shards)
+
+    @property
+    def region(self) -> StoreRegion | None:
+        return StoreRegion(CUBE_GROUP, self.st_index)
+
+
+@dataclass(frozen=True)
+class ExactTask:
+    """Stream the exact solver's levels of one ``St_L`` into its cube region."""
+
+    stage: ClassVar[str] = "cascade"
+    st_index: int
+    St_L: float
+    levels: int
+    grid: BinGrid
+
+    @property
+    def name(self) -> str:
+        return f"exact-{_st_label(self.st_index)}"
+
+    @property
+    def deps(self) -> tuple[str, ...]:
+        return ()
+
+    @property
+    def region(self) -> StoreRegion | None:
+        return StoreRegion(CUBE_GROUP, self.st_index)
+
+
+@dataclass(frozen=True)
+class EvaluateTask:
+    """Evaluate every nebula combination of one ``St_L`` into its ``imf`` region."""
+
+    stage: ClassVar[str] = "evaluate"
+    st_index: int
+    St_L: float
+    grid: BinGrid
+    combinations: CombinationGrid
+    cascade: str  # name of the task that writes this St_L's cube region
+
+    @property
+    def name(self) -> str:
+        return f"evaluate-{_st_label(self.st_index)}"
+
+    @property
+    def deps(self) -> tuple[str, ...]:
+        return (self.cascade,)
+
+    @property
+    def region(self) -> StoreRegion | None:
+        return StoreRegion(IMF_GROUP, self.st_index)
+
+
+Task = ShardTask | ReduceTask | ExactTask | EvaluateTask
+
+
+@dataclass(frozen=True)
 class Plan:
-    """The full, deterministic work list of a sweep."""
+    """The full, deterministic work list of a sweep, in dependency order."""
 
     spec: SweepSpec
     grid: BinGrid
     St_L: tuple[float, ...]
     levels: tuple[int, ...]  # the cascade levels stored, N = 1..N_max
-    shard_tasks: tuple[ShardTask, ...]  # empty for the exact method
+    combinations: CombinationGrid
+    tasks: tuple[Task, ...]
 
     @property
     def method(self) -> str:
         return self.spec.cascade.method
 
+    @property
+    def shard_tasks(self) -> tuple[ShardTask, ...]:
+        """The Monte-Carlo shards (empty for the exact method)."""
+        return tuple(t for t in self.tasks if isinstance(t, ShardTask))
+
     def shards_of(self, st_index: int) -> tuple[ShardTask, ...]:
         return tuple(t for t in self.shard_tasks if t.key.st_index == st_index)
 
-    def dask_key(self, stage: str, *parts: object) -> str:
+    def dask_key(self, task: Task) -> str:
         """A Dask key unique to this spec, so two runs on one scheduler never collide."""
-        label = "-".join(str(p) for p in parts)
-        return f"cascade-{stage}-{self.spec.spec_hash[:12]}-{label}"
+        return f"cascade-{self.spec.spec_hash[:12]}-{task.name}"
 
+    def pending(
+        self, complete: Collection[StoreRegion], shards_on_disk: Collection[str]
+    ) -> tuple[Task, ...]:
+        """The tasks still to run, in dependency order (pure).
 
-def make_plan(spec: SweepSpec) -> Plan:
-    """Derive the plan of ``spec`` (pure)."""
-    c = spec.cascade
-    grid = c.grid
-    tasks: list[ShardTask] = []
-    if c.method == "montecarlo":
-        for i, st in enumerate(c.St_L):
-            for j in range(c.shards):
-                n = shard_cascades(c.cascades, c.shards, j)
-                if n > 0:
-                    tasks.append(ShardTask(ShardKey(i, j), float(st), n, int(c.seed)))
-    return Plan(
-        spec=spec,
-        grid=grid,
-        St_L=tuple(float(s) for s in c.St_L),
-        levels=tuple(range(1, c.levels + 1)),
-        shard_tasks=tuple(tasks),
-    )
+        A task whose store region is recorded ``complete`` is done; so is a shard whose file is
+        on disk (``shards_on_disk`` holds :attr:`ShardKey.name` values), and every shard of a
+        ``St_L`` whose cube region is complete. Dependencies on finished tasks are dropped.
+        """
+        done_cubes = {r.st_index for r in complete if r.group == CUBE_GROUP}
+        out: list[Task] = []
+        for t in self.tasks:
+            if isinstance(t, ShardTask):
+                if t.st_index in done_cubes or t.key.name in shards_on_disk:
+                    continue
+            elif t.region in complete:
+                continue
+            out.append(t)
+        return tuple(out)
 
 
 def combination_grid(spec: SweepSpec) -> CombinationGrid:
     """The nebula combinations a sweep evaluates, with its restrictions as a mask (pure)."""
     n = spec.nebula
-    names = tuple(v[0] for v in n.threshold_variants)
-    factors = tuple((float(v[1]), float(v[2])) for v in n.threshold_variants)
     combos = CombinationGrid(
         region=nebula.region(n.region),
-        alpha=tuple(n.alpha),
-        F_rho=tuple(n.F_rho),
-        A_ratio=tuple(n.A_ratio),
-        F_beta=tuple(n.F_beta),
-        threshold_names=names,
-        threshold_factors=factors,
+        alpha=n.alpha,
+        F_rho=n.F_rho,
+        A_ratio=n.A_ratio,
+        F_beta=n.F_beta,
+        thresholds=n.threshold_variants,
         rho_m=float(n.rho_m),
         drag_law=n.drag_law,
     )
@@ -121,3 +239,39 @@ def combination_grid(spec: SweepSpec) -> CombinationGrid:
     # The sweep's rules never involve the threshold variant: one mask serves every variant.
     allowed = np.broadcast_to(n.allowed_mask()[..., None], combos.shape).copy()
     return replace(combos, allowed=allowed)
+
+
+def make_plan(spec: SweepSpec) -> Plan:
+    """Derive the plan of ``spec`` (pure): every task of both stages."""
+    c = spec.cascade
+    grid = c.grid
+    combos = combination_grid(spec)
+    tasks: list[Task] = []
+    evaluations: list[Task] = []  # after every cascade task: submitted (so scheduled) later
+    for i, st in enumerate(c.St_L):
+        cascade: ReduceTask | ExactTask
+        if c.method == "montecarlo":
+            assert c.shards is not None and c.cascades is not None  # validated by the spec
+            assert c.seed is not None and c.prune_level is not None
+            shards = []
+            for j in range(c.shards):
+                n = shard_cascades(c.cascades, c.shards, j)
+                if n > 0:
+                    key = ShardKey(i, j)
+                    shards.append(key)
+                    tasks.append(
+                        ShardTask(key, float(st), n, int(c.seed), c.levels, c.prune_level, grid)
+                    )
+            cascade = ReduceTask(i, float(st), tuple(shards))
+        else:
+            cascade = ExactTask(i, float(st), c.levels, grid)
+        tasks.append(cascade)
+        evaluations.append(EvaluateTask(i, float(st), grid, combos, cascade.name))
+    return Plan(
+        spec=spec,
+        grid=grid,
+        St_L=tuple(float(s) for s in c.St_L),
+        levels=tuple(range(1, c.levels + 1)),
+        combinations=combos,
+        tasks=(*tasks, *evaluations),
+    )

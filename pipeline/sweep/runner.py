@@ -1,16 +1,18 @@
 """Run (or resume) a sweep on Dask: the only module that talks to the scheduler.
 
-Stages (DESIGN.md, data flow):
+The plan (:mod:`pipeline.sweep.plan`) holds every task of both stages (DESIGN.md, data flow):
 
-1. *cascade* — Monte-Carlo: one task per shard writes a shard file (skipped when it exists), then
-   one reduce task per ``St_L`` sums its shards in integers and writes that ``St_L``'s region of
-   the cube; exact: one task per ``St_L`` streams the solver's levels into the cube.
+1. *cascade* — Monte-Carlo: one task per shard writes a shard file, then one reduce task per
+   ``St_L`` sums its shards in integers and writes that ``St_L``'s region of the cube; exact: one
+   task per ``St_L`` streams the solver's levels into the cube.
 2. *evaluate* — one task per ``St_L`` evaluates every nebula combination and writes its region of
    the ``imf`` group.
 
-Only the client records completion (``complete`` arrays, root status, catalog), after the task
-that wrote a region has returned. Every task is idempotent and keyed by the spec hash, so a lost
-worker's tasks are simply recomputed, and a re-run resumes from what is recorded on disk.
+The runner drops what is already finished on disk, submits the rest (:mod:`pipeline.sweep.tasks`
+says what each task does) and follows progress. Only the client records completion
+(``complete`` arrays, root status, catalog), after the task that wrote a region has returned.
+Every task is idempotent and keyed by the spec hash, so a lost worker's tasks are simply
+recomputed, and a re-run resumes from what is recorded on disk.
 """
 
 from __future__ import annotations
@@ -18,28 +20,31 @@ from __future__ import annotations
 import logging
 import shutil
 import time
-from collections.abc import Callable
+from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-import numpy as np
-
-from pipeline.model.constants import PHI_LIMIT
-from pipeline.model.evaluation import CombinationGrid, evaluate_stokes
-from pipeline.model.grid import BinGrid
-from pipeline.model.imf import goal_production_rate
-from pipeline.store import catalog, cube, results, run_store, shards, zarr_io
-from pipeline.sweep.plan import Plan, ShardTask, combination_grid, make_plan
+from pipeline.store import catalog, run_store, shards, zarr_io
+from pipeline.sweep.events import (
+    Progress,
+    ProgressEvent,
+    RunFinished,
+    RunStarted,
+    StageCounts,
+    TaskFinished,
+    TasksSubmitted,
+)
+from pipeline.sweep.plan import Plan, ShardTask, StoreRegion, Task, make_plan
 from pipeline.sweep.spec import SweepSpec
+from pipeline.sweep.tasks import TaskOutcome, execute
+from pipeline.sweep.workspace import Workspace, prepare_store, store_paths
 
 if TYPE_CHECKING:
     from distributed import Client
 
 log = logging.getLogger(__name__)
-
-Progress = Callable[[dict], None]
 
 
 @dataclass
@@ -58,150 +63,10 @@ class RunReport:
     wall_s: float = 0.0
 
 
-# ---------------------------------------------------------------- tasks (run on workers)
-
-
-def shard_task(
-    task: ShardTask, levels: int, prune_level: int, grid: BinGrid, work_dir: str, spec_hash: str
-) -> dict:
-    """Run one Monte-Carlo shard and write its file; a no-op when the file already exists."""
-    from pipeline.model.montecarlo import run_shard
-
-    path = shards.shard_path(Path(work_dir), task.key.name)
-    if path.exists():
-        return {"key": task.key.name, "ran": False}
-    t0 = time.perf_counter()
-    result = run_shard(task.St_L, levels, prune_level, task.cascades, grid, task.seed_sequence())
-    shards.write_shard(path, result, spec_hash)
-    return {
-        "key": task.key.name,
-        "ran": True,
-        "samples": int(np.sum(result.n_samples)),
-        "seconds": time.perf_counter() - t0,
-    }
-
-
-def reduce_task(
-    store: str,
-    work_dir: str,
-    st_index: int,
-    key_names: list[str],
-    spec_hash: str,
-    *shard_done: dict,
-) -> int:
-    """Sum one ``St_L``'s shard files and write its cube region (counts, n_samples, flows)."""
-    paths = [shards.shard_path(Path(work_dir), k) for k in key_names]
-    grid, _levels, boxes, n_samples, underflow, overflow = shards.sum_shards(paths, spec_hash)
-
-    def dense_levels():
-        for k, (r0, c0, acc) in enumerate(boxes):
-            dense = np.zeros((grid.bins, grid.bins), dtype=np.uint64)
-            nr, nc = acc.shape
-            dense[r0 : r0 + nr, c0 : c0 + nc] = acc
-            yield k, dense
-
-    cube.write_counts(Path(store), st_index, dense_levels(), n_samples, underflow, overflow)
-    return st_index
-
-
-def exact_task(store: str, st_index: int, St_L: float, levels: int, grid: BinGrid) -> int:
-    """Stream the exact solver's levels of one ``St_L`` into its cube region."""
-    from pipeline.model.exact import exact_levels
-
-    off_grid = np.zeros(levels, dtype=np.float64)
-    for lev in exact_levels(St_L, levels, grid):
-        cube.write_probability_level(Path(store), st_index, lev.N - 1, lev.probability)
-        off_grid[lev.N - 1] = lev.off_grid
-    cube.write_off_grid(Path(store), st_index, off_grid)
-    return st_index
-
-
-def evaluate_task(
-    store: str,
-    st_index: int,
-    St_L: float,
-    grid: BinGrid,
-    combos: CombinationGrid,
-    *cascade_done: int,
-) -> dict:
-    """Evaluate every combination of one ``St_L`` from the cube and write its ``imf`` region."""
-    ev = evaluate_stokes(St_L, cube.level_probabilities(Path(store), st_index), grid, combos)
-    results.write_evaluation(Path(store), st_index, ev)
-    return {
-        "st_index": st_index,
-        "evaluated": int(ev.in_budget.sum()),
-        "forming": int(ev.forms_planetesimals.sum()),
-    }
-
-
-# ---------------------------------------------------------------- client side
-
-
-def store_paths(spec: SweepSpec, store_dir: str | Path) -> tuple[Path, Path]:
-    """``(DIR/<name>.zarr, DIR/<name>.shards)``."""
-    d = Path(store_dir)
-    return d / f"{spec.name}.zarr", d / f"{spec.name}.shards"
-
-
-def prepare_store(plan: Plan, store: Path, catalog_dir: str | Path | None) -> str:
-    """Create the store (template first) or check that it belongs to this spec.
-
-    Returns the creation timestamp. Nothing is modified when the spec does not match.
-    """
-    spec = plan.spec
-    entry_file = catalog.entry_path(spec.name, catalog_dir)
-    if entry_file.exists():
-        entry = catalog.read_entry(spec.name, catalog_dir)
-        if entry.spec_hash != spec.spec_hash:
-            raise run_store.RunStoreError(
-                f"{entry_file}: a run named {spec.name!r} with a different spec "
-                f"(hash {entry.spec_hash[:12]}, this spec {spec.spec_hash[:12]}) is registered "
-                f"at {entry.store}; refusing to overwrite it. Rename the sweep (`name = ...`)"
-                + (
-                    "."
-                    if Path(entry.store).exists()
-                    else f", or remove {entry_file} (its store no longer exists)."
-                )
-            )
-    if store.exists():
-        attrs = run_store.check_same_spec(store, spec.spec_hash)
-        return str(attrs.get("created", ""))
-    attrs = run_store.provenance(
-        spec.canonical_toml(),
-        spec.spec_hash,
-        spec.name,
-        spec.cascade.seed if spec.cascade.method == "montecarlo" else None,
-    )
-    tmp = store.with_name(f".{store.name}.creating")
-    if tmp.exists():
-        shutil.rmtree(tmp)  # a template left by a client killed while creating it: never data
-    run_store.create_root(tmp, attrs)
-    cube.create_cube(tmp, plan.method, plan.St_L, plan.levels, plan.grid)
-    combos = combination_grid(spec)
-    results.create_results(
-        tmp,
-        plan.St_L,
-        plan.levels,
-        spec.combination_axes(),
-        {
-            "region": combos.region.name,
-            "a_au": combos.region.a_au,
-            "annulus_au": [combos.region.a1_au, combos.region.a2_au],
-            "phi_limit": PHI_LIMIT,
-            "Mdot_goal_g_per_s": float(goal_production_rate(combos.region.M_goal_g)),
-            "drag_law": combos.drag_law,
-            "rho_m_g_per_cm3": combos.rho_m,
-        },
-    )
-    zarr_io.consolidate(tmp)
-    tmp.rename(store)  # the template appears whole or not at all
-    return attrs["created"]
-
-
 @contextmanager
 def dask_client(
     scheduler: str | None, workers: int, threads_per_worker: int, memory_limit: str | None
-):
+) -> Iterator[Client]:
     """A client on ``scheduler``, or on an embedded LocalCluster on 127.0.0.1."""
     from distributed import Client, LocalCluster
 
@@ -228,6 +93,31 @@ def dask_client(
         Client(cluster) as client,
     ):
         yield client
+
+
+@contextmanager
+def run_client(
+    spec: SweepSpec,
+    client: Client | None,
+    scheduler: str | None,
+    workers: int | None,
+    threads_per_worker: int | None,
+    memory_limit: str | None,
+) -> Iterator[Client]:
+    """The client a run uses: ``client`` if given, else one from the CLI settings, then the
+    spec's ``[cluster]`` table, then the defaults (an embedded LocalCluster of 2 workers x 1
+    thread, DESIGN.md). Cluster settings never change a result."""
+    if client is not None:
+        yield client
+        return
+    cl = spec.cluster
+    with dask_client(
+        scheduler or cl.scheduler,
+        workers or cl.workers or 2,
+        threads_per_worker or cl.threads_per_worker or 1,
+        memory_limit or cl.memory_limit,
+    ) as c:
+        yield c
 
 
 def run_sweep(
@@ -268,18 +158,10 @@ def run_sweep(
 
     register("running")
     run_store.set_status(store, "running")
-    emit = progress or (lambda event: None)
-    cl = spec.cluster
-    # DESIGN.md: the embedded default is a LocalCluster of 2 workers x 1 thread.
-    n_workers = workers or cl.workers or 2
-    n_threads = threads_per_worker or cl.threads_per_worker or 1
-    sched = scheduler or cl.scheduler
+    ws = Workspace(str(store), str(work_dir), spec.spec_hash)
     try:
-        if client is not None:
-            _execute(client, plan, store, work_dir, report, emit)
-        else:
-            with dask_client(sched, n_workers, n_threads, memory_limit or cl.memory_limit) as c:
-                _execute(c, plan, store, work_dir, report, emit)
+        with run_client(spec, client, scheduler, workers, threads_per_worker, memory_limit) as c:
+            _execute(c, plan, ws, report, progress or _ignore)
     except BaseException:
         run_store.set_status(store, "interrupted")
         register("interrupted")
@@ -295,158 +177,57 @@ def run_sweep(
     return report
 
 
+def _finished_work(plan: Plan, ws: Workspace) -> tuple[set[StoreRegion], set[str]]:
+    """Regions recorded complete in the store, and shard files on disk of unfinished cubes."""
+    regions = {t.region for t in plan.tasks if t.region is not None}
+    flags = {g: zarr_io.completed(Path(ws.store), g) for g in {r.group for r in regions}}
+    complete = {r for r in regions if flags[r.group][r.st_index]}
+    open_shards = [t.key.name for t in plan.pending(complete, ()) if isinstance(t, ShardTask)]
+    try:
+        on_disk = shards.finished_shards(Path(ws.work_dir), open_shards, ws.spec_hash)
+    except ValueError as err:
+        raise run_store.RunStoreError(str(err)) from None
+    return complete, on_disk
+
+
 def _execute(
-    client: Client,
-    plan: Plan,
-    store: Path,
-    work_dir: Path,
-    report: RunReport,
-    emit: Progress,
+    client: Client, plan: Plan, ws: Workspace, report: RunReport, emit: Progress
 ) -> None:
     from distributed import as_completed
 
-    spec = plan.spec
     report.dashboard = getattr(client, "dashboard_link", None)
-    emit({"event": "start", "dashboard": report.dashboard, "store": str(store)})
-    cascade_done = zarr_io.completed(store, cube.GROUP)
-    imf_done = zarr_io.completed(store, results.GROUP)
-    combos = combination_grid(spec)
-    grid = plan.grid
-    c = spec.cascade
-    futures = []
-    kinds = {}
-    cascade_futures = {}
-    shard_total = 0
+    emit(RunStarted(ws.store, report.dashboard))
+    complete, on_disk = _finished_work(plan, ws)
+    todo = plan.pending(complete, on_disk)
+    report.shards_found_on_disk = len(on_disk)
+    report.shards_total = len(on_disk) + sum(isinstance(t, ShardTask) for t in todo)
+    totals = StageCounts()
+    futures = {}
+    tasks_by_key: dict[str, Task] = {}
     t0 = time.perf_counter()
-    for i, st in enumerate(plan.St_L):
-        if cascade_done[i]:
-            continue
-        if plan.method == "montecarlo":
-            tasks = plan.shards_of(i)
-            names = [t.key.name for t in tasks]
-            try:
-                on_disk = shards.finished_shards(work_dir, names, spec.spec_hash)
-            except ValueError as err:
-                raise run_store.RunStoreError(str(err)) from None
-            report.shards_total += len(tasks)
-            report.shards_found_on_disk += len(on_disk)
-            deps = []
-            for t in tasks:
-                if t.key.name in on_disk:
-                    continue
-                f = client.submit(
-                    shard_task,
-                    t,
-                    c.levels,
-                    c.prune_level,
-                    grid,
-                    str(work_dir),
-                    spec.spec_hash,
-                    key=plan.dask_key("shard", t.key.name),
-                    retries=2,
-                )
-                deps.append(f)
-                kinds[f.key] = ("shard", i)
-                futures.append(f)
-                shard_total += 1
-            red = client.submit(
-                reduce_task,
-                str(store),
-                str(work_dir),
-                i,
-                names,
-                spec.spec_hash,
-                *deps,
-                key=plan.dask_key("reduce", i),
-                retries=2,
-            )
-        else:
-            red = client.submit(
-                exact_task,
-                str(store),
-                i,
-                st,
-                c.levels,
-                grid,
-                key=plan.dask_key("exact", i),
-                retries=2,
-            )
-        kinds[red.key] = ("cascade", i)
-        futures.append(red)
-        cascade_futures[i] = red
-        report.cascade_tasks += 1
-    for i, st in enumerate(plan.St_L):
-        if imf_done[i]:
-            continue
-        deps = [cascade_futures[i]] if i in cascade_futures else []
-        ev = client.submit(
-            evaluate_task,
-            str(store),
-            i,
-            st,
-            grid,
-            combos,
-            *deps,
-            key=plan.dask_key("evaluate", i),
-            retries=2,
-        )
-        kinds[ev.key] = ("evaluate", i)
-        futures.append(ev)
-        report.evaluate_tasks += 1
-    emit(
-        {
-            "event": "submitted",
-            "shards": shard_total,
-            "cascade": report.cascade_tasks,
-            "evaluate": report.evaluate_tasks,
-            "shards_on_disk": report.shards_found_on_disk,
-        }
-    )
-    done = {"shard": 0, "cascade": 0, "evaluate": 0}
+    for task in todo:
+        deps = [futures[d] for d in task.deps if d in futures]
+        key = plan.dask_key(task)
+        futures[task.name] = client.submit(execute, task, ws, *deps, key=key, retries=2)
+        tasks_by_key[key] = task
+        totals = totals.plus_one(task.stage)
+    report.cascade_tasks, report.evaluate_tasks = totals.cascade, totals.evaluate
+    emit(TasksSubmitted(totals, report.shards_found_on_disk))
+    done = StageCounts()
     samples = 0
-    for fut in as_completed(futures):
-        kind, i = kinds[fut.key]
-        value = fut.result()  # re-raises a task's error here, with its traceback
-        done[kind] += 1
-        if kind == "shard":
-            report.shards_executed += int(value["ran"])
-            samples += int(value.get("samples", 0))
-        elif kind == "cascade":
-            zarr_io.mark_complete(store, cube.GROUP, i)
-        else:
-            zarr_io.mark_complete(store, results.GROUP, i)
-        elapsed = time.perf_counter() - t0
-        emit(
-            {
-                "event": "progress",
-                "kind": kind,
-                "St_L": plan.St_L[i],
-                "done": dict(done),
-                "totals": {
-                    "shard": shard_total,
-                    "cascade": report.cascade_tasks,
-                    "evaluate": report.evaluate_tasks,
-                },
-                "elapsed_s": elapsed,
-                "samples": samples,
-            }
-        )
+    for fut in as_completed(list(futures.values())):
+        task = tasks_by_key[fut.key]
+        outcome: TaskOutcome = fut.result()  # re-raises a task's error here, with its traceback
+        done = done.plus_one(task.stage)
+        if isinstance(task, ShardTask):
+            report.shards_executed += int(outcome.ran)
+            samples += outcome.samples
+        elif task.region is not None:
+            zarr_io.mark_complete(Path(ws.store), task.region.group, task.region.st_index)
+        emit(TaskFinished(task.stage, task.St_L, done, totals, time.perf_counter() - t0, samples))
         fut.release()
-    emit({"event": "finished", "elapsed_s": time.perf_counter() - t0})
+    emit(RunFinished(time.perf_counter() - t0))
 
 
-def summarize(store: Path) -> dict:
-    """A short summary of a finished run's results (read from the store)."""
-    import xarray as xr
-
-    ds = xr.open_zarr(str(store), group=results.GROUP, chunks=None)
-    in_budget = np.asarray(ds["in_budget"].values, dtype=bool)
-    forms = np.asarray(ds["forms_planetesimals"].values, dtype=bool)
-    d = np.asarray(ds["D_peak_km"].values)[forms]
-    return {
-        "combinations_evaluated": int(in_budget.sum()),
-        "combinations_total": int(in_budget.size),
-        "forming_planetesimals": int(forms.sum()),
-        "D_peak_km_min": float(np.nanmin(d)) if d.size else None,
-        "D_peak_km_max": float(np.nanmax(d)) if d.size else None,
-    }
+def _ignore(event: ProgressEvent) -> None:
+    return None

@@ -25,15 +25,17 @@ import re
 import tomllib
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from types import MappingProxyType
 from typing import Any, NoReturn
 
 import numpy as np
 
+from pipeline.model import drag, nebula, thresholds
+from pipeline.model.combinations import SWEPT_PARAMETERS
 from pipeline.model.constants import RHO_PARTICLE
 from pipeline.model.grid import BinGrid
-from pipeline.model.montecarlo import MAX_LEVELS as MC_MAX_LEVELS
-from pipeline.model.montecarlo import MAX_LIVE_LEVEL as MC_MAX_LIVE_LEVEL
+from pipeline.model.montecarlo.limits import MAX_LEVELS as MC_MAX_LEVELS
+from pipeline.model.montecarlo.limits import MAX_LIVE_LEVEL as MC_MAX_LIVE_LEVEL
+from pipeline.model.thresholds import ThresholdVariant
 
 __all__ = [
     "BUILTIN_THRESHOLD_VARIANTS",
@@ -54,21 +56,15 @@ __all__ = [
 METHODS = ("montecarlo", "exact")
 """Cascade engines: the Monte-Carlo cascade (MODEL.md §4) or the exact one-point solver (§5)."""
 
-# Hard-coded here so the spec does not depend on the nebula module being present; these must
-# match pipeline.model.nebula.REGIONS (MODEL.md §6.1).
-REGION_NAMES = ("inner", "outer")
-"""Nebula regions of MODEL.md §6.1: inner (asteroids, 3 AU) and outer (TNOs, 25 AU)."""
+# The choices below are the model's registries, named here for the validator and the tests.
+REGION_NAMES: tuple[str, ...] = tuple(nebula.REGIONS)
+"""Nebula regions of MODEL.md §6.1 (:data:`pipeline.model.nebula.REGIONS`)."""
 
-DRAG_LAWS = ("epstein-stokes", "estrada2016")
-"""Particle drag laws of MODEL.md §9; ``epstein-stokes`` is the default (**Decision** there)."""
+DRAG_LAWS: tuple[str, ...] = tuple(drag.DRAG_LAWS)
+"""Particle drag laws of MODEL.md §9 (:data:`pipeline.model.drag.DRAG_LAWS`)."""
 
-SWEPT_PARAMETERS = ("alpha", "F_rho", "A_ratio", "F_beta")
-"""Numeric nebula axes, in the order of the results dimensions (threshold comes after them)."""
-
-BUILTIN_THRESHOLD_VARIANTS: Mapping[str, tuple[float, float]] = MappingProxyType(
-    {"nominal": (1.0, 1.0), "relaxed": (1.0 / 3.0, 1.0 / 3.0)}
-)
-"""Threshold factors ``(f_1, f_2)`` multiplying Phi_1 and Phi_2 (MODEL.md §6.2, §7)."""
+BUILTIN_THRESHOLD_VARIANTS: Mapping[str, ThresholdVariant] = thresholds.THRESHOLD_VARIANTS
+"""Built-in threshold variants (MODEL.md §6.2, §7; :data:`pipeline.model.thresholds`)."""
 
 MAX_LEVELS = 100
 MAX_BINS = 20000
@@ -78,7 +74,7 @@ DEFAULT_LOG10_RANGE = (-10.0, 10.0)
 DEFAULT_SHARDS = 1
 DEFAULT_SEED = 0
 DEFAULT_RHO_M = float(RHO_PARTICLE)  # g/cm^3, MODEL.md §9
-DEFAULT_DRAG_LAW = "epstein-stokes"
+DEFAULT_DRAG_LAW = drag.DEFAULT_DRAG_LAW
 
 NAME_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*\Z")
 NAME_MAX_LENGTH = 128  # names become file and store names
@@ -102,10 +98,7 @@ _CASCADE_KEYS = (
 _MONTECARLO_ONLY = ("prune_level", "cascades", "shards", "seed")
 _NEBULA_KEYS = (
     "region",
-    "alpha",
-    "F_rho",
-    "A_ratio",
-    "F_beta",
+    *SWEPT_PARAMETERS,
     "thresholds",
     "rho_m",
     "drag_law",
@@ -204,7 +197,7 @@ class NebulaSpec:
     F_rho: tuple[float, ...]
     A_ratio: tuple[float, ...]
     F_beta: tuple[float, ...]
-    threshold_variants: tuple[tuple[str, float, float], ...]
+    threshold_variants: tuple[ThresholdVariant, ...]
     rho_m: float = DEFAULT_RHO_M
     drag_law: str = DEFAULT_DRAG_LAW
     restrict: tuple[Restriction, ...] = ()
@@ -213,6 +206,13 @@ class NebulaSpec:
     def thresholds(self) -> tuple[str, ...]:
         """Names of the selected threshold variants, in order."""
         return tuple(name for name, _, _ in self.threshold_variants)
+
+    @property
+    def combination_count(self) -> int:
+        """Nebula combinations per St_L, threshold variants included (before the budget)."""
+        return math.prod(len(getattr(self, k)) for k in SWEPT_PARAMETERS) * len(
+            self.threshold_variants
+        )
 
     def allows(self, combination: Mapping[str, float]) -> bool:
         """Whether a combination ``{"alpha": .., "F_rho": .., ...}`` passes every restrict rule."""
@@ -288,10 +288,7 @@ class SweepSpec:
         ]
         nebula_items: list[tuple[str, Any]] = [
             ("region", n.region),
-            ("alpha", n.alpha),
-            ("F_rho", n.F_rho),
-            ("A_ratio", n.A_ratio),
-            ("F_beta", n.F_beta),
+            *((k, getattr(n, k)) for k in SWEPT_PARAMETERS),
             ("thresholds", n.thresholds),
             ("rho_m", n.rho_m),
             ("drag_law", n.drag_law),
@@ -312,17 +309,12 @@ class SweepSpec:
         """sha256 hex digest of :meth:`canonical_toml` (UTF-8): the run's identity."""
         return hashlib.sha256(self.canonical_toml().encode("utf-8")).hexdigest()
 
-    def combination_axes(self) -> dict[str, tuple]:
-        """The swept nebula axes in results-dimension order: alpha, F_rho, A_ratio, F_beta
-        (floats) and threshold (variant names)."""
-        n = self.nebula
-        return {
-            "alpha": n.alpha,
-            "F_rho": n.F_rho,
-            "A_ratio": n.A_ratio,
-            "F_beta": n.F_beta,
-            "threshold": n.thresholds,
-        }
+
+
+def _builtin_factors(name: str) -> tuple[float, float] | None:
+    """``(f_1, f_2)`` of the built-in variant ``name``, ``None`` if it is not built in."""
+    v = BUILTIN_THRESHOLD_VARIANTS.get(name)
+    return None if v is None else (v.f_1, v.f_2)
 
 
 def _axis_isin(axes: list[np.ndarray], key: str, values: tuple[float, ...]) -> np.ndarray:
@@ -639,7 +631,7 @@ class _Validator:
         key = "nebula.threshold_variants"
         if not isinstance(value, dict):
             self.fail(key, f"must be a table of name = [f_1, f_2], got {_describe(value)}")
-        out = dict(BUILTIN_THRESHOLD_VARIANTS)
+        out = {name: (v.f_1, v.f_2) for name, v in BUILTIN_THRESHOLD_VARIANTS.items()}
         for name, factors in value.items():
             k = _join(key, name)
             if not NAME_RE.match(name) or len(name) > NAME_MAX_LENGTH:
@@ -651,7 +643,7 @@ class _Validator:
             self.positive(f1, f"{k}[0]")
             f2 = self.number(factors[1], f"{k}[1]")
             self.positive(f2, f"{k}[1]")
-            builtin = BUILTIN_THRESHOLD_VARIANTS.get(name)
+            builtin = _builtin_factors(name)
             # Restating a built-in with its own factors is allowed (the canonical form does it);
             # changing it is not, or "nominal" would mean different things in different runs.
             if builtin is not None and builtin != (f1, f2):
@@ -665,13 +657,13 @@ class _Validator:
 
     def thresholds(
         self, value: object, variants: dict[str, tuple[float, float]]
-    ) -> tuple[tuple[str, float, float], ...]:
+    ) -> tuple[ThresholdVariant, ...]:
         key = "nebula.thresholds"
         if not isinstance(value, list):
             self.fail(key, f"must be a list of variant names, got {_describe(value)}")
         if not value:
             self.fail(key, "must be a non-empty list of variant names, got an empty list")
-        out: list[tuple[str, float, float]] = []
+        out: list[ThresholdVariant] = []
         for i, item in enumerate(value):
             k = f"{key}[{i}]"
             name = self.string(item, k)
@@ -683,7 +675,7 @@ class _Validator:
                 )
             if name in [v[0] for v in out]:
                 self.fail(k, f"duplicate variant {name!r}")
-            out.append((name, *variants[name]))
+            out.append(ThresholdVariant(name, *variants[name]))
         return tuple(out)
 
     def restrict(

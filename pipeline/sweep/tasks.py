@@ -1,0 +1,93 @@
+"""What each task of a plan does on a worker (DESIGN.md, data flow).
+
+Every task is idempotent: a shard whose file exists is not recomputed, and a region is always
+written whole, so a lost worker's task can simply run again. Tasks never record completion; the
+runner's client does, after the task has returned.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from pipeline.model.evaluation import evaluate_stokes
+from pipeline.store import cube, results, shards
+from pipeline.sweep.plan import EvaluateTask, ExactTask, ReduceTask, ShardTask, Task
+from pipeline.sweep.workspace import Workspace
+
+
+@dataclass(frozen=True)
+class TaskOutcome:
+    """What a finished task reports: whether it computed anything and how many samples."""
+
+    name: str
+    ran: bool = True
+    samples: int = 0
+    seconds: float = 0.0
+
+
+def execute(task: Task, ws: Workspace, *done: TaskOutcome) -> TaskOutcome:
+    """Run ``task`` (``done`` are its dependencies' outcomes, passed only to order it)."""
+    t0 = time.perf_counter()
+    if isinstance(task, ShardTask):
+        return _shard(task, ws, t0)
+    if isinstance(task, ReduceTask):
+        _reduce(task, ws)
+    elif isinstance(task, ExactTask):
+        _exact(task, ws)
+    elif isinstance(task, EvaluateTask):
+        _evaluate(task, ws)
+    else:
+        raise TypeError(f"not a task of a plan: {type(task).__name__}")
+    return TaskOutcome(task.name, seconds=time.perf_counter() - t0)
+
+
+def _shard(task: ShardTask, ws: Workspace, t0: float) -> TaskOutcome:
+    """One Monte-Carlo shard into its file; a no-op when the file already exists."""
+    from pipeline.model.montecarlo import run_shard
+
+    path = shards.shard_path(Path(ws.work_dir), task.key.name)
+    if path.exists():
+        return TaskOutcome(task.name, ran=False)
+    result = run_shard(
+        task.St_L, task.levels, task.prune_level, task.cascades, task.grid, task.seed_sequence()
+    )
+    shards.write_shard(path, result, ws.spec_hash)
+    samples = int(np.sum(result.n_samples))
+    return TaskOutcome(task.name, samples=samples, seconds=time.perf_counter() - t0)
+
+
+def _reduce(task: ReduceTask, ws: Workspace) -> None:
+    """Sum one ``St_L``'s shard files and write its cube region (counts, n_samples, flows)."""
+    paths = [shards.shard_path(Path(ws.work_dir), k.name) for k in task.shards]
+    total = shards.sum_shard_files(paths, ws.spec_hash)
+    cube.write_counts(
+        Path(ws.store),
+        task.st_index,
+        ((N - 1, total.dense(N)) for N in range(1, total.levels + 1)),
+        total.n_samples,
+        total.underflow,
+        total.overflow,
+    )
+
+
+def _exact(task: ExactTask, ws: Workspace) -> None:
+    """Stream the exact solver's levels of one ``St_L`` into its cube region."""
+    from pipeline.model.exact import exact_levels
+
+    off_grid = np.zeros(task.levels, dtype=np.float64)
+    for lev in exact_levels(task.St_L, task.levels, task.grid):
+        cube.write_probability_level(Path(ws.store), task.st_index, lev.N - 1, lev.probability)
+        off_grid[lev.N - 1] = lev.off_grid
+    cube.write_off_grid(Path(ws.store), task.st_index, off_grid)
+
+
+def _evaluate(task: EvaluateTask, ws: Workspace) -> None:
+    """Evaluate every combination of one ``St_L`` from the cube and write its ``imf`` region."""
+    store = Path(ws.store)
+    probabilities = cube.level_probabilities(store, task.st_index)
+    ev = evaluate_stokes(task.St_L, probabilities, task.grid, task.combinations)
+    results.write_evaluation(store, task.st_index, ev)
