@@ -1,4 +1,5 @@
 # Two entry points for users: `make demo` and `make test`. Both create (or reuse) .venv.
+# `make test` = lint (ruff, mypy on pipeline/) + pytest.
 PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
@@ -17,6 +18,7 @@ demo: $(STAMP)
 
 lint: $(STAMP)
 	$(BIN)/ruff check pipeline tests benchmarks
+	$(BIN)/mypy
 
 test: $(STAMP) lint
 	$(BIN)/python -m pytest -q

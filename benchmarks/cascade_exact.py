@@ -105,8 +105,8 @@ def main() -> None:
 
     per_pid: dict[int, float] = {}
     for r in results:
-        pid = int(r["pid"])  # type: ignore[arg-type]
-        per_pid[pid] = max(per_pid.get(pid, 0.0), float(r["peak_rss_gb"]))  # type: ignore[arg-type]
+        pid = int(r["pid"])
+        per_pid[pid] = max(per_pid.get(pid, 0.0), float(r["peak_rss_gb"]))
     parent = _peak_rss_gb()
     children_max = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024**2
     out = {
@@ -118,11 +118,11 @@ def main() -> None:
             "parent": round(parent, 3),
         },
         "ru_maxrss_children_max_gb": round(children_max, 3),
-        "max_probability_error": max(float(r["max_prob_error"]) for r in results),  # type: ignore[arg-type]
-        "max_mean_error": max(float(r["max_mean_error"]) for r in results),  # type: ignore[arg-type]
-        "max_mean_error_on_grid": max(float(r["max_mean_grid_error"]) for r in results),  # type: ignore[arg-type]
-        "max_off_grid": max(float(r["max_off"]) for r in results),  # type: ignore[arg-type]
-        "max_truncated": max(float(r["max_trunc"]) for r in results),  # type: ignore[arg-type]
+        "max_probability_error": max(float(r["max_prob_error"]) for r in results),
+        "max_mean_error": max(float(r["max_mean_error"]) for r in results),
+        "max_mean_error_on_grid": max(float(r["max_mean_grid_error"]) for r in results),
+        "max_off_grid": max(float(r["max_off"]) for r in results),
+        "max_truncated": max(float(r["max_trunc"]) for r in results),
         "goals": {"wall_s": 180.0, "peak_memory_gb": 4.0},
         "config": {
             "St_L": list(st_l),
@@ -138,7 +138,7 @@ def main() -> None:
             (
                 {
                     "St_L": r["St_L"],
-                    "seconds": round(float(r["seconds"]), 2),  # type: ignore[arg-type]
+                    "seconds": round(float(r["seconds"]), 2),
                     "pid": r["pid"],
                     "max_probability_error": r["max_prob_error"],
                     "max_mean_error": r["max_mean_error"],
@@ -147,7 +147,7 @@ def main() -> None:
                 }
                 for r in results
             ),
-            key=lambda d: -float(d["St_L"]),  # type: ignore[arg-type]
+            key=lambda d: -float(d["St_L"]),
         ),
     }
     out["meets_goals"] = out["wall_s"] <= 180.0 and out["peak_memory_gb"] <= 4.0

@@ -173,12 +173,12 @@ def _level_test(
 
 @pytest.mark.parametrize("N", [1, 5, 10, 20, 30])
 @pytest.mark.parametrize("kind", ["C", "S", "joint"])
-def test_distribution_matches_exact(exact, mc, N: int, kind: str) -> None:  # type: ignore[no-untyped-def]
+def test_distribution_matches_exact(exact, mc, N: int, kind: str) -> None:
     pval = _level_test(exact["P"][N - 1], exact["off_grid"][N - 1], mc, N, kind)
     assert pval > P_MIN, (N, kind, pval)
 
 
-def test_chi_square_detects_wrong_gamma(mc) -> None:  # type: ignore[no-untyped-def]
+def test_chi_square_detects_wrong_gamma(mc) -> None:
     """Power check: an exact solution with the wrong anticorrelation (Gamma = 0.5 instead of 0.3)
     has the right marginals but is rejected on the joint."""
     wrong = exact_distribution(ST_L, 10, FINE, gamma=0.5)
@@ -193,7 +193,7 @@ def test_chi_square_detects_wrong_gamma(mc) -> None:  # type: ignore[no-untyped-
     [(5, 0.3, -1.5, 0.0), (10, 0.3, -1.5, 0.0), (20, 0.3, -1.5, 0.0), (30, 0.3, -1.5, 0.0),
      (20, 1.0, -3.0, 0.0), (30, 1.0, -3.0, 0.0)],
 )  # fmt: skip
-def test_threshold_region_probability(exact, mc, N: int, c0: float, s0: float, d: float) -> None:  # type: ignore[no-untyped-def]
+def test_threshold_region_probability(exact, mc, N: int, c0: float, s0: float, d: float) -> None:
     """I_P of a region cut like the planetesimal thresholds (MODEL.md §8, on bin centres)."""
     lc, ls = np.meshgrid(GRID.centers, GRID.centers, indexing="ij")
     region = (ls <= lc + d) & (lc >= c0) & (ls >= s0)
@@ -206,7 +206,7 @@ def test_threshold_region_probability(exact, mc, N: int, c0: float, s0: float, d
 
 
 @pytest.mark.parametrize("N", [20, 30])
-def test_off_grid_rates_match_lost_probability(exact, mc, N: int) -> None:  # type: ignore[no-untyped-def]
+def test_off_grid_rates_match_lost_probability(exact, mc, N: int) -> None:
     n_k = np.array([float(s.n_samples[N - 1]) for s in mc])
     for axis in (0, 1):
         for side, name in ((0, "underflow"), (1, "overflow")):
@@ -223,7 +223,7 @@ def test_off_grid_rates_match_lost_probability(exact, mc, N: int) -> None:  # ty
 
 @pytest.mark.parametrize("N", [8, 14])
 @pytest.mark.parametrize("kind", ["C", "S", "joint"])
-def test_pruned_and_unpruned_agree_with_exact(exact, mc_pruning, N: int, kind: str) -> None:  # type: ignore[no-untyped-def]
+def test_pruned_and_unpruned_agree_with_exact(exact, mc_pruning, N: int, kind: str) -> None:
     """Pruning (MODEL.md §4) does not bias one-point statistics: both runs match the exact
     solution (which does not depend on N_max), hence each other."""
     for runs in mc_pruning.values():

@@ -37,7 +37,7 @@ def tilted_halves(beta: float) -> tuple[float, float]:
     return 0.5 + d, 0.5 - d
 
 
-def lattice_x(k, h, delta):  # type: ignore[no-untyped-def]
+def lattice_x(k, h, delta):
     return (np.arange(k.start, k.stop) - delta) * h
 
 

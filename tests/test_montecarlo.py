@@ -359,7 +359,7 @@ def test_argument_validation() -> None:
     with pytest.raises(ValueError, match="St_L"):
         run_shard(0.0, 3, 1, 1, g, _seed())
     with pytest.raises(TypeError, match="SeedSequence"):
-        run_shard(0.04, 3, 1, 1, g, 5)  # type: ignore[arg-type]
+        run_shard(0.04, 3, 1, 1, g, 5)
     with pytest.raises(ValueError, match="live values"):
         run_shard(0.04, 30, 25, 1, g, _seed())
     with pytest.raises(ValueError, match="_batch_cascades"):

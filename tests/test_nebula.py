@@ -182,7 +182,7 @@ def test_regions_table_6_1() -> None:
     assert inner.M_goal_g == pytest.approx(2.0 * 5.972e27, rel=1e-15)
     assert all(k == v.name for k, v in REGIONS.items())
     with pytest.raises(dataclasses.FrozenInstanceError):
-        inner.a_au = 4.0  # type: ignore[misc]
+        inner.a_au = 4.0
     assert isinstance(inner, Region)
 
 

@@ -121,12 +121,12 @@ def base_doc() -> dict:
 
 def get(doc: object, path: tuple) -> object:
     for p in path:
-        doc = doc[p]  # type: ignore[index]
+        doc = doc[p]
     return doc
 
 
 def put(doc: dict, path: tuple, value: object) -> None:
-    get(doc, path[:-1])[path[-1]] = value  # type: ignore[index]
+    get(doc, path[:-1])[path[-1]] = value
 
 
 def parse_doc(doc: dict) -> SweepSpec:
@@ -758,7 +758,7 @@ def mutants(draw) -> tuple[dict, str, bool]:
     kind = draw(st.sampled_from(["delete", "unknown", "curated", "generic"]))
     if kind == "delete":
         path = draw(st.sampled_from(REQUIRED))
-        del get(doc, path[:-1])[path[-1]]  # type: ignore[union-attr]
+        del get(doc, path[:-1])[path[-1]]
         return doc, dotted(path), True
     if kind == "unknown":
         table = draw(st.sampled_from(sorted(TABLES, key=len)))

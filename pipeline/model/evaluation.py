@@ -140,7 +140,7 @@ def evaluate_stokes(
 
     def scatter(values: np.ndarray, fill: float | int | bool, dtype: type) -> np.ndarray:
         tail = values.shape[1:]
-        out = np.full(shape + tail, fill, dtype=dtype)
+        out: np.ndarray = np.full(shape + tail, fill, dtype=dtype)
         out[ok] = values
         return out
 

@@ -26,7 +26,7 @@ the dynamic range of ``P`` (I_P of 1e-30 next to a bulk of order 1 is still exac
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from dataclasses import dataclass
 
 import numba
 import numpy as np
@@ -302,7 +302,8 @@ def planetesimal_mass(D: ArrayLike, rho_s: ArrayLike = RHO_PLANETESIMAL) -> np.n
 # --------------------------------------------------------------------------------------------
 
 
-class ImfPeak(NamedTuple):
+@dataclass(frozen=True, eq=False)
+class ImfPeak:
     """The IMF peak per combination (arrays of the leading shape of the inputs).
 
     index : int64, level index of the peak along the last input axis, -1 when no level has
@@ -355,7 +356,9 @@ def imf_peak(I_P: ArrayLike, Phibar: ArrayLike, phi_limit: float = PHI_LIMIT) ->
     I_peak = np.where(index >= 0, I_peak, np.nan)
     Phi_peak = np.where(index >= 0, Phi_peak, np.nan)
     over = (~any_q) & any_p
-    return ImfPeak(index=index, I_P_peak=I_peak, Phibar_peak=Phi_peak, over_mass_limit=over)
+    return ImfPeak(
+        index=index, I_P_peak=I_peak, Phibar_peak=Phi_peak, over_mass_limit=np.asarray(over)
+    )
 
 
 # --------------------------------------------------------------------------------------------

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from collections.abc import Iterator, Sequence
 from pathlib import Path
+from typing import Any
 
 import dask.array as da
 import numpy as np
@@ -70,7 +71,7 @@ def create_cube(
         raise ValueError(f"unknown cascade method {method!r}")
     data_vars["complete"] = zarr_io.completion_variable(n_st, "levels")
     centers = grid.centers
-    coords = {
+    coords: dict[str, tuple[Any, ...]] = {
         "St_L": (
             "St_L",
             np.asarray(St_L, dtype=np.float64),
@@ -142,15 +143,15 @@ def level_probabilities(store: Path, st_index: int) -> Iterator[tuple[int, np.nd
     Monte-Carlo counts are divided by the samples generated at that level (MODEL.md §4).
     """
     root = zarr_io.open_root(store, mode="r")
-    levels = np.asarray(root[f"{GROUP}/N"][:])
+    levels = np.asarray(zarr_io.member_array(root, f"{GROUP}/N")[:])
     method = root[GROUP].attrs["method"]
     if method == "montecarlo":
-        counts = root[f"{GROUP}/counts"]
-        n = np.asarray(root[f"{GROUP}/n_samples"][st_index], dtype=np.float64)
+        counts = zarr_io.member_array(root, f"{GROUP}/counts")
+        n = np.asarray(zarr_io.member_array(root, f"{GROUP}/n_samples")[st_index], dtype=np.float64)
         for k, N in enumerate(levels):
             dense = np.asarray(counts[st_index, k], dtype=np.float64)
             yield int(N), dense / n[k] if n[k] > 0 else dense
     else:
-        prob = root[f"{GROUP}/probability"]
+        prob = zarr_io.member_array(root, f"{GROUP}/probability")
         for k, N in enumerate(levels):
             yield int(N), np.asarray(prob[st_index, k], dtype=np.float64)

@@ -11,14 +11,17 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import dask.array as da
 import numpy as np
 import xarray as xr
 
 from pipeline.model.combinations import COMBINATION_DIMS, CombinationGrid
-from pipeline.model.evaluation import StokesEvaluation
 from pipeline.store import zarr_io
+
+if TYPE_CHECKING:  # (evaluation loads numba: only the evaluate task needs it)
+    from pipeline.model.evaluation import StokesEvaluation
 
 GROUP = "imf"
 

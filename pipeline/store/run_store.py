@@ -15,6 +15,7 @@ import subprocess
 from importlib import metadata
 from pathlib import Path
 
+from pipeline import __version__
 from pipeline.store import zarr_io
 
 log = logging.getLogger(__name__)
@@ -31,10 +32,8 @@ def utc_now() -> str:
 
 
 def package_version() -> str:
-    try:
-        return metadata.version("cascade-pipeline")
-    except metadata.PackageNotFoundError:
-        return "0.0.0+unknown"
+    """The installed package's version (``pipeline.__version__``)."""
+    return __version__
 
 
 def git_revision() -> str:

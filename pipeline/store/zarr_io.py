@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import warnings
 from pathlib import Path
+from typing import Literal
 
 import dask.array as da
 import numpy as np
@@ -31,14 +32,25 @@ def consolidate(store: Path) -> None:
         zarr.consolidate_metadata(str(store))
 
 
-def open_array(store: Path, path: str, mode: str = "r+") -> zarr.Array:
+Mode = Literal["r", "r+", "a", "w", "w-"]
+
+
+def open_array(store: Path, path: str, mode: Mode = "r+") -> zarr.Array:
     """Open one array of the store by its path inside the store (e.g. ``cascade/counts``)."""
     return zarr.open_array(str(store), path=path, mode=mode)
 
 
-def open_root(store: Path, mode: str = "r+") -> zarr.Group:
+def open_root(store: Path, mode: Mode = "r+") -> zarr.Group:
     """Open the store's root group, without reading consolidated metadata (it may be stale)."""
     return zarr.open_group(str(store), mode=mode, use_consolidated=False)
+
+
+def member_array(group: zarr.Group, path: str) -> zarr.Array:
+    """The array at ``path`` inside ``group`` (``TypeError`` if it is a group)."""
+    member = group[path]
+    if not isinstance(member, zarr.Array):
+        raise TypeError(f"{path} is a group, not an array")
+    return member
 
 
 def bounds(edges: np.ndarray) -> np.ndarray:

@@ -24,7 +24,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from pipeline.store import catalog, run_store, shards, zarr_io
 from pipeline.sweep.events import (
@@ -42,7 +42,7 @@ from pipeline.sweep.tasks import TaskOutcome, execute
 from pipeline.sweep.workspace import Workspace, prepare_store, store_paths
 
 if TYPE_CHECKING:
-    from distributed import Client
+    from distributed import Client, Future
 
 log = logging.getLogger(__name__)
 
@@ -77,7 +77,7 @@ def dask_client(
         finally:
             client.close()
         return
-    kwargs = {} if memory_limit is None else {"memory_limit": memory_limit}
+    kwargs: dict[str, Any] = {} if memory_limit is None else {"memory_limit": memory_limit}
     # Dask's INFO chatter (nannies starting, comms closing at shutdown) is not progress: the
     # runner reports progress itself. -v on the CLI turns library logging back on.
     kwargs["silence_logs"] = logging.INFO if log.isEnabledFor(logging.INFO) else logging.ERROR
@@ -202,7 +202,7 @@ def _execute(
     report.shards_found_on_disk = len(on_disk)
     report.shards_total = len(on_disk) + sum(isinstance(t, ShardTask) for t in todo)
     totals = StageCounts()
-    futures = {}
+    futures: dict[str, Future] = {}
     tasks_by_key: dict[str, Task] = {}
     t0 = time.perf_counter()
     for task in todo:

@@ -9,7 +9,7 @@ from scipy import fft as sfft
 
 
 @njit(cache=True, fastmath={"contract"})
-def _conv_rows_into(p, n1, k, out1, s1, out2, s2, row_offset):  # type: ignore[no-untyped-def]
+def _conv_rows_into(p, n1, k, out1, s1, out2, s2, row_offset):
     """``out1[row_offset + i + t, :n1] += s1 k[t] p[i, :n1]``, and the same into ``out2`` with
     ``s2``: direct convolution along axis 0 (C), both outputs from one pass over ``p``.
 
@@ -44,7 +44,7 @@ def _conv_rows_into(p, n1, k, out1, s1, out2, s2, row_offset):  # type: ignore[n
 
 
 @njit(cache=True, fastmath={"contract"})
-def _conv_cols_into(p, n1, k, out, col_offset):  # type: ignore[no-untyped-def]
+def _conv_cols_into(p, n1, k, out, col_offset):
     """``out[i, col_offset + j + t] += k[t] p[i, j]`` for ``j < n1``: direct convolution along
     axis 1 (S), four taps per sweep over the row."""
     n0 = p.shape[0]
@@ -86,7 +86,7 @@ def _conv_cols_into(p, n1, k, out, col_offset):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True)
-def _add_clean_rows(a, length, rel, out1, s1, out2, s2, row_offset):  # type: ignore[no-untyped-def]
+def _add_clean_rows(a, length, rel, out1, s1, out2, s2, row_offset):
     """Add the first ``length`` rows of an FFT result ``a`` (convolved along axis 0) into
     ``out1``/``out2`` with scales ``s1``/``s2``, skipping values below ``rel`` times their
     column's maximum (round-off); return the sum of the skipped values."""
@@ -116,7 +116,7 @@ def _add_clean_rows(a, length, rel, out1, s1, out2, s2, row_offset):  # type: ig
 
 
 @njit(cache=True)
-def _add_clean_cols(a, length, rel, out, col_offset):  # type: ignore[no-untyped-def]
+def _add_clean_cols(a, length, rel, out, col_offset):
     """Add the first ``length`` columns of an FFT result ``a`` (convolved along axis 1) into
     ``out``, skipping values below ``rel`` times their row's maximum; return their sum."""
     n0 = a.shape[0]
@@ -140,7 +140,7 @@ def _add_clean_cols(a, length, rel, out, col_offset):  # type: ignore[no-untyped
 
 
 @njit(cache=True)
-def _prune_bbox(p, tol):  # type: ignore[no-untyped-def]
+def _prune_bbox(p, tol):
     """Zero cells below ``tol``; return (sum removed, row_lo, row_hi, col_lo, col_hi) of the
     non-zero bounding box (empty box if everything is zero)."""
     n0, n1 = p.shape

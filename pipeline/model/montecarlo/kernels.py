@@ -5,21 +5,27 @@ Semantics, random numbers and memory layout: see :mod:`pipeline.model.montecarlo
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from llvmlite import ir
 from numba import njit, types
-from numba.extending import intrinsic
+from numba.extending import intrinsic as _numba_intrinsic
 
 from pipeline.model.constants import GAMMA_CORRELATION
 from pipeline.model.montecarlo.tables import _SCALE
 
+# numba passes an intrinsic's ``typingctx`` itself, so its call sites have one argument fewer than
+# its definition; typed as Any so a type checker does not count them.
+intrinsic: Any = _numba_intrinsic
+
 
 @intrinsic
-def _bit_length(typingctx, x):  # type: ignore[no-untyped-def]
+def _bit_length(typingctx, x):
     """Number of significant bits of a uint64 (``64 - ctlz(x)``), one LLVM instruction."""
     sig = types.int64(types.uint64)
 
-    def codegen(context, builder, signature, args):  # type: ignore[no-untyped-def]
+    def codegen(context, builder, signature, args):
         (val,) = args
         lz = builder.ctlz(val, ir.Constant(ir.IntType(1), 0))
         return builder.sub(ir.Constant(ir.IntType(64), 64), lz)
@@ -42,7 +48,7 @@ _GAMMA_THRESHOLD = np.uint64(int(GAMMA_CORRELATION * 2.0**64))  # P(w < thr) = G
 
 
 @njit(cache=True)
-def _mix64(z):  # type: ignore[no-untyped-def]
+def _mix64(z):
     """splitmix64 finaliser (a bijection of uint64)."""
     z = (z ^ (z >> _U30)) * _MIX1
     z = (z ^ (z >> _U27)) * _MIX2
@@ -50,12 +56,12 @@ def _mix64(z):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True)
-def _rotl(x, k):  # type: ignore[no-untyped-def]
+def _rotl(x, k):
     return (x << np.uint64(k)) | (x >> np.uint64(64 - k))
 
 
 @njit(cache=True)
-def _seed_cascade(key, c):  # type: ignore[no-untyped-def]
+def _seed_cascade(key, c):
     """xoshiro256** state of cascade ``c`` from the shard key (4 uint64 words)."""
     x = key[0] ^ _mix64(np.uint64(c) ^ key[1])
     x = x + _GOLDEN
@@ -70,7 +76,7 @@ def _seed_cascade(key, c):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True)
-def _next(s0, s1, s2, s3):  # type: ignore[no-untyped-def]
+def _next(s0, s1, s2, s3):
     """One xoshiro256** output and the new state."""
     out = _rotl(s1 * _U5, 7) * _U9
     t = s1 << _U17
@@ -84,7 +90,7 @@ def _next(s0, s1, s2, s3):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True)
-def _table_point(w):  # type: ignore[no-untyped-def]
+def _table_point(w):
     """Table row ``lb``, sub-interval ``s`` and weight ``t`` for the top 52 bits of word ``w``.
 
     ``u = (k + 1/2) 2^-53 = j 2^-54`` with ``j = 2k + 1``; the bit length ``lb`` of ``j`` is the
@@ -99,12 +105,12 @@ def _table_point(w):  # type: ignore[no-untyped-def]
 
 
 @intrinsic
-def _select(typingctx, cond, a, b):  # type: ignore[no-untyped-def]
+def _select(typingctx, cond, a, b):
     """``a if cond else b`` for floats as an LLVM ``select`` (branch-free: the choices made
     per split are random, so branches on them are mispredicted half of the time)."""
     sig = types.float64(types.boolean, types.float64, types.float64)
 
-    def codegen(context, builder, signature, args):  # type: ignore[no-untyped-def]
+    def codegen(context, builder, signature, args):
         c, x, y = args
         return builder.select(c, x, y)
 
@@ -112,7 +118,7 @@ def _select(typingctx, cond, a, b):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True)
-def _pair_children(w1, w3, gamma_thr, c_small, c_large, s_small, s_large):  # type: ignore[no-untyped-def]
+def _pair_children(w1, w3, gamma_thr, c_small, c_large, s_small, s_large):
     """Increments ``(dC_kept, dS_kept, dC_other, dS_other)`` in log10 of one split.
 
     MODEL.md §3.3: the larger-C child gets the larger S share with probability Gamma
@@ -137,7 +143,7 @@ def _pair_children(w1, w3, gamma_thr, c_small, c_large, s_small, s_large):  # ty
 
 
 @njit(cache=True)
-def _run_cascades(  # type: ignore[no-untyped-def]
+def _run_cascades(
     key, c_begin, c_end, levels, n_p, tables, gamma_thr, lo, width, bins,
     live_x, live_y, acc, carry, n_gen, under, over, carry_box,
 ):  # fmt: skip
@@ -263,7 +269,7 @@ def _run_cascades(  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True)
-def _occupied_box(plane):  # type: ignore[no-untyped-def]
+def _occupied_box(plane):
     """``(r0, r1, c0, c1)`` inclusive bounding box of the non-zero bins of ``plane``.
 
     ``r1 = -1`` when the plane is empty. Scanning after the run is cheaper than tracking the box

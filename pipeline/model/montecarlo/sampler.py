@@ -111,8 +111,9 @@ def run_shard(
         q0, q1, p0, p1 = (int(v) for v in carry_box[lev])
         r0, r1, c0, c1 = min(r0, q0), max(r1, q1), min(c0, p0), max(c1, p1)
         if r1 >= 0:
-            boxes[lev] = _grow_box(boxes[lev], r0, r1, c0, c1)
-            orow, ocol, box = boxes[lev]  # type: ignore[misc]
+            grown = _grow_box(boxes[lev], r0, r1, c0, c1)
+            boxes[lev] = grown
+            orow, ocol, box = grown
             # in row chunks, so that no temporary of the box's full size is needed
             for a in range(r0, r1 + 1, 256):
                 z = min(a + 256, r1 + 1)
@@ -131,8 +132,8 @@ def run_shard(
     for b0 in range(0, cascades, batch):
         b1 = min(cascades, b0 + batch)
         incoming = (b1 - b0) * per_cascade
-        for lev in np.flatnonzero(added + incoming > flush_limit):
-            flush(int(lev))
+        for full in np.flatnonzero(added + incoming > flush_limit):
+            flush(int(full))
         _run_cascades(
             key, b0, b1, levels, prune_level, tables, _GAMMA_THRESHOLD,
             float(grid.log10_min), float(grid.width), bins,
