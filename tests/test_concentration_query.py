@@ -12,9 +12,9 @@ import pytest
 
 from pipeline.model import concentration
 from pipeline.model.concentration_query import concentration_at_scale, exact_c_marginal
-from pipeline.model.exact import exact_level_probabilities
 from pipeline.model.grid import BinGrid
 from pipeline.model.multipliers import beta_C
+from tests.exact_helpers import exact_level_probabilities
 
 CASCADE = str(Path(sys.executable).with_name("cascade"))
 

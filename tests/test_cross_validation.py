@@ -20,9 +20,9 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from pipeline.model.exact import exact_distribution
 from pipeline.model.grid import BinGrid
 from pipeline.model.montecarlo import ShardResult, run_shard, sum_shards
+from tests.exact_helpers import exact_distribution
 
 ST_L = 0.04
 LEVELS = 30

@@ -13,14 +13,13 @@ from pipeline.model.constants import GAMMA_CORRELATION
 from pipeline.model.exact import (
     SAMPLE_MIN_SIGMA,
     direct_reference_levels,
-    exact_distribution,
-    exact_level_probabilities,
     exact_levels,
     increment_kernels,
     origin_position,
 )
 from pipeline.model.grid import BinGrid
 from pipeline.model.multipliers import beta_C, beta_pdf, split_betas
+from tests.exact_helpers import exact_distribution, exact_level_probabilities
 
 LN10 = math.log(10.0)
 # Wide enough below (S drifts down) that nothing falls off by level 60 (lost < 1e-14).

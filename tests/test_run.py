@@ -164,7 +164,7 @@ def test_different_spec_under_same_name_is_refused(mc_spec, mc_run, dask_client)
 
 
 def test_exact_run_equals_eager(tmp_path, dask_client) -> None:
-    from pipeline.model.exact import exact_level_probabilities
+    from tests.exact_helpers import exact_level_probabilities
 
     text = small_spec_text(name="ex")
     lines = [

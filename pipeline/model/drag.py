@@ -31,7 +31,6 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from types import MappingProxyType
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -39,6 +38,7 @@ from numpy.typing import ArrayLike
 from pipeline.model.arrays import f64 as _f64
 from pipeline.model.constants import K_B, M_H2, RHO_PARTICLE, SIGMA_H2
 from pipeline.model.nebula import gas_density, kepler_frequency, temperature
+from pipeline.model.registry import by_name, lookup
 
 # Generalised Sutherland law for H2 (MODEL.md §9): eta_ref at T_ref, Sutherland constant C.
 ETA_REF = 8.76e-5  # [g cm^-1 s^-1]
@@ -140,14 +140,9 @@ class DragLaw:
     particle_radius: _LawFunction
 
 
-DRAG_LAWS: Mapping[str, DragLaw] = MappingProxyType(
-    {
-        law.name: law
-        for law in (
-            DragLaw("epstein-stokes", _epstein_stokes_time, _epstein_stokes_radius),
-            DragLaw("estrada2016", _estrada2016_time, _estrada2016_radius),
-        )
-    }
+DRAG_LAWS: Mapping[str, DragLaw] = by_name(
+    DragLaw("epstein-stokes", _epstein_stokes_time, _epstein_stokes_radius),
+    DragLaw("estrada2016", _estrada2016_time, _estrada2016_radius),
 )
 """Registry of the drag laws by name (the spec's ``nebula.drag_law`` choices)."""
 
@@ -156,11 +151,7 @@ DEFAULT_DRAG_LAW = "epstein-stokes"  # **Decision** of MODEL.md §9
 
 def drag_law(name: str) -> DragLaw:
     """The registered law ``name``; ``ValueError`` naming the choices otherwise."""
-    try:
-        return DRAG_LAWS[name]
-    except (KeyError, TypeError):
-        choices = ", ".join(repr(k) for k in DRAG_LAWS)
-        raise ValueError(f"unknown drag law {name!r}; valid choices: {choices}") from None
+    return lookup(DRAG_LAWS, name, "drag law")
 
 
 # ---------------------------------------------------------------- public functions

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass
-from types import MappingProxyType
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -32,6 +31,7 @@ from pipeline.model.constants import (
     T_O,
     G,
 )
+from pipeline.model.registry import by_name, lookup
 
 A_REF_CM = A_REF_AU * AU  # reference distance a_o [cm]
 
@@ -159,22 +159,16 @@ class Region:
         return self.M_goal_earth * M_EARTH
 
 
-REGIONS: Mapping[str, Region] = MappingProxyType(
-    {
-        "inner": Region("inner", 3.0, 2.0, 4.0, 5.0, 250.0, 2.0),
-        "outer": Region("outer", 25.0, 16.0, 30.0, 10.0, 2000.0, 40.0),
-    }
+REGIONS: Mapping[str, Region] = by_name(
+    Region("inner", 3.0, 2.0, 4.0, 5.0, 250.0, 2.0),
+    Region("outer", 25.0, 16.0, 30.0, 10.0, 2000.0, 40.0),
 )
 """The nebula regions by name (the spec's ``nebula.region`` choices)."""
 
 
 def region(name: str) -> Region:
     """The region called ``name`` (``"inner"`` or ``"outer"``); ``ValueError`` otherwise."""
-    try:
-        return REGIONS[name]
-    except (KeyError, TypeError):
-        choices = ", ".join(repr(k) for k in REGIONS)
-        raise ValueError(f"unknown region {name!r}; valid choices: {choices}") from None
+    return lookup(REGIONS, name, "region")
 
 
 def in_mass_budget(region: Region, F_rho: ArrayLike, A_ratio: ArrayLike) -> np.ndarray:

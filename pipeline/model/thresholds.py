@@ -11,7 +11,6 @@ with the same ``F_rho`` and ``F_beta`` as the evaluated nebula.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from types import MappingProxyType
 from typing import NamedTuple
 
 import numpy as np
@@ -25,6 +24,7 @@ from pipeline.model.nebula import (
     pressure_gradient_parameter,
     scale_height,
 )
+from pipeline.model.registry import by_name, lookup
 
 
 class ThresholdVariant(NamedTuple):
@@ -38,26 +38,17 @@ class ThresholdVariant(NamedTuple):
     f_2: float
 
 
-THRESHOLD_VARIANTS: Mapping[str, ThresholdVariant] = MappingProxyType(
-    {
-        v.name: v
-        for v in (
-            ThresholdVariant("nominal", 1.0, 1.0),
-            ThresholdVariant("relaxed", 1.0 / 3.0, 1.0 / 3.0),
-        )
-    }
+THRESHOLD_VARIANTS: Mapping[str, ThresholdVariant] = by_name(
+    ThresholdVariant("nominal", 1.0, 1.0),
+    ThresholdVariant("relaxed", 1.0 / 3.0, 1.0 / 3.0),
 )
 """The built-in threshold variants by name; a sweep may define others under new names."""
 
 
 def threshold_factors(name: str) -> tuple[float, float]:
     """``(f_1, f_2)`` of the built-in variant ``name``; ``ValueError`` naming the choices."""
-    try:
-        variant = THRESHOLD_VARIANTS[name]
-        return (variant.f_1, variant.f_2)
-    except (KeyError, TypeError):
-        choices = ", ".join(repr(k) for k in THRESHOLD_VARIANTS)
-        raise ValueError(f"unknown threshold variant {name!r}; valid choices: {choices}") from None
+    variant = lookup(THRESHOLD_VARIANTS, name, "threshold variant")
+    return (variant.f_1, variant.f_2)
 
 
 def K_0(F_rho: ArrayLike = 1.0) -> np.ndarray:

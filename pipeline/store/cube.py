@@ -72,16 +72,8 @@ def create_cube(
     data_vars["complete"] = zarr_io.completion_variable(n_st, "levels")
     centers = grid.centers
     coords: dict[str, tuple[Any, ...]] = {
-        "St_L": (
-            "St_L",
-            np.asarray(St_L, dtype=np.float64),
-            {"units": "1", "long_name": "Stokes number at the largest eddy scale L"},
-        ),
-        "N": (
-            "N",
-            np.asarray(levels, dtype=np.int64),
-            {"units": "1", "long_name": "cascade level (l_N = 2^(-N/3) L)"},
-        ),
+        "St_L": zarr_io.st_l_coordinate(St_L),
+        "N": zarr_io.level_coordinate(levels),
         "axis": ("axis", np.array(list(AXES), dtype=object), {"long_name": "histogram axis"}),
     }
     for ax, sym in zip(AXES, ("C", "S"), strict=True):

@@ -73,16 +73,8 @@ def create_results(
         )
     data_vars["complete"] = zarr_io.completion_variable(n_st, "combinations")
     coords = {
-        "St_L": (
-            "St_L",
-            np.asarray(St_L, dtype=np.float64),
-            {"units": "1", "long_name": "Stokes number at L"},
-        ),
-        "N": (
-            "N",
-            np.asarray(levels, dtype=np.int64),
-            {"units": "1", "long_name": "cascade level"},
-        ),
+        "St_L": zarr_io.st_l_coordinate(St_L),
+        "N": zarr_io.level_coordinate(levels),
         **combinations.coords(),
     }
     ds = xr.Dataset(data_vars, coords=coords)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import warnings
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Literal
 
@@ -51,6 +52,25 @@ def member_array(group: zarr.Group, path: str) -> zarr.Array:
     if not isinstance(member, zarr.Array):
         raise TypeError(f"{path} is a group, not an array")
     return member
+
+
+# The coordinates both groups share, defined once.
+
+
+def st_l_coordinate(St_L: Sequence[float]) -> tuple[str, np.ndarray, dict[str, str]]:
+    return (
+        "St_L",
+        np.asarray(St_L, dtype=np.float64),
+        {"units": "1", "long_name": "Stokes number at the largest eddy scale L"},
+    )
+
+
+def level_coordinate(levels: Sequence[int]) -> tuple[str, np.ndarray, dict[str, str]]:
+    return (
+        "N",
+        np.asarray(levels, dtype=np.int64),
+        {"units": "1", "long_name": "cascade level (l_N = 2^(-N/3) L)"},
+    )
 
 
 def bounds(edges: np.ndarray) -> np.ndarray:

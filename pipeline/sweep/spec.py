@@ -460,6 +460,13 @@ class _Validator:
             self.fail(key, f"must be at most {NAME_MAX_LENGTH} characters, got {len(s)}")
         return s
 
+    def nonempty_list(self, value: object, key: str, what: str) -> list:
+        if not isinstance(value, list):
+            self.fail(key, f"must be a list of {what}, got {_describe(value)}")
+        if not value:
+            self.fail(key, f"must be a non-empty list of {what}, got an empty list")
+        return value
+
     def number_list(
         self,
         value: object,
@@ -468,12 +475,8 @@ class _Validator:
     ) -> tuple[float, ...]:
         """A non-empty list of finite numbers without duplicates (duplicates would make two
         identical coordinates along a results dimension)."""
-        if not isinstance(value, list):
-            self.fail(key, f"must be a list of numbers, got {_describe(value)}")
-        if not value:
-            self.fail(key, "must be a non-empty list of numbers, got an empty list")
         out: list[float] = []
-        for i, item in enumerate(value):
+        for i, item in enumerate(self.nonempty_list(value, key, "numbers")):
             k = f"{key}[{i}]"
             x = self.number(item, k)
             if check is not None:
@@ -514,14 +517,7 @@ class _Validator:
         )
         prune_level = cascades = shards = seed = None
         if method == "montecarlo":
-            prune_level = levels
-            if "prune_level" in t:
-                prune_level = self.integer(t["prune_level"], "cascade.prune_level", 1)
-                if prune_level > levels:
-                    self.fail(
-                        "cascade.prune_level",
-                        f"must be <= cascade.levels ({levels}), got {prune_level}",
-                    )
+            prune_level = self.cascade_at_most(t, "prune_level", levels, levels, "levels")
             # Limits of the Monte-Carlo kernel, checked here so a sweep fails before it starts.
             if levels > MC_MAX_LEVELS:
                 self.fail(
@@ -538,14 +534,7 @@ class _Validator:
             cascades = self.integer(
                 self.required(t, "cascade", "cascades", why), "cascade.cascades", 1
             )
-            shards = DEFAULT_SHARDS
-            if "shards" in t:
-                shards = self.integer(t["shards"], "cascade.shards", 1)
-                if shards > cascades:
-                    self.fail(
-                        "cascade.shards",
-                        f"must be <= cascade.cascades ({cascades}), got {shards}",
-                    )
+            shards = self.cascade_at_most(t, "shards", DEFAULT_SHARDS, cascades, "cascades")
             seed = self.integer(t.get("seed", DEFAULT_SEED), "cascade.seed", 0)
         else:
             for k in _MONTECARLO_ONLY:
@@ -567,6 +556,16 @@ class _Validator:
             shards=shards,
             seed=seed,
         )
+
+    def cascade_at_most(self, t: dict, name: str, default: int, bound: int, bound_name: str) -> int:
+        """Optional integer ``cascade.<name>`` >= 1 and at most ``cascade.<bound_name>``."""
+        if name not in t:
+            return default
+        key = f"cascade.{name}"
+        value = self.integer(t[name], key, 1)
+        if value > bound:
+            self.fail(key, f"must be <= cascade.{bound_name} ({bound}), got {value}")
+        return value
 
     def log10_range(self, value: object) -> tuple[float, float]:
         key = "cascade.log10_range"
@@ -659,12 +658,8 @@ class _Validator:
         self, value: object, variants: dict[str, tuple[float, float]]
     ) -> tuple[ThresholdVariant, ...]:
         key = "nebula.thresholds"
-        if not isinstance(value, list):
-            self.fail(key, f"must be a list of variant names, got {_describe(value)}")
-        if not value:
-            self.fail(key, "must be a non-empty list of variant names, got an empty list")
         out: list[ThresholdVariant] = []
-        for i, item in enumerate(value):
+        for i, item in enumerate(self.nonempty_list(value, key, "variant names")):
             k = f"{key}[{i}]"
             name = self.string(item, k)
             if name not in variants:

@@ -85,9 +85,6 @@ from pipeline.model.exact.solver import (
     DEFAULT_FFT_MIN_TAPS,
     PRUNE_TOL,
     ExactLevel,
-    ExactResult,
-    exact_distribution,
-    exact_level_probabilities,
     exact_levels,
 )
 
@@ -98,11 +95,8 @@ __all__ = [
     "PRUNE_TOL",
     "SAMPLE_MIN_SIGMA",
     "ExactLevel",
-    "ExactResult",
     "LatticeKernel",
     "direct_reference_levels",
-    "exact_distribution",
-    "exact_level_probabilities",
     "exact_levels",
     "increment_kernels",
     "increment_sigma",

@@ -50,33 +50,6 @@ class ExactLevel:
     mean: np.ndarray
 
 
-@dataclass(frozen=True, eq=False)
-class ExactResult:
-    """Exact one-point distribution for levels ``N = 1..levels`` (MODEL.md §5).
-
-    ``probability`` (levels, bins, bins) float64; ``lost`` (levels, 2, 2) probability off the grid
-    [level, axis (C, S), (under, over)]; ``off_grid`` (levels,) probability off the grid on either
-    axis; ``truncated`` (levels,) cumulative probability removed (pruning below ``PRUNE_TOL``,
-    FFT round-off); ``mean`` (levels, 2) ``(E[C], E[S])`` over the extended lattice. Index 0 is
-    level 1.
-    """
-
-    St_L: float
-    grid: BinGrid
-    gamma: float
-    probability: np.ndarray
-    lost: np.ndarray
-    off_grid: np.ndarray
-    truncated: np.ndarray
-    mean: np.ndarray
-
-    @property
-    def levels(self) -> int:
-        """Number of levels stored."""
-        return int(self.probability.shape[0])
-
-
-
 @dataclass
 class _State:
     p: np.ndarray  # working array on the extended lattice (C-contiguous)
@@ -264,48 +237,3 @@ def exact_levels(
         _step(st, kernels, gamma, fft_min_taps)
         _cleanup(st, lo, hi)
         yield _report(st, N, grid)
-
-
-def exact_level_probabilities(
-    St_L: float, levels: int, grid: BinGrid, *, gamma: float = GAMMA_CORRELATION
-) -> Iterator[tuple[int, np.ndarray]]:
-    """Yield ``(N, P_N)`` for ``N = 1..levels``: ``P_N`` float64 ``(bins, bins)`` [i_C, j_S], the
-    probability per bin of ``(log10 C, log10 S)`` at level ``N`` (MODEL.md §5). Streaming: each
-    array is fresh and can be written and dropped by the caller."""
-    for lev in exact_levels(St_L, levels, grid, gamma=gamma):
-        yield lev.N, lev.probability
-
-
-def exact_distribution(
-    St_L: float,
-    levels: int,
-    grid: BinGrid,
-    *,
-    gamma: float = GAMMA_CORRELATION,
-    fft_min_taps: int = DEFAULT_FFT_MIN_TAPS,
-    margin_bins: int | None = None,
-    kernel_method: str = "auto",
-) -> ExactResult:
-    """All levels of the exact solution in memory (``levels * bins^2 * 8`` bytes; MODEL.md §5)."""
-    _check_args(levels, gamma)
-    prob = np.empty((int(levels), grid.bins, grid.bins))
-    lost = np.empty((int(levels), 2, 2))
-    off = np.empty(int(levels))
-    trunc = np.empty(int(levels))
-    mean = np.empty((int(levels), 2))
-    for lev in exact_levels(
-        St_L,
-        levels,
-        grid,
-        gamma=gamma,
-        fft_min_taps=fft_min_taps,
-        margin_bins=margin_bins,
-        kernel_method=kernel_method,
-    ):
-        k = lev.N - 1
-        prob[k] = lev.probability
-        lost[k] = lev.lost
-        off[k] = lev.off_grid
-        trunc[k] = lev.truncated
-        mean[k] = lev.mean
-    return ExactResult(float(St_L), grid, float(gamma), prob, lost, off, trunc, mean)
