@@ -292,7 +292,7 @@ def test_uint8_carry_counts_exact_in_hot_bins() -> None:
         assert r.dense(N).max() > 255
 
 
-def test_combine_shards_is_an_exact_order_free_sum() -> None:
+def test_shard_sum_is_an_exact_order_free_sum() -> None:
     grid = BinGrid(100)
     parts = [run_shard(0.02, 7, 3, 9 + k, grid, _seed(10, k)) for k in range(3)]
     total = sum_shards(parts)
