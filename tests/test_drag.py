@@ -166,6 +166,21 @@ def test_unknown_law_names_choices() -> None:
         particle_radius_from_stokes(0.04, 3.0 * AU, law="nope")
 
 
+def test_registry_dispatches_to_each_law_and_the_spec_offers_exactly_those() -> None:
+    from pipeline.model.drag import drag_law
+    from pipeline.sweep.spec import DRAG_LAWS as SPEC_CHOICES
+
+    assert tuple(DRAG_LAWS) == SPEC_CHOICES
+    r = np.logspace(-4, 3, 50)
+    rho_g, T = 1e-9, 150.0
+    times = {law: stopping_time(r, rho_g, T, law=law) for law in DRAG_LAWS}
+    # Different laws give different times (a law falling through to another would not).
+    assert not np.allclose(times["epstein-stokes"], times["estrada2016"])
+    for name, law in DRAG_LAWS.items():
+        assert drag_law(name) is law and law.name == name
+        np.testing.assert_array_equal(times[name], law.stopping_time(r, rho_g, T, 3.0))
+
+
 @settings(max_examples=40, deadline=None)
 @given(
     St_L=st.floats(min_value=-4.0, max_value=0.0).map(lambda e: 10.0**e),
