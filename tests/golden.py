@@ -74,10 +74,12 @@ def adjust_I_P_peak(ds: xr.Dataset) -> xr.Dataset:
     return ds
 
 
-def reference_digest(store: str | Path, adjust: bool) -> dict[str, dict[str, str]]:
+def reference_digest(
+    store: str | Path, adjust: bool, groups: tuple[str, ...] = GROUPS
+) -> dict[str, dict[str, str]]:
     """:func:`store_digest` of a reference store, with the intended change applied if asked."""
-    digest = store_digest(store)
-    if adjust:
+    digest = store_digest(store, groups)
+    if adjust and "imf" in groups:
         imf = canonical_dataset(
             adjust_I_P_peak(xr.open_zarr(str(store), group="imf", chunks=None))
         )
