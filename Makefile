@@ -6,11 +6,15 @@ STAMP  := $(VENV)/.installed
 
 .PHONY: demo test lint bench clean
 
+# Installing is not silent: pip prints what it downloads and installs (with progress bars on a
+# terminal), so a first `make demo` or `make test` shows why it takes a while.
 $(STAMP): pyproject.toml
+	@echo "installing dependencies into $(VENV) (first time only, ~1 min)..."
 	$(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e '.[test]'
+	$(BIN)/python -m pip install --progress-bar on --upgrade pip
+	$(BIN)/python -m pip install --progress-bar on -e '.[test]'
 	touch $(STAMP)
+	@echo "installed into $(VENV); later runs reuse it (delete it or edit pyproject.toml to reinstall)"
 
 demo: $(STAMP)
 	$(BIN)/cascade run sweeps/quickstart.toml --store results
