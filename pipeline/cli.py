@@ -1,4 +1,4 @@
-"""Command line: ``cascade validate | run | catalog | concentration`` (DESIGN.md, CLI).
+"""Command line: ``cascade validate | run | catalog | concentration`` (README.md#command-line).
 
 Argument parsing and human output only; the work is done by ``pipeline.sweep`` and
 ``pipeline.model``. Errors a user can fix (bad spec, bad arguments, a store of another spec)
@@ -158,9 +158,7 @@ def cmd_catalog(args: argparse.Namespace) -> int:
         if not entries:
             print(f"no runs registered in {catalog.catalog_dir(args.catalog)}")
             return 0
-        width = max(len(e.name) for e in entries)
-        for e in entries:
-            print(f"{e.name:<{width}}  {e.status:<11}  {e.method:<10}  {e.created}  {e.store}")
+        print(catalog_table(entries))
         return 0
     try:
         catalog.read_entry(args.name, args.catalog)
@@ -168,6 +166,17 @@ def cmd_catalog(args: argparse.Namespace) -> int:
         return _fail(str(err))
     print(catalog.entry_path(args.name, args.catalog).read_text(), end="")
     return 0
+
+
+def catalog_table(entries: Sequence) -> str:
+    """``cascade catalog list``: a header row, then one aligned row per entry."""
+    header = ("NAME", "STATUS", "METHOD", "CREATED", "STORE")
+    rows = [header] + [(e.name, e.status, e.method, e.created, e.store) for e in entries]
+    widths = [max(len(r[k]) for r in rows) for k in range(len(header) - 1)]
+    return "\n".join(
+        "  ".join(f"{v:<{w}}" for v, w in zip(r[:-1], widths, strict=True)) + "  " + r[-1]
+        for r in rows
+    )
 
 
 # ---------------------------------------------------------------- concentration
@@ -228,6 +237,26 @@ class _OneLineParser(argparse.ArgumentParser):
         self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
+def version_text() -> str:
+    """``cascade --version``: the package version and the git revision of its source tree."""
+    from pipeline.store.run_store import git_revision, package_version
+
+    rev = git_revision()
+    where = "git revision unknown (not a git checkout)" if rev == "unknown" else f"git {rev}"
+    return f"cascade-pipeline {package_version()} ({where})"
+
+
+class _VersionAction(argparse.Action):
+    """Like argparse's ``version`` action, but works out the git revision only when asked."""
+
+    def __init__(self, option_strings: Sequence[str], dest: str, help: str | None = None) -> None:
+        super().__init__(option_strings, dest, nargs=0, default=argparse.SUPPRESS, help=help)
+
+    def __call__(self, parser, namespace, values, option_string=None) -> NoReturn:  # type: ignore[no-untyped-def]
+        print(version_text())
+        parser.exit(0)
+
+
 _NEGATIVE_NUMBER = re.compile(r"^-(\d|\.\d)")
 
 
@@ -252,44 +281,148 @@ def build_parser() -> argparse.ArgumentParser:
     p = _OneLineParser(
         prog="cascade",
         description="Cascade model of planetesimal formation (Hartlep & Cuzzi 2020) sweeps.",
+        epilog="Documentation: docs/README.md (model: docs/model.md; stored variables: "
+        "docs/variables.md; sweep spec: docs/spec.md).",
+    )
+    p.add_argument(
+        "--version", action=_VersionAction, help="print the package version and git revision"
     )
     p.add_argument("-v", "--verbose", action="store_true", help="log library messages")
-    sub = p.add_subparsers(dest="command", required=True)
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    v = sub.add_parser("validate", help="check a sweep spec")
-    v.add_argument("spec", help="sweep TOML file")
+    v = sub.add_parser(
+        "validate",
+        help="check a sweep spec",
+        description="Check a sweep spec and summarise it; errors are one line naming the file, "
+        "the key and the reason (exit 2). Keys: docs/spec.md.",
+    )
+    v.add_argument("spec", help="sweep spec, a TOML file (docs/spec.md)")
     v.set_defaults(func=cmd_validate)
 
-    r = sub.add_parser("run", help="run (or resume) a sweep")
-    r.add_argument("spec", help="sweep TOML file")
-    r.add_argument("--store", default="results", help="directory of run stores (default results)")
-    r.add_argument("--workers", type=int, default=None, help="LocalCluster workers (default 2)")
-    r.add_argument("--threads-per-worker", type=int, default=None, help="default 1")
-    r.add_argument("--memory-limit", default=None, help="per-worker memory limit, e.g. 4GB")
-    r.add_argument("--scheduler", default=None, help="address of a running Dask scheduler")
-    r.add_argument("--catalog", default=None, help="catalog directory (default ./catalog)")
+    r = sub.add_parser(
+        "run",
+        help="run (or resume) a sweep",
+        description="Run a sweep, or resume it where it stopped; progress on stderr. The store "
+        "is DIR/<name>.zarr (variables: docs/variables.md). Cluster options never change a "
+        "result.",
+    )
+    r.add_argument("spec", help="sweep spec, a TOML file (docs/spec.md)")
+    r.add_argument(
+        "--store",
+        default="results",
+        metavar="DIR",
+        help="directory of run stores; the run goes to DIR/<name>.zarr (default: results)",
+    )
+    r.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        help="worker processes of the embedded LocalCluster (default: the spec's [cluster] "
+        "workers, else 2)",
+    )
+    r.add_argument(
+        "--threads-per-worker",
+        type=int,
+        default=None,
+        help="threads per LocalCluster worker (default: the spec's [cluster] value, else 1)",
+    )
+    r.add_argument(
+        "--memory-limit",
+        default=None,
+        help="memory limit per worker, passed to Dask, e.g. 4GB (default: Dask's)",
+    )
+    r.add_argument(
+        "--scheduler",
+        default=None,
+        metavar="ADDRESS",
+        help="address of a running Dask scheduler, e.g. tcp://HOST:8786; no LocalCluster is "
+        "started (the store directory must be visible to every worker)",
+    )
+    r.add_argument(
+        "--catalog",
+        default=None,
+        metavar="DIR",
+        help="catalog directory to register the run in (default: $CASCADE_CATALOG, else ./catalog)",
+    )
     r.set_defaults(func=cmd_run)
 
-    c = sub.add_parser("catalog", help="registered runs")
-    c.add_argument("--catalog", default=None, help="catalog directory (default ./catalog)")
-    csub = c.add_subparsers(dest="catalog_command", required=True)
-    csub.add_parser("list", help="list registered runs")
+    c = sub.add_parser(
+        "catalog",
+        help="registered runs",
+        description="List the registered runs, or show one run's catalog entry.",
+    )
+    c.add_argument(
+        "--catalog",
+        default=None,
+        metavar="DIR",
+        help="catalog directory (default: $CASCADE_CATALOG, else ./catalog)",
+    )
+    csub = c.add_subparsers(dest="catalog_command", required=True, metavar="ACTION")
+    csub.add_parser("list", help="list registered runs: name, status, method, created, store")
     show = csub.add_parser("show", help="show one run's entry")
-    show.add_argument("name")
+    show.add_argument("name", help="the run's name (the sweep's name)")
     c.set_defaults(func=cmd_catalog)
 
     k = sub.add_parser(
         "concentration",
-        help="concentration C exceeded by given fractions of the particles (MODEL.md §10)",
+        help="concentration C exceeded by given fractions of the particles "
+        "(docs/model.md#concentration)",
+        description="The particle concentration factor C = Phi/<Phi> exceeded by each given "
+        "mass fraction of the particles at one spatial scale, from the exact one-point "
+        "distribution of the cascade (docs/model.md#concentration).",
     )
-    k.add_argument("--St-L", dest="St_L", type=float, required=True)
-    k.add_argument("--alpha", type=float, required=True)
-    k.add_argument("--region", choices=("inner", "outer"), required=True)
-    k.add_argument("--a-au", type=float, default=None, help="distance (default: the region's)")
-    k.add_argument("--ell-km", type=float, required=True, help="spatial scale in km")
-    k.add_argument("--fractions", required=True, help="comma-separated, each in (0, 1)")
-    k.add_argument("--bins", type=int, default=2000, help="bins per axis (default 2000)")
-    k.add_argument("--json", action="store_true", help="print one JSON object")
+    k.add_argument(
+        "--St-L",
+        dest="St_L",
+        type=float,
+        required=True,
+        metavar="ST_L",
+        help="Stokes number of the particles at the largest eddy scale L, St_L = t_s Omega "
+        "(dimensionless, in (0, 10]); sets the particle size",
+    )
+    k.add_argument(
+        "--alpha",
+        type=float,
+        required=True,
+        help="turbulence parameter alpha of the nebula (dimensionless, in (0, 1)); the largest "
+        "eddy is L = H alpha^(1/2)",
+    )
+    k.add_argument(
+        "--region",
+        choices=("inner", "outer"),
+        required=True,
+        help="nebula region: inner (asteroids, 3 AU) or outer (TNOs, 25 AU) "
+        "(docs/model.md#mass-budget)",
+    )
+    k.add_argument(
+        "--a-au",
+        type=float,
+        default=None,
+        metavar="AU",
+        help="heliocentric distance in AU (default: the region's, 3 or 25)",
+    )
+    k.add_argument(
+        "--ell-km",
+        type=float,
+        required=True,
+        metavar="KM",
+        help="spatial scale l in km; mapped to the nearest cascade level N = round(3 log2(L/l)), "
+        "and at most L",
+    )
+    k.add_argument(
+        "--fractions",
+        required=True,
+        metavar="F[,F...]",
+        help="mass fractions F of the particles, comma-separated, each in (0, 1), e.g. "
+        "0.5,0.3,0.01",
+    )
+    k.add_argument(
+        "--bins",
+        type=int,
+        default=2000,
+        help="bins of the log10 C grid over [-10, 10] (default: 2000, i.e. 0.01 decade)",
+    )
+    k.add_argument("--json", action="store_true", help="print one JSON object instead of text")
     k.set_defaults(func=cmd_concentration)
     return p
 
