@@ -9,7 +9,7 @@ STAMP  := $(VENV)/.installed
 # Installing is not silent: pip prints what it downloads and installs (with progress bars on a
 # terminal), so a first `make demo` or `make test` shows why it takes a while.
 $(STAMP): pyproject.toml
-	@echo "installing dependencies into $(VENV) (first time only, ~1 min)..."
+	@echo "installing dependencies into $(VENV) (first time only, about 1-2 min)..."
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --progress-bar on --upgrade pip
 	$(BIN)/python -m pip install --progress-bar on -e '.[test]'
