@@ -99,11 +99,11 @@ def test_plan_holds_every_task_with_its_dependencies_and_region() -> None:
     evaluations = [t for t in plan.tasks if isinstance(t, EvaluateTask)]
     assert [t.st_index for t in reduces] == [t.st_index for t in evaluations] == list(range(n_st))
     for r in reduces:
-        assert r.region == StoreRegion("cascade", r.st_index)
+        assert r.region == StoreRegion("cascade", spec.cascade.St_L[r.st_index])
         assert set(r.deps) == {t.name for t in plan.shards_of(r.st_index)}
         assert sum(t.cascades for t in plan.shards_of(r.st_index)) == 7
     for e in evaluations:
-        assert e.region == StoreRegion("imf", e.st_index)
+        assert e.region == StoreRegion("imf", spec.cascade.St_L[e.st_index])
         assert e.deps == (reduces[e.st_index].name,)
         assert e.combinations is plan.combinations  # the grid is built once
     assert all(t.region is None and t.deps == () for t in plan.shard_tasks)
@@ -114,7 +114,7 @@ def test_pending_drops_finished_work_and_its_edges() -> None:
     plan = make_plan(parse_spec(small_spec_text(name="p", shards=3, cascades=7)))
     assert plan.pending((), ()) == plan.tasks
     # St_L 0's cube is complete: its shards and its reduce are done, its evaluation is not.
-    cube0 = StoreRegion("cascade", 0)
+    cube0 = StoreRegion("cascade", plan.St_L[0])
     todo = plan.pending({cube0}, ())
     assert {t.name for t in plan.tasks} - {t.name for t in todo} == {
         "shard-st000-shard0000",
@@ -123,13 +123,13 @@ def test_pending_drops_finished_work_and_its_edges() -> None:
         "reduce-st000",
     }
     # Two shard files of St_L 1 on disk, and St_L 1 evaluated (a resumed evaluate-only run).
-    todo = plan.pending({StoreRegion("imf", 1)}, {"st001-shard0000", "st001-shard0002"})
+    todo = plan.pending({StoreRegion("imf", plan.St_L[1])}, {"st001-shard0000", "st001-shard0002"})
     assert "shard-st001-shard0000" not in {t.name for t in todo}
     assert "shard-st001-shard0001" in {t.name for t in todo}
     assert "reduce-st001" in {t.name for t in todo} and "evaluate-st001" not in {
         t.name for t in todo
     }
-    everything = {StoreRegion(g, i) for g in ("cascade", "imf") for i in range(2)}
+    everything = {StoreRegion(g, st) for g in ("cascade", "imf") for st in plan.St_L}
     assert plan.pending(everything, ()) == ()
 
 
@@ -154,9 +154,17 @@ def test_combination_grid_owns_the_results_coordinates() -> None:
     spec = load_spec(ROOT / "sweeps" / "quickstart.toml")
     combos = make_plan(spec).combinations
     coords = combos.coords()
-    assert tuple(coords) == COMBINATION_DIMS
-    assert combos.shape == tuple(v[1].size for v in coords.values())
+    assert tuple(coords)[: len(COMBINATION_DIMS)] == COMBINATION_DIMS
+    assert combos.shape == tuple(coords[d][1].size for d in COMBINATION_DIMS)
     assert list(coords["threshold"][1]) == ["nominal", "relaxed"]
-    np.testing.assert_array_equal(coords["F_beta"][1], spec.nebula.F_beta)
+    # numeric coordinates ascending (the spec lists F_beta descending); labels as listed
+    assert list(spec.nebula.F_beta) != sorted(spec.nebula.F_beta)
+    np.testing.assert_array_equal(coords["F_beta"][1], sorted(spec.nebula.F_beta))
+    for name in ("alpha", "F_rho", "A_ratio"):
+        np.testing.assert_array_equal(coords[name][1], sorted(getattr(spec.nebula, name)))
+    # the threshold factors are coordinates along the threshold dimension
+    assert coords["f_1"][0] == coords["f_2"][0] == "threshold"
+    np.testing.assert_array_equal(coords["f_1"][1], [1.0, 1 / 3])
+    np.testing.assert_array_equal(coords["f_2"][1], [1.0, 1 / 3])
     assert all("long_name" in v[2] for v in coords.values())
     assert combos.attrs()["Mdot_goal_g_per_s"] == combos.Mdot_goal > 0

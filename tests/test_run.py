@@ -67,8 +67,21 @@ def tree_digest(path: Path) -> str:
     return h.hexdigest()
 
 
-def assert_imf_equal(store: Path, evaluations: list) -> None:
-    ds = xr.open_zarr(store, group="imf")
+def in_spec_order(ds: xr.Dataset, spec) -> xr.Dataset:
+    """``ds`` selected by label in the spec's order (the store keeps numeric axes ascending)."""
+    n = spec.nebula
+    return ds.sel(
+        St_L=list(spec.cascade.St_L),
+        alpha=list(n.alpha),
+        F_rho=list(n.F_rho),
+        A_ratio=list(n.A_ratio),
+        F_beta=list(n.F_beta),
+        threshold=[v.name for v in n.threshold_variants],
+    )
+
+
+def assert_imf_equal(store: Path, spec, evaluations: list) -> None:
+    ds = in_spec_order(xr.open_zarr(store, group="imf"), spec)
     for i, ev in enumerate(evaluations):
         for name in IMF_VARS:
             np.testing.assert_array_equal(ds[name].isel(St_L=i).values, getattr(ev, name))
@@ -95,15 +108,17 @@ def test_montecarlo_run_equals_eager(mc_spec, mc_eager, mc_run) -> None:
     d, report = mc_run
     counts, n_samples = mc_eager
     ds = xr.open_zarr(report.store, group="cascade")
+    assert list(ds.St_L.values) == sorted(mc_spec.cascade.St_L) != list(mc_spec.cascade.St_L)
+    ds = ds.sel(St_L=list(mc_spec.cascade.St_L))  # the eager arrays are in the spec's order
     np.testing.assert_array_equal(ds.counts.values, counts)
     np.testing.assert_array_equal(ds.n_samples.values, n_samples)
-    assert ds.complete.values.all()
+    assert sorted(ds.attrs["complete_St_L"]) == sorted(mc_spec.cascade.St_L)
     assert report.shards_executed == report.shards_total == 8
     probs = [
         [(N, counts[i, k] / n_samples[i, k]) for k, N in enumerate(ds.N.values)]
         for i in range(counts.shape[0])
     ]
-    assert_imf_equal(report.store, eager_imf(mc_spec, probs))
+    assert_imf_equal(report.store, mc_spec, eager_imf(mc_spec, probs))
     # the run is registered, the work files are gone, provenance is stamped
     entry = catalog.read_entry("mc", d / "catalog")
     assert entry.status == "complete" and entry.spec_hash == mc_spec.spec_hash
@@ -132,7 +147,7 @@ def test_one_worker_gives_identical_counts(tmp_path, mc_spec, mc_eager) -> None:
         Client(cluster) as client,
     ):
         report = run_sweep(mc_spec, tmp_path / "r", catalog_dir=tmp_path / "c", client=client)
-    ds = xr.open_zarr(report.store, group="cascade")
+    ds = xr.open_zarr(report.store, group="cascade").sel(St_L=list(mc_spec.cascade.St_L))
     np.testing.assert_array_equal(ds.counts.values, mc_eager[0])
 
 
@@ -146,7 +161,7 @@ def test_resume_runs_only_missing_shards(tmp_path, mc_spec, mc_eager, dask_clien
     report = run_sweep(mc_spec, tmp_path / "r", catalog_dir=tmp_path / "c", client=dask_client)
     assert report.shards_found_on_disk == 3
     assert report.shards_executed == len(plan.shard_tasks) - 3
-    ds = xr.open_zarr(report.store, group="cascade")
+    ds = xr.open_zarr(report.store, group="cascade").sel(St_L=list(mc_spec.cascade.St_L))
     np.testing.assert_array_equal(ds.counts.values, mc_eager[0])
 
 
@@ -180,10 +195,10 @@ def test_exact_run_equals_eager(tmp_path, dask_client) -> None:
     for i, st in enumerate(plan.St_L):
         levels = list(exact_level_probabilities(st, spec.cascade.levels, plan.grid))
         np.testing.assert_array_equal(
-            ds.probability.isel(St_L=i).values, np.stack([p for _, p in levels])
+            ds.probability.sel(St_L=st).values, np.stack([p for _, p in levels])
         )
         probs.append(levels)
-    assert_imf_equal(report.store, eager_imf(spec, probs))
+    assert_imf_equal(report.store, spec, eager_imf(spec, probs))
 
 
 def test_results_open_lazily_without_pipeline(mc_run) -> None:
@@ -201,7 +216,9 @@ def test_results_open_lazily_without_pipeline(mc_run) -> None:
         for group in (ds, cube):
             for name, var in group.variables.items():
                 assert "long_name" in var.attrs, name
-                assert "units" in var.attrs or var.dtype.kind in "bOTU", name
+                assert "description" in var.attrs, name
+                flags = "flag_values" in var.attrs
+                assert "units" in var.attrs or flags or var.dtype.kind in "bOTU", name
         sel = ds.D_peak_km.sel(alpha=1e-3, F_rho=10, threshold="nominal").values
         tree = xr.open_datatree({str(report.store)!r}, engine="zarr")
         assert set(tree.children) == {{"cascade", "imf"}}

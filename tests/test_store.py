@@ -71,17 +71,31 @@ def test_cube_template_regions_and_completion(tmp_path, results) -> None:
 
     zarr.open_group(str(store), mode="w-", zarr_format=3)
     cube.create_cube(store, "montecarlo", [0.04, 0.01], list(range(1, 10)), GRID)
-    assert not zarr_io.completed(store, cube.GROUP).any()
+    assert zarr_io.completed(store, cube.GROUP) == frozenset()
     r = sum_shards(results)
     cube.write_counts(
-        store, 1, ((k, r.dense(k + 1)) for k in range(9)), r.n_samples, r.underflow, r.overflow
+        store, 0.01, ((k, r.dense(k + 1)) for k in range(9)), r.n_samples, r.underflow, r.overflow
     )
-    zarr_io.mark_complete(store, cube.GROUP, 1)
-    np.testing.assert_array_equal(zarr_io.completed(store, cube.GROUP), [False, True])
+    zarr_io.mark_complete(store, cube.GROUP, 0.01)
+    assert zarr_io.completed(store, cube.GROUP) == {0.01}
     ds = xr.open_zarr(store, group="cascade", consolidated=False)
-    np.testing.assert_array_equal(ds.counts.isel(St_L=1, N=4).values, r.dense(5))
-    assert int(ds.counts.isel(St_L=0).sum()) == 0  # the other region was never written
+    # St_L ascending in the store whatever the order given; written by label
+    np.testing.assert_array_equal(ds.St_L.values, [0.01, 0.04])
+    np.testing.assert_array_equal(ds.counts.isel(St_L=0, N=4).values, r.dense(5))
+    np.testing.assert_array_equal(ds.counts.sel(St_L=0.01, N=5).values, r.dense(5))
+    assert int(ds.counts.sel(St_L=0.04).sum()) == 0  # the other region was never written
+    # bookkeeping is an attribute, not a data variable
+    assert set(ds.data_vars) == {"counts", "n_samples", "underflow", "overflow"}
+    assert ds.attrs["complete_St_L"] == [0.01]
     np.testing.assert_array_equal(ds.log10_C_bounds.values[:, 0], GRID.edges[:-1])
-    levels = list(cube.level_probabilities(store, 1))
+    # one name for the probability: counts / n_samples, NaN where nothing is written yet
+    p = cube.probability(ds)
+    np.testing.assert_array_equal(
+        p.sel(St_L=0.01, N=3).values, r.dense(3) / float(r.n_samples[2])
+    )
+    assert bool(np.isnan(p.sel(St_L=0.04)).all())
+    with pytest.raises(KeyError, match="no St_L = 0.02"):
+        cube.write_off_grid(store, 0.02, np.zeros(9))
+    levels = list(cube.level_probabilities(store, 0.01))
     assert [N for N, _ in levels] == list(range(1, 10))
     np.testing.assert_array_equal(levels[2][1], r.dense(3) / float(r.n_samples[2]))

@@ -20,32 +20,57 @@ from pipeline.model.thresholds import ThresholdVariant
 
 @dataclass(frozen=True)
 class Axis:
-    """One dimension of the combination grid: its name, long name and units (``None`` for
-    labels without a unit, such as threshold variant names)."""
+    """One dimension of the combination grid: its name, a short long name (an automatic axis
+    label), a description with the detail, and units (``None`` for labels without a unit, such
+    as threshold variant names)."""
 
     name: str
     long_name: str
+    description: str
     units: str | None = "1"
 
     @property
     def attrs(self) -> dict[str, str]:
         """CF attributes of the coordinate."""
-        out = {"long_name": self.long_name}
+        out = {"long_name": self.long_name, "description": self.description}
         if self.units is not None:
             out = {"units": self.units, **out}
         return out
 
 
 NEBULA_AXES: tuple[Axis, ...] = (
-    Axis("alpha", "turbulence parameter alpha"),
-    Axis("F_rho", "gas density factor F_rho"),
-    Axis("A_ratio", "solids-to-gas ratio A/A_o"),
-    Axis("F_beta", "headwind factor F_beta"),
+    Axis("alpha", "alpha", "turbulence parameter alpha (docs/model.md#nebula)"),
+    Axis(
+        "F_rho",
+        "F_rho",
+        "gas surface-density factor: sigma_g = F_rho 1700 g cm-2 (a/AU)^-3/2 "
+        "(docs/model.md#nebula)",
+    ),
+    Axis("A_ratio", "A/A_o", "solids-to-gas ratio A over A_o = 0.01 (docs/model.md#nebula)"),
+    Axis("F_beta", "F_beta", "headwind (pressure-gradient) factor (docs/model.md#nebula)"),
 )
-"""The swept numeric nebula parameters (MODEL.md §6.2), in results-dimension order."""
+"""The swept numeric nebula parameters (docs/model.md#nebula), in results-dimension order."""
 
-THRESHOLD_AXIS = Axis("threshold", "threshold variant", units=None)
-"""The threshold variants (MODEL.md §7); always the last combination dimension."""
+THRESHOLD_AXIS = Axis(
+    "threshold",
+    "threshold variant",
+    "name of the threshold variant; its factors are the coordinates f_1 and f_2 "
+    "(docs/model.md#thresholds)",
+    units=None,
+)
+"""The threshold variants (docs/model.md#thresholds); always the last combination dimension."""
+
+THRESHOLD_FACTORS: tuple[Axis, ...] = (
+    Axis(
+        "f_1", "f_1", "factor multiplying the rotation threshold Phi_1 (docs/model.md#thresholds)"
+    ),
+    Axis(
+        "f_2",
+        "f_2",
+        "factor multiplying the ram-pressure threshold Phi_2 (docs/model.md#thresholds)",
+    ),
+)
+"""The factors of each threshold variant: coordinates along the ``threshold`` dimension."""
 
 COMBINATION_AXES: tuple[Axis, ...] = (*NEBULA_AXES, THRESHOLD_AXIS)
 SWEPT_PARAMETERS: tuple[str, ...] = tuple(a.name for a in NEBULA_AXES)
@@ -87,16 +112,25 @@ class CombinationGrid:
         return tuple(len(self.axis_values(d)) for d in COMBINATION_DIMS)
 
     def coords(self) -> dict[str, tuple[str, np.ndarray, dict[str, str]]]:
-        """``{dim: (dim, values, attrs)}`` for every combination dimension, in order."""
+        """``{name: (dim, values, attrs)}``: every combination dimension in order, then the
+        threshold factors ``f_1``, ``f_2`` along ``threshold``.
+
+        Numeric dimensions are ascending whatever order the spec lists them in (the evaluation
+        keeps the spec's order; the results writer places each value by its label); threshold
+        variants keep the spec's order (they are names, not numbers).
+        """
         out = {}
         for axis in COMBINATION_AXES:
             values = self.axis_values(axis.name)
             array = (
                 np.array(list(values), dtype=object)
                 if axis is THRESHOLD_AXIS
-                else np.asarray(values, dtype=np.float64)
+                else np.sort(np.asarray(values, dtype=np.float64))
             )
             out[axis.name] = (axis.name, array, axis.attrs)
+        for k, axis in enumerate(THRESHOLD_FACTORS):
+            factors = np.asarray([v[1 + k] for v in self.thresholds], dtype=np.float64)
+            out[axis.name] = (THRESHOLD_AXIS.name, factors, axis.attrs)
         return out
 
     def mesh(self) -> dict[str, np.ndarray]:

@@ -1,10 +1,12 @@
 """The results dataset: IMFs, peaks and production rates of every nebula combination.
 
-Group ``imf`` of a run store (DESIGN.md store layout). Dimensions ``St_L, alpha, F_rho, A_ratio,
-F_beta, threshold`` (and ``N`` for per-level variables); one chunk per ``St_L``, written whole by
-the evaluate task of that ``St_L``. Combinations outside the mass budget (or excluded by the
-sweep's restrictions) hold NaN / -1 / False and ``in_budget = False``: masked and flagged, not
-absent.
+Group ``imf`` of a run store (docs/variables.md#imf-group). Dimensions ``St_L, alpha, F_rho,
+A_ratio, F_beta, threshold`` (and ``N`` for per-level variables); one chunk per ``St_L``, written
+whole by the evaluate task of that ``St_L``. Numeric coordinates are ascending; the evaluation
+works in the spec's order, and :func:`write_evaluation` places every value by its labels.
+Combinations outside the mass budget (or excluded by the sweep's restrictions) hold NaN / -1 /
+False and ``in_budget = False``: masked and flagged, not absent. ``peak_state`` says in one code
+why a combination has a peak or not (:data:`PEAK_STATES`).
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ import dask.array as da
 import numpy as np
 import xarray as xr
 
-from pipeline.model.combinations import COMBINATION_DIMS, CombinationGrid
+from pipeline.model.combinations import COMBINATION_DIMS, THRESHOLD_AXIS, CombinationGrid
 from pipeline.store import zarr_io
 
 if TYPE_CHECKING:  # (evaluation loads numba: only the evaluate task needs it)
@@ -25,34 +27,62 @@ if TYPE_CHECKING:  # (evaluation loads numba: only the evaluate task needs it)
 
 GROUP = "imf"
 
-#: name -> (has level axis, dtype, units, long_name)
+#: name -> (has level axis, dtype, units, long_name); long_name is short (an axis label), the
+#: detail is in :data:`DESCRIPTIONS`.
 VARIABLES: dict[str, tuple[bool, str, str, str]] = {
-    "I_P": (True, "float64", "1", "probability that a clump of size l_N forms a planetesimal"),
-    "Phibar": (True, "float64", "1", "mean mass loading of the planetesimal-forming clumps"),
+    "I_P": (True, "float64", "1", "I_P"),
+    "Phibar": (True, "float64", "1", "Phibar"),
     "M_g": (True, "float64", "g", "planetesimal mass"),
     "D_km": (True, "float64", "km", "planetesimal diameter"),
-    "D_peak_km": (False, "float64", "km", "diameter at the IMF peak"),
-    "N_peak": (False, "int64", "1", "cascade level of the IMF peak (-1: none)"),
-    "I_P_peak": (False, "float64", "1", "I_P at the IMF peak"),
-    "Phibar_peak": (False, "float64", "1", "Phibar at the IMF peak"),
-    "M_peak_g": (False, "float64", "g", "planetesimal mass at the IMF peak"),
-    "Mdot_pa": (
-        False,
-        "float64",
-        "g s-1",
-        "planetesimal production rate in the annulus (HC20 Eq. 11)",
-    ),
+    "D_peak_km": (False, "float64", "km", "peak diameter"),
+    "N_peak": (False, "int64", "1", "peak level N"),
+    "I_P_peak": (False, "float64", "1", "I_P at the peak"),
+    "Phibar_peak": (False, "float64", "1", "Phibar at the peak"),
+    "M_peak_g": (False, "float64", "g", "peak mass"),
+    "Mdot_pa": (False, "float64", "g s-1", "production rate"),
     "Mdot_ratio": (False, "float64", "1", "Mdot_pa / Mdot_goal"),
-    "r_p_cm": (False, "float64", "cm", "particle radius of this St_L"),
-    "over_mass_limit": (
-        False,
-        "bool",
-        "1",
-        "peak has Phibar above the mass-loading limit (questionable)",
-    ),
-    "forms_planetesimals": (False, "bool", "1", "some level has I_P > 0"),
-    "in_budget": (False, "bool", "1", "combination inside the solids-mass budget and evaluated"),
+    "r_p_cm": (False, "float64", "cm", "particle radius"),
+    "over_mass_limit": (False, "bool", "1", "over the mass-loading limit"),
+    "forms_planetesimals": (False, "bool", "1", "forms planetesimals"),
+    "in_budget": (False, "bool", "1", "in the mass budget"),
 }
+
+DESCRIPTIONS: dict[str, str] = {
+    "I_P": "probability that a clump of size l_N forms a planetesimal (docs/model.md#imf)",
+    "Phibar": "mean mass loading of the planetesimal-forming clumps of level N (docs/model.md#imf)",
+    "M_g": "planetesimal (clump) mass Phibar rho_g l_N^3 (docs/model.md#imf)",
+    "D_km": "planetesimal diameter for a density of 2 g cm-3 (docs/model.md#imf)",
+    "D_peak_km": "diameter at the IMF peak (docs/model.md#imf)",
+    "N_peak": "cascade level of the IMF peak; -1 when there is none (why: peak_state)",
+    "I_P_peak": "I_P at the IMF peak",
+    "Phibar_peak": "Phibar at the IMF peak",
+    "M_peak_g": "planetesimal mass at the IMF peak",
+    "Mdot_pa": "planetesimal production rate in the annulus (HC20 Eq. 11, docs/model.md#imf)",
+    "Mdot_ratio": "Mdot_pa / Mdot_goal (the group attribute Mdot_goal_g_per_s)",
+    "r_p_cm": "particle radius of this St_L (docs/model.md#drag)",
+    "over_mass_limit": "no forming level has Phibar <= phi_limit: the peak was taken above the "
+    "mass-loading limit and is an extrapolation (docs/variables.md#over-mass-limit)",
+    "forms_planetesimals": "some level has I_P > 0",
+    "in_budget": "inside the solids-mass budget, allowed by the spec's restrict rules, and "
+    "evaluated (docs/model.md#mass-budget)",
+}
+
+PEAK_STATE = "peak_state"
+#: code -> meaning of ``peak_state`` (CF ``flag_values`` / ``flag_meanings``). 0 is the
+#: template's fill value: a region not yet written reads "not_written", never a real state.
+PEAK_STATES: dict[int, str] = {
+    0: "not_written",
+    1: "outside_budget_or_excluded",
+    2: "no_peak",
+    3: "peak",
+    4: "peak_over_mass_limit",
+}
+
+
+def peak_state(in_budget: np.ndarray, forms: np.ndarray, over_mass_limit: np.ndarray) -> np.ndarray:
+    """The ``peak_state`` code of each combination from its three flags (int8)."""
+    ib, f, over = (np.asarray(x, dtype=bool) for x in (in_budget, forms, over_mass_limit))
+    return np.select([~ib, ~f, over], [1, 2, 4], default=3).astype(np.int8)
 
 
 def create_results(
@@ -69,9 +99,18 @@ def create_results(
         data_vars[name] = (
             dims,
             da.zeros(shape, dtype=dtype, chunks=chunks),
-            {"units": units, "long_name": long_name},
+            {"units": units, "long_name": long_name, "description": DESCRIPTIONS[name]},
         )
-    data_vars["complete"] = zarr_io.completion_variable(n_st, "combinations")
+    data_vars[PEAK_STATE] = (
+        ("St_L", *COMBINATION_DIMS),
+        da.zeros((n_st, *comb_shape), dtype=np.int8, chunks=(1, *comb_shape)),
+        {
+            "long_name": "peak state",
+            "description": "why a combination has an IMF peak or not (docs/variables.md#masking)",
+            "flag_values": list(PEAK_STATES),
+            "flag_meanings": " ".join(PEAK_STATES.values()),
+        },
+    )
     coords = {
         "St_L": zarr_io.st_l_coordinate(St_L),
         "N": zarr_io.level_coordinate(levels),
@@ -79,13 +118,40 @@ def create_results(
     }
     ds = xr.Dataset(data_vars, coords=coords)
     ds.attrs.update(combinations.attrs())
+    ds.attrs[zarr_io.COMPLETE_ATTR] = []
     zarr_io.write_template(ds, store, GROUP)
 
 
-def write_evaluation(store: Path, st_index: int, ev: StokesEvaluation) -> None:
-    """Write one ``St_L``'s evaluation into its own region (whole chunks)."""
-    for name in VARIABLES:
-        zarr_io.open_array(store, f"{GROUP}/{name}")[st_index] = getattr(ev, name)
+def stored_values(ev: StokesEvaluation) -> dict[str, np.ndarray]:
+    """Every ``imf`` data variable of one ``St_L`` from its evaluation (the spec's order)."""
+    out = {name: np.asarray(getattr(ev, name)) for name in VARIABLES}
+    out[PEAK_STATE] = peak_state(ev.in_budget, ev.forms_planetesimals, ev.over_mass_limit)
+    return out
+
+
+def _store_order(store: Path, combinations: CombinationGrid) -> list[np.ndarray]:
+    """Per combination dimension, the evaluation's index of each stored coordinate label."""
+    order = []
+    for dim in COMBINATION_DIMS:
+        evaluated = {v: k for k, v in enumerate(combinations.axis_values(dim))}
+        stored = zarr_io.open_array(store, f"{GROUP}/{dim}", mode="r")[:]
+        names = dim == THRESHOLD_AXIS.name  # variant names; the other dimensions are numbers
+        labels = [str(v) if names else float(v) for v in np.asarray(stored).ravel()]
+        order.append(np.asarray([evaluated[v] for v in labels], dtype=np.int64))
+    return order
+
+
+def write_evaluation(
+    store: Path, St_L: float, ev: StokesEvaluation, combinations: CombinationGrid
+) -> None:
+    """Write one ``St_L``'s evaluation into its own region (whole chunks), every value placed by
+    its labels (the evaluation is in the spec's order, the store ascending)."""
+    i = zarr_io.st_l_position(store, GROUP, St_L)
+    order = _store_order(store, combinations)
+    for name, values in stored_values(ev).items():
+        for axis, index in enumerate(order):
+            values = np.take(values, index, axis=axis)
+        zarr_io.open_array(store, f"{GROUP}/{name}")[i] = values
 
 
 def summarize(store: Path) -> dict:

@@ -7,7 +7,6 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Literal
 
-import dask.array as da
 import numpy as np
 import xarray as xr
 import zarr
@@ -54,23 +53,44 @@ def member_array(group: zarr.Group, path: str) -> zarr.Array:
     return member
 
 
-# The coordinates both groups share, defined once.
+# The coordinates both groups share, defined once. Both are stored ascending (St_L sorted here,
+# whatever order the spec lists it in): writers and readers find a St_L by its label, never by
+# its position in the spec (:func:`st_l_position`).
 
 
 def st_l_coordinate(St_L: Sequence[float]) -> tuple[str, np.ndarray, dict[str, str]]:
     return (
         "St_L",
-        np.asarray(St_L, dtype=np.float64),
-        {"units": "1", "long_name": "Stokes number at the largest eddy scale L"},
+        np.sort(np.asarray(St_L, dtype=np.float64)),
+        {
+            "units": "1",
+            "long_name": "St_L",
+            "description": "Stokes number of the particles at the largest eddy scale L "
+            "(docs/model.md#constants)",
+        },
     )
 
 
 def level_coordinate(levels: Sequence[int]) -> tuple[str, np.ndarray, dict[str, str]]:
     return (
         "N",
-        np.asarray(levels, dtype=np.int64),
-        {"units": "1", "long_name": "cascade level (l_N = 2^(-N/3) L)"},
+        np.sort(np.asarray(levels, dtype=np.int64)),
+        {
+            "units": "1",
+            "long_name": "cascade level N",
+            "description": "cascade level; the cell size is l_N = 2^(-N/3) L "
+            "(docs/model.md#levels)",
+        },
     )
+
+
+def st_l_position(store: Path, group: str, St_L: float) -> int:
+    """Position of the ``St_L`` label in ``group``'s ``St_L`` coordinate (exact match)."""
+    values = np.asarray(open_array(store, f"{group}/St_L", mode="r")[:], dtype=np.float64)
+    hits = np.flatnonzero(values == float(St_L))
+    if hits.size != 1:
+        raise KeyError(f"{store}/{group}: no St_L = {St_L!r} in the store ({values.tolist()})")
+    return int(hits[0])
 
 
 def bounds(edges: np.ndarray) -> np.ndarray:
@@ -79,26 +99,22 @@ def bounds(edges: np.ndarray) -> np.ndarray:
 
 
 # Completion of each St_L region is recorded explicitly (zarr skips all-zero chunks, so chunk
-# existence proves nothing), in a ``complete`` array per group written only by the run's client.
+# existence proves nothing). It is bookkeeping, not science: it lives in the group attribute
+# ``complete_St_L`` (the St_L labels whose region is fully written), not among the data
+# variables, and only the run's client writes it, after the task that wrote a region returned.
+
+COMPLETE_ATTR = "complete_St_L"
 
 
-def completion_variable(n_st: int, what: str) -> tuple:
-    """The template entry of a group's ``complete`` array (one flag per ``St_L``)."""
-    return (
-        ("St_L",),
-        da.zeros((n_st,), dtype=bool, chunks=(n_st,)),
-        {"long_name": f"all {what} of this St_L are written"},
-    )
+def mark_complete(store: Path, group: str, St_L: float) -> None:
+    """Record that the ``St_L`` region of ``group`` is fully written (client only)."""
+    g = open_root(store, mode="r+")[group]
+    done = {float(v) for v in g.attrs.get(COMPLETE_ATTR, [])}
+    done.add(float(St_L))
+    g.attrs[COMPLETE_ATTR] = sorted(done)
 
 
-def mark_complete(store: Path, group: str, st_index: int) -> None:
-    """Record that ``St_L`` number ``st_index`` of ``group`` is fully written (client only)."""
-    arr = open_array(store, f"{group}/complete")
-    flags = np.asarray(arr[:], dtype=bool)
-    flags[st_index] = True
-    arr[:] = flags
-
-
-def completed(store: Path, group: str) -> np.ndarray:
-    """Completion flags per ``St_L`` of ``group``."""
-    return np.asarray(open_array(store, f"{group}/complete", mode="r")[:], dtype=bool)
+def completed(store: Path, group: str) -> frozenset[float]:
+    """The ``St_L`` labels whose region of ``group`` is recorded complete."""
+    g = open_root(store, mode="r")[group]
+    return frozenset(float(v) for v in g.attrs.get(COMPLETE_ATTR, []))

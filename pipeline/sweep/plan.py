@@ -45,10 +45,14 @@ class ShardKey:
 
 @dataclass(frozen=True)
 class StoreRegion:
-    """The part of the store a task writes: one ``St_L`` slab of a group (whole chunks)."""
+    """The part of the store a task writes: one ``St_L`` slab of a group (whole chunks).
+
+    Named by the ``St_L`` label, not a position: the store keeps ``St_L`` ascending whatever
+    order the spec lists it in (the spec's position ``st_index`` only names tasks and seeds).
+    """
 
     group: str
-    st_index: int
+    St_L: float
 
 
 def shard_seed(seed: int, key: ShardKey) -> np.random.SeedSequence:
@@ -120,7 +124,7 @@ class ReduceTask:
 
     @property
     def region(self) -> StoreRegion | None:
-        return StoreRegion(CUBE_GROUP, self.st_index)
+        return StoreRegion(CUBE_GROUP, self.St_L)
 
 
 @dataclass(frozen=True)
@@ -143,7 +147,7 @@ class ExactTask:
 
     @property
     def region(self) -> StoreRegion | None:
-        return StoreRegion(CUBE_GROUP, self.st_index)
+        return StoreRegion(CUBE_GROUP, self.St_L)
 
 
 @dataclass(frozen=True)
@@ -167,7 +171,7 @@ class EvaluateTask:
 
     @property
     def region(self) -> StoreRegion | None:
-        return StoreRegion(IMF_GROUP, self.st_index)
+        return StoreRegion(IMF_GROUP, self.St_L)
 
 
 Task = ShardTask | ReduceTask | ExactTask | EvaluateTask
@@ -209,11 +213,11 @@ class Plan:
         on disk (``shards_on_disk`` holds :attr:`ShardKey.name` values), and every shard of a
         ``St_L`` whose cube region is complete. Dependencies on finished tasks are dropped.
         """
-        done_cubes = {r.st_index for r in complete if r.group == CUBE_GROUP}
+        done_cubes = {r.St_L for r in complete if r.group == CUBE_GROUP}
         out: list[Task] = []
         for t in self.tasks:
             if isinstance(t, ShardTask):
-                if t.st_index in done_cubes or t.key.name in shards_on_disk:
+                if t.St_L in done_cubes or t.key.name in shards_on_disk:
                     continue
             elif t.region in complete:
                 continue

@@ -181,7 +181,7 @@ def _finished_work(plan: Plan, ws: Workspace) -> tuple[set[StoreRegion], set[str
     """Regions recorded complete in the store, and shard files on disk of unfinished cubes."""
     regions = {t.region for t in plan.tasks if t.region is not None}
     flags = {g: zarr_io.completed(Path(ws.store), g) for g in {r.group for r in regions}}
-    complete = {r for r in regions if flags[r.group][r.st_index]}
+    complete = {r for r in regions if r.St_L in flags[r.group]}
     open_shards = [t.key.name for t in plan.pending(complete, ()) if isinstance(t, ShardTask)]
     try:
         on_disk = shards.finished_shards(Path(ws.work_dir), open_shards, ws.spec_hash)
@@ -223,7 +223,7 @@ def _execute(
             report.shards_executed += int(outcome.ran)
             samples += outcome.samples
         elif task.region is not None:
-            zarr_io.mark_complete(Path(ws.store), task.region.group, task.region.st_index)
+            zarr_io.mark_complete(Path(ws.store), task.region.group, task.region.St_L)
         emit(TaskFinished(task.stage, task.St_L, done, totals, time.perf_counter() - t0, samples))
         fut.release()
     emit(RunFinished(time.perf_counter() - t0))

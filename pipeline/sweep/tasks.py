@@ -66,7 +66,7 @@ def _reduce(task: ReduceTask, ws: Workspace) -> None:
     total = shards.sum_shard_files(paths, ws.spec_hash)
     cube.write_counts(
         Path(ws.store),
-        task.st_index,
+        task.St_L,
         ((N - 1, total.dense(N)) for N in range(1, total.levels + 1)),
         total.n_samples,
         total.underflow,
@@ -80,14 +80,14 @@ def _exact(task: ExactTask, ws: Workspace) -> None:
 
     off_grid = np.zeros(task.levels, dtype=np.float64)
     for lev in exact_levels(task.St_L, task.levels, task.grid):
-        cube.write_probability_level(Path(ws.store), task.st_index, lev.N - 1, lev.probability)
+        cube.write_probability_level(Path(ws.store), task.St_L, lev.N - 1, lev.probability)
         off_grid[lev.N - 1] = lev.off_grid
-    cube.write_off_grid(Path(ws.store), task.st_index, off_grid)
+    cube.write_off_grid(Path(ws.store), task.St_L, off_grid)
 
 
 def _evaluate(task: EvaluateTask, ws: Workspace) -> None:
     """Evaluate every combination of one ``St_L`` from the cube and write its ``imf`` region."""
     store = Path(ws.store)
-    probabilities = cube.level_probabilities(store, task.st_index)
+    probabilities = cube.level_probabilities(store, task.St_L)
     ev = evaluate_stokes(task.St_L, probabilities, task.grid, task.combinations)
-    results.write_evaluation(store, task.st_index, ev)
+    results.write_evaluation(store, task.St_L, ev, task.combinations)
