@@ -15,9 +15,16 @@ import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, NoReturn, TextIO
+from typing import TYPE_CHECKING, ClassVar, NoReturn, TextIO
 
-from pipeline.sweep.events import RunFinished, RunStarted, TaskFinished, TasksSubmitted
+from pipeline.sweep.events import (
+    PhaseFinished,
+    PhaseStarted,
+    RunFinished,
+    RunStarted,
+    TaskFinished,
+    TasksSubmitted,
+)
 
 if TYPE_CHECKING:
     from pipeline.sweep.events import ProgressEvent
@@ -61,7 +68,14 @@ def cmd_validate(args: argparse.Namespace) -> int:
 
 
 class ProgressPrinter:
-    """Human progress on stderr: stage, tasks done/total, sample rate, ETA (throttled)."""
+    """Human progress on stderr: each phase, then stage, tasks done/total, sample rate and an
+    ETA once the current stage's pace is known (throttled to one line per ``interval_s``)."""
+
+    PHASE_DONE: ClassVar[dict[str, str]] = {
+        "connect": "cluster ready",
+        "template": "template written",
+        "compile": "kernels ready",
+    }
 
     def __init__(self, stream: TextIO = sys.stderr, interval_s: float = 1.0) -> None:
         self.stream = stream
@@ -69,16 +83,25 @@ class ProgressPrinter:
         self._last = 0.0
 
     def __call__(self, event: ProgressEvent) -> None:
-        if isinstance(event, RunStarted):
+        if isinstance(event, PhaseStarted):
+            self._print(f"{event.detail} ...")
+        elif isinstance(event, PhaseFinished):
+            self._print(
+                f"{self.PHASE_DONE.get(event.phase, event.phase)} in {event.elapsed_s:.1f}s"
+            )
+        elif isinstance(event, RunStarted):
             if event.dashboard:
                 self._print(f"dashboard: {event.dashboard}")
             self._print(f"store: {event.store}")
         elif isinstance(event, TasksSubmitted):
             t = event.totals
-            self._print(
-                f"submitted: {t.shard} shards ({event.shards_on_disk} already on disk),"
-                f" {t.cascade} cascade and {t.evaluate} evaluate tasks"
-            )
+            if event.method == "montecarlo":
+                self._print(
+                    f"submitted: {t.shard} shards ({event.shards_on_disk} already on disk),"
+                    f" {t.cascade} reduce and {t.evaluate} evaluate tasks"
+                )
+            else:
+                self._print(f"submitted: {t.cascade} exact-solver and {t.evaluate} evaluate tasks")
         elif isinstance(event, TaskFinished):
             self._progress(event)
         elif isinstance(event, RunFinished):
@@ -92,22 +115,16 @@ class ProgressPrinter:
             return
         self._last = now
         elapsed = max(event.elapsed_s, 1e-9)
-        # The stage is the earliest one not finished; its own tasks give the ETA.
-        if totals.shard and done.shard < totals.shard:
-            stage, d, t = "cascade", done.shard, totals.shard
-        elif done.cascade < totals.cascade:
-            stage, d, t = "cascade", done.cascade, totals.cascade
-        else:
-            stage, d, t = "evaluate", done.evaluate, totals.evaluate
-        parts = [f"[{stage}]"]
+        parts = ["[evaluate]" if event.current == "evaluate" else "[cascade]"]
         if totals.shard:
             parts.append(f"shards {done.shard}/{totals.shard}")
         parts.append(f"St_L cubes {done.cascade}/{totals.cascade}")
         parts.append(f"evaluated {done.evaluate}/{totals.evaluate}")
         if event.samples:
             parts.append(f"{event.samples / elapsed:.3g} samples/s")
-        if 0 < d < t:
-            parts.append(f"ETA {elapsed / d * (t - d):.0f}s")
+        if event.eta_s is not None:
+            what = {"shard": "shards", "cascade": "cubes", "evaluate": "evaluation"}[event.current]
+            parts.append(f"ETA {what} {event.eta_s:.0f}s")
         parts.append(f"elapsed {elapsed:.0f}s")
         self._print("  ".join(parts))
 
@@ -118,7 +135,7 @@ class ProgressPrinter:
 def cmd_run(args: argparse.Namespace) -> int:
     from pipeline.store.results import summarize
     from pipeline.store.run_store import RunStoreError
-    from pipeline.sweep.runner import run_sweep
+    from pipeline.sweep.runner import DEFAULT_CONNECT_TIMEOUT_S, run_sweep
     from pipeline.sweep.spec import load_spec
 
     spec = load_spec(args.spec)
@@ -131,6 +148,7 @@ def cmd_run(args: argparse.Namespace) -> int:
             workers=args.workers,
             threads_per_worker=args.threads_per_worker,
             memory_limit=args.memory_limit,
+            connect_timeout_s=args.connect_timeout or DEFAULT_CONNECT_TIMEOUT_S,
             progress=ProgressPrinter(),
         )
     except RunStoreError as err:
@@ -176,9 +194,12 @@ def cmd_catalog(args: argparse.Namespace) -> int:
 
 
 def catalog_table(entries: Sequence) -> str:
-    """``cascade catalog list``: a header row, then one aligned row per entry."""
+    """``cascade catalog list``: a header row, then one aligned row per store of each entry
+    (every store a sweep was run into, in registration order)."""
     header = ("NAME", "STATUS", "METHOD", "CREATED", "STORE")
-    rows = [header] + [(e.name, e.status, e.method, e.created, e.store) for e in entries]
+    rows = [header] + [
+        (e.name, r.status, e.method, r.created, r.store) for e in entries for r in e.runs
+    ]
     widths = [max(len(r[k]) for r in rows) for k in range(len(header) - 1)]
     return "\n".join(
         "  ".join(f"{v:<{w}}" for v, w in zip(r[:-1], widths, strict=True)) + "  " + r[-1]
@@ -284,6 +305,16 @@ def _join_negative_values(argv: Sequence[str]) -> list[str]:
     return out
 
 
+def _positive_seconds(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number of seconds: {text!r}") from None
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"must be > 0 seconds, got {text}")
+    return value
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _OneLineParser(
         prog="cascade",
@@ -344,6 +375,14 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="ADDRESS",
         help="address of a running Dask scheduler, e.g. tcp://HOST:8786; no LocalCluster is "
         "started (the store directory must be visible to every worker)",
+    )
+    r.add_argument(
+        "--connect-timeout",
+        type=_positive_seconds,
+        default=None,
+        metavar="SECONDS",
+        help="how long to wait for --scheduler before giving up with a one-line error; nothing "
+        "is created before the scheduler answers (default: 10)",
     )
     r.add_argument(
         "--catalog",

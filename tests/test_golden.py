@@ -59,5 +59,7 @@ def test_quickstart_store_is_bit_identical_to_the_recorded_reference(tmp_path, d
         assert variants[str(name)] == (f_1, f_2)
     np.testing.assert_array_equal(
         imf.peak_state.values,
-        peak_state(imf.in_budget.values, imf.forms_planetesimals.values, imf.over_mass_limit.values),
+        peak_state(
+            imf.in_budget.values, imf.forms_planetesimals.values, imf.over_mass_limit.values
+        ),
     )

@@ -192,7 +192,7 @@ def test_exact_run_equals_eager(tmp_path, dask_client) -> None:
     plan = make_plan(spec)
     ds = xr.open_zarr(report.store, group="cascade")
     probs = []
-    for i, st in enumerate(plan.St_L):
+    for st in plan.St_L:
         levels = list(exact_level_probabilities(st, spec.cascade.levels, plan.grid))
         np.testing.assert_array_equal(
             ds.probability.sel(St_L=st).values, np.stack([p for _, p in levels])

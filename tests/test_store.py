@@ -94,7 +94,7 @@ def test_cube_template_regions_and_completion(tmp_path, results) -> None:
         p.sel(St_L=0.01, N=3).values, r.dense(3) / float(r.n_samples[2])
     )
     assert bool(np.isnan(p.sel(St_L=0.04)).all())
-    with pytest.raises(KeyError, match="no St_L = 0.02"):
+    with pytest.raises(KeyError, match=r"no St_L = 0\.02"):
         cube.write_off_grid(store, 0.02, np.zeros(9))
     levels = list(cube.level_probabilities(store, 0.01))
     assert [N for N, _ in levels] == list(range(1, 10))

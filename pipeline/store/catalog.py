@@ -1,54 +1,103 @@
-"""The run catalog: one small TOML file per registered run, ``CATALOG/<name>.toml``.
+"""The run catalog: one small TOML file per sweep name, ``CATALOG/<name>.toml``.
 
-Fields: ``name``, ``store`` (absolute path), ``spec_hash``, ``status``, ``created``, ``finished``,
-``package_version``, ``method``. The default catalog directory is ``$CASCADE_CATALOG`` or
-``./catalog``.
+An entry names the sweep (``name``, ``spec_hash``, ``method``) and lists every store that sweep
+was run into, one ``[[runs]]`` table each (``store`` as an absolute path, ``status``,
+``created``, ``finished``, ``package_version``), in the order they were first registered. Running
+the spec into another ``--store`` adds a run; it never repoints the entry. Entries written before
+this format (one ``store`` with its fields at the top level) are read as a single run and
+rewritten in the list form the next time that sweep is registered. The default catalog
+directory is ``$CASCADE_CATALOG`` or ``./catalog``.
 """
 
 from __future__ import annotations
 
+import logging
 import os
 import tomllib
-from dataclasses import asdict, dataclass
+import warnings
+from dataclasses import dataclass, fields, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
     import xarray as xr
 
+log = logging.getLogger(__name__)
+
 ENV_VAR = "CASCADE_CATALOG"
-FIELDS = (
-    "name",
-    "store",
-    "spec_hash",
-    "status",
-    "created",
-    "finished",
-    "package_version",
-    "method",
-)
 
 
 class CatalogError(RuntimeError):
     """A catalog entry is missing, malformed or conflicts with a run."""
 
 
+class IncompleteRunError(CatalogError):
+    """A run is not complete (``pipeline.open_run`` without ``allow_incomplete=True``)."""
+
+
+def _quote(value: object) -> str:
+    return '"' + str(value).replace("\\", "\\\\").replace('"', '\\"') + '"'
+
+
 @dataclass(frozen=True)
-class CatalogEntry:
-    name: str
+class CatalogRun:
+    """One store a sweep was run into."""
+
     store: str
-    spec_hash: str
     status: str
     created: str
     finished: str
     package_version: str
+
+
+RUN_FIELDS = tuple(f.name for f in fields(CatalogRun))
+ENTRY_FIELDS = ("name", "spec_hash", "method")
+
+
+@dataclass(frozen=True)
+class CatalogEntry:
+    """A sweep's entry: its identity and every store it was run into (registration order)."""
+
+    name: str
+    spec_hash: str
     method: str
+    runs: tuple[CatalogRun, ...]
+
+    @property
+    def latest(self) -> CatalogRun:
+        """The run registered last (the entry has at least one)."""
+        return self.runs[-1]
+
+    @property
+    def store(self) -> str:
+        """The store of :attr:`latest` (single-store readers; see :attr:`runs` for all)."""
+        return self.latest.store
+
+    @property
+    def status(self) -> str:
+        return self.latest.status
+
+    def run_in(self, store: str | os.PathLike) -> CatalogRun | None:
+        """The run registered for ``store`` (an absolute path), or None."""
+        return next((r for r in self.runs if r.store == str(store)), None)
+
+    def with_run(self, run: CatalogRun) -> CatalogEntry:
+        """This entry with ``run`` updated in place (same store) or appended (a new store)."""
+        runs = list(self.runs)
+        for k, r in enumerate(runs):
+            if r.store == run.store:
+                runs[k] = run
+                break
+        else:
+            runs.append(run)
+        return replace(self, runs=tuple(runs))
 
     def to_toml(self) -> str:
         lines = ["# cascade-pipeline run catalog entry (written by `cascade run`)"]
-        for key, value in asdict(self).items():
-            escaped = str(value).replace("\\", "\\\\").replace('"', '\\"')
-            lines.append(f'{key} = "{escaped}"')
+        lines += [f"{k} = {_quote(getattr(self, k))}" for k in ENTRY_FIELDS]
+        for run in self.runs:
+            lines += ["", "[[runs]]"]
+            lines += [f"{k} = {_quote(getattr(run, k))}" for k in RUN_FIELDS]
         return "\n".join(lines) + "\n"
 
 
@@ -62,18 +111,36 @@ def entry_path(name: str, directory: str | os.PathLike | None = None) -> Path:
     return catalog_dir(directory) / f"{name}.toml"
 
 
+def _missing(table: dict, keys: tuple[str, ...]) -> list[str]:
+    return [k for k in keys if k not in table]
+
+
+def parse_entry(text: str, where: str) -> CatalogEntry:
+    """An entry from its TOML text: the list form, or an older single-store entry."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise CatalogError(f"{where}: not valid TOML: {err}") from None
+    missing = _missing(data, ENTRY_FIELDS)
+    if "runs" in data:
+        tables = data["runs"]
+        if not isinstance(tables, list) or not tables:
+            raise CatalogError(f"{where}: runs must be a non-empty list of [[runs]] tables")
+    else:  # an entry written before stores were listed: one run, its fields at the top level
+        tables = [data]
+    for k, table in enumerate(tables):
+        missing += [f"runs[{k}].{m}" if "runs" in data else m for m in _missing(table, RUN_FIELDS)]
+    if missing:
+        raise CatalogError(f"{where}: missing keys {', '.join(missing)}")
+    runs = tuple(CatalogRun(**{f: str(t[f]) for f in RUN_FIELDS}) for t in tables)
+    return CatalogEntry(**{f: str(data[f]) for f in ENTRY_FIELDS}, runs=runs)
+
+
 def read_entry(name: str, directory: str | os.PathLike | None = None) -> CatalogEntry:
     path = entry_path(name, directory)
     if not path.exists():
         raise CatalogError(f"{path}: no run named {name!r} in the catalog")
-    try:
-        data = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as err:
-        raise CatalogError(f"{path}: not valid TOML: {err}") from None
-    missing = [f for f in FIELDS if f not in data]
-    if missing:
-        raise CatalogError(f"{path}: missing keys {', '.join(missing)}")
-    return CatalogEntry(**{f: str(data[f]) for f in FIELDS})
+    return parse_entry(path.read_text(), str(path))
 
 
 def write_entry(entry: CatalogEntry, directory: str | os.PathLike | None = None) -> Path:
@@ -84,6 +151,33 @@ def write_entry(entry: CatalogEntry, directory: str | os.PathLike | None = None)
     tmp.write_text(entry.to_toml())
     os.replace(tmp, path)
     return path
+
+
+def register_run(
+    name: str,
+    spec_hash: str,
+    method: str,
+    run: CatalogRun,
+    directory: str | os.PathLike | None = None,
+) -> CatalogEntry:
+    """Record ``run`` in the entry of ``name`` (creating it), keeping every other store listed.
+
+    Refuses (:class:`CatalogError`) an entry registered for another spec: a sweep's name is
+    its identity in the catalog.
+    """
+    path = entry_path(name, directory)
+    if path.exists():
+        entry = read_entry(name, directory)
+        if entry.spec_hash != spec_hash:
+            raise CatalogError(
+                f"{path}: registered for another spec (hash {entry.spec_hash[:12]}, "
+                f"this spec {spec_hash[:12]})"
+            )
+        entry = entry.with_run(run)
+    else:
+        entry = CatalogEntry(name, spec_hash, method, (run,))
+    write_entry(entry, directory)
+    return entry
 
 
 def list_entries(directory: str | os.PathLike | None = None) -> list[CatalogEntry]:
@@ -99,17 +193,87 @@ def list_entries(directory: str | os.PathLike | None = None) -> list[CatalogEntr
     return out
 
 
+def _is_store(path: Path) -> bool:
+    return path.is_dir() and (path / "zarr.json").exists()
+
+
 def resolve_store(name_or_path: str, directory: str | os.PathLike | None = None) -> Path:
-    """A store path from a path to a ``.zarr`` directory or a catalog name."""
+    """A store path from a path to a ``.zarr`` directory or a catalog name.
+
+    For a name with several stores: the complete run that finished last; if none is complete,
+    the run registered last (:func:`open_run` then says what is missing).
+    """
     p = Path(name_or_path)
-    if p.is_dir() and (p / "zarr.json").exists():
+    if _is_store(p):
         return p
-    return Path(read_entry(name_or_path, directory).store)
+    entry = read_entry(name_or_path, directory)
+    complete = [r for r in entry.runs if r.status == "complete"]
+    if complete:
+        chosen = max(complete, key=lambda r: r.finished)
+        if len(entry.runs) > 1:
+            log.info(
+                "run %r: %d stores registered, opening %s", entry.name, len(entry.runs), chosen
+            )
+        return Path(chosen.store)
+    return Path(entry.latest.store)
 
 
-def open_run(name_or_path: str, catalog_dir: str | os.PathLike | None = None) -> xr.DataTree:
-    """Open a run lazily as an ``xarray.DataTree`` (dask-backed arrays)."""
+def missing_parts(store: Path) -> list[str]:
+    """What a run store lacks to be complete: its status, and the ``St_L`` regions of each
+    group not recorded as written (empty when the run is complete)."""
+    import numpy as np
+
+    from pipeline.store import run_store, zarr_io
+
+    attrs = run_store.read_attrs(store)
+    out = [] if attrs.get("status") == "complete" else [f"status is {attrs.get('status')!r}"]
+    root = zarr_io.open_root(store, mode="r")
+    for group in ("cascade", "imf"):
+        if group not in root:
+            out.append(f"group {group!r} is missing")
+            continue
+        labels = np.asarray(zarr_io.member_array(root, f"{group}/St_L")[:], dtype=np.float64)
+        done = zarr_io.completed(store, group)
+        absent = [f"{v:g}" for v in labels if float(v) not in done]
+        if absent:
+            out.append(f"{group}: St_L {', '.join(absent)} not written")
+    return out
+
+
+def open_run(
+    name_or_path: str,
+    catalog_dir: str | os.PathLike | None = None,
+    allow_incomplete: bool = False,
+) -> xr.DataTree:
+    """Open a run lazily as an ``xarray.DataTree`` (dask-backed arrays).
+
+    ``name_or_path`` is a catalog name (see :func:`resolve_store` for a name with several
+    stores) or a store path. An incomplete run raises :class:`IncompleteRunError` naming what is
+    missing; with ``allow_incomplete=True`` it is returned with a ``RuntimeWarning`` saying the
+    same (unwritten regions read as fill values, docs/variables.md#unwritten).
+
+    The ``cascade`` node always has ``probability``: stored by the exact method, derived as
+    ``counts / n_samples`` (lazily) for Monte-Carlo (docs/variables.md#probability).
+    """
     import xarray as xr
 
+    from pipeline.store import cube
+
     store = resolve_store(name_or_path, catalog_dir)
-    return xr.open_datatree(str(store), engine="zarr", chunks={})
+    if not _is_store(store):
+        raise CatalogError(
+            f"{store}: the run's store does not exist (registered as {name_or_path!r})"
+        )
+    missing = missing_parts(store)
+    if missing:
+        message = f"{store}: run is incomplete ({'; '.join(missing)})"
+        if not allow_incomplete:
+            raise IncompleteRunError(message + "; pass allow_incomplete=True to open it anyway")
+        warnings.warn(message, RuntimeWarning, stacklevel=3)
+    # Consolidated metadata is rewritten whenever the client records progress; a reader of an
+    # unfinished run still reads the live metadata, never a stale copy.
+    tree = xr.open_datatree(str(store), engine="zarr", chunks={}, consolidated=not missing)
+    ds = tree["cascade"].to_dataset()
+    if "probability" not in ds.data_vars:
+        tree["cascade"] = xr.DataTree(ds.assign(probability=cube.probability(ds)))
+    return tree

@@ -126,3 +126,4 @@ def set_status(store: Path, status: str, finished: bool = False) -> None:
     if finished:
         update["finished"] = utc_now()
     root.attrs.update(update)
+    zarr_io.consolidate(Path(store))  # plain xarray readers see the status as it is

@@ -112,9 +112,20 @@ def mark_complete(store: Path, group: str, St_L: float) -> None:
     done = {float(v) for v in g.attrs.get(COMPLETE_ATTR, [])}
     done.add(float(St_L))
     g.attrs[COMPLETE_ATTR] = sorted(done)
+    # Keep the consolidated metadata (what plain xarray reads) as current as the attribute.
+    consolidate(store)
 
 
 def completed(store: Path, group: str) -> frozenset[float]:
-    """The ``St_L`` labels whose region of ``group`` is recorded complete."""
+    """The ``St_L`` labels whose region of ``group`` is recorded complete.
+
+    Stores written before the attribute existed kept a boolean ``complete`` array per group;
+    its flags still count, so such a run resumes without recomputing finished regions.
+    """
     g = open_root(store, mode="r")[group]
-    return frozenset(float(v) for v in g.attrs.get(COMPLETE_ATTR, []))
+    done = {float(v) for v in g.attrs.get(COMPLETE_ATTR, [])}
+    if isinstance(g, zarr.Group) and "complete" in g:
+        flags = np.asarray(member_array(g, "complete")[:], dtype=bool)
+        labels = np.asarray(member_array(g, "St_L")[:], dtype=np.float64)
+        done |= {float(v) for v, f in zip(labels, flags, strict=True) if f}
+    return frozenset(done)

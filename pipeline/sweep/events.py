@@ -27,6 +27,21 @@ class StageCounts:
 
 
 @dataclass(frozen=True)
+class PhaseStarted:
+    """A phase before the tasks that may take more than a second (connecting to the cluster,
+    writing the store template, compiling kernels on the workers)."""
+
+    phase: str  # "connect", "template", "compile"
+    detail: str  # what is being done, for a human
+
+
+@dataclass(frozen=True)
+class PhaseFinished:
+    phase: str
+    elapsed_s: float
+
+
+@dataclass(frozen=True)
 class RunStarted:
     store: str
     dashboard: str | None
@@ -34,8 +49,9 @@ class RunStarted:
 
 @dataclass(frozen=True)
 class TasksSubmitted:
+    method: str  # "montecarlo" or "exact": which stages exist
     totals: StageCounts  # tasks submitted per stage (finished work excluded)
-    shards_on_disk: int  # shard files reused from an earlier attempt
+    shards_on_disk: int  # shard files reused from an earlier attempt (Monte-Carlo)
 
 
 @dataclass(frozen=True)
@@ -44,8 +60,30 @@ class TaskFinished:
     St_L: float
     done: StageCounts
     totals: StageCounts
-    elapsed_s: float
+    elapsed_s: float  # since the tasks were submitted
     samples: int  # Monte-Carlo samples generated so far in this run
+    current: str  # the earliest stage with tasks still to finish (the last one when all done)
+    eta_s: float | None  # remaining time of ``current``, None until it can be estimated
+
+
+def current_stage(done: StageCounts, totals: StageCounts) -> str:
+    """The earliest stage with unfinished tasks (``evaluate`` once everything is done)."""
+    for stage in ("shard", "cascade"):
+        if getattr(done, stage) < getattr(totals, stage):
+            return stage
+    return "evaluate"
+
+
+def stage_eta(first_done_s: float | None, now_s: float, done: int, total: int) -> float | None:
+    """Remaining time of a stage from its own pace, or None when it cannot be estimated yet.
+
+    The pace is measured from the stage's first finished task to now over the tasks finished
+    since, so it needs two finished tasks of the stage; time spent before the stage began (other
+    stages, compilation) never enters it. None as well when nothing is left.
+    """
+    if first_done_s is None or done < 2 or done >= total or now_s <= first_done_s:
+        return None
+    return (now_s - first_done_s) / (done - 1) * (total - done)
 
 
 @dataclass(frozen=True)
@@ -53,5 +91,7 @@ class RunFinished:
     elapsed_s: float
 
 
-ProgressEvent = RunStarted | TasksSubmitted | TaskFinished | RunFinished
+ProgressEvent = (
+    PhaseStarted | PhaseFinished | RunStarted | TasksSubmitted | TaskFinished | RunFinished
+)
 Progress = Callable[[ProgressEvent], None]

@@ -28,6 +28,8 @@ from typing import TYPE_CHECKING, Any
 
 from pipeline.store import catalog, run_store, shards, zarr_io
 from pipeline.sweep.events import (
+    PhaseFinished,
+    PhaseStarted,
     Progress,
     ProgressEvent,
     RunFinished,
@@ -35,11 +37,13 @@ from pipeline.sweep.events import (
     StageCounts,
     TaskFinished,
     TasksSubmitted,
+    current_stage,
+    stage_eta,
 )
 from pipeline.sweep.plan import Plan, ShardTask, StoreRegion, Task, make_plan
 from pipeline.sweep.spec import SweepSpec
-from pipeline.sweep.tasks import TaskOutcome, execute
-from pipeline.sweep.workspace import Workspace, prepare_store, store_paths
+from pipeline.sweep.tasks import TaskOutcome, execute, warm_kernels
+from pipeline.sweep.workspace import Workspace, check_store, prepare_store, store_paths
 
 if TYPE_CHECKING:
     from distributed import Client, Future
@@ -63,15 +67,39 @@ class RunReport:
     wall_s: float = 0.0
 
 
+DEFAULT_CONNECT_TIMEOUT_S = 10.0
+"""Seconds a client waits for a ``--scheduler`` address before giving up (``--connect-timeout``)."""
+
+
+class ClusterUnreachableError(run_store.RunStoreError):
+    """No Dask scheduler answered at the given address within the connect timeout."""
+
+
 @contextmanager
 def dask_client(
-    scheduler: str | None, workers: int, threads_per_worker: int, memory_limit: str | None
+    scheduler: str | None,
+    workers: int,
+    threads_per_worker: int,
+    memory_limit: str | None,
+    connect_timeout_s: float = DEFAULT_CONNECT_TIMEOUT_S,
 ) -> Iterator[Client]:
-    """A client on ``scheduler``, or on an embedded LocalCluster on 127.0.0.1."""
+    """A client on ``scheduler``, or on an embedded LocalCluster on 127.0.0.1.
+
+    An unreachable ``scheduler`` raises :class:`ClusterUnreachableError` after
+    ``connect_timeout_s`` seconds, before anything of the run exists on disk.
+    """
     from distributed import Client, LocalCluster
 
     if scheduler:
-        client = Client(scheduler, timeout="30s")
+        try:
+            client = Client(scheduler, timeout=f"{connect_timeout_s}s")
+        except (OSError, TimeoutError, ValueError) as err:
+            reason = str(err).splitlines()[0] if str(err) else type(err).__name__
+            raise ClusterUnreachableError(
+                f"--scheduler {scheduler}: no Dask scheduler reachable within "
+                f"{connect_timeout_s:g}s ({reason}); check the address, or raise "
+                "--connect-timeout. Nothing was created."
+            ) from None
         try:
             yield client
         finally:
@@ -103,6 +131,7 @@ def run_client(
     workers: int | None,
     threads_per_worker: int | None,
     memory_limit: str | None,
+    connect_timeout_s: float = DEFAULT_CONNECT_TIMEOUT_S,
 ) -> Iterator[Client]:
     """The client a run uses: ``client`` if given, else one from the CLI settings, then the
     spec's ``[cluster]`` table, then the defaults (an embedded LocalCluster of 2 workers x 1
@@ -116,6 +145,7 @@ def run_client(
         workers or cl.workers or 2,
         threads_per_worker or cl.threads_per_worker or 1,
         memory_limit or cl.memory_limit,
+        connect_timeout_s,
     ) as c:
         yield c
 
@@ -129,45 +159,73 @@ def run_sweep(
     workers: int | None = None,
     threads_per_worker: int | None = None,
     memory_limit: str | None = None,
+    connect_timeout_s: float = DEFAULT_CONNECT_TIMEOUT_S,
     progress: Progress | None = None,
     client: Client | None = None,
 ) -> RunReport:
-    """Run or resume ``spec``; return what was done. Cluster settings never change a result."""
+    """Run or resume ``spec``; return what was done. Cluster settings never change a result.
+
+    Order (nothing is created or repointed before success is possible): the read-only checks
+    (the store and the catalog entry belong to this spec), then the cluster (an unreachable
+    scheduler fails here), then the store template, then the catalog entry, then the tasks.
+    """
     t_start = time.perf_counter()
+    emit = progress or _ignore
     plan = make_plan(spec)
     store, work_dir = store_paths(spec, store_dir)
     store = store.resolve()
     work_dir = work_dir.resolve()
-    created = prepare_store(plan, store, catalog_dir)
+    check_store(plan, store, catalog_dir)
     report = RunReport(spec.name, store, spec.spec_hash)
-
-    def register(status: str, finished: str = "") -> None:
-        catalog.write_entry(
-            catalog.CatalogEntry(
-                name=spec.name,
-                store=str(store),
-                spec_hash=spec.spec_hash,
-                status=status,
-                created=created,
-                finished=finished,
-                package_version=run_store.package_version(),
-                method=plan.method,
-            ),
-            catalog_dir,
+    where = scheduler or spec.cluster.scheduler
+    if client is None:
+        emit(
+            PhaseStarted(
+                "connect",
+                f"connecting to the Dask scheduler at {where} (timeout {connect_timeout_s:g}s)"
+                if where
+                else "starting the embedded Dask cluster on 127.0.0.1",
+            )
         )
+    t_phase = time.perf_counter()
+    with run_client(
+        spec, client, scheduler, workers, threads_per_worker, memory_limit, connect_timeout_s
+    ) as c:
+        if client is None:
+            emit(PhaseFinished("connect", time.perf_counter() - t_phase))
+        fresh = not store.exists()
+        if fresh:
+            emit(PhaseStarted("template", f"writing the store template {store}"))
+        t_phase = time.perf_counter()
+        created = prepare_store(plan, store, catalog_dir)
+        if fresh:
+            emit(PhaseFinished("template", time.perf_counter() - t_phase))
 
-    register("running")
-    run_store.set_status(store, "running")
-    ws = Workspace(str(store), str(work_dir), spec.spec_hash)
-    try:
-        with run_client(spec, client, scheduler, workers, threads_per_worker, memory_limit) as c:
-            _execute(c, plan, ws, report, progress or _ignore)
-    except BaseException:
-        run_store.set_status(store, "interrupted")
-        register("interrupted")
-        raise
+        def register(status: str, finished: str = "") -> None:
+            catalog.register_run(
+                spec.name,
+                spec.spec_hash,
+                plan.method,
+                catalog.CatalogRun(
+                    store=str(store),
+                    status=status,
+                    created=created,
+                    finished=finished,
+                    package_version=run_store.package_version(),
+                ),
+                catalog_dir,
+            )
+
+        register("running")
+        run_store.set_status(store, "running")
+        ws = Workspace(str(store), str(work_dir), spec.spec_hash)
+        try:
+            _execute(c, plan, ws, report, emit)
+        except BaseException:
+            run_store.set_status(store, "interrupted")
+            register("interrupted")
+            raise
     run_store.set_status(store, "complete", finished=True)
-    zarr_io.consolidate(store)
     finished = str(run_store.read_attrs(store)["finished"])
     register("complete", finished)
     if work_dir.exists():
@@ -175,6 +233,35 @@ def run_sweep(
         shutil.rmtree(work_dir)
     report.wall_s = time.perf_counter() - t_start
     return report
+
+
+def _warm_workers(client: Client, plan: Plan, emit: Progress) -> None:
+    """Compile the kernels on every worker as a phase of its own (see ``warm_kernels``)."""
+    workers = list(client.scheduler_info().get("workers", {}))
+    if not workers:
+        return
+    emit(
+        PhaseStarted(
+            "compile",
+            f"compiling the {plan.method} and evaluation kernels on {len(workers)} worker(s) "
+            "(numba; seconds when cached, up to a minute the first time on a machine)",
+        )
+    )
+    t0 = time.perf_counter()
+    futures = [
+        client.submit(
+            warm_kernels,
+            plan.method,
+            plan.combinations,
+            key=f"warm-{plan.spec.spec_hash[:12]}-{k}",
+            workers=[w],
+            allow_other_workers=False,
+            pure=False,
+        )
+        for k, w in enumerate(workers)
+    ]
+    client.gather(futures)
+    emit(PhaseFinished("compile", time.perf_counter() - t0))
 
 
 def _finished_work(plan: Plan, ws: Workspace) -> tuple[set[StoreRegion], set[str]]:
@@ -190,9 +277,7 @@ def _finished_work(plan: Plan, ws: Workspace) -> tuple[set[StoreRegion], set[str
     return complete, on_disk
 
 
-def _execute(
-    client: Client, plan: Plan, ws: Workspace, report: RunReport, emit: Progress
-) -> None:
+def _execute(client: Client, plan: Plan, ws: Workspace, report: RunReport, emit: Progress) -> None:
     from distributed import as_completed
 
     report.dashboard = getattr(client, "dashboard_link", None)
@@ -201,6 +286,8 @@ def _execute(
     todo = plan.pending(complete, on_disk)
     report.shards_found_on_disk = len(on_disk)
     report.shards_total = len(on_disk) + sum(isinstance(t, ShardTask) for t in todo)
+    if todo:
+        _warm_workers(client, plan, emit)
     totals = StageCounts()
     futures: dict[str, Future] = {}
     tasks_by_key: dict[str, Task] = {}
@@ -212,19 +299,24 @@ def _execute(
         tasks_by_key[key] = task
         totals = totals.plus_one(task.stage)
     report.cascade_tasks, report.evaluate_tasks = totals.cascade, totals.evaluate
-    emit(TasksSubmitted(totals, report.shards_found_on_disk))
+    emit(TasksSubmitted(plan.method, totals, report.shards_found_on_disk))
     done = StageCounts()
     samples = 0
+    first_done: dict[str, float] = {}
     for fut in as_completed(list(futures.values())):
         task = tasks_by_key[fut.key]
         outcome: TaskOutcome = fut.result()  # re-raises a task's error here, with its traceback
+        now = time.perf_counter() - t0
+        first_done.setdefault(task.stage, now)
         done = done.plus_one(task.stage)
         if isinstance(task, ShardTask):
             report.shards_executed += int(outcome.ran)
             samples += outcome.samples
         elif task.region is not None:
             zarr_io.mark_complete(Path(ws.store), task.region.group, task.region.St_L)
-        emit(TaskFinished(task.stage, task.St_L, done, totals, time.perf_counter() - t0, samples))
+        stage = current_stage(done, totals)
+        eta = stage_eta(first_done.get(stage), now, getattr(done, stage), getattr(totals, stage))
+        emit(TaskFinished(task.stage, task.St_L, done, totals, now, samples, stage, eta))
         fut.release()
     emit(RunFinished(time.perf_counter() - t0))
 

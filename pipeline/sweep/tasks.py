@@ -13,7 +13,9 @@ from pathlib import Path
 
 import numpy as np
 
+from pipeline.model.combinations import CombinationGrid
 from pipeline.model.evaluation import evaluate_stokes
+from pipeline.model.grid import BinGrid
 from pipeline.store import cube, results, shards
 from pipeline.sweep.plan import EvaluateTask, ExactTask, ReduceTask, ShardTask, Task
 from pipeline.sweep.workspace import Workspace
@@ -43,6 +45,26 @@ def execute(task: Task, ws: Workspace, *done: TaskOutcome) -> TaskOutcome:
     else:
         raise TypeError(f"not a task of a plan: {type(task).__name__}")
     return TaskOutcome(task.name, seconds=time.perf_counter() - t0)
+
+
+def warm_kernels(method: str, combinations: CombinationGrid) -> float:
+    """Compile (or load from numba's cache) every kernel a worker will run, on a tiny input of
+    the same types; returns the seconds it took. Run once per worker before the real tasks, so
+    compilation is a phase of its own instead of a silent first task. Changes no result."""
+    t0 = time.perf_counter()
+    grid = BinGrid(8, -2.0, 2.0)
+    if method == "montecarlo":
+        from pipeline.model.montecarlo import run_shard
+
+        run_shard(0.04, 3, 1, 1, grid, np.random.SeedSequence(0))
+    else:
+        from pipeline.model.exact import exact_levels
+
+        for _ in exact_levels(0.04, 2, grid):
+            pass
+    P = np.full((grid.bins, grid.bins), 1.0 / grid.bins**2)
+    evaluate_stokes(0.04, iter([(1, P)]), grid, combinations)
+    return time.perf_counter() - t0
 
 
 def _shard(task: ShardTask, ws: Workspace, t0: float) -> TaskOutcome:

@@ -31,29 +31,41 @@ def store_paths(spec: SweepSpec, store_dir: str | Path) -> tuple[Path, Path]:
     return d / f"{spec.name}.zarr", d / f"{spec.name}.shards"
 
 
+def check_store(plan: Plan, store: Path, catalog_dir: str | Path | None) -> None:
+    """Refuse, without touching anything, a run whose name is registered for another spec or
+    whose store holds another spec's run (:class:`~pipeline.store.run_store.RunStoreError`)."""
+    spec = plan.spec
+    entry_file = catalog.entry_path(spec.name, catalog_dir)
+    if entry_file.exists():
+        try:
+            entry = catalog.read_entry(spec.name, catalog_dir)
+        except catalog.CatalogError as err:
+            raise run_store.RunStoreError(str(err)) from None
+        if entry.spec_hash != spec.spec_hash:
+            stores = ", ".join(r.store for r in entry.runs)
+            raise run_store.RunStoreError(
+                f"{entry_file}: a run named {spec.name!r} with a different spec "
+                f"(hash {entry.spec_hash[:12]}, this spec {spec.spec_hash[:12]}) is registered "
+                f"at {stores}; refusing to overwrite it. Rename the sweep (`name = ...`)"
+                + (
+                    "."
+                    if any(Path(r.store).exists() for r in entry.runs)
+                    else f", or remove {entry_file} (its stores no longer exist)."
+                )
+            )
+    if store.exists():
+        run_store.check_same_spec(store, spec.spec_hash)
+
+
 def prepare_store(plan: Plan, store: Path, catalog_dir: str | Path | None) -> str:
     """Create the store (template first) or check that it belongs to this spec.
 
     Returns the creation timestamp. Nothing is modified when the spec does not match.
     """
     spec = plan.spec
-    entry_file = catalog.entry_path(spec.name, catalog_dir)
-    if entry_file.exists():
-        entry = catalog.read_entry(spec.name, catalog_dir)
-        if entry.spec_hash != spec.spec_hash:
-            raise run_store.RunStoreError(
-                f"{entry_file}: a run named {spec.name!r} with a different spec "
-                f"(hash {entry.spec_hash[:12]}, this spec {spec.spec_hash[:12]}) is registered "
-                f"at {entry.store}; refusing to overwrite it. Rename the sweep (`name = ...`)"
-                + (
-                    "."
-                    if Path(entry.store).exists()
-                    else f", or remove {entry_file} (its store no longer exists)."
-                )
-            )
+    check_store(plan, store, catalog_dir)
     if store.exists():
-        attrs = run_store.check_same_spec(store, spec.spec_hash)
-        return str(attrs.get("created", ""))
+        return str(run_store.read_attrs(store).get("created", ""))
     attrs = run_store.provenance(
         spec.canonical_toml(),
         spec.spec_hash,
