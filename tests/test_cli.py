@@ -111,14 +111,17 @@ def test_progress_printer_reads_typed_events() -> None:
     printer = ProgressPrinter(out, interval_s=0.0)
     totals = StageCounts(shard=4, cascade=2, evaluate=2)
     printer(RunStarted("/r/x.zarr", "http://127.0.0.1:1/status"))
-    printer(TasksSubmitted(totals, shards_on_disk=1))
-    printer(TaskFinished("shard", 0.04, StageCounts(shard=2), totals, 10.0, 2000))
-    printer(TaskFinished("evaluate", 0.01, StageCounts(4, 2, 2), totals, 20.0, 4000))
+    printer(TasksSubmitted("montecarlo", totals, shards_on_disk=1))
+    printer(TaskFinished("shard", 0.04, StageCounts(shard=2), totals, 10.0, 2000, "shard", 10.0))
+    printer(
+        TaskFinished("evaluate", 0.01, StageCounts(4, 2, 2), totals, 20.0, 4000, "evaluate", None)
+    )
     printer(RunFinished(20.5))
     lines = out.getvalue().splitlines()
     assert lines[:2] == ["dashboard: http://127.0.0.1:1/status", "store: /r/x.zarr"]
-    assert lines[2] == "submitted: 4 shards (1 already on disk), 2 cascade and 2 evaluate tasks"
+    assert lines[2] == "submitted: 4 shards (1 already on disk), 2 reduce and 2 evaluate tasks"
     assert lines[3].startswith("[cascade]  shards 2/4  St_L cubes 0/2  evaluated 0/2  200 samples")
-    assert "ETA 10s" in lines[3]
+    assert "ETA shards 10s" in lines[3]
+    assert "ETA" not in lines[4]
     assert lines[4].startswith("[evaluate]  shards 4/4  St_L cubes 2/2  evaluated 2/2")
     assert lines[5] == "all tasks done in 20.5s"

@@ -1,0 +1,133 @@
+"""Honest progress: the runner's typed event stream and the CLI's lines from it.
+
+Every phase that can take a second is announced (connecting, the store template, compiling the
+kernels), the stage lines fit the method (no shard counts for the exact solver), and an ETA
+appears only once the current stage's own pace is known (never the elapsed time restated).
+"""
+
+from __future__ import annotations
+
+import io
+
+import pytest
+
+from pipeline.cli import ProgressPrinter
+from pipeline.sweep.events import (
+    PhaseFinished,
+    PhaseStarted,
+    RunFinished,
+    StageCounts,
+    TaskFinished,
+    TasksSubmitted,
+    current_stage,
+    stage_eta,
+)
+from pipeline.sweep.runner import run_sweep
+from pipeline.sweep.spec import parse_spec
+from tests.conftest import small_spec_text
+
+
+def exact_spec_text(name: str) -> str:
+    lines = [
+        ln
+        for ln in small_spec_text(name=name, levels=4).splitlines()
+        if not ln.startswith(("prune_level", "cascades", "shards", "seed"))
+    ]
+    return "\n".join(lines).replace('"montecarlo"', '"exact"').replace("bins = 64", "bins = 16")
+
+
+def test_stage_eta_needs_two_finished_tasks_of_the_stage() -> None:
+    assert stage_eta(None, 50.0, 0, 4) is None
+    assert stage_eta(40.0, 50.0, 1, 4) is None  # one task: no pace yet
+    # 2 more tasks in 10 s after the first: 5 s each, 2 left
+    assert stage_eta(40.0, 50.0, 3, 5) == pytest.approx(10.0)
+    assert stage_eta(40.0, 50.0, 5, 5) is None  # nothing left
+    # time before the stage's first task (other stages, compilation) never counts
+    assert stage_eta(80.0, 90.0, 2, 3) == pytest.approx(10.0)
+
+
+def test_current_stage_is_the_earliest_unfinished() -> None:
+    totals = StageCounts(4, 2, 2)
+    assert current_stage(StageCounts(3, 0, 0), totals) == "shard"
+    assert current_stage(StageCounts(4, 1, 0), totals) == "cascade"
+    assert current_stage(StageCounts(4, 2, 1), totals) == "evaluate"
+    assert current_stage(StageCounts(0, 1, 0), StageCounts(0, 2, 2)) == "cascade"  # exact
+
+
+def printed(events: list) -> list[str]:
+    out = io.StringIO()
+    printer = ProgressPrinter(out, interval_s=0.0)
+    for e in events:
+        printer(e)
+    return out.getvalue().splitlines()
+
+
+def test_printer_exact_run_has_no_shard_line_and_phases_are_announced() -> None:
+    totals = StageCounts(0, 2, 2)
+    lines = printed(
+        [
+            PhaseStarted("template", "writing the store template /r/x.zarr"),
+            PhaseFinished("template", 1.25),
+            PhaseStarted("compile", "compiling the exact and evaluation kernels on 2 worker(s)"),
+            PhaseFinished("compile", 12.0),
+            TasksSubmitted("exact", totals, 0),
+            TaskFinished("cascade", 0.01, StageCounts(0, 1, 0), totals, 5.0, 0, "cascade", None),
+            TaskFinished("cascade", 0.04, StageCounts(0, 2, 0), totals, 9.0, 0, "evaluate", None),
+            RunFinished(12.0),
+        ]
+    )
+    assert lines[0] == "writing the store template /r/x.zarr ..."
+    assert lines[1] == "template written in 1.2s"
+    assert lines[3] == "kernels ready in 12.0s"
+    assert lines[4] == "submitted: 2 exact-solver and 2 evaluate tasks"
+    assert not any("shard" in ln for ln in lines)
+    assert lines[5] == "[cascade]  St_L cubes 1/2  evaluated 0/2  elapsed 5s"
+    assert lines[6].startswith("[evaluate]  St_L cubes 2/2") and "ETA" not in lines[6]
+
+
+def events_of(spec_text: str, tmp_path, client) -> list:
+    events: list = []
+    spec = parse_spec(spec_text)
+    run_sweep(
+        spec, tmp_path / "r", catalog_dir=tmp_path / "c", client=client, progress=events.append
+    )
+    return events
+
+
+def _check_stream(events: list, method: str) -> None:
+    kinds = [type(e).__name__ for e in events]
+    phases = [e.phase for e in events if isinstance(e, PhaseStarted)]
+    assert phases == ["template", "compile"]  # the client was given: no connect phase
+    assert kinds.index("PhaseStarted") < kinds.index("RunStarted") < kinds.index("TasksSubmitted")
+    compile_end = next(
+        k for k, e in enumerate(events) if isinstance(e, PhaseFinished) and e.phase == "compile"
+    )
+    assert compile_end < kinds.index("TasksSubmitted")
+    submitted = next(e for e in events if isinstance(e, TasksSubmitted))
+    assert submitted.method == method and (submitted.totals.shard > 0) == (method == "montecarlo")
+    finished = [e for e in events if isinstance(e, TaskFinished)]
+    assert finished[-1].done == submitted.totals
+    for e in finished:
+        assert e.current == current_stage(e.done, e.totals)
+        if e.eta_s is not None:  # only with a pace: two tasks of the current stage finished
+            assert getattr(e.done, e.current) >= 2
+            assert getattr(e.done, e.current) < getattr(e.totals, e.current)
+    assert isinstance(events[-1], RunFinished)
+
+
+def test_event_stream_of_an_exact_run(tmp_path, dask_client) -> None:
+    _check_stream(events_of(exact_spec_text("ev-exact"), tmp_path, dask_client), "exact")
+
+
+def test_event_stream_of_a_montecarlo_run(tmp_path, dask_client) -> None:
+    text = small_spec_text(name="ev-mc", levels=6, prune=3, cascades=12, shards=6)
+    events = events_of(text, tmp_path, dask_client)
+    _check_stream(events, "montecarlo")
+    # with 6 shards per St_L the shard stage gets a pace, hence an ETA, before it ends
+    assert any(
+        e.eta_s is not None and e.current == "shard" for e in events if isinstance(e, TaskFinished)
+    )
+    # a rerun finds everything done: no template, no compilation, nothing submitted
+    again = events_of(text, tmp_path, dask_client)
+    assert not any(isinstance(e, PhaseStarted) for e in again)
+    assert next(e for e in again if isinstance(e, TasksSubmitted)).totals == StageCounts()
