@@ -21,11 +21,17 @@ except metadata.PackageNotFoundError:  # running from a source tree that is not 
 __all__ = ["__version__", "open_run"]
 
 
-def open_run(name_or_path: str, catalog_dir: str | None = None) -> xr.DataTree:
-    """Open a finished (or partial) run lazily as an ``xarray.DataTree``.
+def open_run(
+    name_or_path: str, catalog_dir: str | None = None, allow_incomplete: bool = False
+) -> xr.DataTree:
+    """Open a run lazily as an ``xarray.DataTree``.
 
-    ``name_or_path`` is a run name registered in the catalog or a path to a ``RUN.zarr`` store.
+    ``name_or_path`` is a run name registered in the catalog or a path to a ``RUN.zarr`` store
+    (a name run into several stores opens its complete run that finished last). An incomplete
+    run raises ``IncompleteRunError`` naming what is missing, unless ``allow_incomplete=True``
+    (then a ``RuntimeWarning`` says it). The ``cascade`` node always holds ``probability``,
+    whatever the method (docs/variables.md#probability).
     """
     from pipeline.store.catalog import open_run as _open_run
 
-    return _open_run(name_or_path, catalog_dir=catalog_dir)
+    return _open_run(name_or_path, catalog_dir=catalog_dir, allow_incomplete=allow_incomplete)
