@@ -61,6 +61,13 @@ def cmd_validate(args: argparse.Namespace) -> int:
             f" seed {c.seed}"
         )
     print(f"  nebula: region {n.region}, {combos} combinations per St_L (before the mass budget)")
+    from pipeline.sweep.cost import describe, estimate_cost, fit_warnings
+
+    cost = estimate_cost(spec)
+    for line in describe(cost):
+        print(line)
+    for warning in fit_warnings(cost, spec, args.store):
+        print(f"  warning: {warning}")
     return 0
 
 
@@ -335,6 +342,12 @@ def build_parser() -> argparse.ArgumentParser:
         "the key and the reason (exit 2). Keys: docs/spec.md.",
     )
     v.add_argument("spec", help="sweep spec, a TOML file (docs/spec.md)")
+    v.add_argument(
+        "--store",
+        default="results",
+        metavar="DIR",
+        help="directory the run would go to, for the free-disk check (default: results)",
+    )
     v.set_defaults(func=cmd_validate)
 
     r = sub.add_parser(

@@ -1,0 +1,210 @@
+"""What a sweep will cost before it runs: samples, CPU time, store size, memory per worker.
+
+``cascade validate`` prints :func:`estimate_cost` and the warnings of :func:`fit_warnings`.
+Arithmetic on the spec only (no plan, no numba, nothing allocated). The rates are measurements,
+not guesses; each constant names the benchmark it comes from (README "Benchmarks", the 2-core
+shared development machine, 2026-12-12), so an estimate is only as good as that machine is
+like yours: the CPU time is core-seconds at those rates.
+
+* CPU time. Monte-Carlo: samples / :data:`MC_SAMPLES_PER_CORE_S`. Exact: core-seconds per bin
+  and level, :data:`EXACT_CORE_S_PER_BIN_LEVEL`. Evaluation: per (combination, level),
+  :data:`EVALUATE_CORE_S_PER_COMBINATION_LEVEL`.
+* Store size. The uncompressed size of every array is an upper bound; exact cubes compressed to
+  :data:`EXACT_STORED_FRACTION` of it in paper-inner. Monte-Carlo counts compress by how sparse
+  they are (the quickstart cube is 1.8 % of its uncompressed size), so only the bound is given.
+* Memory per worker. The interpreter with the package and Dask loaded
+  (:data:`WORKER_BASELINE_BYTES`) plus the largest task, times the threads of a worker.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+
+from pipeline.sweep.spec import SweepSpec
+
+MC_SAMPLES_PER_CORE_S = 62e6
+"""benchmarks/cascade_mc.py: binned samples/s of one core at 2000^2 bins, N_max 30, N_p 10."""
+
+EXACT_CORE_S_PER_BIN_LEVEL = 2 * 32.0 / (8 * 60 * 2000**2)
+"""benchmarks/cascade_exact.py: 8 St_L x 60 levels at 2000^2 bins in 32 s on 2 processes."""
+
+EVALUATE_CORE_S_PER_COMBINATION_LEVEL = 1.1 / (640 * 60)
+"""benchmarks/imf_eval.py: 640 combinations x 60 levels at 2000^2 bins in 1.1 s, one core."""
+
+EXACT_STORED_FRACTION = 0.34
+"""paper-inner's cascade group: 5.2e9 bytes on disk of 15.4e9 uncompressed (``du -sb``)."""
+
+WORKER_BASELINE_BYTES = 224e6
+"""Peak RSS of a Python process after importing the package's engines, dask.distributed,
+xarray and zarr (``resource.getrusage``)."""
+
+MC_SHARD_BYTES_PER_BIN_LEVEL = (0.73e9 - WORKER_BASELINE_BYTES) / (2000**2 * 60)
+"""benchmarks/cascade_mc.py: one shard at 2000^2 bins, N_max 60 peaked at 0.73 GB."""
+
+EXACT_BYTES_PER_BIN = (0.45e9 - WORKER_BASELINE_BYTES) / 2000**2
+"""benchmarks/sweep_e2e.py paper-inner: 0.45 GB per worker, exact solver at 2000^2 bins."""
+
+# Per-level float64 outputs of the evaluation (I_P, Phibar, M_g, D_km) and as many temporaries.
+_EVALUATE_BYTES_PER_COMBINATION_LEVEL = 8 * 8
+_IMF_PER_LEVEL_VARIABLES = 4
+_IMF_SCALAR_VARIABLES = 12  # 11 float/int peak and flag variables + peak_state, 8 bytes or less
+
+
+@dataclass(frozen=True)
+class CostEstimate:
+    samples: int  # Monte-Carlo values generated (0 for the exact method)
+    cpu_s: dict[str, float]  # core-seconds per stage ("cascade", "evaluate")
+    store_bytes_max: int  # uncompressed size of every array
+    store_bytes_expected: int | None  # on disk, where a measured compression applies
+    worker_peak_bytes: int  # one worker, all its threads busy with the largest task
+    largest_task: str
+
+    @property
+    def cpu_total_s(self) -> float:
+        return sum(self.cpu_s.values())
+
+
+def samples_per_sweep(spec: SweepSpec) -> int:
+    """Values the Monte-Carlo stage generates: ``cascades * sum_N 2^min(N, N_p + 1)`` per St_L
+    (docs/model.md#monte-carlo); 0 for the exact method."""
+    c = spec.cascade
+    if c.method != "montecarlo":
+        return 0
+    assert c.cascades is not None and c.prune_level is not None  # validated by the spec
+    per_cascade = sum(2 ** min(N, c.prune_level + 1) for N in range(1, c.levels + 1))
+    return len(c.St_L) * int(c.cascades) * per_cascade
+
+
+def task_memory_bytes(spec: SweepSpec) -> dict[str, int]:
+    """Estimated peak memory of each kind of task beyond the worker's baseline [bytes]."""
+    c = spec.cascade
+    plane = c.bins * c.bins
+    combos = spec.nebula.combination_count
+    out = {
+        "evaluate": int(8 * plane * 3 + combos * c.levels * _EVALUATE_BYTES_PER_COMBINATION_LEVEL)
+    }
+    if c.method == "montecarlo":
+        out["shard"] = int(MC_SHARD_BYTES_PER_BIN_LEVEL * plane * c.levels)
+        out["reduce"] = int(8 * plane * (c.levels + 1))  # uint64 sums of every level + one dense
+    else:
+        out["exact"] = int(EXACT_BYTES_PER_BIN * plane)
+    return out
+
+
+def estimate_cost(spec: SweepSpec, threads_per_worker: int | None = None) -> CostEstimate:
+    c = spec.cascade
+    n_st, plane = len(c.St_L), c.bins * c.bins
+    combos = spec.nebula.combination_count
+    samples = samples_per_sweep(spec)
+    if c.method == "montecarlo":
+        cascade_s = samples / MC_SAMPLES_PER_CORE_S
+        cube_bytes = n_st * c.levels * plane * 8 + n_st * c.levels * 8 * 5  # counts + n, flows
+    else:
+        cascade_s = n_st * c.levels * plane * EXACT_CORE_S_PER_BIN_LEVEL
+        cube_bytes = n_st * c.levels * plane * 8 + n_st * c.levels * 8
+    evaluate_s = n_st * combos * c.levels * EVALUATE_CORE_S_PER_COMBINATION_LEVEL
+    imf_bytes = n_st * combos * (_IMF_PER_LEVEL_VARIABLES * c.levels + _IMF_SCALAR_VARIABLES) * 8
+    expected = int(cube_bytes * EXACT_STORED_FRACTION + imf_bytes) if c.method == "exact" else None
+    tasks = task_memory_bytes(spec)
+    largest = max(tasks, key=lambda k: tasks[k])
+    threads = threads_per_worker or spec.cluster.threads_per_worker or 1
+    return CostEstimate(
+        samples=samples,
+        cpu_s={"cascade": cascade_s, "evaluate": evaluate_s},
+        store_bytes_max=int(cube_bytes + imf_bytes),
+        store_bytes_expected=expected,
+        worker_peak_bytes=int(WORKER_BASELINE_BYTES + threads * tasks[largest]),
+        largest_task=largest,
+    )
+
+
+def machine_memory_bytes() -> int:
+    """Memory of this machine, or its cgroup's limit when lower."""
+    import psutil
+
+    total = int(psutil.virtual_memory().total)
+    for path in ("/sys/fs/cgroup/memory.max", "/sys/fs/cgroup/memory/memory.limit_in_bytes"):
+        try:
+            text = Path(path).read_text().strip()
+        except OSError:
+            continue
+        if text.isdigit():
+            total = min(total, int(text))
+    return total
+
+
+def free_disk_bytes(directory: str | os.PathLike) -> int:
+    """Free bytes on the file system that holds ``directory`` (or its nearest existing parent)."""
+    d = Path(directory).resolve()
+    while not d.exists():
+        d = d.parent
+    return int(shutil.disk_usage(d).free)
+
+
+def fit_warnings(
+    cost: CostEstimate,
+    spec: SweepSpec,
+    store_dir: str | os.PathLike,
+    memory_bytes: int | None = None,
+    disk_free_bytes: int | None = None,
+) -> list[str]:
+    """Why the run may not fit this machine (memory per worker, disk); empty when it does.
+
+    Memory: with the embedded LocalCluster, Dask shares the machine's memory equally among the
+    workers (the spec's ``[cluster] workers``, default 2). With a remote ``scheduler`` the
+    workers' machines are unknown here: no memory warning.
+    """
+    out = []
+    if not spec.cluster.scheduler:
+        workers = spec.cluster.workers or 2
+        memory = machine_memory_bytes() if memory_bytes is None else memory_bytes
+        share = memory / workers
+        if cost.worker_peak_bytes > share:
+            out.append(
+                f"memory: a worker may need {_gb(cost.worker_peak_bytes)} ({cost.largest_task} "
+                f"task) but gets {_gb(share)} ({workers} workers sharing {_gb(memory)}); use "
+                "fewer workers or threads, or fewer bins"
+            )
+    need = cost.store_bytes_expected or cost.store_bytes_max
+    free = free_disk_bytes(store_dir) if disk_free_bytes is None else disk_free_bytes
+    if need > free:
+        out.append(f"disk: the store may take {_gb(need)}, {_gb(free)} free under {store_dir}")
+    return out
+
+
+def _gb(n: float) -> str:
+    return f"{n / 1e9:.3g} GB"
+
+
+def describe(cost: CostEstimate) -> list[str]:
+    """The lines ``cascade validate`` prints."""
+    lines = []
+    if cost.samples:
+        lines.append(f"  cost: {cost.samples:.3g} Monte-Carlo samples")
+    cpu = ", ".join(f"{k} {_duration(v)}" for k, v in cost.cpu_s.items())
+    lines.append(
+        f"  CPU time: about {_duration(cost.cpu_total_s)} core time ({cpu}), at rates measured "
+        "on a 2-core development machine (README, Benchmarks); divide by the cores you use"
+    )
+    size = f"at most {_gb(cost.store_bytes_max)} uncompressed"
+    if cost.store_bytes_expected is not None:
+        size += f", about {_gb(cost.store_bytes_expected)} on disk"
+    lines.append(f"  store: {size}")
+    lines.append(
+        f"  memory: about {_gb(cost.worker_peak_bytes)} peak per worker "
+        f"(largest task: {cost.largest_task})"
+    )
+    return lines
+
+
+def _duration(seconds: float) -> str:
+    if seconds < 120:
+        return f"{seconds:.2g} s"
+    if seconds < 2 * 3600:
+        return f"{seconds / 60:.3g} min"
+    if seconds < 2 * 86400:
+        return f"{seconds / 3600:.3g} h"
+    return f"{seconds / 86400:.3g} days"
