@@ -13,10 +13,11 @@ import xarray as xr
 from pipeline.model import nebula
 from pipeline.model.evaluation import CombinationGrid, evaluate_stokes
 from pipeline.model.grid import BinGrid
+from pipeline.model.thresholds import THRESHOLD_VARIANTS
 from pipeline.store import cube, results
 from pipeline.sweep.plan import make_plan
-from pipeline.sweep.runner import prepare_store
 from pipeline.sweep.spec import parse_spec
+from pipeline.sweep.workspace import prepare_store
 from tests.conftest import small_spec_text
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -127,8 +128,7 @@ def test_masking_table_matches_the_evaluation() -> None:
         F_rho=(1.0, 3.0, 10.0, 1000.0),  # 1000 is outside the budget
         A_ratio=(1.0, 10.0),
         F_beta=(1.0,),
-        threshold_names=("nominal", "relaxed"),
-        threshold_factors=((1.0, 1.0), (1 / 3, 1 / 3)),
+        thresholds=(THRESHOLD_VARIANTS["nominal"], THRESHOLD_VARIANTS["relaxed"]),
     )
     ev = evaluate_stokes(0.04, iter(_levels(8)), GRID, combos)
     b, f = ev.in_budget, ev.forms_planetesimals
