@@ -102,8 +102,10 @@ def _holds(cell: str, name: str, values: np.ndarray, I_P: np.ndarray, levels: np
     cell = cell.replace("`", "")
     if cell == "NaN":
         return bool(np.isnan(values).all())
-    if cell in ("-1", "0"):
+    if cell in ("-1", "0", "1", "2"):
         return bool((values == int(cell)).all())
+    if cell == "3 or 4":
+        return bool(np.isin(values, (3, 4)).all())
     if cell in ("True", "False"):
         return bool((values == (cell == "True")).all())
     if cell == "True or False":
@@ -140,12 +142,39 @@ def test_masking_table_matches_the_evaluation() -> None:
     header, body = rows[0], rows[1:]
     assert len(header) == 4 and header[0] == "variable"
     checked = set()
+    stored = results.stored_values(ev)
     for row in body:
         for name in re.findall(r"`(\w+)`", row[0]):
-            assert name in results.VARIABLES, f"{name} is not a stored imf variable"
-            data = np.asarray(getattr(ev, name))
+            assert name in stored, f"{name} is not a stored imf variable"
+            data = np.asarray(stored[name])
             for state, cell in zip(states, row[1:], strict=True):
                 sel_I_P = ev.I_P[state]
                 assert _holds(cell, name, data[state], sel_I_P, ev.levels), (name, cell)
             checked.add(name)
-    assert checked == set(results.VARIABLES), sorted(set(results.VARIABLES) ^ checked)
+    assert checked == set(stored), sorted(set(stored) ^ checked)
+
+
+def test_peak_state_codes_are_documented_and_distinct() -> None:
+    """Every code of ``peak_state`` has a row in docs/variables.md with its stored name, and
+    the codes separate 'outside the budget' from 'no peak' (issue 8)."""
+    text = VARIABLES_MD[VARIABLES_MD.index("| `peak_state` | name | meaning |") :]
+    documented = dict(re.findall(r"^\| (\d) \| `(\w+)` \|", text, flags=re.MULTILINE))
+    assert documented == {str(k): v for k, v in results.PEAK_STATES.items()}
+    codes = results.peak_state(
+        np.array([False, True, True, True]),
+        np.array([False, False, True, True]),
+        np.array([False, False, False, True]),
+    )
+    assert codes.tolist() == [1, 2, 3, 4]
+
+
+def test_every_variable_has_a_short_long_name_and_a_description(tmp_path: Path) -> None:
+    spec = parse_spec(EXACT_SPEC)
+    store = tmp_path / f"{spec.name}.zarr"
+    prepare_store(make_plan(spec), store, tmp_path / "catalog")
+    for group in (cube.GROUP, results.GROUP):
+        ds = xr.open_zarr(store, group=group, consolidated=False)
+        for name, var in ds.variables.items():
+            assert len(var.attrs["long_name"]) <= 30, (name, var.attrs["long_name"])
+            assert var.attrs["description"], name
+        assert "complete" not in ds.data_vars and ds.attrs["complete_St_L"] == []
