@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import dask.array as da
 import numpy as np
@@ -91,7 +91,7 @@ def create_results(
     """Write the ``imf`` template: dimensions, coordinates and attributes from ``combinations``."""
     comb_shape = combinations.shape
     n_st, n_lev = len(St_L), len(levels)
-    data_vars = {}
+    data_vars: dict[str, tuple[Any, ...]] = {}
     for name, (per_level, dtype, units, long_name) in VARIABLES.items():
         dims = ("St_L", *COMBINATION_DIMS) + (("N",) if per_level else ())
         shape = (n_st, *comb_shape) + ((n_lev,) if per_level else ())

@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 import warnings
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 import xarray as xr
@@ -106,10 +106,15 @@ def bounds(edges: np.ndarray) -> np.ndarray:
 COMPLETE_ATTR = "complete_St_L"
 
 
+def _complete_labels(attrs: Mapping[str, Any]) -> set[float]:
+    value = attrs.get(COMPLETE_ATTR, [])
+    return {float(v) for v in value} if isinstance(value, list) else set()
+
+
 def mark_complete(store: Path, group: str, St_L: float) -> None:
     """Record that the ``St_L`` region of ``group`` is fully written (client only)."""
     g = open_root(store, mode="r+")[group]
-    done = {float(v) for v in g.attrs.get(COMPLETE_ATTR, [])}
+    done = _complete_labels(g.attrs)
     done.add(float(St_L))
     g.attrs[COMPLETE_ATTR] = sorted(done)
     # Keep the consolidated metadata (what plain xarray reads) as current as the attribute.
@@ -123,7 +128,7 @@ def completed(store: Path, group: str) -> frozenset[float]:
     its flags still count, so such a run resumes without recomputing finished regions.
     """
     g = open_root(store, mode="r")[group]
-    done = {float(v) for v in g.attrs.get(COMPLETE_ATTR, [])}
+    done = _complete_labels(g.attrs)
     if isinstance(g, zarr.Group) and "complete" in g:
         flags = np.asarray(member_array(g, "complete")[:], dtype=bool)
         labels = np.asarray(member_array(g, "St_L")[:], dtype=np.float64)

@@ -123,9 +123,7 @@ def estimate_cost(spec: SweepSpec, threads_per_worker: int | None = None) -> Cos
 
 def machine_memory_bytes() -> int:
     """Memory of this machine, or its cgroup's limit when lower."""
-    import psutil
-
-    total = int(psutil.virtual_memory().total)
+    total = int(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
     for path in ("/sys/fs/cgroup/memory.max", "/sys/fs/cgroup/memory/memory.limit_in_bytes"):
         try:
             text = Path(path).read_text().strip()
