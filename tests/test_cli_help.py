@@ -98,16 +98,16 @@ def test_catalog_list_has_a_header_and_aligned_columns(
     names = ("quickstart", "paper-inner-with-a-long-name")
     rows = zip(names, ("complete", "interrupted"), ("montecarlo", "exact"), strict=True)
     for name, status, method in rows:
-        catalog.write_entry(
-            catalog.CatalogEntry(
-                name=name,
+        catalog.register_run(
+            name,
+            "0" * 64,
+            method,
+            catalog.CatalogRun(
                 store=f"/data/{name}.zarr",
-                spec_hash="0" * 64,
                 status=status,
                 created="2026-12-12T17:42:15Z",
                 finished="",
                 package_version="0.1.0",
-                method=method,
             ),
             tmp_path,
         )
