@@ -1,0 +1,154 @@
+"""Figure kind 6: planetesimal diameter against clump size (HC20 Fig. 11).
+
+For one combination, at every level ``N`` with clump size ``l_N = 2^(-N/3) L``
+(docs/model.md#levels), a clump of mass loading ``Phi`` makes a planetesimal of diameter
+``D = (6 Phi rho_g l^3 / (pi rho_s))^(1/3)`` (docs/model.md#imf). Three curves bound and locate
+what the cascade makes:
+
+- the ram-pressure minimum, ``Phi = Phi_2(N)`` (docs/model.md#thresholds);
+- the maximum at the mass-loading limit, ``Phi = Phi_limit``;
+- the unclustered value, ``Phi = <Phi>`` (``C = 1``, docs/model.md#nebula);
+
+over filled contours of the cascade's probability of ``C`` at each level (S summed out), mapped
+onto ``D``. The IMF peak, when given, is marked.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import xarray as xr
+from matplotlib.axes import Axes
+from matplotlib.figure import Figure
+
+from pipeline.figures._common import figure_and_axes, log10_or_nan
+from pipeline.model import imf, multipliers, nebula, thresholds
+from pipeline.model.constants import KM, PHI_LIMIT
+from pipeline.store.reader import Combination
+
+GID_MIN, GID_MAX, GID_UNCLUSTERED = "D-ram-pressure-min", "D-mass-loading-max", "D-unclustered"
+GID_PEAK = "D-imf-peak"
+DECADES = 10
+
+
+def diameter_km(Phi: np.ndarray, rho_g: float, l_cm: np.ndarray) -> np.ndarray:
+    """Planetesimal diameter [km] of a clump of mass loading ``Phi`` and size ``l_cm``."""
+    return np.asarray(imf.planetesimal_diameter(imf.clump_mass(Phi, rho_g, l_cm)) / KM)
+
+
+def clump_sizes_cm(combination: Combination, N: np.ndarray) -> np.ndarray:
+    """``l_N = 2^(-N/3) L`` with ``L = H alpha^(1/2)`` at the region's distance [cm]."""
+    L = float(nebula.largest_eddy_scale(combination.region.a_cm, combination.alpha))
+    return L * np.asarray(multipliers.scale_ratio(np.asarray(N, dtype=np.float64)))
+
+
+def bounding_curves(
+    combination: Combination, N: np.ndarray, phi_limit: float = PHI_LIMIT
+) -> dict[str, np.ndarray]:
+    """``l`` [km] and the three diameters [km] of the module docstring at levels ``N``."""
+    c = combination
+    a = c.region.a_cm
+    N = np.asarray(N, dtype=np.float64)
+    l_cm = clump_sizes_cm(c, N)
+    rho_g = float(nebula.gas_density(a, c.F_rho))
+    phi2 = thresholds.ram_pressure_threshold(N, c.alpha, c.F_rho, c.F_beta, a, c.f_2)
+    mean_phi = float(nebula.mean_mass_loading(c.St_L, c.alpha, c.A_ratio))
+    return {
+        "l_km": l_cm / KM,
+        "D_min_km": diameter_km(phi2, rho_g, l_cm),
+        "D_max_km": diameter_km(np.full(N.shape, phi_limit), rho_g, l_cm),
+        "D_unclustered_km": diameter_km(np.full(N.shape, mean_phi), rho_g, l_cm),
+    }
+
+
+def diameter_scale_figure(
+    marginals: xr.DataArray,
+    combination: Combination,
+    *,
+    phi_limit: float = PHI_LIMIT,
+    peak: tuple[float, float] | None = None,
+    ax: Axes | None = None,
+    decades: int = DECADES,
+) -> Figure:
+    """``D`` against ``l`` with the three curves and the cascade's probability contours.
+
+    Parameters
+    ----------
+    marginals : probability per log10 C bin over ``(N, log10_C)`` for the combination's
+        ``St_L`` (:meth:`pipeline.store.reader.RunReader.c_marginals`).
+    combination : the nebula combination (``<Phi>``, ``rho_g``, ``L``, ``Phi_2``).
+    phi_limit : the mass-loading limit (docs/model.md#imf).
+    peak : ``(l_km, D_km)`` of the IMF peak to mark, if any.
+    decades : how many decades below the maximum are contoured.
+    """
+    fig, ax = figure_and_axes(ax, 6.6, 4.8)
+    m = marginals.transpose("N", "log10_C")
+    N = np.asarray(m["N"].values, dtype=np.float64)
+    order = np.argsort(N)
+    N = N[order]
+    P = np.asarray(m.values, dtype=np.float64)[order]
+    c = np.asarray(m["log10_C"].values, dtype=np.float64)
+    width = float(np.mean(np.diff(c))) if c.size > 1 else 1.0
+    curves = bounding_curves(combination, N, phi_limit)
+    a = combination.region.a_cm
+    rho_g = float(nebula.gas_density(a, combination.F_rho))
+    mean_phi = float(
+        nebula.mean_mass_loading(combination.St_L, combination.alpha, combination.A_ratio)
+    )
+    l_cm = curves["l_km"] * KM
+    # Curvilinear grid: x = l_N on each row, y = D of each C bin at that level.
+    X = np.broadcast_to(curves["l_km"][:, None], P.shape)
+    Y = diameter_km(mean_phi * 10.0 ** c[None, :], rho_g, l_cm[:, None])
+    Z = log10_or_nan(P / width)  # probability per decade of C
+    top = np.nanmax(Z) if np.isfinite(Z).any() else np.nan
+    if np.isfinite(top) and N.size > 1:
+        levels = np.arange(np.floor(top - decades), np.ceil(top) + 1.0)
+        Zs = np.where(levels[0] <= Z, Z, np.nan)
+        cs = ax.contourf(X, Y, Zs, levels=levels, cmap="Greys", alpha=0.9)
+        fig.colorbar(cs, ax=ax, label="log10 probability per decade of C")
+    ax.plot(
+        curves["l_km"],
+        curves["D_min_km"],
+        color="tab:orange",
+        lw=1.8,
+        gid=GID_MIN,
+        label=r"ram-pressure minimum ($\Phi = \Phi_2$)",
+    )
+    ax.plot(
+        curves["l_km"],
+        curves["D_max_km"],
+        color="tab:red",
+        lw=1.8,
+        gid=GID_MAX,
+        label=rf"mass-loading limit ($\Phi = {phi_limit:g}$)",
+    )
+    ax.plot(
+        curves["l_km"],
+        curves["D_unclustered_km"],
+        color="tab:blue",
+        lw=1.5,
+        ls="--",
+        gid=GID_UNCLUSTERED,
+        label=r"unclustered ($\Phi = \langle\Phi\rangle$)",
+    )
+    if peak is not None:
+        ax.plot(
+            [peak[0]],
+            [peak[1]],
+            "*",
+            color="gold",
+            mec="k",
+            ms=14,
+            gid=GID_PEAK,
+            label=f"IMF peak D = {peak[1]:.3g} km",
+        )
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlim(curves["l_km"].min() / 1.3, curves["l_km"].max() * 1.3)
+    y_lo = max(np.nanmin(curves["D_unclustered_km"]) / 30.0, 1e-3)
+    y_hi = np.nanmax(curves["D_max_km"]) * 30.0
+    ax.set_ylim(y_lo, y_hi)
+    ax.set_xlabel("clump size l [km]")
+    ax.set_ylabel("planetesimal diameter D [km]")
+    ax.set_title(combination.label(), fontsize=9)
+    ax.legend(fontsize=7, loc="upper left")
+    return fig

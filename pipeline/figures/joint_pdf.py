@@ -1,0 +1,150 @@
+"""Figure kind 1: joint PDF of mass loading and enstrophy with the thresholds (HC20 Fig. 2a).
+
+``P(Phi, S)`` at one ``(St_L, N)`` for one nebula combination, ``Phi = C <Phi>``
+(docs/model.md#nebula), drawn as filled contours of the probability per decade squared; the
+three thresholds of docs/model.md#thresholds as lines (``Phi_1 = (Phi_1/S) S`` sloping, ``Phi_2``
+horizontal, ``S_min`` vertical) and the planetesimal-forming region (all three satisfied) shaded.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import xarray as xr
+from matplotlib.axes import Axes
+from matplotlib.figure import Figure
+
+from pipeline.figures._common import figure_and_axes, fmt, log10_or_nan
+from pipeline.model import nebula, thresholds
+from pipeline.store.reader import Combination
+
+#: Probability decades below the maximum that are contoured.
+DECADES = 12
+#: gids of the artists, so tests and users can find them.
+GID_PHI_1, GID_PHI_2, GID_S_MIN = "threshold-Phi_1", "threshold-Phi_2", "threshold-S_min"
+GID_REGION = "forming-region"
+
+
+def threshold_values(combination: Combination, N: int) -> dict[str, float]:
+    """``<Phi>``, ``Phi_1/S``, ``Phi_2`` and ``S_min`` of one combination at level ``N``
+    (docs/model.md#nebula, #thresholds), evaluated at the region's distance."""
+    c = combination
+    a = c.region.a_cm
+    return {
+        "mean_phi": float(nebula.mean_mass_loading(c.St_L, c.alpha, c.A_ratio)),
+        "phi1_over_S": float(thresholds.rotation_threshold_coefficient(N, c.F_rho, a, c.f_1)),
+        "phi2": float(thresholds.ram_pressure_threshold(N, c.alpha, c.F_rho, c.F_beta, a, c.f_2)),
+        "s_min": float(thresholds.minimum_enstrophy(N)),
+    }
+
+
+def _view(lo: float, hi: float, marks: list[float], grid_lo: float, grid_hi: float) -> tuple:
+    """log10 limits covering ``[lo, hi]`` and the threshold marks near it, inside the grid."""
+    near = [m for m in marks if np.isfinite(m) and lo - 4.0 <= m <= hi + 4.0]
+    a, b = min([lo, *near]) - 0.5, max([hi, *near]) + 0.5
+    return max(a, grid_lo), min(b, grid_hi)
+
+
+def joint_pdf_figure(
+    plane: xr.DataArray,
+    combination: Combination,
+    *,
+    ax: Axes | None = None,
+    decades: int = DECADES,
+) -> Figure:
+    """Contours of ``P(Phi, S)`` with the thresholds and the forming region (HC20 Fig. 2a).
+
+    Parameters
+    ----------
+    plane : probability per bin over ``(log10_C, log10_S)`` with scalar coordinates ``St_L``
+        and ``N`` (:meth:`pipeline.store.reader.RunReader.probability_plane`).
+    combination : the nebula combination whose ``<Phi>`` and thresholds are drawn.
+    ax : draw into this axes instead of a new figure.
+    decades : how many decades below the maximum density are contoured.
+    """
+    N = int(plane["N"])
+    St_L = float(plane["St_L"])
+    if not np.isclose(St_L, combination.St_L, rtol=1e-12):
+        raise ValueError(f"plane is at St_L={St_L:g}, combination at {combination.St_L:g}")
+    fig, ax = figure_and_axes(ax, 6.8, 5.0)
+    P = plane.transpose("log10_C", "log10_S")
+    c = np.asarray(P["log10_C"].values, dtype=np.float64)
+    s = np.asarray(P["log10_S"].values, dtype=np.float64)
+    width_c = float(np.mean(np.diff(c))) if c.size > 1 else 1.0
+    width_s = float(np.mean(np.diff(s))) if s.size > 1 else 1.0
+    th = threshold_values(combination, N)
+    log_phi = np.log10(th["mean_phi"]) + c  # log10 Phi of each C row
+    density = log10_or_nan(np.asarray(P.values) / (width_c * width_s))  # per decade^2
+    top = np.nanmax(density) if np.isfinite(density).any() else np.nan
+    if np.isfinite(top):
+        floor = top - decades
+        shown = np.where(density >= floor, density, np.nan)
+        rows = np.where(np.isfinite(shown).any(axis=1))[0]
+        cols = np.where(np.isfinite(shown).any(axis=0))[0]
+        levels = np.arange(np.floor(floor), np.ceil(top) + 1.0)
+        if levels.size < 2:
+            levels = np.array([np.floor(top) - 1.0, np.floor(top) + 1.0])
+        cs = ax.contourf(10.0**s, 10.0**log_phi, shown, levels=levels, cmap="viridis")
+        fig.colorbar(cs, ax=ax, label="log10 probability per decade$^2$ of C and S")
+        y_lo, y_hi = log_phi[rows[0]], log_phi[rows[-1]]
+        x_lo, x_hi = s[cols[0]], s[cols[-1]]
+    else:
+        ax.text(0.5, 0.5, "no probability on the grid", transform=ax.transAxes, ha="center")
+        y_lo, y_hi, x_lo, x_hi = log_phi[0], log_phi[-1], s[0], s[-1]
+    log_s_min, log_phi2 = np.log10(th["s_min"]), np.log10(th["phi2"])
+    x0, x1 = _view(x_lo, x_hi, [log_s_min], s[0] - width_s / 2, s[-1] + width_s / 2)
+    y0, y1 = _view(
+        y_lo,
+        y_hi,
+        [log_phi2, np.log10(th["phi1_over_S"]) + log_s_min],
+        log_phi[0] - width_c / 2,
+        log_phi[-1] + width_c / 2,
+    )
+    S_line = np.logspace(x0, x1, 256)
+    ax.plot(
+        S_line,
+        th["phi1_over_S"] * S_line,
+        color="tab:red",
+        lw=1.6,
+        gid=GID_PHI_1,
+        label=rf"$\Phi_1$ (rotation) = {th['phi1_over_S']:.3g} S",
+    )
+    ax.axhline(
+        th["phi2"],
+        color="tab:orange",
+        lw=1.6,
+        gid=GID_PHI_2,
+        label=rf"$\Phi_2$ (ram pressure) = {th['phi2']:.3g}",
+    )
+    ax.axvline(
+        th["s_min"],
+        color="tab:blue",
+        lw=1.6,
+        ls="--",
+        gid=GID_S_MIN,
+        label=rf"$S_{{min}}$ (shear) = {th['s_min']:.3g}",
+    )
+    # Forming region: S >= S_min and Phi >= max(Phi_1(S), Phi_2) (docs/model.md#thresholds).
+    S_region = np.concatenate(([th["s_min"]], S_line[S_line > th["s_min"]]))
+    lower = np.maximum(th["phi1_over_S"] * S_region, th["phi2"])
+    upper = np.full_like(S_region, 10.0**y1)
+    if S_region.size > 1 and (lower < upper).any():
+        ax.fill_between(
+            S_region,
+            lower,
+            upper,
+            where=lower < upper,
+            color="tab:red",
+            alpha=0.15,
+            gid=GID_REGION,
+            label="forms planetesimals",
+            lw=0,
+        )
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlim(10.0**x0, 10.0**x1)
+    ax.set_ylim(10.0**y0, 10.0**y1)
+    ax.set_xlabel("normalised enstrophy S [-]")
+    ax.set_ylabel(r"mass loading $\Phi = C\,\langle\Phi\rangle$ [-]")
+    ax.set_title(f"P(Φ, S) at St_L={fmt(St_L)}, N={N}\n{combination.label()}", fontsize=9)
+    ax.legend(loc="lower right", fontsize=7, framealpha=0.85)
+    return fig

@@ -1,0 +1,111 @@
+"""Figure kind 5: settling factor ``H/h_d`` against particle radius (HC20 Fig. 10).
+
+``H/h_d = sqrt(1 + St_L/alpha)`` (docs/model.md#nebula) with ``St_L = t_s Omega`` and the
+stopping time ``t_s(r)`` of the run's drag law (docs/model.md#drag) at the region's distance.
+No run is needed. Optionally the radii of given Stokes numbers (a run's ``St_L``) are marked.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+from matplotlib.axes import Axes
+from matplotlib.figure import Figure
+
+from pipeline.figures._common import figure_and_axes, fmt
+from pipeline.model import drag, nebula
+from pipeline.model.constants import RHO_PARTICLE
+
+#: Default radii [cm]: 1 micron to 10 m.
+DEFAULT_RADII_CM = np.logspace(-4.0, 3.0, 281)
+
+
+def stokes_number(
+    r_cm: np.ndarray,
+    region: nebula.Region,
+    F_rho: float = 1.0,
+    rho_m: float = RHO_PARTICLE,
+    law: str = "epstein-stokes",
+) -> np.ndarray:
+    """``St_L = t_s(r) Omega`` at the region's distance (docs/model.md#drag) [-]."""
+    a = region.a_cm
+    t_s = drag.stopping_time(
+        r_cm, nebula.gas_density(a, F_rho), nebula.temperature(a), rho_m=rho_m, law=law
+    )
+    return np.asarray(t_s * nebula.kepler_frequency(a), dtype=np.float64)
+
+
+def settling_factor(
+    r_cm: np.ndarray,
+    alpha: float,
+    region: nebula.Region,
+    F_rho: float = 1.0,
+    rho_m: float = RHO_PARTICLE,
+    law: str = "epstein-stokes",
+) -> np.ndarray:
+    """``H / h_d`` for particles of radius ``r_cm`` (docs/model.md#nebula) [-]."""
+    St = stokes_number(r_cm, region, F_rho, rho_m, law)
+    a = region.a_cm
+    return np.asarray(
+        nebula.scale_height(a) / nebula.particle_layer_thickness(a, St, alpha), dtype=np.float64
+    )
+
+
+def settling_figure(
+    alpha: Sequence[float],
+    region: nebula.Region,
+    *,
+    F_rho: float = 1.0,
+    rho_m: float = RHO_PARTICLE,
+    law: str = "epstein-stokes",
+    r_cm: np.ndarray | None = None,
+    mark_St_L: Sequence[float] = (),
+    ax: Axes | None = None,
+) -> Figure:
+    """``H/h_d`` against particle radius, one line per ``alpha`` (HC20 Fig. 10).
+
+    Parameters
+    ----------
+    alpha : turbulence parameters, one line each.
+    region : where the nebula is evaluated (docs/model.md#nebula).
+    F_rho, rho_m, law : gas density factor, particle material density [g cm^-3], drag law.
+    r_cm : radii [cm] (default 1 micron to 10 m).
+    mark_St_L : Stokes numbers whose radii are marked with vertical lines.
+    """
+    r = DEFAULT_RADII_CM if r_cm is None else np.asarray(r_cm, dtype=np.float64)
+    fig, ax = figure_and_axes(ax, 6.4, 4.6)
+    for a in alpha:
+        ax.plot(
+            r,
+            settling_factor(r, float(a), region, F_rho, rho_m, law),
+            lw=1.5,
+            gid=f"settling-alpha={fmt(float(a))}",
+            label=f"alpha = {fmt(float(a))}",
+        )
+    a_cm = region.a_cm
+    for st in mark_St_L:
+        r_st = float(drag.particle_radius_from_stokes(st, a_cm, F_rho, rho_m=rho_m, law=law))
+        ax.axvline(r_st, color="0.5", ls=":", lw=1, gid=f"St_L={fmt(float(st))}")
+        ax.annotate(
+            f"St_L={fmt(float(st))}",
+            (r_st, 1.0),
+            xycoords=("data", "axes fraction"),
+            rotation=90,
+            va="top",
+            ha="right",
+            fontsize=6,
+            color="0.35",
+        )
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("particle radius r [cm]")
+    ax.set_ylabel(r"settling factor $H/h_d = \sqrt{1 + St_L/\alpha}$ [-]")
+    ax.set_title(
+        f"{region.name} region, {fmt(region.a_au)} AU, F_rho = {fmt(F_rho)}, "
+        f"rho_m = {fmt(rho_m)} g/cm$^3$, {law} drag",
+        fontsize=8,
+    )
+    ax.grid(True, which="major", lw=0.3, alpha=0.5)
+    ax.legend(fontsize=7)
+    return fig

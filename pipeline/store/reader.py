@@ -1,0 +1,547 @@
+"""The one reader of a finished run for figures, reports and users (DESIGN.md store layout).
+
+Everything that knows how a run's store is laid out lives here, so that figures and reports take
+plain datasets and arrays and never branch on the cascade method:
+
+- the probability plane ``P(log10 C, log10 S)`` at one ``(St_L, N)``: Monte-Carlo counts divided
+  by the samples generated at that level (MODEL.md §4), or the exact solver's probability
+  (MODEL.md §5), read lazily (only that plane's chunks);
+- the C-marginals of every level of one ``St_L``, streamed one plane at a time;
+- the per-level samples of a Monte-Carlo run;
+- the ``imf`` group with its bookkeeping taken off: peaks masked where nothing forms (the store
+  marks "no peak" and "outside the budget" alike with ``N_peak = -1``), tables of the combinations
+  that form planetesimals, with ``Mdot_pa / Mdot_goal`` in a range, and the mass-budget summary;
+- the run's provenance, its spec and whether it is complete.
+
+Arrays are selected by coordinate label (``.sel``), never by position, so the order of a
+coordinate may change without changing a result.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tomllib
+from collections.abc import Iterator, Mapping, Sequence
+from dataclasses import dataclass
+from functools import cached_property
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import xarray as xr
+
+from pipeline.model import nebula
+from pipeline.model.constants import M_EARTH
+from pipeline.model.grid import BinGrid
+from pipeline.store import catalog, run_store
+
+if TYPE_CHECKING:
+    import pandas as pd
+
+#: The nebula-parameter dimensions of the ``imf`` group besides ``St_L`` (and ``N``).
+COMBINATION_DIMS = ("alpha", "F_rho", "A_ratio", "F_beta", "threshold")
+#: Every dimension that identifies one evaluated combination.
+SELECTOR_DIMS = ("St_L", *COMBINATION_DIMS)
+
+#: Peak variables of the ``imf`` group that :meth:`RunReader.peaks` returns (masked).
+PEAK_VARIABLES = (
+    "D_peak_km",
+    "I_P_peak",
+    "Phibar_peak",
+    "M_peak_g",
+    "Mdot_pa",
+    "Mdot_ratio",
+    "r_p_cm",
+)
+#: Per-level variables of the ``imf`` group that :meth:`RunReader.imf_curve` returns.
+LEVEL_VARIABLES = ("I_P", "Phibar", "M_g", "D_km")
+
+# Store layout (DESIGN.md): the names below are the only places the layout is spelled out.
+_CASCADE, _IMF = "cascade", "imf"
+_COUNTS, _PROBABILITY, _N_SAMPLES = "counts", "probability", "n_samples"
+_COMPLETE = "complete"
+_NO_PEAK_LEVEL = -1
+
+
+class RunReadError(ValueError):
+    """A run cannot be read as asked: missing, not a run, incomplete, or a bad selection.
+
+    The message is one line that names the run (or the selector) and what is wrong.
+    """
+
+
+@dataclass(frozen=True)
+class Combination:
+    """One evaluated nebula combination of a run (MODEL.md §6–7): what a figure needs to draw
+    thresholds, clump masses and diameters for it.
+
+    ``f_1``, ``f_2`` are the threshold variant's factors on ``Phi_1`` and ``Phi_2`` (MODEL.md §7).
+    """
+
+    region: nebula.Region
+    St_L: float
+    alpha: float
+    F_rho: float
+    A_ratio: float
+    F_beta: float
+    threshold: str
+    f_1: float = 1.0
+    f_2: float = 1.0
+
+    def selectors(self) -> dict[str, Any]:
+        """Label selectors of this combination for ``Dataset.sel`` on the results."""
+        return {d: getattr(self, d) for d in SELECTOR_DIMS}
+
+    def label(self) -> str:
+        """A short human label, e.g. ``St_L=0.04 alpha=0.001 F_rho=10 A/A_o=3 F_beta=1 nominal``."""
+        return (
+            f"St_L={self.St_L:g} alpha={self.alpha:g} F_rho={self.F_rho:g} "
+            f"A/A_o={self.A_ratio:g} F_beta={self.F_beta:g} {self.threshold}"
+        )
+
+
+def open_reader(
+    name_or_path: str | os.PathLike,
+    catalog_dir: str | os.PathLike | None = None,
+    *,
+    require_complete: bool = True,
+) -> RunReader:
+    """Open a run by store path or catalog name.
+
+    Raises :class:`RunReadError` (one line naming the run) when there is no such run, when the
+    path is not a run's store, or — with ``require_complete`` — when the run has not finished.
+    """
+    text = str(name_or_path)
+    path = Path(text)
+    if path.is_dir() and (path / "zarr.json").exists():
+        store = path
+    elif path.exists():
+        raise RunReadError(f"{text}: not a run store (no zarr.json)")
+    else:
+        try:
+            store = catalog.resolve_store(text, catalog_dir)
+        except catalog.CatalogError:
+            where = catalog.catalog_dir(catalog_dir)
+            raise RunReadError(
+                f"{text}: no run store at that path and no run of that name in the catalog {where}"
+            ) from None
+        if not (store / "zarr.json").exists():
+            raise RunReadError(f"{text}: the catalog points at {store}, which does not exist")
+    try:
+        reader = RunReader(store)
+    except run_store.RunStoreError as err:
+        raise RunReadError(str(err)) from None
+    if require_complete:
+        reader.require_complete()
+    return reader
+
+
+class RunReader:
+    """Lazy, read-only access to one run's store.
+
+    Opening reads metadata only; each method reads just the chunks it needs. The ``imf`` group's
+    summaries are small (one value per combination) and are loaded on first use.
+    """
+
+    def __init__(self, store: str | os.PathLike) -> None:
+        self.store = Path(store)
+        self.attrs: dict[str, Any] = run_store.read_attrs(self.store)
+        # chunks=None: lazily indexed backend arrays; a .sel(...).values reads only the chunks
+        # that the selection touches (one (St_L, N) plane is one chunk or a few).
+        self._cascade = xr.open_zarr(str(self.store), group=_CASCADE, chunks=None)
+        self._imf = xr.open_zarr(str(self.store), group=_IMF, chunks=None)
+
+    # ------------------------------------------------------------ identity and provenance
+
+    @property
+    def name(self) -> str:
+        return str(self.attrs.get("name", self.store.stem))
+
+    @property
+    def method(self) -> str:
+        """``"montecarlo"`` or ``"exact"`` (for display; nothing downstream branches on it)."""
+        return str(self._cascade.attrs["method"])
+
+    @property
+    def status(self) -> str:
+        return str(self.attrs.get("status", "unknown"))
+
+    @property
+    def spec_text(self) -> str:
+        """The canonical spec (TOML) the run was made from."""
+        return str(self.attrs.get("spec", ""))
+
+    @cached_property
+    def spec(self) -> dict[str, Any]:
+        """The canonical spec parsed into plain dicts."""
+        return tomllib.loads(self.spec_text)
+
+    def provenance(self) -> dict[str, Any]:
+        """Name, spec hash, package version, git revision, libraries, timestamps and status."""
+        libraries = self.attrs.get("library_versions", "{}")
+        try:
+            libs = json.loads(libraries) if isinstance(libraries, str) else dict(libraries)
+        except json.JSONDecodeError:
+            libs = {"unparsed": str(libraries)}
+        return {
+            "name": self.name,
+            "store": str(self.store.resolve()),
+            "method": self.method,
+            "spec_hash": str(self.attrs.get("spec_hash", "")),
+            "package_version": str(self.attrs.get("package_version", "")),
+            "git_revision": str(self.attrs.get("git_revision", "")),
+            "created": str(self.attrs.get("created", "")),
+            "finished": str(self.attrs.get("finished", "")),
+            "status": self.status,
+            "seed": self.attrs.get("seed"),
+            "library_versions": libs,
+        }
+
+    # ------------------------------------------------------------ completeness
+
+    def completion(self) -> dict[str, dict[float, bool]]:
+        """Per ``St_L``: is the cascade written (``"cascade"``), is it evaluated (``"imf"``)."""
+        out = {}
+        for key, ds in (("cascade", self._cascade), ("imf", self._imf)):
+            flags = ds[_COMPLETE].load()
+            out[key] = {float(st): bool(flags.sel(St_L=st)) for st in flags["St_L"].values}
+        return out
+
+    @property
+    def is_complete(self) -> bool:
+        done = self.completion()
+        return self.status == "complete" and all(all(flags.values()) for flags in done.values())
+
+    def require_complete(self) -> None:
+        """Raise :class:`RunReadError` unless every ``St_L`` is computed and evaluated."""
+        if self.is_complete:
+            return
+        done = self.completion()
+        n = len(done["imf"])
+        cascades = sum(done["cascade"].values())
+        evaluated = sum(done["imf"].values())
+        raise RunReadError(
+            f"{self.store}: run {self.name!r} is not complete (status {self.status!r}; cascade "
+            f"written for {cascades} of {n} St_L, evaluated for {evaluated} of {n}); "
+            "finish it with `cascade run` on its spec first"
+        )
+
+    # ------------------------------------------------------------ coordinates
+
+    @cached_property
+    def St_L(self) -> tuple[float, ...]:
+        """The run's Stokes numbers, in the store's order."""
+        return tuple(float(v) for v in self._imf["St_L"].values)
+
+    @cached_property
+    def levels(self) -> tuple[int, ...]:
+        """The cascade levels ``N`` stored, in the store's order."""
+        return tuple(int(v) for v in self._cascade["N"].values)
+
+    @cached_property
+    def grid(self) -> BinGrid:
+        """The log10 C by log10 S grid of the cube (MODEL.md §4)."""
+        a = self._cascade.attrs
+        return BinGrid(int(a["bins"]), float(a["log10_min"]), float(a["log10_max"]))
+
+    @cached_property
+    def axes(self) -> dict[str, tuple]:
+        """Values of every selector dimension (``St_L`` and the nebula parameters)."""
+        out: dict[str, tuple] = {"St_L": self.St_L}
+        for d in COMBINATION_DIMS:
+            values = self._imf[d].values
+            out[d] = (
+                tuple(str(v) for v in values)
+                if d == "threshold"
+                else tuple(float(v) for v in values)
+            )
+        return out
+
+    @cached_property
+    def region(self) -> nebula.Region:
+        """The nebula region the run was evaluated for (MODEL.md §6.1)."""
+        return nebula.region(str(self._imf.attrs["region"]))
+
+    @property
+    def phi_limit(self) -> float:
+        """The mass-loading limit used for the IMF peak (MODEL.md §8)."""
+        return float(self._imf.attrs.get("phi_limit", 100.0))
+
+    @property
+    def rho_m(self) -> float:
+        """Particle material density of the run [g cm^-3] (MODEL.md §9)."""
+        return float(self._imf.attrs.get("rho_m_g_per_cm3", self.spec["nebula"]["rho_m"]))
+
+    @property
+    def drag_law(self) -> str:
+        return str(self._imf.attrs.get("drag_law", self.spec["nebula"]["drag_law"]))
+
+    @cached_property
+    def threshold_factors(self) -> dict[str, tuple[float, float]]:
+        """``(f_1, f_2)`` of each evaluated threshold variant, from the run's spec (MODEL.md §7)."""
+        table = self.spec["nebula"].get("threshold_variants", {})
+        out = {}
+        for name in self.axes["threshold"]:
+            if name not in table:
+                raise RunReadError(f"{self.store}: spec has no factors for threshold {name!r}")
+            f_1, f_2 = table[name]
+            out[name] = (float(f_1), float(f_2))
+        return out
+
+    def combination(self, **selectors: Any) -> Combination:
+        """The :class:`Combination` at the given labels (all of :data:`SELECTOR_DIMS`)."""
+        missing = [d for d in SELECTOR_DIMS if d not in selectors]
+        if missing:
+            raise RunReadError(f"combination needs {', '.join(missing)}")
+        self._check_labels(selectors)
+        f_1, f_2 = self.threshold_factors[str(selectors["threshold"])]
+        return Combination(
+            region=self.region,
+            St_L=float(selectors["St_L"]),
+            alpha=float(selectors["alpha"]),
+            F_rho=float(selectors["F_rho"]),
+            A_ratio=float(selectors["A_ratio"]),
+            F_beta=float(selectors["F_beta"]),
+            threshold=str(selectors["threshold"]),
+            f_1=f_1,
+            f_2=f_2,
+        )
+
+    def _check_labels(self, selectors: Mapping[str, Any]) -> None:
+        for d, v in selectors.items():
+            if d == "N":
+                ok = int(v) in self.levels
+                values: Sequence = self.levels
+            elif d in self.axes:
+                values = self.axes[d]
+                ok = v in values
+            else:
+                raise RunReadError(f"unknown selector {d!r} (known: {', '.join(self.axes)}, N)")
+            if not ok:
+                shown = ", ".join(f"{x:g}" if isinstance(x, float) else str(x) for x in values)
+                raise RunReadError(f"{d} = {v!r} is not in run {self.name!r} (values: {shown})")
+
+    # ------------------------------------------------------------ the cube
+
+    def probability_plane(self, St_L: float, N: int) -> xr.DataArray:
+        """``P(log10 C, log10 S)`` per bin at one ``(St_L, N)`` (MODEL.md §4–5), float64.
+
+        Dims ``(log10_C, log10_S)`` with the bin centres as coordinates and ``St_L``, ``N`` as
+        scalar coordinates. Monte-Carlo counts are divided by the samples generated at that level
+        (out-of-range samples included, so the plane sums to the fraction on the grid). Only that
+        plane's chunks are read.
+        """
+        self._check_labels({"St_L": St_L, "N": N})
+        where = {"St_L": St_L, "N": int(N)}
+        if _COUNTS in self._cascade:
+            counts = self._cascade[_COUNTS].sel(where).load()
+            n = float(self._cascade[_N_SAMPLES].sel(where).values)
+            plane = counts.astype(np.float64) / n if n > 0 else counts.astype(np.float64)
+        else:
+            plane = self._cascade[_PROBABILITY].sel(where).load().astype(np.float64)
+        plane = plane.drop_vars([c for c in plane.coords if c not in (*where, *_AXES)])
+        plane.name = "probability"
+        plane.attrs = {"units": "1", "long_name": "probability per (log10 C, log10 S) bin"}
+        return plane
+
+    def probability_planes(self, St_L: float) -> Iterator[xr.DataArray]:
+        """The planes of every level of one ``St_L``, one at a time (memory: one plane)."""
+        for N in self.levels:
+            yield self.probability_plane(St_L, N)
+
+    def c_marginals(self, St_L: float) -> xr.DataArray:
+        """Marginal ``P(log10 C)`` per bin of every level of one ``St_L``, dims ``(N, log10_C)``.
+
+        Streamed: one plane in memory at a time (MODEL.md §10 uses the same marginal).
+        """
+        self._check_labels({"St_L": St_L})
+        rows = [plane.sum("log10_S") for plane in self.probability_planes(St_L)]
+        out = xr.concat(rows, dim="N")
+        out.name = "probability"
+        out.attrs = {"units": "1", "long_name": "probability per log10 C bin (S summed out)"}
+        return out
+
+    def samples_per_level(self) -> xr.DataArray | None:
+        """Samples generated per ``(St_L, N)`` of a Monte-Carlo run; ``None`` for exact runs."""
+        if _N_SAMPLES not in self._cascade:
+            return None
+        out = self._cascade[_N_SAMPLES].load().astype(np.int64)
+        out.name = "n_samples"
+        return out
+
+    # ------------------------------------------------------------ the results (imf group)
+
+    def results(self) -> xr.Dataset:
+        """The ``imf`` group without its bookkeeping variables (lazy)."""
+        return self._imf.drop_vars([v for v in (_COMPLETE,) if v in self._imf])
+
+    @cached_property
+    def _peaks(self) -> xr.Dataset:
+        ds = self._imf
+        forms = ds["forms_planetesimals"].load().astype(bool)
+        in_budget = ds["in_budget"].load().astype(bool)
+        out = xr.Dataset({"forms": forms, "in_budget": in_budget})
+        for name in PEAK_VARIABLES:
+            out[name] = ds[name].load().astype(np.float64).where(forms)
+        out["N_peak"] = ds["N_peak"].load().where(forms & (ds["N_peak"] != _NO_PEAK_LEVEL))
+        out["over_mass_limit"] = ds["over_mass_limit"].load().astype(bool) & forms
+        for name in out.data_vars:
+            if name in ds:
+                out[name].attrs = dict(ds[name].attrs)
+        out["forms"].attrs = {"long_name": "forms planetesimals (an IMF peak exists)"}
+        out["N_peak"].attrs["long_name"] = "cascade level of the IMF peak (NaN: none)"
+        out.attrs = dict(ds.attrs)
+        return out
+
+    def peaks(self, **selectors: Any) -> xr.Dataset:
+        """IMF peaks of every combination (MODEL.md §8), in memory, selected by label.
+
+        Variables: ``forms`` (bool: an IMF peak exists), ``in_budget`` (bool: evaluated),
+        :data:`PEAK_VARIABLES` and ``N_peak`` (float) — NaN wherever nothing forms, so masked
+        combinations drop out of any plot — and ``over_mass_limit`` (False where nothing forms).
+        """
+        self._check_labels(selectors)
+        return self._peaks.sel(selectors)
+
+    def imf_curve(self, **selectors: Any) -> xr.Dataset:
+        """The IMF of one combination (all of :data:`SELECTOR_DIMS` given), over ``N``.
+
+        Variables ``I_P``, ``Phibar``, ``M_g``, ``D_km`` over ``N``, and the scalars ``forms``,
+        ``D_peak_km``, ``I_P_peak``, ``Phibar_peak``, ``N_peak`` (NaN when there is no peak),
+        ``over_mass_limit``, ``in_budget``; attribute ``phi_limit`` (MODEL.md §8).
+        """
+        missing = [d for d in SELECTOR_DIMS if d not in selectors]
+        if missing:
+            raise RunReadError(f"imf_curve needs {', '.join(missing)}")
+        self._check_labels(selectors)
+        ds = self._imf[list(LEVEL_VARIABLES)].sel(selectors).load()
+        peak = self._peaks.sel(selectors)
+        for name in ("forms", "in_budget", "D_peak_km", "I_P_peak", "Phibar_peak", "N_peak"):
+            ds[name] = peak[name]
+        ds["over_mass_limit"] = peak["over_mass_limit"]
+        ds.attrs = {"phi_limit": self.phi_limit, "region": self.region.name}
+        return ds
+
+    def forming_combinations(
+        self,
+        mdot_ratio: tuple[float, float] | None = None,
+        **selectors: Any,
+    ) -> pd.DataFrame:
+        """The combinations that form planetesimals, one row each, selected by label.
+
+        ``mdot_ratio = (lo, hi)`` keeps only those with ``lo <= Mdot_pa / Mdot_goal <= hi``.
+        Columns: the selector dimensions, ``N_peak`` (int), ``D_peak_km``, ``Mdot_ratio``,
+        ``I_P_peak``, ``Phibar_peak``, ``M_peak_g``, ``r_p_cm``, ``over_mass_limit``.
+        """
+        ds = self.peaks(**selectors)
+        keep = ds["forms"]
+        if mdot_ratio is not None:
+            lo, hi = (float(x) for x in mdot_ratio)
+            keep = keep & (ds["Mdot_ratio"] >= lo) & (ds["Mdot_ratio"] <= hi)
+        columns = ["N_peak", "D_peak_km", "Mdot_ratio", "I_P_peak", "Phibar_peak", "M_peak_g"]
+        columns += ["r_p_cm", "over_mass_limit"]
+        frame = ds[columns].assign(_keep=keep).to_dataframe().reset_index()
+        frame = frame[frame["_keep"].to_numpy(dtype=bool)]
+        frame = frame[[c for c in SELECTOR_DIMS if c in frame.columns] + columns].copy()
+        frame["N_peak"] = frame["N_peak"].astype(np.int64)
+        frame["over_mass_limit"] = frame["over_mass_limit"].astype(bool)
+        if "threshold" in frame.columns:
+            frame["threshold"] = frame["threshold"].astype(str)
+        return frame.reset_index(drop=True)
+
+    def smallest_forming_St_L(self) -> dict[str, float | None]:
+        """Per threshold variant: the smallest ``St_L`` at which any combination forms."""
+        forms = self._peaks["forms"]
+        out: dict[str, float | None] = {}
+        for t in self.axes["threshold"]:
+            any_forms = forms.sel(threshold=t).any(
+                [d for d in COMBINATION_DIMS if d != "threshold"]
+            )
+            found = [float(st) for st in self.St_L if bool(any_forms.sel(St_L=st))]
+            out[t] = min(found) if found else None
+        return out
+
+    def summary_by_St_L_threshold(self) -> list[dict[str, Any]]:
+        """Per ``(St_L, threshold)``: combinations evaluated and forming, ``D_peak`` and
+        ``Mdot_pa / Mdot_goal`` ranges of the forming ones (None when none forms)."""
+        rows = []
+        nebula_dims = [d for d in COMBINATION_DIMS if d != "threshold"]
+        for st in self.St_L:
+            for t in self.axes["threshold"]:
+                p = self._peaks.sel(St_L=st, threshold=t)
+                forms = p["forms"].values
+                d = p["D_peak_km"].values[forms]
+                m = p["Mdot_ratio"].values[forms]
+                over = p["over_mass_limit"].values[forms]
+                rows.append(
+                    {
+                        "St_L": st,
+                        "threshold": t,
+                        "evaluated": int(p["in_budget"].sum(nebula_dims)),
+                        "forming": int(forms.sum()),
+                        "over_mass_limit": int(over.sum()),
+                        "D_peak_km": (float(d.min()), float(d.max())) if d.size else None,
+                        "Mdot_ratio": (float(m.min()), float(m.max())) if m.size else None,
+                    }
+                )
+        return rows
+
+    def budget_summary(self) -> dict[str, Any]:
+        """How many combinations were evaluated, and why the others are masked.
+
+        Per ``St_L`` and threshold variant the mask is the same; counts are over the nebula grid
+        (``alpha x F_rho x A_ratio x F_beta``). ``outside_budget`` lists the ``(F_rho, A_ratio)``
+        pairs whose annulus solids mass lies outside the region's budget (MODEL.md §6.1);
+        ``excluded_by_restrict`` counts combinations inside the budget that the spec's
+        ``restrict`` rules exclude.
+        """
+        in_budget = self._peaks["in_budget"].isel(St_L=0, threshold=0, drop=True)
+        axes = self.axes
+        mass_ok = xr.apply_ufunc(
+            lambda f, a: np.asarray(nebula.in_mass_budget(self.region, f, a), dtype=bool),
+            in_budget["F_rho"],
+            in_budget["A_ratio"],
+        )
+        mass_ok_full = mass_ok.broadcast_like(in_budget)
+        total = int(in_budget.size)
+        outside = [
+            (float(f), float(a))
+            for f in axes["F_rho"]
+            for a in axes["A_ratio"]
+            if not bool(mass_ok.sel(F_rho=f, A_ratio=a))
+        ]
+        solids = {
+            (float(f), float(a)): float(
+                nebula.solids_mass(self.region.a1_cm, self.region.a2_cm, f, a) / M_EARTH
+            )
+            for f, a in outside
+        }
+        return {
+            "region": self.region.name,
+            "budget_earth_masses": (
+                self.region.solids_mass_min_earth,
+                self.region.solids_mass_max_earth,
+            ),
+            "combinations": total,
+            "evaluated": int(in_budget.sum()),
+            "outside_budget": int((~mass_ok_full).sum()),
+            "excluded_by_restrict": int((mass_ok_full & ~in_budget).sum()),
+            "outside_budget_pairs": [
+                {"F_rho": f, "A_ratio": a, "solids_earth_masses": solids[(f, a)]}
+                for f, a in outside
+            ],
+        }
+
+
+_AXES = ("log10_C", "log10_S")
+
+
+def nearest_label(values: Sequence[float], value: float, rel: float = 1e-9) -> float | None:
+    """The coordinate label equal to ``value`` up to a relative ``rel`` (CLI input is decimal
+    text; stored labels are floats), or ``None``."""
+    for v in values:
+        if math.isclose(float(v), float(value), rel_tol=rel, abs_tol=0.0):
+            return float(v)
+    return None
