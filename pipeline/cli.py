@@ -1,4 +1,4 @@
-"""Command line: ``cascade validate | run | catalog | concentration`` (DESIGN.md, CLI).
+"""Command line: ``cascade validate | run | catalog | concentration | plot | report``.
 
 Argument parsing and human output only; the work is done by ``pipeline.sweep`` and
 ``pipeline.model``. Errors a user can fix (bad spec, bad arguments, a store of another spec)
@@ -218,6 +218,128 @@ def cmd_concentration(args: argparse.Namespace) -> int:
     return 0
 
 
+# ---------------------------------------------------------------- plot and report (figures)
+# The figures and the report live in pipeline.figures; this block only parses and prints.
+
+_SELECTOR_OPTIONS = (
+    ("St_L", "--St-L", "Stokes number St_L (kinds concentration: a comma-separated list)"),
+    ("alpha", "--alpha", "turbulence alpha (concentration, settling: a comma-separated list)"),
+    ("F_rho", "--F-rho", "gas density factor F_rho"),
+    ("A_ratio", "--A-ratio", "solids-to-gas ratio A/A_o"),
+    ("F_beta", "--F-beta", "headwind factor F_beta"),
+    ("ell_km", "--ell-km", "spatial scales in km, comma-separated (concentration)"),
+)
+
+
+def _number_list(option: str, text: str) -> list[float]:
+    values = []
+    for item in text.split(","):
+        try:
+            value = float(item)
+        except ValueError:
+            raise UsageError(f"{option}: not a number: {item.strip()!r}") from None
+        if value != value or value in (float("inf"), float("-inf")):
+            raise UsageError(f"{option}: not a finite number: {item.strip()!r}")
+        values.append(value)
+    return values
+
+
+def _figure_selectors(args: argparse.Namespace) -> dict:
+    selectors: dict = {}
+    for dest, option, _ in _SELECTOR_OPTIONS:
+        text = getattr(args, dest)
+        selectors[dest] = None if text is None else _number_list(option, text)
+    selectors["threshold"] = args.threshold
+    selectors["level"] = args.level
+    selectors["panels"] = args.panels
+    selectors["region"] = args.region
+    return selectors
+
+
+def _open_run_for_figures(run: str | None, catalog_dir: str | None):
+    from pipeline.store.reader import RunReadError, open_reader
+
+    if run is None:
+        return None
+    try:
+        return open_reader(run, catalog_dir)
+    except RunReadError as err:
+        raise UsageError(str(err)) from None
+
+
+def cmd_plot(args: argparse.Namespace) -> int:
+    from pipeline.figures import SelectionError, make_figure, save_figure
+    from pipeline.figures._common import output_format
+    from pipeline.figures.kinds import kind_name
+    from pipeline.figures.names import KINDS
+
+    try:
+        kind = kind_name(args.kind)
+        output_format(args.output)
+    except (SelectionError, ValueError) as err:
+        raise UsageError(str(err)) from None
+    out = Path(args.output)
+    if not out.parent.is_dir():
+        raise UsageError(f"-o {out}: directory {out.parent} does not exist")
+    selectors = _figure_selectors(args)
+    reader = _open_run_for_figures(args.run, args.catalog)
+    try:
+        drawn = make_figure(kind, reader, selectors)
+    except SelectionError as err:
+        raise UsageError(str(err)) from None
+    save_figure(drawn.figure, out)
+    print(f"wrote {out} ({kind}: HC20 {KINDS[kind][0]}, {KINDS[kind][1]})")
+    if drawn.chosen:
+        print(f"  defaults chosen: {drawn.describe()}")
+    for note in drawn.notes:
+        print(f"  {note}")
+    return 0
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    from pipeline.figures.report import default_report_path, write_report
+
+    out = Path(args.output) if args.output else None
+    if out is not None:
+        if out.suffix.lower() not in (".html", ".htm"):
+            raise UsageError(f"-o {out}: the report is HTML; give a .html file name")
+        if not out.parent.is_dir():
+            raise UsageError(f"-o {out}: directory {out.parent} does not exist")
+    reader = _open_run_for_figures(args.run, args.catalog)
+    assert reader is not None
+    path = write_report(reader, out or default_report_path(reader))
+    print(f"report: {path}")
+    return 0
+
+
+def _register_figure_commands(sub: argparse._SubParsersAction) -> None:
+    from pipeline.figures.names import KINDS
+
+    kinds = ", ".join(f"{k} ({i + 1}, HC20 {v[0]})" for i, (k, v) in enumerate(KINDS.items()))
+    pl = sub.add_parser(
+        "plot",
+        help="draw one of the six HC20 figure kinds (MODEL.md §11)",
+        description=f"Figure kinds: {kinds}. Omitted selectors get defaults (printed).",
+    )
+    pl.add_argument("kind", help="figure kind (name or number)")
+    pl.add_argument("run", nargs="?", help="run store path or catalog name")
+    pl.add_argument("-o", "--output", required=True, help="output file (.png, .pdf or .svg)")
+    for dest, option, text in _SELECTOR_OPTIONS:
+        pl.add_argument(option, dest=dest, default=None, help=text)
+    pl.add_argument("--threshold", default=None, help="threshold variant, e.g. nominal")
+    pl.add_argument("--level", type=int, default=None, help="cascade level N (joint-pdf)")
+    pl.add_argument("--panels", default=None, help="peaks: panels by alpha, threshold or St_L")
+    pl.add_argument("--region", default=None, help="inner or outer (kinds needing no run)")
+    pl.add_argument("--catalog", default=None, help="catalog directory (default ./catalog)")
+    pl.set_defaults(func=cmd_plot)
+
+    rp = sub.add_parser("report", help="one self-contained HTML page for a run")
+    rp.add_argument("run", help="run store path or catalog name")
+    rp.add_argument("-o", "--output", default=None, help="HTML file (default: beside the store)")
+    rp.add_argument("--catalog", default=None, help="catalog directory (default ./catalog)")
+    rp.set_defaults(func=cmd_report)
+
+
 # ---------------------------------------------------------------- parser
 
 
@@ -291,6 +413,7 @@ def build_parser() -> argparse.ArgumentParser:
     k.add_argument("--bins", type=int, default=2000, help="bins per axis (default 2000)")
     k.add_argument("--json", action="store_true", help="print one JSON object")
     k.set_defaults(func=cmd_concentration)
+    _register_figure_commands(sub)
     return p
 
 

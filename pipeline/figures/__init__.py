@@ -12,29 +12,37 @@ One function per figure kind, each taking datasets, arrays and selectors and ret
 
 The data come from :mod:`pipeline.store.reader`; :func:`make_figure` picks defaults for the
 selectors a user leaves out, and :mod:`pipeline.figures.report` renders one HTML page per run.
-Importing this package draws nothing and touches no global matplotlib state.
+
+The names are loaded on first use (PEP 562), so ``import pipeline.figures`` stays cheap for the
+command line's help; importing draws nothing and touches no global matplotlib state.
 """
 
 from __future__ import annotations
 
-from pipeline.figures._common import save_figure
-from pipeline.figures.concentration import concentration_figure
-from pipeline.figures.diameter import diameter_scale_figure
-from pipeline.figures.imf import imf_figure
-from pipeline.figures.joint_pdf import joint_pdf_figure
-from pipeline.figures.kinds import KINDS, SelectionError, make_figure
-from pipeline.figures.peaks import peak_scatter_figure
-from pipeline.figures.settling import settling_figure
+import importlib
+from typing import Any
 
-__all__ = [
-    "KINDS",
-    "SelectionError",
-    "concentration_figure",
-    "diameter_scale_figure",
-    "imf_figure",
-    "joint_pdf_figure",
-    "make_figure",
-    "peak_scatter_figure",
-    "save_figure",
-    "settling_figure",
-]
+_WHERE = {
+    "KINDS": "pipeline.figures.names",
+    "SelectionError": "pipeline.figures.kinds",
+    "make_figure": "pipeline.figures.kinds",
+    "save_figure": "pipeline.figures._common",
+    "joint_pdf_figure": "pipeline.figures.joint_pdf",
+    "imf_figure": "pipeline.figures.imf",
+    "peak_scatter_figure": "pipeline.figures.peaks",
+    "concentration_figure": "pipeline.figures.concentration",
+    "settling_figure": "pipeline.figures.settling",
+    "diameter_scale_figure": "pipeline.figures.diameter",
+}
+
+__all__ = sorted(_WHERE)
+
+
+def __getattr__(name: str) -> Any:
+    if name in _WHERE:
+        return getattr(importlib.import_module(_WHERE[name]), name)
+    raise AttributeError(f"module 'pipeline.figures' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return __all__

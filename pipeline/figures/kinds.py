@@ -22,50 +22,20 @@ from pipeline.figures.concentration import concentration_figure
 from pipeline.figures.diameter import clump_sizes_cm, diameter_scale_figure
 from pipeline.figures.imf import imf_figure
 from pipeline.figures.joint_pdf import joint_pdf_figure
+from pipeline.figures.names import (
+    KIND_NUMBERS,
+    KINDS,
+    MULTI_VALUED,
+    NEEDS_RUN,
+    OPTIONS,
+    SELECTORS,
+)
 from pipeline.figures.peaks import PANEL_DIMS, peak_scatter_figure
 from pipeline.figures.settling import settling_figure
 from pipeline.model import nebula
 from pipeline.model.constants import KM, RHO_PARTICLE
 from pipeline.model.grid import BinGrid
 from pipeline.store.reader import SELECTOR_DIMS, Combination, RunReader, nearest_label
-
-#: kind name -> (HC20 figure, what it shows)
-KINDS: dict[str, tuple[str, str]] = {
-    "joint-pdf": ("Fig. 2a", "joint PDF of Phi and S with the thresholds"),
-    "imf": ("Fig. 2b", "IMF: I_P against D over levels"),
-    "peaks": ("Figs. 3-8", "D_peak against Mdot_pa/Mdot_goal for the whole sweep"),
-    "concentration": ("Fig. 9", "F_p(>C) against C (no run needed)"),
-    "settling": ("Fig. 10", "H/h_d against particle radius (no run needed)"),
-    "diameter": ("Fig. 11", "planetesimal diameter against clump size"),
-}
-#: Numbers accepted for the kinds, in the order of docs/model.md#figures.
-KIND_NUMBERS = {str(i + 1): k for i, k in enumerate(KINDS)}
-NEEDS_RUN = ("joint-pdf", "imf", "peaks", "diameter")
-
-#: Selector -> command-line option.
-OPTIONS = {
-    "St_L": "--St-L",
-    "alpha": "--alpha",
-    "F_rho": "--F-rho",
-    "A_ratio": "--A-ratio",
-    "F_beta": "--F-beta",
-    "threshold": "--threshold",
-    "level": "--level",
-    "panels": "--panels",
-    "ell_km": "--ell-km",
-    "region": "--region",
-}
-_COMBINATION = ("St_L", "alpha", "F_rho", "A_ratio", "F_beta", "threshold")
-SELECTORS: dict[str, tuple[str, ...]] = {
-    "joint-pdf": (*_COMBINATION, "level"),
-    "imf": _COMBINATION,
-    "peaks": (*_COMBINATION, "panels"),
-    "concentration": ("St_L", "alpha", "ell_km", "region"),
-    "settling": ("alpha", "F_rho", "region"),
-    "diameter": _COMBINATION,
-}
-#: Selectors that take several values (comma-separated on the command line).
-MULTI_VALUED = {"concentration": ("St_L", "alpha", "ell_km"), "settling": ("alpha",)}
 
 # Defaults when no run gives them (HC20 Figs. 9 and 10 ranges; MODEL.md §6.2 grids).
 DEFAULT_ST_L = (0.04, 0.01, 0.0025)
