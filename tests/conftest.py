@@ -54,3 +54,45 @@ def dask_client():
 
     with embedded_client(None, workers=2, threads_per_worker=1, memory_limit=None) as client:
         yield client
+
+
+# Small finished runs of both methods for the figure, report, reader and notebook tests: one
+# embedded cluster for the session, 2 St_L, 12 levels, 100 bins, so they take seconds.
+FIGURE_RUN = """
+name = "{name}"
+[cascade]
+method = "{method}"
+St_L = [0.04, 0.01]
+levels = 12
+{montecarlo}
+bins = 100
+log10_range = [-10.0, 10.0]
+[nebula]
+region = "inner"
+alpha = [1e-4, 1e-3]
+F_rho = [1, 10]
+A_ratio = [1, 3, 30]
+F_beta = [1, 0.1]
+thresholds = ["nominal", "relaxed"]
+[[nebula.restrict]]
+when = {{ A_ratio = [30] }}
+only = {{ F_rho = [1] }}
+"""
+
+
+@pytest.fixture(scope="session")
+def figure_runs(tmp_path_factory):
+    """``{"montecarlo": store, "exact": store}``: finished tiny runs (read-only for tests)."""
+    from pipeline.sweep.runner import dask_client as embedded_client
+    from pipeline.sweep.runner import run_sweep
+    from pipeline.sweep.spec import parse_spec
+
+    root = tmp_path_factory.mktemp("figure-runs")
+    mc = "prune_level = 8\ncascades = 4000\nshards = 2\nseed = 3"
+    stores = {}
+    with embedded_client(None, workers=2, threads_per_worker=1, memory_limit=None) as client:
+        for method, extra in (("montecarlo", mc), ("exact", "")):
+            text = FIGURE_RUN.format(name=f"fig-{method}", method=method, montecarlo=extra)
+            report = run_sweep(parse_spec(text), root, catalog_dir=root / "catalog", client=client)
+            stores[method] = report.store
+    return stores

@@ -149,9 +149,11 @@ class RunReader:
         self.store = Path(store)
         self.attrs: dict[str, Any] = run_store.read_attrs(self.store)
         # chunks=None: lazily indexed backend arrays; a .sel(...).values reads only the chunks
-        # that the selection touches (one (St_L, N) plane is one chunk or a few).
-        self._cascade = xr.open_zarr(str(self.store), group=_CASCADE, chunks=None)
-        self._imf = xr.open_zarr(str(self.store), group=_IMF, chunks=None)
+        # that the selection touches (one (St_L, N) plane is one chunk or a few). Consolidated
+        # metadata is not used: a run still in progress has none (or a stale copy).
+        opts = {"chunks": None, "consolidated": False}
+        self._cascade = xr.open_zarr(str(self.store), group=_CASCADE, **opts)
+        self._imf = xr.open_zarr(str(self.store), group=_IMF, **opts)
 
     # ------------------------------------------------------------ identity and provenance
 
