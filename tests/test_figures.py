@@ -66,7 +66,7 @@ def test_joint_pdf_thresholds_sit_where_the_model_puts_them(figure_runs, method)
     (region,) = by_gid(fig, "forming-region")
     verts = np.concatenate([p.vertices for p in region.get_paths()])
     S, Phi = verts[:, 0], verts[:, 1]
-    assert (S >= s_min * (1 - 1e-12)).all()
+    assert (s_min * (1 - 1e-12) <= S).all()
     assert (Phi >= np.maximum(k1 * S, phi2) * (1 - 1e-9)).all()
     assert np.isclose(Phi.min(), max(k1 * s_min, phi2), rtol=1e-9)
     ax = fig.axes[0]
@@ -153,7 +153,9 @@ def test_peak_scatter_has_one_point_per_forming_combination(figure_runs, method,
     for ax, value in zip(visible, values, strict=True):
         sub = raw.sel({panels: value, **fixed})
         forms = sub["forms_planetesimals"].values
-        expected = sorted(zip(sub["Mdot_ratio"].values[forms], sub["D_peak_km"].values[forms]))
+        expected = sorted(
+            zip(sub["Mdot_ratio"].values[forms], sub["D_peak_km"].values[forms], strict=True)
+        )
         colls = [c for c in ax.collections if isinstance(c, PathCollection)]
         got = sorted(tuple(p) for c in colls for p in c.get_offsets())
         assert len(got) == int(forms.sum())
@@ -176,12 +178,7 @@ def test_peak_scatter_encodes_F_rho_A_ratio_F_beta_and_radius(figure_runs):
     colls = [c for c in ax.collections if isinstance(c, PathCollection)]
     edge_by_F = {}
     for coll in colls:
-        for (x, y), face, size in zip(
-            coll.get_offsets(),
-            coll.get_facecolors(),
-            np.broadcast_to(coll.get_sizes(), (len(coll.get_offsets()),)),
-            strict=True,
-        ):
+        for (x, y), face in zip(coll.get_offsets(), coll.get_facecolors(), strict=True):
             hit = sub.where((sub["Mdot_ratio"] == x) & (sub["D_peak_km"] == y), drop=True)
             F_rho = float(hit["F_rho"].values[0])
             F_beta = float(hit["F_beta"].values[0])
@@ -215,7 +212,7 @@ def test_concentration_curves_are_the_exact_marginal_exceedance():
         for ell in (100.0, 1000.0):
             (line,) = by_gid(fig, f"Fp-St_L=0.04-alpha={alpha:g}-ell={ell:g}")
             L = float(nebula.largest_eddy_scale(INNER.a_cm, alpha))
-            N = int(round(3 * np.log2(L / (ell * KM))))
+            N = round(3 * np.log2(L / (ell * KM)))
             F = concentration.mass_weighted_exceedance(
                 grid, concentration_query.exact_c_marginal(0.04, N, grid)
             )
