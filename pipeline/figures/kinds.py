@@ -144,10 +144,7 @@ def choose_combination(
         labels = {d: (str(row[d]) if d == "threshold" else float(row[d])) for d in SELECTOR_DIMS}
         why = "the forming combination with Mdot_pa/Mdot_goal closest to 1"
     else:
-        peaks = reader.peaks(**given)
-        flat = peaks["in_budget"].to_dataframe().reset_index()
-        if "in_budget" in flat:
-            flat = flat[flat["in_budget"].to_numpy(dtype=bool)]
+        flat = reader.evaluated_combinations(**given)
         if not len(flat):
             shown = " ".join(f"{OPTIONS[d]} {_show(v)}" for d, v in given.items())
             raise SelectionError(
@@ -155,12 +152,7 @@ def choose_combination(
                 "the mass budget or excluded by the spec's restrict rules)"
             )
         row = flat.iloc[0]
-        labels = {
-            d: (str(row[d]) if d == "threshold" else float(row[d]))
-            for d in SELECTOR_DIMS
-            if d in row
-        }
-        labels.update(given)
+        labels = {d: (str(row[d]) if d == "threshold" else float(row[d])) for d in SELECTOR_DIMS}
         why = "no matching combination forms planetesimals; the first evaluated one"
     chosen = {d: labels[d] for d in SELECTOR_DIMS if d not in given}
     return reader.combination(**labels), chosen, why

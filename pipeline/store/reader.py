@@ -437,21 +437,25 @@ class RunReader:
         Columns: the selector dimensions, ``N_peak`` (int), ``D_peak_km``, ``Mdot_ratio``,
         ``I_P_peak``, ``Phibar_peak``, ``M_peak_g``, ``r_p_cm``, ``over_mass_limit``.
         """
-        ds = self.peaks(**selectors)
+        ds = _with_selector_dims(self.peaks(**selectors))
         keep = ds["forms"]
         if mdot_ratio is not None:
             lo, hi = (float(x) for x in mdot_ratio)
             keep = keep & (ds["Mdot_ratio"] >= lo) & (ds["Mdot_ratio"] <= hi)
         columns = ["N_peak", "D_peak_km", "Mdot_ratio", "I_P_peak", "Phibar_peak", "M_peak_g"]
         columns += ["r_p_cm", "over_mass_limit"]
-        frame = ds[columns].assign(_keep=keep).to_dataframe().reset_index()
-        frame = frame[frame["_keep"].to_numpy(dtype=bool)]
-        frame = frame[[c for c in SELECTOR_DIMS if c in frame.columns] + columns].copy()
+        frame = _table(ds[columns], keep)
         frame["N_peak"] = frame["N_peak"].astype(np.int64)
         frame["over_mass_limit"] = frame["over_mass_limit"].astype(bool)
-        if "threshold" in frame.columns:
-            frame["threshold"] = frame["threshold"].astype(str)
-        return frame.reset_index(drop=True)
+        return frame
+
+    def evaluated_combinations(self, **selectors: Any) -> pd.DataFrame:
+        """The combinations inside the mass budget (evaluated), one row each, selected by label.
+
+        Columns: the selector dimensions and ``forms`` (bool).
+        """
+        ds = _with_selector_dims(self.peaks(**selectors))
+        return _table(ds[["forms"]], ds["in_budget"])
 
     def smallest_forming_St_L(self) -> dict[str, float | None]:
         """Per threshold variant: the smallest ``St_L`` at which any combination forms."""
@@ -538,6 +542,23 @@ class RunReader:
 
 
 _AXES = ("log10_C", "log10_S")
+
+
+def _with_selector_dims(ds: xr.Dataset) -> xr.Dataset:
+    """Scalar selector coordinates (left by ``.sel`` of one label) back as length-1 dims."""
+    scalar = [d for d in SELECTOR_DIMS if d in ds.coords and d not in ds.dims]
+    return ds.expand_dims(scalar) if scalar else ds
+
+
+def _table(ds: xr.Dataset, keep: xr.DataArray) -> pd.DataFrame:
+    """Rows of ``ds`` (one per combination) where ``keep``, selector columns first."""
+    frame = ds.assign(_keep=keep).to_dataframe().reset_index()
+    frame = frame[frame["_keep"].to_numpy(dtype=bool)]
+    columns = [c for c in SELECTOR_DIMS if c in frame.columns]
+    frame = frame[columns + [c for c in ds.data_vars if c != "_keep"]].copy()
+    if "threshold" in frame.columns:
+        frame["threshold"] = frame["threshold"].astype(str)
+    return frame.reset_index(drop=True)
 
 
 def nearest_label(values: Sequence[float], value: float, rel: float = 1e-9) -> float | None:
