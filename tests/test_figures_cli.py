@@ -59,7 +59,7 @@ def test_kinds_without_a_run(tmp_path, capsys):
     )  # fmt: skip
     assert code == 0, err
     assert out.read_bytes().startswith(PNG_MAGIC)
-    assert "defaults chosen: " not in stdout.split("\n")[1:2]  # St_L, alpha, ell given
+    assert "defaults chosen" not in stdout  # St_L, alpha and the scales were all given
     code, _, err = run_cli(capsys, "plot", "5", "-o", str(tmp_path / "s.png"))
     assert code == 0, err
 

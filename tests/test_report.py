@@ -1,0 +1,181 @@
+"""`cascade report`: one self-contained HTML page, opened in real headless Chromium."""
+
+from __future__ import annotations
+
+import base64
+import contextlib
+import io
+import os
+import re
+import shutil
+import signal
+import subprocess
+import tempfile
+from html.parser import HTMLParser
+from pathlib import Path
+
+import numpy as np
+import pytest
+import xarray as xr
+from matplotlib import image as mpimg
+
+from pipeline.cli import main
+
+CHROMIUM_FLAGS = (
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+)
+# Run by the test on a copy of the report (the report itself has no script): after the page's
+# load event, record whether Chromium decoded each image, so --dump-dom shows it.
+DECODE_PROBE = """<script>
+window.addEventListener('load', function () {
+  document.querySelectorAll('img').forEach(function (img) {
+    img.setAttribute('data-probe-width', String(img.naturalWidth));
+    img.setAttribute('data-probe-height', String(img.naturalHeight));
+  });
+  document.body.setAttribute('data-probe-done', 'yes');
+});
+</script>"""
+
+
+def chromium_binary() -> str:
+    found = shutil.which("chromium") or shutil.which("chromium-browser")
+    if found:
+        return found
+    if os.environ.get("CI", "").lower() in ("1", "true", "yes"):
+        pytest.fail("chromium is not installed; .ci/run installs Debian's chromium package")
+    pytest.skip("chromium is not installed (apt-get install chromium)")
+
+
+def _own_processes(marker: str) -> list[int]:
+    """PIDs whose command line names our private profile directory."""
+    pids = []
+    for proc in Path("/proc").iterdir():
+        if not proc.name.isdigit():
+            continue
+        try:
+            cmd = (proc / "cmdline").read_bytes()
+        except OSError:
+            continue
+        if marker.encode() in cmd:
+            pids.append(int(proc.name))
+    return pids
+
+
+def run_chromium(*args: str, timeout: float = 120.0) -> subprocess.CompletedProcess:
+    """One headless Chromium run with a fresh profile; every process it started is ended."""
+    binary = chromium_binary()
+    profile = tempfile.mkdtemp(prefix="cascade-chromium-")
+    cmd = [binary, *CHROMIUM_FLAGS, f"--user-data-dir={profile}", *args]
+    proc = subprocess.Popen(
+        cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True
+    )
+    try:
+        out, err = proc.communicate(timeout=timeout)
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)  # its own session: only what it started
+        proc.wait()
+        for pid in _own_processes(profile):  # helpers that left the session, if any
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(pid, signal.SIGKILL)
+        shutil.rmtree(profile, ignore_errors=True)
+    assert not _own_processes(profile)
+    return subprocess.CompletedProcess(cmd, proc.returncode, out, err)
+
+
+class _Resources(HTMLParser):
+    """Every URL-bearing attribute and every <img> of a document."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.urls: list[tuple[str, str, str]] = []
+        self.images: list[dict[str, str]] = []
+
+    def handle_starttag(self, tag, attrs):
+        a = {k: v or "" for k, v in attrs}
+        for key in ("src", "href", "srcset", "poster", "data", "action", "background"):
+            if key in a:
+                self.urls.append((tag, key, a[key]))
+        if tag == "img":
+            self.images.append(a)
+
+
+@pytest.fixture(scope="module")
+def mc_report(figure_runs, tmp_path_factory):
+    out = tmp_path_factory.mktemp("report") / "fig-montecarlo.html"
+    assert main(["report", str(figure_runs["montecarlo"]), "-o", str(out)]) == 0
+    return out
+
+
+def test_report_default_path_is_beside_the_store(figure_runs, tmp_path, capsys):
+    store = tmp_path / "fig-exact.zarr"
+    shutil.copytree(figure_runs["exact"], store)
+    assert main(["report", str(store)]) == 0
+    out = capsys.readouterr().out
+    assert out.strip() == f"report: {tmp_path / 'fig-exact.html'}"
+    text = (tmp_path / "fig-exact.html").read_text()
+    assert "Exact solver" in text and "fig-exact" in text
+
+
+def test_report_tables_hold_the_runs_numbers(figure_runs, mc_report):
+    text = mc_report.read_text()
+    raw = xr.open_zarr(figure_runs["montecarlo"], group="imf").load()
+    root = xr.open_zarr(figure_runs["montecarlo"])
+    attrs = root.attrs
+    for key in ("spec_hash", "git_revision", "created", "finished", "package_version"):
+        assert attrs[key] in text, key
+    assert "name = &quot;fig-montecarlo&quot;" in text  # the spec, escaped
+    rows = re.findall(r"<tr><td class=\"l\">([0-9.e-]+)</td><td class=\"l\">(\w+)</td>"
+                      r"<td>(\d+)</td><td>(\d+)</td>", text)  # fmt: skip
+    assert len(rows) == raw.sizes["St_L"] * raw.sizes["threshold"]
+    for st, t, evaluated, forming in rows:
+        sub = raw.sel(St_L=float(st), threshold=t)
+        assert int(evaluated) == int(sub["in_budget"].sum())
+        assert int(forming) == int(sub["forms_planetesimals"].sum())
+    n = xr.open_zarr(figure_runs["montecarlo"], group="cascade")["n_samples"].values
+    assert f"<td>{int(n[0].sum()):,}</td>" in text  # the samples-per-level table's total
+    for kind in ("joint-pdf", "imf", "peaks", "concentration", "settling", "diameter"):
+        assert f'id="fig-{kind}"' in text, kind
+
+
+def test_report_is_self_contained_and_every_image_decodes_in_chromium(mc_report, tmp_path):
+    html_text = mc_report.read_text()
+    parsed = _Resources()
+    parsed.feed(html_text)
+    assert len(parsed.images) == 6
+    for tag, key, url in parsed.urls:
+        assert url.startswith("data:") or url.startswith("#"), (tag, key, url[:60])
+    assert "url(" not in html_text and "@import" not in html_text
+    for img in parsed.images:  # each embedded PNG is a real image of the stated kind
+        data = base64.b64decode(img["src"].split(",", 1)[1], validate=True)
+        pixels = mpimg.imread(io.BytesIO(data), format="png")
+        assert pixels.shape[0] > 200 and pixels.shape[1] > 300
+
+    probe = tmp_path / "probe.html"
+    probe.write_text(html_text.replace("</body>", DECODE_PROBE + "</body>"))
+    dom = run_chromium("--virtual-time-budget=10000", "--dump-dom", probe.as_uri())
+    assert dom.returncode == 0, dom.stderr.decode()[-2000:]
+    seen = _Resources()
+    seen.feed(dom.stdout.decode())
+    assert 'data-probe-done="yes"' in dom.stdout.decode()
+    assert len(seen.images) == 6
+    for img in seen.images:
+        assert int(img["data-probe-width"]) > 300, img.get("alt")
+        assert int(img["data-probe-height"]) > 200, img.get("alt")
+    assert all(u.startswith(("data:", "#")) for _, _, u in seen.urls)
+
+    shot = tmp_path / "shot.png"
+    done = run_chromium("--window-size=1200,1600", f"--screenshot={shot}", mc_report.as_uri())
+    assert done.returncode == 0, done.stderr.decode()[-2000:]
+    pixels = mpimg.imread(shot)
+    assert pixels.shape[:2] == (1600, 1200)
+    gray = pixels[..., :3].mean(axis=-1)
+    # not blank: a white page with dark text and table rules
+    assert (gray < 0.3).mean() > 0.005 and (gray > 0.9).mean() > 0.5
+    assert np.unique(np.round(gray, 2)).size > 20
