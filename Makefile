@@ -14,6 +14,7 @@ $(STAMP): pyproject.toml
 
 demo: $(STAMP)
 	$(BIN)/cascade run sweeps/quickstart.toml --store results
+	$(BIN)/cascade report results/quickstart.zarr -o results/quickstart.html
 
 lint: $(STAMP)
 	$(BIN)/ruff check pipeline tests benchmarks
