@@ -77,6 +77,27 @@ def log10_or_nan(x: np.ndarray) -> np.ndarray:
     return out
 
 
+def coarsen(
+    P: np.ndarray, axis: int, centers: np.ndarray, max_bins: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Sum ``P`` over blocks of adjacent bins along ``axis`` so at most ``max_bins`` remain.
+
+    Probability is summed (so densities per decade stay exact on the coarser bins); the new
+    centres are the blocks' mean centres. A figure cannot show more bins than it has pixels,
+    and contouring millions of cells costs seconds. Trailing bins that do not fill a block are
+    kept as a smaller last block.
+    """
+    n = P.shape[axis]
+    factor = int(np.ceil(n / max_bins))
+    if factor <= 1:
+        return P, centers
+    starts = np.arange(0, n, factor)
+    summed = np.add.reduceat(P, starts, axis=axis)
+    counts = np.diff(np.append(starts, n))
+    new_centers = np.add.reduceat(centers, starts) / counts
+    return summed, new_centers
+
+
 def fmt(value: float) -> str:
     """A compact number for labels: ``0.0001`` -> ``1e-04``, ``10.0`` -> ``10``."""
     return f"{value:g}"

@@ -20,7 +20,7 @@ import xarray as xr
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
-from pipeline.figures._common import figure_and_axes, log10_or_nan
+from pipeline.figures._common import coarsen, figure_and_axes, log10_or_nan
 from pipeline.model import imf, multipliers, nebula, thresholds
 from pipeline.model.constants import KM, PHI_LIMIT
 from pipeline.store.reader import Combination
@@ -28,6 +28,8 @@ from pipeline.store.reader import Combination
 GID_MIN, GID_MAX, GID_UNCLUSTERED = "D-ram-pressure-min", "D-mass-loading-max", "D-unclustered"
 GID_PEAK = "D-imf-peak"
 DECADES = 10
+#: At most this many (block-summed) log10 C bins are contoured.
+MAX_BINS = 400
 
 
 def diameter_km(Phi: np.ndarray, rho_g: float, l_cm: np.ndarray) -> np.ndarray:
@@ -87,7 +89,10 @@ def diameter_scale_figure(
     N = N[order]
     P = np.asarray(m.values, dtype=np.float64)[order]
     c = np.asarray(m["log10_C"].values, dtype=np.float64)
+    n_bins = c.size
     width = float(np.mean(np.diff(c))) if c.size > 1 else 1.0
+    P, c = coarsen(P, 1, c, MAX_BINS)  # block sums: probability per decade stays exact
+    width *= n_bins / c.size
     curves = bounding_curves(combination, N, phi_limit)
     a = combination.region.a_cm
     rho_g = float(nebula.gas_density(a, combination.F_rho))

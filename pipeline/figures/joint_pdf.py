@@ -13,12 +13,14 @@ import xarray as xr
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
-from pipeline.figures._common import figure_and_axes, fmt, log10_or_nan
+from pipeline.figures._common import coarsen, figure_and_axes, fmt, log10_or_nan
 from pipeline.model import nebula, thresholds
 from pipeline.store.reader import Combination
 
 #: Probability decades below the maximum that are contoured.
 DECADES = 12
+#: At most this many (block-summed) bins per axis are contoured.
+MAX_BINS = 400
 #: gids of the artists, so tests and users can find them.
 GID_PHI_1, GID_PHI_2, GID_S_MIN = "threshold-Phi_1", "threshold-Phi_2", "threshold-S_min"
 GID_REGION = "forming-region"
@@ -66,14 +68,24 @@ def joint_pdf_figure(
     if not np.isclose(St_L, combination.St_L, rtol=1e-12):
         raise ValueError(f"plane is at St_L={St_L:g}, combination at {combination.St_L:g}")
     fig, ax = figure_and_axes(ax, 6.8, 5.0)
-    P = plane.transpose("log10_C", "log10_S")
-    c = np.asarray(P["log10_C"].values, dtype=np.float64)
-    s = np.asarray(P["log10_S"].values, dtype=np.float64)
+    P_da = plane.transpose("log10_C", "log10_S")
+    c = np.asarray(P_da["log10_C"].values, dtype=np.float64)
+    s = np.asarray(P_da["log10_S"].values, dtype=np.float64)
     width_c = float(np.mean(np.diff(c))) if c.size > 1 else 1.0
     width_s = float(np.mean(np.diff(s))) if s.size > 1 else 1.0
+    P = np.asarray(P_da.values, dtype=np.float64)
+    # Contour at most MAX_BINS per axis: block sums keep the density per decade^2 exact.
+    P, c_coarse = coarsen(P, 0, c, MAX_BINS)
+    P, s_coarse = coarsen(P, 1, s, MAX_BINS)
+    area = (width_c * P_da.sizes["log10_C"] / c_coarse.size) * (
+        width_s * P_da.sizes["log10_S"] / s_coarse.size
+    )
+    grid_c = (c[0] - width_c / 2, c[-1] + width_c / 2)
+    grid_s = (s[0] - width_s / 2, s[-1] + width_s / 2)
+    c, s = c_coarse, s_coarse
     th = threshold_values(combination, N)
     log_phi = np.log10(th["mean_phi"]) + c  # log10 Phi of each C row
-    density = log10_or_nan(np.asarray(P.values) / (width_c * width_s))  # per decade^2
+    density = log10_or_nan(P / area)  # per decade^2
     top = np.nanmax(density) if np.isfinite(density).any() else np.nan
     if np.isfinite(top):
         floor = top - decades
@@ -91,13 +103,14 @@ def joint_pdf_figure(
         ax.text(0.5, 0.5, "no probability on the grid", transform=ax.transAxes, ha="center")
         y_lo, y_hi, x_lo, x_hi = log_phi[0], log_phi[-1], s[0], s[-1]
     log_s_min, log_phi2 = np.log10(th["s_min"]), np.log10(th["phi2"])
-    x0, x1 = _view(x_lo, x_hi, [log_s_min], s[0] - width_s / 2, s[-1] + width_s / 2)
+    x0, x1 = _view(x_lo, x_hi, [log_s_min], *grid_s)
+    log_mean = np.log10(th["mean_phi"])
     y0, y1 = _view(
         y_lo,
         y_hi,
         [log_phi2, np.log10(th["phi1_over_S"]) + log_s_min],
-        log_phi[0] - width_c / 2,
-        log_phi[-1] + width_c / 2,
+        grid_c[0] + log_mean,
+        grid_c[1] + log_mean,
     )
     S_line = np.logspace(x0, x1, 256)
     ax.plot(

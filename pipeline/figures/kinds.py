@@ -43,6 +43,10 @@ DEFAULT_ALPHA_PAIR = (1e-4, 1e-3)
 DEFAULT_ALPHAS = (1e-4, 3e-4, 1e-3, 3e-3)
 DEFAULT_ELL_KM = (10.0, 100.0, 1000.0)
 DEFAULT_REGION = "inner"
+#: The diameter figure contours at most this many levels (each is one plane read).
+MAX_CONTOUR_LEVELS = 24
+#: The concentration figure shows at most this many of a run's St_L by default.
+MAX_DEFAULT_ST_L = 4
 
 
 class SelectionError(ValueError):
@@ -214,7 +218,13 @@ def make_figure(kind: str, reader: RunReader | None, selectors: Mapping[str, Any
         return Drawn(fig, kind, chosen, notes)
     if kind == "diameter":
         curve = reader.imf_curve(**combination.selectors())
-        marginals = reader.c_marginals(combination.St_L)
+        # Reading a plane costs its whole chunk: contour at most MAX_CONTOUR_LEVELS levels.
+        stride = max(1, math.ceil(len(reader.levels) / MAX_CONTOUR_LEVELS))
+        levels = sorted(reader.levels)
+        picked = sorted(set(levels[::-1][::stride]))  # always the deepest level
+        marginals = reader.c_marginals(combination.St_L, picked)
+        if stride > 1:
+            notes.append(f"contours from one level in {stride} ({len(picked)} planes read)")
         peak = None
         if bool(curve["forms"]):
             N_peak = float(curve["N_peak"])
@@ -279,7 +289,11 @@ def _concentration(reader: RunReader | None, selectors: Mapping[str, Any]) -> Dr
     grid = BinGrid()
     if reader is not None:
         st_all, alpha_all = reader.axes["St_L"], reader.axes["alpha"]
-        St_L = [_match(reader, "St_L", v) for v in selectors.get("St_L", ())] or list(st_all)
+        St_L = [_match(reader, "St_L", v) for v in selectors.get("St_L", ())]
+        if not St_L:  # a spread of the run's St_L, largest first
+            ordered = sorted(st_all, reverse=True)
+            pick = np.unique(np.linspace(0, len(ordered) - 1, MAX_DEFAULT_ST_L).round())
+            St_L = [ordered[int(i)] for i in pick]
         alpha = [_match(reader, "alpha", v) for v in selectors.get("alpha", ())]
         if not alpha:
             alpha = sorted({min(alpha_all), max(alpha_all)})

@@ -342,28 +342,41 @@ class RunReader:
             n = float(self._cascade[_N_SAMPLES].sel(where).values)
             plane = counts.astype(np.float64) / n if n > 0 else counts.astype(np.float64)
         else:
-            plane = self._cascade[_PROBABILITY].sel(where).load().astype(np.float64)
+            plane = self._cascade[_PROBABILITY].sel(where).load().astype(np.float64, copy=False)
         plane = plane.drop_vars([c for c in plane.coords if c not in (*where, *_AXES)])
         plane.name = "probability"
         plane.attrs = {"units": "1", "long_name": "probability per (log10 C, log10 S) bin"}
         return plane
 
-    def probability_planes(self, St_L: float) -> Iterator[xr.DataArray]:
-        """The planes of every level of one ``St_L``, one at a time (memory: one plane)."""
-        for N in self.levels:
+    def probability_planes(
+        self, St_L: float, levels: Sequence[int] | None = None
+    ) -> Iterator[xr.DataArray]:
+        """The planes of ``levels`` (default all) of one ``St_L``, one at a time (memory: one
+        plane)."""
+        for N in self.levels if levels is None else levels:
             yield self.probability_plane(St_L, N)
 
-    def c_marginals(self, St_L: float) -> xr.DataArray:
-        """Marginal ``P(log10 C)`` per bin of every level of one ``St_L``, dims ``(N, log10_C)``.
+    def c_marginals(self, St_L: float, levels: Sequence[int] | None = None) -> xr.DataArray:
+        """Marginal ``P(log10 C)`` per bin at ``levels`` (default all) of one ``St_L``, dims
+        ``(N, log10_C)``.
 
-        Streamed: one plane in memory at a time (MODEL.md §10 uses the same marginal).
+        Streamed: one plane in memory at a time (docs/model.md#concentration uses the same
+        marginal).
         """
         self._check_labels({"St_L": St_L})
-        rows = [plane.sum("log10_S") for plane in self.probability_planes(St_L)]
-        out = xr.concat(rows, dim="N")
-        out.name = "probability"
-        out.attrs = {"units": "1", "long_name": "probability per log10 C bin (S summed out)"}
-        return out
+        chosen = list(self.levels if levels is None else levels)
+        c = self._cascade["log10_C"]
+        out = np.empty((len(chosen), c.size))
+        for k, plane in enumerate(self.probability_planes(St_L, chosen)):
+            # numpy's sum, not xarray's: no NaN-skipping copy of a 2000^2 plane
+            out[k] = np.asarray(plane.transpose(*_AXES).values).sum(axis=1)
+        return xr.DataArray(
+            out,
+            dims=("N", "log10_C"),
+            coords={"N": np.asarray(chosen, dtype=np.int64), "log10_C": c.values, "St_L": St_L},
+            name="probability",
+            attrs={"units": "1", "long_name": "probability per log10 C bin (S summed out)"},
+        )
 
     def samples_per_level(self) -> xr.DataArray | None:
         """Samples generated per ``(St_L, N)`` of a Monte-Carlo run; ``None`` for exact runs."""
