@@ -20,7 +20,7 @@ from pipeline.store.reader import Combination
 #: Probability decades below the maximum that are contoured.
 DECADES = 12
 #: At most this many (block-summed) bins per axis are contoured.
-MAX_BINS = 400
+MAX_BINS = 300
 #: gids of the artists, so tests and users can find them.
 GID_PHI_1, GID_PHI_2, GID_S_MIN = "threshold-Phi_1", "threshold-Phi_2", "threshold-S_min"
 GID_REGION = "forming-region"

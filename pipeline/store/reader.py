@@ -31,11 +31,12 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import xarray as xr
+import zarr
 
 from pipeline.model import nebula
 from pipeline.model.constants import M_EARTH
 from pipeline.model.grid import BinGrid
-from pipeline.store import catalog, run_store
+from pipeline.store import catalog
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -129,10 +130,7 @@ def open_reader(
             ) from None
         if not (store / "zarr.json").exists():
             raise RunReadError(f"{text}: the catalog points at {store}, which does not exist")
-    try:
-        reader = RunReader(store)
-    except run_store.RunStoreError as err:
-        raise RunReadError(str(err)) from None
+    reader = RunReader(store)
     if require_complete:
         reader.require_complete()
     return reader
@@ -147,7 +145,7 @@ class RunReader:
 
     def __init__(self, store: str | os.PathLike) -> None:
         self.store = Path(store)
-        self.attrs: dict[str, Any] = run_store.read_attrs(self.store)
+        self.attrs: dict[str, Any] = _root_attrs(self.store)
         # chunks=None: lazily indexed backend arrays; a .sel(...).values reads only the chunks
         # that the selection touches (one (St_L, N) plane is one chunk or a few). Consolidated
         # metadata is not used: a run still in progress has none (or a stale copy).
@@ -555,6 +553,19 @@ class RunReader:
 
 
 _AXES = ("log10_C", "log10_S")
+
+
+def _root_attrs(store: Path) -> dict[str, Any]:
+    """The run's provenance attributes (the root group's), or RunReadError if not a run.
+
+    Read with zarr directly: the writer's helpers pull in dask, which a reader does not need.
+    """
+    if not (store / "zarr.json").exists():
+        raise RunReadError(f"{store}: not a zarr store (no zarr.json)")
+    attrs = dict(zarr.open_group(str(store), mode="r", use_consolidated=False).attrs)
+    if "spec_hash" not in attrs:
+        raise RunReadError(f"{store}: zarr store without a run's spec_hash attribute")
+    return attrs
 
 
 def _with_selector_dims(ds: xr.Dataset) -> xr.Dataset:
