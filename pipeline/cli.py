@@ -318,7 +318,7 @@ def _register_figure_commands(sub: argparse._SubParsersAction) -> None:
     kinds = ", ".join(f"{k} ({i + 1}, HC20 {v[0]})" for i, (k, v) in enumerate(KINDS.items()))
     pl = sub.add_parser(
         "plot",
-        help="draw one of the six HC20 figure kinds (MODEL.md §11)",
+        help="draw one of the six HC20 figure kinds (docs/model.md#figures)",
         description=f"Figure kinds: {kinds}. Omitted selectors get defaults (printed).",
     )
     pl.add_argument("kind", help="figure kind (name or number)")

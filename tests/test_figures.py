@@ -219,7 +219,7 @@ def test_concentration_curves_are_the_exact_marginal_exceedance():
             keep = np.isfinite(F) & (F >= 1e-6)
             np.testing.assert_allclose(line.get_xdata(), 10.0 ** grid.centers[keep])
             np.testing.assert_allclose(line.get_ydata(), F[keep])
-            assert f"(N={N})" in line.get_label()
+            assert str(N) in fig.axes[0].get_title()  # the level of each scale is said
     assert fig.axes[0].get_xlabel().startswith("concentration factor C")
 
 

@@ -87,11 +87,13 @@ def concentration_figure(
     for extra in axes[n:]:
         extra.set_visible(False)
     colours = [f"C{i}" for i in range(len(ell_km))]
-    for ax, st in zip(axes, St_L, strict=False):
+    for i, (ax, st) in enumerate(zip(axes, St_L, strict=False)):
         c_max = 1.0
+        panel_levels: list[int] = []
         for k, a in enumerate(alpha):
             for colour, ell in zip(colours, ell_km, strict=True):
                 curve = exceedance_curve(float(st), float(a), float(ell), region, grid)
+                panel_levels.append(curve.level)
                 show = np.isfinite(curve.F_p) & (curve.F_p >= F_FLOOR)
                 C = 10.0 ** curve.log10_C[show]
                 ax.plot(
@@ -101,7 +103,7 @@ def concentration_figure(
                     ls=LINESTYLES[k],
                     lw=1.3,
                     gid=f"Fp-St_L={fmt(float(st))}-alpha={fmt(float(a))}-ell={fmt(float(ell))}",
-                    label=f"l = {fmt(float(ell))} km, alpha = {fmt(float(a))} (N={curve.level})",
+                    label=f"l = {fmt(float(ell))} km, alpha = {fmt(float(a))}",
                 )
                 if C.size:
                     c_max = max(c_max, float(C.max()))
@@ -109,10 +111,16 @@ def concentration_figure(
         ax.set_yscale("log")
         ax.set_xlim(0.1, c_max * 1.5)
         ax.set_ylim(F_FLOOR, 1.5)
-        ax.set_title(f"St_L = {fmt(float(st))}", fontsize=9)
+        levels = sorted(set(panel_levels))
+        ax.set_title(
+            f"St_L = {fmt(float(st))} (levels N = {', '.join(map(str, levels))})", fontsize=8
+        )
         ax.set_xlabel("concentration factor C [-]")
-        ax.set_ylabel(r"$F_p(>C)$: particle fraction denser than C [-]")
+        if i % ncols == 0:
+            ax.set_ylabel(r"$F_p(>C)$: particle fraction denser than C [-]")
         ax.grid(True, which="major", lw=0.3, alpha=0.5)
-        ax.legend(fontsize=6, loc="lower left")
+    # One legend for all panels (the same scales and alpha everywhere): cheaper and clearer.
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower center", ncols=min(3, len(labels)), fontsize=7)
     fig.suptitle(f"F_p(>C) at {fmt(region.a_au)} AU ({region.name} region)", fontsize=10)
     return fig

@@ -37,7 +37,7 @@ from pipeline.model.constants import KM, RHO_PARTICLE
 from pipeline.model.grid import BinGrid
 from pipeline.store.reader import SELECTOR_DIMS, Combination, RunReader, nearest_label
 
-# Defaults when no run gives them (HC20 Figs. 9 and 10 ranges; MODEL.md §6.2 grids).
+# Defaults when no run gives them (HC20 Figs. 9 and 10 ranges; docs/model.md#nebula grids).
 DEFAULT_ST_L = (0.04, 0.01, 0.0025)
 DEFAULT_ALPHA_PAIR = (1e-4, 1e-3)
 DEFAULT_ALPHAS = (1e-4, 3e-4, 1e-3, 3e-3)

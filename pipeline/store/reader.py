@@ -3,9 +3,9 @@
 Everything that knows how a run's store is laid out lives here, so that figures and reports take
 plain datasets and arrays and never branch on the cascade method:
 
-- the probability plane ``P(log10 C, log10 S)`` at one ``(St_L, N)``: Monte-Carlo counts divided
-  by the samples generated at that level (MODEL.md §4), or the exact solver's probability
-  (MODEL.md §5), read lazily (only that plane's chunks);
+- the probability plane ``P(log10 C, log10 S)`` at one ``(St_L, N)``: Monte-Carlo counts
+  divided by the samples generated at that level (docs/model.md#monte-carlo), or the exact
+  solver's probability (docs/model.md#exact-solver), read lazily (only that plane's chunks);
 - the C-marginals of every level of one ``St_L``, streamed one plane at a time;
 - the per-level samples of a Monte-Carlo run;
 - the ``imf`` group with its bookkeeping taken off: peaks masked where nothing forms (the store
@@ -75,10 +75,10 @@ class RunReadError(ValueError):
 
 @dataclass(frozen=True)
 class Combination:
-    """One evaluated nebula combination of a run (MODEL.md §6–7): what a figure needs to draw
-    thresholds, clump masses and diameters for it.
+    """One evaluated nebula combination of a run (docs/model.md#nebula, #thresholds): what a
+    figure needs to draw thresholds, clump masses and diameters for it.
 
-    ``f_1``, ``f_2`` are the threshold variant's factors on ``Phi_1`` and ``Phi_2`` (MODEL.md §7).
+    ``f_1``, ``f_2`` are the threshold variant's factors on ``Phi_1`` and ``Phi_2``.
     """
 
     region: nebula.Region
@@ -242,7 +242,7 @@ class RunReader:
 
     @cached_property
     def grid(self) -> BinGrid:
-        """The log10 C by log10 S grid of the cube (MODEL.md §4)."""
+        """The log10 C by log10 S grid of the cube (docs/model.md#monte-carlo)."""
         a = self._cascade.attrs
         return BinGrid(int(a["bins"]), float(a["log10_min"]), float(a["log10_max"]))
 
@@ -261,17 +261,17 @@ class RunReader:
 
     @cached_property
     def region(self) -> nebula.Region:
-        """The nebula region the run was evaluated for (MODEL.md §6.1)."""
+        """The nebula region the run was evaluated for (docs/model.md#mass-budget)."""
         return nebula.region(str(self._imf.attrs["region"]))
 
     @property
     def phi_limit(self) -> float:
-        """The mass-loading limit used for the IMF peak (MODEL.md §8)."""
+        """The mass-loading limit used for the IMF peak (docs/model.md#imf)."""
         return float(self._imf.attrs.get("phi_limit", 100.0))
 
     @property
     def rho_m(self) -> float:
-        """Particle material density of the run [g cm^-3] (MODEL.md §9)."""
+        """Particle material density of the run [g cm^-3] (docs/model.md#drag)."""
         return float(self._imf.attrs.get("rho_m_g_per_cm3", self.spec["nebula"]["rho_m"]))
 
     @property
@@ -280,7 +280,8 @@ class RunReader:
 
     @cached_property
     def threshold_factors(self) -> dict[str, tuple[float, float]]:
-        """``(f_1, f_2)`` of each evaluated threshold variant, from the run's spec (MODEL.md §7)."""
+        """``(f_1, f_2)`` of each evaluated threshold variant, from the run's spec
+        (docs/model.md#thresholds)."""
         table = self.spec["nebula"].get("threshold_variants", {})
         out = {}
         for name in self.axes["threshold"]:
@@ -326,7 +327,8 @@ class RunReader:
     # ------------------------------------------------------------ the cube
 
     def probability_plane(self, St_L: float, N: int) -> xr.DataArray:
-        """``P(log10 C, log10 S)`` per bin at one ``(St_L, N)`` (MODEL.md §4–5), float64.
+        """``P(log10 C, log10 S)`` per bin at one ``(St_L, N)``, float64
+        (docs/model.md#monte-carlo, #exact-solver).
 
         Dims ``(log10_C, log10_S)`` with the bin centres as coordinates and ``St_L``, ``N`` as
         scalar coordinates. Monte-Carlo counts are divided by the samples generated at that level
@@ -409,7 +411,7 @@ class RunReader:
         return out
 
     def peaks(self, **selectors: Any) -> xr.Dataset:
-        """IMF peaks of every combination (MODEL.md §8), in memory, selected by label.
+        """IMF peaks of every combination (docs/model.md#imf), in memory, selected by label.
 
         Variables: ``forms`` (bool: an IMF peak exists), ``in_budget`` (bool: evaluated),
         :data:`PEAK_VARIABLES` and ``N_peak`` (float) — NaN wherever nothing forms, so masked
@@ -423,7 +425,7 @@ class RunReader:
 
         Variables ``I_P``, ``Phibar``, ``M_g``, ``D_km`` over ``N``, and the scalars ``forms``,
         ``D_peak_km``, ``I_P_peak``, ``Phibar_peak``, ``N_peak`` (NaN when there is no peak),
-        ``over_mass_limit``, ``in_budget``; attribute ``phi_limit`` (MODEL.md §8).
+        ``over_mass_limit``, ``in_budget``; attribute ``phi_limit`` (docs/model.md#imf).
         """
         missing = [d for d in SELECTOR_DIMS if d not in selectors]
         if missing:
@@ -510,7 +512,8 @@ class RunReader:
 
         Per ``St_L`` and threshold variant the mask is the same; counts are over the nebula grid
         (``alpha x F_rho x A_ratio x F_beta``). ``outside_budget`` lists the ``(F_rho, A_ratio)``
-        pairs whose annulus solids mass lies outside the region's budget (MODEL.md §6.1);
+        pairs whose annulus solids mass lies outside the region's budget
+        (docs/model.md#mass-budget);
         ``excluded_by_restrict`` counts combinations inside the budget that the spec's
         ``restrict`` rules exclude.
         """
