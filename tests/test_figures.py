@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import subprocess
 import sys
 
@@ -219,7 +220,9 @@ def test_concentration_curves_are_the_exact_marginal_exceedance():
             keep = np.isfinite(F) & (F >= 1e-6)
             np.testing.assert_allclose(line.get_xdata(), 10.0 ** grid.centers[keep])
             np.testing.assert_allclose(line.get_ydata(), F[keep])
-            assert str(N) in fig.axes[0].get_title()  # the level of each scale is said
+            # the level of each scale is said in the panel's title
+            said = re.search(r"levels N = ([\d, ]+)", fig.axes[0].get_title()).group(1)
+            assert N in {int(x) for x in said.split(",")}
     assert fig.axes[0].get_xlabel().startswith("concentration factor C")
 
 
