@@ -108,29 +108,37 @@ class _Resources(HTMLParser):
 
 @pytest.fixture(scope="module")
 def mc_report(figure_runs, tmp_path_factory):
-    out = tmp_path_factory.mktemp("report") / "fig-montecarlo.html"
-    assert main(["report", str(figure_runs["montecarlo"]), "-o", str(out)]) == 0
-    return out
+    """The Monte-Carlo run's report, written by `cascade report STORE` to its default path."""
+    where = tmp_path_factory.mktemp("report")
+    store = where / "fig-montecarlo.zarr"
+    shutil.copytree(figure_runs["montecarlo"], store)
+    return where, store
 
 
-def test_report_default_path_is_beside_the_store(figure_runs, tmp_path, capsys):
-    store = tmp_path / "fig-exact.zarr"
-    shutil.copytree(figure_runs["exact"], store)
+def test_report_default_path_is_beside_the_store(mc_report, capsys):
+    where, store = mc_report
     assert main(["report", str(store)]) == 0
-    out = capsys.readouterr().out
-    assert out.strip() == f"report: {tmp_path / 'fig-exact.html'}"
-    text = (tmp_path / "fig-exact.html").read_text()
-    assert "Exact solver" in text and "fig-exact" in text
+    assert capsys.readouterr().out.strip() == f"report: {where / 'fig-montecarlo.html'}"
 
 
-def test_report_tables_hold_the_runs_numbers(figure_runs, mc_report):
-    text = mc_report.read_text()
+@pytest.fixture(scope="module")
+def mc_html(mc_report):
+    where, store = mc_report
+    path = where / "fig-montecarlo.html"
+    if not path.exists():  # when the default-path test was deselected
+        assert main(["report", str(store), "-o", str(path)]) == 0
+    return path
+
+
+def test_report_tables_hold_the_runs_numbers(figure_runs, mc_html):
+    text = mc_html.read_text()
     raw = xr.open_zarr(figure_runs["montecarlo"], group="imf").load()
     root = xr.open_zarr(figure_runs["montecarlo"])
     attrs = root.attrs
     for key in ("spec_hash", "git_revision", "created", "finished", "package_version"):
         assert attrs[key] in text, key
     assert "name = &quot;fig-montecarlo&quot;" in text  # the spec, escaped
+    assert "prune_level = 8" in text
     rows = re.findall(r"<tr><td class=\"l\">([0-9.e-]+)</td><td class=\"l\">(\w+)</td>"
                       r"<td>(\d+)</td><td>(\d+)</td>", text)  # fmt: skip
     assert len(rows) == raw.sizes["St_L"] * raw.sizes["threshold"]
@@ -144,8 +152,8 @@ def test_report_tables_hold_the_runs_numbers(figure_runs, mc_report):
         assert f'id="fig-{kind}"' in text, kind
 
 
-def test_report_is_self_contained_and_every_image_decodes_in_chromium(mc_report, tmp_path):
-    html_text = mc_report.read_text()
+def test_report_is_self_contained_and_every_image_decodes_in_chromium(mc_html, tmp_path):
+    html_text = mc_html.read_text()
     parsed = _Resources()
     parsed.feed(html_text)
     assert len(parsed.images) == 6
@@ -171,7 +179,7 @@ def test_report_is_self_contained_and_every_image_decodes_in_chromium(mc_report,
     assert all(u.startswith(("data:", "#")) for _, _, u in seen.urls)
 
     shot = tmp_path / "shot.png"
-    done = run_chromium("--window-size=1200,1600", f"--screenshot={shot}", mc_report.as_uri())
+    done = run_chromium("--window-size=1200,1600", f"--screenshot={shot}", mc_html.as_uri())
     assert done.returncode == 0, done.stderr.decode()[-2000:]
     pixels = mpimg.imread(shot)
     assert pixels.shape[:2] == (1600, 1200)
