@@ -204,7 +204,7 @@ def make_figure(kind: str, reader: RunReader | None, selectors: Mapping[str, Any
     if kind in NEEDS_RUN:
         reader = _need_run(kind, reader)
     if kind == "peaks":
-        return _peaks(reader, selectors)
+        return _peaks(_need_run(kind, reader), selectors)
     if kind == "concentration":
         return _concentration(reader, selectors)
     if kind == "settling":

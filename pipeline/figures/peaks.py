@@ -146,7 +146,7 @@ def peak_scatter_figure(
             ax.set_ylim(1.0, 1e3)
 
     handles = [
-        Line2D([], [], ls="none", marker="o", color=colours[f], label=f"F_rho = {fmt(f)}")
+        Line2D([], [], ls="none", marker="o", color=tuple(colours[f]), label=f"F_rho = {fmt(f)}")
         for f in F_rho_all
     ]
     handles += [

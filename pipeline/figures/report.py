@@ -17,7 +17,8 @@ import html
 import logging
 import os
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
+from functools import partial
 from pathlib import Path
 
 from pipeline.figures._common import fmt, png_bytes
@@ -62,7 +63,7 @@ def _range(pair: tuple[float, float] | None, digits: int = 3) -> str:
     return f"{lo:.{digits}g}" if lo == hi else f"{lo:.{digits}g} – {hi:.{digits}g}"
 
 
-def _table(header: list[str], rows: list[list[object]], left: int = 0) -> str:
+def _table(header: list[str], rows: Sequence[Sequence[object]], left: int = 0) -> str:
     """An HTML table; the first ``left`` columns are left-aligned."""
 
     def cell(tag: str, i: int, v: object) -> str:
@@ -231,7 +232,7 @@ def render_report(reader: RunReader) -> str:
         '<p class="muted">Each at the defaults <code>cascade plot</code> chooses for this run.</p>',
     ]
     for kind in KINDS:
-        parts.append(_figure(kind, lambda k=kind: make_figure(k, reader, {})))
+        parts.append(_figure(kind, partial(make_figure, kind, reader, {})))
     parts.append(
         f'<p class="muted">Written by cascade-pipeline {_e(reader.provenance()["package_version"])}'
         f" on {_e(time.strftime('%Y-%m-%d %H:%M:%S UTC', time.gmtime()))}.</p>"

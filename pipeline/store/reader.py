@@ -149,9 +149,10 @@ class RunReader:
         # chunks=None: lazily indexed backend arrays; a .sel(...).values reads only the chunks
         # that the selection touches (one (St_L, N) plane is one chunk or a few). Consolidated
         # metadata is not used: a run still in progress has none (or a stale copy).
-        opts = {"chunks": None, "consolidated": False}
-        self._cascade = xr.open_zarr(str(self.store), group=_CASCADE, **opts)
-        self._imf = xr.open_zarr(str(self.store), group=_IMF, **opts)
+        self._cascade = xr.open_zarr(
+            str(self.store), group=_CASCADE, chunks=None, consolidated=False
+        )
+        self._imf = xr.open_zarr(str(self.store), group=_IMF, chunks=None, consolidated=False)
 
     # ------------------------------------------------------------ identity and provenance
 
@@ -402,9 +403,9 @@ class RunReader:
             out[name] = ds[name].load().astype(np.float64).where(forms)
         out["N_peak"] = ds["N_peak"].load().where(forms & (ds["N_peak"] != _NO_PEAK_LEVEL))
         out["over_mass_limit"] = ds["over_mass_limit"].load().astype(bool) & forms
-        for name in out.data_vars:
-            if name in ds:
-                out[name].attrs = dict(ds[name].attrs)
+        for var in list(out.data_vars):
+            if var in ds:
+                out[var].attrs = dict(ds[var].attrs)
         out["forms"].attrs = {"long_name": "forms planetesimals (an IMF peak exists)"}
         out["N_peak"].attrs["long_name"] = "cascade level of the IMF peak (NaN: none)"
         out.attrs = dict(ds.attrs)
