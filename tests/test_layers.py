@@ -105,7 +105,8 @@ def test_imports_follow_the_layer_diagram(module: str) -> None:
 
 def test_rules_match_the_diagram() -> None:
     """The table itself: arrows only point down, and model is at the bottom."""
-    order = ["pipeline.cli", "pipeline.sweep", "pipeline.store", "pipeline.model"]
+    order = ["pipeline.cli", "pipeline.figures", "pipeline.sweep"]
+    order += ["pipeline.store", "pipeline.model"]
     for layer, (allowed, _) in RULES.items():
         if allowed == ANY:
             continue
