@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import shutil
 
-import numpy as np
 import pytest
 
 from pipeline.cli import main
@@ -66,7 +65,7 @@ def test_kinds_without_a_run(tmp_path, capsys):
 
 BAD = [
     (["--alpha", "2e-4"], "--alpha 0.0002: not in run 'fig-exact' (values: 0.0001, 0.001)"),
-    (["--St-L", "0.5"], "--St-L 0.5: not in run 'fig-exact' (values: 0.04, 0.01)"),
+    (["--St-L", "0.5"], "--St-L 0.5: not in run 'fig-exact' (values: 0.01, 0.04)"),
     (["--threshold", "strict"], "--threshold strict: not in run 'fig-exact' (values: nominal,"),
     (["--F-rho", "abc"], "--F-rho: not a number: 'abc'"),
     (["--level", "40"], "--level 40: not in run 'fig-exact' (levels 1..12)"),
@@ -114,7 +113,7 @@ def test_bad_kind_output_and_missing_run(figure_runs, tmp_path, capsys, monkeypa
 def test_an_incomplete_run_is_refused(figure_runs, tmp_path, capsys):
     store = tmp_path / "partial.zarr"
     shutil.copytree(figure_runs["montecarlo"], store)
-    zarr_io.open_array(store, "imf/complete")[:] = np.array([True, False])
+    zarr_io.open_root(store)["imf"].attrs["complete_St_L"] = [0.04]  # 0.01 not evaluated
     run_store.set_status(store, "running")
     before = sorted(p.name for p in tmp_path.iterdir())
     for argv in (

@@ -17,8 +17,10 @@ from pipeline.store.reader import RunReadError, open_reader
 METHODS = ("montecarlo", "exact")
 
 
-def raw_plane(store: Path, st_index: int, n_index: int) -> np.ndarray:
-    """The plane straight from zarr, by position (what the layout documents)."""
+def raw_plane(store: Path, St_L: float, n_index: int) -> np.ndarray:
+    """The plane straight from zarr, at the position of the ``St_L`` label in the stored
+    (ascending) coordinate (what the layout documents)."""
+    st_index = zarr_io.st_l_position(store, "cascade", St_L)
     root = zarr.open_group(str(store), mode="r", use_consolidated=False)
     if "counts" in root["cascade"]:
         counts = np.asarray(root["cascade/counts"][st_index, n_index], dtype=np.float64)
@@ -33,7 +35,7 @@ def test_plane_is_the_per_bin_probability_of_either_method(figure_runs, method):
     plane = reader.probability_plane(0.01, 7)
     assert plane.dims == ("log10_C", "log10_S")
     assert float(plane["St_L"]) == 0.01 and int(plane["N"]) == 7
-    np.testing.assert_array_equal(plane.values, raw_plane(figure_runs[method], 1, 6))
+    np.testing.assert_array_equal(plane.values, raw_plane(figure_runs[method], 0.01, 6))
     # the whole plane is one level's distribution: it sums to the probability on the grid
     assert 0.99 < float(plane.sum()) <= 1.0 + 1e-12
 
@@ -55,8 +57,9 @@ def test_plane_reads_only_its_own_chunks(figure_runs, method, tmp_path):
     copy = tmp_path / "run.zarr"
     shutil.copytree(figure_runs[method], copy)
     variable = "counts" if method == "montecarlo" else "probability"
-    expected = raw_plane(copy, 0, 4)
-    assert _corrupt_all_chunks_but(copy, variable, (0, 4)) > 10
+    expected = raw_plane(copy, 0.04, 4)
+    position = zarr_io.st_l_position(copy, "cascade", 0.04)
+    assert _corrupt_all_chunks_but(copy, variable, (position, 4)) > 10
     reader = open_reader(copy)
     np.testing.assert_array_equal(reader.probability_plane(0.04, 5).values, expected)
     with pytest.raises(Exception):  # noqa: B017 - any decoding error proves the corruption bites
@@ -70,7 +73,7 @@ def test_c_marginals_sum_out_S_level_by_level(figure_runs, method):
     assert m.dims == ("N", "log10_C") and list(m["N"].values) == list(range(1, 13))
     for k in (0, 5, 11):
         np.testing.assert_allclose(
-            m.isel(N=k).values, raw_plane(figure_runs[method], 0, k).sum(axis=1), rtol=1e-12
+            m.isel(N=k).values, raw_plane(figure_runs[method], 0.04, k).sum(axis=1), rtol=1e-12
         )
 
 
@@ -167,7 +170,7 @@ def test_open_reader_errors_name_the_run(figure_runs, tmp_path):
         open_reader(tmp_path / "plain")
     copy = tmp_path / "partial.zarr"
     shutil.copytree(figure_runs["exact"], copy)
-    zarr_io.open_array(copy, "imf/complete")[:] = np.array([True, False])
+    zarr_io.open_root(copy)["imf"].attrs["complete_St_L"] = [0.04]  # 0.01 not evaluated
     run_store.set_status(copy, "interrupted")
     with pytest.raises(RunReadError, match=r"not complete \(status 'interrupted'.*1 of 2"):
         open_reader(copy)

@@ -36,7 +36,7 @@ import zarr
 from pipeline.model import nebula
 from pipeline.model.constants import M_EARTH
 from pipeline.model.grid import BinGrid
-from pipeline.store import catalog
+from pipeline.store import catalog, cube, zarr_io
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -61,7 +61,7 @@ LEVEL_VARIABLES = ("I_P", "Phibar", "M_g", "D_km")
 
 # Store layout (DESIGN.md): the names below are the only places the layout is spelled out.
 _CASCADE, _IMF = "cascade", "imf"
-_COUNTS, _PROBABILITY, _N_SAMPLES = "counts", "probability", "n_samples"
+_N_SAMPLES = "n_samples"
 _COMPLETE = "complete"
 _NO_PEAK_LEVEL = -1
 
@@ -206,8 +206,8 @@ class RunReader:
         """Per ``St_L``: is the cascade written (``"cascade"``), is it evaluated (``"imf"``)."""
         out = {}
         for key, ds in (("cascade", self._cascade), ("imf", self._imf)):
-            flags = ds[_COMPLETE].load()
-            out[key] = {float(st): bool(flags.sel(St_L=st)) for st in flags["St_L"].values}
+            done = zarr_io.completed(self.store, key)  # the group's complete_St_L attribute
+            out[key] = {float(st): float(st) in done for st in ds["St_L"].values}
         return out
 
     @property
@@ -281,8 +281,13 @@ class RunReader:
 
     @cached_property
     def threshold_factors(self) -> dict[str, tuple[float, float]]:
-        """``(f_1, f_2)`` of each evaluated threshold variant, from the run's spec
+        """``(f_1, f_2)`` of each evaluated threshold variant: the ``f_1``, ``f_2`` coordinates
+        along ``threshold``, or the run's spec for stores written before them
         (docs/model.md#thresholds)."""
+        if "f_1" in self._imf.coords and "f_2" in self._imf.coords:
+            names = [str(v) for v in self._imf["threshold"].values]
+            pairs = zip(self._imf["f_1"].values, self._imf["f_2"].values, strict=True)
+            return {n: (float(a), float(b)) for n, (a, b) in zip(names, pairs, strict=True)}
         table = self.spec["nebula"].get("threshold_variants", {})
         out = {}
         for name in self.axes["threshold"]:
@@ -338,12 +343,8 @@ class RunReader:
         """
         self._check_labels({"St_L": St_L, "N": N})
         where = {"St_L": St_L, "N": int(N)}
-        if _COUNTS in self._cascade:
-            counts = self._cascade[_COUNTS].sel(where).load()
-            n = float(self._cascade[_N_SAMPLES].sel(where).values)
-            plane = counts.astype(np.float64) / n if n > 0 else counts.astype(np.float64)
-        else:
-            plane = self._cascade[_PROBABILITY].sel(where).load().astype(np.float64, copy=False)
+        # One name whatever the method: stored (exact) or counts / n_samples (Monte-Carlo).
+        plane = cube.probability(self._cascade.sel(where)).load().astype(np.float64, copy=False)
         plane = plane.drop_vars([c for c in plane.coords if c not in (*where, *_AXES)])
         plane.name = "probability"
         plane.attrs = {"units": "1", "long_name": "probability per (log10 C, log10 S) bin"}
