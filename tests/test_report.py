@@ -150,6 +150,11 @@ def test_report_tables_hold_the_runs_numbers(figure_runs, mc_html):
     assert f"<td>{int(n[0].sum()):,}</td>" in text  # the samples-per-level table's total
     for kind in ("joint-pdf", "imf", "peaks", "concentration", "settling", "diameter"):
         assert f'id="fig-{kind}"' in text, kind
+    # the over_mass_limit column is explained right below its table
+    from pipeline.figures.report import OVER_MASS_LIMIT_NOTE
+
+    table_end = text.index("</table>", text.index("peak above mass-loading limit"))
+    assert text[table_end + len("</table>") :].lstrip().startswith(OVER_MASS_LIMIT_NOTE)
 
 
 def test_report_is_self_contained_and_every_image_decodes_in_chromium(mc_html, tmp_path):

@@ -100,6 +100,17 @@ def _provenance(reader: RunReader) -> str:
     return f"<table><tbody>{body}</tbody></table>"
 
 
+OVER_MASS_LIMIT_NOTE = (
+    '<p class="muted">"Peak above mass-loading limit" counts forming combinations whose every '
+    "forming level has clumps with more than <code>phi_limit</code> times as much solid as gas "
+    "(<code>over_mass_limit</code>): the peak was taken there anyway, beyond where the cascade "
+    "is trusted (the particles would act back on the turbulence). They form planetesimals "
+    "readily; their sizes and rates are extrapolations. Leave them out of quantitative "
+    "statements, or select <code>peak_state == 3</code> (docs/variables.md#over-mass-limit).</p>"
+)
+"""What a reader should make of ``over_mass_limit`` (docs/variables.md#over-mass-limit)."""
+
+
 def _forming_table(reader: RunReader) -> str:
     lo, hi = PLAUSIBLE_BAND
     rows = []
@@ -222,6 +233,7 @@ def render_report(reader: RunReader) -> str:
         f"<pre>{_e(reader.spec_text)}</pre>",
         "<h2>What forms planetesimals, per St_L and threshold variant</h2>",
         _forming_table(reader),
+        OVER_MASS_LIMIT_NOTE,
         "<h2>Smallest forming St_L per threshold variant</h2>",
         _smallest_forming(reader),
         "<h2>Mass budget</h2>",
