@@ -174,14 +174,39 @@ def test_exact_run_equals_eager(tmp_path, dask_client) -> None:
     report = run_sweep(spec, tmp_path / "r", catalog_dir=tmp_path / "c", client=dask_client)
     plan = make_plan(spec)
     ds = xr.open_zarr(report.store, group="cascade")
-    probs = []
+    assert ds.probability.dtype == np.float32
+    probs, stored_probs = [], []
     for i, st in enumerate(plan.St_L):
         levels = list(exact_level_probabilities(st, spec.cascade.levels, plan.grid))
-        np.testing.assert_array_equal(
-            ds.probability.isel(St_L=i).values, np.stack([p for _, p in levels])
-        )
+        exact64 = np.stack([p for _, p in levels])
+        stored = ds.probability.isel(St_L=i).values
+        # the float64 solver values rounded to nearest float32, nothing else
+        np.testing.assert_array_equal(stored, exact64.astype(np.float32))
+        nz = exact64 > 0
+        assert np.abs(stored[nz] / exact64[nz] - 1.0).max() <= 2.0**-24
+        # stored_mass is the float64 sum of exactly the stored values
+        mass = ds.stored_mass.isel(St_L=i).values
+        np.testing.assert_allclose(mass, stored.astype(np.float64).sum(axis=(1, 2)), rtol=1e-12)
+        # the documented relation: stored_mass + off_grid = 1 within float32 rounding
+        off_grid = ds.off_grid_probability.isel(St_L=i).values
+        assert np.abs(mass - exact64.sum(axis=(1, 2))).max() < np.finfo(np.float32).eps
+        assert np.abs(mass + off_grid - 1.0).max() < np.finfo(np.float32).eps
         probs.append(levels)
-    assert_imf_equal(report.store, eager_imf(spec, probs))
+        stored_probs.append(
+            [(N, p.astype(np.float64)) for (N, _), p in zip(levels, stored, strict=True)]
+        )
+    # the stored imf is exactly a re-evaluation of the stored cube ...
+    assert_imf_equal(report.store, eager_imf(spec, stored_probs))
+    # ... and within 1e-6 relative of the evaluation of the float64 solver output
+    imf = xr.open_zarr(report.store, group="imf")
+    for i, ev in enumerate(eager_imf(spec, probs)):
+        for name in IMF_VARS:
+            want = np.asarray(getattr(ev, name))
+            got = imf[name].isel(St_L=i).values
+            if want.dtype.kind == "f":
+                np.testing.assert_allclose(got, want, rtol=1e-6, atol=0.0, equal_nan=True)
+            else:
+                np.testing.assert_array_equal(got, want)
 
 
 def test_results_open_lazily_without_pipeline(mc_run) -> None:

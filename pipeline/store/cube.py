@@ -1,10 +1,33 @@
 """The cascade cube: per-(St_L, N) joint histograms of log10 C and log10 S (DESIGN.md store layout).
 
 Group ``cascade`` of a run store holds either ``counts`` (uint64, Monte-Carlo) or ``probability``
-(float64, exact solver) over ``(St_L, N, log10_C, log10_S)``, one zarr chunk per ``(St_L, N)``,
-plus ``n_samples``, ``underflow`` and ``overflow``. Completion of each ``St_L`` is recorded in the
-``complete`` array (zarr skips all-zero chunks, so chunk existence proves nothing); only the
-run's client writes it, after the task that filled that ``St_L`` has returned.
+(float32, exact solver) over ``(St_L, N, log10_C, log10_S)``, plus ``n_samples``, ``underflow``
+and ``overflow`` (Monte-Carlo) or ``off_grid_probability`` and ``stored_mass`` (exact).
+Completion of each ``St_L`` is recorded in the ``complete`` array (zarr skips all-zero chunks, so
+chunk existence proves nothing); only the run's client writes it, after the task that filled that
+``St_L`` has returned.
+
+Encoding (only codecs built into zarr v3, so plain xarray/zarr read it)
+-----------------------------------------------------------------------
+* One *shard* (one file) per ``(St_L, N)`` plane, made of ``PLANE_CHUNK x PLANE_CHUNK`` inner
+  chunks. The fill value is 0 and zarr does not write chunks equal to it, so the empty parts of
+  the lattice (most of it at shallow levels) cost only their entry in the shard index. Reading
+  one plane reads that plane's shard only.
+* Chunks are compressed by blosc (zstd, level 5, byte shuffle): the shuffle groups the
+  exponent bytes of neighbouring bins, which are nearly equal, so they compress well
+  (measured on the exact paper-inner cube: ~1/3 of the float32 size of zstd alone... see
+  ``benchmarks/store_size.py``).
+* Exact probabilities are stored as float32: each value is the float64 solver value rounded to
+  nearest, so its relative error is at most ``2^-24 ~ 6e-8`` (solver values lie in
+  ``[1e-30, 1]``, far above float32's smallest normal number, 1.2e-38, so no value loses more).
+  Sums over bins of non-negative values therefore keep a relative error below ``6e-8``, and the
+  ``imf`` results (region sums and ratios of them, MODEL.md §8) below ``1.2e-7`` relative.
+  Because a float32 plane cannot sum to 1 within 1e-9, ``stored_mass`` (float64, per
+  ``(St_L, N)``) records the float64 sum of exactly the values stored: the stored plane, summed
+  in float64, reproduces it to ~1e-12, and ``stored_mass + off_grid_probability`` equals the
+  solver's on-grid-plus-off-grid total (1 up to its truncation, ``pipeline.model.exact``) within
+  ``finfo(float32).eps`` (~1.2e-7).
+* Monte-Carlo counts stay uint64: integers summed exactly, whatever their size.
 """
 
 from __future__ import annotations
@@ -15,12 +38,29 @@ from pathlib import Path
 import dask.array as da
 import numpy as np
 import xarray as xr
+from zarr.codecs import BloscCodec
 
 from pipeline.model.grid import BinGrid
 from pipeline.store import zarr_io
 
 GROUP = "cascade"
 AXES = ("log10_C", "log10_S")
+#: edge of the inner chunks of a plane [bins]; measured at 2000 x 2000 bins, 250 gave a smaller
+#: store than 125 or 500 and keeps a plane's index small (benchmarks/store_size.py)
+PLANE_CHUNK = 250
+PROBABILITY_DTYPE = np.float32
+
+
+def plane_encoding(bins: int) -> dict:
+    """Zarr encoding of a ``(St_L, N, bins, bins)`` variable: one shard per plane (see above)."""
+    edge = bins if bins <= PLANE_CHUNK else PLANE_CHUNK
+    shard = -(-bins // edge) * edge  # whole inner chunks; the last ones may hang over the grid
+    return {
+        "chunks": (1, 1, edge, edge),
+        "shards": (1, 1, shard, shard),
+        "compressors": (BloscCodec(cname="zstd", clevel=5, shuffle="shuffle"),),
+        "fill_value": 0,
+    }
 
 
 def create_cube(
@@ -31,6 +71,7 @@ def create_cube(
     dims4 = ("St_L", "N", "log10_C", "log10_S")
     chunks4 = (1, 1, b, b)
     data_vars: dict[str, tuple] = {}
+    plane_var = "counts" if method == "montecarlo" else "probability"
     if method == "montecarlo":
         data_vars["counts"] = (
             dims4,
@@ -55,16 +96,26 @@ def create_cube(
     elif method == "exact":
         data_vars["probability"] = (
             dims4,
-            da.zeros((n_st, n_lev, b, b), dtype=np.float64, chunks=chunks4),
+            da.zeros((n_st, n_lev, b, b), dtype=PROBABILITY_DTYPE, chunks=chunks4),
             {
                 "units": "1",
                 "long_name": "probability per (log10 C, log10 S) bin, exact solver (MODEL.md §5)",
+                "description": "float64 solver value rounded to float32 (relative error <= 2^-24)",
             },
         )
         data_vars["off_grid_probability"] = (
             ("St_L", "N"),
             da.zeros((n_st, n_lev), dtype=np.float64, chunks=(1, n_lev)),
             {"units": "1", "long_name": "probability that fell outside the grid"},
+        )
+        data_vars["stored_mass"] = (
+            ("St_L", "N"),
+            da.zeros((n_st, n_lev), dtype=np.float64, chunks=(1, n_lev)),
+            {
+                "units": "1",
+                "long_name": "float64 sum of the stored (float32) probability plane",
+                "description": "stored_mass + off_grid_probability = 1 within finfo(float32).eps",
+            },
         )
     else:
         raise ValueError(f"unknown cascade method {method!r}")
@@ -99,6 +150,7 @@ def create_cube(
             {"units": "1", "long_name": f"bin edges of {ax} [lower, upper)"},
         )
     ds = xr.Dataset(data_vars, coords=coords)
+    ds[plane_var].encoding.update(plane_encoding(b))
     ds.attrs.update(
         bins=int(grid.bins),
         log10_min=float(grid.log10_min),
@@ -125,15 +177,31 @@ def write_counts(
     zarr_io.open_array(store, f"{GROUP}/overflow")[st_index] = overflow
 
 
+def stored_probability(probability: np.ndarray) -> np.ndarray:
+    """The values the cube stores for a float64 probability plane (rounded to nearest)."""
+    return np.asarray(probability, dtype=np.float64).astype(PROBABILITY_DTYPE)
+
+
 def write_probability_level(
     store: Path, st_index: int, N_index: int, probability: np.ndarray
-) -> None:
-    """Write one exact-solver level (one whole chunk)."""
-    zarr_io.open_array(store, f"{GROUP}/probability")[st_index, N_index] = probability
+) -> float:
+    """Write one exact-solver level (one whole shard); return its ``stored_mass``.
+
+    The returned value is the float64 sum of exactly the float32 values written; the caller
+    records it per level with :func:`write_stored_mass`.
+    """
+    stored = stored_probability(probability)
+    zarr_io.open_array(store, f"{GROUP}/probability")[st_index, N_index] = stored
+    return float(stored.sum(dtype=np.float64))
 
 
 def write_off_grid(store: Path, st_index: int, off_grid: np.ndarray) -> None:
     zarr_io.open_array(store, f"{GROUP}/off_grid_probability")[st_index] = off_grid
+
+
+def write_stored_mass(store: Path, st_index: int, stored_mass: np.ndarray) -> None:
+    """Record the float64 sums of one ``St_L``'s stored planes (see the module docstring)."""
+    zarr_io.open_array(store, f"{GROUP}/stored_mass")[st_index] = stored_mass
 
 
 def level_probabilities(store: Path, st_index: int) -> Iterator[tuple[int, np.ndarray]]:

@@ -109,10 +109,14 @@ def exact_task(store: str, st_index: int, St_L: float, levels: int, grid: BinGri
     from pipeline.model.exact import exact_levels
 
     off_grid = np.zeros(levels, dtype=np.float64)
+    stored_mass = np.zeros(levels, dtype=np.float64)
     for lev in exact_levels(St_L, levels, grid):
-        cube.write_probability_level(Path(store), st_index, lev.N - 1, lev.probability)
+        stored_mass[lev.N - 1] = cube.write_probability_level(
+            Path(store), st_index, lev.N - 1, lev.probability
+        )
         off_grid[lev.N - 1] = lev.off_grid
     cube.write_off_grid(Path(store), st_index, off_grid)
+    cube.write_stored_mass(Path(store), st_index, stored_mass)
     return st_index
 
 
