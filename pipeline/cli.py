@@ -162,11 +162,35 @@ def cmd_catalog(args: argparse.Namespace) -> int:
         for e in entries:
             print(f"{e.name:<{width}}  {e.status:<11}  {e.method:<10}  {e.created}  {e.store}")
         return 0
+    if args.catalog_command == "rm":
+        return _catalog_rm(args)
     try:
         catalog.read_entry(args.name, args.catalog)
     except catalog.CatalogError as err:
         return _fail(str(err))
     print(catalog.entry_path(args.name, args.catalog).read_text(), end="")
+    return 0
+
+
+def _catalog_rm(args: argparse.Namespace) -> int:
+    """``cascade catalog rm NAME [--yes]``: delete a finished run's store, shards and entry."""
+    from pipeline.store import catalog
+
+    try:
+        plan = catalog.plan_removal(args.name, args.catalog)
+    except catalog.CatalogError as err:
+        return _fail(str(err))
+    what = ", ".join(str(p) for p in plan.paths) or "no files (the store is already gone)"
+    size = f"{plan.nbytes / 1e9:.2f} GB" if plan.nbytes >= 1e7 else f"{plan.nbytes / 1e6:.2f} MB"
+    print(f"run {args.name!r}: {what} ({size}) and {plan.entry_file}")
+    if not args.yes:
+        if not sys.stdin.isatty():
+            return _fail(f"catalog rm {args.name}: not removed; confirm with --yes")
+        if input("remove? [y/N] ").strip().lower() not in ("y", "yes"):
+            print("not removed")
+            return 1
+    catalog.remove_run(plan)
+    print(f"removed run {args.name!r}")
     return 0
 
 
@@ -276,6 +300,9 @@ def build_parser() -> argparse.ArgumentParser:
     csub.add_parser("list", help="list registered runs")
     show = csub.add_parser("show", help="show one run's entry")
     show.add_argument("name")
+    rm = csub.add_parser("rm", help="delete a run's store, shard files and catalog entry")
+    rm.add_argument("name")
+    rm.add_argument("--yes", action="store_true", help="do not ask for confirmation")
     c.set_defaults(func=cmd_catalog)
 
     k = sub.add_parser(

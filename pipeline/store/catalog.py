@@ -113,3 +113,74 @@ def open_run(name_or_path: str, catalog_dir: str | os.PathLike | None = None) ->
 
     store = resolve_store(name_or_path, catalog_dir)
     return xr.open_datatree(str(store), engine="zarr", chunks={})
+
+
+# ---------------------------------------------------------------- removal
+
+
+@dataclass(frozen=True)
+class RemovalPlan:
+    """What ``cascade catalog rm NAME`` would delete (paths that exist), and their size."""
+
+    entry: CatalogEntry
+    entry_file: Path
+    paths: tuple[Path, ...]  # store, shard directory, leftover template; only existing ones
+    nbytes: int
+
+
+def _tree_bytes(path: Path) -> int:
+    if path.is_file():
+        return path.stat().st_size
+    return sum(p.stat().st_size for p in path.rglob("*") if p.is_file())
+
+
+def plan_removal(name: str, directory: str | os.PathLike | None = None) -> RemovalPlan:
+    """Check that run ``name`` may be removed and list what would go.
+
+    Refused (:class:`CatalogError`, nothing touched) when the run is in progress (its catalog
+    entry or its store's status is ``running``), or when the entry's store path holds something
+    other than this run (not a run store, or a store of another spec): removal deletes only what
+    provably belongs to the run. The shard directory is the store's sibling ``<name>.shards``
+    (``pipeline.sweep.runner.store_paths``).
+    """
+    from pipeline.store import run_store
+
+    entry = read_entry(name, directory)
+    store = Path(entry.store)
+    status = entry.status
+    if store.exists():
+        try:
+            attrs = run_store.check_same_spec(store, entry.spec_hash)
+        except run_store.RunStoreError as err:
+            raise CatalogError(f"catalog entry {name!r} points at {store}: {err}") from None
+        status = str(attrs.get("status", status))
+    if "running" in (status, entry.status):
+        raise CatalogError(
+            f"run {name!r} is in progress (status 'running' in its catalog entry or store "
+            f"{store}); wait for it to finish or stop it first. A run stopped without cleaning "
+            "up (killed) is finished by running it again, which also ends this status."
+        )
+    base = store.name[: -len(".zarr")] if store.name.endswith(".zarr") else store.name
+    candidates = (
+        store,
+        store.with_name(f"{base}.shards"),
+        store.with_name(f".{store.name}.creating"),
+    )
+    paths = tuple(p for p in candidates if p.exists())
+    nbytes = sum(_tree_bytes(p) for p in paths)
+    return RemovalPlan(entry, entry_path(name, directory), paths, nbytes)
+
+
+def remove_run(plan: RemovalPlan) -> None:
+    """Delete a run's shard files, store and finally its catalog entry (see :func:`plan_removal`).
+
+    The entry goes last, so an interrupted removal can simply be repeated.
+    """
+    import shutil
+
+    for path in reversed(plan.paths):  # leftover template and shards first, the store last
+        if path.is_dir():
+            shutil.rmtree(path)
+        else:
+            path.unlink()
+    plan.entry_file.unlink(missing_ok=True)
