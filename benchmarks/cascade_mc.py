@@ -9,6 +9,11 @@ Prints ONE JSON object on stdout:
   ``np.bincount`` on flat bin indices over the occupied span, ``_reference_shard_numpy``,
   vectorised over ~2^21 values per call) in the same process, same configuration, fewer
   cascades; ``ratio`` = kernel / reference;
+* ``cpu_samples_per_s``, ``reference_cpu_samples_per_s``, ``cpu_ratio``: the same runs timed by
+  this thread's CPU time (``time.thread_time``) instead of the wall clock, so that time the
+  process spent waiting for a core on a loaded machine is not counted (both kernels are
+  single-threaded; numpy's reference runs in this thread too); ``load_average`` is
+  ``os.getloadavg()`` at the start and at the end;
 * ``peak_rss_gb_levels60``: peak resident memory (``ru_maxrss`` of a fresh subprocess, so it
   includes the interpreter, numpy, scipy and numba) of one shard at 2000 x 2000 bins,
   ``N_max = 60``, ``N_p = 20``, ``--cascades60`` cascades; ``baseline_rss_gb`` is the same
@@ -21,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import statistics
 import subprocess
@@ -88,20 +94,23 @@ def main() -> None:
     # warm-up: compile (or load the cached) kernel and build the quantile tables
     run_shard(a.st_l, levels, prune, 2, grid, np.random.SeedSequence(1))
 
-    rates = []
+    load_start = os.getloadavg()
+    rates, cpu_rates = [], []
     for k in range(a.repeats):
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.thread_time()
         seed = np.random.SeedSequence(7, spawn_key=(k,))
         r = run_shard(a.st_l, levels, prune, a.cascades, grid, seed)
-        dt = time.perf_counter() - t
+        dt, dc = time.perf_counter() - t, time.thread_time() - c
         rates.append(int(r.n_samples.sum()) / dt)
+        cpu_rates.append(int(r.n_samples.sum()) / dc)
     nbytes30 = r.nbytes
 
     rng = np.random.default_rng(3)
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.thread_time()
     ref = _reference_shard_numpy(a.st_l, levels, prune, a.ref_cascades, grid, rng)
-    dt_ref = time.perf_counter() - t
+    dt_ref, dc_ref = time.perf_counter() - t, time.thread_time() - c
     ref_rate = int(ref.n_samples.sum()) / dt_ref
+    ref_cpu_rate = int(ref.n_samples.sum()) / dc_ref
     del ref
 
     rate = statistics.median(rates)
@@ -118,6 +127,11 @@ def main() -> None:
         "reference_cascades": a.ref_cascades,
         "reference_samples_per_s": ref_rate,
         "ratio": rate / ref_rate,
+        "cpu_samples_per_s": statistics.median(cpu_rates),
+        "reference_cpu_samples_per_s": ref_cpu_rate,
+        "cpu_ratio": statistics.median(cpu_rates) / ref_cpu_rate,
+        "goal_ratio": 8.0,
+        "load_average": [load_start, os.getloadavg()],
         "result_nbytes_levels30": nbytes30,
         "levels60": {
             "levels": 60,

@@ -1,16 +1,33 @@
-"""End-to-end sweep benchmarks (issue 4 goals). Prints one JSON object on stdout.
+"""End-to-end sweep benchmarks (issues 4 and 14). Prints one JSON object on stdout.
 
     python benchmarks/sweep_e2e.py demo          # sweeps/quickstart.toml on 2 workers
     python benchmarks/sweep_e2e.py paper-inner   # sweeps/paper-inner.toml end to end + evaluate
     python benchmarks/sweep_e2e.py scaling       # one Monte-Carlo sweep on 1 and on 2 workers
 
-Every run goes to a fresh temporary store. Peak memory is each worker process's peak RSS.
+Every run goes to a fresh temporary store (``--tmp DIR``, default the system's), deleted at the
+end. Peak memory is each worker process's peak RSS. ``wall_s`` is the whole ``run_sweep``
+(template, cascade, evaluate, consolidation) on 2 workers; ``evaluate_wall_s`` re-runs the
+evaluate stage alone on the finished cube.
+
+Stage times (``stages_cpu_s``) are the seconds the workers spent, summed over both, in the
+exact solver (``solve``), writing cube planes (``write``: float32 rounding, compression,
+files), reading them back (``read``), evaluating (``evaluate``, without the reads) and writing
+the ``imf`` regions (``imf_write``), measured by wrapping those functions in the workers.
+``calibration`` times fixed numpy/scipy workloads in this process (an FFT convolution like the
+solver's and a cumulative sum like the evaluation's) so that runs on different or loaded
+machines can be compared; ``load_average`` is ``os.getloadavg()`` before and after.
+
+``paper-inner`` also reports the store's size and file count, the largest relative difference of
+every ``imf`` variable from ``--reference`` (a store of the same sweep written before, e.g. with
+another encoding), the largest relative difference between the stored ``imf`` and a
+re-evaluation of the stored cube, and a lazy read of one plane (``benchmarks/lazy_read.py``).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import resource
 import sys
 import tempfile
@@ -55,19 +72,132 @@ def machine_speedup(n: int = 10_000_000) -> float:
     return serial / parallel
 
 
+def calibration() -> dict:
+    """Seconds of fixed numpy/scipy workloads (best of 3), to compare machines and loads."""
+    from scipy import fft as sfft
+
+    rng = np.random.default_rng(0)
+    a = rng.random((2000, 4096))
+    k = rng.random(4096)
+
+    def convolve() -> None:
+        sfft.irfft(sfft.rfft(a, axis=1) * sfft.rfft(k), axis=1)
+
+    def cumsum() -> None:
+        np.cumsum(a[:, ::-1], axis=0)
+
+    out = {}
+    for name, fn in (("fft_convolution_2000x4096_s", convolve), ("cumsum_2000x4096_s", cumsum)):
+        times = []
+        for _ in range(3):
+            t = time.perf_counter()
+            fn()
+            times.append(time.perf_counter() - t)
+        out[name] = min(times)
+    return out
+
+
+def _install_stage_timers() -> None:
+    """In a worker: wrap the solver, cube I/O, evaluation and imf writes to sum their time."""
+    import time as _time
+
+    import pipeline.model.exact as exact_mod
+    import pipeline.sweep.runner as runner_mod
+    from pipeline.store import cube as cube_mod
+    from pipeline.store import results as results_mod
+
+    if getattr(runner_mod, "_stage_seconds", None) is not None:
+        return
+    seconds = {"solve": 0.0, "write": 0.0, "read": 0.0, "evaluate": 0.0, "imf_write": 0.0}
+    runner_mod._stage_seconds = seconds
+
+    def timed(fn, stage):  # type: ignore[no-untyped-def]
+        def wrapper(*args, **kwargs):  # type: ignore[no-untyped-def]
+            t = _time.perf_counter()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                seconds[stage] += _time.perf_counter() - t
+
+        return wrapper
+
+    def timed_iter(fn, stage):  # type: ignore[no-untyped-def]
+        def wrapper(*args, **kwargs):  # type: ignore[no-untyped-def]
+            it = iter(fn(*args, **kwargs))
+            while True:
+                t = _time.perf_counter()
+                try:
+                    item = next(it)
+                except StopIteration:
+                    seconds[stage] += _time.perf_counter() - t
+                    return
+                seconds[stage] += _time.perf_counter() - t
+                yield item
+
+        return wrapper
+
+    exact_mod.exact_levels = timed_iter(exact_mod.exact_levels, "solve")
+    cube_mod.write_probability_level = timed(cube_mod.write_probability_level, "write")
+    cube_mod.write_counts = timed(cube_mod.write_counts, "write")
+    cube_mod.level_probabilities = timed_iter(cube_mod.level_probabilities, "read")
+    evaluate = runner_mod.evaluate_stokes
+
+    def evaluate_without_reads(*args, **kwargs):  # type: ignore[no-untyped-def]
+        t = _time.perf_counter()
+        before = seconds["read"]
+        try:
+            return evaluate(*args, **kwargs)
+        finally:
+            seconds["evaluate"] += _time.perf_counter() - t - (seconds["read"] - before)
+
+    runner_mod.evaluate_stokes = evaluate_without_reads
+    results_mod.write_evaluation = timed(results_mod.write_evaluation, "imf_write")
+
+
+def _stage_seconds() -> dict:
+    import pipeline.sweep.runner as runner_mod
+
+    return dict(getattr(runner_mod, "_stage_seconds", None) or {})
+
+
+def _reset_stage_seconds() -> None:
+    import pipeline.sweep.runner as runner_mod
+
+    for k in getattr(runner_mod, "_stage_seconds", {}) or {}:
+        runner_mod._stage_seconds[k] = 0.0
+
+
+def _sum_stages(per_worker: dict) -> dict:
+    total: dict[str, float] = {}
+    for stages in per_worker.values():
+        for k, v in stages.items():
+            total[k] = total.get(k, 0.0) + v
+    return total
+
+
 def timed_run(spec, workers: int, store_dir: Path) -> dict:
     with dask_client(None, workers, 1, None) as client:
-        client.run(lambda: None)
+        client.run(_install_stage_timers)
+        load_before = os.getloadavg()
         t0 = time.perf_counter()
         report = run_sweep(spec, store_dir, catalog_dir=store_dir / "catalog", client=client)
         wall = time.perf_counter() - t0
-        out = {"wall_s": wall, "store": str(report.store), "shards": report.shards_executed}
+        out = {
+            "wall_s": wall,
+            "store": str(report.store),
+            "shards": report.shards_executed,
+            "stages_cpu_s": _sum_stages(client.run(_stage_seconds)),
+            "load_average_before": load_before,
+            "load_average_after": os.getloadavg(),
+        }
+        client.run(_reset_stage_seconds)
         # evaluate stage alone: forget the imf completion flags and resume (cube is complete)
         flags = zarr_io.open_array(report.store, f"{results.GROUP}/complete")
         flags[:] = np.zeros(flags.shape, dtype=bool)
         t1 = time.perf_counter()
         again = run_sweep(spec, store_dir, catalog_dir=store_dir / "catalog", client=client)
         out["evaluate_wall_s"] = time.perf_counter() - t1
+        out["evaluate_stages_cpu_s"] = _sum_stages(client.run(_stage_seconds))
         assert again.cascade_tasks == 0 and again.evaluate_tasks == len(spec.cascade.St_L)
         rss = client.run(_peak_rss_gb)
         out["peak_rss_gb_per_worker"] = sorted(rss.values())
@@ -75,11 +205,76 @@ def timed_run(spec, workers: int, store_dir: Path) -> dict:
     return out
 
 
+def _max_rel_diff(a: np.ndarray, b: np.ndarray) -> float:
+    """Largest ``|a - b| / |b|`` over finite pairs (0 where both are 0); inf if NaNs differ."""
+    a = np.asarray(a, dtype=np.float64)
+    b = np.asarray(b, dtype=np.float64)
+    if not np.array_equal(np.isnan(a), np.isnan(b)):
+        return float("inf")
+    ok = ~np.isnan(b)
+    d = np.abs(a[ok] - b[ok])
+    scale = np.abs(b[ok])
+    rel = np.where(d == 0, 0.0, d / np.where(scale == 0, np.inf, scale))
+    rel = np.where((d > 0) & (scale == 0), np.inf, rel)
+    return float(rel.max(initial=0.0))
+
+
+def store_checks(store: Path, reference: Path | None) -> dict:
+    """Size, imf agreement with a reference store and with a re-evaluation, lazy read."""
+    import lazy_read
+    import xarray as xr
+
+    from pipeline.model.evaluation import evaluate_stokes
+    from pipeline.sweep.plan import combination_grid, make_plan
+
+    files = [p for p in store.rglob("*") if p.is_file()]
+    out: dict = {
+        "store_bytes": sum(p.stat().st_size for p in files),
+        "store_files": len(files),
+        "cube_bytes": sum(p.stat().st_size for p in files if "cascade" in p.parts),
+    }
+    imf = xr.open_zarr(store, group="imf", chunks=None)
+    float_vars = [v for v in imf.data_vars if imf[v].dtype.kind == "f"]
+    other_vars = [v for v in imf.data_vars if imf[v].dtype.kind != "f" and v != "complete"]
+    if reference is not None:
+        ref = xr.open_zarr(reference, group="imf", chunks=None)
+        out["imf_max_rel_diff_vs_reference"] = {
+            v: _max_rel_diff(imf[v].values, ref[v].values) for v in float_vars
+        }
+        out["imf_identical_vs_reference"] = {
+            v: bool(np.array_equal(imf[v].values, ref[v].values)) for v in other_vars
+        }
+    spec = load_spec(ROOT / "sweeps" / "paper-inner.toml")
+    plan, combos = make_plan(spec), combination_grid(spec)
+    worst: dict[str, float] = {}
+    t = time.perf_counter()
+    for i, st in enumerate(plan.St_L):
+        ev = evaluate_stokes(st, cube.level_probabilities(store, i), plan.grid, combos)
+        for v in ("I_P", "Phibar", "D_km", "D_peak_km", "Mdot_ratio"):
+            worst[v] = max(
+                worst.get(v, 0.0), _max_rel_diff(imf[v].isel(St_L=i).values, getattr(ev, v))
+            )
+    out["reevaluation_max_rel_diff"] = worst
+    out["reevaluation_s"] = time.perf_counter() - t
+    cas = xr.open_zarr(store, group="cascade", chunks=None)
+    if "stored_mass" in cas:
+        mass = cas.stored_mass.values
+        out["max_abs_stored_mass_plus_off_grid_minus_1"] = float(
+            np.abs(mass + cas.off_grid_probability.values - 1.0).max()
+        )
+    out["lazy_read"] = lazy_read.measure(store, st_index=3, n_index=-1, repeats=5)
+    out["lazy_read"].pop("store", None)
+    return out
+
+
 def main() -> None:
     p = argparse.ArgumentParser()
     p.add_argument("what", choices=("demo", "paper-inner", "scaling"))
+    p.add_argument("--tmp", default=None, help="directory for the temporary stores")
+    p.add_argument("--reference", type=Path, default=None, help="store to compare imf with")
     args = p.parse_args()
-    with tempfile.TemporaryDirectory() as tmp:
+    calib = calibration()
+    with tempfile.TemporaryDirectory(dir=args.tmp) as tmp:
         d = Path(tmp)
         if args.what == "demo":
             spec = load_spec(ROOT / "sweeps" / "quickstart.toml")
@@ -87,6 +282,7 @@ def main() -> None:
         elif args.what == "paper-inner":
             spec = load_spec(ROOT / "sweeps" / "paper-inner.toml")
             out = {"benchmark": "paper-inner", **timed_run(spec, 2, d)}
+            out.update(store_checks(Path(out["store"]), args.reference))
         else:
             # the quickstart's Monte-Carlo sweep, in 16 shards per St_L for an even split
             text = (ROOT / "sweeps" / "quickstart.toml").read_text()
@@ -105,6 +301,7 @@ def main() -> None:
                 "speedup_relative_to_machine": one["wall_s"] / two["wall_s"] / machine,
             }
         out.pop("store", None)
+    out["calibration"] = calib
     print(json.dumps(out))
 
 
