@@ -1,0 +1,191 @@
+"""Regenerate README.md's benchmark table from the benchmarks' saved JSON output.
+
+Each benchmark prints one JSON object; saved as ``benchmarks/results/<name>.json``:
+
+    .venv/bin/python benchmarks/imf_eval.py              > benchmarks/results/imf_eval.json
+    .venv/bin/python benchmarks/cascade_mc.py            > benchmarks/results/cascade_mc.json
+    .venv/bin/python benchmarks/cascade_exact.py         > benchmarks/results/cascade_exact.json
+    .venv/bin/python benchmarks/sweep_e2e.py demo        > benchmarks/results/demo.json
+    .venv/bin/python benchmarks/sweep_e2e.py paper-inner --reference OLD.zarr \\
+                                                         > benchmarks/results/paper_inner.json
+    .venv/bin/python benchmarks/sweep_e2e.py scaling     > benchmarks/results/scaling.json
+
+then ``.venv/bin/python benchmarks/readme_table.py`` rewrites the lines between
+``<!-- benchmark-table:begin -->`` and ``<!-- benchmark-table:end -->`` in README.md (``--check``
+only reports whether they are current, exit status 1 if not). A row appears only for a JSON file
+that exists; nothing in the table is typed by hand.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Callable
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "benchmarks" / "results"
+BEGIN = "<!-- benchmark-table:begin -->"
+END = "<!-- benchmark-table:end -->"
+
+
+def _g(x: float, digits: int = 2) -> str:
+    return f"{x:.{digits}g}"
+
+
+def _s(x: float) -> str:
+    return f"{x:.1f} s" if x < 100 else f"{x:.0f} s"
+
+
+def _imf_eval(d: dict) -> list[tuple[str, str, str]]:
+    return [
+        (
+            f"IMF evaluation, {d['combinations']} combinations x {d['levels']} levels at "
+            f"{d['bins']}^2",
+            f"{_s(d['fast_wall_s'])}; {d['ratio']:.0f}x faster per (combination, level) than a "
+            "brute-force mask",
+            f">= {d['ratio_goal']}x",
+        )
+    ]
+
+
+def _cascade_mc(d: dict) -> list[tuple[str, str, str]]:
+    return [
+        (
+            f"Monte-Carlo kernel, {d['bins']}^2 bins, N_max {d['levels']}, N_p "
+            f"{d['prune_level']}, one core",
+            f"{_g(d['samples_per_s'])} binned samples/s wall, {d['ratio']:.1f}x the numpy "
+            f"reference; by CPU time {_g(d['cpu_samples_per_s'])}/s, {d['cpu_ratio']:.1f}x "
+            f"(numpy reference {_g(d['reference_cpu_samples_per_s'])}/s; load average "
+            f"{d['load_average'][0][0]:.0f})",
+            f">= {d['goal_ratio']:.0f}x",
+        ),
+        (
+            f"one Monte-Carlo shard at {d['bins']}^2, N_max {d['levels60']['levels']}",
+            f"{d['peak_rss_gb_levels60']:.2f} GB peak",
+            "<= 1.5 GB",
+        ),
+    ]
+
+
+def _cascade_exact(d: dict) -> list[tuple[str, str, str]]:
+    c = d["config"]
+    return [
+        (
+            f"exact solver, {len(c.get('St_L', [])) or 8} St_L x {c['levels']} levels at "
+            f"{c['bins']}^2, 2 processes",
+            f"{_s(d['wall_s'])}, {d['peak_memory_gb']:.2f} GB peak",
+            f"<= {d['goals']['wall_s']:.0f} s, <= {d['goals']['peak_memory_gb']:.0f} GB",
+        )
+    ]
+
+
+def _demo(d: dict) -> list[tuple[str, str, str]]:
+    return [("`sweeps/quickstart.toml` (the demo sweep)", _s(d["wall_s"]), "<= 2 min")]
+
+
+def _paper_inner(d: dict) -> list[tuple[str, str, str]]:
+    st = d["stages_cpu_s"]
+    lazy = d["lazy_read"]
+    rows = [
+        (
+            "`sweeps/paper-inner.toml` end to end, 2 workers",
+            f"{_s(d['wall_s'])} (worker CPU-seconds: solve {st['solve']:.0f}, write "
+            f"{st['write']:.0f}, read {st['read']:.0f}, evaluate {st['evaluate']:.0f}); "
+            f"evaluate stage alone {_s(d['evaluate_wall_s'])}; load average "
+            f"{d['load_average_before'][0]:.0f}; numpy FFT calibration "
+            f"{d['calibration']['fft_convolution_2000x4096_s']:.3f} s",
+            "<= 45 s",
+        ),
+        (
+            "`sweeps/paper-inner.toml` store",
+            f"{d['store_bytes'] / 1e9:.2f} GB in {d['store_files']} files",
+            "<= 1 GB",
+        ),
+    ]
+    if "imf_max_rel_diff_vs_reference" in d:
+        worst = max(d["imf_max_rel_diff_vs_reference"].values())
+        same = all(d["imf_identical_vs_reference"].values())
+        rows.append(
+            (
+                "`imf` vs the float64 cube of the previous encoding",
+                f"max relative difference {_g(worst)}; integer/boolean variables "
+                + ("identical" if same else "DIFFERENT"),
+                "<= 1e-6",
+            )
+        )
+    rows.append(
+        (
+            "re-evaluation from the stored cube vs stored `imf`",
+            f"max relative difference {_g(max(d['reevaluation_max_rel_diff'].values()))}",
+            "<= 1e-6",
+        )
+    )
+    rows.append(
+        (
+            "open a run and read one (St_L, N) plane",
+            f"{lazy['open_and_read_s']:.2f} s; {lazy['bytes_read'] / 1e6:.1f} MB read (that "
+            f"plane's shard {lazy['plane_shard_bytes'] / 1e6:.1f} MB, metadata "
+            f"{lazy['metadata_bytes'] / 1e6:.2f} MB, coordinates "
+            f"{lazy['bytes_read_other'] / 1e6:.2f} MB; {lazy['other_planes_read']} other planes)",
+            "<= 0.3 s, that plane only",
+        )
+    )
+    return rows
+
+
+def _scaling(d: dict) -> list[tuple[str, str, str]]:
+    return [
+        (
+            "Monte-Carlo sweep on 2 workers vs 1",
+            f"{d['speedup']:.2f}x (the machine itself: {d['machine_speedup_2_processes']:.2f}x "
+            "for 2 equal processes)",
+            ">= 1.8x",
+        )
+    ]
+
+
+SOURCES: tuple[tuple[str, Callable[[dict], list[tuple[str, str, str]]]], ...] = (
+    ("imf_eval", _imf_eval),
+    ("cascade_mc", _cascade_mc),
+    ("cascade_exact", _cascade_exact),
+    ("demo", _demo),
+    ("paper_inner", _paper_inner),
+    ("scaling", _scaling),
+)
+
+
+def table(results: Path = RESULTS) -> str:
+    lines = ["| what | result | goal |", "|---|---|---|"]
+    for name, render in SOURCES:
+        path = results / f"{name}.json"
+        if path.exists():
+            for row in render(json.loads(path.read_text())):
+                lines.append("| " + " | ".join(row) + " |")
+    return "\n".join(lines)
+
+
+def rewrite(readme: str, new_table: str) -> str:
+    if BEGIN not in readme or END not in readme:
+        raise SystemExit(f"README.md: markers {BEGIN} / {END} not found")
+    head, rest = readme.split(BEGIN, 1)
+    _, tail = rest.split(END, 1)
+    return f"{head}{BEGIN}\n{new_table}\n{END}{tail}"
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--check", action="store_true", help="only check that the table is current")
+    p.add_argument("--readme", type=Path, default=ROOT / "README.md")
+    p.add_argument("--results", type=Path, default=RESULTS)
+    a = p.parse_args()
+    old = a.readme.read_text()
+    new = rewrite(old, table(a.results))
+    if a.check:
+        sys.exit(0 if new == old else 1)
+    a.readme.write_text(new)
+
+
+if __name__ == "__main__":
+    main()
