@@ -9,10 +9,12 @@ end. Peak memory is each worker process's peak RSS. ``wall_s`` is the whole ``ru
 (template, cascade, evaluate, consolidation) on 2 workers; ``evaluate_wall_s`` re-runs the
 evaluate stage alone on the finished cube.
 
-Stage times (``stages_cpu_s``) are the seconds the workers spent, summed over both, in the
-exact solver (``solve``), writing cube planes (``write``: float32 rounding, compression,
-files), reading them back (``read``), evaluating (``evaluate``, without the reads) and writing
-the ``imf`` regions (``imf_write``), measured by wrapping those functions in the workers.
+Stage times are the seconds the workers spent, summed over both, in the exact solver
+(``solve``), writing cube planes (``write``: float32 rounding, compression, files), reading
+them back (``read``), evaluating (``evaluate``, without the reads) and writing the ``imf``
+regions (``imf_write``), measured by wrapping those functions in the workers: ``stages_s`` by
+the wall clock, ``stages_cpu_s`` by the worker process's CPU time (``time.process_time``, which
+leaves out time spent waiting for a core on a loaded machine).
 ``calibration`` times fixed numpy/scipy workloads in this process (an FFT convolution like the
 solver's and a cumulative sum like the evaluation's) so that runs on different or loaded
 machines can be compared; ``load_average`` is ``os.getloadavg()`` before and after.
@@ -108,16 +110,21 @@ def _install_stage_timers() -> None:
 
     if getattr(runner_mod, "_stage_seconds", None) is not None:
         return
-    seconds = {"solve": 0.0, "write": 0.0, "read": 0.0, "evaluate": 0.0, "imf_write": 0.0}
+    stages = ("solve", "write", "read", "evaluate", "imf_write")
+    seconds = {k: 0.0 for k in stages} | {f"cpu_{k}": 0.0 for k in stages}
     runner_mod._stage_seconds = seconds
+
+    def add(stage: str, t: float, c: float) -> None:
+        seconds[stage] += _time.perf_counter() - t
+        seconds[f"cpu_{stage}"] += _time.process_time() - c
 
     def timed(fn, stage):  # type: ignore[no-untyped-def]
         def wrapper(*args, **kwargs):  # type: ignore[no-untyped-def]
-            t = _time.perf_counter()
+            t, c = _time.perf_counter(), _time.process_time()
             try:
                 return fn(*args, **kwargs)
             finally:
-                seconds[stage] += _time.perf_counter() - t
+                add(stage, t, c)
 
         return wrapper
 
@@ -125,13 +132,13 @@ def _install_stage_timers() -> None:
         def wrapper(*args, **kwargs):  # type: ignore[no-untyped-def]
             it = iter(fn(*args, **kwargs))
             while True:
-                t = _time.perf_counter()
+                t, c = _time.perf_counter(), _time.process_time()
                 try:
                     item = next(it)
                 except StopIteration:
-                    seconds[stage] += _time.perf_counter() - t
+                    add(stage, t, c)
                     return
-                seconds[stage] += _time.perf_counter() - t
+                add(stage, t, c)
                 yield item
 
         return wrapper
@@ -143,12 +150,13 @@ def _install_stage_timers() -> None:
     evaluate = runner_mod.evaluate_stokes
 
     def evaluate_without_reads(*args, **kwargs):  # type: ignore[no-untyped-def]
-        t = _time.perf_counter()
-        before = seconds["read"]
+        t, c = _time.perf_counter(), _time.process_time()
+        before, cpu_before = seconds["read"], seconds["cpu_read"]
         try:
             return evaluate(*args, **kwargs)
         finally:
             seconds["evaluate"] += _time.perf_counter() - t - (seconds["read"] - before)
+            seconds["cpu_evaluate"] += _time.process_time() - c - (seconds["cpu_read"] - cpu_before)
 
     runner_mod.evaluate_stokes = evaluate_without_reads
     results_mod.write_evaluation = timed(results_mod.write_evaluation, "imf_write")
@@ -167,11 +175,14 @@ def _reset_stage_seconds() -> None:
         runner_mod._stage_seconds[k] = 0.0
 
 
-def _sum_stages(per_worker: dict) -> dict:
+def _sum_stages(per_worker: dict, cpu: bool = False) -> dict:
+    """Stage seconds summed over the workers: wall clock, or (``cpu``) process CPU time."""
     total: dict[str, float] = {}
     for stages in per_worker.values():
         for k, v in stages.items():
-            total[k] = total.get(k, 0.0) + v
+            if k.startswith("cpu_") == cpu:
+                name = k.removeprefix("cpu_")
+                total[name] = total.get(name, 0.0) + v
     return total
 
 
@@ -186,7 +197,8 @@ def timed_run(spec, workers: int, store_dir: Path) -> dict:
             "wall_s": wall,
             "store": str(report.store),
             "shards": report.shards_executed,
-            "stages_cpu_s": _sum_stages(client.run(_stage_seconds)),
+            "stages_s": _sum_stages(stage_seconds := client.run(_stage_seconds)),
+            "stages_cpu_s": _sum_stages(stage_seconds, cpu=True),
             "load_average_before": load_before,
             "load_average_after": os.getloadavg(),
         }
@@ -197,7 +209,8 @@ def timed_run(spec, workers: int, store_dir: Path) -> dict:
         t1 = time.perf_counter()
         again = run_sweep(spec, store_dir, catalog_dir=store_dir / "catalog", client=client)
         out["evaluate_wall_s"] = time.perf_counter() - t1
-        out["evaluate_stages_cpu_s"] = _sum_stages(client.run(_stage_seconds))
+        out["evaluate_stages_s"] = _sum_stages(stage_seconds := client.run(_stage_seconds))
+        out["evaluate_stages_cpu_s"] = _sum_stages(stage_seconds, cpu=True)
         assert again.cascade_tasks == 0 and again.evaluate_tasks == len(spec.cascade.St_L)
         rss = client.run(_peak_rss_gb)
         out["peak_rss_gb_per_worker"] = sorted(rss.values())
