@@ -14,9 +14,8 @@ Encoding (only codecs built into zarr v3, so plain xarray/zarr read it)
   the lattice (most of it at shallow levels) cost only their entry in the shard index. Reading
   one plane reads that plane's shard only.
 * Chunks are compressed by blosc (zstd, level 5, byte shuffle): the shuffle groups the
-  exponent bytes of neighbouring bins, which are nearly equal, so they compress well
-  (measured on the exact paper-inner cube: ~1/3 of the float32 size of zstd alone... see
-  ``benchmarks/store_size.py``).
+  exponent bytes of neighbouring bins, which are nearly equal, so they compress well; the low
+  mantissa bytes are noise and do not (``benchmarks/store_encoding.py`` compares encodings).
 * Exact probabilities are stored as float32: each value is the float64 solver value rounded to
   nearest, so its relative error is at most ``2^-24 ~ 6e-8`` (solver values lie in
   ``[1e-30, 1]``, far above float32's smallest normal number, 1.2e-38, so no value loses more).
@@ -45,8 +44,9 @@ from pipeline.store import zarr_io
 
 GROUP = "cascade"
 AXES = ("log10_C", "log10_S")
-#: edge of the inner chunks of a plane [bins]; measured at 2000 x 2000 bins, 250 gave a smaller
-#: store than 125 or 500 and keeps a plane's index small (benchmarks/store_size.py)
+#: edge of the inner chunks of a plane [bins]: small enough that the empty parts of a plane are
+#: not written, large enough for the compressor (at 2000 x 2000 bins 250 gave a slightly smaller
+#: paper-inner cube than 500; see ``benchmarks/store_encoding.py --chunk``)
 PLANE_CHUNK = 250
 PROBABILITY_DTYPE = np.float32
 
