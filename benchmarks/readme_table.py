@@ -8,6 +8,7 @@ Each benchmark prints one JSON object; saved as ``benchmarks/results/<name>.json
     .venv/bin/python benchmarks/sweep_e2e.py demo        > benchmarks/results/demo.json
     .venv/bin/python benchmarks/sweep_e2e.py paper-inner --reference OLD.zarr \\
                                                          > benchmarks/results/paper_inner.json
+    .venv/bin/python benchmarks/lazy_read.py STORE.zarr  > benchmarks/results/lazy_read.json
     .venv/bin/python benchmarks/sweep_e2e.py scaling     > benchmarks/results/scaling.json
 
 then ``.venv/bin/python benchmarks/readme_table.py`` rewrites the lines between
@@ -86,13 +87,15 @@ def _demo(d: dict) -> list[tuple[str, str, str]]:
 
 
 def _paper_inner(d: dict) -> list[tuple[str, str, str]]:
-    st = d["stages_cpu_s"]
+    cpu = "stages_cpu_s" in d
+    st = d["stages_cpu_s"] if cpu else d["stages_s"]
     lazy = d["lazy_read"]
     rows = [
         (
             "`sweeps/paper-inner.toml` end to end, 2 workers",
-            f"{_s(d['wall_s'])} (worker CPU-seconds: solve {st['solve']:.0f}, write "
-            f"{st['write']:.0f}, read {st['read']:.0f}, evaluate {st['evaluate']:.0f}); "
+            f"{_s(d['wall_s'])} (worker {'CPU' if cpu else 'wall-clock'} seconds: solve "
+            f"{st['solve']:.0f}, write {st['write']:.0f}, read {st['read']:.0f}, evaluate "
+            f"{st['evaluate']:.0f}); "
             f"evaluate stage alone {_s(d['evaluate_wall_s'])}; load average "
             f"{d['load_average_before'][0]:.0f}; numpy FFT calibration "
             f"{d['calibration']['fft_convolution_2000x4096_s']:.3f} s",
@@ -122,17 +125,23 @@ def _paper_inner(d: dict) -> list[tuple[str, str, str]]:
             "<= 1e-6",
         )
     )
-    rows.append(
-        (
-            "open a run and read one (St_L, N) plane",
-            f"{lazy['open_and_read_s']:.2f} s; {lazy['bytes_read'] / 1e6:.1f} MB read (that "
-            f"plane's shard {lazy['plane_shard_bytes'] / 1e6:.1f} MB, metadata "
-            f"{lazy['metadata_bytes'] / 1e6:.2f} MB, coordinates "
-            f"{lazy['bytes_read_other'] / 1e6:.2f} MB; {lazy['other_planes_read']} other planes)",
-            "<= 0.3 s, that plane only",
-        )
-    )
+    rows.append(_lazy_row(lazy, "paper-inner store of that run"))
     return rows
+
+
+def _lazy_row(lazy: dict, where: str) -> tuple[str, str, str]:
+    return (
+        f"open a run and read one (St_L, N) plane ({where})",
+        f"{lazy['open_and_read_s']:.2f} s; {lazy['bytes_read'] / 1e6:.1f} MB read (that "
+        f"plane's shard {lazy['plane_shard_bytes'] / 1e6:.1f} MB, metadata "
+        f"{lazy['metadata_bytes'] / 1e6:.2f} MB, coordinates "
+        f"{lazy['bytes_read_other'] / 1e6:.2f} MB; {lazy['other_planes_read']} other planes)",
+        "<= 0.3 s, that plane only",
+    )
+
+
+def _lazy_read(d: dict) -> list[tuple[str, str, str]]:
+    return [_lazy_row(d, f"{d['plane_shape'][0]}^2 {d['plane_dtype']} plane, separate run")]
 
 
 def _scaling(d: dict) -> list[tuple[str, str, str]]:
@@ -152,6 +161,7 @@ SOURCES: tuple[tuple[str, Callable[[dict], list[tuple[str, str, str]]]], ...] = 
     ("cascade_exact", _cascade_exact),
     ("demo", _demo),
     ("paper_inner", _paper_inner),
+    ("lazy_read", _lazy_read),
     ("scaling", _scaling),
 )
 
