@@ -6,7 +6,7 @@ Prints ONE JSON object on stdout:
   ``N_max = 30``, ``N_p = 10``, warm (the JIT compile is done by a small warm-up run first);
   the median over ``--repeats`` runs (``samples_per_s_best`` is the fastest run);
 * ``reference_samples_per_s``: the plain-numpy reference kernel (``rng.beta`` draws +
-  ``np.bincount`` on flat bin indices over the occupied span, ``_reference_shard_numpy``,
+  ``np.bincount`` on flat bin indices over the occupied span, ``reference_shard_numpy``,
   vectorised over ~2^21 values per call) in the same process, same configuration, fewer
   cascades; ``ratio`` = kernel / reference;
 * ``cpu_samples_per_s``, ``reference_cpu_samples_per_s``, ``cpu_ratio``: the same runs timed by
@@ -36,7 +36,8 @@ import time
 import numpy as np
 
 from pipeline.model.grid import BinGrid
-from pipeline.model.montecarlo import _reference_shard_numpy, run_shard
+from pipeline.model.montecarlo import run_shard
+from pipeline.model.montecarlo.reference import reference_shard_numpy
 
 # Peak RSS of a fresh process: VmHWM from /proc (reset by exec, unlike ru_maxrss, which Linux
 # carries over from the forking parent), ru_maxrss where /proc is missing.
@@ -107,7 +108,7 @@ def main() -> None:
 
     rng = np.random.default_rng(3)
     t, c = time.perf_counter(), time.thread_time()
-    ref = _reference_shard_numpy(a.st_l, levels, prune, a.ref_cascades, grid, rng)
+    ref = reference_shard_numpy(a.st_l, levels, prune, a.ref_cascades, grid, rng)
     dt_ref, dc_ref = time.perf_counter() - t, time.thread_time() - c
     ref_rate = int(ref.n_samples.sum()) / dt_ref
     ref_cpu_rate = int(ref.n_samples.sum()) / dc_ref

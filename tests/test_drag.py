@@ -51,14 +51,14 @@ def test_gas_properties() -> None:
 
 
 @settings(max_examples=80, deadline=None)
-@given(r=radii, a_au=a_aus, F_rho=F_rhos, rho_m=rho_ms, law=st.sampled_from(DRAG_LAWS))
+@given(r=radii, a_au=a_aus, F_rho=F_rhos, rho_m=rho_ms, law=st.sampled_from(tuple(DRAG_LAWS)))
 def test_round_trip(r: float, a_au: float, F_rho: float, rho_m: float, law: str) -> None:
     rho_g, T = _local(a_au, F_rho)
     t = stopping_time(r, rho_g, T, rho_m, law)
     assert float(particle_radius(t, rho_g, T, rho_m, law)) == pytest.approx(r, rel=1e-12)
 
 
-@pytest.mark.parametrize("law", DRAG_LAWS)
+@pytest.mark.parametrize("law", tuple(DRAG_LAWS))
 def test_round_trip_vectorised_many_decades(law: str) -> None:
     r = np.logspace(-10, 10, 401)
     rho_g, T = _local(3.0, 1.0)
@@ -166,12 +166,27 @@ def test_unknown_law_names_choices() -> None:
         particle_radius_from_stokes(0.04, 3.0 * AU, law="nope")
 
 
+def test_registry_dispatches_to_each_law_and_the_spec_offers_exactly_those() -> None:
+    from pipeline.model.drag import drag_law
+    from pipeline.sweep.spec import DRAG_LAWS as SPEC_CHOICES
+
+    assert tuple(DRAG_LAWS) == SPEC_CHOICES
+    r = np.logspace(-4, 3, 50)
+    rho_g, T = 1e-9, 150.0
+    times = {law: stopping_time(r, rho_g, T, law=law) for law in DRAG_LAWS}
+    # Different laws give different times (a law falling through to another would not).
+    assert not np.allclose(times["epstein-stokes"], times["estrada2016"])
+    for name, law in DRAG_LAWS.items():
+        assert drag_law(name) is law and law.name == name
+        np.testing.assert_array_equal(times[name], law.stopping_time(r, rho_g, T, 3.0))
+
+
 @settings(max_examples=40, deadline=None)
 @given(
     St_L=st.floats(min_value=-4.0, max_value=0.0).map(lambda e: 10.0**e),
     a_au=a_aus,
     F_rho=F_rhos,
-    law=st.sampled_from(DRAG_LAWS),
+    law=st.sampled_from(tuple(DRAG_LAWS)),
 )
 def test_particle_radius_from_stokes(St_L: float, a_au: float, F_rho: float, law: str) -> None:
     a = a_au * AU

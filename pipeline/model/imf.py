@@ -26,20 +26,19 @@ the dynamic range of ``P`` (I_P of 1e-30 next to a bulk of order 1 is still exac
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from dataclasses import dataclass
 
 import numba
 import numpy as np
 from numpy.typing import ArrayLike
 
-from pipeline.model.constants import PHI_LIMIT, RHO_PLANETESIMAL, T_NEB
+from pipeline.model.constants import PHI_LIMIT, RHO_PLANETESIMAL
 from pipeline.model.grid import BinGrid
 
 __all__ = [
     "ImfPeak",
     "LevelRegionIntegrator",
     "clump_mass",
-    "goal_production_rate",
     "imf_peak",
     "planetesimal_diameter",
     "planetesimal_mass",
@@ -303,7 +302,8 @@ def planetesimal_mass(D: ArrayLike, rho_s: ArrayLike = RHO_PLANETESIMAL) -> np.n
 # --------------------------------------------------------------------------------------------
 
 
-class ImfPeak(NamedTuple):
+@dataclass(frozen=True, eq=False)
+class ImfPeak:
     """The IMF peak per combination (arrays of the leading shape of the inputs).
 
     index : int64, level index of the peak along the last input axis, -1 when no level has
@@ -356,7 +356,9 @@ def imf_peak(I_P: ArrayLike, Phibar: ArrayLike, phi_limit: float = PHI_LIMIT) ->
     I_peak = np.where(index >= 0, I_peak, np.nan)
     Phi_peak = np.where(index >= 0, Phi_peak, np.nan)
     over = (~any_q) & any_p
-    return ImfPeak(index=index, I_P_peak=I_peak, Phibar_peak=Phi_peak, over_mass_limit=over)
+    return ImfPeak(
+        index=index, I_P_peak=I_peak, Phibar_peak=Phi_peak, over_mass_limit=np.asarray(over)
+    )
 
 
 # --------------------------------------------------------------------------------------------
@@ -400,11 +402,3 @@ def production_rate(
         * np.asarray(Phibar_peak, dtype=np.float64)
     )
     return mass_rate / np.asarray(T_pa, dtype=np.float64)
-
-
-def goal_production_rate(M_goal_g: ArrayLike, T_neb: ArrayLike = T_NEB) -> np.ndarray:
-    """Required mean production rate ``Mdot_goal = M_goal / T_neb`` [g s^-1] (MODEL.md §6.1, §8).
-
-    ``M_goal_g`` [g] the planetesimal mass to be made, ``T_neb`` [s] the nebula lifetime.
-    """
-    return np.asarray(M_goal_g, dtype=np.float64) / np.asarray(T_neb, dtype=np.float64)
