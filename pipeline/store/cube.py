@@ -1,13 +1,35 @@
 """The cascade cube: per-(St_L, N) joint histograms of log10 C and log10 S (docs/variables.md).
 
 Group ``cascade`` of a run store holds either ``counts`` (uint64, Monte-Carlo) or ``probability``
-(float64, exact solver) over ``(St_L, N, log10_C, log10_S)``, one zarr chunk per ``(St_L, N)``,
-plus ``n_samples``, ``underflow`` and ``overflow`` (Monte-Carlo) or ``off_grid_probability``
-(exact). The Monte-Carlo probability ``counts / n_samples`` is not stored (it would add 8 bytes
-per bin to the exact integer counts): :func:`probability` derives it, and ``pipeline.open_run``
-adds it as ``probability``, so readers see one name whatever the method. ``St_L`` is stored
-ascending; every writer and reader here finds a ``St_L`` by its label. Completion of each
-``St_L`` is the group attribute ``complete_St_L`` (:mod:`pipeline.store.zarr_io`).
+(float32, exact solver) over ``(St_L, N, log10_C, log10_S)``, plus ``n_samples``, ``underflow``
+and ``overflow`` (Monte-Carlo) or ``off_grid_probability`` and ``stored_mass`` (exact). The
+Monte-Carlo probability ``counts / n_samples`` is not stored (it would add 8 bytes per bin to the
+exact integer counts): :func:`probability` derives it, and ``pipeline.open_run`` adds it as
+``probability``, so readers see one name whatever the method. ``St_L`` is stored ascending;
+every writer and reader here finds a ``St_L`` by its label. Completion of each ``St_L`` is the
+group attribute ``complete_St_L`` (:mod:`pipeline.store.zarr_io`), written only by the run's
+client after the task that filled that ``St_L`` has returned.
+
+Encoding (only codecs built into zarr v3, so plain xarray/zarr read it)
+-----------------------------------------------------------------------
+* One *shard* (one file) per ``(St_L, N)`` plane, made of ``PLANE_CHUNK x PLANE_CHUNK`` inner
+  chunks. The fill value is 0 and zarr does not write chunks equal to it, so the empty parts of
+  the lattice (most of it at shallow levels) cost only their entry in the shard index. Reading
+  one plane reads that plane's shard only.
+* Chunks are compressed by blosc (zstd, level 5, byte shuffle): the shuffle groups the
+  exponent bytes of neighbouring bins, which are nearly equal, so they compress well; the low
+  mantissa bytes are noise and do not (``benchmarks/store_encoding.py`` compares encodings).
+* Exact probabilities are stored as float32: each value is the float64 solver value rounded to
+  nearest, so its relative error is at most ``2^-24 ~ 6e-8`` (solver values lie in
+  ``[1e-30, 1]``, far above float32's smallest normal number, 1.2e-38, so no value loses more).
+  Sums over bins of non-negative values therefore keep a relative error below ``6e-8``, and the
+  ``imf`` results (region sums and ratios of them, MODEL.md §8) below ``1.2e-7`` relative.
+  Because a float32 plane cannot sum to 1 within 1e-9, ``stored_mass`` (float64, per
+  ``(St_L, N)``) records the float64 sum of exactly the values stored: the stored plane, summed
+  in float64, reproduces it to ~1e-12, and ``stored_mass + off_grid_probability`` equals the
+  solver's on-grid-plus-off-grid total (1 up to its truncation, ``pipeline.model.exact``) within
+  ``finfo(float32).eps`` (~1.2e-7).
+* Monte-Carlo counts stay uint64: integers summed exactly, whatever their size.
 """
 
 from __future__ import annotations
@@ -19,6 +41,7 @@ from typing import Any
 import dask.array as da
 import numpy as np
 import xarray as xr
+from zarr.codecs import BloscCodec
 
 from pipeline.model.grid import BinGrid
 from pipeline.store import zarr_io
@@ -30,12 +53,29 @@ MEANING = {
     "log10_C": "C = Phi/<Phi>, the particle concentration factor",
     "log10_S": "S = omega^2/<omega^2>, the local enstrophy factor",
 }
+#: edge of the inner chunks of a plane [bins]: small enough that the empty parts of a plane are
+#: not written, large enough for the compressor (at 2000 x 2000 bins 250 gave a slightly smaller
+#: paper-inner cube than 500; see ``benchmarks/store_encoding.py --chunk``)
+PLANE_CHUNK = 250
+PROBABILITY_DTYPE = np.float32
 
 
 def _attrs(long_name: str, description: str, units: str | None = "1") -> dict[str, str]:
     """Short ``long_name`` (an axis label), the detail in ``description``."""
     out = {"long_name": long_name, "description": description}
     return out if units is None else {"units": units, **out}
+
+
+def plane_encoding(bins: int) -> dict:
+    """Zarr encoding of a ``(St_L, N, bins, bins)`` variable: one shard per plane (see above)."""
+    edge = bins if bins <= PLANE_CHUNK else PLANE_CHUNK
+    shard = -(-bins // edge) * edge  # whole inner chunks; the last ones may hang over the grid
+    return {
+        "chunks": (1, 1, edge, edge),
+        "shards": (1, 1, shard, shard),
+        "compressors": (BloscCodec(cname="zstd", clevel=5, shuffle="shuffle"),),
+        "fill_value": 0,
+    }
 
 
 def create_cube(
@@ -46,6 +86,7 @@ def create_cube(
     dims4 = ("St_L", "N", "log10_C", "log10_S")
     chunks4 = (1, 1, b, b)
     data_vars: dict[str, tuple] = {}
+    plane_var = "counts" if method == "montecarlo" else "probability"
     if method == "montecarlo":
         data_vars["counts"] = (
             dims4,
@@ -70,17 +111,27 @@ def create_cube(
     elif method == "exact":
         data_vars["probability"] = (
             dims4,
-            da.zeros((n_st, n_lev, b, b), dtype=np.float64, chunks=chunks4),
+            da.zeros((n_st, n_lev, b, b), dtype=PROBABILITY_DTYPE, chunks=chunks4),
             _attrs(
                 "probability per bin",
                 "probability of each (log10 C, log10 S) bin at level N, exact solver "
-                "(docs/model.md#exact-solver)",
+                "(docs/model.md#exact-solver): the float64 solver value rounded to float32 "
+                "(relative error <= 2^-24)",
             ),
         )
         data_vars["off_grid_probability"] = (
             ("St_L", "N"),
             da.zeros((n_st, n_lev), dtype=np.float64, chunks=(1, n_lev)),
             _attrs("off-grid probability", "probability outside the grid on either axis"),
+        )
+        data_vars["stored_mass"] = (
+            ("St_L", "N"),
+            da.zeros((n_st, n_lev), dtype=np.float64, chunks=(1, n_lev)),
+            _attrs(
+                "stored mass",
+                "float64 sum of the stored (float32) probability plane; stored_mass + "
+                "off_grid_probability = 1 within finfo(float32).eps",
+            ),
         )
     else:
         raise ValueError(f"unknown cascade method {method!r}")
@@ -113,6 +164,7 @@ def create_cube(
             _attrs(f"log10 {SYMBOLS[ax]} bin edges", f"bin edges of {ax}, [lower, upper)"),
         )
     ds = xr.Dataset(data_vars, coords=coords)
+    ds[plane_var].encoding.update(plane_encoding(b))
     ds.attrs.update(
         bins=int(grid.bins),
         log10_min=float(grid.log10_min),
@@ -141,17 +193,35 @@ def write_counts(
     zarr_io.open_array(store, f"{GROUP}/overflow")[i] = overflow
 
 
+def stored_probability(probability: np.ndarray) -> np.ndarray:
+    """The values the cube stores for a float64 probability plane (rounded to nearest)."""
+    return np.asarray(probability, dtype=np.float64).astype(PROBABILITY_DTYPE)
+
+
 def write_probability_level(
     store: Path, St_L: float, N_index: int, probability: np.ndarray
-) -> None:
-    """Write one exact-solver level of the ``St_L`` label (one whole chunk)."""
+) -> float:
+    """Write one exact-solver level of the ``St_L`` label (one whole shard); return its
+    ``stored_mass``.
+
+    The returned value is the float64 sum of exactly the float32 values written; the caller
+    records it per level with :func:`write_stored_mass`.
+    """
     i = zarr_io.st_l_position(store, GROUP, St_L)
-    zarr_io.open_array(store, f"{GROUP}/probability")[i, N_index] = probability
+    stored = stored_probability(probability)
+    zarr_io.open_array(store, f"{GROUP}/probability")[i, N_index] = stored
+    return float(stored.sum(dtype=np.float64))
 
 
 def write_off_grid(store: Path, St_L: float, off_grid: np.ndarray) -> None:
     i = zarr_io.st_l_position(store, GROUP, St_L)
     zarr_io.open_array(store, f"{GROUP}/off_grid_probability")[i] = off_grid
+
+
+def write_stored_mass(store: Path, St_L: float, stored_mass: np.ndarray) -> None:
+    """Record the float64 sums of one ``St_L``'s stored planes (see the module docstring)."""
+    i = zarr_io.st_l_position(store, GROUP, St_L)
+    zarr_io.open_array(store, f"{GROUP}/stored_mass")[i] = stored_mass
 
 
 def level_probabilities(store: Path, St_L: float) -> Iterator[tuple[int, np.ndarray]]:
