@@ -1,4 +1,4 @@
-"""Command line: ``cascade validate | run | catalog | concentration`` (DESIGN.md, CLI).
+"""Command line: ``cascade validate | run | sbatch | tls-certs | catalog | concentration``.
 
 Argument parsing and human output only; the work is done by ``pipeline.sweep`` and
 ``pipeline.model``. Errors a user can fix (bad spec, bad arguments, a store of another spec)
@@ -101,7 +101,14 @@ class ProgressPrinter:
             if 0 < d < t:
                 parts.append(f"ETA {elapsed / d * (t - d):.0f}s")
             parts.append(f"elapsed {elapsed:.0f}s")
+            if event.get("jobs") is not None:
+                parts.append(f"jobs {event['jobs']['pending']}P/{event['jobs']['running']}R")
             self._print("  ".join(parts))
+        elif kind == "waiting":
+            jobs = event["jobs"]
+            self._print(
+                f"waiting for a worker: jobs {jobs['pending']} pending, {jobs['running']} running"
+            )
         elif kind == "finished":
             self._print(f"all tasks done in {event['elapsed_s']:.1f}s")
 
@@ -111,6 +118,7 @@ class ProgressPrinter:
 
 def cmd_run(args: argparse.Namespace) -> int:
     from pipeline.store.run_store import RunStoreError
+    from pipeline.sweep.cluster import ClusterError
     from pipeline.sweep.runner import run_sweep, summarize
     from pipeline.sweep.spec import load_spec
 
@@ -120,13 +128,10 @@ def cmd_run(args: argparse.Namespace) -> int:
             spec,
             args.store,
             catalog_dir=args.catalog,
-            scheduler=args.scheduler,
-            workers=args.workers,
-            threads_per_worker=args.threads_per_worker,
-            memory_limit=args.memory_limit,
             progress=ProgressPrinter(),
+            cluster_flags=_cluster_flags(args),
         )
-    except RunStoreError as err:
+    except (RunStoreError, ClusterError) as err:
         return _fail(str(err))
     s = summarize(report.store)
     print(f"run {spec.name!r} complete in {report.wall_s:.1f}s (spec hash {spec.spec_hash[:12]})")
@@ -218,6 +223,109 @@ def cmd_concentration(args: argparse.Namespace) -> int:
     return 0
 
 
+# ---------------------------------------------------------------- cluster: run flags, sbatch
+
+# (setting name, flag, type, help); names are pipeline.sweep.cluster.SETTINGS'.
+_CLUSTER_FLAGS: tuple[tuple[str, str, type, str], ...] = (
+    ("workers", "--workers", int, "LocalCluster workers (default 2)"),
+    ("threads_per_worker", "--threads-per-worker", int, "default 1"),
+    ("memory_limit", "--memory-limit", str, "LocalCluster per-worker memory limit, e.g. 4GB"),
+    ("scheduler", "--scheduler", str, "address of a running scheduler, tcp:// or tls://"),
+    ("backend", "--cluster", str, "local (default), scheduler or slurm"),
+    ("jobs", "--jobs", int, "slurm: number of worker jobs (default 2)"),
+    ("adapt", "--adapt", str, "slurm: MIN,MAX worker jobs, scaled with the work left"),
+    ("queue", "--queue", str, "slurm: partition"),
+    ("account", "--account", str, "slurm: account to charge"),
+    ("walltime", "--walltime", str, "slurm: HH:MM:SS per job (default 00:30:00)"),
+    ("cores", "--cores", int, "slurm: cores (worker threads) per job (default 1)"),
+    ("memory", "--memory", str, "slurm: memory per job (default 4GB)"),
+    ("interface", "--interface", str, "slurm: network interface, e.g. ib0"),
+    ("tls_ca_file", "--tls-ca-file", str, "CA certificate (PEM) for tls://"),
+    ("tls_cert", "--tls-cert", str, "client certificate (PEM) for tls://"),
+    ("tls_key", "--tls-key", str, "client key (PEM) for tls://"),
+)
+
+
+def _add_cluster_flags(p: argparse.ArgumentParser, sbatch: bool = False) -> None:
+    for name, flag, kind, text in _CLUSTER_FLAGS:
+        if sbatch and name in ("workers", "threads_per_worker", "memory_limit", "scheduler"):
+            continue
+        if name == "backend":
+            if not sbatch:
+                p.add_argument(flag, dest=name, choices=("local", "scheduler", "slurm"), help=text)
+            continue
+        p.add_argument(flag, dest=name, type=kind, default=None, help=text)
+
+
+def _cluster_flags(args: argparse.Namespace) -> dict:
+    return {name: getattr(args, name, None) for name, *_ in _CLUSTER_FLAGS}
+
+
+def cmd_sbatch(args: argparse.Namespace) -> int:
+    from pipeline.sweep.cluster import ClusterError, render_sbatch, resolve_settings
+    from pipeline.sweep.spec import load_spec
+
+    spec = load_spec(args.spec)
+    flags = {**_cluster_flags(args), "backend": "slurm"}
+    try:
+        settings = resolve_settings(flags, spec.cluster, spec_path=spec.source)
+    except ClusterError as err:
+        return _fail(str(err))
+    store_dir = Path(args.store).resolve()
+    run_args = ["--store", str(store_dir), "--cluster", "slurm"]
+    if args.catalog is not None:
+        run_args += ["--catalog", str(Path(args.catalog).resolve())]
+    for name, flag, *_ in _CLUSTER_FLAGS:
+        value = flags.get(name)
+        if value is not None and name != "backend":
+            if name.startswith("tls_"):
+                value = Path(value).resolve()
+            run_args += [flag, str(value)]
+    print(
+        render_sbatch(
+            str(Path(args.spec).resolve()),
+            settings,
+            run_args,
+            name=spec.name,
+            store_dir=str(store_dir),
+            python=sys.executable,
+            workdir=str(Path.cwd()),
+        ),
+        end="",
+    )
+    return 0
+
+
+def cmd_tls_certs(args: argparse.Namespace) -> int:
+    from pipeline.sweep.certificates import write_certificates
+
+    hosts = [h for h in args.hostnames.split(",") if h.strip()]
+    try:
+        files = write_certificates(args.directory, hosts, days=args.days)
+    except (FileExistsError, OSError) as err:
+        return _fail(str(err))
+    for role, path in files.items():
+        print(f"{role:<14} {path}")
+    return 0
+
+
+def _add_cluster_commands(sub) -> None:
+    s = sub.add_parser("sbatch", help="print a batch script that runs `cascade run` as a job")
+    s.add_argument("spec", help="sweep TOML file")
+    s.add_argument("--store", default="results", help="directory of run stores (default results)")
+    s.add_argument("--catalog", default=None, help="catalog directory (default ./catalog)")
+    _add_cluster_flags(s, sbatch=True)
+    s.set_defaults(func=cmd_sbatch)
+
+    t = sub.add_parser("tls-certs", help="write a CA and scheduler/worker/client certificates")
+    t.add_argument("directory", help="where to write them (existing files are never replaced)")
+    t.add_argument(
+        "--hostnames", default="localhost,127.0.0.1", help="comma-separated subjectAltNames"
+    )
+    t.add_argument("--days", type=int, default=365, help="validity (default 365)")
+    t.set_defaults(func=cmd_tls_certs)
+
+
 # ---------------------------------------------------------------- parser
 
 
@@ -263,12 +371,10 @@ def build_parser() -> argparse.ArgumentParser:
     r = sub.add_parser("run", help="run (or resume) a sweep")
     r.add_argument("spec", help="sweep TOML file")
     r.add_argument("--store", default="results", help="directory of run stores (default results)")
-    r.add_argument("--workers", type=int, default=None, help="LocalCluster workers (default 2)")
-    r.add_argument("--threads-per-worker", type=int, default=None, help="default 1")
-    r.add_argument("--memory-limit", default=None, help="per-worker memory limit, e.g. 4GB")
-    r.add_argument("--scheduler", default=None, help="address of a running Dask scheduler")
     r.add_argument("--catalog", default=None, help="catalog directory (default ./catalog)")
+    _add_cluster_flags(r)
     r.set_defaults(func=cmd_run)
+    _add_cluster_commands(sub)
 
     c = sub.add_parser("catalog", help="registered runs")
     c.add_argument("--catalog", default=None, help="catalog directory (default ./catalog)")

@@ -18,11 +18,11 @@ from __future__ import annotations
 import logging
 import shutil
 import time
-from collections.abc import Callable
-from contextlib import contextmanager
+from collections.abc import Callable, Mapping
+from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -31,6 +31,7 @@ from pipeline.model.evaluation import CombinationGrid, evaluate_stokes
 from pipeline.model.grid import BinGrid
 from pipeline.model.imf import goal_production_rate
 from pipeline.store import catalog, cube, results, run_store, shards, zarr_io
+from pipeline.sweep import cluster
 from pipeline.sweep.plan import Plan, ShardTask, combination_grid, make_plan
 from pipeline.sweep.spec import SweepSpec
 
@@ -203,31 +204,16 @@ def dask_client(
     scheduler: str | None, workers: int, threads_per_worker: int, memory_limit: str | None
 ):
     """A client on ``scheduler``, or on an embedded LocalCluster on 127.0.0.1."""
-    from distributed import Client, LocalCluster
-
-    if scheduler:
-        client = Client(scheduler, timeout="30s")
-        try:
-            yield client
-        finally:
-            client.close()
-        return
-    kwargs = {} if memory_limit is None else {"memory_limit": memory_limit}
-    # Dask's INFO chatter (nannies starting, comms closing at shutdown) is not progress: the
-    # runner reports progress itself. -v on the CLI turns library logging back on.
-    kwargs["silence_logs"] = logging.INFO if log.isEnabledFor(logging.INFO) else logging.ERROR
-    with (
-        LocalCluster(
-            n_workers=workers,
-            threads_per_worker=threads_per_worker,
-            processes=True,
-            host="127.0.0.1",
-            dashboard_address="127.0.0.1:0",
-            **kwargs,
-        ) as cluster,
-        Client(cluster) as client,
-    ):
-        yield client
+    settings = cluster.resolve_settings(
+        {
+            "scheduler": scheduler,
+            "workers": workers,
+            "threads_per_worker": threads_per_worker,
+            "memory_limit": memory_limit,
+        }
+    )
+    with cluster.connect(settings, Path("results")) as session:
+        yield session.client
 
 
 def run_sweep(
@@ -241,13 +227,49 @@ def run_sweep(
     memory_limit: str | None = None,
     progress: Progress | None = None,
     client: Client | None = None,
+    cluster_flags: Mapping[str, Any] | None = None,
 ) -> RunReport:
-    """Run or resume ``spec``; return what was done. Cluster settings never change a result."""
+    """Run or resume ``spec``; return what was done. Cluster settings never change a result.
+
+    ``cluster_flags`` are the CLI's cluster settings (``pipeline.sweep.cluster.SETTINGS``);
+    they override the spec's ``[cluster]`` table, which overrides Dask's configuration.
+    """
     t_start = time.perf_counter()
     plan = make_plan(spec)
     store, work_dir = store_paths(spec, store_dir)
     store = store.resolve()
     work_dir = work_dir.resolve()
+    emit = progress or (lambda event: None)
+    flags = {
+        "scheduler": scheduler,
+        "workers": workers,
+        "threads_per_worker": threads_per_worker,
+        "memory_limit": memory_limit,
+        **(cluster_flags or {}),
+    }
+    with ExitStack() as stack:
+        if client is None:
+            settings = cluster.resolve_settings(flags, spec.cluster, spec_path=spec.source)
+            session = stack.enter_context(
+                cluster.connect(settings, store.parent, name=spec.name, emit=emit)
+            )
+        else:
+            session = cluster.Session(client)
+        # Before anything is written: every worker must see the store's directory.
+        stack.enter_context(cluster.shared_storage(session.client, store.parent))
+        return _run(plan, store, work_dir, catalog_dir, session, session.annotate(emit), t_start)
+
+
+def _run(
+    plan: Plan,
+    store: Path,
+    work_dir: Path,
+    catalog_dir: str | Path | None,
+    session: cluster.Session,
+    emit: Progress,
+    t_start: float,
+) -> RunReport:
+    spec = plan.spec
     created = prepare_store(plan, store, catalog_dir)
     report = RunReport(spec.name, store, spec.spec_hash)
 
@@ -268,18 +290,8 @@ def run_sweep(
 
     register("running")
     run_store.set_status(store, "running")
-    emit = progress or (lambda event: None)
-    cl = spec.cluster
-    # DESIGN.md: the embedded default is a LocalCluster of 2 workers x 1 thread.
-    n_workers = workers or cl.workers or 2
-    n_threads = threads_per_worker or cl.threads_per_worker or 1
-    sched = scheduler or cl.scheduler
     try:
-        if client is not None:
-            _execute(client, plan, store, work_dir, report, emit)
-        else:
-            with dask_client(sched, n_workers, n_threads, memory_limit or cl.memory_limit) as c:
-                _execute(c, plan, store, work_dir, report, emit)
+        _execute(session.client, plan, store, work_dir, report, emit)
     except BaseException:
         run_store.set_status(store, "interrupted")
         register("interrupted")

@@ -113,7 +113,24 @@ _NEBULA_KEYS = (
     "restrict",
 )
 _RESTRICT_KEYS = ("when", "only")
-_CLUSTER_KEYS = ("workers", "threads_per_worker", "scheduler", "memory_limit")
+# Where and how to run, read by pipeline.sweep.cluster (which checks their formats).
+_CLUSTER_BACKENDS = ("local", "scheduler", "slurm")
+_CLUSTER_INT_KEYS = ("workers", "threads_per_worker", "jobs", "cores")
+_CLUSTER_STR_KEYS = (
+    "scheduler",
+    "memory_limit",
+    "queue",
+    "account",
+    "walltime",
+    "memory",
+    "interface",
+    "log_directory",
+    "shared_temp_directory",
+    "tls_ca_file",
+    "tls_cert",
+    "tls_key",
+)
+_CLUSTER_KEYS = ("backend", *_CLUSTER_INT_KEYS, "adapt", *_CLUSTER_STR_KEYS)
 
 
 class SpecError(ValueError):
@@ -244,6 +261,21 @@ class ClusterSpec:
     threads_per_worker: int | None = None
     scheduler: str | None = None
     memory_limit: str | None = None
+    # Backends and SLURM/TLS settings: see pipeline.sweep.cluster and sweeps/README.md.
+    backend: str | None = None
+    jobs: int | None = None
+    adapt: tuple[int, int] | None = None
+    queue: str | None = None
+    account: str | None = None
+    walltime: str | None = None
+    cores: int | None = None
+    memory: str | None = None
+    interface: str | None = None
+    log_directory: str | None = None
+    shared_temp_directory: str | None = None
+    tls_ca_file: str | None = None
+    tls_cert: str | None = None
+    tls_key: str | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -749,10 +781,19 @@ class _Validator:
     def cluster(self, value: object) -> ClusterSpec:
         t = self.table(value, "cluster", _CLUSTER_KEYS)
         out: dict[str, Any] = {}
-        for k in ("workers", "threads_per_worker"):
+        for k in _CLUSTER_INT_KEYS:
             if k in t:
                 out[k] = self.integer(t[k], f"cluster.{k}", 1)
-        for k in ("scheduler", "memory_limit"):
+        if "backend" in t:
+            out["backend"] = self.choice(t["backend"], "cluster.backend", _CLUSTER_BACKENDS)
+        if "adapt" in t:
+            raw = t["adapt"]
+            if not isinstance(raw, list) or len(raw) != 2:
+                self.fail("cluster.adapt", f"must be [MIN, MAX], got {_describe(raw)}")
+            lo = self.integer(raw[0], "cluster.adapt[0]", 0)
+            hi = self.integer(raw[1], "cluster.adapt[1]", max(lo, 1))
+            out["adapt"] = (lo, hi)
+        for k in _CLUSTER_STR_KEYS:
             if k in t:
                 s = self.string(t[k], f"cluster.{k}")
                 if not s.strip():
