@@ -54,3 +54,29 @@ def dask_client():
 
     with embedded_client(None, workers=2, threads_per_worker=1, memory_limit=None) as client:
         yield client
+
+
+@pytest.fixture(scope="session")
+def slurm():
+    """A real one-node SLURM cluster on 127.0.0.1 (tests/slurm_cluster.py), stopped at the end.
+
+    Skipped where SLURM is not installed, except in CI (``CI`` set), where .ci/run installs it
+    and a missing SLURM is a failure.
+    """
+    import os
+    import shutil
+
+    from tests.slurm_cluster import missing_binaries, start_slurm
+
+    missing = missing_binaries()
+    if missing or os.geteuid() != 0:
+        reason = f"SLURM test node needs root and {', '.join(missing) or 'slurm-wlm, munge'}"
+        if os.environ.get("CI"):
+            pytest.fail(reason)
+        pytest.skip(reason)
+    cluster = start_slurm()
+    try:
+        yield cluster
+    finally:
+        cluster.stop()
+        shutil.rmtree(cluster.root, ignore_errors=True)

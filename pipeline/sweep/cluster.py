@@ -528,7 +528,6 @@ def slurm_session(
     from dask_jobqueue import SLURMCluster
     from distributed import Client
 
-    store_dir.mkdir(parents=True, exist_ok=True)
     log_directory = settings.log_directory or str(store_dir / f"{name}.jobs")
     temp_dir = Path(settings.shared_temp_directory or store_dir / f".{name}.tls").expanduser()
     made_temp_dir = not temp_dir.exists()
@@ -539,15 +538,17 @@ def slurm_session(
     kwargs = slurm_job_kwargs(settings, log_directory)
     quiet = logging.INFO if log.isEnabledFor(logging.INFO) else logging.ERROR
     with _terminate_raises_keyboard_interrupt():
+        cluster = None
         try:
-            with SLURMCluster(
+            cluster = SLURMCluster(
                 job_name=f"cascade-{name}",
                 security=slurm_security(settings),
                 shared_temp_directory=str(temp_dir),
                 scheduler_options=scheduler_options,
                 silence_logs=quiet,
                 **kwargs,
-            ) as cluster:
+            )
+            with cluster:
                 if settings.adapt is not None:
                     cluster.adapt(minimum_jobs=settings.adapt[0], maximum_jobs=settings.adapt[1])
                 else:
@@ -564,6 +565,11 @@ def slurm_session(
                     finally:
                         log.info("cancelling worker jobs %s", ", ".join(job_ids()))
         finally:
+            # dask-jobqueue keeps the workers' copies of temporary keys as open temporary
+            # files on the cluster object; close (and so delete) them before the directory.
+            for attr, value in list(vars(cluster).items()) if cluster is not None else ():
+                if attr.startswith("_job_") and hasattr(value, "close"):
+                    value.close()
             if made_temp_dir:
                 _remove_tree(temp_dir)
 

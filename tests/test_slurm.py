@@ -1,0 +1,239 @@
+"""`cascade run --cluster slurm` and `cascade sbatch` against a real one-node SLURM.
+
+Every run is compared bit for bit with the same spec run on the embedded LocalCluster. The
+SLURM node (tests/slurm_cluster.py) has 2 CPUs and 3000 MB: two 1-core, 900 MB worker jobs.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import xarray as xr
+
+from pipeline.sweep.runner import run_sweep
+from pipeline.sweep.spec import parse_spec
+
+CASCADE = shutil.which("cascade") or str(Path(sys.executable).with_name("cascade"))
+
+# The quickstart sweep made small: 2 St_L, 14 levels, 3200 cascades in 4 shards, 48^2 bins.
+SPEC = """
+name = "{name}"
+[cascade]
+method = "montecarlo"
+St_L = [0.04, 0.01]
+levels = 14
+prune_level = 8
+cascades = {cascades}
+shards = {shards}
+seed = 11
+bins = 48
+log10_range = [-6.0, 6.0]
+[nebula]
+region = "inner"
+alpha = [1e-4, 1e-3]
+F_rho = [1, 10]
+A_ratio = [1, 3]
+F_beta = [1, 0.1]
+thresholds = ["nominal", "relaxed"]
+"""
+# Worker jobs fit the test node; workers and scheduler on the loopback interface.
+JOB_FLAGS = ["--cores", "1", "--memory", "900MB", "--interface", "lo", "--walltime", "00:10:00"]
+SLURM_RUN = ["--cluster", "slurm", *JOB_FLAGS, "--jobs"]  # + the number of jobs
+
+
+def spec_text(name: str, cascades: int = 3200, shards: int = 4) -> str:
+    return SPEC.format(name=name, cascades=cascades, shards=shards)
+
+
+def cube(store: Path) -> np.ndarray:
+    return xr.open_zarr(store, group="cascade").counts.values
+
+
+def imf(store: Path) -> dict[str, np.ndarray]:
+    ds = xr.open_zarr(store, group="imf")
+    return {k: ds[k].values for k in ("I_P", "D_peak_km", "N_peak", "Mdot_ratio")}
+
+
+def assert_same_run(store: Path, reference: Path) -> None:
+    np.testing.assert_array_equal(cube(store), cube(reference))
+    got, want = imf(store), imf(reference)
+    for k in want:
+        np.testing.assert_array_equal(got[k], want[k])
+    assert xr.open_zarr(store).attrs["status"] == "complete"
+
+
+def local_reference(text: str, tmp_path: Path, dask_client) -> Path:
+    report = run_sweep(
+        parse_spec(text), tmp_path / "local", catalog_dir=tmp_path / "c-local", client=dask_client
+    )
+    return report.store
+
+
+def run_cli(args: list[str], env: dict, cwd: Path, timeout: float = 240):
+    return subprocess.run(
+        [CASCADE, *args], env=env, cwd=cwd, capture_output=True, text=True, timeout=timeout
+    )
+
+
+def test_slurm_run_matches_local_cluster(tmp_path, slurm, dask_client) -> None:
+    text = spec_text("slurm2")
+    (tmp_path / "s.toml").write_text(text)
+    t0 = time.perf_counter()
+    out = run_cli(
+        ["run", "s.toml", "--store", "results", "--catalog", "catalog", *SLURM_RUN, "2"],
+        slurm.env,
+        tmp_path,
+    )
+    wall = time.perf_counter() - t0
+    assert out.returncode == 0, out.stderr + slurm.log_tail()
+    assert "jobs " in out.stderr  # the progress lines count pending/running jobs
+    store = tmp_path / "results" / "slurm2.zarr"
+    assert_same_run(store, local_reference(text, tmp_path, dask_client))
+    # Both jobs ran a worker: their logs name the TLS scheduler they connected to.
+    logs = sorted((tmp_path / "results" / "slurm2.jobs").glob("*.err"))
+    assert len(logs) == 2, logs
+    assert all("tls://127.0.0.1:" in p.read_text() for p in logs)
+    slurm.wait_until_empty(30)
+    assert not (tmp_path / "results" / ".slurm2.tls").exists()  # temporary keys removed
+    print(f"slurm --jobs 2 run: {wall:.1f} s wall")
+
+
+def test_scancel_of_a_worker_job_mid_run(tmp_path, slurm, dask_client) -> None:
+    text = spec_text("scancel", cascades=16000, shards=20)
+    (tmp_path / "s.toml").write_text(text)
+    args = ["run", "s.toml", "--store", "results", "--catalog", "catalog", *SLURM_RUN, "2"]
+    proc = subprocess.Popen(
+        [CASCADE, *args],
+        env=slurm.env,
+        cwd=tmp_path,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    work = tmp_path / "results" / "scancel.shards"
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and len(list(work.glob("*.npz"))) < 2:
+            assert proc.poll() is None, proc.communicate()
+            time.sleep(0.05)
+        jobs = [j for j, name, state in slurm.queue() if name == "cascade-scancel"]
+        assert len(jobs) == 2, slurm.queue()
+        assert slurm.run("scancel", jobs[0]).returncode == 0
+        done_at_cancel = len(list(work.glob("*.npz")))
+        _, stderr = proc.communicate(timeout=240)
+    finally:
+        if proc.poll() is None:
+            proc.terminate()
+            proc.wait(timeout=60)
+    assert proc.returncode == 0, stderr + slurm.log_tail()
+    assert done_at_cancel < 40, "the run finished before a job could be cancelled"
+    assert_same_run(
+        tmp_path / "results" / "scancel.zarr", local_reference(text, tmp_path, dask_client)
+    )
+    slurm.wait_until_empty(30)
+
+
+def test_sbatch_script_runs_to_completion(tmp_path, slurm, dask_client) -> None:
+    text = spec_text("batch")
+    (tmp_path / "s.toml").write_text(text)
+    # One client job and one worker job fill the node's 2 CPUs.
+    out = run_cli(
+        [
+            "sbatch",
+            "s.toml",
+            "--store",
+            "results",
+            "--catalog",
+            "catalog",
+            *JOB_FLAGS,
+            "--jobs",
+            "1",
+        ],
+        slurm.env,
+        tmp_path,
+    )
+    assert out.returncode == 0, out.stderr
+    script = tmp_path / "batch.sh"
+    script.write_text(out.stdout)
+    submitted = slurm.run("sbatch", "--parsable", str(script))
+    assert submitted.returncode == 0, submitted.stderr
+    job = submitted.stdout.strip().split(";")[0]
+    deadline = time.monotonic() + 180
+    while time.monotonic() < deadline and any(j == job for j, _, _ in slurm.queue()):
+        time.sleep(0.25)
+    log = (tmp_path / f"cascade-batch-client-{job}.out").read_text()
+    assert "run 'batch' complete" in log, log + slurm.log_tail()
+    assert_same_run(
+        tmp_path / "results" / "batch.zarr", local_reference(text, tmp_path, dask_client)
+    )
+    slurm.wait_until_empty(30)
+
+
+def test_store_a_worker_cannot_see(tmp_path, slurm) -> None:
+    """The worker job runs in its own mount namespace with an empty tmpfs over the directory
+    that holds the store: the path exists there, but it is another filesystem."""
+    site = tmp_path / "site"
+    site.mkdir()
+    (tmp_path / "s.toml").write_text(spec_text("blind"))
+    hide = (
+        f"unshare --mount --propagation private sh -c "
+        f"'mount -t tmpfs tmpfs {site} && exec {sys.executable} \"$@\"' hide-store"
+    )
+    env = {
+        **slurm.env,
+        "DASK_JOBQUEUE__SLURM__PYTHON": hide,
+        "DASK_JOBQUEUE__SLURM__LOG_DIRECTORY": str(tmp_path / "logs"),
+        "DASK_JOBQUEUE__SLURM__SHARED_TEMP_DIRECTORY": str(tmp_path / "tls"),
+    }
+    out = run_cli(
+        [
+            "run",
+            "s.toml",
+            "--store",
+            str(site / "results"),
+            "--catalog",
+            "catalog",
+            *SLURM_RUN,
+            "1",
+        ],
+        env,
+        tmp_path,
+    )
+    assert out.returncode == 2, out.stderr + slurm.log_tail()
+    lines = out.stderr.strip().splitlines()
+    assert len(lines) == 1 or not lines[-1].startswith("cascade: error:"), out.stderr
+    error = [line for line in lines if line.startswith("cascade: error:")]
+    assert len(error) == 1, out.stderr
+    assert f"store directory {site / 'results'} is not visible" in error[0]
+    assert f"on host {os.uname().nodename}" in error[0]
+    assert "Traceback" not in out.stderr
+    assert not (site / "results").exists()  # nothing written: not even the directory
+    assert not (tmp_path / "catalog").exists()
+    slurm.wait_until_empty(30)
+
+
+def test_slurm_settings_refused_before_any_job(tmp_path, slurm) -> None:
+    (tmp_path / "s.toml").write_text(spec_text("bad"))
+    out = run_cli(
+        ["run", "s.toml", "--cluster", "slurm", "--adapt", "3,1"], slurm.env, tmp_path, timeout=60
+    )
+    assert out.returncode == 2
+    assert out.stderr.strip() == (
+        "cascade: error: --adapt: need 0 <= MIN <= MAX and MAX >= 1, got 3,1"
+    )
+    assert not slurm.queue()
+
+
+@pytest.fixture(autouse=True)
+def _no_job_left(request):
+    yield
+    if "slurm" in request.fixturenames:
+        slurm = request.getfixturevalue("slurm")
+        assert not slurm.queue(), f"jobs left in squeue: {slurm.queue()}"
