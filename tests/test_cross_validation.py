@@ -80,6 +80,7 @@ def _categories(p2d: np.ndarray, counts: np.ndarray, kind: str) -> tuple[np.ndar
         return p2d.sum(axis=1), counts.sum(axis=-1)
     if kind == "S":
         return p2d.sum(axis=0), counts.sum(axis=-2)
+
     def agg(n: int) -> np.ndarray:
         blk = _block_index(n)
         a = np.zeros((n, int(blk.max()) + 1))

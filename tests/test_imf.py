@@ -63,7 +63,7 @@ def test_no_thresholds_gives_whole_grid() -> None:
     grid = BinGrid(30, -3.0, 3.0)
     rng = np.random.default_rng(3)
     P = rng.random((30, 30))
-    C = 10.0 ** grid.centers
+    C = 10.0**grid.centers
     ip, Phibar = LevelRegionIntegrator(P, grid).integrate(0.7, 0.0, 0.0, 0.0)
     assert ip == pytest.approx(P.sum(), rel=1e-13)
     assert Phibar == pytest.approx(0.7 * (C[:, None] * P).sum() / P.sum(), rel=1e-13)

@@ -62,7 +62,12 @@ def test_check_table_3_5(St_L: float, N: int, bC: str, bS: str) -> None:
 def test_beta_pdf_integrates_to_one(beta: float) -> None:
     lo, hi = _window(beta)
     total, _ = integrate.quad(
-        lambda m: float(beta_pdf(m, beta)), lo, hi, points=[0.5], epsabs=0.0, epsrel=1e-11,
+        lambda m: float(beta_pdf(m, beta)),
+        lo,
+        hi,
+        points=[0.5],
+        epsabs=0.0,
+        epsrel=1e-11,
         limit=200,
     )
     assert total == pytest.approx(1.0, rel=1e-8)
@@ -94,8 +99,13 @@ def test_quantile_matches_quadrature_cdf(beta: float) -> None:
     m90 = float(beta_quantile(0.9, beta))
     lo, _ = _window(beta)
     mass, _ = integrate.quad(
-        lambda m: float(beta_pdf(m, beta)), lo, m90, points=[0.5] if lo < 0.5 < m90 else None,
-        epsabs=0.0, epsrel=1e-11, limit=200,
+        lambda m: float(beta_pdf(m, beta)),
+        lo,
+        m90,
+        points=[0.5] if lo < 0.5 < m90 else None,
+        epsabs=0.0,
+        epsrel=1e-11,
+        limit=200,
     )
     assert mass == pytest.approx(0.9, rel=1e-7)
 
@@ -107,8 +117,13 @@ def test_tiny_stokes_number_means_no_clustering() -> None:
     # Variance by quadrature in units of the expected width (m = 1/2 + sigma t).
     sigma = 1.0 / np.sqrt(8.0 * bC)
     var_t, _ = integrate.quad(
-        lambda t: t * t * sigma * float(beta_pdf(0.5 + sigma * t, bC)), -40.0, 40.0,
-        points=[0.0], epsabs=0.0, epsrel=1e-10, limit=200,
+        lambda t: t * t * sigma * float(beta_pdf(0.5 + sigma * t, bC)),
+        -40.0,
+        40.0,
+        points=[0.0],
+        epsabs=0.0,
+        epsrel=1e-10,
+        limit=200,
     )
     assert np.sqrt(var_t) * sigma == pytest.approx(sigma, rel=1e-4)
     assert sigma < 1e-3

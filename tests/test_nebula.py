@@ -102,6 +102,7 @@ def test_broadcasting() -> None:
 
 def _quad_solids_mass(a1_au: float, a2_au: float, F_rho: float, A_ratio: float) -> float:
     """Independent reference: integral 2 pi a A sigma(a) da by adaptive quadrature [g]."""
+
     def integrand(a_au: float) -> float:
         sigma = F_rho * 1700.0 * a_au**-1.5
         return 2.0 * np.pi * (a_au * AU) * 0.01 * A_ratio * sigma * AU
@@ -189,4 +190,3 @@ def test_regions_table_6_1() -> None:
 def test_unknown_region_names_choices() -> None:
     with pytest.raises(ValueError, match=r"'inner'.*'outer'"):
         region("middle")
-

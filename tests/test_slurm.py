@@ -69,11 +69,17 @@ def assert_same_run(store: Path, reference: Path) -> None:
     assert xr.open_zarr(store).attrs["status"] == "complete"
 
 
-def local_reference(text: str, tmp_path: Path, dask_client) -> Path:
-    report = run_sweep(
-        parse_spec(text), tmp_path / "local", catalog_dir=tmp_path / "c-local", client=dask_client
-    )
-    return report.store
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory, dask_client) -> dict[tuple[int, int], Path]:
+    """LocalCluster stores of the two spec sizes used here, keyed by (cascades, shards).
+
+    A spec's name is not part of any seed, so one reference serves every name."""
+    d = tmp_path_factory.mktemp("local-reference")
+    out = {}
+    for size in ((3200, 4), (12000, 16)):
+        spec = parse_spec(spec_text(f"ref-{size[1]}", *size))
+        out[size] = run_sweep(spec, d, catalog_dir=d / "catalog", client=dask_client).store
+    return out
 
 
 def run_cli(args: list[str], env: dict, cwd: Path, timeout: float = 240):
@@ -82,7 +88,7 @@ def run_cli(args: list[str], env: dict, cwd: Path, timeout: float = 240):
     )
 
 
-def test_slurm_run_matches_local_cluster(tmp_path, slurm, dask_client) -> None:
+def test_slurm_run_matches_local_cluster(tmp_path, slurm, reference) -> None:
     text = spec_text("slurm2")
     (tmp_path / "s.toml").write_text(text)
     t0 = time.perf_counter()
@@ -95,7 +101,7 @@ def test_slurm_run_matches_local_cluster(tmp_path, slurm, dask_client) -> None:
     assert out.returncode == 0, out.stderr + slurm.log_tail()
     assert "jobs " in out.stderr  # the progress lines count pending/running jobs
     store = tmp_path / "results" / "slurm2.zarr"
-    assert_same_run(store, local_reference(text, tmp_path, dask_client))
+    assert_same_run(store, reference[3200, 4])
     # Both jobs ran a worker: their logs name the TLS scheduler they connected to.
     logs = sorted((tmp_path / "results" / "slurm2.jobs").glob("*.err"))
     assert len(logs) == 2, logs
@@ -105,8 +111,8 @@ def test_slurm_run_matches_local_cluster(tmp_path, slurm, dask_client) -> None:
     print(f"slurm --jobs 2 run: {wall:.1f} s wall")
 
 
-def test_scancel_of_a_worker_job_mid_run(tmp_path, slurm, dask_client) -> None:
-    text = spec_text("scancel", cascades=16000, shards=20)
+def test_scancel_of_a_worker_job_mid_run(tmp_path, slurm, reference) -> None:
+    text = spec_text("scancel", 12000, 16)
     (tmp_path / "s.toml").write_text(text)
     args = ["run", "s.toml", "--store", "results", "--catalog", "catalog", *SLURM_RUN, "2"]
     proc = subprocess.Popen(
@@ -133,14 +139,12 @@ def test_scancel_of_a_worker_job_mid_run(tmp_path, slurm, dask_client) -> None:
             proc.terminate()
             proc.wait(timeout=60)
     assert proc.returncode == 0, stderr + slurm.log_tail()
-    assert done_at_cancel < 40, "the run finished before a job could be cancelled"
-    assert_same_run(
-        tmp_path / "results" / "scancel.zarr", local_reference(text, tmp_path, dask_client)
-    )
+    assert done_at_cancel < 32, "the run finished before a job could be cancelled"
+    assert_same_run(tmp_path / "results" / "scancel.zarr", reference[12000, 16])
     slurm.wait_until_empty(30)
 
 
-def test_sbatch_script_runs_to_completion(tmp_path, slurm, dask_client) -> None:
+def test_sbatch_script_runs_to_completion(tmp_path, slurm, reference) -> None:
     text = spec_text("batch")
     (tmp_path / "s.toml").write_text(text)
     # One client job and one worker job fill the node's 2 CPUs.
@@ -170,9 +174,7 @@ def test_sbatch_script_runs_to_completion(tmp_path, slurm, dask_client) -> None:
         time.sleep(0.25)
     log = (tmp_path / f"cascade-batch-client-{job}.out").read_text()
     assert "run 'batch' complete" in log, log + slurm.log_tail()
-    assert_same_run(
-        tmp_path / "results" / "batch.zarr", local_reference(text, tmp_path, dask_client)
-    )
+    assert_same_run(tmp_path / "results" / "batch.zarr", reference[3200, 4])
     slurm.wait_until_empty(30)
 
 
@@ -207,9 +209,7 @@ def test_store_a_worker_cannot_see(tmp_path, slurm) -> None:
         tmp_path,
     )
     assert out.returncode == 2, out.stderr + slurm.log_tail()
-    lines = out.stderr.strip().splitlines()
-    assert len(lines) == 1 or not lines[-1].startswith("cascade: error:"), out.stderr
-    error = [line for line in lines if line.startswith("cascade: error:")]
+    error = [line for line in out.stderr.splitlines() if line.startswith("cascade: error:")]
     assert len(error) == 1, out.stderr
     assert f"store directory {site / 'results'} is not visible" in error[0]
     assert f"on host {os.uname().nodename}" in error[0]

@@ -130,7 +130,8 @@ def test_relaxed_is_nominal_over_three(N: int, S: float, alpha: float, F_rho: fl
 def test_rotation_threshold_linear_in_S() -> None:
     S = np.array([1e-3, 0.1, 1.0, 30.0])
     np.testing.assert_allclose(
-        rotation_threshold(18, S, 10.0, A3), S * rotation_threshold_coefficient(18, 10.0, A3),
+        rotation_threshold(18, S, 10.0, A3),
+        S * rotation_threshold_coefficient(18, 10.0, A3),
         rtol=1e-15,
     )
 

@@ -79,7 +79,7 @@ SETTINGS: tuple[Setting, ...] = (
     Setting("adapt", "--adapt", None),
     Setting("queue", "--queue", "jobqueue.slurm.queue"),
     Setting("account", "--account", "jobqueue.slurm.account"),
-    Setting("walltime", "--walltime", "jobqueue.slurm.walltime", "01:00:00"),
+    Setting("walltime", "--walltime", "jobqueue.slurm.walltime", "00:30:00"),
     Setting("cores", "--cores", "jobqueue.slurm.cores", DEFAULT_CORES),
     Setting("memory", "--memory", "jobqueue.slurm.memory", DEFAULT_MEMORY),
     Setting("interface", "--interface", "jobqueue.slurm.interface"),
@@ -106,7 +106,7 @@ class ClusterSettings:
     adapt: tuple[int, int] | None = None
     queue: str | None = None
     account: str | None = None
-    walltime: str = "01:00:00"
+    walltime: str = "00:30:00"  # as dask-jobqueue's packaged default
     cores: int = DEFAULT_CORES
     memory: str = DEFAULT_MEMORY
     interface: str | None = None
