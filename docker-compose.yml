@@ -1,7 +1,14 @@
 # Scheduler + workers + a one-shot `run` service, all from the project's image.
 #   docker compose up --scale worker=4          (then the run service submits the sweep)
 #   SWEEP=sweeps/paper-inner.toml docker compose up
-# Workers write their own regions of the run store, so every service mounts the same volume.
+# TLS variant (certificates made with `cascade tls-certs certs`; see README, Security):
+#   docker compose -f docker-compose.yml -f docker-compose.tls.yml up
+# Workers write their own regions of the run store, so they and `run` mount the same volume;
+# the scheduler never touches results and mounts nothing.
+# Ports are published on 127.0.0.1 of the host only: a Dask scheduler runs whatever a client
+# sends it. CASCADE_PUBLISH=0.0.0.0 opens them to the network (use the TLS variant then).
+# Inside the stack the scheduler listens on the container's own interfaces (0.0.0.0 there is
+# the container's network namespace), so workers on the compose network can reach it.
 version: "3.8"
 services:
   scheduler:
@@ -9,15 +16,13 @@ services:
     image: cascade-pipeline:latest
     command: ["dask", "scheduler", "--host", "0.0.0.0", "--port", "8786", "--dashboard-address", ":8787"]
     ports:
-      - "8786:8786"
-      - "8787:8787"
-    volumes:
-      - results:/data
+      - "${CASCADE_PUBLISH:-127.0.0.1}:8786:8786"
+      - "${CASCADE_PUBLISH:-127.0.0.1}:8787:8787"
   worker:
     image: cascade-pipeline:latest
     depends_on:
       - scheduler
-    command: ["dask", "worker", "tcp://scheduler:8786", "--nthreads", "1", "--memory-limit", "4GB"]
+    command: ["dask", "worker", "tcp://scheduler:8786", "--nthreads", "1", "--memory-limit", "4GB", "--no-dashboard", "--dashboard-address", "127.0.0.1:0"]
     volumes:
       - results:/data
     deploy:

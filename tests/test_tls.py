@@ -3,6 +3,8 @@ certificates; a sweep over tls:// is compared bit for bit with the embedded Loca
 
 from __future__ import annotations
 
+import contextlib
+import json
 import os
 import re
 import shutil
@@ -12,16 +14,19 @@ import subprocess
 import sys
 from pathlib import Path
 
+import dask
 import numpy as np
 import pytest
 import xarray as xr
 
+from pipeline.cli import main
 from pipeline.sweep.certificates import write_certificates
 from pipeline.sweep.runner import run_sweep
 from pipeline.sweep.spec import parse_spec
 from tests.conftest import small_spec_text
 from tests.test_cluster import free_port, wait_for
 
+ROOT = Path(__file__).resolve().parents[1]
 CASCADE = shutil.which("cascade") or str(Path(sys.executable).with_name("cascade"))
 DASK = str(Path(sys.executable).with_name("dask"))
 
@@ -37,54 +42,47 @@ def listening_addresses(pids: set[int]) -> list[str]:
     return found
 
 
+def compose_commands(path: Path) -> dict[str, list[str]]:
+    """The `command:` lists of a compose file (one-line flow sequences, so valid JSON)."""
+    out, service = {}, None
+    for line in path.read_text().splitlines():
+        m = re.match(r"^  (\w+):\s*$", line)
+        if m:
+            service = m.group(1)
+        m = re.match(r"^    command:\s*(\[.*\])\s*$", line)
+        if m and service:
+            out[service] = json.loads(m.group(1))
+    return out
+
+
+def _set(cmd: list[str], option: str, value: str) -> None:
+    cmd[cmd.index(option) + 1] = value
+
+
 @pytest.fixture(scope="module")
 def tls_cluster(tmp_path_factory):
-    """A TLS-only scheduler and two workers; yields (address, certificate files, pids)."""
+    """The TLS compose stack's scheduler and two workers as processes on 127.0.0.1, with
+    `cascade tls-certs` certificates; yields (address, certificate files, processes)."""
     d = tmp_path_factory.mktemp("tls")
     files = write_certificates(d / "certs")
     port = free_port()
     address = f"tls://127.0.0.1:{port}"
     log = open(d / "dask.log", "w")  # noqa: SIM115 (closed below, after the processes)
-    scheduler = [
-        DASK,
-        "scheduler",
-        "--protocol",
-        "tls",
-        "--host",
-        "127.0.0.1",
-        "--port",
-        str(port),
-        "--dashboard-address",
-        "127.0.0.1:0",
-        "--tls-ca-file",
-        str(files["ca"]),
-        "--tls-cert",
-        str(files["scheduler"]),
-        "--tls-key",
-        str(files["scheduler_key"]),
-        "--idle-timeout",
-        "300",  # stops by itself if the test process dies
-    ]
-    worker = [
-        DASK,
-        "worker",
-        address,
-        "--host",
-        "127.0.0.1",
-        "--no-dashboard",
-        "--dashboard-address",
-        "127.0.0.1:0",
-        "--nthreads",
-        "1",
-        "--death-timeout",
-        "60",
-        "--tls-ca-file",
-        str(files["ca"]),
-        "--tls-cert",
-        str(files["worker"]),
-        "--tls-key",
-        str(files["worker_key"]),
-    ]
+    cmds = {
+        k: [a.replace("/certs/", f"{d / 'certs'}/") for a in v]
+        for k, v in compose_commands(ROOT / "docker-compose.tls.yml").items()
+    }
+    scheduler = [DASK, *cmds["scheduler"][1:]]
+    _set(scheduler, "--host", "127.0.0.1")
+    _set(scheduler, "--port", str(port))
+    _set(scheduler, "--dashboard-address", "127.0.0.1:0")
+    scheduler += ["--idle-timeout", "300"]  # stops by itself if the test process dies
+    worker = [DASK, *cmds["worker"][1:]]
+    worker[worker.index("tls://scheduler:8786")] = address
+    worker += ["--host", "127.0.0.1", "--death-timeout", "60"]
+    run = cmds["run"][-1]
+    assert "--scheduler tls://scheduler:8786" in run
+    assert all(f"--{o} {d / 'certs'}/" in run for o in ("tls-ca-file", "tls-cert", "tls-key"))
     procs = [subprocess.Popen(scheduler, stdout=log, stderr=log)]
     try:
         wait_for(lambda: "Scheduler at" in (d / "dask.log").read_text(), 60, "the scheduler")
@@ -94,22 +92,21 @@ def tls_cluster(tmp_path_factory):
         )
         yield address, files, procs
     finally:
-        # Workers first, while their scheduler still answers: they then close at once.
-        for p in procs[1:]:
-            p.terminate()
-        for p in procs[1:]:
+        # Nothing here needs a graceful exit (a worker's takes seconds): kill each process
+        # tree, the worker processes the nannies started included.
+        import psutil
+
+        for p in procs:
             try:
-                p.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait(timeout=20)
-        procs[0].terminate()
-        for p in procs[:1]:
-            try:
-                p.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait(timeout=20)
+                tree = [*psutil.Process(p.pid).children(recursive=True), psutil.Process(p.pid)]
+            except psutil.NoSuchProcess:
+                continue
+            for q in tree:
+                with contextlib.suppress(psutil.NoSuchProcess):
+                    q.kill()
+            psutil.wait_procs(tree, timeout=20)
+        for p in procs:
+            p.wait(timeout=20)
         log.close()
 
 
@@ -121,6 +118,13 @@ def run_cli(args: list[str], env: dict | None = None, timeout: float = 240):
         text=True,
         timeout=timeout,
     )
+
+
+def cli(args: list[str], capsys, config: dict | None = None) -> tuple[int, str]:
+    """``cascade ARGS`` in this process (error paths: no interpreter start-up to wait for)."""
+    with dask.config.set(config or {}):
+        code = main(args)
+    return code, capsys.readouterr().err
 
 
 def test_processes_listen_on_loopback_only(tls_cluster) -> None:
@@ -160,93 +164,89 @@ def test_sweep_over_tls_matches_local_cluster(tmp_path, tls_cluster, dask_client
         np.testing.assert_array_equal(a[name].values, b[name].values)
 
 
-def test_client_without_certificates_is_refused(tmp_path, tls_cluster) -> None:
+def test_client_without_certificates_is_refused(tmp_path, tls_cluster, capsys) -> None:
     address, files, _ = tls_cluster
     host, port = address.removeprefix("tls://").split(":")
-    # No client certificate: the handshake completes, then the scheduler's alert ends it.
+    # No client certificate: the scheduler ends the connection (a TLS alert, or a close) as
+    # soon as it sees that; had it accepted us, recv would wait for a reply and time out.
     ctx = ssl.create_default_context(cafile=str(files["ca"]))
     ctx.check_hostname = False
-    with (
-        socket.create_connection((host, int(port)), timeout=10) as raw,
-        ctx.wrap_socket(raw) as conn,
-        pytest.raises(ssl.SSLError, match="CERTIFICATE_REQUIRED"),
-    ):
-        conn.sendall(b"\0" * 8)
-        conn.recv(1)
+    try:
+        with (
+            socket.create_connection((host, int(port)), timeout=20) as raw,
+            ctx.wrap_socket(raw) as conn,
+        ):
+            conn.sendall(b"\0" * 8)
+            assert conn.recv(1) == b""
+    except (ssl.SSLError, ConnectionError) as err:
+        assert "TIMED OUT" not in str(err).upper()
     other = write_certificates(tmp_path / "other")  # a certificate from another CA
     # Through the CLI: the missing key is named before anything is contacted.
     (tmp_path / "s.toml").write_text(small_spec_text(name="nocert"))
-    out = run_cli(
-        [
-            "run",
-            str(tmp_path / "s.toml"),
-            "--store",
-            str(tmp_path / "r"),
-            "--scheduler",
-            address,
-            "--tls-ca-file",
-            str(files["ca"]),
-            "--tls-cert",
-            str(files["client"]),
-        ]
+    store = str(tmp_path / "r")
+    args = ["run", str(tmp_path / "s.toml"), "--store", store, "--scheduler", address]
+    code, err = cli(
+        [*args, "--tls-ca-file", str(files["ca"]), "--tls-cert", str(files["client"])],
+        capsys,
     )
-    assert out.returncode == 2
-    assert out.stderr.strip() == (
+    assert code == 2
+    assert err == (
         f"cascade: error: {address}: TLS needs a CA, a certificate and a key; missing "
         "--tls-key (or [cluster] tls_ca_file/tls_cert/tls_key, or Dask config "
-        "distributed.comm.tls.*)"
+        "distributed.comm.tls.*)\n"
     )
     # Another CA's certificate, from Dask's configuration: refused; one line, nothing written.
-    env = {
-        "DASK_DISTRIBUTED__COMM__TLS__CA_FILE": str(files["ca"]),
-        "DASK_DISTRIBUTED__COMM__TLS__CLIENT__CERT": str(other["client"]),
-        "DASK_DISTRIBUTED__COMM__TLS__CLIENT__KEY": str(other["client_key"]),
-        "DASK_DISTRIBUTED__COMM__TIMEOUTS__CONNECT": "3s",
+    config = {
+        "distributed.comm.tls.ca-file": str(files["ca"]),
+        "distributed.comm.tls.client.cert": str(other["client"]),
+        "distributed.comm.tls.client.key": str(other["client_key"]),
+        "distributed.comm.timeouts.connect": "3s",
     }
-    out = run_cli(
-        ["run", str(tmp_path / "s.toml"), "--store", str(tmp_path / "r"), "--scheduler", address],
-        env,
+    code, err = cli(
+        ["run", str(tmp_path / "s.toml"), "--store", store, "--scheduler", address], capsys, config
     )
-    assert out.returncode == 2, out.stderr
-    assert len(out.stderr.strip().splitlines()) == 1, out.stderr
-    assert out.stderr.startswith(f"cascade: error: --scheduler {address}: TLS connection failed")
+    assert code == 2, err
+    assert len(err.splitlines()) == 1, err
+    assert err.startswith(f"cascade: error: --scheduler {address}: TLS connection failed")
     assert not (tmp_path / "r").exists()
 
 
-def test_plain_tcp_client_against_tls_scheduler(tmp_path, tls_cluster) -> None:
+def test_plain_tcp_client_against_tls_scheduler(tmp_path, tls_cluster, capsys) -> None:
     address, _, _ = tls_cluster
     plain = address.replace("tls://", "tcp://")
     (tmp_path / "s.toml").write_text(small_spec_text(name="plain"))
-    out = run_cli(
+    code, err = cli(
         ["run", str(tmp_path / "s.toml"), "--store", str(tmp_path / "r"), "--scheduler", plain],
-        {"DASK_DISTRIBUTED__COMM__TIMEOUTS__CONNECT": "3s"},
+        capsys,
+        {"distributed.comm.timeouts.connect": "3s"},
     )
-    assert out.returncode == 2
-    assert out.stderr.strip() == (
+    assert code == 2
+    assert err == (
         f"cascade: error: --scheduler {plain}: the scheduler speaks TLS; use {address} with "
-        "--tls-ca-file, --tls-cert and --tls-key"
+        "--tls-ca-file, --tls-cert and --tls-key\n"
     )
     assert not (tmp_path / "r").exists()
 
 
-def test_require_encryption_refuses_a_plain_address(tmp_path) -> None:
+def test_require_encryption_refuses_a_plain_address(tmp_path, capsys) -> None:
     (tmp_path / "s.toml").write_text(small_spec_text(name="plain"))
     port = free_port()  # nothing listens: the address is refused before any connection
-    out = run_cli(
+    code, err = cli(
         ["run", str(tmp_path / "s.toml"), "--scheduler", f"tcp://127.0.0.1:{port}"],
-        {"DASK_DISTRIBUTED__COMM__REQUIRE_ENCRYPTION": "True"},
+        capsys,
+        {"distributed.comm.require-encryption": True},
     )
-    assert out.returncode == 2
-    assert out.stderr.strip() == (
+    assert code == 2
+    assert err == (
         f"cascade: error: tcp://127.0.0.1:{port}: Dask config "
         "distributed.comm.require-encryption is set; use a tls:// address with --tls-ca-file, "
-        "--tls-cert and --tls-key"
+        "--tls-cert and --tls-key\n"
     )
 
 
-def test_tls_certs_command_never_overwrites(tmp_path) -> None:
-    out = run_cli(["tls-certs", str(tmp_path / "c")])
-    assert out.returncode == 0, out.stderr
+def test_tls_certs_command_never_overwrites(tmp_path, capsys) -> None:
+    code, err = cli(["tls-certs", str(tmp_path / "c")], capsys)
+    assert code == 0, err
     files = sorted(p.name for p in (tmp_path / "c").iterdir())
     assert files == sorted(
         ["ca.pem", "ca-key.pem"]
@@ -256,9 +256,26 @@ def test_tls_certs_command_never_overwrites(tmp_path) -> None:
         (p.stat().st_mode & 0o077) == 0 for p in (tmp_path / "c").glob("*-key.pem")
     )  # keys readable by their owner only
     before = (tmp_path / "c" / "ca.pem").read_bytes()
-    again = run_cli(["tls-certs", str(tmp_path / "c")])
-    assert again.returncode == 2
-    assert again.stderr.strip() == (
-        f"cascade: error: {tmp_path / 'c' / 'ca.pem'} exists; refusing to overwrite certificates"
+    code, err = cli(["tls-certs", str(tmp_path / "c")], capsys)
+    assert code == 2
+    assert err == (
+        f"cascade: error: {tmp_path / 'c' / 'ca.pem'} exists; refusing to overwrite certificates\n"
     )
     assert (tmp_path / "c" / "ca.pem").read_bytes() == before
+
+
+def test_compose_publishes_on_loopback_and_the_image_is_unprivileged() -> None:
+    for name in ("docker-compose.yml", "docker-compose.tls.yml"):
+        text = (ROOT / name).read_text()
+        published = re.findall(r'^\s+- "(.*:\d+:\d+)"\s*$', text, flags=re.M)
+        assert all(p.startswith("${CASCADE_PUBLISH:-127.0.0.1}:") for p in published), published
+    assert (
+        len(re.findall(r"CASCADE_PUBLISH:-127.0.0.1", (ROOT / "docker-compose.yml").read_text()))
+        == 2
+    )
+    users = re.findall(r"^USER (\S+)", (ROOT / "Dockerfile").read_text(), flags=re.M)
+    assert users and users[-1] not in ("root", "0")
+    # The scheduler mounts no results volume; workers and run do.
+    base = (ROOT / "docker-compose.yml").read_text()
+    scheduler_block = base.split("\n  scheduler:\n")[1].split("\n  worker:\n")[0]
+    assert "volumes" not in scheduler_block
