@@ -19,6 +19,7 @@ import xarray as xr
 
 from pipeline.sweep.runner import run_sweep
 from pipeline.sweep.spec import parse_spec
+from tests.test_tls import listening_addresses
 
 CASCADE = shutil.which("cascade") or str(Path(sys.executable).with_name("cascade"))
 
@@ -82,6 +83,23 @@ def reference(tmp_path_factory, dask_client) -> dict[tuple[int, int], Path]:
     return out
 
 
+def worker_job_pids(slurm) -> set[int]:
+    """PIDs of the Dask worker processes (nannies and their workers) of this SLURM's jobs."""
+    import psutil
+
+    pids = set()
+    for p in psutil.process_iter(["cmdline"]):
+        try:
+            if "distributed.cli.dask_worker" not in " ".join(p.info["cmdline"] or []):
+                continue
+            if p.environ().get("SLURM_CONF") != str(slurm.conf):
+                continue
+            pids |= {p.pid} | {c.pid for c in p.children(recursive=True)}
+        except psutil.Error:
+            continue
+    return pids
+
+
 def run_cli(args: list[str], env: dict, cwd: Path, timeout: float = 240):
     return subprocess.run(
         [CASCADE, *args], env=env, cwd=cwd, capture_output=True, text=True, timeout=timeout
@@ -131,6 +149,11 @@ def test_scancel_of_a_worker_job_mid_run(tmp_path, slurm, reference) -> None:
             time.sleep(0.05)
         jobs = [j for j, name, state in slurm.queue() if name == "cascade-scancel"]
         assert len(jobs) == 2, slurm.queue()
+        # Scheduler and dashboard (in the client), and each job's nanny, worker and worker
+        # HTTP server: all on 127.0.0.1, as told (--interface lo).
+        listening = listening_addresses({proc.pid} | worker_job_pids(slurm))
+        assert len(listening) == 2 + 2 * 3, listening
+        assert all(a.startswith("127.0.0.1:") for a in listening), listening
         assert slurm.run("scancel", jobs[0]).returncode == 0
         done_at_cancel = len(list(work.glob("*.npz")))
         _, stderr = proc.communicate(timeout=240)

@@ -1,4 +1,4 @@
-"""Run (or resume) a sweep on Dask: the only module that talks to the scheduler.
+"""Run (or resume) a sweep on Dask (``pipeline.sweep.cluster`` starts and connects the cluster).
 
 Stages (DESIGN.md, data flow):
 
