@@ -242,16 +242,17 @@ def test_store_a_worker_cannot_see(tmp_path, slurm) -> None:
     slurm.wait_until_empty(30)
 
 
-def test_slurm_settings_refused_before_any_job(tmp_path, slurm) -> None:
+def test_slurm_settings_refused_before_any_job(tmp_path, slurm, capsys) -> None:
+    from pipeline.cli import main
+
     (tmp_path / "s.toml").write_text(spec_text("bad"))
-    out = run_cli(
-        ["run", "s.toml", "--cluster", "slurm", "--adapt", "3,1"], slurm.env, tmp_path, timeout=60
-    )
-    assert out.returncode == 2
-    assert out.stderr.strip() == (
-        "cascade: error: --adapt: need 0 <= MIN <= MAX and MAX >= 1, got 3,1"
+    args = ["run", str(tmp_path / "s.toml"), "--store", str(tmp_path / "r"), "--cluster", "slurm"]
+    assert main([*args, "--adapt", "3,1"]) == 2
+    assert capsys.readouterr().err == (
+        "cascade: error: --adapt: need 0 <= MIN <= MAX and MAX >= 1, got 3,1\n"
     )
     assert not slurm.queue()
+    assert not (tmp_path / "r").exists()
 
 
 @pytest.fixture(autouse=True)
