@@ -279,3 +279,15 @@ def test_compose_publishes_on_loopback_and_the_image_is_unprivileged() -> None:
     base = (ROOT / "docker-compose.yml").read_text()
     scheduler_block = base.split("\n  scheduler:\n")[1].split("\n  worker:\n")[0]
     assert "volumes" not in scheduler_block
+
+
+def test_require_encryption_makes_the_local_cluster_use_tls() -> None:
+    from pipeline.sweep.cluster import local_client
+
+    with (
+        dask.config.set({"distributed.comm.require-encryption": True}),
+        local_client(1, 1, None) as client,
+    ):
+        assert client.scheduler.address.startswith("tls://127.0.0.1:")
+        workers = client.scheduler_info()["workers"]
+        assert workers and all(a.startswith("tls://127.0.0.1:") for a in workers)

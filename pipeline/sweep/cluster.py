@@ -18,6 +18,7 @@ marker file there and each worker reads it back (:func:`check_shared_storage`).
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
 import re
@@ -548,6 +549,7 @@ def slurm_session(
                 silence_logs=quiet,
                 **kwargs,
             )
+            log.info("worker job script:\n%s", cluster.job_script())
             with cluster:
                 if settings.adapt is not None:
                     cluster.adapt(minimum_jobs=settings.adapt[0], maximum_jobs=settings.adapt[1])
@@ -703,6 +705,9 @@ def shared_storage(client: Client, store_dir: Path) -> Iterator[None]:
     try:
         yield
     finally:
+        # A worker restarted after this run (by its nanny) must not find a stale check.
+        with contextlib.suppress(Exception):
+            client.unregister_worker_plugin(StorageCheck.name)
         marker.unlink(missing_ok=True)
 
 
