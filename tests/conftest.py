@@ -80,3 +80,48 @@ def slurm():
     finally:
         cluster.stop()
         shutil.rmtree(cluster.root, ignore_errors=True)
+
+
+# The quickstart sweep made small, for the SLURM and TLS tests: 2 St_L, 14 levels, 48^2 bins.
+CLUSTER_SPEC = """
+name = "{name}"
+[cascade]
+method = "montecarlo"
+St_L = [0.04, 0.01]
+levels = 14
+prune_level = 8
+cascades = {cascades}
+shards = {shards}
+seed = 11
+bins = 48
+log10_range = [-6.0, 6.0]
+[nebula]
+region = "inner"
+alpha = [1e-4, 1e-3]
+F_rho = [1, 10]
+A_ratio = [1, 3]
+F_beta = [1, 0.1]
+thresholds = ["nominal", "relaxed"]
+"""
+
+
+def cluster_spec_text(name: str, cascades: int = 3200, shards: int = 4) -> str:
+    return CLUSTER_SPEC.format(name=name, cascades=cascades, shards=shards)
+
+
+@pytest.fixture(scope="session")
+def cluster_reference(tmp_path_factory):
+    """Stores of cluster_spec_text at (cascades, shards) = (3200, 4) and (12000, 16), run on the
+    embedded LocalCluster: what the SLURM and TLS runs must equal bit for bit. A spec's name
+    is in no seed, so one reference serves every name."""
+    from pipeline.sweep.runner import dask_client as embedded_client
+    from pipeline.sweep.runner import run_sweep
+    from pipeline.sweep.spec import parse_spec
+
+    d = tmp_path_factory.mktemp("cluster-reference")
+    out = {}
+    with embedded_client(None, workers=2, threads_per_worker=1, memory_limit=None) as client:
+        for size in ((3200, 4), (12000, 16)):
+            spec = parse_spec(cluster_spec_text(f"ref-{size[1]}", *size))
+            out[size] = run_sweep(spec, d, catalog_dir=d / "catalog", client=client).store
+    return out

@@ -17,40 +17,14 @@ import numpy as np
 import pytest
 import xarray as xr
 
-from pipeline.sweep.runner import run_sweep
-from pipeline.sweep.spec import parse_spec
+from tests.conftest import cluster_spec_text
 from tests.test_tls import listening_addresses
 
 CASCADE = shutil.which("cascade") or str(Path(sys.executable).with_name("cascade"))
 
-# The quickstart sweep made small: 2 St_L, 14 levels, 3200 cascades in 4 shards, 48^2 bins.
-SPEC = """
-name = "{name}"
-[cascade]
-method = "montecarlo"
-St_L = [0.04, 0.01]
-levels = 14
-prune_level = 8
-cascades = {cascades}
-shards = {shards}
-seed = 11
-bins = 48
-log10_range = [-6.0, 6.0]
-[nebula]
-region = "inner"
-alpha = [1e-4, 1e-3]
-F_rho = [1, 10]
-A_ratio = [1, 3]
-F_beta = [1, 0.1]
-thresholds = ["nominal", "relaxed"]
-"""
 # Worker jobs fit the test node; workers and scheduler on the loopback interface.
 JOB_FLAGS = ["--cores", "1", "--memory", "900MB", "--interface", "lo", "--walltime", "00:10:00"]
 SLURM_RUN = ["--cluster", "slurm", *JOB_FLAGS, "--jobs"]  # + the number of jobs
-
-
-def spec_text(name: str, cascades: int = 3200, shards: int = 4) -> str:
-    return SPEC.format(name=name, cascades=cascades, shards=shards)
 
 
 def cube(store: Path) -> np.ndarray:
@@ -68,19 +42,6 @@ def assert_same_run(store: Path, reference: Path) -> None:
     for k in want:
         np.testing.assert_array_equal(got[k], want[k])
     assert xr.open_zarr(store).attrs["status"] == "complete"
-
-
-@pytest.fixture(scope="module")
-def reference(tmp_path_factory, dask_client) -> dict[tuple[int, int], Path]:
-    """LocalCluster stores of the two spec sizes used here, keyed by (cascades, shards).
-
-    A spec's name is not part of any seed, so one reference serves every name."""
-    d = tmp_path_factory.mktemp("local-reference")
-    out = {}
-    for size in ((3200, 4), (12000, 16)):
-        spec = parse_spec(spec_text(f"ref-{size[1]}", *size))
-        out[size] = run_sweep(spec, d, catalog_dir=d / "catalog", client=dask_client).store
-    return out
 
 
 def worker_job_pids(slurm) -> set[int]:
@@ -106,8 +67,8 @@ def run_cli(args: list[str], env: dict, cwd: Path, timeout: float = 240):
     )
 
 
-def test_slurm_run_matches_local_cluster(tmp_path, slurm, reference) -> None:
-    text = spec_text("slurm2")
+def test_slurm_run_matches_local_cluster(tmp_path, slurm, cluster_reference) -> None:
+    text = cluster_spec_text("slurm2")
     (tmp_path / "s.toml").write_text(text)
     t0 = time.perf_counter()
     out = run_cli(
@@ -119,7 +80,7 @@ def test_slurm_run_matches_local_cluster(tmp_path, slurm, reference) -> None:
     assert out.returncode == 0, out.stderr + slurm.log_tail()
     assert "jobs " in out.stderr  # the progress lines count pending/running jobs
     store = tmp_path / "results" / "slurm2.zarr"
-    assert_same_run(store, reference[3200, 4])
+    assert_same_run(store, cluster_reference[3200, 4])
     # Both jobs ran a worker: their logs name the TLS scheduler they connected to.
     logs = sorted((tmp_path / "results" / "slurm2.jobs").glob("*.err"))
     assert len(logs) == 2, logs
@@ -129,8 +90,8 @@ def test_slurm_run_matches_local_cluster(tmp_path, slurm, reference) -> None:
     print(f"slurm --jobs 2 run: {wall:.1f} s wall")
 
 
-def test_scancel_of_a_worker_job_mid_run(tmp_path, slurm, reference) -> None:
-    text = spec_text("scancel", 12000, 16)
+def test_scancel_of_a_worker_job_mid_run(tmp_path, slurm, cluster_reference) -> None:
+    text = cluster_spec_text("scancel", 12000, 16)
     (tmp_path / "s.toml").write_text(text)
     args = ["run", "s.toml", "--store", "results", "--catalog", "catalog", *SLURM_RUN, "2"]
     proc = subprocess.Popen(
@@ -163,12 +124,12 @@ def test_scancel_of_a_worker_job_mid_run(tmp_path, slurm, reference) -> None:
             proc.wait(timeout=60)
     assert proc.returncode == 0, stderr + slurm.log_tail()
     assert done_at_cancel < 32, "the run finished before a job could be cancelled"
-    assert_same_run(tmp_path / "results" / "scancel.zarr", reference[12000, 16])
+    assert_same_run(tmp_path / "results" / "scancel.zarr", cluster_reference[12000, 16])
     slurm.wait_until_empty(30)
 
 
-def test_sbatch_script_runs_to_completion(tmp_path, slurm, reference) -> None:
-    text = spec_text("batch")
+def test_sbatch_script_runs_to_completion(tmp_path, slurm, cluster_reference) -> None:
+    text = cluster_spec_text("batch")
     (tmp_path / "s.toml").write_text(text)
     # One client job and one worker job fill the node's 2 CPUs.
     out = run_cli(
@@ -197,7 +158,7 @@ def test_sbatch_script_runs_to_completion(tmp_path, slurm, reference) -> None:
         time.sleep(0.25)
     log = (tmp_path / f"cascade-batch-client-{job}.out").read_text()
     assert "run 'batch' complete" in log, log + slurm.log_tail()
-    assert_same_run(tmp_path / "results" / "batch.zarr", reference[3200, 4])
+    assert_same_run(tmp_path / "results" / "batch.zarr", cluster_reference[3200, 4])
     slurm.wait_until_empty(30)
 
 
@@ -206,7 +167,7 @@ def test_store_a_worker_cannot_see(tmp_path, slurm) -> None:
     that holds the store: the path exists there, but it is another filesystem."""
     site = tmp_path / "site"
     site.mkdir()
-    (tmp_path / "s.toml").write_text(spec_text("blind"))
+    (tmp_path / "s.toml").write_text(cluster_spec_text("blind"))
     hide = (
         f"unshare --mount --propagation private sh -c "
         f"'mount -t tmpfs tmpfs {site} && exec {sys.executable} \"$@\"' hide-store"
@@ -245,7 +206,7 @@ def test_store_a_worker_cannot_see(tmp_path, slurm) -> None:
 def test_slurm_settings_refused_before_any_job(tmp_path, slurm, capsys) -> None:
     from pipeline.cli import main
 
-    (tmp_path / "s.toml").write_text(spec_text("bad"))
+    (tmp_path / "s.toml").write_text(cluster_spec_text("bad"))
     args = ["run", str(tmp_path / "s.toml"), "--store", str(tmp_path / "r"), "--cluster", "slurm"]
     assert main([*args, "--adapt", "3,1"]) == 2
     assert capsys.readouterr().err == (

@@ -21,9 +21,7 @@ import xarray as xr
 
 from pipeline.cli import main
 from pipeline.sweep.certificates import write_certificates
-from pipeline.sweep.runner import run_sweep
-from pipeline.sweep.spec import parse_spec
-from tests.conftest import small_spec_text
+from tests.conftest import cluster_spec_text, small_spec_text
 from tests.test_cluster import free_port, wait_for
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -139,27 +137,23 @@ def test_processes_listen_on_loopback_only(tls_cluster) -> None:
     assert all(a.startswith("127.0.0.1:") for a in addresses), addresses
 
 
-def test_sweep_over_tls_matches_local_cluster(tmp_path, tls_cluster, dask_client) -> None:
+def test_sweep_over_tls_matches_local_cluster(tmp_path, tls_cluster, cluster_reference) -> None:
     """Address and certificates from the spec's [cluster] table (not part of its identity)."""
     address, files, _ = tls_cluster
-    text = small_spec_text(name="tls")
     table = (
         f'\n[cluster]\nscheduler = "{address}"\ntls_ca_file = "{files["ca"]}"\n'
         f'tls_cert = "{files["client"]}"\ntls_key = "{files["client_key"]}"\n'
     )
-    (tmp_path / "s.toml").write_text(text + table)
+    (tmp_path / "s.toml").write_text(cluster_spec_text("tls") + table)
     store_dir, catalog = str(tmp_path / "remote"), str(tmp_path / "catalog")
     out = run_cli(["run", str(tmp_path / "s.toml"), "--store", store_dir, "--catalog", catalog])
     assert out.returncode == 0, out.stderr
-    local = run_sweep(
-        parse_spec(text), tmp_path / "local", catalog_dir=tmp_path / "c2", client=dask_client
-    )
-    remote = tmp_path / "remote" / "tls.zarr"
+    remote, local = tmp_path / "remote" / "tls.zarr", cluster_reference[3200, 4]
     np.testing.assert_array_equal(
         xr.open_zarr(remote, group="cascade").counts.values,
-        xr.open_zarr(local.store, group="cascade").counts.values,
+        xr.open_zarr(local, group="cascade").counts.values,
     )
-    a, b = xr.open_zarr(remote, group="imf"), xr.open_zarr(local.store, group="imf")
+    a, b = xr.open_zarr(remote, group="imf"), xr.open_zarr(local, group="imf")
     for name in ("I_P", "D_peak_km", "N_peak", "Mdot_ratio"):
         np.testing.assert_array_equal(a[name].values, b[name].values)
 
