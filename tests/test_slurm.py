@@ -131,7 +131,7 @@ def test_scancel_of_a_worker_job_mid_run(tmp_path, slurm, cluster_reference) -> 
 def test_sbatch_script_runs_to_completion(tmp_path, slurm, cluster_reference) -> None:
     text = cluster_spec_text("batch")
     (tmp_path / "s.toml").write_text(text)
-    # One client job and one worker job fill the node's 2 CPUs.
+    # One client job and (adaptive, at most) one worker job fill the node's 2 CPUs.
     out = run_cli(
         [
             "sbatch",
@@ -141,8 +141,8 @@ def test_sbatch_script_runs_to_completion(tmp_path, slurm, cluster_reference) ->
             "--catalog",
             "catalog",
             *JOB_FLAGS,
-            "--jobs",
-            "1",
+            "--adapt",
+            "0,1",
         ],
         slurm.env,
         tmp_path,

@@ -276,6 +276,8 @@ def test_compose_publishes_on_loopback_and_the_image_is_unprivileged() -> None:
 
 
 def test_require_encryption_makes_the_local_cluster_use_tls() -> None:
+    import psutil
+
     from pipeline.sweep.cluster import local_client
 
     with (
@@ -285,3 +287,8 @@ def test_require_encryption_makes_the_local_cluster_use_tls() -> None:
         assert client.scheduler.address.startswith("tls://127.0.0.1:")
         workers = client.scheduler_info()["workers"]
         assert workers and all(a.startswith("tls://127.0.0.1:") for a in workers)
+        # Its scheduler, dashboard, nanny, worker and worker HTTP server: all on loopback.
+        me = psutil.Process()
+        listening = listening_addresses({me.pid} | {c.pid for c in me.children(recursive=True)})
+        assert len(listening) >= 5, listening
+        assert all(a.startswith("127.0.0.1:") for a in listening), listening

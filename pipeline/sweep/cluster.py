@@ -552,7 +552,10 @@ def slurm_session(
             log.info("worker job script:\n%s", cluster.job_script())
             with cluster:
                 if settings.adapt is not None:
-                    cluster.adapt(minimum_jobs=settings.adapt[0], maximum_jobs=settings.adapt[1])
+                    # At least one job: the run waits for a worker before it submits any task,
+                    # and adaptive scaling would start none for an empty scheduler.
+                    lo, hi = settings.adapt
+                    cluster.adapt(minimum_jobs=max(lo, 1), maximum_jobs=hi)
                 else:
                     cluster.scale(jobs=settings.jobs)
 
