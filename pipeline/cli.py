@@ -1,4 +1,5 @@
-"""Command line: ``cascade validate | run | sbatch | tls-certs | catalog | concentration``.
+"""Command line: ``cascade validate | run | sbatch | tls-certs | catalog | concentration``
+(README.md#command-line).
 
 Argument parsing and human output only; the work is done by ``pipeline.sweep`` and
 ``pipeline.model``. Errors a user can fix (bad spec, bad arguments, a store of another spec)
@@ -15,7 +16,18 @@ import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
-from typing import NoReturn, TextIO
+from typing import TYPE_CHECKING, NoReturn, TextIO
+
+from pipeline.sweep.events import (
+    RunFinished,
+    RunStarted,
+    TaskFinished,
+    TasksSubmitted,
+    WorkerJobs,
+)
+
+if TYPE_CHECKING:
+    from pipeline.sweep.events import ProgressEvent
 
 EXIT_USAGE = 2
 
@@ -37,9 +49,7 @@ def cmd_validate(args: argparse.Namespace) -> int:
 
     spec = load_spec(args.spec)
     c, n = spec.cascade, spec.nebula
-    combos = 1
-    for values in spec.combination_axes().values():
-        combos *= len(values)
+    combos = n.combination_count
     print(f"{args.spec}: ok — sweep {spec.name!r}, spec hash {spec.spec_hash[:12]}")
     print(
         f"  cascade: {c.method}, {len(c.St_L)} St_L, levels 1..{c.levels}, "
@@ -64,62 +74,68 @@ class ProgressPrinter:
         self.stream = stream
         self.interval_s = interval_s
         self._last = 0.0
+        self._jobs: WorkerJobs | None = None
 
-    def __call__(self, event: dict) -> None:
-        kind = event["event"]
-        if kind == "start":
-            if event.get("dashboard"):
-                self._print(f"dashboard: {event['dashboard']}")
-            self._print(f"store: {event['store']}")
-        elif kind == "submitted":
+    def __call__(self, event: ProgressEvent) -> None:
+        if isinstance(event, RunStarted):
+            if event.dashboard:
+                self._print(f"dashboard: {event.dashboard}")
+            self._print(f"store: {event.store}")
+        elif isinstance(event, TasksSubmitted):
+            t = event.totals
             self._print(
-                f"submitted: {event['shards']} shards ({event['shards_on_disk']} already on disk),"
-                f" {event['cascade']} cascade and {event['evaluate']} evaluate tasks"
+                f"submitted: {t.shard} shards ({event.shards_on_disk} already on disk),"
+                f" {t.cascade} cascade and {t.evaluate} evaluate tasks"
             )
-        elif kind == "progress":
-            now = time.monotonic()
-            done, totals = event["done"], event["totals"]
-            last = all(done[k] >= totals[k] for k in totals)
-            if not last and now - self._last < self.interval_s and event["kind"] == "shard":
-                return
-            self._last = now
-            elapsed = max(event["elapsed_s"], 1e-9)
-            # The stage is the earliest one not finished; its own tasks give the ETA.
-            if totals["shard"] and done["shard"] < totals["shard"]:
-                stage, d, t = "cascade", done["shard"], totals["shard"]
-            elif done["cascade"] < totals["cascade"]:
-                stage, d, t = "cascade", done["cascade"], totals["cascade"]
-            else:
-                stage, d, t = "evaluate", done["evaluate"], totals["evaluate"]
-            parts = [f"[{stage}]"]
-            if totals["shard"]:
-                parts.append(f"shards {done['shard']}/{totals['shard']}")
-            parts.append(f"St_L cubes {done['cascade']}/{totals['cascade']}")
-            parts.append(f"evaluated {done['evaluate']}/{totals['evaluate']}")
-            if event["samples"]:
-                parts.append(f"{event['samples'] / elapsed:.3g} samples/s")
-            if 0 < d < t:
-                parts.append(f"ETA {elapsed / d * (t - d):.0f}s")
-            parts.append(f"elapsed {elapsed:.0f}s")
-            if event.get("jobs") is not None:
-                parts.append(f"jobs {event['jobs']['pending']}P/{event['jobs']['running']}R")
-            self._print("  ".join(parts))
-        elif kind == "waiting":
-            jobs = event["jobs"]
-            self._print(
-                f"waiting for a worker: jobs {jobs['pending']} pending, {jobs['running']} running"
-            )
-        elif kind == "finished":
-            self._print(f"all tasks done in {event['elapsed_s']:.1f}s")
+        elif isinstance(event, TaskFinished):
+            self._progress(event)
+        elif isinstance(event, RunFinished):
+            self._print(f"all tasks done in {event.elapsed_s:.1f}s")
+        elif isinstance(event, WorkerJobs):
+            self._jobs = event
+            if event.waiting:
+                self._print(
+                    f"waiting for a worker: jobs {event.pending} pending, {event.running} running"
+                )
+
+    def _progress(self, event: TaskFinished) -> None:
+        now = time.monotonic()
+        done, totals = event.done, event.totals
+        last = done.covers(totals)
+        if not last and now - self._last < self.interval_s and event.stage == "shard":
+            return
+        self._last = now
+        elapsed = max(event.elapsed_s, 1e-9)
+        # The stage is the earliest one not finished; its own tasks give the ETA.
+        if totals.shard and done.shard < totals.shard:
+            stage, d, t = "cascade", done.shard, totals.shard
+        elif done.cascade < totals.cascade:
+            stage, d, t = "cascade", done.cascade, totals.cascade
+        else:
+            stage, d, t = "evaluate", done.evaluate, totals.evaluate
+        parts = [f"[{stage}]"]
+        if totals.shard:
+            parts.append(f"shards {done.shard}/{totals.shard}")
+        parts.append(f"St_L cubes {done.cascade}/{totals.cascade}")
+        parts.append(f"evaluated {done.evaluate}/{totals.evaluate}")
+        if event.samples:
+            parts.append(f"{event.samples / elapsed:.3g} samples/s")
+        if 0 < d < t:
+            parts.append(f"ETA {elapsed / d * (t - d):.0f}s")
+        parts.append(f"elapsed {elapsed:.0f}s")
+        if self._jobs is not None:  # SLURM worker jobs pending/running
+            parts.append(f"jobs {self._jobs.pending}P/{self._jobs.running}R")
+        self._print("  ".join(parts))
 
     def _print(self, text: str) -> None:
         print(text, file=self.stream, flush=True)
 
 
 def cmd_run(args: argparse.Namespace) -> int:
+    from pipeline.store.results import summarize
     from pipeline.store.run_store import RunStoreError
     from pipeline.sweep.cluster import ClusterError
-    from pipeline.sweep.runner import run_sweep, summarize
+    from pipeline.sweep.runner import run_sweep
     from pipeline.sweep.spec import load_spec
 
     spec = load_spec(args.spec)
@@ -163,9 +179,7 @@ def cmd_catalog(args: argparse.Namespace) -> int:
         if not entries:
             print(f"no runs registered in {catalog.catalog_dir(args.catalog)}")
             return 0
-        width = max(len(e.name) for e in entries)
-        for e in entries:
-            print(f"{e.name:<{width}}  {e.status:<11}  {e.method:<10}  {e.created}  {e.store}")
+        print(catalog_table(entries))
         return 0
     try:
         catalog.read_entry(args.name, args.catalog)
@@ -173,6 +187,17 @@ def cmd_catalog(args: argparse.Namespace) -> int:
         return _fail(str(err))
     print(catalog.entry_path(args.name, args.catalog).read_text(), end="")
     return 0
+
+
+def catalog_table(entries: Sequence) -> str:
+    """``cascade catalog list``: a header row, then one aligned row per entry."""
+    header = ("NAME", "STATUS", "METHOD", "CREATED", "STORE")
+    rows = [header] + [(e.name, e.status, e.method, e.created, e.store) for e in entries]
+    widths = [max(len(r[k]) for r in rows) for k in range(len(header) - 1)]
+    return "\n".join(
+        "  ".join(f"{v:<{w}}" for v, w in zip(r[:-1], widths, strict=True)) + "  " + r[-1]
+        for r in rows
+    )
 
 
 # ---------------------------------------------------------------- concentration
@@ -225,13 +250,9 @@ def cmd_concentration(args: argparse.Namespace) -> int:
 
 # ---------------------------------------------------------------- cluster: run flags, sbatch
 
-# (setting name, flag, type, help); names are pipeline.sweep.cluster.SETTINGS'.
+# (setting name, flag, type, help) of pipeline.sweep.cluster.SETTINGS, besides `run`'s
+# --workers, --threads-per-worker, --memory-limit and --scheduler.
 _CLUSTER_FLAGS: tuple[tuple[str, str, type, str], ...] = (
-    ("workers", "--workers", int, "LocalCluster workers (default 2)"),
-    ("threads_per_worker", "--threads-per-worker", int, "default 1"),
-    ("memory_limit", "--memory-limit", str, "LocalCluster per-worker memory limit, e.g. 4GB"),
-    ("scheduler", "--scheduler", str, "address of a running scheduler, tcp:// or tls://"),
-    ("backend", "--cluster", str, "local (default), scheduler or slurm"),
     ("jobs", "--jobs", int, "slurm: number of worker jobs (default 2)"),
     ("adapt", "--adapt", str, "slurm: MIN,MAX worker jobs, scaled with the work left"),
     ("queue", "--queue", str, "slurm: partition"),
@@ -240,25 +261,30 @@ _CLUSTER_FLAGS: tuple[tuple[str, str, type, str], ...] = (
     ("cores", "--cores", int, "slurm: cores (worker threads) per job (default 1)"),
     ("memory", "--memory", str, "slurm: memory per job (default 4GB)"),
     ("interface", "--interface", str, "slurm: network interface, e.g. ib0"),
-    ("tls_ca_file", "--tls-ca-file", str, "CA certificate (PEM) for tls://"),
+    ("tls_ca_file", "--tls-ca-file", str, "CA certificate (PEM) for tls:// (README: Security)"),
     ("tls_cert", "--tls-cert", str, "client certificate (PEM) for tls://"),
     ("tls_key", "--tls-key", str, "client key (PEM) for tls://"),
 )
+_LOCAL_FLAGS = ("workers", "threads_per_worker", "memory_limit", "scheduler")
 
 
 def _add_cluster_flags(p: argparse.ArgumentParser, sbatch: bool = False) -> None:
+    if not sbatch:
+        p.add_argument(
+            "--cluster",
+            dest="backend",
+            choices=("local", "scheduler", "slurm"),
+            default=None,
+            help="where workers come from: local (default; scheduler when --scheduler is "
+            "given) or slurm (worker jobs; README: Running on HPC)",
+        )
     for name, flag, kind, text in _CLUSTER_FLAGS:
-        if sbatch and name in ("workers", "threads_per_worker", "memory_limit", "scheduler"):
-            continue
-        if name == "backend":
-            if not sbatch:
-                p.add_argument(flag, dest=name, choices=("local", "scheduler", "slurm"), help=text)
-            continue
         p.add_argument(flag, dest=name, type=kind, default=None, help=text)
 
 
 def _cluster_flags(args: argparse.Namespace) -> dict:
-    return {name: getattr(args, name, None) for name, *_ in _CLUSTER_FLAGS}
+    names = ("backend", *_LOCAL_FLAGS, *(name for name, *_ in _CLUSTER_FLAGS))
+    return {name: getattr(args, name, None) for name in names}
 
 
 def cmd_sbatch(args: argparse.Namespace) -> int:
@@ -277,10 +303,8 @@ def cmd_sbatch(args: argparse.Namespace) -> int:
         run_args += ["--catalog", str(Path(args.catalog).resolve())]
     for name, flag, *_ in _CLUSTER_FLAGS:
         value = flags.get(name)
-        if value is not None and name != "backend":
-            if name.startswith("tls_"):
-                value = Path(value).resolve()
-            run_args += [flag, str(value)]
+        if value is not None:
+            run_args += [flag, str(Path(value).resolve() if name.startswith("tls_") else value)]
     print(
         render_sbatch(
             str(Path(args.spec).resolve()),
@@ -302,23 +326,34 @@ def cmd_tls_certs(args: argparse.Namespace) -> int:
     hosts = [h for h in args.hostnames.split(",") if h.strip()]
     try:
         files = write_certificates(args.directory, hosts, days=args.days)
-    except (FileExistsError, OSError) as err:
+    except OSError as err:  # FileExistsError included: nothing is overwritten
         return _fail(str(err))
     for role, path in files.items():
         print(f"{role:<14} {path}")
     return 0
 
 
-def _add_cluster_commands(sub) -> None:
-    s = sub.add_parser("sbatch", help="print a batch script that runs `cascade run` as a job")
-    s.add_argument("spec", help="sweep TOML file")
-    s.add_argument("--store", default="results", help="directory of run stores (default results)")
-    s.add_argument("--catalog", default=None, help="catalog directory (default ./catalog)")
+def _add_cluster_commands(sub: argparse._SubParsersAction) -> None:
+    s = sub.add_parser(
+        "sbatch",
+        help="print a batch script that runs `cascade run` as a SLURM job",
+        description="Print a batch script that runs `cascade run SPEC --cluster slurm` itself "
+        "as a job, for clusters whose login nodes forbid long processes. Submit it with sbatch.",
+    )
+    s.add_argument("spec", help="sweep spec, a TOML file (docs/spec.md)")
+    s.add_argument("--store", default="results", metavar="DIR", help="default: results")
+    s.add_argument("--catalog", default=None, metavar="DIR", help="default: ./catalog")
     _add_cluster_flags(s, sbatch=True)
     s.set_defaults(func=cmd_sbatch)
 
-    t = sub.add_parser("tls-certs", help="write a CA and scheduler/worker/client certificates")
-    t.add_argument("directory", help="where to write them (existing files are never replaced)")
+    t = sub.add_parser(
+        "tls-certs",
+        help="write a CA and scheduler/worker/client certificates for tls://",
+        description="Write ca.pem, ca-key.pem and a certificate and key for the scheduler, the "
+        "workers and clients into DIRECTORY (keys readable by their owner only); existing "
+        "files are never replaced.",
+    )
+    t.add_argument("directory")
     t.add_argument(
         "--hostnames", default="localhost,127.0.0.1", help="comma-separated subjectAltNames"
     )
@@ -334,6 +369,32 @@ class _OneLineParser(argparse.ArgumentParser):
 
     def error(self, message: str) -> NoReturn:
         self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def version_text() -> str:
+    """``cascade --version``: the package version and the git revision of its source tree."""
+    from pipeline.store.run_store import git_revision, package_version
+
+    rev = git_revision()
+    where = "git revision unknown (not a git checkout)" if rev == "unknown" else f"git {rev}"
+    return f"cascade-pipeline {package_version()} ({where})"
+
+
+class _VersionAction(argparse.Action):
+    """Like argparse's ``version`` action, but works out the git revision only when asked."""
+
+    def __init__(self, option_strings: Sequence[str], dest: str, help: str | None = None) -> None:
+        super().__init__(option_strings, dest, nargs=0, default=argparse.SUPPRESS, help=help)
+
+    def __call__(
+        self,
+        parser: argparse.ArgumentParser,
+        namespace: argparse.Namespace,
+        values: object,
+        option_string: str | None = None,
+    ) -> NoReturn:
+        print(version_text())
+        parser.exit(0)
 
 
 _NEGATIVE_NUMBER = re.compile(r"^-(\d|\.\d)")
@@ -360,42 +421,151 @@ def build_parser() -> argparse.ArgumentParser:
     p = _OneLineParser(
         prog="cascade",
         description="Cascade model of planetesimal formation (Hartlep & Cuzzi 2020) sweeps.",
+        epilog="Documentation: docs/README.md (model: docs/model.md; stored variables: "
+        "docs/variables.md; sweep spec: docs/spec.md).",
+    )
+    p.add_argument(
+        "--version", action=_VersionAction, help="print the package version and git revision"
     )
     p.add_argument("-v", "--verbose", action="store_true", help="log library messages")
-    sub = p.add_subparsers(dest="command", required=True)
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    v = sub.add_parser("validate", help="check a sweep spec")
-    v.add_argument("spec", help="sweep TOML file")
+    v = sub.add_parser(
+        "validate",
+        help="check a sweep spec",
+        description="Check a sweep spec and summarise it; errors are one line naming the file, "
+        "the key and the reason (exit 2). Keys: docs/spec.md.",
+    )
+    v.add_argument("spec", help="sweep spec, a TOML file (docs/spec.md)")
     v.set_defaults(func=cmd_validate)
 
-    r = sub.add_parser("run", help="run (or resume) a sweep")
-    r.add_argument("spec", help="sweep TOML file")
-    r.add_argument("--store", default="results", help="directory of run stores (default results)")
-    r.add_argument("--catalog", default=None, help="catalog directory (default ./catalog)")
+    r = sub.add_parser(
+        "run",
+        help="run (or resume) a sweep",
+        description="Run a sweep, or resume it where it stopped; progress on stderr. The store "
+        "is DIR/<name>.zarr (variables: docs/variables.md). Cluster options never change a "
+        "result.",
+    )
+    r.add_argument("spec", help="sweep spec, a TOML file (docs/spec.md)")
+    r.add_argument(
+        "--store",
+        default="results",
+        metavar="DIR",
+        help="directory of run stores; the run goes to DIR/<name>.zarr (default: results)",
+    )
+    r.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        help="worker processes of the embedded LocalCluster (default: the spec's [cluster] "
+        "workers, else 2)",
+    )
+    r.add_argument(
+        "--threads-per-worker",
+        type=int,
+        default=None,
+        help="threads per LocalCluster worker (default: the spec's [cluster] value, else 1)",
+    )
+    r.add_argument(
+        "--memory-limit",
+        default=None,
+        help="memory limit per worker, passed to Dask, e.g. 4GB (default: Dask's)",
+    )
+    r.add_argument(
+        "--scheduler",
+        default=None,
+        metavar="ADDRESS",
+        help="address of a running Dask scheduler, tcp://HOST:8786 or tls://HOST:8786 (with "
+        "--tls-*); no LocalCluster is "
+        "started (the store directory must be visible to every worker)",
+    )
+    r.add_argument(
+        "--catalog",
+        default=None,
+        metavar="DIR",
+        help="catalog directory to register the run in (default: $CASCADE_CATALOG, else ./catalog)",
+    )
     _add_cluster_flags(r)
     r.set_defaults(func=cmd_run)
     _add_cluster_commands(sub)
 
-    c = sub.add_parser("catalog", help="registered runs")
-    c.add_argument("--catalog", default=None, help="catalog directory (default ./catalog)")
-    csub = c.add_subparsers(dest="catalog_command", required=True)
-    csub.add_parser("list", help="list registered runs")
+    c = sub.add_parser(
+        "catalog",
+        help="registered runs",
+        description="List the registered runs, or show one run's catalog entry.",
+    )
+    c.add_argument(
+        "--catalog",
+        default=None,
+        metavar="DIR",
+        help="catalog directory (default: $CASCADE_CATALOG, else ./catalog)",
+    )
+    csub = c.add_subparsers(dest="catalog_command", required=True, metavar="ACTION")
+    csub.add_parser("list", help="list registered runs: name, status, method, created, store")
     show = csub.add_parser("show", help="show one run's entry")
-    show.add_argument("name")
+    show.add_argument("name", help="the run's name (the sweep's name)")
     c.set_defaults(func=cmd_catalog)
 
     k = sub.add_parser(
         "concentration",
-        help="concentration C exceeded by given fractions of the particles (MODEL.md §10)",
+        help="concentration C exceeded by given fractions of the particles "
+        "(docs/model.md#concentration)",
+        description="The particle concentration factor C = Phi/<Phi> exceeded by each given "
+        "mass fraction of the particles at one spatial scale, from the exact one-point "
+        "distribution of the cascade (docs/model.md#concentration).",
     )
-    k.add_argument("--St-L", dest="St_L", type=float, required=True)
-    k.add_argument("--alpha", type=float, required=True)
-    k.add_argument("--region", choices=("inner", "outer"), required=True)
-    k.add_argument("--a-au", type=float, default=None, help="distance (default: the region's)")
-    k.add_argument("--ell-km", type=float, required=True, help="spatial scale in km")
-    k.add_argument("--fractions", required=True, help="comma-separated, each in (0, 1)")
-    k.add_argument("--bins", type=int, default=2000, help="bins per axis (default 2000)")
-    k.add_argument("--json", action="store_true", help="print one JSON object")
+    k.add_argument(
+        "--St-L",
+        dest="St_L",
+        type=float,
+        required=True,
+        metavar="ST_L",
+        help="Stokes number of the particles at the largest eddy scale L, St_L = t_s Omega "
+        "(dimensionless, in (0, 10]); sets the particle size",
+    )
+    k.add_argument(
+        "--alpha",
+        type=float,
+        required=True,
+        help="turbulence parameter alpha of the nebula (dimensionless, in (0, 1)); the largest "
+        "eddy is L = H alpha^(1/2)",
+    )
+    k.add_argument(
+        "--region",
+        choices=("inner", "outer"),
+        required=True,
+        help="nebula region: inner (asteroids, 3 AU) or outer (TNOs, 25 AU) "
+        "(docs/model.md#mass-budget)",
+    )
+    k.add_argument(
+        "--a-au",
+        type=float,
+        default=None,
+        metavar="AU",
+        help="heliocentric distance in AU (default: the region's, 3 or 25)",
+    )
+    k.add_argument(
+        "--ell-km",
+        type=float,
+        required=True,
+        metavar="KM",
+        help="spatial scale l in km; mapped to the nearest cascade level N = round(3 log2(L/l)), "
+        "and at most L",
+    )
+    k.add_argument(
+        "--fractions",
+        required=True,
+        metavar="F[,F...]",
+        help="mass fractions F of the particles, comma-separated, each in (0, 1), e.g. "
+        "0.5,0.3,0.01",
+    )
+    k.add_argument(
+        "--bins",
+        type=int,
+        default=2000,
+        help="bins of the log10 C grid over [-10, 10] (default: 2000, i.e. 0.01 decade)",
+    )
+    k.add_argument("--json", action="store_true", help="print one JSON object instead of text")
     k.set_defaults(func=cmd_concentration)
     return p
 

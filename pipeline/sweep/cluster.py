@@ -38,6 +38,8 @@ from typing import TYPE_CHECKING, Any
 
 from distributed.diagnostics.plugin import WorkerPlugin
 
+from pipeline.sweep.events import Progress, ProgressEvent, WorkerJobs
+
 if TYPE_CHECKING:
     from distributed import Client
     from distributed.security import Security
@@ -256,7 +258,7 @@ def client_security(settings: ClusterSettings, address: str | None) -> Security 
                 "use a tls:// address with --tls-ca-file, --tls-cert and --tls-key"
             )
         return None
-    files = _tls_files(settings, address)
+    files = _tls_files(settings, str(address))
     ca, cert, key = files
     return Security(
         tls_ca_file=ca, tls_client_cert=cert, tls_client_key=key, require_encryption=True
@@ -352,14 +354,19 @@ class Session:
             self._counted_at = now
         return self._job_counts
 
-    def annotate(self, emit: Callable[[dict], None]) -> Callable[[dict], None]:
-        """``emit`` with the job counts added to every event (SLURM only)."""
+    def annotate(self, emit: Progress) -> Progress:
+        """``emit``, preceded by a :class:`WorkerJobs` event whenever the job counts change
+        (SLURM only)."""
         if self.job_ids is None:
             return emit
+        last: list[dict[str, int]] = []
 
-        def with_jobs(event: dict) -> None:
+        def with_jobs(event: ProgressEvent) -> None:
             counts = self.job_counts()
-            emit({**event, "jobs": counts} if counts is not None else event)
+            if counts is not None and (not last or counts != last[-1]):
+                last[:] = [counts]
+                emit(WorkerJobs(counts["pending"], counts["running"]))
+            emit(event)
 
         return with_jobs
 
@@ -391,7 +398,7 @@ def connect(
     store_dir: Path,
     *,
     name: str = "cascade",
-    emit: Callable[[dict], None] | None = None,
+    emit: Progress | None = None,
 ) -> Iterator[Session]:
     """A :class:`Session` on the configured backend; everything it started stops on exit."""
     if settings.backend == "local":
@@ -519,7 +526,7 @@ def slurm_session(
     store_dir: Path,
     *,
     name: str = "cascade",
-    emit: Callable[[dict], None] | None = None,
+    emit: Progress | None = None,
 ) -> Iterator[Session]:
     """Start worker jobs through ``SLURMCluster``; cancel them on exit, Ctrl-C, SIGTERM, error.
 
@@ -579,9 +586,7 @@ def slurm_session(
                 _remove_tree(temp_dir)
 
 
-def _wait_for_first_worker(
-    session: Session, log_directory: str, emit: Callable[[dict], None] | None
-) -> None:
+def _wait_for_first_worker(session: Session, log_directory: str, emit: Progress | None) -> None:
     """Block until a worker connects (a queue may hold jobs for hours: no timeout), reporting
     the job counts; fail when every job has ended without a worker connecting."""
     client = session.client
@@ -591,7 +596,7 @@ def _wait_for_first_worker(
         counts = session.job_counts() or {"pending": 0, "running": 0}
         now = time.monotonic()
         if emit is not None and now - last_report >= JOB_STATUS_INTERVAL_S:
-            emit({"event": "waiting", "jobs": counts})
+            emit(WorkerJobs(counts["pending"], counts["running"], waiting=True))
             last_report = now
         if session.job_ids and session.job_ids() and counts["pending"] + counts["running"] == 0:
             ended_since = ended_since or now
