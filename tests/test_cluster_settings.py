@@ -229,3 +229,21 @@ def test_run_flag_errors_are_one_line_and_write_nothing(tmp_path, capsys) -> Non
         in (capsys.readouterr().err)
     )
     assert not store.exists()
+
+
+def test_progress_lines_show_worker_jobs() -> None:
+    import io
+
+    from pipeline.cli import ProgressPrinter
+    from pipeline.sweep.events import StageCounts, TaskFinished, WorkerJobs
+
+    out = io.StringIO()
+    printer = ProgressPrinter(out, interval_s=0.0)
+    printer(WorkerJobs(2, 0, waiting=True))
+    printer(WorkerJobs(1, 1))
+    printer(TaskFinished("shard", 0.04, StageCounts(1), StageCounts(4, 1, 1), 2.0, 1000))
+    lines = out.getvalue().splitlines()
+    assert lines[0] == "waiting for a worker: jobs 2 pending, 0 running"
+    assert len(lines) == 2  # counts alone print nothing once a worker is there
+    assert lines[1].startswith("[cascade]  shards 1/4")
+    assert lines[1].endswith("jobs 1P/1R")
