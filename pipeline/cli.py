@@ -353,7 +353,7 @@ def _add_cluster_commands(sub: argparse._SubParsersAction) -> None:
         "workers and clients into DIRECTORY (keys readable by their owner only); existing "
         "files are never replaced.",
     )
-    t.add_argument("directory")
+    t.add_argument("directory", help="where to write them (created if missing)")
     t.add_argument(
         "--hostnames", default="localhost,127.0.0.1", help="comma-separated subjectAltNames"
     )
