@@ -91,7 +91,23 @@ class RunFinished:
     elapsed_s: float
 
 
+@dataclass(frozen=True)
+class WorkerJobs:
+    """The run's SLURM worker jobs (``pipeline.sweep.cluster``): pending and running, from
+    ``squeue``; ``waiting`` while no worker has connected yet."""
+
+    pending: int
+    running: int
+    waiting: bool = False
+
+
 ProgressEvent = (
-    PhaseStarted | PhaseFinished | RunStarted | TasksSubmitted | TaskFinished | RunFinished
+    PhaseStarted
+    | PhaseFinished
+    | RunStarted
+    | TasksSubmitted
+    | TaskFinished
+    | RunFinished
+    | WorkerJobs
 )
 Progress = Callable[[ProgressEvent], None]

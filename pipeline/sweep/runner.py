@@ -1,4 +1,4 @@
-"""Run (or resume) a sweep on Dask: the only module that talks to the scheduler.
+"""Run (or resume) a sweep on Dask (``pipeline.sweep.cluster`` starts and connects the cluster).
 
 The plan (:mod:`pipeline.sweep.plan`) holds every task of both stages (DESIGN.md, data flow):
 
@@ -20,13 +20,14 @@ from __future__ import annotations
 import logging
 import shutil
 import time
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from pipeline.store import catalog, run_store, shards, zarr_io
+from pipeline.sweep import cluster
 from pipeline.sweep.events import (
     PhaseFinished,
     PhaseStarted,
@@ -67,87 +68,55 @@ class RunReport:
     wall_s: float = 0.0
 
 
-DEFAULT_CONNECT_TIMEOUT_S = 10.0
-"""Seconds a client waits for a ``--scheduler`` address before giving up (``--connect-timeout``)."""
-
-
-class ClusterUnreachableError(run_store.RunStoreError):
-    """No Dask scheduler answered at the given address within the connect timeout."""
-
-
 @contextmanager
 def dask_client(
-    scheduler: str | None,
-    workers: int,
-    threads_per_worker: int,
-    memory_limit: str | None,
-    connect_timeout_s: float = DEFAULT_CONNECT_TIMEOUT_S,
+    scheduler: str | None, workers: int, threads_per_worker: int, memory_limit: str | None
 ) -> Iterator[Client]:
-    """A client on ``scheduler``, or on an embedded LocalCluster on 127.0.0.1.
+    """A client on ``scheduler``, or on an embedded LocalCluster on 127.0.0.1."""
+    settings = cluster.resolve_settings(
+        {
+            "scheduler": scheduler,
+            "workers": workers,
+            "threads_per_worker": threads_per_worker,
+            "memory_limit": memory_limit,
+        }
+    )
+    with cluster.connect(settings, Path("results")) as session:
+        yield session.client
 
-    An unreachable ``scheduler`` raises :class:`ClusterUnreachableError` after
-    ``connect_timeout_s`` seconds, before anything of the run exists on disk.
-    """
-    from distributed import Client, LocalCluster
 
-    if scheduler:
-        try:
-            client = Client(scheduler, timeout=f"{connect_timeout_s}s")
-        except (OSError, TimeoutError, ValueError) as err:
-            reason = str(err).splitlines()[0] if str(err) else type(err).__name__
-            raise ClusterUnreachableError(
-                f"--scheduler {scheduler}: no Dask scheduler reachable within "
-                f"{connect_timeout_s:g}s ({reason}); check the address, or raise "
-                "--connect-timeout. Nothing was created."
-            ) from None
-        try:
-            yield client
-        finally:
-            client.close()
-        return
-    kwargs: dict[str, Any] = {} if memory_limit is None else {"memory_limit": memory_limit}
-    # Dask's INFO chatter (nannies starting, comms closing at shutdown) is not progress: the
-    # runner reports progress itself. -v on the CLI turns library logging back on.
-    kwargs["silence_logs"] = logging.INFO if log.isEnabledFor(logging.INFO) else logging.ERROR
-    with (
-        LocalCluster(
-            n_workers=workers,
-            threads_per_worker=threads_per_worker,
-            processes=True,
-            host="127.0.0.1",
-            dashboard_address="127.0.0.1:0",
-            **kwargs,
-        ) as cluster,
-        Client(cluster) as client,
-    ):
-        yield client
+def _connect_phase(settings: cluster.ClusterSettings) -> str:
+    if settings.backend == "scheduler":
+        return (
+            f"connecting to the Dask scheduler at {settings.scheduler} "
+            f"(timeout {settings.connect_timeout:g}s)"
+        )
+    if settings.backend == "slurm":
+        return "starting the Slurm cluster (worker jobs wait in the queue)"
+    return "starting the embedded Dask cluster on 127.0.0.1"
 
 
 @contextmanager
 def run_client(
     spec: SweepSpec,
     client: Client | None,
-    scheduler: str | None,
-    workers: int | None,
-    threads_per_worker: int | None,
-    memory_limit: str | None,
-    connect_timeout_s: float = DEFAULT_CONNECT_TIMEOUT_S,
-) -> Iterator[Client]:
-    """The client a run uses: ``client`` if given, else one from the CLI settings, then the
-    spec's ``[cluster]`` table, then the defaults (an embedded LocalCluster of 2 workers x 1
-    thread, DESIGN.md). Cluster settings never change a result."""
+    cluster_flags: Mapping[str, Any],
+    store_dir: Path,
+    emit: Progress,
+) -> Iterator[cluster.Session]:
+    """The session a run uses: ``client`` if given, else one from the cluster settings (CLI
+    flags, then the spec's ``[cluster]`` table, then Dask's configuration, then the defaults:
+    an embedded LocalCluster of 2 workers x 1 thread, DESIGN.md; ``pipeline.sweep.cluster``).
+    Cluster settings never change a result. Connecting is a progress phase of its own."""
     if client is not None:
-        yield client
+        yield cluster.Session(client)
         return
-    cl = spec.cluster
-    with dask_client(
-        scheduler or cl.scheduler,
-        workers or cl.workers or 2,
-        threads_per_worker or cl.threads_per_worker or 1,
-        memory_limit or cl.memory_limit,
-        connect_timeout_s,
-    ) as c:
-        yield c
+    settings = cluster.resolve_settings(cluster_flags, spec.cluster, spec_path=spec.source)
+    emit(PhaseStarted("connect", _connect_phase(settings)))
+    t0 = time.perf_counter()
+    with cluster.connect(settings, store_dir, name=spec.name, emit=emit) as session:
+        emit(PhaseFinished("connect", time.perf_counter() - t0))
+        yield session
 
 
 def run_sweep(
@@ -159,79 +128,93 @@ def run_sweep(
     workers: int | None = None,
     threads_per_worker: int | None = None,
     memory_limit: str | None = None,
-    connect_timeout_s: float = DEFAULT_CONNECT_TIMEOUT_S,
     progress: Progress | None = None,
     client: Client | None = None,
+    cluster_flags: Mapping[str, Any] | None = None,
 ) -> RunReport:
     """Run or resume ``spec``; return what was done. Cluster settings never change a result.
 
+    ``cluster_flags`` are the CLI's settings named as in ``pipeline.sweep.cluster.SETTINGS``
+    (``backend``, ``jobs``, ``queue``, ``tls_ca_file``, ``connect_timeout``, ...); ``None``
+    values are not given.
+
     Order (nothing is created or repointed before success is possible): the read-only checks
     (the store and the catalog entry belong to this spec), then the cluster (an unreachable
-    scheduler fails here), then the store template, then the catalog entry, then the tasks.
+    scheduler fails here), then the shared-storage check, then the store template, then the
+    catalog entry, then the tasks.
     """
     t_start = time.perf_counter()
-    emit = progress or _ignore
     plan = make_plan(spec)
     store, work_dir = store_paths(spec, store_dir)
     store = store.resolve()
     work_dir = work_dir.resolve()
+    emit = progress or _ignore
     check_store(plan, store, catalog_dir)
+    flags = {
+        "scheduler": scheduler,
+        "workers": workers,
+        "threads_per_worker": threads_per_worker,
+        "memory_limit": memory_limit,
+        **(cluster_flags or {}),
+    }
+    with (
+        run_client(spec, client, flags, store.parent, emit) as session,
+        # Before anything is written: every worker must see the store's directory.
+        cluster.shared_storage(session.client, store.parent),
+    ):
+        report = _run(plan, store, work_dir, catalog_dir, session.client, session.annotate(emit))
+    report.wall_s = time.perf_counter() - t_start
+    return report
+
+
+def _run(
+    plan: Plan,
+    store: Path,
+    work_dir: Path,
+    catalog_dir: str | Path | None,
+    client: Client,
+    emit: Progress,
+) -> RunReport:
+    spec = plan.spec
+    fresh = not store.exists()
+    if fresh:
+        emit(PhaseStarted("template", f"writing the store template {store}"))
+    t0 = time.perf_counter()
+    created = prepare_store(plan, store, catalog_dir)
+    if fresh:
+        emit(PhaseFinished("template", time.perf_counter() - t0))
     report = RunReport(spec.name, store, spec.spec_hash)
-    where = scheduler or spec.cluster.scheduler
-    if client is None:
-        emit(
-            PhaseStarted(
-                "connect",
-                f"connecting to the Dask scheduler at {where} (timeout {connect_timeout_s:g}s)"
-                if where
-                else "starting the embedded Dask cluster on 127.0.0.1",
-            )
+
+    def register(status: str, finished: str = "") -> None:
+        catalog.register_run(
+            spec.name,
+            spec.spec_hash,
+            plan.method,
+            catalog.CatalogRun(
+                store=str(store),
+                status=status,
+                created=created,
+                finished=finished,
+                package_version=run_store.package_version(),
+            ),
+            catalog_dir,
         )
-    t_phase = time.perf_counter()
-    with run_client(
-        spec, client, scheduler, workers, threads_per_worker, memory_limit, connect_timeout_s
-    ) as c:
-        if client is None:
-            emit(PhaseFinished("connect", time.perf_counter() - t_phase))
-        fresh = not store.exists()
-        if fresh:
-            emit(PhaseStarted("template", f"writing the store template {store}"))
-        t_phase = time.perf_counter()
-        created = prepare_store(plan, store, catalog_dir)
-        if fresh:
-            emit(PhaseFinished("template", time.perf_counter() - t_phase))
 
-        def register(status: str, finished: str = "") -> None:
-            catalog.register_run(
-                spec.name,
-                spec.spec_hash,
-                plan.method,
-                catalog.CatalogRun(
-                    store=str(store),
-                    status=status,
-                    created=created,
-                    finished=finished,
-                    package_version=run_store.package_version(),
-                ),
-                catalog_dir,
-            )
-
-        register("running")
-        run_store.set_status(store, "running")
-        ws = Workspace(str(store), str(work_dir), spec.spec_hash)
-        try:
-            _execute(c, plan, ws, report, emit)
-        except BaseException:
-            run_store.set_status(store, "interrupted")
-            register("interrupted")
-            raise
+    register("running")
+    run_store.set_status(store, "running")
+    ws = Workspace(str(store), str(work_dir), spec.spec_hash)
+    try:
+        _execute(client, plan, ws, report, emit)
+    except BaseException:
+        run_store.set_status(store, "interrupted")
+        register("interrupted")
+        raise
     run_store.set_status(store, "complete", finished=True)
     finished = str(run_store.read_attrs(store)["finished"])
     register("complete", finished)
     if work_dir.exists():
         # Every shard is summed into the cube and recorded: the files are now redundant.
         shutil.rmtree(work_dir)
-    report.wall_s = time.perf_counter() - t_start
     return report
 
 
