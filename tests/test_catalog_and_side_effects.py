@@ -168,3 +168,12 @@ def test_open_run_by_name_prefers_the_complete_store(tmp_path: Path, dask_client
     np.testing.assert_array_equal(
         cube.probability.values, cube.counts.values / cube.n_samples.values[..., None, None]
     )
+
+
+def test_connect_timeout_is_a_cluster_setting() -> None:
+    from pipeline.sweep import cluster
+
+    assert cluster.resolve_settings({}).connect_timeout == cluster.DEFAULT_CONNECT_TIMEOUT_S
+    assert cluster.resolve_settings({"connect_timeout": 2.5}).connect_timeout == 2.5
+    with pytest.raises(cluster.ClusterError, match="--connect-timeout: must be a number"):
+        cluster.resolve_settings({"connect_timeout": 0})

@@ -241,7 +241,9 @@ def test_progress_lines_show_worker_jobs() -> None:
     printer = ProgressPrinter(out, interval_s=0.0)
     printer(WorkerJobs(2, 0, waiting=True))
     printer(WorkerJobs(1, 1))
-    printer(TaskFinished("shard", 0.04, StageCounts(1), StageCounts(4, 1, 1), 2.0, 1000))
+    printer(
+        TaskFinished("shard", 0.04, StageCounts(1), StageCounts(4, 1, 1), 2.0, 1000, "shard", None)
+    )
     lines = out.getvalue().splitlines()
     assert lines[0] == "waiting for a worker: jobs 2 pending, 0 running"
     assert len(lines) == 2  # counts alone print nothing once a worker is there
