@@ -202,7 +202,7 @@ def test_results_open_lazily_without_pipeline(mc_run) -> None:
                 assert "units" in var.attrs or var.dtype.kind in "bOTU", name
         sel = ds.D_peak_km.sel(alpha=1e-3, F_rho=10, threshold="nominal").values
         tree = xr.open_datatree({str(report.store)!r}, engine="zarr")
-        assert set(tree.children) == {{"cascade", "imf"}}
+        assert set(tree.children) == {{"cascade", "imf", "integrity"}}
         print(sel.shape)
     """)
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}

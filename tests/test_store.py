@@ -48,10 +48,10 @@ def test_sum_of_shard_files_equals_combine_shards(tmp_path, results) -> None:
     paths = []
     for k, r in enumerate(results):
         paths.append(shards.shard_path(tmp_path, f"s{k}"))
-        shards.write_shard(paths[-1], r, "h")
+        shards.write_shard(paths[-1], r, "h", (0, k), "engine-1")
     expected = combine_shards(results)
     for order in (paths, paths[::-1]):
-        grid, levels, boxes, n, under, over = shards.sum_shards(order, "h")
+        grid, levels, boxes, n, under, over, off = shards.sum_shards(order, "h")
         assert grid == GRID and levels == expected.levels
         for k, (r0, c0, acc) in enumerate(boxes):
             dense = np.zeros((GRID.bins, GRID.bins), dtype=np.uint64)
@@ -60,9 +60,11 @@ def test_sum_of_shard_files_equals_combine_shards(tmp_path, results) -> None:
         np.testing.assert_array_equal(n, expected.n_samples)
         np.testing.assert_array_equal(under, expected.underflow)
         np.testing.assert_array_equal(over, expected.overflow)
-    assert shards.finished_shards(tmp_path, ["s0", "s3", "s9"], "h") == {"s0", "s3"}
+        np.testing.assert_array_equal(off, expected.off_grid)
+    keys = [("s0", 0, 0), ("s3", 0, 3), ("s9", 0, 9)]
+    assert shards.finished_shards(tmp_path, keys, "h", ["engine-1"]) == {"s0", "s3"}
     with pytest.raises(ValueError, match="another spec"):
-        shards.finished_shards(tmp_path, ["s0"], "other")
+        shards.finished_shards(tmp_path, [("s0", 0, 0)], "other", ["engine-1"])
 
 
 def test_cube_template_regions_and_completion(tmp_path, results) -> None:
@@ -74,7 +76,13 @@ def test_cube_template_regions_and_completion(tmp_path, results) -> None:
     assert not zarr_io.completed(store, cube.GROUP).any()
     r = combine_shards(results)
     cube.write_counts(
-        store, 1, ((k, r.dense(k + 1)) for k in range(9)), r.n_samples, r.underflow, r.overflow
+        store,
+        1,
+        ((k, r.dense(k + 1)) for k in range(9)),
+        r.n_samples,
+        r.underflow,
+        r.overflow,
+        r.off_grid,
     )
     zarr_io.mark_complete(store, cube.GROUP, 1)
     np.testing.assert_array_equal(zarr_io.completed(store, cube.GROUP), [False, True])

@@ -288,7 +288,7 @@ def _pair_children(w1, w3, gamma_thr, c_small, c_large, s_small, s_large):  # ty
 @njit(cache=True)
 def _run_cascades(  # type: ignore[no-untyped-def]
     key, c_begin, c_end, levels, n_p, tables, gamma_thr, lo, width, bins,
-    live_x, live_y, acc, carry, n_gen, under, over, carry_box,
+    live_x, live_y, acc, carry, n_gen, under, over, off, carry_box,
 ):  # fmt: skip
     """Run cascades ``c_begin .. c_end - 1`` of a shard, accumulating into ``acc`` etc.
 
@@ -301,7 +301,8 @@ def _run_cascades(  # type: ignore[no-untyped-def]
     not change any value. Complete levels expand a cascade's live values in place from the back
     (children of ``i`` at ``2i, 2i+1``); pruned levels replace each live value by its kept
     child. Binning: ``t = (x - lo) / width``, bin ``floor(t)`` if ``0 <= t < bins``
-    (``BinGrid.index``), else under/overflow on that axis.
+    (``BinGrid.index``), else under/overflow on that axis; ``off`` counts values off the grid on
+    either axis (a value can be off on both), so ``sum(counts) + off == n_gen`` per level.
     """
     fbins = np.float64(bins)
     group = live_x.shape[0]
@@ -328,6 +329,7 @@ def _run_cascades(  # type: ignore[no-untyped-def]
             us = 0
             oc = 0
             os_ = 0
+            og = 0
             for g in range(gn):
                 lx = live_x[g]
                 ly = live_y[g]
@@ -376,7 +378,9 @@ def _run_cascades(  # type: ignore[no-untyped-def]
                         elif tj >= fbins:
                             os_ += 1
                             inside = False
-                        if inside:
+                        if not inside:
+                            og += 1
+                        else:
                             bi = np.int64(ti)
                             bj = np.int64(tj)
                             v = plane[bi, bj]
@@ -409,6 +413,7 @@ def _run_cascades(  # type: ignore[no-untyped-def]
             under[n, 1] += us
             over[n, 0] += oc
             over[n, 1] += os_
+            off[n] += og
 
 
 @njit(cache=True)
@@ -543,7 +548,9 @@ class ShardResult:
     ``level_counts[N - 1]`` holds level ``N`` (``N = 1 .. levels``); ``n_samples[N - 1]`` is the
     number of values generated at level ``N`` (in or out of the grid); ``underflow``/``overflow``
     ``[N - 1, axis]`` count values below/above the grid on axis 0 (log10 C) and 1 (log10 S).
-    ``counts / n_samples`` estimates ``P(C, S, l_N)`` per bin. (``eq=False``: holds arrays.)
+    ``counts / n_samples`` estimates ``P(C, S, l_N)`` per bin. ``off_grid[N - 1]`` counts the
+    values off the grid on either axis, so ``counts.sum() + off_grid == n_samples`` per level
+    (``None`` for results from before it was counted). (``eq=False``: holds arrays.)
     """
 
     St_L: float
@@ -555,6 +562,7 @@ class ShardResult:
     n_samples: np.ndarray  # uint64 (levels,)
     underflow: np.ndarray  # uint64 (levels, 2)
     overflow: np.ndarray  # uint64 (levels, 2)
+    off_grid: np.ndarray | None = None  # uint64 (levels,)
 
     def _level(self, N: int) -> LevelCounts:
         if not 1 <= N <= self.levels:
@@ -692,6 +700,7 @@ def run_shard(
     n_gen = np.zeros(levels, dtype=np.int64)
     under = np.zeros((levels, 2), dtype=np.int64)
     over = np.zeros((levels, 2), dtype=np.int64)
+    off = np.zeros(levels, dtype=np.int64)
     carry_box = np.empty((levels, 4), dtype=np.int64)
     carry_box[:, 0::2] = bins
     carry_box[:, 1::2] = -1
@@ -728,7 +737,7 @@ def run_shard(
         _run_cascades(
             key, b0, b1, levels, prune_level, tables, _GAMMA_THRESHOLD,
             float(grid.log10_min), float(grid.width), bins,
-            live_x, live_y, acc, carry, n_gen, under, over, carry_box,
+            live_x, live_y, acc, carry, n_gen, under, over, off, carry_box,
         )  # fmt: skip
         added += incoming
     level_counts = []
@@ -747,6 +756,7 @@ def run_shard(
         n_samples=n_gen.astype(np.uint64),
         underflow=under.astype(np.uint64),
         overflow=over.astype(np.uint64),
+        off_grid=off.astype(np.uint64),
     )
 
 
@@ -787,6 +797,11 @@ def combine_shards(results: Sequence[ShardResult]) -> ShardResult:
         n_samples=np.sum([r.n_samples for r in results], axis=0, dtype=np.uint64),
         underflow=np.sum([r.underflow for r in results], axis=0, dtype=np.uint64),
         overflow=np.sum([r.overflow for r in results], axis=0, dtype=np.uint64),
+        off_grid=(
+            None
+            if any(r.off_grid is None for r in results)
+            else np.sum([r.off_grid for r in results], axis=0, dtype=np.uint64)
+        ),
     )
 
 
@@ -823,6 +838,7 @@ def _reference_shard_numpy(
     n_gen = np.zeros(levels, dtype=np.uint64)
     under = np.zeros((levels, 2), dtype=np.uint64)
     over = np.zeros((levels, 2), dtype=np.uint64)
+    off = np.zeros(levels, dtype=np.uint64)
     log2 = np.log10(2.0)
     for b0 in range(0, cascades, batch):
         nb = min(cascades, b0 + batch) - b0
@@ -850,6 +866,7 @@ def _reference_shard_numpy(
             over[n, 0] += np.uint64(np.count_nonzero(i >= bins))
             over[n, 1] += np.uint64(np.count_nonzero(j >= bins))
             ok = (i >= 0) & (i < bins) & (j >= 0) & (j < bins)
+            off[n] += np.uint64(ok.size - np.count_nonzero(ok))
             flat = i[ok] * bins + j[ok]
             if flat.size:
                 f0 = int(flat.min())  # bincount over the occupied span only
@@ -865,5 +882,5 @@ def _reference_shard_numpy(
     return ShardResult(
         St_L=float(St_L), levels=int(levels), prune_level=int(prune_level),
         cascades=int(cascades), grid=grid, level_counts=level_counts,
-        n_samples=n_gen, underflow=under, overflow=over,
+        n_samples=n_gen, underflow=under, overflow=over, off_grid=off,
     )  # fmt: skip

@@ -1,10 +1,14 @@
 """The cascade cube: per-(St_L, N) joint histograms of log10 C and log10 S (DESIGN.md store layout).
 
 Group ``cascade`` of a run store holds either ``counts`` (uint64, Monte-Carlo) or ``probability``
-(float64, exact solver) over ``(St_L, N, log10_C, log10_S)``, one zarr chunk per ``(St_L, N)``,
-plus ``n_samples``, ``underflow`` and ``overflow``. Completion of each ``St_L`` is recorded in the
-``complete`` array (zarr skips all-zero chunks, so chunk existence proves nothing); only the
-run's client writes it, after the task that filled that ``St_L`` has returned.
+(float64, exact solver) over ``(St_L, N, log10_C, log10_S)``, one zarr chunk per ``(St_L, N)``, plus
+``n_samples``, ``underflow``, ``overflow`` and ``off_grid`` (values off the grid on either axis; a
+value can be off on both, so ``sum(counts) + off_grid == n_samples`` per plane). Each writer checks
+that identity (exact: ``sum(probability) + off_grid_probability == 1``) and records a checksum per
+plane in the store's integrity manifest (:mod:`pipeline.store.integrity`). Completion of each
+``St_L`` is recorded in the ``complete`` array (zarr skips all-zero chunks, so chunk existence
+proves nothing); only the run's client writes it, after the task that filled that ``St_L`` has
+returned.
 """
 
 from __future__ import annotations
@@ -17,7 +21,7 @@ import numpy as np
 import xarray as xr
 
 from pipeline.model.grid import BinGrid
-from pipeline.store import zarr_io
+from pipeline.store import integrity, zarr_io
 
 GROUP = "cascade"
 AXES = ("log10_C", "log10_S")
@@ -52,6 +56,15 @@ def create_cube(
                 da.zeros((n_st, n_lev, 2), dtype=np.uint64, chunks=(1, n_lev, 2)),
                 {"units": "1", "long_name": f"samples {what} the grid on each axis"},
             )
+        data_vars["off_grid"] = (
+            ("St_L", "N"),
+            da.zeros((n_st, n_lev), dtype=np.uint64, chunks=(1, n_lev)),
+            {
+                "units": "1",
+                "long_name": "samples off the grid on either axis",
+                "description": "sum(counts) + off_grid == n_samples at every (St_L, N)",
+            },
+        )
     elif method == "exact":
         data_vars["probability"] = (
             dims4,
@@ -108,6 +121,10 @@ def create_cube(
     zarr_io.write_template(ds, store, GROUP)
 
 
+def _label(store: Path, st_index: int, N_index: int) -> str:
+    return f"{store}: cascade region (St_L index {st_index}, N index {N_index})"
+
+
 def write_counts(
     store: Path,
     st_index: int,
@@ -115,25 +132,69 @@ def write_counts(
     n_samples: np.ndarray,
     underflow: np.ndarray,
     overflow: np.ndarray,
+    off_grid: np.ndarray | None = None,
 ) -> None:
-    """Write all levels of one ``St_L`` (its own region: whole chunks only)."""
+    """Write all levels of one ``St_L`` (its own region: whole chunks only).
+
+    Each plane's mass identity is checked before it is written (IntegrityError, naming the
+    region, if it fails) and its checksum recorded in the manifest after all are written.
+    """
     counts = zarr_io.open_array(store, f"{GROUP}/counts")
+    # the dtypes stored, so that the checksums match what a reader decodes
+    n_samples = np.asarray(n_samples, dtype=np.uint64)
+    underflow = np.asarray(underflow, dtype=np.uint64)
+    overflow = np.asarray(overflow, dtype=np.uint64)
+    off_grid = None if off_grid is None else np.asarray(off_grid, dtype=np.uint64)
+    n_lev = len(n_samples)
+    checksums = np.zeros(n_lev, dtype=np.uint64)
     for N_index, dense in level_count_arrays:
-        counts[st_index, N_index] = dense
+        k = N_index
+        problem = integrity.montecarlo_plane_problem(
+            int(dense.sum(dtype=np.uint64)),
+            int(n_samples[k]),
+            None if off_grid is None else int(off_grid[k]),
+            underflow[k],
+            overflow[k],
+        )
+        if problem:
+            raise integrity.IntegrityError(f"{_label(store, st_index, k)}: {problem}")
+        counts[st_index, k] = dense
+        per_level = [n_samples[k], underflow[k], overflow[k]]
+        if off_grid is not None:
+            per_level.append(off_grid[k])
+        checksums[k] = integrity.plane_checksum(dense, *per_level)
     zarr_io.open_array(store, f"{GROUP}/n_samples")[st_index] = n_samples
     zarr_io.open_array(store, f"{GROUP}/underflow")[st_index] = underflow
     zarr_io.open_array(store, f"{GROUP}/overflow")[st_index] = overflow
+    if off_grid is not None:
+        zarr_io.open_array(store, f"{GROUP}/off_grid")[st_index] = off_grid
+    if integrity.has_manifest(store):
+        integrity.record_cascade_checksums(store, st_index, checksums)
 
 
-def write_probability_level(
-    store: Path, st_index: int, N_index: int, probability: np.ndarray
+def write_exact_region(
+    store: Path, st_index: int, levels: Iterator[tuple[int, np.ndarray, float]], n_levels: int
 ) -> None:
-    """Write one exact-solver level (one whole chunk)."""
-    zarr_io.open_array(store, f"{GROUP}/probability")[st_index, N_index] = probability
+    """Write one ``St_L`` of the exact cube from ``(N_index, probability, off_grid)`` levels.
 
-
-def write_off_grid(store: Path, st_index: int, off_grid: np.ndarray) -> None:
-    zarr_io.open_array(store, f"{GROUP}/off_grid_probability")[st_index] = off_grid
+    Each level's mass is checked before it is written; checksums are recorded at the end.
+    """
+    prob = zarr_io.open_array(store, f"{GROUP}/probability")
+    off = np.zeros(n_levels, dtype=np.float64)
+    checksums = np.zeros(n_levels, dtype=np.uint64)
+    for k, probability, off_grid in levels:
+        stored = np.asarray(probability, dtype=prob.dtype)
+        problem = integrity.exact_plane_problem(
+            float(stored.sum(dtype=np.float64)), off_grid, stored.dtype
+        )
+        if problem:
+            raise integrity.IntegrityError(f"{_label(store, st_index, k)}: {problem}")
+        prob[st_index, k] = stored
+        off[k] = off_grid
+        checksums[k] = integrity.plane_checksum(stored, off[k])
+    zarr_io.open_array(store, f"{GROUP}/off_grid_probability")[st_index] = off
+    if integrity.has_manifest(store):
+        integrity.record_cascade_checksums(store, st_index, checksums)
 
 
 def level_probabilities(store: Path, st_index: int) -> Iterator[tuple[int, np.ndarray]]:

@@ -2,7 +2,8 @@
 
 Group ``imf`` of a run store (DESIGN.md store layout). Dimensions ``St_L, alpha, F_rho, A_ratio,
 F_beta, threshold`` (and ``N`` for per-level variables); one chunk per ``St_L``, written whole by
-the evaluate task of that ``St_L``. Combinations outside the mass budget (or excluded by the
+the evaluate task of that ``St_L``, which records each variable's checksum in the integrity
+manifest (:mod:`pipeline.store.integrity`). Combinations outside the mass budget (or excluded by the
 sweep's restrictions) hold NaN / -1 / False and ``in_budget = False``: masked and flagged, not
 absent.
 """
@@ -17,7 +18,7 @@ import numpy as np
 import xarray as xr
 
 from pipeline.model.evaluation import COMBINATION_DIMS, StokesEvaluation
-from pipeline.store import zarr_io
+from pipeline.store import integrity, zarr_io
 
 GROUP = "imf"
 
@@ -116,5 +117,11 @@ def create_results(
 
 def write_evaluation(store: Path, st_index: int, ev: StokesEvaluation) -> None:
     """Write one ``St_L``'s evaluation into its own region (whole chunks)."""
+    checksums = {}
     for name in VARIABLES:
-        zarr_io.open_array(store, f"{GROUP}/{name}")[st_index] = getattr(ev, name)
+        arr = zarr_io.open_array(store, f"{GROUP}/{name}")
+        values = np.asarray(getattr(ev, name), dtype=arr.dtype)
+        arr[st_index] = values
+        checksums[name] = integrity.content_checksum(values)
+    if integrity.has_manifest(store):
+        integrity.record_imf_checksums(store, st_index, checksums)

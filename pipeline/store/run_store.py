@@ -1,14 +1,18 @@
 """A run's store: creation, provenance, identity check and status (DESIGN.md store layout).
 
 The root group's attributes hold the canonical spec, its hash, the package version, the git
-revision, library versions, the seed, timestamps and the status. A store is only ever reused by
-the spec that created it: opening it with another spec raises :class:`RunStoreError` and leaves
-it untouched.
+revision, library versions, the seed, timestamps, the status and ``code_versions``: every code
+version (package version, git revision, hash of the ``pipeline`` sources) that wrote to the store.
+A store is only ever reused by the spec that created it, and resumed only by a code version it
+records (or, when asked, by a new one that is then recorded too): anything else raises
+:class:`RunStoreError` and leaves it untouched.
 """
 
 from __future__ import annotations
 
 import datetime as _dt
+import functools
+import hashlib
 import json
 import logging
 import subprocess
@@ -58,6 +62,85 @@ def git_revision() -> str:
         return "unknown"
 
 
+def source_hash(package_dir: Path | None = None) -> str:
+    """sha256 over the ``pipeline`` package's Python sources (relative paths and contents).
+
+    Detects a modified source tree whatever git says (an uncommitted edit, an installed copy).
+    """
+    root = Path(package_dir) if package_dir is not None else Path(__file__).resolve().parents[1]
+    h = hashlib.sha256()
+    for path in sorted(root.rglob("*.py")):
+        h.update(path.relative_to(root).as_posix().encode() + b"\0")
+        h.update(path.read_bytes() + b"\0")
+    return h.hexdigest()
+
+
+@functools.cache
+def code_version() -> dict[str, str]:
+    """This process's code version: package version, git revision and source hash (cached)."""
+    return {
+        "package_version": package_version(),
+        "git_revision": git_revision(),
+        "source_hash": source_hash(),
+    }
+
+
+def describe_code_version(v: dict) -> str:
+    return (
+        f"{v.get('package_version', '?')} (git {str(v.get('git_revision', '?'))[:19]}, "
+        f"sources {str(v.get('source_hash', '?'))[:12]})"
+    )
+
+
+@functools.cache
+def engine_version() -> str:
+    """The identity shard files carry: package version and source hash of the code that ran."""
+    return f"{package_version()}+src.{source_hash()[:16]}"
+
+
+def engine_version_of(v: dict) -> str:
+    return f"{v.get('package_version', '?')}+src.{str(v.get('source_hash', '?'))[:16]}"
+
+
+def recorded_code_versions(attrs: dict) -> list[dict]:
+    """The code versions a store records (stores older than the record: the creating one)."""
+    if "code_versions" in attrs:
+        return list(json.loads(attrs["code_versions"]))
+    return [
+        {
+            "package_version": attrs.get("package_version", "?"),
+            "git_revision": attrs.get("git_revision", "?"),
+        }
+    ]
+
+
+def _same_version(recorded: dict, current: dict) -> bool:
+    return all(recorded[k] == current[k] for k in current if k in recorded)
+
+
+def check_code_version(store: Path, attrs: dict, allow_mixed: bool) -> list[dict]:
+    """Refuse to resume ``store`` with code it does not record, unless ``allow_mixed``.
+
+    Returns the versions the store records after this call (the current one appended when it
+    was new and ``allow_mixed``); nothing is written when refusing.
+    """
+    versions = recorded_code_versions(attrs)
+    current = code_version()
+    if any(_same_version(v, current) for v in versions):
+        return versions
+    if not allow_mixed:
+        raise RunStoreError(
+            f"{store} was written by code version {describe_code_version(versions[-1])}, this is "
+            f"{describe_code_version(current)}; refusing to mix results of two code versions "
+            "in one run. Run it with the code that started it, use another --store, or pass "
+            "--allow-mixed-versions to record both"
+        )
+    versions.append(dict(current))
+    root = zarr_io.open_root(Path(store), mode="r+")
+    root.attrs["code_versions"] = json.dumps(versions, sort_keys=True)
+    return versions
+
+
 def library_versions() -> dict[str, str]:
     out = {}
     for lib in LIBRARIES:
@@ -76,6 +159,7 @@ def provenance(spec_toml: str, spec_hash: str, name: str, seed: int | None) -> d
         "spec_hash": spec_hash,
         "package_version": package_version(),
         "git_revision": git_revision(),
+        "code_versions": json.dumps([code_version()], sort_keys=True),
         "library_versions": json.dumps(library_versions(), sort_keys=True),
         "seed": -1 if seed is None else int(seed),
         "created": utc_now(),

@@ -1,12 +1,16 @@
 """Finished Monte-Carlo shards on disk, so a run resumes without recomputing them.
 
 Each shard is one ``.npz`` file in the run's work directory ``DIR/<name>.shards/``, written to a
-temporary name and renamed into place: a file that exists is complete (the rename is atomic).
-Per-level counts are stored as the kernel's crop boxes, not as dense grids.
+temporary name and renamed into place (the rename is atomic). Per-level counts are stored as the
+kernel's crop boxes, not as dense grids. Each file carries its key ``(st_index, shard_index)``,
+the spec hash, the engine version and a checksum of its content, so that a file that is damaged,
+swapped or left by other code is recognised and recomputed, never used
+(:func:`pipeline.store.integrity.shard_file_problem`).
 """
 
 from __future__ import annotations
 
+import logging
 import os
 import zipfile
 from collections.abc import Sequence
@@ -16,14 +20,27 @@ import numpy as np
 
 from pipeline.model.grid import BinGrid
 from pipeline.model.montecarlo import LevelCounts, ShardResult
+from pipeline.store import integrity
+
+log = logging.getLogger(__name__)
 
 
 def shard_path(work_dir: Path, key_name: str) -> Path:
     return Path(work_dir) / f"{key_name}.npz"
 
 
-def write_shard(path: Path, result: ShardResult, spec_hash: str) -> None:
-    """Atomically write ``result`` to ``path`` (tmp file + rename)."""
+def write_shard(
+    path: Path,
+    result: ShardResult,
+    spec_hash: str,
+    key: tuple[int, int] = (-1, -1),
+    engine_version: str = "",
+) -> None:
+    """Atomically write ``result`` (shard ``key = (st_index, shard_index)``) to ``path``.
+
+    Written to a temporary file, fsynced and renamed; a failed write (e.g. a full disk) removes
+    the temporary file before re-raising.
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     boxes = np.array(
@@ -36,6 +53,9 @@ def write_shard(path: Path, result: ShardResult, spec_hash: str) -> None:
     ).astype(np.uint64)
     arrays = {
         "spec_hash": np.array(spec_hash),
+        "st_index": np.int64(key[0]),
+        "shard_index": np.int64(key[1]),
+        "engine_version": np.array(engine_version),
         "St_L": np.float64(result.St_L),
         "levels": np.int64(result.levels),
         "prune_level": np.int64(result.prune_level),
@@ -49,14 +69,21 @@ def write_shard(path: Path, result: ShardResult, spec_hash: str) -> None:
         "underflow": np.asarray(result.underflow, dtype=np.uint64),
         "overflow": np.asarray(result.overflow, dtype=np.uint64),
     }
+    if result.off_grid is not None:
+        arrays["off_grid"] = np.asarray(result.off_grid, dtype=np.uint64)
+    arrays["checksum"] = integrity.shard_checksum(arrays)
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=1) as zf:
-        for name, value in arrays.items():
-            with zf.open(f"{name}.npy", "w", force_zip64=True) as fh:
-                np.lib.format.write_array(fh, np.asanyarray(value), allow_pickle=False)
-    with open(tmp, "rb+") as fh:
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
+    try:
+        with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=1) as zf:
+            for name, value in arrays.items():
+                with zf.open(f"{name}.npy", "w", force_zip64=True) as fh:
+                    np.lib.format.write_array(fh, np.asanyarray(value), allow_pickle=False)
+        with open(tmp, "rb+") as fh:
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
 
 
 def _narrowest_uint(values: np.ndarray) -> type:
@@ -96,36 +123,51 @@ def read_shard(path: Path, spec_hash: str | None = None) -> ShardResult:
             n_samples=z["n_samples"].copy(),
             underflow=z["underflow"].copy(),
             overflow=z["overflow"].copy(),
+            off_grid=z["off_grid"].copy() if "off_grid" in z.files else None,
         )
 
 
-def finished_shards(work_dir: Path, key_names: Sequence[str], spec_hash: str) -> set[str]:
-    """The key names among ``key_names`` whose shard file exists and belongs to ``spec_hash``.
+def finished_shards(
+    work_dir: Path,
+    keys: Sequence[tuple[str, int, int]],
+    spec_hash: str,
+    engine_versions: Sequence[str],
+) -> set[str]:
+    """The names among ``keys = [(name, st_index, shard_index), ...]`` whose shard file exists
+    and is intact: readable, matching its checksum, its key, ``spec_hash`` and one of
+    ``engine_versions``.
 
-    A file of another spec is never reused nor overwritten: it raises ValueError naming it.
+    A damaged, swapped or foreign-engine file is logged with its name and moved aside
+    (``.NAME.damaged``), so it is recomputed and never used. A file of another spec is never
+    reused nor touched: it raises ValueError naming it.
     """
     found = set()
-    for k in key_names:
-        path = shard_path(work_dir, k)
+    for name, st_index, shard_index in keys:
+        path = shard_path(work_dir, name)
         if not path.exists():
             continue
-        with np.load(path, allow_pickle=False) as z:
-            owner = str(z["spec_hash"])
-        if owner != spec_hash:
+        problem = integrity.shard_file_problem(
+            path, st_index, shard_index, spec_hash, engine_versions
+        )
+        if problem is None:
+            found.add(name)
+            continue
+        if problem.startswith("spec "):
             raise ValueError(
-                f"{path} was written by another spec (hash {owner[:12]}, this spec "
-                f"{spec_hash[:12]}); move {Path(work_dir)} aside or rename the sweep"
+                f"{path} was written by another spec ({problem}); move {Path(work_dir)} aside "
+                "or rename the sweep"
             )
-        found.add(k)
+        moved = integrity.quarantine(path)
+        log.warning("%s: %s; moved to %s and recomputing this shard", path, problem, moved.name)
     return found
 
 
 def sum_shards(
     paths: Sequence[Path], spec_hash: str
-) -> tuple[BinGrid, int, list, np.ndarray, np.ndarray, np.ndarray]:
+) -> tuple[BinGrid, int, list, np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
     """Sum shard files level by level into per-level union crop boxes (exact integer sums).
 
-    Returns ``(grid, levels, boxes, n_samples, underflow, overflow)`` with ``boxes[k]`` a
+    Returns ``(grid, levels, boxes, n_samples, underflow, overflow, off_grid)`` with ``boxes[k]`` a
     ``(row0, col0, counts)`` tuple for level ``k + 1``. Summation is in integers, so the result
     is the same whatever order the shards are read in.
     """
@@ -153,6 +195,7 @@ def sum_shards(
     n_samples = np.zeros(levels, dtype=np.uint64)
     underflow = np.zeros((levels, 2), dtype=np.uint64)
     overflow = np.zeros((levels, 2), dtype=np.uint64)
+    off_grid: np.ndarray | None = np.zeros(levels, dtype=np.uint64)
     for p in paths:
         r = read_shard(p, spec_hash)
         for k, lc in enumerate(r.level_counts):
@@ -164,5 +207,6 @@ def sum_shards(
         n_samples += r.n_samples
         underflow += r.underflow
         overflow += r.overflow
+        off_grid = None if off_grid is None or r.off_grid is None else off_grid + r.off_grid
     boxes_out = [(u[0], u[1], a) for u, a in zip(union, acc, strict=True)]
-    return grid, levels, boxes_out, n_samples, underflow, overflow
+    return grid, levels, boxes_out, n_samples, underflow, overflow, off_grid

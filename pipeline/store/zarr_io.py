@@ -67,6 +67,14 @@ def mark_complete(store: Path, group: str, st_index: int) -> None:
     arr[:] = flags
 
 
+def mark_incomplete(store: Path, group: str, st_index: int) -> None:
+    """Clear the completion of one ``St_L`` of ``group`` (a damaged region to recompute)."""
+    arr = open_array(store, f"{group}/complete")
+    flags = np.asarray(arr[:], dtype=bool)
+    flags[st_index] = False
+    arr[:] = flags
+
+
 def completed(store: Path, group: str) -> np.ndarray:
     """Completion flags per ``St_L`` of ``group``."""
     return np.asarray(open_array(store, f"{group}/complete", mode="r")[:], dtype=bool)

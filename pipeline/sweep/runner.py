@@ -9,8 +9,11 @@ Stages (DESIGN.md, data flow):
    the ``imf`` group.
 
 Only the client records completion (``complete`` arrays, root status, catalog), after the task
-that wrote a region has returned. Every task is idempotent and keyed by the spec hash, so a lost
-worker's tasks are simply recomputed, and a re-run resumes from what is recorded on disk.
+that wrote a region has returned, and only while it holds the store's lock
+(:mod:`pipeline.store.lock`, taken before anything is created or deleted). Every task is
+idempotent and keyed by the spec hash, so a lost worker's tasks are simply recomputed, and a
+re-run resumes from what is recorded on disk after checking it (:mod:`pipeline.store.integrity`):
+damaged regions of a finished run are recomputed, damaged shard files never used.
 """
 
 from __future__ import annotations
@@ -30,7 +33,8 @@ from pipeline.model.constants import PHI_LIMIT
 from pipeline.model.evaluation import CombinationGrid, evaluate_stokes
 from pipeline.model.grid import BinGrid
 from pipeline.model.imf import goal_production_rate
-from pipeline.store import catalog, cube, results, run_store, shards, zarr_io
+from pipeline.store import catalog, cube, integrity, results, run_store, shards, zarr_io
+from pipeline.store import lock as store_lock
 from pipeline.sweep.plan import Plan, ShardTask, combination_grid, make_plan
 from pipeline.sweep.spec import SweepSpec
 
@@ -68,11 +72,12 @@ def shard_task(
     from pipeline.model.montecarlo import run_shard
 
     path = shards.shard_path(Path(work_dir), task.key.name)
-    if path.exists():
+    if path.exists():  # written by an earlier attempt of this very task (retries)
         return {"key": task.key.name, "ran": False}
     t0 = time.perf_counter()
     result = run_shard(task.St_L, levels, prune_level, task.cascades, grid, task.seed_sequence())
-    shards.write_shard(path, result, spec_hash)
+    key = (task.key.st_index, task.key.shard_index)
+    shards.write_shard(path, result, spec_hash, key, run_store.engine_version())
     return {
         "key": task.key.name,
         "ran": True,
@@ -91,7 +96,9 @@ def reduce_task(
 ) -> int:
     """Sum one ``St_L``'s shard files and write its cube region (counts, n_samples, flows)."""
     paths = [shards.shard_path(Path(work_dir), k) for k in key_names]
-    grid, _levels, boxes, n_samples, underflow, overflow = shards.sum_shards(paths, spec_hash)
+    grid, _levels, boxes, n_samples, underflow, overflow, off_grid = shards.sum_shards(
+        paths, spec_hash
+    )
 
     def dense_levels():
         for k, (r0, c0, acc) in enumerate(boxes):
@@ -100,7 +107,9 @@ def reduce_task(
             dense[r0 : r0 + nr, c0 : c0 + nc] = acc
             yield k, dense
 
-    cube.write_counts(Path(store), st_index, dense_levels(), n_samples, underflow, overflow)
+    cube.write_counts(
+        Path(store), st_index, dense_levels(), n_samples, underflow, overflow, off_grid
+    )
     return st_index
 
 
@@ -108,11 +117,10 @@ def exact_task(store: str, st_index: int, St_L: float, levels: int, grid: BinGri
     """Stream the exact solver's levels of one ``St_L`` into its cube region."""
     from pipeline.model.exact import exact_levels
 
-    off_grid = np.zeros(levels, dtype=np.float64)
-    for lev in exact_levels(St_L, levels, grid):
-        cube.write_probability_level(Path(store), st_index, lev.N - 1, lev.probability)
-        off_grid[lev.N - 1] = lev.off_grid
-    cube.write_off_grid(Path(store), st_index, off_grid)
+    stream = (
+        (lev.N - 1, lev.probability, lev.off_grid) for lev in exact_levels(St_L, levels, grid)
+    )
+    cube.write_exact_region(Path(store), st_index, stream, levels)
     return st_index
 
 
@@ -193,6 +201,7 @@ def prepare_store(plan: Plan, store: Path, catalog_dir: str | Path | None) -> st
             "rho_m_g_per_cm3": combos.rho_m,
         },
     )
+    integrity.create_manifest(tmp, plan.St_L, plan.levels, list(results.VARIABLES))
     zarr_io.consolidate(tmp)
     tmp.rename(store)  # the template appears whole or not at all
     return attrs["created"]
@@ -206,7 +215,8 @@ def dask_client(
     from distributed import Client, LocalCluster
 
     if scheduler:
-        client = Client(scheduler, timeout="30s")
+        # timeout from Dask's config (distributed.comm.timeouts.connect, 30 s by default)
+        client = Client(scheduler)
         try:
             yield client
         finally:
@@ -241,15 +251,67 @@ def run_sweep(
     memory_limit: str | None = None,
     progress: Progress | None = None,
     client: Client | None = None,
+    allow_mixed_versions: bool = False,
 ) -> RunReport:
-    """Run or resume ``spec``; return what was done. Cluster settings never change a result."""
+    """Run or resume ``spec``; return what was done. Cluster settings never change a result.
+
+    Holds the store's lock for the whole call: a second run on the same store raises
+    :class:`~pipeline.store.lock.StoreLockedError` before touching anything.
+    """
     t_start = time.perf_counter()
     plan = make_plan(spec)
     store, work_dir = store_paths(spec, store_dir)
     store = store.resolve()
     work_dir = work_dir.resolve()
+    with store_lock.acquire(store):
+
+        def on_cluster(run: Callable[[Client], None]) -> None:
+            if client is not None:
+                run(client)
+                return
+            cl = spec.cluster
+            # DESIGN.md: the embedded default is a LocalCluster of 2 workers x 1 thread.
+            n_workers = workers or cl.workers or 2
+            n_threads = threads_per_worker or cl.threads_per_worker or 1
+            limit = memory_limit or cl.memory_limit
+            with dask_client(scheduler or cl.scheduler, n_workers, n_threads, limit) as c:
+                run(c)
+
+        report = _run_locked(
+            plan, store, work_dir, catalog_dir, progress, allow_mixed_versions, on_cluster
+        )
+    report.wall_s = time.perf_counter() - t_start
+    return report
+
+
+def _run_locked(
+    plan: Plan,
+    store: Path,
+    work_dir: Path,
+    catalog_dir: str | Path | None,
+    progress: Progress | None,
+    allow_mixed_versions: bool,
+    on_cluster: Callable[[Callable[[Client], None]], None],
+) -> RunReport:
+    """The run, once the store's lock is held (the only code that writes status)."""
+    spec = plan.spec
+    emit = progress or (lambda event: None)
+    resuming = store.exists()
+    previous = ""
+    if resuming:
+        previous = str(run_store.check_same_spec(store, spec.spec_hash).get("status", ""))
     created = prepare_store(plan, store, catalog_dir)
+    attrs = run_store.read_attrs(store)
+    versions = run_store.check_code_version(store, attrs, allow_mixed_versions)
+    engines = sorted({run_store.engine_version_of(v) for v in versions})
     report = RunReport(spec.name, store, spec.spec_hash)
+    if previous == "running":  # we hold the lock: whoever wrote "running" is gone
+        emit({"event": "previous", "status": "interrupted (process gone)"})
+    if resuming:
+        damage, _ = integrity.verify_store(store)
+        if damage:
+            emit({"event": "damaged", "regions": [d.describe() for d in damage]})
+            _reopen_damaged(store, damage)
 
     def register(status: str, finished: str = "") -> None:
         catalog.write_entry(
@@ -268,21 +330,10 @@ def run_sweep(
 
     register("running")
     run_store.set_status(store, "running")
-    emit = progress or (lambda event: None)
-    cl = spec.cluster
-    # DESIGN.md: the embedded default is a LocalCluster of 2 workers x 1 thread.
-    n_workers = workers or cl.workers or 2
-    n_threads = threads_per_worker or cl.threads_per_worker or 1
-    sched = scheduler or cl.scheduler
     try:
-        if client is not None:
-            _execute(client, plan, store, work_dir, report, emit)
-        else:
-            with dask_client(sched, n_workers, n_threads, memory_limit or cl.memory_limit) as c:
-                _execute(c, plan, store, work_dir, report, emit)
+        on_cluster(lambda c: _execute(c, plan, store, work_dir, report, emit, engines))
     except BaseException:
-        run_store.set_status(store, "interrupted")
-        register("interrupted")
+        _mark_interrupted(store, register)
         raise
     run_store.set_status(store, "complete", finished=True)
     zarr_io.consolidate(store)
@@ -291,8 +342,30 @@ def run_sweep(
     if work_dir.exists():
         # Every shard is summed into the cube and recorded: the files are now redundant.
         shutil.rmtree(work_dir)
-    report.wall_s = time.perf_counter() - t_start
     return report
+
+
+def _mark_interrupted(store: Path, register: Callable[[str], None]) -> None:
+    """Record ``interrupted`` where it can be written. On a full or read-only disk it may not
+    be: the status then says ``running``, and the released lock tells the truth (lock.py)."""
+    for write in (
+        lambda: run_store.set_status(store, "interrupted"),
+        lambda: register("interrupted"),
+    ):
+        try:
+            write()
+        except Exception as err:  # never hide the error that interrupted the run
+            log.warning("could not record status 'interrupted': %s", err)
+
+
+def _reopen_damaged(store: Path, damage: list[integrity.Damage]) -> None:
+    """Clear the completion of damaged regions so that this run recomputes exactly those; a
+    damaged cascade region also reopens its imf region, which is computed from it."""
+    for d in damage:
+        log.warning("damaged: %s; recomputing it", d.describe())
+        zarr_io.mark_incomplete(store, results.GROUP, d.st_index)
+        if d.group == cube.GROUP:
+            zarr_io.mark_incomplete(store, cube.GROUP, d.st_index)
 
 
 def _execute(
@@ -302,6 +375,7 @@ def _execute(
     work_dir: Path,
     report: RunReport,
     emit: Progress,
+    engine_versions: list[str],
 ) -> None:
     from distributed import as_completed
 
@@ -324,8 +398,9 @@ def _execute(
         if plan.method == "montecarlo":
             tasks = plan.shards_of(i)
             names = [t.key.name for t in tasks]
+            keys = [(t.key.name, t.key.st_index, t.key.shard_index) for t in tasks]
             try:
-                on_disk = shards.finished_shards(work_dir, names, spec.spec_hash)
+                on_disk = shards.finished_shards(work_dir, keys, spec.spec_hash, engine_versions)
             except ValueError as err:
                 raise run_store.RunStoreError(str(err)) from None
             report.shards_total += len(tasks)

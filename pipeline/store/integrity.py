@@ -1,0 +1,403 @@
+"""Integrity of a run: plane-mass identities, a per-chunk checksum manifest, shard-file checks.
+
+Three kinds of damage are caught (and nothing damaged is ever used):
+
+* **Mass.** Every ``(St_L, N)`` plane of the cube obeys an identity, checked when the plane is
+  written and again by :func:`verify_store`. Monte-Carlo: ``sum(counts) + off_grid ==
+  n_samples`` exactly, where ``off_grid`` counts the values outside the grid on *either* axis
+  (a value can be out of range on both axes, so the per-axis ``underflow + overflow`` only bound
+  it: ``max over axes of (underflow + overflow) <= off_grid <= their sum over axes``). Exact:
+  ``|sum(probability) + off_grid_probability - 1| <= exact_mass_tolerance(dtype)``.
+* **Missing or changed chunks.** Zarr returns the fill value for an absent chunk and does not
+  write all-fill chunks, so neither chunk existence nor mass proves a plane intact (a far-tail
+  plane may hold 1e-12 of the mass). The task that writes a region therefore records a CRC-32C of
+  each chunk's content in the store's ``integrity`` group (:data:`GROUP`): one per cube plane
+  (covering the plane and its per-level ``n_samples``/``underflow``/``overflow``/``off_grid`` or
+  ``off_grid_probability``) and one per ``(St_L, imf variable)``. A chunk that is absent, changed
+  or undecodable no longer matches its checksum.
+* **Shard files** (:func:`shard_file_problem`): each carries its key, the spec hash, the engine
+  version and a checksum of its content; a file that does not match is named and never used.
+
+Checksums are of decoded values in a canonical form (all-fill planes hash as empty, NaN and
+``-0.0`` canonicalised) so that a chunk zarr chose not to write hashes like the one it skipped.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import dask.array as da
+import google_crc32c
+import numpy as np
+import xarray as xr
+
+from pipeline.store import zarr_io
+
+log = logging.getLogger(__name__)
+
+GROUP = "integrity"
+CASCADE_CHECKSUM = "cascade_checksum"
+IMF_CHECKSUM = "imf_checksum"
+_RECORDED = np.uint64(1 << 32)  # set in every recorded checksum: 0 means "none recorded"
+
+
+class IntegrityError(RuntimeError):
+    """A region failed its integrity check while being written (a bug, not bad input)."""
+
+
+# ---------------------------------------------------------------- checksums
+
+
+def _canonical_bytes(values: np.ndarray) -> memoryview:
+    a = np.ascontiguousarray(values)
+    if a.dtype.kind == "f":
+        a = np.where(np.isnan(a), np.array(np.nan, dtype=a.dtype), a + a.dtype.type(0))
+    elif a.dtype.kind == "O":
+        a = np.array([str(x) for x in a.ravel()], dtype=str)
+    return memoryview(np.ascontiguousarray(a)).cast("B")
+
+
+def content_checksum(*arrays: np.ndarray) -> np.uint64:
+    """CRC-32C of the arrays' values (dtype, shape and canonical bytes), marked as recorded."""
+    crc = 0
+    for a in arrays:
+        a = np.asarray(a)
+        crc = google_crc32c.extend(crc, f"{a.dtype.str}{a.shape}".encode())
+        crc = google_crc32c.extend(crc, _canonical_bytes(a))
+    return _RECORDED | np.uint64(crc)
+
+
+def plane_checksum(plane: np.ndarray, *per_level: np.ndarray) -> np.uint64:
+    """Checksum of one cube plane and its per-level values.
+
+    A plane without any non-zero value hashes as empty: zarr skips writing it and reads it back
+    as fill (zero), and ``-0.0`` must not differ from the ``0.0`` read back.
+    """
+    plane = np.asarray(plane)
+    body = plane if plane.any() else np.zeros(0, dtype=plane.dtype)
+    return content_checksum(body, *per_level)
+
+
+# ---------------------------------------------------------------- mass identities
+
+
+def exact_mass_tolerance(dtype: np.dtype | type) -> float:
+    """Allowed ``|sum(probability) + off_grid - 1|`` of an exact plane stored as ``dtype``.
+
+    float64: 1e-9 (the solver's bookkeeping holds to ~1e-15; its truncated tail is < 1e-18 per
+    level). A narrower float: rounding each stored value changes it by at most ``eps/2`` of
+    itself, so the sum of non-negative values moves by at most ``eps/2`` of the total (1);
+    ``finfo(dtype).eps`` is that bound with a factor 2 of headroom for the summation.
+    """
+    dt = np.dtype(dtype)
+    if dt == np.float64:
+        return 1e-9
+    if dt.kind != "f":
+        raise ValueError(f"exact planes are stored as floats, not {dt}")
+    return max(1e-9, float(np.finfo(dt).eps))
+
+
+def montecarlo_plane_problem(
+    counts_sum: int, n_samples: int, off_grid: int | None, underflow, overflow
+) -> str | None:
+    """Why a Monte-Carlo plane's numbers are inconsistent, or None when they are consistent.
+
+    ``underflow``/``overflow`` are per axis (log10 C, log10 S). With ``off_grid`` (values off
+    the grid on either axis) the identity is exact; without it (stores written before it was
+    recorded) only its bounds can be checked.
+    """
+    counts_sum, n_samples = int(counts_sum), int(n_samples)
+    per_axis = [int(underflow[a]) + int(overflow[a]) for a in range(2)]
+    low, high = max(per_axis), sum(per_axis)
+    if off_grid is None:
+        if not n_samples - high <= counts_sum <= n_samples - low:
+            return (
+                f"sum(counts) = {counts_sum} is outside [n_samples - off-grid bounds] = "
+                f"[{n_samples - high}, {n_samples - low}]"
+            )
+        return None
+    off_grid = int(off_grid)
+    if counts_sum + off_grid != n_samples:
+        return (
+            f"sum(counts) + off_grid = {counts_sum} + {off_grid} = {counts_sum + off_grid} "
+            f"!= n_samples = {n_samples}"
+        )
+    if not low <= off_grid <= high:
+        return f"off_grid = {off_grid} outside the per-axis bounds [{low}, {high}]"
+    return None
+
+
+def exact_plane_problem(probability_sum: float, off_grid: float, dtype) -> str | None:
+    """Why an exact plane's mass is wrong, or None."""
+    total = float(probability_sum) + float(off_grid)
+    tol = exact_mass_tolerance(dtype)
+    if not abs(total - 1.0) <= tol:
+        return f"sum(probability) + off_grid_probability = {total!r}, not 1 within {tol:g}"
+    return None
+
+
+# ---------------------------------------------------------------- the manifest group
+
+
+def create_manifest(
+    store: Path, St_L: Sequence[float], levels: Sequence[int], imf_variables: Sequence[str]
+) -> None:
+    """Write the ``integrity`` group's template (no checksum recorded yet)."""
+    n_st, n_lev, n_var = len(St_L), len(levels), len(imf_variables)
+    ds = xr.Dataset(
+        {
+            CASCADE_CHECKSUM: (
+                ("St_L", "N"),
+                da.zeros((n_st, n_lev), dtype=np.uint64, chunks=(1, n_lev)),
+                {"long_name": "CRC-32C (+2^32) of each cube plane and its per-level values"},
+            ),
+            IMF_CHECKSUM: (
+                ("St_L", "imf_variable"),
+                da.zeros((n_st, n_var), dtype=np.uint64, chunks=(1, n_var)),
+                {"long_name": "CRC-32C (+2^32) of each imf variable's St_L region"},
+            ),
+        },
+        coords={
+            "St_L": ("St_L", np.asarray(St_L, dtype=np.float64), {"units": "1"}),
+            "N": ("N", np.asarray(levels, dtype=np.int64), {"units": "1"}),
+            "imf_variable": (
+                "imf_variable",
+                np.array(list(imf_variables), dtype=object),
+                {"long_name": "variable of the imf group"},
+            ),
+        },
+    )
+    ds.attrs["description"] = (
+        "written by the task that writes each region; `cascade verify` compares them"
+    )
+    zarr_io.write_template(ds, store, GROUP)
+
+
+def has_manifest(store: Path) -> bool:
+    return (Path(store) / GROUP / CASCADE_CHECKSUM / "zarr.json").exists()
+
+
+def record_cascade_checksums(store: Path, st_index: int, checksums: np.ndarray) -> None:
+    """Record the plane checksums of one ``St_L`` (its own chunk of the manifest)."""
+    arr = zarr_io.open_array(store, f"{GROUP}/{CASCADE_CHECKSUM}")
+    arr[st_index] = np.asarray(checksums, dtype=np.uint64)
+
+
+def record_imf_checksums(store: Path, st_index: int, checksums: dict[str, np.uint64]) -> None:
+    """Record the checksum of each imf variable's region of one ``St_L``."""
+    names = [str(v) for v in zarr_io.open_array(store, f"{GROUP}/imf_variable", mode="r")[:]]
+    arr = zarr_io.open_array(store, f"{GROUP}/{IMF_CHECKSUM}")
+    arr[st_index] = np.array([checksums[n] for n in names], dtype=np.uint64)
+
+
+# ---------------------------------------------------------------- verification
+
+
+@dataclass(frozen=True)
+class Damage:
+    """One damaged region: ``group`` (``cascade`` or ``imf``), its St_L and what is wrong."""
+
+    group: str
+    st_index: int
+    St_L: float
+    N: int | None
+    what: str
+
+    def describe(self) -> str:
+        where = f"{self.group} St_L[{self.st_index}] = {self.St_L:g}"
+        if self.N is not None:
+            where += f", N = {self.N}"
+        return f"{where}: {self.what}"
+
+
+def _chunk_file(store: Path, array_path: str, arr, coords: tuple[int, ...]) -> Path:
+    return Path(store) / array_path / arr.metadata.encode_chunk_key(coords)
+
+
+def _content_problem(store: Path, array_path: str, arr, coords: tuple[int, ...]) -> str:
+    if not _chunk_file(store, array_path, arr, coords).exists():
+        key = arr.metadata.encode_chunk_key(coords)
+        return f"{array_path}: chunk {key} is missing (reads as fill values)"
+    return f"{array_path}: content differs from the checksum recorded when it was written"
+
+
+def verify_cascade_region(store: Path, st_index: int) -> list[Damage]:
+    """Mass identity and checksum of every plane of one ``St_L`` of the cube."""
+    store = Path(store)
+    root = zarr_io.open_root(store, mode="r")
+    St_L = float(root["cascade/St_L"][st_index])
+    levels = np.asarray(root["cascade/N"][:])
+    method = root["cascade"].attrs["method"]
+    manifest = has_manifest(store)
+    out: list[Damage] = []
+
+    def damage(k: int | None, what: str) -> None:
+        out.append(Damage("cascade", st_index, St_L, None if k is None else int(levels[k]), what))
+
+    recorded = None
+    try:
+        if manifest:
+            recorded = np.asarray(root[f"{GROUP}/{CASCADE_CHECKSUM}"][st_index])
+        if method == "montecarlo":
+            name = "cascade/counts"
+            data = root[name]
+            n_samples = np.asarray(root["cascade/n_samples"][st_index])
+            under = np.asarray(root["cascade/underflow"][st_index])
+            over = np.asarray(root["cascade/overflow"][st_index])
+            off = (
+                np.asarray(root["cascade/off_grid"][st_index])
+                if "off_grid" in root["cascade"]
+                else None
+            )
+            per_level = [n_samples, under, over] + ([off] if off is not None else [])
+        else:
+            name = "cascade/probability"
+            data = root[name]
+            off = np.asarray(root["cascade/off_grid_probability"][st_index])
+            per_level = [off]
+    except Exception as err:  # an undecodable per-St_L array: the whole region is damaged
+        damage(None, f"cannot read the region's per-level arrays ({type(err).__name__}: {err})")
+        return out
+    for k in range(levels.size):
+        try:
+            plane = np.asarray(data[st_index, k])
+        except Exception as err:
+            damage(k, f"{name}: chunk cannot be decoded ({type(err).__name__}: {err})")
+            continue
+        if method == "montecarlo":
+            problem = montecarlo_plane_problem(
+                int(plane.sum(dtype=np.uint64)),
+                int(n_samples[k]),
+                None if off is None else int(off[k]),
+                under[k],
+                over[k],
+            )
+        else:
+            problem = exact_plane_problem(float(plane.sum(dtype=np.float64)), off[k], plane.dtype)
+        if problem:
+            damage(k, problem)
+        if recorded is not None:
+            if recorded[k] == 0:
+                damage(k, f"no checksum recorded in {GROUP}/{CASCADE_CHECKSUM}")
+            elif plane_checksum(plane, *(p[k] for p in per_level)) != recorded[k]:
+                damage(k, _content_problem(store, name, data, (st_index, k, 0, 0)))
+    return out
+
+
+def verify_imf_region(store: Path, st_index: int) -> list[Damage]:
+    """Checksum of every imf variable's region of one ``St_L``."""
+    store = Path(store)
+    root = zarr_io.open_root(store, mode="r")
+    St_L = float(root["imf/St_L"][st_index])
+    if not has_manifest(store):
+        return []
+    names = [str(v) for v in root[f"{GROUP}/imf_variable"][:]]
+    recorded = np.asarray(root[f"{GROUP}/{IMF_CHECKSUM}"][st_index])
+    out = []
+    for name, want in zip(names, recorded, strict=True):
+        path = f"imf/{name}"
+        arr = root[path]
+        if want == 0:
+            out.append(Damage("imf", st_index, St_L, None, f"{path}: no checksum recorded"))
+            continue
+        try:
+            values = np.asarray(arr[st_index])
+        except Exception as err:
+            what = f"{path}: chunk cannot be decoded ({type(err).__name__}: {err})"
+            out.append(Damage("imf", st_index, St_L, None, what))
+            continue
+        if content_checksum(values) != want:
+            coords = (st_index,) + (0,) * (arr.ndim - 1)
+            out.append(
+                Damage("imf", st_index, St_L, None, _content_problem(store, path, arr, coords))
+            )
+    return out
+
+
+def verify_store(store: Path) -> tuple[list[Damage], dict[str, np.ndarray]]:
+    """Check every completed region of a run; return ``(damage, completion flags per group)``."""
+    store = Path(store)
+    done = {g: zarr_io.completed(store, g) for g in ("cascade", "imf")}
+    damage: list[Damage] = []
+    for i in np.flatnonzero(done["cascade"]):
+        damage += verify_cascade_region(store, int(i))
+    for i in np.flatnonzero(done["imf"]):
+        damage += verify_imf_region(store, int(i))
+    return damage, done
+
+
+# ---------------------------------------------------------------- shard files
+
+
+SHARD_CHECKSUM_FIELDS = (
+    "spec_hash",
+    "st_index",
+    "shard_index",
+    "engine_version",
+    "St_L",
+    "levels",
+    "prune_level",
+    "cascades",
+    "grid",
+    "boxes",
+    "flat_counts",
+    "n_samples",
+    "underflow",
+    "overflow",
+    "off_grid",
+)
+"""The members of a shard file covered by its ``checksum`` member, in this order."""
+
+
+def shard_checksum(arrays: dict[str, np.ndarray]) -> np.uint64:
+    """Checksum of a shard file's members (those of :data:`SHARD_CHECKSUM_FIELDS` present)."""
+    return content_checksum(*(np.asarray(arrays[k]) for k in SHARD_CHECKSUM_FIELDS if k in arrays))
+
+
+def shard_file_problem(
+    path: Path,
+    st_index: int,
+    shard_index: int,
+    spec_hash: str,
+    engine_versions: Sequence[str],
+) -> str | None:
+    """Why shard file ``path`` cannot be used for key ``(st_index, shard_index)``, or None.
+
+    Reads and checks the whole file: readable, its checksum matches its content, and it carries
+    this key, this spec hash and one of ``engine_versions``. A file of another spec is reported
+    by the caller differently (it must not be overwritten), so that reason starts with
+    ``"spec "``.
+    """
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            arrays = {k: z[k] for k in z.files}
+    except PermissionError:
+        raise  # the environment's problem (exit 1), not the file's
+    except Exception as err:  # BadZipFile, EOFError, zlib.error, a bad CRC...: a damaged file
+        return f"unreadable ({type(err).__name__}: {err})"
+    if "checksum" not in arrays:
+        return "no checksum (written by an older version)"
+    if shard_checksum(arrays) != np.uint64(arrays["checksum"]):
+        return "content does not match its checksum"
+    owner = str(arrays["spec_hash"])
+    if owner != spec_hash:
+        return f"spec {owner[:12]}, not this spec {spec_hash[:12]}"
+    key = (int(arrays["st_index"]), int(arrays["shard_index"]))
+    if key != (st_index, shard_index):
+        return f"holds shard (St_L index, shard index) = {key}, not {(st_index, shard_index)}"
+    engine = str(arrays["engine_version"])
+    if engine not in engine_versions:
+        return f"written by engine {engine}, not by a version recorded in the store"
+    return None
+
+
+def quarantine(path: Path) -> Path:
+    """Move a damaged file aside (``.NAME.damaged``) so it is never read again; return where."""
+    path = Path(path)
+    target = path.with_name(f".{path.name}.damaged")
+    os.replace(path, target)
+    return target
