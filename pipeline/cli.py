@@ -1,8 +1,10 @@
-"""Command line: ``cascade validate | run | catalog | concentration`` (DESIGN.md, CLI).
+"""Command line: ``cascade validate | run | verify | catalog | concentration`` (DESIGN.md, CLI).
 
 Argument parsing and human output only; the work is done by ``pipeline.sweep`` and
-``pipeline.model``. Errors a user can fix (bad spec, bad arguments, a store of another spec)
-print one line on stderr and exit with status 2, without a traceback.
+``pipeline.model``. Every expected failure prints one line on stderr, without a traceback
+(``-v`` adds it): exit status 2 for errors a user can fix (bad spec, bad arguments, a store of
+another spec or in use by another run), 1 for the environment's (disk full, permission denied,
+read-only filesystem, a scheduler that cannot be reached) and for damage found by ``verify``.
 """
 
 from __future__ import annotations
@@ -18,15 +20,65 @@ from pathlib import Path
 from typing import NoReturn, TextIO
 
 EXIT_USAGE = 2
+EXIT_ENVIRONMENT = 1
+SCHEDULER_SCHEMES = ("tcp", "tls")
+"""URL schemes ``--scheduler`` accepts (``tls://`` for every non-local scheduler, DESIGN.md)."""
+MAX_CONCENTRATION_BINS = 20000  # the spec's cascade.bins limit; the query's cost grows with it
 
 
 class UsageError(Exception):
     """A user error: printed as one line, exit status 2."""
 
 
-def _fail(message: str) -> int:
-    print(f"cascade: error: {message}", file=sys.stderr)
-    return EXIT_USAGE
+def _fail(message: str, status: int = EXIT_USAGE) -> int:
+    print(f"cascade: error: {' '.join(str(message).split())}", file=sys.stderr)
+    return status
+
+
+def check_scheduler_address(address: str, source: str = "--scheduler") -> str:
+    """``address`` if it is a ``scheme://host:port`` URL of a supported scheme (UsageError)."""
+    scheme, sep, rest = address.partition("://")
+    if not sep or not rest:
+        raise UsageError(
+            f"{source}: {address!r} is not a scheduler address; expected e.g. tcp://HOST:8786"
+        )
+    if scheme not in SCHEDULER_SCHEMES:
+        raise UsageError(
+            f"{source}: unsupported scheme {scheme + '://'!r} in {address!r}; use "
+            + " or ".join(f"{s}://" for s in SCHEDULER_SCHEMES)
+        )
+    return address
+
+
+def parse_memory_limit(text: str, source: str = "--memory-limit") -> int | None:
+    """Bytes of a per-worker memory limit (``"auto"``: None, the cluster default), parsed by
+    Dask's own parser so that what is accepted here is what Dask accepts."""
+    from dask.utils import parse_bytes
+
+    if text.strip().lower() == "auto":
+        return None
+    try:
+        n = parse_bytes(text)
+    except (ValueError, TypeError):
+        raise UsageError(
+            f"{source}: cannot read {text!r} as a memory size (e.g. 4GB, 3.5GiB, auto)"
+        ) from None
+    if n <= 0:
+        raise UsageError(f"{source}: must be a positive size, got {text!r}")
+    return int(n)
+
+
+def _positive_int(option: str):
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+        if value < 1:
+            raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
+        return value
+
+    return parse
 
 
 # ---------------------------------------------------------------- validate
@@ -36,6 +88,7 @@ def cmd_validate(args: argparse.Namespace) -> int:
     from pipeline.sweep.spec import load_spec
 
     spec = load_spec(args.spec)
+    _check_resources(spec, None)
     c, n = spec.cascade, spec.nebula
     combos = 1
     for values in spec.combination_axes().values():
@@ -102,6 +155,11 @@ class ProgressPrinter:
                 parts.append(f"ETA {elapsed / d * (t - d):.0f}s")
             parts.append(f"elapsed {elapsed:.0f}s")
             self._print("  ".join(parts))
+        elif kind == "previous":
+            self._print(f"previous run: {event['status']}; resuming")
+        elif kind == "damaged":
+            for region in event["regions"]:
+                self._print(f"damaged: {region}; recomputing it")
         elif kind == "finished":
             self._print(f"all tasks done in {event['elapsed_s']:.1f}s")
 
@@ -109,25 +167,84 @@ class ProgressPrinter:
         print(text, file=self.stream, flush=True)
 
 
+def _check_resources(spec, args: argparse.Namespace | None) -> dict:
+    """Check the cluster settings (flags over the spec's [cluster]) and the spec's limits
+    against them; return the settings for the runner."""
+    from pipeline.sweep.limits import check_limits
+
+    cl = spec.cluster
+    where = f"{spec.source}: cluster"
+
+    def pick(name: str):
+        flag = getattr(args, name, None) if args is not None else None
+        if flag is not None:
+            return flag, "--" + name.replace("_", "-")
+        return getattr(cl, name), f"{where}.{name}"
+
+    workers, _ = pick("workers")
+    threads, _ = pick("threads_per_worker")
+    scheduler, scheduler_source = pick("scheduler")
+    memory, memory_source = pick("memory_limit")
+    if scheduler is not None:
+        check_scheduler_address(scheduler, scheduler_source)
+    limit = parse_memory_limit(memory, memory_source) if memory is not None else None
+    check_limits(
+        spec,
+        workers=workers or 2,
+        threads_per_worker=threads or 1,
+        memory_limit_bytes=limit,
+        limit_source=memory_source if limit is not None else "the embedded cluster's default",
+        # a running scheduler's workers have their own limits, unknown before connecting
+        check_memory=scheduler is None or limit is not None,
+    )
+    return {
+        "workers": workers,
+        "threads_per_worker": threads,
+        "scheduler": scheduler,
+        "memory_limit": memory,
+    }
+
+
+class Terminated(BaseException):
+    """SIGTERM, raised in the main thread so that the run records ``interrupted``."""
+
+
+def _raise_terminated(signum, frame) -> NoReturn:
+    raise Terminated
+
+
 def cmd_run(args: argparse.Namespace) -> int:
+    import signal
+
+    from pipeline.store.catalog import CatalogError
     from pipeline.store.run_store import RunStoreError
-    from pipeline.sweep.runner import run_sweep, summarize
+    from pipeline.sweep.runner import ClusterError, run_sweep, summarize
     from pipeline.sweep.spec import load_spec
 
     spec = load_spec(args.spec)
+    settings = _check_resources(spec, args)
+    store_dir = Path(args.store)
+    if store_dir.exists() and not store_dir.is_dir():
+        return _fail(f"--store {store_dir}: is a file, not a directory", EXIT_ENVIRONMENT)
+    previous = signal.signal(signal.SIGTERM, _raise_terminated)
     try:
         report = run_sweep(
             spec,
-            args.store,
+            store_dir,
             catalog_dir=args.catalog,
-            scheduler=args.scheduler,
-            workers=args.workers,
-            threads_per_worker=args.threads_per_worker,
-            memory_limit=args.memory_limit,
             progress=ProgressPrinter(),
+            allow_mixed_versions=args.allow_mixed_versions,
+            **settings,
         )
-    except RunStoreError as err:
+    except (RunStoreError, CatalogError) as err:
         return _fail(str(err))
+    except ClusterError as err:
+        return _fail(str(err), EXIT_ENVIRONMENT)
+    except Terminated:
+        print("cascade: terminated; run the same command again to resume", file=sys.stderr)
+        return 128 + signal.SIGTERM
+    finally:
+        signal.signal(signal.SIGTERM, previous)
     s = summarize(report.store)
     print(f"run {spec.name!r} complete in {report.wall_s:.1f}s (spec hash {spec.spec_hash[:12]})")
     if report.shards_total:
@@ -147,26 +264,76 @@ def cmd_run(args: argparse.Namespace) -> int:
     return 0
 
 
+# ---------------------------------------------------------------- verify
+
+
+def cmd_verify(args: argparse.Namespace) -> int:
+    """Integrity checks of a run (mass identities, checksums, shard files); names every damaged
+    region. Exit 0 when intact, 1 when damage was found (``cascade run`` repairs it)."""
+    from pipeline.store import catalog, integrity, run_store
+    from pipeline.store import lock as store_lock
+
+    try:
+        store = catalog.resolve_store(args.run, args.catalog)
+        attrs = run_store.read_attrs(store)
+    except (catalog.CatalogError, run_store.RunStoreError) as err:
+        return _fail(str(err))
+    damage, done = integrity.verify_store(store)
+    work_dir = store.with_name(store.name.removesuffix(".zarr") + ".shards")
+    versions = run_store.recorded_code_versions(attrs)
+    engines = sorted({run_store.engine_version_of(v) for v in versions})
+    bad_shards = integrity.damaged_shard_files(work_dir, str(attrs["spec_hash"]), engines)
+    status = store_lock.truthful_status(str(attrs.get("status", "")), store)
+    n_cascade, n_imf = int(done["cascade"].sum()), int(done["imf"].sum())
+    print(
+        f"{store}: status {status}; complete regions: cascade {n_cascade}/{done['cascade'].size},"
+        f" imf {n_imf}/{done['imf'].size}"
+    )
+    if not integrity.has_manifest(store):
+        print("  no checksum manifest (written by an older version): mass identities only")
+    for d in damage:
+        print(f"  damaged: {d.describe()}")
+    for path, problem in bad_shards:
+        print(f"  damaged shard file: {path}: {problem}")
+    if damage or bad_shards:
+        print(
+            f"{len(damage)} damaged region(s), {len(bad_shards)} damaged shard file(s); "
+            "`cascade run` of the same spec recomputes exactly those"
+        )
+        return EXIT_ENVIRONMENT
+    print("  intact: every completed region matches its mass identity and checksum")
+    return 0
+
+
 # ---------------------------------------------------------------- catalog
 
 
 def cmd_catalog(args: argparse.Namespace) -> int:
     from pipeline.store import catalog
+    from pipeline.store import lock as store_lock
 
     if args.catalog_command == "list":
-        entries = catalog.list_entries(args.catalog)
+        entries, broken = catalog.scan_entries(args.catalog)
+        for path, reason in broken:
+            print(f"cascade: warning: {path}: {reason}", file=sys.stderr)
         if not entries:
-            print(f"no runs registered in {catalog.catalog_dir(args.catalog)}")
+            what = "no readable runs" if broken else "no runs"
+            print(f"{what} registered in {catalog.catalog_dir(args.catalog)}")
             return 0
+        statuses = [store_lock.truthful_status(e.status, Path(e.store)) for e in entries]
         width = max(len(e.name) for e in entries)
-        for e in entries:
-            print(f"{e.name:<{width}}  {e.status:<11}  {e.method:<10}  {e.created}  {e.store}")
+        s_width = max(11, *(len(s) for s in statuses))
+        for e, status in zip(entries, statuses, strict=True):
+            print(f"{e.name:<{width}}  {status:<{s_width}}  {e.method:<10}  {e.created}  {e.store}")
         return 0
     try:
-        catalog.read_entry(args.name, args.catalog)
+        entry = catalog.read_entry(args.name, args.catalog)
     except catalog.CatalogError as err:
         return _fail(str(err))
     print(catalog.entry_path(args.name, args.catalog).read_text(), end="")
+    now = store_lock.truthful_status(entry.status, Path(entry.store))
+    if now != entry.status:
+        print(f"# status now: {now}")
     return 0
 
 
@@ -190,6 +357,8 @@ def cmd_concentration(args: argparse.Namespace) -> int:
     from pipeline.model.concentration_query import concentration_at_scale
 
     fractions = _parse_fractions(args.fractions)
+    if not 2 <= args.bins <= MAX_CONCENTRATION_BINS:
+        raise UsageError(f"--bins: must be between 2 and {MAX_CONCENTRATION_BINS}, got {args.bins}")
     try:
         out = concentration_at_scale(
             St_L=args.St_L,
@@ -263,12 +432,32 @@ def build_parser() -> argparse.ArgumentParser:
     r = sub.add_parser("run", help="run (or resume) a sweep")
     r.add_argument("spec", help="sweep TOML file")
     r.add_argument("--store", default="results", help="directory of run stores (default results)")
-    r.add_argument("--workers", type=int, default=None, help="LocalCluster workers (default 2)")
-    r.add_argument("--threads-per-worker", type=int, default=None, help="default 1")
+    r.add_argument(
+        "--workers",
+        type=_positive_int("--workers"),
+        default=None,
+        help="LocalCluster workers (default 2)",
+    )
+    r.add_argument(
+        "--threads-per-worker",
+        type=_positive_int("--threads-per-worker"),
+        default=None,
+        help="default 1",
+    )
     r.add_argument("--memory-limit", default=None, help="per-worker memory limit, e.g. 4GB")
     r.add_argument("--scheduler", default=None, help="address of a running Dask scheduler")
     r.add_argument("--catalog", default=None, help="catalog directory (default ./catalog)")
+    r.add_argument(
+        "--allow-mixed-versions",
+        action="store_true",
+        help="resume a store written by another code version (both are recorded)",
+    )
     r.set_defaults(func=cmd_run)
+
+    ver = sub.add_parser("verify", help="integrity checks of a run; names every damaged region")
+    ver.add_argument("run", help="a RUN.zarr path or a run name in the catalog")
+    ver.add_argument("--catalog", default=None, help="catalog directory (default ./catalog)")
+    ver.set_defaults(func=cmd_verify)
 
     c = sub.add_parser("catalog", help="registered runs")
     c.add_argument("--catalog", default=None, help="catalog directory (default ./catalog)")
@@ -294,6 +483,23 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def describe_os_error(err: OSError) -> str:
+    """One line naming the path and the reason, with what to do for the common cases."""
+    import errno
+
+    where = err.filename or ""
+    if err.filename2:
+        where = f"{where} -> {err.filename2}"
+    reason = err.strerror or str(err)
+    hint = {
+        errno.ENOSPC: "; free some space and run the same command again to resume",
+        errno.EDQUOT: "; free some space and run the same command again to resume",
+        errno.EACCES: "; the store, its directory and the catalog must be writable",
+        errno.EROFS: "; the store, its directory and the catalog must be on a writable filesystem",
+    }.get(err.errno or 0, "")
+    return f"{where}: {reason}{hint}" if where else f"{reason}{hint}"
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     from pipeline.sweep.spec import SpecError
 
@@ -312,6 +518,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _fail(str(err))
     except UsageError as err:
         return _fail(str(err))
+    except OSError as err:  # disk full, permission denied, read-only filesystem, ...
+        if args.verbose:
+            logging.getLogger("pipeline").exception("environment error")
+        return _fail(describe_os_error(err), EXIT_ENVIRONMENT)
     except KeyboardInterrupt:
         print("cascade: interrupted; run the same command again to resume", file=sys.stderr)
         return 130

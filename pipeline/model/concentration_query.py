@@ -18,7 +18,7 @@ from pipeline.model import concentration, nebula
 from pipeline.model.constants import AU, KM
 from pipeline.model.exact import increment_kernels, origin_position
 from pipeline.model.grid import BinGrid
-from pipeline.model.multipliers import scale_ratio, split_betas
+from pipeline.model.multipliers import ST_L_MIN, scale_ratio, split_betas
 
 MARGIN_DECADES = 4.0  # lattice beyond each grid edge, as in the 2-D solver [decades]
 
@@ -87,8 +87,8 @@ def concentration_at_scale(
     total enhancement over cosmic abundance is ``C * H/h_d * A/A_o``). Raises ValueError for
     non-physical arguments or a scale larger than ``L``.
     """
-    if not 0.0 < St_L <= 10.0:
-        raise ValueError(f"--St-L must lie in (0, 10], got {St_L:g}")
+    if not ST_L_MIN <= St_L <= 10.0:
+        raise ValueError(f"--St-L must lie in [{ST_L_MIN:g}, 10], got {St_L:g}")
     if not 0.0 < alpha < 1.0:
         raise ValueError(f"--alpha must lie in (0, 1), got {alpha:g}")
     if not ell_km > 0.0 or not math.isfinite(ell_km):

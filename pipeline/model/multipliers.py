@@ -14,6 +14,9 @@ from scipy import special
 
 # HC20 Eq. 3 (MODEL.md §3.1)
 A1, A2, B1, B2 = 0.15, 0.45, -1.2, 1.55
+ST_L_MIN = 1e-12
+"""Smallest St_L accepted (spec, CLI). There ``beta_C`` ~ 4e14: the multipliers are 1/2 to ~1e-7
+and the cascade no longer clusters; far below, ``(St/A1)^B1`` overflows float64 (HC20 Eq. 5)."""
 # HC20 Eqs. 4–7: beta_min(l) for C and beta(l) for S; l_1 = L/2, l_2 = L/16
 BETA1_C, BETA2_C = 11.0, 3.0
 BETA1_S, BETA2_S = 22.65, 3.0

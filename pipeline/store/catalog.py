@@ -69,10 +69,12 @@ def read_entry(name: str, directory: str | os.PathLike | None = None) -> Catalog
     try:
         data = tomllib.loads(path.read_text())
     except tomllib.TOMLDecodeError as err:
-        raise CatalogError(f"{path}: not valid TOML: {err}") from None
+        raise CatalogError(f"{path}: not valid TOML ({err}); fix or remove this entry") from None
+    except UnicodeDecodeError:
+        raise CatalogError(f"{path}: not UTF-8 text; fix or remove this entry") from None
     missing = [f for f in FIELDS if f not in data]
     if missing:
-        raise CatalogError(f"{path}: missing keys {', '.join(missing)}")
+        raise CatalogError(f"{path}: missing keys {', '.join(missing)}; fix or remove this entry")
     return CatalogEntry(**{f: str(data[f]) for f in FIELDS})
 
 
@@ -87,16 +89,26 @@ def write_entry(entry: CatalogEntry, directory: str | os.PathLike | None = None)
 
 
 def list_entries(directory: str | os.PathLike | None = None) -> list[CatalogEntry]:
+    """The readable entries (a broken file is skipped here; :func:`scan_entries` names it)."""
+    return scan_entries(directory)[0]
+
+
+def scan_entries(
+    directory: str | os.PathLike | None = None,
+) -> tuple[list[CatalogEntry], list[tuple[Path, str]]]:
+    """``(readable entries, [(path, why unreadable), ...])`` of the catalog directory."""
     d = catalog_dir(directory)
     if not d.is_dir():
-        return []
-    out = []
+        return [], []
+    out, broken = [], []
     for p in sorted(d.glob("*.toml")):
         try:
             out.append(read_entry(p.stem, d))
-        except CatalogError:
-            continue  # a foreign or broken file is skipped by `list`, reported by `show`
-    return out
+        except CatalogError as err:
+            broken.append((p, str(err).removeprefix(f"{p}: ")))
+        except (OSError, UnicodeDecodeError) as err:
+            broken.append((p, f"cannot read: {err}"))
+    return out, broken
 
 
 def resolve_store(name_or_path: str, directory: str | os.PathLike | None = None) -> Path:

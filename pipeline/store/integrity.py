@@ -395,6 +395,27 @@ def shard_file_problem(
     return None
 
 
+def damaged_shard_files(
+    work_dir: Path, spec_hash: str, engine_versions: Sequence[str]
+) -> list[tuple[Path, str]]:
+    """Every shard file in ``work_dir`` that a resume would not use, with the reason."""
+    work_dir = Path(work_dir)
+    if not work_dir.is_dir():
+        return []
+    out = []
+    for path in sorted(work_dir.glob("st*-shard*.npz")):
+        try:
+            st_part, shard_part = path.stem.split("-")
+            key = (int(st_part.removeprefix("st")), int(shard_part.removeprefix("shard")))
+        except ValueError:
+            out.append((path, "not a shard file name"))
+            continue
+        problem = shard_file_problem(path, *key, spec_hash, engine_versions)
+        if problem is not None:
+            out.append((path, problem))
+    return out
+
+
 def quarantine(path: Path) -> Path:
     """Move a damaged file aside (``.NAME.damaged``) so it is never read again; return where."""
     path = Path(path)

@@ -46,6 +46,10 @@ log = logging.getLogger(__name__)
 Progress = Callable[[dict], None]
 
 
+class ClusterError(RuntimeError):
+    """The Dask scheduler cannot be reached (an environment failure)."""
+
+
 @dataclass
 class RunReport:
     """What a run did; counts let tests prove that a resume recomputed nothing finished."""
@@ -216,7 +220,10 @@ def dask_client(
 
     if scheduler:
         # timeout from Dask's config (distributed.comm.timeouts.connect, 30 s by default)
-        client = Client(scheduler)
+        try:
+            client = Client(scheduler)
+        except (OSError, TimeoutError) as err:
+            raise ClusterError(f"--scheduler {scheduler}: cannot connect: {err}") from None
         try:
             yield client
         finally:

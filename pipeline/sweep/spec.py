@@ -34,6 +34,7 @@ from pipeline.model.constants import RHO_PARTICLE
 from pipeline.model.grid import BinGrid
 from pipeline.model.montecarlo import MAX_LEVELS as MC_MAX_LEVELS
 from pipeline.model.montecarlo import MAX_LIVE_LEVEL as MC_MAX_LIVE_LEVEL
+from pipeline.model.multipliers import ST_L_MIN
 
 __all__ = [
     "BUILTIN_THRESHOLD_VARIANTS",
@@ -73,6 +74,8 @@ BUILTIN_THRESHOLD_VARIANTS: Mapping[str, tuple[float, float]] = MappingProxyType
 MAX_LEVELS = 100
 MAX_BINS = 20000
 MAX_ST_L = 10.0
+MIN_ST_L = ST_L_MIN
+MAX_ABS_LOG10 = 300.0  # C and S are float64: 10^±308 is the end of the representable range
 DEFAULT_BINS = 2000  # MODEL.md §4: 2000 x 2000 bins over 20 decades
 DEFAULT_LOG10_RANGE = (-10.0, 10.0)
 DEFAULT_SHARDS = 1
@@ -481,13 +484,15 @@ class _Validator:
         if not value:
             self.fail(key, "must be a non-empty list of numbers, got an empty list")
         out: list[float] = []
+        first_index: dict[float, int] = {}  # linear time: 1e5 values validate in well under 1 s
         for i, item in enumerate(value):
             k = f"{key}[{i}]"
             x = self.number(item, k)
             if check is not None:
                 check(x, k)
-            if x in out:
-                self.fail(k, f"duplicate value {x!r} (already at {key}[{out.index(x)}])")
+            if x in first_index:
+                self.fail(k, f"duplicate value {x!r} (already at {key}[{first_index[x]}])")
+            first_index[x] = i
             out.append(x)
         return tuple(out)
 
@@ -513,8 +518,12 @@ class _Validator:
         method = self.choice(self.required(t, "cascade", "method"), "cascade.method", METHODS)
 
         def st_range(x: float, k: str) -> None:
-            if not 0 < x <= MAX_ST_L:
-                self.fail(k, f"must be in (0, {MAX_ST_L:g}], got {x!r}")
+            if not MIN_ST_L <= x <= MAX_ST_L:
+                self.fail(
+                    k,
+                    f"must be in [{MIN_ST_L:g}, {MAX_ST_L:g}] (the multiplier fit's domain, "
+                    f"docs/model.md#multipliers), got {x!r}",
+                )
 
         St_L = self.number_list(self.required(t, "cascade", "St_L"), "cascade.St_L", st_range)
         levels = self.integer(
@@ -586,6 +595,12 @@ class _Validator:
         hi = self.number(value[1], f"{key}[1]")
         if not hi > lo:
             self.fail(key, f"must be increasing, got [{lo!r}, {hi!r}]")
+        if not (lo >= -MAX_ABS_LOG10 and hi <= MAX_ABS_LOG10):
+            self.fail(
+                key,
+                f"must lie within [-{MAX_ABS_LOG10:g}, {MAX_ABS_LOG10:g}] decades (C and S are "
+                f"float64), got [{lo!r}, {hi!r}]",
+            )
         # Bins are left-closed (MODEL.md §4), so log10 = 0 is on the grid iff lo <= 0 < hi.
         if not lo <= 0.0 < hi:
             self.fail(
@@ -738,9 +753,10 @@ class _Validator:
         ((param, raw),) = t.items()
         k = _join(key, param)
         swept = axes[param]
+        swept_set = set(swept)
 
         def in_swept(x: float, kk: str) -> None:
-            if x not in swept:
+            if x not in swept_set:
                 self.fail(kk, f"value {x!r} is not in nebula.{param} {_fmt_list(swept)}")
 
         values = self.number_list(raw, k, in_swept)
