@@ -243,6 +243,10 @@ def cmd_run(args: argparse.Namespace) -> int:
     except Terminated:
         print("cascade: terminated; run the same command again to resume", file=sys.stderr)
         return 128 + signal.SIGTERM
+    except OSError as err:
+        if not err.filename:  # zarr's writes do not always name the file: name the store
+            err.filename = str(store_dir / f"{spec.name}.zarr")
+        raise
     finally:
         signal.signal(signal.SIGTERM, previous)
     s = summarize(report.store)

@@ -88,6 +88,16 @@ def write_entry(entry: CatalogEntry, directory: str | os.PathLike | None = None)
     return path
 
 
+def check_writable(directory: str | os.PathLike | None = None) -> None:
+    """Raise OSError (naming the directory) unless entries can be written into the catalog,
+    so that a run fails before it creates anything rather than after."""
+    d = catalog_dir(directory)
+    d.mkdir(parents=True, exist_ok=True)
+    probe = d / f".write-probe-{os.getpid()}"
+    probe.write_text("")
+    probe.unlink()
+
+
 def list_entries(directory: str | os.PathLike | None = None) -> list[CatalogEntry]:
     """The readable entries (a broken file is skipped here; :func:`scan_entries` names it)."""
     return scan_entries(directory)[0]

@@ -373,7 +373,8 @@ def shard_file_problem(
     ``"spec "``.
     """
     try:
-        with np.load(path, allow_pickle=False) as z:
+        # our own handle: np.load leaks the one it opens when the file is not a zip archive
+        with open(path, "rb") as fh, np.load(fh, allow_pickle=False) as z:
             arrays = {k: z[k] for k in z.files}
     except PermissionError:
         raise  # the environment's problem (exit 1), not the file's

@@ -17,6 +17,7 @@ the spec (no plan is built, nothing is allocated), so they take microseconds wha
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 from pipeline.model.montecarlo import expected_samples_per_level
 from pipeline.sweep.spec import SpecError, SweepSpec
@@ -63,12 +64,26 @@ def task_memory_bytes(spec: SweepSpec) -> dict[str, int]:
     return out
 
 
+def machine_memory() -> int:
+    """Memory this process may use [bytes]: physical memory, or a cgroup's limit if lower
+    (what Dask's ``memory_limit="auto"`` starts from; without importing distributed)."""
+    import psutil
+
+    total = int(psutil.virtual_memory().total)
+    for path in ("/sys/fs/cgroup/memory.max", "/sys/fs/cgroup/memory/memory.limit_in_bytes"):
+        try:
+            text = Path(path).read_text().strip()
+        except OSError:
+            continue
+        if text.isdigit():
+            total = min(total, int(text))
+    return total
+
+
 def default_worker_memory(workers: int) -> int:
     """The embedded LocalCluster's default per-worker limit: the machine's memory split evenly
     between its workers (Dask's ``memory_limit="auto"``)."""
-    from distributed.system import MEMORY_LIMIT
-
-    return int(MEMORY_LIMIT // max(1, workers))
+    return machine_memory() // max(1, workers)
 
 
 def _gib(n: float) -> str:

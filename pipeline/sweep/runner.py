@@ -307,6 +307,7 @@ def _run_locked(
     previous = ""
     if resuming:
         previous = str(run_store.check_same_spec(store, spec.spec_hash).get("status", ""))
+    catalog.check_writable(catalog_dir)
     created = prepare_store(plan, store, catalog_dir)
     attrs = run_store.read_attrs(store)
     versions = run_store.check_code_version(store, attrs, allow_mixed_versions)
@@ -362,7 +363,9 @@ def _mark_interrupted(store: Path, register: Callable[[str], None]) -> None:
         try:
             write()
         except Exception as err:  # never hide the error that interrupted the run
-            log.warning("could not record status 'interrupted': %s", err)
+            # INFO, not WARNING: the failure itself is the one line the user needs; the lock
+            # makes `catalog list` say "interrupted (process gone)" anyway
+            log.info("could not record status 'interrupted': %s", err)
 
 
 def _reopen_damaged(store: Path, damage: list[integrity.Damage]) -> None:
