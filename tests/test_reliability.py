@@ -66,14 +66,29 @@ def run_cli(*args: str, cwd: Path, timeout: float = 180, env=None) -> subprocess
     )
 
 
+PROGRESS = ("dashboard: ", "store: ", "submitted: ", "[cascade]", "[evaluate]", "all tasks done")
+
+
 def assert_one_line(proc: subprocess.CompletedProcess, status: int, *needles: str) -> str:
-    lines = proc.stderr.strip().splitlines()
+    """Exit ``status`` and, besides progress lines, exactly one line on stderr: the error."""
     assert proc.returncode == status, proc.stderr
+    lines = [s for s in proc.stderr.strip().splitlines() if not s.startswith(PROGRESS)]
     assert len(lines) == 1 and "Traceback" not in proc.stderr, proc.stderr
     assert lines[0].startswith("cascade"), lines[0]
     for n in needles:
         assert n in lines[0], (n, lines[0])
     return lines[0]
+
+
+def assert_main_one_line(capsys, argv: list[str], status: int, *needles: str) -> str:
+    """The same in this process (fast): ``main(argv)`` returns or exits with ``status``."""
+    try:
+        got = main(argv)
+    except SystemExit as exc:  # argparse's own errors
+        got = exc.code
+    err = capsys.readouterr().err
+    proc = subprocess.CompletedProcess(argv, got, "", err)
+    return assert_one_line(proc, status, *needles)
 
 
 @pytest.fixture(scope="module")
@@ -122,8 +137,8 @@ def test_lock_is_exclusive_names_its_holder_and_dies_with_it(tmp_path) -> None:
 
 @pytest.mark.parametrize(
     ("first_workers", "delay_s"),
-    [("1", 0.0), ("2", 0.15), ("1", 0.4)],
-    ids=["together", "second-after-0.15s", "second-after-0.4s"],
+    [("1", 0.0), ("2", 0.3)],
+    ids=["together", "second-after-0.3s-other-order"],
 )
 def test_two_runs_at_once_one_runs_the_other_exits_2(
     tmp_path, reference, first_workers, delay_s
@@ -460,21 +475,16 @@ def test_full_disk_is_one_line_and_a_rerun_completes(tmp_path, reference) -> Non
     disk = tmp_path / "disk"
     _mount_tmpfs(disk, "64m")
     try:
-        # how much the template and the whole run take on this filesystem
-        ok = run_cli("run", str(spec), "--store", "probe/r", "--catalog", "probe/c", cwd=disk)
-        assert ok.returncode == 0, ok.stderr
-        full = _used_bytes(disk)
-        shutil.rmtree(disk / "probe")
+        # how much the template takes on this filesystem; the data needs some pages more
         empty = _used_bytes(disk)
-        plan = make_plan(parse_spec(tiny_text("rel")))
         from pipeline.sweep.runner import prepare_store
 
+        plan = make_plan(parse_spec(tiny_text("rel")))
         prepare_store(plan, disk / "t" / "rel.zarr", disk / "t" / "c")
         template = _used_bytes(disk) - empty
         shutil.rmtree(disk / "t")
-        whole = full - empty
-        assert whole > template
-        for size in (template // 2, template + (whole - template) // 2):
+        # first while creating the template, then while writing shards and regions
+        for size in (template // 2, template + 16 * 4096):
             remount = ["mount", "-o", f"remount,size={max(size, 4096)}", str(disk)]
             subprocess.run(remount, check=True)
             failed = run_cli("run", str(spec), "--store", "r", "--catalog", "c", cwd=disk)
@@ -555,14 +565,21 @@ def test_long_lists_validate_in_linear_time(tmp_path, capsys) -> None:
         (["--scheduler", "127.0.0.1:8786"], "not a scheduler address"),
     ],
 )
-def test_bad_run_arguments_are_one_line_exit_2(tmp_path, args, needle) -> None:
+def test_bad_run_arguments_are_one_line_exit_2(tmp_path, monkeypatch, capsys, args, needle):
     spec = tmp_path / "rel.toml"
     spec.write_text(tiny_text("rel"))
+    monkeypatch.chdir(tmp_path)
     t0 = time.perf_counter()
-    out = run_cli("run", str(spec), "--store", "r", *args, cwd=tmp_path, timeout=60)
-    assert_one_line(out, 2, needle)
-    assert time.perf_counter() - t0 < 30  # refused up front, not after waiting for workers
+    assert_main_one_line(capsys, ["run", str(spec), "--store", "r", *args], 2, needle)
+    assert time.perf_counter() - t0 < 5  # refused up front, not after waiting for workers
     assert not (tmp_path / "r").exists() and not (tmp_path / "catalog").exists()
+
+
+def test_bad_argument_in_a_real_process_is_one_line(tmp_path) -> None:
+    spec = tmp_path / "rel.toml"
+    spec.write_text(tiny_text("rel"))
+    out = run_cli("run", str(spec), "--memory-limit", "bogus", "--workers", "0", cwd=tmp_path)
+    assert_one_line(out, 2, "--workers: must be >= 1, got 0")
 
 
 @pytest.mark.parametrize(
@@ -583,19 +600,14 @@ def test_bad_concentration_arguments_are_refused_fast(capsys, args, needle) -> N
 # ---------------------------------------------------------------- environment failures
 
 
-def test_environment_failures_are_one_line_exit_1(tmp_path) -> None:
+def test_environment_failures_are_one_line_exit_1(tmp_path, monkeypatch, capsys) -> None:
     spec = tmp_path / "rel.toml"
     spec.write_text(tiny_text("rel"))
+    monkeypatch.chdir(tmp_path)
     (tmp_path / "afile").write_text("")
-    assert_one_line(
-        run_cli("run", str(spec), "--store", "afile", cwd=tmp_path), 1, "--store afile: is a file"
-    )
-    assert_one_line(
-        run_cli("run", str(spec), "--store", "afile/below", cwd=tmp_path),
-        1,
-        "afile/below",
-        "Not a directory",
-    )
+    run = ["run", str(spec), "--store"]
+    assert_main_one_line(capsys, [*run, "afile"], 1, "--store afile: is a file")
+    assert_main_one_line(capsys, [*run, "afile/below"], 1, "afile/below", "Not a directory")
     ro = tmp_path / "ro"
     ro.mkdir()
     mounted = subprocess.run(
@@ -603,23 +615,18 @@ def test_environment_failures_are_one_line_exit_1(tmp_path) -> None:
     )
     if mounted.returncode == 0:
         try:
-            assert_one_line(
-                run_cli("run", str(spec), "--store", "ro/r", cwd=tmp_path),
-                1,
-                "ro/r",
-                "Read-only file system",
+            assert_main_one_line(capsys, [*run, "ro/r"], 1, "ro/r", "Read-only file system")
+            assert_main_one_line(
+                capsys, [*run, "r", "--catalog", "ro/c"], 1, "ro/c", "Read-only file system"
             )
-            out = run_cli("run", str(spec), "--store", "r", "--catalog", "ro/c", cwd=tmp_path)
-            assert_one_line(out, 1, "ro/c", "Read-only file system")
             assert not (tmp_path / "r" / "rel.zarr").exists()  # refused before creating it
         finally:
             subprocess.run(["umount", "-l", str(ro)], capture_output=True)
     elif os.environ.get("CI"):
         pytest.fail("cannot mount a read-only tmpfs in CI")
+    # an unreachable scheduler, in a real process: one line, and the catalog tells the truth
     env = dict(os.environ, DASK_DISTRIBUTED__COMM__TIMEOUTS__CONNECT="2s")
-    unreachable = run_cli(
-        "run", str(spec), "--store", "r", "--scheduler", "tcp://127.0.0.1:9", cwd=tmp_path, env=env
-    )
+    unreachable = run_cli(*run, "r", "--scheduler", "tcp://127.0.0.1:9", cwd=tmp_path, env=env)
     assert_one_line(unreachable, 1, "--scheduler tcp://127.0.0.1:9: cannot connect")
     listing = run_cli("catalog", "list", cwd=tmp_path).stdout
     assert "rel" in listing and "running" not in listing

@@ -83,8 +83,12 @@ def write_entry(entry: CatalogEntry, directory: str | os.PathLike | None = None)
     path = entry_path(entry.name, directory)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    tmp.write_text(entry.to_toml())
-    os.replace(tmp, path)
+    try:
+        tmp.write_text(entry.to_toml())
+        os.replace(tmp, path)
+    except BaseException:  # a full disk: leave the old entry, not a temporary file
+        tmp.unlink(missing_ok=True)
+        raise
     return path
 
 

@@ -231,8 +231,10 @@ def dask_client(
         return
     kwargs = {} if memory_limit is None else {"memory_limit": memory_limit}
     # Dask's INFO chatter (nannies starting, comms closing at shutdown) is not progress: the
-    # runner reports progress itself. -v on the CLI turns library logging back on.
-    kwargs["silence_logs"] = logging.INFO if log.isEnabledFor(logging.INFO) else logging.ERROR
+    # runner reports progress itself. Nor is a worker's "Compute Failed" traceback dump: the
+    # task's error reaches the client, which reports it (one line). -v turns them back on.
+    quiet = logging.INFO if log.isEnabledFor(logging.INFO) else logging.CRITICAL
+    kwargs["silence_logs"] = quiet
     with (
         LocalCluster(
             n_workers=workers,
@@ -244,7 +246,14 @@ def dask_client(
         ) as cluster,
         Client(cluster) as client,
     ):
-        yield client
+        try:
+            yield client
+        except BaseException:
+            # The run failed and says so in one line; workers killed at teardown while still
+            # busy ("still alive after 4.0 seconds, killing") are not news. -v keeps them.
+            if not log.isEnabledFor(logging.INFO):
+                logging.getLogger("distributed").setLevel(logging.ERROR)
+            raise
 
 
 def run_sweep(
