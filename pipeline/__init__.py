@@ -21,11 +21,13 @@ except metadata.PackageNotFoundError:  # running from a source tree that is not 
 __all__ = ["__version__", "open_run"]
 
 
-def open_run(name_or_path: str, catalog_dir: str | None = None) -> xr.DataTree:
+def open_run(name_or_path: str, catalog_dir: str | None = None, verify: bool = True) -> xr.DataTree:
     """Open a finished (or partial) run lazily as an ``xarray.DataTree``.
 
     ``name_or_path`` is a run name registered in the catalog or a path to a ``RUN.zarr`` store.
+    With ``verify``, the results are checked against their checksums first (a damaged run
+    raises, naming the regions).
     """
     from pipeline.store.catalog import open_run as _open_run
 
-    return _open_run(name_or_path, catalog_dir=catalog_dir)
+    return _open_run(name_or_path, catalog_dir=catalog_dir, verify=verify)

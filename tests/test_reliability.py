@@ -22,6 +22,7 @@ import numpy as np
 import pytest
 import zarr
 
+import pipeline
 from pipeline.cli import main
 from pipeline.model.grid import BinGrid
 from pipeline.model.montecarlo import _reference_shard_numpy, run_shard
@@ -312,6 +313,9 @@ def test_missing_chunks_are_found_named_and_only_they_recomputed(
         verify.stdout
     )
     assert f"imf St_L[{st_victim}]" in verify.stdout and "imf/r_p_cm: chunk" in verify.stdout
+    with pytest.raises(integrity.DamagedRunError, match="imf/r_p_cm: chunk"):
+        pipeline.open_run(str(store))
+    assert "imf" in pipeline.open_run(str(store), verify=False).children
     again = run_sweep(spec, tmp_path / "r", catalog_dir=tmp_path / "c", client=dask_client)
     # the damaged cascade region (and its imf region) and the damaged imf region, nothing else
     assert again.cascade_tasks == 1

@@ -133,9 +133,21 @@ def resolve_store(name_or_path: str, directory: str | os.PathLike | None = None)
     return Path(read_entry(name_or_path, directory).store)
 
 
-def open_run(name_or_path: str, catalog_dir: str | os.PathLike | None = None) -> xr.DataTree:
-    """Open a run lazily as an ``xarray.DataTree`` (dask-backed arrays)."""
+def open_run(
+    name_or_path: str, catalog_dir: str | os.PathLike | None = None, verify: bool = True
+) -> xr.DataTree:
+    """Open a run lazily as an ``xarray.DataTree`` (dask-backed arrays).
+
+    With ``verify`` (default) the completed regions of the ``imf`` group are first checked
+    against their checksums (small: the results, not the cube; ``cascade verify`` checks
+    everything), and a damaged run raises :class:`~pipeline.store.integrity.DamagedRunError`
+    naming the regions.
+    """
     import xarray as xr
 
+    from pipeline.store import integrity
+
     store = resolve_store(name_or_path, catalog_dir)
+    if verify:
+        integrity.raise_if_imf_damaged(store)
     return xr.open_datatree(str(store), engine="zarr", chunks={})

@@ -49,6 +49,10 @@ class IntegrityError(RuntimeError):
     """A region failed its integrity check while being written (a bug, not bad input)."""
 
 
+class DamagedRunError(RuntimeError):
+    """A finished run's data does not match its checksums (see ``cascade verify``)."""
+
+
 # ---------------------------------------------------------------- checksums
 
 
@@ -316,6 +320,21 @@ def verify_imf_region(store: Path, st_index: int) -> list[Damage]:
                 Damage("imf", st_index, St_L, None, _content_problem(store, path, arr, coords))
             )
     return out
+
+
+def raise_if_imf_damaged(store: Path) -> None:
+    """Raise DamagedRunError naming every damaged completed region of the ``imf`` group."""
+    store = Path(store)
+    if not has_manifest(store):
+        return
+    done = zarr_io.completed(store, "imf")
+    damage = [d for i in np.flatnonzero(done) for d in verify_imf_region(store, int(i))]
+    if damage:
+        raise DamagedRunError(
+            f"{store}: damaged: "
+            + "; ".join(d.describe() for d in damage)
+            + ". `cascade run` of its spec recomputes them (or open with verify=False)"
+        )
 
 
 def verify_store(store: Path) -> tuple[list[Damage], dict[str, np.ndarray]]:
