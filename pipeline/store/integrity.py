@@ -65,13 +65,18 @@ def _canonical_bytes(values: np.ndarray) -> memoryview:
     return memoryview(np.ascontiguousarray(a)).cast("B")
 
 
+def _extend(crc: int, a: np.ndarray, canonical: bool) -> int:
+    crc = google_crc32c.extend(crc, f"{a.dtype.str}{a.shape}".encode())
+    if canonical:
+        return google_crc32c.extend(crc, _canonical_bytes(a))
+    return google_crc32c.extend(crc, memoryview(np.ascontiguousarray(a)).cast("B"))
+
+
 def content_checksum(*arrays: np.ndarray) -> np.uint64:
     """CRC-32C of the arrays' values (dtype, shape and canonical bytes), marked as recorded."""
     crc = 0
     for a in arrays:
-        a = np.asarray(a)
-        crc = google_crc32c.extend(crc, f"{a.dtype.str}{a.shape}".encode())
-        crc = google_crc32c.extend(crc, _canonical_bytes(a))
+        crc = _extend(crc, np.asarray(a), canonical=True)
     return _RECORDED | np.uint64(crc)
 
 
@@ -79,11 +84,15 @@ def plane_checksum(plane: np.ndarray, *per_level: np.ndarray) -> np.uint64:
     """Checksum of one cube plane and its per-level values.
 
     A plane without any non-zero value hashes as empty: zarr skips writing it and reads it back
-    as fill (zero), and ``-0.0`` must not differ from the ``0.0`` read back.
+    as fill (zero), and ``-0.0`` must not differ from the ``0.0`` read back. A plane with a
+    non-zero value is written as it is, so its raw bytes are hashed (no canonical copy: a plane
+    is up to 32 MB, hashed at several GB/s).
     """
     plane = np.asarray(plane)
-    body = plane if plane.any() else np.zeros(0, dtype=plane.dtype)
-    return content_checksum(body, *per_level)
+    crc = _extend(0, plane if plane.any() else plane[:0, :0], canonical=False)
+    for a in per_level:
+        crc = _extend(crc, np.asarray(a), canonical=True)
+    return _RECORDED | np.uint64(crc)
 
 
 # ---------------------------------------------------------------- mass identities
