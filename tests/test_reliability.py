@@ -25,12 +25,15 @@ import zarr
 import pipeline
 from pipeline.cli import main
 from pipeline.model.grid import BinGrid
-from pipeline.model.montecarlo import _reference_shard_numpy, run_shard
+from pipeline.model.montecarlo import run_shard
+from pipeline.model.montecarlo.reference import reference_shard_numpy
 from pipeline.store import integrity, lock, run_store, zarr_io
 from pipeline.store.run_store import RunStoreError
 from pipeline.sweep.plan import make_plan
-from pipeline.sweep.runner import run_sweep, shard_task, store_paths
+from pipeline.sweep.runner import run_sweep
 from pipeline.sweep.spec import parse_spec
+from pipeline.sweep.tasks import execute
+from pipeline.sweep.workspace import Workspace, prepare_store, store_paths
 from tests.conftest import small_spec_text
 
 CASCADE = str(Path(sys.executable).with_name("cascade"))
@@ -266,7 +269,7 @@ def test_offgrid_identity_is_exact_and_the_per_axis_sum_is_not() -> None:
     """A value can be off the grid on both axes: sum + underflow + overflow overcounts."""
     grid = BinGrid(16, -0.1, 0.1)  # narrow: most values leave the grid, many on both axes
     r = run_shard(0.04, 12, 6, 30, grid, np.random.SeedSequence(3))
-    ref = _reference_shard_numpy(0.04, 12, 6, 30, grid, np.random.default_rng(3))
+    ref = reference_shard_numpy(0.04, 12, 6, 30, grid, np.random.default_rng(3))
     for res in (r, ref):
         in_grid = np.array([lc.counts.sum() for lc in res.level_counts], dtype=np.uint64)
         np.testing.assert_array_equal(in_grid + res.off_grid, res.n_samples)
@@ -374,10 +377,10 @@ def test_damaged_shard_file_is_named_and_recomputed(
     spec = parse_spec(tiny_text("rel"))
     plan = make_plan(spec)
     _, work = store_paths(spec, tmp_path / "r")
-    c = spec.cascade
+    ws = Workspace("unused", str(work), spec.spec_hash)
     # an earlier attempt finished every shard of St_L[0] and was killed
     for t in plan.shards_of(0):
-        shard_task(t, c.levels, c.prune_level, plan.grid, str(work), spec.spec_hash)
+        assert execute(t, ws).ran
     victim = work / "st000-shard0001.npz"
     damage(victim, work)
     bad = integrity.damaged_shard_files(work, spec.spec_hash, [run_store.engine_version()])
@@ -395,8 +398,7 @@ def test_shard_file_of_another_engine_version_is_not_used(tmp_path, caplog) -> N
     spec = parse_spec(tiny_text("rel"))
     plan = make_plan(spec)
     t = plan.shards_of(0)[0]
-    c = spec.cascade
-    r = run_shard(t.St_L, c.levels, c.prune_level, t.cascades, plan.grid, t.seed_sequence())
+    r = run_shard(t.St_L, t.levels, t.prune_level, t.cascades, plan.grid, t.seed_sequence())
     from pipeline.store import shards
 
     path = shards.shard_path(tmp_path, t.key.name)
@@ -481,8 +483,6 @@ def test_full_disk_is_one_line_and_a_rerun_completes(tmp_path, reference) -> Non
     try:
         # how much the template takes on this filesystem; the data needs some pages more
         empty = _used_bytes(disk)
-        from pipeline.sweep.runner import prepare_store
-
         plan = make_plan(parse_spec(tiny_text("rel")))
         prepare_store(plan, disk / "t" / "rel.zarr", disk / "t" / "c")
         template = _used_bytes(disk) - empty

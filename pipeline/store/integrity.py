@@ -67,7 +67,8 @@ def _canonical_bytes(values: np.ndarray) -> memoryview:
 
 def _extend(crc: int, a: np.ndarray, canonical: bool) -> int:
     crc = google_crc32c.extend(crc, f"{a.dtype.str}{a.shape}".encode())
-    if canonical:
+    if a.size == 0:  # (a memoryview of an empty array cannot be cast to bytes)
+        return crc
         return google_crc32c.extend(crc, _canonical_bytes(a))
     return google_crc32c.extend(crc, memoryview(np.ascontiguousarray(a)).cast("B"))
 

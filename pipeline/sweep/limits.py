@@ -16,10 +16,8 @@ the spec (no plan is built, nothing is allocated), so they take microseconds wha
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
-from pipeline.model.montecarlo import expected_samples_per_level
 from pipeline.sweep.spec import SpecError, SweepSpec
 
 MAX_SAMPLES = 10**15
@@ -43,7 +41,9 @@ def samples_per_sweep(spec: SweepSpec) -> int:
     c = spec.cascade
     if c.method != "montecarlo":
         return 0
-    per_cascade = int(expected_samples_per_level(c.levels, c.prune_level, 1).sum())
+    # 2^min(N, N_p + 1) values per cascade at level N (montecarlo.expected_samples_per_level),
+    # in Python integers: exact for any spec, and no numba import for `validate`
+    per_cascade = sum(1 << min(N, c.prune_level + 1) for N in range(1, c.levels + 1))
     return len(c.St_L) * int(c.cascades) * per_cascade
 
 
@@ -51,7 +51,7 @@ def task_memory_bytes(spec: SweepSpec) -> dict[str, int]:
     """Estimated peak memory of each kind of task [bytes] (upper bounds, see module doc)."""
     c = spec.cascade
     plane = c.bins * c.bins
-    combos = math.prod(len(v) for v in spec.combination_axes().values())
+    combos = spec.nebula.combination_count
     out = {
         "evaluate": 8 * plane * _EVALUATE_PLANES
         + combos * c.levels * _EVALUATE_BYTES_PER_COMBINATION_LEVEL,
