@@ -341,11 +341,11 @@ def cmd_catalog(args: argparse.Namespace) -> int:
             print(f"{what} registered in {catalog.catalog_dir(args.catalog)}")
             return 0
         # "running" without a lock holder: that process is gone (pipeline.store.lock)
-        now = [
+        shown = [
             dataclasses.replace(e, status=store_lock.truthful_status(e.status, Path(e.store)))
             for e in entries
         ]
-        print(catalog_table(now))
+        print(catalog_table(shown))
         return 0
     try:
         entry = catalog.read_entry(args.name, args.catalog)

@@ -26,14 +26,16 @@ from __future__ import annotations
 
 import logging
 import os
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import dask.array as da
 import google_crc32c
 import numpy as np
 import xarray as xr
+import zarr
 
 from pipeline.store import zarr_io
 
@@ -62,7 +64,7 @@ def _canonical_bytes(values: np.ndarray) -> memoryview:
         a = np.where(np.isnan(a), np.array(np.nan, dtype=a.dtype), a + a.dtype.type(0))
     elif a.dtype.kind == "O":
         a = np.array([str(x) for x in a.ravel()], dtype=str)
-    return memoryview(np.ascontiguousarray(a)).cast("B")
+    return np.ascontiguousarray(a).data.cast("B")
 
 
 def _extend(crc: int, a: np.ndarray, canonical: bool) -> int:
@@ -70,7 +72,7 @@ def _extend(crc: int, a: np.ndarray, canonical: bool) -> int:
     if a.size == 0:  # (a memoryview of an empty array cannot be cast to bytes)
         return crc
         return google_crc32c.extend(crc, _canonical_bytes(a))
-    return google_crc32c.extend(crc, memoryview(np.ascontiguousarray(a)).cast("B"))
+    return google_crc32c.extend(crc, np.ascontiguousarray(a).data.cast("B"))
 
 
 def content_checksum(*arrays: np.ndarray) -> np.uint64:
@@ -116,7 +118,11 @@ def exact_mass_tolerance(dtype: np.dtype | type) -> float:
 
 
 def montecarlo_plane_problem(
-    counts_sum: int, n_samples: int, off_grid: int | None, underflow, overflow
+    counts_sum: int,
+    n_samples: int,
+    off_grid: int | None,
+    underflow: Sequence[int] | np.ndarray,
+    overflow: Sequence[int] | np.ndarray,
 ) -> str | None:
     """Why a Monte-Carlo plane's numbers are inconsistent, or None when they are consistent.
 
@@ -145,7 +151,9 @@ def montecarlo_plane_problem(
     return None
 
 
-def exact_plane_problem(probability_sum: float, off_grid: float, dtype) -> str | None:
+def exact_plane_problem(
+    probability_sum: float, off_grid: float, dtype: np.dtype | type
+) -> str | None:
     """Why an exact plane's mass is wrong, or None."""
     total = float(probability_sum) + float(off_grid)
     tol = exact_mass_tolerance(dtype)
@@ -203,7 +211,7 @@ def record_cascade_checksums(store: Path, st_index: int, checksums: np.ndarray) 
 
 def record_imf_checksums(store: Path, st_index: int, checksums: dict[str, np.uint64]) -> None:
     """Record the checksum of each imf variable's region of one ``St_L``."""
-    names = [str(v) for v in zarr_io.open_array(store, f"{GROUP}/imf_variable", mode="r")[:]]
+    names = [str(v) for v in np.asarray(_read(store, f"{GROUP}/imf_variable")[:]).ravel()]
     arr = zarr_io.open_array(store, f"{GROUP}/{IMF_CHECKSUM}")
     arr[st_index] = np.array([checksums[n] for n in names], dtype=np.uint64)
 
@@ -228,11 +236,17 @@ class Damage:
         return f"{where}: {self.what}"
 
 
-def _chunk_file(store: Path, array_path: str, arr, coords: tuple[int, ...]) -> Path:
+def _read(store: Path, path: str) -> zarr.Array:
+    return zarr_io.open_array(store, path, mode="r")
+
+
+def _chunk_file(store: Path, array_path: str, arr: zarr.Array, coords: tuple[int, ...]) -> Path:
     return Path(store) / array_path / arr.metadata.encode_chunk_key(coords)
 
 
-def _content_problem(store: Path, array_path: str, arr, coords: tuple[int, ...]) -> str:
+def _content_problem(
+    store: Path, array_path: str, arr: zarr.Array, coords: tuple[int, ...]
+) -> str:
     if not _chunk_file(store, array_path, arr, coords).exists():
         key = arr.metadata.encode_chunk_key(coords)
         return f"{array_path}: chunk {key} is missing (reads as fill values)"
@@ -242,10 +256,9 @@ def _content_problem(store: Path, array_path: str, arr, coords: tuple[int, ...])
 def verify_cascade_region(store: Path, st_index: int) -> list[Damage]:
     """Mass identity and checksum of every plane of one ``St_L`` of the cube."""
     store = Path(store)
-    root = zarr_io.open_root(store, mode="r")
-    St_L = float(root["cascade/St_L"][st_index])
-    levels = np.asarray(root["cascade/N"][:])
-    method = root["cascade"].attrs["method"]
+    St_L = float(np.asarray(_read(store, "cascade/St_L")[st_index]))
+    levels = np.asarray(_read(store, "cascade/N")[:])
+    method = zarr_io.open_root(store, mode="r")["cascade"].attrs["method"]
     manifest = has_manifest(store)
     out: list[Damage] = []
 
@@ -253,26 +266,26 @@ def verify_cascade_region(store: Path, st_index: int) -> list[Damage]:
         out.append(Damage("cascade", st_index, St_L, None if k is None else int(levels[k]), what))
 
     recorded = None
+    n_samples = under = over = off = np.zeros(0)
+    has_off = True
     try:
         if manifest:
-            recorded = np.asarray(root[f"{GROUP}/{CASCADE_CHECKSUM}"][st_index])
+            recorded = np.asarray(_read(store, f"{GROUP}/{CASCADE_CHECKSUM}")[st_index])
         if method == "montecarlo":
             name = "cascade/counts"
-            data = root[name]
-            n_samples = np.asarray(root["cascade/n_samples"][st_index])
-            under = np.asarray(root["cascade/underflow"][st_index])
-            over = np.asarray(root["cascade/overflow"][st_index])
-            off = (
-                np.asarray(root["cascade/off_grid"][st_index])
-                if "off_grid" in root["cascade"]
-                else None
-            )
-            per_level = [n_samples, under, over] + ([off] if off is not None else [])
+            n_samples = np.asarray(_read(store, "cascade/n_samples")[st_index])
+            under = np.asarray(_read(store, "cascade/underflow")[st_index])
+            over = np.asarray(_read(store, "cascade/overflow")[st_index])
+            # stores written before off_grid was counted: only its bounds can be checked
+            has_off = (store / "cascade" / "off_grid" / "zarr.json").exists()
+            if has_off:
+                off = np.asarray(_read(store, "cascade/off_grid")[st_index])
+            per_level = [n_samples, under, over] + ([off] if has_off else [])
         else:
             name = "cascade/probability"
-            data = root[name]
-            off = np.asarray(root["cascade/off_grid_probability"][st_index])
+            off = np.asarray(_read(store, "cascade/off_grid_probability")[st_index])
             per_level = [off]
+        data = _read(store, name)
     except Exception as err:  # an undecodable per-St_L array: the whole region is damaged
         damage(None, f"cannot read the region's per-level arrays ({type(err).__name__}: {err})")
         return out
@@ -286,12 +299,14 @@ def verify_cascade_region(store: Path, st_index: int) -> list[Damage]:
             problem = montecarlo_plane_problem(
                 int(plane.sum(dtype=np.uint64)),
                 int(n_samples[k]),
-                None if off is None else int(off[k]),
+                int(off[k]) if has_off else None,
                 under[k],
                 over[k],
             )
         else:
-            problem = exact_plane_problem(float(plane.sum(dtype=np.float64)), off[k], plane.dtype)
+            problem = exact_plane_problem(
+                float(plane.sum(dtype=np.float64)), float(off[k]), plane.dtype
+            )
         if problem:
             damage(k, problem)
         if recorded is not None:
@@ -305,16 +320,15 @@ def verify_cascade_region(store: Path, st_index: int) -> list[Damage]:
 def verify_imf_region(store: Path, st_index: int) -> list[Damage]:
     """Checksum of every imf variable's region of one ``St_L``."""
     store = Path(store)
-    root = zarr_io.open_root(store, mode="r")
-    St_L = float(root["imf/St_L"][st_index])
+    St_L = float(np.asarray(_read(store, "imf/St_L")[st_index]))
     if not has_manifest(store):
         return []
-    names = [str(v) for v in root[f"{GROUP}/imf_variable"][:]]
-    recorded = np.asarray(root[f"{GROUP}/{IMF_CHECKSUM}"][st_index])
+    names = [str(v) for v in np.asarray(_read(store, f"{GROUP}/imf_variable")[:]).ravel()]
+    recorded = np.asarray(_read(store, f"{GROUP}/{IMF_CHECKSUM}")[st_index])
     out = []
     for name, want in zip(names, recorded, strict=True):
         path = f"imf/{name}"
-        arr = root[path]
+        arr = _read(store, path)
         if want == 0:
             out.append(Damage("imf", st_index, St_L, None, f"{path}: no checksum recorded"))
             continue
@@ -382,7 +396,7 @@ SHARD_CHECKSUM_FIELDS = (
 """The members of a shard file covered by its ``checksum`` member, in this order."""
 
 
-def shard_checksum(arrays: dict[str, np.ndarray]) -> np.uint64:
+def shard_checksum(arrays: Mapping[str, Any]) -> np.uint64:
     """Checksum of a shard file's members (those of :data:`SHARD_CHECKSUM_FIELDS` present)."""
     return content_checksum(*(np.asarray(arrays[k]) for k in SHARD_CHECKSUM_FIELDS if k in arrays))
 

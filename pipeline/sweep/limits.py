@@ -16,6 +16,7 @@ the spec (no plan is built, nothing is allocated), so they take microseconds wha
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 from pipeline.sweep.spec import SpecError, SweepSpec
@@ -41,10 +42,11 @@ def samples_per_sweep(spec: SweepSpec) -> int:
     c = spec.cascade
     if c.method != "montecarlo":
         return 0
+    prune = c.levels if c.prune_level is None else c.prune_level
     # 2^min(N, N_p + 1) values per cascade at level N (montecarlo.expected_samples_per_level),
     # in Python integers: exact for any spec, and no numba import for `validate`
-    per_cascade = sum(1 << min(N, c.prune_level + 1) for N in range(1, c.levels + 1))
-    return len(c.St_L) * int(c.cascades) * per_cascade
+    per_cascade = sum(1 << min(N, prune + 1) for N in range(1, c.levels + 1))
+    return len(c.St_L) * int(c.cascades or 0) * per_cascade
 
 
 def task_memory_bytes(spec: SweepSpec) -> dict[str, int]:
@@ -67,9 +69,7 @@ def task_memory_bytes(spec: SweepSpec) -> dict[str, int]:
 def machine_memory() -> int:
     """Memory this process may use [bytes]: physical memory, or a cgroup's limit if lower
     (what Dask's ``memory_limit="auto"`` starts from; without importing distributed)."""
-    import psutil
-
-    total = int(psutil.virtual_memory().total)
+    total = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
     for path in ("/sys/fs/cgroup/memory.max", "/sys/fs/cgroup/memory/memory.limit_in_bytes"):
         try:
             text = Path(path).read_text().strip()
@@ -103,7 +103,7 @@ def check_limits(
     c = spec.cascade
     path = spec.source or "<string>"
     if c.method == "montecarlo":
-        n_tasks = len(c.St_L) * int(c.shards)
+        n_tasks = len(c.St_L) * int(c.shards or 1)
         if n_tasks > MAX_SHARD_TASKS:
             raise SpecError(
                 path,
