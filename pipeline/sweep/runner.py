@@ -264,7 +264,7 @@ def _reopen_damaged(store: Path, damage: list[integrity.Damage]) -> None:
     """Clear the completion of damaged regions so that this run recomputes exactly those; a
     damaged cascade region also reopens its imf region, which is computed from it."""
     for d in damage:
-        log.warning("damaged: %s; recomputing it", d.describe())
+        log.info("damaged: %s; recomputing it", d.describe())  # the CLI prints DamageFound
         zarr_io.mark_incomplete(store, results.GROUP, d.st_index)
         if d.group == cube.GROUP:
             zarr_io.mark_incomplete(store, cube.GROUP, d.st_index)
