@@ -20,6 +20,9 @@ from tests.golden import store_digest
 
 ROOT = Path(__file__).resolve().parents[1]
 GOLDEN = ROOT / "tests" / "data" / "quickstart_golden.json"
+# Variables added since the reference was recorded (every recorded value must stay identical):
+# cascade/off_grid, the either-axis off-grid count of the mass identity (issue 9).
+ADDED = {"cascade": {"off_grid"}, "imf": set()}
 
 
 @pytest.mark.slow
@@ -30,6 +33,6 @@ def test_quickstart_store_is_bit_identical_to_the_recorded_reference(tmp_path, d
     got = store_digest(report.store)
     assert set(got) == set(expected)
     for group in expected:
-        assert sorted(got[group]) == sorted(expected[group]), group
+        assert sorted(got[group]) == sorted(set(expected[group]) | ADDED[group]), group
         differing = [k for k in expected[group] if got[group][k] != expected[group][k]]
         assert not differing, f"{group}: values differ from the reference in {differing}"

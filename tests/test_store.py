@@ -48,7 +48,7 @@ def test_sum_of_shard_files_equals_the_sum_in_memory(tmp_path, results) -> None:
     paths = []
     for k, r in enumerate(results):
         paths.append(shards.shard_path(tmp_path, f"s{k}"))
-        shards.write_shard(paths[-1], r, "h")
+        shards.write_shard(paths[-1], r, "h", (0, k), "engine-1")
     expected = sum_shards(results)
     for order in (paths, paths[::-1]):
         total = shards.sum_shard_files(order, "h")
@@ -60,9 +60,12 @@ def test_sum_of_shard_files_equals_the_sum_in_memory(tmp_path, results) -> None:
         np.testing.assert_array_equal(total.n_samples, expected.n_samples)
         np.testing.assert_array_equal(total.underflow, expected.underflow)
         np.testing.assert_array_equal(total.overflow, expected.overflow)
-    assert shards.finished_shards(tmp_path, ["s0", "s3", "s9"], "h") == {"s0", "s3"}
+        np.testing.assert_array_equal(total.off_grid, expected.off_grid)
+        np.testing.assert_array_equal(total.off_grid, sum(r.off_grid for r in results))
+    keys = [("s0", 0, 0), ("s3", 0, 3), ("s9", 0, 9)]
+    assert shards.finished_shards(tmp_path, keys, "h", ["engine-1"]) == {"s0", "s3"}
     with pytest.raises(ValueError, match="another spec"):
-        shards.finished_shards(tmp_path, ["s0"], "other")
+        shards.finished_shards(tmp_path, [("s0", 0, 0)], "other", ["engine-1"])
 
 
 def test_cube_template_regions_and_completion(tmp_path, results) -> None:
@@ -74,7 +77,13 @@ def test_cube_template_regions_and_completion(tmp_path, results) -> None:
     assert not zarr_io.completed(store, cube.GROUP).any()
     r = sum_shards(results)
     cube.write_counts(
-        store, 1, ((k, r.dense(k + 1)) for k in range(9)), r.n_samples, r.underflow, r.overflow
+        store,
+        1,
+        ((k, r.dense(k + 1)) for k in range(9)),
+        r.n_samples,
+        r.underflow,
+        r.overflow,
+        r.off_grid,
     )
     zarr_io.mark_complete(store, cube.GROUP, 1)
     np.testing.assert_array_equal(zarr_io.completed(store, cube.GROUP), [False, True])

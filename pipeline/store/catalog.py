@@ -69,10 +69,12 @@ def read_entry(name: str, directory: str | os.PathLike | None = None) -> Catalog
     try:
         data = tomllib.loads(path.read_text())
     except tomllib.TOMLDecodeError as err:
-        raise CatalogError(f"{path}: not valid TOML: {err}") from None
+        raise CatalogError(f"{path}: not valid TOML ({err}); fix or remove this entry") from None
+    except UnicodeDecodeError:
+        raise CatalogError(f"{path}: not UTF-8 text; fix or remove this entry") from None
     missing = [f for f in FIELDS if f not in data]
     if missing:
-        raise CatalogError(f"{path}: missing keys {', '.join(missing)}")
+        raise CatalogError(f"{path}: missing keys {', '.join(missing)}; fix or remove this entry")
     return CatalogEntry(**{f: str(data[f]) for f in FIELDS})
 
 
@@ -81,22 +83,46 @@ def write_entry(entry: CatalogEntry, directory: str | os.PathLike | None = None)
     path = entry_path(entry.name, directory)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    tmp.write_text(entry.to_toml())
-    os.replace(tmp, path)
+    try:
+        tmp.write_text(entry.to_toml())
+        os.replace(tmp, path)
+    except BaseException:  # a full disk: leave the old entry, not a temporary file
+        tmp.unlink(missing_ok=True)
+        raise
     return path
 
 
+def check_writable(directory: str | os.PathLike | None = None) -> None:
+    """Raise OSError (naming the directory) unless entries can be written into the catalog,
+    so that a run fails before it creates anything rather than after."""
+    d = catalog_dir(directory)
+    d.mkdir(parents=True, exist_ok=True)
+    probe = d / f".write-probe-{os.getpid()}"
+    probe.write_text("")
+    probe.unlink()
+
+
 def list_entries(directory: str | os.PathLike | None = None) -> list[CatalogEntry]:
+    """The readable entries (a broken file is skipped here; :func:`scan_entries` names it)."""
+    return scan_entries(directory)[0]
+
+
+def scan_entries(
+    directory: str | os.PathLike | None = None,
+) -> tuple[list[CatalogEntry], list[tuple[Path, str]]]:
+    """``(readable entries, [(path, why unreadable), ...])`` of the catalog directory."""
     d = catalog_dir(directory)
     if not d.is_dir():
-        return []
-    out = []
+        return [], []
+    out, broken = [], []
     for p in sorted(d.glob("*.toml")):
         try:
             out.append(read_entry(p.stem, d))
-        except CatalogError:
-            continue  # a foreign or broken file is skipped by `list`, reported by `show`
-    return out
+        except CatalogError as err:
+            broken.append((p, str(err).removeprefix(f"{p}: ")))
+        except (OSError, UnicodeDecodeError) as err:
+            broken.append((p, f"cannot read: {err}"))
+    return out, broken
 
 
 def resolve_store(name_or_path: str, directory: str | os.PathLike | None = None) -> Path:
@@ -107,11 +133,23 @@ def resolve_store(name_or_path: str, directory: str | os.PathLike | None = None)
     return Path(read_entry(name_or_path, directory).store)
 
 
-def open_run(name_or_path: str, catalog_dir: str | os.PathLike | None = None) -> xr.DataTree:
-    """Open a run lazily as an ``xarray.DataTree`` (dask-backed arrays)."""
+def open_run(
+    name_or_path: str, catalog_dir: str | os.PathLike | None = None, verify: bool = True
+) -> xr.DataTree:
+    """Open a run lazily as an ``xarray.DataTree`` (dask-backed arrays).
+
+    With ``verify`` (default) the completed regions of the ``imf`` group are first checked
+    against their checksums (small: the results, not the cube; ``cascade verify`` checks
+    everything), and a damaged run raises :class:`~pipeline.store.integrity.DamagedRunError`
+    naming the regions.
+    """
     import xarray as xr
 
+    from pipeline.store import integrity
+
     store = resolve_store(name_or_path, catalog_dir)
+    if verify:
+        integrity.raise_if_imf_damaged(store)
     return xr.open_datatree(str(store), engine="zarr", chunks={})
 
 

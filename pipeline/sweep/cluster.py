@@ -59,6 +59,11 @@ class ClusterError(Exception):
     """A cluster setting or connection problem a user can fix; ``str()`` is one line."""
 
 
+class SchedulerUnreachableError(ClusterError):
+    """The scheduler could not be reached or refused the connection: the environment's
+    failure (exit status 1), not a bad setting (exit status 2)."""
+
+
 # ---------------------------------------------------------------- settings
 
 
@@ -455,26 +460,29 @@ def scheduler_client(settings: ClusterSettings) -> Iterator[Client]:
     try:
         client = Client(address, security=security)
     except (OSError, TimeoutError) as err:
-        raise ClusterError(_connect_failure(address, err)) from None
+        raise _connect_failure(address, err) from None
     try:
         yield client
     finally:
         client.close()
 
 
-def _connect_failure(address: str, err: BaseException) -> str:
+def _connect_failure(address: str, err: BaseException) -> ClusterError:
+    """The one-line error for a failed connection: a TLS mismatch is a setting the user fixes
+    (:class:`ClusterError`); a scheduler that does not answer is the environment's
+    (:class:`SchedulerUnreachableError`)."""
     detail = " ".join(str(err).split()) or type(err).__name__
     if address.startswith("tcp://") and speaks_tls(address):
-        return (
+        return ClusterError(
             f"--scheduler {address}: the scheduler speaks TLS; use "
             f"tls://{address.split('://', 1)[1]} with --tls-ca-file, --tls-cert and --tls-key"
         )
     if address.startswith("tls://"):
-        return (
+        return ClusterError(
             f"--scheduler {address}: TLS connection failed (is the certificate signed by the "
             f"scheduler's CA, and the key the certificate's?): {detail}"
         )
-    return f"--scheduler {address}: cannot connect: {detail}"
+    return SchedulerUnreachableError(f"--scheduler {address}: cannot connect: {detail}")
 
 
 def slurm_job_kwargs(settings: ClusterSettings, log_directory: str) -> dict[str, Any]:

@@ -63,5 +63,27 @@ class WorkerJobs:
     waiting: bool = False
 
 
-ProgressEvent = RunStarted | TasksSubmitted | TaskFinished | RunFinished | WorkerJobs
+@dataclass(frozen=True)
+class PreviousRunGone:
+    """The store said ``running`` but its lock was free: that run's process is gone."""
+
+    status: str  # how it is reported: "interrupted (process gone)"
+
+
+@dataclass(frozen=True)
+class DamageFound:
+    """Damaged regions of the store found on resume; this run recomputes them."""
+
+    regions: tuple[str, ...]  # one description per damaged region (integrity.Damage)
+
+
+ProgressEvent = (
+    RunStarted
+    | TasksSubmitted
+    | TaskFinished
+    | RunFinished
+    | WorkerJobs
+    | PreviousRunGone
+    | DamageFound
+)
 Progress = Callable[[ProgressEvent], None]

@@ -10,7 +10,7 @@ import shutil
 from dataclasses import dataclass
 from pathlib import Path
 
-from pipeline.store import catalog, cube, results, run_store, zarr_io
+from pipeline.store import catalog, cube, integrity, results, run_store, zarr_io
 from pipeline.sweep.plan import Plan
 from pipeline.sweep.spec import SweepSpec
 
@@ -66,6 +66,7 @@ def prepare_store(plan: Plan, store: Path, catalog_dir: str | Path | None) -> st
     run_store.create_root(tmp, attrs)
     cube.create_cube(tmp, plan.method, plan.St_L, plan.levels, plan.grid)
     results.create_results(tmp, plan.St_L, plan.levels, plan.combinations)
+    integrity.create_manifest(tmp, plan.St_L, plan.levels, list(results.VARIABLES))
     zarr_io.consolidate(tmp)
     tmp.rename(store)  # the template appears whole or not at all
     return str(attrs["created"])

@@ -39,6 +39,7 @@ def reference_shard_numpy(
     n_gen = np.zeros(levels, dtype=np.uint64)
     under = np.zeros((levels, 2), dtype=np.uint64)
     over = np.zeros((levels, 2), dtype=np.uint64)
+    off = np.zeros(levels, dtype=np.uint64)
     log2 = np.log10(2.0)
     for b0 in range(0, cascades, batch):
         nb = min(cascades, b0 + batch) - b0
@@ -66,6 +67,7 @@ def reference_shard_numpy(
             over[n, 0] += np.uint64(np.count_nonzero(i >= bins))
             over[n, 1] += np.uint64(np.count_nonzero(j >= bins))
             ok = (i >= 0) & (i < bins) & (j >= 0) & (j < bins)
+            off[n] += np.uint64(ok.size - np.count_nonzero(ok))
             flat = i[ok] * bins + j[ok]
             if flat.size:
                 f0 = int(flat.min())  # bincount over the occupied span only
@@ -81,5 +83,5 @@ def reference_shard_numpy(
     return ShardResult(
         St_L=float(St_L), levels=int(levels), prune_level=int(prune_level),
         cascades=int(cascades), grid=grid, level_counts=level_counts,
-        n_samples=n_gen, underflow=under, overflow=over,
+        n_samples=n_gen, underflow=under, overflow=over, off_grid=off,
     )  # fmt: skip

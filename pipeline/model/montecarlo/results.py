@@ -39,7 +39,9 @@ class ShardResult:
     ``level_counts[N - 1]`` holds level ``N`` (``N = 1 .. levels``); ``n_samples[N - 1]`` is the
     number of values generated at level ``N`` (in or out of the grid); ``underflow``/``overflow``
     ``[N - 1, axis]`` count values below/above the grid on axis 0 (log10 C) and 1 (log10 S).
-    ``counts / n_samples`` estimates ``P(C, S, l_N)`` per bin. (``eq=False``: holds arrays.)
+    ``counts / n_samples`` estimates ``P(C, S, l_N)`` per bin. ``off_grid[N - 1]`` counts the
+    values off the grid on either axis, so ``counts.sum() + off_grid == n_samples`` per level
+    (``None`` for results from before it was counted). (``eq=False``: holds arrays.)
     """
 
     St_L: float
@@ -51,6 +53,7 @@ class ShardResult:
     n_samples: np.ndarray  # uint64 (levels,)
     underflow: np.ndarray  # uint64 (levels, 2)
     overflow: np.ndarray  # uint64 (levels, 2)
+    off_grid: np.ndarray | None = None  # uint64 (levels,)
 
     def _level(self, N: int) -> LevelCounts:
         if not 1 <= N <= self.levels:
@@ -116,6 +119,7 @@ class ShardSum:
         self._n_samples = np.zeros(0, dtype=np.uint64)
         self._underflow = np.zeros((0, 2), dtype=np.uint64)
         self._overflow = np.zeros((0, 2), dtype=np.uint64)
+        self._off_grid: np.ndarray | None = np.zeros(0, dtype=np.uint64)
 
     def add(self, result: ShardResult) -> None:
         """Add one shard; ``ValueError`` if it is not of the same ``St_L``, levels, grid."""
@@ -126,6 +130,7 @@ class ShardSum:
             self._n_samples = np.zeros(result.levels, dtype=np.uint64)
             self._underflow = np.zeros((result.levels, 2), dtype=np.uint64)
             self._overflow = np.zeros((result.levels, 2), dtype=np.uint64)
+            self._off_grid = np.zeros(result.levels, dtype=np.uint64)
         for name in ("St_L", "levels", "prune_level", "grid"):
             if getattr(result, name) != getattr(first, name):
                 raise ValueError(
@@ -143,6 +148,10 @@ class ShardSum:
         self._n_samples += result.n_samples
         self._underflow += result.underflow
         self._overflow += result.overflow
+        if self._off_grid is not None and result.off_grid is not None:
+            self._off_grid = self._off_grid + result.off_grid
+        else:  # a shard from before off_grid was counted: the sum cannot know it either
+            self._off_grid = None
         self._cascades += int(result.cascades)
         self._count += 1
 
@@ -163,6 +172,7 @@ class ShardSum:
             n_samples=self._n_samples.copy(),
             underflow=self._underflow.copy(),
             overflow=self._overflow.copy(),
+            off_grid=None if self._off_grid is None else self._off_grid.copy(),
         )
 
 
