@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 import pipeline
+from pipeline.cli import EXIT_ENVIRONMENT
 from pipeline.store import catalog
 from pipeline.sweep.plan import make_plan
 from pipeline.sweep.spec import parse_spec
@@ -83,7 +84,7 @@ def test_unreachable_scheduler_is_one_line_and_touches_nothing(tmp_path: Path) -
             cwd=tmp_path,
         )
         took = time.perf_counter() - t0
-        assert out.returncode == 2, out
+        assert out.returncode == EXIT_ENVIRONMENT, out  # the environment's failure, one line
         lines = out.stderr.strip().splitlines()
         # the phase line announcing the attempt, then the error as one line
         assert len(lines) == 2 and lines[0].startswith("connecting to the Dask scheduler at")

@@ -27,9 +27,11 @@ from tests.golden import store_digest
 
 ROOT = Path(__file__).resolve().parents[1]
 GOLDEN = ROOT / "tests" / "data" / "quickstart_golden.json"
-
+# Names added since the reference was recorded (every recorded value must stay identical):
+# cascade/off_grid, the either-axis off-grid count of the mass identity (issue 9); the
+# threshold factors f_1, f_2 and the peak_state flag (issue 8).
+ADDED = {"cascade": {"off_grid"}, "imf": {"f_1", "f_2", "peak_state"}}
 REMOVED = {"cascade": {"complete"}, "imf": {"complete"}}  # now the attribute complete_St_L
-ADDED = {"cascade": set(), "imf": {"f_1", "f_2", "peak_state"}}
 
 
 @pytest.mark.slow

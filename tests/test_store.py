@@ -48,7 +48,7 @@ def test_sum_of_shard_files_equals_the_sum_in_memory(tmp_path, results) -> None:
     paths = []
     for k, r in enumerate(results):
         paths.append(shards.shard_path(tmp_path, f"s{k}"))
-        shards.write_shard(paths[-1], r, "h")
+        shards.write_shard(paths[-1], r, "h", (0, k), "engine-1")
     expected = sum_shards(results)
     for order in (paths, paths[::-1]):
         total = shards.sum_shard_files(order, "h")
@@ -60,9 +60,12 @@ def test_sum_of_shard_files_equals_the_sum_in_memory(tmp_path, results) -> None:
         np.testing.assert_array_equal(total.n_samples, expected.n_samples)
         np.testing.assert_array_equal(total.underflow, expected.underflow)
         np.testing.assert_array_equal(total.overflow, expected.overflow)
-    assert shards.finished_shards(tmp_path, ["s0", "s3", "s9"], "h") == {"s0", "s3"}
+        np.testing.assert_array_equal(total.off_grid, expected.off_grid)
+        np.testing.assert_array_equal(total.off_grid, sum(r.off_grid for r in results))
+    keys = [("s0", 0, 0), ("s3", 0, 3), ("s9", 0, 9)]
+    assert shards.finished_shards(tmp_path, keys, "h", ["engine-1"]) == {"s0", "s3"}
     with pytest.raises(ValueError, match="another spec"):
-        shards.finished_shards(tmp_path, ["s0"], "other")
+        shards.finished_shards(tmp_path, [("s0", 0, 0)], "other", ["engine-1"])
 
 
 def test_cube_template_regions_and_completion(tmp_path, results) -> None:
@@ -74,7 +77,13 @@ def test_cube_template_regions_and_completion(tmp_path, results) -> None:
     assert zarr_io.completed(store, cube.GROUP) == frozenset()
     r = sum_shards(results)
     cube.write_counts(
-        store, 0.01, ((k, r.dense(k + 1)) for k in range(9)), r.n_samples, r.underflow, r.overflow
+        store,
+        0.01,
+        ((k, r.dense(k + 1)) for k in range(9)),
+        r.n_samples,
+        r.underflow,
+        r.overflow,
+        r.off_grid,
     )
     zarr_io.mark_complete(store, cube.GROUP, 0.01)
     assert zarr_io.completed(store, cube.GROUP) == {0.01}
@@ -85,7 +94,7 @@ def test_cube_template_regions_and_completion(tmp_path, results) -> None:
     np.testing.assert_array_equal(ds.counts.sel(St_L=0.01, N=5).values, r.dense(5))
     assert int(ds.counts.sel(St_L=0.04).sum()) == 0  # the other region was never written
     # bookkeeping is an attribute, not a data variable
-    assert set(ds.data_vars) == {"counts", "n_samples", "underflow", "overflow"}
+    assert set(ds.data_vars) == {"counts", "n_samples", "underflow", "overflow", "off_grid"}
     assert ds.attrs["complete_St_L"] == [0.01]
     np.testing.assert_array_equal(ds.log10_C_bounds.values[:, 0], GRID.edges[:-1])
     # one name for the probability: counts / n_samples, NaN where nothing is written yet

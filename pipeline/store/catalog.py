@@ -140,7 +140,11 @@ def read_entry(name: str, directory: str | os.PathLike | None = None) -> Catalog
     path = entry_path(name, directory)
     if not path.exists():
         raise CatalogError(f"{path}: no run named {name!r} in the catalog")
-    return parse_entry(path.read_text(), str(path))
+    try:
+        text = path.read_text()
+    except UnicodeDecodeError:
+        raise CatalogError(f"{path}: not UTF-8 text; fix or remove this entry") from None
+    return parse_entry(text, str(path))
 
 
 def write_entry(entry: CatalogEntry, directory: str | os.PathLike | None = None) -> Path:
@@ -148,8 +152,12 @@ def write_entry(entry: CatalogEntry, directory: str | os.PathLike | None = None)
     path = entry_path(entry.name, directory)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    tmp.write_text(entry.to_toml())
-    os.replace(tmp, path)
+    try:
+        tmp.write_text(entry.to_toml())
+        os.replace(tmp, path)
+    except BaseException:  # a full disk: leave the old entry, not a temporary file
+        tmp.unlink(missing_ok=True)
+        raise
     return path
 
 
@@ -180,17 +188,37 @@ def register_run(
     return entry
 
 
+def check_writable(directory: str | os.PathLike | None = None) -> None:
+    """Raise OSError (naming the directory) unless entries can be written into the catalog,
+    so that a run fails before it creates anything rather than after."""
+    d = catalog_dir(directory)
+    d.mkdir(parents=True, exist_ok=True)
+    probe = d / f".write-probe-{os.getpid()}"
+    probe.write_text("")
+    probe.unlink()
+
+
 def list_entries(directory: str | os.PathLike | None = None) -> list[CatalogEntry]:
+    """The readable entries (a broken file is skipped here; :func:`scan_entries` names it)."""
+    return scan_entries(directory)[0]
+
+
+def scan_entries(
+    directory: str | os.PathLike | None = None,
+) -> tuple[list[CatalogEntry], list[tuple[Path, str]]]:
+    """``(readable entries, [(path, why unreadable), ...])`` of the catalog directory."""
     d = catalog_dir(directory)
     if not d.is_dir():
-        return []
-    out = []
+        return [], []
+    out, broken = [], []
     for p in sorted(d.glob("*.toml")):
         try:
             out.append(read_entry(p.stem, d))
-        except CatalogError:
-            continue  # a foreign or broken file is skipped by `list`, reported by `show`
-    return out
+        except CatalogError as err:
+            broken.append((p, str(err).removeprefix(f"{p}: ")))
+        except (OSError, UnicodeDecodeError) as err:
+            broken.append((p, f"cannot read: {err}"))
+    return out, broken
 
 
 def _is_store(path: Path) -> bool:
@@ -244,6 +272,7 @@ def open_run(
     name_or_path: str,
     catalog_dir: str | os.PathLike | None = None,
     allow_incomplete: bool = False,
+    verify: bool = True,
 ) -> xr.DataTree:
     """Open a run lazily as an ``xarray.DataTree`` (dask-backed arrays).
 
@@ -252,12 +281,17 @@ def open_run(
     missing; with ``allow_incomplete=True`` it is returned with a ``RuntimeWarning`` saying the
     same (unwritten regions read as fill values, docs/variables.md#unwritten).
 
+    With ``verify`` (default) the completed regions of the ``imf`` group are first checked
+    against their checksums (small: the results, not the cube; ``cascade verify`` checks
+    everything), and a damaged run raises :class:`~pipeline.store.integrity.DamagedRunError`
+    naming the regions.
+
     The ``cascade`` node always has ``probability``: stored by the exact method, derived as
     ``counts / n_samples`` (lazily) for Monte-Carlo (docs/variables.md#probability).
     """
     import xarray as xr
 
-    from pipeline.store import cube
+    from pipeline.store import cube, integrity
 
     store = resolve_store(name_or_path, catalog_dir)
     if not _is_store(store):
@@ -270,6 +304,8 @@ def open_run(
         if not allow_incomplete:
             raise IncompleteRunError(message + "; pass allow_incomplete=True to open it anyway")
         warnings.warn(message, RuntimeWarning, stacklevel=3)
+    if verify:
+        integrity.raise_if_imf_damaged(store)
     # Consolidated metadata is rewritten whenever the client records progress; a reader of an
     # unfinished run still reads the live metadata, never a stale copy.
     tree = xr.open_datatree(str(store), engine="zarr", chunks={}, consolidated=not missing)

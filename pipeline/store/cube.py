@@ -2,13 +2,18 @@
 
 Group ``cascade`` of a run store holds either ``counts`` (uint64, Monte-Carlo) or ``probability``
 (float32, exact solver) over ``(St_L, N, log10_C, log10_S)``, plus ``n_samples``, ``underflow``
-and ``overflow`` (Monte-Carlo) or ``off_grid_probability`` and ``stored_mass`` (exact). The
-Monte-Carlo probability ``counts / n_samples`` is not stored (it would add 8 bytes per bin to the
-exact integer counts): :func:`probability` derives it, and ``pipeline.open_run`` adds it as
+``overflow`` and ``off_grid`` (Monte-Carlo; values off the grid on either axis, a value can be
+off on both, so ``sum(counts) + off_grid == n_samples`` per plane) or ``off_grid_probability``
+and ``stored_mass`` (exact). Each writer checks that identity (exact: ``stored_mass +
+off_grid_probability == 1`` within ``integrity.exact_mass_tolerance`` of the stored dtype) and
+records a checksum per plane in the store's integrity manifest (:mod:`pipeline.store.integrity`).
+The Monte-Carlo probability ``counts / n_samples`` is not stored (it would add 8 bytes per bin to
+the exact integer counts): :func:`probability` derives it, and ``pipeline.open_run`` adds it as
 ``probability``, so readers see one name whatever the method. ``St_L`` is stored ascending;
-every writer and reader here finds a ``St_L`` by its label. Completion of each ``St_L`` is the
-group attribute ``complete_St_L`` (:mod:`pipeline.store.zarr_io`), written only by the run's
-client after the task that filled that ``St_L`` has returned.
+every writer and reader here finds a ``St_L`` by its label (the integrity manifest is indexed by
+store position). Completion of each ``St_L`` is the group attribute ``complete_St_L``
+(:mod:`pipeline.store.zarr_io`), written only by the run's client after the task that filled
+that ``St_L`` has returned.
 
 Encoding (only codecs built into zarr v3, so plain xarray/zarr read it)
 -----------------------------------------------------------------------
@@ -44,7 +49,7 @@ import xarray as xr
 from zarr.codecs import BloscCodec
 
 from pipeline.model.grid import BinGrid
-from pipeline.store import zarr_io
+from pipeline.store import integrity, zarr_io
 
 GROUP = "cascade"
 AXES = ("log10_C", "log10_S")
@@ -108,6 +113,15 @@ def create_cube(
                 da.zeros((n_st, n_lev, 2), dtype=np.uint64, chunks=(1, n_lev, 2)),
                 _attrs(f"samples {what} the grid", f"values {what} the grid on each axis"),
             )
+        data_vars["off_grid"] = (
+            ("St_L", "N"),
+            da.zeros((n_st, n_lev), dtype=np.uint64, chunks=(1, n_lev)),
+            _attrs(
+                "samples off the grid",
+                "values off the grid on either axis; sum(counts) + off_grid == n_samples at "
+                "every (St_L, N)",
+            ),
+        )
     elif method == "exact":
         data_vars["probability"] = (
             dims4,
@@ -175,6 +189,10 @@ def create_cube(
     zarr_io.write_template(ds, store, GROUP)
 
 
+def _label(store: Path, st_index: int, N_index: int) -> str:
+    return f"{store}: cascade region (St_L index {st_index}, N index {N_index})"
+
+
 def write_counts(
     store: Path,
     St_L: float,
@@ -182,15 +200,45 @@ def write_counts(
     n_samples: np.ndarray,
     underflow: np.ndarray,
     overflow: np.ndarray,
+    off_grid: np.ndarray | None = None,
 ) -> None:
-    """Write all levels of the ``St_L`` label (its own region: whole chunks only)."""
-    i = zarr_io.st_l_position(store, GROUP, St_L)
+    """Write all levels of the ``St_L`` label (its own region: whole chunks only).
+
+    Each plane's mass identity is checked before it is written (IntegrityError, naming the
+    region, if it fails) and its checksum recorded in the manifest after all are written.
+    """
+    st_index = zarr_io.st_l_position(store, GROUP, St_L)  # the store's (ascending) position
     counts = zarr_io.open_array(store, f"{GROUP}/counts")
+    # the dtypes stored, so that the checksums match what a reader decodes
+    n_samples = np.asarray(n_samples, dtype=np.uint64)
+    underflow = np.asarray(underflow, dtype=np.uint64)
+    overflow = np.asarray(overflow, dtype=np.uint64)
+    off_grid = None if off_grid is None else np.asarray(off_grid, dtype=np.uint64)
+    n_lev = len(n_samples)
+    checksums = np.zeros(n_lev, dtype=np.uint64)
     for N_index, dense in level_count_arrays:
-        counts[i, N_index] = dense
-    zarr_io.open_array(store, f"{GROUP}/n_samples")[i] = n_samples
-    zarr_io.open_array(store, f"{GROUP}/underflow")[i] = underflow
-    zarr_io.open_array(store, f"{GROUP}/overflow")[i] = overflow
+        k = N_index
+        problem = integrity.montecarlo_plane_problem(
+            int(dense.sum(dtype=np.uint64)),
+            int(n_samples[k]),
+            None if off_grid is None else int(off_grid[k]),
+            underflow[k],
+            overflow[k],
+        )
+        if problem:
+            raise integrity.IntegrityError(f"{_label(store, st_index, k)}: {problem}")
+        counts[st_index, k] = dense
+        per_level = [n_samples[k], underflow[k], overflow[k]]
+        if off_grid is not None:
+            per_level.append(off_grid[k])
+        checksums[k] = integrity.plane_checksum(dense, *per_level)
+    zarr_io.open_array(store, f"{GROUP}/n_samples")[st_index] = n_samples
+    zarr_io.open_array(store, f"{GROUP}/underflow")[st_index] = underflow
+    zarr_io.open_array(store, f"{GROUP}/overflow")[st_index] = overflow
+    if off_grid is not None:
+        zarr_io.open_array(store, f"{GROUP}/off_grid")[st_index] = off_grid
+    if integrity.has_manifest(store):
+        integrity.record_cascade_checksums(store, st_index, checksums)
 
 
 def stored_probability(probability: np.ndarray) -> np.ndarray:
@@ -211,6 +259,36 @@ def write_probability_level(
     stored = stored_probability(probability)
     zarr_io.open_array(store, f"{GROUP}/probability")[i, N_index] = stored
     return float(stored.sum(dtype=np.float64))
+
+
+def write_exact_region(
+    store: Path, St_L: float, levels: Iterator[tuple[int, np.ndarray, float]], n_levels: int
+) -> None:
+    """Write the ``St_L`` label of the exact cube from ``(N_index, probability, off_grid)``
+    levels.
+
+    Each level's mass is checked before it is written; checksums are recorded at the end.
+    """
+    st_index = zarr_io.st_l_position(store, GROUP, St_L)  # the store's (ascending) position
+    prob = zarr_io.open_array(store, f"{GROUP}/probability")
+    off = np.zeros(n_levels, dtype=np.float64)
+    stored_mass = np.zeros(n_levels, dtype=np.float64)
+    checksums = np.zeros(n_levels, dtype=np.uint64)
+    for k, probability, off_grid in levels:
+        stored = stored_probability(probability)
+        mass = float(stored.sum(dtype=np.float64))
+        # the tolerance follows the stored dtype (integrity.exact_mass_tolerance)
+        problem = integrity.exact_plane_problem(mass, off_grid, stored.dtype)
+        if problem:
+            raise integrity.IntegrityError(f"{_label(store, st_index, k)}: {problem}")
+        prob[st_index, k] = stored
+        off[k] = off_grid
+        stored_mass[k] = mass
+        checksums[k] = integrity.plane_checksum(stored, off[k])
+    zarr_io.open_array(store, f"{GROUP}/off_grid_probability")[st_index] = off
+    zarr_io.open_array(store, f"{GROUP}/stored_mass")[st_index] = stored_mass
+    if integrity.has_manifest(store):
+        integrity.record_cascade_checksums(store, st_index, checksums)
 
 
 def write_off_grid(store: Path, St_L: float, off_grid: np.ndarray) -> None:

@@ -2,11 +2,12 @@
 
 Group ``imf`` of a run store (docs/variables.md#imf-group). Dimensions ``St_L, alpha, F_rho,
 A_ratio, F_beta, threshold`` (and ``N`` for per-level variables); one chunk per ``St_L``, written
-whole by the evaluate task of that ``St_L``. Numeric coordinates are ascending; the evaluation
-works in the spec's order, and :func:`write_evaluation` places every value by its labels.
-Combinations outside the mass budget (or excluded by the sweep's restrictions) hold NaN / -1 /
-False and ``in_budget = False``: masked and flagged, not absent. ``peak_state`` says in one code
-why a combination has a peak or not (:data:`PEAK_STATES`).
+whole by the evaluate task of that ``St_L``, which records each variable's checksum in the
+integrity manifest (:mod:`pipeline.store.integrity`). Numeric coordinates are ascending; the
+evaluation works in the spec's order, and :func:`write_evaluation` places every value by its
+labels. Combinations outside the mass budget (or excluded by the sweep's restrictions) hold
+NaN / -1 / False and ``in_budget = False``: masked and flagged, not absent. ``peak_state`` says
+in one code why a combination has a peak or not (:data:`PEAK_STATES`).
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ import numpy as np
 import xarray as xr
 
 from pipeline.model.combinations import COMBINATION_DIMS, THRESHOLD_AXIS, CombinationGrid
-from pipeline.store import zarr_io
+from pipeline.store import integrity, zarr_io
 
 if TYPE_CHECKING:  # (evaluation loads numba: only the evaluate task needs it)
     from pipeline.model.evaluation import StokesEvaluation
@@ -68,6 +69,7 @@ DESCRIPTIONS: dict[str, str] = {
 }
 
 PEAK_STATE = "peak_state"
+STORED_NAMES = (*VARIABLES, PEAK_STATE)  # every data variable of the group, in order
 #: code -> meaning of ``peak_state`` (CF ``flag_values`` / ``flag_meanings``). 0 is the
 #: template's fill value: a region not yet written reads "not_written", never a real state.
 PEAK_STATES: dict[int, str] = {
@@ -145,13 +147,20 @@ def write_evaluation(
     store: Path, St_L: float, ev: StokesEvaluation, combinations: CombinationGrid
 ) -> None:
     """Write one ``St_L``'s evaluation into its own region (whole chunks), every value placed by
-    its labels (the evaluation is in the spec's order, the store ascending)."""
-    i = zarr_io.st_l_position(store, GROUP, St_L)
+    its labels (the evaluation is in the spec's order, the store ascending), and record each
+    variable's checksum in the integrity manifest."""
+    st_index = zarr_io.st_l_position(store, GROUP, St_L)  # the store's (ascending) position
     order = _store_order(store, combinations)
+    checksums = {}
     for name, values in stored_values(ev).items():
         for axis, index in enumerate(order):
             values = np.take(values, index, axis=axis)
-        zarr_io.open_array(store, f"{GROUP}/{name}")[i] = values
+        arr = zarr_io.open_array(store, f"{GROUP}/{name}")
+        values = np.asarray(values, dtype=arr.dtype)
+        arr[st_index] = values
+        checksums[name] = integrity.content_checksum(values)
+    if integrity.has_manifest(store):
+        integrity.record_imf_checksums(store, st_index, checksums)
 
 
 def summarize(store: Path) -> dict:

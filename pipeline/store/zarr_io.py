@@ -121,6 +121,20 @@ def mark_complete(store: Path, group: str, St_L: float) -> None:
     consolidate(store)
 
 
+def mark_incomplete(store: Path, group: str, St_L: float) -> None:
+    """Clear the completion of one ``St_L`` of ``group`` (a damaged region to recompute)."""
+    g = open_root(store, mode="r+")[group]
+    done = _complete_labels(g.attrs)
+    done.discard(float(St_L))
+    g.attrs[COMPLETE_ATTR] = sorted(done)
+    if isinstance(g, zarr.Group) and "complete" in g:  # a store of the older layout
+        flags = np.asarray(member_array(g, "complete")[:], dtype=bool)
+        labels = np.asarray(member_array(g, "St_L")[:], dtype=np.float64)
+        flags[labels == float(St_L)] = False
+        open_array(store, f"{group}/complete")[:] = flags
+    consolidate(store)
+
+
 def completed(store: Path, group: str) -> frozenset[float]:
     """The ``St_L`` labels whose region of ``group`` is recorded complete.
 
@@ -134,3 +148,10 @@ def completed(store: Path, group: str) -> frozenset[float]:
         labels = np.asarray(member_array(g, "St_L")[:], dtype=np.float64)
         done |= {float(v) for v, f in zip(labels, flags, strict=True) if f}
     return frozenset(done)
+
+
+def completed_flags(store: Path, group: str) -> np.ndarray:
+    """Completion per stored ``St_L`` position of ``group`` (bool, the coordinate's order)."""
+    labels = np.asarray(open_array(store, f"{group}/St_L", mode="r")[:], dtype=np.float64)
+    done = completed(store, group)
+    return np.array([float(v) in done for v in labels], dtype=bool)

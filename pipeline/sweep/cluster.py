@@ -60,6 +60,11 @@ class ClusterError(Exception):
     """A cluster setting or connection problem a user can fix; ``str()`` is one line."""
 
 
+class SchedulerUnreachableError(ClusterError):
+    """The scheduler could not be reached or refused the connection: the environment's
+    failure (exit status 1), not a bad setting (exit status 2)."""
+
+
 # ---------------------------------------------------------------- settings
 
 
@@ -463,26 +468,29 @@ def scheduler_client(settings: ClusterSettings) -> Iterator[Client]:
     try:
         client = Client(address, security=security, timeout=f"{settings.connect_timeout}s")
     except (OSError, TimeoutError) as err:
-        raise ClusterError(_connect_failure(address, err, settings.connect_timeout)) from None
+        raise _connect_failure(address, err, settings.connect_timeout) from None
     try:
         yield client
     finally:
         client.close()
 
 
-def _connect_failure(address: str, err: BaseException, timeout_s: float) -> str:
+def _connect_failure(address: str, err: BaseException, timeout_s: float) -> ClusterError:
+    """The one-line error for a failed connection: a TLS mismatch is a setting the user fixes
+    (:class:`ClusterError`); a scheduler that does not answer within ``timeout_s``
+    (``--connect-timeout``) is the environment's (:class:`SchedulerUnreachableError`)."""
     detail = " ".join(str(err).split()) or type(err).__name__
     if address.startswith("tcp://") and speaks_tls(address):
-        return (
+        return ClusterError(
             f"--scheduler {address}: the scheduler speaks TLS; use "
             f"tls://{address.split('://', 1)[1]} with --tls-ca-file, --tls-cert and --tls-key"
         )
     if address.startswith("tls://"):
-        return (
+        return ClusterError(
             f"--scheduler {address}: TLS connection failed (is the certificate signed by the "
             f"scheduler's CA, and the key the certificate's?): {detail}"
         )
-    return (
+    return SchedulerUnreachableError(
         f"--scheduler {address}: no scheduler reachable within {timeout_s:g}s "
         f"(--connect-timeout): {detail}; nothing was created"
     )

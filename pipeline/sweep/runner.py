@@ -10,9 +10,12 @@ The plan (:mod:`pipeline.sweep.plan`) holds every task of both stages (DESIGN.md
 
 The runner drops what is already finished on disk, submits the rest (:mod:`pipeline.sweep.tasks`
 says what each task does) and follows progress. Only the client records completion
-(``complete`` arrays, root status, catalog), after the task that wrote a region has returned.
-Every task is idempotent and keyed by the spec hash, so a lost worker's tasks are simply
-recomputed, and a re-run resumes from what is recorded on disk.
+(``complete`` arrays, root status, catalog), after the task that wrote a region has returned,
+and only while it holds the store's lock (:mod:`pipeline.store.lock`, taken before anything is
+created or deleted). Every task is idempotent and keyed by the spec hash, so a lost worker's
+tasks are simply recomputed, and a re-run resumes from what is recorded on disk after checking
+it (:mod:`pipeline.store.integrity`): damaged regions of a finished run are recomputed, damaged
+shard files never used.
 """
 
 from __future__ import annotations
@@ -20,17 +23,20 @@ from __future__ import annotations
 import logging
 import shutil
 import time
-from collections.abc import Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from pipeline.store import catalog, run_store, shards, zarr_io
+from pipeline.store import catalog, cube, integrity, results, run_store, shards, zarr_io
+from pipeline.store import lock as store_lock
 from pipeline.sweep import cluster
 from pipeline.sweep.events import (
+    DamageFound,
     PhaseFinished,
     PhaseStarted,
+    PreviousRunGone,
     Progress,
     ProgressEvent,
     RunFinished,
@@ -50,6 +56,11 @@ if TYPE_CHECKING:
     from distributed import Client, Future
 
 log = logging.getLogger(__name__)
+
+
+# The cluster's errors (unreachable scheduler, bad settings, blind workers) are
+# ``pipeline.sweep.cluster.ClusterError``; re-exported here for callers of the runner.
+ClusterError = cluster.ClusterError
 
 
 @dataclass
@@ -131,17 +142,21 @@ def run_sweep(
     progress: Progress | None = None,
     client: Client | None = None,
     cluster_flags: Mapping[str, Any] | None = None,
+    allow_mixed_versions: bool = False,
 ) -> RunReport:
     """Run or resume ``spec``; return what was done. Cluster settings never change a result.
 
     ``cluster_flags`` are the CLI's settings named as in ``pipeline.sweep.cluster.SETTINGS``
-    (``backend``, ``jobs``, ``queue``, ``tls_ca_file``, ``connect_timeout``, ...); ``None``
-    values are not given.
+    (``backend``, ``jobs``, ``queue``, ``tls_ca_file``, ...); ``None`` values are not given.
 
     Order (nothing is created or repointed before success is possible): the read-only checks
-    (the store and the catalog entry belong to this spec), then the cluster (an unreachable
-    scheduler fails here), then the shared-storage check, then the store template, then the
-    catalog entry, then the tasks.
+    (the store and the catalog entry belong to this spec); the cluster is reached (an
+    unreachable scheduler fails after ``connect_timeout``) and every worker is shown to see the
+    store's directory
+    before anything of the run is written; then the store's lock is taken and held for the
+    rest of the call: a second run on the same store raises
+    :class:`~pipeline.store.lock.StoreLockedError` before touching anything. Resuming a store
+    written by another code version raises ``RunStoreError`` unless ``allow_mixed_versions``.
     """
     t_start = time.perf_counter()
     plan = make_plan(spec)
@@ -161,29 +176,55 @@ def run_sweep(
         run_client(spec, client, flags, store.parent, emit) as session,
         # Before anything is written: every worker must see the store's directory.
         cluster.shared_storage(session.client, store.parent),
+        store_lock.acquire(store),
     ):
-        report = _run(plan, store, work_dir, catalog_dir, session.client, session.annotate(emit))
+        report = _run_locked(
+            plan,
+            store,
+            work_dir,
+            catalog_dir,
+            session.client,
+            session.annotate(emit),
+            allow_mixed_versions,
+        )
     report.wall_s = time.perf_counter() - t_start
     return report
 
 
-def _run(
+def _run_locked(
     plan: Plan,
     store: Path,
     work_dir: Path,
     catalog_dir: str | Path | None,
     client: Client,
     emit: Progress,
+    allow_mixed_versions: bool,
 ) -> RunReport:
+    """The run, once the store's lock is held (the only code that writes status)."""
     spec = plan.spec
-    fresh = not store.exists()
-    if fresh:
+    resuming = store.exists()
+    previous = ""
+    if resuming:
+        previous = str(run_store.check_same_spec(store, spec.spec_hash).get("status", ""))
+    catalog.check_writable(catalog_dir)  # fail before creating anything, not after
+    if not resuming:
         emit(PhaseStarted("template", f"writing the store template {store}"))
-    t0 = time.perf_counter()
+    t_template = time.perf_counter()
     created = prepare_store(plan, store, catalog_dir)
-    if fresh:
-        emit(PhaseFinished("template", time.perf_counter() - t0))
+    if not resuming:
+        emit(PhaseFinished("template", time.perf_counter() - t_template))
+    versions = run_store.check_code_version(
+        store, run_store.read_attrs(store), allow_mixed_versions
+    )
+    engines = tuple(sorted({run_store.engine_version_of(v) for v in versions}))
     report = RunReport(spec.name, store, spec.spec_hash)
+    if previous == "running":  # we hold the lock: whoever wrote "running" is gone
+        emit(PreviousRunGone("interrupted (process gone)"))
+    if resuming:
+        damage, _ = integrity.verify_store(store)
+        if damage:
+            emit(DamageFound(tuple(d.describe() for d in damage)))
+            _reopen_damaged(store, damage)
 
     def register(status: str, finished: str = "") -> None:
         catalog.register_run(
@@ -204,18 +245,42 @@ def _run(
     run_store.set_status(store, "running")
     ws = Workspace(str(store), str(work_dir), spec.spec_hash)
     try:
-        _execute(client, plan, ws, report, emit)
+        _execute(client, plan, ws, report, emit, engines)
     except BaseException:
-        run_store.set_status(store, "interrupted")
-        register("interrupted")
+        _mark_interrupted(store, register)
         raise
-    run_store.set_status(store, "complete", finished=True)
+    run_store.set_status(store, "complete", finished=True)  # (consolidates the metadata)
     finished = str(run_store.read_attrs(store)["finished"])
     register("complete", finished)
     if work_dir.exists():
         # Every shard is summed into the cube and recorded: the files are now redundant.
         shutil.rmtree(work_dir)
     return report
+
+
+def _mark_interrupted(store: Path, register: Callable[[str], None]) -> None:
+    """Record ``interrupted`` where it can be written. On a full or read-only disk it may not
+    be: the status then says ``running``, and the released lock tells the truth (lock.py)."""
+    for write in (
+        lambda: run_store.set_status(store, "interrupted"),
+        lambda: register("interrupted"),
+    ):
+        try:
+            write()
+        except Exception as err:  # never hide the error that interrupted the run
+            # INFO, not WARNING: the failure itself is the one line the user needs; the lock
+            # makes `catalog list` say "interrupted (process gone)" anyway
+            log.info("could not record status 'interrupted': %s", err)
+
+
+def _reopen_damaged(store: Path, damage: list[integrity.Damage]) -> None:
+    """Clear the completion of damaged regions so that this run recomputes exactly those; a
+    damaged cascade region also reopens its imf region, which is computed from it."""
+    for d in damage:
+        log.info("damaged: %s; recomputing it", d.describe())  # the CLI prints DamageFound
+        zarr_io.mark_incomplete(store, results.GROUP, d.St_L)
+        if d.group == cube.GROUP:
+            zarr_io.mark_incomplete(store, cube.GROUP, d.St_L)
 
 
 def _warm_workers(client: Client, plan: Plan, emit: Progress) -> None:
@@ -247,25 +312,40 @@ def _warm_workers(client: Client, plan: Plan, emit: Progress) -> None:
     emit(PhaseFinished("compile", time.perf_counter() - t0))
 
 
-def _finished_work(plan: Plan, ws: Workspace) -> tuple[set[StoreRegion], set[str]]:
-    """Regions recorded complete in the store, and shard files on disk of unfinished cubes."""
+def _finished_work(
+    plan: Plan, ws: Workspace, engine_versions: tuple[str, ...]
+) -> tuple[set[StoreRegion], set[str]]:
+    """Regions recorded complete in the store, and intact shard files of unfinished cubes."""
     regions = {t.region for t in plan.tasks if t.region is not None}
     flags = {g: zarr_io.completed(Path(ws.store), g) for g in {r.group for r in regions}}
     complete = {r for r in regions if r.St_L in flags[r.group]}
-    open_shards = [t.key.name for t in plan.pending(complete, ()) if isinstance(t, ShardTask)]
+    open_shards = [
+        (t.key.name, t.key.st_index, t.key.shard_index)
+        for t in plan.pending(complete, ())
+        if isinstance(t, ShardTask)
+    ]
     try:
-        on_disk = shards.finished_shards(Path(ws.work_dir), open_shards, ws.spec_hash)
+        on_disk = shards.finished_shards(
+            Path(ws.work_dir), open_shards, ws.spec_hash, engine_versions
+        )
     except ValueError as err:
         raise run_store.RunStoreError(str(err)) from None
     return complete, on_disk
 
 
-def _execute(client: Client, plan: Plan, ws: Workspace, report: RunReport, emit: Progress) -> None:
+def _execute(
+    client: Client,
+    plan: Plan,
+    ws: Workspace,
+    report: RunReport,
+    emit: Progress,
+    engine_versions: tuple[str, ...],
+) -> None:
     from distributed import as_completed
 
     report.dashboard = getattr(client, "dashboard_link", None)
     emit(RunStarted(ws.store, report.dashboard))
-    complete, on_disk = _finished_work(plan, ws)
+    complete, on_disk = _finished_work(plan, ws, engine_versions)
     todo = plan.pending(complete, on_disk)
     report.shards_found_on_disk = len(on_disk)
     report.shards_total = len(on_disk) + sum(isinstance(t, ShardTask) for t in todo)

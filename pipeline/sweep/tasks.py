@@ -16,7 +16,7 @@ import numpy as np
 from pipeline.model.combinations import CombinationGrid
 from pipeline.model.evaluation import evaluate_stokes
 from pipeline.model.grid import BinGrid
-from pipeline.store import cube, results, shards
+from pipeline.store import cube, results, run_store, shards
 from pipeline.sweep.plan import EvaluateTask, ExactTask, ReduceTask, ShardTask, Task
 from pipeline.sweep.workspace import Workspace
 
@@ -72,18 +72,20 @@ def _shard(task: ShardTask, ws: Workspace, t0: float) -> TaskOutcome:
     from pipeline.model.montecarlo import run_shard
 
     path = shards.shard_path(Path(ws.work_dir), task.key.name)
-    if path.exists():
+    if path.exists():  # written by an earlier attempt of this very task (retries)
         return TaskOutcome(task.name, ran=False)
     result = run_shard(
         task.St_L, task.levels, task.prune_level, task.cascades, task.grid, task.seed_sequence()
     )
-    shards.write_shard(path, result, ws.spec_hash)
+    key = (task.key.st_index, task.key.shard_index)
+    shards.write_shard(path, result, ws.spec_hash, key, run_store.engine_version())
     samples = int(np.sum(result.n_samples))
     return TaskOutcome(task.name, samples=samples, seconds=time.perf_counter() - t0)
 
 
 def _reduce(task: ReduceTask, ws: Workspace) -> None:
-    """Sum one ``St_L``'s shard files and write its cube region (counts, n_samples, flows)."""
+    """Sum one ``St_L``'s shard files and write its cube region (counts, n_samples, flows);
+    the writer checks each plane's mass identity and records its checksum."""
     paths = [shards.shard_path(Path(ws.work_dir), k.name) for k in task.shards]
     total = shards.sum_shard_files(paths, ws.spec_hash)
     cube.write_counts(
@@ -93,22 +95,20 @@ def _reduce(task: ReduceTask, ws: Workspace) -> None:
         total.n_samples,
         total.underflow,
         total.overflow,
+        total.off_grid,
     )
 
 
 def _exact(task: ExactTask, ws: Workspace) -> None:
-    """Stream the exact solver's levels of one ``St_L`` into its cube region."""
+    """Stream the exact solver's levels of one ``St_L`` into its cube region (each level's mass
+    checked and its checksum recorded by the writer)."""
     from pipeline.model.exact import exact_levels
 
-    off_grid = np.zeros(task.levels, dtype=np.float64)
-    stored_mass = np.zeros(task.levels, dtype=np.float64)
-    for lev in exact_levels(task.St_L, task.levels, task.grid):
-        stored_mass[lev.N - 1] = cube.write_probability_level(
-            Path(ws.store), task.St_L, lev.N - 1, lev.probability
-        )
-        off_grid[lev.N - 1] = lev.off_grid
-    cube.write_off_grid(Path(ws.store), task.St_L, off_grid)
-    cube.write_stored_mass(Path(ws.store), task.St_L, stored_mass)
+    stream = (
+        (lev.N - 1, lev.probability, lev.off_grid)
+        for lev in exact_levels(task.St_L, task.levels, task.grid)
+    )
+    cube.write_exact_region(Path(ws.store), task.St_L, stream, task.levels)
 
 
 def _evaluate(task: EvaluateTask, ws: Workspace) -> None:
