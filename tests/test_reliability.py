@@ -70,7 +70,23 @@ def run_cli(*args: str, cwd: Path, timeout: float = 180, env=None) -> subprocess
     )
 
 
-PROGRESS = ("dashboard: ", "store: ", "submitted: ", "[cascade]", "[evaluate]", "all tasks done")
+PROGRESS = (
+    "dashboard: ",
+    "store: ",
+    "submitted: ",
+    "[cascade]",
+    "[evaluate]",
+    "all tasks done",
+    # the phases before the tasks (issue 8: a message for every phase over a second)
+    "starting the embedded Dask cluster",
+    "connecting to the Dask scheduler",
+    "starting the Slurm cluster",
+    "cluster ready in",
+    "writing the store template",
+    "template written in",
+    "compiling the ",
+    "kernels ready in",
+)
 
 
 def assert_one_line(proc: subprocess.CompletedProcess, status: int, *needles: str) -> str:
@@ -312,7 +328,9 @@ def test_missing_chunks_are_found_named_and_only_they_recomputed(
     victim.unlink()
     verify = run_cli("verify", str(store), cwd=tmp_path)
     assert verify.returncode == 1
-    assert f"cascade St_L[0] = 0.04, N = 5: cascade/counts: chunk {counts_chunk} is missing" in (
+    st0 = float(counts_St_L := zarr_io.open_array(store, "cascade/St_L", mode="r")[0])
+    assert counts_St_L == min(spec.cascade.St_L)  # the store keeps St_L ascending
+    assert f"cascade St_L[0] = {st0:g}, N = 5: cascade/counts: chunk {counts_chunk} is missing" in (
         verify.stdout
     )
     assert f"imf St_L[{st_victim}]" in verify.stdout and "imf/r_p_cm: chunk" in verify.stdout

@@ -120,18 +120,21 @@ def parse_entry(text: str, where: str) -> CatalogEntry:
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
-        raise CatalogError(f"{where}: not valid TOML: {err}") from None
+        raise CatalogError(f"{where}: not valid TOML ({err}); fix or remove this entry") from None
     missing = _missing(data, ENTRY_FIELDS)
     if "runs" in data:
         tables = data["runs"]
         if not isinstance(tables, list) or not tables:
-            raise CatalogError(f"{where}: runs must be a non-empty list of [[runs]] tables")
+            raise CatalogError(
+                f"{where}: runs must be a non-empty list of [[runs]] tables; fix or remove this "
+                "entry"
+            )
     else:  # an entry written before stores were listed: one run, its fields at the top level
         tables = [data]
     for k, table in enumerate(tables):
         missing += [f"runs[{k}].{m}" if "runs" in data else m for m in _missing(table, RUN_FIELDS)]
     if missing:
-        raise CatalogError(f"{where}: missing keys {', '.join(missing)}")
+        raise CatalogError(f"{where}: missing keys {', '.join(missing)}; fix or remove this entry")
     runs = tuple(CatalogRun(**{f: str(t[f]) for f in RUN_FIELDS}) for t in tables)
     return CatalogEntry(**{f: str(data[f]) for f in ENTRY_FIELDS}, runs=runs)
 

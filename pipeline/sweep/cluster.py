@@ -440,8 +440,10 @@ def local_client(
     if dask.config.get("distributed.comm.require-encryption", False):
         kwargs["security"] = True
     # Dask's INFO chatter (nannies starting, comms closing at shutdown) is not progress: the
-    # runner reports progress itself. -v on the CLI turns library logging back on.
-    kwargs["silence_logs"] = logging.INFO if log.isEnabledFor(logging.INFO) else logging.ERROR
+    # runner reports progress itself. A failed task's "Compute Failed" report is not needed
+    # either: the client re-raises the task's error and the CLI prints it as one line. -v on
+    # the CLI turns library logging back on.
+    kwargs["silence_logs"] = logging.INFO if log.isEnabledFor(logging.INFO) else logging.CRITICAL
     with (
         LocalCluster(
             n_workers=workers,
@@ -491,7 +493,7 @@ def _connect_failure(address: str, err: BaseException, timeout_s: float) -> Clus
             f"scheduler's CA, and the key the certificate's?): {detail}"
         )
     return SchedulerUnreachableError(
-        f"--scheduler {address}: no scheduler reachable within {timeout_s:g}s "
+        f"--scheduler {address}: cannot connect within {timeout_s:g}s "
         f"(--connect-timeout): {detail}; nothing was created"
     )
 
