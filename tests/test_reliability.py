@@ -651,7 +651,8 @@ def test_environment_failures_are_one_line_exit_1(tmp_path, monkeypatch, capsys)
     unreachable = run_cli(*run, "r", "--scheduler", "tcp://127.0.0.1:9", cwd=tmp_path, env=env)
     assert_one_line(unreachable, 1, "--scheduler tcp://127.0.0.1:9: cannot connect")
     listing = run_cli("catalog", "list", cwd=tmp_path).stdout
-    assert "rel" in listing and "running" not in listing
+    # nothing is registered before the cluster answers (issue 8): no entry, so none "running"
+    assert "rel" not in listing and "no runs registered" in listing
 
 
 def test_corrupt_catalog_entry_is_named(tmp_path) -> None:
