@@ -432,8 +432,10 @@ def local_client(
     if dask.config.get("distributed.comm.require-encryption", False):
         kwargs["security"] = True
     # Dask's INFO chatter (nannies starting, comms closing at shutdown) is not progress: the
-    # runner reports progress itself. -v on the CLI turns library logging back on.
-    kwargs["silence_logs"] = logging.INFO if log.isEnabledFor(logging.INFO) else logging.ERROR
+    # runner reports progress itself. Nor is a worker's "Compute Failed" traceback dump (logged
+    # at ERROR): the task's error reaches the client, which reports it in one line. -v on the
+    # CLI turns library logging back on.
+    kwargs["silence_logs"] = logging.INFO if log.isEnabledFor(logging.INFO) else logging.CRITICAL
     with (
         LocalCluster(
             n_workers=workers,
