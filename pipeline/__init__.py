@@ -11,6 +11,8 @@ from importlib import metadata
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
+    from collections.abc import Sequence
+
     import xarray as xr
 
 try:
@@ -18,7 +20,7 @@ try:
 except metadata.PackageNotFoundError:  # running from a source tree that is not installed
     __version__ = "0.0.0+unknown"
 
-__all__ = ["__version__", "open_run"]
+__all__ = ["__version__", "open_run", "open_runs"]
 
 
 def open_run(name_or_path: str, catalog_dir: str | None = None) -> xr.DataTree:
@@ -29,3 +31,22 @@ def open_run(name_or_path: str, catalog_dir: str | None = None) -> xr.DataTree:
     from pipeline.store.catalog import open_run as _open_run
 
     return _open_run(name_or_path, catalog_dir=catalog_dir)
+
+
+def open_runs(
+    runs: Sequence[str],
+    dim: str | None = None,
+    *,
+    group: str = "imf",
+    catalog_dir: str | None = None,
+) -> xr.Dataset:
+    """Stack complete runs that differ in exactly one model parameter along a new dimension.
+
+    ``open_runs(["inner-We1", "inner-We3", "inner-We10"])`` gives the runs' ``imf`` groups as
+    one lazy dataset with a ``We_star`` dimension (``dim`` renames it); runs that differ in
+    more than one parameter, or in anything but ``name`` and that parameter, are refused with
+    the differing keys named. See :func:`pipeline.sweep.sensitivity.open_runs`.
+    """
+    from pipeline.sweep.sensitivity import open_runs as _open_runs
+
+    return _open_runs(runs, dim, group=group, catalog_dir=catalog_dir)

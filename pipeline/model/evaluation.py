@@ -18,6 +18,7 @@ from pipeline.model import constants as const
 from pipeline.model import drag, imf, nebula, thresholds
 from pipeline.model.grid import BinGrid
 from pipeline.model.multipliers import scale_ratio
+from pipeline.model.parameters import DEFAULT_PARAMETERS, ModelParameters
 
 #: Order of the combination axes; the results dataset uses the same order of dimensions.
 COMBINATION_DIMS = ("alpha", "F_rho", "A_ratio", "F_beta", "threshold")
@@ -105,7 +106,7 @@ class StokesEvaluation:
     Mdot_goal: float  # goal production rate [g/s]
     Mdot_ratio: np.ndarray
     r_p_cm: np.ndarray  # particle radius for this St_L [cm]
-    over_mass_limit: np.ndarray  # peak has Phibar > PHI_LIMIT (questionable, flagged)
+    over_mass_limit: np.ndarray  # peak has Phibar > phi_limit (questionable, flagged)
     forms_planetesimals: np.ndarray  # some level has I_P > 0
     in_budget: np.ndarray
 
@@ -115,14 +116,17 @@ def evaluate_stokes(
     level_probabilities: Iterable[tuple[int, np.ndarray]],
     grid: BinGrid,
     combos: CombinationGrid,
-    phi_limit: float = const.PHI_LIMIT,
+    *,
+    params: ModelParameters = DEFAULT_PARAMETERS,
 ) -> StokesEvaluation:
     """Evaluate the IMF of one ``St_L`` for every combination (MODEL.md §8, HC20 §2.4).
 
     ``level_probabilities`` yields ``(N, P_N)`` with ``P_N`` the per-bin probability on ``grid``
     (``[i_C, j_S]``), e.g. Monte-Carlo counts divided by the samples binned at that level, or the
     exact solver's output. Thresholds use the region's evaluation point; ``L`` and ``l_N`` follow
-    from ``alpha`` (MODEL.md §6).
+    from ``alpha`` (MODEL.md §6). ``params`` supplies the model parameters the evaluation uses:
+    ``We_star`` and ``phi1_factor`` (thresholds), ``phi_limit`` (peak) and ``rho_s`` (diameter);
+    the cascade's own parameters are already in ``level_probabilities``.
     """
     region = combos.region
     a = region.a_cm
@@ -145,9 +149,11 @@ def evaluate_stokes(
             integrator = imf.LevelRegionIntegrator(P, grid)
         else:
             integrator.prepare(P)
-        phi1_over_S = thresholds.rotation_threshold_coefficient(N, sel["F_rho"], a, sel["f_1"])
+        phi1_over_S = thresholds.rotation_threshold_coefficient(
+            N, sel["F_rho"], a, sel["f_1"], params=params
+        )
         phi2 = thresholds.ram_pressure_threshold(
-            N, sel["alpha"], sel["F_rho"], sel["F_beta"], a, sel["f_2"]
+            N, sel["alpha"], sel["F_rho"], sel["F_beta"], a, sel["f_2"], params=params
         )
         s_min = np.broadcast_to(thresholds.minimum_enstrophy(N), mean_phi.shape)
         I_P, Phibar = integrator.integrate(mean_phi, phi1_over_S, phi2, s_min)
@@ -161,9 +167,9 @@ def evaluate_stokes(
     Phibar_sel = np.stack(phibar_cols, axis=-1)
     l_N = L[:, None] * scale_ratio(lev)[None, :]
     M_sel = imf.clump_mass(Phibar_sel, rho_g[:, None], l_N)
-    D_sel = imf.planetesimal_diameter(M_sel) / const.KM
+    D_sel = imf.planetesimal_diameter(M_sel, params.rho_s) / const.KM
 
-    peak = imf.imf_peak(I_P_sel, Phibar_sel, phi_limit=phi_limit)
+    peak = imf.imf_peak(I_P_sel, Phibar_sel, phi_limit=params.phi_limit)
     idx = np.asarray(peak.index)
     found = idx >= 0
     take = np.where(found, idx, 0)[:, None]

@@ -32,8 +32,9 @@ import numba
 import numpy as np
 from numpy.typing import ArrayLike
 
-from pipeline.model.constants import PHI_LIMIT, RHO_PLANETESIMAL, T_NEB
+from pipeline.model.constants import T_NEB
 from pipeline.model.grid import BinGrid
+from pipeline.model.parameters import DEFAULT_PARAMETERS
 
 __all__ = [
     "ImfPeak",
@@ -284,14 +285,15 @@ def clump_mass(Phibar: ArrayLike, rho_g: ArrayLike, l_cm: ArrayLike) -> np.ndarr
     return Phibar * np.asarray(rho_g, dtype=np.float64) * np.asarray(l_cm, dtype=np.float64) ** 3
 
 
-def planetesimal_diameter(M: ArrayLike, rho_s: ArrayLike = RHO_PLANETESIMAL) -> np.ndarray:
+def planetesimal_diameter(M: ArrayLike, rho_s: ArrayLike = DEFAULT_PARAMETERS.rho_s) -> np.ndarray:
     """Diameter of a sphere of mass ``M`` [g] and density ``rho_s`` [g cm^-3]:
-    ``D = (6 M / (pi rho_s))^(1/3)`` [cm] (MODEL.md §8)."""
+    ``D = (6 M / (pi rho_s))^(1/3)`` [cm] (MODEL.md §8). ``rho_s`` is a model parameter
+    (:class:`pipeline.model.parameters.ModelParameters`); the default is MODEL.md's 2."""
     M = np.asarray(M, dtype=np.float64)
     return np.cbrt(6.0 * M / (np.pi * np.asarray(rho_s, dtype=np.float64)))
 
 
-def planetesimal_mass(D: ArrayLike, rho_s: ArrayLike = RHO_PLANETESIMAL) -> np.ndarray:
+def planetesimal_mass(D: ArrayLike, rho_s: ArrayLike = DEFAULT_PARAMETERS.rho_s) -> np.ndarray:
     """Mass of a sphere of diameter ``D`` [cm] and density ``rho_s`` [g cm^-3]:
     ``M = pi rho_s D^3 / 6`` [g]; inverse of :func:`planetesimal_diameter`."""
     D = np.asarray(D, dtype=np.float64)
@@ -320,14 +322,17 @@ class ImfPeak(NamedTuple):
     over_mass_limit: np.ndarray
 
 
-def imf_peak(I_P: ArrayLike, Phibar: ArrayLike, phi_limit: float = PHI_LIMIT) -> ImfPeak:
+def imf_peak(
+    I_P: ArrayLike, Phibar: ArrayLike, phi_limit: float = DEFAULT_PARAMETERS.phi_limit
+) -> ImfPeak:
     """Peak of the IMF over levels (MODEL.md §8, HC20 §2.4).
 
     ``I_P`` and ``Phibar`` have shape ``(..., n_levels)``; the last axis is the level (its
     position, not necessarily ``N`` itself). Rule:
 
     1. A level *qualifies* when ``I_P > 0`` and ``Phibar <= phi_limit`` (the mass-loading limit,
-       ``Phi_limit = 100``). The peak is the qualifying level with the largest ``I_P``.
+       a model parameter, ``Phi_limit = 100`` by default). The peak is the qualifying level with
+       the largest ``I_P``.
     2. If no level qualifies but some level has ``I_P > 0``, the peak is the level with the
        largest ``I_P`` overall and ``over_mass_limit`` is True (MODEL.md: results above the
        limit are questionable and must be flagged, not dropped).

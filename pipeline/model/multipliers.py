@@ -12,12 +12,11 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy import special
 
-# HC20 Eq. 3 (MODEL.md §3.1)
+from pipeline.model.parameters import DEFAULT_PARAMETERS, ModelParameters
+
+# HC20 Eq. 3 (MODEL.md §3.1). The widths and scales of HC20 Eqs. 4–7 (beta_1, beta_2, beta_S1,
+# l_1, l_2) are model parameters (pipeline.model.parameters), passed to every function here.
 A1, A2, B1, B2 = 0.15, 0.45, -1.2, 1.55
-# HC20 Eqs. 4–7: beta_min(l) for C and beta(l) for S; l_1 = L/2, l_2 = L/16
-BETA1_C, BETA2_C = 11.0, 3.0
-BETA1_S, BETA2_S = 22.65, 3.0
-L1_OVER_L, L2_OVER_L = 0.5, 1.0 / 16.0
 
 
 def scale_ratio(N: ArrayLike) -> np.ndarray:
@@ -38,43 +37,62 @@ def local_stokes_number(St_L: ArrayLike, N: ArrayLike) -> np.ndarray:
     )
 
 
-def _piecewise_power_law(l_over_L: ArrayLike, beta_1: float, beta_2: float) -> np.ndarray:
-    """``beta_1 (l/l_1)^(log(beta_2/beta_1)/log(l_2/l_1))`` for ``l >= L/16``, else ``beta_2``."""
+def _piecewise_power_law(
+    l_over_L: ArrayLike, beta_1: float, beta_2: float, ell_1: float, ell_2: float
+) -> np.ndarray:
+    """``beta_1 (l/l_1)^(log(beta_2/beta_1)/log(l_2/l_1))`` for ``l >= l_2``, else ``beta_2``.
+
+    ``ell_1 = l_1/L`` and ``ell_2 = l_2/L`` (MODEL.md §3.1: ``L/2`` and ``L/16``).
+    """
     r = np.asarray(l_over_L, dtype=np.float64)
-    exponent = np.log(beta_2 / beta_1) / np.log(L2_OVER_L / L1_OVER_L)
-    power_law = beta_1 * np.power(r / L1_OVER_L, exponent)
+    exponent = np.log(beta_2 / beta_1) / np.log(ell_2 / ell_1)
+    power_law = beta_1 * np.power(r / ell_1, exponent)
     # A tiny tolerance so that l_12 = L/16, computed as 2^(-12/3), takes the power-law branch
     # (where both branches agree anyway).
-    return np.where(r >= L2_OVER_L * (1.0 - 1e-12), power_law, beta_2)
+    return np.where(r >= ell_2 * (1.0 - 1e-12), power_law, beta_2)
 
 
-def beta_min(N: ArrayLike) -> np.ndarray:
-    """``beta_min(l_N)`` of the concentration multiplier, HC20 Eq. 4 (MODEL.md §3.1) [-]."""
-    return _piecewise_power_law(scale_ratio(N), BETA1_C, BETA2_C)
+def beta_min(N: ArrayLike, params: ModelParameters = DEFAULT_PARAMETERS) -> np.ndarray:
+    """``beta_min(l_N)`` of the concentration multiplier, HC20 Eq. 4 (MODEL.md §3.1) [-].
+
+    ``params.beta_1`` at ``l_1 = params.ell_1 L``, ``params.beta_2`` at ``l_2`` and below.
+    """
+    return _piecewise_power_law(
+        scale_ratio(N), params.beta_1, params.beta_2, params.ell_1, params.ell_2
+    )
 
 
-def beta_C(St_L: ArrayLike, N: ArrayLike) -> np.ndarray:
+def beta_C(
+    St_L: ArrayLike, N: ArrayLike, params: ModelParameters = DEFAULT_PARAMETERS
+) -> np.ndarray:
     """Beta parameter of the concentration multiplier at level ``N``, HC20 Eqs. 2–5 [-].
 
     ``beta_C = [(St_l/a1)^b1 + (St_l/a2)^b2] beta_min(l_N)`` with ``St_l = St_L 2^(2N/9)``.
     """
     st = local_stokes_number(St_L, N)
-    return (np.power(st / A1, B1) + np.power(st / A2, B2)) * beta_min(N)
+    return (np.power(st / A1, B1) + np.power(st / A2, B2)) * beta_min(N, params)
 
 
-def beta_S(N: ArrayLike) -> np.ndarray:
-    """Beta parameter of the enstrophy multiplier at level ``N``, HC20 Eqs. 6–7 [-]."""
-    return _piecewise_power_law(scale_ratio(N), BETA1_S, BETA2_S)
+def beta_S(N: ArrayLike, params: ModelParameters = DEFAULT_PARAMETERS) -> np.ndarray:
+    """Beta parameter of the enstrophy multiplier at level ``N``, HC20 Eqs. 6–7 [-].
+
+    ``params.beta_S1`` at ``l_1``, ``params.beta_2`` at ``l_2`` and below.
+    """
+    return _piecewise_power_law(
+        scale_ratio(N), params.beta_S1, params.beta_2, params.ell_1, params.ell_2
+    )
 
 
-def split_betas(St_L: ArrayLike, parent_level: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+def split_betas(
+    St_L: ArrayLike, parent_level: ArrayLike, params: ModelParameters = DEFAULT_PARAMETERS
+) -> tuple[np.ndarray, np.ndarray]:
     """``(beta_C, beta_S)`` used when a level-``N`` cell splits into two level-``N+1`` cells.
 
     **Decision (MODEL.md §3.4)**: the multipliers are evaluated at the *parent's* scale
     ``l_N``. This is the only place that convention is made; the Monte-Carlo kernel and the exact
-    solver both call it.
+    solver both call it (with the run's model parameters).
     """
-    return beta_C(St_L, parent_level), beta_S(parent_level)
+    return beta_C(St_L, parent_level, params), beta_S(parent_level, params)
 
 
 def beta_pdf(m: ArrayLike, beta: ArrayLike) -> np.ndarray:

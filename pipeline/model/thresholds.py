@@ -13,13 +13,14 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
-from pipeline.model.constants import M_SUN, P_SIGMA, WEBER_CRITICAL
+from pipeline.model.constants import M_SUN, P_SIGMA
 from pipeline.model.nebula import (
     A_REF_CM,
     gas_density,
     pressure_gradient_parameter,
     scale_height,
 )
+from pipeline.model.parameters import DEFAULT_PARAMETERS, ModelParameters
 
 # Threshold variant -> (f_1, f_2): multiplicative factors on Phi_1 and Phi_2 (MODEL.md §6.2, §7).
 THRESHOLD_VARIANTS: dict[str, tuple[float, float]] = {
@@ -52,12 +53,19 @@ def K_0(F_rho: ArrayLike = 1.0) -> np.ndarray:
 
 
 def rotation_threshold_coefficient(
-    N: ArrayLike, F_rho: ArrayLike, a_cm: ArrayLike, f_1: ArrayLike = 1.0
+    N: ArrayLike,
+    F_rho: ArrayLike,
+    a_cm: ArrayLike,
+    f_1: ArrayLike = 1.0,
+    *,
+    params: ModelParameters = DEFAULT_PARAMETERS,
 ) -> np.ndarray:
-    """``Phi_1 / S = f_1 2^(4N/9) K_0 (a/a_o)^(p - 3/2)`` [-] (MODEL.md §7, HC20 §2.3.3)."""
+    """``Phi_1 / S = phi1_factor f_1 2^(4N/9) K_0 (a/a_o)^(p - 3/2)`` [-] (MODEL.md §7,
+    HC20 §2.3.3); ``phi1_factor`` from ``params`` (1 by default: the formula as printed)."""
     N = _f64(N)
     return (
-        _f64(f_1)
+        params.phi1_factor
+        * _f64(f_1)
         * np.power(2.0, 4.0 * N / 9.0)
         * K_0(F_rho)
         * np.power(_f64(a_cm) / A_REF_CM, P_SIGMA - 1.5)
@@ -65,10 +73,16 @@ def rotation_threshold_coefficient(
 
 
 def rotation_threshold(
-    N: ArrayLike, S: ArrayLike, F_rho: ArrayLike, a_cm: ArrayLike, f_1: ArrayLike = 1.0
+    N: ArrayLike,
+    S: ArrayLike,
+    F_rho: ArrayLike,
+    a_cm: ArrayLike,
+    f_1: ArrayLike = 1.0,
+    *,
+    params: ModelParameters = DEFAULT_PARAMETERS,
 ) -> np.ndarray:
     """Rotation / binding threshold ``Phi_1 = (Phi_1/S) S`` at enstrophy ``S`` [-] (MODEL.md §7)."""
-    return rotation_threshold_coefficient(N, F_rho, a_cm, f_1) * _f64(S)
+    return rotation_threshold_coefficient(N, F_rho, a_cm, f_1, params=params) * _f64(S)
 
 
 def minimum_enstrophy(N: ArrayLike) -> np.ndarray:
@@ -83,12 +97,14 @@ def ram_pressure_threshold(
     F_beta: ArrayLike,
     a_cm: ArrayLike,
     f_2: ArrayLike = 1.0,
+    *,
+    params: ModelParameters = DEFAULT_PARAMETERS,
 ) -> np.ndarray:
     """Ram-pressure threshold ``Phi_2`` [-] as printed in MODEL.md §7 (HC20 §2.3.3).
 
     ``Phi_2 = f_2 2^(N/3) (a_o beta~(a_o) / H(a_o)) (2 K_0 / (alpha We*))^(1/2)
-    (a/a_o)^((p-3/2)/2)`` with ``We* = WEBER_CRITICAL = 1`` and ``beta~(a_o)``, ``H(a_o)``,
-    ``K_0`` evaluated at 1 AU with the given ``F_rho``, ``F_beta``.
+    (a/a_o)^((p-3/2)/2)`` with ``We* = params.We_star`` (1 by default, as HC20) and
+    ``beta~(a_o)``, ``H(a_o)``, ``K_0`` evaluated at 1 AU with the given ``F_rho``, ``F_beta``.
     """
     N = _f64(N)
     headwind = A_REF_CM * pressure_gradient_parameter(A_REF_CM, F_beta) / scale_height(A_REF_CM)
@@ -96,6 +112,6 @@ def ram_pressure_threshold(
         _f64(f_2)
         * np.power(2.0, N / 3.0)
         * headwind
-        * np.sqrt(2.0 * K_0(F_rho) / (_f64(alpha) * WEBER_CRITICAL))
+        * np.sqrt(2.0 * K_0(F_rho) / (_f64(alpha) * params.We_star))
         * np.power(_f64(a_cm) / A_REF_CM, (P_SIGMA - 1.5) / 2.0)
     )

@@ -17,6 +17,7 @@ import numpy as np
 import xarray as xr
 
 from pipeline.model.evaluation import COMBINATION_DIMS, StokesEvaluation
+from pipeline.model.parameters import ModelParameters
 from pipeline.store import zarr_io
 
 GROUP = "imf"
@@ -49,6 +50,15 @@ VARIABLES: dict[str, tuple[bool, str, str, str]] = {
     "forms_planetesimals": (False, "bool", "1", "some level has I_P > 0"),
     "in_budget": (False, "bool", "1", "combination inside the solids-mass budget and evaluated"),
 }
+
+
+MODEL_ATTR_PREFIX = "model_"
+
+
+def model_attrs(params: ModelParameters) -> dict[str, float]:
+    """The ``imf`` group's attributes recording the model parameters: ``model_<key>`` for every
+    ``[model]`` key (``model_We_star``, ``model_gamma``, ...)."""
+    return {f"{MODEL_ATTR_PREFIX}{k}": v for k, v in params.as_dict().items()}
 
 
 def create_results(

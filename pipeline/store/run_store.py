@@ -15,6 +15,7 @@ import subprocess
 from importlib import metadata
 from pathlib import Path
 
+from pipeline.model.parameters import DEFAULT_PARAMETERS, ModelParameters
 from pipeline.store import zarr_io
 
 log = logging.getLogger(__name__)
@@ -68,8 +69,16 @@ def library_versions() -> dict[str, str]:
     return out
 
 
-def provenance(spec_toml: str, spec_hash: str, name: str, seed: int | None) -> dict:
-    """Root attributes of a new run."""
+def provenance(
+    spec_toml: str,
+    spec_hash: str,
+    name: str,
+    seed: int | None,
+    *,
+    model: ModelParameters = DEFAULT_PARAMETERS,
+) -> dict:
+    """Root attributes of a new run. ``model_parameters`` is the JSON of every model parameter
+    the run used (defaults included), also when the spec has no ``[model]`` table."""
     return {
         "name": name,
         "spec": spec_toml,
@@ -78,6 +87,7 @@ def provenance(spec_toml: str, spec_hash: str, name: str, seed: int | None) -> d
         "git_revision": git_revision(),
         "library_versions": json.dumps(library_versions(), sort_keys=True),
         "seed": -1 if seed is None else int(seed),
+        "model_parameters": json.dumps(model.as_dict()),
         "created": utc_now(),
         "finished": "",
         "status": "created",

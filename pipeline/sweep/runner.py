@@ -26,10 +26,10 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from pipeline.model.constants import PHI_LIMIT
 from pipeline.model.evaluation import CombinationGrid, evaluate_stokes
 from pipeline.model.grid import BinGrid
 from pipeline.model.imf import goal_production_rate
+from pipeline.model.parameters import ModelParameters
 from pipeline.store import catalog, cube, results, run_store, shards, zarr_io
 from pipeline.sweep.plan import Plan, ShardTask, combination_grid, make_plan
 from pipeline.sweep.spec import SweepSpec
@@ -122,10 +122,13 @@ def evaluate_task(
     St_L: float,
     grid: BinGrid,
     combos: CombinationGrid,
+    params: ModelParameters,
     *cascade_done: int,
 ) -> dict:
     """Evaluate every combination of one ``St_L`` from the cube and write its ``imf`` region."""
-    ev = evaluate_stokes(St_L, cube.level_probabilities(Path(store), st_index), grid, combos)
+    ev = evaluate_stokes(
+        St_L, cube.level_probabilities(Path(store), st_index), grid, combos, params=params
+    )
     results.write_evaluation(Path(store), st_index, ev)
     return {
         "st_index": st_index,
@@ -171,6 +174,7 @@ def prepare_store(plan: Plan, store: Path, catalog_dir: str | Path | None) -> st
         spec.spec_hash,
         spec.name,
         spec.cascade.seed if spec.cascade.method == "montecarlo" else None,
+        model=spec.model,
     )
     tmp = store.with_name(f".{store.name}.creating")
     if tmp.exists():
@@ -187,10 +191,11 @@ def prepare_store(plan: Plan, store: Path, catalog_dir: str | Path | None) -> st
             "region": combos.region.name,
             "a_au": combos.region.a_au,
             "annulus_au": [combos.region.a1_au, combos.region.a2_au],
-            "phi_limit": PHI_LIMIT,
+            "phi_limit": spec.model.phi_limit,
             "Mdot_goal_g_per_s": float(goal_production_rate(combos.region.M_goal_g)),
             "drag_law": combos.drag_law,
             "rho_m_g_per_cm3": combos.rho_m,
+            **results.model_attrs(spec.model),
         },
     )
     zarr_io.consolidate(tmp)
@@ -386,6 +391,7 @@ def _execute(
             st,
             grid,
             combos,
+            spec.model,
             *deps,
             key=plan.dask_key("evaluate", i),
             retries=2,

@@ -8,7 +8,8 @@ are carried along but are not part of the identity, because they never change a 
 The keys are documented in ``sweeps/README.md``. Physics behind the values: the cascade (levels,
 pruning, Monte-Carlo counts, binning) is MODEL.md §2–5 and HC20 §2.2 / Table 2; the nebula
 parameters are MODEL.md §6 (HC20 §2.3.1–2.3.2), the parameter grids MODEL.md §6.2, the threshold
-factors MODEL.md §7 (HC20 §2.3.3), the drag laws MODEL.md §9.
+factors MODEL.md §7 (HC20 §2.3.3), the drag laws MODEL.md §9; the optional ``[model]`` table holds
+the cascade model's own parameters (:class:`pipeline.model.parameters.ModelParameters`).
 
 Every problem with a spec is reported as one :class:`SpecError` naming the file, the dotted key and
 the reason; no ``KeyError``/``TypeError``/``tomllib`` exception escapes :func:`parse_spec` or
@@ -34,6 +35,12 @@ from pipeline.model.constants import RHO_PARTICLE
 from pipeline.model.grid import BinGrid
 from pipeline.model.montecarlo import MAX_LEVELS as MC_MAX_LEVELS
 from pipeline.model.montecarlo import MAX_LIVE_LEVEL as MC_MAX_LIVE_LEVEL
+from pipeline.model.parameters import (
+    DEFAULT_PARAMETERS,
+    PARAMETER_NAMES,
+    ModelParameterError,
+    ModelParameters,
+)
 
 __all__ = [
     "BUILTIN_THRESHOLD_VARIANTS",
@@ -87,7 +94,7 @@ _BARE_KEY_RE = re.compile(r"[A-Za-z0-9_-]+\Z")
 # restrict rules" check is skipped rather than allocating a huge mask while validating.
 _MASK_CHECK_LIMIT = 10_000_000
 
-_TOP_KEYS = ("name", "description", "cascade", "nebula", "cluster")
+_TOP_KEYS = ("name", "description", "cascade", "nebula", "model", "cluster")
 _CASCADE_KEYS = (
     "method",
     "St_L",
@@ -248,9 +255,10 @@ class ClusterSpec:
 
 @dataclass(frozen=True, slots=True)
 class SweepSpec:
-    """A validated sweep. Equality compares the identity only (name, cascade, nebula):
+    """A validated sweep. Equality compares the identity only (name, cascade, nebula, model):
     ``description``, ``cluster`` and ``source`` (the file it was read from, or ``None``) are
     excluded, exactly as they are excluded from :meth:`canonical_toml` and :attr:`spec_hash`.
+    ``model`` holds the ``[model]`` table's parameters, MODEL.md's defaults where not given.
     """
 
     name: str
@@ -259,12 +267,17 @@ class SweepSpec:
     nebula: NebulaSpec
     cluster: ClusterSpec = field(default_factory=ClusterSpec, compare=False)
     source: str | None = field(default=None, compare=False)
+    model: ModelParameters = DEFAULT_PARAMETERS
 
     def canonical_toml(self) -> str:
         """Deterministic TOML of everything that determines the result, defaults filled in.
 
         Fixed key order, floats via ``repr`` (round trip exactly), restrict rules sorted; no
         description and no cluster table. ``parse_spec(s.canonical_toml()) == s``.
+
+        The ``[model]`` table is written, with every parameter, only when some parameter differs
+        from its default: a spec without ``[model]`` (or one restating the defaults, like
+        ``rho_m = 3.0`` restates a default) keeps the identity it had before the table existed.
         """
         c, n = self.cascade, self.nebula
         lines = [f"name = {_toml_value(self.name)}", "", "[cascade]"]
@@ -305,6 +318,9 @@ class SweepSpec:
         lines += [
             f"{_toml_key(name)} = {_toml_value((f1, f2))}" for name, f1, f2 in n.threshold_variants
         ]
+        if self.model != DEFAULT_PARAMETERS:
+            lines += ["", "[model]"]
+            lines += [f"{_toml_key(k)} = {_toml_value(v)}" for k, v in self.model.as_dict().items()]
         return "\n".join(lines) + "\n"
 
     @property
@@ -505,8 +521,9 @@ class _Validator:
             description = self.string(doc["description"], "description")
         cascade = self.cascade(self.required(doc, "", "cascade"))
         nebula = self.nebula(self.required(doc, "", "nebula"))
+        model = self.model(doc.get("model", {}))
         cluster = self.cluster(doc.get("cluster", {}))
-        return SweepSpec(name, description, cascade, nebula, cluster, source)
+        return SweepSpec(name, description, cascade, nebula, cluster, source, model)
 
     def cascade(self, value: object) -> CascadeSpec:
         t = self.table(value, "cascade", _CASCADE_KEYS)
@@ -745,6 +762,15 @@ class _Validator:
 
         values = self.number_list(raw, k, in_swept)
         return param, tuple(sorted(values))
+
+    def model(self, value: object) -> ModelParameters:
+        """The ``[model]`` table: every key optional, MODEL.md's value where absent."""
+        t = self.table(value, "model", PARAMETER_NAMES)
+        values = {k: self.number(v, f"model.{k}") for k, v in t.items()}
+        try:
+            return ModelParameters(**values)
+        except ModelParameterError as err:
+            self.fail(f"model.{err.key}", err.reason)
 
     def cluster(self, value: object) -> ClusterSpec:
         t = self.table(value, "cluster", _CLUSTER_KEYS)

@@ -1,0 +1,146 @@
+"""The cascade model's own parameters as one frozen, validated object (docs/model.md#constants).
+
+HC20 bracket several of their inputs as uncertain: the anticorrelation ``Gamma`` (§2.1.3), the
+multiplier widths ``beta_1``, ``beta_2``, ``beta_S1`` and the scales ``l_1``, ``l_2`` at which
+they are anchored (Eqs. 4–7), the critical Weber number ``We*`` of the ram-pressure threshold
+(§2.3.3, "somewhere between 1 and 10"; they use 1), the mass-loading limit ``Phi_limit`` of the
+IMF peak (§2.4), the planetesimal density ``rho_s`` and a prefactor of the rotation threshold
+``Phi_1``. :class:`ModelParameters` holds all of them; every function of ``pipeline.model`` that
+uses one takes the object as an argument (default :data:`DEFAULT_PARAMETERS`, MODEL.md's values),
+so no function reads a module-level model constant that a sweep can change, and the physics stays
+testable with plain arrays.
+
+``phi1_factor`` multiplies ``Phi_1`` as printed in MODEL.md §7 (``Phi_1 = f_1 2^(4N/9) K_0 S
+(a/a_o)^(p-3/2)``), so its default is 1: the formula as printed, which reproduces MODEL.md's check
+values. It is independent of a threshold variant's ``f_1`` (swept within one run); the two
+multiply.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, fields
+from typing import Any
+
+from pipeline.model import constants as const
+
+__all__ = [
+    "DEFAULT_PARAMETERS",
+    "PARAMETER_DOCS",
+    "PARAMETER_NAMES",
+    "ModelParameterError",
+    "ModelParameters",
+]
+
+
+class ModelParameterError(ValueError):
+    """A model parameter is invalid; ``key`` names the field, ``reason`` says why."""
+
+    def __init__(self, key: str, reason: str) -> None:
+        super().__init__(key, reason)
+        self.key = key
+        self.reason = reason
+
+    def __str__(self) -> str:
+        return f"{self.key}: {self.reason}"
+
+
+@dataclass(frozen=True, slots=True)
+class ModelParameters:
+    """Parameters of the cascade model itself (not of the nebula), MODEL.md §3, §7, §8.
+
+    gamma : probability that the child with the larger C share also gets the larger S share
+        (MODEL.md §3.3, HC20 §2.1.3) [-], in [0, 1].
+    beta_1, beta_2 : ``beta_min`` of the concentration multiplier at ``l_1`` and at ``l_2`` (and
+        below), MODEL.md §3.1 (HC20 Eq. 4) [-]. ``beta_2`` is also the enstrophy multiplier's
+        value at ``l_2`` and below (§3.2, HC20 Eq. 7; both are 3 in HC20).
+    ell_1, ell_2 : the scales ``l_1``, ``l_2`` of the piecewise power law, in units of the
+        largest eddy ``L`` [-], ``0 < ell_2 < ell_1 <= 1``.
+    beta_S1 : ``beta_S`` at ``l_1`` (MODEL.md §3.2, HC20 Eq. 6) [-].
+    We_star : critical Weber number of the ram-pressure threshold ``Phi_2`` (MODEL.md §7) [-].
+    phi_limit : mass-loading limit of a trusted IMF peak (MODEL.md §8) [-].
+    rho_s : planetesimal bulk density (MODEL.md §8) [g cm^-3].
+    phi1_factor : prefactor of the rotation threshold ``Phi_1`` relative to MODEL.md §7 as
+        printed [-] (module docstring).
+    """
+
+    gamma: float = const.GAMMA_CORRELATION
+    beta_1: float = const.BETA1_C
+    beta_2: float = const.BETA2
+    ell_1: float = const.L1_OVER_L
+    ell_2: float = const.L2_OVER_L
+    beta_S1: float = const.BETA1_S
+    We_star: float = const.WEBER_CRITICAL
+    phi_limit: float = const.PHI_LIMIT
+    rho_s: float = const.RHO_PLANETESIMAL
+    phi1_factor: float = const.PHI1_FACTOR
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, bool) or not isinstance(value, int | float):
+                raise ModelParameterError(
+                    f.name, f"must be a number, got {type(value).__name__} {value!r}"
+                )
+            if not math.isfinite(value):
+                raise ModelParameterError(f.name, f"must be finite, got {value!r}")
+            # Store floats: the canonical spec and the provenance render them with repr.
+            object.__setattr__(self, f.name, float(value) + 0.0)
+        for name in ("beta_1", "beta_2", "beta_S1", "We_star", "phi_limit", "rho_s", "phi1_factor"):
+            _check_positive(name, getattr(self, name))
+        if not 0.0 <= self.gamma <= 1.0:
+            raise ModelParameterError("gamma", f"must be in [0, 1], got {self.gamma!r}")
+        if not 0.0 < self.ell_1 <= 1.0:
+            raise ModelParameterError(
+                "ell_1", f"must be in (0, 1] (units of L), got {self.ell_1!r}"
+            )
+        if not 0.0 < self.ell_2 < self.ell_1:
+            raise ModelParameterError(
+                "ell_2", f"must be in (0, ell_1 = {self.ell_1!r}) (units of L), got {self.ell_2!r}"
+            )
+
+    def as_dict(self) -> dict[str, float]:
+        """``{name: value}`` in field order (the ``[model]`` keys of a sweep spec)."""
+        return asdict(self)
+
+    def differences(self, other: ModelParameters) -> tuple[str, ...]:
+        """Names of the fields whose values differ from ``other``'s, in field order."""
+        return tuple(
+            f.name for f in fields(self) if getattr(self, f.name) != getattr(other, f.name)
+        )
+
+    @classmethod
+    def from_mapping(cls, values: dict[str, Any]) -> ModelParameters:
+        """Defaults updated by ``values``; an unknown key raises :class:`ModelParameterError`."""
+        for key in values:
+            if key not in PARAMETER_NAMES:
+                raise ModelParameterError(
+                    key, f"unknown model parameter (allowed: {', '.join(PARAMETER_NAMES)})"
+                )
+        return cls(**values)
+
+
+def _check_positive(name: str, value: float) -> None:
+    if not value > 0.0:
+        raise ModelParameterError(name, f"must be > 0, got {value!r}")
+
+
+PARAMETER_NAMES: tuple[str, ...] = tuple(f.name for f in fields(ModelParameters))
+"""The ``[model]`` keys, in canonical order."""
+
+DEFAULT_PARAMETERS = ModelParameters()
+"""MODEL.md's values; what every model function uses unless it is given other parameters."""
+
+#: name -> (units, long name) for stored attributes and coordinates.
+PARAMETER_DOCS: dict[str, tuple[str, str]] = {
+    "gamma": ("1", "anticorrelation Gamma of the C and S multipliers"),
+    "beta_1": ("1", "beta_min of the concentration multiplier at l_1"),
+    "beta_2": ("1", "beta of both multipliers at l_2 and below"),
+    "ell_1": ("1", "scale l_1 of the multiplier power law, in units of L"),
+    "ell_2": ("1", "scale l_2 of the multiplier power law, in units of L"),
+    "beta_S1": ("1", "beta of the enstrophy multiplier at l_1"),
+    "We_star": ("1", "critical Weber number We* of the ram-pressure threshold"),
+    "phi_limit": ("1", "mass-loading limit of a trusted IMF peak"),
+    "rho_s": ("g cm-3", "planetesimal bulk density"),
+    "phi1_factor": ("1", "prefactor of the rotation threshold Phi_1"),
+}

@@ -1,0 +1,153 @@
+"""Sensitivity across runs: stack runs that differ in one model parameter (``open_runs``).
+
+HC20 bracket several model parameters (We* "somewhere between 1 and 10", Gamma, the multiplier
+widths; :mod:`pipeline.model.parameters`). A run has one value of each, so a sensitivity study is
+several runs of one spec that differ only in that ``[model]`` value (and in their names).
+:func:`open_runs` checks exactly that, from the canonical spec each store records, and returns
+their ``imf`` (or ``cascade``) groups as one lazy dataset with a new dimension along the
+parameter. Runs that differ in anything else would make the new dimension lie about what
+changed, so they are refused with the differing keys named.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from collections.abc import Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from pipeline.model.parameters import PARAMETER_DOCS, PARAMETER_NAMES
+from pipeline.store import catalog, run_store
+from pipeline.sweep.spec import SweepSpec, parse_spec
+
+if TYPE_CHECKING:
+    import os
+
+    import xarray as xr
+
+__all__ = ["RunsDifferError", "differing_keys", "open_runs", "spec_items"]
+
+GROUPS = ("imf", "cascade")
+
+
+class RunsDifferError(ValueError):
+    """Runs cannot be stacked: they differ in more than one model parameter, in something else
+    than a model parameter, or in nothing at all; the message names the keys."""
+
+
+def spec_items(spec: SweepSpec) -> dict[str, Any]:
+    """Every identity value of ``spec`` as ``{dotted key: value}``, model parameters included
+    with their defaults (``model.We_star`` ...), lists as tuples; ``name`` is left out."""
+    doc = tomllib.loads(spec.canonical_toml())
+    doc.pop("name", None)
+    doc.pop("model", None)  # written only when not all default: take the values from the spec
+    out: dict[str, Any] = {}
+
+    def walk(prefix: str, value: Any) -> None:
+        if isinstance(value, dict):
+            for k, v in value.items():
+                walk(f"{prefix}.{k}" if prefix else k, v)
+        elif isinstance(value, list):
+            out[prefix] = tuple(_freeze(v) for v in value)
+        else:
+            out[prefix] = value
+
+    walk("", doc)
+    for k, v in spec.model.as_dict().items():
+        out[f"model.{k}"] = v
+    return out
+
+
+def _freeze(value: Any) -> Any:
+    if isinstance(value, dict):
+        return tuple(sorted((k, _freeze(v)) for k, v in value.items()))
+    if isinstance(value, list):
+        return tuple(_freeze(v) for v in value)
+    return value
+
+
+def differing_keys(specs: Sequence[SweepSpec]) -> list[str]:
+    """Dotted keys whose values are not the same in every spec (``name`` is not compared)."""
+    items = [spec_items(s) for s in specs]
+    keys = sorted(set().union(*items))
+    missing = object()
+    return [k for k in keys if len({repr(i.get(k, missing)) for i in items}) > 1]
+
+
+def _read_spec(store: Path) -> tuple[SweepSpec, dict]:
+    attrs = run_store.read_attrs(store)
+    try:
+        return parse_spec(str(attrs["spec"]), path=f"{store} (stored spec)"), attrs
+    except (KeyError, ValueError) as err:
+        raise run_store.RunStoreError(f"{store}: cannot read the stored spec: {err}") from None
+
+
+def open_runs(
+    runs: Sequence[str | os.PathLike[str]],
+    dim: str | None = None,
+    *,
+    group: str = "imf",
+    catalog_dir: str | os.PathLike[str] | None = None,
+) -> xr.Dataset:
+    """Stack runs that differ in exactly one model parameter into one lazy dataset.
+
+    ``runs`` are catalog names or paths to ``RUN.zarr`` stores (at least two, all complete).
+    Their specs must agree in every key but ``name`` and one ``[model]`` parameter; that
+    parameter becomes the new dimension, named ``dim`` (default: the parameter's own key, e.g.
+    ``"We_star"``; ``dim`` may also be a name of the user's), with the runs sorted by its value.
+    The arrays stay dask-backed (nothing is loaded). The result's attributes name the parameter
+    (``sensitivity_parameter``) and the runs (``runs``); attributes that differ between the runs
+    (the run's ``model_<key>``) are dropped. Raises :class:`RunsDifferError` naming the keys
+    when the runs differ otherwise, ``ValueError`` for bad arguments.
+    """
+    import pandas as pd
+    import xarray as xr
+
+    if group not in GROUPS:
+        raise ValueError(f"group must be one of {', '.join(map(repr, GROUPS))}, got {group!r}")
+    if isinstance(runs, str | bytes) or len(runs) < 2:
+        raise ValueError("open_runs needs a sequence of at least two runs")
+    stores = [catalog.resolve_store(str(r), catalog_dir) for r in runs]
+    specs: list[SweepSpec] = []
+    for store in stores:
+        spec, attrs = _read_spec(store)
+        if attrs.get("status") != "complete":
+            raise RunsDifferError(
+                f"run {spec.name!r} ({store}) is not complete (status {attrs.get('status')!r})"
+            )
+        specs.append(spec)
+    names = [s.name for s in specs]
+    if len(set(names)) != len(names):
+        raise RunsDifferError(f"the same run is given twice: {', '.join(names)}")
+    diff = differing_keys(specs)
+    if not diff:
+        raise RunsDifferError(
+            f"runs {', '.join(names)} do not differ in any model parameter; nothing to stack"
+        )
+    if len(diff) > 1 or not diff[0].startswith("model."):
+        raise RunsDifferError(
+            f"runs {', '.join(names)} must differ in exactly one model parameter "
+            f"(one of {', '.join('model.' + k for k in PARAMETER_NAMES)}) and in nothing else "
+            f"but name; they differ in {', '.join(diff)}"
+        )
+    key = diff[0].removeprefix("model.")
+    if dim is None:
+        dim = key
+    elif dim in PARAMETER_NAMES and dim != key:
+        raise RunsDifferError(
+            f"dim {dim!r} is a model parameter the runs share; they differ in model.{key}"
+        )
+    values = [getattr(s.model, key) for s in specs]
+    order = sorted(range(len(specs)), key=lambda k: values[k])
+    datasets = [xr.open_zarr(str(stores[k]), group=group, chunks={}) for k in order]
+    if dim in datasets[0].variables or dim in datasets[0].dims:
+        raise ValueError(f"dim {dim!r} is already a name in the {group!r} group; choose another")
+    index = pd.Index([values[k] for k in order], name=dim)
+    stacked = xr.concat(
+        datasets, dim=index, data_vars="all", coords="minimal", combine_attrs="drop_conflicts"
+    )
+    units, long_name = PARAMETER_DOCS[key]
+    stacked[dim].attrs.update({"units": units, "long_name": long_name, "model_parameter": key})
+    stacked.attrs["sensitivity_parameter"] = key
+    stacked.attrs["runs"] = [names[k] for k in order]
+    return stacked
