@@ -85,7 +85,7 @@ def test_from_mapping_rejects_unknown_keys_and_stores_floats() -> None:
     assert p.differences(DEFAULT_PARAMETERS) == ("We_star",)
 
 
-# ---------------------------------------------------------------- multipliers (MODEL.md §3)
+# ---------------------------------------- multipliers (docs/model.md#multipliers)
 
 
 def test_default_parameters_reproduce_the_multipliers_bit_for_bit() -> None:
@@ -128,7 +128,7 @@ def test_power_law_passes_through_its_anchors(
     )
 
 
-# ---------------------------------------------------------------- thresholds (MODEL.md §7)
+# ---------------------------------------- thresholds (docs/model.md#thresholds)
 
 levels_st = st.integers(0, 60)
 alpha_st = st.floats(1e-5, 1e-2)
@@ -146,7 +146,7 @@ def test_ram_pressure_threshold_scales_as_inverse_sqrt_weber(
 
 
 def test_defaults_keep_the_model_md_check_values() -> None:
-    # MODEL.md §7: 3 AU, F_rho = 10, F_beta = 1, alpha = 1e-3, N = 18
+    # docs/model.md#thresholds check values: 3 AU, F_rho = 10, F_beta = 1, alpha = 1e-3, N = 18
     p = DEFAULT_PARAMETERS
     np.testing.assert_allclose(
         rotation_threshold_coefficient(18, 10.0, A3, params=p), 2822.7, rtol=2e-5
@@ -165,7 +165,7 @@ def test_phi1_factor_multiplies_the_rotation_threshold(N: int, F_rho: float, fac
     np.testing.assert_allclose(got / base, factor, rtol=1e-14)
 
 
-# ---------------------------------------------------------------- evaluation (MODEL.md §8)
+# ---------------------------------------- evaluation (docs/model.md#imf)
 
 GRID = BinGrid(48, -6.0, 6.0)
 
@@ -203,7 +203,7 @@ def test_a_larger_weber_number_never_reduces_the_forming_region(
     seed: int, we_low: float, ratio: float, n_levels: int
 ) -> None:
     """Phi_2 falls as We* grows, so R_N can only grow: I_P per level never decreases, and every
-    combination that formed planetesimals still does (MODEL.md §7–8)."""
+    combination that formed planetesimals still does (docs/model.md#thresholds, #imf)."""
     levels = _levels(seed, n_levels)
     combos = _combos()
     lo = evaluate_stokes(0.04, levels, GRID, combos, params=ModelParameters(We_star=we_low))
@@ -278,7 +278,7 @@ def test_minimum_enstrophy_is_not_a_model_parameter() -> None:
     np.testing.assert_array_equal(minimum_enstrophy(np.arange(5)), 2.0 ** (-4 * np.arange(5) / 9))
 
 
-# ---------------------------------------------------------------- no hidden constants
+# ---------------------------------------- no hidden constants
 
 SPEC_CHANGEABLE = {
     "GAMMA_CORRELATION",

@@ -6,14 +6,15 @@ they are anchored (Eqs. 4–7), the critical Weber number ``We*`` of the ram-pre
 (§2.3.3, "somewhere between 1 and 10"; they use 1), the mass-loading limit ``Phi_limit`` of the
 IMF peak (§2.4), the planetesimal density ``rho_s`` and a prefactor of the rotation threshold
 ``Phi_1``. :class:`ModelParameters` holds all of them; every function of ``pipeline.model`` that
-uses one takes the object as an argument (default :data:`DEFAULT_PARAMETERS`, MODEL.md's values),
+uses one takes the object as an argument (default :data:`DEFAULT_PARAMETERS`),
 so no function reads a module-level model constant that a sweep can change, and the physics stays
-testable with plain arrays.
+testable with plain arrays. The defaults are those of docs/model.md (#multipliers,
+#anticorrelation, #thresholds, #imf).
 
-``phi1_factor`` multiplies ``Phi_1`` as printed in MODEL.md §7 (``Phi_1 = f_1 2^(4N/9) K_0 S
-(a/a_o)^(p-3/2)``), so its default is 1: the formula as printed, which reproduces MODEL.md's check
-values. It is independent of a threshold variant's ``f_1`` (swept within one run); the two
-multiply.
+``phi1_factor`` multiplies ``Phi_1`` as printed in docs/model.md#thresholds (``Phi_1 = f_1
+2^(4N/9) K_0 S (a/a_o)^(p-3/2)``), so its default is 1: the formula as printed, which reproduces
+the check values given there. It is independent of a threshold variant's ``f_1`` (swept within
+one run); the two multiply.
 """
 
 from __future__ import annotations
@@ -47,21 +48,22 @@ class ModelParameterError(ValueError):
 
 @dataclass(frozen=True, slots=True)
 class ModelParameters:
-    """Parameters of the cascade model itself (not of the nebula), MODEL.md §3, §7, §8.
+    """Parameters of the cascade model itself (not of the nebula).
 
     gamma : probability that the child with the larger C share also gets the larger S share
-        (MODEL.md §3.3, HC20 §2.1.3) [-], in [0, 1].
+        (docs/model.md#anticorrelation, HC20 §2.1.3) [-], in [0, 1].
     beta_1, beta_2 : ``beta_min`` of the concentration multiplier at ``l_1`` and at ``l_2`` (and
-        below), MODEL.md §3.1 (HC20 Eq. 4) [-]. ``beta_2`` is also the enstrophy multiplier's
-        value at ``l_2`` and below (§3.2, HC20 Eq. 7; both are 3 in HC20).
+        below), docs/model.md#multipliers (HC20 Eq. 4) [-]. ``beta_2`` is also the enstrophy
+        multiplier's value at ``l_2`` and below (HC20 Eq. 7; both are 3 in HC20).
     ell_1, ell_2 : the scales ``l_1``, ``l_2`` of the piecewise power law, in units of the
         largest eddy ``L`` [-], ``0 < ell_2 < ell_1 <= 1``.
-    beta_S1 : ``beta_S`` at ``l_1`` (MODEL.md §3.2, HC20 Eq. 6) [-].
-    We_star : critical Weber number of the ram-pressure threshold ``Phi_2`` (MODEL.md §7) [-].
-    phi_limit : mass-loading limit of a trusted IMF peak (MODEL.md §8) [-].
-    rho_s : planetesimal bulk density (MODEL.md §8) [g cm^-3].
-    phi1_factor : prefactor of the rotation threshold ``Phi_1`` relative to MODEL.md §7 as
-        printed [-] (module docstring).
+    beta_S1 : ``beta_S`` at ``l_1`` (docs/model.md#multipliers, HC20 Eq. 6) [-].
+    We_star : critical Weber number of the ram-pressure threshold ``Phi_2``
+        (docs/model.md#thresholds, HC20 §2.3.3) [-].
+    phi_limit : mass-loading limit of a trusted IMF peak (docs/model.md#imf) [-].
+    rho_s : planetesimal bulk density (docs/model.md#imf) [g cm^-3].
+    phi1_factor : prefactor of the rotation threshold ``Phi_1`` relative to the formula as
+        printed in docs/model.md#thresholds [-] (module docstring).
     """
 
     gamma: float = const.GAMMA_CORRELATION
@@ -129,7 +131,7 @@ PARAMETER_NAMES: tuple[str, ...] = tuple(f.name for f in fields(ModelParameters)
 """The ``[model]`` keys, in canonical order."""
 
 DEFAULT_PARAMETERS = ModelParameters()
-"""MODEL.md's values; what every model function uses unless it is given other parameters."""
+"""The documented defaults; what every model function uses unless given other parameters."""
 
 #: name -> (units, long name) for stored attributes and coordinates.
 PARAMETER_DOCS: dict[str, tuple[str, str]] = {
