@@ -23,6 +23,7 @@ from scipy import stats
 from pipeline.model.exact import exact_distribution
 from pipeline.model.grid import BinGrid
 from pipeline.model.montecarlo import ShardResult, combine_shards, run_shard
+from pipeline.model.parameters import ModelParameters
 
 ST_L = 0.04
 LEVELS = 30
@@ -181,7 +182,7 @@ def test_distribution_matches_exact(exact, mc, N: int, kind: str) -> None:  # ty
 def test_chi_square_detects_wrong_gamma(mc) -> None:  # type: ignore[no-untyped-def]
     """Power check: an exact solution with the wrong anticorrelation (Gamma = 0.5 instead of 0.3)
     has the right marginals but is rejected on the joint."""
-    wrong = exact_distribution(ST_L, 10, FINE, gamma=0.5)
+    wrong = exact_distribution(ST_L, 10, FINE, params=ModelParameters(gamma=0.5))
     b = GRID.bins
     p = wrong.probability[9].reshape(b, REFINE, b, REFINE).sum(axis=(1, 3))
     assert _level_test(p, wrong.off_grid[9], mc, 10, "C") > P_MIN
@@ -245,3 +246,46 @@ def test_same_key_same_counts_different_key_different_counts() -> None:
     np.testing.assert_array_equal(a.n_samples, c.n_samples)  # same sizes, different values
     both = combine_shards([a, c])
     np.testing.assert_array_equal(both.dense(12), a.dense(12) + c.dense(12))
+
+
+# --------------------------------------------------------------------------------------------
+# Non-default model parameters: both engines take them, and still agree
+
+
+OTHER = ModelParameters(gamma=0.7, beta_2=5.0)  # Gamma on the other side of 1/2; wider beta_2
+OTHER_LEVELS = 20
+
+
+@pytest.fixture(scope="module")
+def exact_other() -> dict[str, np.ndarray]:
+    b = GRID.bins
+    out = {}
+    for name, params in (("other", OTHER), ("default", ModelParameters())):
+        res = exact_distribution(ST_L, OTHER_LEVELS, FINE, params=params)
+        coarse = res.probability.reshape(OTHER_LEVELS, b, REFINE, b, REFINE).sum(axis=(2, 4))
+        out[name] = {"P": coarse, "off_grid": res.off_grid}
+    return out
+
+
+@pytest.fixture(scope="module")
+def mc_other() -> list[ShardResult]:
+    seeds = [np.random.SeedSequence(SEED, spawn_key=(7, k)) for k in range(SHARDS)]
+    return [
+        run_shard(ST_L, OTHER_LEVELS, PRUNE, 100, GRID, seed, params=OTHER) for seed in seeds
+    ]
+
+
+@pytest.mark.parametrize("N", [1, 5, 12, 20])
+@pytest.mark.parametrize("kind", ["C", "S", "joint"])
+def test_engines_agree_at_non_default_gamma_and_beta_2(exact_other, mc_other, N, kind) -> None:  # type: ignore[no-untyped-def]
+    e = exact_other["other"]
+    pval = _level_test(e["P"][N - 1], e["off_grid"][N - 1], mc_other, N, kind)
+    assert pval > P_MIN, (N, kind, pval)
+
+
+def test_non_default_parameters_are_detected(exact_other, mc_other) -> None:  # type: ignore[no-untyped-def]
+    """Power check: the default-parameter solution is rejected by the same statistics, on the
+    joint (Gamma) and on the deep C marginal (beta_2), so the agreement above means something."""
+    d = exact_other["default"]
+    assert _level_test(d["P"][4], d["off_grid"][4], mc_other, 5, "joint") < 1e-8
+    assert _level_test(d["P"][19], d["off_grid"][19], mc_other, 20, "C") < 1e-8

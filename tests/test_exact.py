@@ -21,6 +21,7 @@ from pipeline.model.exact import (
 )
 from pipeline.model.grid import BinGrid
 from pipeline.model.multipliers import beta_C, beta_pdf, split_betas
+from pipeline.model.parameters import ModelParameters
 
 LN10 = math.log(10.0)
 # Wide enough below (S drifts down) that nothing falls off by level 60 (lost < 1e-14).
@@ -148,7 +149,7 @@ def test_bad_arguments() -> None:
     with pytest.raises(ValueError, match="levels"):
         next(exact_levels(0.04, 0, WIDE))
     with pytest.raises(ValueError, match="gamma"):
-        next(exact_levels(0.04, 3, WIDE, gamma=1.5))
+        next(exact_levels(0.04, 3, WIDE, params=ModelParameters(gamma=1.5)))
     with pytest.raises(ValueError, match="beta"):
         increment_kernels(-1.0, 0.1)
     with pytest.raises(ValueError, match="method"):
@@ -203,7 +204,8 @@ def test_cross_moment_E_CS_exact_for_any_gamma() -> None:
     c = np.power(10.0, grid.centers)
     for gamma in (GAMMA_CORRELATION, 1.0, 0.0):
         expected = 1.0
-        for lev in exact_levels(St_L, levels, grid, gamma=gamma, kernel_method="cic"):
+        params = ModelParameters(gamma=gamma)
+        for lev in exact_levels(St_L, levels, grid, params=params, kernel_method="cic"):
             bc, bs = split_betas(St_L, lev.N - 1)
             cp, cm = tilted_halves(float(bc))
             sp, sm = tilted_halves(float(bs))
@@ -222,7 +224,7 @@ def test_level_1_sign_quadrants_carry_gamma(gamma: float) -> None:
     C = 1 and S = 1 (bin edges), so the quadrant probabilities are exactly Gamma/2 (same sign)
     and (1 - Gamma)/2 (opposite signs), MODEL.md §3.3."""
     grid = BinGrid()
-    p = exact_distribution(0.04, 1, grid, gamma=gamma).probability[0]
+    p = exact_distribution(0.04, 1, grid, params=ModelParameters(gamma=gamma)).probability[0]
     up = slice(1000, None)  # bins above C = 1 (S = 1)
     lo = slice(None, 1000)
     quad = np.array([[p[up, up].sum(), p[up, lo].sum()], [p[lo, up].sum(), p[lo, lo].sum()]])
@@ -327,7 +329,10 @@ def test_huge_beta_concentrates_around_origin() -> None:
 def test_C_marginal_independent_of_gamma_and_equal_to_1d_chain() -> None:
     grid = BinGrid(260, -16.0, 10.0)
     St_L, levels = 0.04, 30
-    runs = {g: exact_distribution(St_L, levels, grid, gamma=g) for g in (0.3, 0.0, 1.0)}
+    runs = {
+        g: exact_distribution(St_L, levels, grid, params=ModelParameters(gamma=g))
+        for g in (0.3, 0.0, 1.0)
+    }
     for g in (0.0, 1.0):
         for axis in (1, 2):  # sum over S -> C marginal; over C -> S marginal
             np.testing.assert_allclose(

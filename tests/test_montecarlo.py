@@ -28,6 +28,7 @@ from pipeline.model.montecarlo import (
     run_shard,
 )
 from pipeline.model.multipliers import beta_C, beta_cdf, beta_S, split_betas
+from pipeline.model.parameters import ModelParameters
 
 BIN_WIDTH_2000 = BinGrid().width  # 0.01 decades: the production resolution
 
@@ -453,7 +454,10 @@ def test_kernel_agrees_with_independent_numpy_reference() -> None:
     assert fk.shape[1] >= 4
     assert _hotelling_p(fk, fr) > 1e-3
     # power: the same comparison rejects a reference with the wrong correlation (0.5, not 0.3)
-    wrong = [_reference_shard_numpy(0.02, levels, prune, 1, grid, rng, gamma=0.5) for _ in range(n)]
+    half = ModelParameters(gamma=0.5)
+    wrong = [
+        _reference_shard_numpy(0.02, levels, prune, 1, grid, rng, params=half) for _ in range(n)
+    ]
     assert _hotelling_p(fk, _per_cascade_fractions(wrong, levels, row_groups, 50)) < 1e-3
 
 

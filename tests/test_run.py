@@ -140,7 +140,9 @@ def test_resume_runs_only_missing_shards(tmp_path, mc_spec, mc_eager, dask_clien
     c = mc_spec.cascade
     # An earlier attempt finished three shards before it was stopped.
     for t in plan.shard_tasks[:3]:
-        shard_task(t, c.levels, c.prune_level, plan.grid, str(work), mc_spec.spec_hash)
+        shard_task(
+            t, c.levels, c.prune_level, plan.grid, str(work), mc_spec.spec_hash, mc_spec.model
+        )
     report = run_sweep(mc_spec, tmp_path / "r", catalog_dir=tmp_path / "c", client=dask_client)
     assert report.shards_found_on_disk == 3
     assert report.shards_executed == len(plan.shard_tasks) - 3
@@ -229,7 +231,7 @@ def test_shard_files_of_another_spec_are_never_reused(tmp_path, mc_spec, dask_cl
     _, work = store_paths(other, tmp_path / "r")
     c = other.cascade
     t = plan.shard_tasks[0]
-    shard_task(t, c.levels, c.prune_level, plan.grid, str(work), other.spec_hash)
+    shard_task(t, c.levels, c.prune_level, plan.grid, str(work), other.spec_hash, other.model)
     stale = work / f"{t.key.name}.npz"
     before = stale.read_bytes()
     with pytest.raises(RunStoreError, match="another spec"):

@@ -76,9 +76,9 @@ from numba import njit
 from scipy import fft as sfft
 from scipy import special
 
-from pipeline.model.constants import GAMMA_CORRELATION
 from pipeline.model.grid import BinGrid
 from pipeline.model.multipliers import split_betas
+from pipeline.model.parameters import DEFAULT_PARAMETERS, ModelParameters
 
 __all__ = [
     "DEFAULT_FFT_MIN_TAPS",
@@ -148,12 +148,12 @@ class ExactResult:
     [level, axis (C, S), (under, over)]; ``off_grid`` (levels,) probability off the grid on either
     axis; ``truncated`` (levels,) cumulative probability removed (pruning below ``PRUNE_TOL``,
     FFT round-off); ``mean`` (levels, 2) ``(E[C], E[S])`` over the extended lattice. Index 0 is
-    level 1.
+    level 1. ``params`` are the model parameters it was computed with.
     """
 
     St_L: float
     grid: BinGrid
-    gamma: float
+    params: ModelParameters
     probability: np.ndarray
     lost: np.ndarray
     off_grid: np.ndarray
@@ -390,10 +390,16 @@ def _trimmed(start: int, w: np.ndarray) -> LatticeKernel:
 
 
 def _level_kernels(
-    St_L: float, parent_level: int, h_ln: float, delta: float, method: str
+    St_L: float,
+    parent_level: int,
+    h_ln: float,
+    delta: float,
+    method: str,
+    params: ModelParameters,
 ) -> tuple[LatticeKernel, LatticeKernel, LatticeKernel, LatticeKernel]:
-    """``(f+, f-, g+, g-)`` for the split of level ``parent_level`` (MODEL.md §3.4)."""
-    bc, bs = split_betas(St_L, parent_level)
+    """``(f+, f-, g+, g-)`` for the split of level ``parent_level`` (MODEL.md §3.4), with the
+    multiplier widths and scales of ``params``."""
+    bc, bs = split_betas(St_L, parent_level, params)
     fp, fm = increment_kernels(float(bc), h_ln, delta, method=method)
     gp, gm = increment_kernels(float(bs), h_ln, delta, method=method)
     return fp, fm, gp, gm
@@ -718,11 +724,11 @@ def _report(st: _State, N: int, grid: BinGrid) -> ExactLevel:
     return ExactLevel(N, grid_p, lost, off_grid, st.truncated, mean)
 
 
-def _check_args(levels: int, gamma: float) -> None:
+def _check_args(levels: int, params: ModelParameters) -> None:
     if int(levels) != levels or levels < 1:
         raise ValueError(f"levels must be an integer >= 1, got {levels!r}")
-    if not 0.0 <= gamma <= 1.0:
-        raise ValueError(f"gamma must lie in [0, 1], got {gamma!r}")
+    if not isinstance(params, ModelParameters):
+        raise TypeError(f"params must be ModelParameters, got {type(params).__name__}")
 
 
 def exact_levels(
@@ -730,7 +736,7 @@ def exact_levels(
     levels: int,
     grid: BinGrid,
     *,
-    gamma: float = GAMMA_CORRELATION,
+    params: ModelParameters = DEFAULT_PARAMETERS,
     fft_min_taps: int = DEFAULT_FFT_MIN_TAPS,
     margin_bins: int | None = None,
     kernel_method: str = "auto",
@@ -738,14 +744,15 @@ def exact_levels(
     """Stream the exact solution level by level, ``N = 1..levels`` (MODEL.md §5).
 
     Each yielded :class:`ExactLevel` owns a fresh ``(bins, bins)`` array, so a caller can write it
-    and drop it (peak memory: a few working arrays of about the support size). ``gamma`` is the
-    anticorrelation probability (MODEL.md §3.3), ``fft_min_taps`` how many taps next to 0 of a
+    and drop it (peak memory: a few working arrays of about the support size). ``params`` are
+    the model parameters: the anticorrelation ``params.gamma`` (MODEL.md §3.3) and the multiplier
+    widths and scales (§3.1–3.2) come from it. ``fft_min_taps`` how many taps next to 0 of a
     negative part are applied directly (the rest of a longer tail goes by FFT), ``margin_bins``
     the extension of the lattice beyond each grid edge (default
     :data:`DEFAULT_MARGIN_DECADES` decades), ``kernel_method`` the increment discretisation
     (:func:`increment_kernels`).
     """
-    _check_args(levels, gamma)
+    _check_args(levels, params)
     bins = grid.bins
     if margin_bins is None:
         margin_bins = math.ceil(DEFAULT_MARGIN_DECADES / grid.width)
@@ -757,19 +764,25 @@ def exact_levels(
     st = _State(np.ones((1, 1)), i0, i0, np.zeros((2, 2)), 0.0)
     for N in range(1, int(levels) + 1):
         # The first split maps the level-0 delta (at fractional position i0 + delta) onto centres.
-        kernels = _level_kernels(St_L, N - 1, h_ln, delta if N == 1 else 0.0, kernel_method)
-        _step(st, kernels, gamma, fft_min_taps)
+        kernels = _level_kernels(
+            St_L, N - 1, h_ln, delta if N == 1 else 0.0, kernel_method, params
+        )
+        _step(st, kernels, params.gamma, fft_min_taps)
         _cleanup(st, lo, hi)
         yield _report(st, N, grid)
 
 
 def exact_level_probabilities(
-    St_L: float, levels: int, grid: BinGrid, *, gamma: float = GAMMA_CORRELATION
+    St_L: float,
+    levels: int,
+    grid: BinGrid,
+    *,
+    params: ModelParameters = DEFAULT_PARAMETERS,
 ) -> Iterator[tuple[int, np.ndarray]]:
     """Yield ``(N, P_N)`` for ``N = 1..levels``: ``P_N`` float64 ``(bins, bins)`` [i_C, j_S], the
     probability per bin of ``(log10 C, log10 S)`` at level ``N`` (MODEL.md §5). Streaming: each
     array is fresh and can be written and dropped by the caller."""
-    for lev in exact_levels(St_L, levels, grid, gamma=gamma):
+    for lev in exact_levels(St_L, levels, grid, params=params):
         yield lev.N, lev.probability
 
 
@@ -778,13 +791,13 @@ def exact_distribution(
     levels: int,
     grid: BinGrid,
     *,
-    gamma: float = GAMMA_CORRELATION,
+    params: ModelParameters = DEFAULT_PARAMETERS,
     fft_min_taps: int = DEFAULT_FFT_MIN_TAPS,
     margin_bins: int | None = None,
     kernel_method: str = "auto",
 ) -> ExactResult:
     """All levels of the exact solution in memory (``levels * bins^2 * 8`` bytes; MODEL.md §5)."""
-    _check_args(levels, gamma)
+    _check_args(levels, params)
     prob = np.empty((int(levels), grid.bins, grid.bins))
     lost = np.empty((int(levels), 2, 2))
     off = np.empty(int(levels))
@@ -794,7 +807,7 @@ def exact_distribution(
         St_L,
         levels,
         grid,
-        gamma=gamma,
+        params=params,
         fft_min_taps=fft_min_taps,
         margin_bins=margin_bins,
         kernel_method=kernel_method,
@@ -805,7 +818,7 @@ def exact_distribution(
         off[k] = lev.off_grid
         trunc[k] = lev.truncated
         mean[k] = lev.mean
-    return ExactResult(float(St_L), grid, float(gamma), prob, lost, off, trunc, mean)
+    return ExactResult(float(St_L), grid, params, prob, lost, off, trunc, mean)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -838,7 +851,7 @@ def direct_reference_levels(
     levels: int,
     grid: BinGrid,
     *,
-    gamma: float = GAMMA_CORRELATION,
+    params: ModelParameters = DEFAULT_PARAMETERS,
     margin_bins: int = 0,
     kernel_method: str = "auto",
 ) -> Iterator[tuple[int, np.ndarray]]:
@@ -851,7 +864,7 @@ def direct_reference_levels(
     """
     from scipy.signal import convolve2d  # direct (non-FFT) 2-D convolution; only needed here
 
-    _check_args(levels, gamma)
+    _check_args(levels, params)
     bins, m = grid.bins, int(margin_bins)
     n = bins + 2 * m
     h_ln = grid.width * _LN10
@@ -859,8 +872,10 @@ def direct_reference_levels(
     p = np.zeros((n, n))
     p[i0 + m, i0 + m] = 1.0
     for N in range(1, int(levels) + 1):
-        kernels = _level_kernels(St_L, N - 1, h_ln, delta if N == 1 else 0.0, kernel_method)
-        r_lo, c_lo, k2 = _dense_kernel_2d(kernels, gamma)
+        kernels = _level_kernels(
+            St_L, N - 1, h_ln, delta if N == 1 else 0.0, kernel_method, params
+        )
+        r_lo, c_lo, k2 = _dense_kernel_2d(kernels, params.gamma)
         full = convolve2d(p, k2, mode="full")
         # full[a, b] sits at array position (a + r_lo, b + c_lo).
         new = np.zeros((n, n))

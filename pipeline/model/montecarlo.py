@@ -10,8 +10,9 @@ Semantics
 * A cascade starts at ``(C, S) = (1, 1)`` at level 0. The split of a level-``N`` cell draws
   ``m_C ~ Beta(beta_C, beta_C)`` and ``m_S ~ Beta(beta_S, beta_S)`` independently with
   ``(beta_C, beta_S) = split_betas(St_L, N)`` (MODEL.md §3.4, parent-scale convention). The
-  children get ``C 2 m_C`` and ``C 2 (1 - m_C)``; with probability ``GAMMA_CORRELATION`` the
-  child with the larger C share also gets the larger S share, otherwise the smaller (§3.3).
+  children get ``C 2 m_C`` and ``C 2 (1 - m_C)``; with probability ``Gamma`` the child with the
+  larger C share also gets the larger S share, otherwise the smaller (§3.3). Gamma and the
+  multiplier widths come from the shard's ``ModelParameters`` (``run_shard(..., params=...)``).
 * Everything is done in ``log10``: a child's ``log10 C`` is its parent's plus ``log10(2 m)``.
 * Binning uses the arithmetic of :meth:`BinGrid.index`, ``floor((x - log10_min) / width)``;
   values outside the grid are counted per level and per axis in ``underflow``/``overflow``
@@ -74,9 +75,9 @@ from llvmlite import ir
 from numba import njit, types
 from numba.extending import intrinsic
 
-from pipeline.model.constants import GAMMA_CORRELATION
 from pipeline.model.grid import BinGrid
 from pipeline.model.multipliers import beta_quantile, split_betas
+from pipeline.model.parameters import DEFAULT_PARAMETERS, ModelParameters
 
 __all__ = [
     "LevelCounts",
@@ -142,13 +143,14 @@ def _log10_share_table(beta: float) -> np.ndarray:
     return table
 
 
-def _level_tables(St_L: float, levels: int) -> np.ndarray:
+def _level_tables(St_L: float, levels: int, params: ModelParameters) -> np.ndarray:
     """Per-parent-level tables ``(levels, 2, 54, _SUB, 6)``.
 
     ``[n, 0]`` is the C table and ``[n, 1]`` the S table of the split of a level-``n`` cell,
-    with ``(beta_C, beta_S) = split_betas(St_L, n)`` (MODEL.md §3.4).
+    with ``(beta_C, beta_S) = split_betas(St_L, n, params)`` (MODEL.md §3.4). The tables are
+    cached per beta value, so whatever parameters produced a beta, its table is the same.
     """
-    b_c, b_s = split_betas(St_L, np.arange(levels))
+    b_c, b_s = split_betas(St_L, np.arange(levels), params)
     b_c = np.broadcast_to(np.asarray(b_c, dtype=np.float64), (levels,))
     b_s = np.broadcast_to(np.asarray(b_s, dtype=np.float64), (levels,))
     tables = np.empty((levels, 2, _BITS + 1, _SUB, 6), dtype=np.float64)
@@ -187,7 +189,15 @@ _U17 = np.uint64(17)
 _U27 = np.uint64(27)
 _U30 = np.uint64(30)
 _U31 = np.uint64(31)
-_GAMMA_THRESHOLD = np.uint64(int(GAMMA_CORRELATION * 2.0**64))  # P(w < thr) = GAMMA (exact)
+
+
+def gamma_threshold(gamma: float) -> np.uint64:
+    """``round(Gamma 2^64)`` as the uint64 a random word is compared with: ``P(w < thr) = Gamma``
+    exactly for Gamma < 1 (MODEL.md §3.3). Gamma = 1 saturates at ``2^64 - 1``: the opposite
+    assignment then has probability ``2^-64``, never met in practice."""
+    if not 0.0 <= gamma <= 1.0:
+        raise ValueError(f"gamma must lie in [0, 1], got {gamma!r}")
+    return np.uint64(min(int(gamma * 2.0**64), 2**64 - 1))
 
 
 @njit(cache=True)
@@ -495,18 +505,24 @@ def _sample_log10_shares(beta: float, words: np.ndarray) -> np.ndarray:
     return _lookup_words(table, np.ascontiguousarray(words, dtype=np.uint64))
 
 
-def _draw_splits(St_L: float, N: int, n: int, seed: np.random.SeedSequence) -> np.ndarray:
+def _draw_splits(
+    St_L: float,
+    N: int,
+    n: int,
+    seed: np.random.SeedSequence,
+    params: ModelParameters = DEFAULT_PARAMETERS,
+) -> np.ndarray:
     """``n`` independent splits of a level-``N`` cell through the kernel's code path.
 
     Returns ``(n, 4)`` log10 increments (``log10(2 m)``): C and S of the followed child, then
     C and S of the other child (test helper for the Gamma rule and the multiplier law).
     """
-    b_c, b_s = split_betas(St_L, N)
+    b_c, b_s = split_betas(St_L, N, params)
     tables = np.empty((1, 2, _BITS + 1, _SUB, 6), dtype=np.float64)
     tables[0, 0] = _log10_share_table(float(b_c))
     tables[0, 1] = _log10_share_table(float(b_s))
     key = seed.generate_state(4, dtype=np.uint64)
-    return _draw_split_increments(key, int(n), tables, _GAMMA_THRESHOLD)
+    return _draw_split_increments(key, int(n), tables, gamma_threshold(params.gamma))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -638,6 +654,7 @@ def run_shard(
     grid: BinGrid,
     seed: np.random.SeedSequence,
     *,
+    params: ModelParameters = DEFAULT_PARAMETERS,
     _batch_cascades: int | None = None,
     _flush_values: int | None = None,
 ) -> ShardResult:
@@ -646,7 +663,8 @@ def run_shard(
     Parameters: ``St_L`` large-eddy Stokes number [-]; ``levels`` = ``N_max``; ``prune_level`` =
     ``N_p`` (``>= levels``: no pruning); ``grid`` the log10 C by log10 S bins [decades];
     ``seed`` the shard's ``SeedSequence`` (the sweep layer uses
-    ``SeedSequence(spec_seed, spawn_key=(st_index, shard_index))``).
+    ``SeedSequence(spec_seed, spawn_key=(st_index, shard_index))``); ``params`` the model
+    parameters (Gamma and the multiplier widths and scales, MODEL.md §3).
     ``_batch_cascades`` (internal) sets how many cascades one kernel call runs; it never changes
     the result; ``_flush_values`` (internal, for tests) is the most values a level may receive
     between two flushes of its accumulator into the uint64 box (default ``2^40``, which keeps
@@ -660,6 +678,8 @@ def run_shard(
         raise TypeError(f"seed must be a numpy SeedSequence, got {type(seed).__name__}")
     if not isinstance(grid, BinGrid):
         raise TypeError(f"grid must be a BinGrid, got {type(grid).__name__}")
+    if not isinstance(params, ModelParameters):
+        raise TypeError(f"params must be ModelParameters, got {type(params).__name__}")
     live_level = min(prune_level, levels)
     if live_level > _MAX_LIVE_LEVEL:
         raise ValueError(
@@ -680,7 +700,8 @@ def run_shard(
             raise ValueError(f"_batch_cascades must be in 1..{max_batch}, got {batch}")
 
     bins = grid.bins
-    tables = _level_tables(float(St_L), levels)
+    tables = _level_tables(float(St_L), levels, params)
+    gamma_thr = gamma_threshold(params.gamma)
     key = seed.generate_state(4, dtype=np.uint64)
     # cascades advance level by level in groups of ~2^14 live values (see _run_cascades)
     group = max(1, min(batch, _GROUP_LIVE_VALUES >> live_level))
@@ -726,7 +747,7 @@ def run_shard(
         for lev in np.flatnonzero(added + incoming > flush_limit):
             flush(int(lev))
         _run_cascades(
-            key, b0, b1, levels, prune_level, tables, _GAMMA_THRESHOLD,
+            key, b0, b1, levels, prune_level, tables, gamma_thr,
             float(grid.log10_min), float(grid.width), bins,
             live_x, live_y, acc, carry, n_gen, under, over, carry_box,
         )  # fmt: skip
@@ -804,17 +825,17 @@ def _reference_shard_numpy(
     rng: np.random.Generator,
     *,
     batch_values: int = 2**21,
-    gamma: float = GAMMA_CORRELATION,
+    params: ModelParameters = DEFAULT_PARAMETERS,
 ) -> ShardResult:
     """Same model and pruning as :func:`run_shard`, written in plain numpy (not bit-identical).
 
-    ``rng.beta`` multipliers, the Gamma rule by ``rng.random() < GAMMA_CORRELATION``, binning by
+    ``rng.beta`` multipliers, the Gamma rule by ``rng.random() < params.gamma``, binning by
     ``BinGrid.index`` and ``np.bincount`` on flat bin indices. An independent implementation to
     check the kernel against, and the baseline of ``benchmarks/cascade_mc.py``.
     """
     _check_sizes(levels, prune_level, cascades)
     bins = grid.bins
-    b_c, b_s = split_betas(St_L, np.arange(levels))
+    b_c, b_s = split_betas(St_L, np.arange(levels), params)
     b_c = np.broadcast_to(b_c, (levels,))
     b_s = np.broadcast_to(b_s, (levels,))
     per_cascade = expected_samples_per_level(levels, prune_level, 1)
@@ -832,7 +853,7 @@ def _reference_shard_numpy(
             size = x.size
             m_c = rng.beta(b_c[n], b_c[n], size)
             m_s = rng.beta(b_s[n], b_s[n], size)
-            corr = rng.random(size) < gamma
+            corr = rng.random(size) < params.gamma
             # child 1 gets the C share m_c; it has the larger C share when m_c > 1/2
             m_s_big = np.maximum(m_s, 1.0 - m_s)
             s1 = np.where((m_c > 0.5) == corr, m_s_big, 1.0 - m_s_big)

@@ -62,7 +62,13 @@ class RunReport:
 
 
 def shard_task(
-    task: ShardTask, levels: int, prune_level: int, grid: BinGrid, work_dir: str, spec_hash: str
+    task: ShardTask,
+    levels: int,
+    prune_level: int,
+    grid: BinGrid,
+    work_dir: str,
+    spec_hash: str,
+    params: ModelParameters,
 ) -> dict:
     """Run one Monte-Carlo shard and write its file; a no-op when the file already exists."""
     from pipeline.model.montecarlo import run_shard
@@ -71,7 +77,9 @@ def shard_task(
     if path.exists():
         return {"key": task.key.name, "ran": False}
     t0 = time.perf_counter()
-    result = run_shard(task.St_L, levels, prune_level, task.cascades, grid, task.seed_sequence())
+    result = run_shard(
+        task.St_L, levels, prune_level, task.cascades, grid, task.seed_sequence(), params=params
+    )
     shards.write_shard(path, result, spec_hash)
     return {
         "key": task.key.name,
@@ -104,12 +112,14 @@ def reduce_task(
     return st_index
 
 
-def exact_task(store: str, st_index: int, St_L: float, levels: int, grid: BinGrid) -> int:
+def exact_task(
+    store: str, st_index: int, St_L: float, levels: int, grid: BinGrid, params: ModelParameters
+) -> int:
     """Stream the exact solver's levels of one ``St_L`` into its cube region."""
     from pipeline.model.exact import exact_levels
 
     off_grid = np.zeros(levels, dtype=np.float64)
-    for lev in exact_levels(St_L, levels, grid):
+    for lev in exact_levels(St_L, levels, grid, params=params):
         cube.write_probability_level(Path(store), st_index, lev.N - 1, lev.probability)
         off_grid[lev.N - 1] = lev.off_grid
     cube.write_off_grid(Path(store), st_index, off_grid)
@@ -347,6 +357,7 @@ def _execute(
                     grid,
                     str(work_dir),
                     spec.spec_hash,
+                    spec.model,
                     key=plan.dask_key("shard", t.key.name),
                     retries=2,
                 )
@@ -373,6 +384,7 @@ def _execute(
                 st,
                 c.levels,
                 grid,
+                spec.model,
                 key=plan.dask_key("exact", i),
                 retries=2,
             )
