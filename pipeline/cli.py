@@ -15,7 +15,10 @@ import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
-from typing import NoReturn, TextIO
+from typing import TYPE_CHECKING, NoReturn, TextIO
+
+if TYPE_CHECKING:
+    from pipeline.model.parameters import ModelParameters
 
 EXIT_USAGE = 2
 
@@ -51,7 +54,19 @@ def cmd_validate(args: argparse.Namespace) -> int:
             f" seed {c.seed}"
         )
     print(f"  nebula: region {n.region}, {combos} combinations per St_L (before the mass budget)")
+    print(f"  model: {_model_summary(spec.model)}")
     return 0
+
+
+def _model_summary(params: ModelParameters) -> str:
+    """``default parameters`` or the ``[model]`` values that differ, e.g. ``We_star = 3.0``."""
+    from pipeline.model.parameters import DEFAULT_PARAMETERS
+
+    changed = params.differences(DEFAULT_PARAMETERS)
+    if not changed:
+        return "default parameters"
+    values = ", ".join(f"{k} = {getattr(params, k)!r}" for k in changed)
+    return f"{values} (others at their defaults)"
 
 
 # ---------------------------------------------------------------- run
