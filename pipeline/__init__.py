@@ -45,8 +45,8 @@ def open_runs(
     ``open_runs(["inner-We1", "inner-We3", "inner-We10"])`` gives the runs' ``imf`` groups as
     one lazy dataset with a ``We_star`` dimension (``dim`` renames it); runs that differ in
     more than one parameter, or in anything but ``name`` and that parameter, are refused with
-    the differing keys named. See :func:`pipeline.sweep.sensitivity.open_runs`.
+    the differing keys named. See :func:`pipeline.store.sensitivity.open_runs`.
     """
-    from pipeline.sweep.sensitivity import open_runs as _open_runs
+    from pipeline.store.sensitivity import open_runs as _open_runs
 
     return _open_runs(runs, dim, group=group, catalog_dir=catalog_dir)

@@ -12,11 +12,12 @@ import numpy as np
 import pytest
 from scipy import special, stats
 
-from pipeline.model.exact import exact_distribution, exact_levels
+from pipeline.model.exact import exact_levels
 from pipeline.model.grid import BinGrid
 from pipeline.model.montecarlo import run_shard
 from pipeline.model.multipliers import beta_cdf, split_betas
 from pipeline.model.parameters import DEFAULT_PARAMETERS, ModelParameters
+from tests.exact_helpers import exact_distribution
 
 LN10 = math.log(10.0)
 WIDTHS = ModelParameters(beta_1=6.0, beta_2=4.0, beta_S1=30.0, ell_1=0.25, ell_2=1.0 / 32.0)

@@ -23,10 +23,10 @@ import numpy as np
 import pytest
 
 from pipeline.model.evaluation import evaluate_stokes
-from pipeline.model.exact import exact_level_probabilities
 from pipeline.model.parameters import DEFAULT_PARAMETERS
 from pipeline.sweep.plan import combination_grid
 from pipeline.sweep.spec import load_spec
+from tests.exact_helpers import exact_level_probabilities
 
 ROOT = Path(__file__).resolve().parents[1]
 GOLDEN = ROOT / "tests" / "data" / "paper_inner_golden.json"

@@ -13,7 +13,8 @@ from hypothesis import strategies as st
 
 from pipeline.model import constants as const
 from pipeline.model import nebula
-from pipeline.model.evaluation import CombinationGrid, evaluate_stokes
+from pipeline.model.combinations import CombinationGrid
+from pipeline.model.evaluation import evaluate_stokes
 from pipeline.model.grid import BinGrid
 from pipeline.model.multipliers import beta_C, beta_min, beta_S, scale_ratio, split_betas
 from pipeline.model.parameters import (
@@ -23,6 +24,7 @@ from pipeline.model.parameters import (
     ModelParameters,
 )
 from pipeline.model.thresholds import (
+    THRESHOLD_VARIANTS,
     minimum_enstrophy,
     ram_pressure_threshold,
     rotation_threshold_coefficient,
@@ -177,8 +179,7 @@ def _combos() -> CombinationGrid:
         F_rho=(1.0, 10.0),
         A_ratio=(1.0, 10.0),
         F_beta=(1.0, 0.1),
-        threshold_names=("nominal", "relaxed"),
-        threshold_factors=((1.0, 1.0), (1.0 / 3.0, 1.0 / 3.0)),
+        thresholds=(THRESHOLD_VARIANTS["nominal"], THRESHOLD_VARIANTS["relaxed"]),
     )
 
 

@@ -13,8 +13,8 @@ import xarray as xr
 
 import pipeline
 from pipeline.model.parameters import DEFAULT_PARAMETERS, ModelParameters
+from pipeline.store.sensitivity import RunsDifferError
 from pipeline.sweep.runner import run_sweep
-from pipeline.sweep.sensitivity import RunsDifferError
 from pipeline.sweep.spec import parse_spec
 
 TINY_EXACT = """

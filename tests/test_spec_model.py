@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 from pipeline.model.parameters import DEFAULT_PARAMETERS, PARAMETER_NAMES, ModelParameters
-from pipeline.sweep.sensitivity import differing_keys
+from pipeline.store.sensitivity import differing_keys
 from pipeline.sweep.spec import SpecError, load_spec, parse_spec
 from tests.conftest import small_spec_text
 
@@ -56,7 +56,7 @@ def test_every_model_key_changes_the_identity_and_round_trips(key: str) -> None:
     assert tomllib.loads(canonical)["model"] == {**DEFAULT_PARAMETERS.as_dict(), key: value}
     again = parse_spec(canonical)
     assert again == spec and again.spec_hash == spec.spec_hash
-    assert differing_keys([spec, plain]) == [f"model.{key}"]
+    assert differing_keys([spec.canonical_toml(), plain.canonical_toml()]) == [f"model.{key}"]
 
 
 def test_model_table_order_and_comments_do_not_matter() -> None:
@@ -130,11 +130,12 @@ def test_sensitivity_sweeps_are_the_paper_inner_grid_with_one_model_value_change
     assert dataclasses.replace(base, name="paper-inner").spec_hash == paper.spec_hash
     we = [specs[n] for n in ("inner-baseline", "inner-We3", "inner-We10")]
     assert [s.model.We_star for s in we] == [1.0, 3.0, 10.0]
-    assert differing_keys(we) == ["model.We_star"]
+    assert differing_keys([s.canonical_toml() for s in we]) == ["model.We_star"]
     gammas = [specs[n] for n in ("inner-gamma0.2", "inner-baseline", "inner-gamma0.4")]
     assert [s.model.gamma for s in gammas] == [0.2, 0.3, 0.4]
-    assert differing_keys(gammas) == ["model.gamma"]
-    assert differing_keys([specs["inner-We3"], specs["inner-gamma0.2"]]) == [
+    assert differing_keys([s.canonical_toml() for s in gammas]) == ["model.gamma"]
+    two = [specs["inner-We3"].canonical_toml(), specs["inner-gamma0.2"].canonical_toml()]
+    assert differing_keys(two) == [
         "model.We_star",
         "model.gamma",
     ]

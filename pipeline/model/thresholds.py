@@ -10,9 +10,13 @@ with the same ``F_rho`` and ``F_beta`` as the evaluated nebula.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+from typing import NamedTuple
+
 import numpy as np
 from numpy.typing import ArrayLike
 
+from pipeline.model.arrays import f64 as _f64
 from pipeline.model.constants import M_SUN, P_SIGMA
 from pipeline.model.nebula import (
     A_REF_CM,
@@ -21,25 +25,31 @@ from pipeline.model.nebula import (
     scale_height,
 )
 from pipeline.model.parameters import DEFAULT_PARAMETERS, ModelParameters
-
-# Threshold variant -> (f_1, f_2): multiplicative factors on Phi_1 and Phi_2 (MODEL.md §6.2, §7).
-THRESHOLD_VARIANTS: dict[str, tuple[float, float]] = {
-    "nominal": (1.0, 1.0),
-    "relaxed": (1.0 / 3.0, 1.0 / 3.0),
-}
+from pipeline.model.registry import by_name, lookup
 
 
-def _f64(x: ArrayLike) -> np.ndarray:
-    return np.asarray(x, dtype=np.float64)
+class ThresholdVariant(NamedTuple):
+    """A named pair of factors ``(f_1, f_2)`` multiplying Phi_1 and Phi_2 (MODEL.md §6.2, §7).
+
+    The results' ``threshold`` dimension is labelled by ``name``.
+    """
+
+    name: str
+    f_1: float
+    f_2: float
+
+
+THRESHOLD_VARIANTS: Mapping[str, ThresholdVariant] = by_name(
+    ThresholdVariant("nominal", 1.0, 1.0),
+    ThresholdVariant("relaxed", 1.0 / 3.0, 1.0 / 3.0),
+)
+"""The built-in threshold variants by name; a sweep may define others under new names."""
 
 
 def threshold_factors(name: str) -> tuple[float, float]:
-    """``(f_1, f_2)`` of the threshold variant ``name``; ``ValueError`` naming the choices."""
-    try:
-        return THRESHOLD_VARIANTS[name]
-    except (KeyError, TypeError):
-        choices = ", ".join(repr(k) for k in THRESHOLD_VARIANTS)
-        raise ValueError(f"unknown threshold variant {name!r}; valid choices: {choices}") from None
+    """``(f_1, f_2)`` of the built-in variant ``name``; ``ValueError`` naming the choices."""
+    variant = lookup(THRESHOLD_VARIANTS, name, "threshold variant")
+    return (variant.f_1, variant.f_2)
 
 
 def K_0(F_rho: ArrayLike = 1.0) -> np.ndarray:

@@ -15,6 +15,7 @@ import subprocess
 from importlib import metadata
 from pathlib import Path
 
+from pipeline import __version__
 from pipeline.model.parameters import DEFAULT_PARAMETERS, ModelParameters
 from pipeline.store import zarr_io
 
@@ -32,10 +33,8 @@ def utc_now() -> str:
 
 
 def package_version() -> str:
-    try:
-        return metadata.version("cascade-pipeline")
-    except metadata.PackageNotFoundError:
-        return "0.0.0+unknown"
+    """The installed package's version (``pipeline.__version__``)."""
+    return __version__
 
 
 def git_revision() -> str:

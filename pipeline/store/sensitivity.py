@@ -3,7 +3,8 @@
 HC20 bracket several model parameters (We* "somewhere between 1 and 10", Gamma, the multiplier
 widths; :mod:`pipeline.model.parameters`). A run has one value of each, so a sensitivity study is
 several runs of one spec that differ only in that ``[model]`` value (and in their names).
-:func:`open_runs` checks exactly that, from the canonical spec each store records, and returns
+:func:`open_runs` checks exactly that, from the canonical spec each store records (its TOML
+read key by key, the ``[model]`` table with its defaults filled in), and returns
 their ``imf`` (or ``cascade``) groups as one lazy dataset with a new dimension along the
 parameter. Runs that differ in anything else would make the new dimension lie about what
 changed, so they are refused with the differing keys named.
@@ -13,12 +14,16 @@ from __future__ import annotations
 
 import tomllib
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from pipeline.model.parameters import PARAMETER_DOCS, PARAMETER_NAMES
+from pipeline.model.parameters import (
+    PARAMETER_DOCS,
+    PARAMETER_NAMES,
+    ModelParameters,
+)
 from pipeline.store import catalog, run_store
-from pipeline.sweep.spec import SweepSpec, parse_spec
 
 if TYPE_CHECKING:
     import os
@@ -35,12 +40,17 @@ class RunsDifferError(ValueError):
     than a model parameter, or in nothing at all; the message names the keys."""
 
 
-def spec_items(spec: SweepSpec) -> dict[str, Any]:
-    """Every identity value of ``spec`` as ``{dotted key: value}``, model parameters included
-    with their defaults (``model.We_star`` ...), lists as tuples; ``name`` is left out."""
-    doc = tomllib.loads(spec.canonical_toml())
+def spec_items(canonical_toml: str) -> dict[str, Any]:
+    """Every identity value of a canonical spec as ``{dotted key: value}``, model parameters
+    included with their defaults (``model.We_star`` ...), lists as tuples; ``name`` left out.
+
+    ``canonical_toml`` is ``SweepSpec.canonical_toml()``, as a store's ``spec`` attribute holds
+    it. Raises ``ValueError`` if it is not TOML or its ``[model]`` table is invalid.
+    """
+    doc = tomllib.loads(canonical_toml)
     doc.pop("name", None)
-    doc.pop("model", None)  # written only when not all default: take the values from the spec
+    # [model] is written only when some value is not the default: fill in the defaults
+    model = ModelParameters.from_mapping(doc.pop("model", {}))
     out: dict[str, Any] = {}
 
     def walk(prefix: str, value: Any) -> None:
@@ -53,7 +63,7 @@ def spec_items(spec: SweepSpec) -> dict[str, Any]:
             out[prefix] = value
 
     walk("", doc)
-    for k, v in spec.model.as_dict().items():
+    for k, v in model.as_dict().items():
         out[f"model.{k}"] = v
     return out
 
@@ -66,19 +76,31 @@ def _freeze(value: Any) -> Any:
     return value
 
 
-def differing_keys(specs: Sequence[SweepSpec]) -> list[str]:
-    """Dotted keys whose values are not the same in every spec (``name`` is not compared)."""
-    items = [spec_items(s) for s in specs]
+def differing_keys(canonical_specs: Sequence[str]) -> list[str]:
+    """Dotted keys whose values are not the same in every canonical spec (``name`` is not
+    compared), sorted."""
+    items = [spec_items(s) for s in canonical_specs]
     keys = sorted(set().union(*items))
     missing = object()
     return [k for k in keys if len({repr(i.get(k, missing)) for i in items}) > 1]
 
 
-def _read_spec(store: Path) -> tuple[SweepSpec, dict]:
+@dataclass(frozen=True)
+class _Run:
+    store: Path
+    name: str
+    spec: str  # canonical TOML
+    model: ModelParameters
+
+
+def _read_run(store: Path) -> _Run:
     attrs = run_store.read_attrs(store)
     try:
-        return parse_spec(str(attrs["spec"]), path=f"{store} (stored spec)"), attrs
-    except (KeyError, ValueError) as err:
+        spec = str(attrs["spec"])
+        doc = tomllib.loads(spec)
+        model = ModelParameters.from_mapping(doc.get("model", {}))
+        return _Run(store, str(doc["name"]), spec, model)
+    except (KeyError, ValueError, TypeError) as err:
         raise run_store.RunStoreError(f"{store}: cannot read the stored spec: {err}") from None
 
 
@@ -100,7 +122,7 @@ def open_runs(
     (the run's ``model_<key>``) are dropped. Raises :class:`RunsDifferError` naming the keys
     when the runs differ otherwise, ``ValueError`` for bad arguments.
     """
-    import pandas as pd
+    import numpy as np
     import xarray as xr
 
     if group not in GROUPS:
@@ -108,18 +130,17 @@ def open_runs(
     if isinstance(runs, str | bytes) or len(runs) < 2:
         raise ValueError("open_runs needs a sequence of at least two runs")
     stores = [catalog.resolve_store(str(r), catalog_dir) for r in runs]
-    specs: list[SweepSpec] = []
+    read: list[_Run] = []
     for store in stores:
-        spec, attrs = _read_spec(store)
-        if attrs.get("status") != "complete":
-            raise RunsDifferError(
-                f"run {spec.name!r} ({store}) is not complete (status {attrs.get('status')!r})"
-            )
-        specs.append(spec)
-    names = [s.name for s in specs]
+        run = _read_run(store)
+        status = run_store.read_attrs(store).get("status")
+        if status != "complete":
+            raise RunsDifferError(f"run {run.name!r} ({store}) is not complete (status {status!r})")
+        read.append(run)
+    names = [r.name for r in read]
     if len(set(names)) != len(names):
         raise RunsDifferError(f"the same run is given twice: {', '.join(names)}")
-    diff = differing_keys(specs)
+    diff = differing_keys([r.spec for r in read])
     if not diff:
         raise RunsDifferError(
             f"runs {', '.join(names)} do not differ in any model parameter; nothing to stack"
@@ -137,17 +158,22 @@ def open_runs(
         raise RunsDifferError(
             f"dim {dim!r} is a model parameter the runs share; they differ in model.{key}"
         )
-    values = [getattr(s.model, key) for s in specs]
-    order = sorted(range(len(specs)), key=lambda k: values[k])
+    values = [getattr(r.model, key) for r in read]
+    order = sorted(range(len(read)), key=lambda k: values[k])
     datasets = [xr.open_zarr(str(stores[k]), group=group, chunks={}) for k in order]
     if dim in datasets[0].variables or dim in datasets[0].dims:
         raise ValueError(f"dim {dim!r} is already a name in the {group!r} group; choose another")
-    index = pd.Index([values[k] for k in order], name=dim)
-    stacked = xr.concat(
-        datasets, dim=index, data_vars="all", coords="minimal", combine_attrs="drop_conflicts"
-    )
     units, long_name = PARAMETER_DOCS[key]
-    stacked[dim].attrs.update({"units": units, "long_name": long_name, "model_parameter": key})
+    coord = xr.DataArray(
+        np.array([values[k] for k in order], dtype=np.float64),
+        dims=(dim,),
+        name=dim,
+        attrs={"units": units, "long_name": long_name, "model_parameter": key},
+    )
+    stacked = xr.concat(
+        datasets, dim=coord, data_vars="all", coords="minimal", combine_attrs="drop_conflicts"
+    )
+    stacked[dim].attrs.update(coord.attrs)
     stacked.attrs["sensitivity_parameter"] = key
     stacked.attrs["runs"] = [names[k] for k in order]
     return stacked
