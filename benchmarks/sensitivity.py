@@ -5,6 +5,8 @@
     python benchmarks/sensitivity.py all     # both series (the baseline is run once)
         [--store DIR]   stores and catalog under DIR (default: a temporary directory, removed)
         [--workers 2]
+        [--reference REF.zarr]   compare the baseline run's cascade and imf groups with a
+                                 paper-inner store written before the [model] table existed
 
 Each run is a plain ``run_sweep`` with its own embedded LocalCluster, as ``cascade run`` does it,
 so the wall times are what a user waits for. Then the runs of each series are stacked with
@@ -83,6 +85,40 @@ def summarise(ds, dim: str) -> list[dict]:
     return out
 
 
+def compare_with_reference(store: Path, reference: Path) -> dict:
+    """Variables of the baseline run that differ from a reference paper-inner store (bitwise,
+    NaN equal to NaN), chunk by chunk (a cascade cube is 15 GB in memory). The reference
+    predates ``I_P_peak`` being NaN where nothing forms: its ``I_P_peak`` is compared with that
+    change applied."""
+    import dask
+    import xarray as xr
+
+    out: dict = {}
+    for group in ("cascade", "imf"):
+        got = xr.open_zarr(str(store), group=group, chunks={})
+        ref = xr.open_zarr(str(reference), group=group, chunks={})
+        if group == "imf":
+            ref["I_P_peak"] = ref["I_P_peak"].where(ref["forms_planetesimals"])
+        names = sorted(str(n) for n in ref.data_vars)
+        missing = [n for n in names if n not in got]
+        checks = {}
+        for n in names:
+            if n in missing:
+                continue
+            g, r = got[n].data, ref[n].data
+            same = g == r
+            if got[n].dtype.kind == "f":
+                same = same | ((g != g) & (r != r))
+            checks[n] = (~same).any()
+        with dask.config.set(scheduler="threads", num_workers=2):
+            (flags,) = dask.compute(checks)
+        out[group] = {
+            "compared": len(names),
+            "differing": missing + [n for n in sorted(flags) if bool(flags[n])],
+        }
+    return out
+
+
 def loadavg() -> list[float]:
     return [round(x, 2) for x in os.getloadavg()]
 
@@ -92,6 +128,7 @@ def main() -> None:
     p.add_argument("what", choices=("we", "gamma", "all"))
     p.add_argument("--store", default=None)
     p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--reference", default=None)
     args = p.parse_args()
     series = ("we", "gamma") if args.what == "all" else (args.what,)
     names: list[str] = []
@@ -111,6 +148,9 @@ def main() -> None:
         out["wall_s"] = walls
         out["wall_s_total"] = round(time.perf_counter() - t_all, 1)
         out["loadavg_after"] = loadavg()
+        if args.reference:
+            baseline = d / "results" / "inner-baseline.zarr"
+            out["baseline_vs_reference"] = compare_with_reference(baseline, Path(args.reference))
         for s in series:
             dim, members = SERIES[s]
             ds = pipeline.open_runs(list(members), catalog_dir=str(catalog_dir))
