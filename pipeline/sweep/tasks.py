@@ -85,10 +85,14 @@ def _exact(task: ExactTask, ws: Workspace) -> None:
     from pipeline.model.exact import exact_levels
 
     off_grid = np.zeros(task.levels, dtype=np.float64)
+    stored_mass = np.zeros(task.levels, dtype=np.float64)
     for lev in exact_levels(task.St_L, task.levels, task.grid, params=task.params):
-        cube.write_probability_level(Path(ws.store), task.st_index, lev.N - 1, lev.probability)
+        stored_mass[lev.N - 1] = cube.write_probability_level(
+            Path(ws.store), task.st_index, lev.N - 1, lev.probability
+        )
         off_grid[lev.N - 1] = lev.off_grid
     cube.write_off_grid(Path(ws.store), task.st_index, off_grid)
+    cube.write_stored_mass(Path(ws.store), task.st_index, stored_mass)
 
 
 def _evaluate(task: EvaluateTask, ws: Workspace) -> None:
