@@ -22,7 +22,8 @@ from matplotlib.figure import Figure
 
 from pipeline.figures._common import coarsen, figure_and_axes, log10_or_nan
 from pipeline.model import imf, multipliers, nebula, thresholds
-from pipeline.model.constants import KM, PHI_LIMIT
+from pipeline.model.constants import KM
+from pipeline.model.parameters import DEFAULT_PARAMETERS, ModelParameters
 from pipeline.store.reader import Combination
 
 GID_MIN, GID_MAX, GID_UNCLUSTERED = "D-ram-pressure-min", "D-mass-loading-max", "D-unclustered"
@@ -32,9 +33,11 @@ DECADES = 10
 MAX_BINS = 400
 
 
-def diameter_km(Phi: np.ndarray, rho_g: float, l_cm: np.ndarray) -> np.ndarray:
+def diameter_km(
+    Phi: np.ndarray, rho_g: float, l_cm: np.ndarray, rho_s: float = DEFAULT_PARAMETERS.rho_s
+) -> np.ndarray:
     """Planetesimal diameter [km] of a clump of mass loading ``Phi`` and size ``l_cm``."""
-    return np.asarray(imf.planetesimal_diameter(imf.clump_mass(Phi, rho_g, l_cm)) / KM)
+    return np.asarray(imf.planetesimal_diameter(imf.clump_mass(Phi, rho_g, l_cm), rho_s) / KM)
 
 
 def clump_sizes_cm(combination: Combination, N: np.ndarray) -> np.ndarray:
@@ -44,21 +47,30 @@ def clump_sizes_cm(combination: Combination, N: np.ndarray) -> np.ndarray:
 
 
 def bounding_curves(
-    combination: Combination, N: np.ndarray, phi_limit: float = PHI_LIMIT
+    combination: Combination,
+    N: np.ndarray,
+    phi_limit: float | None = None,
+    params: ModelParameters = DEFAULT_PARAMETERS,
 ) -> dict[str, np.ndarray]:
-    """``l`` [km] and the three diameters [km] of the module docstring at levels ``N``."""
+    """``l`` [km] and the three diameters [km] of the module docstring at levels ``N``, with the
+    run's model parameters (We*, rho_s; ``phi_limit`` defaults to ``params.phi_limit``)."""
+    if phi_limit is None:
+        phi_limit = params.phi_limit
+    rho_s = params.rho_s
     c = combination
     a = c.region.a_cm
     N = np.asarray(N, dtype=np.float64)
     l_cm = clump_sizes_cm(c, N)
     rho_g = float(nebula.gas_density(a, c.F_rho))
-    phi2 = thresholds.ram_pressure_threshold(N, c.alpha, c.F_rho, c.F_beta, a, c.f_2)
+    phi2 = thresholds.ram_pressure_threshold(
+        N, c.alpha, c.F_rho, c.F_beta, a, c.f_2, params=params
+    )
     mean_phi = float(nebula.mean_mass_loading(c.St_L, c.alpha, c.A_ratio))
     return {
         "l_km": l_cm / KM,
-        "D_min_km": diameter_km(phi2, rho_g, l_cm),
-        "D_max_km": diameter_km(np.full(N.shape, phi_limit), rho_g, l_cm),
-        "D_unclustered_km": diameter_km(np.full(N.shape, mean_phi), rho_g, l_cm),
+        "D_min_km": diameter_km(phi2, rho_g, l_cm, rho_s),
+        "D_max_km": diameter_km(np.full(N.shape, phi_limit), rho_g, l_cm, rho_s),
+        "D_unclustered_km": diameter_km(np.full(N.shape, mean_phi), rho_g, l_cm, rho_s),
     }
 
 
@@ -66,7 +78,8 @@ def diameter_scale_figure(
     marginals: xr.DataArray,
     combination: Combination,
     *,
-    phi_limit: float = PHI_LIMIT,
+    phi_limit: float | None = None,
+    params: ModelParameters = DEFAULT_PARAMETERS,
     peak: tuple[float, float] | None = None,
     ax: Axes | None = None,
     decades: int = DECADES,
@@ -78,7 +91,8 @@ def diameter_scale_figure(
     marginals : probability per log10 C bin over ``(N, log10_C)`` for the combination's
         ``St_L`` (:meth:`pipeline.store.reader.RunReader.c_marginals`).
     combination : the nebula combination (``<Phi>``, ``rho_g``, ``L``, ``Phi_2``).
-    phi_limit : the mass-loading limit (docs/model.md#imf).
+    phi_limit : the mass-loading limit (docs/model.md#imf); default ``params.phi_limit``.
+    params : the run's model parameters (We* of Phi_2, rho_s, phi_limit).
     peak : ``(l_km, D_km)`` of the IMF peak to mark, if any.
     decades : how many decades below the maximum are contoured.
     """
@@ -93,7 +107,9 @@ def diameter_scale_figure(
     width = float(np.mean(np.diff(c))) if c.size > 1 else 1.0
     P, c = coarsen(P, 1, c, MAX_BINS)  # block sums: probability per decade stays exact
     width *= n_bins / c.size
-    curves = bounding_curves(combination, N, phi_limit)
+    if phi_limit is None:
+        phi_limit = params.phi_limit
+    curves = bounding_curves(combination, N, phi_limit, params)
     a = combination.region.a_cm
     rho_g = float(nebula.gas_density(a, combination.F_rho))
     mean_phi = float(
@@ -102,7 +118,7 @@ def diameter_scale_figure(
     l_cm = curves["l_km"] * KM
     # Curvilinear grid: x = l_N on each row, y = D of each C bin at that level.
     X = np.broadcast_to(curves["l_km"][:, None], P.shape)
-    Y = diameter_km(mean_phi * 10.0 ** c[None, :], rho_g, l_cm[:, None])
+    Y = diameter_km(mean_phi * 10.0 ** c[None, :], rho_g, l_cm[:, None], params.rho_s)
     Z = log10_or_nan(P / width)  # probability per decade of C
     top = np.nanmax(Z) if np.isfinite(Z).any() else np.nan
     if np.isfinite(top) and N.size > 1:

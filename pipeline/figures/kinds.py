@@ -230,7 +230,9 @@ def make_figure(kind: str, reader: RunReader | None, selectors: Mapping[str, Any
             N_peak = float(curve["N_peak"])
             l_peak = float(clump_sizes_cm(combination, np.array([N_peak]))[0]) / KM
             peak = (l_peak, float(curve["D_peak_km"]))
-        fig = diameter_scale_figure(marginals, combination, phi_limit=reader.phi_limit, peak=peak)
+        fig = diameter_scale_figure(
+            marginals, combination, params=reader.model_parameters, peak=peak
+        )
         return Drawn(fig, kind, chosen, notes)
     # joint-pdf
     level = selectors.get("level")

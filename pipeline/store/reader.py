@@ -36,6 +36,7 @@ import zarr
 from pipeline.model import nebula
 from pipeline.model.constants import M_EARTH
 from pipeline.model.grid import BinGrid
+from pipeline.model.parameters import PARAMETER_NAMES, ModelParameters
 from pipeline.store import catalog
 
 if TYPE_CHECKING:
@@ -268,7 +269,19 @@ class RunReader:
     @property
     def phi_limit(self) -> float:
         """The mass-loading limit used for the IMF peak (docs/model.md#imf)."""
-        return float(self._imf.attrs.get("phi_limit", 100.0))
+        return self.model_parameters.phi_limit
+
+    @property
+    def model_parameters(self) -> ModelParameters:
+        """The run's model parameters (the ``imf`` group's ``model_<key>`` attributes; the
+        defaults for a store written before they were recorded)."""
+        attrs = self._imf.attrs
+        values = {
+            k: float(attrs[f"model_{k}"]) for k in PARAMETER_NAMES if f"model_{k}" in attrs
+        }
+        if "phi_limit" in attrs and "phi_limit" not in values:
+            values["phi_limit"] = float(attrs["phi_limit"])
+        return ModelParameters(**values)
 
     @property
     def rho_m(self) -> float:
