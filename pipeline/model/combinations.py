@@ -58,8 +58,9 @@ class CombinationGrid:
 
     ``thresholds`` are the selected variants in order. ``allowed`` optionally masks combinations
     the sweep excludes (shape of the full grid); combinations outside the mass budget
-    (MODEL.md §6.1) are excluded as well. ``phi_limit`` is the mass-loading limit of a trusted
-    IMF peak (MODEL.md §8).
+    (MODEL.md §6.1) are excluded as well. The model parameters the combinations are evaluated
+    with (the mass-loading limit among them) are not part of the grid: they come separately, as a
+    :class:`pipeline.model.parameters.ModelParameters`.
     """
 
     region: nebula.Region
@@ -70,7 +71,6 @@ class CombinationGrid:
     thresholds: tuple[ThresholdVariant, ...]
     rho_m: float = const.RHO_PARTICLE
     drag_law: str = DEFAULT_DRAG_LAW
-    phi_limit: float = const.PHI_LIMIT
     # Not compared: arrays have no truth value, and the mask follows from the sweep's rules.
     allowed: np.ndarray | None = field(default=None, compare=False)
 
@@ -130,7 +130,6 @@ class CombinationGrid:
             "region": r.name,
             "a_au": r.a_au,
             "annulus_au": [r.a1_au, r.a2_au],
-            "phi_limit": self.phi_limit,
             "Mdot_goal_g_per_s": self.Mdot_goal,
             "drag_law": self.drag_law,
             "rho_m_g_per_cm3": self.rho_m,

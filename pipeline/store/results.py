@@ -19,6 +19,7 @@ import numpy as np
 import xarray as xr
 
 from pipeline.model.combinations import COMBINATION_DIMS, CombinationGrid
+from pipeline.model.parameters import DEFAULT_PARAMETERS, ModelParameters
 from pipeline.store import integrity, zarr_io
 
 if TYPE_CHECKING:  # (evaluation loads numba: only the evaluate task needs it)
@@ -56,10 +57,26 @@ VARIABLES: dict[str, tuple[bool, str, str, str]] = {
 }
 
 
+MODEL_ATTR_PREFIX = "model_"
+
+
+def model_attrs(params: ModelParameters) -> dict[str, float]:
+    """The ``imf`` group's attributes recording the model parameters: ``model_<key>`` for every
+    ``[model]`` key (``model_We_star``, ``model_gamma``, ...), and ``phi_limit`` (the peaks'
+    mass-loading limit) under its own name as well."""
+    out = {f"{MODEL_ATTR_PREFIX}{k}": v for k, v in params.as_dict().items()}
+    return {"phi_limit": params.phi_limit, **out}
+
+
 def create_results(
-    store: Path, St_L: Sequence[float], levels: Sequence[int], combinations: CombinationGrid
+    store: Path,
+    St_L: Sequence[float],
+    levels: Sequence[int],
+    combinations: CombinationGrid,
+    model: ModelParameters = DEFAULT_PARAMETERS,
 ) -> None:
-    """Write the ``imf`` template: dimensions, coordinates and attributes from ``combinations``."""
+    """Write the ``imf`` template: dimensions, coordinates and attributes from ``combinations``,
+    and the model parameters the run evaluates with (:func:`model_attrs`)."""
     comb_shape = combinations.shape
     n_st, n_lev = len(St_L), len(levels)
     data_vars = {}
@@ -80,6 +97,7 @@ def create_results(
     }
     ds = xr.Dataset(data_vars, coords=coords)
     ds.attrs.update(combinations.attrs())
+    ds.attrs.update(model_attrs(model))
     zarr_io.write_template(ds, store, GROUP)
 
 

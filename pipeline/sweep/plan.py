@@ -22,6 +22,7 @@ import numpy as np
 from pipeline.model import nebula
 from pipeline.model.combinations import CombinationGrid
 from pipeline.model.grid import BinGrid
+from pipeline.model.parameters import DEFAULT_PARAMETERS, ModelParameters
 from pipeline.store.cube import GROUP as CUBE_GROUP
 from pipeline.store.results import GROUP as IMF_GROUP
 from pipeline.sweep.spec import SweepSpec
@@ -80,6 +81,7 @@ class ShardTask:
     levels: int
     prune_level: int
     grid: BinGrid
+    params: ModelParameters = DEFAULT_PARAMETERS  # Gamma, multiplier widths (the sampler's)
 
     @property
     def st_index(self) -> int:
@@ -132,6 +134,7 @@ class ExactTask:
     St_L: float
     levels: int
     grid: BinGrid
+    params: ModelParameters = DEFAULT_PARAMETERS  # Gamma, multiplier widths (the kernels')
 
     @property
     def name(self) -> str:
@@ -156,6 +159,7 @@ class EvaluateTask:
     grid: BinGrid
     combinations: CombinationGrid
     cascade: str  # name of the task that writes this St_L's cube region
+    params: ModelParameters = DEFAULT_PARAMETERS  # We*, Phi_1 factor, mass-loading limit, rho_s
 
     @property
     def name(self) -> str:
@@ -260,13 +264,22 @@ def make_plan(spec: SweepSpec) -> Plan:
                     key = ShardKey(i, j)
                     shards.append(key)
                     tasks.append(
-                        ShardTask(key, float(st), n, int(c.seed), c.levels, c.prune_level, grid)
+                        ShardTask(
+                            key,
+                            float(st),
+                            n,
+                            int(c.seed),
+                            c.levels,
+                            c.prune_level,
+                            grid,
+                            spec.model,
+                        )
                     )
             cascade = ReduceTask(i, float(st), tuple(shards))
         else:
-            cascade = ExactTask(i, float(st), c.levels, grid)
+            cascade = ExactTask(i, float(st), c.levels, grid, spec.model)
         tasks.append(cascade)
-        evaluations.append(EvaluateTask(i, float(st), grid, combos, cascade.name))
+        evaluations.append(EvaluateTask(i, float(st), grid, combos, cascade.name, spec.model))
     return Plan(
         spec=spec,
         grid=grid,

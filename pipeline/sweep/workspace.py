@@ -59,13 +59,14 @@ def prepare_store(plan: Plan, store: Path, catalog_dir: str | Path | None) -> st
         spec.spec_hash,
         spec.name,
         spec.cascade.seed if spec.cascade.method == "montecarlo" else None,
+        model=spec.model,
     )
     tmp = store.with_name(f".{store.name}.creating")
     if tmp.exists():
         shutil.rmtree(tmp)  # a template left by a client killed while creating it: never data
     run_store.create_root(tmp, attrs)
     cube.create_cube(tmp, plan.method, plan.St_L, plan.levels, plan.grid)
-    results.create_results(tmp, plan.St_L, plan.levels, plan.combinations)
+    results.create_results(tmp, plan.St_L, plan.levels, plan.combinations, spec.model)
     integrity.create_manifest(tmp, plan.St_L, plan.levels, list(results.VARIABLES))
     zarr_io.consolidate(tmp)
     tmp.rename(store)  # the template appears whole or not at all

@@ -8,7 +8,8 @@ A uniformly chosen cell at level ``N`` is reached by ``N`` independent splits, s
             = 2 (1-Gamma) f_C(x) g_S(y)   otherwise,
 
 with ``f_C``, ``g_S`` the densities of ``ln(2m)``, ``m ~ Beta(beta, beta)`` and
-``(beta_C, beta_S) = split_betas(St_L, N - 1)`` (MODEL.md §3.4). Writing ``f = f+ + f-`` (the
+``(beta_C, beta_S) = split_betas(St_L, N - 1, params)`` (MODEL.md §3.4); Gamma and the widths
+are the run's model parameters (``exact_levels(..., params=...)``). Writing ``f = f+ + f-`` (the
 parts on ``x > 0`` and ``x < 0``, mass 1/2 each) the kernel is a sum of four separable terms, so
 
     B1 = 2 Gamma f+ *_C P + 2 (1-Gamma) f- *_C P

@@ -11,6 +11,7 @@ from scipy import special
 
 from pipeline.model.grid import BinGrid
 from pipeline.model.multipliers import split_betas
+from pipeline.model.parameters import ModelParameters
 
 KERNEL_TAIL_TOL = 1e-18  # probability of an increment tail left out of the lattice kernel [-]
 DEFAULT_MARGIN_DECADES = 4.0  # extended lattice beyond each grid edge [decades]
@@ -258,10 +259,16 @@ def _trimmed(start: int, w: np.ndarray) -> LatticeKernel:
 
 
 def _level_kernels(
-    St_L: float, parent_level: int, h_ln: float, delta: float, method: str
+    St_L: float,
+    parent_level: int,
+    h_ln: float,
+    delta: float,
+    method: str,
+    params: ModelParameters,
 ) -> tuple[LatticeKernel, LatticeKernel, LatticeKernel, LatticeKernel]:
-    """``(f+, f-, g+, g-)`` for the split of level ``parent_level`` (MODEL.md §3.4)."""
-    bc, bs = split_betas(St_L, parent_level)
+    """``(f+, f-, g+, g-)`` for the split of level ``parent_level`` (MODEL.md §3.4), with the
+    multiplier widths and scales of ``params``."""
+    bc, bs = split_betas(St_L, parent_level, params)
     fp, fm = increment_kernels(float(bc), h_ln, delta, method=method)
     gp, gm = increment_kernels(float(bs), h_ln, delta, method=method)
     return fp, fm, gp, gm

@@ -6,10 +6,10 @@ from collections.abc import Iterator
 
 import numpy as np
 
-from pipeline.model.constants import GAMMA_CORRELATION
 from pipeline.model.exact.lattice import LN10, LatticeKernel, _level_kernels, origin_position
 from pipeline.model.exact.solver import _check_args
 from pipeline.model.grid import BinGrid
+from pipeline.model.parameters import DEFAULT_PARAMETERS, ModelParameters
 
 
 def _dense_kernel_2d(
@@ -38,7 +38,7 @@ def direct_reference_levels(
     levels: int,
     grid: BinGrid,
     *,
-    gamma: float = GAMMA_CORRELATION,
+    params: ModelParameters = DEFAULT_PARAMETERS,
     margin_bins: int = 0,
     kernel_method: str = "auto",
 ) -> Iterator[tuple[int, np.ndarray]]:
@@ -51,7 +51,7 @@ def direct_reference_levels(
     """
     from scipy.signal import convolve2d  # direct (non-FFT) 2-D convolution; only needed here
 
-    _check_args(levels, gamma)
+    _check_args(levels, params)
     bins, m = grid.bins, int(margin_bins)
     n = bins + 2 * m
     h_ln = grid.width * LN10
@@ -59,8 +59,10 @@ def direct_reference_levels(
     p = np.zeros((n, n))
     p[i0 + m, i0 + m] = 1.0
     for N in range(1, int(levels) + 1):
-        kernels = _level_kernels(St_L, N - 1, h_ln, delta if N == 1 else 0.0, kernel_method)
-        r_lo, c_lo, k2 = _dense_kernel_2d(kernels, gamma)
+        kernels = _level_kernels(
+            St_L, N - 1, h_ln, delta if N == 1 else 0.0, kernel_method, params
+        )
+        r_lo, c_lo, k2 = _dense_kernel_2d(kernels, params.gamma)
         full = convolve2d(p, k2, mode="full")
         # full[a, b] sits at array position (a + r_lo, b + c_lo).
         new = np.zeros((n, n))

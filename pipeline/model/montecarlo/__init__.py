@@ -10,7 +10,8 @@ Semantics
 * A cascade starts at ``(C, S) = (1, 1)`` at level 0. The split of a level-``N`` cell draws
   ``m_C ~ Beta(beta_C, beta_C)`` and ``m_S ~ Beta(beta_S, beta_S)`` independently with
   ``(beta_C, beta_S) = split_betas(St_L, N)`` (MODEL.md §3.4, parent-scale convention). The
-  children get ``C 2 m_C`` and ``C 2 (1 - m_C)``; with probability ``GAMMA_CORRELATION`` the
+  children get ``C 2 m_C`` and ``C 2 (1 - m_C)``; with probability ``Gamma`` (the shard's
+  ``ModelParameters``, like the multiplier widths: ``run_shard(..., params=...)``) the
   child with the larger C share also gets the larger S share, otherwise the smaller (§3.3).
 * Everything is done in ``log10``: a child's ``log10 C`` is its parent's plus ``log10(2 m)``.
 * Binning uses the arithmetic of :meth:`BinGrid.index`, ``floor((x - log10_min) / width)``;

@@ -13,7 +13,6 @@ from numba import njit, types
 from numba.core import cgutils
 from numba.extending import intrinsic as _numba_intrinsic
 
-from pipeline.model.constants import GAMMA_CORRELATION
 from pipeline.model.montecarlo.tables import _SCALE
 
 # numba passes an intrinsic's ``typingctx`` itself, so its call sites have one argument fewer than
@@ -45,7 +44,15 @@ _U17 = np.uint64(17)
 _U27 = np.uint64(27)
 _U30 = np.uint64(30)
 _U31 = np.uint64(31)
-_GAMMA_THRESHOLD = np.uint64(int(GAMMA_CORRELATION * 2.0**64))  # P(w < thr) = GAMMA (exact)
+
+
+def gamma_threshold(gamma: float) -> np.uint64:
+    """``round(Gamma 2^64)`` as the uint64 a random word is compared with: ``P(w < thr) = Gamma``
+    exactly for Gamma < 1 (MODEL.md §3.3). Gamma = 1 saturates at ``2^64 - 1``: the opposite
+    assignment then has probability ``2^-64``, never met in practice."""
+    if not 0.0 <= gamma <= 1.0:
+        raise ValueError(f"gamma must lie in [0, 1], got {gamma!r}")
+    return np.uint64(min(int(gamma * 2.0**64), 2**64 - 1))
 
 
 @njit(cache=True)

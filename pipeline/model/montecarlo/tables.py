@@ -10,6 +10,7 @@ import functools
 import numpy as np
 
 from pipeline.model.multipliers import beta_quantile, split_betas
+from pipeline.model.parameters import ModelParameters
 
 _SUB = 64  # equal sub-intervals (in u) per octave of u
 _BITS = 53  # u = j 2^-54 with j = 2k + 1 odd, 1 <= j < 2^53: bit length of j is 1..53
@@ -58,13 +59,14 @@ def _log10_share_table(beta: float) -> np.ndarray:
     return table
 
 
-def _level_tables(St_L: float, levels: int) -> np.ndarray:
+def _level_tables(St_L: float, levels: int, params: ModelParameters) -> np.ndarray:
     """Per-parent-level tables ``(levels, 2, 54, _SUB, 6)``.
 
     ``[n, 0]`` is the C table and ``[n, 1]`` the S table of the split of a level-``n`` cell,
-    with ``(beta_C, beta_S) = split_betas(St_L, n)`` (MODEL.md §3.4).
+    with ``(beta_C, beta_S) = split_betas(St_L, n, params)`` (MODEL.md §3.4). The tables are
+    cached per beta value, so whatever parameters produced a beta, its table is the same.
     """
-    b_c, b_s = split_betas(St_L, np.arange(levels))
+    b_c, b_s = split_betas(St_L, np.arange(levels), params)
     b_c = np.broadcast_to(np.asarray(b_c, dtype=np.float64), (levels,))
     b_s = np.broadcast_to(np.asarray(b_s, dtype=np.float64), (levels,))
     tables = np.empty((levels, 2, _BITS + 1, _SUB, 6), dtype=np.float64)
