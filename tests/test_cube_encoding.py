@@ -12,7 +12,7 @@ import xarray as xr
 import zarr
 
 from pipeline.model.grid import BinGrid
-from pipeline.store import cube
+from pipeline.store import cube, zarr_io
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "benchmarks"))
@@ -36,7 +36,8 @@ def exact_store(tmp_path: Path) -> tuple[Path, np.ndarray]:
         for k in range(3):
             mass[k] = cube.write_probability_level(store, i, k, planes[i, k])
         cube.write_stored_mass(store, i, mass)
-        cube.write_off_grid(store, i, np.zeros(3))
+        # planes written one by one (some left empty), so not through the checked region writer
+        zarr_io.open_array(store, "cascade/off_grid_probability")[i] = np.zeros(3)
     return store, planes
 
 
