@@ -628,12 +628,14 @@ def test_environment_failures_are_one_line_exit_1(tmp_path, monkeypatch, capsys)
             subprocess.run(["umount", "-l", str(ro)], capture_output=True)
     elif os.environ.get("CI"):
         pytest.fail("cannot mount a read-only tmpfs in CI")
-    # an unreachable scheduler, in a real process: one line, and the catalog tells the truth
+    # an unreachable scheduler, in a real process: one line, and nothing was created or
+    # registered (the cluster is reached before the store is claimed)
     env = dict(os.environ, DASK_DISTRIBUTED__COMM__TIMEOUTS__CONNECT="2s")
     unreachable = run_cli(*run, "r", "--scheduler", "tcp://127.0.0.1:9", cwd=tmp_path, env=env)
     assert_one_line(unreachable, 1, "--scheduler tcp://127.0.0.1:9: cannot connect")
     listing = run_cli("catalog", "list", cwd=tmp_path).stdout
-    assert "rel" in listing and "running" not in listing
+    assert "rel" not in listing and "running" not in listing, listing
+    assert not (tmp_path / "r" / "rel.zarr").exists()
 
 
 def test_corrupt_catalog_entry_is_named(tmp_path) -> None:
