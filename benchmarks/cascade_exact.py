@@ -1,8 +1,8 @@
-"""Benchmark of the exact one-point solver (pipeline.model.exact, MODEL.md §5).
+"""Benchmark of the exact one-point solver (pipeline.model.exact, docs/model.md#exact-solver).
 
-The paper workload: the 8 St_L of MODEL.md §6.2 x 60 levels at 2000 x 2000 bins over [-10, 10],
-on 2 worker processes (``concurrent.futures.ProcessPoolExecutor``, spawned, one St_L per task,
-longest first). Each task streams the levels and drops them after a checksum, so memory is the
+The paper workload: the 8 St_L of docs/model.md#parameter-grids x 60 levels at 2000 x 2000 bins over
+[-10, 10], on 2 worker processes (``concurrent.futures.ProcessPoolExecutor``, spawned, one St_L per
+task, longest first). Each task streams the levels and drops them after a checksum, so memory is the
 solver's working arrays plus one level.
 
 Prints ONE JSON object on stdout:
@@ -13,7 +13,7 @@ Prints ONE JSON object on stdout:
   one's peak resident set (``VmHWM``; ``ru_maxrss`` where /proc is missing), goal <= 4 GB;
   ``peak_memory_gb_per_process`` lists them;
 * ``max_probability_error``: max over St_L and levels of
-  ``|sum(P_N) + off_grid + truncated - 1|`` (probability bookkeeping, MODEL.md §5);
+  ``|sum(P_N) + off_grid + truncated - 1|`` (probability bookkeeping, docs/model.md#exact-solver);
 * ``max_mean_error``: max of ``|E[C] - 1|`` and ``|E[S] - 1|`` over the whole extended lattice
   (bins at their centres); ``max_mean_error_on_grid`` the same for ``sum_i P_i 10^centre`` on the
   grid only, which also misses what fell off the grid (``max_off_grid``: S drifts below 1e-10

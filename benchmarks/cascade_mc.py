@@ -1,4 +1,4 @@
-"""Benchmark of the Monte-Carlo shard kernel (pipeline.model.montecarlo, MODEL.md §4).
+"""Benchmark of the Monte-Carlo shard kernel (pipeline.model.montecarlo, docs/model.md#monte-carlo).
 
 Prints ONE JSON object on stdout:
 

@@ -1,4 +1,5 @@
-"""Benchmark the IMF region integrals (MODEL.md §8): fast integrator against the brute-force mask.
+"""Benchmark the IMF region integrals (docs/model.md#imf): fast integrator against the brute-force
+mask.
 
 Prints ONE JSON object. The fast method is timed for preparing and evaluating K combinations at
 each of ``--levels`` levels on a ``--bins`` x ``--bins`` grid; the brute force on a subset
@@ -35,7 +36,8 @@ def synthetic_level(grid: BinGrid, N: int) -> np.ndarray:
 
 
 def combinations(rng: np.random.Generator, K: int, N: int) -> tuple[np.ndarray, ...]:
-    """K nebula combinations shaped like MODEL.md §7 at level N (log-uniform factors)."""
+    """K nebula combinations shaped like docs/model.md#thresholds at level N (log-uniform
+    factors)."""
     mean_phi = 10.0 ** rng.uniform(-2.0, 0.8, K)  # A H / h_d
     K_0 = 10.0 ** rng.uniform(0.5, 3.5, K)
     f = np.where(rng.random(K) < 0.5, 1.0, 1.0 / 3.0)  # nominal / relaxed

@@ -1,8 +1,8 @@
 """Cascade model of planetesimal formation by turbulent clustering (Hartlep & Cuzzi 2020).
 
-The package is layered (DESIGN.md): ``pipeline.model`` holds the physics as pure functions,
-``pipeline.store`` the on-disk formats, ``pipeline.sweep`` the spec, plan and Dask runner, and
-``pipeline.cli`` the command line. Importing the package has no side effects.
+The package is layered (docs/README.md#layers): ``pipeline.model`` holds the physics as pure
+functions, ``pipeline.store`` the on-disk formats, ``pipeline.sweep`` the spec, plan and Dask
+runner, and ``pipeline.cli`` the command line. Importing the package has no side effects.
 """
 
 from __future__ import annotations

@@ -38,7 +38,8 @@ if TYPE_CHECKING:
 EXIT_USAGE = 2
 EXIT_ENVIRONMENT = 1
 SCHEDULER_SCHEMES = ("tcp", "tls")
-"""URL schemes ``--scheduler`` accepts (``tls://`` for every non-local scheduler, DESIGN.md)."""
+"""URL schemes ``--scheduler`` accepts (``tls://`` for every non-local scheduler,
+docs/README.md#architecture)."""
 MAX_CONCENTRATION_BINS = 20000  # the spec's cascade.bins limit; the query's cost grows with it
 
 

@@ -1,4 +1,4 @@
-"""Comparing results with the check values MODEL.md prints."""
+"""Comparing results with the check values docs/model.md prints."""
 
 from __future__ import annotations
 
@@ -6,7 +6,8 @@ import pytest
 
 
 def tolerance(printed: str) -> float:
-    """1e-4 relative, or half a unit in the last printed digit when MODEL.md gives fewer digits."""
+    """1e-4 relative, or half a unit in the last printed digit when docs/model.md gives fewer
+    digits."""
     value = float(printed)
     mantissa = printed.lower().split("e")[0]
     exponent = int(printed.lower().split("e")[1]) if "e" in printed.lower() else 0
@@ -15,5 +16,5 @@ def tolerance(printed: str) -> float:
 
 
 def assert_printed(actual: float, printed: str) -> None:
-    """``actual`` equals the value MODEL.md prints as ``printed``, to its tolerance."""
+    """``actual`` equals the value docs/model.md prints as ``printed``, to its tolerance."""
     assert float(actual) == pytest.approx(float(printed), abs=tolerance(printed))

@@ -15,7 +15,7 @@ from pipeline.model.parameters import DEFAULT_PARAMETERS, ModelParameters
 
 @dataclass(frozen=True, eq=False)
 class ExactResult:
-    """Exact one-point distribution for levels ``N = 1..levels`` (MODEL.md §5).
+    """Exact one-point distribution for levels ``N = 1..levels`` (docs/model.md#exact-solver).
 
     ``probability`` (levels, bins, bins) float64; ``lost`` (levels, 2, 2) probability off the grid
     [level, axis (C, S), (under, over)]; ``off_grid`` (levels,) probability off the grid on either

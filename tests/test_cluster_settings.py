@@ -168,13 +168,13 @@ def test_sbatch_render() -> None:
         table(""),
     )
     text = render_sbatch(
-        "/home/u/sweep.toml",
+        "/hpc/u/sweep.toml",
         settings,
         ["--store", "/scratch/u/results", "--cluster", "slurm", "--adapt", "0,20"],
         name="paper",
         store_dir="/scratch/u/results",
-        python="/home/u/venv/bin/python",
-        workdir="/home/u/work dir",
+        python="/hpc/u/venv/bin/python",
+        workdir="/hpc/u/work dir",
     )
     lines = text.splitlines()
     assert lines[0] == "#!/usr/bin/env bash"
@@ -184,10 +184,10 @@ def test_sbatch_render() -> None:
     assert "#SBATCH --cpus-per-task=1" in lines
     assert "#SBATCH --mem=4G" in lines  # the client job gets the worker memory setting
     assert "#SBATCH --signal=B:TERM@60" in lines
-    assert "#SBATCH --output=/home/u/work dir/cascade-paper-client-%j.out" in lines
-    assert "cd '/home/u/work dir'" in lines
+    assert "#SBATCH --output=/hpc/u/work dir/cascade-paper-client-%j.out" in lines
+    assert "cd '/hpc/u/work dir'" in lines
     assert lines[-1] == (
-        "exec /home/u/venv/bin/python -m pipeline.cli run /home/u/sweep.toml --store "
+        "exec /hpc/u/venv/bin/python -m pipeline.cli run /hpc/u/sweep.toml --store "
         "/scratch/u/results --cluster slurm --adapt 0,20"
     )
     # bash parses it

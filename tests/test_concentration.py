@@ -1,4 +1,4 @@
-"""Tests of pipeline.model.concentration (MODEL.md §10, HC20 §3.4)."""
+"""Tests of pipeline.model.concentration (docs/model.md#concentration, HC20 §3.4)."""
 
 from __future__ import annotations
 

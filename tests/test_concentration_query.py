@@ -1,4 +1,4 @@
-"""`cascade concentration` and its Python function (MODEL.md §10)."""
+"""`cascade concentration` and its Python function (docs/model.md#concentration)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,5 @@
-"""Monte-Carlo cascade (MODEL.md §4) against the exact one-point solver (MODEL.md §5).
+"""Monte-Carlo cascade (docs/model.md#monte-carlo) against the exact one-point solver
+(docs/model.md#exact-solver).
 
 Statistics
 ----------
@@ -196,7 +197,7 @@ def test_chi_square_detects_wrong_gamma(mc) -> None:
      (20, 1.0, -3.0, 0.0), (30, 1.0, -3.0, 0.0)],
 )  # fmt: skip
 def test_threshold_region_probability(exact, mc, N: int, c0: float, s0: float, d: float) -> None:
-    """I_P of a region cut like the planetesimal thresholds (MODEL.md §8, on bin centres)."""
+    """I_P of a region cut like the planetesimal thresholds (docs/model.md#imf, on bin centres)."""
     lc, ls = np.meshgrid(GRID.centers, GRID.centers, indexing="ij")
     region = (ls <= lc + d) & (lc >= c0) & (ls >= s0)
     i_exact = float(exact["P"][N - 1][region].sum())
@@ -226,7 +227,8 @@ def test_off_grid_rates_match_lost_probability(exact, mc, N: int) -> None:
 @pytest.mark.parametrize("N", [8, 14])
 @pytest.mark.parametrize("kind", ["C", "S", "joint"])
 def test_pruned_and_unpruned_agree_with_exact(exact, mc_pruning, N: int, kind: str) -> None:
-    """Pruning (MODEL.md §4) does not bias one-point statistics: both runs match the exact
+    """Pruning (docs/model.md#monte-carlo) does not bias one-point statistics: both runs match the
+    exact
     solution (which does not depend on N_max), hence each other."""
     for runs in mc_pruning.values():
         pval = _level_test(exact["P"][N - 1], exact["off_grid"][N - 1], runs, N, kind)

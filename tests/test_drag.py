@@ -1,4 +1,4 @@
-"""Drag laws, stopping time and its inverse (MODEL.md §9)."""
+"""Drag laws, stopping time and its inverse (docs/model.md#drag)."""
 
 from __future__ import annotations
 
@@ -122,8 +122,8 @@ def test_estrada2016_gap_maps_to_transition_radius(
 ) -> None:
     rho_g, T = _local(a_au, F_rho)
     t_lo, t_hi = (float(x) for x in estrada2016_gap(rho_g, T, rho_m))
-    # With MODEL.md's constants the Sutherland viscosity is below the kinetic one, so the
-    # stopping time jumps *up* at the transition: a gap, not an overlap.
+    # With the constants of docs/model.md#constants the Sutherland viscosity is below the kinetic
+    # one, so the stopping time jumps *up* at the transition: a gap, not an overlap.
     assert t_hi > t_lo
     r_star = 2.25 * float(mean_free_path(rho_g))
     t_gap = t_lo + u * (t_hi - t_lo)

@@ -1,4 +1,5 @@
-"""Tests of the exact one-point solver (MODEL.md §5): kernels, conservation, FFT against a direct
+"""Tests of the exact one-point solver (docs/model.md#exact-solver): kernels, conservation, FFT
+against a direct
 reference, limits, Gamma dependence and off-grid bookkeeping."""
 
 from __future__ import annotations
@@ -221,7 +222,7 @@ def test_cross_moment_E_CS_exact_for_any_gamma() -> None:
 def test_level_1_sign_quadrants_carry_gamma(gamma: float) -> None:
     """With resolved (sampled) kernels the first split puts each part strictly on its side of
     C = 1 and S = 1 (bin edges), so the quadrant probabilities are exactly Gamma/2 (same sign)
-    and (1 - Gamma)/2 (opposite signs), MODEL.md §3.3."""
+    and (1 - Gamma)/2 (opposite signs), docs/model.md#anticorrelation."""
     grid = BinGrid()
     p = exact_distribution(0.04, 1, grid, params=ModelParameters(gamma=gamma)).probability[0]
     up = slice(1000, None)  # bins above C = 1 (S = 1)

@@ -1,4 +1,4 @@
-"""BinGrid bookkeeping: left-closed bins, explicit under/overflow (MODEL.md §4)."""
+"""BinGrid bookkeeping: left-closed bins, explicit under/overflow (docs/model.md#monte-carlo)."""
 
 from __future__ import annotations
 

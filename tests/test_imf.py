@@ -1,4 +1,5 @@
-"""Tests of pipeline.model.imf (MODEL.md §8): region integrals, sizes, peak, production rate."""
+"""Tests of pipeline.model.imf (docs/model.md#imf): region integrals, sizes, peak, production
+rate."""
 
 from __future__ import annotations
 
@@ -283,7 +284,7 @@ def test_imf_peak_leading_dims_and_errors() -> None:
 
 
 # --------------------------------------------------------------------------------------------
-# Production rate (HC20 Eq. 11) with MMSN values at 3 AU computed inline (MODEL.md §6)
+# Production rate (HC20 Eq. 11) with MMSN values at 3 AU computed inline (docs/model.md#nebula)
 # --------------------------------------------------------------------------------------------
 
 
@@ -296,7 +297,7 @@ def test_production_rate_mmsn_3au() -> None:
     sigma = 1700.0 * 3.0**-1.5
     rho_g = sigma / (2.0 * H_gas)
     beta_tilde = (H_gas / a) ** 2
-    # The inline nebula reproduces the MODEL.md §6 check values.
+    # The inline nebula reproduces the docs/model.md#nebula check values.
     assert H_gas == pytest.approx(2.6091e12, rel=1e-4)
     assert rho_g == pytest.approx(6.2697e-11, rel=1e-4)
     assert beta_tilde == pytest.approx(3.380e-3, rel=1e-3)

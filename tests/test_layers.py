@@ -1,4 +1,5 @@
-"""Layering (DESIGN.md): every rule of the layer diagram, checked on every module's imports.
+"""Layering (docs/README.md#layers): every rule of the layer diagram, checked on every module's
+imports.
 
     cli  ──►  sweep  ──►  store
                 │           │
@@ -36,8 +37,8 @@ RULES: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
 # The root package holds the version and a lazy `open_run`; every layer may import it.
 ROOT_PACKAGE = "pipeline"
 ROOT_MAY_IMPORT = ("pipeline.store",)
-# The only modules that talk to the Dask scheduler (DESIGN.md: the runner, and the cluster
-# backends it connects through).
+# The only modules that talk to the Dask scheduler (docs/README.md#architecture: the runner, and the
+# cluster backends it connects through).
 SCHEDULER_MODULES = ("pipeline.sweep.runner", "pipeline.sweep.cluster")
 
 

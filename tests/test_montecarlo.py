@@ -1,4 +1,5 @@
-"""Tests of the Monte-Carlo shard kernel (pipeline.model.montecarlo; MODEL.md §3, §4).
+"""Tests of the Monte-Carlo shard kernel (pipeline.model.montecarlo; docs/model.md#multipliers,
+#monte-carlo).
 
 References used: scipy's beta distribution (quantiles, cdf), the analytic small-m tail of the
 incomplete beta function, exact identities of the cascade (mass conservation per cascade on
@@ -100,8 +101,8 @@ def _test_words(rng: np.random.Generator, n: int) -> np.ndarray:
 
 @pytest.mark.parametrize("beta", [2.8, 2.8309, 3.0, 30.0, 3.0e3, 1.0e5, 1.0e6])
 def test_table_quantiles_match_scipy_to_a_tiny_fraction_of_a_bin(beta: float) -> None:
-    # MODEL.md §3: the sampled log10(2m) must be exact to well below the 0.01-decade bins,
-    # including the smallest uniforms the generator can produce (u = 2^-54).
+    # docs/model.md#multipliers: the sampled log10(2m) must be exact to well below the 0.01-decade
+    # bins, including the smallest uniforms the generator can produce (u = 2^-54).
     words = _test_words(np.random.default_rng(1), 100_000)
     u = uniform_of_words(words)
     assert u.min() == 2.0**-54 and u.max() < 0.5
@@ -141,7 +142,7 @@ def test_sampled_multipliers_pass_ks_against_scipy_beta(beta: float) -> None:
 
 def test_kernel_split_path_multipliers_pass_ks() -> None:
     # The kernel's own split code (followed child): m_C ~ Beta(beta_C), m_S ~ Beta(beta_S) with
-    # the parent-level betas of MODEL.md §3.4.
+    # the parent-level betas of docs/model.md#parent-scale.
     St_L, N = 0.04, 3
     b_c, b_s = split_betas(St_L, N)
     inc = draw_splits(St_L, N, 20_000, _seed(1))
@@ -232,7 +233,8 @@ def test_expected_samples_per_level_formula() -> None:
     want = [2**N if N <= 10 else 2**11 for N in range(1, 31)]
     np.testing.assert_array_equal(got, np.array(want, dtype=np.uint64))
     assert got.dtype == np.uint64
-    # MODEL.md §4: HC20's 256e6 cascades at N_max = 30, N_p = 10 give "about 1e13" samples
+    # docs/model.md#monte-carlo: HC20's 256e6 cascades at N_max = 30, N_p = 10 give "about 1e13"
+    # samples
     assert 1.0e13 < float(got.sum()) * 256e6 < 1.2e13
     np.testing.assert_array_equal(expected_samples_per_level(5, 9, 3), 3 * 2 ** np.arange(1, 6))
     np.testing.assert_array_equal(expected_samples_per_level(4, 0, 2), [4, 4, 4, 4])
@@ -470,8 +472,9 @@ def test_kernel_agrees_with_independent_numpy_reference() -> None:
 
 
 def test_parent_scale_betas_used_per_level() -> None:
-    # MODEL.md §3.4: the split of level N uses split_betas(St_L, N); at St_L = 0.04 the level-0
-    # C multiplier has beta 83.25 and the level-12 one 2.83 (check values of §3.5).
+    # docs/model.md#parent-scale: the split of level N uses split_betas(St_L, N); at St_L = 0.04 the
+    # level-0 C multiplier has beta 83.25 and the level-12 one 2.83 (check values of
+    # docs/model.md#multiplier-check-values).
     np.testing.assert_allclose(beta_C(0.04, 0), 83.254, rtol=1e-4)
     np.testing.assert_allclose(beta_S(12), 3.0, rtol=1e-12)
     inc0 = draw_splits(0.04, 0, 5000, _seed(20))

@@ -1,4 +1,5 @@
-"""Multiplier parameters and the beta distribution (MODEL.md §2–3, HC20 Eqs. 1–7)."""
+"""Multiplier parameters and the beta distribution (docs/model.md#levels to #multipliers,
+HC20 Eqs. 1–7)."""
 
 from __future__ import annotations
 
@@ -21,7 +22,8 @@ from pipeline.model.multipliers import (
 )
 from tests.checkvalues import assert_printed
 
-# beta log-uniform in [1, 1e6]: the range the cascade reaches (MODEL.md §3.5)
+# beta log-uniform in [1, 1e6]: the range the cascade reaches
+# (docs/model.md#multiplier-check-values)
 betas = st.floats(min_value=0.0, max_value=6.0).map(lambda e: 10.0**e)
 probabilities = st.floats(min_value=1e-6, max_value=0.5)
 
@@ -37,7 +39,7 @@ def _window(beta: float) -> tuple[float, float]:
     return max(0.0, 0.5 - half), min(1.0, 0.5 + half)
 
 
-# MODEL.md §3.5 check values
+# docs/model.md#multiplier-check-values check values
 TABLE_3_5 = [
     (0.04, 0, "83.254", "44.434"),
     (0.04, 3, "31.389", "22.65"),
@@ -145,7 +147,7 @@ def test_small_scales_use_beta_2(St_L: float, N: int) -> None:
 
 
 def test_beta_min_anchor_points() -> None:
-    # l_1 = L/2 is level 3, l_2 = L/16 level 12 (MODEL.md §3.1–3.2)
+    # l_1 = L/2 is level 3, l_2 = L/16 level 12 (docs/model.md#beta-c to #beta-s)
     assert float(beta_min(3)) == pytest.approx(11.0, rel=1e-12)
     assert float(beta_S(3)) == pytest.approx(22.65, rel=1e-12)
     assert float(beta_min(12)) == pytest.approx(3.0, rel=1e-12)

@@ -1,4 +1,4 @@
-"""Nebula model, regions and mass budget (MODEL.md §6, §6.1; HC20 §2.3.1–2.3.2)."""
+"""Nebula model, regions and mass budget (docs/model.md#nebula, #mass-budget; HC20 §2.3.1–2.3.2)."""
 
 from __future__ import annotations
 
@@ -32,7 +32,7 @@ from pipeline.model.nebula import (
 )
 from tests.checkvalues import assert_printed
 
-# MODEL.md §6 check values (F_rho = F_beta = 1): a_AU, T, c, Omega, H, rho_g, beta~
+# docs/model.md#nebula check values (F_rho = F_beta = 1): a_AU, T, c, Omega, H, rho_g, beta~
 TABLE_6 = [
     (1.0, "300", "1.3158e5", "1.9912e-7", "6.6082e11", "1.2863e-9", "1.951e-3"),
     (3.0, "173.21", "9.9981e4", "3.8321e-8", "2.6091e12", "6.2697e-11", "3.380e-3"),
@@ -144,7 +144,7 @@ def test_in_mass_budget_matches_direct_integral(name: str, F_rho: float, A_ratio
 
 
 def test_in_mass_budget_paper_grid() -> None:
-    # MODEL.md §6.2 grid, compared with the quadrature reference point by point
+    # docs/model.md#parameter-grids grid, compared with the quadrature reference point by point
     F_rho = np.array([0.3, 1.0, 3.0, 10.0, 30.0])
     A_ratio = np.array([1.0, 3.0, 10.0, 30.0])
     for r in REGIONS.values():

@@ -12,8 +12,6 @@ import re
 import subprocess
 from pathlib import Path
 
-import pytest
-
 ROOT = Path(__file__).resolve().parents[1]
 THIS = Path(__file__).resolve()
 
@@ -196,7 +194,6 @@ def _scanned() -> list[tuple[Path, str]]:
 # ------------------------------------------------------------------------------------- tests
 
 
-@pytest.mark.xfail(strict=True, reason="citations rewritten at integration")
 def test_no_file_cites_a_path_outside_the_repository() -> None:
     hits = [
         f"{p.relative_to(ROOT)}:{n}: {what}"

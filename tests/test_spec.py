@@ -1,7 +1,8 @@
 """Tests of the sweep spec: shipped sweeps, error messages, canonical form and identity hash.
 
 The TOML texts here are written by a small writer of the test's own (not the module's serializer),
-and the expected values come from the brief / MODEL.md §4, §6.2, not from the code under test.
+and the expected values come from the brief / docs/model.md#monte-carlo, #parameter-grids, not from
+the code under test.
 """
 
 from __future__ import annotations
@@ -929,7 +930,7 @@ def test_random_valid_specs_round_trip(doc):
         return
     s = parse_doc(doc)
     c, n = s.cascade, s.nebula
-    # values as given, defaults filled in (MODEL.md §4 grid defaults)
+    # values as given, defaults filled in (docs/model.md#monte-carlo grid defaults)
     assert c.St_L == tuple(float(x) for x in doc["cascade"]["St_L"])
     assert c.levels == doc["cascade"]["levels"]
     if c.method == "montecarlo":

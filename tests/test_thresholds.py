@@ -1,4 +1,4 @@
-"""Planetesimal-formation thresholds (MODEL.md §7, HC20 §2.3.3)."""
+"""Planetesimal-formation thresholds (docs/model.md#thresholds, HC20 §2.3.3)."""
 
 from __future__ import annotations
 

@@ -1,7 +1,7 @@
 """The grid of nebula combinations a sweep evaluates, and the one definition of its axes.
 
 The results dataset has one dimension per swept nebula parameter and one for the threshold
-variant (DESIGN.md, data flow). Their names, order, units and long names are defined here only
+variant (docs/README.md#data-flow). Their names, order, units and long names are defined here only
 (:data:`COMBINATION_AXES`); the spec's canonical form, the evaluation and the results template
 all read them from here. Numba-free, so validating a spec stays light.
 """
@@ -42,10 +42,11 @@ NEBULA_AXES: tuple[Axis, ...] = (
     Axis("A_ratio", "solids-to-gas ratio A/A_o"),
     Axis("F_beta", "headwind factor F_beta"),
 )
-"""The swept numeric nebula parameters (MODEL.md §6.2), in results-dimension order."""
+"""The swept numeric nebula parameters (docs/model.md#parameter-grids), in results-dimension
+order."""
 
 THRESHOLD_AXIS = Axis("threshold", "threshold variant", units=None)
-"""The threshold variants (MODEL.md §7); always the last combination dimension."""
+"""The threshold variants (docs/model.md#thresholds); always the last combination dimension."""
 
 COMBINATION_AXES: tuple[Axis, ...] = (*NEBULA_AXES, THRESHOLD_AXIS)
 SWEPT_PARAMETERS: tuple[str, ...] = tuple(a.name for a in NEBULA_AXES)
@@ -54,12 +55,14 @@ COMBINATION_DIMS: tuple[str, ...] = tuple(a.name for a in COMBINATION_AXES)
 
 @dataclass(frozen=True)
 class CombinationGrid:
-    """The swept nebula parameters of one region (MODEL.md §6.2) and what they are evaluated with.
+    """The swept nebula parameters of one region (docs/model.md#parameter-grids) and what they are
+    evaluated with.
 
     ``thresholds`` are the selected variants in order. ``allowed`` optionally masks combinations
     the sweep excludes (shape of the full grid); combinations outside the mass budget
-    (MODEL.md §6.1) are excluded as well. The model parameters the combinations are evaluated
-    with (the mass-loading limit among them) are not part of the grid: they come separately, as a
+    (docs/model.md#mass-budget) are excluded as well. The model parameters the combinations are
+    evaluated with (the mass-loading limit among them) are not part of the grid: they come
+    separately, as a
     :class:`pipeline.model.parameters.ModelParameters`.
     """
 
@@ -120,7 +123,7 @@ class CombinationGrid:
 
     @property
     def Mdot_goal(self) -> float:
-        """The region's goal production rate [g/s] (MODEL.md §6.1, §8)."""
+        """The region's goal production rate [g/s] (docs/model.md#mass-budget, #imf)."""
         return float(nebula.goal_production_rate(self.region.M_goal_g))
 
     def attrs(self) -> dict[str, object]:

@@ -1,4 +1,5 @@
-"""Mass-weighted particle concentration statistics of one cascade level (MODEL.md §10, HC20 §3.4).
+"""Mass-weighted particle concentration statistics of one cascade level
+(docs/model.md#concentration, HC20 §3.4).
 
 For the marginal distribution ``P_C`` of the concentration factor ``C`` at one level, the fraction
 of particles in regions denser than ``C`` is mass-weighted,
@@ -6,8 +7,8 @@ of particles in regions denser than ``C`` is mass-weighted,
     F_p(>C) = sum_{C_i > C} C_i P_i / sum_i C_i P_i,
 
 with each bin represented by its centre ``C_i = 10**c_i`` (as everywhere downstream of the grid,
-MODEL.md §4). The inverse, the concentration exceeded by a fraction ``F`` of the particles, is the
-question scientists ask ("where do 1% of chondrules sit?").
+docs/model.md#monte-carlo). The inverse, the concentration exceeded by a fraction ``F`` of the
+particles, is the question scientists ask ("where do 1% of chondrules sit?").
 """
 
 from __future__ import annotations
@@ -60,7 +61,7 @@ def _exclusive_suffix_fraction(grid: BinGrid, P_C: np.ndarray) -> np.ndarray:
 
 
 def mass_weighted_exceedance(grid: BinGrid, P_C: ArrayLike) -> np.ndarray:
-    """``F_p(>C_i)`` at every bin centre (MODEL.md §10, HC20 §3.4) [-].
+    """``F_p(>C_i)`` at every bin centre (docs/model.md#concentration, HC20 §3.4) [-].
 
     ``F_p(>C_i) = sum_{C_k > C_i} C_k P_k / sum_k C_k P_k`` (strictly greater: bin ``i``'s own
     mass is not counted). ``P_C`` has shape ``[..., bins]`` (need not be normalised; must be
@@ -74,7 +75,8 @@ def mass_weighted_exceedance(grid: BinGrid, P_C: ArrayLike) -> np.ndarray:
 def concentration_exceeded_by(grid: BinGrid, P_C: ArrayLike, fractions: ArrayLike) -> np.ndarray:
     """Concentration factor ``C`` with ``F_p(>C) = F`` for each ``F`` in ``fractions`` [-].
 
-    MODEL.md §10 (HC20 §3.4): the ``C`` exceeded by a mass fraction ``F`` of the particles.
+    docs/model.md#concentration (HC20 §3.4): the ``C`` exceeded by a mass fraction ``F`` of the
+    particles.
 
     **Decision (interpolation)**: the nodes are ``(c_i, F_p(>C_i))`` at the bin centres, as
     returned by :func:`mass_weighted_exceedance`, plus ``(c_0 - width, 1)`` one bin below the
@@ -115,10 +117,11 @@ def concentration_exceeded_by(grid: BinGrid, P_C: ArrayLike, fractions: ArrayLik
 
 
 def level_for_scale(ell_cm: ArrayLike, L_cm: ArrayLike) -> np.ndarray:
-    """Nearest cascade level for a spatial scale: ``N = round(3 log2(L / l))`` (MODEL.md §10).
+    """Nearest cascade level for a spatial scale: ``N = round(3 log2(L / l))``
+    (docs/model.md#concentration).
 
     ``ell_cm`` [cm] the scale of interest, ``L_cm`` [cm] the largest eddy (``L = H alpha^(1/2)``,
-    MODEL.md §6). Rounding is numpy's (half to even, via
+    docs/model.md#nebula). Rounding is numpy's (half to even, via
     :func:`pipeline.model.multipliers.level_from_scale_ratio`, so the project has one rule).
     Raises ValueError when ``ell > L`` (that would be a level ``N < 0``) or ``ell <= 0``.
     Returns int64 (0-d for scalar input).

@@ -1,10 +1,10 @@
 """The question scientists ask of the cascade: which concentration do a fraction of the particles
-exceed at a given scale? (MODEL.md §10, HC20 §3.4, Fig. 9)
+exceed at a given scale? (docs/model.md#concentration, HC20 §3.4, Fig. 9)
 
 For ``St_L``, ``alpha`` and a location, a spatial scale in km maps to the nearest cascade level,
 ``N = round(3 log2(L/l))`` with ``L = H alpha^(1/2)``; the exact C-marginal of that level (the
-infinite-sample limit of MODEL.md §5) is then inverted for the mass-weighted exceedance fraction
-``F_p(>C)`` (MODEL.md §10).
+infinite-sample limit of docs/model.md#exact-solver) is then inverted for the mass-weighted
+exceedance fraction ``F_p(>C)`` (docs/model.md#concentration).
 """
 
 from __future__ import annotations
@@ -30,10 +30,11 @@ def exact_c_marginal(St_L: float, level: int, grid: BinGrid) -> np.ndarray:
     """Exact marginal distribution of log10 C at ``level`` on ``grid`` (per-bin probability).
 
     The C-marginal of the cascade is a 1-D random walk: the increments of ``ln C`` are
-    independent of ``S`` and of the anticorrelation rule (MODEL.md §3.3, §5), so the marginal is
-    the repeated 1-D convolution with the density of ``ln(2 m_C)``, discretised exactly like the
-    2-D solver (:func:`pipeline.model.exact.increment_kernels`: mass and ``E[C]`` preserved).
-    Probability beyond the extended lattice is absorbed at its ends (it never returns).
+    independent of ``S`` and of the anticorrelation rule (docs/model.md#anticorrelation,
+    #exact-solver), so the marginal is the repeated 1-D convolution with the density of ``ln(2
+    m_C)``, discretised exactly like the 2-D solver (:func:`pipeline.model.exact.increment_kernels`:
+    mass and ``E[C]`` preserved). Probability beyond the extended lattice is absorbed at its ends
+    (it never returns).
     """
     if level < 1:
         raise ValueError(f"level must be >= 1, got {level}")
@@ -86,9 +87,9 @@ def concentration_at_scale(
 
     Returns a JSON-ready dict: ``St_L``, ``alpha``, ``region``, ``a_au``, ``level`` (nearest
     ``N``), ``ell_km`` (that level's scale ``l_N``), ``requested_ell_km``, ``L_km``,
-    ``fractions``, ``C`` (one per fraction), ``settling_factor`` ``H/h_d`` (MODEL.md §10; the
-    total enhancement over cosmic abundance is ``C * H/h_d * A/A_o``). Raises ValueError for
-    non-physical arguments or a scale larger than ``L``.
+    ``fractions``, ``C`` (one per fraction), ``settling_factor`` ``H/h_d``
+    (docs/model.md#concentration; the total enhancement over cosmic abundance is ``C * H/h_d *
+    A/A_o``). Raises ValueError for non-physical arguments or a scale larger than ``L``.
     """
     if not ST_L_MIN <= St_L <= 10.0:
         raise ValueError(f"--St-L must lie in [{ST_L_MIN:g}, 10], got {St_L:g}")

@@ -1,4 +1,5 @@
-"""Physical constants in CGS units (MODEL.md §1) and the defaults of the model parameters.
+"""Physical constants in CGS units (docs/model.md#constants) and the defaults of the model
+parameters.
 
 This is the only place constants are defined; every other module imports them from here. The
 values a sweep can change (the ``[model]`` table: Gamma, the multiplier widths and scales, We*,
@@ -19,16 +20,16 @@ M_EARTH = 5.972e27  # Earth mass [g]
 YEAR = 3.156e7  # year [s]
 KM = 1.0e5  # kilometre [cm]
 
-# Nebula model (MODEL.md §6)
+# Nebula model (docs/model.md#nebula)
 A_O = 0.01  # reference solids-to-gas mass ratio A_o [-]
 SIGMA_O = 1700.0  # gas surface density at a_o for F_rho = 1 [g cm^-2]
 T_O = 300.0  # temperature at a_o [K]
 A_REF_AU = 1.0  # reference distance a_o [AU]
 P_SIGMA = 1.5  # surface density power-law index p [-]
 Q_TEMPERATURE = 0.5  # temperature power-law index q [-]
-T_NEB = 2.0e6 * YEAR  # nebula lifetime T_neb [s] (MODEL.md §6.1)
+T_NEB = 2.0e6 * YEAR  # nebula lifetime T_neb [s] (docs/model.md#mass-budget)
 
-# Cascade (MODEL.md §3); defaults of ModelParameters
+# Cascade (docs/model.md#multipliers); defaults of ModelParameters
 GAMMA_CORRELATION = 0.3  # probability the larger C share also gets the larger S share [-]
 BETA1_C = 11.0  # beta_min of the concentration multiplier at l_1, HC20 Eq. 4 [-]
 BETA1_S = 22.65  # beta of the enstrophy multiplier at l_1, HC20 Eq. 6 [-]
@@ -36,11 +37,11 @@ BETA2 = 3.0  # beta of both multipliers at l_2 and below, HC20 Eqs. 4, 7 [-]
 L1_OVER_L = 0.5  # l_1 / L [-]
 L2_OVER_L = 1.0 / 16.0  # l_2 / L [-]
 
-# Planetesimals (MODEL.md §7, §8, §9); RHO_PLANETESIMAL, PHI_LIMIT, WEBER_CRITICAL and
-# PHI1_FACTOR are defaults of ModelParameters
+# Planetesimals (docs/model.md#thresholds, #imf, #drag); RHO_PLANETESIMAL, PHI_LIMIT, WEBER_CRITICAL
+# and PHI1_FACTOR are defaults of ModelParameters
 RHO_PLANETESIMAL = 2.0  # planetesimal bulk density rho_s [g cm^-3]
 RHO_PARTICLE = 3.0  # default particle material density rho_m [g cm^-3]
 SIGMA_H2 = 2.0e-15  # H2 collision cross-section [cm^2]
 PHI_LIMIT = 100.0  # mass-loading limit for trusted IMF peaks [-]
 WEBER_CRITICAL = 1.0  # critical Weber number We* in Phi_2 [-]
-PHI1_FACTOR = 1.0  # prefactor of Phi_1 relative to MODEL.md §7 as printed [-]
+PHI1_FACTOR = 1.0  # prefactor of Phi_1 relative to docs/model.md#thresholds as printed [-]

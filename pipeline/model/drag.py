@@ -1,10 +1,11 @@
-"""Gas drag: stopping time of a solid sphere and its inverse, the particle radius (MODEL.md §9).
+"""Gas drag: stopping time of a solid sphere and its inverse, the particle radius
+(docs/model.md#drag).
 
 HC20 §2.3.1 gives the particle size that goes with a Stokes number ``St_L = t_s Omega``. Two drag
 laws are offered, registered by name in :data:`DRAG_LAWS` (each with its stopping time and the
 inverse); the spec accepts exactly the names registered there:
 
-``"epstein-stokes"`` (default, **Decision** of MODEL.md §9)
+``"epstein-stokes"`` (default, **Decision** of docs/model.md#drag)
     ``t_s = rho_m r / (rho_g v_th) (1 + 4 r / (9 lambda))``: Epstein for ``r << lambda`` with a
     continuous transition to the Stokes regime ``4 rho_m r^2 / (9 rho_g v_th lambda)`` around
     ``r = 9 lambda / 4``. Strictly increasing in ``r``; inverted analytically (a quadratic).
@@ -14,7 +15,7 @@ inverse); the spec accepts exactly the names registered there:
     for ``r >= 9 lambda/4`` with the generalised Sutherland viscosity of H2. The two branches do
     not meet at the transition: the kinetic viscosity ``rho_g v_th lambda / 2`` that would make
     them continuous exceeds the Sutherland ``eta`` at every temperature with the constants of
-    MODEL.md, so ``t_s`` *jumps up* at ``r* = 9 lambda/4`` and a band of stopping times
+    docs/model.md, so ``t_s`` *jumps up* at ``r* = 9 lambda/4`` and a band of stopping times
     ``(t_E(r*), t_S(r*))`` is reached by no radius (see :func:`estrada2016_gap`).
 
     **Decision** (gap): :func:`particle_radius` returns the generalised inverse
@@ -40,27 +41,27 @@ from pipeline.model.constants import K_B, M_H2, RHO_PARTICLE, SIGMA_H2
 from pipeline.model.nebula import gas_density, kepler_frequency, temperature
 from pipeline.model.registry import by_name, lookup
 
-# Generalised Sutherland law for H2 (MODEL.md §9): eta_ref at T_ref, Sutherland constant C.
+# Generalised Sutherland law for H2 (docs/model.md#drag): eta_ref at T_ref, Sutherland constant C.
 ETA_REF = 8.76e-5  # [g cm^-1 s^-1]
 T_REF_SUTHERLAND = 293.85  # [K]
 C_SUTHERLAND = 72.0  # [K]
 
-# The Epstein/Stokes transition radius in units of the mean free path (MODEL.md §9).
+# The Epstein/Stokes transition radius in units of the mean free path (docs/model.md#drag).
 TRANSITION_OVER_LAMBDA = 9.0 / 4.0
 
 
 def thermal_speed(T: ArrayLike) -> np.ndarray:
-    """Mean thermal speed ``v_th = sqrt(8 k_B T / (pi m_H2))`` [cm s^-1] (MODEL.md §9)."""
+    """Mean thermal speed ``v_th = sqrt(8 k_B T / (pi m_H2))`` [cm s^-1] (docs/model.md#drag)."""
     return np.sqrt(8.0 * K_B * _f64(T) / (np.pi * M_H2))
 
 
 def mean_free_path(rho_g: ArrayLike) -> np.ndarray:
-    """Gas mean free path ``lambda = m_H2 / (rho_g sigma_H2)`` [cm] (MODEL.md §9)."""
+    """Gas mean free path ``lambda = m_H2 / (rho_g sigma_H2)`` [cm] (docs/model.md#drag)."""
     return M_H2 / (_f64(rho_g) * SIGMA_H2)
 
 
 def gas_viscosity(T: ArrayLike) -> np.ndarray:
-    """Dynamic viscosity of H2, generalised Sutherland form (MODEL.md §9) [g cm^-1 s^-1].
+    """Dynamic viscosity of H2, generalised Sutherland form (docs/model.md#drag) [g cm^-1 s^-1].
 
     ``eta = 8.76e-5 (293.85 + 72) / (T + 72) (T / 293.85)^(3/2)``.
     """
@@ -133,7 +134,7 @@ _LawFunction = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray], np.nda
 @dataclass(frozen=True)
 class DragLaw:
     """A drag law: ``stopping_time(r, rho_g, T, rho_m)`` [s] and its inverse
-    ``particle_radius(t_s, rho_g, T, rho_m)`` [cm] (MODEL.md §9; module docstring)."""
+    ``particle_radius(t_s, rho_g, T, rho_m)`` [cm] (docs/model.md#drag; module docstring)."""
 
     name: str
     stopping_time: _LawFunction
@@ -146,7 +147,7 @@ DRAG_LAWS: Mapping[str, DragLaw] = by_name(
 )
 """Registry of the drag laws by name (the spec's ``nebula.drag_law`` choices)."""
 
-DEFAULT_DRAG_LAW = "epstein-stokes"  # **Decision** of MODEL.md §9
+DEFAULT_DRAG_LAW = "epstein-stokes"  # **Decision** of docs/model.md#drag
 
 
 def drag_law(name: str) -> DragLaw:
@@ -164,7 +165,7 @@ def stopping_time(
     rho_m: ArrayLike = RHO_PARTICLE,
     law: str = DEFAULT_DRAG_LAW,
 ) -> np.ndarray:
-    """Stopping time ``t_s`` [s] of a sphere of radius ``r`` [cm] (MODEL.md §9).
+    """Stopping time ``t_s`` [s] of a sphere of radius ``r`` [cm] (docs/model.md#drag).
 
     ``rho_g`` gas density [g cm^-3], ``T`` gas temperature [K], ``rho_m`` material density
     [g cm^-3]; ``law`` a name in :data:`DRAG_LAWS` (see the module docstring).
@@ -177,9 +178,9 @@ def estrada2016_gap(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Stopping times ``(t_E(r*), t_S(r*))`` [s] on both sides of the estrada2016 transition.
 
-    ``r* = 9 lambda/4``. When ``t_E < t_S`` (always, with the constants of MODEL.md) no radius
-    has a stopping time strictly inside that interval; :func:`particle_radius` maps such times to
-    ``r*``. Useful for flagging results that fall into the gap.
+    ``r* = 9 lambda/4``. When ``t_E < t_S`` (always, with the constants of docs/model.md#constants)
+    no radius has a stopping time strictly inside that interval; :func:`particle_radius` maps such
+    times to ``r*``. Useful for flagging results that fall into the gap.
     """
     r_star = TRANSITION_OVER_LAMBDA * mean_free_path(rho_g)
     t_epstein = _epstein_coefficient(rho_g, T, rho_m) * r_star
@@ -195,7 +196,7 @@ def particle_radius(
     law: str = DEFAULT_DRAG_LAW,
 ) -> np.ndarray:
     """Radius ``r`` [cm] of the particle with stopping time ``t_s`` [s], inverting
-    :func:`stopping_time` analytically for either law (MODEL.md §9).
+    :func:`stopping_time` analytically for either law (docs/model.md#drag).
 
     ``t_s = 0`` gives 0, negative or NaN ``t_s`` give NaN. For ``"estrada2016"`` a ``t_s`` in the
     transition gap gives the transition radius ``9 lambda/4`` (module docstring, **Decision**).
@@ -215,8 +216,8 @@ def particle_radius_from_stokes(
 ) -> np.ndarray:
     """Radius ``r_p`` [cm] of particles with Stokes number ``St_L`` at distance ``a_cm`` [cm].
 
-    MODEL.md §9: ``t_s = St_L / Omega(a)`` with the local midplane ``rho_g(a, F_rho)`` and
-    ``T(a)`` of the nebula of MODEL.md §6.
+    docs/model.md#drag: ``t_s = St_L / Omega(a)`` with the local midplane ``rho_g(a, F_rho)`` and
+    ``T(a)`` of the nebula of docs/model.md#nebula.
     """
     t_s = _f64(St_L) / kepler_frequency(a_cm)
     return particle_radius(t_s, gas_density(a_cm, F_rho), temperature(a_cm), rho_m, law)

@@ -1,4 +1,5 @@
-"""Planetesimal IMF, peak and production rate for every nebula combination (MODEL.md §6–§9).
+"""Planetesimal IMF, peak and production rate for every nebula combination (docs/model.md#nebula to
+#drag).
 
 One call evaluates one Stokes number ``St_L`` over all levels ``N = 1..N_max`` and a whole grid of
 nebula combinations (``alpha`` x ``F_rho`` x ``A_ratio`` x ``F_beta`` x threshold variant) at once.
@@ -60,14 +61,14 @@ def evaluate_stokes(
     *,
     params: ModelParameters = DEFAULT_PARAMETERS,
 ) -> StokesEvaluation:
-    """Evaluate the IMF of one ``St_L`` for every combination (MODEL.md §8, HC20 §2.4).
+    """Evaluate the IMF of one ``St_L`` for every combination (docs/model.md#imf, HC20 §2.4).
 
     ``level_probabilities`` yields ``(N, P_N)`` with ``P_N`` the per-bin probability on ``grid``
     (``[i_C, j_S]``), e.g. Monte-Carlo counts divided by the samples binned at that level, or the
     exact solver's output. Thresholds use the region's evaluation point; ``L`` and ``l_N`` follow
-    from ``alpha`` (MODEL.md §6). ``params`` supplies the model parameters the evaluation uses:
-    ``We_star`` and ``phi1_factor`` (thresholds), ``phi_limit`` (peak) and ``rho_s`` (diameter);
-    the cascade's own parameters are already in ``level_probabilities``.
+    from ``alpha`` (docs/model.md#nebula). ``params`` supplies the model parameters the evaluation
+    uses: ``We_star`` and ``phi1_factor`` (thresholds), ``phi_limit`` (peak) and ``rho_s``
+    (diameter); the cascade's own parameters are already in ``level_probabilities``.
     """
     region = combos.region
     a = region.a_cm
@@ -120,7 +121,8 @@ def evaluate_stokes(
     I_P_peak_sel = np.where(found, peak.I_P_peak, np.nan)
     Phibar_peak_sel = np.where(found, peak.Phibar_peak, np.nan)
 
-    # HC20 Eq. 11 (MODEL.md §8): layer height limited by the Kelvin–Helmholtz scale H sqrt(beta~)
+    # HC20 Eq. 11 (docs/model.md#imf): layer height limited by the Kelvin–Helmholtz scale H
+    # sqrt(beta~)
     h_d = nebula.particle_layer_thickness(a, St_L, sel["alpha"])
     beta_t = nebula.pressure_gradient_parameter(a, sel["F_beta"])
     h = imf.production_layer_height(h_d, H, beta_t)

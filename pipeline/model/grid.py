@@ -1,9 +1,9 @@
-"""The 2-D binning grid of log10 C by log10 S (MODEL.md §4).
+"""The 2-D binning grid of log10 C by log10 S (docs/model.md#monte-carlo).
 
 Both axes share one grid: ``bins`` equal bins spanning ``[log10_min, log10_max]``.
-**Decision (MODEL.md §4)**: bins are left-closed ``[e_i, e_{i+1})``; values outside the grid are
-reported as underflow (index -1) or overflow (index ``bins``), never clipped into edge bins.
-Downstream sums (IMF, concentration statistics) represent a bin by its centre.
+**Decision (docs/model.md#monte-carlo)**: bins are left-closed ``[e_i, e_{i+1})``; values outside
+the grid are reported as underflow (index -1) or overflow (index ``bins``), never clipped into edge
+bins. Downstream sums (IMF, concentration statistics) represent a bin by its centre.
 """
 
 from __future__ import annotations

@@ -1,9 +1,10 @@
 """Planetesimal IMF: region integrals over the threshold region, clump masses, peak, rates.
 
-MODEL.md §8 (HC20 §2.4, Eq. 11). For one ``(St_L, N)`` the one-point distribution is a grid
-``P[i, j]`` of probabilities per bin (``i`` = log10 C bin, ``j`` = log10 S bin, MODEL.md §4). The
-planetesimal-forming region ``R_N`` (MODEL.md §7) is, with ``c_i``/``s_j`` the bin centres in
-log10 and **Decision (MODEL.md §8)** a bin belonging to ``R_N`` when its centre does::
+docs/model.md#imf (HC20 §2.4, Eq. 11). For one ``(St_L, N)`` the one-point distribution is a grid
+``P[i, j]`` of probabilities per bin (``i`` = log10 C bin, ``j`` = log10 S bin,
+docs/model.md#monte-carlo). The planetesimal-forming region ``R_N`` (docs/model.md#thresholds) is,
+with ``c_i``/``s_j`` the bin centres in
+log10 and **Decision (docs/model.md#imf)** a bin belonging to ``R_N`` when its centre does::
 
     rotation:  log10(<Phi>) + c_i >= log10(Phi_1/S) + s_j
     ram:       log10(<Phi>) + c_i >= log10(Phi_2)
@@ -49,7 +50,7 @@ __all__ = [
 
 
 # --------------------------------------------------------------------------------------------
-# Region integrals (MODEL.md §8)
+# Region integrals (docs/model.md#imf)
 # --------------------------------------------------------------------------------------------
 
 
@@ -151,7 +152,7 @@ def _phibar(mean_phi_flat: np.ndarray, total: np.ndarray, moment: np.ndarray) ->
 
 
 class LevelRegionIntegrator:
-    """Fast region integrals ``I_P`` and ``Phibar`` for one ``(St_L, N)`` grid (MODEL.md §8).
+    """Fast region integrals ``I_P`` and ``Phibar`` for one ``(St_L, N)`` grid (docs/model.md#imf).
 
     Construction prepares suffix sums of ``P`` and ``C_i P`` along the C axis (O(bins^2) time,
     memory ``2 (bins + 1) bins`` float64, i.e. about twice ``P``; ``P`` itself is not kept).
@@ -210,7 +211,7 @@ class LevelRegionIntegrator:
         phi2: ArrayLike,
         s_min: ArrayLike,
     ) -> tuple[np.ndarray, np.ndarray]:
-        """``(I_P, Phibar)`` for each nebula combination (MODEL.md §7–8).
+        """``(I_P, Phibar)`` for each nebula combination (docs/model.md#thresholds to #imf).
 
         The four inputs broadcast together; all are dimensionless and >= 0 (zero makes that
         threshold inactive). Negative or NaN values raise ValueError.
@@ -244,7 +245,8 @@ def region_integrals_bruteforce(
     phi2: ArrayLike,
     s_min: ArrayLike,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Reference ``(I_P, Phibar)``: a full boolean mask of ``R_N`` per combination (MODEL.md §8).
+    """Reference ``(I_P, Phibar)``: a full boolean mask of ``R_N`` per combination
+    (docs/model.md#imf).
 
     Same inputs and outputs as :meth:`LevelRegionIntegrator.integrate`. O(bins^2) per
     combination; meant for tests and benchmarks.
@@ -269,12 +271,12 @@ def region_integrals_bruteforce(
 
 
 # --------------------------------------------------------------------------------------------
-# Clump mass and planetesimal size (MODEL.md §8)
+# Clump mass and planetesimal size (docs/model.md#imf)
 # --------------------------------------------------------------------------------------------
 
 
 def clump_mass(Phibar: ArrayLike, rho_g: ArrayLike, l_cm: ArrayLike) -> np.ndarray:
-    """Clump mass ``M = Phibar rho_g l^3`` [g] (MODEL.md §8, HC20 §2.4).
+    """Clump mass ``M = Phibar rho_g l^3`` [g] (docs/model.md#imf, HC20 §2.4).
 
     ``Phibar`` [-] mean mass loading of the stable clumps, ``rho_g`` [g cm^-3] gas density,
     ``l_cm`` [cm] clump size ``l_N``.
@@ -285,8 +287,8 @@ def clump_mass(Phibar: ArrayLike, rho_g: ArrayLike, l_cm: ArrayLike) -> np.ndarr
 
 def planetesimal_diameter(M: ArrayLike, rho_s: ArrayLike = DEFAULT_PARAMETERS.rho_s) -> np.ndarray:
     """Diameter of a sphere of mass ``M`` [g] and density ``rho_s`` [g cm^-3]:
-    ``D = (6 M / (pi rho_s))^(1/3)`` [cm] (MODEL.md §8). ``rho_s`` is a model parameter
-    (:class:`pipeline.model.parameters.ModelParameters`); the default is MODEL.md's 2."""
+    ``D = (6 M / (pi rho_s))^(1/3)`` [cm] (docs/model.md#imf). ``rho_s`` is a model parameter
+    (:class:`pipeline.model.parameters.ModelParameters`); the default is docs/model.md's 2."""
     M = np.asarray(M, dtype=np.float64)
     return np.cbrt(6.0 * M / (np.pi * np.asarray(rho_s, dtype=np.float64)))
 
@@ -299,7 +301,7 @@ def planetesimal_mass(D: ArrayLike, rho_s: ArrayLike = DEFAULT_PARAMETERS.rho_s)
 
 
 # --------------------------------------------------------------------------------------------
-# IMF peak (MODEL.md §8)
+# IMF peak (docs/model.md#imf)
 # --------------------------------------------------------------------------------------------
 
 
@@ -324,7 +326,7 @@ class ImfPeak:
 def imf_peak(
     I_P: ArrayLike, Phibar: ArrayLike, phi_limit: float = DEFAULT_PARAMETERS.phi_limit
 ) -> ImfPeak:
-    """Peak of the IMF over levels (MODEL.md §8, HC20 §2.4).
+    """Peak of the IMF over levels (docs/model.md#imf, HC20 §2.4).
 
     ``I_P`` and ``Phibar`` have shape ``(..., n_levels)``; the last axis is the level (its
     position, not necessarily ``N`` itself). Rule:
@@ -333,8 +335,8 @@ def imf_peak(
        a model parameter, ``Phi_limit = 100`` by default). The peak is the qualifying level with
        the largest ``I_P``.
     2. If no level qualifies but some level has ``I_P > 0``, the peak is the level with the
-       largest ``I_P`` overall and ``over_mass_limit`` is True (MODEL.md: results above the
-       limit are questionable and must be flagged, not dropped).
+       largest ``I_P`` overall and ``over_mass_limit`` is True (docs/model.md#peak: results above
+       the limit are questionable and must be flagged, not dropped).
     3. If no level has ``I_P > 0`` (NaN counts as not positive), ``index = -1`` and the peak
        values are NaN.
 
@@ -366,7 +368,7 @@ def imf_peak(
 
 
 # --------------------------------------------------------------------------------------------
-# Production rate (MODEL.md §8, HC20 Eq. 11)
+# Production rate (docs/model.md#imf, HC20 Eq. 11)
 # --------------------------------------------------------------------------------------------
 
 
@@ -374,7 +376,7 @@ def production_layer_height(h_d: ArrayLike, H: ArrayLike, beta_tilde: ArrayLike)
     """Thickness of the planetesimal-producing layer ``h = min(h_d, H sqrt(beta~))`` [cm].
 
     ``h_d`` [cm] settled particle layer, ``H`` [cm] gas scale height, ``beta_tilde`` [-] the
-    pressure-gradient parameter (MODEL.md §6, §8; HC20 Eq. 11).
+    pressure-gradient parameter (docs/model.md#nebula, #imf; HC20 Eq. 11).
     """
     h_d = np.asarray(h_d, dtype=np.float64)
     H = np.asarray(H, dtype=np.float64)
@@ -390,7 +392,7 @@ def production_rate(
     Phibar_peak: ArrayLike,
     T_pa: ArrayLike,
 ) -> np.ndarray:
-    """Planetesimal mass production rate in the annulus (HC20 Eq. 11, MODEL.md §8) [g s^-1].
+    """Planetesimal mass production rate in the annulus (HC20 Eq. 11, docs/model.md#imf) [g s^-1].
 
     ``Mdot_pa = 2 pi (a2^2 - a1^2) h rho_g I_P,peak Phibar_peak / T_pa`` with the annulus
     ``[a1_cm, a2_cm]`` [cm], layer height ``h`` [cm], gas density ``rho_g`` [g cm^-3], peak

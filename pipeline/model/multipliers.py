@@ -1,4 +1,5 @@
-"""Cascade levels, scales and the beta-distributed multipliers (MODEL.md §2–3, HC20 Eqs. 1–7).
+"""Cascade levels, scales and the beta-distributed multipliers (docs/model.md#levels to
+#multipliers, HC20 Eqs. 1–7).
 
 A level-``N`` cell has size ``l_N = 2^(-N/3) L``. A split hands fractions ``m`` and ``1 - m`` of a
 cell's content to its two children, with ``m`` drawn from the symmetric beta distribution of
@@ -14,8 +15,9 @@ from scipy import special
 
 from pipeline.model.parameters import DEFAULT_PARAMETERS, ModelParameters
 
-# HC20 Eq. 3 (MODEL.md §3.1). The widths and scales of HC20 Eqs. 4–7 (beta_1, beta_2, beta_S1,
-# l_1, l_2) are model parameters (pipeline.model.parameters), passed to every function here.
+# HC20 Eq. 3 (docs/model.md#beta-c). The widths and scales of HC20 Eqs. 4–7 (beta_1, beta_2,
+# beta_S1, l_1, l_2) are model parameters (pipeline.model.parameters), passed to every function
+# here.
 A1, A2, B1, B2 = 0.15, 0.45, -1.2, 1.55
 ST_L_MIN = 1e-12
 """Smallest St_L accepted (spec, CLI). There ``beta_C`` ~ 4e14: the multipliers are 1/2 to ~1e-7
@@ -23,18 +25,20 @@ and the cascade no longer clusters; far below, ``(St/A1)^B1`` overflows float64 
 
 
 def scale_ratio(N: ArrayLike) -> np.ndarray:
-    """Cell size relative to the largest eddy, ``l_N / L = 2^(-N/3)`` (MODEL.md §2) [-]."""
+    """Cell size relative to the largest eddy, ``l_N / L = 2^(-N/3)`` (docs/model.md#levels) [-]."""
     return np.power(2.0, -np.asarray(N, dtype=np.float64) / 3.0)
 
 
 def level_from_scale_ratio(l_over_L: ArrayLike) -> np.ndarray:
-    """Nearest cascade level for a scale ``l / L``: ``N = round(3 log2(L / l))`` (MODEL.md §10)."""
+    """Nearest cascade level for a scale ``l / L``: ``N = round(3 log2(L / l))``
+    (docs/model.md#concentration)."""
     r = np.asarray(l_over_L, dtype=np.float64)
     return np.rint(3.0 * np.log2(1.0 / r)).astype(np.int64)
 
 
 def local_stokes_number(St_L: ArrayLike, N: ArrayLike) -> np.ndarray:
-    """Stokes number at the scale of level ``N``, ``St_l = St_L 2^(2N/9)`` (MODEL.md §3.1) [-]."""
+    """Stokes number at the scale of level ``N``, ``St_l = St_L 2^(2N/9)`` (docs/model.md#beta-c)
+    [-]."""
     return np.asarray(St_L, dtype=np.float64) * np.power(
         2.0, 2.0 * np.asarray(N, dtype=np.float64) / 9.0
     )
@@ -45,7 +49,7 @@ def _piecewise_power_law(
 ) -> np.ndarray:
     """``beta_1 (l/l_1)^(log(beta_2/beta_1)/log(l_2/l_1))`` for ``l >= l_2``, else ``beta_2``.
 
-    ``ell_1 = l_1/L`` and ``ell_2 = l_2/L`` (MODEL.md §3.1: ``L/2`` and ``L/16``).
+    ``ell_1 = l_1/L`` and ``ell_2 = l_2/L`` (docs/model.md#beta-c: ``L/2`` and ``L/16``).
     """
     r = np.asarray(l_over_L, dtype=np.float64)
     exponent = np.log(beta_2 / beta_1) / np.log(ell_2 / ell_1)
@@ -56,7 +60,7 @@ def _piecewise_power_law(
 
 
 def beta_min(N: ArrayLike, params: ModelParameters = DEFAULT_PARAMETERS) -> np.ndarray:
-    """``beta_min(l_N)`` of the concentration multiplier, HC20 Eq. 4 (MODEL.md §3.1) [-].
+    """``beta_min(l_N)`` of the concentration multiplier, HC20 Eq. 4 (docs/model.md#beta-c) [-].
 
     ``params.beta_1`` at ``l_1 = params.ell_1 L``, ``params.beta_2`` at ``l_2`` and below.
     """
@@ -91,7 +95,7 @@ def split_betas(
 ) -> tuple[np.ndarray, np.ndarray]:
     """``(beta_C, beta_S)`` used when a level-``N`` cell splits into two level-``N+1`` cells.
 
-    **Decision (MODEL.md §3.4)**: the multipliers are evaluated at the *parent's* scale
+    **Decision (docs/model.md#parent-scale)**: the multipliers are evaluated at the *parent's* scale
     ``l_N``. This is the only place that convention is made; the Monte-Carlo kernel and the exact
     solver both call it (with the run's model parameters).
     """
@@ -101,8 +105,8 @@ def split_betas(
 def beta_pdf(m: ArrayLike, beta: ArrayLike) -> np.ndarray:
     """Normalised symmetric beta density ``Gamma(2b)/Gamma(b)^2 (m(1-m))^(b-1)`` on [0, 1].
 
-    MODEL.md §3 (HC20 Eq. 1 with its normalisation typo corrected). Evaluated in log space so that
-    ``beta`` up to 1e6 and beyond stays finite.
+    docs/model.md#multipliers (HC20 Eq. 1 with its normalisation typo corrected). Evaluated in log
+    space so that ``beta`` up to 1e6 and beyond stays finite.
     """
     m = np.asarray(m, dtype=np.float64)
     b = np.asarray(beta, dtype=np.float64)
@@ -132,7 +136,8 @@ def beta_quantile(q: ArrayLike, beta: ArrayLike) -> np.ndarray:
 def log_multiplier_cdf(x: ArrayLike, beta: ArrayLike) -> np.ndarray:
     """CDF of the log increment ``x = ln(2m)``, ``m ~ Beta(beta, beta)``: ``P(ln 2m <= x)``.
 
-    Used by the exact solver (MODEL.md §5); puts probability 1/2 on either sign of ``x``.
+    Used by the exact solver (docs/model.md#exact-solver); puts probability 1/2 on either sign of
+    ``x``.
     """
     x = np.asarray(x, dtype=np.float64)
     return beta_cdf(0.5 * np.exp(np.minimum(x, np.log(2.0))), beta)

@@ -1,4 +1,5 @@
-"""Power-law nebula, the particle layer and the regions' mass budget (MODEL.md §6, §6.1).
+"""Power-law nebula, the particle layer and the regions' mass budget (docs/model.md#nebula,
+#mass-budget).
 
 HC20 §2.3.1–2.3.2. The nebula is a minimum-mass-solar-nebula-like power law scaled by ``F_rho``
 (gas surface density), ``A/A_o`` (solids-to-gas ratio) and ``F_beta`` (headwind). All functions
@@ -37,61 +38,67 @@ A_REF_CM = A_REF_AU * AU  # reference distance a_o [cm]
 
 
 def surface_density(a_cm: ArrayLike, F_rho: ArrayLike = 1.0) -> np.ndarray:
-    """Gas surface density ``sigma = F_rho 1700 (a/a_o)^(-p)``, ``p = 3/2`` [g cm^-2] (MODEL §6)."""
+    """Gas surface density ``sigma = F_rho 1700 (a/a_o)^(-p)``, ``p = 3/2`` [g cm^-2]
+    (docs/model.md#nebula)."""
     return _f64(F_rho) * SIGMA_O * np.power(_f64(a_cm) / A_REF_CM, -P_SIGMA)
 
 
 def temperature(a_cm: ArrayLike) -> np.ndarray:
-    """Midplane temperature ``T = 300 K (a/a_o)^(-q)``, ``q = 1/2`` [K] (MODEL.md §6)."""
+    """Midplane temperature ``T = 300 K (a/a_o)^(-q)``, ``q = 1/2`` [K] (docs/model.md#nebula)."""
     return T_O * np.power(_f64(a_cm) / A_REF_CM, -Q_TEMPERATURE)
 
 
 def sound_speed(T: ArrayLike) -> np.ndarray:
-    """Sound speed ``c = sqrt(gamma k_B T / m_H2)`` [cm s^-1] (MODEL.md §6, HC20 §2.3.1)."""
+    """Sound speed ``c = sqrt(gamma k_B T / m_H2)`` [cm s^-1] (docs/model.md#nebula,
+    HC20 §2.3.1)."""
     return np.sqrt(GAMMA_ADIABATIC * K_B * _f64(T) / M_H2)
 
 
 def kepler_frequency(a_cm: ArrayLike) -> np.ndarray:
-    """Keplerian angular frequency ``Omega = sqrt(G M_sun / a^3)`` [s^-1] (MODEL.md §6)."""
+    """Keplerian angular frequency ``Omega = sqrt(G M_sun / a^3)`` [s^-1] (docs/model.md#nebula)."""
     return np.sqrt(G * M_SUN / np.power(_f64(a_cm), 3))
 
 
 def scale_height(a_cm: ArrayLike) -> np.ndarray:
-    """Gas pressure scale height ``H = c / Omega`` [cm] (MODEL.md §6)."""
+    """Gas pressure scale height ``H = c / Omega`` [cm] (docs/model.md#nebula)."""
     return sound_speed(temperature(a_cm)) / kepler_frequency(a_cm)
 
 
 def gas_density(a_cm: ArrayLike, F_rho: ArrayLike = 1.0) -> np.ndarray:
-    """Midplane gas density ``rho_g = sigma / (2 H)`` [g cm^-3] (MODEL.md §6).
+    """Midplane gas density ``rho_g = sigma / (2 H)`` [g cm^-3] (docs/model.md#nebula).
 
-    The ``1/(2H)`` (not ``1/(sqrt(2 pi) H)``) is the convention of HC20 §2.3.1 that MODEL.md fixes.
+    The ``1/(2H)`` (not ``1/(sqrt(2 pi) H)``) is the convention of HC20 §2.3.1 that
+    docs/model.md#nebula records.
     """
     return surface_density(a_cm, F_rho) / (2.0 * scale_height(a_cm))
 
 
 def pressure_gradient_parameter(a_cm: ArrayLike, F_beta: ArrayLike = 1.0) -> np.ndarray:
-    """Headwind (pressure-gradient) parameter ``beta~ = F_beta (H/a)^2`` [-] (MODEL.md §6)."""
+    """Headwind (pressure-gradient) parameter ``beta~ = F_beta (H/a)^2`` [-]
+    (docs/model.md#nebula)."""
     a = _f64(a_cm)
     return _f64(F_beta) * np.square(scale_height(a) / a)
 
 
 def largest_eddy_scale(a_cm: ArrayLike, alpha: ArrayLike) -> np.ndarray:
-    """Largest turbulent eddy ``L = H alpha^(1/2)`` [cm] (MODEL.md §6)."""
+    """Largest turbulent eddy ``L = H alpha^(1/2)`` [cm] (docs/model.md#nebula)."""
     return scale_height(a_cm) * np.sqrt(_f64(alpha))
 
 
 def large_eddy_time(a_cm: ArrayLike) -> np.ndarray:
-    """Large-eddy turnover time ``tau_L = 1/Omega`` [s], so ``St_L = t_s Omega`` (MODEL.md §6)."""
+    """Large-eddy turnover time ``tau_L = 1/Omega`` [s], so ``St_L = t_s Omega``
+    (docs/model.md#nebula)."""
     return 1.0 / kepler_frequency(a_cm)
 
 
 def particle_layer_thickness(a_cm: ArrayLike, St_L: ArrayLike, alpha: ArrayLike) -> np.ndarray:
-    """Settled particle-layer thickness ``h_d = H / sqrt(1 + St_L/alpha)`` [cm] (MODEL.md §6)."""
+    """Settled particle-layer thickness ``h_d = H / sqrt(1 + St_L/alpha)`` [cm]
+    (docs/model.md#nebula)."""
     return scale_height(a_cm) / np.sqrt(1.0 + _f64(St_L) / _f64(alpha))
 
 
 def mean_mass_loading(St_L: ArrayLike, alpha: ArrayLike, A_ratio: ArrayLike = 1.0) -> np.ndarray:
-    """Mean midplane mass loading ``<Phi> = A_o (A/A_o) H / h_d`` [-] (MODEL.md §6).
+    """Mean midplane mass loading ``<Phi> = A_o (A/A_o) H / h_d`` [-] (docs/model.md#nebula).
 
     ``H/h_d = sqrt(1 + St_L/alpha)`` does not depend on the location, so neither does ``<Phi>``.
     """
@@ -101,14 +108,16 @@ def mean_mass_loading(St_L: ArrayLike, alpha: ArrayLike, A_ratio: ArrayLike = 1.
 def solids_surface_density(
     a_cm: ArrayLike, F_rho: ArrayLike = 1.0, A_ratio: ArrayLike = 1.0
 ) -> np.ndarray:
-    """Solids surface density ``A sigma = A_o (A/A_o) sigma(a)`` [g cm^-2] (MODEL.md §6.1)."""
+    """Solids surface density ``A sigma = A_o (A/A_o) sigma(a)`` [g cm^-2]
+    (docs/model.md#mass-budget)."""
     return A_O * _f64(A_ratio) * surface_density(a_cm, F_rho)
 
 
 def solids_mass(
     a1_cm: ArrayLike, a2_cm: ArrayLike, F_rho: ArrayLike = 1.0, A_ratio: ArrayLike = 1.0
 ) -> np.ndarray:
-    """Solids mass in the annulus ``a1..a2``: ``integral 2 pi a A sigma(a) da`` [g] (MODEL.md §6.1).
+    """Solids mass in the annulus ``a1..a2``: ``integral 2 pi a A sigma(a) da`` [g]
+    (docs/model.md#mass-budget).
 
     Analytic for the power law ``sigma ∝ a^(-p)``: ``2 pi A sigma_o a_o^p (a2^(2-p) - a1^(2-p))
     / (2-p)`` (and the logarithm for ``p = 2``, kept so a change of ``p`` stays correct).
@@ -123,7 +132,7 @@ def solids_mass(
 
 @dataclass(frozen=True)
 class Region:
-    """A nebula region of MODEL.md §6.1 (HC20 §2.3.2, §3).
+    """A nebula region of docs/model.md#mass-budget (HC20 §2.3.2, §3).
 
     ``a_au`` is where thresholds and the IMF are evaluated, ``a1_au..a2_au`` the annulus whose
     solids mass must lie in ``[solids_mass_min_earth, solids_mass_max_earth]`` M_earth
@@ -174,8 +183,8 @@ def region(name: str) -> Region:
 def in_mass_budget(region: Region, F_rho: ArrayLike, A_ratio: ArrayLike) -> np.ndarray:
     """Whether the annulus solids mass lies within the region's budget, limits inclusive.
 
-    MODEL.md §6.1: only these ``(F_rho, A/A_o)`` combinations are evaluated. Compared in Earth
-    masses, the unit the limits are given in. Returns a boolean array (0-d for scalars).
+    docs/model.md#mass-budget: only these ``(F_rho, A/A_o)`` combinations are evaluated. Compared in
+    Earth masses, the unit the limits are given in. Returns a boolean array (0-d for scalars).
     """
     mass_earth = solids_mass(region.a1_cm, region.a2_cm, F_rho, A_ratio) / M_EARTH
     return np.asarray(
@@ -184,7 +193,8 @@ def in_mass_budget(region: Region, F_rho: ArrayLike, A_ratio: ArrayLike) -> np.n
 
 
 def goal_production_rate(M_goal_g: ArrayLike, T_neb: ArrayLike = T_NEB) -> np.ndarray:
-    """Required mean production rate ``Mdot_goal = M_goal / T_neb`` [g s^-1] (MODEL.md §6.1, §8).
+    """Required mean production rate ``Mdot_goal = M_goal / T_neb`` [g s^-1]
+    (docs/model.md#mass-budget, #imf).
 
     ``M_goal_g`` [g] the planetesimal mass to be made, ``T_neb`` [s] the nebula lifetime.
     """

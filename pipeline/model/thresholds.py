@@ -1,11 +1,11 @@
-"""Planetesimal-formation thresholds at cascade level ``N`` (MODEL.md §7, HC20 §2.3.3).
+"""Planetesimal-formation thresholds at cascade level ``N`` (docs/model.md#thresholds, HC20 §2.3.3).
 
 A clump of level ``N`` with mass loading ``Phi`` and normalised enstrophy ``S`` can form a
 planetesimal where ``Phi >= Phi_1(S)`` (rotation / self-gravity binding), ``Phi >= Phi_2`` (ram
 pressure of the headwind) and ``S >= S_min`` (global shear). The thresholds come from Cuzzi, Hogan &
-Bottke (2010) as restated by HC20 §2.3.3; they are implemented exactly as printed in MODEL.md §7,
-with the reference quantities ``rho_go``, ``H(a_o)`` and ``beta~(a_o)`` taken at ``a_o = 1 AU``
-with the same ``F_rho`` and ``F_beta`` as the evaluated nebula.
+Bottke (2010) as restated by HC20 §2.3.3; they are implemented exactly as printed in
+docs/model.md#thresholds, with the reference quantities ``rho_go``, ``H(a_o)`` and ``beta~(a_o)``
+taken at ``a_o = 1 AU`` with the same ``F_rho`` and ``F_beta`` as the evaluated nebula.
 """
 
 from __future__ import annotations
@@ -29,7 +29,8 @@ from pipeline.model.registry import by_name, lookup
 
 
 class ThresholdVariant(NamedTuple):
-    """A named pair of factors ``(f_1, f_2)`` multiplying Phi_1 and Phi_2 (MODEL.md §6.2, §7).
+    """A named pair of factors ``(f_1, f_2)`` multiplying Phi_1 and Phi_2
+    (docs/model.md#parameter-grids, #thresholds).
 
     The results' ``threshold`` dimension is labelled by ``name``.
     """
@@ -55,8 +56,8 @@ def threshold_factors(name: str) -> tuple[float, float]:
 def K_0(F_rho: ArrayLike = 1.0) -> np.ndarray:
     """``K_0 = 3 M_sun / (4 pi rho_go a_o^3)`` with ``rho_go = rho_g(1 AU, F_rho)`` [-].
 
-    MODEL.md §7 (HC20 §2.3.3): the ratio of the Sun's mean density inside ``a_o`` to the gas
-    density there; 110.26 for ``F_rho = 1``.
+    docs/model.md#thresholds (HC20 §2.3.3): the ratio of the Sun's mean density inside ``a_o`` to
+    the gas density there; 110.26 for ``F_rho = 1``.
     """
     rho_go = gas_density(A_REF_CM, F_rho)
     return 3.0 * M_SUN / (4.0 * np.pi * rho_go * A_REF_CM**3)
@@ -70,7 +71,7 @@ def rotation_threshold_coefficient(
     *,
     params: ModelParameters = DEFAULT_PARAMETERS,
 ) -> np.ndarray:
-    """``Phi_1 / S = phi1_factor f_1 2^(4N/9) K_0 (a/a_o)^(p - 3/2)`` [-] (MODEL.md §7,
+    """``Phi_1 / S = phi1_factor f_1 2^(4N/9) K_0 (a/a_o)^(p - 3/2)`` [-] (docs/model.md#thresholds,
     HC20 §2.3.3); ``phi1_factor`` from ``params`` (1 by default: the formula as printed)."""
     N = _f64(N)
     return (
@@ -91,12 +92,13 @@ def rotation_threshold(
     *,
     params: ModelParameters = DEFAULT_PARAMETERS,
 ) -> np.ndarray:
-    """Rotation / binding threshold ``Phi_1 = (Phi_1/S) S`` at enstrophy ``S`` [-] (MODEL.md §7)."""
+    """Rotation / binding threshold ``Phi_1 = (Phi_1/S) S`` at enstrophy ``S`` [-]
+    (docs/model.md#thresholds)."""
     return rotation_threshold_coefficient(N, F_rho, a_cm, f_1, params=params) * _f64(S)
 
 
 def minimum_enstrophy(N: ArrayLike) -> np.ndarray:
-    """Global-shear limit ``S_min = 2^(-4N/9)`` [-] (MODEL.md §7, HC20 §2.3.3)."""
+    """Global-shear limit ``S_min = 2^(-4N/9)`` [-] (docs/model.md#thresholds, HC20 §2.3.3)."""
     return np.power(2.0, -4.0 * _f64(N) / 9.0)
 
 
@@ -110,7 +112,7 @@ def ram_pressure_threshold(
     *,
     params: ModelParameters = DEFAULT_PARAMETERS,
 ) -> np.ndarray:
-    """Ram-pressure threshold ``Phi_2`` [-] as printed in MODEL.md §7 (HC20 §2.3.3).
+    """Ram-pressure threshold ``Phi_2`` [-] as printed in docs/model.md#thresholds (HC20 §2.3.3).
 
     ``Phi_2 = f_2 2^(N/3) (a_o beta~(a_o) / H(a_o)) (2 K_0 / (alpha We*))^(1/2)
     (a/a_o)^((p-3/2)/2)`` with ``We* = params.We_star`` (1 by default, as HC20) and

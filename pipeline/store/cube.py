@@ -1,4 +1,5 @@
-"""The cascade cube: per-(St_L, N) joint histograms of log10 C and log10 S (DESIGN.md store layout).
+"""The cascade cube: per-(St_L, N) joint histograms of log10 C and log10 S
+(docs/variables.md#layout).
 
 Group ``cascade`` of a run store holds either ``counts`` (uint64, Monte-Carlo) or ``probability``
 (float32, exact solver) over ``(St_L, N, log10_C, log10_S)``, plus ``n_samples``, ``underflow``
@@ -24,7 +25,7 @@ Encoding (only codecs built into zarr v3, so plain xarray/zarr read it)
   nearest, so its relative error is at most ``2^-24 ~ 6e-8`` (solver values lie in
   ``[1e-30, 1]``, far above float32's smallest normal number, 1.2e-38, so no value loses more).
   Sums over bins of non-negative values therefore keep a relative error below ``6e-8``, and the
-  ``imf`` results (region sums and ratios of them, MODEL.md §8) below ``1.2e-7`` relative.
+  ``imf`` results (region sums and ratios of them, docs/model.md#imf) below ``1.2e-7`` relative.
   Because a float32 plane cannot sum to 1 within 1e-9, ``stored_mass`` (float64, per
   ``(St_L, N)``) records the float64 sum of exactly the values stored: the stored plane, summed
   in float64, reproduces it to ~1e-12, and ``stored_mass + off_grid_probability`` equals the
@@ -84,7 +85,8 @@ def create_cube(
             {
                 "units": "1",
                 "long_name": "Monte-Carlo samples per (log10 C, log10 S) bin",
-                "description": "counts / n_samples estimates P(C, S, l_N) per bin (MODEL.md §4)",
+                "description": "counts / n_samples estimates P(C, S, l_N) per bin "
+                    "(docs/model.md#monte-carlo)",
             },
         )
         data_vars["n_samples"] = (
@@ -113,7 +115,8 @@ def create_cube(
             da.zeros((n_st, n_lev, b, b), dtype=PROBABILITY_DTYPE, chunks=chunks4),
             {
                 "units": "1",
-                "long_name": "probability per (log10 C, log10 S) bin, exact solver (MODEL.md §5)",
+                "long_name": "probability per (log10 C, log10 S) bin, exact solver "
+                    "(docs/model.md#exact-solver)",
                 "description": "float64 solver value rounded to float32 (relative error <= 2^-24)",
             },
         )
@@ -271,7 +274,8 @@ def write_stored_mass(store: Path, st_index: int, stored_mass: np.ndarray) -> No
 def level_probabilities(store: Path, st_index: int) -> Iterator[tuple[int, np.ndarray]]:
     """Yield ``(N, P_N)`` for one ``St_L``, one level at a time (float64 per-bin probability).
 
-    Monte-Carlo counts are divided by the samples generated at that level (MODEL.md §4).
+    Monte-Carlo counts are divided by the samples generated at that level
+    (docs/model.md#monte-carlo).
     """
     root = zarr_io.open_root(store, mode="r")
     levels = np.asarray(zarr_io.member_array(root, f"{GROUP}/N")[:])

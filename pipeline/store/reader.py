@@ -1,4 +1,4 @@
-"""The one reader of a finished run for figures, reports and users (DESIGN.md store layout).
+"""The one reader of a finished run for figures, reports and users (docs/variables.md#layout).
 
 Everything that knows how a run's store is laid out lives here, so that figures and reports take
 plain datasets and arrays and never branch on the cascade method:
@@ -60,7 +60,8 @@ PEAK_VARIABLES = (
 #: Per-level variables of the ``imf`` group that :meth:`RunReader.imf_curve` returns.
 LEVEL_VARIABLES = ("I_P", "Phibar", "M_g", "D_km")
 
-# Store layout (DESIGN.md): the names below are the only places the layout is spelled out.
+# Store layout (docs/README.md#architecture): the names below are the only places the layout is
+# spelled out.
 _CASCADE, _IMF = "cascade", "imf"
 _COUNTS, _PROBABILITY, _N_SAMPLES = "counts", "probability", "n_samples"
 _COMPLETE = "complete"

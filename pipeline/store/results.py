@@ -1,6 +1,6 @@
 """The results dataset: IMFs, peaks and production rates of every nebula combination.
 
-Group ``imf`` of a run store (DESIGN.md store layout). Dimensions ``St_L, alpha, F_rho, A_ratio,
+Group ``imf`` of a run store (docs/variables.md#layout). Dimensions ``St_L, alpha, F_rho, A_ratio,
 F_beta, threshold`` (and ``N`` for per-level variables); one chunk per ``St_L``, written whole by
 the evaluate task of that ``St_L``, which records each variable's checksum in the integrity
 manifest (:mod:`pipeline.store.integrity`). Combinations outside the mass budget (or excluded by the

@@ -1,4 +1,4 @@
-"""A run's store: creation, provenance, identity check and status (DESIGN.md store layout).
+"""A run's store: creation, provenance, identity check and status (docs/variables.md#layout).
 
 The root group's attributes hold the canonical spec, its hash, the package version, the git
 revision, library versions, the seed, timestamps, the status and ``code_versions``: every code

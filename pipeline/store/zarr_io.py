@@ -17,7 +17,7 @@ def write_template(ds: xr.Dataset, store: Path, group: str) -> None:
     """Write ``ds``'s metadata and coordinates (not its lazy data) as ``group`` of ``store``.
 
     Data variables must be lazy (dask) so that ``compute=False`` writes no chunk: each task later
-    fills its own region (DESIGN.md: template first, then regions).
+    fills its own region (docs/README.md#data-flow: template first, then regions).
     """
     ds.to_zarr(str(store), group=group, mode="w-", compute=False, zarr_format=3, consolidated=False)
 

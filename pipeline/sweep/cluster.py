@@ -1,6 +1,6 @@
 """Where a sweep runs: the cluster backends, their settings, TLS, and the shared-storage check.
 
-Backends (DESIGN.md, deployment):
+Backends (docs/README.md#architecture, deployment):
 
 * ``local`` — an embedded ``LocalCluster`` on 127.0.0.1 (the default);
 * ``scheduler`` — a running Dask scheduler at a given address (``tcp://`` or ``tls://``);
@@ -47,7 +47,7 @@ if TYPE_CHECKING:
 log = logging.getLogger(__name__)
 
 BACKENDS = ("local", "scheduler", "slurm")
-DEFAULT_LOCAL_WORKERS = 2  # DESIGN.md: the embedded default is 2 workers x 1 thread
+DEFAULT_LOCAL_WORKERS = 2  # docs/spec.md#cluster: the embedded default is 2 workers x 1 thread
 DEFAULT_JOBS = 2
 DEFAULT_CORES = 1
 DEFAULT_MEMORY = "4GB"  # a 2000^2, N_max 60 shard peaks at 0.73 GB (README benchmarks)

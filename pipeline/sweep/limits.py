@@ -5,8 +5,8 @@
 the spec (no plan is built, nothing is allocated), so they take microseconds whatever the spec.
 
 * **Work.** A Monte-Carlo sweep generates ``len(St_L) x cascades x sum_N 2^min(N, N_p + 1)``
-  values (MODEL.md #monte-carlo). Above :data:`MAX_SAMPLES` (1e15, about 4,500 core-hours at the
-  62e6 samples/s per core measured for the kernel on the 2-core development machine,
+  values (docs/model.md #monte-carlo). Above :data:`MAX_SAMPLES` (1e15, about 4,500 core-hours at
+  the 62e6 samples/s per core measured for the kernel on the 2-core development machine,
   2026-12-12) a sweep would not finish in any reasonable time and is refused.
 * **Tasks.** At most :data:`MAX_SHARD_TASKS` shards in all: each is a Dask task and a file.
 * **Memory per worker.** The largest task's memory (estimates below) times the threads per

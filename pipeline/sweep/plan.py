@@ -1,10 +1,10 @@
 """The plan of a sweep: every task, its key, dependencies and store region (pure, no Dask).
 
 Everything a run does is derived here from the spec alone, so a plan can be inspected and tested
-without a cluster (STYLE.md: plan apart from run). The plan holds every task of both stages
-(DESIGN.md, data flow) as a frozen record: Monte-Carlo shards, the reduce (or exact solve) of each
-``St_L`` into its cube region, and the evaluation of each ``St_L`` into its ``imf`` region. A
-shard's random stream depends only on the spec's seed and the shard's key
+without a cluster (docs/README.md#layers: plan apart from run). The plan holds every task of both
+stages (docs/README.md#data-flow) as a frozen record: Monte-Carlo shards, the reduce (or exact
+solve) of each ``St_L`` into its cube region, and the evaluation of each ``St_L`` into its ``imf``
+region. A shard's random stream depends only on the spec's seed and the shard's key
 ``(st_index, shard_index)``, never on the worker, the time or the order in which shards finish.
 
 The runner only drops what is already finished (:meth:`Plan.pending`), submits the rest and

@@ -1,6 +1,6 @@
 """Run (or resume) a sweep on Dask (``pipeline.sweep.cluster`` starts and connects the cluster).
 
-The plan (:mod:`pipeline.sweep.plan`) holds every task of both stages (DESIGN.md, data flow):
+The plan (:mod:`pipeline.sweep.plan`) holds every task of both stages (docs/README.md#data-flow):
 
 1. *cascade* — Monte-Carlo: one task per shard writes a shard file, then one reduce task per
    ``St_L`` sums its shards in integers and writes that ``St_L``'s region of the cube; exact: one
@@ -102,7 +102,8 @@ def run_client(
 ) -> Iterator[cluster.Session]:
     """The session a run uses: ``client`` if given, else one from the cluster settings (CLI
     flags, then the spec's ``[cluster]`` table, then Dask's configuration, then the defaults:
-    an embedded LocalCluster of 2 workers x 1 thread, DESIGN.md; ``pipeline.sweep.cluster``).
+    an embedded LocalCluster of 2 workers x 1 thread, docs/README.md#architecture;
+    ``pipeline.sweep.cluster``).
     Cluster settings never change a result."""
     if client is not None:
         yield cluster.Session(client)

@@ -1,15 +1,16 @@
 """The sweep specification: a TOML file parsed into frozen, validated, typed objects.
 
-A spec names everything that determines a run's result and nothing else (DESIGN.md, "The sweep
-spec"); ``SweepSpec.canonical_toml()`` renders exactly that part deterministically and its sha256,
-``SweepSpec.spec_hash``, is the run's identity. Cluster settings and the free-text description
-are carried along but are not part of the identity, because they never change a result.
+A spec names everything that determines a run's result and nothing else (docs/spec.md);
+``SweepSpec.canonical_toml()`` renders exactly that part deterministically and its sha256,
+``SweepSpec.spec_hash``, is the run's identity. Cluster settings and the free-text description are
+carried along but are not part of the identity, because they never change a result.
 
-The keys are documented in ``sweeps/README.md``. Physics behind the values: the cascade (levels,
-pruning, Monte-Carlo counts, binning) is MODEL.md §2–5 and HC20 §2.2 / Table 2; the nebula
-parameters are MODEL.md §6 (HC20 §2.3.1–2.3.2), the parameter grids MODEL.md §6.2, the threshold
-factors MODEL.md §7 (HC20 §2.3.3), the drag laws MODEL.md §9; the optional ``[model]`` table holds
-the cascade model's own parameters (:class:`pipeline.model.parameters.ModelParameters`).
+The keys are documented in ``docs/spec.md``. Physics behind the values: the cascade (levels,
+pruning, Monte-Carlo counts, binning) is docs/model.md#levels to #exact-solver and HC20 §2.2 /
+Table 2; the nebula parameters are docs/model.md#nebula (HC20 §2.3.1–2.3.2), the parameter grids
+docs/model.md#parameter-grids, the threshold factors docs/model.md#thresholds (HC20 §2.3.3), the
+drag laws docs/model.md#drag; the optional ``[model]`` table holds the cascade model's own
+parameters (:class:`pipeline.model.parameters.ModelParameters`).
 
 Every problem with a spec is reported as one :class:`SpecError` naming the file, the dotted key and
 the reason; no ``KeyError``/``TypeError``/``tomllib`` exception escapes :func:`parse_spec` or
@@ -62,28 +63,30 @@ __all__ = [
 ]
 
 METHODS = ("montecarlo", "exact")
-"""Cascade engines: the Monte-Carlo cascade (MODEL.md §4) or the exact one-point solver (§5)."""
+"""Cascade engines: the Monte-Carlo cascade (docs/model.md#monte-carlo) or the exact one-point
+solver (docs/model.md#exact-solver)."""
 
 # The choices below are the model's registries, named here for the validator and the tests.
 REGION_NAMES: tuple[str, ...] = tuple(nebula.REGIONS)
-"""Nebula regions of MODEL.md §6.1 (:data:`pipeline.model.nebula.REGIONS`)."""
+"""Nebula regions of docs/model.md#mass-budget (:data:`pipeline.model.nebula.REGIONS`)."""
 
 DRAG_LAWS: tuple[str, ...] = tuple(drag.DRAG_LAWS)
-"""Particle drag laws of MODEL.md §9 (:data:`pipeline.model.drag.DRAG_LAWS`)."""
+"""Particle drag laws of docs/model.md#drag (:data:`pipeline.model.drag.DRAG_LAWS`)."""
 
 BUILTIN_THRESHOLD_VARIANTS: Mapping[str, ThresholdVariant] = thresholds.THRESHOLD_VARIANTS
-"""Built-in threshold variants (MODEL.md §6.2, §7; :data:`pipeline.model.thresholds`)."""
+"""Built-in threshold variants (docs/model.md#parameter-grids, #thresholds;
+:data:`pipeline.model.thresholds`)."""
 
 MAX_LEVELS = 100
 MAX_BINS = 20000
 MAX_ST_L = 10.0
 MIN_ST_L = ST_L_MIN
 MAX_ABS_LOG10 = 300.0  # C and S are float64: 10^±308 is the end of the representable range
-DEFAULT_BINS = 2000  # MODEL.md §4: 2000 x 2000 bins over 20 decades
+DEFAULT_BINS = 2000  # docs/model.md#monte-carlo: 2000 x 2000 bins over 20 decades
 DEFAULT_LOG10_RANGE = (-10.0, 10.0)
 DEFAULT_SHARDS = 1
 DEFAULT_SEED = 0
-DEFAULT_RHO_M = float(RHO_PARTICLE)  # g/cm^3, MODEL.md §9
+DEFAULT_RHO_M = float(RHO_PARTICLE)  # g/cm^3, docs/model.md#drag
 DEFAULT_DRAG_LAW = drag.DEFAULT_DRAG_LAW
 
 NAME_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*\Z")
@@ -162,12 +165,14 @@ class SpecError(ValueError):
 
 @dataclass(frozen=True, slots=True)
 class CascadeSpec:
-    """The ``[cascade]`` table: which cascade is computed and how it is binned (MODEL.md §2–5).
+    """The ``[cascade]`` table: which cascade is computed and how it is binned (docs/model.md#levels
+    to #exact-solver).
 
     ``St_L`` are the large-eddy Stokes numbers [-] in the given order; ``levels`` is N_max.
     ``prune_level`` (N_p), ``cascades`` and ``shards`` (both per St_L) and ``seed`` apply to the
     Monte-Carlo method only (HC20 §2.2, Table 2) and are ``None`` for ``method == "exact"``.
-    ``bins`` per axis over ``log10_range`` [decades] of both log10 C and log10 S (MODEL.md §4).
+    ``bins`` per axis over ``log10_range`` [decades] of both log10 C and log10 S
+    (docs/model.md#monte-carlo).
     """
 
     method: str
@@ -182,14 +187,15 @@ class CascadeSpec:
 
     @property
     def grid(self) -> BinGrid:
-        """The binning grid shared by the log10 C and log10 S axes (MODEL.md §4)."""
+        """The binning grid shared by the log10 C and log10 S axes (docs/model.md#monte-carlo)."""
         return BinGrid(self.bins, self.log10_range[0], self.log10_range[1])
 
 
 @dataclass(frozen=True, slots=True)
 class Restriction:
     """A combination whose ``when_key`` takes one of ``when_values`` is evaluated only if its
-    ``only_key`` takes one of ``only_values`` (MODEL.md §6.2: A/A_o = 30 only with F_rho = 0.3).
+    ``only_key`` takes one of ``only_values`` (docs/model.md#parameter-grids: A/A_o = 30 only with
+    F_rho = 0.3).
 
     Keys are names from ``SWEPT_PARAMETERS``; values are stored sorted (their order carries no
     meaning), as floats.
@@ -210,13 +216,14 @@ class Restriction:
 
 @dataclass(frozen=True, slots=True)
 class NebulaSpec:
-    """The ``[nebula]`` table: the swept nebula parameters (MODEL.md §6, HC20 §2.3).
+    """The ``[nebula]`` table: the swept nebula parameters (docs/model.md#nebula, HC20 §2.3).
 
     ``alpha`` (turbulence), ``F_rho`` (gas density factor), ``A_ratio`` (A/A_o) and ``F_beta``
     (headwind factor) are the swept axes [-]; ``threshold_variants`` holds the selected threshold
-    variants, in the order selected, as ``(name, f_1, f_2)`` (MODEL.md §7). ``rho_m`` is the
-    particle material density [g/cm^3] and ``drag_law`` one of ``DRAG_LAWS`` (MODEL.md §9).
-    ``restrict`` are rules that all must pass for a combination to be evaluated.
+    variants, in the order selected, as ``(name, f_1, f_2)`` (docs/model.md#thresholds). ``rho_m``
+    is the particle material density [g/cm^3] and ``drag_law`` one of ``DRAG_LAWS``
+    (docs/model.md#drag). ``restrict`` are rules that all must pass for a combination to be
+    evaluated.
     """
 
     region: str
@@ -264,7 +271,7 @@ class ClusterSpec:
     """The optional ``[cluster]`` table. Not part of the identity: it never changes a result.
 
     ``None`` means "not given here" so CLI flags and the runner's defaults (an embedded
-    LocalCluster of 2 workers x 1 thread, DESIGN.md) can fill it in.
+    LocalCluster of 2 workers x 1 thread, docs/spec.md#cluster) can fill it in.
     """
 
     workers: int | None = None
@@ -293,7 +300,7 @@ class SweepSpec:
     """A validated sweep. Equality compares the identity only (name, cascade, nebula, model):
     ``description``, ``cluster`` and ``source`` (the file it was read from, or ``None``) are
     excluded, exactly as they are excluded from :meth:`canonical_toml` and :attr:`spec_hash`.
-    ``model`` holds the ``[model]`` table's parameters, MODEL.md's defaults where not given.
+    ``model`` holds the ``[model]`` table's parameters, docs/model.md's defaults where not given.
     """
 
     name: str
@@ -641,7 +648,8 @@ class _Validator:
                 f"must lie within [-{MAX_ABS_LOG10:g}, {MAX_ABS_LOG10:g}] decades (C and S are "
                 f"float64), got [{lo!r}, {hi!r}]",
             )
-        # Bins are left-closed (MODEL.md §4), so log10 = 0 is on the grid iff lo <= 0 < hi.
+        # Bins are left-closed (docs/model.md#monte-carlo), so log10 = 0 is on the grid iff lo <= 0
+        # < hi.
         if not lo <= 0.0 < hi:
             self.fail(
                 key,
@@ -799,7 +807,7 @@ class _Validator:
         return param, tuple(sorted(values))
 
     def model(self, value: object) -> ModelParameters:
-        """The ``[model]`` table: every key optional, MODEL.md's value where absent."""
+        """The ``[model]`` table: every key optional, docs/model.md's value where absent."""
         t = self.table(value, "model", PARAMETER_NAMES)
         values = {k: self.number(v, f"model.{k}") for k, v in t.items()}
         try:

@@ -1,4 +1,4 @@
-"""What each task of a plan does on a worker (DESIGN.md, data flow).
+"""What each task of a plan does on a worker (docs/README.md#data-flow).
 
 Every task is idempotent: a shard whose file exists is not recomputed, and a region is always
 written whole, so a lost worker's task can simply run again. Tasks never record completion; the

@@ -1,16 +1,19 @@
-"""Exact one-point distribution of the cascade by iterated convolution (MODEL.md §5, HC20 §2.2).
+"""Exact one-point distribution of the cascade by iterated convolution (docs/model.md#exact-solver,
+HC20 §2.2).
 
 A uniformly chosen cell at level ``N`` is reached by ``N`` independent splits, so
 ``(ln C, ln S)`` at level ``N`` is a sum of ``N`` independent 2-D increments and ``P_N`` is
-``P_{N-1}`` convolved with the increment density of the split ``N-1 -> N`` (MODEL.md §5):
+``P_{N-1}`` convolved with the increment density of the split ``N-1 -> N``
+(docs/model.md#exact-solver):
 
     K(x, y) = 2 Gamma     f_C(x) g_S(y)   if sign(x) == sign(y)
             = 2 (1-Gamma) f_C(x) g_S(y)   otherwise,
 
 with ``f_C``, ``g_S`` the densities of ``ln(2m)``, ``m ~ Beta(beta, beta)`` and
-``(beta_C, beta_S) = split_betas(St_L, N - 1, params)`` (MODEL.md §3.4); Gamma and the widths
-are the run's model parameters (``exact_levels(..., params=...)``). Writing ``f = f+ + f-`` (the
-parts on ``x > 0`` and ``x < 0``, mass 1/2 each) the kernel is a sum of four separable terms, so
+``(beta_C, beta_S) = split_betas(St_L, N - 1, params)`` (docs/model.md#parent-scale); Gamma and the
+widths are the run's model parameters (``exact_levels(..., params=...)``). Writing ``f = f+ + f-``
+(the parts on ``x > 0`` and ``x < 0``, mass 1/2 each) the kernel is a sum of four separable terms,
+so
 
     B1 = 2 Gamma f+ *_C P + 2 (1-Gamma) f- *_C P
     B2 = 2 (1-Gamma) f+ *_C P + 2 Gamma f- *_C P
@@ -20,12 +23,14 @@ costs four 1-D convolutions per level. ``f+`` (support ``(0, ln 2]``) is always 
 directly; ``f-`` has a long exponential lower tail (``m^beta`` near ``m = 0``) when ``beta`` is
 small and is done by FFT when its lattice kernel has at least ``fft_min_taps`` taps.
 
-Discretisation (**Decision**, documented here because MODEL.md leaves it open)
+Discretisation (**Decision**, documented here and in docs/model.md#exact-solver because HC20 leaves
+it open)
 ------------------------------------------------------------------------------
 * The distribution lives on the lattice of bin *centres* of :class:`BinGrid` (spacing
   ``h = width ln 10`` in ``ln C``), extended beyond the grid by a margin so that probability that
-  leaves the grid keeps cascading and can come back, like Monte-Carlo values (MODEL.md §4).
-  ``P_N[i, j]`` is the probability represented by the centre of bin ``(i, j)``.
+  leaves the grid keeps cascading and can come back, like Monte-Carlo values
+  (docs/model.md#monte-carlo). ``P_N[i, j]`` is the probability represented by the centre of bin
+  ``(i, j)``.
 * Every part (``f+``, ``f-``, ``g+``, ``g-``) has mass exactly 1/2 and each increment has
   ``E[e^x] = 1`` exactly, so the total probability and the means of ``C`` and ``S`` (bins at their
   centres) stay 1 at every level, also when a kernel is far narrower than a bin
@@ -57,8 +62,8 @@ Discretisation (**Decision**, documented here because MODEL.md leaves it open)
   round-off level are set to zero; all removed probability is accumulated in ``truncated``.
 * Probability that reaches the hard limit of the extended lattice (``margin_bins`` beyond the grid
   on each side) is absorbed: it is counted as lost on that side at every later level, never
-  silently dropped (MODEL.md §4). Such mass would need to climb back a whole margin to re-enter.
-  (It is not followed on the other axis, and ``mean`` excludes it.)
+  silently dropped (docs/model.md#monte-carlo). Such mass would need to climb back a whole margin to
+  re-enter. (It is not followed on the other axis, and ``mean`` excludes it.)
 
 Probability bookkeeping per level: ``probability.sum() + off_grid + truncated = 1`` up to the
 kernel-tail cut (``<= 4e-18`` per level). ``lost[axis, side]`` is the probability that ``log10 C``

@@ -1,5 +1,5 @@
 """The solver's convolution passes: direct (numba; compiled lazily on first use, cached on disk)
-and by FFT (MODEL.md §5)."""
+and by FFT (docs/model.md#exact-solver)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,5 @@
-"""Lattice kernels of one split's increment ``x = ln(2m)`` (MODEL.md §5; module docstring of
+"""Lattice kernels of one split's increment ``x = ln(2m)`` (docs/model.md#exact-solver; module
+docstring of
 :mod:`pipeline.model.exact` for the discretisation decisions)."""
 
 from __future__ import annotations
@@ -95,10 +96,11 @@ def increment_kernels(
     tail_tol: float = KERNEL_TAIL_TOL,
     method: str = "auto",
 ) -> tuple[LatticeKernel, LatticeKernel]:
-    """Lattice kernels ``(positive, negative)`` of the increment ``x = ln(2m)`` (MODEL.md §5).
+    """Lattice kernels ``(positive, negative)`` of the increment ``x = ln(2m)``
+    (docs/model.md#exact-solver).
 
-    ``m ~ Beta(beta, beta)`` (MODEL.md §3); the positive part is ``x in (0, ln 2]`` (``m > 1/2``),
-    the negative part ``x < 0``; each has mass exactly 1/2 and together they have
+    ``m ~ Beta(beta, beta)`` (docs/model.md#multipliers); the positive part is ``x in (0, ln 2]``
+    (``m > 1/2``), the negative part ``x < 0``; each has mass exactly 1/2 and together they have
     ``E[e^x] = E[2m] = 1`` exactly. Lattice offset ``k`` is the point ``x_k = (k - delta) h_ln``
     relative to the parent [``h_ln`` in units of ln]; tails with probability below ``tail_tol``
     are left out. ``method``:
@@ -266,7 +268,8 @@ def _level_kernels(
     method: str,
     params: ModelParameters,
 ) -> tuple[LatticeKernel, LatticeKernel, LatticeKernel, LatticeKernel]:
-    """``(f+, f-, g+, g-)`` for the split of level ``parent_level`` (MODEL.md §3.4), with the
+    """``(f+, f-, g+, g-)`` for the split of level ``parent_level`` (docs/model.md#parent-scale),
+    with the
     multiplier widths and scales of ``params``."""
     bc, bs = split_betas(St_L, parent_level, params)
     fp, fm = increment_kernels(float(bc), h_ln, delta, method=method)

@@ -1,4 +1,5 @@
-"""Slow reference for the exact solver: plain direct 2-D convolution (MODEL.md §5)."""
+"""Slow reference for the exact solver: plain direct 2-D convolution
+(docs/model.md#exact-solver)."""
 
 from __future__ import annotations
 
@@ -15,7 +16,8 @@ from pipeline.model.parameters import DEFAULT_PARAMETERS, ModelParameters
 def _dense_kernel_2d(
     kernels: tuple[LatticeKernel, LatticeKernel, LatticeKernel, LatticeKernel], gamma: float
 ) -> tuple[int, int, np.ndarray]:
-    """The full 2-D lattice kernel ``K[a, b]`` (MODEL.md §5) from its four separable terms."""
+    """The full 2-D lattice kernel ``K[a, b]`` (docs/model.md#exact-solver) from its four separable
+    terms."""
     fp, fm, gp, gm = kernels
     r_lo, r_hi = min(fp.start, fm.start), max(fp.stop, fm.stop)
     c_lo, c_hi = min(gp.start, gm.start), max(gp.stop, gm.stop)

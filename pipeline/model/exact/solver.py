@@ -1,4 +1,4 @@
-"""The exact solver: iterated separable convolution, level by level (MODEL.md §5)."""
+"""The exact solver: iterated separable convolution, level by level (docs/model.md#exact-solver)."""
 
 from __future__ import annotations
 
@@ -33,7 +33,7 @@ DEFAULT_FFT_MIN_TAPS = 64  # taps of a negative part applied directly; the rest 
 
 @dataclass(frozen=True, eq=False)
 class ExactLevel:
-    """One level of the exact solution (MODEL.md §5).
+    """One level of the exact solution (docs/model.md#exact-solver).
 
     ``probability`` (bins, bins) [i_C, j_S] is the probability per bin on the grid; ``lost``
     (2, 2) the probability off the grid per [axis (C, S), side (under, over)]; ``off_grid`` the
@@ -76,7 +76,7 @@ def _step(
     gamma: float,
     fft_min_taps: int,
 ) -> None:
-    """Advance the working array by one split (MODEL.md §5; module docstring).
+    """Advance the working array by one split (docs/model.md#exact-solver; module docstring).
 
     The negative parts ``f-``, ``g-`` longer than ``fft_min_taps`` are split: their
     ``fft_min_taps`` taps next to 0, which carry almost all of the mass, are applied directly
@@ -210,14 +210,14 @@ def exact_levels(
     margin_bins: int | None = None,
     kernel_method: str = "auto",
 ) -> Iterator[ExactLevel]:
-    """Stream the exact solution level by level, ``N = 1..levels`` (MODEL.md §5).
+    """Stream the exact solution level by level, ``N = 1..levels`` (docs/model.md#exact-solver).
 
     Each yielded :class:`ExactLevel` owns a fresh ``(bins, bins)`` array, so a caller can write it
     and drop it (peak memory: a few working arrays of about the support size). ``params`` are
-    the model parameters: the anticorrelation ``params.gamma`` (MODEL.md §3.3) and the multiplier
-    widths and scales (§3.1–3.2) come from it. ``fft_min_taps`` how many taps next to 0 of a
-    negative part are applied directly (the rest of a longer tail goes by FFT), ``margin_bins``
-    the extension of the lattice beyond each grid edge (default
+    the model parameters: the anticorrelation ``params.gamma`` (docs/model.md#anticorrelation) and
+    the multiplier widths and scales (§3.1–3.2) come from it. ``fft_min_taps`` how many taps next to
+    0 of a negative part are applied directly (the rest of a longer tail goes by FFT),
+    ``margin_bins`` the extension of the lattice beyond each grid edge (default
     :data:`~pipeline.model.exact.lattice.DEFAULT_MARGIN_DECADES` decades), ``kernel_method``
     the increment discretisation
     (:func:`increment_kernels`).

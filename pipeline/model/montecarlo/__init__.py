@@ -1,4 +1,4 @@
-"""Seeded Monte-Carlo cascade shard kernel (MODEL.md §4; HC20 §2.2, Table 2).
+"""Seeded Monte-Carlo cascade shard kernel (docs/model.md#monte-carlo; HC20 §2.2, Table 2).
 
 A *shard* runs ``cascades`` independent cascades of ``levels`` (= ``N_max``) splits for one
 ``St_L`` and bins every value generated at every level ``N >= 1`` on the 2-D grid of
@@ -9,23 +9,24 @@ Semantics
 ---------
 * A cascade starts at ``(C, S) = (1, 1)`` at level 0. The split of a level-``N`` cell draws
   ``m_C ~ Beta(beta_C, beta_C)`` and ``m_S ~ Beta(beta_S, beta_S)`` independently with
-  ``(beta_C, beta_S) = split_betas(St_L, N)`` (MODEL.md §3.4, parent-scale convention). The
-  children get ``C 2 m_C`` and ``C 2 (1 - m_C)``; with probability ``Gamma`` (the shard's
+  ``(beta_C, beta_S) = split_betas(St_L, N)`` (docs/model.md#parent-scale, parent-scale convention).
+  The children get ``C 2 m_C`` and ``C 2 (1 - m_C)``; with probability ``Gamma`` (the shard's
   ``ModelParameters``, like the multiplier widths: ``run_shard(..., params=...)``) the
-  child with the larger C share also gets the larger S share, otherwise the smaller (§3.3).
+  child with the larger C share also gets the larger S share, otherwise the smaller
+  (docs/model.md#anticorrelation).
 * Everything is done in ``log10``: a child's ``log10 C`` is its parent's plus ``log10(2 m)``.
 * Binning uses the arithmetic of :meth:`BinGrid.index`, ``floor((x - log10_min) / width)``;
   values outside the grid are counted per level and per axis in ``underflow``/``overflow``
   (axis 0 = C, axis 1 = S; a value may be out on both axes) and are not put in the 2-D counts.
   They still propagate: only the binning is cropped, never the cascade.
 
-**Decision (pruning, MODEL.md §4)**: levels ``N <= N_p`` are complete (``2^N`` values at level
-``N``). Each split from level ``N_p`` on generates two children; both are binned, then exactly one
-of them, chosen with probability 1/2 independently of the values, is followed. So a cascade bins
-``2^N`` values at level ``N <= N_p`` and ``2^(N_p + 1)`` at every level ``N > N_p``, and the live
-values stay ``2^N_p``. A random half chosen independently of the values is unbiased for one-point
-statistics. ``prune_level >= levels`` means no pruning. (``N_max = 30, N_p = 10`` gives ~4.3e4
-samples per cascade, ~1.1e13 for HC20's 256e6 cascades, MODEL.md's "about 1e13".)
+**Decision (pruning, docs/model.md#monte-carlo)**: levels ``N <= N_p`` are complete (``2^N`` values
+at level ``N``). Each split from level ``N_p`` on generates two children; both are binned, then
+exactly one of them, chosen with probability 1/2 independently of the values, is followed. So a
+cascade bins ``2^N`` values at level ``N <= N_p`` and ``2^(N_p + 1)`` at every level ``N > N_p``,
+and the live values stay ``2^N_p``. A random half chosen independently of the values is unbiased for
+one-point statistics. ``prune_level >= levels`` means no pruning. (``N_max = 30, N_p = 10`` gives
+~4.3e4 samples per cascade, ~1.1e13 for HC20's 256e6 cascades, as in docs/model.md#monte-carlo.)
 
 Random numbers
 --------------

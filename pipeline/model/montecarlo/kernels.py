@@ -48,7 +48,8 @@ _U31 = np.uint64(31)
 
 def gamma_threshold(gamma: float) -> np.uint64:
     """``round(Gamma 2^64)`` as the uint64 a random word is compared with: ``P(w < thr) = Gamma``
-    exactly for Gamma < 1 (MODEL.md §3.3). Gamma = 1 saturates at ``2^64 - 1``: the opposite
+    exactly for Gamma < 1 (docs/model.md#anticorrelation). Gamma = 1 saturates at ``2^64 - 1``: the
+    opposite
     assignment then has probability ``2^-64``, never met in practice."""
     if not 0.0 <= gamma <= 1.0:
         raise ValueError(f"gamma must lie in [0, 1], got {gamma!r}")
@@ -129,7 +130,7 @@ def _select(typingctx, cond, a, b):
 def _pair_children(w1, w3, gamma_thr, c_small, c_large, s_small, s_large):
     """Increments ``(dC_kept, dS_kept, dC_other, dS_other)`` in log10 of one split.
 
-    MODEL.md §3.3: the larger-C child gets the larger S share with probability Gamma
+    docs/model.md#anticorrelation: the larger-C child gets the larger S share with probability Gamma
     (``w3 < gamma_thr``); the "kept" child (the one followed from N_p on) is chosen by the
     lowest bit of ``w1``, independent of the 52 bits that gave the C share.
     """

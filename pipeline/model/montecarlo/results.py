@@ -1,4 +1,4 @@
-"""Results of Monte-Carlo shards and their exact integer sum (MODEL.md §4)."""
+"""Results of Monte-Carlo shards and their exact integer sum (docs/model.md#monte-carlo)."""
 
 from __future__ import annotations
 
@@ -12,7 +12,8 @@ from pipeline.model.grid import BinGrid
 
 @dataclass(frozen=True, eq=False)
 class LevelCounts:
-    """Counts of one level in a crop box of the full ``(bins, bins)`` grid (MODEL.md §4).
+    """Counts of one level in a crop box of the full ``(bins, bins)`` grid
+    (docs/model.md#monte-carlo).
 
     ``counts[a, b]`` is the number of values in bin ``(row0 + a, col0 + b)`` of
     ``(log10 C, log10 S)``; the box may be ``(0, 0)`` when nothing fell inside the grid.
@@ -34,7 +35,8 @@ def _empty_level() -> LevelCounts:
 
 @dataclass(frozen=True, eq=False)
 class ShardResult:
-    """Binned counts of one shard (``cascades`` cascades at one ``St_L``), MODEL.md §4.
+    """Binned counts of one shard (``cascades`` cascades at one ``St_L``),
+    docs/model.md#monte-carlo.
 
     ``level_counts[N - 1]`` holds level ``N`` (``N = 1 .. levels``); ``n_samples[N - 1]`` is the
     number of values generated at level ``N`` (in or out of the grid); ``underflow``/``overflow``
@@ -104,7 +106,7 @@ def _grow_box(
 
 
 class ShardSum:
-    """Exact, incremental integer sum of shards of one ``St_L`` (MODEL.md §4).
+    """Exact, incremental integer sum of shards of one ``St_L`` (docs/model.md#monte-carlo).
 
     ``add`` one :class:`ShardResult` at a time (so a reduce holds one shard and the sum, never
     all shards); each level's box grows to the union of the boxes added. Integer sums make the

@@ -1,4 +1,4 @@
-"""Run one seeded Monte-Carlo shard (MODEL.md §4; HC20 §2.2, Table 2)."""
+"""Run one seeded Monte-Carlo shard (docs/model.md#monte-carlo; HC20 §2.2, Table 2)."""
 
 from __future__ import annotations
 
@@ -21,8 +21,8 @@ _GROUP_LIVE_VALUES = 2**14  # live values of a group of cascades run level by le
 def expected_samples_per_level(levels: int, prune_level: int, cascades: int) -> np.ndarray:
     """Values binned at each level ``N = 1 .. levels``: ``cascades 2^min(N, N_p + 1)``, uint64.
 
-    MODEL.md §4 with this module's pruning decision (complete levels up to ``N_p``, then
-    ``2^(N_p + 1)`` values per level).
+    docs/model.md#monte-carlo with this module's pruning decision (complete levels up to ``N_p``,
+    then ``2^(N_p + 1)`` values per level).
     """
     _check_sizes(levels, prune_level, cascades)
     N = np.arange(1, levels + 1)
@@ -51,13 +51,14 @@ def run_shard(
     _batch_cascades: int | None = None,
     _flush_values: int | None = None,
 ) -> ShardResult:
-    """Run one seeded Monte-Carlo shard of ``cascades`` cascades (MODEL.md §4, HC20 §2.2).
+    """Run one seeded Monte-Carlo shard of ``cascades`` cascades (docs/model.md#monte-carlo,
+    HC20 §2.2).
 
     Parameters: ``St_L`` large-eddy Stokes number [-]; ``levels`` = ``N_max``; ``prune_level`` =
     ``N_p`` (``>= levels``: no pruning); ``grid`` the log10 C by log10 S bins [decades];
     ``seed`` the shard's ``SeedSequence`` (the sweep layer uses
     ``SeedSequence(spec_seed, spawn_key=(st_index, shard_index))``); ``params`` the model
-    parameters (Gamma and the multiplier widths and scales, MODEL.md §3).
+    parameters (Gamma and the multiplier widths and scales, docs/model.md#multipliers).
     ``_batch_cascades`` (internal) sets how many cascades one kernel call runs; it never changes
     the result; ``_flush_values`` (internal, for tests) is the most values a level may receive
     between two flushes of its accumulator into the uint64 box (default ``2^40``, which keeps

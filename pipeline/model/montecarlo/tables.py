@@ -1,4 +1,5 @@
-"""Quantile tables of ``log10(2 m_small)``, ``log10(2 (1 - m_small))`` per beta (MODEL.md §3).
+"""Quantile tables of ``log10(2 m_small)``, ``log10(2 (1 - m_small))`` per beta
+(docs/model.md#multipliers).
 
 Layout and accuracy: "Multipliers by quantile table" in :mod:`pipeline.model.montecarlo`.
 """
@@ -37,8 +38,8 @@ def _log10_share_table(beta: float) -> np.ndarray:
     For octave ``lb`` and sub-interval ``s`` at relative position ``t`` in [0, 1),
     ``log10(2 m_small) = c0 + t (c1 + t c2)`` with ``[c0, c1, c2] = table[lb, s, 0:3]``, and
     ``log10(2 (1 - m_small))`` likewise from ``table[lb, s, 3:6]``. The quadratic passes through
-    the exact quantiles (``beta_quantile``, MODEL.md §3) at the start, middle and end of the
-    sub-interval. Read-only; cached per beta.
+    the exact quantiles (``beta_quantile``, docs/model.md#multipliers) at the start, middle and end
+    of the sub-interval. Read-only; cached per beta.
     """
     if not (np.isfinite(beta) and beta > 0.0):
         raise ValueError(f"beta must be positive and finite, got {beta!r}")
@@ -63,8 +64,8 @@ def _level_tables(St_L: float, levels: int, params: ModelParameters) -> np.ndarr
     """Per-parent-level tables ``(levels, 2, 54, _SUB, 6)``.
 
     ``[n, 0]`` is the C table and ``[n, 1]`` the S table of the split of a level-``n`` cell,
-    with ``(beta_C, beta_S) = split_betas(St_L, n, params)`` (MODEL.md §3.4). The tables are
-    cached per beta value, so whatever parameters produced a beta, its table is the same.
+    with ``(beta_C, beta_S) = split_betas(St_L, n, params)`` (docs/model.md#parent-scale). The
+    tables are cached per beta value, so whatever parameters produced a beta, its table is the same.
     """
     b_c, b_s = split_betas(St_L, np.arange(levels), params)
     b_c = np.broadcast_to(np.asarray(b_c, dtype=np.float64), (levels,))
