@@ -1,8 +1,8 @@
 """Cascade model of planetesimal formation by turbulent clustering (Hartlep & Cuzzi 2020).
 
-The package is layered (DESIGN.md): ``pipeline.model`` holds the physics as pure functions,
-``pipeline.store`` the on-disk formats, ``pipeline.sweep`` the spec, plan and Dask runner, and
-``pipeline.cli`` the command line. Importing the package has no side effects.
+The package is layered (docs/README.md#layers): ``pipeline.model`` holds the physics as pure
+functions, ``pipeline.store`` the on-disk formats, ``pipeline.sweep`` the spec, plan and Dask
+runner, and ``pipeline.cli`` the command line. Importing the package has no side effects.
 """
 
 from __future__ import annotations
@@ -11,6 +11,8 @@ from importlib import metadata
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
+    from collections.abc import Sequence
+
     import xarray as xr
 
 try:
@@ -18,7 +20,7 @@ try:
 except metadata.PackageNotFoundError:  # running from a source tree that is not installed
     __version__ = "0.0.0+unknown"
 
-__all__ = ["__version__", "open_run"]
+__all__ = ["__version__", "open_run", "open_runs"]
 
 
 def open_run(
@@ -41,3 +43,22 @@ def open_run(
     return _open_run(
         name_or_path, catalog_dir=catalog_dir, allow_incomplete=allow_incomplete, verify=verify
     )
+
+
+def open_runs(
+    runs: Sequence[str],
+    dim: str | None = None,
+    *,
+    group: str = "imf",
+    catalog_dir: str | None = None,
+) -> xr.Dataset:
+    """Stack complete runs that differ in exactly one model parameter along a new dimension.
+
+    ``open_runs(["inner-We1", "inner-We3", "inner-We10"])`` gives the runs' ``imf`` groups as
+    one lazy dataset with a ``We_star`` dimension (``dim`` renames it); runs that differ in
+    more than one parameter, or in anything but ``name`` and that parameter, are refused with
+    the differing keys named. See :func:`pipeline.store.sensitivity.open_runs`.
+    """
+    from pipeline.store.sensitivity import open_runs as _open_runs
+
+    return _open_runs(runs, dim, group=group, catalog_dir=catalog_dir)

@@ -34,12 +34,14 @@ from pipeline.sweep.events import (
 )
 
 if TYPE_CHECKING:
+    from pipeline.model.parameters import ModelParameters
     from pipeline.sweep.events import ProgressEvent
 
 EXIT_USAGE = 2
 EXIT_ENVIRONMENT = 1
 SCHEDULER_SCHEMES = ("tcp", "tls")
-"""URL schemes ``--scheduler`` accepts (``tls://`` for every non-local scheduler, DESIGN.md)."""
+"""URL schemes ``--scheduler`` accepts (``tls://`` for every non-local scheduler,
+docs/README.md#architecture)."""
 MAX_CONCENTRATION_BINS = 20000  # the spec's cascade.bins limit; the query's cost grows with it
 
 
@@ -119,6 +121,7 @@ def cmd_validate(args: argparse.Namespace) -> int:
             f" seed {c.seed}"
         )
     print(f"  nebula: region {n.region}, {combos} combinations per St_L (before the mass budget)")
+    print(f"  model: {_model_summary(spec.model)}")
     from pipeline.sweep.cost import describe, estimate_cost, fit_warnings
 
     cost = estimate_cost(spec)
@@ -127,6 +130,17 @@ def cmd_validate(args: argparse.Namespace) -> int:
     for warning in fit_warnings(cost, spec, args.store):
         print(f"  warning: {warning}")
     return 0
+
+
+def _model_summary(params: ModelParameters) -> str:
+    """``default parameters`` or the ``[model]`` values that differ, e.g. ``We_star = 3.0``."""
+    from pipeline.model.parameters import DEFAULT_PARAMETERS
+
+    changed = params.differences(DEFAULT_PARAMETERS)
+    if not changed:
+        return "default parameters"
+    values = ", ".join(f"{k} = {getattr(params, k)!r}" for k in changed)
+    return f"{values} (others at their defaults)"
 
 
 # ---------------------------------------------------------------- run

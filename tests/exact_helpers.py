@@ -8,25 +8,25 @@ from typing import Any
 
 import numpy as np
 
-from pipeline.model.constants import GAMMA_CORRELATION
 from pipeline.model.exact import exact_levels
 from pipeline.model.grid import BinGrid
+from pipeline.model.parameters import DEFAULT_PARAMETERS, ModelParameters
 
 
 @dataclass(frozen=True, eq=False)
 class ExactResult:
-    """Exact one-point distribution for levels ``N = 1..levels`` (MODEL.md §5).
+    """Exact one-point distribution for levels ``N = 1..levels`` (docs/model.md#exact-solver).
 
     ``probability`` (levels, bins, bins) float64; ``lost`` (levels, 2, 2) probability off the grid
     [level, axis (C, S), (under, over)]; ``off_grid`` (levels,) probability off the grid on either
     axis; ``truncated`` (levels,) cumulative probability removed (pruning below ``PRUNE_TOL``,
     FFT round-off); ``mean`` (levels, 2) ``(E[C], E[S])`` over the extended lattice. Index 0 is
-    level 1.
+    level 1. ``params`` are the model parameters it was computed with.
     """
 
     St_L: float
     grid: BinGrid
-    gamma: float
+    params: ModelParameters
     probability: np.ndarray
     lost: np.ndarray
     off_grid: np.ndarray
@@ -62,5 +62,5 @@ def exact_distribution(St_L: float, levels: int, grid: BinGrid, **options: Any) 
         off[k] = lev.off_grid
         trunc[k] = lev.truncated
         mean[k] = lev.mean
-    gamma = float(options.get("gamma", GAMMA_CORRELATION))
-    return ExactResult(float(St_L), grid, gamma, prob, lost, off, trunc, mean)
+    params = options.get("params", DEFAULT_PARAMETERS)
+    return ExactResult(float(St_L), grid, params, prob, lost, off, trunc, mean)

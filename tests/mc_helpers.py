@@ -10,14 +10,15 @@ import numpy as np
 from numba import njit
 
 from pipeline.model.montecarlo.kernels import (
-    _GAMMA_THRESHOLD,
     _next,
     _pair_children,
     _seed_cascade,
     _table_point,
+    gamma_threshold,
 )
 from pipeline.model.montecarlo.tables import _BITS, _SUB, _log10_share_table
 from pipeline.model.multipliers import split_betas
+from pipeline.model.parameters import DEFAULT_PARAMETERS, ModelParameters
 
 
 @njit(cache=True)
@@ -72,15 +73,21 @@ def sample_log10_shares(beta: float, words: np.ndarray) -> np.ndarray:
     return lookup_words(table, np.ascontiguousarray(words, dtype=np.uint64))
 
 
-def draw_splits(St_L: float, N: int, n: int, seed: np.random.SeedSequence) -> np.ndarray:
+def draw_splits(
+    St_L: float,
+    N: int,
+    n: int,
+    seed: np.random.SeedSequence,
+    params: ModelParameters = DEFAULT_PARAMETERS,
+) -> np.ndarray:
     """``n`` independent splits of a level-``N`` cell through the kernel's code path.
 
     Returns ``(n, 4)`` log10 increments (``log10(2 m)``): C and S of the followed child, then
     C and S of the other child.
     """
-    b_c, b_s = split_betas(St_L, N)
+    b_c, b_s = split_betas(St_L, N, params)
     tables = np.empty((1, 2, _BITS + 1, _SUB, 6), dtype=np.float64)
     tables[0, 0] = _log10_share_table(float(b_c))
     tables[0, 1] = _log10_share_table(float(b_s))
     key = seed.generate_state(4, dtype=np.uint64)
-    return draw_split_increments(key, int(n), tables, _GAMMA_THRESHOLD)
+    return draw_split_increments(key, int(n), tables, gamma_threshold(params.gamma))

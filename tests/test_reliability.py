@@ -646,13 +646,15 @@ def test_environment_failures_are_one_line_exit_1(tmp_path, monkeypatch, capsys)
             subprocess.run(["umount", "-l", str(ro)], capture_output=True)
     elif os.environ.get("CI"):
         pytest.fail("cannot mount a read-only tmpfs in CI")
-    # an unreachable scheduler, in a real process: one line, and the catalog tells the truth
+    # an unreachable scheduler, in a real process: one line, and nothing was created or
+    # registered (the cluster is reached before the store is claimed)
     env = dict(os.environ, DASK_DISTRIBUTED__COMM__TIMEOUTS__CONNECT="2s")
     unreachable = run_cli(*run, "r", "--scheduler", "tcp://127.0.0.1:9", cwd=tmp_path, env=env)
     assert_one_line(unreachable, 1, "--scheduler tcp://127.0.0.1:9: cannot connect")
     listing = run_cli("catalog", "list", cwd=tmp_path).stdout
     # nothing is registered before the cluster answers (issue 8): no entry, so none "running"
     assert "rel" not in listing and "no runs registered" in listing
+    assert not (tmp_path / "r" / "rel.zarr").exists()
 
 
 def test_corrupt_catalog_entry_is_named(tmp_path) -> None:

@@ -1,7 +1,7 @@
 """The grid of nebula combinations a sweep evaluates, and the one definition of its axes.
 
 The results dataset has one dimension per swept nebula parameter and one for the threshold
-variant (DESIGN.md, data flow). Their names, order, units and long names are defined here only
+variant (docs/README.md#data-flow). Their names, order, units and long names are defined here only
 (:data:`COMBINATION_AXES`); the spec's canonical form, the evaluation and the results template
 all read them from here. Numba-free, so validating a spec stays light.
 """
@@ -49,7 +49,8 @@ NEBULA_AXES: tuple[Axis, ...] = (
     Axis("A_ratio", "A/A_o", "solids-to-gas ratio A over A_o = 0.01 (docs/model.md#nebula)"),
     Axis("F_beta", "F_beta", "headwind (pressure-gradient) factor (docs/model.md#nebula)"),
 )
-"""The swept numeric nebula parameters (docs/model.md#nebula), in results-dimension order."""
+"""The swept numeric nebula parameters (docs/model.md#parameter-grids), in results-dimension
+order."""
 
 THRESHOLD_AXIS = Axis(
     "threshold",
@@ -79,12 +80,15 @@ COMBINATION_DIMS: tuple[str, ...] = tuple(a.name for a in COMBINATION_AXES)
 
 @dataclass(frozen=True)
 class CombinationGrid:
-    """The swept nebula parameters of one region (MODEL.md §6.2) and what they are evaluated with.
+    """The swept nebula parameters of one region (docs/model.md#parameter-grids) and what they are
+    evaluated with.
 
     ``thresholds`` are the selected variants in order. ``allowed`` optionally masks combinations
     the sweep excludes (shape of the full grid); combinations outside the mass budget
-    (MODEL.md §6.1) are excluded as well. ``phi_limit`` is the mass-loading limit of a trusted
-    IMF peak (MODEL.md §8).
+    (docs/model.md#mass-budget) are excluded as well. The model parameters the combinations are
+    evaluated with (the mass-loading limit among them) are not part of the grid: they come
+    separately, as a
+    :class:`pipeline.model.parameters.ModelParameters`.
     """
 
     region: nebula.Region
@@ -95,7 +99,6 @@ class CombinationGrid:
     thresholds: tuple[ThresholdVariant, ...]
     rho_m: float = const.RHO_PARTICLE
     drag_law: str = DEFAULT_DRAG_LAW
-    phi_limit: float = const.PHI_LIMIT
     # Not compared: arrays have no truth value, and the mask follows from the sweep's rules.
     allowed: np.ndarray | None = field(default=None, compare=False)
 
@@ -154,7 +157,7 @@ class CombinationGrid:
 
     @property
     def Mdot_goal(self) -> float:
-        """The region's goal production rate [g/s] (MODEL.md §6.1, §8)."""
+        """The region's goal production rate [g/s] (docs/model.md#mass-budget, #imf)."""
         return float(nebula.goal_production_rate(self.region.M_goal_g))
 
     def attrs(self) -> dict[str, object]:
@@ -164,7 +167,6 @@ class CombinationGrid:
             "region": r.name,
             "a_au": r.a_au,
             "annulus_au": [r.a1_au, r.a2_au],
-            "phi_limit": self.phi_limit,
             "Mdot_goal_g_per_s": self.Mdot_goal,
             "drag_law": self.drag_law,
             "rho_m_g_per_cm3": self.rho_m,

@@ -1,4 +1,5 @@
-"""The cascade cube: per-(St_L, N) joint histograms of log10 C and log10 S (docs/variables.md).
+"""The cascade cube: per-(St_L, N) joint histograms of log10 C and log10 S
+(docs/variables.md#layout).
 
 Group ``cascade`` of a run store holds either ``counts`` (uint64, Monte-Carlo) or ``probability``
 (float32, exact solver) over ``(St_L, N, log10_C, log10_S)``, plus ``n_samples``, ``underflow``
@@ -28,7 +29,7 @@ Encoding (only codecs built into zarr v3, so plain xarray/zarr read it)
   nearest, so its relative error is at most ``2^-24 ~ 6e-8`` (solver values lie in
   ``[1e-30, 1]``, far above float32's smallest normal number, 1.2e-38, so no value loses more).
   Sums over bins of non-negative values therefore keep a relative error below ``6e-8``, and the
-  ``imf`` results (region sums and ratios of them, MODEL.md §8) below ``1.2e-7`` relative.
+  ``imf`` results (region sums and ratios of them, docs/model.md#imf) below ``1.2e-7`` relative.
   Because a float32 plane cannot sum to 1 within 1e-9, ``stored_mass`` (float64, per
   ``(St_L, N)``) records the float64 sum of exactly the values stored: the stored plane, summed
   in float64, reproduces it to ~1e-12, and ``stored_mass + off_grid_probability`` equals the

@@ -1,6 +1,6 @@
 """The results dataset: IMFs, peaks and production rates of every nebula combination.
 
-Group ``imf`` of a run store (docs/variables.md#imf-group). Dimensions ``St_L, alpha, F_rho,
+Group ``imf`` of a run store (docs/variables.md#layout). Dimensions ``St_L, alpha, F_rho,
 A_ratio, F_beta, threshold`` (and ``N`` for per-level variables); one chunk per ``St_L``, written
 whole by the evaluate task of that ``St_L``, which records each variable's checksum in the
 integrity manifest (:mod:`pipeline.store.integrity`). Numeric coordinates are ascending; the
@@ -21,6 +21,7 @@ import numpy as np
 import xarray as xr
 
 from pipeline.model.combinations import COMBINATION_DIMS, THRESHOLD_AXIS, CombinationGrid
+from pipeline.model.parameters import DEFAULT_PARAMETERS, ModelParameters
 from pipeline.store import integrity, zarr_io
 
 if TYPE_CHECKING:  # (evaluation loads numba: only the evaluate task needs it)
@@ -87,10 +88,26 @@ def peak_state(in_budget: np.ndarray, forms: np.ndarray, over_mass_limit: np.nda
     return np.select([~ib, ~f, over], [1, 2, 4], default=3).astype(np.int8)
 
 
+MODEL_ATTR_PREFIX = "model_"
+
+
+def model_attrs(params: ModelParameters) -> dict[str, float]:
+    """The ``imf`` group's attributes recording the model parameters: ``model_<key>`` for every
+    ``[model]`` key (``model_We_star``, ``model_gamma``, ...), and ``phi_limit`` (the peaks'
+    mass-loading limit) under its own name as well."""
+    out = {f"{MODEL_ATTR_PREFIX}{k}": v for k, v in params.as_dict().items()}
+    return {"phi_limit": params.phi_limit, **out}
+
+
 def create_results(
-    store: Path, St_L: Sequence[float], levels: Sequence[int], combinations: CombinationGrid
+    store: Path,
+    St_L: Sequence[float],
+    levels: Sequence[int],
+    combinations: CombinationGrid,
+    model: ModelParameters = DEFAULT_PARAMETERS,
 ) -> None:
-    """Write the ``imf`` template: dimensions, coordinates and attributes from ``combinations``."""
+    """Write the ``imf`` template: dimensions, coordinates and attributes from ``combinations``,
+    and the model parameters the run evaluates with (:func:`model_attrs`)."""
     comb_shape = combinations.shape
     n_st, n_lev = len(St_L), len(levels)
     data_vars: dict[str, tuple[Any, ...]] = {}
@@ -120,6 +137,7 @@ def create_results(
     }
     ds = xr.Dataset(data_vars, coords=coords)
     ds.attrs.update(combinations.attrs())
+    ds.attrs.update(model_attrs(model))
     ds.attrs[zarr_io.COMPLETE_ATTR] = []
     zarr_io.write_template(ds, store, GROUP)
 

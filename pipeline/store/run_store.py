@@ -1,4 +1,4 @@
-"""A run's store: creation, provenance, identity check and status (DESIGN.md store layout).
+"""A run's store: creation, provenance, identity check and status (docs/variables.md#layout).
 
 The root group's attributes hold the canonical spec, its hash, the package version, the git
 revision, library versions, the seed, timestamps, the status and ``code_versions``: every code
@@ -20,6 +20,7 @@ from importlib import metadata
 from pathlib import Path
 
 from pipeline import __version__
+from pipeline.model.parameters import DEFAULT_PARAMETERS, ModelParameters
 from pipeline.store import zarr_io
 
 log = logging.getLogger(__name__)
@@ -150,8 +151,16 @@ def library_versions() -> dict[str, str]:
     return out
 
 
-def provenance(spec_toml: str, spec_hash: str, name: str, seed: int | None) -> dict:
-    """Root attributes of a new run."""
+def provenance(
+    spec_toml: str,
+    spec_hash: str,
+    name: str,
+    seed: int | None,
+    *,
+    model: ModelParameters = DEFAULT_PARAMETERS,
+) -> dict:
+    """Root attributes of a new run. ``model_parameters`` is the JSON of every model parameter
+    the run used (defaults included), also when the spec has no ``[model]`` table."""
     return {
         "name": name,
         "spec": spec_toml,
@@ -161,6 +170,7 @@ def provenance(spec_toml: str, spec_hash: str, name: str, seed: int | None) -> d
         "code_versions": json.dumps([code_version()], sort_keys=True),
         "library_versions": json.dumps(library_versions(), sort_keys=True),
         "seed": -1 if seed is None else int(seed),
+        "model_parameters": json.dumps(model.as_dict()),
         "created": utc_now(),
         "finished": "",
         "status": "created",

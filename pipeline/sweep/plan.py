@@ -1,10 +1,10 @@
 """The plan of a sweep: every task, its key, dependencies and store region (pure, no Dask).
 
 Everything a run does is derived here from the spec alone, so a plan can be inspected and tested
-without a cluster (STYLE.md: plan apart from run). The plan holds every task of both stages
-(DESIGN.md, data flow) as a frozen record: Monte-Carlo shards, the reduce (or exact solve) of each
-``St_L`` into its cube region, and the evaluation of each ``St_L`` into its ``imf`` region. A
-shard's random stream depends only on the spec's seed and the shard's key
+without a cluster (docs/README.md#layers: plan apart from run). The plan holds every task of both
+stages (docs/README.md#data-flow) as a frozen record: Monte-Carlo shards, the reduce (or exact
+solve) of each ``St_L`` into its cube region, and the evaluation of each ``St_L`` into its ``imf``
+region. A shard's random stream depends only on the spec's seed and the shard's key
 ``(st_index, shard_index)``, never on the worker, the time or the order in which shards finish.
 
 The runner only drops what is already finished (:meth:`Plan.pending`), submits the rest and
@@ -22,6 +22,7 @@ import numpy as np
 from pipeline.model import nebula
 from pipeline.model.combinations import CombinationGrid
 from pipeline.model.grid import BinGrid
+from pipeline.model.parameters import DEFAULT_PARAMETERS, ModelParameters
 from pipeline.store.cube import GROUP as CUBE_GROUP
 from pipeline.store.results import GROUP as IMF_GROUP
 from pipeline.sweep.spec import SweepSpec
@@ -84,6 +85,7 @@ class ShardTask:
     levels: int
     prune_level: int
     grid: BinGrid
+    params: ModelParameters = DEFAULT_PARAMETERS  # Gamma, multiplier widths (the sampler's)
 
     @property
     def st_index(self) -> int:
@@ -136,6 +138,7 @@ class ExactTask:
     St_L: float
     levels: int
     grid: BinGrid
+    params: ModelParameters = DEFAULT_PARAMETERS  # Gamma, multiplier widths (the kernels')
 
     @property
     def name(self) -> str:
@@ -160,6 +163,7 @@ class EvaluateTask:
     grid: BinGrid
     combinations: CombinationGrid
     cascade: str  # name of the task that writes this St_L's cube region
+    params: ModelParameters = DEFAULT_PARAMETERS  # We*, Phi_1 factor, mass-loading limit, rho_s
 
     @property
     def name(self) -> str:
@@ -264,13 +268,22 @@ def make_plan(spec: SweepSpec) -> Plan:
                     key = ShardKey(i, j)
                     shards.append(key)
                     tasks.append(
-                        ShardTask(key, float(st), n, int(c.seed), c.levels, c.prune_level, grid)
+                        ShardTask(
+                            key,
+                            float(st),
+                            n,
+                            int(c.seed),
+                            c.levels,
+                            c.prune_level,
+                            grid,
+                            spec.model,
+                        )
                     )
             cascade = ReduceTask(i, float(st), tuple(shards))
         else:
-            cascade = ExactTask(i, float(st), c.levels, grid)
+            cascade = ExactTask(i, float(st), c.levels, grid, spec.model)
         tasks.append(cascade)
-        evaluations.append(EvaluateTask(i, float(st), grid, combos, cascade.name))
+        evaluations.append(EvaluateTask(i, float(st), grid, combos, cascade.name, spec.model))
     return Plan(
         spec=spec,
         grid=grid,

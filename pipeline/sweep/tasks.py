@@ -1,4 +1,4 @@
-"""What each task of a plan does on a worker (DESIGN.md, data flow).
+"""What each task of a plan does on a worker (docs/README.md#data-flow).
 
 Every task is idempotent: a shard whose file exists is not recomputed, and a region is always
 written whole, so a lost worker's task can simply run again. Tasks never record completion; the
@@ -75,7 +75,13 @@ def _shard(task: ShardTask, ws: Workspace, t0: float) -> TaskOutcome:
     if path.exists():  # written by an earlier attempt of this very task (retries)
         return TaskOutcome(task.name, ran=False)
     result = run_shard(
-        task.St_L, task.levels, task.prune_level, task.cascades, task.grid, task.seed_sequence()
+        task.St_L,
+        task.levels,
+        task.prune_level,
+        task.cascades,
+        task.grid,
+        task.seed_sequence(),
+        params=task.params,
     )
     key = (task.key.st_index, task.key.shard_index)
     shards.write_shard(path, result, ws.spec_hash, key, run_store.engine_version())
@@ -106,7 +112,7 @@ def _exact(task: ExactTask, ws: Workspace) -> None:
 
     stream = (
         (lev.N - 1, lev.probability, lev.off_grid)
-        for lev in exact_levels(task.St_L, task.levels, task.grid)
+        for lev in exact_levels(task.St_L, task.levels, task.grid, params=task.params)
     )
     cube.write_exact_region(Path(ws.store), task.St_L, stream, task.levels)
 
@@ -115,5 +121,7 @@ def _evaluate(task: EvaluateTask, ws: Workspace) -> None:
     """Evaluate every combination of one ``St_L`` from the cube and write its ``imf`` region."""
     store = Path(ws.store)
     probabilities = cube.level_probabilities(store, task.St_L)
-    ev = evaluate_stokes(task.St_L, probabilities, task.grid, task.combinations)
+    ev = evaluate_stokes(
+        task.St_L, probabilities, task.grid, task.combinations, params=task.params
+    )
     results.write_evaluation(store, task.St_L, ev, task.combinations)

@@ -1,4 +1,5 @@
-"""Slow reference for the exact solver: plain direct 2-D convolution (MODEL.md §5)."""
+"""Slow reference for the exact solver: plain direct 2-D convolution
+(docs/model.md#exact-solver)."""
 
 from __future__ import annotations
 
@@ -6,16 +7,17 @@ from collections.abc import Iterator
 
 import numpy as np
 
-from pipeline.model.constants import GAMMA_CORRELATION
 from pipeline.model.exact.lattice import LN10, LatticeKernel, _level_kernels, origin_position
 from pipeline.model.exact.solver import _check_args
 from pipeline.model.grid import BinGrid
+from pipeline.model.parameters import DEFAULT_PARAMETERS, ModelParameters
 
 
 def _dense_kernel_2d(
     kernels: tuple[LatticeKernel, LatticeKernel, LatticeKernel, LatticeKernel], gamma: float
 ) -> tuple[int, int, np.ndarray]:
-    """The full 2-D lattice kernel ``K[a, b]`` (MODEL.md §5) from its four separable terms."""
+    """The full 2-D lattice kernel ``K[a, b]`` (docs/model.md#exact-solver) from its four separable
+    terms."""
     fp, fm, gp, gm = kernels
     r_lo, r_hi = min(fp.start, fm.start), max(fp.stop, fm.stop)
     c_lo, c_hi = min(gp.start, gm.start), max(gp.stop, gm.stop)
@@ -38,7 +40,7 @@ def direct_reference_levels(
     levels: int,
     grid: BinGrid,
     *,
-    gamma: float = GAMMA_CORRELATION,
+    params: ModelParameters = DEFAULT_PARAMETERS,
     margin_bins: int = 0,
     kernel_method: str = "auto",
 ) -> Iterator[tuple[int, np.ndarray]]:
@@ -51,7 +53,7 @@ def direct_reference_levels(
     """
     from scipy.signal import convolve2d  # direct (non-FFT) 2-D convolution; only needed here
 
-    _check_args(levels, gamma)
+    _check_args(levels, params)
     bins, m = grid.bins, int(margin_bins)
     n = bins + 2 * m
     h_ln = grid.width * LN10
@@ -59,8 +61,10 @@ def direct_reference_levels(
     p = np.zeros((n, n))
     p[i0 + m, i0 + m] = 1.0
     for N in range(1, int(levels) + 1):
-        kernels = _level_kernels(St_L, N - 1, h_ln, delta if N == 1 else 0.0, kernel_method)
-        r_lo, c_lo, k2 = _dense_kernel_2d(kernels, gamma)
+        kernels = _level_kernels(
+            St_L, N - 1, h_ln, delta if N == 1 else 0.0, kernel_method, params
+        )
+        r_lo, c_lo, k2 = _dense_kernel_2d(kernels, params.gamma)
         full = convolve2d(p, k2, mode="full")
         # full[a, b] sits at array position (a + r_lo, b + c_lo).
         new = np.zeros((n, n))

@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from pipeline.model.constants import GAMMA_CORRELATION
 from pipeline.model.grid import BinGrid
 from pipeline.model.montecarlo.results import LevelCounts, ShardResult
 from pipeline.model.montecarlo.sampler import _check_sizes, expected_samples_per_level
 from pipeline.model.multipliers import split_betas
+from pipeline.model.parameters import DEFAULT_PARAMETERS, ModelParameters
 
 
 def reference_shard_numpy(
@@ -20,17 +20,17 @@ def reference_shard_numpy(
     rng: np.random.Generator,
     *,
     batch_values: int = 2**21,
-    gamma: float = GAMMA_CORRELATION,
+    params: ModelParameters = DEFAULT_PARAMETERS,
 ) -> ShardResult:
     """Same model and pruning as :func:`run_shard`, written in plain numpy (not bit-identical).
 
-    ``rng.beta`` multipliers, the Gamma rule by ``rng.random() < GAMMA_CORRELATION``, binning by
+    ``rng.beta`` multipliers, the Gamma rule by ``rng.random() < params.gamma``, binning by
     ``BinGrid.index`` and ``np.bincount`` on flat bin indices. An independent implementation to
     check the kernel against, and the baseline of ``benchmarks/cascade_mc.py``.
     """
     _check_sizes(levels, prune_level, cascades)
     bins = grid.bins
-    b_c, b_s = split_betas(St_L, np.arange(levels))
+    b_c, b_s = split_betas(St_L, np.arange(levels), params)
     b_c = np.broadcast_to(b_c, (levels,))
     b_s = np.broadcast_to(b_s, (levels,))
     per_cascade = expected_samples_per_level(levels, prune_level, 1)
@@ -49,7 +49,7 @@ def reference_shard_numpy(
             size = x.size
             m_c = rng.beta(b_c[n], b_c[n], size)
             m_s = rng.beta(b_s[n], b_s[n], size)
-            corr = rng.random(size) < gamma
+            corr = rng.random(size) < params.gamma
             # child 1 gets the C share m_c; it has the larger C share when m_c > 1/2
             m_s_big = np.maximum(m_s, 1.0 - m_s)
             s1 = np.where((m_c > 0.5) == corr, m_s_big, 1.0 - m_s_big)

@@ -1,14 +1,15 @@
-"""Run one seeded Monte-Carlo shard (MODEL.md §4; HC20 §2.2, Table 2)."""
+"""Run one seeded Monte-Carlo shard (docs/model.md#monte-carlo; HC20 §2.2, Table 2)."""
 
 from __future__ import annotations
 
 import numpy as np
 
 from pipeline.model.grid import BinGrid
-from pipeline.model.montecarlo.kernels import _GAMMA_THRESHOLD, _occupied_box, _run_cascades
+from pipeline.model.montecarlo.kernels import _occupied_box, _run_cascades, gamma_threshold
 from pipeline.model.montecarlo.limits import MAX_LEVELS, MAX_LIVE_LEVEL
 from pipeline.model.montecarlo.results import LevelCounts, ShardResult, _empty_level, _grow_box
 from pipeline.model.montecarlo.tables import _level_tables
+from pipeline.model.parameters import DEFAULT_PARAMETERS, ModelParameters
 
 _MAX_LIVE_LEVEL = MAX_LIVE_LEVEL
 _FLUSH_LIMIT = 2**40  # values per level between flushes: carries stay < 2^32
@@ -20,8 +21,8 @@ _GROUP_LIVE_VALUES = 2**14  # live values of a group of cascades run level by le
 def expected_samples_per_level(levels: int, prune_level: int, cascades: int) -> np.ndarray:
     """Values binned at each level ``N = 1 .. levels``: ``cascades 2^min(N, N_p + 1)``, uint64.
 
-    MODEL.md §4 with this module's pruning decision (complete levels up to ``N_p``, then
-    ``2^(N_p + 1)`` values per level).
+    docs/model.md#monte-carlo with this module's pruning decision (complete levels up to ``N_p``,
+    then ``2^(N_p + 1)`` values per level).
     """
     _check_sizes(levels, prune_level, cascades)
     N = np.arange(1, levels + 1)
@@ -46,15 +47,18 @@ def run_shard(
     grid: BinGrid,
     seed: np.random.SeedSequence,
     *,
+    params: ModelParameters = DEFAULT_PARAMETERS,
     _batch_cascades: int | None = None,
     _flush_values: int | None = None,
 ) -> ShardResult:
-    """Run one seeded Monte-Carlo shard of ``cascades`` cascades (MODEL.md §4, HC20 §2.2).
+    """Run one seeded Monte-Carlo shard of ``cascades`` cascades (docs/model.md#monte-carlo,
+    HC20 §2.2).
 
     Parameters: ``St_L`` large-eddy Stokes number [-]; ``levels`` = ``N_max``; ``prune_level`` =
     ``N_p`` (``>= levels``: no pruning); ``grid`` the log10 C by log10 S bins [decades];
     ``seed`` the shard's ``SeedSequence`` (the sweep layer uses
-    ``SeedSequence(spec_seed, spawn_key=(st_index, shard_index))``).
+    ``SeedSequence(spec_seed, spawn_key=(st_index, shard_index))``); ``params`` the model
+    parameters (Gamma and the multiplier widths and scales, docs/model.md#multipliers).
     ``_batch_cascades`` (internal) sets how many cascades one kernel call runs; it never changes
     the result; ``_flush_values`` (internal, for tests) is the most values a level may receive
     between two flushes of its accumulator into the uint64 box (default ``2^40``, which keeps
@@ -88,7 +92,10 @@ def run_shard(
             raise ValueError(f"_batch_cascades must be in 1..{max_batch}, got {batch}")
 
     bins = grid.bins
-    tables = _level_tables(float(St_L), levels)
+    if not isinstance(params, ModelParameters):
+        raise TypeError(f"params must be ModelParameters, got {type(params).__name__}")
+    tables = _level_tables(float(St_L), levels, params)
+    gamma_thr = gamma_threshold(params.gamma)
     key = seed.generate_state(4, dtype=np.uint64)
     # cascades advance level by level in groups of ~2^14 live values (see _run_cascades)
     group = max(1, min(batch, _GROUP_LIVE_VALUES >> live_level))
@@ -136,7 +143,7 @@ def run_shard(
         for full in np.flatnonzero(added + incoming > flush_limit):
             flush(int(full))
         _run_cascades(
-            key, b0, b1, levels, prune_level, tables, _GAMMA_THRESHOLD,
+            key, b0, b1, levels, prune_level, tables, gamma_thr,
             float(grid.log10_min), float(grid.width), bins,
             live_x, live_y, acc, carry, n_gen, under, over, off, carry_box,
         )  # fmt: skip
