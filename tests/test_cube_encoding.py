@@ -12,7 +12,7 @@ import xarray as xr
 import zarr
 
 from pipeline.model.grid import BinGrid
-from pipeline.store import cube, zarr_io
+from pipeline.store import cube
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "benchmarks"))
