@@ -225,8 +225,10 @@ def test_docs_index_lists_every_page() -> None:
 
 def test_checkers_find_what_they_look_for(tmp_path: Path) -> None:
     """The checkers themselves: each kind of bad citation is reported, good ones are not."""
-    assert outside_citations("see ../shared/docs/MODEL.md §4\nfine\n(DESIGN.md)") == [
-        (1, "../shared"),
+    # The bad citation is assembled at run time so that this file does not cite it itself.
+    up = ".." + "/"
+    assert outside_citations(f"see {up}shared/docs/MODEL.md §4\nfine\n(DESIGN.md)") == [
+        (1, up + "shared"),
         (1, "shared/docs"),
         (1, "MODEL.md"),
         (3, "DESIGN.md"),
