@@ -105,6 +105,7 @@ def _install_stage_timers() -> None:
 
     import pipeline.model.exact as exact_mod
     import pipeline.sweep.runner as runner_mod
+    import pipeline.sweep.tasks as tasks_mod
     from pipeline.store import cube as cube_mod
     from pipeline.store import results as results_mod
 
@@ -143,22 +144,29 @@ def _install_stage_timers() -> None:
 
         return wrapper
 
+    def timed_excluding(fn, stage, inner):  # type: ignore[no-untyped-def]
+        """Time ``fn`` as ``stage`` less the ``inner`` stage's time spent inside it (the exact
+        region writer consumes the solver's stream; the evaluation pulls the cube's reads)."""
+
+        def wrapper(*args, **kwargs):  # type: ignore[no-untyped-def]
+            t, c = _time.perf_counter(), _time.process_time()
+            before, cpu_before = seconds[inner], seconds[f"cpu_{inner}"]
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                seconds[stage] += _time.perf_counter() - t - (seconds[inner] - before)
+                seconds[f"cpu_{stage}"] += (
+                    _time.process_time() - c - (seconds[f"cpu_{inner}"] - cpu_before)
+                )
+
+        return wrapper
+
+    # tasks.py imports exact_levels from the package at call time, so patching it there counts
     exact_mod.exact_levels = timed_iter(exact_mod.exact_levels, "solve")
-    cube_mod.write_probability_level = timed(cube_mod.write_probability_level, "write")
+    cube_mod.write_exact_region = timed_excluding(cube_mod.write_exact_region, "write", "solve")
     cube_mod.write_counts = timed(cube_mod.write_counts, "write")
     cube_mod.level_probabilities = timed_iter(cube_mod.level_probabilities, "read")
-    evaluate = runner_mod.evaluate_stokes
-
-    def evaluate_without_reads(*args, **kwargs):  # type: ignore[no-untyped-def]
-        t, c = _time.perf_counter(), _time.process_time()
-        before, cpu_before = seconds["read"], seconds["cpu_read"]
-        try:
-            return evaluate(*args, **kwargs)
-        finally:
-            seconds["evaluate"] += _time.perf_counter() - t - (seconds["read"] - before)
-            seconds["cpu_evaluate"] += _time.process_time() - c - (seconds["cpu_read"] - cpu_before)
-
-    runner_mod.evaluate_stokes = evaluate_without_reads
+    tasks_mod.evaluate_stokes = timed_excluding(tasks_mod.evaluate_stokes, "evaluate", "read")
     results_mod.write_evaluation = timed(results_mod.write_evaluation, "imf_write")
 
 
@@ -204,8 +212,8 @@ def timed_run(spec, workers: int, store_dir: Path) -> dict:
         }
         client.run(_reset_stage_seconds)
         # evaluate stage alone: forget the imf completion flags and resume (cube is complete)
-        flags = zarr_io.open_array(report.store, f"{results.GROUP}/complete")
-        flags[:] = np.zeros(flags.shape, dtype=bool)
+        for st in spec.cascade.St_L:
+            zarr_io.mark_incomplete(report.store, results.GROUP, st)
         t1 = time.perf_counter()
         again = run_sweep(spec, store_dir, catalog_dir=store_dir / "catalog", client=client)
         out["evaluate_wall_s"] = time.perf_counter() - t1
@@ -214,7 +222,7 @@ def timed_run(spec, workers: int, store_dir: Path) -> dict:
         assert again.cascade_tasks == 0 and again.evaluate_tasks == len(spec.cascade.St_L)
         rss = client.run(_peak_rss_gb)
         out["peak_rss_gb_per_worker"] = sorted(rss.values())
-        assert zarr_io.completed(report.store, cube.GROUP).all()
+        assert zarr_io.completed_flags(report.store, cube.GROUP).all()
     return out
 
 
@@ -248,25 +256,34 @@ def store_checks(store: Path, reference: Path | None) -> dict:
     }
     imf = xr.open_zarr(store, group="imf", chunks=None)
     float_vars = [v for v in imf.data_vars if imf[v].dtype.kind == "f"]
-    other_vars = [v for v in imf.data_vars if imf[v].dtype.kind != "f" and v != "complete"]
+    other_vars = [v for v in imf.data_vars if imf[v].dtype.kind != "f"]
     if reference is not None:
         ref = xr.open_zarr(reference, group="imf", chunks=None)
+        # by label: a reference written before the coordinates were made ascending is reordered
+        shared_f = [v for v in float_vars if v in ref]
+        shared_o = [v for v in other_vars if v in ref]
         out["imf_max_rel_diff_vs_reference"] = {
-            v: _max_rel_diff(imf[v].values, ref[v].values) for v in float_vars
+            v: _max_rel_diff(imf[v].values, ref[v].reindex_like(imf[v]).values) for v in shared_f
         }
         out["imf_identical_vs_reference"] = {
-            v: bool(np.array_equal(imf[v].values, ref[v].values)) for v in other_vars
+            v: bool(np.array_equal(imf[v].values, ref[v].reindex_like(imf[v]).values))
+            for v in shared_o
         }
     spec = load_spec(ROOT / "sweeps" / "paper-inner.toml")
     plan, combos = make_plan(spec), combination_grid(spec)
     worst: dict[str, float] = {}
     t = time.perf_counter()
-    for i, st in enumerate(plan.St_L):
-        ev = evaluate_stokes(st, cube.level_probabilities(store, i), plan.grid, combos)
+    order = results._store_order(store, combos)  # evaluation (spec) order -> store order
+    for st in plan.St_L:
+        ev = evaluate_stokes(
+            st, cube.level_probabilities(store, st), plan.grid, combos, params=spec.model
+        )
         for v in ("I_P", "Phibar", "D_km", "D_peak_km", "Mdot_ratio"):
-            worst[v] = max(
-                worst.get(v, 0.0), _max_rel_diff(imf[v].isel(St_L=i).values, getattr(ev, v))
-            )
+            values = np.asarray(getattr(ev, v))
+            for axis, index in enumerate(order):
+                values = np.take(values, index, axis=axis)
+            stored = imf[v].sel(St_L=st).values
+            worst[v] = max(worst.get(v, 0.0), _max_rel_diff(stored, values))
     out["reevaluation_max_rel_diff"] = worst
     out["reevaluation_s"] = time.perf_counter() - t
     cas = xr.open_zarr(store, group="cascade", chunks=None)

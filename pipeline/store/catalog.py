@@ -311,7 +311,9 @@ def open_run(
         integrity.raise_if_imf_damaged(store)
     # Consolidated metadata is rewritten whenever the client records progress; a reader of an
     # unfinished run still reads the live metadata, never a stale copy.
-    tree = xr.open_datatree(str(store), engine="zarr", chunks={}, consolidated=not missing)
+    tree = xr.open_datatree(
+        str(store), engine="zarr", chunks=cube.DASK_CHUNKS, consolidated=not missing
+    )
     ds = tree["cascade"].to_dataset()
     if "probability" not in ds.data_vars:
         tree["cascade"] = xr.DataTree(ds.assign(probability=cube.probability(ds)))

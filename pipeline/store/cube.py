@@ -64,6 +64,11 @@ MEANING = {
 #: paper-inner cube than 500; see ``benchmarks/store_encoding.py --chunk``)
 PLANE_CHUNK = 250
 PROBABILITY_DTYPE = np.float32
+#: dask chunks for lazy readers (``xr.open_zarr(..., chunks=DASK_CHUNKS)``): one dask chunk per
+#: ``(St_L, N)`` plane, i.e. per zarr shard. The default (``chunks={}``) would make one dask task
+#: per 250 x 250 inner chunk, 64 per plane and ~31,000 for paper-inner's cube, and building and
+#: running those graphs costs more than reading the plane (benchmarks/lazy_read.py).
+DASK_CHUNKS: dict[str, int] = {"log10_C": -1, "log10_S": -1}  # other dimensions: as stored
 
 
 def _attrs(long_name: str, description: str, units: str | None = "1") -> dict[str, str]:
