@@ -11,11 +11,12 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
 from pipeline.model import constants as const
-from pipeline.model import drag, imf, nebula, thresholds
+from pipeline.model import drag, imf, nebula, thresholds, uncertainty
 from pipeline.model.grid import BinGrid
 from pipeline.model.multipliers import scale_ratio
 
@@ -108,6 +109,14 @@ class StokesEvaluation:
     over_mass_limit: np.ndarray  # peak has Phibar > PHI_LIMIT (questionable, flagged)
     forms_planetesimals: np.ndarray  # some level has I_P > 0
     in_budget: np.ndarray
+    # Monte-Carlo standard errors (docs/model.md#monte-carlo); None when not estimated (exact
+    # method, or fewer than two shard groups).
+    I_P_stderr: np.ndarray | None = None  # per level [-]
+    Phibar_stderr: np.ndarray | None = None  # per level [-]
+    D_peak_km_stderr: np.ndarray | None = None  # [km]
+    Mdot_ratio_stderr: np.ndarray | None = None  # [-]
+    region_samples: np.ndarray | None = None  # per level: samples inside R_N (-1 masked)
+    n_region_samples: np.ndarray | None = None  # samples inside R_N at the peak level
 
 
 def evaluate_stokes(
@@ -116,6 +125,7 @@ def evaluate_stokes(
     grid: BinGrid,
     combos: CombinationGrid,
     phi_limit: float = const.PHI_LIMIT,
+    sample_groups: Iterable[uncertainty.SampleGroup] | None = None,
 ) -> StokesEvaluation:
     """Evaluate the IMF of one ``St_L`` for every combination (MODEL.md §8, HC20 §2.4).
 
@@ -123,6 +133,11 @@ def evaluate_stokes(
     (``[i_C, j_S]``), e.g. Monte-Carlo counts divided by the samples binned at that level, or the
     exact solver's output. Thresholds use the region's evaluation point; ``L`` and ``l_N`` follow
     from ``alpha`` (MODEL.md §6).
+
+    ``sample_groups`` (Monte-Carlo only): the counts of ``G >= 2`` groups of shards whose sum is
+    the cube behind ``level_probabilities``; with them the result carries jackknife standard
+    errors and region sample counts (:mod:`pipeline.model.uncertainty`). Groups are consumed one
+    at a time after the levels, so only one group's counts need to be in memory.
     """
     region = combos.region
     a = region.a_cm
@@ -138,6 +153,7 @@ def evaluate_stokes(
     levels: list[int] = []
     ip_cols: list[np.ndarray] = []
     phibar_cols: list[np.ndarray] = []
+    level_thresholds: list[uncertainty.LevelThresholds] = []
     integrator: imf.LevelRegionIntegrator | None = None
     for N, P in level_probabilities:
         # One integrator re-prepared per level: its 2x-P buffer is allocated once per St_L.
@@ -154,15 +170,118 @@ def evaluate_stokes(
         levels.append(int(N))
         ip_cols.append(np.asarray(I_P, dtype=np.float64))
         phibar_cols.append(np.asarray(Phibar, dtype=np.float64))
+        level_thresholds.append(uncertainty.LevelThresholds(mean_phi, phi1_over_S, phi2, s_min))
     if not levels:
         raise ValueError("no levels to evaluate")
+    del integrator  # its buffer is not needed by the error estimate below
     lev = np.asarray(levels, dtype=np.int64)
     I_P_sel = np.stack(ip_cols, axis=-1)
     Phibar_sel = np.stack(phibar_cols, axis=-1)
     l_N = L[:, None] * scale_ratio(lev)[None, :]
+
+    # HC20 Eq. 11 (MODEL.md §8): layer height limited by the Kelvin–Helmholtz scale H sqrt(beta~)
+    h_d = nebula.particle_layer_thickness(a, St_L, sel["alpha"])
+    beta_t = nebula.pressure_gradient_parameter(a, sel["F_beta"])
+    h = np.asarray(imf.production_layer_height(h_d, H, beta_t), dtype=np.float64)
+    T_pa = float(nebula.large_eddy_time(a))
+    Mdot_goal = float(imf.goal_production_rate(region.M_goal_g))
+    out = _peak_outputs(I_P_sel, Phibar_sel, lev, l_N, rho_g, h, T_pa, region, phi_limit)
+    r_p_sel = drag.particle_radius_from_stokes(
+        St_L, a, sel["F_rho"], rho_m=combos.rho_m, law=combos.drag_law
+    )
+    errors = None
+    if sample_groups is not None:
+        errors = _jackknife_errors(
+            uncertainty.group_region_sums(sample_groups, grid, level_thresholds),
+            mean_phi,
+            lev,
+            l_N,
+            rho_g,
+            h,
+            T_pa,
+            region,
+            phi_limit,
+            Mdot_goal,
+            out.index,
+        )
+
+    shape = combos.shape
+
+    def scatter(values: np.ndarray, fill: float | int | bool, dtype: type) -> np.ndarray:
+        tail = values.shape[1:]
+        out = np.full(shape + tail, fill, dtype=dtype)
+        out[ok] = values
+        return out
+
+    def scatter_errors(name: str) -> np.ndarray | None:
+        if errors is None:
+            return None
+        values = errors[name]
+        if values.dtype.kind == "i":
+            return scatter(values, -1, np.int64)
+        return scatter(values, np.nan, np.float64)
+
+    return StokesEvaluation(
+        levels=lev,
+        I_P=scatter(I_P_sel, np.nan, np.float64),
+        Phibar=scatter(Phibar_sel, np.nan, np.float64),
+        M_g=scatter(out.M, np.nan, np.float64),
+        D_km=scatter(out.D_km, np.nan, np.float64),
+        D_peak_km=scatter(out.D_peak_km, np.nan, np.float64),
+        N_peak=scatter(out.N_peak.astype(np.int64), -1, np.int64),
+        I_P_peak=scatter(out.I_P_peak, np.nan, np.float64),
+        Phibar_peak=scatter(out.Phibar_peak, np.nan, np.float64),
+        M_peak_g=scatter(out.M_peak, np.nan, np.float64),
+        Mdot_pa=scatter(out.Mdot, np.nan, np.float64),
+        Mdot_goal=Mdot_goal,
+        Mdot_ratio=scatter(out.Mdot / Mdot_goal, np.nan, np.float64),
+        r_p_cm=scatter(np.broadcast_to(r_p_sel, (int(ok.sum()),)), np.nan, np.float64),
+        over_mass_limit=scatter(out.over_mass_limit, False, bool),
+        forms_planetesimals=scatter(out.found, False, bool),
+        in_budget=ok,
+        I_P_stderr=scatter_errors("I_P_stderr"),
+        Phibar_stderr=scatter_errors("Phibar_stderr"),
+        D_peak_km_stderr=scatter_errors("D_peak_km_stderr"),
+        Mdot_ratio_stderr=scatter_errors("Mdot_ratio_stderr"),
+        region_samples=scatter_errors("region_samples"),
+        n_region_samples=scatter_errors("n_region_samples"),
+    )
+
+
+class _PeakOutputs(NamedTuple):
+    """Per-level masses and diameters and the peak quantities of ``(K, L)`` level arrays."""
+
+    M: np.ndarray  # (K, L) clump mass [g]
+    D_km: np.ndarray  # (K, L) planetesimal diameter [km]
+    index: np.ndarray  # (K,) level index of the peak, -1 for none
+    found: np.ndarray  # (K,) a peak exists
+    D_peak_km: np.ndarray
+    N_peak: np.ndarray
+    I_P_peak: np.ndarray
+    Phibar_peak: np.ndarray
+    M_peak: np.ndarray
+    Mdot: np.ndarray  # production rate [g/s]
+    over_mass_limit: np.ndarray
+
+
+def _peak_outputs(
+    I_P_sel: np.ndarray,
+    Phibar_sel: np.ndarray,
+    lev: np.ndarray,
+    l_N: np.ndarray,
+    rho_g: np.ndarray,
+    h: np.ndarray,
+    T_pa: float,
+    region: nebula.Region,
+    phi_limit: float,
+) -> _PeakOutputs:
+    """Masses, diameters, the IMF peak and the production rate (MODEL.md §8, HC20 Eq. 11).
+
+    One code path for the full sample and for every jackknife replicate (the replicates are
+    passed as extra rows, with ``l_N``, ``rho_g`` and ``h`` repeated).
+    """
     M_sel = imf.clump_mass(Phibar_sel, rho_g[:, None], l_N)
     D_sel = imf.planetesimal_diameter(M_sel) / const.KM
-
     peak = imf.imf_peak(I_P_sel, Phibar_sel, phi_limit=phi_limit)
     idx = np.asarray(peak.index)
     found = idx >= 0
@@ -172,12 +291,6 @@ def evaluate_stokes(
     N_peak_sel = np.where(found, lev[np.where(found, idx, 0)], -1)
     I_P_peak_sel = np.where(found, peak.I_P_peak, 0.0)
     Phibar_peak_sel = np.where(found, peak.Phibar_peak, np.nan)
-
-    # HC20 Eq. 11 (MODEL.md §8): layer height limited by the Kelvin–Helmholtz scale H sqrt(beta~)
-    h_d = nebula.particle_layer_thickness(a, St_L, sel["alpha"])
-    beta_t = nebula.pressure_gradient_parameter(a, sel["F_beta"])
-    h = imf.production_layer_height(h_d, H, beta_t)
-    T_pa = float(nebula.large_eddy_time(a))
     Mdot_sel = np.where(
         found,
         imf.production_rate(
@@ -191,35 +304,60 @@ def evaluate_stokes(
         ),
         0.0,
     )
-    Mdot_goal = float(imf.goal_production_rate(region.M_goal_g))
-    r_p_sel = drag.particle_radius_from_stokes(
-        St_L, a, sel["F_rho"], rho_m=combos.rho_m, law=combos.drag_law
+    return _PeakOutputs(
+        M=M_sel,
+        D_km=D_sel,
+        index=idx,
+        found=found,
+        D_peak_km=D_peak_sel,
+        N_peak=N_peak_sel,
+        I_P_peak=I_P_peak_sel,
+        Phibar_peak=Phibar_peak_sel,
+        M_peak=M_peak_sel,
+        Mdot=Mdot_sel,
+        over_mass_limit=np.asarray(peak.over_mass_limit, dtype=bool),
     )
 
-    shape = combos.shape
 
-    def scatter(values: np.ndarray, fill: float | int | bool, dtype: type) -> np.ndarray:
-        tail = values.shape[1:]
-        out = np.full(shape + tail, fill, dtype=dtype)
-        out[ok] = values
-        return out
+def _jackknife_errors(
+    sums: uncertainty.GroupRegionSums,
+    mean_phi: np.ndarray,
+    lev: np.ndarray,
+    l_N: np.ndarray,
+    rho_g: np.ndarray,
+    h: np.ndarray,
+    T_pa: float,
+    region: nebula.Region,
+    phi_limit: float,
+    Mdot_goal: float,
+    peak_index: np.ndarray,
+) -> dict[str, np.ndarray]:
+    """Jackknife standard errors of the in-budget combinations (docs/model.md#monte-carlo).
 
-    return StokesEvaluation(
-        levels=lev,
-        I_P=scatter(I_P_sel, np.nan, np.float64),
-        Phibar=scatter(Phibar_sel, np.nan, np.float64),
-        M_g=scatter(M_sel, np.nan, np.float64),
-        D_km=scatter(D_sel, np.nan, np.float64),
-        D_peak_km=scatter(D_peak_sel, np.nan, np.float64),
-        N_peak=scatter(N_peak_sel.astype(np.int64), -1, np.int64),
-        I_P_peak=scatter(I_P_peak_sel, np.nan, np.float64),
-        Phibar_peak=scatter(Phibar_peak_sel, np.nan, np.float64),
-        M_peak_g=scatter(M_peak_sel, np.nan, np.float64),
-        Mdot_pa=scatter(Mdot_sel, np.nan, np.float64),
-        Mdot_goal=Mdot_goal,
-        Mdot_ratio=scatter(Mdot_sel / Mdot_goal, np.nan, np.float64),
-        r_p_cm=scatter(np.broadcast_to(r_p_sel, (int(ok.sum()),)), np.nan, np.float64),
-        over_mass_limit=scatter(np.asarray(peak.over_mass_limit, dtype=bool), False, bool),
-        forms_planetesimals=scatter(found, False, bool),
-        in_budget=ok,
+    Per-level errors come from the leave-one-out ``I_P`` and ``Phibar``; peak errors from the
+    peak each replicate finds for itself through :func:`_peak_outputs`.
+    """
+    I_P_loo, Phibar_loo = uncertainty.leave_one_out(sums, mean_phi)
+    G, K, n_lev = I_P_loo.shape
+    rep = _peak_outputs(
+        I_P_loo.reshape(G * K, n_lev),
+        Phibar_loo.reshape(G * K, n_lev),
+        lev,
+        np.tile(l_N, (G, 1)),
+        np.tile(rho_g, G),
+        np.tile(h, G),
+        T_pa,
+        region,
+        phi_limit,
     )
+    region_samples = np.rint(sums.samples.sum(axis=0)).astype(np.int64)  # (K, L)
+    found = peak_index >= 0
+    at_peak = np.take_along_axis(region_samples, np.where(found, peak_index, 0)[:, None], -1)
+    return {
+        "I_P_stderr": uncertainty.jackknife_stderr(I_P_loo),
+        "Phibar_stderr": uncertainty.jackknife_stderr(Phibar_loo),
+        "D_peak_km_stderr": uncertainty.jackknife_stderr(rep.D_peak_km.reshape(G, K)),
+        "Mdot_ratio_stderr": uncertainty.jackknife_stderr(rep.Mdot.reshape(G, K) / Mdot_goal),
+        "region_samples": region_samples,
+        "n_region_samples": np.where(found, at_peak[:, 0], 0).astype(np.int64),
+    }

@@ -50,6 +50,42 @@ VARIABLES: dict[str, tuple[bool, str, str, str]] = {
     "in_budget": (False, "bool", "1", "combination inside the solids-mass budget and evaluated"),
 }
 
+#: Monte-Carlo error estimate (docs/model.md#monte-carlo): present only in Monte-Carlo runs with
+#: at least two shard groups, absent (not zero) otherwise. Same layout as VARIABLES.
+ERROR_VARIABLES: dict[str, tuple[bool, str, str, str]] = {
+    "I_P_stderr": (True, "float64", "1", "standard error of I_P (jackknife over shard groups)"),
+    "Phibar_stderr": (
+        True,
+        "float64",
+        "1",
+        "standard error of Phibar (jackknife over shard groups)",
+    ),
+    "D_peak_km_stderr": (
+        False,
+        "float64",
+        "km",
+        "standard error of D_peak_km (jackknife over shard groups, peak found per replicate)",
+    ),
+    "Mdot_ratio_stderr": (
+        False,
+        "float64",
+        "1",
+        "standard error of Mdot_ratio (jackknife over shard groups, peak found per replicate)",
+    ),
+    "region_samples": (
+        True,
+        "int64",
+        "1",
+        "Monte-Carlo samples inside the planetesimal-forming region R_N (-1: masked)",
+    ),
+    "n_region_samples": (
+        False,
+        "int64",
+        "1",
+        "Monte-Carlo samples inside the forming region at the IMF peak level (-1: masked)",
+    ),
+}
+
 
 def create_results(
     store: Path,
@@ -57,19 +93,28 @@ def create_results(
     levels: Sequence[int],
     axes: dict[str, Sequence],
     attrs: dict,
+    error_groups: int = 0,
 ) -> None:
-    """Write the ``imf`` template. ``axes`` maps each of COMBINATION_DIMS to its values."""
+    """Write the ``imf`` template. ``axes`` maps each of COMBINATION_DIMS to its values.
+
+    With ``error_groups >= 2`` the template also holds :data:`ERROR_VARIABLES`, each with an
+    ``error_groups`` attribute (the ``G`` of the jackknife).
+    """
     comb_shape = tuple(len(axes[d]) for d in COMBINATION_DIMS)
     n_st, n_lev = len(St_L), len(levels)
     data_vars = {}
-    for name, (per_level, dtype, units, long_name) in VARIABLES.items():
+    variables = dict(VARIABLES)
+    if error_groups >= 2:
+        variables.update(ERROR_VARIABLES)
+    for name, (per_level, dtype, units, long_name) in variables.items():
         dims = ("St_L", *COMBINATION_DIMS) + (("N",) if per_level else ())
         shape = (n_st, *comb_shape) + ((n_lev,) if per_level else ())
         chunks = (1, *shape[1:])
         data_vars[name] = (
             dims,
             da.zeros(shape, dtype=dtype, chunks=chunks),
-            {"units": units, "long_name": long_name},
+            {"units": units, "long_name": long_name}
+            | ({"error_groups": int(error_groups)} if name in ERROR_VARIABLES else {}),
         )
     data_vars["complete"] = zarr_io.completion_variable(n_st, "combinations")
     coords = {
@@ -118,3 +163,13 @@ def write_evaluation(store: Path, st_index: int, ev: StokesEvaluation) -> None:
     """Write one ``St_L``'s evaluation into its own region (whole chunks)."""
     for name in VARIABLES:
         zarr_io.open_array(store, f"{GROUP}/{name}")[st_index] = getattr(ev, name)
+    for name in ERROR_VARIABLES:
+        value = getattr(ev, name)
+        if value is not None:
+            zarr_io.open_array(store, f"{GROUP}/{name}")[st_index] = value
+
+
+def has_error_variables(store: Path) -> bool:
+    """Whether the store's ``imf`` template holds the Monte-Carlo error variables."""
+    root = zarr_io.open_root(Path(store), mode="r")
+    return f"{GROUP}/I_P_stderr" in root

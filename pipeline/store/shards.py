@@ -9,13 +9,14 @@ from __future__ import annotations
 
 import os
 import zipfile
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 import numpy as np
 
 from pipeline.model.grid import BinGrid
 from pipeline.model.montecarlo import LevelCounts, ShardResult
+from pipeline.model.uncertainty import SampleGroup
 
 
 def shard_path(work_dir: Path, key_name: str) -> Path:
@@ -166,3 +167,25 @@ def sum_shards(
         overflow += r.overflow
     boxes_out = [(u[0], u[1], a) for u, a in zip(union, acc, strict=True)]
     return grid, levels, boxes_out, n_samples, underflow, overflow
+
+
+def read_sample_group(paths: Sequence[Path], spec_hash: str) -> SampleGroup:
+    """The summed counts of one jackknife group of shard files (docs/model.md#monte-carlo).
+
+    A group of one shard is that shard's own boxes; a larger group is summed exactly in
+    integers (:func:`sum_shards`). Either way only this group is in memory.
+    """
+    if len(paths) == 1:
+        r = read_shard(paths[0], spec_hash)
+        boxes = [(lc.row0, lc.col0, lc.counts) for lc in r.level_counts]
+        return SampleGroup(np.asarray(r.n_samples), boxes)
+    _grid, _levels, boxes, n_samples, _under, _over = sum_shards(paths, spec_hash)
+    return SampleGroup(n_samples, boxes)
+
+
+def sample_groups(
+    work_dir: Path, groups: Sequence[Sequence[str]], spec_hash: str
+) -> Iterator[SampleGroup]:
+    """Yield the :class:`SampleGroup` of each group of shard key names, reading lazily."""
+    for names in groups:
+        yield read_sample_group([shard_path(work_dir, k) for k in names], spec_hash)

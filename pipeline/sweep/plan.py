@@ -44,6 +44,19 @@ def shard_cascades(cascades: int, shards: int, shard_index: int) -> int:
     return base + (1 if shard_index < extra else 0)
 
 
+def error_group(shard_index: int, groups: int) -> int:
+    """The jackknife group of a shard: ``shard_index mod groups`` (docs/model.md#monte-carlo).
+
+    Round robin keeps the groups' sizes within one shard of each other, and with
+    :func:`shard_cascades` (larger shards first) within one cascade per shard of each other.
+    """
+    if groups < 1:
+        raise ValueError(f"groups must be >= 1, got {groups}")
+    if shard_index < 0:
+        raise ValueError(f"shard_index must be >= 0, got {shard_index}")
+    return int(shard_index) % int(groups)
+
+
 @dataclass(frozen=True)
 class ShardTask:
     """Everything one shard task needs: key, Stokes number, cascade count and seed."""
@@ -73,6 +86,24 @@ class Plan:
 
     def shards_of(self, st_index: int) -> tuple[ShardTask, ...]:
         return tuple(t for t in self.shard_tasks if t.key.st_index == st_index)
+
+    @property
+    def error_groups(self) -> int:
+        """Shard groups of the Monte-Carlo error estimate; 0 when there is none (exact method,
+        or ``cascade.error_groups = 1``)."""
+        g = self.spec.cascade.error_groups if self.method == "montecarlo" else None
+        return int(g) if g is not None and g >= 2 else 0
+
+    def error_groups_of(self, st_index: int) -> tuple[tuple[ShardTask, ...], ...]:
+        """The shards of one ``St_L`` by jackknife group (:func:`error_group`); empty without
+        an error estimate."""
+        G = self.error_groups
+        if not G:
+            return ()
+        tasks = self.shards_of(st_index)
+        return tuple(
+            tuple(t for t in tasks if error_group(t.key.shard_index, G) == g) for g in range(G)
+        )
 
     def dask_key(self, stage: str, *parts: object) -> str:
         """A Dask key unique to this spec, so two runs on one scheduler never collide."""

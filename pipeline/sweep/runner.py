@@ -123,9 +123,23 @@ def evaluate_task(
     grid: BinGrid,
     combos: CombinationGrid,
     *cascade_done: int,
+    error_groups: list[list[str]] | None = None,
+    work_dir: str | None = None,
+    spec_hash: str = "",
 ) -> dict:
-    """Evaluate every combination of one ``St_L`` from the cube and write its ``imf`` region."""
-    ev = evaluate_stokes(St_L, cube.level_probabilities(Path(store), st_index), grid, combos)
+    """Evaluate every combination of one ``St_L`` from the cube and write its ``imf`` region.
+
+    With ``error_groups`` (shard key names per jackknife group) the groups' shard files, still
+    in ``work_dir``, give the Monte-Carlo standard errors, one group in memory at a time.
+    """
+    groups = (
+        shards.sample_groups(Path(work_dir or "."), error_groups, spec_hash)
+        if error_groups
+        else None
+    )
+    ev = evaluate_stokes(
+        St_L, cube.level_probabilities(Path(store), st_index), grid, combos, sample_groups=groups
+    )
     results.write_evaluation(Path(store), st_index, ev)
     return {
         "st_index": st_index,
@@ -192,6 +206,7 @@ def prepare_store(plan: Plan, store: Path, catalog_dir: str | Path | None) -> st
             "drag_law": combos.drag_law,
             "rho_m_g_per_cm3": combos.rho_m,
         },
+        error_groups=plan.error_groups,
     )
     zarr_io.consolidate(tmp)
     tmp.rename(store)  # the template appears whole or not at all
@@ -375,10 +390,16 @@ def _execute(
         futures.append(red)
         cascade_futures[i] = red
         report.cascade_tasks += 1
+    with_errors = bool(plan.error_groups) and results.has_error_variables(store)
     for i, st in enumerate(plan.St_L):
         if imf_done[i]:
             continue
         deps = [cascade_futures[i]] if i in cascade_futures else []
+        groups = None
+        if with_errors:
+            groups = [[t.key.name for t in grp] for grp in plan.error_groups_of(i)]
+            if cascade_done[i]:
+                _check_error_shards(work_dir, groups, spec.spec_hash, plan.St_L[i])
         ev = client.submit(
             evaluate_task,
             str(store),
@@ -387,6 +408,9 @@ def _execute(
             grid,
             combos,
             *deps,
+            error_groups=groups,
+            work_dir=str(work_dir),
+            spec_hash=spec.spec_hash,
             key=plan.dask_key("evaluate", i),
             retries=2,
         )
@@ -435,6 +459,24 @@ def _execute(
     emit({"event": "finished", "elapsed_s": time.perf_counter() - t0})
 
 
+def _check_error_shards(
+    work_dir: Path, groups: list[list[str]], spec_hash: str, St_L: float
+) -> None:
+    """The error estimate of a finished cube needs its shard files: refuse early if any is gone."""
+    names = [k for grp in groups for k in grp]
+    try:
+        on_disk = shards.finished_shards(work_dir, names, spec_hash)
+    except ValueError as err:
+        raise run_store.RunStoreError(str(err)) from None
+    missing = [k for k in names if k not in on_disk]
+    if missing:
+        raise run_store.RunStoreError(
+            f"{work_dir}: shard files {', '.join(missing[:3])}{' ...' if len(missing) > 3 else ''}"
+            f" of St_L = {St_L:g} are gone, but its error estimate (cascade.error_groups) "
+            "needs them; remove the store to recompute the run"
+        )
+
+
 def summarize(store: Path) -> dict:
     """A short summary of a finished run's results (read from the store)."""
     import xarray as xr
@@ -443,10 +485,39 @@ def summarize(store: Path) -> dict:
     in_budget = np.asarray(ds["in_budget"].values, dtype=bool)
     forms = np.asarray(ds["forms_planetesimals"].values, dtype=bool)
     d = np.asarray(ds["D_peak_km"].values)[forms]
-    return {
+    out = {
         "combinations_evaluated": int(in_budget.sum()),
         "combinations_total": int(in_budget.size),
         "forming_planetesimals": int(forms.sum()),
         "D_peak_km_min": float(np.nanmin(d)) if d.size else None,
         "D_peak_km_max": float(np.nanmax(d)) if d.size else None,
+    }
+    if "D_peak_km_stderr" in ds:
+        out.update(_error_summary(ds, forms))
+    return out
+
+
+def _error_summary(ds, forms: np.ndarray) -> dict:  # type: ignore[no-untyped-def]
+    """Relative standard errors of D_peak and Mdot_ratio over the forming combinations."""
+
+    def relative(name: str) -> np.ndarray:
+        value = np.asarray(ds[name].values, dtype=np.float64)[forms]
+        se = np.asarray(ds[f"{name}_stderr"].values, dtype=np.float64)[forms]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return se / np.abs(value)
+
+    def quantiles(x: np.ndarray) -> dict:
+        finite = x[np.isfinite(x)]
+        if not finite.size:
+            return {"median": None, "p90": None}
+        return {"median": float(np.median(finite)), "p90": float(np.quantile(finite, 0.9))}
+
+    rel_d, rel_m = relative("D_peak_km"), relative("Mdot_ratio")
+    n_region = np.asarray(ds["n_region_samples"].values)[forms]
+    return {
+        "error_groups": int(ds["D_peak_km_stderr"].attrs.get("error_groups", 0)),
+        "D_peak_rel_stderr": quantiles(rel_d),
+        "Mdot_ratio_rel_stderr": quantiles(rel_m),
+        "peaks_without_stderr": int((~np.isfinite(rel_d)).sum()),
+        "peaks_below_10_samples": int((n_region < 10).sum()),
     }

@@ -47,6 +47,7 @@ __all__ = [
     "Restriction",
     "SpecError",
     "SweepSpec",
+    "default_error_groups",
     "load_spec",
     "parse_spec",
 ]
@@ -77,6 +78,13 @@ DEFAULT_BINS = 2000  # MODEL.md §4: 2000 x 2000 bins over 20 decades
 DEFAULT_LOG10_RANGE = (-10.0, 10.0)
 DEFAULT_SHARDS = 1
 DEFAULT_SEED = 0
+DEFAULT_MAX_ERROR_GROUPS = 8
+"""Default number of shard groups for the Monte-Carlo error estimate: ``min(shards, 8)``.
+
+Cost grows with the number of groups (one pass over each group's counts per level) while the
+jackknife's own precision grows slowly (its relative error is about ``1/sqrt(2 (G - 1))``:
+27% at G = 8, 19% at G = 16); eight keeps the estimate within the sweep's 25% time budget.
+"""
 DEFAULT_RHO_M = float(RHO_PARTICLE)  # g/cm^3, MODEL.md §9
 DEFAULT_DRAG_LAW = "epstein-stokes"
 
@@ -96,10 +104,11 @@ _CASCADE_KEYS = (
     "cascades",
     "shards",
     "seed",
+    "error_groups",
     "bins",
     "log10_range",
 )
-_MONTECARLO_ONLY = ("prune_level", "cascades", "shards", "seed")
+_MONTECARLO_ONLY = ("prune_level", "cascades", "shards", "seed", "error_groups")
 _NEBULA_KEYS = (
     "region",
     "alpha",
@@ -146,7 +155,9 @@ class CascadeSpec:
 
     ``St_L`` are the large-eddy Stokes numbers [-] in the given order; ``levels`` is N_max.
     ``prune_level`` (N_p), ``cascades`` and ``shards`` (both per St_L) and ``seed`` apply to the
-    Monte-Carlo method only (HC20 §2.2, Table 2) and are ``None`` for ``method == "exact"``.
+    Monte-Carlo method only (HC20 §2.2, Table 2) and are ``None`` for ``method == "exact"``;
+    so is ``error_groups``, the number ``G`` of shard groups of the jackknife error estimate
+    (``1``: no estimate; default :func:`default_error_groups`).
     ``bins`` per axis over ``log10_range`` [decades] of both log10 C and log10 S (MODEL.md §4).
     """
 
@@ -159,6 +170,7 @@ class CascadeSpec:
     cascades: int | None = None
     shards: int | None = None
     seed: int | None = None
+    error_groups: int | None = None
 
     @property
     def grid(self) -> BinGrid:
@@ -280,6 +292,9 @@ class SweepSpec:
                 ("shards", c.shards),
                 ("seed", c.seed),
             ]
+            # Only a non-default G is written, so specs without the key keep their identity.
+            if c.error_groups != default_error_groups(c.shards):
+                cascade_items.append(("error_groups", c.error_groups))
         cascade_items += [("bins", c.bins), ("log10_range", c.log10_range)]
         lines += [f"{_toml_key(k)} = {_toml_value(v)}" for k, v in cascade_items]
         restrict = [
@@ -323,6 +338,11 @@ class SweepSpec:
             "F_beta": n.F_beta,
             "threshold": n.thresholds,
         }
+
+
+def default_error_groups(shards: int | None) -> int:
+    """``G`` when a Monte-Carlo spec does not set ``cascade.error_groups``: ``min(shards, 8)``."""
+    return min(int(shards or 1), DEFAULT_MAX_ERROR_GROUPS)
 
 
 def _axis_isin(axes: list[np.ndarray], key: str, values: tuple[float, ...]) -> np.ndarray:
@@ -520,7 +540,7 @@ class _Validator:
         levels = self.integer(
             self.required(t, "cascade", "levels"), "cascade.levels", 1, MAX_LEVELS
         )
-        prune_level = cascades = shards = seed = None
+        prune_level = cascades = shards = seed = error_groups = None
         if method == "montecarlo":
             prune_level = levels
             if "prune_level" in t:
@@ -555,6 +575,15 @@ class _Validator:
                         f"must be <= cascade.cascades ({cascades}), got {shards}",
                     )
             seed = self.integer(t.get("seed", DEFAULT_SEED), "cascade.seed", 0)
+            error_groups = default_error_groups(shards)
+            if "error_groups" in t:
+                error_groups = self.integer(t["error_groups"], "cascade.error_groups", 1)
+                if error_groups > shards:
+                    self.fail(
+                        "cascade.error_groups",
+                        f"must be <= cascade.shards ({shards}): a group holds whole shards, "
+                        f"got {error_groups}",
+                    )
         else:
             for k in _MONTECARLO_ONLY:
                 if k in t:
@@ -574,6 +603,7 @@ class _Validator:
             cascades=cascades,
             shards=shards,
             seed=seed,
+            error_groups=error_groups,
         )
 
     def log10_range(self, value: object) -> tuple[float, float]:
