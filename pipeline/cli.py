@@ -1,4 +1,4 @@
-"""Command line: ``cascade validate | run | catalog | concentration`` (DESIGN.md, CLI).
+"""Command line: ``cascade validate | run | catalog | concentration | compare`` (DESIGN.md, CLI).
 
 Argument parsing and human output only; the work is done by ``pipeline.sweep`` and
 ``pipeline.model``. Errors a user can fix (bad spec, bad arguments, a store of another spec)
@@ -142,9 +142,27 @@ def cmd_run(args: argparse.Namespace) -> int:
     )
     if s["D_peak_km_min"] is not None:
         print(f"  D_peak: {s['D_peak_km_min']:.4g} .. {s['D_peak_km_max']:.4g} km")
+    if "error_groups" in s:
+        print(_error_bar_line(s))
     print(f"  results: {report.store}")
     print(f'  open with: xr.open_zarr("{report.store}", group="imf")')
     return 0
+
+
+def _error_bar_line(s: dict) -> str:
+    """The run summary's line on the Monte-Carlo error bars (jackknife over shard groups)."""
+
+    def pct(q: dict) -> str:
+        if q["median"] is None:
+            return "-"
+        return f"{100 * q['median']:.2g}% (90th percentile {100 * q['p90']:.2g}%)"
+
+    return (
+        f"  error bars (jackknife over {s['error_groups']} shard groups): relative SE of D_peak "
+        f"{pct(s['D_peak_rel_stderr'])}, of Mdot_ratio {pct(s['Mdot_ratio_rel_stderr'])}; "
+        f"{s['peaks_below_10_samples']} of {s['forming_planetesimals']} forming combinations "
+        f"rest on < 10 samples in the region, {s['peaks_without_stderr']} have no D_peak SE"
+    )
 
 
 # ---------------------------------------------------------------- catalog
@@ -215,6 +233,28 @@ def cmd_concentration(args: argparse.Namespace) -> int:
         f"  settling factor H/h_d = {out['settling_factor']:.4g}; total enhancement over cosmic "
         "= C x H/h_d x A/A_o"
     )
+    return 0
+
+
+# ---------------------------------------------------------------- compare
+
+
+def cmd_compare(args: argparse.Namespace) -> int:
+    from pipeline.store import catalog
+    from pipeline.store.compare import CompareError, compare_runs, format_comparison
+
+    try:
+        stores = [catalog.resolve_store(r, args.catalog) for r in (args.run_a, args.run_b)]
+        result = compare_runs(
+            stores[0],
+            stores[1],
+            min_samples=args.min_samples,
+            z_max=args.z_max,
+            tolerance_dex=args.tolerance_dex,
+        )
+    except (CompareError, catalog.CatalogError) as err:
+        return _fail(str(err))
+    print(json.dumps(result) if args.json else format_comparison(result))
     return 0
 
 
@@ -291,6 +331,28 @@ def build_parser() -> argparse.ArgumentParser:
     k.add_argument("--bins", type=int, default=2000, help="bins per axis (default 2000)")
     k.add_argument("--json", action="store_true", help="print one JSON object")
     k.set_defaults(func=cmd_concentration)
+
+    m = sub.add_parser(
+        "compare", help="compare two runs over their common coordinates (e.g. MC vs exact)"
+    )
+    m.add_argument("run_a", help="run name (catalog) or path to RUN.zarr")
+    m.add_argument("run_b", help="run name (catalog) or path to RUN.zarr")
+    m.add_argument(
+        "--min-samples",
+        type=int,
+        default=10,
+        help="samples in the forming region that resolve it (k, default 10)",
+    )
+    m.add_argument("--z-max", type=float, default=3.0, help="largest |z| that agrees (default 3)")
+    m.add_argument(
+        "--tolerance-dex",
+        type=float,
+        default=0.01,
+        help="largest |dlog10| that agrees when neither run has errors (default 0.01)",
+    )
+    m.add_argument("--catalog", default=None, help="catalog directory (default ./catalog)")
+    m.add_argument("--json", action="store_true", help="print one JSON object")
+    m.set_defaults(func=cmd_compare)
     return p
 
 

@@ -1,0 +1,447 @@
+"""Compare two runs over their common coordinates: ``cascade compare RUN_A RUN_B``.
+
+Typical use: a Monte-Carlo run against the exact run of the same grid, to see where the
+Monte-Carlo run has enough samples. Two runs may differ only in the cascade method and how it is
+sampled and binned (``method``, ``cascades``, ``shards``, ``seed``, ``prune_level``,
+``error_groups``, ``bins``, ``log10_range``) and in their coordinates (``St_L``, ``levels``
+and the nebula axes, which are aligned on their common values); any other difference of the
+canonical specs (region, particle density, drag law, the factors of a threshold variant both
+runs use, or any setting added later) is a different physical model and is refused.
+
+For each ``(St_L, threshold)`` the comparison covers the combinations inside the budget of both
+runs and reports: how many form planetesimals in each run, the largest ``|Delta log10 D_peak|``
+and ``|Delta log10 Mdot_ratio|`` over combinations that form in both, the largest ``|z|`` of
+both where a standard error exists (``z = Delta / sqrt(SE_A^2 + SE_B^2)``; an exact run has
+SE = 0), how many peaks are resolved, and for each Monte-Carlo run the deepest level whose
+forming region still holds at least ``k`` samples in some combination.
+
+Verdict rules, per combination (``resolved``: every Monte-Carlo run of the pair has at least
+``k`` samples inside the forming region at its peak; exact runs are always resolved):
+
+* it **disagrees** when it is resolved, forms in both and ``|z| > z_max`` for ``D_peak`` or
+  ``Mdot_ratio`` (with no standard error in either run: ``|Delta log10| > tolerance_dex``), or
+  when it forms, resolved, in a run while an exact run finds no forming region at any level;
+* it is **undersampled** when the two runs differ for it (a nonzero difference, or it forms in
+  one run only) and it is not resolved;
+* otherwise it **agrees** (identical, or within the errors where both are resolved).
+
+A row, and a ``St_L`` over its thresholds, takes the worst verdict of its combinations
+(``disagrees`` over ``undersampled`` over ``agrees``). A run compared with itself agrees
+everywhere with zero differences.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from pipeline.model.evaluation import COMBINATION_DIMS
+from pipeline.store import results, run_store
+
+__all__ = ["VERDICTS", "CompareError", "compare_runs", "format_comparison"]
+
+VERDICTS = ("agrees", "undersampled", "disagrees")
+"""From best to worst; a row or a St_L takes the worst verdict of its combinations."""
+
+#: Keys of ``[cascade]`` that say how the one-point distribution is computed, sampled and binned
+#: (or which coordinates exist): they may differ between compared runs.
+SAMPLING_KEYS = frozenset(
+    {
+        "method",
+        "St_L",
+        "levels",
+        "prune_level",
+        "cascades",
+        "shards",
+        "seed",
+        "error_groups",
+        "bins",
+        "log10_range",
+    }
+)
+#: Keys of ``[nebula]`` that are coordinates (aligned) or masks (``in_budget`` covers them).
+COORDINATE_KEYS = frozenset({"alpha", "F_rho", "A_ratio", "F_beta", "thresholds", "restrict"})
+
+_PEAK_VARIABLES = ("D_peak_km", "Mdot_ratio", "forms_planetesimals", "in_budget", "N_peak")
+
+
+class CompareError(ValueError):
+    """Two runs cannot be compared; the message is one line naming what is wrong."""
+
+
+@dataclass(frozen=True)
+class _Run:
+    label: str
+    path: Path
+    spec: dict
+    method: str
+    data: dict[str, np.ndarray]  # over (St_L, alpha, F_rho, A_ratio, F_beta, threshold[, N])
+    coords: dict[str, np.ndarray]  # the run's own coordinates
+    levels: np.ndarray  # the common levels N, the last axis of data["region_samples"]
+    has_errors: bool
+
+
+def compare_runs(
+    store_a: str | Path,
+    store_b: str | Path,
+    *,
+    min_samples: int = 10,
+    z_max: float = 3.0,
+    tolerance_dex: float = 0.01,
+) -> dict:
+    """Compare two run stores (paths); returns a JSON-serialisable dict (see module docstring).
+
+    ``min_samples`` is ``k``, the samples a forming region needs to count as resolved;
+    ``z_max`` the largest ``|z|`` that still agrees; ``tolerance_dex`` the largest
+    ``|Delta log10|`` that still agrees when neither run has a standard error.
+    Raises :class:`CompareError` when the runs cannot be compared.
+    """
+    if min_samples < 1:
+        raise CompareError(f"--min-samples must be >= 1, got {min_samples}")
+    if not z_max > 0:
+        raise CompareError(f"--z-max must be > 0, got {z_max}")
+    if not tolerance_dex >= 0:
+        raise CompareError(f"--tolerance-dex must be >= 0, got {tolerance_dex}")
+    specs = [_read_spec(Path(p)) for p in (store_a, store_b)]
+    _check_same_physics(specs[0], specs[1], Path(store_a), Path(store_b))
+    common = _common_coordinates(Path(store_a), Path(store_b))
+    runs = [
+        _load(label, Path(p), spec, common)
+        for label, p, spec in zip(("A", "B"), (store_a, store_b), specs, strict=True)
+    ]
+    a, b = runs
+    rows = []
+    verdict_by_st: dict[str, str] = {}
+    for i, st in enumerate(common["St_L"]):
+        for t, thr in enumerate(common["threshold"]):
+            row = _compare_row(a, b, i, t, min_samples, z_max, tolerance_dex)
+            row = {"St_L": float(st), "threshold": str(thr), **row}
+            rows.append(row)
+            key = f"{float(st):g}"
+            verdict_by_st[key] = _worst(verdict_by_st.get(key, "agrees"), row["verdict"])
+    return {
+        "run_a": _describe(a),
+        "run_b": _describe(b),
+        "common": {
+            "St_L": [float(x) for x in common["St_L"]],
+            "N": [int(x) for x in common["N"]],
+            **{d: [_jsonable(x) for x in common[d]] for d in COMBINATION_DIMS},
+        },
+        "settings": {
+            "min_samples": int(min_samples),
+            "z_max": float(z_max),
+            "tolerance_dex": float(tolerance_dex),
+        },
+        "notes": _notes(a, b),
+        "rows": rows,
+        "verdicts": verdict_by_st,
+    }
+
+
+# --------------------------------------------------------------------------------------------
+# Reading and checking
+
+
+def _read_spec(store: Path) -> dict:
+    try:
+        attrs = run_store.read_attrs(store)
+    except run_store.RunStoreError as err:
+        raise CompareError(str(err)) from None
+    try:
+        return tomllib.loads(str(attrs["spec"]))
+    except (KeyError, tomllib.TOMLDecodeError) as err:
+        raise CompareError(f"{store}: the run's spec attribute is unreadable: {err}") from None
+
+
+def _check_same_physics(a: dict, b: dict, path_a: Path, path_b: Path) -> None:
+    """Refuse two specs that differ in anything but sampling and coordinates."""
+
+    def fail(key: str, va: object, vb: object) -> None:
+        raise CompareError(
+            f"{path_a} and {path_b} differ in {key} ({va!r} vs {vb!r}): only the cascade method, "
+            "its sampling and the coordinates may differ between compared runs"
+        )
+
+    def walk(x: dict, y: dict, prefix: str) -> None:
+        for key in sorted(set(x) | set(y)):
+            dotted = f"{prefix}{key}"
+            if dotted == "name":
+                continue
+            if prefix == "cascade." and key in SAMPLING_KEYS:
+                continue
+            if prefix == "nebula." and key in COORDINATE_KEYS:
+                continue
+            if dotted == "nebula.threshold_variants":
+                vx, vy = x.get(key, {}), y.get(key, {})
+                for name in sorted(set(vx) & set(vy)):
+                    if list(vx[name]) != list(vy[name]):
+                        fail(f"{dotted}.{name}", vx[name], vy[name])
+                continue
+            if key not in x or key not in y:
+                fail(dotted, x.get(key, "<absent>"), y.get(key, "<absent>"))
+            if isinstance(x[key], dict) and isinstance(y[key], dict):
+                walk(x[key], y[key], f"{dotted}.")
+            elif x[key] != y[key]:
+                fail(dotted, x[key], y[key])
+
+    walk(a, b, "")
+
+
+def _open_imf(store: Path):  # type: ignore[no-untyped-def]
+    import xarray as xr
+
+    try:
+        return xr.open_zarr(str(store), group=results.GROUP, chunks=None, consolidated=False)
+    except (OSError, KeyError, ValueError) as err:
+        raise CompareError(f"{store}: no readable imf group ({err})") from None
+
+
+def _common_coordinates(store_a: Path, store_b: Path) -> dict[str, np.ndarray]:
+    """Values present in both runs along every results dimension, in run A's order; only St_L
+    whose evaluation is complete in both."""
+    ds = [_open_imf(store_a), _open_imf(store_b)]
+    out: dict[str, np.ndarray] = {}
+    for dim in ("St_L", "N", *COMBINATION_DIMS):
+        va, vb = (np.asarray(d[dim].values) for d in ds)
+        common = np.array([v for v in va if v in set(vb.tolist())], dtype=va.dtype)
+        if common.size == 0:
+            raise CompareError(
+                f"{store_a} and {store_b} share no {dim} values "
+                f"({_short(va)} vs {_short(vb)}): nothing to compare"
+            )
+        out[dim] = common
+    done = [
+        {float(s) for s, c in zip(d["St_L"].values, d["complete"].values, strict=True) if c}
+        for d in ds
+    ]
+    keep = np.array([float(s) in done[0] and float(s) in done[1] for s in out["St_L"]])
+    if not keep.any():
+        raise CompareError(
+            f"{store_a} and {store_b} have no common St_L whose evaluation is complete in both"
+        )
+    out["St_L"] = out["St_L"][keep]
+    return out
+
+
+def _load(label: str, store: Path, spec: dict, common: dict[str, np.ndarray]) -> _Run:
+    ds = _open_imf(store)
+    sub = ds.sel({d: common[d] for d in ("St_L", *COMBINATION_DIMS)})
+    has_errors = "D_peak_km_stderr" in ds
+    names = list(_PEAK_VARIABLES)
+    if has_errors:
+        names += ["D_peak_km_stderr", "Mdot_ratio_stderr", "n_region_samples"]
+    data = {n: np.asarray(sub[n].values) for n in names}
+    if has_errors:
+        data["region_samples"] = np.asarray(sub["region_samples"].sel(N=common["N"]).values)
+    return _Run(
+        label=label,
+        path=store,
+        spec=spec,
+        method=str(spec.get("cascade", {}).get("method", "?")),
+        data=data,
+        coords={d: np.asarray(ds[d].values) for d in ("St_L", "N", *COMBINATION_DIMS)},
+        levels=np.asarray(common["N"]),
+        has_errors=has_errors,
+    )
+
+
+# --------------------------------------------------------------------------------------------
+# One (St_L, threshold)
+
+
+def _compare_row(
+    a: _Run, b: _Run, i: int, t: int, k: int, z_max: float, tol: float
+) -> dict:
+    def take(run: _Run, name: str) -> np.ndarray:
+        return run.data[name][i, ..., t]  # (alpha, F_rho, A_ratio, F_beta)
+
+    def take_levels(run: _Run, name: str) -> np.ndarray:
+        return run.data[name][i, ..., t, :]
+
+    compared = take(a, "in_budget").astype(bool) & take(b, "in_budget").astype(bool)
+    forms = [take(r, "forms_planetesimals").astype(bool) & compared for r in (a, b)]
+    both = forms[0] & forms[1]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        dlog = {
+            name: np.abs(np.log10(take(a, name)) - np.log10(take(b, name)))
+            for name in ("D_peak_km", "Mdot_ratio")
+        }
+        z = {}
+        for name in ("D_peak_km", "Mdot_ratio"):
+            if not (a.has_errors or b.has_errors):
+                z[name] = None
+                continue
+            var = sum(
+                take(r, f"{name}_stderr") ** 2 if r.has_errors else 0.0 for r in (a, b)
+            )
+            diff = np.abs(take(a, name) - take(b, name))
+            z[name] = np.where(diff == 0, 0.0, diff / np.sqrt(var))
+    resolved = np.ones(compared.shape, dtype=bool)
+    for r in (a, b):
+        if r.has_errors:
+            resolved &= take(r, "n_region_samples") >= k
+        elif r.method != "exact":
+            resolved &= False  # a Monte-Carlo run without error estimate is never "resolved"
+
+    # per combination verdicts
+    differs = (forms[0] != forms[1]) | (
+        both & ((take(a, "D_peak_km") != take(b, "D_peak_km"))
+                | (take(a, "Mdot_ratio") != take(b, "Mdot_ratio")))
+    )  # fmt: skip
+    decisive = both & resolved
+    if z["D_peak_km"] is None:
+        out_of_errors = (dlog["D_peak_km"] > tol) | (dlog["Mdot_ratio"] > tol)
+    else:
+        out_of_errors = (np.nan_to_num(z["D_peak_km"], nan=np.inf) > z_max) | (
+            np.nan_to_num(z["Mdot_ratio"], nan=np.inf) > z_max
+        )
+    disagree = decisive & out_of_errors
+    for x, y in ((a, b), (b, a)):
+        fx, fy = (forms[0], forms[1]) if x is a else (forms[1], forms[0])
+        if y.method == "exact":
+            # the exact run finds no forming region at any level where x resolves one
+            x_resolved = take(x, "n_region_samples") >= k if x.has_errors else x.method == "exact"
+            disagree |= fx & ~fy & x_resolved
+    undersampled = differs & ~resolved & ~disagree
+
+    def max_of(values: np.ndarray | None, where: np.ndarray) -> float | None:
+        if values is None or not where.any():
+            return None
+        v = values[where]
+        v = v[~np.isnan(v)]
+        return float(v.max()) if v.size else None
+
+    row: dict = {
+        "compared": int(compared.sum()),
+        "forming_a": int(forms[0].sum()),
+        "forming_b": int(forms[1].sum()),
+        "forming_both": int(both.sum()),
+        "max_abs_dlog10_D_peak": max_of(dlog["D_peak_km"], both),
+        "max_abs_dlog10_Mdot_ratio": max_of(dlog["Mdot_ratio"], both),
+        "max_abs_z_D_peak": max_of(z["D_peak_km"], decisive),
+        "max_abs_z_Mdot_ratio": max_of(z["Mdot_ratio"], decisive),
+        "resolved_peaks": int((both & resolved).sum()),
+        "deepest_resolved_N_a": _deepest_resolved(a, take_levels, compared, k),
+        "deepest_resolved_N_b": _deepest_resolved(b, take_levels, compared, k),
+        "n_disagree": int(disagree.sum()),
+        "n_undersampled": int(undersampled.sum()),
+    }
+    row["verdict"] = (
+        "disagrees" if disagree.any() else "undersampled" if undersampled.any() else "agrees"
+    )
+    return row
+
+
+def _deepest_resolved(run: _Run, take_levels, compared: np.ndarray, k: int) -> int | None:  # type: ignore[no-untyped-def]
+    """Deepest common level whose forming region holds >= k samples in some compared
+    combination (Monte-Carlo runs with an error estimate; None otherwise)."""
+    if not run.has_errors:
+        return None
+    counts = take_levels(run, "region_samples")[compared]  # (combinations, N)
+    ok = (counts >= k).any(axis=0)
+    if not ok.any():
+        return 0
+    return int(run.levels[np.flatnonzero(ok)[-1]])
+
+
+def _worst(x: str, y: str) -> str:
+    return x if VERDICTS.index(x) >= VERDICTS.index(y) else y
+
+
+def _describe(run: _Run) -> dict:
+    c = run.spec.get("cascade", {})
+    out = {
+        "store": str(run.path),
+        "name": run.spec.get("name"),
+        "method": run.method,
+        "St_L": len(run.coords["St_L"]),
+        "levels": int(c.get("levels", 0)),
+        "bins": int(c.get("bins", 0)),
+        "has_stderr": run.has_errors,
+    }
+    if run.method == "montecarlo":
+        out["cascades"] = int(c.get("cascades", 0))
+        out["shards"] = int(c.get("shards", 0))
+    return out
+
+
+def _notes(a: _Run, b: _Run) -> list[str]:
+    notes = []
+    ca, cb = a.spec.get("cascade", {}), b.spec.get("cascade", {})
+    for key in ("bins", "log10_range"):
+        if ca.get(key) != cb.get(key):
+            notes.append(f"cascade.{key} differs ({ca.get(key)!r} vs {cb.get(key)!r})")
+    for r in (a, b):
+        if r.method == "montecarlo" and not r.has_errors:
+            notes.append(
+                f"run {r.label} is Monte-Carlo without standard errors: its differences count as "
+                "undersampled"
+            )
+    return notes
+
+
+def _jsonable(x: object) -> object:
+    return x.item() if isinstance(x, np.generic) else x
+
+
+def _short(values: np.ndarray) -> str:
+    shown = ", ".join(f"{_jsonable(v)}" for v in values[:4])
+    return f"[{shown}{', ...' if values.size > 4 else ''}]"
+
+
+# --------------------------------------------------------------------------------------------
+# Text
+
+
+def format_comparison(result: dict) -> str:
+    """The human table of :func:`compare_runs`' result."""
+
+    def num(x: float | None, fmt: str = ".3g") -> str:
+        if x is None:
+            return "-"
+        if math.isinf(x):
+            return "inf"
+        return format(x, fmt)
+
+    def lvl(x: int | None) -> str:
+        return "-" if x is None else str(x)
+
+    ra, rb, s = result["run_a"], result["run_b"], result["settings"]
+    lines = [
+        f"A: {ra['store']} ({ra['method']}, {ra['levels']} levels, {ra['bins']} bins"
+        + (f", {ra['cascades']} cascades per St_L" if "cascades" in ra else "")
+        + ")",
+        f"B: {rb['store']} ({rb['method']}, {rb['levels']} levels, {rb['bins']} bins"
+        + (f", {rb['cascades']} cascades per St_L" if "cascades" in rb else "")
+        + ")",
+        f"common: {len(result['common']['St_L'])} St_L, N {result['common']['N'][0]}.."
+        f"{result['common']['N'][-1]}, "
+        + ", ".join(f"{len(result['common'][d])} {d}" for d in COMBINATION_DIMS),
+        f"resolved: >= {s['min_samples']} samples in the forming region at the peak; "
+        f"disagrees: |z| > {s['z_max']:g}"
+        + ("" if (ra["has_stderr"] or rb["has_stderr"])
+           else f" (no standard errors: |dlog10| > {s['tolerance_dex']:g})"),
+    ]  # fmt: skip
+    lines += [f"note: {n}" for n in result["notes"]]
+    header = (
+        f"{'St_L':>8} {'threshold':<10} {'forming A/B':>11} {'dlog10 D':>9} {'dlog10 Mdot':>11}"
+        f" {'|z| D':>6} {'|z| Mdot':>8} {'resolved':>9} {'deepest N A/B':>13}  verdict"
+    )
+    lines += ["", header]
+    for r in result["rows"]:
+        lines.append(
+            f"{r['St_L']:>8g} {r['threshold']:<10} "
+            f"{str(r['forming_a']) + '/' + str(r['forming_b']):>11} "
+            f"{num(r['max_abs_dlog10_D_peak']):>9} {num(r['max_abs_dlog10_Mdot_ratio']):>11} "
+            f"{num(r['max_abs_z_D_peak'], '.2f'):>6} {num(r['max_abs_z_Mdot_ratio'], '.2f'):>8} "
+            f"{str(r['resolved_peaks']) + '/' + str(r['forming_both']):>9} "
+            f"{lvl(r['deepest_resolved_N_a']) + '/' + lvl(r['deepest_resolved_N_b']):>13}  "
+            f"{r['verdict']}"
+        )
+    lines.append("")
+    lines += [f"St_L {st}: {v}" for st, v in result["verdicts"].items()]
+    return "\n".join(lines)
