@@ -62,6 +62,11 @@ def timed_run(spec, workers: int, store_dir: Path) -> dict:
         report = run_sweep(spec, store_dir, catalog_dir=store_dir / "catalog", client=client)
         wall = time.perf_counter() - t0
         out = {"wall_s": wall, "store": str(report.store), "shards": report.shards_executed}
+        if results.has_error_variables(report.store):
+            # a Monte-Carlo error estimate needs the shard files, gone once the run is complete:
+            # the evaluate stage cannot be re-run alone (benchmarks/error_bars.py times it)
+            out["peak_rss_gb_per_worker"] = sorted(client.run(_peak_rss_gb).values())
+            return out
         # evaluate stage alone: forget the imf completion flags and resume (cube is complete)
         flags = zarr_io.open_array(report.store, f"{results.GROUP}/complete")
         flags[:] = np.zeros(flags.shape, dtype=bool)
