@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import xarray as xr
 
-from pipeline.cli import main
+from pipeline.cli import _error_bar_line, main
 from pipeline.model.evaluation import evaluate_stokes
 from pipeline.model.montecarlo import combine_shards, run_shard
 from pipeline.model.uncertainty import SampleGroup
@@ -45,6 +45,7 @@ SPECS = {
     "mc_grid": mc_text("mc_grid", seed=8).replace("F_rho = [1, 10]", "F_rho = [3, 10]"),
     "mc_rho": mc_text("mc_rho") + "rho_m = 2.0\n",
     "exact_other_St": exact_text("exact_other_St", St_L="[0.02]"),
+    "exact_short": exact_text("exact_short").replace("levels = 16", "levels = 10"),
 }
 
 
@@ -119,6 +120,10 @@ def test_run_summary_reports_the_error_bars(runs) -> None:
     rel = ds.D_peak_km_stderr.values[forms] / ds.D_peak_km.values[forms]
     assert s["D_peak_rel_stderr"]["median"] == pytest.approx(np.nanmedian(rel))
     assert s["peaks_below_10_samples"] == int((ds.n_region_samples.values[forms] < 10).sum())
+    line = _error_bar_line(s)
+    assert "jackknife over 4 shard groups" in line
+    assert f"{100 * s['D_peak_rel_stderr']['median']:.2g}%" in line
+    assert f"{s['peaks_below_10_samples']} of {s['forming_planetesimals']} forming" in line
 
 
 def test_error_groups_one_turns_the_estimate_off(tmp_path, dask_client) -> None:
@@ -208,3 +213,21 @@ def test_compare_refuses_runs_without_common_coordinates(runs, capsys, tmp_path)
     assert code == 2 and "share no St_L values" in err and err.count("\n") == 1
     code, _, err = compare_cli(capsys, str(runs["exact"][1]), str(tmp_path / "missing.zarr"))
     assert code == 2 and err.startswith("cascade: error: ") and err.count("\n") == 1
+
+
+def test_compare_takes_peaks_again_over_the_common_levels(runs) -> None:
+    """16 exact levels against the same model's first 10: over N = 1..10 they are the same."""
+    result = compare_runs(runs["exact"][1], runs["exact_short"][1])
+    assert result["common"]["N"] == list(range(1, 11))
+    assert result["run_a"]["peaks_over_common_levels"]
+    assert not result["run_b"]["peaks_over_common_levels"]
+    assert set(result["verdicts"].values()) == {"agrees"}
+    short = xr.open_zarr(runs["exact_short"][1], group="imf")
+    full = xr.open_zarr(runs["exact"][1], group="imf")
+    deeper = (full.N_peak > 10).values.sum()
+    assert deeper > 0  # without taking the peaks again these would differ
+    for row in result["rows"]:
+        sel = short.sel(St_L=row["St_L"], threshold=row["threshold"])
+        assert row["forming_a"] == row["forming_b"] == int(sel.forms_planetesimals.values.sum())
+        assert (row["max_abs_dlog10_D_peak"] or 0.0) == 0.0
+        assert (row["max_abs_dlog10_Mdot_ratio"] or 0.0) < 1e-12

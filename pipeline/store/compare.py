@@ -82,7 +82,9 @@ class _Run:
     data: dict[str, np.ndarray]  # over (St_L, alpha, F_rho, A_ratio, F_beta, threshold[, N])
     coords: dict[str, np.ndarray]  # the run's own coordinates
     levels: np.ndarray  # the common levels N, the last axis of data["region_samples"]
-    has_errors: bool
+    has_samples: bool  # region_samples / n_region_samples (Monte-Carlo with an error estimate)
+    has_stderr: bool  # standard errors of the compared peaks
+    repeaked: bool  # peaks recomputed over the common levels (the run has more levels)
 
 
 def compare_runs(
@@ -230,13 +232,19 @@ def _common_coordinates(store_a: Path, store_b: Path) -> dict[str, np.ndarray]:
 def _load(label: str, store: Path, spec: dict, common: dict[str, np.ndarray]) -> _Run:
     ds = _open_imf(store)
     sub = ds.sel({d: common[d] for d in ("St_L", *COMBINATION_DIMS)})
-    has_errors = "D_peak_km_stderr" in ds
+    has_samples = "D_peak_km_stderr" in ds
     names = list(_PEAK_VARIABLES)
-    if has_errors:
+    if has_samples:
         names += ["D_peak_km_stderr", "Mdot_ratio_stderr", "n_region_samples"]
     data = {n: np.asarray(sub[n].values) for n in names}
-    if has_errors:
-        data["region_samples"] = np.asarray(sub["region_samples"].sel(N=common["N"]).values)
+    if has_samples:
+        levels = sub.sel(N=common["N"])
+        data["region_samples"] = np.asarray(levels["region_samples"].values)
+        data["I_P_levels"] = np.asarray(levels["I_P"].values)
+        data["I_P_stderr_levels"] = np.asarray(levels["I_P_stderr"].values)
+    repeaked = len(ds["N"]) != len(common["N"])
+    if repeaked:
+        _peaks_over_common_levels(data, sub, common["N"], float(ds.attrs["phi_limit"]))
     return _Run(
         label=label,
         path=store,
@@ -245,8 +253,41 @@ def _load(label: str, store: Path, spec: dict, common: dict[str, np.ndarray]) ->
         data=data,
         coords={d: np.asarray(ds[d].values) for d in ("St_L", "N", *COMBINATION_DIMS)},
         levels=np.asarray(common["N"]),
-        has_errors=has_errors,
+        has_samples=has_samples,
+        has_stderr=has_samples and not repeaked,
+        repeaked=repeaked,
     )
+
+
+def _peaks_over_common_levels(data: dict, sub, levels: np.ndarray, phi_limit: float) -> None:  # type: ignore[no-untyped-def]
+    """Replace the peak variables of ``data`` by the peak over ``levels`` only (MODEL.md §8).
+
+    The peak of a run with more levels is taken over levels the other run does not have; over
+    the common levels it is found again with :func:`pipeline.model.imf.imf_peak`. ``Mdot_ratio``
+    is proportional to ``I_P Phibar`` at the peak level, with a factor per combination that
+    does not depend on the level, taken from the run's own peak.
+    """
+    from pipeline.model.imf import imf_peak
+
+    lv = sub.sel(N=levels)
+    I_P = np.asarray(lv["I_P"].values)
+    Phibar = np.asarray(lv["Phibar"].values)
+    D_km = np.asarray(lv["D_km"].values)
+    peak = imf_peak(np.nan_to_num(I_P), Phibar, phi_limit=phi_limit)
+    found = (peak.index >= 0) & data["in_budget"].astype(bool)
+    idx = np.where(found, peak.index, 0)[..., None]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        own = data["Mdot_ratio"] / (
+            np.asarray(sub["I_P_peak"].values) * np.asarray(sub["Phibar_peak"].values)
+        )
+        rate = own * peak.I_P_peak * peak.Phibar_peak
+    data["forms_planetesimals"] = found
+    data["D_peak_km"] = np.where(found, np.take_along_axis(D_km, idx, -1)[..., 0], np.nan)
+    data["Mdot_ratio"] = np.where(found, rate, np.where(data["in_budget"], 0.0, np.nan))
+    data["N_peak"] = np.where(found, levels[idx[..., 0]], -1)
+    if "region_samples" in data:
+        at_peak = np.take_along_axis(data["region_samples"], idx, -1)[..., 0]
+        data["n_region_samples"] = np.where(found, at_peak, 0)
 
 
 # --------------------------------------------------------------------------------------------
@@ -270,22 +311,46 @@ def _compare_row(
             name: np.abs(np.log10(take(a, name)) - np.log10(take(b, name)))
             for name in ("D_peak_km", "Mdot_ratio")
         }
-        z = {}
+        mc_runs = [r for r in (a, b) if r.method != "exact"]
+        # z needs the error of every Monte-Carlo run of the pair (an exact run has none)
+        with_z = bool(mc_runs) and all(r.has_stderr for r in mc_runs)
+        z: dict[str, np.ndarray | None] = {}
         for name in ("D_peak_km", "Mdot_ratio"):
-            if not (a.has_errors or b.has_errors):
+            if not with_z:
                 z[name] = None
                 continue
-            var = sum(
-                take(r, f"{name}_stderr") ** 2 if r.has_errors else 0.0 for r in (a, b)
-            )
+            var = sum(take(r, f"{name}_stderr") ** 2 for r in mc_runs)
             diff = np.abs(take(a, name) - take(b, name))
             z[name] = np.where(diff == 0, 0.0, diff / np.sqrt(var))
     resolved = np.ones(compared.shape, dtype=bool)
-    for r in (a, b):
-        if r.has_errors:
-            resolved &= take(r, "n_region_samples") >= k
-        elif r.method != "exact":
-            resolved &= False  # a Monte-Carlo run without error estimate is never "resolved"
+    same_level = take(a, "N_peak") == take(b, "N_peak")
+    for r in mc_runs:
+        if not r.has_samples:
+            resolved &= False  # a Monte-Carlo run without region sample counts never resolves
+            continue
+        resolved &= take(r, "n_region_samples") >= k
+        # The jackknife error of a peak quantity does not cover a jump of the peak to another
+        # level of nearly the same I_P (the peak is an argmax, not a smooth statistic). Where
+        # the runs' peaks are at different levels, the Monte-Carlo run must tell the two levels
+        # apart: I_P at its own peak above I_P at the other run's peak level by more than
+        # z_max standard errors, with k samples at that level too.
+        other = take(b if r is a else a, "N_peak")
+        own = take(r, "N_peak")
+        ip, se, n_in = (
+            take_levels(r, name) for name in ("I_P_levels", "I_P_stderr_levels", "region_samples")
+        )
+        pos_own = np.clip(np.searchsorted(r.levels, own), 0, len(r.levels) - 1)[..., None]
+        pos_other = np.clip(np.searchsorted(r.levels, other), 0, len(r.levels) - 1)[..., None]
+        gap = (
+            np.take_along_axis(ip, pos_own, -1) - np.take_along_axis(ip, pos_other, -1)
+        )[..., 0]
+        gap_se = np.hypot(
+            np.take_along_axis(se, pos_own, -1), np.take_along_axis(se, pos_other, -1)
+        )[..., 0]
+        samples_other = np.take_along_axis(n_in, pos_other, -1)[..., 0] >= k
+        with np.errstate(invalid="ignore"):
+            apart = (gap > z_max * gap_se) & samples_other
+        resolved &= same_level | (apart & (other >= 0))
 
     # per combination verdicts
     differs = (forms[0] != forms[1]) | (
@@ -293,8 +358,11 @@ def _compare_row(
                 | (take(a, "Mdot_ratio") != take(b, "Mdot_ratio")))
     )  # fmt: skip
     decisive = both & resolved
-    if z["D_peak_km"] is None:
+    if not mc_runs:
         out_of_errors = (dlog["D_peak_km"] > tol) | (dlog["Mdot_ratio"] > tol)
+    elif z["D_peak_km"] is None or z["Mdot_ratio"] is None:
+        decisive = np.zeros_like(decisive)  # no error to judge a difference by
+        out_of_errors = decisive
     else:
         out_of_errors = (np.nan_to_num(z["D_peak_km"], nan=np.inf) > z_max) | (
             np.nan_to_num(z["Mdot_ratio"], nan=np.inf) > z_max
@@ -304,7 +372,12 @@ def _compare_row(
         fx, fy = (forms[0], forms[1]) if x is a else (forms[1], forms[0])
         if y.method == "exact":
             # the exact run finds no forming region at any level where x resolves one
-            x_resolved = take(x, "n_region_samples") >= k if x.has_errors else x.method == "exact"
+            if x.method == "exact":
+                x_resolved = np.ones(compared.shape, dtype=bool)
+            elif x.has_samples:
+                x_resolved = take(x, "n_region_samples") >= k
+            else:
+                x_resolved = np.zeros(compared.shape, dtype=bool)
             disagree |= fx & ~fy & x_resolved
     undersampled = differs & ~resolved & ~disagree
 
@@ -339,7 +412,7 @@ def _compare_row(
 def _deepest_resolved(run: _Run, take_levels, compared: np.ndarray, k: int) -> int | None:  # type: ignore[no-untyped-def]
     """Deepest common level whose forming region holds >= k samples in some compared
     combination (Monte-Carlo runs with an error estimate; None otherwise)."""
-    if not run.has_errors:
+    if not run.has_samples:
         return None
     counts = take_levels(run, "region_samples")[compared]  # (combinations, N)
     ok = (counts >= k).any(axis=0)
@@ -361,7 +434,8 @@ def _describe(run: _Run) -> dict:
         "St_L": len(run.coords["St_L"]),
         "levels": int(c.get("levels", 0)),
         "bins": int(c.get("bins", 0)),
-        "has_stderr": run.has_errors,
+        "has_stderr": run.has_stderr,
+        "peaks_over_common_levels": run.repeaked,
     }
     if run.method == "montecarlo":
         out["cascades"] = int(c.get("cascades", 0))
@@ -376,10 +450,16 @@ def _notes(a: _Run, b: _Run) -> list[str]:
         if ca.get(key) != cb.get(key):
             notes.append(f"cascade.{key} differs ({ca.get(key)!r} vs {cb.get(key)!r})")
     for r in (a, b):
-        if r.method == "montecarlo" and not r.has_errors:
+        if r.repeaked:
             notes.append(
-                f"run {r.label} is Monte-Carlo without standard errors: its differences count as "
-                "undersampled"
+                f"run {r.label} has levels beyond the common N {int(r.levels[0])}.."
+                f"{int(r.levels[-1])}: its peaks are taken again over the common levels"
+                + (" (its standard errors do not apply to them)" if r.has_samples else "")
+            )
+        if r.method == "montecarlo" and not r.has_stderr:
+            notes.append(
+                f"run {r.label} is Monte-Carlo without standard errors for these peaks: its "
+                "differences count as undersampled"
             )
     return notes
 
