@@ -110,17 +110,19 @@ def bench_sweeps(names: list[str], repeat: int, keep: Path | None) -> dict:
 
 
 _CHILD = """
-import json, resource, sys, time
+import dataclasses, json, resource, sys, time
 sys.path.insert(0, {root!r})
-from pipeline.sweep.plan import combination_grid, make_plan
-from pipeline.sweep.runner import evaluate_task
+from pipeline.sweep.plan import EvaluateTask, make_plan
 from pipeline.sweep.spec import parse_spec
+from pipeline.sweep.tasks import execute
+from pipeline.sweep.workspace import Workspace
 spec = parse_spec({text!r})
 plan = make_plan(spec)
-groups = [[t.key.name for t in g] for g in plan.error_groups_of(0)] if {errors} else None
+task = next(t for t in plan.tasks if isinstance(t, EvaluateTask))
+if not {errors}:
+    task = dataclasses.replace(task, error_groups=())
 t0 = time.perf_counter()
-evaluate_task({store!r}, 0, plan.St_L[0], plan.grid, combination_grid(spec),
-              error_groups=groups, work_dir={work!r}, spec_hash=spec.spec_hash)
+execute(task, Workspace({store!r}, {work!r}, spec.spec_hash))
 wall = time.perf_counter() - t0
 print(json.dumps({{"wall_s": wall,
                    "peak_rss_gb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024**2}}))
@@ -128,8 +130,9 @@ print(json.dumps({{"wall_s": wall,
 
 
 def bench_memory() -> dict:
-    from pipeline.sweep.plan import make_plan
-    from pipeline.sweep.runner import prepare_store, reduce_task, shard_task, store_paths
+    from pipeline.sweep.plan import ReduceTask, ShardTask, make_plan
+    from pipeline.sweep.tasks import execute
+    from pipeline.sweep.workspace import Workspace, prepare_store, store_paths
 
     text = (ROOT / "sweeps" / "paper-table2-small.toml").read_text()
     text = text.replace('name = "paper-table2-small"', 'name = "bench-errbars-memory"')
@@ -140,12 +143,13 @@ def bench_memory() -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         store, work = store_paths(spec, Path(tmp))
         prepare_store(plan, store, Path(tmp) / "catalog")
+        ws = Workspace(str(store), str(work), spec.spec_hash)
         t0 = time.perf_counter()
-        for t in plan.shard_tasks:
-            shard_task(t, c.levels, c.prune_level, plan.grid, str(work), spec.spec_hash)
+        for t in plan.tasks:
+            if isinstance(t, ShardTask):
+                execute(t, ws)
         shard_s = time.perf_counter() - t0
-        names = [t.key.name for t in plan.shard_tasks]
-        reduce_task(str(store), str(work), 0, names, spec.spec_hash)
+        execute(next(t for t in plan.tasks if isinstance(t, ReduceTask)), ws)
 
         def child(errors: bool) -> dict:
             code = _CHILD.format(

@@ -10,12 +10,12 @@ import xarray as xr
 
 from pipeline.cli import _error_bar_line, main
 from pipeline.model.evaluation import evaluate_stokes
-from pipeline.model.montecarlo import combine_shards, run_shard
+from pipeline.model.montecarlo import run_shard, sum_shards
 from pipeline.model.uncertainty import SampleGroup
 from pipeline.store.compare import VERDICTS, CompareError, compare_runs
-from pipeline.store.results import ERROR_VARIABLES
+from pipeline.store.results import ERROR_VARIABLES, summarize
 from pipeline.sweep.plan import combination_grid, make_plan
-from pipeline.sweep.runner import run_sweep, summarize
+from pipeline.sweep.runner import run_sweep
 from pipeline.sweep.spec import parse_spec
 from tests.conftest import small_spec_text
 
@@ -84,10 +84,10 @@ def test_error_variables_equal_the_eager_jackknife(runs) -> None:
             )
             for t in plan.shards_of(i)
         }
-        total = combine_shards(list(parts.values()))
+        total = sum_shards(list(parts.values()))
         groups = []
         for members in plan.error_groups_of(i):
-            g = combine_shards([parts[t.key] for t in members])
+            g = sum_shards([parts[t.key] for t in members])
             groups.append(
                 SampleGroup(g.n_samples, [(lc.row0, lc.col0, lc.counts) for lc in g.level_counts])
             )

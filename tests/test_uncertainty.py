@@ -18,11 +18,12 @@ import numpy as np
 import pytest
 
 from pipeline.model import nebula, thresholds
-from pipeline.model.evaluation import CombinationGrid, evaluate_stokes
-from pipeline.model.exact import exact_distribution
+from pipeline.model.combinations import CombinationGrid
+from pipeline.model.evaluation import evaluate_stokes
 from pipeline.model.grid import BinGrid
 from pipeline.model.imf import region_integrals_bruteforce
-from pipeline.model.montecarlo import ShardResult, combine_shards, run_shard
+from pipeline.model.montecarlo import ShardResult, run_shard, sum_shards
+from pipeline.model.thresholds import ThresholdVariant
 from pipeline.model.uncertainty import (
     GroupRegionSums,
     SampleGroup,
@@ -30,6 +31,7 @@ from pipeline.model.uncertainty import (
     leave_one_out,
     region_sample_sums,
 )
+from tests.exact_helpers import exact_distribution
 
 ST_L = 0.04
 LEVELS = 16
@@ -46,8 +48,12 @@ COMBOS = CombinationGrid(
     F_rho=(1.0, 3.0, 10.0, 30.0),
     A_ratio=(1.0, 3.0, 10.0),
     F_beta=(1.0, 0.1),
-    threshold_names=("f0.1", "f0.01", "f0.001", "f0.0001"),
-    threshold_factors=((0.1, 0.1), (0.01, 0.01), (1e-3, 1e-3), (1e-4, 1e-4)),
+    thresholds=(
+        ThresholdVariant("f0.1", 0.1, 0.1),
+        ThresholdVariant("f0.01", 0.01, 0.01),
+        ThresholdVariant("f0.001", 0.001, 0.001),
+        ThresholdVariant("f0.0001", 0.0001, 0.0001),
+    ),
 )
 # Closer to the paper's thresholds: regions stay a small part of the distribution, so I_P never
 # reaches 1 at two levels (a tie that float rounding, not the counts, would break).
@@ -57,8 +63,12 @@ COMBOS_PEAKS = CombinationGrid(
     F_rho=(1.0, 3.0, 10.0, 30.0),
     A_ratio=(1.0, 3.0, 10.0),
     F_beta=(1.0, 0.1),
-    threshold_names=("nominal", "relaxed", "f0.1", "f0.03"),
-    threshold_factors=((1.0, 1.0), (1 / 3, 1 / 3), (0.1, 0.1), (0.03, 0.03)),
+    thresholds=(
+        ThresholdVariant("nominal", 1.0, 1.0),
+        ThresholdVariant("relaxed", 0.3333333333333333, 0.3333333333333333),
+        ThresholdVariant("f0.1", 0.1, 0.1),
+        ThresholdVariant("f0.03", 0.03, 0.03),
+    ),
 )
 WELL_SAMPLED = 50  # samples inside the region and outside it
 
@@ -79,7 +89,7 @@ def mc_evaluation(seed: int, cascades: int, shards: int = GROUPS, combos=COMBOS,
         run_shard(ST_L, levels, PRUNE, cascades, GRID, np.random.SeedSequence(seed, spawn_key=(k,)))
         for k in range(shards)
     ]
-    total = combine_shards(parts)
+    total = sum_shards(parts)
     ev = evaluate_stokes(ST_L, cube_levels(total), GRID, combos, sample_groups=groups_of(parts))
     return ev, parts, total
 
@@ -158,7 +168,7 @@ def test_stderr_equals_an_explicit_leave_one_group_out_evaluation() -> None:
     ev, parts, _total = mc_evaluation(seed=5, cascades=150, shards=6, combos=COMBOS_PEAKS)
     replicates = []
     for g in range(len(parts)):
-        rest = combine_shards([p for k, p in enumerate(parts) if k != g])
+        rest = sum_shards([p for k, p in enumerate(parts) if k != g])
         replicates.append(evaluate_stokes(ST_L, cube_levels(rest), GRID, COMBOS_PEAKS))
     # Two levels with the same I_P in exact arithmetic (e.g. 2/600 and 4/1200) are a tie that
     # the counts break towards the shallower level and float probabilities by rounding: leave

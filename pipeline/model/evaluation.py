@@ -17,70 +17,9 @@ import numpy as np
 
 from pipeline.model import constants as const
 from pipeline.model import drag, imf, nebula, thresholds, uncertainty
+from pipeline.model.combinations import CombinationGrid
 from pipeline.model.grid import BinGrid
 from pipeline.model.multipliers import scale_ratio
-
-#: Order of the combination axes; the results dataset uses the same order of dimensions.
-COMBINATION_DIMS = ("alpha", "F_rho", "A_ratio", "F_beta", "threshold")
-
-
-@dataclass(frozen=True)
-class CombinationGrid:
-    """The swept nebula parameters of one region (MODEL.md §6.2).
-
-    ``threshold_factors`` holds ``(f_1, f_2)`` per threshold variant, in the order of
-    ``threshold_names``. ``allowed`` optionally masks combinations the sweep excludes (shape of
-    the full grid); combinations outside the mass budget (MODEL.md §6.1) are excluded as well.
-    """
-
-    region: nebula.Region
-    alpha: tuple[float, ...]
-    F_rho: tuple[float, ...]
-    A_ratio: tuple[float, ...]
-    F_beta: tuple[float, ...]
-    threshold_names: tuple[str, ...]
-    threshold_factors: tuple[tuple[float, float], ...]
-    rho_m: float = const.RHO_PARTICLE
-    drag_law: str = "epstein-stokes"
-    allowed: np.ndarray | None = None
-
-    @property
-    def shape(self) -> tuple[int, ...]:
-        return (
-            len(self.alpha),
-            len(self.F_rho),
-            len(self.A_ratio),
-            len(self.F_beta),
-            len(self.threshold_names),
-        )
-
-    def mesh(self) -> dict[str, np.ndarray]:
-        """Each parameter broadcast to the full combination shape."""
-        f = np.asarray(self.threshold_factors, dtype=np.float64).reshape(-1, 2)
-        alpha, F_rho, A_ratio, F_beta, t = np.meshgrid(
-            np.asarray(self.alpha, dtype=np.float64),
-            np.asarray(self.F_rho, dtype=np.float64),
-            np.asarray(self.A_ratio, dtype=np.float64),
-            np.asarray(self.F_beta, dtype=np.float64),
-            np.arange(len(self.threshold_names)),
-            indexing="ij",
-        )
-        return {
-            "alpha": alpha,
-            "F_rho": F_rho,
-            "A_ratio": A_ratio,
-            "F_beta": F_beta,
-            "f_1": f[t, 0],
-            "f_2": f[t, 1],
-        }
-
-    def in_budget(self) -> np.ndarray:
-        """Combinations inside the region's solids-mass budget (and allowed by the sweep)."""
-        m = self.mesh()
-        ok = np.asarray(nebula.in_mass_budget(self.region, m["F_rho"], m["A_ratio"]), dtype=bool)
-        if self.allowed is not None:
-            ok &= np.asarray(self.allowed, dtype=bool)
-        return ok
 
 
 @dataclass(frozen=True)
@@ -89,7 +28,9 @@ class StokesEvaluation:
 
     Arrays with a trailing level axis have shape ``grid.shape + (n_levels,)``; the others
     ``grid.shape``. Combinations outside the budget hold NaN (floats), -1 (``N_peak``) and
-    False (flags).
+    False (flags); in-budget combinations that form nothing have NaN peak values (``I_P_peak``
+    included, as :class:`pipeline.model.imf.ImfPeak` documents), ``N_peak = -1`` and
+    ``Mdot_pa = 0``.
     """
 
     levels: np.ndarray  # (n_levels,) the levels N evaluated
@@ -124,7 +65,6 @@ def evaluate_stokes(
     level_probabilities: Iterable[tuple[int, np.ndarray]],
     grid: BinGrid,
     combos: CombinationGrid,
-    phi_limit: float = const.PHI_LIMIT,
     sample_groups: Iterable[uncertainty.SampleGroup] | None = None,
 ) -> StokesEvaluation:
     """Evaluate the IMF of one ``St_L`` for every combination (MODEL.md §8, HC20 §2.4).
@@ -132,7 +72,7 @@ def evaluate_stokes(
     ``level_probabilities`` yields ``(N, P_N)`` with ``P_N`` the per-bin probability on ``grid``
     (``[i_C, j_S]``), e.g. Monte-Carlo counts divided by the samples binned at that level, or the
     exact solver's output. Thresholds use the region's evaluation point; ``L`` and ``l_N`` follow
-    from ``alpha`` (MODEL.md §6).
+    from ``alpha`` (MODEL.md §6); peaks use the mass-loading limit ``combos.phi_limit``.
 
     ``sample_groups`` (Monte-Carlo only): the counts of ``G >= 2`` groups of shards whose sum is
     the cube behind ``level_probabilities``; with them the result carries jackknife standard
@@ -184,8 +124,8 @@ def evaluate_stokes(
     beta_t = nebula.pressure_gradient_parameter(a, sel["F_beta"])
     h = np.asarray(imf.production_layer_height(h_d, H, beta_t), dtype=np.float64)
     T_pa = float(nebula.large_eddy_time(a))
-    Mdot_goal = float(imf.goal_production_rate(region.M_goal_g))
-    out = _peak_outputs(I_P_sel, Phibar_sel, lev, l_N, rho_g, h, T_pa, region, phi_limit)
+    Mdot_goal = combos.Mdot_goal
+    peak = _peak_outputs(I_P_sel, Phibar_sel, lev, l_N, rho_g, h, T_pa, region, combos.phi_limit)
     r_p_sel = drag.particle_radius_from_stokes(
         St_L, a, sel["F_rho"], rho_m=combos.rho_m, law=combos.drag_law
     )
@@ -200,16 +140,16 @@ def evaluate_stokes(
             h,
             T_pa,
             region,
-            phi_limit,
+            combos.phi_limit,
             Mdot_goal,
-            out.index,
+            peak.peak_index,
         )
 
     shape = combos.shape
 
     def scatter(values: np.ndarray, fill: float | int | bool, dtype: type) -> np.ndarray:
         tail = values.shape[1:]
-        out = np.full(shape + tail, fill, dtype=dtype)
+        out: np.ndarray = np.full(shape + tail, fill, dtype=dtype)
         out[ok] = values
         return out
 
@@ -225,19 +165,19 @@ def evaluate_stokes(
         levels=lev,
         I_P=scatter(I_P_sel, np.nan, np.float64),
         Phibar=scatter(Phibar_sel, np.nan, np.float64),
-        M_g=scatter(out.M, np.nan, np.float64),
-        D_km=scatter(out.D_km, np.nan, np.float64),
-        D_peak_km=scatter(out.D_peak_km, np.nan, np.float64),
-        N_peak=scatter(out.N_peak.astype(np.int64), -1, np.int64),
-        I_P_peak=scatter(out.I_P_peak, np.nan, np.float64),
-        Phibar_peak=scatter(out.Phibar_peak, np.nan, np.float64),
-        M_peak_g=scatter(out.M_peak, np.nan, np.float64),
-        Mdot_pa=scatter(out.Mdot, np.nan, np.float64),
+        M_g=scatter(peak.M, np.nan, np.float64),
+        D_km=scatter(peak.D_km, np.nan, np.float64),
+        D_peak_km=scatter(peak.D_peak_km, np.nan, np.float64),
+        N_peak=scatter(peak.N_peak.astype(np.int64), -1, np.int64),
+        I_P_peak=scatter(peak.I_P_peak, np.nan, np.float64),
+        Phibar_peak=scatter(peak.Phibar_peak, np.nan, np.float64),
+        M_peak_g=scatter(peak.M_peak, np.nan, np.float64),
+        Mdot_pa=scatter(peak.Mdot, np.nan, np.float64),
         Mdot_goal=Mdot_goal,
-        Mdot_ratio=scatter(out.Mdot / Mdot_goal, np.nan, np.float64),
+        Mdot_ratio=scatter(peak.Mdot / Mdot_goal, np.nan, np.float64),
         r_p_cm=scatter(np.broadcast_to(r_p_sel, (int(ok.sum()),)), np.nan, np.float64),
-        over_mass_limit=scatter(out.over_mass_limit, False, bool),
-        forms_planetesimals=scatter(out.found, False, bool),
+        over_mass_limit=scatter(peak.over_mass_limit, False, bool),
+        forms_planetesimals=scatter(peak.found, False, bool),
         in_budget=ok,
         I_P_stderr=scatter_errors("I_P_stderr"),
         Phibar_stderr=scatter_errors("Phibar_stderr"),
@@ -253,7 +193,7 @@ class _PeakOutputs(NamedTuple):
 
     M: np.ndarray  # (K, L) clump mass [g]
     D_km: np.ndarray  # (K, L) planetesimal diameter [km]
-    index: np.ndarray  # (K,) level index of the peak, -1 for none
+    peak_index: np.ndarray  # (K,) level index of the peak, -1 for none
     found: np.ndarray  # (K,) a peak exists
     D_peak_km: np.ndarray
     N_peak: np.ndarray
@@ -289,7 +229,7 @@ def _peak_outputs(
     D_peak_sel = np.where(found, np.take_along_axis(D_sel, take, axis=-1)[:, 0], np.nan)
     M_peak_sel = np.where(found, np.take_along_axis(M_sel, take, axis=-1)[:, 0], np.nan)
     N_peak_sel = np.where(found, lev[np.where(found, idx, 0)], -1)
-    I_P_peak_sel = np.where(found, peak.I_P_peak, 0.0)
+    I_P_peak_sel = np.where(found, peak.I_P_peak, np.nan)
     Phibar_peak_sel = np.where(found, peak.Phibar_peak, np.nan)
     Mdot_sel = np.where(
         found,
@@ -298,7 +238,7 @@ def _peak_outputs(
             region.a2_cm,
             h,
             rho_g,
-            I_P_peak_sel,
+            np.nan_to_num(I_P_peak_sel),
             np.nan_to_num(Phibar_peak_sel),
             T_pa,
         ),
@@ -307,7 +247,7 @@ def _peak_outputs(
     return _PeakOutputs(
         M=M_sel,
         D_km=D_sel,
-        index=idx,
+        peak_index=idx,
         found=found,
         D_peak_km=D_peak_sel,
         N_peak=N_peak_sel,

@@ -100,7 +100,7 @@ class GroupRegionSums:
 
 
 @numba.njit(cache=True)
-def _box_suffix_sums(counts, C_rows, out):  # type: ignore[no-untyped-def]  # pragma: no cover
+def _box_suffix_sums(counts, C_rows, out):  # pragma: no cover
     """``out[t, j] = (sum_{a >= t} counts[a, j], sum_{a >= t} C_rows[a] counts[a, j])``."""
     n_r, n_c = counts.shape
     out[n_r, :, :] = 0.0
@@ -113,7 +113,7 @@ def _box_suffix_sums(counts, C_rows, out):  # type: ignore[no-untyped-def]  # pr
 
 
 @numba.njit(cache=True)
-def _box_region_kernel(suffix, row0, col0, c, s, lm, l1, l2, j_start):  # type: ignore[no-untyped-def]  # pragma: no cover
+def _box_region_kernel(suffix, row0, col0, c, s, lm, l1, l2, j_start):  # pragma: no cover
     """Region sums over a crop box for each combination ``k``; O(box rows + box columns) each.
 
     The same merge pass as :func:`pipeline.model.imf._integrate_kernel`, restricted to the box:

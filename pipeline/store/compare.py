@@ -34,13 +34,18 @@ from __future__ import annotations
 
 import math
 import tomllib
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from pipeline.model.evaluation import COMBINATION_DIMS
+from pipeline.model.combinations import COMBINATION_DIMS
 from pipeline.store import results, run_store
+
+if TYPE_CHECKING:
+    import xarray as xr
 
 __all__ = ["VERDICTS", "CompareError", "compare_runs", "format_comparison"]
 
@@ -193,7 +198,7 @@ def _check_same_physics(a: dict, b: dict, path_a: Path, path_b: Path) -> None:
     walk(a, b, "")
 
 
-def _open_imf(store: Path):  # type: ignore[no-untyped-def]
+def _open_imf(store: Path) -> xr.Dataset:
     import xarray as xr
 
     try:
@@ -259,7 +264,9 @@ def _load(label: str, store: Path, spec: dict, common: dict[str, np.ndarray]) ->
     )
 
 
-def _peaks_over_common_levels(data: dict, sub, levels: np.ndarray, phi_limit: float) -> None:  # type: ignore[no-untyped-def]
+def _peaks_over_common_levels(
+    data: dict, sub: xr.Dataset, levels: np.ndarray, phi_limit: float
+) -> None:
     """Replace the peak variables of ``data`` by the peak over ``levels`` only (MODEL.md §8).
 
     The peak of a run with more levels is taken over levels the other run does not have; over
@@ -409,7 +416,9 @@ def _compare_row(
     return row
 
 
-def _deepest_resolved(run: _Run, take_levels, compared: np.ndarray, k: int) -> int | None:  # type: ignore[no-untyped-def]
+def _deepest_resolved(
+    run: _Run, take_levels: Callable[[_Run, str], np.ndarray], compared: np.ndarray, k: int
+) -> int | None:
     """Deepest common level whose forming region holds >= k samples in some compared
     combination (Monte-Carlo runs with an error estimate; None otherwise)."""
     if not run.has_samples:

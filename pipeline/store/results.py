@@ -11,13 +11,17 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import dask.array as da
 import numpy as np
 import xarray as xr
 
-from pipeline.model.evaluation import COMBINATION_DIMS, StokesEvaluation
+from pipeline.model.combinations import COMBINATION_DIMS, CombinationGrid
 from pipeline.store import zarr_io
+
+if TYPE_CHECKING:  # (evaluation loads numba: only the evaluate task needs it)
+    from pipeline.model.evaluation import StokesEvaluation
 
 GROUP = "imf"
 
@@ -91,16 +95,15 @@ def create_results(
     store: Path,
     St_L: Sequence[float],
     levels: Sequence[int],
-    axes: dict[str, Sequence],
-    attrs: dict,
+    combinations: CombinationGrid,
     error_groups: int = 0,
 ) -> None:
-    """Write the ``imf`` template. ``axes`` maps each of COMBINATION_DIMS to its values.
+    """Write the ``imf`` template: dimensions, coordinates and attributes from ``combinations``.
 
     With ``error_groups >= 2`` the template also holds :data:`ERROR_VARIABLES`, each with an
     ``error_groups`` attribute (the ``G`` of the jackknife).
     """
-    comb_shape = tuple(len(axes[d]) for d in COMBINATION_DIMS)
+    comb_shape = combinations.shape
     n_st, n_lev = len(St_L), len(levels)
     data_vars = {}
     variables = dict(VARIABLES)
@@ -118,44 +121,12 @@ def create_results(
         )
     data_vars["complete"] = zarr_io.completion_variable(n_st, "combinations")
     coords = {
-        "St_L": (
-            "St_L",
-            np.asarray(St_L, dtype=np.float64),
-            {"units": "1", "long_name": "Stokes number at L"},
-        ),
-        "N": (
-            "N",
-            np.asarray(levels, dtype=np.int64),
-            {"units": "1", "long_name": "cascade level"},
-        ),
-        "alpha": (
-            "alpha",
-            np.asarray(axes["alpha"], dtype=np.float64),
-            {"units": "1", "long_name": "turbulence parameter alpha"},
-        ),
-        "F_rho": (
-            "F_rho",
-            np.asarray(axes["F_rho"], dtype=np.float64),
-            {"units": "1", "long_name": "gas density factor F_rho"},
-        ),
-        "A_ratio": (
-            "A_ratio",
-            np.asarray(axes["A_ratio"], dtype=np.float64),
-            {"units": "1", "long_name": "solids-to-gas ratio A/A_o"},
-        ),
-        "F_beta": (
-            "F_beta",
-            np.asarray(axes["F_beta"], dtype=np.float64),
-            {"units": "1", "long_name": "headwind factor F_beta"},
-        ),
-        "threshold": (
-            "threshold",
-            np.array(list(axes["threshold"]), dtype=object),
-            {"long_name": "threshold variant"},
-        ),
+        "St_L": zarr_io.st_l_coordinate(St_L),
+        "N": zarr_io.level_coordinate(levels),
+        **combinations.coords(),
     }
     ds = xr.Dataset(data_vars, coords=coords)
-    ds.attrs.update(attrs)
+    ds.attrs.update(combinations.attrs())
     zarr_io.write_template(ds, store, GROUP)
 
 
@@ -173,3 +144,47 @@ def has_error_variables(store: Path) -> bool:
     """Whether the store's ``imf`` template holds the Monte-Carlo error variables."""
     root = zarr_io.open_root(Path(store), mode="r")
     return f"{GROUP}/I_P_stderr" in root
+
+
+def summarize(store: Path) -> dict:
+    """A short summary of a finished run's results (with the error bars of a Monte-Carlo run)."""
+    ds = xr.open_zarr(str(store), group=GROUP, chunks=None)
+    in_budget = np.asarray(ds["in_budget"].values, dtype=bool)
+    forms = np.asarray(ds["forms_planetesimals"].values, dtype=bool)
+    d = np.asarray(ds["D_peak_km"].values)[forms]
+    out = {
+        "combinations_evaluated": int(in_budget.sum()),
+        "combinations_total": int(in_budget.size),
+        "forming_planetesimals": int(forms.sum()),
+        "D_peak_km_min": float(np.nanmin(d)) if d.size else None,
+        "D_peak_km_max": float(np.nanmax(d)) if d.size else None,
+    }
+    if "D_peak_km_stderr" in ds:
+        out.update(_error_summary(ds, forms))
+    return out
+
+
+def _error_summary(ds: xr.Dataset, forms: np.ndarray) -> dict:
+    """Relative standard errors of D_peak and Mdot_ratio over the forming combinations."""
+
+    def relative(name: str) -> np.ndarray:
+        value = np.asarray(ds[name].values, dtype=np.float64)[forms]
+        se = np.asarray(ds[f"{name}_stderr"].values, dtype=np.float64)[forms]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return np.asarray(se / np.abs(value))
+
+    def quantiles(x: np.ndarray) -> dict:
+        finite = x[np.isfinite(x)]
+        if not finite.size:
+            return {"median": None, "p90": None}
+        return {"median": float(np.median(finite)), "p90": float(np.quantile(finite, 0.9))}
+
+    rel_d, rel_m = relative("D_peak_km"), relative("Mdot_ratio")
+    n_region = np.asarray(ds["n_region_samples"].values)[forms]
+    return {
+        "error_groups": int(ds["D_peak_km_stderr"].attrs.get("error_groups", 0)),
+        "D_peak_rel_stderr": quantiles(rel_d),
+        "Mdot_ratio_rel_stderr": quantiles(rel_m),
+        "peaks_without_stderr": int((~np.isfinite(rel_d)).sum()),
+        "peaks_below_10_samples": int((n_region < 10).sum()),
+    }
