@@ -21,7 +21,9 @@ the samples the group generated at level ``N`` (in or out of the grid). Quantiti
 peak (``D_peak``, ``N_peak``, ``Mdot_pa``) are not linear: each replicate finds its own peak from
 its own ``I_P_(-g)``/``Phibar_(-g)`` (:mod:`pipeline.model.evaluation` does that with the same
 code as for the full sample), so a peak that jumps between levels from one replicate to the next
-shows up as a large error.
+shows up as a large error. A jump that no leave-one-out replicate makes (two levels of almost
+the same ``I_P``) is not covered: the jackknife does not capture the variability of an arg-max,
+so the peak errors are a lower bound there (``cascade compare`` checks the levels separately).
 
 Region membership is decided with exactly the float expressions of
 :mod:`pipeline.model.imf` (a bin belongs to ``R_N`` when its centre does), so the group sums add
