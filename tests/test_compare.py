@@ -231,3 +231,18 @@ def test_compare_takes_peaks_again_over_the_common_levels(runs) -> None:
         assert row["forming_a"] == row["forming_b"] == int(sel.forms_planetesimals.values.sum())
         assert (row["max_abs_dlog10_D_peak"] or 0.0) == 0.0
         assert (row["max_abs_dlog10_Mdot_ratio"] or 0.0) < 1e-12
+
+
+def test_report_shows_the_error_bars(runs) -> None:
+    from pipeline.figures.report import _error_bars
+    from pipeline.store.reader import RunReader
+
+    section = _error_bars(RunReader(runs["mc"][1]))
+    assert "Jackknife over 4 groups of shards" in section
+    ds = xr.open_zarr(runs["mc"][1], group="imf").sel(St_L=0.04, threshold="low")
+    forms = ds.forms_planetesimals.values
+    rel = ds.D_peak_km_stderr.values[forms] / ds.D_peak_km.values[forms]
+    resolved = int((ds.n_region_samples.values[forms] >= 10).sum())
+    row = f"<td>{int(forms.sum())}</td><td>{resolved}</td><td>{100 * np.nanmedian(rel):.2g}%</td>"
+    assert row in section
+    assert "No Monte-Carlo error estimate" in _error_bars(RunReader(runs["exact"][1]))
