@@ -214,30 +214,46 @@ def group_region_sums(
     moments: list[np.ndarray] = []
     n_samples: list[np.ndarray] = []
     for g, group in enumerate(groups):
-        n = np.asarray(group.n_samples, dtype=np.float64)
-        if n.shape != (n_lev,):
-            raise ValueError(f"group {g}: n_samples has shape {n.shape}, expected ({n_lev},)")
-        t = np.zeros((K, n_lev))
-        m = np.zeros((K, n_lev))
-        seen = 0
-        for lvl, (row0, col0, counts) in enumerate(group.level_boxes):
-            if lvl >= n_lev:
-                raise ValueError(f"group {g}: more than {n_lev} levels")
-            th = level_thresholds[lvl]
-            tk, mk = region_sample_sums(
-                int(row0), int(col0), counts, grid, th.mean_phi, th.phi1_over_S, th.phi2, th.s_min
-            )
-            t[:, lvl] = np.broadcast_to(tk, (K,))
-            m[:, lvl] = np.broadcast_to(mk, (K,))
-            seen += 1
-        if seen != n_lev:
-            raise ValueError(f"group {g}: {seen} levels, expected {n_lev}")
+        n, t, m = _one_group_sums(g, group, grid, level_thresholds, K)
         samples.append(t)
         moments.append(m)
         n_samples.append(n)
+        # drop this group's counts before the next one is read: one group in memory at a time
+        del group
     if not samples:
         raise ValueError("no groups")
     return GroupRegionSums(np.stack(samples), np.stack(moments), np.stack(n_samples))
+
+
+def _one_group_sums(
+    g: int,
+    group: SampleGroup,
+    grid: BinGrid,
+    level_thresholds: Sequence[LevelThresholds],
+    K: int,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(n_samples, samples, c_weighted)`` of one group (its own function, so no reference to
+    the group's counts outlives it)."""
+    n_lev = len(level_thresholds)
+    n = np.asarray(group.n_samples, dtype=np.float64)
+    if n.shape != (n_lev,):
+        raise ValueError(f"group {g}: n_samples has shape {n.shape}, expected ({n_lev},)")
+    t = np.zeros((K, n_lev))
+    m = np.zeros((K, n_lev))
+    seen = 0
+    for lvl, (row0, col0, counts) in enumerate(group.level_boxes):
+        if lvl >= n_lev:
+            raise ValueError(f"group {g}: more than {n_lev} levels")
+        th = level_thresholds[lvl]
+        tk, mk = region_sample_sums(
+            int(row0), int(col0), counts, grid, th.mean_phi, th.phi1_over_S, th.phi2, th.s_min
+        )
+        t[:, lvl] = np.broadcast_to(tk, (K,))
+        m[:, lvl] = np.broadcast_to(mk, (K,))
+        seen += 1
+    if seen != n_lev:
+        raise ValueError(f"group {g}: {seen} levels, expected {n_lev}")
+    return n, t, m
 
 
 # --------------------------------------------------------------------------------------------
