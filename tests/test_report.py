@@ -139,8 +139,10 @@ def test_report_tables_hold_the_runs_numbers(figure_runs, mc_html):
         assert attrs[key] in text, key
     assert "name = &quot;fig-montecarlo&quot;" in text  # the spec, escaped
     assert "prune_level = 8" in text
+    start = text.index("<h2>What forms planetesimals")
+    forming_section = text[start : text.index("<h2>", start + 4)]  # not the error-bars table
     rows = re.findall(r"<tr><td class=\"l\">([0-9.e-]+)</td><td class=\"l\">(\w+)</td>"
-                      r"<td>(\d+)</td><td>(\d+)</td>", text)  # fmt: skip
+                      r"<td>(\d+)</td><td>(\d+)</td>", forming_section)  # fmt: skip
     assert len(rows) == raw.sizes["St_L"] * raw.sizes["threshold"]
     for st, t, evaluated, forming in rows:
         sub = raw.sel(St_L=float(st), threshold=t)
