@@ -1,5 +1,5 @@
-"""Command line: ``cascade validate | run | catalog | concentration | plot | report |
-compare`` (README.md#command-line).
+"""Command line: ``cascade validate | run | sbatch | tls-certs | catalog | concentration | plot |
+report | compare`` (README.md#command-line).
 
 Argument parsing and human output only; the work is done by ``pipeline.sweep`` and
 ``pipeline.model``. Errors a user can fix (bad spec, bad arguments, a store of another spec)
@@ -18,7 +18,13 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, NoReturn, TextIO
 
-from pipeline.sweep.events import RunFinished, RunStarted, TaskFinished, TasksSubmitted
+from pipeline.sweep.events import (
+    RunFinished,
+    RunStarted,
+    TaskFinished,
+    TasksSubmitted,
+    WorkerJobs,
+)
 
 if TYPE_CHECKING:
     from pipeline.sweep.events import ProgressEvent
@@ -68,6 +74,7 @@ class ProgressPrinter:
         self.stream = stream
         self.interval_s = interval_s
         self._last = 0.0
+        self._jobs: WorkerJobs | None = None
 
     def __call__(self, event: ProgressEvent) -> None:
         if isinstance(event, RunStarted):
@@ -84,6 +91,12 @@ class ProgressPrinter:
             self._progress(event)
         elif isinstance(event, RunFinished):
             self._print(f"all tasks done in {event.elapsed_s:.1f}s")
+        elif isinstance(event, WorkerJobs):
+            self._jobs = event
+            if event.waiting:
+                self._print(
+                    f"waiting for a worker: jobs {event.pending} pending, {event.running} running"
+                )
 
     def _progress(self, event: TaskFinished) -> None:
         now = time.monotonic()
@@ -110,6 +123,8 @@ class ProgressPrinter:
         if 0 < d < t:
             parts.append(f"ETA {elapsed / d * (t - d):.0f}s")
         parts.append(f"elapsed {elapsed:.0f}s")
+        if self._jobs is not None:  # SLURM worker jobs pending/running
+            parts.append(f"jobs {self._jobs.pending}P/{self._jobs.running}R")
         self._print("  ".join(parts))
 
     def _print(self, text: str) -> None:
@@ -119,6 +134,7 @@ class ProgressPrinter:
 def cmd_run(args: argparse.Namespace) -> int:
     from pipeline.store.results import summarize
     from pipeline.store.run_store import RunStoreError
+    from pipeline.sweep.cluster import ClusterError
     from pipeline.sweep.runner import run_sweep
     from pipeline.sweep.spec import load_spec
 
@@ -128,13 +144,10 @@ def cmd_run(args: argparse.Namespace) -> int:
             spec,
             args.store,
             catalog_dir=args.catalog,
-            scheduler=args.scheduler,
-            workers=args.workers,
-            threads_per_worker=args.threads_per_worker,
-            memory_limit=args.memory_limit,
             progress=ProgressPrinter(),
+            cluster_flags=_cluster_flags(args),
         )
-    except RunStoreError as err:
+    except (RunStoreError, ClusterError) as err:
         return _fail(str(err))
     s = summarize(report.store)
     print(f"run {spec.name!r} complete in {report.wall_s:.1f}s (spec hash {spec.spec_hash[:12]})")
@@ -297,6 +310,119 @@ def cmd_compare(args: argparse.Namespace) -> int:
         return _fail(str(err))
     print(json.dumps(result) if args.json else format_comparison(result))
     return 0
+
+
+# ---------------------------------------------------------------- cluster: run flags, sbatch
+
+# (setting name, flag, type, help) of pipeline.sweep.cluster.SETTINGS, besides `run`'s
+# --workers, --threads-per-worker, --memory-limit and --scheduler.
+_CLUSTER_FLAGS: tuple[tuple[str, str, type, str], ...] = (
+    ("jobs", "--jobs", int, "slurm: number of worker jobs (default 2)"),
+    ("adapt", "--adapt", str, "slurm: MIN,MAX worker jobs, scaled with the work left"),
+    ("queue", "--queue", str, "slurm: partition"),
+    ("account", "--account", str, "slurm: account to charge"),
+    ("walltime", "--walltime", str, "slurm: HH:MM:SS per job (default 00:30:00)"),
+    ("cores", "--cores", int, "slurm: cores (worker threads) per job (default 1)"),
+    ("memory", "--memory", str, "slurm: memory per job (default 4GB)"),
+    ("interface", "--interface", str, "slurm: network interface, e.g. ib0"),
+    ("tls_ca_file", "--tls-ca-file", str, "CA certificate (PEM) for tls:// (README: Security)"),
+    ("tls_cert", "--tls-cert", str, "client certificate (PEM) for tls://"),
+    ("tls_key", "--tls-key", str, "client key (PEM) for tls://"),
+)
+_LOCAL_FLAGS = ("workers", "threads_per_worker", "memory_limit", "scheduler")
+
+
+def _add_cluster_flags(p: argparse.ArgumentParser, sbatch: bool = False) -> None:
+    if not sbatch:
+        p.add_argument(
+            "--cluster",
+            dest="backend",
+            choices=("local", "scheduler", "slurm"),
+            default=None,
+            help="where workers come from: local (default; scheduler when --scheduler is "
+            "given) or slurm (worker jobs; README: Running on HPC)",
+        )
+    for name, flag, kind, text in _CLUSTER_FLAGS:
+        p.add_argument(flag, dest=name, type=kind, default=None, help=text)
+
+
+def _cluster_flags(args: argparse.Namespace) -> dict:
+    names = ("backend", *_LOCAL_FLAGS, *(name for name, *_ in _CLUSTER_FLAGS))
+    return {name: getattr(args, name, None) for name in names}
+
+
+def cmd_sbatch(args: argparse.Namespace) -> int:
+    from pipeline.sweep.cluster import ClusterError, render_sbatch, resolve_settings
+    from pipeline.sweep.spec import load_spec
+
+    spec = load_spec(args.spec)
+    flags = {**_cluster_flags(args), "backend": "slurm"}
+    try:
+        settings = resolve_settings(flags, spec.cluster, spec_path=spec.source)
+    except ClusterError as err:
+        return _fail(str(err))
+    store_dir = Path(args.store).resolve()
+    run_args = ["--store", str(store_dir), "--cluster", "slurm"]
+    if args.catalog is not None:
+        run_args += ["--catalog", str(Path(args.catalog).resolve())]
+    for name, flag, *_ in _CLUSTER_FLAGS:
+        value = flags.get(name)
+        if value is not None:
+            run_args += [flag, str(Path(value).resolve() if name.startswith("tls_") else value)]
+    print(
+        render_sbatch(
+            str(Path(args.spec).resolve()),
+            settings,
+            run_args,
+            name=spec.name,
+            store_dir=str(store_dir),
+            python=sys.executable,
+            workdir=str(Path.cwd()),
+        ),
+        end="",
+    )
+    return 0
+
+
+def cmd_tls_certs(args: argparse.Namespace) -> int:
+    from pipeline.sweep.certificates import write_certificates
+
+    hosts = [h for h in args.hostnames.split(",") if h.strip()]
+    try:
+        files = write_certificates(args.directory, hosts, days=args.days)
+    except OSError as err:  # FileExistsError included: nothing is overwritten
+        return _fail(str(err))
+    for role, path in files.items():
+        print(f"{role:<14} {path}")
+    return 0
+
+
+def _add_cluster_commands(sub: argparse._SubParsersAction) -> None:
+    s = sub.add_parser(
+        "sbatch",
+        help="print a batch script that runs `cascade run` as a SLURM job",
+        description="Print a batch script that runs `cascade run SPEC --cluster slurm` itself "
+        "as a job, for clusters whose login nodes forbid long processes. Submit it with sbatch.",
+    )
+    s.add_argument("spec", help="sweep spec, a TOML file (docs/spec.md)")
+    s.add_argument("--store", default="results", metavar="DIR", help="default: results")
+    s.add_argument("--catalog", default=None, metavar="DIR", help="default: ./catalog")
+    _add_cluster_flags(s, sbatch=True)
+    s.set_defaults(func=cmd_sbatch)
+
+    t = sub.add_parser(
+        "tls-certs",
+        help="write a CA and scheduler/worker/client certificates for tls://",
+        description="Write ca.pem, ca-key.pem and a certificate and key for the scheduler, the "
+        "workers and clients into DIRECTORY (keys readable by their owner only); existing "
+        "files are never replaced.",
+    )
+    t.add_argument("directory", help="where to write them (created if missing)")
+    t.add_argument(
+        "--hostnames", default="localhost,127.0.0.1", help="comma-separated subjectAltNames"
+    )
+    t.add_argument("--days", type=int, default=365, help="validity (default 365)")
+    t.set_defaults(func=cmd_tls_certs)
 
 
 # ---------------------------------------------------------------- plot and report (figures)
@@ -535,7 +661,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--scheduler",
         default=None,
         metavar="ADDRESS",
-        help="address of a running Dask scheduler, e.g. tcp://HOST:8786; no LocalCluster is "
+        help="address of a running Dask scheduler, tcp://HOST:8786 or tls://HOST:8786 (with "
+        "--tls-*); no LocalCluster is "
         "started (the store directory must be visible to every worker)",
     )
     r.add_argument(
@@ -544,7 +671,9 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="DIR",
         help="catalog directory to register the run in (default: $CASCADE_CATALOG, else ./catalog)",
     )
+    _add_cluster_flags(r)
     r.set_defaults(func=cmd_run)
+    _add_cluster_commands(sub)
 
     c = sub.add_parser(
         "catalog",

@@ -36,8 +36,9 @@ RULES: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
 # The root package holds the version and a lazy `open_run`; every layer may import it.
 ROOT_PACKAGE = "pipeline"
 ROOT_MAY_IMPORT = ("pipeline.store",)
-# The only modules that talk to the Dask scheduler (DESIGN.md: the runner).
-SCHEDULER_MODULES = ("pipeline.sweep.runner",)
+# The only modules that talk to the Dask scheduler (DESIGN.md: the runner, and the cluster
+# backends it connects through).
+SCHEDULER_MODULES = ("pipeline.sweep.runner", "pipeline.sweep.cluster")
 
 
 def module_name(path: Path) -> str:

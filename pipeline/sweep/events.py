@@ -53,5 +53,15 @@ class RunFinished:
     elapsed_s: float
 
 
-ProgressEvent = RunStarted | TasksSubmitted | TaskFinished | RunFinished
+@dataclass(frozen=True)
+class WorkerJobs:
+    """The run's SLURM worker jobs (``pipeline.sweep.cluster``): pending and running, from
+    ``squeue``; ``waiting`` while no worker has connected yet."""
+
+    pending: int
+    running: int
+    waiting: bool = False
+
+
+ProgressEvent = RunStarted | TasksSubmitted | TaskFinished | RunFinished | WorkerJobs
 Progress = Callable[[ProgressEvent], None]

@@ -1,4 +1,4 @@
-"""Run (or resume) a sweep on Dask: the only module that talks to the scheduler.
+"""Run (or resume) a sweep on Dask (``pipeline.sweep.cluster`` starts and connects the cluster).
 
 The plan (:mod:`pipeline.sweep.plan`) holds every task of both stages (DESIGN.md, data flow):
 
@@ -20,7 +20,7 @@ from __future__ import annotations
 import logging
 import shutil
 import time
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
@@ -28,6 +28,7 @@ from typing import TYPE_CHECKING, Any
 
 from pipeline.store import catalog, run_store, shards, zarr_io
 from pipeline.store.cube import GROUP as CUBE_GROUP
+from pipeline.sweep import cluster
 from pipeline.sweep.events import (
     Progress,
     ProgressEvent,
@@ -69,56 +70,36 @@ def dask_client(
     scheduler: str | None, workers: int, threads_per_worker: int, memory_limit: str | None
 ) -> Iterator[Client]:
     """A client on ``scheduler``, or on an embedded LocalCluster on 127.0.0.1."""
-    from distributed import Client, LocalCluster
-
-    if scheduler:
-        client = Client(scheduler, timeout="30s")
-        try:
-            yield client
-        finally:
-            client.close()
-        return
-    kwargs: dict[str, Any] = {} if memory_limit is None else {"memory_limit": memory_limit}
-    # Dask's INFO chatter (nannies starting, comms closing at shutdown) is not progress: the
-    # runner reports progress itself. -v on the CLI turns library logging back on.
-    kwargs["silence_logs"] = logging.INFO if log.isEnabledFor(logging.INFO) else logging.ERROR
-    with (
-        LocalCluster(
-            n_workers=workers,
-            threads_per_worker=threads_per_worker,
-            processes=True,
-            host="127.0.0.1",
-            dashboard_address="127.0.0.1:0",
-            **kwargs,
-        ) as cluster,
-        Client(cluster) as client,
-    ):
-        yield client
+    settings = cluster.resolve_settings(
+        {
+            "scheduler": scheduler,
+            "workers": workers,
+            "threads_per_worker": threads_per_worker,
+            "memory_limit": memory_limit,
+        }
+    )
+    with cluster.connect(settings, Path("results")) as session:
+        yield session.client
 
 
 @contextmanager
 def run_client(
     spec: SweepSpec,
     client: Client | None,
-    scheduler: str | None,
-    workers: int | None,
-    threads_per_worker: int | None,
-    memory_limit: str | None,
-) -> Iterator[Client]:
-    """The client a run uses: ``client`` if given, else one from the CLI settings, then the
-    spec's ``[cluster]`` table, then the defaults (an embedded LocalCluster of 2 workers x 1
-    thread, DESIGN.md). Cluster settings never change a result."""
+    cluster_flags: Mapping[str, Any],
+    store_dir: Path,
+    emit: Progress,
+) -> Iterator[cluster.Session]:
+    """The session a run uses: ``client`` if given, else one from the cluster settings (CLI
+    flags, then the spec's ``[cluster]`` table, then Dask's configuration, then the defaults:
+    an embedded LocalCluster of 2 workers x 1 thread, DESIGN.md; ``pipeline.sweep.cluster``).
+    Cluster settings never change a result."""
     if client is not None:
-        yield client
+        yield cluster.Session(client)
         return
-    cl = spec.cluster
-    with dask_client(
-        scheduler or cl.scheduler,
-        workers or cl.workers or 2,
-        threads_per_worker or cl.threads_per_worker or 1,
-        memory_limit or cl.memory_limit,
-    ) as c:
-        yield c
+    settings = cluster.resolve_settings(cluster_flags, spec.cluster, spec_path=spec.source)
+    with cluster.connect(settings, store_dir, name=spec.name, emit=emit) as session:
+        yield session
 
 
 def run_sweep(
@@ -132,13 +113,45 @@ def run_sweep(
     memory_limit: str | None = None,
     progress: Progress | None = None,
     client: Client | None = None,
+    cluster_flags: Mapping[str, Any] | None = None,
 ) -> RunReport:
-    """Run or resume ``spec``; return what was done. Cluster settings never change a result."""
+    """Run or resume ``spec``; return what was done. Cluster settings never change a result.
+
+    ``cluster_flags`` are the CLI's settings named as in ``pipeline.sweep.cluster.SETTINGS``
+    (``backend``, ``jobs``, ``queue``, ``tls_ca_file``, ...); ``None`` values are not given.
+    """
     t_start = time.perf_counter()
     plan = make_plan(spec)
     store, work_dir = store_paths(spec, store_dir)
     store = store.resolve()
     work_dir = work_dir.resolve()
+    emit = progress or _ignore
+    flags = {
+        "scheduler": scheduler,
+        "workers": workers,
+        "threads_per_worker": threads_per_worker,
+        "memory_limit": memory_limit,
+        **(cluster_flags or {}),
+    }
+    with (
+        run_client(spec, client, flags, store.parent, emit) as session,
+        # Before anything is written: every worker must see the store's directory.
+        cluster.shared_storage(session.client, store.parent),
+    ):
+        report = _run(plan, store, work_dir, catalog_dir, session.client, session.annotate(emit))
+    report.wall_s = time.perf_counter() - t_start
+    return report
+
+
+def _run(
+    plan: Plan,
+    store: Path,
+    work_dir: Path,
+    catalog_dir: str | Path | None,
+    client: Client,
+    emit: Progress,
+) -> RunReport:
+    spec = plan.spec
     created = prepare_store(plan, store, catalog_dir)
     report = RunReport(spec.name, store, spec.spec_hash)
 
@@ -161,8 +174,7 @@ def run_sweep(
     run_store.set_status(store, "running")
     ws = Workspace(str(store), str(work_dir), spec.spec_hash)
     try:
-        with run_client(spec, client, scheduler, workers, threads_per_worker, memory_limit) as c:
-            _execute(c, plan, ws, report, progress or _ignore)
+        _execute(client, plan, ws, report, emit)
     except BaseException:
         run_store.set_status(store, "interrupted")
         register("interrupted")
@@ -174,7 +186,6 @@ def run_sweep(
     if work_dir.exists():
         # Every shard is summed into the cube and recorded: the files are now redundant.
         shutil.rmtree(work_dir)
-    report.wall_s = time.perf_counter() - t_start
     return report
 
 
