@@ -1,14 +1,17 @@
-"""Command line: ``cascade validate | run | sbatch | tls-certs | catalog | concentration | plot |
-report | compare`` (README.md#command-line).
+"""Command line: ``cascade validate | run | verify | sbatch | tls-certs | catalog |
+concentration | plot | report | compare`` (README.md#command-line).
 
 Argument parsing and human output only; the work is done by ``pipeline.sweep`` and
-``pipeline.model``. Errors a user can fix (bad spec, bad arguments, a store of another spec)
-print one line on stderr and exit with status 2, without a traceback.
+``pipeline.model``. Every expected failure prints one line on stderr, without a traceback
+(``-v`` adds it): exit status 2 for errors a user can fix (bad spec, bad arguments, a store of
+another spec or in use by another run), 1 for the environment's (disk full, permission denied,
+read-only filesystem, a scheduler that cannot be reached) and for damage found by ``verify``.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import logging
 import re
@@ -19,6 +22,8 @@ from pathlib import Path
 from typing import TYPE_CHECKING, NoReturn, TextIO
 
 from pipeline.sweep.events import (
+    DamageFound,
+    PreviousRunGone,
     RunFinished,
     RunStarted,
     TaskFinished,
@@ -30,15 +35,65 @@ if TYPE_CHECKING:
     from pipeline.sweep.events import ProgressEvent
 
 EXIT_USAGE = 2
+EXIT_ENVIRONMENT = 1
+SCHEDULER_SCHEMES = ("tcp", "tls")
+"""URL schemes ``--scheduler`` accepts (``tls://`` for every non-local scheduler, DESIGN.md)."""
+MAX_CONCENTRATION_BINS = 20000  # the spec's cascade.bins limit; the query's cost grows with it
 
 
 class UsageError(Exception):
     """A user error: printed as one line, exit status 2."""
 
 
-def _fail(message: str) -> int:
-    print(f"cascade: error: {message}", file=sys.stderr)
-    return EXIT_USAGE
+def _fail(message: str, status: int = EXIT_USAGE) -> int:
+    print(f"cascade: error: {' '.join(str(message).split())}", file=sys.stderr)
+    return status
+
+
+def check_scheduler_address(address: str, source: str = "--scheduler") -> str:
+    """``address`` if it is a ``scheme://host:port`` URL of a supported scheme (UsageError)."""
+    scheme, sep, rest = address.partition("://")
+    if not sep or not rest:
+        raise UsageError(
+            f"{source}: {address!r} is not a scheduler address; expected e.g. tcp://HOST:8786"
+        )
+    if scheme not in SCHEDULER_SCHEMES:
+        raise UsageError(
+            f"{source}: unsupported scheme {scheme + '://'!r} in {address!r}; use "
+            + " or ".join(f"{s}://" for s in SCHEDULER_SCHEMES)
+        )
+    return address
+
+
+def parse_memory_limit(text: str, source: str = "--memory-limit") -> int | None:
+    """Bytes of a per-worker memory limit (``"auto"``: None, the cluster default), parsed by
+    Dask's own parser so that what is accepted here is what Dask accepts."""
+    from dask.utils import parse_bytes
+
+    if text.strip().lower() == "auto":
+        return None
+    try:
+        n = parse_bytes(text)
+    except (ValueError, TypeError):
+        raise UsageError(
+            f"{source}: cannot read {text!r} as a memory size (e.g. 4GB, 3.5GiB, auto)"
+        ) from None
+    if n <= 0:
+        raise UsageError(f"{source}: must be a positive size, got {text!r}")
+    return int(n)
+
+
+def _positive_int(option: str):
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+        if value < 1:
+            raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
+        return value
+
+    return parse
 
 
 # ---------------------------------------------------------------- validate
@@ -48,6 +103,7 @@ def cmd_validate(args: argparse.Namespace) -> int:
     from pipeline.sweep.spec import load_spec
 
     spec = load_spec(args.spec)
+    _check_resources(spec, None)
     c, n = spec.cascade, spec.nebula
     combos = n.combination_count
     print(f"{args.spec}: ok — sweep {spec.name!r}, spec hash {spec.spec_hash[:12]}")
@@ -97,6 +153,11 @@ class ProgressPrinter:
                 self._print(
                     f"waiting for a worker: jobs {event.pending} pending, {event.running} running"
                 )
+        elif isinstance(event, PreviousRunGone):
+            self._print(f"previous run: {event.status}; resuming")
+        elif isinstance(event, DamageFound):
+            for region in event.regions:
+                self._print(f"damaged: {region}; recomputing it")
 
     def _progress(self, event: TaskFinished) -> None:
         now = time.monotonic()
@@ -131,24 +192,90 @@ class ProgressPrinter:
         print(text, file=self.stream, flush=True)
 
 
+def _check_resources(spec, args: argparse.Namespace | None) -> dict:
+    """Check the cluster settings (flags over the spec's [cluster]) and the spec's limits
+    against them; return the settings for the runner."""
+    from pipeline.sweep.limits import check_limits
+
+    cl = spec.cluster
+    where = f"{spec.source}: cluster"
+
+    def pick(name: str):
+        flag = getattr(args, name, None) if args is not None else None
+        if flag is not None:
+            return flag, "--" + name.replace("_", "-")
+        return getattr(cl, name), f"{where}.{name}"
+
+    workers, _ = pick("workers")
+    threads, _ = pick("threads_per_worker")
+    scheduler, scheduler_source = pick("scheduler")
+    memory, memory_source = pick("memory_limit")
+    if scheduler is not None:
+        check_scheduler_address(scheduler, scheduler_source)
+    limit = parse_memory_limit(memory, memory_source) if memory is not None else None
+    check_limits(
+        spec,
+        workers=workers or 2,
+        threads_per_worker=threads or 1,
+        memory_limit_bytes=limit,
+        limit_source=memory_source if limit is not None else "the embedded cluster's default",
+        # a running scheduler's workers have their own limits, unknown before connecting
+        check_memory=scheduler is None or limit is not None,
+    )
+    return {
+        "workers": workers,
+        "threads_per_worker": threads,
+        "scheduler": scheduler,
+        "memory_limit": memory,
+    }
+
+
+class Terminated(BaseException):
+    """SIGTERM, raised in the main thread so that the run records ``interrupted``."""
+
+
+def _raise_terminated(signum, frame) -> NoReturn:
+    raise Terminated
+
+
 def cmd_run(args: argparse.Namespace) -> int:
+    import signal
+
+    from pipeline.store.catalog import CatalogError
     from pipeline.store.results import summarize
     from pipeline.store.run_store import RunStoreError
-    from pipeline.sweep.cluster import ClusterError
+    from pipeline.sweep.cluster import ClusterError, SchedulerUnreachableError
     from pipeline.sweep.runner import run_sweep
     from pipeline.sweep.spec import load_spec
 
     spec = load_spec(args.spec)
+    _check_resources(spec, args)
+    store_dir = Path(args.store)
+    if store_dir.exists() and not store_dir.is_dir():
+        return _fail(f"--store {store_dir}: is a file, not a directory", EXIT_ENVIRONMENT)
+    previous = signal.signal(signal.SIGTERM, _raise_terminated)
     try:
         report = run_sweep(
             spec,
-            args.store,
+            store_dir,
             catalog_dir=args.catalog,
             progress=ProgressPrinter(),
             cluster_flags=_cluster_flags(args),
+            allow_mixed_versions=args.allow_mixed_versions,
         )
-    except (RunStoreError, ClusterError) as err:
+    except SchedulerUnreachableError as err:  # the environment's failure, not the user's
+        return _fail(str(err), EXIT_ENVIRONMENT)
+    except (RunStoreError, CatalogError, ClusterError) as err:
         return _fail(str(err))
+    except Terminated:
+        print("cascade: terminated; run the same command again to resume", file=sys.stderr)
+        return 128 + signal.SIGTERM
+    except OSError as err:
+        if not err.filename:  # zarr's writes do not always name the file: name the store
+            err.filename = str(store_dir / f"{spec.name}.zarr")
+        raise
+    finally:
+        signal.signal(signal.SIGTERM, previous)
     s = summarize(report.store)
     print(f"run {spec.name!r} complete in {report.wall_s:.1f}s (spec hash {spec.spec_hash[:12]})")
     if report.shards_total:
@@ -186,26 +313,79 @@ def _error_bar_line(s: dict) -> str:
     )
 
 
+# ---------------------------------------------------------------- verify
+
+
+def cmd_verify(args: argparse.Namespace) -> int:
+    """Integrity checks of a run (mass identities, checksums, shard files); names every damaged
+    region. Exit 0 when intact, 1 when damage was found (``cascade run`` repairs it)."""
+    from pipeline.store import catalog, integrity, run_store
+    from pipeline.store import lock as store_lock
+
+    try:
+        store = catalog.resolve_store(args.run, args.catalog)
+        attrs = run_store.read_attrs(store)
+    except (catalog.CatalogError, run_store.RunStoreError) as err:
+        return _fail(str(err))
+    damage, done = integrity.verify_store(store)
+    work_dir = store.with_name(store.name.removesuffix(".zarr") + ".shards")
+    versions = run_store.recorded_code_versions(attrs)
+    engines = sorted({run_store.engine_version_of(v) for v in versions})
+    bad_shards = integrity.damaged_shard_files(work_dir, str(attrs["spec_hash"]), engines)
+    status = store_lock.truthful_status(str(attrs.get("status", "")), store)
+    n_cascade, n_imf = int(done["cascade"].sum()), int(done["imf"].sum())
+    print(
+        f"{store}: status {status}; complete regions: cascade {n_cascade}/{done['cascade'].size},"
+        f" imf {n_imf}/{done['imf'].size}"
+    )
+    if not integrity.has_manifest(store):
+        print("  no checksum manifest (written by an older version): mass identities only")
+    for d in damage:
+        print(f"  damaged: {d.describe()}")
+    for path, problem in bad_shards:
+        print(f"  damaged shard file: {path}: {problem}")
+    if damage or bad_shards:
+        print(
+            f"{len(damage)} damaged region(s), {len(bad_shards)} damaged shard file(s); "
+            "`cascade run` of the same spec recomputes exactly those"
+        )
+        return EXIT_ENVIRONMENT
+    print("  intact: every completed region matches its mass identity and checksum")
+    return 0
+
+
 # ---------------------------------------------------------------- catalog
 
 
 def cmd_catalog(args: argparse.Namespace) -> int:
     from pipeline.store import catalog
+    from pipeline.store import lock as store_lock
 
     if args.catalog_command == "list":
-        entries = catalog.list_entries(args.catalog)
+        entries, broken = catalog.scan_entries(args.catalog)
+        for path, reason in broken:
+            print(f"cascade: warning: {path}: {reason}", file=sys.stderr)
         if not entries:
-            print(f"no runs registered in {catalog.catalog_dir(args.catalog)}")
+            what = "no readable runs" if broken else "no runs"
+            print(f"{what} registered in {catalog.catalog_dir(args.catalog)}")
             return 0
-        print(catalog_table(entries))
+        # "running" without a lock holder: that process is gone (pipeline.store.lock)
+        shown = [
+            dataclasses.replace(e, status=store_lock.truthful_status(e.status, Path(e.store)))
+            for e in entries
+        ]
+        print(catalog_table(shown))
         return 0
     if args.catalog_command == "rm":
         return _catalog_rm(args)
     try:
-        catalog.read_entry(args.name, args.catalog)
+        entry = catalog.read_entry(args.name, args.catalog)
     except catalog.CatalogError as err:
         return _fail(str(err))
     print(catalog.entry_path(args.name, args.catalog).read_text(), end="")
+    now = store_lock.truthful_status(entry.status, Path(entry.store))
+    if now != entry.status:
+        print(f"# status now: {now}")
     return 0
 
 
@@ -262,6 +442,8 @@ def cmd_concentration(args: argparse.Namespace) -> int:
     from pipeline.model.concentration_query import concentration_at_scale
 
     fractions = _parse_fractions(args.fractions)
+    if not 2 <= args.bins <= MAX_CONCENTRATION_BINS:
+        raise UsageError(f"--bins: must be between 2 and {MAX_CONCENTRATION_BINS}, got {args.bins}")
     try:
         out = concentration_at_scale(
             St_L=args.St_L,
@@ -641,21 +823,21 @@ def build_parser() -> argparse.ArgumentParser:
     )
     r.add_argument(
         "--workers",
-        type=int,
+        type=_positive_int("--workers"),
         default=None,
         help="worker processes of the embedded LocalCluster (default: the spec's [cluster] "
         "workers, else 2)",
     )
     r.add_argument(
         "--threads-per-worker",
-        type=int,
+        type=_positive_int("--threads-per-worker"),
         default=None,
         help="threads per LocalCluster worker (default: the spec's [cluster] value, else 1)",
     )
     r.add_argument(
         "--memory-limit",
         default=None,
-        help="memory limit per worker, passed to Dask, e.g. 4GB (default: Dask's)",
+        help="memory limit per worker, parsed by Dask, e.g. 4GB or auto (default: Dask's)",
     )
     r.add_argument(
         "--scheduler",
@@ -672,8 +854,29 @@ def build_parser() -> argparse.ArgumentParser:
         help="catalog directory to register the run in (default: $CASCADE_CATALOG, else ./catalog)",
     )
     _add_cluster_flags(r)
+    r.add_argument(
+        "--allow-mixed-versions",
+        action="store_true",
+        help="resume a store written by another code version (both are recorded)",
+    )
     r.set_defaults(func=cmd_run)
     _add_cluster_commands(sub)
+
+    ver = sub.add_parser(
+        "verify",
+        help="integrity checks of a run; names every damaged region",
+        description="Check every completed region of a run (mass identities, checksums) and "
+        "its shard files; name every damaged region. Exit 0 if intact, 1 if damaged: "
+        "`cascade run` of the same spec recomputes exactly the damaged regions.",
+    )
+    ver.add_argument("run", help="a RUN.zarr path or a run name in the catalog")
+    ver.add_argument(
+        "--catalog",
+        default=None,
+        metavar="DIR",
+        help="catalog directory (default: $CASCADE_CATALOG, else ./catalog)",
+    )
+    ver.set_defaults(func=cmd_verify)
 
     c = sub.add_parser(
         "catalog",
@@ -785,6 +988,23 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def describe_os_error(err: OSError) -> str:
+    """One line naming the path and the reason, with what to do for the common cases."""
+    import errno
+
+    where = err.filename or ""
+    if err.filename2:
+        where = f"{where} -> {err.filename2}"
+    reason = err.strerror or str(err)
+    hint = {
+        errno.ENOSPC: "; free some space and run the same command again to resume",
+        errno.EDQUOT: "; free some space and run the same command again to resume",
+        errno.EACCES: "; the store, its directory and the catalog must be writable",
+        errno.EROFS: "; the store, its directory and the catalog must be on a writable filesystem",
+    }.get(err.errno or 0, "")
+    return f"{where}: {reason}{hint}" if where else f"{reason}{hint}"
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     from pipeline.sweep.spec import SpecError
 
@@ -803,6 +1023,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _fail(str(err))
     except UsageError as err:
         return _fail(str(err))
+    except OSError as err:  # disk full, permission denied, read-only filesystem, ...
+        if args.verbose:
+            logging.getLogger("pipeline").exception("environment error")
+        return _fail(describe_os_error(err), EXIT_ENVIRONMENT)
     except KeyboardInterrupt:
         print("cascade: interrupted; run the same command again to resume", file=sys.stderr)
         return 130

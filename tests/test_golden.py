@@ -21,6 +21,9 @@ from tests.golden import store_digest
 
 ROOT = Path(__file__).resolve().parents[1]
 GOLDEN = ROOT / "tests" / "data" / "quickstart_golden.json"
+# Variables added since the reference was recorded (every recorded value must stay identical):
+# cascade/off_grid, the either-axis off-grid count of the mass identity (issue 9).
+ADDED = {"cascade": {"off_grid"}, "imf": set()}
 
 
 @pytest.mark.slow
@@ -31,10 +34,8 @@ def test_quickstart_store_is_bit_identical_to_the_recorded_reference(tmp_path, d
     got = store_digest(report.store)
     assert set(got) == set(expected)
     for group in expected:
-        # Issue 13 adds the Monte-Carlo error variables; every variable recorded before them
-        # must still be there, bit-identical.
-        added = set(got[group]) - set(expected[group])
-        assert added <= (set(ERROR_VARIABLES) if group == "imf" else set()), (group, added)
-        assert set(expected[group]) <= set(got[group]), group
+        # Issue 13 adds the Monte-Carlo error variables to a Monte-Carlo run's imf group.
+        added = ADDED[group] | (set(ERROR_VARIABLES) if group == "imf" else set())
+        assert sorted(got[group]) == sorted(set(expected[group]) | added), group
         differing = [k for k in expected[group] if got[group][k] != expected[group][k]]
         assert not differing, f"{group}: values differ from the reference in {differing}"

@@ -10,7 +10,7 @@ import shutil
 from dataclasses import dataclass
 from pathlib import Path
 
-from pipeline.store import catalog, cube, results, run_store, zarr_io
+from pipeline.store import catalog, cube, integrity, results, run_store, zarr_io
 from pipeline.sweep.plan import Plan
 from pipeline.sweep.spec import SweepSpec
 
@@ -68,6 +68,10 @@ def prepare_store(plan: Plan, store: Path, catalog_dir: str | Path | None) -> st
     results.create_results(
         tmp, plan.St_L, plan.levels, plan.combinations, error_groups=plan.error_groups
     )
+    imf_variables = list(results.VARIABLES)
+    if plan.error_groups:
+        imf_variables += list(results.ERROR_VARIABLES)
+    integrity.create_manifest(tmp, plan.St_L, plan.levels, imf_variables)
     zarr_io.consolidate(tmp)
     tmp.rename(store)  # the template appears whole or not at all
     return str(attrs["created"])

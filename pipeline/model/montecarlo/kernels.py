@@ -169,7 +169,7 @@ _BLOCK = 128  # splits drawn, then binned, together (see _run_cascades)
 @njit(cache=True)
 def _run_cascades(
     key, c_begin, c_end, levels, n_p, tables, gamma_thr, lo, width, bins,
-    live_x, live_y, acc, carry, n_gen, under, over, carry_box,
+    live_x, live_y, acc, carry, n_gen, under, over, off, carry_box,
 ):  # fmt: skip
     """Run cascades ``c_begin .. c_end - 1`` of a shard, accumulating into ``acc`` etc.
 
@@ -182,7 +182,8 @@ def _run_cascades(
     not change any value. Complete levels expand a cascade's live values in place from the back
     (children of ``i`` at ``2i, 2i+1``); pruned levels replace each live value by its kept
     child. Binning: ``t = (x - lo) / width``, bin ``floor(t)`` if ``0 <= t < bins``
-    (``BinGrid.index``), else under/overflow on that axis.
+    (``BinGrid.index``), else under/overflow on that axis; ``off`` counts values off the grid on
+    either axis (a value can be off on both), so ``sum(counts) + off == n_gen`` per level.
 
     Within a cascade, blocks of ``_BLOCK`` live values go through three short loops: draw the
     random words (the stream's serial chain alone), compute the children, then find their bins
@@ -220,6 +221,7 @@ def _run_cascades(
             us = 0
             oc = 0
             os_ = 0
+            og = 0
             for g in range(gn):
                 lx = live_x[g]
                 ly = live_y[g]
@@ -295,6 +297,8 @@ def _run_cascades(
                             _prefetch_write(pflat, f)
                             flat[nk] = f
                             nk += 1
+                        else:
+                            og += 1
                     for q in range(nk):
                         f = flat[q]
                         v = pflat[f]
@@ -320,6 +324,7 @@ def _run_cascades(
             under[n, 1] += us
             over[n, 0] += oc
             over[n, 1] += os_
+            off[n] += og
 
 
 @njit(cache=True)

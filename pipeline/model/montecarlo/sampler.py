@@ -100,6 +100,7 @@ def run_shard(
     n_gen = np.zeros(levels, dtype=np.int64)
     under = np.zeros((levels, 2), dtype=np.int64)
     over = np.zeros((levels, 2), dtype=np.int64)
+    off = np.zeros(levels, dtype=np.int64)
     carry_box = np.empty((levels, 4), dtype=np.int64)
     carry_box[:, 0::2] = bins
     carry_box[:, 1::2] = -1
@@ -137,7 +138,7 @@ def run_shard(
         _run_cascades(
             key, b0, b1, levels, prune_level, tables, _GAMMA_THRESHOLD,
             float(grid.log10_min), float(grid.width), bins,
-            live_x, live_y, acc, carry, n_gen, under, over, carry_box,
+            live_x, live_y, acc, carry, n_gen, under, over, off, carry_box,
         )  # fmt: skip
         added += incoming
     level_counts = []
@@ -156,4 +157,5 @@ def run_shard(
         n_samples=n_gen.astype(np.uint64),
         underflow=under.astype(np.uint64),
         overflow=over.astype(np.uint64),
+        off_grid=off.astype(np.uint64),
     )
