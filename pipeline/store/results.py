@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import dask.array as da
 import numpy as np
@@ -148,6 +148,18 @@ def write_evaluation(store: Path, st_index: int, ev: StokesEvaluation) -> None:
             checksums[name] = integrity.content_checksum(values)
     if integrity.has_manifest(store):
         integrity.record_imf_checksums(store, st_index, checksums)
+
+
+def with_unknown_errors(ev: StokesEvaluation) -> StokesEvaluation:
+    """``ev`` with every error variable unknown: NaN (standard errors), -1 (sample counts)."""
+    import dataclasses
+
+    fill: dict[str, Any] = {}
+    for name, (per_level, _dtype, _u, _l) in ERROR_VARIABLES.items():
+        shape = ev.I_P.shape if per_level else ev.D_peak_km.shape
+        integer = name.endswith("samples")
+        fill[name] = np.full(shape, -1 if integer else np.nan, dtype=np.int64 if integer else float)
+    return dataclasses.replace(ev, **fill)
 
 
 def has_error_variables(store: Path) -> bool:

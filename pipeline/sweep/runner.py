@@ -31,7 +31,6 @@ from typing import TYPE_CHECKING, Any
 
 from pipeline.store import catalog, cube, integrity, results, run_store, shards, zarr_io
 from pipeline.store import lock as store_lock
-from pipeline.store.cube import GROUP as CUBE_GROUP
 from pipeline.sweep import cluster
 from pipeline.sweep.events import (
     DamageFound,
@@ -44,7 +43,7 @@ from pipeline.sweep.events import (
     TaskFinished,
     TasksSubmitted,
 )
-from pipeline.sweep.plan import EvaluateTask, Plan, ShardTask, StoreRegion, Task, make_plan
+from pipeline.sweep.plan import Plan, ShardTask, StoreRegion, Task, make_plan
 from pipeline.sweep.spec import SweepSpec
 from pipeline.sweep.tasks import TaskOutcome, execute
 from pipeline.sweep.workspace import Workspace, prepare_store, store_paths
@@ -279,37 +278,6 @@ def _finished_work(
     return complete, on_disk
 
 
-def _check_error_shards(
-    ws: Workspace,
-    todo: tuple[Task, ...],
-    complete: set[StoreRegion],
-    engine_versions: tuple[str, ...],
-) -> None:
-    """An evaluation with an error estimate reads its St_L's shard files: when the cube is
-    already complete (no shard task will write them) they must still be there."""
-    for task in todo:
-        if not isinstance(task, EvaluateTask) or not task.error_groups:
-            continue
-        if StoreRegion(CUBE_GROUP, task.st_index) not in complete:
-            continue
-        keys = [(k.name, k.st_index, k.shard_index) for grp in task.error_groups for k in grp]
-        names = [name for name, _, _ in keys]
-        try:
-            found = shards.finished_shards(
-                Path(ws.work_dir), keys, ws.spec_hash, engine_versions
-            )
-        except ValueError as err:
-            raise run_store.RunStoreError(str(err)) from None
-        missing = [k for k in names if k not in found]
-        if missing:
-            more = " ..." if len(missing) > 3 else ""
-            raise run_store.RunStoreError(
-                f"{ws.work_dir}: shard files {', '.join(missing[:3])}{more} of St_L = "
-                f"{task.St_L:g} are gone, but its error estimate (cascade.error_groups) needs "
-                "them; remove the store to recompute the run"
-            )
-
-
 def _execute(
     client: Client,
     plan: Plan,
@@ -324,7 +292,6 @@ def _execute(
     emit(RunStarted(ws.store, report.dashboard))
     complete, on_disk = _finished_work(plan, ws, engine_versions)
     todo = plan.pending(complete, on_disk)
-    _check_error_shards(ws, todo, complete, engine_versions)
     report.shards_found_on_disk = len(on_disk)
     report.shards_total = len(on_disk) + sum(isinstance(t, ShardTask) for t in todo)
     totals = StageCounts()

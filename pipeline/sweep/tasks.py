@@ -7,6 +7,7 @@ runner's client does, after the task has returned.
 
 from __future__ import annotations
 
+import logging
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -17,6 +18,8 @@ from pipeline.model.evaluation import evaluate_stokes
 from pipeline.store import cube, results, run_store, shards
 from pipeline.sweep.plan import EvaluateTask, ExactTask, ReduceTask, ShardTask, Task
 from pipeline.sweep.workspace import Workspace
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -98,11 +101,21 @@ def _evaluate(task: EvaluateTask, ws: Workspace) -> None:
     store = Path(ws.store)
     probabilities = cube.level_probabilities(store, task.st_index)
     groups = None
+    unknown_errors = False
     # (a store created before the error variables existed is evaluated without them)
     if task.error_groups and results.has_error_variables(store):
         names = [[k.name for k in grp] for grp in task.error_groups]
-        groups = shards.sample_groups(Path(ws.work_dir), names, ws.spec_hash)
+        paths = [shards.shard_path(Path(ws.work_dir), n) for grp in names for n in grp]
+        if all(p.exists() for p in paths):
+            groups = shards.sample_groups(Path(ws.work_dir), names, ws.spec_hash)
+        else:
+            # Re-evaluated after the run's shard files were removed (e.g. repairing a damaged
+            # region): the errors cannot be recomputed and are stored as unknown (NaN, -1).
+            log.warning("St_L = %g: shard files gone, error bars stored as unknown", task.St_L)
+            unknown_errors = True
     ev = evaluate_stokes(
         task.St_L, probabilities, task.grid, task.combinations, sample_groups=groups
     )
+    if unknown_errors:
+        ev = results.with_unknown_errors(ev)
     results.write_evaluation(store, task.st_index, ev)
