@@ -19,10 +19,12 @@ import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, NoReturn, TextIO
+from typing import TYPE_CHECKING, ClassVar, NoReturn, TextIO
 
 from pipeline.sweep.events import (
     DamageFound,
+    PhaseFinished,
+    PhaseStarted,
     PreviousRunGone,
     RunFinished,
     RunStarted,
@@ -32,12 +34,14 @@ from pipeline.sweep.events import (
 )
 
 if TYPE_CHECKING:
+    from pipeline.model.parameters import ModelParameters
     from pipeline.sweep.events import ProgressEvent
 
 EXIT_USAGE = 2
 EXIT_ENVIRONMENT = 1
 SCHEDULER_SCHEMES = ("tcp", "tls")
-"""URL schemes ``--scheduler`` accepts (``tls://`` for every non-local scheduler, DESIGN.md)."""
+"""URL schemes ``--scheduler`` accepts (``tls://`` for every non-local scheduler,
+docs/README.md#architecture)."""
 MAX_CONCENTRATION_BINS = 20000  # the spec's cascade.bins limit; the query's cost grows with it
 
 
@@ -117,14 +121,40 @@ def cmd_validate(args: argparse.Namespace) -> int:
             f" seed {c.seed}"
         )
     print(f"  nebula: region {n.region}, {combos} combinations per St_L (before the mass budget)")
+    print(f"  model: {_model_summary(spec.model)}")
+    from pipeline.sweep.cost import describe, estimate_cost, fit_warnings
+
+    cost = estimate_cost(spec)
+    for line in describe(cost):
+        print(line)
+    for warning in fit_warnings(cost, spec, args.store):
+        print(f"  warning: {warning}")
     return 0
+
+
+def _model_summary(params: ModelParameters) -> str:
+    """``default parameters`` or the ``[model]`` values that differ, e.g. ``We_star = 3.0``."""
+    from pipeline.model.parameters import DEFAULT_PARAMETERS
+
+    changed = params.differences(DEFAULT_PARAMETERS)
+    if not changed:
+        return "default parameters"
+    values = ", ".join(f"{k} = {getattr(params, k)!r}" for k in changed)
+    return f"{values} (others at their defaults)"
 
 
 # ---------------------------------------------------------------- run
 
 
 class ProgressPrinter:
-    """Human progress on stderr: stage, tasks done/total, sample rate, ETA (throttled)."""
+    """Human progress on stderr: each phase, then stage, tasks done/total, sample rate and an
+    ETA once the current stage's pace is known (throttled to one line per ``interval_s``)."""
+
+    PHASE_DONE: ClassVar[dict[str, str]] = {
+        "connect": "cluster ready",
+        "template": "template written",
+        "compile": "kernels ready",
+    }
 
     def __init__(self, stream: TextIO = sys.stderr, interval_s: float = 1.0) -> None:
         self.stream = stream
@@ -133,16 +163,25 @@ class ProgressPrinter:
         self._jobs: WorkerJobs | None = None
 
     def __call__(self, event: ProgressEvent) -> None:
-        if isinstance(event, RunStarted):
+        if isinstance(event, PhaseStarted):
+            self._print(f"{event.detail} ...")
+        elif isinstance(event, PhaseFinished):
+            self._print(
+                f"{self.PHASE_DONE.get(event.phase, event.phase)} in {event.elapsed_s:.1f}s"
+            )
+        elif isinstance(event, RunStarted):
             if event.dashboard:
                 self._print(f"dashboard: {event.dashboard}")
             self._print(f"store: {event.store}")
         elif isinstance(event, TasksSubmitted):
             t = event.totals
-            self._print(
-                f"submitted: {t.shard} shards ({event.shards_on_disk} already on disk),"
-                f" {t.cascade} cascade and {t.evaluate} evaluate tasks"
-            )
+            if event.method == "montecarlo":
+                self._print(
+                    f"submitted: {t.shard} shards ({event.shards_on_disk} already on disk),"
+                    f" {t.cascade} reduce and {t.evaluate} evaluate tasks"
+                )
+            else:
+                self._print(f"submitted: {t.cascade} exact-solver and {t.evaluate} evaluate tasks")
         elif isinstance(event, TaskFinished):
             self._progress(event)
         elif isinstance(event, RunFinished):
@@ -167,22 +206,16 @@ class ProgressPrinter:
             return
         self._last = now
         elapsed = max(event.elapsed_s, 1e-9)
-        # The stage is the earliest one not finished; its own tasks give the ETA.
-        if totals.shard and done.shard < totals.shard:
-            stage, d, t = "cascade", done.shard, totals.shard
-        elif done.cascade < totals.cascade:
-            stage, d, t = "cascade", done.cascade, totals.cascade
-        else:
-            stage, d, t = "evaluate", done.evaluate, totals.evaluate
-        parts = [f"[{stage}]"]
+        parts = ["[evaluate]" if event.current == "evaluate" else "[cascade]"]
         if totals.shard:
             parts.append(f"shards {done.shard}/{totals.shard}")
         parts.append(f"St_L cubes {done.cascade}/{totals.cascade}")
         parts.append(f"evaluated {done.evaluate}/{totals.evaluate}")
         if event.samples:
             parts.append(f"{event.samples / elapsed:.3g} samples/s")
-        if 0 < d < t:
-            parts.append(f"ETA {elapsed / d * (t - d):.0f}s")
+        if event.eta_s is not None:
+            what = {"shard": "shards", "cascade": "cubes", "evaluate": "evaluation"}[event.current]
+            parts.append(f"ETA {what} {event.eta_s:.0f}s")
         parts.append(f"elapsed {elapsed:.0f}s")
         if self._jobs is not None:  # SLURM worker jobs pending/running
             parts.append(f"jobs {self._jobs.pending}P/{self._jobs.running}R")
@@ -371,7 +404,15 @@ def cmd_catalog(args: argparse.Namespace) -> int:
             return 0
         # "running" without a lock holder: that process is gone (pipeline.store.lock)
         shown = [
-            dataclasses.replace(e, status=store_lock.truthful_status(e.status, Path(e.store)))
+            dataclasses.replace(
+                e,
+                runs=tuple(
+                    dataclasses.replace(
+                        r, status=store_lock.truthful_status(r.status, Path(r.store))
+                    )
+                    for r in e.runs
+                ),
+            )
             for e in entries
         ]
         print(catalog_table(shown))
@@ -383,9 +424,10 @@ def cmd_catalog(args: argparse.Namespace) -> int:
     except catalog.CatalogError as err:
         return _fail(str(err))
     print(catalog.entry_path(args.name, args.catalog).read_text(), end="")
-    now = store_lock.truthful_status(entry.status, Path(entry.store))
-    if now != entry.status:
-        print(f"# status now: {now}")
+    for run in entry.runs:
+        now = store_lock.truthful_status(run.status, Path(run.store))
+        if now != run.status:
+            print(f"# status now: {now} ({run.store})")
     return 0
 
 
@@ -412,9 +454,12 @@ def _catalog_rm(args: argparse.Namespace) -> int:
 
 
 def catalog_table(entries: Sequence) -> str:
-    """``cascade catalog list``: a header row, then one aligned row per entry."""
+    """``cascade catalog list``: a header row, then one aligned row per store of each entry
+    (every store a sweep was run into, in registration order)."""
     header = ("NAME", "STATUS", "METHOD", "CREATED", "STORE")
-    rows = [header] + [(e.name, e.status, e.method, e.created, e.store) for e in entries]
+    rows = [header] + [
+        (e.name, r.status, e.method, r.created, r.store) for e in entries for r in e.runs
+    ]
     widths = [max(len(r[k]) for r in rows) for k in range(len(header) - 1)]
     return "\n".join(
         "  ".join(f"{v:<{w}}" for v, w in zip(r[:-1], widths, strict=True)) + "  " + r[-1]
@@ -511,7 +556,7 @@ _CLUSTER_FLAGS: tuple[tuple[str, str, type, str], ...] = (
     ("tls_cert", "--tls-cert", str, "client certificate (PEM) for tls://"),
     ("tls_key", "--tls-key", str, "client key (PEM) for tls://"),
 )
-_LOCAL_FLAGS = ("workers", "threads_per_worker", "memory_limit", "scheduler")
+_LOCAL_FLAGS = ("workers", "threads_per_worker", "memory_limit", "scheduler", "connect_timeout")
 
 
 def _add_cluster_flags(p: argparse.ArgumentParser, sbatch: bool = False) -> None:
@@ -785,6 +830,16 @@ def _join_negative_values(argv: Sequence[str]) -> list[str]:
     return out
 
 
+def _positive_seconds(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number of seconds: {text!r}") from None
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"must be > 0 seconds, got {text}")
+    return value
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _OneLineParser(
         prog="cascade",
@@ -805,6 +860,12 @@ def build_parser() -> argparse.ArgumentParser:
         "the key and the reason (exit 2). Keys: docs/spec.md.",
     )
     v.add_argument("spec", help="sweep spec, a TOML file (docs/spec.md)")
+    v.add_argument(
+        "--store",
+        default="results",
+        metavar="DIR",
+        help="directory the run would go to, for the free-disk check (default: results)",
+    )
     v.set_defaults(func=cmd_validate)
 
     r = sub.add_parser(
@@ -846,6 +907,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="address of a running Dask scheduler, tcp://HOST:8786 or tls://HOST:8786 (with "
         "--tls-*); no LocalCluster is "
         "started (the store directory must be visible to every worker)",
+    )
+    r.add_argument(
+        "--connect-timeout",
+        type=_positive_seconds,
+        default=None,
+        metavar="SECONDS",
+        help="how long to wait for --scheduler before giving up with a one-line error; nothing "
+        "is created before the scheduler answers (default: 10)",
     )
     r.add_argument(
         "--catalog",

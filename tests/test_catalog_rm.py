@@ -3,29 +3,44 @@
 from __future__ import annotations
 
 import io
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
+import zarr
 
 from pipeline.cli import main
 from pipeline.store import catalog, run_store
 
 
-def make_run(root: Path, name: str, status: str = "complete", spec_hash: str = "a" * 64) -> Path:
+def make_run(
+    root: Path,
+    name: str,
+    status: str = "complete",
+    spec_hash: str = "a" * 64,
+    results: str = "results",
+) -> Path:
     """A registered run as `cascade run` leaves it: store, shard directory, catalog entry."""
-    store = root / "results" / f"{name}.zarr"
+    store = root / results / f"{name}.zarr"
     run_store.create_root(store, run_store.provenance("x = 1\n", spec_hash, name, 1))
     run_store.set_status(store, status)
-    (store / "cascade").mkdir()
-    (store / "cascade" / "chunk").write_bytes(b"\0" * 1000)
-    shard_dir = root / "results" / f"{name}.shards"
+    # a real array with one written chunk (the store stays a zarr hierarchy: set_status
+    # re-consolidates its metadata)
+    zarr.open_group(str(store), mode="r+").create_array("cascade", shape=(1000,), dtype="u1")[:] = 1
+    shard_dir = root / results / f"{name}.shards"
     shard_dir.mkdir()
     (shard_dir / "st000-shard0000.npz").write_bytes(b"\1" * 500)
-    entry = catalog.CatalogEntry(
-        name, str(store), spec_hash, status, "2026-12-12T00:00:00Z", "", "0", "exact"
-    )
-    catalog.write_entry(entry, root / "catalog")
+    run = catalog.CatalogRun(str(store), status, "2026-12-12T00:00:00Z", "", "0")
+    catalog.register_run(name, spec_hash, "exact", run, root / "catalog")
     return store
+
+
+def _rewrite(root: Path, name: str, **changes: str) -> None:
+    """Change fields of an entry (``spec_hash``) or of its runs (``status``) by hand."""
+    e = catalog.read_entry(name, root / "catalog")
+    runs = tuple(replace(r, **{k: v for k, v in changes.items() if k == "status"}) for r in e.runs)
+    top = {k: v for k, v in changes.items() if k != "status"}
+    catalog.write_entry(replace(e, runs=runs, **top), root / "catalog")
 
 
 def files(root: Path) -> list[str]:
@@ -43,7 +58,7 @@ def test_rm_yes_removes_store_shards_and_entry_only(tmp_path: Path, capsys) -> N
     assert not catalog.entry_path("old", tmp_path / "catalog").exists()
     remaining = files(tmp_path)
     assert not [f for f in remaining if "old" in f]
-    assert "results/keep.zarr/cascade/chunk" in remaining
+    assert "results/keep.zarr/cascade/c/0" in remaining
     assert "results/keep.shards/st000-shard0000.npz" in remaining
     assert [e.name for e in catalog.list_entries(tmp_path / "catalog")] == ["keep"]
 
@@ -54,10 +69,7 @@ def test_rm_refuses_a_run_in_progress(tmp_path: Path, capsys, where: str) -> Non
     if where == "store":
         run_store.set_status(store, "running")
     else:
-        e = catalog.read_entry("busy", tmp_path / "catalog")
-        catalog.write_entry(
-            catalog.CatalogEntry(**{**e.__dict__, "status": "running"}), tmp_path / "catalog"
-        )
+        _rewrite(tmp_path, "busy", status="running")
     before = files(tmp_path)
     assert main(["catalog", "--catalog", str(tmp_path / "catalog"), "rm", "busy", "--yes"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
@@ -67,10 +79,7 @@ def test_rm_refuses_a_run_in_progress(tmp_path: Path, capsys, where: str) -> Non
 
 def test_rm_refuses_a_store_of_another_spec(tmp_path: Path, capsys) -> None:
     make_run(tmp_path, "mine", spec_hash="b" * 64)
-    e = catalog.read_entry("mine", tmp_path / "catalog")
-    catalog.write_entry(
-        catalog.CatalogEntry(**{**e.__dict__, "spec_hash": "c" * 64}), tmp_path / "catalog"
-    )
+    _rewrite(tmp_path, "mine", spec_hash="c" * 64)
     before = files(tmp_path)
     assert main(["catalog", "--catalog", str(tmp_path / "catalog"), "rm", "mine", "--yes"]) == 2
     assert "different spec" in capsys.readouterr().err
@@ -109,3 +118,12 @@ def test_rm_unknown_name_and_missing_store(tmp_path: Path, capsys) -> None:
     shutil.rmtree(store)  # deleted by hand: rm still cleans up the shards and the entry
     assert main(["catalog", "--catalog", str(tmp_path / "catalog"), "rm", "gone", "--yes"]) == 0
     assert files(tmp_path) == ["catalog", "results"]
+
+
+def test_rm_removes_every_store_the_entry_lists(tmp_path: Path, capsys) -> None:
+    first = make_run(tmp_path, "twice")
+    second = make_run(tmp_path, "twice", results="elsewhere")
+    assert len(catalog.read_entry("twice", tmp_path / "catalog").runs) == 2
+    assert main(["catalog", "--catalog", str(tmp_path / "catalog"), "rm", "twice", "--yes"]) == 0
+    assert not first.exists() and not second.exists()
+    assert files(tmp_path) == ["catalog", "elsewhere", "results"]

@@ -1,4 +1,5 @@
-"""Monte-Carlo cascade (MODEL.md §4) against the exact one-point solver (MODEL.md §5).
+"""Monte-Carlo cascade (docs/model.md#monte-carlo) against the exact one-point solver
+(docs/model.md#exact-solver).
 
 Statistics
 ----------
@@ -22,6 +23,7 @@ from scipy import stats
 
 from pipeline.model.grid import BinGrid
 from pipeline.model.montecarlo import ShardResult, run_shard, sum_shards
+from pipeline.model.parameters import ModelParameters
 from tests.exact_helpers import exact_distribution
 
 ST_L = 0.04
@@ -182,7 +184,7 @@ def test_distribution_matches_exact(exact, mc, N: int, kind: str) -> None:
 def test_chi_square_detects_wrong_gamma(mc) -> None:
     """Power check: an exact solution with the wrong anticorrelation (Gamma = 0.5 instead of 0.3)
     has the right marginals but is rejected on the joint."""
-    wrong = exact_distribution(ST_L, 10, FINE, gamma=0.5)
+    wrong = exact_distribution(ST_L, 10, FINE, params=ModelParameters(gamma=0.5))
     b = GRID.bins
     p = wrong.probability[9].reshape(b, REFINE, b, REFINE).sum(axis=(1, 3))
     assert _level_test(p, wrong.off_grid[9], mc, 10, "C") > P_MIN
@@ -195,7 +197,7 @@ def test_chi_square_detects_wrong_gamma(mc) -> None:
      (20, 1.0, -3.0, 0.0), (30, 1.0, -3.0, 0.0)],
 )  # fmt: skip
 def test_threshold_region_probability(exact, mc, N: int, c0: float, s0: float, d: float) -> None:
-    """I_P of a region cut like the planetesimal thresholds (MODEL.md §8, on bin centres)."""
+    """I_P of a region cut like the planetesimal thresholds (docs/model.md#imf, on bin centres)."""
     lc, ls = np.meshgrid(GRID.centers, GRID.centers, indexing="ij")
     region = (ls <= lc + d) & (lc >= c0) & (ls >= s0)
     i_exact = float(exact["P"][N - 1][region].sum())
@@ -225,7 +227,8 @@ def test_off_grid_rates_match_lost_probability(exact, mc, N: int) -> None:
 @pytest.mark.parametrize("N", [8, 14])
 @pytest.mark.parametrize("kind", ["C", "S", "joint"])
 def test_pruned_and_unpruned_agree_with_exact(exact, mc_pruning, N: int, kind: str) -> None:
-    """Pruning (MODEL.md §4) does not bias one-point statistics: both runs match the exact
+    """Pruning (docs/model.md#monte-carlo) does not bias one-point statistics: both runs match the
+    exact
     solution (which does not depend on N_max), hence each other."""
     for runs in mc_pruning.values():
         pval = _level_test(exact["P"][N - 1], exact["off_grid"][N - 1], runs, N, kind)
@@ -246,3 +249,46 @@ def test_same_key_same_counts_different_key_different_counts() -> None:
     np.testing.assert_array_equal(a.n_samples, c.n_samples)  # same sizes, different values
     both = sum_shards([a, c])
     np.testing.assert_array_equal(both.dense(12), a.dense(12) + c.dense(12))
+
+
+# --------------------------------------------------------------------------------------------
+# Non-default model parameters: both engines take them, and still agree
+
+
+OTHER = ModelParameters(gamma=0.7, beta_2=5.0)  # Gamma on the other side of 1/2; wider beta_2
+OTHER_LEVELS = 20
+
+
+@pytest.fixture(scope="module")
+def exact_other() -> dict[str, np.ndarray]:
+    b = GRID.bins
+    out = {}
+    for name, params in (("other", OTHER), ("default", ModelParameters())):
+        res = exact_distribution(ST_L, OTHER_LEVELS, FINE, params=params)
+        coarse = res.probability.reshape(OTHER_LEVELS, b, REFINE, b, REFINE).sum(axis=(2, 4))
+        out[name] = {"P": coarse, "off_grid": res.off_grid}
+    return out
+
+
+@pytest.fixture(scope="module")
+def mc_other() -> list[ShardResult]:
+    seeds = [np.random.SeedSequence(SEED, spawn_key=(7, k)) for k in range(SHARDS)]
+    return [
+        run_shard(ST_L, OTHER_LEVELS, PRUNE, 100, GRID, seed, params=OTHER) for seed in seeds
+    ]
+
+
+@pytest.mark.parametrize("N", [1, 5, 12, 20])
+@pytest.mark.parametrize("kind", ["C", "S", "joint"])
+def test_engines_agree_at_non_default_gamma_and_beta_2(exact_other, mc_other, N, kind) -> None:  # type: ignore[no-untyped-def]
+    e = exact_other["other"]
+    pval = _level_test(e["P"][N - 1], e["off_grid"][N - 1], mc_other, N, kind)
+    assert pval > P_MIN, (N, kind, pval)
+
+
+def test_non_default_parameters_are_detected(exact_other, mc_other) -> None:  # type: ignore[no-untyped-def]
+    """Power check: the default-parameter solution is rejected by the same statistics, on the
+    joint (Gamma) and on the deep C marginal (beta_2), so the agreement above means something."""
+    d = exact_other["default"]
+    assert _level_test(d["P"][4], d["off_grid"][4], mc_other, 5, "joint") < 1e-8
+    assert _level_test(d["P"][19], d["off_grid"][19], mc_other, 20, "C") < 1e-8

@@ -20,12 +20,13 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 import lazy_read  # noqa: E402
 
 GRID = BinGrid(500)  # 2 x 2 chunks of 250 per plane
+ST_L = (0.01, 0.04)
 
 
 def exact_store(tmp_path: Path) -> tuple[Path, np.ndarray]:
     store = tmp_path / "e.zarr"
     zarr.open_group(str(store), mode="w-", zarr_format=3)
-    cube.create_cube(store, "exact", [0.04, 0.01], [1, 2, 3], GRID)
+    cube.create_cube(store, "exact", ST_L, [1, 2, 3], GRID)  # ascending: position = index
     rng = np.random.default_rng(5)
     planes = np.zeros((2, 3, 500, 500))
     planes[0, 0, 10:40, 20:60] = rng.random((30, 40))  # one chunk only
@@ -34,9 +35,9 @@ def exact_store(tmp_path: Path) -> tuple[Path, np.ndarray]:
     for i in range(2):
         mass = np.zeros(3)
         for k in range(3):
-            mass[k] = cube.write_probability_level(store, i, k, planes[i, k])
-        cube.write_stored_mass(store, i, mass)
-        cube.write_off_grid(store, i, np.zeros(3))
+            mass[k] = cube.write_probability_level(store, ST_L[i], k, planes[i, k])
+        cube.write_stored_mass(store, ST_L[i], mass)
+        cube.write_off_grid(store, ST_L[i], np.zeros(3))
     return store, planes
 
 
@@ -54,7 +55,7 @@ def test_float32_values_and_stored_mass(tmp_path: Path) -> None:
     assert np.abs(mass[written] - 1.0).max() < np.finfo(np.float32).eps
     assert (mass[~written] == 0).all()
     # the float64 streaming reader gives the stored values back exactly
-    levels = dict(cube.level_probabilities(store, 1))
+    levels = dict(cube.level_probabilities(store, ST_L[1]))
     assert levels[3].dtype == np.float64
     np.testing.assert_array_equal(levels[3], got[1, 2].astype(np.float64))
 

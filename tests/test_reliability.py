@@ -70,7 +70,23 @@ def run_cli(*args: str, cwd: Path, timeout: float = 180, env=None) -> subprocess
     )
 
 
-PROGRESS = ("dashboard: ", "store: ", "submitted: ", "[cascade]", "[evaluate]", "all tasks done")
+PROGRESS = (
+    "dashboard: ",
+    "store: ",
+    "submitted: ",
+    "[cascade]",
+    "[evaluate]",
+    "all tasks done",
+    # the phases before the tasks (issue 8: a message for every phase over a second)
+    "starting the embedded Dask cluster",
+    "connecting to the Dask scheduler",
+    "starting the Slurm cluster",
+    "cluster ready in",
+    "writing the store template",
+    "template written in",
+    "compiling the ",
+    "kernels ready in",
+)
 
 
 def assert_one_line(proc: subprocess.CompletedProcess, status: int, *needles: str) -> str:
@@ -312,7 +328,9 @@ def test_missing_chunks_are_found_named_and_only_they_recomputed(
     victim.unlink()
     verify = run_cli("verify", str(store), cwd=tmp_path)
     assert verify.returncode == 1
-    assert f"cascade St_L[0] = 0.04, N = 5: cascade/counts: chunk {counts_chunk} is missing" in (
+    st0 = float(counts_St_L := zarr_io.open_array(store, "cascade/St_L", mode="r")[0])
+    assert counts_St_L == min(spec.cascade.St_L)  # the store keeps St_L ascending
+    assert f"cascade St_L[0] = {st0:g}, N = 5: cascade/counts: chunk {counts_chunk} is missing" in (
         verify.stdout
     )
     assert f"imf St_L[{st_victim}]" in verify.stdout and "imf/r_p_cm: chunk" in verify.stdout
@@ -628,12 +646,15 @@ def test_environment_failures_are_one_line_exit_1(tmp_path, monkeypatch, capsys)
             subprocess.run(["umount", "-l", str(ro)], capture_output=True)
     elif os.environ.get("CI"):
         pytest.fail("cannot mount a read-only tmpfs in CI")
-    # an unreachable scheduler, in a real process: one line, and the catalog tells the truth
+    # an unreachable scheduler, in a real process: one line, and nothing was created or
+    # registered (the cluster is reached before the store is claimed)
     env = dict(os.environ, DASK_DISTRIBUTED__COMM__TIMEOUTS__CONNECT="2s")
     unreachable = run_cli(*run, "r", "--scheduler", "tcp://127.0.0.1:9", cwd=tmp_path, env=env)
     assert_one_line(unreachable, 1, "--scheduler tcp://127.0.0.1:9: cannot connect")
     listing = run_cli("catalog", "list", cwd=tmp_path).stdout
-    assert "rel" in listing and "running" not in listing
+    # nothing is registered before the cluster answers (issue 8): no entry, so none "running"
+    assert "rel" not in listing and "no runs registered" in listing
+    assert not (tmp_path / "r" / "rel.zarr").exists()
 
 
 def test_corrupt_catalog_entry_is_named(tmp_path) -> None:

@@ -1,7 +1,7 @@
 """The grid of nebula combinations a sweep evaluates, and the one definition of its axes.
 
 The results dataset has one dimension per swept nebula parameter and one for the threshold
-variant (DESIGN.md, data flow). Their names, order, units and long names are defined here only
+variant (docs/README.md#data-flow). Their names, order, units and long names are defined here only
 (:data:`COMBINATION_AXES`); the spec's canonical form, the evaluation and the results template
 all read them from here. Numba-free, so validating a spec stays light.
 """
@@ -20,32 +20,58 @@ from pipeline.model.thresholds import ThresholdVariant
 
 @dataclass(frozen=True)
 class Axis:
-    """One dimension of the combination grid: its name, long name and units (``None`` for
-    labels without a unit, such as threshold variant names)."""
+    """One dimension of the combination grid: its name, a short long name (an automatic axis
+    label), a description with the detail, and units (``None`` for labels without a unit, such
+    as threshold variant names)."""
 
     name: str
     long_name: str
+    description: str
     units: str | None = "1"
 
     @property
     def attrs(self) -> dict[str, str]:
         """CF attributes of the coordinate."""
-        out = {"long_name": self.long_name}
+        out = {"long_name": self.long_name, "description": self.description}
         if self.units is not None:
             out = {"units": self.units, **out}
         return out
 
 
 NEBULA_AXES: tuple[Axis, ...] = (
-    Axis("alpha", "turbulence parameter alpha"),
-    Axis("F_rho", "gas density factor F_rho"),
-    Axis("A_ratio", "solids-to-gas ratio A/A_o"),
-    Axis("F_beta", "headwind factor F_beta"),
+    Axis("alpha", "alpha", "turbulence parameter alpha (docs/model.md#nebula)"),
+    Axis(
+        "F_rho",
+        "F_rho",
+        "gas surface-density factor: sigma_g = F_rho 1700 g cm-2 (a/AU)^-3/2 "
+        "(docs/model.md#nebula)",
+    ),
+    Axis("A_ratio", "A/A_o", "solids-to-gas ratio A over A_o = 0.01 (docs/model.md#nebula)"),
+    Axis("F_beta", "F_beta", "headwind (pressure-gradient) factor (docs/model.md#nebula)"),
 )
-"""The swept numeric nebula parameters (MODEL.md §6.2), in results-dimension order."""
+"""The swept numeric nebula parameters (docs/model.md#parameter-grids), in results-dimension
+order."""
 
-THRESHOLD_AXIS = Axis("threshold", "threshold variant", units=None)
-"""The threshold variants (MODEL.md §7); always the last combination dimension."""
+THRESHOLD_AXIS = Axis(
+    "threshold",
+    "threshold variant",
+    "name of the threshold variant; its factors are the coordinates f_1 and f_2 "
+    "(docs/model.md#thresholds)",
+    units=None,
+)
+"""The threshold variants (docs/model.md#thresholds); always the last combination dimension."""
+
+THRESHOLD_FACTORS: tuple[Axis, ...] = (
+    Axis(
+        "f_1", "f_1", "factor multiplying the rotation threshold Phi_1 (docs/model.md#thresholds)"
+    ),
+    Axis(
+        "f_2",
+        "f_2",
+        "factor multiplying the ram-pressure threshold Phi_2 (docs/model.md#thresholds)",
+    ),
+)
+"""The factors of each threshold variant: coordinates along the ``threshold`` dimension."""
 
 COMBINATION_AXES: tuple[Axis, ...] = (*NEBULA_AXES, THRESHOLD_AXIS)
 SWEPT_PARAMETERS: tuple[str, ...] = tuple(a.name for a in NEBULA_AXES)
@@ -54,12 +80,15 @@ COMBINATION_DIMS: tuple[str, ...] = tuple(a.name for a in COMBINATION_AXES)
 
 @dataclass(frozen=True)
 class CombinationGrid:
-    """The swept nebula parameters of one region (MODEL.md §6.2) and what they are evaluated with.
+    """The swept nebula parameters of one region (docs/model.md#parameter-grids) and what they are
+    evaluated with.
 
     ``thresholds`` are the selected variants in order. ``allowed`` optionally masks combinations
     the sweep excludes (shape of the full grid); combinations outside the mass budget
-    (MODEL.md §6.1) are excluded as well. ``phi_limit`` is the mass-loading limit of a trusted
-    IMF peak (MODEL.md §8).
+    (docs/model.md#mass-budget) are excluded as well. The model parameters the combinations are
+    evaluated with (the mass-loading limit among them) are not part of the grid: they come
+    separately, as a
+    :class:`pipeline.model.parameters.ModelParameters`.
     """
 
     region: nebula.Region
@@ -70,7 +99,6 @@ class CombinationGrid:
     thresholds: tuple[ThresholdVariant, ...]
     rho_m: float = const.RHO_PARTICLE
     drag_law: str = DEFAULT_DRAG_LAW
-    phi_limit: float = const.PHI_LIMIT
     # Not compared: arrays have no truth value, and the mask follows from the sweep's rules.
     allowed: np.ndarray | None = field(default=None, compare=False)
 
@@ -87,16 +115,25 @@ class CombinationGrid:
         return tuple(len(self.axis_values(d)) for d in COMBINATION_DIMS)
 
     def coords(self) -> dict[str, tuple[str, np.ndarray, dict[str, str]]]:
-        """``{dim: (dim, values, attrs)}`` for every combination dimension, in order."""
+        """``{name: (dim, values, attrs)}``: every combination dimension in order, then the
+        threshold factors ``f_1``, ``f_2`` along ``threshold``.
+
+        Numeric dimensions are ascending whatever order the spec lists them in (the evaluation
+        keeps the spec's order; the results writer places each value by its label); threshold
+        variants keep the spec's order (they are names, not numbers).
+        """
         out = {}
         for axis in COMBINATION_AXES:
             values = self.axis_values(axis.name)
             array = (
                 np.array(list(values), dtype=object)
                 if axis is THRESHOLD_AXIS
-                else np.asarray(values, dtype=np.float64)
+                else np.sort(np.asarray(values, dtype=np.float64))
             )
             out[axis.name] = (axis.name, array, axis.attrs)
+        for k, axis in enumerate(THRESHOLD_FACTORS):
+            factors = np.asarray([v[1 + k] for v in self.thresholds], dtype=np.float64)
+            out[axis.name] = (THRESHOLD_AXIS.name, factors, axis.attrs)
         return out
 
     def mesh(self) -> dict[str, np.ndarray]:
@@ -120,7 +157,7 @@ class CombinationGrid:
 
     @property
     def Mdot_goal(self) -> float:
-        """The region's goal production rate [g/s] (MODEL.md §6.1, §8)."""
+        """The region's goal production rate [g/s] (docs/model.md#mass-budget, #imf)."""
         return float(nebula.goal_production_rate(self.region.M_goal_g))
 
     def attrs(self) -> dict[str, object]:
@@ -130,7 +167,6 @@ class CombinationGrid:
             "region": r.name,
             "a_au": r.a_au,
             "annulus_au": [r.a1_au, r.a2_au],
-            "phi_limit": self.phi_limit,
             "Mdot_goal_g_per_s": self.Mdot_goal,
             "drag_law": self.drag_law,
             "rho_m_g_per_cm3": self.rho_m,

@@ -1,4 +1,5 @@
-"""Planetesimal IMF, peak and production rate for every nebula combination (MODEL.md §6–§9).
+"""Planetesimal IMF, peak and production rate for every nebula combination (docs/model.md#nebula to
+#drag).
 
 One call evaluates one Stokes number ``St_L`` over all levels ``N = 1..N_max`` and a whole grid of
 nebula combinations (``alpha`` x ``F_rho`` x ``A_ratio`` x ``F_beta`` x threshold variant) at once.
@@ -20,6 +21,7 @@ from pipeline.model import drag, imf, nebula, thresholds, uncertainty
 from pipeline.model.combinations import CombinationGrid
 from pipeline.model.grid import BinGrid
 from pipeline.model.multipliers import scale_ratio
+from pipeline.model.parameters import DEFAULT_PARAMETERS, ModelParameters
 
 
 @dataclass(frozen=True)
@@ -47,7 +49,7 @@ class StokesEvaluation:
     Mdot_goal: float  # goal production rate [g/s]
     Mdot_ratio: np.ndarray
     r_p_cm: np.ndarray  # particle radius for this St_L [cm]
-    over_mass_limit: np.ndarray  # peak has Phibar > PHI_LIMIT (questionable, flagged)
+    over_mass_limit: np.ndarray  # peak has Phibar > phi_limit (questionable, flagged)
     forms_planetesimals: np.ndarray  # some level has I_P > 0
     in_budget: np.ndarray
     # Monte-Carlo standard errors (docs/model.md#monte-carlo); None when not estimated (exact
@@ -66,13 +68,17 @@ def evaluate_stokes(
     grid: BinGrid,
     combos: CombinationGrid,
     sample_groups: Iterable[uncertainty.SampleGroup] | None = None,
+    *,
+    params: ModelParameters = DEFAULT_PARAMETERS,
 ) -> StokesEvaluation:
-    """Evaluate the IMF of one ``St_L`` for every combination (MODEL.md §8, HC20 §2.4).
+    """Evaluate the IMF of one ``St_L`` for every combination (docs/model.md#imf, HC20 §2.4).
 
     ``level_probabilities`` yields ``(N, P_N)`` with ``P_N`` the per-bin probability on ``grid``
     (``[i_C, j_S]``), e.g. Monte-Carlo counts divided by the samples binned at that level, or the
     exact solver's output. Thresholds use the region's evaluation point; ``L`` and ``l_N`` follow
-    from ``alpha`` (MODEL.md §6); peaks use the mass-loading limit ``combos.phi_limit``.
+    from ``alpha`` (docs/model.md#nebula). ``params`` supplies the model parameters the evaluation
+    uses: ``We_star`` and ``phi1_factor`` (thresholds), ``phi_limit`` (peak) and ``rho_s``
+    (diameter); the cascade's own parameters are already in ``level_probabilities``.
 
     ``sample_groups`` (Monte-Carlo only): the counts of ``G >= 2`` groups of shards whose sum is
     the cube behind ``level_probabilities``; with them the result carries jackknife standard
@@ -101,9 +107,11 @@ def evaluate_stokes(
             integrator = imf.LevelRegionIntegrator(P, grid)
         else:
             integrator.prepare(P)
-        phi1_over_S = thresholds.rotation_threshold_coefficient(N, sel["F_rho"], a, sel["f_1"])
+        phi1_over_S = thresholds.rotation_threshold_coefficient(
+            N, sel["F_rho"], a, sel["f_1"], params=params
+        )
         phi2 = thresholds.ram_pressure_threshold(
-            N, sel["alpha"], sel["F_rho"], sel["F_beta"], a, sel["f_2"]
+            N, sel["alpha"], sel["F_rho"], sel["F_beta"], a, sel["f_2"], params=params
         )
         s_min = np.broadcast_to(thresholds.minimum_enstrophy(N), mean_phi.shape)
         I_P, Phibar = integrator.integrate(mean_phi, phi1_over_S, phi2, s_min)
@@ -119,13 +127,14 @@ def evaluate_stokes(
     Phibar_sel = np.stack(phibar_cols, axis=-1)
     l_N = L[:, None] * scale_ratio(lev)[None, :]
 
-    # HC20 Eq. 11 (MODEL.md §8): layer height limited by the Kelvin–Helmholtz scale H sqrt(beta~)
+    # HC20 Eq. 11 (docs/model.md#imf): layer height limited by the Kelvin–Helmholtz scale H
+    # sqrt(beta~)
     h_d = nebula.particle_layer_thickness(a, St_L, sel["alpha"])
     beta_t = nebula.pressure_gradient_parameter(a, sel["F_beta"])
     h = np.asarray(imf.production_layer_height(h_d, H, beta_t), dtype=np.float64)
     T_pa = float(nebula.large_eddy_time(a))
     Mdot_goal = combos.Mdot_goal
-    peak = _peak_outputs(I_P_sel, Phibar_sel, lev, l_N, rho_g, h, T_pa, region, combos.phi_limit)
+    peak = _peak_outputs(I_P_sel, Phibar_sel, lev, l_N, rho_g, h, T_pa, region, params)
     r_p_sel = drag.particle_radius_from_stokes(
         St_L, a, sel["F_rho"], rho_m=combos.rho_m, law=combos.drag_law
     )
@@ -140,7 +149,7 @@ def evaluate_stokes(
             h,
             T_pa,
             region,
-            combos.phi_limit,
+            params,
             Mdot_goal,
             peak.peak_index,
         )
@@ -213,16 +222,16 @@ def _peak_outputs(
     h: np.ndarray,
     T_pa: float,
     region: nebula.Region,
-    phi_limit: float,
+    params: ModelParameters,
 ) -> _PeakOutputs:
-    """Masses, diameters, the IMF peak and the production rate (MODEL.md §8, HC20 Eq. 11).
+    """Masses, diameters, the IMF peak and the production rate (docs/model.md#imf, HC20 Eq. 11).
 
     One code path for the full sample and for every jackknife replicate (the replicates are
     passed as extra rows, with ``l_N``, ``rho_g`` and ``h`` repeated).
     """
     M_sel = imf.clump_mass(Phibar_sel, rho_g[:, None], l_N)
-    D_sel = imf.planetesimal_diameter(M_sel) / const.KM
-    peak = imf.imf_peak(I_P_sel, Phibar_sel, phi_limit=phi_limit)
+    D_sel = imf.planetesimal_diameter(M_sel, params.rho_s) / const.KM
+    peak = imf.imf_peak(I_P_sel, Phibar_sel, phi_limit=params.phi_limit)
     idx = np.asarray(peak.index)
     found = idx >= 0
     take = np.where(found, idx, 0)[:, None]
@@ -268,7 +277,7 @@ def _jackknife_errors(
     h: np.ndarray,
     T_pa: float,
     region: nebula.Region,
-    phi_limit: float,
+    params: ModelParameters,
     Mdot_goal: float,
     peak_index: np.ndarray,
 ) -> dict[str, np.ndarray]:
@@ -288,7 +297,7 @@ def _jackknife_errors(
         np.tile(h, G),
         T_pa,
         region,
-        phi_limit,
+        params,
     )
     region_samples = np.rint(sums.samples.sum(axis=0)).astype(np.int64)  # (K, L)
     found = peak_index >= 0

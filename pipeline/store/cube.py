@@ -1,4 +1,5 @@
-"""The cascade cube: per-(St_L, N) joint histograms of log10 C and log10 S (DESIGN.md store layout).
+"""The cascade cube: per-(St_L, N) joint histograms of log10 C and log10 S
+(docs/variables.md#layout).
 
 Group ``cascade`` of a run store holds either ``counts`` (uint64, Monte-Carlo) or ``probability``
 (float32, exact solver) over ``(St_L, N, log10_C, log10_S)``, plus ``n_samples``, ``underflow``
@@ -7,9 +8,13 @@ off on both, so ``sum(counts) + off_grid == n_samples`` per plane) or ``off_grid
 and ``stored_mass`` (exact). Each writer checks that identity (exact: ``stored_mass +
 off_grid_probability == 1`` within ``integrity.exact_mass_tolerance`` of the stored dtype) and
 records a checksum per plane in the store's integrity manifest (:mod:`pipeline.store.integrity`).
-Completion of each ``St_L`` is recorded in the ``complete`` array (zarr skips all-zero chunks, so
-chunk existence proves nothing); only the run's client writes it, after the task that filled that
-``St_L`` has returned.
+The Monte-Carlo probability ``counts / n_samples`` is not stored (it would add 8 bytes per bin to
+the exact integer counts): :func:`probability` derives it, and ``pipeline.open_run`` adds it as
+``probability``, so readers see one name whatever the method. ``St_L`` is stored ascending;
+every writer and reader here finds a ``St_L`` by its label (the integrity manifest is indexed by
+store position). Completion of each ``St_L`` is the group attribute ``complete_St_L``
+(:mod:`pipeline.store.zarr_io`), written only by the run's client after the task that filled
+that ``St_L`` has returned.
 
 Encoding (only codecs built into zarr v3, so plain xarray/zarr read it)
 -----------------------------------------------------------------------
@@ -24,7 +29,7 @@ Encoding (only codecs built into zarr v3, so plain xarray/zarr read it)
   nearest, so its relative error is at most ``2^-24 ~ 6e-8`` (solver values lie in
   ``[1e-30, 1]``, far above float32's smallest normal number, 1.2e-38, so no value loses more).
   Sums over bins of non-negative values therefore keep a relative error below ``6e-8``, and the
-  ``imf`` results (region sums and ratios of them, MODEL.md §8) below ``1.2e-7`` relative.
+  ``imf`` results (region sums and ratios of them, docs/model.md#imf) below ``1.2e-7`` relative.
   Because a float32 plane cannot sum to 1 within 1e-9, ``stored_mass`` (float64, per
   ``(St_L, N)``) records the float64 sum of exactly the values stored: the stored plane, summed
   in float64, reproduces it to ~1e-12, and ``stored_mass + off_grid_probability`` equals the
@@ -49,11 +54,22 @@ from pipeline.store import integrity, zarr_io
 
 GROUP = "cascade"
 AXES = ("log10_C", "log10_S")
+SYMBOLS = {"log10_C": "C", "log10_S": "S"}
+MEANING = {
+    "log10_C": "C = Phi/<Phi>, the particle concentration factor",
+    "log10_S": "S = omega^2/<omega^2>, the local enstrophy factor",
+}
 #: edge of the inner chunks of a plane [bins]: small enough that the empty parts of a plane are
 #: not written, large enough for the compressor (at 2000 x 2000 bins 250 gave a slightly smaller
 #: paper-inner cube than 500; see ``benchmarks/store_encoding.py --chunk``)
 PLANE_CHUNK = 250
 PROBABILITY_DTYPE = np.float32
+
+
+def _attrs(long_name: str, description: str, units: str | None = "1") -> dict[str, str]:
+    """Short ``long_name`` (an axis label), the detail in ``description``."""
+    out = {"long_name": long_name, "description": description}
+    return out if units is None else {"units": units, **out}
 
 
 def plane_encoding(bins: int) -> dict:
@@ -81,79 +97,86 @@ def create_cube(
         data_vars["counts"] = (
             dims4,
             da.zeros((n_st, n_lev, b, b), dtype=np.uint64, chunks=chunks4),
-            {
-                "units": "1",
-                "long_name": "Monte-Carlo samples per (log10 C, log10 S) bin",
-                "description": "counts / n_samples estimates P(C, S, l_N) per bin (MODEL.md §4)",
-            },
+            _attrs(
+                "samples per bin",
+                "Monte-Carlo values of level N in each (log10 C, log10 S) bin; "
+                "probability = counts / n_samples (docs/model.md#monte-carlo)",
+            ),
         )
         data_vars["n_samples"] = (
             ("St_L", "N"),
             da.zeros((n_st, n_lev), dtype=np.uint64, chunks=(1, n_lev)),
-            {"units": "1", "long_name": "samples generated (binned or out of range) per level"},
+            _attrs("samples per level", "values generated at level N, binned or off the grid"),
         )
         for name, what in (("underflow", "below"), ("overflow", "at or above")):
             data_vars[name] = (
                 ("St_L", "N", "axis"),
                 da.zeros((n_st, n_lev, 2), dtype=np.uint64, chunks=(1, n_lev, 2)),
-                {"units": "1", "long_name": f"samples {what} the grid on each axis"},
+                _attrs(f"samples {what} the grid", f"values {what} the grid on each axis"),
             )
         data_vars["off_grid"] = (
             ("St_L", "N"),
             da.zeros((n_st, n_lev), dtype=np.uint64, chunks=(1, n_lev)),
-            {
-                "units": "1",
-                "long_name": "samples off the grid on either axis",
-                "description": "sum(counts) + off_grid == n_samples at every (St_L, N)",
-            },
+            _attrs(
+                "samples off the grid",
+                "values off the grid on either axis; sum(counts) + off_grid == n_samples at "
+                "every (St_L, N)",
+            ),
         )
     elif method == "exact":
         data_vars["probability"] = (
             dims4,
             da.zeros((n_st, n_lev, b, b), dtype=PROBABILITY_DTYPE, chunks=chunks4),
-            {
-                "units": "1",
-                "long_name": "probability per (log10 C, log10 S) bin, exact solver (MODEL.md §5)",
-                "description": "float64 solver value rounded to float32 (relative error <= 2^-24)",
-            },
+            _attrs(
+                "probability per bin",
+                "probability of each (log10 C, log10 S) bin at level N, exact solver "
+                "(docs/model.md#exact-solver): the float64 solver value rounded to float32 "
+                "(relative error <= 2^-24)",
+            ),
         )
         data_vars["off_grid_probability"] = (
             ("St_L", "N"),
             da.zeros((n_st, n_lev), dtype=np.float64, chunks=(1, n_lev)),
-            {"units": "1", "long_name": "probability that fell outside the grid"},
+            _attrs("off-grid probability", "probability outside the grid on either axis"),
         )
         data_vars["stored_mass"] = (
             ("St_L", "N"),
             da.zeros((n_st, n_lev), dtype=np.float64, chunks=(1, n_lev)),
-            {
-                "units": "1",
-                "long_name": "float64 sum of the stored (float32) probability plane",
-                "description": "stored_mass + off_grid_probability = 1 within finfo(float32).eps",
-            },
+            _attrs(
+                "stored mass",
+                "float64 sum of the stored (float32) probability plane; stored_mass + "
+                "off_grid_probability = 1 within finfo(float32).eps",
+            ),
         )
     else:
         raise ValueError(f"unknown cascade method {method!r}")
-    data_vars["complete"] = zarr_io.completion_variable(n_st, "levels")
     centers = grid.centers
     coords: dict[str, tuple[Any, ...]] = {
         "St_L": zarr_io.st_l_coordinate(St_L),
         "N": zarr_io.level_coordinate(levels),
-        "axis": ("axis", np.array(list(AXES), dtype=object), {"long_name": "histogram axis"}),
+        "axis": (
+            "axis",
+            np.array(list(AXES), dtype=object),
+            _attrs("histogram axis", "axis of underflow and overflow", units=None),
+        ),
     }
-    for ax, sym in zip(AXES, ("C", "S"), strict=True):
+    for ax in AXES:
         coords[ax] = (
             ax,
             centers,
             {
-                "units": "1",
-                "long_name": f"log10 of {sym} (bin centre); bins are left-closed",
+                **_attrs(
+                    f"log10 {SYMBOLS[ax]}",
+                    f"bin centre of log10 of {MEANING[ax]}; bins are left-closed "
+                    "(docs/model.md#binning)",
+                ),
                 "bounds": f"{ax}_bounds",
             },
         )
         coords[f"{ax}_bounds"] = (
             (ax, "nv"),
             zarr_io.bounds(grid.edges),
-            {"units": "1", "long_name": f"bin edges of {ax} [lower, upper)"},
+            _attrs(f"log10 {SYMBOLS[ax]} bin edges", f"bin edges of {ax}, [lower, upper)"),
         )
     ds = xr.Dataset(data_vars, coords=coords)
     ds[plane_var].encoding.update(plane_encoding(b))
@@ -162,6 +185,7 @@ def create_cube(
         log10_min=float(grid.log10_min),
         log10_max=float(grid.log10_max),
         method=method,
+        **{zarr_io.COMPLETE_ATTR: []},
     )
     zarr_io.write_template(ds, store, GROUP)
 
@@ -172,18 +196,19 @@ def _label(store: Path, st_index: int, N_index: int) -> str:
 
 def write_counts(
     store: Path,
-    st_index: int,
+    St_L: float,
     level_count_arrays: Iterator[tuple[int, np.ndarray]],
     n_samples: np.ndarray,
     underflow: np.ndarray,
     overflow: np.ndarray,
     off_grid: np.ndarray | None = None,
 ) -> None:
-    """Write all levels of one ``St_L`` (its own region: whole chunks only).
+    """Write all levels of the ``St_L`` label (its own region: whole chunks only).
 
     Each plane's mass identity is checked before it is written (IntegrityError, naming the
     region, if it fails) and its checksum recorded in the manifest after all are written.
     """
+    st_index = zarr_io.st_l_position(store, GROUP, St_L)  # the store's (ascending) position
     counts = zarr_io.open_array(store, f"{GROUP}/counts")
     # the dtypes stored, so that the checksums match what a reader decodes
     n_samples = np.asarray(n_samples, dtype=np.uint64)
@@ -223,25 +248,29 @@ def stored_probability(probability: np.ndarray) -> np.ndarray:
 
 
 def write_probability_level(
-    store: Path, st_index: int, N_index: int, probability: np.ndarray
+    store: Path, St_L: float, N_index: int, probability: np.ndarray
 ) -> float:
-    """Write one exact-solver level (one whole shard); return its ``stored_mass``.
+    """Write one exact-solver level of the ``St_L`` label (one whole shard); return its
+    ``stored_mass``.
 
     The returned value is the float64 sum of exactly the float32 values written; the caller
     records it per level with :func:`write_stored_mass`.
     """
+    i = zarr_io.st_l_position(store, GROUP, St_L)
     stored = stored_probability(probability)
-    zarr_io.open_array(store, f"{GROUP}/probability")[st_index, N_index] = stored
+    zarr_io.open_array(store, f"{GROUP}/probability")[i, N_index] = stored
     return float(stored.sum(dtype=np.float64))
 
 
 def write_exact_region(
-    store: Path, st_index: int, levels: Iterator[tuple[int, np.ndarray, float]], n_levels: int
+    store: Path, St_L: float, levels: Iterator[tuple[int, np.ndarray, float]], n_levels: int
 ) -> None:
-    """Write one ``St_L`` of the exact cube from ``(N_index, probability, off_grid)`` levels.
+    """Write the ``St_L`` label of the exact cube from ``(N_index, probability, off_grid)``
+    levels.
 
     Each level's mass is checked before it is written; checksums are recorded at the end.
     """
+    st_index = zarr_io.st_l_position(store, GROUP, St_L)  # the store's (ascending) position
     prob = zarr_io.open_array(store, f"{GROUP}/probability")
     off = np.zeros(n_levels, dtype=np.float64)
     stored_mass = np.zeros(n_levels, dtype=np.float64)
@@ -258,31 +287,58 @@ def write_exact_region(
         stored_mass[k] = mass
         checksums[k] = integrity.plane_checksum(stored, off[k])
     zarr_io.open_array(store, f"{GROUP}/off_grid_probability")[st_index] = off
-    write_stored_mass(store, st_index, stored_mass)
+    zarr_io.open_array(store, f"{GROUP}/stored_mass")[st_index] = stored_mass
     if integrity.has_manifest(store):
         integrity.record_cascade_checksums(store, st_index, checksums)
 
 
-def write_stored_mass(store: Path, st_index: int, stored_mass: np.ndarray) -> None:
+def write_off_grid(store: Path, St_L: float, off_grid: np.ndarray) -> None:
+    i = zarr_io.st_l_position(store, GROUP, St_L)
+    zarr_io.open_array(store, f"{GROUP}/off_grid_probability")[i] = off_grid
+
+
+def write_stored_mass(store: Path, St_L: float, stored_mass: np.ndarray) -> None:
     """Record the float64 sums of one ``St_L``'s stored planes (see the module docstring)."""
-    zarr_io.open_array(store, f"{GROUP}/stored_mass")[st_index] = stored_mass
+    i = zarr_io.st_l_position(store, GROUP, St_L)
+    zarr_io.open_array(store, f"{GROUP}/stored_mass")[i] = stored_mass
 
 
-def level_probabilities(store: Path, st_index: int) -> Iterator[tuple[int, np.ndarray]]:
-    """Yield ``(N, P_N)`` for one ``St_L``, one level at a time (float64 per-bin probability).
+def level_probabilities(store: Path, St_L: float) -> Iterator[tuple[int, np.ndarray]]:
+    """Yield ``(N, P_N)`` for the ``St_L`` label, one level at a time (float64 per bin).
 
-    Monte-Carlo counts are divided by the samples generated at that level (MODEL.md §4).
+    Monte-Carlo counts are divided by the samples generated at that level
+    (docs/model.md#monte-carlo).
     """
     root = zarr_io.open_root(store, mode="r")
+    i = zarr_io.st_l_position(store, GROUP, St_L)
     levels = np.asarray(zarr_io.member_array(root, f"{GROUP}/N")[:])
     method = root[GROUP].attrs["method"]
     if method == "montecarlo":
         counts = zarr_io.member_array(root, f"{GROUP}/counts")
-        n = np.asarray(zarr_io.member_array(root, f"{GROUP}/n_samples")[st_index], dtype=np.float64)
+        n = np.asarray(zarr_io.member_array(root, f"{GROUP}/n_samples")[i], dtype=np.float64)
         for k, N in enumerate(levels):
-            dense = np.asarray(counts[st_index, k], dtype=np.float64)
+            dense = np.asarray(counts[i, k], dtype=np.float64)
             yield int(N), dense / n[k] if n[k] > 0 else dense
     else:
         prob = zarr_io.member_array(root, f"{GROUP}/probability")
         for k, N in enumerate(levels):
-            yield int(N), np.asarray(prob[st_index, k], dtype=np.float64)
+            yield int(N), np.asarray(prob[i, k], dtype=np.float64)
+
+
+PROBABILITY_ATTRS = _attrs(
+    "probability per bin",
+    "probability of each (log10 C, log10 S) bin at level N; Monte-Carlo: counts / n_samples, "
+    "derived on reading, not stored (docs/variables.md#probability)",
+)
+
+
+def probability(cube: xr.Dataset) -> xr.DataArray:
+    """The per-bin probability of a ``cascade`` dataset, whatever its method (lazy if ``cube``
+    is). Exact: the stored ``probability``. Monte-Carlo: ``counts / n_samples`` in float64 (the
+    same division the evaluation uses), NaN where a level holds no samples (not yet written)."""
+    if "probability" in cube.data_vars:
+        return cube["probability"]
+    n = cube["n_samples"].astype(np.float64)
+    p = cube["counts"].astype(np.float64) / n.where(n > 0)
+    p.attrs = dict(PROBABILITY_ATTRS)
+    return p.rename("probability")

@@ -184,7 +184,8 @@ def create_manifest(
             ),
         },
         coords={
-            "St_L": ("St_L", np.asarray(St_L, dtype=np.float64), {"units": "1"}),
+            # ascending, as in the cube and imf groups: one position per St_L label in all three
+            "St_L": ("St_L", np.sort(np.asarray(St_L, dtype=np.float64)), {"units": "1"}),
             "N": ("N", np.asarray(levels, dtype=np.int64), {"units": "1"}),
             "imf_variable": (
                 "imf_variable",
@@ -351,7 +352,7 @@ def raise_if_imf_damaged(store: Path) -> None:
     store = Path(store)
     if not has_manifest(store):
         return
-    done = zarr_io.completed(store, "imf")
+    done = zarr_io.completed_flags(store, "imf")
     damage = [d for i in np.flatnonzero(done) for d in verify_imf_region(store, int(i))]
     if damage:
         raise DamagedRunError(
@@ -364,7 +365,7 @@ def raise_if_imf_damaged(store: Path) -> None:
 def verify_store(store: Path) -> tuple[list[Damage], dict[str, np.ndarray]]:
     """Check every completed region of a run; return ``(damage, completion flags per group)``."""
     store = Path(store)
-    done = {g: zarr_io.completed(store, g) for g in ("cascade", "imf")}
+    done = {g: zarr_io.completed_flags(store, g) for g in ("cascade", "imf")}
     damage: list[Damage] = []
     for i in np.flatnonzero(done["cascade"]):
         damage += verify_cascade_region(store, int(i))

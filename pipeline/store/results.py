@@ -1,11 +1,13 @@
 """The results dataset: IMFs, peaks and production rates of every nebula combination.
 
-Group ``imf`` of a run store (DESIGN.md store layout). Dimensions ``St_L, alpha, F_rho, A_ratio,
-F_beta, threshold`` (and ``N`` for per-level variables); one chunk per ``St_L``, written whole by
-the evaluate task of that ``St_L``, which records each variable's checksum in the integrity
-manifest (:mod:`pipeline.store.integrity`). Combinations outside the mass budget (or excluded by the
-sweep's restrictions) hold NaN / -1 / False and ``in_budget = False``: masked and flagged, not
-absent.
+Group ``imf`` of a run store (docs/variables.md#layout). Dimensions ``St_L, alpha, F_rho,
+A_ratio, F_beta, threshold`` (and ``N`` for per-level variables); one chunk per ``St_L``, written
+whole by the evaluate task of that ``St_L``, which records each variable's checksum in the
+integrity manifest (:mod:`pipeline.store.integrity`). Numeric coordinates are ascending; the
+evaluation works in the spec's order, and :func:`write_evaluation` places every value by its
+labels. Combinations outside the mass budget (or excluded by the sweep's restrictions) hold
+NaN / -1 / False and ``in_budget = False``: masked and flagged, not absent. ``peak_state`` says
+in one code why a combination has a peak or not (:data:`PEAK_STATES`).
 """
 
 from __future__ import annotations
@@ -18,7 +20,8 @@ import dask.array as da
 import numpy as np
 import xarray as xr
 
-from pipeline.model.combinations import COMBINATION_DIMS, CombinationGrid
+from pipeline.model.combinations import COMBINATION_DIMS, THRESHOLD_AXIS, CombinationGrid
+from pipeline.model.parameters import DEFAULT_PARAMETERS, ModelParameters
 from pipeline.store import integrity, zarr_io
 
 if TYPE_CHECKING:  # (evaluation loads numba: only the evaluate task needs it)
@@ -26,70 +29,102 @@ if TYPE_CHECKING:  # (evaluation loads numba: only the evaluate task needs it)
 
 GROUP = "imf"
 
-#: name -> (has level axis, dtype, units, long_name)
+#: name -> (has level axis, dtype, units, long_name); long_name is short (an axis label), the
+#: detail is in :data:`DESCRIPTIONS`.
 VARIABLES: dict[str, tuple[bool, str, str, str]] = {
-    "I_P": (True, "float64", "1", "probability that a clump of size l_N forms a planetesimal"),
-    "Phibar": (True, "float64", "1", "mean mass loading of the planetesimal-forming clumps"),
+    "I_P": (True, "float64", "1", "I_P"),
+    "Phibar": (True, "float64", "1", "Phibar"),
     "M_g": (True, "float64", "g", "planetesimal mass"),
     "D_km": (True, "float64", "km", "planetesimal diameter"),
-    "D_peak_km": (False, "float64", "km", "diameter at the IMF peak"),
-    "N_peak": (False, "int64", "1", "cascade level of the IMF peak (-1: none)"),
-    "I_P_peak": (False, "float64", "1", "I_P at the IMF peak"),
-    "Phibar_peak": (False, "float64", "1", "Phibar at the IMF peak"),
-    "M_peak_g": (False, "float64", "g", "planetesimal mass at the IMF peak"),
-    "Mdot_pa": (
-        False,
-        "float64",
-        "g s-1",
-        "planetesimal production rate in the annulus (HC20 Eq. 11)",
-    ),
+    "D_peak_km": (False, "float64", "km", "peak diameter"),
+    "N_peak": (False, "int64", "1", "peak level N"),
+    "I_P_peak": (False, "float64", "1", "I_P at the peak"),
+    "Phibar_peak": (False, "float64", "1", "Phibar at the peak"),
+    "M_peak_g": (False, "float64", "g", "peak mass"),
+    "Mdot_pa": (False, "float64", "g s-1", "production rate"),
     "Mdot_ratio": (False, "float64", "1", "Mdot_pa / Mdot_goal"),
-    "r_p_cm": (False, "float64", "cm", "particle radius of this St_L"),
-    "over_mass_limit": (
-        False,
-        "bool",
-        "1",
-        "peak has Phibar above the mass-loading limit (questionable)",
-    ),
-    "forms_planetesimals": (False, "bool", "1", "some level has I_P > 0"),
-    "in_budget": (False, "bool", "1", "combination inside the solids-mass budget and evaluated"),
+    "r_p_cm": (False, "float64", "cm", "particle radius"),
+    "over_mass_limit": (False, "bool", "1", "over the mass-loading limit"),
+    "forms_planetesimals": (False, "bool", "1", "forms planetesimals"),
+    "in_budget": (False, "bool", "1", "in the mass budget"),
+}
+
+DESCRIPTIONS: dict[str, str] = {
+    "I_P": "probability that a clump of size l_N forms a planetesimal (docs/model.md#imf)",
+    "Phibar": "mean mass loading of the planetesimal-forming clumps of level N (docs/model.md#imf)",
+    "M_g": "planetesimal (clump) mass Phibar rho_g l_N^3 (docs/model.md#imf)",
+    "D_km": "planetesimal diameter for a density of 2 g cm-3 (docs/model.md#imf)",
+    "D_peak_km": "diameter at the IMF peak (docs/model.md#imf)",
+    "N_peak": "cascade level of the IMF peak; -1 when there is none (why: peak_state)",
+    "I_P_peak": "I_P at the IMF peak",
+    "Phibar_peak": "Phibar at the IMF peak",
+    "M_peak_g": "planetesimal mass at the IMF peak",
+    "Mdot_pa": "planetesimal production rate in the annulus (HC20 Eq. 11, docs/model.md#imf)",
+    "Mdot_ratio": "Mdot_pa / Mdot_goal (the group attribute Mdot_goal_g_per_s)",
+    "r_p_cm": "particle radius of this St_L (docs/model.md#drag)",
+    "over_mass_limit": "no forming level has Phibar <= phi_limit: the peak was taken above the "
+    "mass-loading limit and is an extrapolation (docs/variables.md#over-mass-limit)",
+    "forms_planetesimals": "some level has I_P > 0",
+    "in_budget": "inside the solids-mass budget, allowed by the spec's restrict rules, and "
+    "evaluated (docs/model.md#mass-budget)",
 }
 
 #: Monte-Carlo error estimate (docs/model.md#monte-carlo): present only in Monte-Carlo runs with
 #: at least two shard groups, absent (not zero) otherwise. Same layout as VARIABLES.
 ERROR_VARIABLES: dict[str, tuple[bool, str, str, str]] = {
-    "I_P_stderr": (True, "float64", "1", "standard error of I_P (jackknife over shard groups)"),
-    "Phibar_stderr": (
-        True,
-        "float64",
-        "1",
-        "standard error of Phibar (jackknife over shard groups)",
-    ),
-    "D_peak_km_stderr": (
-        False,
-        "float64",
-        "km",
-        "standard error of D_peak_km (jackknife over shard groups, peak found per replicate)",
-    ),
-    "Mdot_ratio_stderr": (
-        False,
-        "float64",
-        "1",
-        "standard error of Mdot_ratio (jackknife over shard groups, peak found per replicate)",
-    ),
-    "region_samples": (
-        True,
-        "int64",
-        "1",
-        "Monte-Carlo samples inside the planetesimal-forming region R_N (-1: masked)",
-    ),
-    "n_region_samples": (
-        False,
-        "int64",
-        "1",
-        "Monte-Carlo samples inside the forming region at the IMF peak level (-1: masked)",
-    ),
+    "I_P_stderr": (True, "float64", "1", "standard error of I_P"),
+    "Phibar_stderr": (True, "float64", "1", "standard error of Phibar"),
+    "D_peak_km_stderr": (False, "float64", "km", "standard error of the peak diameter"),
+    "Mdot_ratio_stderr": (False, "float64", "1", "standard error of Mdot_pa / Mdot_goal"),
+    "region_samples": (True, "int64", "1", "samples in the forming region"),
+    "n_region_samples": (False, "int64", "1", "samples in the forming region at the peak"),
 }
+
+DESCRIPTIONS.update(
+    {
+        "I_P_stderr": "delete-one-group jackknife standard error of I_P over the run's shard "
+        "groups (docs/model.md#monte-carlo); NaN where unknown",
+        "Phibar_stderr": "jackknife standard error of Phibar (docs/model.md#monte-carlo); NaN "
+        "where the forming region is empty or the error is unknown",
+        "D_peak_km_stderr": "jackknife standard error of D_peak_km, each replicate finding its "
+        "own peak (docs/model.md#monte-carlo)",
+        "Mdot_ratio_stderr": "jackknife standard error of Mdot_ratio, each replicate finding its "
+        "own peak (docs/model.md#monte-carlo)",
+        "region_samples": "Monte-Carlo samples binned inside the planetesimal-forming region of "
+        "level N; -1 where masked or unknown",
+        "n_region_samples": "Monte-Carlo samples inside the forming region at the IMF peak level "
+        "(0 without a peak, -1 where masked or unknown)",
+    }
+)
+
+PEAK_STATE = "peak_state"
+STORED_NAMES = (*VARIABLES, PEAK_STATE)  # every data variable of the group, in order
+#: code -> meaning of ``peak_state`` (CF ``flag_values`` / ``flag_meanings``). 0 is the
+#: template's fill value: a region not yet written reads "not_written", never a real state.
+PEAK_STATES: dict[int, str] = {
+    0: "not_written",
+    1: "outside_budget_or_excluded",
+    2: "no_peak",
+    3: "peak",
+    4: "peak_over_mass_limit",
+}
+
+
+def peak_state(in_budget: np.ndarray, forms: np.ndarray, over_mass_limit: np.ndarray) -> np.ndarray:
+    """The ``peak_state`` code of each combination from its three flags (int8)."""
+    ib, f, over = (np.asarray(x, dtype=bool) for x in (in_budget, forms, over_mass_limit))
+    return np.select([~ib, ~f, over], [1, 2, 4], default=3).astype(np.int8)
+
+
+MODEL_ATTR_PREFIX = "model_"
+
+
+def model_attrs(params: ModelParameters) -> dict[str, float]:
+    """The ``imf`` group's attributes recording the model parameters: ``model_<key>`` for every
+    ``[model]`` key (``model_We_star``, ``model_gamma``, ...), and ``phi_limit`` (the peaks'
+    mass-loading limit) under its own name as well."""
+    out = {f"{MODEL_ATTR_PREFIX}{k}": v for k, v in params.as_dict().items()}
+    return {"phi_limit": params.phi_limit, **out}
 
 
 def create_results(
@@ -97,16 +132,18 @@ def create_results(
     St_L: Sequence[float],
     levels: Sequence[int],
     combinations: CombinationGrid,
+    model: ModelParameters = DEFAULT_PARAMETERS,
     error_groups: int = 0,
 ) -> None:
-    """Write the ``imf`` template: dimensions, coordinates and attributes from ``combinations``.
+    """Write the ``imf`` template: dimensions, coordinates and attributes from ``combinations``,
+    and the model parameters the run evaluates with (:func:`model_attrs`).
 
     With ``error_groups >= 2`` the template also holds :data:`ERROR_VARIABLES`, each with an
     ``error_groups`` attribute (the ``G`` of the jackknife).
     """
     comb_shape = combinations.shape
     n_st, n_lev = len(St_L), len(levels)
-    data_vars = {}
+    data_vars: dict[str, tuple[Any, ...]] = {}
     variables = dict(VARIABLES)
     if error_groups >= 2:
         variables.update(ERROR_VARIABLES)
@@ -117,10 +154,19 @@ def create_results(
         data_vars[name] = (
             dims,
             da.zeros(shape, dtype=dtype, chunks=chunks),
-            {"units": units, "long_name": long_name}
+            {"units": units, "long_name": long_name, "description": DESCRIPTIONS[name]}
             | ({"error_groups": int(error_groups)} if name in ERROR_VARIABLES else {}),
         )
-    data_vars["complete"] = zarr_io.completion_variable(n_st, "combinations")
+    data_vars[PEAK_STATE] = (
+        ("St_L", *COMBINATION_DIMS),
+        da.zeros((n_st, *comb_shape), dtype=np.int8, chunks=(1, *comb_shape)),
+        {
+            "long_name": "peak state",
+            "description": "why a combination has an IMF peak or not (docs/variables.md#masking)",
+            "flag_values": list(PEAK_STATES),
+            "flag_meanings": " ".join(PEAK_STATES.values()),
+        },
+    )
     coords = {
         "St_L": zarr_io.st_l_coordinate(St_L),
         "N": zarr_io.level_coordinate(levels),
@@ -128,26 +174,21 @@ def create_results(
     }
     ds = xr.Dataset(data_vars, coords=coords)
     ds.attrs.update(combinations.attrs())
+    ds.attrs.update(model_attrs(model))
+    ds.attrs[zarr_io.COMPLETE_ATTR] = []
     zarr_io.write_template(ds, store, GROUP)
 
 
-def write_evaluation(store: Path, st_index: int, ev: StokesEvaluation) -> None:
-    """Write one ``St_L``'s evaluation into its own region (whole chunks)."""
-    checksums = {}
-    for name in VARIABLES:
-        arr = zarr_io.open_array(store, f"{GROUP}/{name}")
-        values = np.asarray(getattr(ev, name), dtype=arr.dtype)
-        arr[st_index] = values
-        checksums[name] = integrity.content_checksum(values)
+def stored_values(ev: StokesEvaluation) -> dict[str, np.ndarray]:
+    """Every ``imf`` data variable of one ``St_L`` from its evaluation (the spec's order); the
+    error variables only when the evaluation estimated them."""
+    out = {name: np.asarray(getattr(ev, name)) for name in VARIABLES}
+    out[PEAK_STATE] = peak_state(ev.in_budget, ev.forms_planetesimals, ev.over_mass_limit)
     for name in ERROR_VARIABLES:
         value = getattr(ev, name)
         if value is not None:
-            arr = zarr_io.open_array(store, f"{GROUP}/{name}")
-            values = np.asarray(value, dtype=arr.dtype)
-            arr[st_index] = values
-            checksums[name] = integrity.content_checksum(values)
-    if integrity.has_manifest(store):
-        integrity.record_imf_checksums(store, st_index, checksums)
+            out[name] = np.asarray(value)
+    return out
 
 
 def with_unknown_errors(ev: StokesEvaluation) -> StokesEvaluation:
@@ -166,6 +207,38 @@ def has_error_variables(store: Path) -> bool:
     """Whether the store's ``imf`` template holds the Monte-Carlo error variables."""
     root = zarr_io.open_root(Path(store), mode="r")
     return f"{GROUP}/I_P_stderr" in root
+
+
+def _store_order(store: Path, combinations: CombinationGrid) -> list[np.ndarray]:
+    """Per combination dimension, the evaluation's index of each stored coordinate label."""
+    order = []
+    for dim in COMBINATION_DIMS:
+        evaluated = {v: k for k, v in enumerate(combinations.axis_values(dim))}
+        stored = zarr_io.open_array(store, f"{GROUP}/{dim}", mode="r")[:]
+        names = dim == THRESHOLD_AXIS.name  # variant names; the other dimensions are numbers
+        labels = [str(v) if names else float(v) for v in np.asarray(stored).ravel()]
+        order.append(np.asarray([evaluated[v] for v in labels], dtype=np.int64))
+    return order
+
+
+def write_evaluation(
+    store: Path, St_L: float, ev: StokesEvaluation, combinations: CombinationGrid
+) -> None:
+    """Write one ``St_L``'s evaluation into its own region (whole chunks), every value placed by
+    its labels (the evaluation is in the spec's order, the store ascending), and record each
+    variable's checksum in the integrity manifest."""
+    st_index = zarr_io.st_l_position(store, GROUP, St_L)  # the store's (ascending) position
+    order = _store_order(store, combinations)
+    checksums = {}
+    for name, values in stored_values(ev).items():
+        for axis, index in enumerate(order):
+            values = np.take(values, index, axis=axis)
+        arr = zarr_io.open_array(store, f"{GROUP}/{name}")
+        values = np.asarray(values, dtype=arr.dtype)
+        arr[st_index] = values
+        checksums[name] = integrity.content_checksum(values)
+    if integrity.has_manifest(store):
+        integrity.record_imf_checksums(store, st_index, checksums)
 
 
 def summarize(store: Path) -> dict:

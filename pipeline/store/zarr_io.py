@@ -3,11 +3,10 @@
 from __future__ import annotations
 
 import warnings
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
-import dask.array as da
 import numpy as np
 import xarray as xr
 import zarr
@@ -17,7 +16,7 @@ def write_template(ds: xr.Dataset, store: Path, group: str) -> None:
     """Write ``ds``'s metadata and coordinates (not its lazy data) as ``group`` of ``store``.
 
     Data variables must be lazy (dask) so that ``compute=False`` writes no chunk: each task later
-    fills its own region (DESIGN.md: template first, then regions).
+    fills its own region (docs/README.md#data-flow: template first, then regions).
     """
     ds.to_zarr(str(store), group=group, mode="w-", compute=False, zarr_format=3, consolidated=False)
 
@@ -54,23 +53,44 @@ def member_array(group: zarr.Group, path: str) -> zarr.Array:
     return member
 
 
-# The coordinates both groups share, defined once.
+# The coordinates both groups share, defined once. Both are stored ascending (St_L sorted here,
+# whatever order the spec lists it in): writers and readers find a St_L by its label, never by
+# its position in the spec (:func:`st_l_position`).
 
 
 def st_l_coordinate(St_L: Sequence[float]) -> tuple[str, np.ndarray, dict[str, str]]:
     return (
         "St_L",
-        np.asarray(St_L, dtype=np.float64),
-        {"units": "1", "long_name": "Stokes number at the largest eddy scale L"},
+        np.sort(np.asarray(St_L, dtype=np.float64)),
+        {
+            "units": "1",
+            "long_name": "St_L",
+            "description": "Stokes number of the particles at the largest eddy scale L "
+            "(docs/model.md#constants)",
+        },
     )
 
 
 def level_coordinate(levels: Sequence[int]) -> tuple[str, np.ndarray, dict[str, str]]:
     return (
         "N",
-        np.asarray(levels, dtype=np.int64),
-        {"units": "1", "long_name": "cascade level (l_N = 2^(-N/3) L)"},
+        np.sort(np.asarray(levels, dtype=np.int64)),
+        {
+            "units": "1",
+            "long_name": "cascade level N",
+            "description": "cascade level; the cell size is l_N = 2^(-N/3) L "
+            "(docs/model.md#levels)",
+        },
     )
+
+
+def st_l_position(store: Path, group: str, St_L: float) -> int:
+    """Position of the ``St_L`` label in ``group``'s ``St_L`` coordinate (exact match)."""
+    values = np.asarray(open_array(store, f"{group}/St_L", mode="r")[:], dtype=np.float64)
+    hits = np.flatnonzero(values == float(St_L))
+    if hits.size != 1:
+        raise KeyError(f"{store}/{group}: no St_L = {St_L!r} in the store ({values.tolist()})")
+    return int(hits[0])
 
 
 def bounds(edges: np.ndarray) -> np.ndarray:
@@ -79,34 +99,59 @@ def bounds(edges: np.ndarray) -> np.ndarray:
 
 
 # Completion of each St_L region is recorded explicitly (zarr skips all-zero chunks, so chunk
-# existence proves nothing), in a ``complete`` array per group written only by the run's client.
+# existence proves nothing). It is bookkeeping, not science: it lives in the group attribute
+# ``complete_St_L`` (the St_L labels whose region is fully written), not among the data
+# variables, and only the run's client writes it, after the task that wrote a region returned.
+
+COMPLETE_ATTR = "complete_St_L"
 
 
-def completion_variable(n_st: int, what: str) -> tuple:
-    """The template entry of a group's ``complete`` array (one flag per ``St_L``)."""
-    return (
-        ("St_L",),
-        da.zeros((n_st,), dtype=bool, chunks=(n_st,)),
-        {"long_name": f"all {what} of this St_L are written"},
-    )
+def _complete_labels(attrs: Mapping[str, Any]) -> set[float]:
+    value = attrs.get(COMPLETE_ATTR, [])
+    return {float(v) for v in value} if isinstance(value, list) else set()
 
 
-def mark_complete(store: Path, group: str, st_index: int) -> None:
-    """Record that ``St_L`` number ``st_index`` of ``group`` is fully written (client only)."""
-    arr = open_array(store, f"{group}/complete")
-    flags = np.asarray(arr[:], dtype=bool)
-    flags[st_index] = True
-    arr[:] = flags
+def mark_complete(store: Path, group: str, St_L: float) -> None:
+    """Record that the ``St_L`` region of ``group`` is fully written (client only)."""
+    g = open_root(store, mode="r+")[group]
+    done = _complete_labels(g.attrs)
+    done.add(float(St_L))
+    g.attrs[COMPLETE_ATTR] = sorted(done)
+    # Keep the consolidated metadata (what plain xarray reads) as current as the attribute.
+    consolidate(store)
 
 
-def mark_incomplete(store: Path, group: str, st_index: int) -> None:
+def mark_incomplete(store: Path, group: str, St_L: float) -> None:
     """Clear the completion of one ``St_L`` of ``group`` (a damaged region to recompute)."""
-    arr = open_array(store, f"{group}/complete")
-    flags = np.asarray(arr[:], dtype=bool)
-    flags[st_index] = False
-    arr[:] = flags
+    g = open_root(store, mode="r+")[group]
+    done = _complete_labels(g.attrs)
+    done.discard(float(St_L))
+    g.attrs[COMPLETE_ATTR] = sorted(done)
+    if isinstance(g, zarr.Group) and "complete" in g:  # a store of the older layout
+        flags = np.asarray(member_array(g, "complete")[:], dtype=bool)
+        labels = np.asarray(member_array(g, "St_L")[:], dtype=np.float64)
+        flags[labels == float(St_L)] = False
+        open_array(store, f"{group}/complete")[:] = flags
+    consolidate(store)
 
 
-def completed(store: Path, group: str) -> np.ndarray:
-    """Completion flags per ``St_L`` of ``group``."""
-    return np.asarray(open_array(store, f"{group}/complete", mode="r")[:], dtype=bool)
+def completed(store: Path, group: str) -> frozenset[float]:
+    """The ``St_L`` labels whose region of ``group`` is recorded complete.
+
+    Stores written before the attribute existed kept a boolean ``complete`` array per group;
+    its flags still count, so such a run resumes without recomputing finished regions.
+    """
+    g = open_root(store, mode="r")[group]
+    done = _complete_labels(g.attrs)
+    if isinstance(g, zarr.Group) and "complete" in g:
+        flags = np.asarray(member_array(g, "complete")[:], dtype=bool)
+        labels = np.asarray(member_array(g, "St_L")[:], dtype=np.float64)
+        done |= {float(v) for v, f in zip(labels, flags, strict=True) if f}
+    return frozenset(done)
+
+
+def completed_flags(store: Path, group: str) -> np.ndarray:
+    """Completion per stored ``St_L`` position of ``group`` (bool, the coordinate's order)."""
+    labels = np.asarray(open_array(store, f"{group}/St_L", mode="r")[:], dtype=np.float64)
+    done = completed(store, group)
+    return np.array([float(v) in done for v in labels], dtype=bool)

@@ -1,6 +1,6 @@
 """Where a sweep runs: the cluster backends, their settings, TLS, and the shared-storage check.
 
-Backends (DESIGN.md, deployment):
+Backends (docs/README.md#architecture, deployment):
 
 * ``local`` — an embedded ``LocalCluster`` on 127.0.0.1 (the default);
 * ``scheduler`` — a running Dask scheduler at a given address (``tcp://`` or ``tls://``);
@@ -47,10 +47,11 @@ if TYPE_CHECKING:
 log = logging.getLogger(__name__)
 
 BACKENDS = ("local", "scheduler", "slurm")
-DEFAULT_LOCAL_WORKERS = 2  # DESIGN.md: the embedded default is 2 workers x 1 thread
+DEFAULT_LOCAL_WORKERS = 2  # docs/spec.md#cluster: the embedded default is 2 workers x 1 thread
 DEFAULT_JOBS = 2
 DEFAULT_CORES = 1
 DEFAULT_MEMORY = "4GB"  # a 2000^2, N_max 60 shard peaks at 0.73 GB (README benchmarks)
+DEFAULT_CONNECT_TIMEOUT_S = 10.0  # an unreachable --scheduler is one line after this (issue 8)
 JOB_STATUS_INTERVAL_S = 5.0  # squeue is rate-limited on real clusters: ask at most this often
 _WALLTIME_RE = re.compile(r"(\d+-)?\d{1,3}:\d{2}:\d{2}\Z")
 
@@ -83,6 +84,8 @@ SETTINGS: tuple[Setting, ...] = (
     Setting("workers", "--workers", None, DEFAULT_LOCAL_WORKERS),
     Setting("threads_per_worker", "--threads-per-worker", None, 1),
     Setting("memory_limit", "--memory-limit", None),
+    # Not Dask's distributed.comm.timeouts.connect: its packaged 30 s would always win here.
+    Setting("connect_timeout", "--connect-timeout", None, DEFAULT_CONNECT_TIMEOUT_S),
     Setting("jobs", "--jobs", None),
     Setting("adapt", "--adapt", None),
     Setting("queue", "--queue", "jobqueue.slurm.queue"),
@@ -110,6 +113,7 @@ class ClusterSettings:
     workers: int = DEFAULT_LOCAL_WORKERS
     threads_per_worker: int = 1
     memory_limit: str | None = None
+    connect_timeout: float = DEFAULT_CONNECT_TIMEOUT_S  # seconds to reach --scheduler
     jobs: int | None = None
     adapt: tuple[int, int] | None = None
     queue: str | None = None
@@ -204,6 +208,10 @@ def _validate(values: dict[str, Any], sources: dict[str, str], flags: Mapping[st
         raise ClusterError(f"give either jobs or adapt, not both ({' and '.join(sorted(both))})")
     if backend == "slurm" and values["jobs"] is None and values["adapt"] is None:
         values["jobs"] = DEFAULT_JOBS
+    t = values["connect_timeout"]
+    if isinstance(t, bool) or not isinstance(t, int | float) or not t > 0:
+        raise bad("connect_timeout", f"must be a number of seconds > 0, got {t!r}")
+    values["connect_timeout"] = float(t)
     wt = values["walltime"]
     if not isinstance(wt, str) or not _WALLTIME_RE.match(wt):
         raise bad("walltime", f"must look like HH:MM:SS or D-HH:MM:SS, got {wt!r}")
@@ -432,8 +440,10 @@ def local_client(
     if dask.config.get("distributed.comm.require-encryption", False):
         kwargs["security"] = True
     # Dask's INFO chatter (nannies starting, comms closing at shutdown) is not progress: the
-    # runner reports progress itself. -v on the CLI turns library logging back on.
-    kwargs["silence_logs"] = logging.INFO if log.isEnabledFor(logging.INFO) else logging.ERROR
+    # runner reports progress itself. Nor is a worker's "Compute Failed" traceback dump (logged
+    # at ERROR): the task's error reaches the client, which reports it in one line. -v on the
+    # CLI turns library logging back on.
+    kwargs["silence_logs"] = logging.INFO if log.isEnabledFor(logging.INFO) else logging.CRITICAL
     with (
         LocalCluster(
             n_workers=workers,
@@ -458,19 +468,19 @@ def scheduler_client(settings: ClusterSettings) -> Iterator[Client]:
         address = f"tcp://{address}"
     security = client_security(settings, address)
     try:
-        client = Client(address, security=security)
+        client = Client(address, security=security, timeout=f"{settings.connect_timeout}s")
     except (OSError, TimeoutError) as err:
-        raise _connect_failure(address, err) from None
+        raise _connect_failure(address, err, settings.connect_timeout) from None
     try:
         yield client
     finally:
         client.close()
 
 
-def _connect_failure(address: str, err: BaseException) -> ClusterError:
+def _connect_failure(address: str, err: BaseException, timeout_s: float) -> ClusterError:
     """The one-line error for a failed connection: a TLS mismatch is a setting the user fixes
-    (:class:`ClusterError`); a scheduler that does not answer is the environment's
-    (:class:`SchedulerUnreachableError`)."""
+    (:class:`ClusterError`); a scheduler that does not answer within ``timeout_s``
+    (``--connect-timeout``) is the environment's (:class:`SchedulerUnreachableError`)."""
     detail = " ".join(str(err).split()) or type(err).__name__
     if address.startswith("tcp://") and speaks_tls(address):
         return ClusterError(
@@ -482,7 +492,10 @@ def _connect_failure(address: str, err: BaseException) -> ClusterError:
             f"--scheduler {address}: TLS connection failed (is the certificate signed by the "
             f"scheduler's CA, and the key the certificate's?): {detail}"
         )
-    return SchedulerUnreachableError(f"--scheduler {address}: cannot connect: {detail}")
+    return SchedulerUnreachableError(
+        f"--scheduler {address}: cannot connect within {timeout_s:g}s "
+        f"(--connect-timeout): {detail}; nothing was created"
+    )
 
 
 def slurm_job_kwargs(settings: ClusterSettings, log_directory: str) -> dict[str, Any]:

@@ -1,10 +1,10 @@
 """The plan of a sweep: every task, its key, dependencies and store region (pure, no Dask).
 
 Everything a run does is derived here from the spec alone, so a plan can be inspected and tested
-without a cluster (STYLE.md: plan apart from run). The plan holds every task of both stages
-(DESIGN.md, data flow) as a frozen record: Monte-Carlo shards, the reduce (or exact solve) of each
-``St_L`` into its cube region, and the evaluation of each ``St_L`` into its ``imf`` region. A
-shard's random stream depends only on the spec's seed and the shard's key
+without a cluster (docs/README.md#layers: plan apart from run). The plan holds every task of both
+stages (docs/README.md#data-flow) as a frozen record: Monte-Carlo shards, the reduce (or exact
+solve) of each ``St_L`` into its cube region, and the evaluation of each ``St_L`` into its ``imf``
+region. A shard's random stream depends only on the spec's seed and the shard's key
 ``(st_index, shard_index)``, never on the worker, the time or the order in which shards finish.
 
 The runner only drops what is already finished (:meth:`Plan.pending`), submits the rest and
@@ -22,6 +22,7 @@ import numpy as np
 from pipeline.model import nebula
 from pipeline.model.combinations import CombinationGrid
 from pipeline.model.grid import BinGrid
+from pipeline.model.parameters import DEFAULT_PARAMETERS, ModelParameters
 from pipeline.store.cube import GROUP as CUBE_GROUP
 from pipeline.store.results import GROUP as IMF_GROUP
 from pipeline.sweep.spec import SweepSpec
@@ -45,10 +46,14 @@ class ShardKey:
 
 @dataclass(frozen=True)
 class StoreRegion:
-    """The part of the store a task writes: one ``St_L`` slab of a group (whole chunks)."""
+    """The part of the store a task writes: one ``St_L`` slab of a group (whole chunks).
+
+    Named by the ``St_L`` label, not a position: the store keeps ``St_L`` ascending whatever
+    order the spec lists it in (the spec's position ``st_index`` only names tasks and seeds).
+    """
 
     group: str
-    st_index: int
+    St_L: float
 
 
 def shard_seed(seed: int, key: ShardKey) -> np.random.SeedSequence:
@@ -93,6 +98,7 @@ class ShardTask:
     levels: int
     prune_level: int
     grid: BinGrid
+    params: ModelParameters = DEFAULT_PARAMETERS  # Gamma, multiplier widths (the sampler's)
 
     @property
     def st_index(self) -> int:
@@ -133,7 +139,7 @@ class ReduceTask:
 
     @property
     def region(self) -> StoreRegion | None:
-        return StoreRegion(CUBE_GROUP, self.st_index)
+        return StoreRegion(CUBE_GROUP, self.St_L)
 
 
 @dataclass(frozen=True)
@@ -145,6 +151,7 @@ class ExactTask:
     St_L: float
     levels: int
     grid: BinGrid
+    params: ModelParameters = DEFAULT_PARAMETERS  # Gamma, multiplier widths (the kernels')
 
     @property
     def name(self) -> str:
@@ -156,7 +163,7 @@ class ExactTask:
 
     @property
     def region(self) -> StoreRegion | None:
-        return StoreRegion(CUBE_GROUP, self.st_index)
+        return StoreRegion(CUBE_GROUP, self.St_L)
 
 
 @dataclass(frozen=True)
@@ -169,6 +176,7 @@ class EvaluateTask:
     grid: BinGrid
     combinations: CombinationGrid
     cascade: str  # name of the task that writes this St_L's cube region
+    params: ModelParameters = DEFAULT_PARAMETERS  # We*, Phi_1 factor, mass-loading limit, rho_s
     # Monte-Carlo error estimate: this St_L's shards by jackknife group (:func:`error_group`);
     # empty when there is none. Their files must still be on disk when the task runs.
     error_groups: tuple[tuple[ShardKey, ...], ...] = ()
@@ -183,7 +191,7 @@ class EvaluateTask:
 
     @property
     def region(self) -> StoreRegion | None:
-        return StoreRegion(IMF_GROUP, self.st_index)
+        return StoreRegion(IMF_GROUP, self.St_L)
 
 
 Task = ShardTask | ReduceTask | ExactTask | EvaluateTask
@@ -243,11 +251,11 @@ class Plan:
         on disk (``shards_on_disk`` holds :attr:`ShardKey.name` values), and every shard of a
         ``St_L`` whose cube region is complete. Dependencies on finished tasks are dropped.
         """
-        done_cubes = {r.st_index for r in complete if r.group == CUBE_GROUP}
+        done_cubes = {r.St_L for r in complete if r.group == CUBE_GROUP}
         out: list[Task] = []
         for t in self.tasks:
             if isinstance(t, ShardTask):
-                if t.st_index in done_cubes or t.key.name in shards_on_disk:
+                if t.St_L in done_cubes or t.key.name in shards_on_disk:
                     continue
             elif t.region in complete:
                 continue
@@ -294,11 +302,20 @@ def make_plan(spec: SweepSpec) -> Plan:
                     key = ShardKey(i, j)
                     shards.append(key)
                     tasks.append(
-                        ShardTask(key, float(st), n, int(c.seed), c.levels, c.prune_level, grid)
+                        ShardTask(
+                            key,
+                            float(st),
+                            n,
+                            int(c.seed),
+                            c.levels,
+                            c.prune_level,
+                            grid,
+                            spec.model,
+                        )
                     )
             cascade = ReduceTask(i, float(st), tuple(shards))
         else:
-            cascade = ExactTask(i, float(st), c.levels, grid)
+            cascade = ExactTask(i, float(st), c.levels, grid, spec.model)
         tasks.append(cascade)
         groups: tuple[tuple[ShardKey, ...], ...] = ()
         G = c.error_groups or 1
@@ -306,7 +323,9 @@ def make_plan(spec: SweepSpec) -> Plan:
             groups = tuple(
                 tuple(k for k in shards if error_group(k.shard_index, G) == g) for g in range(G)
             )
-        evaluations.append(EvaluateTask(i, float(st), grid, combos, cascade.name, groups))
+        evaluations.append(
+            EvaluateTask(i, float(st), grid, combos, cascade.name, spec.model, groups)
+        )
     return Plan(
         spec=spec,
         grid=grid,

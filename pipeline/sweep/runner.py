@@ -1,6 +1,6 @@
 """Run (or resume) a sweep on Dask (``pipeline.sweep.cluster`` starts and connects the cluster).
 
-The plan (:mod:`pipeline.sweep.plan`) holds every task of both stages (DESIGN.md, data flow):
+The plan (:mod:`pipeline.sweep.plan`) holds every task of both stages (docs/README.md#data-flow):
 
 1. *cascade* — Monte-Carlo: one task per shard writes a shard file, then one reduce task per
    ``St_L`` sums its shards in integers and writes that ``St_L``'s region of the cube; exact: one
@@ -34,6 +34,8 @@ from pipeline.store import lock as store_lock
 from pipeline.sweep import cluster
 from pipeline.sweep.events import (
     DamageFound,
+    PhaseFinished,
+    PhaseStarted,
     PreviousRunGone,
     Progress,
     ProgressEvent,
@@ -42,11 +44,13 @@ from pipeline.sweep.events import (
     StageCounts,
     TaskFinished,
     TasksSubmitted,
+    current_stage,
+    stage_eta,
 )
 from pipeline.sweep.plan import Plan, ShardTask, StoreRegion, Task, make_plan
 from pipeline.sweep.spec import SweepSpec
-from pipeline.sweep.tasks import TaskOutcome, execute
-from pipeline.sweep.workspace import Workspace, prepare_store, store_paths
+from pipeline.sweep.tasks import TaskOutcome, execute, warm_kernels
+from pipeline.sweep.workspace import Workspace, check_store, prepare_store, store_paths
 
 if TYPE_CHECKING:
     from distributed import Client, Future
@@ -92,6 +96,17 @@ def dask_client(
         yield session.client
 
 
+def _connect_phase(settings: cluster.ClusterSettings) -> str:
+    if settings.backend == "scheduler":
+        return (
+            f"connecting to the Dask scheduler at {settings.scheduler} "
+            f"(timeout {settings.connect_timeout:g}s)"
+        )
+    if settings.backend == "slurm":
+        return "starting the Slurm cluster (worker jobs wait in the queue)"
+    return "starting the embedded Dask cluster on 127.0.0.1"
+
+
 @contextmanager
 def run_client(
     spec: SweepSpec,
@@ -102,13 +117,17 @@ def run_client(
 ) -> Iterator[cluster.Session]:
     """The session a run uses: ``client`` if given, else one from the cluster settings (CLI
     flags, then the spec's ``[cluster]`` table, then Dask's configuration, then the defaults:
-    an embedded LocalCluster of 2 workers x 1 thread, DESIGN.md; ``pipeline.sweep.cluster``).
-    Cluster settings never change a result."""
+    an embedded LocalCluster of 2 workers x 1 thread, docs/README.md#architecture;
+    ``pipeline.sweep.cluster``).
+    Cluster settings never change a result. Connecting is a progress phase of its own."""
     if client is not None:
         yield cluster.Session(client)
         return
     settings = cluster.resolve_settings(cluster_flags, spec.cluster, spec_path=spec.source)
+    emit(PhaseStarted("connect", _connect_phase(settings)))
+    t0 = time.perf_counter()
     with cluster.connect(settings, store_dir, name=spec.name, emit=emit) as session:
+        emit(PhaseFinished("connect", time.perf_counter() - t0))
         yield session
 
 
@@ -131,7 +150,10 @@ def run_sweep(
     ``cluster_flags`` are the CLI's settings named as in ``pipeline.sweep.cluster.SETTINGS``
     (``backend``, ``jobs``, ``queue``, ``tls_ca_file``, ...); ``None`` values are not given.
 
-    Order: the cluster is reached and every worker is shown to see the store's directory
+    Order (nothing is created or repointed before success is possible): the read-only checks
+    (the store and the catalog entry belong to this spec); the cluster is reached (an
+    unreachable scheduler fails after ``connect_timeout``) and every worker is shown to see the
+    store's directory
     before anything of the run is written; then the store's lock is taken and held for the
     rest of the call: a second run on the same store raises
     :class:`~pipeline.store.lock.StoreLockedError` before touching anything. Resuming a store
@@ -143,6 +165,7 @@ def run_sweep(
     store = store.resolve()
     work_dir = work_dir.resolve()
     emit = progress or _ignore
+    check_store(plan, store, catalog_dir)
     flags = {
         "scheduler": scheduler,
         "workers": workers,
@@ -185,7 +208,12 @@ def _run_locked(
     if resuming:
         previous = str(run_store.check_same_spec(store, spec.spec_hash).get("status", ""))
     catalog.check_writable(catalog_dir)  # fail before creating anything, not after
+    if not resuming:
+        emit(PhaseStarted("template", f"writing the store template {store}"))
+    t_template = time.perf_counter()
     created = prepare_store(plan, store, catalog_dir)
+    if not resuming:
+        emit(PhaseFinished("template", time.perf_counter() - t_template))
     versions = run_store.check_code_version(
         store, run_store.read_attrs(store), allow_mixed_versions
     )
@@ -200,16 +228,16 @@ def _run_locked(
             _reopen_damaged(store, damage)
 
     def register(status: str, finished: str = "") -> None:
-        catalog.write_entry(
-            catalog.CatalogEntry(
-                name=spec.name,
+        catalog.register_run(
+            spec.name,
+            spec.spec_hash,
+            plan.method,
+            catalog.CatalogRun(
                 store=str(store),
-                spec_hash=spec.spec_hash,
                 status=status,
                 created=created,
                 finished=finished,
                 package_version=run_store.package_version(),
-                method=plan.method,
             ),
             catalog_dir,
         )
@@ -222,8 +250,7 @@ def _run_locked(
     except BaseException:
         _mark_interrupted(store, register)
         raise
-    run_store.set_status(store, "complete", finished=True)
-    zarr_io.consolidate(store)
+    run_store.set_status(store, "complete", finished=True)  # (consolidates the metadata)
     finished = str(run_store.read_attrs(store)["finished"])
     register("complete", finished)
     if work_dir.exists():
@@ -252,9 +279,38 @@ def _reopen_damaged(store: Path, damage: list[integrity.Damage]) -> None:
     damaged cascade region also reopens its imf region, which is computed from it."""
     for d in damage:
         log.info("damaged: %s; recomputing it", d.describe())  # the CLI prints DamageFound
-        zarr_io.mark_incomplete(store, results.GROUP, d.st_index)
+        zarr_io.mark_incomplete(store, results.GROUP, d.St_L)
         if d.group == cube.GROUP:
-            zarr_io.mark_incomplete(store, cube.GROUP, d.st_index)
+            zarr_io.mark_incomplete(store, cube.GROUP, d.St_L)
+
+
+def _warm_workers(client: Client, plan: Plan, emit: Progress) -> None:
+    """Compile the kernels on every worker as a phase of its own (see ``warm_kernels``)."""
+    workers = list(client.scheduler_info().get("workers", {}))
+    if not workers:
+        return
+    emit(
+        PhaseStarted(
+            "compile",
+            f"compiling the {plan.method} and evaluation kernels on {len(workers)} worker(s) "
+            "(numba; seconds when cached, up to a minute the first time on a machine)",
+        )
+    )
+    t0 = time.perf_counter()
+    futures = [
+        client.submit(
+            warm_kernels,
+            plan.method,
+            plan.combinations,
+            key=f"warm-{plan.spec.spec_hash[:12]}-{k}",
+            workers=[w],
+            allow_other_workers=False,
+            pure=False,
+        )
+        for k, w in enumerate(workers)
+    ]
+    client.gather(futures)
+    emit(PhaseFinished("compile", time.perf_counter() - t0))
 
 
 def _finished_work(
@@ -263,7 +319,7 @@ def _finished_work(
     """Regions recorded complete in the store, and intact shard files of unfinished cubes."""
     regions = {t.region for t in plan.tasks if t.region is not None}
     flags = {g: zarr_io.completed(Path(ws.store), g) for g in {r.group for r in regions}}
-    complete = {r for r in regions if flags[r.group][r.st_index]}
+    complete = {r for r in regions if r.St_L in flags[r.group]}
     open_shards = [
         (t.key.name, t.key.st_index, t.key.shard_index)
         for t in plan.pending(complete, ())
@@ -294,6 +350,8 @@ def _execute(
     todo = plan.pending(complete, on_disk)
     report.shards_found_on_disk = len(on_disk)
     report.shards_total = len(on_disk) + sum(isinstance(t, ShardTask) for t in todo)
+    if todo:
+        _warm_workers(client, plan, emit)
     totals = StageCounts()
     futures: dict[str, Future] = {}
     tasks_by_key: dict[str, Task] = {}
@@ -305,19 +363,24 @@ def _execute(
         tasks_by_key[key] = task
         totals = totals.plus_one(task.stage)
     report.cascade_tasks, report.evaluate_tasks = totals.cascade, totals.evaluate
-    emit(TasksSubmitted(totals, report.shards_found_on_disk))
+    emit(TasksSubmitted(plan.method, totals, report.shards_found_on_disk))
     done = StageCounts()
     samples = 0
+    first_done: dict[str, float] = {}
     for fut in as_completed(list(futures.values())):
         task = tasks_by_key[fut.key]
         outcome: TaskOutcome = fut.result()  # re-raises a task's error here, with its traceback
+        now = time.perf_counter() - t0
+        first_done.setdefault(task.stage, now)
         done = done.plus_one(task.stage)
         if isinstance(task, ShardTask):
             report.shards_executed += int(outcome.ran)
             samples += outcome.samples
         elif task.region is not None:
-            zarr_io.mark_complete(Path(ws.store), task.region.group, task.region.st_index)
-        emit(TaskFinished(task.stage, task.St_L, done, totals, time.perf_counter() - t0, samples))
+            zarr_io.mark_complete(Path(ws.store), task.region.group, task.region.St_L)
+        stage = current_stage(done, totals)
+        eta = stage_eta(first_done.get(stage), now, getattr(done, stage), getattr(totals, stage))
+        emit(TaskFinished(task.stage, task.St_L, done, totals, now, samples, stage, eta))
         fut.release()
     emit(RunFinished(time.perf_counter() - t0))
 

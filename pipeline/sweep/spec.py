@@ -1,14 +1,16 @@
 """The sweep specification: a TOML file parsed into frozen, validated, typed objects.
 
-A spec names everything that determines a run's result and nothing else (DESIGN.md, "The sweep
-spec"); ``SweepSpec.canonical_toml()`` renders exactly that part deterministically and its sha256,
-``SweepSpec.spec_hash``, is the run's identity. Cluster settings and the free-text description
-are carried along but are not part of the identity, because they never change a result.
+A spec names everything that determines a run's result and nothing else (docs/spec.md);
+``SweepSpec.canonical_toml()`` renders exactly that part deterministically and its sha256,
+``SweepSpec.spec_hash``, is the run's identity. Cluster settings and the free-text description are
+carried along but are not part of the identity, because they never change a result.
 
-The keys are documented in ``sweeps/README.md``. Physics behind the values: the cascade (levels,
-pruning, Monte-Carlo counts, binning) is MODEL.md §2–5 and HC20 §2.2 / Table 2; the nebula
-parameters are MODEL.md §6 (HC20 §2.3.1–2.3.2), the parameter grids MODEL.md §6.2, the threshold
-factors MODEL.md §7 (HC20 §2.3.3), the drag laws MODEL.md §9.
+The keys are documented in ``docs/spec.md``. Physics behind the values: the cascade (levels,
+pruning, Monte-Carlo counts, binning) is docs/model.md#levels to #exact-solver and HC20 §2.2 /
+Table 2; the nebula parameters are docs/model.md#nebula (HC20 §2.3.1–2.3.2), the parameter grids
+docs/model.md#parameter-grids, the threshold factors docs/model.md#thresholds (HC20 §2.3.3), the
+drag laws docs/model.md#drag; the optional ``[model]`` table holds the cascade model's own
+parameters (:class:`pipeline.model.parameters.ModelParameters`).
 
 Every problem with a spec is reported as one :class:`SpecError` naming the file, the dotted key and
 the reason; no ``KeyError``/``TypeError``/``tomllib`` exception escapes :func:`parse_spec` or
@@ -36,6 +38,12 @@ from pipeline.model.grid import BinGrid
 from pipeline.model.montecarlo.limits import MAX_LEVELS as MC_MAX_LEVELS
 from pipeline.model.montecarlo.limits import MAX_LIVE_LEVEL as MC_MAX_LIVE_LEVEL
 from pipeline.model.multipliers import ST_L_MIN
+from pipeline.model.parameters import (
+    DEFAULT_PARAMETERS,
+    PARAMETER_NAMES,
+    ModelParameterError,
+    ModelParameters,
+)
 from pipeline.model.thresholds import ThresholdVariant
 
 __all__ = [
@@ -56,24 +64,26 @@ __all__ = [
 ]
 
 METHODS = ("montecarlo", "exact")
-"""Cascade engines: the Monte-Carlo cascade (MODEL.md §4) or the exact one-point solver (§5)."""
+"""Cascade engines: the Monte-Carlo cascade (docs/model.md#monte-carlo) or the exact one-point
+solver (docs/model.md#exact-solver)."""
 
 # The choices below are the model's registries, named here for the validator and the tests.
 REGION_NAMES: tuple[str, ...] = tuple(nebula.REGIONS)
-"""Nebula regions of MODEL.md §6.1 (:data:`pipeline.model.nebula.REGIONS`)."""
+"""Nebula regions of docs/model.md#mass-budget (:data:`pipeline.model.nebula.REGIONS`)."""
 
 DRAG_LAWS: tuple[str, ...] = tuple(drag.DRAG_LAWS)
-"""Particle drag laws of MODEL.md §9 (:data:`pipeline.model.drag.DRAG_LAWS`)."""
+"""Particle drag laws of docs/model.md#drag (:data:`pipeline.model.drag.DRAG_LAWS`)."""
 
 BUILTIN_THRESHOLD_VARIANTS: Mapping[str, ThresholdVariant] = thresholds.THRESHOLD_VARIANTS
-"""Built-in threshold variants (MODEL.md §6.2, §7; :data:`pipeline.model.thresholds`)."""
+"""Built-in threshold variants (docs/model.md#parameter-grids, #thresholds;
+:data:`pipeline.model.thresholds`)."""
 
 MAX_LEVELS = 100
 MAX_BINS = 20000
 MAX_ST_L = 10.0
 MIN_ST_L = ST_L_MIN
 MAX_ABS_LOG10 = 300.0  # C and S are float64: 10^±308 is the end of the representable range
-DEFAULT_BINS = 2000  # MODEL.md §4: 2000 x 2000 bins over 20 decades
+DEFAULT_BINS = 2000  # docs/model.md#monte-carlo: 2000 x 2000 bins over 20 decades
 DEFAULT_LOG10_RANGE = (-10.0, 10.0)
 DEFAULT_SHARDS = 1
 DEFAULT_SEED = 0
@@ -84,7 +94,7 @@ Cost grows with the number of groups (one pass over each group's counts per leve
 jackknife's own precision grows slowly (its relative error is about ``1/sqrt(2 (G - 1))``:
 27% at G = 8, 19% at G = 16); eight keeps the estimate within the sweep's 25% time budget.
 """
-DEFAULT_RHO_M = float(RHO_PARTICLE)  # g/cm^3, MODEL.md §9
+DEFAULT_RHO_M = float(RHO_PARTICLE)  # g/cm^3, docs/model.md#drag
 DEFAULT_DRAG_LAW = drag.DEFAULT_DRAG_LAW
 
 NAME_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*\Z")
@@ -94,7 +104,7 @@ _BARE_KEY_RE = re.compile(r"[A-Za-z0-9_-]+\Z")
 # restrict rules" check is skipped rather than allocating a huge mask while validating.
 _MASK_CHECK_LIMIT = 10_000_000
 
-_TOP_KEYS = ("name", "description", "cascade", "nebula", "cluster")
+_TOP_KEYS = ("name", "description", "cascade", "nebula", "model", "cluster")
 _CASCADE_KEYS = (
     "method",
     "St_L",
@@ -164,14 +174,15 @@ class SpecError(ValueError):
 
 @dataclass(frozen=True, slots=True)
 class CascadeSpec:
-    """The ``[cascade]`` table: which cascade is computed and how it is binned (MODEL.md §2–5).
+    """The ``[cascade]`` table: which cascade is computed and how it is binned (docs/model.md#levels
+    to #exact-solver).
 
     ``St_L`` are the large-eddy Stokes numbers [-] in the given order; ``levels`` is N_max.
     ``prune_level`` (N_p), ``cascades`` and ``shards`` (both per St_L) and ``seed`` apply to the
     Monte-Carlo method only (HC20 §2.2, Table 2) and are ``None`` for ``method == "exact"``;
     so is ``error_groups``, the number ``G`` of shard groups of the jackknife error estimate
     (``1``: no estimate; default :func:`default_error_groups`).
-    ``bins`` per axis over ``log10_range`` [decades] of both log10 C and log10 S (MODEL.md §4).
+    ``bins`` per axis over ``log10_range`` [decades] of both log10 C and log10 S (docs/model.md#monte-carlo).
     """
 
     method: str
@@ -187,14 +198,15 @@ class CascadeSpec:
 
     @property
     def grid(self) -> BinGrid:
-        """The binning grid shared by the log10 C and log10 S axes (MODEL.md §4)."""
+        """The binning grid shared by the log10 C and log10 S axes (docs/model.md#monte-carlo)."""
         return BinGrid(self.bins, self.log10_range[0], self.log10_range[1])
 
 
 @dataclass(frozen=True, slots=True)
 class Restriction:
     """A combination whose ``when_key`` takes one of ``when_values`` is evaluated only if its
-    ``only_key`` takes one of ``only_values`` (MODEL.md §6.2: A/A_o = 30 only with F_rho = 0.3).
+    ``only_key`` takes one of ``only_values`` (docs/model.md#parameter-grids: A/A_o = 30 only with
+    F_rho = 0.3).
 
     Keys are names from ``SWEPT_PARAMETERS``; values are stored sorted (their order carries no
     meaning), as floats.
@@ -215,13 +227,14 @@ class Restriction:
 
 @dataclass(frozen=True, slots=True)
 class NebulaSpec:
-    """The ``[nebula]`` table: the swept nebula parameters (MODEL.md §6, HC20 §2.3).
+    """The ``[nebula]`` table: the swept nebula parameters (docs/model.md#nebula, HC20 §2.3).
 
     ``alpha`` (turbulence), ``F_rho`` (gas density factor), ``A_ratio`` (A/A_o) and ``F_beta``
     (headwind factor) are the swept axes [-]; ``threshold_variants`` holds the selected threshold
-    variants, in the order selected, as ``(name, f_1, f_2)`` (MODEL.md §7). ``rho_m`` is the
-    particle material density [g/cm^3] and ``drag_law`` one of ``DRAG_LAWS`` (MODEL.md §9).
-    ``restrict`` are rules that all must pass for a combination to be evaluated.
+    variants, in the order selected, as ``(name, f_1, f_2)`` (docs/model.md#thresholds). ``rho_m``
+    is the particle material density [g/cm^3] and ``drag_law`` one of ``DRAG_LAWS``
+    (docs/model.md#drag). ``restrict`` are rules that all must pass for a combination to be
+    evaluated.
     """
 
     region: str
@@ -269,7 +282,7 @@ class ClusterSpec:
     """The optional ``[cluster]`` table. Not part of the identity: it never changes a result.
 
     ``None`` means "not given here" so CLI flags and the runner's defaults (an embedded
-    LocalCluster of 2 workers x 1 thread, DESIGN.md) can fill it in.
+    LocalCluster of 2 workers x 1 thread, docs/spec.md#cluster) can fill it in.
     """
 
     workers: int | None = None
@@ -295,9 +308,10 @@ class ClusterSpec:
 
 @dataclass(frozen=True, slots=True)
 class SweepSpec:
-    """A validated sweep. Equality compares the identity only (name, cascade, nebula):
+    """A validated sweep. Equality compares the identity only (name, cascade, nebula, model):
     ``description``, ``cluster`` and ``source`` (the file it was read from, or ``None``) are
     excluded, exactly as they are excluded from :meth:`canonical_toml` and :attr:`spec_hash`.
+    ``model`` holds the ``[model]`` table's parameters, docs/model.md's defaults where not given.
     """
 
     name: str
@@ -306,12 +320,17 @@ class SweepSpec:
     nebula: NebulaSpec
     cluster: ClusterSpec = field(default_factory=ClusterSpec, compare=False)
     source: str | None = field(default=None, compare=False)
+    model: ModelParameters = DEFAULT_PARAMETERS
 
     def canonical_toml(self) -> str:
         """Deterministic TOML of everything that determines the result, defaults filled in.
 
         Fixed key order, floats via ``repr`` (round trip exactly), restrict rules sorted; no
         description and no cluster table. ``parse_spec(s.canonical_toml()) == s``.
+
+        The ``[model]`` table is written, with every parameter, only when some parameter differs
+        from its default: a spec without ``[model]`` (or one restating the defaults, like
+        ``rho_m = 3.0`` restates a default) keeps the identity it had before the table existed.
         """
         c, n = self.cascade, self.nebula
         lines = [f"name = {_toml_value(self.name)}", "", "[cascade]"]
@@ -352,6 +371,9 @@ class SweepSpec:
         lines += [
             f"{_toml_key(name)} = {_toml_value((f1, f2))}" for name, f1, f2 in n.threshold_variants
         ]
+        if self.model != DEFAULT_PARAMETERS:
+            lines += ["", "[model]"]
+            lines += [f"{_toml_key(k)} = {_toml_value(v)}" for k, v in self.model.as_dict().items()]
         return "\n".join(lines) + "\n"
 
     @property
@@ -557,8 +579,9 @@ class _Validator:
             description = self.string(doc["description"], "description")
         cascade = self.cascade(self.required(doc, "", "cascade"))
         nebula = self.nebula(self.required(doc, "", "nebula"))
+        model = self.model(doc.get("model", {}))
         cluster = self.cluster(doc.get("cluster", {}))
-        return SweepSpec(name, description, cascade, nebula, cluster, source)
+        return SweepSpec(name, description, cascade, nebula, cluster, source, model)
 
     def cascade(self, value: object) -> CascadeSpec:
         t = self.table(value, "cascade", _CASCADE_KEYS)
@@ -654,7 +677,8 @@ class _Validator:
                 f"must lie within [-{MAX_ABS_LOG10:g}, {MAX_ABS_LOG10:g}] decades (C and S are "
                 f"float64), got [{lo!r}, {hi!r}]",
             )
-        # Bins are left-closed (MODEL.md §4), so log10 = 0 is on the grid iff lo <= 0 < hi.
+        # Bins are left-closed (docs/model.md#monte-carlo), so log10 = 0 is on the grid iff lo <= 0
+        # < hi.
         if not lo <= 0.0 < hi:
             self.fail(
                 key,
@@ -810,6 +834,15 @@ class _Validator:
 
         values = self.number_list(raw, k, in_swept)
         return param, tuple(sorted(values))
+
+    def model(self, value: object) -> ModelParameters:
+        """The ``[model]`` table: every key optional, docs/model.md's value where absent."""
+        t = self.table(value, "model", PARAMETER_NAMES)
+        values = {k: self.number(v, f"model.{k}") for k, v in t.items()}
+        try:
+            return ModelParameters(**values)
+        except ModelParameterError as err:
+            self.fail(f"model.{err.key}", err.reason)
 
     def cluster(self, value: object) -> ClusterSpec:
         t = self.table(value, "cluster", _CLUSTER_KEYS)

@@ -1,4 +1,4 @@
-"""What each task of a plan does on a worker (DESIGN.md, data flow).
+"""What each task of a plan does on a worker (docs/README.md#data-flow).
 
 Every task is idempotent: a shard whose file exists is not recomputed, and a region is always
 written whole, so a lost worker's task can simply run again. Tasks never record completion; the
@@ -14,7 +14,9 @@ from pathlib import Path
 
 import numpy as np
 
+from pipeline.model.combinations import CombinationGrid
 from pipeline.model.evaluation import evaluate_stokes
+from pipeline.model.grid import BinGrid
 from pipeline.store import cube, results, run_store, shards
 from pipeline.sweep.plan import EvaluateTask, ExactTask, ReduceTask, ShardTask, Task
 from pipeline.sweep.workspace import Workspace
@@ -48,6 +50,26 @@ def execute(task: Task, ws: Workspace, *done: TaskOutcome) -> TaskOutcome:
     return TaskOutcome(task.name, seconds=time.perf_counter() - t0)
 
 
+def warm_kernels(method: str, combinations: CombinationGrid) -> float:
+    """Compile (or load from numba's cache) every kernel a worker will run, on a tiny input of
+    the same types; returns the seconds it took. Run once per worker before the real tasks, so
+    compilation is a phase of its own instead of a silent first task. Changes no result."""
+    t0 = time.perf_counter()
+    grid = BinGrid(8, -2.0, 2.0)
+    if method == "montecarlo":
+        from pipeline.model.montecarlo import run_shard
+
+        run_shard(0.04, 3, 1, 1, grid, np.random.SeedSequence(0))
+    else:
+        from pipeline.model.exact import exact_levels
+
+        for _ in exact_levels(0.04, 2, grid):
+            pass
+    P = np.full((grid.bins, grid.bins), 1.0 / grid.bins**2)
+    evaluate_stokes(0.04, iter([(1, P)]), grid, combinations)
+    return time.perf_counter() - t0
+
+
 def _shard(task: ShardTask, ws: Workspace, t0: float) -> TaskOutcome:
     """One Monte-Carlo shard into its file; a no-op when the file already exists."""
     from pipeline.model.montecarlo import run_shard
@@ -56,7 +78,13 @@ def _shard(task: ShardTask, ws: Workspace, t0: float) -> TaskOutcome:
     if path.exists():  # written by an earlier attempt of this very task (retries)
         return TaskOutcome(task.name, ran=False)
     result = run_shard(
-        task.St_L, task.levels, task.prune_level, task.cascades, task.grid, task.seed_sequence()
+        task.St_L,
+        task.levels,
+        task.prune_level,
+        task.cascades,
+        task.grid,
+        task.seed_sequence(),
+        params=task.params,
     )
     key = (task.key.st_index, task.key.shard_index)
     shards.write_shard(path, result, ws.spec_hash, key, run_store.engine_version())
@@ -71,7 +99,7 @@ def _reduce(task: ReduceTask, ws: Workspace) -> None:
     total = shards.sum_shard_files(paths, ws.spec_hash)
     cube.write_counts(
         Path(ws.store),
-        task.st_index,
+        task.St_L,
         ((N - 1, total.dense(N)) for N in range(1, total.levels + 1)),
         total.n_samples,
         total.underflow,
@@ -87,9 +115,9 @@ def _exact(task: ExactTask, ws: Workspace) -> None:
 
     stream = (
         (lev.N - 1, lev.probability, lev.off_grid)
-        for lev in exact_levels(task.St_L, task.levels, task.grid)
+        for lev in exact_levels(task.St_L, task.levels, task.grid, params=task.params)
     )
-    cube.write_exact_region(Path(ws.store), task.st_index, stream, task.levels)
+    cube.write_exact_region(Path(ws.store), task.St_L, stream, task.levels)
 
 
 def _evaluate(task: EvaluateTask, ws: Workspace) -> None:
@@ -99,7 +127,7 @@ def _evaluate(task: EvaluateTask, ws: Workspace) -> None:
     Monte-Carlo standard errors, one group in memory at a time (docs/model.md#monte-carlo).
     """
     store = Path(ws.store)
-    probabilities = cube.level_probabilities(store, task.st_index)
+    probabilities = cube.level_probabilities(store, task.St_L)
     groups = None
     unknown_errors = False
     # (a store created before the error variables existed is evaluated without them)
@@ -114,8 +142,13 @@ def _evaluate(task: EvaluateTask, ws: Workspace) -> None:
             log.warning("St_L = %g: shard files gone, error bars stored as unknown", task.St_L)
             unknown_errors = True
     ev = evaluate_stokes(
-        task.St_L, probabilities, task.grid, task.combinations, sample_groups=groups
+        task.St_L,
+        probabilities,
+        task.grid,
+        task.combinations,
+        sample_groups=groups,
+        params=task.params,
     )
     if unknown_errors:
         ev = results.with_unknown_errors(ev)
-    results.write_evaluation(store, task.st_index, ev)
+    results.write_evaluation(store, task.St_L, ev, task.combinations)

@@ -1,4 +1,4 @@
-"""The exact solver: iterated separable convolution, level by level (MODEL.md §5)."""
+"""The exact solver: iterated separable convolution, level by level (docs/model.md#exact-solver)."""
 
 from __future__ import annotations
 
@@ -8,7 +8,6 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import fft as sfft
 
-from pipeline.model.constants import GAMMA_CORRELATION
 from pipeline.model.exact.convolution import (
     _add_clean_cols,
     _add_clean_rows,
@@ -25,6 +24,7 @@ from pipeline.model.exact.lattice import (
     origin_position,
 )
 from pipeline.model.grid import BinGrid
+from pipeline.model.parameters import DEFAULT_PARAMETERS, ModelParameters
 
 PRUNE_TOL = 1e-30  # cells below this probability are set to zero after each level [-]
 FFT_NOISE_REL = 1e-14  # FFT outputs below this times the column maximum are round-off [-]
@@ -33,7 +33,7 @@ DEFAULT_FFT_MIN_TAPS = 64  # taps of a negative part applied directly; the rest 
 
 @dataclass(frozen=True, eq=False)
 class ExactLevel:
-    """One level of the exact solution (MODEL.md §5).
+    """One level of the exact solution (docs/model.md#exact-solver).
 
     ``probability`` (bins, bins) [i_C, j_S] is the probability per bin on the grid; ``lost``
     (2, 2) the probability off the grid per [axis (C, S), side (under, over)]; ``off_grid`` the
@@ -76,7 +76,7 @@ def _step(
     gamma: float,
     fft_min_taps: int,
 ) -> None:
-    """Advance the working array by one split (MODEL.md §5; module docstring).
+    """Advance the working array by one split (docs/model.md#exact-solver; module docstring).
 
     The negative parts ``f-``, ``g-`` longer than ``fft_min_taps`` are split: their
     ``fft_min_taps`` taps next to 0, which carry almost all of the mass, are applied directly
@@ -193,11 +193,11 @@ def _report(st: _State, N: int, grid: BinGrid) -> ExactLevel:
     return ExactLevel(N, grid_p, lost, off_grid, st.truncated, mean)
 
 
-def _check_args(levels: int, gamma: float) -> None:
+def _check_args(levels: int, params: ModelParameters) -> None:
     if int(levels) != levels or levels < 1:
         raise ValueError(f"levels must be an integer >= 1, got {levels!r}")
-    if not 0.0 <= gamma <= 1.0:
-        raise ValueError(f"gamma must lie in [0, 1], got {gamma!r}")
+    if not isinstance(params, ModelParameters):
+        raise TypeError(f"params must be ModelParameters, got {type(params).__name__}")
 
 
 def exact_levels(
@@ -205,23 +205,24 @@ def exact_levels(
     levels: int,
     grid: BinGrid,
     *,
-    gamma: float = GAMMA_CORRELATION,
+    params: ModelParameters = DEFAULT_PARAMETERS,
     fft_min_taps: int = DEFAULT_FFT_MIN_TAPS,
     margin_bins: int | None = None,
     kernel_method: str = "auto",
 ) -> Iterator[ExactLevel]:
-    """Stream the exact solution level by level, ``N = 1..levels`` (MODEL.md §5).
+    """Stream the exact solution level by level, ``N = 1..levels`` (docs/model.md#exact-solver).
 
     Each yielded :class:`ExactLevel` owns a fresh ``(bins, bins)`` array, so a caller can write it
-    and drop it (peak memory: a few working arrays of about the support size). ``gamma`` is the
-    anticorrelation probability (MODEL.md §3.3), ``fft_min_taps`` how many taps next to 0 of a
-    negative part are applied directly (the rest of a longer tail goes by FFT), ``margin_bins``
-    the extension of the lattice beyond each grid edge (default
+    and drop it (peak memory: a few working arrays of about the support size). ``params`` are
+    the model parameters: the anticorrelation ``params.gamma`` (docs/model.md#anticorrelation) and
+    the multiplier widths and scales (§3.1–3.2) come from it. ``fft_min_taps`` how many taps next to
+    0 of a negative part are applied directly (the rest of a longer tail goes by FFT),
+    ``margin_bins`` the extension of the lattice beyond each grid edge (default
     :data:`~pipeline.model.exact.lattice.DEFAULT_MARGIN_DECADES` decades), ``kernel_method``
     the increment discretisation
     (:func:`increment_kernels`).
     """
-    _check_args(levels, gamma)
+    _check_args(levels, params)
     bins = grid.bins
     if margin_bins is None:
         margin_bins = default_margin_bins(grid)
@@ -233,7 +234,9 @@ def exact_levels(
     st = _State(np.ones((1, 1)), i0, i0, np.zeros((2, 2)), 0.0)
     for N in range(1, int(levels) + 1):
         # The first split maps the level-0 delta (at fractional position i0 + delta) onto centres.
-        kernels = _level_kernels(St_L, N - 1, h_ln, delta if N == 1 else 0.0, kernel_method)
-        _step(st, kernels, gamma, fft_min_taps)
+        kernels = _level_kernels(
+            St_L, N - 1, h_ln, delta if N == 1 else 0.0, kernel_method, params
+        )
+        _step(st, kernels, params.gamma, fft_min_taps)
         _cleanup(st, lo, hi)
         yield _report(st, N, grid)
