@@ -196,7 +196,8 @@ def test_stderr_equals_an_explicit_leave_one_group_out_evaluation() -> None:
 
 
 def test_region_samples_equal_a_direct_count() -> None:
-    """n_region_samples against a mask built from the threshold formulas (MODEL.md §7-8)."""
+    """n_region_samples against a mask built from the threshold formulas (docs/model.md#thresholds
+    to #imf)."""
     ev, _parts, total = mc_evaluation(seed=9, cascades=20, shards=4)
     mesh = COMBOS.mesh()
     a = COMBOS.region.a_cm

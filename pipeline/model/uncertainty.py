@@ -1,9 +1,9 @@
 """Monte-Carlo standard errors: delete-one-group jackknife over groups of shards.
 
 docs/model.md#monte-carlo. The shards of one ``St_L`` are independent replicates of the same
-cascade (their random streams are independent, MODEL.md §4), so sampling noise can be measured
-from the spread between them. Shard ``j`` belongs to group ``j mod G`` (the rule lives in the
-plan); the ``G`` groups are summed separately and every ``imf`` quantity is recomputed ``G``
+cascade (their random streams are independent, docs/model.md#monte-carlo), so sampling noise can be
+measured from the spread between them. Shard ``j`` belongs to group ``j mod G`` (the rule lives in
+the plan); the ``G`` groups are summed separately and every ``imf`` quantity is recomputed ``G``
 times, each time leaving one group out. The jackknife standard error of a quantity ``theta`` is
 
     SE(theta) = sqrt( (G - 1) / G * sum_g (theta_(-g) - mean_g theta_(-g))^2 ).
@@ -163,7 +163,7 @@ def region_sample_sums(
     phi2: ArrayLike,
     s_min: ArrayLike,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Samples inside ``R_N`` and the sum of ``C`` over them, per combination (MODEL.md §8).
+    """Samples inside ``R_N`` and the sum of ``C`` over them, per combination (docs/model.md#imf).
 
     ``counts`` (unsigned integers) covers bins ``row0 .. row0 + nr - 1`` (log10 C) by
     ``col0 .. col0 + nc - 1`` (log10 S) of ``grid``; the threshold inputs are those of

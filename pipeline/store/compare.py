@@ -267,7 +267,7 @@ def _load(label: str, store: Path, spec: dict, common: dict[str, np.ndarray]) ->
 def _peaks_over_common_levels(
     data: dict, sub: xr.Dataset, levels: np.ndarray, phi_limit: float
 ) -> None:
-    """Replace the peak variables of ``data`` by the peak over ``levels`` only (MODEL.md §8).
+    """Replace the peak variables of ``data`` by the peak over ``levels`` only (docs/model.md#imf).
 
     The peak of a run with more levels is taken over levels the other run does not have; over
     the common levels it is found again with :func:`pipeline.model.imf.imf_peak`. ``Mdot_ratio``
