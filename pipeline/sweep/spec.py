@@ -182,7 +182,8 @@ class CascadeSpec:
     Monte-Carlo method only (HC20 §2.2, Table 2) and are ``None`` for ``method == "exact"``;
     so is ``error_groups``, the number ``G`` of shard groups of the jackknife error estimate
     (``1``: no estimate; default :func:`default_error_groups`).
-    ``bins`` per axis over ``log10_range`` [decades] of both log10 C and log10 S (docs/model.md#monte-carlo).
+    ``bins`` per axis over ``log10_range`` [decades] of both log10 C and log10 S
+    (docs/model.md#monte-carlo).
     """
 
     method: str
