@@ -13,7 +13,7 @@ from pipeline.model.evaluation import evaluate_stokes
 from pipeline.model.montecarlo import run_shard, sum_shards
 from pipeline.model.uncertainty import SampleGroup
 from pipeline.store.compare import VERDICTS, CompareError, compare_runs
-from pipeline.store.results import ERROR_VARIABLES, summarize
+from pipeline.store.results import ERROR_VARIABLES, store_order, summarize
 from pipeline.sweep.plan import combination_grid, make_plan
 from pipeline.sweep.runner import run_sweep
 from pipeline.sweep.spec import parse_spec
@@ -93,8 +93,12 @@ def test_error_variables_equal_the_eager_jackknife(runs) -> None:
             )
         levels = [(N, total.dense(N) / float(total.n_samples[N - 1])) for N in plan.levels]
         ev = evaluate_stokes(st, levels, plan.grid, combos, sample_groups=groups)
+        order = store_order(store, combos)  # the store keeps the nebula axes ascending
         for name in ERROR_VARIABLES:
-            np.testing.assert_array_equal(ds[name].isel(St_L=i).values, getattr(ev, name), name)
+            expected = getattr(ev, name)
+            for axis, index in enumerate(order):
+                expected = np.take(expected, index, axis=axis)
+            np.testing.assert_array_equal(ds[name].sel(St_L=st).values, expected, name)
     for name, (_, _, units, long_name) in ERROR_VARIABLES.items():
         assert ds[name].attrs["units"] == units and ds[name].attrs["long_name"] == long_name
         assert ds[name].attrs["error_groups"] == 4

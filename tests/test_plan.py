@@ -104,14 +104,20 @@ def test_plan_holds_every_task_with_its_dependencies_and_region() -> None:
         assert sum(t.cascades for t in plan.shards_of(r.st_index)) == 7
     for e in evaluations:
         assert e.region == StoreRegion("imf", spec.cascade.St_L[e.st_index])
-        assert e.deps == (reduces[e.st_index].name,)
+        # the reduce, and (error estimate) the shard files the jackknife reads
+        shard_names = tuple(f"shard-{k.name}" for g in e.error_groups for k in g)
+        assert set(shard_names) == {t.name for t in plan.shards_of(e.st_index)}
+        assert e.deps == (reduces[e.st_index].name, *shard_names)
         assert e.combinations is plan.combinations  # the grid is built once
     assert all(t.region is None and t.deps == () for t in plan.shard_tasks)
     assert len(plan.tasks) == 3 * n_st + 2 * n_st
 
 
 def test_pending_drops_finished_work_and_its_edges() -> None:
-    plan = make_plan(parse_spec(small_spec_text(name="p", shards=3, cascades=7)))
+    text = small_spec_text(name="p", shards=3, cascades=7)
+    assert "shards = 3\n" in text
+    # without an error estimate (error_groups = 1) the evaluation needs only the cube
+    plan = make_plan(parse_spec(text.replace("shards = 3\n", "shards = 3\nerror_groups = 1\n")))
     assert plan.pending((), ()) == plan.tasks
     # St_L 0's cube is complete: its shards and its reduce are done, its evaluation is not.
     cube0 = StoreRegion("cascade", plan.St_L[0])
@@ -131,6 +137,23 @@ def test_pending_drops_finished_work_and_its_edges() -> None:
     }
     everything = {StoreRegion(g, st) for g in ("cascade", "imf") for st in plan.St_L}
     assert plan.pending(everything, ()) == ()
+
+
+def test_pending_recomputes_missing_shard_files_an_error_estimate_needs() -> None:
+    """An evaluation with error bars still to run (e.g. repairing a damaged imf region after
+    the shard files were removed) gets its shards back, never a lost error estimate."""
+    plan = make_plan(parse_spec(small_spec_text(name="p", shards=3, cascades=7)))
+    assert plan.error_groups == 3
+    cube0 = StoreRegion("cascade", plan.St_L[0])
+    todo = {t.name for t in plan.pending({cube0}, ())}
+    assert "reduce-st000" not in todo and "evaluate-st000" in todo
+    assert {f"shard-st000-shard000{k}" for k in range(3)} <= todo
+    # with the evaluation done too, the shards are not needed
+    todo = {t.name for t in plan.pending({cube0, StoreRegion("imf", plan.St_L[0])}, ())}
+    assert not any(n.startswith("shard-st000") for n in todo)
+    # shard files already on disk are reused
+    todo = {t.name for t in plan.pending({cube0}, {"st000-shard0001"})}
+    assert "shard-st000-shard0001" not in todo and "shard-st000-shard0000" in todo
 
 
 def test_exact_plan_has_one_solver_task_per_st_and_no_shards() -> None:

@@ -42,7 +42,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from pipeline.model.combinations import COMBINATION_DIMS
-from pipeline.store import results, run_store
+from pipeline.store import results, run_store, zarr_io
 
 if TYPE_CHECKING:
     import xarray as xr
@@ -221,10 +221,7 @@ def _common_coordinates(store_a: Path, store_b: Path) -> dict[str, np.ndarray]:
                 f"({_short(va)} vs {_short(vb)}): nothing to compare"
             )
         out[dim] = common
-    done = [
-        {float(s) for s, c in zip(d["St_L"].values, d["complete"].values, strict=True) if c}
-        for d in ds
-    ]
+    done = [{float(s) for s in d.attrs.get(zarr_io.COMPLETE_ATTR, [])} for d in ds]
     keep = np.array([float(s) in done[0] and float(s) in done[1] for s in out["St_L"]])
     if not keep.any():
         raise CompareError(

@@ -209,7 +209,7 @@ def has_error_variables(store: Path) -> bool:
     return f"{GROUP}/I_P_stderr" in root
 
 
-def _store_order(store: Path, combinations: CombinationGrid) -> list[np.ndarray]:
+def store_order(store: Path, combinations: CombinationGrid) -> list[np.ndarray]:
     """Per combination dimension, the evaluation's index of each stored coordinate label."""
     order = []
     for dim in COMBINATION_DIMS:
@@ -228,7 +228,7 @@ def write_evaluation(
     its labels (the evaluation is in the spec's order, the store ascending), and record each
     variable's checksum in the integrity manifest."""
     st_index = zarr_io.st_l_position(store, GROUP, St_L)  # the store's (ascending) position
-    order = _store_order(store, combinations)
+    order = store_order(store, combinations)
     checksums = {}
     for name, values in stored_values(ev).items():
         for axis, index in enumerate(order):

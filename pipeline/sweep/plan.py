@@ -187,7 +187,8 @@ class EvaluateTask:
 
     @property
     def deps(self) -> tuple[str, ...]:
-        return (self.cascade,)
+        # the error estimate reads the shard files themselves, not only the reduced cube
+        return (self.cascade, *(f"shard-{k.name}" for g in self.error_groups for k in g))
 
     @property
     def region(self) -> StoreRegion | None:
@@ -249,13 +250,23 @@ class Plan:
 
         A task whose store region is recorded ``complete`` is done; so is a shard whose file is
         on disk (``shards_on_disk`` holds :attr:`ShardKey.name` values), and every shard of a
-        ``St_L`` whose cube region is complete. Dependencies on finished tasks are dropped.
+        ``St_L`` whose cube region is complete, unless that ``St_L``'s evaluation is still to
+        run with an error estimate: the jackknife needs the shard files, so missing ones are
+        recomputed (bit-identical, from their seeds) rather than the error bars lost.
+        Dependencies on finished tasks are dropped.
         """
         done_cubes = {r.St_L for r in complete if r.group == CUBE_GROUP}
+        needs_shard_files = {
+            t.St_L
+            for t in self.tasks
+            if isinstance(t, EvaluateTask) and t.error_groups and t.region not in complete
+        }
         out: list[Task] = []
         for t in self.tasks:
             if isinstance(t, ShardTask):
-                if t.St_L in done_cubes or t.key.name in shards_on_disk:
+                if t.key.name in shards_on_disk:
+                    continue
+                if t.St_L in done_cubes and t.St_L not in needs_shard_files:
                     continue
             elif t.region in complete:
                 continue

@@ -137,8 +137,8 @@ def _evaluate(task: EvaluateTask, ws: Workspace) -> None:
         if all(p.exists() for p in paths):
             groups = shards.sample_groups(Path(ws.work_dir), names, ws.spec_hash)
         else:
-            # Re-evaluated after the run's shard files were removed (e.g. repairing a damaged
-            # region): the errors cannot be recomputed and are stored as unknown (NaN, -1).
+            # The plan recomputes missing shard files before this task (Plan.pending), so this
+            # is only for files removed while the run was going: store the errors as unknown.
             log.warning("St_L = %g: shard files gone, error bars stored as unknown", task.St_L)
             unknown_errors = True
     ev = evaluate_stokes(
