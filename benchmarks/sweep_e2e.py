@@ -211,6 +211,11 @@ def timed_run(spec, workers: int, store_dir: Path) -> dict:
             "load_average_after": os.getloadavg(),
         }
         client.run(_reset_stage_seconds)
+        if results.has_error_variables(report.store):
+            # a Monte-Carlo error estimate needs the shard files, gone once the run is complete:
+            # the evaluate stage cannot be re-run alone (benchmarks/error_bars.py times it)
+            out["peak_rss_gb_per_worker"] = sorted(client.run(_peak_rss_gb).values())
+            return out
         # evaluate stage alone: forget the imf completion flags and resume (cube is complete)
         for st in spec.cascade.St_L:
             zarr_io.mark_incomplete(report.store, results.GROUP, st)

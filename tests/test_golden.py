@@ -21,6 +21,7 @@ import numpy as np
 import pytest
 import xarray as xr
 
+from pipeline.store.results import ERROR_VARIABLES
 from pipeline.sweep.runner import run_sweep
 from pipeline.sweep.spec import load_spec
 from tests.golden import store_digest
@@ -43,7 +44,9 @@ def test_quickstart_store_is_bit_identical_to_the_recorded_reference(tmp_path, d
     assert set(got) == set(expected)
     for group in expected:
         kept = set(expected[group]) - REMOVED[group]
-        assert set(got[group]) == kept | ADDED[group], group
+        # Issue 13 adds the Monte-Carlo error variables to a Monte-Carlo run's imf group.
+        added = ADDED[group] | (set(ERROR_VARIABLES) if group == "imf" else set())
+        assert set(got[group]) == kept | added, group
         differing = [k for k in kept if got[group][k] != expected[group][k]]
         assert not differing, f"{group}: values differ from the reference in {differing}"
     # What replaced or joined the reference's names holds what it is derived from.

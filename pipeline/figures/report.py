@@ -143,6 +143,51 @@ def _forming_table(reader: RunReader) -> str:
     return _table(header, rows, left=2)
 
 
+def _error_bars(reader: RunReader) -> str:
+    """Per ``(St_L, threshold)``: how well the forming peaks are sampled, and their relative
+    standard errors (README, "Error bars"; absent for exact runs)."""
+    import numpy as np
+    import xarray as xr
+
+    ds = xr.open_zarr(str(reader.store), group="imf", chunks=None, consolidated=False)
+    if "D_peak_km_stderr" not in ds:
+        return (
+            '<p class="muted">No Monte-Carlo error estimate in this run (exact solver, or '
+            "<code>cascade.error_groups = 1</code>).</p>"
+        )
+    G = int(ds["D_peak_km_stderr"].attrs.get("error_groups", 0))
+    rows = []
+    for st in ds["St_L"].values:
+        for t in ds["threshold"].values:
+            sel = ds.sel(St_L=st, threshold=t)
+            forms = np.asarray(sel["forms_planetesimals"].values, dtype=bool)
+            n_in = np.asarray(sel["n_region_samples"].values)[forms]
+            rel = []
+            for name in ("D_peak_km", "Mdot_ratio"):
+                v = np.asarray(sel[name].values, dtype=np.float64)[forms]
+                se = np.asarray(sel[f"{name}_stderr"].values, dtype=np.float64)[forms]
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    r = se / np.abs(v)
+                r = r[np.isfinite(r)]
+                rel.append(f"{100 * np.median(r):.2g}%" if r.size else "–")
+            rows.append(
+                [fmt(float(st)), str(t), int(forms.sum()), int((n_in >= 10).sum()), *rel]
+            )
+    header = [
+        "St_L",
+        "threshold",
+        "forming",
+        "peaks with >= 10 samples in the region",
+        "median SE / D_peak",
+        "median SE / Mdot ratio",
+    ]
+    return (
+        f"<p>Jackknife over {G} groups of shards; <code>n_region_samples</code> counts the "
+        "samples inside the forming region at the peak level. Compare against the exact "
+        "solver with <code>cascade compare</code>.</p>" + _table(header, rows, left=2)
+    )
+
+
 def _smallest_forming(reader: RunReader) -> str:
     rows = [
         [t, "none forms" if st is None else fmt(st)]
@@ -234,6 +279,8 @@ def render_report(reader: RunReader) -> str:
         "<h2>What forms planetesimals, per St_L and threshold variant</h2>",
         _forming_table(reader),
         OVER_MASS_LIMIT_NOTE,
+        "<h2>Monte-Carlo error bars</h2>",
+        _error_bars(reader),
         "<h2>Smallest forming St_L per threshold variant</h2>",
         _smallest_forming(reader),
         "<h2>Mass budget</h2>",

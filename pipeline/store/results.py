@@ -69,6 +69,34 @@ DESCRIPTIONS: dict[str, str] = {
     "evaluated (docs/model.md#mass-budget)",
 }
 
+#: Monte-Carlo error estimate (docs/model.md#monte-carlo): present only in Monte-Carlo runs with
+#: at least two shard groups, absent (not zero) otherwise. Same layout as VARIABLES.
+ERROR_VARIABLES: dict[str, tuple[bool, str, str, str]] = {
+    "I_P_stderr": (True, "float64", "1", "standard error of I_P"),
+    "Phibar_stderr": (True, "float64", "1", "standard error of Phibar"),
+    "D_peak_km_stderr": (False, "float64", "km", "standard error of the peak diameter"),
+    "Mdot_ratio_stderr": (False, "float64", "1", "standard error of Mdot_pa / Mdot_goal"),
+    "region_samples": (True, "int64", "1", "samples in the forming region"),
+    "n_region_samples": (False, "int64", "1", "samples in the forming region at the peak"),
+}
+
+DESCRIPTIONS.update(
+    {
+        "I_P_stderr": "delete-one-group jackknife standard error of I_P over the run's shard "
+        "groups (docs/model.md#monte-carlo); NaN where unknown",
+        "Phibar_stderr": "jackknife standard error of Phibar (docs/model.md#monte-carlo); NaN "
+        "where the forming region is empty or the error is unknown",
+        "D_peak_km_stderr": "jackknife standard error of D_peak_km, each replicate finding its "
+        "own peak (docs/model.md#monte-carlo)",
+        "Mdot_ratio_stderr": "jackknife standard error of Mdot_ratio, each replicate finding its "
+        "own peak (docs/model.md#monte-carlo)",
+        "region_samples": "Monte-Carlo samples binned inside the planetesimal-forming region of "
+        "level N; -1 where masked or unknown",
+        "n_region_samples": "Monte-Carlo samples inside the forming region at the IMF peak level "
+        "(0 without a peak, -1 where masked or unknown)",
+    }
+)
+
 PEAK_STATE = "peak_state"
 STORED_NAMES = (*VARIABLES, PEAK_STATE)  # every data variable of the group, in order
 #: code -> meaning of ``peak_state`` (CF ``flag_values`` / ``flag_meanings``). 0 is the
@@ -105,20 +133,29 @@ def create_results(
     levels: Sequence[int],
     combinations: CombinationGrid,
     model: ModelParameters = DEFAULT_PARAMETERS,
+    error_groups: int = 0,
 ) -> None:
     """Write the ``imf`` template: dimensions, coordinates and attributes from ``combinations``,
-    and the model parameters the run evaluates with (:func:`model_attrs`)."""
+    and the model parameters the run evaluates with (:func:`model_attrs`).
+
+    With ``error_groups >= 2`` the template also holds :data:`ERROR_VARIABLES`, each with an
+    ``error_groups`` attribute (the ``G`` of the jackknife).
+    """
     comb_shape = combinations.shape
     n_st, n_lev = len(St_L), len(levels)
     data_vars: dict[str, tuple[Any, ...]] = {}
-    for name, (per_level, dtype, units, long_name) in VARIABLES.items():
+    variables = dict(VARIABLES)
+    if error_groups >= 2:
+        variables.update(ERROR_VARIABLES)
+    for name, (per_level, dtype, units, long_name) in variables.items():
         dims = ("St_L", *COMBINATION_DIMS) + (("N",) if per_level else ())
         shape = (n_st, *comb_shape) + ((n_lev,) if per_level else ())
         chunks = (1, *shape[1:])
         data_vars[name] = (
             dims,
             da.zeros(shape, dtype=dtype, chunks=chunks),
-            {"units": units, "long_name": long_name, "description": DESCRIPTIONS[name]},
+            {"units": units, "long_name": long_name, "description": DESCRIPTIONS[name]}
+            | ({"error_groups": int(error_groups)} if name in ERROR_VARIABLES else {}),
         )
     data_vars[PEAK_STATE] = (
         ("St_L", *COMBINATION_DIMS),
@@ -143,13 +180,36 @@ def create_results(
 
 
 def stored_values(ev: StokesEvaluation) -> dict[str, np.ndarray]:
-    """Every ``imf`` data variable of one ``St_L`` from its evaluation (the spec's order)."""
+    """Every ``imf`` data variable of one ``St_L`` from its evaluation (the spec's order); the
+    error variables only when the evaluation estimated them."""
     out = {name: np.asarray(getattr(ev, name)) for name in VARIABLES}
     out[PEAK_STATE] = peak_state(ev.in_budget, ev.forms_planetesimals, ev.over_mass_limit)
+    for name in ERROR_VARIABLES:
+        value = getattr(ev, name)
+        if value is not None:
+            out[name] = np.asarray(value)
     return out
 
 
-def _store_order(store: Path, combinations: CombinationGrid) -> list[np.ndarray]:
+def with_unknown_errors(ev: StokesEvaluation) -> StokesEvaluation:
+    """``ev`` with every error variable unknown: NaN (standard errors), -1 (sample counts)."""
+    import dataclasses
+
+    fill: dict[str, Any] = {}
+    for name, (per_level, _dtype, _u, _l) in ERROR_VARIABLES.items():
+        shape = ev.I_P.shape if per_level else ev.D_peak_km.shape
+        integer = name.endswith("samples")
+        fill[name] = np.full(shape, -1 if integer else np.nan, dtype=np.int64 if integer else float)
+    return dataclasses.replace(ev, **fill)
+
+
+def has_error_variables(store: Path) -> bool:
+    """Whether the store's ``imf`` template holds the Monte-Carlo error variables."""
+    root = zarr_io.open_root(Path(store), mode="r")
+    return f"{GROUP}/I_P_stderr" in root
+
+
+def store_order(store: Path, combinations: CombinationGrid) -> list[np.ndarray]:
     """Per combination dimension, the evaluation's index of each stored coordinate label."""
     order = []
     for dim in COMBINATION_DIMS:
@@ -168,7 +228,7 @@ def write_evaluation(
     its labels (the evaluation is in the spec's order, the store ascending), and record each
     variable's checksum in the integrity manifest."""
     st_index = zarr_io.st_l_position(store, GROUP, St_L)  # the store's (ascending) position
-    order = _store_order(store, combinations)
+    order = store_order(store, combinations)
     checksums = {}
     for name, values in stored_values(ev).items():
         for axis, index in enumerate(order):
@@ -182,15 +242,44 @@ def write_evaluation(
 
 
 def summarize(store: Path) -> dict:
-    """A short summary of a finished run's results."""
+    """A short summary of a finished run's results (with the error bars of a Monte-Carlo run)."""
     ds = xr.open_zarr(str(store), group=GROUP, chunks=None)
     in_budget = np.asarray(ds["in_budget"].values, dtype=bool)
     forms = np.asarray(ds["forms_planetesimals"].values, dtype=bool)
     d = np.asarray(ds["D_peak_km"].values)[forms]
-    return {
+    out = {
         "combinations_evaluated": int(in_budget.sum()),
         "combinations_total": int(in_budget.size),
         "forming_planetesimals": int(forms.sum()),
         "D_peak_km_min": float(np.nanmin(d)) if d.size else None,
         "D_peak_km_max": float(np.nanmax(d)) if d.size else None,
+    }
+    if "D_peak_km_stderr" in ds:
+        out.update(_error_summary(ds, forms))
+    return out
+
+
+def _error_summary(ds: xr.Dataset, forms: np.ndarray) -> dict:
+    """Relative standard errors of D_peak and Mdot_ratio over the forming combinations."""
+
+    def relative(name: str) -> np.ndarray:
+        value = np.asarray(ds[name].values, dtype=np.float64)[forms]
+        se = np.asarray(ds[f"{name}_stderr"].values, dtype=np.float64)[forms]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return np.asarray(se / np.abs(value))
+
+    def quantiles(x: np.ndarray) -> dict:
+        finite = x[np.isfinite(x)]
+        if not finite.size:
+            return {"median": None, "p90": None}
+        return {"median": float(np.median(finite)), "p90": float(np.quantile(finite, 0.9))}
+
+    rel_d, rel_m = relative("D_peak_km"), relative("Mdot_ratio")
+    n_region = np.asarray(ds["n_region_samples"].values)[forms]
+    return {
+        "error_groups": int(ds["D_peak_km_stderr"].attrs.get("error_groups", 0)),
+        "D_peak_rel_stderr": quantiles(rel_d),
+        "Mdot_ratio_rel_stderr": quantiles(rel_m),
+        "peaks_without_stderr": int((~np.isfinite(rel_d)).sum()),
+        "peaks_below_10_samples": int((n_region < 10).sum()),
     }

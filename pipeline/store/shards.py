@@ -13,13 +13,14 @@ from __future__ import annotations
 import logging
 import os
 import zipfile
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 import numpy as np
 
 from pipeline.model.grid import BinGrid
 from pipeline.model.montecarlo import LevelCounts, ShardResult, sum_shards
+from pipeline.model.uncertainty import SampleGroup
 from pipeline.store import integrity
 
 log = logging.getLogger(__name__)
@@ -167,3 +168,22 @@ def sum_shard_files(paths: Sequence[Path], spec_hash: str) -> ShardResult:
     if not paths:
         raise ValueError("no shard files to reduce")
     return sum_shards(read_shard(p, spec_hash) for p in paths)
+
+
+def read_sample_group(paths: Sequence[Path], spec_hash: str) -> SampleGroup:
+    """The summed counts of one jackknife group of shard files (docs/model.md#monte-carlo).
+
+    A group of one shard is that shard's own boxes; a larger group is summed exactly in
+    integers (:func:`sum_shard_files`). Either way only this group is in memory.
+    """
+    r = read_shard(paths[0], spec_hash) if len(paths) == 1 else sum_shard_files(paths, spec_hash)
+    boxes = [(lc.row0, lc.col0, lc.counts) for lc in r.level_counts]
+    return SampleGroup(np.asarray(r.n_samples), boxes)
+
+
+def sample_groups(
+    work_dir: Path, groups: Sequence[Sequence[str]], spec_hash: str
+) -> Iterator[SampleGroup]:
+    """Yield the :class:`SampleGroup` of each group of shard key names, reading lazily."""
+    for names in groups:
+        yield read_sample_group([shard_path(work_dir, k) for k in names], spec_hash)

@@ -73,6 +73,19 @@ def _st_label(st_index: int) -> str:
     return f"st{st_index:03d}"
 
 
+def error_group(shard_index: int, groups: int) -> int:
+    """The jackknife group of a shard: ``shard_index mod groups`` (docs/model.md#monte-carlo).
+
+    Round robin keeps the groups' sizes within one shard of each other, and with
+    :func:`shard_cascades` (larger shards first) within one cascade per shard of each other.
+    """
+    if groups < 1:
+        raise ValueError(f"groups must be >= 1, got {groups}")
+    if shard_index < 0:
+        raise ValueError(f"shard_index must be >= 0, got {shard_index}")
+    return int(shard_index) % int(groups)
+
+
 @dataclass(frozen=True)
 class ShardTask:
     """One Monte-Carlo shard: writes its shard file (no store region)."""
@@ -164,6 +177,9 @@ class EvaluateTask:
     combinations: CombinationGrid
     cascade: str  # name of the task that writes this St_L's cube region
     params: ModelParameters = DEFAULT_PARAMETERS  # We*, Phi_1 factor, mass-loading limit, rho_s
+    # Monte-Carlo error estimate: this St_L's shards by jackknife group (:func:`error_group`);
+    # empty when there is none. Their files must still be on disk when the task runs.
+    error_groups: tuple[tuple[ShardKey, ...], ...] = ()
 
     @property
     def name(self) -> str:
@@ -171,7 +187,8 @@ class EvaluateTask:
 
     @property
     def deps(self) -> tuple[str, ...]:
-        return (self.cascade,)
+        # the error estimate reads the shard files themselves, not only the reduced cube
+        return (self.cascade, *(f"shard-{k.name}" for g in self.error_groups for k in g))
 
     @property
     def region(self) -> StoreRegion | None:
@@ -204,6 +221,24 @@ class Plan:
     def shards_of(self, st_index: int) -> tuple[ShardTask, ...]:
         return tuple(t for t in self.shard_tasks if t.key.st_index == st_index)
 
+    @property
+    def error_groups(self) -> int:
+        """Shard groups of the Monte-Carlo error estimate; 0 when there is none (exact method,
+        or ``cascade.error_groups = 1``)."""
+        g = self.spec.cascade.error_groups if self.method == "montecarlo" else None
+        return int(g) if g is not None and g >= 2 else 0
+
+    def error_groups_of(self, st_index: int) -> tuple[tuple[ShardTask, ...], ...]:
+        """The shards of one ``St_L`` by jackknife group (:func:`error_group`); empty without
+        an error estimate."""
+        G = self.error_groups
+        if not G:
+            return ()
+        tasks = self.shards_of(st_index)
+        return tuple(
+            tuple(t for t in tasks if error_group(t.key.shard_index, G) == g) for g in range(G)
+        )
+
     def dask_key(self, task: Task) -> str:
         """A Dask key unique to this spec, so two runs on one scheduler never collide."""
         return f"cascade-{self.spec.spec_hash[:12]}-{task.name}"
@@ -215,13 +250,23 @@ class Plan:
 
         A task whose store region is recorded ``complete`` is done; so is a shard whose file is
         on disk (``shards_on_disk`` holds :attr:`ShardKey.name` values), and every shard of a
-        ``St_L`` whose cube region is complete. Dependencies on finished tasks are dropped.
+        ``St_L`` whose cube region is complete, unless that ``St_L``'s evaluation is still to
+        run with an error estimate: the jackknife needs the shard files, so missing ones are
+        recomputed (bit-identical, from their seeds) rather than the error bars lost.
+        Dependencies on finished tasks are dropped.
         """
         done_cubes = {r.St_L for r in complete if r.group == CUBE_GROUP}
+        needs_shard_files = {
+            t.St_L
+            for t in self.tasks
+            if isinstance(t, EvaluateTask) and t.error_groups and t.region not in complete
+        }
         out: list[Task] = []
         for t in self.tasks:
             if isinstance(t, ShardTask):
-                if t.St_L in done_cubes or t.key.name in shards_on_disk:
+                if t.key.name in shards_on_disk:
+                    continue
+                if t.St_L in done_cubes and t.St_L not in needs_shard_files:
                     continue
             elif t.region in complete:
                 continue
@@ -283,7 +328,15 @@ def make_plan(spec: SweepSpec) -> Plan:
         else:
             cascade = ExactTask(i, float(st), c.levels, grid, spec.model)
         tasks.append(cascade)
-        evaluations.append(EvaluateTask(i, float(st), grid, combos, cascade.name, spec.model))
+        groups: tuple[tuple[ShardKey, ...], ...] = ()
+        G = c.error_groups or 1
+        if c.method == "montecarlo" and G >= 2:
+            groups = tuple(
+                tuple(k for k in shards if error_group(k.shard_index, G) == g) for g in range(G)
+            )
+        evaluations.append(
+            EvaluateTask(i, float(st), grid, combos, cascade.name, spec.model, groups)
+        )
     return Plan(
         spec=spec,
         grid=grid,

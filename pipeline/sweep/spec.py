@@ -58,6 +58,7 @@ __all__ = [
     "Restriction",
     "SpecError",
     "SweepSpec",
+    "default_error_groups",
     "load_spec",
     "parse_spec",
 ]
@@ -86,6 +87,13 @@ DEFAULT_BINS = 2000  # docs/model.md#monte-carlo: 2000 x 2000 bins over 20 decad
 DEFAULT_LOG10_RANGE = (-10.0, 10.0)
 DEFAULT_SHARDS = 1
 DEFAULT_SEED = 0
+DEFAULT_MAX_ERROR_GROUPS = 8
+"""Default number of shard groups for the Monte-Carlo error estimate: ``min(shards, 8)``.
+
+Cost grows with the number of groups (one pass over each group's counts per level) while the
+jackknife's own precision grows slowly (its relative error is about ``1/sqrt(2 (G - 1))``:
+27% at G = 8, 19% at G = 16); eight keeps the estimate within the sweep's 25% time budget.
+"""
 DEFAULT_RHO_M = float(RHO_PARTICLE)  # g/cm^3, docs/model.md#drag
 DEFAULT_DRAG_LAW = drag.DEFAULT_DRAG_LAW
 
@@ -105,10 +113,11 @@ _CASCADE_KEYS = (
     "cascades",
     "shards",
     "seed",
+    "error_groups",
     "bins",
     "log10_range",
 )
-_MONTECARLO_ONLY = ("prune_level", "cascades", "shards", "seed")
+_MONTECARLO_ONLY = ("prune_level", "cascades", "shards", "seed", "error_groups")
 _NEBULA_KEYS = (
     "region",
     *SWEPT_PARAMETERS,
@@ -170,7 +179,9 @@ class CascadeSpec:
 
     ``St_L`` are the large-eddy Stokes numbers [-] in the given order; ``levels`` is N_max.
     ``prune_level`` (N_p), ``cascades`` and ``shards`` (both per St_L) and ``seed`` apply to the
-    Monte-Carlo method only (HC20 §2.2, Table 2) and are ``None`` for ``method == "exact"``.
+    Monte-Carlo method only (HC20 §2.2, Table 2) and are ``None`` for ``method == "exact"``;
+    so is ``error_groups``, the number ``G`` of shard groups of the jackknife error estimate
+    (``1``: no estimate; default :func:`default_error_groups`).
     ``bins`` per axis over ``log10_range`` [decades] of both log10 C and log10 S
     (docs/model.md#monte-carlo).
     """
@@ -184,6 +195,7 @@ class CascadeSpec:
     cascades: int | None = None
     shards: int | None = None
     seed: int | None = None
+    error_groups: int | None = None
 
     @property
     def grid(self) -> BinGrid:
@@ -335,6 +347,9 @@ class SweepSpec:
                 ("shards", c.shards),
                 ("seed", c.seed),
             ]
+            # Only a non-default G is written, so specs without the key keep their identity.
+            if c.error_groups != default_error_groups(c.shards):
+                cascade_items.append(("error_groups", c.error_groups))
         cascade_items += [("bins", c.bins), ("log10_range", c.log10_range)]
         lines += [f"{_toml_key(k)} = {_toml_value(v)}" for k, v in cascade_items]
         restrict = [
@@ -373,6 +388,11 @@ def _builtin_factors(name: str) -> tuple[float, float] | None:
     """``(f_1, f_2)`` of the built-in variant ``name``, ``None`` if it is not built in."""
     v = BUILTIN_THRESHOLD_VARIANTS.get(name)
     return None if v is None else (v.f_1, v.f_2)
+
+
+def default_error_groups(shards: int | None) -> int:
+    """``G`` when a Monte-Carlo spec does not set ``cascade.error_groups``: ``min(shards, 8)``."""
+    return min(int(shards or 1), DEFAULT_MAX_ERROR_GROUPS)
 
 
 def _axis_isin(axes: list[np.ndarray], key: str, values: tuple[float, ...]) -> np.ndarray:
@@ -580,7 +600,7 @@ class _Validator:
         levels = self.integer(
             self.required(t, "cascade", "levels"), "cascade.levels", 1, MAX_LEVELS
         )
-        prune_level = cascades = shards = seed = None
+        prune_level = cascades = shards = seed = error_groups = None
         if method == "montecarlo":
             prune_level = self.cascade_at_most(t, "prune_level", levels, levels, "levels")
             # Limits of the Monte-Carlo kernel, checked here so a sweep fails before it starts.
@@ -601,6 +621,15 @@ class _Validator:
             )
             shards = self.cascade_at_most(t, "shards", DEFAULT_SHARDS, cascades, "cascades")
             seed = self.integer(t.get("seed", DEFAULT_SEED), "cascade.seed", 0)
+            error_groups = default_error_groups(shards)
+            if "error_groups" in t:
+                error_groups = self.integer(t["error_groups"], "cascade.error_groups", 1)
+                if error_groups > shards:
+                    self.fail(
+                        "cascade.error_groups",
+                        f"must be <= cascade.shards ({shards}): a group holds whole shards, "
+                        f"got {error_groups}",
+                    )
         else:
             for k in _MONTECARLO_ONLY:
                 if k in t:
@@ -620,6 +649,7 @@ class _Validator:
             cascades=cascades,
             shards=shards,
             seed=seed,
+            error_groups=error_groups,
         )
 
     def cascade_at_most(self, t: dict, name: str, default: int, bound: int, bound_name: str) -> int:

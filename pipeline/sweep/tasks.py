@@ -7,6 +7,7 @@ runner's client does, after the task has returned.
 
 from __future__ import annotations
 
+import logging
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -19,6 +20,8 @@ from pipeline.model.grid import BinGrid
 from pipeline.store import cube, results, run_store, shards
 from pipeline.sweep.plan import EvaluateTask, ExactTask, ReduceTask, ShardTask, Task
 from pipeline.sweep.workspace import Workspace
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -118,10 +121,34 @@ def _exact(task: ExactTask, ws: Workspace) -> None:
 
 
 def _evaluate(task: EvaluateTask, ws: Workspace) -> None:
-    """Evaluate every combination of one ``St_L`` from the cube and write its ``imf`` region."""
+    """Evaluate every combination of one ``St_L`` from the cube and write its ``imf`` region.
+
+    With ``task.error_groups`` the groups' shard files, still in the work directory, give the
+    Monte-Carlo standard errors, one group in memory at a time (docs/model.md#monte-carlo).
+    """
     store = Path(ws.store)
     probabilities = cube.level_probabilities(store, task.St_L)
+    groups = None
+    unknown_errors = False
+    # (a store created before the error variables existed is evaluated without them)
+    if task.error_groups and results.has_error_variables(store):
+        names = [[k.name for k in grp] for grp in task.error_groups]
+        paths = [shards.shard_path(Path(ws.work_dir), n) for grp in names for n in grp]
+        if all(p.exists() for p in paths):
+            groups = shards.sample_groups(Path(ws.work_dir), names, ws.spec_hash)
+        else:
+            # The plan recomputes missing shard files before this task (Plan.pending), so this
+            # is only for files removed while the run was going: store the errors as unknown.
+            log.warning("St_L = %g: shard files gone, error bars stored as unknown", task.St_L)
+            unknown_errors = True
     ev = evaluate_stokes(
-        task.St_L, probabilities, task.grid, task.combinations, params=task.params
+        task.St_L,
+        probabilities,
+        task.grid,
+        task.combinations,
+        sample_groups=groups,
+        params=task.params,
     )
+    if unknown_errors:
+        ev = results.with_unknown_errors(ev)
     results.write_evaluation(store, task.St_L, ev, task.combinations)

@@ -78,8 +78,13 @@ def prepare_store(plan: Plan, store: Path, catalog_dir: str | Path | None) -> st
         shutil.rmtree(tmp)  # a template left by a client killed while creating it: never data
     run_store.create_root(tmp, attrs)
     cube.create_cube(tmp, plan.method, plan.St_L, plan.levels, plan.grid)
-    results.create_results(tmp, plan.St_L, plan.levels, plan.combinations, spec.model)
-    integrity.create_manifest(tmp, plan.St_L, plan.levels, list(results.STORED_NAMES))
+    results.create_results(
+        tmp, plan.St_L, plan.levels, plan.combinations, spec.model, error_groups=plan.error_groups
+    )
+    imf_variables = list(results.STORED_NAMES)
+    if plan.error_groups:
+        imf_variables += list(results.ERROR_VARIABLES)
+    integrity.create_manifest(tmp, plan.St_L, plan.levels, imf_variables)
     zarr_io.consolidate(tmp)
     tmp.rename(store)  # the template appears whole or not at all
     return str(attrs["created"])
