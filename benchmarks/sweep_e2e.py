@@ -278,7 +278,7 @@ def store_checks(store: Path, reference: Path | None) -> dict:
     plan, combos = make_plan(spec), combination_grid(spec)
     worst: dict[str, float] = {}
     t = time.perf_counter()
-    order = results._store_order(store, combos)  # evaluation (spec) order -> store order
+    order = results.store_order(store, combos)  # evaluation (spec) order -> store order
     for st in plan.St_L:
         ev = evaluate_stokes(
             st, cube.level_probabilities(store, st), plan.grid, combos, params=spec.model
