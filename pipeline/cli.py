@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, ClassVar, NoReturn, TextIO
 
 from pipeline.sweep.events import (
+    CubeReused,
     DamageFound,
     PhaseFinished,
     PhaseStarted,
@@ -197,6 +198,11 @@ class ProgressPrinter:
         elif isinstance(event, DamageFound):
             for region in event.regions:
                 self._print(f"damaged: {region}; recomputing it")
+        elif isinstance(event, CubeReused):
+            self._print(
+                f"cube: {len(event.St_L)} St_L region(s) copied from run {event.source_name!r} "
+                f"({event.source}; same cascade settings) instead of solved; --no-reuse solves"
+            )
 
     def _progress(self, event: TaskFinished) -> None:
         now = time.monotonic()
@@ -295,6 +301,7 @@ def cmd_run(args: argparse.Namespace) -> int:
             progress=ProgressPrinter(),
             cluster_flags=_cluster_flags(args),
             allow_mixed_versions=args.allow_mixed_versions,
+            reuse_cube=not args.no_reuse,
         )
     except SchedulerUnreachableError as err:  # the environment's failure, not the user's
         return _fail(str(err), EXIT_ENVIRONMENT)
@@ -927,6 +934,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--allow-mixed-versions",
         action="store_true",
         help="resume a store written by another code version (both are recorded)",
+    )
+    r.add_argument(
+        "--no-reuse",
+        action="store_true",
+        help="solve the exact cube even where another registered run has the same cube "
+        "(same [cascade] and cascade model parameters); by default its regions are copied",
     )
     r.set_defaults(func=cmd_run)
     _add_cluster_commands(sub)

@@ -128,6 +128,10 @@ def _check_positive(name: str, value: float) -> None:
 
 
 PARAMETER_NAMES: tuple[str, ...] = tuple(f.name for f in fields(ModelParameters))
+#: The parameters the cascade engines use (the multipliers and their anticorrelation); the
+#: others (We_star, phi_limit, rho_s, phi1_factor) enter only the evaluation, so runs that differ
+#: only in those have the same cube (:attr:`pipeline.sweep.spec.SweepSpec.cube_identity`).
+CASCADE_PARAMETERS: tuple[str, ...] = ("gamma", "beta_1", "beta_2", "ell_1", "ell_2", "beta_S1")
 """The ``[model]`` keys, in canonical order."""
 
 DEFAULT_PARAMETERS = ModelParameters()

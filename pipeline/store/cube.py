@@ -297,6 +297,75 @@ def write_exact_region(
         integrity.record_cascade_checksums(store, st_index, checksums)
 
 
+def copy_exact_region(source: Path, store: Path, St_L: float) -> None:
+    """Copy the ``St_L`` label of an exact cube from ``source`` (another run's store with the
+    same cube) into ``store``, checked as :func:`write_exact_region` checks a fresh solve.
+
+    Where both stores encode the cube alike and hold ``St_L`` at the same position, each
+    plane's shard file is copied as bytes (atomically: a temporary file renamed into place) and
+    then read back from ``store``; otherwise planes are decoded and re-encoded. Every plane
+    read back must pass the mass identity and, where ``source`` has an integrity manifest,
+    match the checksum recorded there; its checksum is recorded in ``store``'s manifest.
+    ``source`` is only read. Raises :class:`~pipeline.store.integrity.IntegrityError` naming
+    the source and the plane when a check fails.
+    """
+    import os
+    import shutil
+    import tempfile
+
+    source, store = Path(source), Path(store)
+    if zarr_io.open_root(source, mode="r")[GROUP].attrs.get("method") != "exact":
+        raise ValueError(f"{source}: not an exact cube")
+    i_src = zarr_io.st_l_position(source, GROUP, St_L)
+    i = zarr_io.st_l_position(store, GROUP, St_L)
+    src = zarr_io.open_array(source, f"{GROUP}/probability", mode="r")
+    dst = zarr_io.open_array(store, f"{GROUP}/probability")
+    if src.shape[1:] != dst.shape[1:]:
+        raise ValueError(f"{source}: cube planes {src.shape[1:]} differ from {dst.shape[1:]}")
+    as_bytes = i == i_src and src.metadata.to_dict() == dst.metadata.to_dict()
+    off = np.asarray(zarr_io.open_array(source, f"{GROUP}/off_grid_probability", mode="r")[i_src])
+    recorded = None
+    if integrity.has_manifest(source):
+        recorded = np.asarray(
+            zarr_io.open_array(source, f"{integrity.GROUP}/{integrity.CASCADE_CHECKSUM}", "r")[
+                i_src
+            ]
+        )
+    n_levels = dst.shape[1]
+    stored_mass = np.zeros(n_levels, dtype=np.float64)
+    checksums = np.zeros(n_levels, dtype=np.uint64)
+    for k in range(n_levels):
+        if as_bytes:
+            key = dst.metadata.encode_chunk_key((i, k, 0, 0))
+            src_file, dst_file = (
+                source / GROUP / "probability" / key,
+                store / GROUP / "probability" / key,
+            )
+            if src_file.exists():  # (a plane all at the fill value has no file)
+                dst_file.parent.mkdir(parents=True, exist_ok=True)
+                fd, tmp = tempfile.mkstemp(dir=dst_file.parent, prefix=".copy-")
+                os.close(fd)
+                shutil.copyfile(src_file, tmp)
+                os.replace(tmp, dst_file)
+            plane = np.asarray(dst[i, k])
+        else:
+            plane = np.asarray(src[i_src, k])
+            dst[i, k] = plane
+        mass = float(plane.sum(dtype=np.float64))
+        problem = integrity.exact_plane_problem(mass, float(off[k]), plane.dtype)
+        checksum = integrity.plane_checksum(plane, off[k])
+        if problem is None and recorded is not None and recorded[k] != checksum:
+            problem = "checksum differs from the one recorded there"
+        if problem:
+            raise integrity.IntegrityError(f"copying from {_label(source, i_src, k)}: {problem}")
+        stored_mass[k] = mass
+        checksums[k] = checksum
+    zarr_io.open_array(store, f"{GROUP}/off_grid_probability")[i] = off
+    zarr_io.open_array(store, f"{GROUP}/stored_mass")[i] = stored_mass
+    if integrity.has_manifest(store):
+        integrity.record_cascade_checksums(store, i, checksums)
+
+
 def write_off_grid(store: Path, St_L: float, off_grid: np.ndarray) -> None:
     i = zarr_io.st_l_position(store, GROUP, St_L)
     zarr_io.open_array(store, f"{GROUP}/off_grid_probability")[i] = off_grid

@@ -16,6 +16,7 @@ import hashlib
 import json
 import logging
 import subprocess
+from collections.abc import Sequence
 from importlib import metadata
 from pathlib import Path
 
@@ -212,6 +213,25 @@ def create_root(store: Path, attrs: dict) -> None:
     store.parent.mkdir(parents=True, exist_ok=True)
     root = zarr.open_group(str(store), mode="w-", zarr_format=3)
     root.attrs.update(attrs)
+
+
+CUBE_SOURCES_ATTR = "cube_copied_from"
+
+
+def record_cube_source(store: Path, source: str, spec_hash: str, St_L: Sequence[float]) -> None:
+    """Record in the provenance that the cube regions of ``St_L`` were copied from ``source``
+    (a run with the same cube identity, ``spec_hash`` its identity) instead of solved."""
+    root = zarr_io.open_root(Path(store), mode="r+")
+    sources = list(root.attrs.get(CUBE_SOURCES_ATTR, []))
+    sources.append(
+        {
+            "store": str(source),
+            "spec_hash": spec_hash,
+            "St_L": [float(s) for s in St_L],
+            "at": utc_now(),
+        }
+    )
+    root.attrs[CUBE_SOURCES_ATTR] = sources
 
 
 def set_status(store: Path, status: str, finished: bool = False) -> None:

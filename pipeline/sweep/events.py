@@ -115,6 +115,15 @@ class DamageFound:
     regions: tuple[str, ...]  # one description per damaged region (integrity.Damage)
 
 
+@dataclass(frozen=True)
+class CubeReused:
+    """Exact cube regions copied from another run with the same cube instead of solved."""
+
+    source: str  # that run's store
+    source_name: str  # that run's name
+    St_L: tuple[float, ...]  # the regions copied
+
+
 ProgressEvent = (
     PhaseStarted
     | PhaseFinished
@@ -125,5 +134,6 @@ ProgressEvent = (
     | WorkerJobs
     | PreviousRunGone
     | DamageFound
+    | CubeReused
 )
 Progress = Callable[[ProgressEvent], None]

@@ -167,6 +167,32 @@ class ExactTask:
 
 
 @dataclass(frozen=True)
+class CopyCubeTask:
+    """Copy one ``St_L``'s exact cube region from another run's store whose spec has the same
+    :attr:`~pipeline.sweep.spec.SweepSpec.cube_identity` (so the same cube), checking every
+    plane as a fresh write would; ``fallback`` is the solve it replaces, run instead if the
+    source turns out unreadable or damaged."""
+
+    stage: ClassVar[str] = "cascade"
+    st_index: int
+    St_L: float
+    source: str  # the other run's store
+    fallback: ExactTask
+
+    @property
+    def name(self) -> str:
+        return f"copy-{_st_label(self.st_index)}"
+
+    @property
+    def deps(self) -> tuple[str, ...]:
+        return ()
+
+    @property
+    def region(self) -> StoreRegion | None:
+        return StoreRegion(CUBE_GROUP, self.St_L)
+
+
+@dataclass(frozen=True)
 class EvaluateTask:
     """Evaluate every nebula combination of one ``St_L`` into its ``imf`` region."""
 
@@ -195,7 +221,7 @@ class EvaluateTask:
         return StoreRegion(IMF_GROUP, self.St_L)
 
 
-Task = ShardTask | ReduceTask | ExactTask | EvaluateTask
+Task = ShardTask | ReduceTask | ExactTask | CopyCubeTask | EvaluateTask
 
 
 @dataclass(frozen=True)
@@ -272,6 +298,25 @@ class Plan:
                 continue
             out.append(t)
         return tuple(out)
+
+
+def reuse_cube_regions(plan: Plan, source: str, St_L: Collection[float]) -> Plan:
+    """``plan`` with the exact solve of every ``St_L`` in ``St_L`` replaced by a copy of that
+    region from ``source`` (pure; the caller has checked that ``source`` holds the same cube,
+    complete for those ``St_L``). Evaluations then depend on the copies."""
+    take = {float(s) for s in St_L}
+    renamed: dict[str, str] = {}
+    tasks: list[Task] = []
+    for t in plan.tasks:
+        if isinstance(t, ExactTask) and t.St_L in take:
+            copy = CopyCubeTask(t.st_index, t.St_L, str(source), t)
+            renamed[t.name] = copy.name
+            tasks.append(copy)
+        elif isinstance(t, EvaluateTask) and t.cascade in renamed:
+            tasks.append(replace(t, cascade=renamed[t.cascade]))
+        else:
+            tasks.append(t)
+    return replace(plan, tasks=tuple(tasks))
 
 
 def combination_grid(spec: SweepSpec) -> CombinationGrid:

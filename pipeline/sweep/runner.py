@@ -31,8 +31,9 @@ from typing import TYPE_CHECKING, Any
 
 from pipeline.store import catalog, cube, integrity, results, run_store, shards, zarr_io
 from pipeline.store import lock as store_lock
-from pipeline.sweep import cluster
+from pipeline.sweep import cluster, reuse
 from pipeline.sweep.events import (
+    CubeReused,
     DamageFound,
     PhaseFinished,
     PhaseStarted,
@@ -47,7 +48,7 @@ from pipeline.sweep.events import (
     current_stage,
     stage_eta,
 )
-from pipeline.sweep.plan import Plan, ShardTask, StoreRegion, Task, make_plan
+from pipeline.sweep.plan import Plan, ShardTask, StoreRegion, Task, make_plan, reuse_cube_regions
 from pipeline.sweep.spec import SweepSpec
 from pipeline.sweep.tasks import TaskOutcome, execute, warm_kernels
 from pipeline.sweep.workspace import Workspace, check_store, prepare_store, store_paths
@@ -144,8 +145,13 @@ def run_sweep(
     client: Client | None = None,
     cluster_flags: Mapping[str, Any] | None = None,
     allow_mixed_versions: bool = False,
+    reuse_cube: bool = True,
 ) -> RunReport:
     """Run or resume ``spec``; return what was done. Cluster settings never change a result.
+
+    With ``reuse_cube`` (default) the exact cube regions another run in the catalog has
+    completed with the same cube identity are copied, checked, instead of solved
+    (:mod:`pipeline.sweep.reuse`); the results are the same either way.
 
     ``cluster_flags`` are the CLI's settings named as in ``pipeline.sweep.cluster.SETTINGS``
     (``backend``, ``jobs``, ``queue``, ``tls_ca_file``, ...); ``None`` values are not given.
@@ -187,6 +193,7 @@ def run_sweep(
             session.client,
             session.annotate(emit),
             allow_mixed_versions,
+            reuse_cube,
         )
     report.wall_s = time.perf_counter() - t_start
     return report
@@ -200,6 +207,7 @@ def _run_locked(
     client: Client,
     emit: Progress,
     allow_mixed_versions: bool,
+    reuse_cube: bool = True,
 ) -> RunReport:
     """The run, once the store's lock is held (the only code that writes status)."""
     spec = plan.spec
@@ -242,6 +250,8 @@ def _run_locked(
             catalog_dir,
         )
 
+    if reuse_cube:
+        plan = _reuse_cube(plan, store, catalog_dir, emit)
     register("running")
     run_store.set_status(store, "running")
     ws = Workspace(str(store), str(work_dir), spec.spec_hash)
@@ -257,6 +267,18 @@ def _run_locked(
         # Every shard is summed into the cube and recorded: the files are now redundant.
         shutil.rmtree(work_dir)
     return report
+
+
+def _reuse_cube(plan: Plan, store: Path, catalog_dir: str | Path | None, emit: Progress) -> Plan:
+    """``plan`` with the exact regions still to solve copied from a run with the same cube,
+    where the catalog has one; the source is recorded in the store's provenance."""
+    needed = set(plan.St_L) - set(zarr_io.completed(store, cube.GROUP))
+    source = reuse.find_cube_source(plan.spec, needed, store, catalog_dir)
+    if source is None:
+        return plan
+    run_store.record_cube_source(store, str(source.store), source.spec_hash, source.St_L)
+    emit(CubeReused(str(source.store), source.name, source.St_L))
+    return reuse_cube_regions(plan, str(source.store), source.St_L)
 
 
 def _mark_interrupted(store: Path, register: Callable[[str], None]) -> None:

@@ -39,6 +39,7 @@ from pipeline.model.montecarlo.limits import MAX_LEVELS as MC_MAX_LEVELS
 from pipeline.model.montecarlo.limits import MAX_LIVE_LEVEL as MC_MAX_LIVE_LEVEL
 from pipeline.model.multipliers import ST_L_MIN
 from pipeline.model.parameters import (
+    CASCADE_PARAMETERS,
     DEFAULT_PARAMETERS,
     PARAMETER_NAMES,
     ModelParameterError,
@@ -381,6 +382,20 @@ class SweepSpec:
     def spec_hash(self) -> str:
         """sha256 hex digest of :meth:`canonical_toml` (UTF-8): the run's identity."""
         return hashlib.sha256(self.canonical_toml().encode("utf-8")).hexdigest()
+
+    @property
+    def cube_identity(self) -> str:
+        """sha256 hex digest of what determines the cube alone: the canonical ``[cascade]``
+        table (without ``error_groups``, which only the evaluation uses) and the model
+        parameters the engines use (``CASCADE_PARAMETERS``). Two specs with the same cube
+        identity have bit-identical cubes under the same engine version, whatever their name,
+        nebula grid or evaluation parameters (We*, phi_limit, rho_s, phi1_factor)."""
+        lines = self.canonical_toml().splitlines()
+        start = lines.index("[cascade]")
+        end = lines.index("[nebula]")
+        cascade = [ln for ln in lines[start:end] if ln and not ln.startswith("error_groups")]
+        model = [f"{k} = {getattr(self.model, k)!r}" for k in CASCADE_PARAMETERS]
+        return hashlib.sha256("\n".join(cascade + model).encode("utf-8")).hexdigest()
 
 
 

@@ -17,8 +17,15 @@ import numpy as np
 from pipeline.model.combinations import CombinationGrid
 from pipeline.model.evaluation import evaluate_stokes
 from pipeline.model.grid import BinGrid
-from pipeline.store import cube, results, run_store, shards
-from pipeline.sweep.plan import EvaluateTask, ExactTask, ReduceTask, ShardTask, Task
+from pipeline.store import cube, integrity, results, run_store, shards
+from pipeline.sweep.plan import (
+    CopyCubeTask,
+    EvaluateTask,
+    ExactTask,
+    ReduceTask,
+    ShardTask,
+    Task,
+)
 from pipeline.sweep.workspace import Workspace
 
 log = logging.getLogger(__name__)
@@ -43,6 +50,8 @@ def execute(task: Task, ws: Workspace, *done: TaskOutcome) -> TaskOutcome:
         _reduce(task, ws)
     elif isinstance(task, ExactTask):
         _exact(task, ws)
+    elif isinstance(task, CopyCubeTask):
+        _copy_cube(task, ws)
     elif isinstance(task, EvaluateTask):
         _evaluate(task, ws)
     else:
@@ -118,6 +127,21 @@ def _exact(task: ExactTask, ws: Workspace) -> None:
         for lev in exact_levels(task.St_L, task.levels, task.grid, params=task.params)
     )
     cube.write_exact_region(Path(ws.store), task.St_L, stream, task.levels)
+
+
+def _copy_cube(task: CopyCubeTask, ws: Workspace) -> None:
+    """Copy one ``St_L``'s cube region from the run with the same cube; solve it instead if
+    the source cannot be read or fails a check (it is never trusted blindly, never changed)."""
+    try:
+        cube.copy_exact_region(Path(task.source), Path(ws.store), task.St_L)
+    except (OSError, ValueError, KeyError, integrity.IntegrityError) as err:
+        log.warning(
+            "St_L = %g: cannot reuse the cube of %s (%s); solving it instead",
+            task.St_L,
+            task.source,
+            err,
+        )
+        _exact(task.fallback, ws)
 
 
 def _evaluate(task: EvaluateTask, ws: Workspace) -> None:
