@@ -11,6 +11,10 @@ Each benchmark prints one JSON object; saved as ``benchmarks/results/<name>.json
     .venv/bin/python benchmarks/lazy_read.py STORE.zarr  > benchmarks/results/lazy_read.json
     .venv/bin/python benchmarks/sweep_e2e.py scaling     > benchmarks/results/scaling.json
     .venv/bin/python benchmarks/report.py STORE.zarr     > benchmarks/results/report.json
+    .venv/bin/python benchmarks/error_bars.py sweeps --repeat 2 \\
+                                                 > benchmarks/results/error_bars_sweeps.json
+    .venv/bin/python benchmarks/error_bars.py memory > benchmarks/results/error_bars_memory.json
+    .venv/bin/python benchmarks/sensitivity.py we    > benchmarks/results/sensitivity.json
 
 then ``.venv/bin/python benchmarks/readme_table.py`` rewrites the lines between
 ``<!-- benchmark-table:begin -->`` and ``<!-- benchmark-table:end -->`` in README.md (``--check``
@@ -178,6 +182,56 @@ def _report(d: dict) -> list[tuple[str, str, str]]:
     ]
 
 
+def _error_bars_sweeps(d: dict) -> list[tuple[str, str, str]]:
+    rows = []
+    for name, r in d.items():
+        if not isinstance(r, dict) or "wall_overhead_best_of" not in r:
+            continue
+        rows.append(
+            (
+                f"Monte-Carlo error estimate (G = {r['error_groups']}), `sweeps/{name}.toml`, "
+                f"with vs without (`error_groups = 1`), best of {d['repeat']}",
+                f"wall {_s(min(r['wall_s_with_errors']))} vs {_s(min(r['wall_s_without_errors']))}"
+                f" ({100 * r['wall_overhead_best_of']:+.0f}%); CPU "
+                f"{100 * r['cpu_overhead_best_of']:+.0f}%",
+                "<= +25% wall",
+            )
+        )
+    return rows
+
+
+def _error_bars_memory(d: dict) -> list[tuple[str, str, str]]:
+    return [
+        (
+            f"evaluate task with vs without the error estimate ({d['bins']}^2 bins, "
+            f"{d['levels']} levels, {d['shards']} shards of {d['cascades_per_shard']} cascades, "
+            f"G = {d['error_groups']})",
+            f"peak RSS {d['evaluate_peak_rss_gb_with']:.2f} vs "
+            f"{d['evaluate_peak_rss_gb_without']:.2f} GB ({d['memory_ratio']:.2f}x); wall "
+            f"{d['evaluate_time_ratio']:.2f}x",
+            "<= 1.5x memory",
+        )
+    ]
+
+
+def _sensitivity(d: dict) -> list[tuple[str, str, str]]:
+    rows = []
+    for dim, names in (("We_star", "inner-baseline, inner-We3, inner-We10"),
+                       ("gamma", "inner-gamma0.2, inner-baseline, inner-gamma0.4")):
+        if f"{dim}_wall_s_total" not in d:
+            continue
+        walls = ", ".join(f"{k} {_s(v)}" for k, v in d["wall_s"].items() if k in names)
+        rows.append(
+            (
+                f"`sweeps/sensitivity/` {dim} series ({names}), each a fresh `run_sweep`",
+                f"{_s(d[f'{dim}_wall_s_total'])} in all ({walls}); load average "
+                f"{d['loadavg_before'][0]:.1f}",
+                "<= 5 min in all" if dim == "We_star" else "(no goal)",
+            )
+        )
+    return rows
+
+
 SOURCES: tuple[tuple[str, Callable[[dict], list[tuple[str, str, str]]]], ...] = (
     ("imf_eval", _imf_eval),
     ("cascade_mc", _cascade_mc),
@@ -187,6 +241,9 @@ SOURCES: tuple[tuple[str, Callable[[dict], list[tuple[str, str, str]]]], ...] = 
     ("lazy_read", _lazy_read),
     ("scaling", _scaling),
     ("report", _report),
+    ("error_bars_sweeps", _error_bars_sweeps),
+    ("error_bars_memory", _error_bars_memory),
+    ("sensitivity", _sensitivity),
 )
 
 

@@ -222,7 +222,8 @@ def record_cube_source(store: Path, source: str, spec_hash: str, St_L: Sequence[
     """Record in the provenance that the cube regions of ``St_L`` were copied from ``source``
     (a run with the same cube identity, ``spec_hash`` its identity) instead of solved."""
     root = zarr_io.open_root(Path(store), mode="r+")
-    sources = list(root.attrs.get(CUBE_SOURCES_ATTR, []))
+    existing = root.attrs.get(CUBE_SOURCES_ATTR)
+    sources = list(existing) if isinstance(existing, list) else []
     sources.append(
         {
             "store": str(source),
