@@ -320,31 +320,43 @@ def verify_cascade_region(store: Path, st_index: int) -> list[Damage]:
 
 def verify_imf_region(store: Path, st_index: int) -> list[Damage]:
     """Checksum of every imf variable's region of one ``St_L``."""
-    store = Path(store)
-    St_L = float(np.asarray(_read(store, "imf/St_L")[st_index]))
-    if not has_manifest(store):
+    return _verify_imf_regions(Path(store), [int(st_index)])
+
+
+def _verify_imf_regions(store: Path, st_indices: Sequence[int]) -> list[Damage]:
+    """Checksums of the imf regions ``st_indices``: each array is opened once and read in one
+    call for all of them (``open_run`` verifies every region; opening and reading per region
+    cost several times the checksums), per region only where that read fails."""
+    if not has_manifest(store) or not len(st_indices):
         return []
+    St_L = np.asarray(_read(store, "imf/St_L")[:])
     names = [str(v) for v in np.asarray(_read(store, f"{GROUP}/imf_variable")[:]).ravel()]
-    recorded = np.asarray(_read(store, f"{GROUP}/{IMF_CHECKSUM}")[st_index])
+    recorded = np.asarray(_read(store, f"{GROUP}/{IMF_CHECKSUM}")[:])
     out = []
-    for name, want in zip(names, recorded, strict=True):
+    for j, name in enumerate(names):
         path = f"imf/{name}"
         arr = _read(store, path)
-        if want == 0:
-            out.append(Damage("imf", st_index, St_L, None, f"{path}: no checksum recorded"))
-            continue
         try:
-            values = np.asarray(arr[st_index])
-        except Exception as err:
-            what = f"{path}: chunk cannot be decoded ({type(err).__name__}: {err})"
-            out.append(Damage("imf", st_index, St_L, None, what))
-            continue
-        if content_checksum(values) != want:
-            coords = (st_index,) + (0,) * (arr.ndim - 1)
-            out.append(
-                Damage("imf", st_index, St_L, None, _content_problem(store, path, arr, coords))
-            )
-    return out
+            whole: np.ndarray | None = np.asarray(arr[:])
+        except Exception:  # some chunk is undecodable: find which, region by region
+            whole = None
+        for i in st_indices:
+            want = recorded[i, j]
+            if want == 0:
+                out.append(Damage("imf", i, float(St_L[i]), None, f"{path}: no checksum recorded"))
+                continue
+            try:
+                values = whole[i] if whole is not None else np.asarray(arr[i])
+            except Exception as err:
+                what = f"{path}: chunk cannot be decoded ({type(err).__name__}: {err})"
+                out.append(Damage("imf", i, float(St_L[i]), None, what))
+                continue
+            if content_checksum(values) != want:
+                coords = (i,) + (0,) * (arr.ndim - 1)
+                what = _content_problem(store, path, arr, coords)
+                out.append(Damage("imf", i, float(St_L[i]), None, what))
+    # in region order, as verifying them one by one reports them
+    return sorted(out, key=lambda d: d.st_index)
 
 
 def raise_if_imf_damaged(store: Path) -> None:
@@ -353,7 +365,7 @@ def raise_if_imf_damaged(store: Path) -> None:
     if not has_manifest(store):
         return
     done = zarr_io.completed_flags(store, "imf")
-    damage = [d for i in np.flatnonzero(done) for d in verify_imf_region(store, int(i))]
+    damage = _verify_imf_regions(store, [int(i) for i in np.flatnonzero(done)])
     if damage:
         raise DamagedRunError(
             f"{store}: damaged: "
