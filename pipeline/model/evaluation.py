@@ -134,7 +134,8 @@ def evaluate_stokes(
     h = np.asarray(imf.production_layer_height(h_d, H, beta_t), dtype=np.float64)
     T_pa = float(nebula.large_eddy_time(a))
     Mdot_goal = combos.Mdot_goal
-    peak = _peak_outputs(I_P_sel, Phibar_sel, lev, l_N, rho_g, h, T_pa, region, params)
+    context = _PeakContext(lev, l_N, rho_g, h, T_pa, region, params)
+    peak = _peak_outputs(I_P_sel, Phibar_sel, context)
     r_p_sel = drag.particle_radius_from_stokes(
         St_L, a, sel["F_rho"], rho_m=combos.rho_m, law=combos.drag_law
     )
@@ -143,13 +144,7 @@ def evaluate_stokes(
         errors = _jackknife_errors(
             uncertainty.group_region_sums(sample_groups, grid, level_thresholds),
             mean_phi,
-            lev,
-            l_N,
-            rho_g,
-            h,
-            T_pa,
-            region,
-            params,
+            context,
             Mdot_goal,
             peak.peak_index,
         )
@@ -213,22 +208,34 @@ class _PeakOutputs(NamedTuple):
     over_mass_limit: np.ndarray
 
 
-def _peak_outputs(
-    I_P_sel: np.ndarray,
-    Phibar_sel: np.ndarray,
-    lev: np.ndarray,
-    l_N: np.ndarray,
-    rho_g: np.ndarray,
-    h: np.ndarray,
-    T_pa: float,
-    region: nebula.Region,
-    params: ModelParameters,
-) -> _PeakOutputs:
+class _PeakContext(NamedTuple):
+    """What turns per-level ``I_P`` and ``Phibar`` rows into masses, diameters, the peak and
+    the production rate: one row per in-budget combination (replicates repeat the rows)."""
+
+    lev: np.ndarray  # (L,) the levels N
+    l_N: np.ndarray  # (K, L) clump size [cm]
+    rho_g: np.ndarray  # (K,) gas density [g/cm^3]
+    h: np.ndarray  # (K,) production layer height [cm]
+    T_pa: float  # large-eddy time [s]
+    region: nebula.Region
+    params: ModelParameters
+
+    def repeated(self, times: int) -> _PeakContext:
+        """The context of ``times`` stacked copies of the rows (the jackknife replicates)."""
+        return self._replace(
+            l_N=np.tile(self.l_N, (times, 1)),
+            rho_g=np.tile(self.rho_g, times),
+            h=np.tile(self.h, times),
+        )
+
+
+def _peak_outputs(I_P_sel: np.ndarray, Phibar_sel: np.ndarray, ctx: _PeakContext) -> _PeakOutputs:
     """Masses, diameters, the IMF peak and the production rate (docs/model.md#imf, HC20 Eq. 11).
 
     One code path for the full sample and for every jackknife replicate (the replicates are
     passed as extra rows, with ``l_N``, ``rho_g`` and ``h`` repeated).
     """
+    lev, l_N, rho_g, h, T_pa, region, params = ctx
     M_sel = imf.clump_mass(Phibar_sel, rho_g[:, None], l_N)
     D_sel = imf.planetesimal_diameter(M_sel, params.rho_s) / const.KM
     peak = imf.imf_peak(I_P_sel, Phibar_sel, phi_limit=params.phi_limit)
@@ -271,13 +278,7 @@ def _peak_outputs(
 def _jackknife_errors(
     sums: uncertainty.GroupRegionSums,
     mean_phi: np.ndarray,
-    lev: np.ndarray,
-    l_N: np.ndarray,
-    rho_g: np.ndarray,
-    h: np.ndarray,
-    T_pa: float,
-    region: nebula.Region,
-    params: ModelParameters,
+    ctx: _PeakContext,
     Mdot_goal: float,
     peak_index: np.ndarray,
 ) -> dict[str, np.ndarray]:
@@ -289,15 +290,7 @@ def _jackknife_errors(
     I_P_loo, Phibar_loo = uncertainty.leave_one_out(sums, mean_phi)
     G, K, n_lev = I_P_loo.shape
     rep = _peak_outputs(
-        I_P_loo.reshape(G * K, n_lev),
-        Phibar_loo.reshape(G * K, n_lev),
-        lev,
-        np.tile(l_N, (G, 1)),
-        np.tile(rho_g, G),
-        np.tile(h, G),
-        T_pa,
-        region,
-        params,
+        I_P_loo.reshape(G * K, n_lev), Phibar_loo.reshape(G * K, n_lev), ctx.repeated(G)
     )
     region_samples = np.rint(sums.samples.sum(axis=0)).astype(np.int64)  # (K, L)
     found = peak_index >= 0
