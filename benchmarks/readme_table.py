@@ -102,7 +102,7 @@ def _paper_inner(d: dict) -> list[tuple[str, str, str]]:
             f"{st['solve']:.0f}, write {st['write']:.0f}, read {st['read']:.0f}, evaluate "
             f"{st['evaluate']:.0f}); "
             f"evaluate stage alone {_s(d['evaluate_wall_s'])}; load average "
-            f"{d['load_average_before'][0]:.0f}; numpy FFT calibration "
+            f"{d['load_average_before'][0]:.1f}; numpy FFT calibration "
             f"{d['calibration']['fft_convolution_2000x4096_s']:.3f} s",
             "<= 45 s",
         ),

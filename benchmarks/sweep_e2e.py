@@ -267,6 +267,9 @@ def store_checks(store: Path, reference: Path | None) -> dict:
         # by label: a reference written before the coordinates were made ascending is reordered
         shared_f = [v for v in float_vars if v in ref]
         shared_o = [v for v in other_vars if v in ref]
+        # the one intended change since such references were written: I_P_peak is NaN where
+        # nothing forms (it was 0), so the reference is compared in that convention
+        ref["I_P_peak"] = ref["I_P_peak"].where(ref["forms_planetesimals"])
         out["imf_max_rel_diff_vs_reference"] = {
             v: _max_rel_diff(imf[v].values, ref[v].reindex_like(imf[v]).values) for v in shared_f
         }

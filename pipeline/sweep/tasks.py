@@ -153,18 +153,17 @@ def _evaluate(task: EvaluateTask, ws: Workspace) -> None:
     store = Path(ws.store)
     probabilities = cube.level_probabilities(store, task.St_L)
     groups = None
-    unknown_errors = False
+    has_error_variables = results.has_error_variables(store)
     # (a store created before the error variables existed is evaluated without them)
-    if task.error_groups and results.has_error_variables(store):
+    if task.error_groups and has_error_variables:
         names = [[k.name for k in grp] for grp in task.error_groups]
         paths = [shards.shard_path(Path(ws.work_dir), n) for grp in names for n in grp]
         if all(p.exists() for p in paths):
             groups = shards.sample_groups(Path(ws.work_dir), names, ws.spec_hash)
         else:
             # The plan recomputes missing shard files before this task (Plan.pending), so this
-            # is only for files removed while the run was going: store the errors as unknown.
+            # is only for files removed while the run was going.
             log.warning("St_L = %g: shard files gone, error bars stored as unknown", task.St_L)
-            unknown_errors = True
     ev = evaluate_stokes(
         task.St_L,
         probabilities,
@@ -173,6 +172,8 @@ def _evaluate(task: EvaluateTask, ws: Workspace) -> None:
         sample_groups=groups,
         params=task.params,
     )
-    if unknown_errors:
+    if groups is None and has_error_variables:
+        # the store's template has error variables this evaluation could not estimate: they
+        # are written as unknown (NaN, -1), never left at the template's zeros
         ev = results.with_unknown_errors(ev)
     results.write_evaluation(store, task.St_L, ev, task.combinations)
