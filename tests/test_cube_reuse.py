@@ -194,3 +194,44 @@ def test_copy_checks_planes_against_the_source_manifest(runs, tmp_path) -> None:
     shutil.copytree(runs["we3_solved"].store, dst)
     with pytest.raises(integrity.IntegrityError, match="checksum differs"):
         cube.copy_exact_region(src, dst, float(zarr_io.open_array(src, "cascade/St_L", "r")[1]))
+
+
+def test_copy_reencodes_where_the_stores_encode_differently(runs, tmp_path) -> None:
+    """A source written with another encoding (here: zstd level 1, no shuffle) is decoded and
+    re-encoded in the target's encoding, with the same values and checksums."""
+    import shutil
+
+    import zarr
+    from zarr.codecs import ZstdCodec
+
+    from pipeline.store import cube, integrity
+
+    base = runs["base"].store
+    src = tmp_path / "src.zarr"
+    shutil.copytree(base, src)
+    old = zarr_io.open_array(src, "cascade/probability", mode="r")
+    values = np.asarray(old[:])
+    attrs = dict(old.attrs)
+    shutil.rmtree(src / "cascade" / "probability")
+    new = zarr.create_array(
+        str(src),
+        name="cascade/probability",
+        shape=old.shape,
+        dtype=old.dtype,
+        chunks=old.chunks,
+        compressors=(ZstdCodec(level=1),),
+        fill_value=0,
+        dimension_names=old.metadata.dimension_names,
+    )
+    new[:] = values
+    new.attrs.update(attrs)
+    dst = tmp_path / "dst.zarr"
+    shutil.copytree(runs["we3_solved"].store, dst)
+    before = np.asarray(zarr_io.open_array(dst, "cascade/probability", mode="r")[:])
+    St_L = float(zarr_io.open_array(src, "cascade/St_L", "r")[0])
+    zarr_io.open_array(dst, "cascade/probability")[0] = np.zeros_like(before[0])
+    cube.copy_exact_region(src, dst, St_L)
+    got = zarr_io.open_array(dst, "cascade/probability", mode="r")
+    assert got.metadata.to_dict() != new.metadata.to_dict()  # the target kept its encoding
+    np.testing.assert_array_equal(np.asarray(got[:]), before)
+    assert integrity.verify_cascade_region(dst, 0) == []
