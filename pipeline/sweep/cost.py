@@ -23,10 +23,12 @@ import shutil
 from dataclasses import dataclass
 from pathlib import Path
 
+from pipeline.sweep.limits import MEASURED_SAMPLES_PER_CORE_S, machine_memory, samples_per_sweep
 from pipeline.sweep.spec import SweepSpec
 
-MC_SAMPLES_PER_CORE_S = 62e6
-"""benchmarks/cascade_mc.py: binned samples/s of one core at 2000^2 bins, N_max 30, N_p 10."""
+MC_SAMPLES_PER_CORE_S = MEASURED_SAMPLES_PER_CORE_S
+"""benchmarks/cascade_mc.py: binned samples/s of one core at 2000^2 bins, N_max 30, N_p 10
+(one constant with the up-front limits of :mod:`pipeline.sweep.limits`)."""
 
 EXACT_CORE_S_PER_BIN_LEVEL = 2 * 32.0 / (8 * 60 * 2000**2)
 """benchmarks/cascade_exact.py: 8 St_L x 60 levels at 2000^2 bins in 32 s on 2 processes."""
@@ -65,17 +67,6 @@ class CostEstimate:
     @property
     def cpu_total_s(self) -> float:
         return sum(self.cpu_s.values())
-
-
-def samples_per_sweep(spec: SweepSpec) -> int:
-    """Values the Monte-Carlo stage generates: ``cascades * sum_N 2^min(N, N_p + 1)`` per St_L
-    (docs/model.md#monte-carlo); 0 for the exact method."""
-    c = spec.cascade
-    if c.method != "montecarlo":
-        return 0
-    assert c.cascades is not None and c.prune_level is not None  # validated by the spec
-    per_cascade = sum(2 ** min(N, c.prune_level + 1) for N in range(1, c.levels + 1))
-    return len(c.St_L) * int(c.cascades) * per_cascade
 
 
 def task_memory_bytes(spec: SweepSpec) -> dict[str, int]:
@@ -121,19 +112,6 @@ def estimate_cost(spec: SweepSpec, threads_per_worker: int | None = None) -> Cos
     )
 
 
-def machine_memory_bytes() -> int:
-    """Memory of this machine, or its cgroup's limit when lower."""
-    total = int(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
-    for path in ("/sys/fs/cgroup/memory.max", "/sys/fs/cgroup/memory/memory.limit_in_bytes"):
-        try:
-            text = Path(path).read_text().strip()
-        except OSError:
-            continue
-        if text.isdigit():
-            total = min(total, int(text))
-    return total
-
-
 def free_disk_bytes(directory: str | os.PathLike) -> int:
     """Free bytes on the file system that holds ``directory`` (or its nearest existing parent)."""
     d = Path(directory).resolve()
@@ -158,7 +136,7 @@ def fit_warnings(
     out = []
     if not spec.cluster.scheduler:
         workers = spec.cluster.workers or 2
-        memory = machine_memory_bytes() if memory_bytes is None else memory_bytes
+        memory = machine_memory() if memory_bytes is None else memory_bytes
         share = memory / workers
         if cost.worker_peak_bytes > share:
             out.append(
