@@ -10,8 +10,9 @@ float32 with ``keep`` explicit mantissa bits (23 = plain float32), and prints ON
   ``D_peak_km`` and ``Mdot_ratio`` against the float64 evaluation (pairs where both are finite
   and the reference is non-zero);
 * ``bytes[keep][codec]``: the compressed size of every ``--every``-th plane in the store's
-  layout (one shard per plane of 250 x 250 chunks, fill value 0) under blosc codecs; the
-  relative sizes are what matters (the full cube has 8 St_L x 60 levels).
+  layout (one shard per plane of 250 x 250 chunks, fill value 0; ``store_encoding.py``'s
+  encoder) under blosc codecs; the relative sizes are what matters (the full cube has 8 St_L x
+  60 levels).
 
 Run: ``.venv/bin/python benchmarks/store_precision.py REF.zarr [--st-index 3] [--every 3]``.
 """
@@ -25,8 +26,8 @@ from pathlib import Path
 
 import numpy as np
 import zarr
+from store_encoding import encoded_bytes, keep_mantissa_bits
 from zarr.codecs import BloscCodec
-from zarr.storage import MemoryStore
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -43,38 +44,15 @@ CODECS = {
 }
 
 
-def keep_mantissa_bits(x: np.ndarray, keep: int) -> np.ndarray:
-    """float32 ``x`` rounded to ``keep`` explicit mantissa bits (round half up on the bits)."""
-    if keep >= 23:
-        return x
-    drop = 23 - keep
-    u = x.view(np.uint32)
-    half = np.uint32(1 << (drop - 1))
-    mask = np.uint32((0xFFFFFFFF >> drop) << drop)
-    return ((u + half) & mask).view(np.float32)
+def rounded(x: np.ndarray, keep: int) -> np.ndarray:
+    """float32 ``x`` with ``keep`` explicit mantissa bits (23: unchanged)."""
+    return x if keep >= 23 else keep_mantissa_bits(x, keep)
 
 
 def _max_rel(a: np.ndarray, b: np.ndarray) -> float:
     a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
     ok = np.isfinite(a) & np.isfinite(b) & (b != 0)
     return float((np.abs(a[ok] - b[ok]) / np.abs(b[ok])).max(initial=0.0))
-
-
-def compressed_bytes(planes: list[np.ndarray], codec: BloscCodec) -> int:
-    store = MemoryStore()
-    n = planes[0].shape[0]
-    arr = zarr.create_array(
-        store,
-        shape=(len(planes), n, n),
-        dtype="float32",
-        chunks=(1, 250, 250),
-        shards=(1, -(-n // 250) * 250, -(-n // 250) * 250),
-        compressors=(codec,),
-        fill_value=0,
-    )
-    for j, plane in enumerate(planes):
-        arr[j] = plane
-    return sum(len(v.to_bytes()) for v in store._store_dict.values())
 
 
 def main() -> None:
@@ -107,18 +85,18 @@ def main() -> None:
     }
     for keep in KEEP_BITS:
         ev = evaluate(
-            lambda P, k=keep: keep_mantissa_bits(P.astype(np.float32), k).astype(np.float64)
+            lambda P, k=keep: rounded(P.astype(np.float32), k).astype(np.float64)
         )
         out["imf_max_rel_diff"][keep] = {
             v: _max_rel(getattr(ev, v), getattr(base, v))
             for v in ("I_P", "Phibar", "D_peak_km", "Mdot_ratio")
         }
         sample = [
-            keep_mantissa_bits(planes[k].astype(np.float32), keep)
-            for k in range(0, levels.size, a.every)
+            rounded(planes[k].astype(np.float32), keep) for k in range(0, levels.size, a.every)
         ]
         out["bytes"][keep] = {
-            name: compressed_bytes(sample, make()) for name, make in CODECS.items()
+            name: sum(encoded_bytes(plane, 250, make()) for plane in sample)
+            for name, make in CODECS.items()
         }
     print(json.dumps(out))
 

@@ -25,7 +25,7 @@ def test_samples_match_the_sampler_and_scale_with_cascades() -> None:
     single = cost.estimate_cost(spec)
     assert double.samples == 2 * single.samples
     np.testing.assert_allclose(double.cpu_s["cascade"], 2 * single.cpu_s["cascade"])
-    assert single.cpu_s["cascade"] == single.samples / cost.MC_SAMPLES_PER_CORE_S
+    assert single.cpu_s["cascade"] == single.samples / cost.MEASURED_SAMPLES_PER_CORE_S
     assert single.store_bytes_expected is None  # Monte-Carlo: only the bound
 
 

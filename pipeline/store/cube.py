@@ -40,6 +40,9 @@ Encoding (only codecs built into zarr v3, so plain xarray/zarr read it)
 
 from __future__ import annotations
 
+import os
+import shutil
+import tempfile
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
@@ -291,6 +294,13 @@ def write_exact_region(
         off[k] = off_grid
         stored_mass[k] = mass
         checksums[k] = integrity.plane_checksum(stored, off[k])
+    _record_exact_region(store, st_index, off, stored_mass, checksums)
+
+
+def _record_exact_region(
+    store: Path, st_index: int, off: np.ndarray, stored_mass: np.ndarray, checksums: np.ndarray
+) -> None:
+    """The per-level arrays of one written exact ``St_L`` region and its manifest checksums."""
     zarr_io.open_array(store, f"{GROUP}/off_grid_probability")[st_index] = off
     zarr_io.open_array(store, f"{GROUP}/stored_mass")[st_index] = stored_mass
     if integrity.has_manifest(store):
@@ -309,10 +319,6 @@ def copy_exact_region(source: Path, store: Path, St_L: float) -> None:
     ``source`` is only read. Raises :class:`~pipeline.store.integrity.IntegrityError` naming
     the source and the plane when a check fails.
     """
-    import os
-    import shutil
-    import tempfile
-
     source, store = Path(source), Path(store)
     if zarr_io.open_root(source, mode="r")[GROUP].attrs.get("method") != "exact":
         raise ValueError(f"{source}: not an exact cube")
@@ -360,10 +366,7 @@ def copy_exact_region(source: Path, store: Path, St_L: float) -> None:
             raise integrity.IntegrityError(f"copying from {_label(source, i_src, k)}: {problem}")
         stored_mass[k] = mass
         checksums[k] = checksum
-    zarr_io.open_array(store, f"{GROUP}/off_grid_probability")[i] = off
-    zarr_io.open_array(store, f"{GROUP}/stored_mass")[i] = stored_mass
-    if integrity.has_manifest(store):
-        integrity.record_cascade_checksums(store, i, checksums)
+    _record_exact_region(store, i, off, stored_mass, checksums)
 
 
 def write_off_grid(store: Path, St_L: float, off_grid: np.ndarray) -> None:

@@ -381,8 +381,7 @@ def verify_store(store: Path) -> tuple[list[Damage], dict[str, np.ndarray]]:
     damage: list[Damage] = []
     for i in np.flatnonzero(done["cascade"]):
         damage += verify_cascade_region(store, int(i))
-    for i in np.flatnonzero(done["imf"]):
-        damage += verify_imf_region(store, int(i))
+    damage += _verify_imf_regions(store, [int(i) for i in np.flatnonzero(done["imf"])])
     return damage, done
 
 

@@ -6,8 +6,9 @@ not guesses; each constant names the benchmark it comes from (README "Benchmarks
 shared development machine, 2026-12-12), so an estimate is only as good as that machine is
 like yours: the CPU time is core-seconds at those rates.
 
-* CPU time. Monte-Carlo: samples / :data:`MC_SAMPLES_PER_CORE_S`. Exact: core-seconds per bin
-  and level, :data:`EXACT_CORE_S_PER_BIN_LEVEL`. Evaluation: per (combination, level),
+* CPU time. Monte-Carlo: samples / :data:`pipeline.sweep.limits.MEASURED_SAMPLES_PER_CORE_S`
+  (benchmarks/cascade_mc.py). Exact: core-seconds per bin and level,
+  :data:`EXACT_CORE_S_PER_BIN_LEVEL`. Evaluation: per (combination, level),
   :data:`EVALUATE_CORE_S_PER_COMBINATION_LEVEL`.
 * Store size. The uncompressed size of every array is an upper bound; exact cubes compressed to
   :data:`EXACT_STORED_FRACTION` of it in paper-inner. Monte-Carlo counts compress by how sparse
@@ -25,10 +26,6 @@ from pathlib import Path
 
 from pipeline.sweep.limits import MEASURED_SAMPLES_PER_CORE_S, machine_memory, samples_per_sweep
 from pipeline.sweep.spec import SweepSpec
-
-MC_SAMPLES_PER_CORE_S = MEASURED_SAMPLES_PER_CORE_S
-"""benchmarks/cascade_mc.py: binned samples/s of one core at 2000^2 bins, N_max 30, N_p 10
-(one constant with the up-front limits of :mod:`pipeline.sweep.limits`)."""
 
 EXACT_CORE_S_PER_BIN_LEVEL = 2 * 32.0 / (8 * 60 * 2000**2)
 """benchmarks/cascade_exact.py: 8 St_L x 60 levels at 2000^2 bins in 32 s on 2 processes."""
@@ -91,7 +88,7 @@ def estimate_cost(spec: SweepSpec, threads_per_worker: int | None = None) -> Cos
     combos = spec.nebula.combination_count
     samples = samples_per_sweep(spec)
     if c.method == "montecarlo":
-        cascade_s = samples / MC_SAMPLES_PER_CORE_S
+        cascade_s = samples / MEASURED_SAMPLES_PER_CORE_S
         cube_bytes = n_st * c.levels * plane * 8 + n_st * c.levels * 8 * 5  # counts + n, flows
     else:
         cascade_s = n_st * c.levels * plane * EXACT_CORE_S_PER_BIN_LEVEL

@@ -120,11 +120,21 @@ class ShardTask:
         return shard_seed(self.seed, self.key)
 
 
-@dataclass(frozen=True)
-class ReduceTask:
-    """Sum one ``St_L``'s shard files into its cube region (after all its shards)."""
+class _CubeRegionTask:
+    """What the tasks that write one ``St_L``'s cube region share: their stage and region."""
 
     stage: ClassVar[str] = "cascade"
+    St_L: float  # (a field of every subclass)
+
+    @property
+    def region(self) -> StoreRegion | None:
+        return StoreRegion(CUBE_GROUP, self.St_L)
+
+
+@dataclass(frozen=True)
+class ReduceTask(_CubeRegionTask):
+    """Sum one ``St_L``'s shard files into its cube region (after all its shards)."""
+
     st_index: int
     St_L: float
     shards: tuple[ShardKey, ...]
@@ -137,16 +147,11 @@ class ReduceTask:
     def deps(self) -> tuple[str, ...]:
         return tuple(f"shard-{k.name}" for k in self.shards)
 
-    @property
-    def region(self) -> StoreRegion | None:
-        return StoreRegion(CUBE_GROUP, self.St_L)
-
 
 @dataclass(frozen=True)
-class ExactTask:
+class ExactTask(_CubeRegionTask):
     """Stream the exact solver's levels of one ``St_L`` into its cube region."""
 
-    stage: ClassVar[str] = "cascade"
     st_index: int
     St_L: float
     levels: int
@@ -161,19 +166,14 @@ class ExactTask:
     def deps(self) -> tuple[str, ...]:
         return ()
 
-    @property
-    def region(self) -> StoreRegion | None:
-        return StoreRegion(CUBE_GROUP, self.St_L)
-
 
 @dataclass(frozen=True)
-class CopyCubeTask:
+class CopyCubeTask(_CubeRegionTask):
     """Copy one ``St_L``'s exact cube region from another run's store whose spec has the same
     :attr:`~pipeline.sweep.spec.SweepSpec.cube_identity` (so the same cube), checking every
     plane as a fresh write would; ``fallback`` is the solve it replaces, run instead if the
     source turns out unreadable or damaged."""
 
-    stage: ClassVar[str] = "cascade"
     st_index: int
     St_L: float
     source: str  # the other run's store
@@ -186,10 +186,6 @@ class CopyCubeTask:
     @property
     def deps(self) -> tuple[str, ...]:
         return ()
-
-    @property
-    def region(self) -> StoreRegion | None:
-        return StoreRegion(CUBE_GROUP, self.St_L)
 
 
 @dataclass(frozen=True)

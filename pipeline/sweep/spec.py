@@ -334,25 +334,9 @@ class SweepSpec:
         from its default: a spec without ``[model]`` (or one restating the defaults, like
         ``rho_m = 3.0`` restates a default) keeps the identity it had before the table existed.
         """
-        c, n = self.cascade, self.nebula
+        n = self.nebula
         lines = [f"name = {_toml_value(self.name)}", "", "[cascade]"]
-        cascade_items: list[tuple[str, Any]] = [
-            ("method", c.method),
-            ("St_L", c.St_L),
-            ("levels", c.levels),
-        ]
-        if c.method == "montecarlo":
-            cascade_items += [
-                ("prune_level", c.prune_level),
-                ("cascades", c.cascades),
-                ("shards", c.shards),
-                ("seed", c.seed),
-            ]
-            # Only a non-default G is written, so specs without the key keep their identity.
-            if c.error_groups != default_error_groups(c.shards):
-                cascade_items.append(("error_groups", c.error_groups))
-        cascade_items += [("bins", c.bins), ("log10_range", c.log10_range)]
-        lines += [f"{_toml_key(k)} = {_toml_value(v)}" for k, v in cascade_items]
+        lines += [f"{_toml_key(k)} = {_toml_value(v)}" for k, v in self._cascade_items()]
         restrict = [
             {"when": {r.when_key: r.when_values}, "only": {r.only_key: r.only_values}}
             for r in n.restrict
@@ -378,6 +362,26 @@ class SweepSpec:
             lines += [f"{_toml_key(k)} = {_toml_value(v)}" for k, v in self.model.as_dict().items()]
         return "\n".join(lines) + "\n"
 
+    def _cascade_items(self, with_error_groups: bool = True) -> list[tuple[str, Any]]:
+        """The canonical ``[cascade]`` table as ``(key, value)`` pairs, in their fixed order."""
+        c = self.cascade
+        items: list[tuple[str, Any]] = [
+            ("method", c.method),
+            ("St_L", c.St_L),
+            ("levels", c.levels),
+        ]
+        if c.method == "montecarlo":
+            items += [
+                ("prune_level", c.prune_level),
+                ("cascades", c.cascades),
+                ("shards", c.shards),
+                ("seed", c.seed),
+            ]
+            # Only a non-default G is written, so specs without the key keep their identity.
+            if with_error_groups and c.error_groups != default_error_groups(c.shards):
+                items.append(("error_groups", c.error_groups))
+        return [*items, ("bins", c.bins), ("log10_range", c.log10_range)]
+
     @property
     def spec_hash(self) -> str:
         """sha256 hex digest of :meth:`canonical_toml` (UTF-8): the run's identity."""
@@ -390,10 +394,7 @@ class SweepSpec:
         parameters the engines use (``CASCADE_PARAMETERS``). Two specs with the same cube
         identity have bit-identical cubes under the same engine version, whatever their name,
         nebula grid or evaluation parameters (We*, phi_limit, rho_s, phi1_factor)."""
-        lines = self.canonical_toml().splitlines()
-        start = lines.index("[cascade]")
-        end = lines.index("[nebula]")
-        cascade = [ln for ln in lines[start:end] if ln and not ln.startswith("error_groups")]
+        cascade = [f"{_toml_key(k)} = {_toml_value(v)}" for k, v in self._cascade_items(False)]
         model = [f"{k} = {getattr(self.model, k)!r}" for k in CASCADE_PARAMETERS]
         return hashlib.sha256("\n".join(cascade + model).encode("utf-8")).hexdigest()
 
