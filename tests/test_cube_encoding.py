@@ -12,7 +12,7 @@ import xarray as xr
 import zarr
 
 from pipeline.model.grid import BinGrid
-from pipeline.store import cube
+from pipeline.store import cube, quantize
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "benchmarks"))
@@ -46,13 +46,18 @@ def test_float32_values_and_stored_mass(tmp_path: Path) -> None:
     ds = xr.open_zarr(store, group="cascade", consolidated=False)
     assert ds.probability.dtype == np.float32
     got = ds.probability.values
-    np.testing.assert_array_equal(got, planes.astype(np.float32))
-    nz = planes > 0
-    assert np.abs(got[nz] / planes[nz] - 1.0).max() <= 2.0**-24  # down to 1e-30: no subnormals
+    for i in range(2):
+        for k in range(3):
+            np.testing.assert_array_equal(got[i, k], quantize.quantize_plane(planes[i, k]))
+            worst = quantize.worst_suffix_error(planes[i, k], got[i, k])
+            assert worst <= quantize.SUFFIX_TOLERANCE
+    kept = got > 0
+    # every value kept is within 2^-CELL_BITS (down to 1e-30: no subnormals)
+    assert np.abs(got[kept] / planes[kept] - 1.0).max() <= 2.0**-quantize.CELL_BITS
     mass = ds.stored_mass.values
     np.testing.assert_allclose(mass, got.astype(np.float64).sum(axis=(2, 3)), rtol=1e-12)
     written = planes.sum(axis=(2, 3)) > 0
-    assert np.abs(mass[written] - 1.0).max() < np.finfo(np.float32).eps
+    assert np.abs(mass[written] - 1.0).max() <= quantize.SUFFIX_TOLERANCE
     assert (mass[~written] == 0).all()
     # the float64 streaming reader gives the stored values back exactly
     levels = dict(cube.level_probabilities(store, ST_L[1]))

@@ -27,7 +27,7 @@ from pipeline.cli import main
 from pipeline.model.grid import BinGrid
 from pipeline.model.montecarlo import run_shard
 from pipeline.model.montecarlo.reference import reference_shard_numpy
-from pipeline.store import integrity, lock, run_store, zarr_io
+from pipeline.store import integrity, lock, quantize, run_store, zarr_io
 from pipeline.store.run_store import RunStoreError
 from pipeline.sweep.plan import make_plan
 from pipeline.sweep.runner import run_sweep
@@ -305,10 +305,12 @@ def test_offgrid_identity_is_exact_and_the_per_axis_sum_is_not() -> None:
 
 def test_exact_tolerance_comes_from_the_stored_dtype() -> None:
     assert integrity.exact_mass_tolerance(np.float64) == 1e-9
-    assert integrity.exact_mass_tolerance(np.float32) == float(np.finfo(np.float32).eps)
+    # float32: the cube encoding's bound on the plane's sum (pipeline.store.quantize), doubled
+    assert integrity.exact_mass_tolerance(np.float32) == 2 * quantize.SUFFIX_TOLERANCE
     assert integrity.exact_plane_problem(1.0 - 5e-10, 0.0, np.float64) is None
     assert integrity.exact_plane_problem(1.0 - 2e-9, 0.0, np.float64) is not None
-    assert integrity.exact_plane_problem(1.0 - 5e-8, 0.0, np.float32) is None
+    assert integrity.exact_plane_problem(1.0 - 4e-7, 0.0, np.float32) is None
+    assert integrity.exact_plane_problem(1.0 - 6e-7, 0.0, np.float32) is not None
 
 
 def test_missing_chunks_are_found_named_and_only_they_recomputed(

@@ -15,7 +15,7 @@ import xarray as xr
 
 from pipeline.model.evaluation import evaluate_stokes
 from pipeline.model.montecarlo import run_shard, sum_shards
-from pipeline.store import catalog
+from pipeline.store import catalog, quantize
 from pipeline.store.run_store import RunStoreError
 from pipeline.sweep.plan import make_plan
 from pipeline.sweep.runner import run_sweep
@@ -197,17 +197,20 @@ def test_exact_run_equals_eager(tmp_path, dask_client) -> None:
         levels = list(exact_level_probabilities(st, spec.cascade.levels, plan.grid))
         exact64 = np.stack([p for _, p in levels])
         stored = ds.probability.sel(St_L=st).values
-        # the float64 solver values rounded to nearest float32, nothing else
-        np.testing.assert_array_equal(stored, exact64.astype(np.float32))
-        nz = exact64 > 0
-        assert np.abs(stored[nz] / exact64[nz] - 1.0).max() <= 2.0**-24
+        # the solver values through the cube's encoding, nothing else
+        for k in range(len(levels)):
+            np.testing.assert_array_equal(stored[k], quantize.quantize_plane(exact64[k]))
+            assert quantize.worst_suffix_error(exact64[k], stored[k]) <= quantize.SUFFIX_TOLERANCE
+        kept = stored > 0
+        assert (exact64[kept] > 0).all()
+        assert np.abs(stored[kept] / exact64[kept] - 1.0).max() <= 2.0**-quantize.CELL_BITS
         # stored_mass is the float64 sum of exactly the stored values
         mass = ds.stored_mass.sel(St_L=st).values
         np.testing.assert_allclose(mass, stored.astype(np.float64).sum(axis=(1, 2)), rtol=1e-12)
-        # the documented relation: stored_mass + off_grid = 1 within float32 rounding
+        # the documented relation: stored_mass + off_grid = 1 within the encoding's tolerance
         off_grid = ds.off_grid_probability.sel(St_L=st).values
-        assert np.abs(mass - exact64.sum(axis=(1, 2))).max() < np.finfo(np.float32).eps
-        assert np.abs(mass + off_grid - 1.0).max() < np.finfo(np.float32).eps
+        assert np.abs(mass - exact64.sum(axis=(1, 2))).max() <= quantize.SUFFIX_TOLERANCE
+        assert np.abs(mass + off_grid - 1.0).max() <= quantize.SUFFIX_TOLERANCE
         probs.append(levels)
         stored_probs.append(
             [(N, p.astype(np.float64)) for (N, _), p in zip(levels, stored, strict=True)]

@@ -25,16 +25,19 @@ Encoding (only codecs built into zarr v3, so plain xarray/zarr read it)
 * Chunks are compressed by blosc (zstd, level 5, byte shuffle): the shuffle groups the
   exponent bytes of neighbouring bins, which are nearly equal, so they compress well; the low
   mantissa bytes are noise and do not (``benchmarks/store_encoding.py`` compares encodings).
-* Exact probabilities are stored as float32: each value is the float64 solver value rounded to
-  nearest, so its relative error is at most ``2^-24 ~ 6e-8`` (solver values lie in
-  ``[1e-30, 1]``, far above float32's smallest normal number, 1.2e-38, so no value loses more).
-  Sums over bins of non-negative values therefore keep a relative error below ``6e-8``, and the
-  ``imf`` results (region sums and ratios of them, docs/model.md#imf) below ``1.2e-7`` relative.
-  Because a float32 plane cannot sum to 1 within 1e-9, ``stored_mass`` (float64, per
+* Exact probabilities are stored as float32 with only the precision the model's sums need
+  (:mod:`pipeline.store.quantize`, docs/variables.md#probability-precision): every column tail
+  sum ``sum_{i >= t} P[i, j]`` (the planetesimal-forming region is one such tail per S column),
+  and every such sum weighted by ``C``, is within ``quantize.SUFFIX_TOLERANCE`` (2.5e-7) of the
+  float64 solver's, relative; each non-zero value is within ``2^-quantize.CELL_BITS`` (1.5e-5)
+  of the solver's, relative; low-C runs holding less than 1.25e-7 of the column mass above them
+  are stored as 0. The ``imf`` results computed from the stored cube (as the pipeline computes
+  them) are therefore within 2.5e-7 (``I_P``) and 5e-7 (``Phibar``) of the float64 ones.
+  Because such a plane cannot sum to 1 within 1e-9, ``stored_mass`` (float64, per
   ``(St_L, N)``) records the float64 sum of exactly the values stored: the stored plane, summed
   in float64, reproduces it to ~1e-12, and ``stored_mass + off_grid_probability`` equals the
   solver's on-grid-plus-off-grid total (1 up to its truncation, ``pipeline.model.exact``) within
-  ``finfo(float32).eps`` (~1.2e-7).
+  ``SUFFIX_TOLERANCE`` (``integrity.exact_mass_tolerance``).
 * Monte-Carlo counts stay uint64: integers summed exactly, whatever their size.
 """
 
@@ -53,7 +56,7 @@ import xarray as xr
 from zarr.codecs import BloscCodec
 
 from pipeline.model.grid import BinGrid
-from pipeline.store import integrity, zarr_io
+from pipeline.store import integrity, quantize, zarr_io
 
 GROUP = "cascade"
 AXES = ("log10_C", "log10_S")
@@ -66,7 +69,7 @@ MEANING = {
 #: not written, large enough for the compressor (at 2000 x 2000 bins 250 gave a slightly smaller
 #: paper-inner cube than 500; see ``benchmarks/store_encoding.py --chunk``)
 PLANE_CHUNK = 250
-PROBABILITY_DTYPE = np.float32
+PROBABILITY_DTYPE = np.float32  # what quantize.quantize_plane returns
 #: dask chunks for lazy readers (``xr.open_zarr(..., chunks=DASK_CHUNKS)``): one dask chunk per
 #: ``(St_L, N)`` plane, i.e. per zarr shard. The default (``chunks={}``) would make one dask task
 #: per 250 x 250 inner chunk, 64 per plane and ~31,000 for paper-inner's cube, and building and
@@ -138,8 +141,9 @@ def create_cube(
             _attrs(
                 "probability per bin",
                 "probability of each (log10 C, log10 S) bin at level N, exact solver "
-                "(docs/model.md#exact-solver): the float64 solver value rounded to float32 "
-                "(relative error <= 2^-24)",
+                "(docs/model.md#exact-solver) in float32: every high-C tail sum of a log10_S "
+                "column within 2.5e-7 of the float64 solver's, each value within 1.5e-5 "
+                "(docs/variables.md#probability-precision)",
             ),
         )
         data_vars["off_grid_probability"] = (
@@ -153,7 +157,7 @@ def create_cube(
             _attrs(
                 "stored mass",
                 "float64 sum of the stored (float32) probability plane; stored_mass + "
-                "off_grid_probability = 1 within finfo(float32).eps",
+                "off_grid_probability = 1 within 2.5e-7",
             ),
         )
     else:
@@ -251,8 +255,8 @@ def write_counts(
 
 
 def stored_probability(probability: np.ndarray) -> np.ndarray:
-    """The values the cube stores for a float64 probability plane (rounded to nearest)."""
-    return np.asarray(probability, dtype=np.float64).astype(PROBABILITY_DTYPE)
+    """The values the cube stores for a float64 probability plane (see the module docstring)."""
+    return quantize.quantize_plane(probability)
 
 
 def write_probability_level(

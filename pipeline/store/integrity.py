@@ -37,7 +37,7 @@ import numpy as np
 import xarray as xr
 import zarr
 
-from pipeline.store import zarr_io
+from pipeline.store import quantize, zarr_io
 
 log = logging.getLogger(__name__)
 
@@ -105,15 +105,19 @@ def exact_mass_tolerance(dtype: np.dtype | type) -> float:
     """Allowed ``|sum(probability) + off_grid - 1|`` of an exact plane stored as ``dtype``.
 
     float64: 1e-9 (the solver's bookkeeping holds to ~1e-15; its truncated tail is < 1e-18 per
-    level). A narrower float: rounding each stored value changes it by at most ``eps/2`` of
-    itself, so the sum of non-negative values moves by at most ``eps/2`` of the total (1);
-    ``finfo(dtype).eps`` is that bound with a factor 2 of headroom for the summation.
+    level). float32: the cube's encoding keeps the column sums, hence the plane's sum, within
+    ``quantize.SUFFIX_TOLERANCE`` of the solver's (:mod:`pipeline.store.quantize`); twice that
+    leaves headroom for the summation. (Stores written before that encoding rounded each value
+    to nearest, which moves the sum by at most ``finfo(float32).eps / 2``, inside the same
+    bound.) Another float: ``finfo(dtype).eps``, for rounding to nearest.
     """
     dt = np.dtype(dtype)
     if dt == np.float64:
         return 1e-9
     if dt.kind != "f":
         raise ValueError(f"exact planes are stored as floats, not {dt}")
+    if dt == np.float32:
+        return 2.0 * quantize.SUFFIX_TOLERANCE
     return max(1e-9, float(np.finfo(dt).eps))
 
 
@@ -245,9 +249,7 @@ def _chunk_file(store: Path, array_path: str, arr: zarr.Array, coords: tuple[int
     return Path(store) / array_path / arr.metadata.encode_chunk_key(coords)
 
 
-def _content_problem(
-    store: Path, array_path: str, arr: zarr.Array, coords: tuple[int, ...]
-) -> str:
+def _content_problem(store: Path, array_path: str, arr: zarr.Array, coords: tuple[int, ...]) -> str:
     if not _chunk_file(store, array_path, arr, coords).exists():
         key = arr.metadata.encode_chunk_key(coords)
         return f"{array_path}: chunk {key} is missing (reads as fill values)"
