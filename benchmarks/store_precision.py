@@ -1,18 +1,22 @@
-"""How much a coarser float32 mantissa would save, and what it would cost the ``imf`` results
-(issue 14, goal 1: a smaller store with the ``imf`` within 1e-6 relative).
+"""How much the cube's encoding and coarser float32 mantissas save, and what they cost the ``imf``
+results (issue 14, goal 1: a smaller store with the ``imf`` within 1e-6 relative).
 
 Reads the exact cube of one ``St_L`` from a paper-inner store written with float64 planes (the
 encoding before float32, e.g. a store of ``sweeps/paper-inner.toml`` from an earlier version),
-evaluates the paper-inner nebula grid on the float64 planes, then on the planes rounded to
-float32 with ``keep`` explicit mantissa bits (23 = plain float32), and prints ONE JSON object:
+evaluates the paper-inner nebula grid on the float64 planes, then on each variant of them, and
+prints ONE JSON object. The variants: ``"23"`` .. ``"14"`` round to float32 with that many explicit
+mantissa bits (23 = plain float32), ``"cube"`` is the cube's encoding
+(``pipeline.store.quantize.quantize_plane``: tail sums within 2.5e-7).
 
-* ``imf_max_rel_diff[keep]``: the largest relative change of ``I_P`` (every level), ``Phibar``,
+* ``imf_max_rel_diff[variant]``: the largest relative change of ``I_P`` (every level), ``Phibar``,
   ``D_peak_km`` and ``Mdot_ratio`` against the float64 evaluation (pairs where both are finite
   and the reference is non-zero);
-* ``bytes[keep][codec]``: the compressed size of every ``--every``-th plane in the store's
+* ``bytes[variant][codec]``: the compressed size of every ``--every``-th plane in the store's
   layout (one shard per plane of 250 x 250 chunks, fill value 0; ``store_encoding.py``'s
   encoder) under blosc codecs; the relative sizes are what matters (the full cube has 8 St_L x
-  60 levels).
+  60 levels);
+* ``encode_s_per_plane[variant]`` the seconds per plane of making the float32 values, and
+  ``write_s_per_plane[variant][codec]`` of compressing them (best of the sampled planes' total).
 
 Run: ``.venv/bin/python benchmarks/store_precision.py REF.zarr [--st-index 3] [--every 3]``.
 """
@@ -21,7 +25,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -33,6 +39,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from pipeline.model.evaluation import evaluate_stokes  # noqa: E402
+from pipeline.store import quantize  # noqa: E402
 from pipeline.sweep.plan import combination_grid, make_plan  # noqa: E402
 from pipeline.sweep.spec import load_spec  # noqa: E402
 
@@ -41,6 +48,10 @@ CODECS = {
     "zstd5_shuffle": lambda: BloscCodec(cname="zstd", clevel=5, shuffle="shuffle"),
     "zstd5_bitshuffle": lambda: BloscCodec(cname="zstd", clevel=5, shuffle="bitshuffle"),
     "zstd1_shuffle": lambda: BloscCodec(cname="zstd", clevel=1, shuffle="shuffle"),
+    # blosc's block = the whole 250 x 250 float32 chunk (its default splits it at level < 4)
+    "zstd3_shuffle_chunkblock": lambda: BloscCodec(
+        cname="zstd", clevel=3, shuffle="shuffle", blocksize=250 * 250 * 4
+    ),
 }
 
 
@@ -83,21 +94,25 @@ def main() -> None:
         "imf_max_rel_diff": {},
         "bytes": {},
     }
-    for keep in KEEP_BITS:
-        ev = evaluate(
-            lambda P, k=keep: rounded(P.astype(np.float32), k).astype(np.float64)
-        )
-        out["imf_max_rel_diff"][keep] = {
+    variants = {str(keep): lambda P, k=keep: rounded(P.astype(np.float32), k) for keep in KEEP_BITS}
+    variants["cube"] = quantize.quantize_plane
+    quantize.quantize_plane(np.ones((2, 2)))  # compile (or load) the kernel before timing it
+    out["encode_s_per_plane"], out["write_s_per_plane"] = {}, {}
+    for name, encode in variants.items():
+        ev = evaluate(lambda P, f=encode: f(P).astype(np.float64))
+        out["imf_max_rel_diff"][name] = {
             v: _max_rel(getattr(ev, v), getattr(base, v))
             for v in ("I_P", "Phibar", "D_peak_km", "Mdot_ratio")
         }
-        sample = [
-            rounded(planes[k].astype(np.float32), keep) for k in range(0, levels.size, a.every)
-        ]
-        out["bytes"][keep] = {
-            name: sum(encoded_bytes(plane, 250, make()) for plane in sample)
-            for name, make in CODECS.items()
-        }
+        t = time.perf_counter()
+        sample = [encode(planes[k]) for k in range(0, levels.size, a.every)]
+        out["encode_s_per_plane"][name] = (time.perf_counter() - t) / len(sample)
+        out["bytes"][name], out["write_s_per_plane"][name] = {}, {}
+        for codec, make in CODECS.items():
+            t = time.perf_counter()
+            out["bytes"][name][codec] = sum(encoded_bytes(plane, 250, make()) for plane in sample)
+            out["write_s_per_plane"][name][codec] = (time.perf_counter() - t) / len(sample)
+    out["load_average"] = os.getloadavg()
     print(json.dumps(out))
 
 

@@ -23,10 +23,14 @@ def test_index_is_consistent_with_edges(bins: int, lo: float, span: float, xs) -
     e = g.edges
     assert ((idx >= -1) & (idx <= bins)).all()
     assert (idx[x < g.log10_min] == -1).all()
-    assert (idx[x >= g.log10_max] == bins).all()
-    inside = (idx >= 0) & (idx < bins)
     # left-closed up to the rounding of the edge array itself (one ulp of the range)
     tol = 4 * np.spacing(max(abs(g.log10_min), abs(g.log10_max), 1.0))
+    # at or above the upper edge: overflow, except that a value within rounding of the edge
+    # may have (x - lo) / width just below bins (the kernels' rule, t < bins), the last bin
+    over = x >= g.log10_max
+    assert (idx[over & (x > g.log10_max + tol)] == bins).all()
+    assert np.isin(idx[over], (bins - 1, bins)).all()
+    inside = (idx >= 0) & (idx < bins)
     assert (e[idx[inside]] <= x[inside] + tol).all()
     assert (x[inside] < e[idx[inside] + 1] + tol).all()
 

@@ -48,7 +48,10 @@ class BinGrid:
         return 0.5 * (e[:-1] + e[1:])
 
     def index(self, log10_values: np.ndarray) -> np.ndarray:
-        """Bin index of each value: -1 below the grid, ``bins`` at or above its upper edge."""
+        """Bin index of each value: ``floor(t)`` with ``t = (x - log10_min) / width``; -1 below
+        the grid, ``bins`` where ``t >= bins`` (at or above the upper edge, except that a value
+        within rounding of that edge can land in the last bin). The Monte-Carlo kernels use the
+        same rule, so both bin every value alike."""
         x = np.asarray(log10_values, dtype=np.float64)
         idx = np.floor((x - self.log10_min) / self.width).astype(np.int64)
         return np.clip(idx, -1, self.bins)
