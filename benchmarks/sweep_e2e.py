@@ -144,29 +144,63 @@ def _install_stage_timers() -> None:
 
         return wrapper
 
-    def timed_excluding(fn, stage, inner):  # type: ignore[no-untyped-def]
-        """Time ``fn`` as ``stage`` less the ``inner`` stage's time spent inside it (the exact
-        region writer consumes the solver's stream; the evaluation pulls the cube's reads)."""
+    def timed_excluding(fn, stage, *inner):  # type: ignore[no-untyped-def]
+        """Time ``fn`` as ``stage`` less the ``inner`` stages' time spent inside it (the
+        evaluation pulls the cube's reads, or the exact writer's planes and so the solver's)."""
 
         def wrapper(*args, **kwargs):  # type: ignore[no-untyped-def]
             t, c = _time.perf_counter(), _time.process_time()
-            before, cpu_before = seconds[inner], seconds[f"cpu_{inner}"]
+            before = sum(seconds[k] for k in inner)
+            cpu_before = sum(seconds[f"cpu_{k}"] for k in inner)
             try:
                 return fn(*args, **kwargs)
             finally:
+                seconds[stage] += _time.perf_counter() - t - (
+                    sum(seconds[k] for k in inner) - before
+                )
+                seconds[f"cpu_{stage}"] += (
+                    _time.process_time()
+                    - c
+                    - (sum(seconds[f"cpu_{k}"] for k in inner) - cpu_before)
+                )
+
+        return wrapper
+
+    def timed_iter_excluding(fn, stage, inner):  # type: ignore[no-untyped-def]
+        """A generator ``fn`` timed item by item as ``stage``, less the ``inner`` stage's time
+        inside (the exact writer consumes the solver's stream)."""
+
+        def wrapper(*args, **kwargs):  # type: ignore[no-untyped-def]
+            it = iter(fn(*args, **kwargs))
+            while True:
+                t, c = _time.perf_counter(), _time.process_time()
+                before, cpu_before = seconds[inner], seconds[f"cpu_{inner}"]
+                try:
+                    item = next(it)
+                except StopIteration:
+                    item = done = None
+                else:
+                    done = False
                 seconds[stage] += _time.perf_counter() - t - (seconds[inner] - before)
                 seconds[f"cpu_{stage}"] += (
                     _time.process_time() - c - (seconds[f"cpu_{inner}"] - cpu_before)
                 )
+                if done is None:
+                    return
+                yield item
 
         return wrapper
 
     # tasks.py imports exact_levels from the package at call time, so patching it there counts
     exact_mod.exact_levels = timed_iter(exact_mod.exact_levels, "solve")
-    cube_mod.write_exact_region = timed_excluding(cube_mod.write_exact_region, "write", "solve")
+    cube_mod.write_exact_levels = timed_iter_excluding(
+        cube_mod.write_exact_levels, "write", "solve"
+    )
     cube_mod.write_counts = timed(cube_mod.write_counts, "write")
     cube_mod.level_probabilities = timed_iter(cube_mod.level_probabilities, "read")
-    tasks_mod.evaluate_stokes = timed_excluding(tasks_mod.evaluate_stokes, "evaluate", "read")
+    tasks_mod.evaluate_stokes = timed_excluding(
+        tasks_mod.evaluate_stokes, "evaluate", "read", "write", "solve"
+    )
     results_mod.write_evaluation = timed(results_mod.write_evaluation, "imf_write")
 
 

@@ -229,6 +229,45 @@ def test_exact_run_equals_eager(tmp_path, dask_client) -> None:
                 np.testing.assert_array_equal(got, want)
 
 
+def test_exact_task_hands_its_evaluation_to_the_evaluate_task(tmp_path, monkeypatch) -> None:
+    """The evaluate task of a St_L just solved takes the exact task's evaluation of the planes
+    it stored instead of reading the cube back; the imf is bit-identical to reading it."""
+    from pipeline.store import cube
+    from pipeline.sweep.plan import EvaluateTask, ExactTask
+    from pipeline.sweep.workspace import prepare_store
+
+    lines = [
+        ln
+        for ln in small_spec_text(name="hand").splitlines()
+        if not ln.startswith(("prune_level", "cascades", "shards", "seed"))
+    ]
+    spec = parse_spec("\n".join(lines).replace('"montecarlo"', '"exact"'))
+    plan = make_plan(spec)
+    store, work = store_paths(spec, tmp_path / "r")
+    prepare_store(plan, store, None)
+    ws = Workspace(str(store), str(work), spec.spec_hash)
+    solve = next(t for t in plan.tasks if isinstance(t, ExactTask))
+    evaluate = next(
+        t for t in plan.tasks if isinstance(t, EvaluateTask) and t.cascade == solve.name
+    )
+    outcome = execute(solve, ws)
+    assert outcome.evaluation is not None
+
+    def no_reads(*args, **kwargs):
+        raise AssertionError("the evaluate task read the cube")
+
+    with monkeypatch.context() as m:
+        m.setattr(cube, "level_probabilities", no_reads)
+        execute(evaluate, ws, outcome)
+    imf = xr.open_zarr(store, group="imf").sel(St_L=solve.St_L)
+    handed = {name: imf[name].values.copy() for name in IMF_VARS}
+    execute(evaluate, ws)  # no outcome (as on resume): reads the cube
+    imf = xr.open_zarr(store, group="imf").sel(St_L=solve.St_L)
+    for name in IMF_VARS:
+        np.testing.assert_array_equal(imf[name].values, handed[name])
+    assert (handed["I_P"] > 0).any()
+
+
 def test_results_open_lazily_without_pipeline(mc_run) -> None:
     _, report = mc_run
     code = textwrap.dedent(f"""

@@ -22,7 +22,8 @@ Encoding (only codecs built into zarr v3, so plain xarray/zarr read it)
   chunks. The fill value is 0 and zarr does not write chunks equal to it, so the empty parts of
   the lattice (most of it at shallow levels) cost only their entry in the shard index. Reading
   one plane reads that plane's shard only.
-* Chunks are compressed by blosc (zstd, level 5, byte shuffle): the shuffle groups the
+* Chunks are compressed by blosc (zstd, level ``BLOSC_LEVEL``, byte shuffle, the whole chunk
+  as one block): the shuffle groups the
   exponent bytes of neighbouring bins, which are nearly equal, so they compress well; the low
   mantissa bytes are noise and do not (``benchmarks/store_encoding.py`` compares encodings).
 * Exact probabilities are stored as float32 with only the precision the model's sums need
@@ -70,6 +71,10 @@ MEANING = {
 #: paper-inner cube than 500; see ``benchmarks/store_encoding.py --chunk``)
 PLANE_CHUNK = 250
 PROBABILITY_DTYPE = np.float32  # what quantize.quantize_plane returns
+#: blosc's zstd level, each inner chunk compressed as one block: with the exact cube's encoding
+#: level 3 made a 1.7% larger cube than level 5 in 60% of the time, and blosc's default block
+#: (a quarter chunk at level 3) 10% larger again (``benchmarks/store_precision.py``)
+BLOSC_LEVEL = 3
 #: dask chunks for lazy readers (``xr.open_zarr(..., chunks=DASK_CHUNKS)``): one dask chunk per
 #: ``(St_L, N)`` plane, i.e. per zarr shard. The default (``chunks={}``) would make one dask task
 #: per 250 x 250 inner chunk, 64 per plane and ~31,000 for paper-inner's cube, and building and
@@ -83,14 +88,22 @@ def _attrs(long_name: str, description: str, units: str | None = "1") -> dict[st
     return out if units is None else {"units": units, **out}
 
 
-def plane_encoding(bins: int) -> dict:
-    """Zarr encoding of a ``(St_L, N, bins, bins)`` variable: one shard per plane (see above)."""
+def plane_encoding(bins: int, dtype: np.dtype | type) -> dict:
+    """Zarr encoding of a ``(St_L, N, bins, bins)`` variable of ``dtype``: one shard per plane
+    (see above)."""
     edge = bins if bins <= PLANE_CHUNK else PLANE_CHUNK
     shard = -(-bins // edge) * edge  # whole inner chunks; the last ones may hang over the grid
     return {
         "chunks": (1, 1, edge, edge),
         "shards": (1, 1, shard, shard),
-        "compressors": (BloscCodec(cname="zstd", clevel=5, shuffle="shuffle"),),
+        "compressors": (
+            BloscCodec(
+                cname="zstd",
+                clevel=BLOSC_LEVEL,
+                shuffle="shuffle",
+                blocksize=edge * edge * np.dtype(dtype).itemsize,
+            ),
+        ),
         "fill_value": 0,
     }
 
@@ -191,7 +204,7 @@ def create_cube(
             _attrs(f"log10 {SYMBOLS[ax]} bin edges", f"bin edges of {ax}, [lower, upper)"),
         )
     ds = xr.Dataset(data_vars, coords=coords)
-    ds[plane_var].encoding.update(plane_encoding(b))
+    ds[plane_var].encoding.update(plane_encoding(b, ds[plane_var].dtype))
     ds.attrs.update(
         bins=int(grid.bins),
         log10_min=float(grid.log10_min),
@@ -274,13 +287,16 @@ def write_probability_level(
     return float(stored.sum(dtype=np.float64))
 
 
-def write_exact_region(
+def write_exact_levels(
     store: Path, St_L: float, levels: Iterator[tuple[int, np.ndarray, float]], n_levels: int
-) -> None:
+) -> Iterator[tuple[int, np.ndarray]]:
     """Write the ``St_L`` label of the exact cube from ``(N_index, probability, off_grid)``
-    levels.
+    levels, yielding ``(N_index, stored)`` after each level is written: ``stored`` is exactly
+    the float32 plane written (what a reader decodes), so a caller can evaluate it without
+    reading it back.
 
-    Each level's mass is checked before it is written; checksums are recorded at the end.
+    Each level's mass is checked before it is written; the per-level arrays and checksums are
+    recorded when ``levels`` is exhausted (the region is not complete before that).
     """
     st_index = zarr_io.st_l_position(store, GROUP, St_L)  # the store's (ascending) position
     prob = zarr_io.open_array(store, f"{GROUP}/probability")
@@ -298,7 +314,16 @@ def write_exact_region(
         off[k] = off_grid
         stored_mass[k] = mass
         checksums[k] = integrity.plane_checksum(stored, off[k])
+        yield k, stored
     _record_exact_region(store, st_index, off, stored_mass, checksums)
+
+
+def write_exact_region(
+    store: Path, St_L: float, levels: Iterator[tuple[int, np.ndarray, float]], n_levels: int
+) -> None:
+    """:func:`write_exact_levels` without looking at the stored planes."""
+    for _ in write_exact_levels(store, St_L, levels, n_levels):
+        pass
 
 
 def _record_exact_region(

@@ -150,13 +150,19 @@ class ReduceTask(_CubeRegionTask):
 
 @dataclass(frozen=True)
 class ExactTask(_CubeRegionTask):
-    """Stream the exact solver's levels of one ``St_L`` into its cube region."""
+    """Stream the exact solver's levels of one ``St_L`` into its cube region.
+
+    With ``combinations``, also evaluate them on each level as it is stored (the values the
+    cube holds, so the same result as evaluating the cube) and hand the evaluation to this
+    ``St_L``'s evaluate task, which then need not read the cube back.
+    """
 
     st_index: int
     St_L: float
     levels: int
     grid: BinGrid
     params: ModelParameters = DEFAULT_PARAMETERS  # Gamma, multiplier widths (the kernels')
+    combinations: CombinationGrid | None = None
 
     @property
     def name(self) -> str:
@@ -367,7 +373,7 @@ def make_plan(spec: SweepSpec) -> Plan:
                     )
             cascade = ReduceTask(i, float(st), tuple(shards))
         else:
-            cascade = ExactTask(i, float(st), c.levels, grid, spec.model)
+            cascade = ExactTask(i, float(st), c.levels, grid, spec.model, combos)
         tasks.append(cascade)
         groups: tuple[tuple[ShardKey, ...], ...] = ()
         G = c.error_groups or 1

@@ -15,9 +15,10 @@ from pathlib import Path
 import numpy as np
 
 from pipeline.model.combinations import CombinationGrid
-from pipeline.model.evaluation import evaluate_stokes
+from pipeline.model.evaluation import StokesEvaluation, evaluate_stokes
 from pipeline.model.grid import BinGrid
 from pipeline.store import cube, integrity, results, run_store, shards
+from pipeline.sweep import worker_memory
 from pipeline.sweep.plan import (
     CopyCubeTask,
     EvaluateTask,
@@ -39,21 +40,26 @@ class TaskOutcome:
     ran: bool = True
     samples: int = 0
     seconds: float = 0.0
+    # an exact task's evaluation of the planes it stored, for its St_L's evaluate task
+    evaluation: StokesEvaluation | None = None
 
 
 def execute(task: Task, ws: Workspace, *done: TaskOutcome) -> TaskOutcome:
     """Run ``task`` (``done`` are its dependencies' outcomes, passed only to order it)."""
     t0 = time.perf_counter()
+    worker_memory.retain_freed_memory()  # once per process: big arrays without page faults
     if isinstance(task, ShardTask):
         return _shard(task, ws, t0)
     if isinstance(task, ReduceTask):
         _reduce(task, ws)
     elif isinstance(task, ExactTask):
-        _exact(task, ws)
+        ev = _exact(task, ws)
+        return TaskOutcome(task.name, seconds=time.perf_counter() - t0, evaluation=ev)
     elif isinstance(task, CopyCubeTask):
         _copy_cube(task, ws)
     elif isinstance(task, EvaluateTask):
-        _evaluate(task, ws)
+        handed = [o.evaluation for o in done if getattr(o, "evaluation", None) is not None]
+        _evaluate(task, ws, handed[0] if handed else None)
     else:
         raise TypeError(f"not a task of a plan: {type(task).__name__}")
     return TaskOutcome(task.name, seconds=time.perf_counter() - t0)
@@ -117,16 +123,33 @@ def _reduce(task: ReduceTask, ws: Workspace) -> None:
     )
 
 
-def _exact(task: ExactTask, ws: Workspace) -> None:
+def _exact(task: ExactTask, ws: Workspace) -> StokesEvaluation | None:
     """Stream the exact solver's levels of one ``St_L`` into its cube region (each level's mass
-    checked and its checksum recorded by the writer)."""
+    checked and its checksum recorded by the writer); with ``task.combinations``, evaluate the
+    stored planes on the way and return the evaluation."""
     from pipeline.model.exact import exact_levels
 
     stream = (
         (lev.N - 1, lev.probability, lev.off_grid)
         for lev in exact_levels(task.St_L, task.levels, task.grid, params=task.params)
     )
-    cube.write_exact_region(Path(ws.store), task.St_L, stream, task.levels)
+    written = cube.write_exact_levels(Path(ws.store), task.St_L, stream, task.levels)
+    if task.combinations is None:
+        for _ in written:
+            pass
+        return None
+    # level N is stored at index N - 1; float64 of the stored float32 plane is exactly what
+    # cube.level_probabilities gives an evaluate task reading the cube
+    ev = evaluate_stokes(
+        task.St_L,
+        ((k + 1, stored.astype(np.float64)) for k, stored in written),
+        task.grid,
+        task.combinations,
+        params=task.params,
+    )
+    for _ in written:  # (evaluate_stokes reads every level; the region is recorded at the end)
+        pass
+    return ev
 
 
 def _copy_cube(task: CopyCubeTask, ws: Workspace) -> None:
@@ -144,13 +167,19 @@ def _copy_cube(task: CopyCubeTask, ws: Workspace) -> None:
         _exact(task.fallback, ws)
 
 
-def _evaluate(task: EvaluateTask, ws: Workspace) -> None:
+def _evaluate(task: EvaluateTask, ws: Workspace, handed: StokesEvaluation | None) -> None:
     """Evaluate every combination of one ``St_L`` from the cube and write its ``imf`` region.
 
-    With ``task.error_groups`` the groups' shard files, still in the work directory, give the
-    Monte-Carlo standard errors, one group in memory at a time (docs/model.md#monte-carlo).
+    ``handed`` is the evaluation the exact task that has just written this region made of the
+    planes it stored (the same numbers, without reading the cube back); without it (a resumed
+    or repaired run, a copied cube, Monte-Carlo) the cube is read. With ``task.error_groups``
+    the groups' shard files, still in the work directory, give the Monte-Carlo standard errors,
+    one group in memory at a time (docs/model.md#monte-carlo).
     """
     store = Path(ws.store)
+    if handed is not None and not task.error_groups:
+        results.write_evaluation(store, task.St_L, handed, task.combinations)
+        return
     probabilities = cube.level_probabilities(store, task.St_L)
     groups = None
     has_error_variables = results.has_error_variables(store)
