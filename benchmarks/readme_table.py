@@ -101,7 +101,7 @@ def _paper_inner(d: dict) -> list[tuple[str, str, str]]:
             f"{_s(d['wall_s'])} (worker {'CPU' if cpu else 'wall-clock'} seconds: solve "
             f"{st['solve']:.0f}, write {st['write']:.0f}, read {st['read']:.0f}, evaluate "
             f"{st['evaluate']:.0f}); "
-            f"evaluate stage alone {_s(d['evaluate_wall_s'])}; load average "
+            f"evaluate stage alone, reading the cube, {_s(d['evaluate_wall_s'])}; load average "
             f"{d['load_average_before'][0]:.1f}; numpy FFT calibration "
             f"{d['calibration']['fft_convolution_2000x4096_s']:.3f} s",
             "<= 45 s",

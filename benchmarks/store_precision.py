@@ -16,7 +16,8 @@ mantissa bits (23 = plain float32), ``"cube"`` is the cube's encoding
   encoder) under blosc codecs; the relative sizes are what matters (the full cube has 8 St_L x
   60 levels);
 * ``encode_s_per_plane[variant]`` the seconds per plane of making the float32 values, and
-  ``write_s_per_plane[variant][codec]`` of compressing them (best of the sampled planes' total).
+  ``write_s_per_plane[variant][codec]`` of compressing them (best of ``REPEAT`` passes over the
+  sampled planes).
 
 Run: ``.venv/bin/python benchmarks/store_precision.py REF.zarr [--st-index 3] [--every 3]``.
 """
@@ -44,6 +45,7 @@ from pipeline.sweep.plan import combination_grid, make_plan  # noqa: E402
 from pipeline.sweep.spec import load_spec  # noqa: E402
 
 KEEP_BITS = (23, 20, 19, 18, 16, 14)
+REPEAT = 3
 CODECS = {
     "zstd5_shuffle": lambda: BloscCodec(cname="zstd", clevel=5, shuffle="shuffle"),
     "zstd5_bitshuffle": lambda: BloscCodec(cname="zstd", clevel=5, shuffle="bitshuffle"),
@@ -109,9 +111,13 @@ def main() -> None:
         out["encode_s_per_plane"][name] = (time.perf_counter() - t) / len(sample)
         out["bytes"][name], out["write_s_per_plane"][name] = {}, {}
         for codec, make in CODECS.items():
-            t = time.perf_counter()
-            out["bytes"][name][codec] = sum(encoded_bytes(plane, 250, make()) for plane in sample)
-            out["write_s_per_plane"][name][codec] = (time.perf_counter() - t) / len(sample)
+            best = np.inf
+            for _ in range(REPEAT):  # best of REPEAT: the machine is shared
+                t = time.perf_counter()
+                size = sum(encoded_bytes(plane, 250, make()) for plane in sample)
+                best = min(best, time.perf_counter() - t)
+            out["bytes"][name][codec] = size
+            out["write_s_per_plane"][name][codec] = best / len(sample)
     out["load_average"] = os.getloadavg()
     print(json.dumps(out))
 

@@ -71,9 +71,10 @@ MEANING = {
 #: paper-inner cube than 500; see ``benchmarks/store_encoding.py --chunk``)
 PLANE_CHUNK = 250
 PROBABILITY_DTYPE = np.float32  # what quantize.quantize_plane returns
-#: blosc's zstd level, each inner chunk compressed as one block: with the exact cube's encoding
-#: level 3 made a 1.7% larger cube than level 5 in 60% of the time, and blosc's default block
-#: (a quarter chunk at level 3) 10% larger again (``benchmarks/store_precision.py``)
+#: blosc's zstd level, each inner chunk compressed as one block: on the exact cube's encoding
+#: level 3 made planes 1.7% larger than level 5 in 0.73x the time (best of 3,
+#: ``benchmarks/store_precision.py``); blosc's default block at level 3 (a quarter chunk) was
+#: ~10% larger again
 BLOSC_LEVEL = 3
 #: dask chunks for lazy readers (``xr.open_zarr(..., chunks=DASK_CHUNKS)``): one dask chunk per
 #: ``(St_L, N)`` plane, i.e. per zarr shard. The default (``chunks={}``) would make one dask task
