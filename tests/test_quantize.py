@@ -137,3 +137,16 @@ def test_deterministic_and_plain_rounding_would_fail_the_bound(solver_planes) ->
 def test_bad_planes_are_refused(plane: np.ndarray, message: str) -> None:
     with pytest.raises(ValueError, match=message):
         quantize.quantize_plane(plane)
+
+
+def test_integrator_takes_a_stored_float32_plane_as_its_float64_copy(solver_planes) -> None:
+    """The exact task evaluates the float32 planes it stores; that must give the numbers an
+    evaluation of the cube read back (widened to float64) gives, to the bit."""
+    q = quantize.quantize_plane(solver_planes[-1])
+    rng = np.random.default_rng(4)
+    args = [10.0 ** rng.uniform(lo, hi, 32) for lo, hi in ((-1, 1), (-1, 2), (-1, 2), (-3, 0))]
+    a = LevelRegionIntegrator(q, GRID).integrate(*args)
+    b = LevelRegionIntegrator(q.astype(np.float64), GRID).integrate(*args)
+    for x, y in zip(a, b, strict=True):
+        np.testing.assert_array_equal(x, y)
+    assert (a[0] > 0).any()

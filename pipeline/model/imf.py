@@ -97,7 +97,7 @@ def _suffix_sums(P: np.ndarray, C: np.ndarray, out: np.ndarray) -> None:  # prag
     for i in range(n_i - 1, -1, -1):
         ci = C[i]
         for j in range(n_j):
-            p = P[i, j]
+            p = np.float64(P[i, j])
             out[i, j, 0] = out[i + 1, j, 0] + p
             out[i, j, 1] = out[i + 1, j, 1] + ci * p
 
@@ -185,7 +185,10 @@ class LevelRegionIntegrator:
         at 2000 bins, which otherwise costs more than the suffix sums themselves. Arrays returned
         by earlier :meth:`integrate` calls are independent and stay valid.
         """
-        P = np.ascontiguousarray(P, dtype=np.float64)
+        P = np.asarray(P)
+        # A float32 plane (the exact cube's dtype) is summed as it is: the kernel widens each
+        # value to float64 exactly, so the sums equal those of a float64 copy, without the copy.
+        P = np.ascontiguousarray(P, dtype=P.dtype if P.dtype == np.float32 else np.float64)
         if P.shape != (self.grid.bins, self.grid.bins):
             raise ValueError(f"P must have shape {(self.grid.bins,) * 2}, got {P.shape}")
         _suffix_sums(P, self._C, self._suffix)

@@ -71,7 +71,10 @@ def _quantize(p, tolerance, share, cell_bits, out):  # pragma: no cover - compil
     for i in range(n0):
         row = p[i]
         for j in range(n1):
-            total[j] += row[j]
+            x = row[j]
+            if not x >= 0.0 or x == np.inf:  # negative, NaN or inf
+                return False
+            total[j] += x
     # The zeroed low-C run of each column: rows [0, run[j]).
     run = np.zeros(n1, dtype=np.int64)
     below = np.zeros(n1)  # sum of the zeroed run
@@ -134,6 +137,7 @@ def _quantize(p, tolerance, share, cell_bits, out):  # pragma: no cover - compil
                     break
             brow[j] = pick
             err[j] += e
+    return True
 
 
 def quantize_plane(
@@ -156,10 +160,9 @@ def quantize_plane(
         raise ValueError(f"cell_bits must be in [0, 23], got {cell_bits}")
     if share * tolerance < 2.0**-23:
         raise ValueError("share * tolerance must be at least 2^-23 (the float32 rounding step)")
-    if not np.isfinite(p).all() or (p < 0).any():
-        raise ValueError("probability plane must be finite and non-negative")
     out = np.zeros(p.shape, dtype=np.float32)
-    _quantize(p, float(tolerance), float(share), int(cell_bits), out)
+    if not _quantize(p, float(tolerance), float(share), int(cell_bits), out):
+        raise ValueError("probability plane must be finite and non-negative")
     return out
 
 

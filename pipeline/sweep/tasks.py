@@ -82,6 +82,8 @@ def warm_kernels(method: str, combinations: CombinationGrid) -> float:
             pass
     P = np.full((grid.bins, grid.bins), 1.0 / grid.bins**2)
     evaluate_stokes(0.04, iter([(1, P)]), grid, combinations)
+    if method != "montecarlo":  # the exact task encodes its planes and evaluates them as float32
+        evaluate_stokes(0.04, iter([(1, cube.stored_probability(P))]), grid, combinations)
     return time.perf_counter() - t0
 
 
@@ -138,11 +140,12 @@ def _exact(task: ExactTask, ws: Workspace) -> StokesEvaluation | None:
         for _ in written:
             pass
         return None
-    # level N is stored at index N - 1; float64 of the stored float32 plane is exactly what
-    # cube.level_probabilities gives an evaluate task reading the cube
+    # level N is stored at index N - 1; the stored float32 plane holds exactly the values
+    # cube.level_probabilities gives an evaluate task reading the cube (there widened to
+    # float64, here by the integrator: the same numbers)
     ev = evaluate_stokes(
         task.St_L,
-        ((k + 1, stored.astype(np.float64)) for k, stored in written),
+        ((k + 1, stored) for k, stored in written),
         task.grid,
         task.combinations,
         params=task.params,
