@@ -151,7 +151,9 @@ def quantize_plane(
 
     Guarantees the tail-sum bound of the module docstring with ``tolerance``, and that every
     non-zero stored value is within ``2^-cell_bits`` of the solver's, relative; deterministic
-    (the same input gives the same bytes). Values must be finite and non-negative.
+    (the same input gives the same bytes). Values must be finite and non-negative. A value
+    below float32's smallest normal number (1.2e-38) is stored as its nearest float32 and is
+    outside the bound; the exact solver's planes have none (it prunes below 1e-30).
     """
     p = np.ascontiguousarray(probability, dtype=np.float64)
     if p.ndim != 2:
