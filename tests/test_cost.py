@@ -3,6 +3,7 @@ when a run will not fit the machine."""
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -32,9 +33,12 @@ def test_samples_match_the_sampler_and_scale_with_cascades() -> None:
 def test_paper_inner_estimate_matches_its_reference_store_size() -> None:
     est = cost.estimate_cost(load_spec(ROOT / "sweeps" / "paper-inner.toml"))
     assert est.samples == 0 and est.largest_task == "exact"
-    # the cube alone is 8 x 60 x 2000^2 float64
-    assert est.store_bytes_max >= 8 * 60 * 2000**2 * 8
-    assert abs(est.store_bytes_expected - 5.21e9) / 5.21e9 < 0.05  # the reference run's du
+    # the cube alone is 8 x 60 x 2000^2 float32
+    assert est.store_bytes_max >= 8 * 60 * 2000**2 * 4
+    # benchmarks/results/paper_inner.json: the measured store; the estimate keeps the imf
+    # group at its uncompressed size, so it may be above it, by little, never below
+    measured = json.loads((ROOT / "benchmarks" / "results" / "paper_inner.json").read_text())
+    assert 1.0 <= est.store_bytes_expected / measured["store_bytes"] < 1.15
 
 
 def test_fit_warnings_name_memory_and_disk() -> None:
@@ -42,10 +46,10 @@ def test_fit_warnings_name_memory_and_disk() -> None:
     est = cost.estimate_cost(spec)
     ok = cost.fit_warnings(est, spec, "results", memory_bytes=64e9, disk_free_bytes=10**13)
     assert ok == []
-    tight = cost.fit_warnings(est, spec, "results", memory_bytes=0.5e9, disk_free_bytes=10**9)
+    tight = cost.fit_warnings(est, spec, "results", memory_bytes=0.5e9, disk_free_bytes=0.5e9)
     assert len(tight) == 2
     assert tight[0].startswith("memory:") and "2 workers sharing 0.5 GB" in tight[0]
-    assert tight[1].startswith("disk:") and "1 GB free under results" in tight[1]
+    assert tight[1].startswith("disk:") and "0.5 GB free under results" in tight[1]
     # more threads per worker need more memory per worker
     assert cost.estimate_cost(spec, threads_per_worker=2).worker_peak_bytes > est.worker_peak_bytes
 

@@ -8,7 +8,8 @@ like yours: the CPU time is core-seconds at those rates.
 
 * CPU time. Monte-Carlo: samples / :data:`pipeline.sweep.limits.MEASURED_SAMPLES_PER_CORE_S`
   (benchmarks/cascade_mc.py). Exact: core-seconds per bin and level,
-  :data:`EXACT_CORE_S_PER_BIN_LEVEL`. Evaluation: per (combination, level),
+  :data:`EXACT_CORE_S_PER_BIN_LEVEL` to solve plus :data:`EXACT_WRITE_CORE_S_PER_BIN_LEVEL` to
+  store. Evaluation: per (combination, level),
   :data:`EVALUATE_CORE_S_PER_COMBINATION_LEVEL`.
 * Store size. The uncompressed size of every array is an upper bound; exact cubes compressed to
   :data:`EXACT_STORED_FRACTION` of it in paper-inner. Monte-Carlo counts compress by how sparse
@@ -30,11 +31,16 @@ from pipeline.sweep.spec import SweepSpec
 EXACT_CORE_S_PER_BIN_LEVEL = 2 * 32.0 / (8 * 60 * 2000**2)
 """benchmarks/cascade_exact.py: 8 St_L x 60 levels at 2000^2 bins in 32 s on 2 processes."""
 
+EXACT_WRITE_CORE_S_PER_BIN_LEVEL = 64.4 / (8 * 60 * 2000**2)
+"""benchmarks/sweep_e2e.py paper-inner: encoding, compressing and writing its 480 planes of
+2000^2 took 64.4 worker CPU seconds (``stages_cpu_s["write"]``)."""
+
 EVALUATE_CORE_S_PER_COMBINATION_LEVEL = 1.1 / (640 * 60)
 """benchmarks/imf_eval.py: 640 combinations x 60 levels at 2000^2 bins in 1.1 s, one core."""
 
-EXACT_STORED_FRACTION = 0.34
-"""paper-inner's cascade group: 5.2e9 bytes on disk of 15.4e9 uncompressed (``du -sb``)."""
+EXACT_STORED_FRACTION = 857_301_388 / (8 * 60 * 2000**2 * 4)
+"""benchmarks/sweep_e2e.py paper-inner: the cascade group's 857,301,388 bytes on disk of its
+float32 cube's 7.68e9 (the cube encoding of ``pipeline.store.quantize``, ``cube_bytes``)."""
 
 WORKER_BASELINE_BYTES = 224e6
 """Peak RSS of a Python process after importing the package's engines, dask.distributed,
@@ -43,8 +49,9 @@ xarray and zarr (``resource.getrusage``)."""
 MC_SHARD_BYTES_PER_BIN_LEVEL = (0.73e9 - WORKER_BASELINE_BYTES) / (2000**2 * 60)
 """benchmarks/cascade_mc.py: one shard at 2000^2 bins, N_max 60 peaked at 0.73 GB."""
 
-EXACT_BYTES_PER_BIN = (0.45e9 - WORKER_BASELINE_BYTES) / 2000**2
-"""benchmarks/sweep_e2e.py paper-inner: 0.45 GB per worker, exact solver at 2000^2 bins."""
+EXACT_BYTES_PER_BIN = (0.81e9 - WORKER_BASELINE_BYTES) / 2000**2
+"""benchmarks/sweep_e2e.py paper-inner: at most 0.81 GB per worker in its runs, exact solver at
+2000^2 bins evaluating the planes it stores, the worker keeping the memory it frees."""
 
 # Per-level float64 outputs of the evaluation (I_P, Phibar, M_g, D_km) and as many temporaries.
 _EVALUATE_BYTES_PER_COMBINATION_LEVEL = 8 * 8
@@ -89,10 +96,13 @@ def estimate_cost(spec: SweepSpec, threads_per_worker: int | None = None) -> Cos
     samples = samples_per_sweep(spec)
     if c.method == "montecarlo":
         cascade_s = samples / MEASURED_SAMPLES_PER_CORE_S
-        cube_bytes = n_st * c.levels * plane * 8 + n_st * c.levels * 8 * 5  # counts + n, flows
+        # float32 probability, float64 off_grid_probability and stored_mass per level
+        cube_bytes = n_st * c.levels * plane * 4 + n_st * c.levels * 8 * 2 * 5  # counts + n, flows
     else:
-        cascade_s = n_st * c.levels * plane * EXACT_CORE_S_PER_BIN_LEVEL
-        cube_bytes = n_st * c.levels * plane * 8 + n_st * c.levels * 8
+        per_bin_level = EXACT_CORE_S_PER_BIN_LEVEL + EXACT_WRITE_CORE_S_PER_BIN_LEVEL
+        cascade_s = n_st * c.levels * plane * per_bin_level
+        # float32 probability, float64 off_grid_probability and stored_mass per level
+        cube_bytes = n_st * c.levels * plane * 4 + n_st * c.levels * 8 * 2
     evaluate_s = n_st * combos * c.levels * EVALUATE_CORE_S_PER_COMBINATION_LEVEL
     imf_bytes = n_st * combos * (_IMF_PER_LEVEL_VARIABLES * c.levels + _IMF_SCALAR_VARIABLES) * 8
     expected = int(cube_bytes * EXACT_STORED_FRACTION + imf_bytes) if c.method == "exact" else None
