@@ -115,92 +115,58 @@ def _install_stage_timers() -> None:
     seconds = {k: 0.0 for k in stages} | {f"cpu_{k}": 0.0 for k in stages}
     runner_mod._stage_seconds = seconds
 
-    def add(stage: str, t: float, c: float) -> None:
-        seconds[stage] += _time.perf_counter() - t
-        seconds[f"cpu_{stage}"] += _time.process_time() - c
+    def start(inner: tuple[str, ...]) -> tuple[float, float, float, float]:
+        return (
+            _time.perf_counter(),
+            _time.process_time(),
+            sum(seconds[k] for k in inner),
+            sum(seconds[f"cpu_{k}"] for k in inner),
+        )
 
-    def timed(fn, stage):  # type: ignore[no-untyped-def]
+    def add(stage: str, started: tuple[float, float, float, float], inner: tuple[str, ...]) -> None:
+        """Charge the time since ``started`` to ``stage``, less what the ``inner`` stages were
+        charged meanwhile (the evaluation pulls the cube's reads, or the exact writer's planes
+        and so the solver's)."""
+        t, c, before, cpu_before = started
+        seconds[stage] += _time.perf_counter() - t - (sum(seconds[k] for k in inner) - before)
+        seconds[f"cpu_{stage}"] += (
+            _time.process_time() - c - (sum(seconds[f"cpu_{k}"] for k in inner) - cpu_before)
+        )
+
+    def timed(fn, stage, *inner):  # type: ignore[no-untyped-def]
         def wrapper(*args, **kwargs):  # type: ignore[no-untyped-def]
-            t, c = _time.perf_counter(), _time.process_time()
+            started = start(inner)
             try:
                 return fn(*args, **kwargs)
             finally:
-                add(stage, t, c)
+                add(stage, started, inner)
 
         return wrapper
 
-    def timed_iter(fn, stage):  # type: ignore[no-untyped-def]
-        def wrapper(*args, **kwargs):  # type: ignore[no-untyped-def]
-            it = iter(fn(*args, **kwargs))
-            while True:
-                t, c = _time.perf_counter(), _time.process_time()
-                try:
-                    item = next(it)
-                except StopIteration:
-                    add(stage, t, c)
-                    return
-                add(stage, t, c)
-                yield item
-
-        return wrapper
-
-    def timed_excluding(fn, stage, *inner):  # type: ignore[no-untyped-def]
-        """Time ``fn`` as ``stage`` less the ``inner`` stages' time spent inside it (the
-        evaluation pulls the cube's reads, or the exact writer's planes and so the solver's)."""
-
-        def wrapper(*args, **kwargs):  # type: ignore[no-untyped-def]
-            t, c = _time.perf_counter(), _time.process_time()
-            before = sum(seconds[k] for k in inner)
-            cpu_before = sum(seconds[f"cpu_{k}"] for k in inner)
-            try:
-                return fn(*args, **kwargs)
-            finally:
-                seconds[stage] += _time.perf_counter() - t - (
-                    sum(seconds[k] for k in inner) - before
-                )
-                seconds[f"cpu_{stage}"] += (
-                    _time.process_time()
-                    - c
-                    - (sum(seconds[f"cpu_{k}"] for k in inner) - cpu_before)
-                )
-
-        return wrapper
-
-    def timed_iter_excluding(fn, stage, inner):  # type: ignore[no-untyped-def]
-        """A generator ``fn`` timed item by item as ``stage``, less the ``inner`` stage's time
-        inside (the exact writer consumes the solver's stream)."""
+    def timed_iter(fn, stage, *inner):  # type: ignore[no-untyped-def]
+        """A generator ``fn`` timed item by item."""
 
         def wrapper(*args, **kwargs):  # type: ignore[no-untyped-def]
             it = iter(fn(*args, **kwargs))
             while True:
-                t, c = _time.perf_counter(), _time.process_time()
-                before, cpu_before = seconds[inner], seconds[f"cpu_{inner}"]
+                started = start(inner)
                 try:
                     item = next(it)
                 except StopIteration:
-                    item = done = None
-                else:
-                    done = False
-                seconds[stage] += _time.perf_counter() - t - (seconds[inner] - before)
-                seconds[f"cpu_{stage}"] += (
-                    _time.process_time() - c - (seconds[f"cpu_{inner}"] - cpu_before)
-                )
-                if done is None:
+                    add(stage, started, inner)
                     return
+                add(stage, started, inner)
                 yield item
 
         return wrapper
 
     # tasks.py imports exact_levels from the package at call time, so patching it there counts
     exact_mod.exact_levels = timed_iter(exact_mod.exact_levels, "solve")
-    cube_mod.write_exact_levels = timed_iter_excluding(
-        cube_mod.write_exact_levels, "write", "solve"
-    )
+    cube_mod.write_exact_levels = timed_iter(cube_mod.write_exact_levels, "write", "solve")
     cube_mod.write_counts = timed(cube_mod.write_counts, "write")
     cube_mod.level_probabilities = timed_iter(cube_mod.level_probabilities, "read")
-    tasks_mod.evaluate_stokes = timed_excluding(
-        tasks_mod.evaluate_stokes, "evaluate", "read", "write", "solve"
-    )
+    evaluate = tasks_mod.evaluate_stokes
+    tasks_mod.evaluate_stokes = timed(evaluate, "evaluate", "read", "write", "solve")
     results_mod.write_evaluation = timed(results_mod.write_evaluation, "imf_write")
 
 

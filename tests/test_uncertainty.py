@@ -41,34 +41,26 @@ REFINE = 5
 GRID = BinGrid(BINS, -5.0, 5.0)
 FINE = BinGrid(BINS * REFINE, -5.0, 5.0)
 GROUPS = 16
+
+
+def _combos(*thresholds: tuple[str, float]) -> CombinationGrid:
+    """The tests' nebula grid with these threshold variants (name, factor on both thresholds)."""
+    return CombinationGrid(
+        region=nebula.region("inner"),
+        alpha=(1e-4, 3e-4, 1e-3, 3e-3),
+        F_rho=(1.0, 3.0, 10.0, 30.0),
+        A_ratio=(1.0, 3.0, 10.0),
+        F_beta=(1.0, 0.1),
+        thresholds=tuple(ThresholdVariant(name, f, f) for name, f in thresholds),
+    )
+
+
 # Threshold factors well below the paper's, so that levels <= 16 have sizeable forming regions.
-COMBOS = CombinationGrid(
-    region=nebula.region("inner"),
-    alpha=(1e-4, 3e-4, 1e-3, 3e-3),
-    F_rho=(1.0, 3.0, 10.0, 30.0),
-    A_ratio=(1.0, 3.0, 10.0),
-    F_beta=(1.0, 0.1),
-    thresholds=(
-        ThresholdVariant("f0.1", 0.1, 0.1),
-        ThresholdVariant("f0.01", 0.01, 0.01),
-        ThresholdVariant("f0.001", 0.001, 0.001),
-        ThresholdVariant("f0.0001", 0.0001, 0.0001),
-    ),
-)
+COMBOS = _combos(("f0.1", 0.1), ("f0.01", 0.01), ("f0.001", 0.001), ("f0.0001", 0.0001))
 # Closer to the paper's thresholds: regions stay a small part of the distribution, so I_P never
 # reaches 1 at two levels (a tie that float rounding, not the counts, would break).
-COMBOS_PEAKS = CombinationGrid(
-    region=nebula.region("inner"),
-    alpha=(1e-4, 3e-4, 1e-3, 3e-3),
-    F_rho=(1.0, 3.0, 10.0, 30.0),
-    A_ratio=(1.0, 3.0, 10.0),
-    F_beta=(1.0, 0.1),
-    thresholds=(
-        ThresholdVariant("nominal", 1.0, 1.0),
-        ThresholdVariant("relaxed", 0.3333333333333333, 0.3333333333333333),
-        ThresholdVariant("f0.1", 0.1, 0.1),
-        ThresholdVariant("f0.03", 0.03, 0.03),
-    ),
+COMBOS_PEAKS = _combos(
+    ("nominal", 1.0), ("relaxed", 0.3333333333333333), ("f0.1", 0.1), ("f0.03", 0.03)
 )
 WELL_SAMPLED = 50  # samples inside the region and outside it
 

@@ -87,7 +87,8 @@ def _check_P(P: np.ndarray, grid: BinGrid) -> np.ndarray:
 
 @numba.njit(cache=True)
 def _suffix_sums(P: np.ndarray, C: np.ndarray, out: np.ndarray) -> None:  # pragma: no cover
-    """Fill ``out[t, j, 0] = sum_{i >= t} P[i, j]`` and ``out[t, j, 1] = sum_{i >= t} C_i P[i, j]``.
+    """Fill ``out[t, j, 0] = sum_{i >= t} P[i, j]`` and ``out[t, j, 1] = sum_{i >= t} C_i P[i, j]``
+    (``P`` of any real or integer dtype, each value widened to float64).
 
     Row ``t = bins`` is zero (empty suffix). The two sums are interleaved in the last axis so a
     lookup touches one cache line instead of two. ``out`` has shape ``(bins + 1, bins, 2)``.
@@ -103,8 +104,10 @@ def _suffix_sums(P: np.ndarray, C: np.ndarray, out: np.ndarray) -> None:  # prag
 
 
 @numba.njit(cache=True)
-def _integrate_kernel(
+def _region_sums_in_box(
     suffix: np.ndarray,
+    row0: int,
+    col0: int,
     c: np.ndarray,
     s: np.ndarray,
     lm: np.ndarray,
@@ -112,9 +115,16 @@ def _integrate_kernel(
     l2: np.ndarray,
     j_start: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - numba
-    """Sum of ``P`` and of ``C P`` over the region for each combination ``k`` (O(bins) each)."""
-    n_i = c.shape[0]
-    n_j = s.shape[0]
+    """Sum of ``P`` and of ``C P`` over the region for each combination ``k`` (O(bins) each).
+
+    ``suffix`` holds the suffix sums (:func:`_suffix_sums`) of a box of the grid whose first
+    bin is ``(row0, col0)``; the whole grid is the box at ``(0, 0)``. ``c``, ``s`` are the grid's
+    bin centres. Inside the box the region of column ``j`` is rows ``>= max(t_j, row0)``, so the
+    row pointer starts at ``row0``.
+    """
+    n_r = suffix.shape[0] - 1
+    n_c = suffix.shape[1]
+    r_end = row0 + n_r
     K = lm.shape[0]
     total = np.zeros(K)
     moment = np.zeros(K)
@@ -122,22 +132,23 @@ def _integrate_kernel(
         a0 = lm[k]
         b0 = l1[k]
         ram = l2[k]
-        p = 0
+        p = row0
         acc = 0.0
         acc_c = 0.0
-        for j in range(j_start[k], n_j):
+        j0 = max(j_start[k], col0)
+        for j in range(j0, col0 + n_c):
             # Row i is in the region iff (a0 + c[i] >= b0 + s[j]) and (a0 + c[i] >= ram): the
             # exact float expressions of the brute-force mask. `thr` is non-decreasing in j, and
             # a0 + c[i] is non-decreasing in i, so the first admitted row only moves forward.
             thr = b0 + s[j]
             if ram > thr:
                 thr = ram
-            while p < n_i and not (a0 + c[p] >= thr):
+            while p < r_end and not (a0 + c[p] >= thr):
                 p += 1
-            if p == n_i:
+            if p == r_end:
                 break  # no row admitted here, hence none in any later column either
-            acc += suffix[p, j, 0]
-            acc_c += suffix[p, j, 1]
+            acc += suffix[p - row0, j - col0, 0]
+            acc_c += suffix[p - row0, j - col0, 1]
         total[k] = acc
         moment[k] = acc_c
     return total, moment
@@ -234,7 +245,9 @@ class LevelRegionIntegrator:
         shape, lm, l1, l2, ls = _log10_thresholds(mean_phi, phi1_over_S, phi2, s_min)
         # First S column with s_j >= log10 S_min (s sorted, 'left' = first index with s >= ls).
         j_start = np.searchsorted(self._s, ls, side="left").astype(np.int64)
-        total, moment = _integrate_kernel(self._suffix, self._c, self._s, lm, l1, l2, j_start)
+        total, moment = _region_sums_in_box(
+            self._suffix, 0, 0, self._c, self._s, lm, l1, l2, j_start
+        )
         mean_phi_flat = np.broadcast_to(np.asarray(mean_phi, dtype=np.float64), shape).ravel()
         phibar = _phibar(mean_phi_flat, total, moment)
         return total.reshape(shape), phibar.reshape(shape)

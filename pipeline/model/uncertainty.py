@@ -36,12 +36,11 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import NamedTuple
 
-import numba
 import numpy as np
 from numpy.typing import ArrayLike
 
 from pipeline.model.grid import BinGrid
-from pipeline.model.imf import _log10_thresholds
+from pipeline.model.imf import _log10_thresholds, _region_sums_in_box, _suffix_sums
 
 __all__ = [
     "GroupRegionSums",
@@ -101,58 +100,6 @@ class GroupRegionSums:
 # --------------------------------------------------------------------------------------------
 
 
-@numba.njit(cache=True)
-def _box_suffix_sums(counts, C_rows, out):  # pragma: no cover
-    """``out[t, j] = (sum_{a >= t} counts[a, j], sum_{a >= t} C_rows[a] counts[a, j])``."""
-    n_r, n_c = counts.shape
-    out[n_r, :, :] = 0.0
-    for a in range(n_r - 1, -1, -1):
-        ca = C_rows[a]
-        for j in range(n_c):
-            v = float(counts[a, j])
-            out[a, j, 0] = out[a + 1, j, 0] + v
-            out[a, j, 1] = out[a + 1, j, 1] + ca * v
-
-
-@numba.njit(cache=True)
-def _box_region_kernel(suffix, row0, col0, c, s, lm, l1, l2, j_start):  # pragma: no cover
-    """Region sums over a crop box for each combination ``k``; O(box rows + box columns) each.
-
-    The same merge pass as :func:`pipeline.model.imf._integrate_kernel`, restricted to the box:
-    the first admitted row of column ``j`` is ``t_j``; inside the box the region is rows
-    ``>= max(t_j, row0)``, so the row pointer may start at ``row0``.
-    """
-    n_r = suffix.shape[0] - 1
-    n_c = suffix.shape[1]
-    r_end = row0 + n_r
-    K = lm.shape[0]
-    total = np.zeros(K)
-    moment = np.zeros(K)
-    for k in range(K):
-        a0 = lm[k]
-        b0 = l1[k]
-        ram = l2[k]
-        p = row0
-        acc = 0.0
-        acc_c = 0.0
-        j0 = j_start[k]
-        if j0 < col0:
-            j0 = col0
-        for j in range(j0, col0 + n_c):
-            thr = b0 + s[j]
-            if ram > thr:
-                thr = ram
-            while p < r_end and not (a0 + c[p] >= thr):
-                p += 1
-            if p == r_end:
-                break  # the region lies beyond the box in this column and every later one
-            acc += suffix[p - row0, j - col0, 0]
-            acc_c += suffix[p - row0, j - col0, 1]
-        total[k] = acc
-        moment[k] = acc_c
-    return total, moment
-
-
 def region_sample_sums(
     row0: int,
     col0: int,
@@ -185,10 +132,8 @@ def region_sample_sums(
     c = np.ascontiguousarray(grid.centers)
     j_start = np.searchsorted(c, ls, side="left").astype(np.int64)
     suffix = np.empty((nr + 1, nc, 2))
-    _box_suffix_sums(
-        np.ascontiguousarray(counts), np.power(10.0, c[row0 : row0 + nr]), suffix
-    )
-    total, moment = _box_region_kernel(suffix, int(row0), int(col0), c, c, lm, l1, l2, j_start)
+    _suffix_sums(np.ascontiguousarray(counts), np.power(10.0, c[row0 : row0 + nr]), suffix)
+    total, moment = _region_sums_in_box(suffix, int(row0), int(col0), c, c, lm, l1, l2, j_start)
     return total.reshape(shape), moment.reshape(shape)
 
 
@@ -261,9 +206,7 @@ def _one_group_sums(
 # --------------------------------------------------------------------------------------------
 
 
-def leave_one_out(
-    sums: GroupRegionSums, mean_phi: ArrayLike
-) -> tuple[np.ndarray, np.ndarray]:
+def leave_one_out(sums: GroupRegionSums, mean_phi: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     """Leave-one-group-out ``(I_P_(-g), Phibar_(-g))``, each ``(G, K, L)`` [-].
 
     ``mean_phi`` (K,) is ``<Phi>`` of each combination. ``Phibar_(-g)`` is NaN where the

@@ -52,22 +52,6 @@ __all__ = ["VERDICTS", "CompareError", "compare_runs", "format_comparison"]
 VERDICTS = ("agrees", "undersampled", "disagrees")
 """From best to worst; a row or a St_L takes the worst verdict of its combinations."""
 
-#: Keys of ``[cascade]`` that say how the one-point distribution is computed, sampled and binned
-#: (or which coordinates exist): they may differ between compared runs.
-SAMPLING_KEYS = frozenset(
-    {
-        "method",
-        "St_L",
-        "levels",
-        "prune_level",
-        "cascades",
-        "shards",
-        "seed",
-        "error_groups",
-        "bins",
-        "log10_range",
-    }
-)
 #: Keys of ``[nebula]`` that are coordinates (aligned) or masks (``in_budget`` covers them).
 COORDINATE_KEYS = frozenset({"alpha", "F_rho", "A_ratio", "F_beta", "thresholds", "restrict"})
 
@@ -178,7 +162,9 @@ def _check_same_physics(a: dict, b: dict, path_a: Path, path_b: Path) -> None:
             dotted = f"{prefix}{key}"
             if dotted == "name":
                 continue
-            if prefix == "cascade." and key in SAMPLING_KEYS:
+            if dotted == "cascade":
+                # every [cascade] key says how the one-point distribution is computed, sampled
+                # or binned (or which coordinates exist): all may differ
                 continue
             if prefix == "nebula." and key in COORDINATE_KEYS:
                 continue

@@ -58,7 +58,7 @@ def execute(task: Task, ws: Workspace, *done: TaskOutcome) -> TaskOutcome:
     elif isinstance(task, CopyCubeTask):
         _copy_cube(task, ws)
     elif isinstance(task, EvaluateTask):
-        handed = [o.evaluation for o in done if getattr(o, "evaluation", None) is not None]
+        handed = [o.evaluation for o in done if o.evaluation is not None]
         _evaluate(task, ws, handed[0] if handed else None)
     else:
         raise TypeError(f"not a task of a plan: {type(task).__name__}")
