@@ -51,9 +51,12 @@ CODECS = {
     "zstd5_bitshuffle": lambda: BloscCodec(cname="zstd", clevel=5, shuffle="bitshuffle"),
     "zstd1_shuffle": lambda: BloscCodec(cname="zstd", clevel=1, shuffle="shuffle"),
     # blosc's block = the whole 250 x 250 float32 chunk (its default splits it at level < 4)
-    "zstd3_shuffle_chunkblock": lambda: BloscCodec(
-        cname="zstd", clevel=3, shuffle="shuffle", blocksize=250 * 250 * 4
-    ),
+    **{
+        f"zstd{level}_shuffle_chunkblock": lambda level=level: BloscCodec(
+            cname="zstd", clevel=level, shuffle="shuffle", blocksize=250 * 250 * 4
+        )
+        for level in (1, 2, 3)
+    },
 }
 
 

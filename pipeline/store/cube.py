@@ -26,6 +26,9 @@ Encoding (only codecs built into zarr v3, so plain xarray/zarr read it)
   as one block): the shuffle groups the
   exponent bytes of neighbouring bins, which are nearly equal, so they compress well; the low
   mantissa bytes are noise and do not (``benchmarks/store_encoding.py`` compares encodings).
+* A plane is written as its whole shard by :func:`pipeline.store.shard_write.write_plane`, in
+  the calling thread: the same bytes zarr writes, at well under half of zarr's CPU time
+  (``benchmarks/store_write.py``).
 * Exact probabilities are stored as float32 with only the precision the model's sums need
   (:mod:`pipeline.store.quantize`, docs/variables.md#probability-precision): every column tail
   sum ``sum_{i >= t} P[i, j]`` (the planetesimal-forming region is one such tail per S column),
@@ -57,7 +60,7 @@ import xarray as xr
 from zarr.codecs import BloscCodec
 
 from pipeline.model.grid import BinGrid
-from pipeline.store import integrity, quantize, zarr_io
+from pipeline.store import integrity, quantize, shard_write, zarr_io
 
 GROUP = "cascade"
 AXES = ("log10_C", "log10_S")
@@ -72,10 +75,10 @@ MEANING = {
 PLANE_CHUNK = 250
 PROBABILITY_DTYPE = np.float32  # what quantize.quantize_plane returns
 #: blosc's zstd level, each inner chunk compressed as one block: on the exact cube's encoding
-#: level 3 made planes 1.7% larger than level 5 in 0.73x the time (best of 3,
-#: ``benchmarks/store_precision.py``); blosc's default block at level 3 (a quarter chunk) was
-#: ~10% larger again
-BLOSC_LEVEL = 3
+#: level 2 made planes 0.6% larger than level 3 in 0.57x the compression time, and level 1 5%
+#: larger again (``benchmarks/store_precision.py``); blosc's default block at these levels (a
+#: quarter chunk) was ~10% larger
+BLOSC_LEVEL = 2
 #: dask chunks for lazy readers (``xr.open_zarr(..., chunks=DASK_CHUNKS)``): one dask chunk per
 #: ``(St_L, N)`` plane, i.e. per zarr shard. The default (``chunks={}``) would make one dask task
 #: per 250 x 250 inner chunk, 64 per plane and ~31,000 for paper-inner's cube, and building and
@@ -254,7 +257,7 @@ def write_counts(
         )
         if problem:
             raise integrity.IntegrityError(f"{_label(store, st_index, k)}: {problem}")
-        counts[st_index, k] = dense
+        shard_write.write_plane(counts, (st_index, k), dense)
         per_level = [n_samples[k], underflow[k], overflow[k]]
         if off_grid is not None:
             per_level.append(off_grid[k])
@@ -284,7 +287,7 @@ def write_probability_level(
     """
     i = zarr_io.st_l_position(store, GROUP, St_L)
     stored = stored_probability(probability)
-    zarr_io.open_array(store, f"{GROUP}/probability")[i, N_index] = stored
+    shard_write.write_plane(zarr_io.open_array(store, f"{GROUP}/probability"), (i, N_index), stored)
     return float(stored.sum(dtype=np.float64))
 
 
@@ -311,7 +314,7 @@ def write_exact_levels(
         problem = integrity.exact_plane_problem(mass, off_grid, stored.dtype)
         if problem:
             raise integrity.IntegrityError(f"{_label(store, st_index, k)}: {problem}")
-        prob[st_index, k] = stored
+        shard_write.write_plane(prob, (st_index, k), stored)
         off[k] = off_grid
         stored_mass[k] = mass
         checksums[k] = integrity.plane_checksum(stored, off[k])
@@ -386,7 +389,7 @@ def copy_exact_region(source: Path, store: Path, St_L: float) -> None:
             plane = np.asarray(dst[i, k])
         else:
             plane = np.asarray(src[i_src, k])
-            dst[i, k] = plane
+            shard_write.write_plane(dst, (i, k), plane)
         mass = float(plane.sum(dtype=np.float64))
         problem = integrity.exact_plane_problem(mass, float(off[k]), plane.dtype)
         checksum = integrity.plane_checksum(plane, off[k])

@@ -68,32 +68,41 @@ def _quantize(p, tolerance, share, cell_bits, out):  # pragma: no cover - compil
     max_drop = 23 - cell_bits
     zero_share = (1.0 - share) * tolerance
     total = np.zeros(n1)
+    bad = False
     for i in range(n0):
         row = p[i]
         for j in range(n1):
             x = row[j]
-            if not x >= 0.0 or x == np.inf:  # negative, NaN or inf
-                return False
+            # negative, NaN or inf; flagged, not returned on, so that the loop vectorises
+            bad |= (not x >= 0.0) | (x == np.inf)
             total[j] += x
+    if bad:
+        return False
     # The zeroed low-C run of each column: rows [0, run[j]).
     run = np.zeros(n1, dtype=np.int64)
     below = np.zeros(n1)  # sum of the zeroed run
     is_open = np.ones(n1, dtype=np.bool_)
     n_open = n1
+    for j in range(n1):
+        if total[j] == 0.0:  # an empty column is all run (what the loop below would find)
+            run[j] = n0
+            is_open[j] = False
+            n_open -= 1
     for i in range(n0):
         if n_open == 0:
             break
         row = p[i]
+        n_open = 0
+        # branch-free over the row so that it vectorises; a closed column keeps its values
         for j in range(n1):
-            if is_open[j]:
-                x = row[j]
-                above = total[j] - below[j] - x  # the column mass above row i
-                if below[j] + x <= zero_share * above:
-                    below[j] += x
-                    run[j] = i + 1
-                else:
-                    is_open[j] = False
-                    n_open -= 1
+            x = row[j]
+            b = below[j]
+            above = total[j] - b - x  # the column mass above row i
+            stays = is_open[j] & (b + x <= zero_share * above)
+            below[j] = b + x if stays else b
+            run[j] = i + 1 if stays else run[j]
+            is_open[j] = stays
+            n_open += stays
     # Error-feedback rounding from the top of each column down to its zeroed run.
     tail = np.zeros(n1)  # U[i, j], the column mass from row i up
     err = np.zeros(n1)  # sum of (stored - solver) over those rows
