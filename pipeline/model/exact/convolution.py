@@ -9,12 +9,15 @@ from scipy import fft as sfft
 
 
 @njit(cache=True, fastmath={"contract"})
-def _conv_rows_into(p, n1, k, out1, s1, out2, s2, row_offset):
+def _conv_rows_into(p, n1, k, out1, s1, out2, s2, row_offset, assign=False):
     """``out1[row_offset + i + t, :n1] += s1 k[t] p[i, :n1]``, and the same into ``out2`` with
     ``s2``: direct convolution along axis 0 (C), both outputs from one pass over ``p``.
 
     Each output row is accumulated in a buffer, four taps per sweep (fewer loads and stores per
     multiply-add); ``contract`` only lets LLVM fuse multiply-adds (no reassociation).
+    ``assign``: the rows written (``row_offset`` to ``row_offset + n0 + k.size - 1``, columns
+    ``:n1``) are set, not added to, so they need not be zeroed first; the values are the same
+    bits as adding to 0 (every term is >= 0).
     """
     n0 = p.shape[0]
     nk = k.size
@@ -38,9 +41,14 @@ def _conv_rows_into(p, n1, k, out1, s1, out2, s2, row_offset):
             t += 1
         o1 = out1[row_offset + io]
         o2 = out2[row_offset + io]
-        for j in range(n1):
-            o1[j] += s1 * acc[j]
-            o2[j] += s2 * acc[j]
+        if assign:
+            for j in range(n1):
+                o1[j] = s1 * acc[j]
+                o2[j] = s2 * acc[j]
+        else:
+            for j in range(n1):
+                o1[j] += s1 * acc[j]
+                o2[j] += s2 * acc[j]
 
 
 @njit(cache=True, fastmath={"contract"})

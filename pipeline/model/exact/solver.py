@@ -96,14 +96,22 @@ def _step(
     u_lo = min(fp.start, fm.start)
     u_hi = max(fp.stop, fm.stop) - 1 + n0
     nu = u_hi - u_lo
-    b1 = np.zeros((nu, n1))
     # B2 is allocated with the padded FFT length along S so that its transform needs no copy.
     if gm_far is not None:
         nfft_s = sfft.next_fast_len(n1 + gm_far.weights.size - 1, real=True)
     else:
         nfft_s = n1
-    b2 = np.zeros((nu, nfft_s))
-    _conv_rows_into(p, n1, fp.weights, b1, same, b2, cross, fp.start - u_lo)
+    # The f+ pass sets the rows it reaches (no memset of ~100 MB per level); only the rest of
+    # B1 and B2, and B2's FFT padding, are zeroed.
+    r_a = fp.start - u_lo
+    r_b = r_a + n0 + fp.weights.size - 1
+    b1 = np.empty((nu, n1))
+    b2 = np.empty((nu, nfft_s))
+    for b in (b1, b2):
+        b[:r_a] = 0.0
+        b[r_b:] = 0.0
+    b2[r_a:r_b, n1:] = 0.0
+    _conv_rows_into(p, n1, fp.weights, b1, same, b2, cross, r_a, True)
     _conv_rows_into(p, n1, fm_near.weights, b1, cross, b2, same, fm_near.start - u_lo)
     if fm_far is not None:
         length = n0 + fm_far.weights.size - 1
@@ -170,11 +178,19 @@ def _report(st: _State, N: int, grid: BinGrid) -> ExactLevel:
     n0, n1 = p.shape
     g_r = (max(0, -st.r0), max(0, min(n0, bins - st.r0)))  # rows of p on the grid
     g_c = (max(0, -st.c0), max(0, min(n1, bins - st.c0)))
-    grid_p = np.zeros((bins, bins))
+    # Only the part of the grid the working array does not cover is zeroed (a memset of the
+    # whole 32 MB plane per level otherwise).
+    grid_p = np.empty((bins, bins))
     if g_r[1] > g_r[0] and g_c[1] > g_c[0]:
-        grid_p[st.r0 + g_r[0] : st.r0 + g_r[1], st.c0 + g_c[0] : st.c0 + g_c[1]] = p[
-            g_r[0] : g_r[1], g_c[0] : g_c[1]
-        ]
+        i_a, i_b = st.r0 + g_r[0], st.r0 + g_r[1]
+        j_a, j_b = st.c0 + g_c[0], st.c0 + g_c[1]
+        grid_p[:i_a] = 0.0
+        grid_p[i_b:] = 0.0
+        grid_p[i_a:i_b, :j_a] = 0.0
+        grid_p[i_a:i_b, j_b:] = 0.0
+        grid_p[i_a:i_b, j_a:j_b] = p[g_r[0] : g_r[1], g_c[0] : g_c[1]]
+    else:
+        grid_p[:] = 0.0
     row_mass = p.sum(axis=1)
     col_mass = p.sum(axis=0)
     r_a, r_b = g_r[0], max(g_r)  # grid rows of p are [r_a, r_b)
