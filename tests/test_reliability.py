@@ -671,3 +671,22 @@ def test_corrupt_catalog_entry_is_named(tmp_path) -> None:
     out = run_cli("run", str(spec), "--store", "r", cwd=tmp_path)
     assert_one_line(out, 2, "catalog/rel.toml: not valid TOML", "fix or remove this entry")
     assert not (tmp_path / "r" / "rel.zarr").exists()
+
+
+def test_checksums_ignore_nan_payload_and_zero_sign_but_not_values() -> None:
+    """Values are hashed canonically (one NaN pattern, -0.0 as 0.0): a region whose NaN bits or
+    zero signs differ after a round trip is not reported damaged; any changed value is."""
+    values = np.array([1.5, np.nan, 0.0, 2.0**-1074])
+    other_nan = values.copy()
+    other_nan.view(np.uint64)[1] = 0xFFF8000000000001  # another quiet NaN
+    negative_zero = values.copy()
+    negative_zero[2] = -0.0
+    changed = values.copy()
+    changed[0] = np.nextafter(1.5, 2.0)
+    base = integrity.content_checksum(values)
+    assert integrity.content_checksum(other_nan) == base
+    assert integrity.content_checksum(negative_zero) == base
+    assert integrity.content_checksum(changed) != base
+    plane = np.ones((3, 3), np.float32)
+    assert integrity.plane_checksum(plane, other_nan) == integrity.plane_checksum(plane, values)
+    assert integrity.plane_checksum(plane, changed) != integrity.plane_checksum(plane, values)

@@ -71,6 +71,7 @@ def _extend(crc: int, a: np.ndarray, canonical: bool) -> int:
     crc = google_crc32c.extend(crc, f"{a.dtype.str}{a.shape}".encode())
     if a.size == 0:  # (a memoryview of an empty array cannot be cast to bytes)
         return crc
+    if canonical:
         return google_crc32c.extend(crc, _canonical_bytes(a))
     return google_crc32c.extend(crc, np.ascontiguousarray(a).data.cast("B"))
 
