@@ -104,6 +104,61 @@ def _suffix_sums(P: np.ndarray, C: np.ndarray, out: np.ndarray) -> None:  # prag
 
 
 @numba.njit(cache=True)
+def _extend_suffix_sums(P, C, out, row_done, row_to):  # pragma: no cover - numba
+    """Continue :func:`_suffix_sums` downwards: ``out`` holds rows ``>= row_done``; fill rows
+    ``row_to .. row_done - 1`` by the same recurrence (so the same bits as filling all)."""
+    n_j = P.shape[1]
+    for i in range(row_done - 1, row_to - 1, -1):
+        ci = C[i]
+        for j in range(n_j):
+            p = np.float64(P[i, j])
+            out[i, j, 0] = out[i + 1, j, 0] + p
+            out[i, j, 1] = out[i + 1, j, 1] + ci * p
+
+
+@numba.njit(cache=True)
+def _column_totals(P, C):  # pragma: no cover - numba
+    """Row 0 of :func:`_suffix_sums` (``sum_i P[i, j]`` and ``sum_i C_i P[i, j]``, summed from
+    the top down as there, so the same bits) without storing the other rows."""
+    n_i, n_j = P.shape
+    out = np.zeros((2, n_j))
+    for i in range(n_i - 1, -1, -1):
+        ci = C[i]
+        for j in range(n_j):
+            p = np.float64(P[i, j])
+            out[0, j] = out[0, j] + p
+            out[1, j] = out[1, j] + ci * p
+    return out
+
+
+@numba.njit(cache=True)
+def _first_region_row(c, s, lm, l1, l2, j_start):  # pragma: no cover - numba
+    """The lowest row any combination's region reaches (``len(c)`` if none): with the same
+    float expressions as :func:`_region_sums_in_box`, whose row pointer for combination ``k``
+    starts at the first row admitted in its first column and only moves up from there."""
+    n = c.shape[0]
+    lowest = n
+    for k in range(lm.shape[0]):
+        j0 = max(j_start[k], 0)
+        if j0 >= s.shape[0]:
+            continue
+        a0 = lm[k]
+        thr = l1[k] + s[j0]
+        if l2[k] > thr:
+            thr = l2[k]
+        lo, hi = 0, min(n, lowest)  # a0 + c[i] is non-decreasing in i: bisect
+        while lo < hi:
+            mid = (lo + hi) // 2
+            if a0 + c[mid] >= thr:
+                hi = mid
+            else:
+                lo = mid + 1
+        if lo < lowest and (lo < n and a0 + c[lo] >= thr):
+            lowest = lo
+    return lowest
+
+
+@numba.njit(cache=True)
 def _region_sums_in_box(
     suffix: np.ndarray,
     row0: int,
@@ -193,8 +248,12 @@ class LevelRegionIntegrator:
         """Re-prepare this integrator, in place, for another level's grid ``P`` (same grid).
 
         Reusing the buffer across levels avoids allocating (and page-faulting) 64 MB per level
-        at 2000 bins, which otherwise costs more than the suffix sums themselves. Arrays returned
-        by earlier :meth:`integrate` calls are independent and stay valid.
+        at 2000 bins, which otherwise costs more than the suffix sums themselves. The suffix
+        sums are filled lazily, from the top row down only as far as a region reaches
+        (:meth:`integrate`): the planetesimal-forming regions are high-C tails, so that is
+        typically the upper third to half of the rows. ``P`` is kept by reference until the
+        next ``prepare`` and must not change meanwhile. Arrays returned by earlier
+        :meth:`integrate` calls are independent and stay valid.
         """
         P = np.asarray(P)
         # A float32 plane (the exact cube's dtype) is summed as it is: the kernel widens each
@@ -202,11 +261,21 @@ class LevelRegionIntegrator:
         P = np.ascontiguousarray(P, dtype=P.dtype if P.dtype == np.float32 else np.float64)
         if P.shape != (self.grid.bins, self.grid.bins):
             raise ValueError(f"P must have shape {(self.grid.bins,) * 2}, got {P.shape}")
-        _suffix_sums(P, self._C, self._suffix)
-        # A NaN or inf anywhere in a column reaches that column's full sum (row 0), so checking
-        # the 2 x bins totals is equivalent to checking all of P, at no cost.
-        if not np.isfinite(self._suffix[0]).all():
+        # A NaN or inf anywhere in a column reaches that column's full sum, so checking the
+        # 2 x bins totals (the bits of the suffix sums' row 0) is equivalent to checking all of P.
+        self._totals = _column_totals(P, self._C)
+        if not np.isfinite(self._totals).all():
             raise ValueError("P must be finite (and its column sums representable)")
+        self._P = P
+        self._suffix[-1] = 0.0
+        self._row_done = self.grid.bins  # suffix rows >= this one are filled
+
+    def _suffix_from(self, row: int) -> np.ndarray:
+        """The suffix sums from ``row`` up (filled down to ``row`` first if needed)."""
+        if row < self._row_done:
+            _extend_suffix_sums(self._P, self._C, self._suffix, self._row_done, row)
+            self._row_done = row
+        return self._suffix[row:]
 
     @property
     def nbytes(self) -> int:
@@ -216,7 +285,7 @@ class LevelRegionIntegrator:
     @property
     def total(self) -> float:
         """``sum P`` over the whole grid (the region with no thresholds) [-]."""
-        return float(self._suffix[0, :, 0].sum())
+        return float(self._totals[0].sum())
 
     def integrate(
         self,
@@ -245,8 +314,9 @@ class LevelRegionIntegrator:
         shape, lm, l1, l2, ls = _log10_thresholds(mean_phi, phi1_over_S, phi2, s_min)
         # First S column with s_j >= log10 S_min (s sorted, 'left' = first index with s >= ls).
         j_start = np.searchsorted(self._s, ls, side="left").astype(np.int64)
+        row0 = int(_first_region_row(self._c, self._s, lm, l1, l2, j_start))
         total, moment = _region_sums_in_box(
-            self._suffix, 0, 0, self._c, self._s, lm, l1, l2, j_start
+            self._suffix_from(row0), row0, 0, self._c, self._s, lm, l1, l2, j_start
         )
         mean_phi_flat = np.broadcast_to(np.asarray(mean_phi, dtype=np.float64), shape).ravel()
         phibar = _phibar(mean_phi_flat, total, moment)

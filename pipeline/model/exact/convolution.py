@@ -178,7 +178,14 @@ def _prune_bbox(p, tol):
 def _fft_lines(p: np.ndarray, k: np.ndarray, axis: int, nfft: int) -> np.ndarray:
     """Full FFT result of convolving every line of ``p`` along ``axis`` with ``k``
     (``nfft`` >= line length + kernel length - 1, so the first that many entries are linear)."""
-    pk = sfft.rfft(p, n=nfft, axis=axis, workers=1)
     kk = sfft.rfft(k, n=nfft, workers=1)
-    pk *= kk[:, None] if axis == 0 else kk[None, :]
+    if axis == 0:
+        # pocketfft along the contiguous axis of the transpose is ~1.6x faster than along axis
+        # 0 and gives the same bits (the same 1-D transform of every line); with both
+        # transposes the C pass is ~20% cheaper
+        pk = sfft.rfft(np.ascontiguousarray(p.T), n=nfft, axis=1, workers=1)
+        pk *= kk[None, :]
+        return np.ascontiguousarray(sfft.irfft(pk, n=nfft, axis=1, workers=1, overwrite_x=True).T)
+    pk = sfft.rfft(p, n=nfft, axis=axis, workers=1)
+    pk *= kk[None, :]
     return sfft.irfft(pk, n=nfft, axis=axis, workers=1, overwrite_x=True)
