@@ -8,6 +8,7 @@ Each benchmark prints one JSON object; saved as ``benchmarks/results/<name>.json
     .venv/bin/python benchmarks/sweep_e2e.py demo        > benchmarks/results/demo.json
     .venv/bin/python benchmarks/sweep_e2e.py paper-inner --reference OLD.zarr \\
                                                          > benchmarks/results/paper_inner.json
+    .venv/bin/python benchmarks/store_write.py           > benchmarks/results/store_write.json
     .venv/bin/python benchmarks/lazy_read.py STORE.zarr  > benchmarks/results/lazy_read.json
     .venv/bin/python benchmarks/sweep_e2e.py scaling     > benchmarks/results/scaling.json
     .venv/bin/python benchmarks/report.py STORE.zarr     > benchmarks/results/report.json
@@ -134,6 +135,21 @@ def _paper_inner(d: dict) -> list[tuple[str, str, str]]:
     return rows
 
 
+def _store_write(d: dict) -> list[tuple[str, str, str]]:
+    cpu, wall = d["cpu_s_per_plane"], d["wall_s_per_plane"]
+    return [
+        (
+            f"writing one exact-cube plane (2000^2 float32, St_L {d['St_L']:g}, "
+            f"{d['planes']} planes, zstd level {d['blosc_level']})",
+            f"direct shard writer {cpu['direct'] * 1e3:.0f} ms CPU ({wall['direct'] * 1e3:.0f} ms "
+            f"wall), zarr {cpu['zarr'] * 1e3:.0f} ms CPU ({wall['zarr'] * 1e3:.0f} ms wall): "
+            f"{d['ratio_cpu']:.2f}x the CPU; files "
+            + ("identical" if d["identical_files"] else "DIFFERENT"),
+            "same bytes, less CPU",
+        )
+    ]
+
+
 def _lazy_row(lazy: dict, where: str) -> tuple[str, str, str]:
     return (
         f"open a run and read one (St_L, N) plane ({where})",
@@ -238,6 +254,7 @@ SOURCES: tuple[tuple[str, Callable[[dict], list[tuple[str, str, str]]]], ...] = 
     ("cascade_exact", _cascade_exact),
     ("demo", _demo),
     ("paper_inner", _paper_inner),
+    ("store_write", _store_write),
     ("lazy_read", _lazy_read),
     ("scaling", _scaling),
     ("report", _report),

@@ -131,3 +131,13 @@ def test_write_shard_refuses_wrong_coordinates(tmp_path: Path) -> None:
     arr = _cube_like(tmp_path / "a.zarr", 100, np.float32)
     with pytest.raises(ValueError, match="shard coordinates"):
         shard_write.write_shard(arr, (0, 0), np.zeros((100, 100), np.float32))
+
+
+def test_read_only_array_is_refused_by_zarr(tmp_path: Path) -> None:
+    arr = _cube_like(tmp_path / "a.zarr", 100, np.float32)
+    plane = np.ones((100, 100), np.float32)
+    shard_write.write_plane(arr, (0, 0), plane)
+    read_only = zarr.open_array(str(tmp_path / "a.zarr"), mode="r")
+    with pytest.raises(ValueError):
+        shard_write.write_plane(read_only, (0, 1), plane)
+    assert not np.asarray(arr[0, 1]).any()

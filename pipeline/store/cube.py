@@ -75,9 +75,9 @@ MEANING = {
 PLANE_CHUNK = 250
 PROBABILITY_DTYPE = np.float32  # what quantize.quantize_plane returns
 #: blosc's zstd level, each inner chunk compressed as one block: on the exact cube's encoding
-#: level 2 made planes 0.6% larger than level 3 in 0.57x the compression time, and level 1 5%
-#: larger again (``benchmarks/store_precision.py``); blosc's default block at these levels (a
-#: quarter chunk) was ~10% larger
+#: level 2 made 20 paper-inner planes 0.7% larger than level 3 in 0.82x the time, level 1 5.9%
+#: larger than level 3 (``benchmarks/store_precision.py``, 2026-12-13); blosc's default block
+#: (a quarter chunk) was ~10% larger at level 3
 BLOSC_LEVEL = 2
 #: dask chunks for lazy readers (``xr.open_zarr(..., chunks=DASK_CHUNKS)``): one dask chunk per
 #: ``(St_L, N)`` plane, i.e. per zarr shard. The default (``chunks={}``) would make one dask task

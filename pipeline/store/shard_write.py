@@ -48,6 +48,8 @@ def _layout(array: zarr.Array) -> tuple[ShardingCodec, numcodecs.Blosc] | None:
     it directly, else None (zarr writes it)."""
     if sys.byteorder != "little" or not isinstance(array.store, LocalStore):
         return None
+    if array.store.read_only:  # zarr refuses the write with its own error
+        return None
     meta = array.metadata
     if meta.zarr_format != 3 or len(meta.codecs) != 1:
         return None
