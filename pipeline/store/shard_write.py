@@ -46,9 +46,12 @@ def _is_little_bytes(codec: object) -> bool:
 def _layout(array: zarr.Array) -> tuple[ShardingCodec, numcodecs.Blosc] | None:
     """The sharding codec and the blosc compressor of ``array`` if :func:`write_shard` can write
     it directly, else None (zarr writes it)."""
-    if sys.byteorder != "little" or not isinstance(array.store, LocalStore):
+    store = array.store
+    if sys.byteorder != "little" or not isinstance(store, LocalStore):
         return None
-    if array.store.read_only:  # zarr refuses the write with its own error
+    if store.read_only:  # zarr refuses the write with its own error
+        return None
+    if array.shards is None:
         return None
     meta = array.metadata
     if meta.zarr_format != 3 or len(meta.codecs) != 1:
@@ -82,6 +85,11 @@ def _layout(array: zarr.Array) -> tuple[ShardingCodec, numcodecs.Blosc] | None:
         typesize=int(blosc.typesize),
     )
     return sharding, compressor
+
+
+def _shard_shape(array: zarr.Array) -> tuple[int, ...]:
+    """The shape of one shard of ``array`` (of one chunk if it is not sharded)."""
+    return tuple(array.shards if array.shards is not None else array.chunks)
 
 
 def _morton_order(counts: tuple[int, ...]) -> list[tuple[int, ...]]:
@@ -136,7 +144,7 @@ def write_shard(array: zarr.Array, shard_coords: tuple[int, ...], data: np.ndarr
     The file is replaced atomically (written beside it, then renamed), so a reader sees the
     old shard or the new one, never a part. An all-fill shard removes the file, as zarr does.
     """
-    shard_shape = tuple(array.metadata.chunk_grid.chunk_shape)
+    shard_shape = _shard_shape(array)
     if len(shard_coords) != len(shard_shape):
         raise ValueError(f"shard coordinates {shard_coords} do not match shape {shard_shape}")
     region = tuple(
@@ -159,7 +167,9 @@ def write_shard(array: zarr.Array, shard_coords: tuple[int, ...], data: np.ndarr
         data = padded
     encoded = _shard_bytes(data, tuple(sharding.chunk_shape), compressor)
     key = array.metadata.encode_chunk_key(tuple(shard_coords))
-    path = Path(array.store.root) / array.path / key
+    store = array.store
+    assert isinstance(store, LocalStore)  # (checked by _layout)
+    path = Path(store.root) / array.path / key
     if encoded is None:
         path.unlink(missing_ok=True)
         return
@@ -178,7 +188,7 @@ def write_plane(array: zarr.Array, leading: tuple[int, ...], plane: np.ndarray) 
     """``array[leading] = plane`` for the trailing plane of ``array`` at index ``leading``;
     through :func:`write_shard` when that plane is exactly one shard (the cube's layout), by
     zarr otherwise."""
-    shard_shape = tuple(array.metadata.chunk_grid.chunk_shape)
+    shard_shape = _shard_shape(array)
     k = len(leading)
     one_shard = all(s == 1 for s in shard_shape[:k]) and all(
         s >= n for s, n in zip(shard_shape[k:], array.shape[k:], strict=True)
