@@ -3,8 +3,8 @@
 Why this exists: zarr-python writes a shard through its asynchronous codec pipeline, which
 hands every inner chunk to a thread pool and compares each chunk (and the whole shard) with
 the fill value by a bytewise ``np.array_equal`` on a void view. On a 2000 x 2000 float32 plane
-of the exact cube that costs ~2.5 times the CPU time of the blosc compression itself
-(``benchmarks/store_write.py``), and a cube worker has no spare core to hide it on.
+of the exact cube that costs 2.5 times the CPU time of writing the same bytes here (60 against
+24 ms a plane, ``benchmarks/store_write.py``), and a cube worker has no spare core to hide it on.
 
 :func:`write_shard` produces the same file zarr would (the test suite compares the bytes with
 zarr's own write) for the layout the cube uses: a ``sharding_indexed`` codec whose inner
