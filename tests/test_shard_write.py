@@ -94,32 +94,26 @@ def test_other_layouts_are_written_by_zarr(tmp_path: Path) -> None:
     sharding at all: still the values asked for (zarr writes them)."""
     rng = np.random.default_rng(1)
     plane = rng.random((500, 500)).astype(np.float32)
-    arrays = {
-        "zstd": zarr.create_array(
-            str(tmp_path / "zstd.zarr"),
+
+    def array(name: str, chunk: int, **layout: object) -> zarr.Array:
+        return zarr.create_array(
+            str(tmp_path / f"{name}.zarr"),
             shape=(1, 2, 500, 500),
             dtype=np.float32,
-            chunks=(1, 1, 250, 250),
-            shards=(1, 1, 500, 500),
-            compressors=(ZstdCodec(level=1),),
+            chunks=(1, 1, chunk, chunk),
             fill_value=0,
-        ),
-        "several_shards": zarr.create_array(
-            str(tmp_path / "several.zarr"),
-            shape=(1, 2, 500, 500),
-            dtype=np.float32,
-            chunks=(1, 1, 125, 125),
+            **layout,
+        )
+
+    arrays = {
+        "zstd": array("zstd", 250, shards=(1, 1, 500, 500), compressors=(ZstdCodec(level=1),)),
+        "several_shards": array(
+            "several",
+            125,
             shards=(1, 1, 250, 250),
             compressors=cube.plane_encoding(500, np.float32)["compressors"],
-            fill_value=0,
         ),
-        "unsharded": zarr.create_array(
-            str(tmp_path / "plain.zarr"),
-            shape=(1, 2, 500, 500),
-            dtype=np.float32,
-            chunks=(1, 1, 250, 250),
-            fill_value=0,
-        ),
+        "unsharded": array("plain", 250),
     }
     for name, arr in arrays.items():
         shard_write.write_plane(arr, (0, 1), plane)

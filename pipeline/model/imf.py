@@ -93,14 +93,9 @@ def _suffix_sums(P: np.ndarray, C: np.ndarray, out: np.ndarray) -> None:  # prag
     Row ``t = bins`` is zero (empty suffix). The two sums are interleaved in the last axis so a
     lookup touches one cache line instead of two. ``out`` has shape ``(bins + 1, bins, 2)``.
     """
-    n_i, n_j = P.shape
+    n_i = P.shape[0]
     out[n_i, :, :] = 0.0
-    for i in range(n_i - 1, -1, -1):
-        ci = C[i]
-        for j in range(n_j):
-            p = np.float64(P[i, j])
-            out[i, j, 0] = out[i + 1, j, 0] + p
-            out[i, j, 1] = out[i + 1, j, 1] + ci * p
+    _extend_suffix_sums(P, C, out, n_i, 0)
 
 
 @numba.njit(cache=True)
@@ -146,15 +141,16 @@ def _first_region_row(c, s, lm, l1, l2, j_start):  # pragma: no cover - numba
         thr = l1[k] + s[j0]
         if l2[k] > thr:
             thr = l2[k]
-        lo, hi = 0, min(n, lowest)  # a0 + c[i] is non-decreasing in i: bisect
+        # a0 + c[i] is non-decreasing in i: bisect for its first row below the lowest so far
+        # (lo ends there, or at `lowest` if there is none)
+        lo, hi = 0, lowest
         while lo < hi:
             mid = (lo + hi) // 2
             if a0 + c[mid] >= thr:
                 hi = mid
             else:
                 lo = mid + 1
-        if lo < lowest and (lo < n and a0 + c[lo] >= thr):
-            lowest = lo
+        lowest = lo
     return lowest
 
 

@@ -16,6 +16,7 @@ store) is written by zarr itself, so this is an optimisation and never a second 
 
 from __future__ import annotations
 
+import functools
 import os
 import sys
 import uuid
@@ -92,6 +93,7 @@ def _shard_shape(array: zarr.Array) -> tuple[int, ...]:
     return tuple(array.shards if array.shards is not None else array.chunks)
 
 
+@functools.cache
 def _morton_order(counts: tuple[int, ...]) -> list[tuple[int, ...]]:
     """Chunk coordinates of a shard in the order zarr lays them out: by Morton code, the bits
     of the coordinates interleaved lowest first, each dimension with as many bits as its
@@ -193,7 +195,8 @@ def write_plane(array: zarr.Array, leading: tuple[int, ...], plane: np.ndarray) 
     one_shard = all(s == 1 for s in shard_shape[:k]) and all(
         s >= n for s, n in zip(shard_shape[k:], array.shape[k:], strict=True)
     )
-    if not one_shard or _layout(array) is None:
+    if not one_shard:
         array[leading] = plane
         return
+    # (write_shard itself leaves a layout it does not encode to zarr)
     write_shard(array, (*leading, *(0,) * (array.ndim - k)), plane)
