@@ -18,6 +18,7 @@ from pipeline.model.exact import (
     increment_kernels,
     origin_position,
 )
+from pipeline.model.exact import solver as exact_solver
 from pipeline.model.grid import BinGrid
 from pipeline.model.multipliers import beta_C, beta_pdf, split_betas
 from pipeline.model.parameters import ModelParameters
@@ -263,13 +264,24 @@ def test_cumulants_of_log_C_and_log_S_match_analytic_sums() -> None:
 # FFT against the direct reference
 
 
+def fft_far_tails(mp: pytest.MonkeyPatch) -> None:
+    """Send every far tail through the FFT fall-back (as if none had a closed form)."""
+    mp.setattr(exact_solver, "tail_series", lambda k: None)
+
+
+@pytest.mark.parametrize("far_tail", ["auto", "fft"])
 @pytest.mark.parametrize("St_L", [0.04, 0.0025, 0.16])
-def test_fft_solver_matches_direct_2d_reference(St_L: float) -> None:
+def test_split_solver_matches_direct_2d_reference(St_L: float, far_tail: str) -> None:
     grid = BinGrid(100, -10.0, 10.0)
     margin = 40
     ref = direct_reference_levels(St_L, 30, grid, margin_bins=margin)
-    # fft_min_taps=4 sends every long negative-part tail through the FFT path.
-    fast = exact_levels(St_L, 30, grid, margin_bins=margin, fft_min_taps=4)
+    with pytest.MonkeyPatch.context() as mp:
+        if far_tail == "fft":
+            fft_far_tails(mp)
+        # fft_min_taps=4 sends every negative part longer than 4 taps through a far-tail path.
+        fast = list(exact_levels(St_L, 30, grid, margin_bins=margin, fft_min_taps=4))
+    # On this coarse grid the narrow cloud-in-cell kernels go by FFT either way, good to ~1e-16
+    # of a line's maximum (the recursion alone: tests/test_exact_series.py).
     compared = 0
     for (N, r), lev in zip(ref, fast, strict=True):
         assert lev.N == N
@@ -292,11 +304,14 @@ def test_direct_path_matches_reference_to_rounding() -> None:
 
 
 def test_default_grid_fft_path_consistent_with_pure_direct() -> None:
-    """At 0.01-decade bins the beta = 3 tails span ~600 taps and go through the FFT: compare a few
-    levels with the solver forced to direct convolutions only."""
+    """At 0.01-decade bins the beta = 3 tails span ~600 taps; through the FFT fall-back, compare a
+    few levels with the solver forced to direct convolutions only (the recursion, which these
+    tails normally take: tests/test_exact_series.py)."""
     grid = BinGrid()
     St_L = 0.01
-    a = exact_levels(St_L, 16, grid)
+    with pytest.MonkeyPatch.context() as mp:
+        fft_far_tails(mp)
+        a = list(exact_levels(St_L, 16, grid))
     b = exact_levels(St_L, 16, grid, fft_min_taps=10**9)
     for la, lb in zip(a, b, strict=True):
         mask = lb.probability >= 1e-12

@@ -1,21 +1,22 @@
-"""Default model parameters reproduce the paper-inner ``imf`` values recorded before they existed.
+"""Default model parameters reproduce recorded paper-inner ``imf`` values.
 
-``tests/data/paper_inner_golden.json`` holds sha256 digests of the ``imf`` variables of
-``St_L = 0.16`` in a ``sweeps/paper-inner.toml`` store written by main at 9516044, before the
-model parameters became a ``[model]`` table (full resolution: exact engine, N = 60, 2000 x 2000
-bins, all 360 in-budget combinations). ``I_P_peak`` is recorded NaN where nothing forms (the
-architecture refactor's one intended change). One St_L keeps the test to ~10-30 s; the whole
+``tests/data/paper_inner_golden.npz`` holds the ``imf`` variables of ``St_L = 0.16`` from
+``sweeps/paper-inner.toml`` at full resolution (exact engine, N = 60, 2000 x 2000 bins, all 360
+in-budget combinations), computed by main at 04639d2: the per-level variables at every tenth level,
+the rest whole. Those values are bit for bit the ones main wrote at 9516044, before the model
+parameters became a ``[model]`` table (their sha256 digests were this test's golden file until
+then). Since 04639d2 the solver applies long kernel tails by recursion instead of FFT, which moved
+these values by at most 2.2e-13 (relative); the test allows 1e-11, and integer and boolean
+variables and the NaN pattern must be identical. One St_L keeps the test to ~10-30 s; the whole
 sweep is the benchmark ``benchmarks/sensitivity.py`` (whose baseline run is this spec).
 
-Regenerate from a reference store:
+Regenerate (only for an intended change of the results, with its reason in the commit):
 
-    .venv/bin/python -m tests.test_paper_inner_golden REF.zarr
+    .venv/bin/python -m tests.test_paper_inner_golden "why"
 """
 
 from __future__ import annotations
 
-import hashlib
-import json
 import sys
 from pathlib import Path
 
@@ -29,7 +30,7 @@ from pipeline.sweep.spec import load_spec
 from tests.exact_helpers import exact_level_probabilities
 
 ROOT = Path(__file__).resolve().parents[1]
-GOLDEN = ROOT / "tests" / "data" / "paper_inner_golden.json"
+GOLDEN = ROOT / "tests" / "data" / "paper_inner_golden.npz"
 SPEC = ROOT / "sweeps" / "paper-inner.toml"
 ST_L = 0.16
 VARIABLES = (
@@ -51,48 +52,57 @@ VARIABLES = (
 )
 
 
-def digest(values: np.ndarray) -> str:
-    """sha256 of dtype, shape and bytes, with every NaN written as one bit pattern."""
-    a = np.ascontiguousarray(values)
-    if a.dtype.kind == "f":
-        a = np.where(np.isnan(a), np.nan, a)
-    h = hashlib.sha256(json.dumps({"dtype": a.dtype.str, "shape": list(a.shape)}).encode())
-    h.update(a.tobytes())
-    return h.hexdigest()
+GOLDEN_LEVELS = slice(9, None, 10)  # N = 10, 20, ..., 60 of the per-level variables
+RTOL = 1e-11
+
+
+def _values(name: str, values: np.ndarray) -> np.ndarray:
+    a = np.asarray(values)
+    return a[..., GOLDEN_LEVELS] if a.ndim == 6 else a  # (..., N) per-level variables
+
+
+def _evaluate() -> dict[str, np.ndarray]:
+    spec = load_spec(SPEC)
+    c = spec.cascade
+    levels = exact_level_probabilities(ST_L, c.levels, c.grid, params=spec.model)
+    ev = evaluate_stokes(ST_L, levels, c.grid, combination_grid(spec), params=spec.model)
+    return {name: _values(name, getattr(ev, name)) for name in VARIABLES}
 
 
 @pytest.mark.slow
 def test_default_parameters_reproduce_recorded_paper_inner_imf() -> None:
     spec = load_spec(SPEC)
     assert spec.model == DEFAULT_PARAMETERS
-    expected = json.loads(GOLDEN.read_text())
-    assert expected["St_L"] == ST_L and expected["spec_hash"] == spec.spec_hash
-    c = spec.cascade
-    levels = exact_level_probabilities(ST_L, c.levels, c.grid, params=spec.model)
-    ev = evaluate_stokes(ST_L, levels, c.grid, combination_grid(spec), params=spec.model)
-    got = {name: digest(np.asarray(getattr(ev, name))) for name in VARIABLES}
-    differing = [k for k in VARIABLES if got[k] != expected["variables"][k]]
-    assert not differing, f"differ from the recorded paper-inner values: {differing}"
+    with np.load(GOLDEN) as f:
+        expected = {k: f[k] for k in f.files}
+    assert float(expected["St_L"]) == ST_L and str(expected["spec_hash"]) == spec.spec_hash
+    got = _evaluate()
+    for name in VARIABLES:
+        want, have = expected[name], got[name]
+        assert have.shape == want.shape and have.dtype == want.dtype, name
+        if want.dtype.kind != "f":
+            assert np.array_equal(have, want), name
+            continue
+        assert np.array_equal(np.isnan(have), np.isnan(want)), name
+        finite = np.isfinite(want)
+        np.testing.assert_allclose(have[finite], want[finite], rtol=RTOL, atol=0, err_msg=name)
 
 
-def _record(store: str) -> None:
-    import xarray as xr
+def _record(reason: str) -> None:
+    import subprocess
 
-    ds = xr.open_zarr(store, group="imf", chunks=None)
-    i = int(np.flatnonzero(ds["St_L"].values == ST_L)[0])
-    one = ds.isel(St_L=i)
-    one["I_P_peak"] = one["I_P_peak"].where(one["forms_planetesimals"])
-    import zarr
-
-    spec_hash = str(zarr.open_group(store, mode="r").attrs["spec_hash"])
-    out = {
-        "source": "paper-inner store written by main at 9516044",
-        "St_L": ST_L,
-        "spec_hash": spec_hash,
-        "variables": {name: digest(one[name].values) for name in VARIABLES},
-    }
+    revision = subprocess.run(
+        ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, cwd=ROOT
+    ).stdout.strip()
+    spec = load_spec(SPEC)
     GOLDEN.parent.mkdir(parents=True, exist_ok=True)
-    GOLDEN.write_text(json.dumps(out, indent=1, sort_keys=True) + "\n")
+    np.savez_compressed(
+        GOLDEN,
+        St_L=np.float64(ST_L),
+        spec_hash=np.str_(spec.spec_hash),
+        source=np.str_(f"computed on main at {revision}: {reason}"),
+        **_evaluate(),
+    )
 
 
 if __name__ == "__main__":

@@ -21,7 +21,12 @@ so
 
 costs four 1-D convolutions per level. ``f+`` (support ``(0, ln 2]``) is always short and done
 directly; ``f-`` has a long exponential lower tail (``m^beta`` near ``m = 0``) when ``beta`` is
-small and is done by FFT when its lattice kernel has at least ``fft_min_taps`` taps.
+small. Of a lattice kernel longer than ``fft_min_taps`` taps, the ``fft_min_taps`` next to 0 are
+done directly and the far tail by recursion: a sampled tail is ``exp(rate x) (1 - e^x/2)^(beta-1)``
+tap for tap, a sum of geometric sequences in the tap index (binomial series), and each sequence
+is one pass ``z_i = p_i + r z_{i+1}`` over every line (:func:`lattice.tail_series`,
+``convolution._series_rows_into``). Tails without that closed form (cloud in cell) or whose
+series does not converge go by FFT.
 
 Discretisation (**Decision**, documented here and in docs/model.md#exact-solver because HC20 leaves
 it open)
@@ -58,8 +63,9 @@ it open)
   it. All later splits are centre to centre.
 * Kernel tails with probability below :data:`KERNEL_TAIL_TOL` are not represented (below the
   resolution of float64 sums of order 1). Cells below :data:`PRUNE_TOL` are set to zero (which
-  keeps the working array cropped and avoids subnormal arithmetic), FFT outputs below their
-  round-off level are set to zero; all removed probability is accumulated in ``truncated``.
+  keeps the working array cropped and avoids subnormal arithmetic), FFT outputs (where a tail
+  goes by FFT) below their round-off level are set to zero; all removed probability is
+  accumulated in ``truncated``.
 * Probability that reaches the hard limit of the extended lattice (``margin_bins`` beyond the grid
   on each side) is absorbed: it is counted as lost on that side at every later level, never
   silently dropped (docs/model.md#monte-carlo). Such mass would need to climb back a whole margin to
@@ -70,9 +76,10 @@ kernel-tail cut (``<= 4e-18`` per level). ``lost[axis, side]`` is the probabilit
 (axis 0) or ``log10 S`` (axis 1) lies below (side 0) or at/above (side 1) the grid, matching the
 Monte-Carlo underflow/overflow counts per axis.
 
-Modules: ``lattice`` (the lattice increment kernels, numpy/scipy only), ``convolution`` (the
-numba and FFT convolution passes), ``solver`` (:func:`exact_levels`) and ``reference`` (a slow
-direct 2-D convolution to check the solver against).
+Modules: ``lattice`` (the lattice increment kernels and their series, numpy/scipy only),
+``convolution`` (the numba direct, recursive and FFT convolution passes), ``solver``
+(:func:`exact_levels`) and ``reference`` (a slow direct 2-D convolution to check the solver
+against).
 """
 
 from __future__ import annotations

@@ -93,6 +93,87 @@ def _conv_cols_into(p, n1, k, out, col_offset):
                 o[j] += w * prow[j]
 
 
+@njit(cache=True, fastmath={"contract"})
+def _series_rows_into(p, n1, amplitude, ratio, beyond, size, out1, s1, out2, s2, row_offset):
+    """``out1[row_offset + i + t, :n1] += s1 k[t] p[i, :n1]`` (and ``out2`` with ``s2``) for a
+    kernel ``k[t] = sum_q amplitude[q] ratio[q]^(size - 1 - t)``, ``t < size``: along axis 0 (C)
+    by recursion, in O(terms) per cell whatever the kernel's length.
+
+    Going up the rows, ``z_q[i] = p[i] + ratio[q] z_q[i + 1]`` is each sequence applied without
+    its cut-off; the cut-off is ``k`` at ``i`` minus ``ratio^size`` times the same at ``i + size``,
+    so row ``i`` adds ``sum_q amplitude[q] z_q[i]`` to output row ``i + size - 1`` and takes
+    ``sum_q beyond[q] z_q[i]`` from output row ``i - 1``. Every value is a sum of positive terms
+    with error relative to itself, not to a line's maximum as with an FFT.
+    """
+    n0 = p.shape[0]
+    nq = ratio.size
+    z = np.zeros((nq, n1))
+    acc = np.empty(n1)
+    sub = np.empty(n1)
+    for i in range(n0 - 1, -size, -1):
+        acc[:] = 0.0
+        sub[:] = 0.0
+        for q in range(nq):
+            zq = z[q]
+            r, a, b = ratio[q], amplitude[q], beyond[q]
+            if i >= 0:
+                prow = p[i]
+                for j in range(n1):
+                    v = prow[j] + r * zq[j]
+                    zq[j] = v
+                    acc[j] += a * v
+                    sub[j] += b * v
+            else:
+                for j in range(n1):
+                    v = r * zq[j]
+                    zq[j] = v
+                    acc[j] += a * v
+        o1 = out1[row_offset + i + size - 1]
+        o2 = out2[row_offset + i + size - 1]
+        for j in range(n1):
+            o1[j] += s1 * acc[j]
+            o2[j] += s2 * acc[j]
+        if i >= 1:
+            o1 = out1[row_offset + i - 1]
+            o2 = out2[row_offset + i - 1]
+            for j in range(n1):
+                o1[j] -= s1 * sub[j]
+                o2[j] -= s2 * sub[j]
+
+
+@njit(cache=True, fastmath={"contract"})
+def _series_cols_into(p, n1, amplitude, ratio, beyond, size, out, col_offset):
+    """``out[i, col_offset + j + t] += k[t] p[i, j]`` for ``j < n1`` and the kernel of
+    :func:`_series_rows_into`: the same recursion along axis 1 (S), right to left in each row."""
+    n0 = p.shape[0]
+    nq = ratio.size
+    z = np.zeros(nq)
+    top = col_offset + size - 1
+    for i in range(n0):
+        prow = p[i]
+        orow = out[i]
+        z[:] = 0.0
+        for j in range(n1 - 1, -1, -1):
+            v = prow[j]
+            acc = 0.0
+            sub = 0.0
+            for q in range(nq):
+                zq = v + ratio[q] * z[q]
+                z[q] = zq
+                acc += amplitude[q] * zq
+                sub += beyond[q] * zq
+            orow[top + j] += acc
+            if j >= 1:
+                orow[col_offset + j - 1] -= sub
+        for j in range(-1, -size, -1):
+            acc = 0.0
+            for q in range(nq):
+                zq = ratio[q] * z[q]
+                z[q] = zq
+                acc += amplitude[q] * zq
+            orow[top + j] += acc
+
+
 @njit(cache=True)
 def _add_clean_rows(a, length, rel, out1, s1, out2, s2, row_offset):
     """Add the first ``length`` rows of an FFT result ``a`` (convolved along axis 0) into

@@ -25,18 +25,99 @@ def default_margin_bins(grid: BinGrid) -> int:
     return math.ceil(DEFAULT_MARGIN_DECADES / grid.width)
 
 
+@dataclass(frozen=True)
+class TailDensity:
+    """Closed form of a sampled negative part: ``weights[t]`` is proportional to
+    ``exp(rate x) (1 - e^x / 2)^power`` at ``x = (start + t - delta) h_ln``.
+
+    That is the beta density of ``x = ln(2m)`` (``rate = beta``, ``power = beta - 1``) times the
+    exponential tilt that makes the moments exact (``rate = beta + theta``). The solver expands it
+    into a sum of geometric sequences to apply a long tail by recursion (:func:`tail_series`).
+    """
+
+    delta: float
+    h_ln: float
+    rate: float
+    power: float
+
+
 @dataclass(frozen=True, eq=False)
 class LatticeKernel:
     """Lattice weights of one part of an increment: ``weights[t]`` goes to lattice offset
-    ``start + t`` from the parent (probability, dimensionless)."""
+    ``start + t`` from the parent (probability, dimensionless); ``density`` their closed form,
+    where there is one."""
 
     start: int
     weights: np.ndarray
+    density: TailDensity | None = None
 
     @property
     def stop(self) -> int:
         """One past the last lattice offset."""
         return self.start + self.weights.size
+
+
+SERIES_MAX_TERMS = 32  # a tail whose expansion needs this many terms (or more) is not expanded
+# The expansion must reproduce every weight to this relative error [-]. Its own error is
+# ~1e-14; at the far end of a tail of u taps, ratio^u adds ~u 2^-53 (1e-13 at 1700 taps),
+# where the weights are ~1e-18 of those at the near end.
+SERIES_REL_TOL = 1e-12
+
+
+@dataclass(frozen=True, eq=False)
+class TailSeries:
+    """``weights[t] = sum_q amplitude[q] ratio[q]^(size - 1 - t)`` for ``t < size``: a kernel as a
+    sum of geometric sequences that decay away from its last tap."""
+
+    amplitude: np.ndarray
+    ratio: np.ndarray
+    size: int
+
+    @property
+    def beyond(self) -> np.ndarray:
+        """``amplitude ratio^size``: each sequence's continuation past the first tap, which a
+        recursion over an unbounded sequence must take off again."""
+        return self.amplitude * self.ratio**self.size
+
+
+def tail_series(k: LatticeKernel) -> TailSeries | None:
+    """``k`` (the far part of a negative part with a :class:`TailDensity`) as a sum of geometric
+    sequences, or None if it has no closed form or the expansion misses a weight by more than
+    :data:`SERIES_REL_TOL`.
+
+    With ``x_n`` the last tap's position and ``u = size - 1 - t``, ``x = x_n - u h``, the binomial
+    series ``(1 - e^x/2)^power = sum_q C(power, q) (-e^x/2)^q`` (convergent: ``e^x/2 < 1/2``) turns
+    ``exp(rate x) (1 - e^x/2)^power`` into ``sum_q c_q exp((rate + q) x_n) e^(-(rate + q) h u)``;
+    its terms fall off as ``(e^x_n / 2)^q`` (a polynomial when ``power`` is a whole number).
+    """
+    d = k.density
+    if d is None or k.weights.size < 2 or not np.all(k.weights > 0.0):
+        return None
+    x = (k.start + np.arange(k.weights.size) - d.delta) * d.h_ln
+    x_n = float(x[-1])
+    if not x_n < 0.0:
+        return None
+    shape_n = math.exp(d.rate * x_n) * (1.0 - 0.5 * math.exp(x_n)) ** d.power
+    scale = float(k.weights[-1]) / shape_n
+    q = np.arange(SERIES_MAX_TERMS)
+    coef = special.binom(d.power, q) * (-0.5 * math.exp(x_n)) ** q
+    keep = np.flatnonzero(np.abs(coef) > 1e-18 * abs(coef[0]))
+    terms = int(keep[-1]) + 1
+    if terms == SERIES_MAX_TERMS:
+        return None  # not converged within the cap
+    q = q[:terms]
+    amplitude = scale * coef[:terms] * math.exp(d.rate * x_n)
+    ratio = np.exp(-(d.rate + q) * d.h_ln)
+    u = (k.weights.size - 1 - np.arange(k.weights.size))[:, None]
+    model = (amplitude[None, :] * ratio[None, :] ** u).sum(axis=1)
+    # The rounding of each ratio repeats at every tap, a bias of ~1e-15 of the tail's mass that
+    # would add up over the levels; one common factor gives the series the tail's mass exactly.
+    mass = float(model.sum())
+    amplitude *= float(k.weights.sum()) / mass
+    model *= float(k.weights.sum()) / mass
+    if not np.max(np.abs(model / k.weights - 1.0)) <= SERIES_REL_TOL:
+        return None
+    return TailSeries(amplitude, ratio, int(k.weights.size))
 
 
 
@@ -168,9 +249,12 @@ def _cic_kernels(
     return positive, negative
 
 
-def _tilt_to_unit_exp_mean(x: np.ndarray, parts: list[np.ndarray]) -> list[np.ndarray] | None:
+def _tilt_to_unit_exp_mean(
+    x: np.ndarray, parts: list[np.ndarray]
+) -> tuple[list[np.ndarray], float] | None:
     """Tilt every part by the same ``e^(theta x)``, each renormalised to mass 1/2, so that the
-    total ``E[e^x]`` is 1 (Newton's method; ``theta`` is tiny when the input is nearly exact)."""
+    total ``E[e^x]`` is 1 (Newton's method; ``theta`` is tiny when the input is nearly exact).
+    Returns the tilted parts and ``theta``."""
     ex = np.exp(x)
     theta = 0.0
     best = (math.inf, 0.0)
@@ -198,7 +282,7 @@ def _tilt_to_unit_exp_mean(x: np.ndarray, parts: list[np.ndarray]) -> list[np.nd
     for w in parts:
         wt = w * np.exp(theta * x)
         out.append(wt * (0.5 / wt.sum()))
-    return out
+    return out, theta
 
 
 def _sampled_kernels(
@@ -224,7 +308,8 @@ def _sampled_kernels(
     tilted = _tilt_to_unit_exp_mean(x, [0.5 * f, 0.5 * f])
     if tilted is None:
         return None
-    f = tilted[0] + tilted[1]
+    (f_pos, f_neg), theta = tilted
+    f = f_pos + f_neg
     if delta == 0.0:
         # x = 0 is a lattice point shared by both parts: give the positive part what it needs there
         # for mass 1/2. The whole increment is unchanged.
@@ -248,16 +333,20 @@ def _sampled_kernels(
         parts = _tilt_to_unit_exp_mean(x, [pos, neg])
         if parts is None:
             return None
-        pos, neg = parts
-    return _trimmed(k_lo, pos), _trimmed(k_lo, neg)
+        (pos, neg), theta_2 = parts
+        theta += theta_2
+    # The negative part is the density times both tilts (its x = 0 weight, if any, excepted).
+    density = TailDensity(float(delta), float(h_ln), b + theta, b - 1.0)
+    return _trimmed(k_lo, pos), _trimmed(k_lo, neg, density)
 
 
-def _trimmed(start: int, w: np.ndarray) -> LatticeKernel:
+def _trimmed(start: int, w: np.ndarray, density: TailDensity | None = None) -> LatticeKernel:
     """Drop exactly-zero leading and trailing weights."""
     nz = np.flatnonzero(w > 0.0)
     if nz.size == 0:
         return LatticeKernel(start, np.zeros(1))
-    return LatticeKernel(start + int(nz[0]), np.ascontiguousarray(w[nz[0] : nz[-1] + 1]))
+    trimmed = np.ascontiguousarray(w[nz[0] : nz[-1] + 1])
+    return LatticeKernel(start + int(nz[0]), trimmed, density)
 
 
 def _level_kernels(

@@ -15,20 +15,31 @@ from pipeline.model.exact.convolution import (
     _conv_rows_into,
     _fft_lines,
     _prune_bbox,
+    _series_cols_into,
+    _series_rows_into,
 )
 from pipeline.model.exact.lattice import (
     LN10,
     LatticeKernel,
+    TailSeries,
     _level_kernels,
     default_margin_bins,
     origin_position,
+    tail_series,
 )
 from pipeline.model.grid import BinGrid
 from pipeline.model.parameters import DEFAULT_PARAMETERS, ModelParameters
 
 PRUNE_TOL = 1e-30  # cells below this probability are set to zero after each level [-]
 FFT_NOISE_REL = 1e-14  # FFT outputs below this times the column maximum are round-off [-]
-DEFAULT_FFT_MIN_TAPS = 64  # taps of a negative part applied directly; the rest by FFT
+DEFAULT_FFT_MIN_TAPS = 64  # taps of a negative part applied directly; the rest by recursion/FFT
+SERIES_NEAR_CHOICES = (8, 16, 32)  # taps next to 0 applied directly before a tail's recursion
+# Cost model of a far tail by recursion, in direct taps: SERIES_BASE_TAPS + SERIES_TAPS_PER_TERM
+# * terms; tails it does not beat are applied directly. Tuned on this 2-core machine: the solver
+# for St_L = 0.01 and 0.04 at paper resolution took 9.97, 9.62, 9.76 and 10.17 s (best of 3)
+# with 3, 4, 6 and 10 taps per term.
+SERIES_BASE_TAPS = 16
+SERIES_TAPS_PER_TERM = 4
 
 
 @dataclass(frozen=True, eq=False)
@@ -61,13 +72,54 @@ class _State:
 
 def _split_far(k: LatticeKernel, near_taps: int) -> tuple[LatticeKernel, LatticeKernel | None]:
     """Split a negative-part kernel into its ``near_taps`` taps next to 0 (direct) and the far
-    tail (FFT), or return it whole if it is short."""
+    tail, or return it whole if it is short."""
     if k.weights.size <= near_taps:
         return k, None
     cut = k.weights.size - near_taps
-    near = LatticeKernel(k.start + cut, k.weights[cut:])
-    far = LatticeKernel(k.start, np.ascontiguousarray(k.weights[:cut]))
+    near = LatticeKernel(k.start + cut, k.weights[cut:], k.density)
+    far = LatticeKernel(k.start, np.ascontiguousarray(k.weights[:cut]), k.density)
     return near, far
+
+
+def _split_negative(
+    k: LatticeKernel, near_taps: int
+) -> tuple[LatticeKernel, LatticeKernel | None, TailSeries | None]:
+    """``(near, far, series)``: how a negative part is applied (``_step``).
+
+    A kernel of at most ``near_taps`` taps goes whole by direct convolution. Of a longer one the
+    taps next to 0 go directly and the far tail by recursion if it has a closed form
+    (:func:`tail_series`), by FFT if it has none (then split at ``near_taps``). With a closed
+    form the split is the cheapest of ``SERIES_NEAR_CHOICES`` (up to ``near_taps``) by the cost
+    model below: fewer direct taps mean more terms in the series (they fall off as
+    ``(e^x/2)^q`` at the split), except for a whole-number ``beta`` (``beta_S = 3`` at most
+    levels: 3 terms wherever the split is).
+    """
+    if k.weights.size <= near_taps:
+        return k, None, None
+    if k.density is None:
+        near, far = _split_far(k, near_taps)
+        return near, far, None
+    best: tuple[float, LatticeKernel, LatticeKernel | None, TailSeries | None] = (
+        float(k.weights.size), k, None, None  # every tap directly
+    )
+    has_series = False
+    for n in sorted({c for c in SERIES_NEAR_CHOICES if c < near_taps} | {near_taps}):
+        near, far = _split_far(k, n)
+        series = tail_series(far) if far is not None else None
+        if far is None or series is None:
+            continue
+        has_series = True
+        cost = n + SERIES_BASE_TAPS + SERIES_TAPS_PER_TERM * series.ratio.size
+        if cost < best[0]:
+            best = (cost, near, far, series)
+    if not has_series:  # no split converges: the FFT
+        near, far = _split_far(k, near_taps)
+        return near, far, None
+    return best[1], best[2], best[3]
+
+
+def _series_args(s: TailSeries) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+    return s.amplitude, s.ratio, s.beyond, s.size
 
 
 def _step(
@@ -78,16 +130,17 @@ def _step(
 ) -> None:
     """Advance the working array by one split (docs/model.md#exact-solver; module docstring).
 
-    The negative parts ``f-``, ``g-`` longer than ``fft_min_taps`` are split: their
-    ``fft_min_taps`` taps next to 0, which carry almost all of the mass, are applied directly
-    (exact to rounding in every cell), only the far tail by FFT. FFT round-off is absolute, of
-    order 1e-16 of the largest value of a transformed line, so it is then 1e-16 of the (small)
+    The negative parts ``f-``, ``g-`` longer than ``fft_min_taps`` are split
+    (:func:`_split_negative`): their taps next to 0, which carry almost all of the mass, are
+    applied directly (exact to rounding in every cell), the far tail by recursion, which is exact
+    to rounding in every cell too, or, without a closed form, by FFT. FFT round-off is absolute,
+    of order 1e-16 of the largest value of a transformed line, so it is then 1e-16 of the (small)
     far-tail contribution; its values below ``FFT_NOISE_REL`` of their line maximum are dropped.
     This keeps the sparse upper tails, which carry E[S] with weights up to 1e10, clean.
     """
     fp, fm, gp, gm = kernels
-    fm_near, fm_far = _split_far(fm, fft_min_taps)
-    gm_near, gm_far = _split_far(gm, fft_min_taps)
+    fm_near, fm_far, fm_series = _split_negative(fm, fft_min_taps)
+    gm_near, gm_far, gm_series = _split_negative(gm, fft_min_taps)
     p = st.p
     n0, n1 = p.shape
     same, cross = 2.0 * gamma, 2.0 * (1.0 - gamma)
@@ -97,7 +150,7 @@ def _step(
     u_hi = max(fp.stop, fm.stop) - 1 + n0
     nu = u_hi - u_lo
     # B2 is allocated with the padded FFT length along S so that its transform needs no copy.
-    if gm_far is not None:
+    if gm_far is not None and gm_series is None:
         nfft_s = sfft.next_fast_len(n1 + gm_far.weights.size - 1, real=True)
     else:
         nfft_s = n1
@@ -113,7 +166,11 @@ def _step(
     b2[r_a:r_b, n1:] = 0.0
     _conv_rows_into(p, n1, fp.weights, b1, same, b2, cross, r_a, True)
     _conv_rows_into(p, n1, fm_near.weights, b1, cross, b2, same, fm_near.start - u_lo)
-    if fm_far is not None:
+    if fm_far is not None and fm_series is not None:
+        _series_rows_into(
+            p, n1, *_series_args(fm_series), b1, cross, b2, same, fm_far.start - u_lo
+        )
+    elif fm_far is not None:
         length = n0 + fm_far.weights.size - 1
         a = _fft_lines(p, fm_far.weights, 0, sfft.next_fast_len(length, real=True))
         st.truncated += _add_clean_rows(
@@ -129,7 +186,10 @@ def _step(
     _conv_cols_into(b1, n1, gp.weights, out, gp.start - v_lo)
     del b1
     _conv_cols_into(b2, n1, gm_near.weights, out, gm_near.start - v_lo)
-    if gm_far is not None:
+    if gm_far is not None and gm_series is not None:
+        _series_cols_into(b2, n1, *_series_args(gm_series), out, gm_far.start - v_lo)
+        del b2
+    elif gm_far is not None:
         length = n1 + gm_far.weights.size - 1
         a = _fft_lines(b2, gm_far.weights, 1, nfft_s)
         del b2
@@ -232,7 +292,8 @@ def exact_levels(
     and drop it (peak memory: a few working arrays of about the support size). ``params`` are
     the model parameters: the anticorrelation ``params.gamma`` (docs/model.md#anticorrelation) and
     the multiplier widths and scales (§3.1–3.2) come from it. ``fft_min_taps`` how many taps next to
-    0 of a negative part are applied directly (the rest of a longer tail goes by FFT),
+    0 of a negative part are applied directly (the rest of a longer tail goes by recursion or
+    FFT, :func:`_split_negative`; ``10**9`` applies every tap directly),
     ``margin_bins`` the extension of the lattice beyond each grid edge (default
     :data:`~pipeline.model.exact.lattice.DEFAULT_MARGIN_DECADES` decades), ``kernel_method``
     the increment discretisation
