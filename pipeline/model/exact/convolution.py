@@ -156,7 +156,16 @@ def _series_rows_into(p, n1, amplitude, ratio, beyond, size, out1, s1, out2, s2,
 @njit(cache=True, fastmath={"contract"})
 def _series_cols_into(p, n1, amplitude, ratio, beyond, size, out, col_offset):
     """``out[i, col_offset + j + t] += k[t] p[i, j]`` for ``j < n1`` and the kernel of
-    :func:`_series_rows_into`: the same recursion along axis 1 (S), right to left in each row."""
+    :func:`_series_rows_into`: the same recursion along axis 1 (S), right to left in each row.
+
+    Each step depends on the one before, so the pass runs at the latency of that chain: with at
+    most four sequences (``beta_S = 3`` has three) they are kept in registers and two rows go
+    side by side (for three sequences on a 1670 x 2300 array, 0.62x the time of one row at a
+    time with the sequences in memory, this machine).
+    """
+    if ratio.size <= _FEW_SEQUENCES:
+        _series_cols_few(p, n1, amplitude, ratio, beyond, size, out, col_offset)
+        return
     n0 = p.shape[0]
     nq = ratio.size
     z = np.zeros(nq)
@@ -184,6 +193,76 @@ def _series_cols_into(p, n1, amplitude, ratio, beyond, size, out, col_offset):
                 z[q] = zq
                 acc += amplitude[q] * zq
             orow[top + j] += acc
+
+
+_FEW_SEQUENCES = 4
+
+
+@njit(cache=True, fastmath={"contract"})
+def _series_cols_few(p, n1, amplitude, ratio, beyond, size, out, col_offset):
+    """:func:`_series_cols_into` for at most four sequences (unused ones with amplitude 0)."""
+    n0 = p.shape[0]
+    nq = ratio.size
+    r = np.zeros(4)
+    a = np.zeros(4)
+    b = np.zeros(4)
+    r[:nq] = ratio
+    a[:nq] = amplitude
+    b[:nq] = beyond
+    r0, r1, r2, r3 = r[0], r[1], r[2], r[3]
+    a0, a1, a2, a3 = a[0], a[1], a[2], a[3]
+    b0, b1, b2, b3 = b[0], b[1], b[2], b[3]
+    top = col_offset + size - 1
+    n_pairs = n0 // 2
+    for k in range(n_pairs):
+        pa = p[2 * k]
+        pb = p[2 * k + 1]
+        oa = out[2 * k]
+        ob = out[2 * k + 1]
+        z0 = z1 = z2 = z3 = 0.0
+        y0 = y1 = y2 = y3 = 0.0
+        for j in range(n1 - 1, 0, -1):
+            v = pa[j]
+            w = pb[j]
+            z0 = v + r0 * z0
+            y0 = w + r0 * y0
+            z1 = v + r1 * z1
+            y1 = w + r1 * y1
+            z2 = v + r2 * z2
+            y2 = w + r2 * y2
+            z3 = v + r3 * z3
+            y3 = w + r3 * y3
+            oa[top + j] += (a0 * z0 + a1 * z1) + (a2 * z2 + a3 * z3)
+            ob[top + j] += (a0 * y0 + a1 * y1) + (a2 * y2 + a3 * y3)
+            oa[col_offset + j - 1] -= (b0 * z0 + b1 * z1) + (b2 * z2 + b3 * z3)
+            ob[col_offset + j - 1] -= (b0 * y0 + b1 * y1) + (b2 * y2 + b3 * y3)
+        for j in range(0, -size, -1):
+            # j = 0 is the first column (nothing to take off before it), then the far side
+            v = pa[0] if j == 0 else 0.0
+            w = pb[0] if j == 0 else 0.0
+            z0 = v + r0 * z0
+            y0 = w + r0 * y0
+            z1 = v + r1 * z1
+            y1 = w + r1 * y1
+            z2 = v + r2 * z2
+            y2 = w + r2 * y2
+            z3 = v + r3 * z3
+            y3 = w + r3 * y3
+            oa[top + j] += (a0 * z0 + a1 * z1) + (a2 * z2 + a3 * z3)
+            ob[top + j] += (a0 * y0 + a1 * y1) + (a2 * y2 + a3 * y3)
+    if n0 % 2:
+        pa = p[n0 - 1]
+        oa = out[n0 - 1]
+        z0 = z1 = z2 = z3 = 0.0
+        for j in range(n1 - 1, -size, -1):
+            v = pa[j] if j >= 0 else 0.0
+            z0 = v + r0 * z0
+            z1 = v + r1 * z1
+            z2 = v + r2 * z2
+            z3 = v + r3 * z3
+            oa[top + j] += (a0 * z0 + a1 * z1) + (a2 * z2 + a3 * z3)
+            if j >= 1:
+                oa[col_offset + j - 1] -= (b0 * z0 + b1 * z1) + (b2 * z2 + b3 * z3)
 
 
 @njit(cache=True)
