@@ -3,7 +3,7 @@
 ``cascade validate`` prints :func:`estimate_cost` and the warnings of :func:`fit_warnings`.
 Arithmetic on the spec only (no plan, no numba, nothing allocated). The rates are measurements,
 not guesses; each constant names the benchmark it comes from (README "Benchmarks", the 2-core
-shared development machine, 2026-12-12), so an estimate is only as good as that machine is
+shared development machine, 2026-12-12/13), so an estimate is only as good as that machine is
 like yours: the CPU time is core-seconds at those rates.
 
 * CPU time. Monte-Carlo: samples / :data:`pipeline.sweep.limits.MEASURED_SAMPLES_PER_CORE_S`
@@ -28,18 +28,18 @@ from pathlib import Path
 from pipeline.sweep.limits import MEASURED_SAMPLES_PER_CORE_S, machine_memory, samples_per_sweep
 from pipeline.sweep.spec import SweepSpec
 
-EXACT_CORE_S_PER_BIN_LEVEL = 2 * 34.6 / (8 * 60 * 2000**2)
-"""benchmarks/cascade_exact.py: 8 St_L x 60 levels at 2000^2 bins in 34.6 s on 2 processes."""
+EXACT_CORE_S_PER_BIN_LEVEL = 2 * 22.9 / (8 * 60 * 2000**2)
+"""benchmarks/cascade_exact.py: 8 St_L x 60 levels at 2000^2 bins in 22.9 s on 2 processes."""
 
-EXACT_WRITE_CORE_S_PER_BIN_LEVEL = 26.2 / (8 * 60 * 2000**2)
+EXACT_WRITE_CORE_S_PER_BIN_LEVEL = 28.4 / (8 * 60 * 2000**2)
 """benchmarks/sweep_e2e.py paper-inner: encoding, compressing and writing its 480 planes of
-2000^2 took 26.2 worker CPU seconds (``stages_cpu_s["write"]``)."""
+2000^2 took 28.4 worker CPU seconds (``stages_cpu_s["write"]``)."""
 
 EVALUATE_CORE_S_PER_COMBINATION_LEVEL = 1.1 / (640 * 60)
 """benchmarks/imf_eval.py: 640 combinations x 60 levels at 2000^2 bins in 1.1 s, one core."""
 
-EXACT_STORED_FRACTION = 862_859_428 / (8 * 60 * 2000**2 * 4)
-"""benchmarks/sweep_e2e.py paper-inner: the cascade group's 862,859,428 bytes on disk of its
+EXACT_STORED_FRACTION = 867_745_057 / (8 * 60 * 2000**2 * 4)
+"""benchmarks/sweep_e2e.py paper-inner: the cascade group's 867,745,057 bytes on disk of its
 float32 cube's 7.68e9 (the cube encoding of ``pipeline.store.quantize``, ``cube_bytes``)."""
 
 WORKER_BASELINE_BYTES = 224e6
@@ -49,8 +49,8 @@ xarray and zarr (``resource.getrusage``)."""
 MC_SHARD_BYTES_PER_BIN_LEVEL = (0.73e9 - WORKER_BASELINE_BYTES) / (2000**2 * 60)
 """benchmarks/cascade_mc.py: one shard at 2000^2 bins, N_max 60 peaked at 0.73 GB."""
 
-EXACT_BYTES_PER_BIN = (0.92e9 - WORKER_BASELINE_BYTES) / 2000**2
-"""benchmarks/sweep_e2e.py paper-inner: at most 0.92 GB per worker in its runs, exact solver at
+EXACT_BYTES_PER_BIN = (0.86e9 - WORKER_BASELINE_BYTES) / 2000**2
+"""benchmarks/sweep_e2e.py paper-inner: at most 0.86 GB per worker in six runs, exact solver at
 2000^2 bins evaluating the planes it stores, the worker keeping the memory it frees."""
 
 # Per-level float64 outputs of the evaluation (I_P, Phibar, M_g, D_km) and as many temporaries.

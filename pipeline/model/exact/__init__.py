@@ -72,9 +72,10 @@ it open)
   re-enter. (It is not followed on the other axis, and ``mean`` excludes it.)
 
 Probability bookkeeping per level: ``probability.sum() + off_grid + truncated = 1`` up to the
-kernel-tail cut (``<= 4e-18`` per level). ``lost[axis, side]`` is the probability that ``log10 C``
-(axis 0) or ``log10 S`` (axis 1) lies below (side 0) or at/above (side 1) the grid, matching the
-Monte-Carlo underflow/overflow counts per axis.
+kernel-tail cut (``<= 4e-18`` per level) and rounding (``<= 3e-14`` by level 60 at 2000^2).
+``lost[axis, side]`` is the probability that ``log10 C`` (axis 0) or ``log10 S`` (axis 1) lies
+below (side 0) or at/above (side 1) the grid, matching the Monte-Carlo underflow/overflow counts
+per axis.
 
 Modules: ``lattice`` (the lattice increment kernels and their series, numpy/scipy only),
 ``convolution`` (the numba direct, recursive and FFT convolution passes), ``solver``
