@@ -36,7 +36,7 @@ from pipeline.sweep.events import (
 
 if TYPE_CHECKING:
     from pipeline.model.parameters import ModelParameters
-    from pipeline.sweep.events import ProgressEvent
+    from pipeline.sweep.events import Progress, ProgressEvent
 
 EXIT_USAGE = 2
 EXIT_ENVIRONMENT = 1
@@ -273,8 +273,34 @@ class Terminated(BaseException):
     """SIGTERM, raised in the main thread so that the run records ``interrupted``."""
 
 
-def _raise_terminated(signum, frame) -> NoReturn:
-    raise Terminated
+class SigtermGuard:
+    """The SIGTERM handler of ``cascade run``: raises :class:`Terminated` in the main thread, and
+    again at the next progress event if that one was lost.
+
+    Python discards an exception raised while the main thread runs a gc callback or a
+    ``__del__`` ("Exception ignored in ..."; distributed registers gc callbacks), so a signal that
+    lands there would otherwise let the run go on as if nothing had been asked.
+    """
+
+    def __init__(self) -> None:
+        self.received = False
+
+    def __call__(self, signum: int, frame: object) -> NoReturn:
+        self.received = True
+        raise Terminated
+
+    def check(self) -> None:
+        if self.received:
+            raise Terminated
+
+    def guarding(self, progress: Progress) -> Progress:
+        """``progress`` that first raises :class:`Terminated` if a SIGTERM was received."""
+
+        def guarded(event: ProgressEvent) -> None:
+            self.check()
+            progress(event)
+
+        return guarded
 
 
 def cmd_run(args: argparse.Namespace) -> int:
@@ -292,13 +318,14 @@ def cmd_run(args: argparse.Namespace) -> int:
     store_dir = Path(args.store)
     if store_dir.exists() and not store_dir.is_dir():
         return _fail(f"--store {store_dir}: is a file, not a directory", EXIT_ENVIRONMENT)
-    previous = signal.signal(signal.SIGTERM, _raise_terminated)
+    sigterm = SigtermGuard()
+    previous = signal.signal(signal.SIGTERM, sigterm)
     try:
         report = run_sweep(
             spec,
             store_dir,
             catalog_dir=args.catalog,
-            progress=ProgressPrinter(),
+            progress=sigterm.guarding(ProgressPrinter()),
             cluster_flags=_cluster_flags(args),
             allow_mixed_versions=args.allow_mixed_versions,
             reuse_cube=not args.no_reuse,

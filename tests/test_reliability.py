@@ -278,6 +278,36 @@ def test_sigterm_records_interrupted(tmp_path) -> None:
     )
 
 
+# the point: Python reports the lost exception as unraisable and goes on
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
+def test_a_sigterm_lost_in_a_gc_callback_stops_the_run_at_the_next_event() -> None:
+    """Python drops an exception raised while a gc callback runs; the guard raises it again."""
+    import gc
+
+    from pipeline.cli import SigtermGuard, Terminated
+    from pipeline.sweep.events import RunFinished
+
+    guard = SigtermGuard()
+    seen: list[object] = []
+    progress = guard.guarding(seen.append)
+    progress(RunFinished(1.0))  # nothing received: events pass
+    assert len(seen) == 1
+
+    def callback(phase: str, info: dict) -> None:
+        if phase == "start":
+            guard(signal.SIGTERM, None)  # what the handler does when the signal lands here
+
+    gc.callbacks.append(callback)
+    try:
+        gc.collect()  # the Terminated raised in the callback is discarded ("Exception ignored")
+    finally:
+        gc.callbacks.remove(callback)
+    assert guard.received
+    with pytest.raises(Terminated):
+        progress(RunFinished(2.0))
+    assert len(seen) == 1  # the event after the signal is not passed on
+
+
 # ---------------------------------------------------------------- integrity of the store
 
 
