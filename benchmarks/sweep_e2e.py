@@ -16,8 +16,9 @@ regions (``imf_write``), measured by wrapping those functions in the workers: ``
 the wall clock, ``stages_cpu_s`` by the worker process's CPU time (``time.process_time``, which
 leaves out time spent waiting for a core on a loaded machine).
 ``calibration`` times fixed numpy/scipy workloads in this process (an FFT convolution like the
-solver's and a cumulative sum like the evaluation's) so that runs on different or loaded
-machines can be compared; ``load_average`` is ``os.getloadavg()`` before and after.
+one the solver used for long kernel tails before its recursion, and a cumulative sum like the
+evaluation's) so that runs on different or loaded machines can be compared; ``load_average``
+is ``os.getloadavg()`` before and after.
 
 ``paper-inner`` also reports the store's size and file count, the largest relative difference of
 every ``imf`` variable from ``--reference`` (a store of the same sweep written before, e.g. with

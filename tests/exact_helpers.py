@@ -20,8 +20,9 @@ class ExactResult:
     ``probability`` (levels, bins, bins) float64; ``lost`` (levels, 2, 2) probability off the grid
     [level, axis (C, S), (under, over)]; ``off_grid`` (levels,) probability off the grid on either
     axis; ``truncated`` (levels,) cumulative probability removed (pruning below ``PRUNE_TOL``,
-    FFT round-off); ``mean`` (levels, 2) ``(E[C], E[S])`` over the extended lattice. Index 0 is
-    level 1. ``params`` are the model parameters it was computed with.
+    FFT round-off where a tail goes by FFT); ``mean`` (levels, 2) ``(E[C], E[S])`` over the
+    extended lattice. Index 0 is level 1. ``params`` are the model parameters it was computed
+    with.
     """
 
     St_L: float
