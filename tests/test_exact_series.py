@@ -37,6 +37,13 @@ def far_tail(beta: float, delta: float, near_taps: int, h: float = H_DEFAULT) ->
     return far
 
 
+def series_of(beta: float, delta: float, near_taps: int) -> TailSeries:
+    """The series of the far tail beyond ``near_taps`` taps (which must have one)."""
+    s = tail_series(far_tail(beta, delta, near_taps))
+    assert s is not None, (beta, delta, near_taps)
+    return s
+
+
 # --------------------------------------------------------------------------------------------
 # The expansion
 
@@ -55,8 +62,8 @@ def test_series_reproduces_every_weight_of_a_sampled_tail(beta: float, delta: fl
 @pytest.mark.parametrize(("beta", "terms"), [(1.0, 1), (2.0, 2), (3.0, 3)])
 def test_whole_number_beta_is_a_finite_sum(beta: float, terms: int) -> None:
     """``(1 - e^x/2)^(beta - 1)`` is a polynomial of degree ``beta - 1`` in ``e^x``."""
-    s = tail_series(far_tail(beta, 0.0, 8))
-    assert s is not None and s.ratio.size == terms
+    s = series_of(beta, 0.0, 8)
+    assert s.ratio.size == terms
     # successive sequences decay one more factor e^-h per tap
     np.testing.assert_allclose(s.ratio[1:] / s.ratio[:-1], math.exp(-H_DEFAULT), rtol=1e-14)
 
@@ -80,7 +87,7 @@ def test_series_is_refused_where_it_would_not_hold() -> None:
 # The recursive passes against plain convolution
 
 
-def test_plain_convolution(rng_p: np.ndarray) -> None:
+def test_the_test_plane_has_what_the_checks_need(rng_p: np.ndarray) -> None:
     """The fixture's plane is what the checks below need: many decades, zero runs, a spike."""
     assert rng_p.max() / rng_p[rng_p > 0].min() > 1e20 and (rng_p == 0).sum() > 100
 
@@ -105,7 +112,7 @@ def reference_rows(p: np.ndarray, k: np.ndarray) -> np.ndarray:
 
 def assert_close_per_cell(got: np.ndarray, ref: np.ndarray, what: str) -> None:
     """Errors relative to each cell's own value (not to the plane's maximum, as with an FFT,
-    ~1e-16 of it) down to values 1e-20 of the largest; below that within 1e-28 of it (the
+    ~1e-16 of it) down to values 1e-18 of the largest; below that within 1e-28 of it (the
     cut-off's subtraction leaves ~1e-30 of it where a window holds only tiny values)."""
     big = ref >= 1e-18 * ref.max()
     rel = np.abs(got[big] / ref[big] - 1.0)
@@ -117,9 +124,7 @@ def assert_close_per_cell(got: np.ndarray, ref: np.ndarray, what: str) -> None:
 def test_series_rows_pass_equals_direct_convolution(
     rng_p: np.ndarray, beta: float, near: int
 ) -> None:
-    far = far_tail(beta, 0.0, near)
-    s = tail_series(far)
-    assert s is not None
+    s = series_of(beta, 0.0, near)
     k = series_weights(s)
     p = rng_p[:, :64]  # rows are the convolved axis here; keep the columns few
     n0, n1 = p.shape
@@ -142,9 +147,7 @@ def test_series_rows_pass_equals_direct_convolution(
 def test_series_cols_pass_equals_direct_convolution(
     rng_p: np.ndarray, beta: float, near: int
 ) -> None:
-    far = far_tail(beta, 0.5, near)
-    s = tail_series(far)
-    assert s is not None
+    s = series_of(beta, 0.5, near)
     k = series_weights(s)
     p = rng_p
     n0, n1 = p.shape
@@ -159,8 +162,7 @@ def test_series_cols_pass_equals_direct_convolution(
 def test_series_pass_only_reads_the_first_n1_columns(rng_p: np.ndarray) -> None:
     """The solver's B2 is wider than the line it holds (FFT padding): what lies beyond ``n1``
     must not leak in."""
-    s = tail_series(far_tail(3.0, 0.0, 8))
-    assert s is not None
+    s = series_of(3.0, 0.0, 8)
     n1 = 150
     clean = np.ascontiguousarray(rng_p[:, :n1])
     dirty = rng_p.copy()

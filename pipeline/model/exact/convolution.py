@@ -213,12 +213,13 @@ def _series_cols_few(p, n1, amplitude, ratio, beyond, size, out, col_offset):
     a0, a1, a2, a3 = a[0], a[1], a[2], a[3]
     b0, b1, b2, b3 = b[0], b[1], b[2], b[3]
     top = col_offset + size - 1
-    n_pairs = n0 // 2
-    for k in range(n_pairs):
-        pa = p[2 * k]
-        pb = p[2 * k + 1]
-        oa = out[2 * k]
-        ob = out[2 * k + 1]
+    # Rows go in pairs; an odd last row is paired with itself, its twin written to a scratch row.
+    scratch = np.empty(out.shape[1])
+    for i in range(0, n0, 2):
+        pa = p[i]
+        oa = out[i]
+        pb = p[i + 1] if i + 1 < n0 else pa
+        ob = out[i + 1] if i + 1 < n0 else scratch
         z0 = z1 = z2 = z3 = 0.0
         y0 = y1 = y2 = y3 = 0.0
         for j in range(n1 - 1, 0, -1):
@@ -236,10 +237,9 @@ def _series_cols_few(p, n1, amplitude, ratio, beyond, size, out, col_offset):
             ob[top + j] += (a0 * y0 + a1 * y1) + (a2 * y2 + a3 * y3)
             oa[col_offset + j - 1] -= (b0 * z0 + b1 * z1) + (b2 * z2 + b3 * z3)
             ob[col_offset + j - 1] -= (b0 * y0 + b1 * y1) + (b2 * y2 + b3 * y3)
+        # j = 0, the first column (nothing to take off before it), then the far side: p = 0
+        v, w = pa[0], pb[0]
         for j in range(0, -size, -1):
-            # j = 0 is the first column (nothing to take off before it), then the far side
-            v = pa[0] if j == 0 else 0.0
-            w = pb[0] if j == 0 else 0.0
             z0 = v + r0 * z0
             y0 = w + r0 * y0
             z1 = v + r1 * z1
@@ -250,19 +250,7 @@ def _series_cols_few(p, n1, amplitude, ratio, beyond, size, out, col_offset):
             y3 = w + r3 * y3
             oa[top + j] += (a0 * z0 + a1 * z1) + (a2 * z2 + a3 * z3)
             ob[top + j] += (a0 * y0 + a1 * y1) + (a2 * y2 + a3 * y3)
-    if n0 % 2:
-        pa = p[n0 - 1]
-        oa = out[n0 - 1]
-        z0 = z1 = z2 = z3 = 0.0
-        for j in range(n1 - 1, -size, -1):
-            v = pa[j] if j >= 0 else 0.0
-            z0 = v + r0 * z0
-            z1 = v + r1 * z1
-            z2 = v + r2 * z2
-            z3 = v + r3 * z3
-            oa[top + j] += (a0 * z0 + a1 * z1) + (a2 * z2 + a3 * z3)
-            if j >= 1:
-                oa[col_offset + j - 1] -= (b0 * z0 + b1 * z1) + (b2 * z2 + b3 * z3)
+            v = w = 0.0
 
 
 @njit(cache=True)

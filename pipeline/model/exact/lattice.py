@@ -112,9 +112,9 @@ def tail_series(k: LatticeKernel) -> TailSeries | None:
     model = (amplitude[None, :] * ratio[None, :] ** u).sum(axis=1)
     # The rounding of each ratio repeats at every tap, a bias of ~1e-15 of the tail's mass that
     # would add up over the levels; one common factor gives the series the tail's mass exactly.
-    mass = float(model.sum())
-    amplitude *= float(k.weights.sum()) / mass
-    model *= float(k.weights.sum()) / mass
+    to_mass = float(k.weights.sum()) / float(model.sum())
+    amplitude *= to_mass
+    model *= to_mass
     if not np.max(np.abs(model / k.weights - 1.0)) <= SERIES_REL_TOL:
         return None
     return TailSeries(amplitude, ratio, int(k.weights.size))
