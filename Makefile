@@ -1,32 +1,79 @@
-# Two entry points for users: `make demo` and `make test`. Both create (or reuse) .venv.
+# Two entry points for users: `make demo` and `make test`. Both create (or reuse) .venv with
+# exactly the environment recorded in uv.lock (runtime, test and docs extras, with hashes).
 # `make test` = lint (ruff, mypy on pipeline/) + pytest.
-PYTHON ?= python3
-VENV   := .venv
-BIN    := $(VENV)/bin
-STAMP  := $(VENV)/.installed
+# Maintainers: `make lock` refreshes uv.lock after editing pyproject.toml; `make test-latest` and
+# `make test-oldest` run the suite against the newest and the lowest versions pyproject allows.
+PYTHON     ?= python3
+VENV       := .venv
+BIN        := $(VENV)/bin
+STAMP      := $(VENV)/.synced
+UV_VERSION := 0.13.15
+# uv from PATH when there is one, else a private copy bootstrapped with pip into .uv/ (uv is an
+# ordinary PyPI package, so nothing but Python is needed).
+UV         ?= $(shell command -v uv 2>/dev/null || echo .uv/bin/uv)
+# uv must use the Python the user named, never download one of its own.
+export UV_PYTHON_DOWNLOADS := never
 
-.PHONY: demo test lint bench clean
+# Prints a line every 10 s while the command in $(1) runs, so an install is never silent, even
+# without a terminal (uv draws progress bars only on one).
+define with_heartbeat
+	@( i=0; while sleep 10; do i=$$((i+10)); echo "  ... still installing ($${i} s)"; done ) & \
+	beat=$$!; $(1); status=$$?; kill $$beat 2>/dev/null; exit $$status
+endef
 
-# Installing is not silent: pip prints what it downloads and installs (with progress bars on a
-# terminal), so a first `make demo` or `make test` shows why it takes a while.
-$(STAMP): pyproject.toml
-	@echo "installing dependencies into $(VENV) (first time only, about 1-2 min)..."
-	$(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install --progress-bar on --upgrade pip
-	$(BIN)/python -m pip install --progress-bar on -e '.[test]'
-	touch $(STAMP)
-	@echo "installed into $(VENV); later runs reuse it (delete it or edit pyproject.toml to reinstall)"
+.PHONY: demo test lint lock check-lock test-latest test-oldest bench clean
+
+.uv/bin/uv:
+	@echo "uv not on PATH: installing uv $(UV_VERSION) into .uv/ with pip"
+	$(PYTHON) -m venv .uv
+	.uv/bin/python -m pip install --quiet --disable-pip-version-check "uv==$(UV_VERSION)"
+
+# One clear line, and a failure, when pyproject.toml was edited without refreshing the lock.
+check-lock: | $(UV)
+	@$(UV) lock --check --quiet --python $(PYTHON) 2>/dev/null || { \
+	  echo "make: uv.lock is out of date with pyproject.toml: run 'make lock' and commit uv.lock" >&2; \
+	  exit 1; }
+
+$(STAMP): uv.lock pyproject.toml | $(UV)
+	@$(MAKE) --no-print-directory check-lock
+	@echo "installing the locked environment (uv.lock) into $(VENV)..."
+	$(call with_heartbeat,$(UV) sync --frozen --all-extras --python $(PYTHON))
+	@touch $(STAMP)
+	@echo "installed into $(VENV); later runs reuse it"
+
+lock: | $(UV)
+	$(UV) lock --python $(PYTHON)
 
 demo: $(STAMP)
 	$(BIN)/cascade run sweeps/quickstart.toml --store results
 	$(BIN)/cascade report results/quickstart.zarr -o results/quickstart.html
 
-lint: $(STAMP)
+lint: $(STAMP) check-lock
 	$(BIN)/ruff check pipeline tests benchmarks
 	$(BIN)/mypy
 
-test: $(STAMP) lint
+test: $(STAMP) check-lock lint
 	$(BIN)/python -m pytest -q
+
+# Drift seen before users see it: a throw-away environment resolved afresh (not from uv.lock),
+# with the newest versions pyproject.toml allows, or with the lowest versions of the direct
+# dependencies (transitive ones newest); then lint and the whole suite in it.
+define test_resolution
+	rm -rf $(1)
+	$(UV) venv --quiet --python $(PYTHON) $(1)
+	$(call with_heartbeat,$(UV) pip install --python $(1)/bin/python --resolution $(2) -e '.[test]')
+	$(UV) pip list --python $(1)/bin/python --format freeze > $(1)/versions.txt
+	@echo "versions installed: $(1)/versions.txt"
+	$(1)/bin/ruff check pipeline tests benchmarks
+	$(1)/bin/mypy
+	$(1)/bin/python -m pytest -q
+endef
+
+test-latest: | $(UV)
+	$(call test_resolution,.venv-latest,highest)
+
+test-oldest: | $(UV)
+	$(call test_resolution,.venv-oldest,lowest-direct)
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/imf_eval.py
@@ -34,4 +81,4 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/cascade_exact.py
 
 clean:
-	rm -rf $(VENV) build *.egg-info .pytest_cache .ruff_cache
+	rm -rf $(VENV) .venv-latest .venv-oldest .uv build *.egg-info .pytest_cache .ruff_cache

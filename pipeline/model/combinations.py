@@ -140,11 +140,13 @@ class CombinationGrid:
         """Each parameter broadcast to the full combination shape (``f_1``, ``f_2``: the factors
         of each combination's threshold variant)."""
         f = np.asarray([(v.f_1, v.f_2) for v in self.thresholds], dtype=np.float64).reshape(-1, 2)
-        *swept, t = np.meshgrid(
+        *swept, variant = np.meshgrid(
             *(np.asarray(getattr(self, k), dtype=np.float64) for k in SWEPT_PARAMETERS),
             np.arange(len(self.thresholds)),
             indexing="ij",
         )
+        # meshgrid is typed as returning float arrays; the variant index is an integer grid
+        t = np.asarray(variant, dtype=np.intp)
         return {**dict(zip(SWEPT_PARAMETERS, swept, strict=True)), "f_1": f[t, 0], "f_2": f[t, 1]}
 
     def in_budget(self) -> np.ndarray:
