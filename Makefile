@@ -16,9 +16,12 @@ export UV_PYTHON_DOWNLOADS := never
 
 # Prints a line every 10 s while the command in $(1) runs, so an install is never silent, even
 # without a terminal (uv draws progress bars only on one).
+# (sleep's own output goes nowhere, so a pipe reading make's output closes when the command ends;
+# the trap stops the heartbeat whichever way the command ends.)
 define with_heartbeat
-	@( i=0; while sleep 10; do i=$$((i+10)); echo "  ... still installing ($${i} s)"; done ) & \
-	beat=$$!; $(1); status=$$?; kill $$beat 2>/dev/null; exit $$status
+	@( i=0; while sleep 10 </dev/null >/dev/null 2>&1; do i=$$((i+10)); \
+	   echo "  ... still installing ($${i} s)"; done ) & \
+	beat=$$!; trap 'kill $$beat 2>/dev/null' EXIT; $(1)
 endef
 
 .PHONY: demo test lint lock check-lock test-latest test-oldest bench clean
@@ -57,23 +60,27 @@ test: $(STAMP) check-lock lint
 
 # Drift seen before users see it: a throw-away environment resolved afresh (not from uv.lock),
 # with the newest versions pyproject.toml allows, or with the lowest versions of the direct
-# dependencies (transitive ones newest); then lint and the whole suite in it.
+# dependencies (transitive ones newest), and the whole suite in it.
 define test_resolution
 	rm -rf $(1)
 	$(UV) venv --quiet --python $(PYTHON) $(1)
 	$(call with_heartbeat,$(UV) pip install --python $(1)/bin/python --resolution $(2) -e '.[test]')
-	$(UV) pip list --python $(1)/bin/python --format freeze > $(1)/versions.txt
+	$(UV) pip freeze --python $(1)/bin/python > $(1)/versions.txt
 	@echo "versions installed: $(1)/versions.txt"
-	$(1)/bin/ruff check pipeline tests benchmarks
-	$(1)/bin/mypy
-	$(1)/bin/python -m pytest -q
 endef
 
+# The newest releases: lint too, since a new ruff, mypy or library stub is drift as well.
 test-latest: | $(UV)
 	$(call test_resolution,.venv-latest,highest)
+	.venv-latest/bin/ruff check pipeline tests benchmarks
+	.venv-latest/bin/mypy
+	.venv-latest/bin/python -m pytest -q
 
+# The lowest releases: the tests only. Type-checking against the oldest numpy and matplotlib
+# stubs says nothing about whether the code runs there; the locked mypy is the project's check.
 test-oldest: | $(UV)
 	$(call test_resolution,.venv-oldest,lowest-direct)
+	.venv-oldest/bin/python -m pytest -q
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/imf_eval.py
