@@ -21,7 +21,7 @@ define with_heartbeat
 	beat=$$!; $(1); status=$$?; kill $$beat 2>/dev/null; exit $$status
 endef
 
-.PHONY: demo test lint lock check-lock test-latest test-oldest bench clean
+.PHONY: demo test lint lock check-lock test-latest test-oldest bench docs clean
 
 .uv/bin/uv:
 	@echo "uv not on PATH: installing uv $(UV_VERSION) into .uv/ with pip"
@@ -74,6 +74,15 @@ test-latest: | $(UV)
 
 test-oldest: | $(UV)
 	$(call test_resolution,.venv-oldest,lowest-direct)
+
+# The documentation site (docs/conf.py): Sphinx with MyST Markdown, built from scratch with every
+# warning an error and nitpicky cross-references, so a link to a page, anchor or image that does
+# not exist fails the build; then the test of section references by name (README "X").
+docs: $(STAMP)
+	rm -rf build/docs
+	$(BIN)/sphinx-build -E -W --keep-going -n -q -c docs -b html . build/docs
+	$(BIN)/python -m pytest -q tests/test_docs_links.py tests/test_repo_self_contained.py
+	@echo "documentation: build/docs/docs/index.html"
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/imf_eval.py
