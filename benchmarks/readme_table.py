@@ -1,6 +1,6 @@
-"""Regenerate README.md's benchmark table from the benchmarks' saved JSON output.
+"""Every measured number the documentation states, generated from the benchmarks' saved JSON.
 
-Each benchmark prints one JSON object; saved as ``benchmarks/results/<name>.json``:
+Each benchmark prints one JSON object, saved as ``benchmarks/results/<name>.json``:
 
     .venv/bin/python benchmarks/imf_eval.py              > benchmarks/results/imf_eval.json
     .venv/bin/python benchmarks/cascade_mc.py            > benchmarks/results/cascade_mc.json
@@ -16,11 +16,25 @@ Each benchmark prints one JSON object; saved as ``benchmarks/results/<name>.json
                                                  > benchmarks/results/error_bars_sweeps.json
     .venv/bin/python benchmarks/error_bars.py memory > benchmarks/results/error_bars_memory.json
     .venv/bin/python benchmarks/sensitivity.py we    > benchmarks/results/sensitivity.json
+    .venv/bin/python benchmarks/sweep_e2e.py demo    > benchmarks/results/demo_loaded.json
+    .venv/bin/python benchmarks/sweep_e2e.py paper-inner \\
+                                          > benchmarks/results/paper_inner_loaded.json
+                                     (while other work loads the machine: the loaded figures)
 
-then ``.venv/bin/python benchmarks/readme_table.py`` rewrites the lines between
-``<!-- benchmark-table:begin -->`` and ``<!-- benchmark-table:end -->`` in README.md (``--check``
-only reports whether they are current, exit status 1 if not). A row appears only for a JSON file
-that exists; nothing in the table is typed by hand.
+then ``.venv/bin/python benchmarks/readme_table.py`` rewrites, from those files only:
+
+* the benchmark table of docs/benchmarks.md (between ``<!-- generated:benchmark-table:begin -->``
+  and ``<!-- generated:benchmark-table:end -->``) and the other ``generated:NAME`` blocks of the
+  pages in :data:`PAGES` (runtimes stated in README.md, the sensitivity table of
+  docs/model-parameters.md);
+* the ``# generated:NAME:begin`` ... ``# generated:NAME:end`` comment blocks of the shipped
+  sweeps: what was measured for that sweep, and what ``cascade validate`` estimates for it (the
+  estimate is computed by :func:`pipeline.sweep.cost.estimate_cost` itself, so a comment cannot
+  disagree with ``validate``);
+* ``pipeline/sweep/measured.py``, the rates and sizes the cost model reads.
+
+``--check`` only reports whether everything is current (exit status 1 and the stale files if
+not). A block appears only for a JSON file that exists; no measured number is typed by hand.
 """
 
 from __future__ import annotations
@@ -33,8 +47,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results"
-BEGIN = "<!-- benchmark-table:begin -->"
-END = "<!-- benchmark-table:end -->"
+sys.path.insert(0, str(ROOT))
+MEASURED_MODULE = Path("pipeline/sweep/measured.py")
 
 
 def _g(x: float, digits: int = 2) -> str:
@@ -248,12 +262,39 @@ def _sensitivity(d: dict) -> list[tuple[str, str, str]]:
     return rows
 
 
+def _demo_loaded(d: dict) -> list[tuple[str, str, str]]:
+    return [
+        (
+            "`sweeps/quickstart.toml` end to end, 2 workers, the machine loaded by other work",
+            f"{_s(d['wall_s'])}; load average {d['load_average_before'][0]:.1f} before, "
+            f"{d['load_average_after'][0]:.1f} after",
+            "(the loaded figure)",
+        )
+    ]
+
+
+
+def _paper_inner_loaded(d: dict) -> list[tuple[str, str, str]]:
+    st = d["stages_cpu_s"]
+    return [
+        (
+            "`sweeps/paper-inner.toml` end to end, 2 workers, the machine loaded by other work",
+            f"{_s(d['wall_s'])} (worker CPU seconds: solve {st['solve']:.0f}, write "
+            f"{st['write']:.0f}, evaluate {st['evaluate']:.0f}); load average "
+            f"{d['load_average_before'][0]:.0f} before, {d['load_average_after'][0]:.0f} after",
+            "(the loaded figure)",
+        )
+    ]
+
+
 SOURCES: tuple[tuple[str, Callable[[dict], list[tuple[str, str, str]]]], ...] = (
     ("imf_eval", _imf_eval),
     ("cascade_mc", _cascade_mc),
     ("cascade_exact", _cascade_exact),
     ("demo", _demo),
+    ("demo_loaded", _demo_loaded),
     ("paper_inner", _paper_inner),
+    ("paper_inner_loaded", _paper_inner_loaded),
     ("store_write", _store_write),
     ("lazy_read", _lazy_read),
     ("scaling", _scaling),
@@ -264,35 +305,354 @@ SOURCES: tuple[tuple[str, Callable[[dict], list[tuple[str, str, str]]]], ...] = 
 )
 
 
+
+
+def _load(results: Path, name: str) -> dict | None:
+    path = results / f"{name}.json"
+    return json.loads(path.read_text()) if path.exists() else None
+
+
 def table(results: Path = RESULTS) -> str:
     lines = ["| what | result | goal |", "|---|---|---|"]
     for name, render in SOURCES:
-        path = results / f"{name}.json"
-        if path.exists():
-            for row in render(json.loads(path.read_text())):
+        d = _load(results, name)
+        if d is not None:
+            for row in render(d):
                 lines.append("| " + " | ".join(row) + " |")
     return "\n".join(lines)
 
 
-def rewrite(readme: str, new_table: str) -> str:
-    if BEGIN not in readme or END not in readme:
-        raise SystemExit(f"README.md: markers {BEGIN} / {END} not found")
-    head, rest = readme.split(BEGIN, 1)
-    _, tail = rest.split(END, 1)
-    return f"{head}{BEGIN}\n{new_table}\n{END}{tail}"
+# ------------------------------------------------------------- the cost model's constants
+
+
+def measured_module(results: Path = RESULTS) -> str:
+    """The text of pipeline/sweep/measured.py: each rate from one JSON file, unrounded."""
+    from pipeline.sweep.spec import load_spec
+
+    mc = _load(results, "cascade_mc")
+    ex = _load(results, "cascade_exact")
+    ev = _load(results, "imf_eval")
+    pi = _load(results, "paper_inner")
+    if mc is None or ex is None or ev is None or pi is None:
+        raise SystemExit("benchmarks/results: cascade_mc, cascade_exact, imf_eval and "
+                         "paper_inner.json are needed for pipeline/sweep/measured.py")
+    inner = load_spec(ROOT / "sweeps" / "paper-inner.toml").cascade
+    inner_bin_levels = len(inner.St_L) * inner.levels * inner.bins**2
+    c = ex["config"]
+    exact_bin_levels = len(c["St_L"]) * c["levels"] * c["bins"] ** 2
+    deep = mc["levels60"]
+    values = [
+        (
+            "MC_SAMPLES_PER_CORE_S",
+            mc["cpu_samples_per_s"],
+            f"benchmarks/cascade_mc.py: binned samples per CPU second of one core, {mc['bins']}^2 "
+            f"bins, N_max {mc['levels']}, N_p {mc['prune_level']} (load average "
+            f"{mc['load_average'][0][0]:.1f}).",
+        ),
+        ("MC_PRUNE_LEVEL", mc["prune_level"], "The N_p of MC_SAMPLES_PER_CORE_S."),
+        (
+            "MC_DEEP_SAMPLES_PER_CORE_S",
+            deep["samples"] / deep["seconds"],
+            f"benchmarks/cascade_mc.py: one shard of {deep['cascades']} cascades at N_max "
+            f"{deep['levels']}, N_p {deep['prune_level']} ({deep['samples']} samples in "
+            f"{deep['seconds']:.2f} s, wall clock, one process).",
+        ),
+        ("MC_DEEP_PRUNE_LEVEL", deep["prune_level"], "The N_p of MC_DEEP_SAMPLES_PER_CORE_S."),
+        (
+            "EXACT_CORE_S_PER_BIN_LEVEL",
+            c["workers"] * ex["wall_s"] / exact_bin_levels,
+            f"benchmarks/cascade_exact.py: {len(c['St_L'])} St_L x {c['levels']} levels at "
+            f"{c['bins']}^2 bins in {ex['wall_s']} s on {c['workers']} processes.",
+        ),
+        (
+            "EXACT_WRITE_CORE_S_PER_BIN_LEVEL",
+            pi["stages_cpu_s"]["write"] / inner_bin_levels,
+            "benchmarks/sweep_e2e.py paper-inner: worker CPU seconds encoding, compressing and "
+            f"writing its planes ({pi['stages_cpu_s']['write']:.1f} s, stages_cpu_s['write']).",
+        ),
+        (
+            "EVALUATE_CORE_S_PER_COMBINATION_LEVEL",
+            ev["fast_wall_s"] / (ev["combinations"] * ev["levels"]),
+            f"benchmarks/imf_eval.py: {ev['combinations']} combinations x {ev['levels']} levels at "
+            f"{ev['bins']}^2 bins in {ev['fast_wall_s']} s, one core.",
+        ),
+        (
+            "EXACT_STORED_FRACTION",
+            pi["cube_bytes"] / (inner_bin_levels * 4),
+            f"benchmarks/sweep_e2e.py paper-inner: the cascade group's {pi['cube_bytes']} bytes "
+            "on disk over its float32 cube's uncompressed size.",
+        ),
+        (
+            "MC_SHARD_PEAK_BYTES",
+            mc["peak_rss_gb_levels60"] * 1e9,
+            f"benchmarks/cascade_mc.py: peak RSS of one shard at {mc['bins']}^2 bins, N_max "
+            f"{deep['levels']}.",
+        ),
+        ("MC_SHARD_BINS", mc["bins"], "The bins per axis of MC_SHARD_PEAK_BYTES."),
+        ("MC_SHARD_LEVELS", deep["levels"], "The levels of MC_SHARD_PEAK_BYTES."),
+        (
+            "EXACT_WORKER_PEAK_BYTES",
+            max(pi["peak_rss_gb_per_worker"]) * 2**30,
+            "benchmarks/sweep_e2e.py paper-inner: the larger worker's peak RSS (exact solver "
+            f"at {inner.bins}^2 bins, evaluating the planes it stores).",
+        ),
+        ("EXACT_WORKER_BINS", inner.bins, "The bins per axis of EXACT_WORKER_PEAK_BYTES."),
+    ]
+    lines = [
+        '"""Rates and sizes measured by the benchmarks, read by the cost model',
+        "(:mod:`pipeline.sweep.cost`, ``cascade validate``).",
+        "",
+        "Generated by benchmarks/readme_table.py from benchmarks/results/*.json, the one place",
+        "these numbers are recorded; do not edit (tests/test_readme_table.py fails when this",
+        "file is stale). Measured on the 2-core development machine; docs/benchmarks.md has",
+        "each benchmark's conditions.",
+        '"""',
+        "",
+        "from __future__ import annotations",
+        "",
+    ]
+    for name, value, doc in values:
+        lines += [f"{name} = {value!r}", *_docstring(doc), ""]
+    return "\n".join(lines)
+
+
+def _docstring(doc: str, width: int = 96) -> list[str]:
+    import textwrap
+
+    wrapped = textwrap.wrap(doc, width - 6)
+    if len(wrapped) == 1:
+        return [f'"""{wrapped[0]}"""']
+    return [f'"""{wrapped[0]}', *wrapped[1:-1], f'{wrapped[-1]}"""']
+
+
+# ------------------------------------------------------------------ generated text blocks
+
+
+def _sensitivity_we_table(results: Path) -> str | None:
+    d = _load(results, "sensitivity")
+    if d is None or "We_star" not in d:
+        return None
+    rows = [
+        "| run | forming combinations | of them below the mass limit | Mdot_pa >= Mdot_goal | "
+        "median D_peak (km) | largest D_peak (km) | smallest forming St_L |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for r in d["We_star"]:
+        label = f"We* = {r['We_star']:g}" + (" (baseline)" if r["We_star"] == 1 else "")
+        rows.append(
+            f"| {label} | {r['forming']} | {r['forming_below_mass_limit']} | "
+            f"{r['Mdot_ratio_ge_1']} | {r['D_peak_km_nominal_median']:.2f} | "
+            f"{r['D_peak_km_nominal_max']:.0f} | {r['smallest_forming_St_L']:g} |"
+        )
+    return "\n".join(rows)
+
+
+def _quickstart_runtime(results: Path) -> list[str]:
+    out = []
+    eb = _load(results, "error_bars_sweeps")
+    if eb is not None and "quickstart" in eb:
+        walls = sorted(eb["quickstart"]["wall_s_with_errors"])
+        out.append(
+            "end to end (2 workers; benchmarks/error_bars.py sweeps, the shipped error estimate): "
+            + " and ".join(_s(w) for w in walls)
+            + " on the 2-core development machine (this benchmark records no load average)"
+        )
+    dl = _load(results, "demo_loaded")
+    if dl is not None:
+        out.append(
+            f"{_s(dl['wall_s'])} on the same machine loaded by other work (load average "
+            f"{dl['load_average_before'][0]:.0f} before, {dl['load_average_after'][0]:.0f} after; "
+            "benchmarks/sweep_e2e.py demo)"
+        )
+    return out
+
+
+def _paper_inner_runtime(results: Path) -> list[str]:
+    d = _load(results, "paper_inner")
+    if d is None:
+        return []
+    out = [
+        f"end to end (2 workers; benchmarks/sweep_e2e.py paper-inner): {_s(d['wall_s'])} on "
+        f"the 2-core development machine at load average {d['load_average_before'][0]:.1f}; "
+        f"the store is {d['store_bytes'] / 1e9:.2f} GB in {d['store_files']} files"
+    ]
+    dl = _load(results, "paper_inner_loaded")
+    if dl is not None:
+        out.append(
+            f"{_s(dl['wall_s'])} on the same machine loaded by other work (load average "
+            f"{dl['load_average_before'][0]:.0f} before, {dl['load_average_after'][0]:.0f} after; "
+            "benchmarks/sweep_e2e.py paper-inner)"
+        )
+    else:
+        out.append("on a loaded machine: not measured (the run is CPU-bound on both cores)")
+    return out
+
+
+def _table2_small_runtime(results: Path) -> list[str]:
+    eb = _load(results, "error_bars_sweeps")
+    if eb is None or "paper-table2-small" not in eb:
+        return []
+    r = eb["paper-table2-small"]
+    return [
+        "end to end (2 workers; benchmarks/error_bars.py sweeps): "
+        + " and ".join(_s(w) for w in sorted(r["wall_s_with_errors"]))
+        + " with the error estimate, "
+        + " and ".join(_s(w) for w in sorted(r["wall_s_without_errors"]))
+        + " without, on the 2-core development machine (load not recorded)"
+    ]
+
+
+def _sensitivity_runtime(name: str) -> Callable[[Path], list[str]]:
+    def render(results: Path) -> list[str]:
+        d = _load(results, "sensitivity")
+        if d is None or name not in d["wall_s"]:
+            return []
+        own = d["wall_s"][name]
+        return [
+            f"{_s(own)} as part of the We* series (benchmarks/sensitivity.py we, each run a "
+            f"fresh run_sweep on 2 workers, one catalog: "
+            + ", ".join(f"{k} {_s(v)}" for k, v in d["wall_s"].items())
+            + f"; {_s(d['wall_s_total'])} in all) on the 2-core development machine at load "
+            f"average {d['loadavg_before'][0]:.1f}"
+        ]
+
+    return render
+
+
+#: Measured runtimes per shipped sweep (its ``# generated:measured`` comment block).
+SWEEP_MEASURED: dict[str, Callable[[Path], list[str]]] = {
+    "sweeps/quickstart.toml": _quickstart_runtime,
+    "sweeps/paper-inner.toml": _paper_inner_runtime,
+    "sweeps/paper-table2-small.toml": _table2_small_runtime,
+    "sweeps/sensitivity/inner-baseline.toml": _sensitivity_runtime("inner-baseline"),
+    "sweeps/sensitivity/inner-We3.toml": _sensitivity_runtime("inner-We3"),
+    "sweeps/sensitivity/inner-We10.toml": _sensitivity_runtime("inner-We10"),
+}
+
+
+def _cost_lines(sweep: Path) -> list[str]:
+    """What ``cascade validate`` prints as the cost of ``sweep`` (the same function)."""
+    from pipeline.sweep.cost import describe, estimate_cost
+    from pipeline.sweep.spec import load_spec
+
+    return [line.strip() for line in describe(estimate_cost(load_spec(sweep)))]
+
+
+def _readme_runtimes(results: Path) -> str | None:
+    quick, inner = _quickstart_runtime(results), _paper_inner_runtime(results)
+    if not quick and not inner:
+        return None
+    lines = []
+    if quick:
+        lines.append("- `sweeps/quickstart.toml` (the demo's sweep): " + "; ".join(quick) + ".")
+    if inner:
+        lines.append("- `sweeps/paper-inner.toml`: " + "; ".join(inner) + ".")
+    return "\n".join(lines)
+
+
+#: Markdown pages and the generated blocks in them.
+PAGES: dict[str, dict[str, Callable[[Path], str | None]]] = {
+    "docs/benchmarks.md": {"benchmark-table": table},
+    "docs/model-parameters.md": {"sensitivity-we": _sensitivity_we_table},
+    "README.md": {"runtimes": _readme_runtimes},
+}
+
+
+def replace_block(text: str, name: str, content: str | None, *, comment: str | None = None) -> str:
+    """``text`` with the lines between the begin and end markers of block ``name`` replaced by
+    ``content`` (markdown markers ``<!-- generated:NAME:begin -->``, or ``# generated:...``
+    lines when ``comment`` is the comment prefix). Content None empties the block."""
+    if comment is None:
+        begin, end = f"<!-- generated:{name}:begin -->", f"<!-- generated:{name}:end -->"
+    else:
+        begin = f"{comment} generated:{name}:begin (benchmarks/readme_table.py; do not edit)"
+        end = f"{comment} generated:{name}:end"
+    marker = begin if comment is None else f"{comment} generated:{name}:begin"
+    if marker not in text or end not in text:
+        raise SystemExit(f"markers of the generated block {name!r} not found")
+    head, rest = text.split(marker, 1)
+    _, tail = rest.split(end, 1)
+    body = f"{content}\n" if content else ""
+    return f"{head}{begin}\n{body}{end}{tail}"
+
+
+def _comment(lines: list[str], width: int = 98) -> str | None:
+    import textwrap
+
+    if not lines:
+        return None
+    out: list[str] = []
+    for line in lines:
+        out += textwrap.wrap(line, width - 2, initial_indent="# ", subsequent_indent="#   ")
+    return "\n".join(out)
+
+
+def _use_measured(text: str) -> None:
+    """Make the cost model read ``text`` as pipeline/sweep/measured.py (when it differs from the
+    module on disk, so that the generated estimates follow the JSON being rendered)."""
+    import importlib
+    import types
+
+    import pipeline.sweep.measured as current
+
+    if Path(current.__file__).read_text() == text:
+        return
+    module = types.ModuleType("pipeline.sweep.measured")
+    module.__file__ = current.__file__
+    exec(compile(text, current.__file__, "exec"), module.__dict__)
+    sys.modules["pipeline.sweep.measured"] = module
+    import pipeline.sweep.cost
+    import pipeline.sweep.limits
+
+    importlib.reload(pipeline.sweep.limits)
+    importlib.reload(pipeline.sweep.cost)
+
+
+def render_all(results: Path = RESULTS, root: Path = ROOT) -> dict[Path, str]:
+    """Every generated file's new text, keyed by its path."""
+    out: dict[Path, str] = {}
+    module = measured_module(results)
+    out[root / MEASURED_MODULE] = module
+    _use_measured(module)
+    for page, blocks in PAGES.items():
+        text = (root / page).read_text()
+        for name, render in blocks.items():
+            text = replace_block(text, name, render(results))
+        out[root / page] = text
+    for sweep in sorted((root / "sweeps").rglob("*.toml")):
+        rel = sweep.relative_to(root).as_posix()
+        text = sweep.read_text()
+        estimate = "cascade validate estimates (the rates of docs/benchmarks.md):"
+        text = replace_block(
+            text, "cost", _comment([estimate, *_cost_lines(sweep)]), comment="#"
+        )
+        if rel in SWEEP_MEASURED:
+            found = SWEEP_MEASURED[rel](results)
+            lines = ["Measured: " + "; ".join(found) + "."] if found else []
+            text = replace_block(text, "measured", _comment(lines), comment="#")
+        out[sweep] = text
+    return out
+
+
+def stale(results: Path = RESULTS, root: Path = ROOT) -> list[Path]:
+    """The generated files whose text on disk is not what the JSON renders."""
+    return [p for p, text in render_all(results, root).items() if p.read_text() != text]
 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--check", action="store_true", help="only check that the table is current")
-    p.add_argument("--readme", type=Path, default=ROOT / "README.md")
+    p.add_argument("--check", action="store_true", help="only check that everything is current")
     p.add_argument("--results", type=Path, default=RESULTS)
     a = p.parse_args()
-    old = a.readme.read_text()
-    new = rewrite(old, table(a.results))
     if a.check:
-        sys.exit(0 if new == old else 1)
-    a.readme.write_text(new)
+        old = stale(a.results)
+        for path in old:
+            print(f"stale: {path.relative_to(ROOT)} (run benchmarks/readme_table.py)")
+        sys.exit(1 if old else 0)
+    for path, text in render_all(a.results).items():
+        if path.read_text() != text:
+            path.write_text(text)
+            print(f"rewrote {path.relative_to(ROOT)}")
 
 
 if __name__ == "__main__":

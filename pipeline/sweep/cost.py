@@ -2,12 +2,15 @@
 
 ``cascade validate`` prints :func:`estimate_cost` and the warnings of :func:`fit_warnings`.
 Arithmetic on the spec only (no plan, no numba, nothing allocated). The rates are measurements,
-not guesses; each constant names the benchmark it comes from (README "Benchmarks", the 2-core
-shared development machine, 2026-12-12/13), so an estimate is only as good as that machine is
-like yours: the CPU time is core-seconds at those rates.
+not guesses: they are read from :mod:`pipeline.sweep.measured`, which benchmarks/readme_table.py
+generates from the benchmarks' saved JSON (docs/benchmarks.md, the 2-core development machine),
+so ``validate``, the sweeps' comments and the documentation state the same numbers. An estimate
+is only as good as that machine is like yours: the CPU time is core-seconds at those rates, and
+a loaded machine takes longer.
 
-* CPU time. Monte-Carlo: samples / :data:`pipeline.sweep.limits.MEASURED_SAMPLES_PER_CORE_S`
-  (benchmarks/cascade_mc.py). Exact: core-seconds per bin and level,
+* CPU time. Monte-Carlo: samples at the kernel's rate measured at the nearer of two prune
+  levels (:func:`pipeline.sweep.limits.mc_samples_per_core_s`, benchmarks/cascade_mc.py).
+  Exact: core-seconds per bin and level,
   :data:`EXACT_CORE_S_PER_BIN_LEVEL` to solve plus :data:`EXACT_WRITE_CORE_S_PER_BIN_LEVEL` to
   store. Evaluation: per (combination, level),
   :data:`EVALUATE_CORE_S_PER_COMBINATION_LEVEL`.
@@ -25,33 +28,35 @@ import shutil
 from dataclasses import dataclass
 from pathlib import Path
 
-from pipeline.sweep.limits import MEASURED_SAMPLES_PER_CORE_S, machine_memory, samples_per_sweep
+from pipeline.sweep import measured
+from pipeline.sweep.limits import (
+    MEASURED_SAMPLES_PER_CORE_S as MEASURED_SAMPLES_PER_CORE_S,  # re-exported: validate's rate
+)
+from pipeline.sweep.limits import (
+    machine_memory,
+    mc_samples_per_core_s,
+    samples_per_sweep,
+)
 from pipeline.sweep.spec import SweepSpec
 
-EXACT_CORE_S_PER_BIN_LEVEL = 2 * 22.9 / (8 * 60 * 2000**2)
-"""benchmarks/cascade_exact.py: 8 St_L x 60 levels at 2000^2 bins in 22.9 s on 2 processes."""
-
-EXACT_WRITE_CORE_S_PER_BIN_LEVEL = 28.4 / (8 * 60 * 2000**2)
-"""benchmarks/sweep_e2e.py paper-inner: encoding, compressing and writing its 480 planes of
-2000^2 took 28.4 worker CPU seconds (``stages_cpu_s["write"]``)."""
-
-EVALUATE_CORE_S_PER_COMBINATION_LEVEL = 1.1 / (640 * 60)
-"""benchmarks/imf_eval.py: 640 combinations x 60 levels at 2000^2 bins in 1.1 s, one core."""
-
-EXACT_STORED_FRACTION = 867_745_057 / (8 * 60 * 2000**2 * 4)
-"""benchmarks/sweep_e2e.py paper-inner: the cascade group's 867,745,057 bytes on disk of its
-float32 cube's 7.68e9 (the cube encoding of ``pipeline.store.quantize``, ``cube_bytes``)."""
+EXACT_CORE_S_PER_BIN_LEVEL = measured.EXACT_CORE_S_PER_BIN_LEVEL
+EXACT_WRITE_CORE_S_PER_BIN_LEVEL = measured.EXACT_WRITE_CORE_S_PER_BIN_LEVEL
+EVALUATE_CORE_S_PER_COMBINATION_LEVEL = measured.EVALUATE_CORE_S_PER_COMBINATION_LEVEL
+EXACT_STORED_FRACTION = measured.EXACT_STORED_FRACTION
 
 WORKER_BASELINE_BYTES = 224e6
 """Peak RSS of a Python process after importing the package's engines, dask.distributed,
 xarray and zarr (``resource.getrusage``)."""
 
-MC_SHARD_BYTES_PER_BIN_LEVEL = (0.73e9 - WORKER_BASELINE_BYTES) / (2000**2 * 60)
-"""benchmarks/cascade_mc.py: one shard at 2000^2 bins, N_max 60 peaked at 0.73 GB."""
+MC_SHARD_BYTES_PER_BIN_LEVEL = (measured.MC_SHARD_PEAK_BYTES - WORKER_BASELINE_BYTES) / (
+    measured.MC_SHARD_BINS**2 * measured.MC_SHARD_LEVELS
+)
+"""One Monte-Carlo shard's peak memory beyond the baseline, per bin and level."""
 
-EXACT_BYTES_PER_BIN = (0.86e9 - WORKER_BASELINE_BYTES) / 2000**2
-"""benchmarks/sweep_e2e.py paper-inner: at most 0.86 GB per worker in six runs, exact solver at
-2000^2 bins evaluating the planes it stores, the worker keeping the memory it frees."""
+EXACT_BYTES_PER_BIN = (measured.EXACT_WORKER_PEAK_BYTES - WORKER_BASELINE_BYTES) / (
+    measured.EXACT_WORKER_BINS**2
+)
+"""An exact worker's peak memory beyond the baseline, per bin of one plane."""
 
 # Per-level float64 outputs of the evaluation (I_P, Phibar, M_g, D_km) and as many temporaries.
 _EVALUATE_BYTES_PER_COMBINATION_LEVEL = 8 * 8
@@ -95,7 +100,8 @@ def estimate_cost(spec: SweepSpec, threads_per_worker: int | None = None) -> Cos
     combos = spec.nebula.combination_count
     samples = samples_per_sweep(spec)
     if c.method == "montecarlo":
-        cascade_s = samples / MEASURED_SAMPLES_PER_CORE_S
+        prune = c.levels if c.prune_level is None else c.prune_level
+        cascade_s = samples / mc_samples_per_core_s(prune)
         # float32 probability, float64 off_grid_probability and stored_mass per level
         cube_bytes = n_st * c.levels * plane * 4 + n_st * c.levels * 8 * 2 * 5  # counts + n, flows
     else:
@@ -170,7 +176,7 @@ def describe(cost: CostEstimate) -> list[str]:
     cpu = ", ".join(f"{k} {_duration(v)}" for k, v in cost.cpu_s.items())
     lines.append(
         f"  CPU time: about {_duration(cost.cpu_total_s)} core time ({cpu}), at rates measured "
-        "on a 2-core development machine (README, Benchmarks); divide by the cores you use"
+        "on a 2-core development machine (docs/benchmarks.md); divide by the cores you use"
     )
     size = f"at most {_gb(cost.store_bytes_max)} uncompressed"
     if cost.store_bytes_expected is not None:

@@ -5,9 +5,9 @@
 the spec (no plan is built, nothing is allocated), so they take microseconds whatever the spec.
 
 * **Work.** A Monte-Carlo sweep generates ``len(St_L) x cascades x sum_N 2^min(N, N_p + 1)``
-  values (docs/model.md #monte-carlo). Above :data:`MAX_SAMPLES` (1e15, about 4,500 core-hours at
-  the 62e6 samples/s per core measured for the kernel on the 2-core development machine,
-  2026-12-12) a sweep would not finish in any reasonable time and is refused.
+  values (docs/model.md #monte-carlo). Above :data:`MAX_SAMPLES` (1e15, thousands of core-hours
+  at the kernel's rate measured on the 2-core development machine, :mod:`pipeline.sweep.measured`)
+  a sweep would not finish in any reasonable time and is refused.
 * **Tasks.** At most :data:`MAX_SHARD_TASKS` shards in all: each is a Dask task and a file.
 * **Memory per worker.** The largest task's memory (estimates below) times the threads per
   worker must fit in the worker's memory limit (the ``--memory-limit`` / ``cluster.memory_limit``
@@ -19,10 +19,12 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+from pipeline.sweep import measured
 from pipeline.sweep.spec import SpecError, SweepSpec
 
 MAX_SAMPLES = 10**15
-MEASURED_SAMPLES_PER_CORE_S = 62e6  # README "Benchmarks": Monte-Carlo kernel, one core
+MEASURED_SAMPLES_PER_CORE_S = measured.MC_SAMPLES_PER_CORE_S
+"""The Monte-Carlo kernel's binned samples per core-second at N_p 10 (docs/benchmarks.md)."""
 MAX_SHARD_TASKS = 100_000
 
 # Bytes per bin of one (St_L, N) plane held at once by each kind of task (upper bounds):
@@ -35,6 +37,15 @@ _MC_REDUCE_BYTES_PER_BIN_LEVEL = 8
 _EXACT_PLANES = 16
 _EVALUATE_PLANES = 3  # one probability plane and two float64 working copies
 _EVALUATE_BYTES_PER_COMBINATION_LEVEL = 8 * 8  # per-level float64 outputs and temporaries
+
+
+def mc_samples_per_core_s(prune_level: int) -> float:
+    """The kernel's measured rate [binned samples per core-second] at the measured prune level
+    nearer to ``prune_level``: more live values per cascade (a higher N_p) run slower."""
+    shallow, deep = measured.MC_PRUNE_LEVEL, measured.MC_DEEP_PRUNE_LEVEL
+    if abs(prune_level - deep) < abs(prune_level - shallow):
+        return float(measured.MC_DEEP_SAMPLES_PER_CORE_S)
+    return float(measured.MC_SAMPLES_PER_CORE_S)
 
 
 def samples_per_sweep(spec: SweepSpec) -> int:
@@ -113,13 +124,14 @@ def check_limits(
             )
         samples = samples_per_sweep(spec)
         if samples > MAX_SAMPLES:
-            hours = samples / MEASURED_SAMPLES_PER_CORE_S / 3600
+            rate = mc_samples_per_core_s(c.levels if c.prune_level is None else c.prune_level)
+            hours = samples / rate / 3600
             raise SpecError(
                 path,
                 "cascade.cascades",
                 f"{c.cascades} cascades x {len(c.St_L)} St_L at levels {c.levels} (prune level "
                 f"{c.prune_level}) is {samples:.3g} samples, about {hours:.3g} core-hours at "
-                f"{MEASURED_SAMPLES_PER_CORE_S:.3g} samples/s; at most {MAX_SAMPLES:.0e} samples "
+                f"{rate:.3g} samples/s; at most {MAX_SAMPLES:.0e} samples "
                 "are allowed",
             )
     if not check_memory:
