@@ -586,7 +586,7 @@ _CLUSTER_FLAGS: tuple[tuple[str, str, type, str], ...] = (
     ("cores", "--cores", int, "slurm: cores (worker threads) per job (default 1)"),
     ("memory", "--memory", str, "slurm: memory per job (default 4GB)"),
     ("interface", "--interface", str, "slurm: network interface, e.g. ib0"),
-    ("tls_ca_file", "--tls-ca-file", str, "CA certificate (PEM) for tls:// (README: Security)"),
+    ("tls_ca_file", "--tls-ca-file", str, "CA certificate (PEM) for tls:// (docs/user-guide.md)"),
     ("tls_cert", "--tls-cert", str, "client certificate (PEM) for tls://"),
     ("tls_key", "--tls-key", str, "client key (PEM) for tls://"),
 )
@@ -601,7 +601,7 @@ def _add_cluster_flags(p: argparse.ArgumentParser, sbatch: bool = False) -> None
             choices=("local", "scheduler", "slurm"),
             default=None,
             help="where workers come from: local (default; scheduler when --scheduler is "
-            "given) or slurm (worker jobs; README: Running on HPC)",
+            "given) or slurm (worker jobs; docs/user-guide.md#slurm)",
         )
     for name, flag, kind, text in _CLUSTER_FLAGS:
         p.add_argument(flag, dest=name, type=kind, default=None, help=text)
@@ -667,7 +667,9 @@ def _add_cluster_commands(sub: argparse._SubParsersAction) -> None:
     )
     s.add_argument("spec", help="sweep spec, a TOML file (docs/spec.md)")
     s.add_argument("--store", default="results", metavar="DIR", help="default: results")
-    s.add_argument("--catalog", default=None, metavar="DIR", help="default: ./catalog")
+    s.add_argument(
+        "--catalog", default=None, metavar="DIR", help="default: $CASCADE_CATALOG, else ./catalog"
+    )
     _add_cluster_flags(s, sbatch=True)
     s.set_defaults(func=cmd_sbatch)
 
@@ -1089,7 +1091,11 @@ def build_parser() -> argparse.ArgumentParser:
         default=0.01,
         help="largest |dlog10| that agrees when neither run has errors (default 0.01)",
     )
-    m.add_argument("--catalog", default=None, help="catalog directory (default ./catalog)")
+    m.add_argument(
+        "--catalog",
+        default=None,
+        help="catalog directory (default: $CASCADE_CATALOG, else ./catalog)",
+    )
     m.add_argument("--json", action="store_true", help="print one JSON object")
     m.set_defaults(func=cmd_compare)
 

@@ -145,7 +145,7 @@ def _forming_table(reader: RunReader) -> str:
 
 def _error_bars(reader: RunReader) -> str:
     """Per ``(St_L, threshold)``: how well the forming peaks are sampled, and their relative
-    standard errors (README, "Error bars"; absent for exact runs)."""
+    standard errors (docs/error-bars.md#jackknife; absent for exact runs)."""
     import numpy as np
     import xarray as xr
 
