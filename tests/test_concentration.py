@@ -1,4 +1,4 @@
-"""Tests of pipeline.model.concentration (docs/model.md#concentration, HC20 §3.4)."""
+"""Tests of pipeline.model.concentration (docs/model.md#concentration, HC20 §3.5)."""
 
 from __future__ import annotations
 

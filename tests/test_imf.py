@@ -284,7 +284,7 @@ def test_imf_peak_leading_dims_and_errors() -> None:
 
 
 # --------------------------------------------------------------------------------------------
-# Production rate (HC20 Eq. 11) with MMSN values at 3 AU computed inline (docs/model.md#nebula)
+# Production rate (HC20 §2.4) with MMSN values at 3 AU computed inline (docs/model.md#nebula)
 # --------------------------------------------------------------------------------------------
 
 

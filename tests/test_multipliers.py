@@ -1,5 +1,5 @@
 """Multiplier parameters and the beta distribution (docs/model.md#levels to #multipliers,
-HC20 Eqs. 1–7)."""
+HC20 §2.1.1–2.1.2)."""
 
 from __future__ import annotations
 

@@ -123,7 +123,7 @@ def test_power_law_passes_through_its_anchors(
     np.testing.assert_allclose(beta_min(n2, p), beta_2, rtol=1e-12)
     np.testing.assert_allclose(beta_S(n2, p), beta_2, rtol=1e-12)
     np.testing.assert_array_equal(beta_min(n2 + np.arange(1, 5), p), beta_2)
-    # the Stokes-number factor of HC20 Eq. 2 does not depend on the parameters
+    # the Stokes-number factor of HC20 §2.1.1 does not depend on the parameters
     St_L = 0.02
     np.testing.assert_allclose(
         beta_C(St_L, n1, p) / beta_min(n1, p), beta_C(St_L, n1) / beta_min(n1), rtol=1e-12

@@ -2,10 +2,10 @@
 
 The documentation pages are read on GitHub and on the site. GitHub needs an HTML anchor to
 give a section a short stable name (``docs/model.md#thresholds``). MyST resolves a link
-``page.md#NAME`` against the page's heading slugs (``myst_slugs``); this extension adds every
+``<page>.md#<name>`` against the page's heading slugs (``myst_slugs``); this extension adds every
 raw ``<a id="NAME"></a>`` of a page to them, pointing at the anchor itself (the HTML builder
 writes the raw anchor unchanged). So one source serves both, and the strict build resolves a
-``page.md#NAME`` link exactly when the page defines NAME, and warns (an error under ``-W``)
+``<page>.md#<name>`` link exactly when the page defines NAME, and warns (an error under ``-W``)
 when it does not.
 """
 
@@ -22,7 +22,7 @@ _LOCAL_LINK = re.compile(r"\]\(#([\w-]+)\)")
 
 
 def _local_links_to_page_links(docname: str, text: str) -> str:
-    """``[text](#NAME)`` becomes ``[text](PAGE.md#NAME)`` where NAME is an HTML anchor of the
+    """``[text](#NAME)`` becomes ``[text](<page>.md#<name>)`` where NAME is an HTML anchor of the
     page: MyST resolves an in-page ``#NAME`` only against heading slugs, a page link also
     against the anchors registered below. Other in-page links are left for MyST to check."""
     names = set(_ANCHOR.findall(text))

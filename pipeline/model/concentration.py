@@ -1,5 +1,5 @@
 """Mass-weighted particle concentration statistics of one cascade level
-(docs/model.md#concentration, HC20 §3.4).
+(docs/model.md#concentration, HC20 §3.5).
 
 For the marginal distribution ``P_C`` of the concentration factor ``C`` at one level, the fraction
 of particles in regions denser than ``C`` is mass-weighted,
@@ -61,7 +61,7 @@ def _exclusive_suffix_fraction(grid: BinGrid, P_C: np.ndarray) -> np.ndarray:
 
 
 def mass_weighted_exceedance(grid: BinGrid, P_C: ArrayLike) -> np.ndarray:
-    """``F_p(>C_i)`` at every bin centre (docs/model.md#concentration, HC20 §3.4) [-].
+    """``F_p(>C_i)`` at every bin centre (docs/model.md#concentration, HC20 §3.5) [-].
 
     ``F_p(>C_i) = sum_{C_k > C_i} C_k P_k / sum_k C_k P_k`` (strictly greater: bin ``i``'s own
     mass is not counted). ``P_C`` has shape ``[..., bins]`` (need not be normalised; must be
@@ -75,7 +75,7 @@ def mass_weighted_exceedance(grid: BinGrid, P_C: ArrayLike) -> np.ndarray:
 def concentration_exceeded_by(grid: BinGrid, P_C: ArrayLike, fractions: ArrayLike) -> np.ndarray:
     """Concentration factor ``C`` with ``F_p(>C) = F`` for each ``F`` in ``fractions`` [-].
 
-    docs/model.md#concentration (HC20 §3.4): the ``C`` exceeded by a mass fraction ``F`` of the
+    docs/model.md#concentration (HC20 §3.5): the ``C`` exceeded by a mass fraction ``F`` of the
     particles.
 
     **Decision (interpolation)**: the nodes are ``(c_i, F_p(>C_i))`` at the bin centres, as

@@ -1,5 +1,5 @@
 """The question scientists ask of the cascade: which concentration do a fraction of the particles
-exceed at a given scale? (docs/model.md#concentration, HC20 §3.4, Fig. 9)
+exceed at a given scale? (docs/model.md#concentration, HC20 §3.5, Fig. 10)
 
 For ``St_L``, ``alpha`` and a location, a spatial scale in km maps to the nearest cascade level,
 ``N = round(3 log2(L/l))`` with ``L = H alpha^(1/2)``; the exact C-marginal of that level (the

@@ -31,9 +31,9 @@ T_NEB = 2.0e6 * YEAR  # nebula lifetime T_neb [s] (docs/model.md#mass-budget)
 
 # Cascade (docs/model.md#multipliers); defaults of ModelParameters
 GAMMA_CORRELATION = 0.3  # probability the larger C share also gets the larger S share [-]
-BETA1_C = 11.0  # beta_min of the concentration multiplier at l_1, HC20 Eq. 4 [-]
-BETA1_S = 22.65  # beta of the enstrophy multiplier at l_1, HC20 Eq. 6 [-]
-BETA2 = 3.0  # beta of both multipliers at l_2 and below, HC20 Eqs. 4, 7 [-]
+BETA1_C = 11.0  # beta_min of the concentration multiplier at l_1, HC20 §2.1.1, beta_min(l) [-]
+BETA1_S = 22.65  # beta of the enstrophy multiplier at l_1, HC20 §2.1.2, beta_S(l) [-]
+BETA2 = 3.0  # beta of both multipliers at l_2 and below, HC20 §2.1.1–2.1.2 [-]
 L1_OVER_L = 0.5  # l_1 / L [-]
 L2_OVER_L = 1.0 / 16.0  # l_2 / L [-]
 

@@ -127,7 +127,7 @@ def evaluate_stokes(
     Phibar_sel = np.stack(phibar_cols, axis=-1)
     l_N = L[:, None] * scale_ratio(lev)[None, :]
 
-    # HC20 Eq. 11 (docs/model.md#imf): layer height limited by the Kelvin–Helmholtz scale H
+    # HC20 §2.4, production rate (docs/model.md#imf): layer height limited by the K-H scale H
     # sqrt(beta~)
     h_d = nebula.particle_layer_thickness(a, St_L, sel["alpha"])
     beta_t = nebula.pressure_gradient_parameter(a, sel["F_beta"])
@@ -230,7 +230,7 @@ class _PeakContext(NamedTuple):
 
 
 def _peak_outputs(I_P_sel: np.ndarray, Phibar_sel: np.ndarray, ctx: _PeakContext) -> _PeakOutputs:
-    """Masses, diameters, the IMF peak and the production rate (docs/model.md#imf, HC20 Eq. 11).
+    """Masses, diameters, the IMF peak and the production rate (docs/model.md#imf, HC20 §2.4).
 
     One code path for the full sample and for every jackknife replicate (the replicates are
     passed as extra rows, with ``l_N``, ``rho_g`` and ``h`` repeated).

@@ -1,6 +1,6 @@
 """Planetesimal IMF: region integrals over the threshold region, clump masses, peak, rates.
 
-docs/model.md#imf (HC20 §2.4, Eq. 11). For one ``(St_L, N)`` the one-point distribution is a grid
+docs/model.md#imf (HC20 §2.4). For one ``(St_L, N)`` the one-point distribution is a grid
 ``P[i, j]`` of probabilities per bin (``i`` = log10 C bin, ``j`` = log10 S bin,
 docs/model.md#monte-carlo). The planetesimal-forming region ``R_N`` (docs/model.md#thresholds) is,
 with ``c_i``/``s_j`` the bin centres in
@@ -450,7 +450,7 @@ def imf_peak(
 
 
 # --------------------------------------------------------------------------------------------
-# Production rate (docs/model.md#imf, HC20 Eq. 11)
+# Production rate (docs/model.md#imf, HC20 §2.4)
 # --------------------------------------------------------------------------------------------
 
 
@@ -458,7 +458,7 @@ def production_layer_height(h_d: ArrayLike, H: ArrayLike, beta_tilde: ArrayLike)
     """Thickness of the planetesimal-producing layer ``h = min(h_d, H sqrt(beta~))`` [cm].
 
     ``h_d`` [cm] settled particle layer, ``H`` [cm] gas scale height, ``beta_tilde`` [-] the
-    pressure-gradient parameter (docs/model.md#nebula, #imf; HC20 Eq. 11).
+    pressure-gradient parameter (docs/model.md#nebula, #imf; HC20 §2.4).
     """
     h_d = np.asarray(h_d, dtype=np.float64)
     H = np.asarray(H, dtype=np.float64)
@@ -474,7 +474,7 @@ def production_rate(
     Phibar_peak: ArrayLike,
     T_pa: ArrayLike,
 ) -> np.ndarray:
-    """Planetesimal mass production rate in the annulus (HC20 Eq. 11, docs/model.md#imf) [g s^-1].
+    """Planetesimal mass production rate in the annulus (HC20 §2.4, docs/model.md#imf) [g s^-1].
 
     ``Mdot_pa = 2 pi (a2^2 - a1^2) h rho_g I_P,peak Phibar_peak / T_pa`` with the annulus
     ``[a1_cm, a2_cm]`` [cm], layer height ``h`` [cm], gas density ``rho_g`` [g cm^-3], peak

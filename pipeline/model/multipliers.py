@@ -1,5 +1,5 @@
 """Cascade levels, scales and the beta-distributed multipliers (docs/model.md#levels to
-#multipliers, HC20 Eqs. 1–7).
+#multipliers, HC20 §2.1.1–2.1.2).
 
 A level-``N`` cell has size ``l_N = 2^(-N/3) L``. A split hands fractions ``m`` and ``1 - m`` of a
 cell's content to its two children, with ``m`` drawn from the symmetric beta distribution of
@@ -15,13 +15,13 @@ from scipy import special
 
 from pipeline.model.parameters import DEFAULT_PARAMETERS, ModelParameters
 
-# HC20 Eq. 3 (docs/model.md#beta-c). The widths and scales of HC20 Eqs. 4–7 (beta_1, beta_2,
-# beta_S1, l_1, l_2) are model parameters (pipeline.model.parameters), passed to every function
-# here.
+# HC20 §2.1.1, beta_C's Stokes-number factor (docs/model.md#beta-c). The widths and scales of
+# HC20 §2.1.1–2.1.2 (beta_1, beta_2, beta_S1, l_1, l_2) are model parameters
+# (pipeline.model.parameters), passed to every function here.
 A1, A2, B1, B2 = 0.15, 0.45, -1.2, 1.55
 ST_L_MIN = 1e-12
 """Smallest St_L accepted (spec, CLI). There ``beta_C`` ~ 4e14: the multipliers are 1/2 to ~1e-7
-and the cascade no longer clusters; far below, ``(St/A1)^B1`` overflows float64 (HC20 Eq. 5)."""
+and the cascade no longer clusters; far below, ``(St/A1)^B1`` overflows float64 (HC20 §2.1.1)."""
 
 
 def scale_ratio(N: ArrayLike) -> np.ndarray:
@@ -60,7 +60,7 @@ def _piecewise_power_law(
 
 
 def beta_min(N: ArrayLike, params: ModelParameters = DEFAULT_PARAMETERS) -> np.ndarray:
-    """``beta_min(l_N)`` of the concentration multiplier, HC20 Eq. 4 (docs/model.md#beta-c) [-].
+    """``beta_min(l_N)`` of the concentration multiplier (HC20 §2.1.1; docs/model.md#beta-c) [-].
 
     ``params.beta_1`` at ``l_1 = params.ell_1 L``, ``params.beta_2`` at ``l_2`` and below.
     """
@@ -72,7 +72,7 @@ def beta_min(N: ArrayLike, params: ModelParameters = DEFAULT_PARAMETERS) -> np.n
 def beta_C(
     St_L: ArrayLike, N: ArrayLike, params: ModelParameters = DEFAULT_PARAMETERS
 ) -> np.ndarray:
-    """Beta parameter of the concentration multiplier at level ``N``, HC20 Eqs. 2–5 [-].
+    """Beta parameter of the concentration multiplier at level ``N``, HC20 §2.1.1, beta_C [-].
 
     ``beta_C = [(St_l/a1)^b1 + (St_l/a2)^b2] beta_min(l_N)`` with ``St_l = St_L 2^(2N/9)``.
     """
@@ -81,7 +81,7 @@ def beta_C(
 
 
 def beta_S(N: ArrayLike, params: ModelParameters = DEFAULT_PARAMETERS) -> np.ndarray:
-    """Beta parameter of the enstrophy multiplier at level ``N``, HC20 Eqs. 6–7 [-].
+    """Beta parameter of the enstrophy multiplier at level ``N``, HC20 §2.1.2, beta_S [-].
 
     ``params.beta_S1`` at ``l_1``, ``params.beta_2`` at ``l_2`` and below.
     """
@@ -105,8 +105,8 @@ def split_betas(
 def beta_pdf(m: ArrayLike, beta: ArrayLike) -> np.ndarray:
     """Normalised symmetric beta density ``Gamma(2b)/Gamma(b)^2 (m(1-m))^(b-1)`` on [0, 1].
 
-    docs/model.md#multipliers (HC20 Eq. 1 with its normalisation typo corrected). Evaluated in log
-    space so that ``beta`` up to 1e6 and beyond stays finite.
+    docs/model.md#multipliers (HC20 §2.1.1's density, its normalisation typo corrected). Evaluated
+    in log space so that ``beta`` up to 1e6 and beyond stays finite.
     """
     m = np.asarray(m, dtype=np.float64)
     b = np.asarray(beta, dtype=np.float64)

@@ -2,9 +2,10 @@
 
 HC20 bracket several of their inputs as uncertain: the anticorrelation ``Gamma`` (§2.1.3), the
 multiplier widths ``beta_1``, ``beta_2``, ``beta_S1`` and the scales ``l_1``, ``l_2`` at which
-they are anchored (Eqs. 4–7), the critical Weber number ``We*`` of the ram-pressure threshold
-(§2.3.3, "somewhere between 1 and 10"; they use 1), the mass-loading limit ``Phi_limit`` of the
-IMF peak (§2.4), the planetesimal density ``rho_s`` and a prefactor of the rotation threshold
+they are anchored (HC20 §2.1.1–2.1.2), the critical Weber number ``We*`` of the ram-pressure
+threshold (§2.3.3, "somewhere between 1 and 10"; they use 1), the mass-loading limit
+``Phi_limit`` of the IMF peak (§2.4), the planetesimal density ``rho_s`` and a prefactor of the
+rotation threshold
 ``Phi_1``. :class:`ModelParameters` holds all of them; every function of ``pipeline.model`` that
 uses one takes the object as an argument (default :data:`DEFAULT_PARAMETERS`),
 so no function reads a module-level model constant that a sweep can change, and the physics stays
@@ -53,11 +54,11 @@ class ModelParameters:
     gamma : probability that the child with the larger C share also gets the larger S share
         (docs/model.md#anticorrelation, HC20 §2.1.3) [-], in [0, 1].
     beta_1, beta_2 : ``beta_min`` of the concentration multiplier at ``l_1`` and at ``l_2`` (and
-        below), docs/model.md#multipliers (HC20 Eq. 4) [-]. ``beta_2`` is also the enstrophy
-        multiplier's value at ``l_2`` and below (HC20 Eq. 7; both are 3 in HC20).
+        below), docs/model.md#multipliers (HC20 §2.1.1) [-]. ``beta_2`` is also the enstrophy
+        multiplier's value at ``l_2`` and below (HC20 §2.1.2; both are 3 in HC20).
     ell_1, ell_2 : the scales ``l_1``, ``l_2`` of the piecewise power law, in units of the
         largest eddy ``L`` [-], ``0 < ell_2 < ell_1 <= 1``.
-    beta_S1 : ``beta_S`` at ``l_1`` (docs/model.md#multipliers, HC20 Eq. 6) [-].
+    beta_S1 : ``beta_S`` at ``l_1`` (docs/model.md#multipliers, HC20 §2.1.2, beta_S(l)) [-].
     We_star : critical Weber number of the ram-pressure threshold ``Phi_2``
         (docs/model.md#thresholds, HC20 §2.3.3) [-].
     phi_limit : mass-loading limit of a trusted IMF peak (docs/model.md#imf) [-].

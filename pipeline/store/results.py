@@ -59,7 +59,7 @@ DESCRIPTIONS: dict[str, str] = {
     "I_P_peak": "I_P at the IMF peak",
     "Phibar_peak": "Phibar at the IMF peak",
     "M_peak_g": "planetesimal mass at the IMF peak",
-    "Mdot_pa": "planetesimal production rate in the annulus (HC20 Eq. 11, docs/model.md#imf)",
+    "Mdot_pa": "planetesimal production rate in the annulus (HC20 §2.4, docs/model.md#imf)",
     "Mdot_ratio": "Mdot_pa / Mdot_goal (the group attribute Mdot_goal_g_per_s)",
     "r_p_cm": "particle radius of this St_L (docs/model.md#drag)",
     "over_mass_limit": "no forming level has Phibar <= phi_limit: the peak was taken above the "
