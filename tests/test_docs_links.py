@@ -141,3 +141,44 @@ def test_the_checker_finds_what_it_looks_for(tmp_path: Path) -> None:
     assert dangling_section_references(page, text, tmp_path) == [
         "docs/guide.md:3: 'Security': no such section in this page"
     ]
+
+
+def test_site_extensions_keep_anchors_and_docstrings(tmp_path: Path) -> None:
+    """The two Sphinx extensions of docs/_ext: in-page links to HTML anchors become page links
+    (which the strict build resolves or rejects), and numpy-style sections whose 'type' is a
+    sentence become a rubric and a definition list, every other line unchanged."""
+    import sys
+
+    sys.path.insert(0, str(ROOT / "docs" / "_ext"))
+    import html_anchors
+    import prose_docstrings
+
+    page = '<a id="peak"></a>\n## Peak\nsee [the peak](#peak) and [a heading](#other)\n'
+    assert html_anchors._local_links_to_page_links("docs/model", page) == page.replace(
+        "](#peak)", "](model.md#peak)"
+    )
+    lines = [
+        "Draw it.",
+        "",
+        "Parameters",
+        "----------",
+        "peaks : ``D_peak_km`` over",
+        "    the combinations.",
+        "panels : ``alpha`` or ``St_L``.",
+        "",
+        "Done.",
+    ]
+    assert prose_docstrings.rewrite_sections(lines) == [
+        "Draw it.",
+        "",
+        ".. rubric:: Parameters",
+        "",
+        "``peaks``",
+        "    ``D_peak_km`` over",
+        "    the combinations.",
+        "``panels``",
+        "    ``alpha`` or ``St_L``.",
+        "",
+        "",
+        "Done.",
+    ]

@@ -11,7 +11,7 @@ to 64 KiB, so heap memory goes back to the kernel as soon as it is free.
 from the heap and freed blocks stay there for the next level's arrays. The resident size then
 stays at the task's peak working set instead of falling between levels; nothing else changes
 (no value computed depends on where memory comes from). ``benchmarks/sweep_e2e.py paper-inner``
-measured the effect (README, benchmark table). Only glibc has these knobs; elsewhere it does
+measured the effect (docs/benchmarks.md#table). Only glibc has these knobs; elsewhere it does
 nothing.
 """
 
