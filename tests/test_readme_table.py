@@ -79,3 +79,17 @@ def test_replace_block_needs_its_markers() -> None:
         assert "'x'" in str(err)
     else:
         raise AssertionError("a missing block must stop the generator")
+
+
+def test_check_mode_exit_status() -> None:
+    """``readme_table.py --check`` exits 0 on the committed tree (and names nothing stale)."""
+    import subprocess
+
+    out = subprocess.run(
+        [sys.executable, str(ROOT / "benchmarks" / "readme_table.py"), "--check"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert out.returncode == 0, out.stdout + out.stderr
+    assert "stale" not in out.stdout
