@@ -246,8 +246,10 @@ def _error_bars_memory(d: dict) -> list[tuple[str, str, str]]:
 
 def _sensitivity(d: dict) -> list[tuple[str, str, str]]:
     rows = []
-    for dim, names in (("We_star", "inner-baseline, inner-We3, inner-We10"),
-                       ("gamma", "inner-gamma0.2, inner-baseline, inner-gamma0.4")):
+    for dim, names in (
+        ("We_star", "inner-baseline, inner-We3, inner-We10"),
+        ("gamma", "inner-gamma0.2, inner-baseline, inner-gamma0.4"),
+    ):
         if f"{dim}_wall_s_total" not in d:
             continue
         walls = ", ".join(f"{k} {_s(v)}" for k, v in d["wall_s"].items() if k in names)
@@ -271,7 +273,6 @@ def _demo_loaded(d: dict) -> list[tuple[str, str, str]]:
             "(the loaded figure)",
         )
     ]
-
 
 
 def _paper_inner_loaded(d: dict) -> list[tuple[str, str, str]]:
@@ -305,8 +306,6 @@ SOURCES: tuple[tuple[str, Callable[[dict], list[tuple[str, str, str]]]], ...] = 
 )
 
 
-
-
 def _load(results: Path, name: str) -> dict | None:
     path = results / f"{name}.json"
     return json.loads(path.read_text()) if path.exists() else None
@@ -334,8 +333,10 @@ def measured_module(results: Path = RESULTS) -> str:
     ev = _load(results, "imf_eval")
     pi = _load(results, "paper_inner")
     if mc is None or ex is None or ev is None or pi is None:
-        raise SystemExit("benchmarks/results: cascade_mc, cascade_exact, imf_eval and "
-                         "paper_inner.json are needed for pipeline/sweep/measured.py")
+        raise SystemExit(
+            "benchmarks/results: cascade_mc, cascade_exact, imf_eval and "
+            "paper_inner.json are needed for pipeline/sweep/measured.py"
+        )
     inner = load_spec(ROOT / "sweeps" / "paper-inner.toml").cascade
     inner_bin_levels = len(inner.St_L) * inner.levels * inner.bins**2
     c = ex["config"]
@@ -539,14 +540,38 @@ def _cost_lines(sweep: Path) -> list[str]:
 
 
 def _readme_runtimes(results: Path) -> str | None:
-    quick, inner = _quickstart_runtime(results), _paper_inner_runtime(results)
-    if not quick and not inner:
+    """A table: each sweep's end-to-end time on the development machine with little other load,
+    and with other work loading it, each with the load average its JSON recorded."""
+    eb, dl = _load(results, "error_bars_sweeps"), _load(results, "demo_loaded")
+    pi, pl = _load(results, "paper_inner"), _load(results, "paper_inner_loaded")
+
+    def loaded(d: dict | None) -> str:
+        if d is None:
+            return "not measured"
+        before, after = d["load_average_before"][0], d["load_average_after"][0]
+        return f"{_s(d['wall_s'])} (load average {before:.0f} before, {after:.0f} after)"
+
+    rows = []
+    if eb is not None and "quickstart" in eb:
+        walls = " and ".join(_s(w) for w in sorted(eb["quickstart"]["wall_s_with_errors"]))
+        rows.append(
+            (
+                "`quickstart.toml` (the demo's sweep)",
+                f"{walls} (load average not recorded)",
+                loaded(dl),
+            )
+        )
+    if pi is not None:
+        idle = f"{_s(pi['wall_s'])} (load average {pi['load_average_before'][0]:.1f})"
+        rows.append(("`paper-inner.toml`", idle, loaded(pl)))
+    if not rows:
         return None
-    lines = []
-    if quick:
-        lines.append("- `sweeps/quickstart.toml` (the demo's sweep): " + "; ".join(quick) + ".")
-    if inner:
-        lines.append("- `sweeps/paper-inner.toml`: " + "; ".join(inner) + ".")
+    lines = [
+        "| sweep, 2 workers, end to end | 2-core development machine | the same "
+        "machine loaded by other work |",
+        "|---|---|---|",
+        *("| " + " | ".join(r) + " |" for r in rows),
+    ]
     return "\n".join(lines)
 
 
@@ -623,9 +648,7 @@ def render_all(results: Path = RESULTS, root: Path = ROOT) -> dict[Path, str]:
         rel = sweep.relative_to(root).as_posix()
         text = sweep.read_text()
         estimate = "cascade validate estimates (the rates of docs/benchmarks.md):"
-        text = replace_block(
-            text, "cost", _comment([estimate, *_cost_lines(sweep)]), comment="#"
-        )
+        text = replace_block(text, "cost", _comment([estimate, *_cost_lines(sweep)]), comment="#")
         if rel in SWEEP_MEASURED:
             found = SWEEP_MEASURED[rel](results)
             lines = ["Measured: " + "; ".join(found) + "."] if found else []

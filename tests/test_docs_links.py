@@ -125,7 +125,7 @@ def test_the_checker_finds_what_it_looks_for(tmp_path: Path) -> None:
     assert dangling_section_references(tmp_path / "a.py", good, tmp_path) == []
     bad = (
         'README, "Security"\n(README: Layout)\ndocs/spec.md "Fenced"\ndocs/none.md "Identity"\n'
-        '(jobs; README: Running on a cluster)\nsee README, Security)\n'
+        "(jobs; README: Running on a cluster)\nsee README, Security)\n"
         'not a title: (README, and more); Path("README.md").read_text(encoding="utf-8")'
     )
     assert dangling_section_references(tmp_path / "a.py", bad, tmp_path) == [
