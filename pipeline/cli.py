@@ -780,6 +780,38 @@ def cmd_report(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_explore(args: argparse.Namespace) -> int:
+    from pipeline.figures.explore import default_explorer_path, write_explorer
+
+    out = Path(args.output) if args.output else None
+    if out is not None:
+        if out.suffix.lower() not in (".html", ".htm"):
+            raise UsageError(f"-o {out}: the explorer is HTML; give a .html file name")
+        if not out.parent.is_dir():
+            raise UsageError(f"-o {out}: directory {out.parent} does not exist")
+    reader = _open_run_for_figures(args.run, args.catalog)
+    assert reader is not None
+    path = write_explorer(reader, out or default_explorer_path(reader))
+    print(f"explorer: {path} ({path.stat().st_size / 1e6:.1f} MB)")
+    return 0
+
+
+def _register_explore_command(sub: argparse._SubParsersAction) -> None:
+    ex = sub.add_parser(
+        "explore",
+        help="one self-contained interactive HTML page for a run (docs/explore.md)",
+        description="Every forming combination's IMF peak, filtered live; hover for its "
+        "parameters, click for its IMF and thresholds. Opens from disk, offline.",
+    )
+    ex.add_argument("run", help="run store path or catalog name")
+    ex.add_argument(
+        "-o", "--output", default=None, help="HTML file (default: <name>-explore.html beside "
+        "the store)"
+    )  # fmt: skip
+    ex.add_argument("--catalog", default=None, help="catalog directory (default ./catalog)")
+    ex.set_defaults(func=cmd_explore)
+
+
 def _register_figure_commands(sub: argparse._SubParsersAction) -> None:
     from pipeline.figures.names import KINDS
 
@@ -1094,6 +1126,7 @@ def build_parser() -> argparse.ArgumentParser:
     m.set_defaults(func=cmd_compare)
 
     _register_figure_commands(sub)
+    _register_explore_command(sub)
     return p
 
 
