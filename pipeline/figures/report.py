@@ -22,6 +22,7 @@ from functools import partial
 from pathlib import Path
 
 from pipeline.figures._common import fmt, png_bytes
+from pipeline.figures.explore import explorer_link_html
 from pipeline.figures.kinds import KINDS, Drawn, SelectionError, make_figure
 from pipeline.figures.peaks import PLAUSIBLE_BAND
 from pipeline.store.reader import RunReader
@@ -272,6 +273,7 @@ def render_report(reader: RunReader) -> str:
         f"({fmt(reader.region.a_au)} AU); {len(reader.St_L)} St_L, levels "
         f"{min(reader.levels)}–{max(reader.levels)}, {reader.grid.bins}² bins. "
         "Hartlep &amp; Cuzzi 2020 (ApJ 892:120) cascade model.</p>",
+        explorer_link_html(reader),  # "" unless `cascade explore` wrote one beside the store
         "<h2>Provenance</h2>",
         _provenance(reader),
         "<h2>Spec</h2>",
