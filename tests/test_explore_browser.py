@@ -1,0 +1,331 @@
+"""`cascade explore` pages driven in Debian's headless Chromium through Playwright.
+
+Filters change the number of points shown to the count the store gives; clicking a point loads
+that combination's IMF (compared with the store); hovering shows its parameters; the page makes
+no network request and logs no console error; a screenshot is not blank. With CI set, a missing
+browser fails these tests instead of skipping them.
+"""
+
+from __future__ import annotations
+
+import io
+import os
+import re
+import shutil
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+import xarray as xr
+from matplotlib import image as mpimg
+
+from pipeline.figures.explore import FILTER_PREFIX, MODEL_NAMES, write_explorer
+from pipeline.store.reader import SELECTOR_DIMS, open_reader
+
+CHROMIUM_ARGS = [
+    "--no-sandbox",
+    "--disable-gpu",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+]
+VIEWPORT = {"width": 1400, "height": 1300}
+
+# Screen position (CSS pixels in the page) of every point shown, from the peaks plot's scales.
+POINTS_ON_SCREEN = """() => {
+  const walk = (v) => {
+    if (v.model && v.model.name === 'explore-peaks-figure') return v;
+    for (const c of (v.child_views ?? [])) { const f = walk(c); if (f) return f; }
+    return null;
+  };
+  let view = null;
+  for (const r of Object.values(Bokeh.index)) view = view ?? walk(r);
+  const s = Bokeh.documents[0].get_model_by_name('explore-points');
+  const box = view.canvas_view.el.getBoundingClientRect();
+  const f = view.frame.bbox;
+  return {
+    frame: [box.left + f.left, box.top + f.top, box.left + f.right, box.top + f.bottom],
+    x: Array.from(s.data.D_peak_km, (d) => box.left + view.frame.x_scale.compute(d)),
+    y: Array.from(s.data.Mdot_ratio, (m) => box.top + view.frame.y_scale.compute(m)),
+  };
+}"""
+
+
+def chromium_binary() -> str:
+    found = shutil.which("chromium") or shutil.which("chromium-browser")
+    if found:
+        return found
+    if os.environ.get("CI", "").lower() in ("1", "true", "yes"):
+        pytest.fail("chromium is not installed; .ci/run installs Debian's chromium package")
+    pytest.skip("chromium is not installed (apt-get install chromium)")
+
+
+@pytest.fixture(scope="module")
+def pages(figure_runs, tmp_path_factory) -> dict[str, Path]:
+    where = tmp_path_factory.mktemp("explore-pages")
+    return {
+        method: write_explorer(open_reader(store), where / f"{method}.html")
+        for method, store in figure_runs.items()
+    }
+
+
+@pytest.fixture(scope="module")
+def browser():
+    """One headless Chromium (the system's, fresh profile) for the module; closed after."""
+    binary = chromium_binary()
+    from playwright.sync_api import sync_playwright
+
+    profile = tempfile.mkdtemp(prefix="cascade-explore-chromium-")
+    try:
+        with sync_playwright() as pw:
+            context = pw.chromium.launch_persistent_context(
+                profile,
+                executable_path=binary,
+                headless=True,
+                args=CHROMIUM_ARGS,
+                viewport=VIEWPORT,
+            )
+            try:
+                yield context
+            finally:
+                context.close()
+    finally:
+        shutil.rmtree(profile, ignore_errors=True)
+
+
+class OpenPage:
+    """A page of ``browser`` at ``path`` with every console message, page error and request."""
+
+    def __init__(self, browser, path: Path) -> None:
+        self.path = path
+        self.console: list[tuple[str, str]] = []
+        self.errors: list[str] = []
+        self.requests: list[str] = []
+        self.page = browser.new_page()
+        self.page.on("console", lambda m: self.console.append((m.type, m.text)))
+        self.page.on("pageerror", lambda e: self.errors.append(str(e)))
+        self.page.on("request", lambda r: self.requests.append(r.url))
+        self.page.goto(path.as_uri())
+        self.page.wait_for_function(
+            "() => window.Bokeh && Bokeh.documents.length > 0 && Bokeh.documents[0].is_idle",
+            timeout=60_000,
+        )
+
+    def js(self, code: str, arg=None):
+        return self.page.evaluate(code, arg)
+
+    def model(self, name: str, attribute: str):
+        return self.js(
+            "([n, a]) => { const v = Bokeh.documents[0].get_model_by_name(n)[a];"
+            " return (v && v.length !== undefined && typeof v !== 'string') ? Array.from(v) : v; }",
+            [name, attribute],
+        )
+
+    def column(self, source: str, column: str) -> list:
+        return self.js(
+            "([n, c]) => Array.from(Bokeh.documents[0].get_model_by_name(n).data[c])",
+            [source, column],
+        )
+
+    def set_model(self, name: str, attribute: str, value) -> None:
+        self.js(
+            "([n, a, v]) => { Bokeh.documents[0].get_model_by_name(n)[a] = v; }",
+            [name, attribute, value],
+        )
+
+    def shown(self) -> int:
+        """Points shown, from the points' source, checked against the count the page prints."""
+        n = len(self.column(MODEL_NAMES["points"], "combo"))
+        text = self.model(MODEL_NAMES["count"], "text")
+        assert f'data-shown="{n}"' in text, text
+        # the printed count is the rendered text of the count Div
+        self.page.get_by_text(re.compile(rf"^{n} of \d+ forming combinations shown")).wait_for()
+        return n
+
+    def close(self) -> None:
+        self.page.close()
+
+
+@pytest.fixture(scope="module")
+def exact_page(browser, pages):
+    page = OpenPage(browser, pages["exact"])
+    yield page
+    page.close()
+
+
+@pytest.fixture(scope="module")
+def exact_table(figure_runs):
+    """One row per combination of the exact run, read with xarray alone (not the explorer)."""
+    raw = xr.open_zarr(figure_runs["exact"], group="imf").load()
+    table = raw.drop_dims("N").to_dataframe().reset_index()
+    return table[table["forms_planetesimals"].to_numpy(dtype=bool)].reset_index(drop=True)
+
+
+def test_page_loads_offline_without_errors_and_is_not_blank(exact_page, exact_table, tmp_path):
+    p = exact_page
+    assert p.requests == [p.path.as_uri()]  # the file itself, nothing else
+    assert p.errors == []
+    assert [m for m in p.console if m[0] in ("error", "warning")] == []
+    assert p.shown() == len(exact_table) > 20
+    assert p.model(MODEL_NAMES["count"], "text").count(f"of {len(exact_table)} forming") == 1
+    shot = tmp_path / "explore.png"
+    p.page.screenshot(path=str(shot))
+    pixels = mpimg.imread(io.BytesIO(shot.read_bytes()), format="png")
+    assert pixels.shape[:2] == (VIEWPORT["height"], VIEWPORT["width"])
+    rgb = pixels[..., :3]
+    gray = rgb.mean(axis=-1)
+    assert (gray < 0.3).mean() > 0.003  # text, axes
+    assert np.unique(np.round(rgb.reshape(-1, 3), 2), axis=0).shape[0] > 30  # coloured points
+
+
+def test_clicking_filters_shows_the_stores_count(exact_page, exact_table):
+    p, t = exact_page, exact_table
+    relaxed = p.page.get_by_label("relaxed", exact=True)
+    relaxed.click()  # un-tick the relaxed threshold variant
+    nominal = t[t["threshold"] == "nominal"]
+    assert p.shown() == len(nominal) < len(t)
+    assert p.model(f"{FILTER_PREFIX}threshold", "active") == [0]
+    p.page.get_by_label("0.0001", exact=True).click()  # and alpha = 1e-4
+    assert p.shown() == int((nominal["alpha"] == 1e-3).sum())
+    assert set(p.column(MODEL_NAMES["points"], "alpha")) <= {1e-3}
+    relaxed.click()
+    p.page.get_by_label("0.0001", exact=True).click()
+    assert p.shown() == len(t)
+    # every swept dimension has a filter; un-ticking all of one shows nothing
+    for d in SELECTOR_DIMS:
+        p.set_model(f"{FILTER_PREFIX}{d}", "active", [])
+        assert p.shown() == 0
+        labels = p.model(f"{FILTER_PREFIX}{d}", "labels")
+        assert len(labels) >= 2
+        p.set_model(f"{FILTER_PREFIX}{d}", "active", list(range(len(labels))))
+        assert p.shown() == len(t)
+
+
+def test_band_and_mass_limit_options_show_the_stores_count(exact_page, exact_table):
+    p, t = exact_page, exact_table
+    ratio = t["Mdot_ratio"].to_numpy()
+    over = t["over_mass_limit"].to_numpy(dtype=bool)
+    assert 0 < over.sum() < len(t)
+    p.set_model(MODEL_NAMES["options"], "active", [])  # hide peaks above the limit
+    assert p.shown() == int((~over).sum())
+    assert set(p.column(MODEL_NAMES["points"], "over")) == {"no"}
+    lo, hi = np.quantile(np.log10(ratio), [0.25, 0.75])
+    lo, hi = np.floor(lo * 4) / 4, np.ceil(hi * 4) / 4  # on the slider's 0.25 steps
+    p.set_model(MODEL_NAMES["band"], "value", [lo, hi])
+    p.set_model(MODEL_NAMES["options"], "active", [0, 1])  # all peaks, only inside the band
+    inside = (ratio >= 10.0**lo) & (ratio <= 10.0**hi)
+    assert 0 < p.shown() == int(inside.sum()) < len(t)
+    p.set_model(MODEL_NAMES["options"], "active", [0])
+    assert p.shown() == len(t)
+    text = p.model(MODEL_NAMES["count"], "text")
+    assert f"; {int(inside.sum())} with a rate inside" in text
+    p.set_model(MODEL_NAMES["band"], "value", [-2, 2])
+
+
+def _isolated_point(p: OpenPage) -> tuple[int, float, float]:
+    """The shown point farthest from every other (so the mouse hits it alone), inside the frame."""
+    g = p.js(POINTS_ON_SCREEN)
+    x, y = np.asarray(g["x"]), np.asarray(g["y"])
+    left, top, right, bottom = g["frame"]
+    inside = (x > left + 10) & (x < right - 10) & (y > top + 10) & (y < bottom - 10)
+    d = np.hypot(x[:, None] - x[None, :], y[:, None] - y[None, :])
+    np.fill_diagonal(d, np.inf)
+    score = np.where(inside, d.min(axis=1), -1.0)
+    k = int(np.argmax(score))
+    assert score[k] > 12, "no point is clear of the others"
+    return k, float(x[k]), float(y[k])
+
+
+def _selectors(p: OpenPage, k: int) -> dict:
+    source = MODEL_NAMES["points"]
+    return {d: p.column(source, d)[k] for d in SELECTOR_DIMS}
+
+
+def test_hover_shows_the_points_parameters(exact_page, exact_table):
+    p = exact_page
+    k, x, y = _isolated_point(p)
+    p.page.mouse.move(x - 40, y - 40)
+    p.page.mouse.move(x, y, steps=5)
+    tip = p.page.locator(".bk-tooltip-content").first
+    tip.wait_for()
+    text = tip.inner_text()
+    sel = _selectors(p, k)
+    row = exact_table.loc[
+        np.logical_and.reduce([exact_table[d] == v for d, v in sel.items()])
+    ].iloc[0]  # fmt: skip
+    for label, value in (
+        ("St_L", f"{row['St_L']:g}"),
+        ("alpha", f"{row['alpha']:g}"),
+        ("F_rho", f"{row['F_rho']:g}"),
+        ("A/A_o", f"{row['A_ratio']:g}"),
+        ("F_beta", f"{row['F_beta']:g}"),
+        ("threshold", row["threshold"]),
+        ("particle radius", f"{row['r_p_cm']:.3g} cm"),
+        ("D_peak", f"{row['D_peak_km']:.4g} km"),
+        ("Mdot_pa/Mdot_goal", f"{row['Mdot_ratio']:.4g}"),
+        ("peak level N", f"{int(row['N_peak'])}"),
+    ):
+        assert re.search(rf"^{re.escape(label)}:\s*{re.escape(value)}$", text, re.M), (label, text)
+    limit = "above the mass-loading limit" if row["over_mass_limit"] else "within the limit"
+    assert limit in text
+    p.page.mouse.move(5, 5)
+
+
+def test_clicking_a_point_loads_its_imf_from_the_store(exact_page, figure_runs):
+    p = exact_page
+    k, x, y = _isolated_point(p)
+    p.page.mouse.click(x, y)
+    p.page.wait_for_function(
+        "() => Bokeh.documents[0].get_model_by_name('explore-imf').data.D.length > 0"
+    )
+    assert p.js("() => Bokeh.documents[0].get_model_by_name('explore-points').selected.indices")[
+        0
+    ] == k  # fmt: skip
+    sel = _selectors(p, k)
+    stored = xr.open_zarr(figure_runs["exact"], group="imf").sel(sel).load()
+    I_P, D = stored["I_P"].values, stored["D_km"].values
+    drawn = np.isfinite(D) & (I_P > 0)
+    imf = MODEL_NAMES["imf"]
+    np.testing.assert_array_equal(p.column(imf, "N"), stored["N"].values[drawn])
+    np.testing.assert_allclose(p.column(imf, "I"), I_P[drawn], rtol=1e-6)
+    np.testing.assert_allclose(p.column(imf, "D"), D[drawn], rtol=1e-6)
+    # levels above the mass-loading limit are the hollow ones
+    above = stored["Phibar"].values[drawn] > 100.0
+    np.testing.assert_allclose(p.column("explore-imf-above", "I"), I_P[drawn][above], rtol=1e-6)
+    np.testing.assert_allclose(p.column("explore-imf-peak", "D"), [stored["D_peak_km"]], rtol=1e-12)
+    assert p.column("explore-imf-errors", "D") == []  # exact: no error bars
+    label = (
+        f"St_L={sel['St_L']:g} alpha={sel['alpha']:g} F_rho={sel['F_rho']:g} "
+        f"A/A_o={sel['A_ratio']:g} F_beta={sel['F_beta']:g} {sel['threshold']}"
+    )
+    assert label in p.model(MODEL_NAMES["selected"], "text")
+    # the joint PDF of (St_L, N_peak) is drawn with the thresholds
+    assert len(p.column(MODEL_NAMES["joint_pdf"], "image")) == 1
+    assert len(p.column("explore-phi1", "x")) == 2
+    assert p.errors == [] and [m for m in p.console if m[0] == "error"] == []
+
+
+def test_monte_carlo_page_has_error_bars(browser, pages, figure_runs):
+    p = OpenPage(browser, pages["montecarlo"])
+    try:
+        assert p.errors == [] and p.requests == [p.path.as_uri()]
+        assert p.shown() >= 1
+        p.js("() => { Bokeh.documents[0].get_model_by_name('explore-points')"
+             ".selected.indices = [0] }")  # fmt: skip
+        p.page.wait_for_function(
+            "() => Bokeh.documents[0].get_model_by_name('explore-imf').data.D.length > 0"
+        )
+        sel = _selectors(p, 0)
+        stored = xr.open_zarr(figure_runs["montecarlo"], group="imf").sel(sel).load()
+        I_P, D = stored["I_P"].values, stored["D_km"].values
+        drawn = np.isfinite(D) & (I_P > 0)
+        upper = np.asarray(p.column("explore-imf-errors", "upper"))
+        se = stored["I_P_stderr"].values[drawn]
+        np.testing.assert_allclose(upper - I_P[drawn], se, rtol=1e-5, atol=1e-12 * I_P.max())
+        text = p.model(MODEL_NAMES["selected"], "text")
+        assert f"± {float(stored['D_peak_km_stderr']):.2g}" in text
+        assert [m for m in p.console if m[0] in ("error", "warning")] == []
+    finally:
+        p.close()
