@@ -144,7 +144,7 @@ def main() -> None:
         pages = []
         for store in stores:
             out = scratch / f"{store.stem}-explore.html"
-            runs[store.stem] = {"store": str(store), "write": write_page(store, out, scratch)}
+            runs[store.stem] = {"store": store.name, "write": write_page(store, out, scratch)}
             pages.append(out)
         times = render_times_s([(static, False)] + [(q, True) for q in pages], args.loads)
     calib_after = calibration_s()

@@ -280,9 +280,8 @@ def test_clicking_a_point_loads_its_imf_from_the_store(exact_page, figure_runs):
     p.page.wait_for_function(
         "() => Bokeh.documents[0].get_model_by_name('explore-imf').data.D.length > 0"
     )
-    assert p.js("() => Bokeh.documents[0].get_model_by_name('explore-points').selected.indices")[
-        0
-    ] == k  # fmt: skip
+    selected = "() => Array.from(Bokeh.documents[0].get_model_by_name('explore-points')"
+    assert p.js(selected + ".selected.indices)") == [k]
     sel = _selectors(p, k)
     stored = xr.open_zarr(figure_runs["exact"], group="imf").sel(sel).load()
     I_P, D = stored["I_P"].values, stored["D_km"].values

@@ -422,6 +422,10 @@ if (idx.length === 0) {
   selected.text = 'Select a point (click it) to see its IMF and thresholds.';
   return;
 }
+if (idx.length > 1) {  // a click on overlapping points: keep the first (this runs again)
+  points.selected.indices = [idx[0]];
+  return;
+}
 const c = points.data.combo[idx[0]];
 const a = combos.data;
 const L = levels.data;
@@ -484,6 +488,8 @@ if (r1 >= 0) {
 const near = (v, lo, hi) => v >= lo - 4 && v <= hi + 4;
 if (near(ls, x0, x1)) { x0 = Math.min(x0, ls); x1 = Math.max(x1, ls); }
 if (near(lp2, y0, y1)) { y0 = Math.min(y0, lp2); y1 = Math.max(y1, lp2); }
+// and leave room above Phi_2 and right of S_min, where the forming region lies
+x1 = Math.max(x1, ls + 1.5); y1 = Math.max(y1, lp2 + 1.5);
 x0 -= 0.5; x1 += 0.5; y0 -= 0.5; y1 += 0.5;
 jx.start = x0; jx.end = x1; jy.start = y0; jy.end = y1;
 phi1.data = {x: [x0, x1], y: [lc1 + x0, lc1 + x1]};
@@ -601,6 +607,9 @@ def build_layout(data: ExplorerData) -> Any:
         source=shown,
         nonselection_fill_alpha=0.3,
         nonselection_line_alpha=0.4,
+        selection_line_color="black",
+        selection_line_width=3,
+        selection_fill_alpha=1.0,
     )
     within_r = p.scatter(
         **common,
@@ -773,6 +782,8 @@ def build_layout(data: ExplorerData) -> Any:
             labels=labels,
             active=list(range(len(labels))),
             inline=True,
+            # many values (St_L) wrap onto a second line instead of running off the column
+            stylesheets=[".bk-input-group.bk-inline { flex-wrap: wrap; row-gap: 2px; }"],
             name=f"{FILTER_PREFIX}{d}",
         )
         groups[d] = g
