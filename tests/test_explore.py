@@ -21,6 +21,7 @@ from pipeline.figures._common import coarsen
 from pipeline.figures.explore import (
     MODEL_NAMES,
     PLANE_DECADES,
+    PLAUSIBLE_BAND,
     default_explorer_path,
     explorer_data,
     explorer_link_html,
@@ -151,8 +152,22 @@ def test_planes_decode_to_the_stored_probability_density(run):
 
 
 def test_encodings_follow_the_peaks_figure(run):
+    from matplotlib import colormaps
+
+    from pipeline.figures import peaks
+
     _, _reader, data = run
     p = data.points
+    assert PLAUSIBLE_BAND == peaks.PLAUSIBLE_BAND
+    # the F_rho colours are those of `cascade plot peaks` (matplotlib's viridis, 0 .. 0.9)
+    n = len(data.axes["F_rho"])
+    expected = {
+        float(f): colormaps["viridis"](0.9 * i / max(n - 1, 1))[:3]
+        for i, f in enumerate(sorted(data.axes["F_rho"]))
+    }
+    for f, c in zip(p["F_rho"], p["line_color"], strict=True):
+        rgb = [int(c[k : k + 2], 16) / 255 for k in (1, 3, 5)]
+        np.testing.assert_allclose(rgb, expected[float(f)], atol=1 / 255 + 1e-9)
     colour_of: dict[float, str] = {}
     marker_of: dict[float, str] = {}
     for f, a, c, m in zip(p["F_rho"], p["A_ratio"], p["line_color"], p["marker"], strict=True):

@@ -35,8 +35,6 @@ from typing import Any
 
 import numpy as np
 
-from pipeline.figures._common import fmt
-from pipeline.figures.peaks import PLAUSIBLE_BAND
 from pipeline.model import nebula, thresholds
 from pipeline.model.constants import KM
 from pipeline.model.multipliers import scale_ratio
@@ -44,6 +42,10 @@ from pipeline.store.reader import SELECTOR_DIMS, RunReader
 
 log = logging.getLogger(__name__)
 
+#: Rates ``Mdot_pa / Mdot_goal`` the paper calls plausible, shaded; the same band as
+#: ``pipeline.figures.peaks.PLAUSIBLE_BAND`` (a test keeps them equal; not imported from there,
+#: which would import matplotlib for nothing: this page draws with Bokeh).
+PLAUSIBLE_BAND = (1e-2, 1e2)
 #: At most this many bins per axis of each embedded probability plane.
 PLANE_BINS = 100
 #: Decades below each plane's maximum density that are kept (the rest is transparent).
@@ -119,12 +121,21 @@ def _hex(rgb: np.ndarray) -> str:
     return f"#{r:02x}{g:02x}{b:02x}"
 
 
-def _palette(n: int) -> list[np.ndarray]:
-    """``n`` colours along viridis (0 .. 0.9 of the map, like ``cascade plot peaks``)."""
-    from matplotlib import colormaps
+def fmt(value: float) -> str:
+    """A compact number for labels, as the figures write them: ``0.0001`` -> ``1e-04``."""
+    return f"{value:g}"
 
-    cmap = colormaps["viridis"]
-    return [np.asarray(cmap(0.9 * i / max(n - 1, 1))[:3]) for i in range(n)]
+
+def _palette(n: int) -> list[np.ndarray]:
+    """``n`` colours along viridis (0 .. 0.9 of the map, like ``cascade plot peaks``), as RGB in
+    [0, 1]; Bokeh's Viridis256 is the same 256-colour table as matplotlib's viridis."""
+    from bokeh.palettes import Viridis256
+
+    out = []
+    for i in range(n):
+        code = Viridis256[min(int(0.9 * i / max(n - 1, 1) * 256), 255)]
+        out.append(np.array([int(code[k : k + 2], 16) / 255.0 for k in (1, 3, 5)]))
+    return out
 
 
 def _divisor_factor(n: int, max_bins: int) -> int:
