@@ -288,3 +288,22 @@ def test_report_links_the_explorer_only_when_it_exists(store_copy, monkeypatch):
     link = explorer_link_html(reader)
     assert '<a href="fig-exact-explore.html">' in link
     assert link in render_report(reader)
+
+
+def test_a_run_where_nothing_forms_still_makes_a_page(figure_runs):
+    import dataclasses
+
+    from bokeh.embed import file_html
+    from bokeh.resources import INLINE
+
+    from pipeline.figures.explore import build_layout
+
+    data = explorer_data(open_reader(figure_runs["montecarlo"]))
+    empty = dataclasses.replace(
+        data,
+        points={k: v[:0] for k, v in data.points.items()},
+        levels={k: v[:0] for k, v in data.levels.items()},
+        planes={k: v[:0] for k, v in data.planes.items()},
+    )
+    text = file_html(build_layout(empty), INLINE, title="nothing forms")
+    assert "0&lt;/b&gt; of 0 forming combinations shown" in text  # the count, in the JSON

@@ -328,3 +328,30 @@ def test_monte_carlo_page_has_error_bars(browser, pages, figure_runs):
         assert [m for m in p.console if m[0] in ("error", "warning")] == []
     finally:
         p.close()
+
+
+def test_a_page_with_no_forming_combination_loads_without_errors(browser, figure_runs, tmp_path):
+    import dataclasses
+
+    from bokeh.embed import file_html
+    from bokeh.resources import INLINE
+
+    from pipeline.figures.explore import build_layout, explorer_data
+
+    data = explorer_data(open_reader(figure_runs["montecarlo"]))
+    empty = dataclasses.replace(
+        data,
+        points={k: v[:0] for k, v in data.points.items()},
+        levels={k: v[:0] for k, v in data.levels.items()},
+        planes={k: v[:0] for k, v in data.planes.items()},
+    )
+    path = tmp_path / "empty.html"
+    path.write_text(file_html(build_layout(empty), INLINE, title="nothing forms"))
+    p = OpenPage(browser, path)
+    try:
+        assert p.shown() == 0
+        p.set_model(f"{FILTER_PREFIX}alpha", "active", [0])  # filtering nothing is fine too
+        assert p.shown() == 0
+        assert p.errors == [] and [m for m in p.console if m[0] in ("error", "warning")] == []
+    finally:
+        p.close()
