@@ -259,7 +259,7 @@ def explorer_data(reader: RunReader) -> ExplorerData:
     drawn = np.isfinite(D_km) & np.isfinite(I_P) & (I_P > 0)
     counts = drawn.sum(axis=1)
     starts = np.concatenate(([0], np.cumsum(counts)[:-1])) if counts.size else counts
-    which_row, which_level = np.nonzero(drawn)
+    _, which_level = np.nonzero(drawn)  # row-major: combination by combination
     levels = {
         "N": N_axis[which_level].astype(np.int32),
         "D_km": D_km[drawn].astype(np.float32),
@@ -269,7 +269,6 @@ def explorer_data(reader: RunReader) -> ExplorerData:
     if has_errors:
         se = np.asarray(lev["I_P_stderr"].values, dtype=np.float64).reshape(-1, nN)[rows]
         levels["I_P_stderr"] = se[drawn].astype(np.float32)
-    del which_row
 
     # the probability planes at every distinct (St_L, N_peak)
     factor = _divisor_factor(reader.grid.bins, PLANE_BINS)
