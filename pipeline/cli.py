@@ -1,5 +1,5 @@
 """Command line: ``cascade validate | run | verify | sbatch | tls-certs | catalog |
-concentration | plot | report | compare`` (README.md#command-line).
+concentration | plot | report | explore | compare`` (README.md#command-line).
 
 Argument parsing and human output only; the work is done by ``pipeline.sweep`` and
 ``pipeline.model``. Every expected failure prints one line on stderr, without a traceback
