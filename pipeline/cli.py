@@ -783,25 +783,32 @@ def cmd_report(args: argparse.Namespace) -> int:
 def _register_figure_commands(sub: argparse._SubParsersAction) -> None:
     from pipeline.figures.names import KINDS
 
-    kinds = ", ".join(f"{k} ({i + 1}, HC20 {v[0]})" for i, (k, v) in enumerate(KINDS.items()))
+    kinds = ", ".join(f"{k} (HC20 {v[0]})" for k, v in KINDS.items())
     pl = sub.add_parser(
         "plot",
-        help="draw one of the six HC20 figure kinds (docs/model.md#figures)",
-        description=f"Figure kinds: {kinds}. Omitted selectors get defaults (printed).",
+        help="draw one of HC20's figures 2-11 by kind name (docs/paper.md#figures)",
+        description=f"Figure kinds in HC20's order: {kinds}. Omitted selectors get the defaults "
+        "cascade report and cascade paper use too (printed).",
     )
-    pl.add_argument("kind", help="figure kind (name or number)")
+    pl.add_argument("kind", help="figure kind by name: " + ", ".join(KINDS))
     pl.add_argument("run", nargs="?", help="run store path or catalog name")
     pl.add_argument("-o", "--output", required=True, help="output file (.png, .pdf or .svg)")
     for dest, option, text in _SELECTOR_OPTIONS:
         pl.add_argument(option, dest=dest, default=None, help=text)
     pl.add_argument("--threshold", default=None, help="threshold variant, e.g. nominal")
     pl.add_argument("--level", type=int, default=None, help="cascade level N (joint-pdf)")
-    pl.add_argument("--panels", default=None, help="peaks: panels by alpha, threshold or St_L")
+    pl.add_argument(
+        "--panels",
+        default=None,
+        help="peaks: panels by alpha (HC20 Figs. 3, 6), threshold (Fig. 4) or St_L (Figs. 5, 7, 8)",
+    )
     pl.add_argument("--region", default=None, help="inner or outer (kinds needing no run)")
     pl.add_argument("--catalog", default=None, help="catalog directory (default ./catalog)")
     pl.set_defaults(func=cmd_plot)
 
-    rp = sub.add_parser("report", help="one self-contained HTML page for a run")
+    rp = sub.add_parser(
+        "report", help="one self-contained HTML page for a run, with every figure kind"
+    )
     rp.add_argument("run", help="run store path or catalog name")
     rp.add_argument("-o", "--output", default=None, help="HTML file (default: beside the store)")
     rp.add_argument("--catalog", default=None, help="catalog directory (default ./catalog)")

@@ -2,14 +2,12 @@
 
 from __future__ import annotations
 
-import re
 import subprocess
 import sys
 
 import numpy as np
 import pytest
 import xarray as xr
-from matplotlib.collections import PathCollection
 from matplotlib.figure import Figure
 
 from pipeline.figures import (
@@ -21,6 +19,7 @@ from pipeline.figures import (
     peak_scatter_figure,
     settling_figure,
 )
+from pipeline.figures.peaks import greyed_legend_labels
 from pipeline.model import concentration, concentration_query, drag, nebula, thresholds
 from pipeline.model.constants import KM, PHI_LIMIT
 from pipeline.model.grid import BinGrid
@@ -43,7 +42,7 @@ def forming_combination(reader, **fixed):
     )
 
 
-# ------------------------------------------------------------------ 1: joint PDF
+# ------------------------------------------------------------------ joint-pdf (HC20 Fig. 2a)
 
 
 @pytest.mark.parametrize("method", METHODS)
@@ -93,7 +92,7 @@ def test_joint_pdf_contours_follow_phi_equals_C_mean_phi(figure_runs):
     assert verts[:, 1].min() <= Phi_peak * 1.6 and verts[:, 1].max() >= Phi_peak / 1.6
 
 
-# ------------------------------------------------------------------ 2: IMF
+# ------------------------------------------------------------------ imf (HC20 Fig. 2b)
 
 
 @pytest.mark.parametrize("method", METHODS)
@@ -138,12 +137,22 @@ def test_imf_without_a_peak_says_so(figure_runs):
     assert any("no level forms" in t.get_text() for t in fig.axes[0].texts)
 
 
-# ------------------------------------------------------------------ 3: peaks scatter
+# ------------------------------------------------------------------ peaks (HC20 Figs. 3-8)
+
+
+def _symbols(ax):
+    """(x, y, line) of every drawn peak symbol of a panel (trusted and flagged)."""
+    out = []
+    for line in ax.lines:
+        if line.get_gid() in ("peaks", "peaks-flagged"):
+            for x, y in zip(line.get_xdata(), line.get_ydata(), strict=True):
+                out.append((float(x), float(y), line))
+    return out
 
 
 @pytest.mark.parametrize("method", METHODS)
 @pytest.mark.parametrize("panels", ["alpha", "St_L", "threshold"])
-def test_peak_scatter_has_one_point_per_forming_combination(figure_runs, method, panels):
+def test_peak_scatter_puts_D_peak_horizontal_one_symbol_per_peak(figure_runs, method, panels):
     reader = open_reader(figure_runs[method])
     raw = xr.open_zarr(figure_runs[method], group="imf").load()
     fixed = {} if panels == "threshold" else {"threshold": "nominal"}
@@ -154,56 +163,118 @@ def test_peak_scatter_has_one_point_per_forming_combination(figure_runs, method,
     for ax, value in zip(visible, values, strict=True):
         sub = raw.sel({panels: value, **fixed})
         forms = sub["forms_planetesimals"].values
-        expected = sorted(
-            zip(sub["Mdot_ratio"].values[forms], sub["D_peak_km"].values[forms], strict=True)
-        )
-        colls = [c for c in ax.collections if isinstance(c, PathCollection)]
-        got = sorted(tuple(p) for c in colls for p in c.get_offsets())
-        assert len(got) == int(forms.sum())
+        over = sub["over_mass_limit"].values
+        D, M = sub["D_peak_km"].values, sub["Mdot_ratio"].values
+        # HC20 §3.1: D_peak horizontal, Mdot_pa/Mdot_goal vertical
+        expected = sorted(zip(D[forms], M[forms], strict=True))
+        drawn = _symbols(ax)
         np.testing.assert_array_equal(
-            np.array(got).reshape(-1, 2), np.array(expected).reshape(-1, 2)
+            np.array(sorted((x, y) for x, y, _ in drawn)).reshape(-1, 2),
+            np.array(expected).reshape(-1, 2),
         )
-        assert f"({int(forms.sum())} forming)" in ax.get_title()
+        flagged = sorted((x, y) for x, y, line in drawn if line.get_gid() == "peaks-flagged")
+        assert flagged == sorted(zip(D[forms & over], M[forms & over], strict=True))
+        for _, _, line in drawn:  # flagged peaks are drawn faint, trusted ones opaque
+            assert line.get_alpha() == (0.35 if line.get_gid() == "peaks-flagged" else 1.0)
+        # "plausible" counts the HC20 definition, computed here from the stored variables
+        inside = (D >= 0.3) & (D <= 3000) & (M >= 1e-6) & (M <= 1e6)
+        plausible = forms & ~over & (M >= 1e-2) & (M <= 1e2) & inside
+        assert f": {int(plausible.sum())} plausible" in ax.get_title()
+        # fixed ranges, the same in every panel and every run
+        assert ax.get_xlim() == pytest.approx((0.3, 3000.0))
+        assert ax.get_ylim() == pytest.approx((1e-6, 1e6))
+        assert ax.get_xscale() == ax.get_yscale() == "log"
         (band,) = [p for p in ax.patches if p.get_gid() == "plausible-band"]
-        box = band.get_bbox()  # x in data coordinates (axvspan: y spans the axes)
-        assert np.isclose(box.x0, 1e-2) and np.isclose(box.x1, 1e2)
+        box = band.get_bbox()  # axhspan: y in data coordinates, x spans the axes
+        assert np.isclose(box.y0, 1e-2) and np.isclose(box.y1, 1e2)
+        off = [ln for ln in ax.lines if ln.get_gid() == "peaks-off-scale"]
+        assert sum(len(ln.get_xdata()) for ln in off) == int((forms & ~inside).sum())
+    assert "D_{peak}" in visible[-1].get_xlabel() and "[km]" in visible[-1].get_xlabel()
+    assert "M_{goal}" in visible[0].get_ylabel()
 
 
-def test_peak_scatter_encodes_F_rho_A_ratio_F_beta_and_radius(figure_runs):
+def test_peak_scatter_encoding_legend_and_greyed_entries(figure_runs):
     reader = open_reader(figure_runs["exact"])
-    peaks = reader.peaks(threshold="relaxed", St_L=0.04)
+    peaks = reader.peaks(threshold="relaxed")
     fig = peak_scatter_figure(peaks, panels="alpha")
-    ax = fig.axes[0]
-    alpha0 = float(peaks["alpha"].values[0])
-    sub = peaks.sel(alpha=alpha0)
-    colls = [c for c in ax.collections if isinstance(c, PathCollection)]
-    edge_by_F = {}
-    for coll in colls:
-        for (x, y), face in zip(coll.get_offsets(), coll.get_facecolors(), strict=True):
-            hit = sub.where((sub["Mdot_ratio"] == x) & (sub["D_peak_km"] == y), drop=True)
-            F_rho = float(hit["F_rho"].values[0])
-            F_beta = float(hit["F_beta"].values[0])
-            edge_by_F.setdefault(F_rho, set()).add(tuple(np.round(coll.get_edgecolors()[0], 6)))
-            # the largest F_beta is filled with the edge colour, the smallest is white
-            if F_beta == 1.0:
-                np.testing.assert_allclose(face[:3], coll.get_edgecolors()[0][:3])
-            else:
-                np.testing.assert_allclose(face[:3], 1.0)
-    # one colour per F_rho, different between F_rho
-    assert all(len(v) == 1 for v in edge_by_F.values())
-    assert len({next(iter(v)) for v in edge_by_F.values()}) == len(edge_by_F)
-    # larger particles (larger F_rho at fixed St_L) get larger markers
-    sizes = {}
-    for coll in colls:
-        (x, y) = coll.get_offsets()[0]
-        hit = sub.where((sub["Mdot_ratio"] == x) & (sub["D_peak_km"] == y), drop=True)
-        sizes[float(hit["r_p_cm"].max())] = float(coll.get_sizes()[0])
-    radii = sorted(sizes)
-    assert [sizes[r] for r in radii] == sorted(sizes[r] for r in radii)
-    assert sizes[radii[-1]] > sizes[radii[0]]
+    lines = [ln for ax in fig.axes for ln in ax.lines if ln.get_gid() in ("peaks", "peaks-flagged")]
+    colour_of, marker_of, fill_of, size_of = {}, {}, {}, {}
+    for ax, alpha in zip(fig.axes, peaks["alpha"].values, strict=True):
+        flat = peaks.sel(alpha=alpha).stack(p=("St_L", "F_rho", "A_ratio", "F_beta"))
+        for x, y, line in _symbols(ax):
+            hits = np.flatnonzero(
+                (flat["D_peak_km"].values == x) & (flat["Mdot_ratio"].values == y)
+            )
+            if len(hits) != 1:  # two combinations with the same peak: cannot tell which
+                continue
+            i = int(hits[0])
+            labels = {d: float(flat[d].values[i]) for d in ("F_rho", "A_ratio", "F_beta", "St_L")}
+            colour_of.setdefault(labels["F_rho"], set()).add(line.get_color())
+            marker_of.setdefault(labels["A_ratio"], set()).add(line.get_marker())
+            fill_of.setdefault(labels["F_beta"], set()).add(line.get_fillstyle())
+            size_of.setdefault(labels["St_L"], set()).add(line.get_markersize())
+    assert lines
+    for table in (colour_of, marker_of, fill_of, size_of):  # one style per value, all different
+        assert all(len(v) == 1 for v in table.values()), table
+        assert len({next(iter(v)) for v in table.values()}) == len(table), table
+    assert fill_of[1.0] == {"full"} and fill_of[0.1] == {"none"}
+    sizes = [next(iter(size_of[s])) for s in sorted(size_of)]
+    assert sizes == sorted(sizes)  # larger St_L, larger symbol
+    # the legend lists every value of every encoded dimension ...
+    (legend,) = fig.legends
+    texts = [t.get_text() for t in legend.get_texts()]
+    for d, name in (("F_rho", "F_rho"), ("A_ratio", "A/A_o"), ("F_beta", "F_beta")):
+        for v in peaks[d].values:
+            assert f"{name} = {float(v):g}" in texts
+    for v in peaks["St_L"].values:
+        assert f"St_L = {float(v):g}" in texts
+    assert len(texts) == len(set(texts))  # no two entries alike
+    # ... and greys out exactly the values with no symbol inside the plotted range
+    D, M = peaks["D_peak_km"], peaks["Mdot_ratio"]
+    inside = peaks["forms"] & (D >= 0.3) & (D <= 3000) & (M >= 1e-6) & (M <= 1e6)
+    expected = set()
+    for d, name in (
+        ("F_rho", "F_rho"),
+        ("A_ratio", "A/A_o"),
+        ("F_beta", "F_beta"),
+        ("St_L", "St_L"),
+    ):
+        for v in peaks[d].values:
+            if not bool(inside.sel({d: v}).any()):
+                expected.add(f"{name} = {float(v):g}")
+    assert set(greyed_legend_labels(fig)) == expected
+    # A/A_o = 30 exists only with F_rho = 1 here: F_rho = 10 alone never produces it
+    fig10 = peak_scatter_figure(reader.peaks(threshold="relaxed", F_rho=10), panels="alpha")
+    assert "A/A_o = 30" in greyed_legend_labels(fig10)
 
 
-# ------------------------------------------------------------------ 4: F_p(>C)
+def test_peak_scatter_error_bars_only_for_monte_carlo(figure_runs):
+    from pipeline.figures.kinds import peaks_dataset
+
+    counts = {}
+    for method in METHODS:
+        reader = open_reader(figure_runs[method])
+        fig = peak_scatter_figure(peaks_dataset(reader, threshold="relaxed"), panels="St_L")
+        bars = [c for ax in fig.axes for c in ax.containers if c.get_label() == "_peaks-errorbars"]
+        counts[method] = sum(len(c.lines[0].get_xdata()) for c in bars)
+    raw = xr.open_zarr(figure_runs["montecarlo"], group="imf").load().sel(threshold="relaxed")
+    has_error = np.isfinite(raw["D_peak_km_stderr"]) | np.isfinite(raw["Mdot_ratio_stderr"])
+    assert counts["exact"] == 0  # the exact solver has no sampling error
+    assert counts["montecarlo"] == int((raw["forms_planetesimals"] & has_error).sum()) > 0
+
+
+def test_threshold_panels_print_alpha_by_each_symbol(figure_runs):
+    reader = open_reader(figure_runs["exact"])
+    drawn = make_figure("peaks", reader, {"panels": "threshold"})
+    assert {"F_rho", "A_ratio"} <= set(drawn.chosen)  # HC20 Fig. 4 shows one pair
+    for ax in drawn.figure.axes:
+        inside = [(x, y) for x, y, _ in _symbols(ax) if 0.3 <= x <= 3000 and 1e-6 <= y <= 1e6]
+        labels = [t for t in ax.texts if t.get_gid() == "peaks-alpha-label"]
+        assert len(labels) == len(inside)
+        assert {t.get_text() for t in labels} <= {"1e-4", "1e-3"}
+
+
+# ------------------------------------------------------------------ concentration (HC20 Fig. 10)
 
 
 def test_concentration_curves_are_the_exact_marginal_exceedance():
@@ -220,9 +291,10 @@ def test_concentration_curves_are_the_exact_marginal_exceedance():
             keep = np.isfinite(F) & (F >= 1e-6)
             np.testing.assert_allclose(line.get_xdata(), 10.0 ** grid.centers[keep])
             np.testing.assert_allclose(line.get_ydata(), F[keep])
-            # the level of each scale is said in the panel's title
-            said = re.search(r"levels N = ([\d, ]+)", fig.axes[0].get_title()).group(1)
-            assert N in {int(x) for x in said.split(",")}
+            # each curve's legend entry names its scale, alpha and level (the mapping is the
+            # same in every panel: the level depends on alpha and l, not on St_L)
+            assert line.get_label() == f"l = {ell:g} km, alpha = {alpha:g} (N = {N})"
+    assert fig.axes[0].get_title() == "St_L = 0.04"
     assert fig.axes[0].get_xlabel().startswith("concentration factor C")
 
 
@@ -231,7 +303,7 @@ def test_concentration_rejects_a_scale_above_the_largest_eddy():
         concentration_figure([0.04], [1e-4], [1e7], INNER, BinGrid(100, -10.0, 10.0))
 
 
-# ------------------------------------------------------------------ 5: H/h_d
+# ------------------------------------------------------------------ settling (HC20 Fig. 11)
 
 
 def test_settling_factor_is_sqrt_one_plus_St_over_alpha():
@@ -251,7 +323,7 @@ def test_settling_factor_is_sqrt_one_plus_St_over_alpha():
     )
 
 
-# ------------------------------------------------------------------ 6: D against l
+# ------------------------------------------------------------------ diameter (HC20 Fig. 9)
 
 
 @pytest.mark.parametrize("method", METHODS)
@@ -298,12 +370,35 @@ def test_make_figure_defaults_prefer_a_forming_trusted_combination(figure_runs):
         "threshold",
     }
     sel = {"St_L": 0.04, **drawn.chosen}
-    rows = reader.forming_combinations(St_L=0.04)
-    trusted = rows[~rows["over_mass_limit"]]
+    assert sel["threshold"] == "nominal"  # the variant `peaks` draws: one default everywhere
+    rows = reader.forming_combinations(St_L=0.04, threshold="nominal")
+    ratio = rows["Mdot_ratio"]
+    trusted = rows[~rows["over_mass_limit"] & (ratio >= 1e-2) & (ratio <= 1e2)]
     best = trusted.iloc[int(np.argmin(np.abs(np.log10(trusted["Mdot_ratio"]))))]
     assert all(best[d] == v for d, v in sel.items())
     joint = make_figure("joint-pdf", reader, {"St_L": [0.04]})
     assert joint.chosen["level"] == int(reader.imf_curve(**sel)["N_peak"])
+
+
+def test_monte_carlo_defaults_are_well_sampled_or_say_why_not(figure_runs, monkeypatch):
+    from pipeline.figures import kinds
+
+    reader = open_reader(figure_runs["montecarlo"])
+    raw = xr.open_zarr(figure_runs["montecarlo"], group="imf").load()
+    n = raw["n_region_samples"].where(raw["forms_planetesimals"], 0)
+    most = int(n.max())
+    assert 0 < most < 100  # the tiny run: no combination reaches the 100 samples required
+    drawn = make_figure("imf", reader, {})
+    warning = [t for t in drawn.figure.texts if t.get_gid() == "sampling-warning"]
+    assert len(warning) == 1 and "100 Monte-Carlo samples" in warning[0].get_text()
+    # with a requirement the run can meet, the default meets it, and no warning is drawn
+    monkeypatch.setattr(kinds, "MIN_REGION_SAMPLES", most)
+    drawn = make_figure("imf", reader, {})
+    labels = {
+        d: drawn.chosen[d] for d in ("St_L", "alpha", "F_rho", "A_ratio", "F_beta", "threshold")
+    }
+    assert int(n.sel(labels)) >= most
+    assert not [t for t in drawn.figure.texts if t.get_gid() == "sampling-warning"]
 
 
 def test_library_uses_no_pyplot():

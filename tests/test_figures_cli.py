@@ -22,7 +22,7 @@ def run_cli(capsys, *argv: str) -> tuple[int, str, str]:
     ("kind", "suffix", "magic"),
     [
         ("joint-pdf", ".png", PNG_MAGIC),
-        ("2", ".pdf", b"%PDF"),
+        ("imf", ".pdf", b"%PDF"),
         ("peaks", ".svg", b"<?xml"),
         ("concentration", ".png", PNG_MAGIC),
         ("settling", ".png", PNG_MAGIC),
@@ -59,8 +59,17 @@ def test_kinds_without_a_run(tmp_path, capsys):
     assert code == 0, err
     assert out.read_bytes().startswith(PNG_MAGIC)
     assert "defaults chosen" not in stdout  # St_L, alpha and the scales were all given
-    code, _, err = run_cli(capsys, "plot", "5", "-o", str(tmp_path / "s.png"))
+    code, _, err = run_cli(capsys, "plot", "settling", "-o", str(tmp_path / "s.png"))
     assert code == 0, err
+
+
+@pytest.mark.parametrize("number", ["1", "2", "5", "9"])
+def test_kinds_have_no_numbers_that_read_as_hc20_figures(tmp_path, capsys, number):
+    # "cascade plot 5" used to draw the settling figure, HC20's Fig. 11, not its Fig. 5
+    code, stdout, err = run_cli(capsys, "plot", number, "-o", str(tmp_path / "x.png"))
+    assert code == 2 and stdout == ""
+    assert f"unknown figure kind {number!r}" in err and "concentration" in err
+    assert list(tmp_path.iterdir()) == []
 
 
 BAD = [

@@ -31,7 +31,11 @@ RULES: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
     "pipeline.cli": (ANY, ()),
     "pipeline.sweep": (("pipeline.store", "pipeline.model"), ()),
     "pipeline.store": (("pipeline.model",), ("distributed",)),
-    "pipeline.figures": (("pipeline.store", "pipeline.model"), ("distributed",)),
+    "pipeline.figures": (
+        ("pipeline.analysis", "pipeline.store", "pipeline.model"),
+        ("distributed",),
+    ),
+    "pipeline.analysis": (("pipeline.store", "pipeline.model"), ("distributed",)),
     "pipeline.model": ((), ("dask", "distributed", "zarr", "xarray")),
 }
 # The root package holds the version and a lazy `open_run`; every layer may import it.
@@ -107,7 +111,7 @@ def test_imports_follow_the_layer_diagram(module: str) -> None:
 
 def test_rules_match_the_diagram() -> None:
     """The table itself: arrows only point down, and model is at the bottom."""
-    order = ["pipeline.cli", "pipeline.figures", "pipeline.sweep"]
+    order = ["pipeline.cli", "pipeline.figures", "pipeline.analysis", "pipeline.sweep"]
     order += ["pipeline.store", "pipeline.model"]
     for layer, (allowed, _) in RULES.items():
         if allowed == ANY:

@@ -1,14 +1,21 @@
-"""Figures of the cascade model (docs/model.md#figures, HC20 Figs. 2-11) and the run report.
+"""Figures of the cascade model (HC20 Figs. 2-11 in the paper's order) and the run report.
 
 One function per figure kind, each taking datasets, arrays and selectors and returning a
 :class:`matplotlib.figure.Figure` on its own Agg canvas (no pyplot state):
 
-1. :func:`joint_pdf_figure` — joint PDF of ``Phi`` and ``S`` with the thresholds (Fig. 2a);
-2. :func:`imf_figure` — the IMF, ``I_P`` against ``D`` (Fig. 2b);
-3. :func:`peak_scatter_figure` — ``D_peak`` against ``Mdot_pa/Mdot_goal`` (Figs. 3-8);
-4. :func:`concentration_figure` — ``F_p(>C)`` against ``C`` (Fig. 9, no run needed);
-5. :func:`settling_figure` — ``H/h_d`` against particle radius (Fig. 10, no run needed);
-6. :func:`diameter_scale_figure` — planetesimal diameter against clump size (Fig. 11).
+- ``joint-pdf``, :func:`joint_pdf_figure` — joint PDF of ``Phi`` and ``S`` with the thresholds
+  (HC20 Fig. 2a);
+- ``imf``, :func:`imf_figure` — the IMF, ``I_P`` against ``D`` (Fig. 2b);
+- ``peaks``, :func:`peak_scatter_figure` — ``Mdot_pa/Mdot_goal`` against ``D_peak``
+  (Figs. 3-8);
+- ``diameter``, :func:`diameter_scale_figure` — planetesimal diameter against clump size, the
+  size limits (Fig. 9);
+- ``concentration``, :func:`concentration_figure` — ``F_p(>C)`` against ``C`` (Fig. 10, no run
+  needed);
+- ``settling``, :func:`settling_figure` — ``H/h_d`` against particle radius (Fig. 11, no run
+  needed).
+
+HC20's Fig. 1 (a cartoon of the multipliers) has no kind.
 
 The data come from :mod:`pipeline.store.reader`; :func:`make_figure` picks defaults for the
 selectors a user leaves out, and :mod:`pipeline.figures.report` renders one HTML page per run.

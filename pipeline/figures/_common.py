@@ -13,12 +13,22 @@ from pathlib import Path
 
 import numpy as np
 from matplotlib.axes import Axes
+from matplotlib.axis import Axis
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+from matplotlib.ticker import LogFormatterSciNotation, LogLocator, NullFormatter
 
 #: Output formats by file extension.
 FORMATS = {".png": "png", ".pdf": "pdf", ".svg": "svg"}
 DPI = 110
+#: Font sizes [pt] of titles, axis labels and ticks, legends, and annotations: at the report's
+#: display size (about 90 pixels per inch) 9 pt is 11 px, the smallest comfortably read.
+FONT_TITLE, FONT_LABEL, FONT_LEGEND, FONT_SMALL = 10.5, 10.0, 9.0, 9.0
+#: Okabe & Ito's palette (black first left out: it is kept for annotations), distinguishable
+#: under the common colour-vision deficiencies.
+OKABE_ITO = ("#0072B2", "#E69F00", "#009E73", "#D55E00", "#CC79A7", "#56B4E9", "#F0E442", "#000000")
+#: Report images are at most this wide [px], so their fonts are shown at their nominal size.
+REPORT_WIDTH_PX = 1100
 
 
 def new_figure(width_in: float = 6.4, height_in: float = 4.8) -> Figure:
@@ -60,6 +70,31 @@ def save_figure(fig: Figure, path: str | os.PathLike) -> Path:
     finally:
         tmp.unlink(missing_ok=True)
     return path
+
+
+def style_axes(ax: Axes) -> None:
+    """Legible ticks and labels (the sizes of :data:`FONT_LABEL`), light major grid lines."""
+    ax.tick_params(labelsize=FONT_LABEL - 1)
+    ax.xaxis.label.set_fontsize(FONT_LABEL)
+    ax.yaxis.label.set_fontsize(FONT_LABEL)
+    ax.grid(True, which="major", lw=0.3, alpha=0.45)
+
+
+def legible_log_ticks(axis: Axis, lo: float, hi: float) -> None:
+    """On a log ``axis`` spanning less than two decades of ``[lo, hi]``, label 1, 2 and 5 of each
+    decade and nothing in between (matplotlib's default labels minor ticks there, and they
+    overlap); wider axes keep the default decades."""
+    if not (lo > 0 and hi > lo) or np.log10(hi / lo) >= 2.0:
+        return
+    axis.set_major_locator(LogLocator(base=10.0, subs=(1.0, 2.0, 5.0)))
+    axis.set_major_formatter(LogFormatterSciNotation(labelOnlyBase=False))
+    axis.set_minor_formatter(NullFormatter())
+
+
+def report_dpi(fig: Figure, width_px: int = REPORT_WIDTH_PX, most: int = DPI) -> int:
+    """The resolution at which ``fig`` is at most ``width_px`` wide (never above ``most``)."""
+    width_in = float(fig.get_size_inches()[0])
+    return int(max(60, min(most, width_px / width_in)))
 
 
 def png_bytes(fig: Figure, dpi: int = DPI) -> bytes:

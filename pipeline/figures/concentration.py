@@ -1,4 +1,4 @@
-"""Figure kind 4: mass-weighted concentration statistics ``F_p(>C)`` (HC20 Fig. 9).
+"""Figure ``concentration``: mass-weighted concentration statistics ``F_p(>C)`` (HC20 Fig. 10).
 
 For each ``St_L`` (one panel each), each spatial scale ``l`` (colour) and each ``alpha`` (line
 style), the fraction of particles in regions denser than ``C``,
@@ -16,7 +16,14 @@ from dataclasses import dataclass
 import numpy as np
 from matplotlib.figure import Figure
 
-from pipeline.figures._common import fmt, new_figure
+from pipeline.figures._common import (
+    FONT_LEGEND,
+    FONT_TITLE,
+    OKABE_ITO,
+    fmt,
+    new_figure,
+    style_axes,
+)
 from pipeline.model import concentration, concentration_query, nebula
 from pipeline.model.constants import KM
 from pipeline.model.grid import BinGrid
@@ -71,7 +78,7 @@ def concentration_figure(
     Parameters
     ----------
     St_L : Stokes numbers (one panel each).
-    alpha : turbulence parameters (HC20 Fig. 9 shows two), one line style each.
+    alpha : turbulence parameters (HC20 Fig. 10 shows two), one line style each.
     ell_km : spatial scales [km], one colour each.
     region : where ``L = H alpha^(1/2)`` is evaluated (docs/model.md#nebula).
     grid : the log10 C grid of the marginal (default 2000 bins over [-10, 10]).
@@ -80,47 +87,52 @@ def concentration_figure(
     if len(alpha) > len(LINESTYLES):
         raise ValueError(f"at most {len(LINESTYLES)} alpha values, got {len(alpha)}")
     n = len(St_L)
-    ncols = min(n, 2)
+    ncols = min(n, 4)
     nrows = math.ceil(n / ncols)
-    fig = new_figure(4.6 * ncols + 0.4, 3.4 * nrows + 0.4)
-    axes = fig.subplots(nrows, ncols, squeeze=False, sharey=True).ravel()
+    fig = new_figure(2.9 * ncols + 0.4, 2.5 * nrows + 1.1)
+    axes = fig.subplots(nrows, ncols, squeeze=False, sharex=True, sharey=True).ravel()
     for extra in axes[n:]:
         extra.set_visible(False)
-    colours = [f"C{i}" for i in range(len(ell_km))]
+    colours = [OKABE_ITO[i % len(OKABE_ITO)] for i in range(len(ell_km))]
+    c_max = 1.0
     for i, (ax, st) in enumerate(zip(axes, St_L, strict=False)):
-        c_max = 1.0
-        panel_levels: list[int] = []
         for k, a in enumerate(alpha):
             for colour, ell in zip(colours, ell_km, strict=True):
                 curve = exceedance_curve(float(st), float(a), float(ell), region, grid)
-                panel_levels.append(curve.level)
                 show = np.isfinite(curve.F_p) & (curve.F_p >= F_FLOOR)
                 C = 10.0 ** curve.log10_C[show]
+                # The level depends on alpha and l only (not St_L): said once, in the legend.
                 ax.plot(
                     C,
                     curve.F_p[show],
                     color=colour,
                     ls=LINESTYLES[k],
-                    lw=1.3,
+                    lw=1.4,
                     gid=f"Fp-St_L={fmt(float(st))}-alpha={fmt(float(a))}-ell={fmt(float(ell))}",
-                    label=f"l = {fmt(float(ell))} km, alpha = {fmt(float(a))}",
+                    label=f"l = {fmt(float(ell))} km, alpha = {fmt(float(a))} (N = {curve.level})",
                 )
                 if C.size:
                     c_max = max(c_max, float(C.max()))
         ax.set_xscale("log")
         ax.set_yscale("log")
-        ax.set_xlim(0.1, c_max * 1.5)
         ax.set_ylim(F_FLOOR, 1.5)
-        levels = sorted(set(panel_levels))
-        ax.set_title(
-            f"St_L = {fmt(float(st))} (levels N = {', '.join(map(str, levels))})", fontsize=8
-        )
-        ax.set_xlabel("concentration factor C [-]")
+        ax.set_title(f"St_L = {fmt(float(st))}", fontsize=FONT_TITLE - 1)
+        if i >= n - ncols:
+            ax.set_xlabel("concentration factor C [-]")
         if i % ncols == 0:
-            ax.set_ylabel(r"$F_p(>C)$: particle fraction denser than C [-]")
-        ax.grid(True, which="major", lw=0.3, alpha=0.5)
-    # One legend for all panels (the same scales and alpha everywhere): cheaper and clearer.
+            ax.set_ylabel(r"$F_p(>C)$ [-]")
+        style_axes(ax)
+    for ax in axes[:n]:
+        ax.set_xlim(0.1, min(c_max * 1.5, 1e4))
+    # One legend for all panels (the same scales and alpha everywhere).
     handles, labels = axes[0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="outside lower center", ncols=min(3, len(labels)), fontsize=7)
-    fig.suptitle(f"F_p(>C) at {fmt(region.a_au)} AU ({region.name} region)", fontsize=10)
+    fig.legend(
+        handles, labels, loc="outside lower center", ncols=min(len(alpha), 4) if len(labels) > 4
+        else len(labels), fontsize=FONT_LEGEND, frameon=False,
+    )  # fmt: skip
+    fig.suptitle(
+        f"F_p(>C): fraction of particles in regions denser than C, {fmt(region.a_au)} AU "
+        f"({region.name} region)",
+        fontsize=FONT_TITLE,
+    )
     return fig

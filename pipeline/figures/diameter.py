@@ -1,4 +1,4 @@
-"""Figure kind 6: planetesimal diameter against clump size (HC20 Fig. 11).
+"""Figure ``diameter``: planetesimal diameter against clump size, the size limits (HC20 Fig. 9).
 
 For one combination, at every level ``N`` with clump size ``l_N = 2^(-N/3) L``
 (docs/model.md#levels), a clump of mass loading ``Phi`` makes a planetesimal of diameter
@@ -17,10 +17,19 @@ from __future__ import annotations
 
 import numpy as np
 import xarray as xr
+from matplotlib import patheffects
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
-from pipeline.figures._common import coarsen, figure_and_axes, log10_or_nan
+from pipeline.figures._common import (
+    FONT_LEGEND,
+    FONT_TITLE,
+    coarsen,
+    figure_and_axes,
+    legible_log_ticks,
+    log10_or_nan,
+    style_axes,
+)
 from pipeline.model import imf, multipliers, nebula, thresholds
 from pipeline.model.constants import KM
 from pipeline.model.parameters import DEFAULT_PARAMETERS, ModelParameters
@@ -28,6 +37,8 @@ from pipeline.store.reader import Combination
 
 GID_MIN, GID_MAX, GID_UNCLUSTERED = "D-ram-pressure-min", "D-mass-loading-max", "D-unclustered"
 GID_PEAK = "D-imf-peak"
+#: A white outline under each curve, so it stays visible on the dark contours.
+HALO = [patheffects.Stroke(linewidth=4.0, foreground="white"), patheffects.Normal()]
 DECADES = 10
 #: At most this many (block-summed) log10 C bins are contoured.
 MAX_BINS = 400
@@ -62,9 +73,7 @@ def bounding_curves(
     N = np.asarray(N, dtype=np.float64)
     l_cm = clump_sizes_cm(c, N)
     rho_g = float(nebula.gas_density(a, c.F_rho))
-    phi2 = thresholds.ram_pressure_threshold(
-        N, c.alpha, c.F_rho, c.F_beta, a, c.f_2, params=params
-    )
+    phi2 = thresholds.ram_pressure_threshold(N, c.alpha, c.F_rho, c.F_beta, a, c.f_2, params=params)
     mean_phi = float(nebula.mean_mass_loading(c.St_L, c.alpha, c.A_ratio))
     return {
         "l_km": l_cm / KM,
@@ -96,7 +105,7 @@ def diameter_scale_figure(
     peak : ``(l_km, D_km)`` of the IMF peak to mark, if any.
     decades : how many decades below the maximum are contoured.
     """
-    fig, ax = figure_and_axes(ax, 6.6, 4.8)
+    fig, ax = figure_and_axes(ax, 6.6, 5.4)
     m = marginals.transpose("N", "log10_C")
     N = np.asarray(m["N"].values, dtype=np.float64)
     order = np.argsort(N)
@@ -124,30 +133,33 @@ def diameter_scale_figure(
     if np.isfinite(top) and N.size > 1:
         levels = np.arange(np.floor(top - decades), np.ceil(top) + 1.0)
         Zs = np.where(levels[0] <= Z, Z, np.nan)
-        cs = ax.contourf(X, Y, Zs, levels=levels, cmap="Greys", alpha=0.9)
+        cs = ax.contourf(X, Y, Zs, levels=levels, cmap="Greys", alpha=0.75)
         fig.colorbar(cs, ax=ax, label="log10 probability per decade of C")
     ax.plot(
         curves["l_km"],
         curves["D_min_km"],
-        color="tab:orange",
-        lw=1.8,
+        color="#0072B2",
+        lw=2.0,
+        path_effects=HALO,
         gid=GID_MIN,
         label=r"ram-pressure minimum ($\Phi = \Phi_2$)",
     )
     ax.plot(
         curves["l_km"],
         curves["D_max_km"],
-        color="tab:red",
-        lw=1.8,
+        color="#D55E00",
+        lw=2.0,
+        path_effects=HALO,
         gid=GID_MAX,
         label=rf"mass-loading limit ($\Phi = {phi_limit:g}$)",
     )
     ax.plot(
         curves["l_km"],
         curves["D_unclustered_km"],
-        color="tab:blue",
-        lw=1.5,
+        color="#009E73",
+        lw=2.0,
         ls="--",
+        path_effects=HALO,
         gid=GID_UNCLUSTERED,
         label=r"unclustered ($\Phi = \langle\Phi\rangle$)",
     )
@@ -165,11 +177,22 @@ def diameter_scale_figure(
     ax.set_xscale("log")
     ax.set_yscale("log")
     ax.set_xlim(curves["l_km"].min() / 1.3, curves["l_km"].max() * 1.3)
-    y_lo = max(np.nanmin(curves["D_unclustered_km"]) / 30.0, 1e-3)
-    y_hi = np.nanmax(curves["D_max_km"]) * 30.0
+    y_lo, y_hi = diameter_range_km(curves)
     ax.set_ylim(y_lo, y_hi)
+    legible_log_ticks(ax.xaxis, *ax.get_xlim())
+    legible_log_ticks(ax.yaxis, y_lo, y_hi)
     ax.set_xlabel("clump size l [km]")
     ax.set_ylabel("planetesimal diameter D [km]")
-    ax.set_title(combination.label(), fontsize=9)
-    ax.legend(fontsize=7, loc="upper left")
+    style_axes(ax)
+    ax.set_title(combination.label(), fontsize=FONT_TITLE - 1)
+    fig.legend(loc="outside lower center", ncols=2, fontsize=FONT_LEGEND, frameon=False)
     return fig
+
+
+def diameter_range_km(curves: dict[str, np.ndarray]) -> tuple[float, float]:
+    """Vertical range [km]: from half the smallest of the three curves to twice the largest,
+    clipped to 0.1 km .. 1e4 km (HC20 Fig. 9 spans about 1 to 1000 km); what forms lies
+    between the blue and red curves, so nothing of interest is outside."""
+    low = np.nanmin(np.concatenate([curves["D_min_km"], curves["D_unclustered_km"]]))
+    high = np.nanmax(np.concatenate([curves["D_max_km"], curves["D_min_km"]]))
+    return float(max(low / 2.0, 0.1)), float(min(max(high * 2.0, 10.0), 1e4))

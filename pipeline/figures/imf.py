@@ -1,4 +1,4 @@
-"""Figure kind 2: the planetesimal IMF, ``I_P`` against ``D`` over levels (HC20 Fig. 2b).
+"""Figure ``imf``: the planetesimal IMF, ``I_P`` against ``D`` over levels (HC20 Fig. 2b).
 
 Each level ``N`` gives one point ``(D(N), I_P(N))`` (docs/model.md#imf). Levels whose clumps
 exceed the mass-loading limit (``Phibar > Phi_limit``) are drawn hollow on a dashed line: the
@@ -13,10 +13,18 @@ import xarray as xr
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
-from pipeline.figures._common import figure_and_axes
+from pipeline.figures._common import (
+    FONT_LEGEND,
+    FONT_SMALL,
+    FONT_TITLE,
+    figure_and_axes,
+    legible_log_ticks,
+    style_axes,
+)
 
 GID_PEAK = "imf-peak"
 GID_WITHIN, GID_ABOVE = "imf-within-limit", "imf-above-limit"
+GID_ZERO_NOTE = "imf-zero-levels"
 
 
 def imf_figure(
@@ -24,7 +32,7 @@ def imf_figure(
     *,
     ax: Axes | None = None,
     label: str | None = None,
-    color: str = "tab:blue",
+    color: str = "#0072B2",
     title: str | None = None,
 ) -> Figure:
     """``I_P`` against ``D`` for one combination (HC20 Fig. 2b).
@@ -77,7 +85,7 @@ def imf_figure(
             [d_peak],
             [ip_peak],
             "*",
-            color="tab:red",
+            color="#D55E00",
             ms=14,
             mec="k",
             gid=GID_PEAK,
@@ -85,18 +93,47 @@ def imf_figure(
         )
     else:
         ax.text(0.5, 0.5, "no level forms planetesimals", transform=ax.transAxes, ha="center")
+    zero = np.isfinite(D) & ~(I_P > 0)
+    if zero.any():  # said on the figure: a log axis cannot show them
+        ax.text(
+            0.01, 0.01, f"{int(zero.sum())} of {N.size} levels with I_P = 0 not drawn "
+            f"(N = {_ranges(N[zero])})", transform=ax.transAxes, fontsize=FONT_SMALL - 1,
+            color="0.3", gid=GID_ZERO_NOTE,
+        )  # fmt: skip
     if drawn.any():
         ax.set_xscale("log")
         ax.set_yscale("log")
+        for axis, values in ((ax.xaxis, D[drawn]), (ax.yaxis, I_P[drawn])):
+            legible_log_ticks(axis, float(values.min()) / 1.5, float(values.max()) * 1.5)
         # Label a few levels so the reader can tell the scale of each point.
         step = max(1, int(drawn.sum()) // 8)
         for n, d, p in list(zip(N[drawn], D[drawn], I_P[drawn], strict=True))[::step]:
             ax.annotate(
-                f"N={int(n)}", (d, p), textcoords="offset points", xytext=(4, 4), fontsize=6
+                f"N={int(n)}",
+                (d, p),
+                textcoords="offset points",
+                xytext=(4, 4),
+                fontsize=FONT_SMALL - 1,
             )
     ax.set_xlabel("planetesimal diameter D [km]")
     ax.set_ylabel(r"$I_P$: probability a clump of size $l_N$ forms one [-]")
+    style_axes(ax)
     if title:
-        ax.set_title(title, fontsize=9)
-    ax.legend(fontsize=7, loc="best")
+        ax.set_title(title, fontsize=FONT_TITLE - 1)
+    ax.legend(fontsize=FONT_LEGEND, loc="best")
     return fig
+
+
+def _ranges(levels: np.ndarray) -> str:
+    """``1-3, 7, 9-12`` for sorted integer levels."""
+    out: list[str] = []
+    values = [int(v) for v in np.sort(levels)]
+    start = prev = values[0]
+    for v in [*values[1:], None]:
+        if v is not None and v == prev + 1:
+            prev = v
+            continue
+        out.append(str(start) if start == prev else f"{start}-{prev}")
+        if v is not None:
+            start = prev = v
+    return ", ".join(out)

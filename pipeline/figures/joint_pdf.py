@@ -1,4 +1,4 @@
-"""Figure kind 1: joint PDF of mass loading and enstrophy with the thresholds (HC20 Fig. 2a).
+"""Figure ``joint-pdf``: joint PDF of mass loading and enstrophy with the thresholds (HC20 Fig. 2a).
 
 ``P(Phi, S)`` at one ``(St_L, N)`` for one nebula combination, ``Phi = C <Phi>``
 (docs/model.md#nebula), drawn as filled contours of the probability per decade squared; the
@@ -13,8 +13,16 @@ import xarray as xr
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
-from pipeline.figures._common import coarsen, figure_and_axes, fmt, log10_or_nan
+from pipeline.figures._common import (
+    FONT_LEGEND,
+    FONT_TITLE,
+    coarsen,
+    figure_and_axes,
+    log10_or_nan,
+    style_axes,
+)
 from pipeline.model import nebula, thresholds
+from pipeline.model.constants import KM
 from pipeline.store.reader import Combination
 
 #: Probability decades below the maximum that are contoured.
@@ -67,7 +75,7 @@ def joint_pdf_figure(
     St_L = float(plane["St_L"])
     if not np.isclose(St_L, combination.St_L, rtol=1e-12):
         raise ValueError(f"plane is at St_L={St_L:g}, combination at {combination.St_L:g}")
-    fig, ax = figure_and_axes(ax, 6.8, 5.0)
+    fig, ax = figure_and_axes(ax, 6.8, 5.6)
     P_da = plane.transpose("log10_C", "log10_S")
     c = np.asarray(P_da["log10_C"].values, dtype=np.float64)
     s = np.asarray(P_da["log10_S"].values, dtype=np.float64)
@@ -105,10 +113,13 @@ def joint_pdf_figure(
     log_s_min, log_phi2 = np.log10(th["s_min"]), np.log10(th["phi2"])
     x0, x1 = _view(x_lo, x_hi, [log_s_min], *grid_s)
     log_mean = np.log10(th["mean_phi"])
+    # The view holds the forming region's corner (S_min, max(Phi_1, Phi_2)) with a decade and a
+    # half of room above it, so the shaded region is never cut off at Phi_2.
+    corner = max(log_phi2, np.log10(th["phi1_over_S"]) + log_s_min)
     y0, y1 = _view(
         y_lo,
-        y_hi,
-        [log_phi2, np.log10(th["phi1_over_S"]) + log_s_min],
+        max(y_hi, corner + 1.5),
+        [log_phi2, corner],
         grid_c[0] + log_mean,
         grid_c[1] + log_mean,
     )
@@ -116,22 +127,23 @@ def joint_pdf_figure(
     ax.plot(
         S_line,
         th["phi1_over_S"] * S_line,
-        color="tab:red",
-        lw=1.6,
+        color="#D55E00",
+        lw=1.8,
         gid=GID_PHI_1,
         label=rf"$\Phi_1$ (rotation) = {th['phi1_over_S']:.3g} S",
     )
     ax.axhline(
         th["phi2"],
-        color="tab:orange",
-        lw=1.6,
+        color="#E69F00",
+        lw=1.8,
+        ls="-.",
         gid=GID_PHI_2,
         label=rf"$\Phi_2$ (ram pressure) = {th['phi2']:.3g}",
     )
     ax.axvline(
         th["s_min"],
-        color="tab:blue",
-        lw=1.6,
+        color="#56B4E9",
+        lw=1.8,
         ls="--",
         gid=GID_S_MIN,
         label=rf"$S_{{min}}$ (shear) = {th['s_min']:.3g}",
@@ -146,8 +158,8 @@ def joint_pdf_figure(
             lower,
             upper,
             where=lower < upper,
-            color="tab:red",
-            alpha=0.15,
+            color="#D55E00",
+            alpha=0.18,
             gid=GID_REGION,
             label="forms planetesimals",
             lw=0,
@@ -158,6 +170,18 @@ def joint_pdf_figure(
     ax.set_ylim(10.0**y0, 10.0**y1)
     ax.set_xlabel("normalised enstrophy S [-]")
     ax.set_ylabel(r"mass loading $\Phi = C\,\langle\Phi\rangle$ [-]")
-    ax.set_title(f"P(Φ, S) at St_L={fmt(St_L)}, N={N}\n{combination.label()}", fontsize=9)
-    ax.legend(loc="lower right", fontsize=7, framealpha=0.85)
+    style_axes(ax)
+    l_km = float(clump_size_km(combination, N))
+    ax.set_title(
+        f"P(Φ, S) at level N = {N} (clump size l = {l_km:.3g} km)\n{combination.label()}",
+        fontsize=FONT_TITLE - 1,
+    )
+    # Outside the axes: a legend inside would sit on the contours.
+    fig.legend(loc="outside lower center", ncols=2, fontsize=FONT_LEGEND, frameon=False)
     return fig
+
+
+def clump_size_km(combination: Combination, N: int) -> float:
+    """``l_N = 2^(-N/3) H alpha^(1/2)`` at the region's distance [km] (docs/model.md#levels)."""
+    L = float(nebula.largest_eddy_scale(combination.region.a_cm, combination.alpha))
+    return L * 2.0 ** (-N / 3.0) / KM

@@ -10,14 +10,17 @@ is not there raises :class:`SelectionError` naming the option and the values tha
 from __future__ import annotations
 
 import math
+import textwrap
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+import xarray as xr
 from matplotlib.figure import Figure
 
-from pipeline.figures._common import fmt
+from pipeline.analysis.forming import forms_in_hc20_sense
+from pipeline.figures._common import FONT_SMALL, fmt
 from pipeline.figures.concentration import concentration_figure
 from pipeline.figures.diameter import clump_sizes_cm, diameter_scale_figure
 from pipeline.figures.imf import imf_figure
@@ -37,16 +40,25 @@ from pipeline.model.constants import KM, RHO_PARTICLE
 from pipeline.model.grid import BinGrid
 from pipeline.store.reader import SELECTOR_DIMS, Combination, RunReader, nearest_label
 
-# Defaults when no run gives them (HC20 Figs. 9 and 10 ranges; docs/model.md#nebula grids).
-DEFAULT_ST_L = (0.04, 0.01, 0.0025)
-DEFAULT_ALPHA_PAIR = (1e-4, 1e-3)
+if TYPE_CHECKING:
+    import pandas as pd
+
+# One set of defaults for `cascade plot`, `cascade report` and `cascade paper`, with or without a
+# run: HC20's own choices (Fig. 10: eight St_L panels, the two alpha of Table 3; Fig. 11: the
+# four alpha of the sweeps at F_rho = 10, §3.5; Figs. 3-8: nominal thresholds first).
+DEFAULT_ST_L = (0.16, 0.08, 0.04, 0.02, 0.01, 0.005, 0.0025, 0.0001)
+DEFAULT_ALPHA_PAIR = (1e-4, 3e-3)
 DEFAULT_ALPHAS = (1e-4, 3e-4, 1e-3, 3e-3)
-DEFAULT_ELL_KM = (10.0, 100.0, 1000.0)
+DEFAULT_ELL_KM = (50.0, 100.0, 500.0, 1000.0)
+DEFAULT_SETTLING_F_RHO = 10.0
 DEFAULT_REGION = "inner"
+DEFAULT_THRESHOLD = "nominal"
+#: A Monte-Carlo default combination needs this many samples in its forming region at the peak.
+MIN_REGION_SAMPLES = 100
+UNDERSAMPLED = "no combination has"
+GID_SAMPLING_WARNING = "sampling-warning"
 #: The diameter figure contours at most this many levels (each is one plane read).
 MAX_CONTOUR_LEVELS = 24
-#: The concentration figure shows at most this many of a run's St_L by default.
-MAX_DEFAULT_ST_L = 4
 
 
 class SelectionError(ValueError):
@@ -79,7 +91,7 @@ def kind_name(kind: str) -> str:
     """The canonical kind name for a name or number; SelectionError otherwise."""
     k = KIND_NUMBERS.get(str(kind), str(kind))
     if k not in KINDS:
-        known = ", ".join(f"{n} ({i + 1})" for i, n in enumerate(KINDS))
+        known = ", ".join(KINDS)
         raise SelectionError(f"unknown figure kind {kind!r} (known: {known})")
     return k
 
@@ -129,24 +141,66 @@ def _matched(reader: RunReader, selectors: Mapping[str, Any]) -> dict[str, Any]:
     }
 
 
+def region_samples(reader: RunReader, frame: pd.DataFrame) -> np.ndarray | None:
+    """Monte-Carlo samples inside the forming region at the peak level, one per row of
+    ``frame`` (a table of combinations); ``None`` for runs without them (exact runs)."""
+    results = reader.results()
+    if "n_region_samples" not in results or not len(frame):
+        return None
+    ns = results["n_region_samples"].load()
+    index = {d: xr.DataArray(frame[d].to_numpy(), dims="row") for d in SELECTOR_DIMS}
+    return np.asarray(ns.sel(index).values, dtype=np.int64)
+
+
 def choose_combination(
     reader: RunReader, selectors: Mapping[str, Any]
 ) -> tuple[Combination, dict[str, Any], str]:
-    """The combination to draw: the user's labels, completed by a sensible default.
+    """The combination to draw: the user's labels, completed by one shared default rule.
 
-    Among the combinations that form planetesimals and match the given labels, the one whose
-    production rate is closest to the goal (``|log10 Mdot_pa/Mdot_goal|`` smallest), preferring
-    peaks under the mass-loading limit. If none forms, the first evaluated one that matches.
-    Returns the combination, the labels chosen by default, and why.
+    Among the combinations with an IMF peak that match the given labels, in this order of
+    preference: the :data:`DEFAULT_THRESHOLD` variant (the one ``peaks`` draws, so every figure of
+    a report shows the same thresholds); for Monte-Carlo runs, at least
+    :data:`MIN_REGION_SAMPLES` samples in the forming region at the peak (fewer is sampling
+    noise); forming in HC20's sense (:func:`pipeline.analysis.forming.forms_in_hc20_sense`);
+    then the production rate closest to the goal. If none has a peak, the first evaluated one.
+    Returns the combination, the labels chosen by default, and why (said on the figure's page).
     """
     given = _matched(reader, selectors)
-    forming = reader.forming_combinations(**given)
-    if len(forming):
-        score = np.abs(np.log10(forming["Mdot_ratio"].to_numpy()))
-        key = np.lexsort((score, forming["over_mass_limit"].to_numpy()))
-        row = forming.iloc[int(key[0])]
+    peaked = reader.forming_combinations(**given)
+    if len(peaked):
+        thresholds = peaked["threshold"].to_numpy()
+        prefer_t = (
+            (thresholds == DEFAULT_THRESHOLD)
+            if "threshold" not in given and (thresholds == DEFAULT_THRESHOLD).any()
+            else np.ones(len(peaked), dtype=bool)
+        )
+        samples = region_samples(reader, peaked)
+        sampled = (
+            np.ones(len(peaked), dtype=bool) if samples is None else samples >= MIN_REGION_SAMPLES
+        )
+        ratio = peaked["Mdot_ratio"].to_numpy()
+        plausible = np.asarray(
+            forms_in_hc20_sense(True, True, peaked["over_mass_limit"].to_numpy(), ratio),
+            dtype=bool,
+        )
+        score = np.abs(np.log10(ratio))
+        key = np.lexsort((score, ~plausible, ~sampled, ~prefer_t))
+        i = int(key[0])
+        row = peaked.iloc[i]
         labels = {d: (str(row[d]) if d == "threshold" else float(row[d])) for d in SELECTOR_DIMS}
-        why = "the forming combination with Mdot_pa/Mdot_goal closest to 1"
+        why = "the " + ("forming" if plausible[i] else "peaked") + " combination"
+        why += " with Mdot_pa/Mdot_goal closest to 1"
+        if samples is not None:
+            if sampled[i]:
+                why += f" among those with >= {MIN_REGION_SAMPLES} Monte-Carlo samples at the peak"
+            else:
+                why += (
+                    f"; {UNDERSAMPLED} {MIN_REGION_SAMPLES} Monte-Carlo samples in its "
+                    f"forming region at the peak (this one has {int(samples[i])}): its IMF and "
+                    "peak are sampling noise; run more cascades"
+                )
+        if not plausible[i]:
+            why += "; nothing matching forms in HC20's sense (rate within 1e-2..1e2, trusted peak)"
     else:
         flat = reader.evaluated_combinations(**given)
         if not len(flat):
@@ -212,6 +266,25 @@ def make_figure(kind: str, reader: RunReader | None, selectors: Mapping[str, Any
     assert reader is not None
     combination, chosen, why = choose_combination(reader, selectors)
     notes = [f"combination: {why}"] if chosen else []
+    drawn = _single_combination(kind, reader, selectors, combination, chosen, notes)
+    if chosen and UNDERSAMPLED in why:  # said on the figure too, not only in the caption
+        width = int(drawn.figure.get_size_inches()[0] * 13)  # characters per line at 9 pt
+        warning = textwrap.fill(f"Warning: {why.split('; ')[1]}.", width)
+        drawn.figure.suptitle(
+            warning, fontsize=FONT_SMALL, color="#D55E00", gid=GID_SAMPLING_WARNING
+        )
+    return drawn
+
+
+def _single_combination(
+    kind: str,
+    reader: RunReader,
+    selectors: Mapping[str, Any],
+    combination: Combination,
+    chosen: dict[str, Any],
+    notes: list[str],
+) -> Drawn:
+    """The figures of one combination: imf, diameter, joint-pdf."""
     if kind == "imf":
         curve = reader.imf_curve(**combination.selectors())
         fig = imf_figure(curve, title=f"IMF, {combination.label()}")
@@ -257,6 +330,35 @@ def make_figure(kind: str, reader: RunReader | None, selectors: Mapping[str, Any
     return Drawn(fig, kind, chosen, notes)
 
 
+def peaks_dataset(reader: RunReader, **given: Any) -> xr.Dataset:
+    """:meth:`RunReader.peaks` at ``given`` labels, with the Monte-Carlo standard errors of
+    ``D_peak`` and ``Mdot_pa/Mdot_goal`` where the run stores them (for the error bars)."""
+    peaks = reader.peaks(**given)
+    results = reader.results()
+    for name in ("D_peak_km_stderr", "Mdot_ratio_stderr"):
+        if name in results:
+            peaks[name] = results[name].sel(given).load().where(peaks["forms"])
+    return peaks
+
+
+def _restriction_for_threshold_panels(reader: RunReader, given: dict[str, Any]) -> dict:
+    """HC20 Fig. 4 shows one ``(F_rho, A/A_o)`` pair: the pair with the most combinations that
+    form in HC20's sense (ties: the first in the run's order), unless the user gave one."""
+    peaks = reader.peaks(**given)
+    ok = forms_in_hc20_sense(
+        peaks["in_budget"], peaks["forms"], peaks["over_mass_limit"], peaks["Mdot_ratio"]
+    )
+    counts = ok.sum([d for d in ok.dims if d not in ("F_rho", "A_ratio")])
+    out: dict[str, Any] = {}
+    if "F_rho" not in given and "F_rho" in counts.dims:
+        best = counts.max("A_ratio") if "A_ratio" in counts.dims else counts
+        out["F_rho"] = float(best["F_rho"].values[int(np.argmax(best.values))])
+        counts = counts.sel(F_rho=out["F_rho"])
+    if "A_ratio" not in given and "A_ratio" in counts.dims:
+        out["A_ratio"] = float(counts["A_ratio"].values[int(np.argmax(counts.values))])
+    return out
+
+
 def _peaks(reader: RunReader, selectors: Mapping[str, Any]) -> Drawn:
     panels = str(_single(selectors.get("panels", "alpha")))
     chosen: dict[str, Any] = {}
@@ -272,36 +374,34 @@ def _peaks(reader: RunReader, selectors: Mapping[str, Any]) -> Drawn:
         )
     if panels != "threshold" and "threshold" not in given:
         # Pooling two threshold variants would show every combination twice.
-        given["threshold"] = reader.axes["threshold"][0]
+        variants = reader.axes["threshold"]
+        given["threshold"] = DEFAULT_THRESHOLD if DEFAULT_THRESHOLD in variants else variants[0]
         chosen["threshold"] = given["threshold"]
+    if panels == "threshold":
+        # All alpha in one panel, each symbol labelled: readable only for one (F_rho, A/A_o).
+        restriction = _restriction_for_threshold_panels(reader, given)
+        given.update(restriction)
+        chosen.update(restriction)
+        if restriction:
+            notes.append("F_rho and A/A_o: the pair with the most forming combinations")
     pooled = [d for d in SELECTOR_DIMS if d not in given and d != panels]
     if pooled:
         notes.append("pooled in each panel: " + ", ".join(pooled))
-    peaks = reader.peaks(**given)
-    fixed = ", ".join(f"{d}={_show(v)}" for d, v in given.items())
-    title = f"run {reader.name}: D_peak vs production rate" + (f" ({fixed})" if fixed else "")
+    peaks = peaks_dataset(reader, **given)
+    fixed = ", ".join(f"{d} = {_show(v)}" for d, v in given.items())
+    title = f"{reader.name}: IMF peaks" + (f" ({fixed})" if fixed else "")
     fig = peak_scatter_figure(peaks, panels=panels, title=title)
     return Drawn(fig, "peaks", chosen, notes)
 
 
 def _concentration(reader: RunReader | None, selectors: Mapping[str, Any]) -> Drawn:
+    """HC20 Fig. 10 at the shared defaults; a run gives only its region (the marginal is
+    computed exactly on the fine default grid, whatever the run's grid)."""
     chosen: dict[str, Any] = {}
     region = _region(reader, selectors)
-    # The exact 1-D marginal is cheap: always on the fine default grid, whatever the run's.
     grid = BinGrid()
-    if reader is not None:
-        st_all, alpha_all = reader.axes["St_L"], reader.axes["alpha"]
-        St_L = [_match(reader, "St_L", v) for v in selectors.get("St_L", ())]
-        if not St_L:  # a spread of the run's St_L, largest first
-            ordered = sorted(st_all, reverse=True)
-            pick = np.unique(np.linspace(0, len(ordered) - 1, MAX_DEFAULT_ST_L).round())
-            St_L = [ordered[int(i)] for i in pick]
-        alpha = [_match(reader, "alpha", v) for v in selectors.get("alpha", ())]
-        if not alpha:
-            alpha = sorted({min(alpha_all), max(alpha_all)})
-    else:
-        St_L = _positive_list("St_L", selectors.get("St_L", DEFAULT_ST_L))
-        alpha = _positive_list("alpha", selectors.get("alpha", DEFAULT_ALPHA_PAIR))
+    St_L = _positive_list("St_L", selectors.get("St_L", DEFAULT_ST_L))
+    alpha = _positive_list("alpha", selectors.get("alpha", DEFAULT_ALPHA_PAIR))
     if "St_L" not in selectors:
         chosen["St_L"] = St_L
     if "alpha" not in selectors:
@@ -317,26 +417,19 @@ def _concentration(reader: RunReader | None, selectors: Mapping[str, Any]) -> Dr
 
 
 def _settling(reader: RunReader | None, selectors: Mapping[str, Any]) -> Drawn:
+    """HC20 Fig. 11 at the shared defaults; a run gives its region, drag law, material density
+    and the St_L whose radii are marked."""
     chosen: dict[str, Any] = {}
     region = _region(reader, selectors)
     marks: Sequence[float] = ()
     rho_m, law = RHO_PARTICLE, "epstein-stokes"
     if reader is not None:
-        alpha = [_match(reader, "alpha", v) for v in selectors.get("alpha", ())] or list(
-            reader.axes["alpha"]
-        )
-        if "F_rho" in selectors:
-            F_rho = _match(reader, "F_rho", _single(selectors["F_rho"]))
-        else:
-            F_rho = nearest_label(reader.axes["F_rho"], 1.0) or reader.axes["F_rho"][0]
-            chosen["F_rho"] = F_rho
         marks = reader.St_L
         rho_m, law = reader.rho_m, reader.drag_law
-    else:
-        alpha = _positive_list("alpha", selectors.get("alpha", DEFAULT_ALPHAS))
-        F_rho = _positive_list("F_rho", [_single(selectors.get("F_rho", 1.0))])[0]
-        if "F_rho" not in selectors:
-            chosen["F_rho"] = F_rho
+    alpha = _positive_list("alpha", selectors.get("alpha", DEFAULT_ALPHAS))
+    F_rho = _positive_list("F_rho", [_single(selectors.get("F_rho", DEFAULT_SETTLING_F_RHO))])[0]
+    if "F_rho" not in selectors:
+        chosen["F_rho"] = F_rho
     if "alpha" not in selectors:
         chosen["alpha"] = alpha
     fig = settling_figure(alpha, region, F_rho=F_rho, rho_m=rho_m, law=law, mark_St_L=marks)

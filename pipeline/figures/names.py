@@ -2,17 +2,18 @@
 
 from __future__ import annotations
 
-#: kind name -> (HC20 figure, what it shows)
+#: kind name -> (HC20 figure, what it shows), in HC20's order of figures (Fig. 1, the cartoon of
+#: the multipliers, has no kind).
 KINDS: dict[str, tuple[str, str]] = {
     "joint-pdf": ("Fig. 2a", "joint PDF of Phi and S with the thresholds"),
     "imf": ("Fig. 2b", "IMF: I_P against D over levels"),
-    "peaks": ("Figs. 3-8", "D_peak against Mdot_pa/Mdot_goal for the whole sweep"),
-    "concentration": ("Fig. 9", "F_p(>C) against C (no run needed)"),
-    "settling": ("Fig. 10", "H/h_d against particle radius (no run needed)"),
-    "diameter": ("Fig. 11", "planetesimal diameter against clump size"),
+    "peaks": ("Figs. 3-8", "Mdot_pa/Mdot_goal against D_peak for the whole sweep"),
+    "diameter": ("Fig. 9", "planetesimal diameter against clump size (size limits)"),
+    "concentration": ("Fig. 10", "F_p(>C) against C (no run needed)"),
+    "settling": ("Fig. 11", "H/h_d against particle radius (no run needed)"),
 }
-#: Numbers accepted for the kinds, in the order of docs/model.md#figures.
-KIND_NUMBERS = {str(i + 1): k for i, k in enumerate(KINDS)}
+#: Kinds are named only: numbers 1-6 would read as HC20's figure numbers, which they are not.
+KIND_NUMBERS: dict[str, str] = {}
 NEEDS_RUN = ("joint-pdf", "imf", "peaks", "diameter")
 
 #: Selector -> command-line option.

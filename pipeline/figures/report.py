@@ -21,7 +21,7 @@ from collections.abc import Callable, Sequence
 from functools import partial
 from pathlib import Path
 
-from pipeline.figures._common import fmt, png_bytes
+from pipeline.figures._common import fmt, png_bytes, report_dpi
 from pipeline.figures.kinds import KINDS, Drawn, SelectionError, make_figure
 from pipeline.figures.peaks import PLAUSIBLE_BAND
 from pipeline.store.reader import RunReader
@@ -170,9 +170,7 @@ def _error_bars(reader: RunReader) -> str:
                     r = se / np.abs(v)
                 r = r[np.isfinite(r)]
                 rel.append(f"{100 * np.median(r):.2g}%" if r.size else "–")
-            rows.append(
-                [fmt(float(st)), str(t), int(forms.sum()), int((n_in >= 10).sum()), *rel]
-            )
+            rows.append([fmt(float(st)), str(t), int(forms.sum()), int((n_in >= 10).sum()), *rel])
     header = [
         "St_L",
         "threshold",
@@ -242,7 +240,7 @@ def _figure(kind: str, draw: Callable[[], Drawn]) -> str:
             f"<figure><figcaption><b>{_e(kind)}</b> (HC20 {_e(hc20)}): not drawn — {_e(err)}"
             "</figcaption></figure>"
         )
-    data = base64.b64encode(png_bytes(drawn.figure, dpi=90)).decode("ascii")
+    data = base64.b64encode(png_bytes(drawn.figure, dpi=report_dpi(drawn.figure))).decode("ascii")
     log.info("report figure %s drawn in %.2f s", kind, time.perf_counter() - t0)
     caption = f"<b>{_e(kind)}</b> (HC20 {_e(hc20)}): {_e(what)}."
     if drawn.chosen:

@@ -1,4 +1,4 @@
-"""Figure kind 5: settling factor ``H/h_d`` against particle radius (HC20 Fig. 10).
+"""Figure ``settling``: settling factor ``H/h_d`` against particle radius (HC20 Fig. 11).
 
 ``H/h_d = sqrt(1 + St_L/alpha)`` (docs/model.md#nebula) with ``St_L = t_s Omega`` and the
 stopping time ``t_s(r)`` of the run's drag law (docs/model.md#drag) at the region's distance.
@@ -13,7 +13,15 @@ import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
-from pipeline.figures._common import figure_and_axes, fmt
+from pipeline.figures._common import (
+    FONT_LEGEND,
+    FONT_SMALL,
+    FONT_TITLE,
+    OKABE_ITO,
+    figure_and_axes,
+    fmt,
+    style_axes,
+)
 from pipeline.model import drag, nebula
 from pipeline.model.constants import RHO_PARTICLE
 
@@ -63,7 +71,7 @@ def settling_figure(
     mark_St_L: Sequence[float] = (),
     ax: Axes | None = None,
 ) -> Figure:
-    """``H/h_d`` against particle radius, one line per ``alpha`` (HC20 Fig. 10).
+    """``H/h_d`` against particle radius, one line per ``alpha`` (HC20 Fig. 11).
 
     Parameters
     ----------
@@ -75,37 +83,42 @@ def settling_figure(
     """
     r = DEFAULT_RADII_CM if r_cm is None else np.asarray(r_cm, dtype=np.float64)
     fig, ax = figure_and_axes(ax, 6.4, 4.6)
-    for a in alpha:
+    for i, a in enumerate(alpha):
         ax.plot(
             r,
             settling_factor(r, float(a), region, F_rho, rho_m, law),
-            lw=1.5,
+            lw=1.8,
+            color=OKABE_ITO[i % len(OKABE_ITO)],
+            ls=("-", "--", "-.", ":")[i % 4],
             gid=f"settling-alpha={fmt(float(a))}",
             label=f"alpha = {fmt(float(a))}",
         )
     a_cm = region.a_cm
-    for st in mark_St_L:
-        r_st = float(drag.particle_radius_from_stokes(st, a_cm, F_rho, rho_m=rho_m, law=law))
-        ax.axvline(r_st, color="0.5", ls=":", lw=1, gid=f"St_L={fmt(float(st))}")
-        ax.annotate(
-            f"St_L={fmt(float(st))}",
-            (r_st, 1.0),
-            xycoords=("data", "axes fraction"),
-            rotation=90,
-            va="top",
-            ha="right",
-            fontsize=6,
-            color="0.35",
-        )
+    marked = sorted({float(st) for st in mark_St_L})
+    radii = [
+        float(drag.particle_radius_from_stokes(st, a_cm, F_rho, rho_m=rho_m, law=law))
+        for st in marked
+    ]
+    for st, r_st in zip(marked, radii, strict=True):
+        ax.axvline(r_st, color="0.6", ls=":", lw=1, gid=f"St_L={fmt(st)}")
+    ax.set_xscale("log")
+    if marked:  # the run's St_L on a top axis: horizontal labels, clear of the frame
+        top = ax.secondary_xaxis("top")
+        top.set_xticks(radii, labels=[fmt(st) for st in marked], fontsize=FONT_SMALL - 1)
+        top.tick_params(axis="x", which="minor", top=False)
+        for label in top.get_xticklabels():
+            label.set_rotation(45)
+            label.set_horizontalalignment("left")
+        top.set_xlabel("St_L of the run (dotted lines)", fontsize=FONT_SMALL)
     ax.set_xscale("log")
     ax.set_yscale("log")
     ax.set_xlabel("particle radius r [cm]")
     ax.set_ylabel(r"settling factor $H/h_d = \sqrt{1 + St_L/\alpha}$ [-]")
-    ax.set_title(
+    style_axes(ax)
+    fig.suptitle(
         f"{region.name} region, {fmt(region.a_au)} AU, F_rho = {fmt(F_rho)}, "
         f"rho_m = {fmt(rho_m)} g/cm$^3$, {law} drag",
-        fontsize=8,
+        fontsize=FONT_TITLE - 1,
     )
-    ax.grid(True, which="major", lw=0.3, alpha=0.5)
-    ax.legend(fontsize=7)
+    ax.legend(fontsize=FONT_LEGEND)
     return fig
