@@ -780,6 +780,91 @@ def cmd_report(args: argparse.Namespace) -> int:
     return 0
 
 
+# ---------------------------------------------------------------- paper (HC20 reproduced)
+# `cascade paper`: run or reuse the shipped paper sweeps, then pipeline.figures.paper draws the
+# figures, checks the claims (pipeline.analysis.claims) and writes the page (docs/paper.md).
+
+PAPER_SWEEPS = (("inner", "paper-inner.toml"), ("outer", "paper-outer.toml"))
+
+
+def _reusable_run(spec, catalog_dir: str | None):
+    """A complete run of exactly ``spec`` (same spec hash) in the catalog, or ``None``."""
+    from pipeline.store.reader import RunReadError, open_reader
+
+    try:
+        reader = open_reader(spec.name, catalog_dir)
+    except RunReadError:
+        return None
+    return reader if reader.provenance()["spec_hash"] == spec.spec_hash else None
+
+
+def cmd_paper(args: argparse.Namespace) -> int:
+    import time
+
+    from pipeline import __version__
+    from pipeline.analysis.claims import Runs
+    from pipeline.figures.paper import write_paper
+    from pipeline.store.reader import open_reader
+    from pipeline.store.run_store import git_revision
+    from pipeline.sweep.runner import run_sweep
+    from pipeline.sweep.spec import load_spec
+
+    started = time.perf_counter()
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"--out {out}: is a file, not a directory")
+    if not out.parent.is_dir():
+        raise UsageError(f"--out {out}: directory {out.parent} does not exist")
+    sweeps = Path(args.sweeps)
+    specs = {}
+    for role, file in PAPER_SWEEPS:  # every spec is checked before anything runs
+        if not (sweeps / file).is_file():
+            raise UsageError(f"--sweeps {sweeps}: no {file} there")
+        specs[role] = load_spec(sweeps / file)
+    readers, notes = {}, {}
+    for role, spec in specs.items():
+        reader = _reusable_run(spec, args.catalog)
+        if reader is not None:
+            notes[spec.name] = f"reused from the catalog ({reader.store})"
+        else:
+            print(f"paper: running {spec.name} (not in the catalog with spec hash "
+                  f"{spec.spec_hash[:12]})")  # fmt: skip
+            report = run_sweep(
+                spec, Path(args.store), catalog_dir=args.catalog, progress=ProgressPrinter()
+            )
+            reader = open_reader(report.store)
+            notes[spec.name] = f"computed now in {report.wall_s:.0f} s ({report.store})"
+        readers[role] = reader
+    path = write_paper(
+        Runs(inner=readers["inner"], outer=readers["outer"]),
+        out,
+        started=started,
+        code_version=__version__,
+        code_revision=git_revision(),
+        run_notes=notes,
+    )
+    print(f"paper: {path} ({time.perf_counter() - started:.1f} s)")
+    return 0
+
+
+def _register_paper_command(sub: argparse._SubParsersAction) -> None:
+    default_sweeps = Path(__file__).resolve().parents[1] / "sweeps"
+    pp = sub.add_parser(
+        "paper",
+        help="reproduce HC20: its Figs. 2-11 and every claim checked, on one page (docs/paper.md)",
+        description="Runs the paper sweeps (paper-inner, paper-outer) or reuses complete runs of "
+        "the same spec from the catalog, then writes DIR/paper.html with every figure (also as "
+        "PNG and PDF) and every claim with its verdict.",
+    )
+    pp.add_argument("--out", default="paper", help="output directory (default ./paper)")
+    pp.add_argument("--store", default="results", help="where new runs are written (./results)")
+    pp.add_argument("--catalog", default=None, help="catalog directory (default ./catalog)")
+    pp.add_argument(
+        "--sweeps", default=str(default_sweeps), help="directory of paper-inner/outer.toml"
+    )
+    pp.set_defaults(func=cmd_paper)
+
+
 def _register_figure_commands(sub: argparse._SubParsersAction) -> None:
     from pipeline.figures.names import KINDS
 
@@ -1101,6 +1186,7 @@ def build_parser() -> argparse.ArgumentParser:
     m.set_defaults(func=cmd_compare)
 
     _register_figure_commands(sub)
+    _register_paper_command(sub)
     return p
 
 

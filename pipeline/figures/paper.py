@@ -1,0 +1,295 @@
+"""The paper page of ``cascade paper``: HC20's Figs. 2-11 as the paper composes them, every claim
+of docs/paper.md#claims with a verdict, and the provenance of every number.
+
+:func:`paper_figures` lists the figures (each a caption in our words, what to compare, and a
+function drawing it from the runs); :func:`write_paper` draws them, writes each as PNG and PDF,
+checks the claims (:mod:`pipeline.analysis.claims`) and writes one self-contained HTML page.
+Running or reusing the sweeps is the command's job (``pipeline.cli``), not this module's.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import logging
+import os
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+from matplotlib.figure import Figure
+
+from pipeline.analysis.claims import DIFFERS, ClaimResult, Runs, check_claims
+from pipeline.figures._common import png_bytes, report_dpi, save_figure
+from pipeline.figures.kinds import make_figure
+from pipeline.figures.report import STYLE
+from pipeline.store.reader import RunReader
+
+log = logging.getLogger(__name__)
+
+PAGE_STYLE = (
+    STYLE
+    + """
+td.reproduced { color: #176117; font-weight: bold; }
+td.differs { color: #a33c00; font-weight: bold; }
+td.not-comparable { color: #666; font-weight: bold; }
+td.l { max-width: 28em; }
+"""
+)
+
+
+@dataclass(frozen=True)
+class PaperFigure:
+    """One HC20 figure as the paper composes it."""
+
+    key: str  # file stem, e.g. "fig-05a"
+    hc20: str  # "Fig. 5 (a-e)"
+    caption: str  # HC20's caption, in our words
+    compare: str  # what to look at against the paper
+    run: str | None  # "inner", "outer" or None (no run needed)
+    draw: Callable[[RunReader | None], Figure]
+
+
+def _kind(kind: str, **selectors: object) -> Callable[[RunReader | None], Figure]:
+    return lambda reader: make_figure(kind, reader, selectors).figure
+
+
+def paper_figures() -> list[PaperFigure]:
+    """HC20's Figs. 2-11 in the paper's order (Fig. 1, a cartoon, has no data)."""
+    return [
+        PaperFigure(
+            "fig-02a", "Fig. 2a",
+            "The joint distribution of mass loading and enstrophy at one level for one inner-"
+            "nebula combination, with the rotation (Phi_1), ram-pressure (Phi_2) and shear "
+            "(S_min) thresholds; clumps in the shaded corner become planetesimals.",
+            "Contours centred on Phi = <Phi>, S ~ 1; the forming corner a small tail of them.",
+            "inner", _kind("joint-pdf"),
+        ),
+        PaperFigure(
+            "fig-02b", "Fig. 2b",
+            "The IMF of the same combination: the probability that a clump of each level forms "
+            "a planetesimal, against that planetesimal's diameter; the peak is starred.",
+            "A single-humped curve with its peak at tens of km.",
+            "inner", _kind("imf"),
+        ),
+        PaperFigure(
+            "fig-03", "Fig. 3",
+            "Inner nebula, nominal thresholds: each combination's IMF peak diameter and its "
+            "production rate relative to the goal, one panel per alpha.",
+            "Smaller F_beta moves symbols up and left; larger alpha slightly right and down "
+            "(C4, C5).",
+            "inner", _kind("peaks", panels="alpha", threshold="nominal"),
+        ),
+        PaperFigure(
+            "fig-04", "Fig. 4",
+            "Inner nebula, all alpha together, one panel per threshold variant, for one "
+            "(F_rho, A/A_o) pair; each symbol labelled with its alpha.",
+            "Relaxing the thresholds adds small, fast-forming symbols at the small-St_L end.",
+            "inner", _kind("peaks", panels="threshold"),
+        ),
+        PaperFigure(
+            "fig-05a", "Fig. 5 (a-e)",
+            "Inner nebula, nominal thresholds, one panel per St_L.",
+            "Which St_L panels still hold symbols in the plausible band (C1: from 0.01 up).",
+            "inner", _kind("peaks", panels="St_L", threshold="nominal"),
+        ),
+        PaperFigure(
+            "fig-05b", "Fig. 5 (f, g)",
+            "Inner nebula, relaxed thresholds, one panel per St_L.",
+            "The smallest St_L that forms moves down one step (C2: 0.005), with small bodies.",
+            "inner", _kind("peaks", panels="St_L", threshold="relaxed"),
+        ),
+        PaperFigure(
+            "fig-06", "Fig. 6",
+            "Outer nebula, nominal thresholds, one panel per alpha.",
+            "More symbols above 100 km than in Fig. 3 (C8).",
+            "outer", _kind("peaks", panels="alpha", threshold="nominal"),
+        ),
+        PaperFigure(
+            "fig-07a", "Fig. 7 (nominal)",
+            "Outer nebula, nominal thresholds, one panel per St_L.",
+            "Formation at plausible rates down to St_L = 0.005 (C7).",
+            "outer", _kind("peaks", panels="St_L", threshold="nominal"),
+        ),
+        PaperFigure(
+            "fig-07b", "Fig. 7 (relaxed)",
+            "Outer nebula, relaxed thresholds, one panel per St_L.",
+            "The same smallest St_L as nominal (C7).",
+            "outer", _kind("peaks", panels="St_L", threshold="relaxed"),
+        ),
+        PaperFigure(
+            "fig-08", "Fig. 8",
+            "Outer nebula with gas below the MMSN (F_rho = 0.3), relaxed thresholds, one panel "
+            "per St_L.",
+            "Formation only at large solids-to-gas ratios, from St_L = 0.01 (C10).",
+            "outer", _kind("peaks", panels="St_L", threshold="relaxed", F_rho=[0.3]),
+        ),
+        PaperFigure(
+            "fig-09", "Fig. 9",
+            "Size limits: planetesimal diameter against clump size, with the ram-pressure "
+            "minimum (blue), the mass-loading maximum (red) and the unclustered value (green) "
+            "over the cascade's probability of each diameter.",
+            "Where blue and red cross is the smallest clump that can form a planetesimal; the "
+            "probability falls away from the green line (C14, C15).",
+            "inner", _kind("diameter"),
+        ),
+        PaperFigure(
+            "fig-10", "Fig. 10",
+            "The fraction of particles in regions denser than C, one panel per St_L, for four "
+            "scales and two alpha (3 AU).",
+            "C of 10-30 reached by a per cent of the particles on 100-1000 km scales at cm "
+            "sizes; small particles hardly concentrate (C16, C17).",
+            None, _kind("concentration"),
+        ),
+        PaperFigure(
+            "fig-11", "Fig. 11",
+            "The settling factor H/h_d against particle radius for the four alpha, at 3 AU with "
+            "ten times the MMSN gas.",
+            "Settling by factors of a few for cm particles at alpha = 1e-4 (Table 3a, C18).",
+            "inner", _kind("settling"),
+        ),
+    ]  # fmt: skip
+
+
+def _e(text: object) -> str:
+    return html.escape(str(text), quote=True)
+
+
+def _claims_table(results: list[ClaimResult]) -> str:
+    head = (
+        "<tr><th class='l'>claim</th><th class='l'>HC20</th><th class='l'>what HC20 says</th>"
+        "<th class='l'>HC20's value</th><th class='l'>this project</th><th class='l'>verdict</th>"
+        "<th class='l'>verdict rule</th><th class='l'>why it differs</th></tr>"
+    )
+    rows = []
+    for c in results:
+        cls = c.verdict.replace(" ", "-")
+        reason = _e(c.reason)
+        if c.verdict == DIFFERS:
+            reason += ' (<a href="#differences">see below</a>)'
+        rows.append(
+            f'<tr id="claim-{_e(c.id)}"><td class="l">{_e(c.id)}</td><td class="l">{_e(c.where)}'
+            f'</td><td class="l">{_e(c.statement)}</td><td class="l">{_e(c.paper)}</td>'
+            f'<td class="l">{_e(c.value)}</td><td class="{cls}">{_e(c.verdict)}</td>'
+            f'<td class="l">{_e(c.rule)}</td><td class="l">{reason}</td></tr>'
+        )
+    return f"<table><thead>{head}</thead><tbody>{''.join(rows)}</tbody></table>"
+
+
+def _provenance(readers: dict[str, RunReader], code_version: str, code_revision: str) -> str:
+    rows = []
+    for role, r in readers.items():
+        p = r.provenance()
+        rows.append(
+            [role, p["name"], p["spec_hash"][:16], p["package_version"], p["git_revision"][:12],
+             p["finished"], str(p["store"])]
+        )  # fmt: skip
+    head = "".join(
+        f"<th class='l'>{h}</th>"
+        for h in ("role", "run", "spec hash", "written by", "git revision", "finished", "store")
+    )
+    body = "".join(
+        "<tr>" + "".join(f"<td class='l'>{_e(v)}</td>" for v in r) + "</tr>" for r in rows
+    )
+    return (
+        f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
+        f"<p>Figures and claims computed by cascade-pipeline {_e(code_version)} "
+        f"(git {_e(code_revision[:12] or 'unknown')}). Claims C16-C19 need no run: they are the "
+        "exact one-point C marginal on 2000 bins (docs/model.md#concentration).</p>"
+    )
+
+
+def write_paper(
+    runs: Runs,
+    out_dir: str | os.PathLike,
+    *,
+    started: float | None = None,
+    code_version: str = "",
+    code_revision: str = "",
+    run_notes: dict[str, str] | None = None,
+) -> Path:
+    """Draw every figure (PNG and PDF into ``out_dir``), check every claim, write
+    ``out_dir/paper.html``; returns its path. ``started`` (a ``time.perf_counter()`` value)
+    dates the total time printed; ``run_notes`` says per run whether it was run or reused."""
+    t0 = time.perf_counter() if started is None else started
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    readers = {k: v for k, v in (("inner", runs.inner), ("outer", runs.outer)) if v is not None}
+    sections = []
+    for pf in paper_figures():
+        reader = readers.get(pf.run) if pf.run else None
+        if pf.run and reader is None:
+            sections.append(
+                f'<figure id="{pf.key}"><figcaption><b>HC20 {_e(pf.hc20)}</b>: not drawn, the '
+                f"{_e(pf.run)} sweep is missing.</figcaption></figure>"
+            )
+            continue
+        t = time.perf_counter()
+        fig = pf.draw(reader)
+        save_figure(fig, out / f"{pf.key}.png")
+        save_figure(fig, out / f"{pf.key}.pdf")
+        data = base64.b64encode(png_bytes(fig, dpi=report_dpi(fig))).decode("ascii")
+        log.info("paper figure %s drawn in %.1f s", pf.key, time.perf_counter() - t)
+        source = f" Run: <code>{_e(reader.name)}</code>." if reader is not None else ""
+        sections.append(
+            f'<figure id="{pf.key}"><img alt="HC20 {_e(pf.hc20)}" '
+            f'src="data:image/png;base64,{data}"><figcaption><b>HC20 {_e(pf.hc20)}.</b> '
+            f"{_e(pf.caption)} <b>Compare:</b> {_e(pf.compare)}{source} Files: "
+            f"<code>{pf.key}.png</code>, <code>{pf.key}.pdf</code>.</figcaption></figure>"
+        )
+    t = time.perf_counter()
+    results = check_claims(runs)
+    log.info("claims checked in %.1f s", time.perf_counter() - t)
+    counts = {v: sum(c.verdict == v for c in results) for v in {c.verdict for c in results}}
+    differing = [c for c in results if c.verdict == DIFFERS]
+    notes = "".join(f"<li><code>{_e(k)}</code>: {_e(v)}</li>" for k, v in (run_notes or {}).items())
+    total = time.perf_counter() - t0
+    parts = [
+        "<!DOCTYPE html>",
+        '<html lang="en"><head><meta charset="utf-8">',
+        f"<title>HC20 reproduced by cascade-pipeline</title><style>{PAGE_STYLE}</style></head>",
+        "<body><h1>Hartlep &amp; Cuzzi (2020) reproduced</h1>",
+        "<p>Every figure of HC20 from 2 to 11 as the paper composes it, and every claim of "
+        "docs/paper.md#claims checked on the project's runs. Verdicts: "
+        + ", ".join(f"{n} {_e(v)}" for v, n in sorted(counts.items()))
+        + f". Total time {total:.1f} s.</p>",
+        "<h2>Runs and provenance</h2>",
+        f"<ul>{notes}</ul>" if notes else "",
+        _provenance(readers, code_version, code_revision),
+        "<h2>Claims</h2>",
+        '<p class="muted">"Forms" means: inside the mass budget, an IMF peak the mass-loading '
+        "rule admits, and Mdot_pa/Mdot_goal within 1e-2..1e2 (docs/paper.md#forming). The rule "
+        "of each verdict is in its row (docs/paper.md#verdicts).</p>",
+        _claims_table(results),
+        '<h2 id="differences">Where the project differs</h2>',
+        "<ul>"
+        + "".join(
+            f"<li><b>{_e(c.id)}</b> ({_e(c.where)}): {_e(c.reason)} Project: {_e(c.value)}; "
+            f"HC20: {_e(c.paper)}.</li>"
+            for c in differing
+        )
+        + "</ul>"
+        if differing
+        else "<p>Nowhere.</p>",
+        "<h2>Figures</h2>",
+        '<p class="muted">Peaks figures: D_peak horizontal, Mdot_pa/Mdot_goal vertical; colour '
+        "F_rho, shape A/A_o, fill F_beta, size St_L; faint with a cross: above the mass-loading "
+        "limit; greyed legend entries: nothing of that value inside the frame "
+        "(docs/paper.md#figures).</p>",
+        *sections,
+        f'<p class="muted">Written {_e(time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime()))} '
+        f"in {time.perf_counter() - t0:.1f} s.</p>",
+        "</body></html>",
+    ]
+    path = out / "paper.html"
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    try:
+        tmp.write_text("\n".join(parts), encoding="utf-8")
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return path
+
+
+__all__ = ["PaperFigure", "paper_figures", "write_paper"]
