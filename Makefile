@@ -21,7 +21,7 @@ define with_heartbeat
 	beat=$$!; $(1); status=$$?; kill $$beat 2>/dev/null; exit $$status
 endef
 
-.PHONY: demo test lint lock check-lock test-latest test-oldest bench clean
+.PHONY: demo paper test lint lock check-lock test-latest test-oldest bench clean
 
 .uv/bin/uv:
 	@echo "uv not on PATH: installing uv $(UV_VERSION) into .uv/ with pip"
@@ -47,6 +47,11 @@ lock: | $(UV)
 demo: $(STAMP)
 	$(BIN)/cascade run sweeps/quickstart.toml --store results
 	$(BIN)/cascade report results/quickstart.zarr -o results/quickstart.html
+
+# HC20 reproduced (docs/paper.md): the paper sweeps run, or reused from ./catalog, then
+# paper/paper.html with every figure (PNG and PDF beside it) and every claim checked.
+paper: $(STAMP)
+	$(BIN)/cascade paper --out paper --store results
 
 lint: $(STAMP) check-lock
 	$(BIN)/ruff check pipeline tests benchmarks

@@ -179,7 +179,7 @@ def test_peak_scatter_puts_D_peak_horizontal_one_symbol_per_peak(figure_runs, me
         # "plausible" counts the HC20 definition, computed here from the stored variables
         inside = (D >= 0.3) & (D <= 3000) & (M >= 1e-6) & (M <= 1e6)
         plausible = forms & ~over & (M >= 1e-2) & (M <= 1e2) & inside
-        assert f": {int(plausible.sum())} plausible" in ax.get_title()
+        assert f"\n{int(plausible.sum())} plausible" in ax.get_title()
         # fixed ranges, the same in every panel and every run
         assert ax.get_xlim() == pytest.approx((0.3, 3000.0))
         assert ax.get_ylim() == pytest.approx((1e-6, 1e6))

@@ -152,11 +152,24 @@ def _smallest_claim(
     paper = ", ".join(f"{t}: {_fmt(v)}" for t, v in expected.items())
     reason = ""
     if not ok:
+        examples = []
+        for t in expected:
+            if found[t] is not None and not math.isclose(found[t], expected[t]):  # type: ignore[arg-type]
+                rows = reader.forming_combinations(
+                    mdot_ratio=(1e-2, 1e2), threshold=t, St_L=found[t], **selectors
+                )
+                rows = rows[~rows["over_mass_limit"]]
+                examples += [
+                    f"{t} St_L={r.St_L:g} alpha={r.alpha:g} F_rho={r.F_rho:g} "
+                    f"A/A_o={r.A_ratio:g} F_beta={r.F_beta:g} (Mdot ratio {r.Mdot_ratio:.2g})"
+                    for r in rows.head(2).itertuples()
+                ]
         reason = (
-            "the smallest St_L with a combination that forms (inside the budget, trusted peak, "
-            "rate within 1e-2..1e2) is not the paper's; the exact solver has no sampling noise, "
-            "so this is a difference of the model's thresholds or of what counts as forming "
-            "(docs/paper.md#forming)"
+            "the smallest St_L at which some combination forms (inside the budget, trusted peak, "
+            "rate within 1e-2..1e2; docs/paper.md#forming) is not the paper's"
+            + (": it hangs on " + "; ".join(examples) if examples else "")
+            + ". A smallest-St_L statement rests on the few combinations at the edge of the "
+            "grid, so a small difference of a threshold or of the rate moves it by a grid step."
         )
     return ClaimResult(
         claim, where, statement, paper, value, REPRODUCED if ok else DIFFERS,
@@ -345,13 +358,23 @@ def claim_c10(runs: Runs) -> ClaimResult:
     n_nominal = int(nominal.sum()) if "nominal" in runs.outer.axes["threshold"] else -1
     st = smallest_forming_St_L(runs.outer, "relaxed", F_rho=0.3)
     good = n_nominal == 0 and st is not None and math.isclose(st, 0.01)
+    relaxed = runs.outer.peaks(threshold="relaxed", F_rho=0.3)
+    n_peaks, n_over = int(relaxed["forms"].sum()), int(relaxed["over_mass_limit"].sum())
+    reason = ""
+    if not good:
+        reason = (
+            f"with relaxed thresholds {n_peaks} combinations have an IMF peak, {n_over} of them "
+            "above the mass-loading limit (every forming level has Phi > Phi_limit), which the "
+            "project does not count as forming (docs/paper.md#forming); HC20 draws such "
+            "peaks in Fig. 8"
+        )
     return ClaimResult(
         "C10", "§3.2, Fig. 8", what, paper,
-        f"nominal: {n_nominal} forming; relaxed: smallest St_L {_fmt(st)}",
+        f"nominal: {n_nominal} forming; relaxed: smallest St_L {_fmt(st)} ({n_peaks} peaks, "
+        f"{n_over} above the mass-loading limit)",
         REPRODUCED if good else DIFFERS,
         "no nominal combination forms, and the relaxed smallest St_L is the same grid value",
-        "" if good else "the count or the smallest St_L differs from the paper's",
-        _names(runs.outer),
+        reason, _names(runs.outer),
     )  # fmt: skip
 
 
@@ -608,7 +631,13 @@ def check_claims(runs: Runs) -> list[ClaimResult]:
             log.warning("claim %s could not be checked: %s", name, err)
             out.append(
                 ClaimResult(
-                    name, "", claim.__doc__ or "", "", "–", NOT_COMPARABLE, "",
+                    name,
+                    "",
+                    claim.__doc__ or "",
+                    "",
+                    "–",
+                    NOT_COMPARABLE,
+                    "",
                     reason=f"could not be checked on these runs: {err}",
                 )
             )

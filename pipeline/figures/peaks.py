@@ -307,7 +307,7 @@ def peak_scatter_figure(
                 & forms_in_hc20_sense(True, True, pts["over_mass_limit"], pts["Mdot_ratio"], band)
             ).sum()
         )
-        text = f"{_label(panels, shown)}: {plausible} plausible"
+        text = f"{_label(panels, shown)}\n{plausible} plausible"
         off = int((~inside).sum())
         if off:
             text += f", {off} off scale"
