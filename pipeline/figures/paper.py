@@ -200,6 +200,15 @@ def _provenance(readers: dict[str, RunReader], code_version: str, code_revision:
     )
 
 
+def _write_atomically(path: Path, data: bytes) -> None:
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    try:
+        tmp.write_bytes(data)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
 def write_paper(
     runs: Runs,
     out_dir: str | os.PathLike,
@@ -227,9 +236,12 @@ def write_paper(
             continue
         t = time.perf_counter()
         fig = pf.draw(reader)
-        save_figure(fig, out / f"{pf.key}.png")
+        # One PNG rendering serves the file and the page (at the page's size, so its fonts read
+        # at their nominal size); the PDF is the print version.
+        png = png_bytes(fig, dpi=report_dpi(fig))
+        _write_atomically(out / f"{pf.key}.png", png)
         save_figure(fig, out / f"{pf.key}.pdf")
-        data = base64.b64encode(png_bytes(fig, dpi=report_dpi(fig))).decode("ascii")
+        data = base64.b64encode(png).decode("ascii")
         log.info("paper figure %s drawn in %.1f s", pf.key, time.perf_counter() - t)
         source = f" Run: <code>{_e(reader.name)}</code>." if reader is not None else ""
         sections.append(
