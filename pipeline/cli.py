@@ -814,28 +814,120 @@ def _register_explore_command(sub: argparse._SubParsersAction) -> None:
     ex.set_defaults(func=cmd_explore)
 
 
+# ---------------------------------------------------------------- paper (HC20 reproduced)
+# `cascade paper`: run or reuse the shipped paper sweeps, then pipeline.figures.paper draws the
+# figures, checks the claims (pipeline.analysis.claims) and writes the page (docs/paper.md).
+
+PAPER_SWEEPS = (("inner", "paper-inner.toml"), ("outer", "paper-outer.toml"))
+
+
+def _reusable_run(spec, catalog_dir: str | None):
+    """A complete run of exactly ``spec`` (same spec hash) in the catalog, or ``None``."""
+    from pipeline.store.reader import RunReadError, open_reader
+
+    try:
+        reader = open_reader(spec.name, catalog_dir)
+    except RunReadError:
+        return None
+    return reader if reader.provenance()["spec_hash"] == spec.spec_hash else None
+
+
+def cmd_paper(args: argparse.Namespace) -> int:
+    import time
+
+    from pipeline import __version__
+    from pipeline.analysis.claims import Runs
+    from pipeline.figures.paper import write_paper
+    from pipeline.store.reader import open_reader
+    from pipeline.store.run_store import git_revision
+    from pipeline.sweep.runner import run_sweep
+    from pipeline.sweep.spec import load_spec
+
+    started = time.perf_counter()
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"--out {out}: is a file, not a directory")
+    if not out.parent.is_dir():
+        raise UsageError(f"--out {out}: directory {out.parent} does not exist")
+    sweeps = Path(args.sweeps)
+    specs = {}
+    for role, file in PAPER_SWEEPS:  # every spec is checked before anything runs
+        if not (sweeps / file).is_file():
+            raise UsageError(f"--sweeps {sweeps}: no {file} there")
+        specs[role] = load_spec(sweeps / file)
+    readers, notes = {}, {}
+    for role, spec in specs.items():
+        reader = _reusable_run(spec, args.catalog)
+        if reader is not None:
+            notes[spec.name] = f"reused from the catalog ({reader.store})"
+        else:
+            print(f"paper: running {spec.name} (not in the catalog with spec hash "
+                  f"{spec.spec_hash[:12]})")  # fmt: skip
+            report = run_sweep(
+                spec, Path(args.store), catalog_dir=args.catalog, progress=ProgressPrinter()
+            )
+            reader = open_reader(report.store)
+            notes[spec.name] = f"computed now in {report.wall_s:.0f} s ({report.store})"
+        readers[role] = reader
+    path = write_paper(
+        Runs(inner=readers["inner"], outer=readers["outer"]),
+        out,
+        started=started,
+        code_version=__version__,
+        code_revision=git_revision(),
+        run_notes=notes,
+    )
+    print(f"paper: {path} ({time.perf_counter() - started:.1f} s)")
+    return 0
+
+
+def _register_paper_command(sub: argparse._SubParsersAction) -> None:
+    default_sweeps = Path(__file__).resolve().parents[1] / "sweeps"
+    pp = sub.add_parser(
+        "paper",
+        help="reproduce HC20: its Figs. 2-11 and every claim checked, on one page (docs/paper.md)",
+        description="Runs the paper sweeps (paper-inner, paper-outer) or reuses complete runs of "
+        "the same spec from the catalog, then writes DIR/paper.html with every figure (also as "
+        "PNG and PDF) and every claim with its verdict.",
+    )
+    pp.add_argument("--out", default="paper", help="output directory (default ./paper)")
+    pp.add_argument("--store", default="results", help="where new runs are written (./results)")
+    pp.add_argument("--catalog", default=None, help="catalog directory (default ./catalog)")
+    pp.add_argument(
+        "--sweeps", default=str(default_sweeps), help="directory of paper-inner/outer.toml"
+    )
+    pp.set_defaults(func=cmd_paper)
+
+
 def _register_figure_commands(sub: argparse._SubParsersAction) -> None:
     from pipeline.figures.names import KINDS
 
-    kinds = ", ".join(f"{k} ({i + 1}, HC20 {v[0]})" for i, (k, v) in enumerate(KINDS.items()))
+    kinds = ", ".join(f"{k} (HC20 {v[0]})" for k, v in KINDS.items())
     pl = sub.add_parser(
         "plot",
-        help="draw one of the six HC20 figure kinds (docs/model.md#figures)",
-        description=f"Figure kinds: {kinds}. Omitted selectors get defaults (printed).",
+        help="draw one of HC20's figures 2-11 by kind name (docs/paper.md#figures)",
+        description=f"Figure kinds in HC20's order: {kinds}. Omitted selectors get the defaults "
+        "cascade report and cascade paper use too (printed).",
     )
-    pl.add_argument("kind", help="figure kind (name or number)")
+    pl.add_argument("kind", help="figure kind by name: " + ", ".join(KINDS))
     pl.add_argument("run", nargs="?", help="run store path or catalog name")
     pl.add_argument("-o", "--output", required=True, help="output file (.png, .pdf or .svg)")
     for dest, option, text in _SELECTOR_OPTIONS:
         pl.add_argument(option, dest=dest, default=None, help=text)
     pl.add_argument("--threshold", default=None, help="threshold variant, e.g. nominal")
     pl.add_argument("--level", type=int, default=None, help="cascade level N (joint-pdf)")
-    pl.add_argument("--panels", default=None, help="peaks: panels by alpha, threshold or St_L")
+    pl.add_argument(
+        "--panels",
+        default=None,
+        help="peaks: panels by alpha (HC20 Figs. 3, 6), threshold (Fig. 4) or St_L (Figs. 5, 7, 8)",
+    )
     pl.add_argument("--region", default=None, help="inner or outer (kinds needing no run)")
     pl.add_argument("--catalog", default=None, help="catalog directory (default ./catalog)")
     pl.set_defaults(func=cmd_plot)
 
-    rp = sub.add_parser("report", help="one self-contained HTML page for a run")
+    rp = sub.add_parser(
+        "report", help="one self-contained HTML page for a run, with every figure kind"
+    )
     rp.add_argument("run", help="run store path or catalog name")
     rp.add_argument("-o", "--output", default=None, help="HTML file (default: beside the store)")
     rp.add_argument("--catalog", default=None, help="catalog directory (default ./catalog)")
@@ -1133,6 +1225,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     _register_figure_commands(sub)
     _register_explore_command(sub)
+    _register_paper_command(sub)
     return p
 
 
