@@ -350,11 +350,8 @@ def cmd_run(args: argparse.Namespace) -> int:
             f"  shards: {report.shards_executed} computed, {report.shards_found_on_disk} reused"
             f" from an earlier attempt, of {report.shards_total}"
         )
-    print(
-        f"  combinations evaluated: {s['combinations_evaluated']} of {s['combinations_total']}"
-        f" (the rest are outside the mass budget), forming planetesimals: "
-        f"{s['forming_planetesimals']}"
-    )
+    for line in _forming_summary_lines(s):
+        print(line)
     if s["D_peak_km_min"] is not None:
         print(f"  D_peak: {s['D_peak_km_min']:.4g} .. {s['D_peak_km_max']:.4g} km")
     if "error_groups" in s:
@@ -362,6 +359,31 @@ def cmd_run(args: argparse.Namespace) -> int:
     print(f"  results: {report.store}")
     print(f'  open with: xr.open_zarr("{report.store}", group="imf")')
     return 0
+
+
+def _forming_summary_lines(s: dict) -> list[str]:
+    """The run summary's lines on what forms (:func:`pipeline.store.results.summarize`; "forming"
+    is a rate in the plausible band, docs/thresholds.md#forming)."""
+    lo, hi = s["rate_band"]
+    lines = [
+        f"  combinations evaluated: {s['combinations_evaluated']} of {s['combinations_total']}"
+        f" ({s['outside_mass_budget']} outside the mass budget, {s['excluded_by_restrict']}"
+        " excluded by restrict rules)",
+        f"  forming planetesimals (Mdot_pa/Mdot_goal in [{lo:g}, {hi:g}]): "
+        f"{s['forming_planetesimals']}; with an admissible IMF peak: {s['with_admissible_peak']};"
+        f" with some forming probability: {s['with_forming_probability']}"
+        f" (thresholds {s['threshold_location']}, peak rule {s['peak_rule']})",
+    ]
+    for t, sm in s["smallest_forming_St_L"].items():
+        if sm["St_L"] is None:
+            lines.append(f"  smallest forming St_L ({t}): none forms")
+            continue
+        text = f"  smallest forming St_L ({t}): {sm['St_L']:g}, {sm['count']} combination(s)"
+        if sm["Mdot_ratio"] is not None:
+            rates = ", ".join(f"{r:.2g}" for r in sm["Mdot_ratio"])
+            text += f" at Mdot_pa/Mdot_goal {rates} (a handful: check them before quoting it)"
+        lines.append(text)
+    return lines
 
 
 def _error_bar_line(s: dict) -> str:

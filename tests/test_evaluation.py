@@ -10,6 +10,7 @@ from pipeline.model import nebula, thresholds
 from pipeline.model.evaluation import CombinationGrid, evaluate_stokes
 from pipeline.model.grid import BinGrid
 from pipeline.model.imf import region_integrals_bruteforce
+from pipeline.model.parameters import ModelParameters
 from pipeline.model.thresholds import THRESHOLD_VARIANTS, ThresholdVariant
 
 GRID = BinGrid(48, -4.0, 4.0)
@@ -41,10 +42,15 @@ def combos() -> CombinationGrid:
     )
 
 
-def test_matches_per_combination_loop(combos: CombinationGrid) -> None:
+@pytest.mark.parametrize(
+    ("location", "rule"),
+    [("local", "levels"), ("reference", "levels"), ("local", "peak"), ("reference", "peak")],
+)
+def test_matches_per_combination_loop(combos: CombinationGrid, location: str, rule: str) -> None:
     St_L = 0.04
     levels = blob_levels(12, seed=5)
-    ev = evaluate_stokes(St_L, iter(levels), GRID, combos)
+    params = ModelParameters(threshold_location=location, peak_rule=rule)
+    ev = evaluate_stokes(St_L, iter(levels), GRID, combos, params=params)
     region = combos.region
     a = region.a_cm
     H = nebula.scale_height(a)
@@ -69,8 +75,8 @@ def test_matches_per_combination_loop(combos: CombinationGrid) -> None:
                 P,
                 GRID,
                 mean_phi,
-                thresholds.rotation_threshold_coefficient(N, F_rho, a, f1),
-                thresholds.ram_pressure_threshold(N, alpha, F_rho, F_beta, a, f2),
+                thresholds.rotation_threshold_coefficient(N, F_rho, a, f1, params=params),
+                thresholds.ram_pressure_threshold(N, alpha, F_rho, F_beta, a, f2, params=params),
                 thresholds.minimum_enstrophy(N),
             )
             ips.append(float(ip))
@@ -81,13 +87,23 @@ def test_matches_per_combination_loop(combos: CombinationGrid) -> None:
         np.testing.assert_allclose(ev.D_km[idx], ds, rtol=1e-12)
         ok = [k for k in range(len(ips)) if ips[k] > 0 and phis[k] <= const.PHI_LIMIT]
         anyk = [k for k in range(len(ips)) if ips[k] > 0]
-        if not anyk:
-            assert ev.N_peak[idx] == -1 and not ev.forms_planetesimals[idx]
+        assert ev.has_forming_probability[idx] == bool(anyk)
+        if anyk:
+            glob = max(anyk, key=lambda j: (ips[j], -j))
+            assert ev.N_peak_unrestricted[idx] == glob + 1
+        if rule == "levels":
+            chosen = max(ok, key=lambda j: (ips[j], -j)) if ok else None
+        else:
+            chosen = glob if anyk and phis[glob] <= const.PHI_LIMIT else None
+        assert ev.over_mass_limit[idx] == (bool(anyk) and chosen is None)
+        assert ev.has_admissible_peak[idx] == (chosen is not None)
+        if chosen is None:
+            assert ev.N_peak[idx] == -1 and not ev.has_admissible_peak[idx]
+            assert not ev.rate_in_band[idx]
             assert np.isnan(ev.I_P_peak[idx]) and ev.Mdot_pa[idx] == 0.0
             continue
-        k = max(ok or anyk, key=lambda j: (ips[j], -j))
+        k = chosen
         assert ev.N_peak[idx] == k + 1
-        assert ev.over_mass_limit[idx] == (not ok)
         np.testing.assert_allclose(ev.D_peak_km[idx], ds[k], rtol=1e-12)
         h_d = H / np.sqrt(1 + St_L / alpha)
         h = min(h_d, H * np.sqrt(F_beta * (H / a) ** 2))
@@ -96,6 +112,7 @@ def test_matches_per_combination_loop(combos: CombinationGrid) -> None:
         mdot *= Omega  # divided by T_pa = 1/Omega
         goal = region.M_goal_g / const.T_NEB
         np.testing.assert_allclose(ev.Mdot_ratio[idx], mdot / goal, rtol=1e-10)
+        assert ev.rate_in_band[idx] == (1e-2 <= mdot / goal <= 1e2)
     assert ev.in_budget.any() and not ev.in_budget.all()
 
 

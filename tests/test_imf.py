@@ -236,7 +236,7 @@ def test_imf_peak_rules() -> None:
     I_P = np.array(
         [
             [1e-5, 3e-4, 9e-4, 2e-4],  # level 2 is largest but over the limit -> level 1
-            [1e-5, 3e-4, 9e-4, 2e-4],  # all over the limit -> largest overall (2), flagged
+            [1e-5, 3e-4, 9e-4, 2e-4],  # all over the limit -> no peak, flagged (largest: 2)
             [0.0, 0.0, nan, 0.0],  # nothing positive -> -1
             [2e-4, 5e-4, 5e-4, 1e-4],  # tie -> shallowest (1)
             [1e-4, 2e-4, 0.0, 0.0],  # Phibar exactly at the limit qualifies
@@ -251,12 +251,17 @@ def test_imf_peak_rules() -> None:
             [50.0, 100.0, nan, nan],
         ]
     )
-    peak = imf_peak(I_P, Phibar)
-    np.testing.assert_array_equal(peak.index, [1, 2, -1, 1, 1])
+    peak = imf_peak(I_P, Phibar)  # the default rule, "levels"
+    np.testing.assert_array_equal(peak.index, [1, -1, -1, 1, 1])
+    np.testing.assert_array_equal(peak.unrestricted_index, [2, 2, -1, 1, 1])
     np.testing.assert_array_equal(peak.over_mass_limit, [False, True, False, False, False])
-    np.testing.assert_array_equal(peak.I_P_peak, [3e-4, 9e-4, nan, 5e-4, 2e-4])
-    np.testing.assert_array_equal(peak.Phibar_peak, [80.0, 150.0, nan, 6.0, 100.0])
+    np.testing.assert_array_equal(peak.I_P_peak, [3e-4, nan, nan, 5e-4, 2e-4])
+    np.testing.assert_array_equal(peak.Phibar_peak, [80.0, nan, nan, 6.0, 100.0])
     assert peak.index.dtype == np.int64
+    # "peak": the global peak of row 0 is over the limit, so row 0 has no admissible peak
+    glob = imf_peak(I_P, Phibar, rule="peak")
+    np.testing.assert_array_equal(glob.index, [-1, -1, -1, 1, 1])
+    np.testing.assert_array_equal(glob.over_mass_limit, [True, True, False, False, False])
     # A different limit changes the answer of row 0.
     assert imf_peak(I_P[0], Phibar[0], phi_limit=200.0).index == 2
 

@@ -47,6 +47,10 @@ def test_defaults_are_model_md_values() -> None:
         "phi_limit": 100.0,
         "rho_s": 2.0,
         "phi1_factor": 1.0,
+        "threshold_location": "local",
+        "peak_rule": "levels",
+        "rate_band_min": 0.01,
+        "rate_band_max": 100.0,
     }
     assert tuple(p.as_dict()) == PARAMETER_NAMES
     assert ModelParameters() == p and hash(ModelParameters()) == hash(p)
@@ -148,8 +152,9 @@ def test_ram_pressure_threshold_scales_as_inverse_sqrt_weber(
 
 
 def test_defaults_keep_the_model_md_check_values() -> None:
-    # docs/model.md#thresholds check values: 3 AU, F_rho = 10, F_beta = 1, alpha = 1e-3, N = 18
-    p = DEFAULT_PARAMETERS
+    # docs/model.md#thresholds check values: 3 AU, F_rho = 10, F_beta = 1, alpha = 1e-3, N = 18,
+    # the thresholds as printed (the reference location)
+    p = ModelParameters(threshold_location="reference")
     np.testing.assert_allclose(
         rotation_threshold_coefficient(18, 10.0, A3, params=p), 2822.7, rtol=2e-5
     )
@@ -259,9 +264,12 @@ def test_evaluation_uses_rho_s_and_phi_limit() -> None:
     # the mass-loading limit only decides which levels qualify for the peak
     tight = evaluate_stokes(0.04, levels, GRID, combos, params=ModelParameters(phi_limit=1e-30))
     np.testing.assert_array_equal(tight.I_P[ok], base.I_P[ok])
-    forming = base.forms_planetesimals
+    forming = base.has_forming_probability
     assert forming.any()
     assert np.all(tight.over_mass_limit[forming])
+    assert not tight.has_admissible_peak.any() and np.all(tight.N_peak[forming] == -1)
+    # the unrestricted peak does not depend on the limit
+    np.testing.assert_array_equal(tight.N_peak_unrestricted, base.N_peak_unrestricted)
     loose = evaluate_stokes(0.04, levels, GRID, combos, params=ModelParameters(phi_limit=1e300))
     assert not loose.over_mass_limit.any()
 

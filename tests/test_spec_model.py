@@ -11,7 +11,12 @@ from pathlib import Path
 
 import pytest
 
-from pipeline.model.parameters import DEFAULT_PARAMETERS, PARAMETER_NAMES, ModelParameters
+from pipeline.model.parameters import (
+    CHOICE_PARAMETERS,
+    DEFAULT_PARAMETERS,
+    PARAMETER_NAMES,
+    ModelParameters,
+)
 from pipeline.store.sensitivity import differing_keys
 from pipeline.sweep.spec import SpecError, load_spec, parse_spec
 from tests.conftest import small_spec_text
@@ -45,8 +50,12 @@ def test_restating_defaults_keeps_the_identity() -> None:
 @pytest.mark.parametrize("key", PARAMETER_NAMES)
 def test_every_model_key_changes_the_identity_and_round_trips(key: str) -> None:
     default = getattr(DEFAULT_PARAMETERS, key)
-    value = default * 0.8 if key != "gamma" else 0.45
-    spec = parse_spec(with_model(f"{key} = {value!r}"))
+    if key in CHOICE_PARAMETERS:
+        value = CHOICE_PARAMETERS[key][1]  # the other choice
+        spec = parse_spec(with_model(f'{key} = "{value}"'))
+    else:
+        value = default * 0.8 if key != "gamma" else 0.45
+        spec = parse_spec(with_model(f"{key} = {value!r}"))
     plain = parse_spec(small_spec_text())
     assert getattr(spec.model, key) == value
     assert spec.spec_hash != plain.spec_hash

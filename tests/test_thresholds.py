@@ -18,9 +18,13 @@ from pipeline.model.thresholds import (
     rotation_threshold_coefficient,
     threshold_factors,
 )
+from pipeline.model.parameters import ModelParameters
 from tests.checkvalues import assert_printed
 
 A3 = 3.0 * AU  # the check values are at 3 AU with F_rho = 10, F_beta = 1, alpha = 1e-3
+# docs/model.md#thresholds prints the formulas and check values as HC20 print them: the
+# "reference" threshold location (tests/test_threshold_location.py covers "local")
+REF = ModelParameters(threshold_location="reference")
 
 levels = st.integers(min_value=0, max_value=60)
 alphas = st.floats(min_value=1e-5, max_value=1e-2)
@@ -39,14 +43,14 @@ def test_K_0_check_values() -> None:
 
 
 def test_level_18_check_values() -> None:
-    assert_printed(rotation_threshold_coefficient(18, 10.0, A3), "2822.7")
+    assert_printed(rotation_threshold_coefficient(18, 10.0, A3, params=REF), "2822.7")
     assert_printed(minimum_enstrophy(18), "3.9062e-3")
-    assert_printed(ram_pressure_threshold(18, 1e-3, 10.0, 1.0, A3), "419.82")
+    assert_printed(ram_pressure_threshold(18, 1e-3, 10.0, 1.0, A3, params=REF), "419.82")
 
 
 def test_level_10_check_values() -> None:
-    assert_printed(rotation_threshold_coefficient(10, 10.0, A3), "240.07")
-    assert_printed(ram_pressure_threshold(10, 1e-3, 10.0, 1.0, A3), "66.117")
+    assert_printed(rotation_threshold_coefficient(10, 10.0, A3, params=REF), "240.07")
+    assert_printed(ram_pressure_threshold(10, 1e-3, 10.0, 1.0, A3, params=REF), "66.117")
 
 
 @settings(max_examples=60, deadline=None)
@@ -60,8 +64,8 @@ def test_rotation_threshold_level_scaling(N: int, dN: int, F_rho: float, a_au: f
     s_ratio = minimum_enstrophy(N + dN) / minimum_enstrophy(N)
     assert float(s_ratio) == pytest.approx(2.0 ** (-4.0 * dN / 9.0), rel=1e-12)
     # Phi_1/S at the global-shear limit S_min is the level-independent K_0 (p = 3/2)
-    assert float(rotation_threshold(N, minimum_enstrophy(N), F_rho, a)) == pytest.approx(
-        float(K_0(F_rho)), rel=1e-12
+    assert float(rotation_threshold(N, minimum_enstrophy(N), F_rho, a, params=REF)) == (
+        pytest.approx(float(K_0(F_rho)), rel=1e-12)
     )
 
 
@@ -101,12 +105,12 @@ def test_ram_pressure_parameter_scaling(
     assert float(ram_pressure_threshold(N, alpha, 4.0 * F_rho, F_beta, a)) == pytest.approx(
         0.5 * base, rel=1e-12
     )
-    # p = 3/2: neither threshold depends on the location
-    assert float(ram_pressure_threshold(N, alpha, F_rho, F_beta, AU)) == pytest.approx(
-        base, rel=1e-12
+    # p = 3/2 and the reference location: neither threshold depends on the location
+    assert float(ram_pressure_threshold(N, alpha, F_rho, F_beta, AU, params=REF)) == (
+        pytest.approx(float(ram_pressure_threshold(N, alpha, F_rho, F_beta, a, params=REF)))
     )
-    assert float(rotation_threshold_coefficient(N, F_rho, a)) == pytest.approx(
-        float(rotation_threshold_coefficient(N, F_rho, AU)), rel=1e-12
+    assert float(rotation_threshold_coefficient(N, F_rho, a, params=REF)) == pytest.approx(
+        float(rotation_threshold_coefficient(N, F_rho, AU, params=REF)), rel=1e-12
     )
 
 

@@ -45,3 +45,7 @@ SIGMA_H2 = 2.0e-15  # H2 collision cross-section [cm^2]
 PHI_LIMIT = 100.0  # mass-loading limit for trusted IMF peaks [-]
 WEBER_CRITICAL = 1.0  # critical Weber number We* in Phi_2 [-]
 PHI1_FACTOR = 1.0  # prefactor of Phi_1 relative to docs/model.md#thresholds as printed [-]
+# The plausible band of Mdot_pa / Mdot_goal (docs/thresholds.md#forming): two decades either side
+# of the goal, the band HC20's Figs. 4-8 shade; defaults of ModelParameters.
+RATE_BAND_MIN = 1e-2
+RATE_BAND_MAX = 1e2

@@ -17,11 +17,14 @@ from typing import NamedTuple
 import numpy as np
 
 from pipeline.model import constants as const
-from pipeline.model import drag, imf, nebula, thresholds, uncertainty
+from pipeline.model import drag, forming, imf, nebula, thresholds, uncertainty
 from pipeline.model.combinations import CombinationGrid
 from pipeline.model.grid import BinGrid
 from pipeline.model.multipliers import scale_ratio
 from pipeline.model.parameters import DEFAULT_PARAMETERS, ModelParameters
+
+#: The version of the evaluation's definitions (:data:`pipeline.model.forming.EVALUATION_VERSION`).
+EVALUATION_VERSION = forming.EVALUATION_VERSION
 
 
 @dataclass(frozen=True)
@@ -30,9 +33,10 @@ class StokesEvaluation:
 
     Arrays with a trailing level axis have shape ``grid.shape + (n_levels,)``; the others
     ``grid.shape``. Combinations outside the budget hold NaN (floats), -1 (``N_peak``) and
-    False (flags); in-budget combinations that form nothing have NaN peak values (``I_P_peak``
-    included, as :class:`pipeline.model.imf.ImfPeak` documents), ``N_peak = -1`` and
-    ``Mdot_pa = 0``.
+    False (flags); in-budget combinations without an admissible peak have NaN peak values
+    (``I_P_peak`` included, as :class:`pipeline.model.imf.ImfPeak` documents), ``N_peak = -1``
+    and ``Mdot_pa = 0``. The ``*_unrestricted`` values are those of the peak over all levels
+    whatever their mass loading (NaN / -1 where no level has ``I_P > 0``).
     """
 
     levels: np.ndarray  # (n_levels,) the levels N evaluated
@@ -49,9 +53,18 @@ class StokesEvaluation:
     Mdot_goal: float  # goal production rate [g/s]
     Mdot_ratio: np.ndarray
     r_p_cm: np.ndarray  # particle radius for this St_L [cm]
-    over_mass_limit: np.ndarray  # peak has Phibar > phi_limit (questionable, flagged)
-    forms_planetesimals: np.ndarray  # some level has I_P > 0
+    over_mass_limit: np.ndarray  # some level has I_P > 0 but no admissible peak (extrapolation)
+    forms_planetesimals: np.ndarray  # legacy name of has_admissible_peak (docs/thresholds.md)
     in_budget: np.ndarray
+    # the three facts of pipeline.model.forming ("forming" is rate_in_band)
+    has_forming_probability: np.ndarray  # some level has I_P > 0
+    has_admissible_peak: np.ndarray  # the peak rule kept a peak with Phibar <= phi_limit
+    rate_in_band: np.ndarray  # that peak's Mdot_ratio lies in the plausible band
+    # the peak without the mass-loading limit, for looking at extrapolations (flagged above)
+    N_peak_unrestricted: np.ndarray
+    D_peak_unrestricted_km: np.ndarray
+    Phibar_peak_unrestricted: np.ndarray
+    Mdot_ratio_unrestricted: np.ndarray
     # Monte-Carlo standard errors (docs/model.md#monte-carlo); None when not estimated (exact
     # method, or fewer than two shard groups).
     I_P_stderr: np.ndarray | None = None  # per level [-]
@@ -77,8 +90,9 @@ def evaluate_stokes(
     (``[i_C, j_S]``), e.g. Monte-Carlo counts divided by the samples binned at that level, or the
     exact solver's output. Thresholds use the region's evaluation point; ``L`` and ``l_N`` follow
     from ``alpha`` (docs/model.md#nebula). ``params`` supplies the model parameters the evaluation
-    uses: ``We_star`` and ``phi1_factor`` (thresholds), ``phi_limit`` (peak) and ``rho_s``
-    (diameter); the cascade's own parameters are already in ``level_probabilities``.
+    uses: ``We_star``, ``phi1_factor`` and ``threshold_location`` (thresholds), ``phi_limit`` and
+    ``peak_rule`` (peak), ``rho_s`` (diameter) and the rate band (what forms); the cascade's own
+    parameters are already in ``level_probabilities``.
 
     ``sample_groups`` (Monte-Carlo only): the counts of ``G >= 2`` groups of shards whose sum is
     the cube behind ``level_probabilities``; with them the result carries jackknife standard
@@ -157,6 +171,10 @@ def evaluate_stokes(
         out[ok] = values
         return out
 
+    facts = forming.forming_facts(
+        peak.any_positive, peak.found, peak.Mdot / Mdot_goal, params.rate_band
+    )
+
     def scatter_errors(name: str) -> np.ndarray | None:
         if errors is None:
             return None
@@ -181,8 +199,15 @@ def evaluate_stokes(
         Mdot_ratio=scatter(peak.Mdot / Mdot_goal, np.nan, np.float64),
         r_p_cm=scatter(np.broadcast_to(r_p_sel, (int(ok.sum()),)), np.nan, np.float64),
         over_mass_limit=scatter(peak.over_mass_limit, False, bool),
-        forms_planetesimals=scatter(peak.found, False, bool),
+        forms_planetesimals=scatter(facts.has_admissible_peak, False, bool),
         in_budget=ok,
+        has_forming_probability=scatter(facts.has_forming_probability, False, bool),
+        has_admissible_peak=scatter(facts.has_admissible_peak, False, bool),
+        rate_in_band=scatter(facts.rate_in_band, False, bool),
+        N_peak_unrestricted=scatter(peak.N_any.astype(np.int64), -1, np.int64),
+        D_peak_unrestricted_km=scatter(peak.D_any_km, np.nan, np.float64),
+        Phibar_peak_unrestricted=scatter(peak.Phibar_any, np.nan, np.float64),
+        Mdot_ratio_unrestricted=scatter(peak.Mdot_any / Mdot_goal, np.nan, np.float64),
         I_P_stderr=scatter_errors("I_P_stderr"),
         Phibar_stderr=scatter_errors("Phibar_stderr"),
         D_peak_km_stderr=scatter_errors("D_peak_km_stderr"),
@@ -206,6 +231,11 @@ class _PeakOutputs(NamedTuple):
     M_peak: np.ndarray
     Mdot: np.ndarray  # production rate [g/s]
     over_mass_limit: np.ndarray
+    any_positive: np.ndarray  # (K,) some level has I_P > 0
+    N_any: np.ndarray  # (K,) level of the unrestricted peak, -1 for none
+    D_any_km: np.ndarray
+    Phibar_any: np.ndarray
+    Mdot_any: np.ndarray  # production rate at the unrestricted peak [g/s]
 
 
 class _PeakContext(NamedTuple):
@@ -230,7 +260,9 @@ class _PeakContext(NamedTuple):
 
 
 def _peak_outputs(I_P_sel: np.ndarray, Phibar_sel: np.ndarray, ctx: _PeakContext) -> _PeakOutputs:
-    """Masses, diameters, the IMF peak and the production rate (docs/model.md#imf, HC20 Eq. 11).
+    """Masses, diameters, the IMF peak and the production rate (docs/model.md#imf, HC20 Eq. 11),
+    with the peak chosen by ``params.peak_rule`` (docs/thresholds.md#peak-rule) and the
+    unrestricted peak beside it.
 
     One code path for the full sample and for every jackknife replicate (the replicates are
     passed as extra rows, with ``l_N``, ``rho_g`` and ``h`` repeated).
@@ -238,40 +270,48 @@ def _peak_outputs(I_P_sel: np.ndarray, Phibar_sel: np.ndarray, ctx: _PeakContext
     lev, l_N, rho_g, h, T_pa, region, params = ctx
     M_sel = imf.clump_mass(Phibar_sel, rho_g[:, None], l_N)
     D_sel = imf.planetesimal_diameter(M_sel, params.rho_s) / const.KM
-    peak = imf.imf_peak(I_P_sel, Phibar_sel, phi_limit=params.phi_limit)
+    peak = imf.imf_peak(I_P_sel, Phibar_sel, phi_limit=params.phi_limit, rule=params.peak_rule)
+
+    def at(index: np.ndarray, values: np.ndarray) -> np.ndarray:
+        take = np.where(index >= 0, index, 0)[:, None]
+        return np.where(index >= 0, np.take_along_axis(values, take, axis=-1)[:, 0], np.nan)
+
+    def rate(index: np.ndarray) -> np.ndarray:
+        I_peak, Phi_peak = at(index, I_P_sel), at(index, Phibar_sel)
+        return np.where(
+            index >= 0,
+            imf.production_rate(
+                region.a1_cm,
+                region.a2_cm,
+                h,
+                rho_g,
+                np.nan_to_num(I_peak),
+                np.nan_to_num(Phi_peak),
+                T_pa,
+            ),
+            0.0,
+        )
+
     idx = np.asarray(peak.index)
     found = idx >= 0
-    take = np.where(found, idx, 0)[:, None]
-    D_peak_sel = np.where(found, np.take_along_axis(D_sel, take, axis=-1)[:, 0], np.nan)
-    M_peak_sel = np.where(found, np.take_along_axis(M_sel, take, axis=-1)[:, 0], np.nan)
-    N_peak_sel = np.where(found, lev[np.where(found, idx, 0)], -1)
-    I_P_peak_sel = np.where(found, peak.I_P_peak, np.nan)
-    Phibar_peak_sel = np.where(found, peak.Phibar_peak, np.nan)
-    Mdot_sel = np.where(
-        found,
-        imf.production_rate(
-            region.a1_cm,
-            region.a2_cm,
-            h,
-            rho_g,
-            np.nan_to_num(I_P_peak_sel),
-            np.nan_to_num(Phibar_peak_sel),
-            T_pa,
-        ),
-        0.0,
-    )
+    any_idx = np.asarray(peak.unrestricted_index)
     return _PeakOutputs(
         M=M_sel,
         D_km=D_sel,
         peak_index=idx,
         found=found,
-        D_peak_km=D_peak_sel,
-        N_peak=N_peak_sel,
-        I_P_peak=I_P_peak_sel,
-        Phibar_peak=Phibar_peak_sel,
-        M_peak=M_peak_sel,
-        Mdot=Mdot_sel,
+        D_peak_km=at(idx, D_sel),
+        N_peak=np.where(found, lev[np.where(found, idx, 0)], -1),
+        I_P_peak=np.where(found, peak.I_P_peak, np.nan),
+        Phibar_peak=np.where(found, peak.Phibar_peak, np.nan),
+        M_peak=at(idx, M_sel),
+        Mdot=rate(idx),
         over_mass_limit=np.asarray(peak.over_mass_limit, dtype=bool),
+        any_positive=any_idx >= 0,
+        N_any=np.where(any_idx >= 0, lev[np.where(any_idx >= 0, any_idx, 0)], -1),
+        D_any_km=at(any_idx, D_sel),
+        Phibar_any=at(any_idx, Phibar_sel),
+        Mdot_any=np.where(any_idx >= 0, rate(any_idx), np.nan),
     )
 
 

@@ -37,6 +37,7 @@ from pipeline.model.grid import BinGrid
 from pipeline.model.parameters import DEFAULT_PARAMETERS
 
 __all__ = [
+    "PEAK_RULES",
     "ImfPeak",
     "LevelRegionIntegrator",
     "clump_mass",
@@ -387,43 +388,56 @@ def planetesimal_mass(D: ArrayLike, rho_s: ArrayLike = DEFAULT_PARAMETERS.rho_s)
 # --------------------------------------------------------------------------------------------
 
 
+PEAK_RULES = ("levels", "peak")
+"""How the mass-loading limit selects the IMF peak (docs/thresholds.md#peak-rule)."""
+
+
 @dataclass(frozen=True, eq=False)
 class ImfPeak:
     """The IMF peak per combination (arrays of the leading shape of the inputs).
 
-    index : int64, level index of the peak along the last input axis, -1 when no level has
-        ``I_P > 0``.
-    I_P_peak : ``I_P`` at the peak [-] (NaN when ``index == -1``).
-    Phibar_peak : ``Phibar`` at the peak [-] (NaN when ``index == -1``).
-    over_mass_limit : True when no level with ``I_P > 0`` has ``Phibar <= phi_limit`` and the
-        peak was taken over all levels instead (flagged, not dropped).
+    index : int64, level index of the *admissible* peak along the last input axis (the peak the
+        rule keeps, with ``Phibar <= phi_limit``), -1 when there is none.
+    I_P_peak, Phibar_peak : ``I_P`` and ``Phibar`` at the admissible peak [-] (NaN without one).
+    over_mass_limit : True when some level has ``I_P > 0`` but the rule admits no peak: the
+        combination forms clumps only beyond the mass-loading limit (an extrapolation).
+    unrestricted_index : level index of the largest ``I_P > 0`` over all levels, whatever its
+        ``Phibar`` (-1 when no level has ``I_P > 0``): the peak without the limit, kept so that
+        the extrapolations can be looked at (flagged by ``over_mass_limit``).
     """
 
     index: np.ndarray
     I_P_peak: np.ndarray
     Phibar_peak: np.ndarray
     over_mass_limit: np.ndarray
+    unrestricted_index: np.ndarray
 
 
 def imf_peak(
-    I_P: ArrayLike, Phibar: ArrayLike, phi_limit: float = DEFAULT_PARAMETERS.phi_limit
+    I_P: ArrayLike,
+    Phibar: ArrayLike,
+    phi_limit: float = DEFAULT_PARAMETERS.phi_limit,
+    rule: str = DEFAULT_PARAMETERS.peak_rule,
 ) -> ImfPeak:
-    """Peak of the IMF over levels (docs/model.md#imf, HC20 §2.4).
+    """Peak of the IMF over levels (docs/thresholds.md#peak-rule, HC20 §2.4).
 
     ``I_P`` and ``Phibar`` have shape ``(..., n_levels)``; the last axis is the level (its
-    position, not necessarily ``N`` itself). Rule:
+    position, not necessarily ``N`` itself). HC20 "disregard a posteriori results with Phibar
+    larger than this mass-loading limit"; the two readings of that sentence are the rules:
 
-    1. A level *qualifies* when ``I_P > 0`` and ``Phibar <= phi_limit`` (the mass-loading limit,
-       a model parameter, ``Phi_limit = 100`` by default). The peak is the qualifying level with
-       the largest ``I_P``.
-    2. If no level qualifies but some level has ``I_P > 0``, the peak is the level with the
-       largest ``I_P`` overall and ``over_mass_limit`` is True (docs/model.md#peak: results above
-       the limit are questionable and must be flagged, not dropped).
-    3. If no level has ``I_P > 0`` (NaN counts as not positive), ``index = -1`` and the peak
-       values are NaN.
+    - ``"levels"``: drop the levels with ``Phibar > phi_limit``; the peak is the remaining level
+      with ``I_P > 0`` and the largest ``I_P``.
+    - ``"peak"``: the peak is the level with the largest ``I_P > 0`` over all levels; it is
+      dropped (no admissible peak) when its ``Phibar > phi_limit``.
 
-    Ties in ``I_P`` go to the shallowest level (smallest index along the last axis).
+    A NaN ``I_P`` counts as not positive, a NaN ``Phibar`` as over the limit. Ties in ``I_P`` go
+    to the shallowest level (smallest index along the last axis). The unrestricted peak (the
+    ``"peak"`` rule's candidate) is returned as ``unrestricted_index`` under either rule.
     """
+    if rule not in PEAK_RULES:
+        raise ValueError(
+            f"peak_rule must be one of {', '.join(map(repr, PEAK_RULES))}, got {rule!r}"
+        )
     I_P = np.asarray(I_P, dtype=np.float64)
     Phibar = np.asarray(Phibar, dtype=np.float64)
     if I_P.shape != Phibar.shape:
@@ -431,21 +445,30 @@ def imf_peak(
     if I_P.ndim == 0 or I_P.shape[-1] == 0:
         raise ValueError("I_P needs a non-empty last (level) axis")
     positive = I_P > 0.0  # False for NaN
-    qualifies = positive & (Phibar <= phi_limit)  # False for NaN Phibar
-    # np.argmax returns the first maximum: ties go to the shallowest level.
-    idx_q = np.argmax(np.where(qualifies, I_P, -np.inf), axis=-1)
-    idx_p = np.argmax(np.where(positive, I_P, -np.inf), axis=-1)
-    any_q = qualifies.any(axis=-1)
+    admissible = Phibar <= phi_limit  # False for NaN Phibar
     any_p = positive.any(axis=-1)
-    index = np.where(any_q, idx_q, np.where(any_p, idx_p, -1)).astype(np.int64)
+    # np.argmax returns the first maximum: ties go to the shallowest level.
+    idx_p = np.argmax(np.where(positive, I_P, -np.inf), axis=-1)
+    unrestricted = np.where(any_p, idx_p, -1).astype(np.int64)
+    if rule == "levels":
+        qualifies = positive & admissible
+        idx_q = np.argmax(np.where(qualifies, I_P, -np.inf), axis=-1)
+        index = np.where(qualifies.any(axis=-1), idx_q, -1).astype(np.int64)
+    else:
+        at_peak = np.take_along_axis(admissible, np.maximum(unrestricted, 0)[..., None], -1)[..., 0]
+        index = np.where(any_p & at_peak, unrestricted, -1).astype(np.int64)
     safe = np.maximum(index, 0)[..., None]
     I_peak = np.take_along_axis(I_P, safe, axis=-1)[..., 0]
     Phi_peak = np.take_along_axis(Phibar, safe, axis=-1)[..., 0]
     I_peak = np.where(index >= 0, I_peak, np.nan)
     Phi_peak = np.where(index >= 0, Phi_peak, np.nan)
-    over = (~any_q) & any_p
+    over = any_p & (index < 0)
     return ImfPeak(
-        index=index, I_P_peak=I_peak, Phibar_peak=Phi_peak, over_mass_limit=np.asarray(over)
+        index=index,
+        I_P_peak=I_peak,
+        Phibar_peak=Phi_peak,
+        over_mass_limit=np.asarray(over),
+        unrestricted_index=unrestricted,
     )
 
 

@@ -15,6 +15,14 @@ testable with plain arrays. The defaults are those of docs/model.md (#multiplier
 2^(4N/9) K_0 S (a/a_o)^(p-3/2)``), so its default is 1: the formula as printed, which reproduces
 the check values given there. It is independent of a threshold variant's ``f_1`` (swept within
 one run); the two multiply.
+
+Two choices of the evaluation are names, not numbers (docs/thresholds.md):
+``threshold_location`` (``"local"``: ``K_0``, ``beta~`` and ``H`` of the thresholds at the region's
+evaluation distance; ``"reference"``: at ``a_o = 1 AU`` with the location factors as printed) and
+``peak_rule`` (``"levels"``: the IMF peak among the levels with ``Phibar <= phi_limit``;
+``"peak"``: the global peak, kept only when its ``Phibar <= phi_limit``). ``rate_band_min`` and
+``rate_band_max`` bound the plausible production rate ``Mdot_pa / Mdot_goal`` of a combination
+that counts as forming planetesimals (:mod:`pipeline.model.forming`).
 """
 
 from __future__ import annotations
@@ -26,12 +34,22 @@ from typing import Any
 from pipeline.model import constants as const
 
 __all__ = [
+    "CHOICE_PARAMETERS",
     "DEFAULT_PARAMETERS",
+    "NUMERIC_PARAMETERS",
     "PARAMETER_DOCS",
     "PARAMETER_NAMES",
     "ModelParameterError",
     "ModelParameters",
 ]
+
+
+#: The named choices of the evaluation (docs/thresholds.md): parameter -> allowed values, the
+#: default first.
+CHOICE_PARAMETERS: dict[str, tuple[str, ...]] = {
+    "threshold_location": ("local", "reference"),
+    "peak_rule": ("levels", "peak"),
+}
 
 
 class ModelParameterError(ValueError):
@@ -64,6 +82,12 @@ class ModelParameters:
     rho_s : planetesimal bulk density (docs/model.md#imf) [g cm^-3].
     phi1_factor : prefactor of the rotation threshold ``Phi_1`` relative to the formula as
         printed in docs/model.md#thresholds [-] (module docstring).
+    threshold_location : where the thresholds' nebula quantities are taken, ``"local"`` or
+        ``"reference"`` (docs/thresholds.md#threshold-location).
+    peak_rule : how the mass-loading limit selects the IMF peak, ``"levels"`` or ``"peak"``
+        (docs/thresholds.md#peak-rule).
+    rate_band_min, rate_band_max : the plausible band of ``Mdot_pa / Mdot_goal`` of a forming
+        combination [-] (docs/thresholds.md#forming), ``0 < min < max``.
     """
 
     gamma: float = const.GAMMA_CORRELATION
@@ -76,10 +100,21 @@ class ModelParameters:
     phi_limit: float = const.PHI_LIMIT
     rho_s: float = const.RHO_PLANETESIMAL
     phi1_factor: float = const.PHI1_FACTOR
+    threshold_location: str = CHOICE_PARAMETERS["threshold_location"][0]
+    peak_rule: str = CHOICE_PARAMETERS["peak_rule"][0]
+    rate_band_min: float = const.RATE_BAND_MIN
+    rate_band_max: float = const.RATE_BAND_MAX
 
     def __post_init__(self) -> None:
         for f in fields(self):
             value = getattr(self, f.name)
+            if f.name in CHOICE_PARAMETERS:
+                choices = CHOICE_PARAMETERS[f.name]
+                if not isinstance(value, str) or value not in choices:
+                    raise ModelParameterError(
+                        f.name, f"must be one of {', '.join(map(repr, choices))}, got {value!r}"
+                    )
+                continue
             if isinstance(value, bool) or not isinstance(value, int | float):
                 raise ModelParameterError(
                     f.name, f"must be a number, got {type(value).__name__} {value!r}"
@@ -88,8 +123,22 @@ class ModelParameters:
                 raise ModelParameterError(f.name, f"must be finite, got {value!r}")
             # Store floats: the canonical spec and the provenance render them with repr.
             object.__setattr__(self, f.name, float(value) + 0.0)
-        for name in ("beta_1", "beta_2", "beta_S1", "We_star", "phi_limit", "rho_s", "phi1_factor"):
+        for name in (
+            "beta_1",
+            "beta_2",
+            "beta_S1",
+            "We_star",
+            "phi_limit",
+            "rho_s",
+            "phi1_factor",
+            "rate_band_min",
+        ):
             _check_positive(name, getattr(self, name))
+        if not self.rate_band_max > self.rate_band_min:
+            raise ModelParameterError(
+                "rate_band_max",
+                f"must be > rate_band_min = {self.rate_band_min!r}, got {self.rate_band_max!r}",
+            )
         if not 0.0 <= self.gamma <= 1.0:
             raise ModelParameterError("gamma", f"must be in [0, 1], got {self.gamma!r}")
         if not 0.0 < self.ell_1 <= 1.0:
@@ -101,7 +150,12 @@ class ModelParameters:
                 "ell_2", f"must be in (0, ell_1 = {self.ell_1!r}) (units of L), got {self.ell_2!r}"
             )
 
-    def as_dict(self) -> dict[str, float]:
+    @property
+    def rate_band(self) -> tuple[float, float]:
+        """``(rate_band_min, rate_band_max)``: the plausible band of ``Mdot_pa / Mdot_goal``."""
+        return (self.rate_band_min, self.rate_band_max)
+
+    def as_dict(self) -> dict[str, float | str]:
         """``{name: value}`` in field order (the ``[model]`` keys of a sweep spec)."""
         return asdict(self)
 
@@ -128,8 +182,13 @@ def _check_positive(name: str, value: float) -> None:
 
 
 PARAMETER_NAMES: tuple[str, ...] = tuple(f.name for f in fields(ModelParameters))
+#: The ``[model]`` keys whose values are numbers (all but :data:`CHOICE_PARAMETERS`).
+NUMERIC_PARAMETERS: tuple[str, ...] = tuple(
+    k for k in PARAMETER_NAMES if k not in CHOICE_PARAMETERS
+)
 #: The parameters the cascade engines use (the multipliers and their anticorrelation); the
-#: others (We_star, phi_limit, rho_s, phi1_factor) enter only the evaluation, so runs that differ
+#: others (We_star, phi_limit, rho_s, phi1_factor, threshold_location, peak_rule, the rate
+#: band) enter only the evaluation, so runs that differ
 #: only in those have the same cube (:attr:`pipeline.sweep.spec.SweepSpec.cube_identity`).
 CASCADE_PARAMETERS: tuple[str, ...] = ("gamma", "beta_1", "beta_2", "ell_1", "ell_2", "beta_S1")
 """The ``[model]`` keys, in canonical order."""
@@ -149,4 +208,8 @@ PARAMETER_DOCS: dict[str, tuple[str, str]] = {
     "phi_limit": ("1", "mass-loading limit of a trusted IMF peak"),
     "rho_s": ("g cm-3", "planetesimal bulk density"),
     "phi1_factor": ("1", "prefactor of the rotation threshold Phi_1"),
+    "threshold_location": ("", "where the thresholds' nebula quantities are evaluated"),
+    "peak_rule": ("", "how the mass-loading limit selects the IMF peak"),
+    "rate_band_min": ("1", "lower end of the plausible Mdot_pa / Mdot_goal band"),
+    "rate_band_max": ("1", "upper end of the plausible Mdot_pa / Mdot_goal band"),
 }

@@ -3,9 +3,17 @@
 A clump of level ``N`` with mass loading ``Phi`` and normalised enstrophy ``S`` can form a
 planetesimal where ``Phi >= Phi_1(S)`` (rotation / self-gravity binding), ``Phi >= Phi_2`` (ram
 pressure of the headwind) and ``S >= S_min`` (global shear). The thresholds come from Cuzzi, Hogan &
-Bottke (2010) as restated by HC20 §2.3.3; they are implemented exactly as printed in
-docs/model.md#thresholds, with the reference quantities ``rho_go``, ``H(a_o)`` and ``beta~(a_o)``
-taken at ``a_o = 1 AU`` with the same ``F_rho`` and ``F_beta`` as the evaluated nebula.
+Bottke (2010) as restated by HC20 §2.3.3. Where their nebula quantities are taken is the model
+parameter ``threshold_location`` (docs/thresholds.md#threshold-location):
+
+- ``"local"`` (default): ``K_0 = 3 M_sun / (4 pi rho_g(a) a^3)`` and the headwind factor
+  ``a beta~(a) / H(a)`` at the region's evaluation distance ``a``, no further location factor;
+- ``"reference"``: as printed in docs/model.md#thresholds, ``rho_go``, ``H(a_o)`` and
+  ``beta~(a_o)`` at ``a_o = 1 AU`` (same ``F_rho`` and ``F_beta``) times the printed factors
+  ``(a/a_o)^(p-3/2)`` (``Phi_1``) and ``(a/a_o)^((p-3/2)/2)`` (``Phi_2``).
+
+With ``T ∝ a^(-q)`` the two differ by ``(a/a_o)^(-q/2)`` in ``Phi_1`` and ``(a/a_o)^((2-3q)/4)`` in
+``Phi_2`` (``q = 1/2``: ``a^(-1/4)`` and ``a^(1/8)``); both are 1 at ``a = a_o``.
 """
 
 from __future__ import annotations
@@ -63,6 +71,18 @@ def K_0(F_rho: ArrayLike = 1.0) -> np.ndarray:
     return 3.0 * M_SUN / (4.0 * np.pi * rho_go * A_REF_CM**3)
 
 
+def K_0_local(a_cm: ArrayLike, F_rho: ArrayLike = 1.0) -> np.ndarray:
+    """``K_0(a) = 3 M_sun / (4 pi rho_g(a) a^3)`` [-]: the Sun's mean density inside ``a`` over the
+    gas density at ``a`` (docs/thresholds.md#threshold-location); ``K_0(a_o)`` is :func:`K_0`."""
+    a = _f64(a_cm)
+    return 3.0 * M_SUN / (4.0 * np.pi * gas_density(a, F_rho) * a**3)
+
+
+def _check_location(location: str) -> None:
+    if location not in ("local", "reference"):
+        raise ValueError(f"threshold_location must be 'local' or 'reference', got {location!r}")
+
+
 def rotation_threshold_coefficient(
     N: ArrayLike,
     F_rho: ArrayLike,
@@ -71,16 +91,18 @@ def rotation_threshold_coefficient(
     *,
     params: ModelParameters = DEFAULT_PARAMETERS,
 ) -> np.ndarray:
-    """``Phi_1 / S = phi1_factor f_1 2^(4N/9) K_0 (a/a_o)^(p - 3/2)`` [-] (docs/model.md#thresholds,
-    HC20 §2.3.3); ``phi1_factor`` from ``params`` (1 by default: the formula as printed)."""
+    """``Phi_1 / S = phi1_factor f_1 2^(4N/9) K`` [-] (docs/model.md#thresholds, HC20 §2.3.3).
+
+    ``K = K_0(a)`` with ``params.threshold_location == "local"``, ``K = K_0(a_o) (a/a_o)^(p-3/2)``
+    with ``"reference"`` (the formula as printed); ``phi1_factor`` from ``params`` (1 by default).
+    """
+    _check_location(params.threshold_location)
     N = _f64(N)
-    return (
-        params.phi1_factor
-        * _f64(f_1)
-        * np.power(2.0, 4.0 * N / 9.0)
-        * K_0(F_rho)
-        * np.power(_f64(a_cm) / A_REF_CM, P_SIGMA - 1.5)
-    )
+    if params.threshold_location == "local":
+        k = K_0_local(a_cm, F_rho)
+    else:
+        k = K_0(F_rho) * np.power(_f64(a_cm) / A_REF_CM, P_SIGMA - 1.5)
+    return params.phi1_factor * _f64(f_1) * np.power(2.0, 4.0 * N / 9.0) * k
 
 
 def rotation_threshold(
@@ -112,18 +134,28 @@ def ram_pressure_threshold(
     *,
     params: ModelParameters = DEFAULT_PARAMETERS,
 ) -> np.ndarray:
-    """Ram-pressure threshold ``Phi_2`` [-] as printed in docs/model.md#thresholds (HC20 §2.3.3).
+    """Ram-pressure threshold ``Phi_2`` [-] (docs/model.md#thresholds, HC20 §2.3.3).
 
-    ``Phi_2 = f_2 2^(N/3) (a_o beta~(a_o) / H(a_o)) (2 K_0 / (alpha We*))^(1/2)
-    (a/a_o)^((p-3/2)/2)`` with ``We* = params.We_star`` (1 by default, as HC20) and
-    ``beta~(a_o)``, ``H(a_o)``, ``K_0`` evaluated at 1 AU with the given ``F_rho``, ``F_beta``.
+    ``"reference"`` (as printed): ``Phi_2 = f_2 2^(N/3) (a_o beta~(a_o) / H(a_o)) (2 K_0 /
+    (alpha We*))^(1/2) (a/a_o)^((p-3/2)/2)`` with ``beta~(a_o)``, ``H(a_o)``, ``K_0`` at 1 AU and
+    the given ``F_rho``, ``F_beta``. ``"local"``: ``Phi_2 = f_2 2^(N/3) (a beta~(a) / H(a))
+    (2 K_0(a) / (alpha We*))^(1/2)``, everything at ``a``. ``We* = params.We_star``.
     """
+    _check_location(params.threshold_location)
     N = _f64(N)
-    headwind = A_REF_CM * pressure_gradient_parameter(A_REF_CM, F_beta) / scale_height(A_REF_CM)
+    if params.threshold_location == "local":
+        a = _f64(a_cm)
+        headwind = a * pressure_gradient_parameter(a, F_beta) / scale_height(a)
+        k = K_0_local(a, F_rho)
+        location = 1.0
+    else:
+        headwind = A_REF_CM * pressure_gradient_parameter(A_REF_CM, F_beta) / scale_height(A_REF_CM)
+        k = K_0(F_rho)
+        location = np.power(_f64(a_cm) / A_REF_CM, (P_SIGMA - 1.5) / 2.0)
     return (
         _f64(f_2)
         * np.power(2.0, N / 3.0)
         * headwind
-        * np.sqrt(2.0 * K_0(F_rho) / (_f64(alpha) * params.We_star))
-        * np.power(_f64(a_cm) / A_REF_CM, (P_SIGMA - 1.5) / 2.0)
+        * np.sqrt(2.0 * k / (_f64(alpha) * params.We_star))
+        * location
     )

@@ -33,11 +33,11 @@ import numpy as np
 import xarray as xr
 import zarr
 
-from pipeline.model import nebula
+from pipeline.model import forming, nebula
 from pipeline.model.constants import M_EARTH
 from pipeline.model.grid import BinGrid
-from pipeline.model.parameters import PARAMETER_NAMES, ModelParameters
-from pipeline.store import catalog, cube, zarr_io
+from pipeline.model.parameters import ModelParameters
+from pipeline.store import catalog, cube, imf_attrs, zarr_io
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -56,6 +56,13 @@ PEAK_VARIABLES = (
     "Mdot_pa",
     "Mdot_ratio",
     "r_p_cm",
+)
+#: The peak without the mass-loading limit (evaluation version 2), for extrapolations.
+UNRESTRICTED_VARIABLES = (
+    "N_peak_unrestricted",
+    "D_peak_unrestricted_km",
+    "Phibar_peak_unrestricted",
+    "Mdot_ratio_unrestricted",
 )
 #: Per-level variables of the ``imf`` group that :meth:`RunReader.imf_curve` returns.
 LEVEL_VARIABLES = ("I_P", "Phibar", "M_g", "D_km")
@@ -274,15 +281,20 @@ class RunReader:
 
     @property
     def model_parameters(self) -> ModelParameters:
-        """The run's model parameters (the ``imf`` group's ``model_<key>`` attributes; the
-        defaults for a store written before they were recorded)."""
-        attrs = self._imf.attrs
-        values = {
-            k: float(attrs[f"model_{k}"]) for k in PARAMETER_NAMES if f"model_{k}" in attrs
-        }
-        if "phi_limit" in attrs and "phi_limit" not in values:
-            values["phi_limit"] = float(attrs["phi_limit"])
-        return ModelParameters(**values)
+        """The run's model parameters (the ``imf`` group's ``model_<key>`` attributes; for a store
+        written before a key was recorded, the value its evaluation version used)."""
+        return imf_attrs.model_parameters_of(dict(self._imf.attrs))
+
+    @property
+    def evaluation_version(self) -> int:
+        """The evaluation version of the run's results (docs/thresholds.md#versions)."""
+        return imf_attrs.evaluation_version_of(dict(self._imf.attrs))
+
+    @property
+    def evaluation_outdated(self) -> bool:
+        """Whether the results were evaluated by another version than this code's; ``cascade
+        reevaluate`` brings them up to date from the stored cube."""
+        return self.evaluation_version != imf_attrs.EVALUATION_VERSION
 
     @property
     def rho_m(self) -> float:
@@ -411,17 +423,33 @@ class RunReader:
     @cached_property
     def _peaks(self) -> xr.Dataset:
         ds = self._imf
-        forms = ds["forms_planetesimals"].load().astype(bool)
+        dims = ds["in_budget"].dims
+        coords = ds["in_budget"].coords
+        facts = imf_attrs.stored_forming_facts(ds)
         in_budget = ds["in_budget"].load().astype(bool)
-        out = xr.Dataset({"forms": forms, "in_budget": in_budget})
+        peak = xr.DataArray(facts.has_admissible_peak, dims=dims, coords=coords)
+        out = xr.Dataset({"forms": peak, "in_budget": in_budget})
+        for name, value in zip(forming.FORMING_FACTS, _astuple(facts), strict=True):
+            out[name] = xr.DataArray(value, dims=dims, coords=coords)
+        out["forming"] = out["rate_in_band"]
         for name in PEAK_VARIABLES:
-            out[name] = ds[name].load().astype(np.float64).where(forms)
-        out["N_peak"] = ds["N_peak"].load().where(forms & (ds["N_peak"] != _NO_PEAK_LEVEL))
-        out["over_mass_limit"] = ds["over_mass_limit"].load().astype(bool) & forms
+            out[name] = ds[name].load().astype(np.float64).where(peak)
+        out["N_peak"] = ds["N_peak"].load().where(peak & (ds["N_peak"] != _NO_PEAK_LEVEL))
+        out["over_mass_limit"] = (
+            ds["over_mass_limit"].load().astype(bool) & out["has_forming_probability"] & ~peak
+        )
+        for name in UNRESTRICTED_VARIABLES:
+            if name in ds:  # evaluation version 2
+                out[name] = ds[name].load().astype(np.float64).where(out["has_forming_probability"])
         for var in list(out.data_vars):
             if var in ds:
                 out[var].attrs = dict(ds[var].attrs)
-        out["forms"].attrs = {"long_name": "forms planetesimals (an IMF peak exists)"}
+        out["forms"].attrs = {
+            "long_name": "an admissible IMF peak exists (legacy name; forming is rate_in_band)"
+        }
+        out["forming"].attrs = {
+            "long_name": "forms planetesimals: admissible peak with a rate in the plausible band"
+        }
         out["N_peak"].attrs["long_name"] = "cascade level of the IMF peak (NaN: none)"
         out.attrs = dict(ds.attrs)
         return out
@@ -429,9 +457,13 @@ class RunReader:
     def peaks(self, **selectors: Any) -> xr.Dataset:
         """IMF peaks of every combination (docs/model.md#imf), in memory, selected by label.
 
-        Variables: ``forms`` (bool: an IMF peak exists), ``in_budget`` (bool: evaluated),
-        :data:`PEAK_VARIABLES` and ``N_peak`` (float) — NaN wherever nothing forms, so masked
-        combinations drop out of any plot — and ``over_mass_limit`` (False where nothing forms).
+        Variables: the three facts of :mod:`pipeline.model.forming` (``has_forming_probability``,
+        ``has_admissible_peak``, ``rate_in_band``), ``forming`` (= ``rate_in_band``, what
+        "forming" means), ``forms`` (legacy: = ``has_admissible_peak``), ``in_budget`` (bool:
+        evaluated), :data:`PEAK_VARIABLES` and ``N_peak`` (float) — NaN wherever there is no
+        admissible peak, so masked combinations drop out of any plot — ``over_mass_limit``
+        (forming probability only beyond the mass-loading limit) and, for evaluation version 2,
+        :data:`UNRESTRICTED_VARIABLES` (the peak without the limit; NaN where no level forms).
         """
         self._check_labels(selectors)
         return self._peaks.sel(selectors)
@@ -460,11 +492,13 @@ class RunReader:
         mdot_ratio: tuple[float, float] | None = None,
         **selectors: Any,
     ) -> pd.DataFrame:
-        """The combinations that form planetesimals, one row each, selected by label.
+        """The combinations with an admissible IMF peak, one row each, selected by label.
 
         ``mdot_ratio = (lo, hi)`` keeps only those with ``lo <= Mdot_pa / Mdot_goal <= hi``.
         Columns: the selector dimensions, ``N_peak`` (int), ``D_peak_km``, ``Mdot_ratio``,
-        ``I_P_peak``, ``Phibar_peak``, ``M_peak_g``, ``r_p_cm``, ``over_mass_limit``.
+        ``I_P_peak``, ``Phibar_peak``, ``M_peak_g``, ``r_p_cm``, ``over_mass_limit``, and
+        ``rate_in_band`` (what "forming" means: the rate inside the run's plausible band,
+        docs/thresholds.md#forming).
         """
         ds = _with_selector_dims(self.peaks(**selectors))
         keep = ds["forms"]
@@ -472,10 +506,11 @@ class RunReader:
             lo, hi = (float(x) for x in mdot_ratio)
             keep = keep & (ds["Mdot_ratio"] >= lo) & (ds["Mdot_ratio"] <= hi)
         columns = ["N_peak", "D_peak_km", "Mdot_ratio", "I_P_peak", "Phibar_peak", "M_peak_g"]
-        columns += ["r_p_cm", "over_mass_limit"]
+        columns += ["r_p_cm", "over_mass_limit", "rate_in_band"]
         frame = _table(ds[columns], keep)
         frame["N_peak"] = frame["N_peak"].astype(np.int64)
         frame["over_mass_limit"] = frame["over_mass_limit"].astype(bool)
+        frame["rate_in_band"] = frame["rate_in_band"].astype(bool)
         return frame
 
     def evaluated_combinations(self, **selectors: Any) -> pd.DataFrame:
@@ -487,26 +522,32 @@ class RunReader:
         return _table(ds[["forms"]], ds["in_budget"])
 
     def smallest_forming_St_L(self) -> dict[str, float | None]:
-        """Per threshold variant: the smallest ``St_L`` at which any combination forms."""
-        forms = self._peaks["forms"]
-        out: dict[str, float | None] = {}
+        """Per threshold variant: the smallest ``St_L`` at which any combination forms
+        (a rate in the plausible band, docs/thresholds.md#forming)."""
+        return {t: s.St_L for t, s in self.smallest_forming().items()}
+
+    def smallest_forming(self) -> dict[str, forming.SmallestForming]:
+        """Per threshold variant: the smallest forming ``St_L``, how many combinations form
+        there and at which rates (:func:`pipeline.model.forming.smallest_forming`)."""
+        out: dict[str, forming.SmallestForming] = {}
+        nebula_dims = [d for d in COMBINATION_DIMS if d != "threshold"]
         for t in self.axes["threshold"]:
-            any_forms = forms.sel(threshold=t).any(
-                [d for d in COMBINATION_DIMS if d != "threshold"]
+            p = self._peaks.sel(threshold=t).transpose("St_L", *nebula_dims)
+            out[t] = forming.smallest_forming(
+                p["St_L"].values, p["forming"].values, p["Mdot_ratio"].values
             )
-            found = [float(st) for st in self.St_L if bool(any_forms.sel(St_L=st))]
-            out[t] = min(found) if found else None
         return out
 
     def summary_by_St_L_threshold(self) -> list[dict[str, Any]]:
-        """Per ``(St_L, threshold)``: combinations evaluated and forming, ``D_peak`` and
-        ``Mdot_pa / Mdot_goal`` ranges of the forming ones (None when none forms)."""
+        """Per ``(St_L, threshold)``: combinations evaluated, with an admissible peak and forming
+        (rate in the band), and the ``D_peak`` and ``Mdot_pa / Mdot_goal`` ranges of the ones
+        with an admissible peak (None when there is none)."""
         rows = []
         nebula_dims = [d for d in COMBINATION_DIMS if d != "threshold"]
         for st in self.St_L:
             for t in self.axes["threshold"]:
                 p = self._peaks.sel(St_L=st, threshold=t)
-                forms = p["forms"].values
+                forms = p["has_admissible_peak"].values
                 d = p["D_peak_km"].values[forms]
                 m = p["Mdot_ratio"].values[forms]
                 over = p["over_mass_limit"].values[forms]
@@ -515,7 +556,8 @@ class RunReader:
                         "St_L": st,
                         "threshold": t,
                         "evaluated": int(p["in_budget"].sum(nebula_dims)),
-                        "forming": int(forms.sum()),
+                        "admissible_peaks": int(forms.sum()),
+                        "forming": int(p["forming"].values.sum()),
                         "over_mass_limit": int(over.sum()),
                         "D_peak_km": (float(d.min()), float(d.max())) if d.size else None,
                         "Mdot_ratio": (float(m.min()), float(m.max())) if m.size else None,
@@ -611,3 +653,7 @@ def nearest_label(values: Sequence[float], value: float, rel: float = 1e-9) -> f
         if math.isclose(float(v), float(value), rel_tol=rel, abs_tol=0.0):
             return float(v)
     return None
+
+
+def _astuple(facts: forming.FormingFacts) -> tuple[np.ndarray, ...]:
+    return tuple(getattr(facts, name) for name in forming.FORMING_FACTS)

@@ -20,9 +20,21 @@ import dask.array as da
 import numpy as np
 import xarray as xr
 
+from pipeline.model import forming
 from pipeline.model.combinations import COMBINATION_DIMS, THRESHOLD_AXIS, CombinationGrid
-from pipeline.model.parameters import DEFAULT_PARAMETERS, ModelParameters
+from pipeline.model.forming import EVALUATION_VERSION
+from pipeline.model.parameters import (
+    DEFAULT_PARAMETERS,
+    ModelParameters,
+)
 from pipeline.store import integrity, zarr_io
+from pipeline.store.imf_attrs import (  # re-exported: the results' evaluation record
+    EVALUATION_VERSION_ATTR,
+    MODEL_ATTR_PREFIX,
+    evaluation_version_of,
+    model_parameters_of,
+    stored_forming_facts,
+)
 
 if TYPE_CHECKING:  # (evaluation loads numba: only the evaluate task needs it)
     from pipeline.model.evaluation import StokesEvaluation
@@ -45,8 +57,15 @@ VARIABLES: dict[str, tuple[bool, str, str, str]] = {
     "Mdot_ratio": (False, "float64", "1", "Mdot_pa / Mdot_goal"),
     "r_p_cm": (False, "float64", "cm", "particle radius"),
     "over_mass_limit": (False, "bool", "1", "over the mass-loading limit"),
-    "forms_planetesimals": (False, "bool", "1", "forms planetesimals"),
+    "forms_planetesimals": (False, "bool", "1", "admissible IMF peak (legacy name)"),
     "in_budget": (False, "bool", "1", "in the mass budget"),
+    "has_forming_probability": (False, "bool", "1", "some level has I_P > 0"),
+    "has_admissible_peak": (False, "bool", "1", "admissible IMF peak"),
+    "rate_in_band": (False, "bool", "1", "forming: rate in the plausible band"),
+    "N_peak_unrestricted": (False, "int64", "1", "unrestricted peak level N"),
+    "D_peak_unrestricted_km": (False, "float64", "km", "unrestricted peak diameter"),
+    "Phibar_peak_unrestricted": (False, "float64", "1", "Phibar at the unrestricted peak"),
+    "Mdot_ratio_unrestricted": (False, "float64", "1", "Mdot ratio at the unrestricted peak"),
 }
 
 DESCRIPTIONS: dict[str, str] = {
@@ -62,9 +81,23 @@ DESCRIPTIONS: dict[str, str] = {
     "Mdot_pa": "planetesimal production rate in the annulus (HC20 Eq. 11, docs/model.md#imf)",
     "Mdot_ratio": "Mdot_pa / Mdot_goal (the group attribute Mdot_goal_g_per_s)",
     "r_p_cm": "particle radius of this St_L (docs/model.md#drag)",
-    "over_mass_limit": "no forming level has Phibar <= phi_limit: the peak was taken above the "
-    "mass-loading limit and is an extrapolation (docs/variables.md#over-mass-limit)",
-    "forms_planetesimals": "some level has I_P > 0",
+    "over_mass_limit": "some level has I_P > 0 but the peak rule admits no peak with Phibar <= "
+    "phi_limit: the combination forms clumps only beyond the mass-loading limit, an "
+    "extrapolation; its *_unrestricted values show it (docs/thresholds.md#peak-rule)",
+    "forms_planetesimals": "legacy name of has_admissible_peak (before evaluation version 2: "
+    "some level has I_P > 0); what forming means is rate_in_band (docs/thresholds.md#forming)",
+    "has_forming_probability": "some level has I_P > 0, whatever its mass loading "
+    "(docs/thresholds.md#forming)",
+    "has_admissible_peak": "the peak rule keeps an IMF peak with Phibar <= phi_limit "
+    "(docs/thresholds.md#peak-rule)",
+    "rate_in_band": "forms planetesimals: an admissible peak with rate_band_min <= Mdot_ratio <= "
+    "rate_band_max (docs/thresholds.md#forming)",
+    "N_peak_unrestricted": "level of the largest I_P > 0 over all levels, whatever its Phibar; "
+    "-1 when no level has I_P > 0",
+    "D_peak_unrestricted_km": "diameter at the unrestricted peak (an extrapolation where "
+    "over_mass_limit)",
+    "Phibar_peak_unrestricted": "Phibar at the unrestricted peak",
+    "Mdot_ratio_unrestricted": "Mdot_pa / Mdot_goal at the unrestricted peak",
     "in_budget": "inside the solids-mass budget, allowed by the spec's restrict rules, and "
     "evaluated (docs/model.md#mass-budget)",
 }
@@ -108,18 +141,21 @@ PEAK_STATES: dict[int, str] = {
     3: "peak",
     4: "peak_over_mass_limit",
 }
+"""Since evaluation version 2, 4 means: only an unrestricted peak, beyond the mass-loading limit
+(no admissible one); 3: an admissible peak; 2: no level has ``I_P > 0``."""
 
 
-def peak_state(in_budget: np.ndarray, forms: np.ndarray, over_mass_limit: np.ndarray) -> np.ndarray:
+def peak_state(
+    in_budget: np.ndarray, has_forming_probability: np.ndarray, over_mass_limit: np.ndarray
+) -> np.ndarray:
     """The ``peak_state`` code of each combination from its three flags (int8)."""
-    ib, f, over = (np.asarray(x, dtype=bool) for x in (in_budget, forms, over_mass_limit))
+    ib, f, over = (
+        np.asarray(x, dtype=bool) for x in (in_budget, has_forming_probability, over_mass_limit)
+    )
     return np.select([~ib, ~f, over], [1, 2, 4], default=3).astype(np.int8)
 
 
-MODEL_ATTR_PREFIX = "model_"
-
-
-def model_attrs(params: ModelParameters) -> dict[str, float]:
+def model_attrs(params: ModelParameters) -> dict[str, float | str]:
     """The ``imf`` group's attributes recording the model parameters: ``model_<key>`` for every
     ``[model]`` key (``model_We_star``, ``model_gamma``, ...), and ``phi_limit`` (the peaks'
     mass-loading limit) under its own name as well."""
@@ -175,6 +211,7 @@ def create_results(
     ds = xr.Dataset(data_vars, coords=coords)
     ds.attrs.update(combinations.attrs())
     ds.attrs.update(model_attrs(model))
+    ds.attrs[EVALUATION_VERSION_ATTR] = EVALUATION_VERSION
     ds.attrs[zarr_io.COMPLETE_ATTR] = []
     zarr_io.write_template(ds, store, GROUP)
 
@@ -183,7 +220,7 @@ def stored_values(ev: StokesEvaluation) -> dict[str, np.ndarray]:
     """Every ``imf`` data variable of one ``St_L`` from its evaluation (the spec's order); the
     error variables only when the evaluation estimated them."""
     out = {name: np.asarray(getattr(ev, name)) for name in VARIABLES}
-    out[PEAK_STATE] = peak_state(ev.in_budget, ev.forms_planetesimals, ev.over_mass_limit)
+    out[PEAK_STATE] = peak_state(ev.in_budget, ev.has_forming_probability, ev.over_mass_limit)
     for name in ERROR_VARIABLES:
         value = getattr(ev, name)
         if value is not None:
@@ -242,15 +279,55 @@ def write_evaluation(
 
 
 def summarize(store: Path) -> dict:
-    """A short summary of a finished run's results (with the error bars of a Monte-Carlo run)."""
+    """A short summary of a finished run's results (with the error bars of a Monte-Carlo run).
+
+    "Forming" is :func:`pipeline.model.forming.is_forming` (a rate in the plausible band); the
+    counts of the two weaker facts say why the others do not form. Combinations that are not
+    evaluated are split into those outside the mass budget and those a ``restrict`` rule
+    excludes. ``smallest_forming_St_L`` per threshold variant gives the ``St_L``, how many
+    forming combinations it rests on and, for a handful, their rates.
+    """
+    from pipeline.model import nebula
+
     ds = xr.open_zarr(str(store), group=GROUP, chunks=None)
     in_budget = np.asarray(ds["in_budget"].values, dtype=bool)
-    forms = np.asarray(ds["forms_planetesimals"].values, dtype=bool)
+    facts = stored_forming_facts(ds)
+    forms = facts.forming
+    params = model_parameters_of(dict(ds.attrs))
+    region = nebula.region(str(ds.attrs["region"]))
+    F_rho, A_ratio = xr.broadcast(ds["F_rho"], ds["A_ratio"], ds["in_budget"])[:2]
+    mass_ok = np.asarray(
+        nebula.in_mass_budget(region, F_rho.transpose(*ds["in_budget"].dims).values,
+                              A_ratio.transpose(*ds["in_budget"].dims).values),
+        dtype=bool,
+    )  # fmt: skip
     d = np.asarray(ds["D_peak_km"].values)[forms]
+    smallest = {}
+    t_axis = list(ds["in_budget"].dims).index(THRESHOLD_AXIS.name)
+    st_axis = list(ds["in_budget"].dims).index("St_L")
+    ratio = np.asarray(ds["Mdot_ratio"].values, dtype=np.float64)
+    for k, t in enumerate(np.asarray(ds[THRESHOLD_AXIS.name].values)):
+        f_t = np.moveaxis(np.take(forms, k, axis=t_axis), st_axis, 0)
+        m_t = np.moveaxis(np.take(ratio, k, axis=t_axis), st_axis, 0)
+        s = forming.smallest_forming(np.asarray(ds["St_L"].values), f_t, m_t)
+        smallest[str(t)] = {
+            "St_L": s.St_L,
+            "count": s.count,
+            "Mdot_ratio": list(s.Mdot_ratio) if s.handful else None,
+        }
     out = {
+        "evaluation_version": evaluation_version_of(dict(ds.attrs)),
+        "threshold_location": params.threshold_location,
+        "peak_rule": params.peak_rule,
+        "rate_band": list(params.rate_band),
         "combinations_evaluated": int(in_budget.sum()),
         "combinations_total": int(in_budget.size),
+        "outside_mass_budget": int((~mass_ok).sum()),
+        "excluded_by_restrict": int((mass_ok & ~in_budget).sum()),
+        "with_forming_probability": int(facts.has_forming_probability.sum()),
+        "with_admissible_peak": int(facts.has_admissible_peak.sum()),
         "forming_planetesimals": int(forms.sum()),
+        "smallest_forming_St_L": smallest,
         "D_peak_km_min": float(np.nanmin(d)) if d.size else None,
         "D_peak_km_max": float(np.nanmax(d)) if d.size else None,
     }

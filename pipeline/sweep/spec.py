@@ -40,6 +40,7 @@ from pipeline.model.montecarlo.limits import MAX_LIVE_LEVEL as MC_MAX_LIVE_LEVEL
 from pipeline.model.multipliers import ST_L_MIN
 from pipeline.model.parameters import (
     CASCADE_PARAMETERS,
+    CHOICE_PARAMETERS,
     DEFAULT_PARAMETERS,
     PARAMETER_NAMES,
     ModelParameterError,
@@ -855,7 +856,14 @@ class _Validator:
     def model(self, value: object) -> ModelParameters:
         """The ``[model]`` table: every key optional, docs/model.md's value where absent."""
         t = self.table(value, "model", PARAMETER_NAMES)
-        values = {k: self.number(v, f"model.{k}") for k, v in t.items()}
+        values: dict[str, Any] = {
+            k: (
+                self.choice(v, f"model.{k}", CHOICE_PARAMETERS[k])
+                if k in CHOICE_PARAMETERS
+                else self.number(v, f"model.{k}")
+            )
+            for k, v in t.items()
+        }
         try:
             return ModelParameters(**values)
         except ModelParameterError as err:
