@@ -102,7 +102,7 @@ def _holds(cell: str, name: str, values: np.ndarray, I_P: np.ndarray, levels: np
     cell = cell.replace("`", "")
     if cell == "NaN":
         return bool(np.isnan(values).all())
-    if cell in ("-1", "0", "1", "2"):
+    if cell in ("-1", "0", "1", "2", "3", "4"):
         return bool((values == int(cell)).all())
     if cell == "3 or 4":
         return bool(np.isin(values, (3, 4)).all())
@@ -133,14 +133,15 @@ def test_masking_table_matches_the_evaluation() -> None:
         thresholds=(THRESHOLD_VARIANTS["nominal"], THRESHOLD_VARIANTS["relaxed"]),
     )
     ev = evaluate_stokes(0.04, iter(_levels(8)), GRID, combos)
-    b, f = ev.in_budget, ev.forms_planetesimals
-    states = [~b, b & ~f, b & f]
+    b, f, a = ev.in_budget, ev.has_forming_probability, ev.has_admissible_peak
+    states = [~b, b & ~f, b & f & ~a, b & a]
     assert all(s.any() for s in states), [int(s.sum()) for s in states]
-    assert (b & f & ev.over_mass_limit).any() and (b & f & ~ev.over_mass_limit).any()
+    np.testing.assert_array_equal(ev.over_mass_limit, b & f & ~a)
+    np.testing.assert_array_equal(ev.forms_planetesimals, a)
 
     rows = _table("masking")
     header, body = rows[0], rows[1:]
-    assert len(header) == 4 and header[0] == "variable"
+    assert len(header) == 5 and header[0] == "variable"
     checked = set()
     stored = results.stored_values(ev)
     for row in body:

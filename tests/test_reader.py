@@ -125,7 +125,10 @@ def test_forming_combinations_in_an_Mdot_range(figure_runs, method):
 def test_smallest_forming_St_L_and_table(figure_runs):
     reader = open_reader(figure_runs["exact"])
     raw = xr.open_zarr(figure_runs["exact"], group="imf").load()
-    forms = raw["forms_planetesimals"]
+    # forming: an admissible peak whose rate lies in the band [1e-2, 1e2] (computed here)
+    ratio = raw["Mdot_ratio"]
+    forms = raw["forms_planetesimals"] & (ratio >= 1e-2) & (ratio <= 1e2)
+    np.testing.assert_array_equal(raw["rate_in_band"].values, forms.values)
     for t, st in reader.smallest_forming_St_L().items():
         by_st = forms.sel(threshold=t).any(["alpha", "F_rho", "A_ratio", "F_beta"])
         expected = [float(s) for s in by_st["St_L"].values if bool(by_st.sel(St_L=s))]
@@ -133,7 +136,8 @@ def test_smallest_forming_St_L_and_table(figure_runs):
     for row in reader.summary_by_St_L_threshold():
         sub = raw.sel(St_L=row["St_L"], threshold=row["threshold"])
         f = sub["forms_planetesimals"].values
-        assert row["forming"] == int(f.sum())
+        assert row["admissible_peaks"] == int(f.sum())
+        assert row["forming"] == int(forms.sel(St_L=row["St_L"], threshold=row["threshold"]).sum())
         assert row["evaluated"] == int(sub["in_budget"].values.sum())
         if f.any():
             d = sub["D_peak_km"].values[f]

@@ -9,6 +9,7 @@ from hypothesis import strategies as st
 
 from pipeline.model.constants import AU, M_SUN
 from pipeline.model.nebula import gas_density
+from pipeline.model.parameters import ModelParameters
 from pipeline.model.thresholds import (
     K_0,
     THRESHOLD_VARIANTS,
@@ -18,7 +19,6 @@ from pipeline.model.thresholds import (
     rotation_threshold_coefficient,
     threshold_factors,
 )
-from pipeline.model.parameters import ModelParameters
 from tests.checkvalues import assert_printed
 
 A3 = 3.0 * AU  # the check values are at 3 AU with F_rho = 10, F_beta = 1, alpha = 1e-3

@@ -57,15 +57,15 @@ VARIABLES: dict[str, tuple[bool, str, str, str]] = {
     "Mdot_ratio": (False, "float64", "1", "Mdot_pa / Mdot_goal"),
     "r_p_cm": (False, "float64", "cm", "particle radius"),
     "over_mass_limit": (False, "bool", "1", "over the mass-loading limit"),
-    "forms_planetesimals": (False, "bool", "1", "admissible IMF peak (legacy name)"),
+    "forms_planetesimals": (False, "bool", "1", "admissible peak (legacy name)"),
     "in_budget": (False, "bool", "1", "in the mass budget"),
     "has_forming_probability": (False, "bool", "1", "some level has I_P > 0"),
     "has_admissible_peak": (False, "bool", "1", "admissible IMF peak"),
-    "rate_in_band": (False, "bool", "1", "forming: rate in the plausible band"),
+    "rate_in_band": (False, "bool", "1", "forming: rate in the band"),
     "N_peak_unrestricted": (False, "int64", "1", "unrestricted peak level N"),
     "D_peak_unrestricted_km": (False, "float64", "km", "unrestricted peak diameter"),
-    "Phibar_peak_unrestricted": (False, "float64", "1", "Phibar at the unrestricted peak"),
-    "Mdot_ratio_unrestricted": (False, "float64", "1", "Mdot ratio at the unrestricted peak"),
+    "Phibar_peak_unrestricted": (False, "float64", "1", "unrestricted peak Phibar"),
+    "Mdot_ratio_unrestricted": (False, "float64", "1", "unrestricted peak Mdot ratio"),
 }
 
 DESCRIPTIONS: dict[str, str] = {

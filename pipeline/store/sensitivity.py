@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from pipeline.model.parameters import (
+    CHOICE_PARAMETERS,
     PARAMETER_DOCS,
     PARAMETER_NAMES,
     ModelParameters,
@@ -165,7 +166,8 @@ def open_runs(
         raise ValueError(f"dim {dim!r} is already a name in the {group!r} group; choose another")
     units, long_name = PARAMETER_DOCS[key]
     coord = xr.DataArray(
-        np.array([values[k] for k in order], dtype=np.float64),
+        # (threshold_location and peak_rule are names: a string coordinate)
+        np.array([values[k] for k in order], dtype=str if key in CHOICE_PARAMETERS else np.float64),
         dims=(dim,),
         name=dim,
         attrs={"units": units, "long_name": long_name, "model_parameter": key},
