@@ -429,6 +429,11 @@ def cmd_verify(args: argparse.Namespace) -> int:
     )
     if not integrity.has_manifest(store):
         print("  no checksum manifest (written by an older version): mass identities only")
+    from pipeline.store import imf_attrs
+
+    evaluated = imf_attrs.store_evaluation_version(store)
+    if evaluated is not None and evaluated != imf_attrs.EVALUATION_VERSION:
+        print(f"  note: {imf_attrs.outdated_message(store, evaluated)}")
     for d in damage:
         print(f"  damaged: {d.describe()}")
     for path, problem in bad_shards:
@@ -441,6 +446,55 @@ def cmd_verify(args: argparse.Namespace) -> int:
         return EXIT_ENVIRONMENT
     print("  intact: every completed region matches its mass identity and checksum")
     return 0
+
+
+# ---------------------------------------------------------------- reevaluate
+
+
+def cmd_reevaluate(args: argparse.Namespace) -> int:
+    """``cascade reevaluate RUN``: the run's results again from its stored cube
+    (:func:`pipeline.sweep.reuse.reevaluate_store`), then the run summary's forming lines."""
+    from pipeline.store import catalog, run_store
+    from pipeline.store.lock import StoreLockedError
+    from pipeline.store.results import summarize
+    from pipeline.sweep.reuse import reevaluate_store
+    from pipeline.sweep.spec import SpecError
+
+    try:
+        store = catalog.resolve_store(args.run, args.catalog)
+        run_store.read_attrs(store)
+        done = reevaluate_store(store, progress=print)
+    except (catalog.CatalogError, run_store.RunStoreError, StoreLockedError, SpecError) as err:
+        return _fail(str(err))
+    print(
+        f"{store}: evaluation version {done.from_version} -> {done.to_version}, "
+        f"{len(done.St_L)} St_L in {done.seconds:.1f}s (cube read, nothing solved)"
+    )
+    if done.pending:
+        print(
+            f"  cube incomplete for St_L {', '.join(f'{s:g}' for s in done.pending)}: "
+            "`cascade run` of the same spec finishes them"
+        )
+        return 0
+    if done.error_bars_unknown:
+        print("  Monte-Carlo error bars stored as unknown: the run's shard files are gone")
+    for line in _forming_summary_lines(summarize(store)):
+        print(line)
+    return 0
+
+
+def _evaluation_note(store: Path) -> str:
+    """`` (results of evaluation version V: cascade reevaluate)`` for a store whose results
+    another evaluation version wrote, else ``""`` (also for a missing or unreadable store)."""
+    from pipeline.store import imf_attrs
+
+    try:
+        version = imf_attrs.store_evaluation_version(store)
+    except Exception:  # a listing never fails on one store
+        return ""
+    if version is None or version == imf_attrs.EVALUATION_VERSION:
+        return ""
+    return f" (evaluation v{version}: reevaluate)"
 
 
 # ---------------------------------------------------------------- catalog
@@ -464,7 +518,9 @@ def cmd_catalog(args: argparse.Namespace) -> int:
                 e,
                 runs=tuple(
                     dataclasses.replace(
-                        r, status=store_lock.truthful_status(r.status, Path(r.store))
+                        r,
+                        status=store_lock.truthful_status(r.status, Path(r.store))
+                        + _evaluation_note(Path(r.store)),
                     )
                     for r in e.runs
                 ),
@@ -1008,6 +1064,23 @@ def build_parser() -> argparse.ArgumentParser:
         help="catalog directory (default: $CASCADE_CATALOG, else ./catalog)",
     )
     ver.set_defaults(func=cmd_verify)
+
+    rev = sub.add_parser(
+        "reevaluate",
+        help="evaluate a run's results again from its stored cube (no solving)",
+        description="Re-evaluate the imf results of a run from its stored cube with this code's "
+        "evaluation version (docs/thresholds.md#versions): the imf group is rewritten in "
+        "place, the cube is only read. For a store evaluated by another version, which "
+        "`cascade run` refuses to resume.",
+    )
+    rev.add_argument("run", help="a RUN.zarr path or a run name in the catalog")
+    rev.add_argument(
+        "--catalog",
+        default=None,
+        metavar="DIR",
+        help="catalog directory (default: $CASCADE_CATALOG, else ./catalog)",
+    )
+    rev.set_defaults(func=cmd_reevaluate)
 
     c = sub.add_parser(
         "catalog",

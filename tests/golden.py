@@ -59,12 +59,17 @@ def canonical_dataset(ds: xr.Dataset) -> xr.Dataset:
 
 def store_digest(store: str | Path, groups: tuple[str, ...] = GROUPS) -> dict[str, dict[str, str]]:
     """``{group: {name: sha256}}`` for every data variable and coordinate of ``groups``."""
-    out: dict[str, dict[str, str]] = {}
-    for group in groups:
-        ds = canonical_dataset(xr.open_zarr(str(store), group=group, chunks=None))
-        names = sorted([*ds.data_vars, *ds.coords], key=str)
-        out[group] = {str(name): _sha(ds[name]) for name in names}
-    return out
+    return {
+        group: dataset_digest(xr.open_zarr(str(store), group=group, chunks=None))
+        for group in groups
+    }
+
+
+def dataset_digest(ds: xr.Dataset) -> dict[str, str]:
+    """``{name: sha256}`` for every data variable and coordinate of ``ds``, canonicalised."""
+    ds = canonical_dataset(ds)
+    names = sorted([*ds.data_vars, *ds.coords], key=str)
+    return {str(name): _sha(ds[name]) for name in names}
 
 
 def adjust_I_P_peak(ds: xr.Dataset) -> xr.Dataset:

@@ -10,6 +10,13 @@ these values by at most 2.2e-13 (relative); the test allows 1e-11, and integer a
 variables and the NaN pattern must be identical. One St_L keeps the test to ~10-30 s; the whole
 sweep is the benchmark ``benchmarks/sensitivity.py`` (whose baseline run is this spec).
 
+The golden values are of evaluation version 1 (docs/thresholds.md#versions). Version 2 changed
+the defaults (``threshold_location = "local"``) and the peak of a combination whose levels are all
+over the mass-loading limit (no admissible peak; the old peak is the unrestricted one). The test
+therefore evaluates with ``threshold_location = "reference"`` and checks that version 2
+reproduces version 1 exactly everywhere else, and there through the ``*_unrestricted`` values:
+the change of version is only the change it documents.
+
 Regenerate (only for an intended change of the results, with its reason in the commit):
 
     .venv/bin/python -m tests.test_paper_inner_golden "why"
@@ -24,6 +31,8 @@ import numpy as np
 import pytest
 
 from pipeline.model.evaluation import evaluate_stokes
+from dataclasses import replace
+
 from pipeline.model.parameters import DEFAULT_PARAMETERS
 from pipeline.sweep.plan import combination_grid
 from pipeline.sweep.spec import load_spec
@@ -61,12 +70,30 @@ def _values(name: str, values: np.ndarray) -> np.ndarray:
     return a[..., GOLDEN_LEVELS] if a.ndim == 6 else a  # (..., N) per-level variables
 
 
+#: version-1 peak variable -> the version-2 variable that holds it where over_mass_limit
+UNRESTRICTED = {
+    "D_peak_km": "D_peak_unrestricted_km",
+    "N_peak": "N_peak_unrestricted",
+    "Phibar_peak": "Phibar_peak_unrestricted",
+    "Mdot_ratio": "Mdot_ratio_unrestricted",
+}
+#: version-1 peak variables without an unrestricted counterpart: compared where not over the limit
+PEAK_ONLY = ("I_P_peak", "M_peak_g", "Mdot_pa")
+
+
 def _evaluate() -> dict[str, np.ndarray]:
+    """The evaluation with version 1's thresholds, in version 1's variables."""
     spec = load_spec(SPEC)
     c = spec.cascade
-    levels = exact_level_probabilities(ST_L, c.levels, c.grid, params=spec.model)
-    ev = evaluate_stokes(ST_L, levels, c.grid, combination_grid(spec), params=spec.model)
-    return {name: _values(name, getattr(ev, name)) for name in VARIABLES}
+    params = replace(spec.model, threshold_location="reference")
+    levels = exact_level_probabilities(ST_L, c.levels, c.grid, params=params)
+    ev = evaluate_stokes(ST_L, levels, c.grid, combination_grid(spec), params=params)
+    over = ev.over_mass_limit
+    out = {name: _values(name, getattr(ev, name)) for name in VARIABLES}
+    for name, unrestricted in UNRESTRICTED.items():
+        out[name] = np.where(over, getattr(ev, unrestricted), out[name])
+    out["forms_planetesimals"] = ev.has_forming_probability  # its version-1 meaning
+    return out
 
 
 @pytest.mark.slow
@@ -77,8 +104,13 @@ def test_default_parameters_reproduce_recorded_paper_inner_imf() -> None:
         expected = {k: f[k] for k in f.files}
     assert float(expected["St_L"]) == ST_L and str(expected["spec_hash"]) == spec.spec_hash
     got = _evaluate()
+    over = got["over_mass_limit"]
+    assert over.any()  # the test exercises the changed peak
     for name in VARIABLES:
         want, have = expected[name], got[name]
+        if name in PEAK_ONLY:  # version 2 has no value where every level is over the limit
+            assert np.isnan(have[over]).all() if name != "Mdot_pa" else (have[over] == 0).all()
+            want, have = np.where(over, np.nan, want), np.where(over, np.nan, have)
         assert have.shape == want.shape and have.dtype == want.dtype, name
         if want.dtype.kind != "f":
             assert np.array_equal(have, want), name

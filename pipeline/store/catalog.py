@@ -291,10 +291,13 @@ def open_run(
 
     The ``cascade`` node always has ``probability``: stored by the exact method, derived as
     ``counts / n_samples`` (lazily) for Monte-Carlo (docs/variables.md#probability).
+
+    Results written by another evaluation version than this code's (docs/thresholds.md#versions)
+    are opened with a ``RuntimeWarning`` that says so and names ``cascade reevaluate``.
     """
     import xarray as xr
 
-    from pipeline.store import cube, integrity
+    from pipeline.store import cube, imf_attrs, integrity
 
     store = resolve_store(name_or_path, catalog_dir)
     if not _is_store(store):
@@ -309,6 +312,10 @@ def open_run(
         warnings.warn(message, RuntimeWarning, stacklevel=3)
     if verify:
         integrity.raise_if_imf_damaged(store)
+    evaluated = imf_attrs.store_evaluation_version(store)
+    if evaluated is not None and evaluated != imf_attrs.EVALUATION_VERSION:
+        # results of another evaluation version (docs/thresholds.md#versions): said, not hidden
+        warnings.warn(imf_attrs.outdated_message(store, evaluated), RuntimeWarning, stacklevel=3)
     # Consolidated metadata is rewritten whenever the client records progress; a reader of an
     # unfinished run still reads the live metadata, never a stale copy.
     tree = xr.open_datatree(

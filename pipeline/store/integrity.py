@@ -205,6 +205,37 @@ def create_manifest(
     zarr_io.write_template(ds, store, GROUP)
 
 
+def replace_imf_manifest(store: Path, imf_variables: Sequence[str]) -> None:
+    """Replace the ``imf`` part of the manifest (variable names, no checksum recorded) for a
+    re-evaluated ``imf`` group of another variable set
+    (:func:`pipeline.sweep.reuse.reevaluate_store`); the cube's checksums are kept."""
+    import zarr
+
+    root = zarr_io.open_root(Path(store), mode="r+")
+    group = root[GROUP]
+    assert isinstance(group, zarr.Group)
+    cascade_sums = group[CASCADE_CHECKSUM]
+    assert isinstance(cascade_sums, zarr.Array)
+    n_st = int(cascade_sums.shape[0])
+    for name in (IMF_CHECKSUM, "imf_variable"):
+        if name in group:
+            del group[name]
+    names = group.create_array(
+        "imf_variable", shape=(len(imf_variables),), dtype=str, dimension_names=("imf_variable",)
+    )
+    names[:] = np.array(list(imf_variables), dtype=str)
+    names.attrs["long_name"] = "variable of the imf group"
+    checksum = group.create_array(
+        IMF_CHECKSUM,
+        shape=(n_st, len(imf_variables)),
+        chunks=(1, len(imf_variables)),
+        dtype=np.uint64,
+        fill_value=0,
+        dimension_names=("St_L", "imf_variable"),
+    )
+    checksum.attrs["long_name"] = "CRC-32C (+2^32) of each imf variable's St_L region"
+
+
 def has_manifest(store: Path) -> bool:
     return (Path(store) / GROUP / CASCADE_CHECKSUM / "zarr.json").exists()
 

@@ -6,6 +6,9 @@ nebula grid, We*, phi_limit, rho_s, phi1_factor: a sensitivity series, say) woul
 cube again; instead the runner copies the regions another run has completed, and each copy is
 checked plane by plane as a fresh solve is (:func:`pipeline.store.cube.copy_exact_region`).
 
+:func:`reevaluate_store` re-evaluates a store's results from its own cube, for a store whose
+results another evaluation version wrote (docs/thresholds.md#versions).
+
 Monte-Carlo cubes are not reused: their error estimate needs the run's own shard files, which
 a finished run no longer has, and producing those is the cost of the cube anyway.
 """
@@ -13,6 +16,7 @@ a finished run no longer has, and producing those is the cost of the cube anyway
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -70,3 +74,130 @@ def find_cube_source(
                     path, other.name, str(attrs.get("spec_hash", "")), tuple(sorted(have))
                 )
     return best
+
+
+# --------------------------------------------------------------------------------------------
+# Re-evaluation of a stored cube (docs/thresholds.md#versions)
+
+
+@dataclass(frozen=True)
+class Reevaluation:
+    """What :func:`reevaluate_store` did: the versions and the ``St_L`` it evaluated."""
+
+    store: Path
+    from_version: int | None  # None: the store had no imf group
+    to_version: int
+    St_L: tuple[float, ...]  # evaluated (those whose cube region is complete), ascending
+    pending: tuple[float, ...]  # cube not complete yet: evaluated by a resumed `cascade run`
+    seconds: float
+    error_bars_unknown: bool  # Monte-Carlo error variables stored as unknown (no shard files)
+
+
+def reevaluate_store(
+    store: str | Path, *, progress: Callable[[str], None] | None = None
+) -> Reevaluation:
+    """Evaluate ``store``'s ``imf`` results again from its stored cube, with this code's
+    evaluation (:data:`pipeline.model.forming.EVALUATION_VERSION`), without solving anything.
+
+    The spec is the one the store records (its ``[model]`` table included; keys it predates take
+    their defaults). The ``imf`` group and the ``imf`` part of the integrity manifest are
+    replaced whole; the cube is only read. Every ``St_L`` whose cube region is complete is
+    evaluated; the others are left for ``cascade run`` (which resumes the store afterwards).
+    Monte-Carlo error bars need the run's shard files, which a finished run has deleted: they are
+    re-estimated when the files are still there and stored as unknown (NaN, -1) otherwise.
+    The store's lock is held throughout; the root records the re-evaluation
+    (``reevaluations``) and this code version (``code_versions``).
+    """
+    import json
+    import shutil
+    import time
+
+    from pipeline.model.evaluation import evaluate_stokes
+    from pipeline.model.forming import EVALUATION_VERSION
+    from pipeline.store import imf_attrs, integrity, results, shards
+    from pipeline.sweep.plan import EvaluateTask, make_plan
+
+    say = progress or (lambda _msg: None)
+    store = Path(store).resolve()
+    t0 = time.perf_counter()
+    attrs = run_store.read_attrs(store)
+    spec = parse_spec(str(attrs["spec"]))
+    if spec.spec_hash != attrs["spec_hash"]:
+        raise run_store.RunStoreError(
+            f"{store}: its recorded spec no longer gives its spec hash with this code "
+            f"({spec.spec_hash[:12]} vs {str(attrs['spec_hash'])[:12]}); refusing to re-evaluate"
+        )
+    plan = make_plan(spec)
+    with lock.acquire(store):
+        before = imf_attrs.store_evaluation_version(store)
+        done = sorted(zarr_io.completed(store, cube.GROUP))
+        pending = tuple(sorted(set(plan.St_L) - set(done)))
+        work_dir = store.with_name(store.name.removesuffix(".zarr") + ".shards")
+        say(
+            f"re-evaluating {store} (evaluation version {before} -> {EVALUATION_VERSION}) from "
+            f"its cube: {len(done)} St_L, no solving"
+        )
+        shutil.rmtree(store / results.GROUP, ignore_errors=True)
+        results.create_results(
+            store, plan.St_L, plan.levels, plan.combinations, spec.model, plan.error_groups
+        )
+        imf_variables = list(results.STORED_NAMES)
+        if plan.error_groups:
+            imf_variables += list(results.ERROR_VARIABLES)
+        if integrity.has_manifest(store):
+            integrity.replace_imf_manifest(store, imf_variables)
+        has_errors = results.has_error_variables(store)
+        unknown_errors = False
+        tasks = {t.St_L: t for t in plan.tasks if isinstance(t, EvaluateTask)}
+        for St_L in done:
+            t1 = time.perf_counter()
+            groups = None
+            task = tasks[St_L]
+            if has_errors and task.error_groups:
+                names = [[k.name for k in grp] for grp in task.error_groups]
+                paths = [shards.shard_path(work_dir, n) for grp in names for n in grp]
+                if all(p.exists() for p in paths):
+                    groups = shards.sample_groups(work_dir, names, spec.spec_hash)
+            ev = evaluate_stokes(
+                St_L,
+                cube.level_probabilities(store, St_L),
+                plan.grid,
+                plan.combinations,
+                sample_groups=groups,
+                params=spec.model,
+            )
+            if groups is None and has_errors:
+                ev = results.with_unknown_errors(ev)
+                unknown_errors = True
+            results.write_evaluation(store, St_L, ev, plan.combinations)
+            zarr_io.mark_complete(store, results.GROUP, St_L)
+            say(f"  St_L = {St_L:g} evaluated in {time.perf_counter() - t1:.1f}s")
+        root = zarr_io.open_root(store, mode="r+")
+        versions = run_store.recorded_code_versions(dict(root.attrs))
+        current = run_store.code_version()
+        if current not in versions:
+            versions.append(dict(current))
+        history = root.attrs.get("reevaluations")
+        history = list(history) if isinstance(history, list) else []
+        history.append(
+            {
+                "from_evaluation_version": before,
+                "to_evaluation_version": EVALUATION_VERSION,
+                "St_L": [float(s) for s in done],
+                "at": run_store.utc_now(),
+                "code_version": dict(current),
+            }
+        )
+        root.attrs.update(
+            {"code_versions": json.dumps(versions, sort_keys=True), "reevaluations": history}
+        )
+        zarr_io.consolidate(store)
+    return Reevaluation(
+        store,
+        before,
+        EVALUATION_VERSION,
+        tuple(done),
+        pending,
+        time.perf_counter() - t0,
+        unknown_errors,
+    )
