@@ -41,12 +41,12 @@ def rate_per_level_factor(ds: xr.Dataset) -> xr.DataArray:
     a = region.a_cm
     H = float(nebula.scale_height(a))
     h_d = H / np.sqrt(1.0 + ds["St_L"] / ds["alpha"])
-    beta = nebula.pressure_gradient_parameter(a, ds["F_beta"])
+    beta = ds["F_beta"].copy(data=nebula.pressure_gradient_parameter(a, ds["F_beta"].values))
     h = np.minimum(h_d, H * np.sqrt(beta))
-    rho_g = nebula.gas_density(a, ds["F_rho"])
-    rate = imf.production_rate(
-        region.a1_cm, region.a2_cm, h, rho_g, 1.0, 1.0, nebula.large_eddy_time(a)
-    )
+    rho_g = ds["F_rho"].copy(data=nebula.gas_density(a, ds["F_rho"].values))
+    # HC20 Eq. 11 with I_P = Phibar = 1 (pipeline.model.imf.production_rate)
+    volume = 2.0 * np.pi * (region.a2_cm**2 - region.a1_cm**2) * h
+    rate = volume * rho_g / float(nebula.large_eddy_time(a))
     return rate / float(ds.attrs["Mdot_goal_g_per_s"])
 
 

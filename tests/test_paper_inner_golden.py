@@ -25,14 +25,13 @@ Regenerate (only for an intended change of the results, with its reason in the c
 from __future__ import annotations
 
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from pipeline.model.evaluation import evaluate_stokes
-from dataclasses import replace
-
 from pipeline.model.parameters import DEFAULT_PARAMETERS
 from pipeline.sweep.plan import combination_grid
 from pipeline.sweep.spec import load_spec

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from pipeline.store import catalog, cube, imf_attrs, integrity, results, run_store, shards, zarr_io
+from pipeline.store import catalog, cube, integrity, results, run_store, shards, zarr_io
 from pipeline.store import lock as store_lock
 from pipeline.sweep import cluster, reuse
 from pipeline.sweep.events import (
@@ -215,10 +215,6 @@ def _run_locked(
     previous = ""
     if resuming:
         previous = str(run_store.check_same_spec(store, spec.spec_hash).get("status", ""))
-        # results of another evaluation version are never resumed into (nor mixed with)
-        evaluated = imf_attrs.store_evaluation_version(store)
-        if evaluated is not None and evaluated != imf_attrs.EVALUATION_VERSION:
-            raise run_store.RunStoreError(imf_attrs.outdated_message(store, evaluated))
     catalog.check_writable(catalog_dir)  # fail before creating anything, not after
     if not resuming:
         emit(PhaseStarted("template", f"writing the store template {store}"))

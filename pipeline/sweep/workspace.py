@@ -10,7 +10,7 @@ import shutil
 from dataclasses import dataclass
 from pathlib import Path
 
-from pipeline.store import catalog, cube, integrity, results, run_store, zarr_io
+from pipeline.store import catalog, cube, imf_attrs, integrity, results, run_store, zarr_io
 from pipeline.sweep.plan import Plan
 from pipeline.sweep.spec import SweepSpec
 
@@ -32,8 +32,9 @@ def store_paths(spec: SweepSpec, store_dir: str | Path) -> tuple[Path, Path]:
 
 
 def check_store(plan: Plan, store: Path, catalog_dir: str | Path | None) -> None:
-    """Refuse, without touching anything, a run whose name is registered for another spec or
-    whose store holds another spec's run (:class:`~pipeline.store.run_store.RunStoreError`)."""
+    """Refuse, without touching anything, a run whose name is registered for another spec, whose
+    store holds another spec's run, or whose store's results another evaluation version wrote
+    (:class:`~pipeline.store.run_store.RunStoreError`)."""
     spec = plan.spec
     entry_file = catalog.entry_path(spec.name, catalog_dir)
     if entry_file.exists():
@@ -55,6 +56,10 @@ def check_store(plan: Plan, store: Path, catalog_dir: str | Path | None) -> None
             )
     if store.exists():
         run_store.check_same_spec(store, spec.spec_hash)
+        # results of another evaluation version are never resumed into, nor mixed with new ones
+        evaluated = imf_attrs.store_evaluation_version(store)
+        if evaluated is not None and evaluated != imf_attrs.EVALUATION_VERSION:
+            raise run_store.RunStoreError(imf_attrs.outdated_message(store, evaluated))
 
 
 def prepare_store(plan: Plan, store: Path, catalog_dir: str | Path | None) -> str:

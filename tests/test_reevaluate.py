@@ -1,0 +1,135 @@
+"""Stores of another evaluation version: recognised, never resumed into, re-evaluated from their
+cube without solving (docs/thresholds.md#versions)."""
+
+from __future__ import annotations
+
+import shutil
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+import xarray as xr
+
+import pipeline
+from pipeline.cli import main
+from pipeline.store import catalog, imf_attrs, integrity, run_store, zarr_io
+from pipeline.sweep.reuse import reevaluate_store
+from pipeline.sweep.runner import run_sweep
+from pipeline.sweep.spec import parse_spec
+from tests.conftest import FIGURE_RUN
+from tests.golden import store_digest
+
+SPEC = FIGURE_RUN.format(name="fig-exact", method="exact", montecarlo="")  # figure_runs' spec
+#: the variables evaluation version 2 added: a version-1 store has none of them
+V2_ONLY = (
+    "has_forming_probability",
+    "has_admissible_peak",
+    "rate_in_band",
+    "N_peak_unrestricted",
+    "D_peak_unrestricted_km",
+    "Phibar_peak_unrestricted",
+    "Mdot_ratio_unrestricted",
+)
+
+
+@pytest.fixture
+def fresh(figure_runs) -> Path:
+    """A finished exact run with this code (the session's, read-only: tests copy it)."""
+    return Path(figure_runs["exact"])
+
+
+def _as_version_1(fresh: Path, into: Path) -> Path:
+    """A copy of ``fresh`` laid out as evaluation version 1 wrote it: no version attribute, no
+    version-2 variables, ``forms_planetesimals`` meaning "some level has I_P > 0"."""
+    store = into / fresh.name
+    shutil.copytree(fresh, store)
+    root = zarr_io.open_root(store, mode="r+")
+    group = root["imf"]
+    forms = np.asarray(group["has_forming_probability"][:])
+    group["forms_planetesimals"][:] = forms
+    for name in V2_ONLY:
+        del group[name]
+    attrs = dict(group.attrs)
+    for key in ("evaluation_version", "model_threshold_location", "model_peak_rule"):
+        attrs.pop(key, None)
+    group.attrs.clear()
+    group.attrs.update(attrs)
+    # the manifest of a version-1 store lists version 1's variables, with their checksums
+    man = root["integrity"]
+    names = [str(v) for v in np.asarray(man["imf_variable"][:]).ravel()]
+    sums = np.asarray(man["imf_checksum"][:])
+    keep = [k for k, n in enumerate(names) if n not in V2_ONLY]
+    integrity.replace_imf_manifest(store, [names[k] for k in keep])
+    sums = sums[:, keep]
+    col = [names[k] for k in keep].index("forms_planetesimals")
+    for i in range(sums.shape[0]):
+        sums[i, col] = integrity.content_checksum(np.asarray(forms[i], dtype=bool))
+    zarr_io.open_array(store, "integrity/imf_checksum")[:] = sums
+    zarr_io.consolidate(store)
+    assert not integrity.verify_store(store)[0]  # a consistent version-1 store
+    return store
+
+
+def test_old_store_is_recognised_refused_and_reported(fresh, tmp_path, capsys):
+    old = _as_version_1(fresh, tmp_path)
+    assert imf_attrs.store_evaluation_version(old) == 1
+    # the reader derives the three facts the same way and knows the old thresholds
+    params = imf_attrs.model_parameters_of(dict(zarr_io.open_root(old, mode="r")["imf"].attrs))
+    assert params.threshold_location == "reference"
+    before = dict(zarr_io.open_root(old, mode="r").attrs)
+    # refused by the read-only checks, before a cluster is started or anything is written
+    with pytest.raises(run_store.RunStoreError, match=r"evaluation version 1.*reevaluate"):
+        run_sweep(parse_spec(SPEC), tmp_path, catalog_dir=tmp_path / "catalog")
+    assert dict(zarr_io.open_root(old, mode="r").attrs) == before  # refused: nothing written
+    assert main(["verify", str(old)]) == 0  # intact, and said to be of the old version
+    assert "evaluation version 1" in capsys.readouterr().out
+    catalog.register_run(
+        "fig-exact",
+        str(before["spec_hash"]),
+        "exact",
+        catalog.CatalogRun(
+            store=str(old), status="complete", created="", finished="", package_version=""
+        ),
+        tmp_path / "catalog",
+    )
+    assert main(["catalog", "--catalog", str(tmp_path / "catalog"), "list"]) == 0
+    assert "evaluation v1: reevaluate" in capsys.readouterr().out
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        pipeline.open_run(str(old))
+    assert any("evaluation version 1" in str(w.message) for w in caught)
+
+
+def test_reevaluation_reads_the_cube_and_solves_nothing(fresh, tmp_path, monkeypatch, capsys):
+    old = _as_version_1(fresh, tmp_path)
+    cube_before = store_digest(old, groups=("cascade",))
+
+    def no_solving(*_a, **_k):
+        raise AssertionError("the exact solver ran during a re-evaluation")
+
+    monkeypatch.setattr("pipeline.model.exact.exact_levels", no_solving)
+    assert main(["reevaluate", str(old)]) == 0
+    out = capsys.readouterr().out
+    assert "evaluation version 1 -> 2" in out and "forming planetesimals" in out
+    assert imf_attrs.store_evaluation_version(old) == imf_attrs.EVALUATION_VERSION
+    assert store_digest(old, groups=("cascade",)) == cube_before  # the cube is only read
+    # the same numbers as the run that wrote them with this code
+    assert store_digest(old, groups=("imf",)) == store_digest(fresh, groups=("imf",))
+    damage, done = integrity.verify_store(old)
+    assert not damage and bool(done["imf"].all())
+    history = zarr_io.open_root(old, mode="r").attrs["reevaluations"]
+    assert history[-1]["from_evaluation_version"] == 1
+    assert history[-1]["to_evaluation_version"] == imf_attrs.EVALUATION_VERSION
+    # the rate band is part of what forming means; the re-evaluated store states it
+    ds = xr.open_zarr(old, group="imf")
+    assert ds.attrs["model_rate_band_min"] == 0.01 and ds.attrs["model_rate_band_max"] == 100.0
+
+
+def test_reevaluating_a_locked_store_is_refused(fresh, tmp_path):
+    from pipeline.store import lock
+
+    old = _as_version_1(fresh, tmp_path)
+    with lock.acquire(old), pytest.raises(lock.StoreLockedError):
+        reevaluate_store(old)
+    assert imf_attrs.store_evaluation_version(old) == 1
