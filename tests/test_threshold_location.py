@@ -123,3 +123,32 @@ def test_default_is_local_and_bad_names_are_refused() -> None:
         ModelParameters(threshold_location="at_1AU")
     with pytest.raises(ModelParameterError, match="threshold_location"):
         ModelParameters(threshold_location=1.0)  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("a_au", [3.0, 25.0])
+@pytest.mark.parametrize("location", ["local", "reference"])
+def test_size_floor_matches_the_hand_computation(a_au: float, location: str) -> None:
+    """``D_min = (6 Phi_limit rho_g / (pi rho_s))^(1/3) f_2 H (a beta~/H)_t (2 K_0,t)^(1/2) /
+    Phi_limit`` with ``_t`` where the thresholds are taken (docs/thresholds.md#size-floor)."""
+    where = a_au if location == "local" else 1.0
+    H, rho_g, _b = NEBULA[a_au]
+    F_rho, F_beta, f_2 = 3.0, 0.03, 1.0 / 3.0
+    l_star = f_2 * H * hand_headwind(where, F_beta) * math.sqrt(2.0 * hand_K0(where, F_rho)) / 100
+    hand = (6.0 * 100.0 * rho_g * F_rho / (math.pi * 2.0)) ** (1 / 3) * l_star / 1e5
+    params = ModelParameters(threshold_location=location)
+    got = thresholds.minimum_planetesimal_diameter_km(a_au * AU, F_rho, F_beta, f_2, params=params)
+    assert float(got) == pytest.approx(hand, rel=REL)
+
+
+def test_size_floor_values_and_scaling() -> None:
+    """311 km f_2 F_beta F_rho^(-1/6) at 3 AU as printed, x1.147 with local thresholds; HC20's
+    "around 10 km nominal, about 3 km relaxed" is the F_beta = 0.03 column."""
+    a = 3.0 * AU
+    d = thresholds.minimum_planetesimal_diameter_km
+    assert float(d(a, 1.0, 1.0, params=REFERENCE)) == pytest.approx(310.8, abs=0.1)
+    assert float(d(a, 10.0, 0.1, 1 / 3, params=REFERENCE)) == pytest.approx(
+        310.77 * 0.1 / 3 * 10 ** (-1 / 6), rel=1e-4
+    )
+    assert float(d(a, 1.0, 1.0) / d(a, 1.0, 1.0, params=REFERENCE)) == pytest.approx(3**0.125)
+    assert float(d(a, 1.0, 0.03)) == pytest.approx(10.7, abs=0.05)
+    assert float(d(a, 1.0, 0.03, 1 / 3)) == pytest.approx(3.57, abs=0.01)

@@ -25,7 +25,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from pipeline.model.arrays import f64 as _f64
-from pipeline.model.constants import M_SUN, P_SIGMA
+from pipeline.model.constants import KM, M_SUN, P_SIGMA
 from pipeline.model.nebula import (
     A_REF_CM,
     gas_density,
@@ -159,3 +159,32 @@ def ram_pressure_threshold(
         * np.sqrt(2.0 * k / (_f64(alpha) * params.We_star))
         * location
     )
+
+
+def minimum_planetesimal_diameter_km(
+    a_cm: ArrayLike,
+    F_rho: ArrayLike,
+    F_beta: ArrayLike,
+    f_2: ArrayLike = 1.0,
+    *,
+    params: ModelParameters = DEFAULT_PARAMETERS,
+) -> np.ndarray:
+    """The analytic size floor ``D_min`` [km] (docs/thresholds.md#size-floor, HC20 §3.3).
+
+    A forming clump of level ``N`` has ``Phibar >= Phi_2(N)`` (ram pressure) and, to be
+    admissible, ``Phibar <= phi_limit``. ``Phi_2 = f_2 (L / l_N) X`` with ``X = Phi_2 / f_2`` at
+    ``N = 0`` (``2^(N/3) = L / l_N``), so admissible scales have ``l_N >= l* = f_2 L X /
+    phi_limit`` and masses ``M = Phibar rho_g l_N^3 >= Phi_2 rho_g l_N^3 >= phi_limit rho_g
+    l*^3``: ``D_min = (6 phi_limit rho_g / (pi rho_s))^(1/3) l*``. ``L X = H (a beta~/H)
+    (2 K_0 / We*)^(1/2)`` does not depend on ``alpha`` (nor does anything here on ``A/A_o`` or
+    ``St_L``); ``D_min ∝ f_2 F_beta F_rho^(-1/6)``. Continuous in ``N``: the discrete levels give
+    diameters at or above it.
+    """
+    a = _f64(a_cm)
+    alpha = 1.0  # cancels: L ∝ alpha^(1/2), Phi_2 ∝ alpha^(-1/2)
+    X = ram_pressure_threshold(0, alpha, F_rho, F_beta, a, 1.0, params=params)
+    L = scale_height(a) * np.sqrt(alpha)
+    l_star = _f64(f_2) * L * X / params.phi_limit
+    rho_g = gas_density(a, F_rho)
+    mass = params.phi_limit * rho_g * l_star**3
+    return np.cbrt(6.0 * mass / (np.pi * params.rho_s)) / KM
