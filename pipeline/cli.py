@@ -397,7 +397,7 @@ def _error_bar_line(s: dict) -> str:
     return (
         f"  error bars (jackknife over {s['error_groups']} shard groups): relative SE of D_peak "
         f"{pct(s['D_peak_rel_stderr'])}, of Mdot_ratio {pct(s['Mdot_ratio_rel_stderr'])}; "
-        f"{s['peaks_below_10_samples']} of {s['forming_planetesimals']} forming combinations "
+        f"{s['peaks_below_10_samples']} of {s['with_admissible_peak']} admissible peaks "
         f"rest on < 10 samples in the region, {s['peaks_without_stderr']} have no D_peak SE"
     )
 

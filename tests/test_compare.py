@@ -127,7 +127,7 @@ def test_run_summary_reports_the_error_bars(runs) -> None:
     line = _error_bar_line(s)
     assert "jackknife over 4 shard groups" in line
     assert f"{100 * s['D_peak_rel_stderr']['median']:.2g}%" in line
-    assert f"{s['peaks_below_10_samples']} of {s['forming_planetesimals']} forming" in line
+    assert f"{s['peaks_below_10_samples']} of {s['with_admissible_peak']} admissible" in line
 
 
 def test_error_groups_one_turns_the_estimate_off(tmp_path, dask_client) -> None:

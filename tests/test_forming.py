@@ -56,3 +56,42 @@ def test_smallest_forming_counts_and_rates() -> None:
     assert s.St_L == 0.01 and s.count == 4
     none = smallest_forming(St_L, np.zeros((3, 4), dtype=bool), ratio)
     assert none.St_L is None and none.count == 0 and not none.handful
+
+
+def test_run_summary_counts_what_forms(figure_runs) -> None:
+    """The run summary: forming is a rate in the band; restrict exclusions are counted apart
+    from the mass budget (both computed here from the stored variables and the budget)."""
+    import xarray as xr
+
+    from pipeline.cli import _forming_summary_lines
+    from pipeline.model import nebula
+    from pipeline.store.results import summarize
+
+    store = figure_runs["exact"]
+    s = summarize(store)
+    ds = xr.open_zarr(store, group="imf").load()
+    ratio = ds["Mdot_ratio"]
+    in_band = ds["has_admissible_peak"] & (ratio >= 1e-2) & (ratio <= 1e2)
+    assert s["forming_planetesimals"] == int(in_band.sum()) == int(ds["rate_in_band"].sum())
+    assert s["with_admissible_peak"] == int(ds["has_admissible_peak"].sum())
+    assert s["with_forming_probability"] == int((ds["I_P"] > 0).any("N").sum())
+    F, A = xr.broadcast(ds["F_rho"], ds["A_ratio"], ds["in_budget"])[:2]
+    dims = ds["in_budget"].dims
+    budget = nebula.in_mass_budget(
+        nebula.region("inner"), F.transpose(*dims).values, A.transpose(*dims).values
+    )
+    assert s["outside_mass_budget"] == int((~budget).sum())
+    excluded = int((budget & ~ds["in_budget"].values).sum())
+    assert s["excluded_by_restrict"] == excluded
+    # the reader's bookkeeping (per St_L and variant) says the same
+    from pipeline.store.reader import open_reader
+
+    b = open_reader(store).budget_summary()
+    assert excluded == b["excluded_by_restrict"] * ds.sizes["St_L"] * ds.sizes["threshold"]
+    assert (
+        s["combinations_evaluated"] + s["outside_mass_budget"] + s["excluded_by_restrict"]
+        == s["combinations_total"]
+    )
+    text = "\n".join(_forming_summary_lines(s))
+    assert f"forming planetesimals (Mdot_pa/Mdot_goal in [0.01, 100]): {int(in_band.sum())}" in text
+    assert "excluded by restrict rules" in text and "smallest forming St_L (nominal)" in text

@@ -149,3 +149,19 @@ def test_sensitivity_sweeps_are_the_paper_inner_grid_with_one_model_value_change
         "model.gamma",
     ]
     assert ModelParameters(We_star=10.0) == specs["inner-We10"].model
+
+
+@pytest.mark.parametrize(
+    ("line", "message"),
+    [
+        (
+            'threshold_location = "at_1AU"',
+            "model.threshold_location: must be one of 'local', 'reference'",
+        ),
+        ("peak_rule = 1", "model.peak_rule: must be a string"),
+        ("rate_band_min = 1e3", "model.rate_band_max: must be > rate_band_min"),
+    ],
+)
+def test_bad_choice_and_band_values_name_the_key(line: str, message: str) -> None:
+    with pytest.raises(SpecError, match=message.replace("(", r"\(")):
+        parse_spec(with_model(line))

@@ -42,7 +42,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from pipeline.model.combinations import COMBINATION_DIMS
-from pipeline.store import results, run_store, zarr_io
+from pipeline.store import imf_attrs, results, run_store, zarr_io
 
 if TYPE_CHECKING:
     import xarray as xr
@@ -232,7 +232,13 @@ def _load(label: str, store: Path, spec: dict, common: dict[str, np.ndarray]) ->
         data["I_P_stderr_levels"] = np.asarray(levels["I_P_stderr"].values)
     repeaked = len(ds["N"]) != len(common["N"])
     if repeaked:
-        _peaks_over_common_levels(data, sub, common["N"], float(ds.attrs["phi_limit"]))
+        _peaks_over_common_levels(
+            data,
+            sub,
+            common["N"],
+            float(ds.attrs["phi_limit"]),
+            imf_attrs.model_parameters_of(dict(ds.attrs)).peak_rule,  # the run's own rule
+        )
     return _Run(
         label=label,
         path=store,
@@ -248,7 +254,7 @@ def _load(label: str, store: Path, spec: dict, common: dict[str, np.ndarray]) ->
 
 
 def _peaks_over_common_levels(
-    data: dict, sub: xr.Dataset, levels: np.ndarray, phi_limit: float
+    data: dict, sub: xr.Dataset, levels: np.ndarray, phi_limit: float, rule: str = "levels"
 ) -> None:
     """Replace the peak variables of ``data`` by the peak over ``levels`` only (docs/model.md#imf).
 
@@ -263,7 +269,7 @@ def _peaks_over_common_levels(
     I_P = np.asarray(lv["I_P"].values)
     Phibar = np.asarray(lv["Phibar"].values)
     D_km = np.asarray(lv["D_km"].values)
-    peak = imf_peak(np.nan_to_num(I_P), Phibar, phi_limit=phi_limit)
+    peak = imf_peak(np.nan_to_num(I_P), Phibar, phi_limit=phi_limit, rule=rule)
     found = (peak.index >= 0) & data["in_budget"].astype(bool)
     idx = np.where(found, peak.index, 0)[..., None]
     with np.errstate(divide="ignore", invalid="ignore"):

@@ -539,9 +539,10 @@ class RunReader:
         return out
 
     def summary_by_St_L_threshold(self) -> list[dict[str, Any]]:
-        """Per ``(St_L, threshold)``: combinations evaluated, with an admissible peak and forming
-        (rate in the band), and the ``D_peak`` and ``Mdot_pa / Mdot_goal`` ranges of the ones
-        with an admissible peak (None when there is none)."""
+        """Per ``(St_L, threshold)``: combinations evaluated, with an admissible peak, forming
+        (rate in the band) and ``over_mass_limit`` (clumps only beyond the mass-loading limit),
+        and the ``D_peak`` and ``Mdot_pa / Mdot_goal`` ranges of the ones with an admissible
+        peak (None when there is none)."""
         rows = []
         nebula_dims = [d for d in COMBINATION_DIMS if d != "threshold"]
         for st in self.St_L:
@@ -550,7 +551,8 @@ class RunReader:
                 forms = p["has_admissible_peak"].values
                 d = p["D_peak_km"].values[forms]
                 m = p["Mdot_ratio"].values[forms]
-                over = p["over_mass_limit"].values[forms]
+                # forming probability only beyond the mass-loading limit (no admissible peak)
+                over = p["over_mass_limit"].values
                 rows.append(
                     {
                         "St_L": st,

@@ -331,13 +331,14 @@ def summarize(store: Path) -> dict:
         "D_peak_km_min": float(np.nanmin(d)) if d.size else None,
         "D_peak_km_max": float(np.nanmax(d)) if d.size else None,
     }
-    if "D_peak_km_stderr" in ds:
-        out.update(_error_summary(ds, forms))
+    if "D_peak_km_stderr" in ds:  # the precision of every admissible peak, in band or not
+        out.update(_error_summary(ds, facts.has_admissible_peak))
     return out
 
 
 def _error_summary(ds: xr.Dataset, forms: np.ndarray) -> dict:
-    """Relative standard errors of D_peak and Mdot_ratio over the forming combinations."""
+    """Relative standard errors of D_peak and Mdot_ratio over the combinations ``forms`` (the
+    admissible peaks)."""
 
     def relative(name: str) -> np.ndarray:
         value = np.asarray(ds[name].values, dtype=np.float64)[forms]
