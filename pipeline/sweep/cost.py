@@ -56,7 +56,7 @@ EXACT_BYTES_PER_BIN = (0.86e9 - WORKER_BASELINE_BYTES) / 2000**2
 # Per-level float64 outputs of the evaluation (I_P, Phibar, M_g, D_km) and as many temporaries.
 _EVALUATE_BYTES_PER_COMBINATION_LEVEL = 8 * 8
 _IMF_PER_LEVEL_VARIABLES = 4
-_IMF_SCALAR_VARIABLES = 12  # 11 float/int peak and flag variables + peak_state, 8 bytes or less
+_IMF_SCALAR_VARIABLES = 19  # 18 peak, fact and flag variables + peak_state, 8 bytes or less
 
 
 @dataclass(frozen=True)
