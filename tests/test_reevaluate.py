@@ -13,6 +13,7 @@ import xarray as xr
 
 import pipeline
 from pipeline.cli import main
+from pipeline.model import forming
 from pipeline.store import catalog, imf_attrs, integrity, run_store, zarr_io
 from pipeline.sweep.reuse import reevaluate_store
 from pipeline.sweep.runner import run_sweep
@@ -77,6 +78,11 @@ def test_old_store_is_recognised_refused_and_reported(fresh, tmp_path, capsys):
     # the reader derives the three facts the same way and knows the old thresholds
     params = imf_attrs.model_parameters_of(dict(zarr_io.open_root(old, mode="r")["imf"].attrs))
     assert params.threshold_location == "reference"
+    from pipeline.store.reader import open_reader
+
+    derived, stored = open_reader(old).peaks(), open_reader(fresh).peaks()
+    for name in (*forming.FORMING_FACTS, "forming", "over_mass_limit"):
+        np.testing.assert_array_equal(derived[name].values, stored[name].values, err_msg=name)
     before = dict(zarr_io.open_root(old, mode="r").attrs)
     # refused by the read-only checks, before a cluster is started or anything is written
     with pytest.raises(run_store.RunStoreError, match=r"evaluation version 1.*reevaluate"):
