@@ -152,3 +152,21 @@ def test_size_floor_values_and_scaling() -> None:
     assert float(d(a, 1.0, 1.0) / d(a, 1.0, 1.0, params=REFERENCE)) == pytest.approx(3**0.125)
     assert float(d(a, 1.0, 0.03)) == pytest.approx(10.7, abs=0.05)
     assert float(d(a, 1.0, 0.03, 1 / 3)) == pytest.approx(3.57, abs=0.01)
+
+
+def test_F_rho_0_3_is_reachable_from_a_shipped_sweep() -> None:
+    """HC20's Fig. 8 statement (outer nebula, F_rho = 0.3, A/A_o up to 30) is evaluated by
+    sweeps/paper-outer.toml, with the default threshold location and peak rule."""
+    from pathlib import Path
+
+    from pipeline.model import nebula
+    from pipeline.model.parameters import DEFAULT_PARAMETERS
+    from pipeline.sweep.spec import load_spec
+
+    spec = load_spec(Path(__file__).resolve().parents[1] / "sweeps" / "paper-outer.toml")
+    n = spec.nebula
+    assert n.region == "outer" and spec.model == DEFAULT_PARAMETERS
+    i_rho, i_A = list(n.F_rho).index(0.3), list(n.A_ratio).index(30.0)
+    assert n.allowed_mask()[:, i_rho, i_A].all()  # every alpha and F_beta
+    assert bool(nebula.in_mass_budget(nebula.region("outer"), 0.3, 30.0))
+    assert {v.name for v in n.threshold_variants} == {"nominal", "relaxed"}
