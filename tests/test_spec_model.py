@@ -11,7 +11,12 @@ from pathlib import Path
 
 import pytest
 
-from pipeline.model.parameters import DEFAULT_PARAMETERS, PARAMETER_NAMES, ModelParameters
+from pipeline.model.parameters import (
+    CHOICE_PARAMETERS,
+    DEFAULT_PARAMETERS,
+    PARAMETER_NAMES,
+    ModelParameters,
+)
 from pipeline.store.sensitivity import differing_keys
 from pipeline.sweep.spec import SpecError, load_spec, parse_spec
 from tests.conftest import small_spec_text
@@ -45,8 +50,12 @@ def test_restating_defaults_keeps_the_identity() -> None:
 @pytest.mark.parametrize("key", PARAMETER_NAMES)
 def test_every_model_key_changes_the_identity_and_round_trips(key: str) -> None:
     default = getattr(DEFAULT_PARAMETERS, key)
-    value = default * 0.8 if key != "gamma" else 0.45
-    spec = parse_spec(with_model(f"{key} = {value!r}"))
+    if key in CHOICE_PARAMETERS:
+        value = CHOICE_PARAMETERS[key][1]  # the other choice
+        spec = parse_spec(with_model(f'{key} = "{value}"'))
+    else:
+        value = default * 0.8 if key != "gamma" else 0.45
+        spec = parse_spec(with_model(f"{key} = {value!r}"))
     plain = parse_spec(small_spec_text())
     assert getattr(spec.model, key) == value
     assert spec.spec_hash != plain.spec_hash
@@ -140,3 +149,19 @@ def test_sensitivity_sweeps_are_the_paper_inner_grid_with_one_model_value_change
         "model.gamma",
     ]
     assert ModelParameters(We_star=10.0) == specs["inner-We10"].model
+
+
+@pytest.mark.parametrize(
+    ("line", "message"),
+    [
+        (
+            'threshold_location = "at_1AU"',
+            "model.threshold_location: must be one of 'local', 'reference'",
+        ),
+        ("peak_rule = 1", "model.peak_rule: must be a string"),
+        ("rate_band_min = 1e3", "model.rate_band_max: must be > rate_band_min"),
+    ],
+)
+def test_bad_choice_and_band_values_name_the_key(line: str, message: str) -> None:
+    with pytest.raises(SpecError, match=message.replace("(", r"\(")):
+        parse_spec(with_model(line))
