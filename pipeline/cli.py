@@ -394,7 +394,17 @@ def cmd_verify(args: argparse.Namespace) -> int:
         attrs = run_store.read_attrs(store)
     except (catalog.CatalogError, run_store.RunStoreError) as err:
         return _fail(str(err))
-    damage, done = integrity.verify_store(store)
+    layout = integrity.verify_layout(store)  # metadata, consolidated copy, coordinates
+    try:
+        damage, done = integrity.verify_store(store)
+    except Exception as err:  # metadata the region checks need is unreadable (named above)
+        if not layout:
+            raise
+        print(f"{store}: regions not checked ({type(err).__name__}: {err})".splitlines()[0])
+        for ld in layout:
+            print(f"  damaged: {ld.describe()}")
+        print(f"{len(layout)} damaged array(s); `cascade run` of the same spec rewrites them")
+        return EXIT_ENVIRONMENT
     work_dir = store.with_name(store.name.removesuffix(".zarr") + ".shards")
     versions = run_store.recorded_code_versions(attrs)
     engines = sorted({run_store.engine_version_of(v) for v in versions})
@@ -407,17 +417,26 @@ def cmd_verify(args: argparse.Namespace) -> int:
     )
     if not integrity.has_manifest(store):
         print("  no checksum manifest (written by an older version): mass identities only")
+    elif layout is None:
+        print("  no metadata checksums (written by an older version): regions' values only")
+    layout = layout or []
+    for ld in layout:
+        print(f"  damaged: {ld.describe()}")
     for d in damage:
         print(f"  damaged: {d.describe()}")
     for path, problem in bad_shards:
         print(f"  damaged shard file: {path}: {problem}")
-    if damage or bad_shards:
+    if damage or bad_shards or layout:
         print(
-            f"{len(damage)} damaged region(s), {len(bad_shards)} damaged shard file(s); "
-            "`cascade run` of the same spec recomputes exactly those"
+            f"{len(damage)} damaged region(s), {len(layout)} damaged array(s) or group(s), "
+            f"{len(bad_shards)} damaged shard file(s); `cascade run` of the same spec "
+            "recomputes exactly those"
         )
         return EXIT_ENVIRONMENT
-    print("  intact: every completed region matches its mass identity and checksum")
+    print(
+        "  intact: every completed region matches its mass identity and checksum, every "
+        "array its metadata and coordinates"
+    )
     return 0
 
 
@@ -429,7 +448,10 @@ def cmd_catalog(args: argparse.Namespace) -> int:
     from pipeline.store import lock as store_lock
 
     if args.catalog_command == "list":
-        entries, broken = catalog.scan_entries(args.catalog)
+        try:
+            entries, broken = catalog.scan_entries(args.catalog)
+        except catalog.CatalogError as err:
+            return _fail(str(err))
         for path, reason in broken:
             print(f"cascade: warning: {path}: {reason}", file=sys.stderr)
         if not entries:
@@ -482,7 +504,10 @@ def _catalog_rm(args: argparse.Namespace) -> int:
         if input("remove? [y/N] ").strip().lower() not in ("y", "yes"):
             print("not removed")
             return 1
-    catalog.remove_run(plan)
+    try:
+        catalog.remove_run(plan)  # (takes every store's lock first: refused while one is held)
+    except catalog.CatalogError as err:
+        return _fail(str(err))
     print(f"removed run {args.name!r}")
     return 0
 
@@ -815,7 +840,9 @@ class _OneLineParser(argparse.ArgumentParser):
     """Argument errors as one line (plus a pointer to --help), exit status 2."""
 
     def error(self, message: str) -> NoReturn:
-        self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+        # every error line starts `cascade: error:`, a subcommand's too (its prog is named in
+        # the pointer to its help)
+        self.exit(EXIT_USAGE, f"cascade: error: {message} (see {self.prog} --help)\n")
 
 
 def version_text() -> str:

@@ -39,7 +39,7 @@ def test_shard_file_round_trip_is_exact(tmp_path, results) -> None:
         r.cascades,
         r.grid,
     )
-    with pytest.raises(ValueError, match="belongs to spec"):
+    with pytest.raises(ValueError, match="spec abc, not this spec another"):
         shards.read_shard(path, "another")
     assert not list(tmp_path.glob(".*tmp*"))  # no temporary file left behind
 

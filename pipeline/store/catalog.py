@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import logging
 import os
+import re
 import tomllib
 import warnings
 from dataclasses import dataclass, fields, replace
@@ -20,11 +21,17 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
+    from types import ModuleType
+
     import xarray as xr
 
 log = logging.getLogger(__name__)
 
 ENV_VAR = "CASCADE_CATALOG"
+
+#: A run's name in the catalog: what a spec's ``name`` may be (one file name in the catalog
+#: directory: no ``/``, no leading ``.``, so no ``..`` and no absolute path).
+NAME_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*\Z")
 
 
 class CatalogError(RuntimeError):
@@ -107,8 +114,28 @@ def catalog_dir(explicit: str | os.PathLike | None = None) -> Path:
     return Path(os.environ.get(ENV_VAR, "catalog"))
 
 
+def check_directory(directory: str | os.PathLike | None = None) -> Path:
+    """The catalog directory, refused (:class:`CatalogError`) when that path is not a directory
+    (e.g. ``--catalog FILE``), before anything is created."""
+    d = catalog_dir(directory)
+    if d.exists() and not d.is_dir():
+        raise CatalogError(f"{d}: the catalog must be a directory (--catalog DIR), this is a file")
+    return d
+
+
+def check_name(name: str) -> str:
+    """``name`` if it can name a run in the catalog (as a spec's ``name``), else CatalogError:
+    a name never leaves the catalog directory (``../other/run``, ``/abs``, ``a/b`` refused)."""
+    if not isinstance(name, str) or not NAME_RE.match(name):
+        raise CatalogError(
+            f"{name!r} is not a run name (letters, digits, '_', '.', '-', starting with a letter "
+            "or digit; no '/'); give a catalog name or the path of a .zarr store"
+        )
+    return name
+
+
 def entry_path(name: str, directory: str | os.PathLike | None = None) -> Path:
-    return catalog_dir(directory) / f"{name}.toml"
+    return check_directory(directory) / f"{check_name(name)}.toml"
 
 
 def _missing(table: dict, keys: tuple[str, ...]) -> list[str]:
@@ -158,7 +185,12 @@ def write_entry(entry: CatalogEntry, directory: str | os.PathLike | None = None)
     try:
         tmp.write_text(entry.to_toml())
         os.replace(tmp, path)
-    except BaseException:  # a full disk: leave the old entry, not a temporary file
+    except OSError as err:  # a full disk: leave the old entry, not a temporary file
+        tmp.unlink(missing_ok=True)
+        if not err.filename:  # (a failed write or close does not name the file: name the entry)
+            err.filename = str(path)
+        raise
+    except BaseException:
         tmp.unlink(missing_ok=True)
         raise
     return path
@@ -194,7 +226,7 @@ def register_run(
 def check_writable(directory: str | os.PathLike | None = None) -> None:
     """Raise OSError (naming the directory) unless entries can be written into the catalog,
     so that a run fails before it creates anything rather than after."""
-    d = catalog_dir(directory)
+    d = check_directory(directory)
     d.mkdir(parents=True, exist_ok=True)
     probe = d / f".write-probe-{os.getpid()}"
     probe.write_text("")
@@ -210,7 +242,7 @@ def scan_entries(
     directory: str | os.PathLike | None = None,
 ) -> tuple[list[CatalogEntry], list[tuple[Path, str]]]:
     """``(readable entries, [(path, why unreadable), ...])`` of the catalog directory."""
-    d = catalog_dir(directory)
+    d = check_directory(directory)
     if not d.is_dir():
         return [], []
     out, broken = [], []
@@ -245,8 +277,41 @@ def resolve_store(name_or_path: str, directory: str | os.PathLike | None = None)
             log.info(
                 "run %r: %d stores registered, opening %s", entry.name, len(entry.runs), chosen
             )
-        return Path(chosen.store)
-    return Path(entry.latest.store)
+        store = Path(chosen.store)
+    else:
+        store = Path(entry.latest.store)
+    check_bound(entry, store)
+    return store
+
+
+def check_bound(entry: CatalogEntry, store: Path) -> None:
+    """Refuse (:class:`CatalogError`, one line naming both hashes) a registered store path that
+    no longer holds the entry's run: replaced by a store of another spec, or by a symbolic
+    link (a run registers its store by its real path, so a link was put there afterwards). A
+    store that does not exist (yet) passes: its readers say so themselves."""
+    from pipeline.store import run_store
+
+    store = Path(store)
+    if not (store.is_symlink() or _is_store(store)):
+        return
+    try:
+        found = str(run_store.read_attrs(store)["spec_hash"])
+    except (run_store.RunStoreError, OSError, ValueError) as err:
+        raise CatalogError(
+            f"catalog entry {entry.name!r} (spec hash {entry.spec_hash[:12]}) points at {store}, "
+            f"which is not its run ({err}); refusing to open it"
+        ) from None
+    if found != entry.spec_hash:
+        raise CatalogError(
+            f"catalog entry {entry.name!r} (spec hash {entry.spec_hash[:12]}) points at {store}, "
+            f"which holds spec hash {found[:12]}: the store was replaced; refusing to open it"
+        )
+    if store.is_symlink():
+        raise CatalogError(
+            f"catalog entry {entry.name!r} (spec hash {entry.spec_hash[:12]}) points at {store}, "
+            f"now a symbolic link to {os.path.realpath(store)} (spec hash {found[:12]}); a run's "
+            "store is registered by its real path, refusing to follow the link"
+        )
 
 
 def missing_parts(store: Path) -> list[str]:
@@ -284,10 +349,10 @@ def open_run(
     missing; with ``allow_incomplete=True`` it is returned with a ``RuntimeWarning`` saying the
     same (unwritten regions read as fill values, docs/variables.md#unwritten).
 
-    With ``verify`` (default) the completed regions of the ``imf`` group are first checked
-    against their checksums (small: the results, not the cube; ``cascade verify`` checks
-    everything), and a damaged run raises :class:`~pipeline.store.integrity.DamagedRunError`
-    naming the regions.
+    With ``verify`` (default) every array's metadata (its own and the consolidated copy), the
+    coordinates and the completed regions of the ``imf`` group are first checked against their
+    checksums (small: the results, not the cube; ``cascade verify`` checks everything), and a
+    damaged run raises :class:`~pipeline.store.integrity.DamagedRunError` naming what differs.
 
     The ``cascade`` node always has ``probability``: stored by the exact method, derived as
     ``counts / n_samples`` (lazily) for Monte-Carlo (docs/variables.md#probability).
@@ -301,6 +366,8 @@ def open_run(
         raise CatalogError(
             f"{store}: the run's store does not exist (registered as {name_or_path!r})"
         )
+    if verify:  # first: the checks below read the metadata and coordinates it covers
+        integrity.raise_if_layout_damaged(store)
     missing = missing_parts(store)
     if missing:
         message = f"{store}: run is incomplete ({'; '.join(missing)})"
@@ -331,6 +398,7 @@ class RemovalPlan:
     entry_file: Path
     paths: tuple[Path, ...]  # store, shard directory, leftover template; only existing ones
     nbytes: int
+    stores: tuple[Path, ...] = ()  # every store the entry lists (their locks are taken)
 
 
 def _tree_bytes(path: Path) -> int:
@@ -343,19 +411,21 @@ def plan_removal(name: str, directory: str | os.PathLike | None = None) -> Remov
     """Check that run ``name`` may be removed and list what would go: every store its entry
     lists, with their shard directories and leftover templates.
 
-    Refused (:class:`CatalogError`, nothing touched) when the run is in progress (its catalog
-    entry or its store's status is ``running``), or when the entry's store path holds something
-    other than this run (not a run store, or a store of another spec): removal deletes only what
-    provably belongs to the run. The shard directory is the store's sibling ``<name>.shards``
-    (``pipeline.sweep.runner.store_paths``).
+    Refused (:class:`CatalogError`, nothing touched) when the run is in progress (some process
+    holds a store's lock, as ``cascade run`` does for as long as it lives, stopped or not; or
+    its catalog entry or its store's status is ``running``), or when the entry's store path
+    holds something other than this run (not a run store, or a store of another spec): removal
+    deletes only what provably belongs to the run. The shard directory is the store's sibling
+    ``<name>.shards`` (``pipeline.sweep.runner.store_paths``).
     """
-    from pipeline.store import run_store
+    from pipeline.store import lock, run_store
 
     entry = read_entry(name, directory)
     candidates: list[Path] = []
     for run in entry.runs:  # every store the sweep was run into
         store = Path(run.store)
         status = run.status
+        _refuse_if_locked(name, store, lock)
         if store.exists():
             try:
                 attrs = run_store.check_same_spec(store, entry.spec_hash)
@@ -375,21 +445,47 @@ def plan_removal(name: str, directory: str | os.PathLike | None = None) -> Remov
             store.with_name(f"{base}.shards"),
             store.with_name(f".{store.name}.creating"),
         ]
-    paths = tuple(p for p in candidates if p.exists())
-    nbytes = sum(_tree_bytes(p) for p in paths)
-    return RemovalPlan(entry, entry_path(name, directory), paths, nbytes)
+    paths = tuple(p for p in candidates if p.exists() or p.is_symlink())
+    nbytes = sum(_tree_bytes(p) for p in paths if not p.is_symlink())
+    stores = tuple(Path(r.store) for r in entry.runs)
+    return RemovalPlan(entry, entry_path(name, directory), paths, nbytes, stores)
+
+
+def _refuse_if_locked(name: str, store: Path, lock: ModuleType) -> None:
+    if lock.is_held(store):
+        holder = lock.read_holder(lock.lock_path(store))
+        who = holder.describe() if holder else "another process"
+        raise CatalogError(
+            f"run {name!r}: its store {store} is in use by {who} (lock {lock.lock_path(store)}); "
+            "not removed. Wait for it to finish or stop it first"
+        )
 
 
 def remove_run(plan: RemovalPlan) -> None:
-    """Delete a run's shard files, store and finally its catalog entry (see :func:`plan_removal`).
+    """Delete a run's shard files, store, lock file and finally its catalog entry (see
+    :func:`plan_removal`), holding each store's lock (the ``flock`` of ``cascade run``, taken
+    without waiting) while doing so: a run that started since the plan was made is refused
+    (:class:`CatalogError`) and nothing of it deleted.
 
     The entry goes last, so an interrupted removal can simply be repeated.
     """
+    import contextlib
     import shutil
 
-    for path in reversed(plan.paths):  # leftover template and shards first, the store last
-        if path.is_dir():
-            shutil.rmtree(path)
-        else:
-            path.unlink()
+    from pipeline.store import lock
+
+    with contextlib.ExitStack() as held:
+        for store in plan.stores:
+            try:
+                held.enter_context(lock.acquire(store))
+            except lock.StoreLockedError as err:
+                raise CatalogError(f"run {plan.entry.name!r}: {err}; not removed") from None
+        # leftover template and shards first, the store, then its lock file (still held)
+        for path in reversed(plan.paths):
+            if path.is_dir() and not path.is_symlink():
+                shutil.rmtree(path)
+            else:
+                path.unlink(missing_ok=True)
+        for store in plan.stores:
+            lock.lock_path(store).unlink(missing_ok=True)
     plan.entry_file.unlink(missing_ok=True)

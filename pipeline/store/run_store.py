@@ -185,7 +185,13 @@ def read_attrs(store: Path) -> dict:
     store = Path(store)
     if not (store / "zarr.json").exists():
         raise RunStoreError(f"{store}: not a zarr store (no zarr.json)")
-    attrs = dict(zarr_io.open_root(store, mode="r").attrs)
+    try:
+        attrs = dict(zarr_io.open_root(store, mode="r").attrs)
+    except (ValueError, TypeError, KeyError) as err:  # truncated or invalid JSON, bad fields
+        raise RunStoreError(
+            f"{store / 'zarr.json'}: the run's metadata cannot be read ({type(err).__name__}: "
+            f"{' '.join(str(err).split())[:200]})"
+        ) from None
     if "spec_hash" not in attrs:
         raise RunStoreError(f"{store}: zarr store without a run's spec_hash attribute")
     return attrs

@@ -10,11 +10,13 @@ swapped or left by other code is recognised and recomputed, never used
 
 from __future__ import annotations
 
+import itertools
 import logging
 import os
 import zipfile
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
+from typing import TypeVar
 
 import numpy as np
 
@@ -24,6 +26,8 @@ from pipeline.model.uncertainty import SampleGroup
 from pipeline.store import integrity
 
 log = logging.getLogger(__name__)
+
+K = TypeVar("K")
 
 
 def shard_path(work_dir: Path, key_name: str) -> Path:
@@ -95,37 +99,78 @@ def _narrowest_uint(values: np.ndarray) -> type:
     return np.uint64
 
 
-def read_shard(path: Path, spec_hash: str | None = None) -> ShardResult:
-    """Read a shard file; with ``spec_hash``, refuse a file written by another spec."""
-    with np.load(path, allow_pickle=False) as z:
-        found = str(z["spec_hash"])
-        if spec_hash is not None and found != spec_hash:
-            raise ValueError(f"{path}: shard belongs to spec {found[:12]}, not {spec_hash[:12]}")
-        bins, lo, hi = z["grid"]
-        grid = BinGrid(int(bins), float(lo), float(hi))
-        flat = z["flat_counts"].astype(np.uint64)
-        level_counts: list[LevelCounts] = []
-        offset = 0
-        for row0, col0, nr, nc in z["boxes"]:
-            size = int(nr) * int(nc)
-            level_counts.append(
-                LevelCounts(
-                    int(row0), int(col0), flat[offset : offset + size].reshape(int(nr), int(nc))
-                )
+def read_shard(
+    path: Path,
+    spec_hash: str | None = None,
+    key: tuple[int, int] | None = None,
+    engine_versions: Sequence[str] | None = None,
+) -> ShardResult:
+    """Read a shard file after checking it (:func:`pipeline.store.integrity.load_shard_arrays`):
+    always its checksum; with ``spec_hash``, ``key = (st_index, shard_index)`` and
+    ``engine_versions``, also that it carries them. A file that fails raises
+    :class:`~pipeline.store.integrity.ShardFileError` (a ``ValueError``) naming it and why."""
+    st_index, shard_index = key if key is not None else (None, None)
+    z = integrity.load_shard_arrays(path, st_index, shard_index, spec_hash, engine_versions)
+    bins, lo, hi = z["grid"]
+    grid = BinGrid(int(bins), float(lo), float(hi))
+    flat = z["flat_counts"].astype(np.uint64)
+    level_counts: list[LevelCounts] = []
+    offset = 0
+    for row0, col0, nr, nc in z["boxes"]:
+        size = int(nr) * int(nc)
+        level_counts.append(
+            LevelCounts(
+                int(row0), int(col0), flat[offset : offset + size].reshape(int(nr), int(nc))
             )
-            offset += size
-        return ShardResult(
-            St_L=float(z["St_L"]),
-            levels=int(z["levels"]),
-            prune_level=int(z["prune_level"]),
-            cascades=int(z["cascades"]),
-            grid=grid,
-            level_counts=tuple(level_counts),
-            n_samples=z["n_samples"].copy(),
-            underflow=z["underflow"].copy(),
-            overflow=z["overflow"].copy(),
-            off_grid=z["off_grid"].copy() if "off_grid" in z.files else None,
         )
+        offset += size
+    return ShardResult(
+        St_L=float(z["St_L"]),
+        levels=int(z["levels"]),
+        prune_level=int(z["prune_level"]),
+        cascades=int(z["cascades"]),
+        grid=grid,
+        level_counts=tuple(level_counts),
+        n_samples=z["n_samples"].copy(),
+        underflow=z["underflow"].copy(),
+        overflow=z["overflow"].copy(),
+        off_grid=z["off_grid"].copy() if "off_grid" in z else None,
+    )
+
+
+def read_or_recompute(
+    path: Path,
+    key: tuple[int, int],
+    spec_hash: str,
+    engine_versions: Sequence[str],
+    recompute: Callable[[], ShardResult],
+    engine_version: str,
+) -> ShardResult:
+    """Shard ``key`` from its file when that file is intact; otherwise the file is moved aside
+    (``.NAME.damaged``, logged with the reason), the shard recomputed by ``recompute()``
+    (bit-identical: a shard's stream depends only on its seed and key) and written in its
+    place. A missing file is recomputed the same way. A file of another spec is never used nor
+    touched: it raises :class:`~pipeline.store.integrity.ShardFileError`.
+
+    This is how every reader inside a run (the reduce step, the error estimate) gets a shard,
+    so a file replaced, truncated or flipped while the run is going is never summed.
+    """
+    path = Path(path)
+    try:
+        return read_shard(path, spec_hash, key, engine_versions)
+    except integrity.ShardFileError as err:
+        if err.foreign:
+            raise
+        if path.exists():
+            moved = integrity.quarantine(path)
+            log.warning(
+                "%s: %s; moved to %s and recomputing this shard", path, err.problem, moved.name
+            )
+        else:
+            log.warning("%s: missing; recomputing this shard", path)
+    result = recompute()
+    write_shard(path, result, spec_hash, key, engine_version)
+    return result
 
 
 def finished_shards(
@@ -164,26 +209,38 @@ def finished_shards(
 
 
 def sum_shard_files(paths: Sequence[Path], spec_hash: str) -> ShardResult:
-    """Exact integer sum of shard files (one :class:`ShardSum`, reading one file at a time)."""
+    """Exact integer sum of shard files (one :class:`ShardSum`, reading one file at a time;
+    each checked by :func:`read_shard`)."""
     if not paths:
         raise ValueError("no shard files to reduce")
     return sum_shards(read_shard(p, spec_hash) for p in paths)
 
 
-def read_sample_group(paths: Sequence[Path], spec_hash: str) -> SampleGroup:
-    """The summed counts of one jackknife group of shard files (docs/model.md#monte-carlo).
+def sample_group(results: Sequence[ShardResult] | Iterator[ShardResult]) -> SampleGroup:
+    """The summed counts of one jackknife group of shards (docs/model.md#monte-carlo).
 
     A group of one shard is that shard's own boxes; a larger group is summed exactly in
-    integers (:func:`sum_shard_files`). Either way only this group is in memory.
+    integers. Either way only this group is in memory.
     """
-    r = read_shard(paths[0], spec_hash) if len(paths) == 1 else sum_shard_files(paths, spec_hash)
+    items = iter(results)
+    first = next(items)
+    second = next(items, None)
+    r = first if second is None else sum_shards(itertools.chain([first, second], items))
     boxes = [(lc.row0, lc.col0, lc.counts) for lc in r.level_counts]
     return SampleGroup(np.asarray(r.n_samples), boxes)
 
 
+def read_sample_group(paths: Sequence[Path], spec_hash: str) -> SampleGroup:
+    """The :class:`SampleGroup` of shard files ``paths`` (each checked by :func:`read_shard`)."""
+    if not paths:
+        raise ValueError("no shard files in the group")
+    return sample_group(read_shard(p, spec_hash) for p in paths)
+
+
 def sample_groups(
-    work_dir: Path, groups: Sequence[Sequence[str]], spec_hash: str
+    groups: Sequence[Sequence[K]], read: Callable[[K], ShardResult]
 ) -> Iterator[SampleGroup]:
-    """Yield the :class:`SampleGroup` of each group of shard key names, reading lazily."""
+    """Yield the :class:`SampleGroup` of each group of shards, each shard got by ``read``
+    (e.g. :func:`read_or_recompute`), lazily: one group in memory at a time."""
     for names in groups:
-        yield read_sample_group([shard_path(work_dir, k) for k in names], spec_hash)
+        yield sample_group(read(k) for k in names)

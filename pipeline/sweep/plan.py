@@ -138,6 +138,9 @@ class ReduceTask(_CubeRegionTask):
     st_index: int
     St_L: float
     shards: tuple[ShardKey, ...]
+    # how to recompute each shard (same order): a file found damaged when it is read is moved
+    # aside and recomputed by this task, never summed (pipeline.store.shards.read_or_recompute)
+    recipes: tuple[ShardTask, ...] = ()
 
     @property
     def name(self) -> str:
@@ -208,6 +211,8 @@ class EvaluateTask:
     # Monte-Carlo error estimate: this St_L's shards by jackknife group (:func:`error_group`);
     # empty when there is none. Their files must still be on disk when the task runs.
     error_groups: tuple[tuple[ShardKey, ...], ...] = ()
+    # how to recompute a shard of ``error_groups`` whose file is found damaged (as ReduceTask)
+    recipes: tuple[ShardTask, ...] = ()
 
     @property
     def name(self) -> str:
@@ -354,12 +359,13 @@ def make_plan(spec: SweepSpec) -> Plan:
             assert c.shards is not None and c.cascades is not None  # validated by the spec
             assert c.seed is not None and c.prune_level is not None
             shards = []
+            recipes: list[ShardTask] = []
             for j in range(c.shards):
                 n = shard_cascades(c.cascades, c.shards, j)
                 if n > 0:
                     key = ShardKey(i, j)
                     shards.append(key)
-                    tasks.append(
+                    recipes.append(
                         ShardTask(
                             key,
                             float(st),
@@ -371,7 +377,8 @@ def make_plan(spec: SweepSpec) -> Plan:
                             spec.model,
                         )
                     )
-            cascade = ReduceTask(i, float(st), tuple(shards))
+                    tasks.append(recipes[-1])
+            cascade = ReduceTask(i, float(st), tuple(shards), tuple(recipes))
         else:
             cascade = ExactTask(i, float(st), c.levels, grid, spec.model, combos)
         tasks.append(cascade)
@@ -381,8 +388,18 @@ def make_plan(spec: SweepSpec) -> Plan:
             groups = tuple(
                 tuple(k for k in shards if error_group(k.shard_index, G) == g) for g in range(G)
             )
+        in_groups = {k for g in groups for k in g}
         evaluations.append(
-            EvaluateTask(i, float(st), grid, combos, cascade.name, spec.model, groups)
+            EvaluateTask(
+                i,
+                float(st),
+                grid,
+                combos,
+                cascade.name,
+                spec.model,
+                groups,
+                tuple(t for t in tasks if isinstance(t, ShardTask) and t.key in in_groups),
+            )
         )
     return Plan(
         spec=spec,

@@ -51,7 +51,13 @@ from pipeline.sweep.events import (
 from pipeline.sweep.plan import Plan, ShardTask, StoreRegion, Task, make_plan, reuse_cube_regions
 from pipeline.sweep.spec import SweepSpec
 from pipeline.sweep.tasks import TaskOutcome, execute, warm_kernels
-from pipeline.sweep.workspace import Workspace, check_store, prepare_store, store_paths
+from pipeline.sweep.workspace import (
+    Workspace,
+    check_store,
+    prepare_store,
+    repair_layout,
+    store_paths,
+)
 
 if TYPE_CHECKING:
     from distributed import Client, Future
@@ -230,6 +236,11 @@ def _run_locked(
     if previous == "running":  # we hold the lock: whoever wrote "running" is gone
         emit(PreviousRunGone("interrupted (process gone)"))
     if resuming:
+        # metadata and coordinates first: the region checks read them
+        layout = integrity.verify_layout(store)
+        if layout:
+            emit(DamageFound(tuple(d.describe() for d in layout)))
+            repair_layout(plan, store, layout)
         damage, _ = integrity.verify_store(store)
         if damage:
             emit(DamageFound(tuple(d.describe() for d in damage)))
@@ -252,9 +263,16 @@ def _run_locked(
 
     if reuse_cube:
         plan = _reuse_cube(plan, store, catalog_dir, emit)
-    register("running")
+    try:
+        register("running")
+    except catalog.CatalogError:
+        # another run of this name but another spec registered first (into another store):
+        # the template this run has just created is nobody's, so it goes
+        if not resuming:
+            shutil.rmtree(store, ignore_errors=True)
+        raise
     run_store.set_status(store, "running")
-    ws = Workspace(str(store), str(work_dir), spec.spec_hash)
+    ws = Workspace(str(store), str(work_dir), spec.spec_hash, engines)
     try:
         _execute(client, plan, ws, report, emit, engines)
     except BaseException:

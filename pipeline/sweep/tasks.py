@@ -17,13 +17,16 @@ import numpy as np
 from pipeline.model.combinations import CombinationGrid
 from pipeline.model.evaluation import StokesEvaluation, evaluate_stokes
 from pipeline.model.grid import BinGrid
+from pipeline.model.montecarlo.results import ShardResult, sum_shards
 from pipeline.store import cube, integrity, results, run_store, shards
+from pipeline.store import lock as store_lock
 from pipeline.sweep import worker_memory
 from pipeline.sweep.plan import (
     CopyCubeTask,
     EvaluateTask,
     ExactTask,
     ReduceTask,
+    ShardKey,
     ShardTask,
     Task,
 )
@@ -44,9 +47,26 @@ class TaskOutcome:
     evaluation: StokesEvaluation | None = None
 
 
+class OrphanedTaskError(RuntimeError):
+    """The run this task belongs to is gone (its client no longer holds the store's lock)."""
+
+
+def _stop_if_orphaned(ws: Workspace) -> None:
+    """Refuse to write for a run whose client is gone: ``cascade run`` holds the store's lock
+    for as long as it lives, and the kernel drops it when the client dies (SIGKILL included),
+    while its workers may go on running queued tasks until they notice the lost scheduler.
+    Without a lock file (tasks run by hand, e.g. in tests) there is nothing to check."""
+    store = Path(ws.store)
+    if store_lock.lock_path(store).exists() and not store_lock.is_held(store):
+        raise OrphanedTaskError(
+            f"{store}: no `cascade run` holds this store's lock any more; not writing for it"
+        )
+
+
 def execute(task: Task, ws: Workspace, *done: TaskOutcome) -> TaskOutcome:
     """Run ``task`` (``done`` are its dependencies' outcomes, passed only to order it)."""
     t0 = time.perf_counter()
+    _stop_if_orphaned(ws)
     worker_memory.retain_freed_memory()  # once per process: big arrays without page faults
     if isinstance(task, ShardTask):
         return _shard(task, ws, t0)
@@ -104,16 +124,57 @@ def _shard(task: ShardTask, ws: Workspace, t0: float) -> TaskOutcome:
         params=task.params,
     )
     key = (task.key.st_index, task.key.shard_index)
+    _stop_if_orphaned(ws)  # (a shard takes a while: its client may have died meanwhile)
     shards.write_shard(path, result, ws.spec_hash, key, run_store.engine_version())
     samples = int(np.sum(result.n_samples))
     return TaskOutcome(task.name, samples=samples, seconds=time.perf_counter() - t0)
 
 
+def _engine_versions(ws: Workspace) -> tuple[str, ...]:
+    """Engines whose shard files this task may use: those the store records, and its own."""
+    return (*ws.engine_versions, run_store.engine_version())
+
+
+def _checked_shard(key: ShardKey, ws: Workspace, recipes: dict[ShardKey, ShardTask]) -> ShardResult:
+    """Shard ``key`` read from its file after every check, or recomputed from its recipe when
+    the file is damaged, swapped or missing (:func:`pipeline.store.shards.read_or_recompute`)."""
+    from pipeline.model.montecarlo import run_shard
+
+    recipe = recipes.get(key)
+
+    def recompute() -> ShardResult:
+        if recipe is None:  # a task built without recipes (never by make_plan)
+            raise integrity.ShardFileError(
+                shards.shard_path(Path(ws.work_dir), key.name),
+                "damaged and no recipe to recompute it",
+            )
+        _stop_if_orphaned(ws)
+        return run_shard(
+            recipe.St_L,
+            recipe.levels,
+            recipe.prune_level,
+            recipe.cascades,
+            recipe.grid,
+            recipe.seed_sequence(),
+            params=recipe.params,
+        )
+
+    return shards.read_or_recompute(
+        shards.shard_path(Path(ws.work_dir), key.name),
+        (key.st_index, key.shard_index),
+        ws.spec_hash,
+        _engine_versions(ws),
+        recompute,
+        run_store.engine_version(),
+    )
+
+
 def _reduce(task: ReduceTask, ws: Workspace) -> None:
-    """Sum one ``St_L``'s shard files and write its cube region (counts, n_samples, flows);
-    the writer checks each plane's mass identity and records its checksum."""
-    paths = [shards.shard_path(Path(ws.work_dir), k.name) for k in task.shards]
-    total = shards.sum_shard_files(paths, ws.spec_hash)
+    """Sum one ``St_L``'s shards and write its cube region (counts, n_samples, flows); the
+    writer checks each plane's mass identity and records its checksum. Every shard file is
+    checked as it is read; a damaged one is recomputed, never summed."""
+    recipes = {t.key: t for t in task.recipes}
+    total = sum_shards(_checked_shard(k, ws, recipes) for k in task.shards)
     cube.write_counts(
         Path(ws.store),
         task.St_L,
@@ -188,14 +249,10 @@ def _evaluate(task: EvaluateTask, ws: Workspace, handed: StokesEvaluation | None
     has_error_variables = results.has_error_variables(store)
     # (a store created before the error variables existed is evaluated without them)
     if task.error_groups and has_error_variables:
-        names = [[k.name for k in grp] for grp in task.error_groups]
-        paths = [shards.shard_path(Path(ws.work_dir), n) for grp in names for n in grp]
-        if all(p.exists() for p in paths):
-            groups = shards.sample_groups(Path(ws.work_dir), names, ws.spec_hash)
-        else:
-            # The plan recomputes missing shard files before this task (Plan.pending), so this
-            # is only for files removed while the run was going.
-            log.warning("St_L = %g: shard files gone, error bars stored as unknown", task.St_L)
+        # (the plan recomputes missing shard files before this task, Plan.pending; one
+        # removed or damaged while the run was going is recomputed here from its recipe)
+        recipes = {t.key: t for t in task.recipes}
+        groups = shards.sample_groups(task.error_groups, lambda k: _checked_shard(k, ws, recipes))
     ev = evaluate_stokes(
         task.St_L,
         probabilities,

@@ -23,6 +23,9 @@ class Workspace:
     store: str
     work_dir: str
     spec_hash: str
+    # the engine versions whose shard files this run may use (those the store records); empty:
+    # only this process's own (pipeline.store.run_store.engine_version)
+    engine_versions: tuple[str, ...] = ()
 
 
 def store_paths(spec: SweepSpec, store_dir: str | Path) -> tuple[Path, Path]:
@@ -76,15 +79,87 @@ def prepare_store(plan: Plan, store: Path, catalog_dir: str | Path | None) -> st
     tmp = store.with_name(f".{store.name}.creating")
     if tmp.exists():
         shutil.rmtree(tmp)  # a template left by a client killed while creating it: never data
-    run_store.create_root(tmp, attrs)
-    cube.create_cube(tmp, plan.method, plan.St_L, plan.levels, plan.grid)
+    try:
+        write_template(plan, tmp, attrs)
+        tmp.rename(store)  # the template appears whole or not at all
+    except BaseException:  # e.g. a full disk: leave no half-written template behind
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return str(attrs["created"])
+
+
+def write_template(plan: Plan, path: Path, attrs: dict) -> None:
+    """Write the whole template of ``plan``'s store at ``path`` (which must not exist): root
+    attributes ``attrs``, the cube and imf groups, the integrity manifest (with the checksums of
+    every array's metadata and coordinate values), consolidated metadata."""
+    spec = plan.spec
+    run_store.create_root(path, attrs)
+    cube.create_cube(path, plan.method, plan.St_L, plan.levels, plan.grid)
     results.create_results(
-        tmp, plan.St_L, plan.levels, plan.combinations, spec.model, error_groups=plan.error_groups
+        path, plan.St_L, plan.levels, plan.combinations, spec.model, error_groups=plan.error_groups
     )
     imf_variables = list(results.STORED_NAMES)
     if plan.error_groups:
         imf_variables += list(results.ERROR_VARIABLES)
-    integrity.create_manifest(tmp, plan.St_L, plan.levels, imf_variables)
-    zarr_io.consolidate(tmp)
-    tmp.rename(store)  # the template appears whole or not at all
-    return str(attrs["created"])
+    integrity.create_manifest(path, plan.St_L, plan.levels, imf_variables)
+    integrity.record_layout(path)  # (the template is whole: its metadata is now fixed)
+    zarr_io.consolidate(path)
+
+
+def repair_layout(plan: Plan, store: Path, damage: list[integrity.LayoutDamage]) -> None:
+    """Rewrite from ``plan``'s template the metadata, written-once arrays (coordinates) and
+    group attributes that ``damage`` names (:func:`pipeline.store.integrity.verify_layout`),
+    then consolidate again; the regions' data and the completion records are kept.
+
+    A fresh template is written beside the store and must record exactly the checksums the
+    store records (same spec, same template code); what cannot be rewritten (an array the run
+    did not create, a store whose recorded checksums are not this template's, anything still
+    damaged afterwards) raises :class:`~pipeline.store.run_store.RunStoreError` naming it, after
+    the rest has been repaired.
+    """
+    store = Path(store)
+    fresh = store.with_name(f".{store.name}.repair")
+    if fresh.exists():
+        shutil.rmtree(fresh)
+    try:
+        write_template(plan, fresh, run_store.read_attrs(store))
+        if integrity.recorded_layout(fresh) != integrity.recorded_layout(store):
+            raise run_store.RunStoreError(
+                f"{store}: damaged ({'; '.join(d.describe() for d in damage)}), and the "
+                "checksums it records are not those of this spec's template (another code "
+                "version, or the manifest itself was changed), so it cannot be rewritten; move "
+                "the store aside and run again"
+            )
+        groups = set(integrity.LAYOUT_GROUPS)
+        for d in damage:
+            if not d.repairable or d.path == "zarr.json":
+                continue  # (the consolidated metadata is rewritten below)
+            if d.path in groups:
+                _restore_group_attrs(fresh, store, d.path)
+                continue
+            src, dst = fresh / d.path, store / d.path
+            written_once = d.path in (integrity.recorded_layout(fresh) or {}).get("values", {})
+            if written_once:  # a coordinate: the template holds its values too
+                if dst.exists():
+                    shutil.rmtree(dst)
+                shutil.copytree(src, dst)
+            else:  # a region array: only its metadata (its chunks are the run's data)
+                dst.mkdir(parents=True, exist_ok=True)
+                shutil.copyfile(src / "zarr.json", dst / "zarr.json")
+    finally:
+        shutil.rmtree(fresh, ignore_errors=True)
+    zarr_io.consolidate(store)
+    left = integrity.verify_layout(store) or []
+    if left:
+        raise run_store.RunStoreError(
+            f"{store}: cannot repair {'; '.join(d.describe() for d in left)}; move the store "
+            "aside (or remove what the run did not create) and run again"
+        )
+
+
+def _restore_group_attrs(fresh: Path, store: Path, group: str) -> None:
+    """The template's attributes of ``group``, keeping the record of completed regions."""
+    done = zarr_io.open_root(store, mode="r")[group].attrs.get(zarr_io.COMPLETE_ATTR)
+    shutil.copyfile(fresh / group / "zarr.json", store / group / "zarr.json")
+    if done is not None:
+        zarr_io.open_root(store, mode="r+")[group].attrs[zarr_io.COMPLETE_ATTR] = done
