@@ -1,7 +1,7 @@
 # Scheduler + workers + a one-shot `run` service, all from the project's image.
 #   docker compose up --scale worker=4          (then the run service submits the sweep)
 #   SWEEP=sweeps/paper-inner.toml docker compose up
-# TLS variant (certificates made with `cascade tls-certs certs`; see README, Security):
+# TLS variant (certificates made with `cascade tls-certs certs`; see docs/security.md):
 #   docker compose -f docker-compose.yml -f docker-compose.tls.yml up
 # Workers write their own regions of the run store, so they and `run` mount the same volume;
 # the scheduler never touches results and mounts nothing.

@@ -152,9 +152,7 @@ def _shift_log10_C(store: Path) -> None:
 
 
 def _scale_factor_on_D_peak(store: Path) -> None:
-    _edit_json(
-        store / "imf/D_peak_km/zarr.json", lambda d: d["attributes"].update(scale_factor=2)
-    )
+    _edit_json(store / "imf/D_peak_km/zarr.json", lambda d: d["attributes"].update(scale_factor=2))
 
 
 def _scale_factor_on_D_peak_consolidated(store: Path) -> None:
@@ -217,12 +215,8 @@ def test_metadata_and_coordinate_damage_is_named_refused_and_repaired(
     assert_bit_identical(store, reference)
     assert integrity.verify_layout(store) == []
     tree = catalog.open_run(str(store))
-    np.testing.assert_array_equal(
-        tree["imf"]["D_peak_km"].values, reference["imf/D_peak_km"]
-    )
-    np.testing.assert_array_equal(
-        tree["imf"]["Phibar_peak"].values, reference["imf/Phibar_peak"]
-    )
+    np.testing.assert_array_equal(tree["imf"]["D_peak_km"].values, reference["imf/D_peak_km"])
+    np.testing.assert_array_equal(tree["imf"]["Phibar_peak"].values, reference["imf/Phibar_peak"])
 
 
 def test_an_array_the_run_did_not_create_is_named_and_not_deleted(damaged_copy, capsys) -> None:
