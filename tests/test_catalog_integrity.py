@@ -6,6 +6,7 @@ are one line and leave nothing behind."""
 from __future__ import annotations
 
 import errno
+import json
 import os
 import signal
 import subprocess
@@ -236,10 +237,20 @@ def test_a_dead_clients_workers_write_nothing(tmp_path: Path) -> None:
     with lock.acquire(store):  # the client is alive: the task runs
         assert execute(task, ws).ran
     (work / f"{task.key.name}.npz").unlink()
-    # the client is gone (its lock file stays, nobody holds it): nothing is written
+    # a client that took the lock and was killed (its lock file stays, naming a dead process)
+    code = (
+        "import os; from pathlib import Path; from pipeline.store import lock; "
+        f"lock.acquire(Path({str(store)!r})); os.kill(os.getpid(), 9)"
+    )
+    subprocess.run([sys.executable, "-c", code], timeout=120)
+    assert lock.holder_is_gone(store)
     with pytest.raises(OrphanedTaskError, match="no `cascade run` holds"):
         execute(task, ws)
     assert not any(work.iterdir())
+    # a holder on another host is never taken for dead (its locks may not be visible here)
+    record = json.loads(lock.lock_path(store).read_text())
+    lock.lock_path(store).write_text(json.dumps({**record, "host": "elsewhere"}))
+    assert not lock.holder_is_gone(store)
 
 
 def test_truncated_root_metadata_is_one_line(tmp_path: Path, capsys) -> None:

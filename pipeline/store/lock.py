@@ -166,6 +166,18 @@ def is_held(store: Path) -> bool:
     return False
 
 
+def holder_is_gone(store: Path) -> bool:
+    """Whether ``store``'s lock provably belongs to a process that is gone: nobody holds it,
+    and the process it records ran on this host and is not alive. False when there is no lock
+    file, when it is held, or when its holder ran on another host (a lock on a filesystem that
+    does not share locks between hosts would look free from here: never guess)."""
+    path = lock_path(store)
+    if not path.exists() or is_held(store):
+        return False
+    holder = read_holder(path)
+    return holder is not None and holder.host == socket.gethostname() and not _alive_here(holder)
+
+
 def truthful_status(recorded: str, store: Path) -> str:
     """``recorded`` status, except that ``running`` without a lock holder is reported as
     ``interrupted (process gone)``: the process that wrote it died without saying so."""

@@ -55,9 +55,11 @@ def _stop_if_orphaned(ws: Workspace) -> None:
     """Refuse to write for a run whose client is gone: ``cascade run`` holds the store's lock
     for as long as it lives, and the kernel drops it when the client dies (SIGKILL included),
     while its workers may go on running queued tasks until they notice the lost scheduler.
-    Without a lock file (tasks run by hand, e.g. in tests) there is nothing to check."""
+    Only a provably dead client counts (:func:`pipeline.store.lock.holder_is_gone`: on this
+    host, not alive); without a lock file (tasks run by hand, e.g. in tests) nothing is
+    checked."""
     store = Path(ws.store)
-    if store_lock.lock_path(store).exists() and not store_lock.is_held(store):
+    if store_lock.holder_is_gone(store):
         raise OrphanedTaskError(
             f"{store}: no `cascade run` holds this store's lock any more; not writing for it"
         )
