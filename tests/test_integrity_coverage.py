@@ -17,6 +17,7 @@ import zarr
 
 from pipeline.cli import main
 from pipeline.store import catalog, integrity, shards, zarr_io
+from pipeline.store.run_store import RunStoreError
 from pipeline.sweep import runner
 from pipeline.sweep.plan import make_plan
 from pipeline.sweep.runner import run_sweep
@@ -172,6 +173,10 @@ def _truncate_I_P_metadata(store: Path) -> None:
     meta.write_bytes(meta.read_bytes()[: meta.stat().st_size // 2])
 
 
+def _invalid_St_L_metadata(store: Path) -> None:
+    (store / "cascade/St_L/zarr.json").write_text('{"shape": [2], "data_type": ')
+
+
 CORRUPTIONS = {
     "swap alpha and F_beta chunks": (_swap_alpha_and_F_beta_chunks, "imf/alpha"),
     "alpha reversed": (_reverse_alpha, "imf/alpha"),
@@ -185,6 +190,10 @@ CORRUPTIONS = {
         "imf/Phibar_peak: consolidated metadata differs",
     ),
     "I_P zarr.json truncated": (_truncate_I_P_metadata, "imf/I_P: metadata zarr.json is not"),
+    "cascade St_L zarr.json invalid": (
+        _invalid_St_L_metadata,
+        "cascade/St_L: metadata zarr.json is not valid JSON",
+    ),
 }
 
 
@@ -219,7 +228,9 @@ def test_metadata_and_coordinate_damage_is_named_refused_and_repaired(
     np.testing.assert_array_equal(tree["imf"]["Phibar_peak"].values, reference["imf/Phibar_peak"])
 
 
-def test_an_array_the_run_did_not_create_is_named_and_not_deleted(damaged_copy, capsys) -> None:
+def test_an_array_the_run_did_not_create_is_named_and_not_deleted(
+    damaged_copy, dask_client, capsys
+) -> None:
     store = damaged_copy
     extra = zarr.open_array(
         str(store), path="imf/extra", mode="w", shape=(2,), dtype="f8", zarr_format=3
@@ -229,3 +240,33 @@ def test_an_array_the_run_did_not_create_is_named_and_not_deleted(damaged_copy, 
     assert "imf/extra: an array the run did not create" in capsys.readouterr().out
     with pytest.raises(integrity.DamagedRunError, match="imf/extra"):
         catalog.open_run(str(store))
+    # a re-run repairs what it can and says, in one error, what it cannot; the array stays
+    _reverse_alpha(store)
+    with pytest.raises(RunStoreError, match="cannot repair imf/extra: an array the run did"):
+        run_sweep(
+            parse_spec(tiny_text("rel")),
+            store.parent,
+            catalog_dir=store.parent.parent / "c",
+            client=dask_client,
+        )
+    left = integrity.verify_layout(store)
+    assert [d.path for d in left or []] == ["imf/extra"]  # alpha was rewritten
+    np.testing.assert_array_equal(zarr.open_array(str(store), path="imf/extra")[:], 1.0)
+
+
+def test_a_group_attribute_change_is_named_and_repaired(
+    damaged_copy, reference, dask_client, capsys
+) -> None:
+    store = damaged_copy
+    _edit_json(store / "imf/zarr.json", lambda d: d["attributes"].update(a_au=99.0))
+    assert main(["verify", str(store)]) == 1
+    assert "imf: group attributes differ" in capsys.readouterr().out
+    run_sweep(
+        parse_spec(tiny_text("rel")),
+        store.parent,
+        catalog_dir=store.parent.parent / "c",
+        client=dask_client,
+    )
+    assert integrity.verify_layout(store) == []
+    assert zarr_io.completed(store, "imf")  # the completion record was kept
+    assert_bit_identical(store, reference)

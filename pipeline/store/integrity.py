@@ -338,7 +338,12 @@ def _verify_imf_regions(store: Path, st_indices: Sequence[int]) -> list[Damage]:
     out = []
     for j, name in enumerate(names):
         path = f"imf/{name}"
-        arr = _read(store, path)
+        try:
+            arr = _read(store, path)
+        except Exception as err:  # its metadata is unreadable: every region of it is damaged
+            what = f"{path}: cannot be opened ({_error(err)})"
+            out += [Damage("imf", i, float(St_L[i]), None, what) for i in st_indices]
+            continue
         try:
             whole: np.ndarray | None = np.asarray(arr[:])
         except Exception:  # some chunk is undecodable: find which, region by region

@@ -159,7 +159,10 @@ def repair_layout(plan: Plan, store: Path, damage: list[integrity.LayoutDamage])
 
 def _restore_group_attrs(fresh: Path, store: Path, group: str) -> None:
     """The template's attributes of ``group``, keeping the record of completed regions."""
-    done = zarr_io.open_root(store, mode="r")[group].attrs.get(zarr_io.COMPLETE_ATTR)
+    try:
+        done = zarr_io.open_root(store, mode="r")[group].attrs.get(zarr_io.COMPLETE_ATTR)
+    except Exception:  # the group's metadata is unreadable: its regions are recomputed
+        done = None
     shutil.copyfile(fresh / group / "zarr.json", store / group / "zarr.json")
     if done is not None:
         zarr_io.open_root(store, mode="r+")[group].attrs[zarr_io.COMPLETE_ATTR] = done
