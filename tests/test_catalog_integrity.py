@@ -73,6 +73,16 @@ def test_rm_is_refused_while_a_stopped_process_holds_the_lock(tmp_path: Path, ca
             holder.stdout.close()
 
 
+def test_rm_of_a_run_whose_directory_is_gone_creates_nothing(tmp_path: Path) -> None:
+    import shutil
+
+    store = make_run(tmp_path, "gone", results="deep/results")
+    shutil.rmtree(tmp_path / "deep")
+    catalog.remove_run(catalog.plan_removal("gone", tmp_path / "catalog"))
+    assert not (tmp_path / "deep").exists() and not store.parent.exists()
+    assert files(tmp_path) == ["catalog"]
+
+
 def test_remove_run_takes_the_lock_even_after_the_plan_was_made(tmp_path: Path) -> None:
     """A run that starts between `rm`'s question and its answer is not deleted under it."""
     store = make_run(tmp_path, "late")

@@ -476,6 +476,8 @@ def remove_run(plan: RemovalPlan) -> None:
 
     with contextlib.ExitStack() as held:
         for store in plan.stores:
+            if not store.parent.is_dir():  # (its whole directory is gone: nothing to lock)
+                continue
             try:
                 held.enter_context(lock.acquire(store))
             except lock.StoreLockedError as err:
