@@ -157,15 +157,29 @@ def reevaluate_store(
                 names = [[k.name for k in grp] for grp in task.error_groups]
                 paths = [shards.shard_path(work_dir, n) for grp in names for n in grp]
                 if all(p.exists() for p in paths):
-                    groups = shards.sample_groups(work_dir, names, spec.spec_hash)
-            ev = evaluate_stokes(
-                St_L,
-                cube.level_probabilities(store, St_L),
-                plan.grid,
-                plan.combinations,
-                sample_groups=groups,
-                params=spec.model,
-            )
+                    # every file checked (key, spec hash, checksum) as it is read, one group at
+                    # a time (pipeline.store.shards.read_shard)
+                    groups = shards.sample_groups(
+                        task.error_groups,
+                        lambda k: shards.read_shard(
+                            shards.shard_path(work_dir, k.name),
+                            spec.spec_hash,
+                            (k.st_index, k.shard_index),
+                        ),
+                    )
+            levels = cube.level_probabilities(store, St_L)
+            try:
+                ev = evaluate_stokes(
+                    St_L, levels, plan.grid, plan.combinations, sample_groups=groups,
+                    params=spec.model,
+                )  # fmt: skip
+            except integrity.ShardFileError as err:  # the cube is intact; only error bars lost
+                say(f"  St_L = {St_L:g}: {err}; its error bars are stored as unknown")
+                groups = None
+                ev = evaluate_stokes(
+                    St_L, levels, plan.grid, plan.combinations, sample_groups=None,
+                    params=spec.model,
+                )  # fmt: skip
             if groups is None and has_errors:
                 ev = results.with_unknown_errors(ev)
                 unknown_errors = True
