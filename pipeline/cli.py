@@ -155,6 +155,7 @@ class ProgressPrinter:
         "connect": "cluster ready",
         "template": "template written",
         "compile": "kernels ready",
+        "check": "store intact, nothing to compute: checked",
     }
 
     def __init__(self, stream: TextIO = sys.stderr, interval_s: float = 1.0) -> None:
@@ -394,7 +395,10 @@ def cmd_verify(args: argparse.Namespace) -> int:
         attrs = run_store.read_attrs(store)
     except (catalog.CatalogError, run_store.RunStoreError) as err:
         return _fail(str(err))
-    damage, done = integrity.verify_store(store)
+    # the same checks as integrity.verify_store, decoded in parallel; --quick trusts regions
+    # whose stored bytes match their fingerprints (docs/integrity-checks.md)
+    check = integrity.verify_run(store, quick=args.quick)
+    damage, done = check.damage, check.done
     work_dir = store.with_name(store.name.removesuffix(".zarr") + ".shards")
     versions = run_store.recorded_code_versions(attrs)
     engines = sorted({run_store.engine_version_of(v) for v in versions})
@@ -407,6 +411,11 @@ def cmd_verify(args: argparse.Namespace) -> int:
     )
     if not integrity.has_manifest(store):
         print("  no checksum manifest (written by an older version): mass identities only")
+    if args.quick:
+        print(
+            f"  quick: {len(check.by_fingerprint)} cascade region(s) checked by their stored "
+            f"bytes, {len(check.decoded)} by decoding (no fingerprint, or bytes changed)"
+        )
     for d in damage:
         print(f"  damaged: {d.describe()}")
     for path, problem in bad_shards:
@@ -417,6 +426,12 @@ def cmd_verify(args: argparse.Namespace) -> int:
             "`cascade run` of the same spec recomputes exactly those"
         )
         return EXIT_ENVIRONMENT
+    if args.quick:
+        print(
+            "  intact: every completed region matches its stored-bytes fingerprints or, "
+            "decoded, its mass identity and checksum"
+        )
+        return 0
     print("  intact: every completed region matches its mass identity and checksum")
     return 0
 
@@ -984,6 +999,13 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         metavar="DIR",
         help="catalog directory (default: $CASCADE_CATALOG, else ./catalog)",
+    )
+    ver.add_argument(
+        "--quick",
+        action="store_true",
+        help="compare each cube region's stored bytes with the fingerprints recorded when it "
+        "was written, decoding only regions without them or whose bytes changed "
+        "(docs/integrity-checks.md)",
     )
     ver.set_defaults(func=cmd_verify)
 

@@ -269,6 +269,7 @@ def write_counts(
         zarr_io.open_array(store, f"{GROUP}/off_grid")[st_index] = off_grid
     if integrity.has_manifest(store):
         integrity.record_cascade_checksums(store, st_index, checksums)
+    integrity.record_written_region(store, st_index)  # the bytes just written, as stored
 
 
 def stored_probability(probability: np.ndarray) -> np.ndarray:
@@ -338,6 +339,7 @@ def _record_exact_region(
     zarr_io.open_array(store, f"{GROUP}/stored_mass")[st_index] = stored_mass
     if integrity.has_manifest(store):
         integrity.record_cascade_checksums(store, st_index, checksums)
+    integrity.record_written_region(store, st_index)  # the bytes just written, as stored
 
 
 def copy_exact_region(source: Path, store: Path, St_L: float) -> None:

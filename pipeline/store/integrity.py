@@ -481,3 +481,506 @@ def quarantine(path: Path) -> Path:
     target = path.with_name(f".{path.name}.damaged")
     os.replace(path, target)
     return target
+
+
+# ---------------------------------------------------------------- fast checks
+# (docs/integrity-checks.md)
+#
+# Two additions that make the checks above cost what reading the store costs, not more:
+#
+# * Decoding in parallel (:func:`verify_run`): the cube's planes are read as whole shard files
+#   and their inner chunks decoded by blosc directly (it releases the GIL), in a thread pool,
+#   with the same mass identity and checksum per plane as :func:`verify_cascade_region`, which
+#   decodes through zarr one inner chunk at a time. Only the written inner chunks are decoded
+#   (the rest of a plane is the fill value); a layout other than the cube's goes through zarr.
+# * Stored-bytes fingerprints: a CRC-32C of each plane's shard file as stored (no decoding),
+#   and one of each region's per-level chunk files, recorded in the ``integrity`` group under
+#   keys of their own (:data:`STORED_BYTES`, :data:`LEVEL_STORED_BYTES`) by the task that wrote
+#   the region, right after writing it, or by a resume after it has decoded and checked a region
+#   that had none. A region whose files still have the recorded fingerprints holds the bytes
+#   that were checked; checking that reads the files once at disk speed. Anything else is
+#   decoded and checked as above, so a fingerprint never hides damage, it only saves decoding.
+
+STORED_BYTES = "cascade_stored_bytes"
+LEVEL_STORED_BYTES = "cascade_level_stored_bytes"
+_ABSENT_FILE = np.uint64(1 << 33)  # the fingerprint of "no file" (a plane all at fill)
+_EMPTY_INDEX = 2**64 - 1  # a shard index entry of an inner chunk that is not written
+_LEVEL_ARRAYS = {
+    "montecarlo": ("n_samples", "underflow", "overflow", "off_grid"),
+    "exact": ("off_grid_probability", "stored_mass"),
+}
+
+
+def file_fingerprint(data: bytes | None) -> np.uint64:
+    """Fingerprint of a file's stored bytes (``None``: the file does not exist)."""
+    if data is None:
+        return _ABSENT_FILE
+    return _RECORDED | np.uint64(google_crc32c.value(data))
+
+
+def _read_file(path: Path) -> bytes | None:
+    try:
+        return path.read_bytes()
+    except FileNotFoundError:
+        return None
+
+
+def has_fingerprints(store: Path) -> bool:
+    """Whether the store has the stored-bytes fingerprint arrays (stores before them do not)."""
+    g = Path(store) / GROUP
+    return (g / STORED_BYTES / "zarr.json").exists() and (
+        g / LEVEL_STORED_BYTES / "zarr.json"
+    ).exists()
+
+
+def create_fingerprints(store: Path, n_St_L: int, n_levels: int) -> None:
+    """Add the (empty) fingerprint arrays to the ``integrity`` group of ``store``.
+
+    Separate from :func:`create_manifest` (its arrays are not touched): a store written before
+    the fingerprints existed gets them when it is next resumed, a new one with its template.
+    """
+    group = zarr.open_group(str(store), path=GROUP, mode="r+", use_consolidated=False)
+    group.create_array(
+        STORED_BYTES,
+        shape=(n_St_L, n_levels),
+        chunks=(1, n_levels),
+        dtype=np.uint64,
+        fill_value=0,
+        dimension_names=("St_L", "N"),
+        attributes={
+            "long_name": "CRC-32C (+2^32) of each cube plane's shard file as stored; "
+            "2^33: no file (the plane is all fill); 0: none recorded",
+        },
+        overwrite=True,
+    )
+    group.create_array(
+        LEVEL_STORED_BYTES,
+        shape=(n_St_L,),
+        chunks=(1,),
+        dtype=np.uint64,
+        fill_value=0,
+        dimension_names=("St_L",),
+        attributes={
+            "long_name": "CRC-32C (+2^32) of each St_L's per-level cascade chunk files as "
+            "stored; 0: none recorded",
+        },
+        overwrite=True,
+    )
+
+
+def _cascade_method(store: Path) -> str:
+    return str(zarr_io.open_root(store, mode="r")["cascade"].attrs["method"])
+
+
+def _plane_name(method: str) -> str:
+    return "cascade/counts" if method == "montecarlo" else "cascade/probability"
+
+
+def _level_fingerprint(store: Path, st_index: int, method: str) -> tuple[np.uint64, int]:
+    """Fingerprint of the per-level chunk files of one region, and the bytes read."""
+    crc, read = 0, 0
+    for name in _LEVEL_ARRAYS[method]:
+        path = store / "cascade" / name
+        if not (path / "zarr.json").exists():  # (off_grid: not in stores before it was counted)
+            continue
+        arr = _read(store, f"cascade/{name}")
+        data = _read_file(path / arr.metadata.encode_chunk_key((st_index,) + (0,) * (arr.ndim - 1)))
+        crc = google_crc32c.extend(crc, f"{name}\0{data is not None}\0".encode())
+        if data is not None:
+            crc = google_crc32c.extend(crc, data)
+            read += len(data)
+    return _RECORDED | np.uint64(crc), read
+
+
+def _plane_paths(store: Path, st_index: int) -> tuple[list[Path], str]:
+    method = _cascade_method(store)
+    name = _plane_name(method)
+    arr = _read(store, name)
+    n_levels = arr.shape[1]
+    return [
+        _chunk_file(store, name, arr, (st_index, k) + (0,) * (arr.ndim - 2))
+        for k in range(n_levels)
+    ], method
+
+
+def stored_fingerprints(store: Path, st_index: int) -> tuple[np.ndarray, np.uint64]:
+    """The fingerprints of one cascade region's files as they are on disk now: one per plane,
+    and one of its per-level chunk files."""
+    store = Path(store)
+    paths, method = _plane_paths(store, st_index)
+    planes = np.array([file_fingerprint(_read_file(p)) for p in paths], dtype=np.uint64)
+    return planes, _level_fingerprint(store, st_index, method)[0]
+
+
+def record_fingerprints(
+    store: Path, st_index: int, fingerprints: tuple[np.ndarray, np.uint64] | None = None
+) -> None:
+    """Record the stored-bytes fingerprints of cascade region ``st_index`` (by default those of
+    its files now). Only the writer of the region, or a client holding the store's lock after
+    checking the region by decoding it, may call this: it declares those bytes checked."""
+    store = Path(store)
+    planes, level = (
+        fingerprints if fingerprints is not None else stored_fingerprints(store, st_index)
+    )
+    zarr_io.open_array(store, f"{GROUP}/{STORED_BYTES}")[st_index] = np.asarray(
+        planes, dtype=np.uint64
+    )
+    zarr_io.open_array(store, f"{GROUP}/{LEVEL_STORED_BYTES}")[st_index] = np.uint64(level)
+
+
+def record_written_region(store: Path, st_index: int) -> None:
+    """For the cube's writers, after a region is written: record its fingerprints when the store
+    has the fingerprint arrays (a store of an older template is fingerprinted on resume)."""
+    if has_fingerprints(store):
+        record_fingerprints(store, st_index)
+
+
+class ShardDecodeError(ValueError):
+    """A shard file that cannot be decoded (its index or an inner chunk is damaged)."""
+
+
+@dataclass(frozen=True)
+class PlaneLayout:
+    """How the cube stores a plane, when it can be decoded without zarr: one shard file per
+    ``(St_L, N)`` plane (index at the end, protected by a CRC-32C), inner chunks of
+    ``inner x inner`` values (little-endian bytes compressed by blosc)."""
+
+    bins: tuple[int, int]  # the plane's shape
+    shard: tuple[int, int]  # the shard's (whole inner chunks; may hang over the plane)
+    inner: tuple[int, int]
+    dtype: np.dtype
+
+    @property
+    def counts(self) -> tuple[int, int]:
+        return (self.shard[0] // self.inner[0], self.shard[1] // self.inner[1])
+
+
+def plane_layout(arr: zarr.Array) -> PlaneLayout | None:
+    """The :class:`PlaneLayout` of a ``(St_L, N, bins, bins)`` array, or None when it is stored
+    otherwise (then it is read through zarr)."""
+    from zarr.codecs import BloscCodec, BytesCodec, Crc32cCodec, ShardingCodec
+    from zarr.codecs.sharding import ShardingCodecIndexLocation
+
+    def little(codec: object) -> bool:
+        return isinstance(codec, BytesCodec) and (
+            codec.endian is None or codec.endian.value == "little"
+        )
+
+    meta = arr.metadata
+    if meta.zarr_format != 3 or arr.ndim != 4 or arr.shards is None or len(meta.codecs) != 1:
+        return None
+    sharding = meta.codecs[0]
+    if not isinstance(sharding, ShardingCodec):
+        return None
+    if sharding.index_location != ShardingCodecIndexLocation.end:
+        return None
+    ix, inner = sharding.index_codecs, sharding.codecs
+    if not (len(ix) == 2 and little(ix[0]) and isinstance(ix[1], Crc32cCodec)):
+        return None
+    if not (len(inner) == 2 and little(inner[0]) and isinstance(inner[1], BloscCodec)):
+        return None
+    dtype = np.dtype(arr.dtype)
+    shards, chunks, shape = tuple(arr.shards), tuple(arr.chunks), tuple(arr.shape)
+    if dtype.kind not in "biuf" or arr.fill_value != 0 or shards[:2] != (1, 1):
+        return None
+    if chunks[:2] != (1, 1) or any(s < n for s, n in zip(shards[2:], shape[2:], strict=True)):
+        return None
+    if any(s % c for s, c in zip(shards[2:], chunks[2:], strict=True)):
+        return None
+    return PlaneLayout(
+        (int(shape[2]), int(shape[3])),
+        (int(shards[2]), int(shards[3])),
+        (int(chunks[2]), int(chunks[3])),
+        dtype.newbyteorder("<"),
+    )
+
+
+def decode_plane(data: bytes | None, layout: PlaneLayout) -> tuple[np.ndarray, list[np.ndarray]]:
+    """The plane stored in shard file bytes ``data`` (``None``: no file, all fill), and views of
+    the parts of it that were written (every other value is the fill value 0).
+
+    Reads what zarr reads (the same values), without zarr's per-chunk machinery. Raises
+    :class:`ShardDecodeError` for a damaged index (its CRC-32C does not match, or an entry
+    points outside the file) or an inner chunk blosc cannot decode to the chunk's size.
+    """
+    from numcodecs import blosc
+
+    plane = np.zeros(layout.shard, dtype=layout.dtype)
+    cropped = plane[: layout.bins[0], : layout.bins[1]]
+    if data is None:
+        return cropped, []
+    (ni, nj), (ci, cj) = layout.counts, layout.inner
+    index_nbytes = ni * nj * 16
+    body = len(data) - index_nbytes - 4
+    if body < 0:
+        raise ShardDecodeError(f"{len(data)} bytes, shorter than the shard index")
+    index_bytes = data[body : body + index_nbytes]
+    if google_crc32c.value(index_bytes) != int.from_bytes(data[-4:], "little"):
+        raise ShardDecodeError("the shard index does not match its CRC-32C")
+    index = np.frombuffer(index_bytes, dtype="<u8").reshape(ni, nj, 2)
+    chunk_nbytes = ci * cj * layout.dtype.itemsize
+    written = []
+    chunk = np.empty((ci, cj), dtype=layout.dtype)
+    for i in range(ni):
+        for j in range(nj):
+            offset, nbytes = (int(v) for v in index[i, j])
+            if offset == _EMPTY_INDEX and nbytes == _EMPTY_INDEX:
+                continue
+            if offset + nbytes > body or nbytes < 16:
+                raise ShardDecodeError(f"inner chunk ({i}, {j}) lies outside the file")
+            src = data[offset : offset + nbytes]
+            # blosc header: decoded size at bytes 4..8, compressed size at 12..16
+            if int.from_bytes(src[4:8], "little") != chunk_nbytes or int.from_bytes(
+                src[12:16], "little"
+            ) != len(src):
+                raise ShardDecodeError(f"inner chunk ({i}, {j}): blosc header of another size")
+            try:
+                blosc.decompress(src, chunk)
+            except RuntimeError as err:
+                raise ShardDecodeError(f"inner chunk ({i}, {j}): {err}") from None
+            target = plane[i * ci : (i + 1) * ci, j * cj : (j + 1) * cj]
+            target[...] = chunk
+            part = cropped[i * ci : (i + 1) * ci, j * cj : (j + 1) * cj]
+            if part.size:
+                written.append(part)
+    return cropped, written
+
+
+def _checksum_of_plane(
+    plane: np.ndarray, nonzero: bool, per_level: Sequence[np.ndarray]
+) -> np.uint64:
+    """:func:`plane_checksum` when whether the plane has a non-zero value is already known."""
+    crc = _extend(0, plane if nonzero else plane[:0, :0], canonical=False)
+    for a in per_level:
+        crc = _extend(crc, np.asarray(a), canonical=True)
+    return _RECORDED | np.uint64(crc)
+
+
+@dataclass(frozen=True)
+class _Region:
+    """What checking one cascade region's planes needs, read once by the calling thread."""
+
+    st_index: int
+    St_L: float
+    levels: np.ndarray
+    method: str
+    name: str
+    data: zarr.Array
+    layout: PlaneLayout
+    recorded: np.ndarray | None
+    per_level: list[np.ndarray]
+    n_samples: np.ndarray
+    under: np.ndarray
+    over: np.ndarray
+    off: np.ndarray
+    has_off: bool
+    paths: list[Path]
+
+
+@dataclass(frozen=True)
+class _PlaneResult:
+    k: int
+    damage: tuple[str, ...]
+    fingerprint: np.uint64
+    stored_bytes: int
+    decoded_bytes: int
+
+
+def _region_context(store: Path, st_index: int) -> _Region | list[Damage] | None:
+    """The region's per-level arrays and layout; Damage when they cannot be read; None when
+    its planes are not stored in the :class:`PlaneLayout` (checked through zarr instead)."""
+    St_L = float(np.asarray(_read(store, "cascade/St_L")[st_index]))
+    levels = np.asarray(_read(store, "cascade/N")[:])
+    method = _cascade_method(store)
+    name = _plane_name(method)
+    n_samples = under = over = off = np.zeros(0)
+    has_off = True
+    try:
+        recorded = (
+            np.asarray(_read(store, f"{GROUP}/{CASCADE_CHECKSUM}")[st_index])
+            if has_manifest(store)
+            else None
+        )
+        if method == "montecarlo":
+            n_samples = np.asarray(_read(store, "cascade/n_samples")[st_index])
+            under = np.asarray(_read(store, "cascade/underflow")[st_index])
+            over = np.asarray(_read(store, "cascade/overflow")[st_index])
+            has_off = (store / "cascade" / "off_grid" / "zarr.json").exists()
+            if has_off:
+                off = np.asarray(_read(store, "cascade/off_grid")[st_index])
+            per_level = [n_samples, under, over] + ([off] if has_off else [])
+        else:
+            off = np.asarray(_read(store, "cascade/off_grid_probability")[st_index])
+            per_level = [off]
+        data = _read(store, name)
+    except Exception as err:  # as verify_cascade_region reports it
+        what = f"cannot read the region's per-level arrays ({type(err).__name__}: {err})"
+        return [Damage("cascade", st_index, St_L, None, what)]
+    layout = plane_layout(data)
+    if layout is None:
+        return None
+    paths = [_chunk_file(store, name, data, (st_index, k, 0, 0)) for k in range(levels.size)]
+    return _Region(
+        st_index, St_L, levels, method, name, data, layout, recorded, per_level,
+        n_samples, under, over, off, has_off, paths,
+    )  # fmt: skip
+
+
+def _check_plane(store: Path, r: _Region, k: int) -> _PlaneResult:
+    """Mass identity and checksum of plane ``k`` of region ``r`` (run in a worker thread), with
+    the messages :func:`verify_cascade_region` gives."""
+    raw = _read_file(r.paths[k])
+    fingerprint = file_fingerprint(raw)
+    stored = 0 if raw is None else len(raw)
+    try:
+        plane, written = decode_plane(raw, r.layout)
+    except ShardDecodeError as err:
+        what = f"{r.name}: chunk cannot be decoded ({type(err).__name__}: {err})"
+        return _PlaneResult(k, (what,), fingerprint, stored, 0)
+    out = []
+    if r.method == "montecarlo":
+        total = sum(int(w.sum(dtype=np.uint64)) for w in written)
+        problem = montecarlo_plane_problem(
+            total,
+            int(r.n_samples[k]),
+            int(r.off[k]) if r.has_off else None,
+            r.under[k],
+            r.over[k],
+        )
+    else:
+        mass = float(sum(float(w.sum(dtype=np.float64)) for w in written))
+        problem = exact_plane_problem(mass, float(r.off[k]), plane.dtype)
+    if problem:
+        out.append(problem)
+    if r.recorded is not None:
+        if r.recorded[k] == 0:
+            out.append(f"no checksum recorded in {GROUP}/{CASCADE_CHECKSUM}")
+        else:
+            nonzero = any(bool(w.any()) for w in written)
+            got = _checksum_of_plane(plane, nonzero, [p[k] for p in r.per_level])
+            if got != r.recorded[k]:
+                out.append(_content_problem(store, r.name, r.data, (r.st_index, k, 0, 0)))
+    decoded = sum(w.nbytes for w in written)
+    return _PlaneResult(k, tuple(out), fingerprint, stored, decoded)
+
+
+@dataclass
+class RunCheck:
+    """What :func:`verify_run` found and did."""
+
+    damage: list[Damage]
+    done: dict[str, np.ndarray]  # completion flags per group, as verify_store returns them
+    by_fingerprint: list[int]  # cascade regions whose stored bytes match their fingerprints
+    decoded: list[int]  # cascade regions checked by decoding every plane
+    #: the stored-bytes fingerprints of the decoded regions found intact (for
+    #: :func:`record_fingerprints`, by a caller holding the store's lock)
+    fingerprints: dict[int, tuple[np.ndarray, np.uint64]]
+    stored_bytes_read: int = 0
+    decoded_bytes: int = 0  # bytes of plane values decoded (written inner chunks)
+    seconds: float = 0.0
+
+
+def _fingerprints_match(store: Path, st_index: int) -> tuple[bool, int]:
+    """Whether cascade region ``st_index`` still has the stored bytes its recorded fingerprints
+    say (False when none are recorded), and the bytes read to tell."""
+    planes_want = np.asarray(_read(store, f"{GROUP}/{STORED_BYTES}")[st_index])
+    level_want = np.uint64(np.asarray(_read(store, f"{GROUP}/{LEVEL_STORED_BYTES}")[st_index]))
+    if level_want == 0 or not planes_want.all():
+        return False, 0
+    paths, method = _plane_paths(store, st_index)
+    level, read = _level_fingerprint(store, st_index, method)
+    if level != level_want:
+        return False, read
+    for path, want in zip(paths, planes_want, strict=True):
+        data = _read_file(path)
+        read += 0 if data is None else len(data)
+        if file_fingerprint(data) != want:
+            return False, read
+    return True, read
+
+
+def verify_run(store: Path, *, quick: bool = False, threads: int | None = None) -> RunCheck:
+    """Check every completed region of a run, as :func:`verify_store` does, at the speed of
+    reading the store (the same damage, described alike, in the same order).
+
+    ``quick``: a cascade region whose files match the stored-bytes fingerprints recorded when it
+    was written is not decoded (those bytes were checked); every other completed region is
+    decoded and checked (mass identity and checksum of every plane). ``threads`` decode planes
+    in parallel (default: one per usable core). The ``imf`` regions are always decoded and
+    checked against their checksums (a few MB). Read-only.
+    """
+    import time
+    from concurrent.futures import ThreadPoolExecutor
+
+    t0 = time.perf_counter()
+    store = Path(store)
+    done = {g: zarr_io.completed_flags(store, g) for g in ("cascade", "imf")}
+    regions = [int(i) for i in np.flatnonzero(done["cascade"])]
+    check = RunCheck([], done, [], [], {})
+    fingerprinted = quick and has_fingerprints(store)
+    to_decode = []
+    for i in regions:
+        if fingerprinted:
+            match, read = _fingerprints_match(store, i)
+            check.stored_bytes_read += read
+            if match:
+                check.by_fingerprint.append(i)
+                continue
+        to_decode.append(i)
+    if threads is None:
+        threads = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 2
+    per_region: dict[int, list[Damage]] = {}
+    with ThreadPoolExecutor(max_workers=max(1, threads)) as pool:
+        futures = {}
+        through_zarr = {}
+        contexts = {}
+        for i in to_decode:
+            ctx = _region_context(store, i)
+            if isinstance(ctx, list):
+                per_region[i] = ctx
+            elif ctx is None:
+                through_zarr[i] = pool.submit(verify_cascade_region, store, i)
+            else:
+                contexts[i] = ctx
+                futures[i] = [
+                    pool.submit(_check_plane, store, ctx, k) for k in range(len(ctx.paths))
+                ]
+        for i in to_decode:
+            if i in through_zarr:
+                per_region[i] = through_zarr[i].result()
+            elif i in futures:
+                ctx = contexts[i]
+                results = [f.result() for f in futures[i]]
+                per_region[i] = [
+                    Damage("cascade", i, ctx.St_L, int(ctx.levels[r.k]), what)
+                    for r in results
+                    for what in r.damage
+                ]
+                check.stored_bytes_read += sum(r.stored_bytes for r in results)
+                check.decoded_bytes += sum(r.decoded_bytes for r in results)
+                if not per_region[i]:
+                    planes = np.array([r.fingerprint for r in results], dtype=np.uint64)
+                    level, read = _level_fingerprint(store, i, ctx.method)
+                    check.stored_bytes_read += read
+                    check.fingerprints[i] = (planes, level)
+            check.decoded.append(i)
+    for i in regions:
+        check.damage += per_region.get(i, [])
+    check.damage += _verify_imf_regions(store, [int(i) for i in np.flatnonzero(done["imf"])])
+    check.seconds = time.perf_counter() - t0
+    return check
+
+
+def record_checked_regions(store: Path, check: RunCheck) -> None:
+    """Record the fingerprints of the regions ``check`` decoded and found intact (adding the
+    fingerprint arrays to a store written before them). The caller holds the store's lock."""
+    store = Path(store)
+    # (a store without a checksum manifest has only its mass identities checked: not sealed)
+    if not check.fingerprints or not has_manifest(store):
+        return
+    if not has_fingerprints(store):
+        shape = _read(store, _plane_name(_cascade_method(store))).shape
+        create_fingerprints(store, int(shape[0]), int(shape[1]))
+        zarr_io.consolidate(store)
+    for i, fingerprints in sorted(check.fingerprints.items()):
+        record_fingerprints(store, i, fingerprints)

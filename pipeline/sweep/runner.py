@@ -172,6 +172,15 @@ def run_sweep(
     work_dir = work_dir.resolve()
     emit = progress or _ignore
     check_store(plan, store, catalog_dir)
+    if _looks_complete(plan, store, work_dir):
+        # Nothing to compute unless the check finds damage: no cluster is started for it.
+        with store_lock.acquire(store):
+            finished = _resume_complete(
+                plan, store, work_dir, catalog_dir, emit, allow_mixed_versions
+            )
+        if finished is not None:
+            finished.wall_s = time.perf_counter() - t_start
+            return finished
     flags = {
         "scheduler": scheduler,
         "workers": workers,
@@ -230,7 +239,7 @@ def _run_locked(
     if previous == "running":  # we hold the lock: whoever wrote "running" is gone
         emit(PreviousRunGone("interrupted (process gone)"))
     if resuming:
-        damage, _ = integrity.verify_store(store)
+        damage = _check_resumed(store)
         if damage:
             emit(DamageFound(tuple(d.describe() for d in damage)))
             _reopen_damaged(store, damage)
@@ -267,6 +276,87 @@ def _run_locked(
         # Every shard is summed into the cube and recorded: the files are now redundant.
         shutil.rmtree(work_dir)
     return report
+
+
+def _looks_complete(plan: Plan, store: Path, work_dir: Path) -> bool:
+    """Whether ``store`` records every region of ``plan`` complete and the run finished (read
+    only, before the lock: :func:`_resume_complete` looks again holding it)."""
+    if not (store / "zarr.json").exists() or work_dir.exists():
+        return False
+    try:
+        if run_store.read_attrs(store).get("status") != "complete":
+            return False
+        wanted = set(plan.St_L)
+        return all(wanted <= set(zarr_io.completed(store, g)) for g in (cube.GROUP, results.GROUP))
+    except Exception as err:  # anything unusual: the full path decides, and reports it
+        log.info("%s: not resuming as complete: %s", store, err)
+        return False
+
+
+def _check_resumed(store: Path) -> list[integrity.Damage]:
+    """The check of every resume (docs/integrity-checks.md): a cascade region whose files have
+    the stored-bytes fingerprints recorded when they were written is trusted without decoding;
+    every other region (and every ``imf`` region) is decoded and checked, and the fingerprints
+    of those found intact are recorded, so the next resume reads bytes only."""
+    check = integrity.verify_run(store, quick=True)
+    log.info(
+        "%s: checked %d cascade region(s) by their stored bytes, %d by decoding, in %.1fs",
+        store,
+        len(check.by_fingerprint),
+        len(check.decoded),
+        check.seconds,
+    )
+    integrity.record_checked_regions(store, check)
+    return check.damage
+
+
+def _resume_complete(
+    plan: Plan,
+    store: Path,
+    work_dir: Path,
+    catalog_dir: str | Path | None,
+    emit: Progress,
+    allow_mixed_versions: bool,
+) -> RunReport | None:
+    """Re-run of a complete run, holding the store's lock: the resume check and nothing else
+    (the status, its timestamps and the data stay as they are; the catalog entry is written
+    only when it does not already record this store complete). None when the run is not
+    complete after all, or the check found damage: then the full path repairs it."""
+    spec = plan.spec
+    if not _looks_complete(plan, store, work_dir):
+        return None
+    attrs = run_store.check_same_spec(store, spec.spec_hash)
+    run_store.check_code_version(store, attrs, allow_mixed_versions)
+    regions = len(plan.St_L)
+    emit(PhaseStarted("check", f"checking the {regions} complete region(s) of {store}"))
+    t0 = time.perf_counter()
+    if _check_resumed(store):
+        return None  # (the full path checks again, reports the damage and repairs it)
+    emit(PhaseFinished("check", time.perf_counter() - t0))
+    run = catalog.CatalogRun(
+        store=str(store),
+        status="complete",
+        created=str(attrs.get("created", "")),
+        finished=str(attrs.get("finished", "")),
+        package_version=run_store.package_version(),
+    )
+    if not _catalog_records(spec, run, catalog_dir):
+        catalog.register_run(spec.name, spec.spec_hash, plan.method, run, catalog_dir)
+    emit(RunStarted(str(store), None))
+    emit(TasksSubmitted(plan.method, StageCounts(), 0))
+    emit(RunFinished(0.0))
+    return RunReport(spec.name, store, spec.spec_hash)
+
+
+def _catalog_records(
+    spec: SweepSpec, run: catalog.CatalogRun, catalog_dir: str | Path | None
+) -> bool:
+    """Whether the catalog entry of ``spec`` already lists ``run`` as it is."""
+    try:
+        entry = catalog.read_entry(spec.name, catalog_dir)
+    except Exception:  # no entry, or one register_run reports
+        return False
+    return entry.spec_hash == spec.spec_hash and run in entry.runs
 
 
 def _reuse_cube(plan: Plan, store: Path, catalog_dir: str | Path | None, emit: Progress) -> Plan:

@@ -85,6 +85,7 @@ def prepare_store(plan: Plan, store: Path, catalog_dir: str | Path | None) -> st
     if plan.error_groups:
         imf_variables += list(results.ERROR_VARIABLES)
     integrity.create_manifest(tmp, plan.St_L, plan.levels, imf_variables)
+    integrity.create_fingerprints(tmp, len(plan.St_L), len(plan.levels))
     zarr_io.consolidate(tmp)
     tmp.rename(store)  # the template appears whole or not at all
     return str(attrs["created"])
