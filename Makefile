@@ -47,9 +47,16 @@ $(STAMP): uv.lock pyproject.toml | $(UV)
 lock: | $(UV)
 	$(UV) lock --python $(PYTHON)
 
+# The run always goes (it resumes, or checks a complete run's stored bytes and computes nothing);
+# the report is redrawn only when the run changed the store (a run that computes or repairs
+# anything rewrites the store's root zarr.json, the resume of a complete intact run writes
+# nothing) or the code or environment that draws it changed (docs/integrity-checks.md).
 demo: $(STAMP)
 	$(BIN)/cascade run sweeps/quickstart.toml --store results
-	$(BIN)/cascade report results/quickstart.zarr -o results/quickstart.html
+	@$(MAKE) --no-print-directory results/quickstart.html
+
+results/quickstart.html: results/quickstart.zarr/zarr.json $(STAMP) $(shell find pipeline -name '*.py')
+	$(BIN)/cascade report results/quickstart.zarr -o $@
 
 lint: $(STAMP) check-lock
 	$(BIN)/ruff check pipeline tests benchmarks

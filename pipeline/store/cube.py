@@ -57,6 +57,7 @@ from typing import Any
 import dask.array as da
 import numpy as np
 import xarray as xr
+import zarr
 from zarr.codecs import BloscCodec
 
 from pipeline.model.grid import BinGrid
@@ -343,6 +344,12 @@ def _record_exact_region(
 
 
 def copy_exact_region(source: Path, store: Path, St_L: float) -> None:
+    """:func:`copy_exact_levels` without looking at the planes."""
+    for _ in copy_exact_levels(source, store, St_L):
+        pass
+
+
+def copy_exact_levels(source: Path, store: Path, St_L: float) -> Iterator[tuple[int, np.ndarray]]:
     """Copy the ``St_L`` label of an exact cube from ``source`` (another run's store with the
     same cube) into ``store``, checked as :func:`write_exact_region` checks a fresh solve.
 
@@ -353,6 +360,11 @@ def copy_exact_region(source: Path, store: Path, St_L: float) -> None:
     match the checksum recorded there; its checksum is recorded in ``store``'s manifest.
     ``source`` is only read. Raises :class:`~pipeline.store.integrity.IntegrityError` naming
     the source and the plane when a check fails.
+
+    Yields ``(N_index, plane)`` after each plane is copied and checked: ``plane`` is what a
+    reader of ``store`` decodes (float32), so a caller can evaluate it without reading the cube
+    again (:func:`write_exact_levels` does the same for a solve). The region is recorded when
+    the iterator is exhausted.
     """
     source, store = Path(source), Path(store)
     if zarr_io.open_root(source, mode="r")[GROUP].attrs.get("method") != "exact":
@@ -388,7 +400,9 @@ def copy_exact_region(source: Path, store: Path, St_L: float) -> None:
                 os.close(fd)
                 shutil.copyfile(src_file, tmp)
                 os.replace(tmp, dst_file)
-            plane = np.asarray(dst[i, k])
+            elif dst_file.exists():  # (what zarr does when it writes an all-fill shard)
+                dst_file.unlink()
+            plane = _read_plane(dst, dst_file, (i, k))
         else:
             plane = np.asarray(src[i_src, k])
             shard_write.write_plane(dst, (i, k), plane)
@@ -401,7 +415,22 @@ def copy_exact_region(source: Path, store: Path, St_L: float) -> None:
             raise integrity.IntegrityError(f"copying from {_label(source, i_src, k)}: {problem}")
         stored_mass[k] = mass
         checksums[k] = checksum
+        yield k, plane
     _record_exact_region(store, i, off, stored_mass, checksums)
+
+
+def _read_plane(arr: zarr.Array, path: Path, leading: tuple[int, int]) -> np.ndarray:
+    """Plane ``leading`` of ``arr``, whose shard file is ``path``: decoded directly when the
+    array has the cube's layout (:func:`pipeline.store.integrity.decode_plane`, the values zarr
+    reads at a fraction of its time), by zarr otherwise."""
+    layout = integrity.plane_layout(arr)
+    if layout is None:
+        return np.asarray(arr[leading])
+    try:
+        data: bytes | None = path.read_bytes()
+    except FileNotFoundError:
+        data = None
+    return integrity.decode_plane(data, layout)[0]
 
 
 def write_off_grid(store: Path, St_L: float, off_grid: np.ndarray) -> None:
@@ -429,12 +458,18 @@ def level_probabilities(store: Path, St_L: float) -> Iterator[tuple[int, np.ndar
         counts = zarr_io.member_array(root, f"{GROUP}/counts")
         n = np.asarray(zarr_io.member_array(root, f"{GROUP}/n_samples")[i], dtype=np.float64)
         for k, N in enumerate(levels):
-            dense = np.asarray(counts[i, k], dtype=np.float64)
+            dense = _read_plane(counts, _shard_file(store, counts, (i, k)), (i, k))
+            dense = dense.astype(np.float64)
             yield int(N), dense / n[k] if n[k] > 0 else dense
     else:
         prob = zarr_io.member_array(root, f"{GROUP}/probability")
         for k, N in enumerate(levels):
-            yield int(N), np.asarray(prob[i, k], dtype=np.float64)
+            plane = _read_plane(prob, _shard_file(store, prob, (i, k)), (i, k))
+            yield int(N), plane.astype(np.float64)
+
+
+def _shard_file(store: Path, arr: zarr.Array, leading: tuple[int, int]) -> Path:
+    return Path(store) / arr.path / arr.metadata.encode_chunk_key((*leading, 0, 0))
 
 
 PROBABILITY_ATTRS = _attrs(

@@ -56,7 +56,8 @@ def execute(task: Task, ws: Workspace, *done: TaskOutcome) -> TaskOutcome:
         ev = _exact(task, ws)
         return TaskOutcome(task.name, seconds=time.perf_counter() - t0, evaluation=ev)
     elif isinstance(task, CopyCubeTask):
-        _copy_cube(task, ws)
+        ev = _copy_cube(task, ws)
+        return TaskOutcome(task.name, seconds=time.perf_counter() - t0, evaluation=ev)
     elif isinstance(task, EvaluateTask):
         handed = [o.evaluation for o in done if o.evaluation is not None]
         _evaluate(task, ws, handed[0] if handed else None)
@@ -155,11 +156,31 @@ def _exact(task: ExactTask, ws: Workspace) -> StokesEvaluation | None:
     return ev
 
 
-def _copy_cube(task: CopyCubeTask, ws: Workspace) -> None:
+def _copy_cube(task: CopyCubeTask, ws: Workspace) -> StokesEvaluation | None:
     """Copy one ``St_L``'s cube region from the run with the same cube; solve it instead if
-    the source cannot be read or fails a check (it is never trusted blindly, never changed)."""
+    the source cannot be read or fails a check (it is never trusted blindly, never changed).
+
+    Each plane is decoded once, to check it, and evaluated on the way as a solve's planes are
+    (:func:`_exact`), so this ``St_L``'s evaluate task need not read the cube back: the
+    evaluation of the copied planes is returned (None without ``combinations``).
+    """
+    fallback = task.fallback
     try:
-        cube.copy_exact_region(Path(task.source), Path(ws.store), task.St_L)
+        copied = cube.copy_exact_levels(Path(task.source), Path(ws.store), task.St_L)
+        if fallback.combinations is None:
+            for _ in copied:
+                pass
+            return None
+        ev = evaluate_stokes(
+            task.St_L,
+            ((k + 1, plane) for k, plane in copied),
+            fallback.grid,
+            fallback.combinations,
+            params=fallback.params,
+        )
+        for _ in copied:  # (the region is recorded when the copy is exhausted)
+            pass
+        return ev
     except (OSError, ValueError, KeyError, integrity.IntegrityError) as err:
         log.warning(
             "St_L = %g: cannot reuse the cube of %s (%s); solving it instead",
@@ -167,7 +188,7 @@ def _copy_cube(task: CopyCubeTask, ws: Workspace) -> None:
             task.source,
             err,
         )
-        _exact(task.fallback, ws)
+        return _exact(fallback, ws)
 
 
 def _evaluate(task: EvaluateTask, ws: Workspace, handed: StokesEvaluation | None) -> None:
