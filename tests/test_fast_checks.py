@@ -353,3 +353,22 @@ def test_verify_quick_cli(finished, tmp_path, capsys) -> None:
     assert "1 by decoding" in out and "damaged: cascade St_L[0]" in out and "N = 4" in out
     assert cli.main(["verify", str(copy)]) == 1
     assert "damaged: cascade St_L[0]" in capsys.readouterr().out
+
+
+def test_a_changed_fingerprint_costs_decoding_not_a_recomputation(
+    finished, tmp_path, monkeypatch
+) -> None:
+    """A fingerprint that does not match intact data (here: the fingerprint itself changed)
+    sends the region to the decoded check, which finds it intact; the resume then records the
+    files' fingerprints again and computes nothing."""
+    copy = copy_of(finished, "exact", tmp_path)
+    arr = zarr_io.open_array(copy, f"integrity/{integrity.STORED_BYTES}")
+    row = np.asarray(arr[1])
+    row[0] ^= np.uint64(1)
+    arr[1] = row
+    quick = integrity.verify_run(copy, quick=True)
+    assert quick.damage == [] and quick.decoded == [1] and quick.by_fingerprint == [0]
+    _no_cluster(monkeypatch)
+    report = run_sweep(parse_spec(exact_text("fx")), tmp_path, catalog_dir=tmp_path / "c")
+    assert report.cascade_tasks == 0
+    assert integrity.verify_run(copy, quick=True).by_fingerprint == [0, 1]

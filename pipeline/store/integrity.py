@@ -838,6 +838,7 @@ def _check_plane(store: Path, r: _Region, k: int) -> _PlaneResult:
         what = f"{r.name}: chunk cannot be decoded ({type(err).__name__}: {err})"
         return _PlaneResult(k, (what,), fingerprint, stored, 0)
     out = []
+    total: float | int
     if r.method == "montecarlo":
         total = sum(int(w.sum(dtype=np.uint64)) for w in written)
         problem = montecarlo_plane_problem(
@@ -848,15 +849,16 @@ def _check_plane(store: Path, r: _Region, k: int) -> _PlaneResult:
             r.over[k],
         )
     else:
-        mass = float(sum(float(w.sum(dtype=np.float64)) for w in written))
-        problem = exact_plane_problem(mass, float(r.off[k]), plane.dtype)
+        total = float(sum(float(w.sum(dtype=np.float64)) for w in written))
+        problem = exact_plane_problem(total, float(r.off[k]), plane.dtype)
     if problem:
         out.append(problem)
     if r.recorded is not None:
         if r.recorded[k] == 0:
             out.append(f"no checksum recorded in {GROUP}/{CASCADE_CHECKSUM}")
         else:
-            nonzero = any(bool(w.any()) for w in written)
+            # a non-zero sum has a non-zero value; only a zero sum needs the values looked at
+            nonzero = total != 0 or any(bool(w.any()) for w in written)
             got = _checksum_of_plane(plane, nonzero, [p[k] for p in r.per_level])
             if got != r.recorded[k]:
                 out.append(_content_problem(store, r.name, r.data, (r.st_index, k, 0, 0)))

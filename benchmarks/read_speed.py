@@ -1,0 +1,276 @@
+"""Reading the cube at the machine's speed: verify, resume of a complete run, re-evaluation
+(issue 28). Prints ONE JSON object on stdout.
+
+Run:
+
+    .venv/bin/python benchmarks/read_speed.py sweeps/paper-inner.toml SCRATCH [--repeats 3] \
+        [--reference OTHER.zarr] [--baseline-src DIR] > benchmarks/results/read_speed.json
+
+``SCRATCH`` holds the run (``SCRATCH/<name>.zarr``, solved by this code first when it is not
+there: ``solve`` is that end-to-end run), its catalog (``SCRATCH/catalog``) and, while it is
+measured, the re-evaluation's store (``SCRATCH/reeval/``, deleted at the end). A store written
+by other code cannot stand in: the runner copies a cube only from a run of the same engine.
+
+What it reports (wall and CPU seconds; medians of ``--repeats``, every value in ``_all``):
+
+* ``in_process``: the checks after the imports, alternated A/B/C in each repeat so that they
+  see the same load: ``reference`` (``integrity.verify_store``, zarr's reads, what ``cascade
+  verify`` ran before), ``full`` (``integrity.verify_run``: the same checks, the shard files
+  decoded directly in a thread per core) and ``quick`` (``verify_run(quick=True)``: stored
+  bytes against their fingerprints). Each with ``stored_bytes_read`` (bytes of the cube's files
+  read), ``decoded_bytes`` (plane values decoded: the inner chunks written; the reference
+  decodes the same chunks) and the throughputs in MB/s of each;
+* ``cli``: fresh processes, interpreter start and imports included: ``cascade verify``,
+  ``cascade verify --quick``, and ``cascade run SPEC`` of the complete run;
+* ``reevaluation``: ``cascade run`` of the spec under another name (so the same cube: the
+  runner copies it from the registered run and evaluates the copied planes), end to end, and
+  the largest difference of its ``imf`` arrays from the stored run's (0 means bit-identical:
+  the stored run was evaluated from the freshly solved planes);
+* ``solved_vs_reference_imf`` (with ``--reference``): the solved run's ``imf`` against another
+  store's of the same spec (e.g. one written before these changes);
+* ``baseline`` (with ``--baseline-src DIR``, a checkout of the code before, e.g. ``git archive
+  7aa2c1a | tar -x -C DIR``): ``cascade verify`` and the resume with that code, once each, last
+  (it records its code version in the store), for ratios;
+* ``lazy_read`` (``benchmarks/lazy_read.py``) and ``store_bytes``: no regression;
+* ``calibration`` (``benchmarks/sweep_e2e.py``'s numpy workloads) and the load average before
+  and after: the machine is shared.
+
+Fresh processes run with Python's bytecode cache enabled (``PYTHONDONTWRITEBYTECODE`` removed
+from their environment), as a user's second run has it: without it every import is compiled
+again, seconds of each command on this machine.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import shutil
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+import numpy as np  # noqa: E402
+
+from pipeline.store import integrity, zarr_io  # noqa: E402
+
+CASCADE = str(ROOT / ".venv" / "bin" / "cascade")
+
+
+def _env(src: Path | None = None) -> dict[str, str]:
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    if src is not None:
+        env["PYTHONPATH"] = str(src)
+    return env
+
+
+def _cube_files_bytes(store: Path) -> int:
+    """Bytes of the cube's plane and per-level chunk files (what a check reads of the cube)."""
+    total = 0
+    for p in (store / "cascade").rglob("*"):
+        rel = p.relative_to(store / "cascade").parts
+        if p.is_file() and len(rel) > 1 and rel[1] == "c" and rel[0] not in ("St_L", "N"):
+            total += p.stat().st_size
+    return total
+
+
+def _decoded_bytes_of_reference(store: Path) -> int:
+    """The plane bytes zarr decodes: the written inner chunks (the rest is fill)."""
+    arr = zarr_io.open_array(store, "cascade/probability", mode="r")
+    layout = integrity.plane_layout(arr)
+    assert layout is not None
+    n = 0
+    ci, cj = layout.inner
+    for p in (store / "cascade/probability/c").rglob("*"):
+        if p.is_file():
+            data = p.read_bytes()
+            ni, nj = layout.counts
+            index = np.frombuffer(data[-4 - ni * nj * 16 : -4], dtype="<u8").reshape(ni, nj, 2)
+            n += int((index[..., 0] != 2**64 - 1).sum()) * ci * cj * layout.dtype.itemsize
+    return n
+
+
+def _timed(fn):  # type: ignore[no-untyped-def]
+    t, c = time.perf_counter(), time.process_time()
+    out = fn()
+    return out, time.perf_counter() - t, time.process_time() - c
+
+
+def _summary(samples: list[dict]) -> dict:
+    out = {k: statistics.median(s[k] for s in samples) for k in samples[0] if k != "damage"}
+    out["_all"] = samples
+    return out
+
+
+def in_process(store: Path, repeats: int) -> dict:
+    stored = _cube_files_bytes(store)
+    decoded_ref = _decoded_bytes_of_reference(store)
+    runs: dict[str, list[dict]] = {"reference": [], "full": [], "quick": []}
+    for _ in range(repeats):
+        (damage, _), wall, cpu = _timed(lambda: integrity.verify_store(store))
+        runs["reference"].append(
+            {
+                "wall_s": wall,
+                "cpu_s": cpu,
+                "damage": len(damage),
+                "stored_bytes_read": stored,
+                "decoded_bytes": decoded_ref,
+            }
+        )
+        for name, quick in (("full", False), ("quick", True)):
+            check, wall, cpu = _timed(lambda quick=quick: integrity.verify_run(store, quick=quick))
+            runs[name].append(
+                {
+                    "wall_s": wall,
+                    "cpu_s": cpu,
+                    "damage": len(check.damage),
+                    "stored_bytes_read": check.stored_bytes_read,
+                    "decoded_bytes": check.decoded_bytes,
+                    "regions_by_fingerprint": len(check.by_fingerprint),
+                    "regions_decoded": len(check.decoded),
+                }
+            )
+    out = {}
+    for name, samples in runs.items():
+        assert all(s["damage"] == 0 for s in samples), f"{name} found damage in {store}"
+        s = _summary(samples)
+        s["stored_MB_per_s"] = s["stored_bytes_read"] / s["wall_s"] / 1e6
+        s["decoded_MB_per_s"] = s["decoded_bytes"] / s["wall_s"] / 1e6
+        out[name] = s
+    out["full_vs_reference_wall"] = out["full"]["wall_s"] / out["reference"]["wall_s"]
+    out["full_vs_reference_cpu"] = out["full"]["cpu_s"] / out["reference"]["cpu_s"]
+    return out
+
+
+def _cli(args: list[str], src: Path | None = None) -> dict:
+    cmd = [sys.executable, "-m", "pipeline.cli", *args] if src else [CASCADE, *args]
+    t = time.perf_counter()
+    proc = subprocess.run(
+        cmd,
+        cwd=src or ROOT,
+        env=_env(src),
+        capture_output=True,
+        text=True,
+        timeout=1800,
+    )
+    wall = time.perf_counter() - t
+    if proc.returncode != 0:
+        raise RuntimeError(f"{' '.join(cmd)} failed ({proc.returncode}): {proc.stderr[-2000:]}")
+    text = proc.stdout + proc.stderr
+    checked = re.search(r"checked in ([0-9.]+)s", text)
+    return {
+        "wall_s": wall,
+        "check_s": float(checked.group(1)) if checked else None,
+        "output": text.strip().splitlines()[-12:],
+    }
+
+
+def _median_cli(args: list[str], repeats: int) -> dict:
+    samples = [_cli(args) for _ in range(repeats)]
+    return {
+        "wall_s": statistics.median(s["wall_s"] for s in samples),
+        "_all_wall_s": [s["wall_s"] for s in samples],
+        "output": samples[-1]["output"],
+    }
+
+
+def _imf_difference(a: Path, b: Path) -> dict:
+    """Largest relative difference of the float ``imf`` arrays, and whether the others equal."""
+    ra = zarr_io.open_root(a, mode="r")["imf"]
+    rb = zarr_io.open_root(b, mode="r")["imf"]
+    worst, unequal = 0.0, []
+    for name, arr in ra.arrays():  # type: ignore[union-attr]
+        x, y = np.asarray(arr[...]), np.asarray(rb[name][...])  # type: ignore[index]
+        if x.dtype.kind == "f":
+            both = np.isfinite(x) & np.isfinite(y)
+            if not np.array_equal(np.isnan(x), np.isnan(y)):
+                unequal.append(name)
+            scale = np.maximum(np.abs(x[both]), np.finfo(np.float64).tiny)
+            if both.any():
+                worst = max(worst, float(np.max(np.abs(x[both] - y[both]) / scale)))
+        elif not np.array_equal(x, y):
+            unequal.append(name)
+    return {"max_relative_difference": worst, "non_float_arrays_differing": unequal}
+
+
+def main() -> None:
+    import lazy_read
+    from sweep_e2e import calibration
+
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("spec", type=Path, help="an exact sweep's spec file (sweeps/paper-inner.toml)")
+    ap.add_argument("scratch", type=Path, help="a directory for the run's stores and catalog")
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument(
+        "--reference",
+        type=Path,
+        default=None,
+        help="a store of the same spec "
+        "written by other code: its imf is compared with the solved one (read only)",
+    )
+    ap.add_argument("--baseline-src", type=Path, default=None)
+    args = ap.parse_args()
+    spec_text = args.spec.read_text()
+    found = re.search(r'^name\s*=\s*"([^"]+)"', spec_text, re.M)
+    assert found, f"{args.spec}: no name"
+    name = found.group(1)
+    scratch = args.scratch.resolve()
+    scratch.mkdir(parents=True, exist_ok=True)
+    store, catalog = scratch / f"{name}.zarr", scratch / "catalog"
+    run = ["run", str(args.spec), "--store", str(scratch), "--catalog", str(catalog)]
+    out: dict = {
+        "store": str(store),
+        "load_average_before": list(os.getloadavg()),
+        "calibration": calibration(),
+        "cpus": len(os.sched_getaffinity(0)),
+    }
+    if not store.exists():  # solved by this code: end to end, as benchmarks/sweep_e2e.py does
+        out["solve"] = _cli(run)
+    out["store_bytes"] = sum(p.stat().st_size for p in store.rglob("*") if p.is_file())
+    out["store_files"] = sum(1 for p in store.rglob("*") if p.is_file())
+    out["cube_file_bytes"] = _cube_files_bytes(store)
+    if args.reference is not None:
+        out["solved_vs_reference_imf"] = _imf_difference(args.reference, store)
+    out["in_process"] = in_process(store, args.repeats)
+    out["cli"] = {
+        "resume_complete": _median_cli(run, args.repeats),
+        "verify": _median_cli(["verify", str(store)], args.repeats),
+        "verify_quick": _median_cli(["verify", "--quick", str(store)], args.repeats),
+    }
+    # re-evaluation: the same spec under another name has the same cube, copied from the run
+    reeval_dir = scratch / "reeval"
+    shutil.rmtree(reeval_dir, ignore_errors=True)
+    reeval_dir.mkdir()
+    reeval_spec = reeval_dir / "reeval.toml"
+    reeval_name = f"{name}-reeval"
+    reeval_spec.write_text(
+        re.sub(r'^name\s*=\s*"[^"]+"', f'name = "{reeval_name}"', spec_text, flags=re.M)
+    )
+    reeval = _cli(["run", str(reeval_spec), "--store", str(reeval_dir), "--catalog", str(catalog)])
+    reeval.update(_imf_difference(store, reeval_dir / f"{reeval_name}.zarr"))
+    reeval["cube_copied"] = any("copied from run" in ln for ln in reeval["output"])
+    out["reevaluation"] = reeval
+    shutil.rmtree(reeval_dir, ignore_errors=True)
+    (catalog / f"{reeval_name}.toml").unlink(missing_ok=True)
+    out["lazy_read"] = lazy_read.measure(store, st_index=3, n_index=-1, repeats=5)
+    out["lazy_read"].pop("store", None)
+    if args.baseline_src is not None:  # last: the old code records its version in the store
+        src = args.baseline_src.resolve()
+        out["baseline"] = {
+            "src": str(src),
+            "verify": _cli(["verify", str(store)], src),
+            "resume_complete": _cli([*run, "--allow-mixed-versions"], src),
+        }
+    out["load_average_after"] = list(os.getloadavg())
+    print(json.dumps(out, indent=1, default=float))
+
+
+if __name__ == "__main__":
+    main()
