@@ -576,40 +576,56 @@ def _plane_name(method: str) -> str:
     return "cascade/counts" if method == "montecarlo" else "cascade/probability"
 
 
-def _level_fingerprint(store: Path, st_index: int, method: str) -> tuple[np.uint64, int]:
-    """Fingerprint of the per-level chunk files of one region, and the bytes read."""
-    crc, read = 0, 0
-    for name in _LEVEL_ARRAYS[method]:
-        path = store / "cascade" / name
-        if not (path / "zarr.json").exists():  # (off_grid: not in stores before it was counted)
-            continue
-        arr = _read(store, f"cascade/{name}")
-        data = _read_file(path / arr.metadata.encode_chunk_key((st_index,) + (0,) * (arr.ndim - 1)))
-        crc = google_crc32c.extend(crc, f"{name}\0{data is not None}\0".encode())
-        if data is not None:
-            crc = google_crc32c.extend(crc, data)
-            read += len(data)
-    return _RECORDED | np.uint64(crc), read
+@dataclass(frozen=True)
+class _CubeFiles:
+    """Where a cube region's files are (the arrays opened once for all regions)."""
 
+    store: Path
+    method: str
+    name: str  # the plane variable's path
+    plane: zarr.Array
+    level_arrays: tuple[tuple[str, zarr.Array], ...]  # the per-level arrays the store has
 
-def _plane_paths(store: Path, st_index: int) -> tuple[list[Path], str]:
-    method = _cascade_method(store)
-    name = _plane_name(method)
-    arr = _read(store, name)
-    n_levels = arr.shape[1]
-    return [
-        _chunk_file(store, name, arr, (st_index, k) + (0,) * (arr.ndim - 2))
-        for k in range(n_levels)
-    ], method
+    @classmethod
+    def of(cls, store: Path) -> _CubeFiles:
+        store = Path(store)
+        method = _cascade_method(store)
+        name = _plane_name(method)
+        level_arrays = tuple(
+            (n, _read(store, f"cascade/{n}"))
+            for n in _LEVEL_ARRAYS[method]
+            # (off_grid: not in stores written before it was counted)
+            if (store / "cascade" / n / "zarr.json").exists()
+        )
+        return cls(store, method, name, _read(store, name), level_arrays)
+
+    def plane_paths(self, st_index: int) -> list[Path]:
+        n_levels = self.plane.shape[1]
+        return [
+            _chunk_file(self.store, self.name, self.plane, (st_index, k, 0, 0))
+            for k in range(n_levels)
+        ]
+
+    def level_fingerprint(self, st_index: int) -> tuple[np.uint64, int]:
+        """Fingerprint of the region's per-level chunk files, and the bytes read."""
+        crc, read = 0, 0
+        for name, arr in self.level_arrays:
+            coords = (st_index,) + (0,) * (arr.ndim - 1)
+            data = _read_file(_chunk_file(self.store, f"cascade/{name}", arr, coords))
+            crc = google_crc32c.extend(crc, f"{name}\0{data is not None}\0".encode())
+            if data is not None:
+                crc = google_crc32c.extend(crc, data)
+                read += len(data)
+        return _RECORDED | np.uint64(crc), read
 
 
 def stored_fingerprints(store: Path, st_index: int) -> tuple[np.ndarray, np.uint64]:
     """The fingerprints of one cascade region's files as they are on disk now: one per plane,
     and one of its per-level chunk files."""
-    store = Path(store)
-    paths, method = _plane_paths(store, st_index)
+    files = _CubeFiles.of(store)
+    paths = files.plane_paths(st_index)
     planes = np.array([file_fingerprint(_read_file(p)) for p in paths], dtype=np.uint64)
-    return planes, _level_fingerprint(store, st_index, method)[0]
+    return planes, files.level_fingerprint(st_index)[0]
 
 
 def record_fingerprints(
@@ -882,18 +898,17 @@ class RunCheck:
     seconds: float = 0.0
 
 
-def _fingerprints_match(store: Path, st_index: int) -> tuple[bool, int]:
+def _fingerprints_match(
+    files: _CubeFiles, st_index: int, planes_want: np.ndarray, level_want: np.uint64
+) -> tuple[bool, int]:
     """Whether cascade region ``st_index`` still has the stored bytes its recorded fingerprints
     say (False when none are recorded), and the bytes read to tell."""
-    planes_want = np.asarray(_read(store, f"{GROUP}/{STORED_BYTES}")[st_index])
-    level_want = np.uint64(np.asarray(_read(store, f"{GROUP}/{LEVEL_STORED_BYTES}")[st_index]))
     if level_want == 0 or not planes_want.all():
         return False, 0
-    paths, method = _plane_paths(store, st_index)
-    level, read = _level_fingerprint(store, st_index, method)
+    level, read = files.level_fingerprint(st_index)
     if level != level_want:
         return False, read
-    for path, want in zip(paths, planes_want, strict=True):
+    for path, want in zip(files.plane_paths(st_index), planes_want, strict=True):
         data = _read_file(path)
         read += 0 if data is None else len(data)
         if file_fingerprint(data) != want:
@@ -919,20 +934,22 @@ def verify_run(store: Path, *, quick: bool = False, threads: int | None = None) 
     done = {g: zarr_io.completed_flags(store, g) for g in ("cascade", "imf")}
     regions = [int(i) for i in np.flatnonzero(done["cascade"])]
     check = RunCheck([], done, [], [], {})
-    fingerprinted = quick and has_fingerprints(store)
-    to_decode = []
-    for i in regions:
-        if fingerprinted:
-            match, read = _fingerprints_match(store, i)
-            check.stored_bytes_read += read
-            if match:
-                check.by_fingerprint.append(i)
-                continue
-        to_decode.append(i)
     if threads is None:
         threads = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 2
     per_region: dict[int, list[Damage]] = {}
     with ThreadPoolExecutor(max_workers=max(1, threads)) as pool:
+        to_decode = regions
+        if quick and has_fingerprints(store) and regions:
+            files = _CubeFiles.of(store)
+            planes_want = np.asarray(_read(store, f"{GROUP}/{STORED_BYTES}")[:])
+            level_want = np.asarray(_read(store, f"{GROUP}/{LEVEL_STORED_BYTES}")[:])
+            matches = pool.map(
+                lambda i: _fingerprints_match(files, i, planes_want[i], level_want[i]), regions
+            )
+            to_decode = []
+            for i, (match, read) in zip(regions, matches, strict=True):
+                check.stored_bytes_read += read
+                (check.by_fingerprint if match else to_decode).append(i)
         futures = {}
         through_zarr = {}
         contexts = {}
@@ -962,7 +979,7 @@ def verify_run(store: Path, *, quick: bool = False, threads: int | None = None) 
                 check.decoded_bytes += sum(r.decoded_bytes for r in results)
                 if not per_region[i]:
                     planes = np.array([r.fingerprint for r in results], dtype=np.uint64)
-                    level, read = _level_fingerprint(store, i, ctx.method)
+                    level, read = _CubeFiles.of(store).level_fingerprint(i)
                     check.stored_bytes_read += read
                     check.fingerprints[i] = (planes, level)
             check.decoded.append(i)
