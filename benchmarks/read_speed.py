@@ -164,10 +164,19 @@ def _cli(args: list[str], src: Path | None = None) -> dict:
     if proc.returncode != 0:
         raise RuntimeError(f"{' '.join(cmd)} failed ({proc.returncode}): {proc.stderr[-2000:]}")
     text = proc.stdout + proc.stderr
-    checked = re.search(r"checked in ([0-9.]+)s", text)
+
+    def seconds(pattern: str) -> float | None:
+        found = re.search(pattern + r" in ([0-9.]+)s", text)
+        return float(found.group(1)) if found else None
+
     return {
         "wall_s": wall,
-        "check_s": float(checked.group(1)) if checked else None,
+        # the phases the command printed (None: not printed)
+        "check_s": seconds("checked"),
+        "cluster_s": seconds("cluster ready"),
+        "compile_s": seconds("kernels ready"),
+        "tasks_s": seconds("all tasks done"),
+        "cube_copied": "copied from run" in text,
         "output": text.strip().splitlines()[-12:],
     }
 
@@ -255,7 +264,6 @@ def main() -> None:
     )
     reeval = _cli(["run", str(reeval_spec), "--store", str(reeval_dir), "--catalog", str(catalog)])
     reeval.update(_imf_difference(store, reeval_dir / f"{reeval_name}.zarr"))
-    reeval["cube_copied"] = any("copied from run" in ln for ln in reeval["output"])
     out["reevaluation"] = reeval
     shutil.rmtree(reeval_dir, ignore_errors=True)
     (catalog / f"{reeval_name}.toml").unlink(missing_ok=True)

@@ -16,6 +16,8 @@ Each benchmark prints one JSON object; saved as ``benchmarks/results/<name>.json
                                                  > benchmarks/results/error_bars_sweeps.json
     .venv/bin/python benchmarks/error_bars.py memory > benchmarks/results/error_bars_memory.json
     .venv/bin/python benchmarks/sensitivity.py we    > benchmarks/results/sensitivity.json
+    .venv/bin/python benchmarks/read_speed.py sweeps/paper-inner.toml SCRATCH \\
+                                                 > benchmarks/results/read_speed.json
 
 then ``.venv/bin/python benchmarks/readme_table.py`` rewrites the lines between
 ``<!-- benchmark-table:begin -->`` and ``<!-- benchmark-table:end -->`` in README.md (``--check``
@@ -248,6 +250,57 @@ def _sensitivity(d: dict) -> list[tuple[str, str, str]]:
     return rows
 
 
+def _read_speed(d: dict) -> list[tuple[str, str, str]]:
+    ip, cli = d["in_process"], d["cli"]
+    load = f"load average {d['load_average_before'][0]:.1f}-{d['load_average_after'][0]:.1f}"
+    gb = d["cube_file_bytes"] / 1e9
+    ref, full, quick = ip["reference"], ip["full"], ip["quick"]
+    rows = [
+        (
+            f"`cascade verify` of paper-inner ({gb:.2f} GB of cube files), fresh process",
+            f"{_s(cli['verify']['wall_s'])}; in process {_s(full['wall_s'])} vs "
+            f"{_s(ref['wall_s'])} for the zarr-based check (same checks, "
+            f"{full['wall_s'] / ref['wall_s']:.2f}x the wall, {full['cpu_s'] / ref['cpu_s']:.2f}x "
+            f"the CPU), {full['decoded_bytes'] / 1e9:.1f} GB decoded at "
+            f"{full['decoded_MB_per_s']:.0f} MB/s; {load}",
+            "<= 8 s",
+        ),
+        (
+            "`cascade verify --quick` of paper-inner (stored bytes against their fingerprints)",
+            f"{_s(cli['verify_quick']['wall_s'])}; in process {_s(quick['wall_s'])}, "
+            f"{quick['stored_bytes_read'] / 1e9:.2f} GB read at "
+            f"{quick['stored_MB_per_s']:.0f} MB/s, nothing decoded",
+            "<= 2 s",
+        ),
+        (
+            "`cascade run` of paper-inner, already complete (no cluster; the stored-bytes check)",
+            f"{_s(cli['resume_complete']['wall_s'])}",
+            "<= 5 s",
+        ),
+    ]
+    r = d["reevaluation"]
+    rows.append(
+        (
+            "re-evaluation of paper-inner from the stored cube (`cascade run` of the spec under "
+            "another name: cube copied, each plane decoded once)",
+            f"{_s(r['wall_s'])}; imf max relative difference {_g(r['max_relative_difference'])}"
+            + (", other arrays identical" if not r["non_float_arrays_differing"] else ""),
+            "<= 10 s, identical",
+        )
+    )
+    if "baseline" in d:
+        b = d["baseline"]
+        rows.append(
+            (
+                "the same before these changes (one run each, same load)",
+                f"`cascade verify` {_s(b['verify']['wall_s'])}, `cascade run` of the complete "
+                f"run {_s(b['resume_complete']['wall_s'])}",
+                "(baseline)",
+            )
+        )
+    return rows
+
+
 SOURCES: tuple[tuple[str, Callable[[dict], list[tuple[str, str, str]]]], ...] = (
     ("imf_eval", _imf_eval),
     ("cascade_mc", _cascade_mc),
@@ -261,6 +314,7 @@ SOURCES: tuple[tuple[str, Callable[[dict], list[tuple[str, str, str]]]], ...] = 
     ("error_bars_sweeps", _error_bars_sweeps),
     ("error_bars_memory", _error_bars_memory),
     ("sensitivity", _sensitivity),
+    ("read_speed", _read_speed),
 )
 
 
