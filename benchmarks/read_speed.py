@@ -209,6 +209,18 @@ def _imf_difference(a: Path, b: Path) -> dict:
     return {"max_relative_difference": worst, "non_float_arrays_differing": unequal}
 
 
+def portable(value: object, scratch: Path) -> object:
+    """``value`` with the absolute paths of the scratch directory and the repository written as
+    ``SCRATCH`` and ``.`` (the saved JSON names no path of the machine it ran on)."""
+    if isinstance(value, dict):
+        return {k: portable(v, scratch) for k, v in value.items()}
+    if isinstance(value, list):
+        return [portable(v, scratch) for v in value]
+    if isinstance(value, str):
+        return value.replace(str(scratch), "SCRATCH").replace(str(ROOT), ".")
+    return value
+
+
 def main() -> None:
     import lazy_read
     from sweep_e2e import calibration
@@ -277,7 +289,7 @@ def main() -> None:
             "resume_complete": _cli([*run, "--allow-mixed-versions"], src),
         }
     out["load_average_after"] = list(os.getloadavg())
-    print(json.dumps(out, indent=1, default=float))
+    print(json.dumps(portable(out, scratch), indent=1, default=float))
 
 
 if __name__ == "__main__":
