@@ -47,9 +47,16 @@ $(STAMP): uv.lock pyproject.toml | $(UV)
 lock: | $(UV)
 	$(UV) lock --python $(PYTHON)
 
+# The run always goes (it resumes, or checks a complete run's stored bytes and computes nothing);
+# the report is redrawn only when the run changed the store (a run that computes or repairs
+# anything rewrites the store's root zarr.json, the resume of a complete intact run writes
+# nothing) or the code or environment that draws it changed (docs/integrity-checks.md).
 demo: $(STAMP)
 	$(BIN)/cascade run sweeps/quickstart.toml --store results
-	$(BIN)/cascade report results/quickstart.zarr -o results/quickstart.html
+	@$(MAKE) --no-print-directory results/quickstart.html
+
+results/quickstart.html: results/quickstart.zarr/zarr.json $(STAMP) $(shell find pipeline -name '*.py')
+	$(BIN)/cascade report results/quickstart.zarr -o $@
 
 # HC20 reproduced (docs/paper.md): the paper sweeps run, or reused from ./catalog, then
 # paper/paper.html with every figure (PNG and PDF beside it) and every claim checked.

@@ -155,6 +155,7 @@ class ProgressPrinter:
         "connect": "cluster ready",
         "template": "template written",
         "compile": "kernels ready",
+        "check": "store intact, nothing to compute: checked",
     }
 
     def __init__(self, stream: TextIO = sys.stderr, interval_s: float = 1.0) -> None:
@@ -418,7 +419,9 @@ def cmd_verify(args: argparse.Namespace) -> int:
         return _fail(str(err))
     layout = integrity.verify_layout(store)  # metadata, consolidated copy, coordinates
     try:
-        damage, done = integrity.verify_store(store)
+        # the same checks as integrity.verify_store, decoded in parallel; --quick trusts regions
+        # whose stored bytes match their fingerprints (docs/integrity-checks.md)
+        check = integrity.verify_run(store, quick=args.quick)
     except Exception as err:  # metadata the region checks need is unreadable (named above)
         if not layout:
             raise
@@ -427,6 +430,7 @@ def cmd_verify(args: argparse.Namespace) -> int:
             print(f"  damaged: {ld.describe()}")
         print(f"{len(layout)} damaged array(s); `cascade run` of the same spec rewrites them")
         return EXIT_ENVIRONMENT
+    damage, done = check.damage, check.done
     work_dir = store.with_name(store.name.removesuffix(".zarr") + ".shards")
     versions = run_store.recorded_code_versions(attrs)
     engines = sorted({run_store.engine_version_of(v) for v in versions})
@@ -449,6 +453,11 @@ def cmd_verify(args: argparse.Namespace) -> int:
     evaluated = imf_attrs.store_evaluation_version(store)
     if evaluated is not None and evaluated != imf_attrs.EVALUATION_VERSION:
         print(f"  note: {imf_attrs.outdated_message(store, evaluated)}")
+    if args.quick:
+        print(
+            f"  quick: {len(check.by_fingerprint)} cascade region(s) checked by their stored "
+            f"bytes, {len(check.decoded)} by decoding (no fingerprint, or bytes changed)"
+        )
     for d in damage:
         print(f"  damaged: {d.describe()}")
     for path, problem in bad_shards:
@@ -460,6 +469,12 @@ def cmd_verify(args: argparse.Namespace) -> int:
             "recomputes exactly those"
         )
         return EXIT_ENVIRONMENT
+    if args.quick:
+        print(
+            "  intact: every completed region matches its stored-bytes fingerprints or, "
+            "decoded, its mass identity and checksum; every array its metadata and coordinates"
+        )
+        return 0
     print(
         "  intact: every completed region matches its mass identity and checksum, every "
         "array its metadata and coordinates"
@@ -1215,6 +1230,13 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         metavar="DIR",
         help="catalog directory (default: $CASCADE_CATALOG, else ./catalog)",
+    )
+    ver.add_argument(
+        "--quick",
+        action="store_true",
+        help="compare each cube region's stored bytes with the fingerprints recorded when it "
+        "was written, decoding only regions without them or whose bytes changed "
+        "(docs/integrity-checks.md)",
     )
     ver.set_defaults(func=cmd_verify)
 

@@ -107,6 +107,7 @@ def write_template(plan: Plan, path: Path, attrs: dict) -> None:
     if plan.error_groups:
         imf_variables += list(results.ERROR_VARIABLES)
     integrity.create_manifest(path, plan.St_L, plan.levels, imf_variables)
+    integrity.create_fingerprints(path, len(plan.St_L), len(plan.levels))
     integrity.record_layout(path)  # (the template is whole: its metadata is now fixed)
     zarr_io.consolidate(path)
 
