@@ -76,7 +76,7 @@ test: $(STAMP) check-lock lint
 define test_resolution
 	rm -rf $(1)
 	$(UV) venv --quiet --python $(PYTHON) $(1)
-	$(call with_heartbeat,$(UV) pip install --python $(1)/bin/python --resolution $(2) -e '.[test]')
+	$(call with_heartbeat,$(UV) pip install --python $(1)/bin/python --resolution $(2) -e '.[test,docs]')
 	$(UV) pip freeze --python $(1)/bin/python > $(1)/versions.txt
 	@echo "versions installed: $(1)/versions.txt"
 endef

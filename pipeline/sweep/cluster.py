@@ -444,18 +444,28 @@ def local_client(
     # at ERROR): the task's error reaches the client, which reports it in one line. -v on the
     # CLI turns library logging back on.
     kwargs["silence_logs"] = logging.INFO if log.isEnabledFor(logging.INFO) else logging.CRITICAL
-    with (
-        LocalCluster(
-            n_workers=workers,
-            threads_per_worker=threads_per_worker,
-            processes=True,
-            host="127.0.0.1",
-            dashboard_address="127.0.0.1:0",
-            **kwargs,
-        ) as cluster,
-        Client(cluster) as client,
-    ):
-        yield client
+    # Nor is the nanny's "Worker process still alive after 4.0 seconds, killing" when a busy
+    # machine is slow to end a worker at shutdown: LocalCluster restores the log level before
+    # its nannies have closed, so that warning would reach stderr beside the run's own lines.
+    nanny_log = logging.getLogger("distributed.nanny")
+    nanny_level = nanny_log.level
+    if not log.isEnabledFor(logging.INFO):
+        nanny_log.setLevel(logging.ERROR)
+    try:
+        with (
+            LocalCluster(
+                n_workers=workers,
+                threads_per_worker=threads_per_worker,
+                processes=True,
+                host="127.0.0.1",
+                dashboard_address="127.0.0.1:0",
+                **kwargs,
+            ) as cluster,
+            Client(cluster) as client,
+        ):
+            yield client
+    finally:
+        nanny_log.setLevel(nanny_level)
 
 
 @contextmanager
