@@ -107,8 +107,8 @@ def test_stale_lock_fails_with_one_line(tmp_path: Path) -> None:
     assert ok.returncode == 0, ok.stderr
     pyproject = tmp_path / "pyproject.toml"
     text = pyproject.read_text(encoding="utf-8")
-    assert '"scipy>=1.11' in text
-    pyproject.write_text(text.replace('"scipy>=1.11', '"scipy>=1.12', 1), encoding="utf-8")
+    assert '"scipy>=1.12' in text
+    pyproject.write_text(text.replace('"scipy>=1.12', '"scipy>=1.13', 1), encoding="utf-8")
     stale = subprocess.run(
         ["make", "-s", "check-lock"],
         cwd=tmp_path,
