@@ -96,27 +96,24 @@ def test_stale_lock_fails_with_one_line(tmp_path: Path) -> None:
         ROOT / "pipeline", tmp_path / "pipeline", ignore=shutil.ignore_patterns("__pycache__")
     )
     env = {**os.environ, "UV": _uv()}
-    ok = subprocess.run(
-        ["make", "-s", "check-lock"],
-        cwd=tmp_path,
-        capture_output=True,
-        text=True,
-        env=env,
-        timeout=120,
-    )
+
+    def check_lock() -> subprocess.CompletedProcess[str]:
+        return subprocess.run(
+            ["make", "-s", "check-lock"],
+            cwd=tmp_path,
+            capture_output=True,
+            text=True,
+            env=env,
+            timeout=120,
+        )
+
+    ok = check_lock()
     assert ok.returncode == 0, ok.stderr
     pyproject = tmp_path / "pyproject.toml"
     text = pyproject.read_text(encoding="utf-8")
     assert '"scipy>=1.12' in text
     pyproject.write_text(text.replace('"scipy>=1.12', '"scipy>=1.13', 1), encoding="utf-8")
-    stale = subprocess.run(
-        ["make", "-s", "check-lock"],
-        cwd=tmp_path,
-        capture_output=True,
-        text=True,
-        env=env,
-        timeout=120,
-    )
+    stale = check_lock()
     assert stale.returncode != 0
     errors = [ln for ln in stale.stderr.splitlines() if ln.startswith("make: uv.lock")]
     assert errors == [
