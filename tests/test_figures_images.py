@@ -18,6 +18,7 @@ from pathlib import Path
 
 import pytest
 from matplotlib.testing.compare import compare_images
+from matplotlib.text import Text
 
 from pipeline.figures import make_figure
 from pipeline.store.reader import open_reader
@@ -25,8 +26,8 @@ from pipeline.store.reader import open_reader
 BASELINES = Path(__file__).parent / "data" / "figure_baselines"
 UPDATE = os.environ.get("CASCADE_UPDATE_FIGURE_BASELINES") == "1"
 DPI = 50
-#: RMS tolerance (0-255 grey levels): the same libraries draw the same pixels; a little slack for
-#: anti-aliasing differences between freetype builds.
+#: RMS tolerance (0-255 grey levels): the same libraries draw the same pixels (text is left out,
+#: see _draw); a little slack for anti-aliasing differences between freetype builds.
 TOLERANCE = 2.0
 
 # name: (run, kind, selectors)
@@ -48,9 +49,20 @@ CASES: dict[str, tuple[str | None, str, dict]] = {
 
 
 def _draw(figure_runs, name: str):
+    """The figure without its text: glyphs (mathtext above all) were seen to rasterise
+    differently from one pytest process to another, so pixels compare the drawing (ranges,
+    markers, colours, layout) and tests/test_figures.py asserts the text on the artists."""
     run, kind, selectors = CASES[name]
     reader = open_reader(figure_runs[run]) if run else None
-    return make_figure(kind, reader, selectors).figure
+    fig = make_figure(kind, reader, selectors).figure
+    axes = [*fig.axes, *(child for ax in fig.axes for child in ax.child_axes)]
+    for ax in axes:  # (tick labels are made anew at each draw: switched off, not hidden)
+        ax.tick_params(
+            which="both", labelbottom=False, labeltop=False, labelleft=False, labelright=False
+        )
+    for text in fig.findobj(Text):
+        text.set_visible(False)
+    return fig
 
 
 @pytest.mark.parametrize("name", sorted(CASES))
