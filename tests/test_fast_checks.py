@@ -299,8 +299,11 @@ def test_resume_fingerprints_a_store_written_before_them(finished, tmp_path, mon
     copy = copy_of(finished, "exact", tmp_path)
     for name in (integrity.STORED_BYTES, integrity.LEVEL_STORED_BYTES):
         shutil.rmtree(copy / "integrity" / name)
+    # a store that old predates the layout checksums too (which record the fingerprint arrays)
+    root = zarr_io.open_root(copy, mode="r+")
+    del root[integrity.GROUP].attrs[integrity.LAYOUT_ATTR]
     zarr_io.consolidate(copy)
-    assert not integrity.has_fingerprints(copy)
+    assert not integrity.has_fingerprints(copy) and integrity.recorded_layout(copy) is None
     first = integrity.verify_run(copy, quick=True)
     assert first.decoded == [0, 1] and first.by_fingerprint == [] and first.damage == []
     _no_cluster(monkeypatch)
