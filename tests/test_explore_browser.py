@@ -207,7 +207,10 @@ def test_band_and_mass_limit_options_show_the_stores_count(exact_page, exact_tab
     p, t = exact_page, exact_table
     ratio = t["Mdot_ratio"].to_numpy()
     over = t["over_mass_limit"].to_numpy(dtype=bool)
-    assert 0 < over.sum() < len(t)
+    # Since evaluation version 2 a combination whose clumps all lie over the mass-loading limit
+    # has no peak, so the drawn table holds such points only for older stores; hiding them must
+    # leave exactly the others either way.
+    assert over.sum() < len(t)
     p.set_model(MODEL_NAMES["options"], "active", [])  # hide peaks above the limit
     assert p.shown() == int((~over).sum())
     assert set(p.column(MODEL_NAMES["points"], "over")) == {"no"}
