@@ -127,7 +127,8 @@ def test_event_stream_of_a_montecarlo_run(tmp_path, dask_client) -> None:
     assert any(
         e.eta_s is not None and e.current == "shard" for e in events if isinstance(e, TaskFinished)
     )
-    # a rerun finds everything done: no template, no compilation, nothing submitted
+    # a rerun finds everything done: no connection, template or compilation (only the resume's
+    # check of the stored regions), nothing submitted
     again = events_of(text, tmp_path, dask_client)
-    assert not any(isinstance(e, PhaseStarted) for e in again)
+    assert [e.phase for e in again if isinstance(e, PhaseStarted)] == ["check"]
     assert next(e for e in again if isinstance(e, TasksSubmitted)).totals == StageCounts()

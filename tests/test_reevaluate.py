@@ -56,6 +56,8 @@ def _as_version_1(fresh: Path, into: Path) -> Path:
         attrs.pop(key, None)
     group.attrs.clear()
     group.attrs.update(attrs)
+    # a version-1 store predates the layout checksums (metadata, coordinates, group attributes)
+    root["integrity"].attrs.pop(integrity.LAYOUT_ATTR, None)
     # the manifest of a version-1 store lists version 1's variables, with their checksums
     man = root["integrity"]
     names = [str(v) for v in np.asarray(man["imf_variable"][:]).ravel()]

@@ -31,7 +31,7 @@ class PhaseStarted:
     """A phase before the tasks that may take more than a second (connecting to the cluster,
     writing the store template, compiling kernels on the workers)."""
 
-    phase: str  # "connect", "template", "compile"
+    phase: str  # "connect", "template", "compile", "check" (a complete run's resume check)
     detail: str  # what is being done, for a human
 
 
