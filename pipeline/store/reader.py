@@ -463,7 +463,7 @@ class RunReader:
         evaluated), :data:`PEAK_VARIABLES` and ``N_peak`` (float) — NaN wherever there is no
         admissible peak, so masked combinations drop out of any plot — ``over_mass_limit``
         (forming probability only beyond the mass-loading limit) and, for evaluation version 2,
-        :data:`UNRESTRICTED_VARIABLES` (the peak without the limit; NaN where no level forms).
+        ``UNRESTRICTED_VARIABLES`` (the peak without the limit; NaN where no level forms).
         """
         self._check_labels(selectors)
         return self._peaks.sel(selectors)
