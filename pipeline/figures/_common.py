@@ -59,6 +59,19 @@ def output_format(path: str | os.PathLike) -> str:
     return FORMATS[suffix]
 
 
+def write_atomically(path: str | os.PathLike, data: bytes) -> Path:
+    """Write ``data`` to ``path`` atomically (a temporary file beside it, then a rename), so a
+    reader never sees half a page; returns the path."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    try:
+        tmp.write_bytes(data)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return path
+
+
 def save_figure(fig: Figure, path: str | os.PathLike) -> Path:
     """Write ``fig`` to ``path`` (format by extension) atomically: all of it or nothing."""
     path = Path(path)

@@ -21,7 +21,7 @@ from pathlib import Path
 from matplotlib.figure import Figure
 
 from pipeline.analysis.claims import DIFFERS, ClaimResult, Runs, check_claims
-from pipeline.figures._common import png_bytes, report_dpi, save_figure
+from pipeline.figures._common import png_bytes, report_dpi, save_figure, write_atomically
 from pipeline.figures.kinds import make_figure
 from pipeline.figures.report import STYLE
 from pipeline.store.reader import RunReader
@@ -200,15 +200,6 @@ def _provenance(readers: dict[str, RunReader], code_version: str, code_revision:
     )
 
 
-def _write_atomically(path: Path, data: bytes) -> None:
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    try:
-        tmp.write_bytes(data)
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
-
-
 def write_paper(
     runs: Runs,
     out_dir: str | os.PathLike,
@@ -239,7 +230,7 @@ def write_paper(
         # One PNG rendering serves the file and the page (at the page's size, so its fonts read
         # at their nominal size); the PDF is the print version.
         png = png_bytes(fig, dpi=report_dpi(fig))
-        _write_atomically(out / f"{pf.key}.png", png)
+        write_atomically(out / f"{pf.key}.png", png)
         save_figure(fig, out / f"{pf.key}.pdf")
         data = base64.b64encode(png).decode("ascii")
         log.info("paper figure %s drawn in %.1f s", pf.key, time.perf_counter() - t)
@@ -294,14 +285,7 @@ def write_paper(
         f"in {time.perf_counter() - t0:.1f} s.</p>",
         "</body></html>",
     ]
-    path = out / "paper.html"
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    try:
-        tmp.write_text("\n".join(parts), encoding="utf-8")
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
-    return path
+    return write_atomically(out / "paper.html", "\n".join(parts).encode("utf-8"))
 
 
 __all__ = ["PaperFigure", "paper_figures", "write_paper"]

@@ -21,7 +21,7 @@ from collections.abc import Callable, Sequence
 from functools import partial
 from pathlib import Path
 
-from pipeline.figures._common import fmt, png_bytes, report_dpi
+from pipeline.figures._common import fmt, png_bytes, report_dpi, write_atomically
 from pipeline.figures.explore import explorer_link_html
 from pipeline.figures.kinds import KINDS, Drawn, SelectionError, make_figure
 from pipeline.figures.peaks import PLAUSIBLE_BAND
@@ -302,15 +302,7 @@ def render_report(reader: RunReader) -> str:
 
 def write_report(reader: RunReader, path: str | os.PathLike) -> Path:
     """Render the report and write it to ``path`` atomically; returns the path."""
-    text = render_report(reader)
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    try:
-        tmp.write_text(text, encoding="utf-8")
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
-    return path
+    return write_atomically(path, render_report(reader).encode("utf-8"))
 
 
 __all__ = ["default_report_path", "render_report", "write_report"]
