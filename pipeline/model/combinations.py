@@ -102,7 +102,7 @@ class CombinationGrid:
     # Not compared: arrays have no truth value, and the mask follows from the sweep's rules.
     allowed: np.ndarray | None = field(default=None, compare=False)
 
-    def axis_values(self, name: str) -> tuple:
+    def axis_values(self, name: str) -> tuple[float | str, ...]:
         """Coordinate values of the dimension ``name`` (floats, or variant names)."""
         if name == THRESHOLD_AXIS.name:
             return tuple(v.name for v in self.thresholds)

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
@@ -82,7 +83,7 @@ def concentration_at_scale(
     a_au: float | None = None,
     bins: int = 2000,
     log10_range: tuple[float, float] = (-10.0, 10.0),
-) -> dict:
+) -> dict[str, Any]:
     """Concentration ``C`` exceeded by each fraction ``F`` of the particles at scale ``ell_km``.
 
     Returns a JSON-ready dict: ``St_L``, ``alpha``, ``region``, ``a_au``, ``level`` (nearest

@@ -28,13 +28,17 @@ the dynamic range of ``P`` (I_P of 1e-30 next to a bulk of order 1 is still exac
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numba
 import numpy as np
+import numpy.typing as npt
 from numpy.typing import ArrayLike
 
 from pipeline.model.grid import BinGrid
 from pipeline.model.parameters import DEFAULT_PARAMETERS
+
+F64 = npt.NDArray[np.float64]
 
 __all__ = [
     "PEAK_RULES",
@@ -100,7 +104,10 @@ def _suffix_sums(P: np.ndarray, C: np.ndarray, out: np.ndarray) -> None:  # prag
 
 
 @numba.njit(cache=True)
-def _extend_suffix_sums(P, C, out, row_done, row_to):  # pragma: no cover - numba
+def _extend_suffix_sums(
+    P: npt.NDArray[np.floating[Any]], C: npt.NDArray[np.float64], out: npt.NDArray[np.float64],
+    row_done: int, row_to: int,
+) -> None:  # fmt: skip  # pragma: no cover - numba
     """Continue :func:`_suffix_sums` downwards: ``out`` holds rows ``>= row_done``; fill rows
     ``row_to .. row_done - 1`` by the same recurrence (so the same bits as filling all)."""
     n_j = P.shape[1]
@@ -113,7 +120,9 @@ def _extend_suffix_sums(P, C, out, row_done, row_to):  # pragma: no cover - numb
 
 
 @numba.njit(cache=True)
-def _column_totals(P, C):  # pragma: no cover - numba
+def _column_totals(
+    P: npt.NDArray[np.floating[Any]], C: npt.NDArray[np.float64]
+) -> npt.NDArray[np.float64]:  # pragma: no cover - numba
     """Row 0 of :func:`_suffix_sums` (``sum_i P[i, j]`` and ``sum_i C_i P[i, j]``, summed from
     the top down as there, so the same bits) without storing the other rows."""
     n_i, n_j = P.shape
@@ -128,7 +137,9 @@ def _column_totals(P, C):  # pragma: no cover - numba
 
 
 @numba.njit(cache=True)
-def _first_region_row(c, s, lm, l1, l2, j_start):  # pragma: no cover - numba
+def _first_region_row(  # pragma: no cover - numba
+    c: F64, s: F64, lm: F64, l1: F64, l2: F64, j_start: npt.NDArray[np.integer[Any]]
+) -> int:
     """The lowest row any combination's region reaches (``len(c)`` if none): with the same
     float expressions as :func:`_region_sums_in_box`, whose row pointer for combination ``k``
     starts at the first row admitted in its first column and only moves up from there."""

@@ -4,12 +4,18 @@ and by FFT (docs/model.md#exact-solver)."""
 from __future__ import annotations
 
 import numpy as np
+import numpy.typing as npt
 from numba import njit
 from scipy import fft as sfft
 
+F64 = npt.NDArray[np.float64]
+
 
 @njit(cache=True, fastmath={"contract"})
-def _conv_rows_into(p, n1, k, out1, s1, out2, s2, row_offset, assign=False):
+def _conv_rows_into(
+    p: F64, n1: int, k: F64, out1: F64, s1: float, out2: F64, s2: float, row_offset: int,
+    assign: bool = False,
+) -> None:  # fmt: skip
     """``out1[row_offset + i + t, :n1] += s1 k[t] p[i, :n1]``, and the same into ``out2`` with
     ``s2``: direct convolution along axis 0 (C), both outputs from one pass over ``p``.
 
@@ -64,7 +70,7 @@ def _conv_rows_into(p, n1, k, out1, s1, out2, s2, row_offset, assign=False):
 
 
 @njit(cache=True, fastmath={"contract"})
-def _conv_cols_into(p, n1, k, out, col_offset):
+def _conv_cols_into(p: F64, n1: int, k: F64, out: F64, col_offset: int) -> None:
     """``out[i, col_offset + j + t] += k[t] p[i, j]`` for ``j < n1``: direct convolution along
     axis 1 (S), four taps per sweep over the row."""
     n0 = p.shape[0]
@@ -106,7 +112,10 @@ def _conv_cols_into(p, n1, k, out, col_offset):
 
 
 @njit(cache=True, fastmath={"contract"})
-def _series_rows_into(p, n1, amplitude, ratio, beyond, size, out1, s1, out2, s2, row_offset):
+def _series_rows_into(
+    p: F64, n1: int, amplitude: F64, ratio: F64, beyond: F64, size: int,
+    out1: F64, s1: float, out2: F64, s2: float, row_offset: int,
+) -> None:  # fmt: skip
     """``out1[row_offset + i + t, :n1] += s1 k[t] p[i, :n1]`` (and ``out2`` with ``s2``) for a
     kernel ``k[t] = sum_q amplitude[q] ratio[q]^(size - 1 - t)``, ``t < size``: along axis 0 (C)
     by recursion, in O(terms) per cell whatever the kernel's length.
@@ -154,7 +163,9 @@ def _series_rows_into(p, n1, amplitude, ratio, beyond, size, out1, s1, out2, s2,
 
 
 @njit(cache=True, fastmath={"contract"})
-def _series_cols_into(p, n1, amplitude, ratio, beyond, size, out, col_offset):
+def _series_cols_into(
+    p: F64, n1: int, amplitude: F64, ratio: F64, beyond: F64, size: int, out: F64, col_offset: int
+) -> None:
     """``out[i, col_offset + j + t] += k[t] p[i, j]`` for ``j < n1`` and the kernel of
     :func:`_series_rows_into`: the same recursion along axis 1 (S), right to left in each row.
 
@@ -199,7 +210,9 @@ _FEW_SEQUENCES = 4
 
 
 @njit(cache=True, fastmath={"contract"})
-def _series_cols_few(p, n1, amplitude, ratio, beyond, size, out, col_offset):
+def _series_cols_few(
+    p: F64, n1: int, amplitude: F64, ratio: F64, beyond: F64, size: int, out: F64, col_offset: int
+) -> None:
     """:func:`_series_cols_into` for at most four sequences (unused ones with amplitude 0)."""
     n0 = p.shape[0]
     nq = ratio.size
@@ -254,7 +267,9 @@ def _series_cols_few(p, n1, amplitude, ratio, beyond, size, out, col_offset):
 
 
 @njit(cache=True)
-def _add_clean_rows(a, length, rel, out1, s1, out2, s2, row_offset):
+def _add_clean_rows(
+    a: F64, length: int, rel: float, out1: F64, s1: float, out2: F64, s2: float, row_offset: int
+) -> float:
     """Add the first ``length`` rows of an FFT result ``a`` (convolved along axis 0) into
     ``out1``/``out2`` with scales ``s1``/``s2``, skipping values below ``rel`` times their
     column's maximum (round-off); return the sum of the skipped values."""
@@ -284,7 +299,7 @@ def _add_clean_rows(a, length, rel, out1, s1, out2, s2, row_offset):
 
 
 @njit(cache=True)
-def _add_clean_cols(a, length, rel, out, col_offset):
+def _add_clean_cols(a: F64, length: int, rel: float, out: F64, col_offset: int) -> float:
     """Add the first ``length`` columns of an FFT result ``a`` (convolved along axis 1) into
     ``out``, skipping values below ``rel`` times their row's maximum; return their sum."""
     n0 = a.shape[0]
@@ -308,7 +323,7 @@ def _add_clean_cols(a, length, rel, out, col_offset):
 
 
 @njit(cache=True)
-def _prune_bbox(p, tol):
+def _prune_bbox(p: F64, tol: float) -> tuple[float, int, int, int, int]:
     """Zero cells below ``tol``; return (sum removed, row_lo, row_hi, col_lo, col_hi) of the
     non-zero bounding box (empty box if everything is zero)."""
     n0, n1 = p.shape

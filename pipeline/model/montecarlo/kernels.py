@@ -8,6 +8,7 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 from llvmlite import ir
 from numba import njit, types
 from numba.core import cgutils
@@ -18,14 +19,16 @@ from pipeline.model.montecarlo.tables import _SCALE
 # numba passes an intrinsic's ``typingctx`` itself, so its call sites have one argument fewer than
 # its definition; typed as Any so a type checker does not count them.
 intrinsic: Any = _numba_intrinsic
+# the shard key: uint64 words (typed loosely, as the sampler builds it from a uint32 or uint64 seed)
+U64Array = npt.NDArray[np.unsignedinteger[Any]]
 
 
 @intrinsic
-def _bit_length(typingctx, x):
+def _bit_length(typingctx: Any, x: Any) -> tuple[Any, Any]:
     """Number of significant bits of a uint64 (``64 - ctlz(x)``), one LLVM instruction."""
     sig = types.int64(types.uint64)
 
-    def codegen(context, builder, signature, args):
+    def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
         (val,) = args
         lz = builder.ctlz(val, ir.Constant(ir.IntType(1), 0))
         return builder.sub(ir.Constant(ir.IntType(64), 64), lz)
@@ -57,7 +60,7 @@ def gamma_threshold(gamma: float) -> np.uint64:
 
 
 @njit(cache=True)
-def _mix64(z):
+def _mix64(z: np.uint64) -> np.uint64:
     """splitmix64 finaliser (a bijection of uint64)."""
     z = (z ^ (z >> _U30)) * _MIX1
     z = (z ^ (z >> _U27)) * _MIX2
@@ -65,12 +68,12 @@ def _mix64(z):
 
 
 @njit(cache=True)
-def _rotl(x, k):
+def _rotl(x: np.uint64, k: int) -> np.uint64:
     return (x << np.uint64(k)) | (x >> np.uint64(64 - k))
 
 
 @njit(cache=True)
-def _seed_cascade(key, c):
+def _seed_cascade(key: U64Array, c: int) -> tuple[np.uint64, np.uint64, np.uint64, np.uint64]:
     """xoshiro256** state of cascade ``c`` from the shard key (4 uint64 words)."""
     x = key[0] ^ _mix64(np.uint64(c) ^ key[1])
     x = x + _GOLDEN
@@ -85,7 +88,9 @@ def _seed_cascade(key, c):
 
 
 @njit(cache=True)
-def _next(s0, s1, s2, s3):
+def _next(
+    s0: np.uint64, s1: np.uint64, s2: np.uint64, s3: np.uint64
+) -> tuple[np.uint64, np.uint64, np.uint64, np.uint64, np.uint64]:
     """One xoshiro256** output and the new state."""
     out = _rotl(s1 * _U5, 7) * _U9
     t = s1 << _U17
@@ -99,7 +104,7 @@ def _next(s0, s1, s2, s3):
 
 
 @njit(cache=True)
-def _table_point(w):
+def _table_point(w: np.uint64) -> tuple[int, np.int64, np.float64]:
     """Table row ``lb``, sub-interval ``s`` and weight ``t`` for the top 52 bits of word ``w``.
 
     ``u = (k + 1/2) 2^-53 = j 2^-54`` with ``j = 2k + 1``; the bit length ``lb`` of ``j`` is the
@@ -114,12 +119,12 @@ def _table_point(w):
 
 
 @intrinsic
-def _select(typingctx, cond, a, b):
+def _select(typingctx: Any, cond: Any, a: Any, b: Any) -> tuple[Any, Any]:
     """``a if cond else b`` for floats as an LLVM ``select`` (branch-free: the choices made
     per split are random, so branches on them are mispredicted half of the time)."""
     sig = types.float64(types.boolean, types.float64, types.float64)
 
-    def codegen(context, builder, signature, args):
+    def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
         c, x, y = args
         return builder.select(c, x, y)
 
@@ -127,7 +132,10 @@ def _select(typingctx, cond, a, b):
 
 
 @njit(cache=True)
-def _pair_children(w1, w3, gamma_thr, c_small, c_large, s_small, s_large):
+def _pair_children(
+    w1: np.uint64, w3: np.uint64, gamma_thr: np.uint64,
+    c_small: float, c_large: float, s_small: float, s_large: float,
+) -> tuple[float, float, float, float]:  # fmt: skip
     """Increments ``(dC_kept, dS_kept, dC_other, dS_other)`` in log10 of one split.
 
     docs/model.md#anticorrelation: the larger-C child gets the larger S share with probability Gamma
@@ -152,12 +160,12 @@ def _pair_children(w1, w3, gamma_thr, c_small, c_large, s_small, s_large):
 
 
 @intrinsic
-def _prefetch_write(typingctx, arr, index):
+def _prefetch_write(typingctx: Any, arr: Any, index: Any) -> tuple[Any, Any]:
     """Ask the CPU to bring ``arr[index]`` (C-contiguous 1-D) into cache for writing
     (``llvm.prefetch``; a hint only, it never changes a value)."""
     sig = types.void(arr, index)
 
-    def codegen(context, builder, signature, args):
+    def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
         ary = context.make_array(signature.args[0])(context, builder, args[0])
         i8p = ir.IntType(8).as_pointer()
         ptr = builder.bitcast(builder.gep(ary.data, [args[1]]), i8p)
@@ -176,9 +184,13 @@ _BLOCK = 128  # splits drawn, then binned, together (see _run_cascades)
 
 @njit(cache=True)
 def _run_cascades(
-    key, c_begin, c_end, levels, n_p, tables, gamma_thr, lo, width, bins,
-    live_x, live_y, acc, carry, n_gen, under, over, off, carry_box,
-):  # fmt: skip
+    key: U64Array, c_begin: int, c_end: int, levels: int, n_p: int,
+    tables: npt.NDArray[np.float64], gamma_thr: np.uint64, lo: float, width: float, bins: int,
+    live_x: npt.NDArray[np.float64], live_y: npt.NDArray[np.float64],
+    acc: npt.NDArray[np.uint8], carry: npt.NDArray[np.uint32],
+    n_gen: npt.NDArray[np.int64], under: npt.NDArray[np.int64], over: npt.NDArray[np.int64],
+    off: npt.NDArray[np.int64], carry_box: npt.NDArray[np.int64],
+) -> None:  # fmt: skip
     """Run cascades ``c_begin .. c_end - 1`` of a shard, accumulating into ``acc`` etc.
 
     Counts are ``256 carry + acc`` (``acc`` uint8, ``carry`` uint32; see "Memory" above).
@@ -336,7 +348,7 @@ def _run_cascades(
 
 
 @njit(cache=True)
-def _occupied_box(plane):
+def _occupied_box(plane: npt.NDArray[Any]) -> tuple[int, int, int, int]:
     """``(r0, r1, c0, c1)`` inclusive bounding box of the non-zero bins of ``plane``.
 
     ``r1 = -1`` when the plane is empty. Scanning after the run is cheaper than tracking the box
