@@ -120,7 +120,9 @@ def test_decode_plane_gives_what_zarr_reads(tmp_path, bins, dtype) -> None:
         assert np.array_equal(np.signbit(got), np.signbit(want))
         # the checksum from the written parts equals the one of the whole plane
         nonzero = any(bool(w.any()) for w in written)
-        assert integrity._checksum_of_plane(got, nonzero, []) == integrity.plane_checksum(want)
+        assert integrity.decode._checksum_of_plane(got, nonzero, []) == integrity.plane_checksum(
+            want
+        )
         # what was not reported written is the fill value: clearing the written parts (views
         # of the plane) leaves no bit set
         for w in written:

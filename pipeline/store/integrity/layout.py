@@ -1,0 +1,255 @@
+"""Checksums of what a reader gets besides the regions' values: metadata and coordinates."""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import zarr
+
+from pipeline.store import zarr_io
+from pipeline.store.integrity.checksums import (
+    GROUP,
+    DamagedRunError,
+    _chunk_file,
+    _error,
+    content_checksum,
+)
+
+log = logging.getLogger(__name__)
+
+# ---------------------------------------------------------------- metadata and coordinates
+#
+# What a reader receives besides the regions' values: every array's metadata (dtype, shape,
+# chunking, codecs, fill value and attributes such as ``scale_factor``, ``add_offset``,
+# ``_FillValue`` or ``units``, which change the values xarray decodes), the same metadata in
+# the consolidated copy that readers use, the groups' attributes, and the values of the arrays
+# the template writes whole (coordinates, cell bounds, thresholds). All of them are fixed when
+# the template is written, so their checksums are recorded then, as attributes of the manifest
+# group: one entry per array (or group), each checked on its own.
+
+LAYOUT_ATTR = "layout_checksums"
+LAYOUT_GROUPS = ("cascade", "imf", GROUP)
+_MUTABLE_GROUP_ATTRS = frozenset({zarr_io.COMPLETE_ATTR})  # written as regions complete
+
+
+@dataclass(frozen=True)
+class LayoutDamage:
+    """One array or group whose metadata or written-once values differ from those recorded."""
+
+    path: str
+    what: str
+    repairable: bool = True  # a re-run can rewrite it from the spec's template
+
+    def describe(self) -> str:
+        return f"{self.path}: {self.what}"
+
+
+def _digest(obj: Any) -> str:
+    import hashlib
+    import json
+
+    text = json.dumps(obj, sort_keys=True, default=str, allow_nan=True)
+    return hashlib.sha256(text.encode()).hexdigest()[:32]
+
+
+def _array_metadata_digest(arr: zarr.Array[Any]) -> str:
+    return _digest(arr.metadata.to_dict())
+
+
+def _group_attrs_digest(attrs: Mapping[str, Any]) -> str:
+    return _digest({k: v for k, v in attrs.items() if k not in _MUTABLE_GROUP_ATTRS})
+
+
+def is_written_once(arr: zarr.Array[Any]) -> bool:
+    """Whether the template writes ``arr`` whole (a coordinate or other per-axis table): every
+    array without a ``St_L`` axis, and the ``St_L`` coordinate itself. The others are filled
+    region by region and covered by the per-region checksums."""
+    dims = tuple(getattr(arr.metadata, "dimension_names", None) or ())
+    # (by name: a per-St_L table such as the stored-bytes fingerprints is filled region by
+    # region, like the planes)
+    return "St_L" not in dims or (dims == ("St_L",) and arr.basename == "St_L")
+
+
+def _values_digest(arr: zarr.Array[Any]) -> str:
+    return f"{int(content_checksum(np.asarray(arr[...]))):016x}"
+
+
+def layout_checksums(store: Path) -> dict[str, dict[str, str]]:
+    """The checksums :func:`record_layout` records, computed from ``store`` as it is now:
+    ``{"metadata": {path: digest}, "values": {path: digest}, "groups": {group: digest}}``."""
+    root = zarr_io.open_root(Path(store), mode="r")
+    out: dict[str, dict[str, str]] = {"metadata": {}, "values": {}, "groups": {}}
+    for group in LAYOUT_GROUPS:
+        g = root[group]
+        assert isinstance(g, zarr.Group)
+        if group != GROUP:  # (the manifest group's own attributes hold these checksums)
+            out["groups"][group] = _group_attrs_digest(g.attrs.asdict())
+        for name, arr in g.arrays():
+            path = f"{group}/{name}"
+            out["metadata"][path] = _array_metadata_digest(arr)
+            if is_written_once(arr):
+                out["values"][path] = _values_digest(arr)
+    return out
+
+
+def record_layout(store: Path) -> None:
+    """Record the checksums of every array's metadata and written-once values, and of the
+    groups' attributes (the template is complete; before consolidating it)."""
+    import json
+
+    sums = layout_checksums(store)
+    g = zarr_io.open_root(Path(store), mode="r+")[GROUP]
+    g.attrs[LAYOUT_ATTR] = json.dumps(sums, sort_keys=True)
+
+
+def recorded_layout(store: Path) -> dict[str, dict[str, str]] | None:
+    """The recorded layout checksums, or None for a store written before they were recorded."""
+    import json
+
+    try:
+        g = zarr_io.open_root(Path(store), mode="r")[GROUP]
+    except KeyError:
+        return None
+    text = g.attrs.get(LAYOUT_ATTR)
+    if text is None:
+        return None
+    return dict(json.loads(str(text)))
+
+
+def _open_metadata(store: Path, path: str) -> tuple[zarr.Array[Any] | None, str | None]:
+    """The array at ``path`` opened from its own metadata, or the reason it cannot be."""
+    meta = Path(store) / path / "zarr.json"
+    if not meta.exists():
+        return None, "missing (no zarr.json)"
+    try:
+        import json
+
+        json.loads(meta.read_text())
+    except (ValueError, UnicodeDecodeError) as err:
+        return None, f"zarr.json is not valid JSON ({_error(err)})"
+    try:
+        return zarr_io.open_array(Path(store), path, mode="r"), None
+    except Exception as err:  # zarr's own errors for metadata it cannot parse
+        return None, f"zarr.json cannot be read by zarr ({_error(err)})"
+
+
+def _consolidated(store: Path) -> tuple[dict[str, Any] | None, str | None]:
+    """The consolidated metadata readers use (path -> metadata), or why it cannot be read.
+    ``({}, None)`` when the store has none (readers then use every array's own)."""
+    import json
+    import warnings
+
+    try:
+        root = json.loads((Path(store) / "zarr.json").read_text())
+    except (OSError, ValueError, UnicodeDecodeError) as err:
+        return None, f"zarr.json cannot be read ({_error(err)})"
+    if not isinstance(root, dict) or root.get("consolidated_metadata") is None:
+        return {}, None
+    try:
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", message=".*[Cc]onsolidated metadata.*")
+            g = zarr.open_group(str(store), mode="r", use_consolidated=True)
+        cm = g.metadata.consolidated_metadata
+        return (dict(cm.flattened_metadata) if cm is not None else {}), None
+    except Exception as err:
+        return None, f"consolidated metadata cannot be read ({_error(err)})"
+
+
+def verify_array_layout(
+    store: Path,
+    path: str,
+    recorded: Mapping[str, Mapping[str, str]],
+    consolidated: Mapping[str, Any],
+) -> list[LayoutDamage]:
+    """Check one recorded array: its own metadata, its consolidated copy, its written-once
+    values (independent of every other array, so arrays can be checked in parallel)."""
+    out: list[LayoutDamage] = []
+    arr, problem = _open_metadata(store, path)
+    want = recorded["metadata"][path]
+    if arr is None:
+        return [LayoutDamage(path, f"metadata {problem}")]
+    if _array_metadata_digest(arr) != want:
+        out.append(LayoutDamage(path, "metadata (zarr.json) differs from the one recorded"))
+    if consolidated:
+        copy = consolidated.get(path)
+        if copy is None:
+            out.append(LayoutDamage(path, "missing from the consolidated metadata"))
+        elif _digest(copy.to_dict()) != want:
+            out.append(LayoutDamage(path, "consolidated metadata differs from the one recorded"))
+    if path in recorded["values"] and not out:
+        try:
+            ok = _values_digest(arr) == recorded["values"][path]
+        except Exception as err:
+            out.append(LayoutDamage(path, f"values cannot be decoded ({_error(err)})"))
+        else:
+            if not ok:
+                missing = [
+                    arr.metadata.encode_chunk_key(c)
+                    for c in np.ndindex(*arr.cdata_shape)
+                    if not _chunk_file(store, path, arr, tuple(c)).exists()
+                ]
+                what = (
+                    f"chunk {', '.join(missing)} missing (reads as fill values)"
+                    if missing
+                    else "values differ from those recorded when the template was written"
+                )
+                out.append(LayoutDamage(path, what))
+    return out
+
+
+def verify_layout(store: Path) -> list[LayoutDamage] | None:
+    """Every array's metadata (its own and the consolidated copy), written-once values and the
+    groups' attributes against the checksums recorded with the template; None when the store
+    records none (written by an older version). Arrays added since are named too."""
+    store = Path(store)
+    recorded = recorded_layout(store)
+    if recorded is None:
+        return None
+    consolidated, problem = _consolidated(store)
+    out: list[LayoutDamage] = []
+    if consolidated is None:
+        out.append(LayoutDamage("zarr.json", str(problem)))
+        consolidated = {}
+    for path in sorted(recorded["metadata"]):
+        out += verify_array_layout(store, path, recorded, consolidated)
+    root = zarr_io.open_root(store, mode="r")
+    for group, want in sorted(recorded["groups"].items()):
+        try:
+            g = root[group]
+            got = _group_attrs_digest(g.attrs.asdict())
+        except Exception as err:
+            out.append(LayoutDamage(group, f"group cannot be read ({_error(err)})"))
+            continue
+        if got != want:
+            out.append(LayoutDamage(group, "group attributes differ from those recorded"))
+        if consolidated and group in consolidated:
+            attrs = dict(getattr(consolidated[group], "attributes", {}) or {})
+            if _group_attrs_digest(attrs) != want:
+                out.append(
+                    LayoutDamage(group, "consolidated group attributes differ from those recorded")
+                )
+        # (listed from the directory, not by zarr, which would parse every member's metadata)
+        for member in sorted((store / group).iterdir()):
+            path, name = f"{group}/{member.name}", member.name
+            known = path in recorded["metadata"] or name == "complete"  # (older layout's flags)
+            if (member / "zarr.json").is_file() and not known:
+                what = "an array the run did not create"
+                out.append(LayoutDamage(path, what, repairable=False))
+    return out
+
+
+def raise_if_layout_damaged(store: Path) -> None:
+    """Raise DamagedRunError naming every array whose metadata or coordinates were changed."""
+    damage = verify_layout(store)
+    if damage:
+        raise DamagedRunError(
+            f"{store}: damaged: "
+            + "; ".join(d.describe() for d in damage)
+            + ". `cascade run` of its spec rewrites them from its template (or open with "
+            "verify=False)"
+        )

@@ -1,0 +1,252 @@
+"""The checksum manifest (the ``integrity`` group) and the check of completed regions through
+zarr: mass identity and checksum of every cube plane, checksum of every imf region."""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import zarr
+
+from pipeline.store import zarr_io
+from pipeline.store.integrity.checksums import (
+    CASCADE_CHECKSUM,
+    GROUP,
+    IMF_CHECKSUM,
+    Damage,
+    DamagedRunError,
+    _content_problem,
+    _error,
+    _read,
+    content_checksum,
+    exact_plane_problem,
+    montecarlo_plane_problem,
+    plane_checksum,
+)
+
+log = logging.getLogger(__name__)
+
+# ---------------------------------------------------------------- the manifest group
+
+
+def create_manifest(
+    store: Path, St_L: Sequence[float], levels: Sequence[int], imf_variables: Sequence[str]
+) -> None:
+    """Write the ``integrity`` group's template (no checksum recorded yet)."""
+    import dask.array as da
+    import xarray as xr
+
+    n_st, n_lev, n_var = len(St_L), len(levels), len(imf_variables)
+    ds = xr.Dataset(
+        {
+            CASCADE_CHECKSUM: (
+                ("St_L", "N"),
+                da.zeros((n_st, n_lev), dtype=np.uint64, chunks=(1, n_lev)),
+                {"long_name": "CRC-32C (+2^32) of each cube plane and its per-level values"},
+            ),
+            IMF_CHECKSUM: (
+                ("St_L", "imf_variable"),
+                da.zeros((n_st, n_var), dtype=np.uint64, chunks=(1, n_var)),
+                {"long_name": "CRC-32C (+2^32) of each imf variable's St_L region"},
+            ),
+        },
+        coords={
+            # ascending, as in the cube and imf groups: one position per St_L label in all three
+            "St_L": ("St_L", np.sort(np.asarray(St_L, dtype=np.float64)), {"units": "1"}),
+            "N": ("N", np.asarray(levels, dtype=np.int64), {"units": "1"}),
+            "imf_variable": (
+                "imf_variable",
+                np.array(list(imf_variables), dtype=object),
+                {"long_name": "variable of the imf group"},
+            ),
+        },
+    )
+    ds.attrs["description"] = (
+        "written by the task that writes each region; `cascade verify` compares them"
+    )
+    zarr_io.write_template(ds, store, GROUP)
+
+
+def replace_imf_manifest(store: Path, imf_variables: Sequence[str]) -> None:
+    """Replace the ``imf`` part of the manifest (variable names, no checksum recorded) for a
+    re-evaluated ``imf`` group of another variable set
+    (:func:`pipeline.sweep.reuse.reevaluate_store`); the cube's checksums are kept."""
+
+    root = zarr_io.open_root(Path(store), mode="r+")
+    group = root[GROUP]
+    assert isinstance(group, zarr.Group)
+    cascade_sums = group[CASCADE_CHECKSUM]
+    assert isinstance(cascade_sums, zarr.Array)
+    n_st = int(cascade_sums.shape[0])
+    for name in (IMF_CHECKSUM, "imf_variable"):
+        if name in group:
+            del group[name]
+    names = group.create_array(
+        "imf_variable", shape=(len(imf_variables),), dtype=str, dimension_names=("imf_variable",)
+    )
+    names[:] = np.array(list(imf_variables), dtype=str)
+    names.attrs["long_name"] = "variable of the imf group"
+    checksum = group.create_array(
+        IMF_CHECKSUM,
+        shape=(n_st, len(imf_variables)),
+        chunks=(1, len(imf_variables)),
+        dtype=np.uint64,
+        fill_value=0,
+        dimension_names=("St_L", "imf_variable"),
+    )
+    checksum.attrs["long_name"] = "CRC-32C (+2^32) of each imf variable's St_L region"
+
+
+def has_manifest(store: Path) -> bool:
+    return (Path(store) / GROUP / CASCADE_CHECKSUM / "zarr.json").exists()
+
+
+def record_cascade_checksums(store: Path, st_index: int, checksums: np.ndarray) -> None:
+    """Record the plane checksums of one ``St_L`` (its own chunk of the manifest)."""
+    arr = zarr_io.open_array(store, f"{GROUP}/{CASCADE_CHECKSUM}")
+    arr[st_index] = np.asarray(checksums, dtype=np.uint64)
+
+
+def record_imf_checksums(store: Path, st_index: int, checksums: dict[str, np.uint64]) -> None:
+    """Record the checksum of each imf variable's region of one ``St_L``."""
+    names = [str(v) for v in np.asarray(_read(store, f"{GROUP}/imf_variable")[:]).ravel()]
+    arr = zarr_io.open_array(store, f"{GROUP}/{IMF_CHECKSUM}")
+    arr[st_index] = np.array([checksums[n] for n in names], dtype=np.uint64)
+
+
+def verify_cascade_region(store: Path, st_index: int) -> list[Damage]:
+    """Mass identity and checksum of every plane of one ``St_L`` of the cube."""
+    store = Path(store)
+    St_L = float(np.asarray(_read(store, "cascade/St_L")[st_index]))
+    levels = np.asarray(_read(store, "cascade/N")[:])
+    method = zarr_io.open_root(store, mode="r")["cascade"].attrs["method"]
+    manifest = has_manifest(store)
+    out: list[Damage] = []
+
+    def damage(k: int | None, what: str) -> None:
+        out.append(Damage("cascade", st_index, St_L, None if k is None else int(levels[k]), what))
+
+    recorded = None
+    n_samples = under = over = off = np.zeros(0)
+    has_off = True
+    try:
+        if manifest:
+            recorded = np.asarray(_read(store, f"{GROUP}/{CASCADE_CHECKSUM}")[st_index])
+        if method == "montecarlo":
+            name = "cascade/counts"
+            n_samples = np.asarray(_read(store, "cascade/n_samples")[st_index])
+            under = np.asarray(_read(store, "cascade/underflow")[st_index])
+            over = np.asarray(_read(store, "cascade/overflow")[st_index])
+            # stores written before off_grid was counted: only its bounds can be checked
+            has_off = (store / "cascade" / "off_grid" / "zarr.json").exists()
+            if has_off:
+                off = np.asarray(_read(store, "cascade/off_grid")[st_index])
+            per_level = [n_samples, under, over] + ([off] if has_off else [])
+        else:
+            name = "cascade/probability"
+            off = np.asarray(_read(store, "cascade/off_grid_probability")[st_index])
+            per_level = [off]
+        data = _read(store, name)
+    except Exception as err:  # an undecodable per-St_L array: the whole region is damaged
+        damage(None, f"cannot read the region's per-level arrays ({type(err).__name__}: {err})")
+        return out
+    for k in range(levels.size):
+        try:
+            plane = np.asarray(data[st_index, k])
+        except Exception as err:
+            damage(k, f"{name}: chunk cannot be decoded ({type(err).__name__}: {err})")
+            continue
+        if method == "montecarlo":
+            problem = montecarlo_plane_problem(
+                int(plane.sum(dtype=np.uint64)),
+                int(n_samples[k]),
+                int(off[k]) if has_off else None,
+                under[k],
+                over[k],
+            )
+        else:
+            problem = exact_plane_problem(
+                float(plane.sum(dtype=np.float64)), float(off[k]), plane.dtype
+            )
+        if problem:
+            damage(k, problem)
+        if recorded is not None:
+            if recorded[k] == 0:
+                damage(k, f"no checksum recorded in {GROUP}/{CASCADE_CHECKSUM}")
+            elif plane_checksum(plane, *(p[k] for p in per_level)) != recorded[k]:
+                damage(k, _content_problem(store, name, data, (st_index, k, 0, 0)))
+    return out
+
+
+def verify_imf_region(store: Path, st_index: int) -> list[Damage]:
+    """Checksum of every imf variable's region of one ``St_L``."""
+    return _verify_imf_regions(Path(store), [int(st_index)])
+
+
+def _verify_imf_regions(store: Path, st_indices: Sequence[int]) -> list[Damage]:
+    """Checksums of the imf regions ``st_indices``: each array is opened once and read in one
+    call for all of them (``open_run`` verifies every region; opening and reading per region
+    cost several times the checksums), per region only where that read fails."""
+    if not has_manifest(store) or not len(st_indices):
+        return []
+    St_L = np.asarray(_read(store, "imf/St_L")[:])
+    names = [str(v) for v in np.asarray(_read(store, f"{GROUP}/imf_variable")[:]).ravel()]
+    recorded = np.asarray(_read(store, f"{GROUP}/{IMF_CHECKSUM}")[:])
+    out = []
+    for j, name in enumerate(names):
+        path = f"imf/{name}"
+        try:
+            arr = _read(store, path)
+        except Exception as err:  # its metadata is unreadable: every region of it is damaged
+            what = f"{path}: cannot be opened ({_error(err)})"
+            out += [Damage("imf", i, float(St_L[i]), None, what) for i in st_indices]
+            continue
+        try:
+            whole: np.ndarray | None = np.asarray(arr[:])
+        except Exception:  # some chunk is undecodable: find which, region by region
+            whole = None
+        for i in st_indices:
+            want = recorded[i, j]
+            if want == 0:
+                out.append(Damage("imf", i, float(St_L[i]), None, f"{path}: no checksum recorded"))
+                continue
+            try:
+                values = whole[i] if whole is not None else np.asarray(arr[i])
+            except Exception as err:
+                what = f"{path}: chunk cannot be decoded ({type(err).__name__}: {err})"
+                out.append(Damage("imf", i, float(St_L[i]), None, what))
+                continue
+            if content_checksum(values) != want:
+                coords = (i,) + (0,) * (arr.ndim - 1)
+                what = _content_problem(store, path, arr, coords)
+                out.append(Damage("imf", i, float(St_L[i]), None, what))
+    # in region order, as verifying them one by one reports them
+    return sorted(out, key=lambda d: d.st_index)
+
+
+def raise_if_imf_damaged(store: Path) -> None:
+    """Raise DamagedRunError naming every damaged completed region of the ``imf`` group."""
+    store = Path(store)
+    if not has_manifest(store):
+        return
+    done = zarr_io.completed_flags(store, "imf")
+    damage = _verify_imf_regions(store, [int(i) for i in np.flatnonzero(done)])
+    if damage:
+        raise DamagedRunError(
+            f"{store}: damaged: "
+            + "; ".join(d.describe() for d in damage)
+            + ". `cascade run` of its spec recomputes them (or open with verify=False)"
+        )
+
+
+def verify_store(store: Path) -> tuple[list[Damage], dict[str, np.ndarray]]:
+    """Check every completed region of a run; return ``(damage, completion flags per group)``."""
+    store = Path(store)
+    done = {g: zarr_io.completed_flags(store, g) for g in ("cascade", "imf")}
+    damage: list[Damage] = []
+    for i in np.flatnonzero(done["cascade"]):
+        damage += verify_cascade_region(store, int(i))
+    damage += _verify_imf_regions(store, [int(i) for i in np.flatnonzero(done["imf"])])
+    return damage, done
