@@ -5,11 +5,13 @@ from __future__ import annotations
 import warnings
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
-import xarray as xr
 import zarr
+
+if TYPE_CHECKING:  # (xarray only writes templates: the checks that read a store never load it)
+    import xarray as xr
 
 
 def write_template(ds: xr.Dataset, store: Path, group: str) -> None:
@@ -38,6 +40,65 @@ Mode = Literal["r", "r+", "a", "w", "w-"]
 def open_array(store: Path, path: str, mode: Mode = "r+") -> zarr.Array:
     """Open one array of the store by its path inside the store (e.g. ``cascade/counts``)."""
     return zarr.open_array(str(store), path=path, mode=mode)
+
+
+# Each synchronous zarr call is one trip to zarr's event-loop thread and back: ~1 ms on an idle
+# machine, several on a loaded one, more than opening or reading a small array costs. The checks
+# that open or read dozens of small arrays (docs/integrity-checks.md: every open_run makes them)
+# do it in one trip with these two.
+
+
+def open_arrays(store: Path, paths: Sequence[str]) -> list[zarr.Array[Any] | Exception]:
+    """Open the arrays at ``paths`` read-only, concurrently in one trip to zarr's event loop;
+    for an array zarr cannot open, the exception :func:`open_array` would raise."""
+    import asyncio
+
+    import zarr.api.asynchronous as zarr_async
+    from zarr.core.sync import sync
+    from zarr.storage import LocalStore
+
+    local = LocalStore(str(store), read_only=True)
+
+    async def open_all() -> list[Any]:
+        return await asyncio.gather(
+            *(zarr_async.open_array(store=local, path=p, mode="r") for p in paths),
+            return_exceptions=True,
+        )
+
+    return [_array_or_error(r) for r in sync(open_all())]
+
+
+def read_arrays(arrays: Sequence[zarr.Array[Any]]) -> list[np.ndarray | Exception]:
+    """Every value of each array (as ``arr[...]`` reads them), concurrently in one trip to
+    zarr's event loop; for an array that cannot be read, the exception reading it raised."""
+    import asyncio
+
+    from zarr.core.sync import sync
+
+    async def read_all() -> list[Any]:
+        return await asyncio.gather(
+            *(a.async_array.getitem(...) for a in arrays), return_exceptions=True
+        )
+
+    return [r if isinstance(r, Exception) else np.asarray(r) for r in _reraise(sync(read_all()))]
+
+
+def _reraise(results: list[Any]) -> list[Any]:
+    # (gather returns KeyboardInterrupt, cancellation and the like too: those are not damage)
+    for r in results:
+        if isinstance(r, BaseException) and not isinstance(r, Exception):
+            raise r
+    return results
+
+
+def _array_or_error(result: Any) -> zarr.Array[Any] | Exception:
+    if isinstance(result, BaseException):
+        _reraise([result])
+        assert isinstance(result, Exception)
+        return result
+    if not isinstance(result, zarr.AsyncArray):
+        return TypeError(f"{result!r} is not an array")
+    return zarr.Array(result)
 
 
 def open_root(store: Path, mode: Mode = "r+") -> zarr.Group:

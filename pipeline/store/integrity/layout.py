@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import logging
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -75,8 +75,8 @@ def is_written_once(arr: zarr.Array[Any]) -> bool:
     return "St_L" not in dims or (dims == ("St_L",) and arr.basename == "St_L")
 
 
-def _values_digest(arr: zarr.Array[Any]) -> str:
-    return f"{int(content_checksum(np.asarray(arr[...]))):016x}"
+def _values_digest(values: np.ndarray) -> str:
+    return f"{int(content_checksum(values)):016x}"
 
 
 def layout_checksums(store: Path) -> dict[str, dict[str, str]]:
@@ -93,7 +93,7 @@ def layout_checksums(store: Path) -> dict[str, dict[str, str]]:
             path = f"{group}/{name}"
             out["metadata"][path] = _array_metadata_digest(arr)
             if is_written_once(arr):
-                out["values"][path] = _values_digest(arr)
+                out["values"][path] = _values_digest(np.asarray(arr[...]))
     return out
 
 
@@ -121,21 +121,38 @@ def recorded_layout(store: Path) -> dict[str, dict[str, str]] | None:
     return dict(json.loads(str(text)))
 
 
-def _open_metadata(store: Path, path: str) -> tuple[zarr.Array[Any] | None, str | None]:
-    """The array at ``path`` opened from its own metadata, or the reason it cannot be."""
+def _metadata_file_problem(store: Path, path: str) -> str | None:
+    """Why the array at ``path`` has no readable ``zarr.json`` (missing, not JSON), or None."""
+    import json
+
     meta = Path(store) / path / "zarr.json"
     if not meta.exists():
-        return None, "missing (no zarr.json)"
+        return "missing (no zarr.json)"
     try:
-        import json
-
         json.loads(meta.read_text())
     except (ValueError, UnicodeDecodeError) as err:
-        return None, f"zarr.json is not valid JSON ({_error(err)})"
-    try:
-        return zarr_io.open_array(Path(store), path, mode="r"), None
-    except Exception as err:  # zarr's own errors for metadata it cannot parse
-        return None, f"zarr.json cannot be read by zarr ({_error(err)})"
+        return f"zarr.json is not valid JSON ({_error(err)})"
+    return None
+
+
+def _open_metadata_all(
+    store: Path, paths: Sequence[str]
+) -> dict[str, tuple[zarr.Array[Any] | None, str | None]]:
+    """Each array of ``paths`` opened from its own metadata, or the reason it cannot be (all
+    opened in one trip to zarr's event loop: opening them one by one cost most of an
+    ``open_run``)."""
+    out: dict[str, tuple[zarr.Array[Any] | None, str | None]] = {}
+    for path in paths:
+        problem = _metadata_file_problem(store, path)
+        if problem is not None:
+            out[path] = (None, problem)
+    readable = [p for p in paths if p not in out]
+    for path, arr in zip(readable, zarr_io.open_arrays(Path(store), readable), strict=True):
+        if isinstance(arr, Exception):  # zarr's own errors for metadata it cannot parse
+            out[path] = (None, f"zarr.json cannot be read by zarr ({_error(arr)})")
+        else:
+            out[path] = (arr, None)
+    return out
 
 
 def _consolidated(store: Path) -> tuple[dict[str, Any] | None, str | None]:
@@ -160,19 +177,18 @@ def _consolidated(store: Path) -> tuple[dict[str, Any] | None, str | None]:
         return None, f"consolidated metadata cannot be read ({_error(err)})"
 
 
-def verify_array_layout(
-    store: Path,
+def _metadata_damage(
     path: str,
+    opened: tuple[zarr.Array[Any] | None, str | None],
     recorded: Mapping[str, Mapping[str, str]],
     consolidated: Mapping[str, Any],
 ) -> list[LayoutDamage]:
-    """Check one recorded array: its own metadata, its consolidated copy, its written-once
-    values (independent of every other array, so arrays can be checked in parallel)."""
-    out: list[LayoutDamage] = []
-    arr, problem = _open_metadata(store, path)
+    """The damage to one array's own metadata and its consolidated copy."""
+    arr, problem = opened
     want = recorded["metadata"][path]
     if arr is None:
         return [LayoutDamage(path, f"metadata {problem}")]
+    out: list[LayoutDamage] = []
     if _array_metadata_digest(arr) != want:
         out.append(LayoutDamage(path, "metadata (zarr.json) differs from the one recorded"))
     if consolidated:
@@ -181,25 +197,60 @@ def verify_array_layout(
             out.append(LayoutDamage(path, "missing from the consolidated metadata"))
         elif _digest(copy.to_dict()) != want:
             out.append(LayoutDamage(path, "consolidated metadata differs from the one recorded"))
-    if path in recorded["values"] and not out:
-        try:
-            ok = _values_digest(arr) == recorded["values"][path]
-        except Exception as err:
-            out.append(LayoutDamage(path, f"values cannot be decoded ({_error(err)})"))
-        else:
-            if not ok:
-                missing = [
-                    arr.metadata.encode_chunk_key(c)
-                    for c in np.ndindex(*arr.cdata_shape)
-                    if not _chunk_file(store, path, arr, tuple(c)).exists()
-                ]
-                what = (
-                    f"chunk {', '.join(missing)} missing (reads as fill values)"
-                    if missing
-                    else "values differ from those recorded when the template was written"
-                )
-                out.append(LayoutDamage(path, what))
     return out
+
+
+def _values_damage(
+    store: Path, path: str, arr: zarr.Array[Any], values: np.ndarray | Exception, want: str
+) -> list[LayoutDamage]:
+    """The damage to one written-once array's values (``values``: as read, or why they could
+    not be)."""
+    if isinstance(values, Exception):
+        return [LayoutDamage(path, f"values cannot be decoded ({_error(values)})")]
+    if _values_digest(values) == want:
+        return []
+    missing = [
+        arr.metadata.encode_chunk_key(c)
+        for c in np.ndindex(*arr.cdata_shape)
+        if not _chunk_file(store, path, arr, tuple(c)).exists()
+    ]
+    what = (
+        f"chunk {', '.join(missing)} missing (reads as fill values)"
+        if missing
+        else "values differ from those recorded when the template was written"
+    )
+    return [LayoutDamage(path, what)]
+
+
+def _arrays_damage(
+    store: Path,
+    paths: Sequence[str],
+    recorded: Mapping[str, Mapping[str, str]],
+    consolidated: Mapping[str, Any],
+) -> list[LayoutDamage]:
+    """:func:`verify_array_layout` of each of ``paths``, in that order, with the arrays opened
+    and their written-once values read in one trip to zarr's event loop each."""
+    opened = _open_metadata_all(store, paths)
+    damage = {p: _metadata_damage(p, opened[p], recorded, consolidated) for p in paths}
+    # (values only of arrays whose metadata is intact: changed metadata may make a read huge)
+    to_read = [p for p in paths if p in recorded["values"] and not damage[p]]
+    arrays = [opened[p][0] for p in to_read]
+    assert all(a is not None for a in arrays)  # (intact metadata: opened)
+    readable = [a for a in arrays if a is not None]
+    for path, arr, values in zip(to_read, readable, zarr_io.read_arrays(readable), strict=True):
+        damage[path] = _values_damage(store, path, arr, values, recorded["values"][path])
+    return [d for p in paths for d in damage[p]]
+
+
+def verify_array_layout(
+    store: Path,
+    path: str,
+    recorded: Mapping[str, Mapping[str, str]],
+    consolidated: Mapping[str, Any],
+) -> list[LayoutDamage]:
+    """Check one recorded array: its own metadata, its consolidated copy, its written-once
+    values (independent of every other array, so arrays can be checked in parallel)."""
+    return _arrays_damage(store, [path], recorded, consolidated)
 
 
 def verify_layout(store: Path) -> list[LayoutDamage] | None:
@@ -215,8 +266,7 @@ def verify_layout(store: Path) -> list[LayoutDamage] | None:
     if consolidated is None:
         out.append(LayoutDamage("zarr.json", str(problem)))
         consolidated = {}
-    for path in sorted(recorded["metadata"]):
-        out += verify_array_layout(store, path, recorded, consolidated)
+    out += _arrays_damage(store, sorted(recorded["metadata"]), recorded, consolidated)
     root = zarr_io.open_root(store, mode="r")
     for group, want in sorted(recorded["groups"].items()):
         try:

@@ -6,6 +6,7 @@ from __future__ import annotations
 import logging
 from collections.abc import Sequence
 from pathlib import Path
+from typing import TypeVar
 
 import numpy as np
 import zarr
@@ -27,6 +28,7 @@ from pipeline.store.integrity.checksums import (
 )
 
 log = logging.getLogger(__name__)
+_T = TypeVar("_T")
 
 # ---------------------------------------------------------------- the manifest group
 
@@ -191,22 +193,25 @@ def _verify_imf_regions(store: Path, st_indices: Sequence[int]) -> list[Damage]:
     cost several times the checksums), per region only where that read fails."""
     if not has_manifest(store) or not len(st_indices):
         return []
-    St_L = np.asarray(_read(store, "imf/St_L")[:])
-    names = [str(v) for v in np.asarray(_read(store, f"{GROUP}/imf_variable")[:]).ravel()]
-    recorded = np.asarray(_read(store, f"{GROUP}/{IMF_CHECKSUM}")[:])
+    # (every array opened, then read, in one trip to zarr's event loop: one trip per array cost
+    # most of an open_run)
+    index_paths = ["imf/St_L", f"{GROUP}/imf_variable", f"{GROUP}/{IMF_CHECKSUM}"]
+    index_arrays = [_raise_error(a) for a in zarr_io.open_arrays(store, index_paths)]
+    St_L, names_values, recorded = (_raise_error(v) for v in zarr_io.read_arrays(index_arrays))
+    names = [str(v) for v in np.asarray(names_values).ravel()]
+    paths = [f"imf/{name}" for name in names]
+    opened = zarr_io.open_arrays(store, paths)
+    readable = [a for a in opened if not isinstance(a, Exception)]
+    read = iter(zarr_io.read_arrays(readable))
     out = []
-    for j, name in enumerate(names):
-        path = f"imf/{name}"
-        try:
-            arr = _read(store, path)
-        except Exception as err:  # its metadata is unreadable: every region of it is damaged
-            what = f"{path}: cannot be opened ({_error(err)})"
+    for j, (path, arr) in enumerate(zip(paths, opened, strict=True)):
+        if isinstance(arr, Exception):  # its metadata is unreadable: every region is damaged
+            what = f"{path}: cannot be opened ({_error(arr)})"
             out += [Damage("imf", i, float(St_L[i]), None, what) for i in st_indices]
             continue
-        try:
-            whole: np.ndarray | None = np.asarray(arr[:])
-        except Exception:  # some chunk is undecodable: find which, region by region
-            whole = None
+        values_read = next(read)
+        # some chunk is undecodable: find which, region by region
+        whole = None if isinstance(values_read, Exception) else values_read
         for i in st_indices:
             want = recorded[i, j]
             if want == 0:
@@ -224,6 +229,12 @@ def _verify_imf_regions(store: Path, st_indices: Sequence[int]) -> list[Damage]:
                 out.append(Damage("imf", i, float(St_L[i]), None, what))
     # in region order, as verifying them one by one reports them
     return sorted(out, key=lambda d: d.st_index)
+
+
+def _raise_error(result: _T | Exception) -> _T:
+    if isinstance(result, Exception):
+        raise result
+    return result
 
 
 def raise_if_imf_damaged(store: Path) -> None:
