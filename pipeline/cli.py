@@ -1390,9 +1390,14 @@ def describe_os_error(err: OSError) -> str:
     return f"{where}: {reason}{hint}" if where else f"{reason}{hint}"
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    from pipeline.sweep.spec import SpecError
+def _is_spec_error(err: BaseException) -> bool:
+    """Whether ``err`` is a SpecError (only raised once its module is loaded: commands that
+    read no spec, such as ``cascade verify``, never load the spec's imports, scipy among them)."""
+    spec = sys.modules.get("pipeline.sweep.spec")
+    return spec is not None and isinstance(err, spec.SpecError)
 
+
+def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(_join_negative_values(sys.argv[1:] if argv is None else argv))
     level = logging.INFO if args.verbose else logging.WARNING
@@ -1404,11 +1409,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         args.store = Path(args.store)
     try:
         return args.func(args)
-    except SpecError as err:
-        return _fail(str(err))
-    except UsageError as err:
-        return _fail(str(err))
-    except OSError as err:  # disk full, permission denied, read-only filesystem, ...
+    except Exception as err:
+        if _is_spec_error(err):
+            return _fail(str(err))
+        if isinstance(err, UsageError):
+            return _fail(str(err))
+        if not isinstance(err, OSError):
+            raise
+        # disk full, permission denied, read-only filesystem, ...
         if args.verbose:
             logging.getLogger("pipeline").exception("environment error")
         return _fail(describe_os_error(err), EXIT_ENVIRONMENT)

@@ -8,15 +8,17 @@ loading dask or numba.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import xarray as xr
 
 from pipeline.model import forming
 from pipeline.model.forming import EVALUATION_VERSION
 from pipeline.model.parameters import CHOICE_PARAMETERS, PARAMETER_NAMES, ModelParameters
 from pipeline.store import zarr_io
+
+if TYPE_CHECKING:  # (annotations only: `cascade verify` reads attributes without xarray)
+    import xarray as xr
 
 GROUP = "imf"
 MODEL_ATTR_PREFIX = "model_"

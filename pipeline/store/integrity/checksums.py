@@ -16,7 +16,7 @@ import google_crc32c
 import numpy as np
 import zarr
 
-from pipeline.store import quantize, zarr_io
+from pipeline.store import zarr_io
 
 log = logging.getLogger(__name__)
 
@@ -97,6 +97,9 @@ def exact_mass_tolerance(dtype: np.dtype | type) -> float:
     if dt.kind != "f":
         raise ValueError(f"exact planes are stored as floats, not {dt}")
     if dt == np.float32:
+        # (here, not at the top: quantize loads numba, which `cascade verify --quick` never needs)
+        from pipeline.store import quantize
+
         return 2.0 * quantize.SUFFIX_TOLERANCE
     return max(1e-9, float(np.finfo(dt).eps))
 
