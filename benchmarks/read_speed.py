@@ -32,6 +32,11 @@ What it reports (wall and CPU seconds; medians of ``--repeats``, every value in 
   7aa2c1a | tar -x -C DIR``): ``cascade verify`` and the resume with that code, once each, last
   (it records its code version in the store), for ratios;
 * ``lazy_read`` (``benchmarks/lazy_read.py``) and ``store_bytes``: no regression;
+* the runs (``solve``, ``reevaluation``) with the phases ``cascade run`` prints: ``run_s`` is
+  the run itself as ``cascade run`` reports it ("complete in"), cluster start and shutdown
+  included, without the interpreter start, the imports and the summary printed after it;
+  ``run_s - cluster_s`` compares with ``benchmarks/sweep_e2e.py``'s ``wall_s``, which runs on
+  a cluster started before it is timed (``benchmarks/results/paper_inner.json``);
 * ``calibration`` (``benchmarks/sweep_e2e.py``'s numpy workloads) and the load average before
   and after: the machine is shared.
 
@@ -176,6 +181,7 @@ def _cli(args: list[str], src: Path | None = None) -> dict:
         "cluster_s": seconds("cluster ready"),
         "compile_s": seconds("kernels ready"),
         "tasks_s": seconds("all tasks done"),
+        "run_s": seconds(r"run '[^']+' complete"),
         "cube_copied": "copied from run" in text,
         "output": text.strip().splitlines()[-12:],
     }
