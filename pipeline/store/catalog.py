@@ -16,6 +16,7 @@ import os
 import re
 import tomllib
 import warnings
+from collections.abc import Sequence
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -498,3 +499,46 @@ def remove_run(plan: RemovalPlan) -> None:
         for store in plan.stores:
             lock.lock_path(store).unlink(missing_ok=True)
     plan.entry_file.unlink(missing_ok=True)
+
+
+# ---------------------------------------------------------------- statuses as they are now
+
+
+def current_status(run: CatalogRun) -> str:
+    """``run``'s recorded status, except that ``running`` without a lock holder is
+    ``interrupted (process gone)`` (:func:`pipeline.store.lock.truthful_status`): the catalog
+    keeps what the run last wrote, the lock says whether its process still lives."""
+    from pipeline.store import lock
+
+    return lock.truthful_status(run.status, Path(run.store))
+
+
+def evaluation_note(store: Path) -> str:
+    """`` (evaluation vV: reevaluate)`` for a store whose results another evaluation version
+    wrote (:data:`pipeline.model.forming.EVALUATION_VERSION`; ``cascade reevaluate`` brings them
+    up to date), else ``""``, also for a missing or unreadable store."""
+    from pipeline.store import imf_attrs
+
+    try:
+        version = imf_attrs.store_evaluation_version(store)
+    except Exception:  # a listing never fails on one store
+        return ""
+    if version is None or version == imf_attrs.EVALUATION_VERSION:
+        return ""
+    return f" (evaluation v{version}: reevaluate)"
+
+
+def with_current_statuses(entries: Sequence[CatalogEntry]) -> list[CatalogEntry]:
+    """``entries`` with each run's status as ``cascade catalog list`` shows it: its
+    :func:`current_status` followed by its :func:`evaluation_note`. The entries on disk are
+    not changed."""
+    return [
+        replace(
+            e,
+            runs=tuple(
+                replace(r, status=current_status(r) + evaluation_note(Path(r.store)))
+                for r in e.runs
+            ),
+        )
+        for e in entries
+    ]
