@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 import xarray as xr
 
-from pipeline.cli import _error_bar_line, main
+from pipeline.cli import main
+from pipeline.cli.summaries import error_bar_line as _error_bar_line
 from pipeline.model.evaluation import evaluate_stokes
 from pipeline.model.montecarlo import run_shard, sum_shards
 from pipeline.model.uncertainty import SampleGroup

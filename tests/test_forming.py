@@ -63,7 +63,7 @@ def test_run_summary_counts_what_forms(figure_runs) -> None:
     from the mass budget (both computed here from the stored variables and the budget)."""
     import xarray as xr
 
-    from pipeline.cli import _forming_summary_lines
+    from pipeline.cli.summaries import forming_summary_lines as _forming_summary_lines
     from pipeline.model import nebula
     from pipeline.store.results import summarize
 

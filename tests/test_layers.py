@@ -103,9 +103,9 @@ def test_imports_follow_the_layer_diagram(module: str) -> None:
         if name == ROOT_PACKAGE:
             continue
         target = layer_of(name)
-        assert target != "pipeline.cli", f"{module} imports the CLI ({name})"
-        if target == layer:
+        if target == layer:  # (the CLI's own modules import each other)
             continue
+        assert target != "pipeline.cli", f"{module} imports the CLI ({name})"
         assert allowed == ANY or target in allowed, f"{module} ({layer}) may not import {name}"
 
 

@@ -1,0 +1,94 @@
+"""``cascade sbatch SPEC`` (a batch script that runs ``cascade run`` as a SLURM job) and
+``cascade tls-certs DIR`` (certificates for ``tls://``)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from pipeline.cli.cluster_options import _CLUSTER_FLAGS, _add_cluster_flags, _cluster_flags
+from pipeline.cli.errors import fail
+
+if TYPE_CHECKING:
+    from pipeline.cli.parser import Subcommands
+
+
+def add_parsers(sub: Subcommands) -> None:
+    """Register ``sbatch`` and ``tls-certs``."""
+    s = sub.add_parser(
+        "sbatch",
+        help="print a batch script that runs `cascade run` as a SLURM job",
+        description="Print a batch script that runs `cascade run SPEC --cluster slurm` itself "
+        "as a job, for clusters whose login nodes forbid long processes. Submit it with sbatch.",
+    )
+    s.add_argument("spec", help="sweep spec, a TOML file (docs/spec.md)")
+    s.add_argument("--store", default="results", metavar="DIR", help="default: results")
+    s.add_argument(
+        "--catalog", default=None, metavar="DIR", help="default: $CASCADE_CATALOG, else ./catalog"
+    )
+    _add_cluster_flags(s, sbatch=True)
+    s.set_defaults(func=cmd_sbatch)
+
+    t = sub.add_parser(
+        "tls-certs",
+        help="write a CA and scheduler/worker/client certificates for tls://",
+        description="Write ca.pem, ca-key.pem and a certificate and key for the scheduler, the "
+        "workers and clients into DIRECTORY (keys readable by their owner only); existing "
+        "files are never replaced.",
+    )
+    t.add_argument("directory", help="where to write them (created if missing)")
+    t.add_argument(
+        "--hostnames", default="localhost,127.0.0.1", help="comma-separated subjectAltNames"
+    )
+    t.add_argument("--days", type=int, default=365, help="validity (default 365)")
+    t.set_defaults(func=cmd_tls_certs)
+
+
+def cmd_sbatch(args: argparse.Namespace) -> int:
+    """Print the batch script of ``args.spec`` with the resolved SLURM settings."""
+    from pipeline.sweep.cluster import ClusterError, render_sbatch, resolve_settings
+    from pipeline.sweep.spec import load_spec
+
+    spec = load_spec(args.spec)
+    flags = {**_cluster_flags(args), "backend": "slurm"}
+    try:
+        settings = resolve_settings(flags, spec.cluster, spec_path=spec.source)
+    except ClusterError as err:
+        return fail(str(err))
+    store_dir = Path(args.store).resolve()
+    run_args = ["--store", str(store_dir), "--cluster", "slurm"]
+    if args.catalog is not None:
+        run_args += ["--catalog", str(Path(args.catalog).resolve())]
+    for name, flag, *_ in _CLUSTER_FLAGS:
+        value = flags.get(name)
+        if value is not None:
+            run_args += [flag, str(Path(value).resolve() if name.startswith("tls_") else value)]
+    print(
+        render_sbatch(
+            str(Path(args.spec).resolve()),
+            settings,
+            run_args,
+            name=spec.name,
+            store_dir=str(store_dir),
+            python=sys.executable,
+            workdir=str(Path.cwd()),
+        ),
+        end="",
+    )
+    return 0
+
+
+def cmd_tls_certs(args: argparse.Namespace) -> int:
+    """Write the certificates; print each one's role and path."""
+    from pipeline.sweep.certificates import write_certificates
+
+    hosts = [h for h in args.hostnames.split(",") if h.strip()]
+    try:
+        files = write_certificates(args.directory, hosts, days=args.days)
+    except OSError as err:  # FileExistsError included: nothing is overwritten
+        return fail(str(err))
+    for role, path in files.items():
+        print(f"{role:<14} {path}")
+    return 0

@@ -1,0 +1,149 @@
+"""``cascade run SPEC``: run (or resume) a sweep, with progress on stderr and a summary of the
+results on stdout."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from pipeline.cli.argtypes import positive_int, positive_seconds
+from pipeline.cli.cluster_options import _add_cluster_flags, _check_resources, _cluster_flags
+from pipeline.cli.errors import EXIT_ENVIRONMENT, fail
+from pipeline.cli.progress import ProgressPrinter
+from pipeline.cli.sigterm import SigtermGuard, Terminated
+from pipeline.cli.summaries import error_bar_line, forming_summary_lines
+
+if TYPE_CHECKING:
+    from pipeline.cli.parser import Subcommands
+
+
+def add_parser(sub: Subcommands) -> None:
+    """Register ``run``."""
+    r = sub.add_parser(
+        "run",
+        help="run (or resume) a sweep",
+        description="Run a sweep, or resume it where it stopped; progress on stderr. The store "
+        "is DIR/<name>.zarr (variables: docs/variables.md). Cluster options never change a "
+        "result.",
+    )
+    r.add_argument("spec", help="sweep spec, a TOML file (docs/spec.md)")
+    r.add_argument(
+        "--store",
+        default="results",
+        metavar="DIR",
+        help="directory of run stores; the run goes to DIR/<name>.zarr (default: results)",
+    )
+    r.add_argument(
+        "--workers",
+        type=positive_int("--workers"),
+        default=None,
+        help="worker processes of the embedded LocalCluster (default: the spec's [cluster] "
+        "workers, else 2)",
+    )
+    r.add_argument(
+        "--threads-per-worker",
+        type=positive_int("--threads-per-worker"),
+        default=None,
+        help="threads per LocalCluster worker (default: the spec's [cluster] value, else 1)",
+    )
+    r.add_argument(
+        "--memory-limit",
+        default=None,
+        help="memory limit per worker, parsed by Dask, e.g. 4GB or auto (default: Dask's)",
+    )
+    r.add_argument(
+        "--scheduler",
+        default=None,
+        metavar="ADDRESS",
+        help="address of a running Dask scheduler, tcp://HOST:8786 or tls://HOST:8786 (with "
+        "--tls-*); no LocalCluster is "
+        "started (the store directory must be visible to every worker)",
+    )
+    r.add_argument(
+        "--connect-timeout",
+        type=positive_seconds,
+        default=None,
+        metavar="SECONDS",
+        help="how long to wait for --scheduler before giving up with a one-line error; nothing "
+        "is created before the scheduler answers (default: 10)",
+    )
+    r.add_argument(
+        "--catalog",
+        default=None,
+        metavar="DIR",
+        help="catalog directory to register the run in (default: $CASCADE_CATALOG, else ./catalog)",
+    )
+    _add_cluster_flags(r)
+    r.add_argument(
+        "--allow-mixed-versions",
+        action="store_true",
+        help="resume a store written by another code version (both are recorded)",
+    )
+    r.add_argument(
+        "--no-reuse",
+        action="store_true",
+        help="solve the exact cube even where another registered run has the same cube "
+        "(same [cascade] and cascade model parameters); by default its regions are copied",
+    )
+    r.set_defaults(func=cmd_run)
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    """Run ``args.spec`` into ``args.store``; print the run summary."""
+    import signal
+
+    from pipeline.store.catalog import CatalogError
+    from pipeline.store.results import summarize
+    from pipeline.store.run_store import RunStoreError
+    from pipeline.sweep.cluster import ClusterError, SchedulerUnreachableError
+    from pipeline.sweep.runner import run_sweep
+    from pipeline.sweep.spec import load_spec
+
+    spec = load_spec(args.spec)
+    _check_resources(spec, args)
+    store_dir = Path(args.store)
+    if store_dir.exists() and not store_dir.is_dir():
+        return fail(f"--store {store_dir}: is a file, not a directory", EXIT_ENVIRONMENT)
+    sigterm = SigtermGuard()
+    previous = signal.signal(signal.SIGTERM, sigterm)
+    try:
+        report = run_sweep(
+            spec,
+            store_dir,
+            catalog_dir=args.catalog,
+            progress=sigterm.guarding(ProgressPrinter()),
+            cluster_flags=_cluster_flags(args),
+            allow_mixed_versions=args.allow_mixed_versions,
+            reuse_cube=not args.no_reuse,
+        )
+    except SchedulerUnreachableError as err:  # the environment's failure, not the user's
+        return fail(str(err), EXIT_ENVIRONMENT)
+    except (RunStoreError, CatalogError, ClusterError) as err:
+        return fail(str(err))
+    except Terminated:
+        print("cascade: terminated; run the same command again to resume", file=sys.stderr)
+        return 128 + signal.SIGTERM
+    except OSError as err:
+        if not err.filename:  # zarr's writes do not always name the file: name the store
+            err.filename = str(store_dir / f"{spec.name}.zarr")
+        raise
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    s = summarize(report.store)
+    print(f"run {spec.name!r} complete in {report.wall_s:.1f}s (spec hash {spec.spec_hash[:12]})")
+    if report.shards_total:
+        print(
+            f"  shards: {report.shards_executed} computed, {report.shards_found_on_disk} reused"
+            f" from an earlier attempt, of {report.shards_total}"
+        )
+    for line in forming_summary_lines(s):
+        print(line)
+    if s["D_peak_km_min"] is not None:
+        print(f"  D_peak: {s['D_peak_km_min']:.4g} .. {s['D_peak_km_max']:.4g} km")
+    if "error_groups" in s:
+        print(error_bar_line(s))
+    print(f"  results: {report.store}")
+    print(f'  open with: xr.open_zarr("{report.store}", group="imf")')
+    return 0

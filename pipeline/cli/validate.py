@@ -1,0 +1,71 @@
+"""``cascade validate SPEC``: check a sweep spec and summarise it, with its cost estimate."""
+
+from __future__ import annotations
+
+import argparse
+from typing import TYPE_CHECKING
+
+from pipeline.cli.cluster_options import _check_resources
+
+if TYPE_CHECKING:
+    from pipeline.cli.parser import Subcommands
+    from pipeline.model.parameters import ModelParameters
+
+
+def add_parser(sub: Subcommands) -> None:
+    """Register ``validate``."""
+    v = sub.add_parser(
+        "validate",
+        help="check a sweep spec",
+        description="Check a sweep spec and summarise it; errors are one line naming the file, "
+        "the key and the reason (exit 2). Keys: docs/spec.md.",
+    )
+    v.add_argument("spec", help="sweep spec, a TOML file (docs/spec.md)")
+    v.add_argument(
+        "--store",
+        default="results",
+        metavar="DIR",
+        help="directory the run would go to, for the free-disk check (default: results)",
+    )
+    v.set_defaults(func=cmd_validate)
+
+
+def cmd_validate(args: argparse.Namespace) -> int:
+    """Check ``args.spec`` and print its summary and cost estimate."""
+    from pipeline.sweep.spec import load_spec
+
+    spec = load_spec(args.spec)
+    _check_resources(spec, None)
+    c, n = spec.cascade, spec.nebula
+    combos = n.combination_count
+    print(f"{args.spec}: ok — sweep {spec.name!r}, spec hash {spec.spec_hash[:12]}")
+    print(
+        f"  cascade: {c.method}, {len(c.St_L)} St_L, levels 1..{c.levels}, "
+        f"{c.bins}x{c.bins} bins over log10 [{c.log10_range[0]}, {c.log10_range[1]}]"
+    )
+    if c.method == "montecarlo":
+        print(
+            f"  {c.cascades} cascades per St_L in {c.shards} shards, prune level {c.prune_level},"
+            f" seed {c.seed}"
+        )
+    print(f"  nebula: region {n.region}, {combos} combinations per St_L (before the mass budget)")
+    print(f"  model: {_model_summary(spec.model)}")
+    from pipeline.sweep.cost import describe, estimate_cost, fit_warnings
+
+    cost = estimate_cost(spec)
+    for line in describe(cost):
+        print(line)
+    for warning in fit_warnings(cost, spec, args.store):
+        print(f"  warning: {warning}")
+    return 0
+
+
+def _model_summary(params: ModelParameters) -> str:
+    """``default parameters`` or the ``[model]`` values that differ, e.g. ``We_star = 3.0``."""
+    from pipeline.model.parameters import DEFAULT_PARAMETERS
+
+    changed = params.differences(DEFAULT_PARAMETERS)
+    if not changed:
+        return "default parameters"
+    values = ", ".join(f"{k} = {getattr(params, k)!r}" for k in changed)
+    return f"{values} (others at their defaults)"
