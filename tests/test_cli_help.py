@@ -129,3 +129,35 @@ def test_catalog_list_of_an_empty_catalog(
 ) -> None:
     assert main(["catalog", "--catalog", str(tmp_path / "none"), "list"]) == 0
     assert "no runs registered" in capsys.readouterr().out
+
+
+def test_python_dash_m_pipeline_cli_is_the_cascade_command() -> None:
+    """``python -m pipeline.cli`` (what `cascade sbatch`'s batch script and the benchmarks run)
+    parses like the console script: its help, exit status 0; a bad command, exit 2."""
+    import sys
+
+    out = subprocess.run(
+        [sys.executable, "-m", "pipeline.cli", "--help"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.startswith("usage: cascade ") and "validate" in out.stdout
+    bad = subprocess.run(
+        [sys.executable, "-m", "pipeline.cli", "frobnicate"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert bad.returncode == 2 and bad.stderr.startswith("cascade: error: "), bad.stderr
+
+
+def test_paper_reads_the_shipped_sweeps_by_default() -> None:
+    """``cascade paper`` without ``--sweeps`` uses the repository's sweeps/ directory, where the
+    paper specs are."""
+    sweeps = Path(build_parser().parse_args(["paper"]).sweeps)
+    assert sweeps == ROOT / "sweeps"
+    assert (sweeps / "paper-inner.toml").is_file() and (sweeps / "paper-outer.toml").is_file()

@@ -1,8 +1,7 @@
 """The cluster options of ``cascade run``, ``validate`` and ``sbatch``: the flags, their
 validators, and the resource check against the spec's limits.
 
-Kept together on purpose: the cluster-settings schema of the sweep layer replaces this code as
-one piece.
+Kept in one module: together they are the command line's whole knowledge of cluster settings.
 """
 
 from __future__ import annotations
