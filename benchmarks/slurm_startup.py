@@ -28,7 +28,8 @@ sys.path.insert(0, str(ROOT))
 def main(repeats: int) -> dict:
     from distributed import Client, LocalCluster
 
-    from pipeline.sweep.cluster import resolve_settings, slurm_session
+    from pipeline.sweep.cluster import resolve_settings
+    from pipeline.sweep.cluster.backends import slurm_session
     from tests.slurm_cluster import start_slurm
 
     slurm = start_slurm()

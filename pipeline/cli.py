@@ -764,7 +764,7 @@ def cmd_sbatch(args: argparse.Namespace) -> int:
 
 
 def cmd_tls_certs(args: argparse.Namespace) -> int:
-    from pipeline.sweep.certificates import write_certificates
+    from pipeline.sweep.cluster.certificates import write_certificates
 
     hosts = [h for h in args.hostnames.split(",") if h.strip()]
     try:

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from pipeline.sweep.certificates import ROLES, write_certificates
+from pipeline.sweep.cluster.certificates import ROLES, write_certificates
 from tests.test_cluster import free_port, wait_for
 from tests.test_tls import DASK, ROOT, compose_commands
 

@@ -44,6 +44,14 @@ ROOT_MAY_IMPORT = ("pipeline.store",)
 # The only modules that talk to the Dask scheduler (docs/README.md#architecture: the runner, and the
 # cluster backends it connects through).
 SCHEDULER_MODULES = ("pipeline.sweep.runner", "pipeline.sweep.cluster")
+# The cluster package's modules: its sessions, their TLS, the shared-storage check, and the SLURM
+# renders (which name distributed's Security type only; the settings schema imports no Dask).
+SCHEDULER_MODULES += (
+    "pipeline.sweep.cluster.backends",
+    "pipeline.sweep.cluster.tls",
+    "pipeline.sweep.cluster.storage",
+    "pipeline.sweep.cluster.slurm",
+)
 
 
 def module_name(path: Path) -> str:

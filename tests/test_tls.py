@@ -20,7 +20,7 @@ import pytest
 import xarray as xr
 
 from pipeline.cli import main
-from pipeline.sweep.certificates import write_certificates
+from pipeline.sweep.cluster.certificates import write_certificates
 from tests.conftest import cluster_spec_text, small_spec_text
 from tests.test_cluster import free_port, wait_for
 

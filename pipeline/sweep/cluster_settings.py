@@ -1,0 +1,471 @@
+"""The cluster settings, declared once: each setting's ``[cluster]`` key, CLI flag, Dask
+configuration key, type, default, validator (from :mod:`pipeline.sweep.cluster_values`) and the
+backends it applies to.
+
+Everything else derives from :data:`SETTINGS`: the spec's ``[cluster]`` table and its type checks
+(:mod:`pipeline.sweep.spec.validation`), the ``cascade run`` and ``cascade sbatch`` flags with
+their ``choices=`` (:func:`add_cluster_arguments`, :func:`settings_from_arguments`), the one
+resolution flag > spec > Dask configuration > default (:func:`resolve_settings`) and, from the
+resolved :class:`ClusterSettings`, the SLURM job options (:mod:`pipeline.sweep.cluster.slurm`)
+and the memory a worker gets (:mod:`pipeline.sweep.task_memory`).
+
+Dask's configuration is read from ``~/.config/dask/*.yaml`` or ``DASK_*`` variables
+(``jobqueue.slurm.*``, ``distributed.comm.tls.*``, ``scheduler-address``). None of the settings
+is part of a run's identity: they decide where tasks run, never what they compute.
+
+This module sits beside the :mod:`pipeline.sweep.cluster` package rather than in it so that
+reading a spec's ``[cluster]`` table does not import the backends (and ``distributed``); Dask
+itself is imported only when settings are resolved.
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+from pipeline.sweep.cluster_values import (
+    SettingValueError,
+    adapt_bounds,
+    file_path,
+    memory_limit,
+    memory_size,
+    positive_int_argument,
+    positive_integer,
+    positive_seconds_argument,
+    scheduler_address,
+    seconds,
+    text,
+    walltime,
+)
+
+__all__ = [
+    "BACKENDS",
+    "SETTINGS",
+    "ClusterError",
+    "ClusterSettings",
+    "SchedulerUnreachableError",
+    "Setting",
+    "SettingValueError",
+    "add_cluster_arguments",
+    "passed_on_arguments",
+    "resolve_settings",
+    "settings_from_arguments",
+]
+
+BACKENDS = ("local", "scheduler", "slurm")
+"""Where workers come from: an embedded LocalCluster, a running scheduler, SLURM jobs."""
+DEFAULT_BACKEND = "local"
+DEFAULT_LOCAL_WORKERS = 2  # docs/spec.md#cluster: the embedded default is 2 workers x 1 thread
+DEFAULT_THREADS_PER_WORKER = 1
+DEFAULT_CONNECT_TIMEOUT_S = 10.0  # an unreachable --scheduler is one line after this (issue 8)
+DEFAULT_JOBS = 2  # SLURM worker jobs when neither jobs nor adapt is given
+DEFAULT_WALLTIME = "00:30:00"  # as dask-jobqueue's packaged default
+DEFAULT_CORES = 1
+DEFAULT_MEMORY = "4GB"  # above the peak of a 2000^2, N_max 60 shard (docs/benchmarks.md#table)
+
+
+class ClusterError(Exception):
+    """A cluster setting or connection problem a user can fix; ``str()`` is one line."""
+
+
+class SchedulerUnreachableError(ClusterError):
+    """The scheduler could not be reached or refused the connection: the environment's
+    failure (exit status 1), not a bad setting (exit status 2)."""
+
+
+# ---------------------------------------------------------------- the schema
+
+
+def backend_name(value: Any) -> str:
+    if value not in BACKENDS:
+        raise SettingValueError(f"must be one of {', '.join(BACKENDS)}, got {value!r}")
+    return str(value)
+
+
+SpecType = Literal["integer", "backend", "adapt", "string"]
+"""How the spec's ``[cluster]`` table types a value: an integer >= 1, one of :data:`BACKENDS`,
+``[MIN, MAX]`` or a non-empty string (the validators check the rest when settings resolve)."""
+
+
+@dataclass(frozen=True)
+class Setting:
+    """One cluster setting, written once.
+
+    ``name`` is its ``ClusterSettings`` attribute and, when ``in_spec``, its ``[cluster]`` key;
+    ``flag`` its CLI flag (``None``: none), ``config_key`` its Dask configuration key;
+    ``spec_type`` how the ``[cluster]`` table types it, ``check`` the validator applied to the
+    resolved value whatever its source; ``backends`` where it is used; ``help`` the flag's help
+    (``{default}`` is replaced by the default), ``argument_type`` and ``metavar`` its parsing.
+    """
+
+    name: str
+    flag: str | None
+    config_key: str | None
+    default: Any
+    backends: tuple[str, ...]
+    check: Callable[[Any], Any]
+    spec_type: SpecType | None = "string"
+    help: str = ""
+    argument_type: Callable[[str], Any] = str
+    metavar: str | None = None
+
+    @property
+    def in_spec(self) -> bool:
+        """Whether the spec's ``[cluster]`` table may set it."""
+        return self.spec_type is not None
+
+    @property
+    def slurm_only(self) -> bool:
+        return self.backends == ("slurm",)
+
+
+_LOCAL = ("local",)
+_SLURM = ("slurm",)
+
+# In the order of the [cluster] table's keys (its "unknown key" message lists them so), which
+# is also the order of the flags in `cascade run --help`.
+SETTINGS: tuple[Setting, ...] = (
+    Setting(
+        "backend",
+        "--cluster",
+        None,
+        DEFAULT_BACKEND,
+        BACKENDS,
+        backend_name,
+        "backend",
+        "where workers come from: local (default; scheduler when --scheduler is "
+        "given) or slurm (worker jobs; docs/user-guide.md#slurm)",
+    ),
+    Setting(
+        "workers",
+        "--workers",
+        None,
+        DEFAULT_LOCAL_WORKERS,
+        _LOCAL,
+        positive_integer,
+        "integer",
+        "worker processes of the embedded LocalCluster (default: the spec's [cluster] "
+        "workers, else {default})",
+        positive_int_argument,
+    ),
+    Setting(
+        "threads_per_worker",
+        "--threads-per-worker",
+        None,
+        DEFAULT_THREADS_PER_WORKER,
+        _LOCAL,
+        positive_integer,
+        "integer",
+        "threads per LocalCluster worker (default: the spec's [cluster] value, else {default})",
+        positive_int_argument,
+    ),
+    Setting(
+        "jobs",
+        "--jobs",
+        None,
+        None,  # DEFAULT_JOBS when neither jobs nor adapt is given (resolve_settings)
+        _SLURM,
+        positive_integer,
+        "integer",
+        f"slurm: number of worker jobs (default {DEFAULT_JOBS})",
+        int,
+    ),
+    Setting(
+        "cores",
+        "--cores",
+        "jobqueue.slurm.cores",
+        DEFAULT_CORES,
+        _SLURM,
+        positive_integer,
+        "integer",
+        "slurm: cores (worker threads) per job (default {default})",
+        int,
+    ),
+    Setting(
+        "adapt",
+        "--adapt",
+        None,
+        None,
+        _SLURM,
+        adapt_bounds,
+        "adapt",
+        "slurm: MIN,MAX worker jobs, scaled with the work left",
+    ),
+    Setting(
+        "scheduler",
+        "--scheduler",
+        "scheduler-address",
+        None,
+        ("scheduler",),
+        scheduler_address,
+        "string",
+        "address of a running Dask scheduler, tcp://HOST:8786 or tls://HOST:8786 (with "
+        "--tls-*); no LocalCluster is started (the store directory must be visible to every "
+        "worker)",
+        metavar="ADDRESS",
+    ),
+    # Not Dask's distributed.comm.timeouts.connect: its packaged 30 s would always win here.
+    Setting(
+        "connect_timeout",
+        "--connect-timeout",
+        None,
+        DEFAULT_CONNECT_TIMEOUT_S,
+        ("scheduler",),
+        seconds,
+        None,
+        "how long to wait for --scheduler before giving up with a one-line error; nothing "
+        "is created before the scheduler answers (default: {default:g})",
+        positive_seconds_argument,
+        "SECONDS",
+    ),
+    # Also the limit the spec's memory check assumes of a running scheduler's workers.
+    Setting(
+        "memory_limit",
+        "--memory-limit",
+        None,
+        None,
+        ("local", "scheduler"),
+        memory_limit,
+        "string",
+        "memory limit per worker, parsed by Dask, e.g. 4GB or auto (default: Dask's)",
+    ),
+    Setting(
+        "queue", "--queue", "jobqueue.slurm.queue", None, _SLURM, text, help="slurm: partition"
+    ),
+    Setting(
+        "account",
+        "--account",
+        "jobqueue.slurm.account",
+        None,
+        _SLURM,
+        text,
+        help="slurm: account to charge",
+    ),
+    Setting(
+        "walltime",
+        "--walltime",
+        "jobqueue.slurm.walltime",
+        DEFAULT_WALLTIME,
+        _SLURM,
+        walltime,
+        help="slurm: HH:MM:SS per job (default {default})",
+    ),
+    Setting(
+        "memory",
+        "--memory",
+        "jobqueue.slurm.memory",
+        DEFAULT_MEMORY,
+        _SLURM,
+        memory_size,
+        help="slurm: memory per job (default {default})",
+    ),
+    Setting(
+        "interface",
+        "--interface",
+        "jobqueue.slurm.interface",
+        None,
+        _SLURM,
+        text,
+        help="slurm: network interface, e.g. ib0",
+    ),
+    Setting("log_directory", None, "jobqueue.slurm.log-directory", None, _SLURM, text),
+    Setting(
+        "shared_temp_directory", None, "jobqueue.slurm.shared-temp-directory", None, _SLURM, text
+    ),
+    Setting(
+        "tls_ca_file",
+        "--tls-ca-file",
+        "distributed.comm.tls.ca-file",
+        None,
+        ("scheduler", "slurm"),
+        file_path,
+        help="CA certificate (PEM) for tls:// (docs/user-guide.md)",
+    ),
+    Setting(
+        "tls_cert",
+        "--tls-cert",
+        "distributed.comm.tls.client.cert",
+        None,
+        ("scheduler", "slurm"),
+        file_path,
+        help="client certificate (PEM) for tls://",
+    ),
+    Setting(
+        "tls_key",
+        "--tls-key",
+        "distributed.comm.tls.client.key",
+        None,
+        ("scheduler", "slurm"),
+        file_path,
+        help="client key (PEM) for tls://",
+    ),
+)
+SETTING_NAMES = tuple(s.name for s in SETTINGS)
+SPEC_KEYS = tuple(s.name for s in SETTINGS if s.in_spec)
+"""The keys of the spec's ``[cluster]`` table."""
+SLURM_ONLY = tuple(s.name for s in SETTINGS if s.slurm_only)
+_BY_NAME = {s.name: s for s in SETTINGS}
+
+
+def setting(name: str) -> Setting:
+    """The :class:`Setting` called ``name``."""
+    return _BY_NAME[name]
+
+
+@dataclass(frozen=True)
+class ClusterSettings:
+    """Resolved cluster settings (:func:`resolve_settings`); ``sources[name]`` says where each
+    value came from: a flag, ``"PATH: cluster.NAME"``, ``"Dask config KEY"`` or ``"default"``.
+    The defaults are the schema's (:data:`SETTINGS`)."""
+
+    backend: str
+    scheduler: str | None
+    workers: int
+    threads_per_worker: int
+    memory_limit: str | None
+    connect_timeout: float  # seconds to reach --scheduler
+    jobs: int | None
+    adapt: tuple[int, int] | None
+    queue: str | None
+    account: str | None
+    walltime: str
+    cores: int
+    memory: str
+    interface: str | None
+    log_directory: str | None
+    shared_temp_directory: str | None
+    tls_ca_file: str | None
+    tls_cert: str | None
+    tls_key: str | None
+    sources: Mapping[str, str] = field(default_factory=dict, compare=False)
+
+    @property
+    def tls_files(self) -> tuple[str, str, str] | None:
+        """``(ca, cert, key)`` when all three are set."""
+        if self.tls_ca_file and self.tls_cert and self.tls_key:
+            return self.tls_ca_file, self.tls_cert, self.tls_key
+        return None
+
+
+def resolve_settings(
+    flags: Mapping[str, Any] | None = None,
+    table: Any = None,
+    *,
+    spec_path: str | None = None,
+) -> ClusterSettings:
+    """Merge flag > ``[cluster]`` table > Dask configuration > default, then validate.
+
+    ``flags`` maps setting names to CLI values (``None`` = not given); ``table`` is the spec's
+    ``ClusterSpec`` (attributes named like the settings, ``None`` = not given). Raises
+    :class:`ClusterError` naming the flag, spec key or Dask configuration key of a bad value.
+    """
+    import dask
+
+    flags = flags or {}
+    unknown = set(flags) - set(SETTING_NAMES)
+    if unknown:
+        raise ClusterError(f"unknown cluster settings {sorted(unknown)}")
+    if (flags.get("backend") or getattr(table, "backend", None)) == "slurm":
+        import dask_jobqueue  # noqa: F401  (loads its packaged defaults into Dask's configuration)
+    where = spec_path or "<spec>"
+    values: dict[str, Any] = {}
+    sources: dict[str, str] = {}
+    for s in SETTINGS:
+        flag_value = flags.get(s.name)
+        table_value = getattr(table, s.name, None) if table is not None and s.in_spec else None
+        config_value = dask.config.get(s.config_key, None) if s.config_key else None
+        if flag_value is not None:
+            values[s.name], sources[s.name] = flag_value, s.flag or s.name
+        elif table_value is not None:
+            values[s.name], sources[s.name] = table_value, f"{where}: cluster.{s.name}"
+        elif config_value is not None:
+            values[s.name], sources[s.name] = config_value, f"Dask config {s.config_key}"
+        else:
+            values[s.name], sources[s.name] = s.default, "default"
+    # An address given where the backend is not says which backend is meant.
+    if sources["backend"] == "default" and values["scheduler"] is not None:
+        values["backend"], sources["backend"] = "scheduler", sources["scheduler"]
+    if flags.get("scheduler") is not None and flags.get("backend") is None:
+        values["backend"], sources["backend"] = "scheduler", "--scheduler"
+    _validate(values, sources, flags)
+    return ClusterSettings(**values, sources=sources)
+
+
+def _validate(values: dict[str, Any], sources: dict[str, str], flags: Mapping[str, Any]) -> None:
+    # The backend first: it decides which of the other flags may be given at all.
+    for s in sorted(SETTINGS, key=lambda s: s.name != "backend"):
+        if values[s.name] is None:
+            continue
+        try:
+            values[s.name] = s.check(values[s.name])
+        except SettingValueError as err:
+            raise ClusterError(f"{sources[s.name]}: {err.reason}") from None
+        if s.name == "backend":
+            _check_backend(values, sources, flags)
+    if values["jobs"] is not None and values["adapt"] is not None:
+        both = {sources["jobs"], sources["adapt"]}
+        raise ClusterError(f"give either jobs or adapt, not both ({' and '.join(sorted(both))})")
+    if values["backend"] == "slurm" and values["jobs"] is None and values["adapt"] is None:
+        values["jobs"] = DEFAULT_JOBS
+
+
+def _check_backend(
+    values: dict[str, Any], sources: dict[str, str], flags: Mapping[str, Any]
+) -> None:
+    backend = values["backend"]
+    if backend == "scheduler" and not values["scheduler"]:
+        raise ClusterError(
+            f"{sources['backend']}: the scheduler backend needs an address "
+            "(--scheduler tls://HOST:PORT)"
+        )
+    if backend != "slurm":
+        for name in SLURM_ONLY:
+            if flags.get(name) is not None:
+                raise ClusterError(f"{setting(name).flag or name} applies to --cluster slurm only")
+
+
+# ---------------------------------------------------------------- the command line
+
+
+def add_cluster_arguments(parser: argparse.ArgumentParser, sbatch: bool = False) -> None:
+    """Add a flag for every setting that has one; ``sbatch``: only those a SLURM client job
+    passes on to ``cascade run`` (no ``--cluster``: ``cascade sbatch`` is SLURM's)."""
+    for s in _flagged(sbatch):
+        assert s.flag is not None
+        parser.add_argument(
+            s.flag,
+            dest=s.name,
+            type=s.argument_type,
+            choices=BACKENDS if s.name == "backend" else None,
+            default=None,
+            metavar=s.metavar,
+            help=s.help.format(default=s.default),
+        )
+
+
+def _flagged(sbatch: bool) -> tuple[Setting, ...]:
+    return tuple(
+        s
+        for s in SETTINGS
+        if s.flag is not None and (not sbatch or ("slurm" in s.backends and s.name != "backend"))
+    )
+
+
+def settings_from_arguments(args: argparse.Namespace | None) -> dict[str, Any]:
+    """The parsed flags as :func:`resolve_settings` takes them (``None``: not given)."""
+    return {s.name: getattr(args, s.name, None) for s in SETTINGS if s.flag is not None}
+
+
+def passed_on_arguments(flags: Mapping[str, Any]) -> list[str]:
+    """The ``cascade run`` options that repeat the ``cascade sbatch`` flags given in ``flags``
+    (file paths made absolute: the job may start in another directory)."""
+    out: list[str] = []
+    for s in _flagged(sbatch=True):
+        value = flags.get(s.name)
+        if value is not None:
+            assert s.flag is not None
+            out += [s.flag, str(Path(value).resolve() if s.check is file_path else value)]
+    return out
