@@ -1,0 +1,428 @@
+"""The sweep spec's validation: TOML text in, a frozen :class:`~pipeline.sweep.spec.SweepSpec` out.
+
+Every problem with a spec is reported as one :class:`~pipeline.sweep.spec.SpecError` naming the
+file, the dotted key and the reason; no ``KeyError``/``TypeError``/``tomllib`` exception escapes
+:func:`parse_spec` or :func:`load_spec`. The ``[cluster]`` table is typed here from the schema
+(:data:`pipeline.sweep.cluster_settings.SETTINGS`); its values' formats (a walltime, a memory
+size, an address) are checked by the schema's validators when the settings are resolved, so
+that they name the layer a bad value came from.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tomllib
+from typing import Any
+
+from pipeline.model.combinations import SWEPT_PARAMETERS
+from pipeline.model.montecarlo.limits import MAX_LEVELS as MC_MAX_LEVELS
+from pipeline.model.montecarlo.limits import MAX_LIVE_LEVEL as MC_MAX_LIVE_LEVEL
+from pipeline.model.parameters import (
+    CHOICE_PARAMETERS,
+    PARAMETER_NAMES,
+    ModelParameterError,
+    ModelParameters,
+)
+from pipeline.model.thresholds import ThresholdVariant
+from pipeline.sweep.cluster_settings import BACKENDS, SPEC_KEYS, setting
+from pipeline.sweep.spec.checks import Checks, describe, format_list, join_key
+from pipeline.sweep.spec.types import (
+    BUILTIN_THRESHOLD_VARIANTS,
+    DEFAULT_BINS,
+    DEFAULT_DRAG_LAW,
+    DEFAULT_LOG10_RANGE,
+    DEFAULT_RHO_M,
+    DEFAULT_SEED,
+    DEFAULT_SHARDS,
+    DRAG_LAWS,
+    MAX_ABS_LOG10,
+    MAX_BINS,
+    MAX_LEVELS,
+    MAX_ST_L,
+    METHODS,
+    MIN_ST_L,
+    NAME_MAX_LENGTH,
+    NAME_RE,
+    REGION_NAMES,
+    CascadeSpec,
+    ClusterSpec,
+    NebulaSpec,
+    Restriction,
+    SpecError,
+    SweepSpec,
+    builtin_factors,
+    default_error_groups,
+)
+
+__all__ = ["load_spec", "parse_spec"]
+
+# Above this many (alpha, F_rho, A_ratio, F_beta) combinations the "some combination survives the
+# restrict rules" check is skipped rather than allocating a huge mask while validating.
+_MASK_CHECK_LIMIT = 10_000_000
+
+_TOP_KEYS = ("name", "description", "cascade", "nebula", "model", "cluster")
+_CASCADE_KEYS = (
+    "method",
+    "St_L",
+    "levels",
+    "prune_level",
+    "cascades",
+    "shards",
+    "seed",
+    "error_groups",
+    "bins",
+    "log10_range",
+)
+_MONTECARLO_ONLY = ("prune_level", "cascades", "shards", "seed", "error_groups")
+_NEBULA_KEYS = (
+    "region",
+    *SWEPT_PARAMETERS,
+    "thresholds",
+    "rho_m",
+    "drag_law",
+    "threshold_variants",
+    "restrict",
+)
+_RESTRICT_KEYS = ("when", "only")
+
+
+def load_spec(path: str | os.PathLike[str]) -> SweepSpec:
+    """Read and validate a sweep spec file; errors are :class:`SpecError` naming ``path``."""
+    p = os.fspath(path)
+    try:
+        with open(p, "rb") as fh:
+            raw = fh.read()
+    except OSError as exc:
+        raise SpecError(p, "<file>", f"cannot read file: {exc.strerror or exc}") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise SpecError(p, "<toml>", f"file is not valid UTF-8: {exc}") from None
+    return parse_spec(text, path=p)
+
+
+def parse_spec(text: str, path: str = "<string>") -> SweepSpec:
+    """Parse and validate the TOML text of a sweep spec.
+
+    ``path`` only labels error messages and becomes ``SweepSpec.source`` (``None`` for the
+    default ``"<string>"``).
+    """
+    path = str(path)
+    try:
+        doc = tomllib.loads(text)
+    except (ValueError, RecursionError) as exc:  # TOMLDecodeError is a ValueError
+        raise SpecError(path, "<toml>", str(exc) or type(exc).__name__) from None
+    return _Validator(path).spec(doc, source=None if path == "<string>" else path)
+
+
+class _Validator(Checks):
+    """Walks the parsed TOML document, table by table."""
+
+    def spec(self, doc: dict[str, Any], source: str | None) -> SweepSpec:
+        self.table(doc, "", _TOP_KEYS)
+        name = self.name(self.required(doc, "", "name"), "name")
+        description = None
+        if "description" in doc:
+            description = self.string(doc["description"], "description")
+        cascade = self.cascade(self.required(doc, "", "cascade"))
+        nebula = self.nebula(self.required(doc, "", "nebula"))
+        model = self.model(doc.get("model", {}))
+        cluster = self.cluster(doc.get("cluster", {}))
+        return SweepSpec(name, description, cascade, nebula, cluster, source, model)
+
+    def cascade(self, value: object) -> CascadeSpec:
+        t = self.table(value, "cascade", _CASCADE_KEYS)
+        method = self.choice(self.required(t, "cascade", "method"), "cascade.method", METHODS)
+
+        def st_range(x: float, k: str) -> None:
+            if not MIN_ST_L <= x <= MAX_ST_L:
+                self.fail(
+                    k,
+                    f"must be in [{MIN_ST_L:g}, {MAX_ST_L:g}] (the multiplier fit's domain, "
+                    f"docs/model.md#multipliers), got {x!r}",
+                )
+
+        St_L = self.number_list(self.required(t, "cascade", "St_L"), "cascade.St_L", st_range)
+        levels = self.integer(
+            self.required(t, "cascade", "levels"), "cascade.levels", 1, MAX_LEVELS
+        )
+        prune_level = cascades = shards = seed = error_groups = None
+        if method == "montecarlo":
+            prune_level = self.cascade_at_most(t, "prune_level", levels, levels, "levels")
+            # Limits of the Monte-Carlo kernel, checked here so a sweep fails before it starts.
+            if levels > MC_MAX_LEVELS:
+                self.fail(
+                    "cascade.levels",
+                    f'must be <= {MC_MAX_LEVELS} for method = "montecarlo", got {levels}',
+                )
+            if min(prune_level, levels) > MC_MAX_LIVE_LEVEL:
+                self.fail(
+                    "cascade.prune_level",
+                    f"must be <= {MC_MAX_LIVE_LEVEL} (at most 2^{MC_MAX_LIVE_LEVEL} live values "
+                    f"per cascade), got {prune_level}",
+                )
+            why = ' (for method = "montecarlo")'
+            cascades = self.integer(
+                self.required(t, "cascade", "cascades", why), "cascade.cascades", 1
+            )
+            shards = self.cascade_at_most(t, "shards", DEFAULT_SHARDS, cascades, "cascades")
+            seed = self.integer(t.get("seed", DEFAULT_SEED), "cascade.seed", 0)
+            error_groups = default_error_groups(shards)
+            if "error_groups" in t:
+                error_groups = self.integer(t["error_groups"], "cascade.error_groups", 1)
+                if error_groups > shards:
+                    self.fail(
+                        "cascade.error_groups",
+                        f"must be <= cascade.shards ({shards}): a group holds whole shards, "
+                        f"got {error_groups}",
+                    )
+        else:
+            for k in _MONTECARLO_ONLY:
+                if k in t:
+                    self.fail(
+                        f"cascade.{k}",
+                        f'applies only to method = "montecarlo" (cascade.method is {method!r})',
+                    )
+        bins = self.integer(t.get("bins", DEFAULT_BINS), "cascade.bins", 2, MAX_BINS)
+        log10_range = self.log10_range(t.get("log10_range", list(DEFAULT_LOG10_RANGE)))
+        return CascadeSpec(
+            method=method,
+            St_L=St_L,
+            levels=levels,
+            bins=bins,
+            log10_range=log10_range,
+            prune_level=prune_level,
+            cascades=cascades,
+            shards=shards,
+            seed=seed,
+            error_groups=error_groups,
+        )
+
+    def cascade_at_most(
+        self, t: dict[str, Any], name: str, default: int, bound: int, bound_name: str
+    ) -> int:
+        """Optional integer ``cascade.<name>`` >= 1 and at most ``cascade.<bound_name>``."""
+        if name not in t:
+            return default
+        key = f"cascade.{name}"
+        value = self.integer(t[name], key, 1)
+        if value > bound:
+            self.fail(key, f"must be <= cascade.{bound_name} ({bound}), got {value}")
+        return value
+
+    def log10_range(self, value: object) -> tuple[float, float]:
+        key = "cascade.log10_range"
+        if not isinstance(value, list):
+            self.fail(key, f"must be a list of two numbers [min, max], got {describe(value)}")
+        if len(value) != 2:
+            self.fail(key, f"must be a list of two numbers [min, max], got {len(value)} items")
+        lo = self.number(value[0], f"{key}[0]")
+        hi = self.number(value[1], f"{key}[1]")
+        if not hi > lo:
+            self.fail(key, f"must be increasing, got [{lo!r}, {hi!r}]")
+        if not (lo >= -MAX_ABS_LOG10 and hi <= MAX_ABS_LOG10):
+            self.fail(
+                key,
+                f"must lie within [-{MAX_ABS_LOG10:g}, {MAX_ABS_LOG10:g}] decades (C and S are "
+                f"float64), got [{lo!r}, {hi!r}]",
+            )
+        # Bins are left-closed (docs/model.md#monte-carlo), so log10 = 0 is on the grid iff lo <= 0
+        # < hi.
+        if not lo <= 0.0 < hi:
+            self.fail(
+                key,
+                f"must contain 0 (C = S = 1 at level 0): need min <= 0 < max, got [{lo!r}, {hi!r}]",
+            )
+        return (lo, hi)
+
+    def nebula(self, value: object) -> NebulaSpec:
+        t = self.table(value, "nebula", _NEBULA_KEYS)
+        region = self.choice(self.required(t, "nebula", "region"), "nebula.region", REGION_NAMES)
+
+        def alpha_range(x: float, k: str) -> None:
+            if not 0 < x < 1:
+                self.fail(k, f"must be in (0, 1), got {x!r}")
+
+        axes = {
+            "alpha": self.number_list(
+                self.required(t, "nebula", "alpha"), "nebula.alpha", alpha_range
+            ),
+        }
+        for k in SWEPT_PARAMETERS[1:]:
+            axes[k] = self.number_list(self.required(t, "nebula", k), f"nebula.{k}", self.positive)
+        variants = self.threshold_variants(t.get("threshold_variants", {}))
+        selected = self.thresholds(self.required(t, "nebula", "thresholds"), variants)
+        rho_m = self.number(t.get("rho_m", DEFAULT_RHO_M), "nebula.rho_m")
+        self.positive(rho_m, "nebula.rho_m")
+        drag_law = self.choice(t.get("drag_law", DEFAULT_DRAG_LAW), "nebula.drag_law", DRAG_LAWS)
+        restrict = self.restrict(t.get("restrict", []), axes)
+        nebula = NebulaSpec(
+            region=region,
+            alpha=axes["alpha"],
+            F_rho=axes["F_rho"],
+            A_ratio=axes["A_ratio"],
+            F_beta=axes["F_beta"],
+            threshold_variants=selected,
+            rho_m=rho_m,
+            drag_law=drag_law,
+            restrict=restrict,
+        )
+        n_comb = math.prod(len(v) for v in axes.values())
+        if restrict and n_comb <= _MASK_CHECK_LIMIT and not nebula.allowed_mask().any():
+            self.fail(
+                "nebula.restrict",
+                "the rules exclude every combination of "
+                + ", ".join(f"nebula.{k}" for k in SWEPT_PARAMETERS),
+            )
+        return nebula
+
+    def threshold_variants(self, value: object) -> dict[str, tuple[float, float]]:
+        key = "nebula.threshold_variants"
+        if not isinstance(value, dict):
+            self.fail(key, f"must be a table of name = [f_1, f_2], got {describe(value)}")
+        out = {name: (v.f_1, v.f_2) for name, v in BUILTIN_THRESHOLD_VARIANTS.items()}
+        for name, factors in value.items():
+            k = join_key(key, name)
+            if not NAME_RE.match(name) or len(name) > NAME_MAX_LENGTH:
+                self.fail(k, f"variant name must match [A-Za-z0-9][A-Za-z0-9_.-]*, got {name!r}")
+            if not isinstance(factors, list) or len(factors) != 2:
+                got = f"{len(factors)} items" if isinstance(factors, list) else describe(factors)
+                self.fail(k, f"must be a list of two numbers [f_1, f_2], got {got}")
+            f1 = self.number(factors[0], f"{k}[0]")
+            self.positive(f1, f"{k}[0]")
+            f2 = self.number(factors[1], f"{k}[1]")
+            self.positive(f2, f"{k}[1]")
+            builtin = builtin_factors(name)
+            # Restating a built-in with its own factors is allowed (the canonical form does it);
+            # changing it is not, or "nominal" would mean different things in different runs.
+            if builtin is not None and builtin != (f1, f2):
+                self.fail(
+                    k,
+                    f"built-in variant {name!r} is fixed at [{builtin[0]!r}, {builtin[1]!r}]; "
+                    "choose another name",
+                )
+            out[name] = (f1, f2)
+        return out
+
+    def thresholds(
+        self, value: object, variants: dict[str, tuple[float, float]]
+    ) -> tuple[ThresholdVariant, ...]:
+        key = "nebula.thresholds"
+        out: list[ThresholdVariant] = []
+        for i, item in enumerate(self.nonempty_list(value, key, "variant names")):
+            k = f"{key}[{i}]"
+            name = self.string(item, k)
+            if name not in variants:
+                self.fail(
+                    k,
+                    f"unknown threshold variant {name!r} (defined: {', '.join(variants)}; "
+                    "define others in nebula.threshold_variants)",
+                )
+            if name in [v[0] for v in out]:
+                self.fail(k, f"duplicate variant {name!r}")
+            out.append(ThresholdVariant(name, *variants[name]))
+        return tuple(out)
+
+    def restrict(
+        self, value: object, axes: dict[str, tuple[float, ...]]
+    ) -> tuple[Restriction, ...]:
+        key = "nebula.restrict"
+        if not isinstance(value, list):
+            self.fail(
+                key,
+                f"must be a list of tables (write [[nebula.restrict]]), got {describe(value)}",
+            )
+        rules: list[Restriction] = []
+        for i, item in enumerate(value):
+            k = f"{key}[{i}]"
+            t = self.table(item, k, _RESTRICT_KEYS)
+            when_key, when_values = self.restrict_side(
+                self.required(t, k, "when"), f"{k}.when", axes
+            )
+            only_key, only_values = self.restrict_side(
+                self.required(t, k, "only"), f"{k}.only", axes
+            )
+            if only_key == when_key:
+                self.fail(
+                    f"{k}.only.{only_key}",
+                    f"must name a different parameter than {k}.when ({when_key})",
+                )
+            rule = Restriction(when_key, when_values, only_key, only_values)
+            if rule in rules:
+                self.fail(k, f"same rule as {key}[{rules.index(rule)}]")
+            rules.append(rule)
+        # The rules are a conjunction, so their order carries no meaning: sort for the identity.
+        rules.sort(
+            key=lambda r: (
+                SWEPT_PARAMETERS.index(r.when_key),
+                r.when_values,
+                SWEPT_PARAMETERS.index(r.only_key),
+                r.only_values,
+            )
+        )
+        return tuple(rules)
+
+    def restrict_side(
+        self, value: object, key: str, axes: dict[str, tuple[float, ...]]
+    ) -> tuple[str, tuple[float, ...]]:
+        t = self.table(value, key, SWEPT_PARAMETERS)
+        if len(t) != 1:
+            got = "none" if not t else f"{len(t)} ({', '.join(t)})"
+            self.fail(
+                key,
+                f"must name exactly one parameter of {', '.join(SWEPT_PARAMETERS)}, got {got}",
+            )
+        ((param, raw),) = t.items()
+        k = join_key(key, param)
+        swept = axes[param]
+        swept_set = set(swept)
+
+        def in_swept(x: float, kk: str) -> None:
+            if x not in swept_set:
+                self.fail(kk, f"value {x!r} is not in nebula.{param} {format_list(swept)}")
+
+        values = self.number_list(raw, k, in_swept)
+        return param, tuple(sorted(values))
+
+    def model(self, value: object) -> ModelParameters:
+        """The ``[model]`` table: every key optional, docs/model.md's value where absent."""
+        t = self.table(value, "model", PARAMETER_NAMES)
+        values: dict[str, Any] = {
+            k: (
+                self.choice(v, f"model.{k}", CHOICE_PARAMETERS[k])
+                if k in CHOICE_PARAMETERS
+                else self.number(v, f"model.{k}")
+            )
+            for k, v in t.items()
+        }
+        try:
+            return ModelParameters(**values)
+        except ModelParameterError as err:
+            self.fail(f"model.{err.key}", err.reason)
+
+    def cluster(self, value: object) -> ClusterSpec:
+        """The ``[cluster]`` table, each key typed as its setting's ``spec_type`` says."""
+        t = self.table(value, "cluster", SPEC_KEYS)
+        given: list[tuple[str, Any]] = []
+        for name in SPEC_KEYS:
+            if name not in t:
+                continue
+            raw, key = t[name], f"cluster.{name}"
+            kind = setting(name).spec_type
+            if kind == "integer":
+                given.append((name, self.integer(raw, key, 1)))
+            elif kind == "backend":
+                given.append((name, self.choice(raw, key, BACKENDS)))
+            elif kind == "adapt":
+                if not isinstance(raw, list) or len(raw) != 2:
+                    self.fail(key, f"must be [MIN, MAX], got {describe(raw)}")
+                lo = self.integer(raw[0], f"{key}[0]", 0)
+                hi = self.integer(raw[1], f"{key}[1]", max(lo, 1))
+                given.append((name, (lo, hi)))
+            else:
+                s = self.string(raw, key)
+                if not s.strip():
+                    self.fail(key, "must be a non-empty string")
+                given.append((name, s))
+        return ClusterSpec(tuple(given))
