@@ -682,7 +682,9 @@ def _use_measured(text: str) -> None:
     sys.modules["pipeline.sweep.measured"] = module
     import pipeline.sweep.cost
     import pipeline.sweep.limits
+    import pipeline.sweep.task_memory
 
+    importlib.reload(pipeline.sweep.task_memory)
     importlib.reload(pipeline.sweep.limits)
     importlib.reload(pipeline.sweep.cost)
 

@@ -36,13 +36,11 @@ from pipeline.sweep.events import (
 
 if TYPE_CHECKING:
     from pipeline.model.parameters import ModelParameters
+    from pipeline.sweep.cluster_settings import ClusterSettings
     from pipeline.sweep.events import Progress, ProgressEvent
 
 EXIT_USAGE = 2
 EXIT_ENVIRONMENT = 1
-SCHEDULER_SCHEMES = ("tcp", "tls")
-"""URL schemes ``--scheduler`` accepts (``tls://`` for every non-local scheduler,
-docs/README.md#architecture)."""
 MAX_CONCENTRATION_BINS = 20000  # the spec's cascade.bins limit; the query's cost grows with it
 
 
@@ -55,52 +53,6 @@ def _fail(message: str, status: int = EXIT_USAGE) -> int:
     return status
 
 
-def check_scheduler_address(address: str, source: str = "--scheduler") -> str:
-    """``address`` if it is a ``scheme://host:port`` URL of a supported scheme (UsageError)."""
-    scheme, sep, rest = address.partition("://")
-    if not sep or not rest:
-        raise UsageError(
-            f"{source}: {address!r} is not a scheduler address; expected e.g. tcp://HOST:8786"
-        )
-    if scheme not in SCHEDULER_SCHEMES:
-        raise UsageError(
-            f"{source}: unsupported scheme {scheme + '://'!r} in {address!r}; use "
-            + " or ".join(f"{s}://" for s in SCHEDULER_SCHEMES)
-        )
-    return address
-
-
-def parse_memory_limit(text: str, source: str = "--memory-limit") -> int | None:
-    """Bytes of a per-worker memory limit (``"auto"``: None, the cluster default), parsed by
-    Dask's own parser so that what is accepted here is what Dask accepts."""
-    from dask.utils import parse_bytes
-
-    if text.strip().lower() == "auto":
-        return None
-    try:
-        n = parse_bytes(text)
-    except (ValueError, TypeError):
-        raise UsageError(
-            f"{source}: cannot read {text!r} as a memory size (e.g. 4GB, 3.5GiB, auto)"
-        ) from None
-    if n <= 0:
-        raise UsageError(f"{source}: must be a positive size, got {text!r}")
-    return int(n)
-
-
-def _positive_int(option: str):
-    def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
-        if value < 1:
-            raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
-        return value
-
-    return parse
-
-
 # ---------------------------------------------------------------- validate
 
 
@@ -108,7 +60,7 @@ def cmd_validate(args: argparse.Namespace) -> int:
     from pipeline.sweep.spec import load_spec
 
     spec = load_spec(args.spec)
-    _check_resources(spec, None)
+    settings = _check_resources(spec, None)
     c, n = spec.cascade, spec.nebula
     combos = n.combination_count
     print(f"{args.spec}: ok — sweep {spec.name!r}, spec hash {spec.spec_hash[:12]}")
@@ -125,10 +77,10 @@ def cmd_validate(args: argparse.Namespace) -> int:
     print(f"  model: {_model_summary(spec.model)}")
     from pipeline.sweep.cost import describe, estimate_cost, fit_warnings
 
-    cost = estimate_cost(spec)
+    cost = estimate_cost(spec, settings=settings)
     for line in describe(cost):
         print(line)
-    for warning in fit_warnings(cost, spec, args.store):
+    for warning in fit_warnings(cost, spec, args.store, settings=settings):
         print(f"  warning: {warning}")
     return 0
 
@@ -232,42 +184,23 @@ class ProgressPrinter:
         print(text, file=self.stream, flush=True)
 
 
-def _check_resources(spec, args: argparse.Namespace | None) -> dict:
-    """Check the cluster settings (flags over the spec's [cluster]) and the spec's limits
-    against them; return the settings for the runner."""
+def _check_resources(spec, args: argparse.Namespace | None) -> ClusterSettings:
+    """The run's cluster settings (the one resolution: flag > spec > Dask config > default,
+    :mod:`pipeline.sweep.cluster_settings`) with the spec's limits checked against them."""
+    from pipeline.sweep.cluster_settings import (
+        ClusterError,
+        resolve_settings,
+        settings_from_arguments,
+    )
     from pipeline.sweep.limits import check_limits
 
-    cl = spec.cluster
-    where = f"{spec.source}: cluster"
-
-    def pick(name: str):
-        flag = getattr(args, name, None) if args is not None else None
-        if flag is not None:
-            return flag, "--" + name.replace("_", "-")
-        return getattr(cl, name), f"{where}.{name}"
-
-    workers, _ = pick("workers")
-    threads, _ = pick("threads_per_worker")
-    scheduler, scheduler_source = pick("scheduler")
-    memory, memory_source = pick("memory_limit")
-    if scheduler is not None:
-        check_scheduler_address(scheduler, scheduler_source)
-    limit = parse_memory_limit(memory, memory_source) if memory is not None else None
-    check_limits(
-        spec,
-        workers=workers or 2,
-        threads_per_worker=threads or 1,
-        memory_limit_bytes=limit,
-        limit_source=memory_source if limit is not None else "the embedded cluster's default",
-        # a running scheduler's workers have their own limits, unknown before connecting
-        check_memory=scheduler is None or limit is not None,
-    )
-    return {
-        "workers": workers,
-        "threads_per_worker": threads,
-        "scheduler": scheduler,
-        "memory_limit": memory,
-    }
+    flags = settings_from_arguments(args)
+    try:
+        settings = resolve_settings(flags, spec.cluster, spec_path=spec.source)
+    except ClusterError as err:
+        raise UsageError(str(err)) from None
+    check_limits(spec, settings)
+    return settings
 
 
 class Terminated(BaseException):
@@ -693,45 +626,22 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 # ---------------------------------------------------------------- cluster: run flags, sbatch
 
-# (setting name, flag, type, help) of pipeline.sweep.cluster.SETTINGS, besides `run`'s
-# --workers, --threads-per-worker, --memory-limit and --scheduler.
-_CLUSTER_FLAGS: tuple[tuple[str, str, type, str], ...] = (
-    ("jobs", "--jobs", int, "slurm: number of worker jobs (default 2)"),
-    ("adapt", "--adapt", str, "slurm: MIN,MAX worker jobs, scaled with the work left"),
-    ("queue", "--queue", str, "slurm: partition"),
-    ("account", "--account", str, "slurm: account to charge"),
-    ("walltime", "--walltime", str, "slurm: HH:MM:SS per job (default 00:30:00)"),
-    ("cores", "--cores", int, "slurm: cores (worker threads) per job (default 1)"),
-    ("memory", "--memory", str, "slurm: memory per job (default 4GB)"),
-    ("interface", "--interface", str, "slurm: network interface, e.g. ib0"),
-    ("tls_ca_file", "--tls-ca-file", str, "CA certificate (PEM) for tls:// (docs/user-guide.md)"),
-    ("tls_cert", "--tls-cert", str, "client certificate (PEM) for tls://"),
-    ("tls_key", "--tls-key", str, "client key (PEM) for tls://"),
-)
-_LOCAL_FLAGS = ("workers", "threads_per_worker", "memory_limit", "scheduler", "connect_timeout")
-
 
 def _add_cluster_flags(p: argparse.ArgumentParser, sbatch: bool = False) -> None:
-    if not sbatch:
-        p.add_argument(
-            "--cluster",
-            dest="backend",
-            choices=("local", "scheduler", "slurm"),
-            default=None,
-            help="where workers come from: local (default; scheduler when --scheduler is "
-            "given) or slurm (worker jobs; docs/user-guide.md#slurm)",
-        )
-    for name, flag, kind, text in _CLUSTER_FLAGS:
-        p.add_argument(flag, dest=name, type=kind, default=None, help=text)
+    from pipeline.sweep.cluster_settings import add_cluster_arguments
+
+    add_cluster_arguments(p, sbatch=sbatch)
 
 
 def _cluster_flags(args: argparse.Namespace) -> dict:
-    names = ("backend", *_LOCAL_FLAGS, *(name for name, *_ in _CLUSTER_FLAGS))
-    return {name: getattr(args, name, None) for name in names}
+    from pipeline.sweep.cluster_settings import settings_from_arguments
+
+    return settings_from_arguments(args)
 
 
 def cmd_sbatch(args: argparse.Namespace) -> int:
     from pipeline.sweep.cluster import ClusterError, render_sbatch, resolve_settings
+    from pipeline.sweep.cluster_settings import passed_on_arguments
     from pipeline.sweep.spec import load_spec
 
     spec = load_spec(args.spec)
@@ -744,10 +654,7 @@ def cmd_sbatch(args: argparse.Namespace) -> int:
     run_args = ["--store", str(store_dir), "--cluster", "slurm"]
     if args.catalog is not None:
         run_args += ["--catalog", str(Path(args.catalog).resolve())]
-    for name, flag, *_ in _CLUSTER_FLAGS:
-        value = flags.get(name)
-        if value is not None:
-            run_args += [flag, str(Path(value).resolve() if name.startswith("tls_") else value)]
+    run_args += passed_on_arguments(flags)
     print(
         render_sbatch(
             str(Path(args.spec).resolve()),
@@ -1110,16 +1017,6 @@ def _join_negative_values(argv: Sequence[str]) -> list[str]:
     return out
 
 
-def _positive_seconds(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number of seconds: {text!r}") from None
-    if not value > 0:
-        raise argparse.ArgumentTypeError(f"must be > 0 seconds, got {text}")
-    return value
-
-
 def build_parser() -> argparse.ArgumentParser:
     p = _OneLineParser(
         prog="cascade",
@@ -1161,40 +1058,6 @@ def build_parser() -> argparse.ArgumentParser:
         default="results",
         metavar="DIR",
         help="directory of run stores; the run goes to DIR/<name>.zarr (default: results)",
-    )
-    r.add_argument(
-        "--workers",
-        type=_positive_int("--workers"),
-        default=None,
-        help="worker processes of the embedded LocalCluster (default: the spec's [cluster] "
-        "workers, else 2)",
-    )
-    r.add_argument(
-        "--threads-per-worker",
-        type=_positive_int("--threads-per-worker"),
-        default=None,
-        help="threads per LocalCluster worker (default: the spec's [cluster] value, else 1)",
-    )
-    r.add_argument(
-        "--memory-limit",
-        default=None,
-        help="memory limit per worker, parsed by Dask, e.g. 4GB or auto (default: Dask's)",
-    )
-    r.add_argument(
-        "--scheduler",
-        default=None,
-        metavar="ADDRESS",
-        help="address of a running Dask scheduler, tcp://HOST:8786 or tls://HOST:8786 (with "
-        "--tls-*); no LocalCluster is "
-        "started (the store directory must be visible to every worker)",
-    )
-    r.add_argument(
-        "--connect-timeout",
-        type=_positive_seconds,
-        default=None,
-        metavar="SECONDS",
-        help="how long to wait for --scheduler before giving up with a one-line error; nothing "
-        "is created before the scheduler answers (default: 10)",
     )
     r.add_argument(
         "--catalog",

@@ -249,3 +249,101 @@ def test_progress_lines_show_worker_jobs() -> None:
     assert len(lines) == 2  # counts alone print nothing once a worker is there
     assert lines[1].startswith("[cascade]  shards 1/4")
     assert lines[1].endswith("jobs 1P/1R")
+
+
+# ---------------------------------------------------------------- one schema
+
+
+def _flags_of(parser) -> dict[str, object]:
+    return {a.dest: a for a in parser._actions if a.option_strings and a.dest != "help"}
+
+
+def test_the_flags_and_the_spec_keys_derive_from_the_schema() -> None:
+    import argparse
+
+    from pipeline.cli import build_parser
+    from pipeline.sweep import cluster_settings as cs
+
+    sub = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
+    run, sbatch = _flags_of(sub.choices["run"]), _flags_of(sub.choices["sbatch"])
+    flagged = [s for s in cs.SETTINGS if s.flag is not None]
+    for s in flagged:
+        assert run[s.name].option_strings == [s.flag]
+        assert run[s.name].default is None  # "not given": the spec, Dask or the default decide
+    assert run["backend"].choices == cs.BACKENDS
+    # sbatch: every flag a SLURM client job passes on, and no --cluster (it is always slurm)
+    assert {s.name for s in flagged if "slurm" in s.backends} - {"backend"} == (
+        set(sbatch) & set(cs.SETTING_NAMES)
+    )
+    assert run["walltime"].help == "slurm: HH:MM:SS per job (default 00:30:00)"
+    assert cs.setting("walltime").default == cs.DEFAULT_WALLTIME == "00:30:00"
+    # the spec's [cluster] keys, in the schema's order (the "unknown key" message lists them)
+    with pytest.raises(SpecError) as err:
+        table("nodes = 3")
+    assert f"(allowed: {', '.join(cs.SPEC_KEYS)})" in str(err.value)
+    assert "connect_timeout" not in cs.SPEC_KEYS  # a flag only
+    assert set(cs.SLURM_ONLY) == {s.name for s in cs.SETTINGS if s.backends == ("slurm",)}
+
+
+def test_the_spec_types_each_key_as_the_schema_says() -> None:
+    got = table('backend = "slurm"\njobs = 3\nadapt = [0, 4]\nqueue = "q"')
+    assert (got.backend, got.jobs, got.adapt, got.queue) == ("slurm", 3, (0, 4), "q")
+    assert got.workers is None  # not given
+    with pytest.raises(SpecError, match=r"cluster.cores: must be >= 1, got 0"):
+        table("cores = 0")
+    with pytest.raises(SpecError, match=r"cluster.queue: must be a non-empty string"):
+        table('queue = " "')
+    with pytest.raises(AttributeError):
+        _ = got.nodes
+
+
+def test_memory_limit_auto_is_accepted_and_bad_sizes_keep_their_message() -> None:
+    # Before the one schema, the CLI accepted `auto` but the resolution refused it.
+    assert resolve_settings({"memory_limit": "auto"}, table("")).memory_limit == "auto"
+    with pytest.raises(ClusterError, match=r"^--memory-limit: cannot read 'bogus' as a memory"):
+        resolve_settings({"memory_limit": "bogus"}, table(""))
+    with pytest.raises(ClusterError, match=r"^s.toml: cluster.memory_limit: must be a positive"):
+        resolve_settings({}, table('memory_limit = "0"'), spec_path="s.toml")
+    with pytest.raises(ClusterError, match=r"^--scheduler: unsupported scheme 'http://'"):
+        resolve_settings({"scheduler": "http://h:1"}, table(""))
+
+
+BIG = {"bins = 64": "bins = 20000", "levels = 10\n": "levels = 60\n"}
+
+
+def _big_spec(tmp_path: Path, cluster: str = "") -> Path:
+    text = small_spec_text(name="big", levels=10)
+    for old, new in BIG.items():
+        text = text.replace(old, new)
+    path = tmp_path / "big.toml"
+    path.write_text(text + (f"\n[cluster]\n{cluster}\n" if cluster else ""))
+    return path
+
+
+def test_the_resource_check_uses_the_one_resolution(tmp_path, capsys) -> None:
+    """`cascade validate` checks memory against the backend the settings resolve to: Dask's
+    scheduler-address now counts (a running scheduler's workers are not this machine), and a
+    SLURM job's memory is what its worker has."""
+    spec = _big_spec(tmp_path)
+    assert main(["validate", str(spec)]) == 2
+    assert "big.toml: cascade.bins: a reduce task needs about" in capsys.readouterr().err
+    with dask.config.set({"scheduler-address": "tcp://127.0.0.1:1"}):
+        assert main(["validate", str(spec)]) == 0
+    capsys.readouterr()
+    slurm = _big_spec(tmp_path, 'backend = "slurm"\nmemory = "1TB"')
+    assert main(["validate", str(slurm)]) == 0
+    capsys.readouterr()
+    slurm = _big_spec(tmp_path, 'backend = "slurm"\nmemory = "8GB"')
+    assert main(["validate", str(slurm)]) == 2
+    err = capsys.readouterr().err
+    assert "per worker of " + str(slurm) + ": cluster.memory;" in err, err
+
+
+def test_validate_names_a_bad_cluster_value(tmp_path, capsys) -> None:
+    spec = tmp_path / "s.toml"
+    spec.write_text(small_spec_text(name="wt") + '\n[cluster]\nwalltime = "1h"\n')
+    assert main(["validate", str(spec)]) == 2
+    assert capsys.readouterr().err == (
+        f"cascade: error: {spec}: cluster.walltime: must look like HH:MM:SS or D-HH:MM:SS, "
+        "got '1h'\n"
+    )

@@ -17,8 +17,9 @@ a loaded machine takes longer.
 * Store size. The uncompressed size of every array is an upper bound; exact cubes compressed to
   :data:`EXACT_STORED_FRACTION` of it in paper-inner. Monte-Carlo counts compress by how sparse
   they are (the quickstart cube is 1.8 % of its uncompressed size), so only the bound is given.
-* Memory per worker. The interpreter with the package and Dask loaded
-  (:data:`WORKER_BASELINE_BYTES`) plus the largest task, times the threads of a worker.
+* Memory per worker. The interpreter with the package and Dask loaded plus the largest task's
+  measured estimate times the threads of a worker (:mod:`pipeline.sweep.task_memory`, which
+  also gives the upper bound the refusals of :mod:`pipeline.sweep.limits` compare).
 """
 
 from __future__ import annotations
@@ -29,37 +30,19 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from pipeline.sweep import measured
+from pipeline.sweep.cluster_settings import ClusterSettings
 from pipeline.sweep.limits import (
     MEASURED_SAMPLES_PER_CORE_S as MEASURED_SAMPLES_PER_CORE_S,  # re-exported: validate's rate
 )
-from pipeline.sweep.limits import (
-    machine_memory,
-    mc_samples_per_core_s,
-    samples_per_sweep,
-)
+from pipeline.sweep.limits import mc_samples_per_core_s, samples_per_sweep
 from pipeline.sweep.spec import SweepSpec
+from pipeline.sweep.task_memory import task_memory, worker_bytes, worker_memory, worker_threads
 
 EXACT_CORE_S_PER_BIN_LEVEL = measured.EXACT_CORE_S_PER_BIN_LEVEL
 EXACT_WRITE_CORE_S_PER_BIN_LEVEL = measured.EXACT_WRITE_CORE_S_PER_BIN_LEVEL
 EVALUATE_CORE_S_PER_COMBINATION_LEVEL = measured.EVALUATE_CORE_S_PER_COMBINATION_LEVEL
 EXACT_STORED_FRACTION = measured.EXACT_STORED_FRACTION
 
-WORKER_BASELINE_BYTES = 224e6
-"""Peak RSS of a Python process after importing the package's engines, dask.distributed,
-xarray and zarr (``resource.getrusage``)."""
-
-MC_SHARD_BYTES_PER_BIN_LEVEL = (measured.MC_SHARD_PEAK_BYTES - WORKER_BASELINE_BYTES) / (
-    measured.MC_SHARD_BINS**2 * measured.MC_SHARD_LEVELS
-)
-"""One Monte-Carlo shard's peak memory beyond the baseline, per bin and level."""
-
-EXACT_BYTES_PER_BIN = (measured.EXACT_WORKER_PEAK_BYTES - WORKER_BASELINE_BYTES) / (
-    measured.EXACT_WORKER_BINS**2
-)
-"""An exact worker's peak memory beyond the baseline, per bin of one plane."""
-
-# Per-level float64 outputs of the evaluation (I_P, Phibar, M_g, D_km) and as many temporaries.
-_EVALUATE_BYTES_PER_COMBINATION_LEVEL = 8 * 8
 _IMF_PER_LEVEL_VARIABLES = 4
 _IMF_SCALAR_VARIABLES = 19  # 18 peak, fact and flag variables + peak_state, 8 bytes or less
 
@@ -78,23 +61,14 @@ class CostEstimate:
         return sum(self.cpu_s.values())
 
 
-def task_memory_bytes(spec: SweepSpec) -> dict[str, int]:
-    """Estimated peak memory of each kind of task beyond the worker's baseline [bytes]."""
-    c = spec.cascade
-    plane = c.bins * c.bins
-    combos = spec.nebula.combination_count
-    out = {
-        "evaluate": int(8 * plane * 3 + combos * c.levels * _EVALUATE_BYTES_PER_COMBINATION_LEVEL)
-    }
-    if c.method == "montecarlo":
-        out["shard"] = int(MC_SHARD_BYTES_PER_BIN_LEVEL * plane * c.levels)
-        out["reduce"] = int(8 * plane * (c.levels + 1))  # uint64 sums of every level + one dense
-    else:
-        out["exact"] = int(EXACT_BYTES_PER_BIN * plane)
-    return out
-
-
-def estimate_cost(spec: SweepSpec, threads_per_worker: int | None = None) -> CostEstimate:
+def estimate_cost(
+    spec: SweepSpec,
+    threads_per_worker: int | None = None,
+    settings: ClusterSettings | None = None,
+) -> CostEstimate:
+    """The cost of ``spec``; a worker runs ``threads_per_worker`` tasks at once, else as many as
+    the resolved ``settings`` give it (:func:`pipeline.sweep.task_memory.worker_threads`), else
+    the spec's ``cluster.threads_per_worker`` or 1."""
     c = spec.cascade
     n_st, plane = len(c.St_L), c.bins * c.bins
     combos = spec.nebula.combination_count
@@ -112,20 +86,22 @@ def estimate_cost(spec: SweepSpec, threads_per_worker: int | None = None) -> Cos
     evaluate_s = n_st * combos * c.levels * EVALUATE_CORE_S_PER_COMBINATION_LEVEL
     imf_bytes = n_st * combos * (_IMF_PER_LEVEL_VARIABLES * c.levels + _IMF_SCALAR_VARIABLES) * 8
     expected = int(cube_bytes * EXACT_STORED_FRACTION + imf_bytes) if c.method == "exact" else None
-    tasks = task_memory_bytes(spec)
+    tasks = {kind: memory.estimate for kind, memory in task_memory(spec).items()}
     largest = max(tasks, key=lambda k: tasks[k])
-    threads = threads_per_worker or spec.cluster.threads_per_worker or 1
+    threads = threads_per_worker or (
+        worker_threads(settings) if settings is not None else spec.cluster.threads_per_worker or 1
+    )
     return CostEstimate(
         samples=samples,
         cpu_s={"cascade": cascade_s, "evaluate": evaluate_s},
         store_bytes_max=int(cube_bytes + imf_bytes),
         store_bytes_expected=expected,
-        worker_peak_bytes=int(WORKER_BASELINE_BYTES + threads * tasks[largest]),
+        worker_peak_bytes=worker_bytes(tasks[largest], threads),
         largest_task=largest,
     )
 
 
-def free_disk_bytes(directory: str | os.PathLike) -> int:
+def free_disk_bytes(directory: str | os.PathLike[str]) -> int:
     """Free bytes on the file system that holds ``directory`` (or its nearest existing parent)."""
     d = Path(directory).resolve()
     while not d.exists():
@@ -136,27 +112,33 @@ def free_disk_bytes(directory: str | os.PathLike) -> int:
 def fit_warnings(
     cost: CostEstimate,
     spec: SweepSpec,
-    store_dir: str | os.PathLike,
-    memory_bytes: int | None = None,
+    store_dir: str | os.PathLike[str],
+    memory_bytes: float | None = None,
     disk_free_bytes: int | None = None,
+    settings: ClusterSettings | None = None,
 ) -> list[str]:
-    """Why the run may not fit this machine (memory per worker, disk); empty when it does.
+    """Why the run may not fit (memory per worker, disk); empty when it does.
 
-    Memory: with the embedded LocalCluster, Dask shares the machine's memory equally among the
-    workers (the spec's ``[cluster] workers``, default 2). With a remote ``scheduler`` the
-    workers' machines are unknown here: no memory warning.
+    Memory: what one worker of the resolved ``settings`` has
+    (:func:`pipeline.sweep.task_memory.worker_memory`; default: the spec's ``[cluster]`` table
+    resolved): with the embedded LocalCluster, the machine's memory (``memory_bytes`` replaces
+    it) shared equally among the workers, or the ``memory_limit`` given; with SLURM, a job's
+    ``memory`` for its ``cores`` threads; with a remote ``scheduler`` the workers' machines are
+    unknown here: no memory warning unless a ``memory_limit`` is given. ``cost`` is taken at
+    the threads per worker the backend runs.
     """
+    from pipeline.sweep.cluster_settings import resolve_settings
+
+    if settings is None:
+        settings = resolve_settings(None, spec.cluster, spec_path=spec.source)
     out = []
-    if not spec.cluster.scheduler:
-        workers = spec.cluster.workers or 2
-        memory = machine_memory() if memory_bytes is None else memory_bytes
-        share = memory / workers
-        if cost.worker_peak_bytes > share:
-            out.append(
-                f"memory: a worker may need {_gb(cost.worker_peak_bytes)} ({cost.largest_task} "
-                f"task) but gets {_gb(share)} ({workers} workers sharing {_gb(memory)}); use "
-                "fewer workers or threads, or fewer bins"
-            )
+    worker = worker_memory(settings, memory_bytes)
+    if worker.limit_bytes is not None and cost.worker_peak_bytes > worker.limit_bytes:
+        out.append(
+            f"memory: a worker may need {_gb(cost.worker_peak_bytes)} ({cost.largest_task} "
+            f"task) but gets {_gb(worker.limit_bytes)} ({worker.detail}); use fewer workers or "
+            "threads, or fewer bins"
+        )
     need = cost.store_bytes_expected or cost.store_bytes_max
     free = free_disk_bytes(store_dir) if disk_free_bytes is None else disk_free_bytes
     if need > free:
