@@ -347,3 +347,26 @@ def test_validate_names_a_bad_cluster_value(tmp_path, capsys) -> None:
         f"cascade: error: {spec}: cluster.walltime: must look like HH:MM:SS or D-HH:MM:SS, "
         "got '1h'\n"
     )
+
+
+def test_the_user_guide_table_restates_the_schema() -> None:
+    import re
+
+    from pipeline.sweep import cluster_settings as cs
+
+    text = (ROOT / "docs" / "user-guide.md").read_text()
+    table_text = text.split("| flag | `[cluster]` key | Dask configuration | default |")[1]
+    rows = [ln.split("|")[1:-1] for ln in table_text.split("\n\n")[0].splitlines()[2:]]
+    seen = set()
+    for flag_cell, key_cell, config_cell, default_cell in rows:
+        for name in re.findall(r"`(\w+)", key_cell):
+            s = cs.setting(name)
+            seen.add(name)
+            assert (s.flag or "—") in flag_cell, (name, flag_cell)
+            if s.config_key:  # written out, or abbreviated after the first TLS key
+                assert s.config_key.split("tls")[-1].lstrip(".").split(".")[-1] in config_cell
+            default = cs.DEFAULT_JOBS if name == "jobs" else s.default
+            if name != "backend" and default is not None:
+                assert str(default) in default_cell, (name, default_cell)
+    slurm_and_tls = {s.name for s in cs.SETTINGS if "slurm" in s.backends} - {"backend"}
+    assert seen == slurm_and_tls | {"backend"}
