@@ -74,6 +74,11 @@ def test_backend_follows_a_scheduler_address_unless_named() -> None:
     with dask.config.set({"scheduler-address": "tcp://cfg:3"}):
         got = resolve_settings({}, table(""))
     assert (got.backend, got.scheduler) == ("scheduler", "tcp://cfg:3")
+    # Dask's configuration may leave out the scheme (tcp://); a flag may not.
+    with dask.config.set({"scheduler-address": "cfg:4"}):
+        assert resolve_settings({}, table("")).scheduler == "tcp://cfg:4"
+    with pytest.raises(ClusterError, match=r"^--scheduler: 'cfg:4' is not a scheduler address"):
+        resolve_settings({"scheduler": "cfg:4"}, table(""))
 
 
 def test_jobs_and_adapt() -> None:

@@ -385,6 +385,10 @@ def resolve_settings(
             values[s.name], sources[s.name] = config_value, f"Dask config {s.config_key}"
         else:
             values[s.name], sources[s.name] = s.default, "default"
+    # Dask's own scheduler-address may omit the scheme (tcp://, Dask's default, as the scheduler
+    # backend has always read it); a flag or the spec's table must name it.
+    if sources["scheduler"].startswith("Dask config") and "://" not in str(values["scheduler"]):
+        values["scheduler"] = f"tcp://{values['scheduler']}"
     # An address given where the backend is not says which backend is meant.
     if sources["backend"] == "default" and values["scheduler"] is not None:
         values["backend"], sources["backend"] = "scheduler", sources["scheduler"]
