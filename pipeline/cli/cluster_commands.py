@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from pipeline.cli.cluster_options import _CLUSTER_FLAGS, _add_cluster_flags, _cluster_flags
+from pipeline.cli.cluster_options import _add_cluster_flags, _cluster_flags
 from pipeline.cli.errors import fail
 
 if TYPE_CHECKING:
@@ -49,6 +49,7 @@ def add_parsers(sub: Subcommands) -> None:
 def cmd_sbatch(args: argparse.Namespace) -> int:
     """Print the batch script of ``args.spec`` with the resolved SLURM settings."""
     from pipeline.sweep.cluster import ClusterError, render_sbatch, resolve_settings
+    from pipeline.sweep.cluster_settings import passed_on_arguments
     from pipeline.sweep.spec import load_spec
 
     spec = load_spec(args.spec)
@@ -61,10 +62,7 @@ def cmd_sbatch(args: argparse.Namespace) -> int:
     run_args = ["--store", str(store_dir), "--cluster", "slurm"]
     if args.catalog is not None:
         run_args += ["--catalog", str(Path(args.catalog).resolve())]
-    for name, flag, *_ in _CLUSTER_FLAGS:
-        value = flags.get(name)
-        if value is not None:
-            run_args += [flag, str(Path(value).resolve() if name.startswith("tls_") else value)]
+    run_args += passed_on_arguments(flags)
     print(
         render_sbatch(
             str(Path(args.spec).resolve()),
@@ -82,7 +80,7 @@ def cmd_sbatch(args: argparse.Namespace) -> int:
 
 def cmd_tls_certs(args: argparse.Namespace) -> int:
     """Write the certificates; print each one's role and path."""
-    from pipeline.sweep.certificates import write_certificates
+    from pipeline.sweep.cluster.certificates import write_certificates
 
     hosts = [h for h in args.hostnames.split(",") if h.strip()]
     try:

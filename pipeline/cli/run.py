@@ -8,7 +8,6 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from pipeline.cli.argtypes import positive_int, positive_seconds
 from pipeline.cli.cluster_options import _add_cluster_flags, _check_resources, _cluster_flags
 from pipeline.cli.errors import EXIT_ENVIRONMENT, fail
 from pipeline.cli.progress import ProgressPrinter
@@ -34,40 +33,6 @@ def add_parser(sub: Subcommands) -> None:
         default="results",
         metavar="DIR",
         help="directory of run stores; the run goes to DIR/<name>.zarr (default: results)",
-    )
-    r.add_argument(
-        "--workers",
-        type=positive_int("--workers"),
-        default=None,
-        help="worker processes of the embedded LocalCluster (default: the spec's [cluster] "
-        "workers, else 2)",
-    )
-    r.add_argument(
-        "--threads-per-worker",
-        type=positive_int("--threads-per-worker"),
-        default=None,
-        help="threads per LocalCluster worker (default: the spec's [cluster] value, else 1)",
-    )
-    r.add_argument(
-        "--memory-limit",
-        default=None,
-        help="memory limit per worker, parsed by Dask, e.g. 4GB or auto (default: Dask's)",
-    )
-    r.add_argument(
-        "--scheduler",
-        default=None,
-        metavar="ADDRESS",
-        help="address of a running Dask scheduler, tcp://HOST:8786 or tls://HOST:8786 (with "
-        "--tls-*); no LocalCluster is "
-        "started (the store directory must be visible to every worker)",
-    )
-    r.add_argument(
-        "--connect-timeout",
-        type=positive_seconds,
-        default=None,
-        metavar="SECONDS",
-        help="how long to wait for --scheduler before giving up with a one-line error; nothing "
-        "is created before the scheduler answers (default: 10)",
     )
     r.add_argument(
         "--catalog",

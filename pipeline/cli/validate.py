@@ -35,7 +35,7 @@ def cmd_validate(args: argparse.Namespace) -> int:
     from pipeline.sweep.spec import load_spec
 
     spec = load_spec(args.spec)
-    _check_resources(spec, None)
+    settings = _check_resources(spec, None)
     c, n = spec.cascade, spec.nebula
     combos = n.combination_count
     print(f"{args.spec}: ok — sweep {spec.name!r}, spec hash {spec.spec_hash[:12]}")
@@ -52,10 +52,10 @@ def cmd_validate(args: argparse.Namespace) -> int:
     print(f"  model: {_model_summary(spec.model)}")
     from pipeline.sweep.cost import describe, estimate_cost, fit_warnings
 
-    cost = estimate_cost(spec)
+    cost = estimate_cost(spec, settings=settings)
     for line in describe(cost):
         print(line)
-    for warning in fit_warnings(cost, spec, args.store):
+    for warning in fit_warnings(cost, spec, args.store, settings=settings):
         print(f"  warning: {warning}")
     return 0
 
