@@ -2,23 +2,22 @@
 
 The package is layered (docs/README.md#layers): ``pipeline.model`` holds the physics as pure
 functions, ``pipeline.store`` the on-disk formats, ``pipeline.sweep`` the spec, plan and Dask
-runner, and ``pipeline.cli`` the command line. Importing the package has no side effects.
+runner, ``pipeline.analysis`` what is computed from finished runs, ``pipeline.figures`` the
+figures and pages, and ``pipeline.cli`` the command line; ``pipeline.provenance`` (the version)
+is the ground floor. The package root is the Python API above them (``open_run``,
+``open_runs``): no module of the package imports it. Importing the package has no side effects.
 """
 
 from __future__ import annotations
 
-from importlib import metadata
 from typing import TYPE_CHECKING
+
+from pipeline.provenance import __version__
 
 if TYPE_CHECKING:
     from collections.abc import Sequence
 
     import xarray as xr
-
-try:
-    __version__ = metadata.version("cascade-pipeline")
-except metadata.PackageNotFoundError:  # running from a source tree that is not installed
-    __version__ = "0.0.0+unknown"
 
 __all__ = ["__version__", "open_run", "open_runs"]
 
@@ -57,8 +56,8 @@ def open_runs(
     ``open_runs(["inner-We1", "inner-We3", "inner-We10"])`` gives the runs' ``imf`` groups as
     one lazy dataset with a ``We_star`` dimension (``dim`` renames it); runs that differ in
     more than one parameter, or in anything but ``name`` and that parameter, are refused with
-    the differing keys named. See :func:`pipeline.store.sensitivity.open_runs`.
+    the differing keys named. See :func:`pipeline.analysis.sensitivity.open_runs`.
     """
-    from pipeline.store.sensitivity import open_runs as _open_runs
+    from pipeline.analysis.sensitivity import open_runs as _open_runs
 
     return _open_runs(runs, dim, group=group, catalog_dir=catalog_dir)

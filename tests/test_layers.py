@@ -1,14 +1,16 @@
 """Layering (docs/README.md#layers): every rule of the layer diagram, checked on every module's
 imports.
 
-    cli  ──►  sweep  ──►  store
-                │           │
-                └──► model ◄┘
+    pipeline (open_run, open_runs) ──► analysis, store
+    cli  ──►  sweep  ──►  store ──► model
+     └──► figures ──► analysis ──► store
+    provenance: the ground floor, imported by any layer, importing none
 
 Arrows point at what a layer may import. ``model`` is pure (no Dask, zarr, xarray), ``store``
 knows nothing about Dask scheduling, only the runner talks to the scheduler (``distributed``),
-nothing imports ``cli``, and validating a spec does not load numba. Imports inside functions and
-under ``TYPE_CHECKING`` count like any other.
+nothing imports ``cli``, nothing below it imports the package root (the Python API), and
+validating a spec does not load numba. Imports inside functions and under ``TYPE_CHECKING``
+count like any other. A module belongs to the longest layer name that prefixes it.
 """
 
 from __future__ import annotations
@@ -28,6 +30,8 @@ ANY = ("*",)
 # One line per layer; a new layer (e.g. "pipeline.figures": (("pipeline.store",
 # "pipeline.model"), ("distributed",))) is one more line, and cli may import every layer.
 RULES: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
+    # the package root: the Python API (`open_run`, `open_runs`) over the layers it calls
+    "pipeline": (("pipeline.analysis", "pipeline.store"), ()),
     "pipeline.cli": (ANY, ()),
     "pipeline.sweep": (("pipeline.store", "pipeline.model"), ()),
     "pipeline.store": (("pipeline.model",), ("distributed",)),
@@ -37,10 +41,11 @@ RULES: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
     ),
     "pipeline.analysis": (("pipeline.store", "pipeline.model"), ("distributed",)),
     "pipeline.model": ((), ("dask", "distributed", "zarr", "xarray")),
+    "pipeline.provenance": ((), ("dask", "distributed", "zarr", "xarray", "numpy")),
 }
-# The root package holds the version and a lazy `open_run`; every layer may import it.
 ROOT_PACKAGE = "pipeline"
-ROOT_MAY_IMPORT = ("pipeline.store",)
+# Modules every layer may import; they import no layer themselves (their RULES entry is empty).
+GROUND_FLOOR = ("pipeline.provenance",)
 # The only modules that talk to the Dask scheduler (docs/README.md#architecture: the runner, and the
 # cluster backends it connects through).
 SCHEDULER_MODULES = ("pipeline.sweep.runner", "pipeline.sweep.cluster")
@@ -56,10 +61,9 @@ MODULES = {module_name(p): p for p in sorted(PACKAGE.rglob("*.py"))}
 
 
 def layer_of(module: str) -> str | None:
-    for layer in RULES:
-        if module == layer or module.startswith(layer + "."):
-            return layer
-    return None
+    """The layer of ``module``: the longest name in RULES that is it or a package above it."""
+    matches = [layer for layer in RULES if module == layer or module.startswith(layer + ".")]
+    return max(matches, key=len) if matches else None
 
 
 def imported_names(module: str) -> list[str]:
@@ -83,16 +87,14 @@ def imported_names(module: str) -> list[str]:
 
 def test_every_module_belongs_to_a_layer() -> None:
     for module in MODULES:
-        assert module == ROOT_PACKAGE or layer_of(module), f"{module}: no rule in RULES"
+        assert layer_of(module), f"{module}: no rule in RULES"
 
 
 @pytest.mark.parametrize("module", sorted(MODULES))
 def test_imports_follow_the_layer_diagram(module: str) -> None:
     layer = layer_of(module)
-    if layer is None:  # the root package
-        allowed, forbidden = ROOT_MAY_IMPORT, ()
-    else:
-        allowed, forbidden = RULES[layer]
+    assert layer is not None, module
+    allowed, forbidden = RULES[layer]
     for name in imported_names(module):
         top = name.split(".")[0]
         if top != ROOT_PACKAGE:
@@ -100,25 +102,32 @@ def test_imports_follow_the_layer_diagram(module: str) -> None:
             if top == "distributed":
                 assert module in SCHEDULER_MODULES, f"{module} talks to the scheduler ({name})"
             continue
-        if name == ROOT_PACKAGE:
-            continue
         target = layer_of(name)
         assert target != "pipeline.cli", f"{module} imports the CLI ({name})"
-        if target == layer:
+        if target == layer or (target in GROUND_FLOOR and layer not in GROUND_FLOOR):
             continue
         assert allowed == ANY or target in allowed, f"{module} ({layer}) may not import {name}"
 
 
 def test_rules_match_the_diagram() -> None:
     """The table itself: arrows only point down, and model is at the bottom."""
-    order = ["pipeline.cli", "pipeline.figures", "pipeline.analysis", "pipeline.sweep"]
-    order += ["pipeline.store", "pipeline.model"]
+    order = ["pipeline", "pipeline.cli", "pipeline.figures", "pipeline.analysis", "pipeline.sweep"]
+    order += ["pipeline.store", "pipeline.model", "pipeline.provenance"]
     for layer, (allowed, _) in RULES.items():
         if allowed == ANY:
             continue
         for target in allowed:
             assert order.index(target) > order.index(layer), (layer, target)
     assert RULES["pipeline.model"][0] == ()
+    assert all(RULES[ground][0] == () for ground in GROUND_FLOOR)
+
+
+def test_nothing_below_the_api_imports_the_package_root() -> None:
+    """``pipeline.__version__`` comes from the ground floor: no layer reaches up to the root."""
+    for module in MODULES:
+        if layer_of(module) in (ROOT_PACKAGE, "pipeline.cli"):
+            continue
+        assert ROOT_PACKAGE not in imported_names(module), f"{module} imports the package root"
 
 
 def _run(code: str) -> subprocess.CompletedProcess[str]:

@@ -11,22 +11,25 @@ records (or, when asked, by a new one that is then recorded too): anything else 
 from __future__ import annotations
 
 import datetime as _dt
-import functools
-import hashlib
 import json
 import logging
-import subprocess
 from collections.abc import Sequence
-from importlib import metadata
 from pathlib import Path
 
-from pipeline import __version__
 from pipeline.model.parameters import DEFAULT_PARAMETERS, ModelParameters
+
+# The code's provenance lives on the ground floor (pipeline.provenance); these names are
+# re-exported because the runner, the CLI and the shard bookkeeping reach them through here.
+from pipeline.provenance import LIBRARIES as LIBRARIES
+from pipeline.provenance import code_version as code_version
+from pipeline.provenance import engine_version as engine_version
+from pipeline.provenance import git_revision as git_revision
+from pipeline.provenance import library_versions as library_versions
+from pipeline.provenance import package_version as package_version
+from pipeline.provenance import source_hash as source_hash
 from pipeline.store import zarr_io
 
 log = logging.getLogger(__name__)
-
-LIBRARIES = ("numpy", "scipy", "numba", "dask", "distributed", "xarray", "zarr")
 
 
 class RunStoreError(RuntimeError):
@@ -37,66 +40,11 @@ def utc_now() -> str:
     return _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
 
 
-def package_version() -> str:
-    """The installed package's version (``pipeline.__version__``)."""
-    return __version__
-
-
-def git_revision() -> str:
-    """The source tree's git revision (``-dirty`` with local changes), or ``unknown``."""
-    here = Path(__file__).resolve().parent
-    try:
-        rev = subprocess.run(
-            ["git", "rev-parse", "HEAD"], cwd=here, capture_output=True, text=True, timeout=10
-        )
-        if rev.returncode != 0:
-            return "unknown"
-        dirty = subprocess.run(
-            ["git", "status", "--porcelain", "--untracked-files=no"],
-            cwd=here,
-            capture_output=True,
-            text=True,
-            timeout=10,
-        )
-        return rev.stdout.strip() + ("-dirty" if dirty.stdout.strip() else "")
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
-
-
-def source_hash(package_dir: Path | None = None) -> str:
-    """sha256 over the ``pipeline`` package's Python sources (relative paths and contents).
-
-    Detects a modified source tree whatever git says (an uncommitted edit, an installed copy).
-    """
-    root = Path(package_dir) if package_dir is not None else Path(__file__).resolve().parents[1]
-    h = hashlib.sha256()
-    for path in sorted(root.rglob("*.py")):
-        h.update(path.relative_to(root).as_posix().encode() + b"\0")
-        h.update(path.read_bytes() + b"\0")
-    return h.hexdigest()
-
-
-@functools.cache
-def code_version() -> dict[str, str]:
-    """This process's code version: package version, git revision and source hash (cached)."""
-    return {
-        "package_version": package_version(),
-        "git_revision": git_revision(),
-        "source_hash": source_hash(),
-    }
-
-
 def describe_code_version(v: dict) -> str:
     return (
         f"{v.get('package_version', '?')} (git {str(v.get('git_revision', '?'))[:19]}, "
         f"sources {str(v.get('source_hash', '?'))[:12]})"
     )
-
-
-@functools.cache
-def engine_version() -> str:
-    """The identity shard files carry: package version and source hash of the code that ran."""
-    return f"{package_version()}+src.{source_hash()[:16]}"
 
 
 def engine_version_of(v: dict) -> str:
@@ -140,16 +88,6 @@ def check_code_version(store: Path, attrs: dict, allow_mixed: bool) -> list[dict
     root = zarr_io.open_root(Path(store), mode="r+")
     root.attrs["code_versions"] = json.dumps(versions, sort_keys=True)
     return versions
-
-
-def library_versions() -> dict[str, str]:
-    out = {}
-    for lib in LIBRARIES:
-        try:
-            out[lib] = metadata.version(lib)
-        except metadata.PackageNotFoundError:
-            out[lib] = "missing"
-    return out
 
 
 def provenance(
