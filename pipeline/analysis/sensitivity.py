@@ -24,7 +24,7 @@ from pipeline.model.parameters import (
     PARAMETER_NAMES,
     ModelParameters,
 )
-from pipeline.store import catalog, run_store
+from pipeline.store import catalog, run_store, vocabulary
 
 if TYPE_CHECKING:
     import os
@@ -33,7 +33,7 @@ if TYPE_CHECKING:
 
 __all__ = ["RunsDifferError", "differing_keys", "open_runs", "spec_items"]
 
-GROUPS = ("imf", "cascade")
+GROUPS = (vocabulary.IMF_GROUP, vocabulary.CASCADE_GROUP)
 
 
 class RunsDifferError(ValueError):
@@ -97,8 +97,8 @@ class _Run:
 def _read_run(store: Path) -> _Run:
     attrs = run_store.read_attrs(store)
     try:
-        spec = str(attrs["spec"])
-        doc = tomllib.loads(spec)
+        spec = vocabulary.stored_spec_text(attrs)
+        doc = vocabulary.stored_spec(attrs)
         model = ModelParameters.from_mapping(doc.get("model", {}))
         return _Run(store, str(doc["name"]), spec, model)
     except (KeyError, ValueError, TypeError) as err:
@@ -109,7 +109,7 @@ def open_runs(
     runs: Sequence[str | os.PathLike[str]],
     dim: str | None = None,
     *,
-    group: str = "imf",
+    group: str = vocabulary.IMF_GROUP,
     catalog_dir: str | os.PathLike[str] | None = None,
 ) -> xr.Dataset:
     """Stack runs that differ in exactly one model parameter into one lazy dataset.
@@ -134,7 +134,7 @@ def open_runs(
     read: list[_Run] = []
     for store in stores:
         run = _read_run(store)
-        status = run_store.read_attrs(store).get("status")
+        status = run_store.read_attrs(store).get(vocabulary.STATUS_ATTR)
         if status != "complete":
             raise RunsDifferError(f"run {run.name!r} ({store}) is not complete (status {status!r})")
         read.append(run)

@@ -425,7 +425,7 @@ def plan_removal(name: str, directory: str | os.PathLike | None = None) -> Remov
     deletes only what provably belongs to the run. The shard directory is the store's sibling
     ``<name>.shards`` (``pipeline.sweep.runner.store_paths``).
     """
-    from pipeline.store import lock, run_store
+    from pipeline.store import lock, run_store, vocabulary
 
     entry = read_entry(name, directory)
     candidates: list[Path] = []
@@ -446,12 +446,7 @@ def plan_removal(name: str, directory: str | os.PathLike | None = None) -> Remov
                 "cleaning up (killed) is finished by running it again, which also ends this "
                 "status."
             )
-        base = store.name[: -len(".zarr")] if store.name.endswith(".zarr") else store.name
-        candidates += [
-            store,
-            store.with_name(f"{base}.shards"),
-            store.with_name(f".{store.name}.creating"),
-        ]
+        candidates += [store, vocabulary.shard_dir(store), vocabulary.creating_path(store)]
     paths = tuple(p for p in candidates if p.exists() or p.is_symlink())
     nbytes = sum(_tree_bytes(p) for p in paths if not p.is_symlink())
     stores = tuple(Path(r.store) for r in entry.runs)

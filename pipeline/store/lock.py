@@ -25,6 +25,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from pipeline.store import vocabulary
 from pipeline.store.run_store import RunStoreError, utc_now
 
 #: A second run that finds the lock held by a process that is not alive (a ``is_held`` probe or
@@ -38,8 +39,7 @@ class StoreLockedError(RunStoreError):
 
 def lock_path(store: Path) -> Path:
     """The lock file of a store ``DIR/<name>.zarr``: ``DIR/<name>.lock``."""
-    store = Path(store)
-    return store.with_name(store.name.removesuffix(".zarr") + ".lock")
+    return vocabulary.lock_path(store)
 
 
 @dataclass(frozen=True)

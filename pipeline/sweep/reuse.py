@@ -20,7 +20,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from pipeline.store import catalog, cube, lock, run_store, zarr_io
+from pipeline.store import catalog, cube, lock, run_store, vocabulary, zarr_io
 from pipeline.sweep.spec import SweepSpec, parse_spec
 
 log = logging.getLogger(__name__)
@@ -59,7 +59,7 @@ def find_cube_source(
                 continue
             try:
                 attrs = run_store.read_attrs(path)
-                other = parse_spec(str(attrs["spec"]))
+                other = parse_spec(vocabulary.stored_spec_text(attrs))
                 versions = run_store.recorded_code_versions(attrs)
                 if other.cube_identity != identity or lock.is_held(path):
                     continue
@@ -121,7 +121,7 @@ def reevaluate_store(
     store = Path(store).resolve()
     t0 = time.perf_counter()
     attrs = run_store.read_attrs(store)
-    spec = parse_spec(str(attrs["spec"]))
+    spec = parse_spec(vocabulary.stored_spec_text(attrs))
     if spec.spec_hash != attrs["spec_hash"]:
         raise run_store.RunStoreError(
             f"{store}: its recorded spec no longer gives its spec hash with this code "
@@ -132,7 +132,7 @@ def reevaluate_store(
         before = imf_attrs.store_evaluation_version(store)
         done = sorted(zarr_io.completed(store, cube.GROUP))
         pending = tuple(sorted(set(plan.St_L) - set(done)))
-        work_dir = store.with_name(store.name.removesuffix(".zarr") + ".shards")
+        work_dir = vocabulary.shard_dir(store)
         say(
             f"re-evaluating {store} (evaluation version {before} -> {EVALUATION_VERSION}) from "
             f"its cube: {len(done)} St_L, no solving"

@@ -10,7 +10,16 @@ import shutil
 from dataclasses import dataclass
 from pathlib import Path
 
-from pipeline.store import catalog, cube, imf_attrs, integrity, results, run_store, zarr_io
+from pipeline.store import (
+    catalog,
+    cube,
+    imf_attrs,
+    integrity,
+    results,
+    run_store,
+    vocabulary,
+    zarr_io,
+)
 from pipeline.sweep.plan import Plan
 from pipeline.sweep.spec import SweepSpec
 
@@ -30,8 +39,8 @@ class Workspace:
 
 def store_paths(spec: SweepSpec, store_dir: str | Path) -> tuple[Path, Path]:
     """``(DIR/<name>.zarr, DIR/<name>.shards)``."""
-    d = Path(store_dir)
-    return d / f"{spec.name}.zarr", d / f"{spec.name}.shards"
+    store = vocabulary.store_path(store_dir, spec.name)
+    return store, vocabulary.shard_dir(store)
 
 
 def check_store(plan: Plan, store: Path, catalog_dir: str | Path | None) -> None:
@@ -81,7 +90,7 @@ def prepare_store(plan: Plan, store: Path, catalog_dir: str | Path | None) -> st
         spec.cascade.seed if spec.cascade.method == "montecarlo" else None,
         model=spec.model,
     )
-    tmp = store.with_name(f".{store.name}.creating")
+    tmp = vocabulary.creating_path(store)
     if tmp.exists():
         shutil.rmtree(tmp)  # a template left by a client killed while creating it: never data
     try:
