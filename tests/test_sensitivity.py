@@ -12,8 +12,8 @@ import pytest
 import xarray as xr
 
 import pipeline
+from pipeline.analysis.sensitivity import RunsDifferError
 from pipeline.model.parameters import DEFAULT_PARAMETERS, ModelParameters
-from pipeline.store.sensitivity import RunsDifferError
 from pipeline.sweep.runner import run_sweep
 from pipeline.sweep.spec import parse_spec
 

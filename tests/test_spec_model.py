@@ -11,13 +11,13 @@ from pathlib import Path
 
 import pytest
 
+from pipeline.analysis.sensitivity import differing_keys
 from pipeline.model.parameters import (
     CHOICE_PARAMETERS,
     DEFAULT_PARAMETERS,
     PARAMETER_NAMES,
     ModelParameters,
 )
-from pipeline.store.sensitivity import differing_keys
 from pipeline.sweep.spec import SpecError, load_spec, parse_spec
 from tests.conftest import small_spec_text
 
