@@ -34,6 +34,7 @@ from pipeline.model import imf, multipliers, nebula, thresholds
 from pipeline.model.constants import KM
 from pipeline.model.parameters import DEFAULT_PARAMETERS, ModelParameters
 from pipeline.store.reader import Combination
+from pipeline.store.vocabulary import LEVEL_DIM, LOG10_C_DIM
 
 GID_MIN, GID_MAX, GID_UNCLUSTERED = "D-ram-pressure-min", "D-mass-loading-max", "D-unclustered"
 GID_PEAK = "D-imf-peak"
@@ -106,12 +107,12 @@ def diameter_scale_figure(
     decades : how many decades below the maximum are contoured.
     """
     fig, ax = figure_and_axes(ax, 6.6, 5.4)
-    m = marginals.transpose("N", "log10_C")
-    N = np.asarray(m["N"].values, dtype=np.float64)
+    m = marginals.transpose(LEVEL_DIM, LOG10_C_DIM)
+    N = np.asarray(m[LEVEL_DIM].values, dtype=np.float64)
     order = np.argsort(N)
     N = N[order]
     P = np.asarray(m.values, dtype=np.float64)[order]
-    c = np.asarray(m["log10_C"].values, dtype=np.float64)
+    c = np.asarray(m[LOG10_C_DIM].values, dtype=np.float64)
     n_bins = c.size
     width = float(np.mean(np.diff(c))) if c.size > 1 else 1.0
     P, c = coarsen(P, 1, c, MAX_BINS)  # block sums: probability per decade stays exact

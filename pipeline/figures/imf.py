@@ -21,6 +21,7 @@ from pipeline.figures._common import (
     legible_log_ticks,
     style_axes,
 )
+from pipeline.store.vocabulary import LEVEL_DIM
 
 GID_PEAK = "imf-peak"
 GID_WITHIN, GID_ABOVE = "imf-within-limit", "imf-above-limit"
@@ -50,7 +51,7 @@ def imf_figure(
     D = np.asarray(curve["D_km"].values, dtype=np.float64)
     I_P = np.asarray(curve["I_P"].values, dtype=np.float64)
     Phibar = np.asarray(curve["Phibar"].values, dtype=np.float64)
-    N = np.asarray(curve["N"].values)
+    N = np.asarray(curve[LEVEL_DIM].values)
     order = np.argsort(N)
     D, I_P, Phibar, N = D[order], I_P[order], Phibar[order], N[order]
     drawn = np.isfinite(D) & (I_P > 0)

@@ -24,6 +24,7 @@ from pipeline.figures._common import (
 from pipeline.model import nebula, thresholds
 from pipeline.model.constants import KM
 from pipeline.store.reader import Combination
+from pipeline.store.vocabulary import LEVEL_DIM, LOG10_C_DIM, LOG10_S_DIM, ST_L_DIM
 
 #: Probability decades below the maximum that are contoured.
 DECADES = 12
@@ -71,22 +72,22 @@ def joint_pdf_figure(
     ax : draw into this axes instead of a new figure.
     decades : how many decades below the maximum density are contoured.
     """
-    N = int(plane["N"])
-    St_L = float(plane["St_L"])
+    N = int(plane[LEVEL_DIM])
+    St_L = float(plane[ST_L_DIM])
     if not np.isclose(St_L, combination.St_L, rtol=1e-12):
         raise ValueError(f"plane is at St_L={St_L:g}, combination at {combination.St_L:g}")
     fig, ax = figure_and_axes(ax, 6.8, 5.6)
-    P_da = plane.transpose("log10_C", "log10_S")
-    c = np.asarray(P_da["log10_C"].values, dtype=np.float64)
-    s = np.asarray(P_da["log10_S"].values, dtype=np.float64)
+    P_da = plane.transpose(LOG10_C_DIM, LOG10_S_DIM)
+    c = np.asarray(P_da[LOG10_C_DIM].values, dtype=np.float64)
+    s = np.asarray(P_da[LOG10_S_DIM].values, dtype=np.float64)
     width_c = float(np.mean(np.diff(c))) if c.size > 1 else 1.0
     width_s = float(np.mean(np.diff(s))) if s.size > 1 else 1.0
     P = np.asarray(P_da.values, dtype=np.float64)
     # Contour at most MAX_BINS per axis: block sums keep the density per decade^2 exact.
     P, c_coarse = coarsen(P, 0, c, MAX_BINS)
     P, s_coarse = coarsen(P, 1, s, MAX_BINS)
-    area = (width_c * P_da.sizes["log10_C"] / c_coarse.size) * (
-        width_s * P_da.sizes["log10_S"] / s_coarse.size
+    area = (width_c * P_da.sizes[LOG10_C_DIM] / c_coarse.size) * (
+        width_s * P_da.sizes[LOG10_S_DIM] / s_coarse.size
     )
     grid_c = (c[0] - width_c / 2, c[-1] + width_c / 2)
     grid_s = (s[0] - width_s / 2, s[-1] + width_s / 2)

@@ -39,6 +39,7 @@ from pipeline.model import nebula
 from pipeline.model.constants import KM, RHO_PARTICLE
 from pipeline.model.grid import BinGrid
 from pipeline.store.reader import SELECTOR_DIMS, Combination, RunReader, nearest_label
+from pipeline.store.vocabulary import ST_L_DIM, THRESHOLD_DIM
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -120,7 +121,7 @@ def _single(value: Any) -> Any:
 def _match(reader: RunReader, dim: str, value: Any) -> Any:
     """The run's own label for a user's value of ``dim`` (SelectionError if absent)."""
     values = reader.axes[dim]
-    if dim == "threshold":
+    if dim == THRESHOLD_DIM:
         if str(value) in values:
             return str(value)
     else:
@@ -168,10 +169,10 @@ def choose_combination(
     given = _matched(reader, selectors)
     peaked = reader.forming_combinations(**given)
     if len(peaked):
-        thresholds = peaked["threshold"].to_numpy()
+        thresholds = peaked[THRESHOLD_DIM].to_numpy()
         prefer_t = (
             (thresholds == DEFAULT_THRESHOLD)
-            if "threshold" not in given and (thresholds == DEFAULT_THRESHOLD).any()
+            if THRESHOLD_DIM not in given and (thresholds == DEFAULT_THRESHOLD).any()
             else np.ones(len(peaked), dtype=bool)
         )
         samples = region_samples(reader, peaked)
@@ -187,7 +188,7 @@ def choose_combination(
         key = np.lexsort((score, ~plausible, ~sampled, ~prefer_t))
         i = int(key[0])
         row = peaked.iloc[i]
-        labels = {d: (str(row[d]) if d == "threshold" else float(row[d])) for d in SELECTOR_DIMS}
+        labels = {d: (str(row[d]) if d == THRESHOLD_DIM else float(row[d])) for d in SELECTOR_DIMS}
         why = "the " + ("forming" if plausible[i] else "peaked") + " combination"
         why += " with Mdot_pa/Mdot_goal closest to 1"
         if samples is not None:
@@ -210,7 +211,7 @@ def choose_combination(
                 "the mass budget or excluded by the spec's restrict rules)"
             )
         row = flat.iloc[0]
-        labels = {d: (str(row[d]) if d == "threshold" else float(row[d])) for d in SELECTOR_DIMS}
+        labels = {d: (str(row[d]) if d == THRESHOLD_DIM else float(row[d])) for d in SELECTOR_DIMS}
         why = "no matching combination forms planetesimals; the first evaluated one"
     chosen = {d: labels[d] for d in SELECTOR_DIMS if d not in given}
     return reader.combination(**labels), chosen, why
@@ -372,12 +373,12 @@ def _peaks(reader: RunReader, selectors: Mapping[str, Any]) -> Drawn:
         raise SelectionError(
             f"--panels {panels} draws one panel per {panels}; omit {OPTIONS[panels]}"
         )
-    if panels != "threshold" and "threshold" not in given:
+    if panels != THRESHOLD_DIM and THRESHOLD_DIM not in given:
         # Pooling two threshold variants would show every combination twice.
-        variants = reader.axes["threshold"]
-        given["threshold"] = DEFAULT_THRESHOLD if DEFAULT_THRESHOLD in variants else variants[0]
-        chosen["threshold"] = given["threshold"]
-    if panels == "threshold":
+        variants = reader.axes[THRESHOLD_DIM]
+        given[THRESHOLD_DIM] = DEFAULT_THRESHOLD if DEFAULT_THRESHOLD in variants else variants[0]
+        chosen[THRESHOLD_DIM] = given[THRESHOLD_DIM]
+    if panels == THRESHOLD_DIM:
         # All alpha in one panel, each symbol labelled: readable only for one (F_rho, A/A_o).
         restriction = _restriction_for_threshold_panels(reader, given)
         given.update(restriction)
@@ -400,10 +401,10 @@ def _concentration(reader: RunReader | None, selectors: Mapping[str, Any]) -> Dr
     chosen: dict[str, Any] = {}
     region = _region(reader, selectors)
     grid = BinGrid()
-    St_L = _positive_list("St_L", selectors.get("St_L", DEFAULT_ST_L))
+    St_L = _positive_list(ST_L_DIM, selectors.get(ST_L_DIM, DEFAULT_ST_L))
     alpha = _positive_list("alpha", selectors.get("alpha", DEFAULT_ALPHA_PAIR))
-    if "St_L" not in selectors:
-        chosen["St_L"] = St_L
+    if ST_L_DIM not in selectors:
+        chosen[ST_L_DIM] = St_L
     if "alpha" not in selectors:
         chosen["alpha"] = alpha
     ell = _positive_list("ell_km", selectors.get("ell_km", DEFAULT_ELL_KM))

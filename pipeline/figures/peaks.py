@@ -38,8 +38,9 @@ from pipeline.figures._common import (
     new_figure,
     style_axes,
 )
+from pipeline.store.vocabulary import SELECTOR_DIMS, ST_L_DIM, THRESHOLD_DIM
 
-PANEL_DIMS = ("alpha", "threshold", "St_L")
+PANEL_DIMS = ("alpha", THRESHOLD_DIM, ST_L_DIM)
 #: Horizontal range [km]: HC20's planetesimals lie between about 1 and a few 100 km.
 D_RANGE_KM = (0.3, 3000.0)
 #: Vertical range of ``Mdot_pa / Mdot_goal``: the plausible band and four decades either side.
@@ -57,8 +58,8 @@ GID_ALPHA_LABEL = "peaks-alpha-label"
 GID_OFF_SCALE = "peaks-off-scale"
 #: Legend text colour of a value that drew nothing inside the plotted range.
 GREYED = "0.62"
-PANEL_TITLES = {"alpha": "alpha", "threshold": "thresholds", "St_L": "St_L"}
-_DIMS = ("St_L", "alpha", "F_rho", "A_ratio", "F_beta", "threshold")
+PANEL_TITLES = {"alpha": "alpha", THRESHOLD_DIM: "thresholds", ST_L_DIM: ST_L_DIM}
+_DIMS = SELECTOR_DIMS
 
 
 def _values(ds: xr.Dataset, dim: str) -> list:
@@ -120,7 +121,7 @@ def marker_sizes(St_L: Sequence[float]) -> dict[float, float]:
 
 
 def _label(dim: str, value: object) -> str:
-    if dim == "threshold":
+    if dim == THRESHOLD_DIM:
         return str(value)
     return f"{PANEL_TITLES.get(dim, dim)} = {fmt(float(value))}"  # type: ignore[arg-type]
 
@@ -137,7 +138,7 @@ def _draw_panel(
     """The symbols of one panel: one Line2D per (F_rho, A/A_o, F_beta, St_L, flagged) group,
     so the legend encoding is exactly what each symbol carries."""
     n = pts["D_peak_km"].size
-    St = pts.get("St_L", np.full(n, np.nan))
+    St = pts.get(ST_L_DIM, np.full(n, np.nan))
     keys = sorted(
         {
             (float(f), float(a), float(b), float(s), bool(o))
@@ -265,26 +266,26 @@ def peak_scatter_figure(
     panel_values = _values(peaks, panels)
     n = len(panel_values)
     if ncols is None:
-        ncols = min(n, 4 if panels == "St_L" else 2)
+        ncols = min(n, 4 if panels == ST_L_DIM else 2)
     nrows = math.ceil(n / ncols)
     fig = new_figure(2.9 * ncols + 2.4, 2.6 * nrows + 0.6)
     axes = fig.subplots(nrows, ncols, squeeze=False, sharex=True, sharey=True).ravel()
     for extra in axes[n:]:
         extra.set_visible(False)
     if annotate_alpha is None:
-        annotate_alpha = panels == "threshold" and len(_values(peaks, "alpha")) > 1
+        annotate_alpha = panels == THRESHOLD_DIM and len(_values(peaks, "alpha")) > 1
 
     F_rho_all = sorted(float(v) for v in _values(peaks, "F_rho"))
     A_all = sorted(float(v) for v in _values(peaks, "A_ratio"))
     F_beta_all = sorted((float(v) for v in _values(peaks, "F_beta")), reverse=True)
-    St_all = [float(v) for v in _values(peaks, "St_L") if v is not None]
+    St_all = [float(v) for v in _values(peaks, ST_L_DIM) if v is not None]
     colours = {f: OKABE_ITO[i % len(OKABE_ITO)] for i, f in enumerate(F_rho_all)}
     markers = {a: MARKERS[i % len(MARKERS)] for i, a in enumerate(A_all)}
     fills = fill_styles(F_beta_all)
-    pooled_St = panels != "St_L" and len(St_all) > 1
+    pooled_St = panels != ST_L_DIM and len(St_all) > 1
     sizes = marker_sizes(St_all) if pooled_St else None
 
-    seen: dict[str, set] = {"F_rho": set(), "A_ratio": set(), "F_beta": set(), "St_L": set()}
+    seen: dict[str, set] = {"F_rho": set(), "A_ratio": set(), "F_beta": set(), ST_L_DIM: set()}
     for ax, value in zip(axes, panel_values, strict=False):
         sub = peaks.sel({panels: value}) if value is not None and panels in peaks.dims else peaks
         pts = peak_points(sub)
@@ -365,7 +366,7 @@ def peak_scatter_figure(
         handlelength=1.6, borderaxespad=0.2, labelspacing=0.35,
     )  # fmt: skip
     used = {"F_rho": seen["F_rho"], "A/A_o": seen["A_ratio"], "F_beta": seen["F_beta"]}
-    used["St_L"] = seen["St_L"]
+    used[ST_L_DIM] = seen[ST_L_DIM]
     for handle, entry in zip(legend.legend_handles, legend.get_texts(), strict=True):
         label = entry.get_text()
         if label in HEADERS:

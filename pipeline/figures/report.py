@@ -26,6 +26,7 @@ from pipeline.figures.explore import explorer_link_html
 from pipeline.figures.kinds import KINDS, Drawn, SelectionError, make_figure
 from pipeline.figures.peaks import PLAUSIBLE_BAND
 from pipeline.store.reader import RunReader
+from pipeline.store.vocabulary import LEVEL_DIM, ST_L_DIM, THRESHOLD_DIM
 
 log = logging.getLogger(__name__)
 
@@ -117,12 +118,12 @@ def _forming_table(reader: RunReader) -> str:
     rows = []
     for r in reader.summary_by_St_L_threshold():
         in_band = reader.forming_combinations(
-            mdot_ratio=PLAUSIBLE_BAND, St_L=r["St_L"], threshold=r["threshold"]
+            mdot_ratio=PLAUSIBLE_BAND, St_L=r[ST_L_DIM], threshold=r[THRESHOLD_DIM]
         )
         rows.append(
             [
-                fmt(r["St_L"]),
-                r["threshold"],
+                fmt(r[ST_L_DIM]),
+                r[THRESHOLD_DIM],
                 r["evaluated"],
                 r["forming"],
                 len(in_band),
@@ -132,8 +133,8 @@ def _forming_table(reader: RunReader) -> str:
             ]
         )
     header = [
-        "St_L",
-        "threshold",
+        ST_L_DIM,
+        THRESHOLD_DIM,
         "evaluated",
         "forming",
         f"with Mdot ratio in {fmt(lo)}..{fmt(hi)}",
@@ -148,9 +149,8 @@ def _error_bars(reader: RunReader) -> str:
     """Per ``(St_L, threshold)``: how well the forming peaks are sampled, and their relative
     standard errors (docs/error-bars.md#jackknife; absent for exact runs)."""
     import numpy as np
-    import xarray as xr
 
-    ds = xr.open_zarr(str(reader.store), group="imf", chunks=None, consolidated=False)
+    ds = reader.results()
     if "D_peak_km_stderr" not in ds:
         return (
             '<p class="muted">No Monte-Carlo error estimate in this run (exact solver, or '
@@ -158,8 +158,8 @@ def _error_bars(reader: RunReader) -> str:
         )
     G = int(ds["D_peak_km_stderr"].attrs.get("error_groups", 0))
     rows = []
-    for st in ds["St_L"].values:
-        for t in ds["threshold"].values:
+    for st in ds[ST_L_DIM].values:
+        for t in ds[THRESHOLD_DIM].values:
             sel = ds.sel(St_L=st, threshold=t)
             forms = np.asarray(sel["forms_planetesimals"].values, dtype=bool)
             n_in = np.asarray(sel["n_region_samples"].values)[forms]
@@ -173,8 +173,8 @@ def _error_bars(reader: RunReader) -> str:
                 rel.append(f"{100 * np.median(r):.2g}%" if r.size else "–")
             rows.append([fmt(float(st)), str(t), int(forms.sum()), int((n_in >= 10).sum()), *rel])
     header = [
-        "St_L",
-        "threshold",
+        ST_L_DIM,
+        THRESHOLD_DIM,
         "forming",
         "peaks with >= 10 samples in the region",
         "median SE / D_peak",
@@ -222,13 +222,13 @@ def _samples(reader: RunReader) -> str:
             '<p class="muted">Exact solver: the infinite-sample limit of the cascade; no samples.'
             "</p>"
         )
-    st = [float(v) for v in n["St_L"].values]
+    st = [float(v) for v in n[ST_L_DIM].values]
     rows = []
-    for N in n["N"].values:
+    for N in n[LEVEL_DIM].values:
         rows.append([int(N), *[f"{int(n.sel(St_L=s, N=N)):,}" for s in st]])
     total = [f"{int(n.sel(St_L=s).sum()):,}" for s in st]
     rows.append(["all", *total])
-    return _table(["N", *[f"St_L = {fmt(s)}" for s in st]], rows)
+    return _table([LEVEL_DIM, *[f"St_L = {fmt(s)}" for s in st]], rows)
 
 
 def _figure(kind: str, draw: Callable[[], Drawn]) -> str:

@@ -43,6 +43,7 @@ import numpy as np
 
 from pipeline.model.combinations import COMBINATION_DIMS
 from pipeline.store import imf_attrs, results, run_store, zarr_io
+from pipeline.store.vocabulary import LEVEL_DIM, ST_L_DIM, THRESHOLD_DIM
 
 if TYPE_CHECKING:
     import xarray as xr
@@ -107,10 +108,10 @@ def compare_runs(
     a, b = runs
     rows = []
     verdict_by_st: dict[str, str] = {}
-    for i, st in enumerate(common["St_L"]):
-        for t, thr in enumerate(common["threshold"]):
+    for i, st in enumerate(common[ST_L_DIM]):
+        for t, thr in enumerate(common[THRESHOLD_DIM]):
             row = _compare_row(a, b, i, t, min_samples, z_max, tolerance_dex)
-            row = {"St_L": float(st), "threshold": str(thr), **row}
+            row = {ST_L_DIM: float(st), THRESHOLD_DIM: str(thr), **row}
             rows.append(row)
             key = f"{float(st):g}"
             verdict_by_st[key] = _worst(verdict_by_st.get(key, "agrees"), row["verdict"])
@@ -118,8 +119,8 @@ def compare_runs(
         "run_a": _describe(a),
         "run_b": _describe(b),
         "common": {
-            "St_L": [float(x) for x in common["St_L"]],
-            "N": [int(x) for x in common["N"]],
+            ST_L_DIM: [float(x) for x in common[ST_L_DIM]],
+            LEVEL_DIM: [int(x) for x in common[LEVEL_DIM]],
             **{d: [_jsonable(x) for x in common[d]] for d in COMBINATION_DIMS},
         },
         "settings": {
@@ -198,7 +199,7 @@ def _common_coordinates(store_a: Path, store_b: Path) -> dict[str, np.ndarray]:
     whose evaluation is complete in both."""
     ds = [_open_imf(store_a), _open_imf(store_b)]
     out: dict[str, np.ndarray] = {}
-    for dim in ("St_L", "N", *COMBINATION_DIMS):
+    for dim in (ST_L_DIM, LEVEL_DIM, *COMBINATION_DIMS):
         va, vb = (np.asarray(d[dim].values) for d in ds)
         common = np.array([v for v in va if v in set(vb.tolist())], dtype=va.dtype)
         if common.size == 0:
@@ -208,34 +209,34 @@ def _common_coordinates(store_a: Path, store_b: Path) -> dict[str, np.ndarray]:
             )
         out[dim] = common
     done = [{float(s) for s in d.attrs.get(zarr_io.COMPLETE_ATTR, [])} for d in ds]
-    keep = np.array([float(s) in done[0] and float(s) in done[1] for s in out["St_L"]])
+    keep = np.array([float(s) in done[0] and float(s) in done[1] for s in out[ST_L_DIM]])
     if not keep.any():
         raise CompareError(
             f"{store_a} and {store_b} have no common St_L whose evaluation is complete in both"
         )
-    out["St_L"] = out["St_L"][keep]
+    out[ST_L_DIM] = out[ST_L_DIM][keep]
     return out
 
 
 def _load(label: str, store: Path, spec: dict, common: dict[str, np.ndarray]) -> _Run:
     ds = _open_imf(store)
-    sub = ds.sel({d: common[d] for d in ("St_L", *COMBINATION_DIMS)})
+    sub = ds.sel({d: common[d] for d in (ST_L_DIM, *COMBINATION_DIMS)})
     has_samples = "D_peak_km_stderr" in ds
     names = list(_PEAK_VARIABLES)
     if has_samples:
         names += ["D_peak_km_stderr", "Mdot_ratio_stderr", "n_region_samples"]
     data = {n: np.asarray(sub[n].values) for n in names}
     if has_samples:
-        levels = sub.sel(N=common["N"])
+        levels = sub.sel(N=common[LEVEL_DIM])
         data["region_samples"] = np.asarray(levels["region_samples"].values)
         data["I_P_levels"] = np.asarray(levels["I_P"].values)
         data["I_P_stderr_levels"] = np.asarray(levels["I_P_stderr"].values)
-    repeaked = len(ds["N"]) != len(common["N"])
+    repeaked = len(ds[LEVEL_DIM]) != len(common[LEVEL_DIM])
     if repeaked:
         _peaks_over_common_levels(
             data,
             sub,
-            common["N"],
+            common[LEVEL_DIM],
             float(ds.attrs["phi_limit"]),
             imf_attrs.model_parameters_of(dict(ds.attrs)).peak_rule,  # the run's own rule
         )
@@ -245,8 +246,8 @@ def _load(label: str, store: Path, spec: dict, common: dict[str, np.ndarray]) ->
         spec=spec,
         method=str(spec.get("cascade", {}).get("method", "?")),
         data=data,
-        coords={d: np.asarray(ds[d].values) for d in ("St_L", "N", *COMBINATION_DIMS)},
-        levels=np.asarray(common["N"]),
+        coords={d: np.asarray(ds[d].values) for d in (ST_L_DIM, LEVEL_DIM, *COMBINATION_DIMS)},
+        levels=np.asarray(common[LEVEL_DIM]),
         has_samples=has_samples,
         has_stderr=has_samples and not repeaked,
         repeaked=repeaked,
@@ -429,7 +430,7 @@ def _describe(run: _Run) -> dict:
         "store": str(run.path),
         "name": run.spec.get("name"),
         "method": run.method,
-        "St_L": len(run.coords["St_L"]),
+        ST_L_DIM: len(run.coords[ST_L_DIM]),
         "levels": int(c.get("levels", 0)),
         "bins": int(c.get("bins", 0)),
         "has_stderr": run.has_stderr,

@@ -62,13 +62,22 @@ from zarr.codecs import BloscCodec
 
 from pipeline.model.grid import BinGrid
 from pipeline.store import integrity, quantize, shard_write, zarr_io
+from pipeline.store.vocabulary import (
+    CASCADE_GROUP,
+    CUBE_AXES,
+    LEVEL_DIM,
+    LOG10_C_DIM,
+    LOG10_S_DIM,
+    N_SAMPLES,
+    ST_L_DIM,
+)
 
-GROUP = "cascade"
-AXES = ("log10_C", "log10_S")
-SYMBOLS = {"log10_C": "C", "log10_S": "S"}
+GROUP = CASCADE_GROUP
+AXES = CUBE_AXES
+SYMBOLS = {LOG10_C_DIM: "C", LOG10_S_DIM: "S"}
 MEANING = {
-    "log10_C": "C = Phi/<Phi>, the particle concentration factor",
-    "log10_S": "S = omega^2/<omega^2>, the local enstrophy factor",
+    LOG10_C_DIM: "C = Phi/<Phi>, the particle concentration factor",
+    LOG10_S_DIM: "S = omega^2/<omega^2>, the local enstrophy factor",
 }
 #: edge of the inner chunks of a plane [bins]: small enough that the empty parts of a plane are
 #: not written, large enough for the compressor (at 2000 x 2000 bins 250 gave a slightly smaller
@@ -84,7 +93,7 @@ BLOSC_LEVEL = 2
 #: ``(St_L, N)`` plane, i.e. per zarr shard. The default (``chunks={}``) would make one dask task
 #: per 250 x 250 inner chunk, 64 per plane and ~31,000 for paper-inner's cube, and building and
 #: running those graphs costs more than reading the plane (benchmarks/lazy_read.py).
-DASK_CHUNKS: dict[str, int] = {"log10_C": -1, "log10_S": -1}  # other dimensions: as stored
+DASK_CHUNKS: dict[str, int] = {LOG10_C_DIM: -1, LOG10_S_DIM: -1}  # other dimensions: as stored
 
 
 def _attrs(long_name: str, description: str, units: str | None = "1") -> dict[str, str]:
@@ -118,7 +127,7 @@ def create_cube(
 ) -> None:
     """Write the cube's template (metadata, coordinates, no data) into ``store``."""
     n_st, n_lev, b = len(St_L), len(levels), grid.bins
-    dims4 = ("St_L", "N", "log10_C", "log10_S")
+    dims4 = (ST_L_DIM, LEVEL_DIM, LOG10_C_DIM, LOG10_S_DIM)
     chunks4 = (1, 1, b, b)
     data_vars: dict[str, tuple] = {}
     plane_var = "counts" if method == "montecarlo" else "probability"
@@ -132,19 +141,19 @@ def create_cube(
                 "probability = counts / n_samples (docs/model.md#monte-carlo)",
             ),
         )
-        data_vars["n_samples"] = (
-            ("St_L", "N"),
+        data_vars[N_SAMPLES] = (
+            (ST_L_DIM, LEVEL_DIM),
             da.zeros((n_st, n_lev), dtype=np.uint64, chunks=(1, n_lev)),
             _attrs("samples per level", "values generated at level N, binned or off the grid"),
         )
         for name, what in (("underflow", "below"), ("overflow", "at or above")):
             data_vars[name] = (
-                ("St_L", "N", "axis"),
+                (ST_L_DIM, LEVEL_DIM, "axis"),
                 da.zeros((n_st, n_lev, 2), dtype=np.uint64, chunks=(1, n_lev, 2)),
                 _attrs(f"samples {what} the grid", f"values {what} the grid on each axis"),
             )
         data_vars["off_grid"] = (
-            ("St_L", "N"),
+            (ST_L_DIM, LEVEL_DIM),
             da.zeros((n_st, n_lev), dtype=np.uint64, chunks=(1, n_lev)),
             _attrs(
                 "samples off the grid",
@@ -165,12 +174,12 @@ def create_cube(
             ),
         )
         data_vars["off_grid_probability"] = (
-            ("St_L", "N"),
+            (ST_L_DIM, LEVEL_DIM),
             da.zeros((n_st, n_lev), dtype=np.float64, chunks=(1, n_lev)),
             _attrs("off-grid probability", "probability outside the grid on either axis"),
         )
         data_vars["stored_mass"] = (
-            ("St_L", "N"),
+            (ST_L_DIM, LEVEL_DIM),
             da.zeros((n_st, n_lev), dtype=np.float64, chunks=(1, n_lev)),
             _attrs(
                 "stored mass",
@@ -182,8 +191,8 @@ def create_cube(
         raise ValueError(f"unknown cascade method {method!r}")
     centers = grid.centers
     coords: dict[str, tuple[Any, ...]] = {
-        "St_L": zarr_io.st_l_coordinate(St_L),
-        "N": zarr_io.level_coordinate(levels),
+        ST_L_DIM: zarr_io.st_l_coordinate(St_L),
+        LEVEL_DIM: zarr_io.level_coordinate(levels),
         "axis": (
             "axis",
             np.array(list(AXES), dtype=object),
@@ -485,7 +494,7 @@ def probability(cube: xr.Dataset) -> xr.DataArray:
     same division the evaluation uses), NaN where a level holds no samples (not yet written)."""
     if "probability" in cube.data_vars:
         return cube["probability"]
-    n = cube["n_samples"].astype(np.float64)
+    n = cube[N_SAMPLES].astype(np.float64)
     p = cube["counts"].astype(np.float64) / n.where(n > 0)
     p.attrs = dict(PROBABILITY_ATTRS)
     return p.rename("probability")

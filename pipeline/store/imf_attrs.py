@@ -17,9 +17,13 @@ from pipeline.model import forming
 from pipeline.model.forming import EVALUATION_VERSION
 from pipeline.model.parameters import CHOICE_PARAMETERS, PARAMETER_NAMES, ModelParameters
 from pipeline.store import zarr_io
+from pipeline.store.vocabulary import (  # MODEL_ATTR_PREFIX re-exported
+    IMF_GROUP,
+    LEVEL_DIM,
+    MODEL_ATTR_PREFIX,
+)
 
-GROUP = "imf"
-MODEL_ATTR_PREFIX = "model_"
+GROUP = IMF_GROUP
 
 __all__ = [
     "EVALUATION_VERSION",
@@ -59,7 +63,7 @@ def stored_forming_facts(ds: xr.Dataset) -> forming.FormingFacts:
             *(np.asarray(ds[name].values, dtype=bool) for name in forming.FORMING_FACTS)
         )
     in_budget = np.asarray(ds["in_budget"].values, dtype=bool)
-    any_level = np.asarray((ds["I_P"] > 0).any("N").values, dtype=bool)
+    any_level = np.asarray((ds["I_P"] > 0).any(LEVEL_DIM).values, dtype=bool)
     # version 1: a peak existed wherever some level had I_P > 0; it was the admissible one
     # unless every such level was over the limit (then it was flagged over_mass_limit)
     old_peak = np.asarray(ds["forms_planetesimals"].values, dtype=bool)

@@ -22,7 +22,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import tomllib
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from functools import cached_property
@@ -38,14 +37,25 @@ from pipeline.model.constants import M_EARTH
 from pipeline.model.grid import BinGrid
 from pipeline.model.parameters import ModelParameters
 from pipeline.store import catalog, cube, imf_attrs, zarr_io
+from pipeline.store.vocabulary import (  # COMBINATION_DIMS, SELECTOR_DIMS re-exported
+    CASCADE_GROUP,
+    COMBINATION_DIMS,
+    CUBE_AXES,
+    IMF_GROUP,
+    LEVEL_DIM,
+    LOG10_C_DIM,
+    N_SAMPLES,
+    SELECTOR_DIMS,
+    SPEC_ATTR,
+    SPEC_HASH_ATTR,
+    ST_L_DIM,
+    STATUS_ATTR,
+    THRESHOLD_DIM,
+    stored_spec,
+)
 
 if TYPE_CHECKING:
     import pandas as pd
-
-#: The nebula-parameter dimensions of the ``imf`` group besides ``St_L`` (and ``N``).
-COMBINATION_DIMS = ("alpha", "F_rho", "A_ratio", "F_beta", "threshold")
-#: Every dimension that identifies one evaluated combination.
-SELECTOR_DIMS = ("St_L", *COMBINATION_DIMS)
 
 #: Peak variables of the ``imf`` group that :meth:`RunReader.peaks` returns (masked).
 PEAK_VARIABLES = (
@@ -67,10 +77,8 @@ UNRESTRICTED_VARIABLES = (
 #: Per-level variables of the ``imf`` group that :meth:`RunReader.imf_curve` returns.
 LEVEL_VARIABLES = ("I_P", "Phibar", "M_g", "D_km")
 
-# Store layout (docs/README.md#architecture): the names below are the only places the layout is
-# spelled out.
-_CASCADE, _IMF = "cascade", "imf"
-_N_SAMPLES = "n_samples"
+# The store's names are pipeline.store.vocabulary's; these two are the reader's own: the older
+# layout's per-group completion array, and the stored "no peak" level.
 _COMPLETE = "complete"
 _NO_PEAK_LEVEL = -1
 
@@ -159,9 +167,9 @@ class RunReader:
         # that the selection touches (one (St_L, N) plane is one chunk or a few). Consolidated
         # metadata is not used: a run still in progress has none (or a stale copy).
         self._cascade = xr.open_zarr(
-            str(self.store), group=_CASCADE, chunks=None, consolidated=False
+            str(self.store), group=CASCADE_GROUP, chunks=None, consolidated=False
         )
-        self._imf = xr.open_zarr(str(self.store), group=_IMF, chunks=None, consolidated=False)
+        self._imf = xr.open_zarr(str(self.store), group=IMF_GROUP, chunks=None, consolidated=False)
 
     # ------------------------------------------------------------ identity and provenance
 
@@ -176,17 +184,17 @@ class RunReader:
 
     @property
     def status(self) -> str:
-        return str(self.attrs.get("status", "unknown"))
+        return str(self.attrs.get(STATUS_ATTR, "unknown"))
 
     @property
     def spec_text(self) -> str:
         """The canonical spec (TOML) the run was made from."""
-        return str(self.attrs.get("spec", ""))
+        return str(self.attrs.get(SPEC_ATTR, ""))
 
     @cached_property
     def spec(self) -> dict[str, Any]:
         """The canonical spec parsed into plain dicts."""
-        return tomllib.loads(self.spec_text)
+        return stored_spec(self.attrs) if SPEC_ATTR in self.attrs else {}
 
     def provenance(self) -> dict[str, Any]:
         """Name, spec hash, package version, git revision, libraries, timestamps and status."""
@@ -214,9 +222,9 @@ class RunReader:
     def completion(self) -> dict[str, dict[float, bool]]:
         """Per ``St_L``: is the cascade written (``"cascade"``), is it evaluated (``"imf"``)."""
         out = {}
-        for key, ds in (("cascade", self._cascade), ("imf", self._imf)):
+        for key, ds in ((CASCADE_GROUP, self._cascade), (IMF_GROUP, self._imf)):
             done = zarr_io.completed(self.store, key)  # the group's complete_St_L attribute
-            out[key] = {float(st): float(st) in done for st in ds["St_L"].values}
+            out[key] = {float(st): float(st) in done for st in ds[ST_L_DIM].values}
         return out
 
     @property
@@ -229,9 +237,9 @@ class RunReader:
         if self.is_complete:
             return
         done = self.completion()
-        n = len(done["imf"])
-        cascades = sum(done["cascade"].values())
-        evaluated = sum(done["imf"].values())
+        n = len(done[IMF_GROUP])
+        cascades = sum(done[CASCADE_GROUP].values())
+        evaluated = sum(done[IMF_GROUP].values())
         raise RunReadError(
             f"{self.store}: run {self.name!r} is not complete (status {self.status!r}; cascade "
             f"written for {cascades} of {n} St_L, evaluated for {evaluated} of {n}); "
@@ -243,12 +251,12 @@ class RunReader:
     @cached_property
     def St_L(self) -> tuple[float, ...]:
         """The run's Stokes numbers, in the store's order."""
-        return tuple(float(v) for v in self._imf["St_L"].values)
+        return tuple(float(v) for v in self._imf[ST_L_DIM].values)
 
     @cached_property
     def levels(self) -> tuple[int, ...]:
         """The cascade levels ``N`` stored, in the store's order."""
-        return tuple(int(v) for v in self._cascade["N"].values)
+        return tuple(int(v) for v in self._cascade[LEVEL_DIM].values)
 
     @cached_property
     def grid(self) -> BinGrid:
@@ -259,12 +267,12 @@ class RunReader:
     @cached_property
     def axes(self) -> dict[str, tuple]:
         """Values of every selector dimension (``St_L`` and the nebula parameters)."""
-        out: dict[str, tuple] = {"St_L": self.St_L}
+        out: dict[str, tuple] = {ST_L_DIM: self.St_L}
         for d in COMBINATION_DIMS:
             values = self._imf[d].values
             out[d] = (
                 tuple(str(v) for v in values)
-                if d == "threshold"
+                if d == THRESHOLD_DIM
                 else tuple(float(v) for v in values)
             )
         return out
@@ -311,12 +319,12 @@ class RunReader:
         along ``threshold``, or the run's spec for stores written before them
         (docs/model.md#thresholds)."""
         if "f_1" in self._imf.coords and "f_2" in self._imf.coords:
-            names = [str(v) for v in self._imf["threshold"].values]
+            names = [str(v) for v in self._imf[THRESHOLD_DIM].values]
             pairs = zip(self._imf["f_1"].values, self._imf["f_2"].values, strict=True)
             return {n: (float(a), float(b)) for n, (a, b) in zip(names, pairs, strict=True)}
         table = self.spec["nebula"].get("threshold_variants", {})
         out = {}
-        for name in self.axes["threshold"]:
+        for name in self.axes[THRESHOLD_DIM]:
             if name not in table:
                 raise RunReadError(f"{self.store}: spec has no factors for threshold {name!r}")
             f_1, f_2 = table[name]
@@ -329,22 +337,22 @@ class RunReader:
         if missing:
             raise RunReadError(f"combination needs {', '.join(missing)}")
         self._check_labels(selectors)
-        f_1, f_2 = self.threshold_factors[str(selectors["threshold"])]
+        f_1, f_2 = self.threshold_factors[str(selectors[THRESHOLD_DIM])]
         return Combination(
             region=self.region,
-            St_L=float(selectors["St_L"]),
+            St_L=float(selectors[ST_L_DIM]),
             alpha=float(selectors["alpha"]),
             F_rho=float(selectors["F_rho"]),
             A_ratio=float(selectors["A_ratio"]),
             F_beta=float(selectors["F_beta"]),
-            threshold=str(selectors["threshold"]),
+            threshold=str(selectors[THRESHOLD_DIM]),
             f_1=f_1,
             f_2=f_2,
         )
 
     def _check_labels(self, selectors: Mapping[str, Any]) -> None:
         for d, v in selectors.items():
-            if d == "N":
+            if d == LEVEL_DIM:
                 ok = int(v) in self.levels
                 values: Sequence = self.levels
             elif d in self.axes:
@@ -367,11 +375,11 @@ class RunReader:
         (out-of-range samples included, so the plane sums to the fraction on the grid). Only that
         plane's chunks are read.
         """
-        self._check_labels({"St_L": St_L, "N": N})
-        where = {"St_L": St_L, "N": int(N)}
+        self._check_labels({ST_L_DIM: St_L, LEVEL_DIM: N})
+        where = {ST_L_DIM: St_L, LEVEL_DIM: int(N)}
         # One name whatever the method: stored (exact) or counts / n_samples (Monte-Carlo).
         plane = cube.probability(self._cascade.sel(where)).load().astype(np.float64, copy=False)
-        plane = plane.drop_vars([c for c in plane.coords if c not in (*where, *_AXES)])
+        plane = plane.drop_vars([c for c in plane.coords if c not in (*where, *CUBE_AXES)])
         plane.name = "probability"
         plane.attrs = {"units": "1", "long_name": "probability per (log10 C, log10 S) bin"}
         return plane
@@ -391,27 +399,31 @@ class RunReader:
         Streamed: one plane in memory at a time (docs/model.md#concentration uses the same
         marginal).
         """
-        self._check_labels({"St_L": St_L})
+        self._check_labels({ST_L_DIM: St_L})
         chosen = list(self.levels if levels is None else levels)
-        c = self._cascade["log10_C"]
+        c = self._cascade[LOG10_C_DIM]
         out = np.empty((len(chosen), c.size))
         for k, plane in enumerate(self.probability_planes(St_L, chosen)):
             # numpy's sum, not xarray's: no NaN-skipping copy of a 2000^2 plane
-            out[k] = np.asarray(plane.transpose(*_AXES).values).sum(axis=1)
+            out[k] = np.asarray(plane.transpose(*CUBE_AXES).values).sum(axis=1)
         return xr.DataArray(
             out,
-            dims=("N", "log10_C"),
-            coords={"N": np.asarray(chosen, dtype=np.int64), "log10_C": c.values, "St_L": St_L},
+            dims=(LEVEL_DIM, LOG10_C_DIM),
+            coords={
+                LEVEL_DIM: np.asarray(chosen, dtype=np.int64),
+                LOG10_C_DIM: c.values,
+                ST_L_DIM: St_L,
+            },
             name="probability",
             attrs={"units": "1", "long_name": "probability per log10 C bin (S summed out)"},
         )
 
     def samples_per_level(self) -> xr.DataArray | None:
         """Samples generated per ``(St_L, N)`` of a Monte-Carlo run; ``None`` for exact runs."""
-        if _N_SAMPLES not in self._cascade:
+        if N_SAMPLES not in self._cascade:
             return None
-        out = self._cascade[_N_SAMPLES].load().astype(np.int64)
-        out.name = "n_samples"
+        out = self._cascade[N_SAMPLES].load().astype(np.int64)
+        out.name = N_SAMPLES
         return out
 
     # ------------------------------------------------------------ the results (imf group)
@@ -530,11 +542,11 @@ class RunReader:
         """Per threshold variant: the smallest forming ``St_L``, how many combinations form
         there and at which rates (:func:`pipeline.model.forming.smallest_forming`)."""
         out: dict[str, forming.SmallestForming] = {}
-        nebula_dims = [d for d in COMBINATION_DIMS if d != "threshold"]
-        for t in self.axes["threshold"]:
-            p = self._peaks.sel(threshold=t).transpose("St_L", *nebula_dims)
+        nebula_dims = [d for d in COMBINATION_DIMS if d != THRESHOLD_DIM]
+        for t in self.axes[THRESHOLD_DIM]:
+            p = self._peaks.sel(threshold=t).transpose(ST_L_DIM, *nebula_dims)
             out[t] = forming.smallest_forming(
-                p["St_L"].values, p["forming"].values, p["Mdot_ratio"].values
+                p[ST_L_DIM].values, p["forming"].values, p["Mdot_ratio"].values
             )
         return out
 
@@ -544,9 +556,9 @@ class RunReader:
         and the ``D_peak`` and ``Mdot_pa / Mdot_goal`` ranges of the ones with an admissible
         peak (None when there is none)."""
         rows = []
-        nebula_dims = [d for d in COMBINATION_DIMS if d != "threshold"]
+        nebula_dims = [d for d in COMBINATION_DIMS if d != THRESHOLD_DIM]
         for st in self.St_L:
-            for t in self.axes["threshold"]:
+            for t in self.axes[THRESHOLD_DIM]:
                 p = self._peaks.sel(St_L=st, threshold=t)
                 forms = p["has_admissible_peak"].values
                 d = p["D_peak_km"].values[forms]
@@ -555,8 +567,8 @@ class RunReader:
                 over = p["over_mass_limit"].values
                 rows.append(
                     {
-                        "St_L": st,
-                        "threshold": t,
+                        ST_L_DIM: st,
+                        THRESHOLD_DIM: t,
                         "evaluated": int(p["in_budget"].sum(nebula_dims)),
                         "admissible_peaks": int(forms.sum()),
                         "forming": int(p["forming"].values.sum()),
@@ -615,7 +627,6 @@ class RunReader:
         }
 
 
-_AXES = ("log10_C", "log10_S")
 
 
 def _root_attrs(store: Path) -> dict[str, Any]:
@@ -626,7 +637,7 @@ def _root_attrs(store: Path) -> dict[str, Any]:
     if not (store / "zarr.json").exists():
         raise RunReadError(f"{store}: not a zarr store (no zarr.json)")
     attrs = dict(zarr.open_group(str(store), mode="r", use_consolidated=False).attrs)
-    if "spec_hash" not in attrs:
+    if SPEC_HASH_ATTR not in attrs:
         raise RunReadError(f"{store}: zarr store without a run's spec_hash attribute")
     return attrs
 
@@ -643,8 +654,8 @@ def _table(ds: xr.Dataset, keep: xr.DataArray) -> pd.DataFrame:
     frame = frame[frame["_keep"].to_numpy(dtype=bool)]
     columns = [c for c in SELECTOR_DIMS if c in frame.columns]
     frame = frame[columns + [c for c in ds.data_vars if c != "_keep"]].copy()
-    if "threshold" in frame.columns:
-        frame["threshold"] = frame["threshold"].astype(str)
+    if THRESHOLD_DIM in frame.columns:
+        frame[THRESHOLD_DIM] = frame[THRESHOLD_DIM].astype(str)
     return frame.reset_index(drop=True)
 
 

@@ -35,11 +35,12 @@ from pipeline.store.imf_attrs import (  # re-exported: the results' evaluation r
     model_parameters_of,
     stored_forming_facts,
 )
+from pipeline.store.vocabulary import IMF_GROUP, LEVEL_DIM, ST_L_DIM
 
 if TYPE_CHECKING:  # (evaluation loads numba: only the evaluate task needs it)
     from pipeline.model.evaluation import StokesEvaluation
 
-GROUP = "imf"
+GROUP = IMF_GROUP
 
 #: name -> (has level axis, dtype, units, long_name); long_name is short (an axis label), the
 #: detail is in :data:`DESCRIPTIONS`.
@@ -184,7 +185,7 @@ def create_results(
     if error_groups >= 2:
         variables.update(ERROR_VARIABLES)
     for name, (per_level, dtype, units, long_name) in variables.items():
-        dims = ("St_L", *COMBINATION_DIMS) + (("N",) if per_level else ())
+        dims = (ST_L_DIM, *COMBINATION_DIMS) + ((LEVEL_DIM,) if per_level else ())
         shape = (n_st, *comb_shape) + ((n_lev,) if per_level else ())
         chunks = (1, *shape[1:])
         data_vars[name] = (
@@ -194,7 +195,7 @@ def create_results(
             | ({"error_groups": int(error_groups)} if name in ERROR_VARIABLES else {}),
         )
     data_vars[PEAK_STATE] = (
-        ("St_L", *COMBINATION_DIMS),
+        (ST_L_DIM, *COMBINATION_DIMS),
         da.zeros((n_st, *comb_shape), dtype=np.int8, chunks=(1, *comb_shape)),
         {
             "long_name": "peak state",
@@ -204,8 +205,8 @@ def create_results(
         },
     )
     coords = {
-        "St_L": zarr_io.st_l_coordinate(St_L),
-        "N": zarr_io.level_coordinate(levels),
+        ST_L_DIM: zarr_io.st_l_coordinate(St_L),
+        LEVEL_DIM: zarr_io.level_coordinate(levels),
         **combinations.coords(),
     }
     ds = xr.Dataset(data_vars, coords=coords)
@@ -304,14 +305,14 @@ def summarize(store: Path) -> dict:
     d = np.asarray(ds["D_peak_km"].values)[forms]
     smallest = {}
     t_axis = list(ds["in_budget"].dims).index(THRESHOLD_AXIS.name)
-    st_axis = list(ds["in_budget"].dims).index("St_L")
+    st_axis = list(ds["in_budget"].dims).index(ST_L_DIM)
     ratio = np.asarray(ds["Mdot_ratio"].values, dtype=np.float64)
     for k, t in enumerate(np.asarray(ds[THRESHOLD_AXIS.name].values)):
         f_t = np.moveaxis(np.take(forms, k, axis=t_axis), st_axis, 0)
         m_t = np.moveaxis(np.take(ratio, k, axis=t_axis), st_axis, 0)
-        s = forming.smallest_forming(np.asarray(ds["St_L"].values), f_t, m_t)
+        s = forming.smallest_forming(np.asarray(ds[ST_L_DIM].values), f_t, m_t)
         smallest[str(t)] = {
-            "St_L": s.St_L,
+            ST_L_DIM: s.St_L,
             "count": s.count,
             "Mdot_ratio": list(s.Mdot_ratio) if s.handful else None,
         }

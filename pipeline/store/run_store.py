@@ -28,6 +28,7 @@ from pipeline.provenance import library_versions as library_versions
 from pipeline.provenance import package_version as package_version
 from pipeline.provenance import source_hash as source_hash
 from pipeline.store import zarr_io
+from pipeline.store.vocabulary import ST_L_DIM
 
 log = logging.getLogger(__name__)
 
@@ -172,7 +173,7 @@ def record_cube_source(store: Path, source: str, spec_hash: str, St_L: Sequence[
         {
             "store": str(source),
             "spec_hash": spec_hash,
-            "St_L": [float(s) for s in St_L],
+            ST_L_DIM: [float(s) for s in St_L],
             "at": utc_now(),
         }
     )

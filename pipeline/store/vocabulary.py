@@ -10,7 +10,9 @@ hold each model parameter as ``model_<key>``.
 
 Writers, readers, figures and the analysis take these names from here; the combination
 dimensions are the model's (:data:`pipeline.model.combinations.COMBINATION_DIMS`), re-exported.
-Imports nothing heavier than the model's combination axes (no zarr, no xarray, no dask).
+Imports nothing heavier than the model's combination axes (numpy; no zarr, xarray or dask).
+:mod:`pipeline.figures.names` spells the selector names out instead, to keep ``cascade --help``
+free of numpy; tests/test_vocabulary.py holds the two equal.
 """
 
 from __future__ import annotations

@@ -11,6 +11,9 @@ import numpy as np
 import xarray as xr
 import zarr
 
+from pipeline.store import vocabulary
+from pipeline.store.vocabulary import LEVEL_DIM, ST_L_DIM
+
 
 def write_template(ds: xr.Dataset, store: Path, group: str) -> None:
     """Write ``ds``'s metadata and coordinates (not its lazy data) as ``group`` of ``store``.
@@ -60,7 +63,7 @@ def member_array(group: zarr.Group, path: str) -> zarr.Array:
 
 def st_l_coordinate(St_L: Sequence[float]) -> tuple[str, np.ndarray, dict[str, str]]:
     return (
-        "St_L",
+        ST_L_DIM,
         np.sort(np.asarray(St_L, dtype=np.float64)),
         {
             "units": "1",
@@ -73,7 +76,7 @@ def st_l_coordinate(St_L: Sequence[float]) -> tuple[str, np.ndarray, dict[str, s
 
 def level_coordinate(levels: Sequence[int]) -> tuple[str, np.ndarray, dict[str, str]]:
     return (
-        "N",
+        LEVEL_DIM,
         np.sort(np.asarray(levels, dtype=np.int64)),
         {
             "units": "1",
@@ -86,7 +89,7 @@ def level_coordinate(levels: Sequence[int]) -> tuple[str, np.ndarray, dict[str, 
 
 def st_l_position(store: Path, group: str, St_L: float) -> int:
     """Position of the ``St_L`` label in ``group``'s ``St_L`` coordinate (exact match)."""
-    values = np.asarray(open_array(store, f"{group}/St_L", mode="r")[:], dtype=np.float64)
+    values = np.asarray(open_array(store, f"{group}/{ST_L_DIM}", mode="r")[:], dtype=np.float64)
     hits = np.flatnonzero(values == float(St_L))
     if hits.size != 1:
         raise KeyError(f"{store}/{group}: no St_L = {St_L!r} in the store ({values.tolist()})")
@@ -103,7 +106,7 @@ def bounds(edges: np.ndarray) -> np.ndarray:
 # ``complete_St_L`` (the St_L labels whose region is fully written), not among the data
 # variables, and only the run's client writes it, after the task that wrote a region returned.
 
-COMPLETE_ATTR = "complete_St_L"
+COMPLETE_ATTR = vocabulary.COMPLETE_ATTR  # re-exported: the writers and readers use it here
 
 
 def _complete_labels(attrs: Mapping[str, Any]) -> set[float]:
@@ -129,7 +132,7 @@ def mark_incomplete(store: Path, group: str, St_L: float) -> None:
     g.attrs[COMPLETE_ATTR] = sorted(done)
     if isinstance(g, zarr.Group) and "complete" in g:  # a store of the older layout
         flags = np.asarray(member_array(g, "complete")[:], dtype=bool)
-        labels = np.asarray(member_array(g, "St_L")[:], dtype=np.float64)
+        labels = np.asarray(member_array(g, ST_L_DIM)[:], dtype=np.float64)
         flags[labels == float(St_L)] = False
         open_array(store, f"{group}/complete")[:] = flags
     consolidate(store)
@@ -145,13 +148,13 @@ def completed(store: Path, group: str) -> frozenset[float]:
     done = _complete_labels(g.attrs)
     if isinstance(g, zarr.Group) and "complete" in g:
         flags = np.asarray(member_array(g, "complete")[:], dtype=bool)
-        labels = np.asarray(member_array(g, "St_L")[:], dtype=np.float64)
+        labels = np.asarray(member_array(g, ST_L_DIM)[:], dtype=np.float64)
         done |= {float(v) for v, f in zip(labels, flags, strict=True) if f}
     return frozenset(done)
 
 
 def completed_flags(store: Path, group: str) -> np.ndarray:
     """Completion per stored ``St_L`` position of ``group`` (bool, the coordinate's order)."""
-    labels = np.asarray(open_array(store, f"{group}/St_L", mode="r")[:], dtype=np.float64)
+    labels = np.asarray(open_array(store, f"{group}/{ST_L_DIM}", mode="r")[:], dtype=np.float64)
     done = completed(store, group)
     return np.array([float(v) in done for v in labels], dtype=bool)
