@@ -673,8 +673,8 @@ def cmd_concentration(args: argparse.Namespace) -> int:
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
+    from pipeline.analysis.compare import CompareError, compare_runs, format_comparison
     from pipeline.store import catalog
-    from pipeline.store.compare import CompareError, compare_runs, format_comparison
 
     try:
         stores = [catalog.resolve_store(r, args.catalog) for r in (args.run_a, args.run_b)]
@@ -687,7 +687,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
         )
     except (CompareError, catalog.CatalogError) as err:
         return _fail(str(err))
-    print(json.dumps(result) if args.json else format_comparison(result))
+    print(json.dumps(result.as_dict()) if args.json else format_comparison(result))
     return 0
 
 

@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 import xarray as xr
 
+from pipeline.analysis.compare import VERDICTS, CompareError, compare_runs
 from pipeline.cli import _error_bar_line, main
 from pipeline.model.evaluation import evaluate_stokes
 from pipeline.model.montecarlo import run_shard, sum_shards
 from pipeline.model.uncertainty import SampleGroup
-from pipeline.store.compare import VERDICTS, CompareError, compare_runs
 from pipeline.store.results import ERROR_VARIABLES, store_order, summarize
 from pipeline.sweep.plan import combination_grid, make_plan
 from pipeline.sweep.runner import run_sweep
@@ -167,40 +167,40 @@ def test_compare_montecarlo_with_exact(runs) -> None:
     result = compare_runs(mc_store, ex_store, min_samples=5)
     mc = xr.open_zarr(mc_store, group="imf")
     ex = xr.open_zarr(ex_store, group="imf")
-    assert set(result["verdicts"].values()) <= set(VERDICTS)
-    for row in result["rows"]:
-        sel = {"St_L": row["St_L"], "threshold": row["threshold"]}
+    assert set(result.verdicts.values()) <= set(VERDICTS)
+    for row in result.rows:
+        sel = {"St_L": row.St_L, "threshold": row.threshold}
         a, b = mc.sel(sel), ex.sel(sel)
         both = (a.forms_planetesimals & b.forms_planetesimals).values
-        assert row["forming_a"] == int(a.forms_planetesimals.values.sum())
-        assert row["forming_b"] == int(b.forms_planetesimals.values.sum())
+        assert row.forming_a == int(a.forms_planetesimals.values.sum())
+        assert row.forming_b == int(b.forms_planetesimals.values.sum())
         if both.any():
             d = np.abs(np.log10(a.D_peak_km.values[both]) - np.log10(b.D_peak_km.values[both]))
-            assert row["max_abs_dlog10_D_peak"] == pytest.approx(d.max())
+            assert row.max_abs_dlog10_D_peak == pytest.approx(d.max())
         # deepest level with >= 5 samples in the region of some combination
         ok = (a.region_samples.values[a.in_budget.values] >= 5).any(axis=0)
         expected = int(a.N.values[np.flatnonzero(ok)[-1]]) if ok.any() else 0
-        assert row["deepest_resolved_N_a"] == expected
-        assert row["deepest_resolved_N_b"] is None  # the exact run has no samples
+        assert row.deepest_resolved_N_a == expected
+        assert row.deepest_resolved_N_b is None  # the exact run has no samples
         # the exact run finds forming regions the few Monte-Carlo samples miss
-        if row["forming_b"] > row["forming_a"]:
-            assert row["verdict"] != "agrees"
+        if row.forming_b > row.forming_a:
+            assert row.verdict != "agrees"
     # a threshold of 1e9 samples is never met: nothing is resolved, so nothing disagrees
     strict = compare_runs(mc_store, ex_store, min_samples=10**9)
-    assert all(r["n_disagree"] == 0 and r["resolved_peaks"] == 0 for r in strict["rows"])
+    assert all(r.n_disagree == 0 and r.resolved_peaks == 0 for r in strict.rows)
 
 
 def test_compare_aligns_different_nebula_grids_on_the_common_part(runs) -> None:
     result = compare_runs(runs["mc"][1], runs["mc_grid"][1])
-    assert result["common"]["F_rho"] == [10.0]
-    assert result["common"]["alpha"] == [1e-4, 1e-3]
+    assert result.common["F_rho"] == [10.0]
+    assert result.common["alpha"] == [1e-4, 1e-3]
     mc = xr.open_zarr(runs["mc"][1], group="imf").sel(F_rho=[10.0])
-    for row in result["rows"]:
-        sel = mc.sel(St_L=row["St_L"], threshold=row["threshold"])
-        assert row["compared"] == int(sel.in_budget.values.sum())
-        assert row["forming_a"] == int(sel.forms_planetesimals.values.sum())
+    for row in result.rows:
+        sel = mc.sel(St_L=row.St_L, threshold=row.threshold)
+        assert row.compared == int(sel.in_budget.values.sum())
+        assert row.forming_a == int(sel.forms_planetesimals.values.sum())
     # different seeds: the two Monte-Carlo runs differ somewhere
-    assert any((r["max_abs_dlog10_D_peak"] or 0) > 0 for r in result["rows"])
+    assert any((r.max_abs_dlog10_D_peak or 0) > 0 for r in result.rows)
 
 
 def test_compare_refuses_different_physics(runs, capsys) -> None:
@@ -222,19 +222,19 @@ def test_compare_refuses_runs_without_common_coordinates(runs, capsys, tmp_path)
 def test_compare_takes_peaks_again_over_the_common_levels(runs) -> None:
     """16 exact levels against the same model's first 10: over N = 1..10 they are the same."""
     result = compare_runs(runs["exact"][1], runs["exact_short"][1])
-    assert result["common"]["N"] == list(range(1, 11))
-    assert result["run_a"]["peaks_over_common_levels"]
-    assert not result["run_b"]["peaks_over_common_levels"]
-    assert set(result["verdicts"].values()) == {"agrees"}
+    assert result.common["N"] == list(range(1, 11))
+    assert result.run_a.peaks_over_common_levels
+    assert not result.run_b.peaks_over_common_levels
+    assert set(result.verdicts.values()) == {"agrees"}
     short = xr.open_zarr(runs["exact_short"][1], group="imf")
     full = xr.open_zarr(runs["exact"][1], group="imf")
     deeper = (full.N_peak > 10).values.sum()
     assert deeper > 0  # without taking the peaks again these would differ
-    for row in result["rows"]:
-        sel = short.sel(St_L=row["St_L"], threshold=row["threshold"])
-        assert row["forming_a"] == row["forming_b"] == int(sel.forms_planetesimals.values.sum())
-        assert (row["max_abs_dlog10_D_peak"] or 0.0) == 0.0
-        assert (row["max_abs_dlog10_Mdot_ratio"] or 0.0) < 1e-12
+    for row in result.rows:
+        sel = short.sel(St_L=row.St_L, threshold=row.threshold)
+        assert row.forming_a == row.forming_b == int(sel.forms_planetesimals.values.sum())
+        assert (row.max_abs_dlog10_D_peak or 0.0) == 0.0
+        assert (row.max_abs_dlog10_Mdot_ratio or 0.0) < 1e-12
 
 
 def test_report_shows_the_error_bars(runs) -> None:

@@ -33,7 +33,6 @@ import xarray as xr
 import zarr
 
 from pipeline.model import forming, nebula
-from pipeline.model.constants import M_EARTH
 from pipeline.model.grid import BinGrid
 from pipeline.model.parameters import ModelParameters
 from pipeline.store import catalog, cube, imf_attrs, zarr_io
@@ -169,7 +168,7 @@ class RunReader:
         self._cascade = xr.open_zarr(
             str(self.store), group=CASCADE_GROUP, chunks=None, consolidated=False
         )
-        self._imf = xr.open_zarr(str(self.store), group=IMF_GROUP, chunks=None, consolidated=False)
+        self._imf = open_results(self.store)
 
     # ------------------------------------------------------------ identity and provenance
 
@@ -533,100 +532,12 @@ class RunReader:
         ds = _with_selector_dims(self.peaks(**selectors))
         return _table(ds[["forms"]], ds["in_budget"])
 
-    def smallest_forming_St_L(self) -> dict[str, float | None]:
-        """Per threshold variant: the smallest ``St_L`` at which any combination forms
-        (a rate in the plausible band, docs/thresholds.md#forming)."""
-        return {t: s.St_L for t, s in self.smallest_forming().items()}
 
-    def smallest_forming(self) -> dict[str, forming.SmallestForming]:
-        """Per threshold variant: the smallest forming ``St_L``, how many combinations form
-        there and at which rates (:func:`pipeline.model.forming.smallest_forming`)."""
-        out: dict[str, forming.SmallestForming] = {}
-        nebula_dims = [d for d in COMBINATION_DIMS if d != THRESHOLD_DIM]
-        for t in self.axes[THRESHOLD_DIM]:
-            p = self._peaks.sel(threshold=t).transpose(ST_L_DIM, *nebula_dims)
-            out[t] = forming.smallest_forming(
-                p[ST_L_DIM].values, p["forming"].values, p["Mdot_ratio"].values
-            )
-        return out
-
-    def summary_by_St_L_threshold(self) -> list[dict[str, Any]]:
-        """Per ``(St_L, threshold)``: combinations evaluated, with an admissible peak, forming
-        (rate in the band) and ``over_mass_limit`` (clumps only beyond the mass-loading limit),
-        and the ``D_peak`` and ``Mdot_pa / Mdot_goal`` ranges of the ones with an admissible
-        peak (None when there is none)."""
-        rows = []
-        nebula_dims = [d for d in COMBINATION_DIMS if d != THRESHOLD_DIM]
-        for st in self.St_L:
-            for t in self.axes[THRESHOLD_DIM]:
-                p = self._peaks.sel(St_L=st, threshold=t)
-                forms = p["has_admissible_peak"].values
-                d = p["D_peak_km"].values[forms]
-                m = p["Mdot_ratio"].values[forms]
-                # forming probability only beyond the mass-loading limit (no admissible peak)
-                over = p["over_mass_limit"].values
-                rows.append(
-                    {
-                        ST_L_DIM: st,
-                        THRESHOLD_DIM: t,
-                        "evaluated": int(p["in_budget"].sum(nebula_dims)),
-                        "admissible_peaks": int(forms.sum()),
-                        "forming": int(p["forming"].values.sum()),
-                        "over_mass_limit": int(over.sum()),
-                        "D_peak_km": (float(d.min()), float(d.max())) if d.size else None,
-                        "Mdot_ratio": (float(m.min()), float(m.max())) if m.size else None,
-                    }
-                )
-        return rows
-
-    def budget_summary(self) -> dict[str, Any]:
-        """How many combinations were evaluated, and why the others are masked.
-
-        Per ``St_L`` and threshold variant the mask is the same; counts are over the nebula grid
-        (``alpha x F_rho x A_ratio x F_beta``). ``outside_budget`` lists the ``(F_rho, A_ratio)``
-        pairs whose annulus solids mass lies outside the region's budget
-        (docs/model.md#mass-budget);
-        ``excluded_by_restrict`` counts combinations inside the budget that the spec's
-        ``restrict`` rules exclude.
-        """
-        in_budget = self._peaks["in_budget"].isel(St_L=0, threshold=0, drop=True)
-        axes = self.axes
-        mass_ok = xr.apply_ufunc(
-            lambda f, a: np.asarray(nebula.in_mass_budget(self.region, f, a), dtype=bool),
-            in_budget["F_rho"],
-            in_budget["A_ratio"],
-        )
-        mass_ok_full = mass_ok.broadcast_like(in_budget)
-        total = int(in_budget.size)
-        outside = [
-            (float(f), float(a))
-            for f in axes["F_rho"]
-            for a in axes["A_ratio"]
-            if not bool(mass_ok.sel(F_rho=f, A_ratio=a))
-        ]
-        solids = {
-            (float(f), float(a)): float(
-                nebula.solids_mass(self.region.a1_cm, self.region.a2_cm, f, a) / M_EARTH
-            )
-            for f, a in outside
-        }
-        return {
-            "region": self.region.name,
-            "budget_earth_masses": (
-                self.region.solids_mass_min_earth,
-                self.region.solids_mass_max_earth,
-            ),
-            "combinations": total,
-            "evaluated": int(in_budget.sum()),
-            "outside_budget": int((~mass_ok_full).sum()),
-            "excluded_by_restrict": int((mass_ok_full & ~in_budget).sum()),
-            "outside_budget_pairs": [
-                {"F_rho": f, "A_ratio": a, "solids_earth_masses": solids[(f, a)]}
-                for f, a in outside
-            ],
-        }
-
-
+def open_results(store: str | os.PathLike[str]) -> xr.Dataset:
+    """A run's ``imf`` group, lazily: indexed backend arrays (``chunks=None``; a ``.sel`` reads
+    only the chunks it touches), without the consolidated metadata (a run in progress has none,
+    or a stale copy). Raises what xarray raises for a store without one."""
+    return xr.open_zarr(str(store), group=IMF_GROUP, chunks=None, consolidated=False)
 
 
 def _root_attrs(store: Path) -> dict[str, Any]:

@@ -1,5 +1,11 @@
 """Compare two runs over their common coordinates: ``cascade compare RUN_A RUN_B``.
 
+:func:`compare_runs` reads both runs' ``imf`` groups through the store's reader
+(:func:`pipeline.store.reader.open_results`) and returns a typed :class:`Comparison`; the verdicts
+are pure functions of the arrays (:func:`combination_verdicts`, :func:`row_verdict`,
+:func:`worst_verdict`); :mod:`pipeline.analysis.compare_text` renders the human table and
+:meth:`Comparison.as_dict` the JSON of ``cascade compare --json``.
+
 Typical use: a Monte-Carlo run against the exact run of the same grid, to see where the
 Monte-Carlo run has enough samples. Two runs may differ only in the cascade method and how it is
 sampled and binned (``method``, ``cascades``, ``shards``, ``seed``, ``prune_level``,
@@ -32,23 +38,44 @@ everywhere with zero differences.
 
 from __future__ import annotations
 
-import math
+import dataclasses
 import tomllib
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from pipeline.model.combinations import COMBINATION_DIMS
-from pipeline.store import imf_attrs, results, run_store, zarr_io
-from pipeline.store.vocabulary import LEVEL_DIM, ST_L_DIM, THRESHOLD_DIM
+from pipeline.analysis.compare_text import format_comparison  # re-exported for the CLI
+from pipeline.model.imf import imf_peak
+from pipeline.store import imf_attrs, run_store
+from pipeline.store.reader import open_results
+from pipeline.store.vocabulary import (
+    COMBINATION_DIMS,
+    COMPLETE_ATTR,
+    LEVEL_DIM,
+    ST_L_DIM,
+    THRESHOLD_DIM,
+    stored_spec,
+)
 
 if TYPE_CHECKING:
     import xarray as xr
 
-__all__ = ["VERDICTS", "CompareError", "compare_runs", "format_comparison"]
+__all__ = [
+    "VERDICTS",
+    "CompareError",
+    "CompareSettings",
+    "Comparison",
+    "ComparisonRow",
+    "RunDescription",
+    "combination_verdicts",
+    "compare_runs",
+    "format_comparison",
+    "row_verdict",
+    "worst_verdict",
+]
 
 VERDICTS = ("agrees", "undersampled", "disagrees")
 """From best to worst; a row or a St_L takes the worst verdict of its combinations."""
@@ -63,11 +90,140 @@ class CompareError(ValueError):
     """Two runs cannot be compared; the message is one line naming what is wrong."""
 
 
+# --------------------------------------------------------------------------------------------
+# The result
+
+
+@dataclass(frozen=True)
+class RunDescription:
+    """One compared run: its store, name, method and how it was sampled and binned."""
+
+    store: str
+    name: str | None
+    method: str
+    St_L: int  # how many St_L the run has
+    levels: int
+    bins: int
+    has_stderr: bool  # standard errors of the compared peaks
+    peaks_over_common_levels: bool  # peaks taken again over the common levels
+    cascades: int | None = None  # Monte-Carlo runs only
+    shards: int | None = None  # Monte-Carlo runs only
+
+    def as_dict(self) -> dict[str, Any]:
+        out = dataclasses.asdict(self)
+        if self.method != "montecarlo":
+            del out["cascades"], out["shards"]
+        return out
+
+
+@dataclass(frozen=True)
+class CompareSettings:
+    """``k`` (samples a forming region needs to count as resolved), the largest ``|z|`` that
+    agrees, and the largest ``|Delta log10|`` that agrees without standard errors."""
+
+    min_samples: int
+    z_max: float
+    tolerance_dex: float
+
+
+@dataclass(frozen=True)
+class ComparisonRow:
+    """One ``(St_L, threshold)``: counts, largest differences and its verdict (module docstring).
+
+    The maxima are ``None`` where no combination qualifies; ``deepest_resolved_N_*`` is ``None``
+    for a run without region sample counts.
+    """
+
+    St_L: float
+    threshold: str
+    compared: int
+    forming_a: int
+    forming_b: int
+    forming_both: int
+    max_abs_dlog10_D_peak: float | None
+    max_abs_dlog10_Mdot_ratio: float | None
+    max_abs_z_D_peak: float | None
+    max_abs_z_Mdot_ratio: float | None
+    resolved_peaks: int
+    deepest_resolved_N_a: int | None
+    deepest_resolved_N_b: int | None
+    n_disagree: int
+    n_undersampled: int
+    verdict: str
+
+
+@dataclass(frozen=True)
+class Comparison:
+    """What :func:`compare_runs` found: both runs, their common coordinates, the settings, notes,
+    one row per ``(St_L, threshold)`` and the worst verdict per ``St_L`` (keyed ``f"{St_L:g}"``).
+    """
+
+    run_a: RunDescription
+    run_b: RunDescription
+    common: dict[str, list[Any]]  # St_L, N and every combination dimension
+    settings: CompareSettings
+    notes: tuple[str, ...]
+    rows: tuple[ComparisonRow, ...]
+    verdicts: dict[str, str]
+
+    def as_dict(self) -> dict[str, Any]:
+        """The JSON-serialisable form (``cascade compare --json``), keys in this order."""
+        return {
+            "run_a": self.run_a.as_dict(),
+            "run_b": self.run_b.as_dict(),
+            "common": {k: list(v) for k, v in self.common.items()},
+            "settings": dataclasses.asdict(self.settings),
+            "notes": list(self.notes),
+            "rows": [dataclasses.asdict(r) for r in self.rows],
+            "verdicts": dict(self.verdicts),
+        }
+
+
+# --------------------------------------------------------------------------------------------
+# Pure verdicts
+
+
+def worst_verdict(x: str, y: str) -> str:
+    """The worse of two verdicts (:data:`VERDICTS` runs from best to worst)."""
+    return x if VERDICTS.index(x) >= VERDICTS.index(y) else y
+
+
+def row_verdict(disagree: np.ndarray, undersampled: np.ndarray) -> str:
+    """A row's verdict: the worst of its combinations' (``disagrees`` over ``undersampled``
+    over ``agrees``)."""
+    return "disagrees" if disagree.any() else "undersampled" if undersampled.any() else "agrees"
+
+
+def combination_verdicts(
+    differs: np.ndarray,
+    resolved: np.ndarray,
+    decisive: np.ndarray,
+    out_of_errors: np.ndarray,
+    unmatched_by_exact: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(disagree, undersampled)`` per combination (bool arrays of one shape).
+
+    ``differs``: the runs differ for it; ``resolved``: every Monte-Carlo run of the pair
+    resolves its peak; ``decisive``: it forms, resolved, in both and a difference can be
+    judged; ``out_of_errors``: the difference is beyond ``z_max`` (or the tolerance);
+    ``unmatched_by_exact``: it forms, resolved, in one run while an exact run finds no forming
+    region. It disagrees when decisive and out of errors, or unmatched by exact; it is
+    undersampled when it differs, is not resolved and does not disagree.
+    """
+    disagree = (decisive & out_of_errors) | unmatched_by_exact
+    undersampled = differs & ~resolved & ~disagree
+    return disagree, undersampled
+
+
+# --------------------------------------------------------------------------------------------
+# The runs
+
+
 @dataclass(frozen=True)
 class _Run:
     label: str
     path: Path
-    spec: dict
+    spec: dict[str, Any]
     method: str
     data: dict[str, np.ndarray]  # over (St_L, alpha, F_rho, A_ratio, F_beta, threshold[, N])
     coords: dict[str, np.ndarray]  # the run's own coordinates
@@ -84,8 +240,8 @@ def compare_runs(
     min_samples: int = 10,
     z_max: float = 3.0,
     tolerance_dex: float = 0.01,
-) -> dict:
-    """Compare two run stores (paths); returns a JSON-serialisable dict (see module docstring).
+) -> Comparison:
+    """Compare two run stores (paths); returns a :class:`Comparison` (see module docstring).
 
     ``min_samples`` is ``k``, the samples a forming region needs to count as resolved;
     ``z_max`` the largest ``|z|`` that still agrees; ``tolerance_dex`` the largest
@@ -110,46 +266,41 @@ def compare_runs(
     verdict_by_st: dict[str, str] = {}
     for i, st in enumerate(common[ST_L_DIM]):
         for t, thr in enumerate(common[THRESHOLD_DIM]):
-            row = _compare_row(a, b, i, t, min_samples, z_max, tolerance_dex)
-            row = {ST_L_DIM: float(st), THRESHOLD_DIM: str(thr), **row}
+            row = _compare_row(a, b, i, t, float(st), str(thr), min_samples, z_max, tolerance_dex)
             rows.append(row)
             key = f"{float(st):g}"
-            verdict_by_st[key] = _worst(verdict_by_st.get(key, "agrees"), row["verdict"])
-    return {
-        "run_a": _describe(a),
-        "run_b": _describe(b),
-        "common": {
+            verdict_by_st[key] = worst_verdict(verdict_by_st.get(key, "agrees"), row.verdict)
+    return Comparison(
+        run_a=_describe(a),
+        run_b=_describe(b),
+        common={
             ST_L_DIM: [float(x) for x in common[ST_L_DIM]],
             LEVEL_DIM: [int(x) for x in common[LEVEL_DIM]],
             **{d: [_jsonable(x) for x in common[d]] for d in COMBINATION_DIMS},
         },
-        "settings": {
-            "min_samples": int(min_samples),
-            "z_max": float(z_max),
-            "tolerance_dex": float(tolerance_dex),
-        },
-        "notes": _notes(a, b),
-        "rows": rows,
-        "verdicts": verdict_by_st,
-    }
+        settings=CompareSettings(int(min_samples), float(z_max), float(tolerance_dex)),
+        notes=tuple(_notes(a, b)),
+        rows=tuple(rows),
+        verdicts=verdict_by_st,
+    )
 
 
 # --------------------------------------------------------------------------------------------
 # Reading and checking
 
 
-def _read_spec(store: Path) -> dict:
+def _read_spec(store: Path) -> dict[str, Any]:
     try:
         attrs = run_store.read_attrs(store)
     except run_store.RunStoreError as err:
         raise CompareError(str(err)) from None
     try:
-        return tomllib.loads(str(attrs["spec"]))
+        return stored_spec(attrs)
     except (KeyError, tomllib.TOMLDecodeError) as err:
         raise CompareError(f"{store}: the run's spec attribute is unreadable: {err}") from None
 
 
-def _check_same_physics(a: dict, b: dict, path_a: Path, path_b: Path) -> None:
+def _check_same_physics(a: dict[str, Any], b: dict[str, Any], path_a: Path, path_b: Path) -> None:
     """Refuse two specs that differ in anything but sampling and coordinates."""
 
     def fail(key: str, va: object, vb: object) -> None:
@@ -158,7 +309,7 @@ def _check_same_physics(a: dict, b: dict, path_a: Path, path_b: Path) -> None:
             "its sampling and the coordinates may differ between compared runs"
         )
 
-    def walk(x: dict, y: dict, prefix: str) -> None:
+    def walk(x: dict[str, Any], y: dict[str, Any], prefix: str) -> None:
         for key in sorted(set(x) | set(y)):
             dotted = f"{prefix}{key}"
             if dotted == "name":
@@ -186,10 +337,8 @@ def _check_same_physics(a: dict, b: dict, path_a: Path, path_b: Path) -> None:
 
 
 def _open_imf(store: Path) -> xr.Dataset:
-    import xarray as xr
-
     try:
-        return xr.open_zarr(str(store), group=results.GROUP, chunks=None, consolidated=False)
+        return open_results(store)
     except (OSError, KeyError, ValueError) as err:
         raise CompareError(f"{store}: no readable imf group ({err})") from None
 
@@ -208,7 +357,7 @@ def _common_coordinates(store_a: Path, store_b: Path) -> dict[str, np.ndarray]:
                 f"({_short(va)} vs {_short(vb)}): nothing to compare"
             )
         out[dim] = common
-    done = [{float(s) for s in d.attrs.get(zarr_io.COMPLETE_ATTR, [])} for d in ds]
+    done = [{float(s) for s in d.attrs.get(COMPLETE_ATTR, [])} for d in ds]
     keep = np.array([float(s) in done[0] and float(s) in done[1] for s in out[ST_L_DIM]])
     if not keep.any():
         raise CompareError(
@@ -218,7 +367,7 @@ def _common_coordinates(store_a: Path, store_b: Path) -> dict[str, np.ndarray]:
     return out
 
 
-def _load(label: str, store: Path, spec: dict, common: dict[str, np.ndarray]) -> _Run:
+def _load(label: str, store: Path, spec: dict[str, Any], common: dict[str, np.ndarray]) -> _Run:
     ds = _open_imf(store)
     sub = ds.sel({d: common[d] for d in (ST_L_DIM, *COMBINATION_DIMS)})
     has_samples = "D_peak_km_stderr" in ds
@@ -255,7 +404,11 @@ def _load(label: str, store: Path, spec: dict, common: dict[str, np.ndarray]) ->
 
 
 def _peaks_over_common_levels(
-    data: dict, sub: xr.Dataset, levels: np.ndarray, phi_limit: float, rule: str = "levels"
+    data: dict[str, np.ndarray],
+    sub: xr.Dataset,
+    levels: np.ndarray,
+    phi_limit: float,
+    rule: str = "levels",
 ) -> None:
     """Replace the peak variables of ``data`` by the peak over ``levels`` only (docs/model.md#imf).
 
@@ -264,8 +417,6 @@ def _peaks_over_common_levels(
     is proportional to ``I_P Phibar`` at the peak level, with a factor per combination that
     does not depend on the level, taken from the run's own peak.
     """
-    from pipeline.model.imf import imf_peak
-
     lv = sub.sel(N=levels)
     I_P = np.asarray(lv["I_P"].values)
     Phibar = np.asarray(lv["Phibar"].values)
@@ -292,8 +443,16 @@ def _peaks_over_common_levels(
 
 
 def _compare_row(
-    a: _Run, b: _Run, i: int, t: int, k: int, z_max: float, tol: float
-) -> dict:
+    a: _Run,
+    b: _Run,
+    i: int,
+    t: int,
+    St_L: float,
+    threshold: str,
+    k: int,
+    z_max: float,
+    tol: float,
+) -> ComparisonRow:
     def take(run: _Run, name: str) -> np.ndarray:
         return run.data[name][i, ..., t]  # (alpha, F_rho, A_ratio, F_beta)
 
@@ -364,7 +523,7 @@ def _compare_row(
         out_of_errors = (np.nan_to_num(z["D_peak_km"], nan=np.inf) > z_max) | (
             np.nan_to_num(z["Mdot_ratio"], nan=np.inf) > z_max
         )
-    disagree = decisive & out_of_errors
+    unmatched_by_exact = np.zeros(compared.shape, dtype=bool)
     for x, y in ((a, b), (b, a)):
         fx, fy = (forms[0], forms[1]) if x is a else (forms[1], forms[0])
         if y.method == "exact":
@@ -375,8 +534,10 @@ def _compare_row(
                 x_resolved = take(x, "n_region_samples") >= k
             else:
                 x_resolved = np.zeros(compared.shape, dtype=bool)
-            disagree |= fx & ~fy & x_resolved
-    undersampled = differs & ~resolved & ~disagree
+            unmatched_by_exact |= fx & ~fy & x_resolved
+    disagree, undersampled = combination_verdicts(
+        differs, resolved, decisive, out_of_errors, unmatched_by_exact
+    )
 
     def max_of(values: np.ndarray | None, where: np.ndarray) -> float | None:
         if values is None or not where.any():
@@ -385,25 +546,24 @@ def _compare_row(
         v = v[~np.isnan(v)]
         return float(v.max()) if v.size else None
 
-    row: dict = {
-        "compared": int(compared.sum()),
-        "forming_a": int(forms[0].sum()),
-        "forming_b": int(forms[1].sum()),
-        "forming_both": int(both.sum()),
-        "max_abs_dlog10_D_peak": max_of(dlog["D_peak_km"], both),
-        "max_abs_dlog10_Mdot_ratio": max_of(dlog["Mdot_ratio"], both),
-        "max_abs_z_D_peak": max_of(z["D_peak_km"], decisive),
-        "max_abs_z_Mdot_ratio": max_of(z["Mdot_ratio"], decisive),
-        "resolved_peaks": int((both & resolved).sum()),
-        "deepest_resolved_N_a": _deepest_resolved(a, take_levels, compared, k),
-        "deepest_resolved_N_b": _deepest_resolved(b, take_levels, compared, k),
-        "n_disagree": int(disagree.sum()),
-        "n_undersampled": int(undersampled.sum()),
-    }
-    row["verdict"] = (
-        "disagrees" if disagree.any() else "undersampled" if undersampled.any() else "agrees"
+    return ComparisonRow(
+        St_L=St_L,
+        threshold=threshold,
+        compared=int(compared.sum()),
+        forming_a=int(forms[0].sum()),
+        forming_b=int(forms[1].sum()),
+        forming_both=int(both.sum()),
+        max_abs_dlog10_D_peak=max_of(dlog["D_peak_km"], both),
+        max_abs_dlog10_Mdot_ratio=max_of(dlog["Mdot_ratio"], both),
+        max_abs_z_D_peak=max_of(z["D_peak_km"], decisive),
+        max_abs_z_Mdot_ratio=max_of(z["Mdot_ratio"], decisive),
+        resolved_peaks=int((both & resolved).sum()),
+        deepest_resolved_N_a=_deepest_resolved(a, take_levels, compared, k),
+        deepest_resolved_N_b=_deepest_resolved(b, take_levels, compared, k),
+        n_disagree=int(disagree.sum()),
+        n_undersampled=int(undersampled.sum()),
+        verdict=row_verdict(disagree, undersampled),
     )
-    return row
 
 
 def _deepest_resolved(
@@ -420,26 +580,21 @@ def _deepest_resolved(
     return int(run.levels[np.flatnonzero(ok)[-1]])
 
 
-def _worst(x: str, y: str) -> str:
-    return x if VERDICTS.index(x) >= VERDICTS.index(y) else y
-
-
-def _describe(run: _Run) -> dict:
+def _describe(run: _Run) -> RunDescription:
     c = run.spec.get("cascade", {})
-    out = {
-        "store": str(run.path),
-        "name": run.spec.get("name"),
-        "method": run.method,
-        ST_L_DIM: len(run.coords[ST_L_DIM]),
-        "levels": int(c.get("levels", 0)),
-        "bins": int(c.get("bins", 0)),
-        "has_stderr": run.has_stderr,
-        "peaks_over_common_levels": run.repeaked,
-    }
-    if run.method == "montecarlo":
-        out["cascades"] = int(c.get("cascades", 0))
-        out["shards"] = int(c.get("shards", 0))
-    return out
+    montecarlo = run.method == "montecarlo"
+    return RunDescription(
+        store=str(run.path),
+        name=run.spec.get("name"),
+        method=run.method,
+        St_L=len(run.coords[ST_L_DIM]),
+        levels=int(c.get("levels", 0)),
+        bins=int(c.get("bins", 0)),
+        has_stderr=run.has_stderr,
+        peaks_over_common_levels=run.repeaked,
+        cascades=int(c.get("cascades", 0)) if montecarlo else None,
+        shards=int(c.get("shards", 0)) if montecarlo else None,
+    )
 
 
 def _notes(a: _Run, b: _Run) -> list[str]:
@@ -470,57 +625,3 @@ def _jsonable(x: object) -> object:
 def _short(values: np.ndarray) -> str:
     shown = ", ".join(f"{_jsonable(v)}" for v in values[:4])
     return f"[{shown}{', ...' if values.size > 4 else ''}]"
-
-
-# --------------------------------------------------------------------------------------------
-# Text
-
-
-def format_comparison(result: dict) -> str:
-    """The human table of :func:`compare_runs`' result."""
-
-    def num(x: float | None, fmt: str = ".3g") -> str:
-        if x is None:
-            return "-"
-        if math.isinf(x):
-            return "inf"
-        return format(x, fmt)
-
-    def lvl(x: int | None) -> str:
-        return "-" if x is None else str(x)
-
-    ra, rb, s = result["run_a"], result["run_b"], result["settings"]
-    lines = [
-        f"A: {ra['store']} ({ra['method']}, {ra['levels']} levels, {ra['bins']} bins"
-        + (f", {ra['cascades']} cascades per St_L" if "cascades" in ra else "")
-        + ")",
-        f"B: {rb['store']} ({rb['method']}, {rb['levels']} levels, {rb['bins']} bins"
-        + (f", {rb['cascades']} cascades per St_L" if "cascades" in rb else "")
-        + ")",
-        f"common: {len(result['common']['St_L'])} St_L, N {result['common']['N'][0]}.."
-        f"{result['common']['N'][-1]}, "
-        + ", ".join(f"{len(result['common'][d])} {d}" for d in COMBINATION_DIMS),
-        f"resolved: >= {s['min_samples']} samples in the forming region at the peak; "
-        f"disagrees: |z| > {s['z_max']:g}"
-        + ("" if (ra["has_stderr"] or rb["has_stderr"])
-           else f" (no standard errors: |dlog10| > {s['tolerance_dex']:g})"),
-    ]  # fmt: skip
-    lines += [f"note: {n}" for n in result["notes"]]
-    header = (
-        f"{'St_L':>8} {'threshold':<10} {'forming A/B':>11} {'dlog10 D':>9} {'dlog10 Mdot':>11}"
-        f" {'|z| D':>6} {'|z| Mdot':>8} {'resolved':>9} {'deepest N A/B':>13}  verdict"
-    )
-    lines += ["", header]
-    for r in result["rows"]:
-        lines.append(
-            f"{r['St_L']:>8g} {r['threshold']:<10} "
-            f"{str(r['forming_a']) + '/' + str(r['forming_b']):>11} "
-            f"{num(r['max_abs_dlog10_D_peak']):>9} {num(r['max_abs_dlog10_Mdot_ratio']):>11} "
-            f"{num(r['max_abs_z_D_peak'], '.2f'):>6} {num(r['max_abs_z_Mdot_ratio'], '.2f'):>8} "
-            f"{str(r['resolved_peaks']) + '/' + str(r['forming_both']):>9} "
-            f"{lvl(r['deepest_resolved_N_a']) + '/' + lvl(r['deepest_resolved_N_b']):>13}  "
-            f"{r['verdict']}"
-        )
-    lines.append("")
-    lines += [f"St_L {st}: {v}" for st, v in result["verdicts"].items()]
-    return "\n".join(lines)
