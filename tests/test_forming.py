@@ -84,9 +84,10 @@ def test_run_summary_counts_what_forms(figure_runs) -> None:
     excluded = int((budget & ~ds["in_budget"].values).sum())
     assert s["excluded_by_restrict"] == excluded
     # the reader's bookkeeping (per St_L and variant) says the same
+    from pipeline.analysis.summaries import budget_summary
     from pipeline.store.reader import open_reader
 
-    b = open_reader(store).budget_summary()
+    b = budget_summary(open_reader(store))
     assert excluded == b["excluded_by_restrict"] * ds.sizes["St_L"] * ds.sizes["threshold"]
     assert (
         s["combinations_evaluated"] + s["outside_mass_budget"] + s["excluded_by_restrict"]

@@ -10,6 +10,11 @@ import pytest
 import xarray as xr
 import zarr
 
+from pipeline.analysis.summaries import (
+    budget_summary,
+    smallest_forming_St_L,
+    summary_by_St_L_threshold,
+)
 from pipeline.model import nebula
 from pipeline.store import run_store, zarr_io
 from pipeline.store.reader import RunReadError, open_reader
@@ -129,11 +134,11 @@ def test_smallest_forming_St_L_and_table(figure_runs):
     ratio = raw["Mdot_ratio"]
     forms = raw["forms_planetesimals"] & (ratio >= 1e-2) & (ratio <= 1e2)
     np.testing.assert_array_equal(raw["rate_in_band"].values, forms.values)
-    for t, st in reader.smallest_forming_St_L().items():
+    for t, st in smallest_forming_St_L(reader).items():
         by_st = forms.sel(threshold=t).any(["alpha", "F_rho", "A_ratio", "F_beta"])
         expected = [float(s) for s in by_st["St_L"].values if bool(by_st.sel(St_L=s))]
         assert st == (min(expected) if expected else None)
-    for row in reader.summary_by_St_L_threshold():
+    for row in summary_by_St_L_threshold(reader):
         sub = raw.sel(St_L=row["St_L"], threshold=row["threshold"])
         f = sub["forms_planetesimals"].values
         assert row["admissible_peaks"] == int(f.sum())
@@ -146,7 +151,7 @@ def test_smallest_forming_St_L_and_table(figure_runs):
 
 def test_budget_summary_separates_the_budget_from_restrict_rules(figure_runs):
     reader = open_reader(figure_runs["exact"])
-    b = reader.budget_summary()
+    b = budget_summary(reader)
     raw = xr.open_zarr(figure_runs["exact"], group="imf")
     in_budget = raw["in_budget"].isel(St_L=0, threshold=0).values
     assert b["combinations"] == in_budget.size and b["evaluated"] == int(in_budget.sum())

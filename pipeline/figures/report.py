@@ -21,6 +21,7 @@ from collections.abc import Callable, Sequence
 from functools import partial
 from pathlib import Path
 
+from pipeline.analysis import summaries
 from pipeline.figures._common import fmt, png_bytes, report_dpi, write_atomically
 from pipeline.figures.explore import explorer_link_html
 from pipeline.figures.kinds import KINDS, Drawn, SelectionError, make_figure
@@ -116,7 +117,7 @@ OVER_MASS_LIMIT_NOTE = (
 def _forming_table(reader: RunReader) -> str:
     lo, hi = PLAUSIBLE_BAND
     rows = []
-    for r in reader.summary_by_St_L_threshold():
+    for r in summaries.summary_by_St_L_threshold(reader):
         in_band = reader.forming_combinations(
             mdot_ratio=PLAUSIBLE_BAND, St_L=r[ST_L_DIM], threshold=r[THRESHOLD_DIM]
         )
@@ -190,13 +191,13 @@ def _error_bars(reader: RunReader) -> str:
 def _smallest_forming(reader: RunReader) -> str:
     rows = [
         [t, "none forms" if st is None else fmt(st)]
-        for t, st in reader.smallest_forming_St_L().items()
+        for t, st in summaries.smallest_forming_St_L(reader).items()
     ]
     return _table(["threshold variant", "smallest forming St_L"], rows, left=1)
 
 
 def _budget(reader: RunReader) -> str:
-    b = reader.budget_summary()
+    b = summaries.budget_summary(reader)
     lo, hi = b["budget_earth_masses"]
     text = (
         f"<p>Region <b>{_e(b['region'])}</b>: the annulus solids mass must lie in "
