@@ -60,7 +60,7 @@ nitpick_ignore_regex = [
     ("py:.*", r"(Path|Figure|Axes|PathLike|Sequence|Mapping|Iterable|Any|Callable)"),
     ("py:.*", r"(DataTree|Dataset|DataArray|DataFrame|ndarray|ArrayLike)"),
     # Internal types that public signatures mention; they are not part of the public API.
-    ("py:.*", r"pipeline\.(model|figures\.kinds|store\.sensitivity)\..*"),
+    ("py:.*", r"pipeline\.(model|figures\.kinds|analysis\.sensitivity)\..*"),
     ("py:.*", r"(SELECTORS|SelectionError|Drawn|Region|BinGrid)"),
 ]
 

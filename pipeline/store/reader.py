@@ -20,10 +20,8 @@ coordinate may change without changing a result.
 from __future__ import annotations
 
 import json
-import math
 import os
 from collections.abc import Iterator, Mapping, Sequence
-from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -32,10 +30,19 @@ import numpy as np
 import xarray as xr
 import zarr
 
-from pipeline.model import forming, nebula
+from pipeline.model import nebula
 from pipeline.model.grid import BinGrid
 from pipeline.model.parameters import ModelParameters
 from pipeline.store import catalog, cube, imf_attrs, zarr_io
+from pipeline.store.combination import Combination as Combination
+from pipeline.store.combination import nearest_label as nearest_label
+from pipeline.store.peak_tables import PEAK_VARIABLES as PEAK_VARIABLES
+from pipeline.store.peak_tables import UNRESTRICTED_VARIABLES as UNRESTRICTED_VARIABLES
+from pipeline.store.peak_tables import (
+    combination_table,
+    masked_peaks,
+    with_selector_dims,
+)
 from pipeline.store.vocabulary import (  # COMBINATION_DIMS, SELECTOR_DIMS re-exported
     CASCADE_GROUP,
     COMBINATION_DIMS,
@@ -56,30 +63,12 @@ from pipeline.store.vocabulary import (  # COMBINATION_DIMS, SELECTOR_DIMS re-ex
 if TYPE_CHECKING:
     import pandas as pd
 
-#: Peak variables of the ``imf`` group that :meth:`RunReader.peaks` returns (masked).
-PEAK_VARIABLES = (
-    "D_peak_km",
-    "I_P_peak",
-    "Phibar_peak",
-    "M_peak_g",
-    "Mdot_pa",
-    "Mdot_ratio",
-    "r_p_cm",
-)
-#: The peak without the mass-loading limit (evaluation version 2), for extrapolations.
-UNRESTRICTED_VARIABLES = (
-    "N_peak_unrestricted",
-    "D_peak_unrestricted_km",
-    "Phibar_peak_unrestricted",
-    "Mdot_ratio_unrestricted",
-)
 #: Per-level variables of the ``imf`` group that :meth:`RunReader.imf_curve` returns.
 LEVEL_VARIABLES = ("I_P", "Phibar", "M_g", "D_km")
 
-# The store's names are pipeline.store.vocabulary's; these two are the reader's own: the older
-# layout's per-group completion array, and the stored "no peak" level.
+# The store's names are pipeline.store.vocabulary's; this one is the reader's own: the older
+# layout's per-group completion array.
 _COMPLETE = "complete"
-_NO_PEAK_LEVEL = -1
 
 
 class RunReadError(ValueError):
@@ -87,36 +76,6 @@ class RunReadError(ValueError):
 
     The message is one line that names the run (or the selector) and what is wrong.
     """
-
-
-@dataclass(frozen=True)
-class Combination:
-    """One evaluated nebula combination of a run (docs/model.md#nebula, #thresholds): what a
-    figure needs to draw thresholds, clump masses and diameters for it.
-
-    ``f_1``, ``f_2`` are the threshold variant's factors on ``Phi_1`` and ``Phi_2``.
-    """
-
-    region: nebula.Region
-    St_L: float
-    alpha: float
-    F_rho: float
-    A_ratio: float
-    F_beta: float
-    threshold: str
-    f_1: float = 1.0
-    f_2: float = 1.0
-
-    def selectors(self) -> dict[str, Any]:
-        """Label selectors of this combination for ``Dataset.sel`` on the results."""
-        return {d: getattr(self, d) for d in SELECTOR_DIMS}
-
-    def label(self) -> str:
-        """A short human label, e.g. ``St_L=0.04 alpha=0.001 F_rho=10 A/A_o=3 F_beta=1 nominal``."""
-        return (
-            f"St_L={self.St_L:g} alpha={self.alpha:g} F_rho={self.F_rho:g} "
-            f"A/A_o={self.A_ratio:g} F_beta={self.F_beta:g} {self.threshold}"
-        )
 
 
 def open_reader(
@@ -331,7 +290,8 @@ class RunReader:
         return out
 
     def combination(self, **selectors: Any) -> Combination:
-        """The :class:`Combination` at the given labels (all of :data:`SELECTOR_DIMS`)."""
+        """The :class:`Combination` at the given labels (all of
+        :data:`~pipeline.store.vocabulary.SELECTOR_DIMS`)."""
         missing = [d for d in SELECTOR_DIMS if d not in selectors]
         if missing:
             raise RunReadError(f"combination needs {', '.join(missing)}")
@@ -433,37 +393,7 @@ class RunReader:
 
     @cached_property
     def _peaks(self) -> xr.Dataset:
-        ds = self._imf
-        dims = ds["in_budget"].dims
-        coords = ds["in_budget"].coords
-        facts = imf_attrs.stored_forming_facts(ds)
-        in_budget = ds["in_budget"].load().astype(bool)
-        peak = xr.DataArray(facts.has_admissible_peak, dims=dims, coords=coords)
-        out = xr.Dataset({"forms": peak, "in_budget": in_budget})
-        for name, value in zip(forming.FORMING_FACTS, _astuple(facts), strict=True):
-            out[name] = xr.DataArray(value, dims=dims, coords=coords)
-        out["forming"] = out["rate_in_band"]
-        for name in PEAK_VARIABLES:
-            out[name] = ds[name].load().astype(np.float64).where(peak)
-        out["N_peak"] = ds["N_peak"].load().where(peak & (ds["N_peak"] != _NO_PEAK_LEVEL))
-        out["over_mass_limit"] = (
-            ds["over_mass_limit"].load().astype(bool) & out["has_forming_probability"] & ~peak
-        )
-        for name in UNRESTRICTED_VARIABLES:
-            if name in ds:  # evaluation version 2
-                out[name] = ds[name].load().astype(np.float64).where(out["has_forming_probability"])
-        for var in list(out.data_vars):
-            if var in ds:
-                out[var].attrs = dict(ds[var].attrs)
-        out["forms"].attrs = {
-            "long_name": "an admissible IMF peak exists (legacy name; forming is rate_in_band)"
-        }
-        out["forming"].attrs = {
-            "long_name": "forms planetesimals: admissible peak with a rate in the plausible band"
-        }
-        out["N_peak"].attrs["long_name"] = "cascade level of the IMF peak (NaN: none)"
-        out.attrs = dict(ds.attrs)
-        return out
+        return masked_peaks(self._imf)
 
     def peaks(self, **selectors: Any) -> xr.Dataset:
         """IMF peaks of every combination (docs/model.md#imf), in memory, selected by label.
@@ -471,8 +401,9 @@ class RunReader:
         Variables: the three facts of :mod:`pipeline.model.forming` (``has_forming_probability``,
         ``has_admissible_peak``, ``rate_in_band``), ``forming`` (= ``rate_in_band``, what
         "forming" means), ``forms`` (legacy: = ``has_admissible_peak``), ``in_budget`` (bool:
-        evaluated), :data:`PEAK_VARIABLES` and ``N_peak`` (float) — NaN wherever there is no
-        admissible peak, so masked combinations drop out of any plot — ``over_mass_limit``
+        evaluated), :data:`~pipeline.store.peak_tables.PEAK_VARIABLES` and ``N_peak``
+        (float) — NaN wherever there is no admissible peak, so masked combinations drop out of
+        any plot — ``over_mass_limit``
         (forming probability only beyond the mass-loading limit) and, for evaluation version 2,
         ``UNRESTRICTED_VARIABLES`` (the peak without the limit; NaN where no level forms).
         """
@@ -480,7 +411,8 @@ class RunReader:
         return self._peaks.sel(selectors)
 
     def imf_curve(self, **selectors: Any) -> xr.Dataset:
-        """The IMF of one combination (all of :data:`SELECTOR_DIMS` given), over ``N``.
+        """The IMF of one combination (all of :data:`~pipeline.store.vocabulary.SELECTOR_DIMS`
+        given), over ``N``.
 
         Variables ``I_P``, ``Phibar``, ``M_g``, ``D_km`` over ``N``, and the scalars ``forms``,
         ``D_peak_km``, ``I_P_peak``, ``Phibar_peak``, ``N_peak`` (NaN when there is no peak),
@@ -511,14 +443,14 @@ class RunReader:
         ``rate_in_band`` (what "forming" means: the rate inside the run's plausible band,
         docs/thresholds.md#forming).
         """
-        ds = _with_selector_dims(self.peaks(**selectors))
+        ds = with_selector_dims(self.peaks(**selectors))
         keep = ds["forms"]
         if mdot_ratio is not None:
             lo, hi = (float(x) for x in mdot_ratio)
             keep = keep & (ds["Mdot_ratio"] >= lo) & (ds["Mdot_ratio"] <= hi)
         columns = ["N_peak", "D_peak_km", "Mdot_ratio", "I_P_peak", "Phibar_peak", "M_peak_g"]
         columns += ["r_p_cm", "over_mass_limit", "rate_in_band"]
-        frame = _table(ds[columns], keep)
+        frame = combination_table(ds[columns], keep)
         frame["N_peak"] = frame["N_peak"].astype(np.int64)
         frame["over_mass_limit"] = frame["over_mass_limit"].astype(bool)
         frame["rate_in_band"] = frame["rate_in_band"].astype(bool)
@@ -529,8 +461,8 @@ class RunReader:
 
         Columns: the selector dimensions and ``forms`` (bool).
         """
-        ds = _with_selector_dims(self.peaks(**selectors))
-        return _table(ds[["forms"]], ds["in_budget"])
+        ds = with_selector_dims(self.peaks(**selectors))
+        return combination_table(ds[["forms"]], ds["in_budget"])
 
 
 def open_results(store: str | os.PathLike[str]) -> xr.Dataset:
@@ -551,33 +483,3 @@ def _root_attrs(store: Path) -> dict[str, Any]:
     if SPEC_HASH_ATTR not in attrs:
         raise RunReadError(f"{store}: zarr store without a run's spec_hash attribute")
     return attrs
-
-
-def _with_selector_dims(ds: xr.Dataset) -> xr.Dataset:
-    """Scalar selector coordinates (left by ``.sel`` of one label) back as length-1 dims."""
-    scalar = [d for d in SELECTOR_DIMS if d in ds.coords and d not in ds.dims]
-    return ds.expand_dims(scalar) if scalar else ds
-
-
-def _table(ds: xr.Dataset, keep: xr.DataArray) -> pd.DataFrame:
-    """Rows of ``ds`` (one per combination) where ``keep``, selector columns first."""
-    frame = ds.assign(_keep=keep).to_dataframe().reset_index()
-    frame = frame[frame["_keep"].to_numpy(dtype=bool)]
-    columns = [c for c in SELECTOR_DIMS if c in frame.columns]
-    frame = frame[columns + [c for c in ds.data_vars if c != "_keep"]].copy()
-    if THRESHOLD_DIM in frame.columns:
-        frame[THRESHOLD_DIM] = frame[THRESHOLD_DIM].astype(str)
-    return frame.reset_index(drop=True)
-
-
-def nearest_label(values: Sequence[float], value: float, rel: float = 1e-9) -> float | None:
-    """The coordinate label equal to ``value`` up to a relative ``rel`` (CLI input is decimal
-    text; stored labels are floats), or ``None``."""
-    for v in values:
-        if math.isclose(float(v), float(value), rel_tol=rel, abs_tol=0.0):
-            return float(v)
-    return None
-
-
-def _astuple(facts: forming.FormingFacts) -> tuple[np.ndarray, ...]:
-    return tuple(getattr(facts, name) for name in forming.FORMING_FACTS)
