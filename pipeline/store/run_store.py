@@ -28,7 +28,7 @@ from pipeline.provenance import library_versions as library_versions
 from pipeline.provenance import package_version as package_version
 from pipeline.provenance import source_hash as source_hash
 from pipeline.store import zarr_io
-from pipeline.store.vocabulary import ST_L_DIM
+from pipeline.store.vocabulary import SPEC_ATTR, SPEC_HASH_ATTR, ST_L_DIM, STATUS_ATTR
 
 log = logging.getLogger(__name__)
 
@@ -103,8 +103,8 @@ def provenance(
     the run used (defaults included), also when the spec has no ``[model]`` table."""
     return {
         "name": name,
-        "spec": spec_toml,
-        "spec_hash": spec_hash,
+        SPEC_ATTR: spec_toml,
+        SPEC_HASH_ATTR: spec_hash,
         "package_version": package_version(),
         "git_revision": git_revision(),
         "code_versions": json.dumps([code_version()], sort_keys=True),
@@ -113,7 +113,7 @@ def provenance(
         "model_parameters": json.dumps(model.as_dict()),
         "created": utc_now(),
         "finished": "",
-        "status": "created",
+        STATUS_ATTR: "created",
         "title": f"cascade-model run {name}",
         "references": "Hartlep & Cuzzi 2020, ApJ 892:120",
     }
@@ -131,7 +131,7 @@ def read_attrs(store: Path) -> dict:
             f"{store / 'zarr.json'}: the run's metadata cannot be read ({type(err).__name__}: "
             f"{' '.join(str(err).split())[:200]})"
         ) from None
-    if "spec_hash" not in attrs:
+    if SPEC_HASH_ATTR not in attrs:
         raise RunStoreError(f"{store}: zarr store without a run's spec_hash attribute")
     return attrs
 
@@ -139,7 +139,7 @@ def read_attrs(store: Path) -> dict:
 def check_same_spec(store: Path, spec_hash: str) -> dict:
     """Refuse a store created by another spec; return its attributes otherwise."""
     attrs = read_attrs(store)
-    if attrs["spec_hash"] != spec_hash:
+    if attrs[SPEC_HASH_ATTR] != spec_hash:
         raise RunStoreError(
             f"{store} holds run {attrs.get('name', '?')!r} of a different spec "
             f"(hash {attrs['spec_hash'][:12]}, this spec {spec_hash[:12]}); refusing to touch it. "
@@ -182,7 +182,7 @@ def record_cube_source(store: Path, source: str, spec_hash: str, St_L: Sequence[
 
 def set_status(store: Path, status: str, finished: bool = False) -> None:
     root = zarr_io.open_root(Path(store), mode="r+")
-    update = {"status": status}
+    update = {STATUS_ATTR: status}
     if finished:
         update["finished"] = utc_now()
     root.attrs.update(update)
