@@ -21,7 +21,8 @@ from pipeline.store.vocabulary import SELECTOR_DIMS, THRESHOLD_DIM
 if TYPE_CHECKING:
     import pandas as pd
 
-#: Peak variables of the ``imf`` group that :meth:`RunReader.peaks` returns (masked).
+#: Peak variables of the ``imf`` group that :meth:`pipeline.store.reader.RunReader.peaks` returns
+#: (masked).
 PEAK_VARIABLES = (
     "D_peak_km",
     "I_P_peak",
