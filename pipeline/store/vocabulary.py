@@ -55,9 +55,9 @@ __all__ = [
 
 # ------------------------------------------------------------------ groups
 
-#: The cube: the one-point distribution per ``(St_L, N)`` (docs/variables.md#cascade).
+#: The cube: the one-point distribution per ``(St_L, N)`` (docs/variables.md#cascade-group).
 CASCADE_GROUP = "cascade"
-#: The results: IMF and peaks per combination (docs/variables.md#imf).
+#: The results: IMF and peaks per combination (docs/variables.md#imf-group).
 IMF_GROUP = "imf"
 
 # ------------------------------------------------------------------ dimensions
