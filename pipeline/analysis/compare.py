@@ -3,8 +3,9 @@
 :func:`compare_runs` reads both runs' ``imf`` groups through the store's reader
 (:func:`pipeline.store.reader.open_results`) and returns a typed :class:`Comparison`; the verdicts
 are pure functions of the arrays (:func:`combination_verdicts`, :func:`row_verdict`,
-:func:`worst_verdict`); :mod:`pipeline.analysis.compare_text` renders the human table and
-:meth:`Comparison.as_dict` the JSON of ``cascade compare --json``.
+:func:`worst_verdict`); :mod:`pipeline.analysis.comparison` holds the result's types,
+:mod:`pipeline.analysis.compare_text` renders the human table and :meth:`Comparison.as_dict`
+the JSON of ``cascade compare --json``.
 
 Typical use: a Monte-Carlo run against the exact run of the same grid, to see where the
 Monte-Carlo run has enough samples. Two runs may differ only in the cascade method and how it is
@@ -38,30 +39,37 @@ everywhere with zero differences.
 
 from __future__ import annotations
 
-import dataclasses
-import tomllib
 from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from pipeline.analysis.compare_text import format_comparison  # re-exported for the CLI
-from pipeline.model.imf import imf_peak
-from pipeline.store import imf_attrs, run_store
-from pipeline.store.reader import open_results
+from pipeline.analysis.compared_runs import (
+    ComparedRun,
+    check_same_physics,
+    common_coordinates,
+    jsonable,
+    load_run,
+    read_spec,
+)
+from pipeline.analysis.comparison import (  # re-exported: the result's types and its error
+    CompareError,
+    CompareSettings,
+    Comparison,
+    ComparisonRow,
+    RunDescription,
+)
 from pipeline.store.vocabulary import (
     COMBINATION_DIMS,
-    COMPLETE_ATTR,
     LEVEL_DIM,
     ST_L_DIM,
     THRESHOLD_DIM,
-    stored_spec,
 )
 
 if TYPE_CHECKING:
-    import xarray as xr
+    pass
 
 __all__ = [
     "VERDICTS",
@@ -79,105 +87,6 @@ __all__ = [
 
 VERDICTS = ("agrees", "undersampled", "disagrees")
 """From best to worst; a row or a St_L takes the worst verdict of its combinations."""
-
-#: Keys of ``[nebula]`` that are coordinates (aligned) or masks (``in_budget`` covers them).
-COORDINATE_KEYS = frozenset({"alpha", "F_rho", "A_ratio", "F_beta", "thresholds", "restrict"})
-
-_PEAK_VARIABLES = ("D_peak_km", "Mdot_ratio", "forms_planetesimals", "in_budget", "N_peak")
-
-
-class CompareError(ValueError):
-    """Two runs cannot be compared; the message is one line naming what is wrong."""
-
-
-# --------------------------------------------------------------------------------------------
-# The result
-
-
-@dataclass(frozen=True)
-class RunDescription:
-    """One compared run: its store, name, method and how it was sampled and binned."""
-
-    store: str
-    name: str | None
-    method: str
-    St_L: int  # how many St_L the run has
-    levels: int
-    bins: int
-    has_stderr: bool  # standard errors of the compared peaks
-    peaks_over_common_levels: bool  # peaks taken again over the common levels
-    cascades: int | None = None  # Monte-Carlo runs only
-    shards: int | None = None  # Monte-Carlo runs only
-
-    def as_dict(self) -> dict[str, Any]:
-        out = dataclasses.asdict(self)
-        if self.method != "montecarlo":
-            del out["cascades"], out["shards"]
-        return out
-
-
-@dataclass(frozen=True)
-class CompareSettings:
-    """``k`` (samples a forming region needs to count as resolved), the largest ``|z|`` that
-    agrees, and the largest ``|Delta log10|`` that agrees without standard errors."""
-
-    min_samples: int
-    z_max: float
-    tolerance_dex: float
-
-
-@dataclass(frozen=True)
-class ComparisonRow:
-    """One ``(St_L, threshold)``: counts, largest differences and its verdict (module docstring).
-
-    The maxima are ``None`` where no combination qualifies; ``deepest_resolved_N_*`` is ``None``
-    for a run without region sample counts.
-    """
-
-    St_L: float
-    threshold: str
-    compared: int
-    forming_a: int
-    forming_b: int
-    forming_both: int
-    max_abs_dlog10_D_peak: float | None
-    max_abs_dlog10_Mdot_ratio: float | None
-    max_abs_z_D_peak: float | None
-    max_abs_z_Mdot_ratio: float | None
-    resolved_peaks: int
-    deepest_resolved_N_a: int | None
-    deepest_resolved_N_b: int | None
-    n_disagree: int
-    n_undersampled: int
-    verdict: str
-
-
-@dataclass(frozen=True)
-class Comparison:
-    """What :func:`compare_runs` found: both runs, their common coordinates, the settings, notes,
-    one row per ``(St_L, threshold)`` and the worst verdict per ``St_L`` (keyed ``f"{St_L:g}"``).
-    """
-
-    run_a: RunDescription
-    run_b: RunDescription
-    common: dict[str, list[Any]]  # St_L, N and every combination dimension
-    settings: CompareSettings
-    notes: tuple[str, ...]
-    rows: tuple[ComparisonRow, ...]
-    verdicts: dict[str, str]
-
-    def as_dict(self) -> dict[str, Any]:
-        """The JSON-serialisable form (``cascade compare --json``), keys in this order."""
-        return {
-            "run_a": self.run_a.as_dict(),
-            "run_b": self.run_b.as_dict(),
-            "common": {k: list(v) for k, v in self.common.items()},
-            "settings": dataclasses.asdict(self.settings),
-            "notes": list(self.notes),
-            "rows": [dataclasses.asdict(r) for r in self.rows],
-            "verdicts": dict(self.verdicts),
-        }
-
 
 # --------------------------------------------------------------------------------------------
 # Pure verdicts
@@ -215,24 +124,6 @@ def combination_verdicts(
     return disagree, undersampled
 
 
-# --------------------------------------------------------------------------------------------
-# The runs
-
-
-@dataclass(frozen=True)
-class _Run:
-    label: str
-    path: Path
-    spec: dict[str, Any]
-    method: str
-    data: dict[str, np.ndarray]  # over (St_L, alpha, F_rho, A_ratio, F_beta, threshold[, N])
-    coords: dict[str, np.ndarray]  # the run's own coordinates
-    levels: np.ndarray  # the common levels N, the last axis of data["region_samples"]
-    has_samples: bool  # region_samples / n_region_samples (Monte-Carlo with an error estimate)
-    has_stderr: bool  # standard errors of the compared peaks
-    repeaked: bool  # peaks recomputed over the common levels (the run has more levels)
-
-
 def compare_runs(
     store_a: str | Path,
     store_b: str | Path,
@@ -254,11 +145,11 @@ def compare_runs(
         raise CompareError(f"--z-max must be > 0, got {z_max}")
     if not tolerance_dex >= 0:
         raise CompareError(f"--tolerance-dex must be >= 0, got {tolerance_dex}")
-    specs = [_read_spec(Path(p)) for p in (store_a, store_b)]
-    _check_same_physics(specs[0], specs[1], Path(store_a), Path(store_b))
-    common = _common_coordinates(Path(store_a), Path(store_b))
+    specs = [read_spec(Path(p)) for p in (store_a, store_b)]
+    check_same_physics(specs[0], specs[1], Path(store_a), Path(store_b))
+    common = common_coordinates(Path(store_a), Path(store_b))
     runs = [
-        _load(label, Path(p), spec, common)
+        load_run(label, Path(p), spec, common)
         for label, p, spec in zip(("A", "B"), (store_a, store_b), specs, strict=True)
     ]
     a, b = runs
@@ -276,7 +167,7 @@ def compare_runs(
         common={
             ST_L_DIM: [float(x) for x in common[ST_L_DIM]],
             LEVEL_DIM: [int(x) for x in common[LEVEL_DIM]],
-            **{d: [_jsonable(x) for x in common[d]] for d in COMBINATION_DIMS},
+            **{d: [jsonable(x) for x in common[d]] for d in COMBINATION_DIMS},
         },
         settings=CompareSettings(int(min_samples), float(z_max), float(tolerance_dex)),
         notes=tuple(_notes(a, b)),
@@ -286,165 +177,12 @@ def compare_runs(
 
 
 # --------------------------------------------------------------------------------------------
-# Reading and checking
-
-
-def _read_spec(store: Path) -> dict[str, Any]:
-    try:
-        attrs = run_store.read_attrs(store)
-    except run_store.RunStoreError as err:
-        raise CompareError(str(err)) from None
-    try:
-        return stored_spec(attrs)
-    except (KeyError, tomllib.TOMLDecodeError) as err:
-        raise CompareError(f"{store}: the run's spec attribute is unreadable: {err}") from None
-
-
-def _check_same_physics(a: dict[str, Any], b: dict[str, Any], path_a: Path, path_b: Path) -> None:
-    """Refuse two specs that differ in anything but sampling and coordinates."""
-
-    def fail(key: str, va: object, vb: object) -> None:
-        raise CompareError(
-            f"{path_a} and {path_b} differ in {key} ({va!r} vs {vb!r}): only the cascade method, "
-            "its sampling and the coordinates may differ between compared runs"
-        )
-
-    def walk(x: dict[str, Any], y: dict[str, Any], prefix: str) -> None:
-        for key in sorted(set(x) | set(y)):
-            dotted = f"{prefix}{key}"
-            if dotted == "name":
-                continue
-            if dotted == "cascade":
-                # every [cascade] key says how the one-point distribution is computed, sampled
-                # or binned (or which coordinates exist): all may differ
-                continue
-            if prefix == "nebula." and key in COORDINATE_KEYS:
-                continue
-            if dotted == "nebula.threshold_variants":
-                vx, vy = x.get(key, {}), y.get(key, {})
-                for name in sorted(set(vx) & set(vy)):
-                    if list(vx[name]) != list(vy[name]):
-                        fail(f"{dotted}.{name}", vx[name], vy[name])
-                continue
-            if key not in x or key not in y:
-                fail(dotted, x.get(key, "<absent>"), y.get(key, "<absent>"))
-            if isinstance(x[key], dict) and isinstance(y[key], dict):
-                walk(x[key], y[key], f"{dotted}.")
-            elif x[key] != y[key]:
-                fail(dotted, x[key], y[key])
-
-    walk(a, b, "")
-
-
-def _open_imf(store: Path) -> xr.Dataset:
-    try:
-        return open_results(store)
-    except (OSError, KeyError, ValueError) as err:
-        raise CompareError(f"{store}: no readable imf group ({err})") from None
-
-
-def _common_coordinates(store_a: Path, store_b: Path) -> dict[str, np.ndarray]:
-    """Values present in both runs along every results dimension, in run A's order; only St_L
-    whose evaluation is complete in both."""
-    ds = [_open_imf(store_a), _open_imf(store_b)]
-    out: dict[str, np.ndarray] = {}
-    for dim in (ST_L_DIM, LEVEL_DIM, *COMBINATION_DIMS):
-        va, vb = (np.asarray(d[dim].values) for d in ds)
-        common = np.array([v for v in va if v in set(vb.tolist())], dtype=va.dtype)
-        if common.size == 0:
-            raise CompareError(
-                f"{store_a} and {store_b} share no {dim} values "
-                f"({_short(va)} vs {_short(vb)}): nothing to compare"
-            )
-        out[dim] = common
-    done = [{float(s) for s in d.attrs.get(COMPLETE_ATTR, [])} for d in ds]
-    keep = np.array([float(s) in done[0] and float(s) in done[1] for s in out[ST_L_DIM]])
-    if not keep.any():
-        raise CompareError(
-            f"{store_a} and {store_b} have no common St_L whose evaluation is complete in both"
-        )
-    out[ST_L_DIM] = out[ST_L_DIM][keep]
-    return out
-
-
-def _load(label: str, store: Path, spec: dict[str, Any], common: dict[str, np.ndarray]) -> _Run:
-    ds = _open_imf(store)
-    sub = ds.sel({d: common[d] for d in (ST_L_DIM, *COMBINATION_DIMS)})
-    has_samples = "D_peak_km_stderr" in ds
-    names = list(_PEAK_VARIABLES)
-    if has_samples:
-        names += ["D_peak_km_stderr", "Mdot_ratio_stderr", "n_region_samples"]
-    data = {n: np.asarray(sub[n].values) for n in names}
-    if has_samples:
-        levels = sub.sel(N=common[LEVEL_DIM])
-        data["region_samples"] = np.asarray(levels["region_samples"].values)
-        data["I_P_levels"] = np.asarray(levels["I_P"].values)
-        data["I_P_stderr_levels"] = np.asarray(levels["I_P_stderr"].values)
-    repeaked = len(ds[LEVEL_DIM]) != len(common[LEVEL_DIM])
-    if repeaked:
-        _peaks_over_common_levels(
-            data,
-            sub,
-            common[LEVEL_DIM],
-            float(ds.attrs["phi_limit"]),
-            imf_attrs.model_parameters_of(dict(ds.attrs)).peak_rule,  # the run's own rule
-        )
-    return _Run(
-        label=label,
-        path=store,
-        spec=spec,
-        method=str(spec.get("cascade", {}).get("method", "?")),
-        data=data,
-        coords={d: np.asarray(ds[d].values) for d in (ST_L_DIM, LEVEL_DIM, *COMBINATION_DIMS)},
-        levels=np.asarray(common[LEVEL_DIM]),
-        has_samples=has_samples,
-        has_stderr=has_samples and not repeaked,
-        repeaked=repeaked,
-    )
-
-
-def _peaks_over_common_levels(
-    data: dict[str, np.ndarray],
-    sub: xr.Dataset,
-    levels: np.ndarray,
-    phi_limit: float,
-    rule: str = "levels",
-) -> None:
-    """Replace the peak variables of ``data`` by the peak over ``levels`` only (docs/model.md#imf).
-
-    The peak of a run with more levels is taken over levels the other run does not have; over
-    the common levels it is found again with :func:`pipeline.model.imf.imf_peak`. ``Mdot_ratio``
-    is proportional to ``I_P Phibar`` at the peak level, with a factor per combination that
-    does not depend on the level, taken from the run's own peak.
-    """
-    lv = sub.sel(N=levels)
-    I_P = np.asarray(lv["I_P"].values)
-    Phibar = np.asarray(lv["Phibar"].values)
-    D_km = np.asarray(lv["D_km"].values)
-    peak = imf_peak(np.nan_to_num(I_P), Phibar, phi_limit=phi_limit, rule=rule)
-    found = (peak.index >= 0) & data["in_budget"].astype(bool)
-    idx = np.where(found, peak.index, 0)[..., None]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        own = data["Mdot_ratio"] / (
-            np.asarray(sub["I_P_peak"].values) * np.asarray(sub["Phibar_peak"].values)
-        )
-        rate = own * peak.I_P_peak * peak.Phibar_peak
-    data["forms_planetesimals"] = found
-    data["D_peak_km"] = np.where(found, np.take_along_axis(D_km, idx, -1)[..., 0], np.nan)
-    data["Mdot_ratio"] = np.where(found, rate, np.where(data["in_budget"], 0.0, np.nan))
-    data["N_peak"] = np.where(found, levels[idx[..., 0]], -1)
-    if "region_samples" in data:
-        at_peak = np.take_along_axis(data["region_samples"], idx, -1)[..., 0]
-        data["n_region_samples"] = np.where(found, at_peak, 0)
-
-
-# --------------------------------------------------------------------------------------------
 # One (St_L, threshold)
 
 
 def _compare_row(
-    a: _Run,
-    b: _Run,
+    a: ComparedRun,
+    b: ComparedRun,
     i: int,
     t: int,
     St_L: float,
@@ -453,10 +191,10 @@ def _compare_row(
     z_max: float,
     tol: float,
 ) -> ComparisonRow:
-    def take(run: _Run, name: str) -> np.ndarray:
+    def take(run: ComparedRun, name: str) -> np.ndarray:
         return run.data[name][i, ..., t]  # (alpha, F_rho, A_ratio, F_beta)
 
-    def take_levels(run: _Run, name: str) -> np.ndarray:
+    def take_levels(run: ComparedRun, name: str) -> np.ndarray:
         return run.data[name][i, ..., t, :]
 
     compared = take(a, "in_budget").astype(bool) & take(b, "in_budget").astype(bool)
@@ -567,7 +305,10 @@ def _compare_row(
 
 
 def _deepest_resolved(
-    run: _Run, take_levels: Callable[[_Run, str], np.ndarray], compared: np.ndarray, k: int
+    run: ComparedRun,
+    take_levels: Callable[[ComparedRun, str], np.ndarray],
+    compared: np.ndarray,
+    k: int,
 ) -> int | None:
     """Deepest common level whose forming region holds >= k samples in some compared
     combination (Monte-Carlo runs with an error estimate; None otherwise)."""
@@ -580,7 +321,7 @@ def _deepest_resolved(
     return int(run.levels[np.flatnonzero(ok)[-1]])
 
 
-def _describe(run: _Run) -> RunDescription:
+def _describe(run: ComparedRun) -> RunDescription:
     c = run.spec.get("cascade", {})
     montecarlo = run.method == "montecarlo"
     return RunDescription(
@@ -597,7 +338,7 @@ def _describe(run: _Run) -> RunDescription:
     )
 
 
-def _notes(a: _Run, b: _Run) -> list[str]:
+def _notes(a: ComparedRun, b: ComparedRun) -> list[str]:
     notes = []
     ca, cb = a.spec.get("cascade", {}), b.spec.get("cascade", {})
     for key in ("bins", "log10_range"):
@@ -616,12 +357,3 @@ def _notes(a: _Run, b: _Run) -> list[str]:
                 "differences count as undersampled"
             )
     return notes
-
-
-def _jsonable(x: object) -> object:
-    return x.item() if isinstance(x, np.generic) else x
-
-
-def _short(values: np.ndarray) -> str:
-    shown = ", ".join(f"{_jsonable(v)}" for v in values[:4])
-    return f"[{shown}{', ...' if values.size > 4 else ''}]"

@@ -1,5 +1,5 @@
 """The human table of ``cascade compare``: :func:`format_comparison` of a
-:class:`~pipeline.analysis.compare.Comparison` (its JSON is :meth:`Comparison.as_dict`)."""
+:class:`~pipeline.analysis.comparison.Comparison` (its JSON is :meth:`Comparison.as_dict`)."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ from typing import TYPE_CHECKING
 
 from pipeline.store.vocabulary import COMBINATION_DIMS, LEVEL_DIM, ST_L_DIM
 
-if TYPE_CHECKING:  # (compare re-exports format_comparison: no import of it at run time)
-    from pipeline.analysis.compare import Comparison, RunDescription
+if TYPE_CHECKING:
+    from pipeline.analysis.comparison import Comparison, RunDescription
 
 __all__ = ["format_comparison"]
 
