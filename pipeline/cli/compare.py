@@ -43,8 +43,8 @@ def add_parser(sub: Subcommands) -> None:
 
 def cmd_compare(args: argparse.Namespace) -> int:
     """Print the comparison as text or, with ``--json``, one JSON object."""
+    from pipeline.analysis.compare import CompareError, compare_runs, format_comparison
     from pipeline.store import catalog
-    from pipeline.store.compare import CompareError, compare_runs, format_comparison
 
     try:
         stores = [catalog.resolve_store(r, args.catalog) for r in (args.run_a, args.run_b)]
@@ -57,5 +57,5 @@ def cmd_compare(args: argparse.Namespace) -> int:
         )
     except (CompareError, catalog.CatalogError) as err:
         return fail(str(err))
-    print(json.dumps(result) if args.json else format_comparison(result))
+    print(json.dumps(result.as_dict()) if args.json else format_comparison(result))
     return 0

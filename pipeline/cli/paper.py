@@ -39,10 +39,9 @@ def cmd_paper(args: argparse.Namespace) -> int:
     """Write ``args.out/paper.html`` from the paper sweeps' runs, computing those not reusable."""
     import time
 
-    from pipeline import __version__
     from pipeline.analysis.claims import Runs
     from pipeline.figures.paper import write_paper
-    from pipeline.store.run_store import git_revision
+    from pipeline.provenance import __version__, git_revision
     from pipeline.sweep.paper_runs import MissingPaperSweepError, load_paper_specs, run_or_reuse
 
     started = time.perf_counter()

@@ -39,7 +39,7 @@ Subcommands: TypeAlias = "argparse._SubParsersAction[_OneLineParser]"
 
 def version_text() -> str:
     """``cascade --version``: the package version and the git revision of its source tree."""
-    from pipeline.store.run_store import git_revision, package_version
+    from pipeline.provenance import git_revision, package_version
 
     rev = git_revision()
     where = "git revision unknown (not a git checkout)" if rev == "unknown" else f"git {rev}"

@@ -40,7 +40,7 @@ def add_parser(sub: Subcommands) -> None:
 def cmd_verify(args: argparse.Namespace) -> int:
     """Integrity checks of a run (mass identities, checksums, shard files); names every damaged
     region. Exit 0 when intact, 1 when damage was found (``cascade run`` repairs it)."""
-    from pipeline.store import catalog, integrity, run_store
+    from pipeline.store import catalog, integrity, run_store, vocabulary
     from pipeline.store import lock as store_lock
 
     try:
@@ -62,7 +62,7 @@ def cmd_verify(args: argparse.Namespace) -> int:
         print(f"{len(layout)} damaged array(s); `cascade run` of the same spec rewrites them")
         return EXIT_ENVIRONMENT
     damage, done = check.damage, check.done
-    work_dir = store.with_name(store.name.removesuffix(".zarr") + ".shards")
+    work_dir = vocabulary.shard_dir(store)
     versions = run_store.recorded_code_versions(attrs)
     engines = sorted({run_store.engine_version_of(v) for v in versions})
     bad_shards = integrity.damaged_shard_files(work_dir, str(attrs["spec_hash"]), engines)

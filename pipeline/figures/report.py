@@ -21,11 +21,13 @@ from collections.abc import Callable, Sequence
 from functools import partial
 from pathlib import Path
 
+from pipeline.analysis import summaries
 from pipeline.figures._common import fmt, png_bytes, report_dpi, write_atomically
 from pipeline.figures.explore import explorer_link_html
 from pipeline.figures.kinds import KINDS, Drawn, SelectionError, make_figure
 from pipeline.figures.peaks import PLAUSIBLE_BAND
 from pipeline.store.reader import RunReader
+from pipeline.store.vocabulary import LEVEL_DIM, ST_L_DIM, THRESHOLD_DIM
 
 log = logging.getLogger(__name__)
 
@@ -115,14 +117,14 @@ OVER_MASS_LIMIT_NOTE = (
 def _forming_table(reader: RunReader) -> str:
     lo, hi = PLAUSIBLE_BAND
     rows = []
-    for r in reader.summary_by_St_L_threshold():
+    for r in summaries.summary_by_St_L_threshold(reader):
         in_band = reader.forming_combinations(
-            mdot_ratio=PLAUSIBLE_BAND, St_L=r["St_L"], threshold=r["threshold"]
+            mdot_ratio=PLAUSIBLE_BAND, St_L=r[ST_L_DIM], threshold=r[THRESHOLD_DIM]
         )
         rows.append(
             [
-                fmt(r["St_L"]),
-                r["threshold"],
+                fmt(r[ST_L_DIM]),
+                r[THRESHOLD_DIM],
                 r["evaluated"],
                 r["forming"],
                 len(in_band),
@@ -132,8 +134,8 @@ def _forming_table(reader: RunReader) -> str:
             ]
         )
     header = [
-        "St_L",
-        "threshold",
+        ST_L_DIM,
+        THRESHOLD_DIM,
         "evaluated",
         "forming",
         f"with Mdot ratio in {fmt(lo)}..{fmt(hi)}",
@@ -148,9 +150,8 @@ def _error_bars(reader: RunReader) -> str:
     """Per ``(St_L, threshold)``: how well the forming peaks are sampled, and their relative
     standard errors (docs/error-bars.md#jackknife; absent for exact runs)."""
     import numpy as np
-    import xarray as xr
 
-    ds = xr.open_zarr(str(reader.store), group="imf", chunks=None, consolidated=False)
+    ds = reader.results()
     if "D_peak_km_stderr" not in ds:
         return (
             '<p class="muted">No Monte-Carlo error estimate in this run (exact solver, or '
@@ -158,8 +159,8 @@ def _error_bars(reader: RunReader) -> str:
         )
     G = int(ds["D_peak_km_stderr"].attrs.get("error_groups", 0))
     rows = []
-    for st in ds["St_L"].values:
-        for t in ds["threshold"].values:
+    for st in ds[ST_L_DIM].values:
+        for t in ds[THRESHOLD_DIM].values:
             sel = ds.sel(St_L=st, threshold=t)
             forms = np.asarray(sel["forms_planetesimals"].values, dtype=bool)
             n_in = np.asarray(sel["n_region_samples"].values)[forms]
@@ -173,8 +174,8 @@ def _error_bars(reader: RunReader) -> str:
                 rel.append(f"{100 * np.median(r):.2g}%" if r.size else "–")
             rows.append([fmt(float(st)), str(t), int(forms.sum()), int((n_in >= 10).sum()), *rel])
     header = [
-        "St_L",
-        "threshold",
+        ST_L_DIM,
+        THRESHOLD_DIM,
         "forming",
         "peaks with >= 10 samples in the region",
         "median SE / D_peak",
@@ -190,13 +191,13 @@ def _error_bars(reader: RunReader) -> str:
 def _smallest_forming(reader: RunReader) -> str:
     rows = [
         [t, "none forms" if st is None else fmt(st)]
-        for t, st in reader.smallest_forming_St_L().items()
+        for t, st in summaries.smallest_forming_St_L(reader).items()
     ]
     return _table(["threshold variant", "smallest forming St_L"], rows, left=1)
 
 
 def _budget(reader: RunReader) -> str:
-    b = reader.budget_summary()
+    b = summaries.budget_summary(reader)
     lo, hi = b["budget_earth_masses"]
     text = (
         f"<p>Region <b>{_e(b['region'])}</b>: the annulus solids mass must lie in "
@@ -222,13 +223,13 @@ def _samples(reader: RunReader) -> str:
             '<p class="muted">Exact solver: the infinite-sample limit of the cascade; no samples.'
             "</p>"
         )
-    st = [float(v) for v in n["St_L"].values]
+    st = [float(v) for v in n[ST_L_DIM].values]
     rows = []
-    for N in n["N"].values:
+    for N in n[LEVEL_DIM].values:
         rows.append([int(N), *[f"{int(n.sel(St_L=s, N=N)):,}" for s in st]])
     total = [f"{int(n.sel(St_L=s).sum()):,}" for s in st]
     rows.append(["all", *total])
-    return _table(["N", *[f"St_L = {fmt(s)}" for s in st]], rows)
+    return _table([LEVEL_DIM, *[f"St_L = {fmt(s)}" for s in st]], rows)
 
 
 def _figure(kind: str, draw: Callable[[], Drawn]) -> str:

@@ -20,11 +20,8 @@ coordinate may change without changing a result.
 from __future__ import annotations
 
 import json
-import math
 import os
-import tomllib
 from collections.abc import Iterator, Mapping, Sequence
-from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -33,46 +30,45 @@ import numpy as np
 import xarray as xr
 import zarr
 
-from pipeline.model import forming, nebula
-from pipeline.model.constants import M_EARTH
+from pipeline.model import nebula
 from pipeline.model.grid import BinGrid
 from pipeline.model.parameters import ModelParameters
 from pipeline.store import catalog, cube, imf_attrs, zarr_io
+from pipeline.store.combination import Combination as Combination
+from pipeline.store.combination import nearest_label as nearest_label
+from pipeline.store.peak_tables import PEAK_VARIABLES as PEAK_VARIABLES
+from pipeline.store.peak_tables import UNRESTRICTED_VARIABLES as UNRESTRICTED_VARIABLES
+from pipeline.store.peak_tables import (
+    combination_table,
+    masked_peaks,
+    with_selector_dims,
+)
+from pipeline.store.vocabulary import (  # COMBINATION_DIMS, SELECTOR_DIMS re-exported
+    CASCADE_GROUP,
+    COMBINATION_DIMS,
+    CUBE_AXES,
+    IMF_GROUP,
+    LEVEL_DIM,
+    LOG10_C_DIM,
+    N_SAMPLES,
+    SELECTOR_DIMS,
+    SPEC_ATTR,
+    SPEC_HASH_ATTR,
+    ST_L_DIM,
+    STATUS_ATTR,
+    THRESHOLD_DIM,
+    stored_spec,
+)
 
 if TYPE_CHECKING:
     import pandas as pd
 
-#: The nebula-parameter dimensions of the ``imf`` group besides ``St_L`` (and ``N``).
-COMBINATION_DIMS = ("alpha", "F_rho", "A_ratio", "F_beta", "threshold")
-#: Every dimension that identifies one evaluated combination.
-SELECTOR_DIMS = ("St_L", *COMBINATION_DIMS)
-
-#: Peak variables of the ``imf`` group that :meth:`RunReader.peaks` returns (masked).
-PEAK_VARIABLES = (
-    "D_peak_km",
-    "I_P_peak",
-    "Phibar_peak",
-    "M_peak_g",
-    "Mdot_pa",
-    "Mdot_ratio",
-    "r_p_cm",
-)
-#: The peak without the mass-loading limit (evaluation version 2), for extrapolations.
-UNRESTRICTED_VARIABLES = (
-    "N_peak_unrestricted",
-    "D_peak_unrestricted_km",
-    "Phibar_peak_unrestricted",
-    "Mdot_ratio_unrestricted",
-)
 #: Per-level variables of the ``imf`` group that :meth:`RunReader.imf_curve` returns.
 LEVEL_VARIABLES = ("I_P", "Phibar", "M_g", "D_km")
 
-# Store layout (docs/README.md#architecture): the names below are the only places the layout is
-# spelled out.
-_CASCADE, _IMF = "cascade", "imf"
-_N_SAMPLES = "n_samples"
+# The store's names are pipeline.store.vocabulary's; this one is the reader's own: the older
+# layout's per-group completion array.
 _COMPLETE = "complete"
-_NO_PEAK_LEVEL = -1
 
 
 class RunReadError(ValueError):
@@ -80,36 +76,6 @@ class RunReadError(ValueError):
 
     The message is one line that names the run (or the selector) and what is wrong.
     """
-
-
-@dataclass(frozen=True)
-class Combination:
-    """One evaluated nebula combination of a run (docs/model.md#nebula, #thresholds): what a
-    figure needs to draw thresholds, clump masses and diameters for it.
-
-    ``f_1``, ``f_2`` are the threshold variant's factors on ``Phi_1`` and ``Phi_2``.
-    """
-
-    region: nebula.Region
-    St_L: float
-    alpha: float
-    F_rho: float
-    A_ratio: float
-    F_beta: float
-    threshold: str
-    f_1: float = 1.0
-    f_2: float = 1.0
-
-    def selectors(self) -> dict[str, Any]:
-        """Label selectors of this combination for ``Dataset.sel`` on the results."""
-        return {d: getattr(self, d) for d in SELECTOR_DIMS}
-
-    def label(self) -> str:
-        """A short human label, e.g. ``St_L=0.04 alpha=0.001 F_rho=10 A/A_o=3 F_beta=1 nominal``."""
-        return (
-            f"St_L={self.St_L:g} alpha={self.alpha:g} F_rho={self.F_rho:g} "
-            f"A/A_o={self.A_ratio:g} F_beta={self.F_beta:g} {self.threshold}"
-        )
 
 
 def open_reader(
@@ -159,9 +125,9 @@ class RunReader:
         # that the selection touches (one (St_L, N) plane is one chunk or a few). Consolidated
         # metadata is not used: a run still in progress has none (or a stale copy).
         self._cascade = xr.open_zarr(
-            str(self.store), group=_CASCADE, chunks=None, consolidated=False
+            str(self.store), group=CASCADE_GROUP, chunks=None, consolidated=False
         )
-        self._imf = xr.open_zarr(str(self.store), group=_IMF, chunks=None, consolidated=False)
+        self._imf = open_results(self.store)
 
     # ------------------------------------------------------------ identity and provenance
 
@@ -176,17 +142,17 @@ class RunReader:
 
     @property
     def status(self) -> str:
-        return str(self.attrs.get("status", "unknown"))
+        return str(self.attrs.get(STATUS_ATTR, "unknown"))
 
     @property
     def spec_text(self) -> str:
         """The canonical spec (TOML) the run was made from."""
-        return str(self.attrs.get("spec", ""))
+        return str(self.attrs.get(SPEC_ATTR, ""))
 
     @cached_property
     def spec(self) -> dict[str, Any]:
         """The canonical spec parsed into plain dicts."""
-        return tomllib.loads(self.spec_text)
+        return stored_spec(self.attrs) if SPEC_ATTR in self.attrs else {}
 
     def provenance(self) -> dict[str, Any]:
         """Name, spec hash, package version, git revision, libraries, timestamps and status."""
@@ -214,9 +180,9 @@ class RunReader:
     def completion(self) -> dict[str, dict[float, bool]]:
         """Per ``St_L``: is the cascade written (``"cascade"``), is it evaluated (``"imf"``)."""
         out = {}
-        for key, ds in (("cascade", self._cascade), ("imf", self._imf)):
+        for key, ds in ((CASCADE_GROUP, self._cascade), (IMF_GROUP, self._imf)):
             done = zarr_io.completed(self.store, key)  # the group's complete_St_L attribute
-            out[key] = {float(st): float(st) in done for st in ds["St_L"].values}
+            out[key] = {float(st): float(st) in done for st in ds[ST_L_DIM].values}
         return out
 
     @property
@@ -229,9 +195,9 @@ class RunReader:
         if self.is_complete:
             return
         done = self.completion()
-        n = len(done["imf"])
-        cascades = sum(done["cascade"].values())
-        evaluated = sum(done["imf"].values())
+        n = len(done[IMF_GROUP])
+        cascades = sum(done[CASCADE_GROUP].values())
+        evaluated = sum(done[IMF_GROUP].values())
         raise RunReadError(
             f"{self.store}: run {self.name!r} is not complete (status {self.status!r}; cascade "
             f"written for {cascades} of {n} St_L, evaluated for {evaluated} of {n}); "
@@ -243,12 +209,12 @@ class RunReader:
     @cached_property
     def St_L(self) -> tuple[float, ...]:
         """The run's Stokes numbers, in the store's order."""
-        return tuple(float(v) for v in self._imf["St_L"].values)
+        return tuple(float(v) for v in self._imf[ST_L_DIM].values)
 
     @cached_property
     def levels(self) -> tuple[int, ...]:
         """The cascade levels ``N`` stored, in the store's order."""
-        return tuple(int(v) for v in self._cascade["N"].values)
+        return tuple(int(v) for v in self._cascade[LEVEL_DIM].values)
 
     @cached_property
     def grid(self) -> BinGrid:
@@ -259,12 +225,12 @@ class RunReader:
     @cached_property
     def axes(self) -> dict[str, tuple]:
         """Values of every selector dimension (``St_L`` and the nebula parameters)."""
-        out: dict[str, tuple] = {"St_L": self.St_L}
+        out: dict[str, tuple] = {ST_L_DIM: self.St_L}
         for d in COMBINATION_DIMS:
             values = self._imf[d].values
             out[d] = (
                 tuple(str(v) for v in values)
-                if d == "threshold"
+                if d == THRESHOLD_DIM
                 else tuple(float(v) for v in values)
             )
         return out
@@ -311,12 +277,12 @@ class RunReader:
         along ``threshold``, or the run's spec for stores written before them
         (docs/model.md#thresholds)."""
         if "f_1" in self._imf.coords and "f_2" in self._imf.coords:
-            names = [str(v) for v in self._imf["threshold"].values]
+            names = [str(v) for v in self._imf[THRESHOLD_DIM].values]
             pairs = zip(self._imf["f_1"].values, self._imf["f_2"].values, strict=True)
             return {n: (float(a), float(b)) for n, (a, b) in zip(names, pairs, strict=True)}
         table = self.spec["nebula"].get("threshold_variants", {})
         out = {}
-        for name in self.axes["threshold"]:
+        for name in self.axes[THRESHOLD_DIM]:
             if name not in table:
                 raise RunReadError(f"{self.store}: spec has no factors for threshold {name!r}")
             f_1, f_2 = table[name]
@@ -324,27 +290,28 @@ class RunReader:
         return out
 
     def combination(self, **selectors: Any) -> Combination:
-        """The :class:`Combination` at the given labels (all of :data:`SELECTOR_DIMS`)."""
+        """The :class:`Combination` at the given labels (all of
+        :data:`~pipeline.store.vocabulary.SELECTOR_DIMS`)."""
         missing = [d for d in SELECTOR_DIMS if d not in selectors]
         if missing:
             raise RunReadError(f"combination needs {', '.join(missing)}")
         self._check_labels(selectors)
-        f_1, f_2 = self.threshold_factors[str(selectors["threshold"])]
+        f_1, f_2 = self.threshold_factors[str(selectors[THRESHOLD_DIM])]
         return Combination(
             region=self.region,
-            St_L=float(selectors["St_L"]),
+            St_L=float(selectors[ST_L_DIM]),
             alpha=float(selectors["alpha"]),
             F_rho=float(selectors["F_rho"]),
             A_ratio=float(selectors["A_ratio"]),
             F_beta=float(selectors["F_beta"]),
-            threshold=str(selectors["threshold"]),
+            threshold=str(selectors[THRESHOLD_DIM]),
             f_1=f_1,
             f_2=f_2,
         )
 
     def _check_labels(self, selectors: Mapping[str, Any]) -> None:
         for d, v in selectors.items():
-            if d == "N":
+            if d == LEVEL_DIM:
                 ok = int(v) in self.levels
                 values: Sequence = self.levels
             elif d in self.axes:
@@ -367,11 +334,11 @@ class RunReader:
         (out-of-range samples included, so the plane sums to the fraction on the grid). Only that
         plane's chunks are read.
         """
-        self._check_labels({"St_L": St_L, "N": N})
-        where = {"St_L": St_L, "N": int(N)}
+        self._check_labels({ST_L_DIM: St_L, LEVEL_DIM: N})
+        where = {ST_L_DIM: St_L, LEVEL_DIM: int(N)}
         # One name whatever the method: stored (exact) or counts / n_samples (Monte-Carlo).
         plane = cube.probability(self._cascade.sel(where)).load().astype(np.float64, copy=False)
-        plane = plane.drop_vars([c for c in plane.coords if c not in (*where, *_AXES)])
+        plane = plane.drop_vars([c for c in plane.coords if c not in (*where, *CUBE_AXES)])
         plane.name = "probability"
         plane.attrs = {"units": "1", "long_name": "probability per (log10 C, log10 S) bin"}
         return plane
@@ -391,27 +358,31 @@ class RunReader:
         Streamed: one plane in memory at a time (docs/model.md#concentration uses the same
         marginal).
         """
-        self._check_labels({"St_L": St_L})
+        self._check_labels({ST_L_DIM: St_L})
         chosen = list(self.levels if levels is None else levels)
-        c = self._cascade["log10_C"]
+        c = self._cascade[LOG10_C_DIM]
         out = np.empty((len(chosen), c.size))
         for k, plane in enumerate(self.probability_planes(St_L, chosen)):
             # numpy's sum, not xarray's: no NaN-skipping copy of a 2000^2 plane
-            out[k] = np.asarray(plane.transpose(*_AXES).values).sum(axis=1)
+            out[k] = np.asarray(plane.transpose(*CUBE_AXES).values).sum(axis=1)
         return xr.DataArray(
             out,
-            dims=("N", "log10_C"),
-            coords={"N": np.asarray(chosen, dtype=np.int64), "log10_C": c.values, "St_L": St_L},
+            dims=(LEVEL_DIM, LOG10_C_DIM),
+            coords={
+                LEVEL_DIM: np.asarray(chosen, dtype=np.int64),
+                LOG10_C_DIM: c.values,
+                ST_L_DIM: St_L,
+            },
             name="probability",
             attrs={"units": "1", "long_name": "probability per log10 C bin (S summed out)"},
         )
 
     def samples_per_level(self) -> xr.DataArray | None:
         """Samples generated per ``(St_L, N)`` of a Monte-Carlo run; ``None`` for exact runs."""
-        if _N_SAMPLES not in self._cascade:
+        if N_SAMPLES not in self._cascade:
             return None
-        out = self._cascade[_N_SAMPLES].load().astype(np.int64)
-        out.name = "n_samples"
+        out = self._cascade[N_SAMPLES].load().astype(np.int64)
+        out.name = N_SAMPLES
         return out
 
     # ------------------------------------------------------------ the results (imf group)
@@ -422,37 +393,7 @@ class RunReader:
 
     @cached_property
     def _peaks(self) -> xr.Dataset:
-        ds = self._imf
-        dims = ds["in_budget"].dims
-        coords = ds["in_budget"].coords
-        facts = imf_attrs.stored_forming_facts(ds)
-        in_budget = ds["in_budget"].load().astype(bool)
-        peak = xr.DataArray(facts.has_admissible_peak, dims=dims, coords=coords)
-        out = xr.Dataset({"forms": peak, "in_budget": in_budget})
-        for name, value in zip(forming.FORMING_FACTS, _astuple(facts), strict=True):
-            out[name] = xr.DataArray(value, dims=dims, coords=coords)
-        out["forming"] = out["rate_in_band"]
-        for name in PEAK_VARIABLES:
-            out[name] = ds[name].load().astype(np.float64).where(peak)
-        out["N_peak"] = ds["N_peak"].load().where(peak & (ds["N_peak"] != _NO_PEAK_LEVEL))
-        out["over_mass_limit"] = (
-            ds["over_mass_limit"].load().astype(bool) & out["has_forming_probability"] & ~peak
-        )
-        for name in UNRESTRICTED_VARIABLES:
-            if name in ds:  # evaluation version 2
-                out[name] = ds[name].load().astype(np.float64).where(out["has_forming_probability"])
-        for var in list(out.data_vars):
-            if var in ds:
-                out[var].attrs = dict(ds[var].attrs)
-        out["forms"].attrs = {
-            "long_name": "an admissible IMF peak exists (legacy name; forming is rate_in_band)"
-        }
-        out["forming"].attrs = {
-            "long_name": "forms planetesimals: admissible peak with a rate in the plausible band"
-        }
-        out["N_peak"].attrs["long_name"] = "cascade level of the IMF peak (NaN: none)"
-        out.attrs = dict(ds.attrs)
-        return out
+        return masked_peaks(self._imf)
 
     def peaks(self, **selectors: Any) -> xr.Dataset:
         """IMF peaks of every combination (docs/model.md#imf), in memory, selected by label.
@@ -460,8 +401,9 @@ class RunReader:
         Variables: the three facts of :mod:`pipeline.model.forming` (``has_forming_probability``,
         ``has_admissible_peak``, ``rate_in_band``), ``forming`` (= ``rate_in_band``, what
         "forming" means), ``forms`` (legacy: = ``has_admissible_peak``), ``in_budget`` (bool:
-        evaluated), :data:`PEAK_VARIABLES` and ``N_peak`` (float) — NaN wherever there is no
-        admissible peak, so masked combinations drop out of any plot — ``over_mass_limit``
+        evaluated), :data:`~pipeline.store.peak_tables.PEAK_VARIABLES` and ``N_peak``
+        (float) — NaN wherever there is no admissible peak, so masked combinations drop out of
+        any plot — ``over_mass_limit``
         (forming probability only beyond the mass-loading limit) and, for evaluation version 2,
         ``UNRESTRICTED_VARIABLES`` (the peak without the limit; NaN where no level forms).
         """
@@ -469,7 +411,8 @@ class RunReader:
         return self._peaks.sel(selectors)
 
     def imf_curve(self, **selectors: Any) -> xr.Dataset:
-        """The IMF of one combination (all of :data:`SELECTOR_DIMS` given), over ``N``.
+        """The IMF of one combination (all of :data:`~pipeline.store.vocabulary.SELECTOR_DIMS`
+        given), over ``N``.
 
         Variables ``I_P``, ``Phibar``, ``M_g``, ``D_km`` over ``N``, and the scalars ``forms``,
         ``D_peak_km``, ``I_P_peak``, ``Phibar_peak``, ``N_peak`` (NaN when there is no peak),
@@ -500,14 +443,14 @@ class RunReader:
         ``rate_in_band`` (what "forming" means: the rate inside the run's plausible band,
         docs/thresholds.md#forming).
         """
-        ds = _with_selector_dims(self.peaks(**selectors))
+        ds = with_selector_dims(self.peaks(**selectors))
         keep = ds["forms"]
         if mdot_ratio is not None:
             lo, hi = (float(x) for x in mdot_ratio)
             keep = keep & (ds["Mdot_ratio"] >= lo) & (ds["Mdot_ratio"] <= hi)
         columns = ["N_peak", "D_peak_km", "Mdot_ratio", "I_P_peak", "Phibar_peak", "M_peak_g"]
         columns += ["r_p_cm", "over_mass_limit", "rate_in_band"]
-        frame = _table(ds[columns], keep)
+        frame = combination_table(ds[columns], keep)
         frame["N_peak"] = frame["N_peak"].astype(np.int64)
         frame["over_mass_limit"] = frame["over_mass_limit"].astype(bool)
         frame["rate_in_band"] = frame["rate_in_band"].astype(bool)
@@ -518,104 +461,15 @@ class RunReader:
 
         Columns: the selector dimensions and ``forms`` (bool).
         """
-        ds = _with_selector_dims(self.peaks(**selectors))
-        return _table(ds[["forms"]], ds["in_budget"])
-
-    def smallest_forming_St_L(self) -> dict[str, float | None]:
-        """Per threshold variant: the smallest ``St_L`` at which any combination forms
-        (a rate in the plausible band, docs/thresholds.md#forming)."""
-        return {t: s.St_L for t, s in self.smallest_forming().items()}
-
-    def smallest_forming(self) -> dict[str, forming.SmallestForming]:
-        """Per threshold variant: the smallest forming ``St_L``, how many combinations form
-        there and at which rates (:func:`pipeline.model.forming.smallest_forming`)."""
-        out: dict[str, forming.SmallestForming] = {}
-        nebula_dims = [d for d in COMBINATION_DIMS if d != "threshold"]
-        for t in self.axes["threshold"]:
-            p = self._peaks.sel(threshold=t).transpose("St_L", *nebula_dims)
-            out[t] = forming.smallest_forming(
-                p["St_L"].values, p["forming"].values, p["Mdot_ratio"].values
-            )
-        return out
-
-    def summary_by_St_L_threshold(self) -> list[dict[str, Any]]:
-        """Per ``(St_L, threshold)``: combinations evaluated, with an admissible peak, forming
-        (rate in the band) and ``over_mass_limit`` (clumps only beyond the mass-loading limit),
-        and the ``D_peak`` and ``Mdot_pa / Mdot_goal`` ranges of the ones with an admissible
-        peak (None when there is none)."""
-        rows = []
-        nebula_dims = [d for d in COMBINATION_DIMS if d != "threshold"]
-        for st in self.St_L:
-            for t in self.axes["threshold"]:
-                p = self._peaks.sel(St_L=st, threshold=t)
-                forms = p["has_admissible_peak"].values
-                d = p["D_peak_km"].values[forms]
-                m = p["Mdot_ratio"].values[forms]
-                # forming probability only beyond the mass-loading limit (no admissible peak)
-                over = p["over_mass_limit"].values
-                rows.append(
-                    {
-                        "St_L": st,
-                        "threshold": t,
-                        "evaluated": int(p["in_budget"].sum(nebula_dims)),
-                        "admissible_peaks": int(forms.sum()),
-                        "forming": int(p["forming"].values.sum()),
-                        "over_mass_limit": int(over.sum()),
-                        "D_peak_km": (float(d.min()), float(d.max())) if d.size else None,
-                        "Mdot_ratio": (float(m.min()), float(m.max())) if m.size else None,
-                    }
-                )
-        return rows
-
-    def budget_summary(self) -> dict[str, Any]:
-        """How many combinations were evaluated, and why the others are masked.
-
-        Per ``St_L`` and threshold variant the mask is the same; counts are over the nebula grid
-        (``alpha x F_rho x A_ratio x F_beta``). ``outside_budget`` lists the ``(F_rho, A_ratio)``
-        pairs whose annulus solids mass lies outside the region's budget
-        (docs/model.md#mass-budget);
-        ``excluded_by_restrict`` counts combinations inside the budget that the spec's
-        ``restrict`` rules exclude.
-        """
-        in_budget = self._peaks["in_budget"].isel(St_L=0, threshold=0, drop=True)
-        axes = self.axes
-        mass_ok = xr.apply_ufunc(
-            lambda f, a: np.asarray(nebula.in_mass_budget(self.region, f, a), dtype=bool),
-            in_budget["F_rho"],
-            in_budget["A_ratio"],
-        )
-        mass_ok_full = mass_ok.broadcast_like(in_budget)
-        total = int(in_budget.size)
-        outside = [
-            (float(f), float(a))
-            for f in axes["F_rho"]
-            for a in axes["A_ratio"]
-            if not bool(mass_ok.sel(F_rho=f, A_ratio=a))
-        ]
-        solids = {
-            (float(f), float(a)): float(
-                nebula.solids_mass(self.region.a1_cm, self.region.a2_cm, f, a) / M_EARTH
-            )
-            for f, a in outside
-        }
-        return {
-            "region": self.region.name,
-            "budget_earth_masses": (
-                self.region.solids_mass_min_earth,
-                self.region.solids_mass_max_earth,
-            ),
-            "combinations": total,
-            "evaluated": int(in_budget.sum()),
-            "outside_budget": int((~mass_ok_full).sum()),
-            "excluded_by_restrict": int((mass_ok_full & ~in_budget).sum()),
-            "outside_budget_pairs": [
-                {"F_rho": f, "A_ratio": a, "solids_earth_masses": solids[(f, a)]}
-                for f, a in outside
-            ],
-        }
+        ds = with_selector_dims(self.peaks(**selectors))
+        return combination_table(ds[["forms"]], ds["in_budget"])
 
 
-_AXES = ("log10_C", "log10_S")
+def open_results(store: str | os.PathLike[str]) -> xr.Dataset:
+    """A run's ``imf`` group, lazily: indexed backend arrays (``chunks=None``; a ``.sel`` reads
+    only the chunks it touches), without the consolidated metadata (a run in progress has none,
+    or a stale copy). Raises what xarray raises for a store without one."""
+    return xr.open_zarr(str(store), group=IMF_GROUP, chunks=None, consolidated=False)
 
 
 def _root_attrs(store: Path) -> dict[str, Any]:
@@ -626,36 +480,6 @@ def _root_attrs(store: Path) -> dict[str, Any]:
     if not (store / "zarr.json").exists():
         raise RunReadError(f"{store}: not a zarr store (no zarr.json)")
     attrs = dict(zarr.open_group(str(store), mode="r", use_consolidated=False).attrs)
-    if "spec_hash" not in attrs:
+    if SPEC_HASH_ATTR not in attrs:
         raise RunReadError(f"{store}: zarr store without a run's spec_hash attribute")
     return attrs
-
-
-def _with_selector_dims(ds: xr.Dataset) -> xr.Dataset:
-    """Scalar selector coordinates (left by ``.sel`` of one label) back as length-1 dims."""
-    scalar = [d for d in SELECTOR_DIMS if d in ds.coords and d not in ds.dims]
-    return ds.expand_dims(scalar) if scalar else ds
-
-
-def _table(ds: xr.Dataset, keep: xr.DataArray) -> pd.DataFrame:
-    """Rows of ``ds`` (one per combination) where ``keep``, selector columns first."""
-    frame = ds.assign(_keep=keep).to_dataframe().reset_index()
-    frame = frame[frame["_keep"].to_numpy(dtype=bool)]
-    columns = [c for c in SELECTOR_DIMS if c in frame.columns]
-    frame = frame[columns + [c for c in ds.data_vars if c != "_keep"]].copy()
-    if "threshold" in frame.columns:
-        frame["threshold"] = frame["threshold"].astype(str)
-    return frame.reset_index(drop=True)
-
-
-def nearest_label(values: Sequence[float], value: float, rel: float = 1e-9) -> float | None:
-    """The coordinate label equal to ``value`` up to a relative ``rel`` (CLI input is decimal
-    text; stored labels are floats), or ``None``."""
-    for v in values:
-        if math.isclose(float(v), float(value), rel_tol=rel, abs_tol=0.0):
-            return float(v)
-    return None
-
-
-def _astuple(facts: forming.FormingFacts) -> tuple[np.ndarray, ...]:
-    return tuple(getattr(facts, name) for name in forming.FORMING_FACTS)

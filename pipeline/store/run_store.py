@@ -11,22 +11,26 @@ records (or, when asked, by a new one that is then recorded too): anything else 
 from __future__ import annotations
 
 import datetime as _dt
-import functools
-import hashlib
 import json
 import logging
-import subprocess
 from collections.abc import Sequence
-from importlib import metadata
 from pathlib import Path
 
-from pipeline import __version__
 from pipeline.model.parameters import DEFAULT_PARAMETERS, ModelParameters
+
+# The code's provenance lives on the ground floor (pipeline.provenance); these names are
+# re-exported because the runner, the CLI and the shard bookkeeping reach them through here.
+from pipeline.provenance import LIBRARIES as LIBRARIES
+from pipeline.provenance import code_version as code_version
+from pipeline.provenance import engine_version as engine_version
+from pipeline.provenance import git_revision as git_revision
+from pipeline.provenance import library_versions as library_versions
+from pipeline.provenance import package_version as package_version
+from pipeline.provenance import source_hash as source_hash
 from pipeline.store import zarr_io
+from pipeline.store.vocabulary import SPEC_ATTR, SPEC_HASH_ATTR, ST_L_DIM, STATUS_ATTR
 
 log = logging.getLogger(__name__)
-
-LIBRARIES = ("numpy", "scipy", "numba", "dask", "distributed", "xarray", "zarr")
 
 
 class RunStoreError(RuntimeError):
@@ -37,66 +41,11 @@ def utc_now() -> str:
     return _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
 
 
-def package_version() -> str:
-    """The installed package's version (``pipeline.__version__``)."""
-    return __version__
-
-
-def git_revision() -> str:
-    """The source tree's git revision (``-dirty`` with local changes), or ``unknown``."""
-    here = Path(__file__).resolve().parent
-    try:
-        rev = subprocess.run(
-            ["git", "rev-parse", "HEAD"], cwd=here, capture_output=True, text=True, timeout=10
-        )
-        if rev.returncode != 0:
-            return "unknown"
-        dirty = subprocess.run(
-            ["git", "status", "--porcelain", "--untracked-files=no"],
-            cwd=here,
-            capture_output=True,
-            text=True,
-            timeout=10,
-        )
-        return rev.stdout.strip() + ("-dirty" if dirty.stdout.strip() else "")
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
-
-
-def source_hash(package_dir: Path | None = None) -> str:
-    """sha256 over the ``pipeline`` package's Python sources (relative paths and contents).
-
-    Detects a modified source tree whatever git says (an uncommitted edit, an installed copy).
-    """
-    root = Path(package_dir) if package_dir is not None else Path(__file__).resolve().parents[1]
-    h = hashlib.sha256()
-    for path in sorted(root.rglob("*.py")):
-        h.update(path.relative_to(root).as_posix().encode() + b"\0")
-        h.update(path.read_bytes() + b"\0")
-    return h.hexdigest()
-
-
-@functools.cache
-def code_version() -> dict[str, str]:
-    """This process's code version: package version, git revision and source hash (cached)."""
-    return {
-        "package_version": package_version(),
-        "git_revision": git_revision(),
-        "source_hash": source_hash(),
-    }
-
-
 def describe_code_version(v: dict) -> str:
     return (
         f"{v.get('package_version', '?')} (git {str(v.get('git_revision', '?'))[:19]}, "
         f"sources {str(v.get('source_hash', '?'))[:12]})"
     )
-
-
-@functools.cache
-def engine_version() -> str:
-    """The identity shard files carry: package version and source hash of the code that ran."""
-    return f"{package_version()}+src.{source_hash()[:16]}"
 
 
 def engine_version_of(v: dict) -> str:
@@ -142,16 +91,6 @@ def check_code_version(store: Path, attrs: dict, allow_mixed: bool) -> list[dict
     return versions
 
 
-def library_versions() -> dict[str, str]:
-    out = {}
-    for lib in LIBRARIES:
-        try:
-            out[lib] = metadata.version(lib)
-        except metadata.PackageNotFoundError:
-            out[lib] = "missing"
-    return out
-
-
 def provenance(
     spec_toml: str,
     spec_hash: str,
@@ -164,8 +103,8 @@ def provenance(
     the run used (defaults included), also when the spec has no ``[model]`` table."""
     return {
         "name": name,
-        "spec": spec_toml,
-        "spec_hash": spec_hash,
+        SPEC_ATTR: spec_toml,
+        SPEC_HASH_ATTR: spec_hash,
         "package_version": package_version(),
         "git_revision": git_revision(),
         "code_versions": json.dumps([code_version()], sort_keys=True),
@@ -174,7 +113,7 @@ def provenance(
         "model_parameters": json.dumps(model.as_dict()),
         "created": utc_now(),
         "finished": "",
-        "status": "created",
+        STATUS_ATTR: "created",
         "title": f"cascade-model run {name}",
         "references": "Hartlep & Cuzzi 2020, ApJ 892:120",
     }
@@ -192,7 +131,7 @@ def read_attrs(store: Path) -> dict:
             f"{store / 'zarr.json'}: the run's metadata cannot be read ({type(err).__name__}: "
             f"{' '.join(str(err).split())[:200]})"
         ) from None
-    if "spec_hash" not in attrs:
+    if SPEC_HASH_ATTR not in attrs:
         raise RunStoreError(f"{store}: zarr store without a run's spec_hash attribute")
     return attrs
 
@@ -200,7 +139,7 @@ def read_attrs(store: Path) -> dict:
 def check_same_spec(store: Path, spec_hash: str) -> dict:
     """Refuse a store created by another spec; return its attributes otherwise."""
     attrs = read_attrs(store)
-    if attrs["spec_hash"] != spec_hash:
+    if attrs[SPEC_HASH_ATTR] != spec_hash:
         raise RunStoreError(
             f"{store} holds run {attrs.get('name', '?')!r} of a different spec "
             f"(hash {attrs['spec_hash'][:12]}, this spec {spec_hash[:12]}); refusing to touch it. "
@@ -234,7 +173,7 @@ def record_cube_source(store: Path, source: str, spec_hash: str, St_L: Sequence[
         {
             "store": str(source),
             "spec_hash": spec_hash,
-            "St_L": [float(s) for s in St_L],
+            ST_L_DIM: [float(s) for s in St_L],
             "at": utc_now(),
         }
     )
@@ -243,7 +182,7 @@ def record_cube_source(store: Path, source: str, spec_hash: str, St_L: Sequence[
 
 def set_status(store: Path, status: str, finished: bool = False) -> None:
     root = zarr_io.open_root(Path(store), mode="r+")
-    update = {"status": status}
+    update = {STATUS_ATTR: status}
     if finished:
         update["finished"] = utc_now()
     root.attrs.update(update)
