@@ -10,6 +10,7 @@ import pytest
 import xarray as xr
 
 from pipeline.analysis import claims
+from pipeline.analysis.claim_helpers import Claim, smallest_claim
 from pipeline.analysis.claims import (
     DIFFERS,
     NOT_COMPARABLE,
@@ -96,9 +97,10 @@ def test_smallest_St_L_claim_follows_the_runs_value(figure_runs):
     reader = open_reader(figure_runs["exact"])
     found = smallest_forming_St_L(reader, "relaxed")
     assert found is not None
-    same = claims._smallest_claim("Cx", "§3.1", "test", reader, {"relaxed": found})
+    claim = Claim("Cx", "§3.1", "test", "")
+    same = smallest_claim(claim, reader, {"relaxed": found})
     other = 0.04 if not math.isclose(found, 0.04) else 0.01
-    not_same = claims._smallest_claim("Cx", "§3.1", "test", reader, {"relaxed": other})
+    not_same = smallest_claim(claim, reader, {"relaxed": other})
     assert same.verdict == REPRODUCED and not same.reason
     assert not_same.verdict == DIFFERS and "forming" in not_same.reason
     assert f"relaxed: {found:.3g}" in same.value

@@ -3,9 +3,11 @@
 - :mod:`pipeline.analysis.forming` — the one definition of a combination that forms
   planetesimals in HC20's sense (docs/paper.md#forming);
 - :mod:`pipeline.analysis.claims` — one function per claim C1-C19 of docs/paper.md#claims,
-  each returning the project's value and a verdict;
-- :mod:`pipeline.analysis.paper` — ``cascade paper``: the runs, the figures as HC20 composes
-  them and the claims, on one HTML page.
+  each returning the project's value and a verdict (C16-C19, the concentration statistics, in
+  :mod:`pipeline.analysis.concentration_claims`; the result type, the verdicts and the shared
+  helpers in :mod:`pipeline.analysis.claim_helpers`);
+- ``cascade paper`` (:mod:`pipeline.figures.paper`) puts the runs, the figures as HC20
+  composes them and the claims on one HTML page.
 
 Importing this package draws nothing and reads nothing.
 """
