@@ -125,3 +125,36 @@ def test_concentration_claims_need_no_run_and_c17_bounds_small_particles():
     assert 1e-5 < st < 1e-3
     value = float(c17.value.rsplit(": ", 1)[1])
     assert 1.0 <= value <= 20.0
+
+
+def test_a_smallest_St_L_above_the_papers_says_what_happens_at_the_papers_value(figure_runs):
+    """When the project's smallest forming St_L is above the paper's, the reason counts, at the
+    paper's St_L, the trusted peaks (and their best rate) and the peaks only above the limit,
+    as the stored variables give them."""
+    reader = open_reader(figure_runs["exact"])
+    raw = _raw_forming(figure_runs["exact"])
+    smallest = min(reader.St_L)
+    cases = [
+        (t, {"F_beta": b})
+        for t in ("nominal", "relaxed")
+        for b in reader.axes["F_beta"]
+        if (found := smallest_forming_St_L(reader, t, F_beta=b)) is not None and found > smallest
+    ]
+    assert cases  # the fixture has such a slice (what forms at St_L 0.04 but not at 0.01)
+    for t, selectors in cases:
+        result = smallest_claim(Claim("Cx", "§3.1", "test", ""), reader, {t: smallest}, **selectors)
+        assert result.verdict == DIFFERS
+        at = raw.sel(threshold=t, St_L=smallest, **selectors)
+        trusted = at["in_budget"].astype(bool) & at["forms_planetesimals"].astype(bool)
+        assert not bool((trusted & at["ok"]).any())  # nothing forms there
+        over = at["in_budget"].astype(bool) & at["over_mass_limit"].astype(bool) & ~trusted
+        assert (
+            f"at {t} St_L={smallest:g}, {int(trusted.sum())} combinations have a trusted peak"
+            in result.reason
+        )
+        assert f"and {int(over.sum())} have their IMF peak only above the mass-loading limit" in (
+            result.reason
+        )
+        if int(trusted.sum()):
+            top = float(at["Mdot_ratio"].where(trusted).max())
+            assert f"the highest rate {top:.2g} (outside 1e-2..1e2)" in result.reason

@@ -171,15 +171,42 @@ def smallest_claim(
                     f"A/A_o={r.A_ratio:g} F_beta={r.F_beta:g} (Mdot ratio {r.Mdot_ratio:.2g})"
                     for r in rows.head(2).itertuples()
                 ]
+        missed = [
+            _why_none_forms(reader, t, expected[t], **selectors)
+            for t in expected
+            if found[t] is None or found[t] > expected[t]  # type: ignore[operator]
+        ]
         reason = (
             "the smallest St_L at which some combination forms (inside the budget, trusted peak, "
             "rate within 1e-2..1e2; docs/paper.md#forming) is not the paper's"
             + (": it hangs on " + "; ".join(examples) if examples else "")
+            + "".join(f"; {m}" for m in missed if m)
             + ". A smallest-St_L statement rests on the few combinations at the edge of the "
             "grid, so a small difference of a threshold or of the rate moves it by a grid step."
         )
     return replace(claim, paper=paper).result(
         value, REPRODUCED if ok else DIFFERS, "the same St_L grid value", reason, names(reader)
+    )
+
+
+def _why_none_forms(reader: RunReader, threshold: str, St_L: float, **selectors: object) -> str:
+    """Why nothing forms (``threshold``) at the paper's ``St_L``: how many combinations there
+    have a trusted peak and their highest rate, and how many have peaks only above the
+    mass-loading limit (since evaluation version 2 those have no peak; docs/thresholds.md);
+    ``""`` when ``St_L`` is not in the run's grid."""
+    at = [s for s in reader.St_L if math.isclose(s, St_L)]
+    if not at or threshold not in reader.axes["threshold"]:
+        return ""
+    peaks = forming_mask(reader, threshold=threshold, St_L=at[0], **selectors)
+    trusted = peaks["forms"] & peaks["in_budget"]
+    rates = peaks["Mdot_ratio"].where(trusted).values
+    rates = rates[np.isfinite(rates)]
+    top = f", the highest rate {float(rates.max()):.2g}" if rates.size else ""
+    n_over = int(peaks["over_mass_limit"].sum())
+    return (
+        f"at {threshold} St_L={St_L:g}, {int(trusted.sum())} combinations have a trusted peak"
+        f"{top} (outside 1e-2..1e2), and {n_over} have their IMF peak only above the "
+        "mass-loading limit (not counted; docs/thresholds.md#peak-rule)"
     )
 
 

@@ -224,7 +224,10 @@ def claim_c10(runs: Runs) -> ClaimResult:
     n_nominal = int(nominal.sum()) if "nominal" in runs.outer.axes["threshold"] else -1
     st = smallest_forming_St_L(runs.outer, "relaxed", F_rho=0.3)
     relaxed = runs.outer.peaks(threshold="relaxed", F_rho=0.3)
-    n_peaks, n_over = int(relaxed["forms"].sum()), int(relaxed["over_mass_limit"].sum())
+    # an IMF peak: a trusted one (forms) or one only above the mass-loading limit; the reader
+    # keeps the two apart (since evaluation version 2 the latter is not a peak at all)
+    n_over = int(relaxed["over_mass_limit"].sum())
+    n_peaks = int(relaxed["forms"].sum()) + n_over
     return claim.judged(
         f"nominal: {n_nominal} forming; relaxed: smallest St_L {fmt(st)} ({n_peaks} peaks, "
         f"{n_over} above the mass-loading limit)",
@@ -347,8 +350,10 @@ def claim_c15(runs: Runs) -> ClaimResult:
     flagged = total = 0
     for r in readers:
         p = r.peaks()
-        total += int(p["forms"].sum())
+        # every IMF peak: the trusted ones (forms) and those only above the limit, which the
+        # reader keeps apart (since evaluation version 2 the latter have no peak of their own)
         flagged += int(p["over_mass_limit"].sum())
+        total += int(p["forms"].sum()) + int(p["over_mass_limit"].sum())
     share = flagged / total if total else math.nan
     return claim.judged(
         f"{flagged} of {total} IMF peaks ({fmt(100 * share, 2)} %) above the mass-loading limit",
