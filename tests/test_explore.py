@@ -28,7 +28,7 @@ from pipeline.figures.explore import (
     render_explorer,
 )
 from pipeline.figures.joint_pdf import threshold_values
-from pipeline.store.reader import SELECTOR_DIMS, open_reader
+from pipeline.store.reader import SELECTOR_DIMS, UNRESTRICTED_VARIABLES, open_reader
 
 PARAMS = ("St_L", "alpha", "F_rho", "A_ratio", "F_beta")
 
@@ -50,13 +50,39 @@ def _point_keys(data) -> list[tuple]:
     ]
 
 
+def _peak_table(raw: xr.Dataset):
+    """One row per combination with an IMF peak, from the stored variables alone: a trusted
+    peak (``forms_planetesimals``), or where every forming level is over the mass-loading limit
+    (``over_mass_limit``) the unrestricted peak, whose values replace the peak columns there
+    (its mass is the clump mass ``M_g`` at its level)."""
+    table = raw.drop_dims("N").to_dataframe().reset_index()
+    over = table["in_budget"].to_numpy(dtype=bool) & table["over_mass_limit"].to_numpy(dtype=bool)
+    for peak, unrestricted in (
+        ("D_peak_km", "D_peak_unrestricted_km"),
+        ("Mdot_ratio", "Mdot_ratio_unrestricted"),
+        ("N_peak", "N_peak_unrestricted"),
+        ("Phibar_peak", "Phibar_peak_unrestricted"),
+    ):
+        table.loc[over, peak] = table.loc[over, unrestricted]
+    for i in np.flatnonzero(over):
+        row = table.iloc[i]
+        sel = {d: row[d] for d in SELECTOR_DIMS}
+        stored = raw.sel(sel).sel(N=int(row["N_peak"]))
+        table.loc[i, "M_peak_g"] = float(stored["M_g"])
+        table.loc[i, "I_P_peak"] = float(stored["I_P"])
+    table["over_mass_limit"] = over
+    return table[table["forms_planetesimals"].to_numpy(dtype=bool) | over]
+
+
 def test_every_forming_combination_is_one_point_with_its_peak(run, figure_runs):
     method, reader, data = run
     raw = xr.open_zarr(figure_runs[method], group="imf").load()
-    table = raw.drop_dims("N").to_dataframe().reset_index()
-    forming = table[table["forms_planetesimals"].to_numpy(dtype=bool)]
-    # the fixture runs: the exact one forms 53 combinations, the small Monte-Carlo one 1
+    forming = _peak_table(raw)
+    # the fixture runs: the exact one has 52 combinations with a peak (14 of them only over the
+    # mass-loading limit), the small Monte-Carlo one 1
     assert len(forming) >= (1 if method == "montecarlo" else 20)
+    if method == "exact":
+        assert 0 < forming["over_mass_limit"].sum() < len(forming)
     expected = {_key(r): r for _, r in forming.iterrows()}
     keys = _point_keys(data)
     assert len(keys) == len(set(keys)) == len(expected)
@@ -69,11 +95,16 @@ def test_every_forming_combination_is_one_point_with_its_peak(run, figure_runs):
         assert p["N_peak"][k] == int(row["N_peak"])
         assert (p["over"][k] == "yes") == bool(row["over_mass_limit"])
         assert p["M_peak_g"][k] == pytest.approx(row["M_peak_g"], rel=1e-12)
+        assert p["I_P_peak"][k] == pytest.approx(row["I_P_peak"], rel=1e-12)
+        assert (p["peak_kind"][k] == "trusted") == (not row["over_mass_limit"])
         # each i_<dim> indexes the value in the run's axis (what the check boxes filter on)
         for d in SELECTOR_DIMS:
             axis_value = reader.axes[d][p[f"i_{d}"][k]]
             assert axis_value == (key[-1] if d == "threshold" else key[PARAMS.index(d)])
-        if method == "montecarlo":
+        if row["over_mass_limit"]:  # the errors are those of a trusted peak: none here
+            assert "±" not in p["D_text"][k] + p["M_text"][k]
+            assert "unrestricted peak above the mass-loading limit" in p["flags"][k]
+        elif method == "montecarlo":
             se = row["D_peak_km_stderr"]
             assert f"± {se:.2g}" in p["D_text"][k] or not np.isfinite(se)
         else:
@@ -307,3 +338,21 @@ def test_a_run_where_nothing_forms_still_makes_a_page(figure_runs):
     )
     text = file_html(build_layout(empty), INLINE, title="nothing forms")
     assert "0&lt;/b&gt; of 0 forming combinations shown" in text  # the count, in the JSON
+
+
+def test_a_store_of_evaluation_version_1_still_makes_its_page(figure_runs, tmp_path):
+    """A version-1 store has no unrestricted variables: its peaks over the limit are its stored
+    peaks (version 1 kept the global peak and flagged it); here, a version-2 run laid out as
+    version 1 (tests/test_reevaluate.py), whose stored peak is NaN there, so only the trusted
+    peaks are drawn, exactly those of the version-2 page."""
+    from tests.test_reevaluate import _as_version_1
+
+    old = open_reader(_as_version_1(figure_runs["exact"], tmp_path))
+    assert not any(name in old.peaks() for name in UNRESTRICTED_VARIABLES)
+    data = explorer_data(old)
+    new = explorer_data(open_reader(figure_runs["exact"]))
+    trusted = [k for k, o in enumerate(new.points["over"]) if o == "no"]
+    assert 0 < len(trusted) < len(new.points["combo"])
+    assert _point_keys(data) == [_point_keys(new)[k] for k in trusted]
+    np.testing.assert_array_equal(data.points["D_peak_km"], new.points["D_peak_km"][trusted])
+    assert "explore-within-limit" in render_explorer(old)

@@ -157,10 +157,21 @@ def exact_page(browser, pages):
 
 @pytest.fixture(scope="module")
 def exact_table(figure_runs):
-    """One row per combination of the exact run, read with xarray alone (not the explorer)."""
+    """One row per combination of the exact run with an IMF peak, read with xarray alone (not
+    the explorer): a trusted peak, or (``over_mass_limit``, every forming level over the limit)
+    the unrestricted peak, whose values replace the peak columns there."""
     raw = xr.open_zarr(figure_runs["exact"], group="imf").load()
     table = raw.drop_dims("N").to_dataframe().reset_index()
-    return table[table["forms_planetesimals"].to_numpy(dtype=bool)].reset_index(drop=True)
+    over = table["in_budget"].to_numpy(dtype=bool) & table["over_mass_limit"].to_numpy(dtype=bool)
+    for peak, unrestricted in (
+        ("D_peak_km", "D_peak_unrestricted_km"),
+        ("Mdot_ratio", "Mdot_ratio_unrestricted"),
+        ("N_peak", "N_peak_unrestricted"),
+    ):
+        table.loc[over, peak] = table.loc[over, unrestricted]
+    table["over_mass_limit"] = over
+    keep = table["forms_planetesimals"].to_numpy(dtype=bool) | over
+    return table[keep].reset_index(drop=True)
 
 
 def test_page_loads_offline_without_errors_and_is_not_blank(exact_page, exact_table, tmp_path):
@@ -208,9 +219,11 @@ def test_band_and_mass_limit_options_show_the_stores_count(exact_page, exact_tab
     ratio = t["Mdot_ratio"].to_numpy()
     over = t["over_mass_limit"].to_numpy(dtype=bool)
     # Since evaluation version 2 a combination whose clumps all lie over the mass-loading limit
-    # has no peak, so the drawn table holds such points only for older stores; hiding them must
-    # leave exactly the others either way.
-    assert over.sum() < len(t)
+    # has no peak: it is drawn at its unrestricted peak, apart, and hiding those leaves exactly
+    # the others (the fixture has such combinations)
+    assert 0 < over.sum() < len(t)
+    assert p.shown() == len(t)  # shown by default
+    assert sorted(p.column(MODEL_NAMES["points"], "over")).count("yes") == over.sum()
     p.set_model(MODEL_NAMES["options"], "active", [])  # hide peaks above the limit
     assert p.shown() == int((~over).sum())
     assert set(p.column(MODEL_NAMES["points"], "over")) == {"no"}
@@ -227,12 +240,15 @@ def test_band_and_mass_limit_options_show_the_stores_count(exact_page, exact_tab
     p.set_model(MODEL_NAMES["band"], "value", [-2, 2])
 
 
-def _isolated_point(p: OpenPage) -> tuple[int, float, float]:
-    """The shown point farthest from every other (so the mouse hits it alone), inside the frame."""
+def _isolated_point(p: OpenPage, over: bool | None = None) -> tuple[int, float, float]:
+    """The shown point farthest from every other (so the mouse hits it alone), inside the frame;
+    with ``over``, only among the points over (True) or within (False) the mass-loading limit."""
     g = p.js(POINTS_ON_SCREEN)
     x, y = np.asarray(g["x"]), np.asarray(g["y"])
     left, top, right, bottom = g["frame"]
     inside = (x > left + 10) & (x < right - 10) & (y > top + 10) & (y < bottom - 10)
+    if over is not None:
+        inside &= (np.asarray(p.column(MODEL_NAMES["points"], "over")) == "yes") == over
     d = np.hypot(x[:, None] - x[None, :], y[:, None] - y[None, :])
     np.fill_diagonal(d, np.inf)
     score = np.where(inside, d.min(axis=1), -1.0)
@@ -246,9 +262,10 @@ def _selectors(p: OpenPage, k: int) -> dict:
     return {d: p.column(source, d)[k] for d in SELECTOR_DIMS}
 
 
-def test_hover_shows_the_points_parameters(exact_page, exact_table):
+@pytest.mark.parametrize("over", [False, True], ids=["trusted-peak", "over-the-limit"])
+def test_hover_shows_the_points_parameters(exact_page, exact_table, over):
     p = exact_page
-    k, x, y = _isolated_point(p)
+    k, x, y = _isolated_point(p, over)
     p.page.mouse.move(x - 40, y - 40)
     p.page.mouse.move(x, y, steps=5)
     tip = p.page.locator(".bk-tooltip-content").first
@@ -273,12 +290,16 @@ def test_hover_shows_the_points_parameters(exact_page, exact_table):
         assert re.search(rf"^{re.escape(label)}:\s*{re.escape(value)}$", text, re.M), (label, text)
     limit = "above the mass-loading limit" if row["over_mass_limit"] else "within the limit"
     assert limit in text
+    assert bool(row["over_mass_limit"]) == over
+    kind = "unrestricted (every forming level over the mass-loading limit)" if over else "trusted"
+    assert re.search(rf"^peak:\s*{re.escape(kind)}$", text, re.M), text
     p.page.mouse.move(5, 5)
 
 
-def test_clicking_a_point_loads_its_imf_from_the_store(exact_page, figure_runs):
+@pytest.mark.parametrize("over", [False, True], ids=["trusted-peak", "over-the-limit"])
+def test_clicking_a_point_loads_its_imf_from_the_store(exact_page, figure_runs, over):
     p = exact_page
-    k, x, y = _isolated_point(p)
+    k, x, y = _isolated_point(p, over)
     p.page.mouse.click(x, y)
     p.page.wait_for_function(
         "() => Bokeh.documents[0].get_model_by_name('explore-imf').data.D.length > 0"
@@ -296,7 +317,10 @@ def test_clicking_a_point_loads_its_imf_from_the_store(exact_page, figure_runs):
     # levels above the mass-loading limit are the hollow ones
     above = stored["Phibar"].values[drawn] > 100.0
     np.testing.assert_allclose(p.column("explore-imf-above", "I"), I_P[drawn][above], rtol=1e-6)
-    np.testing.assert_allclose(p.column("explore-imf-peak", "D"), [stored["D_peak_km"]], rtol=1e-12)
+    # the peak marked: the trusted one, or over the limit the unrestricted one
+    peak = stored["D_peak_unrestricted_km" if over else "D_peak_km"]
+    assert bool(stored["over_mass_limit"]) == over
+    np.testing.assert_allclose(p.column("explore-imf-peak", "D"), [peak], rtol=1e-12)
     assert p.column("explore-imf-errors", "D") == []  # exact: no error bars
     label = (
         f"St_L={sel['St_L']:g} alpha={sel['alpha']:g} F_rho={sel['F_rho']:g} "

@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+import xarray as xr
 
 from pipeline.model import nebula, thresholds
 from pipeline.model.constants import KM
@@ -116,6 +117,39 @@ def _plane_bytes(reader: RunReader, St_L: float, N: int, factor: int) -> tuple[n
     return q, top
 
 
+#: The stored peak variables of evaluation version 1, which there hold the unrestricted peak of a
+#: combination flagged ``over_mass_limit`` (that version kept the global peak and flagged it).
+_VERSION_1_PEAK = {
+    "D_peak_unrestricted_km": "D_peak_km",
+    "Mdot_ratio_unrestricted": "Mdot_ratio",
+    "N_peak_unrestricted": "N_peak",
+    "Phibar_peak_unrestricted": "Phibar_peak",
+}
+
+
+def _peak_values(peaks: xr.Dataset, results: xr.Dataset, over: np.ndarray) -> dict[str, np.ndarray]:
+    """Flat arrays (in ``SELECTOR_DIMS`` order) of the peak each point is drawn at: the trusted
+    peak, or where ``over`` (every forming level over the mass-loading limit, so no trusted peak)
+    the unrestricted one (docs/thresholds.md#peak-rule). ``I_P_peak`` and ``M_peak_g`` of the
+    latter are NaN here (taken from the levels later); ``r_p_cm`` is the stored radius, which
+    depends on the combination, not on its peak."""
+    out = {
+        name: np.asarray(peaks[name].values, dtype=np.float64).reshape(-1)
+        for name in ("D_peak_km", "Mdot_ratio", "N_peak", "Phibar_peak", "I_P_peak", "M_peak_g")
+    }
+    stored_r_p = results["r_p_cm"].load().transpose(*SELECTOR_DIMS)
+    out["r_p_cm"] = np.asarray(stored_r_p.values, dtype=np.float64).reshape(-1)
+    if not over.any():
+        return out
+    # evaluation version 2 stores the unrestricted peak; version 1 kept it as the stored peak
+    version_2 = all(name in peaks for name in _VERSION_1_PEAK)
+    for unrestricted, peak in _VERSION_1_PEAK.items():
+        stored = peaks[unrestricted] if version_2 else results[peak].load()
+        values = np.asarray(stored.transpose(*SELECTOR_DIMS).values, dtype=np.float64)
+        out[peak] = np.where(over, values.reshape(-1), out[peak])
+    return out
+
+
 def explorer_data(reader: RunReader) -> ExplorerData:
     """Everything the page embeds, read from a complete run (only the planes it needs)."""
     reader.require_complete()
@@ -124,15 +158,18 @@ def explorer_data(reader: RunReader) -> ExplorerData:
     peaks = reader.peaks().transpose(*SELECTOR_DIMS)
     shape = tuple(len(axes[d]) for d in SELECTOR_DIMS)
     index = np.meshgrid(*[np.arange(n) for n in shape], indexing="ij")
+    results = reader.results()
+    # a trusted peak, or (over_mass_limit) only the unrestricted one: drawn apart, hideable
+    over_all = np.asarray(peaks["over_mass_limit"].values, dtype=bool).reshape(-1)
+    peak_of = _peak_values(peaks, results, over_all)
     forms = np.asarray(peaks["forms"].values, dtype=bool).reshape(-1)
-    D_peak = np.asarray(peaks["D_peak_km"].values, dtype=np.float64).reshape(-1)
-    ratio = np.asarray(peaks["Mdot_ratio"].values, dtype=np.float64).reshape(-1)
+    D_peak, ratio = peak_of["D_peak_km"], peak_of["Mdot_ratio"]
     # the points that can be drawn on log axes: the same rule as `cascade plot peaks`
-    keep = forms & np.isfinite(D_peak) & np.isfinite(ratio) & (ratio > 0)
+    keep = (forms | over_all) & np.isfinite(D_peak) & np.isfinite(ratio) & (ratio > 0)
     rows = np.flatnonzero(keep)
 
     def flat(name: str, dtype: Any = np.float64) -> np.ndarray:
-        return np.asarray(peaks[name].values, dtype=dtype).reshape(-1)[rows]
+        return np.asarray(peak_of[name], dtype=dtype)[rows]
 
     idx = {d: index[k].reshape(-1)[rows] for k, d in enumerate(SELECTOR_DIMS)}
     value = {
@@ -140,10 +177,8 @@ def explorer_data(reader: RunReader) -> ExplorerData:
         for d in SELECTOR_DIMS
     }
     N_peak = flat("N_peak").astype(np.int64)
-    over = flat("over_mass_limit", bool)
+    over = over_all[rows]
     r_p = flat("r_p_cm")
-    M_peak = flat("M_peak_g")
-    results = reader.results()
     has_errors = "D_peak_km_stderr" in results and "Mdot_ratio_stderr" in results
     if has_errors:
         errs = results[["D_peak_km_stderr", "Mdot_ratio_stderr", "n_region_samples"]].load()
@@ -188,13 +223,20 @@ def explorer_data(reader: RunReader) -> ExplorerData:
         size = np.zeros(0)
 
     # per-level IMF of the forming combinations: the levels an IMF figure draws
-    lev_vars = ["I_P", "D_km", "Phibar"] + (["I_P_stderr"] if has_errors else [])
+    lev_vars = ["I_P", "D_km", "Phibar", "M_g"] + (["I_P_stderr"] if has_errors else [])
     lev = results[lev_vars].load().transpose(*SELECTOR_DIMS, "N")
     N_axis = np.asarray(lev["N"].values, dtype=np.int64)
     nN = N_axis.size
     I_P = np.asarray(lev["I_P"].values, dtype=np.float64).reshape(-1, nN)[rows]
     D_km = np.asarray(lev["D_km"].values, dtype=np.float64).reshape(-1, nN)[rows]
     Phibar = np.asarray(lev["Phibar"].values, dtype=np.float64).reshape(-1, nN)[rows]
+    I_P_peak, M_peak = flat("I_P_peak"), flat("M_peak_g")
+    if over.any():  # the unrestricted peak's probability and mass, from its level
+        unrestricted = np.flatnonzero(over)
+        at = np.searchsorted(N_axis, N_peak[unrestricted])
+        I_P_peak[unrestricted] = I_P[unrestricted, at]
+        M_g = np.asarray(lev["M_g"].values, dtype=np.float64).reshape(-1, nN)[rows]
+        M_peak[unrestricted] = M_g[unrestricted, at]
     drawn = np.isfinite(D_km) & np.isfinite(I_P) & (I_P > 0)
     counts = drawn.sum(axis=1)
     starts = np.concatenate(([0], np.cumsum(counts)[:-1])) if counts.size else counts
@@ -237,11 +279,15 @@ def explorer_data(reader: RunReader) -> ExplorerData:
         "Mdot_ratio": ratio[rows],
         "r_p_cm": r_p,
         "N_peak": N_peak.astype(np.int32),
-        "I_P_peak": flat("I_P_peak"),
+        "I_P_peak": I_P_peak,
         "Phibar_peak": flat("Phibar_peak"),
         "M_peak_g": M_peak,
         "clump_km": clump_km,
         "over": ["yes" if o else "no" for o in over],
+        "peak_kind": [
+            "unrestricted (every forming level over the mass-loading limit)" if o else "trusted"
+            for o in over
+        ],
         "marker": marker,
         "line_color": line_colour,
         "fill_color": fill_colour,
@@ -261,8 +307,9 @@ def explorer_data(reader: RunReader) -> ExplorerData:
             points[d] = value[d]
             points[f"{d}_text"] = [fmt(float(v)) for v in value[d]]
     points["r_p_text"] = [f"{v:.3g} cm" for v in r_p]
-    D_ses = D_se if has_errors else [None] * rows.size
-    M_ses = M_se if has_errors else [None] * rows.size
+    # the jackknife errors are those of the trusted peak: an unrestricted one has none
+    D_ses = [None if o or not has_errors else D_se[k] for k, o in enumerate(over)]
+    M_ses = [None if o or not has_errors else M_se[k] for k, o in enumerate(over)]
     points["D_text"] = [
         _se_text(v, s) + " km" for v, s in zip(points["D_peak_km"], D_ses, strict=True)
     ]
@@ -274,7 +321,11 @@ def explorer_data(reader: RunReader) -> ExplorerData:
     ]
     flags = []
     for k in range(rows.size):
-        words = ["peak above the mass-loading limit" if over[k] else "peak within the limit"]
+        words = [
+            "unrestricted peak above the mass-loading limit (no trusted peak: an extrapolation)"
+            if over[k]
+            else "peak within the limit"
+        ]
         r = points["Mdot_ratio"][k]
         inside = band_lo <= r <= band_hi
         words.append(f"rate {'inside' if inside else 'outside'} {fmt(band_lo)}..{fmt(band_hi)}")

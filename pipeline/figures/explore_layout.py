@@ -72,7 +72,9 @@ def _provenance_html(data: ExplorerData) -> str:
         "model. Each point is one combination that forms planetesimals: its IMF peak diameter "
         "against its production rate over the goal; colour F_rho, marker A/A_o, fill F_beta "
         "(largest filled, smallest nearly white), size particle radius; faint dotted points "
-        "are peaks above the mass-loading limit (extrapolations). Hover a point for its "
+        "are combinations whose every forming level is above the mass-loading limit, drawn at "
+        "their unrestricted peak (extrapolations; hide them with the check box). Hover a "
+        "point for its "
         "parameters, click it for its IMF and its joint PDF at the peak level with the "
         f"thresholds (plane block-summed to {nc} x {ns} bins of {step:.3g} decades, "
         f"{fmt(PLANE_DECADES)} decades below its maximum).</p>"
@@ -180,6 +182,7 @@ def build_layout(data: ExplorerData) -> Any:
         ("F_beta", "@F_beta_text"),
         ("threshold", "@threshold"),
         ("particle radius", "@r_p_text"),
+        ("peak", "@peak_kind"),
         ("D_peak", "@D_text"),
         ("Mdot_pa/Mdot_goal", "@M_text"),
         ("peak level N", "@N_peak"),
@@ -219,7 +222,9 @@ def build_layout(data: ExplorerData) -> Any:
         "x", "y", source=empty, marker="circle", size=9, line_color="#444444",
         line_dash="dotted", fill_alpha=0.2,
     )  # fmt: skip
-    legend_items.append(LegendItem(label="above the mass-loading limit", renderers=[r]))
+    legend_items.append(
+        LegendItem(label="unrestricted peak, above the mass-loading limit", renderers=[r])
+    )
     p.add_layout(Legend(items=legend_items, label_text_font_size="8pt"), "right")
 
     # IMF of the selected combination
