@@ -7,10 +7,12 @@ threads, tests and servers without a display and without leaking between calls.
 
 from __future__ import annotations
 
+import functools
 import io
 import os
 from pathlib import Path
 
+import matplotlib
 import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.axis import Axis
@@ -31,8 +33,31 @@ OKABE_ITO = ("#0072B2", "#E69F00", "#009E73", "#D55E00", "#CC79A7", "#56B4E9", "
 REPORT_WIDTH_PX = 1100
 
 
+@functools.cache
+def register_bundled_fonts() -> None:
+    """Make sure matplotlib's font manager knows the fonts matplotlib ships (DejaVu, and the
+    Computer Modern and STIX fonts mathtext falls back to), in memory, once per process.
+
+    The figures set no font family and no mathtext font set: they use matplotlib's defaults.
+    But the font cache in the user's cache directory is shared by every matplotlib of that
+    user, and one written by another installation may list only the system's fonts; matplotlib
+    rebuilds it only when a listed file is missing, so with such a cache every mathtext label
+    warns ``findfont: Font family ['cmss10'] not found`` (and the next ones) and is drawn with
+    fallbacks. Adding the missing bundled fonts restores exactly what a fresh cache holds.
+    """
+    from matplotlib import font_manager
+
+    manager = font_manager.fontManager
+    known = {Path(f.fname).resolve() for f in manager.ttflist}
+    bundled = Path(matplotlib.get_data_path(), "fonts", "ttf")
+    for path in sorted(bundled.glob("*.ttf")):
+        if path.resolve() not in known:
+            manager.addfont(str(path))
+
+
 def new_figure(width_in: float = 6.4, height_in: float = 4.8) -> Figure:
     """A fresh figure on its own Agg canvas (constrained layout)."""
+    register_bundled_fonts()
     fig = Figure(figsize=(width_in, height_in), layout="constrained")
     FigureCanvasAgg(fig)
     return fig
