@@ -1,18 +1,19 @@
 """``cascade explore``: one interactive, self-contained HTML page per run (Bokeh).
 
-Every combination that forms planetesimals is one point of ``D_peak`` [km] (horizontal, log)
-against ``Mdot_pa / Mdot_goal`` (vertical, log), with the conventions of ``cascade plot peaks``:
-colour ``F_rho``, marker ``A/A_o``, fill ``F_beta`` (the largest filled, the smallest faded to
-white), size by particle radius, the plausible band shaded. Peaks taken above the mass-loading
-limit (``over_mass_limit``, docs/variables.md#over-mass-limit) are drawn apart (faint, dotted
-outline) and can be hidden. Check boxes filter the points by every swept parameter and the
+Every combination with an IMF peak is one point of ``D_peak`` [km] (horizontal, log) against
+``Mdot_pa / Mdot_goal`` (vertical, log), with the conventions of ``cascade plot peaks``: colour
+``F_rho``, marker ``A/A_o``, fill ``F_beta`` (the largest filled, the smallest faded to white),
+size by particle radius, the plausible band shaded. A combination whose every forming level is
+above the mass-loading limit (``over_mass_limit``, docs/variables.md#over-mass-limit) has no
+trusted peak; it is drawn apart (faint, dotted outline) at its unrestricted peak and can be
+hidden. Check boxes filter the points by every swept parameter and the
 threshold variant; a slider moves the plausible band. Hovering shows a point's parameters and
 peak; selecting it draws its IMF (``I_P`` against ``D`` over levels, HC20 Fig. 2b) and the joint
 PDF of its ``St_L`` at its peak level with its three thresholds (HC20 Fig. 2a).
 
 The page is one file: Bokeh's scripts and styles are inlined (``bokeh.resources.INLINE``) and
 the data are embedded as binary arrays, so it opens from disk with no server and no network.
-What the page holds, per forming combination: its peak and parameters, its IMF over the levels
+What the page holds, per drawn combination: its peak and parameters, its IMF over the levels
 where ``I_P > 0``, and the thresholds at its peak level; per distinct ``(St_L, N_peak)``: the
 probability plane block-summed to at most :data:`PLANE_BINS` bins per axis and stored as the
 log10 density per decade squared in :data:`PLANE_DECADES` decades below its maximum, quantised

@@ -42,7 +42,8 @@ MARKERS = ("circle", "square", "triangle", "diamond", "inverted_triangle", "hex"
 
 @dataclass
 class ExplorerData:
-    """What the page embeds, as plain arrays (one row per forming combination in ``points``)."""
+    """What the page embeds, as plain arrays (one row per combination with an IMF peak, trusted
+    or unrestricted, in ``points``)."""
 
     points: dict[str, Any]
     levels: dict[str, np.ndarray]
@@ -222,7 +223,7 @@ def explorer_data(reader: RunReader) -> ExplorerData:
     else:
         size = np.zeros(0)
 
-    # per-level IMF of the forming combinations: the levels an IMF figure draws
+    # per-level IMF of the drawn combinations: the levels an IMF figure draws
     lev_vars = ["I_P", "D_km", "Phibar", "M_g"] + (["I_P_stderr"] if has_errors else [])
     lev = results[lev_vars].load().transpose(*SELECTOR_DIMS, "N")
     N_axis = np.asarray(lev["N"].values, dtype=np.int64)
@@ -346,7 +347,7 @@ def explorer_data(reader: RunReader) -> ExplorerData:
         )
     ]
     log.info(
-        "explorer data: %d forming combinations, %d levels, %d planes of %d^2 in %.2f s",
+        "explorer data: %d combinations with a peak, %d levels, %d planes of %d^2 in %.2f s",
         rows.size,
         levels["N"].size,
         len(pairs),

@@ -28,9 +28,9 @@ from pipeline.store.reader import SELECTOR_DIMS
 
 #: Bokeh model names, so tests and users can find the page's state.
 MODEL_NAMES = {
-    "combinations": "explore-combinations",  # every forming combination (not drawn)
+    "combinations": "explore-combinations",  # every drawable combination (not drawn)
     "points": "explore-points",  # the points shown after filtering
-    "levels": "explore-levels",  # per-level IMF values of every forming combination
+    "levels": "explore-levels",  # per-level IMF values of every drawable combination
     "planes": "explore-planes",  # the quantised probability planes
     "imf": "explore-imf",  # the selected combination's IMF (all drawn levels)
     "count": "explore-count",  # the Div that states how many points are shown
