@@ -100,7 +100,7 @@ test-oldest: | $(UV)
 docs: $(STAMP)
 	rm -rf build/docs
 	$(BIN)/sphinx-build -E -W --keep-going -n -q -c docs -b html . build/docs
-	$(BIN)/python -m pytest -q tests/test_docs_links.py tests/test_repo_self_contained.py
+	$(BIN)/python -m pytest -q tests/docs/test_docs_links.py tests/docs/test_repo_self_contained.py
 	@echo "documentation: build/docs/docs/index.html"
 
 bench: $(STAMP)

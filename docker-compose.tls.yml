@@ -7,7 +7,7 @@
 # own certificate and key and the CA's certificate, never the CA's key (certs/ca-key.pem makes
 # new certificates: keep it off the machines that run the stack). The scheduler's dashboard is
 # served over HTTPS with the scheduler's certificate (it has no login: keep its port private).
-# tests/test_tls.py runs these commands as real processes on 127.0.0.1.
+# tests/e2e/test_tls.py runs these commands as real processes on 127.0.0.1.
 version: "3.8"
 services:
   scheduler:

@@ -53,7 +53,7 @@ it open)
     ``E[e^x]`` exactly (and ``E[C S]``, which depends on ``Gamma``, too). It widens ``ln C`` by up
     to ``h^2/4`` per split, which is why it is only used where the kernel is below a bin anyway.
 
-  Measured against Monte-Carlo (tests/test_cross_validation.py), cloud in cell everywhere at
+  Measured against Monte-Carlo (tests/model/test_cross_validation.py), cloud in cell everywhere at
   0.01-decade bins was already detectable at level 10 with ~1e7 samples; the sampled kernels
   are not.
 * Level 0 is ``(C, S) = (1, 1)``, which with the default grid lies on a bin *edge*. The first split

@@ -1,0 +1,155 @@
+"""Layering (docs/README.md#layers): every rule of the layer diagram, checked on every module's
+imports.
+
+    cli  ──►  sweep  ──►  store
+                │           │
+                └──► model ◄┘
+
+Arrows point at what a layer may import. ``model`` is pure (no Dask, zarr, xarray), ``store``
+knows nothing about Dask scheduling, only the runner talks to the scheduler (``distributed``),
+nothing imports ``cli``, and validating a spec does not load numba. Imports inside functions and
+under ``TYPE_CHECKING`` count like any other.
+"""
+
+from __future__ import annotations
+
+import ast
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+PACKAGE = ROOT / "pipeline"
+ANY = ("*",)
+
+# layer: (pipeline layers it may import, third-party top-level modules it must not import).
+# One line per layer; a new layer (e.g. "pipeline.figures": (("pipeline.store",
+# "pipeline.model"), ("distributed",))) is one more line, and cli may import every layer.
+RULES: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
+    "pipeline.cli": (ANY, ()),
+    "pipeline.sweep": (("pipeline.store", "pipeline.model"), ()),
+    "pipeline.store": (("pipeline.model",), ("distributed",)),
+    "pipeline.figures": (
+        ("pipeline.analysis", "pipeline.store", "pipeline.model"),
+        ("distributed",),
+    ),
+    "pipeline.analysis": (("pipeline.store", "pipeline.model"), ("distributed",)),
+    "pipeline.model": ((), ("dask", "distributed", "zarr", "xarray")),
+}
+# The root package holds the version and a lazy `open_run`; every layer may import it.
+ROOT_PACKAGE = "pipeline"
+ROOT_MAY_IMPORT = ("pipeline.store",)
+# The only modules that talk to the Dask scheduler (docs/README.md#architecture: the runner, and the
+# cluster backends it connects through).
+SCHEDULER_MODULES = ("pipeline.sweep.runner", "pipeline.sweep.cluster")
+
+
+def module_name(path: Path) -> str:
+    rel = path.relative_to(ROOT).with_suffix("")
+    parts = rel.parts[:-1] if rel.name == "__init__" else rel.parts
+    return ".".join(parts)
+
+
+MODULES = {module_name(p): p for p in sorted(PACKAGE.rglob("*.py"))}
+
+
+def layer_of(module: str) -> str | None:
+    for layer in RULES:
+        if module == layer or module.startswith(layer + "."):
+            return layer
+    return None
+
+
+def imported_names(module: str) -> list[str]:
+    """Every module named by an import statement anywhere in ``module`` (relative ones resolved)."""
+    tree = ast.parse(MODULES[module].read_text())
+    is_package = MODULES[module].name == "__init__.py"
+    names: list[str] = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            names += [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = module.split(".")
+                base = base if is_package else base[:-1]
+                base = base[: len(base) - (node.level - 1)]
+                names.append(".".join([*base, *([node.module] if node.module else [])]))
+            elif node.module:
+                names.append(node.module)
+    return names
+
+
+def test_every_module_belongs_to_a_layer() -> None:
+    for module in MODULES:
+        assert module == ROOT_PACKAGE or layer_of(module), f"{module}: no rule in RULES"
+
+
+@pytest.mark.parametrize("module", sorted(MODULES))
+def test_imports_follow_the_layer_diagram(module: str) -> None:
+    layer = layer_of(module)
+    if layer is None:  # the root package
+        allowed, forbidden = ROOT_MAY_IMPORT, ()
+    else:
+        allowed, forbidden = RULES[layer]
+    for name in imported_names(module):
+        top = name.split(".")[0]
+        if top != ROOT_PACKAGE:
+            assert top not in forbidden, f"{module} imports {name}"
+            if top == "distributed":
+                assert module in SCHEDULER_MODULES, f"{module} talks to the scheduler ({name})"
+            continue
+        if name == ROOT_PACKAGE:
+            continue
+        target = layer_of(name)
+        assert target != "pipeline.cli", f"{module} imports the CLI ({name})"
+        if target == layer:
+            continue
+        assert allowed == ANY or target in allowed, f"{module} ({layer}) may not import {name}"
+
+
+def test_rules_match_the_diagram() -> None:
+    """The table itself: arrows only point down, and model is at the bottom."""
+    order = ["pipeline.cli", "pipeline.figures", "pipeline.analysis", "pipeline.sweep"]
+    order += ["pipeline.store", "pipeline.model"]
+    for layer, (allowed, _) in RULES.items():
+        if allowed == ANY:
+            continue
+        for target in allowed:
+            assert order.index(target) > order.index(layer), (layer, target)
+    assert RULES["pipeline.model"][0] == ()
+
+
+def _run(code: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=120, cwd=ROOT
+    )
+
+
+def test_importing_the_model_loads_no_storage_or_scheduler_and_prints_nothing() -> None:
+    model = sorted(m for m in MODULES if layer_of(m) == "pipeline.model")
+    forbidden = RULES["pipeline.model"][1]
+    imports = "; ".join(f"import {m}" for m in model)
+    out = _run(
+        f"import sys; {imports}; "
+        f"bad = [m for m in sys.modules if m.split('.')[0] in {forbidden!r}]; "
+        "assert not bad, bad"
+    )
+    assert out.returncode == 0, out.stderr
+    assert out.stdout == ""
+
+
+def test_validating_a_spec_does_not_load_numba() -> None:
+    out = _run(
+        "import sys; from pipeline.sweep.spec import load_spec; "
+        "[load_spec(p) for p in ('sweeps/quickstart.toml', 'sweeps/paper-inner.toml')]; "
+        "assert 'numba' not in sys.modules, sorted(m for m in sys.modules if 'numba' in m)"
+    )
+    assert out.returncode == 0, out.stderr
+
+
+def test_the_numba_free_check_can_fail() -> None:
+    """The probe above really sees numba when a module that compiles kernels is imported."""
+    out = _run("import sys, pipeline.model.montecarlo.sampler; assert 'numba' in sys.modules")
+    assert out.returncode == 0, out.stderr
