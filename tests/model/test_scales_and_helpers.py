@@ -17,7 +17,11 @@ from scipy import integrate, special
 
 from pipeline.model.arrays import f64
 from pipeline.model.constants import AU, M_SUN
-from pipeline.model.exact.lattice import DEFAULT_MARGIN_DECADES, default_margin_bins, increment_sigma
+from pipeline.model.exact.lattice import (
+    DEFAULT_MARGIN_DECADES,
+    default_margin_bins,
+    increment_sigma,
+)
 from pipeline.model.grid import BinGrid
 from pipeline.model.multipliers import level_from_scale_ratio, local_stokes_number, scale_ratio
 from pipeline.model.nebula import gas_density

@@ -55,4 +55,3 @@ def test_outdated_message_names_both_versions_and_the_command(tmp_path: Path) ->
     assert line.startswith(f"{store}: results of evaluation version 1, this code evaluates with ")
     assert f"version {EVALUATION_VERSION} (docs/thresholds.md#versions)" in line
     assert line.endswith(f"`cascade reevaluate {store}` (no solving)")
-
