@@ -1,4 +1,4 @@
-"""Shared fixtures: small sweep specs and a module-scoped embedded Dask cluster."""
+"""Shared fixtures: small sweep specs and one embedded Dask cluster for the session."""
 
 from __future__ import annotations
 
@@ -47,7 +47,10 @@ def small_spec_text(
     )
 
 
-@pytest.fixture(scope="module")
+# One embedded cluster for the whole session: starting one (2 worker processes that import the
+# package and load the compiled kernels) costs seconds on a loaded 2-core machine, and no test
+# that uses it changes it (tests that kill or restrict workers start clusters of their own).
+@pytest.fixture(scope="session")
 def dask_client():
     """The runner's embedded cluster: 2 single-threaded worker processes on 127.0.0.1."""
     from pipeline.sweep.runner import dask_client as embedded_client
@@ -81,20 +84,18 @@ only = {{ F_rho = [1] }}
 
 
 @pytest.fixture(scope="session")
-def figure_runs(tmp_path_factory):
+def figure_runs(tmp_path_factory, dask_client):
     """``{"montecarlo": store, "exact": store}``: finished tiny runs (read-only for tests)."""
-    from pipeline.sweep.runner import dask_client as embedded_client
     from pipeline.sweep.runner import run_sweep
     from pipeline.sweep.spec import parse_spec
 
     root = tmp_path_factory.mktemp("figure-runs")
     mc = "prune_level = 8\ncascades = 4000\nshards = 2\nseed = 3"
     stores = {}
-    with embedded_client(None, workers=2, threads_per_worker=1, memory_limit=None) as client:
-        for method, extra in (("montecarlo", mc), ("exact", "")):
-            text = FIGURE_RUN.format(name=f"fig-{method}", method=method, montecarlo=extra)
-            report = run_sweep(parse_spec(text), root, catalog_dir=root / "catalog", client=client)
-            stores[method] = report.store
+    for method, extra in (("montecarlo", mc), ("exact", "")):
+        text = FIGURE_RUN.format(name=f"fig-{method}", method=method, montecarlo=extra)
+        report = run_sweep(parse_spec(text), root, catalog_dir=root / "catalog", client=dask_client)
+        stores[method] = report.store
     return stores
 
 
@@ -152,18 +153,16 @@ def cluster_spec_text(name: str, cascades: int = 3200, shards: int = 4) -> str:
 
 
 @pytest.fixture(scope="session")
-def cluster_reference(tmp_path_factory):
+def cluster_reference(tmp_path_factory, dask_client):
     """Stores of cluster_spec_text at (cascades, shards) = (3200, 4) and (12000, 16), run on the
     embedded LocalCluster: what the SLURM and TLS runs must equal bit for bit. A spec's name
     is in no seed, so one reference serves every name."""
-    from pipeline.sweep.runner import dask_client as embedded_client
     from pipeline.sweep.runner import run_sweep
     from pipeline.sweep.spec import parse_spec
 
     d = tmp_path_factory.mktemp("cluster-reference")
     out = {}
-    with embedded_client(None, workers=2, threads_per_worker=1, memory_limit=None) as client:
-        for size in ((3200, 4), (12000, 16)):
-            spec = parse_spec(cluster_spec_text(f"ref-{size[1]}", *size))
-            out[size] = run_sweep(spec, d, catalog_dir=d / "catalog", client=client).store
+    for size in ((3200, 4), (12000, 16)):
+        spec = parse_spec(cluster_spec_text(f"ref-{size[1]}", *size))
+        out[size] = run_sweep(spec, d, catalog_dir=d / "catalog", client=dask_client).store
     return out

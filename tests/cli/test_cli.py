@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 
 from pipeline.cli import main
+from tests.cli_helpers import in_process
 from tests.conftest import small_spec_text
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -31,12 +32,22 @@ def test_validate_shipped_quickstart(capsys: pytest.CaptureFixture[str]) -> None
         (("bins = 64", "bins = 64\ncolour = 3"), "cascade.colour"),
     ],
 )
-def test_bad_spec_is_one_line_exit_2_and_writes_nothing(tmp_path: Path, edit, key) -> None:
+def test_bad_spec_is_one_line_exit_2_and_writes_nothing(
+    tmp_path: Path, edit, key, capsys, monkeypatch
+) -> None:
     spec = tmp_path / "bad.toml"
     spec.write_text(small_spec_text(name="bad").replace(*edit))
+    # the first case through the real console script, the others through main() in this
+    # process (what the script calls): two interpreter starts instead of ten
+    real = key == "cascade.levels"
+    monkeypatch.chdir(tmp_path)
     for command in (["validate", str(spec)], ["run", str(spec), "--store", str(tmp_path / "r")]):
-        out = subprocess.run(
-            [CASCADE, *command], capture_output=True, text=True, timeout=120, cwd=tmp_path
+        out = (
+            subprocess.run(
+                [CASCADE, *command], capture_output=True, text=True, timeout=120, cwd=tmp_path
+            )
+            if real
+            else in_process(command, capsys)
         )
         assert out.returncode == 2, out
         lines = out.stderr.strip().splitlines()

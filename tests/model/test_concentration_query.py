@@ -14,6 +14,7 @@ from pipeline.model import concentration
 from pipeline.model.concentration_query import concentration_at_scale, exact_c_marginal
 from pipeline.model.grid import BinGrid
 from pipeline.model.multipliers import beta_C
+from tests.cli_helpers import in_process
 from tests.exact_helpers import exact_level_probabilities
 
 CASCADE = str(Path(sys.executable).with_name("cascade"))
@@ -92,7 +93,7 @@ def test_cli_json() -> None:
         (["--ell-km", "1e9"], "larger than the largest eddy"),
     ],
 )
-def test_cli_bad_arguments(args: list[str], needle: str) -> None:
+def test_cli_bad_arguments(args: list[str], needle: str, capsys) -> None:
     base = {
         "--St-L": "0.04",
         "--alpha": "1e-3",
@@ -103,6 +104,9 @@ def test_cli_bad_arguments(args: list[str], needle: str) -> None:
     for k, v in zip(args[::2], args[1::2], strict=True):
         base[k] = v
     cmd = [CASCADE, "concentration"] + [x for kv in base.items() for x in kv]
-    out = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    if args[0] == "--alpha":  # one case through the real console script (as test_cli_json)
+        out = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    else:  # the others through main() in this process, what the script calls
+        out = in_process(cmd[1:], capsys)
     assert out.returncode == 2
     assert len(out.stderr.strip().splitlines()) == 1 and needle in out.stderr
