@@ -12,7 +12,7 @@ Writers, readers, figures and the analysis take these names from here; the combi
 dimensions are the model's (:data:`pipeline.model.combinations.COMBINATION_DIMS`), re-exported.
 Imports nothing heavier than the model's combination axes (numpy; no zarr, xarray or dask).
 :mod:`pipeline.figures.names` spells the selector names out instead, to keep ``cascade --help``
-free of numpy; tests/test_vocabulary.py holds the two equal.
+free of numpy; tests/store/test_vocabulary.py holds the two equal.
 """
 
 from __future__ import annotations
