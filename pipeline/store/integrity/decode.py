@@ -31,6 +31,7 @@ from pipeline.store.integrity.fingerprints import (
     file_fingerprint,
 )
 from pipeline.store.integrity.regions import has_manifest
+from pipeline.store.vocabulary import CASCADE_GROUP
 
 log = logging.getLogger(__name__)
 
@@ -207,7 +208,7 @@ def _region_context(store: Path, st_index: int) -> _Region | list[Damage] | None
             n_samples = np.asarray(_read(store, "cascade/n_samples")[st_index])
             under = np.asarray(_read(store, "cascade/underflow")[st_index])
             over = np.asarray(_read(store, "cascade/overflow")[st_index])
-            has_off = (store / "cascade" / "off_grid" / "zarr.json").exists()
+            has_off = (store / CASCADE_GROUP / "off_grid" / "zarr.json").exists()
             if has_off:
                 off = np.asarray(_read(store, "cascade/off_grid")[st_index])
             per_level = [n_samples, under, over] + ([off] if has_off else [])
@@ -217,7 +218,7 @@ def _region_context(store: Path, st_index: int) -> _Region | list[Damage] | None
         data = _read(store, name)
     except Exception as err:  # as verify_cascade_region reports it
         what = f"cannot read the region's per-level arrays ({type(err).__name__}: {err})"
-        return [Damage("cascade", st_index, St_L, None, what)]
+        return [Damage(CASCADE_GROUP, st_index, St_L, None, what)]
     layout = plane_layout(data)
     if layout is None:
         return None

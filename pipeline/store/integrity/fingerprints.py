@@ -13,6 +13,7 @@ import zarr
 
 from pipeline.store import zarr_io
 from pipeline.store.integrity.checksums import _RECORDED, GROUP, _chunk_file, _read
+from pipeline.store.vocabulary import CASCADE_GROUP, LEVEL_DIM, ST_L_DIM
 
 log = logging.getLogger(__name__)
 
@@ -78,7 +79,7 @@ def create_fingerprints(store: Path, n_St_L: int, n_levels: int) -> None:
         chunks=(1, n_levels),
         dtype=np.uint64,
         fill_value=0,
-        dimension_names=("St_L", "N"),
+        dimension_names=(ST_L_DIM, LEVEL_DIM),
         attributes={
             "long_name": "CRC-32C (+2^32) of each cube plane's shard file as stored; "
             "2^33: no file (the plane is all fill); 0: none recorded",
@@ -91,7 +92,7 @@ def create_fingerprints(store: Path, n_St_L: int, n_levels: int) -> None:
         chunks=(1,),
         dtype=np.uint64,
         fill_value=0,
-        dimension_names=("St_L",),
+        dimension_names=(ST_L_DIM,),
         attributes={
             "long_name": "CRC-32C (+2^32) of each St_L's per-level cascade chunk files as "
             "stored; 0: none recorded",
@@ -101,7 +102,7 @@ def create_fingerprints(store: Path, n_St_L: int, n_levels: int) -> None:
 
 
 def _cascade_method(store: Path) -> str:
-    return str(zarr_io.open_root(store, mode="r")["cascade"].attrs["method"])
+    return str(zarr_io.open_root(store, mode="r")[CASCADE_GROUP].attrs["method"])
 
 
 def _plane_name(method: str) -> str:
@@ -127,7 +128,7 @@ class _CubeFiles:
             (n, _read(store, f"cascade/{n}"))
             for n in _LEVEL_ARRAYS[method]
             # (off_grid: not in stores written before it was counted)
-            if (store / "cascade" / n / "zarr.json").exists()
+            if (store / CASCADE_GROUP / n / "zarr.json").exists()
         )
         return cls(store, method, name, _read(store, name), level_arrays)
 

@@ -19,6 +19,7 @@ from pipeline.store.integrity.checksums import (
     _error,
     content_checksum,
 )
+from pipeline.store.vocabulary import CASCADE_GROUP, IMF_GROUP, ST_L_DIM
 
 log = logging.getLogger(__name__)
 
@@ -33,7 +34,7 @@ log = logging.getLogger(__name__)
 # group: one entry per array (or group), each checked on its own.
 
 LAYOUT_ATTR = "layout_checksums"
-LAYOUT_GROUPS = ("cascade", "imf", GROUP)
+LAYOUT_GROUPS = (CASCADE_GROUP, IMF_GROUP, GROUP)
 _MUTABLE_GROUP_ATTRS = frozenset({zarr_io.COMPLETE_ATTR})  # written as regions complete
 
 
@@ -72,7 +73,7 @@ def is_written_once(arr: zarr.Array[Any]) -> bool:
     dims = tuple(getattr(arr.metadata, "dimension_names", None) or ())
     # (by name: a per-St_L table such as the stored-bytes fingerprints is filled region by
     # region, like the planes)
-    return "St_L" not in dims or (dims == ("St_L",) and arr.basename == "St_L")
+    return ST_L_DIM not in dims or (dims == (ST_L_DIM,) and arr.basename == ST_L_DIM)
 
 
 def _values_digest(values: np.ndarray) -> str:

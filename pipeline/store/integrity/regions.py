@@ -26,6 +26,7 @@ from pipeline.store.integrity.checksums import (
     montecarlo_plane_problem,
     plane_checksum,
 )
+from pipeline.store.vocabulary import CASCADE_GROUP, IMF_GROUP, LEVEL_DIM, ST_L_DIM
 
 log = logging.getLogger(__name__)
 _T = TypeVar("_T")
@@ -44,19 +45,19 @@ def create_manifest(
     ds = xr.Dataset(
         {
             CASCADE_CHECKSUM: (
-                ("St_L", "N"),
+                (ST_L_DIM, LEVEL_DIM),
                 da.zeros((n_st, n_lev), dtype=np.uint64, chunks=(1, n_lev)),
                 {"long_name": "CRC-32C (+2^32) of each cube plane and its per-level values"},
             ),
             IMF_CHECKSUM: (
-                ("St_L", "imf_variable"),
+                (ST_L_DIM, "imf_variable"),
                 da.zeros((n_st, n_var), dtype=np.uint64, chunks=(1, n_var)),
                 {"long_name": "CRC-32C (+2^32) of each imf variable's St_L region"},
             ),
         },
         coords={
             # ascending, as in the cube and imf groups: one position per St_L label in all three
-            "St_L": ("St_L", np.sort(np.asarray(St_L, dtype=np.float64)), {"units": "1"}),
+            ST_L_DIM: (ST_L_DIM, np.sort(np.asarray(St_L, dtype=np.float64)), {"units": "1"}),
             "N": ("N", np.asarray(levels, dtype=np.int64), {"units": "1"}),
             "imf_variable": (
                 "imf_variable",
@@ -96,7 +97,7 @@ def replace_imf_manifest(store: Path, imf_variables: Sequence[str]) -> None:
         chunks=(1, len(imf_variables)),
         dtype=np.uint64,
         fill_value=0,
-        dimension_names=("St_L", "imf_variable"),
+        dimension_names=(ST_L_DIM, "imf_variable"),
     )
     checksum.attrs["long_name"] = "CRC-32C (+2^32) of each imf variable's St_L region"
 
@@ -123,12 +124,14 @@ def verify_cascade_region(store: Path, st_index: int) -> list[Damage]:
     store = Path(store)
     St_L = float(np.asarray(_read(store, "cascade/St_L")[st_index]))
     levels = np.asarray(_read(store, "cascade/N")[:])
-    method = zarr_io.open_root(store, mode="r")["cascade"].attrs["method"]
+    method = zarr_io.open_root(store, mode="r")[CASCADE_GROUP].attrs["method"]
     manifest = has_manifest(store)
     out: list[Damage] = []
 
     def damage(k: int | None, what: str) -> None:
-        out.append(Damage("cascade", st_index, St_L, None if k is None else int(levels[k]), what))
+        out.append(
+            Damage(CASCADE_GROUP, st_index, St_L, None if k is None else int(levels[k]), what)
+        )
 
     recorded = None
     n_samples = under = over = off = np.zeros(0)
@@ -142,7 +145,7 @@ def verify_cascade_region(store: Path, st_index: int) -> list[Damage]:
             under = np.asarray(_read(store, "cascade/underflow")[st_index])
             over = np.asarray(_read(store, "cascade/overflow")[st_index])
             # stores written before off_grid was counted: only its bounds can be checked
-            has_off = (store / "cascade" / "off_grid" / "zarr.json").exists()
+            has_off = (store / CASCADE_GROUP / "off_grid" / "zarr.json").exists()
             if has_off:
                 off = np.asarray(_read(store, "cascade/off_grid")[st_index])
             per_level = [n_samples, under, over] + ([off] if has_off else [])
@@ -207,7 +210,7 @@ def _verify_imf_regions(store: Path, st_indices: Sequence[int]) -> list[Damage]:
     for j, (path, arr) in enumerate(zip(paths, opened, strict=True)):
         if isinstance(arr, Exception):  # its metadata is unreadable: every region is damaged
             what = f"{path}: cannot be opened ({_error(arr)})"
-            out += [Damage("imf", i, float(St_L[i]), None, what) for i in st_indices]
+            out += [Damage(IMF_GROUP, i, float(St_L[i]), None, what) for i in st_indices]
             continue
         values_read = next(read)
         # some chunk is undecodable: find which, region by region
@@ -215,18 +218,20 @@ def _verify_imf_regions(store: Path, st_indices: Sequence[int]) -> list[Damage]:
         for i in st_indices:
             want = recorded[i, j]
             if want == 0:
-                out.append(Damage("imf", i, float(St_L[i]), None, f"{path}: no checksum recorded"))
+                out.append(
+                    Damage(IMF_GROUP, i, float(St_L[i]), None, f"{path}: no checksum recorded")
+                )
                 continue
             try:
                 values = whole[i] if whole is not None else np.asarray(arr[i])
             except Exception as err:
                 what = f"{path}: chunk cannot be decoded ({type(err).__name__}: {err})"
-                out.append(Damage("imf", i, float(St_L[i]), None, what))
+                out.append(Damage(IMF_GROUP, i, float(St_L[i]), None, what))
                 continue
             if content_checksum(values) != want:
                 coords = (i,) + (0,) * (arr.ndim - 1)
                 what = _content_problem(store, path, arr, coords)
-                out.append(Damage("imf", i, float(St_L[i]), None, what))
+                out.append(Damage(IMF_GROUP, i, float(St_L[i]), None, what))
     # in region order, as verifying them one by one reports them
     return sorted(out, key=lambda d: d.st_index)
 
@@ -242,7 +247,7 @@ def raise_if_imf_damaged(store: Path) -> None:
     store = Path(store)
     if not has_manifest(store):
         return
-    done = zarr_io.completed_flags(store, "imf")
+    done = zarr_io.completed_flags(store, IMF_GROUP)
     damage = _verify_imf_regions(store, [int(i) for i in np.flatnonzero(done)])
     if damage:
         raise DamagedRunError(
@@ -255,9 +260,9 @@ def raise_if_imf_damaged(store: Path) -> None:
 def verify_store(store: Path) -> tuple[list[Damage], dict[str, np.ndarray]]:
     """Check every completed region of a run; return ``(damage, completion flags per group)``."""
     store = Path(store)
-    done = {g: zarr_io.completed_flags(store, g) for g in ("cascade", "imf")}
+    done = {g: zarr_io.completed_flags(store, g) for g in (CASCADE_GROUP, IMF_GROUP)}
     damage: list[Damage] = []
-    for i in np.flatnonzero(done["cascade"]):
+    for i in np.flatnonzero(done[CASCADE_GROUP]):
         damage += verify_cascade_region(store, int(i))
-    damage += _verify_imf_regions(store, [int(i) for i in np.flatnonzero(done["imf"])])
+    damage += _verify_imf_regions(store, [int(i) for i in np.flatnonzero(done[IMF_GROUP])])
     return damage, done

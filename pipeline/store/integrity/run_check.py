@@ -29,6 +29,7 @@ from pipeline.store.integrity.regions import (
     has_manifest,
     verify_cascade_region,
 )
+from pipeline.store.vocabulary import CASCADE_GROUP, IMF_GROUP
 
 log = logging.getLogger(__name__)
 
@@ -82,8 +83,8 @@ def verify_run(store: Path, *, quick: bool = False, threads: int | None = None) 
 
     t0 = time.perf_counter()
     store = Path(store)
-    done = {g: zarr_io.completed_flags(store, g) for g in ("cascade", "imf")}
-    regions = [int(i) for i in np.flatnonzero(done["cascade"])]
+    done = {g: zarr_io.completed_flags(store, g) for g in (CASCADE_GROUP, IMF_GROUP)}
+    regions = [int(i) for i in np.flatnonzero(done[CASCADE_GROUP])]
     check = RunCheck([], done, [], [], {})
     if threads is None:
         threads = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 2
@@ -122,7 +123,7 @@ def verify_run(store: Path, *, quick: bool = False, threads: int | None = None) 
                 ctx = contexts[i]
                 results = [f.result() for f in futures[i]]
                 per_region[i] = [
-                    Damage("cascade", i, ctx.St_L, int(ctx.levels[r.k]), what)
+                    Damage(CASCADE_GROUP, i, ctx.St_L, int(ctx.levels[r.k]), what)
                     for r in results
                     for what in r.damage
                 ]
@@ -136,7 +137,7 @@ def verify_run(store: Path, *, quick: bool = False, threads: int | None = None) 
             check.decoded.append(i)
     for i in regions:
         check.damage += per_region.get(i, [])
-    check.damage += _verify_imf_regions(store, [int(i) for i in np.flatnonzero(done["imf"])])
+    check.damage += _verify_imf_regions(store, [int(i) for i in np.flatnonzero(done[IMF_GROUP])])
     check.seconds = time.perf_counter() - t0
     return check
 
