@@ -75,7 +75,7 @@ def figure_and_axes(
     return fig, fig.add_subplot()
 
 
-def output_format(path: str | os.PathLike) -> str:
+def output_format(path: str | os.PathLike[str]) -> str:
     """The format of an output path by its extension; ``ValueError`` naming the allowed ones."""
     suffix = Path(path).suffix.lower()
     if suffix not in FORMATS:
@@ -84,7 +84,7 @@ def output_format(path: str | os.PathLike) -> str:
     return FORMATS[suffix]
 
 
-def write_atomically(path: str | os.PathLike, data: bytes) -> Path:
+def write_atomically(path: str | os.PathLike[str], data: bytes) -> Path:
     """Write ``data`` to ``path`` atomically (a temporary file beside it, then a rename), so a
     reader never sees half a page; returns the path."""
     path = Path(path)
@@ -97,7 +97,7 @@ def write_atomically(path: str | os.PathLike, data: bytes) -> Path:
     return path
 
 
-def save_figure(fig: Figure, path: str | os.PathLike) -> Path:
+def save_figure(fig: Figure, path: str | os.PathLike[str]) -> Path:
     """Write ``fig`` to ``path`` (format by extension) atomically: all of it or nothing."""
     path = Path(path)
     fmt = output_format(path)

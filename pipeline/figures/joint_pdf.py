@@ -48,7 +48,9 @@ def threshold_values(combination: Combination, N: int) -> dict[str, float]:
     }
 
 
-def _view(lo: float, hi: float, marks: list[float], grid_lo: float, grid_hi: float) -> tuple:
+def _view(
+    lo: float, hi: float, marks: list[float], grid_lo: float, grid_hi: float
+) -> tuple[float, float]:
     """log10 limits covering ``[lo, hi]`` and the threshold marks near it, inside the grid."""
     near = [m for m in marks if np.isfinite(m) and lo - 4.0 <= m <= hi + 4.0]
     a, b = min([lo, *near]) - 0.5, max([hi, *near]) + 0.5

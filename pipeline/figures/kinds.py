@@ -97,7 +97,7 @@ def kind_name(kind: str) -> str:
     return k
 
 
-def _values_text(values: Sequence) -> str:
+def _values_text(values: Sequence[Any]) -> str:
     return ", ".join(_show(v) for v in values)
 
 
@@ -342,7 +342,7 @@ def peaks_dataset(reader: RunReader, **given: Any) -> xr.Dataset:
     return peaks
 
 
-def _restriction_for_threshold_panels(reader: RunReader, given: dict[str, Any]) -> dict:
+def _restriction_for_threshold_panels(reader: RunReader, given: dict[str, Any]) -> dict[str, Any]:
     """HC20 Fig. 4 shows one ``(F_rho, A/A_o)`` pair: the pair with the most combinations that
     form in HC20's sense (ties: the first in the run's order), unless the user gave one."""
     peaks = reader.peaks(**given)

@@ -202,7 +202,7 @@ def _provenance(readers: dict[str, RunReader], code_version: str, code_revision:
 
 def write_paper(
     runs: Runs,
-    out_dir: str | os.PathLike,
+    out_dir: str | os.PathLike[str],
     *,
     started: float | None = None,
     code_version: str = "",

@@ -62,7 +62,7 @@ PANEL_TITLES = {"alpha": "alpha", THRESHOLD_DIM: "thresholds", ST_L_DIM: ST_L_DI
 _DIMS = SELECTOR_DIMS
 
 
-def _values(ds: xr.Dataset, dim: str) -> list:
+def _values(ds: xr.Dataset, dim: str) -> list[Any]:
     """Values of ``dim`` in ``ds`` (a dimension or a scalar coordinate), in stored order."""
     if dim not in ds.coords:
         return [None]
@@ -285,7 +285,7 @@ def peak_scatter_figure(
     pooled_St = panels != ST_L_DIM and len(St_all) > 1
     sizes = marker_sizes(St_all) if pooled_St else None
 
-    seen: dict[str, set] = {"F_rho": set(), "A_ratio": set(), "F_beta": set(), ST_L_DIM: set()}
+    seen: dict[str, set[Any]] = {"F_rho": set(), "A_ratio": set(), "F_beta": set(), ST_L_DIM: set()}
     for ax, value in zip(axes, panel_values, strict=False):
         sub = peaks.sel({panels: value}) if value is not None and panels in peaks.dims else peaks
         pts = peak_points(sub)

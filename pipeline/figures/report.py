@@ -301,7 +301,7 @@ def render_report(reader: RunReader) -> str:
     return "\n".join(parts)
 
 
-def write_report(reader: RunReader, path: str | os.PathLike) -> Path:
+def write_report(reader: RunReader, path: str | os.PathLike[str]) -> Path:
     """Render the report and write it to ``path`` atomically; returns the path."""
     return write_atomically(path, render_report(reader).encode("utf-8"))
 

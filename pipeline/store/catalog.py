@@ -19,7 +19,7 @@ import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from types import ModuleType
@@ -85,7 +85,7 @@ class CatalogEntry:
     def status(self) -> str:
         return self.latest.status
 
-    def run_in(self, store: str | os.PathLike) -> CatalogRun | None:
+    def run_in(self, store: str | os.PathLike[str]) -> CatalogRun | None:
         """The run registered for ``store`` (an absolute path), or None."""
         return next((r for r in self.runs if r.store == str(store)), None)
 
@@ -109,13 +109,13 @@ class CatalogEntry:
         return "\n".join(lines) + "\n"
 
 
-def catalog_dir(explicit: str | os.PathLike | None = None) -> Path:
+def catalog_dir(explicit: str | os.PathLike[str] | None = None) -> Path:
     if explicit is not None:
         return Path(explicit)
     return Path(os.environ.get(ENV_VAR, "catalog"))
 
 
-def check_directory(directory: str | os.PathLike | None = None) -> Path:
+def check_directory(directory: str | os.PathLike[str] | None = None) -> Path:
     """The catalog directory, refused (:class:`CatalogError`) when that path is not a directory
     (e.g. ``--catalog FILE``), before anything is created."""
     d = catalog_dir(directory)
@@ -135,11 +135,11 @@ def check_name(name: str) -> str:
     return name
 
 
-def entry_path(name: str, directory: str | os.PathLike | None = None) -> Path:
+def entry_path(name: str, directory: str | os.PathLike[str] | None = None) -> Path:
     return check_directory(directory) / f"{check_name(name)}.toml"
 
 
-def _missing(table: dict, keys: tuple[str, ...]) -> list[str]:
+def _missing(table: dict[str, Any], keys: tuple[str, ...]) -> list[str]:
     return [k for k in keys if k not in table]
 
 
@@ -167,7 +167,7 @@ def parse_entry(text: str, where: str) -> CatalogEntry:
     return CatalogEntry(**{f: str(data[f]) for f in ENTRY_FIELDS}, runs=runs)
 
 
-def read_entry(name: str, directory: str | os.PathLike | None = None) -> CatalogEntry:
+def read_entry(name: str, directory: str | os.PathLike[str] | None = None) -> CatalogEntry:
     path = entry_path(name, directory)
     if not path.exists():
         raise CatalogError(f"{path}: no run named {name!r} in the catalog")
@@ -178,7 +178,7 @@ def read_entry(name: str, directory: str | os.PathLike | None = None) -> Catalog
     return parse_entry(text, str(path))
 
 
-def write_entry(entry: CatalogEntry, directory: str | os.PathLike | None = None) -> Path:
+def write_entry(entry: CatalogEntry, directory: str | os.PathLike[str] | None = None) -> Path:
     """Write (atomically replace) the entry of ``entry.name``."""
     path = entry_path(entry.name, directory)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -202,7 +202,7 @@ def register_run(
     spec_hash: str,
     method: str,
     run: CatalogRun,
-    directory: str | os.PathLike | None = None,
+    directory: str | os.PathLike[str] | None = None,
 ) -> CatalogEntry:
     """Record ``run`` in the entry of ``name`` (creating it), keeping every other store listed.
 
@@ -224,7 +224,7 @@ def register_run(
     return entry
 
 
-def check_writable(directory: str | os.PathLike | None = None) -> None:
+def check_writable(directory: str | os.PathLike[str] | None = None) -> None:
     """Raise OSError (naming the directory) unless entries can be written into the catalog,
     so that a run fails before it creates anything rather than after."""
     d = check_directory(directory)
@@ -234,13 +234,13 @@ def check_writable(directory: str | os.PathLike | None = None) -> None:
     probe.unlink()
 
 
-def list_entries(directory: str | os.PathLike | None = None) -> list[CatalogEntry]:
+def list_entries(directory: str | os.PathLike[str] | None = None) -> list[CatalogEntry]:
     """The readable entries (a broken file is skipped here; :func:`scan_entries` names it)."""
     return scan_entries(directory)[0]
 
 
 def scan_entries(
-    directory: str | os.PathLike | None = None,
+    directory: str | os.PathLike[str] | None = None,
 ) -> tuple[list[CatalogEntry], list[tuple[Path, str]]]:
     """``(readable entries, [(path, why unreadable), ...])`` of the catalog directory."""
     d = check_directory(directory)
@@ -261,7 +261,7 @@ def _is_store(path: Path) -> bool:
     return path.is_dir() and (path / "zarr.json").exists()
 
 
-def resolve_store(name_or_path: str, directory: str | os.PathLike | None = None) -> Path:
+def resolve_store(name_or_path: str, directory: str | os.PathLike[str] | None = None) -> Path:
     """A store path from a path to a ``.zarr`` directory or a catalog name.
 
     For a name with several stores: the complete run that finished last; if none is complete,
@@ -339,7 +339,7 @@ def missing_parts(store: Path) -> list[str]:
 
 def open_run(
     name_or_path: str,
-    catalog_dir: str | os.PathLike | None = None,
+    catalog_dir: str | os.PathLike[str] | None = None,
     allow_incomplete: bool = False,
     verify: bool = True,
 ) -> xr.DataTree:
@@ -415,7 +415,7 @@ def _tree_bytes(path: Path) -> int:
     return sum(p.stat().st_size for p in path.rglob("*") if p.is_file())
 
 
-def plan_removal(name: str, directory: str | os.PathLike | None = None) -> RemovalPlan:
+def plan_removal(name: str, directory: str | os.PathLike[str] | None = None) -> RemovalPlan:
     """Check that run ``name`` may be removed and list what would go: every store its entry
     lists, with their shard directories and leftover templates.
 

@@ -102,7 +102,7 @@ def _attrs(long_name: str, description: str, units: str | None = "1") -> dict[st
     return out if units is None else {"units": units, **out}
 
 
-def plane_encoding(bins: int, dtype: np.dtype | type) -> dict:
+def plane_encoding(bins: int, dtype: np.dtype | type) -> dict[str, Any]:
     """Zarr encoding of a ``(St_L, N, bins, bins)`` variable of ``dtype``: one shard per plane
     (see above)."""
     edge = bins if bins <= PLANE_CHUNK else PLANE_CHUNK
@@ -129,7 +129,7 @@ def create_cube(
     n_st, n_lev, b = len(St_L), len(levels), grid.bins
     dims4 = (ST_L_DIM, LEVEL_DIM, LOG10_C_DIM, LOG10_S_DIM)
     chunks4 = (1, 1, b, b)
-    data_vars: dict[str, tuple] = {}
+    data_vars: dict[str, tuple[Any, ...]] = {}
     plane_var = "counts" if method == "montecarlo" else "probability"
     if method == "montecarlo":
         data_vars["counts"] = (
@@ -428,7 +428,7 @@ def copy_exact_levels(source: Path, store: Path, St_L: float) -> Iterator[tuple[
     _record_exact_region(store, i, off, stored_mass, checksums)
 
 
-def _read_plane(arr: zarr.Array, path: Path, leading: tuple[int, int]) -> np.ndarray:
+def _read_plane(arr: zarr.Array[Any], path: Path, leading: tuple[int, int]) -> np.ndarray:
     """Plane ``leading`` of ``arr``, whose shard file is ``path``: decoded directly when the
     array has the cube's layout (:func:`pipeline.store.integrity.decode_plane`, the values zarr
     reads at a fraction of its time), by zarr otherwise."""
@@ -477,7 +477,7 @@ def level_probabilities(store: Path, St_L: float) -> Iterator[tuple[int, np.ndar
             yield int(N), plane.astype(np.float64)
 
 
-def _shard_file(store: Path, arr: zarr.Array, leading: tuple[int, int]) -> Path:
+def _shard_file(store: Path, arr: zarr.Array[Any], leading: tuple[int, int]) -> Path:
     return Path(store) / arr.path / arr.metadata.encode_chunk_key((*leading, 0, 0))
 
 

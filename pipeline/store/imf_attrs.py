@@ -41,7 +41,7 @@ __all__ = [
 EVALUATION_VERSION_ATTR = "evaluation_version"
 
 
-def evaluation_version_of(imf_attrs: dict) -> int:
+def evaluation_version_of(imf_attrs: dict[str, Any]) -> int:
     """The evaluation version an ``imf`` group's results were computed with (1 when the group
     predates the record; :data:`pipeline.model.evaluation.EVALUATION_VERSION`)."""
     return int(imf_attrs.get(EVALUATION_VERSION_ATTR, 1))
@@ -79,7 +79,7 @@ def stored_forming_facts(ds: xr.Dataset) -> forming.FormingFacts:
     )
 
 
-def model_parameters_of(imf_attrs: dict) -> ModelParameters:
+def model_parameters_of(imf_attrs: dict[str, Any]) -> ModelParameters:
     """The model parameters an ``imf`` group records (``model_<key>`` attributes); keys it does
     not record take the value that version of the evaluation used (docs/thresholds.md)."""
     values: dict[str, Any] = {}

@@ -38,8 +38,11 @@ the 1e-6 the store promises. ``benchmarks/store_precision.py`` measures the stor
 
 from __future__ import annotations
 
+from typing import Any
+
 import numba
 import numpy as np
+import numpy.typing as npt
 
 __all__ = [
     "CELL_BITS",
@@ -62,7 +65,10 @@ assert ROUNDING_SHARE * SUFFIX_TOLERANCE >= 2.0**-23
 
 
 @numba.njit(cache=True)
-def _quantize(p, tolerance, share, cell_bits, out):  # pragma: no cover - compiled
+def _quantize(  # pragma: no cover - compiled
+    p: npt.NDArray[np.floating[Any]], tolerance: float, share: float, cell_bits: int,
+    out: npt.NDArray[np.float32],
+) -> bool:  # fmt: skip
     n0, n1 = p.shape
     bits = out.view(np.uint32)
     max_drop = 23 - cell_bits
@@ -178,7 +184,9 @@ def quantize_plane(
 
 
 @numba.njit(cache=True)
-def _worst_suffix(p, q):  # pragma: no cover - compiled
+def _worst_suffix(  # pragma: no cover - compiled
+    p: npt.NDArray[np.floating[Any]], q: npt.NDArray[np.floating[Any]]
+) -> float:
     n0, n1 = p.shape
     tail = np.zeros(n1)
     err = np.zeros(n1)

@@ -79,8 +79,8 @@ class RunReadError(ValueError):
 
 
 def open_reader(
-    name_or_path: str | os.PathLike,
-    catalog_dir: str | os.PathLike | None = None,
+    name_or_path: str | os.PathLike[str],
+    catalog_dir: str | os.PathLike[str] | None = None,
     *,
     require_complete: bool = True,
 ) -> RunReader:
@@ -118,7 +118,7 @@ class RunReader:
     summaries are small (one value per combination) and are loaded on first use.
     """
 
-    def __init__(self, store: str | os.PathLike) -> None:
+    def __init__(self, store: str | os.PathLike[str]) -> None:
         self.store = Path(store)
         self.attrs: dict[str, Any] = _root_attrs(self.store)
         # chunks=None: lazily indexed backend arrays; a .sel(...).values reads only the chunks
@@ -223,9 +223,9 @@ class RunReader:
         return BinGrid(int(a["bins"]), float(a["log10_min"]), float(a["log10_max"]))
 
     @cached_property
-    def axes(self) -> dict[str, tuple]:
+    def axes(self) -> dict[str, tuple[Any, ...]]:
         """Values of every selector dimension (``St_L`` and the nebula parameters)."""
-        out: dict[str, tuple] = {ST_L_DIM: self.St_L}
+        out: dict[str, tuple[Any, ...]] = {ST_L_DIM: self.St_L}
         for d in COMBINATION_DIMS:
             values = self._imf[d].values
             out[d] = (
@@ -313,7 +313,7 @@ class RunReader:
         for d, v in selectors.items():
             if d == LEVEL_DIM:
                 ok = int(v) in self.levels
-                values: Sequence = self.levels
+                values: Sequence[Any] = self.levels
             elif d in self.axes:
                 values = self.axes[d]
                 ok = v in values

@@ -279,7 +279,7 @@ def write_evaluation(
         integrity.record_imf_checksums(store, st_index, checksums)
 
 
-def summarize(store: Path) -> dict:
+def summarize(store: Path) -> dict[str, Any]:
     """A short summary of a finished run's results (with the error bars of a Monte-Carlo run).
 
     "Forming" is :func:`pipeline.model.forming.is_forming` (a rate in the plausible band); the
@@ -337,7 +337,7 @@ def summarize(store: Path) -> dict:
     return out
 
 
-def _error_summary(ds: xr.Dataset, forms: np.ndarray) -> dict:
+def _error_summary(ds: xr.Dataset, forms: np.ndarray) -> dict[str, Any]:
     """Relative standard errors of D_peak and Mdot_ratio over the combinations ``forms`` (the
     admissible peaks)."""
 
@@ -347,7 +347,7 @@ def _error_summary(ds: xr.Dataset, forms: np.ndarray) -> dict:
         with np.errstate(divide="ignore", invalid="ignore"):
             return np.asarray(se / np.abs(value))
 
-    def quantiles(x: np.ndarray) -> dict:
+    def quantiles(x: np.ndarray) -> dict[str, Any]:
         finite = x[np.isfinite(x)]
         if not finite.size:
             return {"median": None, "p90": None}

@@ -15,6 +15,7 @@ import json
 import logging
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 from pipeline.model.parameters import DEFAULT_PARAMETERS, ModelParameters
 
@@ -41,18 +42,18 @@ def utc_now() -> str:
     return _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
 
 
-def describe_code_version(v: dict) -> str:
+def describe_code_version(v: dict[str, Any]) -> str:
     return (
         f"{v.get('package_version', '?')} (git {str(v.get('git_revision', '?'))[:19]}, "
         f"sources {str(v.get('source_hash', '?'))[:12]})"
     )
 
 
-def engine_version_of(v: dict) -> str:
+def engine_version_of(v: dict[str, Any]) -> str:
     return f"{v.get('package_version', '?')}+src.{str(v.get('source_hash', '?'))[:16]}"
 
 
-def recorded_code_versions(attrs: dict) -> list[dict]:
+def recorded_code_versions(attrs: dict[str, Any]) -> list[dict[str, Any]]:
     """The code versions a store records (stores older than the record: the creating one)."""
     if "code_versions" in attrs:
         return list(json.loads(attrs["code_versions"]))
@@ -64,11 +65,13 @@ def recorded_code_versions(attrs: dict) -> list[dict]:
     ]
 
 
-def _same_version(recorded: dict, current: dict) -> bool:
+def _same_version(recorded: dict[str, Any], current: dict[str, Any]) -> bool:
     return all(recorded[k] == current[k] for k in current if k in recorded)
 
 
-def check_code_version(store: Path, attrs: dict, allow_mixed: bool) -> list[dict]:
+def check_code_version(
+    store: Path, attrs: dict[str, Any], allow_mixed: bool
+) -> list[dict[str, Any]]:
     """Refuse to resume ``store`` with code it does not record, unless ``allow_mixed``.
 
     Returns the versions the store records after this call (the current one appended when it
@@ -98,7 +101,7 @@ def provenance(
     seed: int | None,
     *,
     model: ModelParameters = DEFAULT_PARAMETERS,
-) -> dict:
+) -> dict[str, Any]:
     """Root attributes of a new run. ``model_parameters`` is the JSON of every model parameter
     the run used (defaults included), also when the spec has no ``[model]`` table."""
     return {
@@ -119,7 +122,7 @@ def provenance(
     }
 
 
-def read_attrs(store: Path) -> dict:
+def read_attrs(store: Path) -> dict[str, Any]:
     """The root attributes of a run store (raises RunStoreError if it is not one)."""
     store = Path(store)
     if not (store / "zarr.json").exists():
@@ -136,7 +139,7 @@ def read_attrs(store: Path) -> dict:
     return attrs
 
 
-def check_same_spec(store: Path, spec_hash: str) -> dict:
+def check_same_spec(store: Path, spec_hash: str) -> dict[str, Any]:
     """Refuse a store created by another spec; return its attributes otherwise."""
     attrs = read_attrs(store)
     if attrs[SPEC_HASH_ATTR] != spec_hash:
@@ -148,7 +151,7 @@ def check_same_spec(store: Path, spec_hash: str) -> dict:
     return attrs
 
 
-def create_root(store: Path, attrs: dict) -> None:
+def create_root(store: Path, attrs: dict[str, Any]) -> None:
     """Create the root group with the run's provenance (fails if the path exists)."""
     import zarr
 

@@ -21,6 +21,7 @@ import os
 import sys
 import uuid
 from pathlib import Path
+from typing import Any
 
 import google_crc32c
 import numcodecs
@@ -44,7 +45,7 @@ def _is_little_bytes(codec: object) -> bool:
     return endian is None or endian.value == "little"
 
 
-def _layout(array: zarr.Array) -> tuple[ShardingCodec, numcodecs.Blosc] | None:
+def _layout(array: zarr.Array[Any]) -> tuple[ShardingCodec, numcodecs.Blosc] | None:
     """The sharding codec and the blosc compressor of ``array`` if :func:`write_shard` can write
     it directly, else None (zarr writes it)."""
     store = array.store
@@ -88,7 +89,7 @@ def _layout(array: zarr.Array) -> tuple[ShardingCodec, numcodecs.Blosc] | None:
     return sharding, compressor
 
 
-def _shard_shape(array: zarr.Array) -> tuple[int, ...]:
+def _shard_shape(array: zarr.Array[Any]) -> tuple[int, ...]:
     """The shape of one shard of ``array`` (of one chunk if it is not sharded)."""
     return tuple(array.shards if array.shards is not None else array.chunks)
 
@@ -139,7 +140,7 @@ def _shard_bytes(
     return b"".join([*pieces, index_bytes, crc])
 
 
-def write_shard(array: zarr.Array, shard_coords: tuple[int, ...], data: np.ndarray) -> None:
+def write_shard(array: zarr.Array[Any], shard_coords: tuple[int, ...], data: np.ndarray) -> None:
     """Write ``data`` as the whole shard ``shard_coords`` of ``array`` (same result as
     ``array[region] = data`` for the shard's region, clipped to the array's shape).
 
@@ -186,7 +187,7 @@ def write_shard(array: zarr.Array, shard_coords: tuple[int, ...], data: np.ndarr
         raise
 
 
-def write_plane(array: zarr.Array, leading: tuple[int, ...], plane: np.ndarray) -> None:
+def write_plane(array: zarr.Array[Any], leading: tuple[int, ...], plane: np.ndarray) -> None:
     """``array[leading] = plane`` for the trailing plane of ``array`` at index ``leading``;
     through :func:`write_shard` when that plane is exactly one shard (the cube's layout), by
     zarr otherwise."""

@@ -40,7 +40,7 @@ def consolidate(store: Path) -> None:
 Mode = Literal["r", "r+", "a", "w", "w-"]
 
 
-def open_array(store: Path, path: str, mode: Mode = "r+") -> zarr.Array:
+def open_array(store: Path, path: str, mode: Mode = "r+") -> zarr.Array[Any]:
     """Open one array of the store by its path inside the store (e.g. ``cascade/counts``)."""
     return zarr.open_array(str(store), path=path, mode=mode)
 
@@ -109,7 +109,7 @@ def open_root(store: Path, mode: Mode = "r+") -> zarr.Group:
     return zarr.open_group(str(store), mode=mode, use_consolidated=False)
 
 
-def member_array(group: zarr.Group, path: str) -> zarr.Array:
+def member_array(group: zarr.Group, path: str) -> zarr.Array[Any]:
     """The array at ``path`` inside ``group`` (``TypeError`` if it is a group)."""
     member = group[path]
     if not isinstance(member, zarr.Array):

@@ -484,7 +484,7 @@ def _execute(
     if todo:
         _warm_workers(client, plan, emit)
     totals = StageCounts()
-    futures: dict[str, Future] = {}
+    futures: dict[str, Future[Any]] = {}
     tasks_by_key: dict[str, Task] = {}
     t0 = time.perf_counter()
     for task in todo:

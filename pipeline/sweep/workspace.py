@@ -9,6 +9,7 @@ from __future__ import annotations
 import shutil
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from pipeline.store import (
     catalog,
@@ -102,7 +103,7 @@ def prepare_store(plan: Plan, store: Path, catalog_dir: str | Path | None) -> st
     return str(attrs["created"])
 
 
-def write_template(plan: Plan, path: Path, attrs: dict) -> None:
+def write_template(plan: Plan, path: Path, attrs: dict[str, Any]) -> None:
     """Write the whole template of ``plan``'s store at ``path`` (which must not exist): root
     attributes ``attrs``, the cube and imf groups, the integrity manifest (with the checksums of
     every array's metadata and coordinate values), consolidated metadata."""
