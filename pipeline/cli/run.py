@@ -8,7 +8,11 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from pipeline.cli.cluster_options import _add_cluster_flags, _check_resources, _cluster_flags
+from pipeline.cli.cluster_options import (
+    _add_local_and_backend_flags,
+    _check_resources,
+    _cluster_flags,
+)
 from pipeline.cli.errors import EXIT_ENVIRONMENT, fail
 from pipeline.cli.progress import ProgressPrinter
 from pipeline.cli.sigterm import SigtermGuard, Terminated
@@ -34,13 +38,16 @@ def add_parser(sub: Subcommands) -> None:
         metavar="DIR",
         help="directory of run stores; the run goes to DIR/<name>.zarr (default: results)",
     )
-    r.add_argument(
-        "--catalog",
-        default=None,
-        metavar="DIR",
-        help="catalog directory to register the run in (default: $CASCADE_CATALOG, else ./catalog)",
+    _add_local_and_backend_flags(
+        r,
+        before_backend=lambda: r.add_argument(
+            "--catalog",
+            default=None,
+            metavar="DIR",
+            help="catalog directory to register the run in (default: $CASCADE_CATALOG, else "
+            "./catalog)",
+        ),
     )
-    _add_cluster_flags(r)
     r.add_argument(
         "--allow-mixed-versions",
         action="store_true",

@@ -21,7 +21,7 @@ itself is imported only when settings are resolved.
 from __future__ import annotations
 
 import argparse
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Collection, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -434,10 +434,30 @@ def _check_backend(
 # ---------------------------------------------------------------- the command line
 
 
-def add_cluster_arguments(parser: argparse.ArgumentParser, sbatch: bool = False) -> None:
-    """Add a flag for every setting that has one; ``sbatch``: only those a SLURM client job
-    passes on to ``cascade run`` (no ``--cluster``: ``cascade sbatch`` is SLURM's)."""
-    for s in _flagged(sbatch):
+#: The flags of the embedded cluster and of a running scheduler, which ``cascade run --help``
+#: lists before its ``--catalog`` (the others follow it, from ``--cluster`` on).
+LOCAL_FLAG_SETTINGS = (
+    "workers", "threads_per_worker", "memory_limit", "scheduler", "connect_timeout",
+)  # fmt: skip
+#: The order of the flags in ``--help`` (the order the command line has always listed them in;
+#: the spec keys keep the schema's order).
+FLAG_ORDER = (
+    *LOCAL_FLAG_SETTINGS,
+    "backend", "jobs", "adapt", "queue", "account", "walltime", "cores", "memory", "interface",
+    "tls_ca_file", "tls_cert", "tls_key",
+)  # fmt: skip
+
+
+def add_cluster_arguments(
+    parser: argparse.ArgumentParser,
+    sbatch: bool = False,
+    names: Collection[str] | None = None,
+) -> None:
+    """Add a flag for every setting that has one (in :data:`FLAG_ORDER`); ``sbatch``: only those
+    a SLURM client job passes on to ``cascade run`` (no ``--cluster``: ``cascade sbatch`` is
+    SLURM's); ``names``: only these settings' flags."""
+    chosen = [s for s in _flagged(sbatch) if names is None or s.name in names]
+    for s in sorted(chosen, key=lambda s: FLAG_ORDER.index(s.name)):
         assert s.flag is not None
         parser.add_argument(
             s.flag,
