@@ -7,6 +7,7 @@ import json
 import sys
 from pathlib import Path
 
+import dask
 import numpy as np
 import xarray as xr
 import zarr
@@ -88,7 +89,10 @@ def test_reading_one_plane_reads_only_its_shard(tmp_path: Path) -> None:
     store, _ = exact_store(tmp_path)
     counting = lazy_read._counting_store(store)
     tree = xr.open_datatree(counting, engine="zarr", chunks={}, consolidated=False)
-    plane = tree["cascade"]["probability"].isel(St_L=1, N=2).values
+    # read in this process: the session's embedded cluster, once started by another test, is
+    # Dask's default, and its workers would read through copies of the counting store
+    with dask.config.set(scheduler="synchronous"):
+        plane = tree["cascade"]["probability"].isel(St_L=1, N=2).values
     assert plane.shape == (500, 500) and plane.any()
     chunk_keys = [k for k in counting.reads if k.startswith("cascade/probability/c/")]
     assert chunk_keys == ["cascade/probability/c/1/2/0/0"]
