@@ -5,7 +5,7 @@ resource check against the spec's limits, both derived from the one cluster-sett
 from __future__ import annotations
 
 import argparse
-from collections.abc import Callable, Collection
+from collections.abc import Collection
 from typing import TYPE_CHECKING, Any
 
 from pipeline.cli.errors import UsageError
@@ -40,19 +40,6 @@ def _add_cluster_flags(
     from pipeline.sweep.cluster_settings import add_cluster_arguments
 
     add_cluster_arguments(p, sbatch=sbatch, names=names)
-
-
-def _add_local_and_backend_flags(
-    p: argparse.ArgumentParser, before_backend: Callable[[], object]
-) -> None:
-    """``cascade run``'s cluster flags: those of the embedded cluster and of a running scheduler,
-    then ``before_backend()`` (the run's other options), then the backend's (as ``--help`` has
-    always listed them)."""
-    from pipeline.sweep.cluster_settings import FLAG_ORDER, LOCAL_FLAG_SETTINGS
-
-    _add_cluster_flags(p, names=LOCAL_FLAG_SETTINGS)
-    before_backend()
-    _add_cluster_flags(p, names=[n for n in FLAG_ORDER if n not in LOCAL_FLAG_SETTINGS])
 
 
 def _cluster_flags(args: argparse.Namespace) -> dict[str, Any]:

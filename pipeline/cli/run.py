@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from pipeline.cli.cluster_options import (
-    _add_local_and_backend_flags,
+    _add_cluster_flags,
     _check_resources,
     _cluster_flags,
 )
@@ -17,6 +17,7 @@ from pipeline.cli.errors import EXIT_ENVIRONMENT, fail
 from pipeline.cli.progress import ProgressPrinter
 from pipeline.cli.sigterm import SigtermGuard, Terminated
 from pipeline.cli.summaries import error_bar_line, forming_summary_lines
+from pipeline.sweep.cluster_settings import FLAG_ORDER, LOCAL_FLAG_SETTINGS
 
 if TYPE_CHECKING:
     from pipeline.cli.parser import Subcommands
@@ -38,16 +39,16 @@ def add_parser(sub: Subcommands) -> None:
         metavar="DIR",
         help="directory of run stores; the run goes to DIR/<name>.zarr (default: results)",
     )
-    _add_local_and_backend_flags(
-        r,
-        before_backend=lambda: r.add_argument(
-            "--catalog",
-            default=None,
-            metavar="DIR",
-            help="catalog directory to register the run in (default: $CASCADE_CATALOG, else "
-            "./catalog)",
-        ),
+    # the embedded cluster's and a running scheduler's flags, --catalog, then the backend's: the
+    # order --help has always listed them in
+    _add_cluster_flags(r, names=LOCAL_FLAG_SETTINGS)
+    r.add_argument(
+        "--catalog",
+        default=None,
+        metavar="DIR",
+        help="catalog directory to register the run in (default: $CASCADE_CATALOG, else ./catalog)",
     )
+    _add_cluster_flags(r, names=[n for n in FLAG_ORDER if n not in LOCAL_FLAG_SETTINGS])
     r.add_argument(
         "--allow-mixed-versions",
         action="store_true",

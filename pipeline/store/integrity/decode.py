@@ -30,7 +30,7 @@ from pipeline.store.integrity.fingerprints import (
     _read_file,
     file_fingerprint,
 )
-from pipeline.store.integrity.regions import has_manifest
+from pipeline.store.integrity.regions import has_manifest, read_per_level_arrays
 from pipeline.store.vocabulary import CASCADE_GROUP
 
 log = logging.getLogger(__name__)
@@ -196,25 +196,15 @@ def _region_context(store: Path, st_index: int) -> _Region | list[Damage] | None
     levels = np.asarray(_read(store, "cascade/N")[:])
     method = _cascade_method(store)
     name = _plane_name(method)
-    n_samples = under = over = off = np.zeros(0)
-    has_off = True
     try:
         recorded = (
             np.asarray(_read(store, f"{GROUP}/{CASCADE_CHECKSUM}")[st_index])
             if has_manifest(store)
             else None
         )
-        if method == "montecarlo":
-            n_samples = np.asarray(_read(store, "cascade/n_samples")[st_index])
-            under = np.asarray(_read(store, "cascade/underflow")[st_index])
-            over = np.asarray(_read(store, "cascade/overflow")[st_index])
-            has_off = (store / CASCADE_GROUP / "off_grid" / "zarr.json").exists()
-            if has_off:
-                off = np.asarray(_read(store, "cascade/off_grid")[st_index])
-            per_level = [n_samples, under, over] + ([off] if has_off else [])
-        else:
-            off = np.asarray(_read(store, "cascade/off_grid_probability")[st_index])
-            per_level = [off]
+        n_samples, under, over, off, has_off, per_level = read_per_level_arrays(
+            store, st_index, method
+        )
         data = _read(store, name)
     except Exception as err:  # as verify_cascade_region reports it
         what = f"cannot read the region's per-level arrays ({type(err).__name__}: {err})"

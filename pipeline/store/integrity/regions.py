@@ -6,7 +6,7 @@ from __future__ import annotations
 import logging
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TypeVar
+from typing import NamedTuple, TypeVar
 
 import numpy as np
 import zarr
@@ -119,12 +119,39 @@ def record_imf_checksums(store: Path, st_index: int, checksums: dict[str, np.uin
     arr[st_index] = np.array([checksums[n] for n in names], dtype=np.uint64)
 
 
+class PerLevelArrays(NamedTuple):
+    """A cube region's per-level arrays, as its mass identities and checksums use them."""
+
+    n_samples: np.ndarray  # Monte Carlo: samples, under- and overflow per level (else empty)
+    under: np.ndarray
+    over: np.ndarray
+    off: np.ndarray  # Monte Carlo: off-grid counts; exact: off-grid probability
+    has_off: bool  # False for Monte-Carlo stores written before off_grid was counted
+    arrays: list[np.ndarray]  # the ones entering the plane checksum, in its order
+
+
+def read_per_level_arrays(store: Path, st_index: int, method: str) -> PerLevelArrays:
+    """The per-level arrays of region ``st_index`` (raises if one cannot be read)."""
+    empty = np.zeros(0)
+    if method == "montecarlo":
+        n_samples = np.asarray(_read(store, "cascade/n_samples")[st_index])
+        under = np.asarray(_read(store, "cascade/underflow")[st_index])
+        over = np.asarray(_read(store, "cascade/overflow")[st_index])
+        # stores written before off_grid was counted: only its bounds can be checked
+        has_off = (store / CASCADE_GROUP / "off_grid" / "zarr.json").exists()
+        off = np.asarray(_read(store, "cascade/off_grid")[st_index]) if has_off else empty
+        arrays = [n_samples, under, over] + ([off] if has_off else [])
+        return PerLevelArrays(n_samples, under, over, off, has_off, arrays)
+    off = np.asarray(_read(store, "cascade/off_grid_probability")[st_index])
+    return PerLevelArrays(empty, empty, empty, off, True, [off])
+
+
 def verify_cascade_region(store: Path, st_index: int) -> list[Damage]:
     """Mass identity and checksum of every plane of one ``St_L`` of the cube."""
     store = Path(store)
     St_L = float(np.asarray(_read(store, "cascade/St_L")[st_index]))
     levels = np.asarray(_read(store, "cascade/N")[:])
-    method = zarr_io.open_root(store, mode="r")[CASCADE_GROUP].attrs["method"]
+    method = str(zarr_io.open_root(store, mode="r")[CASCADE_GROUP].attrs["method"])
     manifest = has_manifest(store)
     out: list[Damage] = []
 
@@ -134,25 +161,13 @@ def verify_cascade_region(store: Path, st_index: int) -> list[Damage]:
         )
 
     recorded = None
-    n_samples = under = over = off = np.zeros(0)
-    has_off = True
+    name = "cascade/counts" if method == "montecarlo" else "cascade/probability"
     try:
         if manifest:
             recorded = np.asarray(_read(store, f"{GROUP}/{CASCADE_CHECKSUM}")[st_index])
-        if method == "montecarlo":
-            name = "cascade/counts"
-            n_samples = np.asarray(_read(store, "cascade/n_samples")[st_index])
-            under = np.asarray(_read(store, "cascade/underflow")[st_index])
-            over = np.asarray(_read(store, "cascade/overflow")[st_index])
-            # stores written before off_grid was counted: only its bounds can be checked
-            has_off = (store / CASCADE_GROUP / "off_grid" / "zarr.json").exists()
-            if has_off:
-                off = np.asarray(_read(store, "cascade/off_grid")[st_index])
-            per_level = [n_samples, under, over] + ([off] if has_off else [])
-        else:
-            name = "cascade/probability"
-            off = np.asarray(_read(store, "cascade/off_grid_probability")[st_index])
-            per_level = [off]
+        n_samples, under, over, off, has_off, per_level = read_per_level_arrays(
+            store, st_index, method
+        )
         data = _read(store, name)
     except Exception as err:  # an undecodable per-St_L array: the whole region is damaged
         damage(None, f"cannot read the region's per-level arrays ({type(err).__name__}: {err})")
