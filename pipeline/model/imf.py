@@ -110,26 +110,71 @@ def _extend_suffix_sums(
 ) -> None:  # fmt: skip  # pragma: no cover - numba
     """Continue :func:`_suffix_sums` downwards: ``out`` holds rows ``>= row_done``; fill rows
     ``row_to .. row_done - 1`` by the same recurrence (so the same bits as filling all)."""
-    n_j = P.shape[1]
+    _extend_box_suffix_sums(P, C, out, 0, 0, row_done, row_to)
+
+
+@numba.njit(cache=True)
+def _extend_box_suffix_sums(
+    P: npt.NDArray[np.floating[Any]], C: npt.NDArray[np.float64], out: npt.NDArray[np.float64],
+    row0: int, col0: int, row_done: int, row_to: int,
+) -> None:  # fmt: skip  # pragma: no cover - numba
+    """:func:`_extend_suffix_sums` for the box of ``P`` whose first bin is ``(row0, col0)`` and
+    whose width is ``out.shape[1]``: ``out[i - row0, j - col0]`` is the sum over the box's rows
+    ``>= i`` of column ``j`` (``C`` is indexed by the row of ``P``). Rows ``row_to .. row_done
+    - 1`` are filled from row ``row_done``, which ``out`` holds."""
+    n_j = out.shape[1]
     for i in range(row_done - 1, row_to - 1, -1):
         ci = C[i]
+        r = i - row0
         for j in range(n_j):
-            p = np.float64(P[i, j])
-            out[i, j, 0] = out[i + 1, j, 0] + p
-            out[i, j, 1] = out[i + 1, j, 1] + ci * p
+            p = np.float64(P[i, col0 + j])
+            out[r, j, 0] = out[r + 1, j, 0] + p
+            out[r, j, 1] = out[r + 1, j, 1] + ci * p
+
+
+@numba.njit(cache=True)
+def _nonzero_box(
+    P: npt.NDArray[np.floating[Any]],
+) -> tuple[int, int, int, int]:  # pragma: no cover - numba
+    """``(row0, row_end, col0, col_end)``: the smallest box of ``P`` outside which every value
+    is zero (``-0.0`` is zero; NaN is not); ``(0, 0, 0, 0)`` for a plane of zeros."""
+    n_i, n_j = P.shape
+    cols = np.zeros(n_j, dtype=np.bool_)
+    row0, row_end = n_i, 0
+    for i in range(n_i):
+        row_any = False
+        for j in range(n_j):
+            nz = P[i, j] != 0
+            row_any |= nz
+            cols[j] |= nz
+        if row_any:
+            if row0 == n_i:
+                row0 = i
+            row_end = i + 1
+    if row_end == 0:
+        return 0, 0, 0, 0
+    col0, col_end = 0, n_j
+    while not cols[col0]:
+        col0 += 1
+    while not cols[col_end - 1]:
+        col_end -= 1
+    return row0, row_end, col0, col_end
 
 
 @numba.njit(cache=True)
 def _column_totals(
-    P: npt.NDArray[np.floating[Any]], C: npt.NDArray[np.float64]
-) -> npt.NDArray[np.float64]:  # pragma: no cover - numba
+    P: npt.NDArray[np.floating[Any]], C: npt.NDArray[np.float64],
+    row0: int, row_end: int, col0: int, col_end: int,
+) -> npt.NDArray[np.float64]:  # fmt: skip  # pragma: no cover - numba
     """Row 0 of :func:`_suffix_sums` (``sum_i P[i, j]`` and ``sum_i C_i P[i, j]``, summed from
-    the top down as there, so the same bits) without storing the other rows."""
-    n_i, n_j = P.shape
+    the top down as there) without storing the other rows, for a ``P`` that is zero outside the
+    box ``[row0, row_end) x [col0, col_end)``: the bins outside would add exact zeros, so
+    leaving them out gives the same bits as summing the whole grid."""
+    n_j = P.shape[1]
     out = np.zeros((2, n_j))
-    for i in range(n_i - 1, -1, -1):
+    for i in range(row_end - 1, row0 - 1, -1):
         ci = C[i]
-        for j in range(n_j):
+        for j in range(col0, col_end):
             p = np.float64(P[i, j])
             out[0, j] = out[0, j] + p
             out[1, j] = out[1, j] + ci * p
@@ -249,17 +294,22 @@ class LevelRegionIntegrator:
         self._c = np.ascontiguousarray(grid.centers)  # log10 C centres [decades]
         self._s = np.ascontiguousarray(grid.centers)  # log10 S centres [decades]
         self._C = np.power(10.0, self._c)  # C_i at the bin centres [-]
-        self._suffix = np.empty((grid.bins + 1, grid.bins, 2))
+        # one buffer for every level's suffix sums, laid out per level as the C-contiguous
+        # (rows + 1, columns, 2) array of that level's box (see prepare)
+        self._buffer = np.empty((grid.bins + 1) * grid.bins * 2)
         self.prepare(P)
 
     def prepare(self, P: ArrayLike) -> None:
         """Re-prepare this integrator, in place, for another level's grid ``P`` (same grid).
 
         Reusing the buffer across levels avoids allocating (and page-faulting) 64 MB per level
-        at 2000 bins, which otherwise costs more than the suffix sums themselves. The suffix
-        sums are filled lazily, from the top row down only as far as a region reaches
-        (:meth:`integrate`): the planetesimal-forming regions are high-C tails, so that is
-        typically the upper third to half of the rows. ``P`` is kept by reference until the
+        at 2000 bins, which otherwise costs more than the suffix sums themselves. The sums are
+        taken over the smallest box of bins outside which ``P`` is zero (a cascade level fills
+        about a third of the C rows and two thirds of the S columns at 2000 bins): the bins
+        outside would add exact zeros, so the sums have the same bits as over the whole grid,
+        for a fraction of the memory traffic. The suffix sums are filled lazily, from the
+        box's top row down only as far as a region reaches (:meth:`integrate`): the
+        planetesimal-forming regions are high-C tails. ``P`` is kept by reference until the
         next ``prepare`` and must not change meanwhile. Arrays returned by earlier
         :meth:`integrate` calls are independent and stay valid.
         """
@@ -269,26 +319,37 @@ class LevelRegionIntegrator:
         P = np.ascontiguousarray(P, dtype=P.dtype if P.dtype == np.float32 else np.float64)
         if P.shape != (self.grid.bins, self.grid.bins):
             raise ValueError(f"P must have shape {(self.grid.bins,) * 2}, got {P.shape}")
+        # (a NaN is not zero: it is inside the box)
+        row0, row_end, col0, col_end = (int(v) for v in _nonzero_box(P))
         # A NaN or inf anywhere in a column reaches that column's full sum, so checking the
         # 2 x bins totals (the bits of the suffix sums' row 0) is equivalent to checking all of P.
-        self._totals = _column_totals(P, self._C)
+        self._totals = _column_totals(P, self._C, row0, row_end, col0, col_end)
         if not np.isfinite(self._totals).all():
             raise ValueError("P must be finite (and its column sums representable)")
         self._P = P
+        self._box = (row0, row_end, col0)
+        n_rows, n_cols = row_end - row0, col_end - col0
+        self._suffix = self._buffer[: (n_rows + 1) * n_cols * 2].reshape(n_rows + 1, n_cols, 2)
         self._suffix[-1] = 0.0
-        self._row_done = self.grid.bins  # suffix rows >= this one are filled
+        self._row_done = row_end  # suffix rows >= this one (of the grid) are filled
 
-    def _suffix_from(self, row: int) -> np.ndarray:
-        """The suffix sums from ``row`` up (filled down to ``row`` first if needed)."""
+    def _suffix_from(self, row: int) -> tuple[np.ndarray, int]:
+        """The suffix sums of the box from grid row ``row`` up (filled down to it first if
+        needed), and the grid row they start at: ``row`` moved into the box's rows (the rows
+        below the box are zero, so their sums are its first row's; above it, zero)."""
+        row0, row_end, col0 = self._box
+        row = min(max(row, row0), row_end)
         if row < self._row_done:
-            _extend_suffix_sums(self._P, self._C, self._suffix, self._row_done, row)
+            _extend_box_suffix_sums(
+                self._P, self._C, self._suffix, row0, col0, self._row_done, row
+            )
             self._row_done = row
-        return self._suffix[row:]
+        return self._suffix[row - row0 :], row
 
     @property
     def nbytes(self) -> int:
         """Memory held by the prepared level [bytes]."""
-        return int(self._suffix.nbytes + self._c.nbytes + self._s.nbytes)
+        return int(self._buffer.nbytes + self._c.nbytes + self._s.nbytes)
 
     @property
     def total(self) -> float:
@@ -322,9 +383,11 @@ class LevelRegionIntegrator:
         shape, lm, l1, l2, ls = _log10_thresholds(mean_phi, phi1_over_S, phi2, s_min)
         # First S column with s_j >= log10 S_min (s sorted, 'left' = first index with s >= ls).
         j_start = np.searchsorted(self._s, ls, side="left").astype(np.int64)
-        row0 = int(_first_region_row(self._c, self._s, lm, l1, l2, j_start))
+        lowest = int(_first_region_row(self._c, self._s, lm, l1, l2, j_start))
+        suffix, row0 = self._suffix_from(lowest)
+        # the box's columns only: the others hold zeros and would add nothing
         total, moment = _region_sums_in_box(
-            self._suffix_from(row0), row0, 0, self._c, self._s, lm, l1, l2, j_start
+            suffix, row0, self._box[2], self._c, self._s, lm, l1, l2, j_start
         )
         mean_phi_flat = np.broadcast_to(np.asarray(mean_phi, dtype=np.float64), shape).ravel()
         phibar = _phibar(mean_phi_flat, total, moment)

@@ -205,6 +205,97 @@ def test_fast_matches_bruteforce_on_exact_diagonal_ties() -> None:
 
 
 # --------------------------------------------------------------------------------------------
+# Region integrals: the sums over the non-zero box are the whole grid's, bit for bit
+# --------------------------------------------------------------------------------------------
+
+
+def _whole_grid_integrals(
+    P: np.ndarray, grid: BinGrid, *inputs: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """The integrator's sums without the box: suffix sums of every bin of the grid, summed
+    from row 0, column 0 by the same kernel (what the integrator computed before the box)."""
+    from pipeline.model.imf import _log10_thresholds, _region_sums_in_box, _suffix_sums
+
+    _, lm, l1, l2, ls = _log10_thresholds(*inputs)
+    c = np.ascontiguousarray(grid.centers)
+    j_start = np.searchsorted(c, ls, side="left").astype(np.int64)
+    suffix = np.empty((grid.bins + 1, grid.bins, 2))
+    _suffix_sums(np.ascontiguousarray(P), np.power(10.0, c), suffix)
+    return _region_sums_in_box(suffix, 0, 0, c, c, lm, l1, l2, j_start)
+
+
+@st.composite
+def _boxed_levels(draw: st.DrawFn) -> tuple:
+    """Two planes of one grid, each zero (some of it -0.0) outside a box of its own, and
+    threshold inputs whose regions start below, inside and above the boxes."""
+    bins = draw(st.integers(3, 40))
+    grid = BinGrid(bins, -3.0, 3.0)
+    rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
+    planes = []
+    for _ in range(2):
+        r0, r1 = sorted(draw(st.integers(0, bins)) for _ in range(2))
+        c0, c1 = sorted(draw(st.integers(0, bins)) for _ in range(2))
+        P = np.where(rng.random((bins, bins)) < 0.5, -0.0, 0.0)
+        P[r0:r1, c0:c1] = rng.random((r1 - r0, c1 - c0))
+        dtype = draw(st.sampled_from([np.float32, np.float64]))
+        planes.append(P.astype(dtype))
+    K = draw(st.integers(1, 10))
+    inputs = (
+        10.0 ** rng.uniform(-3.0, 3.0, K),
+        np.where(rng.random(K) < 0.3, 0.0, 10.0 ** rng.uniform(-4.0, 4.0, K)),
+        np.where(rng.random(K) < 0.3, 0.0, 10.0 ** rng.uniform(-4.0, 4.0, K)),
+        np.where(rng.random(K) < 0.3, 0.0, 10.0 ** rng.uniform(-4.0, 4.0, K)),
+    )
+    return grid, planes, inputs
+
+
+@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(_boxed_levels())
+def test_box_sums_are_the_whole_grids_bits(case: tuple) -> None:
+    from pipeline.model.imf import _column_totals
+
+    grid, (P1, P2), inputs = case
+    C = np.power(10.0, np.ascontiguousarray(grid.centers))
+    fast = LevelRegionIntegrator(P1, grid)
+    for P in (P1, P2, P1):  # re-prepared: a smaller or larger box than the buffer's last
+        fast.prepare(P)
+        ip, Phibar = fast.integrate(*inputs)
+        total, moment = _whole_grid_integrals(P, grid, *inputs)
+        np.testing.assert_array_equal(ip, total)
+        ok = total != 0.0
+        np.testing.assert_array_equal(Phibar[ok], inputs[0][ok] * (moment[ok] / total[ok]))
+        assert np.isnan(Phibar[~ok]).all()
+        whole_columns = _column_totals(np.ascontiguousarray(P), C, 0, grid.bins, 0, grid.bins)
+        assert fast.total == float(whole_columns[0].sum())
+
+
+def test_nonzero_box() -> None:
+    from pipeline.model.imf import _nonzero_box
+
+    P = np.zeros((6, 5))
+    assert _nonzero_box(P) == (0, 0, 0, 0)
+    P[0, 4] = -0.0  # negative zero is zero
+    assert _nonzero_box(P) == (0, 0, 0, 0)
+    P[2, 1] = 1e-300
+    P[4, 3] = np.nan  # not zero: inside the box (and rejected by prepare)
+    assert _nonzero_box(P) == (2, 5, 1, 4)
+    assert _nonzero_box(np.ones((3, 3), dtype=np.float32)) == (0, 3, 0, 3)
+
+
+def test_plane_of_zeros_and_nan_outside_the_bulk() -> None:
+    grid = BinGrid(10, -1.0, 1.0)
+    fast = LevelRegionIntegrator(np.zeros((10, 10)), grid)
+    ip, Phibar = fast.integrate([1.0, 3.0], 0.0, [0.0, 1.0], 0.0)
+    np.testing.assert_array_equal(ip, [0.0, 0.0])
+    assert np.isnan(Phibar).all() and fast.total == 0.0
+    P = np.zeros((10, 10))
+    P[4:6, 4:6] = 1.0
+    P[9, 0] = np.nan  # far from the bulk: the box reaches it, and prepare refuses the plane
+    with pytest.raises(ValueError, match="finite"):
+        fast.prepare(P)
+
+
+# --------------------------------------------------------------------------------------------
 # Clump mass and planetesimal size
 # --------------------------------------------------------------------------------------------
 
