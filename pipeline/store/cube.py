@@ -52,11 +52,9 @@ import shutil
 import tempfile
 from collections.abc import Iterator, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import dask.array as da
 import numpy as np
-import xarray as xr
 import zarr
 from zarr.codecs import BloscCodec
 
@@ -71,6 +69,9 @@ from pipeline.store.vocabulary import (
     N_SAMPLES,
     ST_L_DIM,
 )
+
+if TYPE_CHECKING:
+    import xarray as xr
 
 GROUP = CASCADE_GROUP
 AXES = CUBE_AXES
@@ -126,6 +127,10 @@ def create_cube(
     store: Path, method: str, St_L: Sequence[float], levels: Sequence[int], grid: BinGrid
 ) -> None:
     """Write the cube's template (metadata, coordinates, no data) into ``store``."""
+    # (imported here: a worker's tasks need neither, and they take ~0.5 s to import)
+    import dask.array as da
+    import xarray as xr
+
     n_st, n_lev, b = len(St_L), len(levels), grid.bins
     dims4 = (ST_L_DIM, LEVEL_DIM, LOG10_C_DIM, LOG10_S_DIM)
     chunks4 = (1, 1, b, b)
@@ -342,14 +347,21 @@ def write_exact_region(
 
 
 def _record_exact_region(
-    store: Path, st_index: int, off: np.ndarray, stored_mass: np.ndarray, checksums: np.ndarray
+    store: Path,
+    st_index: int,
+    off: np.ndarray,
+    stored_mass: np.ndarray,
+    checksums: np.ndarray,
+    plane_fingerprints: np.ndarray | None = None,
 ) -> None:
-    """The per-level arrays of one written exact ``St_L`` region and its manifest checksums."""
+    """The per-level arrays of one written exact ``St_L`` region and its manifest checksums;
+    ``plane_fingerprints``: those of the plane files as just read back (else read here)."""
     zarr_io.open_array(store, f"{GROUP}/off_grid_probability")[st_index] = off
     zarr_io.open_array(store, f"{GROUP}/stored_mass")[st_index] = stored_mass
     if integrity.has_manifest(store):
         integrity.record_cascade_checksums(store, st_index, checksums)
-    integrity.record_written_region(store, st_index)  # the bytes just written, as stored
+    # the bytes just written, as stored
+    integrity.record_written_region(store, st_index, plane_fingerprints)
 
 
 def copy_exact_region(source: Path, store: Path, St_L: float) -> None:
@@ -364,11 +376,15 @@ def copy_exact_levels(source: Path, store: Path, St_L: float) -> Iterator[tuple[
 
     Where both stores encode the cube alike and hold ``St_L`` at the same position, each
     plane's shard file is copied as bytes (atomically: a temporary file renamed into place) and
-    then read back from ``store``; otherwise planes are decoded and re-encoded. Every plane
-    read back must pass the mass identity and, where ``source`` has an integrity manifest,
-    match the checksum recorded there; its checksum is recorded in ``store``'s manifest.
-    ``source`` is only read. Raises :class:`~pipeline.store.integrity.IntegrityError` naming
-    the source and the plane when a check fails.
+    then read back from ``store``; otherwise planes are decoded and re-encoded. A plane read
+    back whose bytes have the stored-bytes fingerprint ``source`` recorded for that plane,
+    from a region whose per-level files also have theirs, is the plane ``source``'s writer
+    checked: its mass and checksum are taken from ``source``'s record (the trust a resume gives
+    a fingerprint, docs/integrity-checks.md). Every other plane must pass the mass identity
+    on its decoded values and, where ``source`` has an integrity manifest, match the checksum
+    recorded there. Its checksum is recorded in ``store``'s manifest. ``source`` is only read.
+    Raises :class:`~pipeline.store.integrity.IntegrityError` naming the source and the plane
+    when a check fails.
 
     Yields ``(N_index, plane)`` after each plane is copied and checked: ``plane`` is what a
     reader of ``store`` decodes (float32), so a caller can evaluate it without reading the cube
@@ -393,31 +409,36 @@ def copy_exact_levels(source: Path, store: Path, St_L: float) -> Iterator[tuple[
                 i_src
             ]
         )
+    trusted = _trusted_fingerprints(source, i_src) if as_bytes and recorded is not None else None
     n_levels = dst.shape[1]
     stored_mass = np.zeros(n_levels, dtype=np.float64)
     checksums = np.zeros(n_levels, dtype=np.uint64)
+    copied = np.zeros(n_levels, dtype=np.uint64)  # fingerprints of the copied files
+    layout = integrity.plane_layout(dst)
     for k in range(n_levels):
+        known: tuple[float, np.uint64] | None = None
         if as_bytes:
             key = dst.metadata.encode_chunk_key((i, k, 0, 0))
-            src_file, dst_file = (
-                source / GROUP / "probability" / key,
-                store / GROUP / "probability" / key,
+            data = _copy_plane_file(
+                source / GROUP / "probability" / key, store / GROUP / "probability" / key
             )
-            if src_file.exists():  # (a plane all at the fill value has no file)
-                dst_file.parent.mkdir(parents=True, exist_ok=True)
-                fd, tmp = tempfile.mkstemp(dir=dst_file.parent, prefix=".copy-")
-                os.close(fd)
-                shutil.copyfile(src_file, tmp)
-                os.replace(tmp, dst_file)
-            elif dst_file.exists():  # (what zarr does when it writes an all-fill shard)
-                dst_file.unlink()
-            plane = _read_plane(dst, dst_file, (i, k))
+            copied[k] = fingerprint = integrity.file_fingerprint(data)
+            plane = (
+                np.asarray(dst[i, k])
+                if layout is None
+                else integrity.decode_plane(data, layout)[0]
+            )
+            if trusted is not None and recorded is not None and trusted[0][k] == fingerprint:
+                known = (float(trusted[1][k]), np.uint64(recorded[k]))
         else:
             plane = np.asarray(src[i_src, k])
             shard_write.write_plane(dst, (i, k), plane)
-        mass = float(plane.sum(dtype=np.float64))
+        if known is not None:  # the bytes source's writer checked: its record holds for them
+            mass, checksum = known
+        else:
+            mass = float(plane.sum(dtype=np.float64))
+            checksum = integrity.plane_checksum(plane, off[k])
         problem = integrity.exact_plane_problem(mass, float(off[k]), plane.dtype)
-        checksum = integrity.plane_checksum(plane, off[k])
         if problem is None and recorded is not None and recorded[k] != checksum:
             problem = "checksum differs from the one recorded there"
         if problem:
@@ -425,7 +446,36 @@ def copy_exact_levels(source: Path, store: Path, St_L: float) -> Iterator[tuple[
         stored_mass[k] = mass
         checksums[k] = checksum
         yield k, plane
-    _record_exact_region(store, i, off, stored_mass, checksums)
+    _record_exact_region(store, i, off, stored_mass, checksums, copied if as_bytes else None)
+
+
+def _trusted_fingerprints(source: Path, i_src: int) -> tuple[np.ndarray, np.ndarray] | None:
+    """The plane fingerprints ``source`` recorded for region ``i_src`` and its stored masses,
+    when its per-level files (masses and off-grid probabilities) still have the fingerprint
+    recorded with them; None otherwise (then every plane is decoded and checked)."""
+    record = integrity.recorded_fingerprints(source, i_src)
+    if record is None or not (source / GROUP / "stored_mass" / "zarr.json").exists():
+        return None
+    planes, level = record
+    if level == 0 or integrity.stored_level_fingerprint(source, i_src) != level:
+        return None
+    masses = np.asarray(zarr_io.open_array(source, f"{GROUP}/stored_mass", mode="r")[i_src])
+    # (0: no fingerprint recorded for that plane: it never equals a file's)
+    return planes, masses
+
+
+def _copy_plane_file(src_file: Path, dst_file: Path) -> bytes | None:
+    """Copy one plane's shard file atomically (a temporary file renamed into place) and return
+    the bytes read back from ``dst_file`` (None: the plane is all fill and has no file)."""
+    if src_file.exists():  # (a plane all at the fill value has no file)
+        dst_file.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=dst_file.parent, prefix=".copy-")
+        os.close(fd)
+        shutil.copyfile(src_file, tmp)
+        os.replace(tmp, dst_file)
+    elif dst_file.exists():  # (what zarr does when it writes an all-fill shard)
+        dst_file.unlink()
+    return _file_bytes(dst_file)
 
 
 def _read_plane(arr: zarr.Array[Any], path: Path, leading: tuple[int, int]) -> np.ndarray:
@@ -435,11 +485,15 @@ def _read_plane(arr: zarr.Array[Any], path: Path, leading: tuple[int, int]) -> n
     layout = integrity.plane_layout(arr)
     if layout is None:
         return np.asarray(arr[leading])
+    return integrity.decode_plane(_file_bytes(path), layout)[0]
+
+
+def _file_bytes(path: Path) -> bytes | None:
+    """The bytes of ``path``; None when it does not exist (a shard all at the fill value)."""
     try:
-        data: bytes | None = path.read_bytes()
+        return path.read_bytes()
     except FileNotFoundError:
-        data = None
-    return integrity.decode_plane(data, layout)[0]
+        return None
 
 
 def write_off_grid(store: Path, St_L: float, off_grid: np.ndarray) -> None:

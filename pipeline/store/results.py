@@ -16,9 +16,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-import dask.array as da
 import numpy as np
-import xarray as xr
 
 from pipeline.model import forming
 from pipeline.model.combinations import COMBINATION_DIMS, THRESHOLD_AXIS, CombinationGrid
@@ -38,6 +36,8 @@ from pipeline.store.imf_attrs import (  # re-exported: the results' evaluation r
 from pipeline.store.vocabulary import IMF_GROUP, LEVEL_DIM, ST_L_DIM
 
 if TYPE_CHECKING:  # (evaluation loads numba: only the evaluate task needs it)
+    import xarray as xr
+
     from pipeline.model.evaluation import StokesEvaluation
 
 GROUP = IMF_GROUP
@@ -178,6 +178,10 @@ def create_results(
     With ``error_groups >= 2`` the template also holds :data:`ERROR_VARIABLES`, each with an
     ``error_groups`` attribute (the ``G`` of the jackknife).
     """
+    # (imported here: a worker's tasks need neither, and they take ~0.5 s to import)
+    import dask.array as da
+    import xarray as xr
+
     comb_shape = combinations.shape
     n_st, n_lev = len(St_L), len(levels)
     data_vars: dict[str, tuple[Any, ...]] = {}
@@ -288,6 +292,8 @@ def summarize(store: Path) -> dict[str, Any]:
     excludes. ``smallest_forming_St_L`` per threshold variant gives the ``St_L``, how many
     forming combinations it rests on and, for a handful, their rates.
     """
+    import xarray as xr
+
     from pipeline.model import nebula
 
     ds = xr.open_zarr(str(store), group=GROUP, chunks=None)

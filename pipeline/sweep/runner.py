@@ -50,7 +50,8 @@ from pipeline.sweep.events import (
 )
 from pipeline.sweep.plan import Plan, ShardTask, StoreRegion, Task, make_plan, reuse_cube_regions
 from pipeline.sweep.spec import SweepSpec
-from pipeline.sweep.tasks import TaskOutcome, execute, warm_kernels
+from pipeline.sweep.tasks import TaskOutcome, execute
+from pipeline.sweep.warmup import KernelWarmup
 from pipeline.sweep.workspace import (
     Workspace,
     check_store,
@@ -200,16 +201,23 @@ def run_sweep(
         cluster.shared_storage(session.client, store.parent),
         store_lock.acquire(store),
     ):
-        report = _run_locked(
-            plan,
-            store,
-            work_dir,
-            catalog_dir,
-            session.client,
-            session.annotate(emit),
-            allow_mixed_versions,
-            reuse_cube,
-        )
+        session_emit = session.annotate(emit)
+        # the workers compile while the client writes the template and plans (warmup.py)
+        warmup = KernelWarmup.start(session.client, plan, session_emit)
+        try:
+            report = _run_locked(
+                plan,
+                store,
+                work_dir,
+                catalog_dir,
+                session.client,
+                session_emit,
+                allow_mixed_versions,
+                reuse_cube,
+                warmup,
+            )
+        finally:
+            warmup.cancel()  # (a no-op once it has been waited for)
     report.wall_s = time.perf_counter() - t_start
     return report
 
@@ -222,7 +230,8 @@ def _run_locked(
     client: Client,
     emit: Progress,
     allow_mixed_versions: bool,
-    reuse_cube: bool = True,
+    reuse_cube: bool,
+    warmup: KernelWarmup,
 ) -> RunReport:
     """The run, once the store's lock is held (the only code that writes status)."""
     spec = plan.spec
@@ -283,7 +292,7 @@ def _run_locked(
     run_store.set_status(store, "running")
     ws = Workspace(str(store), str(work_dir), spec.spec_hash, engines)
     try:
-        _execute(client, plan, ws, report, emit, engines)
+        _execute(client, plan, ws, report, emit, engines, warmup)
     except BaseException:
         _mark_interrupted(store, register)
         raise
@@ -415,35 +424,6 @@ def _reopen_damaged(store: Path, damage: list[integrity.Damage]) -> None:
             zarr_io.mark_incomplete(store, cube.GROUP, d.St_L)
 
 
-def _warm_workers(client: Client, plan: Plan, emit: Progress) -> None:
-    """Compile the kernels on every worker as a phase of its own (see ``warm_kernels``)."""
-    workers = list(client.scheduler_info().get("workers", {}))
-    if not workers:
-        return
-    emit(
-        PhaseStarted(
-            "compile",
-            f"compiling the {plan.method} and evaluation kernels on {len(workers)} worker(s) "
-            "(numba; seconds when cached, up to a minute the first time on a machine)",
-        )
-    )
-    t0 = time.perf_counter()
-    futures = [
-        client.submit(
-            warm_kernels,
-            plan.method,
-            plan.combinations,
-            key=f"warm-{plan.spec.spec_hash[:12]}-{k}",
-            workers=[w],
-            allow_other_workers=False,
-            pure=False,
-        )
-        for k, w in enumerate(workers)
-    ]
-    client.gather(futures)
-    emit(PhaseFinished("compile", time.perf_counter() - t0))
-
-
 def _finished_work(
     plan: Plan, ws: Workspace, engine_versions: tuple[str, ...]
 ) -> tuple[set[StoreRegion], set[str]]:
@@ -472,6 +452,7 @@ def _execute(
     report: RunReport,
     emit: Progress,
     engine_versions: tuple[str, ...],
+    warmup: KernelWarmup,
 ) -> None:
     from distributed import as_completed
 
@@ -482,7 +463,9 @@ def _execute(
     report.shards_found_on_disk = len(on_disk)
     report.shards_total = len(on_disk) + sum(isinstance(t, ShardTask) for t in todo)
     if todo:
-        _warm_workers(client, plan, emit)
+        warmup.wait()
+    else:
+        warmup.cancel()
     totals = StageCounts()
     futures: dict[str, Future[Any]] = {}
     tasks_by_key: dict[str, Task] = {}

@@ -97,7 +97,8 @@ def events_of(spec_text: str, tmp_path, client) -> list:
 def _check_stream(events: list, method: str) -> None:
     kinds = [type(e).__name__ for e in events]
     phases = [e.phase for e in events if isinstance(e, PhaseStarted)]
-    assert phases == ["template", "compile"]  # the client was given: no connect phase
+    # the client was given: no connect phase; the workers compile while the template is written
+    assert phases == ["compile", "template"]
     assert kinds.index("PhaseStarted") < kinds.index("RunStarted") < kinds.index("TasksSubmitted")
     compile_end = next(
         k for k, e in enumerate(events) if isinstance(e, PhaseFinished) and e.phase == "compile"

@@ -46,9 +46,9 @@ RULES: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
 ROOT_PACKAGE = "pipeline"
 # Modules every layer may import; they import no layer themselves (their RULES entry is empty).
 GROUND_FLOOR = ("pipeline.provenance",)
-# The only modules that talk to the Dask scheduler (docs/README.md#architecture: the runner, and the
-# cluster backends it connects through).
-SCHEDULER_MODULES = ("pipeline.sweep.runner", "pipeline.sweep.cluster")
+# The only modules that talk to the Dask scheduler (docs/README.md#architecture: the runner, its
+# kernel warm-up, and the cluster backends it connects through).
+SCHEDULER_MODULES = ("pipeline.sweep.runner", "pipeline.sweep.warmup", "pipeline.sweep.cluster")
 # The cluster package's modules: its sessions, their TLS, the shared-storage check, and the SLURM
 # renders (which name distributed's Security type only; the settings schema imports no Dask).
 SCHEDULER_MODULES += (

@@ -233,8 +233,9 @@ def test_the_loser_of_a_race_for_a_name_leaves_nothing(tmp_path: Path, monkeypat
     store = (tmp_path / "r" / "race.zarr").resolve()
     with pytest.raises(catalog.CatalogError, match="another spec"):
         runner._run_locked(
-            make_plan(spec), store, store.with_suffix(".shards"), cat, None, lambda e: None, False
-        )  # type: ignore[arg-type]
+            make_plan(spec), store, store.with_suffix(".shards"), cat, None, lambda e: None,
+            False, True, None,
+        )  # type: ignore[arg-type]  # fmt: skip  # (fails before the client or warmup is used)
     assert files(tmp_path / "r") == []
     assert catalog.read_entry("race", cat).spec_hash == "f" * 64
 

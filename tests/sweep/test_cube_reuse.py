@@ -235,3 +235,86 @@ def test_copy_reencodes_where_the_stores_encode_differently(runs, tmp_path) -> N
     assert got.metadata.to_dict() != new.metadata.to_dict()  # the target kept its encoding
     np.testing.assert_array_equal(np.asarray(got[:]), before)
     assert integrity.verify_cascade_region(dst, 0) == []
+
+
+def _copy_into_fresh_target(runs, tmp_path: Path, src: Path) -> tuple[Path, float]:
+    """A copy of the solved We* = 3 store with its St_L[1] plane files removed, and that St_L."""
+    import shutil
+
+    dst = tmp_path / "dst.zarr"
+    shutil.copytree(runs["we3_solved"].store, dst)
+    St_L = float(zarr_io.open_array(src, "cascade/St_L", "r")[1])
+    return dst, St_L
+
+
+def test_copy_trusts_planes_whose_bytes_have_the_sources_fingerprints(
+    runs, tmp_path, monkeypatch
+) -> None:
+    """Bytes identical to those the source's writer recorded (fingerprint) are not summed or
+    hashed again: the source's masses and checksums are taken, and equal a fresh solve's."""
+    import shutil
+
+    from pipeline.store import cube, integrity
+
+    src = tmp_path / "src.zarr"
+    shutil.copytree(runs["base"].store, src)
+    dst, St_L = _copy_into_fresh_target(runs, tmp_path, src)
+    expected = {
+        name: np.asarray(zarr_io.open_array(dst, name, "r")[1]).copy()
+        for name in (
+            "cascade/stored_mass",
+            f"{integrity.GROUP}/{integrity.CASCADE_CHECKSUM}",
+            f"{integrity.GROUP}/{integrity.STORED_BYTES}",
+        )
+    }
+
+    def not_called(*_args: object) -> None:
+        raise AssertionError("a plane with the recorded fingerprint was checksummed again")
+
+    monkeypatch.setattr(integrity, "plane_checksum", not_called)
+    cube.copy_exact_region(src, dst, St_L)
+    for name, values in expected.items():
+        np.testing.assert_array_equal(np.asarray(zarr_io.open_array(dst, name, "r")[1]), values)
+    monkeypatch.undo()
+    assert integrity.verify_cascade_region(dst, 1) == []
+
+
+def test_copy_decodes_when_the_sources_masses_are_not_as_recorded(runs, tmp_path) -> None:
+    """A source whose per-level masses were changed after they were fingerprinted: its record
+    is not trusted, every plane is decoded and summed, and the copy holds the true masses."""
+    import shutil
+
+    from pipeline.store import cube, integrity
+
+    src = tmp_path / "src.zarr"
+    shutil.copytree(runs["base"].store, src)
+    masses = zarr_io.open_array(src, "cascade/stored_mass")
+    true = np.asarray(masses[1]).copy()
+    masses[1] = true * (1.0 + 1e-12)  # still within the mass identity: only the record lies
+    dst, St_L = _copy_into_fresh_target(runs, tmp_path, src)
+    cube.copy_exact_region(src, dst, St_L)
+    np.testing.assert_array_equal(np.asarray(zarr_io.open_array(dst, "cascade/stored_mass")[1]), true)
+    assert integrity.verify_cascade_region(dst, 1) == []
+
+
+def test_copy_without_source_fingerprints_checks_every_plane(runs, tmp_path, monkeypatch) -> None:
+    """A source written before the fingerprints (no arrays): every plane is checksummed."""
+    import shutil
+
+    from pipeline.store import cube, integrity
+
+    src = tmp_path / "src.zarr"
+    shutil.copytree(runs["base"].store, src)
+    for name in (integrity.STORED_BYTES, integrity.LEVEL_STORED_BYTES):
+        shutil.rmtree(src / integrity.GROUP / name)
+    dst, St_L = _copy_into_fresh_target(runs, tmp_path, src)
+    calls: list[int] = []
+    checksum = integrity.plane_checksum
+
+    def counted(*args: object) -> object:
+        calls.append(1)
+        return checksum(*args)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(integrity, "plane_checksum", counted)
+    cube.copy_exact_region(src, dst, St_L)
+    assert len(calls) == zarr_io.open_array(src, "cascade/probability", "r").shape[1]

@@ -65,7 +65,9 @@ from pipeline.store.integrity.fingerprints import (
     has_fingerprints,
     record_fingerprints,
     record_written_region,
+    recorded_fingerprints,
     stored_fingerprints,
+    stored_level_fingerprint,
 )
 from pipeline.store.integrity.layout import (
     LAYOUT_ATTR,
@@ -147,11 +149,13 @@ __all__ = [
     "record_imf_checksums",
     "record_layout",
     "record_written_region",
+    "recorded_fingerprints",
     "recorded_layout",
     "replace_imf_manifest",
     "shard_checksum",
     "shard_file_problem",
     "stored_fingerprints",
+    "stored_level_fingerprint",
     "verify_array_layout",
     "verify_cascade_region",
     "verify_imf_region",

@@ -161,6 +161,23 @@ def stored_fingerprints(store: Path, st_index: int) -> tuple[np.ndarray, np.uint
     return planes, files.level_fingerprint(st_index)[0]
 
 
+def stored_level_fingerprint(store: Path, st_index: int) -> np.uint64:
+    """The fingerprint of one cascade region's per-level chunk files as they are on disk now."""
+    return _CubeFiles.of(Path(store)).level_fingerprint(st_index)[0]
+
+
+def recorded_fingerprints(store: Path, st_index: int) -> tuple[np.ndarray, np.uint64] | None:
+    """The fingerprints recorded for cascade region ``st_index`` (per plane, and of its
+    per-level files; 0 where none is recorded), or None when the store has no fingerprint
+    arrays."""
+    store = Path(store)
+    if not has_fingerprints(store):
+        return None
+    planes = np.asarray(_read(store, f"{GROUP}/{STORED_BYTES}")[st_index], dtype=np.uint64)
+    level = np.uint64(np.asarray(_read(store, f"{GROUP}/{LEVEL_STORED_BYTES}")[st_index]).item())
+    return planes, level
+
+
 def record_fingerprints(
     store: Path, st_index: int, fingerprints: tuple[np.ndarray, np.uint64] | None = None
 ) -> None:
@@ -177,8 +194,17 @@ def record_fingerprints(
     zarr_io.open_array(store, f"{GROUP}/{LEVEL_STORED_BYTES}")[st_index] = np.uint64(level)
 
 
-def record_written_region(store: Path, st_index: int) -> None:
+def record_written_region(
+    store: Path, st_index: int, plane_fingerprints: np.ndarray | None = None
+) -> None:
     """For the cube's writers, after a region is written: record its fingerprints when the store
-    has the fingerprint arrays (a store of an older template is fingerprinted on resume)."""
-    if has_fingerprints(store):
+    has the fingerprint arrays (a store of an older template is fingerprinted on resume).
+    ``plane_fingerprints``: those of the plane files the writer has just read back (then only
+    the per-level files are read here); by default every file is read."""
+    if not has_fingerprints(store):
+        return
+    if plane_fingerprints is None:
         record_fingerprints(store, st_index)
+    else:
+        level = stored_level_fingerprint(store, st_index)
+        record_fingerprints(store, st_index, (plane_fingerprints, level))
