@@ -40,64 +40,52 @@ def add_parser(sub: Subcommands) -> None:
 def cmd_verify(args: argparse.Namespace) -> int:
     """Integrity checks of a run (mass identities, checksums, shard files); names every damaged
     region. Exit 0 when intact, 1 when damage was found (``cascade run`` repairs it)."""
-    from pipeline.store import catalog, integrity, run_store, vocabulary
-    from pipeline.store import lock as store_lock
+    from pipeline.store import catalog, run_store
+    from pipeline.store.verification import verify_run_store
 
     try:
         store = catalog.resolve_store(args.run, args.catalog)
-        attrs = run_store.read_attrs(store)
+        found = verify_run_store(store, quick=args.quick)
     except (catalog.CatalogError, run_store.RunStoreError) as err:
         return fail(str(err))
-    layout = integrity.verify_layout(store)  # metadata, consolidated copy, coordinates
-    try:
-        # the same checks as integrity.verify_store, decoded in parallel; --quick trusts regions
-        # whose stored bytes match their fingerprints (docs/integrity-checks.md)
-        check = integrity.verify_run(store, quick=args.quick)
-    except Exception as err:  # metadata the region checks need is unreadable (named above)
-        if not layout:
-            raise
-        print(f"{store}: regions not checked ({type(err).__name__}: {err})".splitlines()[0])
-        for ld in layout:
+    if found.regions is None:
+        print(f"{store}: regions not checked ({found.regions_error})")
+        for ld in found.layout_damage:
             print(f"  damaged: {ld.describe()}")
-        print(f"{len(layout)} damaged array(s); `cascade run` of the same spec rewrites them")
+        print(
+            f"{len(found.layout_damage)} damaged array(s); `cascade run` of the same spec "
+            "rewrites them"
+        )
         return EXIT_ENVIRONMENT
-    damage, done = check.damage, check.done
-    work_dir = vocabulary.shard_dir(store)
-    versions = run_store.recorded_code_versions(attrs)
-    engines = sorted({run_store.engine_version_of(v) for v in versions})
-    bad_shards = integrity.damaged_shard_files(work_dir, str(attrs["spec_hash"]), engines)
-    status = store_lock.truthful_status(str(attrs.get("status", "")), store)
+    done = found.regions.done
     n_cascade, n_imf = int(done["cascade"].sum()), int(done["imf"].sum())
     print(
-        f"{store}: status {status}; complete regions: cascade {n_cascade}/{done['cascade'].size},"
-        f" imf {n_imf}/{done['imf'].size}"
+        f"{store}: status {found.status}; complete regions: cascade {n_cascade}/"
+        f"{done['cascade'].size}, imf {n_imf}/{done['imf'].size}"
     )
-    if not integrity.has_manifest(store):
+    if not found.has_manifest:
         print("  no checksum manifest (written by an older version): mass identities only")
-    elif layout is None:
+    elif not found.layout_recorded:
         print("  no metadata checksums (written by an older version): regions' values only")
-    layout = layout or []
-    for ld in layout:
+    for ld in found.layout_damage:
         print(f"  damaged: {ld.describe()}")
-    from pipeline.store import imf_attrs
-
-    evaluated = imf_attrs.store_evaluation_version(store)
-    if evaluated is not None and evaluated != imf_attrs.EVALUATION_VERSION:
-        print(f"  note: {imf_attrs.outdated_message(store, evaluated)}")
+    if found.outdated_evaluation:
+        print(f"  note: {found.outdated_evaluation}")
     if args.quick:
         print(
-            f"  quick: {len(check.by_fingerprint)} cascade region(s) checked by their stored "
-            f"bytes, {len(check.decoded)} by decoding (no fingerprint, or bytes changed)"
+            f"  quick: {len(found.regions.by_fingerprint)} cascade region(s) checked by their "
+            f"stored bytes, {len(found.regions.decoded)} by decoding (no fingerprint, or bytes "
+            "changed)"
         )
-    for d in damage:
+    for d in found.region_damage:
         print(f"  damaged: {d.describe()}")
-    for path, problem in bad_shards:
+    for path, problem in found.damaged_shard_files:
         print(f"  damaged shard file: {path}: {problem}")
-    if damage or bad_shards or layout:
+    if not found.intact:
         print(
-            f"{len(damage)} damaged region(s), {len(layout)} damaged array(s) or group(s), "
-            f"{len(bad_shards)} damaged shard file(s); `cascade run` of the same spec "
-            "recomputes exactly those"
+            f"{len(found.region_damage)} damaged region(s), {len(found.layout_damage)} damaged "
+            f"array(s) or group(s), {len(found.damaged_shard_files)} damaged shard file(s); "
+            "`cascade run` of the same spec recomputes exactly those"
         )
         return EXIT_ENVIRONMENT
     if args.quick:

@@ -293,7 +293,8 @@ def test_copy_decodes_when_the_sources_masses_are_not_as_recorded(runs, tmp_path
     masses[1] = true * (1.0 + 1e-12)  # still within the mass identity: only the record lies
     dst, St_L = _copy_into_fresh_target(runs, tmp_path, src)
     cube.copy_exact_region(src, dst, St_L)
-    np.testing.assert_array_equal(np.asarray(zarr_io.open_array(dst, "cascade/stored_mass")[1]), true)
+    copied = np.asarray(zarr_io.open_array(dst, "cascade/stored_mass")[1])
+    np.testing.assert_array_equal(copied, true)
     assert integrity.verify_cascade_region(dst, 1) == []
 
 
