@@ -19,7 +19,7 @@ import time
 import numpy as np
 
 from pipeline.model.grid import BinGrid
-from pipeline.model.imf import LevelRegionIntegrator, region_integrals_bruteforce
+from pipeline.model.region_integrals import LevelRegionIntegrator, region_integrals_bruteforce
 
 
 def synthetic_level(grid: BinGrid, N: int) -> np.ndarray:

@@ -4,8 +4,9 @@
 One call evaluates one Stokes number ``St_L`` over all levels ``N = 1..N_max`` and a whole grid of
 nebula combinations (``alpha`` x ``F_rho`` x ``A_ratio`` x ``F_beta`` x threshold variant) at once.
 The probability grids arrive one level at a time, so a caller can stream them from a store; each
-level is prepared once (cumulative sums, :class:`pipeline.model.imf.LevelRegionIntegrator`) and
-then every combination costs O(bins).
+level is prepared once (cumulative sums,
+:class:`pipeline.model.region_integrals.LevelRegionIntegrator`) and then every combination costs
+O(bins).
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ from typing import NamedTuple
 import numpy as np
 
 from pipeline.model import constants as const
-from pipeline.model import drag, forming, imf, nebula, thresholds, uncertainty
+from pipeline.model import drag, forming, imf, nebula, region_integrals, thresholds, uncertainty
 from pipeline.model.combinations import CombinationGrid
 from pipeline.model.grid import BinGrid
 from pipeline.model.multipliers import scale_ratio
@@ -114,11 +115,11 @@ def evaluate_stokes(
     ip_cols: list[np.ndarray] = []
     phibar_cols: list[np.ndarray] = []
     level_thresholds: list[uncertainty.LevelThresholds] = []
-    integrator: imf.LevelRegionIntegrator | None = None
+    integrator: region_integrals.LevelRegionIntegrator | None = None
     for N, P in level_probabilities:
         # One integrator re-prepared per level: its 2x-P buffer is allocated once per St_L.
         if integrator is None:
-            integrator = imf.LevelRegionIntegrator(P, grid)
+            integrator = region_integrals.LevelRegionIntegrator(P, grid)
         else:
             integrator.prepare(P)
         phi1_over_S = thresholds.rotation_threshold_coefficient(

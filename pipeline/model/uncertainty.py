@@ -40,7 +40,11 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from pipeline.model.grid import BinGrid
-from pipeline.model.imf import _log10_thresholds, _region_sums_in_box, _suffix_sums
+from pipeline.model.region_integrals import (
+    _log10_thresholds,
+    _region_sums_in_box,
+    _suffix_sums,
+)
 
 __all__ = [
     "GroupRegionSums",
@@ -67,8 +71,9 @@ class SampleGroup(NamedTuple):
 
 
 class LevelThresholds(NamedTuple):
-    """The four threshold inputs of one level, per combination (:meth:`imf.LevelRegionIntegrator.
-    integrate`): ``<Phi>``, ``Phi_1/S``, ``Phi_2`` and ``S_min`` [-], broadcastable to ``(K,)``."""
+    """The four threshold inputs of one level, per combination
+    (:meth:`region_integrals.LevelRegionIntegrator.integrate`): ``<Phi>``, ``Phi_1/S``, ``Phi_2``
+    and ``S_min`` [-], broadcastable to ``(K,)``."""
 
     mean_phi: np.ndarray
     phi1_over_S: np.ndarray
@@ -114,7 +119,7 @@ def region_sample_sums(
 
     ``counts`` (unsigned integers) covers bins ``row0 .. row0 + nr - 1`` (log10 C) by
     ``col0 .. col0 + nc - 1`` (log10 S) of ``grid``; the threshold inputs are those of
-    :meth:`pipeline.model.imf.LevelRegionIntegrator.integrate` and broadcast together.
+    :meth:`pipeline.model.region_integrals.LevelRegionIntegrator.integrate` and broadcast together.
     Returns two float64 arrays of the broadcast shape: the count (integer-valued, exact below
     2^53) and ``sum C_i`` over the counted samples (``C_i`` at the bin centre).
     """

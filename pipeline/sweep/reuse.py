@@ -4,7 +4,7 @@ The exact cube depends only on the cascade settings and the model parameters the
 (:attr:`pipeline.sweep.spec.SweepSpec.cube_identity`). Runs that differ in anything else (the
 nebula grid, We*, phi_limit, rho_s, phi1_factor: a sensitivity series, say) would solve the same
 cube again; instead the runner copies the regions another run has completed, and each copy is
-checked plane by plane as a fresh solve is (:func:`pipeline.store.cube.copy_exact_region`).
+checked plane by plane as a fresh solve is (:func:`pipeline.store.cube_copy.copy_exact_region`).
 
 :func:`reevaluate_store` re-evaluates a store's results from its own cube, for a store whose
 results another evaluation version wrote (docs/thresholds.md#versions).

@@ -18,7 +18,7 @@ from pipeline.model.combinations import CombinationGrid
 from pipeline.model.evaluation import StokesEvaluation, evaluate_stokes
 from pipeline.model.grid import BinGrid
 from pipeline.model.montecarlo.results import ShardResult, sum_shards
-from pipeline.store import cube, integrity, results, run_store, shards
+from pipeline.store import cube, cube_copy, integrity, results, run_store, shards
 from pipeline.store import lock as store_lock
 from pipeline.sweep import worker_memory
 from pipeline.sweep.plan import (
@@ -229,7 +229,7 @@ def _copy_cube(task: CopyCubeTask, ws: Workspace) -> StokesEvaluation | None:
     """
     fallback = task.fallback
     try:
-        copied = cube.copy_exact_levels(Path(task.source), Path(ws.store), task.St_L)
+        copied = cube_copy.copy_exact_levels(Path(task.source), Path(ws.store), task.St_L)
         if fallback.combinations is None:
             for _ in copied:
                 pass

@@ -9,8 +9,8 @@ from pipeline.model import constants as const
 from pipeline.model import nebula, thresholds
 from pipeline.model.evaluation import CombinationGrid, evaluate_stokes
 from pipeline.model.grid import BinGrid
-from pipeline.model.imf import region_integrals_bruteforce
 from pipeline.model.parameters import ModelParameters
+from pipeline.model.region_integrals import region_integrals_bruteforce
 from pipeline.model.thresholds import THRESHOLD_VARIANTS, ThresholdVariant
 
 GRID = BinGrid(48, -4.0, 4.0)

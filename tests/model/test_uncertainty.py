@@ -21,8 +21,8 @@ from pipeline.model import nebula, thresholds
 from pipeline.model.combinations import CombinationGrid
 from pipeline.model.evaluation import evaluate_stokes
 from pipeline.model.grid import BinGrid
-from pipeline.model.imf import region_integrals_bruteforce
 from pipeline.model.montecarlo import ShardResult, run_shard, sum_shards
+from pipeline.model.region_integrals import region_integrals_bruteforce
 from pipeline.model.thresholds import ThresholdVariant
 from pipeline.model.uncertainty import (
     GroupRegionSums,

@@ -8,7 +8,7 @@ import pytest
 
 from pipeline.model.exact import exact_levels
 from pipeline.model.grid import BinGrid
-from pipeline.model.imf import LevelRegionIntegrator
+from pipeline.model.region_integrals import LevelRegionIntegrator
 from pipeline.store import quantize
 
 TOL = quantize.SUFFIX_TOLERANCE

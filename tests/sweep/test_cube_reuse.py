@@ -180,7 +180,7 @@ def test_copy_checks_planes_against_the_source_manifest(runs, tmp_path) -> None:
     (the mass identity alone would miss a small change)."""
     import shutil
 
-    from pipeline.store import cube, integrity
+    from pipeline.store import cube_copy, integrity
 
     base = runs["base"].store
     src = tmp_path / "src.zarr"
@@ -193,7 +193,8 @@ def test_copy_checks_planes_against_the_source_manifest(runs, tmp_path) -> None:
     dst = tmp_path / "dst.zarr"
     shutil.copytree(runs["we3_solved"].store, dst)
     with pytest.raises(integrity.IntegrityError, match="checksum differs"):
-        cube.copy_exact_region(src, dst, float(zarr_io.open_array(src, "cascade/St_L", "r")[1]))
+        St_L = float(zarr_io.open_array(src, "cascade/St_L", "r")[1])
+        cube_copy.copy_exact_region(src, dst, St_L)
 
 
 def test_copy_reencodes_where_the_stores_encode_differently(runs, tmp_path) -> None:
@@ -204,7 +205,7 @@ def test_copy_reencodes_where_the_stores_encode_differently(runs, tmp_path) -> N
     import zarr
     from zarr.codecs import ZstdCodec
 
-    from pipeline.store import cube, integrity
+    from pipeline.store import cube_copy, integrity
 
     base = runs["base"].store
     src = tmp_path / "src.zarr"
@@ -230,7 +231,7 @@ def test_copy_reencodes_where_the_stores_encode_differently(runs, tmp_path) -> N
     before = np.asarray(zarr_io.open_array(dst, "cascade/probability", mode="r")[:])
     St_L = float(zarr_io.open_array(src, "cascade/St_L", "r")[0])
     zarr_io.open_array(dst, "cascade/probability")[0] = np.zeros_like(before[0])
-    cube.copy_exact_region(src, dst, St_L)
+    cube_copy.copy_exact_region(src, dst, St_L)
     got = zarr_io.open_array(dst, "cascade/probability", mode="r")
     assert got.metadata.to_dict() != new.metadata.to_dict()  # the target kept its encoding
     np.testing.assert_array_equal(np.asarray(got[:]), before)
@@ -254,7 +255,7 @@ def test_copy_trusts_planes_whose_bytes_have_the_sources_fingerprints(
     hashed again: the source's masses and checksums are taken, and equal a fresh solve's."""
     import shutil
 
-    from pipeline.store import cube, integrity
+    from pipeline.store import cube_copy, integrity
 
     src = tmp_path / "src.zarr"
     shutil.copytree(runs["base"].store, src)
@@ -272,7 +273,7 @@ def test_copy_trusts_planes_whose_bytes_have_the_sources_fingerprints(
         raise AssertionError("a plane with the recorded fingerprint was checksummed again")
 
     monkeypatch.setattr(integrity, "plane_checksum", not_called)
-    cube.copy_exact_region(src, dst, St_L)
+    cube_copy.copy_exact_region(src, dst, St_L)
     for name, values in expected.items():
         np.testing.assert_array_equal(np.asarray(zarr_io.open_array(dst, name, "r")[1]), values)
     monkeypatch.undo()
@@ -284,7 +285,7 @@ def test_copy_decodes_when_the_sources_masses_are_not_as_recorded(runs, tmp_path
     is not trusted, every plane is decoded and summed, and the copy holds the true masses."""
     import shutil
 
-    from pipeline.store import cube, integrity
+    from pipeline.store import cube_copy, integrity
 
     src = tmp_path / "src.zarr"
     shutil.copytree(runs["base"].store, src)
@@ -292,7 +293,7 @@ def test_copy_decodes_when_the_sources_masses_are_not_as_recorded(runs, tmp_path
     true = np.asarray(masses[1]).copy()
     masses[1] = true * (1.0 + 1e-12)  # still within the mass identity: only the record lies
     dst, St_L = _copy_into_fresh_target(runs, tmp_path, src)
-    cube.copy_exact_region(src, dst, St_L)
+    cube_copy.copy_exact_region(src, dst, St_L)
     copied = np.asarray(zarr_io.open_array(dst, "cascade/stored_mass")[1])
     np.testing.assert_array_equal(copied, true)
     assert integrity.verify_cascade_region(dst, 1) == []
@@ -302,7 +303,7 @@ def test_copy_without_source_fingerprints_checks_every_plane(runs, tmp_path, mon
     """A source written before the fingerprints (no arrays): every plane is checksummed."""
     import shutil
 
-    from pipeline.store import cube, integrity
+    from pipeline.store import cube_copy, integrity
 
     src = tmp_path / "src.zarr"
     shutil.copytree(runs["base"].store, src)
@@ -317,5 +318,5 @@ def test_copy_without_source_fingerprints_checks_every_plane(runs, tmp_path, mon
         return checksum(*args)  # type: ignore[arg-type]
 
     monkeypatch.setattr(integrity, "plane_checksum", counted)
-    cube.copy_exact_region(src, dst, St_L)
+    cube_copy.copy_exact_region(src, dst, St_L)
     assert len(calls) == zarr_io.open_array(src, "cascade/probability", "r").shape[1]
