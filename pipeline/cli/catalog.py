@@ -73,10 +73,10 @@ def cmd_catalog(args: argparse.Namespace) -> int:
 
 def _catalog_rm(args: argparse.Namespace) -> int:
     """``cascade catalog rm NAME [--yes]``: delete a finished run's store, shards and entry."""
-    from pipeline.store import catalog
+    from pipeline.store import catalog, catalog_removal
 
     try:
-        plan = catalog.plan_removal(args.name, args.catalog)
+        plan = catalog_removal.plan_removal(args.name, args.catalog)
     except catalog.CatalogError as err:
         return fail(str(err))
     what = ", ".join(str(p) for p in plan.paths) or "no files (the store is already gone)"
@@ -89,7 +89,8 @@ def _catalog_rm(args: argparse.Namespace) -> int:
             print("not removed")
             return 1
     try:
-        catalog.remove_run(plan)  # (takes every store's lock first: refused while one is held)
+        # (takes every store's lock first: refused while one is held)
+        catalog_removal.remove_run(plan)
     except catalog.CatalogError as err:
         return fail(str(err))
     print(f"removed run {args.name!r}")

@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 
 from pipeline.cli import main
-from pipeline.store import catalog, lock, run_store
+from pipeline.store import catalog, catalog_removal, lock, run_store
 from pipeline.sweep import runner, workspace
 from pipeline.sweep.plan import make_plan
 from pipeline.sweep.spec import parse_spec
@@ -78,7 +78,7 @@ def test_rm_of_a_run_whose_directory_is_gone_creates_nothing(tmp_path: Path) -> 
 
     store = make_run(tmp_path, "gone", results="deep/results")
     shutil.rmtree(tmp_path / "deep")
-    catalog.remove_run(catalog.plan_removal("gone", tmp_path / "catalog"))
+    catalog_removal.remove_run(catalog_removal.plan_removal("gone", tmp_path / "catalog"))
     assert not (tmp_path / "deep").exists() and not store.parent.exists()
     assert files(tmp_path) == ["catalog"]
 
@@ -86,9 +86,9 @@ def test_rm_of_a_run_whose_directory_is_gone_creates_nothing(tmp_path: Path) -> 
 def test_remove_run_takes_the_lock_even_after_the_plan_was_made(tmp_path: Path) -> None:
     """A run that starts between `rm`'s question and its answer is not deleted under it."""
     store = make_run(tmp_path, "late")
-    plan = catalog.plan_removal("late", tmp_path / "catalog")
+    plan = catalog_removal.plan_removal("late", tmp_path / "catalog")
     with lock.acquire(store), pytest.raises(catalog.CatalogError, match="in use by"):
-        catalog.remove_run(plan)
+        catalog_removal.remove_run(plan)
     assert store.exists() and catalog.entry_path("late", tmp_path / "catalog").exists()
 
 
