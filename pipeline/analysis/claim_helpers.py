@@ -18,6 +18,7 @@ import xarray as xr
 
 from pipeline.analysis.forming import forms_in_hc20_sense
 from pipeline.store.reader import RunReader
+from pipeline.store.vocabulary import ST_L_DIM
 
 REPRODUCED, DIFFERS, NOT_COMPARABLE = "reproduced", "differs", "not comparable"
 
@@ -96,9 +97,9 @@ def smallest_forming_St_L(reader: RunReader, threshold: str, **selectors: object
     if threshold not in reader.axes["threshold"]:
         return None
     ok = forming_mask(reader, threshold=threshold, **selectors)["ok"]
-    others = [d for d in ok.dims if d != "St_L"]
+    others = [d for d in ok.dims if d != ST_L_DIM]
     any_ok = ok.any(others) if others else ok
-    found = [float(s) for s, v in zip(ok["St_L"].values, any_ok.values, strict=True) if v]
+    found = [float(s) for s, v in zip(ok[ST_L_DIM].values, any_ok.values, strict=True) if v]
     return min(found) if found else None
 
 

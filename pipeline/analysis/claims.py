@@ -54,6 +54,7 @@ from pipeline.analysis.concentration_claims import (
 )
 from pipeline.model import nebula, thresholds
 from pipeline.store.reader import RunReader
+from pipeline.store.vocabulary import ST_L_DIM
 
 log = logging.getLogger(__name__)
 
@@ -108,7 +109,7 @@ def claim_c3(runs: Runs) -> ClaimResult:
     )  # fmt: skip
     if runs.inner is None:
         return claim.missing("inner")
-    return trend_claim(claim, [runs.inner], [("St_L", "D_peak_km", 1)])
+    return trend_claim(claim, [runs.inner], [(ST_L_DIM, "D_peak_km", 1)])
 
 
 def claim_c4(runs: Runs) -> ClaimResult:

@@ -24,6 +24,7 @@ from pipeline.model import nebula, thresholds
 from pipeline.model.constants import KM
 from pipeline.model.multipliers import scale_ratio
 from pipeline.store.reader import SELECTOR_DIMS, RunReader
+from pipeline.store.vocabulary import ST_L_DIM
 
 log = logging.getLogger(__name__)
 
@@ -202,7 +203,7 @@ def explorer_data(reader: RunReader) -> ExplorerData:
         N_peak, value["alpha"], value["F_rho"], value["F_beta"], a_cm, f_2, params=params
     )
     s_min = thresholds.minimum_enstrophy(N_peak)
-    mean_phi = nebula.mean_mass_loading(value["St_L"], value["alpha"], value["A_ratio"])
+    mean_phi = nebula.mean_mass_loading(value[ST_L_DIM], value["alpha"], value["A_ratio"])
 
     # encodings of `cascade plot peaks`
     colours = palette(len(axes["F_rho"]))
@@ -254,7 +255,7 @@ def explorer_data(reader: RunReader) -> ExplorerData:
 
     # the probability planes at every distinct (St_L, N_peak)
     factor = _divisor_factor(reader.grid.bins, PLANE_BINS)
-    pairs = sorted({(float(s), int(n)) for s, n in zip(value["St_L"], N_peak, strict=True)})
+    pairs = sorted({(float(s), int(n)) for s, n in zip(value[ST_L_DIM], N_peak, strict=True)})
     plane_of = {p: k for k, p in enumerate(pairs)}
     q_list, tops = [], []
     for St_L, N in pairs:
@@ -264,11 +265,11 @@ def explorer_data(reader: RunReader) -> ExplorerData:
     planes = {
         "q": q_list,
         "top": np.asarray(tops, dtype=np.float64),
-        "St_L": np.asarray([p[0] for p in pairs], dtype=np.float64),
+        ST_L_DIM: np.asarray([p[0] for p in pairs], dtype=np.float64),
         "N": np.asarray([p[1] for p in pairs], dtype=np.int32),
     }
     plane_index = np.asarray(
-        [plane_of[(float(s), int(n))] for s, n in zip(value["St_L"], N_peak, strict=True)],
+        [plane_of[(float(s), int(n))] for s, n in zip(value[ST_L_DIM], N_peak, strict=True)],
         dtype=np.int32,
     )
     nb = reader.grid.bins // factor
@@ -337,7 +338,7 @@ def explorer_data(reader: RunReader) -> ExplorerData:
     points["label"] = [
         f"St_L={fmt(s)} alpha={fmt(a)} F_rho={fmt(f)} A/A_o={fmt(r)} F_beta={fmt(b)} {t}"
         for s, a, f, r, b, t in zip(
-            value["St_L"],
+            value[ST_L_DIM],
             value["alpha"],
             value["F_rho"],
             value["A_ratio"],
