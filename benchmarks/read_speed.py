@@ -23,8 +23,9 @@ What it reports (wall and CPU seconds; medians of ``--repeats``, every value in 
 * ``cli``: fresh processes, interpreter start and imports included: ``cascade verify``,
   ``cascade verify --quick``, and ``cascade run SPEC`` of the complete run;
 * ``reevaluation``: ``cascade run`` of the spec under another name (so the same cube: the
-  runner copies it from the registered run and evaluates the copied planes), end to end, and
-  the largest difference of its ``imf`` arrays from the stored run's (0 means bit-identical:
+  runner copies it from the registered run and evaluates the copied planes), end to end,
+  ``--repeats`` times into a fresh store each (medians, every run in ``_all``), and the largest
+  difference of its ``imf`` arrays from the stored run's over the runs (0 means bit-identical:
   the stored run was evaluated from the freshly solved planes);
 * ``solved_vs_reference_imf`` (with ``--reference``): the solved run's ``imf`` against another
   store's of the same spec (e.g. one written before these changes);
@@ -196,6 +197,45 @@ def _median_cli(args: list[str], repeats: int) -> dict:
     }
 
 
+def _reevaluation(
+    store: Path, scratch: Path, catalog: Path, name: str, spec_text: str, repeats: int
+) -> dict:
+    """``cascade run`` of the spec under another name (the same cube, copied from the run and
+    evaluated), ``repeats`` times into a fresh store each (removed between runs, untimed):
+    the median of each phase, every sample in ``_all``, and each run's difference from the
+    stored run's ``imf`` (the largest over the runs)."""
+    reeval_dir = scratch / "reeval"
+    reeval_name = f"{name}-reeval"
+    samples = []
+    for _ in range(repeats):
+        shutil.rmtree(reeval_dir, ignore_errors=True)
+        (catalog / f"{reeval_name}.toml").unlink(missing_ok=True)
+        reeval_dir.mkdir()
+        reeval_spec = reeval_dir / "reeval.toml"
+        reeval_spec.write_text(
+            re.sub(r'^name\s*=\s*"[^"]+"', f'name = "{reeval_name}"', spec_text, flags=re.M)
+        )
+        sample = _cli(
+            ["run", str(reeval_spec), "--store", str(reeval_dir), "--catalog", str(catalog)]
+        )
+        sample.update(_imf_difference(store, reeval_dir / f"{reeval_name}.zarr"))
+        samples.append(sample)
+    shutil.rmtree(reeval_dir, ignore_errors=True)
+    (catalog / f"{reeval_name}.toml").unlink(missing_ok=True)
+    out: dict = {}
+    for key in ("wall_s", "cluster_s", "compile_s", "tasks_s", "run_s"):
+        values = [s[key] for s in samples if s[key] is not None]
+        out[key] = statistics.median(values) if values else None
+    out["cube_copied"] = all(s["cube_copied"] for s in samples)
+    out["max_relative_difference"] = max(s["max_relative_difference"] for s in samples)
+    out["non_float_arrays_differing"] = sorted(
+        {n for s in samples for n in s["non_float_arrays_differing"]}
+    )
+    out["output"] = samples[-1]["output"]
+    out["_all"] = [{k: v for k, v in s.items() if k != "output"} for s in samples]
+    return out
+
+
 def _imf_difference(a: Path, b: Path) -> dict:
     """Largest relative difference of the float ``imf`` arrays, and whether the others equal."""
     ra = zarr_io.open_root(a, mode="r")["imf"]
@@ -271,20 +311,7 @@ def main() -> None:
         "verify": _median_cli(["verify", str(store)], args.repeats),
         "verify_quick": _median_cli(["verify", "--quick", str(store)], args.repeats),
     }
-    # re-evaluation: the same spec under another name has the same cube, copied from the run
-    reeval_dir = scratch / "reeval"
-    shutil.rmtree(reeval_dir, ignore_errors=True)
-    reeval_dir.mkdir()
-    reeval_spec = reeval_dir / "reeval.toml"
-    reeval_name = f"{name}-reeval"
-    reeval_spec.write_text(
-        re.sub(r'^name\s*=\s*"[^"]+"', f'name = "{reeval_name}"', spec_text, flags=re.M)
-    )
-    reeval = _cli(["run", str(reeval_spec), "--store", str(reeval_dir), "--catalog", str(catalog)])
-    reeval.update(_imf_difference(store, reeval_dir / f"{reeval_name}.zarr"))
-    out["reevaluation"] = reeval
-    shutil.rmtree(reeval_dir, ignore_errors=True)
-    (catalog / f"{reeval_name}.toml").unlink(missing_ok=True)
+    out["reevaluation"] = _reevaluation(store, scratch, catalog, name, spec_text, args.repeats)
     out["lazy_read"] = lazy_read.measure(store, st_index=3, n_index=-1, repeats=5)
     out["lazy_read"].pop("store", None)
     if args.baseline_src is not None:  # last: the old code records its version in the store

@@ -323,7 +323,9 @@ def _read_speed(d: dict) -> list[tuple[str, str, str]]:
         (
             "re-evaluation of paper-inner from the stored cube (`cascade run` of the spec under "
             "another name: cube copied, each plane decoded once)",
-            f"{_s(r['wall_s'])}; imf max relative difference {_g(r['max_relative_difference'])}"
+            f"{_s(r['wall_s'])}"
+            + (f" (median of {len(r['_all'])} runs)" if "_all" in r else "")
+            + f"; imf max relative difference {_g(r['max_relative_difference'])}"
             + (", other arrays identical" if not r["non_float_arrays_differing"] else ""),
             "<= 10 s, identical",
         )
