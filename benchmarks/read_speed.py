@@ -31,7 +31,11 @@ What it reports (wall and CPU seconds; medians of ``--repeats``, every value in 
   store's of the same spec (e.g. one written before these changes);
 * ``baseline`` (with ``--baseline-src DIR``, a checkout of the code before, e.g. ``git archive
   7aa2c1a | tar -x -C DIR``): ``cascade verify`` and the resume with that code, once each, last
-  (it records its code version in the store), for ratios;
+  (it records its code version in the store), for ratios; and its re-evaluation
+  (``baseline.reevaluation``), alternated with this code's run by run, from a store that code
+  solves first into ``SCRATCH/baseline/`` (a run copies only from its own engine version),
+  with the ratio new/old of each pair (``wall_ratio_new_over_old``: the comparison that holds
+  while the machine's speed drifts);
 * ``lazy_read`` (``benchmarks/lazy_read.py``) and ``store_bytes``: no regression;
 * the runs (``solve``, ``reevaluation``) with the phases ``cascade run`` prints: ``run_s`` is
   the run itself as ``cascade run`` reports it ("complete in"), cluster start and shutdown
@@ -197,31 +201,32 @@ def _median_cli(args: list[str], repeats: int) -> dict:
     }
 
 
-def _reevaluation(
-    store: Path, scratch: Path, catalog: Path, name: str, spec_text: str, repeats: int
+def _reevaluation_run(
+    store: Path, scratch: Path, catalog: Path, name: str, spec_text: str, src: Path | None = None
 ) -> dict:
-    """``cascade run`` of the spec under another name (the same cube, copied from the run and
-    evaluated), ``repeats`` times into a fresh store each (removed between runs, untimed):
-    the median of each phase, every sample in ``_all``, and each run's difference from the
-    stored run's ``imf`` (the largest over the runs)."""
+    """One ``cascade run`` of the spec under another name into a fresh store (the same cube,
+    copied from ``store`` and evaluated; ``src``: with that checkout's code), its difference
+    from ``store``'s ``imf``; the store and its catalog entry are removed afterwards."""
     reeval_dir = scratch / "reeval"
     reeval_name = f"{name}-reeval"
-    samples = []
-    for _ in range(repeats):
-        shutil.rmtree(reeval_dir, ignore_errors=True)
-        (catalog / f"{reeval_name}.toml").unlink(missing_ok=True)
-        reeval_dir.mkdir()
-        reeval_spec = reeval_dir / "reeval.toml"
-        reeval_spec.write_text(
-            re.sub(r'^name\s*=\s*"[^"]+"', f'name = "{reeval_name}"', spec_text, flags=re.M)
-        )
-        sample = _cli(
-            ["run", str(reeval_spec), "--store", str(reeval_dir), "--catalog", str(catalog)]
-        )
-        sample.update(_imf_difference(store, reeval_dir / f"{reeval_name}.zarr"))
-        samples.append(sample)
     shutil.rmtree(reeval_dir, ignore_errors=True)
     (catalog / f"{reeval_name}.toml").unlink(missing_ok=True)
+    reeval_dir.mkdir()
+    reeval_spec = reeval_dir / "reeval.toml"
+    reeval_spec.write_text(
+        re.sub(r'^name\s*=\s*"[^"]+"', f'name = "{reeval_name}"', spec_text, flags=re.M)
+    )
+    sample = _cli(
+        ["run", str(reeval_spec), "--store", str(reeval_dir), "--catalog", str(catalog)], src
+    )
+    sample.update(_imf_difference(store, reeval_dir / f"{reeval_name}.zarr"))
+    shutil.rmtree(reeval_dir, ignore_errors=True)
+    (catalog / f"{reeval_name}.toml").unlink(missing_ok=True)
+    return sample
+
+
+def _summary_of_runs(samples: list[dict]) -> dict:
+    """Medians of the phases of re-evaluation ``samples``, every sample in ``_all``."""
     out: dict = {}
     for key in ("wall_s", "cluster_s", "compile_s", "tasks_s", "run_s"):
         values = [s[key] for s in samples if s[key] is not None]
@@ -234,6 +239,38 @@ def _reevaluation(
     out["output"] = samples[-1]["output"]
     out["_all"] = [{k: v for k, v in s.items() if k != "output"} for s in samples]
     return out
+
+
+def _reevaluation(
+    store: Path,
+    scratch: Path,
+    catalog: Path,
+    name: str,
+    spec_text: str,
+    repeats: int,
+    baseline: tuple[Path, Path, Path] | None = None,
+) -> tuple[dict, dict | None]:
+    """The re-evaluation ``repeats`` times (:func:`_reevaluation_run`); with ``baseline``
+    (``(src, its store, its catalog)``: a store solved by that code, which can copy only from
+    its own engine version) the old code's re-evaluation after each, alternated A B A B, and
+    the ratio new/old of each pair."""
+    samples, old = [], []
+    for _ in range(repeats):
+        samples.append(_reevaluation_run(store, scratch, catalog, name, spec_text))
+        if baseline is not None:
+            src, old_store, old_catalog = baseline
+            old.append(
+                _reevaluation_run(old_store, old_store.parent, old_catalog, name, spec_text, src)
+            )
+    new = _summary_of_runs(samples)
+    if baseline is None:
+        return new, None
+    before = _summary_of_runs(old)
+    ratios = [a["wall_s"] / b["wall_s"] for a, b in zip(samples, old, strict=True)]
+    before["src"] = str(baseline[0])
+    before["wall_ratio_new_over_old"] = statistics.median(ratios)
+    before["_all_wall_ratios"] = ratios
+    return new, before
 
 
 def _imf_difference(a: Path, b: Path) -> dict:
@@ -311,15 +348,29 @@ def main() -> None:
         "verify": _median_cli(["verify", str(store)], args.repeats),
         "verify_quick": _median_cli(["verify", "--quick", str(store)], args.repeats),
     }
-    out["reevaluation"] = _reevaluation(store, scratch, catalog, name, spec_text, args.repeats)
+    # (before the re-evaluations: their stores' writes and deletions would load the disk)
     out["lazy_read"] = lazy_read.measure(store, st_index=3, n_index=-1, repeats=5)
     out["lazy_read"].pop("store", None)
+    baseline = None
+    if args.baseline_src is not None:  # the old code's own run: it copies only from its own
+        src = args.baseline_src.resolve()
+        old_dir = scratch / "baseline"
+        old_dir.mkdir(exist_ok=True)
+        old_store = old_dir / f"{name}.zarr"
+        if not old_store.exists():
+            _cli(["run", str(args.spec.resolve()), "--store", str(old_dir), "--catalog",
+                  str(old_dir / "catalog")], src)  # fmt: skip
+        baseline = (src, old_store, old_dir / "catalog")
+    out["reevaluation"], old_reevaluation = _reevaluation(
+        store, scratch, catalog, name, spec_text, args.repeats, baseline
+    )
     if args.baseline_src is not None:  # last: the old code records its version in the store
         src = args.baseline_src.resolve()
         out["baseline"] = {
             "src": str(src),
             "verify": _cli(["verify", str(store)], src),
             "resume_complete": _cli([*run, "--allow-mixed-versions"], src),
+            "reevaluation": old_reevaluation,
         }
     out["load_average_after"] = list(os.getloadavg())
     print(json.dumps(portable(out, scratch), indent=1, default=float))

@@ -332,14 +332,17 @@ def _read_speed(d: dict) -> list[tuple[str, str, str]]:
     )
     if "baseline" in d:
         b = d["baseline"]
-        rows.append(
-            (
-                "the same before these changes (one run each, same load)",
-                f"`cascade verify` {_s(b['verify']['wall_s'])}, `cascade run` of the complete "
-                f"run {_s(b['resume_complete']['wall_s'])}",
-                "(baseline)",
-            )
+        text = (
+            f"`cascade verify` {_s(b['verify']['wall_s'])}, `cascade run` of the complete "
+            f"run {_s(b['resume_complete']['wall_s'])}"
         )
+        old = b.get("reevaluation")
+        if old:
+            text += (
+                f"; re-evaluation {_s(old['wall_s'])} (median of {len(old['_all'])}, alternated "
+                f"run by run with the one above: new/old {old['wall_ratio_new_over_old']:.2f})"
+            )
+        rows.append(("the same with the code before these changes (same load)", text, "(baseline)"))
     return rows
 
 
