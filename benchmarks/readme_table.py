@@ -685,6 +685,10 @@ def _use_measured(text: str) -> None:
     module.__file__ = current.__file__
     exec(compile(text, current.__file__, "exec"), module.__dict__)
     sys.modules["pipeline.sweep.measured"] = module
+    import pipeline.sweep
+
+    # (``from pipeline.sweep import measured`` reads the package's attribute first)
+    pipeline.sweep.measured = module  # type: ignore[attr-defined]
     import pipeline.sweep.cost
     import pipeline.sweep.limits
     import pipeline.sweep.task_memory

@@ -26,15 +26,15 @@ MC_DEEP_PRUNE_LEVEL = 20
 EXACT_CORE_S_PER_BIN_LEVEL = 2.3895833333333333e-08
 """benchmarks/cascade_exact.py: 8 St_L x 60 levels at 2000^2 bins in 22.94 s on 2 processes."""
 
-EXACT_WRITE_CORE_S_PER_BIN_LEVEL = 1.481662007395831e-08
+EXACT_WRITE_CORE_S_PER_BIN_LEVEL = 1.3937427517187513e-08
 """benchmarks/sweep_e2e.py paper-inner: worker CPU seconds encoding, compressing and writing
-its planes (28.4 s, stages_cpu_s['write'])."""
+its planes (26.8 s, stages_cpu_s['write'])."""
 
-EVALUATE_CORE_S_PER_COMBINATION_LEVEL = 3.09921875e-05
-"""benchmarks/imf_eval.py: 640 combinations x 60 levels at 2000^2 bins in 1.1901 s, one core."""
+EVALUATE_CORE_S_PER_COMBINATION_LEVEL = 2.742708333333333e-05
+"""benchmarks/imf_eval.py: 640 combinations x 60 levels at 2000^2 bins in 1.0532 s, one core."""
 
-EXACT_STORED_FRACTION = 0.11298763763020833
-"""benchmarks/sweep_e2e.py paper-inner: the cascade group's 867745057 bytes on disk over its
+EXACT_STORED_FRACTION = 0.11298971028645834
+"""benchmarks/sweep_e2e.py paper-inner: the cascade group's 867760975 bytes on disk over its
 float32 cube's uncompressed size."""
 
 MC_SHARD_PEAK_BYTES = 731090944.0
@@ -46,7 +46,7 @@ MC_SHARD_BINS = 2000
 MC_SHARD_LEVELS = 60
 """The levels of MC_SHARD_PEAK_BYTES."""
 
-EXACT_WORKER_PEAK_BYTES = 761303040.0
+EXACT_WORKER_PEAK_BYTES = 621424640.0
 """benchmarks/sweep_e2e.py paper-inner: the larger worker's peak RSS (exact solver at 2000^2
 bins, evaluating the planes it stores)."""
 
