@@ -99,6 +99,17 @@ def walltime(value: Any) -> str:
     return value
 
 
+#: The adaptive range's rule, written once: MIN >= ADAPT_LOWEST_MIN, MAX >= adapt_lowest_max(MIN)
+#: (the spec's ``[cluster] adapt`` checks each element against these; :func:`adapt_bounds`, the
+#: setting's validator, the pair).
+ADAPT_LOWEST_MIN = 0
+
+
+def adapt_lowest_max(lo: int) -> int:
+    """The smallest MAX the range allows with this MIN: at least MIN, and at least one job."""
+    return max(lo, 1)
+
+
 def adapt_bounds(value: Any) -> tuple[int, int]:
     """``"MIN,MAX"`` (flag) or ``[MIN, MAX]`` (TOML) -> ``(MIN, MAX)``, 0 <= MIN <= MAX >= 1."""
     parts = value.split(",") if isinstance(value, str) else value
@@ -106,7 +117,7 @@ def adapt_bounds(value: Any) -> tuple[int, int]:
         lo, hi = (int(str(p).strip()) for p in parts)
     except (TypeError, ValueError):
         raise SettingValueError(f"must be MIN,MAX (two integers), got {value!r}") from None
-    if not 0 <= lo <= hi or hi < 1:
+    if lo < ADAPT_LOWEST_MIN or hi < adapt_lowest_max(lo):
         raise SettingValueError(f"need 0 <= MIN <= MAX and MAX >= 1, got {lo},{hi}")
     return lo, hi
 

@@ -375,3 +375,24 @@ def test_the_user_guide_table_restates_the_schema() -> None:
                 assert str(default) in default_cell, (name, default_cell)
     slurm_and_tls = {s.name for s in cs.SETTINGS if "slurm" in s.backends} - {"backend"}
     assert seen == slurm_and_tls | {"backend"}
+
+
+def test_the_spec_and_the_flag_accept_the_same_adaptive_ranges() -> None:
+    """One rule (cluster_values): ``[cluster] adapt = [MIN, MAX]`` is accepted exactly when
+    ``--adapt MIN,MAX`` is, though each names the bad element in its own words."""
+    from pipeline.sweep.cluster_values import SettingValueError, adapt_bounds
+
+    for lo in range(-1, 4):
+        for hi in range(-1, 5):
+            try:
+                adapt_bounds(f"{lo},{hi}")
+                flag_ok = True
+            except SettingValueError:
+                flag_ok = False
+            try:
+                table(f"adapt = [{lo}, {hi}]")
+                spec_ok = True
+            except SpecError:
+                spec_ok = False
+            assert spec_ok == flag_ok, (lo, hi)
+            assert flag_ok == (0 <= lo <= hi and hi >= 1), (lo, hi)

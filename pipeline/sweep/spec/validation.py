@@ -26,6 +26,7 @@ from pipeline.model.parameters import (
 )
 from pipeline.model.thresholds import ThresholdVariant
 from pipeline.sweep.cluster_settings import BACKENDS, SPEC_KEYS, setting
+from pipeline.sweep.cluster_values import ADAPT_LOWEST_MIN, adapt_lowest_max
 from pipeline.sweep.spec.checks import Checks, describe, format_list, join_key
 from pipeline.sweep.spec.types import (
     BUILTIN_THRESHOLD_VARIANTS,
@@ -417,8 +418,8 @@ class _Validator(Checks):
             elif kind == "adapt":
                 if not isinstance(raw, list) or len(raw) != 2:
                     self.fail(key, f"must be [MIN, MAX], got {describe(raw)}")
-                lo = self.integer(raw[0], f"{key}[0]", 0)
-                hi = self.integer(raw[1], f"{key}[1]", max(lo, 1))
+                lo = self.integer(raw[0], f"{key}[0]", ADAPT_LOWEST_MIN)
+                hi = self.integer(raw[1], f"{key}[1]", adapt_lowest_max(lo))
                 given.append((name, (lo, hi)))
             else:
                 s = self.string(raw, key)
