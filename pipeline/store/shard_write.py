@@ -31,7 +31,7 @@ from zarr.codecs import BloscCodec, BytesCodec, Crc32cCodec, ShardingCodec
 from zarr.codecs.sharding import ShardingCodecIndexLocation
 from zarr.storage import LocalStore
 
-__all__ = ["write_plane", "write_shard"]
+__all__ = ["cube_sharding", "write_plane", "write_shard"]
 
 
 _EMPTY = np.uint64(2**64 - 1)  # the index entry (offset and length) of a chunk not written
@@ -45,14 +45,12 @@ def _is_little_bytes(codec: object) -> bool:
     return endian is None or endian.value == "little"
 
 
-def _layout(array: zarr.Array[Any]) -> tuple[ShardingCodec, numcodecs.Blosc] | None:
-    """The sharding codec and the blosc compressor of ``array`` if :func:`write_shard` can write
-    it directly, else None (zarr writes it)."""
-    store = array.store
-    if sys.byteorder != "little" or not isinstance(store, LocalStore):
-        return None
-    if store.read_only:  # zarr refuses the write with its own error
-        return None
+def cube_sharding(array: zarr.Array[Any]) -> tuple[ShardingCodec, BloscCodec] | None:
+    """The sharding codec of ``array`` and its blosc codec when ``array`` is stored in the
+    layout this module writes and :func:`pipeline.store.integrity.decode_plane` reads: one zarr
+    v3 ``sharding_indexed`` codec, its index at the end (little-endian ``bytes`` and
+    ``crc32c``), inner chunks of little-endian ``bytes`` and ``blosc``, a numeric dtype with
+    fill value 0. None for any other layout (zarr reads and writes it)."""
     if array.shards is None:
         return None
     meta = array.metadata
@@ -73,10 +71,23 @@ def _layout(array: zarr.Array[Any]) -> tuple[ShardingCodec, numcodecs.Blosc] | N
     inner = sharding.codecs
     if not (len(inner) == 2 and _is_little_bytes(inner[0]) and isinstance(inner[1], BloscCodec)):
         return None
-    dtype = np.dtype(array.dtype)
-    if dtype.kind not in "biuf" or array.fill_value != 0:
+    if np.dtype(array.dtype).kind not in "biuf" or array.fill_value != 0:
         return None
-    blosc = inner[1]
+    return sharding, inner[1]
+
+
+def _layout(array: zarr.Array[Any]) -> tuple[ShardingCodec, numcodecs.Blosc] | None:
+    """The sharding codec and the blosc compressor of ``array`` if :func:`write_shard` can write
+    it directly, else None (zarr writes it)."""
+    store = array.store
+    if sys.byteorder != "little" or not isinstance(store, LocalStore):
+        return None
+    if store.read_only:  # zarr refuses the write with its own error
+        return None
+    found = cube_sharding(array)
+    if found is None:
+        return None
+    sharding, blosc = found
     if blosc.typesize is None or blosc.cname is None or blosc.clevel is None:
         return None
     compressor = numcodecs.Blosc(

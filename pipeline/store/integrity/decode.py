@@ -31,6 +31,7 @@ from pipeline.store.integrity.fingerprints import (
     file_fingerprint,
 )
 from pipeline.store.integrity.regions import has_manifest, read_per_level_arrays
+from pipeline.store.shard_write import cube_sharding
 from pipeline.store.vocabulary import CASCADE_GROUP
 
 log = logging.getLogger(__name__)
@@ -61,30 +62,11 @@ class PlaneLayout:
 def plane_layout(arr: zarr.Array[Any]) -> PlaneLayout | None:
     """The :class:`PlaneLayout` of a ``(St_L, N, bins, bins)`` array, or None when it is stored
     otherwise (then it is read through zarr)."""
-    from zarr.codecs import BloscCodec, BytesCodec, Crc32cCodec, ShardingCodec
-    from zarr.codecs.sharding import ShardingCodecIndexLocation
-
-    def little(codec: object) -> bool:
-        return isinstance(codec, BytesCodec) and (
-            codec.endian is None or codec.endian.value == "little"
-        )
-
-    meta = arr.metadata
-    if meta.zarr_format != 3 or arr.ndim != 4 or arr.shards is None or len(meta.codecs) != 1:
-        return None
-    sharding = meta.codecs[0]
-    if not isinstance(sharding, ShardingCodec):
-        return None
-    if sharding.index_location != ShardingCodecIndexLocation.end:
-        return None
-    ix, inner = sharding.index_codecs, sharding.codecs
-    if not (len(ix) == 2 and little(ix[0]) and isinstance(ix[1], Crc32cCodec)):
-        return None
-    if not (len(inner) == 2 and little(inner[0]) and isinstance(inner[1], BloscCodec)):
+    if arr.ndim != 4 or arr.shards is None or cube_sharding(arr) is None:
         return None
     dtype = np.dtype(arr.dtype)
     shards, chunks, shape = tuple(arr.shards), tuple(arr.chunks), tuple(arr.shape)
-    if dtype.kind not in "biuf" or arr.fill_value != 0 or shards[:2] != (1, 1):
+    if shards[:2] != (1, 1):
         return None
     if chunks[:2] != (1, 1) or any(s < n for s, n in zip(shards[2:], shape[2:], strict=True)):
         return None
