@@ -9,7 +9,6 @@ browser fails these tests instead of skipping them.
 from __future__ import annotations
 
 import io
-import os
 import re
 import shutil
 import tempfile
@@ -22,15 +21,8 @@ from matplotlib import image as mpimg
 
 from pipeline.figures.explore import FILTER_PREFIX, MODEL_NAMES, write_explorer
 from pipeline.store.reader import SELECTOR_DIMS, open_reader
+from tests.chromium import CHROMIUM_ARGS, chromium_binary
 
-CHROMIUM_ARGS = [
-    "--no-sandbox",
-    "--disable-gpu",
-    "--no-first-run",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-]
 VIEWPORT = {"width": 1400, "height": 1300}
 
 # Screen position (CSS pixels in the page) of every point shown, from the peaks plot's scales.
@@ -51,15 +43,6 @@ POINTS_ON_SCREEN = """() => {
     y: Array.from(s.data.Mdot_ratio, (m) => box.top + view.frame.y_scale.compute(m)),
   };
 }"""
-
-
-def chromium_binary() -> str:
-    found = shutil.which("chromium") or shutil.which("chromium-browser")
-    if found:
-        return found
-    if os.environ.get("CI", "").lower() in ("1", "true", "yes"):
-        pytest.fail("chromium is not installed; .ci/run installs Debian's chromium package")
-    pytest.skip("chromium is not installed (apt-get install chromium)")
 
 
 @pytest.fixture(scope="module")

@@ -20,16 +20,9 @@ import xarray as xr
 from matplotlib import image as mpimg
 
 from pipeline.cli import main
+from tests.chromium import CHROMIUM_ARGS, chromium_binary
 
-CHROMIUM_FLAGS = (
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--no-first-run",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-)
+CHROMIUM_FLAGS = ("--headless", *CHROMIUM_ARGS)
 # Run by the test on a copy of the report (the report itself has no script): after the page's
 # load event, record whether Chromium decoded each image, so --dump-dom shows it.
 DECODE_PROBE = """<script>
@@ -41,15 +34,6 @@ window.addEventListener('load', function () {
   document.body.setAttribute('data-probe-done', 'yes');
 });
 </script>"""
-
-
-def chromium_binary() -> str:
-    found = shutil.which("chromium") or shutil.which("chromium-browser")
-    if found:
-        return found
-    if os.environ.get("CI", "").lower() in ("1", "true", "yes"):
-        pytest.fail("chromium is not installed; .ci/run installs Debian's chromium package")
-    pytest.skip("chromium is not installed (apt-get install chromium)")
 
 
 def _own_processes(marker: str) -> list[int]:

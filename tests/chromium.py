@@ -1,0 +1,29 @@
+"""The real Chromium the browser tests drive (Debian's package; .ci/run installs it)."""
+
+from __future__ import annotations
+
+import os
+import shutil
+
+import pytest
+
+#: Chromium's flags for a test run: no sandbox (root in a container), no GPU, and nothing that
+#: reaches the network or writes outside the test's own profile directory.
+CHROMIUM_ARGS = (
+    "--no-sandbox",
+    "--disable-gpu",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+)
+
+
+def chromium_binary() -> str:
+    """The chromium executable; in CI a missing one fails the test, elsewhere it skips."""
+    found = shutil.which("chromium") or shutil.which("chromium-browser")
+    if found:
+        return found
+    if os.environ.get("CI", "").lower() in ("1", "true", "yes"):
+        pytest.fail("chromium is not installed; .ci/run installs Debian's chromium package")
+    pytest.skip("chromium is not installed (apt-get install chromium)")
