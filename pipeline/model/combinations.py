@@ -8,7 +8,9 @@ all read them from here. Numba-free, so validating a spec stays light.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from collections.abc import Mapping
+from dataclasses import dataclass, field, replace
+from typing import Any
 
 import numpy as np
 
@@ -163,9 +165,16 @@ class CombinationGrid:
         return float(nebula.goal_production_rate(self.region.M_goal_g))
 
     def attrs(self) -> dict[str, object]:
-        """What every combination shares, as results attributes (units in the names)."""
+        """What every combination shares, as results attributes (units in the names).
+
+        A region the spec defined itself adds its whole definition (``region_<key>`` for every
+        key of :data:`pipeline.model.nebula.REGION_KEYS`) and a law other than HC20's adds
+        ``nebula_<key>`` for every key of :data:`pipeline.model.nebula.LAW_KEYS`; a preset
+        region in HC20's law writes neither, so its results are what they were before regions
+        and laws could be chosen (:func:`region_of_attrs` reads both back).
+        """
         r = self.region
-        return {
+        out: dict[str, object] = {
             "region": r.name,
             "a_au": r.a_au,
             "annulus_au": [r.a1_au, r.a2_au],
@@ -173,3 +182,31 @@ class CombinationGrid:
             "drag_law": self.drag_law,
             "rho_m_g_per_cm3": self.rho_m,
         }
+        if r.name not in nebula.REGIONS:
+            out |= {f"{REGION_ATTR_PREFIX}{k}": v for k, v in r.definition().items()}
+        if r.law != nebula.HC20_LAW:
+            out |= {f"{LAW_ATTR_PREFIX}{k}": v for k, v in r.law.as_dict().items()}
+        return out
+
+
+#: Prefixes of the results attributes of a region the spec defined and of a non-HC20 law.
+REGION_ATTR_PREFIX = "region_"
+LAW_ATTR_PREFIX = "nebula_"
+
+
+def region_of_attrs(attrs: Mapping[str, Any]) -> nebula.Region:
+    """The region (law included) a results group records (:meth:`CombinationGrid.attrs`): a
+    preset by its name unless ``region_<key>`` attributes define it, in HC20's law unless
+    ``nebula_<key>`` attributes give another. Stores written before regions and laws could be
+    chosen hold neither, and read as the preset they name."""
+    law_values = {
+        k: float(attrs[f"{LAW_ATTR_PREFIX}{k}"])
+        for k in nebula.LAW_KEYS
+        if f"{LAW_ATTR_PREFIX}{k}" in attrs
+    }
+    law = nebula.NebulaLaw(**law_values) if law_values else nebula.HC20_LAW
+    name = str(attrs["region"])
+    if f"{REGION_ATTR_PREFIX}{next(iter(nebula.REGION_KEYS))}" not in attrs:
+        return replace(nebula.region(name), law=law)
+    values = {k: float(attrs[f"{REGION_ATTR_PREFIX}{k}"]) for k in nebula.REGION_KEYS}
+    return nebula.explicit_region(values, law, name)

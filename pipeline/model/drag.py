@@ -38,7 +38,7 @@ from numpy.typing import ArrayLike
 
 from pipeline.model.arrays import f64 as _f64
 from pipeline.model.constants import K_B, M_H2, RHO_PARTICLE, SIGMA_H2
-from pipeline.model.nebula import gas_density, kepler_frequency, temperature
+from pipeline.model.nebula import HC20_LAW, NebulaLaw, gas_density, kepler_frequency, temperature
 from pipeline.model.registry import by_name, lookup
 
 # Generalised Sutherland law for H2 (docs/model.md#drag): eta_ref at T_ref, Sutherland constant C.
@@ -213,11 +213,33 @@ def particle_radius_from_stokes(
     F_rho: ArrayLike = 1.0,
     rho_m: ArrayLike = RHO_PARTICLE,
     law: str = DEFAULT_DRAG_LAW,
+    *,
+    nebula_law: NebulaLaw = HC20_LAW,
 ) -> np.ndarray:
     """Radius ``r_p`` [cm] of particles with Stokes number ``St_L`` at distance ``a_cm`` [cm].
 
     docs/model.md#drag: ``t_s = St_L / Omega(a)`` with the local midplane ``rho_g(a, F_rho)`` and
-    ``T(a)`` of the nebula of docs/model.md#nebula.
+    ``T(a)`` of the nebula of docs/model.md#nebula (``nebula_law``, HC20's by default; ``law`` is
+    the drag law).
     """
-    t_s = _f64(St_L) / kepler_frequency(a_cm)
-    return particle_radius(t_s, gas_density(a_cm, F_rho), temperature(a_cm), rho_m, law)
+    t_s = _f64(St_L) / kepler_frequency(a_cm, law=nebula_law)
+    rho_g = gas_density(a_cm, F_rho, law=nebula_law)
+    return particle_radius(t_s, rho_g, temperature(a_cm, law=nebula_law), rho_m, law)
+
+
+def stokes_number_of_radius(
+    r_cm: ArrayLike,
+    a_cm: ArrayLike,
+    F_rho: ArrayLike = 1.0,
+    rho_m: ArrayLike = RHO_PARTICLE,
+    law: str = DEFAULT_DRAG_LAW,
+    *,
+    nebula_law: NebulaLaw = HC20_LAW,
+) -> np.ndarray:
+    """Large-eddy Stokes number ``St_L = t_s(r) Omega(a)`` [-] of a particle of radius ``r_cm``
+    [cm] at distance ``a_cm`` [cm] (docs/model.md#drag): the inverse of
+    :func:`particle_radius_from_stokes`, with the local ``rho_g(a, F_rho)`` and ``T(a)`` of
+    ``nebula_law`` and the drag law ``law``."""
+    rho_g = gas_density(a_cm, F_rho, law=nebula_law)
+    t_s = stopping_time(r_cm, rho_g, temperature(a_cm, law=nebula_law), rho_m, law)
+    return t_s * kepler_frequency(a_cm, law=nebula_law)

@@ -102,14 +102,15 @@ def evaluate_stokes(
     """
     region = combos.region
     a = region.a_cm
+    law = region.law  # the nebula the region lies in (docs/model.md#nebula)
     m = combos.mesh()
     ok = combos.in_budget()
     sel = {k: v[ok] for k, v in m.items()}  # only in-budget combinations are evaluated
 
-    H = float(nebula.scale_height(a))
-    rho_g = np.asarray(nebula.gas_density(a, sel["F_rho"]), dtype=np.float64)
+    H = float(nebula.scale_height(a, law=law))
+    rho_g = np.asarray(nebula.gas_density(a, sel["F_rho"], law=law), dtype=np.float64)
     mean_phi = np.asarray(nebula.mean_mass_loading(St_L, sel["alpha"], sel["A_ratio"]))
-    L = np.asarray(nebula.largest_eddy_scale(a, sel["alpha"]), dtype=np.float64)
+    L = np.asarray(nebula.largest_eddy_scale(a, sel["alpha"], law=law), dtype=np.float64)
 
     levels: list[int] = []
     ip_cols: list[np.ndarray] = []
@@ -123,10 +124,10 @@ def evaluate_stokes(
         else:
             integrator.prepare(P)
         phi1_over_S = thresholds.rotation_threshold_coefficient(
-            N, sel["F_rho"], a, sel["f_1"], params=params
+            N, sel["F_rho"], a, sel["f_1"], params=params, law=law
         )
         phi2 = thresholds.ram_pressure_threshold(
-            N, sel["alpha"], sel["F_rho"], sel["F_beta"], a, sel["f_2"], params=params
+            N, sel["alpha"], sel["F_rho"], sel["F_beta"], a, sel["f_2"], params=params, law=law
         )
         s_min = np.broadcast_to(thresholds.minimum_enstrophy(N), mean_phi.shape)
         I_P, Phibar = integrator.integrate(mean_phi, phi1_over_S, phi2, s_min)
@@ -144,15 +145,15 @@ def evaluate_stokes(
 
     # HC20 §2.4, production rate (docs/model.md#imf): layer height limited by the K-H scale H
     # sqrt(beta~)
-    h_d = nebula.particle_layer_thickness(a, St_L, sel["alpha"])
-    beta_t = nebula.pressure_gradient_parameter(a, sel["F_beta"])
+    h_d = nebula.particle_layer_thickness(a, St_L, sel["alpha"], law=law)
+    beta_t = nebula.pressure_gradient_parameter(a, sel["F_beta"], law=law)
     h = np.asarray(imf.production_layer_height(h_d, H, beta_t), dtype=np.float64)
-    T_pa = float(nebula.large_eddy_time(a))
+    T_pa = float(nebula.large_eddy_time(a, law=law))
     Mdot_goal = combos.Mdot_goal
     context = _PeakContext(lev, l_N, rho_g, h, T_pa, region, params)
     peak = _peak_outputs(I_P_sel, Phibar_sel, context)
     r_p_sel = drag.particle_radius_from_stokes(
-        St_L, a, sel["F_rho"], rho_m=combos.rho_m, law=combos.drag_law
+        St_L, a, sel["F_rho"], rho_m=combos.rho_m, law=combos.drag_law, nebula_law=law
     )
     errors = None
     if sample_groups is not None:

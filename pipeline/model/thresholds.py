@@ -25,9 +25,10 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from pipeline.model.arrays import f64 as _f64
-from pipeline.model.constants import KM, M_SUN, P_SIGMA
+from pipeline.model.constants import KM
 from pipeline.model.nebula import (
-    A_REF_CM,
+    HC20_LAW,
+    NebulaLaw,
     gas_density,
     pressure_gradient_parameter,
     scale_height,
@@ -61,21 +62,23 @@ def threshold_factors(name: str) -> tuple[float, float]:
     return (variant.f_1, variant.f_2)
 
 
-def K_0(F_rho: ArrayLike = 1.0) -> np.ndarray:
-    """``K_0 = 3 M_sun / (4 pi rho_go a_o^3)`` with ``rho_go = rho_g(1 AU, F_rho)`` [-].
+def K_0(F_rho: ArrayLike = 1.0, *, law: NebulaLaw = HC20_LAW) -> np.ndarray:
+    """``K_0 = 3 M_star / (4 pi rho_go a_o^3)`` with ``rho_go = rho_g(a_o, F_rho)`` [-].
 
-    docs/model.md#thresholds (HC20 §2.3.3): the ratio of the Sun's mean density inside ``a_o`` to
-    the gas density there; 110.26 for ``F_rho = 1``.
+    docs/model.md#thresholds (HC20 §2.3.3): the ratio of the star's mean density inside ``a_o``
+    to the gas density there; 110.26 for ``F_rho = 1`` in HC20's nebula (``law``).
     """
-    rho_go = gas_density(A_REF_CM, F_rho)
-    return 3.0 * M_SUN / (4.0 * np.pi * rho_go * A_REF_CM**3)
+    a_o = law.a_o_cm
+    rho_go = gas_density(a_o, F_rho, law=law)
+    return 3.0 * law.M_star_g / (4.0 * np.pi * rho_go * a_o**3)
 
 
-def K_0_local(a_cm: ArrayLike, F_rho: ArrayLike = 1.0) -> np.ndarray:
-    """``K_0(a) = 3 M_sun / (4 pi rho_g(a) a^3)`` [-]: the Sun's mean density inside ``a`` over the
-    gas density at ``a`` (docs/thresholds.md#threshold-location); ``K_0(a_o)`` is :func:`K_0`."""
+def K_0_local(a_cm: ArrayLike, F_rho: ArrayLike = 1.0, *, law: NebulaLaw = HC20_LAW) -> np.ndarray:
+    """``K_0(a) = 3 M_star / (4 pi rho_g(a) a^3)`` [-]: the star's mean density inside ``a`` over
+    the gas density at ``a`` (docs/thresholds.md#threshold-location); ``K_0(a_o)`` is
+    :func:`K_0`."""
     a = _f64(a_cm)
-    return 3.0 * M_SUN / (4.0 * np.pi * gas_density(a, F_rho) * a**3)
+    return 3.0 * law.M_star_g / (4.0 * np.pi * gas_density(a, F_rho, law=law) * a**3)
 
 
 def _check_location(location: str) -> None:
@@ -90,18 +93,20 @@ def rotation_threshold_coefficient(
     f_1: ArrayLike = 1.0,
     *,
     params: ModelParameters = DEFAULT_PARAMETERS,
+    law: NebulaLaw = HC20_LAW,
 ) -> np.ndarray:
     """``Phi_1 / S = phi1_factor f_1 2^(4N/9) K`` [-] (docs/model.md#thresholds, HC20 §2.3.3).
 
     ``K = K_0(a)`` with ``params.threshold_location == "local"``, ``K = K_0(a_o) (a/a_o)^(p-3/2)``
-    with ``"reference"`` (the formula as printed); ``phi1_factor`` from ``params`` (1 by default).
+    with ``"reference"`` (the formula as printed, ``a_o`` and ``p`` those of ``law``);
+    ``phi1_factor`` from ``params`` (1 by default).
     """
     _check_location(params.threshold_location)
     N = _f64(N)
     if params.threshold_location == "local":
-        k = K_0_local(a_cm, F_rho)
+        k = K_0_local(a_cm, F_rho, law=law)
     else:
-        k = K_0(F_rho) * np.power(_f64(a_cm) / A_REF_CM, P_SIGMA - 1.5)
+        k = K_0(F_rho, law=law) * np.power(_f64(a_cm) / law.a_o_cm, law.p - 1.5)
     return params.phi1_factor * _f64(f_1) * np.power(2.0, 4.0 * N / 9.0) * k
 
 
@@ -113,10 +118,11 @@ def rotation_threshold(
     f_1: ArrayLike = 1.0,
     *,
     params: ModelParameters = DEFAULT_PARAMETERS,
+    law: NebulaLaw = HC20_LAW,
 ) -> np.ndarray:
     """Rotation / binding threshold ``Phi_1 = (Phi_1/S) S`` at enstrophy ``S`` [-]
     (docs/model.md#thresholds)."""
-    return rotation_threshold_coefficient(N, F_rho, a_cm, f_1, params=params) * _f64(S)
+    return rotation_threshold_coefficient(N, F_rho, a_cm, f_1, params=params, law=law) * _f64(S)
 
 
 def minimum_enstrophy(N: ArrayLike) -> np.ndarray:
@@ -133,25 +139,30 @@ def ram_pressure_threshold(
     f_2: ArrayLike = 1.0,
     *,
     params: ModelParameters = DEFAULT_PARAMETERS,
+    law: NebulaLaw = HC20_LAW,
 ) -> np.ndarray:
     """Ram-pressure threshold ``Phi_2`` [-] (docs/model.md#thresholds, HC20 §2.3.3).
 
     ``"reference"`` (as printed): ``Phi_2 = f_2 2^(N/3) (a_o beta~(a_o) / H(a_o)) (2 K_0 /
-    (alpha We*))^(1/2) (a/a_o)^((p-3/2)/2)`` with ``beta~(a_o)``, ``H(a_o)``, ``K_0`` at 1 AU and
-    the given ``F_rho``, ``F_beta``. ``"local"``: ``Phi_2 = f_2 2^(N/3) (a beta~(a) / H(a))
-    (2 K_0(a) / (alpha We*))^(1/2)``, everything at ``a``. ``We* = params.We_star``.
+    (alpha We*))^(1/2) (a/a_o)^((p-3/2)/2)`` with ``beta~(a_o)``, ``H(a_o)``, ``K_0`` at ``a_o``
+    (1 AU in HC20's ``law``) and the given ``F_rho``, ``F_beta``. ``"local"``: ``Phi_2 = f_2
+    2^(N/3) (a beta~(a) / H(a)) (2 K_0(a) / (alpha We*))^(1/2)``, everything at ``a``. ``We* =
+    params.We_star``; every nebula quantity from ``law``.
     """
     _check_location(params.threshold_location)
     N = _f64(N)
     if params.threshold_location == "local":
         a = _f64(a_cm)
-        headwind = a * pressure_gradient_parameter(a, F_beta) / scale_height(a)
-        k = K_0_local(a, F_rho)
+        headwind = a * pressure_gradient_parameter(a, F_beta, law=law) / scale_height(a, law=law)
+        k = K_0_local(a, F_rho, law=law)
         location = 1.0
     else:
-        headwind = A_REF_CM * pressure_gradient_parameter(A_REF_CM, F_beta) / scale_height(A_REF_CM)
-        k = K_0(F_rho)
-        location = np.power(_f64(a_cm) / A_REF_CM, (P_SIGMA - 1.5) / 2.0)
+        a_o = law.a_o_cm
+        headwind = (
+            a_o * pressure_gradient_parameter(a_o, F_beta, law=law) / scale_height(a_o, law=law)
+        )
+        k = K_0(F_rho, law=law)
+        location = np.power(_f64(a_cm) / a_o, (law.p - 1.5) / 2.0)
     return (
         _f64(f_2)
         * np.power(2.0, N / 3.0)
@@ -168,6 +179,7 @@ def minimum_planetesimal_diameter_km(
     f_2: ArrayLike = 1.0,
     *,
     params: ModelParameters = DEFAULT_PARAMETERS,
+    law: NebulaLaw = HC20_LAW,
 ) -> np.ndarray:
     """The analytic size floor ``D_min`` [km] (docs/thresholds.md#size-floor, HC20 §3.3).
 
@@ -182,9 +194,9 @@ def minimum_planetesimal_diameter_km(
     """
     a = _f64(a_cm)
     alpha = 1.0  # cancels: L ∝ alpha^(1/2), Phi_2 ∝ alpha^(-1/2)
-    X = ram_pressure_threshold(0, alpha, F_rho, F_beta, a, 1.0, params=params)
-    L = scale_height(a) * np.sqrt(alpha)
+    X = ram_pressure_threshold(0, alpha, F_rho, F_beta, a, 1.0, params=params, law=law)
+    L = scale_height(a, law=law) * np.sqrt(alpha)
     l_star = _f64(f_2) * L * X / params.phi_limit
-    rho_g = gas_density(a, F_rho)
+    rho_g = gas_density(a, F_rho, law=law)
     mass = params.phi_limit * rho_g * l_star**3
     return np.cbrt(6.0 * mass / (np.pi * params.rho_s)) / KM

@@ -31,6 +31,7 @@ import xarray as xr
 import zarr
 
 from pipeline.model import nebula
+from pipeline.model.combinations import region_of_attrs
 from pipeline.model.grid import BinGrid
 from pipeline.model.parameters import ModelParameters
 from pipeline.store import catalog, cube, imf_attrs, zarr_io
@@ -238,7 +239,7 @@ class RunReader:
     @cached_property
     def region(self) -> nebula.Region:
         """The nebula region the run was evaluated for (docs/model.md#mass-budget)."""
-        return nebula.region(str(self._imf.attrs["region"]))
+        return region_of_attrs(dict(self._imf.attrs))
 
     @property
     def phi_limit(self) -> float:

@@ -19,7 +19,12 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from pipeline.model import forming
-from pipeline.model.combinations import COMBINATION_DIMS, THRESHOLD_AXIS, CombinationGrid
+from pipeline.model.combinations import (
+    COMBINATION_DIMS,
+    THRESHOLD_AXIS,
+    CombinationGrid,
+    region_of_attrs,
+)
 from pipeline.model.forming import EVALUATION_VERSION
 from pipeline.model.parameters import (
     DEFAULT_PARAMETERS,
@@ -301,7 +306,7 @@ def summarize(store: Path) -> dict[str, Any]:
     facts = stored_forming_facts(ds)
     forms = facts.forming
     params = model_parameters_of(dict(ds.attrs))
-    region = nebula.region(str(ds.attrs["region"]))
+    region = region_of_attrs(dict(ds.attrs))
     F_rho, A_ratio = xr.broadcast(ds["F_rho"], ds["A_ratio"], ds["in_budget"])[:2]
     mass_ok = np.asarray(
         nebula.in_mass_budget(region, F_rho.transpose(*ds["in_budget"].dims).values,

@@ -19,7 +19,6 @@ from typing import ClassVar
 
 import numpy as np
 
-from pipeline.model import nebula
 from pipeline.model.combinations import CombinationGrid
 from pipeline.model.grid import BinGrid
 from pipeline.model.parameters import DEFAULT_PARAMETERS, ModelParameters
@@ -330,7 +329,7 @@ def combination_grid(spec: SweepSpec) -> CombinationGrid:
     """The nebula combinations a sweep evaluates, with its restrictions as a mask (pure)."""
     n = spec.nebula
     combos = CombinationGrid(
-        region=nebula.region(n.region),
+        region=n.region_model,
         alpha=n.alpha,
         F_rho=n.F_rho,
         A_ratio=n.A_ratio,

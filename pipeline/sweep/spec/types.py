@@ -21,7 +21,7 @@ import hashlib
 import math
 import re
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -177,6 +177,12 @@ class NebulaSpec:
     is the particle material density [g/cm^3] and ``drag_law`` one of ``DRAG_LAWS``
     (docs/model.md#drag). ``restrict`` are rules that all must pass for a combination to be
     evaluated.
+
+    ``region`` names a preset of :data:`REGION_NAMES`, or is ``"custom"`` for a region the spec
+    defines itself: then ``region_values`` holds its definition, the values of
+    :data:`pipeline.model.nebula.REGION_KEYS` in that order (``None`` for a preset). ``law`` is
+    the nebula law (docs/model.md#nebula), HC20's unless the spec sets its keys.
+    :attr:`region_model` is the region the evaluation uses, law included.
     """
 
     region: str
@@ -188,6 +194,16 @@ class NebulaSpec:
     rho_m: float = DEFAULT_RHO_M
     drag_law: str = DEFAULT_DRAG_LAW
     restrict: tuple[Restriction, ...] = ()
+    region_values: tuple[float, ...] | None = None
+    law: nebula.NebulaLaw = nebula.HC20_LAW
+
+    @property
+    def region_model(self) -> nebula.Region:
+        """The region evaluated (a preset or the spec's own definition) in the spec's law."""
+        if self.region_values is None:
+            return replace(nebula.region(self.region), law=self.law)
+        values = dict(zip(nebula.REGION_KEYS, self.region_values, strict=True))
+        return nebula.explicit_region(values, self.law, self.region)
 
     @property
     def thresholds(self) -> tuple[str, ...]:
@@ -270,6 +286,10 @@ class SweepSpec:
         The ``[model]`` table is written, with every parameter, only when some parameter differs
         from its default: a spec without ``[model]`` (or one restating the defaults, like
         ``rho_m = 3.0`` restates a default) keeps the identity it had before the table existed.
+        The nebula law's keys follow the same rule (all six, after ``drag_law``, only when the
+        law is not HC20's); a region the spec defines itself is written as an inline table
+        ``region = { a_au = .., .. }`` (one equal to a preset was already replaced by the
+        preset's name when the spec was read, docs/spec.md#region).
         """
         n = self.nebula
         lines = [f"name = {toml_value(self.name)}", "", "[cascade]"]
@@ -278,12 +298,17 @@ class SweepSpec:
             {"when": {r.when_key: r.when_values}, "only": {r.only_key: r.only_values}}
             for r in n.restrict
         ]
+        region: str | dict[str, float] = n.region
+        if n.region_values is not None:
+            region = dict(zip(nebula.REGION_KEYS, n.region_values, strict=True))
+        law = list(n.law.as_dict().items()) if n.law != nebula.HC20_LAW else []
         nebula_items: list[tuple[str, Any]] = [
-            ("region", n.region),
+            ("region", region),
             *((k, getattr(n, k)) for k in SWEPT_PARAMETERS),
             ("thresholds", n.thresholds),
             ("rho_m", n.rho_m),
             ("drag_law", n.drag_law),
+            *law,
             ("restrict", restrict),
         ]
         lines += ["", "[nebula]"]

@@ -15,6 +15,7 @@ import os
 import tomllib
 from typing import Any
 
+from pipeline.model import nebula as nebula_model
 from pipeline.model.combinations import SWEPT_PARAMETERS
 from pipeline.model.montecarlo.limits import MAX_LEVELS as MC_MAX_LEVELS
 from pipeline.model.montecarlo.limits import MAX_LIVE_LEVEL as MC_MAX_LIVE_LEVEL
@@ -82,9 +83,11 @@ _NEBULA_KEYS = (
     "thresholds",
     "rho_m",
     "drag_law",
+    *nebula_model.LAW_KEYS,
     "threshold_variants",
     "restrict",
 )
+_REGION_KEYS = tuple(nebula_model.REGION_KEYS)
 _RESTRICT_KEYS = ("when", "only")
 
 
@@ -239,7 +242,8 @@ class _Validator(Checks):
 
     def nebula(self, value: object) -> NebulaSpec:
         t = self.table(value, "nebula", _NEBULA_KEYS)
-        region = self.choice(self.required(t, "nebula", "region"), "nebula.region", REGION_NAMES)
+        law = self.law(t)
+        region, region_values = self.region(self.required(t, "nebula", "region"), law)
 
         def alpha_range(x: float, k: str) -> None:
             if not 0 < x < 1:
@@ -268,6 +272,8 @@ class _Validator(Checks):
             rho_m=rho_m,
             drag_law=drag_law,
             restrict=restrict,
+            region_values=region_values,
+            law=law,
         )
         n_comb = math.prod(len(v) for v in axes.values())
         if restrict and n_comb <= _MASK_CHECK_LIMIT and not nebula.allowed_mask().any():
@@ -277,6 +283,50 @@ class _Validator(Checks):
                 + ", ".join(f"nebula.{k}" for k in SWEPT_PARAMETERS),
             )
         return nebula
+
+    def law(self, t: dict[str, Any]) -> nebula_model.NebulaLaw:
+        """The nebula law's keys of ``[nebula]`` (docs/spec.md#nebula-law), HC20's where absent:
+        each a finite number > 0."""
+        values: dict[str, float] = {}
+        for k in nebula_model.LAW_KEYS:
+            if k in t:
+                values[k] = self.number(t[k], f"nebula.{k}")
+                self.positive(values[k], f"nebula.{k}")
+        return nebula_model.NebulaLaw(**values)
+
+    def region(
+        self, value: object, law: nebula_model.NebulaLaw
+    ) -> tuple[str, tuple[float, ...] | None]:
+        """``nebula.region``: a preset's name, or a table defining the region
+        (docs/spec.md#region). Returns the name (``"custom"`` for a table) and the table's
+        values in :data:`~pipeline.model.nebula.REGION_KEYS` order (``None`` for a preset); a
+        table equal to a preset is that preset (**Decision**, docs/model.md#mass-budget)."""
+        key = "nebula.region"
+        if isinstance(value, str):
+            if value not in REGION_NAMES:
+                self.fail(
+                    key,
+                    f"must be one of {', '.join(map(repr, REGION_NAMES))} or a table "
+                    f"[nebula.region] with {', '.join(_REGION_KEYS)}, got {value!r}",
+                )
+            return value, None
+        if not isinstance(value, dict):
+            self.fail(
+                key,
+                f"must be a preset name ({', '.join(map(repr, REGION_NAMES))}) or a table, "
+                f"got {describe(value)}",
+            )
+        t = self.table(value, key, _REGION_KEYS)
+        values = {k: self.number(self.required(t, key, k), f"{key}.{k}") for k in _REGION_KEYS}
+        try:
+            region = nebula_model.explicit_region(values, law)
+        except ValueError as err:
+            sub, _, reason = str(err).partition(": ")
+            self.fail(f"{key}.{sub}", reason)
+        preset = region.preset_name()
+        if preset is not None:
+            return preset, None
+        return region.name, tuple(values[k] for k in _REGION_KEYS)
 
     def threshold_variants(self, value: object) -> dict[str, tuple[float, float]]:
         key = "nebula.threshold_variants"
