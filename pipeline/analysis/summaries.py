@@ -110,7 +110,9 @@ def budget_summary(reader: RunReader) -> dict[str, Any]:
         if not bool(mass_ok.sel(F_rho=f, A_ratio=a))
     ]
     solids = {
-        (f, a): float(nebula.solids_mass(region.a1_cm, region.a2_cm, f, a) / M_EARTH)
+        (f, a): float(
+            nebula.solids_mass(region.a1_cm, region.a2_cm, f, a, law=region.law) / M_EARTH
+        )
         for f, a in outside
     }
     return {

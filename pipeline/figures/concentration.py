@@ -53,7 +53,7 @@ def exceedance_curve(
     Raises ValueError when ``l`` is larger than the largest eddy ``L`` or maps to level 0 (where
     ``C = 1`` everywhere and there is no curve to draw).
     """
-    L = float(nebula.largest_eddy_scale(region.a_cm, alpha))
+    L = float(nebula.largest_eddy_scale(region.a_cm, alpha, law=region.law))
     if ell_km * KM > L:
         raise ValueError(
             f"scale {ell_km:g} km exceeds the largest eddy L = {L / KM:.4g} km (alpha={alpha:g})"

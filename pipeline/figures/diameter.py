@@ -54,7 +54,8 @@ def diameter_km(
 
 def clump_sizes_cm(combination: Combination, N: np.ndarray) -> np.ndarray:
     """``l_N = 2^(-N/3) L`` with ``L = H alpha^(1/2)`` at the region's distance [cm]."""
-    L = float(nebula.largest_eddy_scale(combination.region.a_cm, combination.alpha))
+    region = combination.region
+    L = float(nebula.largest_eddy_scale(region.a_cm, combination.alpha, law=region.law))
     return L * np.asarray(multipliers.scale_ratio(np.asarray(N, dtype=np.float64)))
 
 
@@ -73,8 +74,10 @@ def bounding_curves(
     a = c.region.a_cm
     N = np.asarray(N, dtype=np.float64)
     l_cm = clump_sizes_cm(c, N)
-    rho_g = float(nebula.gas_density(a, c.F_rho))
-    phi2 = thresholds.ram_pressure_threshold(N, c.alpha, c.F_rho, c.F_beta, a, c.f_2, params=params)
+    rho_g = float(nebula.gas_density(a, c.F_rho, law=c.region.law))
+    phi2 = thresholds.ram_pressure_threshold(
+        N, c.alpha, c.F_rho, c.F_beta, a, c.f_2, params=params, law=c.region.law
+    )
     mean_phi = float(nebula.mean_mass_loading(c.St_L, c.alpha, c.A_ratio))
     return {
         "l_km": l_cm / KM,
@@ -121,7 +124,7 @@ def diameter_scale_figure(
         phi_limit = params.phi_limit
     curves = bounding_curves(combination, N, phi_limit, params)
     a = combination.region.a_cm
-    rho_g = float(nebula.gas_density(a, combination.F_rho))
+    rho_g = float(nebula.gas_density(a, combination.F_rho, law=combination.region.law))
     mean_phi = float(
         nebula.mean_mass_loading(combination.St_L, combination.alpha, combination.A_ratio)
     )

@@ -188,8 +188,8 @@ def explorer_data(reader: RunReader) -> ExplorerData:
         D_se = np.asarray(errs["D_peak_km_stderr"].values, dtype=np.float64).reshape(-1)[rows]
         M_se = np.asarray(errs["Mdot_ratio_stderr"].values, dtype=np.float64).reshape(-1)[rows]
         n_region = np.asarray(errs["n_region_samples"].values).reshape(-1)[rows]
-    a_cm = reader.region.a_cm
-    clump_km = nebula.largest_eddy_scale(a_cm, value["alpha"]) * scale_ratio(N_peak) / KM
+    a_cm, law = reader.region.a_cm, reader.region.law
+    clump_km = nebula.largest_eddy_scale(a_cm, value["alpha"], law=law) * scale_ratio(N_peak) / KM
     factors = reader.threshold_factors
     f_1 = np.array([factors[str(t)][0] for t in value["threshold"]], dtype=np.float64)
     f_2 = np.array([factors[str(t)][1] for t in value["threshold"]], dtype=np.float64)
@@ -197,10 +197,10 @@ def explorer_data(reader: RunReader) -> ExplorerData:
     # The thresholds at each point's peak level (docs/model.md#thresholds), as in the joint-PDF
     # figure: Phi_1 = (Phi_1/S) S, Phi_2, S_min, and <Phi> that maps C to Phi = C <Phi>.
     phi1_over_S = thresholds.rotation_threshold_coefficient(
-        N_peak, value["F_rho"], a_cm, f_1, params=params
+        N_peak, value["F_rho"], a_cm, f_1, params=params, law=law
     )
     phi2 = thresholds.ram_pressure_threshold(
-        N_peak, value["alpha"], value["F_rho"], value["F_beta"], a_cm, f_2, params=params
+        N_peak, value["alpha"], value["F_rho"], value["F_beta"], a_cm, f_2, params=params, law=law
     )
     s_min = thresholds.minimum_enstrophy(N_peak)
     mean_phi = nebula.mean_mass_loading(value[ST_L_DIM], value["alpha"], value["A_ratio"])

@@ -42,8 +42,14 @@ def threshold_values(combination: Combination, N: int) -> dict[str, float]:
     a = c.region.a_cm
     return {
         "mean_phi": float(nebula.mean_mass_loading(c.St_L, c.alpha, c.A_ratio)),
-        "phi1_over_S": float(thresholds.rotation_threshold_coefficient(N, c.F_rho, a, c.f_1)),
-        "phi2": float(thresholds.ram_pressure_threshold(N, c.alpha, c.F_rho, c.F_beta, a, c.f_2)),
+        "phi1_over_S": float(
+            thresholds.rotation_threshold_coefficient(N, c.F_rho, a, c.f_1, law=c.region.law)
+        ),
+        "phi2": float(
+            thresholds.ram_pressure_threshold(
+                N, c.alpha, c.F_rho, c.F_beta, a, c.f_2, law=c.region.law
+            )
+        ),
         "s_min": float(thresholds.minimum_enstrophy(N)),
     }
 
@@ -186,5 +192,6 @@ def joint_pdf_figure(
 
 def clump_size_km(combination: Combination, N: int) -> float:
     """``l_N = 2^(-N/3) H alpha^(1/2)`` at the region's distance [km] (docs/model.md#levels)."""
-    L = float(nebula.largest_eddy_scale(combination.region.a_cm, combination.alpha))
+    region = combination.region
+    L = float(nebula.largest_eddy_scale(region.a_cm, combination.alpha, law=region.law))
     return L * 2.0 ** (-N / 3.0) / KM

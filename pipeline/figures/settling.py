@@ -38,10 +38,10 @@ def stokes_number(
 ) -> np.ndarray:
     """``St_L = t_s(r) Omega`` at the region's distance (docs/model.md#drag) [-]."""
     a = region.a_cm
-    t_s = drag.stopping_time(
-        r_cm, nebula.gas_density(a, F_rho), nebula.temperature(a), rho_m=rho_m, law=law
+    return np.asarray(
+        drag.stokes_number_of_radius(r_cm, a, F_rho, rho_m, law, nebula_law=region.law),
+        dtype=np.float64,
     )
-    return np.asarray(t_s * nebula.kepler_frequency(a), dtype=np.float64)
 
 
 def settling_factor(
@@ -54,9 +54,10 @@ def settling_factor(
 ) -> np.ndarray:
     """``H / h_d`` for particles of radius ``r_cm`` (docs/model.md#nebula) [-]."""
     St = stokes_number(r_cm, region, F_rho, rho_m, law)
-    a = region.a_cm
+    a, nl = region.a_cm, region.law
     return np.asarray(
-        nebula.scale_height(a) / nebula.particle_layer_thickness(a, St, alpha), dtype=np.float64
+        nebula.scale_height(a, law=nl) / nebula.particle_layer_thickness(a, St, alpha, law=nl),
+        dtype=np.float64,
     )
 
 
@@ -96,7 +97,11 @@ def settling_figure(
     a_cm = region.a_cm
     marked = sorted({float(st) for st in mark_St_L})
     radii = [
-        float(drag.particle_radius_from_stokes(st, a_cm, F_rho, rho_m=rho_m, law=law))
+        float(
+            drag.particle_radius_from_stokes(
+                st, a_cm, F_rho, rho_m=rho_m, law=law, nebula_law=region.law
+            )
+        )
         for st in marked
     ]
     for st, r_st in zip(marked, radii, strict=True):

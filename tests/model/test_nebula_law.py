@@ -314,3 +314,20 @@ def test_explicit_region_names_the_bad_key(values: dict[str, float], key: str) -
         nebula.explicit_region(base | values)
     with pytest.raises(ValueError, match=r"^bogus: unknown key"):
         nebula.explicit_region(base | {"bogus": 1.0})
+
+
+def test_figures_take_the_law_from_the_region() -> None:
+    """The figures that recompute nebula quantities (settling, joint PDF thresholds) use the
+    region's law, so a run in another law is drawn in that law."""
+    from pipeline.figures.joint_pdf import threshold_values
+    from pipeline.figures.settling import stokes_number
+    from pipeline.store.combination import Combination
+
+    region = dataclasses.replace(nebula.REGIONS["outer"], law=OTHER)
+    h = Hand(OTHER, region.a_au, 3.0)
+    st = float(stokes_number(np.array([1.0]), region, F_rho=3.0)[0])
+    assert math.isclose(st, h.stokes_of_radius(1.0), rel_tol=1e-12)
+    c = Combination(region, 0.04, 1e-3, 3.0, 1.0, 1.0, "nominal")
+    N = 10
+    expected = 2.0 ** (4 * N / 9) * h.K_0_local()  # local thresholds (the default)
+    assert math.isclose(threshold_values(c, N)["phi1_over_S"], expected, rel_tol=1e-12)
