@@ -9,6 +9,7 @@ from pipeline.cli.cluster_options import _check_resources
 
 if TYPE_CHECKING:
     from pipeline.cli.parser import Subcommands
+    from pipeline.model.nebula import NebulaLaw, Region
     from pipeline.model.parameters import ModelParameters
 
 
@@ -49,6 +50,8 @@ def cmd_validate(args: argparse.Namespace) -> int:
             f" seed {c.seed}"
         )
     print(f"  nebula: region {n.region}, {combos} combinations per St_L (before the mass budget)")
+    print(f"    {_region_summary(n.region_model)}")
+    print(f"    nebula law: {_law_summary(n.region_model.law)}")
     print(f"  model: {_model_summary(spec.model)}")
     from pipeline.sweep.cost import describe, estimate_cost, fit_warnings
 
@@ -69,3 +72,21 @@ def _model_summary(params: ModelParameters) -> str:
         return "default parameters"
     values = ", ".join(f"{k} = {getattr(params, k)!r}" for k in changed)
     return f"{values} (others at their defaults)"
+
+
+def _region_summary(region: Region) -> str:
+    """``evaluated at 3 AU, annulus 2-4 AU, 5-250 M_earth of solids, M_goal 2 M_earth``."""
+    return (
+        f"evaluated at {region.a_au:g} AU, annulus {region.a1_au:g}-{region.a2_au:g} AU, "
+        f"{region.solids_mass_min_earth:g}-{region.solids_mass_max_earth:g} M_earth of solids, "
+        f"M_goal {region.M_goal_earth:g} M_earth"
+    )
+
+
+def _law_summary(law: NebulaLaw) -> str:
+    """``HC20's`` or every constant of another law."""
+    from pipeline.model.nebula import HC20_LAW
+
+    if law == HC20_LAW:
+        return "HC20's (docs/model.md#nebula)"
+    return ", ".join(f"{k} = {v!r}" for k, v in law.as_dict().items())

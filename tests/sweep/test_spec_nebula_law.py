@@ -288,3 +288,20 @@ def test_p_equal_2_is_accepted_and_its_mass_is_the_logarithm() -> None:
     # and the limit p -> 2 of the general form approaches it
     near = float(nebula.solids_mass(2 * au, 4 * au, law=nebula.NebulaLaw(p=2.0 + 1e-7)))
     assert math.isclose(near, expected, rel_tol=1e-6)
+
+
+def test_cascade_validate_shows_the_region_and_the_law(tmp_path: Path) -> None:
+    spec = tmp_path / "custom.toml"
+    table = INNER_TABLE.replace("a_au = 3.0", "a_au = 3.5")
+    spec.write_text(_with_nebula_lines(_with_region_table(_quickstart(), table), "q = 0.6"))
+    proc = subprocess.run(
+        [sys.executable, "-m", "pipeline.cli", "validate", str(spec)],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        check=False,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert "nebula: region custom," in proc.stdout
+    assert "evaluated at 3.5 AU, annulus 2-4 AU, 5-250 M_earth of solids" in proc.stdout
+    assert "q = 0.6" in proc.stdout and "sigma_o_g_cm2 = 1700.0" in proc.stdout
