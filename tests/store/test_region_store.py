@@ -1,5 +1,5 @@
 """Stores of explicit regions and other nebula laws (issue 36; docs/spec.md#region,
-docs/variables.md#imf-attributes): what they record, and that a preset written as a table gives
+docs/variables.md#imf-group): what they record, and that a preset written as a table gives
 the preset's store bit for bit."""
 
 from __future__ import annotations

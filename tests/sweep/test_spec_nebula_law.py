@@ -305,3 +305,22 @@ def test_cascade_validate_shows_the_region_and_the_law(tmp_path: Path) -> None:
     assert "nebula: region custom," in proc.stdout
     assert "evaluated at 3.5 AU, annulus 2-4 AU, 5-250 M_earth of solids" in proc.stdout
     assert "q = 0.6" in proc.stdout and "sigma_o_g_cm2 = 1700.0" in proc.stdout
+
+
+def test_the_example_of_docs_regions_validates() -> None:
+    """docs/regions.md's example spec is what the validator accepts, with the region it says."""
+    text = (ROOT / "docs" / "regions.md").read_text()
+    start = text.index('    name = "ten-au"')
+    end = text.index("    M_goal_earth = 5.0", start)
+    block = text[start : text.index("\n", end)]
+    spec = parse_spec("\n".join(ln[4:] for ln in block.splitlines()))
+    region = spec.nebula.region_model
+    assert region.name == nebula.CUSTOM_REGION_NAME
+    assert region.definition() == {
+        "a_au": 10.0,
+        "a_in_au": 8.0,
+        "a_out_au": 12.0,
+        "solids_mass_min_earth": 1.0,
+        "solids_mass_max_earth": 500.0,
+        "M_goal_earth": 5.0,
+    }
