@@ -14,6 +14,8 @@ import sys
 from pathlib import Path
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from pipeline.model import nebula
 from pipeline.sweep.plan import combination_grid
@@ -324,3 +326,23 @@ def test_the_example_of_docs_regions_validates() -> None:
         "solids_mass_max_earth": 500.0,
         "M_goal_earth": 5.0,
     }
+
+
+_positive = st.floats(min_value=1e-3, max_value=1e4, allow_nan=False, allow_infinity=False)
+
+
+@given(values=st.tuples(*([_positive] * 6)), a=st.floats(min_value=0.1, max_value=100.0))
+@settings(max_examples=40)
+def test_any_law_and_region_round_trip_through_the_canonical_form(
+    values: tuple[float, ...], a: float
+) -> None:
+    law_lines = "\n".join(f"{k} = {v!r}" for k, v in zip(nebula.LAW_KEYS, values, strict=True))
+    table = (
+        f"[nebula.region]\na_au = {a!r}\na_in_au = {a * 0.5!r}\na_out_au = {a * 1.5!r}\n"
+        "solids_mass_min_earth = 0\nsolids_mass_max_earth = 1e6\nM_goal_earth = 1\n"
+    )
+    spec = parse_spec(_with_nebula_lines(_with_region_table(_quickstart(), table), law_lines))
+    assert tuple(spec.nebula.law.as_dict().values()) == values
+    again = parse_spec(spec.canonical_toml())
+    assert again == spec and again.spec_hash == spec.spec_hash
+    assert again.nebula.region_model == spec.nebula.region_model
