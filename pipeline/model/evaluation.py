@@ -92,7 +92,8 @@ def evaluate_stokes(
     exact solver's output. Thresholds use the region's evaluation point; ``L`` and ``l_N`` follow
     from ``alpha`` (docs/model.md#nebula). ``params`` supplies the model parameters the evaluation
     uses: ``We_star``, ``phi1_factor`` and ``threshold_location`` (thresholds), ``phi_limit`` and
-    ``peak_rule`` (peak), ``rho_s`` (diameter) and the rate band (what forms); the cascade's own
+    ``peak_rule`` (peak), ``rho_s`` (diameter), ``T_pa`` and ``layer_beta`` (production rate)
+    and the rate band (what forms); the cascade's own
     parameters are already in ``level_probabilities``.
 
     ``sample_groups`` (Monte-Carlo only): the counts of ``G >= 2`` groups of shards whose sum is
@@ -143,12 +144,14 @@ def evaluate_stokes(
     Phibar_sel = np.stack(phibar_cols, axis=-1)
     l_N = L[:, None] * scale_ratio(lev)[None, :]
 
-    # HC20 §2.4, production rate (docs/model.md#imf): layer height limited by the K-H scale H
-    # sqrt(beta~)
+    # HC20 §2.4, production rate (docs/model.md#production-rate): layer height limited by the
+    # K-H scale H sqrt(beta~), with or without F_beta in beta~ (params.layer_beta), and the
+    # formation time T_pa of params.T_pa
     h_d = nebula.particle_layer_thickness(a, St_L, sel["alpha"], law=law)
-    beta_t = nebula.pressure_gradient_parameter(a, sel["F_beta"], law=law)
+    F_beta_layer = imf.layer_F_beta(sel["F_beta"], params.layer_beta)
+    beta_t = nebula.pressure_gradient_parameter(a, F_beta_layer, law=law)
     h = np.asarray(imf.production_layer_height(h_d, H, beta_t), dtype=np.float64)
-    T_pa = float(nebula.large_eddy_time(a, law=law))
+    T_pa = float(imf.formation_time(nebula.large_eddy_time(a, law=law), params.T_pa))
     Mdot_goal = combos.Mdot_goal
     context = _PeakContext(lev, l_N, rho_g, h, T_pa, region, params)
     peak = _peak_outputs(I_P_sel, Phibar_sel, context)
@@ -248,7 +251,7 @@ class _PeakContext(NamedTuple):
     l_N: np.ndarray  # (K, L) clump size [cm]
     rho_g: np.ndarray  # (K,) gas density [g/cm^3]
     h: np.ndarray  # (K,) production layer height [cm]
-    T_pa: float  # large-eddy time [s]
+    T_pa: float  # clump formation time [s] (params.T_pa)
     region: nebula.Region
     params: ModelParameters
 

@@ -11,13 +11,15 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
-from pipeline.model.parameters import DEFAULT_PARAMETERS
+from pipeline.model.parameters import CHOICE_PARAMETERS, DEFAULT_PARAMETERS
 
 __all__ = [
     "PEAK_RULES",
     "ImfPeak",
     "clump_mass",
+    "formation_time",
     "imf_peak",
+    "layer_F_beta",
     "planetesimal_diameter",
     "planetesimal_mass",
     "production_layer_height",
@@ -160,6 +162,40 @@ def production_layer_height(h_d: ArrayLike, H: ArrayLike, beta_tilde: ArrayLike)
     return np.minimum(h_d, H * np.sqrt(np.asarray(beta_tilde, dtype=np.float64)))
 
 
+def layer_F_beta(F_beta: ArrayLike, layer_beta: str = DEFAULT_PARAMETERS.layer_beta) -> np.ndarray:
+    """The headwind factor the ``beta~ = F_beta (H/a)^2`` of the producing layer carries [-]
+    (docs/model.md#layer-thickness): ``F_beta`` itself (``"F_beta"``) or 1 (``"unscaled"``).
+
+    HC20 §2.4 write ``h = min(h_d, H sqrt(beta~))`` without saying whether this ``beta~`` is the
+    varied one of the thresholds; the ``[model]`` key ``layer_beta`` chooses (shape of
+    ``F_beta`` either way).
+    """
+    F = np.asarray(F_beta, dtype=np.float64)
+    if layer_beta == "F_beta":
+        return F
+    if layer_beta == "unscaled":
+        return np.ones_like(F)
+    allowed = ", ".join(map(repr, CHOICE_PARAMETERS["layer_beta"]))
+    raise ValueError(f"layer_beta must be one of {allowed}, got {layer_beta!r}")
+
+
+#: ``T_pa / tau_L`` of each convention of the ``[model]`` key ``T_pa``.
+_T_PA_FACTORS: dict[str, float] = {"inverse_omega": 1.0, "orbit": 2.0 * np.pi}
+
+
+def formation_time(tau_L: ArrayLike, T_pa: str = DEFAULT_PARAMETERS.T_pa) -> np.ndarray:
+    """Clump formation time ``T_pa`` of the production rate [s] (docs/model.md#formation-time).
+
+    ``tau_L = 1/Omega`` [s] is the large-eddy time; ``"inverse_omega"`` returns it unchanged
+    (the time ``St_L`` is defined with), ``"orbit"`` one orbit ``2 pi tau_L = 2 pi/Omega``
+    (HC20 §2.4 say only that ``T_pa`` is "close to the orbit period").
+    """
+    if T_pa not in _T_PA_FACTORS:
+        raise ValueError(f"T_pa must be one of {', '.join(map(repr, _T_PA_FACTORS))}, got {T_pa!r}")
+    # (x * 1.0 is x: the default leaves every rate bit-identical)
+    return np.asarray(tau_L, dtype=np.float64) * _T_PA_FACTORS[T_pa]
+
+
 def production_rate(
     a1_cm: ArrayLike,
     a2_cm: ArrayLike,
@@ -173,7 +209,8 @@ def production_rate(
 
     ``Mdot_pa = 2 pi (a2^2 - a1^2) h rho_g I_P,peak Phibar_peak / T_pa`` with the annulus
     ``[a1_cm, a2_cm]`` [cm], layer height ``h`` [cm], gas density ``rho_g`` [g cm^-3], peak
-    ``I_P`` and ``Phibar`` [-], and the clump formation time ``T_pa = tau_L = 1/Omega`` [s].
+    ``I_P`` and ``Phibar`` [-], and the clump formation time ``T_pa`` [s] (:func:`formation_time`:
+    ``tau_L = 1/Omega`` by default).
     """
     a1 = np.asarray(a1_cm, dtype=np.float64)
     a2 = np.asarray(a2_cm, dtype=np.float64)

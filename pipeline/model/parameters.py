@@ -21,7 +21,13 @@ Two choices of the evaluation are names, not numbers (docs/thresholds.md):
 ``threshold_location`` (``"local"``: ``K_0``, ``beta~`` and ``H`` of the thresholds at the region's
 evaluation distance; ``"reference"``: at ``a_o = 1 AU`` with the location factors as printed) and
 ``peak_rule`` (``"levels"``: the IMF peak among the levels with ``Phibar <= phi_limit``;
-``"peak"``: the global peak, kept only when its ``Phibar <= phi_limit``). ``rate_band_min`` and
+``"peak"``: the global peak, kept only when its ``Phibar <= phi_limit``). Two more choices are
+readings of HC20 §2.4's production rate (docs/model.md#production-rate): ``T_pa``, the time in
+which a level's clumps become planetesimals (``"inverse_omega"``: ``tau_L = 1/Omega``, the time
+``St_L`` is defined with; ``"orbit"``: one orbit, ``2 pi/Omega``, HC20's "close to the orbit
+period"), and ``layer_beta``, the ``beta~`` of the producing layer ``h = min(h_d, H sqrt(beta~))``
+(``"F_beta"``: the combination's ``F_beta (H/a)^2``; ``"unscaled"``: ``(H/a)^2``, the headwind
+factor left out of the layer). ``rate_band_min`` and
 ``rate_band_max`` bound the plausible production rate ``Mdot_pa / Mdot_goal`` of a combination
 that counts as forming planetesimals (:mod:`pipeline.model.forming`).
 """
@@ -37,6 +43,7 @@ from pipeline.model import constants as const
 __all__ = [
     "CHOICE_PARAMETERS",
     "DEFAULT_PARAMETERS",
+    "IDENTITY_WHEN_SET",
     "NUMERIC_PARAMETERS",
     "PARAMETER_DOCS",
     "PARAMETER_NAMES",
@@ -50,7 +57,15 @@ __all__ = [
 CHOICE_PARAMETERS: dict[str, tuple[str, ...]] = {
     "threshold_location": ("local", "reference"),
     "peak_rule": ("levels", "peak"),
+    "T_pa": ("inverse_omega", "orbit"),
+    "layer_beta": ("F_beta", "unscaled"),
 }
+
+#: ``[model]`` keys added after the shipped sweeps' identities were fixed: the canonical form
+#: writes each only when it differs from its default, so a non-default ``[model]`` table that
+#: leaves them out (the shipped ``sweeps/sensitivity/``) keeps its hash
+#: (:meth:`pipeline.sweep.spec.SweepSpec.canonical_toml`).
+IDENTITY_WHEN_SET: tuple[str, ...] = ("T_pa", "layer_beta")
 
 
 class ModelParameterError(ValueError):
@@ -89,6 +104,10 @@ class ModelParameters:
         (docs/thresholds.md#peak-rule).
     rate_band_min, rate_band_max : the plausible band of ``Mdot_pa / Mdot_goal`` of a forming
         combination [-] (docs/thresholds.md#forming), ``0 < min < max``.
+    T_pa : the clump formation time of the production rate, ``"inverse_omega"`` (``1/Omega``)
+        or ``"orbit"`` (``2 pi/Omega``) (docs/model.md#formation-time).
+    layer_beta : whether ``beta~`` in the producing-layer thickness carries ``F_beta``,
+        ``"F_beta"`` or ``"unscaled"`` (docs/model.md#layer-thickness).
     """
 
     gamma: float = const.GAMMA_CORRELATION
@@ -105,6 +124,8 @@ class ModelParameters:
     peak_rule: str = CHOICE_PARAMETERS["peak_rule"][0]
     rate_band_min: float = const.RATE_BAND_MIN
     rate_band_max: float = const.RATE_BAND_MAX
+    T_pa: str = CHOICE_PARAMETERS["T_pa"][0]
+    layer_beta: str = CHOICE_PARAMETERS["layer_beta"][0]
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -189,7 +210,7 @@ NUMERIC_PARAMETERS: tuple[str, ...] = tuple(
 )
 #: The parameters the cascade engines use (the multipliers and their anticorrelation); the
 #: others (We_star, phi_limit, rho_s, phi1_factor, threshold_location, peak_rule, the rate
-#: band) enter only the evaluation, so runs that differ
+#: band, T_pa, layer_beta) enter only the evaluation, so runs that differ
 #: only in those have the same cube (:attr:`pipeline.sweep.spec.SweepSpec.cube_identity`).
 CASCADE_PARAMETERS: tuple[str, ...] = ("gamma", "beta_1", "beta_2", "ell_1", "ell_2", "beta_S1")
 """The ``[model]`` keys, in canonical order."""
@@ -213,4 +234,6 @@ PARAMETER_DOCS: dict[str, tuple[str, str]] = {
     "peak_rule": ("", "how the mass-loading limit selects the IMF peak"),
     "rate_band_min": ("1", "lower end of the plausible Mdot_pa / Mdot_goal band"),
     "rate_band_max": ("1", "upper end of the plausible Mdot_pa / Mdot_goal band"),
+    "T_pa": ("", "clump formation time of the production rate: 1/Omega or one orbit"),
+    "layer_beta": ("", "whether beta~ of the producing-layer thickness carries F_beta"),
 }

@@ -51,6 +51,8 @@ def test_defaults_are_model_md_values() -> None:
         "peak_rule": "levels",
         "rate_band_min": 0.01,
         "rate_band_max": 100.0,
+        "T_pa": "inverse_omega",
+        "layer_beta": "F_beta",
     }
     assert tuple(p.as_dict()) == PARAMETER_NAMES
     assert ModelParameters() == p and hash(ModelParameters()) == hash(p)

@@ -15,6 +15,7 @@ from pipeline.analysis.sensitivity import differing_keys
 from pipeline.model.parameters import (
     CHOICE_PARAMETERS,
     DEFAULT_PARAMETERS,
+    IDENTITY_WHEN_SET,
     PARAMETER_NAMES,
     ModelParameters,
 )
@@ -61,8 +62,10 @@ def test_every_model_key_changes_the_identity_and_round_trips(key: str) -> None:
     assert spec.spec_hash != plain.spec_hash
     assert spec != plain
     canonical = spec.canonical_toml()
-    # the canonical form records every parameter of a non-default run, defaults included
-    assert tomllib.loads(canonical)["model"] == {**DEFAULT_PARAMETERS.as_dict(), key: value}
+    # the canonical form records every parameter of a non-default run, defaults included,
+    # except the later keys, which appear only when set (older tables keep their hash)
+    defaults = {k: v for k, v in DEFAULT_PARAMETERS.as_dict().items() if k not in IDENTITY_WHEN_SET}
+    assert tomllib.loads(canonical)["model"] == {**defaults, key: value}
     again = parse_spec(canonical)
     assert again == spec and again.spec_hash == spec.spec_hash
     assert differing_keys([spec.canonical_toml(), plain.canonical_toml()]) == [f"model.{key}"]

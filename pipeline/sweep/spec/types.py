@@ -31,7 +31,12 @@ from pipeline.model.combinations import SWEPT_PARAMETERS
 from pipeline.model.constants import RHO_PARTICLE
 from pipeline.model.grid import BinGrid
 from pipeline.model.multipliers import ST_L_MIN
-from pipeline.model.parameters import CASCADE_PARAMETERS, DEFAULT_PARAMETERS, ModelParameters
+from pipeline.model.parameters import (
+    CASCADE_PARAMETERS,
+    DEFAULT_PARAMETERS,
+    IDENTITY_WHEN_SET,
+    ModelParameters,
+)
 from pipeline.model.thresholds import ThresholdVariant
 from pipeline.sweep.cluster_settings import SPEC_KEYS as CLUSTER_KEYS
 from pipeline.sweep.spec.canonical import toml_key, toml_value
@@ -286,6 +291,9 @@ class SweepSpec:
         The ``[model]`` table is written, with every parameter, only when some parameter differs
         from its default: a spec without ``[model]`` (or one restating the defaults, like
         ``rho_m = 3.0`` restates a default) keeps the identity it had before the table existed.
+        The keys of :data:`pipeline.model.parameters.IDENTITY_WHEN_SET` (``T_pa``,
+        ``layer_beta``), added later, are written only when they differ from their default, so
+        a table written before them keeps its identity too.
         The nebula law's keys follow the same rule (all six, after ``drag_law``, only when the
         law is not HC20's); a region the spec defines itself is written as an inline table
         ``region = { a_au = .., .. }`` (one equal to a preset was already replaced by the
@@ -321,7 +329,12 @@ class SweepSpec:
         ]
         if self.model != DEFAULT_PARAMETERS:
             lines += ["", "[model]"]
-            lines += [f"{toml_key(k)} = {toml_value(v)}" for k, v in self.model.as_dict().items()]
+            lines += [
+                f"{toml_key(k)} = {toml_value(v)}"
+                for k, v in self.model.as_dict().items()
+                # the later keys only when set, so older non-default tables keep their hash
+                if k not in IDENTITY_WHEN_SET or v != getattr(DEFAULT_PARAMETERS, k)
+            ]
         return "\n".join(lines) + "\n"
 
     def _cascade_items(self, with_error_groups: bool = True) -> list[tuple[str, Any]]:
