@@ -20,6 +20,8 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.ticker import LogFormatterSciNotation, LogLocator, NullFormatter
 
+from pipeline.store.atomic import write_atomically as write_atomically  # (the figures' too)
+
 #: Output formats by file extension.
 FORMATS = {".png": "png", ".pdf": "pdf", ".svg": "svg"}
 DPI = 110
@@ -84,30 +86,10 @@ def output_format(path: str | os.PathLike[str]) -> str:
     return FORMATS[suffix]
 
 
-def write_atomically(path: str | os.PathLike[str], data: bytes) -> Path:
-    """Write ``data`` to ``path`` atomically (a temporary file beside it, then a rename), so a
-    reader never sees half a page; returns the path."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    try:
-        tmp.write_bytes(data)
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
-    return path
-
-
 def save_figure(fig: Figure, path: str | os.PathLike[str]) -> Path:
     """Write ``fig`` to ``path`` (format by extension) atomically: all of it or nothing."""
-    path = Path(path)
-    fmt = output_format(path)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    try:
-        fig.savefig(tmp, format=fmt, dpi=DPI)
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
-    return path
+    fmt = output_format(Path(path))
+    return write_atomically(path, lambda tmp: fig.savefig(tmp, format=fmt, dpi=DPI))
 
 
 def style_axes(ax: Axes) -> None:

@@ -43,6 +43,7 @@ from pipeline.figures.explore_data import (
     explorer_data,
 )
 from pipeline.figures.explore_layout import FILTER_PREFIX, MODEL_NAMES, build_layout
+from pipeline.store.atomic import write_atomically
 from pipeline.store.reader import RunReader
 
 log = logging.getLogger(__name__)
@@ -81,15 +82,7 @@ def render_explorer(reader: RunReader) -> str:
 
 def write_explorer(reader: RunReader, path: str | os.PathLike[str]) -> Path:
     """Render the explorer and write it to ``path`` atomically; returns the path."""
-    text = render_explorer(reader)
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    try:
-        tmp.write_text(text, encoding="utf-8")
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
-    return path
+    return write_atomically(path, render_explorer(reader))
 
 
 __all__ = [

@@ -21,6 +21,8 @@ from dataclasses import dataclass, fields, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from pipeline.store import atomic
+
 if TYPE_CHECKING:
     import xarray as xr
 
@@ -180,19 +182,8 @@ def write_entry(entry: CatalogEntry, directory: str | os.PathLike[str] | None = 
     """Write (atomically replace) the entry of ``entry.name``."""
     path = entry_path(entry.name, directory)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    try:
-        tmp.write_text(entry.to_toml())
-        os.replace(tmp, path)
-    except OSError as err:  # a full disk: leave the old entry, not a temporary file
-        tmp.unlink(missing_ok=True)
-        if not err.filename:  # (a failed write or close does not name the file: name the entry)
-            err.filename = str(path)
-        raise
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-    return path
+    # (a full disk leaves the old entry and no temporary file; the error names the entry)
+    return atomic.write_atomically(path, entry.to_toml())
 
 
 def register_run(

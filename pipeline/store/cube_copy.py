@@ -3,15 +3,13 @@ docs/spec.md#cube-reuse), checked as a fresh solve is checked (:mod:`pipeline.st
 
 from __future__ import annotations
 
-import os
 import shutil
-import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 
-from pipeline.store import cube, integrity, shard_write, zarr_io
+from pipeline.store import atomic, cube, integrity, shard_write, zarr_io
 
 GROUP = cube.GROUP
 
@@ -122,10 +120,7 @@ def _copy_plane_file(src_file: Path, dst_file: Path) -> bytes | None:
     the bytes read back from ``dst_file`` (None: the plane is all fill and has no file)."""
     if src_file.exists():  # (a plane all at the fill value has no file)
         dst_file.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=dst_file.parent, prefix=".copy-")
-        os.close(fd)
-        shutil.copyfile(src_file, tmp)
-        os.replace(tmp, dst_file)
+        atomic.write_atomically(dst_file, lambda tmp: shutil.copyfile(src_file, tmp))
     elif dst_file.exists():  # (what zarr does when it writes an all-fill shard)
         dst_file.unlink()
     return cube.shard_file_bytes(dst_file)

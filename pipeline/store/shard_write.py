@@ -17,9 +17,7 @@ store) is written by zarr itself, so this is an optimisation and never a second 
 from __future__ import annotations
 
 import functools
-import os
 import sys
-import uuid
 from pathlib import Path
 from typing import Any
 
@@ -30,6 +28,8 @@ import zarr
 from zarr.codecs import BloscCodec, BytesCodec, Crc32cCodec, ShardingCodec
 from zarr.codecs.sharding import ShardingCodecIndexLocation
 from zarr.storage import LocalStore
+
+from pipeline.store import atomic
 
 __all__ = ["cube_sharding", "write_plane", "write_shard"]
 
@@ -188,14 +188,7 @@ def write_shard(array: zarr.Array[Any], shard_coords: tuple[int, ...], data: np.
         path.unlink(missing_ok=True)
         return
     path.parent.mkdir(parents=True, exist_ok=True)
-    partial = path.with_name(f"{path.name}.{uuid.uuid4().hex}.partial")
-    try:
-        with open(partial, "wb") as f:
-            f.write(encoded)
-        os.replace(partial, path)
-    except BaseException:
-        partial.unlink(missing_ok=True)
-        raise
+    atomic.write_atomically(path, encoded)
 
 
 def write_plane(array: zarr.Array[Any], leading: tuple[int, ...], plane: np.ndarray) -> None:

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import itertools
 import logging
-import os
 import zipfile
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
@@ -23,7 +22,7 @@ import numpy as np
 from pipeline.model.grid import BinGrid
 from pipeline.model.montecarlo import LevelCounts, ShardResult, sum_shards
 from pipeline.model.uncertainty import SampleGroup
-from pipeline.store import integrity
+from pipeline.store import atomic, integrity
 
 log = logging.getLogger(__name__)
 
@@ -77,18 +76,14 @@ def write_shard(
     if result.off_grid is not None:
         arrays["off_grid"] = np.asarray(result.off_grid, dtype=np.uint64)
     arrays["checksum"] = integrity.shard_checksum(arrays)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    try:
+
+    def write_zip(tmp: Path) -> None:
         with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=1) as zf:
             for name, value in arrays.items():
                 with zf.open(f"{name}.npy", "w", force_zip64=True) as fh:
                     np.lib.format.write_array(fh, np.asanyarray(value), allow_pickle=False)
-        with open(tmp, "rb+") as fh:
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
+
+    atomic.write_atomically(path, write_zip, fsync=True)
 
 
 def _narrowest_uint(values: np.ndarray) -> type:

@@ -86,7 +86,7 @@ def test_rewrite_replaces_and_removes(tmp_path: Path) -> None:
     path = _shard_file(tmp_path / "a.zarr", arr, 0, 0)
     assert not path.exists()
     assert not np.asarray(arr[0, 0]).any()
-    assert not list((tmp_path / "a.zarr").rglob("*.partial"))
+    assert not list((tmp_path / "a.zarr").rglob("*.tmp-*"))
 
 
 def test_other_layouts_are_written_by_zarr(tmp_path: Path) -> None:
