@@ -32,7 +32,9 @@ def add_parser(sub: Subcommands) -> None:
     show = csub.add_parser("show", help="show one run's entry")
     show.add_argument("name", help="the run's name (the sweep's name)")
     rm = csub.add_parser(
-        "rm", help="delete a run's store, shard files and catalog entry (not while it runs)"
+        "rm",
+        help="delete a run's store, shard files and catalog entry (only what is provably the "
+        "run's; not while it runs or is read)",
     )
     rm.add_argument("name", help="the run's name (the sweep's name)")
     rm.add_argument("--yes", action="store_true", help="do not ask for confirmation")
@@ -79,9 +81,13 @@ def _catalog_rm(args: argparse.Namespace) -> int:
         plan = catalog_removal.plan_removal(args.name, args.catalog)
     except catalog.CatalogError as err:
         return fail(str(err))
-    what = ", ".join(str(p) for p in plan.paths) or "no files (the store is already gone)"
+    what = ", ".join(str(p) for p in plan.paths) or "no files"
     size = f"{plan.nbytes / 1e9:.2f} GB" if plan.nbytes >= 1e7 else f"{plan.nbytes / 1e6:.2f} MB"
     print(f"run {args.name!r}: {what} ({size}) and {plan.entry_file}")
+    for store in plan.gone:
+        print(f"  {store}: the store is gone; its catalog entry only is removed for it")
+    for note in plan.kept:  # (what is not shown to be the run's stays, each said once)
+        print(f"  {note}")
     if not args.yes:
         if not sys.stdin.isatty():
             return fail(f"catalog rm {args.name}: not removed; confirm with --yes")

@@ -40,12 +40,21 @@ def add_parser(sub: Subcommands) -> None:
 def cmd_verify(args: argparse.Namespace) -> int:
     """Integrity checks of a run (mass identities, checksums, shard files); names every damaged
     region. Exit 0 when intact, 1 when damage was found (``cascade run`` repairs it)."""
-    from pipeline.store import catalog, run_store
+    from pipeline.store import catalog, imf_swap, run_store
+    from pipeline.store import lock as store_lock
     from pipeline.store.verification import verify_run_store
 
     try:
         store = catalog.resolve_store(args.run, args.catalog)
-        found = verify_run_store(store, quick=args.quick)
+        imf_swap.recover_if_interrupted(store)  # (an interrupted re-evaluation's swap)
+        # a reader: the store is not removed or rewritten while it is checked (no lock while a
+        # run writes it; pipeline/store/lock.py)
+        shared = store_lock.acquire_shared(store)
+        try:
+            found = verify_run_store(store, quick=args.quick)
+        finally:
+            if shared is not None:
+                shared.release()
     except (catalog.CatalogError, run_store.RunStoreError) as err:
         return fail(str(err))
     if found.regions is None:

@@ -143,6 +143,16 @@ def _missing(table: dict[str, Any], keys: tuple[str, ...]) -> list[str]:
     return [k for k in keys if k not in table]
 
 
+def _not_text(table: dict[str, Any], keys: tuple[str, ...], prefix: str) -> list[str]:
+    """``"KEY is a TYPE"`` for each of ``keys`` whose value in ``table`` is not a string."""
+    return [
+        f"{prefix}{k} is {'an' if type(table[k]).__name__[0] in 'aeiou' else 'a'} "
+        f"{type(table[k]).__name__} ({table[k]!r:.40})"
+        for k in keys
+        if not isinstance(table[k], str)
+    ]
+
+
 def parse_entry(text: str, where: str) -> CatalogEntry:
     """An entry from its TOML text: the list form, or an older single-store entry."""
     try:
@@ -152,7 +162,11 @@ def parse_entry(text: str, where: str) -> CatalogEntry:
     missing = _missing(data, ENTRY_FIELDS)
     if "runs" in data:
         tables = data["runs"]
-        if not isinstance(tables, list) or not tables:
+        if (
+            not isinstance(tables, list)
+            or not tables
+            or not all(isinstance(x, dict) for x in tables)
+        ):
             raise CatalogError(
                 f"{where}: runs must be a non-empty list of [[runs]] tables; fix or remove this "
                 "entry"
@@ -163,6 +177,15 @@ def parse_entry(text: str, where: str) -> CatalogEntry:
         missing += [f"runs[{k}].{m}" if "runs" in data else m for m in _missing(table, RUN_FIELDS)]
     if missing:
         raise CatalogError(f"{where}: missing keys {', '.join(missing)}; fix or remove this entry")
+    # every field is a string (`cascade run` writes them quoted): `store = 5` or a table
+    # is a hand-edited entry, not one to list as valid or to delete files by
+    wrong = _not_text(data, ENTRY_FIELDS, "")
+    for k, table in enumerate(tables):
+        wrong += _not_text(table, RUN_FIELDS, f"runs[{k}]." if "runs" in data else "")
+    if wrong:
+        raise CatalogError(
+            f"{where}: {', '.join(wrong)}: must be quoted strings; fix or remove this entry"
+        )
     runs = tuple(CatalogRun(**{f: str(t[f]) for f in RUN_FIELDS}) for t in tables)
     return CatalogEntry(**{f: str(data[f]) for f in ENTRY_FIELDS}, runs=runs)
 
@@ -349,16 +372,60 @@ def open_run(
 
     Results written by another evaluation version than this code's (docs/thresholds.md#versions)
     are opened with a ``RuntimeWarning`` that says so and names ``cascade reevaluate``.
-    """
-    import xarray as xr
 
-    from pipeline.store import cube, imf_attrs, integrity
+    The store's lock is held shared (:func:`pipeline.store.lock.acquire_shared`) from before the
+    checks for as long as the returned tree lives: until ``tree.close()`` or until it is
+    garbage-collected. Meanwhile ``cascade catalog rm``, ``cascade reevaluate`` and ``cascade
+    run`` of that store are refused, naming this process; while a run is writing the store, it
+    is opened without the lock (as a run in progress, ``allow_incomplete=True``).
+    """
+    from pipeline.store import imf_swap, lock, run_store
 
     store = resolve_store(name_or_path, catalog_dir)
     if not _is_store(store):
         raise CatalogError(
             f"{store}: the run's store does not exist (registered as {name_or_path!r})"
         )
+    try:  # a re-evaluation killed while it swapped the results in is finished first
+        imf_swap.recover_if_interrupted(store)
+    except run_store.RunStoreError as err:
+        raise CatalogError(str(err)) from None
+    shared = lock.acquire_shared(store)
+    try:
+        tree = _open_tree(store, allow_incomplete, verify)
+    except BaseException:
+        if shared is not None:
+            shared.release()
+        raise
+    if shared is not None:
+        hold_while_alive(tree, shared)
+    return tree
+
+
+def hold_while_alive(tree: xr.DataTree, held: Any) -> None:
+    """Release ``held`` (a lock with ``release()``) when ``tree`` is closed or collected."""
+    import weakref
+
+    weakref.finalize(tree, held.release)
+    # (the closer open_datatree set, if any, still runs first; DataTree has no public getter)
+    previous = getattr(tree, "_close", None)
+
+    def close() -> None:
+        try:
+            if previous is not None:
+                previous()
+        finally:
+            held.release()
+
+    tree.set_close(close)
+
+
+def _open_tree(store: Path, allow_incomplete: bool, verify: bool) -> xr.DataTree:
+    """:func:`open_run` once ``store`` is known to exist and its shared lock is taken."""
+    import xarray as xr
+
+    from pipeline.store import cube, imf_attrs, integrity
+
     if verify:  # first: the checks below read the metadata and coordinates it covers
         integrity.raise_if_layout_damaged(store)
     missing = missing_parts(store)
@@ -366,13 +433,13 @@ def open_run(
         message = f"{store}: run is incomplete ({'; '.join(missing)})"
         if not allow_incomplete:
             raise IncompleteRunError(message + "; pass allow_incomplete=True to open it anyway")
-        warnings.warn(message, RuntimeWarning, stacklevel=3)
+        warnings.warn(message, RuntimeWarning, stacklevel=4)
     if verify:
         integrity.raise_if_imf_damaged(store)
     evaluated = imf_attrs.store_evaluation_version(store)
     if evaluated is not None and evaluated != imf_attrs.EVALUATION_VERSION:
         # results of another evaluation version (docs/thresholds.md#versions): said, not hidden
-        warnings.warn(imf_attrs.outdated_message(store, evaluated), RuntimeWarning, stacklevel=3)
+        warnings.warn(imf_attrs.outdated_message(store, evaluated), RuntimeWarning, stacklevel=4)
     # Consolidated metadata is rewritten whenever the client records progress; a reader of an
     # unfinished run still reads the live metadata, never a stale copy.
     tree = xr.open_datatree(
@@ -400,9 +467,13 @@ def evaluation_note(store: Path) -> str:
     """`` (evaluation vV: reevaluate)`` for a store whose results another evaluation version
     wrote (:data:`pipeline.model.forming.EVALUATION_VERSION`; ``cascade reevaluate`` brings them
     up to date), else ``""``, also for a missing or unreadable store."""
-    from pipeline.store import imf_attrs
+    from pipeline.store import imf_attrs, imf_swap
 
     try:
+        # (a re-evaluation under way or interrupted: its state, not the version, is the news)
+        pending = imf_swap.pending_note(store)
+        if pending:
+            return pending
         version = imf_attrs.store_evaluation_version(store)
     except Exception:  # a listing never fails on one store
         return ""

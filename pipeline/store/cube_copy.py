@@ -74,9 +74,7 @@ def copy_exact_levels(source: Path, store: Path, St_L: float) -> Iterator[tuple[
             )
             copied[k] = fingerprint = integrity.file_fingerprint(data)
             plane = (
-                np.asarray(dst[i, k])
-                if layout is None
-                else integrity.decode_plane(data, layout)[0]
+                np.asarray(dst[i, k]) if layout is None else integrity.decode_plane(data, layout)[0]
             )
             if trusted is not None and recorded is not None and trusted[0][k] == fingerprint:
                 known = (float(trusted[1][k]), np.uint64(recorded[k]))

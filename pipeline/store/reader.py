@@ -33,7 +33,8 @@ import zarr
 from pipeline.model import nebula
 from pipeline.model.grid import BinGrid
 from pipeline.model.parameters import ModelParameters
-from pipeline.store import catalog, cube, imf_attrs, zarr_io
+from pipeline.store import catalog, cube, imf_attrs, imf_swap, zarr_io
+from pipeline.store import lock as store_lock
 from pipeline.store.combination import Combination as Combination
 from pipeline.store.combination import nearest_label as nearest_label
 from pipeline.store.peak_tables import PEAK_VARIABLES as PEAK_VARIABLES
@@ -43,6 +44,7 @@ from pipeline.store.peak_tables import (
     masked_peaks,
     with_selector_dims,
 )
+from pipeline.store.run_store import RunStoreError
 from pipeline.store.vocabulary import (  # COMBINATION_DIMS, SELECTOR_DIMS re-exported
     CASCADE_GROUP,
     COMBINATION_DIMS,
@@ -116,18 +118,47 @@ class RunReader:
 
     Opening reads metadata only; each method reads just the chunks it needs. The ``imf`` group's
     summaries are small (one value per combination) and are loaded on first use.
+
+    The store's lock is held shared (:func:`pipeline.store.lock.acquire_shared`) from opening
+    until :meth:`close` (or the end of a ``with`` block, or garbage collection): the store is
+    not removed or rewritten while it is read (none is taken while a run is writing it).
     """
 
     def __init__(self, store: str | os.PathLike[str]) -> None:
+        import weakref
+
         self.store = Path(store)
-        self.attrs: dict[str, Any] = _root_attrs(self.store)
-        # chunks=None: lazily indexed backend arrays; a .sel(...).values reads only the chunks
-        # that the selection touches (one (St_L, N) plane is one chunk or a few). Consolidated
-        # metadata is not used: a run still in progress has none (or a stale copy).
-        self._cascade = xr.open_zarr(
-            str(self.store), group=CASCADE_GROUP, chunks=None, consolidated=False
-        )
-        self._imf = open_results(self.store)
+        try:  # a re-evaluation killed while it swapped the results in is finished first
+            imf_swap.recover_if_interrupted(self.store)
+        except RunStoreError as err:
+            raise RunReadError(str(err)) from None
+        self._lock = store_lock.acquire_shared(self.store)
+        if self._lock is not None:
+            weakref.finalize(self, self._lock.release)
+        try:
+            self.attrs: dict[str, Any] = _root_attrs(self.store)
+            # chunks=None: lazily indexed backend arrays; a .sel(...).values reads only the
+            # chunks that the selection touches (one (St_L, N) plane is one chunk or a few).
+            # Consolidated metadata is not used: a run still in progress has none (or a stale
+            # copy).
+            self._cascade = xr.open_zarr(
+                str(self.store), group=CASCADE_GROUP, chunks=None, consolidated=False
+            )
+            self._imf = open_results(self.store)
+        except BaseException:
+            self.close()
+            raise
+
+    def close(self) -> None:
+        """Release the store's shared lock (the datasets read so far stay usable in memory)."""
+        if self._lock is not None:
+            self._lock.release()
+
+    def __enter__(self) -> RunReader:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
     # ------------------------------------------------------------ identity and provenance
 

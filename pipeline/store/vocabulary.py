@@ -46,6 +46,7 @@ __all__ = [
     "THRESHOLD_DIM",
     "creating_path",
     "lock_path",
+    "reevaluation_path",
     "run_name_of",
     "shard_dir",
     "store_path",
@@ -119,6 +120,14 @@ def lock_path(store: str | Path) -> Path:
     """The lock file of a store ``DIR/<name>.zarr``: ``DIR/<name>.lock``."""
     store = Path(store)
     return store.with_name(run_name_of(store) + LOCK_SUFFIX)
+
+
+def reevaluation_path(store: str | Path) -> Path:
+    """Where a re-evaluation writes a store's new results before swapping them in:
+    ``DIR/.<name>.zarr.reevaluation`` (beside the store, on its filesystem, so the swap is a
+    rename; outside it, so zarr never lists it as part of the run; pipeline.store.imf_swap)."""
+    store = Path(store)
+    return store.with_name(f".{store.name}.reevaluation")
 
 
 def creating_path(store: str | Path) -> Path:

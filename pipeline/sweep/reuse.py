@@ -101,7 +101,9 @@ def reevaluate_store(
 
     The spec is the one the store records (its ``[model]`` table included; keys it predates take
     their defaults). The ``imf`` group and the ``imf`` part of the integrity manifest are
-    replaced whole; the cube is only read. Every ``St_L`` whose cube region is complete is
+    replaced whole, atomically: written beside the old ones and swapped in
+    (:mod:`pipeline.store.imf_swap`; a kill at any moment leaves the old or the new results);
+    the cube is only read. Every ``St_L`` whose cube region is complete is
     evaluated; the others are left for ``cascade run`` (which resumes the store afterwards).
     Monte-Carlo error bars need the run's shard files, which a finished run has deleted: they are
     re-estimated when the files are still there and stored as unknown (NaN, -1) otherwise.
@@ -109,12 +111,11 @@ def reevaluate_store(
     (``reevaluations``) and this code version (``code_versions``).
     """
     import json
-    import shutil
     import time
 
     from pipeline.model.evaluation import evaluate_stokes
     from pipeline.model.forming import EVALUATION_VERSION
-    from pipeline.store import imf_attrs, integrity, results, shards
+    from pipeline.store import imf_attrs, imf_swap, integrity, results, shards
     from pipeline.sweep.plan import EvaluateTask, make_plan
 
     say = progress or (lambda _msg: None)
@@ -137,16 +138,18 @@ def reevaluate_store(
             f"re-evaluating {store} (evaluation version {before} -> {EVALUATION_VERSION}) from "
             f"its cube: {len(done)} St_L, no solving"
         )
-        shutil.rmtree(store / results.GROUP, ignore_errors=True)
+        # the new results go beside the old ones (into `new`), swapped in at the end
+        rewrite = imf_swap.begin(store)
+        new = rewrite.root
         results.create_results(
-            store, plan.St_L, plan.levels, plan.combinations, spec.model, plan.error_groups
+            new, plan.St_L, plan.levels, plan.combinations, spec.model, plan.error_groups
         )
         imf_variables = list(results.STORED_NAMES)
         if plan.error_groups:
             imf_variables += list(results.ERROR_VARIABLES)
         if integrity.has_manifest(store):
-            integrity.replace_imf_manifest(store, imf_variables)
-        has_errors = results.has_error_variables(store)
+            integrity.create_manifest(new, plan.St_L, plan.levels, imf_variables)
+        has_errors = results.has_error_variables(new)
         unknown_errors = False
         tasks = {t.St_L: t for t in plan.tasks if isinstance(t, EvaluateTask)}
         for St_L in done:
@@ -183,10 +186,10 @@ def reevaluate_store(
             if groups is None and has_errors:
                 ev = results.with_unknown_errors(ev)
                 unknown_errors = True
-            results.write_evaluation(store, St_L, ev, plan.combinations)
-            zarr_io.mark_complete(store, results.GROUP, St_L)
+            results.write_evaluation(new, St_L, ev, plan.combinations)
+            zarr_io.mark_complete(new, results.GROUP, St_L)
             say(f"  St_L = {St_L:g} evaluated in {time.perf_counter() - t1:.1f}s")
-        root = zarr_io.open_root(store, mode="r+")
+        root = zarr_io.open_root(store, mode="r")
         versions = run_store.recorded_code_versions(dict(root.attrs))
         current = run_store.code_version()
         if current not in versions:
@@ -202,10 +205,9 @@ def reevaluate_store(
                 "code_version": dict(current),
             }
         )
-        root.attrs.update(
+        rewrite.commit(  # (sets these attributes and consolidates)
             {"code_versions": json.dumps(versions, sort_keys=True), "reevaluations": history}
         )
-        zarr_io.consolidate(store)
     return Reevaluation(
         store,
         before,

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from pipeline.store import catalog, cube, integrity, results, run_store, shards, zarr_io
+from pipeline.store import catalog, cube, imf_swap, integrity, results, run_store, shards, zarr_io
 from pipeline.store import lock as store_lock
 from pipeline.sweep import cluster, reuse
 from pipeline.sweep.events import (
@@ -178,7 +178,13 @@ def run_sweep(
     store = store.resolve()
     work_dir = work_dir.resolve()
     emit = progress or _ignore
+    if imf_swap.state(store) is not None:  # a re-evaluation killed: finish or roll it back
+        with store_lock.acquire(store):
+            imf_swap.recover(store)
     check_store(plan, store, catalog_dir)
+    # a catalog that cannot be written refuses the run before the lock file (or the store's
+    # directory) is created, not after
+    catalog.check_writable(catalog_dir)
     if _looks_complete(plan, store, work_dir):
         # Nothing to compute unless the check finds damage: no cluster is started for it.
         with store_lock.acquire(store):

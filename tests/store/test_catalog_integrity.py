@@ -272,3 +272,118 @@ def test_truncated_root_metadata_is_one_line(tmp_path: Path, capsys) -> None:
     _one_error_line(capsys, str(meta), "cannot be read")
     with pytest.raises(run_store.RunStoreError, match="cannot be read"):
         run_store.read_attrs(store)
+
+
+# ---------------------------------------------------------------- issue 33 (12): smaller
+
+
+def test_an_entry_with_fields_that_are_not_strings_is_named_not_listed(
+    tmp_path: Path, capsys
+) -> None:
+    make_run(tmp_path, "good")
+    cat = tmp_path / "catalog"
+    text = catalog.entry_path("good", cat).read_text()
+    (cat / "odd.toml").write_text(
+        text.replace('name = "good"', 'name = "odd"').replace('status = "complete"', "status = 5")
+    )
+    (cat / "table.toml").write_text(
+        text.replace('name = "good"', 'name = "table"').replace("[[runs]]", "runs = [1]\n[x]")
+    )
+    assert main(["catalog", "--catalog", str(cat), "list"]) == 0
+    out, err = capsys.readouterr()
+    assert "good" in out and "odd" not in out and "table" not in out
+    assert f"{cat / 'odd.toml'}: runs[0].status is an int (5): must be quoted strings" in err
+    assert f"{cat / 'table.toml'}: " in err
+    assert main(["catalog", "--catalog", str(cat), "rm", "odd", "--yes"]) == 2
+    _one_error_line(capsys, "odd.toml", "runs[0].status is an int")
+
+
+def test_a_read_only_catalog_refuses_the_run_before_its_lock_file(
+    tmp_path: Path, capsys, monkeypatch
+) -> None:
+    """`cascade run --catalog RO` left results/NAME.lock (and results/) behind."""
+    spec = tmp_path / "rel.toml"
+    spec.write_text(small_spec_text(name="rel", levels=6, prune=4, cascades=8, shards=2))
+    ro = tmp_path / "ro-catalog"
+
+    def read_only(directory: object = None) -> None:
+        raise OSError(errno.EROFS, "Read-only file system", str(ro))
+
+    monkeypatch.setattr(catalog, "check_writable", read_only)
+    argv = ["run", str(spec), "--store", str(tmp_path / "results"), "--catalog", str(ro)]
+    assert main(argv) == 1
+    _one_error_line(capsys, str(ro), "Read-only file system")
+    assert files(tmp_path) == ["rel.toml"]
+
+
+# ---------------------------------------------------------------- readers hold the store shared
+
+
+def test_a_reader_holds_the_store_against_rm_and_writers_and_says_who(
+    tmp_path: Path, capsys
+) -> None:
+    store = make_run(tmp_path, "read")
+    cat = str(tmp_path / "catalog")
+    reader = lock.acquire_shared(store)
+    assert reader is not None and reader.shared
+    second = lock.acquire_shared(store)  # readers share it
+    assert second is not None
+    second.release()
+    assert not lock.is_held(store)  # "running" means a writer: readers do not make it so
+    assert [r.pid for r in lock.readers_of(store)] == [os.getpid()]
+    before = files(tmp_path)
+    assert main(["catalog", "--catalog", cat, "rm", "read", "--yes"]) == 2
+    _one_error_line(capsys, "being read by", f"pid {os.getpid()}", "not removed")
+    with pytest.raises(lock.StoreLockedError, match=f"being read by pid {os.getpid()}"):
+        lock.acquire(store)  # a writer (run, reevaluate) is refused too
+    # a plan made before the reader came is refused when it is carried out
+    reader.release()
+    plan = catalog_removal.plan_removal("read", cat)
+    reader = lock.acquire_shared(store)
+    with pytest.raises(catalog.CatalogError, match="being read by"):
+        catalog_removal.remove_run(plan)
+    assert files(tmp_path) == before
+    reader.release()  # closed: the record it left does not count any more
+    assert lock.readers_of(store) == []
+    assert main(["catalog", "--catalog", cat, "rm", "read", "--yes"]) == 0
+    assert files(tmp_path) == ["catalog", "results"]
+
+
+def test_a_reader_never_waits_for_nor_disturbs_a_writer(tmp_path: Path) -> None:
+    store = make_run(tmp_path, "busy")
+    with lock.acquire(store) as writer:
+        assert lock.acquire_shared(store) is None  # reads on without a lock
+        assert lock.is_held(store) and writer.held
+        holder = lock.read_holder(lock.lock_path(store))
+        assert holder is not None and holder.pid == os.getpid() and not holder.shared
+    # the writer's record replaces the readers' when it takes the lock
+    reader = lock.acquire_shared(store)
+    assert reader is not None
+    reader.release()
+    with lock.acquire(store):
+        assert not [r for r in lock._records(lock.lock_path(store)) if r.shared]
+
+
+def test_a_reader_of_a_missing_store_creates_no_lock_file(tmp_path: Path) -> None:
+    assert lock.acquire_shared(tmp_path / "none.zarr") is None
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_verify_holds_the_store_while_it_checks(tmp_path: Path, capsys, monkeypatch) -> None:
+    """rm proceeded while `cascade verify` read the store (issue 33, 5)."""
+    from pipeline.store import verification
+
+    make_run(tmp_path, "checked")
+    cat = str(tmp_path / "catalog")
+    seen: list[int] = []
+    original = verification.verify_run_store
+
+    def verify_and_try_rm(store: Path, *, quick: bool = False) -> object:
+        seen.append(main(["catalog", "--catalog", cat, "rm", "checked", "--yes"]))
+        return original(store, quick=quick)
+
+    monkeypatch.setattr(verification, "verify_run_store", verify_and_try_rm)
+    main(["verify", "checked", "--catalog", cat])
+    assert seen == [2]
+    assert "being read by" in capsys.readouterr().err
+    assert catalog.entry_path("checked", cat).exists()
