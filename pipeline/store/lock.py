@@ -73,8 +73,7 @@ class Holder:
     shared: bool = False  # a reader's record
 
     def describe(self) -> str:
-        role = "reading it " if self.shared else ""
-        return f"pid {self.pid} on host {self.host} {role}since {self.since} ({self.command})"
+        return f"pid {self.pid} on host {self.host} since {self.since} ({self.command})"
 
 
 def _records(path: Path) -> list[Holder]:
@@ -147,7 +146,7 @@ def live_readers(path: Path) -> list[Holder]:
 
 
 def describe_readers(readers: list[Holder]) -> str:
-    """``"pid 1 on host h reading it since ... (cmd)"``, joined by ``"; "`` (at most 3 named)."""
+    """``"pid 1 on host h since ... (cmd)"``, joined by ``"; "`` (at most 3 named)."""
     shown = "; ".join(r.describe() for r in readers[:3])
     more = len(readers) - 3
     return shown + (f"; and {more} more reader(s)" if more > 0 else "")
