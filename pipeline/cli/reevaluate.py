@@ -18,9 +18,10 @@ def add_parser(sub: Subcommands) -> None:
         "reevaluate",
         help="evaluate a run's results again from its stored cube (no solving)",
         description="Re-evaluate the imf results of a run from its stored cube with this code's "
-        "evaluation version (docs/thresholds.md#versions): the imf group is rewritten in "
-        "place, the cube is only read. For a store evaluated by another version, which "
-        "`cascade run` refuses to resume.",
+        "evaluation version (docs/thresholds.md#versions): the new imf group is written beside "
+        "the old one and swapped in atomically (a kill leaves the old or the new results), "
+        "the cube is only read. For a store evaluated by another version, which `cascade run` "
+        "refuses to resume. Refused while another process reads or writes the run.",
     )
     rev.add_argument("run", help="a RUN.zarr path or a run name in the catalog")
     rev.add_argument(

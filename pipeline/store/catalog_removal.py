@@ -1,7 +1,7 @@
 """``cascade catalog rm NAME``: what removing a run deletes, checked first, then deleted holding
 every store's lock exclusively (:mod:`pipeline.store.catalog` is the catalog itself).
 
-Removal deletes only what it can show is the run's (docs/security.md#removal):
+Removal deletes only what it can show is the run's (docs/security.md#integrity-of-results):
 
 - the store ``DIR/NAME.zarr`` the entry lists, when it is a real directory (not a link) named
   after the entry's run, whose root attributes name that run, its spec hash and the creation

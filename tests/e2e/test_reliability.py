@@ -674,6 +674,8 @@ def test_environment_failures_are_one_line_exit_1(tmp_path, monkeypatch, capsys)
                 capsys, [*run, "r", "--catalog", "ro/c"], 1, "ro/c", "Read-only file system"
             )
             assert not (tmp_path / "r" / "rel.zarr").exists()  # refused before creating it
+            # and before its lock file (issue 33, 12: a read-only catalog left r/rel.lock)
+            assert not (tmp_path / "r").exists()
         finally:
             subprocess.run(["umount", "-l", str(ro)], capture_output=True)
     elif os.environ.get("CI"):
