@@ -3,15 +3,13 @@ docs/spec.md#cube-reuse), checked as a fresh solve is checked (:mod:`pipeline.st
 
 from __future__ import annotations
 
-import os
 import shutil
-import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 
-from pipeline.store import cube, integrity, shard_write, zarr_io
+from pipeline.store import atomic, cube, integrity, shard_write, zarr_io
 
 GROUP = cube.GROUP
 
@@ -76,9 +74,7 @@ def copy_exact_levels(source: Path, store: Path, St_L: float) -> Iterator[tuple[
             )
             copied[k] = fingerprint = integrity.file_fingerprint(data)
             plane = (
-                np.asarray(dst[i, k])
-                if layout is None
-                else integrity.decode_plane(data, layout)[0]
+                np.asarray(dst[i, k]) if layout is None else integrity.decode_plane(data, layout)[0]
             )
             if trusted is not None and recorded is not None and trusted[0][k] == fingerprint:
                 known = (float(trusted[1][k]), np.uint64(recorded[k]))
@@ -122,10 +118,7 @@ def _copy_plane_file(src_file: Path, dst_file: Path) -> bytes | None:
     the bytes read back from ``dst_file`` (None: the plane is all fill and has no file)."""
     if src_file.exists():  # (a plane all at the fill value has no file)
         dst_file.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=dst_file.parent, prefix=".copy-")
-        os.close(fd)
-        shutil.copyfile(src_file, tmp)
-        os.replace(tmp, dst_file)
+        atomic.write_atomically(dst_file, lambda tmp: shutil.copyfile(src_file, tmp))
     elif dst_file.exists():  # (what zarr does when it writes an all-fill shard)
         dst_file.unlink()
     return cube.shard_file_bytes(dst_file)
