@@ -7,6 +7,7 @@ import sys
 from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
+from pipeline.cli.catalog_option import add_catalog_option
 from pipeline.cli.errors import fail
 
 if TYPE_CHECKING:
@@ -21,12 +22,7 @@ def add_parser(sub: Subcommands) -> None:
         help="registered runs",
         description="List the registered runs, or show one run's catalog entry.",
     )
-    c.add_argument(
-        "--catalog",
-        default=None,
-        metavar="DIR",
-        help="catalog directory (default: $CASCADE_CATALOG, else ./catalog)",
-    )
+    add_catalog_option(c)
     csub = c.add_subparsers(dest="catalog_command", required=True, metavar="ACTION")
     csub.add_parser("list", help="list registered runs: name, status, method, created, store")
     show = csub.add_parser("show", help="show one run's entry")

@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from pipeline.cli.catalog_option import add_catalog_option
 from pipeline.cli.cluster_options import _add_cluster_flags, _cluster_flags
 from pipeline.cli.errors import fail
 
@@ -25,9 +26,7 @@ def add_parsers(sub: Subcommands) -> None:
     )
     s.add_argument("spec", help="sweep spec, a TOML file (docs/spec.md)")
     s.add_argument("--store", default="results", metavar="DIR", help="default: results")
-    s.add_argument(
-        "--catalog", default=None, metavar="DIR", help="default: $CASCADE_CATALOG, else ./catalog"
-    )
+    add_catalog_option(s)
     _add_cluster_flags(s, sbatch=True)
     s.set_defaults(func=cmd_sbatch)
 

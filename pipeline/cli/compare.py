@@ -6,6 +6,7 @@ import argparse
 import json
 from typing import TYPE_CHECKING
 
+from pipeline.cli.catalog_option import add_catalog_option
 from pipeline.cli.errors import fail
 
 if TYPE_CHECKING:
@@ -32,11 +33,7 @@ def add_parser(sub: Subcommands) -> None:
         default=0.01,
         help="largest |dlog10| that agrees when neither run has errors (default 0.01)",
     )
-    m.add_argument(
-        "--catalog",
-        default=None,
-        help="catalog directory (default: $CASCADE_CATALOG, else ./catalog)",
-    )
+    add_catalog_option(m)
     m.add_argument("--json", action="store_true", help="print one JSON object")
     m.set_defaults(func=cmd_compare)
 

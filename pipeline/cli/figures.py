@@ -7,6 +7,7 @@ import argparse
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from pipeline.cli.catalog_option import add_catalog_option
 from pipeline.cli.errors import UsageError
 
 if TYPE_CHECKING:
@@ -150,7 +151,7 @@ def add_plot_and_report_parsers(sub: Subcommands) -> None:
         help="peaks: panels by alpha (HC20 Figs. 3, 6), threshold (Fig. 4) or St_L (Figs. 5, 7, 8)",
     )
     pl.add_argument("--region", default=None, help="inner or outer (kinds needing no run)")
-    pl.add_argument("--catalog", default=None, help="catalog directory (default ./catalog)")
+    add_catalog_option(pl)
     pl.set_defaults(func=cmd_plot)
 
     rp = sub.add_parser(
@@ -158,7 +159,7 @@ def add_plot_and_report_parsers(sub: Subcommands) -> None:
     )
     rp.add_argument("run", help="run store path or catalog name")
     rp.add_argument("-o", "--output", default=None, help="HTML file (default: beside the store)")
-    rp.add_argument("--catalog", default=None, help="catalog directory (default ./catalog)")
+    add_catalog_option(rp)
     rp.set_defaults(func=cmd_report)
 
 
@@ -175,5 +176,5 @@ def add_explore_parser(sub: Subcommands) -> None:
         "-o", "--output", default=None, help="HTML file (default: <name>-explore.html beside "
         "the store)"
     )  # fmt: skip
-    ex.add_argument("--catalog", default=None, help="catalog directory (default ./catalog)")
+    add_catalog_option(ex)
     ex.set_defaults(func=cmd_explore)

@@ -8,6 +8,7 @@ import argparse
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from pipeline.cli.catalog_option import add_catalog_option
 from pipeline.cli.errors import UsageError
 from pipeline.cli.progress import ProgressPrinter
 
@@ -28,7 +29,7 @@ def add_parser(sub: Subcommands) -> None:
     )
     pp.add_argument("--out", default="paper", help="output directory (default ./paper)")
     pp.add_argument("--store", default="results", help="where new runs are written (./results)")
-    pp.add_argument("--catalog", default=None, help="catalog directory (default ./catalog)")
+    add_catalog_option(pp)
     pp.add_argument(
         "--sweeps", default=str(default_sweeps), help="directory of paper-inner/outer.toml"
     )

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from typing import TYPE_CHECKING
 
+from pipeline.cli.catalog_option import add_catalog_option
 from pipeline.cli.errors import fail
 from pipeline.cli.summaries import forming_summary_lines
 
@@ -23,12 +24,7 @@ def add_parser(sub: Subcommands) -> None:
         "`cascade run` refuses to resume.",
     )
     rev.add_argument("run", help="a RUN.zarr path or a run name in the catalog")
-    rev.add_argument(
-        "--catalog",
-        default=None,
-        metavar="DIR",
-        help="catalog directory (default: $CASCADE_CATALOG, else ./catalog)",
-    )
+    add_catalog_option(rev)
     rev.set_defaults(func=cmd_reevaluate)
 
 

@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from pipeline.cli.catalog_option import add_catalog_option
 from pipeline.cli.cluster_options import (
     _add_cluster_flags,
     _check_resources,
@@ -42,12 +43,7 @@ def add_parser(sub: Subcommands) -> None:
     # the embedded cluster's and a running scheduler's flags, --catalog, then the backend's: the
     # order --help has always listed them in
     _add_cluster_flags(r, names=LOCAL_FLAG_SETTINGS)
-    r.add_argument(
-        "--catalog",
-        default=None,
-        metavar="DIR",
-        help="catalog directory to register the run in (default: $CASCADE_CATALOG, else ./catalog)",
-    )
+    add_catalog_option(r, "catalog directory to register the run in")
     _add_cluster_flags(r, names=[n for n in FLAG_ORDER if n not in LOCAL_FLAG_SETTINGS])
     r.add_argument(
         "--allow-mixed-versions",

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from typing import TYPE_CHECKING
 
+from pipeline.cli.catalog_option import add_catalog_option
 from pipeline.cli.errors import EXIT_ENVIRONMENT, fail
 
 if TYPE_CHECKING:
@@ -21,12 +22,7 @@ def add_parser(sub: Subcommands) -> None:
         "`cascade run` of the same spec recomputes exactly the damaged regions.",
     )
     ver.add_argument("run", help="a RUN.zarr path or a run name in the catalog")
-    ver.add_argument(
-        "--catalog",
-        default=None,
-        metavar="DIR",
-        help="catalog directory (default: $CASCADE_CATALOG, else ./catalog)",
-    )
+    add_catalog_option(ver)
     ver.add_argument(
         "--quick",
         action="store_true",

@@ -5,12 +5,17 @@ was run into, one ``[[runs]]`` table each (``store`` as an absolute path, ``stat
 ``created``, ``finished``, ``package_version``), in the order they were first registered. Running
 the spec into another ``--store`` adds a run; it never repoints the entry. Entries written before
 this format (one ``store`` with its fields at the top level) are read as a single run and
-rewritten in the list form the next time that sweep is registered. The default catalog
-directory is ``$CASCADE_CATALOG`` or ``./catalog``.
+rewritten in the list form the next time that sweep is registered.
+
+Which directory is the catalog (:func:`catalog_dir`, docs/user-guide.md#catalog-location):
+``--catalog DIR`` when given, else ``$CASCADE_CATALOG``, else the nearest ``catalog/`` directory
+of this project found walking up from the current directory (:func:`find_project_catalog`),
+else ``./catalog`` (created by the first run).
 """
 
 from __future__ import annotations
 
+import difflib
 import logging
 import os
 import re
@@ -35,6 +40,11 @@ NAME_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*\Z")
 
 class CatalogError(RuntimeError):
     """A catalog entry is missing, malformed or conflicts with a run."""
+
+
+class UnknownRunError(CatalogError):
+    """No entry of that name in the catalog; the message names the catalog's path once, the
+    runs it holds and the closest name (:func:`unknown_run_text`)."""
 
 
 class IncompleteRunError(CatalogError):
@@ -99,7 +109,7 @@ class CatalogEntry:
         return replace(self, runs=tuple(runs))
 
     def to_toml(self) -> str:
-        lines = ["# cascade-pipeline run catalog entry (written by `cascade run`)"]
+        lines = [f"{ENTRY_HEADER} (written by `cascade run`)"]
         lines += [f"{k} = {_quote(getattr(self, k))}" for k in ENTRY_FIELDS]
         for run in self.runs:
             lines += ["", "[[runs]]"]
@@ -107,10 +117,93 @@ class CatalogEntry:
         return "\n".join(lines) + "\n"
 
 
+#: The first line of every entry :meth:`CatalogEntry.to_toml` writes.
+ENTRY_HEADER = "# cascade-pipeline run catalog entry"
+
+#: The ``[project] name`` of this project's ``pyproject.toml``.
+PROJECT_NAME = "cascade-pipeline"
+
+
 def catalog_dir(explicit: str | os.PathLike[str] | None = None) -> Path:
+    """The catalog directory: ``explicit`` (``--catalog DIR``), else ``$CASCADE_CATALOG``, else
+    the project's catalog found from the current directory upward
+    (:func:`find_project_catalog`), else ``catalog`` in the current directory."""
     if explicit is not None:
         return Path(explicit)
-    return Path(os.environ.get(ENV_VAR, "catalog"))
+    env = os.environ.get(ENV_VAR)
+    if env:
+        return Path(env)
+    try:
+        here = Path.cwd()
+    except OSError:  # the current directory was removed: only the relative default is left
+        return Path("catalog")
+    found = find_project_catalog(here)
+    return found if found is not None else Path("catalog")
+
+
+def find_project_catalog(start: Path) -> Path | None:
+    """The nearest ``D/catalog`` of ``start`` or one of its parents that belongs to this
+    project, or None. It belongs when it is a directory and either holds a catalog entry (a
+    ``*.toml`` that :meth:`CatalogEntry.to_toml` wrote, :func:`holds_entries`) or sits beside
+    this project's ``pyproject.toml`` (``name = "cascade-pipeline"``, the checkout where
+    ``make demo`` runs). An unrelated ``catalog/`` folder is neither and is passed over."""
+    for d in (start, *start.parents):
+        candidate = d / "catalog"
+        if candidate.is_dir() and (holds_entries(candidate) or _is_project_root(d)):
+            return candidate
+    return None
+
+
+def holds_entries(directory: Path) -> bool:
+    """Whether ``directory`` has a ``*.toml`` beginning with :data:`ENTRY_HEADER` (reads the
+    first line of each ``*.toml`` until one does)."""
+    try:
+        files = sorted(directory.glob("*.toml"))
+    except OSError:
+        return False
+    for p in files:
+        try:
+            with p.open("rb") as f:
+                if f.read(len(ENTRY_HEADER)) == ENTRY_HEADER.encode():
+                    return True
+        except OSError:
+            continue
+    return False
+
+
+def _is_project_root(d: Path) -> bool:
+    """Whether ``d/pyproject.toml`` is this project's (its ``[project] name``)."""
+    try:
+        data = tomllib.loads((d / "pyproject.toml").read_text())
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError):
+        return False
+    project = data.get("project")
+    return isinstance(project, dict) and project.get("name") == PROJECT_NAME
+
+
+def registered_names(directory: str | os.PathLike[str] | None = None) -> list[str]:
+    """The names of the entries in the catalog (their file names; unread), sorted."""
+    d = catalog_dir(directory)
+    try:
+        return sorted(p.stem for p in d.glob("*.toml") if NAME_RE.match(p.stem))
+    except OSError:
+        return []
+
+
+def unknown_run_text(name: str, directory: str | os.PathLike[str] | None = None) -> str:
+    """``the catalog /abs/catalog (runs: a, b); did you mean 'a'?``: what is said about a run
+    name the catalog does not have, with the catalog's absolute path, its runs (at most 12
+    named) and the closest one (:func:`difflib.get_close_matches`)."""
+    where = catalog_dir(directory).absolute()
+    names = registered_names(directory)
+    if not names:
+        return f"the catalog {where} (it has no runs; `cascade run SWEEP.toml` registers one)"
+    shown = ", ".join(names[:12]) + (f", ... ({len(names) - 12} more)" if len(names) > 12 else "")
+    text = f"the catalog {where} (runs: {shown})"
+    close = difflib.get_close_matches(name, names, n=1)
+    if close:
+        text += f"; did you mean {close[0]!r}?"
+    return text
 
 
 def check_directory(directory: str | os.PathLike[str] | None = None) -> Path:
@@ -168,7 +261,7 @@ def parse_entry(text: str, where: str) -> CatalogEntry:
 def read_entry(name: str, directory: str | os.PathLike[str] | None = None) -> CatalogEntry:
     path = entry_path(name, directory)
     if not path.exists():
-        raise CatalogError(f"{path}: no run named {name!r} in the catalog")
+        raise UnknownRunError(f"no run named {name!r} in {unknown_run_text(name, directory)}")
     try:
         text = path.read_text()
     except UnicodeDecodeError:

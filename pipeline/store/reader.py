@@ -98,17 +98,27 @@ def open_reader(
     else:
         try:
             store = catalog.resolve_store(text, catalog_dir)
-        except catalog.CatalogError:
-            where = catalog.catalog_dir(catalog_dir)
-            raise RunReadError(
-                f"{text}: no run store at that path and no run of that name in the catalog {where}"
-            ) from None
+        except catalog.UnknownRunError:
+            raise RunReadError(_no_such_run(text, catalog_dir)) from None
+        except catalog.CatalogError as err:
+            if catalog.NAME_RE.match(text):  # an entry that cannot be read or is not its run's
+                raise RunReadError(str(err)) from None
+            raise RunReadError(_no_such_run(text, catalog_dir)) from None
         if not (store / "zarr.json").exists():
             raise RunReadError(f"{text}: the catalog points at {store}, which does not exist")
     reader = RunReader(store)
     if require_complete:
         reader.require_complete()
     return reader
+
+
+def _no_such_run(text: str, catalog_dir: str | os.PathLike[str] | None) -> str:
+    """One line for a RUN that is neither a store nor a registered name: the catalog's path
+    once, its runs and the closest name (of a path such as ``results/quickstrat.zarr``, its
+    stem is compared)."""
+    name = Path(text).name.removesuffix(".zarr") or text
+    where = catalog.unknown_run_text(name, catalog_dir)
+    return f"{text}: no run store at that path and no run of that name in {where}"
 
 
 class RunReader:
