@@ -1,12 +1,17 @@
 # Two entry points for users: `make demo` and `make test`. Both create (or reuse) .venv with
-# exactly the environment recorded in uv.lock (runtime, test and docs extras, with hashes).
+# exactly the versions recorded in uv.lock (with hashes): `make demo` the runtime only, `make test`
+# adds the test extra, `make docs` the docs extra, `make notebook` the notebook extra (JupyterLab).
 # `make test` = lint (ruff, mypy on pipeline/) + pytest.
 # Maintainers: `make lock` refreshes uv.lock after editing pyproject.toml; `make test-latest` and
 # `make test-oldest` run the suite against the newest and the lowest versions pyproject allows.
 PYTHON     ?= python3
 VENV       := .venv
 BIN        := $(VENV)/bin
-STAMP      := $(VENV)/.synced
+# One stamp per selection of uv.lock installed into .venv: the runtime, and each extra on top.
+STAMP      := $(VENV)/.synced-runtime
+STAMP_TEST := $(VENV)/.synced-test
+STAMP_DOCS := $(VENV)/.synced-docs
+STAMP_NOTEBOOK := $(VENV)/.synced-notebook
 UV_VERSION := 0.13.15
 # uv from PATH when there is one, else a private copy bootstrapped with pip into .uv/ (uv is an
 # ordinary PyPI package, so nothing but Python is needed).
@@ -24,7 +29,8 @@ define with_heartbeat
 	beat=$$!; trap 'kill $$beat 2>/dev/null' EXIT; $(1)
 endef
 
-.PHONY: demo paper test lint lock check-lock test-latest test-oldest bench docs clean
+.PHONY: demo next-steps notebook paper test lint lock check-lock test-latest test-oldest bench docs \
+        clean
 
 .uv/bin/uv:
 	@echo "uv not on PATH: installing uv $(UV_VERSION) into .uv/ with pip"
@@ -37,12 +43,28 @@ check-lock: | $(UV)
 	  echo "make: uv.lock is out of date with pyproject.toml: run 'make lock' and commit uv.lock" >&2; \
 	  exit 1; }
 
-$(STAMP): uv.lock pyproject.toml | $(UV)
+# `uv sync --frozen --inexact [--extra X]`: the runtime dependencies plus extra X exactly as
+# locked, never removing what another selection installed (so `make demo` after `make test`
+# keeps the test tools, and none reinstalls while its stamp is newer than the lock).
+define sync_selection
 	@$(MAKE) --no-print-directory check-lock
-	@echo "installing the locked environment (uv.lock) into $(VENV)..."
-	$(call with_heartbeat,$(UV) sync --frozen --all-extras --python $(PYTHON))
-	@touch $(STAMP)
+	@echo "installing the locked environment (uv.lock, $(if $(1),extra $(1),runtime only)) into $(VENV)..."
+	$(call with_heartbeat,$(UV) sync --frozen --inexact $(if $(1),--extra $(1) )--python $(PYTHON))
+	@touch $@
 	@echo "installed into $(VENV); later runs reuse it"
+endef
+
+$(STAMP): uv.lock pyproject.toml | $(UV)
+	$(call sync_selection,)
+
+$(STAMP_TEST): uv.lock pyproject.toml | $(UV)
+	$(call sync_selection,test)
+
+$(STAMP_DOCS): uv.lock pyproject.toml | $(UV)
+	$(call sync_selection,docs)
+
+$(STAMP_NOTEBOOK): uv.lock pyproject.toml | $(UV)
+	$(call sync_selection,notebook)
 
 lock: | $(UV)
 	$(UV) lock --python $(PYTHON)
@@ -54,6 +76,20 @@ lock: | $(UV)
 demo: $(STAMP)
 	$(BIN)/cascade run sweeps/quickstart.toml --store results
 	@$(MAKE) --no-print-directory results/quickstart.html
+	@$(MAKE) --no-print-directory next-steps
+
+# The demo's last lines: what to do next, each a command that works as printed from the
+# project root (tests/packaging/test_next_steps.py runs them).
+next-steps:
+	@echo ""
+	@echo "next steps (from this directory; or 'source $(BIN)/activate' first, then plain 'cascade ...'):"
+	@echo "  $(BIN)/python -m webbrowser results/quickstart.html  # open the report"
+	@echo "  $(BIN)/cascade explore quickstart                    # every peak, interactive (docs/explore.md)"
+	@echo "  make paper                                              # HC20 reproduced, figure by figure (docs/paper.md)"
+
+# The tutorial notebook (examples/tour.ipynb) in JupyterLab: the notebook extra.
+notebook: $(STAMP_NOTEBOOK)
+	$(BIN)/jupyter lab examples/tour.ipynb
 
 results/quickstart.html: results/quickstart.zarr/zarr.json $(STAMP) $(shell find pipeline -name '*.py')
 	$(BIN)/cascade report results/quickstart.zarr -o $@
@@ -63,11 +99,11 @@ results/quickstart.html: results/quickstart.zarr/zarr.json $(STAMP) $(shell find
 paper: $(STAMP)
 	$(BIN)/cascade paper --out paper --store results
 
-lint: $(STAMP) check-lock
+lint: $(STAMP_TEST) check-lock
 	$(BIN)/ruff check pipeline tests benchmarks
 	$(BIN)/mypy
 
-test: $(STAMP) check-lock lint
+test: $(STAMP_TEST) check-lock lint
 	$(BIN)/python -m pytest -q
 
 # Drift seen before users see it: a throw-away environment resolved afresh (not from uv.lock),
@@ -97,7 +133,7 @@ test-oldest: | $(UV)
 # The documentation site (docs/conf.py): Sphinx with MyST Markdown, built from scratch with every
 # warning an error and nitpicky cross-references, so a link to a page, anchor or image that does
 # not exist fails the build; then the test of section references by name (README "X").
-docs: $(STAMP)
+docs: $(STAMP_TEST) $(STAMP_DOCS)
 	rm -rf build/docs
 	$(BIN)/sphinx-build -E -W --keep-going -n -q -c docs -b html . build/docs
 	$(BIN)/python -m pytest -q tests/docs/test_docs_links.py tests/docs/test_repo_self_contained.py

@@ -33,10 +33,11 @@ def _makefile_block(start: str) -> str:
 def test_install_is_exactly_the_lock() -> None:
     """make demo/test install uv.lock as it is (--frozen: no re-resolution), after checking it
     is not stale, and the Docker image installs from the same lock."""
-    recipe = _makefile_block("$(STAMP):")
+    recipe = _makefile_block("define sync_selection")  # every stamp's recipe (one per extra)
     assert "check-lock" in recipe
     (sync,) = [ln for ln in recipe.splitlines() if " sync " in ln]
     assert "--frozen" in sync and "with_heartbeat" in sync
+    assert "$(call sync_selection," in _makefile_block("$(STAMP):")
     dockerfile = (ROOT / "Dockerfile").read_text(encoding="utf-8")
     assert re.search(r"^COPY .*\buv\.lock\b", dockerfile, flags=re.M)
     assert re.search(r"^RUN uv sync --frozen\b", dockerfile, flags=re.M)
