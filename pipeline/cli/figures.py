@@ -4,11 +4,13 @@ report and the explorer live in :mod:`pipeline.figures`; this module only parses
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from pipeline.cli.catalog_option import add_catalog_option
 from pipeline.cli.errors import UsageError
+from pipeline.cli.progress import HEARTBEAT_S, Heartbeat
 
 if TYPE_CHECKING:
     from pipeline.cli.parser import Subcommands
@@ -105,7 +107,9 @@ def cmd_report(args: argparse.Namespace) -> int:
             raise UsageError(f"-o {out}: directory {out.parent} does not exist")
     reader = _open_run_for_figures(args.run, args.catalog)
     assert reader is not None
-    path = write_report(reader, out or default_report_path(reader))
+    target = out or default_report_path(reader)
+    with Heartbeat(sys.stderr, HEARTBEAT_S, f"writing the report {target}"):
+        path = write_report(reader, target)
     print(f"report: {path}")
     return 0
 
@@ -122,7 +126,9 @@ def cmd_explore(args: argparse.Namespace) -> int:
             raise UsageError(f"-o {out}: directory {out.parent} does not exist")
     reader = _open_run_for_figures(args.run, args.catalog)
     assert reader is not None
-    path = write_explorer(reader, out or default_explorer_path(reader))
+    target = out or default_explorer_path(reader)
+    with Heartbeat(sys.stderr, HEARTBEAT_S, f"writing the explorer {target}"):
+        path = write_explorer(reader, target)
     print(f"explorer: {path} ({path.stat().st_size / 1e6:.1f} MB)")
     return 0
 

@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING
 
 from pipeline.cli.catalog_option import add_catalog_option
 from pipeline.cli.errors import UsageError
-from pipeline.cli.progress import ProgressPrinter
+from pipeline.cli.progress import HEARTBEAT_S, ProgressPrinter
 
 if TYPE_CHECKING:
     from pipeline.cli.parser import Subcommands
@@ -63,13 +63,14 @@ def cmd_paper(args: argparse.Namespace) -> int:
 
     readers, notes = {}, {}
     for role, spec in specs.items():
-        done = run_or_reuse(
-            spec,
-            Path(args.store),
-            catalog_dir=args.catalog,
-            progress=ProgressPrinter(),
-            before_running=announce,
-        )
+        with ProgressPrinter(heartbeat_s=HEARTBEAT_S) as printer:
+            done = run_or_reuse(
+                spec,
+                Path(args.store),
+                catalog_dir=args.catalog,
+                progress=printer,
+                before_running=announce,
+            )
         if done.computed_s is None:
             notes[spec.name] = f"reused from the catalog ({done.store})"
         else:

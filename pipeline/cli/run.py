@@ -15,7 +15,7 @@ from pipeline.cli.cluster_options import (
     _cluster_flags,
 )
 from pipeline.cli.errors import EXIT_ENVIRONMENT, fail
-from pipeline.cli.progress import ProgressPrinter
+from pipeline.cli.progress import HEARTBEAT_S, ProgressPrinter
 from pipeline.cli.sigterm import SigtermGuard, Terminated
 from pipeline.cli.summaries import error_bar_line, forming_summary_lines
 from pipeline.sweep.cluster_settings import FLAG_ORDER, LOCAL_FLAG_SETTINGS
@@ -77,12 +77,13 @@ def cmd_run(args: argparse.Namespace) -> int:
         return fail(f"--store {store_dir}: is a file, not a directory", EXIT_ENVIRONMENT)
     sigterm = SigtermGuard()
     previous = signal.signal(signal.SIGTERM, sigterm)
+    printer = ProgressPrinter(heartbeat_s=HEARTBEAT_S)
     try:
         report = run_sweep(
             spec,
             store_dir,
             catalog_dir=args.catalog,
-            progress=sigterm.guarding(ProgressPrinter()),
+            progress=sigterm.guarding(printer),
             cluster_flags=_cluster_flags(args),
             allow_mixed_versions=args.allow_mixed_versions,
             reuse_cube=not args.no_reuse,
@@ -99,6 +100,7 @@ def cmd_run(args: argparse.Namespace) -> int:
             err.filename = str(store_dir / f"{spec.name}.zarr")
         raise
     finally:
+        printer.close()
         signal.signal(signal.SIGTERM, previous)
     s = summarize(report.store)
     print(f"run {spec.name!r} complete in {report.wall_s:.1f}s (spec hash {spec.spec_hash[:12]})")

@@ -16,9 +16,11 @@ def forming_summary_lines(s: dict[str, Any]) -> list[str]:
         f" ({s['outside_mass_budget']} outside the mass budget, {s['excluded_by_restrict']}"
         " excluded by restrict rules)",
         f"  forming planetesimals (Mdot_pa/Mdot_goal in [{lo:g}, {hi:g}]): "
-        f"{s['forming_planetesimals']}; with an admissible IMF peak: {s['with_admissible_peak']};"
-        f" with some forming probability: {s['with_forming_probability']}"
-        f" (thresholds {s['threshold_location']}, peak rule {s['peak_rule']})",
+        f"{s['forming_planetesimals']}; {s['with_admissible_peak']} have an IMF peak below the "
+        f"mass-loading limit (in the band or not), {s['with_forming_probability']} some chance "
+        "of forming at all",
+        f"  model choices: {_choices(s['threshold_location'], s['peak_rule'])}"
+        " (docs/thresholds.md)",
     ]
     for t, sm in s["smallest_forming_St_L"].items():
         if sm["St_L"] is None:
@@ -32,17 +34,42 @@ def forming_summary_lines(s: dict[str, Any]) -> list[str]:
     return lines
 
 
+#: The words of each value of the two named choices of the evaluation
+#: (:data:`pipeline.model.parameters.CHOICE_PARAMETERS`, docs/thresholds.md).
+_THRESHOLD_LOCATION = {
+    "local": "thresholds from the nebula at the region's own distance",
+    "reference": "thresholds from the nebula at a_o = 1 AU, as HC20 prints them",
+}
+_PEAK_RULE = {
+    "levels": "IMF peak taken among the levels below the mass-loading limit",
+    "peak": "IMF peak the global one, kept only when it is below the mass-loading limit",
+}
+
+
+def _choices(threshold_location: str, peak_rule: str) -> str:
+    where = _THRESHOLD_LOCATION.get(threshold_location, f"threshold_location {threshold_location}")
+    peak = _PEAK_RULE.get(peak_rule, f"peak_rule {peak_rule}")
+    return f"{where}; {peak}"
+
+
 def error_bar_line(s: dict[str, Any]) -> str:
     """The run summary's line on the Monte-Carlo error bars (jackknife over shard groups)."""
 
     def pct(q: dict[str, Any]) -> str:
         if q["median"] is None:
-            return "-"
-        return f"{100 * q['median']:.2g}% (90th percentile {100 * q['p90']:.2g}%)"
+            return "none could be estimated"
+        return f"typically {100 * q['median']:.2g}% (9 in 10 under {100 * q['p90']:.2g}%)"
 
-    return (
-        f"  error bars (jackknife over {s['error_groups']} shard groups): relative SE of D_peak "
-        f"{pct(s['D_peak_rel_stderr'])}, of Mdot_ratio {pct(s['Mdot_ratio_rel_stderr'])}; "
-        f"{s['peaks_below_10_samples']} of {s['with_admissible_peak']} admissible peaks "
-        f"rest on < 10 samples in the region, {s['peaks_without_stderr']} have no D_peak SE"
+    text = (
+        f"  error bars (jackknife over {s['error_groups']} shard groups): the standard error of "
+        f"D_peak is {pct(s['D_peak_rel_stderr'])}, of Mdot_pa/Mdot_goal "
+        f"{pct(s['Mdot_ratio_rel_stderr'])}; {s['peaks_below_10_samples']} of "
+        f"{s['with_admissible_peak']} admissible peaks rest on fewer than 10 Monte-Carlo samples "
+        "in the forming region (rough)"
     )
+    if s["peaks_without_stderr"]:
+        text += (
+            f", {s['peaks_without_stderr']} have no error bar on D_peak (without one of the "
+            "shard groups there is no peak: too few samples)"
+        )
+    return text

@@ -32,6 +32,7 @@ def add_parser(sub: Subcommands) -> None:
 
 def cmd_validate(args: argparse.Namespace) -> int:
     """Check ``args.spec`` and print its summary and cost estimate."""
+    from pipeline.sweep.plan import budget_counts
     from pipeline.sweep.spec import load_spec
 
     spec = load_spec(args.spec)
@@ -48,7 +49,12 @@ def cmd_validate(args: argparse.Namespace) -> int:
             f"  {c.cascades} cascades per St_L in {c.shards} shards, prune level {c.prune_level},"
             f" seed {c.seed}"
         )
-    print(f"  nebula: region {n.region}, {combos} combinations per St_L (before the mass budget)")
+    inside, evaluated = budget_counts(spec)
+    rules = f", {evaluated} of those allowed by the restrict rules" if n.restrict else ""
+    print(
+        f"  nebula: region {n.region}, {combos} combinations per St_L, {inside} inside the mass "
+        f"budget{rules} (evaluated: {evaluated} per St_L)"
+    )
     print(f"  model: {_model_summary(spec.model)}")
     from pipeline.sweep.cost import describe, estimate_cost, fit_warnings
 

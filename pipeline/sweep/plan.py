@@ -346,6 +346,17 @@ def combination_grid(spec: SweepSpec) -> CombinationGrid:
     return replace(combos, allowed=allowed)
 
 
+def budget_counts(spec: SweepSpec) -> tuple[int, int]:
+    """``(inside the mass budget, evaluated)``: the nebula combinations per St_L inside the
+    region's solids-mass budget, and of those the ones the spec's restrict rules allow (what
+    the evaluation computes), both by :meth:`CombinationGrid.in_budget`, the model's rule."""
+    combos = combination_grid(spec)
+    evaluated = int(combos.in_budget().sum())
+    if combos.allowed is None:
+        return evaluated, evaluated
+    return int(replace(combos, allowed=None).in_budget().sum()), evaluated
+
+
 def make_plan(spec: SweepSpec) -> Plan:
     """Derive the plan of ``spec`` (pure): every task of both stages."""
     c = spec.cascade

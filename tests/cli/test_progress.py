@@ -133,3 +133,50 @@ def test_event_stream_of_a_montecarlo_run(tmp_path, dask_client) -> None:
     again = events_of(text, tmp_path, dask_client)
     assert [e.phase for e in again if isinstance(e, PhaseStarted)] == ["check"]
     assert next(e for e in again if isinstance(e, TasksSubmitted)).totals == StageCounts()
+
+
+def _wait_for(out: io.StringIO, text: str, timeout_s: float = 20.0) -> str:
+    import time
+
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if text in out.getvalue():
+            return out.getvalue()
+        time.sleep(0.05)
+    raise AssertionError(f"{text!r} not printed within {timeout_s} s: {out.getvalue()!r}")
+
+
+def test_a_quiet_phase_gets_a_heartbeat_naming_it() -> None:
+    """No step of `make demo` is silent for 10 s (issue 38, item 7): while a phase runs with
+    nothing to print, the heartbeat names it; the workers' compilation still running after the
+    template is written is named alone; the heartbeat stops with the printer."""
+    from pipeline.cli.progress import HEARTBEAT_S
+
+    assert HEARTBEAT_S < 10
+    out = io.StringIO()
+    with ProgressPrinter(out, heartbeat_s=0.2) as printer:
+        printer(PhaseStarted("compile", "compiling the kernels"))
+        printer(PhaseStarted("template", "writing the store template results/q.zarr"))
+        text = _wait_for(out, "  ... still compiling the kernels; writing the store template")
+        printer(PhaseFinished("template", 0.3))
+        _wait_for(out, "template written in 0.3s\n  ... still compiling the kernels (")
+        printer(PhaseFinished("compile", 0.5))
+        printer(TasksSubmitted("exact", StageCounts(0, 2, 2), 0))
+        _wait_for(out, "  ... still computing (")
+    after = out.getvalue()
+    import time
+
+    time.sleep(0.5)
+    assert out.getvalue() == after  # stopped
+    assert text.startswith("compiling the kernels ...\nwriting the store template")
+
+
+def test_a_heartbeat_counts_from_the_start_of_its_activity() -> None:
+    from pipeline.cli.progress import Heartbeat
+
+    out = io.StringIO()
+    with Heartbeat(out, 0.2, "writing the report r.html") as beat:
+        line = _wait_for(out, "  ... still writing the report r.html (").splitlines()[0]
+        beat.print("a line of its own")
+    assert line.startswith("  ... still writing the report r.html (") and line.endswith("s)")
+    assert "a line of its own\n" in out.getvalue()
