@@ -3,10 +3,11 @@
 Every combination with an IMF peak is one point of ``D_peak`` [km] (horizontal, log) against
 ``Mdot_pa / Mdot_goal`` (vertical, log), with the conventions of ``cascade plot peaks``: colour
 ``F_rho``, marker ``A/A_o``, fill ``F_beta`` (the largest filled, the smallest faded to white),
-size by particle radius, the plausible band shaded. A combination whose every forming level is
-above the mass-loading limit (``over_mass_limit``, docs/variables.md#over-mass-limit) has no
-trusted peak; it is drawn apart (faint, dotted outline) at its unrestricted peak and can be
-hidden. Check boxes filter the points by every swept parameter and the
+size ``St_L`` (colour and size from :mod:`pipeline.figures.encoding`, as the figures), the
+plausible band shaded. A combination whose every forming level is above the mass-loading limit
+(``over_mass_limit``, docs/variables.md#over-mass-limit) has no trusted peak; it is drawn
+apart (faint, dotted outline) at its unrestricted peak and can be hidden. Check boxes filter
+the points by every swept parameter and the
 threshold variant; a slider moves the plausible band. Hovering shows a point's parameters and
 peak; selecting it draws its IMF (``I_P`` against ``D`` over levels, HC20 Fig. 2b) and the joint
 PDF of its ``St_L`` at its peak level with its three thresholds (HC20 Fig. 2a).

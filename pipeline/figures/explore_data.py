@@ -14,12 +14,14 @@ from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 import xarray as xr
 
+from pipeline.figures.encoding import PX_PER_PT, f_rho_colours, hex_rgb, st_l_sizes
 from pipeline.model import nebula, thresholds
 from pipeline.model.constants import KM
 from pipeline.model.multipliers import scale_ratio
@@ -68,16 +70,18 @@ def fmt(value: float) -> str:
     return f"{value:g}"
 
 
-def palette(n: int) -> list[np.ndarray]:
-    """``n`` colours along viridis (0 .. 0.9 of the map, like ``cascade plot peaks``), as RGB in
-    [0, 1]; Bokeh's Viridis256 is the same 256-colour table as matplotlib's viridis."""
-    from bokeh.palettes import Viridis256
+def palette(F_rho: Sequence[float]) -> list[np.ndarray]:
+    """The colour of each of the run's ``F_rho`` values, in ascending order, as RGB in [0, 1]:
+    :func:`pipeline.figures.encoding.f_rho_colours`, the colours ``cascade plot peaks`` and
+    the report draw."""
+    colours = f_rho_colours(F_rho)
+    return [np.array(hex_rgb(colours[f])) for f in sorted(colours)]
 
-    out = []
-    for i in range(n):
-        code = Viridis256[min(int(0.9 * i / max(n - 1, 1) * 256), 255)]
-        out.append(np.array([int(code[k : k + 2], 16) / 255.0 for k in (1, 3, 5)]))
-    return out
+
+def marker_sizes_px(St_L: Sequence[float]) -> dict[float, float]:
+    """The marker size [screen px] of each ``St_L``: :func:`pipeline.figures.encoding.st_l_sizes`
+    (the figures' sizes in points) at 96 px per inch."""
+    return {s: size * PX_PER_PT for s, size in st_l_sizes(St_L).items()}
 
 
 def _divisor_factor(n: int, max_bins: int) -> int:
@@ -206,7 +210,7 @@ def explorer_data(reader: RunReader) -> ExplorerData:
     mean_phi = nebula.mean_mass_loading(value[ST_L_DIM], value["alpha"], value["A_ratio"])
 
     # encodings of `cascade plot peaks`
-    colours = palette(len(axes["F_rho"]))
+    colours = palette(axes["F_rho"])
     n_beta = len(axes["F_beta"])
     order_beta = np.argsort(np.argsort(np.asarray(axes["F_beta"], dtype=np.float64)))
     fade = (1.0 - order_beta / max(n_beta - 1, 1)) if n_beta > 1 else np.zeros(1)
@@ -218,11 +222,9 @@ def explorer_data(reader: RunReader) -> ExplorerData:
         for i, j in zip(idx["F_rho"], idx["F_beta"], strict=True)
     ]
     marker = [MARKERS[order_A[i] % len(MARKERS)] for i in idx["A_ratio"]]
-    if r_p.size:
-        lo, hi = np.log10(r_p.min()), np.log10(r_p.max())
-        size = 8.0 + 14.0 * (np.log10(r_p) - lo) / max(hi - lo, 1e-12)
-    else:
-        size = np.zeros(0)
+    # size is St_L, as in `cascade plot peaks` (pipeline.figures.encoding)
+    sizes = marker_sizes_px(axes[ST_L_DIM])
+    size = np.array([sizes[float(st)] for st in value[ST_L_DIM]], dtype=np.float64)
 
     # per-level IMF of the drawn combinations: the levels an IMF figure draws
     lev_vars = ["I_P", "D_km", "Phibar", "M_g"] + (["I_P_stderr"] if has_errors else [])

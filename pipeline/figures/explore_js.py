@@ -8,6 +8,14 @@ out of the embedded arrays (:mod:`pipeline.figures.explore_data`) and draws the 
 from __future__ import annotations
 
 FILTER_JS = """
+// a number as Python's format '.3g' writes it (the page's first text): 0.01, 100, 1e-05
+const g3 = (x) => {
+  const e = x === 0 ? 0 : Math.floor(Math.log10(Math.abs(x)));
+  if (e >= -4 && e < 3) return String(Number(x.toPrecision(3)));
+  const [m, p] = x.toExponential(2).split('e');
+  const sign = p[0] === '-' ? '-' : '+';
+  return String(Number(m)) + 'e' + sign + p.replace(/^[-+]/, '').padStart(2, '0');
+};
 const d = combos.data;
 const n = d.combo.length;
 const lo = Math.pow(10, band.value[0]);
@@ -41,7 +49,7 @@ points.selected.indices = [];
 points.data = out;
 count.text = '<b data-shown="' + keep.length + '">' + keep.length + '</b> of ' + n +
   ' forming combinations shown; ' + in_band + ' with a rate inside ' +
-  lo.toPrecision(3) + '..' + hi.toPrecision(3) + '; ' + n_over +
+  g3(lo) + '..' + g3(hi) + '; ' + n_over +
   ' above the mass-loading limit.';
 """
 

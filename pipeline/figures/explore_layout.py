@@ -21,6 +21,7 @@ from pipeline.figures.explore_data import (
     ExplorerData,
     fmt,
     hex_colour,
+    marker_sizes_px,
     palette,
 )
 from pipeline.figures.explore_js import FILTER_JS, SELECT_JS
@@ -71,10 +72,10 @@ def _provenance_html(data: ExplorerData) -> str:
         "<p style='margin:0.3em 0;color:#555;font-size:0.9em'>Hartlep &amp; Cuzzi 2020 cascade "
         "model. Each point is one combination that forms planetesimals: its IMF peak diameter "
         "against its production rate over the goal; colour F_rho, marker A/A_o, fill F_beta "
-        "(largest filled, smallest nearly white), size particle radius; faint dotted points "
-        "are combinations whose every forming level is above the mass-loading limit, drawn at "
-        "their unrestricted peak (extrapolations; hide them with the check box). Hover a "
-        "point for its "
+        "(largest filled, smallest nearly white), size St_L (as in the report's figures); "
+        "faint dotted points are combinations whose every forming level is above the "
+        "mass-loading limit, drawn at their unrestricted peak (extrapolations; hide them with "
+        "the check box). Hover a point for its "
         "parameters, click it for its IMF and its joint PDF at the peak level with the "
         f"thresholds (plane block-summed to {nc} x {ns} bins of {step:.3g} decades, "
         f"{fmt(PLANE_DECADES)} decades below its maximum).</p>"
@@ -197,12 +198,20 @@ def build_layout(data: ExplorerData) -> Any:
     # legend entries: glyphs without data show the encodings
     legend_items = []
     axes = data.axes
-    colours = palette(len(axes["F_rho"]))
+    colours = palette(axes["F_rho"])
     # one NaN point each: nothing is drawn in the plot, but the legend shows the glyph
     empty = ColumnDataSource({"x": [np.nan], "y": [np.nan]})
     for i, f in enumerate(sorted(axes["F_rho"])):
         r = p.scatter("x", "y", source=empty, marker="circle", size=9, color=hex_colour(colours[i]))
         legend_items.append(LegendItem(label=f"F_rho = {fmt(f)}", renderers=[r]))
+    sizes = marker_sizes_px(axes["St_L"])
+    if len(sizes) > 1:  # size is St_L, as in the figures
+        for st in sorted(sizes, reverse=True):
+            r = p.scatter(
+                "x", "y", source=empty, marker="circle", size=sizes[st], line_color="#444444",
+                fill_color="#737373",
+            )  # fmt: skip
+            legend_items.append(LegendItem(label=f"St_L = {fmt(st)}", renderers=[r]))
     for i, a in enumerate(sorted(axes["A_ratio"])):
         r = p.scatter(
             "x", "y", source=empty, marker=MARKERS[i % len(MARKERS)], size=9,

@@ -4,10 +4,10 @@ One symbol per combination with an IMF peak, placed as HC20 places them: ``D_pea
 horizontal axis, ``Mdot_pa / Mdot_goal`` on the vertical one (HC20 §3.1: a smaller ``F_beta``
 moves a symbol "up and left"). The encoding follows the paper's figures:
 
-- colour: ``F_rho`` (Okabe-Ito palette, safe for the common colour-vision deficiencies);
+- colour: ``F_rho`` and size: ``St_L`` (when several are pooled in a panel, each value listed in
+  the legend), both from :mod:`pipeline.figures.encoding`, which the explorer uses too;
 - marker shape: ``A/A_o``;
 - fill: ``F_beta`` (largest filled, smallest hollow, halves in between);
-- size: ``St_L`` when several are pooled in a panel, each value listed in the legend;
 - the plausible band ``1e-2 .. 1e2`` of rates shaded; peaks above the mass-loading limit drawn
   faint with a cross (the paper does not trust them); Monte-Carlo standard errors as error bars.
 
@@ -33,11 +33,11 @@ from pipeline.figures._common import (
     FONT_LEGEND,
     FONT_SMALL,
     FONT_TITLE,
-    OKABE_ITO,
     fmt,
     new_figure,
     style_axes,
 )
+from pipeline.figures.encoding import ONE_ST_L_SIZE_PT, f_rho_colours, st_l_sizes
 from pipeline.store.vocabulary import SELECTOR_DIMS, ST_L_DIM, THRESHOLD_DIM
 
 PANEL_DIMS = ("alpha", THRESHOLD_DIM, ST_L_DIM)
@@ -48,8 +48,6 @@ RATE_RANGE = (1e-6, 1e6)
 MARKERS = ("o", "s", "^", "D", "v", "P", "X", "h")
 #: Fill styles from the largest ``F_beta`` (filled) to the smallest (hollow).
 FILLS = ("full", "left", "bottom", "right", "top", "none")
-#: Marker sizes [pt] from the smallest to the largest ``St_L`` pooled in a panel.
-SIZE_RANGE = (3.5, 11.0)
 GID_POINTS = "peaks"
 GID_FLAGGED = "peaks-flagged"
 GID_ERRORS = "peaks-errorbars"
@@ -112,12 +110,9 @@ def fill_styles(F_beta: Sequence[float]) -> dict[float, Any]:
 
 
 def marker_sizes(St_L: Sequence[float]) -> dict[float, float]:
-    """Marker size [pt] per ``St_L``, growing with ``St_L`` (bigger particles, bigger symbol)."""
-    ordered = sorted(float(s) for s in St_L)
-    if len(ordered) == 1:
-        return {ordered[0]: 7.0}
-    lo, hi = SIZE_RANGE
-    return {s: lo + (hi - lo) * i / (len(ordered) - 1) for i, s in enumerate(ordered)}
+    """Marker size [pt] per ``St_L``, growing with ``St_L`` (bigger particles, bigger symbol):
+    :func:`pipeline.figures.encoding.st_l_sizes`."""
+    return st_l_sizes(St_L)
 
 
 def _label(dim: str, value: object) -> str:
@@ -156,7 +151,7 @@ def _draw_panel(
             & ((St == s) | (np.isnan(St) & math.isnan(s)))
             & (pts["over_mass_limit"] == flagged)
         )
-        ms = 7.0 if sizes is None or math.isnan(s) else sizes[s]
+        ms = ONE_ST_L_SIZE_PT if sizes is None or math.isnan(s) else sizes[s]
         ax.plot(
             pts["D_peak_km"][pick],
             pts["Mdot_ratio"][pick],
@@ -279,7 +274,7 @@ def peak_scatter_figure(
     A_all = sorted(float(v) for v in _values(peaks, "A_ratio"))
     F_beta_all = sorted((float(v) for v in _values(peaks, "F_beta")), reverse=True)
     St_all = [float(v) for v in _values(peaks, ST_L_DIM) if v is not None]
-    colours = {f: OKABE_ITO[i % len(OKABE_ITO)] for i, f in enumerate(F_rho_all)}
+    colours = f_rho_colours(F_rho_all)
     markers = {a: MARKERS[i % len(MARKERS)] for i, a in enumerate(A_all)}
     fills = fill_styles(F_beta_all)
     pooled_St = panels != ST_L_DIM and len(St_all) > 1

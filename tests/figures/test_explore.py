@@ -182,23 +182,31 @@ def test_planes_decode_to_the_stored_probability_density(run):
         assert (float(planes["St_L"][j]), int(planes["N"][j])) == (p["St_L"][k], p["N_peak"][k])
 
 
+def _legend_colours(fig) -> dict[float, str]:
+    """``{F_rho: colour}`` of a peaks figure's legend entries ``F_rho = X``."""
+    from matplotlib.colors import to_hex
+
+    legend = fig.legends[0]
+    return {
+        float(text.get_text().split("= ")[1]): to_hex(handle.get_color())
+        for text, handle in zip(legend.get_texts(), legend.legend_handles, strict=True)
+        if text.get_text().startswith("F_rho = ")
+    }
+
+
 def test_encodings_follow_the_peaks_figure(run):
-    from matplotlib import colormaps
-
     from pipeline.figures import peaks
+    from pipeline.figures.encoding import f_rho_colours
 
-    _, _reader, data = run
+    _, reader, data = run
     p = data.points
     assert PLAUSIBLE_BAND == peaks.PLAUSIBLE_BAND
-    # the F_rho colours are those of `cascade plot peaks` (matplotlib's viridis, 0 .. 0.9)
-    n = len(data.axes["F_rho"])
-    expected = {
-        float(f): colormaps["viridis"](0.9 * i / max(n - 1, 1))[:3]
-        for i, f in enumerate(sorted(data.axes["F_rho"]))
-    }
+    # the F_rho colours are those the report's peaks figure draws (pipeline.figures.encoding)
+    figure = _legend_colours(peaks.peak_scatter_figure(reader.peaks()))
+    assert figure == {float(f): c.lower() for f, c in f_rho_colours(data.axes["F_rho"]).items()}
+    assert 10.0 in figure  # (the value the issue saw pale yellow-green in the explorer)
     for f, c in zip(p["F_rho"], p["line_color"], strict=True):
-        rgb = [int(c[k : k + 2], 16) / 255 for k in (1, 3, 5)]
-        np.testing.assert_allclose(rgb, expected[float(f)], atol=1 / 255 + 1e-9)
+        assert c.lower() == figure[float(f)]
     colour_of: dict[float, str] = {}
     marker_of: dict[float, str] = {}
     for f, a, c, m in zip(p["F_rho"], p["A_ratio"], p["line_color"], p["marker"], strict=True):
@@ -219,11 +227,14 @@ def test_encodings_follow_the_peaks_figure(run):
         }
         betas = sorted(by_beta)
         assert all(by_beta[lo] > by_beta[hi] for lo, hi in itertools.pairwise(betas))
-    # size grows with the particle radius
-    order = np.argsort(p["r_p_cm"])
-    assert np.all(np.diff(np.asarray(p["size"])[order]) >= 0)
-    if len(set(p["r_p_cm"])) > 1:
-        assert np.ptp(p["size"]) > 5
+    # size is St_L (as in the figures: pipeline.figures.encoding), growing with it
+    size_of: dict[float, float] = {}
+    for st, size in zip(p["St_L"], p["size"], strict=True):
+        assert size_of.setdefault(float(st), float(size)) == float(size)
+    ordered = [size_of[st] for st in sorted(size_of)]
+    assert all(lo < hi for lo, hi in itertools.pairwise(ordered))
+    if len(ordered) > 1:
+        assert ordered[-1] - ordered[0] > 5
 
 
 class _Tags(HTMLParser):

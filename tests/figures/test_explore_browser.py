@@ -221,6 +221,11 @@ def test_band_and_mass_limit_options_show_the_stores_count(exact_page, exact_tab
     text = p.model(MODEL_NAMES["count"], "text")
     assert f"; {int(inside.sum())} with a rate inside" in text
     p.set_model(MODEL_NAMES["band"], "value", [-2, 2])
+    # the band as the page first wrote it (Python's .3g), not 0.0100..100 (issue 38)
+    assert "with a rate inside 0.01..100;" in p.model(MODEL_NAMES["count"], "text")
+    p.set_model(MODEL_NAMES["band"], "value", [-5.5, 3.25])
+    assert "inside 3.16e-06..1.78e+03;" in p.model(MODEL_NAMES["count"], "text")
+    p.set_model(MODEL_NAMES["band"], "value", [-2, 2])
 
 
 def _isolated_point(p: OpenPage, over: bool | None = None) -> tuple[int, float, float]:
