@@ -91,7 +91,9 @@ next-steps:
 notebook: $(STAMP_NOTEBOOK)
 	$(BIN)/jupyter lab examples/tour.ipynb
 
-results/quickstart.html: results/quickstart.zarr/zarr.json $(STAMP) $(shell find pipeline -name '*.py')
+# (and when `cascade explore` has written the run's explorer since: the report links it)
+results/quickstart.html: results/quickstart.zarr/zarr.json $(STAMP) $(shell find pipeline -name '*.py') \
+                         $(wildcard results/quickstart-explore.html)
 	$(BIN)/cascade report results/quickstart.zarr -o $@
 
 # HC20 reproduced (docs/paper.md): the paper sweeps run, or reused from ./catalog, then

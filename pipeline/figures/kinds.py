@@ -395,14 +395,26 @@ def _peaks(reader: RunReader, selectors: Mapping[str, Any]) -> Drawn:
     return Drawn(fig, "peaks", chosen, notes)
 
 
+def _run_values(reader: RunReader | None, dim: str, default: Sequence[float]) -> list[float]:
+    """The run's own values of ``dim`` (ascending), or ``default`` without a run: a figure of a
+    run is drawn at the run's coordinates (issue 38), the paper's only without one."""
+    if reader is None:
+        return list(default)
+    return sorted(float(v) for v in reader.axes[dim])
+
+
 def _concentration(reader: RunReader | None, selectors: Mapping[str, Any]) -> Drawn:
-    """HC20 Fig. 10 at the shared defaults; a run gives only its region (the marginal is
-    computed exactly on the fine default grid, whatever the run's grid)."""
+    """HC20 Fig. 10: at a run's own St_L and alpha (and its region), else at the paper's
+    defaults (the marginal is computed exactly on the fine default grid, whatever the run's
+    grid)."""
     chosen: dict[str, Any] = {}
     region = _region(reader, selectors)
     grid = BinGrid()
-    St_L = _positive_list(ST_L_DIM, selectors.get(ST_L_DIM, DEFAULT_ST_L))
-    alpha = _positive_list("alpha", selectors.get("alpha", DEFAULT_ALPHA_PAIR))
+    # (largest St_L first, as the paper's panels)
+    run_St_L = sorted(_run_values(reader, ST_L_DIM, DEFAULT_ST_L), reverse=True)
+    St_L = _positive_list(ST_L_DIM, selectors.get(ST_L_DIM, run_St_L))
+    alpha = _positive_list("alpha", selectors.get("alpha", _run_values(reader, "alpha",
+                                                                       DEFAULT_ALPHA_PAIR)))
     if ST_L_DIM not in selectors:
         chosen[ST_L_DIM] = St_L
     if "alpha" not in selectors:
@@ -418,8 +430,9 @@ def _concentration(reader: RunReader | None, selectors: Mapping[str, Any]) -> Dr
 
 
 def _settling(reader: RunReader | None, selectors: Mapping[str, Any]) -> Drawn:
-    """HC20 Fig. 11 at the shared defaults; a run gives its region, drag law, material density
-    and the St_L whose radii are marked."""
+    """HC20 Fig. 11: a run gives its region, drag law, material density, the St_L whose radii
+    are marked, its alpha and, of its F_rho, the one nearest the paper's 10 (on a log scale);
+    without a run, the paper's four alpha at F_rho = 10."""
     chosen: dict[str, Any] = {}
     region = _region(reader, selectors)
     marks: Sequence[float] = ()
@@ -427,8 +440,11 @@ def _settling(reader: RunReader | None, selectors: Mapping[str, Any]) -> Drawn:
     if reader is not None:
         marks = reader.St_L
         rho_m, law = reader.rho_m, reader.drag_law
-    alpha = _positive_list("alpha", selectors.get("alpha", DEFAULT_ALPHAS))
-    F_rho = _positive_list("F_rho", [_single(selectors.get("F_rho", DEFAULT_SETTLING_F_RHO))])[0]
+    alpha = _positive_list("alpha", selectors.get("alpha", _run_values(reader, "alpha",
+                                                                       DEFAULT_ALPHAS)))
+    F_rho_run = _run_values(reader, "F_rho", [DEFAULT_SETTLING_F_RHO])
+    nearest = min(F_rho_run, key=lambda f: abs(math.log(f / DEFAULT_SETTLING_F_RHO)))
+    F_rho = _positive_list("F_rho", [_single(selectors.get("F_rho", nearest))])[0]
     if "F_rho" not in selectors:
         chosen["F_rho"] = F_rho
     if "alpha" not in selectors:

@@ -22,7 +22,7 @@ from matplotlib.figure import Figure
 
 from pipeline.analysis.claims import DIFFERS, ClaimResult, Runs, check_claims
 from pipeline.figures._common import png_bytes, report_dpi, save_figure, write_atomically
-from pipeline.figures.kinds import make_figure
+from pipeline.figures.kinds import DEFAULT_ALPHAS, DEFAULT_SETTLING_F_RHO, make_figure
 from pipeline.figures.report import STYLE
 from pipeline.store.reader import RunReader
 
@@ -147,7 +147,7 @@ def paper_figures() -> list[PaperFigure]:
             "The settling factor H/h_d against particle radius for the four alpha, at 3 AU with "
             "ten times the MMSN gas.",
             "Settling by factors of a few for cm particles at alpha = 1e-4 (Table 3a, C18).",
-            "inner", _kind("settling"),
+            "inner", _kind("settling", alpha=list(DEFAULT_ALPHAS), F_rho=DEFAULT_SETTLING_F_RHO),
         ),
     ]  # fmt: skip
 

@@ -224,12 +224,46 @@ def _samples(reader: RunReader) -> str:
             "</p>"
         )
     st = [float(v) for v in n[ST_L_DIM].values]
-    rows = []
-    for N in n[LEVEL_DIM].values:
-        rows.append([int(N), *[f"{int(n.sel(St_L=s, N=N)):,}" for s in st]])
+    levels = [int(N) for N in n[LEVEL_DIM].values]
+    counts = [[int(n.sel(St_L=s, N=N)) for s in st] for N in levels]
+    rows: list[list[object]] = []
+    for first, last, factor in level_runs(counts):
+        lo, hi = levels[first], levels[last]
+        if first == last:
+            rows.append([lo, *[f"{c:,}" for c in counts[first]]])
+        elif factor == 1:
+            rows.append([f"{lo}–{hi}", *[f"{c:,} each" for c in counts[first]]])
+        else:
+            rows.append([
+                f"{lo}–{hi}",
+                *[f"{a:,} → {b:,} (×{factor} per level)"
+                  for a, b in zip(counts[first], counts[last], strict=True)],
+            ])  # fmt: skip
     total = [f"{int(n.sel(St_L=s).sum()):,}" for s in st]
     rows.append(["all", *total])
     return _table([LEVEL_DIM, *[f"St_L = {fmt(s)}" for s in st]], rows)
+
+
+def level_runs(counts: Sequence[Sequence[int]]) -> list[tuple[int, int, int]]:
+    """``(first, last, factor)`` index ranges of consecutive levels whose samples (``counts[k]``,
+    one per St_L) grow by the same integer ``factor`` from level to level for every St_L (1:
+    unchanged), so the samples table is a few rows, not one per level (issue 38)."""
+    out: list[tuple[int, int, int]] = []
+    k = 0
+    while k < len(counts):
+        last, factor = k, 0
+        if k + 1 < len(counts) and all(a > 0 for a in counts[k]):
+            ratios = {b / a for a, b in zip(counts[k], counts[k + 1], strict=True)}
+            (r,) = ratios if len(ratios) == 1 else (0.0,)
+            if r >= 1 and r == int(r):
+                factor = int(r)
+                while last + 1 < len(counts) and all(
+                    b == a * factor for a, b in zip(counts[last], counts[last + 1], strict=True)
+                ):
+                    last += 1
+        out.append((k, last, factor or 1))
+        k = last + 1
+    return out
 
 
 def _figure(kind: str, draw: Callable[[], Drawn]) -> str:

@@ -97,3 +97,25 @@ def test_the_notebook_extra_is_locked() -> None:
     assert "jupyterlab" in names
     (me,) = [p for p in lock["package"] if p["name"] == "cascade-pipeline"]
     assert "notebook" in me["metadata"]["provides-extras"]
+
+
+def test_the_report_is_redrawn_when_the_explorer_appears(project: Path) -> None:
+    """The report links the explorer when one exists beside the store (issue 38): `make demo`
+    redraws it once `cascade explore` has written one, and not again after that."""
+
+    def report_commands() -> list[str]:
+        return [ln for ln in _dry(project, "results/quickstart.html").splitlines()
+                if "cascade report" in ln]  # fmt: skip
+
+    results = project / "results"
+    stamp = project / ".venv" / ".synced-runtime"
+    for k, path in enumerate((project / "uv.lock", project / "pyproject.toml", stamp,
+                              results / "quickstart.zarr" / "zarr.json",
+                              results / "quickstart.html")):  # fmt: skip
+        path.touch()
+        os.utime(path, (1_000_000 + k, 1_000_000 + k))  # oldest first
+    assert report_commands() == []
+    (results / "quickstart-explore.html").write_text("<html></html>")
+    assert len(report_commands()) == 1
+    os.utime(results / "quickstart-explore.html", (1_000_003, 1_000_003))
+    assert report_commands() == []

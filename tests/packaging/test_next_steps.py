@@ -67,7 +67,9 @@ def demo_layout(tmp_path: Path, dask_client) -> Path:
     from pipeline.sweep.spec import parse_spec
 
     (tmp_path / ".venv").symlink_to(Path(sys.prefix))
-    shutil.copy(ROOT / "Makefile", tmp_path / "Makefile")
+    for name in ("Makefile", "pyproject.toml", "uv.lock"):
+        shutil.copy(ROOT / name, tmp_path / name)
+    (tmp_path / "pipeline").mkdir()  # (the report's rule lists the sources)
     spec = parse_spec(small_spec_text(name="quickstart", levels=6, prune=3, cascades=20))
     run = run_sweep(spec, tmp_path / "results", catalog_dir=tmp_path / "catalog",
                     client=dask_client)
