@@ -17,6 +17,8 @@ Each benchmark prints one JSON object, saved as ``benchmarks/results/<name>.json
     .venv/bin/python benchmarks/error_bars.py memory > benchmarks/results/error_bars_memory.json
     .venv/bin/python benchmarks/sensitivity.py we    > benchmarks/results/sensitivity.json
     .venv/bin/python benchmarks/sweep_e2e.py demo    > benchmarks/results/demo_loaded.json
+    .venv/bin/python benchmarks/fresh_install.py --baseline 88ceaf2 \\
+                                                 > benchmarks/results/fresh_install.json
     .venv/bin/python benchmarks/sweep_e2e.py paper-inner \\
                                           > benchmarks/results/paper_inner_loaded.json
                                      (while other work loads the machine: the loaded figures)
@@ -277,6 +279,32 @@ def _demo_loaded(d: dict) -> list[tuple[str, str, str]]:
     ]
 
 
+def _fresh_install(d: dict) -> list[tuple[str, str, str]]:
+    demo = d["demo"]
+    rows = [
+        (
+            "`make demo` in a fresh clone (runtime-only `.venv`; the uv cache of this machine "
+            "warm), end to end",
+            f"{_s(demo['make_demo_wall_s'])}; load average {demo['load_average_before'][0]:.1f} "
+            f"before, {demo['load_average_after'][0]:.1f} after (benchmarks/fresh_install.py, "
+            f"{d['date'][:10]})",
+            "<= 45 s idle",
+        ),
+        ("`.venv` after that `make demo`", f"{demo['venv_mb']} MB", "<= 498 MB"),
+    ]
+    base = d.get("baseline_all_extras")
+    if base:
+        rows.append(
+            (
+                f"`.venv` with every extra (`uv sync --frozen --all-extras`, commit "
+                f"{base['commit'][:7]}: what `make demo` installed before)",
+                f"{base['venv_mb']} MB",
+                "(the baseline)",
+            )
+        )
+    return rows
+
+
 def _paper_inner_loaded(d: dict) -> list[tuple[str, str, str]]:
     st = d["stages_cpu_s"]
     return [
@@ -352,6 +380,7 @@ SOURCES: tuple[tuple[str, Callable[[dict], list[tuple[str, str, str]]]], ...] = 
     ("cascade_exact", _cascade_exact),
     ("demo", _demo),
     ("demo_loaded", _demo_loaded),
+    ("fresh_install", _fresh_install),
     ("paper_inner", _paper_inner),
     ("paper_inner_loaded", _paper_inner_loaded),
     ("store_write", _store_write),
