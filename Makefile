@@ -87,9 +87,10 @@ next-steps:
 	@echo "  $(BIN)/cascade explore quickstart                    # every peak, interactive (docs/explore.md)"
 	@echo "  make paper                                              # HC20 reproduced, figure by figure (docs/paper.md)"
 
-# The tutorial notebook (examples/tour.ipynb) in JupyterLab: the notebook extra.
+# The tutorial notebook (examples/tour.ipynb) in JupyterLab: the notebook extra. (Jupyter refuses
+# to run as root without --allow-root: given only then, e.g. in a container.)
 notebook: $(STAMP_NOTEBOOK)
-	$(BIN)/jupyter lab examples/tour.ipynb
+	$(BIN)/jupyter lab $(if $(filter 0,$(shell id -u)),--allow-root )examples/tour.ipynb
 
 # (and when `cascade explore` has written the run's explorer since: the report links it)
 results/quickstart.html: results/quickstart.zarr/zarr.json $(STAMP) $(shell find pipeline -name '*.py') \
