@@ -67,7 +67,9 @@ def test_each_target_installs_its_own_selection(project: Path) -> None:
     notebook = _dry(project, "notebook")
     ((nb,),) = [_syncs(notebook)]
     assert "--extra notebook" in nb
-    assert ".venv/bin/jupyter lab examples/tour.ipynb" in notebook
+    (lab,) = [ln for ln in notebook.splitlines() if ln.startswith(".venv/bin/jupyter lab ")]
+    allow_root = ["--allow-root"] if os.geteuid() == 0 else []  # (Jupyter refuses root without)
+    assert lab.split()[2:] == [*allow_root, "examples/tour.ipynb"]
     # the demo installs nothing but the runtime (printed twice by -n: the report's rule needs
     # the stamp too, which -n does not create)
     demo = _syncs(_dry(project, "demo"))
