@@ -72,6 +72,7 @@ class Heartbeat:
                     self._write(f"  ... still {self._activity} ({now - self._since:.0f}s)")
 
     def close(self) -> None:
+        """Stop the heartbeat (again: nothing)."""
         self._stop.set()
         self._thread.join()
 

@@ -15,7 +15,7 @@ from pipeline.cli.cluster_options import (
     _cluster_flags,
 )
 from pipeline.cli.errors import EXIT_ENVIRONMENT, fail
-from pipeline.cli.progress import HEARTBEAT_S, ProgressPrinter
+from pipeline.cli.progress import HEARTBEAT_S, Heartbeat, ProgressPrinter
 from pipeline.cli.sigterm import SigtermGuard, Terminated
 from pipeline.cli.summaries import error_bar_line, forming_summary_lines
 from pipeline.sweep.cluster_settings import FLAG_ORDER, LOCAL_FLAG_SETTINGS
@@ -61,6 +61,15 @@ def add_parser(sub: Subcommands) -> None:
 
 def cmd_run(args: argparse.Namespace) -> int:
     """Run ``args.spec`` into ``args.store``; print the run summary."""
+    # the heartbeat from the start: loading Dask, numba and xarray alone takes seconds, more on
+    # a loaded machine (no step of `make demo` silent for 10 s, issue 38)
+    with Heartbeat(sys.stderr, HEARTBEAT_S, "loading the pipeline (Dask, numba, xarray)") as beat:
+        return _run(args, beat)
+
+
+def _run(args: argparse.Namespace, loading: Heartbeat) -> int:
+    """:func:`cmd_run` once the ``loading`` heartbeat runs (stopped when the run's own
+    progress printer, with its heartbeat, takes over)."""
     import signal
 
     from pipeline.store.catalog import CatalogError
@@ -77,6 +86,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         return fail(f"--store {store_dir}: is a file, not a directory", EXIT_ENVIRONMENT)
     sigterm = SigtermGuard()
     previous = signal.signal(signal.SIGTERM, sigterm)
+    loading.close()
     printer = ProgressPrinter(heartbeat_s=HEARTBEAT_S)
     try:
         report = run_sweep(

@@ -86,6 +86,9 @@ PROGRESS = (
     "template written in",
     "compiling the ",
     "kernels ready in",
+    # the heartbeat after 8 s without a line (issue 38; the first line of stderr is stripped)
+    "  ... still ",
+    "... still ",
 )
 
 

@@ -200,6 +200,7 @@ def test_client_without_certificates_is_refused(tmp_path, tls_cluster, capsys) -
         ["run", str(tmp_path / "s.toml"), "--store", store, "--scheduler", address], capsys, config
     )
     assert code == 2, err
+    err = "\n".join(ln for ln in err.splitlines() if not ln.startswith("  ... still "))  # heartbeat
     assert len(err.splitlines()) == 1, err
     assert err.startswith(f"cascade: error: --scheduler {address}: TLS connection failed")
     assert not (tmp_path / "r").exists()
