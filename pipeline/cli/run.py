@@ -22,6 +22,7 @@ from pipeline.sweep.cluster_settings import FLAG_ORDER, LOCAL_FLAG_SETTINGS
 
 if TYPE_CHECKING:
     from pipeline.cli.parser import Subcommands
+    from pipeline.sweep.spec import SweepSpec
 
 
 def add_parser(sub: Subcommands) -> None:
@@ -61,15 +62,24 @@ def add_parser(sub: Subcommands) -> None:
 
 def cmd_run(args: argparse.Namespace) -> int:
     """Run ``args.spec`` into ``args.store``; print the run summary."""
-    # the heartbeat from the start: loading Dask, numba and xarray alone takes seconds, more on
-    # a loaded machine (no step of `make demo` silent for 10 s, issue 38)
-    with Heartbeat(sys.stderr, HEARTBEAT_S, "loading the pipeline (Dask, numba, xarray)") as beat:
-        return _run(args, beat)
+    from pipeline.sweep.spec import load_spec
+
+    # the spec and the flags first: what a user can fix is one line, straight away
+    spec = load_spec(args.spec)
+    _check_resources(spec, args)
+    store_dir = Path(args.store)
+    if store_dir.exists() and not store_dir.is_dir():
+        return fail(f"--store {store_dir}: is a file, not a directory", EXIT_ENVIRONMENT)
+    # then a heartbeat while Dask and the pipeline's run modules load (seconds; 30 s were seen
+    # at load 20), until the run's progress printer takes over (issue 38: no step of `make
+    # demo` silent for 10 s)
+    with Heartbeat(sys.stderr, HEARTBEAT_S, "loading Dask and the pipeline") as loading:
+        return _run(args, spec, store_dir, loading)
 
 
-def _run(args: argparse.Namespace, loading: Heartbeat) -> int:
-    """:func:`cmd_run` once the ``loading`` heartbeat runs (stopped when the run's own
-    progress printer, with its heartbeat, takes over)."""
+def _run(args: argparse.Namespace, spec: SweepSpec, store_dir: Path, loading: Heartbeat) -> int:
+    """:func:`cmd_run` once the spec is checked and the ``loading`` heartbeat runs (stopped
+    when the run's own progress printer, with its heartbeat, takes over)."""
     import signal
 
     from pipeline.store.catalog import CatalogError
@@ -77,13 +87,7 @@ def _run(args: argparse.Namespace, loading: Heartbeat) -> int:
     from pipeline.store.run_store import RunStoreError
     from pipeline.sweep.cluster import ClusterError, SchedulerUnreachableError
     from pipeline.sweep.runner import run_sweep
-    from pipeline.sweep.spec import load_spec
 
-    spec = load_spec(args.spec)
-    _check_resources(spec, args)
-    store_dir = Path(args.store)
-    if store_dir.exists() and not store_dir.is_dir():
-        return fail(f"--store {store_dir}: is a file, not a directory", EXIT_ENVIRONMENT)
     sigterm = SigtermGuard()
     previous = signal.signal(signal.SIGTERM, sigterm)
     loading.close()
