@@ -4,10 +4,13 @@ report and the explorer live in :mod:`pipeline.figures`; this module only parses
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from pipeline.cli.catalog_option import add_catalog_option
 from pipeline.cli.errors import UsageError
+from pipeline.cli.progress import HEARTBEAT_S, Heartbeat
 
 if TYPE_CHECKING:
     from pipeline.cli.parser import Subcommands
@@ -104,7 +107,9 @@ def cmd_report(args: argparse.Namespace) -> int:
             raise UsageError(f"-o {out}: directory {out.parent} does not exist")
     reader = _open_run_for_figures(args.run, args.catalog)
     assert reader is not None
-    path = write_report(reader, out or default_report_path(reader))
+    target = out or default_report_path(reader)
+    with Heartbeat(sys.stderr, HEARTBEAT_S, f"writing the report {target}"):
+        path = write_report(reader, target)
     print(f"report: {path}")
     return 0
 
@@ -121,7 +126,9 @@ def cmd_explore(args: argparse.Namespace) -> int:
             raise UsageError(f"-o {out}: directory {out.parent} does not exist")
     reader = _open_run_for_figures(args.run, args.catalog)
     assert reader is not None
-    path = write_explorer(reader, out or default_explorer_path(reader))
+    target = out or default_explorer_path(reader)
+    with Heartbeat(sys.stderr, HEARTBEAT_S, f"writing the explorer {target}"):
+        path = write_explorer(reader, target)
     print(f"explorer: {path} ({path.stat().st_size / 1e6:.1f} MB)")
     return 0
 
@@ -150,7 +157,7 @@ def add_plot_and_report_parsers(sub: Subcommands) -> None:
         help="peaks: panels by alpha (HC20 Figs. 3, 6), threshold (Fig. 4) or St_L (Figs. 5, 7, 8)",
     )
     pl.add_argument("--region", default=None, help="inner or outer (kinds needing no run)")
-    pl.add_argument("--catalog", default=None, help="catalog directory (default ./catalog)")
+    add_catalog_option(pl)
     pl.set_defaults(func=cmd_plot)
 
     rp = sub.add_parser(
@@ -158,7 +165,7 @@ def add_plot_and_report_parsers(sub: Subcommands) -> None:
     )
     rp.add_argument("run", help="run store path or catalog name")
     rp.add_argument("-o", "--output", default=None, help="HTML file (default: beside the store)")
-    rp.add_argument("--catalog", default=None, help="catalog directory (default ./catalog)")
+    add_catalog_option(rp)
     rp.set_defaults(func=cmd_report)
 
 
@@ -175,5 +182,5 @@ def add_explore_parser(sub: Subcommands) -> None:
         "-o", "--output", default=None, help="HTML file (default: <name>-explore.html beside "
         "the store)"
     )  # fmt: skip
-    ex.add_argument("--catalog", default=None, help="catalog directory (default ./catalog)")
+    add_catalog_option(ex)
     ex.set_defaults(func=cmd_explore)

@@ -8,8 +8,9 @@ import argparse
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from pipeline.cli.catalog_option import add_catalog_option
 from pipeline.cli.errors import UsageError
-from pipeline.cli.progress import ProgressPrinter
+from pipeline.cli.progress import HEARTBEAT_S, ProgressPrinter
 
 if TYPE_CHECKING:
     from pipeline.cli.parser import Subcommands
@@ -28,7 +29,7 @@ def add_parser(sub: Subcommands) -> None:
     )
     pp.add_argument("--out", default="paper", help="output directory (default ./paper)")
     pp.add_argument("--store", default="results", help="where new runs are written (./results)")
-    pp.add_argument("--catalog", default=None, help="catalog directory (default ./catalog)")
+    add_catalog_option(pp)
     pp.add_argument(
         "--sweeps", default=str(default_sweeps), help="directory of paper-inner/outer.toml"
     )
@@ -62,13 +63,14 @@ def cmd_paper(args: argparse.Namespace) -> int:
 
     readers, notes = {}, {}
     for role, spec in specs.items():
-        done = run_or_reuse(
-            spec,
-            Path(args.store),
-            catalog_dir=args.catalog,
-            progress=ProgressPrinter(),
-            before_running=announce,
-        )
+        with ProgressPrinter(heartbeat_s=HEARTBEAT_S) as printer:
+            done = run_or_reuse(
+                spec,
+                Path(args.store),
+                catalog_dir=args.catalog,
+                progress=printer,
+                before_running=announce,
+            )
         if done.computed_s is None:
             notes[spec.name] = f"reused from the catalog ({done.store})"
         else:

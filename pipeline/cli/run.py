@@ -8,19 +8,21 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from pipeline.cli.catalog_option import add_catalog_option
 from pipeline.cli.cluster_options import (
     _add_cluster_flags,
     _check_resources,
     _cluster_flags,
 )
 from pipeline.cli.errors import EXIT_ENVIRONMENT, fail
-from pipeline.cli.progress import ProgressPrinter
+from pipeline.cli.progress import HEARTBEAT_S, Heartbeat, ProgressPrinter
 from pipeline.cli.sigterm import SigtermGuard, Terminated
 from pipeline.cli.summaries import error_bar_line, forming_summary_lines
 from pipeline.sweep.cluster_settings import FLAG_ORDER, LOCAL_FLAG_SETTINGS
 
 if TYPE_CHECKING:
     from pipeline.cli.parser import Subcommands
+    from pipeline.sweep.spec import SweepSpec
 
 
 def add_parser(sub: Subcommands) -> None:
@@ -42,12 +44,7 @@ def add_parser(sub: Subcommands) -> None:
     # the embedded cluster's and a running scheduler's flags, --catalog, then the backend's: the
     # order --help has always listed them in
     _add_cluster_flags(r, names=LOCAL_FLAG_SETTINGS)
-    r.add_argument(
-        "--catalog",
-        default=None,
-        metavar="DIR",
-        help="catalog directory to register the run in (default: $CASCADE_CATALOG, else ./catalog)",
-    )
+    add_catalog_option(r, "catalog directory to register the run in")
     _add_cluster_flags(r, names=[n for n in FLAG_ORDER if n not in LOCAL_FLAG_SETTINGS])
     r.add_argument(
         "--allow-mixed-versions",
@@ -65,6 +62,24 @@ def add_parser(sub: Subcommands) -> None:
 
 def cmd_run(args: argparse.Namespace) -> int:
     """Run ``args.spec`` into ``args.store``; print the run summary."""
+    from pipeline.sweep.spec import load_spec
+
+    # the spec and the flags first: what a user can fix is one line, straight away
+    spec = load_spec(args.spec)
+    _check_resources(spec, args)
+    store_dir = Path(args.store)
+    if store_dir.exists() and not store_dir.is_dir():
+        return fail(f"--store {store_dir}: is a file, not a directory", EXIT_ENVIRONMENT)
+    # then a heartbeat while Dask and the pipeline's run modules load (seconds; 30 s were seen
+    # at load 20), until the run's progress printer takes over (issue 38: no step of `make
+    # demo` silent for 10 s)
+    with Heartbeat(sys.stderr, HEARTBEAT_S, "loading Dask and the pipeline") as loading:
+        return _run(args, spec, store_dir, loading)
+
+
+def _run(args: argparse.Namespace, spec: SweepSpec, store_dir: Path, loading: Heartbeat) -> int:
+    """:func:`cmd_run` once the spec is checked and the ``loading`` heartbeat runs (stopped
+    when the run's own progress printer, with its heartbeat, takes over)."""
     import signal
 
     from pipeline.store.catalog import CatalogError
@@ -72,21 +87,17 @@ def cmd_run(args: argparse.Namespace) -> int:
     from pipeline.store.run_store import RunStoreError
     from pipeline.sweep.cluster import ClusterError, SchedulerUnreachableError
     from pipeline.sweep.runner import run_sweep
-    from pipeline.sweep.spec import load_spec
 
-    spec = load_spec(args.spec)
-    _check_resources(spec, args)
-    store_dir = Path(args.store)
-    if store_dir.exists() and not store_dir.is_dir():
-        return fail(f"--store {store_dir}: is a file, not a directory", EXIT_ENVIRONMENT)
     sigterm = SigtermGuard()
     previous = signal.signal(signal.SIGTERM, sigterm)
+    loading.close()
+    printer = ProgressPrinter(heartbeat_s=HEARTBEAT_S)
     try:
         report = run_sweep(
             spec,
             store_dir,
             catalog_dir=args.catalog,
-            progress=sigterm.guarding(ProgressPrinter()),
+            progress=sigterm.guarding(printer),
             cluster_flags=_cluster_flags(args),
             allow_mixed_versions=args.allow_mixed_versions,
             reuse_cube=not args.no_reuse,
@@ -103,6 +114,7 @@ def cmd_run(args: argparse.Namespace) -> int:
             err.filename = str(store_dir / f"{spec.name}.zarr")
         raise
     finally:
+        printer.close()
         signal.signal(signal.SIGTERM, previous)
     s = summarize(report.store)
     print(f"run {spec.name!r} complete in {report.wall_s:.1f}s (spec hash {spec.spec_hash[:12]})")

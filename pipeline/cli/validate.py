@@ -33,6 +33,7 @@ def add_parser(sub: Subcommands) -> None:
 
 def cmd_validate(args: argparse.Namespace) -> int:
     """Check ``args.spec`` and print its summary and cost estimate."""
+    from pipeline.sweep.plan import budget_counts
     from pipeline.sweep.spec import load_spec
 
     spec = load_spec(args.spec)
@@ -49,7 +50,12 @@ def cmd_validate(args: argparse.Namespace) -> int:
             f"  {c.cascades} cascades per St_L in {c.shards} shards, prune level {c.prune_level},"
             f" seed {c.seed}"
         )
-    print(f"  nebula: region {n.region}, {combos} combinations per St_L (before the mass budget)")
+    inside, evaluated = budget_counts(spec)
+    rules = f", {evaluated} of those allowed by the restrict rules" if n.restrict else ""
+    print(
+        f"  nebula: region {n.region}, {combos} combinations per St_L, {inside} inside the mass "
+        f"budget{rules} (evaluated: {evaluated} per St_L)"
+    )
     print(f"    {_region_summary(n.region_model)}")
     print(f"    nebula law: {_law_summary(n.region_model.law)}")
     print(f"  model: {_model_summary(spec.model)}")
