@@ -95,7 +95,17 @@ class _Run:
 
 
 def _read_run(store: Path) -> _Run:
+    from pipeline.store import integrity
+
     attrs = run_store.read_attrs(store)
+    # the model parameters come from the stored spec: only while it is bound to the run's hash
+    # and its identity attributes to their checksums
+    damage = integrity.verify_provenance(store, attrs)
+    if damage:
+        raise integrity.DamagedRunError(
+            f"{store}: damaged: {'; '.join(d.describe() for d in damage)}; refusing to read "
+            "its model parameters. `cascade run` of its spec rewrites them"
+        )
     try:
         spec = vocabulary.stored_spec_text(attrs)
         doc = vocabulary.stored_spec(attrs)

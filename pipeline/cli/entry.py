@@ -19,6 +19,13 @@ def _is_spec_error(err: BaseException) -> bool:
     return spec is not None and isinstance(err, spec.SpecError)
 
 
+def _is_damaged_run_error(err: BaseException) -> bool:
+    """Whether ``err`` is a DamagedRunError (a damaged run refused by a reader: one line, exit
+    1, as ``cascade verify`` reports damage; its module is only looked at once loaded)."""
+    checksums = sys.modules.get("pipeline.store.integrity.checksums")
+    return checksums is not None and isinstance(err, checksums.DamagedRunError)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run ``cascade`` with ``argv`` (default: ``sys.argv[1:]``); return the exit status."""
     parser = build_parser()
@@ -38,6 +45,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return fail(str(err))
         if isinstance(err, UsageError):
             return fail(str(err))
+        if _is_damaged_run_error(err):
+            return fail(str(err), EXIT_ENVIRONMENT)
         if not isinstance(err, OSError):
             raise
         # disk full, permission denied, read-only filesystem, ...

@@ -33,6 +33,9 @@ def describe_os_error(err: OSError) -> str:
     if err.filename2:
         where = f"{where} -> {err.filename2}"
     reason = err.strerror or str(err)
+    if getattr(err, "reading", False):  # a file the checks may not read, not a write
+        hint = "; make it readable (its permissions) and run the same command again"
+        return f"{where}: {reason}{hint}" if where else f"{reason}{hint}"
     hint = {
         errno.ENOSPC: "; free some space and run the same command again to resume",
         errno.EDQUOT: "; free some space and run the same command again to resume",

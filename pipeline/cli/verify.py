@@ -63,10 +63,18 @@ def cmd_verify(args: argparse.Namespace) -> int:
         f"{store}: status {found.status}; complete regions: cascade {n_cascade}/"
         f"{done['cascade'].size}, imf {n_imf}/{done['imf'].size}"
     )
-    if not found.has_manifest:
+    # "older" only for a store created before the declaration of its records: a record its
+    # creator declares but that is missing is named as damage below
+    older = not found.declared_records
+    if not found.has_manifest and older:
         print("  no checksum manifest (written by an older version): mass identities only")
-    elif not found.layout_recorded:
+    elif not found.layout_recorded and older:
         print("  no metadata checksums (written by an older version): regions' values only")
+    elif not found.provenance_recorded and older:
+        print(
+            "  no provenance checksums (written by an older version): the spec is checked "
+            "against its hash, the other identity attributes are not"
+        )
     for ld in found.layout_damage:
         print(f"  damaged: {ld.describe()}")
     if found.outdated_evaluation:

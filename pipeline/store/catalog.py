@@ -348,10 +348,12 @@ def open_run(
     missing; with ``allow_incomplete=True`` it is returned with a ``RuntimeWarning`` saying the
     same (unwritten regions read as fill values, docs/variables.md#unwritten).
 
-    With ``verify`` (default) every array's metadata (its own and the consolidated copy), the
-    coordinates and the completed regions of the ``imf`` group are first checked against their
-    checksums (small: the results, not the cube; ``cascade verify`` checks everything), and a
-    damaged run raises :class:`~pipeline.store.integrity.DamagedRunError` naming what differs.
+    With ``verify`` (default) the store's records are checked first, as ``cascade verify`` and
+    a resume check them (the provenance against the spec hash and its checksums, every array's
+    metadata, its own and the consolidated copy, the coordinates, the completion record), then
+    the completed regions of the ``imf`` group against their checksums (small: the results,
+    not the cube; ``cascade verify`` checks everything); a damaged run raises
+    :class:`~pipeline.store.integrity.DamagedRunError`, one line naming what differs.
 
     The ``cascade`` node always has ``probability``: stored by the exact method, derived as
     ``counts / n_samples`` (lazily) for Monte-Carlo (docs/variables.md#probability).
@@ -369,7 +371,7 @@ def open_run(
             f"{store}: the run's store does not exist (registered as {name_or_path!r})"
         )
     if verify:  # first: the checks below read the metadata and coordinates it covers
-        integrity.raise_if_layout_damaged(store)
+        integrity.raise_if_records_damaged(store)
     missing = missing_parts(store)
     if missing:
         message = f"{store}: run is incomplete ({'; '.join(missing)})"
@@ -384,13 +386,27 @@ def open_run(
         warnings.warn(imf_attrs.outdated_message(store, evaluated), RuntimeWarning, stacklevel=3)
     # Consolidated metadata is rewritten whenever the client records progress; a reader of an
     # unfinished run still reads the live metadata, never a stale copy.
+    # (without verify, a complete run whose consolidated copy is gone is read from every
+    # array's own metadata, rather than failing in zarr)
+    consolidated = not missing and _has_consolidated(store)
     tree = xr.open_datatree(
-        str(store), engine="zarr", chunks=cube.DASK_CHUNKS, consolidated=not missing
+        str(store), engine="zarr", chunks=cube.DASK_CHUNKS, consolidated=consolidated
     )
     ds = tree["cascade"].to_dataset()
     if "probability" not in ds.data_vars:
         tree["cascade"] = xr.DataTree(ds.assign(probability=cube.probability(ds)))
     return tree
+
+
+def _has_consolidated(store: Path) -> bool:
+    """Whether the root ``zarr.json`` holds consolidated metadata."""
+    import json
+
+    try:
+        root = json.loads((Path(store) / "zarr.json").read_text())
+    except (OSError, ValueError, UnicodeDecodeError):
+        return False
+    return isinstance(root, dict) and root.get("consolidated_metadata") is not None
 
 
 # ---------------------------------------------------------------- statuses as they are now

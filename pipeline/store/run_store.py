@@ -29,7 +29,13 @@ from pipeline.provenance import library_versions as library_versions
 from pipeline.provenance import package_version as package_version
 from pipeline.provenance import source_hash as source_hash
 from pipeline.store import zarr_io
-from pipeline.store.vocabulary import SPEC_ATTR, SPEC_HASH_ATTR, ST_L_DIM, STATUS_ATTR
+from pipeline.store.vocabulary import (
+    INTEGRITY_RECORDS_ATTR,
+    SPEC_ATTR,
+    SPEC_HASH_ATTR,
+    ST_L_DIM,
+    STATUS_ATTR,
+)
 
 log = logging.getLogger(__name__)
 
@@ -91,6 +97,9 @@ def check_code_version(
     versions.append(dict(current))
     root = zarr_io.open_root(Path(store), mode="r+")
     root.attrs["code_versions"] = json.dumps(versions, sort_keys=True)
+    # (writing a root attribute drops the consolidated copy; a complete run that is found
+    # intact is not written again, and its readers need that copy)
+    zarr_io.consolidate(Path(store))
     return versions
 
 
@@ -103,7 +112,11 @@ def provenance(
     model: ModelParameters = DEFAULT_PARAMETERS,
 ) -> dict[str, Any]:
     """Root attributes of a new run. ``model_parameters`` is the JSON of every model parameter
-    the run used (defaults included), also when the spec has no ``[model]`` table."""
+    the run used (defaults included), also when the spec has no ``[model]`` table;
+    ``integrity_records`` declares the records this code writes with the template (a store
+    that lacks one of them is damaged, not older: :mod:`pipeline.store.integrity.records`)."""
+    from pipeline.store.integrity.records import declaration
+
     return {
         "name": name,
         SPEC_ATTR: spec_toml,
@@ -119,6 +132,7 @@ def provenance(
         STATUS_ATTR: "created",
         "title": f"cascade-model run {name}",
         "references": "Hartlep & Cuzzi 2020, ApJ 892:120",
+        INTEGRITY_RECORDS_ATTR: declaration(),
     }
 
 

@@ -23,6 +23,9 @@ class RunVerification:
     store: Path
     quick: bool
     status: str  # the recorded status, "interrupted (process gone)" for a dead run's "running"
+    #: every damaged record besides the regions' checksums (integrity.verify_records: the
+    #: provenance, a removed record, metadata and coordinates, consolidated metadata, the
+    #: completion record), as a resume finds and repairs them
     layout_damage: tuple[LayoutDamage, ...]
     layout_recorded: bool  # False: written before the metadata checksums (not checked)
     has_manifest: bool  # False: written before the checksum manifest (mass identities only)
@@ -30,6 +33,9 @@ class RunVerification:
     regions_error: str | None
     damaged_shard_files: tuple[tuple[Path, str], ...]
     outdated_evaluation: str | None  # evaluated by another evaluation version: why it matters
+    provenance_recorded: bool = True  # False: written before the provenance checksums
+    #: the records the store's creator declares it writes (empty: older than the declaration)
+    declared_records: frozenset[str] = frozenset()
 
     @property
     def region_damage(self) -> list[Damage]:
@@ -49,7 +55,9 @@ class RunVerification:
 def verify_run_store(store: str | Path, *, quick: bool = False) -> RunVerification:
     """Every check ``cascade verify`` reports, read-only.
 
-    The metadata, consolidated copy and coordinates first (:func:`integrity.verify_layout`);
+    The records first, as a resume checks them (:func:`integrity.verify_records`: the
+    provenance bound to the spec hash, the records the store must have, the metadata,
+    consolidated copy and coordinates, the completion record);
     then every completed region (:func:`integrity.verify_run`: mass identity and checksum of
     every plane, decoded in parallel; with ``quick``, regions whose stored bytes match their
     fingerprints are not decoded); the shard files a resume would not use; the status (a
@@ -60,11 +68,14 @@ def verify_run_store(store: str | Path, *, quick: bool = False) -> RunVerificati
     """
     store = Path(store)
     attrs = run_store.read_attrs(store)
-    layout = integrity.verify_layout(store)  # None: no metadata checksums recorded
+    records = integrity.verify_records(store)
+    layout = records.damage
     regions: RunCheck | None = None
     regions_error = None
     try:
         regions = integrity.verify_run(store, quick=quick)
+    except integrity.UnreadableFileError:
+        raise  # (the environment's: one line naming the file and the region it holds)
     except Exception as err:  # metadata the region checks need is unreadable (in layout)
         if not layout:
             raise
@@ -72,8 +83,8 @@ def verify_run_store(store: str | Path, *, quick: bool = False) -> RunVerificati
     status = store_lock.truthful_status(str(attrs.get("status", "")), store)
     if regions is None:  # (the rest reads the metadata found damaged: reported as it is)
         return RunVerification(
-            store, quick, status, tuple(layout or ()), True, integrity.has_manifest(store),
-            None, regions_error, (), None,
+            store, quick, status, tuple(layout), True, integrity.has_manifest(store),
+            None, regions_error, (), None, records.provenance_recorded, records.declared,
         )  # fmt: skip
     versions = run_store.recorded_code_versions(attrs)
     engines = sorted({run_store.engine_version_of(v) for v in versions})
@@ -88,11 +99,13 @@ def verify_run_store(store: str | Path, *, quick: bool = False) -> RunVerificati
         store=store,
         quick=quick,
         status=status,
-        layout_damage=tuple(layout or ()),
-        layout_recorded=layout is not None,
+        layout_damage=tuple(layout),
+        layout_recorded=records.layout_recorded,
         has_manifest=integrity.has_manifest(store),
         regions=regions,
         regions_error=regions_error,
         damaged_shard_files=tuple(bad_shards),
         outdated_evaluation=outdated,
+        provenance_recorded=records.provenance_recorded,
+        declared_records=records.declared,
     )

@@ -30,6 +30,7 @@ __all__ = [
     "COMPLETE_ATTR",
     "CUBE_AXES",
     "IMF_GROUP",
+    "INTEGRITY_RECORDS_ATTR",
     "LEVEL_DIM",
     "LOCK_SUFFIX",
     "LOG10_C_DIM",
@@ -87,6 +88,9 @@ N_SAMPLES = "n_samples"
 SPEC_ATTR = "spec"
 SPEC_HASH_ATTR = "spec_hash"
 STATUS_ATTR = "status"
+#: Root attribute: the integrity records the code that created the store writes with its
+#: template (JSON list; :func:`pipeline.store.integrity.records.required_records`).
+INTEGRITY_RECORDS_ATTR = "integrity_records"
 #: Group attribute: the ``St_L`` labels whose region of the group is fully written.
 COMPLETE_ATTR = "complete_St_L"
 #: ``imf`` group attributes ``model_<key>``: the model parameters the results were evaluated with.

@@ -20,7 +20,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from pipeline.store import catalog, cube, lock, run_store, vocabulary, zarr_io
+from pipeline.store import catalog, cube, integrity, lock, run_store, vocabulary, zarr_io
 from pipeline.sweep.spec import SweepSpec, parse_spec
 
 log = logging.getLogger(__name__)
@@ -59,6 +59,16 @@ def find_cube_source(
                 continue
             try:
                 attrs = run_store.read_attrs(path)
+                # the source's records first (its spec bound to its hash, its metadata): a
+                # spec rewritten to another's text must not make it a source
+                damage = integrity.verify_records(path).damage
+                if damage:
+                    log.info(
+                        "not reusing the cube of %s: damaged: %s",
+                        path,
+                        "; ".join(d.describe() for d in damage),
+                    )
+                    continue
                 other = parse_spec(vocabulary.stored_spec_text(attrs))
                 versions = run_store.recorded_code_versions(attrs)
                 if other.cube_identity != identity or lock.is_held(path):

@@ -56,7 +56,7 @@ from pipeline.sweep.workspace import (
     Workspace,
     check_store,
     prepare_store,
-    repair_layout,
+    repair_records,
     store_paths,
 )
 
@@ -254,11 +254,11 @@ def _run_locked(
     if previous == "running":  # we hold the lock: whoever wrote "running" is gone
         emit(PreviousRunGone("interrupted (process gone)"))
     if resuming:
-        # metadata and coordinates first: the region checks read them
-        layout = integrity.verify_layout(store)
-        if layout:
-            emit(DamageFound(tuple(d.describe() for d in layout)))
-            repair_layout(plan, store, layout)
+        # the records first (provenance, metadata, coordinates...): the region checks read them
+        records = integrity.verify_records(store)
+        if records.damage:
+            emit(DamageFound(tuple(d.describe() for d in records.damage)))
+            repair_records(plan, store, records)
         damage = _check_resumed(store)
         if damage:
             emit(DamageFound(tuple(d.describe() for d in damage)))
@@ -357,8 +357,9 @@ def _resume_complete(
     regions = len(plan.St_L)
     emit(PhaseStarted("check", f"checking the {regions} complete region(s) of {store}"))
     t0 = time.perf_counter()
-    # metadata and coordinates (a few ms), then the regions; any damage: the full path repairs
-    if integrity.verify_layout(store) or _check_resumed(store):
+    # the records (a few ms: the same check `cascade verify` makes), then the regions; any
+    # damage: the full path repairs it
+    if integrity.verify_records(store).damage or _check_resumed(store):
         return None  # (the full path checks again, reports the damage and repairs it)
     emit(PhaseFinished("check", time.perf_counter() - t0))
     run = catalog.CatalogRun(

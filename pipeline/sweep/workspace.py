@@ -119,7 +119,64 @@ def write_template(plan: Plan, path: Path, attrs: dict[str, Any]) -> None:
     integrity.create_manifest(path, plan.St_L, plan.levels, imf_variables)
     integrity.create_fingerprints(path, len(plan.St_L), len(plan.levels))
     integrity.record_layout(path)  # (the template is whole: its metadata is now fixed)
+    integrity.record_provenance(path)  # (the root's identity attributes, bound to their hash)
     zarr_io.consolidate(path)
+
+
+def repair_records(plan: Plan, store: Path, found: integrity.RecordCheck) -> None:
+    """Repair what :func:`pipeline.store.integrity.verify_records` found, holding the store's
+    lock: the root's identity attributes that ``plan``'s spec determines (its hash is the
+    store's, so they are known) are rewritten, the layout (metadata, coordinates, consolidated
+    metadata, a removed layout record) from the template (:func:`repair_layout`). Regions not
+    recorded complete are computed by the run anyway. What cannot be rewritten (an identity
+    attribute only the run's creation could say, a removed checksum manifest or provenance
+    record) raises :class:`~pipeline.store.run_store.RunStoreError` naming it, before anything
+    is written."""
+    store = Path(store)
+    fixed = [d for d in found.provenance_damage if not d.repairable]
+    fixed += [
+        d for d in found.layout_damage if not d.repairable and d.path.startswith(integrity.GROUP)
+    ]
+    if fixed:
+        raise run_store.RunStoreError(
+            f"{store}: damaged: {'; '.join(d.describe() for d in fixed)}; a re-run cannot "
+            "restore it (it was recorded when the store was created); move the store aside "
+            "and run again"
+        )
+    if found.provenance_damage:
+        _repair_identity(plan, store)
+    if found.layout_damage:
+        repair_layout(plan, store, found.layout_damage)
+
+
+def _repair_identity(plan: Plan, store: Path) -> None:
+    """Rewrite the damaged identity attributes that the spec determines (after
+    :func:`repair_records` has refused any other), then check them again."""
+    spec = plan.spec
+    fresh = run_store.provenance(
+        spec.canonical_toml(),
+        spec.spec_hash,
+        spec.name,
+        spec.cascade.seed if spec.cascade.method == "montecarlo" else None,
+        model=spec.model,
+    )
+    attrs = run_store.read_attrs(store)
+    damaged = {
+        key
+        for key in integrity.DERIVED_ATTRS
+        if key not in attrs
+        or integrity.verify_provenance(store, {**attrs, key: fresh[key]})
+        != integrity.verify_provenance(store, attrs)
+    }
+    root = zarr_io.open_root(store, mode="r+")
+    root.attrs.update({key: fresh[key] for key in sorted(damaged)})
+    zarr_io.consolidate(store)
+    left = integrity.verify_provenance(store)
+    if left:
+        raise run_store.RunStoreError(
+            f"{store}: cannot repair {'; '.join(d.describe() for d in left)}; move the store "
+            "aside and run again"
+        )
 
 
 def repair_layout(plan: Plan, store: Path, damage: list[integrity.LayoutDamage]) -> None:
@@ -134,43 +191,85 @@ def repair_layout(plan: Plan, store: Path, damage: list[integrity.LayoutDamage])
     the rest has been repaired.
     """
     store = Path(store)
+    if any(d.path != "zarr.json" for d in damage):  # (the consolidated copy needs no template)
+        _repair_from_template(plan, store, damage)
+    zarr_io.consolidate(store)
+    left = integrity.verify_records(store).layout_damage
+    if left:
+        raise run_store.RunStoreError(
+            f"{store}: cannot repair {'; '.join(d.describe() for d in left)}; move the store "
+            "aside (or remove what the run did not create) and run again"
+        )
+
+
+def _repair_from_template(plan: Plan, store: Path, damage: list[integrity.LayoutDamage]) -> None:
+    """The part of :func:`repair_layout` that copies from a fresh template of ``plan``."""
     fresh = store.with_name(f".{store.name}.repair")
     if fresh.exists():
         shutil.rmtree(fresh)
     try:
-        write_template(plan, fresh, run_store.read_attrs(store))
-        if integrity.recorded_layout(fresh) != integrity.recorded_layout(store):
+        attrs = run_store.read_attrs(store)
+        write_template(plan, fresh, attrs)
+        want = integrity.recorded_layout(fresh)
+        try:
+            own = integrity.recorded_layout(store)
+        except ValueError:  # the record itself was changed
+            own = None
+        if own != want and want is not None and _created_by_this_code(attrs):
+            # The store's own record is missing or changed, and this code's template is the
+            # one that created it: the store is checked against that template's record, what
+            # differs is rewritten, and the record is written again.
+            damage = [d for d in integrity.verify_layout(store, want) or [] if d.repairable]
+            _rewrite(fresh, store, damage, want)
+            record = zarr_io.open_root(fresh, mode="r")[integrity.GROUP].attrs[
+                integrity.LAYOUT_ATTR
+            ]
+            zarr_io.open_root(store, mode="r+")[integrity.GROUP].attrs[integrity.LAYOUT_ATTR] = (
+                record
+            )
+        elif own != want:
             raise run_store.RunStoreError(
                 f"{store}: damaged ({'; '.join(d.describe() for d in damage)}), and the "
                 "checksums it records are not those of this spec's template (another code "
                 "version, or the manifest itself was changed), so it cannot be rewritten; move "
                 "the store aside and run again"
             )
-        groups = set(integrity.LAYOUT_GROUPS)
-        for d in damage:
-            if not d.repairable or d.path == "zarr.json":
-                continue  # (the consolidated metadata is rewritten below)
-            if d.path in groups:
-                _restore_group_attrs(fresh, store, d.path)
-                continue
-            src, dst = fresh / d.path, store / d.path
-            written_once = d.path in (integrity.recorded_layout(fresh) or {}).get("values", {})
-            if written_once:  # a coordinate: the template holds its values too
-                if dst.exists():
-                    shutil.rmtree(dst)
-                shutil.copytree(src, dst)
-            else:  # a region array: only its metadata (its chunks are the run's data)
-                dst.mkdir(parents=True, exist_ok=True)
-                shutil.copyfile(src / "zarr.json", dst / "zarr.json")
+        else:
+            _rewrite(fresh, store, damage, want)
     finally:
         shutil.rmtree(fresh, ignore_errors=True)
-    zarr_io.consolidate(store)
-    left = integrity.verify_layout(store) or []
-    if left:
-        raise run_store.RunStoreError(
-            f"{store}: cannot repair {'; '.join(d.describe() for d in left)}; move the store "
-            "aside (or remove what the run did not create) and run again"
-        )
+
+
+def _created_by_this_code(attrs: dict[str, Any]) -> bool:
+    """Whether the code version that created the store (the first it records) is this one."""
+    creator = run_store.recorded_code_versions(attrs)[0]
+    current = run_store.code_version()
+    return all(creator.get(k) == v for k, v in current.items())
+
+
+def _rewrite(
+    fresh: Path,
+    store: Path,
+    damage: list[integrity.LayoutDamage],
+    recorded: dict[str, dict[str, str]] | None,
+) -> None:
+    """Copy from the template at ``fresh`` what ``damage`` names: a group's attributes, a
+    coordinate whole, a region array's metadata only (its chunks are the run's data)."""
+    groups = set(integrity.LAYOUT_GROUPS)
+    for d in damage:
+        if not d.repairable or d.path == "zarr.json" or d.path.startswith(f"{integrity.GROUP} "):
+            continue  # (the consolidated metadata is rewritten by the caller; records too)
+        if d.path in groups:
+            _restore_group_attrs(fresh, store, d.path)
+            continue
+        src, dst = fresh / d.path, store / d.path
+        if d.path in (recorded or {}).get("values", {}):  # a coordinate: the template has it
+            if dst.exists():
+                shutil.rmtree(dst)
+            shutil.copytree(src, dst)
+        else:
+            dst.mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(src / "zarr.json", dst / "zarr.json")
 
 
 def _restore_group_attrs(fresh: Path, store: Path, group: str) -> None:

@@ -33,7 +33,10 @@ The package, by job (every name below is importable from ``pipeline.store.integr
 * :mod:`~pipeline.store.integrity.fingerprints`: stored-bytes fingerprints (no decoding);
 * :mod:`~pipeline.store.integrity.decode`: decoding the cube's shard files directly;
 * :mod:`~pipeline.store.integrity.run_check`: :func:`verify_run`, the fast check of a run
-  (docs/integrity-checks.md).
+  (docs/integrity-checks.md);
+* :mod:`~pipeline.store.integrity.records`: the provenance record, which records a store must
+  have, the consolidated metadata and the completion record, checked in one call
+  (:func:`verify_records`) by ``cascade verify``, every resume and ``open_run``.
 """
 
 from __future__ import annotations
@@ -45,6 +48,7 @@ from pipeline.store.integrity.checksums import (
     Damage,
     DamagedRunError,
     IntegrityError,
+    UnreadableFileError,
     content_checksum,
     exact_mass_tolerance,
     exact_plane_problem,
@@ -81,6 +85,21 @@ from pipeline.store.integrity.layout import (
     verify_array_layout,
     verify_layout,
 )
+from pipeline.store.integrity.records import (
+    DERIVED_ATTRS,
+    IDENTITY_ATTRS,
+    PROVENANCE_ATTR,
+    WRITTEN_RECORDS,
+    RecordCheck,
+    declaration,
+    raise_if_records_damaged,
+    record_provenance,
+    recorded_provenance,
+    required_records,
+    spec_text_hash,
+    verify_provenance,
+    verify_records,
+)
 from pipeline.store.integrity.regions import (
     create_manifest,
     has_manifest,
@@ -109,25 +128,32 @@ from pipeline.store.integrity.shard_files import (
 
 __all__ = [
     "CASCADE_CHECKSUM",
+    "DERIVED_ATTRS",
     "GROUP",
+    "IDENTITY_ATTRS",
     "IMF_CHECKSUM",
     "LAYOUT_ATTR",
     "LAYOUT_GROUPS",
     "LEVEL_STORED_BYTES",
+    "PROVENANCE_ATTR",
     "SHARD_CHECKSUM_FIELDS",
     "STORED_BYTES",
+    "WRITTEN_RECORDS",
     "Damage",
     "DamagedRunError",
     "IntegrityError",
     "LayoutDamage",
     "PlaneLayout",
+    "RecordCheck",
     "RunCheck",
     "ShardDecodeError",
     "ShardFileError",
+    "UnreadableFileError",
     "content_checksum",
     "create_fingerprints",
     "create_manifest",
     "damaged_shard_files",
+    "declaration",
     "decode_plane",
     "exact_mass_tolerance",
     "exact_plane_problem",
@@ -143,23 +169,30 @@ __all__ = [
     "quarantine",
     "raise_if_imf_damaged",
     "raise_if_layout_damaged",
+    "raise_if_records_damaged",
     "record_cascade_checksums",
     "record_checked_regions",
     "record_fingerprints",
     "record_imf_checksums",
     "record_layout",
+    "record_provenance",
     "record_written_region",
     "recorded_fingerprints",
     "recorded_layout",
+    "recorded_provenance",
     "replace_imf_manifest",
+    "required_records",
     "shard_checksum",
     "shard_file_problem",
+    "spec_text_hash",
     "stored_fingerprints",
     "stored_level_fingerprint",
     "verify_array_layout",
     "verify_cascade_region",
     "verify_imf_region",
     "verify_layout",
+    "verify_provenance",
+    "verify_records",
     "verify_run",
     "verify_store",
 ]

@@ -34,6 +34,26 @@ class DamagedRunError(RuntimeError):
     """A finished run's data does not match its checksums (see ``cascade verify``)."""
 
 
+class UnreadableFileError(PermissionError):
+    """A file of the store the checks may not read (its permissions): not damage, which a
+    re-run would recompute, but the environment's problem, named with what the file holds."""
+
+    #: (read by the CLI: the fix is to make the file readable, not the store writable)
+    reading = True
+
+    def __init__(self, path: Path, holds: str = "") -> None:
+        import errno
+
+        self.path = Path(path)
+        self.holds = holds
+        what = f"{holds}: " if holds else ""
+        super().__init__(errno.EACCES, f"{what}cannot be read (permission denied)", str(path))
+
+    def naming(self, holds: str) -> UnreadableFileError:
+        """The same error, naming the region or array the file holds."""
+        return UnreadableFileError(self.path, holds)
+
+
 # ---------------------------------------------------------------- checksums
 
 

@@ -17,6 +17,7 @@ from pipeline.store.integrity.checksums import (
     CASCADE_CHECKSUM,
     GROUP,
     Damage,
+    UnreadableFileError,
     _chunk_file,
     _content_problem,
     _extend,
@@ -204,7 +205,11 @@ def _region_context(store: Path, st_index: int) -> _Region | list[Damage] | None
 def _check_plane(store: Path, r: _Region, k: int) -> _PlaneResult:
     """Mass identity and checksum of plane ``k`` of region ``r`` (run in a worker thread), with
     the messages :func:`verify_cascade_region` gives."""
-    raw = _read_file(r.paths[k])
+    try:
+        raw = _read_file(r.paths[k])
+    except UnreadableFileError as err:
+        where = f"{r.name} St_L[{r.st_index}] = {r.St_L:g}, N = {int(r.levels[k])}"
+        raise err.naming(where) from None
     fingerprint = file_fingerprint(raw)
     stored = 0 if raw is None else len(raw)
     try:

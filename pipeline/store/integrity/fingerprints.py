@@ -12,7 +12,14 @@ import numpy as np
 import zarr
 
 from pipeline.store import zarr_io
-from pipeline.store.integrity.checksums import _RECORDED, GROUP, _chunk_file, _read
+from pipeline.store.integrity.checksums import (
+    _RECORDED,
+    CASCADE_CHECKSUM,
+    GROUP,
+    UnreadableFileError,
+    _chunk_file,
+    _read,
+)
 from pipeline.store.vocabulary import CASCADE_GROUP, LEVEL_DIM, ST_L_DIM
 
 log = logging.getLogger(__name__)
@@ -56,6 +63,8 @@ def _read_file(path: Path) -> bytes | None:
         return path.read_bytes()
     except FileNotFoundError:
         return None
+    except PermissionError:  # (the caller names the region: UnreadableFileError.naming)
+        raise UnreadableFileError(path) from None
 
 
 def has_fingerprints(store: Path) -> bool:
@@ -118,6 +127,10 @@ class _CubeFiles:
     name: str  # the plane variable's path
     plane: zarr.Array[Any]
     level_arrays: tuple[tuple[str, zarr.Array[Any]], ...]  # the per-level arrays the store has
+    # the manifest's checksums of the region's planes: their chunk file is fingerprinted with
+    # the per-level files, so that a resume (which trusts matching fingerprints without
+    # decoding) sees a changed checksum as `cascade verify` does, and decodes the region
+    manifest: zarr.Array[Any] | None = None
 
     @classmethod
     def of(cls, store: Path) -> _CubeFiles:
@@ -130,7 +143,10 @@ class _CubeFiles:
             # (off_grid: not in stores written before it was counted)
             if (store / CASCADE_GROUP / n / "zarr.json").exists()
         )
-        return cls(store, method, name, _read(store, name), level_arrays)
+        manifest = None
+        if (store / GROUP / CASCADE_CHECKSUM / "zarr.json").exists():
+            manifest = _read(store, f"{GROUP}/{CASCADE_CHECKSUM}")
+        return cls(store, method, name, _read(store, name), level_arrays, manifest)
 
     def plane_paths(self, st_index: int) -> list[Path]:
         n_levels = self.plane.shape[1]
@@ -140,11 +156,19 @@ class _CubeFiles:
         ]
 
     def level_fingerprint(self, st_index: int) -> tuple[np.uint64, int]:
-        """Fingerprint of the region's per-level chunk files, and the bytes read."""
+        """Fingerprint of the region's per-level chunk files and of its chunk of the manifest's
+        plane checksums, and the bytes read. (Fingerprints recorded before the manifest's chunk
+        was included do not match: such a region is decoded once, as one without any.)"""
         crc, read = 0, 0
-        for name, arr in self.level_arrays:
-            coords = (st_index,) + (0,) * (arr.ndim - 1)
-            data = _read_file(_chunk_file(self.store, f"cascade/{name}", arr, coords))
+        files = [
+            (f"cascade/{name}", arr, (st_index,) + (0,) * (arr.ndim - 1))
+            for name, arr in self.level_arrays
+        ]
+        if self.manifest is not None:
+            files.append((f"{GROUP}/{CASCADE_CHECKSUM}", self.manifest, (st_index, 0)))
+        for path, arr, coords in files:
+            data = _read_file(_chunk_file(self.store, path, arr, coords))
+            name = path.removeprefix("cascade/")  # (the per-level files' names as before)
             crc = google_crc32c.extend(crc, f"{name}\0{data is not None}\0".encode())
             if data is not None:
                 crc = google_crc32c.extend(crc, data)
@@ -173,9 +197,33 @@ def recorded_fingerprints(store: Path, st_index: int) -> tuple[np.ndarray, np.ui
     store = Path(store)
     if not has_fingerprints(store):
         return None
-    planes = np.asarray(_read(store, f"{GROUP}/{STORED_BYTES}")[st_index], dtype=np.uint64)
-    level = np.uint64(np.asarray(_read(store, f"{GROUP}/{LEVEL_STORED_BYTES}")[st_index]).item())
-    return planes, level
+    planes, levels = recorded_fingerprint_rows(store, [st_index])
+    return planes[0], np.uint64(levels[0])
+
+
+def recorded_fingerprint_rows(store: Path, st_indices: list[int]) -> tuple[np.ndarray, np.ndarray]:
+    """The recorded fingerprints of the regions ``st_indices`` (planes, per-level files), read
+    in one call each; a region whose recorded fingerprints cannot be read (a changed chunk of
+    the fingerprint arrays) reads as none recorded (0), so that it is decoded and checked
+    instead, and a resume records them again."""
+    planes_arr = _read(store, f"{GROUP}/{STORED_BYTES}")
+    level_arr = _read(store, f"{GROUP}/{LEVEL_STORED_BYTES}")
+    n_levels = int(planes_arr.shape[1])
+    planes = np.zeros((len(st_indices), n_levels), dtype=np.uint64)
+    levels = np.zeros(len(st_indices), dtype=np.uint64)
+    try:
+        all_planes, all_levels = np.asarray(planes_arr[:]), np.asarray(level_arr[:])
+        return all_planes[st_indices].astype(np.uint64), all_levels[st_indices].astype(np.uint64)
+    except Exception as err:  # some chunk is undecodable: find which, region by region
+        log.info("%s: a chunk of the recorded fingerprints cannot be read: %s", store, err)
+    for row, i in enumerate(st_indices):
+        for arr, out in ((planes_arr, planes), (level_arr, levels)):
+            try:
+                out[row] = np.asarray(arr[i], dtype=np.uint64)
+            except Exception as err:
+                log.info("%s: the fingerprints of St_L[%d] cannot be read: %s", store, i, err)
+                planes[row], levels[row] = 0, 0
+    return planes, levels
 
 
 def record_fingerprints(

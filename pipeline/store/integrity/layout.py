@@ -119,7 +119,12 @@ def recorded_layout(store: Path) -> dict[str, dict[str, str]] | None:
     text = g.attrs.get(LAYOUT_ATTR)
     if text is None:
         return None
-    return dict(json.loads(str(text)))
+    record = json.loads(str(text))  # (ValueError for a record that is not JSON)
+    if not isinstance(record, dict) or not all(
+        isinstance(record.get(k), dict) for k in ("metadata", "values", "groups")
+    ):
+        raise ValueError("not the metadata, values and groups checksums the template records")
+    return {str(k): dict(v) for k, v in record.items()}
 
 
 def _metadata_file_problem(store: Path, path: str) -> str | None:
@@ -254,12 +259,22 @@ def verify_array_layout(
     return _arrays_damage(store, [path], recorded, consolidated)
 
 
-def verify_layout(store: Path) -> list[LayoutDamage] | None:
+def verify_layout(
+    store: Path, recorded: Mapping[str, Mapping[str, str]] | None = None
+) -> list[LayoutDamage] | None:
     """Every array's metadata (its own and the consolidated copy), written-once values and the
-    groups' attributes against the checksums recorded with the template; None when the store
-    records none (written by an older version). Arrays added since are named too."""
+    groups' attributes against the checksums recorded with the template (or against
+    ``recorded``: those of a fresh template of the same spec and code, for a store whose own
+    record is missing or damaged); None when there is none to check against (a store created
+    before the record, or without it: :func:`pipeline.store.integrity.records.missing_records`
+    tells which). Arrays added since are named too."""
     store = Path(store)
-    recorded = recorded_layout(store)
+    if recorded is None:
+        try:
+            recorded = recorded_layout(store)
+        except ValueError as err:  # the record itself was changed
+            what = f"cannot be read ({_error(err)})"
+            return [LayoutDamage(f"{GROUP} attribute {LAYOUT_ATTR!r}", what)]
     if recorded is None:
         return None
     consolidated, problem = _consolidated(store)

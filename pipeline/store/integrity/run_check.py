@@ -10,11 +10,9 @@ from pathlib import Path
 import numpy as np
 
 from pipeline.store import zarr_io
-from pipeline.store.integrity.checksums import GROUP, Damage, _read
+from pipeline.store.integrity.checksums import Damage, UnreadableFileError, _read
 from pipeline.store.integrity.decode import _check_plane, _region_context
 from pipeline.store.integrity.fingerprints import (
-    LEVEL_STORED_BYTES,
-    STORED_BYTES,
     _cascade_method,
     _CubeFiles,
     _plane_name,
@@ -23,6 +21,7 @@ from pipeline.store.integrity.fingerprints import (
     file_fingerprint,
     has_fingerprints,
     record_fingerprints,
+    recorded_fingerprint_rows,
 )
 from pipeline.store.integrity.regions import (
     _verify_imf_regions,
@@ -57,15 +56,30 @@ def _fingerprints_match(
     say (False when none are recorded), and the bytes read to tell."""
     if level_want == 0 or not planes_want.all():
         return False, 0
-    level, read = files.level_fingerprint(st_index)
+    try:
+        level, read = files.level_fingerprint(st_index)
+    except UnreadableFileError as err:
+        raise err.naming(f"per-level files of {_region_label(files.store, st_index)}") from None
     if level != level_want:
         return False, read
-    for path, want in zip(files.plane_paths(st_index), planes_want, strict=True):
-        data = _read_file(path)
+    for k, (path, want) in enumerate(zip(files.plane_paths(st_index), planes_want, strict=True)):
+        try:
+            data = _read_file(path)
+        except UnreadableFileError as err:
+            raise err.naming(f"{files.name} {_region_label(files.store, st_index, k)}") from None
         read += 0 if data is None else len(data)
         if file_fingerprint(data) != want:
             return False, read
     return True, read
+
+
+def _region_label(store: Path, st_index: int, k: int | None = None) -> str:
+    """``St_L[i] = x, N = n`` of a cube region or plane (read when an error needs it)."""
+    St_L = float(np.asarray(_read(store, "cascade/St_L")[st_index]))
+    where = f"St_L[{st_index}] = {St_L:g}"
+    if k is not None:
+        where += f", N = {int(np.asarray(_read(store, 'cascade/N')[k]))}"
+    return where
 
 
 def verify_run(store: Path, *, quick: bool = False, threads: int | None = None) -> RunCheck:
@@ -93,10 +107,11 @@ def verify_run(store: Path, *, quick: bool = False, threads: int | None = None) 
         to_decode = regions
         if quick and has_fingerprints(store) and regions:
             files = _CubeFiles.of(store)
-            planes_want = np.asarray(_read(store, f"{GROUP}/{STORED_BYTES}")[:])
-            level_want = np.asarray(_read(store, f"{GROUP}/{LEVEL_STORED_BYTES}")[:])
+            planes_want, level_want = recorded_fingerprint_rows(store, regions)
+            rows = dict(zip(regions, range(len(regions)), strict=True))
             matches = pool.map(
-                lambda i: _fingerprints_match(files, i, planes_want[i], level_want[i]), regions
+                lambda i: _fingerprints_match(files, i, planes_want[rows[i]], level_want[rows[i]]),
+                regions,
             )
             to_decode = []
             for i, (match, read) in zip(regions, matches, strict=True):
@@ -131,7 +146,11 @@ def verify_run(store: Path, *, quick: bool = False, threads: int | None = None) 
                 check.decoded_bytes += sum(r.decoded_bytes for r in results)
                 if not per_region[i]:
                     planes = np.array([r.fingerprint for r in results], dtype=np.uint64)
-                    level, read = _CubeFiles.of(store).level_fingerprint(i)
+                    try:
+                        level, read = _CubeFiles.of(store).level_fingerprint(i)
+                    except UnreadableFileError as err:
+                        where = f"per-level files of {_region_label(store, i)}"
+                        raise err.naming(where) from None
                     check.stored_bytes_read += read
                     check.fingerprints[i] = (planes, level)
             check.decoded.append(i)
