@@ -90,10 +90,12 @@ def cmd_verify(args: argparse.Namespace) -> int:
     for path, problem in found.damaged_shard_files:
         print(f"  damaged shard file: {path}: {problem}")
     if not found.intact:
+        lost = [d.describe() for d in found.layout_damage if not d.repairable]
         print(
             f"{len(found.region_damage)} damaged region(s), {len(found.layout_damage)} damaged "
-            f"array(s) or group(s), {len(found.damaged_shard_files)} damaged shard file(s); "
-            "`cascade run` of the same spec recomputes exactly those"
+            f"array(s), group(s) or record(s), {len(found.damaged_shard_files)} damaged shard "
+            "file(s); `cascade run` of the same spec recomputes exactly those"
+            + (f", except what it cannot restore ({'; '.join(lost)})" if lost else "")
         )
         return EXIT_ENVIRONMENT
     if args.quick:

@@ -174,8 +174,9 @@ def _repair_identity(plan: Plan, store: Path) -> None:
     left = integrity.verify_provenance(store)
     if left:
         raise run_store.RunStoreError(
-            f"{store}: cannot repair {'; '.join(d.describe() for d in left)}; move the store "
-            "aside and run again"
+            f"{store}: damaged: {'; '.join(d.describe() for d in left)}; a re-run cannot "
+            "restore it (its spec gives the values the store holds: the record itself differs); "
+            "move the store aside and run again"
         )
 
 
