@@ -45,8 +45,10 @@ def find_cube_source(
     """The registered store that can give most of the ``needed`` exact cube regions of
     ``spec``, or ``None``. Candidates are every store of every catalog entry, other than
     ``store``, that exists, is not locked by a run in progress, was written by the same engine
-    version, and whose recorded spec has ``spec``'s cube identity. Unreadable candidates are
-    skipped (logged), never an error: reuse only saves time."""
+    version, whose recorded spec has ``spec``'s cube identity and whose records pass
+    :func:`pipeline.store.integrity.verify_records` (the stored spec hashes to the store's
+    spec hash: a spec rewritten to another's text never makes a store a source). Unreadable or
+    damaged candidates are skipped (logged), never an error: reuse only saves time."""
     if spec.cascade.method != "exact" or not needed:
         return None
     identity = spec.cube_identity
@@ -59,8 +61,14 @@ def find_cube_source(
                 continue
             try:
                 attrs = run_store.read_attrs(path)
-                # the source's records first (its spec bound to its hash, its metadata): a
-                # spec rewritten to another's text must not make it a source
+                other = parse_spec(vocabulary.stored_spec_text(attrs))
+                versions = run_store.recorded_code_versions(attrs)
+                if other.cube_identity != identity or lock.is_held(path):
+                    continue
+                if any(run_store.engine_version_of(v) != engine for v in versions):
+                    continue
+                # the identity above is the stored spec's: only a store whose spec is bound to
+                # its hash (and whose other records are intact) says truly which cube it holds
                 damage = integrity.verify_records(path).damage
                 if damage:
                     log.info(
@@ -68,12 +76,6 @@ def find_cube_source(
                         path,
                         "; ".join(d.describe() for d in damage),
                     )
-                    continue
-                other = parse_spec(vocabulary.stored_spec_text(attrs))
-                versions = run_store.recorded_code_versions(attrs)
-                if other.cube_identity != identity or lock.is_held(path):
-                    continue
-                if any(run_store.engine_version_of(v) != engine for v in versions):
                     continue
                 have = needed & set(zarr_io.completed(path, cube.GROUP))
             except Exception as err:  # a broken candidate is only not a candidate

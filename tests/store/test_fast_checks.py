@@ -22,6 +22,7 @@ from pipeline.sweep import cluster
 from pipeline.sweep.runner import run_sweep
 from pipeline.sweep.spec import parse_spec
 from tests.conftest import small_spec_text
+from tests.store_helpers import as_older_store
 
 TINY_MC = {"levels": 6, "prune": 4, "cascades": 8, "shards": 2}
 
@@ -301,10 +302,9 @@ def test_resume_fingerprints_a_store_written_before_them(finished, tmp_path, mon
     copy = copy_of(finished, "exact", tmp_path)
     for name in (integrity.STORED_BYTES, integrity.LEVEL_STORED_BYTES):
         shutil.rmtree(copy / "integrity" / name)
-    # a store that old predates the layout checksums too (which record the fingerprint arrays)
-    root = zarr_io.open_root(copy, mode="r+")
-    del root[integrity.GROUP].attrs[integrity.LAYOUT_ATTR]
-    zarr_io.consolidate(copy)
+    # a store that old predates the layout checksums too (which record the fingerprint arrays),
+    # the provenance checksums and the declaration of its records
+    as_older_store(copy, layout=True)
     assert not integrity.has_fingerprints(copy) and integrity.recorded_layout(copy) is None
     first = integrity.verify_run(copy, quick=True)
     assert first.decoded == [0, 1] and first.by_fingerprint == [] and first.damage == []

@@ -25,6 +25,7 @@ from pipeline.sweep.runner import run_sweep
 from pipeline.sweep.spec import parse_spec
 from tests.e2e.test_reliability import assert_bit_identical, store_arrays
 from tests.store.test_fast_checks import exact_text
+from tests.store_helpers import as_older_store, drop_manifest_attr
 
 NAME = "rec"
 
@@ -86,24 +87,6 @@ def _edit_json(path: Path, edit) -> None:
     data = json.loads(path.read_text())
     edit(data)
     path.write_text(json.dumps(data))
-
-
-def _drop_manifest_attr(store: Path, attr: str) -> None:
-    """Remove ``attr`` from ``integrity/zarr.json`` and from its consolidated copy (the probe)."""
-    _edit_json(store / "integrity" / "zarr.json", lambda d: d["attributes"].pop(attr))
-
-    def edit(root: dict) -> None:
-        root["consolidated_metadata"]["metadata"]["integrity"]["attributes"].pop(attr)
-
-    _edit_json(store / "zarr.json", edit)
-
-
-def _as_older(store: Path) -> None:
-    """The store as code before the provenance record and the records' declaration wrote it."""
-    _drop_manifest_attr(store, integrity.PROVENANCE_ATTR)
-    root = zarr_io.open_root(store, mode="r+")
-    del root.attrs["integrity_records"]
-    zarr_io.consolidate(store)
 
 
 # ---------------------------------------------------------------- the provenance (item 2)
@@ -182,7 +165,7 @@ def test_an_edited_identity_attribute_is_named(
 def test_a_removed_layout_record_is_damage_not_age(store, reference, dask_client, capsys) -> None:
     """The probe: layout_checksums removed from integrity/zarr.json and its consolidated copy,
     and imf/alpha reversed."""
-    _drop_manifest_attr(store, integrity.LAYOUT_ATTR)
+    drop_manifest_attr(store, integrity.LAYOUT_ATTR)
     alpha = zarr_io.open_array(store, "imf/alpha")
     alpha[...] = np.asarray(alpha[...])[::-1]
     for flags in ((), ("--quick",)):
@@ -200,7 +183,7 @@ def test_a_removed_layout_record_is_damage_not_age(store, reference, dask_client
 
 
 def test_a_removed_provenance_record_is_damage_and_not_restored(store, dask_client) -> None:
-    _drop_manifest_attr(store, integrity.PROVENANCE_ATTR)
+    drop_manifest_attr(store, integrity.PROVENANCE_ATTR)
     found = verify_run_store(store)
     assert not found.intact
     assert [d.path for d in found.layout_damage] == ["integrity attribute 'provenance_checksums'"]
@@ -209,8 +192,7 @@ def test_a_removed_provenance_record_is_damage_and_not_restored(store, dask_clie
 
 
 def test_an_older_store_without_the_records_still_opens_and_says_older(store, capsys) -> None:
-    _as_older(store)
-    _drop_manifest_attr(store, integrity.LAYOUT_ATTR)
+    as_older_store(store, layout=True)
     status, out = _verify(capsys, store)
     assert status == 0, out
     assert "no metadata checksums (written by an older version)" in out
@@ -222,7 +204,7 @@ def test_an_older_store_without_the_records_still_opens_and_says_older(store, ca
 
 
 def test_an_older_store_without_the_provenance_record_says_so(store, capsys) -> None:
-    _as_older(store)
+    as_older_store(store)
     status, out = _verify(capsys, store, "--quick")
     assert status == 0, out
     assert "no provenance checksums (written by an older version)" in out
@@ -241,7 +223,7 @@ def test_missing_consolidated_metadata_is_found_refused_in_one_line_and_repaired
     store, reference, dask_client, capsys, older
 ) -> None:
     if older:
-        _as_older(store)
+        as_older_store(store)
     _drop_consolidated(store)
     for flags in ((), ("--quick",)):
         status, out = _verify(capsys, store, *flags)

@@ -20,6 +20,7 @@ from pipeline.sweep.runner import run_sweep
 from pipeline.sweep.spec import parse_spec
 from tests.conftest import FIGURE_RUN
 from tests.golden import store_digest
+from tests.store_helpers import as_older_store
 
 SPEC = FIGURE_RUN.format(name="fig-exact", method="exact", montecarlo="")  # figure_runs' spec
 #: the variables evaluation version 2 added: a version-1 store has none of them
@@ -56,8 +57,9 @@ def _as_version_1(fresh: Path, into: Path) -> Path:
         attrs.pop(key, None)
     group.attrs.clear()
     group.attrs.update(attrs)
-    # a version-1 store predates the layout checksums (metadata, coordinates, group attributes)
-    root["integrity"].attrs.pop(integrity.LAYOUT_ATTR, None)
+    # a version-1 store predates the layout checksums (metadata, coordinates, group attributes),
+    # the provenance checksums and the declaration of its records
+    as_older_store(store, layout=True)
     # the manifest of a version-1 store lists version 1's variables, with their checksums
     man = root["integrity"]
     names = [str(v) for v in np.asarray(man["imf_variable"][:]).ravel()]
