@@ -252,6 +252,8 @@ def test_an_intact_run_is_checked_by_its_bytes_alone(finished) -> None:
         for p in (store / "cascade" / name).rglob("c/*/*")
         if p.is_file()
     ]
+    # (and each region's chunk of the manifest's plane checksums, fingerprinted with them)
+    level_files += [p for p in (store / "integrity/cascade_checksum").rglob("c/*/*") if p.is_file()]
     on_disk += sum(p.stat().st_size for p in level_files)
     assert quick.stored_bytes_read == on_disk and quick.decoded_bytes == 0
     full = integrity.verify_run(store, threads=1)
