@@ -186,10 +186,13 @@ def repair_layout(plan: Plan, store: Path, damage: list[integrity.LayoutDamage])
     then consolidate again; the regions' data and the completion records are kept.
 
     A fresh template is written beside the store and must record exactly the checksums the
-    store records (same spec, same template code); what cannot be rewritten (an array the run
-    did not create, a store whose recorded checksums are not this template's, anything still
-    damaged afterwards) raises :class:`~pipeline.store.run_store.RunStoreError` naming it, after
-    the rest has been repaired.
+    store records (same spec, same template code), unless the store's own record is missing or
+    changed and this code created the store: then the store is checked against the fresh
+    template's record and that record is written again. Damage that is only the consolidated
+    copy needs no template. What cannot be rewritten (an array the run did not create, a store
+    whose recorded checksums are not this template's, anything still damaged afterwards)
+    raises :class:`~pipeline.store.run_store.RunStoreError` naming it, after the rest has been
+    repaired.
     """
     store = Path(store)
     if any(d.path != "zarr.json" for d in damage):  # (the consolidated copy needs no template)
