@@ -283,7 +283,8 @@ def _change_a_provenance_checksum(store: Path) -> None:
     zarr_io.consolidate(store)
 
 
-# record -> (damage, found by verify, what a re-run does: "intact", "repairs", "refuses")
+# record -> (its damage, the outcome: "intact" for verify, --quick and a re-run alike, or
+# "repairs": all three find it and the re-run repairs it, or "refuses": found, not restorable)
 RECORDS = {
     "cascade_checksum value": (lambda s: _flip_chunk(s, "integrity/cascade_checksum"), "repairs"),
     "cascade_checksum byte": (
