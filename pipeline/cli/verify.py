@@ -68,10 +68,18 @@ def cmd_verify(args: argparse.Namespace) -> int:
         f"{store}: status {found.status}; complete regions: cascade {n_cascade}/"
         f"{done['cascade'].size}, imf {n_imf}/{done['imf'].size}"
     )
-    if not found.has_manifest:
+    # "older" only for a store created before the declaration of its records: a record its
+    # creator declares but that is missing is named as damage below
+    older = not found.declared_records
+    if not found.has_manifest and older:
         print("  no checksum manifest (written by an older version): mass identities only")
-    elif not found.layout_recorded:
+    elif not found.layout_recorded and older:
         print("  no metadata checksums (written by an older version): regions' values only")
+    elif not found.provenance_recorded and older:
+        print(
+            "  no provenance checksums (written by an older version): the spec is checked "
+            "against its hash, the other identity attributes are not"
+        )
     for ld in found.layout_damage:
         print(f"  damaged: {ld.describe()}")
     if found.outdated_evaluation:
@@ -87,10 +95,12 @@ def cmd_verify(args: argparse.Namespace) -> int:
     for path, problem in found.damaged_shard_files:
         print(f"  damaged shard file: {path}: {problem}")
     if not found.intact:
+        lost = [d.describe() for d in found.layout_damage if not d.repairable]
         print(
             f"{len(found.region_damage)} damaged region(s), {len(found.layout_damage)} damaged "
-            f"array(s) or group(s), {len(found.damaged_shard_files)} damaged shard file(s); "
-            "`cascade run` of the same spec recomputes exactly those"
+            f"array(s), group(s) or record(s), {len(found.damaged_shard_files)} damaged shard "
+            "file(s); `cascade run` of the same spec recomputes exactly those"
+            + (f", except what it cannot restore ({'; '.join(lost)})" if lost else "")
         )
         return EXIT_ENVIRONMENT
     if args.quick:
