@@ -234,6 +234,7 @@ def test_missing_consolidated_metadata_is_found_refused_in_one_line_and_repaired
     assert "\n" not in str(err.value)
     tree = catalog.open_run(str(store), verify=False)  # read from each array's own metadata
     np.testing.assert_array_equal(tree["imf"]["D_peak_km"].values, reference["imf/D_peak_km"])
+    tree.close()  # a reader's shared lock keeps any writer, this repair included, off the store
     report = _rerun(store, dask_client)
     assert report.cascade_tasks == 0 and report.evaluate_tasks == 0
     assert main(["verify", str(store)]) == 0
