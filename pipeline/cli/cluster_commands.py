@@ -49,32 +49,31 @@ def add_parsers(sub: Subcommands) -> None:
 def cmd_sbatch(args: argparse.Namespace) -> int:
     """Print the batch script of ``args.spec`` with the resolved SLURM settings."""
     from pipeline.sweep.cluster import ClusterError, render_sbatch, resolve_settings
-    from pipeline.sweep.cluster_settings import passed_on_arguments
+    from pipeline.sweep.cluster_settings import job_directories, passed_on_arguments
     from pipeline.sweep.spec import load_spec
 
     spec = load_spec(args.spec)
     flags = {**_cluster_flags(args), "backend": "slurm"}
-    try:
-        settings = resolve_settings(flags, spec.cluster, spec_path=spec.source)
-    except ClusterError as err:
-        return fail(str(err))
     store_dir = Path(args.store).resolve()
     run_args = ["--store", str(store_dir), "--cluster", "slurm"]
     if args.catalog is not None:
         run_args += ["--catalog", str(Path(args.catalog).resolve())]
-    run_args += passed_on_arguments(flags)
-    print(
-        render_sbatch(
+    try:
+        settings = resolve_settings(flags, spec.cluster, spec_path=spec.source)
+        # the run in the job would refuse a store its worker scripts cannot name: refuse now
+        job_directories(store_dir, spec.name, settings)
+        script = render_sbatch(
             str(Path(args.spec).resolve()),
             settings,
-            run_args,
+            run_args + passed_on_arguments(flags),
             name=spec.name,
             store_dir=str(store_dir),
             python=sys.executable,
             workdir=str(Path.cwd()),
-        ),
-        end="",
-    )
+        )
+    except ClusterError as err:
+        return fail(str(err))
+    print(script, end="")
     return 0
 
 

@@ -28,16 +28,20 @@ from typing import Any, Literal
 
 from pipeline.sweep.cluster_values import (
     SettingValueError,
+    account,
     adapt_bounds,
     file_path,
+    interface,
     memory_limit,
     memory_size,
+    one_line,
+    partitions,
     positive_int_argument,
     positive_integer,
     positive_seconds_argument,
     scheduler_address,
+    script_path,
     seconds,
-    text,
     walltime,
 )
 
@@ -213,11 +217,12 @@ SETTINGS: tuple[Setting, ...] = (
         "--connect-timeout",
         None,
         DEFAULT_CONNECT_TIMEOUT_S,
-        ("scheduler",),
+        ("scheduler", "slurm"),
         seconds,
         None,
-        "how long to wait for --scheduler before giving up with a one-line error; nothing "
-        "is created before the scheduler answers (default: {default:g})",
+        "how long to wait for --scheduler, or with --cluster slurm for the first worker job "
+        "to be submitted, before giving up with a one-line error; nothing is created before "
+        "(default: {default:g})",
         positive_seconds_argument,
         "SECONDS",
     ),
@@ -233,7 +238,13 @@ SETTINGS: tuple[Setting, ...] = (
         "memory limit per worker, parsed by Dask, e.g. 4GB or auto (default: Dask's)",
     ),
     Setting(
-        "queue", "--queue", "jobqueue.slurm.queue", None, _SLURM, text, help="slurm: partition"
+        "queue",
+        "--queue",
+        "jobqueue.slurm.queue",
+        None,
+        _SLURM,
+        partitions,
+        help="slurm: partition, or a comma-separated list (letters, digits, _ . -)",
     ),
     Setting(
         "account",
@@ -241,8 +252,8 @@ SETTINGS: tuple[Setting, ...] = (
         "jobqueue.slurm.account",
         None,
         _SLURM,
-        text,
-        help="slurm: account to charge",
+        account,
+        help="slurm: account to charge (letters, digits, _ . -)",
     ),
     Setting(
         "walltime",
@@ -268,12 +279,18 @@ SETTINGS: tuple[Setting, ...] = (
         "jobqueue.slurm.interface",
         None,
         _SLURM,
-        text,
+        interface,
         help="slurm: network interface, e.g. ib0",
     ),
-    Setting("log_directory", None, "jobqueue.slurm.log-directory", None, _SLURM, text),
+    # Both paths are written into every worker's job script (docs/security.md#job-scripts).
+    Setting("log_directory", None, "jobqueue.slurm.log-directory", None, _SLURM, script_path),
     Setting(
-        "shared_temp_directory", None, "jobqueue.slurm.shared-temp-directory", None, _SLURM, text
+        "shared_temp_directory",
+        None,
+        "jobqueue.slurm.shared-temp-directory",
+        None,
+        _SLURM,
+        script_path,
     ),
     Setting(
         "tls_ca_file",
@@ -414,6 +431,86 @@ def _validate(values: dict[str, Any], sources: dict[str, str], flags: Mapping[st
         raise ClusterError(f"give either jobs or adapt, not both ({' and '.join(sorted(both))})")
     if values["backend"] == "slurm" and values["jobs"] is None and values["adapt"] is None:
         values["jobs"] = DEFAULT_JOBS
+    if values["backend"] == "slurm":
+        _check_job_script_values(values, sources)
+
+
+#: The settings whose values a SLURM job script contains (checked again by the renders, which
+#: may be given settings made without :func:`resolve_settings`).
+JOB_SCRIPT_SETTINGS = (
+    "queue", "account", "walltime", "memory", "interface", "log_directory",
+    "shared_temp_directory",
+)  # fmt: skip
+
+
+def check_job_script_settings(settings: ClusterSettings) -> None:
+    """Raise :class:`ClusterError` naming the source of a value a job script must not hold."""
+    for name in JOB_SCRIPT_SETTINGS:
+        value = getattr(settings, name)
+        if value is not None:
+            try:
+                setting(name).check(value)
+            except SettingValueError as err:
+                raise ClusterError(f"{settings.sources.get(name, name)}: {err.reason}") from None
+
+
+def job_directories(store_dir: Path, name: str, settings: ClusterSettings) -> tuple[str, Path]:
+    """The worker jobs' log directory and the shared temporary directory of a SLURM run into
+    ``store_dir``: the settings' when given, else ``STORE_DIR/NAME.jobs`` and
+    ``STORE_DIR/.NAME.tls``. Both are written into every job script, so a store path outside
+    the allow-list is refused here, naming ``--store``."""
+    log_directory = settings.log_directory or str(store_dir / f"{name}.jobs")
+    temp_dir = Path(settings.shared_temp_directory or store_dir / f".{name}.tls").expanduser()
+    if settings.log_directory is None or settings.shared_temp_directory is None:
+        try:
+            script_path(str(store_dir))
+        except SettingValueError as err:
+            raise ClusterError(
+                f"--store {str(store_dir)!r}: {err.reason} (the worker jobs' log and "
+                "temporary directories are inside it; or set log_directory and "
+                "shared_temp_directory)"
+            ) from None
+    return log_directory, temp_dir
+
+
+#: Dask's own ``jobqueue.slurm.*`` keys that dask-jobqueue writes into a job script as they are:
+#: script text by design (``local-directory: $TMPDIR`` relies on the shell), so they are not
+#: held to an allow-list, but each value (each list item) must be one line.
+SCRIPT_TEXT_CONFIG_KEYS = (
+    "job-extra-directives",
+    "job-directives-skip",
+    "job-script-prologue",
+    "worker-extra-args",
+    "python",
+    "shebang",
+    "local-directory",
+    "worker-command",
+)
+
+
+def _check_job_script_values(values: dict[str, Any], sources: dict[str, str]) -> None:
+    """With SLURM the TLS files are named on each worker's command line (unquoted, by
+    dask-jobqueue): the same allow-list as the other paths of a job script. Dask's script-text
+    keys must each be one line."""
+    import dask
+
+    for name in ("tls_ca_file", "tls_cert", "tls_key"):
+        if values[name] is not None:
+            try:
+                script_path(values[name])
+            except SettingValueError as err:
+                raise ClusterError(f"{sources[name]}: {err.reason}") from None
+    for key in SCRIPT_TEXT_CONFIG_KEYS:
+        value = dask.config.get(f"jobqueue.slurm.{key}", None)
+        items = value if isinstance(value, list | tuple) else [] if value is None else [value]
+        for i, item in enumerate(items):
+            where = f"Dask config jobqueue.slurm.{key}" + (
+                f"[{i}]" if isinstance(value, list | tuple) else ""
+            )
+            try:
+                one_line(str(item))
+            except SettingValueError as err:
+                raise ClusterError(f"{where}: {err.reason}") from None
 
 
 def _check_backend(

@@ -12,12 +12,14 @@ from __future__ import annotations
 import argparse
 import os
 import re
+from dataclasses import dataclass
 from typing import Any
 
 SCHEDULER_SCHEMES = ("tcp", "tls")
 """URL schemes a scheduler address may have (``tls://`` for every non-local scheduler,
 docs/README.md#architecture)."""
-_WALLTIME_RE = re.compile(r"(\d+-)?\d{1,3}:\d{2}:\d{2}\Z")
+# ASCII digits only: Python's \d also matches other scripts' digits, which SLURM does not read.
+_WALLTIME_RE = re.compile(r"(\d+-)?\d{1,3}:\d{2}:\d{2}\Z", re.ASCII)
 
 
 class SettingValueError(ValueError):
@@ -87,9 +89,21 @@ def memory_size(value: Any) -> str:
     return str(value)
 
 
+#: The longest wait for a scheduler or a first worker job accepted (a day): a bound, because
+#: Dask's timeouts are text ("inf s" is no duration Dask reads) and a wait must end.
+MAX_WAIT_S = 86400.0
+
+
 def seconds(value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float) or not value > 0:
-        raise SettingValueError(f"must be a number of seconds > 0, got {value!r}")
+    """A number of seconds in (0, :data:`MAX_WAIT_S`]."""
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, int | float)
+        or not 0 < value <= MAX_WAIT_S  # NaN fails this too
+    ):
+        raise SettingValueError(
+            f"must be a number of seconds > 0 and <= {MAX_WAIT_S:g}, got {value!r}"
+        )
     return float(value)
 
 
@@ -130,6 +144,133 @@ def text(value: Any) -> str:
     return str(value)
 
 
+# ---------------------------------------------------------------- values that reach a job script
+#
+# The SLURM settings are written into batch scripts: the #SBATCH lines of each worker job
+# (rendered by dask-jobqueue, which neither quotes nor checks them), the worker's command line
+# (a shell line, unquoted) and the #SBATCH lines of `cascade sbatch`. A newline there starts a
+# line the user never asked for; `;`, `$()`, backticks or quotes in the command line run a
+# command. So each such value is checked against an allow-list of the characters its scheduler
+# accepts (docs/security.md#job-scripts), not against a list of dangerous ones.
+
+#: The longest partition list, account name or path accepted (SLURM's own names are far shorter;
+#: the bound keeps a pasted blob out of a job script and out of the error message).
+SCRIPT_VALUE_MAX_LENGTH = 1024
+#: Linux's IFNAMSIZ (16) less the terminating NUL.
+INTERFACE_MAX_LENGTH = 15
+
+_SLURM_NAME = "A-Za-z0-9_.-"
+_INTERFACE_NAME = "A-Za-z0-9_.:-"
+# A path in a #SBATCH line and, unquoted, in the worker's shell command: no whitespace, quotes,
+# `$`, backticks, `;|&<>()*?[]{}~#!\\` or `%` (SLURM expands %j and the like in -o/-e paths).
+_PATH_CHARACTERS = "A-Za-z0-9_.,:@+=/-"
+
+PARTITION_RULE = "SLURM partition names: letters, digits, _ . - (several: comma-separated)"
+ACCOUNT_RULE = "a SLURM account name: letters, digits, _ . -"
+INTERFACE_RULE = (
+    f"a network interface name: letters, digits, _ . : - (at most {INTERFACE_MAX_LENGTH})"
+)
+PATH_RULE = "a path written into the job script: letters, digits and _ . , : @ + = / -"
+
+
+@dataclass(frozen=True)
+class _Allowed:
+    """An allow-list: the characters of one name, and whether a comma separates several."""
+
+    characters: str
+    rule: str
+    max_length: int = SCRIPT_VALUE_MAX_LENGTH
+    comma_list: bool = False
+
+    def whole(self) -> re.Pattern[str]:
+        name = f"[{self.characters}]+"
+        return re.compile(f"{name}(,{name})*\\Z" if self.comma_list else f"{name}\\Z", re.ASCII)
+
+    def refused(self, value: str) -> str:
+        """What a message says of the first thing in ``value`` outside the allow-list."""
+        one = re.compile(f"[{self.characters}]", re.ASCII)
+        for ch in value:
+            if not one.fullmatch(ch) and not (self.comma_list and ch == ","):
+                return _character(ch)
+        return "an empty name between commas" if self.comma_list else "nothing allowed"
+
+
+def _character(ch: str) -> str:
+    if ch == "\n":
+        return "a newline"
+    if ch == "\r":
+        return "a carriage return"
+    if ch == " ":
+        return "a space"
+    if not ch.isprintable() or ch.isspace():
+        return f"a control or space character (U+{ord(ch):04X})"
+    return repr(ch)
+
+
+def _shown(value: str) -> str:
+    """``repr`` of ``value``, cut to 60 characters (a 5000-character value is not echoed)."""
+    shown = repr(value)
+    return shown if len(shown) <= 60 else shown[:57] + "..."
+
+
+def _script_value(value: Any, allowed: _Allowed) -> str:
+    if not isinstance(value, str):
+        raise SettingValueError(
+            f"must be {allowed.rule}, got {type(value).__name__} {_shown(str(value))}"
+        )
+    if not value:
+        raise SettingValueError(f"must not be empty; must be {allowed.rule}")
+    if len(value) > allowed.max_length:
+        raise SettingValueError(
+            f"must be at most {allowed.max_length} characters, got {len(value)} ({allowed.rule})"
+        )
+    if not allowed.whole().match(value):
+        raise SettingValueError(
+            f"{_shown(value)} contains {allowed.refused(value)}; must be {allowed.rule}"
+        )
+    return value
+
+
+_PARTITIONS = _Allowed(_SLURM_NAME, PARTITION_RULE, comma_list=True)
+_ACCOUNT = _Allowed(_SLURM_NAME, ACCOUNT_RULE)
+_INTERFACE = _Allowed(_INTERFACE_NAME, INTERFACE_RULE, INTERFACE_MAX_LENGTH)
+_PATH = _Allowed(_PATH_CHARACTERS, PATH_RULE)
+
+
+def partitions(value: Any) -> str:
+    """One SLURM partition or a comma-separated list (``sbatch --partition``)."""
+    return _script_value(value, _PARTITIONS)
+
+
+def account(value: Any) -> str:
+    """A SLURM account (``sbatch --account``)."""
+    return _script_value(value, _ACCOUNT)
+
+
+def interface(value: Any) -> str:
+    """A network interface name (the worker's ``--interface``, the scheduler's)."""
+    return _script_value(value, _INTERFACE)
+
+
+def script_path(value: Any) -> str:
+    """A path that a job script names (``~`` expanded first, as :func:`file_path` does)."""
+    if isinstance(value, str | os.PathLike):
+        value = os.path.expanduser(os.fspath(value))
+    return _script_value(value, _PATH)
+
+
+def one_line(value: Any) -> str:
+    """A value of Dask's own script configuration (a directive, a prologue line): free text by
+    design, but exactly one line, so that it is the one line it says it is."""
+    if not isinstance(value, str):
+        raise SettingValueError(f"must be a string, got {type(value).__name__}")
+    for ch in value:
+        if not ch.isprintable() and ch != "\t":
+            what = "a newline" if ch == "\n" else f"a control character (U+{ord(ch):04X})"
+            raise SettingValueError(f"{_shown(value)} contains {what}; must be one line")
+    return value
+
+
 # ---------------------------------------------------------------- flag parsers
 
 
@@ -150,4 +291,6 @@ def positive_seconds_argument(text: str) -> float:
         raise argparse.ArgumentTypeError(f"not a number of seconds: {text!r}") from None
     if not value > 0:
         raise argparse.ArgumentTypeError(f"must be > 0 seconds, got {text}")
+    if not value <= MAX_WAIT_S:  # inf and nan too
+        raise argparse.ArgumentTypeError(f"must be at most {MAX_WAIT_S:g} seconds, got {text}")
     return value

@@ -179,7 +179,7 @@ def test_sbatch_render() -> None:
         name="paper",
         store_dir="/scratch/u/results",
         python="/hpc/u/venv/bin/python",
-        workdir="/hpc/u/work dir",
+        workdir="/hpc/u/work-dir",
     )
     lines = text.splitlines()
     assert lines[0] == "#!/usr/bin/env bash"
@@ -189,8 +189,8 @@ def test_sbatch_render() -> None:
     assert "#SBATCH --cpus-per-task=1" in lines
     assert "#SBATCH --mem=4G" in lines  # the client job gets the worker memory setting
     assert "#SBATCH --signal=B:TERM@60" in lines
-    assert "#SBATCH --output=/hpc/u/work dir/cascade-paper-client-%j.out" in lines
-    assert "cd '/hpc/u/work dir'" in lines
+    assert "#SBATCH --output=/hpc/u/work-dir/cascade-paper-client-%j.out" in lines
+    assert "cd /hpc/u/work-dir" in lines
     assert lines[-1] == (
         "exec /hpc/u/venv/bin/python -m pipeline.cli run /hpc/u/sweep.toml --store "
         "/scratch/u/results --cluster slurm --adapt 0,20"

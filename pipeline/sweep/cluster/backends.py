@@ -18,7 +18,12 @@ from typing import TYPE_CHECKING, Any
 
 from pipeline.sweep.cluster.slurm import slurm_job_kwargs
 from pipeline.sweep.cluster.tls import client_security, slurm_security, speaks_tls
-from pipeline.sweep.cluster_settings import ClusterError, ClusterSettings, SchedulerUnreachableError
+from pipeline.sweep.cluster_settings import (
+    ClusterError,
+    ClusterSettings,
+    SchedulerUnreachableError,
+    job_directories,
+)
 from pipeline.sweep.events import Progress, ProgressEvent, WorkerJobs
 
 if TYPE_CHECKING:
@@ -205,8 +210,7 @@ def slurm_session(
     from dask_jobqueue import SLURMCluster
     from distributed import Client
 
-    log_directory = settings.log_directory or str(store_dir / f"{name}.jobs")
-    temp_dir = Path(settings.shared_temp_directory or store_dir / f".{name}.tls").expanduser()
+    log_directory, temp_dir = job_directories(store_dir, name, settings)
     made_temp_dir = not temp_dir.exists()
     temp_dir.mkdir(mode=0o700, parents=True, exist_ok=True)
     scheduler_options: dict[str, Any] = {"dashboard_address": "127.0.0.1:0"}

@@ -10,7 +10,13 @@ import shlex
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
-from pipeline.sweep.cluster_settings import SETTINGS, ClusterSettings
+from pipeline.sweep.cluster_settings import (
+    SETTINGS,
+    ClusterError,
+    ClusterSettings,
+    check_job_script_settings,
+)
+from pipeline.sweep.cluster_values import SettingValueError, script_path
 
 if TYPE_CHECKING:
     from distributed.security import Security
@@ -21,7 +27,11 @@ def slurm_job_kwargs(settings: ClusterSettings, log_directory: str) -> dict[str,
 
     One Dask worker process per job with ``cores`` threads. Workers listen on ``interface``
     when given; their HTTP (health, metrics) server only on 127.0.0.1 of the compute node.
+    Every value that reaches the job script is checked against its allow-list first
+    (:class:`ClusterError`): dask-jobqueue writes them into the script unquoted.
     """
+    check_job_script_settings(settings)
+    _check_path("log directory", log_directory)
     kwargs: dict[str, Any] = {
         "processes": 1,
         "log_directory": log_directory,
@@ -88,6 +98,9 @@ def render_sbatch(
     from dask.utils import parse_bytes
     from dask_jobqueue.slurm import slurm_format_bytes_ceil
 
+    check_job_script_settings(settings)
+    # The working directory is written into #SBATCH lines, which SLURM splits at white space.
+    _check_path("the current directory", workdir)
     lines = [
         "#!/usr/bin/env bash",
         f"#SBATCH --job-name=cascade-{name}-client",
@@ -115,3 +128,10 @@ def render_sbatch(
         "",
     ]
     return "\n".join(lines)
+
+
+def _check_path(what: str, path: str) -> None:
+    try:
+        script_path(path)
+    except SettingValueError as err:
+        raise ClusterError(f"{what}: {err.reason}") from None
