@@ -29,6 +29,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     for handler in logging.getLogger().handlers:
         handler.setLevel(level)
     if getattr(args, "store", None) is not None:
+        # no file system takes a NUL in a path: Python raises ValueError, not OSError, for it
+        if "\x00" in str(args.store):
+            return fail(f"--store {str(args.store)!r}: a path cannot contain a NUL character")
         args.store = Path(args.store)
     try:
         status: int = args.func(args)

@@ -451,7 +451,11 @@ def check_job_script_settings(settings: ClusterSettings) -> None:
             try:
                 setting(name).check(value)
             except SettingValueError as err:
-                raise ClusterError(f"{settings.sources.get(name, name)}: {err.reason}") from None
+                # a default is never refused: such a value was set by the caller, not resolved
+                source = settings.sources.get(name, "default")
+                raise ClusterError(
+                    f"{name if source == 'default' else source}: {err.reason}"
+                ) from None
 
 
 def job_directories(store_dir: Path, name: str, settings: ClusterSettings) -> tuple[str, Path]:

@@ -208,9 +208,9 @@ def _character(ch: str) -> str:
 
 
 def _shown(value: str) -> str:
-    """``repr`` of ``value``, cut to 60 characters (a 5000-character value is not echoed)."""
+    """``repr`` of ``value``, cut to 160 characters (a 5000-character value is not echoed)."""
     shown = repr(value)
-    return shown if len(shown) <= 60 else shown[:57] + "..."
+    return shown if len(shown) <= 160 else shown[:157] + "..."
 
 
 def _script_value(value: Any, allowed: _Allowed) -> str:
