@@ -42,7 +42,12 @@ def add_parsers(sub: Subcommands) -> None:
     t.add_argument(
         "--hostnames", default="localhost,127.0.0.1", help="comma-separated subjectAltNames"
     )
-    t.add_argument("--days", type=int, default=365, help="validity (default 365)")
+    t.add_argument(
+        "--days",
+        type=_days_argument,
+        default=365,
+        help="validity in days, 1 to 36500 (default 365)",
+    )
     t.set_defaults(func=cmd_tls_certs)
 
 
@@ -79,13 +84,26 @@ def cmd_sbatch(args: argparse.Namespace) -> int:
 
 def cmd_tls_certs(args: argparse.Namespace) -> int:
     """Write the certificates; print each one's role and path."""
-    from pipeline.sweep.cluster.certificates import write_certificates
+    from pipeline.sweep.cluster.certificates import CertificateRequestError, write_certificates
 
-    hosts = [h for h in args.hostnames.split(",") if h.strip()]
     try:
-        files = write_certificates(args.directory, hosts, days=args.days)
+        files = write_certificates(args.directory, args.hostnames.split(","), days=args.days)
+    except CertificateRequestError as err:  # checked before any file is written
+        return fail(str(err))
     except OSError as err:  # FileExistsError included: nothing is overwritten
         return fail(str(err))
     for role, path in files.items():
         print(f"{role:<14} {path}")
     return 0
+
+
+def _days_argument(text: str) -> int:
+    from pipeline.sweep.cluster.certificates import CertificateRequestError, check_days
+
+    try:
+        return check_days(int(text))
+    except ValueError as err:  # CertificateRequestError is one
+        reason = err.reason if isinstance(err, CertificateRequestError) else None
+        raise argparse.ArgumentTypeError(
+            reason or f"not a whole number of days: {text!r}"
+        ) from None

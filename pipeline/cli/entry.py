@@ -19,6 +19,26 @@ def _is_spec_error(err: BaseException) -> bool:
     return spec is not None and isinstance(err, spec.SpecError)
 
 
+#: The status of a process whose output pipe closed: what a shell reports for a tool that
+#: SIGPIPE ended (128 + 13), as `yes | head -1` shows.
+EXIT_PIPE_CLOSED = 141
+
+
+def _reader_gone() -> int:
+    """Stop quietly, as Unix tools do when the reader of their output exits: no message (the
+    reader chose to stop reading), and nothing more is written into the closed pipe."""
+    import os
+
+    try:
+        # what is still buffered cannot be written: send it, and any later write, to /dev/null
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    except (OSError, ValueError):  # stdout is not a file descriptor (in-process tests)
+        pass
+    return EXIT_PIPE_CLOSED
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run ``cascade`` with ``argv`` (default: ``sys.argv[1:]``); return the exit status."""
     parser = build_parser()
@@ -35,7 +55,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         args.store = Path(args.store)
     try:
         status: int = args.func(args)
+        # a reader that went away (`cascade validate ... | head -1`) is found here, not while
+        # Python shuts down, where it would print a warning and change the status
+        sys.stdout.flush()
         return status
+    except BrokenPipeError:
+        return _reader_gone()
     except Exception as err:
         if _is_spec_error(err):
             return fail(str(err))

@@ -32,9 +32,15 @@ def add_parser(sub: Subcommands) -> None:
 
 def cmd_validate(args: argparse.Namespace) -> int:
     """Check ``args.spec`` and print its summary and cost estimate."""
+    from pathlib import Path
+
+    from pipeline.cli.errors import EXIT_ENVIRONMENT, fail
     from pipeline.sweep.spec import load_spec
 
     spec = load_spec(args.spec)
+    store_dir = Path(args.store)
+    if store_dir.exists() and not store_dir.is_dir():  # as `cascade run` refuses it
+        return fail(f"--store {store_dir}: is a file, not a directory", EXIT_ENVIRONMENT)
     settings = _check_resources(spec, None)
     c, n = spec.cascade, spec.nebula
     combos = n.combination_count

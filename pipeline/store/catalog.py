@@ -31,6 +31,9 @@ ENV_VAR = "CASCADE_CATALOG"
 #: A run's name in the catalog: what a spec's ``name`` may be (one file name in the catalog
 #: directory: no ``/``, no leading ``.``, so no ``..`` and no absolute path).
 NAME_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*\Z")
+#: As a spec's name (pipeline.sweep.spec.types.NAME_MAX_LENGTH: the store layer does not import
+#: the spec's): longer is no run's name, and no file system's file name either.
+NAME_MAX_LENGTH = 128
 
 
 class CatalogError(RuntimeError):
@@ -126,9 +129,15 @@ def check_name(name: str) -> str:
     """``name`` if it can name a run in the catalog (as a spec's ``name``), else CatalogError:
     a name never leaves the catalog directory (``../other/run``, ``/abs``, ``a/b`` refused)."""
     if not isinstance(name, str) or not NAME_RE.match(name):
+        shown = repr(name) if len(repr(name)) <= 80 else repr(name)[:77] + "..."
         raise CatalogError(
-            f"{name!r} is not a run name (letters, digits, '_', '.', '-', starting with a letter "
+            f"{shown} is not a run name (letters, digits, '_', '.', '-', starting with a letter "
             "or digit; no '/'); give a catalog name or the path of a .zarr store"
+        )
+    if len(name) > NAME_MAX_LENGTH:
+        raise CatalogError(
+            f"{name[:40]!r}... ({len(name)} characters) is not a run name: a run's name is at "
+            f"most {NAME_MAX_LENGTH} characters"
         )
     return name
 
@@ -256,7 +265,10 @@ def scan_entries(
 
 
 def _is_store(path: Path) -> bool:
-    return path.is_dir() and (path / "zarr.json").exists()
+    try:
+        return path.is_dir() and (path / "zarr.json").exists()
+    except OSError:  # a name too long for a file name: no store, so maybe a catalog name
+        return False
 
 
 def resolve_store(name_or_path: str, directory: str | os.PathLike[str] | None = None) -> Path:

@@ -91,17 +91,24 @@ def open_reader(
     """
     text = str(name_or_path)
     path = Path(text)
-    if path.is_dir() and (path / "zarr.json").exists():
+    try:
+        is_store = path.is_dir() and (path / "zarr.json").exists()
+        exists = path.exists()
+    except OSError:  # too long for a file name: no store there, perhaps a catalog name
+        is_store = exists = False
+    if is_store:
         store = path
-    elif path.exists():
+    elif exists:
         raise RunReadError(f"{text}: not a run store (no zarr.json)")
     else:
         try:
             store = catalog.resolve_store(text, catalog_dir)
         except catalog.CatalogError:
             where = catalog.catalog_dir(catalog_dir)
+            shown = text if len(text) <= 200 else f"{text[:60]}... ({len(text)} characters)"
             raise RunReadError(
-                f"{text}: no run store at that path and no run of that name in the catalog {where}"
+                f"{shown}: no run store at that path and no run of that name in the catalog "
+                f"{where}"
             ) from None
         if not (store / "zarr.json").exists():
             raise RunReadError(f"{text}: the catalog points at {store}, which does not exist")

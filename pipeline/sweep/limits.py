@@ -23,8 +23,12 @@ from pipeline.sweep import measured
 from pipeline.sweep.cluster_settings import ClusterSettings
 from pipeline.sweep.spec import SpecError, SweepSpec
 from pipeline.sweep.task_memory import (
+    EMBEDDED_DEFAULT_SOURCE,
     EVALUATE_PLANES,
     WORKER_BASELINE_BYTES,
+    WorkerMemory,
+    default_worker_memory,
+    machine_memory,
     task_memory,
     worker_bytes,
     worker_memory,
@@ -98,6 +102,7 @@ def check_limits(
     peak = tasks[kind].bound
     threads = worker.threads
     if worker_bytes(peak, threads) > worker.limit_bytes:
+        _check_worker_count(spec, settings, worker, peak, kind, machine_bytes)
         key = "cascade.bins"
         if kind == "evaluate" and 8 * c.bins * c.bins * EVALUATE_PLANES < peak / 2:
             key = "nebula"
@@ -110,3 +115,36 @@ def check_limits(
             f"{_gib(worker.limit_bytes)} per worker of {worker.source}; use fewer bins or "
             "levels, or workers with more memory",
         )
+
+
+def _check_worker_count(
+    spec: SweepSpec,
+    settings: ClusterSettings,
+    worker: WorkerMemory,
+    peak: float,
+    kind: str,
+    machine_bytes: float | None,
+) -> None:
+    """When the embedded cluster's workers share this machine and fewer of them would fit, the
+    number of workers is what to change, not the bins (``workers = 100000`` leaves each a few
+    hundred kB): raise naming the workers setting."""
+    if worker.source != EMBEDDED_DEFAULT_SOURCE:
+        return
+    need = worker_bytes(peak, worker.threads)
+    if need > default_worker_memory(1, machine_bytes):
+        return  # not even one worker fits: the spec's size is the problem
+    total = machine_memory() if machine_bytes is None else machine_bytes
+    fitting = max(1, int(total // need))  # each of N workers has total // N bytes
+    while fitting > 1 and default_worker_memory(fitting, total) < need:
+        fitting -= 1  # (the floor division may leave a byte short)
+    source = settings.sources.get("workers", "default")
+    path = spec.source or "<string>"
+    key = source if source.startswith("--") else "cluster.workers"
+    raise SpecError(
+        path,
+        key,
+        f"{settings.workers} workers share this machine's memory, "
+        f"{_gib(worker.limit_bytes or 0)} each; a {kind} task needs about {_gib(peak)}"
+        + (f" x {worker.threads} threads" if worker.threads > 1 else "")
+        + f" besides the worker's own {_gib(WORKER_BASELINE_BYTES)}; at most {fitting} workers fit",
+    )
