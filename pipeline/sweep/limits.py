@@ -28,7 +28,6 @@ from pipeline.sweep.task_memory import (
     WORKER_BASELINE_BYTES,
     WorkerMemory,
     default_worker_memory,
-    machine_memory,
     task_memory,
     worker_bytes,
     worker_memory,
@@ -133,7 +132,7 @@ def _check_worker_count(
     need = worker_bytes(peak, worker.threads)
     if need > default_worker_memory(1, machine_bytes):
         return  # not even one worker fits: the spec's size is the problem
-    total = machine_memory() if machine_bytes is None else machine_bytes
+    total = default_worker_memory(1, machine_bytes)  # the machine's memory
     fitting = max(1, int(total // need))  # each of N workers has total // N bytes
     while fitting > 1 and default_worker_memory(fitting, total) < need:
         fitting -= 1  # (the floor division may leave a byte short)

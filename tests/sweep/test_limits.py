@@ -217,5 +217,10 @@ def test_the_default_limit_is_the_machine_split_between_workers(
         f"5 workers sharing {4 * need / 1e9:.3g} GB"
     )
     limits.check_limits(spec, local(workers=4))
-    with pytest.raises(SpecError, match="per worker of the embedded cluster's default"):
+    # one worker would fit: the number of workers is what to change (issue 33: not the bins)
+    with pytest.raises(SpecError, match=r"--workers: 5 workers share .* at most 4 workers fit$"):
         limits.check_limits(spec, local(workers=5))
+    # not even one worker fits: the spec's size is what to change
+    monkeypatch.setattr(task_memory, "machine_memory", lambda: need - 1)
+    with pytest.raises(SpecError, match="per worker of the embedded cluster's default"):
+        limits.check_limits(spec, local(workers=1))
