@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 import os
+import stat
 import tomllib
 from typing import Any
 
@@ -28,6 +29,13 @@ from pipeline.model.thresholds import ThresholdVariant
 from pipeline.sweep.cluster_settings import BACKENDS, SPEC_KEYS, setting
 from pipeline.sweep.cluster_values import ADAPT_LOWEST_MIN, adapt_lowest_max
 from pipeline.sweep.spec.checks import Checks, describe, format_list, join_key
+from pipeline.sweep.spec.prescan import (
+    MAX_KEY_CHARS,
+    MAX_KEY_PARTS,
+    MAX_KEYS,
+    TomlShapeError,
+    check_toml_shape,
+)
 from pipeline.sweep.spec.types import (
     BUILTIN_THRESHOLD_VARIANTS,
     DEFAULT_BINS,
@@ -88,19 +96,62 @@ _NEBULA_KEYS = (
 _RESTRICT_KEYS = ("when", "only")
 
 
+#: The largest spec file read (1 MiB): a spec is a few kB; the bound keeps a mistaken
+#: argument (a data file, a log) from being read whole into memory (docs/spec.md#limits).
+MAX_SPEC_BYTES = 1 << 20
+
+
 def load_spec(path: str | os.PathLike[str]) -> SweepSpec:
-    """Read and validate a sweep spec file; errors are :class:`SpecError` naming ``path``."""
+    """Read and validate a sweep spec file; errors are :class:`SpecError` naming ``path``.
+
+    Only a regular file of at most :data:`MAX_SPEC_BYTES` is read: a FIFO, a device such as
+    ``/dev/zero`` or a directory is refused before anything is read from it.
+    """
     p = os.fspath(path)
     try:
-        with open(p, "rb") as fh:
-            raw = fh.read()
+        # O_NONBLOCK: opening a FIFO would otherwise wait for a writer, for ever
+        fd = os.open(p, os.O_RDONLY | os.O_NONBLOCK)
     except OSError as exc:
         raise SpecError(p, "<file>", f"cannot read file: {exc.strerror or exc}") from None
+    except ValueError:  # a NUL in the path: no file system has such a name
+        raise SpecError(p, "<file>", "a path cannot contain a NUL character") from None
+    try:
+        info = os.fstat(fd)
+        if not stat.S_ISREG(info.st_mode):
+            raise SpecError(p, "<file>", f"not a regular file ({_file_kind(info.st_mode)})")
+        if info.st_size > MAX_SPEC_BYTES:
+            raise SpecError(
+                p,
+                "<file>",
+                f"{info.st_size} bytes; a spec file is at most {MAX_SPEC_BYTES} bytes (1 MiB)",
+            )
+        os.set_blocking(fd, True)
+        with os.fdopen(fd, "rb") as fh:
+            fd = -1  # closed with fh
+            raw = fh.read(MAX_SPEC_BYTES + 1)  # a file that grew since: still bounded
+    except OSError as exc:
+        raise SpecError(p, "<file>", f"cannot read file: {exc.strerror or exc}") from None
+    finally:
+        if fd >= 0:
+            os.close(fd)
+    if len(raw) > MAX_SPEC_BYTES:
+        raise SpecError(p, "<file>", f"a spec file is at most {MAX_SPEC_BYTES} bytes (1 MiB)")
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as exc:
         raise SpecError(p, "<toml>", f"file is not valid UTF-8: {exc}") from None
     return parse_spec(text, path=p)
+
+
+def _file_kind(mode: int) -> str:
+    kinds = (
+        (stat.S_ISDIR, "a directory"),
+        (stat.S_ISFIFO, "a FIFO"),
+        (stat.S_ISCHR, "a character device"),
+        (stat.S_ISBLK, "a block device"),
+        (stat.S_ISSOCK, "a socket"),
+    )
+    return next((name for test, name in kinds if test(mode)), "not a plain file")
 
 
 def parse_spec(text: str, path: str = "<string>") -> SweepSpec:
@@ -110,6 +161,16 @@ def parse_spec(text: str, path: str = "<string>") -> SweepSpec:
     default ``"<string>"``).
     """
     path = str(path)
+    try:
+        # bounds first: tomllib's time grows with the square of a dotted key's parts
+        check_toml_shape(text)
+    except TomlShapeError as exc:
+        raise SpecError(
+            path,
+            "<toml>",
+            f"{exc}; a spec's keys are at most {MAX_KEY_PARTS} dotted parts and "
+            f"{MAX_KEY_CHARS} characters, {MAX_KEYS} in all (docs/spec.md#limits)",
+        ) from None
     try:
         doc = tomllib.loads(text)
     except (ValueError, RecursionError) as exc:  # TOMLDecodeError is a ValueError
