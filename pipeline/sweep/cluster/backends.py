@@ -4,7 +4,9 @@ stops everything it started on exit."""
 
 from __future__ import annotations
 
+import contextlib
 import logging
+import os
 import signal
 import socket
 import subprocess
@@ -12,7 +14,7 @@ import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -206,11 +208,18 @@ def slurm_session(
 
     The scheduler listens on ``interface`` when given, else on this host's address; its
     dashboard on 127.0.0.1. TLS is always on (see :func:`slurm_security`).
+
+    A job that cannot be submitted (``sbatch`` refuses it, or is missing) ends the session with
+    one line quoting ``sbatch`` (:class:`ClusterError`; a missing ``sbatch``:
+    :class:`SchedulerUnreachableError`), as does no job submitted within ``connect_timeout``.
+    Directories made for the jobs are removed again when nothing was written into them.
     """
     from dask_jobqueue import SLURMCluster
     from distributed import Client
 
     log_directory, temp_dir = job_directories(store_dir, name, settings)
+    # what this session creates, deepest first: removed again at exit while still empty
+    made = _missing_directories(Path(log_directory))
     made_temp_dir = not temp_dir.exists()
     temp_dir.mkdir(mode=0o700, parents=True, exist_ok=True)
     scheduler_options: dict[str, Any] = {"dashboard_address": "127.0.0.1:0"}
@@ -218,10 +227,13 @@ def slurm_session(
         scheduler_options["host"] = socket.gethostbyname(socket.gethostname())
     kwargs = slurm_job_kwargs(settings, log_directory)
     quiet = logging.INFO if log.isEnabledFor(logging.INFO) else logging.ERROR
-    with _terminate_raises_keyboard_interrupt():
+    submissions = _Submissions(settings.connect_timeout)
+    with _terminate_raises_keyboard_interrupt() as termination, _submission_tracebacks_silenced():
+        termination.on_signal.append(submissions.abort)
         cluster = None
         try:
             cluster = SLURMCluster(
+                job_cls=submissions.job_class(),
                 job_name=f"cascade-{name}",
                 security=slurm_security(settings),
                 shared_temp_directory=str(temp_dir),
@@ -242,13 +254,27 @@ def slurm_session(
                 def job_ids() -> list[str]:
                     return [str(j.job_id) for j in cluster.workers.values() if j.job_id]
 
-                with Client(cluster) as client:
-                    session = Session(client, job_ids=job_ids)
-                    _wait_for_first_worker(session, log_directory, emit)
-                    try:
-                        yield session
-                    finally:
-                        log.info("cancelling worker jobs %s", ", ".join(job_ids()))
+                try:
+                    with Client(cluster) as client:
+                        termination.check()
+                        session = Session(client, job_ids=job_ids)
+                        _wait_for_first_worker(
+                            session,
+                            log_directory,
+                            emit,
+                            submissions,
+                            settings.connect_timeout,
+                            termination.check,
+                        )
+                        termination.stop_deferring()
+                        try:
+                            yield session
+                        finally:
+                            log.info("cancelling worker jobs %s", ", ".join(job_ids()))
+                except BaseException:
+                    # before the cluster closes: its close waits for submissions under way
+                    submissions.abort()
+                    raise
         finally:
             # dask-jobqueue keeps the workers' copies of temporary keys as open temporary
             # files on the cluster object; close (and so delete) them before the directory.
@@ -257,15 +283,173 @@ def slurm_session(
                     value.close()
             if made_temp_dir:
                 _remove_tree(temp_dir)
+            _remove_empty(made)
 
 
-def _wait_for_first_worker(session: Session, log_directory: str, emit: Progress | None) -> None:
-    """Block until a worker connects (a queue may hold jobs for hours: no timeout), reporting
-    the job counts; fail when every job has ended without a worker connecting."""
+class JobSubmissionError(ClusterError):
+    """``sbatch`` refused a worker job (a partition that does not exist, a request no node
+    can meet): a setting the user changes, one line."""
+
+
+class _SubmissionFailedError(RuntimeError):
+    """Raised in dask-jobqueue's job start after the failure is recorded: the tracebacks
+    Dask's event loop would log for it are dropped (:func:`_submission_tracebacks_silenced`)."""
+
+
+@dataclass
+class _Submissions:
+    """What became of the worker jobs' submissions: the first failure's one-line text, and
+    whether it was the environment's (``sbatch`` missing or not answering) rather than a
+    refusal. ``timeout_s`` bounds each ``sbatch`` call (``--connect-timeout``)."""
+
+    timeout_s: float
+    failure: str | None = None
+    environment: bool = False
+    _running: set[int] = field(default_factory=set)  # process groups of sbatch calls under way
+
+    def abort(self) -> None:
+        """End the submissions under way (the run is ending on an error or a signal): the
+        cluster's close waits for them, and a hung ``sbatch`` would hold it for
+        ``timeout_s``. A refusal is recorded for any later attempt."""
+        self.record("the run is ending", self.environment)
+        for group in list(self._running):
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(group, signal.SIGKILL)
+
+    def record(self, failure: str, environment: bool) -> _SubmissionFailedError:
+        if self.failure is None:
+            self.failure, self.environment = failure, environment
+        return _SubmissionFailedError(failure)
+
+    async def submit(self, command: list[str]) -> str:
+        """Run the submit command as dask-jobqueue does, but bounded in time: a hung
+        ``sbatch`` (a controller that does not answer) is killed after ``timeout_s``."""
+        import asyncio
+
+        if self.failure is not None:
+            # Dask starts a job again whenever the cluster is awaited (Client(cluster) does):
+            # after one failure the run is ending, so no second sbatch is tried (or waited for)
+            raise _SubmissionFailedError(self.failure)
+        try:
+            # its own process group: a timeout kills whatever it started too, which would
+            # otherwise hold its pipes open (and this wait) after it is gone
+            proc = await asyncio.create_subprocess_exec(
+                *command,
+                stdout=asyncio.subprocess.PIPE,
+                stderr=asyncio.subprocess.PIPE,
+                start_new_session=True,
+            )
+        except OSError as err:  # not on the PATH, not executable
+            raise self.record(f"cannot run {command[0]}: {err.strerror or err}", True) from None
+        self._running.add(proc.pid)
+        try:
+            out, stderr = await asyncio.wait_for(proc.communicate(), self.timeout_s)
+        except TimeoutError:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(proc.pid, signal.SIGKILL)
+            await proc.wait()
+            raise self.record(
+                f"{command[0]} did not answer within {self.timeout_s:g}s (--connect-timeout)",
+                True,
+            ) from None
+        finally:
+            self._running.discard(proc.pid)
+        if proc.returncode != 0:
+            lines = [ln.strip() for ln in stderr.decode(errors="replace").splitlines()]
+            said = "; ".join(ln for ln in lines if ln) or f"exit status {proc.returncode}"
+            raise self.record(said, False)
+        return out.decode(errors="replace")
+
+    def job_class(self) -> Any:
+        """The job class for ``SLURMCluster(job_cls=...)`` (typed Any: dask-jobqueue annotates
+        that parameter as a job instance, though it takes the class)."""
+        import shlex
+
+        from dask_jobqueue.slurm import SLURMJob
+        from distributed.core import Status
+
+        submissions = self
+
+        class RecordingSLURMJob(SLURMJob):
+            """SLURMJob whose submission is bounded in time and whose failure is recorded
+            for the waiting client."""
+
+            async def _submit_job(self, script_filename: str) -> str:
+                try:
+                    return await submissions.submit(
+                        [*shlex.split(self.submit_command), script_filename]
+                    )
+                except _SubmissionFailedError:
+                    # never started: the cluster's close expects every job it made to have
+                    # ended (closed or failed), and asserts so
+                    self.status = Status.failed
+                    raise
+
+        return RecordingSLURMJob
+
+
+class _DropSubmissionTracebacks(logging.Filter):
+    def filter(self, record: logging.LogRecord) -> bool:
+        exc = record.exc_info[1] if record.exc_info else None
+        return not isinstance(exc, _SubmissionFailedError)
+
+
+@contextmanager
+def _submission_tracebacks_silenced() -> Iterator[None]:
+    """Dask's event loop logs a failed job start as tracebacks (tornado's "Exception in
+    callback", asyncio's "Task exception was never retrieved"); the run reports the failure
+    itself, in one line."""
+    f = _DropSubmissionTracebacks()
+    loggers = [logging.getLogger(n) for n in ("tornado.application", "asyncio")]
+    for logger in loggers:
+        logger.addFilter(f)
+    try:
+        yield
+    finally:
+        for logger in loggers:
+            logger.removeFilter(f)
+
+
+def _missing_directories(path: Path) -> list[Path]:
+    """``path`` and its parents that do not exist yet, deepest first."""
+    made = []
+    for d in (path, *path.parents):
+        if d.exists():
+            break
+        made.append(d)
+    return made
+
+
+def _remove_empty(directories: Sequence[Path]) -> None:
+    """Remove each directory (deepest first) while it is empty: one holding a job's log is
+    kept, and so is every directory above it."""
+    for d in directories:
+        try:
+            d.rmdir()
+        except OSError:
+            break
+
+
+def _wait_for_first_worker(
+    session: Session,
+    log_directory: str,
+    emit: Progress | None,
+    submissions: _Submissions | None = None,
+    submit_timeout_s: float | None = None,
+    interrupted: Callable[[], None] | None = None,
+) -> None:
+    """Block until a worker connects (a queue may hold jobs for hours: no timeout once a job is
+    submitted), reporting the job counts; fail when a submission failed, when no job was
+    submitted within ``submit_timeout_s``, or when every job has ended without a worker;
+    ``interrupted`` is called on every round (it raises to stop the wait)."""
     client = session.client
+    started = time.monotonic()
     ended_since: float | None = None
     last_report = 0.0
     while not client.scheduler_info(n_workers=-1)["workers"]:
+        if interrupted is not None:
+            interrupted()  # raises on a signal received meanwhile
+        _check_submissions(session, submissions, started, submit_timeout_s)
         counts = session.job_counts() or {"pending": 0, "running": 0}
         now = time.monotonic()
         if emit is not None and now - last_report >= JOB_STATUS_INTERVAL_S:
@@ -284,20 +468,67 @@ def _wait_for_first_worker(session: Session, log_directory: str, emit: Progress 
         time.sleep(0.5)
 
 
-@contextmanager
-def _terminate_raises_keyboard_interrupt() -> Iterator[None]:
-    """SIGTERM (scancel of a client job, the walltime) unwinds like Ctrl-C, so the worker jobs
-    are cancelled; Python's default would exit without running any cleanup."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
+def _check_submissions(
+    session: Session,
+    submissions: _Submissions | None,
+    started: float,
+    timeout_s: float | None,
+) -> None:
+    if submissions is None:
         return
+    if submissions.failure is not None:
+        what = f"--cluster slurm: a worker job could not be submitted: {submissions.failure}"
+        if submissions.environment:
+            raise SchedulerUnreachableError(f"{what}; nothing was created")
+        raise JobSubmissionError(f"{what}; nothing was created")
+    submitted = bool(session.job_ids and session.job_ids())
+    if timeout_s is not None and not submitted and time.monotonic() - started > timeout_s:
+        raise SchedulerUnreachableError(
+            f"--cluster slurm: no worker job was submitted within {timeout_s:g}s "
+            "(--connect-timeout); is sbatch answering? nothing was created"
+        )
 
-    def handler(signum: int, frame: object) -> None:
-        raise KeyboardInterrupt
 
-    previous = signal.signal(signal.SIGTERM, handler)
+class _Termination:
+    """SIGTERM (scancel of a client job, the walltime) unwinds like Ctrl-C, so the worker jobs
+    are cancelled; Python's default would exit without running any cleanup.
+
+    While the cluster starts (``deferred``) the signal only calls ``on_signal`` (which ends the
+    submissions under way) and is raised at the next :meth:`check`: a KeyboardInterrupt inside
+    Dask's own start-up leaves its event loop unable to close the cluster.
+    """
+
+    def __init__(self) -> None:
+        self.deferred = True
+        self.received = False
+        self.on_signal: list[Callable[[], None]] = []
+
+    def handler(self, signum: int, frame: object) -> None:
+        self.received = True
+        if not self.deferred:
+            raise KeyboardInterrupt
+        for callback in self.on_signal:
+            callback()
+
+    def check(self) -> None:
+        if self.received:
+            raise KeyboardInterrupt
+
+    def stop_deferring(self) -> None:
+        self.deferred = False
+        self.check()
+
+
+@contextmanager
+def _terminate_raises_keyboard_interrupt() -> Iterator[_Termination]:
+    """Install :class:`_Termination`'s SIGTERM handler (the main thread only can)."""
+    termination = _Termination()
+    if threading.current_thread() is not threading.main_thread():
+        yield termination
+        return
+    previous = signal.signal(signal.SIGTERM, termination.handler)
     try:
-        yield
+        yield termination
     finally:
         signal.signal(signal.SIGTERM, previous)
 
