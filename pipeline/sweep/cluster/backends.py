@@ -266,6 +266,7 @@ def slurm_session(
                             settings.connect_timeout,
                             termination.check,
                         )
+                        submissions.starting = False
                         termination.stop_deferring()
                         try:
                             yield session
@@ -305,19 +306,25 @@ class _Submissions:
     timeout_s: float
     failure: str | None = None
     environment: bool = False
+    #: Until a worker connects, a failure ends the run; afterwards (adaptive scaling, a job
+    #: replaced) it is logged and the next scaling round tries again.
+    starting: bool = True
     _running: set[int] = field(default_factory=set)  # process groups of sbatch calls under way
 
     def abort(self) -> None:
         """End the submissions under way (the run is ending on an error or a signal): the
         cluster's close waits for them, and a hung ``sbatch`` would hold it for
         ``timeout_s``. A refusal is recorded for any later attempt."""
+        self.starting = True  # any later attempt is refused at once (submit)
         self.record("the run is ending", self.environment)
         for group in list(self._running):
             with contextlib.suppress(ProcessLookupError):
                 os.killpg(group, signal.SIGKILL)
 
     def record(self, failure: str, environment: bool) -> _SubmissionFailedError:
-        if self.failure is None:
+        if not self.starting:
+            log.warning("a worker job could not be submitted: %s", failure)
+        elif self.failure is None:
             self.failure, self.environment = failure, environment
         return _SubmissionFailedError(failure)
 
@@ -326,7 +333,7 @@ class _Submissions:
         ``sbatch`` (a controller that does not answer) is killed after ``timeout_s``."""
         import asyncio
 
-        if self.failure is not None:
+        if self.starting and self.failure is not None:
             # Dask starts a job again whenever the cluster is awaited (Client(cluster) does):
             # after one failure the run is ending, so no second sbatch is tried (or waited for)
             raise _SubmissionFailedError(self.failure)
