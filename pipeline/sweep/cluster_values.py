@@ -140,10 +140,6 @@ def file_path(value: Any) -> str:
     return os.path.expanduser(str(value))
 
 
-def text(value: Any) -> str:
-    return str(value)
-
-
 # ---------------------------------------------------------------- values that reach a job script
 #
 # The SLURM settings are written into batch scripts: the #SBATCH lines of each worker job
