@@ -41,51 +41,68 @@ def add_parsers(sub: Subcommands) -> None:
     t.add_argument(
         "--hostnames", default="localhost,127.0.0.1", help="comma-separated subjectAltNames"
     )
-    t.add_argument("--days", type=int, default=365, help="validity (default 365)")
+    t.add_argument(
+        "--days",
+        type=_days_argument,
+        default=365,
+        help="validity in days, 1 to 36500 (default 365)",
+    )
     t.set_defaults(func=cmd_tls_certs)
 
 
 def cmd_sbatch(args: argparse.Namespace) -> int:
     """Print the batch script of ``args.spec`` with the resolved SLURM settings."""
     from pipeline.sweep.cluster import ClusterError, render_sbatch, resolve_settings
-    from pipeline.sweep.cluster_settings import passed_on_arguments
+    from pipeline.sweep.cluster_settings import job_directories, passed_on_arguments
     from pipeline.sweep.spec import load_spec
 
     spec = load_spec(args.spec)
     flags = {**_cluster_flags(args), "backend": "slurm"}
-    try:
-        settings = resolve_settings(flags, spec.cluster, spec_path=spec.source)
-    except ClusterError as err:
-        return fail(str(err))
     store_dir = Path(args.store).resolve()
     run_args = ["--store", str(store_dir), "--cluster", "slurm"]
     if args.catalog is not None:
         run_args += ["--catalog", str(Path(args.catalog).resolve())]
-    run_args += passed_on_arguments(flags)
-    print(
-        render_sbatch(
+    try:
+        settings = resolve_settings(flags, spec.cluster, spec_path=spec.source)
+        # the run in the job would refuse a store its worker scripts cannot name: refuse now
+        job_directories(store_dir, spec.name, settings)
+        script = render_sbatch(
             str(Path(args.spec).resolve()),
             settings,
-            run_args,
+            run_args + passed_on_arguments(flags),
             name=spec.name,
             store_dir=str(store_dir),
             python=sys.executable,
             workdir=str(Path.cwd()),
-        ),
-        end="",
-    )
+        )
+    except ClusterError as err:
+        return fail(str(err))
+    print(script, end="")
     return 0
 
 
 def cmd_tls_certs(args: argparse.Namespace) -> int:
     """Write the certificates; print each one's role and path."""
-    from pipeline.sweep.cluster.certificates import write_certificates
+    from pipeline.sweep.cluster.certificates import CertificateRequestError, write_certificates
 
-    hosts = [h for h in args.hostnames.split(",") if h.strip()]
     try:
-        files = write_certificates(args.directory, hosts, days=args.days)
+        files = write_certificates(args.directory, args.hostnames.split(","), days=args.days)
+    except CertificateRequestError as err:  # checked before any file is written
+        return fail(str(err))
     except OSError as err:  # FileExistsError included: nothing is overwritten
         return fail(str(err))
     for role, path in files.items():
         print(f"{role:<14} {path}")
     return 0
+
+
+def _days_argument(text: str) -> int:
+    from pipeline.sweep.cluster.certificates import CertificateRequestError, check_days
+
+    try:
+        return check_days(int(text))
+    except ValueError as err:  # CertificateRequestError is one
+        reason = err.reason if isinstance(err, CertificateRequestError) else None
+        raise argparse.ArgumentTypeError(
+            reason or f"not a whole number of days: {text!r}"
+        ) from None

@@ -26,6 +26,26 @@ def _is_damaged_run_error(err: BaseException) -> bool:
     return checksums is not None and isinstance(err, checksums.DamagedRunError)
 
 
+#: The status of a process whose output pipe closed: what a shell reports for a tool that
+#: SIGPIPE ended (128 + 13), as `yes | head -1` shows.
+EXIT_PIPE_CLOSED = 141
+
+
+def _reader_gone() -> int:
+    """Stop quietly, as Unix tools do when the reader of their output exits: no message (the
+    reader chose to stop reading), and nothing more is written into the closed pipe."""
+    import os
+
+    try:
+        # what is still buffered cannot be written: send it, and any later write, to /dev/null
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    except (OSError, ValueError):  # stdout is not a file descriptor (in-process tests)
+        pass
+    return EXIT_PIPE_CLOSED
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run ``cascade`` with ``argv`` (default: ``sys.argv[1:]``); return the exit status."""
     parser = build_parser()
@@ -36,10 +56,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     for handler in logging.getLogger().handlers:
         handler.setLevel(level)
     if getattr(args, "store", None) is not None:
+        # no file system takes a NUL in a path: Python raises ValueError, not OSError, for it
+        if "\x00" in str(args.store):
+            return fail(f"--store {str(args.store)!r}: a path cannot contain a NUL character")
         args.store = Path(args.store)
     try:
         status: int = args.func(args)
+        # a reader that went away (`cascade validate ... | head -1`) is found here, not while
+        # Python shuts down, where it would print a warning and change the status
+        sys.stdout.flush()
         return status
+    except BrokenPipeError:
+        return _reader_gone()
     except Exception as err:
         if _is_spec_error(err):
             return fail(str(err))

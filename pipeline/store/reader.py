@@ -94,9 +94,14 @@ def open_reader(
     """
     text = str(name_or_path)
     path = Path(text)
-    if path.is_dir() and (path / "zarr.json").exists():
+    try:
+        is_store = path.is_dir() and (path / "zarr.json").exists()
+        exists = path.exists()
+    except OSError:  # too long for a file name: no store there, perhaps a catalog name
+        is_store = exists = False
+    if is_store:
         store = path
-    elif path.exists():
+    elif exists:
         raise RunReadError(f"{text}: not a run store (no zarr.json)")
     else:
         try:
@@ -121,7 +126,8 @@ def _no_such_run(text: str, catalog_dir: str | os.PathLike[str] | None) -> str:
     stem is compared)."""
     name = Path(text).name.removesuffix(".zarr") or text
     where = catalog.unknown_run_text(name, catalog_dir)
-    return f"{text}: no run store at that path and no run of that name in {where}"
+    shown = text if len(text) <= 200 else f"{text[:60]}... ({len(text)} characters)"
+    return f"{shown}: no run store at that path and no run of that name in {where}"
 
 
 class RunReader:
