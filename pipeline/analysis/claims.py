@@ -326,7 +326,9 @@ def claim_c14(runs: Runs) -> ClaimResult:
     # crossing, i.e. nothing forms at the small St_L.
     N = np.arange(1, max(reader.levels) + 1, dtype=np.float64)
     a = reader.region.a_cm
-    phi2 = thresholds.ram_pressure_threshold(N, 1e-4, 1.0, 1.0, a, 1.0)
+    phi2 = thresholds.ram_pressure_threshold(
+        N, 1e-4, 1.0, 1.0, a, 1.0, params=reader.model_parameters
+    )
     st_small = [s for s in reader.St_L if s <= 0.0025]
     n_small = 0
     if st_small and "nominal" in reader.axes["threshold"]:

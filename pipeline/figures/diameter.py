@@ -32,7 +32,7 @@ from pipeline.figures._common import (
 )
 from pipeline.model import imf, multipliers, nebula, thresholds
 from pipeline.model.constants import KM
-from pipeline.model.parameters import DEFAULT_PARAMETERS, ModelParameters
+from pipeline.model.parameters import ModelParameters
 from pipeline.store.reader import Combination
 from pipeline.store.vocabulary import LEVEL_DIM, LOG10_C_DIM
 
@@ -45,10 +45,9 @@ DECADES = 10
 MAX_BINS = 400
 
 
-def diameter_km(
-    Phi: np.ndarray, rho_g: float, l_cm: np.ndarray, rho_s: float = DEFAULT_PARAMETERS.rho_s
-) -> np.ndarray:
-    """Planetesimal diameter [km] of a clump of mass loading ``Phi`` and size ``l_cm``."""
+def diameter_km(Phi: np.ndarray, rho_g: float, l_cm: np.ndarray, rho_s: float) -> np.ndarray:
+    """Planetesimal diameter [km] of a clump of mass loading ``Phi`` and size ``l_cm``, of bulk
+    density ``rho_s`` [g cm^-3] (the run's ``ModelParameters.rho_s``)."""
     return np.asarray(imf.planetesimal_diameter(imf.clump_mass(Phi, rho_g, l_cm), rho_s) / KM)
 
 
@@ -61,11 +60,14 @@ def clump_sizes_cm(combination: Combination, N: np.ndarray) -> np.ndarray:
 def bounding_curves(
     combination: Combination,
     N: np.ndarray,
+    *,
+    params: ModelParameters,
     phi_limit: float | None = None,
-    params: ModelParameters = DEFAULT_PARAMETERS,
 ) -> dict[str, np.ndarray]:
     """``l`` [km] and the three diameters [km] of the module docstring at levels ``N``, with the
-    run's model parameters (We*, rho_s; ``phi_limit`` defaults to ``params.phi_limit``)."""
+    run's model parameters ``params`` (We*, threshold_location, rho_s; required, so no figure
+    draws a run with another run's parameters; ``phi_limit`` defaults to
+    ``params.phi_limit``)."""
     if phi_limit is None:
         phi_limit = params.phi_limit
     rho_s = params.rho_s
@@ -88,8 +90,8 @@ def diameter_scale_figure(
     marginals: xr.DataArray,
     combination: Combination,
     *,
+    params: ModelParameters,
     phi_limit: float | None = None,
-    params: ModelParameters = DEFAULT_PARAMETERS,
     peak: tuple[float, float] | None = None,
     ax: Axes | None = None,
     decades: int = DECADES,
@@ -119,7 +121,7 @@ def diameter_scale_figure(
     width *= n_bins / c.size
     if phi_limit is None:
         phi_limit = params.phi_limit
-    curves = bounding_curves(combination, N, phi_limit, params)
+    curves = bounding_curves(combination, N, params=params, phi_limit=phi_limit)
     a = combination.region.a_cm
     rho_g = float(nebula.gas_density(a, combination.F_rho))
     mean_phi = float(

@@ -23,6 +23,7 @@ from pipeline.figures._common import (
 )
 from pipeline.model import nebula, thresholds
 from pipeline.model.constants import KM
+from pipeline.model.parameters import ModelParameters
 from pipeline.store.reader import Combination
 from pipeline.store.vocabulary import LEVEL_DIM, LOG10_C_DIM, LOG10_S_DIM, ST_L_DIM
 
@@ -35,15 +36,22 @@ GID_PHI_1, GID_PHI_2, GID_S_MIN = "threshold-Phi_1", "threshold-Phi_2", "thresho
 GID_REGION = "forming-region"
 
 
-def threshold_values(combination: Combination, N: int) -> dict[str, float]:
+def threshold_values(
+    combination: Combination, N: int, *, params: ModelParameters
+) -> dict[str, float]:
     """``<Phi>``, ``Phi_1/S``, ``Phi_2`` and ``S_min`` of one combination at level ``N``
-    (docs/model.md#nebula, #thresholds), evaluated at the region's distance."""
+    (docs/model.md#nebula, #thresholds), evaluated at the region's distance with the run's model
+    parameters ``params`` (We*, phi1_factor, threshold_location:
+    :attr:`pipeline.store.reader.RunReader.model_parameters`). Required: a default would draw
+    another run's thresholds for a run with a ``[model]`` table."""
     c = combination
     a = c.region.a_cm
+    phi1_over_S = thresholds.rotation_threshold_coefficient(N, c.F_rho, a, c.f_1, params=params)
+    phi2 = thresholds.ram_pressure_threshold(N, c.alpha, c.F_rho, c.F_beta, a, c.f_2, params=params)
     return {
         "mean_phi": float(nebula.mean_mass_loading(c.St_L, c.alpha, c.A_ratio)),
-        "phi1_over_S": float(thresholds.rotation_threshold_coefficient(N, c.F_rho, a, c.f_1)),
-        "phi2": float(thresholds.ram_pressure_threshold(N, c.alpha, c.F_rho, c.F_beta, a, c.f_2)),
+        "phi1_over_S": float(phi1_over_S),
+        "phi2": float(phi2),
         "s_min": float(thresholds.minimum_enstrophy(N)),
     }
 
@@ -61,6 +69,7 @@ def joint_pdf_figure(
     plane: xr.DataArray,
     combination: Combination,
     *,
+    params: ModelParameters,
     ax: Axes | None = None,
     decades: int = DECADES,
 ) -> Figure:
@@ -71,6 +80,8 @@ def joint_pdf_figure(
     plane : probability per bin over ``(log10_C, log10_S)`` with scalar coordinates ``St_L``
         and ``N`` (:meth:`pipeline.store.reader.RunReader.probability_plane`).
     combination : the nebula combination whose ``<Phi>`` and thresholds are drawn.
+    params : the run's model parameters (:attr:`pipeline.store.reader.RunReader.model_parameters`),
+        which the thresholds depend on (:func:`threshold_values`).
     ax : draw into this axes instead of a new figure.
     decades : how many decades below the maximum density are contoured.
     """
@@ -94,7 +105,7 @@ def joint_pdf_figure(
     grid_c = (c[0] - width_c / 2, c[-1] + width_c / 2)
     grid_s = (s[0] - width_s / 2, s[-1] + width_s / 2)
     c, s = c_coarse, s_coarse
-    th = threshold_values(combination, N)
+    th = threshold_values(combination, N, params=params)
     log_phi = np.log10(th["mean_phi"]) + c  # log10 Phi of each C row
     density = log10_or_nan(P / area)  # per decade^2
     top = np.nanmax(density) if np.isfinite(density).any() else np.nan

@@ -327,7 +327,7 @@ def _single_combination(
             notes.append("level: the middle level (this combination forms nothing)")
         chosen["level"] = level
     plane = reader.probability_plane(combination.St_L, level)
-    fig = joint_pdf_figure(plane, combination)
+    fig = joint_pdf_figure(plane, combination, params=reader.model_parameters)
     return Drawn(fig, kind, chosen, notes)
 
 

@@ -23,11 +23,12 @@ def test_diameter_of_a_clump_by_hand() -> None:
 
 def test_diameter_scales_with_size_and_the_cube_root_of_mass_loading() -> None:
     l_cm = np.array([1e5, 1e6, 1e7])
-    D = diameter_km(np.full(3, 8.0), 1e-9, l_cm)
+    rho_s = DEFAULT_PARAMETERS.rho_s
+    D = diameter_km(np.full(3, 8.0), 1e-9, l_cm, rho_s)
     np.testing.assert_allclose(D[1:] / D[:-1], 10.0, rtol=1e-12)  # D proportional to l
-    loaded = diameter_km(np.full(3, 64.0), 1e-9, l_cm)
+    loaded = diameter_km(np.full(3, 64.0), 1e-9, l_cm, rho_s)
     np.testing.assert_allclose(loaded / D, 2.0, rtol=1e-12)  # (64 / 8)^(1/3)
-    denser = diameter_km(np.full(3, 8.0), 1e-9, l_cm, rho_s=8 * DEFAULT_PARAMETERS.rho_s)
+    denser = diameter_km(np.full(3, 8.0), 1e-9, l_cm, rho_s=8 * rho_s)
     np.testing.assert_allclose(D / denser, 2.0, rtol=1e-12)  # rho_s^(-1/3)
 
 

@@ -145,7 +145,9 @@ def test_thresholds_are_those_of_the_joint_pdf_figure_at_the_peak_level(run):
     p = data.points
     for k in range(0, len(p["combo"]), 3):
         sel = {d: (p[d][k] if d != "threshold" else p["threshold"][k]) for d in SELECTOR_DIMS}
-        th = threshold_values(reader.combination(**sel), int(p["N_peak"][k]))
+        th = threshold_values(
+            reader.combination(**sel), int(p["N_peak"][k]), params=reader.model_parameters
+        )
         assert 10 ** p["log10_mean_phi"][k] == pytest.approx(th["mean_phi"], rel=1e-12)
         assert 10 ** p["log10_phi1_over_S"][k] == pytest.approx(th["phi1_over_S"], rel=1e-12)
         assert 10 ** p["log10_phi2"][k] == pytest.approx(th["phi2"], rel=1e-12)

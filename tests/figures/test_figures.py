@@ -50,7 +50,7 @@ def test_joint_pdf_thresholds_sit_where_the_model_puts_them(figure_runs, method)
     reader = open_reader(figure_runs[method])
     c = forming_combination(reader, threshold="relaxed")
     N = 9
-    fig = joint_pdf_figure(reader.probability_plane(c.St_L, N), c)
+    fig = joint_pdf_figure(reader.probability_plane(c.St_L, N), c, params=reader.model_parameters)
     a = INNER.a_cm
     phi2 = float(thresholds.ram_pressure_threshold(N, c.alpha, c.F_rho, c.F_beta, a, 1 / 3))
     s_min = float(thresholds.minimum_enstrophy(N))
@@ -78,7 +78,7 @@ def test_joint_pdf_contours_follow_phi_equals_C_mean_phi(figure_runs):
     reader = open_reader(figure_runs["exact"])
     c = forming_combination(reader)
     plane = reader.probability_plane(c.St_L, 6)
-    fig = joint_pdf_figure(plane, c)
+    fig = joint_pdf_figure(plane, c, params=reader.model_parameters)
     contour = next(a for a in fig.axes[0].get_children() if hasattr(a, "levels"))
     # the densest contour band encloses the most probable bin, at Phi = <Phi> C
     mean_phi = float(nebula.mean_mass_loading(c.St_L, c.alpha, c.A_ratio))
@@ -331,7 +331,7 @@ def test_diameter_curves_and_contours(figure_runs, method):
     reader = open_reader(figure_runs[method])
     c = forming_combination(reader)
     marginals = reader.c_marginals(c.St_L)
-    fig = diameter_scale_figure(marginals, c, peak=(1e5, 100.0))
+    fig = diameter_scale_figure(marginals, c, params=reader.model_parameters, peak=(1e5, 100.0))
     N = np.arange(1, 13, dtype=float)
     a = INNER.a_cm
     L = float(nebula.largest_eddy_scale(a, c.alpha))
