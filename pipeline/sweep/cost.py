@@ -76,8 +76,9 @@ def estimate_cost(
     if c.method == "montecarlo":
         prune = c.levels if c.prune_level is None else c.prune_level
         cascade_s = samples / mc_samples_per_core_s(prune)
-        # float32 probability, float64 off_grid_probability and stored_mass per level
-        cube_bytes = n_st * c.levels * plane * 4 + n_st * c.levels * 8 * 2 * 5  # counts + n, flows
+        # uint64 counts per bin (8 B: the upper bound must not assume a narrower dtype), and per
+        # level the uint64 n_samples, under/overflow and off-grid counts
+        cube_bytes = n_st * c.levels * plane * 8 + n_st * c.levels * 8 * 2 * 5
     else:
         per_bin_level = EXACT_CORE_S_PER_BIN_LEVEL + EXACT_WRITE_CORE_S_PER_BIN_LEVEL
         cascade_s = n_st * c.levels * plane * per_bin_level

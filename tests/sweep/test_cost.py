@@ -30,6 +30,27 @@ def test_samples_match_the_sampler_and_scale_with_cascades() -> None:
     assert single.store_bytes_expected is None  # Monte-Carlo: only the bound
 
 
+def test_monte_carlo_bound_holds_the_counts_at_their_stored_dtype(tmp_path: Path) -> None:
+    # The counts are uint64 (8 B/bin): a bound at 4 B/bin was half the cube. The dtype is read
+    # from the cube template itself, so a change of it breaks this test, not the bound.
+    import xarray as xr
+
+    from pipeline.model.grid import BinGrid
+    from pipeline.store.cube import create_cube
+
+    spec = parse_spec(small_spec_text(levels=12, prune=5, cascades=40))
+    c = spec.cascade
+    grid = BinGrid(bins=c.bins, log10_min=c.log10_range[0], log10_max=c.log10_range[1])
+    create_cube(tmp_path / "cube.zarr", "montecarlo", c.St_L, list(range(1, c.levels + 1)), grid)
+    counts = xr.open_zarr(tmp_path / "cube.zarr", group="cascade", consolidated=False)["counts"]
+    assert counts.shape == (len(c.St_L), c.levels, c.bins, c.bins)
+    est = cost.estimate_cost(spec)
+    imf_bytes = est.store_bytes_max - counts.nbytes
+    assert imf_bytes > 0
+    # the cube beyond the counts is small: the per-level bookkeeping
+    assert est.store_bytes_max < counts.nbytes * 2
+
+
 def test_paper_inner_estimate_matches_its_reference_store_size() -> None:
     est = cost.estimate_cost(load_spec(ROOT / "sweeps" / "paper-inner.toml"))
     assert est.samples == 0 and est.largest_task == "exact"
