@@ -4,6 +4,7 @@ results on stdout."""
 from __future__ import annotations
 
 import argparse
+import logging
 import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -13,14 +14,14 @@ from pipeline.cli.cluster_options import (
     _check_resources,
     _cluster_flags,
 )
-from pipeline.cli.errors import EXIT_ENVIRONMENT, fail
+from pipeline.cli.errors import EXIT_ENVIRONMENT, describe_os_error, fail
 from pipeline.cli.progress import ProgressPrinter
 from pipeline.cli.sigterm import SigtermGuard, Terminated
 from pipeline.cli.summaries import error_bar_line, forming_summary_lines
 from pipeline.sweep.cluster_settings import FLAG_ORDER, LOCAL_FLAG_SETTINGS
 
 if TYPE_CHECKING:
-    from pipeline.cli.parser import Subcommands
+    from pipeline.cli.subcommands import Subcommands
 
 
 def add_parser(sub: Subcommands) -> None:
@@ -73,6 +74,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     from pipeline.sweep.cluster import ClusterError, SchedulerUnreachableError
     from pipeline.sweep.runner import run_sweep
     from pipeline.sweep.spec import load_spec
+    from pipeline.sweep.tasks import TaskFailedError
 
     spec = load_spec(args.spec)
     _check_resources(spec, args)
@@ -91,6 +93,19 @@ def cmd_run(args: argparse.Namespace) -> int:
             allow_mixed_versions=args.allow_mixed_versions,
             reuse_cube=not args.no_reuse,
         )
+    except TaskFailedError as err:
+        # a full disk or a store refused on a worker: one line naming the task, as on the
+        # client; anything else is a bug, whose traceback ends in the task's name
+        cause = err.error
+        if isinstance(cause, OSError):
+            if not cause.filename:
+                cause.filename = str(store_dir / f"{spec.name}.zarr")
+            if args.verbose:
+                logging.getLogger("pipeline").error("task failed", exc_info=err)
+            return fail(f"task {err.label}: {describe_os_error(cause)}", EXIT_ENVIRONMENT)
+        if isinstance(cause, (RunStoreError, CatalogError)):
+            return fail(f"task {err.label}: {cause}")
+        raise
     except SchedulerUnreachableError as err:  # the environment's failure, not the user's
         return fail(str(err), EXIT_ENVIRONMENT)
     except (RunStoreError, CatalogError, ClusterError) as err:

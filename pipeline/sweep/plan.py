@@ -231,6 +231,15 @@ class EvaluateTask:
 Task = ShardTask | ReduceTask | ExactTask | CopyCubeTask | EvaluateTask
 
 
+def task_label(task: Task) -> str:
+    """How a message names ``task``: its stage and its key in the spec's terms (the ``St_L``
+    value, not its position), e.g. ``shard (St_L=0.04, shard 3)``, ``evaluate (St_L=0.01)``."""
+    if isinstance(task, ShardTask):
+        return f"shard (St_L={task.St_L:g}, shard {task.key.shard_index})"
+    kind = task.name.split("-", 1)[0]  # reduce, exact, copy, evaluate
+    return f"{kind} (St_L={task.St_L:g})"
+
+
 @dataclass(frozen=True)
 class Plan:
     """The full, deterministic work list of a sweep, in dependency order."""

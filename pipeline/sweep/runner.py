@@ -48,9 +48,17 @@ from pipeline.sweep.events import (
     current_stage,
     stage_eta,
 )
-from pipeline.sweep.plan import Plan, ShardTask, StoreRegion, Task, make_plan, reuse_cube_regions
+from pipeline.sweep.plan import (
+    Plan,
+    ShardTask,
+    StoreRegion,
+    Task,
+    make_plan,
+    reuse_cube_regions,
+    task_label,
+)
 from pipeline.sweep.spec import SweepSpec
-from pipeline.sweep.tasks import TaskOutcome, execute
+from pipeline.sweep.tasks import TaskFailedError, TaskOutcome, execute
 from pipeline.sweep.warmup import KernelWarmup
 from pipeline.sweep.workspace import (
     Workspace,
@@ -483,7 +491,11 @@ def _execute(
     first_done: dict[str, float] = {}
     for fut in as_completed(list(futures.values())):
         task = tasks_by_key[fut.key]
-        outcome: TaskOutcome = fut.result()  # re-raises a task's error here, with its traceback
+        try:
+            outcome: TaskOutcome = fut.result()
+        except Exception as err:
+            # Dask re-raises the worker's error without saying which task raised it
+            raise TaskFailedError(task_label(task), str(fut.key), err) from err
         now = time.perf_counter() - t0
         first_done.setdefault(task.stage, now)
         done = done.plus_one(task.stage)

@@ -47,6 +47,21 @@ class TaskOutcome:
     evaluation: StokesEvaluation | None = None
 
 
+class TaskFailedError(RuntimeError):
+    """A task of a run failed on a worker (after Dask's retries).
+
+    The message names the task (:func:`pipeline.sweep.plan.task_label`) and its Dask key, then
+    the task's own error; ``error`` (also ``__cause__``) is that error, so a caller can tell a
+    full disk (``OSError``) from a damaged store or a bug.
+    """
+
+    def __init__(self, label: str, key: str, error: BaseException) -> None:
+        super().__init__(f"task {label} [{key}] failed: {type(error).__name__}: {error}")
+        self.label = label
+        self.key = key
+        self.error = error
+
+
 class OrphanedTaskError(RuntimeError):
     """The run this task belongs to is gone (its client no longer holds the store's lock)."""
 
