@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING
 from pipeline.cli.errors import fail
 
 if TYPE_CHECKING:
-    from pipeline.cli.parser import Subcommands
+    from pipeline.cli.subcommands import Subcommands
     from pipeline.store.catalog import CatalogEntry
 
 

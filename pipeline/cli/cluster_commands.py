@@ -12,7 +12,7 @@ from pipeline.cli.cluster_options import _add_cluster_flags, _cluster_flags
 from pipeline.cli.errors import fail
 
 if TYPE_CHECKING:
-    from pipeline.cli.parser import Subcommands
+    from pipeline.cli.subcommands import Subcommands
 
 
 def add_parsers(sub: Subcommands) -> None:

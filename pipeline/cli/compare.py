@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING
 from pipeline.cli.errors import fail
 
 if TYPE_CHECKING:
-    from pipeline.cli.parser import Subcommands
+    from pipeline.cli.subcommands import Subcommands
 
 
 def add_parser(sub: Subcommands) -> None:

@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING
 from pipeline.cli.errors import UsageError
 
 if TYPE_CHECKING:
-    from pipeline.cli.parser import Subcommands
+    from pipeline.cli.subcommands import Subcommands
 
 MAX_CONCENTRATION_BINS = 20000  # the spec's cascade.bins limit; the query's cost grows with it
 

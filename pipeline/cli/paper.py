@@ -12,7 +12,7 @@ from pipeline.cli.errors import UsageError
 from pipeline.cli.progress import ProgressPrinter
 
 if TYPE_CHECKING:
-    from pipeline.cli.parser import Subcommands
+    from pipeline.cli.subcommands import Subcommands
     from pipeline.sweep.spec import SweepSpec
 
 

@@ -7,7 +7,7 @@ from __future__ import annotations
 import argparse
 import re
 from collections.abc import Sequence
-from typing import NoReturn, TypeAlias
+from typing import NoReturn
 
 from pipeline.cli import (
     catalog,
@@ -21,20 +21,7 @@ from pipeline.cli import (
     validate,
     verify,
 )
-from pipeline.cli.errors import EXIT_USAGE
-
-
-class _OneLineParser(argparse.ArgumentParser):
-    """Argument errors as one line (plus a pointer to --help), exit status 2."""
-
-    def error(self, message: str) -> NoReturn:
-        # every error line starts `cascade: error:`, a subcommand's too (its prog is named in
-        # the pointer to its help)
-        self.exit(EXIT_USAGE, f"cascade: error: {message} (see {self.prog} --help)\n")
-
-
-Subcommands: TypeAlias = "argparse._SubParsersAction[_OneLineParser]"
-"""What each command module's ``add_parser`` registers its command in."""
+from pipeline.cli.subcommands import OneLineParser
 
 
 def version_text() -> str:
@@ -85,7 +72,7 @@ def _join_negative_values(argv: Sequence[str]) -> list[str]:
 
 def build_parser() -> argparse.ArgumentParser:
     """The parser of every command; each subparser's ``func`` runs its command."""
-    p = _OneLineParser(
+    p = OneLineParser(
         prog="cascade",
         description="Cascade model of planetesimal formation (Hartlep & Cuzzi 2020) sweeps.",
         epilog="Documentation: docs/README.md (model: docs/model.md; stored variables: "

@@ -9,7 +9,7 @@ from pipeline.cli.errors import fail
 from pipeline.cli.summaries import forming_summary_lines
 
 if TYPE_CHECKING:
-    from pipeline.cli.parser import Subcommands
+    from pipeline.cli.subcommands import Subcommands
 
 
 def add_parser(sub: Subcommands) -> None:

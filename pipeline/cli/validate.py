@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING
 from pipeline.cli.cluster_options import _check_resources
 
 if TYPE_CHECKING:
-    from pipeline.cli.parser import Subcommands
+    from pipeline.cli.subcommands import Subcommands
     from pipeline.model.parameters import ModelParameters
 
 

@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING
 from pipeline.cli.errors import EXIT_ENVIRONMENT, fail
 
 if TYPE_CHECKING:
-    from pipeline.cli.parser import Subcommands
+    from pipeline.cli.subcommands import Subcommands
 
 
 def add_parser(sub: Subcommands) -> None:
