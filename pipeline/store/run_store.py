@@ -17,17 +17,9 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+# The code's provenance lives on the ground floor (pipeline.provenance): import it from there.
+from pipeline import provenance as _provenance
 from pipeline.model.parameters import DEFAULT_PARAMETERS, ModelParameters
-
-# The code's provenance lives on the ground floor (pipeline.provenance); these names are
-# re-exported because the runner, the CLI and the shard bookkeeping reach them through here.
-from pipeline.provenance import LIBRARIES as LIBRARIES
-from pipeline.provenance import code_version as code_version
-from pipeline.provenance import engine_version as engine_version
-from pipeline.provenance import git_revision as git_revision
-from pipeline.provenance import library_versions as library_versions
-from pipeline.provenance import package_version as package_version
-from pipeline.provenance import source_hash as source_hash
 from pipeline.store import zarr_io
 from pipeline.store.vocabulary import SPEC_ATTR, SPEC_HASH_ATTR, ST_L_DIM, STATUS_ATTR
 
@@ -78,7 +70,7 @@ def check_code_version(
     was new and ``allow_mixed``); nothing is written when refusing.
     """
     versions = recorded_code_versions(attrs)
-    current = code_version()
+    current = _provenance.code_version()
     if any(_same_version(v, current) for v in versions):
         return versions
     if not allow_mixed:
@@ -108,10 +100,10 @@ def provenance(
         "name": name,
         SPEC_ATTR: spec_toml,
         SPEC_HASH_ATTR: spec_hash,
-        "package_version": package_version(),
-        "git_revision": git_revision(),
-        "code_versions": json.dumps([code_version()], sort_keys=True),
-        "library_versions": json.dumps(library_versions(), sort_keys=True),
+        "package_version": _provenance.package_version(),
+        "git_revision": _provenance.git_revision(),
+        "code_versions": json.dumps([_provenance.code_version()], sort_keys=True),
+        "library_versions": json.dumps(_provenance.library_versions(), sort_keys=True),
         "seed": -1 if seed is None else int(seed),
         "model_parameters": json.dumps(model.as_dict()),
         "created": utc_now(),

@@ -20,6 +20,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
+from pipeline import provenance
 from pipeline.store import catalog, cube, lock, run_store, vocabulary, zarr_io
 from pipeline.sweep.spec import SweepSpec, parse_spec
 
@@ -50,7 +51,7 @@ def find_cube_source(
     if spec.cascade.method != "exact" or not needed:
         return None
     identity = spec.cube_identity
-    engine = run_store.engine_version()
+    engine = provenance.engine_version()
     best: CubeSource | None = None
     for entry in catalog.list_entries(catalog_dir):
         for run in entry.runs:
@@ -188,7 +189,7 @@ def reevaluate_store(
             say(f"  St_L = {St_L:g} evaluated in {time.perf_counter() - t1:.1f}s")
         root = zarr_io.open_root(store, mode="r+")
         versions = run_store.recorded_code_versions(dict(root.attrs))
-        current = run_store.code_version()
+        current = provenance.code_version()
         if current not in versions:
             versions.append(dict(current))
         history = root.attrs.get("reevaluations")

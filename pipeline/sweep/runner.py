@@ -29,6 +29,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from pipeline import provenance
 from pipeline.store import catalog, cube, integrity, results, run_store, shards, zarr_io
 from pipeline.store import lock as store_lock
 from pipeline.sweep import cluster, reuse
@@ -282,7 +283,7 @@ def _run_locked(
                 status=status,
                 created=created,
                 finished=finished,
-                package_version=run_store.package_version(),
+                package_version=provenance.package_version(),
             ),
             catalog_dir,
         )
@@ -374,7 +375,7 @@ def _resume_complete(
         status="complete",
         created=str(attrs.get("created", "")),
         finished=str(attrs.get("finished", "")),
-        package_version=run_store.package_version(),
+        package_version=provenance.package_version(),
     )
     if not _catalog_records(spec, run, catalog_dir):
         catalog.register_run(spec.name, spec.spec_hash, plan.method, run, catalog_dir)

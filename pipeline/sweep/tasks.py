@@ -14,11 +14,12 @@ from pathlib import Path
 
 import numpy as np
 
+from pipeline import provenance
 from pipeline.model.combinations import CombinationGrid
 from pipeline.model.evaluation import StokesEvaluation, evaluate_stokes
 from pipeline.model.grid import BinGrid
 from pipeline.model.montecarlo.results import ShardResult, sum_shards
-from pipeline.store import cube, cube_copy, integrity, results, run_store, shards
+from pipeline.store import cube, cube_copy, integrity, results, shards
 from pipeline.store import lock as store_lock
 from pipeline.sweep import worker_memory
 from pipeline.sweep.plan import (
@@ -143,14 +144,14 @@ def _shard(task: ShardTask, ws: Workspace, t0: float) -> TaskOutcome:
     )
     key = (task.key.st_index, task.key.shard_index)
     _stop_if_orphaned(ws)  # (a shard takes a while: its client may have died meanwhile)
-    shards.write_shard(path, result, ws.spec_hash, key, run_store.engine_version())
+    shards.write_shard(path, result, ws.spec_hash, key, provenance.engine_version())
     samples = int(np.sum(result.n_samples))
     return TaskOutcome(task.name, samples=samples, seconds=time.perf_counter() - t0)
 
 
 def _engine_versions(ws: Workspace) -> tuple[str, ...]:
     """Engines whose shard files this task may use: those the store records, and its own."""
-    return (*ws.engine_versions, run_store.engine_version())
+    return (*ws.engine_versions, provenance.engine_version())
 
 
 def _checked_shard(key: ShardKey, ws: Workspace, recipes: dict[ShardKey, ShardTask]) -> ShardResult:
@@ -183,7 +184,7 @@ def _checked_shard(key: ShardKey, ws: Workspace, recipes: dict[ShardKey, ShardTa
         ws.spec_hash,
         _engine_versions(ws),
         recompute,
-        run_store.engine_version(),
+        provenance.engine_version(),
     )
 
 

@@ -34,7 +34,7 @@ class Workspace:
     work_dir: str
     spec_hash: str
     # the engine versions whose shard files this run may use (those the store records); empty:
-    # only this process's own (pipeline.store.run_store.engine_version)
+    # only this process's own (pipeline.provenance.engine_version)
     engine_versions: tuple[str, ...] = ()
 
 

@@ -23,6 +23,7 @@ import pytest
 import zarr
 
 import pipeline
+from pipeline import provenance
 from pipeline.cli import main
 from pipeline.model.grid import BinGrid
 from pipeline.model.montecarlo import run_shard
@@ -433,7 +434,7 @@ def test_damaged_shard_file_is_named_and_recomputed(
         assert execute(t, ws).ran
     victim = work / "st000-shard0001.npz"
     damage(victim, work)
-    bad = integrity.damaged_shard_files(work, spec.spec_hash, [run_store.engine_version()])
+    bad = integrity.damaged_shard_files(work, spec.spec_hash, [provenance.engine_version()])
     assert [p.name for p, _ in bad] == [victim.name]
     with caplog.at_level("WARNING", logger="pipeline.store.shards"):
         report = run_sweep(spec, tmp_path / "r", catalog_dir=tmp_path / "c", client=dask_client)
@@ -467,11 +468,11 @@ def test_source_hash_sees_a_modified_tree(tmp_path) -> None:
     src = Path(run_store.__file__).resolve().parents[1]
     copy = tmp_path / "pipeline"
     shutil.copytree(src, copy, ignore=shutil.ignore_patterns("__pycache__"))
-    before = run_store.source_hash(copy)
-    assert before == run_store.source_hash(src)
+    before = provenance.source_hash(copy)
+    assert before == provenance.source_hash(src)
     with open(copy / "model" / "grid.py", "a") as fh:
         fh.write("\n# an edit\n")
-    assert run_store.source_hash(copy) != before
+    assert provenance.source_hash(copy) != before
 
 
 def test_resume_with_another_code_version_is_refused_unless_allowed(
@@ -481,7 +482,7 @@ def test_resume_with_another_code_version_is_refused_unless_allowed(
     report = run_sweep(spec, tmp_path / "r", catalog_dir=tmp_path / "c", client=dask_client)
     store = report.store
     root = zarr_io.open_root(store)
-    other = dict(run_store.code_version(), source_hash="0" * 64)
+    other = dict(provenance.code_version(), source_hash="0" * 64)
     root.attrs["code_versions"] = json.dumps([other])
     zarr_io.mark_incomplete(store, "imf", 1)  # something left to do
     before = json.dumps(dict(zarr_io.open_root(store, mode="r").attrs), sort_keys=True)
@@ -500,7 +501,7 @@ def test_resume_with_another_code_version_is_refused_unless_allowed(
         allow_mixed_versions=True,
     )
     versions = json.loads(zarr_io.open_root(store, mode="r").attrs["code_versions"])
-    assert versions == [other, run_store.code_version()]
+    assert versions == [other, provenance.code_version()]
     assert_bit_identical(store, reference)
 
 

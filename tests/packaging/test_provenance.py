@@ -18,7 +18,14 @@ ROOT = Path(__file__).resolve().parents[2]
 def test_the_package_version_is_the_provenance_modules() -> None:
     assert pipeline.__version__ == provenance.__version__ == provenance.package_version()
     assert provenance.__version__ == metadata.version(provenance.DISTRIBUTION)
-    assert run_store.package_version() == provenance.package_version()
+
+
+def test_the_store_does_not_re_export_the_provenance() -> None:
+    # one place to import the code's provenance from: pipeline.provenance (issue 35)
+    names = ["LIBRARIES", "code_version", "engine_version", "git_revision", "library_versions"]
+    names += ["package_version", "source_hash"]
+    assert all(hasattr(provenance, name) for name in names)
+    assert not [name for name in names if hasattr(run_store, name)]
 
 
 def test_provenance_imports_nothing_of_the_package() -> None:

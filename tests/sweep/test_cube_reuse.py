@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from pipeline import provenance
 from pipeline.store import lock as store_lock
 from pipeline.store import run_store, zarr_io
 from pipeline.sweep.events import CubeReused
@@ -138,7 +139,7 @@ def test_damaged_source_falls_back_to_solving(runs, dask_client) -> None:
         "base",
         runs["base"].spec_hash,
         "exact",
-        catalog.CatalogRun(str(broken), "complete", "", "", run_store.package_version()),
+        catalog.CatalogRun(str(broken), "complete", "", "", provenance.package_version()),
         d / "catalog-broken",
     )
     events: list = []
