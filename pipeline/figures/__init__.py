@@ -18,7 +18,8 @@ One function per figure kind, each taking datasets, arrays and selectors and ret
 HC20's Fig. 1 (a cartoon of the multipliers) has no kind.
 
 The data come from :mod:`pipeline.store.reader`; :func:`make_figure` picks defaults for the
-selectors a user leaves out, and :mod:`pipeline.figures.report` renders one HTML page per run.
+selectors a user leaves out, and :func:`write_report` (:mod:`pipeline.figures.report`) renders
+one HTML page per run.
 
 The names are loaded on first use (PEP 562), so ``import pipeline.figures`` stays cheap for the
 command line's help; importing draws nothing and touches no global matplotlib state.
@@ -40,6 +41,7 @@ _WHERE = {
     "concentration_figure": "pipeline.figures.concentration",
     "settling_figure": "pipeline.figures.settling",
     "diameter_scale_figure": "pipeline.figures.diameter",
+    "write_report": "pipeline.figures.report",
 }
 
 __all__ = sorted(_WHERE)

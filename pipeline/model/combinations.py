@@ -75,6 +75,7 @@ THRESHOLD_FACTORS: tuple[Axis, ...] = (
 
 COMBINATION_AXES: tuple[Axis, ...] = (*NEBULA_AXES, THRESHOLD_AXIS)
 SWEPT_PARAMETERS: tuple[str, ...] = tuple(a.name for a in NEBULA_AXES)
+#: The dimensions of one combination: the swept nebula parameters, then the threshold variant.
 COMBINATION_DIMS: tuple[str, ...] = tuple(a.name for a in COMBINATION_AXES)
 
 

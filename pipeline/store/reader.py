@@ -483,3 +483,18 @@ def _root_attrs(store: Path) -> dict[str, Any]:
     if SPEC_HASH_ATTR not in attrs:
         raise RunReadError(f"{store}: zarr store without a run's spec_hash attribute")
     return attrs
+
+
+__all__ = [
+    "COMBINATION_DIMS",
+    "LEVEL_VARIABLES",
+    "PEAK_VARIABLES",
+    "SELECTOR_DIMS",
+    "UNRESTRICTED_VARIABLES",
+    "Combination",
+    "RunReadError",
+    "RunReader",
+    "nearest_label",
+    "open_reader",
+    "open_results",
+]
