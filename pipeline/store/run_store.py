@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 # The code's provenance lives on the ground floor (pipeline.provenance): import it from there.
-from pipeline import provenance as _provenance
+import pipeline.provenance as _provenance
 from pipeline.model.parameters import DEFAULT_PARAMETERS, ModelParameters
 from pipeline.store import zarr_io
 from pipeline.store.vocabulary import SPEC_ATTR, SPEC_HASH_ATTR, ST_L_DIM, STATUS_ATTR

@@ -20,7 +20,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from pipeline import provenance
+import pipeline.provenance as provenance
 from pipeline.store import catalog, cube, lock, run_store, vocabulary, zarr_io
 from pipeline.sweep.spec import SweepSpec, parse_spec
 

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from pipeline import provenance
+import pipeline.provenance as provenance
 from pipeline.store import catalog, cube, integrity, results, run_store, shards, zarr_io
 from pipeline.store import lock as store_lock
 from pipeline.sweep import cluster, reuse
