@@ -11,6 +11,10 @@ knows nothing about Dask scheduling, only the runner talks to the scheduler (``d
 nothing imports ``cli``, nothing below it imports the package root (the Python API), and
 validating a spec does not load numba. Imports inside functions and under ``TYPE_CHECKING``
 count like any other. A module belongs to the longest layer name that prefixes it.
+
+No circle either: the modules' module-level imports (those run when a module is imported,
+``TYPE_CHECKING`` blocks included, not those inside functions, which run later) form no cycle,
+inside a layer or across layers.
 """
 
 from __future__ import annotations
@@ -91,6 +95,99 @@ def imported_names(module: str) -> list[str]:
             elif node.module:
                 names.append(node.module)
     return names
+
+
+def _module_level(tree: ast.Module) -> list[ast.Import | ast.ImportFrom]:
+    """Import statements run on importing the module: at its top level or in blocks there
+    (``if TYPE_CHECKING:``, ``try:``), not inside a function or a class body's methods."""
+    found: list[ast.Import | ast.ImportFrom] = []
+    todo: list[ast.stmt] = list(tree.body)
+    while todo:
+        node = todo.pop()
+        if isinstance(node, ast.Import | ast.ImportFrom):
+            found.append(node)
+        elif isinstance(node, ast.If | ast.Try | ast.With):
+            todo += node.body + node.orelse if not isinstance(node, ast.With) else node.body
+            if isinstance(node, ast.Try):
+                todo += [s for h in node.handlers for s in h.body] + node.finalbody
+    return found
+
+
+def module_level_imports(module: str) -> set[str]:
+    """The package's modules that ``module`` imports at module level: ``from a.b import c``
+    names the module ``a.b.c`` when there is one, else ``a.b``."""
+    tree = ast.parse(MODULES[module].read_text())
+    is_package = MODULES[module].name == "__init__.py"
+    out: set[str] = set()
+    for node in _module_level(tree):
+        if isinstance(node, ast.Import):
+            out |= {a.name for a in node.names if a.name in MODULES}
+            continue
+        base = node.module or ""
+        if node.level:
+            parts = module.split(".")
+            parts = parts if is_package else parts[:-1]
+            parts = parts[: len(parts) - (node.level - 1)]
+            base = ".".join([*parts, *([node.module] if node.module else [])])
+        for alias in node.names:
+            sub = f"{base}.{alias.name}"
+            if sub in MODULES:
+                out.add(sub)
+            elif base in MODULES:
+                out.add(base)
+    out.discard(module)
+    return out
+
+
+def import_cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """The strongly connected components of more than one module (Tarjan), each sorted."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on_stack: set[str] = set()
+    cycles: list[list[str]] = []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on_stack.add(v)
+        for w in sorted(graph.get(v, ())):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on_stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            component = []
+            while True:
+                w = stack.pop()
+                on_stack.discard(w)
+                component.append(w)
+                if w == v:
+                    break
+            if len(component) > 1:
+                cycles.append(sorted(component))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return cycles
+
+
+def test_the_package_has_no_import_cycle() -> None:
+    graph = {m: module_level_imports(m) for m in MODULES}
+    cycles = import_cycles(graph)
+    assert not cycles, "module-level import cycles: " + "; ".join(" <-> ".join(c) for c in cycles)
+
+
+def test_the_cycle_check_finds_a_circle() -> None:
+    """What the CLI was before issue 35: the parser imports a command, which imports the
+    parser (for a type); and the real graph is seen (the parser imports every command)."""
+    assert import_cycles({"p": {"run"}, "run": {"p"}, "x": {"p"}}) == [["p", "run"]]
+    assert import_cycles({"a": {"b"}, "b": {"c"}, "c": set()}) == []
+    parser = module_level_imports("pipeline.cli.parser")
+    assert {"pipeline.cli.run", "pipeline.cli.verify", "pipeline.cli.subcommands"} <= parser
+    assert "pipeline.cli.subcommands" in module_level_imports("pipeline.cli.run")
 
 
 def test_every_module_belongs_to_a_layer() -> None:
