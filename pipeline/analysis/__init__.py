@@ -1,7 +1,5 @@
 """What the paper page computes from finished runs: the definition of "forming" and HC20's claims.
 
-- :mod:`pipeline.analysis.forming` — the one definition of a combination that forms
-  planetesimals in HC20's sense (docs/paper.md#forming);
 - :mod:`pipeline.analysis.claims` — one function per claim C1-C19 of docs/paper.md#claims,
   each returning the project's value and a verdict (C16-C19, the concentration statistics, in
   :mod:`pipeline.analysis.concentration_claims`; the result type, the verdicts and the shared

@@ -1,7 +1,9 @@
 """What every claim of :mod:`pipeline.analysis.claims` shares: the result type, the verdicts and
 the helpers that read forming combinations and judge a claim.
 
-"Forms" everywhere is :func:`pipeline.analysis.forming.forms_in_hc20_sense`. Trends are judged on
+"Forms" everywhere is the reader's ``forming`` (:mod:`pipeline.model.forming`,
+docs/thresholds.md#forming: an admissible peak with a rate in the run's plausible band).
+Trends are judged on
 pairs of combinations that differ only in the parameter in question (neighbouring values of it)
 and both form: the median change of ``log D_peak`` (or ``log Mdot``) per pair.
 """
@@ -16,7 +18,6 @@ from typing import cast
 import numpy as np
 import xarray as xr
 
-from pipeline.analysis.forming import forms_in_hc20_sense
 from pipeline.store.reader import RunReader
 from pipeline.store.vocabulary import ST_L_DIM
 
@@ -84,11 +85,9 @@ class Claim:
 
 
 def forming_mask(reader: RunReader, **selectors: object) -> xr.Dataset:
-    """The reader's peaks at ``selectors`` with ``ok``: forms in HC20's sense."""
+    """The reader's peaks at ``selectors`` with ``ok``: ``forming`` (docs/thresholds.md#forming)."""
     peaks = reader.peaks(**selectors)
-    peaks["ok"] = forms_in_hc20_sense(
-        peaks["in_budget"], peaks["forms"], peaks["over_mass_limit"], peaks["Mdot_ratio"]
-    )
+    peaks["ok"] = peaks["forming"]
     return peaks
 
 

@@ -9,7 +9,9 @@ C1-C15 (the sweeps) are here; C16-C19 (§3.5's concentrations, no run needed) ar
 :mod:`pipeline.analysis.concentration_claims`; the result type, the verdicts and the helpers
 they share in :mod:`pipeline.analysis.claim_helpers`.
 
-"Forms" everywhere is :func:`pipeline.analysis.forming.forms_in_hc20_sense`. Trends (C3-C5, C9)
+"Forms" everywhere is the reader's ``forming`` (:mod:`pipeline.model.forming`,
+docs/thresholds.md#forming: an admissible peak with a rate in the run's plausible band).
+Trends (C3-C5, C9)
 are judged on pairs of combinations that differ only in the parameter in question (neighbouring
 values of it) and both form: the median change of ``log D_peak`` (or ``log Mdot``) per pair.
 """

@@ -51,16 +51,18 @@ def smallest_forming_St_L(reader: RunReader) -> dict[str, float | None]:
 def summary_by_St_L_threshold(reader: RunReader) -> list[dict[str, Any]]:
     """Per ``(St_L, threshold)``: combinations evaluated, with an admissible peak, forming
     (rate in the band) and ``over_mass_limit`` (clumps only beyond the mass-loading limit),
-    and the ``D_peak`` and ``Mdot_pa / Mdot_goal`` ranges of the ones with an admissible
-    peak (None when there is none)."""
+    and the ``D_peak`` and ``Mdot_pa / Mdot_goal`` ranges of the forming ones (None when none
+    forms): what forms, in the one sense of docs/thresholds.md#forming, so a range never
+    reaches outside the band its count is about."""
     peaks = reader.peaks()
     rows = []
     for st in reader.St_L:
         for t in reader.axes[THRESHOLD_DIM]:
             p = peaks.sel({ST_L_DIM: st, THRESHOLD_DIM: t})
             forms = p["has_admissible_peak"].values
-            d = p["D_peak_km"].values[forms]
-            m = p["Mdot_ratio"].values[forms]
+            ok = p["forming"].values
+            d = p["D_peak_km"].values[ok]
+            m = p["Mdot_ratio"].values[ok]
             # forming probability only beyond the mass-loading limit (no admissible peak)
             over = p["over_mass_limit"].values
             rows.append(
@@ -69,7 +71,7 @@ def summary_by_St_L_threshold(reader: RunReader) -> list[dict[str, Any]]:
                     THRESHOLD_DIM: t,
                     "evaluated": int(p["in_budget"].sum(_NEBULA_DIMS)),
                     "admissible_peaks": int(forms.sum()),
-                    "forming": int(p["forming"].values.sum()),
+                    "forming": int(ok.sum()),
                     "over_mass_limit": int(over.sum()),
                     "D_peak_km": (float(d.min()), float(d.max())) if d.size else None,
                     "Mdot_ratio": (float(m.min()), float(m.max())) if m.size else None,

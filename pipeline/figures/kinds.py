@@ -19,7 +19,6 @@ import numpy as np
 import xarray as xr
 from matplotlib.figure import Figure
 
-from pipeline.analysis.forming import forms_in_hc20_sense
 from pipeline.figures._common import FONT_SMALL, fmt
 from pipeline.figures.concentration import concentration_figure
 from pipeline.figures.diameter import clump_sizes_cm, diameter_scale_figure
@@ -162,7 +161,7 @@ def choose_combination(
     preference: the :data:`DEFAULT_THRESHOLD` variant (the one ``peaks`` draws, so every figure of
     a report shows the same thresholds); for Monte-Carlo runs, at least
     :data:`MIN_REGION_SAMPLES` samples in the forming region at the peak (fewer is sampling
-    noise); forming in HC20's sense (:func:`pipeline.analysis.forming.forms_in_hc20_sense`);
+    noise); forming (the reader's ``rate_in_band``, docs/thresholds.md#forming);
     then the production rate closest to the goal. If none has a peak, the first evaluated one.
     Returns the combination, the labels chosen by default, and why (said on the figure's page).
     """
@@ -180,10 +179,7 @@ def choose_combination(
             np.ones(len(peaked), dtype=bool) if samples is None else samples >= MIN_REGION_SAMPLES
         )
         ratio = peaked["Mdot_ratio"].to_numpy()
-        plausible = np.asarray(
-            forms_in_hc20_sense(True, True, peaked["over_mass_limit"].to_numpy(), ratio),
-            dtype=bool,
-        )
+        plausible = peaked["rate_in_band"].to_numpy(dtype=bool)
         score = np.abs(np.log10(ratio))
         key = np.lexsort((score, ~plausible, ~sampled, ~prefer_t))
         i = int(key[0])
@@ -201,7 +197,8 @@ def choose_combination(
                     "peak are sampling noise; run more cascades"
                 )
         if not plausible[i]:
-            why += "; nothing matching forms in HC20's sense (rate within 1e-2..1e2, trusted peak)"
+            lo, hi = reader.model_parameters.rate_band
+            why += f"; nothing matching forms (trusted peak, rate within {fmt(lo)}..{fmt(hi)})"
     else:
         flat = reader.evaluated_combinations(**given)
         if not len(flat):
@@ -346,9 +343,7 @@ def _restriction_for_threshold_panels(reader: RunReader, given: dict[str, Any]) 
     """HC20 Fig. 4 shows one ``(F_rho, A/A_o)`` pair: the pair with the most combinations that
     form in HC20's sense (ties: the first in the run's order), unless the user gave one."""
     peaks = reader.peaks(**given)
-    ok = forms_in_hc20_sense(
-        peaks["in_budget"], peaks["forms"], peaks["over_mass_limit"], peaks["Mdot_ratio"]
-    )
+    ok = peaks["forming"]
     counts = ok.sum([d for d in ok.dims if d not in ("F_rho", "A_ratio")])
     out: dict[str, Any] = {}
     if "F_rho" not in given and "F_rho" in counts.dims:
@@ -391,7 +386,8 @@ def _peaks(reader: RunReader, selectors: Mapping[str, Any]) -> Drawn:
     peaks = peaks_dataset(reader, **given)
     fixed = ", ".join(f"{d} = {_show(v)}" for d, v in given.items())
     title = f"{reader.name}: IMF peaks" + (f" ({fixed})" if fixed else "")
-    fig = peak_scatter_figure(peaks, panels=panels, title=title)
+    band = reader.model_parameters.rate_band
+    fig = peak_scatter_figure(peaks, panels=panels, band=band, title=title)
     return Drawn(fig, "peaks", chosen, notes)
 
 

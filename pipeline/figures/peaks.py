@@ -28,7 +28,6 @@ from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
-from pipeline.analysis.forming import PLAUSIBLE_BAND, forms_in_hc20_sense
 from pipeline.figures._common import (
     FONT_LEGEND,
     FONT_SMALL,
@@ -38,7 +37,13 @@ from pipeline.figures._common import (
     new_figure,
     style_axes,
 )
+from pipeline.model.forming import is_forming
+from pipeline.model.parameters import DEFAULT_PARAMETERS
 from pipeline.store.vocabulary import SELECTOR_DIMS, ST_L_DIM, THRESHOLD_DIM
+
+#: The default plausible band of ``Mdot_pa / Mdot_goal`` (HC20 §3.1, the ``[model]`` keys
+#: ``rate_band_min``, ``rate_band_max``); a run's own is ``reader.model_parameters.rate_band``.
+PLAUSIBLE_BAND: tuple[float, float] = DEFAULT_PARAMETERS.rate_band
 
 PANEL_DIMS = ("alpha", THRESHOLD_DIM, ST_L_DIM)
 #: Horizontal range [km]: HC20's planetesimals lie between about 1 and a few 100 km.
@@ -240,7 +245,7 @@ def peak_scatter_figure(
     peaks: xr.Dataset,
     *,
     panels: str = "alpha",
-    band: tuple[float, float] = PLAUSIBLE_BAND,
+    band: tuple[float, float],
     title: str | None = None,
     annotate_alpha: bool | None = None,
     ncols: int | None = None,
@@ -256,7 +261,9 @@ def peak_scatter_figure(
         one is pooled into each panel.
     panels : ``"alpha"`` (HC20 Figs. 3, 6), ``"threshold"`` (Fig. 4) or ``"St_L"`` (Figs. 5,
         7, 8).
-    band : the plausible range of ``Mdot_pa / Mdot_goal``, shaded.
+    band : the run's plausible range of ``Mdot_pa / Mdot_goal``
+        (``reader.model_parameters.rate_band``), shaded; a trusted peak inside it is forming
+        (:func:`pipeline.model.forming.is_forming`).
     annotate_alpha : print each symbol's alpha beside it (default: when alpha is pooled and the
         panels are threshold variants, as in HC20 Fig. 4).
     ncols : panel columns (default: up to 4 for St_L panels, else up to 2).
@@ -301,11 +308,13 @@ def peak_scatter_figure(
         ax.set_ylim(*RATE_RANGE)
         style_axes(ax)
         shown = value if value is not None else _values(peaks, panels)[0]
-        # "plausible" is HC20's forming: trusted peak, rate in the band (one shared definition)
+        # "plausible" is forming (docs/thresholds.md#forming): a trusted peak, rate in the band
         plausible = int(
             (
                 inside
-                & forms_in_hc20_sense(True, True, pts["over_mass_limit"], pts["Mdot_ratio"], band)
+                & is_forming(
+                    ~np.asarray(pts["over_mass_limit"], dtype=bool), pts["Mdot_ratio"], band
+                )
             ).sum()
         )
         text = f"{_label(panels, shown)}\n{plausible} plausible"

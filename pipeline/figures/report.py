@@ -25,7 +25,6 @@ from pipeline.analysis import summaries
 from pipeline.figures._common import fmt, png_bytes, report_dpi, write_atomically
 from pipeline.figures.explore import explorer_link_html
 from pipeline.figures.kinds import KINDS, Drawn, SelectionError, make_figure
-from pipeline.figures.peaks import PLAUSIBLE_BAND
 from pipeline.store.reader import RunReader
 from pipeline.store.vocabulary import LEVEL_DIM, ST_L_DIM, THRESHOLD_DIM
 
@@ -115,19 +114,18 @@ OVER_MASS_LIMIT_NOTE = (
 
 
 def _forming_table(reader: RunReader) -> str:
-    lo, hi = PLAUSIBLE_BAND
+    """Per ``(St_L, threshold)``: what forms (docs/thresholds.md#forming), with the ranges of
+    the forming combinations only, and the two facts short of forming beside it."""
+    lo, hi = reader.model_parameters.rate_band
     rows = []
     for r in summaries.summary_by_St_L_threshold(reader):
-        in_band = reader.forming_combinations(
-            mdot_ratio=PLAUSIBLE_BAND, St_L=r[ST_L_DIM], threshold=r[THRESHOLD_DIM]
-        )
         rows.append(
             [
                 fmt(r[ST_L_DIM]),
                 r[THRESHOLD_DIM],
                 r["evaluated"],
+                r["admissible_peaks"],
                 r["forming"],
-                len(in_band),
                 r["over_mass_limit"],
                 _range(r["D_peak_km"]),
                 _range(r["Mdot_ratio"]),
@@ -137,11 +135,11 @@ def _forming_table(reader: RunReader) -> str:
         ST_L_DIM,
         THRESHOLD_DIM,
         "evaluated",
-        "forming",
-        f"with Mdot ratio in {fmt(lo)}..{fmt(hi)}",
+        "with an admissible peak",
+        f"forming (Mdot ratio in {fmt(lo)}..{fmt(hi)})",
         "peak above mass-loading limit",
-        "D_peak [km]",
-        "Mdot_pa / Mdot_goal",
+        "D_peak of the forming [km]",
+        "Mdot_pa / Mdot_goal of the forming",
     ]
     return _table(header, rows, left=2)
 
@@ -158,11 +156,13 @@ def _error_bars(reader: RunReader) -> str:
             "<code>cascade.error_groups = 1</code>).</p>"
         )
     G = int(ds["D_peak_km_stderr"].attrs.get("error_groups", 0))
+    forming = reader.peaks()["forming"]  # docs/thresholds.md#forming, as every other table
     rows = []
     for st in ds[ST_L_DIM].values:
         for t in ds[THRESHOLD_DIM].values:
             sel = ds.sel(St_L=st, threshold=t)
-            forms = np.asarray(sel["forms_planetesimals"].values, dtype=bool)
+            f = forming.sel(St_L=st, threshold=t).transpose(*sel["D_peak_km"].dims)
+            forms = np.asarray(f.values, dtype=bool)
             n_in = np.asarray(sel["n_region_samples"].values)[forms]
             rel = []
             for name in ("D_peak_km", "Mdot_ratio"):

@@ -20,7 +20,7 @@ from pipeline.analysis.claims import (
     smallest_forming_St_L,
     trend,
 )
-from pipeline.analysis.forming import forms_in_hc20_sense
+from pipeline.model.forming import is_forming
 from pipeline.store.reader import open_reader
 
 VERDICTS = {REPRODUCED, DIFFERS, NOT_COMPARABLE}
@@ -47,7 +47,8 @@ def test_forming_needs_budget_a_trusted_peak_and_a_plausible_rate():
     has_peak = np.array([1, 1, 0, 1, 1, 1, 1, 1, 1], dtype=bool)
     over = np.array([0, 0, 0, 1, 0, 0, 0, 0, 0], dtype=bool)
     rate = np.array([1.0, 1.0, 1.0, 1.0, 9e-3, 1.1e2, 1e-2, 1e2, np.nan])
-    got = forms_in_hc20_sense(in_budget, has_peak, over, rate)
+    # the reader's admissible peak is in the budget, with a peak, not over the limit
+    got = is_forming(in_budget & has_peak & ~over, rate)
     np.testing.assert_array_equal(got, [True, False, False, False, False, False, True, True, False])
 
 

@@ -35,9 +35,15 @@ def test_smallest_forming_St_L_and_table(figure_runs):
         assert row["admissible_peaks"] == int(f.sum())
         assert row["forming"] == int(forms.sel(St_L=row["St_L"], threshold=row["threshold"]).sum())
         assert row["evaluated"] == int(sub["in_budget"].values.sum())
-        if f.any():
-            d = sub["D_peak_km"].values[f]
+        ok = forms.sel(St_L=row["St_L"], threshold=row["threshold"]).values
+        if ok.any():  # the ranges are those of the forming combinations only
+            d = sub["D_peak_km"].values[ok]
+            m = sub["Mdot_ratio"].values[ok]
             assert row["D_peak_km"] == (d.min(), d.max())
+            assert row["Mdot_ratio"] == (m.min(), m.max())
+            assert row["Mdot_ratio"][0] >= 1e-2 and row["Mdot_ratio"][1] <= 1e2
+        else:
+            assert row["D_peak_km"] is None and row["Mdot_ratio"] is None
 
 
 def test_budget_summary_separates_the_budget_from_restrict_rules(figure_runs):

@@ -19,7 +19,7 @@ from pipeline.figures import (
     peak_scatter_figure,
     settling_figure,
 )
-from pipeline.figures.peaks import greyed_legend_labels
+from pipeline.figures.peaks import PLAUSIBLE_BAND, greyed_legend_labels
 from pipeline.model import concentration, concentration_query, drag, nebula, thresholds
 from pipeline.model.constants import KM, PHI_LIMIT
 from pipeline.model.grid import BinGrid
@@ -156,7 +156,7 @@ def test_peak_scatter_puts_D_peak_horizontal_one_symbol_per_peak(figure_runs, me
     reader = open_reader(figure_runs[method])
     raw = xr.open_zarr(figure_runs[method], group="imf").load()
     fixed = {} if panels == "threshold" else {"threshold": "nominal"}
-    fig = peak_scatter_figure(reader.peaks(**fixed), panels=panels)
+    fig = peak_scatter_figure(reader.peaks(**fixed), panels=panels, band=PLAUSIBLE_BAND)
     visible = [ax for ax in fig.axes if ax.get_visible()]
     values = list(raw[panels].values)
     assert len(visible) == len(values)
@@ -196,7 +196,7 @@ def test_peak_scatter_puts_D_peak_horizontal_one_symbol_per_peak(figure_runs, me
 def test_peak_scatter_encoding_legend_and_greyed_entries(figure_runs):
     reader = open_reader(figure_runs["exact"])
     peaks = reader.peaks(threshold="relaxed")
-    fig = peak_scatter_figure(peaks, panels="alpha")
+    fig = peak_scatter_figure(peaks, panels="alpha", band=PLAUSIBLE_BAND)
     lines = [ln for ax in fig.axes for ln in ax.lines if ln.get_gid() in ("peaks", "peaks-flagged")]
     colour_of, marker_of, fill_of, size_of = {}, {}, {}, {}
     for ax, alpha in zip(fig.axes, peaks["alpha"].values, strict=True):
@@ -244,7 +244,9 @@ def test_peak_scatter_encoding_legend_and_greyed_entries(figure_runs):
                 expected.add(f"{name} = {float(v):g}")
     assert set(greyed_legend_labels(fig)) == expected
     # A/A_o = 30 exists only with F_rho = 1 here: F_rho = 10 alone never produces it
-    fig10 = peak_scatter_figure(reader.peaks(threshold="relaxed", F_rho=10), panels="alpha")
+    fig10 = peak_scatter_figure(
+        reader.peaks(threshold="relaxed", F_rho=10), panels="alpha", band=PLAUSIBLE_BAND
+    )
     assert "A/A_o = 30" in greyed_legend_labels(fig10)
 
 
@@ -254,7 +256,9 @@ def test_peak_scatter_error_bars_only_for_monte_carlo(figure_runs):
     counts = {}
     for method in METHODS:
         reader = open_reader(figure_runs[method])
-        fig = peak_scatter_figure(peaks_dataset(reader, threshold="relaxed"), panels="St_L")
+        fig = peak_scatter_figure(
+            peaks_dataset(reader, threshold="relaxed"), panels="St_L", band=PLAUSIBLE_BAND
+        )
         bars = [c for ax in fig.axes for c in ax.containers if c.get_label() == "_peaks-errorbars"]
         counts[method] = sum(len(c.lines[0].get_xdata()) for c in bars)
     raw = xr.open_zarr(figure_runs["montecarlo"], group="imf").load().sel(threshold="relaxed")
