@@ -167,7 +167,7 @@ def add_explore_parser(sub: Subcommands) -> None:
     ex = sub.add_parser(
         "explore",
         help="one self-contained interactive HTML page for a run (docs/explore.md)",
-        description="Every forming combination's IMF peak, filtered live; hover for its "
+        description="Every combination's IMF peak, filtered live; hover for its "
         "parameters, click for its IMF and thresholds. Opens from disk, offline.",
     )
     ex.add_argument("run", help="run store path or catalog name")

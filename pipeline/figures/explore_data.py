@@ -28,8 +28,9 @@ from pipeline.store.vocabulary import ST_L_DIM
 
 log = logging.getLogger(__name__)
 
-#: ``pipeline.figures.peaks.PLAUSIBLE_BAND`` (a test keeps them equal; not imported from there,
-#: which would import matplotlib for nothing: this page draws with Bokeh).
+#: ``pipeline.figures.peaks.PLAUSIBLE_BAND``, the default rate band (a test keeps them equal; not
+#: imported from there, which would import matplotlib for nothing: this page draws with Bokeh).
+#: A page shows its run's own band, :attr:`ExplorerData.rate_band`.
 PLAUSIBLE_BAND = (1e-2, 1e2)
 #: At most this many bins per axis of each embedded probability plane.
 PLANE_BINS = 100
@@ -55,6 +56,9 @@ class ExplorerData:
     has_errors: bool
     plane_bins: tuple[int, int]
     extent: dict[str, float] = field(default_factory=dict)
+    #: the run's plausible band of ``Mdot_pa / Mdot_goal`` (``[model]`` rate_band_min/max):
+    #: a trusted peak inside it is forming (docs/thresholds.md#forming)
+    rate_band: tuple[float, float] = PLAUSIBLE_BAND
 
 
 def hex_colour(rgb: np.ndarray) -> str:
@@ -274,7 +278,7 @@ def explorer_data(reader: RunReader) -> ExplorerData:
     )
     nb = reader.grid.bins // factor
 
-    band_lo, band_hi = PLAUSIBLE_BAND
+    band_lo, band_hi = reader.model_parameters.rate_band
     points: dict[str, Any] = {
         "combo": np.arange(rows.size, dtype=np.int32),
         "D_peak_km": D_peak[rows],
@@ -366,4 +370,5 @@ def explorer_data(reader: RunReader) -> ExplorerData:
         has_errors=has_errors,
         plane_bins=(nb, nb),
         extent={"lo": float(g.log10_min), "hi": float(g.log10_max)},
+        rate_band=(float(band_lo), float(band_hi)),
     )

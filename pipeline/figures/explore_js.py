@@ -17,7 +17,7 @@ box.top = hi;
 const show_over = options.active.includes(0);
 const only_band = options.active.includes(1);
 const keep = [];
-let in_band = 0, n_over = 0;
+let forming = 0, n_over = 0;
 for (let i = 0; i < n; i++) {
   let ok = true;
   for (const [dim, group] of Object.entries(groups)) {
@@ -28,7 +28,7 @@ for (let i = 0; i < n; i++) {
   if (ok && only_band && !inside) ok = false;
   if (ok) {
     keep.push(i);
-    if (inside) in_band++;
+    if (inside && d.over[i] !== 'yes') forming++;  // docs/thresholds.md#forming
     if (d.over[i] === 'yes') n_over++;
   }
 }
@@ -40,8 +40,8 @@ for (const key of Object.keys(d)) {
 points.selected.indices = [];
 points.data = out;
 count.text = '<b data-shown="' + keep.length + '">' + keep.length + '</b> of ' + n +
-  ' forming combinations shown; ' + in_band + ' with a rate inside ' +
-  lo.toPrecision(3) + '..' + hi.toPrecision(3) + '; ' + n_over +
+  ' combinations with an IMF peak shown; ' + forming + ' forming (trusted peak, rate inside ' +
+  lo.toPrecision(3) + '..' + hi.toPrecision(3) + '); ' + n_over +
   ' above the mass-loading limit.';
 """
 

@@ -17,7 +17,6 @@ import numpy as np
 from pipeline.figures.explore_data import (
     MARKERS,
     PLANE_DECADES,
-    PLAUSIBLE_BAND,
     ExplorerData,
     fmt,
     hex_colour,
@@ -124,7 +123,7 @@ def build_layout(data: ExplorerData) -> Any:
         return 10.0 ** (lo - extra), 10.0 ** (hi + extra)
 
     x_lo, x_hi = span(pts["D_peak_km"])
-    band_lo, band_hi = PLAUSIBLE_BAND
+    band_lo, band_hi = data.rate_band  # the run's own: forming is a trusted peak inside it
     y_lo, y_hi = span(np.concatenate([pts["Mdot_ratio"], [band_lo, band_hi]]))
     p = figure(
         width=780,
@@ -136,7 +135,7 @@ def build_layout(data: ExplorerData) -> Any:
         x_axis_label="D_peak [km] (IMF peak diameter)",
         y_axis_label="Mdot_pa / Mdot_goal",
         tools="pan,wheel_zoom,box_zoom,reset,save",
-        title="IMF peak of every forming combination",
+        title="IMF peak of every combination with one",
         name="explore-peaks-figure",
     )
     box = BoxAnnotation(
@@ -366,10 +365,15 @@ def build_layout(data: ExplorerData) -> Any:
     options.js_on_change("active", filter_cb)
     n = len(pts["combo"])
     n_over = sum(1 for o in pts["over"] if o == "yes")
-    in_band = int(np.sum((pts["Mdot_ratio"] >= band_lo) & (pts["Mdot_ratio"] <= band_hi)))
+    # forming as everywhere (docs/thresholds.md#forming): a trusted peak with a rate in the band;
+    # an unrestricted peak (over the mass-loading limit) inside the band does not form
+    ratio = np.asarray(pts["Mdot_ratio"], dtype=np.float64)
+    trusted = np.asarray([o != "yes" for o in pts["over"]], dtype=bool)
+    forming = int(np.sum(trusted & (ratio >= band_lo) & (ratio <= band_hi)))
     count.text = (
-        f'<b data-shown="{n}">{n}</b> of {n} forming combinations shown; {in_band} with a rate '
-        f"inside {band_lo:.3g}..{band_hi:.3g}; {n_over} above the mass-loading limit."
+        f'<b data-shown="{n}">{n}</b> of {n} combinations with an IMF peak shown; '
+        f"{forming} forming (trusted peak, rate inside {band_lo:.3g}..{band_hi:.3g}); "
+        f"{n_over} above the mass-loading limit."
     )
     controls = column(count, band, options, *widgets, width=320)
     header = Div(text=_provenance_html(data), width=1120)

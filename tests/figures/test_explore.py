@@ -339,7 +339,7 @@ def test_a_run_where_nothing_forms_still_makes_a_page(figure_runs):
         planes={k: v[:0] for k, v in data.planes.items()},
     )
     text = file_html(build_layout(empty), INLINE, title="nothing forms")
-    assert "0&lt;/b&gt; of 0 forming combinations shown" in text  # the count, in the JSON
+    assert "0&lt;/b&gt; of 0 combinations with an IMF peak shown" in text  # the count, in the JSON
 
 
 def test_a_store_of_evaluation_version_1_still_makes_its_page(figure_runs, tmp_path):

@@ -124,7 +124,8 @@ class OpenPage:
         text = self.model(MODEL_NAMES["count"], "text")
         assert f'data-shown="{n}"' in text, text
         # the printed count is the rendered text of the count Div
-        self.page.get_by_text(re.compile(rf"^{n} of \d+ forming combinations shown")).wait_for()
+        shown = re.compile(rf"^{n} of \d+ combinations with an IMF peak shown")
+        self.page.get_by_text(shown).wait_for()
         return n
 
     def close(self) -> None:
@@ -219,7 +220,7 @@ def test_band_and_mass_limit_options_show_the_stores_count(exact_page, exact_tab
     p.set_model(MODEL_NAMES["options"], "active", [0])
     assert p.shown() == len(t)
     text = p.model(MODEL_NAMES["count"], "text")
-    assert f"; {int(inside.sum())} with a rate inside" in text
+    assert f"; {int((inside & ~over).sum())} forming (trusted peak, rate inside" in text
     p.set_model(MODEL_NAMES["band"], "value", [-2, 2])
 
 
