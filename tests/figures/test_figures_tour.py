@@ -37,12 +37,15 @@ def test_tour_notebook_executes_and_its_answers_match_the_run(figure_runs, monke
     assert not errors
 
     ds = xr.open_zarr(figure_runs["montecarlo"], group="imf").load()
-    forms = ds.forms_planetesimals
-    band = forms & (ds.Mdot_ratio >= 1e-2) & (ds.Mdot_ratio <= 1e2)
-    assert f"{int(band.sum())} of {int(forms.sum())} forming cases" in text
-    nominal = ds.sel(threshold="nominal")
+    # forming as everywhere (docs/thresholds.md#forming), counted here from its ingredients
+    peaked = ds.has_admissible_peak
+    forms = peaked & (ds.Mdot_ratio >= 1e-2) & (ds.Mdot_ratio <= 1e2)
+    assert (forms == ds.rate_in_band).all()
+    assert int(forms.sum()) < int(peaked.sum())  # else the notebook could count either
+    assert f"{int(forms.sum())} forming of {int(peaked.sum())} combinations with an" in text
+    nominal = forms.sel(threshold="nominal")
     for alpha in ds.alpha.values:
-        n = int(nominal.forms_planetesimals.sel(alpha=alpha).sum())
+        n = int(nominal.sel(alpha=alpha).sum())
         assert f"alpha = {alpha:g}: {n} forming" in text
     for t in ds.threshold.values:
         any_st = forms.sel(threshold=t).any(["alpha", "F_rho", "A_ratio", "F_beta"])
