@@ -198,7 +198,8 @@ def _compare_row(
         return run.data[name][i, ..., t, :]
 
     compared = take(a, "in_budget").astype(bool) & take(b, "in_budget").astype(bool)
-    forms = [take(r, "forms_planetesimals").astype(bool) & compared for r in (a, b)]
+    # "forms": forming as everywhere (docs/thresholds.md#forming), each run with its own band
+    forms = [take(r, "forming").astype(bool) & compared for r in (a, b)]
     both = forms[0] & forms[1]
     with np.errstate(divide="ignore", invalid="ignore"):
         dlog = {

@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from pipeline.analysis.comparison import CompareError
+from pipeline.model.forming import is_forming
 from pipeline.model.imf import imf_peak
 from pipeline.store import imf_attrs, run_store
 from pipeline.store.reader import open_results
@@ -34,8 +35,16 @@ if TYPE_CHECKING:
 #: Keys of ``[nebula]`` that are coordinates (aligned) or masks (``in_budget`` covers them).
 COORDINATE_KEYS = frozenset({"alpha", "F_rho", "A_ratio", "F_beta", "thresholds", "restrict"})
 
-#: The stored variables compared per combination (over St_L and the combination dimensions).
-COMPARED_VARIABLES = ("D_peak_km", "Mdot_ratio", "forms_planetesimals", "in_budget", "N_peak")
+#: The stored variables compared per combination (over St_L and the combination dimensions);
+#: ``forms_planetesimals`` (a peak) and ``over_mass_limit`` are read to derive ``forming``.
+COMPARED_VARIABLES = (
+    "D_peak_km",
+    "Mdot_ratio",
+    "forms_planetesimals",
+    "over_mass_limit",
+    "in_budget",
+    "N_peak",
+)
 
 
 @dataclass(frozen=True)
@@ -157,6 +166,14 @@ def load_run(
             float(ds.attrs["phi_limit"]),
             imf_attrs.model_parameters_of(dict(ds.attrs)).peak_rule,  # the run's own rule
         )
+    # what "forming" means everywhere (docs/thresholds.md#forming): an admissible peak with a
+    # rate in the run's own band; a peak of evaluation version 1 flagged over_mass_limit is not
+    # admissible (version 2 stores none), a peak found again over the common levels is
+    admissible = data["forms_planetesimals"].astype(bool) & data["in_budget"].astype(bool)
+    if not repeaked:
+        admissible &= ~data["over_mass_limit"].astype(bool)
+    band = imf_attrs.model_parameters_of(dict(ds.attrs)).rate_band
+    data["forming"] = is_forming(admissible, data["Mdot_ratio"], band)
     return ComparedRun(
         label=label,
         path=store,

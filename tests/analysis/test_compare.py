@@ -20,10 +20,15 @@ from pipeline.sweep.runner import run_sweep
 from pipeline.sweep.spec import parse_spec
 from tests.conftest import small_spec_text
 
+#: A rate band wide enough that every admissible peak of these small runs is forming
+#: (docs/thresholds.md#forming); their rates lie far outside the default band, and compare
+#: counts and judges forming combinations only.
+WIDE_BAND = "\n[model]\nrate_band_min = 1e-30\nrate_band_max = 1e30\n"
+
 
 def mc_text(name: str, seed: int = 7) -> str:
     """The shared small sweep, deep enough and with one low threshold variant so that many
-    combinations form planetesimals."""
+    combinations form planetesimals (in the wide band, :data:`WIDE_BAND`)."""
     text = small_spec_text(name=name, levels=16, prune=8, cascades=200, seed=seed)
     return text.replace(
         'thresholds = ["nominal", "relaxed"]',
@@ -55,7 +60,7 @@ def runs(tmp_path_factory, dask_client) -> dict:
     d = tmp_path_factory.mktemp("compare")
     out = {}
     for key, text in SPECS.items():
-        spec = parse_spec(text)
+        spec = parse_spec(text + WIDE_BAND)
         report = run_sweep(spec, d / "results", catalog_dir=d / "catalog", client=dask_client)
         out[key] = (spec, report.store)
     return out
@@ -172,9 +177,10 @@ def test_compare_montecarlo_with_exact(runs) -> None:
     for row in result.rows:
         sel = {"St_L": row.St_L, "threshold": row.threshold}
         a, b = mc.sel(sel), ex.sel(sel)
-        both = (a.forms_planetesimals & b.forms_planetesimals).values
-        assert row.forming_a == int(a.forms_planetesimals.values.sum())
-        assert row.forming_b == int(b.forms_planetesimals.values.sum())
+        # forming as everywhere (docs/thresholds.md#forming): the stored rate_in_band
+        both = (a.rate_in_band & b.rate_in_band).values
+        assert row.forming_a == int(a.rate_in_band.values.sum())
+        assert row.forming_b == int(b.rate_in_band.values.sum())
         if both.any():
             d = np.abs(np.log10(a.D_peak_km.values[both]) - np.log10(b.D_peak_km.values[both]))
             assert row.max_abs_dlog10_D_peak == pytest.approx(d.max())
