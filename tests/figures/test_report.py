@@ -126,11 +126,12 @@ def test_report_tables_hold_the_runs_numbers(figure_runs, mc_html):
     start = text.index("<h2>What forms planetesimals")
     forming_section = text[start : text.index("<h2>", start + 4)]  # not the error-bars table
     rows = re.findall(r"<tr><td class=\"l\">([0-9.e-]+)</td><td class=\"l\">(\w+)</td>"
-                      r"<td>(\d+)</td><td>(\d+)</td>", forming_section)  # fmt: skip
+                      r"<td>(\d+)</td><td>(\d+)</td><td>(\d+)</td>", forming_section)  # fmt: skip
     assert len(rows) == raw.sizes["St_L"] * raw.sizes["threshold"]
-    for st, t, evaluated, forming in rows:
+    for st, t, evaluated, admissible, forming in rows:
         sub = raw.sel(St_L=float(st), threshold=t)
         assert int(evaluated) == int(sub["in_budget"].sum())
+        assert int(admissible) == int(sub["has_admissible_peak"].sum())
         assert int(forming) == int(sub["rate_in_band"].sum())  # docs/thresholds.md#forming
     n = xr.open_zarr(figure_runs["montecarlo"], group="cascade")["n_samples"].values
     assert f"<td>{int(n[0].sum()):,}</td>" in text  # the samples-per-level table's total
