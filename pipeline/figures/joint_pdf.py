@@ -81,7 +81,7 @@ def joint_pdf_figure(
         and ``N`` (:meth:`pipeline.store.reader.RunReader.probability_plane`).
     combination : the nebula combination whose ``<Phi>`` and thresholds are drawn.
     params : the run's model parameters (:attr:`pipeline.store.reader.RunReader.model_parameters`),
-        which the thresholds depend on (:func:`threshold_values`).
+        which the thresholds depend on (``threshold_values``).
     ax : draw into this axes instead of a new figure.
     decades : how many decades below the maximum density are contoured.
     """
