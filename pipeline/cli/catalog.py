@@ -11,7 +11,7 @@ from pipeline.cli.catalog_option import add_catalog_option
 from pipeline.cli.errors import fail
 
 if TYPE_CHECKING:
-    from pipeline.cli.parser import Subcommands
+    from pipeline.cli.subcommands import Subcommands
     from pipeline.store.catalog import CatalogEntry
 
 

@@ -10,7 +10,7 @@ from pipeline.cli.catalog_option import add_catalog_option
 from pipeline.cli.errors import fail
 
 if TYPE_CHECKING:
-    from pipeline.cli.parser import Subcommands
+    from pipeline.cli.subcommands import Subcommands
 
 
 def add_parser(sub: Subcommands) -> None:

@@ -13,7 +13,7 @@ from pipeline.cli.errors import UsageError
 from pipeline.cli.progress import HEARTBEAT_S, Heartbeat
 
 if TYPE_CHECKING:
-    from pipeline.cli.parser import Subcommands
+    from pipeline.cli.subcommands import Subcommands
     from pipeline.store.reader import RunReader
 
 _SELECTOR_OPTIONS = (
@@ -174,7 +174,7 @@ def add_explore_parser(sub: Subcommands) -> None:
     ex = sub.add_parser(
         "explore",
         help="one self-contained interactive HTML page for a run (docs/explore.md)",
-        description="Every forming combination's IMF peak, filtered live; hover for its "
+        description="Every combination's IMF peak, filtered live; hover for its "
         "parameters, click for its IMF and thresholds. Opens from disk, offline.",
     )
     ex.add_argument("run", help="run store path or catalog name")

@@ -13,7 +13,7 @@ from pipeline.cli.errors import UsageError
 from pipeline.cli.progress import HEARTBEAT_S, ProgressPrinter
 
 if TYPE_CHECKING:
-    from pipeline.cli.parser import Subcommands
+    from pipeline.cli.subcommands import Subcommands
     from pipeline.sweep.spec import SweepSpec
 
 

@@ -4,6 +4,7 @@ results on stdout."""
 from __future__ import annotations
 
 import argparse
+import logging
 import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -14,14 +15,14 @@ from pipeline.cli.cluster_options import (
     _check_resources,
     _cluster_flags,
 )
-from pipeline.cli.errors import EXIT_ENVIRONMENT, fail
+from pipeline.cli.errors import EXIT_ENVIRONMENT, describe_os_error, fail
 from pipeline.cli.progress import HEARTBEAT_S, Heartbeat, ProgressPrinter
 from pipeline.cli.sigterm import SigtermGuard, Terminated
 from pipeline.cli.summaries import error_bar_line, forming_summary_lines
 from pipeline.sweep.cluster_settings import FLAG_ORDER, LOCAL_FLAG_SETTINGS
 
 if TYPE_CHECKING:
-    from pipeline.cli.parser import Subcommands
+    from pipeline.cli.subcommands import Subcommands
     from pipeline.sweep.spec import SweepSpec
 
 
@@ -87,6 +88,7 @@ def _run(args: argparse.Namespace, spec: SweepSpec, store_dir: Path, loading: He
     from pipeline.store.run_store import RunStoreError
     from pipeline.sweep.cluster import ClusterError, SchedulerUnreachableError
     from pipeline.sweep.runner import run_sweep
+    from pipeline.sweep.tasks import TaskFailedError
 
     sigterm = SigtermGuard()
     previous = signal.signal(signal.SIGTERM, sigterm)
@@ -102,6 +104,19 @@ def _run(args: argparse.Namespace, spec: SweepSpec, store_dir: Path, loading: He
             allow_mixed_versions=args.allow_mixed_versions,
             reuse_cube=not args.no_reuse,
         )
+    except TaskFailedError as err:
+        # a full disk or a store refused on a worker: one line naming the task, as on the
+        # client; anything else is a bug, whose traceback ends in the task's name
+        cause = err.error
+        if isinstance(cause, OSError):
+            if not cause.filename:
+                cause.filename = str(store_dir / f"{spec.name}.zarr")
+            if args.verbose:
+                logging.getLogger("pipeline").error("task failed", exc_info=err)
+            return fail(f"task {err.label}: {describe_os_error(cause)}", EXIT_ENVIRONMENT)
+        if isinstance(cause, (RunStoreError, CatalogError)):
+            return fail(f"task {err.label}: {cause}")
+        raise
     except SchedulerUnreachableError as err:  # the environment's failure, not the user's
         return fail(str(err), EXIT_ENVIRONMENT)
     except (RunStoreError, CatalogError, ClusterError) as err:

@@ -9,7 +9,7 @@ from pipeline.cli.catalog_option import add_catalog_option
 from pipeline.cli.errors import EXIT_ENVIRONMENT, fail
 
 if TYPE_CHECKING:
-    from pipeline.cli.parser import Subcommands
+    from pipeline.cli.subcommands import Subcommands
 
 
 def add_parser(sub: Subcommands) -> None:

@@ -25,7 +25,7 @@ box.top = hi;
 const show_over = options.active.includes(0);
 const only_band = options.active.includes(1);
 const keep = [];
-let in_band = 0, n_over = 0;
+let forming = 0, n_over = 0;
 for (let i = 0; i < n; i++) {
   let ok = true;
   for (const [dim, group] of Object.entries(groups)) {
@@ -36,7 +36,7 @@ for (let i = 0; i < n; i++) {
   if (ok && only_band && !inside) ok = false;
   if (ok) {
     keep.push(i);
-    if (inside) in_band++;
+    if (inside && d.over[i] !== 'yes') forming++;  // docs/thresholds.md#forming
     if (d.over[i] === 'yes') n_over++;
   }
 }
@@ -48,8 +48,8 @@ for (const key of Object.keys(d)) {
 points.selected.indices = [];
 points.data = out;
 count.text = '<b data-shown="' + keep.length + '">' + keep.length + '</b> of ' + n +
-  ' forming combinations shown; ' + in_band + ' with a rate inside ' +
-  g3(lo) + '..' + g3(hi) + '; ' + n_over +
+  ' combinations with an IMF peak shown; ' + forming + ' forming (trusted peak, rate inside ' +
+  g3(lo) + '..' + g3(hi) + '); ' + n_over +
   ' above the mass-loading limit.';
 """
 

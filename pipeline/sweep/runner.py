@@ -29,6 +29,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+import pipeline.provenance as provenance
 from pipeline.store import catalog, cube, imf_swap, integrity, results, run_store, shards, zarr_io
 from pipeline.store import lock as store_lock
 from pipeline.sweep import cluster, reuse
@@ -48,9 +49,17 @@ from pipeline.sweep.events import (
     current_stage,
     stage_eta,
 )
-from pipeline.sweep.plan import Plan, ShardTask, StoreRegion, Task, make_plan, reuse_cube_regions
+from pipeline.sweep.plan import (
+    Plan,
+    ShardTask,
+    StoreRegion,
+    Task,
+    make_plan,
+    reuse_cube_regions,
+    task_label,
+)
 from pipeline.sweep.spec import SweepSpec
-from pipeline.sweep.tasks import TaskOutcome, execute
+from pipeline.sweep.tasks import TaskFailedError, TaskOutcome, execute
 from pipeline.sweep.warmup import KernelWarmup
 from pipeline.sweep.workspace import (
     Workspace,
@@ -280,7 +289,7 @@ def _run_locked(
                 status=status,
                 created=created,
                 finished=finished,
-                package_version=run_store.package_version(),
+                package_version=provenance.package_version(),
             ),
             catalog_dir,
         )
@@ -373,7 +382,7 @@ def _resume_complete(
         status="complete",
         created=str(attrs.get("created", "")),
         finished=str(attrs.get("finished", "")),
-        package_version=run_store.package_version(),
+        package_version=provenance.package_version(),
     )
     if not _catalog_records(spec, run, catalog_dir):
         catalog.register_run(spec.name, spec.spec_hash, plan.method, run, catalog_dir)
@@ -490,7 +499,11 @@ def _execute(
     first_done: dict[str, float] = {}
     for fut in as_completed(list(futures.values())):
         task = tasks_by_key[fut.key]
-        outcome: TaskOutcome = fut.result()  # re-raises a task's error here, with its traceback
+        try:
+            outcome: TaskOutcome = fut.result()
+        except Exception as err:
+            # Dask re-raises the worker's error without saying which task raised it
+            raise TaskFailedError(task_label(task), str(fut.key), err) from err
         now = time.perf_counter() - t0
         first_done.setdefault(task.stage, now)
         done = done.plus_one(task.stage)

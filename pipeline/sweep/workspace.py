@@ -11,6 +11,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import pipeline.provenance as provenance
 from pipeline.store import (
     catalog,
     cube,
@@ -34,7 +35,7 @@ class Workspace:
     work_dir: str
     spec_hash: str
     # the engine versions whose shard files this run may use (those the store records); empty:
-    # only this process's own (pipeline.store.run_store.engine_version)
+    # only this process's own (pipeline.provenance.engine_version)
     engine_versions: tuple[str, ...] = ()
 
 
@@ -247,7 +248,7 @@ def _repair_from_template(plan: Plan, store: Path, damage: list[integrity.Layout
 def _created_by_this_code(attrs: dict[str, Any]) -> bool:
     """Whether the code version that created the store (the first it records) is this one."""
     creator = run_store.recorded_code_versions(attrs)[0]
-    current = run_store.code_version()
+    current = provenance.code_version()
     return all(creator.get(k) == v for k, v in current.items())
 
 
