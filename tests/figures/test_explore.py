@@ -204,7 +204,8 @@ def test_encodings_follow_the_peaks_figure(run):
     p = data.points
     assert PLAUSIBLE_BAND == peaks.PLAUSIBLE_BAND
     # the F_rho colours are those the report's peaks figure draws (pipeline.figures.encoding)
-    figure = _legend_colours(peaks.peak_scatter_figure(reader.peaks()))
+    band = reader.model_parameters.rate_band
+    figure = _legend_colours(peaks.peak_scatter_figure(reader.peaks(), band=band))
     assert figure == {float(f): c.lower() for f, c in f_rho_colours(data.axes["F_rho"]).items()}
     assert 10.0 in figure  # (the value the issue saw pale yellow-green in the explorer)
     for f, c in zip(p["F_rho"], p["line_color"], strict=True):
