@@ -1,4 +1,6 @@
-"""Shared fixtures: small sweep specs and one embedded Dask cluster for the session."""
+"""Shared fixtures (small sweep specs, one embedded Dask cluster for the session, an in-process
+one) and the test tiers: markers applied from the fixtures a test uses and its folder, and a
+guard that fails a test outside the heavy tiers that starts a process (tests/README.md)."""
 
 from __future__ import annotations
 
@@ -6,6 +8,13 @@ import textwrap
 
 import pytest
 from hypothesis import settings
+
+from tests import tiers
+
+pytest_collection_modifyitems = tiers.pytest_collection_modifyitems
+pytest_runtest_setup = tiers.pytest_runtest_setup
+pytest_runtest_call = tiers.pytest_runtest_call
+pytest_configure = tiers.pytest_configure
 
 # Property tests explore the same examples on every run (CI must not flake on a shared,
 # noisy 2-core machine) and never fail on timing.
@@ -59,8 +68,36 @@ def dask_client():
         yield client
 
 
+# The same runner on a Dask cluster inside this process (2 workers x 1 thread, in-process
+# transport): no worker process to start and no kernels to load a second time, so a test that
+# only needs a run's stores (or the runner's logic, not its processes) is in the fast tier. The
+# tasks are the same functions and the results deterministic: the stores are bit-identical to
+# those the process cluster writes (tests/e2e/test_cluster.py checks it).
+@pytest.fixture(scope="session")
+def inprocess_client():
+    """A client of an in-process LocalCluster: 2 workers x 1 thread, no dashboard."""
+    from distributed import Client, LocalCluster
+
+    with (
+        LocalCluster(
+            n_workers=2, threads_per_worker=1, processes=False, dashboard_address=None
+        ) as cluster,
+        Client(cluster) as client,
+    ):
+        yield client
+
+
+@pytest.fixture(scope="session")
+def chromium() -> str:
+    """The headless Chromium's executable (tests/chromium.py: skips, or fails in CI, without
+    one); a test that uses it is in the ``browser`` tier."""
+    from tests.chromium import chromium_binary
+
+    return chromium_binary()
+
+
 # Small finished runs of both methods for the figure, report, reader and notebook tests: one
-# embedded cluster for the session, 2 St_L, 12 levels, 100 bins, so they take seconds.
+# in-process cluster for the session, 2 St_L, 12 levels, 100 bins, so they take seconds.
 FIGURE_RUN = """
 name = "{name}"
 [cascade]
@@ -84,7 +121,7 @@ only = {{ F_rho = [1] }}
 
 
 @pytest.fixture(scope="session")
-def figure_runs(tmp_path_factory, dask_client):
+def figure_runs(tmp_path_factory, inprocess_client):
     """``{"montecarlo": store, "exact": store}``: finished tiny runs (read-only for tests)."""
     from pipeline.sweep.runner import run_sweep
     from pipeline.sweep.spec import parse_spec
@@ -94,7 +131,9 @@ def figure_runs(tmp_path_factory, dask_client):
     stores = {}
     for method, extra in (("montecarlo", mc), ("exact", "")):
         text = FIGURE_RUN.format(name=f"fig-{method}", method=method, montecarlo=extra)
-        report = run_sweep(parse_spec(text), root, catalog_dir=root / "catalog", client=dask_client)
+        report = run_sweep(
+            parse_spec(text), root, catalog_dir=root / "catalog", client=inprocess_client
+        )
         stores[method] = report.store
     return stores
 

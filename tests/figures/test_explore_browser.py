@@ -21,7 +21,7 @@ from matplotlib import image as mpimg
 
 from pipeline.figures.explore import FILTER_PREFIX, MODEL_NAMES, write_explorer
 from pipeline.store.reader import SELECTOR_DIMS, open_reader
-from tests.chromium import CHROMIUM_ARGS, chromium_binary
+from tests.chromium import CHROMIUM_ARGS
 
 VIEWPORT = {"width": 1400, "height": 1300}
 
@@ -55,9 +55,9 @@ def pages(figure_runs, tmp_path_factory) -> dict[str, Path]:
 
 
 @pytest.fixture(scope="module")
-def browser():
+def browser(chromium):
     """One headless Chromium (the system's, fresh profile) for the module; closed after."""
-    binary = chromium_binary()
+    binary = chromium
     from playwright.sync_api import sync_playwright
 
     profile = tempfile.mkdtemp(prefix="cascade-explore-chromium-")

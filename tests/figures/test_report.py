@@ -20,7 +20,7 @@ import xarray as xr
 from matplotlib import image as mpimg
 
 from pipeline.cli import main
-from tests.chromium import CHROMIUM_ARGS, chromium_binary
+from tests.chromium import CHROMIUM_ARGS
 
 CHROMIUM_FLAGS = ("--headless", *CHROMIUM_ARGS)
 # Run by the test on a copy of the report (the report itself has no script): after the page's
@@ -51,9 +51,8 @@ def _own_processes(marker: str) -> list[int]:
     return pids
 
 
-def run_chromium(*args: str, timeout: float = 120.0) -> subprocess.CompletedProcess:
+def run_chromium(binary: str, *args: str, timeout: float = 120.0) -> subprocess.CompletedProcess:
     """One headless Chromium run with a fresh profile; every process it started is ended."""
-    binary = chromium_binary()
     profile = tempfile.mkdtemp(prefix="cascade-chromium-")
     cmd = [binary, *CHROMIUM_FLAGS, f"--user-data-dir={profile}", *args]
     proc = subprocess.Popen(
@@ -143,7 +142,7 @@ def test_report_tables_hold_the_runs_numbers(figure_runs, mc_html):
     assert text[table_end + len("</table>") :].lstrip().startswith(OVER_MASS_LIMIT_NOTE)
 
 
-def test_report_is_self_contained_and_every_image_decodes_in_chromium(mc_html, tmp_path):
+def test_report_is_self_contained_and_every_image_decodes_in_chromium(mc_html, tmp_path, chromium):
     html_text = mc_html.read_text()
     parsed = _Resources()
     parsed.feed(html_text)
@@ -158,7 +157,7 @@ def test_report_is_self_contained_and_every_image_decodes_in_chromium(mc_html, t
 
     probe = tmp_path / "probe.html"
     probe.write_text(html_text.replace("</body>", DECODE_PROBE + "</body>"))
-    dom = run_chromium("--virtual-time-budget=10000", "--dump-dom", probe.as_uri())
+    dom = run_chromium(chromium, "--virtual-time-budget=10000", "--dump-dom", probe.as_uri())
     assert dom.returncode == 0, dom.stderr.decode()[-2000:]
     seen = _Resources()
     seen.feed(dom.stdout.decode())
@@ -170,7 +169,9 @@ def test_report_is_self_contained_and_every_image_decodes_in_chromium(mc_html, t
     assert all(u.startswith(("data:", "#")) for _, _, u in seen.urls)
 
     shot = tmp_path / "shot.png"
-    done = run_chromium("--window-size=1200,1600", f"--screenshot={shot}", mc_html.as_uri())
+    done = run_chromium(
+        chromium, "--window-size=1200,1600", f"--screenshot={shot}", mc_html.as_uri()
+    )
     assert done.returncode == 0, done.stderr.decode()[-2000:]
     pixels = mpimg.imread(shot)
     assert pixels.shape[:2] == (1600, 1200)
