@@ -24,7 +24,7 @@ define with_heartbeat
 	beat=$$!; trap 'kill $$beat 2>/dev/null' EXIT; $(1)
 endef
 
-.PHONY: demo paper test lint lock check-lock test-latest test-oldest bench docs clean
+.PHONY: demo paper test test-fast test-fast-coverage lint lock check-lock test-latest test-oldest bench docs clean
 
 .uv/bin/uv:
 	@echo "uv not on PATH: installing uv $(UV_VERSION) into .uv/ with pip"
@@ -69,6 +69,22 @@ lint: $(STAMP) check-lock
 
 test: $(STAMP) check-lock lint
 	$(BIN)/python -m pytest -q
+
+# The fast tier (tests/README.md): every test without a heavy marker (no Dask worker processes,
+# subprocesses, browser, SLURM, golden full runs or slow tests), after ruff (seconds; mypy is
+# left to make lint and make test). FAST_TIER must equal tests/tiers.py FAST (a test checks).
+FAST_TIER := not (cluster or process or browser or slurm or golden or slow)
+test-fast: $(STAMP)
+	$(BIN)/ruff check pipeline tests benchmarks
+	$(BIN)/python -m pytest -q -m "$(FAST_TIER)"
+
+# The fast tier under coverage: which modules of pipeline/ it reaches (the report lists every
+# module, 0% for one it never imports; build/coverage-fast/index.html line by line).
+test-fast-coverage: $(STAMP)
+	mkdir -p build
+	$(BIN)/python -m coverage run -m pytest -q -m "$(FAST_TIER)"
+	$(BIN)/python -m coverage report --skip-covered --sort=cover
+	$(BIN)/python -m coverage html -q -d build/coverage-fast
 
 # Drift seen before users see it: a throw-away environment resolved afresh (not from uv.lock),
 # with the newest versions pyproject.toml allows, or with the lowest versions of the direct

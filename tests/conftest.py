@@ -74,13 +74,16 @@ def dask_client():
 # tasks are the same functions and the results deterministic: the stores are bit-identical to
 # those the process cluster writes (tests/e2e/test_cluster.py checks it).
 @pytest.fixture(scope="session")
-def inprocess_client():
-    """A client of an in-process LocalCluster: 2 workers x 1 thread, no dashboard."""
+def dask_inproc():
+    """A client of an in-process LocalCluster: 2 workers x 1 thread."""
     from distributed import Client, LocalCluster
 
     with (
         LocalCluster(
-            n_workers=2, threads_per_worker=1, processes=False, dashboard_address=None
+            n_workers=2,
+            threads_per_worker=1,
+            processes=False,
+            dashboard_address="127.0.0.1:0",  # as the runner's embedded cluster has one
         ) as cluster,
         Client(cluster) as client,
     ):
@@ -120,20 +123,23 @@ only = {{ F_rho = [1] }}
 """
 
 
+def figure_run_text(method: str) -> str:
+    """The spec of ``figure_runs[method]``."""
+    mc = "prune_level = 8\ncascades = 4000\nshards = 2\nseed = 3" if method == "montecarlo" else ""
+    return FIGURE_RUN.format(name=f"fig-{method}", method=method, montecarlo=mc)
+
+
 @pytest.fixture(scope="session")
-def figure_runs(tmp_path_factory, inprocess_client):
+def figure_runs(tmp_path_factory, dask_inproc):
     """``{"montecarlo": store, "exact": store}``: finished tiny runs (read-only for tests)."""
     from pipeline.sweep.runner import run_sweep
     from pipeline.sweep.spec import parse_spec
 
     root = tmp_path_factory.mktemp("figure-runs")
-    mc = "prune_level = 8\ncascades = 4000\nshards = 2\nseed = 3"
     stores = {}
-    for method, extra in (("montecarlo", mc), ("exact", "")):
-        text = FIGURE_RUN.format(name=f"fig-{method}", method=method, montecarlo=extra)
-        report = run_sweep(
-            parse_spec(text), root, catalog_dir=root / "catalog", client=inprocess_client
-        )
+    for method in ("montecarlo", "exact"):
+        text = figure_run_text(method)
+        report = run_sweep(parse_spec(text), root, catalog_dir=root / "catalog", client=dask_inproc)
         stores[method] = report.store
     return stores
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 import subprocess
 import sys
 import threading
+from pathlib import Path
 
 import pytest
 
@@ -20,7 +21,7 @@ def test_fixtures_give_the_cluster_browser_and_slurm_markers() -> None:
 
 
 def test_an_in_process_cluster_and_plain_fixtures_give_no_marker() -> None:
-    in_process = ["figure_runs", "inprocess_client"]
+    in_process = ["figure_runs", "dask_inproc"]
     assert tiers.tier_markers("figures/test_x.py", in_process, "t") == set()
     assert tiers.tier_markers("model/test_x.py", ["tmp_path", "capsys"], "t") == set()
 
@@ -42,6 +43,13 @@ def test_the_fast_tier_excludes_every_heavy_marker() -> None:
     for marker in tiers.HEAVY:
         assert marker in tiers.FAST
     assert tiers.FAST.startswith("not (")
+
+
+def test_make_test_fast_runs_the_same_marker_expression() -> None:
+    makefile = (Path(__file__).resolve().parents[1] / "Makefile").read_text()
+    line = next(ln for ln in makefile.splitlines() if ln.startswith("FAST_TIER :="))
+    assert line.split(":=", 1)[1].strip() == tiers.FAST
+    assert '-m "$(FAST_TIER)"' in makefile
 
 
 def test_every_tier_marker_is_registered(pytestconfig) -> None:

@@ -51,12 +51,12 @@ SPECS = {
 
 
 @pytest.fixture(scope="module")
-def runs(tmp_path_factory, dask_client) -> dict:
+def runs(tmp_path_factory, dask_inproc) -> dict:
     d = tmp_path_factory.mktemp("compare")
     out = {}
     for key, text in SPECS.items():
         spec = parse_spec(text)
-        report = run_sweep(spec, d / "results", catalog_dir=d / "catalog", client=dask_client)
+        report = run_sweep(spec, d / "results", catalog_dir=d / "catalog", client=dask_inproc)
         out[key] = (spec, report.store)
     return out
 
@@ -131,11 +131,11 @@ def test_run_summary_reports_the_error_bars(runs) -> None:
     assert f"{s['peaks_below_10_samples']} of {s['with_admissible_peak']} admissible" in line
 
 
-def test_error_groups_one_turns_the_estimate_off(tmp_path, dask_client) -> None:
+def test_error_groups_one_turns_the_estimate_off(tmp_path, dask_inproc) -> None:
     text = small_spec_text(name="nogroups").replace("shards = 4", "shards = 4\nerror_groups = 1")
     spec = parse_spec(text)
     assert spec.spec_hash != parse_spec(small_spec_text(name="nogroups")).spec_hash
-    report = run_sweep(spec, tmp_path / "r", catalog_dir=tmp_path / "c", client=dask_client)
+    report = run_sweep(spec, tmp_path / "r", catalog_dir=tmp_path / "c", client=dask_inproc)
     ds = xr.open_zarr(report.store, group="imf")
     assert not set(ERROR_VARIABLES) & set(ds.variables)
 

@@ -221,3 +221,20 @@ def test_real_scheduler_and_workers_match_local_cluster(tmp_path, dask_client) -
     b = xr.open_zarr(local.store, group="imf")
     for name in ("I_P", "D_peak_km", "N_peak", "Mdot_ratio"):
         np.testing.assert_array_equal(a[name].values, b[name].values)
+
+
+def test_the_in_process_cluster_writes_what_the_worker_processes_write(
+    figure_runs, dask_client, tmp_path
+) -> None:
+    """``figure_runs`` (and the other fast-tier runs) use the in-process cluster of
+    tests/conftest.py; the same specs on the session's worker processes write bit-identical
+    data arrays (the tasks are the same functions, the results deterministic)."""
+    from tests.conftest import figure_run_text
+    from tests.e2e.test_reliability import assert_bit_identical, store_arrays
+
+    for method, store in figure_runs.items():
+        spec = parse_spec(figure_run_text(method))
+        report = run_sweep(spec, tmp_path, catalog_dir=tmp_path / "catalog", client=dask_client)
+        assert report.store != store
+        assert report.cascade_tasks > 0 and report.evaluate_tasks > 0  # computed, not copied
+        assert_bit_identical(report.store, store_arrays(store))

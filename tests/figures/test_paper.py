@@ -48,7 +48,7 @@ class _Images(HTMLParser):
 
 
 @pytest.fixture(scope="module")
-def paper_sweeps(tmp_path_factory, dask_client):
+def paper_sweeps(tmp_path_factory, dask_inproc):
     """Tiny paper-inner/paper-outer specs and their finished runs in a catalog."""
     from pipeline.sweep.runner import run_sweep
     from pipeline.sweep.spec import parse_spec
@@ -60,7 +60,7 @@ def paper_sweeps(tmp_path_factory, dask_client):
         text = textwrap.dedent(TINY).format(name=name, region=region)
         (sweeps / f"{name}.toml").write_text(text)
         run_sweep(
-            parse_spec(text), root / "results", catalog_dir=root / "catalog", client=dask_client
+            parse_spec(text), root / "results", catalog_dir=root / "catalog", client=dask_inproc
         )
     return root
 

@@ -44,7 +44,7 @@ def tree_hash(path: Path) -> str:
 
 
 @pytest.fixture(scope="module")
-def finished(tmp_path_factory, dask_client) -> dict[str, tuple[Path, Path]]:
+def finished(tmp_path_factory, dask_inproc) -> dict[str, tuple[Path, Path]]:
     """A finished exact and a finished Monte-Carlo run: ``method -> (store, catalog)``."""
     d = tmp_path_factory.mktemp("finished")
     out = {}
@@ -52,7 +52,7 @@ def finished(tmp_path_factory, dask_client) -> dict[str, tuple[Path, Path]]:
         ("exact", exact_text("fx")),
         ("montecarlo", small_spec_text(name="fm", **TINY_MC)),
     ):
-        report = run_sweep(parse_spec(text), d / "r", catalog_dir=d / "c", client=dask_client)
+        report = run_sweep(parse_spec(text), d / "r", catalog_dir=d / "c", client=dask_inproc)
         out[method] = (report.store, d / "c")
     return out
 
@@ -323,7 +323,7 @@ def test_resume_fingerprints_a_store_written_before_them(finished, tmp_path, mon
 
 
 def test_resume_of_a_damaged_complete_run_repairs_exactly_the_damage(
-    finished, tmp_path, dask_client
+    finished, tmp_path, dask_inproc
 ) -> None:
     store, _ = finished["exact"]
     copy = copy_of(finished, "exact", tmp_path)
@@ -337,7 +337,7 @@ def test_resume_of_a_damaged_complete_run_repairs_exactly_the_damage(
         parse_spec(exact_text("fx")),
         tmp_path,
         catalog_dir=tmp_path / "c",
-        client=dask_client,
+        client=dask_inproc,
         progress=events.append,
     )
     assert report.cascade_tasks == 1 and report.evaluate_tasks == 1

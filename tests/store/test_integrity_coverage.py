@@ -26,10 +26,10 @@ from tests.e2e.test_reliability import assert_bit_identical, store_arrays, tiny_
 
 
 @pytest.fixture(scope="module")
-def reference(tmp_path_factory, dask_client) -> dict[str, np.ndarray]:
+def reference(tmp_path_factory, dask_inproc) -> dict[str, np.ndarray]:
     d = tmp_path_factory.mktemp("reference")
     report = run_sweep(
-        parse_spec(tiny_text("rel")), d / "r", catalog_dir=d / "c", client=dask_client
+        parse_spec(tiny_text("rel")), d / "r", catalog_dir=d / "c", client=dask_inproc
     )
     return store_arrays(report.store)
 
@@ -58,7 +58,7 @@ def _flip_last_data_byte(path: Path) -> None:
     "damage", [_swap_with_shard0, _truncate, _flip_last_data_byte], ids=lambda f: f.__name__
 )
 def test_shard_damaged_mid_run_is_recomputed_not_summed(
-    tmp_path, reference, dask_client, monkeypatch, caplog, damage
+    tmp_path, reference, dask_inproc, monkeypatch, caplog, damage
 ) -> None:
     """The file is damaged after the run checked the shard files on disk and before the reduce
     step reads it: the reduce must check it again, move it aside and recompute it."""
@@ -84,7 +84,7 @@ def test_shard_damaged_mid_run_is_recomputed_not_summed(
 
     monkeypatch.setattr(runner.shards, "finished_shards", check_then_damage)
     with caplog.at_level("WARNING"):
-        report = run_sweep(spec, store_dir, catalog_dir=tmp_path / "c", client=dask_client)
+        report = run_sweep(spec, store_dir, catalog_dir=tmp_path / "c", client=dask_inproc)
     assert report.shards_found_on_disk == len(plan.shards_of(0))
     assert_bit_identical(report.store, reference)
     damage_found, _ = integrity.verify_store(report.store)
@@ -95,11 +95,11 @@ def test_shard_damaged_mid_run_is_recomputed_not_summed(
 
 
 @pytest.fixture(scope="module")
-def finished(tmp_path_factory, dask_client, reference) -> Path:
+def finished(tmp_path_factory, dask_inproc, reference) -> Path:
     """A complete run of the tiny spec (bit-identical to ``reference``), copied by each test."""
     d = tmp_path_factory.mktemp("finished")
     report = run_sweep(
-        parse_spec(tiny_text("rel")), d / "r", catalog_dir=d / "c", client=dask_client
+        parse_spec(tiny_text("rel")), d / "r", catalog_dir=d / "c", client=dask_inproc
     )
     assert_bit_identical(report.store, reference)
     assert integrity.verify_layout(report.store) == []  # recorded, and unchanged by the run
@@ -199,7 +199,7 @@ CORRUPTIONS = {
 
 @pytest.mark.parametrize("corruption", list(CORRUPTIONS))
 def test_metadata_and_coordinate_damage_is_named_refused_and_repaired(
-    damaged_copy, reference, dask_client, capsys, corruption
+    damaged_copy, reference, dask_inproc, capsys, corruption
 ) -> None:
     damage, needle = CORRUPTIONS[corruption]
     store = damaged_copy
@@ -218,7 +218,7 @@ def test_metadata_and_coordinate_damage_is_named_refused_and_repaired(
         parse_spec(tiny_text("rel")),
         store.parent,
         catalog_dir=store.parent.parent / "c",
-        client=dask_client,
+        client=dask_inproc,
     )
     assert report.cascade_tasks == 0  # nothing recomputed: the regions were intact
     assert_bit_identical(store, reference)
@@ -229,7 +229,7 @@ def test_metadata_and_coordinate_damage_is_named_refused_and_repaired(
 
 
 def test_an_array_the_run_did_not_create_is_named_and_not_deleted(
-    damaged_copy, dask_client, capsys
+    damaged_copy, dask_inproc, capsys
 ) -> None:
     store = damaged_copy
     extra = zarr.open_array(
@@ -247,7 +247,7 @@ def test_an_array_the_run_did_not_create_is_named_and_not_deleted(
             parse_spec(tiny_text("rel")),
             store.parent,
             catalog_dir=store.parent.parent / "c",
-            client=dask_client,
+            client=dask_inproc,
         )
     left = integrity.verify_layout(store)
     assert [d.path for d in left or []] == ["imf/extra"]  # alpha was rewritten
@@ -255,7 +255,7 @@ def test_an_array_the_run_did_not_create_is_named_and_not_deleted(
 
 
 def test_a_group_attribute_change_is_named_and_repaired(
-    damaged_copy, reference, dask_client, capsys
+    damaged_copy, reference, dask_inproc, capsys
 ) -> None:
     store = damaged_copy
     _edit_json(store / "imf/zarr.json", lambda d: d["attributes"].update(a_au=99.0))
@@ -265,7 +265,7 @@ def test_a_group_attribute_change_is_named_and_repaired(
         parse_spec(tiny_text("rel")),
         store.parent,
         catalog_dir=store.parent.parent / "c",
-        client=dask_client,
+        client=dask_inproc,
     )
     assert integrity.verify_layout(store) == []
     assert zarr_io.completed(store, "imf")  # the completion record was kept

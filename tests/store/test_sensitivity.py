@@ -41,7 +41,7 @@ def tiny_text(name: str, model: str = "", alpha: str = "1e-4, 1e-3") -> str:
 
 
 @pytest.fixture(scope="module")
-def runs(tmp_path_factory: pytest.TempPathFactory, dask_client) -> dict[str, Path]:
+def runs(tmp_path_factory: pytest.TempPathFactory, dask_inproc) -> dict[str, Path]:
     """Tiny exact runs: three We*, one Gamma, one other alpha grid, one copy under another name."""
     root = tmp_path_factory.mktemp("sensitivity")
     texts = {
@@ -55,7 +55,7 @@ def runs(tmp_path_factory: pytest.TempPathFactory, dask_client) -> dict[str, Pat
     stores = {}
     for name, text in texts.items():
         report = run_sweep(
-            parse_spec(text), root / "results", catalog_dir=root / "catalog", client=dask_client
+            parse_spec(text), root / "results", catalog_dir=root / "catalog", client=dask_inproc
         )
         stores[name] = report.store
     stores["catalog"] = root / "catalog"

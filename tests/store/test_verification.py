@@ -15,10 +15,10 @@ from tests.conftest import small_spec_text
 
 
 @pytest.fixture(scope="module")
-def finished(tmp_path_factory, dask_client) -> Path:
+def finished(tmp_path_factory, dask_inproc) -> Path:
     d = tmp_path_factory.mktemp("verification")
     spec = parse_spec(small_spec_text(name="ver", levels=6, prune=4, cascades=8, shards=2))
-    return run_sweep(spec, d / "r", catalog_dir=d / "c", client=dask_client).store
+    return run_sweep(spec, d / "r", catalog_dir=d / "c", client=dask_inproc).store
 
 
 def _copy(finished: Path, tmp_path: Path) -> Path:

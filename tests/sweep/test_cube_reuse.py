@@ -74,22 +74,22 @@ def test_reuse_plan_replaces_only_the_named_solves() -> None:
 
 
 @pytest.fixture(scope="module")
-def runs(tmp_path_factory, dask_client) -> dict:
+def runs(tmp_path_factory, dask_inproc) -> dict:
     """A We* = 1 run, then a We* = 3 run registered in the same catalog (reuses the cube), and
     the We* = 3 run again in its own catalog (solves the cube)."""
     d = tmp_path_factory.mktemp("reuse")
     out: dict = {"dir": d}
     base = parse_spec(exact_text("base"))
-    out["base"] = run_sweep(base, d / "results", catalog_dir=d / "catalog", client=dask_client)
+    out["base"] = run_sweep(base, d / "results", catalog_dir=d / "catalog", client=dask_inproc)
     out["base_hash"] = tree_hash(out["base"].store)
     events: list = []
     we3 = parse_spec(exact_text("we3", "We_star = 3.0"))
     out["we3"] = run_sweep(
-        we3, d / "results", catalog_dir=d / "catalog", client=dask_client, progress=events.append
+        we3, d / "results", catalog_dir=d / "catalog", client=dask_inproc, progress=events.append
     )
     out["we3_events"] = events
     out["we3_solved"] = run_sweep(
-        we3, d / "solved", catalog_dir=d / "catalog-solved", client=dask_client
+        we3, d / "solved", catalog_dir=d / "catalog-solved", client=dask_inproc
     )
     return out
 
@@ -118,7 +118,7 @@ def test_copied_cube_passes_verify_and_has_its_checksums(runs) -> None:
     assert damage == []
 
 
-def test_damaged_source_falls_back_to_solving(runs, dask_client) -> None:
+def test_damaged_source_falls_back_to_solving(runs, dask_inproc) -> None:
     d = runs["dir"]
     base = runs["base"].store
     # a copy of the base run with one plane's bytes flipped, registered in a catalog of its own
@@ -146,14 +146,14 @@ def test_damaged_source_falls_back_to_solving(runs, dask_client) -> None:
         parse_spec(exact_text("we3", "We_star = 3.0")),
         d / "from-broken",
         catalog_dir=d / "catalog-broken",
-        client=dask_client,
+        client=dask_inproc,
         progress=events.append,
     )
     assert any(isinstance(e, CubeReused) for e in events)  # it tried
     assert store_digest(report.store) == store_digest(runs["we3_solved"].store)
 
 
-def test_no_source_when_locked_monte_carlo_or_disabled(runs, dask_client) -> None:
+def test_no_source_when_locked_monte_carlo_or_disabled(runs, dask_inproc) -> None:
     d = runs["dir"]
     base = runs["base"]
     we3 = parse_spec(exact_text("we3b", "We_star = 3.0"))
@@ -168,7 +168,7 @@ def test_no_source_when_locked_monte_carlo_or_disabled(runs, dask_client) -> Non
         we3,
         d / "results",
         catalog_dir=d / "catalog",
-        client=dask_client,
+        client=dask_inproc,
         progress=events.append,
         reuse_cube=False,
     )
