@@ -116,6 +116,9 @@ def main() -> None:
     ap.add_argument("--top", type=int, default=40)
     ap.add_argument("--note", default="", help="conditions: what else the machine was running")
     ap.add_argument("--out", type=Path, help="also write the JSON here")
+    ap.add_argument(
+        "--coverage", action="store_true", help="under coverage run (pyproject's settings)"
+    )
     ap.add_argument("--cwd", type=Path, default=ROOT, help="run pytest here (another checkout)")
     ap.add_argument("pytest_args", nargs="*", help="after --: pytest's arguments")
     args = ap.parse_args()
@@ -127,7 +130,7 @@ def main() -> None:
     extra: dict[str, object] = {}
     if args.source:
         jsonl = args.source
-        conditions["source"] = str(jsonl)
+        conditions["source"] = jsonl.name
     else:
         jsonl = args.jsonl or Path(tempfile.mkstemp(suffix=".jsonl", prefix="durations-")[1])
         jsonl.write_text("")
@@ -140,15 +143,19 @@ def main() -> None:
                 filter(None, [str(plugin_dir), os.environ.get("PYTHONPATH")])
             ),
         }
-        cmd = [sys.executable, "-m", "pytest", "-p", "durations_plugin", *args.pytest_args]
+        runner = ["-m", "coverage", "run", "-m", "pytest"] if args.coverage else ["-m", "pytest"]
+        cmd = [sys.executable, *runner, "-p", "durations_plugin", *args.pytest_args]
+        conditions["coverage"] = args.coverage
         conditions["pytest_args"] = args.pytest_args
-        conditions["cwd"] = str(args.cwd)
+        # (no absolute paths: the results are committed; tests/docs/test_repo_self_contained.py)
+        same = args.cwd.resolve() == ROOT
+        conditions["cwd"] = "this checkout" if same else f"another checkout ({args.cwd.name})"
         conditions["load_average_before"] = [round(x, 2) for x in os.getloadavg()]
         t0 = time.perf_counter()
         status = subprocess.run(cmd, cwd=args.cwd, env=env, stdout=sys.stderr).returncode
         extra = {"pytest_status": status, "wall_s": round(time.perf_counter() - t0, 1)}
         conditions["load_average_after"] = [round(x, 2) for x in os.getloadavg()]
-        conditions["jsonl"] = str(jsonl)
+        conditions["jsonl"] = jsonl.name
     lines = [json.loads(x) for x in jsonl.read_text().splitlines() if x.strip()]
     result = {"benchmark": "test_durations", "conditions": conditions, **aggregate(lines, args.top)}
     result["totals"].update(extra)
