@@ -112,6 +112,13 @@ def aggregate(lines: list[dict], top: int) -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--from", dest="source", type=Path, help="aggregate this JSON-lines file")
+    ap.add_argument(
+        "--compare",
+        nargs=2,
+        type=Path,
+        metavar=("BEFORE", "AFTER"),
+        help="per-file seconds of two JSON-lines files (the files both ran)",
+    )
     ap.add_argument("--jsonl", type=Path, help="where the run's JSON lines go (default: a temp)")
     ap.add_argument("--top", type=int, default=40)
     ap.add_argument("--note", default="", help="conditions: what else the machine was running")
@@ -128,6 +135,26 @@ def main() -> None:
         "note": args.note,
     }
     extra: dict[str, object] = {}
+    if args.compare:
+        runs = [aggregate(_read(p), args.top) for p in args.compare]
+        before, after = (r["per_file_seconds"] for r in runs)
+        result = {
+            "benchmark": "test_durations_compare",
+            "conditions": {
+                **conditions,
+                "before": args.compare[0].name,
+                "after": args.compare[1].name,
+            },
+            "per_file": {
+                f: {"before_s": before[f], "after_s": after[f]}
+                for f in sorted(before)
+                if f in after
+            },
+            "before_totals": runs[0]["totals"],
+            "after_totals": runs[1]["totals"],
+        }
+        _emit(result, args.out)
+        return
     if args.source:
         jsonl = args.source
         conditions["source"] = jsonl.name
@@ -156,13 +183,24 @@ def main() -> None:
         extra = {"pytest_status": status, "wall_s": round(time.perf_counter() - t0, 1)}
         conditions["load_average_after"] = [round(x, 2) for x in os.getloadavg()]
         conditions["jsonl"] = jsonl.name
-    lines = [json.loads(x) for x in jsonl.read_text().splitlines() if x.strip()]
-    result = {"benchmark": "test_durations", "conditions": conditions, **aggregate(lines, args.top)}
+    result = {
+        "benchmark": "test_durations",
+        "conditions": conditions,
+        **aggregate(_read(jsonl), args.top),
+    }
     result["totals"].update(extra)
+    _emit(result, args.out)
+
+
+def _read(jsonl: Path) -> list[dict]:
+    return [json.loads(x) for x in jsonl.read_text().splitlines() if x.strip()]
+
+
+def _emit(result: dict, out: Path | None) -> None:
     text = json.dumps(result, indent=2)
     print(text)
-    if args.out:
-        args.out.write_text(text + "\n")
+    if out:
+        out.write_text(text + "\n")
 
 
 if __name__ == "__main__":
