@@ -68,10 +68,11 @@ def test_collection_applied_the_markers_to_this_session(request) -> None:
     assert request.node.get_closest_marker("cluster") is None
 
 
-def test_quick_programs_are_git_fc_list_ldconfig_and_a_bash_syntax_check() -> None:
+def test_quick_programs_are_git_fc_list_ldconfig_uname_and_a_bash_syntax_check() -> None:
     assert tiers.is_quick(["git", "rev-parse", "HEAD"])
     assert tiers.is_quick(["/usr/bin/fc-list"])
     assert tiers.is_quick(["/sbin/ldconfig", "-p"])
+    assert tiers.is_quick(["uname", "-p"])
     assert tiers.is_quick(["bash", "-n"])
     assert not tiers.is_quick(["bash", "-c", "sleep 1"])
     assert not tiers.is_quick([sys.executable, "-c", "pass"])

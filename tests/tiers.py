@@ -101,8 +101,9 @@ PROCESS_TESTS: dict[str, frozenset[str]] = {
 
 #: Programs a test may start in any tier: each returns in milliseconds (git for the code
 #: version every store records and for the tracked files; fontconfig's listing for matplotlib;
-#: ldconfig for ctypes' library lookup, e.g. libc for the workers' mallopt).
-QUICK_PROGRAMS = frozenset({"git", "fc-list", "ldconfig"})
+#: ldconfig for ctypes' library lookup, e.g. libc for the workers' mallopt; uname for Python's
+#: platform.processor(), which a library calls once per process).
+QUICK_PROGRAMS = frozenset({"git", "fc-list", "ldconfig", "uname"})
 
 
 def tier_markers(rel: str, fixturenames: Iterable[str], name: str) -> set[str]:
