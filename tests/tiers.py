@@ -57,6 +57,7 @@ PROCESS_TESTS: dict[str, frozenset[str]] = {
             "test_python_dash_m_pipeline_cli_is_the_cascade_command",
         }
     ),
+    "cli/test_input_errors.py": frozenset({"test_validate_into_a_closed_pipe_exits_quietly"}),
     "docs/test_readme_table.py": frozenset({"test_check_mode_exit_status"}),
     "figures/test_figure_fonts.py": frozenset(
         {"test_mathtext_figures_are_quiet_with_a_fresh_and_with_a_stale_font_cache"}
@@ -87,10 +88,36 @@ PROCESS_TESTS: dict[str, frozenset[str]] = {
             "test_a_dead_clients_workers_write_nothing",
         }
     ),
+    "packaging/test_install_selection.py": frozenset(
+        {
+            "test_each_target_installs_its_own_selection",
+            "test_a_selection_is_installed_once_per_lock",
+            "test_the_report_is_redrawn_when_the_explorer_appears",
+        }
+    ),
+    "packaging/test_next_steps.py": frozenset(
+        {
+            "test_the_readme_gives_the_same_next_steps_and_two_quickstart_commands",
+        }
+    ),
     "store/test_vocabulary.py": frozenset({"test_names_does_not_load_numpy"}),
     "sweep/test_cost.py": frozenset({"test_validate_prints_the_cost_without_loading_numba"}),
     "sweep/test_spec_model.py": frozenset({"test_cli_reports_a_bad_model_value_in_one_line"}),
     "sweep/test_worker_memory.py": frozenset({"test_glibc_takes_the_settings_once_per_process"}),
+    "sweep/test_job_submission.py": frozenset(
+        {
+            "test_a_refusal_records_the_commands_stderr_as_one_line",
+            "test_a_missing_command_is_the_environments_failure",
+            "test_a_hung_command_and_its_children_are_killed_after_the_timeout",
+            "test_after_start_up_a_failure_is_logged_and_the_next_round_tries_again",
+        }
+    ),
+    "sweep/test_spec_nebula_law.py": frozenset(
+        {
+            "test_cascade_validate_exits_2_naming_the_key",
+            "test_cascade_validate_shows_the_region_and_the_law",
+        }
+    ),
     "test_tiers.py": frozenset(
         {
             "test_the_recorder_sees_subprocesses_of_any_thread_and_not_quick_ones",

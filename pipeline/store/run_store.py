@@ -36,8 +36,11 @@ class RunStoreError(RuntimeError):
     """A store cannot be used for this run (it belongs to another spec, or is not a run)."""
 
 
-def utc_now() -> str:
-    return _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
+def utc_now(*, microseconds: bool = False) -> str:
+    """The time now in UTC, ISO 8601 (``2026-12-25T08:41:07Z``; with ``microseconds``,
+    ``2026-12-25T08:41:07.123456Z``)."""
+    form = "%Y-%m-%dT%H:%M:%S.%fZ" if microseconds else "%Y-%m-%dT%H:%M:%SZ"
+    return _dt.datetime.now(_dt.UTC).strftime(form)
 
 
 def describe_code_version(v: dict[str, Any]) -> str:
@@ -119,7 +122,10 @@ def provenance(
         "library_versions": json.dumps(_provenance.library_versions(), sort_keys=True),
         "seed": -1 if seed is None else int(seed),
         "model_parameters": json.dumps(model.as_dict()),
-        "created": utc_now(),
+        # to the microsecond: `catalog rm` takes the creation time, with the spec hash, as the
+        # proof that a store is the run its entry registered, and two stores of one spec created
+        # within a second must not pass for each other
+        "created": utc_now(microseconds=True),
         "finished": "",
         STATUS_ATTR: "created",
         "title": f"cascade-model run {name}",

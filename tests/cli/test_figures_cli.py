@@ -134,4 +134,6 @@ def test_an_incomplete_run_is_refused(figure_runs, tmp_path, capsys):
         assert code == 2 and stdout == ""
         assert err.count("\n") == 1
         assert "is not complete (status 'running'" in err and "evaluated for 1 of 2" in err
-    assert sorted(p.name for p in tmp_path.iterdir()) == before
+    # nothing written but the store's lock file, which a reader opens to hold the store shared
+    # (docs/security.md#readers-and-writers); a store that `cascade run` wrote has it already
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted([*before, "partial.lock"])

@@ -321,6 +321,7 @@ def test_figures_take_the_law_from_the_region() -> None:
     region's law, so a run in another law is drawn in that law."""
     from pipeline.figures.joint_pdf import threshold_values
     from pipeline.figures.settling import stokes_number
+    from pipeline.model.parameters import DEFAULT_PARAMETERS
     from pipeline.store.combination import Combination
 
     region = dataclasses.replace(nebula.REGIONS["outer"], law=OTHER)
@@ -330,4 +331,5 @@ def test_figures_take_the_law_from_the_region() -> None:
     c = Combination(region, 0.04, 1e-3, 3.0, 1.0, 1.0, "nominal")
     N = 10
     expected = 2.0 ** (4 * N / 9) * h.K_0_local()  # local thresholds (the default)
-    assert math.isclose(threshold_values(c, N)["phi1_over_S"], expected, rel_tol=1e-12)
+    phi1_over_S = threshold_values(c, N, params=DEFAULT_PARAMETERS)["phi1_over_S"]
+    assert math.isclose(phi1_over_S, expected, rel_tol=1e-12)

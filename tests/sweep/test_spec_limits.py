@@ -67,7 +67,7 @@ def test_the_size_limit(tmp_path) -> None:
         load_spec(spec)
     assert str(err.value) == (
         f"{spec}: <file>: {MAX_SPEC_BYTES + 1} bytes; a spec file is at most {MAX_SPEC_BYTES} "
-        "bytes (1 MiB)"
+        "bytes (4 MiB)"
     )
 
 

@@ -153,8 +153,10 @@ def test_memory_refusal_uses_the_bound_and_the_workers_memory() -> None:
         limits.check_limits(spec, local(threads=2, memory_limit=str(need)))
     # the embedded default: the machine shared by the workers
     limits.check_limits(spec, local(workers=2), machine_bytes=2 * need)
-    with pytest.raises(SpecError, match="of the embedded cluster's default"):
+    # (too many workers for the machine: the workers are blamed, with how many fit)
+    with pytest.raises(SpecError, match="--workers: 3 workers share this machine's memory") as err:
         limits.check_limits(spec, local(workers=3), machine_bytes=2 * need)
+    assert "at most 2 workers fit" in str(err.value)
 
 
 def test_slurm_memory_is_checked_per_job_and_a_remote_scheduler_is_not() -> None:

@@ -99,9 +99,10 @@ _REGION_KEYS = tuple(nebula_model.REGION_KEYS)
 _RESTRICT_KEYS = ("when", "only")
 
 
-#: The largest spec file read (1 MiB): a spec is a few kB; the bound keeps a mistaken
+#: The largest spec file read (4 MiB): a spec is a few kB (a 100000-value St_L list, which
+#: validates in linear time, is 1.3 MB); the bound keeps a mistaken
 #: argument (a data file, a log) from being read whole into memory (docs/spec.md#limits).
-MAX_SPEC_BYTES = 1 << 20
+MAX_SPEC_BYTES = 4 << 20
 
 
 def load_spec(path: str | os.PathLike[str]) -> SweepSpec:
@@ -126,7 +127,7 @@ def load_spec(path: str | os.PathLike[str]) -> SweepSpec:
             raise SpecError(
                 p,
                 "<file>",
-                f"{info.st_size} bytes; a spec file is at most {MAX_SPEC_BYTES} bytes (1 MiB)",
+                f"{info.st_size} bytes; a spec file is at most {MAX_SPEC_BYTES} bytes (4 MiB)",
             )
         os.set_blocking(fd, True)
         with os.fdopen(fd, "rb") as fh:
@@ -138,7 +139,7 @@ def load_spec(path: str | os.PathLike[str]) -> SweepSpec:
         if fd >= 0:
             os.close(fd)
     if len(raw) > MAX_SPEC_BYTES:
-        raise SpecError(p, "<file>", f"a spec file is at most {MAX_SPEC_BYTES} bytes (1 MiB)")
+        raise SpecError(p, "<file>", f"a spec file is at most {MAX_SPEC_BYTES} bytes (4 MiB)")
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as exc:
