@@ -116,13 +116,13 @@ def _check_stream(events: list, method: str) -> None:
     assert isinstance(events[-1], RunFinished)
 
 
-def test_event_stream_of_an_exact_run(tmp_path, dask_client) -> None:
-    _check_stream(events_of(exact_spec_text("ev-exact"), tmp_path, dask_client), "exact")
+def test_event_stream_of_an_exact_run(tmp_path, dask_inproc) -> None:
+    _check_stream(events_of(exact_spec_text("ev-exact"), tmp_path, dask_inproc), "exact")
 
 
-def test_event_stream_of_a_montecarlo_run(tmp_path, dask_client) -> None:
+def test_event_stream_of_a_montecarlo_run(tmp_path, dask_inproc) -> None:
     text = small_spec_text(name="ev-mc", levels=6, prune=3, cascades=12, shards=6)
-    events = events_of(text, tmp_path, dask_client)
+    events = events_of(text, tmp_path, dask_inproc)
     _check_stream(events, "montecarlo")
     # with 6 shards per St_L the shard stage gets a pace, hence an ETA, before it ends
     assert any(
@@ -130,7 +130,7 @@ def test_event_stream_of_a_montecarlo_run(tmp_path, dask_client) -> None:
     )
     # a rerun finds everything done: no connection, template or compilation (only the resume's
     # check of the stored regions), nothing submitted
-    again = events_of(text, tmp_path, dask_client)
+    again = events_of(text, tmp_path, dask_inproc)
     assert [e.phase for e in again if isinstance(e, PhaseStarted)] == ["check"]
     assert next(e for e in again if isinstance(e, TasksSubmitted)).totals == StageCounts()
 
