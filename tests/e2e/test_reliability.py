@@ -8,6 +8,7 @@ with a lone, undisturbed run of the same spec.
 from __future__ import annotations
 
 import contextlib
+import importlib
 import json
 import os
 import shutil
@@ -17,6 +18,7 @@ import sys
 import time
 import zipfile
 from pathlib import Path
+from unittest import mock
 
 import numpy as np
 import pytest
@@ -35,6 +37,7 @@ from pipeline.sweep.runner import run_sweep
 from pipeline.sweep.spec import parse_spec
 from pipeline.sweep.tasks import execute
 from pipeline.sweep.workspace import Workspace, prepare_store, store_paths
+from tests.cli_helpers import in_process
 from tests.conftest import small_spec_text
 
 CASCADE = str(Path(sys.executable).with_name("cascade"))
@@ -69,6 +72,30 @@ def run_cli(*args: str, cwd: Path, timeout: float = 180, env=None) -> subprocess
     return subprocess.run(
         [CASCADE, *args], capture_output=True, text=True, cwd=cwd, timeout=timeout, env=env
     )
+
+
+def cli_here(capsys, *args: str, cwd: Path) -> subprocess.CompletedProcess:
+    """``run_cli`` in this process: ``main(args)`` in ``cwd``, without an interpreter start.
+    A run's progress printer writes to this test's stderr, as it writes to a process's (its
+    default stream is the stderr of the moment its module was imported)."""
+    run_command = importlib.import_module("pipeline.cli.run")
+    printer = run_command.ProgressPrinter
+
+    def to_stderr(**kwargs):
+        return printer(stream=sys.stderr, **kwargs)
+
+    old = Path.cwd()
+    os.chdir(cwd)
+    try:
+        with mock.patch.object(run_command, "ProgressPrinter", to_stderr):
+            return in_process(list(args), capsys)
+    finally:
+        os.chdir(old)
+
+
+def on(client) -> list[str]:
+    """The flags of ``cascade run`` on the session's running cluster (no embedded one)."""
+    return ["--scheduler", client.scheduler.address]
 
 
 PROGRESS = (
@@ -165,7 +192,7 @@ def test_lock_is_exclusive_names_its_holder_and_dies_with_it(tmp_path) -> None:
     ids=["together", "second-after-0.3s-other-order"],
 )
 def test_two_runs_at_once_one_runs_the_other_exits_2(
-    tmp_path, reference, first_workers, delay_s
+    tmp_path, capsys, reference, first_workers, delay_s
 ) -> None:
     spec = tmp_path / "rel.toml"
     spec.write_text(tiny_text("rel"))
@@ -190,11 +217,13 @@ def test_two_runs_at_once_one_runs_the_other_exits_2(
     store = tmp_path / "r" / "rel.zarr"
     assert_bit_identical(store, reference)
     assert zarr_io.open_root(store, mode="r").attrs["status"] == "complete"
-    assert "complete" in run_cli("catalog", "list", cwd=tmp_path).stdout
-    assert run_cli("verify", str(store), cwd=tmp_path).returncode == 0
+    assert "complete" in cli_here(capsys, "catalog", "list", cwd=tmp_path).stdout
+    assert cli_here(capsys, "verify", str(store), cwd=tmp_path).returncode == 0
 
 
-def test_second_run_while_the_first_finishes_changes_nothing(tmp_path, reference) -> None:
+def test_second_run_while_the_first_finishes_changes_nothing(
+    tmp_path, capsys, reference, dask_client
+) -> None:
     """The variant where B started while A was deleting its shard files (issue 9, case 1)."""
     spec = tmp_path / "rel.toml"
     spec.write_text(tiny_text("rel"))
@@ -212,7 +241,8 @@ def test_second_run_while_the_first_finishes_changes_nothing(tmp_path, reference
         seen += line
         if "[evaluate]" in line:
             break
-    second = run_cli("run", str(spec), "--store", "r", cwd=tmp_path)
+    # B in this process (another process than A's), on the session's cluster
+    second = cli_here(capsys, "run", str(spec), "--store", "r", *on(dask_client), cwd=tmp_path)
     _, err = first.communicate(timeout=300)
     assert first.returncode == 0, seen + err
     if second.returncode == 2:
@@ -220,11 +250,13 @@ def test_second_run_while_the_first_finishes_changes_nothing(tmp_path, reference
     else:  # B came after A had finished: a resume that finds nothing to do
         assert second.returncode == 0 and "0 computed" not in second.stdout
     assert_bit_identical(tmp_path / "r" / "rel.zarr", reference)
-    listing = run_cli("catalog", "list", cwd=tmp_path).stdout
+    listing = cli_here(capsys, "catalog", "list", cwd=tmp_path).stdout
     assert "complete" in listing and "interrupted" not in listing
 
 
-def test_sigkill_of_the_client_is_reported_as_interrupted(tmp_path, reference) -> None:
+def test_sigkill_of_the_client_is_reported_as_interrupted(
+    tmp_path, capsys, reference, dask_client
+) -> None:
     spec = tmp_path / "rel.toml"
     spec.write_text(tiny_text("rel"))
     proc = subprocess.Popen(
@@ -248,11 +280,11 @@ def test_sigkill_of_the_client_is_reported_as_interrupted(tmp_path, reference) -
             os.killpg(proc.pid, signal.SIGKILL)  # leftover workers of the killed client
     store = tmp_path / "r" / "rel.zarr"
     assert zarr_io.open_root(store, mode="r").attrs["status"] == "running"  # what it left
-    listing = run_cli("catalog", "list", cwd=tmp_path)
+    listing = cli_here(capsys, "catalog", "list", cwd=tmp_path)
     assert "interrupted (process gone)" in listing.stdout and " running " not in listing.stdout
-    show = run_cli("catalog", "show", "rel", cwd=tmp_path)
+    show = cli_here(capsys, "catalog", "show", "rel", cwd=tmp_path)
     assert "status now: interrupted (process gone)" in show.stdout
-    again = run_cli("run", str(spec), "--store", "r", cwd=tmp_path)
+    again = cli_here(capsys, "run", str(spec), "--store", "r", *on(dask_client), cwd=tmp_path)
     assert again.returncode == 0, again.stderr
     assert "previous run: interrupted (process gone)" in again.stderr
     assert_bit_identical(store, reference)
@@ -348,7 +380,7 @@ def test_exact_tolerance_comes_from_the_stored_dtype() -> None:
 
 
 def test_missing_chunks_are_found_named_and_only_they_recomputed(
-    complete_run, tmp_path, reference, dask_client
+    complete_run, tmp_path, capsys, reference, dask_client
 ) -> None:
     spec, report = complete_run
     store = report.store
@@ -362,7 +394,7 @@ def test_missing_chunks_are_found_named_and_only_they_recomputed(
     victim = sorted(chunks)[-1]
     st_victim = int(victim.relative_to(var).parts[1])
     victim.unlink()
-    verify = run_cli("verify", str(store), cwd=tmp_path)
+    verify = cli_here(capsys, "verify", str(store), cwd=tmp_path)
     assert verify.returncode == 1
     st0 = float(counts_St_L := zarr_io.open_array(store, "cascade/St_L", mode="r")[0])
     assert counts_St_L == min(spec.cascade.St_L)  # the store keeps St_L ascending
@@ -378,7 +410,7 @@ def test_missing_chunks_are_found_named_and_only_they_recomputed(
     assert again.cascade_tasks == 1
     assert again.evaluate_tasks == len({0, st_victim})
     assert_bit_identical(store, reference)
-    assert run_cli("verify", str(store), cwd=tmp_path).returncode == 0
+    assert cli_here(capsys, "verify", str(store), cwd=tmp_path).returncode == 0
 
 
 def test_changed_plane_is_found_by_its_checksum(complete_run, tmp_path, reference, dask_client):
@@ -479,7 +511,7 @@ def test_source_hash_sees_a_modified_tree(tmp_path) -> None:
 
 
 def test_resume_with_another_code_version_is_refused_unless_allowed(
-    tmp_path, dask_client, reference
+    tmp_path, capsys, dask_client, reference
 ) -> None:
     spec = parse_spec(tiny_text("rel"))
     report = run_sweep(spec, tmp_path / "r", catalog_dir=tmp_path / "c", client=dask_client)
@@ -494,7 +526,9 @@ def test_resume_with_another_code_version_is_refused_unless_allowed(
     assert json.dumps(dict(zarr_io.open_root(store, mode="r").attrs), sort_keys=True) == before
     spec_file = tmp_path / "rel.toml"
     spec_file.write_text(tiny_text("rel"))
-    refused = run_cli("run", str(spec_file), "--store", "r", "--catalog", "c", cwd=tmp_path)
+    refused = cli_here(
+        capsys, "run", str(spec_file), "--store", "r", "--catalog", "c", cwd=tmp_path
+    )
     assert_one_line(refused, 2, "--allow-mixed-versions", str(store))
     run_sweep(
         spec,
@@ -529,7 +563,9 @@ def _used_bytes(path: Path) -> int:
     return (st.f_blocks - st.f_bfree) * st.f_frsize
 
 
-def test_full_disk_is_one_line_and_a_rerun_completes(tmp_path, reference) -> None:
+def test_full_disk_is_one_line_and_a_rerun_completes(
+    tmp_path, capsys, reference, dask_client
+) -> None:
     spec = tmp_path / "rel.toml"
     spec.write_text(tiny_text("rel"))
     disk = tmp_path / "disk"
@@ -550,10 +586,11 @@ def test_full_disk_is_one_line_and_a_rerun_completes(tmp_path, reference) -> Non
             assert not list(disk.rglob("*.tmp-*")) and not list(disk.rglob("*.partial"))
             entry = disk / "c" / "rel.toml"
             if entry.exists():  # a catalog entry it could write says so truthfully
-                status = run_cli("catalog", "--catalog", "c", "list", cwd=disk).stdout
+                status = cli_here(capsys, "catalog", "--catalog", "c", "list", cwd=disk).stdout
                 assert "interrupted" in status and "running " not in status
         subprocess.run(["mount", "-o", "remount,size=64m", str(disk)], check=True)
-        again = run_cli("run", str(spec), "--store", "r", "--catalog", "c", cwd=disk)
+        rerun = ["run", str(spec), "--store", "r", "--catalog", "c", *on(dask_client)]
+        again = cli_here(capsys, *rerun, cwd=disk)
         assert again.returncode == 0, again.stderr
         assert_bit_identical(disk / "r" / "rel.zarr", reference)
     finally:
@@ -689,22 +726,22 @@ def test_environment_failures_are_one_line_exit_1(tmp_path, monkeypatch, capsys)
     env = dict(os.environ, DASK_DISTRIBUTED__COMM__TIMEOUTS__CONNECT="2s")
     unreachable = run_cli(*run, "r", "--scheduler", "tcp://127.0.0.1:9", cwd=tmp_path, env=env)
     assert_one_line(unreachable, 1, "--scheduler tcp://127.0.0.1:9: cannot connect")
-    listing = run_cli("catalog", "list", cwd=tmp_path).stdout
+    listing = cli_here(capsys, "catalog", "list", cwd=tmp_path).stdout
     # nothing is registered before the cluster answers (issue 8): no entry, so none "running"
     assert "rel" not in listing and "no runs registered" in listing
     assert not (tmp_path / "r" / "rel.zarr").exists()
 
 
-def test_corrupt_catalog_entry_is_named(tmp_path) -> None:
+def test_corrupt_catalog_entry_is_named(tmp_path, capsys) -> None:
     cat = tmp_path / "catalog"
     cat.mkdir()
     (cat / "rel.toml").write_text("name = [\n")
-    listing = run_cli("catalog", "list", cwd=tmp_path)
+    listing = cli_here(capsys, "catalog", "list", cwd=tmp_path)
     assert listing.returncode == 0 and "no readable runs registered" in listing.stdout
     assert "catalog/rel.toml: not valid TOML" in listing.stderr
     spec = tmp_path / "rel.toml"
     spec.write_text(tiny_text("rel"))
-    out = run_cli("run", str(spec), "--store", "r", cwd=tmp_path)
+    out = cli_here(capsys, "run", str(spec), "--store", "r", cwd=tmp_path)
     assert_one_line(out, 2, "catalog/rel.toml: not valid TOML", "fix or remove this entry")
     assert not (tmp_path / "r" / "rel.zarr").exists()
 
