@@ -60,7 +60,7 @@ nitpick_ignore_regex = [
     ("py:.*", r"(Path|Figure|Axes|PathLike|Sequence|Mapping|Iterable|Any|Callable)"),
     ("py:.*", r"(DataTree|Dataset|DataArray|DataFrame|ndarray|ArrayLike)"),
     # Internal types that public signatures mention; they are not part of the public API.
-    ("py:.*", r"pipeline\.(model|figures\.kinds|analysis\.sensitivity)\..*"),
+    ("py:.*", r"pipeline\.(model|figures\.kinds|analysis\.sensitivity|store\.lock)\..*"),
     ("py:.*", r"(SELECTORS|SelectionError|Drawn|Region|BinGrid)"),
 ]
 
@@ -68,11 +68,22 @@ autodoc_typehints = "signature"
 autodoc_member_order = "bysource"
 
 html_theme = "pydata_sphinx_theme"
+#: Header links before the "More" dropdown.
+HEADER_LINKS = 5
 html_title = f"cascade-pipeline {__version__}"
 html_theme_options = {
     "navigation_with_keys": False,
+    # The secondary sidebar ("On this page", the theme's page-toc) shows the page's sections
+    # two levels deep.
     "show_toc_level": 2,
+    # The header: the first pages of the toctree (docs/index.md, short titles), the others
+    # under "More", so that the header is one row at 1280 px (tests/docs/test_site.py).
+    "header_links_before_dropdown": HEADER_LINKS,
 }
+# The primary sidebar: every page of the site under its toctree caption
+# (docs/_templates/site-nav.html), on every page.
+templates_path = ["_templates"]
+html_sidebars = {"**": ["site-nav.html"]}
 html_static_path: list[str] = []
 # The build must not reach the network (no icons, fonts or analytics from elsewhere).
 html_theme_options["icon_links"] = []
