@@ -31,6 +31,7 @@ extensions = [
     "sphinx.ext.autodoc",
     "html_anchors",
     "prose_docstrings",
+    "docstring_links",
 ]
 
 root_doc = "docs/index"
