@@ -151,11 +151,13 @@ test-oldest: | $(UV)
 
 # The documentation site (docs/conf.py): Sphinx with MyST Markdown, built from scratch with every
 # warning an error and nitpicky cross-references, so a link to a page, anchor or image that does
-# not exist fails the build; then the test of section references by name (README "X").
+# not exist fails the build; then the test of section references by name (README "X") and
+# tests/docs/test_site.py on the site just built (links, sidebars, the header at 1280 px).
 docs: $(STAMP_TEST) $(STAMP_DOCS)
 	rm -rf build/docs
 	$(BIN)/sphinx-build -E -W --keep-going -n -q -c docs -b html . build/docs
-	$(BIN)/python -m pytest -q tests/docs/test_docs_links.py tests/docs/test_repo_self_contained.py
+	DOCS_SITE=build/docs $(BIN)/python -m pytest -q tests/docs/test_docs_links.py \
+	  tests/docs/test_repo_self_contained.py tests/docs/test_site.py
 	@echo "documentation: build/docs/docs/index.html"
 
 bench: $(STAMP)

@@ -223,11 +223,15 @@ def test_the_api_page_shows_every_citation_as_a_link_that_resolves(site):
 
 @pytest.mark.slow
 def test_every_page_has_a_sidebar_that_reaches_every_page(site):
+    """The primary sidebar links every page (the front page of the site, docs/index, is the
+    header's title link)."""
     pages = _pages(site)
     for page in pages:
-        nav = _html(page).select_one("nav.site-nav")
+        soup = _html(page)
+        nav = soup.select_one("nav.site-nav")
         assert nav is not None, page
-        hrefs = {a["href"].partition("#")[0] for a in nav.select("a[href]")}
+        links = [*nav.select("a[href]"), *soup.select(".bd-header a.navbar-brand[href]")]
+        hrefs = {a["href"].partition("#")[0] for a in links}
         reached = {(page.parent / h).resolve() for h in hrefs if h} | {page.resolve()}
         missing = [str(p.relative_to(site)) for p in pages if p.resolve() not in reached]
         assert not missing, f"{page.relative_to(site)}: the sidebar does not link {missing}"
