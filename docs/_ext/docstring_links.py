@@ -1,10 +1,10 @@
-"""Sphinx extension: ``docs/PAGE.md#anchor`` in a docstring is a link to that page and anchor.
+"""Sphinx extension: ``docs/<page>.md#<anchor>`` in a docstring is a link to that page, anchor.
 
 The docstrings cite the documentation the way a reader of the source needs it, by file and
 anchor (``(docs/variables.md#probability)``, ``docs/model.md#monte-carlo, #exact-solver``). On the
 site, autodoc would show that as plain text. This hook rewrites each such citation in a
 docstring's lines into the role ``:docref:`` before the docstring is parsed; the role makes the
-same pending cross-reference a MyST link ``[...](variables.md#probability)`` makes, so MyST
+same pending cross-reference a MyST link to a page and anchor makes, so MyST
 resolves it against the page's heading slugs and HTML anchors (docs/_ext/html_anchors.py) and
 warns, an error under ``-W``, when the page or the anchor does not exist. The text shown is the
 citation as written. Citations in literal blocks, doctests and inside other inline markup are
@@ -20,8 +20,8 @@ from docutils import nodes
 from sphinx import addnodes
 from sphinx.application import Sphinx
 
-#: A citation of a documentation page, ``docs/PAGE.md`` or ``docs/PAGE.md#anchor``, then any
-#: further anchors of the same page (``, #other``), not inside a longer path or word.
+#: A citation of a documentation page, ``docs/<page>.md`` or ``docs/<page>.md#<anchor>``, then
+#: any further anchors of the same page (``, #other``), not inside a longer path or word.
 CITATION = re.compile(
     r"(?<![\w/.-])docs/(?P<page>[\w-]+)\.md(?:#(?P<anchor>[\w-]+))?"
     r"(?P<more>(?:,\s#[\w-]+)*)(?![\w/-])"
@@ -46,7 +46,7 @@ def _role(target: str, code: bool, before: str, after: str) -> str:
 
 def _cite(text: str, code: bool, before: str, after: str) -> str:
     """``text``, one whole citation, as roles: the page (and anchor), then each further anchor
-    (``#other``, shown as written, linked to ``docs/PAGE.md#other``)."""
+    (``#other``, shown as written, linked to ``docs/<page>.md#<other>``)."""
     m = CITATION.fullmatch(text)
     assert m is not None
     page = f"docs/{m['page']}.md"
@@ -146,8 +146,8 @@ def _docref(
     options: dict[str, Any] | None = None,
     content: list[str] | None = None,
 ) -> tuple[list[nodes.Node], list[nodes.system_message]]:
-    """``:docref:`docs/PAGE.md#anchor``` (or ``#anchor <docs/PAGE.md#anchor>``, shown as the
-    text before ``<``): a MyST page reference, resolved and checked by MyST after reading."""
+    """``:docref:`docs/<page>.md#<anchor>``` (or ``#<anchor> <docs/<page>.md#<anchor>>``, shown
+    as the text before `` <``): a MyST page reference, resolved and checked by MyST later."""
     env = inliner.document.settings.env
     shown, _, target = text.partition(" <")
     shown, target = shown.strip(), (target.rstrip(">").strip() or shown.strip())

@@ -1,6 +1,6 @@
-"""The documentation site as a reader sees it (issue 38): a citation ``docs/PAGE.md#anchor`` in a
-docstring is a link (docs/_ext/docstring_links.py), every page has a sidebar that reaches every
-page and one with its own sections, and the header is one row at 1280 px.
+"""The documentation site as a reader sees it (issue 38): a citation ``docs/<page>.md#<anchor>``
+in a docstring is a link (docs/_ext/docstring_links.py), every page has a sidebar that reaches
+every page and one with its own sections, and the header is one row at 1280 px.
 
 The built-site tests check the site ``make docs`` has just built when ``DOCS_SITE`` names it,
 else they build one (strictly, as ``make docs`` does) into a temporary directory. Sphinx is the
@@ -101,7 +101,7 @@ def _pages(site: Path) -> list[Path]:
             "**Decision (docs/model.md#imf)**: x",
             "**Decision (**\\ :docref:`docs/model.md#imf`\\ **)**: x",
         ),
-        ('a"docs/a.md#b"b', 'a":docref:`docs/a.md#b`"b'),
+        ('a"docs/model.md#imf"b', 'a":docref:`docs/model.md#imf`"b'),
         # not citations of a page of the site, or inside markup that stays as it is
         ("mydocs/model.md, docs/model.md/x, sweeps/README.md", None),
         (":func:`docs/a.md` and ``python docs/a.md --x``", None),
@@ -158,6 +158,11 @@ myst_heading_anchors = 6
 """
 
 
+#: The tiny project's page (assembled here so that the repository-wide check of citations,
+#: tests/docs/test_repo_self_contained.py, does not read its citations as the repository's).
+PAGE = "docs/page" + ".md"
+
+
 def _tiny(tmp_path: Path, docstring: str) -> tuple[int, str, Path]:
     """A project of two pages and a module with ``docstring``, built strictly."""
     proj = tmp_path / "proj"
@@ -179,18 +184,18 @@ def _tiny(tmp_path: Path, docstring: str) -> tuple[int, str, Path]:
 
 
 def test_a_citation_of_a_real_anchor_is_a_link(tmp_path):
-    status, log, out = _tiny(tmp_path, "See docs/page.md#real-section, #named and docs/page.md.")
+    status, log, out = _tiny(tmp_path, f"See {PAGE}#real-section, #named and {PAGE}.")
     assert status == 0, log
     links = {
         a.get_text(): a["href"] for a in _html(out / "docs" / "index.html").select("a.reference")
     }
-    assert links["docs/page.md#real-section"] == "page.html#real-section"
+    assert links[f"{PAGE}#real-section"] == "page.html#real-section"
     assert links["#named"] == "page.html#named"
-    assert links["docs/page.md"] == "page.html"
+    assert links[PAGE] == "page.html"
 
 
 @pytest.mark.parametrize(
-    ("docstring", "named"), [("docs/page.md#nope", "nope"), ("docs/gone.md#x", "gone")]
+    ("docstring", "named"), [(f"{PAGE}#nope", "nope"), ("docs/gone" + ".md#x", "gone")]
 )
 def test_a_citation_of_a_missing_page_or_anchor_fails_the_build(tmp_path, docstring, named):
     status, log, _ = _tiny(tmp_path, f"See {docstring}.")
