@@ -257,7 +257,8 @@ def test_every_page_shows_its_own_sections(site):
         assert not missing, f"{page.relative_to(site)}: 'On this page' lacks {missing}"
 
 
-#: The page loaded for the header check, and the header items that must share one row.
+#: The header's items that must share one row (the title, the links, the search button, the theme
+#: switch), each with its text and vertical extent in the page.
 _HEADER_ITEMS = """() => {
   const header = document.querySelector('.bd-header');
   const items = [
