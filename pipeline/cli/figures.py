@@ -50,6 +50,7 @@ def _figure_selectors(args: argparse.Namespace) -> dict[str, Any]:
     selectors["level"] = args.level
     selectors["panels"] = args.panels
     selectors["region"] = args.region
+    selectors["frame"] = args.frame
     return selectors
 
 
@@ -157,6 +158,13 @@ def add_plot_and_report_parsers(sub: Subcommands) -> None:
         help="peaks: panels by alpha (HC20 Figs. 3, 6), threshold (Fig. 4) or St_L (Figs. 5, 7, 8)",
     )
     pl.add_argument("--region", default=None, help="inner or outer (kinds needing no run)")
+    pl.add_argument(
+        "--frame",
+        default=None,
+        choices=("data", "paper"),
+        help="peaks: axes that fit the run's data (default) or HC20's fixed frame "
+        "(0.3-3000 km, 1e-6..1e6, as cascade paper draws)",
+    )
     add_catalog_option(pl)
     pl.set_defaults(func=cmd_plot)
 

@@ -9,7 +9,9 @@ from __future__ import annotations
 
 import functools
 import io
+import math
 import os
+from collections.abc import Sequence
 from pathlib import Path
 
 import matplotlib
@@ -18,7 +20,7 @@ from matplotlib.axes import Axes
 from matplotlib.axis import Axis
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
-from matplotlib.ticker import LogFormatterSciNotation, LogLocator, NullFormatter
+from matplotlib.ticker import FuncFormatter, LogLocator, MaxNLocator, NullFormatter
 
 from pipeline.store.atomic import write_atomically as write_atomically  # (the figures' too)
 
@@ -100,14 +102,82 @@ def style_axes(ax: Axes) -> None:
     ax.grid(True, which="major", lw=0.3, alpha=0.45)
 
 
+#: Labelled ticks a log axis should show (fewer say little of its scale, more overlap) ...
+MIN_LABELLED_TICKS, MAX_LABELLED_TICKS = 3, 6
+#: ... taken from the first of these sets of multiples of each decade that gives as many.
+DECADE_MULTIPLES = (
+    (1.0,),
+    (1.0, 2.0, 5.0),
+    (1.0, 2.0, 3.0, 5.0),
+    tuple(float(m) for m in range(1, 10)),
+)
+
+
+class _PositiveMaxNLocator(MaxNLocator):
+    """Round, evenly spaced ticks, the positive ones only (a log axis cannot place 0)."""
+
+    def tick_values(self, vmin: float, vmax: float) -> Sequence[float]:
+        return [float(t) for t in super().tick_values(vmin, vmax) if t > 0]
+
+
+def tick_label(value: float, _pos: object = None) -> str:
+    """A tick's label: ``25``, ``0.05`` or ``2000`` as a number, else ``4×10^-6`` (mathtext),
+    so every labelled tick of a narrow log axis reads as a number, not only its decades."""
+    if not (value > 0 and math.isfinite(value)):
+        return ""
+    exponent = math.floor(math.log10(value) + 1e-9)  # (1e-9: 1000 is 10^3, not 9.99...x10^2)
+    if -2 <= exponent <= 3:
+        return f"{value:.3g}"
+    mantissa = f"{value / 10.0**exponent:.2g}"
+    if mantissa == "1":
+        return rf"$10^{{{exponent}}}$"
+    return rf"${mantissa}\times10^{{{exponent}}}$"
+
+
+def _multiples_in(lo: float, hi: float, multiples: tuple[float, ...]) -> int:
+    """How many ``m * 10^k`` (``m`` in ``multiples``) lie in ``[lo, hi]``."""
+    k = np.arange(math.floor(math.log10(lo)) - 1, math.ceil(math.log10(hi)) + 1)
+    ticks = np.outer(np.asarray(multiples), 10.0**k).ravel()
+    return int(((ticks >= lo * (1 - 1e-9)) & (ticks <= hi * (1 + 1e-9))).sum())
+
+
 def legible_log_ticks(axis: Axis, lo: float, hi: float) -> None:
-    """On a log ``axis`` spanning less than two decades of ``[lo, hi]``, label 1, 2 and 5 of each
-    decade and nothing in between (matplotlib's default labels minor ticks there, and they
-    overlap); wider axes keep the default decades."""
-    if not (lo > 0 and hi > lo) or np.log10(hi / lo) >= 2.0:
+    """Label a log ``axis`` showing ``[lo, hi]`` with :data:`MIN_LABELLED_TICKS` or more ticks,
+    each a number.
+
+    matplotlib's default labels decades only, and on a narrow axis one or two ticks (an IMF
+    between 2 and 30 km read "10^1" and "2x10^1" and nothing else). Here the first set of
+    :data:`DECADE_MULTIPLES` with between :data:`MIN_LABELLED_TICKS` and
+    :data:`MAX_LABELLED_TICKS` ticks inside is labelled (5, 10, 20; or 3, 5, 10, 20, 30), and an
+    axis of a decade or less for which none fits gets evenly spaced round values (24, 26, 28;
+    40, 60, 80, 100). Minor ticks stay unlabelled (labelled, they overlap). An axis with enough
+    decades keeps matplotlib's default.
+    """
+    if not (lo > 0 and hi > lo):
         return
-    axis.set_major_locator(LogLocator(base=10.0, subs=(1.0, 2.0, 5.0)))
-    axis.set_major_formatter(LogFormatterSciNotation(labelOnlyBase=False))
+    previous: tuple[float, ...] | None = None
+    chosen: tuple[float, ...] | None = None
+    for multiples in DECADE_MULTIPLES:
+        n = _multiples_in(lo, hi, multiples)
+        if n >= MIN_LABELLED_TICKS:
+            if multiples == (1.0,):
+                return  # (matplotlib's default, which thins the decades of a wide axis itself)
+            if n <= MAX_LABELLED_TICKS:
+                chosen = multiples
+            elif hi / lo > 10.0:  # too many: the sparser set before (fewer beat overlapping)
+                chosen = previous
+            # (else, within a decade, evenly spaced values below: 40, 60, 80, 100)
+            break
+        previous = multiples
+    if chosen == (1.0,):
+        return  # (two decades, and more ticks would overlap: the default)
+    if chosen is None:
+        axis.set_major_locator(
+            _PositiveMaxNLocator(nbins=5, steps=[1, 2, 2.5, 5, 10], min_n_ticks=MIN_LABELLED_TICKS)
+        )
+    else:
+        axis.set_major_locator(LogLocator(base=10.0, subs=chosen))
+    axis.set_major_formatter(FuncFormatter(tick_label))
     axis.set_minor_formatter(NullFormatter())
 
 

@@ -6,7 +6,8 @@ figure and the explorer of the same run say the same thing (issue 38, item 4):
 - **colour is ``F_rho``**: the run's ``F_rho`` values in ascending order take
   :data:`F_RHO_COLOURS` in order (the same value, the same colour, on every page of a run);
 - **marker size is ``St_L``**: bigger particles, bigger symbol (HC20 §3.1), the run's ``St_L``
-  values spread evenly over :data:`ST_L_SIZE_RANGE_PT`, so that even the smallest is read;
+  values spread evenly over :data:`ST_L_SIZE_RANGE_PT`, so that even the smallest is read
+  (a hollow 6 pt triangle under an error bar was not);
 - marker shape is ``A/A_o`` and fill ``F_beta`` (each drawing library spells those its own way).
 
 Every colour is readable on white: its contrast ratio against white (WCAG 2's definition) is
@@ -32,7 +33,7 @@ F_RHO_COLOURS = (
 #: WCAG 2's minimum contrast of graphical objects against their background.
 MIN_CONTRAST_ON_WHITE = 3.0
 #: Marker sizes [pt] from the smallest to the largest ``St_L`` of a run.
-ST_L_SIZE_RANGE_PT = (6.0, 12.0)
+ST_L_SIZE_RANGE_PT = (7.0, 12.0)
 #: Marker size [pt] when a run has one ``St_L`` (or a panel shows one).
 ONE_ST_L_SIZE_PT = 8.0
 #: Screen pixels per point (CSS: 96 px per inch, 72 pt per inch), for the explorer's sizes.

@@ -26,6 +26,8 @@ from pipeline.store.vocabulary import LEVEL_DIM
 GID_PEAK = "imf-peak"
 GID_WITHIN, GID_ABOVE = "imf-within-limit", "imf-above-limit"
 GID_ZERO_NOTE = "imf-zero-levels"
+#: Axis margin (a factor on the log axes) around the drawn levels.
+MARGIN = 1.15
 
 
 def imf_figure(
@@ -104,8 +106,14 @@ def imf_figure(
     if drawn.any():
         ax.set_xscale("log")
         ax.set_yscale("log")
-        for axis, values in ((ax.xaxis, D[drawn]), (ax.yaxis, I_P[drawn])):
-            legible_log_ticks(axis, float(values.min()) / 1.5, float(values.max()) * 1.5)
+        # The limits are set here, not left to autoscaling, so the ticks are chosen for the
+        # range shown (a narrow IMF otherwise had one or two labelled ticks).
+        x_lo, x_hi = float(D[drawn].min()) / MARGIN, float(D[drawn].max()) * MARGIN
+        y_lo, y_hi = float(I_P[drawn].min()) / MARGIN, float(I_P[drawn].max()) * MARGIN
+        ax.set_xlim(x_lo, x_hi)
+        ax.set_ylim(y_lo, y_hi)
+        legible_log_ticks(ax.xaxis, x_lo, x_hi)
+        legible_log_ticks(ax.yaxis, y_lo, y_hi)
         # Label a few levels so the reader can tell the scale of each point.
         step = max(1, int(drawn.sum()) // 8)
         for n, d, p in list(zip(N[drawn], D[drawn], I_P[drawn], strict=True))[::step]:

@@ -32,7 +32,7 @@ from pipeline.figures.names import (
     OPTIONS,
     SELECTORS,
 )
-from pipeline.figures.peaks import PANEL_DIMS, peak_scatter_figure
+from pipeline.figures.peaks import FRAMES, PANEL_DIMS, peak_scatter_figure
 from pipeline.figures.settling import settling_figure
 from pipeline.model import nebula
 from pipeline.model.constants import KM, RHO_PARTICLE
@@ -361,6 +361,10 @@ def _peaks(reader: RunReader, selectors: Mapping[str, Any]) -> Drawn:
     notes: list[str] = []
     if panels not in PANEL_DIMS:
         raise SelectionError(f"--panels {panels}: choose one of {', '.join(PANEL_DIMS)}")
+    # A run's figure fits its data; `cascade paper` asks for HC20's frame (paper.py).
+    frame = str(_single(selectors.get("frame", "data")))
+    if frame not in FRAMES:
+        raise SelectionError(f"--frame {frame}: choose one of {', '.join(FRAMES)}")
     if "panels" not in selectors:
         chosen["panels"] = panels
     given = _matched(reader, selectors)
@@ -387,7 +391,9 @@ def _peaks(reader: RunReader, selectors: Mapping[str, Any]) -> Drawn:
     fixed = ", ".join(f"{d} = {_show(v)}" for d, v in given.items())
     title = f"{reader.name}: IMF peaks" + (f" ({fixed})" if fixed else "")
     band = reader.model_parameters.rate_band
-    fig = peak_scatter_figure(peaks, panels=panels, band=band, title=title)
+    fig = peak_scatter_figure(
+        peaks, panels=panels, band=band, title=title, frame="paper" if frame == "paper" else "data"
+    )
     return Drawn(fig, "peaks", chosen, notes)
 
 

@@ -28,12 +28,13 @@ OPTIONS = {
     "panels": "--panels",
     "ell_km": "--ell-km",
     "region": "--region",
+    "frame": "--frame",
 }
 _COMBINATION = ("St_L", "alpha", "F_rho", "A_ratio", "F_beta", "threshold")
 SELECTORS: dict[str, tuple[str, ...]] = {
     "joint-pdf": (*_COMBINATION, "level"),
     "imf": _COMBINATION,
-    "peaks": (*_COMBINATION, "panels"),
+    "peaks": (*_COMBINATION, "panels", "frame"),
     "concentration": ("St_L", "alpha", "ell_km", "region"),
     "settling": ("alpha", "F_rho", "region"),
     "diameter": _COMBINATION,

@@ -57,6 +57,8 @@ def _kind(kind: str, **selectors: object) -> Callable[[RunReader | None], Figure
 
 def paper_figures() -> list[PaperFigure]:
     """HC20's Figs. 2-11 in the paper's order (Fig. 1, a cartoon, has no data)."""
+    # The peaks figures in HC20's fixed frame (frame="paper"): compared with the paper's and with
+    # each other, not fitted to each run as `cascade plot` and the report do.
     return [
         PaperFigure(
             "fig-02a", "Fig. 2a",
@@ -79,51 +81,51 @@ def paper_figures() -> list[PaperFigure]:
             "production rate relative to the goal, one panel per alpha.",
             "Smaller F_beta moves symbols up and left; larger alpha slightly right and down "
             "(C4, C5).",
-            "inner", _kind("peaks", panels="alpha", threshold="nominal"),
+            "inner", _kind("peaks", frame="paper", panels="alpha", threshold="nominal"),
         ),
         PaperFigure(
             "fig-04", "Fig. 4",
             "Inner nebula, all alpha together, one panel per threshold variant, for one "
             "(F_rho, A/A_o) pair; each symbol labelled with its alpha.",
             "Relaxing the thresholds adds small, fast-forming symbols at the small-St_L end.",
-            "inner", _kind("peaks", panels="threshold"),
+            "inner", _kind("peaks", frame="paper", panels="threshold"),
         ),
         PaperFigure(
             "fig-05a", "Fig. 5 (a-e)",
             "Inner nebula, nominal thresholds, one panel per St_L.",
             "Which St_L panels still hold symbols in the plausible band (C1: from 0.01 up).",
-            "inner", _kind("peaks", panels="St_L", threshold="nominal"),
+            "inner", _kind("peaks", frame="paper", panels="St_L", threshold="nominal"),
         ),
         PaperFigure(
             "fig-05b", "Fig. 5 (f, g)",
             "Inner nebula, relaxed thresholds, one panel per St_L.",
             "The smallest St_L that forms moves down one step (C2: 0.005), with small bodies.",
-            "inner", _kind("peaks", panels="St_L", threshold="relaxed"),
+            "inner", _kind("peaks", frame="paper", panels="St_L", threshold="relaxed"),
         ),
         PaperFigure(
             "fig-06", "Fig. 6",
             "Outer nebula, nominal thresholds, one panel per alpha.",
             "More symbols above 100 km than in Fig. 3 (C8).",
-            "outer", _kind("peaks", panels="alpha", threshold="nominal"),
+            "outer", _kind("peaks", frame="paper", panels="alpha", threshold="nominal"),
         ),
         PaperFigure(
             "fig-07a", "Fig. 7 (nominal)",
             "Outer nebula, nominal thresholds, one panel per St_L.",
             "Formation at plausible rates down to St_L = 0.005 (C7).",
-            "outer", _kind("peaks", panels="St_L", threshold="nominal"),
+            "outer", _kind("peaks", frame="paper", panels="St_L", threshold="nominal"),
         ),
         PaperFigure(
             "fig-07b", "Fig. 7 (relaxed)",
             "Outer nebula, relaxed thresholds, one panel per St_L.",
             "The same smallest St_L as nominal (C7).",
-            "outer", _kind("peaks", panels="St_L", threshold="relaxed"),
+            "outer", _kind("peaks", frame="paper", panels="St_L", threshold="relaxed"),
         ),
         PaperFigure(
             "fig-08", "Fig. 8",
             "Outer nebula with gas below the MMSN (F_rho = 0.3), relaxed thresholds, one panel "
             "per St_L.",
             "Formation only at large solids-to-gas ratios, from St_L = 0.01 (C10).",
-            "outer", _kind("peaks", panels="St_L", threshold="relaxed", F_rho=[0.3]),
+            "outer", _kind("peaks", frame="paper", panels="St_L", threshold="relaxed", F_rho=[0.3]),
         ),
         PaperFigure(
             "fig-09", "Fig. 9",

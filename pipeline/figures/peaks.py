@@ -11,16 +11,22 @@ moves a symbol "up and left"). The encoding follows the paper's figures:
 - the plausible band ``1e-2 .. 1e2`` of rates shaded; peaks above the mass-loading limit drawn
   faint with a cross (the paper does not trust them); Monte-Carlo standard errors as error bars.
 
-The axes have fixed ranges (:data:`D_RANGE_KM`, :data:`RATE_RANGE`) so panels and figures can be
-compared; symbols outside are counted in the panel's title. Legend entries whose value has no
-symbol inside the plotted range are greyed out, as HC20 does.
+Two frames (``frame=``): ``"data"`` (``cascade plot peaks``, the report) fits the run's symbols
+and the plausible band (:func:`data_frame`), so a run's 2-40 km peaks are not lost in a
+1-3000 km axis; ``"paper"`` (``cascade paper``) keeps HC20's fixed ranges (:data:`D_RANGE_KM`,
+:data:`RATE_RANGE`) so panels and figures can be compared, and symbols outside are drawn as
+arrow-heads on the frame and counted in the panel's title. In both, an error bar that would leave
+the frame stops at it, with a hollow arrow-head there (a lower bar of a rate whose standard error
+exceeds the rate has no lower end on a log axis at all). Legend entries whose value has no symbol
+inside the plotted range are greyed out, as HC20 does.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import Any
+from dataclasses import dataclass
+from typing import Any, Literal
 
 import numpy as np
 import xarray as xr
@@ -33,6 +39,7 @@ from pipeline.figures._common import (
     FONT_SMALL,
     FONT_TITLE,
     fmt,
+    legible_log_ticks,
     new_figure,
     style_axes,
 )
@@ -59,6 +66,21 @@ GID_ERRORS = "peaks-errorbars"
 GID_BAND = "plausible-band"
 GID_ALPHA_LABEL = "peaks-alpha-label"
 GID_OFF_SCALE = "peaks-off-scale"
+GID_CLIPPED = "peaks-errorbar-clipped"
+#: ``frame=`` of :func:`peak_scatter_figure`: fit the run's data, or HC20's fixed ranges.
+FRAMES = ("data", "paper")
+Frame = Literal["data", "paper"]
+#: Data frame: a margin around the outermost symbols of this factor, or of this fraction of the
+#: axis' decades if more (half a 12 pt symbol is about 5% of a panel's height) ...
+DATA_MARGIN = 1.3
+DATA_MARGIN_FRACTION = 0.06
+#: ... error bars widen it by at most this factor beyond their symbol (longer ones are clipped:
+#: one bar as long as its value would otherwise stretch the axis over decades of nothing) ...
+BAR_REACH = 2.0
+#: ... and an axis spans at least this factor, so one symbol alone still has a readable scale.
+MIN_SPAN = 3.0
+#: Height [in] of one legend entry (9 pt text, 0.35 spacing, the largest marker).
+LEGEND_ENTRY_IN = 0.19
 #: Legend text colour of a value that drew nothing inside the plotted range.
 GREYED = "0.62"
 PANEL_TITLES = {"alpha": "alpha", THRESHOLD_DIM: "thresholds", ST_L_DIM: ST_L_DIM}
@@ -97,8 +119,55 @@ def peak_points(ds: xr.Dataset) -> dict[str, np.ndarray]:
     return out
 
 
-def _inside(diameter: np.ndarray, rate: np.ndarray) -> np.ndarray:
-    (d_lo, d_hi), (m_lo, m_hi) = D_RANGE_KM, RATE_RANGE
+@dataclass(frozen=True)
+class Limits:
+    """The plotted ranges of every panel of a figure (the panels share their axes)."""
+
+    x: tuple[float, float]  # D_peak [km]
+    y: tuple[float, float]  # Mdot_pa / Mdot_goal
+
+
+PAPER_LIMITS = Limits(D_RANGE_KM, RATE_RANGE)
+
+
+def _span(values: Sequence[np.ndarray]) -> tuple[float, float]:
+    """``[lo, hi]`` of positive finite ``values`` with a margin (:data:`DATA_MARGIN`,
+    :data:`DATA_MARGIN_FRACTION`) and at least :data:`MIN_SPAN` (widened evenly, log axes)."""
+    v = np.concatenate([np.ravel(a) for a in values])
+    v = v[np.isfinite(v) & (v > 0)]
+    lo, hi = float(v.min()), float(v.max())
+    margin = max(DATA_MARGIN, (hi / lo) ** DATA_MARGIN_FRACTION)
+    lo, hi = lo / margin, hi * margin
+    if hi / lo < MIN_SPAN:
+        widen = math.sqrt(MIN_SPAN / (hi / lo))
+        lo, hi = lo / widen, hi * widen
+    return lo, hi
+
+
+def _bar_ends(value: np.ndarray, stderr: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The ends of the error bars ``value -+ stderr`` that may widen a data frame: at most
+    :data:`BAR_REACH` from their symbol (NaN where there is no standard error)."""
+    lo = np.maximum(value - stderr, value / BAR_REACH)
+    hi = np.minimum(value + stderr, value * BAR_REACH)
+    return lo, hi
+
+
+def data_frame(peaks: xr.Dataset, band: tuple[float, float]) -> Limits:
+    """The frame that fits ``peaks``: every symbol, its error bars (up to :data:`BAR_REACH`)
+    and, vertically, the plausible ``band`` (the figure asks which symbols lie inside it), with
+    a margin; HC20's fixed frame when nothing peaks (there is nothing to fit)."""
+    pts = peak_points(peaks)
+    D, M = pts["D_peak_km"], pts["Mdot_ratio"]
+    if D.size == 0:
+        return PAPER_LIMITS
+    return Limits(
+        _span([D, *_bar_ends(D, pts["D_peak_km_stderr"])]),
+        _span([M, *_bar_ends(M, pts["Mdot_ratio_stderr"]), np.asarray(band, dtype=np.float64)]),
+    )
+
+
+def _inside(diameter: np.ndarray, rate: np.ndarray, limits: Limits) -> np.ndarray:
+    (d_lo, d_hi), (m_lo, m_hi) = limits.x, limits.y
     return (d_lo <= diameter) & (diameter <= d_hi) & (m_lo <= rate) & (rate <= m_hi)
 
 
@@ -134,6 +203,7 @@ def _draw_panel(
     fills: dict[float, Any],
     sizes: dict[float, float] | None,
     annotate_alpha: bool,
+    limits: Limits,
 ) -> None:
     """The symbols of one panel: one Line2D per (F_rho, A/A_o, F_beta, St_L, flagged) group,
     so the legend encoding is exactly what each symbol carries."""
@@ -183,38 +253,27 @@ def _draw_panel(
                 mew=0.9,
                 zorder=4,
             )
-    off = ~_inside(pts["D_peak_km"], pts["Mdot_ratio"])
+    inside = _inside(pts["D_peak_km"], pts["Mdot_ratio"], limits)
+    off = ~inside
     if off.any():  # an arrow-head on the frame where each off-scale symbol lies
-        D = np.clip(pts["D_peak_km"][off], *D_RANGE_KM)
-        M = np.clip(pts["Mdot_ratio"][off], *RATE_RANGE)
+        D = np.clip(pts["D_peak_km"][off], *limits.x)
+        M = np.clip(pts["Mdot_ratio"][off], *limits.y)
         heads = np.where(
-            pts["Mdot_ratio"][off] > RATE_RANGE[1], "^",
-            np.where(pts["Mdot_ratio"][off] < RATE_RANGE[0], "v",
-                     np.where(pts["D_peak_km"][off] > D_RANGE_KM[1], ">", "<")),
+            pts["Mdot_ratio"][off] > limits.y[1], "^",
+            np.where(pts["Mdot_ratio"][off] < limits.y[0], "v",
+                     np.where(pts["D_peak_km"][off] > limits.x[1], ">", "<")),
         )  # fmt: skip
         for head in np.unique(heads):
             ax.plot(
                 D[heads == head], M[heads == head], ls="none", marker=str(head), color="0.45",
                 ms=4.5, clip_on=False, zorder=5, gid=GID_OFF_SCALE,
             )  # fmt: skip
-    xerr, yerr = pts["D_peak_km_stderr"], pts["Mdot_ratio_stderr"]
-    has_err = np.isfinite(xerr) | np.isfinite(yerr)
-    if has_err.any():
-        ax.errorbar(
-            pts["D_peak_km"][has_err],
-            pts["Mdot_ratio"][has_err],
-            xerr=np.nan_to_num(xerr[has_err]),
-            yerr=np.nan_to_num(yerr[has_err]),
-            ls="none",
-            ecolor="0.35",
-            elinewidth=0.7,
-            capsize=1.5,
-            zorder=2,
-            label=f"_{GID_ERRORS}",  # the container has no gid; a private label
-        )
+    _error_bars(ax, pts, inside, limits)
     if annotate_alpha and "alpha" in pts:
-        for d, m, al in zip(pts["D_peak_km"], pts["Mdot_ratio"], pts["alpha"], strict=True):
-            if _inside(np.array([d]), np.array([m]))[0]:
+        for d, m, al, shown in zip(
+            pts["D_peak_km"], pts["Mdot_ratio"], pts["alpha"], inside, strict=True
+        ):
+            if shown:
                 ax.annotate(
                     f"{float(al):.0e}".replace("e-0", "e-"),
                     (d, m),
@@ -225,6 +284,60 @@ def _draw_panel(
                     color="0.25",
                     gid=GID_ALPHA_LABEL,
                 )
+
+
+def _error_bars(ax: Axes, pts: dict[str, np.ndarray], inside: np.ndarray, limits: Limits) -> None:
+    """The standard errors as bars, each end stopped at the frame; a stopped end carries a
+    hollow arrow-head on the frame (:data:`GID_CLIPPED`), pointing the way the bar goes on.
+
+    matplotlib would draw a lower bar ``value - stderr <= 0`` on a log axis to wherever the axis
+    ends (the frame's 1e-6 in HC20's frame), a length that means nothing; and an off-scale
+    symbol's bar would run along the frame, so it has none (its arrow-head says where it is).
+    """
+    D, M = pts["D_peak_km"], pts["Mdot_ratio"]
+    sx, sy = pts["D_peak_km_stderr"], pts["Mdot_ratio_stderr"]
+    has = inside & (np.isfinite(sx) | np.isfinite(sy))
+    if not has.any():
+        return
+    D, M, sx, sy = D[has], M[has], np.nan_to_num(sx[has]), np.nan_to_num(sy[has])
+    (x0, x1), (y0, y1) = limits.x, limits.y
+    x_lo, x_hi = np.maximum(D - sx, x0), np.minimum(D + sx, x1)
+    y_lo, y_hi = np.maximum(M - sy, y0), np.minimum(M + sy, y1)
+    ax.errorbar(
+        D,
+        M,
+        xerr=np.vstack([D - x_lo, x_hi - D]),
+        yerr=np.vstack([M - y_lo, y_hi - M]),
+        ls="none",
+        ecolor="0.35",
+        elinewidth=0.7,
+        capsize=1.5,
+        zorder=2,
+        label=f"_{GID_ERRORS}",  # the container has no gid; a private label
+    )
+    # (the arrow-head's white face hides the cap errorbar draws at the stopped end)
+    for head, clipped, x, y in (
+        ("<", D - sx < x0, x_lo, M),
+        (">", D + sx > x1, x_hi, M),
+        ("v", M - sy < y0, D, y_lo),
+        ("^", M + sy > y1, D, y_hi),
+    ):
+        if clipped.any():
+            ax.plot(
+                x[clipped], y[clipped], ls="none", marker=head, mfc="white", mec="0.35",
+                mew=0.8, ms=4.5, clip_on=False, zorder=5, gid=GID_CLIPPED,
+            )  # fmt: skip
+
+
+def clipped_bar_ends(ax: Axes) -> list[tuple[float, float]]:
+    """``(x, y)`` of every error-bar end of ``ax`` drawn as stopped at the frame."""
+    out: list[tuple[float, float]] = []
+    for line in ax.lines:
+        if line.get_gid() == GID_CLIPPED:
+            x = np.asarray(line.get_xdata(), dtype=np.float64)
+            y = np.asarray(line.get_ydata(), dtype=np.float64)
+            out += [(float(a), float(b)) for a, b in zip(x, y, strict=True)]
+    return out
 
 
 #: Section headings of the legend (drawn bold, never greyed).
@@ -244,6 +357,7 @@ def peak_scatter_figure(
     title: str | None = None,
     annotate_alpha: bool | None = None,
     ncols: int | None = None,
+    frame: Frame = "data",
 ) -> Figure:
     """``Mdot_pa / Mdot_goal`` against ``D_peak``, one panel per value of ``panels``.
 
@@ -262,9 +376,15 @@ def peak_scatter_figure(
     annotate_alpha : print each symbol's alpha beside it (default: when alpha is pooled and the
         panels are threshold variants, as in HC20 Fig. 4).
     ncols : panel columns (default: up to 4 for St_L panels, else up to 2).
+    frame : ``"data"``: ranges that fit the symbols and the band (:func:`data_frame`), for a
+        run's own figure; ``"paper"``: HC20's fixed ranges, for figures to compare with the
+        paper's and with each other (``cascade paper``).
     """
     if panels not in PANEL_DIMS:
         raise ValueError(f"panels must be one of {', '.join(PANEL_DIMS)}, got {panels!r}")
+    if frame not in FRAMES:
+        raise ValueError(f"frame must be one of {', '.join(FRAMES)}, got {frame!r}")
+    limits = PAPER_LIMITS if frame == "paper" else data_frame(peaks, band)
     panel_values = _values(peaks, panels)
     n = len(panel_values)
     if ncols is None:
@@ -288,19 +408,23 @@ def peak_scatter_figure(
     sizes = marker_sizes(St_all) if pooled_St else None
 
     seen: dict[str, set[Any]] = {"F_rho": set(), "A_ratio": set(), "F_beta": set(), ST_L_DIM: set()}
+    n_off = n_clipped = 0
     for ax, value in zip(axes, panel_values, strict=False):
         sub = peaks.sel({panels: value}) if value is not None and panels in peaks.dims else peaks
         pts = peak_points(sub)
         ax.axhspan(*band, color="0.9", zorder=0, gid=GID_BAND, lw=0)
-        _draw_panel(ax, pts, colours, markers, fills, sizes, annotate_alpha)
-        inside = _inside(pts["D_peak_km"], pts["Mdot_ratio"])
+        _draw_panel(ax, pts, colours, markers, fills, sizes, annotate_alpha, limits)
+        inside = _inside(pts["D_peak_km"], pts["Mdot_ratio"], limits)
+        n_clipped += len(clipped_bar_ends(ax))
         for d in seen:
             if d in pts:
                 seen[d].update(fmt(float(v)) for v in pts[d][inside])
         ax.set_xscale("log")
         ax.set_yscale("log")
-        ax.set_xlim(*D_RANGE_KM)
-        ax.set_ylim(*RATE_RANGE)
+        ax.set_xlim(*limits.x)
+        ax.set_ylim(*limits.y)
+        legible_log_ticks(ax.xaxis, *limits.x)
+        legible_log_ticks(ax.yaxis, *limits.y)
         style_axes(ax)
         shown = value if value is not None else _values(peaks, panels)[0]
         # "plausible" is forming (docs/thresholds.md#forming): a trusted peak, rate in the band
@@ -314,6 +438,7 @@ def peak_scatter_figure(
         )
         text = f"{_label(panels, shown)}\n{plausible} plausible"
         off = int((~inside).sum())
+        n_off += off
         if off:
             text += f", {off} off scale"
         ax.set_title(text, fontsize=FONT_TITLE - 1)
@@ -362,9 +487,24 @@ def peak_scatter_figure(
     handles.append(
         Line2D([], [], ls="none", marker="x", color="0.15", ms=6, label="above mass-loading limit")
     )
-    handles.append(
-        Line2D([], [], ls="none", marker="^", color="0.45", ms=5, label="off scale (at the frame)")
-    )
+    # (said only when drawn: a run's own frame holds every symbol, so usually neither is)
+    if n_off:
+        handles.append(
+            Line2D(
+                [], [], ls="none", marker="^", color="0.45", ms=5, label="off scale (at the frame)"
+            )
+        )
+    if n_clipped:
+        handles.append(
+            Line2D(
+                [], [], ls="none", marker="v", mfc="white", mec="0.35", mew=0.8, ms=5,
+                label="error bar beyond the frame",
+            )
+        )  # fmt: skip
+    # A one-row figure is shorter than a long legend, which constrained layout does not shrink:
+    # its last entries fell off the picture.
+    width, height = fig.get_size_inches()
+    fig.set_size_inches(width, max(float(height), LEGEND_ENTRY_IN * len(handles) + 0.5))
     legend = fig.legend(
         handles=handles, loc="outside right upper", fontsize=FONT_LEGEND, frameon=False,
         handlelength=1.6, borderaxespad=0.2, labelspacing=0.35,

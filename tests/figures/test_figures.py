@@ -156,7 +156,9 @@ def test_peak_scatter_puts_D_peak_horizontal_one_symbol_per_peak(figure_runs, me
     reader = open_reader(figure_runs[method])
     raw = xr.open_zarr(figure_runs[method], group="imf").load()
     fixed = {} if panels == "threshold" else {"threshold": "nominal"}
-    fig = peak_scatter_figure(reader.peaks(**fixed), panels=panels, band=PLAUSIBLE_BAND)
+    fig = peak_scatter_figure(
+        reader.peaks(**fixed), panels=panels, band=PLAUSIBLE_BAND, frame="paper"
+    )
     visible = [ax for ax in fig.axes if ax.get_visible()]
     values = list(raw[panels].values)
     assert len(visible) == len(values)
@@ -180,7 +182,7 @@ def test_peak_scatter_puts_D_peak_horizontal_one_symbol_per_peak(figure_runs, me
         inside = (D >= 0.3) & (D <= 3000) & (M >= 1e-6) & (M <= 1e6)
         plausible = forms & ~over & (M >= 1e-2) & (M <= 1e2) & inside
         assert f"\n{int(plausible.sum())} plausible" in ax.get_title()
-        # fixed ranges, the same in every panel and every run
+        # HC20's fixed ranges, the same in every panel and every run
         assert ax.get_xlim() == pytest.approx((0.3, 3000.0))
         assert ax.get_ylim() == pytest.approx((1e-6, 1e6))
         assert ax.get_xscale() == ax.get_yscale() == "log"
@@ -196,7 +198,8 @@ def test_peak_scatter_puts_D_peak_horizontal_one_symbol_per_peak(figure_runs, me
 def test_peak_scatter_encoding_legend_and_greyed_entries(figure_runs):
     reader = open_reader(figure_runs["exact"])
     peaks = reader.peaks(threshold="relaxed")
-    fig = peak_scatter_figure(peaks, panels="alpha", band=PLAUSIBLE_BAND)
+    # (HC20's frame: this run has symbols outside it, whose values the legend greys out)
+    fig = peak_scatter_figure(peaks, panels="alpha", band=PLAUSIBLE_BAND, frame="paper")
     lines = [ln for ax in fig.axes for ln in ax.lines if ln.get_gid() in ("peaks", "peaks-flagged")]
     colour_of, marker_of, fill_of, size_of = {}, {}, {}, {}
     for ax, alpha in zip(fig.axes, peaks["alpha"].values, strict=True):
@@ -245,7 +248,10 @@ def test_peak_scatter_encoding_legend_and_greyed_entries(figure_runs):
     assert set(greyed_legend_labels(fig)) == expected
     # A/A_o = 30 exists only with F_rho = 1 here: F_rho = 10 alone never produces it
     fig10 = peak_scatter_figure(
-        reader.peaks(threshold="relaxed", F_rho=10), panels="alpha", band=PLAUSIBLE_BAND
+        reader.peaks(threshold="relaxed", F_rho=10),
+        panels="alpha",
+        band=PLAUSIBLE_BAND,
+        frame="paper",
     )
     assert "A/A_o = 30" in greyed_legend_labels(fig10)
 
@@ -272,7 +278,8 @@ def test_threshold_panels_print_alpha_by_each_symbol(figure_runs):
     drawn = make_figure("peaks", reader, {"panels": "threshold"})
     assert {"F_rho", "A_ratio"} <= set(drawn.chosen)  # HC20 Fig. 4 shows one pair
     for ax in drawn.figure.axes:
-        inside = [(x, y) for x, y, _ in _symbols(ax) if 0.3 <= x <= 3000 and 1e-6 <= y <= 1e6]
+        (x0, x1), (y0, y1) = ax.get_xlim(), ax.get_ylim()
+        inside = [(x, y) for x, y, _ in _symbols(ax) if x0 <= x <= x1 and y0 <= y <= y1]
         labels = [t for t in ax.texts if t.get_gid() == "peaks-alpha-label"]
         assert len(labels) == len(inside)
         assert {t.get_text() for t in labels} <= {"1e-4", "1e-3"}
