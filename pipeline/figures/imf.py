@@ -26,8 +26,9 @@ from pipeline.store.vocabulary import LEVEL_DIM
 GID_PEAK = "imf-peak"
 GID_WITHIN, GID_ABOVE = "imf-within-limit", "imf-above-limit"
 GID_ZERO_NOTE = "imf-zero-levels"
-#: Axis margin (a factor on the log axes) around the drawn levels.
-MARGIN = 1.15
+#: Axis margin around the drawn levels: a factor on the log axes, or this fraction of the axis'
+#: decades if more (a 1.15 margin on 14 decades put the star on the frame).
+MARGIN, MARGIN_FRACTION = 1.15, 0.05
 
 
 def imf_figure(
@@ -108,8 +109,8 @@ def imf_figure(
         ax.set_yscale("log")
         # The limits are set here, not left to autoscaling, so the ticks are chosen for the
         # range shown (a narrow IMF otherwise had one or two labelled ticks).
-        x_lo, x_hi = float(D[drawn].min()) / MARGIN, float(D[drawn].max()) * MARGIN
-        y_lo, y_hi = float(I_P[drawn].min()) / MARGIN, float(I_P[drawn].max()) * MARGIN
+        x_lo, x_hi = _with_margin(D[drawn])
+        y_lo, y_hi = _with_margin(I_P[drawn])
         ax.set_xlim(x_lo, x_hi)
         ax.set_ylim(y_lo, y_hi)
         legible_log_ticks(ax.xaxis, x_lo, x_hi)
@@ -131,6 +132,13 @@ def imf_figure(
         ax.set_title(title, fontsize=FONT_TITLE - 1)
     ax.legend(fontsize=FONT_LEGEND, loc="best")
     return fig
+
+
+def _with_margin(values: np.ndarray) -> tuple[float, float]:
+    """``[min, max]`` of positive ``values`` with :data:`MARGIN` (or :data:`MARGIN_FRACTION`)."""
+    lo, hi = float(values.min()), float(values.max())
+    margin = max(MARGIN, (hi / lo) ** MARGIN_FRACTION)
+    return lo / margin, hi * margin
 
 
 def _ranges(levels: np.ndarray) -> str:

@@ -73,7 +73,7 @@ Frame = Literal["data", "paper"]
 #: Data frame: a margin around the outermost symbols of this factor, or of this fraction of the
 #: axis' decades if more (half a 12 pt symbol is about 5% of a panel's height) ...
 DATA_MARGIN = 1.3
-DATA_MARGIN_FRACTION = 0.06
+DATA_MARGIN_FRACTION = 0.08
 #: ... error bars widen it by at most this factor beyond their symbol (longer ones are clipped:
 #: one bar as long as its value would otherwise stretch the axis over decades of nothing) ...
 BAR_REACH = 2.0
