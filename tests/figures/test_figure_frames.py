@@ -200,3 +200,25 @@ def test_an_error_bar_beyond_the_frame_is_drawn_stopped_at_it(figure_runs, frame
     assert lo == pytest.approx(0.9 * m_short) and hi == pytest.approx(1.1 * m_short)
     (legend,) = fig.legends
     assert "error bar beyond the frame" in [t.get_text() for t in legend.get_texts()]
+
+
+def test_cascade_plot_frame_option(figure_runs, tmp_path, capsys, monkeypatch):
+    """`--frame` reaches the peaks figure (data by default), and applies to no other kind."""
+    from pipeline.cli import main
+    from pipeline.figures import kinds
+
+    frames: list[str] = []
+
+    def record(*args: Any, **kwargs: Any) -> Any:
+        frames.append(kwargs["frame"])
+        return peak_scatter_figure(*args, **kwargs)
+
+    monkeypatch.setattr(kinds, "peak_scatter_figure", record)
+    run = str(figure_runs["exact"])
+    assert main(["plot", "peaks", run, "-o", str(tmp_path / "a.png")]) == 0
+    assert main(["plot", "peaks", run, "--frame", "paper", "-o", str(tmp_path / "b.png")]) == 0
+    assert frames == ["data", "paper"]
+    capsys.readouterr()
+    assert main(["plot", "imf", run, "--frame", "paper", "-o", str(tmp_path / "c.png")]) == 2
+    assert "--frame does not apply to figure kind 'imf'" in capsys.readouterr().err
+    assert not (tmp_path / "c.png").exists()
