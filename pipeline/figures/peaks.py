@@ -376,7 +376,7 @@ def peak_scatter_figure(
     annotate_alpha : print each symbol's alpha beside it (default: when alpha is pooled and the
         panels are threshold variants, as in HC20 Fig. 4).
     ncols : panel columns (default: up to 4 for St_L panels, else up to 2).
-    frame : ``"data"``: ranges that fit the symbols and the band (:func:`data_frame`), for a
+    frame : ``"data"``: ranges that fit the symbols and the band (``data_frame``), for a
         run's own figure; ``"paper"``: HC20's fixed ranges, for figures to compare with the
         paper's and with each other (``cascade paper``).
     """
