@@ -32,9 +32,19 @@ def consolidate(store: Path) -> None:
     Zarr warns that consolidated metadata is not yet part of the v3 specification; xarray reads it
     and falls back (with a warning) without it, so we keep it current and silence that one notice.
     """
-    with warnings.catch_warnings():
-        warnings.filterwarnings("ignore", message=".*[Cc]onsolidated metadata.*")
-        zarr.consolidate_metadata(str(store))
+    quiet_consolidated_notice()
+    zarr.consolidate_metadata(str(store))
+
+
+def quiet_consolidated_notice() -> None:
+    """Silence zarr's notice that consolidated metadata is not yet part of the v3 specification
+    (the store keeps it on purpose: :func:`consolidate`), for this process from now on.
+
+    Not ``warnings.catch_warnings()`` around the call: that context manager swaps the process's
+    whole filter list and puts the old one back on exit, so two threads using it at once (tasks of
+    a threaded Dask worker) restore each other's filters and the notice escapes. Adding the one
+    filter again is idempotent (``warnings.filterwarnings`` replaces an identical entry)."""
+    warnings.filterwarnings("ignore", message=".*[Cc]onsolidated metadata.*")
 
 
 Mode = Literal["r", "r+", "a", "w", "w-"]

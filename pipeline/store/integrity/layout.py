@@ -165,7 +165,6 @@ def _consolidated(store: Path) -> tuple[dict[str, Any] | None, str | None]:
     """The consolidated metadata readers use (path -> metadata), or why it cannot be read.
     ``({}, None)`` when the store has none (readers then use every array's own)."""
     import json
-    import warnings
 
     try:
         root = json.loads((Path(store) / "zarr.json").read_text())
@@ -174,9 +173,8 @@ def _consolidated(store: Path) -> tuple[dict[str, Any] | None, str | None]:
     if not isinstance(root, dict) or root.get("consolidated_metadata") is None:
         return {}, None
     try:
-        with warnings.catch_warnings():
-            warnings.filterwarnings("ignore", message=".*[Cc]onsolidated metadata.*")
-            g = zarr.open_group(str(store), mode="r", use_consolidated=True)
+        zarr_io.quiet_consolidated_notice()
+        g = zarr.open_group(str(store), mode="r", use_consolidated=True)
         cm = g.metadata.consolidated_metadata
         return (dict(cm.flattened_metadata) if cm is not None else {}), None
     except Exception as err:
