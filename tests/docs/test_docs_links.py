@@ -149,6 +149,9 @@ def test_site_extensions_keep_anchors_and_docstrings(tmp_path: Path) -> None:
     sentence become a rubric and a definition list, every other line unchanged."""
     import sys
 
+    # the extensions import docutils, which comes with the docs extra: `make docs` (and so CI)
+    # runs this file with it; `make test` installs the test extra only
+    pytest.importorskip("docutils")
     sys.path.insert(0, str(ROOT / "docs" / "_ext"))
     import html_anchors
     import prose_docstrings
