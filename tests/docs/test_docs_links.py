@@ -13,6 +13,8 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
+import pytest
+
 from tests.docs.test_repo_self_contained import ROOT, read_text, tracked_files
 
 THIS = Path(__file__).resolve()
