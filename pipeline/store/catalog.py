@@ -342,7 +342,15 @@ def check_writable(directory: str | os.PathLike[str] | None = None) -> None:
     """Raise OSError (naming the directory) unless entries can be written into the catalog,
     so that a run fails before it creates anything rather than after."""
     d = check_directory(directory)
-    d.mkdir(parents=True, exist_ok=True)
+    if not d.exists():
+        # creates nothing (a run refused later, e.g. by an unreachable cluster, must leave no
+        # catalog directory behind): the nearest existing parent must let it be created
+        parent = d.parent
+        while not parent.exists() and parent != parent.parent:
+            parent = parent.parent
+        if not os.access(parent, os.W_OK | os.X_OK):
+            raise PermissionError(f"{d}: cannot be created ({parent} is not writable)")
+        return
     probe = d / f".write-probe-{os.getpid()}"
     probe.write_text("")
     probe.unlink()

@@ -22,8 +22,8 @@ import numpy as np
 from pipeline.model.combinations import CombinationGrid
 from pipeline.model.grid import BinGrid
 from pipeline.model.parameters import DEFAULT_PARAMETERS, ModelParameters
-from pipeline.store.cube import GROUP as CUBE_GROUP
-from pipeline.store.results import GROUP as IMF_GROUP
+from pipeline.store.vocabulary import CASCADE_GROUP as CUBE_GROUP
+from pipeline.store.vocabulary import IMF_GROUP
 from pipeline.sweep.spec import SweepSpec
 
 STAGES = ("shard", "cascade", "evaluate")
