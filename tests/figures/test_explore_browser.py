@@ -230,7 +230,7 @@ def test_band_and_mass_limit_options_show_the_stores_count(exact_page, exact_tab
     # the band as the page first wrote it (Python's .3g), not 0.0100..100 (issue 38)
     assert "forming (trusted peak, rate inside 0.01..100);" in p.model(MODEL_NAMES["count"], "text")
     p.set_model(MODEL_NAMES["band"], "value", [-5.5, 3.25])
-    assert "inside 3.16e-06..1.78e+03;" in p.model(MODEL_NAMES["count"], "text")
+    assert "inside 3.16e-06..1.78e+03);" in p.model(MODEL_NAMES["count"], "text")
     p.set_model(MODEL_NAMES["band"], "value", [-2, 2])
 
 
