@@ -345,11 +345,21 @@ def check_writable(directory: str | os.PathLike[str] | None = None) -> None:
     if not d.exists():
         # creates nothing (a run refused later, e.g. by an unreachable cluster, must leave no
         # catalog directory behind): the nearest existing parent must let it be created
-        parent = d.parent
-        while not parent.exists() and parent != parent.parent:
-            parent = parent.parent
-        if not os.access(parent, os.W_OK | os.X_OK):
-            raise PermissionError(f"{d}: cannot be created ({parent} is not writable)")
+        # so the directories are made (an unwritable parent raises what mkdir raises) and
+        # removed again, deepest first
+        missing = []
+        p = d
+        while not p.exists() and p != p.parent:
+            missing.append(p)
+            p = p.parent
+        made = []
+        try:
+            for m in reversed(missing):
+                m.mkdir()
+                made.append(m)
+        finally:
+            for m in reversed(made):
+                m.rmdir()
         return
     probe = d / f".write-probe-{os.getpid()}"
     probe.write_text("")
