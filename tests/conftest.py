@@ -84,6 +84,9 @@ def dask_inproc():
             threads_per_worker=1,
             processes=False,
             dashboard_address="127.0.0.1:0",  # as the runner's embedded cluster has one
+            # In-process workers start an HTTP server each, on every interface unless told
+            # (tests listen on loopback only; tests/e2e/test_tls.py checks every listener).
+            worker_dashboard_address="127.0.0.1:0",
         ) as cluster,
         Client(cluster) as client,
     ):

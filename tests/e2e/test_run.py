@@ -142,7 +142,11 @@ def test_one_worker_gives_identical_counts(tmp_path, mc_spec, mc_eager) -> None:
 
     with (
         LocalCluster(
-            n_workers=1, threads_per_worker=1, processes=False, dashboard_address="127.0.0.1:0"
+            n_workers=1,
+            threads_per_worker=1,
+            processes=False,
+            dashboard_address="127.0.0.1:0",
+            worker_dashboard_address="127.0.0.1:0",  # loopback only, as every test server
         ) as cluster,
         Client(cluster) as client,
     ):

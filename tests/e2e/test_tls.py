@@ -276,11 +276,6 @@ def test_compose_publishes_on_loopback_and_the_image_is_unprivileged() -> None:
     assert "volumes" not in scheduler_block
 
 
-@pytest.mark.xfail(
-    reason="fails on the merged tree of 2026-12-25 (not on its branch); not diagnosed before the "
-    "session ended: see CHANGELOG Unreleased, Known failures",
-    strict=False,
-)
 def test_require_encryption_makes_the_local_cluster_use_tls() -> None:
     import psutil
 

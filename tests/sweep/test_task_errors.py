@@ -35,7 +35,11 @@ def threaded_client():
 
     with (
         LocalCluster(
-            n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None
+            n_workers=1,
+            threads_per_worker=1,
+            processes=False,
+            dashboard_address=None,
+            worker_dashboard_address="127.0.0.1:0",  # loopback only, as every test server
         ) as cluster,
         Client(cluster) as client,
     ):
