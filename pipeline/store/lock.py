@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import errno
 import fcntl
+import gc
 import json
 import logging
 import os
@@ -231,6 +232,12 @@ def _only_readers(fd: int) -> bool:
     return True
 
 
+def _only_this_process(readers: list[Holder]) -> bool:
+    """Whether every reader in ``readers`` is this very process."""
+    here = socket.gethostname()
+    return all(r.host == here and r.pid == os.getpid() for r in readers)
+
+
 def acquire(store: Path) -> StoreLock:
     """Take the exclusive lock of ``store`` without waiting, or raise :class:`StoreLockedError`
     naming who holds it: the writer, or the readers (:func:`acquire_shared`) still holding it.
@@ -241,6 +248,7 @@ def acquire(store: Path) -> StoreLock:
     path = lock_path(store)
     path.parent.mkdir(parents=True, exist_ok=True)
     deadline = time.monotonic() + _STALE_HOLDER_RETRY_S
+    collected = False
     while True:
         fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
         try:
@@ -259,6 +267,13 @@ def acquire(store: Path) -> StoreLock:
         finally:
             os.close(fd)
         holder = read_holder(path)
+        if readers and not collected and _only_this_process(readers):
+            # A tree this process dropped holds its shared lock until the garbage collector
+            # finalizes it (a DataTree's parent/child links are a reference cycle, so dropping
+            # it frees nothing at once): collect once, and a tree still in use still refuses.
+            collected = True
+            gc.collect()
+            continue
         if readers:
             raise StoreLockedError(
                 f"{Path(store)} is being read by {describe_readers(readers)} (lock {path}); "

@@ -349,6 +349,40 @@ def test_a_reader_holds_the_store_against_rm_and_writers_and_says_who(
     assert files(tmp_path) == ["catalog", "results"]
 
 
+def test_a_reader_this_process_dropped_does_not_hold_off_its_writer(tmp_path: Path) -> None:
+    """A dropped tree of open_run keeps its shared lock until the garbage collector frees it
+    (a DataTree is a reference cycle); a writer of the same process found it held and refused
+    (a flaky re-run after ``open_run(store).children`` in tests/e2e/test_reliability.py)."""
+    import gc
+    import weakref
+
+    store = make_run(tmp_path, "dropped")
+
+    class Tree:  # a reference cycle holding the reader, released when finalized
+        def __init__(self) -> None:
+            self.me = self
+
+    def open_dropped_reader() -> None:
+        tree = Tree()
+        reader = lock.acquire_shared(store)
+        assert reader is not None
+        weakref.finalize(tree, reader.release)
+
+    gc.disable()
+    try:
+        open_dropped_reader()
+        assert [r.pid for r in lock.readers_of(store)] == [os.getpid()]  # not freed yet
+        with lock.acquire(store) as writer:
+            assert writer.held
+        kept = lock.acquire_shared(store)  # a reader still referenced still refuses the writer
+        with pytest.raises(lock.StoreLockedError, match=f"being read by pid {os.getpid()}"):
+            lock.acquire(store)
+        assert kept is not None
+        kept.release()
+    finally:
+        gc.enable()
+
+
 def test_a_reader_never_waits_for_nor_disturbs_a_writer(tmp_path: Path) -> None:
     store = make_run(tmp_path, "busy")
     with lock.acquire(store) as writer:
