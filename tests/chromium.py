@@ -2,8 +2,12 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import shutil
+import tempfile
+from collections.abc import Iterator
+from typing import Any
 
 import pytest
 
@@ -27,3 +31,24 @@ def chromium_binary() -> str:
     if os.environ.get("CI", "").lower() in ("1", "true", "yes"):
         pytest.fail("chromium is not installed; .ci/run installs Debian's chromium package")
     pytest.skip("chromium is not installed (apt-get install chromium)")
+
+
+@contextlib.contextmanager
+def playwright_context(binary: str, viewport: dict[str, int]) -> Iterator[Any]:
+    """A Playwright browser context of ``binary`` (the system's Chromium, headless, a fresh
+    profile directory); closed, and the profile removed, when the block ends."""
+    from playwright.sync_api import sync_playwright
+
+    profile = tempfile.mkdtemp(prefix="cascade-test-chromium-")
+    try:
+        with sync_playwright() as pw:
+            context = pw.chromium.launch_persistent_context(
+                profile, executable_path=binary, headless=True, args=CHROMIUM_ARGS,
+                viewport=viewport,
+            )  # fmt: skip
+            try:
+                yield context
+            finally:
+                context.close()
+    finally:
+        shutil.rmtree(profile, ignore_errors=True)

@@ -10,8 +10,6 @@ from __future__ import annotations
 
 import io
 import re
-import shutil
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -21,28 +19,10 @@ from matplotlib import image as mpimg
 
 from pipeline.figures.explore import FILTER_PREFIX, MODEL_NAMES, write_explorer
 from pipeline.store.reader import SELECTOR_DIMS, open_reader
-from tests.chromium import CHROMIUM_ARGS
+from tests.chromium import playwright_context
+from tests.explore_page import POINTS_ON_SCREEN, OpenPage
 
 VIEWPORT = {"width": 1400, "height": 1300}
-
-# Screen position (CSS pixels in the page) of every point shown, from the peaks plot's scales.
-POINTS_ON_SCREEN = """() => {
-  const walk = (v) => {
-    if (v.model && v.model.name === 'explore-peaks-figure') return v;
-    for (const c of (v.child_views ?? [])) { const f = walk(c); if (f) return f; }
-    return null;
-  };
-  let view = null;
-  for (const r of Object.values(Bokeh.index)) view = view ?? walk(r);
-  const s = Bokeh.documents[0].get_model_by_name('explore-points');
-  const box = view.canvas_view.el.getBoundingClientRect();
-  const f = view.frame.bbox;
-  return {
-    frame: [box.left + f.left, box.top + f.top, box.left + f.right, box.top + f.bottom],
-    x: Array.from(s.data.D_peak_km, (d) => box.left + view.frame.x_scale.compute(d)),
-    y: Array.from(s.data.Mdot_ratio, (m) => box.top + view.frame.y_scale.compute(m)),
-  };
-}"""
 
 
 @pytest.fixture(scope="module")
@@ -57,79 +37,8 @@ def pages(figure_runs, tmp_path_factory) -> dict[str, Path]:
 @pytest.fixture(scope="module")
 def browser(chromium):
     """One headless Chromium (the system's, fresh profile) for the module; closed after."""
-    binary = chromium
-    from playwright.sync_api import sync_playwright
-
-    profile = tempfile.mkdtemp(prefix="cascade-explore-chromium-")
-    try:
-        with sync_playwright() as pw:
-            context = pw.chromium.launch_persistent_context(
-                profile,
-                executable_path=binary,
-                headless=True,
-                args=CHROMIUM_ARGS,
-                viewport=VIEWPORT,
-            )
-            try:
-                yield context
-            finally:
-                context.close()
-    finally:
-        shutil.rmtree(profile, ignore_errors=True)
-
-
-class OpenPage:
-    """A page of ``browser`` at ``path`` with every console message, page error and request."""
-
-    def __init__(self, browser, path: Path) -> None:
-        self.path = path
-        self.console: list[tuple[str, str]] = []
-        self.errors: list[str] = []
-        self.requests: list[str] = []
-        self.page = browser.new_page()
-        self.page.on("console", lambda m: self.console.append((m.type, m.text)))
-        self.page.on("pageerror", lambda e: self.errors.append(str(e)))
-        self.page.on("request", lambda r: self.requests.append(r.url))
-        self.page.goto(path.as_uri())
-        self.page.wait_for_function(
-            "() => window.Bokeh && Bokeh.documents.length > 0 && Bokeh.documents[0].is_idle",
-            timeout=60_000,
-        )
-
-    def js(self, code: str, arg=None):
-        return self.page.evaluate(code, arg)
-
-    def model(self, name: str, attribute: str):
-        return self.js(
-            "([n, a]) => { const v = Bokeh.documents[0].get_model_by_name(n)[a];"
-            " return (v && v.length !== undefined && typeof v !== 'string') ? Array.from(v) : v; }",
-            [name, attribute],
-        )
-
-    def column(self, source: str, column: str) -> list:
-        return self.js(
-            "([n, c]) => Array.from(Bokeh.documents[0].get_model_by_name(n).data[c])",
-            [source, column],
-        )
-
-    def set_model(self, name: str, attribute: str, value) -> None:
-        self.js(
-            "([n, a, v]) => { Bokeh.documents[0].get_model_by_name(n)[a] = v; }",
-            [name, attribute, value],
-        )
-
-    def shown(self) -> int:
-        """Points shown, from the points' source, checked against the count the page prints."""
-        n = len(self.column(MODEL_NAMES["points"], "combo"))
-        text = self.model(MODEL_NAMES["count"], "text")
-        assert f'data-shown="{n}"' in text, text
-        # the printed count is the rendered text of the count Div
-        shown = re.compile(rf"^{n} of \d+ combinations with an IMF peak shown")
-        self.page.get_by_text(shown).wait_for()
-        return n
-
-    def close(self) -> None:
-        self.page.close()
+    with playwright_context(chromium, VIEWPORT) as context:
+        yield context
 
 
 @pytest.fixture(scope="module")
@@ -158,18 +67,16 @@ def exact_table(figure_runs):
     return table[keep].reset_index(drop=True)
 
 
-@pytest.mark.xfail(
-    reason="fails on the merged tree of 2026-12-25 (not on its branch); not diagnosed before the "
-    "session ended: see CHANGELOG Unreleased, Known failures",
-    strict=False,
-)
 def test_page_loads_offline_without_errors_and_is_not_blank(exact_page, exact_table, tmp_path):
     p = exact_page
     assert p.requests == [p.path.as_uri()]  # the file itself, nothing else
     assert p.errors == []
     assert [m for m in p.console if m[0] in ("error", "warning")] == []
     assert p.shown() == len(exact_table) > 20
-    assert p.model(MODEL_NAMES["count"], "text").count(f"of {len(exact_table)} forming") == 1
+    # the total is said once, in the count's wording since issue 35 ("N of M combinations with
+    # an IMF peak shown; K forming ...")
+    total = f"of {len(exact_table)} combinations with an IMF peak shown"
+    assert p.model(MODEL_NAMES["count"], "text").count(total) == 1
     shot = tmp_path / "explore.png"
     p.page.screenshot(path=str(shot))
     pixels = mpimg.imread(io.BytesIO(shot.read_bytes()), format="png")
@@ -247,7 +154,10 @@ def _isolated_point(p: OpenPage, over: bool | None = None) -> tuple[int, float, 
     np.fill_diagonal(d, np.inf)
     score = np.where(inside, d.min(axis=1), -1.0)
     k = int(np.argmax(score))
-    assert score[k] > 12, "no point is clear of the others"
+    # BokehJS hits a marker inside its square of side `size`: no other square may hold the
+    # point's centre, whatever the marker sizes (issue 38 made them St_L's, up to 16 px)
+    clear = max(12.0, float(np.max(p.column(MODEL_NAMES["points"], "size"))) / np.sqrt(2) + 2)
+    assert score[k] > clear, "no point is clear of the others"
     return k, float(x[k]), float(y[k])
 
 
@@ -291,17 +201,17 @@ def test_hover_shows_the_points_parameters(exact_page, exact_table, over):
 
 
 @pytest.mark.parametrize("over", [False, True], ids=["trusted-peak", "over-the-limit"])
-@pytest.mark.xfail(
-    reason="fails on the merged tree of 2026-12-25 (not on its branch); not diagnosed before the "
-    "session ended: see CHANGELOG Unreleased, Known failures",
-    strict=False,
-)
 def test_clicking_a_point_loads_its_imf_from_the_store(exact_page, figure_runs, over):
     p = exact_page
     k, x, y = _isolated_point(p, over)
+    combo = p.column(MODEL_NAMES["points"], "combo")[k]
     p.page.mouse.click(x, y)
+    # The selection callback fills the IMF sources and then writes the selected combination's
+    # Div (data-combo) last: wait for this point's, not for any IMF at all (on the second click
+    # the previous point's IMF satisfied that at once, before this click was handled)
     p.page.wait_for_function(
-        "() => Bokeh.documents[0].get_model_by_name('explore-imf').data.D.length > 0"
+        '([n, c]) => Bokeh.documents[0].get_model_by_name(n).text.includes(`data-combo="${c}"`)',
+        arg=[MODEL_NAMES["selected"], combo],
     )
     selected = "() => Array.from(Bokeh.documents[0].get_model_by_name('explore-points')"
     assert p.js(selected + ".selected.indices)") == [k]
