@@ -10,11 +10,20 @@ The clone is of this checkout's HEAD commit (uncommitted changes are not in it).
 
 The package caches are whatever this machine's uv cache holds (say so when quoting the time:
 a cold cache downloads every wheel); the load averages before and after are recorded.
+
+`make demo` runs with ``PYTHONDONTWRITEBYTECODE`` removed from its environment, as in a
+newcomer's shell: Python then writes the bytecode of every module the demo imports into the
+``__pycache__`` folders of ``.venv`` (``pycache_mb``), which is part of what the user's disk
+holds. Per distribution (``distributions_mb``, from each one's ``RECORD``) says what the size is
+made of; ``venv_mb_hardlinked`` is the part that uv linked from its cache (the same files, no
+second copy on that file system: ``du`` counts them all the same).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import csv
 import datetime
 import json
 import os
@@ -45,6 +54,40 @@ def _largest(venv: Path, n: int = 8) -> dict[str, int]:
     return dict(sorted(sizes.items(), key=lambda kv: -kv[1])[:n])
 
 
+def _mib(nbytes: int) -> float:
+    return round(nbytes / 2**20, 1)
+
+
+def _distributions(venv: Path, n: int = 16) -> dict[str, float]:
+    """The ``n`` largest installed distributions [MiB, as ``du -sm``], each the files its
+    ``RECORD`` lists (bytecode written later not included)."""
+    (site,) = venv.glob("lib/python3*/site-packages")
+    sizes: dict[str, float] = {}
+    for info in site.glob("*.dist-info"):
+        total = 0
+        with (info / "RECORD").open(newline="") as f:
+            for row in csv.reader(f):
+                with contextlib.suppress(OSError):  # a RECORD line of a file not installed
+                    total += (site / row[0]).resolve().stat().st_blocks * 512
+        sizes[info.name.split("-")[0]] = _mib(total)
+    return dict(sorted(sizes.items(), key=lambda kv: -kv[1])[:n])
+
+
+def _pycache_and_hardlinked(venv: Path) -> tuple[float, float]:
+    """[MiB] of the ``__pycache__`` folders of ``venv``, and of its files with more than one
+    link (uv's hard links into its cache)."""
+    pycache = hardlinked = 0
+    for path in venv.rglob("*"):
+        if path.is_symlink() or not path.is_file():
+            continue
+        st = path.stat()
+        if "__pycache__" in path.parts:
+            pycache += st.st_blocks * 512
+        if st.st_nlink > 1:
+            hardlinked += st.st_blocks * 512
+    return _mib(pycache), _mib(hardlinked)
+
+
 def _clone(where: Path, commit: str | None) -> str:
     subprocess.run(["git", "clone", "-q", str(ROOT), str(where)], check=True)
     if commit is not None:
@@ -62,21 +105,28 @@ def fresh_demo(tmp: Path) -> dict[str, object]:
         ["git", "-C", str(ROOT), "rev-parse", "HEAD"], capture_output=True, text=True, check=True
     )
     head = _clone(clone, here.stdout.strip())
+    # as in a newcomer's shell: Python writes bytecode (this machine's environment may say not to)
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
     before = _load()
     t0 = time.perf_counter()
-    done = subprocess.run(["make", "demo"], cwd=clone, capture_output=True, text=True)
+    done = subprocess.run(["make", "demo"], cwd=clone, capture_output=True, text=True, env=env)
     wall = time.perf_counter() - t0
     if done.returncode != 0:
         sys.exit(f"make demo failed ({done.returncode}):\n{done.stderr[-2000:]}")
     # the longest gap between two lines of the demo's output is not measured here: make's
     # stdout and stderr are captured apart (tests/cli/test_progress.py tests the heartbeat)
+    after = _load()
+    pycache, hardlinked = _pycache_and_hardlinked(clone / ".venv")
     return {
         "commit": head,
         "make_demo_wall_s": round(wall, 1),
         "venv_mb": _du_mb(clone / ".venv"),
+        "pycache_mb": pycache,
+        "venv_mb_hardlinked": hardlinked,
         "largest_packages_mb": _largest(clone / ".venv"),
+        "distributions_mb": _distributions(clone / ".venv"),
         "load_average_before": before,
-        "load_average_after": _load(),
+        "load_average_after": after,
     }
 
 
