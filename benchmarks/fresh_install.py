@@ -167,6 +167,8 @@ def main() -> None:
                 "processor": platform.processor() or platform.machine(),
                 "python": platform.python_version(),
                 "uv_cache": "warm (this machine's uv cache; a cold cache downloads every wheel)",
+                # started under `nice`, the time is not an idle machine's even at a low load
+                "niceness": os.nice(0),
             },
             "demo": fresh_demo(tmp),
         }

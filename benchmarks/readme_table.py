@@ -279,6 +279,21 @@ def _demo_loaded(d: dict) -> list[tuple[str, str, str]]:
     ]
 
 
+def _venv_size(demo: dict) -> str:
+    """The ``.venv`` size, with what it is made of when the benchmark recorded it."""
+    text = f"{demo['venv_mb']} MB"
+    if "pycache_mb" in demo:
+        largest = ", ".join(
+            f"{name} {mb:.0f}" for name, mb in list(demo["distributions_mb"].items())[:6]
+        )
+        text += (
+            f", {demo['pycache_mb']:.0f} MB of it the bytecode Python wrote while the demo ran; "
+            f"largest distributions [MB]: {largest}; {demo['venv_mb_hardlinked']:.0f} MB are "
+            "hard links into uv's cache (no second copy on that file system)"
+        )
+    return text
+
+
 def _fresh_install(d: dict) -> list[tuple[str, str, str]]:
     demo = d["demo"]
     rows = [
@@ -286,11 +301,12 @@ def _fresh_install(d: dict) -> list[tuple[str, str, str]]:
             "`make demo` in a fresh clone (runtime-only `.venv`; the uv cache of this machine "
             "warm), end to end",
             f"{_s(demo['make_demo_wall_s'])}; load average {demo['load_average_before'][0]:.1f} "
-            f"before, {demo['load_average_after'][0]:.1f} after (benchmarks/fresh_install.py, "
-            f"{d['date'][:10]})",
+            f"before, {demo['load_average_after'][0]:.1f} after"
+            + (f", run at niceness {nice}" if (nice := d["machine"].get("niceness", 0)) else "")
+            + f" (benchmarks/fresh_install.py, {d['date'][:10]})",
             "<= 45 s idle",
         ),
-        ("`.venv` after that `make demo`", f"{demo['venv_mb']} MB", "<= 498 MB"),
+        ("`.venv` after that `make demo`", _venv_size(demo), "<= 498 MB"),
     ]
     base = d.get("baseline_all_extras")
     if base:
