@@ -11,6 +11,9 @@ each test's tier markers (tests/tiers.py); then prints ONE JSON object:
   ``tests.tiers.HEAVY``, or ``fast``);
 * ``top_files`` and ``top_tests``: the costliest, with seconds (``--top``, default 40).
 
+``--ci`` runs the whole ``CI=true bash .ci/run`` instead (install, lint, every test, the docs
+build, in the checkout ``--cwd``), its pytest runs timed by the same plugin; ``wall_s`` is then
+the whole script's time and ``pytest_status`` its exit status.
 ``--from FILE.jsonl`` aggregates a JSON-lines file of an earlier run instead of running one.
 Run: ``.venv/bin/python benchmarks/test_durations.py --out benchmarks/results/x.json -- -m "..."``
 """
@@ -127,6 +130,12 @@ def main() -> None:
         "--coverage", action="store_true", help="under coverage run (pyproject's settings)"
     )
     ap.add_argument("--cwd", type=Path, default=ROOT, help="run pytest here (another checkout)")
+    ap.add_argument(
+        "--ci",
+        action="store_true",
+        help="run the whole `CI=true bash .ci/run` (install, lint, tests, docs) instead of pytest,"
+        " its pytest timed by the same plugin (PYTEST_ADDOPTS); wall_s is the whole script's",
+    )
     ap.add_argument("pytest_args", nargs="*", help="after --: pytest's arguments")
     args = ap.parse_args()
     conditions: dict[str, object] = {
@@ -172,6 +181,13 @@ def main() -> None:
         }
         runner = ["-m", "coverage", "run", "-m", "pytest"] if args.coverage else ["-m", "pytest"]
         cmd = [sys.executable, *runner, "-p", "durations_plugin", *args.pytest_args]
+        if args.ci:  # the script CI runs, as CI runs it; every pytest it starts loads the plugin
+            cmd = ["bash", ".ci/run"]
+            env["CI"] = "true"
+            env["PYTEST_ADDOPTS"] = " ".join(
+                filter(None, [os.environ.get("PYTEST_ADDOPTS"), "-p durations_plugin"])
+            )
+            conditions["command"] = "CI=true bash .ci/run"
         conditions["coverage"] = args.coverage
         conditions["pytest_args"] = args.pytest_args
         # (no absolute paths: the results are committed; tests/docs/test_repo_self_contained.py)
@@ -179,7 +195,9 @@ def main() -> None:
         conditions["cwd"] = "this checkout" if same else f"another checkout ({args.cwd.name})"
         conditions["load_average_before"] = [round(x, 2) for x in os.getloadavg()]
         t0 = time.perf_counter()
-        status = subprocess.run(cmd, cwd=args.cwd, env=env, stdout=sys.stderr).returncode
+        status = subprocess.run(
+            cmd, cwd=args.cwd, env=env, stdout=sys.stderr, stdin=subprocess.DEVNULL
+        ).returncode
         extra = {"pytest_status": status, "wall_s": round(time.perf_counter() - t0, 1)}
         conditions["load_average_after"] = [round(x, 2) for x in os.getloadavg()]
         conditions["jsonl"] = jsonl.name
