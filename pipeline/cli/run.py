@@ -144,6 +144,17 @@ def _run(args: argparse.Namespace, spec: SweepSpec, store_dir: Path, loading: He
         print(f"  D_peak: {s['D_peak_km_min']:.4g} .. {s['D_peak_km_max']:.4g} km")
     if "error_groups" in s:
         print(error_bar_line(s))
+    if report.radial is not None:
+        r = report.radial
+        goal = "" if r["goal_defined"] else "; no goal rule: Mdot_ratio undefined (NaN)"
+        cubes = f", {r['cubes_used']} cube(s) used" if "cubes_used" in r else ""
+        print(
+            f"  radial: {r['distances']} distance(s) x {r['particles']}{cubes}; "
+            f"{r['combinations_evaluated']} combinations evaluated, "
+            f"{r['with_admissible_peak']} with an admissible peak{goal}"
+        )
     print(f"  results: {report.store}")
     print(f'  open with: xr.open_zarr("{report.store}", group="imf")')
+    if report.radial is not None:
+        print(f'  radial results: xr.open_zarr("{report.store}", group="radial")')
     return 0

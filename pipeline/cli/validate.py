@@ -11,6 +11,7 @@ if TYPE_CHECKING:
     from pipeline.cli.subcommands import Subcommands
     from pipeline.model.nebula import NebulaLaw, Region
     from pipeline.model.parameters import ModelParameters
+    from pipeline.sweep.spec import SweepSpec
 
 
 def add_parser(sub: Subcommands) -> None:
@@ -64,6 +65,9 @@ def cmd_validate(args: argparse.Namespace) -> int:
     )
     print(f"    {_region_summary(n.region_model)}")
     print(f"    nebula law: {_law_summary(n.region_model.law)}")
+    if n.radial is not None:
+        for line in _radial_summary(spec):
+            print(line)
     print(f"  model: {_model_summary(spec.model)}")
     from pipeline.sweep.cost import describe, estimate_cost, fit_warnings
 
@@ -73,6 +77,40 @@ def cmd_validate(args: argparse.Namespace) -> int:
     for warning in fit_warnings(cost, spec, args.store, settings=settings):
         print(f"  warning: {warning}")
     return 0
+
+
+def _radial_summary(spec: SweepSpec) -> list[str]:
+    """The ``[nebula.radial]`` lines: distances, particles, the cubes they need, the goal."""
+    import numpy as np
+
+    from pipeline.sweep import radial
+
+    rule = spec.nebula.radial
+    assert rule is not None
+    a = ", ".join(f"{x:g}" for x in rule.a_au)
+    lines = [f"  radial: {len(rule.a_au)} distance(s) [{a}] AU, ring a*2/3..a*4/3 each"]
+    if rule.r_p_cm is not None:
+        r = ", ".join(f"{x:g}" for x in rule.r_p_cm)
+        own, cubes = radial.particle_cubes(spec)
+        lines.append(
+            f"    particles by radius [{r}] cm: St_L {own.min():.3g} .. {own.max():.3g} over the "
+            f"distances and F_rho, snapped to {rule.St_L_per_decade} per decade: the sweep "
+            f"needs {len(spec.cascade.St_L)} cubes ({np.unique(cubes).size} of them hit)"
+        )
+    lines.append(f"    {radial.cube_reads(spec)} cube reads in the radial evaluation")
+    goal = (
+        f"M_goal {rule.M_goal_earth_per_au2:g} M_earth per AU^2 of ring"
+        if rule.has_goal
+        else "no goal rule: Mdot_ratio undefined (NaN), rates and formation times stored"
+    )
+    lo, hi = rule.solids_mass_min_earth_per_au2, rule.solids_mass_max_earth_per_au2
+    budget = (
+        "no solids-mass budget"
+        if lo is None and hi is None
+        else f"budget {lo or 0:g}..{'inf' if hi is None else format(hi, 'g')} M_earth per AU^2"
+    )
+    lines.append(f"    {budget}; {goal}")
+    return lines
 
 
 def _model_summary(params: ModelParameters) -> str:

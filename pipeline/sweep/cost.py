@@ -92,9 +92,14 @@ def estimate_cost(
     threads = threads_per_worker or (
         worker_threads(settings) if settings is not None else spec.cluster.threads_per_worker or 1
     )
+    cpu_s = {"cascade": cascade_s, "evaluate": evaluate_s}
+    if spec.nebula.radial is not None:  # the distances' evaluation over the same cubes
+        from pipeline.sweep import radial
+
+        cpu_s["radial"] = radial.evaluation_core_s(spec)
     return CostEstimate(
         samples=samples,
-        cpu_s={"cascade": cascade_s, "evaluate": evaluate_s},
+        cpu_s=cpu_s,
         store_bytes_max=int(cube_bytes + imf_bytes),
         store_bytes_expected=expected,
         worker_peak_bytes=worker_bytes(tasks[largest], threads),

@@ -94,6 +94,8 @@ class RunReport:
     evaluate_tasks: int = 0
     dashboard: str | None = None
     wall_s: float = 0.0
+    # a radial sweep's evaluation over its distances (pipeline.sweep.radial.summarize), or None
+    radial: dict[str, Any] | None = None
 
 
 @contextmanager
@@ -308,6 +310,8 @@ def _run_locked(
     ws = Workspace(str(store), str(work_dir), spec.spec_hash, engines)
     try:
         _execute(client, plan, ws, report, emit, engines, warmup)
+        if spec.nebula.radial is not None:
+            report.radial = _evaluate_radial(plan, store, client, emit)
     except BaseException:
         _mark_interrupted(store, register)
         raise
@@ -318,6 +322,20 @@ def _run_locked(
         # Every shard is summed into the cube and recorded: the files are now redundant.
         shutil.rmtree(work_dir)
     return report
+
+
+def _evaluate_radial(plan: Plan, store: Path, client: Client, emit: Progress) -> dict[str, Any]:
+    """The ``radial`` group of a radial sweep, once every cube is complete: evaluation only
+    (:mod:`pipeline.sweep.radial`), one task per distance."""
+    from pipeline.sweep import radial
+
+    rule = plan.spec.nebula.radial
+    assert rule is not None
+    emit(PhaseStarted("radial", f"evaluating {len(rule.a_au)} distance(s) into {store}"))
+    t0 = time.perf_counter()
+    summary = radial.evaluate_store(store, plan.spec, client)
+    emit(PhaseFinished("radial", time.perf_counter() - t0))
+    return summary
 
 
 def _looks_complete(plan: Plan, store: Path, work_dir: Path) -> bool:

@@ -37,6 +37,7 @@ from pipeline.model.parameters import (
     IDENTITY_WHEN_SET,
     ModelParameters,
 )
+from pipeline.model.radial import RadialRule
 from pipeline.model.thresholds import ThresholdVariant
 from pipeline.sweep.cluster_settings import SPEC_KEYS as CLUSTER_KEYS
 from pipeline.sweep.spec.canonical import toml_key, toml_value
@@ -187,7 +188,9 @@ class NebulaSpec:
     defines itself: then ``region_values`` holds its definition, the values of
     :data:`pipeline.model.nebula.REGION_KEYS` in that order (``None`` for a preset). ``law`` is
     the nebula law (docs/model.md#nebula), HC20's unless the spec sets its keys.
-    :attr:`region_model` is the region the evaluation uses, law included.
+    :attr:`region_model` is the region the evaluation uses, law included. ``radial`` (the
+    ``[nebula.radial]`` table) adds a list of distances evaluated with the rule of
+    docs/model.md#radial-rule, beside the region.
     """
 
     region: str
@@ -201,6 +204,8 @@ class NebulaSpec:
     restrict: tuple[Restriction, ...] = ()
     region_values: tuple[float, ...] | None = None
     law: nebula.NebulaLaw = nebula.HC20_LAW
+    # the ``[nebula.radial]`` table (docs/spec.md#radial): None for a one-region sweep
+    radial: RadialRule | None = None
 
     @property
     def region_model(self) -> nebula.Region:
@@ -301,7 +306,14 @@ class SweepSpec:
         """
         n = self.nebula
         lines = [f"name = {toml_value(self.name)}", "", "[cascade]"]
-        lines += [f"{toml_key(k)} = {toml_value(v)}" for k, v in self._cascade_items()]
+        # particles given by radius: the cubes' St_L follow from [nebula.radial], so the
+        # canonical text names the radii, not the St_L derived from them (cube_identity does)
+        derived = n.radial is not None and n.radial.r_p_cm is not None
+        lines += [
+            f"{toml_key(k)} = {toml_value(v)}"
+            for k, v in self._cascade_items()
+            if not (derived and k == "St_L")
+        ]
         restrict = [
             {"when": {r.when_key: r.when_values}, "only": {r.only_key: r.only_values}}
             for r in n.restrict
@@ -327,6 +339,9 @@ class SweepSpec:
         lines += [
             f"{toml_key(name)} = {toml_value((f1, f2))}" for name, f1, f2 in n.threshold_variants
         ]
+        if n.radial is not None:
+            lines += ["", "[nebula.radial]"]
+            lines += [f"{toml_key(k)} = {toml_value(v)}" for k, v in _radial_items(n.radial)]
         if self.model != DEFAULT_PARAMETERS:
             lines += ["", "[model]"]
             lines += [
@@ -372,6 +387,22 @@ class SweepSpec:
         cascade = [f"{toml_key(k)} = {toml_value(v)}" for k, v in self._cascade_items(False)]
         model = [f"{k} = {getattr(self.model, k)!r}" for k in CASCADE_PARAMETERS]
         return hashlib.sha256("\n".join(cascade + model).encode("utf-8")).hexdigest()
+
+
+def _radial_items(rule: RadialRule) -> list[tuple[str, Any]]:
+    """The canonical ``[nebula.radial]`` table: the distances, then each optional key only
+    when given (``St_L_per_decade`` only with ``r_p_cm``, which it applies to)."""
+    items: list[tuple[str, Any]] = [("a_au", rule.a_au)]
+    for k in (
+        "solids_mass_min_earth_per_au2",
+        "solids_mass_max_earth_per_au2",
+        "M_goal_earth_per_au2",
+    ):
+        if getattr(rule, k) is not None:
+            items.append((k, getattr(rule, k)))
+    if rule.r_p_cm is not None:
+        items += [("r_p_cm", rule.r_p_cm), ("St_L_per_decade", rule.St_L_per_decade)]
+    return items
 
 
 def builtin_factors(name: str) -> tuple[float, float] | None:

@@ -14,9 +14,13 @@ import math
 import os
 import stat
 import tomllib
+from dataclasses import replace
 from typing import Any
 
+import numpy as np
+
 from pipeline.model import nebula as nebula_model
+from pipeline.model import radial as radial_model
 from pipeline.model.combinations import SWEPT_PARAMETERS
 from pipeline.model.montecarlo.limits import MAX_LEVELS as MC_MAX_LEVELS
 from pipeline.model.montecarlo.limits import MAX_LIVE_LEVEL as MC_MAX_LIVE_LEVEL
@@ -26,6 +30,7 @@ from pipeline.model.parameters import (
     ModelParameterError,
     ModelParameters,
 )
+from pipeline.model.radial import DEFAULT_ST_L_PER_DECADE, RadialRule
 from pipeline.model.thresholds import ThresholdVariant
 from pipeline.sweep.cluster_settings import BACKENDS, SPEC_KEYS, setting
 from pipeline.sweep.cluster_values import ADAPT_LOWEST_MIN, adapt_lowest_max
@@ -94,7 +99,17 @@ _NEBULA_KEYS = (
     *nebula_model.LAW_KEYS,
     "threshold_variants",
     "restrict",
+    "radial",
 )
+_RADIAL_KEYS = (
+    "a_au",
+    "solids_mass_min_earth_per_au2",
+    "solids_mass_max_earth_per_au2",
+    "M_goal_earth_per_au2",
+    "r_p_cm",
+    "St_L_per_decade",
+)
+_MAX_ST_L_PER_DECADE = 100
 _REGION_KEYS = tuple(nebula_model.REGION_KEYS)
 _RESTRICT_KEYS = ("when", "only")
 
@@ -191,13 +206,20 @@ class _Validator(Checks):
         description = None
         if "description" in doc:
             description = self.string(doc["description"], "description")
-        cascade = self.cascade(self.required(doc, "", "cascade"))
+        raw_nebula = doc.get("nebula")
+        raw_radial = raw_nebula.get("radial") if isinstance(raw_nebula, dict) else None
+        by_radius = isinstance(raw_radial, dict) and "r_p_cm" in raw_radial
+        cascade = self.cascade(self.required(doc, "", "cascade"), by_radius)
         nebula = self.nebula(self.required(doc, "", "nebula"))
+        if nebula.radial is not None and nebula.radial.r_p_cm is not None:
+            cascade = replace(cascade, St_L=self.radius_stokes(nebula))
         model = self.model(doc.get("model", {}))
         cluster = self.cluster(doc.get("cluster", {}))
         return SweepSpec(name, description, cascade, nebula, cluster, source, model)
 
-    def cascade(self, value: object) -> CascadeSpec:
+    def cascade(self, value: object, by_radius: bool = False) -> CascadeSpec:
+        """The ``[cascade]`` table; with ``by_radius`` (``nebula.radial.r_p_cm`` given) without
+        ``St_L``, which then follows from the radii (:meth:`radius_stokes`)."""
         t = self.table(value, "cascade", _CASCADE_KEYS)
         method = self.choice(self.required(t, "cascade", "method"), "cascade.method", METHODS)
 
@@ -209,7 +231,16 @@ class _Validator(Checks):
                     f"docs/model.md#multipliers), got {x!r}",
                 )
 
-        St_L = self.number_list(self.required(t, "cascade", "St_L"), "cascade.St_L", st_range)
+        St_L: tuple[float, ...] = ()
+        if by_radius:
+            if "St_L" in t:
+                self.fail(
+                    "cascade.St_L",
+                    "give either cascade.St_L or nebula.radial.r_p_cm (particles by radius), "
+                    "not both",
+                )
+        else:
+            St_L = self.number_list(self.required(t, "cascade", "St_L"), "cascade.St_L", st_range)
         levels = self.integer(
             self.required(t, "cascade", "levels"), "cascade.levels", 1, MAX_LEVELS
         )
@@ -324,6 +355,7 @@ class _Validator(Checks):
         self.positive(rho_m, "nebula.rho_m")
         drag_law = self.choice(t.get("drag_law", DEFAULT_DRAG_LAW), "nebula.drag_law", DRAG_LAWS)
         restrict = self.restrict(t.get("restrict", []), axes)
+        radial = self.radial(t["radial"]) if "radial" in t else None
         nebula = NebulaSpec(
             region=region,
             alpha=axes["alpha"],
@@ -336,6 +368,7 @@ class _Validator(Checks):
             restrict=restrict,
             region_values=region_values,
             law=law,
+            radial=radial,
         )
         n_comb = math.prod(len(v) for v in axes.values())
         if restrict and n_comb <= _MASK_CHECK_LIMIT and not nebula.allowed_mask().any():
@@ -345,6 +378,82 @@ class _Validator(Checks):
                 + ", ".join(f"nebula.{k}" for k in SWEPT_PARAMETERS),
             )
         return nebula
+
+    def radial(self, value: object) -> RadialRule:
+        """The ``[nebula.radial]`` table (docs/spec.md#radial): distances ascending, unique,
+        finite > 0; optional budget (>= 0, min <= max) and goal (> 0) per unit ring area;
+        optional particle radii (ascending, unique, finite > 0) and their St_L grid."""
+        key = "nebula.radial"
+        t = self.table(value, key, _RADIAL_KEYS)
+        a_au = self.ascending_positive(self.required(t, key, "a_au"), f"{key}.a_au")
+        optional: dict[str, float | None] = {}
+        for k in _RADIAL_KEYS[1:4]:
+            optional[k] = None
+            if k in t:
+                x = self.number(t[k], f"{key}.{k}")
+                if k == "M_goal_earth_per_au2":
+                    self.positive(x, f"{key}.{k}")
+                elif not x >= 0.0:
+                    self.fail(f"{key}.{k}", f"must be >= 0, got {x!r}")
+                optional[k] = x
+        lo, hi = (
+            optional["solids_mass_min_earth_per_au2"],
+            optional["solids_mass_max_earth_per_au2"],
+        )
+        if lo is not None and hi is not None and not lo <= hi:
+            self.fail(
+                f"{key}.solids_mass_max_earth_per_au2",
+                f"must be >= solids_mass_min_earth_per_au2 = {lo!r}, got {hi!r}",
+            )
+        r_p_cm = None
+        per_decade = DEFAULT_ST_L_PER_DECADE
+        if "r_p_cm" in t:
+            r_p_cm = self.ascending_positive(t["r_p_cm"], f"{key}.r_p_cm")
+            if "St_L_per_decade" in t:
+                per_decade = self.integer(
+                    t["St_L_per_decade"], f"{key}.St_L_per_decade", 1, _MAX_ST_L_PER_DECADE
+                )
+        elif "St_L_per_decade" in t:
+            self.fail(f"{key}.St_L_per_decade", "applies only with nebula.radial.r_p_cm")
+        return RadialRule(
+            a_au,
+            optional["solids_mass_min_earth_per_au2"],
+            optional["solids_mass_max_earth_per_au2"],
+            optional["M_goal_earth_per_au2"],
+            r_p_cm,
+            per_decade,
+        )
+
+    def ascending_positive(self, value: object, key: str) -> tuple[float, ...]:
+        """A non-empty list of finite numbers > 0, strictly ascending."""
+        values = self.number_list(value, key, self.positive)
+        for i in range(1, len(values)):
+            if not values[i] > values[i - 1]:
+                self.fail(
+                    f"{key}[{i}]",
+                    f"must be ascending: {values[i]!r} follows {values[i - 1]!r}",
+                )
+        return values
+
+    def radius_stokes(self, n: NebulaSpec) -> tuple[float, ...]:
+        """The cubes' ``St_L`` of particles given by radius (docs/model.md#radial-rule): each
+        radius's ``St_L`` at every distance and ``F_rho`` must lie in the multiplier fit's
+        domain (one line naming the radius and the distance otherwise)."""
+        assert n.radial is not None and n.radial.r_p_cm is not None
+        rule = n.radial
+        radii = n.radial.r_p_cm
+        st = radial_model.particle_stokes(radii, rule.a_au, n.F_rho, n.rho_m, n.drag_law, n.law)
+        bad = np.argwhere(~((st >= MIN_ST_L) & (st <= MAX_ST_L)))
+        if bad.size:
+            i, j, f = (int(x) for x in bad[0])
+            self.fail(
+                f"nebula.radial.r_p_cm[{i}]",
+                f"radius {radii[i]!r} cm at a = {rule.a_au[j]!r} AU (F_rho = "
+                f"{n.F_rho[f]!r}) has St_L = {float(st[i, j, f]):.3g}, outside "
+                f"[{MIN_ST_L:g}, {MAX_ST_L:g}] (the multiplier fit's domain, "
+                "docs/model.md#multipliers)",
+            )
+        return radial_model.cube_stokes(st, rule.St_L_per_decade)
 
     def law(self, t: dict[str, Any]) -> nebula_model.NebulaLaw:
         """The nebula law's keys of ``[nebula]`` (docs/spec.md#nebula-law), HC20's where absent:
