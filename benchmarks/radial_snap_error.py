@@ -32,7 +32,9 @@ from pipeline.model.thresholds import THRESHOLD_VARIANTS
 
 
 def evaluate(St_L: float, levels: int, grid: BinGrid, combos: CombinationGrid):  # noqa: ANN201
-    stream = ((lev.N, lev.probability.astype(np.float32)) for lev in exact_levels(St_L, levels, grid))
+    stream = (
+        (lev.N, lev.probability.astype(np.float32)) for lev in exact_levels(St_L, levels, grid)
+    )
     return evaluate_stokes(St_L, stream, grid, combos)
 
 
@@ -86,9 +88,11 @@ def main() -> None:
     for per_decade in (8, 6, 4):
         sel = [r for r in rows if r["per_decade"] == per_decade and r["peaks_compared"]]
         summary[str(per_decade)] = {
-            "D_peak_factor_median": 10 ** float(np.median([r["D_peak_abs_log10_ratio_median"] for r in sel])),
+            "D_peak_factor_median": 10
+            ** float(np.median([r["D_peak_abs_log10_ratio_median"] for r in sel])),
             "D_peak_factor_max": 10 ** max(r["D_peak_abs_log10_ratio_max"] for r in sel),
-            "Mdot_factor_median": 10 ** float(np.median([r["Mdot_abs_log10_ratio_median"] for r in sel])),
+            "Mdot_factor_median": 10
+            ** float(np.median([r["Mdot_abs_log10_ratio_median"] for r in sel])),
             "Mdot_factor_max": 10 ** max(r["Mdot_abs_log10_ratio_max"] for r in sel),
             "peak_existence_differs_max_fraction": max(
                 r["peak_existence_differs_fraction"] for r in sel
@@ -96,7 +100,12 @@ def main() -> None:
         }
     out = {
         "benchmark": "radial_snap_error",
-        "config": {"levels": args.levels, "bins": args.bins, "a_au": args.a_au, "bases": args.bases},
+        "config": {
+            "levels": args.levels,
+            "bins": args.bins,
+            "a_au": args.a_au,
+            "bases": args.bases,
+        },
         "wall_s": time.perf_counter() - t0,
         "load_average_before": load_before,
         "load_average_after": os.getloadavg(),

@@ -144,6 +144,11 @@ def _run(args: argparse.Namespace, spec: SweepSpec, store_dir: Path, loading: He
         print(f"  D_peak: {s['D_peak_km_min']:.4g} .. {s['D_peak_km_max']:.4g} km")
     if "error_groups" in s:
         print(error_bar_line(s))
+    if report.cubes_copied:
+        print(
+            f"  cube: {report.cubes_copied} St_L region(s) copied from a run with the same cube "
+            f"(not solved), {report.cascade_tasks - report.cubes_copied} solved"
+        )
     if report.radial is not None:
         r = report.radial
         goal = "" if r["goal_defined"] else "; no goal rule: Mdot_ratio undefined (NaN)"

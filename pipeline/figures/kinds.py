@@ -261,6 +261,8 @@ def make_figure(kind: str, reader: RunReader | None, selectors: Mapping[str, Any
         return _concentration(reader, selectors)
     if kind == "settling":
         return _settling(reader, selectors)
+    if kind == "radial":
+        return _radial(_need_run(kind, reader), selectors)
     assert reader is not None
     combination, chosen, why = choose_combination(reader, selectors)
     notes = [f"combination: {why}"] if chosen else []
@@ -397,6 +399,40 @@ def _peaks(reader: RunReader, selectors: Mapping[str, Any]) -> Drawn:
     return Drawn(fig, "peaks", chosen, notes)
 
 
+def _radial(reader: RunReader, selectors: Mapping[str, Any]) -> Drawn:
+    """The radial figure of a run with a ``radial`` group (docs/regions.md#radial)."""
+    from pipeline.figures.radial import radial_figure
+
+    try:
+        ds = xr.open_zarr(str(reader.store), group="radial", chunks=None)
+    except (KeyError, FileNotFoundError, OSError, ValueError):
+        raise SelectionError(
+            f"run {reader.name!r} has no radial results (a sweep with [nebula.radial], "
+            "docs/regions.md#radial)"
+        ) from None
+    variants = [str(t) for t in np.asarray(ds[THRESHOLD_DIM].values)]
+    chosen: dict[str, Any] = {}
+    threshold = selectors.get("threshold")
+    if threshold is None:
+        threshold = DEFAULT_THRESHOLD if DEFAULT_THRESHOLD in variants else variants[0]
+        chosen["threshold"] = threshold
+    threshold = str(_single(threshold))
+    if threshold not in variants:
+        raise SelectionError(
+            f"--threshold {threshold}: not in the run (values: {', '.join(variants)})"
+        )
+    fig = radial_figure(
+        ds,
+        threshold,
+        title=f"{reader.name}: IMF peak and formation time against distance "
+        f"({threshold} thresholds)",
+    )
+    notes = []
+    if str(ds.attrs.get("goal", "")).startswith("undefined"):
+        notes.append("no goal rule: forming (a rate in the band) is undefined, hollow markers")
+    return Drawn(fig, "radial", chosen, notes)
+
+
 def _run_values(reader: RunReader | None, dim: str, default: Sequence[float]) -> list[float]:
     """The run's own values of ``dim`` (ascending), or ``default`` without a run: a figure of a
     run is drawn at the run's coordinates (issue 38), the paper's only without one."""
@@ -415,8 +451,9 @@ def _concentration(reader: RunReader | None, selectors: Mapping[str, Any]) -> Dr
     # (largest St_L first, as the paper's panels)
     run_St_L = sorted(_run_values(reader, ST_L_DIM, DEFAULT_ST_L), reverse=True)
     St_L = _positive_list(ST_L_DIM, selectors.get(ST_L_DIM, run_St_L))
-    alpha = _positive_list("alpha", selectors.get("alpha", _run_values(reader, "alpha",
-                                                                       DEFAULT_ALPHA_PAIR)))
+    alpha = _positive_list(
+        "alpha", selectors.get("alpha", _run_values(reader, "alpha", DEFAULT_ALPHA_PAIR))
+    )
     if ST_L_DIM not in selectors:
         chosen[ST_L_DIM] = St_L
     if "alpha" not in selectors:
@@ -442,8 +479,9 @@ def _settling(reader: RunReader | None, selectors: Mapping[str, Any]) -> Drawn:
     if reader is not None:
         marks = reader.St_L
         rho_m, law = reader.rho_m, reader.drag_law
-    alpha = _positive_list("alpha", selectors.get("alpha", _run_values(reader, "alpha",
-                                                                       DEFAULT_ALPHAS)))
+    alpha = _positive_list(
+        "alpha", selectors.get("alpha", _run_values(reader, "alpha", DEFAULT_ALPHAS))
+    )
     F_rho_run = _run_values(reader, "F_rho", [DEFAULT_SETTLING_F_RHO])
     nearest = min(F_rho_run, key=lambda f: abs(math.log(f / DEFAULT_SETTLING_F_RHO)))
     F_rho = _positive_list("F_rho", [_single(selectors.get("F_rho", nearest))])[0]

@@ -11,10 +11,13 @@ KINDS: dict[str, tuple[str, str]] = {
     "diameter": ("Fig. 9", "planetesimal diameter against clump size (size limits)"),
     "concentration": ("Fig. 10", "F_p(>C) against C (no run needed)"),
     "settling": ("Fig. 11", "H/h_d against particle radius (no run needed)"),
+    "radial": ("no figure", "IMF peak and formation time against distance (a radial run)"),
 }
 #: Kinds are named only: numbers 1-6 would read as HC20's figure numbers, which they are not.
 KIND_NUMBERS: dict[str, str] = {}
-NEEDS_RUN = ("joint-pdf", "imf", "peaks", "diameter")
+NEEDS_RUN = ("joint-pdf", "imf", "peaks", "diameter", "radial")
+#: Kinds that only a run with a ``radial`` group can draw (the report draws them only then).
+RADIAL_KINDS = ("radial",)
 
 #: Selector -> command-line option.
 OPTIONS = {
@@ -38,6 +41,7 @@ SELECTORS: dict[str, tuple[str, ...]] = {
     "concentration": ("St_L", "alpha", "ell_km", "region"),
     "settling": ("alpha", "F_rho", "region"),
     "diameter": _COMBINATION,
+    "radial": ("threshold",),
 }
 #: Selectors that take several values (comma-separated on the command line).
 MULTI_VALUED = {"concentration": ("St_L", "alpha", "ell_km"), "settling": ("alpha",)}

@@ -25,6 +25,7 @@ from pipeline.analysis import summaries
 from pipeline.figures._common import fmt, png_bytes, report_dpi, write_atomically
 from pipeline.figures.explore import explorer_link_html
 from pipeline.figures.kinds import KINDS, Drawn, SelectionError, make_figure
+from pipeline.figures.names import RADIAL_KINDS
 from pipeline.store.reader import RunReader
 from pipeline.store.vocabulary import LEVEL_DIM, ST_L_DIM, THRESHOLD_DIM
 
@@ -325,7 +326,10 @@ def render_report(reader: RunReader) -> str:
         "<h2>Figures</h2>",
         '<p class="muted">Each at the defaults <code>cascade plot</code> chooses for this run.</p>',
     ]
+    radial_run = (reader.store / "radial").is_dir()  # a radial sweep's group (regions.md#radial)
     for kind in KINDS:
+        if kind in RADIAL_KINDS and not radial_run:
+            continue
         parts.append(_figure(kind, partial(make_figure, kind, reader, {})))
     parts.append(
         f'<p class="muted">Written by cascade-pipeline {_e(reader.provenance()["package_version"])}'

@@ -50,6 +50,7 @@ from pipeline.sweep.events import (
     stage_eta,
 )
 from pipeline.sweep.plan import (
+    CopyCubeTask,
     Plan,
     ShardTask,
     StoreRegion,
@@ -96,6 +97,7 @@ class RunReport:
     wall_s: float = 0.0
     # a radial sweep's evaluation over its distances (pipeline.sweep.radial.summarize), or None
     radial: dict[str, Any] | None = None
+    cubes_copied: int = 0  # exact cube regions copied from another run (reuse), not solved
 
 
 @contextmanager
@@ -298,6 +300,7 @@ def _run_locked(
 
     if reuse_cube:
         plan = _reuse_cube(plan, store, catalog_dir, emit)
+        report.cubes_copied = sum(isinstance(t, CopyCubeTask) for t in plan.tasks)
     try:
         register("running")
     except catalog.CatalogError:
