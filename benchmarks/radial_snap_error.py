@@ -10,7 +10,8 @@ Prints ONE JSON object (and writes it with ``--out``): per (base, offset) the me
 largest |log10| ratio of D_peak and of Mdot_pa over combinations with an admissible peak in
 both, and the fraction whose peak existence differs.
 
-    nice -n 10 .venv/bin/python benchmarks/radial_snap_error.py --out benchmarks/results/radial_snap_error.json
+    nice -n 10 .venv/bin/python benchmarks/radial_snap_error.py \
+        --out benchmarks/results/radial_snap_error.json
 """
 
 from __future__ import annotations
@@ -31,7 +32,7 @@ from pipeline.model.grid import BinGrid
 from pipeline.model.thresholds import THRESHOLD_VARIANTS
 
 
-def evaluate(St_L: float, levels: int, grid: BinGrid, combos: CombinationGrid):  # noqa: ANN201
+def evaluate(St_L: float, levels: int, grid: BinGrid, combos: CombinationGrid):
     stream = (
         (lev.N, lev.probability.astype(np.float32)) for lev in exact_levels(St_L, levels, grid)
     )

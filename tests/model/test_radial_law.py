@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from pipeline.model import drag, nebula, radial, thresholds
-from pipeline.model.constants import AU, G, GAMMA_ADIABATIC, K_B, M_EARTH, M_H2, M_SUN, SIGMA_H2
+from pipeline.model.constants import AU, GAMMA_ADIABATIC, K_B, M_EARTH, M_H2, M_SUN, SIGMA_H2, G
 
 RTOL = 1e-12  # the formulas are the same floating-point operations up to their order
 
@@ -102,7 +102,9 @@ def test_region_at_a_distance_scales_budget_and_goal_with_the_ring_area() -> Non
     assert reg.M_goal_earth == pytest.approx(0.05 * area)
     # no budget: every combination in; the mass of the ring itself is the law's integral
     free = radial.region_at(25.0, radial.RadialRule((25.0,)))
-    assert bool(nebula.in_mass_budget(free, 1e-6, 1e-6)) and bool(nebula.in_mass_budget(free, 1e6, 1))
+    assert bool(nebula.in_mass_budget(free, 1e-6, 1e-6)) and bool(
+        nebula.in_mass_budget(free, 1e6, 1)
+    )
     m = float(nebula.solids_mass(free.a1_cm, free.a2_cm)) / M_EARTH
     # 2 pi A_o sigma_o a_o^1.5 (a2^0.5 - a1^0.5) / 0.5, by hand
     hand = 2 * math.pi * 0.01 * 1700.0 * AU**2 * ((100 / 3) ** 0.5 - (50 / 3) ** 0.5) / 0.5

@@ -95,7 +95,12 @@ def test_particles_by_radius_derive_the_cubes() -> None:
             "nebula.radial.r_p_cm[1]",
             "radius 100.0 cm at a = 30.0 AU",
         ),
-        ("St_L = [0.04]", "a_au = [1]\nSt_L_per_decade = 4", "nebula.radial.St_L_per_decade", "only"),
+        (
+            "St_L = [0.04]",
+            "a_au = [1]\nSt_L_per_decade = 4",
+            "nebula.radial.St_L_per_decade",
+            "only",
+        ),
         (
             "St_L = [0.04]",
             "a_au = [1]\nsolids_mass_min_earth_per_au2 = 2\nsolids_mass_max_earth_per_au2 = 1",
@@ -162,7 +167,9 @@ def test_the_radial_store_verifies_and_reruns_as_complete(radial_store, dask_inp
     assert not integrity.verify_records(radial_store.store).damage
     spec = parse_spec(spec_text("a_au = [1, 3, 10]\n" + INNER_RULE))
     again = run_sweep(
-        spec, radial_store.store.parent, catalog_dir=radial_store.store.parent / "catalog",
+        spec,
+        radial_store.store.parent,
+        catalog_dir=radial_store.store.parent / "catalog",
         client=dask_inproc,
     )
     assert again.cascade_tasks == 0 and again.evaluate_tasks == 0

@@ -40,6 +40,8 @@ SHIPPED_HASHES = {
     ),
     "sweeps/paper-table2.toml": "a28e30bc3e22dafef69623b731d42904325feed8cf2c72b3cb755aea1bd17999",
     "sweeps/quickstart.toml": "9b51359b04712492a3b875815e3c17fd9d6b67a7fd59e76ecc2a7dc0d91dbb13",
+    # (added with the sweep itself, issue 36: the first radial sweep)
+    "sweeps/radial.toml": "9357b7097c9871dadf464ce66f694889b357914797ce2b0cf1d31ff9b4e63239",
     "sweeps/sensitivity/inner-We10.toml": (
         "e8b3d80709fb45c084e9bd79b777ba480a89f9f5149a0bc1e6feb536e066e929"
     ),
@@ -106,8 +108,9 @@ def test_shipped_sweeps_keep_their_hash(path: str) -> None:
     assert spec.spec_hash == SHIPPED_HASHES[path]
     assert spec.nebula.law == nebula.HC20_LAW
     assert spec.nebula.region_values is None
-    # the new keys are nowhere in the identity of a sweep that does not set them
-    canonical = spec.canonical_toml()
+    # the new keys are nowhere in the identity of a sweep that does not set them (a radial
+    # sweep's distances are its [nebula.radial] table's, not a region's)
+    canonical = spec.canonical_toml().split("[nebula.radial]")[0]
     for key in (*nebula.LAW_KEYS, *nebula.REGION_KEYS):
         assert f"\n{key} =" not in canonical and f" {key} =" not in canonical
 
