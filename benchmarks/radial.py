@@ -22,6 +22,7 @@ import json
 import os
 import platform
 import re
+import resource
 import shutil
 import subprocess
 import sys
@@ -33,17 +34,26 @@ ROOT = Path(__file__).resolve().parents[1]
 SPEC = ROOT / "sweeps" / "radial.toml"
 #: new distances between the shipped sweep's end points 1 and 30 AU (kept: the same St_L span)
 NEW_DISTANCES = "a_au = [1, 1.2, 2.5, 6, 12, 17, 28, 30]"
+CPU_S: list[float] = []  # per cascade run: the CPU seconds of the process and its workers
 
 
 def _cascade() -> str:
     return str(Path(sys.executable).with_name("cascade"))
 
 
+def _children_cpu_s() -> float:
+    """CPU seconds of the waited-for children and their descendants (the workers included)."""
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
 def _run(args: list[str]) -> tuple[float, str, tuple[float, ...], tuple[float, ...]]:
     before = os.getloadavg()
     t0 = time.perf_counter()
+    cpu0 = _children_cpu_s()
     done = subprocess.run(args, capture_output=True, text=True, check=False)
     wall = time.perf_counter() - t0
+    CPU_S.append(_children_cpu_s() - cpu0)
     if done.returncode != 0:
         raise SystemExit(f"{' '.join(args)} failed ({done.returncode}):\n{done.stderr[-3000:]}")
     return wall, done.stdout + done.stderr, before, os.getloadavg()
@@ -94,6 +104,9 @@ def main() -> None:
                 -12:
             ],
             "prediction_over_measured": (cost.cpu_total_s / cores) / wall,
+            # the load-independent comparison: core-seconds used against those predicted
+            "cpu_s": CPU_S[-1],
+            "predicted_cpu_over_measured_cpu": cost.cpu_total_s / CPU_S[-1],
             "phase_lines": [
                 ln.strip() for ln in text.splitlines() if re.search(r" in [0-9.]+ ?s", ln)
             ][-8:],
@@ -119,6 +132,8 @@ def main() -> None:
             "phase_lines": [ln.strip() for ln in lines if re.search(r" in [0-9.]+ ?s", ln)][-8:],
             "summary": [ln for ln in lines if ln.startswith("  ") or "complete" in ln][-12:],
             "validate_radial_cpu_s": new_cost.cpu_s.get("radial"),
+            "validate_cpu_total_s": new_cost.cpu_total_s,
+            "cpu_s": CPU_S[-1],
         }
     finally:
         if args.keep:

@@ -1,4 +1,5 @@
-"""The six figure kinds by name, their selectors, and sensible defaults (docs/model.md#figures).
+"""The figure kinds by name (six after HC20's figures, and ``radial``), their selectors, and
+sensible defaults (docs/model.md#figures).
 
 :func:`make_figure` turns a kind, an optional run and the user's selectors into a figure, and
 says which defaults it chose. Selectors are checked against the run's coordinates: a value that

@@ -89,9 +89,9 @@ def radial_figure(ds: xr.Dataset, threshold: str, title: str = "") -> Figure:
             ax = axes[i, j]
             for lo_name, lo, hi in HC20_SPANS:
                 ax.axvspan(lo, hi, color="#999999", alpha=0.15, lw=0, gid=GID_REGION)
-                if i == 0:
+                if i == 0:  # named inside the panel, at its foot (the title is above)
                     ax.text(
-                        np.sqrt(lo * hi), 1.0, lo_name, transform=ax.get_xaxis_transform(),
+                        np.sqrt(lo * hi), 0.02, lo_name, transform=ax.get_xaxis_transform(),
                         ha="center", va="bottom", fontsize=FONT_SMALL - 1, color="#555555",
                     )  # fmt: skip
             if name == "formation_time_s":

@@ -118,9 +118,10 @@ _ATTRS: dict[str, dict[str, str]] = {
 
 #: Core-seconds per (cube read, level, bin) of the radial evaluation: decoding a stored plane
 #: and preparing its region integrals, which one evaluate_stokes call does per level whatever
-#: its few combinations cost (measured: benchmarks/results/radial.json, `cascade run
-#: sweeps/radial.toml` on the 2-core development machine).
-RADIAL_CORE_S_PER_BIN_LEVEL = 6.0e-9
+#: its few combinations cost. Measured: two runs of sweeps/radial.toml's cubes with 178 and 117
+#: cube reads (12 and 8 distances) differed by 34.5 core-seconds, 0.57 per read of 40 levels of
+#: 2000 x 2000 bins (benchmarks/radial.py on the 2-core development machine).
+RADIAL_CORE_S_PER_BIN_LEVEL = 3.5e-9
 
 
 def cube_reads(spec: SweepSpec) -> int:

@@ -84,8 +84,10 @@ def test_forming_markers_follow_the_goal(radial_runs):
     assert "none forming" in labels and "some forming" in labels
 
 
-def test_cascade_plot_kind_and_the_report(radial_runs, figure_runs, tmp_path):
+def test_cascade_plot_kind_and_the_report(radial_runs, figure_runs, monkeypatch):
     from pipeline.figures import SelectionError, make_figure
+    from pipeline.figures import report as report_module
+    from pipeline.figures.kinds import Drawn
     from pipeline.figures.report import render_report
     from pipeline.store.reader import RunReader
 
@@ -94,8 +96,24 @@ def test_cascade_plot_kind_and_the_report(radial_runs, figure_runs, tmp_path):
         assert drawn.chosen == {"threshold": "nominal"} and drawn.notes
         with pytest.raises(SelectionError, match="--threshold strict"):
             make_figure("radial", reader, {"threshold": "strict"})
-        assert 'id="fig-radial"' in render_report(reader)
-    with RunReader(figure_runs["exact"]) as reader:
-        with pytest.raises(SelectionError, match="no radial results"):
-            make_figure("radial", reader, {})
-        assert "fig-radial" not in render_report(reader)
+    with (
+        RunReader(figure_runs["exact"]) as reader,
+        pytest.raises(SelectionError, match="no radial results"),
+    ):
+        make_figure("radial", reader, {})
+
+    # the report draws the radial kind for a radial run only (each figure stubbed: the
+    # report's figures are tests/figures/test_report.py's)
+    asked: list[str] = []
+
+    def stub(kind, reader, selectors):
+        asked.append(kind)
+        return Drawn(drawn.figure, kind)
+
+    monkeypatch.setattr(report_module, "make_figure", stub)
+    for store, radial_kind in ((radial_runs["no-goal"], True), (figure_runs["exact"], False)):
+        asked.clear()
+        with RunReader(store) as reader:
+            html = render_report(reader)
+        assert ("radial" in asked) is radial_kind and ('id="fig-radial"' in html) is radial_kind
+        assert "peaks" in asked
