@@ -608,11 +608,26 @@ def _sensitivity_runtime(name: str) -> Callable[[Path], list[str]]:
     return render
 
 
+def _radial_runtime(results: Path) -> list[str]:
+    d = _load(results, "radial")
+    if d is None:
+        return []
+    run, again = d["run"], d["reevaluation_new_distances"]
+    load = f"{run['load_average_before'][0]:.0f}-{run['load_average_after'][0]:.0f}"
+    return [
+        f"end to end from nothing (benchmarks/radial.py, `cascade run`, 2 workers): "
+        f"{_s(run['wall_s'])} and {run['cpu_s']:.0f} core-seconds on the 2-core development "
+        f"machine at load average {load} (shared); the store is {run['store_bytes'] / 1e9:.3g} GB",
+        f"new distances over its cubes: {_s(again['wall_s'])}, every cube copied",
+    ]
+
+
 #: Measured runtimes per shipped sweep (its ``# generated:measured`` comment block).
 SWEEP_MEASURED: dict[str, Callable[[Path], list[str]]] = {
     "sweeps/quickstart.toml": _quickstart_runtime,
     "sweeps/paper-inner.toml": _paper_inner_runtime,
     "sweeps/paper-table2-small.toml": _table2_small_runtime,
+    "sweeps/radial.toml": _radial_runtime,
     "sweeps/sensitivity/inner-baseline.toml": _sensitivity_runtime("inner-baseline"),
     "sweeps/sensitivity/inner-We3.toml": _sensitivity_runtime("inner-We3"),
     "sweeps/sensitivity/inner-We10.toml": _sensitivity_runtime("inner-We10"),

@@ -326,7 +326,8 @@ def render_report(reader: RunReader) -> str:
         "<h2>Figures</h2>",
         '<p class="muted">Each at the defaults <code>cascade plot</code> chooses for this run.</p>',
     ]
-    radial_run = (reader.store / "radial").is_dir()  # a radial sweep's group (regions.md#radial)
+    # the radial kind only for a run with a radial group (docs/regions.md#radial)
+    radial_run = (reader.store / "radial").is_dir()
     for kind in KINDS:
         if kind in RADIAL_KINDS and not radial_run:
             continue
