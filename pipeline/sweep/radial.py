@@ -362,7 +362,8 @@ def radial_dataset(spec: SweepSpec, per_distance: list[dict[str, np.ndarray]]) -
 
 def radial_attrs(spec: SweepSpec) -> dict[str, Any]:
     """The ``radial`` group's attributes: the rule, the law, the goal's status."""
-    from pipeline.store.results import model_attrs
+    from pipeline.model.forming import EVALUATION_VERSION
+    from pipeline.store.results import EVALUATION_VERSION_ATTR, model_attrs
 
     rule = spec.nebula.radial
     assert rule is not None
@@ -377,6 +378,7 @@ def radial_attrs(spec: SweepSpec) -> dict[str, Any]:
             else GOAL_UNDEFINED
         ),
         "spec_hash": spec.spec_hash,
+        EVALUATION_VERSION_ATTR: EVALUATION_VERSION,
         **{f"nebula_{k}": v for k, v in spec.nebula.law.as_dict().items()},
         **model_attrs(spec.model),
     }
