@@ -211,3 +211,29 @@ def test_without_a_goal_rule_the_ratio_is_nan_and_said_so(tmp_path, dask_inproc)
     assert abs(math.log10(cube / own)) <= 0.5 / 8 + 1e-12
     assert cube in spec.cascade.St_L
     assert report.radial is not None and report.radial["cubes_used"] >= 2
+
+
+def test_thresholds_at_each_distance_follow_threshold_location(tmp_path, dask_inproc) -> None:
+    """With ``threshold_location = "reference"`` the radial results at 3 AU are again the inner
+    region's (the same model parameters reach both), and differ from the local ones away
+    from 1 AU (docs/thresholds.md#threshold-location)."""
+    import xarray as xr
+
+    from pipeline.sweep.runner import run_sweep
+
+    text = spec_text("a_au = [3, 10]\n" + INNER_RULE, name="rad-ref")
+    text += '\n[model]\nthreshold_location = "reference"\n'
+    report = run_sweep(parse_spec(text), tmp_path, catalog_dir=tmp_path / "c", client=dask_inproc)
+    ds = xr.open_zarr(str(report.store), group="radial", chunks=None)
+    imf = xr.open_zarr(str(report.store), group="imf", chunks=None)
+    at3 = ds.sel(a_au=3.0)
+    for name in ("I_P", "D_peak_km", "Mdot_pa"):
+        theirs = imf[name].transpose(*at3[name].dims).values
+        assert np.array_equal(at3[name].values, theirs, equal_nan=True), name
+    assert ds.attrs["model_threshold_location"] == "reference"
+    local = parse_spec(spec_text("a_au = [3, 10]\n" + INNER_RULE, name="rad-loc"))
+    other = run_sweep(local, tmp_path, catalog_dir=tmp_path / "c", client=dask_inproc)
+    ds_local = xr.open_zarr(str(other.store), group="radial", chunks=None)
+    assert not np.array_equal(
+        ds_local["I_P"].sel(a_au=10.0).values, ds["I_P"].sel(a_au=10.0).values, equal_nan=True
+    )
