@@ -97,7 +97,9 @@ class RunReport:
     wall_s: float = 0.0
     # a radial sweep's evaluation over its distances (pipeline.sweep.radial.summarize), or None
     radial: dict[str, Any] | None = None
-    cubes_copied: int = 0  # exact cube regions copied from another run (reuse), not solved
+    # exact cube regions planned as copies from another run (reuse); a copy whose source turns
+    # out damaged solves instead (logged by the task)
+    cubes_copied: int = 0
 
 
 @contextmanager
