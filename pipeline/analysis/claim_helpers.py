@@ -11,13 +11,21 @@ and both form: the median change of ``log D_peak`` (or ``log Mdot``) per pair.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from typing import cast
 
 import numpy as np
 import xarray as xr
 
+from pipeline.analysis.verdict_rules import (
+    RESOLVED_SAMPLES,
+    RULES,
+    Check,
+    Rule,
+    SmallestFacts,
+    SmallestStL,
+)
 from pipeline.store.reader import RunReader
 from pipeline.store.vocabulary import ST_L_DIM
 
@@ -26,10 +34,16 @@ REPRODUCED, DIFFERS, NOT_COMPARABLE = "reproduced", "differs", "not comparable"
 
 @dataclass(frozen=True)
 class Runs:
-    """The runs the claims are checked on (``None``: not available)."""
+    """The runs the claims are checked on (``None``: not available).
+
+    ``above_limit`` (by role, ``"inner"``/``"outer"``): the part of each level's ``I_P`` above
+    the mass-loading limit, dims of the results' ``I_P`` (:mod:`pipeline.analysis.reevaluation`);
+    computed from the run's cube when not given (C15 needs it).
+    """
 
     inner: RunReader | None = None
     outer: RunReader | None = None
+    above_limit: Mapping[str, xr.DataArray] | None = None
 
 
 @dataclass(frozen=True)
@@ -45,12 +59,17 @@ class ClaimResult:
     rule: str  # how the verdict is decided
     reason: str = ""  # why it differs, or why it cannot be compared
     runs: tuple[str, ...] = field(default_factory=tuple)
+    # smallest-St_L claims: the expected HC20 Monte-Carlo samples of the deciding combinations,
+    # and whether the verdict rests on combinations HC20 could not resolve (docs/paper.md#rules)
+    detectability: str = ""
+    unresolved: bool = False
+    beside: tuple[str, ...] = ()  # facts reported in the row, each on its own line, not judged
 
 
 @dataclass(frozen=True)
 class Claim:
     """What a claim says before it is checked: its id, HC20's section, the statement in our
-    words and HC20's value; :meth:`judged` and :meth:`missing` make its :class:`ClaimResult`."""
+    words and HC20's value; :meth:`ruled` and :meth:`missing` make its :class:`ClaimResult`."""
 
     id: str
     where: str
@@ -65,13 +84,28 @@ class Claim:
             self.id, self.where, self.statement, self.paper, value, verdict, rule, reason, runs
         )
 
-    def judged(
-        self, value: str, good: bool, rule: str, reason: str, runs: tuple[str, ...] = ()
+    def ruled(
+        self,
+        value: str,
+        facts: Mapping[str, object],
+        reason: str = "",
+        runs: tuple[str, ...] = (),
+        rule: Rule | None = None,
     ) -> ClaimResult:
-        """Reproduced when ``good``; otherwise differs, for ``reason`` (dropped when good)."""
-        return self.result(
-            value, REPRODUCED if good else DIFFERS, rule, "" if good else reason, runs
-        )
+        """The verdict of the claim's rule (:data:`pipeline.analysis.verdict_rules.RULES`, or
+        ``rule``) applied to ``facts``: reproduced when every check passes; otherwise differs,
+        the failed checks first in the reason; not comparable when a fact is missing."""
+        rule = rule or RULES[self.id]
+        judged = rule.judge(facts)
+        if not judged.comparable:
+            return self.result(
+                value, NOT_COMPARABLE, rule.text,
+                f"no value for {', '.join(judged.failed)} on these runs", runs,
+            )  # fmt: skip
+        if judged.good:
+            return self.result(value, REPRODUCED, rule.text, "", runs)
+        failed = "not met: " + "; ".join(judged.failed) + "."
+        return self.result(value, DIFFERS, rule.text, f"{failed} {reason}".strip(), runs)
 
     def missing(self, run: str) -> ClaimResult:
         """Not comparable: the ``run`` sweep is not among the runs given."""
@@ -141,52 +175,153 @@ def names(*readers: RunReader | None) -> tuple[str, ...]:
     return tuple(r.name for r in readers if r is not None)
 
 
+def smallest_facts(reader: RunReader, threshold: str, **selectors: object) -> SmallestFacts | None:
+    """The forming and in-budget counts per ``St_L`` of one threshold variant (``None``: the
+    run has no such variant)."""
+    if threshold not in reader.axes["threshold"]:
+        return None
+    peaks = forming_mask(reader, threshold=threshold, **selectors)
+    others = [d for d in peaks["ok"].dims if d != ST_L_DIM]
+    forming = peaks["ok"].sum(others) if others else peaks["ok"].astype(int)
+    budget = peaks["in_budget"].sum(others) if others else peaks["in_budget"].astype(int)
+    st = [float(v) for v in peaks[ST_L_DIM].values]
+    return SmallestFacts(
+        tuple(sorted(st)),
+        {s: int(n) for s, n in zip(st, forming.values, strict=True)},
+        {s: int(n) for s, n in zip(st, budget.values, strict=True)},
+    )
+
+
+#: HC20 Table 2: ``(St_L values, N_max, N_p, cascades)`` of each Monte-Carlo run
+#: (docs/model.md#monte-carlo).
+HC20_TABLE2: tuple[tuple[tuple[float, ...], int, int, float], ...] = (
+    ((0.16, 0.08, 0.04, 0.02, 0.01, 0.005, 0.0025), 30, 10, 256e6),
+    ((0.005, 0.0025), 30, 20, 160e3),
+    ((0.16, 0.08, 0.04, 0.02, 0.01, 0.005, 0.0025, 0.0001), 60, 20, 50e3),
+)
+
+
+def hc20_samples(St_L: float, N: int) -> float:
+    """Values HC20 binned at level ``N`` for ``St_L``: the largest of its Table 2 runs that
+    reach ``N``, ``cascades 2^min(N, N_p + 1)`` (the pruning of docs/model.md#monte-carlo);
+    NaN for a ``St_L`` Table 2 does not have."""
+    best = math.nan
+    for values, n_max, n_p, cascades in HC20_TABLE2:
+        if n_max >= N and any(math.isclose(St_L, v) for v in values):
+            n = cascades * 2.0 ** min(N, n_p + 1)
+            best = n if math.isnan(best) else max(best, n)
+    return best
+
+
+def expected_hc20_samples(
+    reader: RunReader, threshold: str, St_L: float, **selectors: object
+) -> list[tuple[str, float]]:
+    """The forming combinations of ``threshold`` at ``St_L``, each with its expected number of
+    HC20 Monte-Carlo samples in the forming region at its peak level, ``I_P,peak`` times
+    :func:`hc20_samples`, largest first (``(label, expected samples)``)."""
+    rows = reader.forming_combinations(None, threshold=threshold, St_L=St_L, **selectors)
+    rows = rows[rows["rate_in_band"] & ~rows["over_mass_limit"]]
+    out = []
+    for r in rows.itertuples():
+        label = (
+            f"alpha={r.alpha:g} F_rho={r.F_rho:g} A/A_o={r.A_ratio:g} F_beta={r.F_beta:g} "
+            f"(Mdot ratio {r.Mdot_ratio:.2g}, I_P,peak {r.I_P_peak:.2g} at N={int(r.N_peak)})"
+        )
+        out.append((label, float(r.I_P_peak) * hc20_samples(St_L, int(r.N_peak))))
+    return sorted(out, key=lambda x: -x[1] if math.isfinite(x[1]) else math.inf)
+
+
+def detectability(
+    reader: RunReader, found: Mapping[str, float | None], **selectors: object
+) -> tuple[str, bool]:
+    """The page's detectability line of a smallest-``St_L`` claim: per variant, the deciding
+    combinations (those forming at the project's smallest forming ``St_L``), the most
+    HC20-visible of them and its expected samples; and whether every variant's deciding
+    combinations fall below :data:`~pipeline.analysis.verdict_rules.RESOLVED_SAMPLES` for some
+    variant (the verdict then rests on what HC20 could not have resolved)."""
+    parts, unresolved = [], False
+    for t, st in found.items():
+        if st is None:
+            parts.append(f"{t}: nothing forms")
+            continue
+        rows = expected_hc20_samples(reader, t, st, **selectors)
+        if not rows:
+            continue
+        label, best = rows[0]
+        below = math.isfinite(best) and best < RESOLVED_SAMPLES
+        unresolved |= below
+        parts.append(
+            f"{t} St_L={st:g}: {len(rows)} deciding combination(s); the most visible, {label}, "
+            f"expects {best:.2g} HC20 samples in its forming region at the peak"
+            + (f" (< {RESOLVED_SAMPLES:g}: below what HC20 could resolve)" if below else "")
+        )
+    return "; ".join(parts), unresolved
+
+
 def smallest_claim(
-    claim: Claim, reader: RunReader, expected: dict[str, float], **selectors: object
+    claim: Claim,
+    reader: RunReader,
+    expected: dict[str, float],
+    rule: Rule | None = None,
+    **selectors: object,
 ) -> ClaimResult:
-    """A "smallest forming ``St_L``" claim: reproduced when every threshold variant of
-    ``expected`` has the same smallest forming grid value as the paper."""
-    found = {t: smallest_forming_St_L(reader, t, **selectors) for t in expected}
-    ok = all(found[t] is not None and math.isclose(found[t], v) for t, v in expected.items())  # type: ignore[arg-type]
+    """A "smallest forming ``St_L``" claim judged by its rule (the claim's rule of
+    :data:`~pipeline.analysis.verdict_rules.RULES`, or ``rule``; for an id without one, one
+    :class:`~pipeline.analysis.verdict_rules.SmallestStL` check per variant of ``expected``):
+    within one grid step of the paper's value, few to no forming below it."""
+    if rule is None:
+        rule = RULES.get(claim.id) or Rule(
+            tuple(
+                Check(t, f"{t}: the smallest forming St_L", SmallestStL(v))
+                for t, v in expected.items()
+            )
+        )
+    facts = {t: smallest_facts(reader, t, **selectors) for t in expected}
+    found = {t: (f.smallest if f is not None else None) for t, f in facts.items()}
     parts = []
     for t in expected:
         text = f"{t}: {fmt(found[t])}"
-        if found[t] is not None:
-            ok_t = forming_mask(reader, threshold=t, St_L=found[t], **selectors)["ok"]
-            text += f" ({int(ok_t.sum())} combinations form there)"
+        f = facts[t]
+        if f is not None and found[t] is not None:
+            st = found[t]
+            assert st is not None
+            text += f" ({f.forming[st]} of {f.in_budget[st]} in-budget combinations form there)"
         parts.append(text)
     value = ", ".join(parts)
     paper = ", ".join(f"{t}: {fmt(v)}" for t, v in expected.items())
+    examples = []
+    for t in expected:
+        st = found[t]
+        if st is not None and not math.isclose(st, expected[t]):
+            rows = reader.forming_combinations(
+                mdot_ratio=(1e-2, 1e2), threshold=t, St_L=st, **selectors
+            )
+            rows = rows[~rows["over_mass_limit"]]
+            examples += [
+                f"{t} St_L={r.St_L:g} alpha={r.alpha:g} F_rho={r.F_rho:g} "
+                f"A/A_o={r.A_ratio:g} F_beta={r.F_beta:g} (Mdot ratio {r.Mdot_ratio:.2g})"
+                for r in rows.head(2).itertuples()
+            ]
+    missed = [
+        _why_none_forms(reader, t, expected[t], **selectors)
+        for t in expected
+        if found[t] is None or found[t] > expected[t]  # type: ignore[operator]
+    ]
     reason = ""
-    if not ok:
-        examples = []
-        for t in expected:
-            if found[t] is not None and not math.isclose(found[t], expected[t]):  # type: ignore[arg-type]
-                rows = reader.forming_combinations(
-                    mdot_ratio=(1e-2, 1e2), threshold=t, St_L=found[t], **selectors
-                )
-                rows = rows[~rows["over_mass_limit"]]
-                examples += [
-                    f"{t} St_L={r.St_L:g} alpha={r.alpha:g} F_rho={r.F_rho:g} "
-                    f"A/A_o={r.A_ratio:g} F_beta={r.F_beta:g} (Mdot ratio {r.Mdot_ratio:.2g})"
-                    for r in rows.head(2).itertuples()
-                ]
-        missed = [
-            _why_none_forms(reader, t, expected[t], **selectors)
-            for t in expected
-            if found[t] is None or found[t] > expected[t]  # type: ignore[operator]
-        ]
+    if examples or any(missed):
         reason = (
-            "the smallest St_L at which some combination forms (inside the budget, trusted peak, "
-            "rate within 1e-2..1e2; docs/paper.md#forming) is not the paper's"
+            "the project's smallest forming St_L (inside the budget, trusted peak, rate within "
+            "1e-2..1e2; docs/paper.md#forming) is not the paper's"
             + (": it hangs on " + "; ".join(examples) if examples else "")
             + "".join(f"; {m}" for m in missed if m)
             + ". A smallest-St_L statement rests on the few combinations at the edge of the "
             "grid, so a small difference of a threshold or of the rate moves it by a grid step."
         )
-    return replace(claim, paper=paper).result(
-        value, REPRODUCED if ok else DIFFERS, "the same St_L grid value", reason, names(reader)
-    )
+    result = replace(claim, paper=paper).ruled(value, facts, reason, names(reader), rule)
+    text, unresolved = detectability(reader, found, **selectors)
+    if result.verdict == REPRODUCED:  # the explanation is said where the verdict differs only
+        result = replace(result, reason="")
+    return replace(result, detectability=text, unresolved=unresolved)
 
 
 def _why_none_forms(reader: RunReader, threshold: str, St_L: float, **selectors: object) -> str:
@@ -214,21 +349,20 @@ def trend_claim(
     claim: Claim, readers: Sequence[RunReader], checks: Sequence[tuple[str, str, int]]
 ) -> ClaimResult:
     """A trend claim; ``checks``: (dimension, variable, expected sign of d log variable / step
-    up), all of which must hold in every reader."""
-    parts, ok = [], True
+    up). The facts are the median steps and pair counts (keys ``"dim:variable"``), judged by the
+    claim's rule (pairs of combinations that differ only in that parameter, neighbouring values,
+    both forming); one reader (the claims check each region on its own)."""
+    parts, facts = [], {}
     for reader in readers:
-        for dim, name, sign in checks:
+        for dim, name, _sign in checks:
             median, pairs = trend(reader, dim, name)
-            good = pairs > 0 and np.sign(median) == sign
-            ok &= bool(good)
+            facts[f"{dim}:{name}"] = (median, pairs)
             label = "D_peak" if name == "D_peak_km" else "Mdot"
             parts.append(
                 f"{reader.region.name}: d log {label} per step up in {dim} = {fmt(median, 2)} "
                 f"({pairs} pairs)"
             )
-    return claim.judged(
-        "; ".join(parts), ok,
-        "the sign of the median change of log D_peak (log Mdot) over pairs of combinations that "
-        "differ only in that parameter (neighbouring values) and both form",
+    return claim.ruled(
+        "; ".join(parts), facts,
         "the median change over pairs has the other sign (or no pairs form)", names(*readers),
     )  # fmt: skip

@@ -21,6 +21,7 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Callable
+from dataclasses import replace
 
 import numpy as np
 
@@ -37,6 +38,7 @@ from pipeline.analysis.claim_helpers import (
     km,
     names,
     smallest_claim,
+    smallest_facts,
     smallest_forming_St_L,
     trend,
     trend_claim,
@@ -54,6 +56,7 @@ from pipeline.analysis.concentration_claims import (
     concentration_exceeded,
     stokes_number_of_radius,
 )
+from pipeline.analysis.mass_loading_claims import claim_c15
 from pipeline.model import nebula, thresholds
 from pipeline.store.reader import RunReader
 from pipeline.store.vocabulary import ST_L_DIM
@@ -88,20 +91,22 @@ def claim_c2(runs: Runs) -> ClaimResult:
         else np.array([])
     )
     median = float(np.median(D)) if len(D) else math.nan
-    small = bool(len(D)) and median <= 20.0
-    verdict = REPRODUCED if base.verdict == REPRODUCED and small else DIFFERS
+    small = bool(len(D)) and median <= 20.0  # (for the explanation; the rule decides)
     reason = base.reason
-    if not small and not reason:
-        reason = (
-            f"at St_L = {fmt(st)} the forming peaks have a median D_peak of {fmt(median)} km; "
+    if not small:
+        reason += (
+            f" At St_L = {fmt(st)} the forming peaks have a median D_peak of {fmt(median)} km; "
             "the size floor set by the ram-pressure threshold depends on F_beta "
-            "(docs/paper.md#claims, C12)"
+            "(docs/paper.md#claims, C12)."
         )
-    return Claim(claim.id, claim.where, claim.statement, "relaxed: 0.005; ≲ 10 km").result(
-        f"{base.value}; median D_peak there {fmt(median)} km ({len(D)} forming)", verdict,
-        "the same St_L grid value, and median D_peak <= 20 km (a factor 2 on 10 km)", reason,
-        names(runs.inner),
+    facts = {"relaxed": smallest_facts(runs.inner, "relaxed"), "median_D": median}
+    result = Claim(claim.id, claim.where, claim.statement, "relaxed: 0.005; ≲ 10 km").ruled(
+        f"{base.value}; median D_peak there {fmt(median)} km ({len(D)} forming)", facts,
+        reason.strip(), names(runs.inner),
     )  # fmt: skip
+    if result.verdict == REPRODUCED:
+        result = replace(result, reason="")
+    return replace(result, detectability=base.detectability, unresolved=base.unresolved)
 
 
 def claim_c3(runs: Runs) -> ClaimResult:
@@ -155,13 +160,10 @@ def claim_c6(runs: Runs) -> ClaimResult:
     median_D = float(np.median(D[mid])) if mid.any() else math.nan
     big = (D >= 70.0) & (D <= 150.0)
     median_r = float(np.median(r[big])) if big.any() else math.nan
-    return claim.judged(
+    return claim.ruled(
         f"median D_peak for 1-10 cm: {fmt(median_D)} km ({int(mid.sum())} forming); median "
         f"radius for D_peak 70-150 km: {fmt(median_r)} cm ({int(big.sum())} forming)",
-        10.0 <= median_D < 100.0 and 10.0 <= median_r <= 40.0,
-        "median D_peak of 1-10 cm particles in 10..100 km, and median radius of 70-150 km peaks "
-        "within a factor 2 of 20 cm",
-        "the medians fall outside those ranges", names(runs.inner),
+        {"median_D": median_D, "median_r": median_r}, "", names(runs.inner),
     )  # fmt: skip
 
 
@@ -191,11 +193,11 @@ def claim_c8(runs: Runs) -> ClaimResult:
         return claim.missing("inner and the outer")
     f_out, n_out = _large_fraction(runs.outer)
     f_in, n_in = _large_fraction(runs.inner)
-    return claim.judged(
+    return claim.ruled(
         f"share of forming peaks with D_peak >= 100 km: outer {fmt(f_out, 2)} of {n_out}, "
         f"inner {fmt(f_in, 2)} of {n_in}",
-        n_out > 0 and (n_in == 0 or f_out > f_in), "the outer share larger than the inner share",
-        "the outer nebula's share of large peaks is not larger", names(runs.inner, runs.outer),
+        {"shares": (f_out, f_in)}, "the outer nebula's share of large peaks is not larger",
+        names(runs.inner, runs.outer),
     )  # fmt: skip
 
 
@@ -231,11 +233,14 @@ def claim_c10(runs: Runs) -> ClaimResult:
     # keeps the two apart (since evaluation version 2 the latter is not a peak at all)
     n_over = int(relaxed["over_mass_limit"].sum())
     n_peaks = int(relaxed["forms"].sum()) + n_over
-    return claim.judged(
+    facts = {
+        "nominal_count": n_nominal if n_nominal >= 0 else None,
+        "relaxed": smallest_facts(runs.outer, "relaxed", F_rho=0.3),
+    }
+    return claim.ruled(
         f"nominal: {n_nominal} forming; relaxed: smallest St_L {fmt(st)} ({n_peaks} peaks, "
         f"{n_over} above the mass-loading limit)",
-        n_nominal == 0 and st is not None and math.isclose(st, 0.01),
-        "no nominal combination forms, and the relaxed smallest St_L is the same grid value",
+        facts,
         f"with relaxed thresholds {n_peaks} combinations have an IMF peak, {n_over} of them "
         "above the mass-loading limit (every forming level has Phi > Phi_limit), which the "
         "project does not count as forming (docs/paper.md#forming); HC20 draws such "
@@ -256,10 +261,9 @@ def claim_c11(runs: Runs) -> ClaimResult:
     r, D = peaks["r_p_cm"].values[ok], peaks["D_peak_km"].values[ok]
     pick = (r >= 0.1) & (r <= 5.0)
     median = float(np.median(D[pick])) if pick.any() else math.nan
-    return claim.judged(
+    return claim.ruled(
         f"median D_peak for 0.1-5 cm: {fmt(median)} km ({int(pick.sum())} forming)",
-        10.0 <= median <= 100.0, "the median within 10..100 km",
-        "the median lies outside 10..100 km", names(runs.outer),
+        {"median_D": median}, "", names(runs.outer),
     )  # fmt: skip
 
 
@@ -279,12 +283,9 @@ def claim_c12(runs: Runs) -> ClaimResult:
             1.0 in runs.inner.axes["F_beta"]
         ) else np.array([])  # fmt: skip
         at_one[t] = float(D1.min()) if D1.size else math.nan
-    good = all(
-        math.isfinite(found[t]) and expected[t] / 2 <= found[t] <= expected[t] * 2 for t in expected
-    )
-    return claim.judged(
+    return claim.ruled(
         "; ".join(f"{t}: {fmt(found[t])} km (F_beta = 1 only: {km(at_one[t])})" for t in expected),
-        good, "the smallest forming D_peak within a factor 2 of the paper's",
+        found,
         "the size floor is set by the ram-pressure threshold Phi_2, which scales with the "
         "headwind (F_beta): the smallest bodies come from the smallest F_beta of the grid, "
         "and the floor at F_beta = 1 is shown beside it (docs/model.md#thresholds)",
@@ -304,11 +305,9 @@ def claim_c13(runs: Runs) -> ClaimResult:
     D = np.concatenate([forming_values(r, "D_peak_km") for r in readers])
     share = float(((D >= 10.0) & (D <= 500.0)).mean()) if D.size else math.nan
     largest = float(D.max()) if D.size else math.nan
-    return claim.judged(
+    return claim.ruled(
         f"{fmt(share, 2)} of {D.size} forming peaks within 10-500 km; largest {fmt(largest)} km",
-        D.size > 0 and share >= 0.5 and 100.0 <= largest <= 1000.0,
-        "at least half within 10-500 km, and the largest within 100-1000 km",
-        "the share or the largest size lies outside those ranges", names(*readers),
+        {"share": share, "largest": largest}, "", names(*readers),
     )  # fmt: skip
 
 
@@ -335,35 +334,11 @@ def claim_c14(runs: Runs) -> ClaimResult:
     n_small = 0
     if st_small and "nominal" in reader.axes["threshold"]:
         n_small = int(forming_mask(reader, threshold="nominal")["ok"].sel(St_L=st_small).sum())
-    return claim.judged(
+    return claim.ruled(
         f"Phi_2 takes no St_L (one line for every St_L); {n_small} nominal combinations form at "
         f"St_L <= 0.0025 ({len(st_small)} St_L values)",
-        bool(np.all(np.isfinite(phi2))) and n_small == 0,
-        "nothing forms (nominal) at the St_L of the grid at or below 0.0025",
+        {"small_count": n_small if bool(np.all(np.isfinite(phi2))) else None},
         "some combinations at St_L <= 0.0025 form in the project's runs", names(reader),
-    )  # fmt: skip
-
-
-def claim_c15(runs: Runs) -> ClaimResult:
-    claim = Claim(
-        "C15", "§3.3, Fig. 9", "the mass-loading limit (red line of Fig. 9) is rarely reached",
-        "rarely reached",
-    )  # fmt: skip
-    readers = [r for r in (runs.inner, runs.outer) if r is not None]
-    if not readers:
-        return claim.missing("inner or the outer")
-    flagged = total = 0
-    for r in readers:
-        p = r.peaks()
-        # every IMF peak: the trusted ones (forms) and those only above the limit, which the
-        # reader keeps apart (since evaluation version 2 the latter have no peak of their own)
-        flagged += int(p["over_mass_limit"].sum())
-        total += int(p["forms"].sum()) + int(p["over_mass_limit"].sum())
-    share = flagged / total if total else math.nan
-    return claim.judged(
-        f"{flagged} of {total} IMF peaks ({fmt(100 * share, 2)} %) above the mass-loading limit",
-        total > 0 and share < 0.1, "fewer than 10 % of the peaks above the limit",
-        "more than 10 % of the peaks are above the mass-loading limit", names(*readers),
     )  # fmt: skip
 
 

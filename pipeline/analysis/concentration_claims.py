@@ -58,11 +58,10 @@ def claim_c16(runs: Runs) -> ClaimResult:
         for alpha in TABLE3_ALPHA:
             for ell in (100.0, 1000.0):
                 best = max(best, float(concentration_exceeded(st, alpha, ell, [0.01], region)[0]))
-    return claim.judged(
+    return claim.ruled(
         f"largest C exceeded by 1 % of the particles, Table 3 radii and alpha, 100 and 1000 km: "
         f"{fmt(best)}",
-        best >= 10.0, "C at F_p(>C) = 1 % reaches 10 for some Table 3 radius, alpha and scale",
-        "1 % of the particles never see C = 10 at those scales",
+        {"best": best}, "1 % of the particles never see C = 10 at those scales",
     )  # fmt: skip
 
 
@@ -77,10 +76,9 @@ def claim_c17(runs: Runs) -> ClaimResult:
         for alpha in TABLE3_ALPHA
         for ell in (50.0, 100.0, 500.0, 1000.0)
     )
-    return claim.judged(
+    return claim.ruled(
         f"St_L = {fmt(st)}: largest C exceeded by 1 % of the particles at 50-1000 km: {fmt(top)}",
-        top <= 20.0, "at most 20 (a factor 2 on 10)",
-        "0.1 cm particles are concentrated further than the paper says",
+        {"top": top}, "0.1 cm particles are concentrated further than the paper says",
     )  # fmt: skip
 
 
@@ -90,20 +88,19 @@ def claim_c18(runs: Runs) -> ClaimResult:
         "; ".join(f"{r:g} cm: {a:g}, {b:g}" for r, (a, b) in TABLE3A.items()),
     )  # fmt: skip
     region = nebula.region("inner")
-    got, worst = [], 0.0
+    got, worst = [], 1.0  # the entry whose ratio to the paper's is furthest from 1
     for r, expected in TABLE3A.items():
         st = stokes_number_of_radius(r, region)
         row = []
         for alpha, want in zip(TABLE3_ALPHA, expected, strict=True):
             value = 10.0 * math.sqrt(1.0 + st / alpha)
             row.append(value)
-            worst = max(worst, abs(math.log(value / want)))
+            if abs(math.log(value / want)) > abs(math.log(worst)):
+                worst = value / want
         got.append(f"{r:g} cm: {row[0]:.2g}, {row[1]:.2g}")
-    return claim.judged(
-        "; ".join(got), worst <= math.log(1.3),
-        "every entry within 30 % (the paper rounds to two digits)",
-        f"the worst entry is off by a factor {math.exp(worst):.2g}",
-    )  # fmt: skip
+    return claim.ruled(
+        "; ".join(got), {"worst": worst}, f"the worst entry is off by a factor {worst:.2g}"
+    )
 
 
 def claim_c19(runs: Runs) -> ClaimResult:
@@ -122,10 +119,9 @@ def claim_c19(runs: Runs) -> ClaimResult:
                 c50, c30, c1 = concentration_exceeded(st, alpha, ell, [0.5, 0.3, 0.01], region)
                 mid += [float(c50), float(c30)]
                 tail.append(float(c1))
-    good = min(mid) >= 1.0 and max(mid) <= 12.0 and min(tail) >= 5.0 and max(tail) <= 160.0
-    return claim.judged(
+    return claim.ruled(
         f"30-50 %: {fmt(min(mid), 2)}-{fmt(max(mid), 2)}; 1 %: {fmt(min(tail), 2)}-"
         f"{fmt(max(tail), 2)}",
-        good, "each range within a factor 2 of the paper's (30-50 %: 1-12; 1 %: 5-160)",
+        {"mid_lo": min(mid), "mid_hi": max(mid), "tail_lo": min(tail), "tail_hi": max(tail)},
         "a range lies outside a factor 2 of the paper's",
     )  # fmt: skip

@@ -21,6 +21,7 @@ from pathlib import Path
 from matplotlib.figure import Figure
 
 from pipeline.analysis.claims import DIFFERS, ClaimResult, Runs, check_claims
+from pipeline.analysis.verdict_rules import RESOLVED_SAMPLES
 from pipeline.figures._common import png_bytes, report_dpi, save_figure, write_atomically
 from pipeline.figures.kinds import DEFAULT_ALPHAS, DEFAULT_SETTLING_F_RHO, make_figure
 from pipeline.figures.report import STYLE
@@ -35,6 +36,8 @@ td.reproduced { color: #176117; font-weight: bold; }
 td.differs { color: #a33c00; font-weight: bold; }
 td.not-comparable { color: #666; font-weight: bold; }
 td.l { max-width: 28em; }
+b.unresolved { color: #a33c00; }
+span.beside { color: #444; }
 """
 )
 
@@ -162,7 +165,8 @@ def _claims_table(results: list[ClaimResult]) -> str:
     head = (
         "<tr><th class='l'>claim</th><th class='l'>HC20</th><th class='l'>what HC20 says</th>"
         "<th class='l'>HC20's value</th><th class='l'>this project</th><th class='l'>verdict</th>"
-        "<th class='l'>verdict rule</th><th class='l'>why it differs</th></tr>"
+        "<th class='l'>verdict rule</th><th class='l'>why it differs</th>"
+        "<th class='l'>what HC20 could see</th></tr>"
     )
     rows = []
     for c in results:
@@ -170,11 +174,20 @@ def _claims_table(results: list[ClaimResult]) -> str:
         reason = _e(c.reason)
         if c.verdict == DIFFERS:
             reason += ' (<a href="#differences">see below</a>)'
+        # facts reported beside the verdict, each its own line (not judged)
+        value = _e(c.value) + "".join(f'<br><span class="beside">{_e(b)}</span>' for b in c.beside)
+        seen = _e(c.detectability)
+        if c.unresolved:
+            seen = (
+                '<b class="unresolved">rests on combinations HC20 could not have resolved</b>: '
+                + seen
+            )
         rows.append(
             f'<tr id="claim-{_e(c.id)}"><td class="l">{_e(c.id)}</td><td class="l">{_e(c.where)}'
             f'</td><td class="l">{_e(c.statement)}</td><td class="l">{_e(c.paper)}</td>'
-            f'<td class="l">{_e(c.value)}</td><td class="{cls}">{_e(c.verdict)}</td>'
-            f'<td class="l">{_e(c.rule)}</td><td class="l">{reason}</td></tr>'
+            f'<td class="l">{value}</td><td class="{cls}">{_e(c.verdict)}</td>'
+            f'<td class="l rule">{_e(c.rule)}</td><td class="l">{reason}</td>'
+            f'<td class="l">{seen}</td></tr>'
         )
     return f"<table><thead>{head}</thead><tbody>{''.join(rows)}</tbody></table>"
 
@@ -265,7 +278,10 @@ def write_paper(
         "<h2>Claims</h2>",
         '<p class="muted">"Forms" means: inside the mass budget, an IMF peak the mass-loading '
         "rule admits, and Mdot_pa/Mdot_goal within 1e-2..1e2 (docs/paper.md#forming). The rule "
-        "of each verdict is in its row (docs/paper.md#verdicts).</p>",
+        "of each verdict is in its row, as docs/paper.md#rules states it; the last column gives, "
+        "for a smallest-St_L claim, the expected number of HC20 Monte-Carlo samples (its Table 2 "
+        f"cascades) in the forming region of the deciding combinations: below "
+        f"{RESOLVED_SAMPLES:g} HC20 could not have resolved them.</p>",
         _claims_table(results),
         '<h2 id="differences">Where the project differs</h2>',
         "<ul>"

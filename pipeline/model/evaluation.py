@@ -11,7 +11,7 @@ O(bins).
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -74,6 +74,8 @@ class StokesEvaluation:
     Mdot_ratio_stderr: np.ndarray | None = None  # [-]
     region_samples: np.ndarray | None = None  # per level: samples inside R_N (-1 masked)
     n_region_samples: np.ndarray | None = None  # samples inside R_N at the peak level
+    # the part of I_P with Phi > phi_limit, per level (evaluate_stokes_choices only; not stored)
+    I_P_above_limit: np.ndarray | None = None
 
 
 def evaluate_stokes(
@@ -101,22 +103,97 @@ def evaluate_stokes(
     errors and region sample counts (:mod:`pipeline.model.uncertainty`). Groups are consumed one
     at a time after the levels, so only one group's counts need to be in memory.
     """
+    setup = _setup(St_L, combos)
+    (integrals,) = _integrate_levels(level_probabilities, grid, setup, [params], above_limit=False)
+    return _evaluation(St_L, combos, setup, integrals, params, sample_groups, grid)
+
+
+def evaluate_stokes_choices(
+    St_L: float,
+    level_probabilities: Iterable[tuple[int, np.ndarray]],
+    grid: BinGrid,
+    combos: CombinationGrid,
+    params_list: Sequence[ModelParameters],
+    *,
+    above_limit: bool = False,
+) -> list[StokesEvaluation]:
+    """:func:`evaluate_stokes` under each of ``params_list`` from one pass over the levels (each
+    plane read and prepared once; each distinct set of thresholds integrated once), for a
+    re-evaluation under other model choices (docs/paper.md#choices). No error estimate.
+
+    ``above_limit``: each evaluation also carries ``I_P_above_limit``, the part of ``I_P`` whose
+    mass loading exceeds that evaluation's ``phi_limit`` (HC20 Fig. 9's red line): the region
+    integral with ``Phi_2`` raised to ``max(Phi_2, phi_limit)``, since ``Phi = <Phi> C`` and the
+    ram-pressure threshold is a floor on ``Phi``.
+    """
+    setup = _setup(St_L, combos)
+    integrals = _integrate_levels(
+        level_probabilities, grid, setup, list(params_list), above_limit=above_limit
+    )
+    return [
+        _evaluation(St_L, combos, setup, ints, p, None, grid)
+        for ints, p in zip(integrals, params_list, strict=True)
+    ]
+
+
+class _Setup(NamedTuple):
+    """What every evaluation of one ``St_L`` shares, whatever the model choices: the in-budget
+    combinations (``sel``, rows of ``ok``) and their nebula quantities."""
+
+    region: nebula.Region
+    ok: np.ndarray  # in-budget mask over the combination grid
+    sel: dict[str, np.ndarray]  # the in-budget combinations' parameters
+    H: float  # scale height [cm]
+    rho_g: np.ndarray  # (K,) gas density [g/cm^3]
+    mean_phi: np.ndarray  # (K,) <Phi>
+    L: np.ndarray  # (K,) largest eddy scale [cm]
+
+
+def _setup(St_L: float, combos: CombinationGrid) -> _Setup:
     region = combos.region
     a = region.a_cm
     law = region.law  # the nebula the region lies in (docs/model.md#nebula)
     m = combos.mesh()
     ok = combos.in_budget()
     sel = {k: v[ok] for k, v in m.items()}  # only in-budget combinations are evaluated
+    return _Setup(
+        region=region,
+        ok=ok,
+        sel=sel,
+        H=float(nebula.scale_height(a, law=law)),
+        rho_g=np.asarray(nebula.gas_density(a, sel["F_rho"], law=law), dtype=np.float64),
+        mean_phi=np.asarray(nebula.mean_mass_loading(St_L, sel["alpha"], sel["A_ratio"])),
+        L=np.asarray(nebula.largest_eddy_scale(a, sel["alpha"], law=law), dtype=np.float64),
+    )
 
-    H = float(nebula.scale_height(a, law=law))
-    rho_g = np.asarray(nebula.gas_density(a, sel["F_rho"], law=law), dtype=np.float64)
-    mean_phi = np.asarray(nebula.mean_mass_loading(St_L, sel["alpha"], sel["A_ratio"]))
-    L = np.asarray(nebula.largest_eddy_scale(a, sel["alpha"], law=law), dtype=np.float64)
 
+class _LevelIntegrals(NamedTuple):
+    """``I_P`` and ``Phibar`` of every level for the in-budget rows, ``(K, L)``."""
+
+    levels: np.ndarray  # (L,) the levels N
+    I_P: np.ndarray
+    Phibar: np.ndarray
+    I_P_above_limit: np.ndarray | None  # the part of I_P with Phi > phi_limit
+    thresholds: list[uncertainty.LevelThresholds]  # per level (the jackknife needs them)
+
+
+def _integrate_levels(
+    level_probabilities: Iterable[tuple[int, np.ndarray]],
+    grid: BinGrid,
+    setup: _Setup,
+    params_list: list[ModelParameters],
+    *,
+    above_limit: bool,
+) -> list[_LevelIntegrals]:
+    """Region integrals of every level for each of ``params_list``: each plane prepared once,
+    each distinct set of threshold arrays integrated once."""
+    a, law, sel, mean_phi = setup.region.a_cm, setup.region.law, setup.sel, setup.mean_phi
+    n = len(params_list)
     levels: list[int] = []
-    ip_cols: list[np.ndarray] = []
-    phibar_cols: list[np.ndarray] = []
-    level_thresholds: list[uncertainty.LevelThresholds] = []
+    ip_cols: list[list[np.ndarray]] = [[] for _ in range(n)]
+    phibar_cols: list[list[np.ndarray]] = [[] for _ in range(n)]
+    above_cols: list[list[np.ndarray]] = [[] for _ in range(n)]
+    level_thresholds: list[list[uncertainty.LevelThresholds]] = [[] for _ in range(n)]
     integrator: region_integrals.LevelRegionIntegrator | None = None
     for N, P in level_probabilities:
         # One integrator re-prepared per level: its 2x-P buffer is allocated once per St_L.
@@ -124,24 +201,59 @@ def evaluate_stokes(
             integrator = region_integrals.LevelRegionIntegrator(P, grid)
         else:
             integrator.prepare(P)
-        phi1_over_S = thresholds.rotation_threshold_coefficient(
-            N, sel["F_rho"], a, sel["f_1"], params=params, law=law
-        )
-        phi2 = thresholds.ram_pressure_threshold(
-            N, sel["alpha"], sel["F_rho"], sel["F_beta"], a, sel["f_2"], params=params, law=law
-        )
         s_min = np.broadcast_to(thresholds.minimum_enstrophy(N), mean_phi.shape)
-        I_P, Phibar = integrator.integrate(mean_phi, phi1_over_S, phi2, s_min)
+        done: dict[tuple[bytes, bytes], tuple[np.ndarray, np.ndarray]] = {}
+        for k, params in enumerate(params_list):
+            phi1_over_S = thresholds.rotation_threshold_coefficient(
+                N, sel["F_rho"], a, sel["f_1"], params=params, law=law
+            )
+            phi2 = thresholds.ram_pressure_threshold(
+                N, sel["alpha"], sel["F_rho"], sel["F_beta"], a, sel["f_2"], params=params, law=law
+            )
+            key = (np.asarray(phi1_over_S).tobytes(), np.asarray(phi2).tobytes())
+            if key not in done:
+                done[key] = integrator.integrate(mean_phi, phi1_over_S, phi2, s_min)
+            I_P, Phibar = done[key]
+            ip_cols[k].append(np.asarray(I_P, dtype=np.float64))
+            phibar_cols[k].append(np.asarray(Phibar, dtype=np.float64))
+            level_thresholds[k].append(
+                uncertainty.LevelThresholds(mean_phi, phi1_over_S, phi2, s_min)
+            )
+            if above_limit:
+                raised = np.maximum(phi2, params.phi_limit)
+                above_key = (key[0], raised.tobytes())
+                if above_key not in done:
+                    done[above_key] = integrator.integrate(mean_phi, phi1_over_S, raised, s_min)
+                above_cols[k].append(np.asarray(done[above_key][0], dtype=np.float64))
         levels.append(int(N))
-        ip_cols.append(np.asarray(I_P, dtype=np.float64))
-        phibar_cols.append(np.asarray(Phibar, dtype=np.float64))
-        level_thresholds.append(uncertainty.LevelThresholds(mean_phi, phi1_over_S, phi2, s_min))
     if not levels:
         raise ValueError("no levels to evaluate")
-    del integrator  # its buffer is not needed by the error estimate below
     lev = np.asarray(levels, dtype=np.int64)
-    I_P_sel = np.stack(ip_cols, axis=-1)
-    Phibar_sel = np.stack(phibar_cols, axis=-1)
+    return [
+        _LevelIntegrals(
+            lev,
+            np.stack(ip_cols[k], axis=-1),
+            np.stack(phibar_cols[k], axis=-1),
+            np.stack(above_cols[k], axis=-1) if above_limit else None,
+            level_thresholds[k],
+        )
+        for k in range(n)
+    ]
+
+
+def _evaluation(
+    St_L: float,
+    combos: CombinationGrid,
+    setup: _Setup,
+    integrals: _LevelIntegrals,
+    params: ModelParameters,
+    sample_groups: Iterable[uncertainty.SampleGroup] | None,
+    grid: BinGrid,
+) -> StokesEvaluation:
+    """The peak, the production rate and the facts of one evaluation from its level integrals."""
+    region, ok, sel, H, rho_g, mean_phi, L = setup
+    a, law = region.a_cm, region.law
+    lev, I_P_sel, Phibar_sel = integrals.levels, integrals.I_P, integrals.Phibar
     l_N = L[:, None] * scale_ratio(lev)[None, :]
 
     # HC20 §2.4, production rate (docs/model.md#production-rate): layer height limited by the
@@ -161,7 +273,7 @@ def evaluate_stokes(
     errors = None
     if sample_groups is not None:
         errors = _jackknife_errors(
-            uncertainty.group_region_sums(sample_groups, grid, level_thresholds),
+            uncertainty.group_region_sums(sample_groups, grid, integrals.thresholds),
             mean_phi,
             context,
             Mdot_goal,
@@ -219,6 +331,11 @@ def evaluate_stokes(
         Mdot_ratio_stderr=scatter_errors("Mdot_ratio_stderr"),
         region_samples=scatter_errors("region_samples"),
         n_region_samples=scatter_errors("n_region_samples"),
+        I_P_above_limit=(
+            None
+            if integrals.I_P_above_limit is None
+            else scatter(integrals.I_P_above_limit, np.nan, np.float64)
+        ),
     )
 
 

@@ -20,6 +20,7 @@ from pipeline.analysis.claims import (
     smallest_forming_St_L,
     trend,
 )
+from pipeline.analysis.verdict_rules import FEW_COUNT, FEW_SHARE, Check, Rule, SmallestStL
 from pipeline.model.forming import is_forming
 from pipeline.store.reader import open_reader
 
@@ -101,9 +102,25 @@ def test_smallest_St_L_claim_follows_the_runs_value(figure_runs):
     claim = Claim("Cx", "§3.1", "test", "")
     same = smallest_claim(claim, reader, {"relaxed": found})
     other = 0.04 if not math.isclose(found, 0.04) else 0.01
-    not_same = smallest_claim(claim, reader, {"relaxed": other})
+    # the fixture's grid has two St_L: the default tolerance (one grid step) accepts either, a
+    # rule of zero steps only the run's own value
+    exact = Rule((Check("relaxed", "relaxed: the smallest forming St_L", SmallestStL(other, 0)),))
+    not_same = smallest_claim(claim, reader, {"relaxed": other}, rule=exact)
+    one_step = smallest_claim(claim, reader, {"relaxed": other})
     assert same.verdict == REPRODUCED and not same.reason
     assert not_same.verdict == DIFFERS and "forming" in not_same.reason
+    assert not_same.reason.startswith("not met: relaxed: the smallest forming St_L within 0 grid")
+    assert "within 1 grid step" in one_step.rule
+    # one step apart is within the tolerance; below the paper's value only "few to no" may form,
+    # counted here from the stored variables
+    raw = _raw_forming(figure_runs["exact"]).sel(threshold="relaxed")
+    below = [s for s in reader.St_L if s < other]
+    few = all(
+        int(raw["ok"].sel(St_L=s).sum())
+        <= min(FEW_COUNT, FEW_SHARE * int(raw["in_budget"].sel(St_L=s).sum()))
+        for s in below
+    )
+    assert (one_step.verdict == REPRODUCED) == few
     assert f"relaxed: {found:.3g}" in same.value
 
 
@@ -143,7 +160,10 @@ def test_a_smallest_St_L_above_the_papers_says_what_happens_at_the_papers_value(
     ]
     assert cases  # the fixture has such a slice (what forms at St_L 0.04 but not at 0.01)
     for t, selectors in cases:
-        result = smallest_claim(Claim("Cx", "§3.1", "test", ""), reader, {t: smallest}, **selectors)
+        exact = Rule((Check(t, f"{t}: smallest", SmallestStL(smallest, 0)),))
+        result = smallest_claim(
+            Claim("Cx", "§3.1", "test", ""), reader, {t: smallest}, rule=exact, **selectors
+        )
         assert result.verdict == DIFFERS
         at = raw.sel(threshold=t, St_L=smallest, **selectors)
         trusted = at["in_budget"].astype(bool) & at["forms_planetesimals"].astype(bool)

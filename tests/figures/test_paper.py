@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import base64
+import html
 import io
 import re
 import textwrap
@@ -12,6 +13,7 @@ import pytest
 from matplotlib import image as mpimg
 
 from pipeline.analysis.claims import Runs
+from pipeline.analysis.verdict_rules import RULES
 from pipeline.cli import main
 from pipeline.figures.paper import paper_figures, write_paper
 from pipeline.store.reader import open_reader
@@ -99,6 +101,9 @@ def test_paper_reuses_catalog_runs_and_writes_every_figure_and_claim(paper_sweep
     for cid, row in rows:
         verdict = re.search(r'<td class="(reproduced|differs|not-comparable)">', row)
         assert verdict, cid
+        # the rule the verdict follows, printed in the row as docs/paper.md#rules states it
+        if verdict.group(1) != "not-comparable":
+            assert f'<td class="l rule">{html.escape(RULES[cid].text, quote=True)}</td>' in row
         if verdict.group(1) == "differs":
             assert "see below" in row, cid
     # provenance: each run's name and spec hash
