@@ -14,6 +14,7 @@ from pipeline.analysis.claim_helpers import DIFFERS, NOT_COMPARABLE, REPRODUCED,
 from pipeline.analysis.verdict_rules import (
     FEW_COUNT,
     FEW_SHARE,
+    RESOLVED_SAMPLES,
     RULES,
     Exceeds,
     InRange,
@@ -116,3 +117,41 @@ def test_c15_share_of_the_forming_probability_above_the_limit():
     assert claim.ruled("v", {"fig9_peak": 2.5, "median_peak": 0.004}).verdict == REPRODUCED
     assert claim.ruled("v", {"fig9_peak": 10.0, "median_peak": 0.004}).verdict == DIFFERS
     assert claim.ruled("v", {"fig9_peak": 2.5, "median_peak": 12.0}).verdict == DIFFERS
+
+
+def test_hc20_samples_per_level_from_its_table_2():
+    """Values HC20 binned per level: cascades 2^min(N, N_p + 1), the largest Table 2 run reaching
+    the level (docs/model.md#monte-carlo), typed in from the paper's table."""
+    from pipeline.analysis.claim_helpers import hc20_samples
+
+    assert hc20_samples(0.04, 5) == 256e6 * 2**5
+    assert hc20_samples(0.04, 30) == 256e6 * 2**11
+    assert hc20_samples(0.04, 31) == 50e3 * 2**21  # only the N_max = 60 run reaches it
+    # St_L 0.005 also had 160e3 cascades with N_p = 20, but 160e3 2^21 = 3.4e11 is less than
+    # 256e6 2^11 = 5.2e11: the first column still gives the most at N = 30
+    assert hc20_samples(0.005, 30) == 256e6 * 2**11
+    assert hc20_samples(0.0001, 10) == 50e3 * 2**10  # St_L 1e-4: only the N_max = 60 run
+    assert math.isnan(hc20_samples(0.0001, 61)) and math.isnan(hc20_samples(0.3, 10))
+
+
+def test_a_verdict_on_unresolvable_combinations_says_so(figure_runs):
+    """The detectability line follows the threshold of the rules table: the most visible
+    deciding combination's I_P,peak times HC20's samples, below 10 or not."""
+    from pipeline.analysis.claim_helpers import detectability, hc20_samples, smallest_facts
+    from pipeline.store.reader import open_reader
+
+    reader = open_reader(figure_runs["exact"])
+    found = {t: smallest_facts(reader, t).smallest for t in ("nominal", "relaxed")}
+    text, unresolved = detectability(reader, found)
+    expected = []
+    for t, st in found.items():
+        if st is None:
+            continue
+        peaks = reader.peaks(threshold=t, St_L=st)
+        ok = peaks["forming"].values
+        n = peaks["N_peak"].values[ok].astype(int)
+        ip = peaks["I_P_peak"].values[ok]
+        best = max(float(i) * hc20_samples(st, int(k)) for i, k in zip(ip, n, strict=True))
+        expected.append(best < RESOLVED_SAMPLES)
+        assert f"expects {best:.2g} HC20 samples" in text
+    assert unresolved == any(expected)
