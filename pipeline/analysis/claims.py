@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import logging
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import replace
 
 import numpy as np
@@ -349,10 +349,20 @@ CLAIMS: tuple[Callable[[Runs], ClaimResult], ...] = (
 )  # fmt: skip
 
 
-def check_claims(runs: Runs) -> list[ClaimResult]:
-    """Every claim, in order; a claim whose check raises is reported, not lost."""
+#: The claims that need no run (§3.5's concentration statistics): the same whatever the runs'
+#: model choices (docs/paper.md#choices leaves them out).
+RUN_FREE_CLAIMS: tuple[Callable[[Runs], ClaimResult], ...] = (
+    claim_c16, claim_c17, claim_c18, claim_c19,
+)  # fmt: skip
+
+
+def check_claims(
+    runs: Runs, claims: Sequence[Callable[[Runs], ClaimResult]] | None = None
+) -> list[ClaimResult]:
+    """Every claim (or those of ``claims``), in order; a claim whose check raises is reported,
+    not lost."""
     out = []
-    for claim in CLAIMS:
+    for claim in CLAIMS if claims is None else claims:
         try:
             out.append(claim(runs))
         except (KeyError, ValueError) as err:  # a run without a coordinate the claim needs
@@ -380,6 +390,7 @@ __all__ = [
     "DIFFERS",
     "NOT_COMPARABLE",
     "REPRODUCED",
+    "RUN_FREE_CLAIMS",
     "TABLE3A",
     "TABLE3_ALPHA",
     "TABLE3_RADII_CM",

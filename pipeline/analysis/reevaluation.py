@@ -41,13 +41,17 @@ class Reevaluated:
 
 
 def reevaluate_in_memory(
-    reader: RunReader, params_list: Sequence[ModelParameters]
+    reader: RunReader,
+    params_list: Sequence[ModelParameters],
+    level_variables: Sequence[str] | None = None,
 ) -> list[Reevaluated]:
     """``reader``'s run evaluated under each of ``params_list`` from its stored cube, in memory.
 
     Every ``St_L`` of the run is read once (one plane at a time); the results have the run's
     own coordinates (and so its order) and attributes, with the model parameters of each
-    evaluation recorded as a store's are (``model_<key>``). Raises ``ValueError`` for a
+    evaluation recorded as a store's are (``model_<key>``). ``level_variables`` keeps only
+    those per-level variables (of ``I_P``, ``Phibar``, ``M_g``, ``D_km``; default all) besides
+    :data:`ABOVE_LIMIT`, to hold many evaluations in little memory. Raises ``ValueError`` for a
     Monte-Carlo run or one whose cube is incomplete (its error bars and missing levels could
     not be re-evaluated in the same way).
     """
@@ -66,41 +70,43 @@ def reevaluate_in_memory(
     if set(plan.St_L) - done:
         raise ValueError(f"{reader.store}: the cube is not complete; finish the run first")
     base = reader.results()
-    order = [list(plan.St_L).index(s) for s in reader.St_L]  # the store's St_L order
+    names = [
+        name
+        for name, (per_level, *_rest) in results.VARIABLES.items()
+        if not per_level or level_variables is None or name in level_variables
+    ] + [ABOVE_LIMIT]
+    # values[k][name][St_L]: each evaluation's arrays kept, the evaluation objects dropped
+    values: list[dict[str, dict[float, np.ndarray]]] = [
+        {name: {} for name in names} for _ in params_list
+    ]
     levels: np.ndarray | None = None
-    evaluations = []
     for St_L in plan.St_L:
         evs = evaluate_stokes_choices(
             St_L, cube.level_probabilities(reader.store, St_L), plan.grid, plan.combinations,
             params_list, above_limit=True,
         )  # fmt: skip
-        evaluations.append(evs)
         levels = evs[0].levels
+        for k, ev in enumerate(evs):
+            for name in names:
+                values[k][name][St_L] = np.asarray(getattr(ev, name))
+        del evs
     assert levels is not None
     spec_coords = {d: list(plan.combinations.axis_values(d)) for d in COMBINATION_DIMS}
     out = []
     for k, params in enumerate(params_list):
         data = {}
-        names = [*results.VARIABLES, ABOVE_LIMIT]
         for name in names:
-            stacked = [
-                np.asarray(
-                    getattr(evaluations[i][k], name)
-                    if name != ABOVE_LIMIT
-                    else evaluations[i][k].I_P_above_limit
-                )
-                for i in order
-            ]
-            values = np.stack(stacked)
-            per_level = values.ndim == 2 + len(COMBINATION_DIMS)
+            stacked = np.stack([values[k][name][s] for s in reader.St_L])
+            per_level = stacked.ndim == 2 + len(COMBINATION_DIMS)
             dims = (ST_L_DIM, *COMBINATION_DIMS) + ((LEVEL_DIM,) if per_level else ())
             coords: dict[str, object] = {ST_L_DIM: list(reader.St_L), **spec_coords}
             if per_level:
                 coords[LEVEL_DIM] = [int(n) for n in levels]
-            arr = xr.DataArray(values, dims=dims, coords=coords)
+            arr = xr.DataArray(stacked, dims=dims, coords=coords)
             # the store's order of every label (the evaluation's is the spec's)
             arr = arr.sel({d: base[d].values for d in dims if d != ST_L_DIM})
             data[name] = arr.drop_vars(list(arr.coords))
+        values[k] = {}
         ds = xr.Dataset(data, coords=base.coords)
         ds.attrs = {**dict(base.attrs), **results.model_attrs(params)}
         out.append(Reevaluated(params, ds))

@@ -33,6 +33,13 @@ def add_parser(sub: Subcommands) -> None:
     pp.add_argument(
         "--sweeps", default=str(default_sweeps), help="directory of paper-inner/outer.toml"
     )
+    pp.add_argument(
+        "--no-choices",
+        dest="choices",
+        action="store_false",
+        help="leave out the matrix of verdicts under every inferred model choice "
+        "(docs/paper.md#choices; it re-evaluates both cubes in memory, about a minute)",
+    )
     pp.set_defaults(func=cmd_paper)
 
 
@@ -83,6 +90,7 @@ def cmd_paper(args: argparse.Namespace) -> int:
         code_version=__version__,
         code_revision=git_revision(),
         run_notes=notes,
+        choices=args.choices,
     )
     print(f"paper: {path} ({time.perf_counter() - started:.1f} s)")
     return 0

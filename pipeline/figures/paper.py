@@ -15,11 +15,12 @@ import logging
 import os
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from matplotlib.figure import Figure
 
+from pipeline.analysis.choices import CHOICE_KEYS, ChoicesMatrix, choices_matrix
 from pipeline.analysis.claims import DIFFERS, ClaimResult, Runs, check_claims
 from pipeline.analysis.verdict_rules import RESOLVED_SAMPLES
 from pipeline.figures._common import png_bytes, report_dpi, save_figure, write_atomically
@@ -36,6 +37,8 @@ td.reproduced { color: #176117; font-weight: bold; }
 td.differs { color: #a33c00; font-weight: bold; }
 td.not-comparable { color: #666; font-weight: bold; }
 td.l { max-width: 28em; }
+table.choices td, table.choices th { text-align: center; padding: 2px 4px; }
+table.choices th.own { background: #e8f0e8; }
 b.unresolved { color: #a33c00; }
 span.beside { color: #444; }
 """
@@ -192,6 +195,62 @@ def _claims_table(results: list[ClaimResult]) -> str:
     return f"<table><thead>{head}</thead><tbody>{''.join(rows)}</tbody></table>"
 
 
+#: How the matrix's column heads print each choice's value.
+_CHOICE_LABELS = {
+    "local": "local", "reference": "as printed", "levels": "levels", "peak": "peak",
+    "inverse_omega": "1/Omega", "orbit": "2 pi/Omega", "F_beta": "with F_beta",
+    "unscaled": "without F_beta",
+}  # fmt: skip
+_SHORT = {"reproduced": "R", "differs": "D", "not comparable": "–"}
+
+
+def _choices_section(matrix: ChoicesMatrix | None, error: str) -> str:
+    """The claims x choices matrix (docs/paper.md#choices)."""
+    intro = (
+        '<h2 id="choices">Which inferred choices decide the verdicts</h2><p class="muted">Both '
+        "runs evaluated again in memory from their cubes (nothing solved or written) under every "
+        "combination of the model choices HC20 leaves open (docs/paper.md#choices); each cell is "
+        "the claim's verdict under its column's choices by the same rules (R reproduced, D "
+        "differs, – not comparable). The concentration claims need no run and are left out.</p>"
+    )
+    if matrix is None:
+        return intro + f"<p>Not computed: {_e(error)}</p>"
+    heads = []
+    for key in CHOICE_KEYS:
+        cells = "".join(
+            f'<th class="{"own" if k == matrix.own else ""}">{_e(_CHOICE_LABELS[c[key]])}</th>'
+            for k, c in enumerate(matrix.choices)
+        )
+        heads.append(f"<tr><th class='l'>{_e(key)}</th>{cells}<th></th></tr>")
+    rows = []
+    for cid in matrix.claims:
+        cells = "".join(
+            f'<td class="{v.replace(" ", "-")}" title="{_e(v)}">{_SHORT[v]}</td>'
+            for v in matrix.verdicts[cid]
+        )
+        decided = ", ".join(matrix.decided_by(cid)) or "none"
+        rows.append(f"<tr><td class='l'>{_e(cid)}</td>{cells}<td class='l'>{_e(decided)}</td></tr>")
+    totals = "".join(f"<td>{matrix.reproduced(k)}</td>" for k in range(len(matrix.choices)))
+    rows.append(f"<tr><td class='l'>reproduced</td>{totals}<td></td></tr>")
+    own = (
+        f"The runs' own choices are column {matrix.own + 1} (highlighted), the verdicts above."
+        if matrix.own >= 0
+        else "The two runs were evaluated with different choices."
+    )
+    return (
+        intro
+        + "<table class='choices'><thead>"
+        + "".join(heads)
+        + "<tr><th class='l'>claim</th>"
+        + "".join(f"<th>{k + 1}</th>" for k in range(len(matrix.choices)))
+        + "<th class='l'>changes with</th></tr></thead><tbody>"
+        + "".join(rows)
+        + f"</tbody></table><p class='muted'>{own} \"changes with\": the choices whose value "
+        f"alone, the others fixed, changes the verdict somewhere. Computed in "
+        f"{matrix.seconds:.1f} s.</p>"
+    )
+
+
 def _provenance(readers: dict[str, RunReader], code_version: str, code_revision: str) -> str:
     rows = []
     for role, r in readers.items():
@@ -223,10 +282,13 @@ def write_paper(
     code_version: str = "",
     code_revision: str = "",
     run_notes: dict[str, str] | None = None,
+    choices: bool = True,
 ) -> Path:
     """Draw every figure (PNG and PDF into ``out_dir``), check every claim, write
     ``out_dir/paper.html``; returns its path. ``started`` (a ``time.perf_counter()`` value)
-    dates the total time printed; ``run_notes`` says per run whether it was run or reused."""
+    dates the total time printed; ``run_notes`` says per run whether it was run or reused.
+    ``choices``: add the claims x choices matrix (docs/paper.md#choices), whose pass over the
+    cubes also gives claim C15 its share above the mass-loading limit."""
     t0 = time.perf_counter() if started is None else started
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -256,6 +318,14 @@ def write_paper(
             f"{_e(pf.caption)} <b>Compare:</b> {_e(pf.compare)}{source} Files: "
             f"<code>{pf.key}.png</code>, <code>{pf.key}.pdf</code>.</figcaption></figure>"
         )
+    matrix, matrix_error = None, "the page was written without it (--no-choices)"
+    if choices and readers:
+        try:
+            matrix = choices_matrix(runs)
+        except ValueError as err:  # a Monte-Carlo run or an incomplete cube
+            matrix_error = str(err)
+        if matrix is not None and matrix.above_limit:
+            runs = replace(runs, above_limit=matrix.above_limit)
     t = time.perf_counter()
     results = check_claims(runs)
     log.info("claims checked in %.1f s", time.perf_counter() - t)
@@ -293,6 +363,7 @@ def write_paper(
         + "</ul>"
         if differing
         else "<p>Nowhere.</p>",
+        _choices_section(matrix, matrix_error),
         "<h2>Figures</h2>",
         '<p class="muted">Peaks figures: D_peak horizontal, Mdot_pa/Mdot_goal vertical; colour '
         "F_rho, shape A/A_o, fill F_beta, size St_L; faint with a cross: above the mass-loading "

@@ -111,6 +111,13 @@ def test_paper_reuses_catalog_runs_and_writes_every_figure_and_claim(paper_sweep
         reader = open_reader(name, root / "catalog")
         assert reader.provenance()["spec_hash"][:16] in text
     assert "Total time" in text
+    # the claims x choices matrix: every run-dependent claim under all 16 choice sets
+    matrix = text.split('<h2 id="choices">', 1)[1].split("<h2>", 1)[0]
+    assert "<table class='choices'>" in matrix
+    cells = re.findall(r"<tr><td class='l'>(C\d+)</td>(.*?)</tr>", matrix, flags=re.S)
+    assert [c for c, _ in cells] == [f"C{i}" for i in range(1, 16)]
+    for cid, row in cells:
+        assert len(re.findall(r'<td class="[a-z-]+" title=', row)) == 16, cid
 
 
 def test_paper_without_the_outer_run_says_what_is_missing(figure_runs, tmp_path, monkeypatch):
@@ -121,8 +128,9 @@ def test_paper_without_the_outer_run_says_what_is_missing(figure_runs, tmp_path,
     subset = [pf for pf in paper_figures() if pf.key in keep]
     monkeypatch.setattr(paper, "paper_figures", lambda: subset)
     inner = open_reader(figure_runs["exact"])
-    path = write_paper(Runs(inner=inner), tmp_path)
+    path = write_paper(Runs(inner=inner), tmp_path, choices=False)
     text = path.read_text()
+    assert "Not computed: the page was written without it (--no-choices)" in text
     for key in ("fig-06", "fig-07a", "fig-07b", "fig-08"):
         assert f'id="{key}"' in text and not (tmp_path / f"{key}.png").exists()
     assert text.count("the outer sweep is missing") == 4
