@@ -17,6 +17,8 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 
+import xarray as xr
+
 from pipeline.analysis.claim_helpers import ClaimResult, Runs
 from pipeline.analysis.reevaluation import ABOVE_LIMIT, reevaluate_in_memory, with_results
 from pipeline.model.parameters import CHOICE_PARAMETERS, ModelParameters
@@ -42,7 +44,7 @@ class ChoicesMatrix:
     verdicts: dict[str, tuple[str, ...]]  # claim id -> one verdict per column
     own: int  # the column of the runs' own choices (-1: none, the runs disagree)
     seconds: float  # wall time of the whole matrix
-    above_limit: dict[str, object]  # by role: the own column's I_P above the limit (C15)
+    above_limit: dict[str, xr.DataArray]  # by role: the own column's I_P above the limit
 
     def decided_by(self, claim: str) -> list[str]:
         """The choices whose value alone (the others fixed) changes ``claim``'s verdict for some
@@ -82,7 +84,7 @@ def choices_matrix(
     readers = {role: r for role, r in (("inner", runs.inner), ("outer", runs.outer)) if r}
     evaluated = {
         role: reevaluate_in_memory(
-            r, [replace(r.model_parameters, **c) for c in sets], level_variables=("I_P",)
+            r, [_with_choices(r.model_parameters, c) for c in sets], level_variables=("I_P",)
         )
         for role, r in readers.items()
     }
@@ -102,6 +104,11 @@ def choices_matrix(
     seconds = time.perf_counter() - t0
     log.info("choices matrix: %d claims x %d choice sets in %.1f s", len(ids), len(sets), seconds)
     return ChoicesMatrix(tuple(sets), ids, verdicts, own, seconds, above_own)
+
+
+def _with_choices(params: ModelParameters, choices: dict[str, str]) -> ModelParameters:
+    """``params`` with the choices of one column (every other parameter the run's own)."""
+    return replace(params, **choices)  # type: ignore[arg-type]  # (the choice keys are str)
 
 
 def _own_column(sets: list[dict[str, str]], params: Sequence[ModelParameters]) -> int:
