@@ -1,13 +1,16 @@
-"""HC20's claims C1-C19 (docs/paper.md#claims), one function each, checked on the project's runs.
+"""HC20's claims C1-C29 (docs/paper.md#claims), one function each, checked on the project's runs.
 
 Every function takes :class:`Runs` (the inner and outer sweeps, either may be missing) and returns
 a :class:`ClaimResult`: the project's value as text, the paper's value, a verdict
 (:data:`REPRODUCED`, :data:`DIFFERS`, :data:`NOT_COMPARABLE`), the rule the verdict follows
 (printed on the paper page) and, where the project differs, the reason.
 
-C1-C15 (the sweeps) are here; C16-C19 (§3.5's concentrations, no run needed) are in
-:mod:`pipeline.analysis.concentration_claims`; the result type, the verdicts and the helpers
-they share in :mod:`pipeline.analysis.claim_helpers`.
+C1-C14 (the sweeps) are here; C15 in :mod:`pipeline.analysis.mass_loading_claims`; C20-C27 (the
+statements the first list left out) in :mod:`pipeline.analysis.statement_claims`; C16-C19 and
+C28-C29 (§3.5's concentrations, no run needed) in :mod:`pipeline.analysis.concentration_claims`;
+the result type, the verdicts and the helpers they share in
+:mod:`pipeline.analysis.claim_helpers`; the rule of every verdict in
+:mod:`pipeline.analysis.verdict_rules`.
 
 "Forms" everywhere is the reader's ``forming`` (:mod:`pipeline.model.forming`,
 docs/thresholds.md#forming: an admissible peak with a rate in the run's plausible band).
@@ -53,10 +56,22 @@ from pipeline.analysis.concentration_claims import (
     claim_c17,
     claim_c18,
     claim_c19,
+    claim_c28,
+    claim_c29,
     concentration_exceeded,
     stokes_number_of_radius,
 )
 from pipeline.analysis.mass_loading_claims import claim_c15
+from pipeline.analysis.statement_claims import (
+    claim_c20,
+    claim_c21,
+    claim_c22,
+    claim_c23,
+    claim_c24,
+    claim_c25,
+    claim_c26,
+    claim_c27,
+)
 from pipeline.model import nebula, thresholds
 from pipeline.store.reader import RunReader
 from pipeline.store.vocabulary import ST_L_DIM
@@ -345,14 +360,15 @@ def claim_c14(runs: Runs) -> ClaimResult:
 CLAIMS: tuple[Callable[[Runs], ClaimResult], ...] = (
     claim_c1, claim_c2, claim_c3, claim_c4, claim_c5, claim_c6, claim_c7, claim_c8, claim_c9,
     claim_c10, claim_c11, claim_c12, claim_c13, claim_c14, claim_c15, claim_c16, claim_c17,
-    claim_c18, claim_c19,
+    claim_c18, claim_c19, claim_c20, claim_c21, claim_c22, claim_c23, claim_c24, claim_c25,
+    claim_c26, claim_c27, claim_c28, claim_c29,
 )  # fmt: skip
 
 
 #: The claims that need no run (§3.5's concentration statistics): the same whatever the runs'
 #: model choices (docs/paper.md#choices leaves them out).
 RUN_FREE_CLAIMS: tuple[Callable[[Runs], ClaimResult], ...] = (
-    claim_c16, claim_c17, claim_c18, claim_c19,
+    claim_c16, claim_c17, claim_c18, claim_c19, claim_c27, claim_c28, claim_c29,
 )  # fmt: skip
 
 

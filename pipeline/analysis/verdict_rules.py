@@ -127,6 +127,25 @@ class Exceeds:
 
 
 @dataclass(frozen=True)
+class FewToNo:
+    """ "Few to no": the fact is ``(count, in_budget)``; at most ``few`` and at most ``share`` of
+    ``in_budget``."""
+
+    few: int = FEW_COUNT
+    share: float = FEW_SHARE
+
+    def text(self) -> str:
+        return (
+            f"few to no (at most {self.few} and at most {_num(100 * self.share)} % of the "
+            "in-budget ones)"
+        )
+
+    def passes(self, fact: Any) -> bool:
+        count, in_budget = fact
+        return int(count) <= self.few and int(count) <= self.share * int(in_budget)
+
+
+@dataclass(frozen=True)
 class SmallestFacts:
     """The forming combinations of one threshold variant per ``St_L`` of the sweep's grid."""
 
@@ -348,6 +367,129 @@ RULES: dict[str, Rule] = {
         ),
         note="each range within a factor 2 of the paper's 2-6 and 10-80",
     ),
+    "C20": Rule(
+        (
+            Check("N_peak", "the closest combination's peak level", InRange(18.0, 18.0)),
+            Check("D", "its D_peak", WithinFactor(29.5, 2.0, KM)),
+        ),
+        note="the closest: among the inner nominal forming combinations at St_L = 0.04, the peak "
+        "level nearest 18, then the D_peak nearest 29.5 km",
+    ),
+    "C21": Rule(
+        (
+            Check(
+                "r_min",
+                "inner, nominal: the smallest forming particle radius",
+                InRange(0.5, None, CM),
+            ),
+        ),
+        note="at least cm size read as a factor 2 on 1 cm",
+    ),
+    "C22": Rule(
+        (
+            Check(
+                "r_ratio",
+                "inner: the smallest forming particle radius, relaxed over nominal,",
+                WithinFactor(1.0, 2.0),
+            ),
+            Check(
+                "D_min",
+                "the nominal smallest forming D_peak",
+                Exceeds("the relaxed one (relaxing changes the size)"),
+            ),
+        )
+    ),
+    "C23": Rule(
+        (
+            Check(
+                "floor_trend",
+                "inner, nominal: log of the smallest forming D_peak per step up in F_beta:",
+                Sign(1),
+            ),
+            Check(
+                "phi2_ratio",
+                "at the smallest forming body's peak level, Phi_2 / Phi_1(S_min)",
+                InRange(1.0, None),
+            ),
+        )
+    ),
+    "C24": Rule(
+        (
+            Check(
+                "share",
+                "outer: the share of forming peaks >= 100 km with F_rho >= 10 and A/A_o >= 10",
+                InRange(0.5, None),
+            ),
+        ),
+        note="mostly: at least half",
+    ),
+    "C25": Rule(
+        (
+            Check(
+                "r_max",
+                "outer, F_rho = 0.3: the largest particle radius of the St_L grid",
+                WithinFactor(0.15, 2.0, CM),
+            ),
+            Check("r_min", "the smallest", InRange(None, 0.1, CM, strict_hi=True)),
+            Check("low_A", "relaxed: forming combinations with A/A_o <= 3", FewToNo()),
+            Check(
+                "high_A", "relaxed: forming combinations with A/A_o 10 or 30", InRange(1.0, None)
+            ),
+        )
+    ),
+    "C26": Rule(
+        (
+            Check(
+                "p05",
+                "the 5th percentile of Mdot_pa/Mdot_goal over every trusted peak of both runs",
+                WithinFactor(1e-2, 10.0),
+            ),
+            Check("p95", "the 95th percentile", WithinFactor(1e2, 10.0)),
+        ),
+        note="about two orders of magnitude either side of the goal, about read as a factor 10",
+    ),
+    "C27": Rule(
+        tuple(
+            Check(key, label, WithinFactor(value, 1.3, " g/cm^2"))
+            for key, label, value in (
+                ("inner_lo", "3 AU, 5 M_earth budget:", 3.5),
+                ("inner_hi", "3 AU, 250 M_earth:", 180.0),
+                ("inner_mmsn", "3 AU, MMSN:", 3.3),
+                ("outer_lo", "25 AU, 10 M_earth:", 0.14),
+                ("outer_hi", "25 AU, 2000 M_earth:", 26.0),
+                ("outer_mmsn", "25 AU, MMSN:", 0.14),
+            )
+        ),
+        note="the solids surface density A sigma; a factor 1.3 for the paper's rounding, as C18",
+    ),
+    "C28": Rule(
+        (
+            Check(
+                "outside",
+                "of the 48 TC entries of Table 3 (b, c), those more than a factor 1.1 outside the "
+                "project's values at the two ends of their scale range",
+                InRange(None, 0.0),
+            ),
+        ),
+        note="a factor 1.1 for the paper's two-digit rounding and Monte-Carlo noise; every entry "
+        "with the project's beside it on the page",
+    ),
+    "C29": Rule(
+        tuple(
+            Check(key, label, WithinFactor(value, 2.0))
+            for key, label, value in (
+                ("total50_lo", "1.5-2.6 cm, 50 %: the smallest total", 30.0),
+                ("total50_hi", "the largest", 240.0),
+                ("total30_lo", "30 %: the smallest total", 60.0),
+                ("total30_hi", "the largest", 500.0),
+                ("total1_lo", "1 %: the smallest total", 1000.0),
+                ("total1_hi", "the largest", 3000.0),
+                ("tc1_lo", "1 %: the smallest TC factor", 10.0),
+                ("tc1_hi", "the largest", 80.0),
+            )
+        ),
+        note="totals: settling x 10 x TC; both scale ranges at both ends, both alpha",
+    ),
 }
 
 
@@ -364,6 +506,7 @@ __all__ = [
     "RULES",
     "Check",
     "Exceeds",
+    "FewToNo",
     "InRange",
     "Judgement",
     "Rule",

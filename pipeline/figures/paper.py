@@ -251,6 +251,42 @@ def _choices_section(matrix: ChoicesMatrix | None, error: str) -> str:
     )
 
 
+def _table3_section() -> str:
+    """Table 3 (b, c) entry by entry, the project's values beside HC20's (claim C28)."""
+    from pipeline.analysis.concentration_claims import TABLE3_TOLERANCE, table3_entries
+
+    head = "".join(
+        f"<th class='l'>{h}</th>"
+        for h in ("scale", "r_p", "F_p(>C)", "alpha", "HC20 TC", "project TC (ends)",
+                  "HC20 total", "project total (ends)", "agrees")
+    )  # fmt: skip
+    rows = []
+    for e in table3_entries():
+        cells = (
+            f"{e.scales_km[0]:g}-{e.scales_km[1]:g} km", f"{e.r_cm:g} cm",
+            f"{100 * e.fraction:g} %", f"{e.alpha:g}", f"{e.paper:g}",
+            f"{e.project[0]:.2g} / {e.project[1]:.2g}", f"{e.paper_total:g}",
+            f"{e.project_total[0]:.2g} / {e.project_total[1]:.2g}",
+        )  # fmt: skip
+        verdict = ("reproduced", "yes") if e.agrees else ("differs", "no")
+        rows.append(
+            "<tr>"
+            + "".join(f"<td class='l'>{_e(v)}</td>" for v in cells)
+            + f'<td class="{verdict[0]}">{verdict[1]}</td></tr>'
+        )
+    return (
+        '<h2 id="table3">HC20 Table 3 (b, c), entry by entry</h2><p class="muted">The TC factor '
+        "C exceeded by each mass fraction F_p(>C) of the particles, at 3 AU with F_rho = 10 "
+        "(exact one-point C marginal, 2000 bins), and the total enhancement (settling x the "
+        "radial factor 10 x TC). HC20 does not say which scale inside each range it used: the "
+        "project's values are given at both ends (the first at the smaller scale); an entry "
+        f"agrees (claim C28) when HC20's TC lies within a factor {TABLE3_TOLERANCE:g} of the "
+        "project's range over the two ends. HC20 prints the 11 cm alpha = 1e-4 totals red "
+        "(suspect, over 100).</p>"
+        f"<table><thead><tr>{head}</tr></thead><tbody>{''.join(rows)}</tbody></table>"
+    )
+
+
 def _provenance(readers: dict[str, RunReader], code_version: str, code_revision: str) -> str:
     rows = []
     for role, r in readers.items():
@@ -269,8 +305,9 @@ def _provenance(readers: dict[str, RunReader], code_version: str, code_revision:
     return (
         f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
         f"<p>Figures and claims computed by cascade-pipeline {_e(code_version)} "
-        f"(git {_e(code_revision[:12] or 'unknown')}). Claims C16-C19 need no run: they are the "
-        "exact one-point C marginal on 2000 bins (docs/model.md#concentration).</p>"
+        f"(git {_e(code_revision[:12] or 'unknown')}). Claims C16-C19, C28 and C29 need no run: "
+        "they are the exact one-point C marginal on 2000 bins (docs/model.md#concentration); "
+        "C27 is the nebula's budgets.</p>"
     )
 
 
@@ -364,6 +401,7 @@ def write_paper(
         if differing
         else "<p>Nowhere.</p>",
         _choices_section(matrix, matrix_error),
+        _table3_section(),
         "<h2>Figures</h2>",
         '<p class="muted">Peaks figures: D_peak horizontal, Mdot_pa/Mdot_goal vertical; colour '
         "F_rho, shape A/A_o, fill F_beta, size St_L; faint with a cross: above the mass-loading "

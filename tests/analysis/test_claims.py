@@ -80,7 +80,7 @@ def test_trend_is_the_median_step_over_pairs_that_both_form(figure_runs):
 def test_every_claim_has_a_verdict_and_a_reason_where_it_differs(figure_runs):
     runs = Runs(inner=open_reader(figure_runs["exact"]))
     results = check_claims(runs)
-    assert [r.id for r in results] == [f"C{i}" for i in range(1, 20)]
+    assert [r.id for r in results] == [f"C{i}" for i in range(1, 30)]
     for r in results:
         assert r.verdict in VERDICTS, r
         assert r.rule or r.verdict == NOT_COMPARABLE, r
@@ -89,7 +89,7 @@ def test_every_claim_has_a_verdict_and_a_reason_where_it_differs(figure_runs):
         assert r.where.startswith(("§", "Fig")), r
     by_id = {r.id: r for r in results}
     # no outer run: the outer-nebula claims cannot be compared, and say so
-    for cid in ("C7", "C8", "C9", "C10", "C11"):
+    for cid in ("C7", "C8", "C9", "C10", "C11", "C24", "C25"):
         assert by_id[cid].verdict == NOT_COMPARABLE and "outer" in by_id[cid].reason
 
 
@@ -179,3 +179,50 @@ def test_a_smallest_St_L_above_the_papers_says_what_happens_at_the_papers_value(
         if int(trusted.sum()):
             top = float(at["Mdot_ratio"].where(trusted).max())
             assert f"the highest rate {top:.2g} (outside 1e-2..1e2)" in result.reason
+
+
+def test_fig2_case_is_the_forming_combination_closest_to_hc20s_peak(figure_runs):
+    """C20 names the combination it compares: among the nominal forming ones at St_L = 0.04,
+    the peak level nearest HC20's 18, then the diameter nearest 29.5 km (from the stored
+    variables here)."""
+    reader = open_reader(figure_runs["exact"])
+    raw = _raw_forming(figure_runs["exact"]).sel(St_L=0.04, threshold="nominal")
+    N = raw["N_peak"].where(raw["ok"]).values.ravel()
+    D = raw["D_peak_km"].where(raw["ok"]).values.ravel()
+    keep = np.isfinite(N)
+    assert keep.any()
+    best = np.lexsort((np.abs(np.log(D[keep] / 29.5)), np.abs(N[keep] - 18)))[0]
+    result = claims.claim_c20(Runs(inner=reader))
+    assert f"N = {int(N[keep][best])}, {D[keep][best]:.3g} km" in result.value
+    assert result.verdict == (
+        REPRODUCED if N[keep][best] == 18 and 29.5 / 2 <= D[keep][best] <= 59 else DIFFERS
+    )
+
+
+def test_budget_surface_densities_against_the_model_check_values():
+    """C27: the MMSN's solids surface density is docs/model.md's check value (3.272 g/cm^2 at
+    3 AU, 0.136 at 25 AU), and a budget edge's scales with its mass; HC20's numbers are typed in
+    from the paper (3.5-180 and 0.14-26 g/cm^2)."""
+    result = claims.claim_c27(Runs())
+    assert "MMSN 3.27," in result.value and "MMSN 0.136," in result.value
+    assert result.verdict == REPRODUCED, result.reason
+
+
+def test_table_3bc_has_every_entry_with_the_projects_values_beside_it():
+    from pipeline.analysis.concentration_claims import TABLE3_TOLERANCE, TABLE3A, table3_entries
+
+    entries = table3_entries()
+    assert len(entries) == 48
+    keys = {(e.scales_km, e.r_cm, e.fraction, e.alpha) for e in entries}
+    assert len(keys) == 48
+    for e in entries:
+        lo, hi = min(e.project), max(e.project)
+        assert e.agrees == (lo / TABLE3_TOLERANCE <= e.paper <= hi * TABLE3_TOLERANCE)
+        # the total is Table 3 (a)'s settling x 10 (C18: within 30 % of HC20's) times TC
+        a = TABLE3A[e.r_cm][claims.TABLE3_ALPHA.index(e.alpha)]
+        assert abs(math.log(e.settling_x10 / a)) <= math.log(1.3)
+        assert e.project_total == pytest.approx(tuple(e.settling_x10 * c for c in e.project))
+    result = claims.claim_c28(Runs())
+    n_ok = sum(e.agrees for e in entries)
+    assert result.value.startswith(f"{n_ok} of 48 entries")
+    assert result.verdict == (REPRODUCED if n_ok == 48 else DIFFERS)

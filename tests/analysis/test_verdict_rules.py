@@ -155,3 +155,19 @@ def test_a_verdict_on_unresolvable_combinations_says_so(figure_runs):
         expected.append(best < RESOLVED_SAMPLES)
         assert f"expects {best:.2g} HC20 samples" in text
     assert unresolved == any(expected)
+
+
+def test_the_later_claims_rules_either_side_of_their_thresholds():
+    claim = Claim("C25", "§3.2", "test", "")
+    good = {"r_max": 0.15, "r_min": 0.05, "low_A": (0, 160), "high_A": 64}
+    assert claim.ruled("v", good).verdict == REPRODUCED
+    assert claim.ruled("v", {**good, "low_A": (4, 160)}).verdict == DIFFERS  # 2.5 % > 2 %
+    assert claim.ruled("v", {**good, "r_min": 0.1}).verdict == DIFFERS  # not sub-mm
+    assert claim.ruled("v", {**good, "high_A": 0}).verdict == DIFFERS
+    c22 = Claim("C22", "§3.1", "test", "")
+    assert c22.ruled("v", {"r_ratio": 0.51, "D_min": (3.0, 1.0)}).verdict == REPRODUCED
+    assert c22.ruled("v", {"r_ratio": 0.49, "D_min": (3.0, 1.0)}).verdict == DIFFERS
+    assert c22.ruled("v", {"r_ratio": 1.0, "D_min": (1.0, 3.0)}).verdict == DIFFERS
+    c26 = Claim("C26", "§4", "test", "")
+    assert c26.ruled("v", {"p05": 1e-3, "p95": 1e3}).verdict == REPRODUCED
+    assert c26.ruled("v", {"p05": 9e-4, "p95": 1e3}).verdict == DIFFERS

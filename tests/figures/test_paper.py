@@ -97,7 +97,7 @@ def test_paper_reuses_catalog_runs_and_writes_every_figure_and_claim(paper_sweep
     assert all(u.startswith(("data:", "#")) for u in parsed.urls)  # self-contained
     # every claim, each with a verdict; the rule of each verdict is on the page
     rows = re.findall(r'<tr id="claim-(C\d+)">(.*?)</tr>', text, flags=re.S)
-    assert [r[0] for r in rows] == [f"C{i}" for i in range(1, 20)]
+    assert [r[0] for r in rows] == [f"C{i}" for i in range(1, 30)]
     for cid, row in rows:
         verdict = re.search(r'<td class="(reproduced|differs|not-comparable)">', row)
         assert verdict, cid
@@ -115,7 +115,10 @@ def test_paper_reuses_catalog_runs_and_writes_every_figure_and_claim(paper_sweep
     matrix = text.split('<h2 id="choices">', 1)[1].split("<h2>", 1)[0]
     assert "<table class='choices'>" in matrix
     cells = re.findall(r"<tr><td class='l'>(C\d+)</td>(.*?)</tr>", matrix, flags=re.S)
-    assert [c for c, _ in cells] == [f"C{i}" for i in range(1, 16)]
+    assert [c for c, _ in cells] == [f"C{i}" for i in [*range(1, 16), *range(20, 27)]]
+    # Table 3 (b, c) entry by entry, HC20's beside the project's
+    table3 = text.split('<h2 id="table3">', 1)[1].split("<h2", 1)[0]
+    assert table3.count("<tr>") == 48 + 1
     for cid, row in cells:
         assert len(re.findall(r'<td class="[a-z-]+" title=', row)) == 16, cid
 
