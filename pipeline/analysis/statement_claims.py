@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import itertools
 import math
+from typing import Any
 
 import numpy as np
 
@@ -23,7 +24,35 @@ from pipeline.analysis.claim_helpers import (
 )
 from pipeline.model import constants as const
 from pipeline.model import nebula, thresholds
-from pipeline.store.vocabulary import THRESHOLD_DIM
+from pipeline.store.reader import RunReader
+from pipeline.store.vocabulary import SELECTOR_DIMS, THRESHOLD_DIM
+
+#: HC20 Fig. 2's case: St_L, peak level and peak diameter [km].
+FIG2_ST_L, FIG2_N, FIG2_D_KM = 0.04, 18, 29.5
+
+
+def fig2_combination(reader: RunReader) -> tuple[dict[str, Any], int] | None:
+    """The combination closest to HC20's Fig. 2 (claim C20): among the inner nominal combinations
+    forming at ``St_L = 0.04``, the peak level nearest 18, then the ``D_peak`` nearest 29.5 km
+    (in log); its selectors and the number it was chosen from, or ``None`` (none forms there)."""
+    at = [s for s in reader.St_L if math.isclose(s, FIG2_ST_L)]
+    if not at or "nominal" not in reader.axes[THRESHOLD_DIM]:
+        return None
+    rows = reader.forming_combinations(None, threshold="nominal", St_L=at[0])
+    rows = rows[rows["rate_in_band"]]
+    if not len(rows):
+        return None
+    order = np.lexsort(
+        (
+            np.abs(np.log(rows["D_peak_km"].to_numpy() / FIG2_D_KM)),
+            np.abs(rows["N_peak"].to_numpy() - FIG2_N),
+        )
+    )
+    best = rows.iloc[int(order[0])]
+    selectors: dict[str, Any] = {
+        d: (str(best[d]) if d == THRESHOLD_DIM else float(best[d])) for d in SELECTOR_DIMS
+    }
+    return selectors, len(rows)
 
 
 def claim_c20(runs: Runs) -> ClaimResult:
@@ -36,27 +65,23 @@ def claim_c20(runs: Runs) -> ClaimResult:
     reader = runs.inner
     if reader is None:
         return claim.missing("inner")
-    at = [s for s in reader.St_L if math.isclose(s, 0.04)]
-    if not at or "nominal" not in reader.axes[THRESHOLD_DIM]:
-        return claim.ruled("–", {}, "", names(reader))
-    rows = reader.forming_combinations(None, threshold="nominal", St_L=at[0])
-    rows = rows[rows["rate_in_band"]]
-    if not len(rows):
-        return claim.ruled("nothing forms at St_L = 0.04 (nominal)", {"N_peak": math.nan,
-                           "D": math.nan}, "", names(reader))  # fmt: skip
-    # the closest: the peak level nearest HC20's, then the diameter nearest (in log)
-    order = np.lexsort(
-        (np.abs(np.log(rows["D_peak_km"].to_numpy() / 29.5)), np.abs(rows["N_peak"] - 18))
-    )
-    best = rows.iloc[int(order[0])]
+    found = fig2_combination(reader)
+    if found is None:
+        return claim.ruled(
+            "nothing forms at St_L = 0.04 (nominal)", {"N_peak": math.nan, "D": math.nan}, "",
+            names(reader),
+        )  # fmt: skip
+    selectors, n = found
+    peak = reader.peaks(**selectors)
+    N, D = float(peak["N_peak"]), float(peak["D_peak_km"])
     label = (
-        f"alpha={best.alpha:g} F_rho={best.F_rho:g} A/A_o={best.A_ratio:g} "
-        f"F_beta={best.F_beta:g}, nominal"
+        f"alpha={selectors['alpha']:g} F_rho={selectors['F_rho']:g} "
+        f"A/A_o={selectors['A_ratio']:g} F_beta={selectors['F_beta']:g}, nominal"
     )
     return claim.ruled(
-        f"the closest of {len(rows)} forming combinations at St_L = 0.04: {label}: N = "
-        f"{int(best.N_peak)}, {fmt(float(best.D_peak_km))} km",
-        {"N_peak": float(best.N_peak), "D": float(best.D_peak_km)},
+        f"the closest of {n} forming combinations at St_L = 0.04: {label}: N = {int(N)}, "
+        f"{fmt(D)} km",
+        {"N_peak": N, "D": D},
         "no forming combination at St_L = 0.04 peaks like HC20's Fig. 2", names(reader),
     )  # fmt: skip
 
@@ -292,6 +317,9 @@ def claim_c27(runs: Runs) -> ClaimResult:
 
 
 __all__ = [
+    "FIG2_D_KM",
+    "FIG2_N",
+    "FIG2_ST_L",
     "claim_c20",
     "claim_c21",
     "claim_c22",
@@ -300,4 +328,5 @@ __all__ = [
     "claim_c25",
     "claim_c26",
     "claim_c27",
+    "fig2_combination",
 ]

@@ -51,6 +51,7 @@ def _figure_selectors(args: argparse.Namespace) -> dict[str, Any]:
     selectors["panels"] = args.panels
     selectors["region"] = args.region
     selectors["frame"] = args.frame
+    selectors["sizes"] = args.sizes
     return selectors
 
 
@@ -164,6 +165,13 @@ def add_plot_and_report_parsers(sub: Subcommands) -> None:
         choices=("data", "paper"),
         help="peaks: axes that fit the run's data (default) or HC20's fixed frame "
         "(0.3-3000 km, 1e-6..1e6, as cascade paper draws)",
+    )
+    pl.add_argument(
+        "--sizes",
+        default=None,
+        choices=("St_L", "radius"),
+        help="peaks: symbol size by St_L where several share a panel (default) or by the "
+        "particle radius, as HC20 Figs. 3-8 (cascade paper)",
     )
     add_catalog_option(pl)
     pl.set_defaults(func=cmd_plot)

@@ -3,7 +3,8 @@
 Each level ``N`` gives one point ``(D(N), I_P(N))`` (docs/model.md#imf). Levels whose clumps
 exceed the mass-loading limit (``Phibar > Phi_limit``) are drawn hollow on a dashed line: the
 paper calls those results questionable, so they are shown but set apart. The peak (the level
-with the largest ``I_P`` under the limit, or flagged above it) is marked with a star.
+with the largest ``I_P`` under the limit, or flagged above it) is marked with a star. ``hc20=True``
+draws it as HC20's Fig. 2b does: the peak ringed by a circle and the levels above the limit red.
 """
 
 from __future__ import annotations
@@ -26,6 +27,8 @@ from pipeline.store.vocabulary import LEVEL_DIM
 GID_PEAK = "imf-peak"
 GID_WITHIN, GID_ABOVE = "imf-within-limit", "imf-above-limit"
 GID_ZERO_NOTE = "imf-zero-levels"
+#: HC20 Fig. 2b's colour of the levels above the mass-loading limit (Okabe-Ito vermillion).
+ABOVE_LIMIT_RED = "#D55E00"
 #: Axis margin around the drawn levels: a factor on the log axes, or this fraction of the axis'
 #: decades if more (a 1.15 margin on 14 decades put the star on the frame).
 MARGIN, MARGIN_FRACTION = 1.15, 0.05
@@ -38,6 +41,7 @@ def imf_figure(
     label: str | None = None,
     color: str = "#0072B2",
     title: str | None = None,
+    hc20: bool = False,
 ) -> Figure:
     """``I_P`` against ``D`` for one combination (HC20 Fig. 2b).
 
@@ -48,6 +52,7 @@ def imf_figure(
         (:meth:`pipeline.store.reader.RunReader.imf_curve`).
     ax : draw into this axes instead of a new figure (several curves can share one).
     label : legend label of the curve.
+    hc20 : HC20's composition: the peak a circle, the levels above the limit red (filled).
     """
     fig, ax = figure_and_axes(ax, 6.4, 4.6)
     phi_limit = float(curve.attrs.get("phi_limit", 100.0))
@@ -74,8 +79,8 @@ def imf_figure(
         D[above],
         I_P[above],
         "o",
-        mfc="none",
-        mec=color,
+        mfc=ABOVE_LIMIT_RED if hc20 else "none",
+        mec=ABOVE_LIMIT_RED if hc20 else color,
         ms=5,
         ls="none",
         gid=GID_ABOVE,
@@ -88,10 +93,12 @@ def imf_figure(
         ax.plot(
             [d_peak],
             [ip_peak],
-            "*",
+            "o" if hc20 else "*",
             color="#D55E00",
             ms=14,
             mec="k",
+            mfc="none" if hc20 else "#D55E00",
+            mew=1.5 if hc20 else 1.0,
             gid=GID_PEAK,
             label=f"peak D = {d_peak:.3g} km" + (" (above the limit)" if flagged else ""),
         )

@@ -32,7 +32,7 @@ from pipeline.figures.names import (
     OPTIONS,
     SELECTORS,
 )
-from pipeline.figures.peaks import FRAMES, PANEL_DIMS, peak_scatter_figure
+from pipeline.figures.peaks import FRAMES, PANEL_DIMS, SIZE_ENCODINGS, peak_scatter_figure
 from pipeline.figures.settling import settling_figure
 from pipeline.model import nebula
 from pipeline.model.constants import KM, RHO_PARTICLE
@@ -365,6 +365,9 @@ def _peaks(reader: RunReader, selectors: Mapping[str, Any]) -> Drawn:
     frame = str(_single(selectors.get("frame", "data")))
     if frame not in FRAMES:
         raise SelectionError(f"--frame {frame}: choose one of {', '.join(FRAMES)}")
+    sizes = str(_single(selectors.get("sizes", "St_L")))
+    if sizes not in SIZE_ENCODINGS:
+        raise SelectionError(f"--sizes {sizes}: choose one of {', '.join(SIZE_ENCODINGS)}")
     if "panels" not in selectors:
         chosen["panels"] = panels
     given = _matched(reader, selectors)
@@ -392,8 +395,9 @@ def _peaks(reader: RunReader, selectors: Mapping[str, Any]) -> Drawn:
     title = f"{reader.name}: IMF peaks" + (f" ({fixed})" if fixed else "")
     band = reader.model_parameters.rate_band
     fig = peak_scatter_figure(
-        peaks, panels=panels, band=band, title=title, frame="paper" if frame == "paper" else "data"
-    )
+        peaks, panels=panels, band=band, title=title,
+        frame="paper" if frame == "paper" else "data", sizes=sizes,
+    )  # fmt: skip
     return Drawn(fig, "peaks", chosen, notes)
 
 
@@ -415,8 +419,9 @@ def _concentration(reader: RunReader | None, selectors: Mapping[str, Any]) -> Dr
     # (largest St_L first, as the paper's panels)
     run_St_L = sorted(_run_values(reader, ST_L_DIM, DEFAULT_ST_L), reverse=True)
     St_L = _positive_list(ST_L_DIM, selectors.get(ST_L_DIM, run_St_L))
-    alpha = _positive_list("alpha", selectors.get("alpha", _run_values(reader, "alpha",
-                                                                       DEFAULT_ALPHA_PAIR)))
+    alpha = _positive_list(
+        "alpha", selectors.get("alpha", _run_values(reader, "alpha", DEFAULT_ALPHA_PAIR))
+    )
     if ST_L_DIM not in selectors:
         chosen[ST_L_DIM] = St_L
     if "alpha" not in selectors:
@@ -442,8 +447,9 @@ def _settling(reader: RunReader | None, selectors: Mapping[str, Any]) -> Drawn:
     if reader is not None:
         marks = reader.St_L
         rho_m, law = reader.rho_m, reader.drag_law
-    alpha = _positive_list("alpha", selectors.get("alpha", _run_values(reader, "alpha",
-                                                                       DEFAULT_ALPHAS)))
+    alpha = _positive_list(
+        "alpha", selectors.get("alpha", _run_values(reader, "alpha", DEFAULT_ALPHAS))
+    )
     F_rho_run = _run_values(reader, "F_rho", [DEFAULT_SETTLING_F_RHO])
     nearest = min(F_rho_run, key=lambda f: abs(math.log(f / DEFAULT_SETTLING_F_RHO)))
     F_rho = _positive_list("F_rho", [_single(selectors.get("F_rho", nearest))])[0]

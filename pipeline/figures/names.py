@@ -29,12 +29,13 @@ OPTIONS = {
     "ell_km": "--ell-km",
     "region": "--region",
     "frame": "--frame",
+    "sizes": "--sizes",
 }
 _COMBINATION = ("St_L", "alpha", "F_rho", "A_ratio", "F_beta", "threshold")
 SELECTORS: dict[str, tuple[str, ...]] = {
     "joint-pdf": (*_COMBINATION, "level"),
     "imf": _COMBINATION,
-    "peaks": (*_COMBINATION, "panels", "frame"),
+    "peaks": (*_COMBINATION, "panels", "frame", "sizes"),
     "concentration": ("St_L", "alpha", "ell_km", "region"),
     "settling": ("alpha", "F_rho", "region"),
     "diameter": _COMBINATION,

@@ -22,8 +22,10 @@ from matplotlib.figure import Figure
 
 from pipeline.analysis.choices import CHOICE_KEYS, ChoicesMatrix, choices_matrix
 from pipeline.analysis.claims import DIFFERS, ClaimResult, Runs, check_claims
+from pipeline.analysis.statement_claims import fig2_combination
 from pipeline.analysis.verdict_rules import RESOLVED_SAMPLES
 from pipeline.figures._common import png_bytes, report_dpi, save_figure, write_atomically
+from pipeline.figures.imf import imf_figure
 from pipeline.figures.kinds import DEFAULT_ALPHAS, DEFAULT_SETTLING_F_RHO, make_figure
 from pipeline.figures.report import STYLE
 from pipeline.store.reader import RunReader
@@ -61,6 +63,34 @@ def _kind(kind: str, **selectors: object) -> Callable[[RunReader | None], Figure
     return lambda reader: make_figure(kind, reader, selectors).figure
 
 
+def _paper_peaks(**selectors: object) -> Callable[[RunReader | None], Figure]:
+    """A peaks figure as HC20 composes Figs. 3-8: its fixed frame, symbols sized by particle
+    radius."""
+    return _kind("peaks", frame="paper", sizes="radius", **selectors)
+
+
+def _fig2(kind: str) -> Callable[[RunReader | None], Figure]:
+    """HC20 Fig. 2 (a: ``joint-pdf`` at the peak level, b: ``imf`` as HC20 draws it, the peak a
+    circle and the levels above the limit red) for the combination closest to HC20's case
+    (claim C20, :func:`pipeline.analysis.statement_claims.fig2_combination`); the figures'
+    default combination when nothing forms at ``St_L = 0.04``."""
+
+    def draw(reader: RunReader | None) -> Figure:
+        assert reader is not None
+        found = fig2_combination(reader)
+        if found is None:
+            return make_figure(kind, reader, {}).figure
+        selectors, _n = found
+        combination = reader.combination(**selectors)
+        N_peak = int(reader.peaks(**selectors)["N_peak"])
+        if kind == "joint-pdf":
+            return make_figure(kind, reader, {**selectors, "level": N_peak}).figure
+        curve = reader.imf_curve(**selectors)
+        return imf_figure(curve, title=f"IMF, {combination.label()} (HC20 Fig. 2)", hc20=True)
+
+    return draw
+
+
 def paper_figures() -> list[PaperFigure]:
     """HC20's Figs. 2-11 in the paper's order (Fig. 1, a cartoon, has no data)."""
     # The peaks figures in HC20's fixed frame (frame="paper"): compared with the paper's and with
@@ -68,18 +98,20 @@ def paper_figures() -> list[PaperFigure]:
     return [
         PaperFigure(
             "fig-02a", "Fig. 2a",
-            "The joint distribution of mass loading and enstrophy at one level for one inner-"
-            "nebula combination, with the rotation (Phi_1), ram-pressure (Phi_2) and shear "
-            "(S_min) thresholds; clumps in the shaded corner become planetesimals.",
+            "The joint distribution of mass loading and enstrophy at the IMF peak level of the "
+            "inner-nebula combination closest to HC20's Fig. 2 (St_L = 0.04, peak at N = 18, "
+            "29.5 km; claim C20 names it), with the rotation (Phi_1), ram-pressure (Phi_2) and "
+            "shear (S_min) thresholds; clumps in the shaded corner become planetesimals.",
             "Contours centred on Phi = <Phi>, S ~ 1; the forming corner a small tail of them.",
-            "inner", _kind("joint-pdf"),
+            "inner", _fig2("joint-pdf"),
         ),
         PaperFigure(
             "fig-02b", "Fig. 2b",
             "The IMF of the same combination: the probability that a clump of each level forms "
-            "a planetesimal, against that planetesimal's diameter; the peak is starred.",
-            "A single-humped curve with its peak at tens of km.",
-            "inner", _kind("imf"),
+            "a planetesimal, against that planetesimal's diameter; as in HC20 the peak is "
+            "circled and the levels above the mass-loading limit are red.",
+            "A single-humped curve with its peak at N = 18, about 30 km (C20).",
+            "inner", _fig2("imf"),
         ),
         PaperFigure(
             "fig-03", "Fig. 3",
@@ -87,51 +119,51 @@ def paper_figures() -> list[PaperFigure]:
             "production rate relative to the goal, one panel per alpha.",
             "Smaller F_beta moves symbols up and left; larger alpha slightly right and down "
             "(C4, C5).",
-            "inner", _kind("peaks", frame="paper", panels="alpha", threshold="nominal"),
+            "inner", _paper_peaks(panels="alpha", threshold="nominal"),
         ),
         PaperFigure(
             "fig-04", "Fig. 4",
             "Inner nebula, all alpha together, one panel per threshold variant, for one "
             "(F_rho, A/A_o) pair; each symbol labelled with its alpha.",
             "Relaxing the thresholds adds small, fast-forming symbols at the small-St_L end.",
-            "inner", _kind("peaks", frame="paper", panels="threshold"),
+            "inner", _paper_peaks(panels="threshold"),
         ),
         PaperFigure(
             "fig-05a", "Fig. 5 (a-e)",
             "Inner nebula, nominal thresholds, one panel per St_L.",
             "Which St_L panels still hold symbols in the plausible band (C1: from 0.01 up).",
-            "inner", _kind("peaks", frame="paper", panels="St_L", threshold="nominal"),
+            "inner", _paper_peaks(panels="St_L", threshold="nominal"),
         ),
         PaperFigure(
             "fig-05b", "Fig. 5 (f, g)",
             "Inner nebula, relaxed thresholds, one panel per St_L.",
             "The smallest St_L that forms moves down one step (C2: 0.005), with small bodies.",
-            "inner", _kind("peaks", frame="paper", panels="St_L", threshold="relaxed"),
+            "inner", _paper_peaks(panels="St_L", threshold="relaxed"),
         ),
         PaperFigure(
             "fig-06", "Fig. 6",
             "Outer nebula, nominal thresholds, one panel per alpha.",
             "More symbols above 100 km than in Fig. 3 (C8).",
-            "outer", _kind("peaks", frame="paper", panels="alpha", threshold="nominal"),
+            "outer", _paper_peaks(panels="alpha", threshold="nominal"),
         ),
         PaperFigure(
             "fig-07a", "Fig. 7 (nominal)",
             "Outer nebula, nominal thresholds, one panel per St_L.",
             "Formation at plausible rates down to St_L = 0.005 (C7).",
-            "outer", _kind("peaks", frame="paper", panels="St_L", threshold="nominal"),
+            "outer", _paper_peaks(panels="St_L", threshold="nominal"),
         ),
         PaperFigure(
             "fig-07b", "Fig. 7 (relaxed)",
             "Outer nebula, relaxed thresholds, one panel per St_L.",
             "The same smallest St_L as nominal (C7).",
-            "outer", _kind("peaks", frame="paper", panels="St_L", threshold="relaxed"),
+            "outer", _paper_peaks(panels="St_L", threshold="relaxed"),
         ),
         PaperFigure(
             "fig-08", "Fig. 8",
             "Outer nebula with gas below the MMSN (F_rho = 0.3), relaxed thresholds, one panel "
             "per St_L.",
             "Formation only at large solids-to-gas ratios, from St_L = 0.01 (C10).",
-            "outer", _kind("peaks", frame="paper", panels="St_L", threshold="relaxed", F_rho=[0.3]),
+            "outer", _paper_peaks(panels="St_L", threshold="relaxed", F_rho=[0.3]),
         ),
         PaperFigure(
             "fig-09", "Fig. 9",
@@ -404,7 +436,8 @@ def write_paper(
         _table3_section(),
         "<h2>Figures</h2>",
         '<p class="muted">Peaks figures: D_peak horizontal, Mdot_pa/Mdot_goal vertical; colour '
-        "F_rho, shape A/A_o, fill F_beta, size St_L; faint with a cross: above the mass-loading "
+        "F_rho, shape A/A_o, fill F_beta, size the particle radius (as HC20; the smallest and "
+        "largest forming radius in the legend); faint with a cross: above the mass-loading "
         "limit; greyed legend entries: nothing of that value inside the frame "
         "(docs/paper.md#figures).</p>",
         *sections,

@@ -5,7 +5,9 @@ horizontal axis, ``Mdot_pa / Mdot_goal`` on the vertical one (HC20 §3.1: a smal
 moves a symbol "up and left"). The encoding follows the paper's figures:
 
 - colour: ``F_rho`` and size: ``St_L`` (when several are pooled in a panel, each value listed in
-  the legend), both from :mod:`pipeline.figures.encoding`, which the explorer uses too;
+  the legend), both from :mod:`pipeline.figures.encoding`, which the explorer uses too; or, with
+  ``sizes="radius"`` (``cascade paper``, as HC20 draws them), size: the particle radius in every
+  panel, log-scaled, the smallest and largest forming radius in the legend;
 - marker shape: ``A/A_o``;
 - fill: ``F_beta`` (largest filled, smallest hollow, halves in between);
 - the plausible band ``1e-2 .. 1e2`` of rates shaded; peaks above the mass-loading limit drawn
@@ -24,7 +26,7 @@ inside the plotted range are greyed out, as HC20 does.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -43,7 +45,12 @@ from pipeline.figures._common import (
     new_figure,
     style_axes,
 )
-from pipeline.figures.encoding import ONE_ST_L_SIZE_PT, f_rho_colours, st_l_sizes
+from pipeline.figures.encoding import (
+    ONE_ST_L_SIZE_PT,
+    ST_L_SIZE_RANGE_PT,
+    f_rho_colours,
+    st_l_sizes,
+)
 from pipeline.model.forming import is_forming
 from pipeline.model.parameters import DEFAULT_PARAMETERS
 from pipeline.store.vocabulary import SELECTOR_DIMS, ST_L_DIM, THRESHOLD_DIM
@@ -69,6 +76,8 @@ GID_OFF_SCALE = "peaks-off-scale"
 GID_CLIPPED = "peaks-errorbar-clipped"
 #: ``frame=`` of :func:`peak_scatter_figure`: fit the run's data, or HC20's fixed ranges.
 FRAMES = ("data", "paper")
+#: What a symbol's size encodes: ``St_L`` (where several share a panel) or the particle radius.
+SIZE_ENCODINGS = ("St_L", "radius")
 Frame = Literal["data", "paper"]
 #: Data frame: a margin around the outermost symbols of this factor, or of this fraction of the
 #: axis' decades if more (half a 12 pt symbol is about 5% of a panel's height) ...
@@ -189,6 +198,48 @@ def marker_sizes(St_L: Sequence[float]) -> dict[float, float]:
     return st_l_sizes(St_L)
 
 
+def radius_sizes(pts: dict[str, np.ndarray]) -> Callable[[float], float]:
+    """Marker size [pt] of a particle radius: ``log r`` mapped linearly onto the size range of
+    :data:`pipeline.figures.encoding.ST_L_SIZE_RANGE_PT` over the radii of ``pts`` (HC20 scales
+    its symbols with the particle radius)."""
+    r = pts["r_p_cm"][np.isfinite(pts["r_p_cm"]) & (pts["r_p_cm"] > 0)]
+    lo, hi = ST_L_SIZE_RANGE_PT
+    if not r.size or float(r.min()) == float(r.max()):
+        return lambda _r: ONE_ST_L_SIZE_PT
+    a, b = math.log(float(r.min())), math.log(float(r.max()))
+
+    def size(radius: float) -> float:
+        t = (math.log(radius) - a) / (b - a) if radius > 0 else 0.0
+        return lo + (hi - lo) * min(max(t, 0.0), 1.0)
+
+    return size
+
+
+def _radius_legend(
+    peaks: xr.Dataset, band: tuple[float, float], radius_size: Callable[[float], float]
+) -> list[Line2D]:
+    """The legend of radius-scaled symbols: the smallest and largest radius that forms (a
+    trusted peak with a rate in ``band``), as HC20's legends give them; the drawn ones when
+    nothing forms."""
+    pts = peak_points(peaks)
+    r = pts["r_p_cm"]
+    ok = is_forming(~np.asarray(pts["over_mass_limit"], dtype=bool), pts["Mdot_ratio"], band)
+    ok &= np.isfinite(r)
+    which = "forming"
+    if not ok.any():
+        ok, which = np.isfinite(r), "drawn"
+    if not ok.any():
+        return []
+    ends = (("smallest", float(r[ok].min())), ("largest", float(r[ok].max())))
+    return [
+        Line2D(
+            [], [], ls="none", marker="o", color="0.45", ms=radius_size(v),
+            label=f"r_p = {v:.3g} cm ({name} {which})",
+        )
+        for name, v in ends
+    ]  # fmt: skip
+
+
 def _label(dim: str, value: object) -> str:
     if dim == THRESHOLD_DIM:
         return str(value)
@@ -204,6 +255,7 @@ def _draw_panel(
     sizes: dict[float, float] | None,
     annotate_alpha: bool,
     limits: Limits,
+    radius_size: Callable[[float], float] | None = None,
 ) -> None:
     """The symbols of one panel: one Line2D per (F_rho, A/A_o, F_beta, St_L, flagged) group,
     so the legend encoding is exactly what each symbol carries."""
@@ -226,7 +278,12 @@ def _draw_panel(
             & ((St == s) | (np.isnan(St) & math.isnan(s)))
             & (pts["over_mass_limit"] == flagged)
         )
-        ms = ONE_ST_L_SIZE_PT if sizes is None or math.isnan(s) else sizes[s]
+        if radius_size is not None:  # one radius per group: St_L and F_rho fix it
+            radii = pts["r_p_cm"][pick]
+            radii = radii[np.isfinite(radii)]
+            ms = radius_size(float(np.median(radii))) if radii.size else ONE_ST_L_SIZE_PT
+        else:
+            ms = ONE_ST_L_SIZE_PT if sizes is None or math.isnan(s) else sizes[s]
         ax.plot(
             pts["D_peak_km"][pick],
             pts["Mdot_ratio"][pick],
@@ -341,7 +398,10 @@ def clipped_bar_ends(ax: Axes) -> list[tuple[float, float]]:
 
 
 #: Section headings of the legend (drawn bold, never greyed).
-HEADERS = ("colour: F_rho", "shape: A/A_o", "fill: F_beta", "size: St_L", "also shown")
+HEADERS = (
+    "colour: F_rho", "shape: A/A_o", "fill: F_beta", "size: St_L", "size: particle radius",
+    "also shown",
+)  # fmt: skip
 
 
 def _header(text: str) -> Line2D:
@@ -358,6 +418,7 @@ def peak_scatter_figure(
     annotate_alpha: bool | None = None,
     ncols: int | None = None,
     frame: Frame = "data",
+    sizes: str = "St_L",
 ) -> Figure:
     """``Mdot_pa / Mdot_goal`` against ``D_peak``, one panel per value of ``panels``.
 
@@ -379,7 +440,12 @@ def peak_scatter_figure(
     frame : ``"data"``: ranges that fit the symbols and the band (``data_frame``), for a
         run's own figure; ``"paper"``: HC20's fixed ranges, for figures to compare with the
         paper's and with each other (``cascade paper``).
+    sizes : ``"St_L"``: symbol size by ``St_L`` where several share a panel; ``"radius"``: by
+        the particle radius ``r_p_cm`` in every panel (log-scaled over the radii drawn), the
+        smallest and largest forming radius in the legend (HC20 Figs. 3-8).
     """
+    if sizes not in SIZE_ENCODINGS:
+        raise ValueError(f"sizes must be one of {', '.join(SIZE_ENCODINGS)}, got {sizes!r}")
     if panels not in PANEL_DIMS:
         raise ValueError(f"panels must be one of {', '.join(PANEL_DIMS)}, got {panels!r}")
     if frame not in FRAMES:
@@ -405,7 +471,9 @@ def peak_scatter_figure(
     markers = {a: MARKERS[i % len(MARKERS)] for i, a in enumerate(A_all)}
     fills = fill_styles(F_beta_all)
     pooled_St = panels != ST_L_DIM and len(St_all) > 1
-    sizes = marker_sizes(St_all) if pooled_St else None
+    by_radius = sizes == "radius"
+    St_sizes = marker_sizes(St_all) if pooled_St and not by_radius else None
+    radius_size = radius_sizes(peak_points(peaks)) if by_radius else None
 
     seen: dict[str, set[Any]] = {"F_rho": set(), "A_ratio": set(), "F_beta": set(), ST_L_DIM: set()}
     n_off = n_clipped = 0
@@ -413,7 +481,7 @@ def peak_scatter_figure(
         sub = peaks.sel({panels: value}) if value is not None and panels in peaks.dims else peaks
         pts = peak_points(sub)
         ax.axhspan(*band, color="0.9", zorder=0, gid=GID_BAND, lw=0)
-        _draw_panel(ax, pts, colours, markers, fills, sizes, annotate_alpha, limits)
+        _draw_panel(ax, pts, colours, markers, fills, St_sizes, annotate_alpha, limits, radius_size)
         inside = _inside(pts["D_peak_km"], pts["Mdot_ratio"], limits)
         n_clipped += len(clipped_bar_ends(ax))
         for d in seen:
@@ -472,14 +540,18 @@ def peak_scatter_figure(
         )
         for b in F_beta_all
     ]  # fmt: skip
-    if sizes is not None:
+    if St_sizes is not None:
         handles.append(_header("size: St_L"))
         handles += [
             Line2D(
-                [], [], ls="none", marker="o", color="0.45", ms=sizes[s], label=f"St_L = {fmt(s)}"
+                [], [], ls="none", marker="o", color="0.45", ms=St_sizes[s],
+                label=f"St_L = {fmt(s)}",
             )
-            for s in sorted(sizes, reverse=True)
-        ]
+            for s in sorted(St_sizes, reverse=True)
+        ]  # fmt: skip
+    if radius_size is not None:
+        handles.append(_header("size: particle radius"))
+        handles += _radius_legend(peaks, band, radius_size)
     handles.append(_header("also shown"))
     handles.append(
         Line2D([], [], color="0.9", lw=7, label=f"plausible rate {fmt(band[0])}..{fmt(band[1])}")
