@@ -24,7 +24,7 @@ from pipeline.figures._common import (
     new_figure,
     style_axes,
 )
-from pipeline.model import concentration, concentration_query, nebula
+from pipeline.model import concentration, concentration_query, drag, nebula
 from pipeline.model.constants import KM
 from pipeline.model.grid import BinGrid
 
@@ -66,12 +66,17 @@ def exceedance_curve(
     return ExceedanceCurve(St_L, alpha, ell_km, level, grid.centers, F)
 
 
+#: HC20 §3.5 gives its particle radii for ten times the MMSN gas at the region's distance.
+PANEL_RADIUS_F_RHO = 10.0
+
+
 def concentration_figure(
     St_L: Sequence[float],
     alpha: Sequence[float],
     ell_km: Sequence[float],
     region: nebula.Region,
     grid: BinGrid | None = None,
+    F_rho: float = PANEL_RADIUS_F_RHO,
 ) -> Figure:
     """``F_p(>C)`` against ``C``: one panel per ``St_L``, colour by scale, style by ``alpha``.
 
@@ -82,6 +87,8 @@ def concentration_figure(
     ell_km : spatial scales [km], one colour each.
     region : where ``L = H alpha^(1/2)`` is evaluated (docs/model.md#nebula).
     grid : the log10 C grid of the marginal (default 2000 bins over [-10, 10]).
+    F_rho : the gas of the particle radius in each panel's title (HC20 Fig. 10 gives it; §3.5
+        evaluates at ten times the MMSN), with the default drag law (docs/model.md#drag).
     """
     grid = grid or BinGrid()
     if len(alpha) > len(LINESTYLES):
@@ -116,7 +123,8 @@ def concentration_figure(
         ax.set_xscale("log")
         ax.set_yscale("log")
         ax.set_ylim(F_FLOOR, 1.5)
-        ax.set_title(f"St_L = {fmt(float(st))}", fontsize=FONT_TITLE - 1)
+        r_p = float(drag.particle_radius_from_stokes(st, region.a_cm, F_rho, nebula_law=region.law))
+        ax.set_title(f"St_L = {fmt(float(st))}, r_p = {r_p:.2g} cm", fontsize=FONT_TITLE - 1)
         if i >= n - ncols:
             ax.set_xlabel("concentration factor C [-]")
         if i % ncols == 0:

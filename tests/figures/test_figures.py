@@ -305,7 +305,7 @@ def test_concentration_curves_are_the_exact_marginal_exceedance():
             # each curve's legend entry names its scale, alpha and level (the mapping is the
             # same in every panel: the level depends on alpha and l, not on St_L)
             assert line.get_label() == f"l = {ell:g} km, alpha = {alpha:g} (N = {N})"
-    assert fig.axes[0].get_title() == "St_L = 0.04"
+    assert fig.axes[0].get_title().startswith("St_L = 0.04, r_p = ")  # HC20 Fig. 10 gives r_p
     assert fig.axes[0].get_xlabel().startswith("concentration factor C")
 
 

@@ -134,3 +134,27 @@ def test_radius_sized_peaks_match_their_baseline(figure_runs, tmp_path):
     assert compare_images(str(expected), str(actual), tol=TOLERANCE) is None
     # not the St_L-sized figure's picture
     assert compare_images(str(BASELINES / "peaks-alpha.png"), str(actual), tol=TOLERANCE)
+
+
+def test_fig10_panels_name_their_particle_radius():
+    """HC20 Fig. 10's panel titles give the particle radius of each St_L (at 3 AU, ten times the
+    MMSN gas): the radius printed turns back into the panel's St_L through the forward drag law
+    (the stopping time of that radius)."""
+    import re
+
+    from pipeline.analysis.concentration_claims import stokes_number_of_radius
+    from pipeline.figures.concentration import concentration_figure
+    from pipeline.model import nebula
+
+    region = nebula.region("inner")
+    St_L = [0.16, 0.04, 0.01, 0.0001]
+    fig = concentration_figure(St_L, [1e-4], [100.0], region)
+    titles = [ax.get_title() for ax in fig.axes if ax.get_visible()]
+    assert len(titles) == len(St_L)
+    for st, title in zip(St_L, titles, strict=True):
+        found = re.fullmatch(r"St_L = ([0-9.e-]+), r_p = ([0-9.e-]+) cm", title)
+        assert found, title
+        r = float(found.group(2))
+        # two digits printed: the radius's St_L within the rounding of the radius (Epstein-like
+        # St roughly proportional to r at these sizes, so a few per cent)
+        assert stokes_number_of_radius(r, region) == pytest.approx(st, rel=0.06)
