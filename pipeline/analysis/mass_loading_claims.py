@@ -157,7 +157,7 @@ def _fig9_case(reader: RunReader, above: xr.DataArray, facts: dict[str, object])
         text += f"; {fmt(100 * at, 2)} % at the peak level N = {N_peak}"
         deeper = [v for n, v in finite if n > N_peak]
         if deeper:
-            text += f" (deeper levels, beyond the peak: up to {fmt(100 * max(deeper), 2)} %)"
+            text += f" (deeper levels, beyond the peak: up to {fmt(100 * max(deeper), 3)} %)"
     return text
 
 
