@@ -52,6 +52,7 @@ def _figure_selectors(args: argparse.Namespace) -> dict[str, Any]:
     selectors["region"] = args.region
     selectors["frame"] = args.frame
     selectors["sizes"] = args.sizes
+    selectors["alpha_labels"] = True if args.alpha_labels else None
     return selectors
 
 
@@ -172,6 +173,12 @@ def add_plot_and_report_parsers(sub: Subcommands) -> None:
         choices=("St_L", "radius"),
         help="peaks: symbol size by St_L where several share a panel (default) or by the "
         "particle radius, as HC20 Figs. 3-8 (cascade paper)",
+    )
+    pl.add_argument(
+        "--alpha-labels",
+        action="store_true",
+        help="peaks: print each symbol's alpha above it (HC20 Figs. 4, 5, 7, 8; the default "
+        "for --panels threshold)",
     )
     add_catalog_option(pl)
     pl.set_defaults(func=cmd_plot)

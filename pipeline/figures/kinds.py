@@ -397,6 +397,7 @@ def _peaks(reader: RunReader, selectors: Mapping[str, Any]) -> Drawn:
     fig = peak_scatter_figure(
         peaks, panels=panels, band=band, title=title,
         frame="paper" if frame == "paper" else "data", sizes=sizes,
+        annotate_alpha=True if selectors.get("alpha_labels") else None,
     )  # fmt: skip
     return Drawn(fig, "peaks", chosen, notes)
 

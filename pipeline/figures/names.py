@@ -30,12 +30,13 @@ OPTIONS = {
     "region": "--region",
     "frame": "--frame",
     "sizes": "--sizes",
+    "alpha_labels": "--alpha-labels",
 }
 _COMBINATION = ("St_L", "alpha", "F_rho", "A_ratio", "F_beta", "threshold")
 SELECTORS: dict[str, tuple[str, ...]] = {
     "joint-pdf": (*_COMBINATION, "level"),
     "imf": _COMBINATION,
-    "peaks": (*_COMBINATION, "panels", "frame", "sizes"),
+    "peaks": (*_COMBINATION, "panels", "frame", "sizes", "alpha_labels"),
     "concentration": ("St_L", "alpha", "ell_km", "region"),
     "settling": ("alpha", "F_rho", "region"),
     "diameter": _COMBINATION,

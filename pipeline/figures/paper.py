@@ -132,13 +132,13 @@ def paper_figures() -> list[PaperFigure]:
             "fig-05a", "Fig. 5 (a-e)",
             "Inner nebula, nominal thresholds, one panel per St_L.",
             "Which St_L panels still hold symbols in the plausible band (C1: from 0.01 up).",
-            "inner", _paper_peaks(panels="St_L", threshold="nominal"),
+            "inner", _paper_peaks(alpha_labels=True, panels="St_L", threshold="nominal"),
         ),
         PaperFigure(
             "fig-05b", "Fig. 5 (f, g)",
             "Inner nebula, relaxed thresholds, one panel per St_L.",
             "The smallest St_L that forms moves down one step (C2: 0.005), with small bodies.",
-            "inner", _paper_peaks(panels="St_L", threshold="relaxed"),
+            "inner", _paper_peaks(alpha_labels=True, panels="St_L", threshold="relaxed"),
         ),
         PaperFigure(
             "fig-06", "Fig. 6",
@@ -150,20 +150,21 @@ def paper_figures() -> list[PaperFigure]:
             "fig-07a", "Fig. 7 (nominal)",
             "Outer nebula, nominal thresholds, one panel per St_L.",
             "Formation at plausible rates down to St_L = 0.005 (C7).",
-            "outer", _paper_peaks(panels="St_L", threshold="nominal"),
+            "outer", _paper_peaks(alpha_labels=True, panels="St_L", threshold="nominal"),
         ),
         PaperFigure(
             "fig-07b", "Fig. 7 (relaxed)",
             "Outer nebula, relaxed thresholds, one panel per St_L.",
             "The same smallest St_L as nominal (C7).",
-            "outer", _paper_peaks(panels="St_L", threshold="relaxed"),
+            "outer", _paper_peaks(alpha_labels=True, panels="St_L", threshold="relaxed"),
         ),
         PaperFigure(
             "fig-08", "Fig. 8",
             "Outer nebula with gas below the MMSN (F_rho = 0.3), relaxed thresholds, one panel "
             "per St_L.",
             "Formation only at large solids-to-gas ratios, from St_L = 0.01 (C10).",
-            "outer", _paper_peaks(panels="St_L", threshold="relaxed", F_rho=[0.3]),
+            "outer",
+            _paper_peaks(alpha_labels=True, panels="St_L", threshold="relaxed", F_rho=[0.3]),
         ),
         PaperFigure(
             "fig-09", "Fig. 9",

@@ -158,3 +158,27 @@ def test_fig10_panels_name_their_particle_radius():
         # two digits printed: the radius's St_L within the rounding of the radius (Epstein-like
         # St roughly proportional to r at these sizes, so a few per cent)
         assert stokes_number_of_radius(r, region) == pytest.approx(st, rel=0.06)
+
+
+def test_alpha_printed_above_each_symbol_of_st_l_panels(figure_runs):
+    """HC20 Figs. 5, 7, 8 print each symbol's alpha above it (cascade paper asks for it with
+    alpha_labels): one label per symbol inside the frame, reading that symbol's alpha."""
+    from pipeline.figures import make_figure
+    from pipeline.figures.peaks import GID_ALPHA_LABEL, peak_points
+    from pipeline.store.reader import open_reader
+
+    reader = open_reader(figure_runs["exact"])
+    selectors = {"panels": "St_L", "threshold": "nominal"}
+    plain = make_figure("peaks", reader, selectors).figure
+    labelled = make_figure("peaks", reader, {**selectors, "alpha_labels": True}).figure
+
+    def labels(fig):
+        return [t for ax in fig.axes for t in ax.texts if t.get_gid() == GID_ALPHA_LABEL]
+
+    assert labels(plain) == []
+    texts = labels(labelled)
+    pts = peak_points(reader.peaks(threshold="nominal"))
+    assert len(texts) == pts["D_peak_km"].size > 0  # (the data frame holds every symbol)
+    want = sorted(f"{a:.0e}".replace("e-0", "e-") for a in pts["alpha"])
+    assert sorted(t.get_text() for t in texts) == want
+    assert all(t.get_position()[1] > 0 for t in texts)  # placed above (a positive offset)
