@@ -33,7 +33,7 @@ from pipeline.figures.names import (
     OPTIONS,
     SELECTORS,
 )
-from pipeline.figures.peaks import FRAMES, PANEL_DIMS, peak_scatter_figure
+from pipeline.figures.peaks import FRAMES, PANEL_DIMS, SIZE_ENCODINGS, peak_scatter_figure
 from pipeline.figures.settling import settling_figure
 from pipeline.model import nebula
 from pipeline.model.constants import KM, RHO_PARTICLE
@@ -368,6 +368,9 @@ def _peaks(reader: RunReader, selectors: Mapping[str, Any]) -> Drawn:
     frame = str(_single(selectors.get("frame", "data")))
     if frame not in FRAMES:
         raise SelectionError(f"--frame {frame}: choose one of {', '.join(FRAMES)}")
+    sizes = str(_single(selectors.get("sizes", "St_L")))
+    if sizes not in SIZE_ENCODINGS:
+        raise SelectionError(f"--sizes {sizes}: choose one of {', '.join(SIZE_ENCODINGS)}")
     if "panels" not in selectors:
         chosen["panels"] = panels
     given = _matched(reader, selectors)
@@ -395,8 +398,10 @@ def _peaks(reader: RunReader, selectors: Mapping[str, Any]) -> Drawn:
     title = f"{reader.name}: IMF peaks" + (f" ({fixed})" if fixed else "")
     band = reader.model_parameters.rate_band
     fig = peak_scatter_figure(
-        peaks, panels=panels, band=band, title=title, frame="paper" if frame == "paper" else "data"
-    )
+        peaks, panels=panels, band=band, title=title,
+        frame="paper" if frame == "paper" else "data", sizes=sizes,
+        annotate_alpha=True if selectors.get("alpha_labels") else None,
+    )  # fmt: skip
     return Drawn(fig, "peaks", chosen, notes)
 
 

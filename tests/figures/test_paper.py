@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import base64
+import html
 import io
 import re
 import textwrap
@@ -12,6 +13,7 @@ import pytest
 from matplotlib import image as mpimg
 
 from pipeline.analysis.claims import Runs
+from pipeline.analysis.verdict_rules import RULES
 from pipeline.cli import main
 from pipeline.figures.paper import paper_figures, write_paper
 from pipeline.store.reader import open_reader
@@ -95,10 +97,13 @@ def test_paper_reuses_catalog_runs_and_writes_every_figure_and_claim(paper_sweep
     assert all(u.startswith(("data:", "#")) for u in parsed.urls)  # self-contained
     # every claim, each with a verdict; the rule of each verdict is on the page
     rows = re.findall(r'<tr id="claim-(C\d+)">(.*?)</tr>', text, flags=re.S)
-    assert [r[0] for r in rows] == [f"C{i}" for i in range(1, 20)]
+    assert [r[0] for r in rows] == [f"C{i}" for i in range(1, 30)]
     for cid, row in rows:
         verdict = re.search(r'<td class="(reproduced|differs|not-comparable)">', row)
         assert verdict, cid
+        # the rule the verdict follows, printed in the row as docs/paper.md#rules states it
+        if verdict.group(1) != "not-comparable":
+            assert f'<td class="l rule">{html.escape(RULES[cid].text, quote=True)}</td>' in row
         if verdict.group(1) == "differs":
             assert "see below" in row, cid
     # provenance: each run's name and spec hash
@@ -106,6 +111,16 @@ def test_paper_reuses_catalog_runs_and_writes_every_figure_and_claim(paper_sweep
         reader = open_reader(name, root / "catalog")
         assert reader.provenance()["spec_hash"][:16] in text
     assert "Total time" in text
+    # the claims x choices matrix: every run-dependent claim under all 16 choice sets
+    matrix = text.split('<h2 id="choices">', 1)[1].split("<h2>", 1)[0]
+    assert "<table class='choices'>" in matrix
+    cells = re.findall(r"<tr><td class='l'>(C\d+)</td>(.*?)</tr>", matrix, flags=re.S)
+    assert [c for c, _ in cells] == [f"C{i}" for i in [*range(1, 16), *range(20, 27)]]
+    # Table 3 (b, c) entry by entry, HC20's beside the project's
+    table3 = text.split('<h2 id="table3">', 1)[1].split("<h2", 1)[0]
+    assert table3.count("<tr>") == 48 + 1
+    for cid, row in cells:
+        assert len(re.findall(r'<td class="[a-z-]+" title=', row)) == 16, cid
 
 
 def test_paper_without_the_outer_run_says_what_is_missing(figure_runs, tmp_path, monkeypatch):
@@ -116,8 +131,9 @@ def test_paper_without_the_outer_run_says_what_is_missing(figure_runs, tmp_path,
     subset = [pf for pf in paper_figures() if pf.key in keep]
     monkeypatch.setattr(paper, "paper_figures", lambda: subset)
     inner = open_reader(figure_runs["exact"])
-    path = write_paper(Runs(inner=inner), tmp_path)
+    path = write_paper(Runs(inner=inner), tmp_path, choices=False)
     text = path.read_text()
+    assert "Not computed: the page was written without it (--no-choices)" in text
     for key in ("fig-06", "fig-07a", "fig-07b", "fig-08"):
         assert f'id="{key}"' in text and not (tmp_path / f"{key}.png").exists()
     assert text.count("the outer sweep is missing") == 4
