@@ -1,7 +1,7 @@
 """Compare two runs over their common coordinates: ``cascade compare RUN_A RUN_B``.
 
-:func:`compare_runs` reads both runs' ``imf`` groups through the store's reader
-(:func:`pipeline.store.reader.open_results`) and returns a typed :class:`Comparison`; the verdicts
+:func:`compare_runs` reads both runs' ``imf`` groups through the one door into a run
+(:class:`pipeline.store.reader.RunReader`) and returns a typed :class:`Comparison`; the verdicts
 are pure functions of the arrays (:func:`combination_verdicts`, :func:`row_verdict`,
 :func:`worst_verdict`); :mod:`pipeline.analysis.comparison` holds the result's types,
 :mod:`pipeline.analysis.compare_text` renders the human table and :meth:`Comparison.as_dict`
@@ -52,6 +52,7 @@ from pipeline.analysis.compared_runs import (
     common_coordinates,
     jsonable,
     load_run,
+    open_compared,
     read_spec,
 )
 from pipeline.analysis.comparison import (  # re-exported: the result's types and its error
@@ -145,13 +146,19 @@ def compare_runs(
         raise CompareError(f"--z-max must be > 0, got {z_max}")
     if not tolerance_dex >= 0:
         raise CompareError(f"--tolerance-dex must be >= 0, got {tolerance_dex}")
-    specs = [read_spec(Path(p)) for p in (store_a, store_b)]
-    check_same_physics(specs[0], specs[1], Path(store_a), Path(store_b))
-    common = common_coordinates(Path(store_a), Path(store_b))
-    runs = [
-        load_run(label, Path(p), spec, common)
-        for label, p, spec in zip(("A", "B"), (store_a, store_b), specs, strict=True)
-    ]
+    readers = [open_compared(Path(store_a))]
+    try:
+        readers.append(open_compared(Path(store_b)))
+        specs = [read_spec(r) for r in readers]
+        check_same_physics(specs[0], specs[1], Path(store_a), Path(store_b))
+        common = common_coordinates(readers[0], readers[1])
+        runs = [
+            load_run(label, reader, spec, common)
+            for label, reader, spec in zip(("A", "B"), readers, specs, strict=True)
+        ]
+    finally:
+        for reader in readers:
+            reader.close()
     a, b = runs
     rows = []
     verdict_by_st: dict[str, str] = {}

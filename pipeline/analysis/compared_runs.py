@@ -1,6 +1,7 @@
 """Reading the two runs of ``cascade compare`` (:func:`pipeline.analysis.compare.compare_runs`):
 their specs (the same physics, or refused), their common coordinates and the compared variables
-over them, through the store's reader (:func:`pipeline.store.reader.open_results`).
+over them, through the one door into a run (:class:`pipeline.store.reader.RunReader`, which
+checks each run before anything in it is read).
 
 A run with more levels than the other has its IMF peaks taken again over the common levels with
 the model's :func:`pipeline.model.imf.imf_peak`; what is left here is bookkeeping (the diameter
@@ -19,8 +20,8 @@ import numpy as np
 from pipeline.analysis.comparison import CompareError
 from pipeline.model.forming import is_forming
 from pipeline.model.imf import imf_peak
-from pipeline.store import imf_attrs, run_store
-from pipeline.store.reader import open_results
+from pipeline.store import imf_attrs
+from pipeline.store.reader import RunReader, RunReadError
 from pipeline.store.vocabulary import (
     COMBINATION_DIMS,
     COMPLETE_ATTR,
@@ -64,15 +65,22 @@ class ComparedRun:
     repeaked: bool  # peaks recomputed over the common levels (the run has more levels)
 
 
-def read_spec(store: Path) -> dict[str, Any]:
+def open_compared(store: Path) -> RunReader:
+    """The reader of one compared run (checked as :func:`pipeline.open_run` checks it; a run
+    still being evaluated is compared over its completed ``St_L``)."""
     try:
-        attrs = run_store.read_attrs(store)
-    except run_store.RunStoreError as err:
+        return RunReader(store)
+    except RunReadError as err:
         raise CompareError(str(err)) from None
+
+
+def read_spec(reader: RunReader) -> dict[str, Any]:
     try:
-        return stored_spec(attrs)
+        return stored_spec(reader.attrs)
     except (KeyError, tomllib.TOMLDecodeError) as err:
-        raise CompareError(f"{store}: the run's spec attribute is unreadable: {err}") from None
+        raise CompareError(
+            f"{reader.store}: the run's spec attribute is unreadable: {err}"
+        ) from None
 
 
 def check_same_physics(a: dict[str, Any], b: dict[str, Any], path_a: Path, path_b: Path) -> None:
@@ -111,17 +119,11 @@ def check_same_physics(a: dict[str, Any], b: dict[str, Any], path_a: Path, path_
     walk(a, b, "")
 
 
-def open_imf(store: Path) -> xr.Dataset:
-    try:
-        return open_results(store)
-    except (OSError, KeyError, ValueError) as err:
-        raise CompareError(f"{store}: no readable imf group ({err})") from None
-
-
-def common_coordinates(store_a: Path, store_b: Path) -> dict[str, np.ndarray]:
+def common_coordinates(run_a: RunReader, run_b: RunReader) -> dict[str, np.ndarray]:
     """Values present in both runs along every results dimension, in run A's order; only St_L
     whose evaluation is complete in both."""
-    ds = [open_imf(store_a), open_imf(store_b)]
+    store_a, store_b = run_a.store, run_b.store
+    ds = [run_a.results(), run_b.results()]
     out: dict[str, np.ndarray] = {}
     for dim in (ST_L_DIM, LEVEL_DIM, *COMBINATION_DIMS):
         va, vb = (np.asarray(d[dim].values) for d in ds)
@@ -143,9 +145,10 @@ def common_coordinates(store_a: Path, store_b: Path) -> dict[str, np.ndarray]:
 
 
 def load_run(
-    label: str, store: Path, spec: dict[str, Any], common: dict[str, np.ndarray]
+    label: str, reader: RunReader, spec: dict[str, Any], common: dict[str, np.ndarray]
 ) -> ComparedRun:
-    ds = open_imf(store)
+    store = reader.store
+    ds = reader.results()
     sub = ds.sel({d: common[d] for d in (ST_L_DIM, *COMBINATION_DIMS)})
     has_samples = "D_peak_km_stderr" in ds
     names = list(COMPARED_VARIABLES)

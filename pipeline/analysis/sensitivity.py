@@ -25,6 +25,7 @@ from pipeline.model.parameters import (
     ModelParameters,
 )
 from pipeline.store import catalog, run_store, vocabulary
+from pipeline.store.reader import RunReader, RunReadError
 
 if TYPE_CHECKING:
     import os
@@ -88,31 +89,24 @@ def differing_keys(canonical_specs: Sequence[str]) -> list[str]:
 
 @dataclass(frozen=True)
 class _Run:
-    store: Path
+    reader: RunReader
     name: str
     spec: str  # canonical TOML
     model: ModelParameters
 
 
-def _read_run(store: Path) -> _Run:
-    from pipeline.store import integrity
-
-    attrs = run_store.read_attrs(store)
-    # the model parameters come from the stored spec: only while it is bound to the run's hash
-    # and its identity attributes to their checksums
-    damage = integrity.verify_provenance(store, attrs)
-    if damage:
-        raise integrity.DamagedRunError(
-            f"{store}: damaged: {'; '.join(d.describe() for d in damage)}; refusing to read "
-            "its model parameters. `cascade run` of its spec rewrites them"
-        )
+def _read_run(reader: RunReader) -> _Run:
+    """The run's name, canonical spec and model parameters, from the stored spec (the reader
+    checked it is bound to the run's hash and its identity attributes to their checksums)."""
     try:
-        spec = vocabulary.stored_spec_text(attrs)
-        doc = vocabulary.stored_spec(attrs)
+        spec = vocabulary.stored_spec_text(reader.attrs)
+        doc = vocabulary.stored_spec(reader.attrs)
         model = ModelParameters.from_mapping(doc.get("model", {}))
-        return _Run(store, str(doc["name"]), spec, model)
+        return _Run(reader, str(doc["name"]), spec, model)
     except (KeyError, ValueError, TypeError) as err:
-        raise run_store.RunStoreError(f"{store}: cannot read the stored spec: {err}") from None
+        raise run_store.RunStoreError(
+            f"{reader.store}: cannot read the stored spec: {err}"
+        ) from None
 
 
 def open_runs(
@@ -131,23 +125,52 @@ def open_runs(
     The arrays stay dask-backed (nothing is loaded). The result's attributes name the parameter
     (``sensitivity_parameter``) and the runs (``runs``); attributes that differ between the runs
     (the run's ``model_<key>``) are dropped. Raises :class:`RunsDifferError` naming the keys
-    when the runs differ otherwise, ``ValueError`` for bad arguments.
+    when the runs differ otherwise, ``ValueError`` for bad arguments; a damaged run raises
+    :class:`~pipeline.store.integrity.DamagedRunError` (each run is checked as
+    :func:`pipeline.open_run` checks it).
     """
-    import numpy as np
-    import xarray as xr
-
     if group not in GROUPS:
         raise ValueError(f"group must be one of {', '.join(map(repr, GROUPS))}, got {group!r}")
     if isinstance(runs, str | bytes) or len(runs) < 2:
         raise ValueError("open_runs needs a sequence of at least two runs")
     stores = [catalog.resolve_store(str(r), catalog_dir) for r in runs]
     read: list[_Run] = []
-    for store in stores:
-        run = _read_run(store)
-        status = run_store.read_attrs(store).get(vocabulary.STATUS_ATTR)
-        if status != "complete":
-            raise RunsDifferError(f"run {run.name!r} ({store}) is not complete (status {status!r})")
-        read.append(run)
+    try:
+        for store in stores:
+            read.append(_open(store))
+        return _stack(read, dim, group)
+    except BaseException:
+        for run in read:
+            run.reader.close()
+        raise
+
+
+def _open(store: Path) -> _Run:
+    """One run through the one door (its records and ``imf`` regions checked), complete."""
+    try:
+        reader = RunReader(store)
+    except RunReadError as err:
+        raise run_store.RunStoreError(str(err)) from None
+    try:
+        run = _read_run(reader)
+        if reader.status != "complete":
+            raise RunsDifferError(
+                f"run {run.name!r} ({store}) is not complete (status {reader.status!r})"
+            )
+    except BaseException:
+        reader.close()
+        raise
+    return run
+
+
+def _stack(read: list[_Run], dim: str | None, group: str) -> xr.Dataset:
+    """:func:`open_runs` once every run is open and complete; the readers (and the stores'
+    shared locks) are held until the stacked dataset is closed or collected."""
+    import weakref
+
+    import numpy as np
+    import xarray as xr
+
     names = [r.name for r in read]
     if len(set(names)) != len(names):
         raise RunsDifferError(f"the same run is given twice: {', '.join(names)}")
@@ -171,7 +194,7 @@ def open_runs(
         )
     values = [getattr(r.model, key) for r in read]
     order = sorted(range(len(read)), key=lambda k: values[k])
-    datasets = [xr.open_zarr(str(stores[k]), group=group, chunks={}) for k in order]
+    datasets = [read[k].reader.group_dataset(group) for k in order]
     if dim in datasets[0].variables or dim in datasets[0].dims:
         raise ValueError(f"dim {dim!r} is already a name in the {group!r} group; choose another")
     units, long_name = PARAMETER_DOCS[key]
@@ -188,4 +211,12 @@ def open_runs(
     stacked[dim].attrs.update(coord.attrs)
     stacked.attrs["sensitivity_parameter"] = key
     stacked.attrs["runs"] = [names[k] for k in order]
+    readers = [r.reader for r in read]
+
+    def close() -> None:
+        for reader in readers:
+            reader.close()
+
+    weakref.finalize(stacked, close)
+    stacked.set_close(close)
     return stacked

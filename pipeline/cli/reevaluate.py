@@ -34,7 +34,7 @@ def cmd_reevaluate(args: argparse.Namespace) -> int:
     (:func:`pipeline.sweep.reuse.reevaluate_store`), then the run summary's forming lines."""
     from pipeline.store import catalog, run_store
     from pipeline.store.lock import StoreLockedError
-    from pipeline.store.results import summarize
+    from pipeline.store.reader import RunReader
     from pipeline.sweep.reuse import reevaluate_store
     from pipeline.sweep.spec import SpecError
 
@@ -56,6 +56,8 @@ def cmd_reevaluate(args: argparse.Namespace) -> int:
         return 0
     if done.error_bars_unknown:
         print("  Monte-Carlo error bars stored as unknown: the run's shard files are gone")
-    for line in forming_summary_lines(summarize(store)):
+    with RunReader(store) as reevaluated:  # the one door: the new results checked, then read
+        summary = reevaluated.summary()
+    for line in forming_summary_lines(summary):
         print(line)
     return 0

@@ -84,7 +84,7 @@ def _run(args: argparse.Namespace, spec: SweepSpec, store_dir: Path, loading: He
     import signal
 
     from pipeline.store.catalog import CatalogError
-    from pipeline.store.results import summarize
+    from pipeline.store.reader import RunReader
     from pipeline.store.run_store import RunStoreError
     from pipeline.sweep.cluster import ClusterError, SchedulerUnreachableError
     from pipeline.sweep.runner import run_sweep
@@ -131,7 +131,9 @@ def _run(args: argparse.Namespace, spec: SweepSpec, store_dir: Path, loading: He
     finally:
         printer.close()
         signal.signal(signal.SIGTERM, previous)
-    s = summarize(report.store)
+    # the run's own store, checked as it was written and left complete: its summary only
+    with RunReader(report.store, verify=False) as finished:
+        s = finished.summary()
     print(f"run {spec.name!r} complete in {report.wall_s:.1f}s (spec hash {spec.spec_hash[:12]})")
     if report.shards_total:
         print(

@@ -1,5 +1,5 @@
 """The run summary's text, printed by ``cascade run`` and ``cascade reevaluate``: the lines on
-what forms and on the Monte-Carlo error bars, from :func:`pipeline.store.results.summarize`
+what forms and on the Monte-Carlo error bars, from :meth:`pipeline.store.reader.RunReader.summary`
 (which computes every number; these functions only word them)."""
 
 from __future__ import annotations
@@ -8,8 +8,8 @@ from typing import Any
 
 
 def forming_summary_lines(s: dict[str, Any]) -> list[str]:
-    """The run summary's lines on what forms (:func:`pipeline.store.results.summarize`; "forming"
-    is a rate in the plausible band, docs/thresholds.md#forming)."""
+    """The run summary's lines on what forms (:meth:`pipeline.store.reader.RunReader.summary`;
+    "forming" is a rate in the plausible band, docs/thresholds.md#forming)."""
     lo, hi = s["rate_band"]
     lines = [
         f"  combinations evaluated: {s['combinations_evaluated']} of {s['combinations_total']}"

@@ -504,34 +504,46 @@ def open_run(
     run`` of that store are refused, naming this process; while a run is writing the store, it
     is opened without the lock (as a run in progress, ``allow_incomplete=True``).
     """
-    from pipeline.store import imf_swap, lock, run_store
+    from pipeline.store import imf_attrs
+    from pipeline.store.reader import RunReader, RunReadError
 
     store = resolve_store(name_or_path, catalog_dir)
     if not _is_store(store):
         raise CatalogError(
             f"{store}: the run's store does not exist (registered as {name_or_path!r})"
         )
-    try:  # a re-evaluation killed while it swapped the results in is finished first
-        imf_swap.recover_if_interrupted(store)
-    except run_store.RunStoreError as err:
+    try:  # the one door into a run: the recovery, the lock, the checks and the opening
+        reader = RunReader(store, verify=verify)
+    except RunReadError as err:
         raise CatalogError(str(err)) from None
-    shared = lock.acquire_shared(store)
     try:
-        tree = _open_tree(store, allow_incomplete, verify)
+        missing = missing_parts(store)
+        if missing:
+            message = f"{store}: run is incomplete ({'; '.join(missing)})"
+            if not allow_incomplete:
+                raise IncompleteRunError(message + "; pass allow_incomplete=True to open it anyway")
+            warnings.warn(message, RuntimeWarning, stacklevel=3)
+        if reader.evaluation_outdated:
+            # results of another evaluation version (docs/thresholds.md#versions): said
+            warnings.warn(
+                imf_attrs.outdated_message(store, reader.evaluation_version),
+                RuntimeWarning,
+                stacklevel=3,
+            )
+        tree = reader.datatree()
     except BaseException:
-        if shared is not None:
-            shared.release()
+        reader.close()
         raise
-    if shared is not None:
-        hold_while_alive(tree, shared)
+    hold_while_alive(tree, reader)
     return tree
 
 
-def hold_while_alive(tree: xr.DataTree, held: Any) -> None:
-    """Release ``held`` (a lock with ``release()``) when ``tree`` is closed or collected."""
+def hold_while_alive(tree: xr.DataTree, reader: Any) -> None:
+    """Keep ``reader`` (and the store's shared lock it holds) until ``tree`` is closed or
+    collected; then close it."""
     import weakref
 
-    weakref.finalize(tree, held.release)
+    weakref.finalize(tree, reader.close)
     # (the closer open_datatree set, if any, still runs first; DataTree has no public getter)
     previous = getattr(tree, "_close", None)
 
@@ -540,54 +552,9 @@ def hold_while_alive(tree: xr.DataTree, held: Any) -> None:
             if previous is not None:
                 previous()
         finally:
-            held.release()
+            reader.close()
 
     tree.set_close(close)
-
-
-def _open_tree(store: Path, allow_incomplete: bool, verify: bool) -> xr.DataTree:
-    """:func:`open_run` once ``store`` is known to exist and its shared lock is taken."""
-    import xarray as xr
-
-    from pipeline.store import cube, imf_attrs, integrity
-
-    if verify:  # first: the checks below read the metadata and coordinates it covers
-        integrity.raise_if_records_damaged(store)
-    missing = missing_parts(store)
-    if missing:
-        message = f"{store}: run is incomplete ({'; '.join(missing)})"
-        if not allow_incomplete:
-            raise IncompleteRunError(message + "; pass allow_incomplete=True to open it anyway")
-        warnings.warn(message, RuntimeWarning, stacklevel=4)
-    if verify:
-        integrity.raise_if_imf_damaged(store)
-    evaluated = imf_attrs.store_evaluation_version(store)
-    if evaluated is not None and evaluated != imf_attrs.EVALUATION_VERSION:
-        # results of another evaluation version (docs/thresholds.md#versions): said, not hidden
-        warnings.warn(imf_attrs.outdated_message(store, evaluated), RuntimeWarning, stacklevel=4)
-    # Consolidated metadata is rewritten whenever the client records progress; a reader of an
-    # unfinished run still reads the live metadata, never a stale copy.
-    # (without verify, a complete run whose consolidated copy is gone is read from every
-    # array's own metadata, rather than failing in zarr)
-    consolidated = not missing and _has_consolidated(store)
-    tree = xr.open_datatree(
-        str(store), engine="zarr", chunks=cube.DASK_CHUNKS, consolidated=consolidated
-    )
-    ds = tree["cascade"].to_dataset()
-    if "probability" not in ds.data_vars:
-        tree["cascade"] = xr.DataTree(ds.assign(probability=cube.probability(ds)))
-    return tree
-
-
-def _has_consolidated(store: Path) -> bool:
-    """Whether the root ``zarr.json`` holds consolidated metadata."""
-    import json
-
-    try:
-        root = json.loads((Path(store) / "zarr.json").read_text())
-    except (OSError, ValueError, UnicodeDecodeError):
-        return False
-    return isinstance(root, dict) and root.get("consolidated_metadata") is not None
 
 
 # ---------------------------------------------------------------- statuses as they are now

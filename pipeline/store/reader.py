@@ -34,7 +34,7 @@ from pipeline.model import nebula
 from pipeline.model.combinations import region_of_attrs
 from pipeline.model.grid import BinGrid
 from pipeline.model.parameters import ModelParameters
-from pipeline.store import catalog, cube, imf_attrs, imf_swap, zarr_io
+from pipeline.store import catalog, cube, imf_attrs, imf_swap, integrity, zarr_io
 from pipeline.store import lock as store_lock
 from pipeline.store.combination import Combination as Combination
 from pipeline.store.combination import nearest_label as nearest_label
@@ -86,11 +86,14 @@ def open_reader(
     catalog_dir: str | os.PathLike[str] | None = None,
     *,
     require_complete: bool = True,
+    verify: bool = True,
 ) -> RunReader:
     """Open a run by store path or catalog name.
 
     Raises :class:`RunReadError` (one line naming the run) when there is no such run, when the
-    path is not a run's store, or — with ``require_complete`` — when the run has not finished.
+    path is not a run's store, or — with ``require_complete`` — when the run has not finished;
+    :class:`~pipeline.store.integrity.DamagedRunError` (one line naming what differs) when
+    ``verify`` and its checks find damage (:class:`RunReader`).
     """
     text = str(name_or_path)
     path = Path(text)
@@ -114,7 +117,7 @@ def open_reader(
             raise RunReadError(_no_such_run(text, catalog_dir)) from None
         if not (store / "zarr.json").exists():
             raise RunReadError(f"{text}: the catalog points at {store}, which does not exist")
-    reader = RunReader(store)
+    reader = RunReader(store, verify=verify)
     if require_complete:
         reader.require_complete()
     return reader
@@ -131,20 +134,35 @@ def _no_such_run(text: str, catalog_dir: str | os.PathLike[str] | None) -> str:
 
 
 class RunReader:
-    """Lazy, read-only access to one run's store.
+    """Lazy, read-only access to one run's store: the one door into a run.
+
+    Every reader of a run (``open_run``, ``open_runs``, the summaries, ``cascade compare``,
+    ``plot``, ``report``, ``explore``, ``paper``) opens it through this class, which opens the
+    store once and, with ``verify`` (the default), checks it before anything in it is read
+    (docs/integrity-checks.md): the records check (provenance, every array's metadata, the
+    consolidated copy, the coordinates, the completion record) first, then every completed
+    region of the ``imf`` group against its checksum. A damaged run raises
+    :class:`~pipeline.store.integrity.DamagedRunError`, one line naming what differs, and no
+    value is read. The cube is read lazily and checked by ``cascade verify``.
 
     Opening reads metadata only; each method reads just the chunks it needs. The ``imf`` group's
-    summaries are small (one value per combination) and are loaded on first use.
+    summaries are small (one value per combination) and are loaded on first use. Every
+    evaluation version is read: facts an older version did not store are derived
+    (:func:`pipeline.store.imf_attrs.stored_forming_facts`).
 
     The store's lock is held shared (:func:`pipeline.store.lock.acquire_shared`) from opening
     until :meth:`close` (or the end of a ``with`` block, or garbage collection): the store is
     not removed or rewritten while it is read (none is taken while a run is writing it).
     """
 
-    def __init__(self, store: str | os.PathLike[str]) -> None:
+    def __init__(self, store: str | os.PathLike[str], *, verify: bool = True) -> None:
         import weakref
 
+        # The one place a run's location is taken (a path today): everything below opens it
+        # through self.store.
         self.store = Path(store)
+        if not (self.store / "zarr.json").exists():
+            raise RunReadError(f"{self.store}: not a zarr store (no zarr.json)")
         try:  # a re-evaluation killed while it swapped the results in is finished first
             imf_swap.recover_if_interrupted(self.store)
         except RunStoreError as err:
@@ -154,6 +172,8 @@ class RunReader:
             weakref.finalize(self, self._lock.release)
         try:
             self.attrs: dict[str, Any] = _root_attrs(self.store)
+            if verify:  # first: what is opened below reads the metadata this check covers
+                integrity.raise_if_records_damaged(self.store)
             # chunks=None: lazily indexed backend arrays; a .sel(...).values reads only the
             # chunks that the selection touches (one (St_L, N) plane is one chunk or a few).
             # Consolidated metadata is not used: a run still in progress has none (or a stale
@@ -161,7 +181,11 @@ class RunReader:
             self._cascade = xr.open_zarr(
                 str(self.store), group=CASCADE_GROUP, chunks=None, consolidated=False
             )
-            self._imf = open_results(self.store)
+            self._imf = xr.open_zarr(
+                str(self.store), group=IMF_GROUP, chunks=None, consolidated=False
+            )
+            if verify:
+                integrity.raise_if_imf_damaged(self.store)
         except BaseException:
             self.close()
             raise
@@ -478,6 +502,38 @@ class RunReader:
         ds.attrs = {"phi_limit": self.phi_limit, "region": self.region.name}
         return ds
 
+    def summary(self) -> dict[str, Any]:
+        """The run summary's numbers: the three facts' counts, the mass budget, the smallest
+        forming ``St_L`` per threshold variant, the peak diameters and, for a Monte-Carlo run
+        with error bars, their precision (:func:`pipeline.store.run_summary.summary_of`)."""
+        from pipeline.store.run_summary import summary_of
+
+        return summary_of(self._imf)
+
+    def group_dataset(self, group: str) -> xr.Dataset:
+        """The whole group ``group`` (``"imf"`` or ``"cascade"``) as dask-backed arrays, one dask
+        chunk per stored chunk, nothing loaded (what :func:`pipeline.open_runs` stacks)."""
+        if group not in (IMF_GROUP, CASCADE_GROUP):
+            raise RunReadError(f"no group {group!r} in a run (groups: imf, cascade)")
+        return xr.open_zarr(str(self.store), group=group, chunks={}, consolidated=False)
+
+    def datatree(self) -> xr.DataTree:
+        """The whole store as an ``xarray.DataTree`` of dask-backed arrays (what
+        :func:`pipeline.open_run` returns): the consolidated metadata of a complete run is
+        used; the ``cascade`` node always has ``probability`` (derived as ``counts /
+        n_samples`` for Monte-Carlo, docs/variables.md#probability)."""
+        # Consolidated metadata is rewritten whenever the client records progress; a reader of
+        # an unfinished run still reads the live metadata, never a stale copy. (Unverified, a
+        # complete run whose consolidated copy is gone is read from every array's metadata.)
+        consolidated = self.is_complete and _has_consolidated(self.store)
+        tree = xr.open_datatree(
+            str(self.store), engine="zarr", chunks=cube.DASK_CHUNKS, consolidated=consolidated
+        )
+        ds = tree[CASCADE_GROUP].to_dataset()
+        if "probability" not in ds.data_vars:
+            tree[CASCADE_GROUP] = xr.DataTree(ds.assign(probability=cube.probability(ds)))
+        return tree
+
     def forming_combinations(
         self,
         mdot_ratio: tuple[float, float] | None = None,
@@ -513,11 +569,13 @@ class RunReader:
         return combination_table(ds[["forms"]], ds["in_budget"])
 
 
-def open_results(store: str | os.PathLike[str]) -> xr.Dataset:
-    """A run's ``imf`` group, lazily: indexed backend arrays (``chunks=None``; a ``.sel`` reads
-    only the chunks it touches), without the consolidated metadata (a run in progress has none,
-    or a stale copy). Raises what xarray raises for a store without one."""
-    return xr.open_zarr(str(store), group=IMF_GROUP, chunks=None, consolidated=False)
+def _has_consolidated(store: Path) -> bool:
+    """Whether the root ``zarr.json`` holds consolidated metadata."""
+    try:
+        root = json.loads((Path(store) / "zarr.json").read_text())
+    except (OSError, ValueError, UnicodeDecodeError):
+        return False
+    return isinstance(root, dict) and root.get("consolidated_metadata") is not None
 
 
 def _root_attrs(store: Path) -> dict[str, Any]:
@@ -527,7 +585,13 @@ def _root_attrs(store: Path) -> dict[str, Any]:
     """
     if not (store / "zarr.json").exists():
         raise RunReadError(f"{store}: not a zarr store (no zarr.json)")
-    attrs = dict(zarr.open_group(str(store), mode="r", use_consolidated=False).attrs)
+    try:
+        attrs = dict(zarr.open_group(str(store), mode="r", use_consolidated=False).attrs)
+    except (ValueError, TypeError, KeyError) as err:  # truncated or invalid JSON, bad fields
+        raise integrity.DamagedRunError(
+            f"{store}: damaged: its root zarr.json cannot be read ({type(err).__name__}: "
+            f"{' '.join(str(err).split())[:200]})"
+        ) from None
     if SPEC_HASH_ATTR not in attrs:
         raise RunReadError(f"{store}: zarr store without a run's spec_hash attribute")
     return attrs
@@ -544,5 +608,4 @@ __all__ = [
     "RunReader",
     "nearest_label",
     "open_reader",
-    "open_results",
 ]

@@ -14,7 +14,8 @@ from pipeline.cli.summaries import error_bar_line as _error_bar_line
 from pipeline.model.evaluation import evaluate_stokes
 from pipeline.model.montecarlo import run_shard, sum_shards
 from pipeline.model.uncertainty import SampleGroup
-from pipeline.store.results import ERROR_VARIABLES, store_order, summarize
+from pipeline.store.reader import RunReader
+from pipeline.store.results import ERROR_VARIABLES, store_order
 from pipeline.sweep.plan import combination_grid, make_plan
 from pipeline.sweep.runner import run_sweep
 from pipeline.sweep.spec import parse_spec
@@ -118,12 +119,12 @@ def test_exact_runs_have_no_error_variables(runs) -> None:
     _, store = runs["exact"]
     ds = xr.open_zarr(store, group="imf")
     assert not set(ERROR_VARIABLES) & set(ds.variables)
-    assert "error_groups" not in summarize(store)
+    assert "error_groups" not in RunReader(store).summary()
 
 
 def test_run_summary_reports_the_error_bars(runs) -> None:
     _, store = runs["mc"]
-    s = summarize(store)
+    s = RunReader(store).summary()
     assert s["error_groups"] == 4
     ds = xr.open_zarr(store, group="imf")
     forms = ds.forms_planetesimals.values

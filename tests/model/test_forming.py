@@ -65,10 +65,10 @@ def test_run_summary_counts_what_forms(figure_runs) -> None:
 
     from pipeline.cli.summaries import forming_summary_lines as _forming_summary_lines
     from pipeline.model import nebula
-    from pipeline.store.results import summarize
+    from pipeline.store.reader import RunReader
 
     store = figure_runs["exact"]
-    s = summarize(store)
+    s = RunReader(store).summary()
     ds = xr.open_zarr(store, group="imf").load()
     ratio = ds["Mdot_ratio"]
     in_band = ds["has_admissible_peak"] & (ratio >= 1e-2) & (ratio <= 1e2)

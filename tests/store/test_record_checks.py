@@ -111,10 +111,12 @@ def test_a_spec_rewritten_to_another_specs_text_is_found_and_refused(store, caps
         assert status == 1, out
         assert "damaged: zarr.json attribute 'spec': the stored spec hashes to" in out
         assert other.spec_hash[:12] in out
-    with pytest.raises(integrity.DamagedRunError, match="attribute 'spec'"):
+    with pytest.raises(integrity.DamagedRunError, match="attribute 'spec'") as from_open_run:
         catalog.open_run(str(store))
-    with pytest.raises(integrity.DamagedRunError, match="refusing to read its model parameters"):
+    # open_runs enters through the same door: the same line
+    with pytest.raises(integrity.DamagedRunError) as from_open_runs:
         open_runs([str(store), str(store)])
+    assert str(from_open_runs.value) == str(from_open_run.value)
 
 
 def test_a_rewritten_spec_is_repaired_by_a_rerun(store, reference, dask_client) -> None:

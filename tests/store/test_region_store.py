@@ -12,7 +12,6 @@ import xarray as xr
 
 from pipeline.model import nebula
 from pipeline.store.reader import RunReader
-from pipeline.store.results import summarize
 from pipeline.sweep.runner import run_sweep
 from pipeline.sweep.spec import parse_spec
 from tests.golden import store_digest
@@ -76,7 +75,7 @@ def test_a_custom_region_and_law_are_recorded_and_read_back(tmp_path: Path, dask
     assert attrs["region_M_goal_earth"] == 5.0 and attrs["nebula_M_star_msun"] == 0.7
     # the goal rate is the region's: 5 M_earth over 2 Myr
     assert math.isclose(attrs["Mdot_goal_g_per_s"], 5 * 5.972e27 / (2e6 * 3.156e7), rel_tol=1e-12)
-    summary = summarize(store)
+    summary = RunReader(store).summary()
     mesh_ok = nebula.in_mass_budget(
         expected,
         xr.DataArray([1.0, 3.0, 10.0]).values[:, None],
