@@ -161,6 +161,8 @@ class RunReader:
         # The one place a run's location is taken (a path today): everything below opens it
         # through self.store.
         self.store = Path(store)
+        self._verify = verify
+        self._checked_planes: set[tuple[int, int]] = set()
         if not (self.store / "zarr.json").exists():
             raise RunReadError(f"{self.store}: not a zarr store (no zarr.json)")
         try:  # a re-evaluation killed while it swapped the results in is finished first
@@ -407,6 +409,7 @@ class RunReader:
         plane's chunks are read.
         """
         self._check_labels({ST_L_DIM: St_L, LEVEL_DIM: N})
+        self._raise_if_plane_damaged(St_L, int(N))
         where = {ST_L_DIM: St_L, LEVEL_DIM: int(N)}
         # One name whatever the method: stored (exact) or counts / n_samples (Monte-Carlo).
         plane = cube.probability(self._cascade.sel(where)).load().astype(np.float64, copy=False)
@@ -414,6 +417,25 @@ class RunReader:
         plane.name = "probability"
         plane.attrs = {"units": "1", "long_name": "probability per (log10 C, log10 S) bin"}
         return plane
+
+    def _raise_if_plane_damaged(self, St_L: float, N: int) -> None:
+        """With ``verify``: the plane's mass identity and checksum, once per plane, before its
+        values are read (a completed region's; docs/integrity-checks.md, the decoded check)."""
+        if not self._verify:
+            return
+        st_index = [float(v) for v in self._cascade[ST_L_DIM].values].index(float(St_L))
+        k = self.levels.index(int(N))
+        if (st_index, k) in self._checked_planes:
+            return
+        if float(St_L) in zarr_io.completed(self.store, CASCADE_GROUP):
+            damage = integrity.verify_cascade_region(self.store, st_index, [k])
+            if damage:
+                raise integrity.DamagedRunError(
+                    f"{self.store}: damaged: "
+                    + "; ".join(d.describe() for d in damage)
+                    + ". `cascade run` of its spec recomputes it (or open with verify=False)"
+                )
+        self._checked_planes.add((st_index, k))
 
     def probability_planes(
         self, St_L: float, levels: Sequence[int] | None = None

@@ -134,15 +134,31 @@ def reevaluate_store(
     say = progress or (lambda _msg: None)
     store = Path(store).resolve()
     t0 = time.perf_counter()
-    attrs = run_store.read_attrs(store)
-    spec = parse_spec(vocabulary.stored_spec_text(attrs))
-    if spec.spec_hash != attrs["spec_hash"]:
-        raise run_store.RunStoreError(
-            f"{store}: its recorded spec no longer gives its spec hash with this code "
-            f"({spec.spec_hash[:12]} vs {str(attrs['spec_hash'])[:12]}); refusing to re-evaluate"
-        )
-    plan = make_plan(spec)
+    run_store.read_attrs(store)  # a run's store (one line if not)
     with lock.acquire(store):
+        # what the re-evaluation reads is checked first, as every reader of a run checks it
+        # (docs/integrity-checks.md): the records (the spec among them), then the cube as a
+        # resume checks it (its stored bytes, decoded where they differ); the imf results it
+        # replaces are not read
+        integrity.raise_if_records_damaged(store)
+        attrs = run_store.read_attrs(store)
+        spec = parse_spec(vocabulary.stored_spec_text(attrs))
+        if spec.spec_hash != attrs["spec_hash"]:
+            raise run_store.RunStoreError(
+                f"{store}: its recorded spec no longer gives its spec hash with this code "
+                f"({spec.spec_hash[:12]} vs {str(attrs['spec_hash'])[:12]}); refusing to "
+                "re-evaluate"
+            )
+        plan = make_plan(spec)
+        cube_damage = [
+            d for d in integrity.verify_run(store, quick=True).damage if d.group == cube.GROUP
+        ]
+        if cube_damage:
+            raise integrity.DamagedRunError(
+                f"{store}: damaged: "
+                + "; ".join(d.describe() for d in cube_damage)
+                + ". `cascade run` of its spec recomputes it; refusing to re-evaluate"
+            )
         before = imf_attrs.store_evaluation_version(store)
         done = sorted(zarr_io.completed(store, cube.GROUP))
         pending = tuple(sorted(set(plan.St_L) - set(done)))

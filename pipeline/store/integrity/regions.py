@@ -146,8 +146,11 @@ def read_per_level_arrays(store: Path, st_index: int, method: str) -> PerLevelAr
     return PerLevelArrays(empty, empty, empty, off, True, [off])
 
 
-def verify_cascade_region(store: Path, st_index: int) -> list[Damage]:
-    """Mass identity and checksum of every plane of one ``St_L`` of the cube."""
+def verify_cascade_region(
+    store: Path, st_index: int, positions: Sequence[int] | None = None
+) -> list[Damage]:
+    """Mass identity and checksum of every plane of one ``St_L`` of the cube (of the planes at
+    the level positions ``positions`` only, when given: what a reader is about to read)."""
     store = Path(store)
     St_L = float(np.asarray(_read(store, "cascade/St_L")[st_index]))
     levels = np.asarray(_read(store, "cascade/N")[:])
@@ -172,7 +175,7 @@ def verify_cascade_region(store: Path, st_index: int) -> list[Damage]:
     except Exception as err:  # an undecodable per-St_L array: the whole region is damaged
         damage(None, f"cannot read the region's per-level arrays ({type(err).__name__}: {err})")
         return out
-    for k in range(levels.size):
+    for k in range(levels.size) if positions is None else positions:
         try:
             plane = np.asarray(data[st_index, k])
         except Exception as err:
