@@ -51,7 +51,8 @@ def summarise(ds, dim: str) -> list[dict]:
     base = None
     for value in ds[dim].values:
         d = ds.sel({dim: value})
-        forms = np.asarray(d["forms_planetesimals"].values, dtype=bool)
+        # (the stores this reads are this code's: forms_planetesimals is has_admissible_peak)
+        forms = np.asarray(d["has_admissible_peak"].values, dtype=bool)
         evaluated = np.asarray(d["in_budget"].values, dtype=bool)
         D = np.asarray(d["D_peak_km"].values)
         ratio = np.asarray(d["Mdot_ratio"].values)

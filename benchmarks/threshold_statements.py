@@ -86,9 +86,10 @@ def check_against_store(ds: xr.Dataset, rule: str, got: dict[str, xr.DataArray])
     """True when the store holds this rule's own evaluation and it agrees (raises otherwise);
     False when there is nothing to check against."""
     params = imf_attrs.model_parameters_of(dict(ds.attrs))
-    if "rate_in_band" not in ds or params.peak_rule != rule:
+    stored_name = "forming" if "forming" in ds else "rate_in_band"  # (evaluation version 2)
+    if stored_name not in ds or params.peak_rule != rule:
         return False
-    stored = ds["rate_in_band"].transpose(*got["forming"].dims).values.astype(bool)
+    stored = ds[stored_name].transpose(*got["forming"].dims).values.astype(bool)
     if not np.array_equal(stored, got["forming"].values):
         raise AssertionError(f"{rule}: forming differs from the store's own evaluation")
     ratio = ds["Mdot_ratio"].transpose(*got["forming"].dims).values
@@ -118,7 +119,7 @@ def summarize_store(path: Path) -> dict[str, Any]:
             "D_km",
             "in_budget",
             "Mdot_ratio",
-            *(["rate_in_band"] if "rate_in_band" in ds else []),
+            *[name for name in ("forming", "rate_in_band") if name in ds],
         ]
     ].load()
     params = imf_attrs.model_parameters_of(dict(ds.attrs))

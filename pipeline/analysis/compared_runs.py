@@ -37,11 +37,11 @@ if TYPE_CHECKING:
 COORDINATE_KEYS = frozenset({"alpha", "F_rho", "A_ratio", "F_beta", "thresholds", "restrict"})
 
 #: The stored variables compared per combination (over St_L and the combination dimensions);
-#: ``forms_planetesimals`` (a peak) and ``over_mass_limit`` are read to derive ``forming``.
+#: ``has_admissible_peak`` (a peak, of any evaluation version: the reader's facts) and
+#: ``over_mass_limit`` are read to derive ``forming``.
 COMPARED_VARIABLES = (
     "D_peak_km",
     "Mdot_ratio",
-    "forms_planetesimals",
     "over_mass_limit",
     "in_budget",
     "N_peak",
@@ -155,6 +155,8 @@ def load_run(
     if has_samples:
         names += ["D_peak_km_stderr", "Mdot_ratio_stderr", "n_region_samples"]
     data = {n: np.asarray(sub[n].values) for n in names}
+    # (evaluation version 1 stored no such fact: derived from what it stored, as the reader does)
+    data["has_admissible_peak"] = imf_attrs.stored_forming_facts(sub).has_admissible_peak
     if has_samples:
         levels = sub.sel(N=common[LEVEL_DIM])
         data["region_samples"] = np.asarray(levels["region_samples"].values)
@@ -172,7 +174,7 @@ def load_run(
     # what "forming" means everywhere (docs/thresholds.md#forming): an admissible peak with a
     # rate in the run's own band; a peak of evaluation version 1 flagged over_mass_limit is not
     # admissible (version 2 stores none), a peak found again over the common levels is
-    admissible = data["forms_planetesimals"].astype(bool) & data["in_budget"].astype(bool)
+    admissible = data["has_admissible_peak"].astype(bool) & data["in_budget"].astype(bool)
     if not repeaked:
         admissible &= ~data["over_mass_limit"].astype(bool)
     band = imf_attrs.model_parameters_of(dict(ds.attrs)).rate_band
@@ -217,7 +219,7 @@ def peaks_over_common_levels(
             np.asarray(sub["I_P_peak"].values) * np.asarray(sub["Phibar_peak"].values)
         )
         rate = own * peak.I_P_peak * peak.Phibar_peak
-    data["forms_planetesimals"] = found
+    data["has_admissible_peak"] = found
     data["D_peak_km"] = np.where(found, np.take_along_axis(D_km, idx, -1)[..., 0], np.nan)
     data["Mdot_ratio"] = np.where(found, rate, np.where(data["in_budget"], 0.0, np.nan))
     data["N_peak"] = np.where(found, levels[idx[..., 0]], -1)

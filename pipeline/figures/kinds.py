@@ -161,7 +161,7 @@ def choose_combination(
     preference: the :data:`DEFAULT_THRESHOLD` variant (the one ``peaks`` draws, so every figure of
     a report shows the same thresholds); for Monte-Carlo runs, at least
     :data:`MIN_REGION_SAMPLES` samples in the forming region at the peak (fewer is sampling
-    noise); forming (the reader's ``rate_in_band``, docs/thresholds.md#forming);
+    noise); forming (the reader's ``forming``, docs/thresholds.md#forming);
     then the production rate closest to the goal. If none has a peak, the first evaluated one.
     Returns the combination, the labels chosen by default, and why (said on the figure's page).
     """
@@ -179,7 +179,7 @@ def choose_combination(
             np.ones(len(peaked), dtype=bool) if samples is None else samples >= MIN_REGION_SAMPLES
         )
         ratio = peaked["Mdot_ratio"].to_numpy()
-        plausible = peaked["rate_in_band"].to_numpy(dtype=bool)
+        plausible = peaked["forming"].to_numpy(dtype=bool)
         score = np.abs(np.log10(ratio))
         key = np.lexsort((score, ~plausible, ~sampled, ~prefer_t))
         i = int(key[0])

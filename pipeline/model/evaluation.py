@@ -55,7 +55,6 @@ class StokesEvaluation:
     Mdot_ratio: np.ndarray
     r_p_cm: np.ndarray  # particle radius for this St_L [cm]
     over_mass_limit: np.ndarray  # some level has I_P > 0 but no admissible peak (extrapolation)
-    forms_planetesimals: np.ndarray  # legacy name of has_admissible_peak (docs/thresholds.md)
     in_budget: np.ndarray
     # the three facts of pipeline.model.forming ("forming" is rate_in_band)
     has_forming_probability: np.ndarray  # some level has I_P > 0
@@ -204,7 +203,6 @@ def evaluate_stokes(
         Mdot_ratio=scatter(peak.Mdot / Mdot_goal, np.nan, np.float64),
         r_p_cm=scatter(np.broadcast_to(r_p_sel, (int(ok.sum()),)), np.nan, np.float64),
         over_mass_limit=scatter(peak.over_mass_limit, False, bool),
-        forms_planetesimals=scatter(facts.has_admissible_peak, False, bool),
         in_budget=ok,
         has_forming_probability=scatter(facts.has_forming_probability, False, bool),
         has_admissible_peak=scatter(facts.has_admissible_peak, False, bool),

@@ -15,8 +15,8 @@ separate facts, each implying the one before:
 *Forming* means the third, HC20's sense ("planetesimals form at reasonable rates"): headline
 counts and the smallest forming ``St_L`` use :func:`is_forming`. The first two are kept to say
 why a combination does not form. Pure functions on arrays; the store holds the three facts as
-variables of the same names (evaluation version 2), and the reader derives them for older
-stores.
+variables (``forming`` for the third, since evaluation version 3), and the reader derives them
+for older stores.
 """
 
 from __future__ import annotations
@@ -46,10 +46,14 @@ __all__ = [
 #: ``forms_planetesimals`` = "some level has I_P > 0". Version 2: ``threshold_location``,
 #: ``peak_rule`` and the rate band are model parameters (docs/thresholds.md), a combination
 #: without an admissible level has no peak, and the three facts of :mod:`pipeline.model.forming`
-#: are stored. Bump it whenever a change alters the ``imf`` results of an unchanged spec.
-EVALUATION_VERSION = 2
+#: are stored. Version 3: the same values, the facts stored under the names of what they mean
+#: (``forming`` for ``rate_in_band``; ``forms_planetesimals`` no longer written,
+#: :mod:`pipeline.store.imf_names`). Bump it whenever a change alters the ``imf`` results of an
+#: unchanged spec, their values or their names.
+EVALUATION_VERSION = 3
 
-#: The names of the three facts, as stored in the ``imf`` group and returned by the reader.
+#: The names of the three facts (stored in the ``imf`` group under these names by evaluation
+#: version 2, under ``pipeline.store.imf_names.STORED_FACTS`` since version 3).
 FORMING_FACTS = ("has_forming_probability", "has_admissible_peak", "rate_in_band")
 
 #: At most this many forming combinations at the smallest forming ``St_L`` make that statement

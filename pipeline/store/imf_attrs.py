@@ -15,7 +15,7 @@ import numpy as np
 from pipeline.model import forming
 from pipeline.model.forming import EVALUATION_VERSION
 from pipeline.model.parameters import CHOICE_PARAMETERS, PARAMETER_NAMES, ModelParameters
-from pipeline.store import zarr_io
+from pipeline.store import imf_names, zarr_io
 from pipeline.store.vocabulary import (  # MODEL_ATTR_PREFIX re-exported
     IMF_GROUP,
     LEVEL_DIM,
@@ -57,12 +57,14 @@ def store_evaluation_version(store: Path) -> int | None:
 
 def stored_forming_facts(ds: xr.Dataset) -> forming.FormingFacts:
     """The three facts of :mod:`pipeline.model.forming` of an ``imf`` dataset (``St_L`` x the
-    combination dimensions): stored since evaluation version 2, derived for older stores from
+    combination dimensions): stored since evaluation version 2 (under the names of
+    :mod:`pipeline.store.imf_names`, which changed in version 3), derived for older stores from
     what they hold (their peak was the admissible one unless ``over_mass_limit``; the rate band
     is then the default). Arrays, in the dataset's dimension order."""
-    if "rate_in_band" in ds:
+    names = imf_names.stored_fact_names(evaluation_version_of(dict(ds.attrs)))
+    if names is not None and all(n in ds for n in names.values()):
         return forming.FormingFacts(
-            *(np.asarray(ds[name].values, dtype=bool) for name in forming.FORMING_FACTS)
+            *(np.asarray(ds[names[fact]].values, dtype=bool) for fact in forming.FORMING_FACTS)
         )
     in_budget = np.asarray(ds["in_budget"].values, dtype=bool)
     any_level = np.asarray((ds["I_P"] > 0).any(LEVEL_DIM).values, dtype=bool)

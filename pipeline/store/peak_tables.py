@@ -14,8 +14,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import xarray as xr
 
-from pipeline.model import forming
-from pipeline.store import imf_attrs
+from pipeline.store import imf_attrs, imf_names
 from pipeline.store.vocabulary import SELECTOR_DIMS, THRESHOLD_DIM
 
 if TYPE_CHECKING:
@@ -55,9 +54,8 @@ def masked_peaks(ds: xr.Dataset) -> xr.Dataset:
     in_budget = ds["in_budget"].load().astype(bool)
     peak = xr.DataArray(facts.has_admissible_peak, dims=dims, coords=coords)
     out = xr.Dataset({"forms": peak, "in_budget": in_budget})
-    for name in forming.FORMING_FACTS:
-        out[name] = xr.DataArray(getattr(facts, name), dims=dims, coords=coords)
-    out["forming"] = out["rate_in_band"]
+    for fact, name in imf_names.STORED_FACTS.items():  # the current stored names, any version
+        out[name] = xr.DataArray(getattr(facts, fact), dims=dims, coords=coords)
     for name in PEAK_VARIABLES:
         out[name] = ds[name].load().astype(np.float64).where(peak)
     out["N_peak"] = ds["N_peak"].load().where(peak & (ds["N_peak"] != NO_PEAK_LEVEL))
@@ -71,7 +69,7 @@ def masked_peaks(ds: xr.Dataset) -> xr.Dataset:
         if var in ds:
             out[var].attrs = dict(ds[var].attrs)
     out["forms"].attrs = {
-        "long_name": "an admissible IMF peak exists (legacy name; forming is rate_in_band)"
+        "long_name": "an admissible IMF peak exists (legacy name of has_admissible_peak)"
     }
     out["forming"].attrs = {
         "long_name": "forms planetesimals: admissible peak with a rate in the plausible band"

@@ -492,10 +492,11 @@ class RunReader:
     def peaks(self, **selectors: Any) -> xr.Dataset:
         """IMF peaks of every combination (docs/model.md#imf), in memory, selected by label.
 
-        Variables: the three facts of :mod:`pipeline.model.forming` (``has_forming_probability``,
-        ``has_admissible_peak``, ``rate_in_band``), ``forming`` (= ``rate_in_band``, what
-        "forming" means), ``forms`` (legacy: = ``has_admissible_peak``), ``in_budget`` (bool:
-        evaluated), :data:`~pipeline.store.peak_tables.PEAK_VARIABLES` and ``N_peak``
+        Variables: the three facts of :mod:`pipeline.model.forming` under their stored names
+        (:data:`pipeline.store.imf_names.STORED_FACTS`: ``has_forming_probability``,
+        ``has_admissible_peak`` and ``forming``, what "forming" means, a rate in the band), for
+        every evaluation version, ``forms`` (legacy: = ``has_admissible_peak``), ``in_budget``
+        (bool: evaluated), :data:`~pipeline.store.peak_tables.PEAK_VARIABLES` and ``N_peak``
         (float) — NaN wherever there is no admissible peak, so masked combinations drop out of
         any plot — ``over_mass_limit``
         (forming probability only beyond the mass-loading limit) and, for evaluation version 2,
@@ -566,7 +567,7 @@ class RunReader:
         ``mdot_ratio = (lo, hi)`` keeps only those with ``lo <= Mdot_pa / Mdot_goal <= hi``.
         Columns: the selector dimensions, ``N_peak`` (int), ``D_peak_km``, ``Mdot_ratio``,
         ``I_P_peak``, ``Phibar_peak``, ``M_peak_g``, ``r_p_cm``, ``over_mass_limit``, and
-        ``rate_in_band`` (what "forming" means: the rate inside the run's plausible band,
+        ``forming`` (what "forming" means: the rate inside the run's plausible band,
         docs/thresholds.md#forming).
         """
         ds = with_selector_dims(self.peaks(**selectors))
@@ -575,11 +576,11 @@ class RunReader:
             lo, hi = (float(x) for x in mdot_ratio)
             keep = keep & (ds["Mdot_ratio"] >= lo) & (ds["Mdot_ratio"] <= hi)
         columns = ["N_peak", "D_peak_km", "Mdot_ratio", "I_P_peak", "Phibar_peak", "M_peak_g"]
-        columns += ["r_p_cm", "over_mass_limit", "rate_in_band"]
+        columns += ["r_p_cm", "over_mass_limit", "forming"]
         frame = combination_table(ds[columns], keep)
         frame["N_peak"] = frame["N_peak"].astype(np.int64)
         frame["over_mass_limit"] = frame["over_mass_limit"].astype(bool)
-        frame["rate_in_band"] = frame["rate_in_band"].astype(bool)
+        frame["forming"] = frame["forming"].astype(bool)
         return frame
 
     def evaluated_combinations(self, **selectors: Any) -> pd.DataFrame:

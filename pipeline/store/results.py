@@ -33,6 +33,7 @@ from pipeline.store.imf_attrs import (  # re-exported: the results' evaluation r
     EVALUATION_VERSION_ATTR,
     MODEL_ATTR_PREFIX,
 )
+from pipeline.store.imf_names import EVALUATION_FIELDS
 from pipeline.store.vocabulary import IMF_GROUP, LEVEL_DIM, ST_L_DIM
 
 if TYPE_CHECKING:  # (evaluation loads numba: only the evaluate task needs it)
@@ -56,11 +57,10 @@ VARIABLES: dict[str, tuple[bool, str, str, str]] = {
     "Mdot_ratio": (False, "float64", "1", "Mdot_pa / Mdot_goal"),
     "r_p_cm": (False, "float64", "cm", "particle radius"),
     "over_mass_limit": (False, "bool", "1", "over the mass-loading limit"),
-    "forms_planetesimals": (False, "bool", "1", "admissible peak (legacy name)"),
     "in_budget": (False, "bool", "1", "in the mass budget"),
     "has_forming_probability": (False, "bool", "1", "some level has I_P > 0"),
     "has_admissible_peak": (False, "bool", "1", "admissible IMF peak"),
-    "rate_in_band": (False, "bool", "1", "forming: rate in the band"),
+    "forming": (False, "bool", "1", "forming: rate in the band"),
     "N_peak_unrestricted": (False, "int64", "1", "unrestricted peak level N"),
     "D_peak_unrestricted_km": (False, "float64", "km", "unrestricted peak diameter"),
     "Phibar_peak_unrestricted": (False, "float64", "1", "unrestricted peak Phibar"),
@@ -83,13 +83,11 @@ DESCRIPTIONS: dict[str, str] = {
     "over_mass_limit": "some level has I_P > 0 but the peak rule admits no peak with Phibar <= "
     "phi_limit: the combination forms clumps only beyond the mass-loading limit, an "
     "extrapolation; its *_unrestricted values show it (docs/thresholds.md#peak-rule)",
-    "forms_planetesimals": "legacy name of has_admissible_peak (before evaluation version 2: "
-    "some level has I_P > 0); what forming means is rate_in_band (docs/thresholds.md#forming)",
     "has_forming_probability": "some level has I_P > 0, whatever its mass loading "
     "(docs/thresholds.md#forming)",
     "has_admissible_peak": "the peak rule keeps an IMF peak with Phibar <= phi_limit "
     "(docs/thresholds.md#peak-rule)",
-    "rate_in_band": "forms planetesimals: an admissible peak with rate_band_min <= Mdot_ratio <= "
+    "forming": "forms planetesimals: an admissible peak with rate_band_min <= Mdot_ratio <= "
     "rate_band_max (docs/thresholds.md#forming)",
     "N_peak_unrestricted": "level of the largest I_P > 0 over all levels, whatever its Phibar; "
     "-1 when no level has I_P > 0",
@@ -222,7 +220,8 @@ def create_results(
 def stored_values(ev: StokesEvaluation) -> dict[str, np.ndarray]:
     """Every ``imf`` data variable of one ``St_L`` from its evaluation (the spec's order); the
     error variables only when the evaluation estimated them."""
-    out = {name: np.asarray(getattr(ev, name)) for name in VARIABLES}
+    # (a stored name that is not the evaluation's: the one names table, imf_names)
+    out = {name: np.asarray(getattr(ev, EVALUATION_FIELDS.get(name, name))) for name in VARIABLES}
     out[PEAK_STATE] = peak_state(ev.in_budget, ev.has_forming_probability, ev.over_mass_limit)
     for name in ERROR_VARIABLES:
         value = getattr(ev, name)

@@ -32,7 +32,7 @@ def _raw_forming(store) -> xr.Dataset:
     M = raw["Mdot_ratio"]
     raw["ok"] = (
         raw["in_budget"].astype(bool)
-        & raw["forms_planetesimals"].astype(bool)
+        & raw["has_admissible_peak"].astype(bool)
         & ~raw["over_mass_limit"].astype(bool)
         & (M >= 1e-2)
         & (M <= 1e2)
@@ -146,7 +146,7 @@ def test_a_smallest_St_L_above_the_papers_says_what_happens_at_the_papers_value(
         result = smallest_claim(Claim("Cx", "§3.1", "test", ""), reader, {t: smallest}, **selectors)
         assert result.verdict == DIFFERS
         at = raw.sel(threshold=t, St_L=smallest, **selectors)
-        trusted = at["in_budget"].astype(bool) & at["forms_planetesimals"].astype(bool)
+        trusted = at["in_budget"].astype(bool) & at["has_admissible_peak"].astype(bool)
         assert not bool((trusted & at["ok"]).any())  # nothing forms there
         over = at["in_budget"].astype(bool) & at["over_mass_limit"].astype(bool) & ~trusted
         assert (

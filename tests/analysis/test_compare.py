@@ -109,7 +109,7 @@ def test_error_variables_equal_the_eager_jackknife(runs) -> None:
     for name, (_, _, units, long_name) in ERROR_VARIABLES.items():
         assert ds[name].attrs["units"] == units and ds[name].attrs["long_name"] == long_name
         assert ds[name].attrs["error_groups"] == 4
-    forms = ds.forms_planetesimals.values
+    forms = ds.has_admissible_peak.values
     assert forms.any()
     assert (ds.n_region_samples.values[forms] > 0).all()
     assert (ds.n_region_samples.values[~ds.in_budget.values] == -1).all()
@@ -127,7 +127,7 @@ def test_run_summary_reports_the_error_bars(runs) -> None:
     s = RunReader(store).summary()
     assert s["error_groups"] == 4
     ds = xr.open_zarr(store, group="imf")
-    forms = ds.forms_planetesimals.values
+    forms = ds.has_admissible_peak.values
     rel = ds.D_peak_km_stderr.values[forms] / ds.D_peak_km.values[forms]
     assert s["D_peak_rel_stderr"]["median"] == pytest.approx(np.nanmedian(rel))
     assert s["peaks_below_10_samples"] == int((ds.n_region_samples.values[forms] < 10).sum())
@@ -178,10 +178,10 @@ def test_compare_montecarlo_with_exact(runs) -> None:
     for row in result.rows:
         sel = {"St_L": row.St_L, "threshold": row.threshold}
         a, b = mc.sel(sel), ex.sel(sel)
-        # forming as everywhere (docs/thresholds.md#forming): the stored rate_in_band
-        both = (a.rate_in_band & b.rate_in_band).values
-        assert row.forming_a == int(a.rate_in_band.values.sum())
-        assert row.forming_b == int(b.rate_in_band.values.sum())
+        # forming as everywhere (docs/thresholds.md#forming): the stored forming
+        both = (a.forming & b.forming).values
+        assert row.forming_a == int(a.forming.values.sum())
+        assert row.forming_b == int(b.forming.values.sum())
         if both.any():
             d = np.abs(np.log10(a.D_peak_km.values[both]) - np.log10(b.D_peak_km.values[both]))
             assert row.max_abs_dlog10_D_peak == pytest.approx(d.max())
@@ -206,7 +206,7 @@ def test_compare_aligns_different_nebula_grids_on_the_common_part(runs) -> None:
     for row in result.rows:
         sel = mc.sel(St_L=row.St_L, threshold=row.threshold)
         assert row.compared == int(sel.in_budget.values.sum())
-        assert row.forming_a == int(sel.forms_planetesimals.values.sum())
+        assert row.forming_a == int(sel.has_admissible_peak.values.sum())
     # different seeds: the two Monte-Carlo runs differ somewhere
     assert any((r.max_abs_dlog10_D_peak or 0) > 0 for r in result.rows)
 
@@ -240,7 +240,7 @@ def test_compare_takes_peaks_again_over_the_common_levels(runs) -> None:
     assert deeper > 0  # without taking the peaks again these would differ
     for row in result.rows:
         sel = short.sel(St_L=row.St_L, threshold=row.threshold)
-        assert row.forming_a == row.forming_b == int(sel.forms_planetesimals.values.sum())
+        assert row.forming_a == row.forming_b == int(sel.has_admissible_peak.values.sum())
         assert (row.max_abs_dlog10_D_peak or 0.0) == 0.0
         assert (row.max_abs_dlog10_Mdot_ratio or 0.0) < 1e-12
 
@@ -252,7 +252,7 @@ def test_report_shows_the_error_bars(runs) -> None:
     section = _error_bars(RunReader(runs["mc"][1]))
     assert "Jackknife over 4 groups of shards" in section
     ds = xr.open_zarr(runs["mc"][1], group="imf").sel(St_L=0.04, threshold="low")
-    forms = ds.forms_planetesimals.values
+    forms = ds.has_admissible_peak.values
     rel = ds.D_peak_km_stderr.values[forms] / ds.D_peak_km.values[forms]
     resolved = int((ds.n_region_samples.values[forms] >= 10).sum())
     row = f"<td>{int(forms.sum())}</td><td>{resolved}</td><td>{100 * np.nanmedian(rel):.2g}%</td>"

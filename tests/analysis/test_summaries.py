@@ -23,15 +23,15 @@ def test_smallest_forming_St_L_and_table(figure_runs):
     raw = xr.open_zarr(figure_runs["exact"], group="imf").load()
     # forming: an admissible peak whose rate lies in the band [1e-2, 1e2] (computed here)
     ratio = raw["Mdot_ratio"]
-    forms = raw["forms_planetesimals"] & (ratio >= 1e-2) & (ratio <= 1e2)
-    np.testing.assert_array_equal(raw["rate_in_band"].values, forms.values)
+    forms = raw["has_admissible_peak"] & (ratio >= 1e-2) & (ratio <= 1e2)
+    np.testing.assert_array_equal(raw["forming"].values, forms.values)
     for t, st in smallest_forming_St_L(reader).items():
         by_st = forms.sel(threshold=t).any(["alpha", "F_rho", "A_ratio", "F_beta"])
         expected = [float(s) for s in by_st["St_L"].values if bool(by_st.sel(St_L=s))]
         assert st == (min(expected) if expected else None)
     for row in summary_by_St_L_threshold(reader):
         sub = raw.sel(St_L=row["St_L"], threshold=row["threshold"])
-        f = sub["forms_planetesimals"].values
+        f = sub["has_admissible_peak"].values
         assert row["admissible_peaks"] == int(f.sum())
         assert row["forming"] == int(forms.sel(St_L=row["St_L"], threshold=row["threshold"]).sum())
         assert row["evaluated"] == int(sub["in_budget"].values.sum())
@@ -72,7 +72,7 @@ def test_smallest_forming_counts_the_combinations_at_the_smallest_St_L(figure_ru
     reader = open_reader(figure_runs["exact"])
     raw = xr.open_zarr(figure_runs["exact"], group="imf").load()
     ratio = raw["Mdot_ratio"]
-    forms = raw["forms_planetesimals"] & (ratio >= 1e-2) & (ratio <= 1e2)
+    forms = raw["has_admissible_peak"] & (ratio >= 1e-2) & (ratio <= 1e2)
     found = smallest_forming(reader)
     assert set(found) == {str(t) for t in raw["threshold"].values}
     for t, s in found.items():

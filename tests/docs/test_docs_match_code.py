@@ -137,7 +137,6 @@ def test_masking_table_matches_the_evaluation() -> None:
     states = [~b, b & ~f, b & f & ~a, b & a]
     assert all(s.any() for s in states), [int(s.sum()) for s in states]
     np.testing.assert_array_equal(ev.over_mass_limit, b & f & ~a)
-    np.testing.assert_array_equal(ev.forms_planetesimals, a)
 
     rows = _table("masking")
     header, body = rows[0], rows[1:]

@@ -43,7 +43,7 @@ ADDED = {"cascade": {"off_grid"}, "imf": {"f_1", "f_2", "peak_state"}}
 ADDED["imf"] |= {
     "has_forming_probability",
     "has_admissible_peak",
-    "rate_in_band",
+    "forming",  # stored as rate_in_band by version 2 (renamed in version 3: imf_names)
     "N_peak_unrestricted",
     "D_peak_unrestricted_km",
     "Phibar_peak_unrestricted",

@@ -52,7 +52,7 @@ def _point_keys(data) -> list[tuple]:
 
 def _peak_table(raw: xr.Dataset):
     """One row per combination with an IMF peak, from the stored variables alone: a trusted
-    peak (``forms_planetesimals``), or where every forming level is over the mass-loading limit
+    peak (``has_admissible_peak``), or where every forming level is over the mass-loading limit
     (``over_mass_limit``) the unrestricted peak, whose values replace the peak columns there
     (its mass is the clump mass ``M_g`` at its level)."""
     table = raw.drop_dims("N").to_dataframe().reset_index()
@@ -71,7 +71,7 @@ def _peak_table(raw: xr.Dataset):
         table.loc[i, "M_peak_g"] = float(stored["M_g"])
         table.loc[i, "I_P_peak"] = float(stored["I_P"])
     table["over_mass_limit"] = over
-    return table[table["forms_planetesimals"].to_numpy(dtype=bool) | over]
+    return table[table["has_admissible_peak"].to_numpy(dtype=bool) | over]
 
 
 def test_every_forming_combination_is_one_point_with_its_peak(run, figure_runs):

@@ -154,7 +154,7 @@ def exact_table(figure_runs):
     ):
         table.loc[over, peak] = table.loc[over, unrestricted]
     table["over_mass_limit"] = over
-    keep = table["forms_planetesimals"].to_numpy(dtype=bool) | over
+    keep = table["has_admissible_peak"].to_numpy(dtype=bool) | over
     return table[keep].reset_index(drop=True)
 
 

@@ -164,7 +164,7 @@ def test_peak_scatter_puts_D_peak_horizontal_one_symbol_per_peak(figure_runs, me
     assert len(visible) == len(values)
     for ax, value in zip(visible, values, strict=True):
         sub = raw.sel({panels: value, **fixed})
-        forms = sub["forms_planetesimals"].values
+        forms = sub["has_admissible_peak"].values
         over = sub["over_mass_limit"].values
         D, M = sub["D_peak_km"].values, sub["Mdot_ratio"].values
         # HC20 §3.1: D_peak horizontal, Mdot_pa/Mdot_goal vertical
@@ -270,7 +270,7 @@ def test_peak_scatter_error_bars_only_for_monte_carlo(figure_runs):
     raw = xr.open_zarr(figure_runs["montecarlo"], group="imf").load().sel(threshold="relaxed")
     has_error = np.isfinite(raw["D_peak_km_stderr"]) | np.isfinite(raw["Mdot_ratio_stderr"])
     assert counts["exact"] == 0  # the exact solver has no sampling error
-    assert counts["montecarlo"] == int((raw["forms_planetesimals"] & has_error).sum()) > 0
+    assert counts["montecarlo"] == int((raw["has_admissible_peak"] & has_error).sum()) > 0
 
 
 def test_threshold_panels_print_alpha_by_each_symbol(figure_runs):
@@ -396,7 +396,7 @@ def test_monte_carlo_defaults_are_well_sampled_or_say_why_not(figure_runs, monke
 
     reader = open_reader(figure_runs["montecarlo"])
     raw = xr.open_zarr(figure_runs["montecarlo"], group="imf").load()
-    n = raw["n_region_samples"].where(raw["forms_planetesimals"], 0)
+    n = raw["n_region_samples"].where(raw["has_admissible_peak"], 0)
     most = int(n.max())
     assert 0 < most < 100  # the tiny run: no combination reaches the 100 samples required
     drawn = make_figure("imf", reader, {})

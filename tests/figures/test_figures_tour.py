@@ -40,7 +40,7 @@ def test_tour_notebook_executes_and_its_answers_match_the_run(figure_runs, monke
     # forming as everywhere (docs/thresholds.md#forming), counted here from its ingredients
     peaked = ds.has_admissible_peak
     forms = peaked & (ds.Mdot_ratio >= 1e-2) & (ds.Mdot_ratio <= 1e2)
-    assert (forms == ds.rate_in_band).all()
+    assert (forms == ds.forming).all()
     assert int(forms.sum()) < int(peaked.sum())  # else the notebook could count either
     assert f"{int(forms.sum())} forming of {int(peaked.sum())} combinations with an" in text
     nominal = forms.sel(threshold="nominal")

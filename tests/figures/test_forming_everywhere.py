@@ -1,6 +1,6 @@
 """One number for "forming" everywhere (issue 35 item 2, docs/thresholds.md#forming): the
 report's table of what forms, its error-bar table, its rate ranges and the explorer's count of
-a small run all say what the stored ``rate_in_band`` says, counted here from the store alone.
+a small run all say what the stored ``forming`` says, counted here from the store alone.
 
 The pages are scanned as the HTML text a user opens, not through the functions that build them.
 """
@@ -88,17 +88,17 @@ WHAT_FORMS = "What forms planetesimals, per St_L and threshold variant"
 
 
 def _known(raw: xr.Dataset, st: float, t: str) -> int:
-    return int(raw["rate_in_band"].sel(St_L=st, threshold=t).sum())
+    return int(raw["forming"].sel(St_L=st, threshold=t).sum())
 
 
 @pytest.mark.parametrize("method", ["exact", "montecarlo"])
 def test_the_run_has_combinations_that_peak_without_forming(pages, method):
     # otherwise the counts below could agree by accident: some admissible peaks lie outside the
-    # band (the legacy forms_planetesimals counts them)
+    # band (has_admissible_peak, the legacy forms_planetesimals, counts them)
     _reader, raw, _tables = pages[method]
-    assert int(raw["forms_planetesimals"].sum()) > int(raw["rate_in_band"].sum())
+    assert int(raw["has_admissible_peak"].sum()) > int(raw["forming"].sum())
     if method == "exact":
-        assert int(raw["rate_in_band"].sum()) > 0
+        assert int(raw["forming"].sum()) > 0
 
 
 @pytest.mark.parametrize("method", ["exact", "montecarlo"])
@@ -114,7 +114,7 @@ def test_report_table_counts_and_ranges_the_stored_forming(pages, method):
         seen.add((st, t))
         assert int(r[k]) == _known(raw, st, t), r
         sel = raw.sel(St_L=st, threshold=t)
-        ok = sel["rate_in_band"].values.astype(bool)
+        ok = sel["forming"].values.astype(bool)
         if ok.any():  # the ranges are over the forming combinations only
             m = sel["Mdot_ratio"].values[ok]
             lo, hi = _bounds(r[k_M])
@@ -134,14 +134,14 @@ def test_report_error_bar_table_counts_the_same_forming(pages):
     per_row = {(float(r[0]), r[1]): int(r[k]) for r in rows}
     k, rows = _column(tables["Monte-Carlo error bars"], "forming")
     assert {(float(r[0]), r[1]): int(r[k]) for r in rows} == per_row
-    legacy = {key: int(raw["forms_planetesimals"].sel(St_L=key[0], threshold=key[1]).sum())
+    legacy = {key: int(raw["has_admissible_peak"].sel(St_L=key[0], threshold=key[1]).sum())
               for key in per_row}  # fmt: skip
     assert legacy != per_row  # the table the error bars were counted by before
 
 
 def test_explorer_counts_the_stored_forming(pages):
     reader, raw, _tables = pages["exact"]
-    total = int(raw["rate_in_band"].sum())
+    total = int(raw["forming"].sum())
     # the count Div's text, as embedded in the page (HTML-escaped inside the document JSON)
     text = html.unescape(html.unescape(render_explorer(reader)))
     found = re.findall(r"combinations with an IMF peak shown; (\d+) forming \(trusted peak", text)

@@ -131,7 +131,7 @@ def test_report_tables_hold_the_runs_numbers(figure_runs, mc_html):
         sub = raw.sel(St_L=float(st), threshold=t)
         assert int(evaluated) == int(sub["in_budget"].sum())
         assert int(admissible) == int(sub["has_admissible_peak"].sum())
-        assert int(forming) == int(sub["rate_in_band"].sum())  # docs/thresholds.md#forming
+        assert int(forming) == int(sub["forming"].sum())  # docs/thresholds.md#forming
     n = xr.open_zarr(figure_runs["montecarlo"], group="cascade")["n_samples"].values
     assert f"<td>{int(n[0].sum()):,}</td>" in text  # the samples-per-level table's total
     for kind in ("joint-pdf", "imf", "peaks", "concentration", "settling", "diameter"):

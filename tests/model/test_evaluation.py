@@ -133,7 +133,7 @@ def test_nothing_forms_gives_nan_peaks_and_zero_rate(combos: CombinationGrid) ->
     P[0, GRID.bins // 2] = 1.0
     ev = evaluate_stokes(0.04, iter([(N, P) for N in range(1, 5)]), GRID, combos)
     ok = ev.in_budget
-    assert ok.any() and not ev.forms_planetesimals.any()
+    assert ok.any() and not ev.has_admissible_peak.any()
     assert np.isnan(ev.I_P_peak).all()  # documented by ImfPeak: NaN where nothing forms
     assert np.isnan(ev.D_peak_km).all() and np.isnan(ev.Phibar_peak).all()
     assert (ev.N_peak == -1).all()

@@ -72,7 +72,7 @@ def test_run_summary_counts_what_forms(figure_runs) -> None:
     ds = xr.open_zarr(store, group="imf").load()
     ratio = ds["Mdot_ratio"]
     in_band = ds["has_admissible_peak"] & (ratio >= 1e-2) & (ratio <= 1e2)
-    assert s["forming_planetesimals"] == int(in_band.sum()) == int(ds["rate_in_band"].sum())
+    assert s["forming_planetesimals"] == int(in_band.sum()) == int(ds["forming"].sum())
     assert s["with_admissible_peak"] == int(ds["has_admissible_peak"].sum())
     assert s["with_forming_probability"] == int((ds["I_P"] > 0).any("N").sum())
     F, A = xr.broadcast(ds["F_rho"], ds["A_ratio"], ds["in_budget"])[:2]

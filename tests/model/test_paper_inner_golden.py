@@ -88,7 +88,12 @@ def _evaluate() -> dict[str, np.ndarray]:
     levels = exact_level_probabilities(ST_L, c.levels, c.grid, params=params)
     ev = evaluate_stokes(ST_L, levels, c.grid, combination_grid(spec), params=params)
     over = ev.over_mass_limit
-    out = {name: _values(name, getattr(ev, name)) for name in VARIABLES}
+    # (forms_planetesimals is not an evaluation variable since version 3: set below)
+    out = {
+        name: _values(name, getattr(ev, name))
+        for name in VARIABLES
+        if name != "forms_planetesimals"
+    }
     for name, unrestricted in UNRESTRICTED.items():
         out[name] = np.where(over, getattr(ev, unrestricted), out[name])
     out["forms_planetesimals"] = ev.has_forming_probability  # its version-1 meaning

@@ -218,7 +218,7 @@ def test_a_larger_weber_number_never_reduces_the_forming_region(
     hi = evaluate_stokes(0.04, levels, GRID, combos, params=ModelParameters(We_star=we_low * ratio))
     ok = lo.in_budget
     assert np.all(hi.I_P[ok] >= lo.I_P[ok])
-    assert np.all(hi.forms_planetesimals[lo.forms_planetesimals])
+    assert np.all(hi.has_admissible_peak[lo.has_admissible_peak])
 
 
 @given(

@@ -91,7 +91,7 @@ def test_peaks_are_masked_where_nothing_forms(figure_runs, method):
     reader = open_reader(figure_runs[method])
     raw = xr.open_zarr(figure_runs[method], group="imf").load()
     peaks = reader.peaks()
-    forms = raw["forms_planetesimals"].values
+    forms = raw["has_admissible_peak"].values
     assert (peaks["forms"].values == forms).all()
     d = peaks["D_peak_km"].values
     assert np.isnan(d[~forms]).all() and np.isfinite(d[forms]).all()
@@ -107,17 +107,17 @@ def test_forming_combinations_in_an_Mdot_range(figure_runs, method):
     lo, hi = 1e-2, 1e2
     rows = reader.forming_combinations(mdot_ratio=(lo, hi))
     ratio = raw["Mdot_ratio"].values
-    expected = raw["forms_planetesimals"].values & (ratio >= lo) & (ratio <= hi)
+    expected = raw["has_admissible_peak"].values & (ratio >= lo) & (ratio <= hi)
     assert len(rows) == int(expected.sum())
     assert ((rows["Mdot_ratio"] >= lo) & (rows["Mdot_ratio"] <= hi)).all()
     for _, row in rows.iterrows():
         sel = {d: row[d] for d in ("St_L", "alpha", "F_rho", "A_ratio", "F_beta", "threshold")}
-        assert bool(raw["forms_planetesimals"].sel(sel))
+        assert bool(raw["has_admissible_peak"].sel(sel))
         assert float(raw["D_peak_km"].sel(sel)) == row["D_peak_km"]
         assert int(raw["N_peak"].sel(sel)) == row["N_peak"]
     one = reader.forming_combinations(St_L=0.01, threshold="relaxed")
     assert set(one["St_L"]) <= {0.01} and set(one["threshold"]) <= {"relaxed"}
-    n = raw["forms_planetesimals"].sel(St_L=0.01, threshold="relaxed").values.sum()
+    n = raw["has_admissible_peak"].sel(St_L=0.01, threshold="relaxed").values.sum()
     assert len(one) == int(n)
 
 

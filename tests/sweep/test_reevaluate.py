@@ -14,7 +14,7 @@ import xarray as xr
 import pipeline
 from pipeline.cli import main
 from pipeline.model import forming
-from pipeline.store import catalog, imf_attrs, integrity, run_store, zarr_io
+from pipeline.store import catalog, imf_attrs, imf_names, integrity, run_store, zarr_io
 from pipeline.sweep.reuse import reevaluate_store
 from pipeline.sweep.runner import run_sweep
 from pipeline.sweep.spec import parse_spec
@@ -27,7 +27,7 @@ SPEC = FIGURE_RUN.format(name="fig-exact", method="exact", montecarlo="")  # fig
 V2_ONLY = (
     "has_forming_probability",
     "has_admissible_peak",
-    "rate_in_band",
+    "rate_in_band",  # (stored as "forming" since version 3: pipeline.store.imf_names)
     "N_peak_unrestricted",
     "D_peak_unrestricted_km",
     "Phibar_peak_unrestricted",
@@ -41,11 +41,38 @@ def fresh(figure_runs) -> Path:
     return Path(figure_runs["exact"])
 
 
+def _as_version_2(fresh: Path, into: Path) -> Path:
+    """A copy of ``fresh`` laid out as evaluation version 2 wrote it: ``forming`` stored as
+    ``rate_in_band``, and ``forms_planetesimals`` beside it (= ``has_admissible_peak``), each
+    with its checksum in the manifest; the store predates the layout record (its arrays differ
+    from the template's)."""
+    store = into / fresh.name
+    shutil.copytree(fresh, store)
+    imf = store / "imf"
+    (imf / "forming").rename(imf / "rate_in_band")  # a zarr v3 array is its directory
+    shutil.copytree(imf / "has_admissible_peak", imf / "forms_planetesimals")
+    root = zarr_io.open_root(store, mode="r+")
+    attrs = dict(root["imf"].attrs)
+    attrs["evaluation_version"] = 2
+    root["imf"].attrs.clear()
+    root["imf"].attrs.update(attrs)
+    as_older_store(store, layout=True)
+    man = root["integrity"]
+    names = [str(v) for v in np.asarray(man["imf_variable"][:]).ravel()]
+    sums = np.asarray(man["imf_checksum"][:])
+    renamed = ["rate_in_band" if n == "forming" else n for n in names]
+    integrity.replace_imf_manifest(store, [*renamed, "forms_planetesimals"])
+    sums = np.concatenate([sums, sums[:, [names.index("has_admissible_peak")]]], axis=1)
+    zarr_io.open_array(store, "integrity/imf_checksum")[:] = sums
+    zarr_io.consolidate(store)
+    assert not integrity.verify_store(store)[0]  # a consistent version-2 store
+    return store
+
+
 def _as_version_1(fresh: Path, into: Path) -> Path:
     """A copy of ``fresh`` laid out as evaluation version 1 wrote it: no version attribute, no
     version-2 variables, ``forms_planetesimals`` meaning "some level has I_P > 0"."""
-    store = into / fresh.name
-    shutil.copytree(fresh, store)
+    store = _as_version_2(fresh, into)
     root = zarr_io.open_root(store, mode="r+")
     group = root["imf"]
     forms = np.asarray(group["has_forming_probability"][:])
@@ -85,7 +112,7 @@ def test_old_store_is_recognised_refused_and_reported(fresh, tmp_path, capsys):
     from pipeline.store.reader import open_reader
 
     derived, stored = open_reader(old).peaks(), open_reader(fresh).peaks()
-    for name in (*forming.FORMING_FACTS, "forming", "over_mass_limit"):
+    for name in (*imf_names.STORED_FACTS.values(), "over_mass_limit"):
         np.testing.assert_array_equal(derived[name].values, stored[name].values, err_msg=name)
     before = dict(zarr_io.open_root(old, mode="r").attrs)
     # refused by the read-only checks, before a cluster is started or anything is written
@@ -121,7 +148,8 @@ def test_reevaluation_reads_the_cube_and_solves_nothing(fresh, tmp_path, monkeyp
     monkeypatch.setattr("pipeline.model.exact.exact_levels", no_solving)
     assert main(["reevaluate", str(old)]) == 0
     out = capsys.readouterr().out
-    assert "evaluation version 1 -> 2" in out and "forming planetesimals" in out
+    assert f"evaluation version 1 -> {forming.EVALUATION_VERSION}" in out
+    assert "forming planetesimals" in out
     assert imf_attrs.store_evaluation_version(old) == imf_attrs.EVALUATION_VERSION
     assert store_digest(old, groups=("cascade",)) == cube_before  # the cube is only read
     # the same numbers as the run that wrote them with this code
@@ -143,3 +171,31 @@ def test_reevaluating_a_locked_store_is_refused(fresh, tmp_path):
     with lock.acquire(old), pytest.raises(lock.StoreLockedError):
         reevaluate_store(old)
     assert imf_attrs.store_evaluation_version(old) == 1
+
+
+def test_a_version_2_store_reads_as_the_current_one_and_is_brought_up_to_date(
+    fresh, tmp_path, capsys
+):
+    """Evaluation version 3 renamed the stored facts (pipeline.store.imf_names): the reader
+    gives the same facts and summary for a version-2 store, and `cascade reevaluate` rewrites
+    it with the new names and the same values."""
+    from pipeline.store.reader import RunReader
+
+    old = _as_version_2(fresh, tmp_path)
+    assert imf_attrs.store_evaluation_version(old) == 2
+    raw = xr.open_zarr(old, group="imf")
+    assert "rate_in_band" in raw and "forms_planetesimals" in raw and "forming" not in raw
+    with RunReader(old) as derived, RunReader(fresh) as current:
+        a, b = derived.peaks(), current.peaks()
+        for name in (*imf_names.STORED_FACTS.values(), "forms", "over_mass_limit"):
+            np.testing.assert_array_equal(a[name].values, b[name].values, err_msg=name)
+        summary_old, summary_new = derived.summary(), current.summary()
+    assert summary_old.pop("evaluation_version") == 2
+    assert summary_new.pop("evaluation_version") == forming.EVALUATION_VERSION
+    assert summary_old == summary_new
+    assert main(["reevaluate", str(old)]) == 0
+    assert f"evaluation version 2 -> {forming.EVALUATION_VERSION}" in capsys.readouterr().out
+    new = xr.open_zarr(old, group="imf")
+    assert "forming" in new and not set(imf_names.RETIRED) & set(new.variables)
+    assert "rate_in_band" not in new
+    assert store_digest(old, groups=("imf",)) == store_digest(fresh, groups=("imf",))
