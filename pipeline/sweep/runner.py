@@ -32,7 +32,7 @@ from typing import TYPE_CHECKING, Any
 import pipeline.provenance as provenance
 from pipeline.store import catalog, cube, imf_swap, integrity, results, run_store, shards, zarr_io
 from pipeline.store import lock as store_lock
-from pipeline.sweep import cluster, reuse
+from pipeline.sweep import cluster, resume_decision, reuse
 from pipeline.sweep.events import (
     CubeReused,
     DamageFound,
@@ -266,7 +266,7 @@ def _run_locked(
     )
     engines = tuple(sorted({run_store.engine_version_of(v) for v in versions}))
     report = RunReport(spec.name, store, spec.spec_hash)
-    if previous == "running":  # we hold the lock: whoever wrote "running" is gone
+    if resume_decision.previous_run_gone(previous):  # we hold the lock: its writer is gone
         emit(PreviousRunGone("interrupted (process gone)"))
     if resuming:
         # the records first (provenance, metadata, coordinates...): the region checks read them
@@ -322,17 +322,23 @@ def _run_locked(
 
 def _looks_complete(plan: Plan, store: Path, work_dir: Path) -> bool:
     """Whether ``store`` records every region of ``plan`` complete and the run finished (read
-    only, before the lock: :func:`_resume_complete` looks again holding it)."""
+    only, before the lock: :func:`_resume_complete` looks again holding it); the rule is
+    :func:`pipeline.sweep.resume_decision.looks_complete`."""
     if not (store / "zarr.json").exists() or work_dir.exists():
         return False
     try:
-        if run_store.read_attrs(store).get("status") != "complete":
-            return False
-        wanted = set(plan.St_L)
-        return all(wanted <= set(zarr_io.completed(store, g)) for g in (cube.GROUP, results.GROUP))
+        record = resume_decision.StoreRecord(
+            exists=True,
+            status=run_store.read_attrs(store).get("status"),
+            complete={
+                g: frozenset(zarr_io.completed(store, g)) for g in (cube.GROUP, results.GROUP)
+            },
+            work_dir_exists=False,
+        )
     except Exception as err:  # anything unusual: the full path decides, and reports it
         log.info("%s: not resuming as complete: %s", store, err)
         return False
+    return resume_decision.looks_complete(plan.St_L, record)
 
 
 def _check_resumed(store: Path) -> list[integrity.Damage]:
@@ -374,7 +380,9 @@ def _resume_complete(
     t0 = time.perf_counter()
     # the records (a few ms: the same check `cascade verify` makes), then the regions; any
     # damage: the full path repairs it
-    if integrity.verify_records(store).damage or _check_resumed(store):
+    records_damaged = bool(integrity.verify_records(store).damage)
+    region_damage = [] if records_damaged else _check_resumed(store)
+    if not resume_decision.complete_run_is_intact(records_damaged, region_damage):
         return None  # (the full path checks again, reports the damage and repairs it)
     emit(PhaseFinished("check", time.perf_counter() - t0))
     run = catalog.CatalogRun(
@@ -431,13 +439,16 @@ def _mark_interrupted(store: Path, register: Callable[[str], None]) -> None:
 
 
 def _reopen_damaged(store: Path, damage: list[integrity.Damage]) -> None:
-    """Clear the completion of damaged regions so that this run recomputes exactly those; a
-    damaged cascade region also reopens its imf region, which is computed from it."""
+    """Clear the completion of damaged regions so that this run recomputes exactly those
+    (:func:`pipeline.sweep.resume_decision.regions_to_reopen`: a damaged cascade region also
+    reopens its imf region, which is computed from it)."""
     for d in damage:
         log.info("damaged: %s; recomputing it", d.describe())  # the CLI prints DamageFound
-        zarr_io.mark_incomplete(store, results.GROUP, d.St_L)
-        if d.group == cube.GROUP:
-            zarr_io.mark_incomplete(store, cube.GROUP, d.St_L)
+    reopen = resume_decision.regions_to_reopen(damage)
+    for St_L in sorted(reopen.imf):
+        zarr_io.mark_incomplete(store, results.GROUP, St_L)
+    for St_L in sorted(reopen.cascade):
+        zarr_io.mark_incomplete(store, cube.GROUP, St_L)
 
 
 def _finished_work(
