@@ -103,3 +103,30 @@ def test_the_scan_finds_an_opener(tmp_path) -> None:
         "open_group",
         "open_datatree",
     ]
+
+
+#: The layers above the store that read runs: they reach a run through the reader only.
+READING_LAYERS = ("figures", "analysis")
+#: What would let them read a store around the door.
+LOW_LEVEL = ("zarr", "pipeline.store.zarr_io")
+
+
+def _imports(path: Path) -> set[str]:
+    tree = ast.parse(path.read_text(), filename=str(path))
+    out: set[str] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            out |= {alias.name for alias in node.names}
+        elif isinstance(node, ast.ImportFrom) and node.module:
+            out.add(node.module)
+            out |= {f"{node.module}.{alias.name}" for alias in node.names}
+    return out
+
+
+def test_the_figures_and_the_analysis_import_no_low_level_store_access() -> None:
+    stray = []
+    for layer in READING_LAYERS:
+        for path in sorted((PACKAGE / layer).rglob("*.py")):
+            found = {m for m in _imports(path) for low in LOW_LEVEL if m == low}
+            stray += [f"pipeline/{path.relative_to(PACKAGE).as_posix()}: {m}" for m in found]
+    assert not stray, "read the run through pipeline.store.reader.RunReader:\n" + "\n".join(stray)
