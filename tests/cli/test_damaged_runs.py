@@ -147,3 +147,27 @@ def test_a_damaged_run_is_one_line_in_every_command(
 def _files(directory: Path) -> list[str]:
     """The files in ``directory`` but the stores' lock files (a reader's, left by design)."""
     return sorted(p.name for p in directory.iterdir() if p.suffix != ".lock")
+
+
+@pytest.mark.parametrize("command", ["plot joint-pdf", "report", "explore", "reevaluate"])
+def test_a_deleted_monte_carlo_plane_is_one_line_too(
+    figure_runs, tmp_path, capsys, monkeypatch, command
+) -> None:
+    """The Monte-Carlo cube stores counts: a deleted plane reads as zero counts, which the
+    mass identity and the checksum of each plane read refuse."""
+    monkeypatch.setenv("CASCADE_CATALOG", str(tmp_path / "catalog"))
+    store = Path(shutil.copytree(figure_runs["montecarlo"], tmp_path / "run.zarr"))
+    for path in (store / "cascade" / "counts" / "c").rglob("*"):
+        if path.is_file():
+            path.unlink()
+    out = tmp_path / "out"
+    argv = [str(store) if a == "RUN" else a for a in COMMANDS[command]]
+    argv = [str(out.with_suffix(a[3:])) if a.startswith("OUT") else a for a in argv]
+    before = _files(tmp_path)
+    code = main(argv)
+    stdout, stderr = capsys.readouterr()
+    assert code == 1, (stdout, stderr)
+    lines = stderr.splitlines()
+    assert len(lines) == 1 and lines[0].startswith("cascade: error: "), stderr
+    assert "damaged: cascade St_L" in lines[0] and "Traceback" not in stderr
+    assert stdout == "" and _files(tmp_path) == before
