@@ -499,7 +499,7 @@ class RunReader:
         (bool: evaluated), :data:`~pipeline.store.peak_tables.PEAK_VARIABLES` and ``N_peak``
         (float) — NaN wherever there is no admissible peak, so masked combinations drop out of
         any plot — ``over_mass_limit``
-        (forming probability only beyond the mass-loading limit) and, for evaluation version 2,
+        (forming probability only beyond the mass-loading limit) and, since evaluation version 2,
         ``UNRESTRICTED_VARIABLES`` (the peak without the limit; NaN where no level forms).
         """
         self._check_labels(selectors)
