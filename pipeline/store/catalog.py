@@ -450,28 +450,6 @@ def check_bound(entry: CatalogEntry, store: Path) -> None:
         )
 
 
-def missing_parts(store: Path) -> list[str]:
-    """What a run store lacks to be complete: its status, and the ``St_L`` regions of each
-    group not recorded as written (empty when the run is complete)."""
-    import numpy as np
-
-    from pipeline.store import run_store, zarr_io
-
-    attrs = run_store.read_attrs(store)
-    out = [] if attrs.get("status") == "complete" else [f"status is {attrs.get('status')!r}"]
-    root = zarr_io.open_root(store, mode="r")
-    for group in ("cascade", "imf"):
-        if group not in root:
-            out.append(f"group {group!r} is missing")
-            continue
-        labels = np.asarray(zarr_io.member_array(root, f"{group}/St_L")[:], dtype=np.float64)
-        done = zarr_io.completed(store, group)
-        absent = [f"{v:g}" for v in labels if float(v) not in done]
-        if absent:
-            out.append(f"{group}: St_L {', '.join(absent)} not written")
-    return out
-
-
 def open_run(
     name_or_path: str,
     catalog_dir: str | os.PathLike[str] | None = None,
@@ -517,7 +495,7 @@ def open_run(
     except RunReadError as err:
         raise CatalogError(str(err)) from None
     try:
-        missing = missing_parts(store)
+        missing = reader.missing_parts()
         if missing:
             message = f"{store}: run is incomplete ({'; '.join(missing)})"
             if not allow_incomplete:

@@ -259,6 +259,16 @@ class RunReader:
             out[key] = {float(st): float(st) in done for st in ds[ST_L_DIM].values}
         return out
 
+    def missing_parts(self) -> list[str]:
+        """What the run lacks to be complete: its status, and the ``St_L`` regions of each group
+        not recorded as written (empty when the run is complete)."""
+        out = [] if self.status == "complete" else [f"status is {self.status!r}"]
+        for group, flags in self.completion().items():
+            absent = [f"{st:g}" for st, done in flags.items() if not done]
+            if absent:
+                out.append(f"{group}: St_L {', '.join(absent)} not written")
+        return out
+
     @property
     def is_complete(self) -> bool:
         done = self.completion()
