@@ -1,6 +1,7 @@
 """Reading the two runs of ``cascade compare`` (:func:`pipeline.analysis.compare.compare_runs`):
 their specs (the same physics, or refused), their common coordinates and the compared variables
-over them, through the store's reader (:func:`pipeline.store.reader.open_results`).
+over them, through the one door into a run (:class:`pipeline.store.reader.RunReader`, which
+checks each run before anything in it is read).
 
 A run with more levels than the other has its IMF peaks taken again over the common levels with
 the model's :func:`pipeline.model.imf.imf_peak`; what is left here is bookkeeping (the diameter
@@ -19,8 +20,8 @@ import numpy as np
 from pipeline.analysis.comparison import CompareError
 from pipeline.model.forming import is_forming
 from pipeline.model.imf import imf_peak
-from pipeline.store import imf_attrs, run_store
-from pipeline.store.reader import open_results
+from pipeline.store import imf_attrs
+from pipeline.store.reader import RunReader, RunReadError
 from pipeline.store.vocabulary import (
     COMBINATION_DIMS,
     COMPLETE_ATTR,
@@ -36,11 +37,11 @@ if TYPE_CHECKING:
 COORDINATE_KEYS = frozenset({"alpha", "F_rho", "A_ratio", "F_beta", "thresholds", "restrict"})
 
 #: The stored variables compared per combination (over St_L and the combination dimensions);
-#: ``forms_planetesimals`` (a peak) and ``over_mass_limit`` are read to derive ``forming``.
+#: ``has_admissible_peak`` (a peak, of any evaluation version: the reader's facts) and
+#: ``over_mass_limit`` are read to derive ``forming``.
 COMPARED_VARIABLES = (
     "D_peak_km",
     "Mdot_ratio",
-    "forms_planetesimals",
     "over_mass_limit",
     "in_budget",
     "N_peak",
@@ -64,15 +65,22 @@ class ComparedRun:
     repeaked: bool  # peaks recomputed over the common levels (the run has more levels)
 
 
-def read_spec(store: Path) -> dict[str, Any]:
+def open_compared(store: Path) -> RunReader:
+    """The reader of one compared run (checked as :func:`pipeline.open_run` checks it; a run
+    still being evaluated is compared over its completed ``St_L``)."""
     try:
-        attrs = run_store.read_attrs(store)
-    except run_store.RunStoreError as err:
+        return RunReader(store)
+    except RunReadError as err:
         raise CompareError(str(err)) from None
+
+
+def read_spec(reader: RunReader) -> dict[str, Any]:
     try:
-        return stored_spec(attrs)
+        return stored_spec(reader.attrs)
     except (KeyError, tomllib.TOMLDecodeError) as err:
-        raise CompareError(f"{store}: the run's spec attribute is unreadable: {err}") from None
+        raise CompareError(
+            f"{reader.store}: the run's spec attribute is unreadable: {err}"
+        ) from None
 
 
 def check_same_physics(a: dict[str, Any], b: dict[str, Any], path_a: Path, path_b: Path) -> None:
@@ -111,17 +119,11 @@ def check_same_physics(a: dict[str, Any], b: dict[str, Any], path_a: Path, path_
     walk(a, b, "")
 
 
-def open_imf(store: Path) -> xr.Dataset:
-    try:
-        return open_results(store)
-    except (OSError, KeyError, ValueError) as err:
-        raise CompareError(f"{store}: no readable imf group ({err})") from None
-
-
-def common_coordinates(store_a: Path, store_b: Path) -> dict[str, np.ndarray]:
+def common_coordinates(run_a: RunReader, run_b: RunReader) -> dict[str, np.ndarray]:
     """Values present in both runs along every results dimension, in run A's order; only St_L
     whose evaluation is complete in both."""
-    ds = [open_imf(store_a), open_imf(store_b)]
+    store_a, store_b = run_a.store, run_b.store
+    ds = [run_a.results(), run_b.results()]
     out: dict[str, np.ndarray] = {}
     for dim in (ST_L_DIM, LEVEL_DIM, *COMBINATION_DIMS):
         va, vb = (np.asarray(d[dim].values) for d in ds)
@@ -143,15 +145,18 @@ def common_coordinates(store_a: Path, store_b: Path) -> dict[str, np.ndarray]:
 
 
 def load_run(
-    label: str, store: Path, spec: dict[str, Any], common: dict[str, np.ndarray]
+    label: str, reader: RunReader, spec: dict[str, Any], common: dict[str, np.ndarray]
 ) -> ComparedRun:
-    ds = open_imf(store)
+    store = reader.store
+    ds = reader.results()
     sub = ds.sel({d: common[d] for d in (ST_L_DIM, *COMBINATION_DIMS)})
     has_samples = "D_peak_km_stderr" in ds
     names = list(COMPARED_VARIABLES)
     if has_samples:
         names += ["D_peak_km_stderr", "Mdot_ratio_stderr", "n_region_samples"]
     data = {n: np.asarray(sub[n].values) for n in names}
+    # (evaluation version 1 stored no such fact: derived from what it stored, as the reader does)
+    data["has_admissible_peak"] = imf_attrs.stored_forming_facts(sub).has_admissible_peak
     if has_samples:
         levels = sub.sel(N=common[LEVEL_DIM])
         data["region_samples"] = np.asarray(levels["region_samples"].values)
@@ -169,7 +174,7 @@ def load_run(
     # what "forming" means everywhere (docs/thresholds.md#forming): an admissible peak with a
     # rate in the run's own band; a peak of evaluation version 1 flagged over_mass_limit is not
     # admissible (version 2 stores none), a peak found again over the common levels is
-    admissible = data["forms_planetesimals"].astype(bool) & data["in_budget"].astype(bool)
+    admissible = data["has_admissible_peak"].astype(bool) & data["in_budget"].astype(bool)
     if not repeaked:
         admissible &= ~data["over_mass_limit"].astype(bool)
     band = imf_attrs.model_parameters_of(dict(ds.attrs)).rate_band
@@ -214,7 +219,7 @@ def peaks_over_common_levels(
             np.asarray(sub["I_P_peak"].values) * np.asarray(sub["Phibar_peak"].values)
         )
         rate = own * peak.I_P_peak * peak.Phibar_peak
-    data["forms_planetesimals"] = found
+    data["has_admissible_peak"] = found
     data["D_peak_km"] = np.where(found, np.take_along_axis(D_km, idx, -1)[..., 0], np.nan)
     data["Mdot_ratio"] = np.where(found, rate, np.where(data["in_budget"], 0.0, np.nan))
     data["N_peak"] = np.where(found, levels[idx[..., 0]], -1)

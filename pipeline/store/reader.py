@@ -34,7 +34,7 @@ from pipeline.model import nebula
 from pipeline.model.combinations import region_of_attrs
 from pipeline.model.grid import BinGrid
 from pipeline.model.parameters import ModelParameters
-from pipeline.store import catalog, cube, imf_attrs, imf_swap, zarr_io
+from pipeline.store import catalog, cube, imf_attrs, imf_swap, integrity, zarr_io
 from pipeline.store import lock as store_lock
 from pipeline.store.combination import Combination as Combination
 from pipeline.store.combination import nearest_label as nearest_label
@@ -86,11 +86,14 @@ def open_reader(
     catalog_dir: str | os.PathLike[str] | None = None,
     *,
     require_complete: bool = True,
+    verify: bool = True,
 ) -> RunReader:
     """Open a run by store path or catalog name.
 
     Raises :class:`RunReadError` (one line naming the run) when there is no such run, when the
-    path is not a run's store, or — with ``require_complete`` — when the run has not finished.
+    path is not a run's store, or — with ``require_complete`` — when the run has not finished;
+    :class:`~pipeline.store.integrity.DamagedRunError` (one line naming what differs) when
+    ``verify`` and its checks find damage (:class:`RunReader`).
     """
     text = str(name_or_path)
     path = Path(text)
@@ -114,7 +117,7 @@ def open_reader(
             raise RunReadError(_no_such_run(text, catalog_dir)) from None
         if not (store / "zarr.json").exists():
             raise RunReadError(f"{text}: the catalog points at {store}, which does not exist")
-    reader = RunReader(store)
+    reader = RunReader(store, verify=verify)
     if require_complete:
         reader.require_complete()
     return reader
@@ -131,20 +134,37 @@ def _no_such_run(text: str, catalog_dir: str | os.PathLike[str] | None) -> str:
 
 
 class RunReader:
-    """Lazy, read-only access to one run's store.
+    """Lazy, read-only access to one run's store: the one door into a run.
+
+    Every reader of a run (``open_run``, ``open_runs``, the summaries, ``cascade compare``,
+    ``plot``, ``report``, ``explore``, ``paper``) opens it through this class, which opens the
+    store once and, with ``verify`` (the default), checks it before anything in it is read
+    (docs/integrity-checks.md): the records check (provenance, every array's metadata, the
+    consolidated copy, the coordinates, the completion record) first, then every completed
+    region of the ``imf`` group against its checksum. A damaged run raises
+    :class:`~pipeline.store.integrity.DamagedRunError`, one line naming what differs, and no
+    value is read. The cube is read lazily and checked by ``cascade verify``.
 
     Opening reads metadata only; each method reads just the chunks it needs. The ``imf`` group's
-    summaries are small (one value per combination) and are loaded on first use.
+    summaries are small (one value per combination) and are loaded on first use. Every
+    evaluation version is read: facts an older version did not store are derived
+    (:func:`pipeline.store.imf_attrs.stored_forming_facts`).
 
     The store's lock is held shared (:func:`pipeline.store.lock.acquire_shared`) from opening
     until :meth:`close` (or the end of a ``with`` block, or garbage collection): the store is
     not removed or rewritten while it is read (none is taken while a run is writing it).
     """
 
-    def __init__(self, store: str | os.PathLike[str]) -> None:
+    def __init__(self, store: str | os.PathLike[str], *, verify: bool = True) -> None:
         import weakref
 
+        # The one place a run's location is taken (a path today): everything below opens it
+        # through self.store.
         self.store = Path(store)
+        self._verify = verify
+        self._checked_planes: set[tuple[int, int]] = set()
+        if not (self.store / "zarr.json").exists():
+            raise RunReadError(f"{self.store}: not a zarr store (no zarr.json)")
         try:  # a re-evaluation killed while it swapped the results in is finished first
             imf_swap.recover_if_interrupted(self.store)
         except RunStoreError as err:
@@ -154,6 +174,8 @@ class RunReader:
             weakref.finalize(self, self._lock.release)
         try:
             self.attrs: dict[str, Any] = _root_attrs(self.store)
+            if verify:  # first: what is opened below reads the metadata this check covers
+                integrity.raise_if_records_damaged(self.store)
             # chunks=None: lazily indexed backend arrays; a .sel(...).values reads only the
             # chunks that the selection touches (one (St_L, N) plane is one chunk or a few).
             # Consolidated metadata is not used: a run still in progress has none (or a stale
@@ -161,7 +183,11 @@ class RunReader:
             self._cascade = xr.open_zarr(
                 str(self.store), group=CASCADE_GROUP, chunks=None, consolidated=False
             )
-            self._imf = open_results(self.store)
+            self._imf = xr.open_zarr(
+                str(self.store), group=IMF_GROUP, chunks=None, consolidated=False
+            )
+            if verify:
+                integrity.raise_if_imf_damaged(self.store)
         except BaseException:
             self.close()
             raise
@@ -231,6 +257,16 @@ class RunReader:
         for key, ds in ((CASCADE_GROUP, self._cascade), (IMF_GROUP, self._imf)):
             done = zarr_io.completed(self.store, key)  # the group's complete_St_L attribute
             out[key] = {float(st): float(st) in done for st in ds[ST_L_DIM].values}
+        return out
+
+    def missing_parts(self) -> list[str]:
+        """What the run lacks to be complete: its status, and the ``St_L`` regions of each group
+        not recorded as written (empty when the run is complete)."""
+        out = [] if self.status == "complete" else [f"status is {self.status!r}"]
+        for group, flags in self.completion().items():
+            absent = [f"{st:g}" for st, done in flags.items() if not done]
+            if absent:
+                out.append(f"{group}: St_L {', '.join(absent)} not written")
         return out
 
     @property
@@ -383,6 +419,7 @@ class RunReader:
         plane's chunks are read.
         """
         self._check_labels({ST_L_DIM: St_L, LEVEL_DIM: N})
+        self._raise_if_plane_damaged(St_L, int(N))
         where = {ST_L_DIM: St_L, LEVEL_DIM: int(N)}
         # One name whatever the method: stored (exact) or counts / n_samples (Monte-Carlo).
         plane = cube.probability(self._cascade.sel(where)).load().astype(np.float64, copy=False)
@@ -390,6 +427,25 @@ class RunReader:
         plane.name = "probability"
         plane.attrs = {"units": "1", "long_name": "probability per (log10 C, log10 S) bin"}
         return plane
+
+    def _raise_if_plane_damaged(self, St_L: float, N: int) -> None:
+        """With ``verify``: the plane's mass identity and checksum, once per plane, before its
+        values are read (a completed region's; docs/integrity-checks.md, the decoded check)."""
+        if not self._verify:
+            return
+        st_index = [float(v) for v in self._cascade[ST_L_DIM].values].index(float(St_L))
+        k = self.levels.index(int(N))
+        if (st_index, k) in self._checked_planes:
+            return
+        if float(St_L) in zarr_io.completed(self.store, CASCADE_GROUP):
+            damage = integrity.verify_cascade_region(self.store, st_index, [k])
+            if damage:
+                raise integrity.DamagedRunError(
+                    f"{self.store}: damaged: "
+                    + "; ".join(d.describe() for d in damage)
+                    + ". `cascade run` of its spec recomputes it (or open with verify=False)"
+                )
+        self._checked_planes.add((st_index, k))
 
     def probability_planes(
         self, St_L: float, levels: Sequence[int] | None = None
@@ -446,13 +502,14 @@ class RunReader:
     def peaks(self, **selectors: Any) -> xr.Dataset:
         """IMF peaks of every combination (docs/model.md#imf), in memory, selected by label.
 
-        Variables: the three facts of :mod:`pipeline.model.forming` (``has_forming_probability``,
-        ``has_admissible_peak``, ``rate_in_band``), ``forming`` (= ``rate_in_band``, what
-        "forming" means), ``forms`` (legacy: = ``has_admissible_peak``), ``in_budget`` (bool:
-        evaluated), :data:`~pipeline.store.peak_tables.PEAK_VARIABLES` and ``N_peak``
+        Variables: the three facts of :mod:`pipeline.model.forming` under their stored names
+        (:data:`pipeline.store.imf_names.STORED_FACTS`: ``has_forming_probability``,
+        ``has_admissible_peak`` and ``forming``, what "forming" means, a rate in the band), for
+        every evaluation version, ``forms`` (legacy: = ``has_admissible_peak``), ``in_budget``
+        (bool: evaluated), :data:`~pipeline.store.peak_tables.PEAK_VARIABLES` and ``N_peak``
         (float) — NaN wherever there is no admissible peak, so masked combinations drop out of
         any plot — ``over_mass_limit``
-        (forming probability only beyond the mass-loading limit) and, for evaluation version 2,
+        (forming probability only beyond the mass-loading limit) and, since evaluation version 2,
         ``UNRESTRICTED_VARIABLES`` (the peak without the limit; NaN where no level forms).
         """
         self._check_labels(selectors)
@@ -478,6 +535,38 @@ class RunReader:
         ds.attrs = {"phi_limit": self.phi_limit, "region": self.region.name}
         return ds
 
+    def summary(self) -> dict[str, Any]:
+        """The run summary's numbers: the three facts' counts, the mass budget, the smallest
+        forming ``St_L`` per threshold variant, the peak diameters and, for a Monte-Carlo run
+        with error bars, their precision (:func:`pipeline.store.run_summary.summary_of`)."""
+        from pipeline.store.run_summary import summary_of
+
+        return summary_of(self._imf)
+
+    def group_dataset(self, group: str) -> xr.Dataset:
+        """The whole group ``group`` (``"imf"`` or ``"cascade"``) as dask-backed arrays, one dask
+        chunk per stored chunk, nothing loaded (what :func:`pipeline.open_runs` stacks)."""
+        if group not in (IMF_GROUP, CASCADE_GROUP):
+            raise RunReadError(f"no group {group!r} in a run (groups: imf, cascade)")
+        return xr.open_zarr(str(self.store), group=group, chunks={}, consolidated=False)
+
+    def datatree(self) -> xr.DataTree:
+        """The whole store as an ``xarray.DataTree`` of dask-backed arrays (what
+        :func:`pipeline.open_run` returns): the consolidated metadata of a complete run is
+        used; the ``cascade`` node always has ``probability`` (derived as ``counts /
+        n_samples`` for Monte-Carlo, docs/variables.md#probability)."""
+        # Consolidated metadata is rewritten whenever the client records progress; a reader of
+        # an unfinished run still reads the live metadata, never a stale copy. (Unverified, a
+        # complete run whose consolidated copy is gone is read from every array's metadata.)
+        consolidated = self.is_complete and _has_consolidated(self.store)
+        tree = xr.open_datatree(
+            str(self.store), engine="zarr", chunks=cube.DASK_CHUNKS, consolidated=consolidated
+        )
+        ds = tree[CASCADE_GROUP].to_dataset()
+        if "probability" not in ds.data_vars:
+            tree[CASCADE_GROUP] = xr.DataTree(ds.assign(probability=cube.probability(ds)))
+        return tree
+
     def forming_combinations(
         self,
         mdot_ratio: tuple[float, float] | None = None,
@@ -488,7 +577,7 @@ class RunReader:
         ``mdot_ratio = (lo, hi)`` keeps only those with ``lo <= Mdot_pa / Mdot_goal <= hi``.
         Columns: the selector dimensions, ``N_peak`` (int), ``D_peak_km``, ``Mdot_ratio``,
         ``I_P_peak``, ``Phibar_peak``, ``M_peak_g``, ``r_p_cm``, ``over_mass_limit``, and
-        ``rate_in_band`` (what "forming" means: the rate inside the run's plausible band,
+        ``forming`` (what "forming" means: the rate inside the run's plausible band,
         docs/thresholds.md#forming).
         """
         ds = with_selector_dims(self.peaks(**selectors))
@@ -497,11 +586,11 @@ class RunReader:
             lo, hi = (float(x) for x in mdot_ratio)
             keep = keep & (ds["Mdot_ratio"] >= lo) & (ds["Mdot_ratio"] <= hi)
         columns = ["N_peak", "D_peak_km", "Mdot_ratio", "I_P_peak", "Phibar_peak", "M_peak_g"]
-        columns += ["r_p_cm", "over_mass_limit", "rate_in_band"]
+        columns += ["r_p_cm", "over_mass_limit", "forming"]
         frame = combination_table(ds[columns], keep)
         frame["N_peak"] = frame["N_peak"].astype(np.int64)
         frame["over_mass_limit"] = frame["over_mass_limit"].astype(bool)
-        frame["rate_in_band"] = frame["rate_in_band"].astype(bool)
+        frame["forming"] = frame["forming"].astype(bool)
         return frame
 
     def evaluated_combinations(self, **selectors: Any) -> pd.DataFrame:
@@ -513,11 +602,13 @@ class RunReader:
         return combination_table(ds[["forms"]], ds["in_budget"])
 
 
-def open_results(store: str | os.PathLike[str]) -> xr.Dataset:
-    """A run's ``imf`` group, lazily: indexed backend arrays (``chunks=None``; a ``.sel`` reads
-    only the chunks it touches), without the consolidated metadata (a run in progress has none,
-    or a stale copy). Raises what xarray raises for a store without one."""
-    return xr.open_zarr(str(store), group=IMF_GROUP, chunks=None, consolidated=False)
+def _has_consolidated(store: Path) -> bool:
+    """Whether the root ``zarr.json`` holds consolidated metadata."""
+    try:
+        root = json.loads((Path(store) / "zarr.json").read_text())
+    except (OSError, ValueError, UnicodeDecodeError):
+        return False
+    return isinstance(root, dict) and root.get("consolidated_metadata") is not None
 
 
 def _root_attrs(store: Path) -> dict[str, Any]:
@@ -527,7 +618,13 @@ def _root_attrs(store: Path) -> dict[str, Any]:
     """
     if not (store / "zarr.json").exists():
         raise RunReadError(f"{store}: not a zarr store (no zarr.json)")
-    attrs = dict(zarr.open_group(str(store), mode="r", use_consolidated=False).attrs)
+    try:
+        attrs = dict(zarr.open_group(str(store), mode="r", use_consolidated=False).attrs)
+    except (ValueError, TypeError, KeyError) as err:  # truncated or invalid JSON, bad fields
+        raise integrity.DamagedRunError(
+            f"{store}: damaged: its root zarr.json cannot be read ({type(err).__name__}: "
+            f"{' '.join(str(err).split())[:200]})"
+        ) from None
     if SPEC_HASH_ATTR not in attrs:
         raise RunReadError(f"{store}: zarr store without a run's spec_hash attribute")
     return attrs
@@ -544,5 +641,4 @@ __all__ = [
     "RunReader",
     "nearest_label",
     "open_reader",
-    "open_results",
 ]

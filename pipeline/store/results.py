@@ -18,12 +18,10 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from pipeline.model import forming
 from pipeline.model.combinations import (
     COMBINATION_DIMS,
     THRESHOLD_AXIS,
     CombinationGrid,
-    region_of_attrs,
 )
 from pipeline.model.forming import EVALUATION_VERSION
 from pipeline.model.parameters import (
@@ -34,15 +32,11 @@ from pipeline.store import integrity, zarr_io
 from pipeline.store.imf_attrs import (  # re-exported: the results' evaluation record
     EVALUATION_VERSION_ATTR,
     MODEL_ATTR_PREFIX,
-    evaluation_version_of,
-    model_parameters_of,
-    stored_forming_facts,
 )
+from pipeline.store.imf_names import EVALUATION_FIELDS
 from pipeline.store.vocabulary import IMF_GROUP, LEVEL_DIM, ST_L_DIM
 
 if TYPE_CHECKING:  # (evaluation loads numba: only the evaluate task needs it)
-    import xarray as xr
-
     from pipeline.model.evaluation import StokesEvaluation
 
 GROUP = IMF_GROUP
@@ -63,11 +57,10 @@ VARIABLES: dict[str, tuple[bool, str, str, str]] = {
     "Mdot_ratio": (False, "float64", "1", "Mdot_pa / Mdot_goal"),
     "r_p_cm": (False, "float64", "cm", "particle radius"),
     "over_mass_limit": (False, "bool", "1", "over the mass-loading limit"),
-    "forms_planetesimals": (False, "bool", "1", "admissible peak (legacy name)"),
     "in_budget": (False, "bool", "1", "in the mass budget"),
     "has_forming_probability": (False, "bool", "1", "some level has I_P > 0"),
     "has_admissible_peak": (False, "bool", "1", "admissible IMF peak"),
-    "rate_in_band": (False, "bool", "1", "forming: rate in the band"),
+    "forming": (False, "bool", "1", "forming: rate in the band"),
     "N_peak_unrestricted": (False, "int64", "1", "unrestricted peak level N"),
     "D_peak_unrestricted_km": (False, "float64", "km", "unrestricted peak diameter"),
     "Phibar_peak_unrestricted": (False, "float64", "1", "unrestricted peak Phibar"),
@@ -90,13 +83,11 @@ DESCRIPTIONS: dict[str, str] = {
     "over_mass_limit": "some level has I_P > 0 but the peak rule admits no peak with Phibar <= "
     "phi_limit: the combination forms clumps only beyond the mass-loading limit, an "
     "extrapolation; its *_unrestricted values show it (docs/thresholds.md#peak-rule)",
-    "forms_planetesimals": "legacy name of has_admissible_peak (before evaluation version 2: "
-    "some level has I_P > 0); what forming means is rate_in_band (docs/thresholds.md#forming)",
     "has_forming_probability": "some level has I_P > 0, whatever its mass loading "
     "(docs/thresholds.md#forming)",
     "has_admissible_peak": "the peak rule keeps an IMF peak with Phibar <= phi_limit "
     "(docs/thresholds.md#peak-rule)",
-    "rate_in_band": "forms planetesimals: an admissible peak with rate_band_min <= Mdot_ratio <= "
+    "forming": "forms planetesimals: an admissible peak with rate_band_min <= Mdot_ratio <= "
     "rate_band_max (docs/thresholds.md#forming)",
     "N_peak_unrestricted": "level of the largest I_P > 0 over all levels, whatever its Phibar; "
     "-1 when no level has I_P > 0",
@@ -229,7 +220,8 @@ def create_results(
 def stored_values(ev: StokesEvaluation) -> dict[str, np.ndarray]:
     """Every ``imf`` data variable of one ``St_L`` from its evaluation (the spec's order); the
     error variables only when the evaluation estimated them."""
-    out = {name: np.asarray(getattr(ev, name)) for name in VARIABLES}
+    # (a stored name that is not the evaluation's: the one names table, imf_names)
+    out = {name: np.asarray(getattr(ev, EVALUATION_FIELDS.get(name, name))) for name in VARIABLES}
     out[PEAK_STATE] = peak_state(ev.in_budget, ev.has_forming_probability, ev.over_mass_limit)
     for name in ERROR_VARIABLES:
         value = getattr(ev, name)
@@ -286,90 +278,3 @@ def write_evaluation(
         checksums[name] = integrity.content_checksum(values)
     if integrity.has_manifest(store):
         integrity.record_imf_checksums(store, st_index, checksums)
-
-
-def summarize(store: Path) -> dict[str, Any]:
-    """A short summary of a finished run's results (with the error bars of a Monte-Carlo run).
-
-    "Forming" is :func:`pipeline.model.forming.is_forming` (a rate in the plausible band); the
-    counts of the two weaker facts say why the others do not form. Combinations that are not
-    evaluated are split into those outside the mass budget and those a ``restrict`` rule
-    excludes. ``smallest_forming_St_L`` per threshold variant gives the ``St_L``, how many
-    forming combinations it rests on and, for a handful, their rates.
-    """
-    import xarray as xr
-
-    from pipeline.model import nebula
-
-    ds = xr.open_zarr(str(store), group=GROUP, chunks=None)
-    in_budget = np.asarray(ds["in_budget"].values, dtype=bool)
-    facts = stored_forming_facts(ds)
-    forms = facts.forming
-    params = model_parameters_of(dict(ds.attrs))
-    region = region_of_attrs(dict(ds.attrs))
-    F_rho, A_ratio = xr.broadcast(ds["F_rho"], ds["A_ratio"], ds["in_budget"])[:2]
-    mass_ok = np.asarray(
-        nebula.in_mass_budget(region, F_rho.transpose(*ds["in_budget"].dims).values,
-                              A_ratio.transpose(*ds["in_budget"].dims).values),
-        dtype=bool,
-    )  # fmt: skip
-    d = np.asarray(ds["D_peak_km"].values)[forms]
-    smallest = {}
-    t_axis = list(ds["in_budget"].dims).index(THRESHOLD_AXIS.name)
-    st_axis = list(ds["in_budget"].dims).index(ST_L_DIM)
-    ratio = np.asarray(ds["Mdot_ratio"].values, dtype=np.float64)
-    for k, t in enumerate(np.asarray(ds[THRESHOLD_AXIS.name].values)):
-        f_t = np.moveaxis(np.take(forms, k, axis=t_axis), st_axis, 0)
-        m_t = np.moveaxis(np.take(ratio, k, axis=t_axis), st_axis, 0)
-        s = forming.smallest_forming(np.asarray(ds[ST_L_DIM].values), f_t, m_t)
-        smallest[str(t)] = {
-            ST_L_DIM: s.St_L,
-            "count": s.count,
-            "Mdot_ratio": list(s.Mdot_ratio) if s.handful else None,
-        }
-    out = {
-        "evaluation_version": evaluation_version_of(dict(ds.attrs)),
-        "threshold_location": params.threshold_location,
-        "peak_rule": params.peak_rule,
-        "rate_band": list(params.rate_band),
-        "combinations_evaluated": int(in_budget.sum()),
-        "combinations_total": int(in_budget.size),
-        "outside_mass_budget": int((~mass_ok).sum()),
-        "excluded_by_restrict": int((mass_ok & ~in_budget).sum()),
-        "with_forming_probability": int(facts.has_forming_probability.sum()),
-        "with_admissible_peak": int(facts.has_admissible_peak.sum()),
-        "forming_planetesimals": int(forms.sum()),
-        "smallest_forming_St_L": smallest,
-        "D_peak_km_min": float(np.nanmin(d)) if d.size else None,
-        "D_peak_km_max": float(np.nanmax(d)) if d.size else None,
-    }
-    if "D_peak_km_stderr" in ds:  # the precision of every admissible peak, in band or not
-        out.update(_error_summary(ds, facts.has_admissible_peak))
-    return out
-
-
-def _error_summary(ds: xr.Dataset, forms: np.ndarray) -> dict[str, Any]:
-    """Relative standard errors of D_peak and Mdot_ratio over the combinations ``forms`` (the
-    admissible peaks)."""
-
-    def relative(name: str) -> np.ndarray:
-        value = np.asarray(ds[name].values, dtype=np.float64)[forms]
-        se = np.asarray(ds[f"{name}_stderr"].values, dtype=np.float64)[forms]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            return np.asarray(se / np.abs(value))
-
-    def quantiles(x: np.ndarray) -> dict[str, Any]:
-        finite = x[np.isfinite(x)]
-        if not finite.size:
-            return {"median": None, "p90": None}
-        return {"median": float(np.median(finite)), "p90": float(np.quantile(finite, 0.9))}
-
-    rel_d, rel_m = relative("D_peak_km"), relative("Mdot_ratio")
-    n_region = np.asarray(ds["n_region_samples"].values)[forms]
-    return {
-        "error_groups": int(ds["D_peak_km_stderr"].attrs.get("error_groups", 0)),
-        "D_peak_rel_stderr": quantiles(rel_d),
-        "Mdot_ratio_rel_stderr": quantiles(rel_m),
-        "peaks_without_stderr": int((~np.isfinite(rel_d)).sum()),
-        "peaks_below_10_samples": int((n_region < 10).sum()),
-    }
