@@ -220,7 +220,7 @@ def expected_hc20_samples(
     HC20 Monte-Carlo samples in the forming region at its peak level, ``I_P,peak`` times
     :func:`hc20_samples`, largest first (``(label, expected samples)``)."""
     rows = reader.forming_combinations(None, threshold=threshold, St_L=St_L, **selectors)
-    rows = rows[rows["rate_in_band"] & ~rows["over_mass_limit"]]
+    rows = rows[rows["forming"] & ~rows["over_mass_limit"]]
     out = []
     for r in rows.itertuples():
         label = (

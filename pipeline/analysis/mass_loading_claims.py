@@ -129,9 +129,12 @@ def claim_c15(runs: Runs) -> ClaimResult:
 
 def _fig9_case(reader: RunReader, above: xr.DataArray, facts: dict[str, object]) -> str:
     """The Fig. 9 case's shares by level (the ``diameter`` figure's default combination)."""
-    from pipeline.figures.kinds import choose_combination
+    from pipeline.analysis.default_case import preferred_labels
 
-    combination, _chosen, _why = choose_combination(reader, {})
+    preferred = preferred_labels(reader, {})
+    if preferred is None:
+        return "Fig. 9 case: no evaluated combination"
+    combination = reader.combination(**preferred[0])
     sel = combination.selectors()
     I_P = reader.results()["I_P"].sel(sel).load()
     part = above.sel(sel)

@@ -56,8 +56,9 @@ def reevaluate_in_memory(
     not be re-evaluated in the same way).
     """
     from pipeline.model.evaluation import evaluate_stokes_choices
-    from pipeline.store import cube, results, zarr_io
-    from pipeline.store.vocabulary import stored_spec_text
+    from pipeline.store import cube, results
+    from pipeline.store.imf_names import EVALUATION_FIELDS
+    from pipeline.store.vocabulary import CASCADE_GROUP, stored_spec_text
     from pipeline.sweep.plan import make_plan
     from pipeline.sweep.spec import parse_spec
 
@@ -66,8 +67,8 @@ def reevaluate_in_memory(
         raise ValueError(f"{reader.store}: only exact cubes are re-evaluated in memory")
     spec = parse_spec(stored_spec_text(reader.attrs))
     plan = make_plan(spec)
-    done = set(zarr_io.completed(reader.store, cube.GROUP))
-    if set(plan.St_L) - done:
+    written = reader.completion()[CASCADE_GROUP]
+    if not all(written.get(float(st), False) for st in plan.St_L):
         raise ValueError(f"{reader.store}: the cube is not complete; finish the run first")
     base = reader.results()
     names = [
@@ -88,7 +89,9 @@ def reevaluate_in_memory(
         levels = evs[0].levels
         for k, ev in enumerate(evs):
             for name in names:
-                values[k][name][St_L] = np.asarray(getattr(ev, name))
+                # (a stored name that is not the evaluation's: the one names table)
+                field = EVALUATION_FIELDS.get(name, name)
+                values[k][name][St_L] = np.asarray(getattr(ev, field))
         del evs
     assert levels is not None
     spec_coords = {d: list(plan.combinations.axis_values(d)) for d in COMBINATION_DIMS}

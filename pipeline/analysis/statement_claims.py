@@ -39,7 +39,7 @@ def fig2_combination(reader: RunReader) -> tuple[dict[str, Any], int] | None:
     if not at or "nominal" not in reader.axes[THRESHOLD_DIM]:
         return None
     rows = reader.forming_combinations(None, threshold="nominal", St_L=at[0])
-    rows = rows[rows["rate_in_band"]]
+    rows = rows[rows["forming"]]
     if not len(rows):
         return None
     order = np.lexsort(

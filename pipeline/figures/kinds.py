@@ -20,6 +20,11 @@ import numpy as np
 import xarray as xr
 from matplotlib.figure import Figure
 
+from pipeline.analysis.default_case import (  # (re-exported: the figures' default rule)
+    DEFAULT_THRESHOLD,
+    UNDERSAMPLED,
+    preferred_labels,
+)
 from pipeline.figures._common import FONT_SMALL, fmt
 from pipeline.figures.concentration import concentration_figure
 from pipeline.figures.diameter import clump_sizes_cm, diameter_scale_figure
@@ -38,11 +43,17 @@ from pipeline.figures.settling import settling_figure
 from pipeline.model import nebula
 from pipeline.model.constants import KM, RHO_PARTICLE
 from pipeline.model.grid import BinGrid
-from pipeline.store.reader import SELECTOR_DIMS, Combination, RunReader, nearest_label
+from pipeline.store.reader import (
+    SELECTOR_DIMS,
+    Combination,
+    RunReader,
+    RunReadError,
+    nearest_label,
+)
 from pipeline.store.vocabulary import ST_L_DIM, THRESHOLD_DIM
 
 if TYPE_CHECKING:
-    import pandas as pd
+    pass
 
 # One set of defaults for `cascade plot`, `cascade report` and `cascade paper`, with or without a
 # run: HC20's own choices (Fig. 10: eight St_L panels, the two alpha of Table 3; Fig. 11: the
@@ -53,10 +64,6 @@ DEFAULT_ALPHAS = (1e-4, 3e-4, 1e-3, 3e-3)
 DEFAULT_ELL_KM = (50.0, 100.0, 500.0, 1000.0)
 DEFAULT_SETTLING_F_RHO = 10.0
 DEFAULT_REGION = "inner"
-DEFAULT_THRESHOLD = "nominal"
-#: A Monte-Carlo default combination needs this many samples in its forming region at the peak.
-MIN_REGION_SAMPLES = 100
-UNDERSAMPLED = "no combination has"
 GID_SAMPLING_WARNING = "sampling-warning"
 #: The diameter figure contours at most this many levels (each is one plane read).
 MAX_CONTOUR_LEVELS = 24
@@ -142,21 +149,11 @@ def _matched(reader: RunReader, selectors: Mapping[str, Any]) -> dict[str, Any]:
     }
 
 
-def region_samples(reader: RunReader, frame: pd.DataFrame) -> np.ndarray | None:
-    """Monte-Carlo samples inside the forming region at the peak level, one per row of
-    ``frame`` (a table of combinations); ``None`` for runs without them (exact runs)."""
-    results = reader.results()
-    if "n_region_samples" not in results or not len(frame):
-        return None
-    ns = results["n_region_samples"].load()
-    index = {d: xr.DataArray(frame[d].to_numpy(), dims="row") for d in SELECTOR_DIMS}
-    return np.asarray(ns.sel(index).values, dtype=np.int64)
-
-
 def choose_combination(
     reader: RunReader, selectors: Mapping[str, Any]
 ) -> tuple[Combination, dict[str, Any], str]:
-    """The combination to draw: the user's labels, completed by one shared default rule.
+    """The combination to draw: the user's labels, completed by one shared default rule
+    (:func:`pipeline.analysis.default_case.preferred_labels`, which the claims use too).
 
     Among the combinations with an IMF peak that match the given labels, in this order of
     preference: the :data:`DEFAULT_THRESHOLD` variant (the one ``peaks`` draws, so every figure of
@@ -167,50 +164,14 @@ def choose_combination(
     Returns the combination, the labels chosen by default, and why (said on the figure's page).
     """
     given = _matched(reader, selectors)
-    peaked = reader.forming_combinations(**given)
-    if len(peaked):
-        thresholds = peaked[THRESHOLD_DIM].to_numpy()
-        prefer_t = (
-            (thresholds == DEFAULT_THRESHOLD)
-            if THRESHOLD_DIM not in given and (thresholds == DEFAULT_THRESHOLD).any()
-            else np.ones(len(peaked), dtype=bool)
+    preferred = preferred_labels(reader, given)
+    if preferred is None:
+        shown = " ".join(f"{OPTIONS[d]} {_show(v)}" for d, v in given.items())
+        raise SelectionError(
+            f"{shown or 'this run'}: no evaluated combination matches (the rest are outside "
+            "the mass budget or excluded by the spec's restrict rules)"
         )
-        samples = region_samples(reader, peaked)
-        sampled = (
-            np.ones(len(peaked), dtype=bool) if samples is None else samples >= MIN_REGION_SAMPLES
-        )
-        ratio = peaked["Mdot_ratio"].to_numpy()
-        plausible = peaked["forming"].to_numpy(dtype=bool)
-        score = np.abs(np.log10(ratio))
-        key = np.lexsort((score, ~plausible, ~sampled, ~prefer_t))
-        i = int(key[0])
-        row = peaked.iloc[i]
-        labels = {d: (str(row[d]) if d == THRESHOLD_DIM else float(row[d])) for d in SELECTOR_DIMS}
-        why = "the " + ("forming" if plausible[i] else "peaked") + " combination"
-        why += " with Mdot_pa/Mdot_goal closest to 1"
-        if samples is not None:
-            if sampled[i]:
-                why += f" among those with >= {MIN_REGION_SAMPLES} Monte-Carlo samples at the peak"
-            else:
-                why += (
-                    f"; {UNDERSAMPLED} {MIN_REGION_SAMPLES} Monte-Carlo samples in its "
-                    f"forming region at the peak (this one has {int(samples[i])}): its IMF and "
-                    "peak are sampling noise; run more cascades"
-                )
-        if not plausible[i]:
-            lo, hi = reader.model_parameters.rate_band
-            why += f"; nothing matching forms (trusted peak, rate within {fmt(lo)}..{fmt(hi)})"
-    else:
-        flat = reader.evaluated_combinations(**given)
-        if not len(flat):
-            shown = " ".join(f"{OPTIONS[d]} {_show(v)}" for d, v in given.items())
-            raise SelectionError(
-                f"{shown or 'this run'}: no evaluated combination matches (the rest are outside "
-                "the mass budget or excluded by the spec's restrict rules)"
-            )
-        row = flat.iloc[0]
-        labels = {d: (str(row[d]) if d == THRESHOLD_DIM else float(row[d])) for d in SELECTOR_DIMS}
-        why = "no matching combination forms planetesimals; the first evaluated one"
+    labels, why = preferred
     chosen = {d: labels[d] for d in SELECTOR_DIMS if d not in given}
     return reader.combination(**labels), chosen, why
 
@@ -410,12 +371,9 @@ def _radial(reader: RunReader, selectors: Mapping[str, Any]) -> Drawn:
     from pipeline.figures.radial import radial_figure
 
     try:
-        ds = xr.open_zarr(str(reader.store), group="radial", chunks=None)
-    except (KeyError, FileNotFoundError, OSError, ValueError):
-        raise SelectionError(
-            f"run {reader.name!r} has no radial results (a sweep with [nebula.radial], "
-            "docs/regions.md#radial)"
-        ) from None
+        ds = reader.radial_dataset()
+    except RunReadError as err:
+        raise SelectionError(str(err)) from None
     variants = [str(t) for t in np.asarray(ds[THRESHOLD_DIM].values)]
     chosen: dict[str, Any] = {}
     threshold = selectors.get("threshold")

@@ -54,6 +54,7 @@ from pipeline.store.vocabulary import (  # COMBINATION_DIMS, SELECTOR_DIMS re-ex
     LEVEL_DIM,
     LOG10_C_DIM,
     N_SAMPLES,
+    RADIAL_GROUP,
     SELECTOR_DIMS,
     SPEC_ATTR,
     SPEC_HASH_ATTR,
@@ -549,6 +550,17 @@ class RunReader:
         if group not in (IMF_GROUP, CASCADE_GROUP):
             raise RunReadError(f"no group {group!r} in a run (groups: imf, cascade)")
         return xr.open_zarr(str(self.store), group=group, chunks={}, consolidated=False)
+
+    def radial_dataset(self) -> xr.Dataset:
+        """The ``radial`` group of a radial sweep (docs/variables.md#radial-group), loaded;
+        :class:`RunReadError` when the run has none."""
+        try:
+            return xr.open_zarr(str(self.store), group=RADIAL_GROUP, chunks=None)
+        except (KeyError, FileNotFoundError, OSError, ValueError):
+            raise RunReadError(
+                f"run {self.name!r} has no radial results (a sweep with [nebula.radial], "
+                "docs/regions.md#radial)"
+            ) from None
 
     def datatree(self) -> xr.DataTree:
         """The whole store as an ``xarray.DataTree`` of dask-backed arrays (what

@@ -61,6 +61,8 @@ __all__ = [
 CASCADE_GROUP = "cascade"
 #: The results: IMF and peaks per combination (docs/variables.md#imf-group).
 IMF_GROUP = "imf"
+#: A radial sweep's results per distance (docs/variables.md#radial-group).
+RADIAL_GROUP = "radial"
 
 # ------------------------------------------------------------------ dimensions
 

@@ -24,7 +24,8 @@ from pipeline.model import radial as radial_model
 from pipeline.model.combinations import COMBINATION_DIMS, SWEPT_PARAMETERS, CombinationGrid
 from pipeline.model.constants import AU
 from pipeline.store import zarr_io
-from pipeline.store.vocabulary import LEVEL_DIM, ST_L_DIM
+from pipeline.store.imf_names import STORED_FACTS
+from pipeline.store.vocabulary import LEVEL_DIM, RADIAL_GROUP, ST_L_DIM
 from pipeline.sweep.spec import SweepSpec
 
 if TYPE_CHECKING:
@@ -35,7 +36,6 @@ if TYPE_CHECKING:
 log = logging.getLogger(__name__)
 
 #: The store group of a radial sweep's results.
-RADIAL_GROUP = "radial"
 A_DIM = "a_au"
 RADIUS_DIM = "r_p_cm"
 COMPLETE_ATTR = "radial_complete"
@@ -43,7 +43,7 @@ COMPLETE_ATTR = "radial_complete"
 GOAL_ATTR = "goal"
 GOAL_UNDEFINED = (
     "undefined: the spec gives no nebula.radial.M_goal_earth_per_au2, so Mdot_ratio and "
-    "Mdot_ratio_unrestricted are NaN and rate_in_band is False; Mdot_pa and formation_time_s "
+    "Mdot_ratio_unrestricted are NaN and forming is False; Mdot_pa and formation_time_s "
     "are the physical rates"
 )
 
@@ -299,9 +299,10 @@ def radial_dataset(spec: SweepSpec, per_distance: list[dict[str, np.ndarray]]) -
     for k in (*_FIELDS_PER_LEVEL, *_FIELDS):
         stacked = np.stack([ordered(d[k]) for d in per_distance])
         per_level = k in _FIELDS_PER_LEVEL
-        meta = results.VARIABLES[k]
-        attrs = {"units": meta[2], "long_name": meta[3], "description": results.DESCRIPTIONS[k]}
-        data[k] = ((*dims, LEVEL_DIM) if per_level else dims, stacked, attrs)
+        name = STORED_FACTS.get(k, k)  # the facts under the imf group's names ("forming")
+        meta = results.VARIABLES[name]
+        attrs = {"units": meta[2], "long_name": meta[3], "description": results.DESCRIPTIONS[name]}
+        data[name] = ((*dims, LEVEL_DIM) if per_level else dims, stacked, attrs)
     # the ring's solids mass [g] per (a_au, F_rho, A_ratio) (the budget's quantity) and the
     # time to turn it into planetesimals at the peak's rate
     a = np.asarray(rule.a_au, dtype=np.float64)
@@ -433,18 +434,16 @@ def evaluate_store(
                 for k in range(len(rule.a_au))
             ]
             per = client.gather(futures)
-        write_radial(store, radial_dataset(spec, per))
-    out = summarize(store)
+        dataset = radial_dataset(spec, per)
+        write_radial(store, dataset)
+    out = summarize(dataset)
     out["seconds"] = time.perf_counter() - t0
     return out
 
 
-def summarize(store: str | Path) -> dict[str, Any]:
-    """Counts of the ``radial`` group: distances, particles, combinations evaluated, admissible
-    peaks and (where a goal is defined) forming ones."""
-    import xarray as xr
-
-    ds = xr.open_zarr(str(store), group=RADIAL_GROUP, chunks=None)
+def summarize(ds: Any) -> dict[str, Any]:
+    """Counts of the ``radial`` group ``ds`` (as written): distances, particles, combinations
+    evaluated, admissible peaks and (where a goal is defined) forming ones."""
     p_dim = str(ds.attrs.get("particles", ST_L_DIM))
     out = {
         "distances": int(ds.sizes[A_DIM]),
@@ -454,7 +453,7 @@ def summarize(store: str | Path) -> dict[str, Any]:
         "goal_defined": not str(ds.attrs.get(GOAL_ATTR, "")).startswith("undefined"),
     }
     if out["goal_defined"]:
-        out["forming_planetesimals"] = int(np.asarray(ds["rate_in_band"].values).sum())
+        out["forming_planetesimals"] = int(np.asarray(ds["forming"].values).sum())
     if "St_L" in ds and p_dim == RADIUS_DIM:
         out["cubes_used"] = int(np.unique(np.asarray(ds["St_L"].values)).size)
     return out

@@ -392,7 +392,7 @@ def test_make_figure_defaults_prefer_a_forming_trusted_combination(figure_runs):
 
 
 def test_monte_carlo_defaults_are_well_sampled_or_say_why_not(figure_runs, monkeypatch):
-    from pipeline.figures import kinds
+    from pipeline.analysis import default_case
 
     reader = open_reader(figure_runs["montecarlo"])
     raw = xr.open_zarr(figure_runs["montecarlo"], group="imf").load()
@@ -403,7 +403,7 @@ def test_monte_carlo_defaults_are_well_sampled_or_say_why_not(figure_runs, monke
     warning = [t for t in drawn.figure.texts if t.get_gid() == "sampling-warning"]
     assert len(warning) == 1 and "100 Monte-Carlo samples" in warning[0].get_text()
     # with a requirement the run can meet, the default meets it, and no warning is drawn
-    monkeypatch.setattr(kinds, "MIN_REGION_SAMPLES", most)
+    monkeypatch.setattr(default_case, "MIN_REGION_SAMPLES", most)
     drawn = make_figure("imf", reader, {})
     labels = {
         d: drawn.chosen[d] for d in ("St_L", "alpha", "F_rho", "A_ratio", "F_beta", "threshold")

@@ -43,7 +43,9 @@ RULES: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
         ("pipeline.analysis", "pipeline.store", "pipeline.model"),
         ("distributed",),
     ),
-    "pipeline.analysis": (("pipeline.store", "pipeline.model"), ("distributed",)),
+    # (analysis -> sweep: the pure spec parser and plan, to re-evaluate a stored cube in memory
+    # with the run's grid and combinations; analysis never talks to the scheduler)
+    "pipeline.analysis": (("pipeline.sweep", "pipeline.store", "pipeline.model"), ("distributed",)),
     "pipeline.model": ((), ("dask", "distributed", "zarr", "xarray")),
     "pipeline.provenance": ((), ("dask", "distributed", "zarr", "xarray", "numpy")),
 }
@@ -53,6 +55,8 @@ GROUND_FLOOR = ("pipeline.provenance",)
 # The only modules that talk to the Dask scheduler (docs/README.md#architecture: the runner, its
 # kernel warm-up, and the cluster backends it connects through).
 SCHEDULER_MODULES = ("pipeline.sweep.runner", "pipeline.sweep.warmup", "pipeline.sweep.cluster")
+# The radial phase of the runner: it submits one evaluation task per distance.
+SCHEDULER_MODULES += ("pipeline.sweep.radial",)
 # The cluster package's modules: its sessions, their TLS, the shared-storage check, and the SLURM
 # renders (which name distributed's Security type only; the settings schema imports no Dask).
 SCHEDULER_MODULES += (

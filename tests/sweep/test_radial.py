@@ -144,7 +144,7 @@ def test_radial_at_3_au_equals_the_inner_region(radial_store) -> None:
     imf = xr.open_zarr(str(store), group="imf", chunks=None)
     at3 = ds.sel(a_au=3.0)
     names = ["D_peak_km", "Mdot_pa", "Mdot_ratio", "I_P", "Phibar", "N_peak", "in_budget"]
-    names += ["has_admissible_peak", "rate_in_band", "D_km"]
+    names += ["has_admissible_peak", "forming", "D_km"]
     for name in names:
         mine = at3[name].values
         theirs = imf[name].transpose(*at3[name].dims).values
@@ -200,7 +200,7 @@ def test_without_a_goal_rule_the_ratio_is_nan_and_said_so(tmp_path, dask_inproc)
     report = run_sweep(spec, tmp_path, catalog_dir=tmp_path / "catalog", client=dask_inproc)
     ds = xr.open_zarr(str(report.store), group="radial", chunks=None)
     assert ds.attrs["goal"].startswith("undefined")
-    assert np.isnan(ds["Mdot_ratio"].values).all() and not ds["rate_in_band"].values.any()
+    assert np.isnan(ds["Mdot_ratio"].values).all() and not ds["forming"].values.any()
     assert np.isnan(ds["Mdot_goal_g_per_s"].values).all()
     assert (ds["Mdot_pa"].values[ds["has_admissible_peak"].values] > 0).all()
     # indexed by radius; each particle's St_L and the cube it was evaluated on are stored
