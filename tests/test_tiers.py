@@ -18,6 +18,9 @@ def test_fixtures_give_the_cluster_browser_and_slurm_markers() -> None:
     assert tiers.tier_markers("sweep/test_x.py", ["cluster_reference"], "t") == {"cluster"}
     assert tiers.tier_markers("figures/test_x.py", ["browser", "chromium"], "t") == {"browser"}
     assert tiers.tier_markers("cli/test_x.py", ["slurm"], "t") == {"slurm", "process"}
+    # (s3_bucket is built on s3_server: pytest's closure lists both)
+    s3 = ["s3_bucket", "s3_server"]
+    assert tiers.tier_markers("store/test_x.py", s3, "t") == {"s3", "process"}
 
 
 def test_an_in_process_cluster_and_plain_fixtures_give_no_marker() -> None:

@@ -32,6 +32,8 @@ FAST = "not (" + " or ".join(HEAVY) + ")"
 CLUSTER_FIXTURES = frozenset({"dask_client", "cluster_reference"})
 #: Fixtures that start a SLURM node (munged, slurmctld, slurmd).
 SLURM_FIXTURES = frozenset({"slurm"})
+#: Fixtures that start the S3-compatible server (tests/s3_server.py: SeaweedFS's ``weed``).
+S3_FIXTURES = frozenset({"s3_server"})
 #: Fixtures that give the headless Chromium (tests/chromium.py).
 BROWSER_FIXTURES = frozenset({"chromium"})
 #: Folders (under tests/) whose every test is ``process``: end-to-end tests run ``cascade`` and
@@ -144,6 +146,9 @@ def tier_markers(rel: str, fixturenames: Iterable[str], name: str) -> set[str]:
         found |= {"slurm", "process"}
     if fixtures & BROWSER_FIXTURES:
         found.add("browser")
+    if fixtures & S3_FIXTURES:
+        # (``process`` keeps it out of the fast tier; ``s3`` selects the object-storage tests)
+        found |= {"s3", "process"}
     if rel.split("/", 1)[0] in PROCESS_FOLDERS or name in PROCESS_TESTS.get(rel, ()):
         found.add("process")
     if rel in GOLDEN_FILES:
