@@ -12,6 +12,7 @@ other keys are refused with 403 (SignatureDoesNotMatch / InvalidAccessKeyId).
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import secrets
@@ -121,10 +122,8 @@ class S3Server:
                 os.killpg(self.process.pid, signal.SIGTERM)
                 self.process.wait(timeout=STOP_GRACE_S)
             except (ProcessLookupError, subprocess.TimeoutExpired):
-                try:
+                with contextlib.suppress(ProcessLookupError):
                     os.killpg(self.process.pid, signal.SIGKILL)
-                except ProcessLookupError:
-                    pass
                 self.process.wait(timeout=15)
 
     def log_tail(self, n: int = 20) -> str:

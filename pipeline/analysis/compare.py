@@ -236,9 +236,7 @@ def _compare_row(
         )
         pos_own = np.clip(np.searchsorted(r.levels, own), 0, len(r.levels) - 1)[..., None]
         pos_other = np.clip(np.searchsorted(r.levels, other), 0, len(r.levels) - 1)[..., None]
-        gap = (
-            np.take_along_axis(ip, pos_own, -1) - np.take_along_axis(ip, pos_other, -1)
-        )[..., 0]
+        gap = (np.take_along_axis(ip, pos_own, -1) - np.take_along_axis(ip, pos_other, -1))[..., 0]
         gap_se = np.hypot(
             np.take_along_axis(se, pos_own, -1), np.take_along_axis(se, pos_other, -1)
         )[..., 0]

@@ -203,7 +203,6 @@ class ProgressPrinter:
         else:
             print(text, file=self.stream, flush=True)
 
-
     def _activity(self, event: ProgressEvent) -> str:
         """What the run is doing after ``event``, in the heartbeat's words: the phases still
         open (the workers compile while the client writes the template), else the stage."""

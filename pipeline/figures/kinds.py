@@ -415,8 +415,9 @@ def _concentration(reader: RunReader | None, selectors: Mapping[str, Any]) -> Dr
     # (largest St_L first, as the paper's panels)
     run_St_L = sorted(_run_values(reader, ST_L_DIM, DEFAULT_ST_L), reverse=True)
     St_L = _positive_list(ST_L_DIM, selectors.get(ST_L_DIM, run_St_L))
-    alpha = _positive_list("alpha", selectors.get("alpha", _run_values(reader, "alpha",
-                                                                       DEFAULT_ALPHA_PAIR)))
+    alpha = _positive_list(
+        "alpha", selectors.get("alpha", _run_values(reader, "alpha", DEFAULT_ALPHA_PAIR))
+    )
     if ST_L_DIM not in selectors:
         chosen[ST_L_DIM] = St_L
     if "alpha" not in selectors:
@@ -442,8 +443,9 @@ def _settling(reader: RunReader | None, selectors: Mapping[str, Any]) -> Drawn:
     if reader is not None:
         marks = reader.St_L
         rho_m, law = reader.rho_m, reader.drag_law
-    alpha = _positive_list("alpha", selectors.get("alpha", _run_values(reader, "alpha",
-                                                                       DEFAULT_ALPHAS)))
+    alpha = _positive_list(
+        "alpha", selectors.get("alpha", _run_values(reader, "alpha", DEFAULT_ALPHAS))
+    )
     F_rho_run = _run_values(reader, "F_rho", [DEFAULT_SETTLING_F_RHO])
     nearest = min(F_rho_run, key=lambda f: abs(math.log(f / DEFAULT_SETTLING_F_RHO)))
     F_rho = _positive_list("F_rho", [_single(selectors.get("F_rho", nearest))])[0]

@@ -327,9 +327,7 @@ class LevelRegionIntegrator:
         row0, row_end, col0 = self._box
         row = min(max(row, row0), row_end)
         if row < self._row_done:
-            _extend_box_suffix_sums(
-                self._P, self._C, self._suffix, row0, col0, self._row_done, row
-            )
+            _extend_box_suffix_sums(self._P, self._C, self._suffix, row0, col0, self._row_done, row)
             self._row_done = row
         return self._suffix[row - row0 :], row
 

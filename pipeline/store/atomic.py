@@ -17,6 +17,8 @@ import uuid
 from collections.abc import Callable
 from pathlib import Path
 
+from pipeline.store.location import S3Path, as_path
+
 __all__ = ["TMP_MARKER", "temporary_path", "write_atomically"]
 
 #: Part of every temporary file's name (tests look for leftovers by it).
@@ -43,7 +45,9 @@ def write_atomically(
     An ``OSError`` that names no file (a failed write or close) is given the target's path, so
     every error says which file could not be written.
     """
-    path = Path(path)
+    path = as_path(path)
+    if isinstance(path, S3Path):  # a PUT is atomic: the object is the old or the new one
+        return _put_object(path, content)
     tmp = temporary_path(path)
     try:
         if isinstance(content, bytes):
@@ -64,4 +68,21 @@ def write_atomically(
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
+    return path
+
+
+def _put_object(path: S3Path, content: Content) -> Path:
+    """:func:`write_atomically` on object storage: one PUT of the whole content (a function's
+    output is written to a local temporary file first, then sent)."""
+    import tempfile
+
+    if isinstance(content, bytes):
+        path.write_bytes(content)
+    elif isinstance(content, str):
+        path.write_bytes(content.encode("utf-8"))
+    else:
+        with tempfile.TemporaryDirectory(prefix="cascade-put-") as tmp:
+            local = Path(tmp) / path.name
+            content(local)
+            path.write_bytes(local.read_bytes())
     return path

@@ -27,6 +27,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from pipeline.store import atomic
+from pipeline.store.location import as_path
 
 if TYPE_CHECKING:
     import xarray as xr
@@ -427,7 +428,7 @@ def check_bound(entry: CatalogEntry, store: Path) -> None:
     store that does not exist (yet) passes: its readers say so themselves."""
     from pipeline.store import run_store
 
-    store = Path(store)
+    store = as_path(store)
     if not (store.is_symlink() or _is_store(store)):
         return
     try:
@@ -584,7 +585,7 @@ def _has_consolidated(store: Path) -> bool:
     import json
 
     try:
-        root = json.loads((Path(store) / "zarr.json").read_text())
+        root = json.loads((as_path(store) / "zarr.json").read_text())
     except (OSError, ValueError, UnicodeDecodeError):
         return False
     return isinstance(root, dict) and root.get("consolidated_metadata") is not None

@@ -57,6 +57,7 @@ from zarr.codecs import BloscCodec
 
 from pipeline.model.grid import BinGrid
 from pipeline.store import integrity, quantize, shard_write, zarr_io
+from pipeline.store.location import as_path
 from pipeline.store.vocabulary import (
     CASCADE_GROUP,
     CUBE_AXES,
@@ -416,7 +417,7 @@ def level_probabilities(store: Path, St_L: float) -> Iterator[tuple[int, np.ndar
 
 
 def _shard_file(store: Path, arr: zarr.Array[Any], leading: tuple[int, int]) -> Path:
-    return Path(store) / arr.path / arr.metadata.encode_chunk_key((*leading, 0, 0))
+    return as_path(store) / arr.path / arr.metadata.encode_chunk_key((*leading, 0, 0))
 
 
 PROBABILITY_ATTRS = _attrs(

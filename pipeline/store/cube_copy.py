@@ -3,13 +3,13 @@ docs/spec.md#cube-reuse), checked as a fresh solve is checked (:mod:`pipeline.st
 
 from __future__ import annotations
 
-import shutil
 from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 
-from pipeline.store import atomic, cube, integrity, shard_write, zarr_io
+from pipeline.store import atomic, cube, integrity, location, shard_write, zarr_io
+from pipeline.store.location import as_path
 
 GROUP = cube.GROUP
 
@@ -41,7 +41,7 @@ def copy_exact_levels(source: Path, store: Path, St_L: float) -> Iterator[tuple[
     again (:func:`write_exact_levels` does the same for a solve). The region is recorded when
     the iterator is exhausted.
     """
-    source, store = Path(source), Path(store)
+    source, store = as_path(source), as_path(store)
     if zarr_io.open_root(source, mode="r")[GROUP].attrs.get("method") != "exact":
         raise ValueError(f"{source}: not an exact cube")
     i_src = zarr_io.st_l_position(source, GROUP, St_L)
@@ -118,7 +118,7 @@ def _copy_plane_file(src_file: Path, dst_file: Path) -> bytes | None:
     the bytes read back from ``dst_file`` (None: the plane is all fill and has no file)."""
     if src_file.exists():  # (a plane all at the fill value has no file)
         dst_file.parent.mkdir(parents=True, exist_ok=True)
-        atomic.write_atomically(dst_file, lambda tmp: shutil.copyfile(src_file, tmp))
+        atomic.write_atomically(dst_file, lambda tmp: location.copy_file(src_file, tmp))
     elif dst_file.exists():  # (what zarr does when it writes an all-fill shard)
         dst_file.unlink()
     return cube.shard_file_bytes(dst_file)

@@ -16,6 +16,7 @@ from pipeline.model import forming
 from pipeline.model.forming import EVALUATION_VERSION
 from pipeline.model.parameters import CHOICE_PARAMETERS, PARAMETER_NAMES, ModelParameters
 from pipeline.store import zarr_io
+from pipeline.store.location import as_path
 from pipeline.store.vocabulary import (  # MODEL_ATTR_PREFIX re-exported
     IMF_GROUP,
     LEVEL_DIM,
@@ -49,7 +50,7 @@ def evaluation_version_of(imf_attrs: dict[str, Any]) -> int:
 
 def store_evaluation_version(store: Path) -> int | None:
     """The evaluation version of ``store``'s ``imf`` group, or None without one."""
-    root = zarr_io.open_root(Path(store), mode="r")
+    root = zarr_io.open_root(as_path(store), mode="r")
     if GROUP not in root:
         return None
     return evaluation_version_of(dict(root[GROUP].attrs))

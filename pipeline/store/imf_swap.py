@@ -28,13 +28,13 @@ from __future__ import annotations
 import json
 import logging
 import os
-import shutil
 import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
-from pipeline.store import atomic, vocabulary, zarr_io
+from pipeline.store import atomic, location, vocabulary, zarr_io
+from pipeline.store.location import as_path
 from pipeline.store.run_store import RunStoreError
 from pipeline.store.vocabulary import IMF_GROUP
 
@@ -106,7 +106,7 @@ class ImfRewrite:
 def begin(store: Path) -> ImfRewrite:
     """Start rewriting ``store``'s ``imf`` results (the caller holds the store's exclusive
     lock): a rewrite left by a killed process is completed or rolled back first."""
-    store = Path(store)
+    store = as_path(store)
     recover(store)
     rewrite = ImfRewrite(store)
     rewrite.root.mkdir(parents=True)
@@ -134,7 +134,7 @@ def _finish(store: Path) -> None:
     zarr_io.consolidate(store)
     pause_point("consolidated")
     (scratch / COMMIT).unlink()  # (done: whatever is left in the scratch is the old results)
-    shutil.rmtree(scratch)
+    location.remove_tree(scratch)
 
 
 def recover(store: Path) -> str | None:
@@ -147,7 +147,7 @@ def recover(store: Path) -> str | None:
         _finish(store)
         done = "finished the interrupted swap of its re-evaluated imf results"
     else:
-        shutil.rmtree(scratch_dir(store))
+        location.remove_tree(scratch_dir(store))
         done = "deleted the half-written results of an interrupted re-evaluation (kept the old)"
     log.warning("%s: %s", store, done)
     return done
@@ -161,7 +161,7 @@ def recover_if_interrupted(store: Path) -> None:
     saying so, naming who holds it."""
     from pipeline.store import lock
 
-    store = Path(store)
+    store = as_path(store)
     if state(store) is None:
         return
     try:

@@ -39,7 +39,9 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from pipeline.store import vocabulary
+from pipeline.store import lease, vocabulary
+from pipeline.store.lease import Lease
+from pipeline.store.location import S3Path, as_path
 from pipeline.store.run_store import RunStoreError, utc_now
 
 #: A second run that finds the lock held by a process that is not alive (a ``is_held`` probe or
@@ -231,13 +233,17 @@ def _only_readers(fd: int) -> bool:
     return True
 
 
-def acquire(store: Path) -> StoreLock:
+def acquire(store: Path) -> StoreLock | Lease:
     """Take the exclusive lock of ``store`` without waiting, or raise :class:`StoreLockedError`
     naming who holds it: the writer, or the readers (:func:`acquire_shared`) still holding it.
 
     Creates ``store``'s parent directory if needed (and nothing else). The holder record is
-    written into the lock file once the lock is held.
+    written into the lock file once the lock is held. A store on object storage has a lease
+    instead (:mod:`pipeline.store.lease`; refused with
+    :class:`~pipeline.store.lease.LeaseHeldError`).
     """
+    if isinstance(store, S3Path):
+        return lease.acquire(store)
     path = lock_path(store)
     path.parent.mkdir(parents=True, exist_ok=True)
     deadline = time.monotonic() + _STALE_HOLDER_RETRY_S
@@ -293,8 +299,10 @@ def acquire_shared(store: Path) -> StoreLock | None:
     The reader's record is appended to the lock file. Release the lock (``release()``) when
     done; the kernel releases it when the process ends.
     """
+    if isinstance(store, S3Path):
+        return None  # (object storage: readers take no lease; docs/user-guide.md)
     path = lock_path(store)
-    if not Path(store).exists():
+    if not as_path(store).exists():
         return None  # (nothing to hold; a reader of a missing store creates no lock file)
     for _attempt in range(3):
         try:
@@ -332,7 +340,10 @@ def is_held(store: Path) -> bool:
     non-blocking probe; readers holding it shared do not count).
 
     False when there is no lock file: no ``cascade run`` of this version is writing the store.
+    On object storage: whether an unexpired lease is on it.
     """
+    if isinstance(store, S3Path):
+        return lease.is_held(store)
     path = lock_path(store)
     try:
         fd = os.open(path, os.O_RDONLY)
@@ -354,6 +365,8 @@ def readers_of(store: Path) -> list[Holder]:
     (:func:`live_readers`); empty when a writer holds it or nobody is recorded. A probe with a
     shared lock only: it never makes a reader or writer arriving meanwhile think the store is
     being written (``acquire`` tells exactly whether anyone holds it)."""
+    if isinstance(store, S3Path):
+        return []
     path = lock_path(store)
     try:
         fd = os.open(path, os.O_RDONLY)
@@ -372,6 +385,8 @@ def holder_is_gone(store: Path) -> bool:
     and the process it records ran on this host and is not alive. False when there is no lock
     file, when it is held, or when its holder ran on another host (a lock on a filesystem that
     does not share locks between hosts would look free from here: never guess)."""
+    if isinstance(store, S3Path):
+        return False  # (a lease says when it expires, not whether its holder lives)
     path = lock_path(store)
     if not path.exists() or is_held(store):
         return False

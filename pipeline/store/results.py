@@ -38,6 +38,7 @@ from pipeline.store.imf_attrs import (  # re-exported: the results' evaluation r
     model_parameters_of,
     stored_forming_facts,
 )
+from pipeline.store.location import as_path
 from pipeline.store.vocabulary import IMF_GROUP, LEVEL_DIM, ST_L_DIM
 
 if TYPE_CHECKING:  # (evaluation loads numba: only the evaluate task needs it)
@@ -252,7 +253,7 @@ def with_unknown_errors(ev: StokesEvaluation) -> StokesEvaluation:
 
 def has_error_variables(store: Path) -> bool:
     """Whether the store's ``imf`` template holds the Monte-Carlo error variables."""
-    root = zarr_io.open_root(Path(store), mode="r")
+    root = zarr_io.open_root(as_path(store), mode="r")
     return f"{GROUP}/I_P_stderr" in root
 
 

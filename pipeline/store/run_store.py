@@ -21,6 +21,7 @@ from typing import Any
 import pipeline.provenance as _provenance
 from pipeline.model.parameters import DEFAULT_PARAMETERS, ModelParameters
 from pipeline.store import zarr_io
+from pipeline.store.location import as_path
 from pipeline.store.vocabulary import (
     INTEGRITY_RECORDS_ATTR,
     SPEC_ATTR,
@@ -90,11 +91,11 @@ def check_code_version(
             "--allow-mixed-versions to record both"
         )
     versions.append(dict(current))
-    root = zarr_io.open_root(Path(store), mode="r+")
+    root = zarr_io.open_root(as_path(store), mode="r+")
     root.attrs["code_versions"] = json.dumps(versions, sort_keys=True)
     # (writing a root attribute drops the consolidated copy; a complete run that is found
     # intact is not written again, and its readers need that copy)
-    zarr_io.consolidate(Path(store))
+    zarr_io.consolidate(as_path(store))
     return versions
 
 
@@ -136,7 +137,7 @@ def provenance(
 
 def read_attrs(store: Path) -> dict[str, Any]:
     """The root attributes of a run store (raises RunStoreError if it is not one)."""
-    store = Path(store)
+    store = as_path(store)
     if not (store / "zarr.json").exists():
         raise RunStoreError(f"{store}: not a zarr store (no zarr.json)")
     try:
@@ -167,7 +168,7 @@ def create_root(store: Path, attrs: dict[str, Any]) -> None:
     """Create the root group with the run's provenance (fails if the path exists)."""
     import zarr
 
-    store = Path(store)
+    store = as_path(store)
     if store.exists():
         raise RunStoreError(f"{store} already exists")
     store.parent.mkdir(parents=True, exist_ok=True)
@@ -181,7 +182,7 @@ CUBE_SOURCES_ATTR = "cube_copied_from"
 def record_cube_source(store: Path, source: str, spec_hash: str, St_L: Sequence[float]) -> None:
     """Record in the provenance that the cube regions of ``St_L`` were copied from ``source``
     (a run with the same cube identity, ``spec_hash`` its identity) instead of solved."""
-    root = zarr_io.open_root(Path(store), mode="r+")
+    root = zarr_io.open_root(as_path(store), mode="r+")
     existing = root.attrs.get(CUBE_SOURCES_ATTR)
     sources = list(existing) if isinstance(existing, list) else []
     sources.append(
@@ -196,9 +197,9 @@ def record_cube_source(store: Path, source: str, spec_hash: str, St_L: Sequence[
 
 
 def set_status(store: Path, status: str, finished: bool = False) -> None:
-    root = zarr_io.open_root(Path(store), mode="r+")
+    root = zarr_io.open_root(as_path(store), mode="r+")
     update = {STATUS_ATTR: status}
     if finished:
         update["finished"] = utc_now()
     root.attrs.update(update)
-    zarr_io.consolidate(Path(store))  # plain xarray readers see the status as it is
+    zarr_io.consolidate(as_path(store))  # plain xarray readers see the status as it is

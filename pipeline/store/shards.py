@@ -23,6 +23,7 @@ from pipeline.model.grid import BinGrid
 from pipeline.model.montecarlo import LevelCounts, ShardResult, sum_shards
 from pipeline.model.uncertainty import SampleGroup
 from pipeline.store import atomic, integrity
+from pipeline.store.location import as_path
 
 log = logging.getLogger(__name__)
 
@@ -30,7 +31,7 @@ K = TypeVar("K")
 
 
 def shard_path(work_dir: Path, key_name: str) -> Path:
-    return Path(work_dir) / f"{key_name}.npz"
+    return as_path(work_dir) / f"{key_name}.npz"
 
 
 def write_shard(
@@ -45,7 +46,7 @@ def write_shard(
     Written to a temporary file, fsynced and renamed; a failed write (e.g. a full disk) removes
     the temporary file before re-raising.
     """
-    path = Path(path)
+    path = as_path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     boxes = np.array(
         [(lc.row0, lc.col0, *lc.counts.shape) for lc in result.level_counts], dtype=np.int64
@@ -150,7 +151,7 @@ def read_or_recompute(
     This is how every reader inside a run (the reduce step, the error estimate) gets a shard,
     so a file replaced, truncated or flipped while the run is going is never summed.
     """
-    path = Path(path)
+    path = as_path(path)
     try:
         return read_shard(path, spec_hash, key, engine_versions)
     except integrity.ShardFileError as err:
@@ -195,7 +196,7 @@ def finished_shards(
             continue
         if problem.startswith("spec "):
             raise ValueError(
-                f"{path} was written by another spec ({problem}); move {Path(work_dir)} aside "
+                f"{path} was written by another spec ({problem}); move {as_path(work_dir)} aside "
                 "or rename the sweep"
             )
         moved = integrity.quarantine(path)

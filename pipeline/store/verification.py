@@ -10,6 +10,7 @@ from pathlib import Path
 from pipeline.store import imf_attrs, integrity, run_store, vocabulary
 from pipeline.store import lock as store_lock
 from pipeline.store.integrity import Damage, LayoutDamage, RunCheck
+from pipeline.store.location import as_path
 
 
 @dataclass(frozen=True)
@@ -66,7 +67,7 @@ def verify_run_store(store: str | Path, *, quick: bool = False) -> RunVerificati
     run's, and whatever stopped the region checks when the metadata is not damaged (a bug or an
     unreadable disk, not damage this reports).
     """
-    store = Path(store)
+    store = as_path(store)
     attrs = run_store.read_attrs(store)
     records = integrity.verify_records(store)
     layout = records.damage

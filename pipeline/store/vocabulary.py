@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from pipeline.model.combinations import COMBINATION_DIMS
+from pipeline.store.location import as_path
 
 __all__ = [
     "CASCADE_GROUP",
@@ -106,23 +107,23 @@ LOCK_SUFFIX = ".lock"
 
 def store_path(store_dir: str | Path, name: str) -> Path:
     """The store of run ``name`` in ``store_dir``: ``DIR/<name>.zarr``."""
-    return Path(store_dir) / f"{name}{STORE_SUFFIX}"
+    return as_path(store_dir) / f"{name}{STORE_SUFFIX}"
 
 
 def run_name_of(store: str | Path) -> str:
     """The run's file name stem: ``<name>`` of ``DIR/<name>.zarr`` (the whole name otherwise)."""
-    return Path(store).name.removesuffix(STORE_SUFFIX)
+    return as_path(store).name.removesuffix(STORE_SUFFIX)
 
 
 def shard_dir(store: str | Path) -> Path:
     """The shard-file directory of a store ``DIR/<name>.zarr``: ``DIR/<name>.shards``."""
-    store = Path(store)
+    store = as_path(store)
     return store.with_name(run_name_of(store) + SHARDS_SUFFIX)
 
 
 def lock_path(store: str | Path) -> Path:
     """The lock file of a store ``DIR/<name>.zarr``: ``DIR/<name>.lock``."""
-    store = Path(store)
+    store = as_path(store)
     return store.with_name(run_name_of(store) + LOCK_SUFFIX)
 
 
@@ -130,14 +131,14 @@ def reevaluation_path(store: str | Path) -> Path:
     """Where a re-evaluation writes a store's new results before swapping them in:
     ``DIR/.<name>.zarr.reevaluation`` (beside the store, on its filesystem, so the swap is a
     rename; outside it, so zarr never lists it as part of the run; pipeline.store.imf_swap)."""
-    store = Path(store)
+    store = as_path(store)
     return store.with_name(f".{store.name}.reevaluation")
 
 
 def creating_path(store: str | Path) -> Path:
     """Where a store's template is written before it is renamed into place:
     ``DIR/.<name>.zarr.creating`` (so a half-written template is never taken for a store)."""
-    store = Path(store)
+    store = as_path(store)
     return store.with_name(f".{store.name}.creating")
 
 

@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING, Any, Literal
 import numpy as np
 import zarr
 
-from pipeline.store import vocabulary
+from pipeline.store import location, vocabulary
 from pipeline.store.vocabulary import LEVEL_DIM, ST_L_DIM
 
 if TYPE_CHECKING:  # (xarray only writes templates: the checks that read a store never load it)
@@ -23,7 +23,14 @@ def write_template(ds: xr.Dataset, store: Path, group: str) -> None:
     Data variables must be lazy (dask) so that ``compute=False`` writes no chunk: each task later
     fills its own region (docs/README.md#data-flow: template first, then regions).
     """
-    ds.to_zarr(str(store), group=group, mode="w-", compute=False, zarr_format=3, consolidated=False)
+    ds.to_zarr(
+        location.zarr_store(store),
+        group=group,
+        mode="w-",
+        compute=False,
+        zarr_format=3,
+        consolidated=False,
+    )
 
 
 def consolidate(store: Path) -> None:
@@ -33,7 +40,7 @@ def consolidate(store: Path) -> None:
     and falls back (with a warning) without it, so we keep it current and silence that one notice.
     """
     quiet_consolidated_notice()
-    zarr.consolidate_metadata(str(store))
+    zarr.consolidate_metadata(location.zarr_store(store))
 
 
 def quiet_consolidated_notice() -> None:
@@ -52,7 +59,7 @@ Mode = Literal["r", "r+", "a", "w", "w-"]
 
 def open_array(store: Path, path: str, mode: Mode = "r+") -> zarr.Array[Any]:
     """Open one array of the store by its path inside the store (e.g. ``cascade/counts``)."""
-    return zarr.open_array(str(store), path=path, mode=mode)
+    return zarr.open_array(location.zarr_store(store, read_only=mode == "r"), path=path, mode=mode)
 
 
 # Each synchronous zarr call is one trip to zarr's event-loop thread and back: ~1 ms on an idle
@@ -70,7 +77,8 @@ def open_arrays(store: Path, paths: Sequence[str]) -> list[zarr.Array[Any] | Exc
     from zarr.core.sync import sync
     from zarr.storage import LocalStore
 
-    local = LocalStore(str(store), read_only=True)
+    where = location.zarr_store(store, read_only=True)
+    local = LocalStore(where, read_only=True) if isinstance(where, str) else where
 
     async def open_all() -> list[Any]:
         return await asyncio.gather(
@@ -116,7 +124,9 @@ def _array_or_error(result: Any) -> zarr.Array[Any] | Exception:
 
 def open_root(store: Path, mode: Mode = "r+") -> zarr.Group:
     """Open the store's root group, without reading consolidated metadata (it may be stale)."""
-    return zarr.open_group(str(store), mode=mode, use_consolidated=False)
+    return zarr.open_group(
+        location.zarr_store(store, read_only=mode == "r"), mode=mode, use_consolidated=False
+    )
 
 
 def member_array(group: zarr.Group, path: str) -> zarr.Array[Any]:

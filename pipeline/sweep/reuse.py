@@ -22,6 +22,7 @@ from pathlib import Path
 
 import pipeline.provenance as provenance
 from pipeline.store import catalog, cube, integrity, lock, run_store, vocabulary, zarr_io
+from pipeline.store.location import as_path
 from pipeline.sweep.spec import SweepSpec, parse_spec
 
 log = logging.getLogger(__name__)
@@ -58,7 +59,7 @@ def find_cube_source(
     for entry in catalog.list_entries(catalog_dir):
         for run in entry.runs:
             path = Path(run.store).resolve()
-            if path == Path(store).resolve() or not (path / "zarr.json").exists():
+            if path == as_path(store).resolve() or not (path / "zarr.json").exists():
                 continue
             try:
                 attrs = run_store.read_attrs(path)
@@ -132,7 +133,7 @@ def reevaluate_store(
     from pipeline.sweep.plan import EvaluateTask, make_plan
 
     say = progress or (lambda _msg: None)
-    store = Path(store).resolve()
+    store = as_path(store).resolve()
     t0 = time.perf_counter()
     attrs = run_store.read_attrs(store)
     spec = parse_spec(vocabulary.stored_spec_text(attrs))

@@ -21,7 +21,6 @@ shard files never used.
 from __future__ import annotations
 
 import logging
-import shutil
 import time
 from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
@@ -30,8 +29,19 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import pipeline.provenance as provenance
-from pipeline.store import catalog, cube, imf_swap, integrity, results, run_store, shards, zarr_io
+from pipeline.store import (
+    catalog,
+    cube,
+    imf_swap,
+    integrity,
+    location,
+    results,
+    run_store,
+    shards,
+    zarr_io,
+)
 from pipeline.store import lock as store_lock
+from pipeline.store.location import as_path
 from pipeline.sweep import cluster, reuse
 from pipeline.sweep.events import (
     CubeReused,
@@ -302,7 +312,7 @@ def _run_locked(
         # another run of this name but another spec registered first (into another store):
         # the template this run has just created is nobody's, so it goes
         if not resuming:
-            shutil.rmtree(store, ignore_errors=True)
+            location.remove_tree(store, ignore_errors=True)
         raise
     run_store.set_status(store, "running")
     ws = Workspace(str(store), str(work_dir), spec.spec_hash, engines)
@@ -316,7 +326,7 @@ def _run_locked(
     register("complete", finished)
     if work_dir.exists():
         # Every shard is summed into the cube and recorded: the files are now redundant.
-        shutil.rmtree(work_dir)
+        location.remove_tree(work_dir)
     return report
 
 
@@ -445,7 +455,7 @@ def _finished_work(
 ) -> tuple[set[StoreRegion], set[str]]:
     """Regions recorded complete in the store, and intact shard files of unfinished cubes."""
     regions = {t.region for t in plan.tasks if t.region is not None}
-    flags = {g: zarr_io.completed(Path(ws.store), g) for g in {r.group for r in regions}}
+    flags = {g: zarr_io.completed(as_path(ws.store), g) for g in {r.group for r in regions}}
     complete = {r for r in regions if r.St_L in flags[r.group]}
     open_shards = [
         (t.key.name, t.key.st_index, t.key.shard_index)
@@ -454,7 +464,7 @@ def _finished_work(
     ]
     try:
         on_disk = shards.finished_shards(
-            Path(ws.work_dir), open_shards, ws.spec_hash, engine_versions
+            as_path(ws.work_dir), open_shards, ws.spec_hash, engine_versions
         )
     except ValueError as err:
         raise run_store.RunStoreError(str(err)) from None
@@ -511,7 +521,7 @@ def _execute(
             report.shards_executed += int(outcome.ran)
             samples += outcome.samples
         elif task.region is not None:
-            zarr_io.mark_complete(Path(ws.store), task.region.group, task.region.St_L)
+            zarr_io.mark_complete(as_path(ws.store), task.region.group, task.region.St_L)
         stage = current_stage(done, totals)
         eta = stage_eta(first_done.get(stage), now, getattr(done, stage), getattr(totals, stage))
         emit(TaskFinished(task.stage, task.St_L, done, totals, now, samples, stage, eta))

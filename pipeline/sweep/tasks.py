@@ -21,6 +21,7 @@ from pipeline.model.grid import BinGrid
 from pipeline.model.montecarlo.results import ShardResult, sum_shards
 from pipeline.store import cube, cube_copy, integrity, results, shards
 from pipeline.store import lock as store_lock
+from pipeline.store.location import as_path
 from pipeline.sweep import worker_memory
 from pipeline.sweep.plan import (
     CopyCubeTask,
@@ -74,7 +75,7 @@ def _stop_if_orphaned(ws: Workspace) -> None:
     Only a provably dead client counts (:func:`pipeline.store.lock.holder_is_gone`: on this
     host, not alive); without a lock file (tasks run by hand, e.g. in tests) nothing is
     checked."""
-    store = Path(ws.store)
+    store = as_path(ws.store)
     if store_lock.holder_is_gone(store):
         raise OrphanedTaskError(
             f"{store}: no `cascade run` holds this store's lock any more; not writing for it"
@@ -130,7 +131,7 @@ def _shard(task: ShardTask, ws: Workspace, t0: float) -> TaskOutcome:
     """One Monte-Carlo shard into its file; a no-op when the file already exists."""
     from pipeline.model.montecarlo import run_shard
 
-    path = shards.shard_path(Path(ws.work_dir), task.key.name)
+    path = shards.shard_path(as_path(ws.work_dir), task.key.name)
     if path.exists():  # written by an earlier attempt of this very task (retries)
         return TaskOutcome(task.name, ran=False)
     result = run_shard(
@@ -164,7 +165,7 @@ def _checked_shard(key: ShardKey, ws: Workspace, recipes: dict[ShardKey, ShardTa
     def recompute() -> ShardResult:
         if recipe is None:  # a task built without recipes (never by make_plan)
             raise integrity.ShardFileError(
-                shards.shard_path(Path(ws.work_dir), key.name),
+                shards.shard_path(as_path(ws.work_dir), key.name),
                 "damaged and no recipe to recompute it",
             )
         _stop_if_orphaned(ws)
@@ -179,7 +180,7 @@ def _checked_shard(key: ShardKey, ws: Workspace, recipes: dict[ShardKey, ShardTa
         )
 
     return shards.read_or_recompute(
-        shards.shard_path(Path(ws.work_dir), key.name),
+        shards.shard_path(as_path(ws.work_dir), key.name),
         (key.st_index, key.shard_index),
         ws.spec_hash,
         _engine_versions(ws),
@@ -195,7 +196,7 @@ def _reduce(task: ReduceTask, ws: Workspace) -> None:
     recipes = {t.key: t for t in task.recipes}
     total = sum_shards(_checked_shard(k, ws, recipes) for k in task.shards)
     cube.write_counts(
-        Path(ws.store),
+        as_path(ws.store),
         task.St_L,
         ((N - 1, total.dense(N)) for N in range(1, total.levels + 1)),
         total.n_samples,
@@ -215,7 +216,7 @@ def _exact(task: ExactTask, ws: Workspace) -> StokesEvaluation | None:
         (lev.N - 1, lev.probability, lev.off_grid)
         for lev in exact_levels(task.St_L, task.levels, task.grid, params=task.params)
     )
-    written = cube.write_exact_levels(Path(ws.store), task.St_L, stream, task.levels)
+    written = cube.write_exact_levels(as_path(ws.store), task.St_L, stream, task.levels)
     if task.combinations is None:
         for _ in written:
             pass
@@ -245,7 +246,7 @@ def _copy_cube(task: CopyCubeTask, ws: Workspace) -> StokesEvaluation | None:
     """
     fallback = task.fallback
     try:
-        copied = cube_copy.copy_exact_levels(Path(task.source), Path(ws.store), task.St_L)
+        copied = cube_copy.copy_exact_levels(Path(task.source), as_path(ws.store), task.St_L)
         if fallback.combinations is None:
             for _ in copied:
                 pass
@@ -279,7 +280,7 @@ def _evaluate(task: EvaluateTask, ws: Workspace, handed: StokesEvaluation | None
     the groups' shard files, still in the work directory, give the Monte-Carlo standard errors,
     one group in memory at a time (docs/model.md#monte-carlo).
     """
-    store = Path(ws.store)
+    store = as_path(ws.store)
     if handed is not None and not task.error_groups:
         results.write_evaluation(store, task.St_L, handed, task.combinations)
         return

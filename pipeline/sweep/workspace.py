@@ -6,7 +6,6 @@ Monte-Carlo shards in ``DIR/NAME.shards`` (removed once the run is complete).
 
 from __future__ import annotations
 
-import shutil
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -17,11 +16,13 @@ from pipeline.store import (
     cube,
     imf_attrs,
     integrity,
+    location,
     results,
     run_store,
     vocabulary,
     zarr_io,
 )
+from pipeline.store.location import as_path
 from pipeline.sweep.plan import Plan
 from pipeline.sweep.spec import SweepSpec
 
@@ -94,12 +95,14 @@ def prepare_store(plan: Plan, store: Path, catalog_dir: str | Path | None) -> st
     )
     tmp = vocabulary.creating_path(store)
     if tmp.exists():
-        shutil.rmtree(tmp)  # a template left by a client killed while creating it: never data
+        location.remove_tree(
+            tmp
+        )  # a template left by a client killed while creating it: never data
     try:
         write_template(plan, tmp, attrs)
         tmp.rename(store)  # the template appears whole or not at all
     except BaseException:  # e.g. a full disk: leave no half-written template behind
-        shutil.rmtree(tmp, ignore_errors=True)
+        location.remove_tree(tmp, ignore_errors=True)
         raise
     return str(attrs["created"])
 
@@ -133,7 +136,7 @@ def repair_records(plan: Plan, store: Path, found: integrity.RecordCheck) -> Non
     attribute only the run's creation could say, a removed checksum manifest or provenance
     record) raises :class:`~pipeline.store.run_store.RunStoreError` naming it, before anything
     is written."""
-    store = Path(store)
+    store = as_path(store)
     fixed = [d for d in found.provenance_damage if not d.repairable]
     fixed += [
         d for d in found.layout_damage if not d.repairable and d.path.startswith(integrity.GROUP)
@@ -195,7 +198,7 @@ def repair_layout(plan: Plan, store: Path, damage: list[integrity.LayoutDamage])
     raises :class:`~pipeline.store.run_store.RunStoreError` naming it, after the rest has been
     repaired.
     """
-    store = Path(store)
+    store = as_path(store)
     if any(d.path != "zarr.json" for d in damage):  # (the consolidated copy needs no template)
         _repair_from_template(plan, store, damage)
     zarr_io.consolidate(store)
@@ -211,7 +214,7 @@ def _repair_from_template(plan: Plan, store: Path, damage: list[integrity.Layout
     """The part of :func:`repair_layout` that copies from a fresh template of ``plan``."""
     fresh = store.with_name(f".{store.name}.repair")
     if fresh.exists():
-        shutil.rmtree(fresh)
+        location.remove_tree(fresh)
     try:
         attrs = run_store.read_attrs(store)
         write_template(plan, fresh, attrs)
@@ -242,7 +245,7 @@ def _repair_from_template(plan: Plan, store: Path, damage: list[integrity.Layout
         else:
             _rewrite(fresh, store, damage, want)
     finally:
-        shutil.rmtree(fresh, ignore_errors=True)
+        location.remove_tree(fresh, ignore_errors=True)
 
 
 def _created_by_this_code(attrs: dict[str, Any]) -> bool:
@@ -270,11 +273,11 @@ def _rewrite(
         src, dst = fresh / d.path, store / d.path
         if d.path in (recorded or {}).get("values", {}):  # a coordinate: the template has it
             if dst.exists():
-                shutil.rmtree(dst)
-            shutil.copytree(src, dst)
+                location.remove_tree(dst)
+            location.copy_tree(src, dst)
         else:
             dst.mkdir(parents=True, exist_ok=True)
-            shutil.copyfile(src / "zarr.json", dst / "zarr.json")
+            location.copy_file(src / "zarr.json", dst / "zarr.json")
 
 
 def _restore_group_attrs(fresh: Path, store: Path, group: str) -> None:
@@ -283,6 +286,6 @@ def _restore_group_attrs(fresh: Path, store: Path, group: str) -> None:
         done = zarr_io.open_root(store, mode="r")[group].attrs.get(zarr_io.COMPLETE_ATTR)
     except Exception:  # the group's metadata is unreadable: its regions are recomputed
         done = None
-    shutil.copyfile(fresh / group / "zarr.json", store / group / "zarr.json")
+    location.copy_file(fresh / group / "zarr.json", store / group / "zarr.json")
     if done is not None:
         zarr_io.open_root(store, mode="r+")[group].attrs[zarr_io.COMPLETE_ATTR] = done

@@ -120,7 +120,6 @@ def tail_series(k: LatticeKernel) -> TailSeries | None:
     return TailSeries(amplitude, ratio, int(k.weights.size))
 
 
-
 def origin_position(grid: BinGrid) -> tuple[int, float]:
     """Lattice position of ``log10 = 0`` (level 0, ``C = S = 1``): ``(i0, delta)``.
 
@@ -206,9 +205,7 @@ def increment_kernels(
     m_tail = float(special.betaincinv(b, b, tail_tol))  # lower quantile; upper is 1 - m_tail
     x_lo = math.log(2.0 * m_tail) if m_tail > 0.0 else -745.0
     x_hi = math.log(2.0 * (1.0 - m_tail))
-    if method == "sampled" or (
-        method == "auto" and increment_sigma(b) >= SAMPLE_MIN_SIGMA * h_ln
-    ):
+    if method == "sampled" or (method == "auto" and increment_sigma(b) >= SAMPLE_MIN_SIGMA * h_ln):
         sampled = _sampled_kernels(b, h_ln, delta, x_lo, x_hi)
         if sampled is not None:
             return sampled

@@ -61,9 +61,7 @@ def direct_reference_levels(
     p = np.zeros((n, n))
     p[i0 + m, i0 + m] = 1.0
     for N in range(1, int(levels) + 1):
-        kernels = _level_kernels(
-            St_L, N - 1, h_ln, delta if N == 1 else 0.0, kernel_method, params
-        )
+        kernels = _level_kernels(St_L, N - 1, h_ln, delta if N == 1 else 0.0, kernel_method, params)
         r_lo, c_lo, k2 = _dense_kernel_2d(kernels, params.gamma)
         full = convolve2d(p, k2, mode="full")
         # full[a, b] sits at array position (a + r_lo, b + c_lo).

@@ -100,7 +100,10 @@ def _split_negative(
         near, far = _split_far(k, near_taps)
         return near, far, None
     best: tuple[float, LatticeKernel, LatticeKernel | None, TailSeries | None] = (
-        float(k.weights.size), k, None, None  # every tap directly
+        float(k.weights.size),
+        k,
+        None,
+        None,  # every tap directly
     )
     has_series = False
     for n in sorted({c for c in SERIES_NEAR_CHOICES if c < near_taps} | {near_taps}):
@@ -167,9 +170,7 @@ def _step(
     _conv_rows_into(p, n1, fp.weights, b1, same, b2, cross, r_a, True)
     _conv_rows_into(p, n1, fm_near.weights, b1, cross, b2, same, fm_near.start - u_lo)
     if fm_far is not None and fm_series is not None:
-        _series_rows_into(
-            p, n1, *_series_args(fm_series), b1, cross, b2, same, fm_far.start - u_lo
-        )
+        _series_rows_into(p, n1, *_series_args(fm_series), b1, cross, b2, same, fm_far.start - u_lo)
     elif fm_far is not None:
         length = n0 + fm_far.weights.size - 1
         a = _fft_lines(p, fm_far.weights, 0, sfft.next_fast_len(length, real=True))
@@ -311,9 +312,7 @@ def exact_levels(
     st = _State(np.ones((1, 1)), i0, i0, np.zeros((2, 2)), 0.0)
     for N in range(1, int(levels) + 1):
         # The first split maps the level-0 delta (at fractional position i0 + delta) onto centres.
-        kernels = _level_kernels(
-            St_L, N - 1, h_ln, delta if N == 1 else 0.0, kernel_method, params
-        )
+        kernels = _level_kernels(St_L, N - 1, h_ln, delta if N == 1 else 0.0, kernel_method, params)
         _step(st, kernels, params.gamma, fft_min_taps)
         _cleanup(st, lo, hi)
         yield _report(st, N, grid)

@@ -16,8 +16,6 @@ _FLUSH_LIMIT = 2**40  # values per level between flushes: carries stay < 2^32
 _GROUP_LIVE_VALUES = 2**14  # live values of a group of cascades run level by level together
 
 
-
-
 def expected_samples_per_level(levels: int, prune_level: int, cascades: int) -> np.ndarray:
     """Values binned at each level ``N = 1 .. levels``: ``cascades 2^min(N, N_p + 1)``, uint64.
 

@@ -17,6 +17,7 @@ import numpy as np
 import zarr
 
 from pipeline.store import zarr_io
+from pipeline.store.location import as_path
 
 log = logging.getLogger(__name__)
 
@@ -44,7 +45,7 @@ class UnreadableFileError(PermissionError):
     def __init__(self, path: Path, holds: str = "") -> None:
         import errno
 
-        self.path = Path(path)
+        self.path = as_path(path)
         self.holds = holds
         what = f"{holds}: " if holds else ""
         super().__init__(errno.EACCES, f"{what}cannot be read (permission denied)", str(path))
@@ -193,7 +194,7 @@ def _read(store: Path, path: str) -> zarr.Array[Any]:
 def _chunk_file(
     store: Path, array_path: str, arr: zarr.Array[Any], coords: tuple[int, ...]
 ) -> Path:
-    return Path(store) / array_path / arr.metadata.encode_chunk_key(coords)
+    return as_path(store) / array_path / arr.metadata.encode_chunk_key(coords)
 
 
 def _content_problem(

@@ -20,6 +20,7 @@ from pipeline.store.integrity.checksums import (
     _chunk_file,
     _read,
 )
+from pipeline.store.location import as_path
 from pipeline.store.vocabulary import CASCADE_GROUP, LEVEL_DIM, ST_L_DIM
 
 log = logging.getLogger(__name__)
@@ -69,7 +70,7 @@ def _read_file(path: Path) -> bytes | None:
 
 def has_fingerprints(store: Path) -> bool:
     """Whether the store has the stored-bytes fingerprint arrays (stores before them do not)."""
-    g = Path(store) / GROUP
+    g = as_path(store) / GROUP
     return (g / STORED_BYTES / "zarr.json").exists() and (
         g / LEVEL_STORED_BYTES / "zarr.json"
     ).exists()
@@ -134,7 +135,7 @@ class _CubeFiles:
 
     @classmethod
     def of(cls, store: Path) -> _CubeFiles:
-        store = Path(store)
+        store = as_path(store)
         method = _cascade_method(store)
         name = _plane_name(method)
         level_arrays = tuple(
@@ -187,14 +188,14 @@ def stored_fingerprints(store: Path, st_index: int) -> tuple[np.ndarray, np.uint
 
 def stored_level_fingerprint(store: Path, st_index: int) -> np.uint64:
     """The fingerprint of one cascade region's per-level chunk files as they are on disk now."""
-    return _CubeFiles.of(Path(store)).level_fingerprint(st_index)[0]
+    return _CubeFiles.of(as_path(store)).level_fingerprint(st_index)[0]
 
 
 def recorded_fingerprints(store: Path, st_index: int) -> tuple[np.ndarray, np.uint64] | None:
     """The fingerprints recorded for cascade region ``st_index`` (per plane, and of its
     per-level files; 0 where none is recorded), or None when the store has no fingerprint
     arrays."""
-    store = Path(store)
+    store = as_path(store)
     if not has_fingerprints(store):
         return None
     planes, levels = recorded_fingerprint_rows(store, [st_index])
@@ -232,7 +233,7 @@ def record_fingerprints(
     """Record the stored-bytes fingerprints of cascade region ``st_index`` (by default those of
     its files now). Only the writer of the region, or a client holding the store's lock after
     checking the region by decoding it, may call this: it declares those bytes checked."""
-    store = Path(store)
+    store = as_path(store)
     planes, level = (
         fingerprints if fingerprints is not None else stored_fingerprints(store, st_index)
     )

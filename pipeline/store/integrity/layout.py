@@ -19,6 +19,7 @@ from pipeline.store.integrity.checksums import (
     _error,
     content_checksum,
 )
+from pipeline.store.location import as_path
 from pipeline.store.vocabulary import CASCADE_GROUP, IMF_GROUP, ST_L_DIM
 
 log = logging.getLogger(__name__)
@@ -83,7 +84,7 @@ def _values_digest(values: np.ndarray) -> str:
 def layout_checksums(store: Path) -> dict[str, dict[str, str]]:
     """The checksums :func:`record_layout` records, computed from ``store`` as it is now:
     ``{"metadata": {path: digest}, "values": {path: digest}, "groups": {group: digest}}``."""
-    root = zarr_io.open_root(Path(store), mode="r")
+    root = zarr_io.open_root(as_path(store), mode="r")
     out: dict[str, dict[str, str]] = {"metadata": {}, "values": {}, "groups": {}}
     for group in LAYOUT_GROUPS:
         g = root[group]
@@ -104,7 +105,7 @@ def record_layout(store: Path) -> None:
     import json
 
     sums = layout_checksums(store)
-    g = zarr_io.open_root(Path(store), mode="r+")[GROUP]
+    g = zarr_io.open_root(as_path(store), mode="r+")[GROUP]
     g.attrs[LAYOUT_ATTR] = json.dumps(sums, sort_keys=True)
 
 
@@ -113,7 +114,7 @@ def recorded_layout(store: Path) -> dict[str, dict[str, str]] | None:
     import json
 
     try:
-        g = zarr_io.open_root(Path(store), mode="r")[GROUP]
+        g = zarr_io.open_root(as_path(store), mode="r")[GROUP]
     except KeyError:
         return None
     text = g.attrs.get(LAYOUT_ATTR)
@@ -131,7 +132,7 @@ def _metadata_file_problem(store: Path, path: str) -> str | None:
     """Why the array at ``path`` has no readable ``zarr.json`` (missing, not JSON), or None."""
     import json
 
-    meta = Path(store) / path / "zarr.json"
+    meta = as_path(store) / path / "zarr.json"
     if not meta.exists():
         return "missing (no zarr.json)"
     try:
@@ -153,7 +154,7 @@ def _open_metadata_all(
         if problem is not None:
             out[path] = (None, problem)
     readable = [p for p in paths if p not in out]
-    for path, arr in zip(readable, zarr_io.open_arrays(Path(store), readable), strict=True):
+    for path, arr in zip(readable, zarr_io.open_arrays(as_path(store), readable), strict=True):
         if isinstance(arr, Exception):  # zarr's own errors for metadata it cannot parse
             out[path] = (None, f"zarr.json cannot be read by zarr ({_error(arr)})")
         else:
@@ -167,7 +168,7 @@ def _consolidated(store: Path) -> tuple[dict[str, Any] | None, str | None]:
     import json
 
     try:
-        root = json.loads((Path(store) / "zarr.json").read_text())
+        root = json.loads((as_path(store) / "zarr.json").read_text())
     except (OSError, ValueError, UnicodeDecodeError) as err:
         return None, f"zarr.json cannot be read ({_error(err)})"
     if not isinstance(root, dict) or root.get("consolidated_metadata") is None:
@@ -266,7 +267,7 @@ def verify_layout(
     record is missing or damaged); None when there is none to check against (a store created
     before the record, or without it: :func:`pipeline.store.integrity.records.missing_records`
     tells which). Arrays added since are named too."""
-    store = Path(store)
+    store = as_path(store)
     if recorded is None:
         try:
             recorded = recorded_layout(store)

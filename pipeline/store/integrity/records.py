@@ -31,6 +31,7 @@ import numpy as np
 from pipeline.store import zarr_io
 from pipeline.store.integrity.checksums import CASCADE_CHECKSUM, GROUP, DamagedRunError, _error
 from pipeline.store.integrity.layout import LAYOUT_ATTR, LayoutDamage, _digest, verify_layout
+from pipeline.store.location import as_path
 from pipeline.store.vocabulary import (
     CASCADE_GROUP,
     COMPLETE_ATTR,
@@ -77,12 +78,12 @@ _ROOT = "zarr.json"
 
 
 def _root_attrs(store: Path) -> dict[str, Any]:
-    return dict(zarr_io.open_root(Path(store), mode="r").attrs)
+    return dict(zarr_io.open_root(as_path(store), mode="r").attrs)
 
 
 def _manifest_attrs(store: Path) -> dict[str, Any] | None:
     try:
-        return dict(zarr_io.open_root(Path(store), mode="r")[GROUP].attrs)
+        return dict(zarr_io.open_root(as_path(store), mode="r")[GROUP].attrs)
     except KeyError:
         return None
 
@@ -110,7 +111,7 @@ def declaration() -> str:
 
 
 def _has_manifest(store: Path) -> bool:
-    return (Path(store) / GROUP / CASCADE_CHECKSUM / "zarr.json").exists()
+    return (as_path(store) / GROUP / CASCADE_CHECKSUM / "zarr.json").exists()
 
 
 def missing_records(store: Path, attrs: Mapping[str, Any]) -> list[LayoutDamage]:
@@ -153,7 +154,7 @@ def record_provenance(store: Path) -> None:
     """Record the checksums of the root's identity attributes (a new store, before it is
     consolidated)."""
     sums = provenance_checksums(_root_attrs(store))
-    g = zarr_io.open_root(Path(store), mode="r+")[GROUP]
+    g = zarr_io.open_root(as_path(store), mode="r+")[GROUP]
     g.attrs[PROVENANCE_ATTR] = json.dumps(sums, sort_keys=True)
 
 
@@ -184,7 +185,7 @@ def verify_provenance(store: Path, attrs: Mapping[str, Any] | None = None) -> li
     Every store: the stored spec must hash to ``spec_hash``. A store with the provenance record:
     every identity attribute must match its checksum, and the record must cover all of them.
     A declared record that is missing is reported by :func:`missing_records`."""
-    store = Path(store)
+    store = as_path(store)
     attrs = _root_attrs(store) if attrs is None else attrs
     out: list[LayoutDamage] = []
     spec, want = attrs.get(SPEC_ATTR), attrs.get(SPEC_HASH_ATTR)
@@ -235,7 +236,7 @@ def consolidated_problem(store: Path, attrs: Mapping[str, Any]) -> LayoutDamage 
     if attrs.get(STATUS_ATTR) != "complete":
         return None
     try:
-        root = json.loads((Path(store) / _ROOT).read_text())
+        root = json.loads((as_path(store) / _ROOT).read_text())
     except (OSError, ValueError, UnicodeDecodeError) as err:
         return LayoutDamage(_ROOT, f"cannot be read ({_error(err)})")
     if not isinstance(root, dict) or root.get("consolidated_metadata") is None:
@@ -254,10 +255,10 @@ def completion_problems(store: Path, attrs: Mapping[str, Any]) -> list[LayoutDam
     for group in (CASCADE_GROUP, IMF_GROUP):
         try:
             labels = np.asarray(
-                zarr_io.open_array(Path(store), f"{group}/{ST_L_DIM}", mode="r")[:],
+                zarr_io.open_array(as_path(store), f"{group}/{ST_L_DIM}", mode="r")[:],
                 dtype=np.float64,
             )
-            done = zarr_io.completed(Path(store), group)
+            done = zarr_io.completed(as_path(store), group)
         except Exception as err:  # (its metadata is damaged: the layout check names it)
             log.info("%s: completion of %s not checked: %s", store, group, err)
             continue
@@ -320,7 +321,7 @@ def verify_records(store: Path) -> RecordCheck:
     the records the store declares, the layout, the consolidated metadata and the completion
     record. The one check ``cascade verify`` (both levels), every resume and ``open_run``
     make, so that they agree."""
-    store = Path(store)
+    store = as_path(store)
     attrs = _root_attrs(store)
     damage = verify_provenance(store, attrs)
     missing = missing_records(store, attrs)

@@ -26,6 +26,7 @@ from pipeline.store.integrity.checksums import (
     montecarlo_plane_problem,
     plane_checksum,
 )
+from pipeline.store.location import as_path
 from pipeline.store.vocabulary import CASCADE_GROUP, IMF_GROUP, LEVEL_DIM, ST_L_DIM
 
 log = logging.getLogger(__name__)
@@ -77,7 +78,7 @@ def replace_imf_manifest(store: Path, imf_variables: Sequence[str]) -> None:
     re-evaluated ``imf`` group of another variable set
     (:func:`pipeline.sweep.reuse.reevaluate_store`); the cube's checksums are kept."""
 
-    root = zarr_io.open_root(Path(store), mode="r+")
+    root = zarr_io.open_root(as_path(store), mode="r+")
     group = root[GROUP]
     assert isinstance(group, zarr.Group)
     cascade_sums = group[CASCADE_CHECKSUM]
@@ -103,7 +104,7 @@ def replace_imf_manifest(store: Path, imf_variables: Sequence[str]) -> None:
 
 
 def has_manifest(store: Path) -> bool:
-    return (Path(store) / GROUP / CASCADE_CHECKSUM / "zarr.json").exists()
+    return (as_path(store) / GROUP / CASCADE_CHECKSUM / "zarr.json").exists()
 
 
 def record_cascade_checksums(store: Path, st_index: int, checksums: np.ndarray) -> None:
@@ -148,7 +149,7 @@ def read_per_level_arrays(store: Path, st_index: int, method: str) -> PerLevelAr
 
 def verify_cascade_region(store: Path, st_index: int) -> list[Damage]:
     """Mass identity and checksum of every plane of one ``St_L`` of the cube."""
-    store = Path(store)
+    store = as_path(store)
     St_L = float(np.asarray(_read(store, "cascade/St_L")[st_index]))
     levels = np.asarray(_read(store, "cascade/N")[:])
     method = str(zarr_io.open_root(store, mode="r")[CASCADE_GROUP].attrs["method"])
@@ -202,7 +203,7 @@ def verify_cascade_region(store: Path, st_index: int) -> list[Damage]:
 
 def verify_imf_region(store: Path, st_index: int) -> list[Damage]:
     """Checksum of every imf variable's region of one ``St_L``."""
-    return _verify_imf_regions(Path(store), [int(st_index)])
+    return _verify_imf_regions(as_path(store), [int(st_index)])
 
 
 def _verify_imf_regions(store: Path, st_indices: Sequence[int]) -> list[Damage]:
@@ -259,7 +260,7 @@ def _raise_error(result: _T | Exception) -> _T:
 
 def raise_if_imf_damaged(store: Path) -> None:
     """Raise DamagedRunError naming every damaged completed region of the ``imf`` group."""
-    store = Path(store)
+    store = as_path(store)
     if not has_manifest(store):
         return
     done = zarr_io.completed_flags(store, IMF_GROUP)
@@ -274,7 +275,7 @@ def raise_if_imf_damaged(store: Path) -> None:
 
 def verify_store(store: Path) -> tuple[list[Damage], dict[str, np.ndarray]]:
     """Check every completed region of a run; return ``(damage, completion flags per group)``."""
-    store = Path(store)
+    store = as_path(store)
     done = {g: zarr_io.completed_flags(store, g) for g in (CASCADE_GROUP, IMF_GROUP)}
     damage: list[Damage] = []
     for i in np.flatnonzero(done[CASCADE_GROUP]):

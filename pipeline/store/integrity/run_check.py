@@ -28,6 +28,7 @@ from pipeline.store.integrity.regions import (
     has_manifest,
     verify_cascade_region,
 )
+from pipeline.store.location import as_path
 from pipeline.store.vocabulary import CASCADE_GROUP, IMF_GROUP
 
 log = logging.getLogger(__name__)
@@ -96,7 +97,7 @@ def verify_run(store: Path, *, quick: bool = False, threads: int | None = None) 
     from concurrent.futures import ThreadPoolExecutor
 
     t0 = time.perf_counter()
-    store = Path(store)
+    store = as_path(store)
     done = {g: zarr_io.completed_flags(store, g) for g in (CASCADE_GROUP, IMF_GROUP)}
     regions = [int(i) for i in np.flatnonzero(done[CASCADE_GROUP])]
     check = RunCheck([], done, [], [], {})
@@ -164,7 +165,7 @@ def verify_run(store: Path, *, quick: bool = False, threads: int | None = None) 
 def record_checked_regions(store: Path, check: RunCheck) -> None:
     """Record the fingerprints of the regions ``check`` decoded and found intact (adding the
     fingerprint arrays to a store written before them). The caller holds the store's lock."""
-    store = Path(store)
+    store = as_path(store)
     # (a store without a checksum manifest has only its mass identities checked: not sealed)
     if not check.fingerprints or not has_manifest(store):
         return

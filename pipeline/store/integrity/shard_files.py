@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import logging
-import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -11,6 +10,7 @@ from typing import Any
 import numpy as np
 
 from pipeline.store.integrity.checksums import content_checksum
+from pipeline.store.location import as_path
 
 log = logging.getLogger(__name__)
 
@@ -51,7 +51,7 @@ class ShardFileError(ValueError):
 
     def __init__(self, path: Path, problem: str, foreign: bool = False) -> None:
         super().__init__(f"{path}: {problem}")
-        self.path = Path(path)
+        self.path = as_path(path)
         self.problem = problem
         self.foreign = foreign
 
@@ -73,7 +73,7 @@ def load_shard_arrays(
     """
     try:
         # our own handle: np.load leaks the one it opens when the file is not a zip archive
-        with open(path, "rb") as fh, np.load(fh, allow_pickle=False) as z:
+        with as_path(path).open("rb") as fh, np.load(fh, allow_pickle=False) as z:
             arrays = {k: z[k] for k in z.files}
     except PermissionError:
         raise  # the environment's problem (exit 1), not the file's
@@ -126,7 +126,7 @@ def damaged_shard_files(
     work_dir: Path, spec_hash: str, engine_versions: Sequence[str]
 ) -> list[tuple[Path, str]]:
     """Every shard file in ``work_dir`` that a resume would not use, with the reason."""
-    work_dir = Path(work_dir)
+    work_dir = as_path(work_dir)
     if not work_dir.is_dir():
         return []
     out = []
@@ -145,7 +145,7 @@ def damaged_shard_files(
 
 def quarantine(path: Path) -> Path:
     """Move a damaged file aside (``.NAME.damaged``) so it is never read again; return where."""
-    path = Path(path)
+    path = as_path(path)
     target = path.with_name(f".{path.name}.damaged")
-    os.replace(path, target)
+    path.replace(target)
     return target

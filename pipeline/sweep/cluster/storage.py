@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING, Any
 
 from distributed.diagnostics.plugin import WorkerPlugin
 
+from pipeline.store.location import as_path
 from pipeline.sweep.cluster_settings import ClusterError
 
 if TYPE_CHECKING:
@@ -26,7 +27,7 @@ log = logging.getLogger(__name__)
 def _sees_marker(path: str, token: str) -> tuple[str, bool]:
     """On a worker: ``(hostname, whether the marker at path holds token)``."""
     try:
-        ok = Path(path).read_text() == token
+        ok = as_path(path).read_text() == token
     except OSError:
         ok = False
     return socket.gethostname(), ok

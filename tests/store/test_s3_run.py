@@ -1,0 +1,51 @@
+"""Runs on object storage against the real S3 server the tests start (tests/s3_server.py):
+the same sweep to ``s3://bucket/prefix`` and to a local directory gives bit-identical stores,
+and no output (the bucket's objects, the catalog, logs) holds the secret key."""
+
+from __future__ import annotations
+
+import numpy as np
+import zarr
+
+from pipeline.store import location
+from pipeline.sweep.runner import run_sweep
+from pipeline.sweep.spec import parse_spec
+from tests.conftest import small_spec_text
+
+
+def _arrays(store) -> dict[str, np.ndarray]:
+    """Every data array of both groups, by its path."""
+    root = zarr.open_group(location.zarr_store(store, read_only=True), mode="r")
+    out = {}
+    for group in ("cascade", "imf"):
+        for name, arr in root[group].arrays():
+            out[f"{group}/{name}"] = arr[...]
+    return out
+
+
+def test_a_run_to_s3_is_bit_identical_to_the_local_run(
+    s3_server, s3_bucket, dask_inproc, tmp_path, caplog
+) -> None:
+    text = small_spec_text(name="s3run")
+    local = run_sweep(
+        parse_spec(text), tmp_path / "local", catalog_dir=tmp_path / "c1", client=dask_inproc
+    )
+    url = f"s3://{s3_bucket}/runs"
+    remote = run_sweep(parse_spec(text), url, catalog_dir=tmp_path / "c2", client=dask_inproc)
+    assert str(remote.store) == f"{url}/s3run.zarr"
+    a, b = _arrays(local.store), _arrays(remote.store)
+    assert sorted(a) == sorted(b)
+    assert {"cascade/counts", "imf/peak_state"} <= set(a)
+    assert np.count_nonzero(a["cascade/counts"]) > 0
+    for key in a:
+        np.testing.assert_array_equal(a[key], b[key], err_msg=key)
+    # the shard files are gone once the run is complete, as on local disk
+    assert not location.as_path(f"{url}/s3run.shards").exists()
+    entry = (tmp_path / "c2").glob("*")
+    text_out = "".join(p.read_text() for p in entry if p.is_file())
+    assert url in text_out
+    secret = s3_server.secret_key
+    assert secret not in text_out
+    assert secret not in caplog.text
+    for obj in location.as_path(f"s3://{s3_bucket}").rglob("*"):
+        assert secret.encode() not in obj.read_bytes(), obj
