@@ -6,7 +6,6 @@ from __future__ import annotations
 import logging
 import sys
 from collections.abc import Sequence
-from pathlib import Path
 
 from pipeline.cli.errors import EXIT_ENVIRONMENT, UsageError, describe_os_error, fail
 from pipeline.cli.parser import _join_negative_values, build_parser
@@ -59,7 +58,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         # no file system takes a NUL in a path: Python raises ValueError, not OSError, for it
         if "\x00" in str(args.store):
             return fail(f"--store {str(args.store)!r}: a path cannot contain a NUL character")
-        args.store = Path(args.store)
+        from pipeline.store.location import StoreLocationError, as_path
+
+        try:
+            args.store = as_path(args.store)  # a Path, or an S3Path for s3://bucket/prefix
+        except StoreLocationError as err:
+            return fail(f"--store {err}")
     try:
         status: int = args.func(args)
         # a reader that went away (`cascade validate ... | head -1`) is found here, not while

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -19,7 +20,11 @@ from pipeline.cli.errors import EXIT_ENVIRONMENT, describe_os_error, fail
 from pipeline.cli.progress import HEARTBEAT_S, Heartbeat, ProgressPrinter
 from pipeline.cli.sigterm import SigtermGuard, Terminated
 from pipeline.cli.summaries import error_bar_line, forming_summary_lines
+from pipeline.store.location import StoreLocationError, as_path, is_remote
 from pipeline.sweep.cluster_settings import FLAG_ORDER, LOCAL_FLAG_SETTINGS
+
+#: The variable that names the default ``--store`` (a directory or an s3:// prefix).
+STORE_ENV_VAR = "CASCADE_STORE"
 
 if TYPE_CHECKING:
     from pipeline.cli.subcommands import Subcommands
@@ -38,9 +43,18 @@ def add_parser(sub: Subcommands) -> None:
     r.add_argument("spec", help="sweep spec, a TOML file (docs/spec.md)")
     r.add_argument(
         "--store",
-        default="results",
+        default=None,
         metavar="DIR",
-        help="directory of run stores; the run goes to DIR/<name>.zarr (default: results)",
+        help="directory of run stores, or an S3 prefix s3://BUCKET/PREFIX (credentials from "
+        "the AWS variables or files, docs/user-guide.md#object-storage); the run goes to "
+        f"DIR/<name>.zarr (default: ${STORE_ENV_VAR}, else results)",
+    )
+    r.add_argument(
+        "--endpoint-url",
+        default=None,
+        metavar="URL",
+        help="the S3 endpoint of an S3-compatible server for an s3:// store (default: "
+        "$AWS_ENDPOINT_URL, else AWS's own); the embedded cluster's workers are given it too",
     )
     # the embedded cluster's and a running scheduler's flags, --catalog, then the backend's: the
     # order --help has always listed them in
@@ -68,8 +82,18 @@ def cmd_run(args: argparse.Namespace) -> int:
     # the spec and the flags first: what a user can fix is one line, straight away
     spec = load_spec(args.spec)
     _check_resources(spec, args)
-    store_dir = Path(args.store)
-    if store_dir.exists() and not store_dir.is_dir():
+    store_text = args.store or os.environ.get(STORE_ENV_VAR) or "results"
+    try:
+        store_dir = as_path(store_text)
+    except StoreLocationError as err:
+        return fail(f"--store {err}")
+    if args.endpoint_url:
+        if not args.endpoint_url.startswith(("http://", "https://")):
+            return fail(f"--endpoint-url {args.endpoint_url}: not an http:// or https:// URL")
+        # the standard variable: this process's clients read it, and the embedded cluster's
+        # workers (started from this process) inherit it
+        os.environ["AWS_ENDPOINT_URL"] = args.endpoint_url
+    if not is_remote(store_dir) and store_dir.exists() and not store_dir.is_dir():
         return fail(f"--store {store_dir}: is a file, not a directory", EXIT_ENVIRONMENT)
     # then a heartbeat while Dask and the pipeline's run modules load (seconds; 30 s were seen
     # at load 20), until the run's progress printer takes over (issue 38: no step of `make
@@ -145,5 +169,8 @@ def _run(args: argparse.Namespace, spec: SweepSpec, store_dir: Path, loading: He
     if "error_groups" in s:
         print(error_bar_line(s))
     print(f"  results: {report.store}")
-    print(f'  open with: xr.open_zarr("{report.store}", group="imf")')
+    if is_remote(report.store):
+        print(f'  open with: pipeline.open_run("{report.store}")')
+    else:
+        print(f'  open with: xr.open_zarr("{report.store}", group="imf")')
     return 0

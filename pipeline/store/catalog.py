@@ -27,7 +27,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from pipeline.store import atomic
-from pipeline.store.location import as_path
+from pipeline.store.location import as_path, zarr_store
 
 if TYPE_CHECKING:
     import xarray as xr
@@ -403,7 +403,7 @@ def resolve_store(name_or_path: str, directory: str | os.PathLike[str] | None = 
     For a name with several stores: the complete run that finished last; if none is complete,
     the run registered last (:func:`open_run` then says what is missing).
     """
-    p = Path(name_or_path)
+    p = as_path(name_or_path)
     if _is_store(p):
         return p
     entry = read_entry(name_or_path, directory)
@@ -414,9 +414,9 @@ def resolve_store(name_or_path: str, directory: str | os.PathLike[str] | None = 
             log.info(
                 "run %r: %d stores registered, opening %s", entry.name, len(entry.runs), chosen
             )
-        store = Path(chosen.store)
+        store = as_path(chosen.store)
     else:
-        store = Path(entry.latest.store)
+        store = as_path(entry.latest.store)
     check_bound(entry, store)
     return store
 
@@ -572,7 +572,10 @@ def _open_tree(store: Path, allow_incomplete: bool, verify: bool) -> xr.DataTree
     # array's own metadata, rather than failing in zarr)
     consolidated = not missing and _has_consolidated(store)
     tree = xr.open_datatree(
-        str(store), engine="zarr", chunks=cube.DASK_CHUNKS, consolidated=consolidated
+        zarr_store(store, read_only=True),
+        engine="zarr",
+        chunks=cube.DASK_CHUNKS,
+        consolidated=consolidated,
     )
     ds = tree["cascade"].to_dataset()
     if "probability" not in ds.data_vars:

@@ -255,6 +255,11 @@ class S3Path(_Base):
     def __hash__(self) -> int:
         return hash((self.bucket, self.key))
 
+    def __lt__(self, other: object) -> bool:  # (sorted() of listings, as of Paths)
+        if not isinstance(other, S3Path):
+            return NotImplemented
+        return (self.bucket, self.key) < (other.bucket, other.key)
+
     def __reduce__(self) -> tuple[Any, ...]:
         return (S3Path, (self.bucket, self.key))
 
@@ -297,6 +302,9 @@ class S3Path(_Base):
 
     def with_suffix(self, suffix: str) -> S3Path:
         return self.with_name(self.stem + suffix)
+
+    def is_symlink(self) -> bool:
+        return False  # (object storage has no links)
 
     def resolve(self, strict: bool = False) -> S3Path:
         return self

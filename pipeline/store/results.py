@@ -38,7 +38,7 @@ from pipeline.store.imf_attrs import (  # re-exported: the results' evaluation r
     model_parameters_of,
     stored_forming_facts,
 )
-from pipeline.store.location import as_path
+from pipeline.store.location import as_path, zarr_store
 from pipeline.store.vocabulary import IMF_GROUP, LEVEL_DIM, ST_L_DIM
 
 if TYPE_CHECKING:  # (evaluation loads numba: only the evaluate task needs it)
@@ -302,7 +302,7 @@ def summarize(store: Path) -> dict[str, Any]:
 
     from pipeline.model import nebula
 
-    ds = xr.open_zarr(str(store), group=GROUP, chunks=None)
+    ds = xr.open_zarr(zarr_store(store, read_only=True), group=GROUP, chunks=None)
     in_budget = np.asarray(ds["in_budget"].values, dtype=bool)
     facts = stored_forming_facts(ds)
     forms = facts.forming

@@ -49,3 +49,59 @@ def test_a_run_to_s3_is_bit_identical_to_the_local_run(
     assert secret not in caplog.text
     for obj in location.as_path(f"s3://{s3_bucket}").rglob("*"):
         assert secret.encode() not in obj.read_bytes(), obj
+
+
+def test_cascade_run_and_verify_on_s3_and_open_run_lazily(
+    s3_server, s3_bucket, dask_inproc, tmp_path, capsys, caplog, monkeypatch
+) -> None:
+    """``cascade run SPEC --store s3://...`` (in this process, its runner given the in-process
+    cluster), then ``cascade verify`` and ``open_run`` of the URL; the secret is in no
+    output."""
+    import functools
+    import logging
+
+    from pipeline.sweep import runner
+
+    monkeypatch.setattr(
+        runner, "run_sweep", functools.partial(runner.run_sweep, client=dask_inproc)
+    )
+
+    import pipeline
+    from tests.cli_helpers import in_process
+
+    caplog.set_level(logging.DEBUG, logger="pipeline")
+    spec = tmp_path / "s3cli.toml"
+    spec.write_text(small_spec_text(name="s3cli"))
+    url = f"s3://{s3_bucket}/team/runs"
+    catalog = tmp_path / "catalog"
+    run = in_process(
+        ["run", str(spec), "--store", url, "--catalog", str(catalog)],
+        capsys,
+    )
+    assert run.returncode == 0, run.stderr
+    assert f"results: {url}/s3cli.zarr" in run.stdout
+    ver = in_process(["verify", f"{url}/s3cli.zarr", "--catalog", str(catalog)], capsys)
+    assert ver.returncode == 0, ver.stdout + ver.stderr
+    quick = in_process(["verify", "--quick", "s3cli", "--catalog", str(catalog)], capsys)
+    assert quick.returncode == 0, quick.stdout + quick.stderr
+    tree = pipeline.open_run("s3cli", catalog_dir=catalog)
+    try:
+        counts = tree["cascade"]["counts"]
+        assert counts.chunks is not None  # lazy: dask-backed, nothing read yet
+        assert int(counts.isel(St_L=0).sum().compute()) > 0
+    finally:
+        tree.close()
+    # a second run of the complete store: nothing to compute, the check only
+    again = in_process(
+        ["run", str(spec), "--store", url, "--catalog", str(catalog)],
+        capsys,
+    )
+    assert again.returncode == 0, again.stderr
+    secret = s3_server.secret_key
+    outputs = [run.stdout, run.stderr, ver.stdout, ver.stderr, quick.stdout, quick.stderr]
+    outputs += [again.stdout, again.stderr, caplog.text]
+    outputs += [p.read_text() for p in catalog.rglob("*") if p.is_file()]
+    assert all(secret not in text for text in outputs)
+    assert any(url in p.read_text() for p in catalog.glob("*.toml"))
+    for obj in location.as_path(f"s3://{s3_bucket}").rglob("*"):
+        assert secret.encode() not in obj.read_bytes(), obj
