@@ -34,6 +34,7 @@ from pipeline.store import (
     cube,
     imf_swap,
     integrity,
+    lease,
     location,
     results,
     run_store,
@@ -69,7 +70,7 @@ from pipeline.sweep.plan import (
     task_label,
 )
 from pipeline.sweep.spec import SweepSpec
-from pipeline.sweep.tasks import TaskFailedError, TaskOutcome, execute
+from pipeline.sweep.tasks import TaskFailedError, TaskOutcome, execute, fence
 from pipeline.sweep.warmup import KernelWarmup
 from pipeline.sweep.workspace import (
     Workspace,
@@ -224,7 +225,7 @@ def run_sweep(
         run_client(spec, client, flags, store.parent, emit) as session,
         # Before anything is written: every worker must see the store's directory.
         cluster.shared_storage(session.client, store.parent),
-        store_lock.acquire(store),
+        store_lock.acquire(store) as held,
     ):
         session_emit = session.annotate(emit)
         # the workers compile while the client writes the template and plans (warmup.py)
@@ -240,6 +241,7 @@ def run_sweep(
                 allow_mixed_versions,
                 reuse_cube,
                 warmup,
+                lease_token=getattr(held, "token", ""),
             )
         finally:
             warmup.cancel()  # (a no-op once it has been waited for)
@@ -257,8 +259,10 @@ def _run_locked(
     allow_mixed_versions: bool,
     reuse_cube: bool,
     warmup: KernelWarmup,
+    lease_token: str = "",
 ) -> RunReport:
-    """The run, once the store's lock is held (the only code that writes status)."""
+    """The run, once the store's lock is held (the only code that writes status);
+    ``lease_token``: the token of the lease that lock is on object storage."""
     spec = plan.spec
     resuming = store.exists()
     previous = ""
@@ -315,12 +319,14 @@ def _run_locked(
             location.remove_tree(store, ignore_errors=True)
         raise
     run_store.set_status(store, "running")
-    ws = Workspace(str(store), str(work_dir), spec.spec_hash, engines)
+    ws = Workspace(str(store), str(work_dir), spec.spec_hash, engines, lease_token)
     try:
         _execute(client, plan, ws, report, emit, engines, warmup)
     except BaseException:
-        _mark_interrupted(store, register)
+        if not _lease_lost(ws):  # (a run whose lease was taken over writes nothing more)
+            _mark_interrupted(store, register)
         raise
+    fence(ws)
     run_store.set_status(store, "complete", finished=True)  # (consolidates the metadata)
     finished = str(run_store.read_attrs(store)["finished"])
     register("complete", finished)
@@ -440,6 +446,17 @@ def _mark_interrupted(store: Path, register: Callable[[str], None]) -> None:
             log.info("could not record status 'interrupted': %s", err)
 
 
+def _lease_lost(ws: Workspace) -> bool:
+    """Whether the run's lease (object storage) was taken over by another run."""
+    try:
+        fence(ws)
+    except lease.LeaseLostError:
+        return True
+    except Exception:  # (the server unreachable, say: the status write reports it)
+        return False
+    return False
+
+
 def _reopen_damaged(store: Path, damage: list[integrity.Damage]) -> None:
     """Clear the completion of damaged regions so that this run recomputes exactly those; a
     damaged cascade region also reopens its imf region, which is computed from it."""
@@ -521,6 +538,7 @@ def _execute(
             report.shards_executed += int(outcome.ran)
             samples += outcome.samples
         elif task.region is not None:
+            fence(ws)  # (on object storage: still this run's store)
             zarr_io.mark_complete(as_path(ws.store), task.region.group, task.region.St_L)
         stage = current_stage(done, totals)
         eta = stage_eta(first_done.get(stage), now, getattr(done, stage), getattr(totals, stage))

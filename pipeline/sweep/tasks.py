@@ -10,7 +10,6 @@ from __future__ import annotations
 import logging
 import time
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
@@ -19,9 +18,9 @@ from pipeline.model.combinations import CombinationGrid
 from pipeline.model.evaluation import StokesEvaluation, evaluate_stokes
 from pipeline.model.grid import BinGrid
 from pipeline.model.montecarlo.results import ShardResult, sum_shards
-from pipeline.store import cube, cube_copy, integrity, results, shards
+from pipeline.store import cube, cube_copy, integrity, lease, results, shards
 from pipeline.store import lock as store_lock
-from pipeline.store.location import as_path
+from pipeline.store.location import S3Path, as_path
 from pipeline.sweep import worker_memory
 from pipeline.sweep.plan import (
     CopyCubeTask,
@@ -76,10 +75,24 @@ def _stop_if_orphaned(ws: Workspace) -> None:
     host, not alive); without a lock file (tasks run by hand, e.g. in tests) nothing is
     checked."""
     store = as_path(ws.store)
+    if isinstance(store, S3Path):
+        fence(ws)
+        return
     if store_lock.holder_is_gone(store):
         raise OrphanedTaskError(
             f"{store}: no `cascade run` holds this store's lock any more; not writing for it"
         )
+
+
+def fence(ws: Workspace) -> None:
+    """On object storage, before every write: the run's lease must still carry the token it
+    was started with (:func:`pipeline.store.lease.check_token`), else
+    :class:`~pipeline.store.lease.LeaseLostError` and nothing is written. A worker of a client
+    killed on another host stops writing once another run has taken the lease over. A local
+    store has its lock checked once per task (:func:`_stop_if_orphaned`)."""
+    store = as_path(ws.store)
+    if isinstance(store, S3Path) and ws.lease_token:
+        lease.check_token(store, ws.lease_token)
 
 
 def execute(task: Task, ws: Workspace, *done: TaskOutcome) -> TaskOutcome:
@@ -145,6 +158,7 @@ def _shard(task: ShardTask, ws: Workspace, t0: float) -> TaskOutcome:
     )
     key = (task.key.st_index, task.key.shard_index)
     _stop_if_orphaned(ws)  # (a shard takes a while: its client may have died meanwhile)
+    fence(ws)
     shards.write_shard(path, result, ws.spec_hash, key, provenance.engine_version())
     samples = int(np.sum(result.n_samples))
     return TaskOutcome(task.name, samples=samples, seconds=time.perf_counter() - t0)
@@ -195,6 +209,7 @@ def _reduce(task: ReduceTask, ws: Workspace) -> None:
     checked as it is read; a damaged one is recomputed, never summed."""
     recipes = {t.key: t for t in task.recipes}
     total = sum_shards(_checked_shard(k, ws, recipes) for k in task.shards)
+    fence(ws)
     cube.write_counts(
         as_path(ws.store),
         task.St_L,
@@ -216,6 +231,7 @@ def _exact(task: ExactTask, ws: Workspace) -> StokesEvaluation | None:
         (lev.N - 1, lev.probability, lev.off_grid)
         for lev in exact_levels(task.St_L, task.levels, task.grid, params=task.params)
     )
+    fence(ws)
     written = cube.write_exact_levels(as_path(ws.store), task.St_L, stream, task.levels)
     if task.combinations is None:
         for _ in written:
@@ -246,7 +262,8 @@ def _copy_cube(task: CopyCubeTask, ws: Workspace) -> StokesEvaluation | None:
     """
     fallback = task.fallback
     try:
-        copied = cube_copy.copy_exact_levels(Path(task.source), as_path(ws.store), task.St_L)
+        fence(ws)
+        copied = cube_copy.copy_exact_levels(as_path(task.source), as_path(ws.store), task.St_L)
         if fallback.combinations is None:
             for _ in copied:
                 pass
@@ -282,6 +299,7 @@ def _evaluate(task: EvaluateTask, ws: Workspace, handed: StokesEvaluation | None
     """
     store = as_path(ws.store)
     if handed is not None and not task.error_groups:
+        fence(ws)
         results.write_evaluation(store, task.St_L, handed, task.combinations)
         return
     probabilities = cube.level_probabilities(store, task.St_L)
@@ -305,4 +323,5 @@ def _evaluate(task: EvaluateTask, ws: Workspace, handed: StokesEvaluation | None
         # the store's template has error variables this evaluation could not estimate: they
         # are written as unknown (NaN, -1), never left at the template's zeros
         ev = results.with_unknown_errors(ev)
+    fence(ws)
     results.write_evaluation(store, task.St_L, ev, task.combinations)

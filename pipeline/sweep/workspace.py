@@ -38,6 +38,9 @@ class Workspace:
     # the engine versions whose shard files this run may use (those the store records); empty:
     # only this process's own (pipeline.provenance.engine_version)
     engine_versions: tuple[str, ...] = ()
+    # on object storage: the token of the run's lease; every write of a task is fenced on it
+    # (pipeline.store.lease.check_token), so a run whose lease was taken over writes nothing
+    lease_token: str = ""
 
 
 def store_paths(spec: SweepSpec, store_dir: str | Path) -> tuple[Path, Path]:
