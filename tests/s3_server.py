@@ -69,6 +69,7 @@ class S3Server:
     process: subprocess.Popen[bytes]
     log_path: Path
     ports: dict[str, int] = field(default_factory=dict)
+    argv: list[str] = field(default_factory=list)
 
     def env(self) -> dict[str, str]:
         """The standard AWS variables that point a client at this server."""
@@ -125,6 +126,40 @@ class S3Server:
                 with contextlib.suppress(ProcessLookupError):
                     os.killpg(self.process.pid, signal.SIGKILL)
                 self.process.wait(timeout=15)
+
+    def restart(self, bucket: str | None = None) -> None:
+        """Start the stopped server again: same data, ports and keys; with ``bucket``, return
+        once every object in it reads back (the gateway answers before its filer and volume
+        server are back, and then fails with 500 for a while)."""
+        self.stop()
+        self.process = _launch(self.argv, self.log_path)
+        _wait_until_answering(self)
+        if bucket is None:
+            return
+        import obstore
+        from obstore.store import S3Store
+
+        store = S3Store(
+            bucket,
+            endpoint=self.endpoint,
+            access_key_id=self.access_key,
+            secret_access_key=self.secret_key,
+            region="us-east-1",
+            client_options={"allow_http": True},
+        )
+        deadline = time.monotonic() + START_TIMEOUT_S
+        while True:
+            try:  # (objects written before are readable once their volume is back)
+                for batch in obstore.list(store):
+                    for meta in batch:
+                        obstore.get(store, meta["path"]).bytes()
+                obstore.put(store, ".probe", b"")
+                obstore.delete(store, ".probe")
+                return
+            except Exception:
+                if time.monotonic() > deadline:
+                    raise
+                time.sleep(0.2)
 
     def log_tail(self, n: int = 20) -> str:
         try:
@@ -198,27 +233,42 @@ def start_s3_server(root: Path | None = None) -> S3Server:
         "-metricsPort=0",
     ]
     log_path = root / "weed.log"
-    with open(log_path, "wb") as log:
-        process = subprocess.Popen(
+    process = _launch(argv, log_path)
+    server = S3Server(
+        root,
+        f"http://127.0.0.1:{ports['s3']}",
+        access_key,
+        secret_key,
+        process,
+        log_path,
+        ports,
+        argv,
+    )
+    _wait_until_answering(server)
+    return server
+
+
+def _launch(argv: list[str], log_path: Path) -> subprocess.Popen[bytes]:
+    with open(log_path, "ab") as log:
+        return subprocess.Popen(
             argv,
             stdout=log,
             stderr=subprocess.STDOUT,
             stdin=subprocess.DEVNULL,
             start_new_session=True,  # its own process group: stop() ends all of it
         )
-    server = S3Server(
-        root, f"http://127.0.0.1:{ports['s3']}", access_key, secret_key, process, log_path, ports
-    )
+
+
+def _wait_until_answering(server: S3Server) -> None:
     deadline = time.monotonic() + START_TIMEOUT_S
     while not _answers(server.endpoint):
-        if process.poll() is not None or time.monotonic() > deadline:
+        if server.process.poll() is not None or time.monotonic() > deadline:
             server.stop()
             raise RuntimeError(
                 f"weed server did not answer on {server.endpoint} within {START_TIMEOUT_S:g}s "
-                f"(exit {process.poll()}):\n{server.log_tail()}"
+                f"(exit {server.process.poll()}):\n{server.log_tail()}"
             )
         time.sleep(0.2)
-    return server
 
 
 def running_server() -> Iterator[S3Server]:

@@ -33,7 +33,7 @@ CLUSTER_FIXTURES = frozenset({"dask_client", "cluster_reference"})
 #: Fixtures that start a SLURM node (munged, slurmctld, slurmd).
 SLURM_FIXTURES = frozenset({"slurm"})
 #: Fixtures that start the S3-compatible server (tests/s3_server.py: SeaweedFS's ``weed``).
-S3_FIXTURES = frozenset({"s3_server"})
+S3_FIXTURES = frozenset({"s3_server", "s3_own_server"})
 #: Fixtures that give the headless Chromium (tests/chromium.py).
 BROWSER_FIXTURES = frozenset({"chromium"})
 #: Folders (under tests/) whose every test is ``process``: end-to-end tests run ``cascade`` and

@@ -20,7 +20,12 @@ from pipeline.cli.errors import EXIT_ENVIRONMENT, describe_os_error, fail
 from pipeline.cli.progress import HEARTBEAT_S, Heartbeat, ProgressPrinter
 from pipeline.cli.sigterm import SigtermGuard, Terminated
 from pipeline.cli.summaries import error_bar_line, forming_summary_lines
-from pipeline.store.location import StoreLocationError, as_path, is_remote
+from pipeline.store.location import (
+    StoreLocationError,
+    as_path,
+    is_remote,
+    object_store_problem,
+)
 from pipeline.sweep.cluster_settings import FLAG_ORDER, LOCAL_FLAG_SETTINGS
 
 #: The variable that names the default ``--store`` (a directory or an s3:// prefix).
@@ -132,6 +137,9 @@ def _run(args: argparse.Namespace, spec: SweepSpec, store_dir: Path, loading: He
         # a full disk or a store refused on a worker: one line naming the task, as on the
         # client; anything else is a bug, whose traceback ends in the task's name
         cause = err.error
+        remote = object_store_problem(cause, store_dir / f"{spec.name}.zarr")
+        if remote is not None:
+            return fail(f"task {err.label}: {remote}", EXIT_ENVIRONMENT)
         if isinstance(cause, OSError):
             if not cause.filename:
                 cause.filename = str(store_dir / f"{spec.name}.zarr")
@@ -148,7 +156,16 @@ def _run(args: argparse.Namespace, spec: SweepSpec, store_dir: Path, loading: He
     except Terminated:
         print("cascade: terminated; run the same command again to resume", file=sys.stderr)
         return 128 + signal.SIGTERM
-    except OSError as err:
+    except Exception as err:
+        # the object store refused or could not be reached (wrong credentials, a missing
+        # bucket, the server down): the environment's failure, one line
+        remote = object_store_problem(err, store_dir / f"{spec.name}.zarr")
+        if remote is not None:
+            if args.verbose:
+                logging.getLogger("pipeline").error("object storage", exc_info=err)
+            return fail(remote, EXIT_ENVIRONMENT)
+        if not isinstance(err, OSError):
+            raise
         if not err.filename:  # zarr's writes do not always name the file: name the store
             err.filename = str(store_dir / f"{spec.name}.zarr")
         raise

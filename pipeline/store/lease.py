@@ -12,8 +12,10 @@ holder's lease.
 
 The documented rule for a stale lease (a killed run's): a writer that finds a lease whose
 ``expires`` is past takes it over with a conditional write on that lease's ETag (so of two
-takers one wins), never earlier. A live holder renews long before expiry, so a lease past its
-expiry by :data:`TTL_S` seconds has had no renewal for that long: its holder is gone or cut off.
+takers one wins), never earlier; the one exception is a holder that provably is gone, a
+process of this very host that is not alive. A live holder renews long before expiry, so a
+lease past its expiry has had no renewal for :data:`TTL_S` seconds: its holder is gone or cut
+off.
 
 Fencing: every region write of a task first reads the lease and compares its token with the one
 the run was started with (:func:`check_token`); once another run has taken the lease over, the
@@ -196,11 +198,19 @@ class Lease:
         self._thread.join(timeout=5)
         if self.lost.is_set():
             return
-        current = _read(self.path)
-        if current is not None and current[0].token == self.token:
-            import obstore
+        try:
+            current = _read(self.path)
+            if current is not None and current[0].token == self.token:
+                import obstore
 
-            obstore.delete(self.path.object_store(), self.path.key)
+                obstore.delete(self.path.object_store(), self.path.key)
+        except Exception as err:  # (never hide the error the run is ending with)
+            log.warning(
+                "%s: the lease could not be released (%s); it expires by itself within %.0fs",
+                self.path,
+                type(err).__name__,
+                self._ttl,
+            )
 
     def __enter__(self) -> Lease:
         return self
@@ -209,9 +219,25 @@ class Lease:
         self.release()
 
 
-def acquire(store: S3Path, ttl: float = TTL_S) -> Lease:
+def _provably_gone(record: LeaseRecord) -> bool:
+    """Whether the lease's holder ran on this host as another process that is not alive (a
+    killed run here: its lease need not be waited out)."""
+    if record.host != socket.gethostname() or record.pid in (os.getpid(), -1):
+        return False
+    try:
+        os.kill(record.pid, 0)
+    except ProcessLookupError:
+        return True
+    except PermissionError:
+        return False
+    return False
+
+
+def acquire(store: S3Path, ttl: float | None = None) -> Lease:
     """Take ``store``'s lease, or raise :class:`LeaseHeldError` naming its holder. A lease past
-    its expiry is taken over (conditionally on its ETag: one taker wins)."""
+    its expiry, or held by a process of this host that is gone, is taken over (conditionally
+    on its ETag: of two takers one wins). ``ttl`` defaults to :data:`TTL_S`."""
+    ttl = TTL_S if ttl is None else ttl
     path = lease_path(store)
     token = secrets.token_hex(16)
     record = _record(token, ttl)
@@ -226,7 +252,7 @@ def acquire(store: S3Path, ttl: float = TTL_S) -> Lease:
         current = _read(path)
     if current is not None:
         held, held_tag = current
-        if held.expires < time.time():
+        if held.expires < time.time() or _provably_gone(held):
             etag = _put(path, record, {"e_tag": held_tag})
             if etag is not None:
                 log.warning("%s: took over the expired lease of %s", path, held.describe())

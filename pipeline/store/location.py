@@ -104,6 +104,8 @@ class S3Config:
     session_token: str | None
     endpoint: str | None
     region: str
+    #: how long a failing request is retried before its error is raised [s]
+    retry_timeout_s: float = 60.0
 
     def __repr__(self) -> str:  # (never the keys, in a traceback's locals or a log)
         return f"S3Config(endpoint={self.endpoint!r}, region={self.region!r}, keys=<hidden>)"
@@ -150,7 +152,25 @@ def s3_config() -> S3Config:
         session_token=pick(("AWS_SESSION_TOKEN",), "aws_session_token"),
         endpoint=pick(("AWS_ENDPOINT_URL_S3", "AWS_ENDPOINT_URL"), "endpoint_url"),
         region=pick(("AWS_REGION", "AWS_DEFAULT_REGION"), "region") or "us-east-1",
+        retry_timeout_s=_retry_timeout(),
     )
+
+
+#: The variable that bounds how long a failing object-store request is retried [s].
+RETRY_TIMEOUT_ENV = "CASCADE_S3_RETRY_TIMEOUT_S"
+
+
+def _retry_timeout() -> float:
+    """:data:`RETRY_TIMEOUT_ENV`, else 60 s (obstore's own default is 3 minutes a request: a
+    run whose server went away would take that long per request to say so)."""
+    text = os.environ.get(RETRY_TIMEOUT_ENV, "")
+    try:
+        value = float(text) if text else 60.0
+    except ValueError:
+        raise StoreLocationError(
+            f"${RETRY_TIMEOUT_ENV}={text!r}: not a number of seconds"
+        ) from None
+    return max(0.0, value)
 
 
 _stores: dict[tuple[str, str, S3Config], Any] = {}
@@ -174,20 +194,59 @@ def _obstore(bucket: str, prefix: str) -> Any:
                 options["secret_access_key"] = config.secret_access_key
             if config.session_token:
                 options["session_token"] = config.session_token
-            client: dict[str, Any] = {}
+            import datetime
+
+            timeout = datetime.timedelta(seconds=config.retry_timeout_s)
+            client: dict[str, Any] = {"connect_timeout": datetime.timedelta(seconds=10)}
             if config.endpoint:
                 options["endpoint"] = config.endpoint
                 client["allow_http"] = config.endpoint.startswith("http://")
             store = S3Store(
                 bucket,
                 prefix=prefix or None,
-                client_options=cast(Any, client or None),
+                client_options=cast(Any, client),
+                retry_config=cast(Any, {"max_retries": 10, "retry_timeout": timeout}),
                 # no credentials: obstore's own chain (instance metadata and the like)
                 skip_signature=False,
                 **options,
             )
             _stores[key] = store
         return store
+
+
+def is_object_store_error(err: BaseException) -> bool:
+    """Whether ``err`` was raised by the object-store client (obstore)."""
+    return type(err).__module__.split(".")[0] == "obstore"
+
+
+def object_store_problem(err: BaseException, store: object) -> str | None:
+    """One line saying what went wrong reaching ``store`` on object storage, or None when
+    ``err`` is not the object-store client's. Says the server's error code (the XML body and
+    anything it echoes of the request are left out) and what to check; never a credential."""
+    if not is_object_store_error(err):
+        return None
+    text = str(err)
+    code = re.search(r"<Code>([A-Za-z]+)</Code>", text)
+    bucket = store.bucket if isinstance(store, S3Path) else "?"
+    endpoint = s3_config().endpoint or "AWS's endpoint"
+    name = code.group(1) if code else ""
+    if name == "NoSuchBucket":
+        return f"{store}: the bucket {bucket!r} does not exist at {endpoint}"
+    if name in ("SignatureDoesNotMatch", "InvalidAccessKeyId", "AccessDenied") or (
+        type(err).__name__ in ("PermissionDeniedError", "UnauthenticatedError")
+    ):
+        return (
+            f"{store}: {endpoint} refused the request ({name or type(err).__name__}); check "
+            "the credentials (AWS_ACCESS_KEY_ID and AWS_SECRET_ACCESS_KEY, or AWS_PROFILE and "
+            "the AWS files) and the bucket's policy"
+        )
+    if re.search(r"(?i)connect|connection|dns error|timed out|timeout", text):
+        return (
+            f"{store}: cannot reach the S3 endpoint {endpoint} ({describe_s3_error(err)[:160]}); "
+            "check AWS_ENDPOINT_URL (or --endpoint-url) and that the server is up, then run the "
+            "same command again to resume"
+        )
+    return f"{store}: {describe_s3_error(err)}"
 
 
 def describe_s3_error(err: BaseException) -> str:
