@@ -15,6 +15,10 @@ Starts the tests' SeaweedFS server (tests/s3_server.py: ``weed`` from the test e
 
 Prints ONE JSON object (with the load average before and after); ``--out FILE`` writes it too.
 
+s3fs is not in the lock (its botocore would pin ``python-dateutil`` below 3 for every install):
+for the comparison install it into the environment first, ``uv pip install s3fs``; without it
+only obstore and the local directory are measured.
+
 Run: ``.venv/bin/python benchmarks/s3_client.py [--every 4] [--repeat 3] [--out FILE]``.
 """
 
@@ -22,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import importlib.util
 import json
 import os
 import platform
@@ -183,15 +188,20 @@ def main() -> None:
             clients: dict[str, Callable[[str], Any]] = {
                 "local": lambda name: zarr.storage.LocalStore(f"{tmp}/{name}"),
                 "obstore": lambda name: _obstore(server, "bench", f"obstore/{name}"),
-                "s3fs": lambda name: _fsspec(server, "bench", f"s3fs/{name}"),
             }
+            if importlib.util.find_spec("s3fs") is not None:
+                clients["s3fs"] = lambda name: _fsspec(server, "bench", f"s3fs/{name}")
             for how, make in clients.items():
                 results[how] = _measure(make, planes, grid.bins, a.repeat, a.small)
     finally:
         server.stop()
     import obstore
-    import s3fs
 
+    versions = {"zarr": zarr.__version__, "obstore": obstore.__version__}
+    if "s3fs" in results:
+        import s3fs
+
+        versions["s3fs"] = s3fs.__version__
     out = {
         "benchmark": "s3_client",
         "server": "SeaweedFS weed server on 127.0.0.1 (tests/s3_server.py)",
@@ -204,12 +214,10 @@ def main() -> None:
         "obstore_over_s3fs": {
             k: results["s3fs"][k] / results["obstore"][k]
             for k in ("write_s", "read_s", "small_write_s", "small_open_s")
-        },
-        "versions": {
-            "zarr": zarr.__version__,
-            "obstore": obstore.__version__,
-            "s3fs": s3fs.__version__,
-        },
+        }
+        if "s3fs" in results
+        else None,
+        "versions": versions,
         "machine": f"{platform.machine()}, {os.cpu_count()} cores",
         "load_average_before": load_before,
         "load_average_after": os.getloadavg(),

@@ -603,7 +603,7 @@ def current_status(run: CatalogRun) -> str:
     keeps what the run last wrote, the lock says whether its process still lives."""
     from pipeline.store import lock
 
-    return lock.truthful_status(run.status, Path(run.store))
+    return lock.truthful_status(run.status, as_path(run.store))
 
 
 def evaluation_note(store: Path) -> str:
@@ -633,7 +633,7 @@ def with_current_statuses(entries: Sequence[CatalogEntry]) -> list[CatalogEntry]
         replace(
             e,
             runs=tuple(
-                replace(r, status=current_status(r) + evaluation_note(Path(r.store)))
+                replace(r, status=current_status(r) + evaluation_note(as_path(r.store)))
                 for r in e.runs
             ),
         )

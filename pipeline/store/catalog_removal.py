@@ -179,6 +179,13 @@ def plan_removal(name: str, directory: str | os.PathLike[str] | None = None) -> 
     stores: list[Path] = []
     gone: list[Path] = []
     for run in entry.runs:  # every store the sweep was run into
+        if run.store.startswith("s3://"):
+            raise CatalogError(
+                f"run {name!r}: kept everything: its store {run.store} is on object storage, "
+                "which `catalog rm` does not remove yet (issue 39); delete the objects under "
+                f"{run.store.removesuffix('.zarr')}.* with your S3 tools, then remove "
+                f"{entry_path(name, directory)}"
+            )
         store = Path(run.store)
         if not store.is_absolute():
             raise CatalogError(

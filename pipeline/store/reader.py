@@ -38,6 +38,7 @@ from pipeline.store import catalog, cube, imf_attrs, imf_swap, zarr_io
 from pipeline.store import lock as store_lock
 from pipeline.store.combination import Combination as Combination
 from pipeline.store.combination import nearest_label as nearest_label
+from pipeline.store.location import zarr_store
 from pipeline.store.peak_tables import PEAK_VARIABLES as PEAK_VARIABLES
 from pipeline.store.peak_tables import UNRESTRICTED_VARIABLES as UNRESTRICTED_VARIABLES
 from pipeline.store.peak_tables import (
@@ -517,7 +518,9 @@ def open_results(store: str | os.PathLike[str]) -> xr.Dataset:
     """A run's ``imf`` group, lazily: indexed backend arrays (``chunks=None``; a ``.sel`` reads
     only the chunks it touches), without the consolidated metadata (a run in progress has none,
     or a stale copy). Raises what xarray raises for a store without one."""
-    return xr.open_zarr(str(store), group=IMF_GROUP, chunks=None, consolidated=False)
+    return xr.open_zarr(
+        zarr_store(store, read_only=True), group=IMF_GROUP, chunks=None, consolidated=False
+    )
 
 
 def _root_attrs(store: Path) -> dict[str, Any]:
@@ -527,7 +530,9 @@ def _root_attrs(store: Path) -> dict[str, Any]:
     """
     if not (store / "zarr.json").exists():
         raise RunReadError(f"{store}: not a zarr store (no zarr.json)")
-    attrs = dict(zarr.open_group(str(store), mode="r", use_consolidated=False).attrs)
+    attrs = dict(
+        zarr.open_group(zarr_store(store, read_only=True), mode="r", use_consolidated=False).attrs
+    )
     if SPEC_HASH_ATTR not in attrs:
         raise RunReadError(f"{store}: zarr store without a run's spec_hash attribute")
     return attrs

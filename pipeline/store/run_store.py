@@ -21,7 +21,7 @@ from typing import Any
 import pipeline.provenance as _provenance
 from pipeline.model.parameters import DEFAULT_PARAMETERS, ModelParameters
 from pipeline.store import zarr_io
-from pipeline.store.location import as_path
+from pipeline.store.location import as_path, zarr_store
 from pipeline.store.vocabulary import (
     INTEGRITY_RECORDS_ATTR,
     SPEC_ATTR,
@@ -172,7 +172,7 @@ def create_root(store: Path, attrs: dict[str, Any]) -> None:
     if store.exists():
         raise RunStoreError(f"{store} already exists")
     store.parent.mkdir(parents=True, exist_ok=True)
-    root = zarr.open_group(str(store), mode="w-", zarr_format=3)
+    root = zarr.open_group(zarr_store(store), mode="w-", zarr_format=3)
     root.attrs.update(attrs)
 
 

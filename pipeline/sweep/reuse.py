@@ -58,7 +58,7 @@ def find_cube_source(
     best: CubeSource | None = None
     for entry in catalog.list_entries(catalog_dir):
         for run in entry.runs:
-            path = Path(run.store).resolve()
+            path = as_path(run.store).resolve()
             if path == as_path(store).resolve() or not (path / "zarr.json").exists():
                 continue
             try:

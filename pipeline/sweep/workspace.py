@@ -68,7 +68,7 @@ def check_store(plan: Plan, store: Path, catalog_dir: str | Path | None) -> None
                 f"at {stores}; refusing to overwrite it. Rename the sweep (`name = ...`)"
                 + (
                     "."
-                    if any(Path(r.store).exists() for r in entry.runs)
+                    if any(as_path(r.store).exists() for r in entry.runs)
                     else f", or remove {entry_file} (its stores no longer exist)."
                 )
             )

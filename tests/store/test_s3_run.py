@@ -97,9 +97,15 @@ def test_cascade_run_and_verify_on_s3_and_open_run_lazily(
         capsys,
     )
     assert again.returncode == 0, again.stderr
+    listed = in_process(["catalog", "--catalog", str(catalog), "list"], capsys)
+    assert listed.returncode == 0 and f"{url}/s3cli.zarr" in listed.stdout, listed
+    assert "complete" in listed.stdout
+    removed = in_process(["catalog", "--catalog", str(catalog), "rm", "s3cli", "--yes"], capsys)
+    assert removed.returncode != 0 and "does not remove yet" in removed.stderr, removed
+    assert location.as_path(f"{url}/s3cli.zarr/zarr.json").exists()  # kept, as said
     secret = s3_server.secret_key
     outputs = [run.stdout, run.stderr, ver.stdout, ver.stderr, quick.stdout, quick.stderr]
-    outputs += [again.stdout, again.stderr, caplog.text]
+    outputs += [again.stdout, again.stderr, listed.stdout, removed.stderr, caplog.text]
     outputs += [p.read_text() for p in catalog.rglob("*") if p.is_file()]
     assert all(secret not in text for text in outputs)
     assert any(url in p.read_text() for p in catalog.glob("*.toml"))

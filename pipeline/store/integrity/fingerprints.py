@@ -20,7 +20,7 @@ from pipeline.store.integrity.checksums import (
     _chunk_file,
     _read,
 )
-from pipeline.store.location import as_path
+from pipeline.store.location import as_path, zarr_store
 from pipeline.store.vocabulary import CASCADE_GROUP, LEVEL_DIM, ST_L_DIM
 
 log = logging.getLogger(__name__)
@@ -82,7 +82,9 @@ def create_fingerprints(store: Path, n_St_L: int, n_levels: int) -> None:
     Separate from :func:`create_manifest` (its arrays are not touched): a store written before
     the fingerprints existed gets them when it is next resumed, a new one with its template.
     """
-    group = zarr.open_group(str(store), path=GROUP, mode="r+", use_consolidated=False)
+    group = zarr.open_group(
+        zarr_store(store), path=GROUP, mode="r+", use_consolidated=False
+    )
     group.create_array(
         STORED_BYTES,
         shape=(n_St_L, n_levels),

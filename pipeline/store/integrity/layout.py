@@ -19,7 +19,7 @@ from pipeline.store.integrity.checksums import (
     _error,
     content_checksum,
 )
-from pipeline.store.location import as_path
+from pipeline.store.location import as_path, zarr_store
 from pipeline.store.vocabulary import CASCADE_GROUP, IMF_GROUP, ST_L_DIM
 
 log = logging.getLogger(__name__)
@@ -175,7 +175,9 @@ def _consolidated(store: Path) -> tuple[dict[str, Any] | None, str | None]:
         return {}, None
     try:
         zarr_io.quiet_consolidated_notice()
-        g = zarr.open_group(str(store), mode="r", use_consolidated=True)
+        g = zarr.open_group(
+            zarr_store(store, read_only=True), mode="r", use_consolidated=True
+        )
         cm = g.metadata.consolidated_metadata
         return (dict(cm.flattened_metadata) if cm is not None else {}), None
     except Exception as err:
