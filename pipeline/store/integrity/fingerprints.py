@@ -82,9 +82,7 @@ def create_fingerprints(store: Path, n_St_L: int, n_levels: int) -> None:
     Separate from :func:`create_manifest` (its arrays are not touched): a store written before
     the fingerprints existed gets them when it is next resumed, a new one with its template.
     """
-    group = zarr.open_group(
-        zarr_store(store), path=GROUP, mode="r+", use_consolidated=False
-    )
+    group = zarr.open_group(zarr_store(store), path=GROUP, mode="r+", use_consolidated=False)
     group.create_array(
         STORED_BYTES,
         shape=(n_St_L, n_levels),

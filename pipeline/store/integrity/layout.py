@@ -175,9 +175,7 @@ def _consolidated(store: Path) -> tuple[dict[str, Any] | None, str | None]:
         return {}, None
     try:
         zarr_io.quiet_consolidated_notice()
-        g = zarr.open_group(
-            zarr_store(store, read_only=True), mode="r", use_consolidated=True
-        )
+        g = zarr.open_group(zarr_store(store, read_only=True), mode="r", use_consolidated=True)
         cm = g.metadata.consolidated_metadata
         return (dict(cm.flattened_metadata) if cm is not None else {}), None
     except Exception as err:
