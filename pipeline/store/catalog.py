@@ -27,6 +27,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from pipeline.store import atomic
+from pipeline.store.location import as_path
 
 if TYPE_CHECKING:
     import xarray as xr
@@ -402,7 +403,7 @@ def resolve_store(name_or_path: str, directory: str | os.PathLike[str] | None = 
     For a name with several stores: the complete run that finished last; if none is complete,
     the run registered last (:func:`open_run` then says what is missing).
     """
-    p = Path(name_or_path)
+    p = as_path(name_or_path)
     if _is_store(p):
         return p
     entry = read_entry(name_or_path, directory)
@@ -413,9 +414,9 @@ def resolve_store(name_or_path: str, directory: str | os.PathLike[str] | None = 
             log.info(
                 "run %r: %d stores registered, opening %s", entry.name, len(entry.runs), chosen
             )
-        store = Path(chosen.store)
+        store = as_path(chosen.store)
     else:
-        store = Path(entry.latest.store)
+        store = as_path(entry.latest.store)
     check_bound(entry, store)
     return store
 
@@ -427,7 +428,7 @@ def check_bound(entry: CatalogEntry, store: Path) -> None:
     store that does not exist (yet) passes: its readers say so themselves."""
     from pipeline.store import run_store
 
-    store = Path(store)
+    store = as_path(store)
     if not (store.is_symlink() or _is_store(store)):
         return
     try:
@@ -544,7 +545,7 @@ def current_status(run: CatalogRun) -> str:
     keeps what the run last wrote, the lock says whether its process still lives."""
     from pipeline.store import lock
 
-    return lock.truthful_status(run.status, Path(run.store))
+    return lock.truthful_status(run.status, as_path(run.store))
 
 
 def evaluation_note(store: Path) -> str:
@@ -574,7 +575,7 @@ def with_current_statuses(entries: Sequence[CatalogEntry]) -> list[CatalogEntry]
         replace(
             e,
             runs=tuple(
-                replace(r, status=current_status(r) + evaluation_note(Path(r.store)))
+                replace(r, status=current_status(r) + evaluation_note(as_path(r.store)))
                 for r in e.runs
             ),
         )

@@ -38,6 +38,7 @@ from pipeline.store import catalog, cube, imf_attrs, imf_swap, integrity, zarr_i
 from pipeline.store import lock as store_lock
 from pipeline.store.combination import Combination as Combination
 from pipeline.store.combination import nearest_label as nearest_label
+from pipeline.store.location import as_path, zarr_store
 from pipeline.store.peak_tables import PEAK_VARIABLES as PEAK_VARIABLES
 from pipeline.store.peak_tables import UNRESTRICTED_VARIABLES as UNRESTRICTED_VARIABLES
 from pipeline.store.peak_tables import (
@@ -161,7 +162,7 @@ class RunReader:
 
         # The one place a run's location is taken (a path today): everything below opens it
         # through self.store.
-        self.store = Path(store)
+        self.store = as_path(store)
         self._verify = verify
         self._checked_planes: set[tuple[int, int]] = set()
         if not (self.store / "zarr.json").exists():
@@ -182,10 +183,16 @@ class RunReader:
             # Consolidated metadata is not used: a run still in progress has none (or a stale
             # copy).
             self._cascade = xr.open_zarr(
-                str(self.store), group=CASCADE_GROUP, chunks=None, consolidated=False
+                zarr_store(self.store, read_only=True),
+                group=CASCADE_GROUP,
+                chunks=None,
+                consolidated=False,
             )
             self._imf = xr.open_zarr(
-                str(self.store), group=IMF_GROUP, chunks=None, consolidated=False
+                zarr_store(self.store, read_only=True),
+                group=IMF_GROUP,
+                chunks=None,
+                consolidated=False,
             )
             if verify:
                 integrity.raise_if_imf_damaged(self.store)
@@ -549,13 +556,17 @@ class RunReader:
         chunk per stored chunk, nothing loaded (what :func:`pipeline.open_runs` stacks)."""
         if group not in (IMF_GROUP, CASCADE_GROUP):
             raise RunReadError(f"no group {group!r} in a run (groups: imf, cascade)")
-        return xr.open_zarr(str(self.store), group=group, chunks={}, consolidated=False)
+        return xr.open_zarr(
+            zarr_store(self.store, read_only=True), group=group, chunks={}, consolidated=False
+        )
 
     def radial_dataset(self) -> xr.Dataset:
         """The ``radial`` group of a radial sweep (docs/variables.md#radial-group), loaded;
         :class:`RunReadError` when the run has none."""
         try:
-            return xr.open_zarr(str(self.store), group=RADIAL_GROUP, chunks=None)
+            return xr.open_zarr(
+                zarr_store(self.store, read_only=True), group=RADIAL_GROUP, chunks=None
+            )
         except (KeyError, FileNotFoundError, OSError, ValueError):
             raise RunReadError(
                 f"run {self.name!r} has no radial results (a sweep with [nebula.radial], "
@@ -572,7 +583,10 @@ class RunReader:
         # complete run whose consolidated copy is gone is read from every array's metadata.)
         consolidated = self.is_complete and _has_consolidated(self.store)
         tree = xr.open_datatree(
-            str(self.store), engine="zarr", chunks=cube.DASK_CHUNKS, consolidated=consolidated
+            zarr_store(self.store, read_only=True),
+            engine="zarr",
+            chunks=cube.DASK_CHUNKS,
+            consolidated=consolidated,
         )
         ds = tree[CASCADE_GROUP].to_dataset()
         if "probability" not in ds.data_vars:
@@ -617,7 +631,7 @@ class RunReader:
 def _has_consolidated(store: Path) -> bool:
     """Whether the root ``zarr.json`` holds consolidated metadata."""
     try:
-        root = json.loads((Path(store) / "zarr.json").read_text())
+        root = json.loads((as_path(store) / "zarr.json").read_text())
     except (OSError, ValueError, UnicodeDecodeError):
         return False
     return isinstance(root, dict) and root.get("consolidated_metadata") is not None
@@ -631,7 +645,11 @@ def _root_attrs(store: Path) -> dict[str, Any]:
     if not (store / "zarr.json").exists():
         raise RunReadError(f"{store}: not a zarr store (no zarr.json)")
     try:
-        attrs = dict(zarr.open_group(str(store), mode="r", use_consolidated=False).attrs)
+        attrs = dict(
+            zarr.open_group(
+                zarr_store(store, read_only=True), mode="r", use_consolidated=False
+            ).attrs
+        )
     except (ValueError, TypeError, KeyError) as err:  # truncated or invalid JSON, bad fields
         raise integrity.DamagedRunError(
             f"{store}: damaged: its root zarr.json cannot be read ({type(err).__name__}: "

@@ -34,6 +34,7 @@ from pipeline.store.imf_attrs import (  # re-exported: the results' evaluation r
     MODEL_ATTR_PREFIX,
 )
 from pipeline.store.imf_names import EVALUATION_FIELDS
+from pipeline.store.location import as_path
 from pipeline.store.vocabulary import IMF_GROUP, LEVEL_DIM, ST_L_DIM
 
 if TYPE_CHECKING:  # (evaluation loads numba: only the evaluate task needs it)
@@ -244,7 +245,7 @@ def with_unknown_errors(ev: StokesEvaluation) -> StokesEvaluation:
 
 def has_error_variables(store: Path) -> bool:
     """Whether the store's ``imf`` template holds the Monte-Carlo error variables."""
-    root = zarr_io.open_root(Path(store), mode="r")
+    root = zarr_io.open_root(as_path(store), mode="r")
     return f"{GROUP}/I_P_stderr" in root
 
 

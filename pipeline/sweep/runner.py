@@ -21,7 +21,6 @@ shard files never used.
 from __future__ import annotations
 
 import logging
-import shutil
 import time
 from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
@@ -30,8 +29,20 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import pipeline.provenance as provenance
-from pipeline.store import catalog, cube, imf_swap, integrity, results, run_store, shards, zarr_io
+from pipeline.store import (
+    catalog,
+    cube,
+    imf_swap,
+    integrity,
+    lease,
+    location,
+    results,
+    run_store,
+    shards,
+    zarr_io,
+)
 from pipeline.store import lock as store_lock
+from pipeline.store.location import as_path
 from pipeline.sweep import cluster, resume_decision, reuse
 from pipeline.sweep.events import (
     CubeReused,
@@ -60,7 +71,7 @@ from pipeline.sweep.plan import (
     task_label,
 )
 from pipeline.sweep.spec import SweepSpec
-from pipeline.sweep.tasks import TaskFailedError, TaskOutcome, execute
+from pipeline.sweep.tasks import TaskFailedError, TaskOutcome, execute, fence
 from pipeline.sweep.warmup import KernelWarmup
 from pipeline.sweep.workspace import (
     Workspace,
@@ -220,7 +231,7 @@ def run_sweep(
         run_client(spec, client, flags, store.parent, emit) as session,
         # Before anything is written: every worker must see the store's directory.
         cluster.shared_storage(session.client, store.parent),
-        store_lock.acquire(store),
+        store_lock.acquire(store) as held,
     ):
         session_emit = session.annotate(emit)
         # the workers compile while the client writes the template and plans (warmup.py)
@@ -236,6 +247,7 @@ def run_sweep(
                 allow_mixed_versions,
                 reuse_cube,
                 warmup,
+                lease_token=getattr(held, "token", ""),
             )
         finally:
             warmup.cancel()  # (a no-op once it has been waited for)
@@ -253,8 +265,10 @@ def _run_locked(
     allow_mixed_versions: bool,
     reuse_cube: bool,
     warmup: KernelWarmup,
+    lease_token: str = "",
 ) -> RunReport:
-    """The run, once the store's lock is held (the only code that writes status)."""
+    """The run, once the store's lock is held (the only code that writes status);
+    ``lease_token``: the token of the lease that lock is on object storage."""
     spec = plan.spec
     resuming = store.exists()
     previous = ""
@@ -309,23 +323,25 @@ def _run_locked(
         # another run of this name but another spec registered first (into another store):
         # the template this run has just created is nobody's, so it goes
         if not resuming:
-            shutil.rmtree(store, ignore_errors=True)
+            location.remove_tree(store, ignore_errors=True)
         raise
     run_store.set_status(store, "running")
-    ws = Workspace(str(store), str(work_dir), spec.spec_hash, engines)
+    ws = Workspace(str(store), str(work_dir), spec.spec_hash, engines, lease_token)
     try:
         _execute(client, plan, ws, report, emit, engines, warmup)
         if spec.nebula.radial is not None:
             report.radial = _evaluate_radial(plan, store, client, emit)
     except BaseException:
-        _mark_interrupted(store, register)
+        if not _lease_lost(ws):  # (a run whose lease was taken over writes nothing more)
+            _mark_interrupted(store, register)
         raise
+    fence(ws)
     run_store.set_status(store, "complete", finished=True)  # (consolidates the metadata)
     finished = str(run_store.read_attrs(store)["finished"])
     register("complete", finished)
     if work_dir.exists():
         # Every shard is summed into the cube and recorded: the files are now redundant.
-        shutil.rmtree(work_dir)
+        location.remove_tree(work_dir)
     return report
 
 
@@ -461,6 +477,17 @@ def _mark_interrupted(store: Path, register: Callable[[str], None]) -> None:
             log.info("could not record status 'interrupted': %s", err)
 
 
+def _lease_lost(ws: Workspace) -> bool:
+    """Whether the run's lease (object storage) was taken over by another run."""
+    try:
+        fence(ws)
+    except lease.LeaseLostError:
+        return True
+    except Exception:  # (the server unreachable, say: the status write reports it)
+        return False
+    return False
+
+
 def _reopen_damaged(store: Path, damage: list[integrity.Damage]) -> None:
     """Clear the completion of damaged regions so that this run recomputes exactly those
     (:func:`pipeline.sweep.resume_decision.regions_to_reopen`: a damaged cascade region also
@@ -479,7 +506,7 @@ def _finished_work(
 ) -> tuple[set[StoreRegion], set[str]]:
     """Regions recorded complete in the store, and intact shard files of unfinished cubes."""
     regions = {t.region for t in plan.tasks if t.region is not None}
-    flags = {g: zarr_io.completed(Path(ws.store), g) for g in {r.group for r in regions}}
+    flags = {g: zarr_io.completed(as_path(ws.store), g) for g in {r.group for r in regions}}
     complete = {r for r in regions if r.St_L in flags[r.group]}
     open_shards = [
         (t.key.name, t.key.st_index, t.key.shard_index)
@@ -488,7 +515,7 @@ def _finished_work(
     ]
     try:
         on_disk = shards.finished_shards(
-            Path(ws.work_dir), open_shards, ws.spec_hash, engine_versions
+            as_path(ws.work_dir), open_shards, ws.spec_hash, engine_versions
         )
     except ValueError as err:
         raise run_store.RunStoreError(str(err)) from None
@@ -545,7 +572,8 @@ def _execute(
             report.shards_executed += int(outcome.ran)
             samples += outcome.samples
         elif task.region is not None:
-            zarr_io.mark_complete(Path(ws.store), task.region.group, task.region.St_L)
+            fence(ws)  # (on object storage: still this run's store)
+            zarr_io.mark_complete(as_path(ws.store), task.region.group, task.region.St_L)
         stage = current_stage(done, totals)
         eta = stage_eta(first_done.get(stage), now, getattr(done, stage), getattr(totals, stage))
         emit(TaskFinished(task.stage, task.St_L, done, totals, now, samples, stage, eta))

@@ -10,7 +10,6 @@ from __future__ import annotations
 import logging
 import time
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
@@ -19,8 +18,9 @@ from pipeline.model.combinations import CombinationGrid
 from pipeline.model.evaluation import StokesEvaluation, evaluate_stokes
 from pipeline.model.grid import BinGrid
 from pipeline.model.montecarlo.results import ShardResult, sum_shards
-from pipeline.store import cube, cube_copy, integrity, results, shards
+from pipeline.store import cube, cube_copy, integrity, lease, results, shards
 from pipeline.store import lock as store_lock
+from pipeline.store.location import S3Path, as_path
 from pipeline.sweep import worker_memory
 from pipeline.sweep.plan import (
     CopyCubeTask,
@@ -74,11 +74,25 @@ def _stop_if_orphaned(ws: Workspace) -> None:
     Only a provably dead client counts (:func:`pipeline.store.lock.holder_is_gone`: on this
     host, not alive); without a lock file (tasks run by hand, e.g. in tests) nothing is
     checked."""
-    store = Path(ws.store)
+    store = as_path(ws.store)
+    if isinstance(store, S3Path):
+        fence(ws)
+        return
     if store_lock.holder_is_gone(store):
         raise OrphanedTaskError(
             f"{store}: no `cascade run` holds this store's lock any more; not writing for it"
         )
+
+
+def fence(ws: Workspace) -> None:
+    """On object storage, before every write: the run's lease must still carry the token it
+    was started with (:func:`pipeline.store.lease.check_token`), else
+    :class:`~pipeline.store.lease.LeaseLostError` and nothing is written. A worker of a client
+    killed on another host stops writing once another run has taken the lease over. A local
+    store has its lock checked once per task (:func:`_stop_if_orphaned`)."""
+    store = as_path(ws.store)
+    if isinstance(store, S3Path) and ws.lease_token:
+        lease.check_token(store, ws.lease_token)
 
 
 def execute(task: Task, ws: Workspace, *done: TaskOutcome) -> TaskOutcome:
@@ -130,7 +144,7 @@ def _shard(task: ShardTask, ws: Workspace, t0: float) -> TaskOutcome:
     """One Monte-Carlo shard into its file; a no-op when the file already exists."""
     from pipeline.model.montecarlo import run_shard
 
-    path = shards.shard_path(Path(ws.work_dir), task.key.name)
+    path = shards.shard_path(as_path(ws.work_dir), task.key.name)
     if path.exists():  # written by an earlier attempt of this very task (retries)
         return TaskOutcome(task.name, ran=False)
     result = run_shard(
@@ -144,6 +158,7 @@ def _shard(task: ShardTask, ws: Workspace, t0: float) -> TaskOutcome:
     )
     key = (task.key.st_index, task.key.shard_index)
     _stop_if_orphaned(ws)  # (a shard takes a while: its client may have died meanwhile)
+    fence(ws)
     shards.write_shard(path, result, ws.spec_hash, key, provenance.engine_version())
     samples = int(np.sum(result.n_samples))
     return TaskOutcome(task.name, samples=samples, seconds=time.perf_counter() - t0)
@@ -164,7 +179,7 @@ def _checked_shard(key: ShardKey, ws: Workspace, recipes: dict[ShardKey, ShardTa
     def recompute() -> ShardResult:
         if recipe is None:  # a task built without recipes (never by make_plan)
             raise integrity.ShardFileError(
-                shards.shard_path(Path(ws.work_dir), key.name),
+                shards.shard_path(as_path(ws.work_dir), key.name),
                 "damaged and no recipe to recompute it",
             )
         _stop_if_orphaned(ws)
@@ -179,7 +194,7 @@ def _checked_shard(key: ShardKey, ws: Workspace, recipes: dict[ShardKey, ShardTa
         )
 
     return shards.read_or_recompute(
-        shards.shard_path(Path(ws.work_dir), key.name),
+        shards.shard_path(as_path(ws.work_dir), key.name),
         (key.st_index, key.shard_index),
         ws.spec_hash,
         _engine_versions(ws),
@@ -194,8 +209,9 @@ def _reduce(task: ReduceTask, ws: Workspace) -> None:
     checked as it is read; a damaged one is recomputed, never summed."""
     recipes = {t.key: t for t in task.recipes}
     total = sum_shards(_checked_shard(k, ws, recipes) for k in task.shards)
+    fence(ws)
     cube.write_counts(
-        Path(ws.store),
+        as_path(ws.store),
         task.St_L,
         ((N - 1, total.dense(N)) for N in range(1, total.levels + 1)),
         total.n_samples,
@@ -215,7 +231,8 @@ def _exact(task: ExactTask, ws: Workspace) -> StokesEvaluation | None:
         (lev.N - 1, lev.probability, lev.off_grid)
         for lev in exact_levels(task.St_L, task.levels, task.grid, params=task.params)
     )
-    written = cube.write_exact_levels(Path(ws.store), task.St_L, stream, task.levels)
+    fence(ws)
+    written = cube.write_exact_levels(as_path(ws.store), task.St_L, stream, task.levels)
     if task.combinations is None:
         for _ in written:
             pass
@@ -245,7 +262,8 @@ def _copy_cube(task: CopyCubeTask, ws: Workspace) -> StokesEvaluation | None:
     """
     fallback = task.fallback
     try:
-        copied = cube_copy.copy_exact_levels(Path(task.source), Path(ws.store), task.St_L)
+        fence(ws)
+        copied = cube_copy.copy_exact_levels(as_path(task.source), as_path(ws.store), task.St_L)
         if fallback.combinations is None:
             for _ in copied:
                 pass
@@ -279,8 +297,9 @@ def _evaluate(task: EvaluateTask, ws: Workspace, handed: StokesEvaluation | None
     the groups' shard files, still in the work directory, give the Monte-Carlo standard errors,
     one group in memory at a time (docs/model.md#monte-carlo).
     """
-    store = Path(ws.store)
+    store = as_path(ws.store)
     if handed is not None and not task.error_groups:
+        fence(ws)
         results.write_evaluation(store, task.St_L, handed, task.combinations)
         return
     probabilities = cube.level_probabilities(store, task.St_L)
@@ -304,4 +323,5 @@ def _evaluate(task: EvaluateTask, ws: Workspace, handed: StokesEvaluation | None
         # the store's template has error variables this evaluation could not estimate: they
         # are written as unknown (NaN, -1), never left at the template's zeros
         ev = results.with_unknown_errors(ev)
+    fence(ws)
     results.write_evaluation(store, task.St_L, ev, task.combinations)
