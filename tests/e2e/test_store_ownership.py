@@ -20,6 +20,7 @@ import zarr
 
 import pipeline
 from pipeline.cli import main
+from pipeline.model.forming import EVALUATION_VERSION
 from pipeline.store import catalog, imf_swap, lock, run_store, vocabulary
 from pipeline.sweep.reuse import reevaluate_store
 from tests.golden import store_digest
@@ -233,7 +234,7 @@ def test_a_reevaluation_killed_at_any_step_leaves_old_or_new_results(
         _consolidated_matches(store)
         assert main(["verify", str(store)]) == 0
         tree = pipeline.open_run(str(store))
-        expected = 1 if whose == "old" else 2
+        expected = 1 if whose == "old" else EVALUATION_VERSION
         assert int(tree["imf"].attrs.get("evaluation_version", 1)) == expected
         tree.close()
     assert main(["catalog", "--catalog", str(cat), "list"]) == 0
@@ -241,4 +242,4 @@ def test_a_reevaluation_killed_at_any_step_leaves_old_or_new_results(
     assert "interrupted" not in listing and "complete" in listing
     if whose == "new":  # the root records the re-evaluation once, whatever step it was killed at
         history = run_store.read_attrs(store)["reevaluations"]
-        assert len(history) == 1 and history[0]["to_evaluation_version"] == 2
+        assert len(history) == 1 and history[0]["to_evaluation_version"] == EVALUATION_VERSION

@@ -31,6 +31,7 @@ from pipeline.figures.encoding import f_rho_colours, hex_rgb
 from pipeline.figures.explore import MODEL_NAMES, default_explorer_path, write_explorer
 from pipeline.figures.imf import GID_ABOVE, GID_WITHIN
 from pipeline.figures.kinds import KINDS, make_figure, peaks_dataset
+from pipeline.figures.names import RADIAL_KINDS
 from pipeline.figures.peaks import GID_FLAGGED, GID_POINTS
 from pipeline.figures.report import default_report_path, write_report
 from pipeline.store.reader import RunReader, open_reader
@@ -192,8 +193,11 @@ def _at_the_runs_coordinates(
     link = report_page.locator(f'a[href="{explorer.name}"]')
     assert link.count() == 1  # the report links the explorer beside the store
     figures = _rendered_figures(report_page)
-    assert sorted(figures) == sorted(KINDS)
-    for kind in KINDS:
+    # a one-region run: every kind but the radial ones (only a radial run's report has them)
+    assert not (reader.store / "radial").exists()
+    kinds = [k for k in KINDS if k not in RADIAL_KINDS]
+    assert sorted(figures) == sorted(kinds)
+    for kind in kinds:
         fig = _the_shown_figure(reader, kind, figures[kind]["src"])
         values = _labelled_values(_texts(fig))
         assert values, f"{kind}: no coordinate written on the figure"
