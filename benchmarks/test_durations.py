@@ -41,6 +41,8 @@ _OUT = os.environ["TEST_DURATIONS_JSONL"]
 
 
 def pytest_runtest_logreport(report):
+    if getattr(report, "node", None) is not None:
+        return  # (pytest-xdist's controller, given a worker's report: the worker wrote it)
     markers = sorted(getattr(report, "tier_markers", ()))
     with open(_OUT, "a") as f:
         f.write(json.dumps({"nodeid": report.nodeid, "when": report.when,

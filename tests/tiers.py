@@ -255,6 +255,7 @@ def pytest_configure(config: pytest.Config) -> None:
 @pytest.hookimpl(tryfirst=True)  # before ``-m`` deselects by the markers added here
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     checked = set()
+    parallel = config.pluginmanager.hasplugin("xdist")
     for item in items:
         rel = _rel(item)
         if rel in PROCESS_TESTS and rel not in checked:
@@ -267,8 +268,18 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
                     "which has no such test"
                 )
         name = getattr(item, "originalname", item.name)
-        for marker in sorted(tier_markers(rel, getattr(item, "fixturenames", ()), name)):
+        markers = sorted(tier_markers(rel, getattr(item, "fixturenames", ()), name))
+        for marker in markers:
             item.add_marker(marker)
+        if parallel:
+            item.add_marker(pytest.mark.xdist_group(xdist_group(rel, markers)))
+
+
+def xdist_group(rel: str, markers: list[str]) -> str:
+    """The group of a test under ``pytest -n N --dist loadgroup`` (make test, make test-fast):
+    its file (so a module's fixtures are built once, in one worker), except that every SLURM
+    test is in one group (one one-node SLURM cluster at a time on the machine)."""
+    return "slurm" if "slurm" in markers else rel
 
 
 def _guarded(item: pytest.Item) -> Iterator[None]:

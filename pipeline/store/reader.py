@@ -94,7 +94,7 @@ def open_reader(
 
     Raises :class:`RunReadError` (one line naming the run) when there is no such run, when the
     path is not a run's store, or — with ``require_complete`` — when the run has not finished;
-    :class:`~pipeline.store.integrity.DamagedRunError` (one line naming what differs) when
+    ``DamagedRunError`` (``pipeline.store.integrity``) (one line naming what differs) when
     ``verify`` and its checks find damage (:class:`RunReader`).
     """
     text = str(name_or_path)
@@ -144,13 +144,13 @@ class RunReader:
     (docs/integrity-checks.md): the records check (provenance, every array's metadata, the
     consolidated copy, the coordinates, the completion record) first, then every completed
     region of the ``imf`` group against its checksum. A damaged run raises
-    :class:`~pipeline.store.integrity.DamagedRunError`, one line naming what differs, and no
+    ``DamagedRunError`` (``pipeline.store.integrity``), one line naming what differs, and no
     value is read. The cube is read lazily and checked by ``cascade verify``.
 
     Opening reads metadata only; each method reads just the chunks it needs. The ``imf`` group's
     summaries are small (one value per combination) and are loaded on first use. Every
     evaluation version is read: facts an older version did not store are derived
-    (:func:`pipeline.store.imf_attrs.stored_forming_facts`).
+    (``pipeline.store.imf_attrs.stored_forming_facts``).
 
     The store's lock is held shared (:func:`pipeline.store.lock.acquire_shared`) from opening
     until :meth:`close` (or the end of a ``with`` block, or garbage collection): the store is
@@ -511,7 +511,7 @@ class RunReader:
         """IMF peaks of every combination (docs/model.md#imf), in memory, selected by label.
 
         Variables: the three facts of :mod:`pipeline.model.forming` under their stored names
-        (:data:`pipeline.store.imf_names.STORED_FACTS`: ``has_forming_probability``,
+        (``pipeline.store.imf_names.STORED_FACTS``: ``has_forming_probability``,
         ``has_admissible_peak`` and ``forming``, what "forming" means, a rate in the band), for
         every evaluation version, ``forms`` (legacy: = ``has_admissible_peak``), ``in_budget``
         (bool: evaluated), :data:`~pipeline.store.peak_tables.PEAK_VARIABLES` and ``N_peak``
@@ -546,7 +546,7 @@ class RunReader:
     def summary(self) -> dict[str, Any]:
         """The run summary's numbers: the three facts' counts, the mass budget, the smallest
         forming ``St_L`` per threshold variant, the peak diameters and, for a Monte-Carlo run
-        with error bars, their precision (:func:`pipeline.store.run_summary.summary_of`)."""
+        with error bars, their precision (``pipeline.store.run_summary.summary_of``)."""
         from pipeline.store.run_summary import summary_of
 
         return summary_of(self._imf)

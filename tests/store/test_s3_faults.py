@@ -118,7 +118,11 @@ def test_the_server_stopped_mid_run_is_one_line_and_the_run_resumes_bit_identica
     from distributed import Client, LocalCluster
 
     fresh = LocalCluster(
-        n_workers=2, threads_per_worker=1, processes=False, dashboard_address="127.0.0.1:0"
+        n_workers=2,
+        threads_per_worker=1,
+        processes=False,
+        dashboard_address="127.0.0.1:0",
+        worker_dashboard_address="127.0.0.1:0",  # loopback only, as every test server
     )
     client = Client(fresh)
     monkeypatch.setattr(
