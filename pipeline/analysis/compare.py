@@ -62,6 +62,7 @@ from pipeline.analysis.comparison import (  # re-exported: the result's types an
     ComparisonRow,
     RunDescription,
 )
+from pipeline.store.location import as_path
 from pipeline.store.vocabulary import (
     COMBINATION_DIMS,
     LEVEL_DIM,
@@ -146,11 +147,13 @@ def compare_runs(
         raise CompareError(f"--z-max must be > 0, got {z_max}")
     if not tolerance_dex >= 0:
         raise CompareError(f"--tolerance-dex must be >= 0, got {tolerance_dex}")
-    readers = [open_compared(Path(store_a))]
+    # (as_path: a local path as before, an S3Path for a run in a bucket)
+    path_a, path_b = as_path(store_a), as_path(store_b)
+    readers = [open_compared(path_a)]
     try:
-        readers.append(open_compared(Path(store_b)))
+        readers.append(open_compared(path_b))
         specs = [read_spec(r) for r in readers]
-        check_same_physics(specs[0], specs[1], Path(store_a), Path(store_b))
+        check_same_physics(specs[0], specs[1], path_a, path_b)
         common = common_coordinates(readers[0], readers[1])
         runs = [
             load_run(label, reader, spec, common)
