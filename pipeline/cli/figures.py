@@ -187,7 +187,10 @@ def add_plot_and_report_parsers(sub: Subcommands) -> None:
         "report", help="one self-contained HTML page for a run, with every figure kind"
     )
     rp.add_argument("run", help="run store path or catalog name")
-    rp.add_argument("-o", "--output", default=None, help="HTML file (default: beside the store)")
+    rp.add_argument(
+        "-o", "--output", default=None, help="HTML file (default: beside the store; in the "
+        "current directory for a run in a bucket)"
+    )  # fmt: skip
     add_catalog_option(rp)
     rp.set_defaults(func=cmd_report)
 
@@ -203,7 +206,7 @@ def add_explore_parser(sub: Subcommands) -> None:
     ex.add_argument("run", help="run store path or catalog name")
     ex.add_argument(
         "-o", "--output", default=None, help="HTML file (default: <name>-explore.html beside "
-        "the store)"
+        "the store; in the current directory for a run in a bucket)"
     )  # fmt: skip
     add_catalog_option(ex)
     ex.set_defaults(func=cmd_explore)

@@ -45,14 +45,20 @@ from pipeline.figures.explore_data import (
 )
 from pipeline.figures.explore_layout import FILTER_PREFIX, MODEL_NAMES, build_layout
 from pipeline.store.atomic import write_atomically
+from pipeline.store.location import is_remote
 from pipeline.store.reader import RunReader
 
 log = logging.getLogger(__name__)
 
 
 def default_explorer_path(reader: RunReader) -> Path:
-    """``DIR/<name>-explore.html`` beside the run's ``DIR/<name>.zarr`` store."""
-    return reader.store.with_name(f"{reader.store.stem}-explore.html")
+    """``DIR/<name>-explore.html`` beside the run's ``DIR/<name>.zarr`` store;
+    ``<name>-explore.html`` in the current directory for a store in a bucket (as
+    :func:`pipeline.figures.report.default_report_path`, so the report's link finds it)."""
+    name = f"{reader.store.stem}-explore.html"
+    if is_remote(reader.store):
+        return Path(name)
+    return reader.store.with_name(name)
 
 
 def explorer_link_html(reader: RunReader) -> str:

@@ -26,6 +26,7 @@ from pipeline.figures._common import fmt, png_bytes, report_dpi, write_atomicall
 from pipeline.figures.explore import explorer_link_html
 from pipeline.figures.kinds import KINDS, Drawn, SelectionError, make_figure
 from pipeline.figures.names import RADIAL_KINDS
+from pipeline.store.location import is_remote
 from pipeline.store.reader import RunReader
 from pipeline.store.vocabulary import LEVEL_DIM, ST_L_DIM, THRESHOLD_DIM
 
@@ -51,7 +52,11 @@ code { background: #f3f3f3; padding: 0 0.2em; }
 
 
 def default_report_path(reader: RunReader) -> Path:
-    """``DIR/<name>.html`` beside the run's ``DIR/<name>.zarr`` store."""
+    """``DIR/<name>.html`` beside the run's ``DIR/<name>.zarr`` store; ``<name>.html`` in the
+    current directory for a store in a bucket (a page is read from local disk, and a reading
+    command writes nothing into the run's prefix: docs/user-guide.md#object-storage)."""
+    if is_remote(reader.store):
+        return Path(reader.store.with_suffix(".html").name)
     return reader.store.with_suffix(".html")
 
 

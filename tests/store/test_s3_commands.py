@@ -103,3 +103,25 @@ def test_a_reading_command_on_an_s3_run_says_what_it_says_of_the_local_run(
             assert b == a, name
         else:
             assert other == data, name
+
+
+def test_report_and_explore_of_an_s3_run_default_to_the_current_directory(
+    twin_runs, tmp_path, capsys, monkeypatch
+) -> None:
+    """Without ``-o`` the pages of a run in a bucket are written to the current directory under
+    the names they have beside a local store, and nothing is written into the bucket; the
+    report links the explorer written there before it."""
+    from pipeline.store import location
+
+    prefix = location.as_path(twin_runs.remote).parent
+    before = sorted(str(p) for p in prefix.rglob("*"))
+    monkeypatch.chdir(tmp_path)
+    explored = in_process(["explore", twin_runs.remote], capsys)
+    assert explored.returncode == 0, explored.stderr
+    assert explored.stdout.startswith("explorer: twin-explore.html (")
+    reported = in_process(["report", twin_runs.remote], capsys)
+    assert reported.returncode == 0, reported.stderr
+    assert reported.stdout == "report: twin.html\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["twin-explore.html", "twin.html"]
+    assert 'href="twin-explore.html"' in (tmp_path / "twin.html").read_text()
+    assert sorted(str(p) for p in prefix.rglob("*")) == before
