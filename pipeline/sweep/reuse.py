@@ -22,7 +22,7 @@ from pathlib import Path
 
 import pipeline.provenance as provenance
 from pipeline.store import catalog, cube, integrity, lock, run_store, vocabulary, zarr_io
-from pipeline.store.location import as_path
+from pipeline.store.location import as_path, is_remote
 from pipeline.sweep.spec import SweepSpec, parse_spec
 
 log = logging.getLogger(__name__)
@@ -134,6 +134,13 @@ def reevaluate_store(
 
     say = progress or (lambda _msg: None)
     store = as_path(store).resolve()
+    if is_remote(store):
+        # The swap is safe against a kill because a local rename is atomic; S3 has no rename
+        # (S3Path.rename copies, then deletes), so a kill mid-swap could leave neither result.
+        raise run_store.RunStoreError(
+            f"{store}: cascade reevaluate does not work on object storage yet (the swap of the "
+            "imf results needs atomic renames, which S3 has not); the run is untouched"
+        )
     t0 = time.perf_counter()
     run_store.read_attrs(store)  # a run's store (one line if not)
     with lock.acquire(store):

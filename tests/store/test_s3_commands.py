@@ -125,3 +125,21 @@ def test_report_and_explore_of_an_s3_run_default_to_the_current_directory(
     assert sorted(p.name for p in tmp_path.iterdir()) == ["twin-explore.html", "twin.html"]
     assert 'href="twin-explore.html"' in (tmp_path / "twin.html").read_text()
     assert sorted(str(p) for p in prefix.rglob("*")) == before
+
+
+def test_reevaluate_of_an_s3_run_is_refused_in_one_line_and_touches_nothing(
+    twin_runs, capsys
+) -> None:
+    from pipeline.store import location
+
+    prefix = location.as_path(twin_runs.remote).parent
+    before = {str(p): p.read_bytes() for p in prefix.rglob("*")}
+    refused = in_process(["reevaluate", twin_runs.remote], capsys)
+    assert refused.returncode != 0
+    assert refused.stdout == ""
+    assert refused.stderr == (
+        f"cascade: error: {twin_runs.remote}: cascade reevaluate does not work on object "
+        "storage yet (the swap of the imf results needs atomic renames, which S3 has not); "
+        "the run is untouched\n"
+    )
+    assert {str(p): p.read_bytes() for p in prefix.rglob("*")} == before
