@@ -67,9 +67,10 @@ def explorer_link_html(reader: RunReader) -> str:
     if not path.exists():
         return ""
     name = html.escape(path.name, quote=True)
+    where = "in the current directory" if is_remote(reader.store) else "beside the store"
     return (
         f'<p>Interactive explorer (every combination, its IMF and thresholds): <a href="{name}">'
-        f"{name}</a>, beside the store; rewrite it with <code>cascade explore RUN</code>.</p>"
+        f"{name}</a>, {where}; rewrite it with <code>cascade explore RUN</code>.</p>"
     )
 
 

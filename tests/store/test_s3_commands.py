@@ -123,7 +123,8 @@ def test_report_and_explore_of_an_s3_run_default_to_the_current_directory(
     assert reported.returncode == 0, reported.stderr
     assert reported.stdout == "report: twin.html\n"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["twin-explore.html", "twin.html"]
-    assert 'href="twin-explore.html"' in (tmp_path / "twin.html").read_text()
+    page = (tmp_path / "twin.html").read_text()
+    assert '<a href="twin-explore.html">twin-explore.html</a>, in the current directory' in page
     assert sorted(str(p) for p in prefix.rglob("*")) == before
 
 
