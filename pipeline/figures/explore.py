@@ -45,14 +45,20 @@ from pipeline.figures.explore_data import (
 )
 from pipeline.figures.explore_layout import FILTER_PREFIX, MODEL_NAMES, build_layout
 from pipeline.store.atomic import write_atomically
+from pipeline.store.location import is_remote
 from pipeline.store.reader import RunReader
 
 log = logging.getLogger(__name__)
 
 
 def default_explorer_path(reader: RunReader) -> Path:
-    """``DIR/<name>-explore.html`` beside the run's ``DIR/<name>.zarr`` store."""
-    return reader.store.with_name(f"{reader.store.stem}-explore.html")
+    """``DIR/<name>-explore.html`` beside the run's ``DIR/<name>.zarr`` store;
+    ``<name>-explore.html`` in the current directory for a store in a bucket (as
+    :func:`pipeline.figures.report.default_report_path`, so the report's link finds it)."""
+    name = f"{reader.store.stem}-explore.html"
+    if is_remote(reader.store):
+        return Path(name)
+    return reader.store.with_name(name)
 
 
 def explorer_link_html(reader: RunReader) -> str:
@@ -61,9 +67,10 @@ def explorer_link_html(reader: RunReader) -> str:
     if not path.exists():
         return ""
     name = html.escape(path.name, quote=True)
+    where = "in the current directory" if is_remote(reader.store) else "beside the store"
     return (
         f'<p>Interactive explorer (every combination, its IMF and thresholds): <a href="{name}">'
-        f"{name}</a>, beside the store; rewrite it with <code>cascade explore RUN</code>.</p>"
+        f"{name}</a>, {where}; rewrite it with <code>cascade explore RUN</code>.</p>"
     )
 
 
