@@ -22,6 +22,7 @@ import numpy as np
 import xarray as xr
 
 from pipeline.figures.encoding import PX_PER_PT, f_rho_colours, hex_rgb, st_l_sizes
+from pipeline.figures.explore_radial import RadialExplorerData, radial_explorer_data
 from pipeline.model import nebula, thresholds
 from pipeline.model.constants import KM
 from pipeline.model.multipliers import scale_ratio
@@ -61,6 +62,9 @@ class ExplorerData:
     #: the run's plausible band of ``Mdot_pa / Mdot_goal`` (``[model]`` rate_band_min/max):
     #: a trusted peak inside it is forming (docs/thresholds.md#forming)
     rate_band: tuple[float, float] = PLAUSIBLE_BAND
+    #: a radial run's panel (distance and particle selectors, docs/regions.md#radial); None for
+    #: a one-region run, whose page is then unchanged
+    radial: RadialExplorerData | None = None
 
 
 def hex_colour(rgb: np.ndarray) -> str:
@@ -373,4 +377,5 @@ def explorer_data(reader: RunReader) -> ExplorerData:
         plane_bins=(nb, nb),
         extent={"lo": float(g.log10_min), "hi": float(g.log10_max)},
         rate_band=(float(band_lo), float(band_hi)),
+        radial=radial_explorer_data(reader),
     )

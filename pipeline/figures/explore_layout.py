@@ -386,4 +386,8 @@ def build_layout(data: ExplorerData) -> Any:
     )
     controls = column(count, band, options, *widgets, width=320)
     header = Div(text=_provenance_html(data), width=1120)
-    return column(header, row(controls, p), selected, row(q, j))
+    if data.radial is None:  # a one-region run: the page as it always was
+        return column(header, row(controls, p), selected, row(q, j))
+    from pipeline.figures.explore_radial import build_radial_panel
+
+    return column(header, row(controls, p), selected, row(q, j), build_radial_panel(data.radial))
