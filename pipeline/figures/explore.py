@@ -25,7 +25,8 @@ Model names a browser test (or a user's console) can query through
 
 This module writes the page; what it embeds is :mod:`pipeline.figures.explore_data`, how it is
 laid out :mod:`pipeline.figures.explore_layout` and its two callbacks
-:mod:`pipeline.figures.explore_js`.
+:mod:`pipeline.figures.explore_js`; a radial run's distance and particle panel is
+:mod:`pipeline.figures.explore_radial` (docs/explore.md#radial).
 """
 
 from __future__ import annotations
