@@ -156,6 +156,17 @@ def radial_explorer_data(reader: RunReader) -> RadialExplorerData | None:
     return radial_points(reader.radial_dataset())
 
 
+def _log_span(values: Any, pad: float = 0.15) -> tuple[float, float]:
+    """A log axis' range around the positive finite ``values`` (as the peaks plot's)."""
+    v = np.asarray(values, dtype=np.float64)
+    v = v[np.isfinite(v) & (v > 0)]
+    if not v.size:
+        return 1e-3, 1e3
+    lo, hi = np.log10(v.min()), np.log10(v.max())
+    extra = max(pad * (hi - lo), 0.3)
+    return float(10.0 ** (lo - extra)), float(10.0 ** (hi + extra))
+
+
 def build_radial_panel(data: RadialExplorerData) -> Any:
     """The panel: three selectors (distance, particle, threshold variant) beside the plot."""
     bk: Any = importlib.import_module("bokeh.models")
@@ -201,7 +212,12 @@ def build_radial_panel(data: RadialExplorerData) -> Any:
     )
     what = "radius" if data.particle_dim == "r_p_cm" else "St_L"
     lo, hi = data.rate_band
+    # fixed axes over every selection (so that selections compare at a glance; a log axis of
+    # Bokeh's data range warns on an empty selection)
+    y_all = list(pts["y"]) + ([lo, hi] if data.y_name == "Mdot_ratio" else [])
     p = plotting.figure(
+        x_range=bk.Range1d(*_log_span(pts["D_peak_km"])),
+        y_range=bk.Range1d(*_log_span(y_all)),
         width=780,
         height=460,
         x_axis_type="log",

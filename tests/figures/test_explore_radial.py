@@ -130,3 +130,38 @@ def test_a_one_region_run_has_no_radial_panel(figure_runs):
     assert len(layout.children) == 4
     html = render_explorer(reader)
     assert "explore-radial" not in html
+
+
+def test_in_the_browser_the_selectors_show_that_selections_combinations(
+    radial_store, chromium, tmp_path
+):
+    """Headless Chromium: choosing a distance, a radius and a threshold variant shows exactly the
+    embedded rows of that selection, and the page logs no error."""
+    from pipeline.figures.explore import write_explorer
+    from tests.chromium import playwright_context
+    from tests.explore_page import OpenPage
+
+    reader = open_reader(radial_store)
+    radial = explorer_data(reader).radial
+    assert radial is not None
+    path = write_explorer(reader, tmp_path / "radial.html")
+    with playwright_context(chromium, {"width": 1400, "height": 1600}) as browser:
+        page = OpenPage(browser, path)
+        try:
+            for a_au, r_p, threshold in ((10.0, 3.0, "nominal"), (1.0, 0.3, "relaxed")):
+                page.set_model(RADIAL_MODEL_NAMES["distance"], "value", f"a = {a_au:g} AU")
+                page.set_model(RADIAL_MODEL_NAMES["particle"], "value", f"r_p = {r_p:g} cm")
+                page.set_model(RADIAL_MODEL_NAMES["threshold"], "value", threshold)
+                rows = _rows_at(
+                    radial.points, radial.a_au.index(a_au), radial.particles.index(r_p), threshold
+                )
+                shown = page.column(RADIAL_MODEL_NAMES["points"], "D_peak_km")
+                want = [radial.points["D_peak_km"][k] for k in rows]
+                np.testing.assert_allclose(shown, want, rtol=1e-12)
+                assert page.column(RADIAL_MODEL_NAMES["points"], "a_au") == [a_au] * len(rows)
+                text = page.model(RADIAL_MODEL_NAMES["count"], "text")
+                assert f'data-shown="{len(rows)}"' in text
+            assert page.errors == []
+            assert [m for m in page.console if m[0] in ("error", "warning")] == []
+        finally:
+            page.close()
