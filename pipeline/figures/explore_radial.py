@@ -78,6 +78,8 @@ class RadialExplorerData:
     #: ``"Mdot_ratio"`` with a goal rule, else ``"formation_time_Myr"``
     y_name: str
     rate_band: tuple[float, float]
+    #: the run's ``F_rho`` values (the colours are :func:`f_rho_colours` of all of them)
+    F_rho: list[float]
 
 
 def has_radial_group(reader: RunReader) -> bool:
@@ -146,6 +148,7 @@ def radial_points(ds: xr.Dataset) -> RadialExplorerData:
         thresholds=[str(t) for t in coords["threshold"]],
         y_name=y_name,
         rate_band=rate_band,
+        F_rho=[float(f) for f in coords["F_rho"]],
     )
 
 
@@ -257,6 +260,16 @@ def build_radial_panel(data: RadialExplorerData) -> Any:
         ("forming", "@forming"),
     ]
     p.add_tools(bk.HoverTool(renderers=[r], tooltips=tooltips))
+    # legend: glyphs without data (one NaN point each) show the encodings
+    empty = bk.ColumnDataSource({"x": [np.nan], "y": [np.nan]})
+    items = []
+    for f, colour in sorted(f_rho_colours(data.F_rho).items()):
+        g = p.scatter("x", "y", source=empty, size=9, line_color=colour, fill_color=colour)
+        items.append(bk.LegendItem(label=f"F_rho = {f:g}", renderers=[g]))
+    for label, fill in (("forming", "#444444"), ("not forming", "#ffffff")):
+        g = p.scatter("x", "y", source=empty, size=9, line_color="#444444", fill_color=fill)
+        items.append(bk.LegendItem(label=label, renderers=[g]))
+    p.add_layout(bk.Legend(items=items, label_text_font_size="8pt"), "right")
     callback = bk.CustomJS(
         args=dict(
             combos=combos, points=shown, distance=distance, particle=particle,
