@@ -1,6 +1,7 @@
 """`cascade explore` of a radial run (docs/regions.md#radial): the distance and particle
 selectors' panel embeds, for each distance and particle, the radial group's values there; a
-one-region run's page has no such panel (no browser)."""
+one-region run's page has no such panel. The last test drives the selectors in headless
+Chromium."""
 
 from __future__ import annotations
 
