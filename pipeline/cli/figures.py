@@ -53,6 +53,8 @@ def _figure_selectors(args: argparse.Namespace) -> dict[str, Any]:
     selectors["frame"] = args.frame
     selectors["sizes"] = args.sizes
     selectors["alpha_labels"] = True if args.alpha_labels else None
+    selectors["forming_panels"] = True if args.forming_panels else None
+    selectors["max_radius_cm"] = args.max_radius_cm
     return selectors
 
 
@@ -179,6 +181,19 @@ def add_plot_and_report_parsers(sub: Subcommands) -> None:
         action="store_true",
         help="peaks: print each symbol's alpha above it (HC20 Figs. 4, 5, 7, 8; the default "
         "for --panels threshold)",
+    )
+    pl.add_argument(
+        "--forming-panels",
+        action="store_true",
+        help="peaks: draw only the panels where something forms, naming the others below the "
+        "figure (HC20 Figs. 5, 7, 8; cascade paper)",
+    )
+    pl.add_argument(
+        "--max-radius-cm",
+        type=float,
+        default=None,
+        help="peaks: leave out combinations whose particle radius exceeds this [cm], saying so "
+        "below the figure (HC20 Figs. 6, 7: 5)",
     )
     add_catalog_option(pl)
     pl.set_defaults(func=cmd_plot)

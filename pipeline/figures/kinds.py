@@ -332,6 +332,11 @@ def _peaks(reader: RunReader, selectors: Mapping[str, Any]) -> Drawn:
     sizes = str(_single(selectors.get("sizes", "St_L")))
     if sizes not in SIZE_ENCODINGS:
         raise SelectionError(f"--sizes {sizes}: choose one of {', '.join(SIZE_ENCODINGS)}")
+    max_radius_cm = selectors.get("max_radius_cm")
+    if max_radius_cm is not None:
+        max_radius_cm = float(_single(max_radius_cm))
+        if not (math.isfinite(max_radius_cm) and max_radius_cm > 0):
+            raise SelectionError(f"--max-radius-cm {max_radius_cm}: give a positive radius [cm]")
     if "panels" not in selectors:
         chosen["panels"] = panels
     given = _matched(reader, selectors)
@@ -362,6 +367,7 @@ def _peaks(reader: RunReader, selectors: Mapping[str, Any]) -> Drawn:
         peaks, panels=panels, band=band, title=title,
         frame="paper" if frame == "paper" else "data", sizes=sizes,
         annotate_alpha=True if selectors.get("alpha_labels") else None,
+        forming_panels=bool(selectors.get("forming_panels")), max_radius_cm=max_radius_cm,
     )  # fmt: skip
     return Drawn(fig, "peaks", chosen, notes)
 

@@ -34,12 +34,22 @@ OPTIONS = {
     "frame": "--frame",
     "sizes": "--sizes",
     "alpha_labels": "--alpha-labels",
+    "forming_panels": "--forming-panels",
+    "max_radius_cm": "--max-radius-cm",
 }
 _COMBINATION = ("St_L", "alpha", "F_rho", "A_ratio", "F_beta", "threshold")
 SELECTORS: dict[str, tuple[str, ...]] = {
     "joint-pdf": (*_COMBINATION, "level"),
     "imf": _COMBINATION,
-    "peaks": (*_COMBINATION, "panels", "frame", "sizes", "alpha_labels"),
+    "peaks": (
+        *_COMBINATION,
+        "panels",
+        "frame",
+        "sizes",
+        "alpha_labels",
+        "forming_panels",
+        "max_radius_cm",
+    ),
     "concentration": ("St_L", "alpha", "ell_km", "region"),
     "settling": ("alpha", "F_rho", "region"),
     "diameter": _COMBINATION,

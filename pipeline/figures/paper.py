@@ -27,6 +27,7 @@ from pipeline.analysis.verdict_rules import RESOLVED_SAMPLES
 from pipeline.figures._common import png_bytes, report_dpi, save_figure, write_atomically
 from pipeline.figures.imf import imf_figure
 from pipeline.figures.kinds import DEFAULT_ALPHAS, DEFAULT_SETTLING_F_RHO, make_figure
+from pipeline.figures.peaks import left_out_note
 from pipeline.figures.report import STYLE
 from pipeline.store.reader import RunReader
 
@@ -59,6 +60,10 @@ class PaperFigure:
     draw: Callable[[RunReader | None], Figure]
 
 
+#: HC20 Figs. 6 and 7 omit particles larger than this radius [cm] (claim C11).
+MAX_RADIUS_CM = 5.0
+
+
 def _kind(kind: str, **selectors: object) -> Callable[[RunReader | None], Figure]:
     return lambda reader: make_figure(kind, reader, selectors).figure
 
@@ -67,6 +72,12 @@ def _paper_peaks(**selectors: object) -> Callable[[RunReader | None], Figure]:
     """A peaks figure as HC20 composes Figs. 3-8: its fixed frame, symbols sized by particle
     radius."""
     return _kind("peaks", frame="paper", sizes="radius", **selectors)
+
+
+def _paper_st_l_panels(**selectors: object) -> Callable[[RunReader | None], Figure]:
+    """HC20 Figs. 5, 7, 8: one panel per St_L, only those where something forms (the others
+    named below the figure and in the caption), each symbol's alpha printed above it."""
+    return _paper_peaks(alpha_labels=True, forming_panels=True, panels="St_L", **selectors)
 
 
 def _fig2(kind: str) -> Callable[[RunReader | None], Figure]:
@@ -130,41 +141,45 @@ def paper_figures() -> list[PaperFigure]:
         ),
         PaperFigure(
             "fig-05a", "Fig. 5 (a-e)",
-            "Inner nebula, nominal thresholds, one panel per St_L.",
+            "Inner nebula, nominal thresholds, one panel per St_L where something forms (as "
+            "HC20: the others are named below the figure).",
             "Which St_L panels still hold symbols in the plausible band (C1: from 0.01 up).",
-            "inner", _paper_peaks(alpha_labels=True, panels="St_L", threshold="nominal"),
+            "inner", _paper_st_l_panels(threshold="nominal"),
         ),
         PaperFigure(
             "fig-05b", "Fig. 5 (f, g)",
-            "Inner nebula, relaxed thresholds, one panel per St_L.",
+            "Inner nebula, relaxed thresholds, one panel per St_L where something forms.",
             "The smallest St_L that forms moves down one step (C2: 0.005), with small bodies.",
-            "inner", _paper_peaks(alpha_labels=True, panels="St_L", threshold="relaxed"),
+            "inner", _paper_st_l_panels(threshold="relaxed"),
         ),
         PaperFigure(
             "fig-06", "Fig. 6",
-            "Outer nebula, nominal thresholds, one panel per alpha.",
+            "Outer nebula, nominal thresholds, one panel per alpha; as in HC20, particles "
+            "larger than 5 cm are left out (C11).",
             "More symbols above 100 km than in Fig. 3 (C8).",
-            "outer", _paper_peaks(panels="alpha", threshold="nominal"),
+            "outer", _paper_peaks(panels="alpha", threshold="nominal", max_radius_cm=MAX_RADIUS_CM),
         ),
         PaperFigure(
             "fig-07a", "Fig. 7 (nominal)",
-            "Outer nebula, nominal thresholds, one panel per St_L.",
+            "Outer nebula, nominal thresholds, one panel per St_L where something forms; "
+            "particles larger than 5 cm left out, as in HC20.",
             "Formation at plausible rates down to St_L = 0.005 (C7).",
-            "outer", _paper_peaks(alpha_labels=True, panels="St_L", threshold="nominal"),
+            "outer", _paper_st_l_panels(threshold="nominal", max_radius_cm=MAX_RADIUS_CM),
         ),
         PaperFigure(
             "fig-07b", "Fig. 7 (relaxed)",
-            "Outer nebula, relaxed thresholds, one panel per St_L.",
+            "Outer nebula, relaxed thresholds, one panel per St_L where something forms; "
+            "particles larger than 5 cm left out, as in HC20.",
             "The same smallest St_L as nominal (C7).",
-            "outer", _paper_peaks(alpha_labels=True, panels="St_L", threshold="relaxed"),
+            "outer", _paper_st_l_panels(threshold="relaxed", max_radius_cm=MAX_RADIUS_CM),
         ),
         PaperFigure(
             "fig-08", "Fig. 8",
             "Outer nebula with gas below the MMSN (F_rho = 0.3), relaxed thresholds, one panel "
-            "per St_L.",
+            "per St_L where something forms.",
             "Formation only at large solids-to-gas ratios, from St_L = 0.01 (C10).",
             "outer",
-            _paper_peaks(alpha_labels=True, panels="St_L", threshold="relaxed", F_rho=[0.3]),
+            _paper_st_l_panels(threshold="relaxed", F_rho=[0.3]),
         ),
         PaperFigure(
             "fig-09", "Fig. 9",
@@ -382,6 +397,9 @@ def write_paper(
         data = base64.b64encode(png).decode("ascii")
         log.info("paper figure %s drawn in %.1f s", pf.key, time.perf_counter() - t)
         source = f" Run: <code>{_e(reader.name)}</code>." if reader is not None else ""
+        left_out = left_out_note(fig)
+        if left_out:  # (said below the figure too; here it can be searched and copied)
+            source = f" <b>Left out:</b> {_e(left_out)}." + source
         sections.append(
             f'<figure id="{pf.key}"><img alt="HC20 {_e(pf.hc20)}" '
             f'src="data:image/png;base64,{data}"><figcaption><b>HC20 {_e(pf.hc20)}.</b> '

@@ -21,6 +21,10 @@ arrow-heads on the frame and counted in the panel's title. In both, an error bar
 the frame stops at it, with a hollow arrow-head there (a lower bar of a rate whose standard error
 exceeds the rate has no lower end on a log axis at all). Legend entries whose value has no symbol
 inside the plotted range are greyed out, as HC20 does.
+
+As HC20 composes Figs. 5-8 (``cascade paper``), ``forming_panels=True`` draws only the panels
+in which something forms and ``max_radius_cm`` leaves out the combinations of larger particles
+(HC20 Figs. 6, 7: 5 cm); what was left out is said below the figure (:func:`left_out_note`).
 """
 
 from __future__ import annotations
@@ -74,6 +78,7 @@ GID_BAND = "plausible-band"
 GID_ALPHA_LABEL = "peaks-alpha-label"
 GID_OFF_SCALE = "peaks-off-scale"
 GID_CLIPPED = "peaks-errorbar-clipped"
+GID_LEFT_OUT = "peaks-left-out"
 #: ``frame=`` of :func:`peak_scatter_figure`: fit the run's data, or HC20's fixed ranges.
 FRAMES = ("data", "paper")
 #: What a symbol's size encodes: ``St_L`` (where several share a panel) or the particle radius.
@@ -126,6 +131,36 @@ def peak_points(ds: xr.Dataset) -> dict[str, np.ndarray]:
         if d in flat.coords:
             out[d] = np.broadcast_to(np.asarray(flat[d].values), forms.shape)[keep]
     return out
+
+
+def forming_points(pts: dict[str, np.ndarray], band: tuple[float, float]) -> np.ndarray:
+    """Which symbols of ``pts`` form (docs/thresholds.md#forming): a trusted peak (not above
+    the mass-loading limit) with a rate inside ``band``."""
+    trusted = ~np.asarray(pts["over_mass_limit"], dtype=bool)
+    return np.asarray(is_forming(trusted, pts["Mdot_ratio"], band), dtype=bool)
+
+
+def without_large_particles(peaks: xr.Dataset, max_radius_cm: float) -> tuple[xr.Dataset, int]:
+    """``peaks`` with the combinations whose particle radius exceeds ``max_radius_cm`` left out
+    (their peak no longer drawn: ``forms`` false), and how many peaks that removed."""
+    if "r_p_cm" not in peaks:
+        raise ValueError("leaving out large particles needs the peaks' r_p_cm")
+    large = peaks["r_p_cm"] > max_radius_cm
+    drawn = peaks["forms"] & np.isfinite(peaks["D_peak_km"]) & (peaks["Mdot_ratio"] > 0)
+    removed = int((drawn & large).sum())
+    return peaks.assign(forms=peaks["forms"] & ~large), removed
+
+
+def left_out_note(fig: Figure) -> str:
+    """What the figure left out (panels where nothing forms, large particles), as said below
+    it; empty if nothing."""
+    for text in fig.texts:
+        if text.get_gid() == GID_LEFT_OUT:
+            return str(text.get_text())
+    label = getattr(fig, "_supxlabel", None)
+    if label is not None and label.get_gid() == GID_LEFT_OUT:
+        return str(label.get_text())
+    return ""
 
 
 @dataclass(frozen=True)
@@ -419,6 +454,8 @@ def peak_scatter_figure(
     ncols: int | None = None,
     frame: Frame = "data",
     sizes: str = "St_L",
+    forming_panels: bool = False,
+    max_radius_cm: float | None = None,
 ) -> Figure:
     """``Mdot_pa / Mdot_goal`` against ``D_peak``, one panel per value of ``panels``.
 
@@ -443,6 +480,10 @@ def peak_scatter_figure(
     sizes : ``"St_L"``: symbol size by ``St_L`` where several share a panel; ``"radius"``: by
         the particle radius ``r_p_cm`` in every panel (log-scaled over the radii drawn), the
         smallest and largest forming radius in the legend (HC20 Figs. 3-8).
+    forming_panels : draw only the panels in which at least one symbol forms (HC20 Figs. 5, 7,
+        8), naming the others below the figure; all panels when nothing forms anywhere.
+    max_radius_cm : leave out the combinations whose particle radius ``r_p_cm`` exceeds this
+        (HC20 Figs. 6, 7 omit particles larger than 5 cm), said below the figure.
     """
     if sizes not in SIZE_ENCODINGS:
         raise ValueError(f"sizes must be one of {', '.join(SIZE_ENCODINGS)}, got {sizes!r}")
@@ -450,8 +491,29 @@ def peak_scatter_figure(
         raise ValueError(f"panels must be one of {', '.join(PANEL_DIMS)}, got {panels!r}")
     if frame not in FRAMES:
         raise ValueError(f"frame must be one of {', '.join(FRAMES)}, got {frame!r}")
+    notes: list[str] = []
+    if max_radius_cm is not None:
+        peaks, removed = without_large_particles(peaks, max_radius_cm)
+        notes.append(
+            f"left out: particles larger than r_p = {fmt(max_radius_cm)} cm "
+            f"({removed} IMF peak{'s' if removed != 1 else ''})"
+        )
     limits = PAPER_LIMITS if frame == "paper" else data_frame(peaks, band)
     panel_values = _values(peaks, panels)
+    if forming_panels and panels in peaks.dims:
+        forming = [
+            value
+            for value in panel_values
+            if forming_points(peak_points(peaks.sel({panels: value})), band).any()
+        ]
+        empty = [v for v in panel_values if v not in forming]
+        if forming and empty:
+            panel_values = forming
+            names = ", ".join(_label(panels, v).partition(" = ")[2] or str(v) for v in empty)
+            notes.append(
+                f"panels left out, nothing forms there: {PANEL_TITLES.get(panels, panels)} = "
+                f"{names}"
+            )
     n = len(panel_values)
     if ncols is None:
         ncols = min(n, 4 if panels == ST_L_DIM else 2)
@@ -595,6 +657,8 @@ def peak_scatter_figure(
                 handle.set_alpha(0.3)
     if title:
         fig.suptitle(title, fontsize=FONT_TITLE)
+    if notes:  # (a supxlabel: constrained layout keeps room for it below the panels)
+        fig.supxlabel("; ".join(notes), fontsize=FONT_SMALL, color="0.3", gid=GID_LEFT_OUT)
     return fig
 
 
