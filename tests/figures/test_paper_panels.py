@@ -139,3 +139,27 @@ def test_cascade_plot_takes_the_options(figure_runs, tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--max-radius-cm" in err[0], err
     assert not bad.exists()
+
+
+def test_the_paper_page_says_what_each_figure_left_out(figure_runs, tmp_path, monkeypatch):
+    """The caption of a figure that left panels or particles out says so, in the note's words;
+    a figure that left nothing out has no such line."""
+    import html
+    from dataclasses import replace
+
+    from pipeline.analysis.claims import Runs
+    from pipeline.figures import paper
+    from pipeline.store.reader import open_reader
+
+    figures = {pf.key: pf for pf in paper.paper_figures()}
+    # Fig. 7 (nominal) drawn from the exact figure run (an inner run; the draw does not care)
+    subset = [replace(figures["fig-07a"], run="inner"), figures["fig-03"]]
+    monkeypatch.setattr(paper, "paper_figures", lambda: subset)
+    reader = open_reader(figure_runs["exact"])
+    note = left_out_note(subset[0].draw(reader))
+    assert "larger than r_p = 5 cm" in note
+    text = paper.write_paper(Runs(inner=reader), tmp_path, choices=False).read_text()
+    fig7, fig3 = (text.split(f'<figure id="{k}">', 1)[1].split("</figure>", 1)[0]
+                  for k in ("fig-07a", "fig-03"))  # fmt: skip
+    assert f"<b>Left out:</b> {html.escape(note, quote=True)}." in fig7
+    assert "Left out" not in fig3
