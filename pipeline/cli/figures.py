@@ -55,6 +55,7 @@ def _figure_selectors(args: argparse.Namespace) -> dict[str, Any]:
     selectors["alpha_labels"] = True if args.alpha_labels else None
     selectors["forming_panels"] = True if args.forming_panels else None
     selectors["max_radius_cm"] = args.max_radius_cm
+    selectors["contours"] = args.contours
     return selectors
 
 
@@ -194,6 +195,13 @@ def add_plot_and_report_parsers(sub: Subcommands) -> None:
         default=None,
         help="peaks: leave out combinations whose particle radius exceeds this [cm], saying so "
         "below the figure (HC20 Figs. 6, 7: 5)",
+    )
+    pl.add_argument(
+        "--contours",
+        default=None,
+        choices=("all", "forming"),
+        help="diameter: contour the probability of every clump (grey, default) or the forming "
+        "probability only (purple, as HC20 Fig. 9 and cascade paper)",
     )
     add_catalog_option(pl)
     pl.set_defaults(func=cmd_plot)

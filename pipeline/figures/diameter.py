@@ -10,7 +10,11 @@ what the cascade makes:
 - the unclustered value, ``Phi = <Phi>`` (``C = 1``, docs/model.md#nebula);
 
 over filled contours of the cascade's probability of ``C`` at each level (S summed out), mapped
-onto ``D``. The IMF peak, when given, is marked.
+onto ``D``: of all clumps (grey, ``cascade plot diameter``), or, as HC20 draws Fig. 9 (purple,
+``--contours forming``, ``cascade paper``), of the clumps inside the planetesimal-forming region
+``R_N`` only (:func:`forming_c_marginal`: the rotation, ram-pressure and shear conditions, bin
+by bin as the region integrals decide them, so the sum over ``C`` at a level is that level's
+``I_P``). The IMF peak, when given, is marked.
 """
 
 from __future__ import annotations
@@ -30,14 +34,23 @@ from pipeline.figures._common import (
     log10_or_nan,
     style_axes,
 )
+from pipeline.figures.joint_pdf import threshold_values
 from pipeline.model import imf, multipliers, nebula, thresholds
 from pipeline.model.constants import KM
 from pipeline.model.parameters import ModelParameters
-from pipeline.store.reader import Combination
-from pipeline.store.vocabulary import LEVEL_DIM, LOG10_C_DIM
+from pipeline.store.reader import Combination, RunReader
+from pipeline.store.vocabulary import LEVEL_DIM, LOG10_C_DIM, LOG10_S_DIM
 
 GID_MIN, GID_MAX, GID_UNCLUSTERED = "D-ram-pressure-min", "D-mass-loading-max", "D-unclustered"
 GID_PEAK = "D-imf-peak"
+GID_CONTOURS = "D-contours"
+#: ``contours=`` of :func:`diameter_scale_figure`: every clump, or only the forming ones (HC20).
+CONTOURS = ("all", "forming")
+CONTOUR_CMAPS = {"all": "Greys", "forming": "Purples"}
+CONTOUR_LABELS = {
+    "all": "log10 probability per decade of C (all clumps)",
+    "forming": "log10 forming probability per decade of C",
+}
 #: A white outline under each curve, so it stays visible on the dark contours.
 HALO = [patheffects.Stroke(linewidth=4.0, foreground="white"), patheffects.Normal()]
 DECADES = 10
@@ -56,6 +69,54 @@ def clump_sizes_cm(combination: Combination, N: np.ndarray) -> np.ndarray:
     region = combination.region
     L = float(nebula.largest_eddy_scale(region.a_cm, combination.alpha, law=region.law))
     return L * np.asarray(multipliers.scale_ratio(np.asarray(N, dtype=np.float64)))
+
+
+def forming_c_marginal(
+    plane: xr.DataArray, combination: Combination, N: int, *, params: ModelParameters
+) -> np.ndarray:
+    """Probability per log10 C bin of the clumps of level ``N`` inside the forming region
+    ``R_N`` (S summed over the region): ``plane`` is ``P(log10 C, log10 S)`` of the
+    combination's ``St_L`` at ``N`` (:meth:`pipeline.store.reader.RunReader.probability_plane`).
+
+    A bin belongs to ``R_N`` when its centre does (docs/model.md#imf), each condition evaluated
+    in log10 with the operand order :mod:`pipeline.model.region_integrals` uses, so the sum over
+    ``C`` is the level's stored ``I_P``."""
+    t = threshold_values(combination, int(N), params=params)
+    P = np.asarray(plane.transpose(LOG10_C_DIM, LOG10_S_DIM).values, dtype=np.float64)
+    c = np.asarray(plane[LOG10_C_DIM].values, dtype=np.float64)[:, None]
+    s = np.asarray(plane[LOG10_S_DIM].values, dtype=np.float64)[None, :]
+    with np.errstate(divide="ignore"):  # a zero threshold is log10 = -inf: it excludes nothing
+        lm, l1, l2, ls = (np.log10(t[k]) for k in ("mean_phi", "phi1_over_S", "phi2", "s_min"))
+    inside = ((lm + c) >= (l1 + s)) & ((lm + c) >= l2) & (s >= ls)
+    return np.asarray(np.where(inside, P, 0.0).sum(axis=1))
+
+
+def diameter_marginals(
+    reader: RunReader, combination: Combination, levels: list[int]
+) -> tuple[xr.DataArray, xr.DataArray]:
+    """``(all, forming)``: the probability per log10 C bin at ``levels`` of every clump (S
+    summed out, as :meth:`~pipeline.store.reader.RunReader.c_marginals`) and of the forming
+    ones (:func:`forming_c_marginal`), dims ``(N, log10_C)``, from one pass over the planes."""
+    params = reader.model_parameters
+    rows_all: list[np.ndarray] = []
+    rows_forming: list[np.ndarray] = []
+    c = np.empty(0)
+    for N, plane in zip(levels, reader.probability_planes(combination.St_L, levels), strict=True):
+        c = np.asarray(plane[LOG10_C_DIM].values)
+        rows_all.append(np.asarray(plane.transpose(LOG10_C_DIM, LOG10_S_DIM).values).sum(axis=1))
+        rows_forming.append(forming_c_marginal(plane, combination, N, params=params))
+    out_all = np.asarray(rows_all).reshape(len(levels), c.size)
+    out_forming = np.asarray(rows_forming).reshape(len(levels), c.size)
+    coords = {
+        LEVEL_DIM: np.asarray(levels, dtype=np.int64),
+        LOG10_C_DIM: c,
+        "St_L": combination.St_L,
+    }
+    dims = (LEVEL_DIM, LOG10_C_DIM)
+    return (
+        xr.DataArray(out_all, dims=dims, coords=coords, name="probability"),
+        xr.DataArray(out_forming, dims=dims, coords=coords, name="forming_probability"),
+    )
 
 
 def bounding_curves(
@@ -98,6 +159,7 @@ def diameter_scale_figure(
     peak: tuple[float, float] | None = None,
     ax: Axes | None = None,
     decades: int = DECADES,
+    contours: str = "all",
 ) -> Figure:
     """``D`` against ``l`` with the three curves and the cascade's probability contours.
 
@@ -110,7 +172,11 @@ def diameter_scale_figure(
     params : the run's model parameters (We* of Phi_2, rho_s, phi_limit).
     peak : ``(l_km, D_km)`` of the IMF peak to mark, if any.
     decades : how many decades below the maximum are contoured.
+    contours : ``"all"``: ``marginals`` is every clump's probability (grey); ``"forming"``:
+        it is the forming probability (:func:`diameter_marginals`), drawn purple as HC20 Fig. 9.
     """
+    if contours not in CONTOURS:
+        raise ValueError(f"contours must be one of {', '.join(CONTOURS)}, got {contours!r}")
     fig, ax = figure_and_axes(ax, 6.6, 5.4)
     m = marginals.transpose(LEVEL_DIM, LOG10_C_DIM)
     N = np.asarray(m[LEVEL_DIM].values, dtype=np.float64)
@@ -139,8 +205,9 @@ def diameter_scale_figure(
     if np.isfinite(top) and N.size > 1:
         levels = np.arange(np.floor(top - decades), np.ceil(top) + 1.0)
         Zs = np.where(levels[0] <= Z, Z, np.nan)
-        cs = ax.contourf(X, Y, Zs, levels=levels, cmap="Greys", alpha=0.75)
-        fig.colorbar(cs, ax=ax, label="log10 probability per decade of C")
+        cs = ax.contourf(X, Y, Zs, levels=levels, cmap=CONTOUR_CMAPS[contours], alpha=0.75)
+        cs.set_gid(GID_CONTOURS)
+        fig.colorbar(cs, ax=ax, label=CONTOUR_LABELS[contours])
     ax.plot(
         curves["l_km"],
         curves["D_min_km"],

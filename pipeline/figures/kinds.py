@@ -27,7 +27,12 @@ from pipeline.analysis.default_case import (  # (re-exported: the figures' defau
 )
 from pipeline.figures._common import FONT_SMALL, fmt
 from pipeline.figures.concentration import concentration_figure
-from pipeline.figures.diameter import clump_sizes_cm, diameter_scale_figure
+from pipeline.figures.diameter import (
+    CONTOURS,
+    clump_sizes_cm,
+    diameter_marginals,
+    diameter_scale_figure,
+)
 from pipeline.figures.imf import imf_figure
 from pipeline.figures.joint_pdf import joint_pdf_figure
 from pipeline.figures.names import (
@@ -257,7 +262,13 @@ def _single_combination(
         stride = max(1, math.ceil(len(reader.levels) / MAX_CONTOUR_LEVELS))
         levels = sorted(reader.levels)
         picked = sorted(set(levels[::-1][::stride]))  # always the deepest level
-        marginals = reader.c_marginals(combination.St_L, picked)
+        contours = str(_single(selectors.get("contours", "all")))
+        if contours not in CONTOURS:
+            raise SelectionError(f"--contours {contours}: choose one of {', '.join(CONTOURS)}")
+        if contours == "forming":  # HC20 Fig. 9: the forming probability, not every clump's
+            _every, marginals = diameter_marginals(reader, combination, picked)
+        else:
+            marginals = reader.c_marginals(combination.St_L, picked)
         if stride > 1:
             notes.append(f"contours from one level in {stride} ({len(picked)} planes read)")
         peak = None
@@ -266,7 +277,7 @@ def _single_combination(
             l_peak = float(clump_sizes_cm(combination, np.array([N_peak]))[0]) / KM
             peak = (l_peak, float(curve["D_peak_km"]))
         fig = diameter_scale_figure(
-            marginals, combination, params=reader.model_parameters, peak=peak
+            marginals, combination, params=reader.model_parameters, peak=peak, contours=contours
         )
         return Drawn(fig, kind, chosen, notes)
     # joint-pdf

@@ -36,6 +36,7 @@ OPTIONS = {
     "alpha_labels": "--alpha-labels",
     "forming_panels": "--forming-panels",
     "max_radius_cm": "--max-radius-cm",
+    "contours": "--contours",
 }
 _COMBINATION = ("St_L", "alpha", "F_rho", "A_ratio", "F_beta", "threshold")
 SELECTORS: dict[str, tuple[str, ...]] = {
@@ -52,7 +53,7 @@ SELECTORS: dict[str, tuple[str, ...]] = {
     ),
     "concentration": ("St_L", "alpha", "ell_km", "region"),
     "settling": ("alpha", "F_rho", "region"),
-    "diameter": _COMBINATION,
+    "diameter": (*_COMBINATION, "contours"),
     "radial": ("threshold",),
 }
 #: Selectors that take several values (comma-separated on the command line).

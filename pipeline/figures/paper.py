@@ -185,10 +185,11 @@ def paper_figures() -> list[PaperFigure]:
             "fig-09", "Fig. 9",
             "Size limits: planetesimal diameter against clump size, with the ram-pressure "
             "minimum (blue), the mass-loading maximum (red) and the unclustered value (green) "
-            "over the cascade's probability of each diameter.",
+            "over the cascade's forming probability of each diameter (purple, as HC20: only "
+            "the clumps inside the forming region).",
             "Where blue and red cross is the smallest clump that can form a planetesimal; the "
             "probability falls away from the green line (C14, C15).",
-            "inner", _kind("diameter"),
+            "inner", _kind("diameter", contours="forming"),
         ),
         PaperFigure(
             "fig-10", "Fig. 10",
