@@ -56,6 +56,7 @@ def _figure_selectors(args: argparse.Namespace) -> dict[str, Any]:
     selectors["forming_panels"] = True if args.forming_panels else None
     selectors["max_radius_cm"] = args.max_radius_cm
     selectors["contours"] = args.contours
+    selectors["ranges"] = True if args.ranges else None
     return selectors
 
 
@@ -202,6 +203,12 @@ def add_plot_and_report_parsers(sub: Subcommands) -> None:
         choices=("all", "forming"),
         help="diameter: contour the probability of every clump (grey, default) or the forming "
         "probability only (purple, as HC20 Fig. 9 and cascade paper)",
+    )
+    pl.add_argument(
+        "--ranges",
+        action="store_true",
+        help="diameter: vertical bars of each curve's range over the run's F_rho, A/A_o, "
+        "F_beta and thresholds (HC20 Fig. 9, cascade paper)",
     )
     add_catalog_option(pl)
     pl.set_defaults(func=cmd_plot)

@@ -44,6 +44,11 @@ from pipeline.store.vocabulary import LEVEL_DIM, LOG10_C_DIM, LOG10_S_DIM
 GID_MIN, GID_MAX, GID_UNCLUSTERED = "D-ram-pressure-min", "D-mass-loading-max", "D-unclustered"
 GID_PEAK = "D-imf-peak"
 GID_CONTOURS = "D-contours"
+GID_RANGES = "D-parameter-ranges"
+#: Parameter-range bars at one level in this many (every level would hide the contours).
+RANGE_EVERY = 3
+#: The three curves whose range the bars give, and their colours (those of the curves).
+CURVE_COLOURS = {"D_min_km": "#0072B2", "D_max_km": "#D55E00", "D_unclustered_km": "#009E73"}
 #: ``contours=`` of :func:`diameter_scale_figure`: every clump, or only the forming ones (HC20).
 CONTOURS = ("all", "forming")
 CONTOUR_CMAPS = {"all": "Greys", "forming": "Purples"}
@@ -150,6 +155,49 @@ def bounding_curves(
     }
 
 
+def curve_ranges(
+    reader: RunReader, combination: Combination, N: np.ndarray
+) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """``{curve: (lowest, highest)}`` [km] at levels ``N`` of each of the three curves of
+    :func:`bounding_curves` over the run's parameter ranges at the combination's ``St_L`` and
+    alpha (which fix the clump sizes): over the run's evaluated combinations there (inside the
+    mass budget), every ``F_rho``, ``A/A_o``, ``F_beta`` and threshold variant they hold (HC20
+    Fig. 9's vertical bars)."""
+    params = reader.model_parameters
+    table = reader.evaluated_combinations(St_L=combination.St_L, alpha=combination.alpha)
+    found: dict[str, list[np.ndarray]] = {name: [] for name in CURVE_COLOURS}
+    for row in table.itertuples(index=False):
+        other = reader.combination(
+            St_L=combination.St_L, alpha=combination.alpha, F_rho=row.F_rho,
+            A_ratio=row.A_ratio, F_beta=row.F_beta, threshold=row.threshold,
+        )  # fmt: skip
+        curves = bounding_curves(other, N, params=params)
+        for name in found:
+            found[name].append(curves[name])
+    if not table.shape[0]:  # nothing evaluated at this St_L, alpha: the combination's own
+        curves = bounding_curves(combination, N, params=params)
+        return {name: (curves[name], curves[name]) for name in CURVE_COLOURS}
+    return {
+        name: (np.nanmin(np.asarray(v), axis=0), np.nanmax(np.asarray(v), axis=0))
+        for name, v in found.items()
+    }
+
+
+def _range_bars(
+    ax: Axes, l_km: np.ndarray, ranges: dict[str, tuple[np.ndarray, np.ndarray]]
+) -> None:
+    """Vertical bars at one level in :data:`RANGE_EVERY`, one per curve in its colour, side by
+    side (a few per cent apart in ``l``) so the three do not hide one another."""
+    pick = np.arange(l_km.size)[::-1][::RANGE_EVERY][::-1]  # always the deepest level
+    for k, (name, (lo, hi)) in enumerate(ranges.items()):
+        shift = 1.0 + 0.04 * (k - 1)
+        ax.vlines(
+            l_km[pick] * shift, lo[pick], hi[pick], colors=CURVE_COLOURS[name], lw=1.6,
+            alpha=0.8, zorder=4, gid=GID_RANGES,
+            label="range over the run's F_rho, A/A_o, F_beta, thresholds" if k == 0 else "_",
+        )  # fmt: skip
+
+
 def diameter_scale_figure(
     marginals: xr.DataArray,
     combination: Combination,
@@ -160,6 +208,7 @@ def diameter_scale_figure(
     ax: Axes | None = None,
     decades: int = DECADES,
     contours: str = "all",
+    ranges: dict[str, tuple[np.ndarray, np.ndarray]] | None = None,
 ) -> Figure:
     """``D`` against ``l`` with the three curves and the cascade's probability contours.
 
@@ -174,6 +223,8 @@ def diameter_scale_figure(
     decades : how many decades below the maximum are contoured.
     contours : ``"all"``: ``marginals`` is every clump's probability (grey); ``"forming"``:
         it is the forming probability (:func:`diameter_marginals`), drawn purple as HC20 Fig. 9.
+    ranges : the range of each curve over the run's parameters at ``marginals``' levels in
+        ascending order (:func:`curve_ranges`), drawn as vertical bars (HC20 Fig. 9).
     """
     if contours not in CONTOURS:
         raise ValueError(f"contours must be one of {', '.join(CONTOURS)}, got {contours!r}")
@@ -236,6 +287,8 @@ def diameter_scale_figure(
         gid=GID_UNCLUSTERED,
         label=r"unclustered ($\Phi = \langle\Phi\rangle$)",
     )
+    if ranges is not None:
+        _range_bars(ax, curves["l_km"], ranges)
     if peak is not None:
         ax.plot(
             [peak[0]],

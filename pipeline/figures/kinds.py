@@ -30,6 +30,7 @@ from pipeline.figures.concentration import concentration_figure
 from pipeline.figures.diameter import (
     CONTOURS,
     clump_sizes_cm,
+    curve_ranges,
     diameter_marginals,
     diameter_scale_figure,
 )
@@ -271,14 +272,18 @@ def _single_combination(
             marginals = reader.c_marginals(combination.St_L, picked)
         if stride > 1:
             notes.append(f"contours from one level in {stride} ({len(picked)} planes read)")
+        ranges = None
+        if selectors.get("ranges"):  # HC20 Fig. 9's bars: the curves over the run's parameters
+            ranges = curve_ranges(reader, combination, np.asarray(picked, dtype=np.float64))
         peak = None
         if bool(curve["forms"]):
             N_peak = float(curve["N_peak"])
             l_peak = float(clump_sizes_cm(combination, np.array([N_peak]))[0]) / KM
             peak = (l_peak, float(curve["D_peak_km"]))
         fig = diameter_scale_figure(
-            marginals, combination, params=reader.model_parameters, peak=peak, contours=contours
-        )
+            marginals, combination, params=reader.model_parameters, peak=peak,
+            contours=contours, ranges=ranges,
+        )  # fmt: skip
         return Drawn(fig, kind, chosen, notes)
     # joint-pdf
     level = selectors.get("level")

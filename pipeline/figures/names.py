@@ -37,6 +37,7 @@ OPTIONS = {
     "forming_panels": "--forming-panels",
     "max_radius_cm": "--max-radius-cm",
     "contours": "--contours",
+    "ranges": "--ranges",
 }
 _COMBINATION = ("St_L", "alpha", "F_rho", "A_ratio", "F_beta", "threshold")
 SELECTORS: dict[str, tuple[str, ...]] = {
@@ -53,7 +54,7 @@ SELECTORS: dict[str, tuple[str, ...]] = {
     ),
     "concentration": ("St_L", "alpha", "ell_km", "region"),
     "settling": ("alpha", "F_rho", "region"),
-    "diameter": (*_COMBINATION, "contours"),
+    "diameter": (*_COMBINATION, "contours", "ranges"),
     "radial": ("threshold",),
 }
 #: Selectors that take several values (comma-separated on the command line).

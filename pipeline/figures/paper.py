@@ -186,10 +186,11 @@ def paper_figures() -> list[PaperFigure]:
             "Size limits: planetesimal diameter against clump size, with the ram-pressure "
             "minimum (blue), the mass-loading maximum (red) and the unclustered value (green) "
             "over the cascade's forming probability of each diameter (purple, as HC20: only "
-            "the clumps inside the forming region).",
+            "the clumps inside the forming region); vertical bars give each line's range over "
+            "the run's F_rho, A/A_o, F_beta and thresholds.",
             "Where blue and red cross is the smallest clump that can form a planetesimal; the "
             "probability falls away from the green line (C14, C15).",
-            "inner", _kind("diameter", contours="forming"),
+            "inner", _kind("diameter", contours="forming", ranges=True),
         ),
         PaperFigure(
             "fig-10", "Fig. 10",

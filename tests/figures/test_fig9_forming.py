@@ -82,3 +82,45 @@ def test_fig9_is_drawn_purple_from_the_forming_probability(figure_runs):
     assert _contours(fig9.draw(reader)).get_cmap().name == "Purples"
     with pytest.raises(SelectionError, match="--contours"):
         make_figure("diameter", reader, {"contours": "some"})
+
+
+def test_parameter_range_bars_span_the_curves_over_the_runs_parameters(figure_runs):
+    """HC20 Fig. 9's vertical bars. At fixed St_L and alpha the mass-loading maximum
+    ``D ~ (Phi_limit rho_g)^(1/3)`` varies only with the gas density, ``rho_g ~ F_rho``: its bar
+    spans ``(F_rho_max / F_rho_min)^(1/3)`` at every level; the unclustered line (``<Phi> ~
+    A/A_o``) spans the cube root of the extreme ``F_rho A/A_o`` products of the evaluated
+    combinations; and the drawn combination's own lines lie inside their bars."""
+    from pipeline.figures import make_figure
+    from pipeline.figures.diameter import GID_RANGES, bounding_curves, curve_ranges
+
+    reader, combination = _reader_and_combination(figure_runs)
+    N = np.asarray(sorted(reader.levels), dtype=np.float64)
+    ranges = curve_ranges(reader, combination, N)
+    table = reader.evaluated_combinations(St_L=combination.St_L, alpha=combination.alpha)
+    F_rho = table["F_rho"].astype(float)
+    lo, hi = ranges["D_max_km"]
+    np.testing.assert_allclose(hi / lo, (F_rho.max() / F_rho.min()) ** (1 / 3), rtol=1e-12)
+    product = F_rho * table["A_ratio"].astype(float)
+    lo_u, hi_u = ranges["D_unclustered_km"]
+    np.testing.assert_allclose(hi_u / lo_u, (product.max() / product.min()) ** (1 / 3), rtol=1e-12)
+    own = bounding_curves(combination, N, params=reader.model_parameters)
+    for name, (low, high) in ranges.items():
+        ok = np.isfinite(own[name])
+        assert (low[ok] <= own[name][ok] * (1 + 1e-12)).all(), name
+        assert (own[name][ok] <= high[ok] * (1 + 1e-12)).all(), name
+    assert (ranges["D_min_km"][1] > ranges["D_min_km"][0]).any()  # F_beta, thresholds, F_rho
+
+    def bars(fig):
+        return [c for ax in fig.axes for c in ax.collections if c.get_gid() == GID_RANGES]
+
+    assert bars(make_figure("diameter", reader, {}).figure) == []
+    with_bars = make_figure("diameter", reader, {"ranges": True}).figure
+    drawn = bars(with_bars)
+    legend = [t.get_text() for leg in with_bars.legends for t in leg.get_texts()]
+    assert legend.count("range over the run's F_rho, A/A_o, F_beta, thresholds") == 1
+    assert len(drawn) == 3  # one set of bars per line
+    segments = drawn[1].get_segments()  # the mass-loading maximum's
+    assert segments and all(
+        seg[1, 1] / seg[0, 1] == pytest.approx((F_rho.max() / F_rho.min()) ** (1 / 3))
+        for seg in segments
+    )

@@ -39,7 +39,7 @@ CASES: dict[str, tuple[str | None, str, dict]] = {
     "peaks-St_L-montecarlo": ("montecarlo", "peaks", {"panels": "St_L", "threshold": "relaxed"}),
     "peaks-threshold": ("exact", "peaks", {"panels": "threshold"}),
     "diameter": ("exact", "diameter", {}),
-    "diameter-forming": ("exact", "diameter", {"contours": "forming"}),
+    "diameter-paper": ("exact", "diameter", {"contours": "forming", "ranges": True}),
     "concentration": (
         None,
         "concentration",
