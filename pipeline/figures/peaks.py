@@ -30,6 +30,7 @@ in which something forms and ``max_radius_cm`` leaves out the combinations of la
 from __future__ import annotations
 
 import math
+import textwrap
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, Literal
@@ -153,13 +154,10 @@ def without_large_particles(peaks: xr.Dataset, max_radius_cm: float) -> tuple[xr
 
 def left_out_note(fig: Figure) -> str:
     """What the figure left out (panels where nothing forms, large particles), as said below
-    it; empty if nothing."""
-    for text in fig.texts:
-        if text.get_gid() == GID_LEFT_OUT:
-            return str(text.get_text())
+    it (on one line; the figure wraps it); empty if nothing."""
     label = getattr(fig, "_supxlabel", None)
     if label is not None and label.get_gid() == GID_LEFT_OUT:
-        return str(label.get_text())
+        return " ".join(str(label.get_text()).split("\n"))
     return ""
 
 
@@ -658,7 +656,10 @@ def peak_scatter_figure(
     if title:
         fig.suptitle(title, fontsize=FONT_TITLE)
     if notes:  # (a supxlabel: constrained layout keeps room for it below the panels)
-        fig.supxlabel("; ".join(notes), fontsize=FONT_SMALL, color="0.3", gid=GID_LEFT_OUT)
+        # wrapped to the figure's width (about 14 characters per inch at the small font)
+        width_chars = max(30, int(fig.get_size_inches()[0] * 14))
+        text = textwrap.fill("; ".join(notes), width_chars, break_on_hyphens=False)
+        fig.supxlabel(text, fontsize=FONT_SMALL, color="0.3", gid=GID_LEFT_OUT)
     return fig
 
 
