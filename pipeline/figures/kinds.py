@@ -27,7 +27,13 @@ from pipeline.analysis.default_case import (  # (re-exported: the figures' defau
 )
 from pipeline.figures._common import FONT_SMALL, fmt
 from pipeline.figures.concentration import concentration_figure
-from pipeline.figures.diameter import clump_sizes_cm, diameter_scale_figure
+from pipeline.figures.diameter import (
+    CONTOURS,
+    clump_sizes_cm,
+    curve_ranges,
+    diameter_marginals,
+    diameter_scale_figure,
+)
 from pipeline.figures.imf import imf_figure
 from pipeline.figures.joint_pdf import joint_pdf_figure
 from pipeline.figures.names import (
@@ -257,17 +263,27 @@ def _single_combination(
         stride = max(1, math.ceil(len(reader.levels) / MAX_CONTOUR_LEVELS))
         levels = sorted(reader.levels)
         picked = sorted(set(levels[::-1][::stride]))  # always the deepest level
-        marginals = reader.c_marginals(combination.St_L, picked)
+        contours = str(_single(selectors.get("contours", "all")))
+        if contours not in CONTOURS:
+            raise SelectionError(f"--contours {contours}: choose one of {', '.join(CONTOURS)}")
+        if contours == "forming":  # HC20 Fig. 9: the forming probability, not every clump's
+            _every, marginals = diameter_marginals(reader, combination, picked)
+        else:
+            marginals = reader.c_marginals(combination.St_L, picked)
         if stride > 1:
             notes.append(f"contours from one level in {stride} ({len(picked)} planes read)")
+        ranges = None
+        if selectors.get("ranges"):  # HC20 Fig. 9's bars: the curves over the run's parameters
+            ranges = curve_ranges(reader, combination, np.asarray(picked, dtype=np.float64))
         peak = None
         if bool(curve["forms"]):
             N_peak = float(curve["N_peak"])
             l_peak = float(clump_sizes_cm(combination, np.array([N_peak]))[0]) / KM
             peak = (l_peak, float(curve["D_peak_km"]))
         fig = diameter_scale_figure(
-            marginals, combination, params=reader.model_parameters, peak=peak
-        )
+            marginals, combination, params=reader.model_parameters, peak=peak,
+            contours=contours, ranges=ranges,
+        )  # fmt: skip
         return Drawn(fig, kind, chosen, notes)
     # joint-pdf
     level = selectors.get("level")
@@ -332,6 +348,11 @@ def _peaks(reader: RunReader, selectors: Mapping[str, Any]) -> Drawn:
     sizes = str(_single(selectors.get("sizes", "St_L")))
     if sizes not in SIZE_ENCODINGS:
         raise SelectionError(f"--sizes {sizes}: choose one of {', '.join(SIZE_ENCODINGS)}")
+    max_radius_cm = selectors.get("max_radius_cm")
+    if max_radius_cm is not None:
+        max_radius_cm = float(_single(max_radius_cm))
+        if not (math.isfinite(max_radius_cm) and max_radius_cm > 0):
+            raise SelectionError(f"--max-radius-cm {max_radius_cm}: give a positive radius [cm]")
     if "panels" not in selectors:
         chosen["panels"] = panels
     given = _matched(reader, selectors)
@@ -362,6 +383,7 @@ def _peaks(reader: RunReader, selectors: Mapping[str, Any]) -> Drawn:
         peaks, panels=panels, band=band, title=title,
         frame="paper" if frame == "paper" else "data", sizes=sizes,
         annotate_alpha=True if selectors.get("alpha_labels") else None,
+        forming_panels=bool(selectors.get("forming_panels")), max_radius_cm=max_radius_cm,
     )  # fmt: skip
     return Drawn(fig, "peaks", chosen, notes)
 
