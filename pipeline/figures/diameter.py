@@ -222,9 +222,9 @@ def diameter_scale_figure(
     peak : ``(l_km, D_km)`` of the IMF peak to mark, if any.
     decades : how many decades below the maximum are contoured.
     contours : ``"all"``: ``marginals`` is every clump's probability (grey); ``"forming"``:
-        it is the forming probability (:func:`diameter_marginals`), drawn purple as HC20 Fig. 9.
+        it is the forming probability (``diameter_marginals``), drawn purple as HC20 Fig. 9.
     ranges : the range of each curve over the run's parameters at ``marginals``' levels in
-        ascending order (:func:`curve_ranges`), drawn as vertical bars (HC20 Fig. 9).
+        ascending order (``curve_ranges``), drawn as vertical bars (HC20 Fig. 9).
     """
     if contours not in CONTOURS:
         raise ValueError(f"contours must be one of {', '.join(CONTOURS)}, got {contours!r}")
