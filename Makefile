@@ -106,14 +106,16 @@ lint: $(STAMP_TEST) check-lock
 	$(BIN)/ruff check pipeline tests benchmarks
 	$(BIN)/mypy
 
-# The tests run in TEST_WORKERS processes (pytest-xdist), one test file at a time each (a file's
-# fixtures are built once) and every SLURM test in one of them (tests/tiers.py xdist_group);
-# TEST_WORKERS=0 runs them in this process, one after another.
-TEST_WORKERS ?= 2
-PYTEST_PARALLEL = $(if $(filter 0,$(TEST_WORKERS)),,-n $(TEST_WORKERS) --dist loadgroup)
+# With N > 0 workers the tests run in N processes (pytest-xdist), one test file at a time each
+# (a file's fixtures are built once) and every SLURM test in one of them (tests/tiers.py
+# xdist_group). make test (CI) runs serially by default: its heavy tests already use both cores
+# of a 2-core machine (tests/README.md); the fast tier, in-process, runs in 2 workers.
+TEST_WORKERS ?= 0
+FAST_WORKERS ?= 2
+parallel = $(if $(filter 0,$(1)),,-n $(1) --dist loadgroup)
 
 test: $(STAMP_TEST) check-lock lint
-	$(BIN)/python -m pytest -q $(PYTEST_PARALLEL)
+	$(BIN)/python -m pytest -q $(call parallel,$(TEST_WORKERS))
 
 # The fast tier (tests/README.md): every test without a heavy marker (no Dask worker processes,
 # subprocesses, browser, SLURM, golden full runs or slow tests), after ruff (seconds; mypy is
@@ -121,7 +123,7 @@ test: $(STAMP_TEST) check-lock lint
 FAST_TIER := not (cluster or process or browser or slurm or golden or slow)
 test-fast: $(STAMP_TEST) check-lock
 	$(BIN)/ruff check pipeline tests benchmarks
-	$(BIN)/python -m pytest -q $(PYTEST_PARALLEL) -m "$(FAST_TIER)"
+	$(BIN)/python -m pytest -q $(call parallel,$(FAST_WORKERS)) -m "$(FAST_TIER)"
 
 # The fast tier under coverage: which modules of pipeline/ it reaches (the report lists every
 # module, 0% for one it never imports; build/coverage-fast/index.html line by line).

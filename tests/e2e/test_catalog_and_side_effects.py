@@ -85,7 +85,10 @@ def test_unreachable_scheduler_is_one_line_and_touches_nothing(tmp_path: Path) -
         )
         took = time.perf_counter() - t0
         assert out.returncode == EXIT_ENVIRONMENT, out  # the environment's failure, one line
-        lines = out.stderr.strip().splitlines()
+        # (without the heartbeat a busy machine prints while Dask loads: progress, not output)
+        lines = [
+            ln for ln in out.stderr.strip().splitlines() if not ln.lstrip().startswith("... still ")
+        ]
         # the phase line announcing the attempt, then the error as one line
         assert len(lines) == 2 and lines[0].startswith("connecting to the Dask scheduler at")
         assert lines[1].startswith("cascade: error: --scheduler "), out.stderr
